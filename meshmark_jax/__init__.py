@@ -1,0 +1,1 @@
+"""meshmark-jax: blind robust watermarking of 3D meshes (Zafeiriou, Tefas, Pitas, ICIP 2005)."""

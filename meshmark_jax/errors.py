@@ -1,0 +1,31 @@
+"""Exceptions raised at the boundary of the library.
+
+Every error a user can cause (a bad file, bad array, degenerate geometry, a bad key) is a
+``MeshmarkError``; all of them are also ``ValueError`` so generic handlers keep working.
+"""
+
+from __future__ import annotations
+
+
+class MeshmarkError(ValueError):
+    """Base class of the errors that a user's input can cause."""
+
+
+class MeshFormatError(MeshmarkError):
+    """A file could not be read or written as a mesh (missing, empty, garbled, unsupported)."""
+
+
+class MeshGeometryError(MeshmarkError):
+    """A mesh has unusable geometry: NaN/Inf, no faces, too few vertices, all points equal."""
+
+
+class SecretError(MeshmarkError):
+    """A key or secret could not be used (empty passphrase, bad key file)."""
+
+
+class OutputExistsError(MeshmarkError):
+    """Refused to write: the output exists (use ``force``) or is the input itself."""
+
+
+class MissingExtraError(MeshmarkError, ImportError):
+    """An optional dependency is needed; the message names the extra to install."""

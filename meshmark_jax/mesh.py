@@ -1,0 +1,454 @@
+"""Mesh I/O: the ``Mesh`` pytree, loading through trimesh, and a writer that keeps the file.
+
+The analysis works on *unique positions*: OBJ files with UVs split a vertex along texture seams
+and STL files are triangle soups, so rows that share a position are merged (first occurrence
+keeps its place) before the neighbourhood graph is built. Writing goes the other way: a
+watermarked mesh is written by rewriting the coordinates of the input file's own vertex rows
+(``save_mesh(..., template=path)``), so every row, face, UV, normal, colour and comment stays
+where it was and only positions move. Writes are atomic (temporary file + rename) and never
+touch the input.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import struct
+import tempfile
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+
+from .errors import MeshFormatError, MeshGeometryError, OutputExistsError
+
+SUPPORTED_SUFFIXES = (".obj", ".ply", ".off", ".stl", ".glb", ".gltf")
+
+
+class Mesh(NamedTuple):
+    """A triangle mesh on unique vertex positions (a pytree).
+
+    Attributes:
+        vertices: ``(n, 3) float64`` positions, one row per unique position.
+        faces: ``(f, 3) int64`` vertex indices of the triangles.
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+
+    @property
+    def n_vertices(self) -> int:
+        return int(self.vertices.shape[0])
+
+    @property
+    def n_faces(self) -> int:
+        return int(self.faces.shape[0])
+
+
+def make_mesh(vertices, faces, *, check: bool = True) -> Mesh:
+    """Build a ``Mesh`` from array-likes, copying them, and validate it.
+
+    Args:
+        vertices: ``(n, 3)`` positions.
+        faces: ``(f, 3)`` triangle indices into ``vertices``.
+        check: raise ``MeshGeometryError`` on NaN/Inf, out-of-range indices or no faces.
+    """
+    v = np.array(vertices, dtype=np.float64, copy=True)
+    f = np.array(faces, dtype=np.int64, copy=True)
+    if v.ndim != 2 or v.shape[1] != 3:
+        raise MeshGeometryError(f"vertices must have shape (n, 3), got {v.shape}")
+    if f.size == 0:
+        f = f.reshape(0, 3)
+    if f.ndim != 2 or f.shape[1] != 3:
+        raise MeshGeometryError(f"faces must have shape (f, 3) (triangles), got {f.shape}")
+    if check:
+        validate_mesh(Mesh(v, f))
+    return Mesh(v, f)
+
+
+def validate_mesh(mesh: Mesh) -> None:
+    """Raise ``MeshGeometryError`` if a mesh cannot be watermarked or analysed."""
+    v, f = mesh.vertices, mesh.faces
+    if v.shape[0] == 0:
+        raise MeshGeometryError("mesh has no vertices")
+    if not np.all(np.isfinite(v)):
+        bad = int(np.count_nonzero(~np.isfinite(v).all(axis=1)))
+        raise MeshGeometryError(f"mesh has {bad} vertices with NaN or Inf coordinates")
+    if f.shape[0] == 0:
+        raise MeshGeometryError("mesh has no faces (a point cloud cannot be watermarked)")
+    if f.min() < 0 or f.max() >= v.shape[0]:
+        raise MeshGeometryError(
+            f"face indices must lie in [0, {v.shape[0]}), found [{f.min()}, {f.max()}]"
+        )
+
+
+def merge_duplicate_positions(vertices: np.ndarray, faces: np.ndarray) -> Mesh:
+    """Merge rows with identical positions; the first occurrence keeps its order.
+
+    Args:
+        vertices: ``(m, 3)`` rows, possibly repeated (UV seams, STL soups).
+        faces: ``(f, 3)`` indices into the rows.
+
+    Returns:
+        ``Mesh`` on unique positions with faces re-indexed.
+    """
+    if vertices.shape[0] == 0:
+        return Mesh(vertices.reshape(0, 3).astype(np.float64), faces.reshape(0, 3))
+    _, first, inverse = np.unique(vertices, axis=0, return_index=True, return_inverse=True)
+    order = np.argsort(first, kind="stable")  # unique ids in first-occurrence order
+    rank = np.empty_like(order)
+    rank[order] = np.arange(order.size)
+    new_vertices = vertices[first[order]]
+    new_faces = rank[inverse.reshape(-1)][faces] if faces.size else faces.reshape(0, 3)
+    return Mesh(np.asarray(new_vertices, np.float64), np.asarray(new_faces, np.int64))
+
+
+def _check_readable(path: Path) -> None:
+    if not path.exists():
+        raise MeshFormatError(f"{path}: no such file")
+    if path.is_dir():
+        raise MeshFormatError(f"{path}: is a directory, not a mesh file")
+    if path.suffix.lower() not in SUPPORTED_SUFFIXES:
+        raise MeshFormatError(
+            f"{path}: unsupported extension {path.suffix!r} (supported: "
+            + ", ".join(SUPPORTED_SUFFIXES)
+            + ")"
+        )
+    if path.stat().st_size == 0:
+        raise MeshFormatError(f"{path}: file is empty")
+
+
+def load_mesh(path: str | os.PathLike) -> Mesh:
+    """Read a mesh file (OBJ, PLY, OFF, STL, GLB/glTF) into a ``Mesh`` on unique positions.
+
+    Polygons are fan-triangulated by trimesh; rows sharing a position are merged.
+
+    Raises:
+        MeshFormatError: missing, empty, unreadable or unsupported file.
+        MeshGeometryError: NaN/Inf coordinates, no faces, no vertices.
+    """
+    import trimesh
+
+    path = Path(path)
+    _check_readable(path)
+    try:
+        loaded = trimesh.load(str(path), force="mesh", process=False)
+    except Exception as exc:  # trimesh raises many types for garbled files
+        raise MeshFormatError(f"{path}: could not be read as a mesh ({exc})") from None
+    vertices = np.asarray(getattr(loaded, "vertices", np.zeros((0, 3))), dtype=np.float64)
+    faces = np.asarray(getattr(loaded, "faces", np.zeros((0, 3))), dtype=np.int64)
+    if vertices.size == 0:
+        raise MeshFormatError(f"{path}: no vertices could be read")
+    faces = faces.reshape(-1, 3) if faces.size else np.zeros((0, 3), np.int64)
+    if not np.all(np.isfinite(vertices)):
+        bad = int(np.count_nonzero(~np.isfinite(vertices).all(axis=1)))
+        raise MeshGeometryError(f"{path}: {bad} vertices have NaN or Inf coordinates")
+    mesh = merge_duplicate_positions(vertices, faces)
+    try:
+        validate_mesh(mesh)
+    except MeshGeometryError as exc:
+        raise MeshGeometryError(f"{path}: {exc}") from None
+    return mesh
+
+
+# ----------------------------------------------------------------------------------------------
+# Writing
+
+
+def _resolve_output(path: Path, template: Path | None, force: bool) -> None:
+    if path.suffix.lower() not in SUPPORTED_SUFFIXES:
+        raise MeshFormatError(f"{path}: unsupported output extension {path.suffix!r}")
+    if template is not None and path.exists() and os.path.samefile(path, template):
+        raise OutputExistsError(f"{path}: refusing to overwrite the input file")
+    if path.exists() and not force:
+        raise OutputExistsError(f"{path}: exists (pass force=True / --force to replace it)")
+    if not path.parent.exists():
+        raise MeshFormatError(f"{path.parent}: output folder does not exist")
+
+
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
+    """Write ``data`` to ``path`` through a temporary file in the same folder and a rename."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+class _PositionMap:
+    """Maps a template file's position rows to new positions via the original unique mesh."""
+
+    def __init__(self, original: np.ndarray, new: np.ndarray):
+        from scipy.spatial import cKDTree
+
+        if original.shape != new.shape:
+            raise MeshGeometryError(
+                f"original and new meshes differ in shape: {original.shape} vs {new.shape}"
+            )
+        self.original = original
+        self.new = new
+        self.tree = cKDTree(original)
+        extent = np.ptp(original, axis=0).max() if original.size else 1.0
+        self.tol = 1e-6 * max(float(extent), 1e-300)
+
+    def __call__(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Return ``(new_rows (m, 3), changed (m,) bool)`` for ``rows (m, 3)``."""
+        dist, idx = self.tree.query(np.asarray(rows, np.float64))
+        if rows.shape[0] and np.max(dist) > self.tol:
+            raise MeshFormatError(
+                "the template file does not match the original mesh "
+                f"(a row is {np.max(dist):.3g} away from every original vertex)"
+            )
+        moved = np.any(self.new[idx] != self.original[idx], axis=1)
+        return self.new[idx], moved
+
+
+def _fmt(x: float) -> str:
+    return repr(float(x)) if abs(x) < 1e16 else f"{x:.17g}"
+
+
+def _rewrite_obj(text: str, pmap: _PositionMap) -> str:
+    lines = text.splitlines(keepends=True)
+    rows, where = [], []
+    for i, line in enumerate(lines):
+        if line.startswith(("v ", "v\t")):
+            tok = line.split()
+            rows.append([float(tok[1]), float(tok[2]), float(tok[3])])
+            where.append(i)
+    if not rows:
+        raise MeshFormatError("template OBJ has no 'v' rows")
+    new, moved = pmap(np.array(rows))
+    for k, i in enumerate(where):
+        if moved[k]:
+            tok = lines[i].split()
+            ending = "\r\n" if lines[i].endswith("\r\n") else ("\n" if lines[i].endswith("\n") else "")
+            tok[1:4] = [_fmt(c) for c in new[k]]
+            lines[i] = " ".join(tok) + ending
+    return "".join(lines)
+
+
+def _rewrite_off(text: str, pmap: _PositionMap) -> str:
+    lines = text.splitlines(keepends=True)
+    content = [i for i, ln in enumerate(lines) if ln.strip() and not ln.lstrip().startswith("#")]
+    if not content:
+        raise MeshFormatError("template OFF is empty")
+    head = lines[content[0]].split()
+    if not head[0].upper().endswith("OFF"):
+        raise MeshFormatError("template OFF has no OFF header")
+    if len(head) >= 4:
+        counts, first = head[1:4], 1
+    else:
+        counts, first = lines[content[1]].split(), 2
+    n = int(counts[0])
+    where = content[first : first + n]
+    rows = np.array([[float(t) for t in lines[i].split()[:3]] for i in where])
+    new, moved = pmap(rows)
+    for k, i in enumerate(where):
+        if moved[k]:
+            tok = lines[i].split()
+            ending = "\n" if lines[i].endswith("\n") else ""
+            tok[0:3] = [_fmt(c) for c in new[k]]
+            lines[i] = " ".join(tok) + ending
+    return "".join(lines)
+
+
+_PLY_TYPES = {
+    "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1",
+    "short": "i2", "int16": "i2", "ushort": "u2", "uint16": "u2",
+    "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
+    "float": "f4", "float32": "f4", "double": "f8", "float64": "f8",
+}  # fmt: skip
+
+
+def _parse_ply_header(data: bytes):
+    end = data.find(b"end_header")
+    if not data.startswith(b"ply") or end < 0:
+        raise MeshFormatError("template PLY has no valid header")
+    nl = data.find(b"\n", end)
+    body_start = nl + 1
+    header = data[:body_start].decode("ascii", errors="replace").splitlines()
+    fmt, elements = None, []
+    for line in header:
+        tok = line.split()
+        if not tok:
+            continue
+        if tok[0] == "format":
+            fmt = tok[1]
+        elif tok[0] == "element":
+            elements.append((tok[1], int(tok[2]), []))
+        elif tok[0] == "property" and elements:
+            if tok[1] == "list":
+                elements[-1][2].append((tok[4], None))
+            else:
+                elements[-1][2].append((tok[2], _PLY_TYPES[tok[1]]))
+    return fmt, elements, body_start
+
+
+def _rewrite_ply(data: bytes, pmap: _PositionMap) -> bytes:
+    fmt, elements, body = _parse_ply_header(data)
+    names = [e[0] for e in elements]
+    if "vertex" not in names:
+        raise MeshFormatError("template PLY has no vertex element")
+    vi = names.index("vertex")
+    _, n, props = elements[vi]
+    pnames = [p[0] for p in props]
+    if not {"x", "y", "z"} <= set(pnames):
+        raise MeshFormatError("template PLY vertex element lacks x, y, z")
+    if fmt == "ascii":
+        lines = data[body:].decode("ascii").splitlines(keepends=True)
+        skip = sum(e[1] for e in elements[:vi])
+        where = range(skip, skip + n)
+        cols = [pnames.index(c) for c in "xyz"]
+        rows = np.array([[float(lines[i].split()[c]) for c in cols] for i in where])
+        new, moved = pmap(rows)
+        for k, i in enumerate(where):
+            if moved[k]:
+                tok = lines[i].split()
+                for c, val in zip(cols, new[k], strict=True):
+                    tok[c] = _fmt(val)
+                lines[i] = " ".join(tok) + "\n"
+        return data[:body] + "".join(lines).encode("ascii")
+    if any(t is None for e in elements[: vi + 1] for _, t in e[2]):
+        raise MeshFormatError("binary PLY with list properties before or in the vertex element")
+    order = "<" if fmt == "binary_little_endian" else ">"
+    offset = body + sum(
+        e[1] * np.dtype([(p, order + t) for p, t in e[2]]).itemsize for e in elements[:vi]
+    )
+    dtype = np.dtype([(p, order + t) for p, t in props])
+    size = n * dtype.itemsize
+    if len(data) < offset + size:
+        raise MeshFormatError("template PLY is truncated")
+    block = np.frombuffer(data, dtype=dtype, count=n, offset=offset).copy()
+    rows = np.stack([block[c].astype(np.float64) for c in "xyz"], axis=1)
+    new, moved = pmap(rows)
+    for j, c in enumerate("xyz"):
+        block[c][moved] = new[moved, j].astype(block[c].dtype)
+    return data[:offset] + block.tobytes() + data[offset + size :]
+
+
+def _rewrite_stl(data: bytes, pmap: _PositionMap) -> bytes:
+    if len(data) >= 84:
+        (count,) = struct.unpack("<I", data[80:84])
+        if len(data) == 84 + 50 * count:
+            rec = np.dtype([("n", "<f4", 3), ("v", "<f4", (3, 3)), ("a", "<u2")])
+            tri = np.frombuffer(data, dtype=rec, count=count, offset=84).copy()
+            rows = tri["v"].reshape(-1, 3).astype(np.float64)
+            new, moved = pmap(rows)
+            flat = tri["v"].reshape(-1, 3)
+            flat[moved] = new[moved].astype(np.float32)
+            tri["v"] = flat.reshape(-1, 3, 3)
+            return data[:84] + tri.tobytes()
+    text = data.decode("ascii", errors="strict")
+    lines = text.splitlines(keepends=True)
+    where = [i for i, ln in enumerate(lines) if ln.lstrip().startswith("vertex")]
+    rows = np.array([[float(t) for t in lines[i].split()[1:4]] for i in where])
+    new, moved = pmap(rows)
+    for k, i in enumerate(where):
+        if moved[k]:
+            indent = re.match(r"\s*", lines[i]).group(0)
+            lines[i] = indent + "vertex " + " ".join(_fmt(c) for c in new[k]) + "\n"
+    return "".join(lines).encode("ascii")
+
+
+def _rewrite_scene(template: Path, pmap: _PositionMap, suffix: str) -> bytes:
+    import trimesh
+
+    scene = trimesh.load(str(template), force="scene", process=False)
+    done = set()
+    for node in scene.graph.nodes_geometry:
+        transform, name = scene.graph[node]
+        if name in done:
+            continue
+        geom = scene.geometry[name]
+        local = np.asarray(geom.vertices, np.float64)
+        world = trimesh.transformations.transform_points(local, transform)
+        new_world, moved = pmap(world)
+        new_local = trimesh.transformations.transform_points(new_world, np.linalg.inv(transform))
+        verts = local.copy()
+        verts[moved] = new_local[moved]
+        geom.vertices = verts
+        done.add(name)
+    return scene.export(file_type=suffix.lstrip("."))
+
+
+def save_mesh(
+    mesh: Mesh,
+    path: str | os.PathLike,
+    *,
+    template: str | os.PathLike | None = None,
+    original: Mesh | None = None,
+    force: bool = False,
+) -> Path:
+    """Write ``mesh`` atomically.
+
+    With ``template`` (the file ``original`` was loaded from), the template's bytes are copied
+    and only the coordinates of its vertex rows change: each row takes the new position of the
+    unique vertex it was merged into. The output keeps the template's format. Without a
+    template, trimesh writes a plain file in the format of ``path``'s extension.
+
+    Args:
+        mesh: mesh to write; with a template, on the same unique vertices as ``original``.
+        path: output file. Never the template itself.
+        template: the input file whose layout to keep.
+        original: the mesh as loaded from ``template`` (loaded again if omitted).
+        force: replace an existing output file.
+
+    Raises:
+        OutputExistsError: ``path`` is the template, or exists and ``force`` is false.
+        MeshFormatError: the template cannot be rewritten.
+    """
+    path = Path(path)
+    tpl = Path(template) if template is not None else None
+    _resolve_output(path, tpl, force)
+    verts = np.asarray(mesh.vertices, np.float64)
+    if not np.all(np.isfinite(verts)):
+        raise MeshGeometryError("refusing to write a mesh with NaN or Inf coordinates")
+    if tpl is None:
+        import trimesh
+
+        out = trimesh.Trimesh(verts, np.asarray(mesh.faces), process=False)
+        data = out.export(file_type=path.suffix.lower().lstrip("."))
+        atomic_write_bytes(path, data if isinstance(data, bytes) else data.encode())
+        return path
+    if tpl.suffix.lower() != path.suffix.lower():
+        raise MeshFormatError(
+            f"output {path.name} must keep the input's format ({tpl.suffix}) to keep its layout"
+        )
+    if original is None:
+        original = load_mesh(tpl)
+    pmap = _PositionMap(np.asarray(original.vertices, np.float64), verts)
+    suffix = tpl.suffix.lower()
+    raw = tpl.read_bytes()
+    try:
+        if suffix == ".obj":
+            data = _rewrite_obj(raw.decode("utf-8", errors="surrogateescape"), pmap).encode(
+                "utf-8", errors="surrogateescape"
+            )
+        elif suffix == ".off":
+            data = _rewrite_off(raw.decode("utf-8", errors="surrogateescape"), pmap).encode(
+                "utf-8", errors="surrogateescape"
+            )
+        elif suffix == ".ply":
+            data = _rewrite_ply(raw, pmap)
+        elif suffix == ".stl":
+            data = _rewrite_stl(raw, pmap)
+        else:
+            data = _rewrite_scene(tpl, pmap, suffix)
+    except (ValueError, IndexError, UnicodeDecodeError, struct.error) as exc:
+        if isinstance(exc, MeshFormatError):
+            raise
+        raise MeshFormatError(f"{tpl}: could not rewrite the template ({exc})") from None
+    atomic_write_bytes(path, data if isinstance(data, bytes) else data.encode())
+    return path
+
+
+def bundled_mesh_path() -> Path:
+    """Path of the bundled CC0 'spot' mesh (Keenan Crane), with UVs and normals."""
+    return Path(__file__).parent / "data" / "spot.obj"
