@@ -200,14 +200,15 @@ class _PositionMap:
 
     def __call__(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Return ``(new_rows (m, 3), changed (m,) bool)`` for ``rows (m, 3)``."""
-        dist, idx = self.tree.query(np.asarray(rows, np.float64))
-        if rows.shape[0] and np.max(dist) > self.tol:
-            raise MeshFormatError(
-                "the template file does not match the original mesh "
-                f"(a row is {np.max(dist):.3g} away from every original vertex)"
-            )
-        moved = np.any(self.new[idx] != self.original[idx], axis=1)
-        return self.new[idx], moved
+        rows = np.asarray(rows, np.float64)
+        dist, idx = self.tree.query(rows)
+        matched = dist <= self.tol
+        if rows.shape[0] and not matched.any():
+            raise MeshFormatError("the template file does not match the original mesh")
+        # Rows no face uses were dropped on loading; they keep their position.
+        moved = matched & np.any(self.new[idx] != self.original[idx], axis=1)
+        out = np.where(moved[:, None], self.new[idx], rows)
+        return out, moved
 
 
 def _fmt(x: float) -> str:
