@@ -1,1 +1,29 @@
-"""meshmark-jax: blind robust watermarking of 3D meshes (Zafeiriou, Tefas, Pitas, ICIP 2005)."""
+"""meshmark-jax: blind robust watermarking of 3D meshes (Zafeiriou, Tefas, Pitas, ICIP 2005).
+
+Pipeline: mesh -> canonical frame -> neighbourhood operator -> key schedule -> embed / detect.
+"""
+
+from .analysis import Analysis, analyse
+from .detect import Detection, DetectionBatch, detect, detect_many
+from .embed import embed
+from .errors import (
+    MeshFormatError,
+    MeshGeometryError,
+    MeshmarkError,
+    MissingExtraError,
+    OutputExistsError,
+    SecretError,
+)
+from .frame import Frame, canonical_frame
+from .keys import Key, Schedule, schedule
+from .mesh import Mesh, bundled_mesh_path, load_mesh, make_mesh, save_mesh
+from .params import Params
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "Analysis", "Detection", "DetectionBatch", "Frame", "Key", "Mesh", "MeshFormatError",
+    "MeshGeometryError", "MeshmarkError", "MissingExtraError", "OutputExistsError", "Params",
+    "Schedule", "SecretError", "analyse", "bundled_mesh_path", "canonical_frame", "detect",
+    "detect_many", "embed", "load_mesh", "make_mesh", "save_mesh", "schedule",
+]  # fmt: skip

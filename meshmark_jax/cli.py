@@ -1,0 +1,222 @@
+"""The ``meshmark`` command.
+
+    meshmark keygen KEYFILE                       write a random key (mode 0600)
+    meshmark embed IN OUT --key-file KEYFILE      watermark IN into a new file OUT
+    meshmark detect FILE --key-file KEYFILE       is the mark there? (--json for machines)
+    meshmark demo                                 the whole story on the bundled mesh
+
+Secrets come from ``--key-file``, ``--key-env VAR`` (an environment variable) or ``--key``
+(a passphrase on the command line, which lands in shell history). They never appear in
+output; the key's public fingerprint does. Every error a user can cause is one line on stderr
+and exit status 2; nothing is written on error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+from .errors import MeshmarkError, SecretError
+
+EXIT_USAGE = 2
+
+
+def _add_key_args(p: argparse.ArgumentParser) -> None:
+    g = p.add_mutually_exclusive_group(required=True)
+    g.add_argument("--key-file", type=Path, help="key file written by 'meshmark keygen'")
+    g.add_argument("--key-env", metavar="VAR", help="environment variable holding the secret")
+    g.add_argument("--key", metavar="PASSPHRASE", help="passphrase (visible in shell history)")
+
+
+def _add_param_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--preset", choices=["default", "paper"], default="default",
+                   help="'paper': exactly the paper's equations (vertex moments, t=1.4, b=0.6)")
+    p.add_argument("--t-deg", type=float, help="interval length t in degrees")
+    p.add_argument("--b", type=float, help="tail threshold b in sigmas")
+    p.add_argument("--alpha", type=float, help="false-alarm level of the decision")
+
+
+def _params(args):
+    from .params import Params
+
+    params = Params.paper() if args.preset == "paper" else Params()
+    changes = {k: v for k, v in (("t_deg", args.t_deg), ("b", args.b),
+                                 ("alpha", getattr(args, "alpha", None))) if v is not None}
+    return params.replace(**changes) if changes else params
+
+
+def _key(args):
+    from .keys import Key
+
+    if args.key_file is not None:
+        return Key.from_file(args.key_file)
+    if args.key_env is not None:
+        value = os.environ.get(args.key_env)
+        if not value:
+            raise SecretError(f"environment variable {args.key_env} is not set or empty")
+        return Key.from_secret(value)
+    return Key.from_secret(args.key)
+
+
+def cmd_keygen(args) -> int:
+    from .keys import Key
+
+    key = Key.random()
+    key.save(args.keyfile, force=args.force)
+    print(f"wrote key {key.fingerprint} to {args.keyfile} (mode 0600); keep it secret")
+    return 0
+
+
+def cmd_embed(args) -> int:
+    from .detect import detect
+    from .embed import embed
+    from .mesh import load_mesh, save_mesh
+
+    src, out = Path(args.input), Path(args.output)
+    params, key = _params(args), _key(args)
+    from .mesh import _resolve_output
+
+    _resolve_output(out, src, args.force)  # fail before the work, not after
+    mesh = load_mesh(src)
+    t0 = time.perf_counter()
+    marked = embed(mesh, key, params)
+    seconds = time.perf_counter() - t0
+    check = detect(marked, key, params)
+    save_mesh(marked, out, template=src, original=mesh, force=args.force)
+    from .metrics import distortion_report
+
+    report = distortion_report(mesh, marked)
+    result = {
+        "input": str(src), "output": str(out), "key_fingerprint": key.fingerprint,
+        "vertices": mesh.n_vertices, "faces": mesh.n_faces, "embed_seconds": seconds,
+        "z": check.z, "p_value": check.p_value, "watermarked": check.watermarked,
+        **{f"distortion_{k}": v for k, v in report.items()},
+    }  # fmt: skip
+    if args.json:
+        print(json.dumps(result, indent=2))
+    else:
+        print(f"embedded key {key.fingerprint} into {out} ({mesh.n_vertices} vertices, "
+              f"{seconds:.2f} s)")
+        print(f"  check: z = {check.z:.2f}, p <= {check.p_value:.2g}, "
+              f"MRMS = {report['mrms_pct']:.4f} % of bbox diagonal, "
+              f"SNR = {report['snr_db']:.1f} dB")
+    return 0
+
+
+def cmd_detect(args) -> int:
+    from .detect import detect
+    from .mesh import load_mesh
+
+    params, key = _params(args), _key(args)
+    mesh = load_mesh(args.file)
+    det = detect(mesh, key, params)
+    if args.json:
+        print(json.dumps({"file": str(args.file), "key_fingerprint": key.fingerprint,
+                          **det.to_dict()}, indent=2))
+    else:
+        verdict = "WATERMARKED" if det.watermarked else "not detected"
+        print(f"{args.file}: {verdict} (key {key.fingerprint}): z = {det.z:.2f}, "
+              f"p <= {det.p_value:.3g} (level {det.alpha:g}), D_w = {det.ratio:.4f} "
+              f"vs null {det.null_mean:.4f} +- {det.null_sd:.4f}, {det.n_intervals} intervals")
+    return 0 if det.watermarked or not args.exit_code else 1
+
+
+def cmd_demo(args) -> int:
+    import numpy as np
+
+    from . import attacks
+    from .detect import detect, detect_many
+    from .embed import embed
+    from .keys import Key
+    from .mesh import bundled_mesh_path, load_mesh
+    from .metrics import distortion_report
+    from .params import Params
+
+    params = Params()
+    path = bundled_mesh_path()
+    mesh = load_mesh(path)
+    key = Key.from_secret(b"meshmark-demo-key".ljust(32, b"\0"))
+    print(f"bundled mesh: {path.name} (Keenan Crane's 'spot', CC0), "
+          f"{mesh.n_vertices} vertices, {mesh.n_faces} faces")
+    t0 = time.perf_counter()
+    marked = embed(mesh, key, params)
+    print(f"embedded key {key.fingerprint} in {time.perf_counter() - t0:.2f} s")
+    rep = distortion_report(mesh, marked)
+    print(f"distortion: MRMS {rep['mrms_pct']:.4f} % of bbox diagonal, Hausdorff "
+          f"{rep['hausdorff_pct']:.4f} %, SNR {rep['snr_db']:.1f} dB")
+    rot = attacks.random_rotation_matrix(seed=7)
+    moved = attacks.similarity(marked, rotation=rot, scale=2.5, translation=(3.0, -1.0, 0.5))
+    attacked = attacks.simplify(moved, 0.3)
+    print(f"attack: rotate + scale x2.5 + translate, then 30 % simplification "
+          f"-> {attacked.n_vertices} vertices, {attacked.n_faces} faces")
+    wrong = [Key.from_secret(1_000_000 + i) for i in range(100)]
+    rows = [("original, right key", detect(mesh, key, params)),
+            ("watermarked, right key", detect(marked, key, params)),
+            ("attacked, right key", detect(attacked, key, params))]
+    batch = detect_many(attacked, wrong, params)
+    print()
+    print(f"{'case':<30} {'D_w':>7} {'z':>7} {'p <=':>9}  decision")
+    for name, det in rows:
+        print(f"{name:<30} {det.ratio:7.4f} {det.z:7.2f} {det.p_value:9.2g}  "
+              f"{'WATERMARKED' if det.watermarked else 'not detected'}")
+    print(f"{'attacked, 100 wrong keys':<30} {np.mean(batch.ratio):7.4f} "
+          f"{np.max(batch.z):7.2f} {np.min(batch.p_value):9.2g}  "
+          f"{int(np.sum(batch.watermarked))} of 100 called watermarked (z shown: max)")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="meshmark", description=__doc__.split("\n\n")[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("keygen", help="write a new random key file (owner-only permissions)")
+    p.add_argument("keyfile", type=Path)
+    p.add_argument("--force", action="store_true", help="replace an existing key file")
+    p.set_defaults(func=cmd_keygen)
+
+    p = sub.add_parser("embed", help="watermark a mesh file into a new file")
+    p.add_argument("input", type=Path)
+    p.add_argument("output", type=Path)
+    _add_key_args(p)
+    _add_param_args(p)
+    p.add_argument("--force", action="store_true", help="replace an existing output file")
+    p.add_argument("--json", action="store_true", help="print a JSON report")
+    p.set_defaults(func=cmd_embed)
+
+    p = sub.add_parser("detect", help="test a mesh file for a key's watermark")
+    p.add_argument("file", type=Path)
+    _add_key_args(p)
+    _add_param_args(p)
+    p.add_argument("--json", action="store_true", help="print a JSON report")
+    p.add_argument("--exit-code", action="store_true",
+                   help="exit with status 1 when the mark is not detected")
+    p.set_defaults(func=cmd_detect)
+
+    p = sub.add_parser("demo", help="embed, attack and detect on the bundled mesh")
+    p.set_defaults(func=cmd_demo)
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except MeshmarkError as exc:
+        print(f"meshmark: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except OSError as exc:
+        print(f"meshmark: error: {exc.strerror or exc}: {exc.filename or ''}".rstrip(": "),
+              file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("meshmark: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,234 @@
+"""Detection (sec. 3.3): the detection ratio D_w (eqs 14-15) and a calibrated decision.
+
+The paper compares D_w with a fixed threshold near G(-b). NOTES.md (fact 1) measured that
+real meshes have null D_w of 0.14-0.28, so no fixed threshold works. We calibrate against the
+suspect mesh itself, exactly, conditionally on the key's interval positions:
+
+For an unmarked mesh (or one marked with another key) the labels w_j = +-1 are independent
+fair coins given the mesh and the interval positions. With p_r,j and p_l,j the right and left
+tail fractions of interval j over the M usable intervals,
+
+    D_w = (1/M) sum_j [w_j = 1] p_r,j + [w_j = -1] p_l,j
+        = mu + (1/M) sum_j w_j (p_r,j - p_l,j) / 2,          mu = (1/M) sum_j (p_r,j + p_l,j)/2
+
+so under the null D_w - mu is a Rademacher sum with standard deviation
+sd = sqrt(sum_j ((p_r,j - p_l,j)/2)^2) / M. The score is z = (mu - D_w) / sd (embedding
+lowers D_w, eq 17) and Hoeffding's inequality bounds the false-alarm probability:
+P(z >= x) <= exp(-x^2 / 2). ``p_value`` is that bound, valid whatever the mesh, with no
+Gaussian assumption; it only assumes the key's labels are independent of the mesh, which holds
+unless the mesh was made with knowledge of the key. The decision is p_value <= alpha.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from functools import partial
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .analysis import Analysis, analyse
+from .frame import eigen_gap
+from .keys import Key, LabelledIntervals, labelled_intervals, stack_intervals
+from .mesh import Mesh
+from .params import Params
+from .statistics import interval_statistics, tail_fractions
+
+#: Below this relative eigenvalue gap (l1 - l2)/l1 the principal axis is ill-conditioned.
+MIN_EIGEN_GAP = 0.02
+
+
+class IllConditionedAxisWarning(UserWarning):
+    """The principal axis is nearly undefined; detection after rotation may fail."""
+
+
+class DetectionArrays(NamedTuple):
+    """Jit-side detection result for one key (scalars) or many (``(K,)`` arrays)."""
+
+    ratio: jax.Array
+    z: jax.Array
+    null_mean: jax.Array
+    null_sd: jax.Array
+    n_intervals: jax.Array
+
+
+class Detection(NamedTuple):
+    """Result of ``detect``.
+
+    Attributes:
+        ratio: D_w (eq 15).
+        z: (null_mean - ratio) / null_sd; large when the mark is present.
+        p_value: Hoeffding bound exp(-z^2/2) on the false-alarm probability (1 if z <= 0).
+        watermarked: ``p_value <= alpha``.
+        n_intervals: usable labelled intervals (N(M) in eq 15).
+        null_mean, null_sd: mean and standard deviation of D_w under the null.
+        alpha: the decision level used.
+        eigen_gap: (l1 - l2) / l1 of the frame's covariance; small means the axis is
+            ill-conditioned (a warning is issued below ``MIN_EIGEN_GAP``).
+    """
+
+    ratio: float
+    z: float
+    p_value: float
+    watermarked: bool
+    n_intervals: int
+    null_mean: float
+    null_sd: float
+    alpha: float
+    eigen_gap: float
+
+    def to_dict(self) -> dict:
+        return {k: (bool(v) if isinstance(v, bool | np.bool_) else v) for k, v in self._asdict().items()}
+
+
+def detection_arrays(
+    theta: jax.Array,
+    d: jax.Array,
+    valid: jax.Array,
+    intervals: LabelledIntervals,
+    b: float,
+    min_vertices: int,
+) -> DetectionArrays:
+    """D_w (eqs 14-15) and its conditional null for one key (pure; jit and vmap it).
+
+    Args:
+        theta, d, valid: ``(n,)`` from ``Analysis``.
+        intervals: one key's ``(M,)`` labelled intervals.
+        b, min_vertices: static settings.
+    """
+    stats = interval_statistics(theta, d, valid, intervals, b, min_vertices)
+    p_r, p_l = tail_fractions(stats)
+    use = stats.usable.astype(jnp.float32)
+    m = jnp.sum(use)
+    labels = jnp.asarray(intervals.labels)
+    signal = jnp.where(labels == 1, p_r, p_l)  # eq 14
+    ratio = jnp.sum(use * signal) / jnp.maximum(m, 1.0)  # eq 15
+    null_mean = jnp.sum(use * 0.5 * (p_r + p_l)) / jnp.maximum(m, 1.0)
+    null_sd = jnp.sqrt(jnp.sum(use * (0.5 * (p_r - p_l)) ** 2)) / jnp.maximum(m, 1.0)
+    z = jnp.where(null_sd > 0, (null_mean - ratio) / jnp.where(null_sd > 0, null_sd, 1.0), 0.0)
+    return DetectionArrays(ratio, z, null_mean, null_sd, m.astype(jnp.int32))
+
+
+_detect_one = jax.jit(detection_arrays, static_argnames=("b", "min_vertices"))
+
+
+@partial(jax.jit, static_argnames=("b", "min_vertices", "chunk"))
+def _detect_batch(theta, d, valid, intervals: LabelledIntervals, b, min_vertices, chunk):
+    one = partial(detection_arrays, theta, d, valid, b=b, min_vertices=min_vertices)
+    return jax.lax.map(one, intervals, batch_size=chunk)
+
+
+def p_value_from_z(z) -> np.ndarray:
+    """Hoeffding bound exp(-z^2/2) for z > 0, else 1 (float64, elementwise)."""
+    z = np.asarray(z, np.float64)
+    return np.where(z > 0, np.exp(-0.5 * np.square(np.maximum(z, 0.0))), 1.0)
+
+
+def z_threshold(alpha: float) -> float:
+    """The z at which the Hoeffding bound equals ``alpha``: sqrt(2 ln(1/alpha))."""
+    return math.sqrt(2.0 * math.log(1.0 / alpha))
+
+
+def _finish(arr: DetectionArrays, params: Params, gap: float) -> Detection:
+    z = float(arr.z)
+    p = float(p_value_from_z(z))
+    return Detection(
+        ratio=float(arr.ratio),
+        z=z,
+        p_value=p,
+        watermarked=bool(p <= params.alpha and int(arr.n_intervals) > 0),
+        n_intervals=int(arr.n_intervals),
+        null_mean=float(arr.null_mean),
+        null_sd=float(arr.null_sd),
+        alpha=params.alpha,
+        eigen_gap=gap,
+    )
+
+
+def _check_axis(analysis: Analysis) -> float:
+    gap = eigen_gap(analysis.frame)
+    if gap < MIN_EIGEN_GAP:
+        warnings.warn(
+            f"principal axis is ill-conditioned (eigenvalue gap {gap:.3g} < {MIN_EIGEN_GAP}); "
+            "detection after a rotation of this mesh is unreliable",
+            IllConditionedAxisWarning,
+            stacklevel=3,
+        )
+    return gap
+
+
+def detect(
+    mesh: Mesh | Analysis, key: Key | str | bytes | int, params: Params | None = None
+) -> Detection:
+    """Detect one key's watermark in a suspect mesh (blind: no original needed).
+
+    Args:
+        mesh: the suspect mesh (or its ``Analysis`` under the same ``params``).
+        key: the owner's key (or a secret for ``Key.from_secret``).
+        params: must match the embedding's ``t_deg``, ``eps_deg``, ``b``, ``moments`` and
+            ``operator``; ``Params()`` if omitted.
+    """
+    params = params or Params()
+    an = mesh if isinstance(mesh, Analysis) else analyse(mesh, params)
+    gap = _check_axis(an)
+    iv = labelled_intervals(Key.from_secret(key), params)
+    arr = _detect_one(an.theta, an.d, an.valid, iv, b=params.b, min_vertices=params.min_vertices)
+    return _finish(arr, params, gap)
+
+
+class DetectionBatch(NamedTuple):
+    """Result of ``detect_many``: one entry per key, NumPy arrays ``(K,)``."""
+
+    ratio: np.ndarray
+    z: np.ndarray
+    p_value: np.ndarray
+    watermarked: np.ndarray
+    n_intervals: np.ndarray
+    null_mean: np.ndarray
+    null_sd: np.ndarray
+
+
+def detect_many(
+    mesh: Mesh | Analysis,
+    keys,
+    params: Params | None = None,
+    *,
+    chunk: int = 128,
+) -> DetectionBatch:
+    """``detect`` for many keys at once: a ``vmap`` of the one-key detector.
+
+    Keys are processed ``chunk`` at a time with ``lax.map(..., batch_size=chunk)`` so scratch
+    memory stays at about ``chunk * n`` values; the key count is padded to a multiple of
+    ``chunk`` so one compilation serves every batch of similar size.
+
+    Args:
+        mesh: suspect mesh or its ``Analysis``.
+        keys: iterable of ``Key``/secrets, or a stacked ``LabelledIntervals`` ``(K, M)``.
+        params: as for ``detect``.
+        chunk: keys per vectorised step.
+    """
+    params = params or Params()
+    an = mesh if isinstance(mesh, Analysis) else analyse(mesh, params)
+    _check_axis(an)
+    iv = keys if isinstance(keys, LabelledIntervals) else stack_intervals(keys, params)
+    k = iv.starts.shape[0]
+    pad = (-k) % chunk
+    if pad:
+        iv = LabelledIntervals(*(np.concatenate([a, np.repeat(a[-1:], pad, 0)]) for a in iv))
+    out = _detect_batch(
+        an.theta, an.d, an.valid, iv, b=params.b, min_vertices=params.min_vertices, chunk=chunk
+    )
+    out = jax.tree_util.tree_map(lambda a: np.asarray(a)[:k], out)
+    p = p_value_from_z(out.z)
+    return DetectionBatch(
+        ratio=out.ratio.astype(np.float64),
+        z=out.z.astype(np.float64),
+        p_value=p,
+        watermarked=(p <= params.alpha) & (out.n_intervals > 0),
+        n_intervals=out.n_intervals,
+        null_mean=out.null_mean.astype(np.float64),
+        null_sd=out.null_sd.astype(np.float64),
+    )

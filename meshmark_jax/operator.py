@@ -1,0 +1,107 @@
+"""Neighbourhood operator H and the residual d_r = r - H r (eqs 3-4).
+
+H is a row-normalised sparse matrix over the mesh's edge graph, kept as an edge list
+(``senders``, ``receivers``, ``weights``) and applied with ``jax.ops.segment_sum``. Rows sum
+to one, so H is linear and H(a r) = a H(r): the residual scales with the mesh (eq 4) and
+d_r / sigma is scale invariant.
+
+``umbrella`` is the paper's simplest choice, the uniform mean over the 1-ring. ``area``
+weights each neighbour by the area of the triangles that share the edge, so that the mean
+follows the surface rather than the vertex count (a re-meshed region keeps similar weights).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .errors import MeshmarkError
+from .mesh import Mesh
+
+
+class Neighbourhood(NamedTuple):
+    """Sparse row-normalised operator H as an edge list (a pytree).
+
+    Attributes:
+        senders: ``(e,) int32`` column index j of each non-zero H[i, j].
+        receivers: ``(e,) int32`` row index i.
+        weights: ``(e,) float32`` H[i, j]; each row sums to 1 over its edges.
+        valid: ``(n,) bool`` vertices that have at least one neighbour; the rest have no
+            defined H r and are left out of every statistic. ``n`` is static (its shape).
+    """
+
+    senders: jax.Array
+    receivers: jax.Array
+    weights: jax.Array
+    valid: jax.Array
+
+
+def mesh_edges(faces: np.ndarray, n: int) -> np.ndarray:
+    """Unique undirected edges ``(e, 2)`` of the triangles, self-loops removed, i < j."""
+    f = np.asarray(faces, np.int64)
+    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]], axis=0)
+    e = np.sort(e, axis=1)
+    e = e[e[:, 0] != e[:, 1]]
+    if e.size == 0:
+        return np.zeros((0, 2), np.int64)
+    key = np.unique(e[:, 0] * n + e[:, 1])
+    return np.stack([key // n, key % n], axis=1)
+
+
+def build_neighbourhood(mesh: Mesh, kind: str = "umbrella") -> Neighbourhood:
+    """Build H on the host from the mesh connectivity (and areas for ``kind="area"``).
+
+    Args:
+        mesh: the mesh (unique positions).
+        kind: ``"umbrella"`` or ``"area"``.
+
+    Returns:
+        ``Neighbourhood`` with both directions of every edge.
+    """
+    n = mesh.n_vertices
+    faces = np.asarray(mesh.faces, np.int64)
+    if kind == "umbrella":
+        edges = mesh_edges(faces, n)
+        w = np.ones(edges.shape[0])
+    elif kind == "area":
+        v = np.asarray(mesh.vertices, np.float64)
+        tri = v[faces]
+        area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+        e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]], axis=0)
+        a = np.tile(area, 3)
+        e = np.sort(e, axis=1)
+        keep = e[:, 0] != e[:, 1]
+        key = e[keep, 0] * n + e[keep, 1]
+        uniq, inv = np.unique(key, return_inverse=True)
+        w = np.bincount(inv, weights=a[keep], minlength=uniq.size)
+        edges = np.stack([uniq // n, uniq % n], axis=1)
+        # Zero-area fans would give zero rows: fall back to uniform weights there.
+        w = np.where(w > 0, w, 0.0) + 1e-12 * max(float(w.max(initial=0.0)), 1e-300)
+    else:
+        raise MeshmarkError(f"unknown neighbourhood operator {kind!r} (umbrella, area)")
+    senders = np.concatenate([edges[:, 1], edges[:, 0]])
+    receivers = np.concatenate([edges[:, 0], edges[:, 1]])
+    weights = np.concatenate([w, w])
+    row = np.bincount(receivers, weights=weights, minlength=n)
+    valid = row > 0
+    weights = weights / np.where(valid, row, 1.0)[receivers]
+    return Neighbourhood(
+        jnp.asarray(senders, jnp.int32),
+        jnp.asarray(receivers, jnp.int32),
+        jnp.asarray(weights, jnp.float32),
+        jnp.asarray(valid),
+    )
+
+
+def neighbour_mean(op: Neighbourhood, x: jax.Array) -> jax.Array:
+    """H x: the weighted mean of ``x (n,)`` over each vertex's neighbours, ``(n,)``."""
+    n = op.valid.shape[0]
+    return jax.ops.segment_sum(op.weights * x[op.senders], op.receivers, num_segments=n)
+
+
+def residual(op: Neighbourhood, r: jax.Array) -> jax.Array:
+    """d_r = r - H r (eq 3), ``(n,)``; 0 where a vertex has no neighbour."""
+    return jnp.where(op.valid, r - neighbour_mean(op, r), 0.0)

@@ -1,0 +1,60 @@
+"""Embedding: a new mesh, radial moves only, input untouched, unmoved rows bit-identical."""
+
+import numpy as np
+
+import meshmark_jax as mm
+from meshmark_jax.embed import radial_move, rule_offsets
+from meshmark_jax.keys import labelled_intervals
+
+
+def test_input_untouched_and_topology_kept(spot):
+    v0, f0 = spot.vertices.copy(), spot.faces.copy()
+    marked = mm.embed(spot, 42)
+    np.testing.assert_array_equal(spot.vertices, v0)
+    np.testing.assert_array_equal(spot.faces, f0)
+    np.testing.assert_array_equal(marked.faces, f0)
+    moved = np.any(marked.vertices != v0, axis=1)
+    assert 0.01 < moved.mean() < 0.6
+    assert marked.vertices is not spot.vertices
+
+
+def test_moves_are_radial_about_the_centroid(spot):
+    marked = mm.embed(spot, 42, mm.Params(passes=1))
+    k = mm.canonical_frame(spot).center
+    a, b = spot.vertices - k, marked.vertices - k
+    cos = np.sum(a * b, 1) / np.linalg.norm(a, axis=1) / np.linalg.norm(b, axis=1)
+    assert np.all(cos > 1 - 1e-9)
+
+
+def test_rule_offsets_follow_g1_g2(spot):
+    params = mm.Params()
+    an = mm.analyse(spot, params)
+    iv = labelled_intervals(42, params)
+    delta = np.asarray(rule_offsets(an.theta, an.d, an.valid, iv, b=params.b,
+                                    min_vertices=params.min_vertices, target=0.5,
+                                    reach=float("inf")))
+    theta, d = np.asarray(an.theta), np.asarray(an.d)
+    j = np.searchsorted(iv.starts, theta, side="right") - 1
+    inside = (j >= 0) & (theta < iv.ends[np.clip(j, 0, None)])
+    lab = np.where(inside, iv.labels[np.clip(j, 0, None)], 0)
+    assert np.all(delta[lab == 1] <= 0) and np.all(delta[lab == -1] >= 0)
+    assert np.all(delta[lab == 0] == 0)
+    moved = delta != 0
+    # G1 lands the moved vertices at half the threshold: d + delta has one value per interval
+    new_d = d + delta
+    assert np.all(np.abs(new_d[moved & (lab == 1)]) < np.abs(d[moved & (lab == 1)]))
+
+
+def test_radial_move_keeps_unmoved_rows_exact():
+    v = np.random.default_rng(0).normal(size=(50, 3)) * 1e3 + 7.0
+    delta = np.zeros(50)
+    delta[:5] = 0.1
+    out = radial_move(v, np.array([1.0, 2.0, 3.0]), delta)
+    np.testing.assert_array_equal(out[5:], v[5:])
+    np.testing.assert_allclose(np.linalg.norm(out[:5] - [1, 2, 3], axis=1),
+                               np.linalg.norm(v[:5] - [1, 2, 3], axis=1) + 0.1)
+
+
+def test_embedding_deterministic(spot):
+    a, b = mm.embed(spot, "k"), mm.embed(spot, "k")
+    np.testing.assert_array_equal(a.vertices, b.vertices)

@@ -1,0 +1,95 @@
+"""Key derivation and the interval schedule: golden vectors and the rules of sec. 3.2."""
+
+import hashlib
+import hmac
+import math
+import os
+import stat
+
+import numpy as np
+import pytest
+
+import meshmark_jax as mm
+from meshmark_jax.keys import labelled_intervals, uniform_stream
+
+RAW = bytes(range(32))
+
+
+def test_golden_uniform_stream_and_its_documented_construction():
+    got = uniform_stream(mm.Key(RAW), 3)
+    assert got.tolist() == [0.24911953227628536, 0.504816623036153, 0.7662435763775577]
+    for k, u in enumerate(got):  # the construction stated in keys.py, recomputed here
+        digest = hmac.new(RAW, b"meshmark-jax/schedule/v1" + k.to_bytes(8, "big"),
+                          hashlib.sha256).digest()
+        assert u == (int.from_bytes(digest[:8], "big") >> 11) / 2**53
+
+
+def test_golden_schedule():
+    s = mm.schedule(mm.Key(RAW), mm.Params(t_deg=1.4, eps_deg=1.4))
+    assert len(s.starts) == 176 and int(np.count_nonzero(s.labels)) == 88
+    np.testing.assert_array_equal(s.labels[:8], [0, -1, 0, -1, 0, -1, 0, 1])
+    np.testing.assert_allclose(s.starts[:4], [0.0, 0.006087138496949249, 0.03052174802486986,
+                                              0.0492446106169329], rtol=0, atol=1e-15)
+
+
+def test_golden_passphrase_and_fingerprint():
+    key = mm.Key.from_secret("correct horse battery staple")
+    assert key.material.hex() == (
+        "58d9f1ce9ab02cfa8457e3f3a4a833ad901ccc57589b0d17551e19a29d80e505")
+    assert key.material == hashlib.scrypt(b"correct horse battery staple",
+                                          salt=b"meshmark-jax/passphrase/v1", n=2**15, r=8,
+                                          p=1, maxmem=2**26, dklen=32)
+    assert mm.Key.from_secret(7).fingerprint == "75876cf4c0189076"
+
+
+@pytest.mark.parametrize("params", [mm.Params(), mm.Params.paper(),
+                                    mm.Params(t_deg=0.5, eps_deg=0.2)])
+@pytest.mark.parametrize("secret", [0, 99, "pass", RAW])
+def test_schedule_follows_section_3_2(secret, params):
+    s = mm.schedule(secret, params)
+    assert s.starts[0] == 0.0 and s.ends[-1] == pytest.approx(math.pi)
+    np.testing.assert_array_equal(s.starts[1:], s.ends[:-1])  # a partition of [0, pi]
+    lab = s.labels != 0
+    first = s.starts[lab][0]
+    assert 0 <= first < params.eps  # theta^k(1) in [0, eps)
+    width = (s.ends - s.starts)[lab]
+    assert np.allclose(width[:-1], params.t)  # fixed length t (the last may be clipped)
+    gaps = (s.ends - s.starts)[~lab][1:]
+    assert np.all(gaps < params.eps) and np.all(gaps >= 0)
+    assert set(np.unique(s.labels[lab]).tolist()) <= {-1, 1}
+    assert not np.any(lab[1:] & lab[:-1])  # a labelled interval is always followed by a gap
+    assert int(lab.sum()) <= params.max_intervals
+
+
+def test_labels_are_balanced_over_many_keys():
+    labels = np.concatenate([mm.schedule(k).labels for k in range(200)])
+    frac = np.mean(labels[labels != 0] == 1)
+    assert abs(frac - 0.5) < 0.02
+
+
+def test_padded_intervals_match_schedule():
+    params = mm.Params()
+    iv = labelled_intervals(5, params)
+    s = mm.schedule(5, params)
+    k = int(np.count_nonzero(s.labels))
+    np.testing.assert_allclose(iv.starts[:k], s.starts[s.labels != 0], rtol=1e-6)
+    assert np.all(iv.starts[k:] > math.pi) and np.all(iv.labels[k:] == 0)
+
+
+def test_key_types_and_secrecy(tmp_path):
+    assert mm.Key.from_secret(RAW).material == RAW  # raw 32 bytes taken as they are
+    assert mm.Key.from_secret(b"short").material != b"short".ljust(32, b"\0")
+    assert mm.Key.from_secret("caf\u00e9") == mm.Key.from_secret("cafe\u0301")  # NFC
+    key = mm.Key.from_secret("hunter2")
+    assert "hunter2" not in repr(key) and key.material.hex() not in repr(key)
+    for bad in ["", b"", -1, 2.5, None, True]:
+        with pytest.raises(mm.SecretError):
+            mm.Key.from_secret(bad)
+    path = key.save(tmp_path / "k.key")
+    assert stat.S_IMODE(os.stat(path).st_mode) == 0o600
+    assert mm.Key.from_file(path) == key
+    with pytest.raises(mm.SecretError):
+        key.save(path)  # never overwrites without force
+    (tmp_path / "bad.key").write_text("nonsense")
+    with pytest.raises(mm.SecretError):
+        mm.Key.from_file(tmp_path / "bad.key")
