@@ -81,7 +81,9 @@ class Detection(NamedTuple):
     eigen_gap: float
 
     def to_dict(self) -> dict:
-        return {k: (bool(v) if isinstance(v, bool | np.bool_) else v) for k, v in self._asdict().items()}
+        out = self._asdict()
+        out["watermarked"] = bool(out["watermarked"])
+        return out
 
 
 def detection_arrays(

@@ -229,7 +229,7 @@ def _rewrite_obj(text: str, pmap: _PositionMap) -> str:
     for k, i in enumerate(where):
         if moved[k]:
             tok = lines[i].split()
-            ending = "\r\n" if lines[i].endswith("\r\n") else ("\n" if lines[i].endswith("\n") else "")
+            ending = lines[i][len(lines[i].rstrip("\r\n")) :]
             tok[1:4] = [_fmt(c) for c in new[k]]
             lines[i] = " ".join(tok) + ending
     return "".join(lines)
@@ -254,7 +254,7 @@ def _rewrite_off(text: str, pmap: _PositionMap) -> str:
     for k, i in enumerate(where):
         if moved[k]:
             tok = lines[i].split()
-            ending = "\n" if lines[i].endswith("\n") else ""
+            ending = lines[i][len(lines[i].rstrip("\r\n")) :]
             tok[0:3] = [_fmt(c) for c in new[k]]
             lines[i] = " ".join(tok) + ending
     return "".join(lines)
