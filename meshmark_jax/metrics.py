@@ -190,8 +190,9 @@ def point_triangle_distance(
         ``(...,) float`` distances ``|p - closest_point_on_triangle(p, a, b, c)|``.
     """
     p = np.asarray(p, np.float64)
-    q = closest_point_on_triangle(p, np.asarray(a, np.float64), np.asarray(b, np.float64),
-                                  np.asarray(c, np.float64))
+    q = closest_point_on_triangle(
+        p, np.asarray(a, np.float64), np.asarray(b, np.float64), np.asarray(c, np.float64)
+    )
     return np.sqrt(_dot(p - q, p - q))
 
 
@@ -231,7 +232,7 @@ def _enclosing_balls(corners: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         ab, ac = b[acute] - a[acute], c[acute] - a[acute]
         n = np.cross(ab, ac)
         n2 = _dot(n, n)
-        offset = (np.cross(n, ab) * _dot(ac, ac)[:, None] + np.cross(ac, n) * _dot(ab, ab)[:, None])
+        offset = np.cross(n, ab) * _dot(ac, ac)[:, None] + np.cross(ac, n) * _dot(ab, ab)[:, None]
         offset /= 2 * n2[:, None]
         centre[acute] = a[acute] + offset
         radius[acute] = np.linalg.norm(offset, axis=1)
@@ -282,8 +283,9 @@ def _build_anchor_index(mesh: Mesh, coverage_quantile: float = 0.9) -> _AnchorIn
     cross = np.cross(ab, ac)
     scale = np.maximum(gram[:, 0], gram[:, 2])
     degenerate = _dot(cross, cross) <= 1e-24 * scale * scale
-    return _AnchorIndex(cKDTree(anchor_points), owner, float(coverage), corners, ab, ac, gram,
-                        degenerate)
+    return _AnchorIndex(
+        cKDTree(anchor_points), owner, float(coverage), corners, ab, ac, gram, degenerate
+    )
 
 
 def _squared_distances(index: _AnchorIndex, points: np.ndarray, tri: np.ndarray) -> np.ndarray:
@@ -338,8 +340,10 @@ def _squared_distances(index: _AnchorIndex, points: np.ndarray, tri: np.ndarray)
         w = np.clip(ratio(d4 - d3, bb), 0, 1)
         segments.append((1 - w, w))
         seg = np.min(
-            [pp - 2 * s_ * d1 - 2 * t_ * d2 + s_ * s_ * aa + 2 * s_ * t_ * bc + t_ * t_ * cc
-             for s_, t_ in segments],
+            [
+                pp - 2 * s_ * d1 - 2 * t_ * d2 + s_ * s_ * aa + 2 * s_ * t_ * bc + t_ * t_ * cc
+                for s_, t_ in segments
+            ],
             axis=0,
         )
         dist2 = np.where(degenerate, seg, dist2)
@@ -360,9 +364,15 @@ def _query_block(index: _AnchorIndex, points: np.ndarray) -> np.ndarray:
             if sub.size == 0:
                 continue
             dist_anchor, idx = index.tree.query(points[sub], k=k, workers=-1)
-            radius_k[sub] = dist_anchor.reshape(sub.size, k)[:, -1]
-            # The nearest done_k anchors were evaluated in the previous round.
-            tri = index.triangle_of_anchor[idx.reshape(sub.size, k)[:, done_k:]]
+            dist_anchor = dist_anchor.reshape(sub.size, k)
+            # Anchors nearer than last round's radius were evaluated then; anchors tied with
+            # it may come back in another order, so start at the first one that reaches it.
+            start = 0
+            if done_k:
+                reached = dist_anchor >= radius_k[sub][:, None]
+                start = int(min(done_k, reached.argmax(axis=1).min()))
+            radius_k[sub] = dist_anchor[:, -1]
+            tri = index.triangle_of_anchor[idx.reshape(sub.size, k)[:, start:]]
             d2 = _squared_distances(index, points[sub], tri)
             j = d2.argmin(axis=1)
             d2_min = d2[np.arange(sub.size), j]
@@ -419,8 +429,9 @@ def point_to_mesh_distance(points, mesh: Mesh) -> np.ndarray:
 # Sampling and surface metrics
 
 
-def sample_surface(mesh: Mesh, n_samples: int = DEFAULT_SAMPLES, seed: int = 0,
-                   include_vertices: bool = True) -> np.ndarray:
+def sample_surface(
+    mesh: Mesh, n_samples: int = DEFAULT_SAMPLES, seed: int = 0, include_vertices: bool = True
+) -> np.ndarray:
     """Area-uniform random points on a mesh, plus its (referenced) vertices.
 
     Args:
@@ -470,8 +481,9 @@ class SurfaceDistances(NamedTuple):
     diagonal: float
 
 
-def surface_distances(a: Mesh, b: Mesh, n_samples: int = DEFAULT_SAMPLES,
-                      seed: int = 0) -> SurfaceDistances:
+def surface_distances(
+    a: Mesh, b: Mesh, n_samples: int = DEFAULT_SAMPLES, seed: int = 0
+) -> SurfaceDistances:
     """Sample both surfaces and measure exact distances to the other (Metro's two directions)."""
     _check_mesh(a, "a")
     _check_mesh(b, "b")
@@ -492,8 +504,13 @@ def _scaled(value: float, diagonal: float, relative: bool) -> float:
     return 100.0 * value / diagonal
 
 
-def rms_one_sided(source: Mesh, target: Mesh, n_samples: int = DEFAULT_SAMPLES, seed: int = 0,
-                  relative: bool = False) -> float:
+def rms_one_sided(
+    source: Mesh,
+    target: Mesh,
+    n_samples: int = DEFAULT_SAMPLES,
+    seed: int = 0,
+    relative: bool = False,
+) -> float:
     """One-sided RMS distance from the surface of ``source`` to the surface of ``target``.
 
     Args:
@@ -507,8 +524,9 @@ def rms_one_sided(source: Mesh, target: Mesh, n_samples: int = DEFAULT_SAMPLES, 
     return _scaled(_rms(d), bbox_diagonal(source), relative)
 
 
-def mrms(a: Mesh, b: Mesh, n_samples: int = DEFAULT_SAMPLES, seed: int = 0,
-         relative: bool = True) -> float:
+def mrms(
+    a: Mesh, b: Mesh, n_samples: int = DEFAULT_SAMPLES, seed: int = 0, relative: bool = True
+) -> float:
     """Maximum of the two one-sided RMS surface distances (Metro's MRMS).
 
     .. math:: \\mathrm{MRMS} = \\max(d_{\\mathrm{RMS}}(a \\to b), d_{\\mathrm{RMS}}(b \\to a))
@@ -524,8 +542,9 @@ def mrms(a: Mesh, b: Mesh, n_samples: int = DEFAULT_SAMPLES, seed: int = 0,
     return _scaled(max(_rms(sd.a_to_b), _rms(sd.b_to_a)), sd.diagonal, relative)
 
 
-def hausdorff(a: Mesh, b: Mesh, n_samples: int = DEFAULT_SAMPLES, seed: int = 0,
-              relative: bool = True) -> float:
+def hausdorff(
+    a: Mesh, b: Mesh, n_samples: int = DEFAULT_SAMPLES, seed: int = 0, relative: bool = True
+) -> float:
     """Symmetric Hausdorff distance between two surfaces, on the samples of ``mrms``.
 
     Args:
@@ -580,8 +599,9 @@ def max_displacement(original: Mesh, modified: Mesh, relative: bool = False) -> 
     return _scaled(disp, bbox_diagonal(original), relative)
 
 
-def distortion_report(original: Mesh, modified: Mesh, n_samples: int = DEFAULT_SAMPLES,
-                      seed: int = 0) -> dict[str, float]:
+def distortion_report(
+    original: Mesh, modified: Mesh, n_samples: int = DEFAULT_SAMPLES, seed: int = 0
+) -> dict[str, float]:
     """All distortion figures of ``modified`` against ``original``.
 
     Surface figures are computed on one shared set of samples. Vertex-correspondence figures
