@@ -47,16 +47,51 @@ def mesh_edges(faces: np.ndarray, n: int) -> np.ndarray:
     e = e[e[:, 0] != e[:, 1]]
     if e.size == 0:
         return np.zeros((0, 2), np.int64)
-    key = np.unique(e[:, 0] * n + e[:, 1])
+    key = np.sort(e[:, 0] * n + e[:, 1])  # sort + mask: numpy 2's hashed unique is ~20x slower
+    key = key[np.concatenate([[True], key[1:] != key[:-1]])]
     return np.stack([key // n, key % n], axis=1)
 
 
-def build_neighbourhood(mesh: Mesh, kind: str = "umbrella") -> Neighbourhood:
-    """Build H on the host from the mesh connectivity (and areas for ``kind="area"``).
+def vertex_areas(mesh: Mesh) -> np.ndarray:
+    """Barycentric vertex areas ``(n,)``: a third of the area of each incident triangle."""
+    v = np.asarray(mesh.vertices, np.float64)
+    f = np.asarray(mesh.faces, np.int64)
+    tri = v[f]
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    return np.bincount(f.reshape(-1), np.repeat(area / 3.0, 3), minlength=len(v))
+
+
+def _ball_edges(mesh: Mesh, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """Edges i < j of the 1-ring plus all pairs closer than ``radius * sqrt(area)``, weights.
+
+    The weight of neighbour j is its vertex area times a Gaussian of the distance with
+    standard deviation half the radius: a quadrature of the surface mean around i, so the
+    operator depends on the surface, not on how densely it is sampled.
+    """
+    from scipy.spatial import cKDTree
+
+    v = np.asarray(mesh.vertices, np.float64)
+    n = len(v)
+    areas = vertex_areas(mesh)
+    rho = radius * np.sqrt(max(areas.sum(), 1e-300))
+    pairs = cKDTree(v).query_pairs(rho, output_type="ndarray").astype(np.int64)
+    ring = mesh_edges(mesh.faces, n)
+    key = np.unique(np.concatenate([pairs[:, 0] * n + pairs[:, 1], ring[:, 0] * n + ring[:, 1]]))
+    edges = np.stack([key // n, key % n], axis=1)
+    dist2 = np.sum((v[edges[:, 0]] - v[edges[:, 1]]) ** 2, axis=1)
+    gauss = np.exp(-dist2 / (2.0 * (0.5 * rho) ** 2))
+    return edges, gauss, areas
+
+
+def build_neighbourhood(
+    mesh: Mesh, kind: str = "umbrella", radius: float = 0.01
+) -> Neighbourhood:
+    """Build H on the host from the mesh connectivity (and geometry for "area"/"ball").
 
     Args:
         mesh: the mesh (unique positions).
-        kind: ``"umbrella"`` or ``"area"``.
+        kind: ``"umbrella"``, ``"area"`` or ``"ball"``.
+        radius: ``"ball"`` radius as a fraction of sqrt(total surface area).
 
     Returns:
         ``Neighbourhood`` with both directions of every edge.
@@ -80,11 +115,17 @@ def build_neighbourhood(mesh: Mesh, kind: str = "umbrella") -> Neighbourhood:
         edges = np.stack([uniq // n, uniq % n], axis=1)
         # Zero-area fans would give zero rows: fall back to uniform weights there.
         w = np.where(w > 0, w, 0.0) + 1e-12 * max(float(w.max(initial=0.0)), 1e-300)
+    elif kind == "ball":
+        edges, gauss, areas = _ball_edges(mesh, radius)
+        floor = 1e-12 * max(float(areas.max(initial=0.0)), 1e-300)
+        # weight of sender j in row i: area_j * gauss_ij (not symmetric in i, j)
+        w_fwd = gauss * (areas[edges[:, 1]] + floor)
+        w_bwd = gauss * (areas[edges[:, 0]] + floor)
     else:
-        raise MeshmarkError(f"unknown neighbourhood operator {kind!r} (umbrella, area)")
+        raise MeshmarkError(f"unknown neighbourhood operator {kind!r} (umbrella, area, ball)")
     senders = np.concatenate([edges[:, 1], edges[:, 0]])
     receivers = np.concatenate([edges[:, 0], edges[:, 1]])
-    weights = np.concatenate([w, w])
+    weights = np.concatenate([w_fwd, w_bwd]) if kind == "ball" else np.concatenate([w, w])
     row = np.bincount(receivers, weights=weights, minlength=n)
     valid = row > 0
     weights = weights / np.where(valid, row, 1.0)[receivers]
