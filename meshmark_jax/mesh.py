@@ -11,10 +11,14 @@ touch the input.
 
 from __future__ import annotations
 
+import contextlib
+import io
+import logging
 import os
 import re
 import struct
 import tempfile
+import warnings
 from pathlib import Path
 from typing import NamedTuple
 
@@ -67,7 +71,12 @@ def make_mesh(vertices, faces, *, check: bool = True) -> Mesh:
 
 
 def validate_mesh(mesh: Mesh) -> None:
-    """Raise ``MeshGeometryError`` if a mesh cannot be watermarked or analysed."""
+    """Raise ``MeshGeometryError`` if a mesh cannot be watermarked or analysed.
+
+    Checks, in order: some vertices, finite coordinates, a finite non-zero extent, some
+    faces, face indices in range, and a non-zero total surface area (collinear points and
+    all-degenerate faces have none, so no canonical frame exists).
+    """
     v, f = mesh.vertices, mesh.faces
     if v.shape[0] == 0:
         raise MeshGeometryError("mesh has no vertices")
@@ -79,6 +88,21 @@ def validate_mesh(mesh: Mesh) -> None:
     if f.min() < 0 or f.max() >= v.shape[0]:
         raise MeshGeometryError(
             f"face indices must lie in [0, {v.shape[0]}), found [{f.min()}, {f.max()}]"
+        )
+    lo, hi = v.min(axis=0), v.max(axis=0)
+    with np.errstate(over="ignore", invalid="ignore"):
+        extent = float(np.max(hi - lo))
+    if not np.isfinite(extent):
+        raise MeshGeometryError("mesh extent overflows float64 (coordinates near 1e308)")
+    if extent <= 0.0:
+        raise MeshGeometryError("all vertices coincide: the mesh has no extent")
+    # Area on the unit-sized box, so 1e-30 and 1e30 scales neither underflow nor overflow.
+    tri = (v[f] - 0.5 * (lo + hi)) / extent
+    area = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    if not np.any(area > 1e-14):
+        raise MeshGeometryError(
+            f"all {f.shape[0]} faces have zero area (collinear or coincident points): "
+            "the mesh has no surface"
         )
 
 
@@ -118,31 +142,164 @@ def _check_readable(path: Path) -> None:
         raise MeshFormatError(f"{path}: file is empty")
 
 
+_TEXT_SUFFIXES = (".obj", ".off")
+
+
+@contextlib.contextmanager
+def _quiet():
+    """Silence trimesh's log records and NumPy warnings while parsing untrusted files."""
+    logger = logging.getLogger("trimesh")
+    level = logger.level
+    logger.setLevel(logging.CRITICAL + 1)
+    try:
+        with warnings.catch_warnings(), np.errstate(all="ignore"):
+            warnings.simplefilter("ignore")
+            yield
+    finally:
+        logger.setLevel(level)
+
+
+def _text_source(path: Path, raw: bytes) -> io.BytesIO:
+    """Check that an OBJ/OFF file is text and hand trimesh UTF-8 bytes.
+
+    Non-UTF-8 bytes (Latin-1 comments or material names) are read as Latin-1 rather than
+    left to trimesh's optional charset guesser; NUL bytes mean binary data, not a text mesh.
+    """
+    if b"\0" in raw:
+        raise MeshFormatError(
+            f"{path}: binary data (NUL byte at offset {raw.index(bytes(1))}) in a text "
+            f"{path.suffix.upper().lstrip('.')} file"
+        )
+    try:
+        raw.decode("utf-8")
+    except UnicodeDecodeError:
+        raw = raw.decode("latin-1").encode("utf-8")
+    return io.BytesIO(raw)
+
+
+def _check_ply_sizes(path: Path, raw: bytes) -> None:
+    """Reject a PLY whose header declares more data than the file holds.
+
+    Catches truncated files with a clear message, and keeps a forged header
+    (``element vertex 4000000000``) from making the parser allocate gigabytes.
+    """
+    if not raw.startswith(b"ply"):
+        raise MeshFormatError(f"{path}: not a PLY file (no 'ply' magic)")
+    try:
+        fmt, elements, body = _parse_ply_header(raw)
+    except (ValueError, KeyError, IndexError):
+        raise MeshFormatError(f"{path}: PLY header is malformed") from None
+    if fmt not in ("ascii", "binary_little_endian", "binary_big_endian"):
+        raise MeshFormatError(f"{path}: unknown PLY format {fmt!r}")
+    if any(count < 0 for _, count, _ in elements):
+        raise MeshFormatError(f"{path}: PLY header declares a negative element count")
+    available = len(raw) - body
+    if fmt == "ascii":
+        needed = sum(count for _, count, _ in elements) * 2  # >= one value and a newline
+        what = "lines"
+    else:
+        # A list property costs at least its count field; np.dtype sizes fixed ones.
+        needed = 0
+        for _, count, props in elements:
+            row = sum(1 if t is None else np.dtype(t).itemsize for _, t in props)
+            needed += count * row
+        what = "bytes"
+    if needed > available:
+        raise MeshFormatError(
+            f"{path}: PLY is truncated (header declares at least {needed} {what} of data, "
+            f"file has {available})"
+        )
+
+
+def _check_stl(path: Path, raw: bytes) -> bool:
+    """True for a binary STL (its size is fixed by its triangle count), False for ASCII."""
+    if len(raw) >= 84:
+        (count,) = struct.unpack("<I", raw[80:84])
+        if len(raw) == 84 + 50 * count:
+            return True
+    if not raw.lstrip().startswith(b"solid") or b"\0" in raw:
+        size = 84 + 50 * struct.unpack("<I", raw[80:84])[0] if len(raw) >= 84 else None
+        raise MeshFormatError(
+            f"{path}: neither binary STL (header implies {size} bytes, file has {len(raw)}) "
+            "nor ASCII STL (no 'solid' text header)"
+        )
+    return False
+
+
+def _count_points(path: Path, raw: bytes) -> int:
+    """Vertices of a file trimesh read as a point cloud (0 when it holds nothing)."""
+    import trimesh
+
+    try:
+        with _quiet():
+            source = _text_source(path, raw) if path.suffix.lower() in _TEXT_SUFFIXES else None
+            kind = path.suffix.lower().lstrip(".")
+            cloud = trimesh.load(source or str(path), file_type=kind, process=False)
+        return int(len(getattr(cloud, "vertices", ())))
+    except Exception:  # only used to word the error message
+        return 0
+
+
 def load_mesh(path: str | os.PathLike) -> Mesh:
     """Read a mesh file (OBJ, PLY, OFF, STL, GLB/glTF) into a ``Mesh`` on unique positions.
 
-    Polygons are fan-triangulated by trimesh; rows sharing a position are merged.
+    Polygons are fan-triangulated by trimesh; rows sharing a position are merged. Vertices
+    that no face uses are dropped by trimesh for OBJ and kept (as isolated vertices, which
+    the analysis ignores) for the other formats; ``save_mesh`` writes them back unchanged.
 
     Raises:
-        MeshFormatError: missing, empty, unreadable or unsupported file.
-        MeshGeometryError: NaN/Inf coordinates, no faces, no vertices.
+        MeshFormatError: missing, empty, unreadable, truncated or unsupported file.
+        MeshGeometryError: NaN/Inf coordinates, no faces (point cloud), no vertices, no extent,
+            no surface area.
     """
     import trimesh
 
     path = Path(path)
     _check_readable(path)
+    suffix = path.suffix.lower()
     try:
-        loaded = trimesh.load(str(path), force="mesh", process=False)
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise MeshFormatError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    text = suffix in _TEXT_SUFFIXES
+    if suffix == ".ply":
+        _check_ply_sizes(path, raw)
+    elif suffix == ".stl":
+        text = not _check_stl(path, raw)
+    try:
+        with _quiet():
+            if text:
+                source = _text_source(path, raw)
+                loaded = trimesh.load(
+                    source, file_type=suffix.lstrip("."), force="mesh", process=False
+                )
+            else:
+                loaded = trimesh.load(str(path), force="mesh", process=False)
+            vertices = np.asarray(getattr(loaded, "vertices", np.zeros((0, 3))), np.float64)
+            faces = np.asarray(getattr(loaded, "faces", np.zeros((0, 3))), np.int64)
+    except MeshFormatError:
+        raise
     except Exception as exc:  # trimesh raises many types for garbled files
-        raise MeshFormatError(f"{path}: could not be read as a mesh ({exc})") from None
-    vertices = np.asarray(getattr(loaded, "vertices", np.zeros((0, 3))), dtype=np.float64)
-    faces = np.asarray(getattr(loaded, "faces", np.zeros((0, 3))), dtype=np.int64)
-    if vertices.size == 0:
-        raise MeshFormatError(f"{path}: no vertices could be read")
+        reason = str(exc).splitlines()[0][:200] if str(exc) else type(exc).__name__
+        raise MeshFormatError(f"{path}: could not be read as a mesh ({reason})") from None
+    if vertices.ndim != 2 or vertices.shape[-1:] != (3,):
+        raise MeshFormatError(f"{path}: vertices have shape {vertices.shape}, expected (n, 3)")
     faces = faces.reshape(-1, 3) if faces.size else np.zeros((0, 3), np.int64)
+    if faces.shape[0] == 0:
+        points = vertices.shape[0] or _count_points(path, raw)
+        if points == 0:
+            raise MeshFormatError(f"{path}: no vertices or faces could be read")
+        raise MeshGeometryError(
+            f"{path}: {points} points and no faces: a point cloud cannot be watermarked"
+        )
     if not np.all(np.isfinite(vertices)):
         bad = int(np.count_nonzero(~np.isfinite(vertices).all(axis=1)))
         raise MeshGeometryError(f"{path}: {bad} vertices have NaN or Inf coordinates")
+    if faces.min() < 0 or faces.max() >= vertices.shape[0]:
+        raise MeshFormatError(
+            f"{path}: face indices must lie in [0, {vertices.shape[0]}), "
+            f"found [{faces.min()}, {faces.max()}]"
+        )
     mesh = merge_duplicate_positions(vertices, faces)
     try:
         validate_mesh(mesh)
@@ -171,6 +328,9 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
     path = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; a mesh is not a secret
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
             fh.flush()
@@ -314,7 +474,8 @@ def _rewrite_ply(data: bytes, pmap: _PositionMap) -> bytes:
                 tok = lines[i].split()
                 for c, val in zip(cols, new[k], strict=True):
                     tok[c] = _fmt(val)
-                lines[i] = " ".join(tok) + "\n"
+                ending = lines[i][len(lines[i].rstrip("\r\n")) :]
+                lines[i] = " ".join(tok) + ending
         return data[:body] + "".join(lines).encode("ascii")
     if any(t is None for e in elements[: vi + 1] for _, t in e[2]):
         raise MeshFormatError("binary PLY with list properties before or in the vertex element")
