@@ -1,0 +1,191 @@
+"""A differentiable detection ratio: D_w and its conditional null with smooth counts.
+
+The hard detector (``detect.detection_arrays``) counts vertices: the signs of d_r pick the
+halves used by the sigma estimators (eqs 6-7) and the tail sets I_r, I_l compare d_r with
+b sigma (eqs 9-10, 14). Counts are piecewise constant, so their gradient is zero almost
+everywhere. ``soft_ratio`` replaces every indicator by a logistic sigmoid
+``s(x) = 1 / (1 + exp(-x))`` on a scale relative to the interval's spread:
+
+.. math::
+
+    [d > 0] \\to s(d / (\\tau \\sigma_{0,j})), \\qquad
+    [d > b \\sigma_l] \\to s\\big((d - b \\sigma_l) / (\\tau \\sigma_l)\\big), \\qquad
+    [d < -b \\sigma_r] \\to s\\big((-b \\sigma_r - d) / (\\tau \\sigma_r)\\big)
+
+with ``sigma_0,j`` the root mean square of d_r over interval j. Everything else (eq 15, the
+null mean and standard deviation and ``z``) is the hard detector's formula applied to the
+smooth counts, so ``soft_ratio`` tends to ``detection_arrays`` as ``tau -> 0`` (measured in
+tests/test_soft.py and benchmarks/RESULTS-optimize.md). Interval membership
+(``statistics.interval_index``) and the usability of an interval stay hard: they are
+piecewise constant in theta and in the sign counts, and are treated as fixed.
+
+Optional per-vertex ``weights`` in [0, 1] scale each vertex's contribution to every count;
+a random 0/1 mask drops vertices from the statistics the way a simplification does.
+
+``soft_ratio`` is pure (jit and vmap it); ``soft_ratio_radii`` and ``soft_ratio_vertices``
+compose it with ``operator.residual`` and with ``frame.principal_frame`` / ``frame.spherical``
+so the score is differentiable with respect to the radii or the vertex positions.
+"""
+
+from __future__ import annotations
+
+from functools import partial
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from .frame import principal_frame, spherical
+from .keys import LabelledIntervals
+from .operator import Neighbourhood, residual
+from .statistics import interval_index
+
+F32 = jnp.float32
+
+
+class SoftDetection(NamedTuple):
+    """Smooth counterpart of ``detect.DetectionArrays`` (scalars for one key).
+
+    Attributes:
+        ratio: soft D_w (eq 15).
+        z: (null_mean - ratio) / null_sd.
+        null_mean, null_sd: conditional null of D_w computed from the soft tail fractions.
+        n_intervals: usable labelled intervals (hard, ``int32``).
+        margin: ``(M,)`` per-interval signed margin w_j (p_l,j - p_r,j) / 2 (0 when unusable);
+            ``z = sum(margin) / sqrt(sum(margin^2))``, so z <= sqrt(n_intervals).
+    """
+
+    ratio: jax.Array
+    z: jax.Array
+    null_mean: jax.Array
+    null_sd: jax.Array
+    n_intervals: jax.Array
+    margin: jax.Array
+
+
+def soft_ratio(
+    theta: jax.Array,
+    d: jax.Array,
+    valid: jax.Array,
+    intervals: LabelledIntervals,
+    b: float,
+    tau: float,
+    min_vertices: int = 10,
+    weights: jax.Array | None = None,
+) -> SoftDetection:
+    """Soft D_w, null and z of one key (pure: jit or vmap it).
+
+    Args:
+        theta: ``(n,) float32`` polar angles (membership only; no gradient flows through it).
+        d: ``(n,) float32`` residuals d_r (eq 3); the score is differentiable in ``d``.
+        valid: ``(n,) bool`` vertices taking part.
+        intervals: one key's ``(M,)`` labelled intervals.
+        b: tail threshold in sigmas (eqs 9-10).
+        tau: sigmoid width relative to the interval's sigma (``tau -> 0``: the hard counts).
+        min_vertices: minimum (hard) count of a usable interval.
+        weights: optional ``(n,)`` vertex weights in [0, 1] (default all 1).
+
+    Returns:
+        ``SoftDetection``.
+    """
+    m = intervals.starts.shape[0]
+    idx = interval_index(theta, valid, intervals)
+    dt = jnp.result_type(d.dtype, F32)  # float32, or float64 under x64
+    d = d.astype(dt)
+    w = jnp.ones_like(d) if weights is None else weights.astype(dt)
+    w = jnp.where(valid, w, 0.0)
+
+    def seg(x):
+        return jax.ops.segment_sum(x.astype(dt), idx, num_segments=m + 1)[:m]
+
+    def per_vertex(x, fill=1.0):
+        return jnp.concatenate([x, jnp.full((1,), fill, dt)])[idx]
+
+    d2 = d * d
+    count = seg(w)
+    # Hard counts only decide which intervals are usable (piecewise constant, fixed).
+    hard_w = jax.lax.stop_gradient(jnp.where(w > 0.5, 1.0, 0.0))
+    hard_count = seg(hard_w)
+    hard_neg, hard_pos = seg(hard_w * (d < 0)), seg(hard_w * (d > 0))
+    # Scale of the sign sigmoids: RMS of d over the interval (eqs 6-7 need the sign first).
+    rms = jnp.sqrt(seg(w * d2) / jnp.maximum(count, 1e-6) + 1e-30)
+    sign_scale = tau * per_vertex(rms)
+    s_pos = jax.nn.sigmoid(d / sign_scale)
+    s_neg = 1.0 - s_pos
+    n_neg, n_pos = seg(w * s_neg), seg(w * s_pos)
+    sigma_l = jnp.sqrt(seg(w * s_neg * d2) / jnp.maximum(n_neg - 1.0, 1.0) + 1e-30)  # eq 6
+    sigma_r = jnp.sqrt(seg(w * s_pos * d2) / jnp.maximum(n_pos - 1.0, 1.0) + 1e-30)  # eq 7
+    sl, sr = per_vertex(sigma_l), per_vertex(sigma_r)
+    tail_r = seg(w * jax.nn.sigmoid((d - b * sl) / (tau * sl)))  # N(I_r), eq 9
+    tail_l = seg(w * jax.nn.sigmoid((-b * sr - d) / (tau * sr)))  # N(I_l), eq 10
+    labels = jnp.asarray(intervals.labels)
+    usable = (labels != 0) & (hard_count >= min_vertices) & (hard_neg >= 2) & (hard_pos >= 2)
+    use = usable.astype(dt)
+    n = jnp.maximum(count, 1e-6)
+    p_r, p_l = tail_r / n, tail_l / n
+    k = jnp.sum(use)
+    kk = jnp.maximum(k, 1.0)
+    signal = jnp.where(labels == 1, p_r, p_l)  # eq 14
+    ratio = jnp.sum(use * signal) / kk  # eq 15
+    null_mean = jnp.sum(use * 0.5 * (p_r + p_l)) / kk
+    half = 0.5 * (p_r - p_l)
+    null_var = jnp.sum(use * half * half)
+    null_sd = jnp.sqrt(null_var + 1e-20) / kk
+    z = jnp.where(null_var > 0, (null_mean - ratio) / null_sd, 0.0)
+    margin = use * jnp.where(labels == 1, -half, half)
+    return SoftDetection(ratio, z, null_mean, null_sd, k.astype(jnp.int32), margin)
+
+
+soft_ratio_jit = jax.jit(soft_ratio, static_argnames=("b", "min_vertices"))
+
+
+@partial(jax.jit, static_argnames=("b", "min_vertices"))
+def soft_ratio_radii(
+    r: jax.Array,
+    theta: jax.Array,
+    valid: jax.Array,
+    op: Neighbourhood,
+    intervals: LabelledIntervals,
+    b: float,
+    tau: float,
+    min_vertices: int = 10,
+    weights: jax.Array | None = None,
+) -> SoftDetection:
+    """``soft_ratio`` of radii ``r (n,)`` in a fixed frame: d_r = r - H r (eq 3) inside."""
+    d = jnp.where(valid, residual(op, r), 0.0)
+    return soft_ratio(theta, d, valid, intervals, b, tau, min_vertices, weights)
+
+
+@partial(jax.jit, static_argnames=("b", "min_vertices", "moments"))
+def soft_ratio_vertices(
+    vertices: jax.Array,
+    faces: jax.Array,
+    op: Neighbourhood,
+    intervals: LabelledIntervals,
+    b: float,
+    tau: float,
+    min_vertices: int = 10,
+    moments: str = "surface",
+    membership_theta: jax.Array | None = None,
+) -> SoftDetection:
+    """``soft_ratio`` of normalised positions ``vertices (n, 3)``, frame recomputed inside.
+
+    The gradient flows through the centroid, the principal axis (``eigh``), r and d_r; the
+    axis sign and the interval membership are piecewise constant and contribute none.
+
+    Args:
+        vertices: ``(n, 3) float32`` normalised positions (``frame.normalise``).
+        faces: ``(f, 3) int32``.
+        op: the mesh's ``Neighbourhood``.
+        intervals, b, tau, min_vertices: as for ``soft_ratio``.
+        moments: ``"surface"`` or ``"vertex"`` (static).
+        membership_theta: optional ``(n,)`` polar angles that decide interval membership
+            (e.g. those of the unperturbed mesh), so that it stays fixed; default: the
+            recomputed theta.
+    """
+    frame = principal_frame(vertices, faces, moments=moments)
+    r, theta = spherical(vertices, frame)
+    valid = op.valid & (r > 1e-9)
+    d = jnp.where(valid, residual(op, r), 0.0)
+    theta = theta if membership_theta is None else membership_theta
+    return soft_ratio(jax.lax.stop_gradient(theta), d, valid, intervals, b, tau, min_vertices)

@@ -1,0 +1,169 @@
+"""The soft detection ratio: NumPy reference, limit tau -> 0, gradients."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from jax.test_util import check_grads
+
+import meshmark_jax as mm
+from meshmark_jax.analysis import analyse
+from meshmark_jax.detect import detection_arrays
+from meshmark_jax.frame import normalise
+from meshmark_jax.keys import labelled_intervals
+from meshmark_jax.operator import build_neighbourhood
+from meshmark_jax.soft import soft_ratio, soft_ratio_jit, soft_ratio_radii, soft_ratio_vertices
+
+# Largest |soft - hard| of D_w and of z over the cases of test_tends_to_hard (spot unmarked and
+# marked, three keys) must stay under these bounds. Measured maxima (Params() defaults, also in
+# benchmarks/RESULTS-optimize.md): tau 1: 0.32 / 2.1, 0.3: 0.17 / 1.4, 0.1: 0.057 / 0.44,
+# 0.03: 0.014 / 0.26, 0.01: 0.0053 / 0.075. The bounds keep a margin for retuned defaults.
+TAU_BOUNDS = [  # (tau, bound on |D_w error|, bound on |z error|)
+    (1.0, 0.45, 3.2),
+    (0.3, 0.25, 2.1),
+    (0.1, 0.09, 0.7),
+    (0.03, 0.025, 0.4),
+    (0.01, 0.01, 0.15),
+]
+
+
+def sigmoid(x):
+    return 1.0 / (1.0 + np.exp(-x))
+
+
+def soft_reference(theta, d, valid, starts, ends, labels, b, tau, min_vertices):
+    """Straight NumPy transcription of the soft statistics, one interval at a time."""
+    margins, p_rs, p_ls, uses = [], [], [], []
+    for s, e, lab in zip(starts, ends, labels, strict=True):
+        x = d[valid & (theta >= s) & (theta < e)].astype(np.float64)
+        usable = lab != 0 and x.size >= min_vertices and (x < 0).sum() >= 2 and (x > 0).sum() >= 2
+        if x.size == 0:
+            p_rs.append(0.0), p_ls.append(0.0), uses.append(False), margins.append(0.0)
+            continue
+        rms = np.sqrt(np.mean(x * x))
+        pos = sigmoid(x / (tau * rms))
+        neg = 1.0 - pos
+        sl = np.sqrt(np.sum(neg * x * x) / max(neg.sum() - 1.0, 1.0))
+        sr = np.sqrt(np.sum(pos * x * x) / max(pos.sum() - 1.0, 1.0))
+        p_r = sigmoid((x - b * sl) / (tau * sl)).sum() / x.size
+        p_l = sigmoid((-b * sr - x) / (tau * sr)).sum() / x.size
+        p_rs.append(p_r), p_ls.append(p_l), uses.append(usable)
+        margins.append(float(usable) * lab * (p_l - p_r) / 2)
+    p_r, p_l, use = np.array(p_rs), np.array(p_ls), np.array(uses, float)
+    k = max(use.sum(), 1.0)
+    signal = np.where(np.asarray(labels) == 1, p_r, p_l)
+    ratio = np.sum(use * signal) / k
+    mean = np.sum(use * (p_r + p_l) / 2) / k
+    sd = np.sqrt(np.sum(use * ((p_r - p_l) / 2) ** 2)) / k
+    return ratio, (mean - ratio) / sd, np.array(margins)
+
+
+def small_mesh(seed=0):
+    """A bumpy ellipsoid (642 vertices), so the principal axis is well defined."""
+    import trimesh
+
+    sphere = trimesh.creation.icosphere(subdivisions=3)
+    rng = np.random.default_rng(seed)
+    v = sphere.vertices * (1.0 + 0.02 * rng.standard_normal((len(sphere.vertices), 1)))
+    return mm.make_mesh(v * np.array([1.0, 1.3, 2.0]), sphere.faces)
+
+
+SMALL_PARAMS = mm.Params(t_deg=12.0, eps_deg=6.0, min_vertices=8)
+
+
+def test_matches_numpy_reference(spot):
+    params = mm.Params()
+    an = analyse(spot, params)
+    iv = labelled_intervals(mm.Key.from_secret(11), params)
+    for tau in (0.5, 0.05):
+        got = soft_ratio_jit(an.theta, an.d, an.valid, iv, params.b, tau, params.min_vertices)
+        ratio, z, margin = soft_reference(
+            np.asarray(an.theta), np.asarray(an.d), np.asarray(an.valid),
+            iv.starts, iv.ends, iv.labels, params.b, tau, params.min_vertices,
+        )  # fmt: skip
+        np.testing.assert_allclose(float(got.ratio), ratio, rtol=2e-4, atol=2e-6)
+        np.testing.assert_allclose(float(got.z), z, rtol=2e-3, atol=2e-3)
+        np.testing.assert_allclose(np.asarray(got.margin), margin, atol=2e-5)
+        # z is sqrt(M) times the cosine between the margins and the all-ones vector.
+        mg = np.asarray(got.margin, np.float64)
+        assert float(got.z) == pytest.approx(mg.sum() / np.sqrt((mg**2).sum()), rel=1e-3)
+        assert float(got.z) <= np.sqrt(int(got.n_intervals)) + 1e-4
+
+
+def test_tends_to_hard(spot, spot_marked):
+    params = mm.Params()
+    errors = {tau: [0.0, 0.0] for tau, _, _ in TAU_BOUNDS}
+    for mesh in (spot, spot_marked):
+        an = analyse(mesh, params)
+        for key in (5, 1234, 99):
+            iv = labelled_intervals(mm.Key.from_secret(key), params)
+            hard = detection_arrays(an.theta, an.d, an.valid, iv, params.b, params.min_vertices)
+            for tau, _, _ in TAU_BOUNDS:
+                soft = soft_ratio_jit(
+                    an.theta, an.d, an.valid, iv, params.b, tau, params.min_vertices
+                )
+                assert int(soft.n_intervals) == int(hard.n_intervals)
+                e = errors[tau]
+                e[0] = max(e[0], abs(float(soft.ratio - hard.ratio)))
+                e[1] = max(e[1], abs(float(soft.z - hard.z)))
+    for tau, bound_ratio, bound_z in TAU_BOUNDS:
+        assert errors[tau][0] <= bound_ratio, (tau, errors[tau])
+        assert errors[tau][1] <= bound_z, (tau, errors[tau])
+    # The error shrinks with tau (down to the float32 floor reached around tau = 0.01).
+    ratio_err = [errors[tau][0] for tau, _, _ in TAU_BOUNDS]
+    assert all(a > b for a, b in zip(ratio_err[:-1], ratio_err[1:], strict=True)), ratio_err
+
+
+def test_weights_drop_vertices(spot):
+    """A 0/1 weight is the same as removing the vertex from the statistics."""
+    params = mm.Params()
+    an = analyse(spot, params)
+    iv = labelled_intervals(mm.Key.from_secret(3), params)
+    keep = np.random.default_rng(0).random(spot.n_vertices) > 0.3
+    a = soft_ratio_jit(an.theta, an.d, an.valid, iv, params.b, 0.1, params.min_vertices,
+                       jnp.asarray(keep, jnp.float32))
+    b = soft_ratio_jit(an.theta, an.d, an.valid & jnp.asarray(keep), iv, params.b, 0.1,
+                       params.min_vertices)
+    np.testing.assert_allclose(float(a.ratio), float(b.ratio), rtol=1e-5)
+    np.testing.assert_allclose(float(a.z), float(b.z), rtol=1e-4)
+
+
+def _small_setup():
+    mesh = small_mesh()
+    v32, _ = normalise(mesh.vertices)
+    op = build_neighbourhood(mm.make_mesh(v32, mesh.faces), SMALL_PARAMS.operator)
+    an = analyse(mesh, SMALL_PARAMS)
+    iv = labelled_intervals(mm.Key.from_secret(21), SMALL_PARAMS)
+    return mesh, v32, op, an, iv
+
+
+def test_gradients_residuals_and_radii():
+    _, _, op, an, iv = _small_setup()
+    p = SMALL_PARAMS
+    with jax.enable_x64(True):
+        d = jnp.asarray(np.asarray(an.d), jnp.float64)
+        r = jnp.asarray(np.asarray(an.r), jnp.float64)
+        assert int(soft_ratio(an.theta, d, an.valid, iv, p.b, 0.2, p.min_vertices).n_intervals) > 5
+
+        def z_of_r(x):
+            return soft_ratio_radii(x, an.theta, an.valid, op, iv, p.b, 0.2, p.min_vertices).z
+
+        z_of_r = jax.jit(z_of_r)
+        check_grads(z_of_r, (r,), order=1, modes=("fwd", "rev"), eps=1e-6, atol=1e-5, rtol=1e-5)
+        g = np.asarray(jax.grad(z_of_r)(r))
+        assert np.count_nonzero(np.abs(g) > 1e-6) > 50  # many vertices pull on z
+
+
+def test_gradients_vertices():
+    """Through the frame (centroid, eigh axis) in float32: looser tolerances."""
+    mesh, v32, op, an, iv = _small_setup()
+    p = SMALL_PARAMS
+    faces = jnp.asarray(mesh.faces, jnp.int32)
+
+    def ratio_of_v(v):  # membership fixed at the unperturbed theta, as the optimiser uses it
+        return soft_ratio_vertices(v, faces, op, iv, p.b, 0.3, p.min_vertices,
+                                   membership_theta=an.theta).ratio
+
+    # d_r is ~8e-3 here and the sigmoids ~2e-3 wide: finite differences need eps ~ 1e-4.
+    check_grads(jax.jit(ratio_of_v), (jnp.asarray(v32),), order=1, modes=("fwd", "rev"),
+                eps=1e-4, atol=5e-3, rtol=1e-2)
