@@ -53,7 +53,9 @@ def analyse(mesh: Mesh, params: Params | None = None) -> Analysis:
     params = params or Params()
     validate_mesh(mesh)
     v32, norm = normalise(mesh.vertices)
-    op = build_neighbourhood(Mesh(v32.astype(np.float64), mesh.faces), params.operator)
+    op = build_neighbourhood(
+        Mesh(v32.astype(np.float64), mesh.faces), params.operator, params.radius
+    )
     frame, r, theta, d, valid = analyse_arrays(
         jnp.asarray(v32), jnp.asarray(mesh.faces, jnp.int32), op, params.moments
     )

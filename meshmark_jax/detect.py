@@ -13,10 +13,12 @@ tail fractions of interval j over the M usable intervals,
 
 so under the null D_w - mu is a Rademacher sum with standard deviation
 sd = sqrt(sum_j ((p_r,j - p_l,j)/2)^2) / M. The score is z = (mu - D_w) / sd (embedding
-lowers D_w, eq 17) and Hoeffding's inequality bounds the false-alarm probability:
-P(z >= x) <= exp(-x^2 / 2). ``p_value`` is that bound, valid whatever the mesh, with no
-Gaussian assumption; it only assumes the key's labels are independent of the mesh, which holds
-unless the mesh was made with knowledge of the key. The decision is p_value <= alpha.
+lowers D_w, eq 17). Two classical bounds hold for any weighted Rademacher sum and so bound
+the false-alarm probability P(z >= x) whatever the mesh: Hoeffding's exp(-x^2 / 2), and
+Pinelis's (1994) (2 e^3 / 9) (1 - Phi(x)), tighter in the far tail. ``p_value`` is the smaller
+of the two. No Gaussian assumption is made; the only assumption is that the key's labels are
+independent of the mesh, which holds unless the mesh was made with knowledge of the key. The
+decision is p_value <= alpha.
 """
 
 from __future__ import annotations
@@ -35,7 +37,7 @@ from .frame import eigen_gap
 from .keys import Key, LabelledIntervals, labelled_intervals, stack_intervals
 from .mesh import Mesh
 from .params import Params
-from .statistics import interval_statistics, tail_fractions
+from .statistics import IntervalStats, interval_statistics, tail_fractions
 
 #: Below this relative eigenvalue gap (l1 - l2)/l1 the principal axis is ill-conditioned.
 MIN_EIGEN_GAP = 0.02
@@ -61,7 +63,7 @@ class Detection(NamedTuple):
     Attributes:
         ratio: D_w (eq 15).
         z: (null_mean - ratio) / null_sd; large when the mark is present.
-        p_value: Hoeffding bound exp(-z^2/2) on the false-alarm probability (1 if z <= 0).
+        p_value: bound on the false-alarm probability (Hoeffding / Pinelis; 1 if z <= 0).
         watermarked: ``p_value <= alpha``.
         n_intervals: usable labelled intervals (N(M) in eq 15).
         null_mean, null_sd: mean and standard deviation of D_w under the null.
@@ -102,10 +104,18 @@ def detection_arrays(
         b, min_vertices: static settings.
     """
     stats = interval_statistics(theta, d, valid, intervals, b, min_vertices)
+    return detection_from_stats(stats, intervals.labels)
+
+
+def detection_from_stats(stats: IntervalStats, labels: jax.Array) -> DetectionArrays:
+    """D_w (eqs 14-15) and its conditional null from one key's ``(M,)`` interval statistics.
+
+    Shared by ``detection_arrays`` and the many-key detector of ``batched``.
+    """
     p_r, p_l = tail_fractions(stats)
     use = stats.usable.astype(jnp.float32)
     m = jnp.sum(use)
-    labels = jnp.asarray(intervals.labels)
+    labels = jnp.asarray(labels)
     signal = jnp.where(labels == 1, p_r, p_l)  # eq 14
     ratio = jnp.sum(use * signal) / jnp.maximum(m, 1.0)  # eq 15
     null_mean = jnp.sum(use * 0.5 * (p_r + p_l)) / jnp.maximum(m, 1.0)
@@ -123,15 +133,27 @@ def _detect_batch(theta, d, valid, intervals: LabelledIntervals, b, min_vertices
     return jax.lax.map(one, intervals, batch_size=chunk)
 
 
+#: Pinelis's constant: P(sum a_i e_i >= x) <= PINELIS_C (1 - Phi(x)) when sum a_i^2 = 1.
+PINELIS_C = 2.0 * math.e**3 / 9.0
+
+
 def p_value_from_z(z) -> np.ndarray:
-    """Hoeffding bound exp(-z^2/2) for z > 0, else 1 (float64, elementwise)."""
+    """Bound on P(Z_null >= z): min(1, exp(-z^2/2), PINELIS_C (1 - Phi(z))), elementwise."""
+    from scipy.special import ndtr
+
     z = np.asarray(z, np.float64)
-    return np.where(z > 0, np.exp(-0.5 * np.square(np.maximum(z, 0.0))), 1.0)
+    zp = np.maximum(z, 0.0)
+    p = np.minimum(np.exp(-0.5 * zp * zp), PINELIS_C * ndtr(-zp))
+    return np.where(z > 0, np.minimum(p, 1.0), 1.0)
 
 
 def z_threshold(alpha: float) -> float:
-    """The z at which the Hoeffding bound equals ``alpha``: sqrt(2 ln(1/alpha))."""
-    return math.sqrt(2.0 * math.log(1.0 / alpha))
+    """The smallest z whose ``p_value_from_z`` is <= ``alpha``."""
+    from scipy.special import ndtri
+
+    hoeffding = math.sqrt(2.0 * math.log(1.0 / alpha))
+    pinelis = float(-ndtri(alpha / PINELIS_C)) if alpha < PINELIS_C / 2 else 0.0
+    return min(hoeffding, pinelis) if pinelis > 0 else hoeffding
 
 
 def _finish(arr: DetectionArrays, params: Params, gap: float) -> Detection:

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from .errors import MeshmarkError
 
 MOMENTS = ("surface", "vertex")
-OPERATORS = ("umbrella", "area")
+OPERATORS = ("umbrella", "area", "ball")
 
 
 @dataclass(frozen=True)
@@ -30,7 +30,10 @@ class Params:
         moments: ``"surface"`` (area-weighted moments over the triangles) or ``"vertex"``
             (eqs 1-2) for the canonical frame.
         operator: neighbourhood operator H: ``"umbrella"`` (uniform 1-ring mean of r, the
-            paper's simplest choice) or ``"area"`` (1-ring mean weighted by incident area).
+            paper's simplest choice), ``"area"`` (1-ring mean weighted by incident area) or
+            ``"ball"`` (a surface-area-weighted Gaussian mean over a Euclidean ball, defined by
+            the surface rather than the connectivity, so that re-meshing changes it less).
+        radius: radius of the ``"ball"`` operator as a fraction of sqrt(surface area).
         target: where G1/G2 put a moved vertex, as a fraction of the threshold b sigma.
         reach: G1/G2 move only tail vertices with |d_r| < reach * b sigma (``inf``: all of
             them, as the paper does); the nearest-to-threshold ones cost least distortion.
@@ -44,6 +47,7 @@ class Params:
     min_vertices: int = 10
     moments: str = "surface"
     operator: str = "umbrella"
+    radius: float = 0.01
     target: float = 0.5
     reach: float = math.inf
     passes: int = 4
@@ -62,6 +66,8 @@ class Params:
             raise MeshmarkError(f"moments must be one of {MOMENTS}, got {self.moments!r}")
         if self.operator not in OPERATORS:
             raise MeshmarkError(f"operator must be one of {OPERATORS}, got {self.operator!r}")
+        if not (0.0 < self.radius < 1.0):
+            raise MeshmarkError(f"radius must lie in (0, 1), got {self.radius}")
         if not (0.0 <= self.target < 1.0):
             raise MeshmarkError(f"target must lie in [0, 1), got {self.target}")
         if not (self.reach > 1.0):

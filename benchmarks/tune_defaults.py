@@ -1,0 +1,84 @@
+"""Choose the library defaults by measurement: z after the benchmark's attacks vs MRMS.
+
+    python benchmarks/tune_defaults.py [--keys 2] [--meshes fish.off,stanford-bunny.obj,dilo.off]
+
+For each candidate ``Params`` and mesh, embeds a few keys and reports the embedding MRMS (% of
+the bounding-box diagonal) and the mean detection z after each attack. Writes
+benchmarks/results/tune_defaults.json. The defaults in params.py come from this table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from functools import partial
+from pathlib import Path
+
+import numpy as np
+
+import meshmark_jax as mm
+from meshmark_jax import attacks, metrics
+
+MESHES = Path(__file__).resolve().parents[2] / "shared" / "meshes"
+
+ATTACKS = {
+    "none": lambda m: m,
+    "quadric50": partial(attacks.simplify, ratio=0.5),
+    "quadric70": partial(attacks.simplify, ratio=0.7),
+    "vtk50": partial(attacks.simplify, ratio=0.5, method="vtk"),
+    "noise0.3": partial(attacks.noise, amplitude_pct=0.3, seed=1),
+    "smooth30": partial(attacks.smooth, iterations=30),
+    "quant8": partial(attacks.quantize, bits=8),
+    "loop": partial(attacks.subdivide, scheme="loop"),
+    "crop10": partial(attacks.crop, fraction=0.1),
+}
+
+CANDIDATES = {
+    "paper": mm.Params.paper(),
+    "paper-surface": mm.Params(),
+    "t0.7": mm.Params(t_deg=0.7, eps_deg=0.7),
+    "t0.7-e0.35": mm.Params(t_deg=0.7, eps_deg=0.35),
+    "t0.5-e0.25": mm.Params(t_deg=0.5, eps_deg=0.25),
+    "t0.7-reach1.5": mm.Params(t_deg=0.7, eps_deg=0.35, reach=1.5, target=0.7),
+    "t0.7-area-reach1.5": mm.Params(t_deg=0.7, eps_deg=0.35, reach=1.5, target=0.7,
+                                    operator="area"),
+    "t0.7-reach2": mm.Params(t_deg=0.7, eps_deg=0.35, reach=2.0, target=0.5),
+}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--keys", type=int, default=2)
+    ap.add_argument("--meshes", default="fish.off,stanford-bunny.obj,dilo.off")
+    ap.add_argument("--candidates", default=",".join(CANDIDATES))
+    ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "tune_defaults.json"))
+    args = ap.parse_args(argv)
+    rows = []
+    for name in args.candidates.split(","):
+        params = CANDIDATES[name]
+        for mesh_name in args.meshes.split(","):
+            mesh = mm.load_mesh(MESHES / mesh_name)
+            zs = {a: [] for a in ATTACKS}
+            mrms = []
+            t0 = time.perf_counter()
+            for k in range(args.keys):
+                key = mm.Key.from_secret(777 + k)
+                marked = mm.embed(mesh, key, params)
+                mrms.append(metrics.mrms(mesh, marked))
+                for a, fn in ATTACKS.items():
+                    zs[a].append(mm.detect(fn(marked), key, params).z)
+            row = {"candidate": name, "mesh": mesh_name, "mrms_pct": float(np.mean(mrms)),
+                   "seconds": time.perf_counter() - t0,
+                   **{a: float(np.mean(v)) for a, v in zs.items()}}
+            rows.append(row)
+            print(f"{name:<20} {mesh_name:<20} mrms {row['mrms_pct']:.4f} "
+                  + " ".join(f"{a}={row[a]:.1f}" for a in ATTACKS), flush=True)
+    Path(args.out).write_text(json.dumps(rows, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
