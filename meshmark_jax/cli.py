@@ -18,9 +18,10 @@ import json
 import os
 import sys
 import time
+import warnings
 from pathlib import Path
 
-from .errors import MeshmarkError, SecretError
+from .errors import MeshGeometryError, MeshmarkError, SecretError
 
 EXIT_USAGE = 2
 
@@ -86,6 +87,12 @@ def cmd_embed(args) -> int:
     marked = embed(mesh, key, params)
     seconds = time.perf_counter() - t0
     check = detect(marked, key, params)
+    if not check.watermarked:  # never write a file that would not test as marked
+        raise MeshGeometryError(
+            f"{src}: the mark did not take (self-check z = {check.z:.2f}, p <= "
+            f"{check.p_value:.2g} > alpha {params.alpha:g}; the mesh is too small, smooth or "
+            "symmetric for this key); nothing written"
+        )
     save_mesh(marked, out, template=src, original=mesh, force=args.force)
     from .metrics import distortion_report
 
@@ -201,13 +208,19 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _one_line_warning(message, category, filename, lineno, file=None, line=None):
+    print(f"meshmark: warning: {' '.join(str(message).split())}", file=sys.stderr)
+
+
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return args.func(args)
+        with warnings.catch_warnings():
+            warnings.showwarning = _one_line_warning
+            return args.func(args)
     except MeshmarkError as exc:
-        print(f"meshmark: error: {exc}", file=sys.stderr)
+        print(f"meshmark: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return EXIT_USAGE
     except OSError as exc:
         print(f"meshmark: error: {exc.strerror or exc}: {exc.filename or ''}".rstrip(": "),

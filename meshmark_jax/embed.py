@@ -21,6 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .analysis import analyse
+from .errors import MeshGeometryError
 from .keys import Key, LabelledIntervals, labelled_intervals
 from .mesh import Mesh, validate_mesh
 from .params import Params
@@ -73,6 +74,11 @@ def embed(
         params: scheme settings; ``Params()`` if omitted.
         method: ``"rule"`` (G1/G2, default) or ``"optimized"`` (optax, see ``optimize``).
         **options: passed to the optimiser for ``method="optimized"``.
+
+    Raises:
+        MeshGeometryError: the mesh is unusable (``validate_mesh``) or no labelled interval of
+            this key holds ``params.min_vertices`` vertices with residuals of both signs, so
+            there is nothing to embed (a mesh this small or regular cannot carry the mark).
     """
     params = params or Params()
     validate_mesh(mesh)
@@ -85,8 +91,20 @@ def embed(
         raise ValueError(f"unknown embedding method {method!r} (rule, optimized)")
     intervals = labelled_intervals(key, params)
     vertices = np.array(mesh.vertices, np.float64, copy=True)
-    for _ in range(params.passes):
-        vertices = _rule_pass(Mesh(vertices, mesh.faces), intervals, params)
+    first = analyse(mesh, params)
+    usable = int(
+        _usable_count(first.theta, first.d, first.valid, intervals, b=params.b,
+                      min_vertices=params.min_vertices)
+    )  # fmt: skip
+    if usable == 0:
+        raise MeshGeometryError(
+            f"no usable interval for this key ({mesh.n_vertices} vertices; each interval "
+            f"needs >= {params.min_vertices} vertices with residuals of both signs): "
+            "nothing to embed"
+        )
+    for i in range(params.passes):
+        an = first if i == 0 else None
+        vertices = _rule_pass(Mesh(vertices, mesh.faces), intervals, params, an)
     return Mesh(vertices, np.array(mesh.faces, copy=True))
 
 
@@ -98,8 +116,15 @@ def radial_move(vertices: np.ndarray, center: np.ndarray, delta_r: np.ndarray) -
     return vertices + x * step[:, None]  # rows with no offset stay bit-identical
 
 
-def _rule_pass(mesh: Mesh, intervals: LabelledIntervals, params: Params) -> np.ndarray:
-    an = analyse(mesh, params)
+@partial(jax.jit, static_argnames=("b", "min_vertices"))
+def _usable_count(theta, d, valid, intervals: LabelledIntervals, b, min_vertices):
+    return jnp.sum(interval_statistics(theta, d, valid, intervals, b, min_vertices).usable)
+
+
+def _rule_pass(
+    mesh: Mesh, intervals: LabelledIntervals, params: Params, an=None
+) -> np.ndarray:
+    an = an if an is not None else analyse(mesh, params)
     delta = rule_offsets(
         an.theta, an.d, an.valid, intervals,
         b=params.b, min_vertices=params.min_vertices,
