@@ -176,6 +176,28 @@ def cmd_demo(args) -> int:
     return 0
 
 
+def cmd_experiment(args) -> int:
+    from .experiment import run_experiment
+    from .mesh import load_mesh
+    from .params import Params
+
+    params = Params.paper() if args.params == "paper" else Params()
+    mesh = load_mesh(args.mesh)
+    out = Path(args.out) if args.out else Path(f"experiment-{Path(args.mesh).stem}")
+    result = run_experiment(
+        mesh, n_keys=args.keys, attacks=args.preset, params=params, seed=args.seed,
+        workers=args.workers, progress=not args.quiet, simplifier=args.simplifier,
+        mrms_every=args.mrms_every, mesh_name=Path(args.mesh).stem,
+    )  # fmt: skip
+    result.config["params_preset"] = args.params
+    paths = result.write(out)
+    print(result.table())
+    for line in result.errors[:5]:
+        print(f"  failed: {line}")
+    print("wrote " + ", ".join(str(p) for p in paths.values()))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="meshmark", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -205,6 +227,23 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("demo", help="embed, attack and detect on the bundled mesh")
     p.set_defaults(func=cmd_demo)
+
+    p = sub.add_parser("experiment", help="ROC/EER study over many keys and attacks")
+    p.add_argument("mesh", type=Path)
+    p.add_argument("--keys", type=int, default=1000, help="number of keys (default 1000)")
+    p.add_argument("--preset", choices=["paper", "benchmark"], default="paper",
+                   help="attacks: 'paper' (simplification 0/15/30/40/50 %%) or 'benchmark'")
+    p.add_argument("--simplifier", choices=["quadric", "vtk", "both"], default="quadric",
+                   help="simplification by edge collapse, Schroeder decimation (vtk) or both")
+    p.add_argument("--params", choices=["default", "paper"], default="default",
+                   help="scheme settings: Params() or Params.paper()")
+    p.add_argument("--out", type=Path, help="output folder (default experiment-<mesh>)")
+    p.add_argument("--seed", type=int, default=0, help="derives keys and attack seeds")
+    p.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
+    p.add_argument("--mrms-every", type=int, default=50,
+                   help="measure the embedding MRMS on every N-th key (0: never)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_experiment)
     return parser
 
 
