@@ -220,24 +220,37 @@ def detect_many(
     keys,
     params: Params | None = None,
     *,
-    chunk: int = 128,
+    chunk: int | None = None,
+    method: str = "sorted",
 ) -> DetectionBatch:
-    """``detect`` for many keys at once: a ``vmap`` of the one-key detector.
+    """``detect`` for many keys at once.
 
-    Keys are processed ``chunk`` at a time with ``lax.map(..., batch_size=chunk)`` so scratch
-    memory stays at about ``chunk * n`` values; the key count is padded to a multiple of
-    ``chunk`` so one compilation serves every batch of similar size.
+    ``method="sorted"`` (default) builds per-mesh structures once (theta sorted, prefix
+    sums, a wavelet matrix of d_r; see ``batched``) and costs O(M log n) per key, ``chunk``
+    keys (default 1024) per compiled step. ``method="vmap"`` is the plain ``vmap`` of the
+    one-key detector, ``chunk`` keys (default 128) at a time with ``lax.map``, scratch
+    memory about ``chunk * n`` values. Both give ``detect``'s numbers for every key.
 
     Args:
         mesh: suspect mesh or its ``Analysis``.
         keys: iterable of ``Key``/secrets, or a stacked ``LabelledIntervals`` ``(K, M)``.
         params: as for ``detect``.
         chunk: keys per vectorised step.
+        method: ``"sorted"`` or ``"vmap"``.
     """
     params = params or Params()
     an = mesh if isinstance(mesh, Analysis) else analyse(mesh, params)
     _check_axis(an)
     iv = keys if isinstance(keys, LabelledIntervals) else stack_intervals(keys, params)
+    if method == "sorted":
+        from .batched import detect_sorted, sorted_mesh
+
+        out = detect_sorted(sorted_mesh(an.theta, an.d, an.valid), iv, params.b,
+                            params.min_vertices, chunk=chunk or 1024)  # fmt: skip
+        return _batch(out, params)
+    if method != "vmap":
+        raise ValueError(f"unknown detect_many method {method!r} (sorted, vmap)")
+    chunk = chunk or 128
     k = iv.starts.shape[0]
     pad = (-k) % chunk
     if pad:
@@ -245,7 +258,10 @@ def detect_many(
     out = _detect_batch(
         an.theta, an.d, an.valid, iv, b=params.b, min_vertices=params.min_vertices, chunk=chunk
     )
-    out = jax.tree_util.tree_map(lambda a: np.asarray(a)[:k], out)
+    return _batch(jax.tree_util.tree_map(lambda a: np.asarray(a)[:k], out), params)
+
+
+def _batch(out: DetectionArrays, params: Params) -> DetectionBatch:
     p = p_value_from_z(out.z)
     return DetectionBatch(
         ratio=out.ratio.astype(np.float64),

@@ -1,0 +1,307 @@
+"""Many-key detection in O(M log n) per key: structures built once per mesh, exact statistics.
+
+``detect.detection_arrays`` makes a pass over all n vertices for each key (searchsorted of
+every theta into the key's intervals, then ``segment_sum``). Here the per-mesh work is done
+once, on the host, and each key costs only O(M log n) gathers, where M is the number of
+labelled intervals (~129):
+
+1. The valid vertices are sorted by theta. Interval j of a key, [start_j, end_j), is then the
+   index range [lo_j, hi_j) with lo_j = #{theta < start_j} and hi_j = #{theta < end_j}: two
+   binary searches of M boundaries into n sorted angles (M log n), not n into M (n log M).
+2. N(I), #{d_r < 0}, #{d_r > 0} are differences of int32 prefix counts, and the sums of
+   squares of eqs 6-7 are differences of prefix sums accumulated in float64 on the host and
+   stored as double-float pairs (hi, lo) of float32, so a range sum is accurate to float32
+   rounding of the exact sum even on 134k vertices (a float32 prefix sum would cancel).
+3. The tail counts N(I_r) = #{d_r > b sigma_l} and N(I_l) = #{d_r < -b sigma_r} over an
+   index range are rank queries on a *wavelet matrix* of the ranks of d_r (in theta order):
+   a threshold becomes a rank c by one binary search into sorted d_r, and
+   #{v < c in [lo, hi)} is read in L = bit_length(n) steps of two gathers each.
+
+Everything of one key is then as in ``statistics.IntervalStats`` (intervals [start, end),
+sigma_l and sigma_r of eqs 6-7 without mean subtraction, the same ``usable`` rule) and the
+score is ``detect.detection_from_stats``, the very function the one-key detector ends with.
+The sums of squares are more accurate than the reference's float32 ``segment_sum``, so a
+vertex lying within float32 rounding of b sigma can, rarely, be counted on the other side.
+
+Vertex counts are padded to size buckets (powers of two and 1.5 times powers of two), so meshes
+of similar size share one compilation, and keys are processed ``chunk`` at a time by one
+compiled function, so memory stays bounded whatever the number of keys.
+"""
+
+from __future__ import annotations
+
+from functools import partial
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .detect import DetectionArrays, detection_from_stats
+from .keys import LabelledIntervals
+from .statistics import IntervalStats
+
+#: theta of padding vertices: above pi and above the padding intervals' 4.0.
+PAD_THETA = 8.0
+#: Smallest vertex bucket.
+MIN_BUCKET = 1024
+#: Bits per level of the wavelet matrix (a radix-16 matrix: ceil(log2(P) / 4) levels).
+DIGIT_BITS = 4
+RADIX = 1 << DIGIT_BITS
+
+
+class GridIndex(NamedTuple):
+    """Sorted float32 values and a lookup table bracketing any query (a pytree).
+
+    A float's bit pattern, mapped to an unsigned key that sorts like the float, shifted right
+    by ``shift`` bits, is its cell: a monotone map, so all values of lower cells are below a
+    query and all of higher cells above it. ``#{values < x}`` is then ``first[cell(x)]`` plus
+    a binary search of at most ``steps`` probes inside the query's cell.
+
+    Attributes:
+        values: ``(P,) float32`` sorted; padding ``+inf``.
+        first: ``(P + 1,) int32``; ``first[c]`` = #{values whose cell is below c}.
+        base: ``() uint32`` key of the smallest value; shift: ``() uint32``.
+        steps: ``() int32`` bit length of the largest cell occupancy.
+    """
+
+    values: jax.Array
+    first: jax.Array
+    base: jax.Array
+    shift: jax.Array
+    steps: jax.Array
+
+
+class SortedMesh(NamedTuple):
+    """Per-mesh structures for many-key detection (a pytree; ``P`` = padded vertex count).
+
+    Attributes:
+        theta: ``GridIndex`` of the valid vertices' polar angles (theta order = the
+            vertex order used by every other field).
+        prefix: ``(P + 1, 8) float32`` prefix sums over theta order: #{d_r < 0},
+            #{d_r > 0} (exact integers in float32), then sum d_r^2 [d_r < 0] and
+            sum d_r^2 [d_r > 0] each as a double-float pair (hi, lo) accumulated in
+            float64, then two zero columns (rows of 32 bytes).
+        d: ``GridIndex`` of the valid d_r values.
+        wavelet: ``(L, P + 1, RADIX + 1) int32``; ``wavelet[k, i, g]`` = #{entries among
+            the first i of level k whose digit k is below g} (a radix-16 wavelet matrix of
+            the ranks of d_r in theta order, most significant digit first).
+    """
+
+    theta: GridIndex
+    prefix: jax.Array
+    d: GridIndex
+    wavelet: jax.Array
+
+
+def bucket_size(n: int) -> int:
+    """Padded vertex count: the smallest 2^k or 1.5 * 2^k >= max(n, ``MIN_BUCKET``)."""
+    size = MIN_BUCKET
+    while size < n:
+        size = size * 3 // 2 if size & (size - 1) == 0 else size * 4 // 3
+    return size
+
+
+def _order_key_np(x: np.ndarray) -> np.ndarray:
+    x = np.where(x == 0, np.float32(0.0), x).astype(np.float32)  # -0.0 sorts as +0.0
+    u = x.view(np.uint32)
+    return np.where(u >> 31 == 1, ~u, u | np.uint32(0x80000000)).astype(np.uint32)
+
+
+def _order_key(x: jax.Array) -> jax.Array:
+    x = jnp.where(x == 0, jnp.float32(0.0), x)
+    u = jax.lax.bitcast_convert_type(x, jnp.uint32)
+    return jnp.where(jnp.right_shift(u, 31) == 1, ~u, u | jnp.uint32(0x80000000))
+
+
+def grid_index(values: np.ndarray, size: int) -> GridIndex:
+    """Build a ``GridIndex`` of ``values (n,) float32`` padded to ``size`` (host)."""
+    vals = np.sort(np.asarray(values, np.float32))
+    n = vals.shape[0]
+    padded = np.full(size, np.inf, np.float32)
+    padded[:n] = vals
+    if n == 0:
+        return GridIndex(jnp.asarray(padded), jnp.zeros(size + 1, jnp.int32),
+                         jnp.uint32(0), jnp.uint32(31), jnp.int32(0))  # fmt: skip
+    keys = _order_key_np(vals)
+    base = keys[0]
+    span = int(keys[-1]) - int(base)
+    shift = 0
+    while (span >> shift) >= size:
+        shift += 1
+    cells = ((keys - base) >> np.uint32(shift)).astype(np.int64)
+    first = np.searchsorted(cells, np.arange(size + 1), side="left").astype(np.int32)
+    steps = int(np.max(np.diff(first))).bit_length()
+    return GridIndex(jnp.asarray(padded), jnp.asarray(first), jnp.uint32(base),
+                     jnp.uint32(shift), jnp.int32(steps))  # fmt: skip
+
+
+def _take(table: jax.Array, index: jax.Array) -> jax.Array:
+    # every index is in range by construction; this mode lets XLA skip the clamping
+    return table.at[index].get(mode="promise_in_bounds")
+
+
+def count_below(grid: GridIndex, x: jax.Array, inclusive: jax.Array | bool = False) -> jax.Array:
+    """#{grid.values < x} (``<=`` where ``inclusive``) for every entry of ``x`` (int32).
+
+    Equals ``jnp.searchsorted(values, x, side="right" if inclusive else "left")``: two
+    table gathers, then ``grid.steps`` probes of a branchless binary search inside the
+    query's cell (every value of a lower cell is below x, every value of a higher one above).
+    """
+    size = grid.values.shape[0]
+    off = jnp.maximum(_order_key(x), grid.base) - grid.base
+    cell = jnp.minimum(jnp.right_shift(off, grid.shift), size - 1).astype(jnp.int32)
+    begin, end = _take(grid.first, cell), _take(grid.first, cell + 1)
+
+    def step(k, pos):
+        cand = pos + jnp.left_shift(1, grid.steps - 1 - k)
+        probe = _take(grid.values, jnp.clip(cand - 1, 0, size - 1))
+        below = jnp.where(inclusive, probe <= x, probe < x)
+        return jnp.where((cand <= end) & below, cand, pos)
+
+    return jax.lax.fori_loop(0, grid.steps, step, begin)
+
+
+def wavelet_matrix(values: np.ndarray, levels: int) -> np.ndarray:
+    """The radix-16 wavelet matrix of ``values`` (ints in [0, 16^levels)), host build.
+
+    Level k reads digit ``levels - 1 - k`` of the sequence left by a stable sort of level
+    k - 1 on its digit.
+
+    Returns:
+        ``(levels, P + 1, RADIX + 1) int32`` counts: entry ``[k, i, g]`` is the number of
+        the first i entries of level k whose digit is below g.
+    """
+    cur = np.asarray(values, np.int64)
+    p = cur.shape[0]
+    out = np.zeros((levels, p + 1, RADIX + 1), np.int32)
+    for k in range(levels):
+        digit = (cur >> (DIGIT_BITS * (levels - 1 - k))) & (RADIX - 1)
+        onehot = np.zeros((p, RADIX), np.int32)
+        onehot[np.arange(p), digit] = 1
+        np.cumsum(onehot, axis=0, out=onehot)
+        np.cumsum(onehot, axis=1, out=out[k, 1:, 1:])
+        cur = cur[np.argsort(digit, kind="stable")]
+    return out
+
+
+def count_less(sm: SortedMesh, lo: jax.Array, hi: jax.Array, c: jax.Array) -> jax.Array:
+    """#{ranks < c} among theta-order positions [lo, hi) (equal shapes, int32).
+
+    At level k with digit g of c: the entries of the range whose digit is below g are below
+    c and counted; the search follows those equal to g into the next level, where they sit
+    at ``start[g] + (their rank among the digit-g entries)``.
+    """
+    levels, width, cols = sm.wavelet.shape
+    flat = sm.wavelet.reshape(-1)
+
+    def step(k, carry):
+        lo, hi, res = carry
+        digit = jnp.right_shift(c, DIGIT_BITS * (levels - 1 - k)) & (RADIX - 1)
+        row = k * width * cols + digit
+        i_lo, i_hi = row + lo * cols, row + hi * cols
+        lo_lt, lo_le = _take(flat, i_lo), _take(flat, i_lo + 1)
+        hi_lt, hi_le = _take(flat, i_hi), _take(flat, i_hi + 1)
+        start = _take(flat, row + (width - 1) * cols)
+        res = res + (hi_lt - lo_lt)
+        return start + lo_le - lo_lt, start + hi_le - hi_lt, res
+
+    return jax.lax.fori_loop(0, levels, step, (lo, hi, jnp.zeros_like(lo)))[2]
+
+
+def sorted_mesh(theta, d, valid, size: int | None = None) -> SortedMesh:
+    """Build the per-mesh structures on the host (O(n log n), once per mesh).
+
+    Args:
+        theta, d, valid: ``(n,)`` from ``Analysis`` (float32, float32, bool).
+        size: padded vertex count (``bucket_size`` of the valid count if omitted).
+    """
+    theta = np.asarray(theta, np.float32)
+    d = np.asarray(d, np.float32)
+    valid = np.asarray(valid, bool)
+    theta, d = theta[valid], d[valid]
+    n = theta.shape[0]
+    size = bucket_size(n) if size is None else int(size)
+    if size < n:
+        raise ValueError(f"padded size must be >= the {n} valid vertices, got {size}")
+    order = np.argsort(theta, kind="stable")
+    theta_s, d_s = theta[order], d[order]
+    neg, pos = d_s < 0, d_s > 0
+    sq = np.square(d_s.astype(np.float64))
+    prefix = np.zeros((size + 1, 8), np.float64)
+    prefix[1 : n + 1, 0] = np.cumsum(neg)
+    prefix[1 : n + 1, 1] = np.cumsum(pos)
+    prefix[1 : n + 1, 2] = np.cumsum(np.where(neg, sq, 0.0))
+    prefix[1 : n + 1, 4] = np.cumsum(np.where(pos, sq, 0.0))
+    prefix[n + 1 :] = prefix[n]
+    pref32 = prefix.astype(np.float32)
+    pref32[:, 3] = (prefix[:, 2] - pref32[:, 2].astype(np.float64)).astype(np.float32)
+    pref32[:, 5] = (prefix[:, 4] - pref32[:, 4].astype(np.float64)).astype(np.float32)
+    # ranks of d_r in theta order; padding entries rank above every real value
+    ranks = np.arange(size, dtype=np.int64)
+    ranks[np.argsort(d_s, kind="stable")] = np.arange(n)
+    levels = -(-int(size).bit_length() // DIGIT_BITS)  # a rank query c <= size < 16^levels
+    return SortedMesh(
+        theta=grid_index(theta_s, size),
+        prefix=jnp.asarray(pref32),
+        d=grid_index(d_s, size),
+        wavelet=jnp.asarray(wavelet_matrix(ranks, levels)),
+    )
+
+
+def sorted_statistics(
+    sm: SortedMesh, intervals: LabelledIntervals, b: float, min_vertices: int
+) -> IntervalStats:
+    """``IntervalStats`` from the per-mesh structures; fields shaped like the intervals'.
+
+    Works on one key ``(M,)`` or a stack ``(K, M)`` alike (elementwise in the intervals).
+    """
+    starts = jnp.asarray(intervals.starts, jnp.float32)
+    ends = jnp.asarray(intervals.ends, jnp.float32)
+    bounds = count_below(sm.theta, jnp.stack([starts, ends]))  # [start, end) -> [lo, hi)
+    lo, hi = bounds[0], bounds[1]
+    rows = _take(sm.prefix, hi) - _take(sm.prefix, lo)  # (..., 8) range sums
+    count_i = hi - lo
+    count = count_i.astype(jnp.float32)
+    n_neg, n_pos = rows[..., 0], rows[..., 1]
+    sq_neg = jnp.maximum(rows[..., 2] + rows[..., 3], 0.0)
+    sq_pos = jnp.maximum(rows[..., 4] + rows[..., 5], 0.0)
+    sigma_l = jnp.sqrt(sq_neg / jnp.maximum(n_neg - 1.0, 1.0))  # eq 6
+    sigma_r = jnp.sqrt(sq_pos / jnp.maximum(n_pos - 1.0, 1.0))  # eq 7
+    thr_r, thr_l = b * sigma_l, b * sigma_r
+    # d > thr  <=>  rank(d) >= #{d <= thr};   d < -thr  <=>  rank(d) < #{d < -thr}
+    inclusive = jnp.array([True, False]).reshape((2,) + (1,) * thr_r.ndim)
+    ranks = count_below(sm.d, jnp.stack([thr_r, -thr_l]), inclusive)
+    below = count_less(sm, jnp.stack([lo, lo]), jnp.stack([hi, hi]), ranks)
+    tail_r = (count_i - below[0]).astype(jnp.float32)  # N(I_r), eq 9
+    tail_l = below[1].astype(jnp.float32)  # N(I_l), eq 10
+    labels = jnp.asarray(intervals.labels)
+    usable = (labels != 0) & (count >= min_vertices) & (n_neg >= 2) & (n_pos >= 2)
+    return IntervalStats(count, n_neg, n_pos, sigma_l, sigma_r, tail_r, tail_l, usable)
+
+
+@partial(jax.jit, static_argnames=("b", "min_vertices"))
+def _chunk_detect(sm: SortedMesh, intervals: LabelledIntervals, b: float, min_vertices: int):
+    stats = sorted_statistics(sm, intervals, b, min_vertices)
+    return jax.vmap(detection_from_stats)(stats, jnp.asarray(intervals.labels))
+
+
+def detect_sorted(
+    sm: SortedMesh, intervals: LabelledIntervals, b: float, min_vertices: int, chunk: int = 1024
+):
+    """``DetectionArrays`` of K keys (``(K, M)`` intervals) as NumPy ``(K,)`` arrays.
+
+    Keys go through one compiled function ``chunk`` at a time (the last chunk is padded by
+    repeating its last key), so compilation depends on (bucket, M, chunk) only.
+    """
+    k = intervals.starts.shape[0]
+    chunk = max(1, min(int(chunk), 1 << max(k - 1, 0).bit_length()))
+    outs = []
+    for s in range(0, k, chunk):
+        part = [np.asarray(a[s : s + chunk]) for a in intervals]
+        pad = chunk - part[0].shape[0]
+        if pad:
+            part = [np.concatenate([a, np.repeat(a[-1:], pad, 0)]) for a in part]
+        outs.append((_chunk_detect(sm, LabelledIntervals(*part), b, min_vertices), chunk - pad))
+    fields = zip(*[[np.asarray(a)[:keep] for a in out] for out, keep in outs], strict=True)
+    return DetectionArrays(*(np.concatenate(f) for f in fields))
