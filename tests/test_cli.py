@@ -1,0 +1,87 @@
+"""The meshmark command: embed/detect round trip, JSON, demo, one-line errors."""
+
+import json
+
+import pytest
+
+from meshmark_jax.cli import main
+
+
+@pytest.fixture()
+def keyfile(tmp_path):
+    path = tmp_path / "owner.key"
+    assert main(["keygen", str(path)]) == 0
+    return path
+
+
+def test_embed_then_detect_with_key_file(tmp_path, spot_path, keyfile, capsys):
+    out = tmp_path / "marked.obj"
+    assert main(["embed", str(spot_path), str(out), "--key-file", str(keyfile)]) == 0
+    capsys.readouterr()
+    assert main(["detect", str(out), "--key-file", str(keyfile), "--json"]) == 0
+    det = json.loads(capsys.readouterr().out)
+    assert det["watermarked"] is True and det["p_value"] < 1e-6
+    assert main(["detect", str(spot_path), "--key-file", str(keyfile), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["watermarked"] is False
+    # --exit-code turns "not detected" into status 1
+    assert main(["detect", str(spot_path), "--key-file", str(keyfile), "--exit-code"]) == 1
+
+
+def test_obj_keeps_uv_normal_and_face_rows(tmp_path, spot_path, keyfile):
+    out = tmp_path / "marked.obj"
+    assert main(["embed", str(spot_path), str(out), "--key-file", str(keyfile)]) == 0
+    src = spot_path.read_text().splitlines()
+    dst = out.read_text().splitlines()
+    assert len(src) == len(dst)
+    changed = [(a, b) for a, b in zip(src, dst, strict=True) if a != b]
+    assert changed and all(a.startswith("v ") and b.startswith("v ") for a, b in changed)
+    for prefix in ("vt ", "vn ", "f "):
+        assert [x for x in src if x.startswith(prefix)] == [x for x in dst if x.startswith(prefix)]
+
+
+def test_refuses_to_overwrite(tmp_path, spot_path, keyfile, capsys):
+    out = tmp_path / "marked.obj"
+    out.write_text("precious")
+    assert main(["embed", str(spot_path), str(out), "--key-file", str(keyfile)]) == 2
+    assert out.read_text() == "precious"
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "exists" in err[0] and "Traceback" not in err[0]
+
+
+@pytest.mark.parametrize("content", [b"", b"\x00\x01garbage\xff" * 10, b"v nan 0 0\nv 1 0 0\n"
+                                     b"v 0 1 0\nf 1 2 3\n", b"v 0 0 0\nv 1 0 0\nv 0 1 0\n"])
+def test_bad_input_is_one_line_and_writes_nothing(tmp_path, keyfile, capsys, content):
+    bad = tmp_path / "bad.obj"
+    bad.write_bytes(content)
+    out = tmp_path / "out.obj"
+    assert main(["embed", str(bad), str(out), "--key-file", str(keyfile)]) == 2
+    assert not out.exists()
+    assert {p.name for p in tmp_path.iterdir()} == {"bad.obj", "owner.key"}  # no temp files
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("meshmark: error:")
+
+
+def test_missing_file_and_missing_env(tmp_path, capsys, monkeypatch):
+    monkeypatch.delenv("MESHMARK_TEST_SECRET", raising=False)
+    assert main(["detect", str(tmp_path / "nope.obj"), "--key", "k"]) == 2
+    assert "no such file" in capsys.readouterr().err
+    assert main(["detect", str(tmp_path / "nope.obj"), "--key-env", "MESHMARK_TEST_SECRET"]) == 2
+    assert "MESHMARK_TEST_SECRET" in capsys.readouterr().err
+
+
+def test_secret_never_printed(tmp_path, spot_path, capsys, monkeypatch):
+    secret = "zebra-quartz-1729-passphrase"
+    monkeypatch.setenv("MESHMARK_TEST_SECRET", secret)
+    out = tmp_path / "m.obj"
+    assert main(["embed", str(spot_path), str(out), "--key-env", "MESHMARK_TEST_SECRET",
+                 "--json"]) == 0
+    assert main(["detect", str(out), "--key", secret, "--json"]) == 0
+    text = capsys.readouterr()
+    assert secret not in text.out and secret not in text.err
+
+
+def test_demo_runs_and_reports(capsys):
+    assert main(["demo"]) == 0
+    out = capsys.readouterr().out
+    assert "attacked, right key" in out and "WATERMARKED" in out
+    assert "0 of 100 called watermarked" in out
