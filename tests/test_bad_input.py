@@ -326,3 +326,37 @@ def test_make_mesh_rejects_bad_arrays():
         mm.make_mesh(np.eye(3), [[0, 1, 3]])
     with pytest.raises(mm.MeshGeometryError, match="no faces"):
         mm.make_mesh(np.eye(3), np.zeros((0, 3)))
+
+
+# ---------------------------------------------------------------------------------------------
+# Secrets never reach output, JSON or logs
+
+
+def test_secrets_never_appear_in_output_or_logs(tmp_path, spot_path, capsys, caplog,
+                                                monkeypatch):
+    secret = "Zebra-Quokka-7731-passphrase"
+    material = mm.Key.from_secret(secret).material
+    forbidden = [secret, material.hex(), material.hex().upper(), repr(material)]
+    monkeypatch.setenv("MESHMARK_TEST_SECRET", secret)
+    caplog.set_level("DEBUG")
+    seen = []
+    for n, how in enumerate((["--key", secret], ["--key-env", "MESHMARK_TEST_SECRET"])):
+        out = tmp_path / f"marked{n}.obj"
+        rc, stdout, err = run_cli(capsys, "embed", spot_path, out, *how, "--json")
+        assert rc == 0, err
+        seen += [stdout, err]
+        rc, stdout, err = run_cli(capsys, "detect", out, *how, "--json")
+        assert rc == 0 and '"watermarked": true' in stdout
+        seen += [stdout, err]
+        rc, stdout, err = run_cli(capsys, "detect", out, *how)
+        seen += [stdout, err]
+        rc, stdout, err = run_cli(capsys, "detect", tmp_path / "absent.obj", *how)
+        assert rc == 2
+        seen += [stdout, err]
+    seen.append(caplog.text)
+    fingerprint = mm.Key.from_secret(secret).fingerprint
+    assert fingerprint in seen[0]  # the public fingerprint is what identifies the key
+    for text in seen:
+        for word in forbidden:
+            assert word not in text
+    assert secret not in repr(mm.Key.from_secret(secret))
