@@ -14,6 +14,7 @@ from .errors import (
     OutputExistsError,
     SecretError,
 )
+from .experiment import ExperimentResult, run_experiment
 from .frame import Frame, canonical_frame
 from .keys import Key, Schedule, schedule
 from .mesh import Mesh, bundled_mesh_path, load_mesh, make_mesh, save_mesh
@@ -22,8 +23,9 @@ from .params import Params
 __version__ = "0.1.0"
 
 __all__ = [
-    "Analysis", "Detection", "DetectionBatch", "Frame", "Key", "Mesh", "MeshFormatError",
+    "Analysis", "Detection", "DetectionBatch", "ExperimentResult", "Frame", "Key", "Mesh",
+    "MeshFormatError",
     "MeshGeometryError", "MeshmarkError", "MissingExtraError", "OutputExistsError", "Params",
     "Schedule", "SecretError", "analyse", "bundled_mesh_path", "canonical_frame", "detect",
-    "detect_many", "embed", "load_mesh", "make_mesh", "save_mesh", "schedule",
+    "detect_many", "embed", "load_mesh", "make_mesh", "run_experiment", "save_mesh", "schedule",
 ]  # fmt: skip

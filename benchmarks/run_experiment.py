@@ -1,0 +1,216 @@
+"""Reproduce the ROC/EER study of issue 3 with one command.
+
+    python benchmarks/run_experiment.py                      # everything (long)
+    python benchmarks/run_experiment.py --study paper --keys 100 --meshes fish
+    python benchmarks/run_experiment.py --report-only        # rebuild RESULTS-experiment.md
+
+Studies:
+  paper      the paper's experiment (Fig. 3): simplification by quadric edge collapse and by
+             Schroeder decimation (VTK) at 0/15/30/40/50/70 %, for Params.paper() and Params().
+  benchmark  the benchmark's attack set (attacks.standard_attack_set) with Params().
+  timing     the 1000-key paper experiment (quadric, 0/15/30/40/50 %) with Params(), timed.
+
+Outputs: benchmarks/results/experiment-<study>-<mesh>-<params>/{results.json, summary.csv,
+keys.csv.gz}, docs/roc-<mesh>-<params|benchmark>.png and benchmarks/RESULTS-experiment.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gzip
+import json
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+MESH_DIR = ROOT.parent / "shared" / "meshes"
+MESH_FILES = {"fish": "fish.off", "dilo": "dilo.off", "stanford-bunny": "stanford-bunny.obj",
+              "foot_vhacd": "foot_vhacd.off"}
+RESULTS = ROOT / "benchmarks" / "results"
+DOCS = ROOT / "docs"
+REPORT = ROOT / "benchmarks" / "RESULTS-experiment.md"
+PAPER_LEVELS = (0, 15, 30, 40, 50, 70)
+
+
+def _params(name):
+    from meshmark_jax import Params
+
+    return Params.paper() if name == "paper" else Params()
+
+
+def _save(result, folder: Path, png: Path | None) -> None:
+    folder.mkdir(parents=True, exist_ok=True)
+    result.write(folder, plot=False)
+    keys = folder / "keys.csv"
+    with gzip.open(folder / "keys.csv.gz", "wt", compresslevel=9) as fh:
+        fh.write(keys.read_text())
+    keys.unlink()
+    if png is not None:
+        from meshmark_jax.plots import roc_figure
+
+        roc_figure(result, png)
+
+
+def run_one(study: str, mesh_name: str, params_name: str, keys: int, workers: int, seed: int):
+    from meshmark_jax import load_mesh
+    from meshmark_jax.experiment import paper_attacks, run_experiment
+
+    mesh = load_mesh(MESH_DIR / MESH_FILES[mesh_name])
+    if study == "paper":
+        attacks = paper_attacks(("quadric", "vtk"), PAPER_LEVELS)
+        png = f"roc-{mesh_name}-{params_name}"
+    elif study == "timing":
+        attacks, png = "paper", None
+    else:
+        attacks, png = "benchmark", f"roc-{mesh_name}-benchmark"
+    print(f"== {study}: {mesh_name} ({mesh.n_vertices} vertices), Params {params_name}, "
+          f"{keys} keys, {workers} workers", flush=True)
+    result = run_experiment(mesh, n_keys=keys, attacks=attacks, params=_params(params_name),
+                            seed=seed, workers=workers, mesh_name=mesh_name,
+                            mrms_every=50 if study != "benchmark" else 25)
+    result.config.update(study=study, params_preset=params_name, machine=_machine())
+    if study == "paper":
+        result.config["attacks"] = "paper (quadric + vtk, 0/15/30/40/50/70 %)"
+    folder = RESULTS / f"experiment-{study}-{mesh_name}-{params_name}"
+    _save(result, folder, DOCS / f"{png}.png" if png else None)
+    print(result.table(), flush=True)
+    return result
+
+
+def _machine() -> dict:
+    load = os.getloadavg() if hasattr(os, "getloadavg") else None
+    return {"cpus": os.cpu_count(), "python": platform.python_version(),
+            "load_avg_at_end": [round(x, 2) for x in load] if load else None}
+
+
+# ----------------------------------------------------------------------------------------------
+# The report
+
+
+def _f(x, digits=3, fmt="f"):
+    if x is None:
+        return "-"
+    return f"{x:.{digits}{fmt}}"
+
+
+def _eer(s, prefix=""):
+    lg = s.get(prefix + "log10_eer_gauss")
+    return "-" if lg is None else f"1e{lg:.1f}"
+
+
+def write_report() -> Path:
+    runs = []
+    for path in sorted(RESULTS.glob("experiment-*/results.json")):
+        runs.append(json.loads(path.read_text()))
+    lines = [
+        "# The paper's experiment and the benchmark's attacks: measured",
+        "",
+        "Produced by `python benchmarks/run_experiment.py` (issue 3); each run's JSON/CSV is in",
+        "`benchmarks/results/experiment-<study>-<mesh>-<params>/`, ROC curves in `docs/roc-*.png`.",
+        "For each key k: embed with k, attack, detect with k (right) and with a wrong key.",
+        "Columns: *det* = fraction of right keys called watermarked at the library's decision",
+        "level (`Params.alpha`), *FA* = the same for wrong keys, *z* = mean +- sd of the",
+        "calibrated z of the right key (wrong keys have z ~ N(0, 1) by construction), *EER G* =",
+        "equal error rate from Gaussian fits of the right- and wrong-key z (*EER G D_w*: of D_w,",
+        "the paper's statistic), *EER emp* = empirical EER (0 means the samples did not overlap:",
+        "< 1 / keys), *TPR@1e-6 G* = Gaussian-fit true-positive rate at false-alarm 1e-6,",
+        "*drift* = mean angle (deg) between the principal axes of the marked and attacked mesh,",
+        "*MRMS* = embedding distortion, % of the bbox diagonal (mean over every 50th/25th key).",
+        "",
+        "Paper (Foot, 25,845 vertices, 1000 keys, Params.paper): EER ~1e-20 unattacked, ~1e-3",
+        "after 50 % Schroeder decimation; principal-axis drift ~0.7 deg at 40 % simplification.",
+        "",
+    ]
+    for run in runs:
+        c = run["config"]
+        p = c["params"]
+        lines += [
+            f"## {c.get('study', '?')}: {c['mesh']} ({c['n_vertices']} vertices), "
+            f"Params {c.get('params_preset', '?')}, {c['n_keys']} keys",
+            "",
+            f"Params: moments={p.get('moments')}, operator={p.get('operator')}, "
+            f"t_deg={p.get('t_deg')}, b={p.get('b')}, alpha={p.get('alpha')}. "
+            f"Wall {c['wall_s']:.0f} s on {c['workers']} workers "
+            f"(machine: {c.get('machine', {})}).",
+            "",
+            "| attack | det | FA | z right | EER G | EER G D_w | EER emp | TPR@1e-6 G "
+            "| TPR@1e-3 emp | drift deg | vertices | MRMS % |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        ]
+        for s in run["summary"]:
+            lines.append(
+                f"| {s['label']} | {_f(s['detection_rate'])} | {_f(s['false_alarm_rate'])} "
+                f"| {_f(s['z_right_mean'], 1)} +- {_f(s['z_right_sd'], 1)} | {_eer(s)} "
+                f"| {_eer(s, 'dw_')} | {_f(s['eer_empirical'], 4)} "
+                f"| {_f(s['tpr_at_1e-6_gauss'])} | {_f(s['tpr_at_1e-3_empirical'])} "
+                f"| {_f(s['axis_drift_deg_mean'], 3)} | {_f(s['vertices_mean'], 0)} "
+                f"| {_f(s['embed_mrms_pct_mean'], 4)} |"
+            )
+        if run.get("errors"):
+            lines.append(f"\n{len(run['errors'])} attacked meshes failed, e.g. "
+                         f"`{run['errors'][0]}`.")
+        lines.append("")
+    lines += _benchmark_comparison()
+    REPORT.write_text("\n".join(lines) + "\n")
+    return REPORT
+
+
+def _benchmark_comparison() -> list[str]:
+    return [
+        "## Beside the benchmark's published figures (BENCHMARK.md)",
+        "",
+        "Wang et al. (SMI 2010), Venus model, 64-bit payload, bit error rate (0 = perfect) for",
+        "Cho et al. 2007 and Wang et al., perceptual (P) / geometric (G) protocols, at MRMS",
+        "0.008 / 0.069 / 0.012 / 0.018 %. Our scheme is a one-bit detector (is this key's mark",
+        "present?), not a 64-bit payload; the comparable figure is our detection rate at a",
+        "stated false-alarm probability (above), at the embedding MRMS stated above.",
+        "",
+        "| attack | Cho (P) | Wang (P) | Cho (G) | Wang (G) |",
+        "|---|---|---|---|---|",
+        "| noise 0.05 / 0.10 / 0.30 / 0.50 % | .01/.03/.13/.28 | 0/.01/.08/.16 | 0/.01/.10/.24 "
+        "| .02/.15/.29/.40 |",
+        "| smoothing 5 / 10 / 30 / 50 | .10/.23/.38/.45 | 0/.01/.07/.14 | .06/.16/.34/.42 "
+        "| .06/.18/.39/.51 |",
+        "| quantisation 11 / 10 / 9 / 8 / 7 | 0/.04/.14/.26/.46 | 0/.01/.01/.05/.17 "
+        "| 0/.02/.06/.18/.41 | .01/.17/.27/.39/.53 |",
+        "| subdivision midpoint / sqrt3 / Loop | .04/.14/.16 | 0/0/0 | .02/.09/.09 | 0/.01/.01 |",
+        "",
+    ]
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--study", choices=["all", "paper", "benchmark", "timing"], default="all")
+    ap.add_argument("--meshes", default="fish,dilo,stanford-bunny")
+    ap.add_argument("--params", choices=["both", "paper", "default"], default="both")
+    ap.add_argument("--keys", type=int, default=1000, help="keys of the paper study")
+    ap.add_argument("--bench-keys", type=int, default=100, help="keys of the benchmark study")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--report-only", action="store_true")
+    args = ap.parse_args(argv)
+    if not args.report_only:
+        meshes = [m for m in args.meshes.split(",") if m]
+        plist = ["paper", "default"] if args.params == "both" else [args.params]
+        t0 = time.perf_counter()
+        if args.study in ("all", "paper"):
+            for mesh in meshes:
+                for pname in plist:
+                    run_one("paper", mesh, pname, args.keys, args.workers, args.seed)
+        if args.study in ("all", "benchmark"):
+            for mesh in meshes:
+                run_one("benchmark", mesh, "default", args.bench_keys, args.workers, args.seed)
+        if args.study in ("all", "timing"):
+            run_one("timing", meshes[0], "default", args.keys, args.workers, args.seed)
+        print(f"total {time.perf_counter() - t0:.0f} s")
+    print(f"wrote {write_report()}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
