@@ -89,3 +89,20 @@ def test_detect_many_equals_the_loop(mesh, keys):
             [one.ratio, one.z, one.null_mean, one.null_sd], rtol=1e-5, atol=1e-6,
         )
         assert bool(batch.watermarked[i]) == one.watermarked
+
+
+def test_false_alarms_of_300_random_keys_on_spot(spot, spot_marked):
+    """Fast version of benchmarks/false_alarm_study.py: z is exactly standardised under the
+    null (mean 0, variance 1 given the mesh), and p_value <= alpha no more often than alpha."""
+    keys = [10**12 + i for i in range(300)]  # the study's trial keys; 1234 is not among them
+    zs, alarms = [], {1e-2: 0, 1e-3: 0}
+    for mesh in (spot, spot_marked):
+        batch = mm.detect_many(mesh, keys)
+        zs.append(batch.z)
+        for a in alarms:
+            alarms[a] += int(np.sum(batch.p_value <= a))
+        assert not batch.watermarked.any()
+    z = np.concatenate(zs)
+    assert abs(z.mean()) < 0.25 and 0.8 < z.std() < 1.2  # 4 standard errors for 600 draws
+    # Nominal counts are 6 and 0.6 of 600; allow the binomial 99.9 % upper bound.
+    assert alarms[1e-2] <= 15 and alarms[1e-3] <= 4
