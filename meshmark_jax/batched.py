@@ -8,14 +8,17 @@ labelled intervals (~129):
 1. The valid vertices are sorted by theta. Interval j of a key, [start_j, end_j), is then the
    index range [lo_j, hi_j) with lo_j = #{theta < start_j} and hi_j = #{theta < end_j}: two
    binary searches of M boundaries into n sorted angles (M log n), not n into M (n log M).
-2. N(I), #{d_r < 0}, #{d_r > 0} are differences of int32 prefix counts, and the sums of
-   squares of eqs 6-7 are differences of prefix sums accumulated in float64 on the host and
-   stored as double-float pairs (hi, lo) of float32, so a range sum is accurate to float32
-   rounding of the exact sum even on 134k vertices (a float32 prefix sum would cancel).
+2. #{d_r < 0}, #{d_r > 0} and the sums of squares of eqs 6-7 are differences of prefix
+   sums, accumulated in float64 on the host; the sums are stored as double-float pairs
+   (hi, lo) of float32, so a range sum is accurate to float32 rounding of the exact sum even
+   on 134k vertices (a float32 prefix sum would cancel), and the counts as float32 (exact
+   below 2^24), all in one 32-byte row per position, so one row gather fetches them.
 3. The tail counts N(I_r) = #{d_r > b sigma_l} and N(I_l) = #{d_r < -b sigma_r} over an
    index range are rank queries on a *wavelet matrix* of the ranks of d_r (in theta order):
-   a threshold becomes a rank c by one binary search into sorted d_r, and
-   #{v < c in [lo, hi)} is read in L = bit_length(n) steps of two gathers each.
+   a threshold becomes a rank c by a search into sorted d_r, and #{v < c in [lo, hi)} is
+   read in L = bit_length(P) / 2 steps (radix 4) of a few gathers each.
+4. The binary searches (M bounds into theta, 2M thresholds into d_r) start from a lookup
+   table on the floats' bit patterns (``GridIndex``), so each takes a handful of probes.
 
 Everything of one key is then as in ``statistics.IntervalStats`` (intervals [start, end),
 sigma_l and sigma_r of eqs 6-7 without mean subtraction, the same ``usable`` rule) and the
@@ -45,9 +48,10 @@ from .statistics import IntervalStats
 PAD_THETA = 8.0
 #: Smallest vertex bucket.
 MIN_BUCKET = 1024
-#: Bits per level of the wavelet matrix (a radix-16 matrix: ceil(log2(P) / 4) levels).
-DIGIT_BITS = 4
-RADIX = 1 << DIGIT_BITS
+#: Bits per level of the wavelet matrix: radix 4, ceil(log2(P) / 2) levels. Measured on
+#: 35k and 134k vertices, radix 4 beats radix 2 (more levels) and radix 16 (a 4x larger
+#: table to build) on build + 1000 keys.
+DIGIT_BITS = 2
 
 
 class GridIndex(NamedTuple):
@@ -83,9 +87,10 @@ class SortedMesh(NamedTuple):
             sum d_r^2 [d_r > 0] each as a double-float pair (hi, lo) accumulated in
             float64, then two zero columns (rows of 32 bytes).
         d: ``GridIndex`` of the valid d_r values.
-        wavelet: ``(L, P + 1, RADIX + 1) int32``; ``wavelet[k, i, g]`` = #{entries among
-            the first i of level k whose digit k is below g} (a radix-16 wavelet matrix of
-            the ranks of d_r in theta order, most significant digit first).
+        wavelet: ``(L, P + 1, R - 1) int32``; ``wavelet[k, i, g - 1]`` = #{entries among
+            the first i of level k whose digit is below g} (the radix-R wavelet matrix,
+            R = 2^DIGIT_BITS, of the ranks of d_r in theta order, most significant digit
+            first; see ``wavelet_matrix``).
     """
 
     theta: GridIndex
@@ -162,26 +167,27 @@ def count_below(grid: GridIndex, x: jax.Array, inclusive: jax.Array | bool = Fal
     return jax.lax.fori_loop(0, grid.steps, step, begin)
 
 
-def wavelet_matrix(values: np.ndarray, levels: int) -> np.ndarray:
-    """The radix-16 wavelet matrix of ``values`` (ints in [0, 16^levels)), host build.
+def wavelet_matrix(values: np.ndarray, levels: int, digit_bits: int = 1) -> np.ndarray:
+    """The radix-2^digit_bits wavelet matrix of ``values`` (ints below 2^(bits x levels)).
 
     Level k reads digit ``levels - 1 - k`` of the sequence left by a stable sort of level
-    k - 1 on its digit.
+    k - 1 on its own digit (digit_bits = 1 is the classic binary wavelet matrix).
 
     Returns:
-        ``(levels, P + 1, RADIX + 1) int32`` counts: entry ``[k, i, g]`` is the number of
-        the first i entries of level k whose digit is below g.
+        ``(levels, P + 1, R - 1) int32`` with ``R = 2^digit_bits``: entry ``[k, i, g - 1]``
+        is the number of the first i entries of level k whose digit is below g, for
+        g = 1 .. R - 1 (g = 0 gives 0 and g = R gives i, so they are not stored).
     """
     cur = np.asarray(values, np.int64)
     p = cur.shape[0]
-    out = np.zeros((levels, p + 1, RADIX + 1), np.int32)
+    radix = 1 << digit_bits
+    out = np.empty((levels, p + 1, radix - 1), np.int32)
+    out[:, 0] = 0
+    below = np.arange(1, radix, dtype=np.uint8)[None, :]
     for k in range(levels):
-        digit = (cur >> (DIGIT_BITS * (levels - 1 - k))) & (RADIX - 1)
-        onehot = np.zeros((p, RADIX), np.int32)
-        onehot[np.arange(p), digit] = 1
-        np.cumsum(onehot, axis=0, out=onehot)
-        np.cumsum(onehot, axis=1, out=out[k, 1:, 1:])
-        cur = cur[np.argsort(digit, kind="stable")]
+        digit = ((cur >> (digit_bits * (levels - 1 - k))) & (radix - 1)).astype(np.uint8)
+        np.cumsum(digit[:, None] < below, axis=0, dtype=np.int32, out=out[k, 1:])
+        cur = cur[np.argsort(digit, kind="stable")]  # a radix sort for uint8 keys
     return out
 
 
@@ -192,17 +198,22 @@ def count_less(sm: SortedMesh, lo: jax.Array, hi: jax.Array, c: jax.Array) -> ja
     c and counted; the search follows those equal to g into the next level, where they sit
     at ``start[g] + (their rank among the digit-g entries)``.
     """
-    levels, width, cols = sm.wavelet.shape
+    levels, width, inner = sm.wavelet.shape
+    radix = inner + 1
+    bits = radix.bit_length() - 1
     flat = sm.wavelet.reshape(-1)
+
+    def below(row, i, g):  # #{first i entries with digit < g}, g in 0..radix
+        got = _take(flat, row + i * inner + jnp.clip(g - 1, 0, inner - 1))
+        return jnp.where(g == 0, 0, jnp.where(g == radix, i, got))
 
     def step(k, carry):
         lo, hi, res = carry
-        digit = jnp.right_shift(c, DIGIT_BITS * (levels - 1 - k)) & (RADIX - 1)
-        row = k * width * cols + digit
-        i_lo, i_hi = row + lo * cols, row + hi * cols
-        lo_lt, lo_le = _take(flat, i_lo), _take(flat, i_lo + 1)
-        hi_lt, hi_le = _take(flat, i_hi), _take(flat, i_hi + 1)
-        start = _take(flat, row + (width - 1) * cols)
+        g = jnp.right_shift(c, bits * (levels - 1 - k)) & (radix - 1)
+        row = k * width * inner
+        lo_lt, lo_le = below(row, lo, g), below(row, lo, g + 1)
+        hi_lt, hi_le = below(row, hi, g), below(row, hi, g + 1)
+        start = below(row, width - 1, g)
         res = res + (hi_lt - lo_lt)
         return start + lo_le - lo_lt, start + hi_le - hi_lt, res
 
@@ -240,12 +251,12 @@ def sorted_mesh(theta, d, valid, size: int | None = None) -> SortedMesh:
     # ranks of d_r in theta order; padding entries rank above every real value
     ranks = np.arange(size, dtype=np.int64)
     ranks[np.argsort(d_s, kind="stable")] = np.arange(n)
-    levels = -(-int(size).bit_length() // DIGIT_BITS)  # a rank query c <= size < 16^levels
+    levels = -(-int(size).bit_length() // DIGIT_BITS)  # a rank query c <= size < R^levels
     return SortedMesh(
         theta=grid_index(theta_s, size),
         prefix=jnp.asarray(pref32),
         d=grid_index(d_s, size),
-        wavelet=jnp.asarray(wavelet_matrix(ranks, levels)),
+        wavelet=jnp.asarray(wavelet_matrix(ranks, levels, DIGIT_BITS)),
     )
 
 

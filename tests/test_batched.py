@@ -72,11 +72,15 @@ def test_count_below_equals_searchsorted(inclusive):
     np.testing.assert_array_equal(np.asarray(got), want)
 
 
-def test_wavelet_count_less_equals_brute_force():
-    rng = np.random.default_rng(1)
+@pytest.mark.parametrize("bits", [1, 2, 4])
+def test_wavelet_count_less_equals_brute_force(bits):
+    rng = np.random.default_rng(bits)
     size = 1536
     ranks = rng.permutation(size)
-    sm = batched.SortedMesh(None, None, None, jnp.asarray(batched.wavelet_matrix(ranks, 3)))
+    levels = -(-size.bit_length() // bits)
+    table = batched.wavelet_matrix(ranks, levels, bits)
+    assert table.shape == (levels, size + 1, 2**bits - 1)
+    sm = batched.SortedMesh(None, None, None, jnp.asarray(table))
     lo = rng.integers(0, size + 1, 400)
     hi = np.minimum(lo + rng.integers(0, 300, 400), size)
     c = rng.integers(0, size + 1, 400)

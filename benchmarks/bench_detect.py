@@ -1,0 +1,292 @@
+"""Many-key detection throughput: ``detect_many`` beside two NumPy baselines.
+
+    python benchmarks/bench_detect.py            # full table (about 10 minutes on 2 cores)
+    python benchmarks/bench_detect.py --quick    # spot and bunny, 200 keys
+
+Each (mesh, keys, method) runs in a fresh subprocess, so its peak RSS (``ru_maxrss``) is
+its own. Methods:
+
+- ``detect_many``: the library's default (``method="sorted"``, batched.py); the time includes
+  building the per-mesh structures; compile time is the first call minus a warm call.
+- ``vmap``: ``detect_many(method="vmap")``, the plain ``vmap`` of the one-key detector.
+- ``numpy_naive``: a NumPy loop over keys, each a pass over all vertices (searchsorted of
+  every theta into the intervals, ``bincount`` per interval), as statistics.py does it.
+- ``numpy_sorted``: theta sorted once with float64 prefix sums; per key, searchsorted of the
+  interval bounds and a vectorised pass over the vertices inside the intervals.
+
+Run time is the median of several warm runs (one for the slow cases). The naive loop is
+timed on 1000 keys only; its 10,000-key row is that per-key time times 10,000 (marked).
+Throughput is keys x vertices per second. Results: benchmarks/results/bench_detect.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import platform
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+SHARED = ROOT.parent / "shared" / "meshes"
+MESHES = {"spot": "spot.obj", "fandisk": "fandisk.obj", "bunny": "stanford-bunny.obj",
+          "igea": "igea.ply"}  # fmt: skip
+
+
+# ---------------------------------------------------------------- NumPy baselines
+
+
+def _finish(count, n_neg, n_pos, tail_r, tail_l, labels, min_vertices):
+    """D_w, its conditional null and z from per-interval counts (as detect.py)."""
+    usable = (labels != 0) & (count >= min_vertices) & (n_neg >= 2) & (n_pos >= 2)
+    n = np.maximum(count, 1)
+    p_r, p_l = tail_r / n, tail_l / n
+    m = max(int(usable.sum()), 1)
+    ratio = np.sum(np.where(labels == 1, p_r, p_l)[usable]) / m
+    mu = np.sum((0.5 * (p_r + p_l))[usable]) / m
+    sd = np.sqrt(np.sum((0.5 * (p_r - p_l))[usable] ** 2)) / m
+    return (mu - ratio) / sd if sd > 0 else 0.0
+
+
+def _sigma_thresholds(sq_neg, n_neg, sq_pos, n_pos, b):
+    sigma_l = np.sqrt(sq_neg / np.maximum(n_neg - 1, 1)).astype(np.float32)
+    sigma_r = np.sqrt(sq_pos / np.maximum(n_pos - 1, 1)).astype(np.float32)
+    return np.float32(b) * sigma_l, np.float32(b) * sigma_r
+
+
+def numpy_naive(theta, d, valid, iv, b, min_vertices):
+    """Per key: every vertex looked up in the key's intervals, then bincounts."""
+    d64 = d.astype(np.float64)
+    neg, pos = d < 0, d > 0
+    sq_n, sq_p = np.where(neg, d64 * d64, 0.0), np.where(pos, d64 * d64, 0.0)
+    out = np.empty(iv.starts.shape[0])
+    for k in range(iv.starts.shape[0]):
+        starts, ends, labels = iv.starts[k], iv.ends[k], iv.labels[k]
+        m = starts.shape[0]
+        j = np.searchsorted(starts, theta, side="right") - 1
+        jc = np.clip(j, 0, m - 1)
+        idx = np.where((j >= 0) & (theta < ends[jc]) & valid, jc, m)
+
+        def seg(w, idx=idx, m=m):
+            return np.bincount(idx, weights=w, minlength=m + 1)[:m]
+
+        count, n_neg, n_pos = seg(None), seg(neg), seg(pos)
+        thr_r, thr_l = _sigma_thresholds(seg(sq_n), n_neg, seg(sq_p), n_pos, b)
+        tail_r = seg(d > np.append(thr_r, np.float32(0))[idx])
+        tail_l = seg(d < -np.append(thr_l, np.float32(0))[idx])
+        out[k] = _finish(count, n_neg, n_pos, tail_r, tail_l, labels, min_vertices)
+    return out
+
+
+def numpy_sorted(theta, d, valid, iv, b, min_vertices):
+    """Theta sorted once, float64 prefix sums; per key, a pass over the in-interval vertices."""
+    order = np.argsort(theta[valid], kind="stable")
+    th, dd = theta[valid][order], d[valid][order]
+    neg, pos = dd < 0, dd > 0
+    sq = dd.astype(np.float64) ** 2
+
+    def prefix(x):
+        return np.concatenate([[0.0], np.cumsum(x)])
+
+    c_neg, c_pos = prefix(neg), prefix(pos)
+    s_neg, s_pos = prefix(np.where(neg, sq, 0.0)), prefix(np.where(pos, sq, 0.0))
+    out = np.empty(iv.starts.shape[0])
+    for k in range(iv.starts.shape[0]):
+        lo = np.searchsorted(th, iv.starts[k], side="left")
+        hi = np.searchsorted(th, iv.ends[k], side="left")
+        count = hi - lo
+        n_neg, n_pos = c_neg[hi] - c_neg[lo], c_pos[hi] - c_pos[lo]
+        thr_r, thr_l = _sigma_thresholds(s_neg[hi] - s_neg[lo], n_neg,
+                                         s_pos[hi] - s_pos[lo], n_pos, b)  # fmt: skip
+        offs = np.cumsum(count) - count
+        x = dd[np.arange(count.sum()) + np.repeat(lo - offs, count)]
+        cr = np.concatenate([[0], np.cumsum(x > np.repeat(thr_r, count))])
+        cl = np.concatenate([[0], np.cumsum(x < -np.repeat(thr_l, count))])
+        tail_r, tail_l = cr[offs + count] - cr[offs], cl[offs + count] - cl[offs]
+        out[k] = _finish(count, n_neg, n_pos, tail_r, tail_l, iv.labels[k], min_vertices)
+    return out
+
+
+# ---------------------------------------------------------------- one case per process
+
+
+def _timed(fn, repeats):
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        result = fn()
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times)), result
+
+
+def worker(mesh_name: str, n_keys: int, method: str, cache: Path) -> dict:
+    import jax
+
+    import meshmark_jax as mm
+    from meshmark_jax import batched
+    from meshmark_jax.keys import LabelledIntervals
+
+    params = mm.Params()
+    mesh = mm.load_mesh(SHARED / MESHES[mesh_name])
+    an = mm.analyse(mesh, params)
+    jax.block_until_ready(an.d)
+    with np.load(cache / "intervals.npz") as z:
+        iv = LabelledIntervals(z["starts"][:n_keys], z["ends"][:n_keys], z["labels"][:n_keys])
+    theta, d, valid = (np.asarray(a) for a in (an.theta, an.d, an.valid))
+    rss_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    row = {"mesh": mesh_name, "vertices": mesh.n_vertices, "keys": n_keys, "method": method}
+    if method in ("detect_many", "vmap"):
+        lib = "sorted" if method == "detect_many" else "vmap"
+        t0 = time.perf_counter()
+        first = mm.detect_many(an, iv, params, method=lib)
+        first_s = time.perf_counter() - t0
+        run_s, out = _timed(lambda: mm.detect_many(an, iv, params, method=lib), 3)
+        row.update(compile_s=max(first_s - run_s, 0.0), run_s=run_s)
+        z = out.z
+        del first
+        if method == "detect_many":
+            build_s, sm = _timed(lambda: jax.block_until_ready(
+                batched.sorted_mesh(an.theta, an.d, an.valid)), 3)
+            row.update(build_s=build_s, bucket=int(sm.prefix.shape[0] - 1))
+    else:
+        fn = numpy_naive if method == "numpy_naive" else numpy_sorted
+        run_s, z = _timed(lambda: fn(theta, d, valid, iv, params.b, params.min_vertices),
+                          1 if method == "numpy_naive" or n_keys > 1000 else 3)
+        row.update(compile_s=0.0, run_s=run_s)
+    np.save(cache / f"z-{mesh_name}-{n_keys}-{method}.npy", np.asarray(z, np.float64))
+    row["peak_rss_mib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    row["rss_before_detection_mib"] = rss_before
+    return row
+
+
+# ---------------------------------------------------------------- driver
+
+
+def machine() -> dict:
+    model = platform.processor()
+    try:
+        out = subprocess.run(["lscpu"], capture_output=True, text=True, check=True).stdout
+        model = next(ln.split(":", 1)[1].strip() for ln in out.splitlines()
+                     if ln.startswith("Model name"))  # fmt: skip
+    except (OSError, subprocess.CalledProcessError, StopIteration):
+        pass
+    import jax
+
+    return {"cpu": model, "cores": os.cpu_count(), "python": platform.python_version(),
+            "jax": jax.__version__, "backend": jax.default_backend(),
+            "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC"),
+            "load_average_at_start": os.getloadavg()}  # fmt: skip
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--quick", action="store_true", help="spot and bunny, 200 keys")
+    ap.add_argument("--meshes", default=",".join(MESHES))
+    ap.add_argument("--keys", default="1000,10000")
+    ap.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/bench_detect.json")
+    ap.add_argument("--worker", nargs=4, metavar=("MESH", "KEYS", "METHOD", "CACHE"),
+                    help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    if args.worker:
+        mesh_name, n_keys, method, cache = args.worker
+        print(json.dumps(worker(mesh_name, int(n_keys), method, Path(cache))))
+        return 0
+
+    import meshmark_jax as mm
+    from meshmark_jax.keys import stack_intervals
+
+    meshes = ["spot", "bunny"] if args.quick else args.meshes.split(",")
+    key_counts = [200] if args.quick else [int(k) for k in args.keys.split(",")]
+    info = machine()
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        cache = Path(tmp)
+        t0 = time.perf_counter()
+        iv = stack_intervals(range(1, max(key_counts) + 1), mm.Params())
+        schedule_s = time.perf_counter() - t0
+        np.savez(cache / "intervals.npz", **iv._asdict())
+        print(f"key schedules of {max(key_counts)} keys: {schedule_s:.1f} s (host, once)",
+              file=sys.stderr)
+        for mesh_name in meshes:
+            for n_keys in key_counts:
+                methods = ["detect_many", "numpy_sorted"]
+                if n_keys <= 1000:
+                    methods += ["vmap", "numpy_naive"]
+                for method in methods:
+                    cmd = [sys.executable, __file__, "--worker", mesh_name, str(n_keys),
+                           method, tmp]  # fmt: skip
+                    res = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT,
+                                         env={**os.environ, "PYTHONPATH": str(ROOT)})  # fmt: skip
+                    if res.returncode != 0:
+                        print(res.stderr, file=sys.stderr)
+                        raise SystemExit(f"worker failed: {mesh_name} {n_keys} {method}")
+                    row = json.loads(res.stdout.strip().splitlines()[-1])
+                    print(f"  {mesh_name:8s} {n_keys:6d} {method:13s} {row['run_s']:8.3f} s",
+                          file=sys.stderr)
+                    rows.append(row)
+            # a naive row for the largest key count, from its per-key time on fewer keys
+            timed = [r for r in rows if r["mesh"] == mesh_name and r["method"] == "numpy_naive"]
+            for n_keys in key_counts:
+                if timed and n_keys > timed[0]["keys"]:
+                    rows.append({**timed[0], "keys": n_keys, "extrapolated_from": timed[0]["keys"],
+                                 "run_s": timed[0]["run_s"] * n_keys / timed[0]["keys"],
+                                 "peak_rss_mib": None})  # fmt: skip
+        _agreement(rows, cache)
+    _ratios(rows)
+    report = {"machine": info, "schedule_seconds": schedule_s, "rows": rows}
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(report, indent=2))
+    print(table(report))
+    print(f"\nwrote {args.out}")
+    return 0
+
+
+def _agreement(rows, cache: Path) -> None:
+    """Largest |z - z(detect_many)| of each row (the baselines must give the same scores)."""
+    for r in rows:
+        ref = cache / f"z-{r['mesh']}-{r['keys']}-detect_many.npy"
+        own = cache / f"z-{r['mesh']}-{r['keys']}-{r['method']}.npy"
+        if ref.exists() and own.exists() and "extrapolated_from" not in r:
+            r["max_abs_dz_vs_detect_many"] = float(np.max(np.abs(np.load(ref) - np.load(own))))
+
+
+def _ratios(rows) -> None:
+    for r in rows:
+        r["ms_per_key"] = 1e3 * r["run_s"] / r["keys"]
+        r["mkeyvertex_per_s"] = r["keys"] * r["vertices"] / r["run_s"] / 1e6
+        same = {x["method"]: x for x in rows if x["mesh"] == r["mesh"] and x["keys"] == r["keys"]}
+        for base in ("numpy_sorted", "numpy_naive"):
+            if base in same:
+                r[f"speedup_vs_{base}"] = same[base]["run_s"] / r["run_s"]
+
+
+def table(report) -> str:
+    m = report["machine"]
+    lines = [f"machine: {m['cpu']}, {m['cores']} cores, jax {m['jax']} ({m['backend']}), "
+             f"{m['date']}, load average at start {m['load_average_at_start'][0]:.1f}",
+             "",
+             "| mesh | vertices | keys | method | compile s | run s | ms/key | "
+             "M key-vertex/s | x sorted | x naive | peak RSS MiB |",
+             "|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
+    for r in report["rows"]:
+        note = (f" (per-key time of {r['extrapolated_from']} keys)"
+                if "extrapolated_from" in r else "")
+        rss = f"{r['peak_rss_mib']:.0f}" if r.get("peak_rss_mib") else "-"
+        lines.append(
+            f"| {r['mesh']} | {r['vertices']} | {r['keys']} | {r['method']}{note} | "
+            f"{r['compile_s']:.2f} | {r['run_s']:.3f} | {r['ms_per_key']:.4f} | "
+            f"{r['mkeyvertex_per_s']:.0f} | {r.get('speedup_vs_numpy_sorted', float('nan')):.1f} | "
+            f"{r.get('speedup_vs_numpy_naive', float('nan')):.1f} | {rss} |")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
