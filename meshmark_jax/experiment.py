@@ -250,8 +250,8 @@ def _run_block(job: _Job, indices: Sequence[int]) -> dict:
             try:
                 attacked = marked if fn is None else fn(marked)
                 an = marked_an if fn is None else padded_analysis(attacked, params)
-            except MeshmarkError as exc:
-                out["errors"].append(f"key {k}, {name} {level}: {exc}")
+            except Exception as exc:  # a failed attack is recorded, not fatal to the study
+                out["errors"].append(f"key {k}, {name} {level}: {type(exc).__name__}: {exc}")
                 continue
             det = detect_many(an, intervals, params, chunk=2)
             out["ratio_right"][row, col], out["ratio_wrong"][row, col] = det.ratio
@@ -421,6 +421,7 @@ class ExperimentResult:
             dr, dw = self.per_key["ratio_right"][:, col], self.per_key["ratio_wrong"][:, col]
             ok = np.isfinite(zr) & np.isfinite(zw)
             drift = _clean(self.per_key["axis_drift_deg"][:, col])
+            verts = _clean(self.per_key["n_vertices"][:, col])
             row = {
                 "attack": name, "level": level, "label": _level_label(name, level),
                 "n_keys": int(ok.sum()),
@@ -438,7 +439,7 @@ class ExperimentResult:
                 "ratio_wrong_mean": float(np.mean(dw[ok])) if ok.any() else None,
                 "axis_drift_deg_mean": float(drift.mean()) if drift.size else None,
                 "axis_drift_deg_max": float(drift.max()) if drift.size else None,
-                "vertices_mean": float(np.nanmean(self.per_key["n_vertices"][:, col])),
+                "vertices_mean": float(np.mean(verts)) if verts.size else None,
                 "embed_mrms_pct_mean": float(mrms.mean()) if mrms.size else None,
                 "embed_mrms_pct_max": float(mrms.max()) if mrms.size else None,
             }  # fmt: skip
@@ -491,8 +492,10 @@ class ExperimentResult:
                 f"{'log10 EER':>9} {'EER emp':>8} {'AUC':>6} {'TPR@1e-6':>8} {'drift':>6}")
         lines = [head, "-" * len(head)]
         for s in self.summary:
-            zr = f"{_num(s['z_right_mean'], 1)}+-{_num(s['z_right_sd'], 1)}"
-            zw = f"{_num(s['z_wrong_mean'], 2)}+-{_num(s['z_wrong_sd'], 2)}"
+            zr = (f"{_num(s['z_right_mean'], 1)}+-{_num(s['z_right_sd'], 1)}"
+                  if s["n_keys"] else "-")
+            zw = (f"{_num(s['z_wrong_mean'], 2)}+-{_num(s['z_wrong_sd'], 2)}"
+                  if s["n_keys"] else "-")
             lines.append(
                 f"{s['label']:<22} {_num(s['detection_rate'], 3):>6} "
                 f"{_num(s['false_alarm_rate'], 3):>6} {zr:>13} {zw:>12} "

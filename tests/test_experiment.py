@@ -187,3 +187,15 @@ def test_presets_and_bad_inputs(spot):
         ex.run_experiment(spot, n_keys=1, workers=1, progress=False)
     with pytest.raises(mm.MeshmarkError, match="simplifier"):
         ex.paper_attacks(("decimate",))
+
+
+def test_a_failing_attack_is_recorded_not_fatal(spot):
+    def broken(mesh):
+        raise RuntimeError("boom")
+
+    r = ex.run_experiment(spot, n_keys=2, attacks=[("none", 0, None), ("broken", 1, broken)],
+                          workers=1, progress=False, mrms_every=0)
+    assert len(r.errors) == 2 and "RuntimeError: boom" in r.errors[0]
+    assert np.all(np.isnan(r.per_key["z_right"][:, 1]))
+    assert np.all(np.isfinite(r.per_key["z_right"][:, 0]))
+    assert r.summary[1]["n_keys"] == 0 and r.summary[1]["detection_rate"] is None
