@@ -19,6 +19,7 @@ from .frame import Frame, canonical_frame
 from .keys import Key, Schedule, schedule
 from .mesh import Mesh, bundled_mesh_path, load_mesh, make_mesh, save_mesh
 from .params import Params
+from .soft import SoftDetection, soft_ratio
 
 __version__ = "0.1.0"
 
@@ -28,4 +29,5 @@ __all__ = [
     "MeshGeometryError", "MeshmarkError", "MissingExtraError", "OutputExistsError", "Params",
     "Schedule", "SecretError", "analyse", "bundled_mesh_path", "canonical_frame", "detect",
     "detect_many", "embed", "load_mesh", "make_mesh", "run_experiment", "save_mesh", "schedule",
+    "SoftDetection", "soft_ratio",
 ]  # fmt: skip

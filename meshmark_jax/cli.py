@@ -84,7 +84,10 @@ def cmd_embed(args) -> int:
     _resolve_output(out, src, args.force)  # fail before the work, not after
     mesh = load_mesh(src)
     t0 = time.perf_counter()
-    marked = embed(mesh, key, params)
+    options = {}
+    if getattr(args, "method", "rule") == "optimized":
+        options = {"lam": args.lam, "robust": args.robust, "progress": not args.json}
+    marked = embed(mesh, key, params, method=getattr(args, "method", "rule"), **options)
     seconds = time.perf_counter() - t0
     check = detect(marked, key, params)
     if not check.watermarked:  # never write a file that would not test as marked
@@ -214,6 +217,12 @@ def build_parser() -> argparse.ArgumentParser:
     _add_param_args(p)
     p.add_argument("--force", action="store_true", help="replace an existing output file")
     p.add_argument("--json", action="store_true", help="print a JSON report")
+    p.add_argument("--method", choices=["rule", "optimized"], default="rule",
+                   help="'rule': the paper's G1/G2; 'optimized': optax (docs/optimize.md)")
+    p.add_argument("--lam", type=float, default=1.0,
+                   help="--method optimized: weight of the detection margin vs distortion")
+    p.add_argument("--robust", action="store_true",
+                   help="--method optimized: optimise the margin under random attacks")
     p.set_defaults(func=cmd_embed)
 
     p = sub.add_parser("detect", help="test a mesh file for a key's watermark")
