@@ -83,6 +83,34 @@ def pooled(entries: list[dict], field: str) -> dict:
     return out
 
 
+def table(result: dict) -> str:
+    """Markdown tables of a study result: per mesh, then pooled with binomial errors."""
+    head = "| mesh | vertices | condition | keys | z mean | z sd | z max |"
+    head += "".join(f" p<={a:g} |" for a in ALPHAS)
+    rows = [head, "|" + " --- |" * (7 + len(ALPHAS))]
+    for name, e in result["meshes"].items():
+        for cond in ("unwatermarked", "watermarked_other_key"):
+            c = e[cond]
+            rows.append(
+                f"| {name} | {e['vertices']} | {cond.replace('_', ' ')} | {c['keys']} | "
+                f"{c['z_mean']:+.3f} | {c['z_sd']:.3f} | {c['z_max']:.2f} |"
+                + "".join(f" {c['p_value'][f'{a:g}']['count']} |" for a in ALPHAS))
+    out = ["\n".join(rows), ""]
+    rows = ["| bound | trials | nominal | alarms | measured rate | nominal + 1 binomial se | "
+            "within |", "| --- | --- | --- | --- | --- | --- | --- |"]
+    for field, label in (("p_value", "p_value (Hoeffding/Pinelis, the decision)"),
+                         ("hoeffding", "Hoeffding exp(-z^2/2) alone"),
+                         ("gaussian_tail_not_a_bound", "Gaussian 1-Phi(z) (not a bound)")):
+        pooled_ = result["pooled"][field]
+        for a in ALPHAS:
+            r = pooled_[f"{a:g}"]
+            rows.append(f"| {label} | {pooled_['trials']} | {a:g} | {r['count']} | "
+                        f"{r['rate']:.2e} | {a + r['binomial_se']:.2e} | "
+                        f"{'yes' if r['within_nominal_plus_se'] else 'NO'} |")
+    out.append("\n".join(rows))
+    return "\n".join(out) + "\n"
+
+
 def take(iv: LabelledIntervals, k: int) -> LabelledIntervals:
     return LabelledIntervals(*(a[:k] for a in iv))
 
@@ -96,7 +124,11 @@ def main(argv=None) -> int:
     ap.add_argument("--big-keys", type=int, default=2_000)
     ap.add_argument("--only", nargs="*", help="mesh file names to include")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/false_alarm.json")
+    ap.add_argument("--table", action="store_true", help="print the tables of --out and stop")
     args = ap.parse_args(argv)
+    if args.table:
+        print(table(json.loads(args.out.read_text())))
+        return 0
 
     params = mm.Params()
     files = sorted(p for p in args.meshes.iterdir()

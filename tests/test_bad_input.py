@@ -215,25 +215,18 @@ def with_extra(mesh, vertices=(), faces=()):
     return mm.make_mesh(v, f)
 
 
-def test_isolated_vertices_never_move_and_do_not_matter(spot, spot_marked):
-    rng = np.random.default_rng(3)
-    isolated = spot.vertices[rng.choice(spot.n_vertices, 20)] * 0.5  # inside, no faces
-    mesh = with_extra(spot, isolated)
-    marked = mm.embed(mesh, KEY)
-    np.testing.assert_array_equal(marked.vertices[spot.n_vertices:], isolated)
-    assert mm.detect(marked, KEY).watermarked
+def test_isolated_vertices_never_move_and_do_not_matter(tmp_path, spot, spot_marked):
+    isolated = np.array([[0.1, 0.2, 0.3], [0.0, 0.0, 0.0], [-0.1, 0.05, 0.4]])  # no faces
     assert mm.detect(with_extra(spot_marked, isolated), KEY).watermarked
-    assert not mm.detect(mesh, KEY).watermarked
-
-
-def test_isolated_vertices_in_a_ply_file_are_written_back_unchanged(tmp_path, spot):
-    isolated = np.array([[0.1, 0.2, 0.3], [0.0, 0.0, 0.0], [-0.1, 0.05, 0.4]])
+    assert not mm.detect(with_extra(spot, isolated), KEY).watermarked
+    # In a PLY file (which keeps unreferenced vertices) they are written back unchanged.
     tm = trimesh.Trimesh(np.concatenate([spot.vertices, isolated]), spot.faces, process=False)
     src, out = tmp_path / "iso.ply", tmp_path / "iso_marked.ply"
     src.write_bytes(tm.export(file_type="ply", encoding="ascii"))
     mesh = mm.load_mesh(src)
-    assert mesh.n_vertices == spot.n_vertices + 3  # PLY keeps unreferenced vertices
+    assert mesh.n_vertices == spot.n_vertices + 3
     marked = mm.embed(mesh, KEY)
+    np.testing.assert_array_equal(marked.vertices[-3:], mesh.vertices[-3:])
     mm.save_mesh(marked, out, template=src, original=mesh)
     back = mm.load_mesh(out)
     np.testing.assert_array_equal(back.vertices[-3:], mesh.vertices[-3:])

@@ -47,9 +47,14 @@ def test_golden_marked_spot(spot):
 
 def test_golden_identical_with_x64_and_partitionable_threefry_on_and_off():
     root = Path(__file__).resolve().parents[1]
+    import jax
+
+    here = (str(int(jax.config.jax_enable_x64)), str(int(jax.config.jax_threefry_partitionable)))
     runs = {}
     for x64 in ("0", "1"):
         for part in ("0", "1"):
+            if (x64, part) == here:
+                continue  # test_golden_marked_spot ran this combination in this process
             env = dict(os.environ, JAX_ENABLE_X64=x64, JAX_THREEFRY_PARTITIONABLE=part,
                        JAX_PLATFORMS="cpu", PYTHONPATH=str(root))
             runs[x64, part] = subprocess.Popen(
