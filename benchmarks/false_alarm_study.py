@@ -125,7 +125,22 @@ def main(argv=None) -> int:
     ap.add_argument("--only", nargs="*", help="mesh file names to include")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/false_alarm.json")
     ap.add_argument("--table", action="store_true", help="print the tables of --out and stop")
+    ap.add_argument("--merge", nargs="+", type=Path,
+                    help="merge the meshes of these result files into --out and stop")
     args = ap.parse_args(argv)
+    if args.merge:
+        parts = [json.loads(f.read_text()) for f in args.merge]
+        result = {**parts[0], "meshes": {}, "merged_from": [str(f.name) for f in args.merge]}
+        for part in parts:
+            result["meshes"].update(part["meshes"])
+        result["meshes"] = dict(sorted(result["meshes"].items()))
+        entries = [e[c] for e in result["meshes"].values()
+                   for c in ("unwatermarked", "watermarked_other_key")]
+        result["pooled"] = {f: pooled(entries, f)
+                            for f in ("p_value", "hoeffding", "gaussian_tail_not_a_bound")}
+        args.out.write_text(json.dumps(result, indent=2) + "\n")
+        print(table(result))
+        return 0
     if args.table:
         print(table(json.loads(args.out.read_text())))
         return 0
