@@ -126,6 +126,7 @@ def write_report() -> Path:
         "after 50 % Schroeder decimation; principal-axis drift ~0.7 deg at 40 % simplification.",
         "",
     ]
+    lines += _targets(runs)
     for run in runs:
         c = run["config"]
         p = c["params"]
@@ -158,6 +159,64 @@ def write_report() -> Path:
     lines += _benchmark_comparison()
     REPORT.write_text("\n".join(lines) + "\n")
     return REPORT
+
+
+def _find(run, attack, level):
+    for s in run["summary"]:
+        if s["attack"] == attack and str(s["level"]) == str(level):
+            return s
+    return None
+
+
+def _targets(runs) -> list[str]:
+    """Issue 3's targets, one line per run."""
+    out = ["## Against the targets of issue 3", "",
+           "Simplification (paper study): EER from Gaussian fits of z (of D_w in brackets), "
+           "TPR at false-alarm 1e-6 (Gaussian fit / empirical detection rate at the library's "
+           "decision level), axis drift at 40 %.", "",
+           "| mesh | Params | keys | EER 50 % quadric | EER 50 % vtk | TPR@1e-6 70 % quadric "
+           "| TPR@1e-6 70 % vtk | drift 40 % q / vtk (deg) | MRMS % |",
+           "|---|---|---|---|---|---|---|---|---|"]
+    for run in runs:
+        c = run["config"]
+        if c.get("study") != "paper":
+            continue
+        q50, v50 = _find(run, "quadric", 50), _find(run, "vtk", 50)
+        q70, v70 = _find(run, "quadric", 70), _find(run, "vtk", 70)
+        q40, v40 = _find(run, "quadric", 40), _find(run, "vtk", 40)
+
+        def e(s):
+            return "-" if s is None else f"{_eer(s)} ({_eer(s, 'dw_')})"
+
+        def t(s):
+            return ("-" if s is None else
+                    f"{_f(s['tpr_at_1e-6_gauss'])} / {_f(s['detection_rate'])}")
+
+        drift = (f"{_f(q40 and q40['axis_drift_deg_mean'], 3)} / "
+                 f"{_f(v40 and v40['axis_drift_deg_mean'], 3)}")
+        out.append(f"| {c['mesh']} | {c.get('params_preset')} | {c['n_keys']} | {e(q50)} "
+                   f"| {e(v50)} | {t(q70)} | {t(v70)} | {drift} "
+                   f"| {_f(run['summary'][0]['embed_mrms_pct_mean'], 4)} |")
+    out += ["", "Benchmark attacks (Params default): detection rate at the library's decision "
+            "level / TPR@1e-6 from the Gaussian fit.", "",
+            "| mesh | keys | noise 0.3 % | smoothing 30 | quantisation 8 bits | Loop "
+            "| midpoint | crop 10 % | simplification 70 % | MRMS % |",
+            "|---|---|---|---|---|---|---|---|---|---|"]
+    for run in runs:
+        c = run["config"]
+        if c.get("study") != "benchmark":
+            continue
+        cells = []
+        for attack, level in (("noise", 0.3), ("smoothing", 30), ("quantization", 8),
+                              ("subdivision", "loop"), ("subdivision", "midpoint"),
+                              ("crop", 10), ("simplification", 70)):
+            s = _find(run, attack, level)
+            cells.append("-" if s is None else
+                         f"{_f(s['detection_rate'], 2)} / {_f(s['tpr_at_1e-6_gauss'], 2)}")
+        out.append(f"| {c['mesh']} | {c['n_keys']} | " + " | ".join(cells)
+                   + f" | {_f(run['summary'][0]['embed_mrms_pct_mean'], 4)} |")
+    out.append("")
+    return out
 
 
 def _benchmark_comparison() -> list[str]:

@@ -510,6 +510,35 @@ class ExperimentResult:
                      f"on {c['workers']} worker(s)")
         return "\n".join(lines)
 
+    @classmethod
+    def load(cls, folder: str | os.PathLike) -> ExperimentResult:
+        """Read back what ``write`` wrote (``keys.csv`` or ``keys.csv.gz``) from ``folder``."""
+        import gzip
+
+        folder = Path(folder)
+        data = json.loads((folder / "results.json").read_text())
+        attacks = [tuple(a) for a in data["attacks"]]
+        plain, packed = folder / "keys.csv", folder / "keys.csv.gz"
+        if plain.exists():
+            text = plain.read_text()
+        else:
+            with gzip.open(packed, "rt") as fh:
+                text = fh.read()
+        rows = list(csv.DictReader(io.StringIO(text)))
+        n_keys, n_att = int(data["config"]["n_keys"]), len(attacks)
+        per_key = {name: np.full((n_keys, n_att), np.nan) for name in _FIELDS}
+        per_key["mrms_pct"] = np.full(n_keys, np.nan)
+        per_key["embed_s"] = np.full(n_keys, np.nan)
+        per_key["attack_s"] = np.full((n_keys, n_att), np.nan)
+        for i, row in enumerate(rows):
+            k, col = int(row["key_index"]), i % n_att
+            for name in _FIELDS:
+                value = row[name]
+                per_key[name][k, col] = float(value) if value != "" else np.nan
+            if col == 0 and row["embed_mrms_pct"] != "":
+                per_key["mrms_pct"][k] = float(row["embed_mrms_pct"])
+        return cls(data["config"], attacks, per_key, data["summary"], data.get("errors", []))
+
     def write(self, out_dir: str | os.PathLike, *, plot: bool = True) -> dict[str, Path]:
         """Write results.json, keys.csv, summary.csv and roc.png into ``out_dir``."""
         out = Path(out_dir)

@@ -120,8 +120,10 @@ def roc_figure(
     ax.set_ylabel("false rejection probability")
     c = result.config
     what = "z" if score == "z" else "D_w"
-    ax.set_title(title or f"{c['mesh']}: {c['n_keys']} keys, {c['attacks']} attacks "
-                 f"(score {what}; lines: Gaussian fits, dots: empirical)", fontsize=8.5)
+    preset = f", Params {c['params_preset']}" if c.get("params_preset") else ""
+    ax.set_title(title or f"{c['mesh']} ({c['n_vertices']} vertices): {c['n_keys']} keys"
+                 f"{preset}; {c['attacks']} attacks\nscore {what}; lines: Gaussian fits, "
+                 "dots: empirical", fontsize=8.5)
     ax.grid(True, which="major", lw=0.4, alpha=0.5)
     ax.legend(fontsize=7, loc="lower left", ncol=2 if len(result.summary) > 8 else 1)
     fig.tight_layout()

@@ -172,6 +172,11 @@ def test_write_outputs(small_result, tmp_path):
     assert rows[0].startswith("key_index,attack,level")
     summary = paths["summary"].read_text().strip().splitlines()
     assert len(summary) == 3 and "log10_eer_gauss" in summary[0]
+    back = ex.ExperimentResult.load(tmp_path)
+    np.testing.assert_allclose(back.per_key["z_right"], small_result.per_key["z_right"],
+                               rtol=1e-5)
+    np.testing.assert_array_equal(back.per_key["wm_right"], small_result.per_key["wm_right"])
+    assert back.attacks == [tuple(a) for a in small_result.attacks]
 
 
 def test_presets_and_bad_inputs(spot):
