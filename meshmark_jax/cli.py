@@ -201,6 +201,50 @@ def cmd_experiment(args) -> int:
     return 0
 
 
+def cmd_scan(args) -> int:
+    from .scan import RowWriter, format_for, read_keyfile, scan
+
+    params = _params(args)
+    keys = read_keyfile(args.keys)
+    fmt = format_for(args.out)
+    if args.out is not None and Path(args.out).exists() and not args.force:
+        raise MeshmarkError(f"{args.out}: exists (use --force to replace it)")
+    stream = open(args.out, "w", encoding="utf-8", newline="") if args.out else sys.stdout
+    t0 = time.perf_counter()
+    files = errors = marks = 0
+    try:
+        writer = RowWriter(stream, fmt)
+        current = None
+        for row in scan(args.paths, keys, params, workers=args.workers,
+                        scheduler=args.scheduler, progress=None if args.quiet else sys.stderr):
+            writer.write([row])
+            if row["file"] != current:
+                current, files = row["file"], files + 1
+            errors += row["error"] is not None
+            marks += bool(row["watermarked"])
+    finally:
+        if stream is not sys.stdout:
+            stream.close()
+    seconds = time.perf_counter() - t0
+    print(f"scanned {files} files against {len(keys)} keys in {seconds:.1f} s "
+          f"({files / max(seconds, 1e-9):.2f} files/s): {marks} marks found, {errors} files "
+          f"failed" + (f"; rows in {args.out}" if args.out else ""), file=sys.stderr)
+    return 0
+
+
+def cmd_keys_add(args) -> int:
+    from .keys import Key
+    from .scan import NamedKey, add_keys
+
+    if args.name and len(args.key_files) != 1:
+        raise MeshmarkError("--name needs exactly one key file")
+    items = [NamedKey(args.name or Path(f).stem, Key.from_file(f)) for f in args.key_files]
+    add_keys(args.keylist, items)
+    for item in items:
+        print(f"added key {item.name} ({item.key.fingerprint}) to {args.keylist} (mode 0600)")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="meshmark", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -253,6 +297,26 @@ def build_parser() -> argparse.ArgumentParser:
                    help="measure the embedding MRMS on every N-th key (0: never)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_experiment)
+
+    p = sub.add_parser("scan", help="test every mesh of folder trees for every listed key")
+    p.add_argument("paths", nargs="+", type=Path, help="mesh files or folders (walked)")
+    p.add_argument("--keys", type=Path, required=True, metavar="KEYFILE",
+                   help="key list: one key file path, or NAME<TAB>64 hex digits, per line")
+    p.add_argument("--out", type=Path, help="results .csv or .json (JSON lines); default: "
+                   "CSV on stdout")
+    p.add_argument("--workers", type=int, default=1, help="local worker processes")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run on a Dask distributed scheduler, e.g. tcp://10.0.0.5:8786")
+    p.add_argument("--force", action="store_true", help="replace an existing --out file")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_param_args(p)
+    p.set_defaults(func=cmd_scan)
+
+    p = sub.add_parser("keys-add", help="append key files to a scan key list (mode 0600)")
+    p.add_argument("keylist", type=Path, help="the key list (KEYFILE of 'meshmark scan')")
+    p.add_argument("key_files", nargs="+", type=Path, help="key files from 'meshmark keygen'")
+    p.add_argument("--name", help="name to report the key under (default: file stem)")
+    p.set_defaults(func=cmd_keys_add)
     return parser
 
 
