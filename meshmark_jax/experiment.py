@@ -232,11 +232,12 @@ def _run_block(job: _Job, indices: Sequence[int]) -> dict:
     out = {name: np.full((len(indices), a), np.nan) for name in _FIELDS}
     out["mrms_pct"] = np.full(len(indices), np.nan)
     out["embed_s"] = np.zeros(len(indices))
+    out["cpu_s"] = np.zeros(len(indices))
     out["attack_s"] = np.zeros((len(indices), a))
     out["errors"] = []
     params = job.params
     for row, k in enumerate(indices):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         marked = embed(job.mesh, job.right[k], params)
         out["embed_s"][row] = time.perf_counter() - t0
         if k in job.mrms_keys:
@@ -261,6 +262,7 @@ def _run_block(job: _Job, indices: Sequence[int]) -> dict:
             out["axis_drift_deg"][row, col] = axis_angle_deg(axis0, an.frame.axis)
             out["n_vertices"][row, col] = attacked.n_vertices
             out["attack_s"][row, col] = time.perf_counter() - t1
+        out["cpu_s"][row] = time.process_time() - c0
     return out
 
 
@@ -529,6 +531,7 @@ class ExperimentResult:
         per_key = {name: np.full((n_keys, n_att), np.nan) for name in _FIELDS}
         per_key["mrms_pct"] = np.full(n_keys, np.nan)
         per_key["embed_s"] = np.full(n_keys, np.nan)
+        per_key["cpu_s"] = np.full(n_keys, np.nan)
         per_key["attack_s"] = np.full((n_keys, n_att), np.nan)
         for i, row in enumerate(rows):
             k, col = int(row["key_index"]), i % n_att
@@ -677,7 +680,7 @@ def run_experiment(
                     bar.update(len(blocks[i]))
     wall = time.perf_counter() - t0
     per_key = {name: np.concatenate([parts[i][name] for i in range(len(blocks))])
-               for name in (*_FIELDS, "mrms_pct", "embed_s", "attack_s")}
+               for name in (*_FIELDS, "mrms_pct", "embed_s", "attack_s", "cpu_s")}
     errors = [e for i in range(len(blocks)) for e in parts[i]["errors"]]
     config = {
         "mesh": mesh_name, "n_vertices": mesh.n_vertices, "n_faces": mesh.n_faces,
@@ -688,6 +691,8 @@ def run_experiment(
         "mrms_every": int(mrms_every), "mrms_samples": int(mrms_samples),
         "mrms_measured": int(np.isfinite(per_key["mrms_pct"]).sum()),
         "wall_s": wall, "embed_s_mean": float(per_key["embed_s"].mean()),
+        "cpu_s_per_key_mean": float(per_key["cpu_s"].mean()),
+        "cpu_s_per_key_median": float(np.median(per_key["cpu_s"])),
         "attack_s_mean": [float(x) for x in per_key["attack_s"].mean(axis=0)],
     }  # fmt: skip
     result = ExperimentResult(config, [(n, lv) for n, lv, _ in specs], per_key, [], errors)
