@@ -3,8 +3,10 @@
     python benchmarks/bench_detect.py            # full table (about 10 minutes on 2 cores)
     python benchmarks/bench_detect.py --quick    # spot and bunny, 200 keys
 
-Each (mesh, keys, method) runs in a fresh subprocess, so its peak RSS (``ru_maxrss``) is
-its own. Methods:
+Each (mesh, keys) runs in a fresh subprocess that times every method, interleaved over
+``--rounds`` rounds (the machine is shared: the best round of each is kept, CPU time is
+recorded beside wall time); the peak RSS (``ru_maxrss``) of ``detect_many`` comes from
+another subprocess that runs nothing else. Methods:
 
 - ``detect_many``: the library's default (``method="sorted"``, batched.py); the time includes
   building the per-mesh structures; compile time is the first call minus a warm call.
@@ -14,8 +16,8 @@ its own. Methods:
 - ``numpy_sorted``: theta sorted once with float64 prefix sums; per key, searchsorted of the
   interval bounds and a vectorised pass over the vertices inside the intervals.
 
-Run time is the median of several warm runs (one for the slow cases). The naive loop is
-timed on 1000 keys only; its 10,000-key row is that per-key time times 10,000 (marked).
+The naive loop and vmap get one warm run on at most 1000 keys; a 10,000-key row of theirs is
+that per-key time times 10,000 (marked). vmap is skipped on igea (minutes).
 Throughput is keys x vertices per second. Results: benchmarks/results/bench_detect.json.
 """
 
@@ -115,19 +117,18 @@ def numpy_sorted(theta, d, valid, iv, b, min_vertices):
     return out
 
 
-# ---------------------------------------------------------------- one case per process
+# ---------------------------------------------------------------- one (mesh, keys) per process
 
 
-def _timed(fn, repeats):
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        result = fn()
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times)), result
+def _clock(fn):
+    w, c = time.perf_counter(), time.process_time()
+    result = fn()
+    return time.perf_counter() - w, time.process_time() - c, result
 
 
-def worker(mesh_name: str, n_keys: int, method: str, cache: Path) -> dict:
+def worker(mesh_name: str, n_keys: int, methods: list[str], cache: Path, rounds: int) -> list:
+    """Time ``methods`` on one mesh, interleaved over ``rounds`` (the machine is shared:
+    each method's best round is kept, and CPU time is recorded beside wall time)."""
     import jax
 
     import meshmark_jax as mm
@@ -142,29 +143,67 @@ def worker(mesh_name: str, n_keys: int, method: str, cache: Path) -> dict:
         iv = LabelledIntervals(z["starts"][:n_keys], z["ends"][:n_keys], z["labels"][:n_keys])
     theta, d, valid = (np.asarray(a) for a in (an.theta, an.d, an.valid))
     rss_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    row = {"mesh": mesh_name, "vertices": mesh.n_vertices, "keys": n_keys, "method": method}
-    if method in ("detect_many", "vmap"):
-        lib = "sorted" if method == "detect_many" else "vmap"
-        t0 = time.perf_counter()
-        first = mm.detect_many(an, iv, params, method=lib)
-        first_s = time.perf_counter() - t0
-        run_s, out = _timed(lambda: mm.detect_many(an, iv, params, method=lib), 3)
-        row.update(compile_s=max(first_s - run_s, 0.0), run_s=run_s)
-        z = out.z
-        del first
+    slow_keys = min(n_keys, 1000)  # the naive loop and vmap are timed on at most 1000 keys
+    slow_iv = LabelledIntervals(*(a[:slow_keys] for a in iv))
+
+    def run(method):
         if method == "detect_many":
-            build_s, sm = _timed(lambda: jax.block_until_ready(
-                batched.sorted_mesh(an.theta, an.d, an.valid)), 3)
-            row.update(build_s=build_s, bucket=int(sm.prefix.shape[0] - 1))
-    else:
-        fn = numpy_naive if method == "numpy_naive" else numpy_sorted
-        run_s, z = _timed(lambda: fn(theta, d, valid, iv, params.b, params.min_vertices),
-                          1 if method == "numpy_naive" or n_keys > 1000 else 3)
-        row.update(compile_s=0.0, run_s=run_s)
-    np.save(cache / f"z-{mesh_name}-{n_keys}-{method}.npy", np.asarray(z, np.float64))
-    row["peak_rss_mib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    row["rss_before_detection_mib"] = rss_before
-    return row
+            return mm.detect_many(an, iv, params).z
+        if method == "vmap":
+            return mm.detect_many(an, slow_iv, params, method="vmap").z
+        if method == "numpy_naive":
+            return numpy_naive(theta, d, valid, slow_iv, params.b, params.min_vertices)
+        return numpy_sorted(theta, d, valid, iv, params.b, params.min_vertices)
+
+    rows = {}
+    for method in methods:  # first calls: compilation
+        wall, _, z = _clock(lambda m=method: run(m))
+        rows[method] = {"mesh": mesh_name, "vertices": mesh.n_vertices, "keys": n_keys,
+                        "method": method, "first_s": wall, "walls": [], "cpus": []}  # fmt: skip
+        np.save(cache / f"z-{mesh_name}-{n_keys}-{method}.npy", np.asarray(z, np.float64))
+    for r in range(rounds):
+        for method in methods:
+            if method in ("numpy_naive", "vmap") and r > 0:
+                continue  # slow: one warm run
+            wall, cpu, _ = _clock(lambda m=method: run(m))
+            rows[method]["walls"].append(wall)
+            rows[method]["cpus"].append(cpu)
+    out = []
+    for method, row in rows.items():
+        timed = slow_keys if method in ("numpy_naive", "vmap") else n_keys
+        scale = n_keys / timed
+        row["run_s"] = min(row["walls"]) * scale
+        row["cpu_s"] = min(row["cpus"]) * scale
+        row["compile_s"] = max(row["first_s"] - min(row["walls"]), 0.0) if method in (
+            "detect_many", "vmap") else 0.0
+        if timed != n_keys:
+            row["extrapolated_from"] = timed
+        out.append(row)
+    if "detect_many" in rows:
+        wall, _, sm = _clock(lambda: jax.block_until_ready(
+            batched.sorted_mesh(an.theta, an.d, an.valid)))
+        rows["detect_many"].update(build_s=wall, bucket=int(sm.prefix.shape[0] - 1))
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    for row in out:
+        row["process_peak_rss_mib"] = peak
+        row["rss_before_detection_mib"] = rss_before
+    return out
+
+
+def memory_worker(mesh_name: str, n_keys: int, cache: Path) -> dict:
+    """Peak RSS of a process that loads, analyses and runs ``detect_many`` (twice) only."""
+    import meshmark_jax as mm
+    from meshmark_jax.keys import LabelledIntervals
+
+    params = mm.Params()
+    an = mm.analyse(mm.load_mesh(SHARED / MESHES[mesh_name]), params)
+    with np.load(cache / "intervals.npz") as z:
+        iv = LabelledIntervals(z["starts"][:n_keys], z["ends"][:n_keys], z["labels"][:n_keys])
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    for _ in range(2):
+        mm.detect_many(an, iv, params)
+    return {"mesh": mesh_name, "keys": n_keys, "rss_before_detection_mib": before,
+            "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
 
 
 # ---------------------------------------------------------------- driver
@@ -186,18 +225,34 @@ def machine() -> dict:
             "load_average_at_start": os.getloadavg()}  # fmt: skip
 
 
+def _subprocess(args: list[str]):
+    cmd = [sys.executable, __file__, *args]
+    res = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT,
+                         env={**os.environ, "PYTHONPATH": str(ROOT)})  # fmt: skip
+    if res.returncode != 0:
+        print(res.stderr, file=sys.stderr)
+        raise SystemExit(f"worker failed: {' '.join(args)}")
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="spot and bunny, 200 keys")
     ap.add_argument("--meshes", default=",".join(MESHES))
     ap.add_argument("--keys", default="1000,10000")
+    ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/bench_detect.json")
-    ap.add_argument("--worker", nargs=4, metavar=("MESH", "KEYS", "METHOD", "CACHE"),
-                    help=argparse.SUPPRESS)
+    ap.add_argument("--worker", nargs=5, help=argparse.SUPPRESS)
+    ap.add_argument("--memory-worker", nargs=3, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.worker:
-        mesh_name, n_keys, method, cache = args.worker
-        print(json.dumps(worker(mesh_name, int(n_keys), method, Path(cache))))
+        mesh_name, n_keys, methods, cache, rounds = args.worker
+        print(json.dumps(worker(mesh_name, int(n_keys), methods.split(","), Path(cache),
+                                int(rounds))))  # fmt: skip
+        return 0
+    if args.memory_worker:
+        mesh_name, n_keys, cache = args.memory_worker
+        print(json.dumps(memory_worker(mesh_name, int(n_keys), Path(cache))))
         return 0
 
     import meshmark_jax as mm
@@ -206,7 +261,7 @@ def main(argv=None) -> int:
     meshes = ["spot", "bunny"] if args.quick else args.meshes.split(",")
     key_counts = [200] if args.quick else [int(k) for k in args.keys.split(",")]
     info = machine()
-    rows = []
+    rows, memory = [], []
     with tempfile.TemporaryDirectory() as tmp:
         cache = Path(tmp)
         t0 = time.perf_counter()
@@ -217,31 +272,20 @@ def main(argv=None) -> int:
               file=sys.stderr)
         for mesh_name in meshes:
             for n_keys in key_counts:
-                methods = ["detect_many", "numpy_sorted"]
-                if n_keys <= 1000:
-                    methods += ["vmap", "numpy_naive"]
-                for method in methods:
-                    cmd = [sys.executable, __file__, "--worker", mesh_name, str(n_keys),
-                           method, tmp]  # fmt: skip
-                    res = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT,
-                                         env={**os.environ, "PYTHONPATH": str(ROOT)})  # fmt: skip
-                    if res.returncode != 0:
-                        print(res.stderr, file=sys.stderr)
-                        raise SystemExit(f"worker failed: {mesh_name} {n_keys} {method}")
-                    row = json.loads(res.stdout.strip().splitlines()[-1])
-                    print(f"  {mesh_name:8s} {n_keys:6d} {method:13s} {row['run_s']:8.3f} s",
-                          file=sys.stderr)
-                    rows.append(row)
-            # a naive row for the largest key count, from its per-key time on fewer keys
-            timed = [r for r in rows if r["mesh"] == mesh_name and r["method"] == "numpy_naive"]
-            for n_keys in key_counts:
-                if timed and n_keys > timed[0]["keys"]:
-                    rows.append({**timed[0], "keys": n_keys, "extrapolated_from": timed[0]["keys"],
-                                 "run_s": timed[0]["run_s"] * n_keys / timed[0]["keys"],
-                                 "peak_rss_mib": None})  # fmt: skip
+                methods = ["detect_many", "numpy_sorted", "numpy_naive"]
+                if n_keys <= 1000 and mesh_name != "igea":
+                    methods.append("vmap")
+                got = _subprocess(["--worker", mesh_name, str(n_keys), ",".join(methods), tmp,
+                                   str(args.rounds)])  # fmt: skip
+                for row in got:
+                    print(f"  {mesh_name:8s} {n_keys:6d} {row['method']:13s} "
+                          f"{row['run_s']:8.3f} s wall {row['cpu_s']:8.3f} s cpu", file=sys.stderr)
+                rows += got
+                memory.append(_subprocess(["--memory-worker", mesh_name, str(n_keys), tmp]))
         _agreement(rows, cache)
     _ratios(rows)
-    report = {"machine": info, "schedule_seconds": schedule_s, "rows": rows}
+    report = {"machine": info, "load_average_at_end": os.getloadavg(),
+              "schedule_seconds": schedule_s, "rows": rows, "memory": memory}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(report, indent=2))
     print(table(report))
@@ -254,8 +298,10 @@ def _agreement(rows, cache: Path) -> None:
     for r in rows:
         ref = cache / f"z-{r['mesh']}-{r['keys']}-detect_many.npy"
         own = cache / f"z-{r['mesh']}-{r['keys']}-{r['method']}.npy"
-        if ref.exists() and own.exists() and "extrapolated_from" not in r:
-            r["max_abs_dz_vs_detect_many"] = float(np.max(np.abs(np.load(ref) - np.load(own))))
+        if ref.exists() and own.exists():
+            a, b = np.load(ref), np.load(own)
+            k = min(a.size, b.size)  # the slow methods ran on the first 1000 keys
+            r["max_abs_dz_vs_detect_many"] = float(np.max(np.abs(a[:k] - b[:k])))
 
 
 def _ratios(rows) -> None:
@@ -266,25 +312,34 @@ def _ratios(rows) -> None:
         for base in ("numpy_sorted", "numpy_naive"):
             if base in same:
                 r[f"speedup_vs_{base}"] = same[base]["run_s"] / r["run_s"]
+                r[f"cpu_speedup_vs_{base}"] = same[base]["cpu_s"] / r["cpu_s"]
 
 
 def table(report) -> str:
     m = report["machine"]
     lines = [f"machine: {m['cpu']}, {m['cores']} cores, jax {m['jax']} ({m['backend']}), "
-             f"{m['date']}, load average at start {m['load_average_at_start'][0]:.1f}",
+             f"{m['date']}, load average {m['load_average_at_start'][0]:.1f} at start, "
+             f"{report['load_average_at_end'][0]:.1f} at end",
              "",
-             "| mesh | vertices | keys | method | compile s | run s | ms/key | "
-             "M key-vertex/s | x sorted | x naive | peak RSS MiB |",
-             "|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
+             "| mesh | vertices | keys | method | compile s | run s (wall) | ms/key | "
+             "M key-vertex/s | x sorted (wall / cpu) | x naive (wall / cpu) |",
+             "|---|---:|---:|---|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
     for r in report["rows"]:
-        note = (f" (per-key time of {r['extrapolated_from']} keys)"
+        note = (f" (timed on {r['extrapolated_from']} keys)"
                 if "extrapolated_from" in r else "")
-        rss = f"{r['peak_rss_mib']:.0f}" if r.get("peak_rss_mib") else "-"
         lines.append(
             f"| {r['mesh']} | {r['vertices']} | {r['keys']} | {r['method']}{note} | "
             f"{r['compile_s']:.2f} | {r['run_s']:.3f} | {r['ms_per_key']:.4f} | "
-            f"{r['mkeyvertex_per_s']:.0f} | {r.get('speedup_vs_numpy_sorted', float('nan')):.1f} | "
-            f"{r.get('speedup_vs_numpy_naive', float('nan')):.1f} | {rss} |")
+            f"{r['mkeyvertex_per_s']:.0f} | "
+            f"{r.get('speedup_vs_numpy_sorted', float('nan')):.1f} / "
+            f"{r.get('cpu_speedup_vs_numpy_sorted', float('nan')):.1f} | "
+            f"{r.get('speedup_vs_numpy_naive', float('nan')):.1f} / "
+            f"{r.get('cpu_speedup_vs_numpy_naive', float('nan')):.1f} |")
+    lines += ["", "| mesh | keys | RSS before detect_many MiB | peak RSS MiB |",
+              "|---|---:|---:|---:|"]
+    for r in report["memory"]:
+        lines.append(f"| {r['mesh']} | {r['keys']} | {r['rss_before_detection_mib']:.0f} | "
+                     f"{r['peak_rss_mib']:.0f} |")
     return "\n".join(lines)
 
 

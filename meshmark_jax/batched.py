@@ -120,25 +120,29 @@ def _order_key(x: jax.Array) -> jax.Array:
 
 
 def grid_index(values: np.ndarray, size: int) -> GridIndex:
-    """Build a ``GridIndex`` of ``values (n,) float32`` padded to ``size`` (host)."""
-    vals = np.sort(np.asarray(values, np.float32))
+    """Build a ``GridIndex`` (NumPy leaves) of ``values (n,) float32`` padded to ``size``.
+
+    Host side; ``values`` already sorted is cheapest (they are sorted if not).
+    """
+    vals = np.asarray(values, np.float32)
+    if vals.size > 1 and not np.all(vals[1:] >= vals[:-1]):
+        vals = np.sort(vals)
     n = vals.shape[0]
     padded = np.full(size, np.inf, np.float32)
     padded[:n] = vals
     if n == 0:
-        return GridIndex(jnp.asarray(padded), jnp.zeros(size + 1, jnp.int32),
-                         jnp.uint32(0), jnp.uint32(31), jnp.int32(0))  # fmt: skip
+        return GridIndex(padded, np.zeros(size + 1, np.int32), np.uint32(0), np.uint32(31),
+                         np.int32(0))  # fmt: skip
     keys = _order_key_np(vals)
     base = keys[0]
     span = int(keys[-1]) - int(base)
     shift = 0
     while (span >> shift) >= size:
         shift += 1
-    cells = ((keys - base) >> np.uint32(shift)).astype(np.int64)
-    first = np.searchsorted(cells, np.arange(size + 1), side="left").astype(np.int32)
+    cells = ((keys - base) >> np.uint32(shift)).astype(np.int32)
+    first = np.searchsorted(cells, np.arange(size + 1, dtype=np.int32)).astype(np.int32)
     steps = int(np.max(np.diff(first))).bit_length()
-    return GridIndex(jnp.asarray(padded), jnp.asarray(first), jnp.uint32(base),
-                     jnp.uint32(shift), jnp.int32(steps))  # fmt: skip
+    return GridIndex(padded, first, np.uint32(base), np.uint32(shift), np.int32(steps))
 
 
 def _take(table: jax.Array, index: jax.Array) -> jax.Array:
@@ -249,15 +253,17 @@ def sorted_mesh(theta, d, valid, size: int | None = None) -> SortedMesh:
     pref32[:, 3] = (prefix[:, 2] - pref32[:, 2].astype(np.float64)).astype(np.float32)
     pref32[:, 5] = (prefix[:, 4] - pref32[:, 4].astype(np.float64)).astype(np.float32)
     # ranks of d_r in theta order; padding entries rank above every real value
+    by_value = np.argsort(d_s, kind="stable")
     ranks = np.arange(size, dtype=np.int64)
-    ranks[np.argsort(d_s, kind="stable")] = np.arange(n)
+    ranks[by_value] = np.arange(n)
     levels = -(-int(size).bit_length() // DIGIT_BITS)  # a rank query c <= size < R^levels
-    return SortedMesh(
+    host = SortedMesh(
         theta=grid_index(theta_s, size),
-        prefix=jnp.asarray(pref32),
-        d=grid_index(d_s, size),
-        wavelet=jnp.asarray(wavelet_matrix(ranks, levels, DIGIT_BITS)),
+        prefix=pref32,
+        d=grid_index(d_s[by_value], size),
+        wavelet=wavelet_matrix(ranks, levels, DIGIT_BITS),
     )
+    return jax.device_put(host)  # one transfer of every leaf
 
 
 def sorted_statistics(
