@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 import time
 from functools import partial
@@ -36,16 +35,21 @@ ATTACKS = {
     "crop10": partial(attacks.crop, fraction=0.1),
 }
 
+BASE = mm.Params(t_deg=0.7, eps_deg=0.35)
 CANDIDATES = {
     "paper": mm.Params.paper(),
     "paper-surface": mm.Params(),
     "t0.7": mm.Params(t_deg=0.7, eps_deg=0.7),
-    "t0.7-e0.35": mm.Params(t_deg=0.7, eps_deg=0.35),
+    "t0.7-e0.35": BASE,
     "t0.5-e0.25": mm.Params(t_deg=0.5, eps_deg=0.25),
-    "t0.7-reach1.5": mm.Params(t_deg=0.7, eps_deg=0.35, reach=1.5, target=0.7),
-    "t0.7-area-reach1.5": mm.Params(t_deg=0.7, eps_deg=0.35, reach=1.5, target=0.7,
-                                    operator="area"),
-    "t0.7-reach2": mm.Params(t_deg=0.7, eps_deg=0.35, reach=2.0, target=0.5),
+    "reach1.5-target0.7": BASE.replace(reach=1.5, target=0.7),
+    "reach1.5-target0.5": BASE.replace(reach=1.5, target=0.5),
+    "reach1.5-target0.0": BASE.replace(reach=1.5, target=0.0),
+    "reach2-target0.3": BASE.replace(reach=2.0, target=0.3),
+    "reach2-target0.0": BASE.replace(reach=2.0, target=0.0),
+    "reach1.3-target0.0": BASE.replace(reach=1.3, target=0.0),
+    "ball0.02-reach1.5-target0.0": BASE.replace(reach=1.5, target=0.0, operator="ball",
+                                                radius=0.02),
 }
 
 

@@ -57,6 +57,17 @@ def analyse(mesh: Mesh, params: Params | None = None) -> Analysis:
         Mesh(v32.astype(np.float64), mesh.faces), params.operator, params.radius
     )
     frame, r, theta, d, valid = analyse_arrays(
-        jnp.asarray(v32), jnp.asarray(mesh.faces, jnp.int32), op, params.moments
+        jnp.asarray(v32), jnp.asarray(distinct_faces(mesh.faces), jnp.int32), op, params.moments
     )
     return Analysis(frame, r, theta, d, valid, norm)
+
+
+def distinct_faces(faces: np.ndarray) -> np.ndarray:
+    """Faces with repeated copies (the same three vertices in any order) removed, ``(g, 3)``.
+
+    A duplicated triangle is not more surface: without this, the surface moments of a mesh
+    that gained duplicate faces would shift its frame.
+    """
+    faces = np.asarray(faces)
+    _, first = np.unique(np.sort(faces, axis=1), axis=0, return_index=True)
+    return faces[np.sort(first)]

@@ -21,6 +21,13 @@ OPERATORS = ("umbrella", "area", "ball")
 class Params:
     """Settings of key schedule, embedding and detection.
 
+    The defaults differ from the paper where measurement said so (benchmarks/tune_defaults.py,
+    results in benchmarks/results/): surface moments (the vertex frame tilts under
+    simplification, NOTES fact 2), and intervals of 0.7 deg with gaps under 0.35 deg (the
+    surface frame tilts by < 0.05 deg, so narrower intervals are safe, and twice as many of
+    them raise z by about sqrt(2): on fish 13.8 vs 8.9 unattacked, 8.2 vs 5.7 after 50 %
+    quadric simplification).
+
     Attributes:
         t_deg: length t of each labelled theta-interval, degrees (sec. 3.1; NOTES: degrees).
         eps_deg: gaps between labelled intervals are U(0, eps) degrees; the first interval
@@ -41,8 +48,8 @@ class Params:
         alpha: false-alarm level of the decision ``watermarked = p_value <= alpha``.
     """
 
-    t_deg: float = 1.4
-    eps_deg: float = 1.4
+    t_deg: float = 0.7
+    eps_deg: float = 0.35
     b: float = 0.6
     min_vertices: int = 10
     moments: str = "surface"
@@ -80,7 +87,7 @@ class Params:
     @classmethod
     def paper(cls) -> Params:
         """The paper's scheme as written: vertex moments, 1-ring mean, t = 1.4, b = 0.6."""
-        return cls(moments="vertex", operator="umbrella", t_deg=1.4, b=0.6)
+        return cls(moments="vertex", operator="umbrella", t_deg=1.4, eps_deg=1.4, b=0.6)
 
     def replace(self, **changes) -> Params:
         return dataclasses.replace(self, **changes)
