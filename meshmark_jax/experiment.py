@@ -48,7 +48,7 @@ import jax.numpy as jnp
 import numpy as np
 from scipy.stats import norm, rankdata
 
-from .analysis import Analysis, analyse_arrays
+from .analysis import Analysis, analyse_arrays, distinct_faces
 from .detect import IllConditionedAxisWarning, detect_many
 from .embed import embed
 from .errors import MeshmarkError
@@ -176,14 +176,18 @@ def padded_analysis(mesh: Mesh, params: Params) -> Analysis:
     """
     validate_mesh(mesh)
     v32, norm = normalise(mesh.vertices)
-    op = build_neighbourhood(Mesh(v32.astype(np.float64), mesh.faces), params.operator)
-    n, f, e = v32.shape[0], mesh.faces.shape[0], int(op.senders.shape[0])
+    # the same host steps as ``analysis.analyse``; only the padding is added
+    op = build_neighbourhood(
+        Mesh(v32.astype(np.float64), mesh.faces), params.operator, params.radius
+    )
+    frame_faces = distinct_faces(mesh.faces)
+    n, f, e = v32.shape[0], frame_faces.shape[0], int(op.senders.shape[0])
     n_pad, f_pad, e_pad = _bucket(n), _bucket(f), _bucket(e)
     vertices = np.empty((n_pad, 3), np.float32)
     vertices[:n] = v32
     vertices[n:] = v32.astype(np.float64).mean(axis=0).astype(np.float32)
     faces = np.zeros((f_pad, 3), np.int32)
-    faces[:f] = mesh.faces
+    faces[:f] = frame_faces
     pad_e = e_pad - e
     op_pad = Neighbourhood(
         jnp.concatenate([op.senders, jnp.zeros(pad_e, jnp.int32)]),

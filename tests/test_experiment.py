@@ -88,7 +88,10 @@ def test_axis_angle_is_sign_insensitive():
 # ---------------------------------------------------------------- padded analysis
 
 
-@pytest.mark.parametrize("params", [mm.Params(), mm.Params.paper()], ids=["default", "paper"])
+@pytest.mark.parametrize(
+    "params", [mm.Params(), mm.Params.paper(), mm.Params(operator="ball")],
+    ids=["default", "paper", "ball"],
+)
 def test_padded_analysis_detects_like_the_plain_one(spot_marked, params):
     attacked = attacks.simplify(spot_marked, 0.3)
     keys = [1234, 99]
