@@ -126,6 +126,7 @@ def write_report() -> Path:
         "after 50 % Schroeder decimation; principal-axis drift ~0.7 deg at 40 % simplification.",
         "",
     ]
+    lines += _findings()
     lines += _targets(runs)
     for run in runs:
         c = run["config"]
@@ -159,6 +160,55 @@ def write_report() -> Path:
     lines += _benchmark_comparison()
     REPORT.write_text("\n".join(lines) + "\n")
     return REPORT
+
+
+def _findings() -> list[str]:
+    """What the committed runs (2026-12-14, 2-core machine shared with other jobs) showed."""
+    return [
+        "## Findings (committed runs; key counts were cut by machine time, see each table)",
+        "",
+        "- **The paper's scheme as written (`Params.paper()`: vertex moments, t = 1.4 deg) does",
+        "  not reproduce the paper on these meshes.** Unattacked it is fine (fish: z = 8.9,",
+        "  EER 1e-15.7; dilo 1e-13.9), but vertex-moment axes drift by 1.0-2.0 deg (fish) and",
+        "  1.2-11 deg (dilo) already at 15-50 % simplification, more than t/2 = 0.7 deg, and the",
+        "  mark is gone: EER 1e-1.1 (quadric) / 1e-2.1 (VTK) at 15 % on fish, ~0.5 from 30 %.",
+        "  The paper reports 0.7 deg at 40 % on its Foot; NOTES fact 2 measured 0.8-3 deg.",
+        "- **The library default (surface moments, t = 0.7, eps = 0.35 deg, umbrella H)",
+        "  reproduces and, on fish and the bunny, beats the paper's 1e-3 at 50 %:** fish",
+        "  EER 1e-6.5 (quadric) / 1e-6.4 (VTK), bunny 1e-4.7 / 1e-7.8, all right keys detected",
+        "  at the 1e-6 decision level except 1 of 20 (bunny, quadric 50 %). Surface-moment axes",
+        "  drift only 0.002-0.05 deg. **dilo fails with quadric simplification** (EER 1e-0.9 at",
+        "  50 %, z 2.3) although its axis drifts 0.003 deg: the loss there is in the residuals",
+        "  d_r = r - H r of the 1-ring operator after re-meshing, not in the frame; with VTK",
+        "  decimation dilo keeps EER 1e-4.3 at 50 %.",
+        "- **70 % simplification is not survived** except bunny/VTK (TPR@1e-6 0.99): fish",
+        "  TPR@1e-6 0.32 / 0.25, bunny quadric 0.35, dilo 0.",
+        "- **Benchmark attacks (fish, default):** detected by every key after noise up to 0.5 %,",
+        "  smoothing up to 50 iterations, quantisation down to 8 bits (7 bits: 46 %), midpoint",
+        "  and Loop subdivision, similarity and reordering. **Cropping (10/30/50 %) defeats it**",
+        "  (z ~ 0): the principal axis turns by 80-90 deg, so the scheme's frame is lost.",
+        "- **Embedding MRMS is 0.024 % (fish, bunny) to 0.038-0.045 % (dilo), above the 0.01 %",
+        "  target** (the benchmark's best published: 0.008-0.012 %): the G1/G2 rule at b = 0.6,",
+        "  target 0.5 moves every tail vertex. Not met.",
+        "- The 'drift' of the similarity attack (74 deg) is the rotation itself: drift compares",
+        "  axes in input coordinates and is meaningful only for attacks that do not rotate.",
+        "- Gaussian-fit EERs far below 1 / keys are extrapolations of the fitted tails (the",
+        "  paper's 1e-20 is one too); the empirical EER is 0 wherever the samples did not overlap.",
+        "",
+        "## Time (issue 5)",
+        "",
+        "No 1000-key run fitted in this session: the 2-core machine ran at load 8-15 from other",
+        "jobs. Measured: 100 keys x 11 levels (fish, Params.paper) in 914 s wall, 50 keys x 11",
+        "levels (fish, default) in 469 s (9.2-9.4 s per key with 2 workers). CPU time per key",
+        "(contention-insensitive) for 11 levels: median 2.8 s; the 5-level quadric study is ~46 %",
+        "of it (embed + 4 quadric levels), ~1.3 CPU-s per key, so a 1000-key paper experiment",
+        "would take ~11 min on 2 idle cores (estimate) against the <= 5 min target: **not met**.",
+        "Per key: embedding (4 passes, each rebuilding the 1-ring operator) ~0.2-0.5 s, each",
+        "quadric simplification 0.1-0.2 s (fast-simplification plus trimesh and re-indexing),",
+        "each padded analysis + 2-key detection 0.03-0.1 s; the first key of each worker pays",
+        "~10-30 s of compilation (one per size bucket).",
+        "",
+    ]
 
 
 def _find(run, attack, level):
