@@ -203,6 +203,10 @@ def detect(
     return _finish(arr, params, gap)
 
 
+#: ``detect_many(method="auto")`` uses the sorted detector from this many keys up.
+SORTED_MIN_KEYS = 32
+
+
 class DetectionBatch(NamedTuple):
     """Result of ``detect_many``: one entry per key, NumPy arrays ``(K,)``."""
 
@@ -221,7 +225,7 @@ def detect_many(
     params: Params | None = None,
     *,
     chunk: int | None = None,
-    method: str = "sorted",
+    method: str = "auto",
 ) -> DetectionBatch:
     """``detect`` for many keys at once.
 
@@ -230,18 +234,22 @@ def detect_many(
     keys (default 1024) per compiled step. ``method="vmap"`` is the plain ``vmap`` of the
     one-key detector, ``chunk`` keys (default 128) at a time with ``lax.map``, scratch
     memory about ``chunk * n`` values. Both give ``detect``'s numbers for every key.
+    ``method="auto"`` (default) takes "sorted" from ``SORTED_MIN_KEYS`` keys up, where the
+    once-per-mesh build pays off, and "vmap" below.
 
     Args:
         mesh: suspect mesh or its ``Analysis``.
         keys: iterable of ``Key``/secrets, or a stacked ``LabelledIntervals`` ``(K, M)``.
         params: as for ``detect``.
         chunk: keys per vectorised step.
-        method: ``"sorted"`` or ``"vmap"``.
+        method: ``"auto"``, ``"sorted"`` or ``"vmap"``.
     """
     params = params or Params()
     an = mesh if isinstance(mesh, Analysis) else analyse(mesh, params)
     _check_axis(an)
     iv = keys if isinstance(keys, LabelledIntervals) else stack_intervals(keys, params)
+    if method == "auto":
+        method = "sorted" if iv.starts.shape[0] >= SORTED_MIN_KEYS else "vmap"
     if method == "sorted":
         from .batched import detect_sorted, sorted_mesh
 
@@ -249,7 +257,7 @@ def detect_many(
                             params.min_vertices, chunk=chunk or 1024)  # fmt: skip
         return _batch(out, params)
     if method != "vmap":
-        raise ValueError(f"unknown detect_many method {method!r} (sorted, vmap)")
+        raise ValueError(f"unknown detect_many method {method!r} (auto, sorted, vmap)")
     chunk = chunk or 128
     k = iv.starts.shape[0]
     pad = (-k) % chunk

@@ -103,7 +103,7 @@ def test_statistics_equal_the_one_key_statistics(spot_marked, key):
 def test_detect_many_equals_vmap_and_detect_on_spot(spot_marked):
     keys = [1234, "x", bytes(32)] + list(range(300))
     an = mm.analyse(spot_marked)
-    fast = mm.detect_many(an, keys, chunk=64)  # 303 keys: not a multiple of the chunk
+    fast = mm.detect_many(an, keys, chunk=64, method="sorted")  # 303: not a multiple of 64
     slow = mm.detect_many(an, keys, method="vmap")
     _assert_same_batch(slow, fast)
     assert fast.watermarked[0] and not fast.watermarked[1:].any()
@@ -119,7 +119,7 @@ def test_detect_many_equals_vmap_on_a_shared_mesh():
     params = mm.Params()
     an = mm.analyse(mesh, params)
     iv = stack_intervals(range(10_000, 10_400), params)
-    fast = mm.detect_many(an, iv, params)
+    fast = mm.detect_many(an, iv, params)  # "auto" takes the sorted path for 400 keys
     slow = mm.detect_many(an, iv, params, method="vmap")
     _assert_same_batch(slow, fast)
     theta, d, valid = _arrays(an)
