@@ -16,8 +16,8 @@ Per level, the two score samples (score = z, or -D_w as the paper uses it) give:
 
   .. math:: \\mathrm{EER} = \\Phi\\big(-(\\mu_1 - \\mu_0) / (s_0 + s_1)\\big),
 
-  reported as log10 (``scipy.stats.norm.logcdf``) because it is often far below 1e-300's
-  neighbours in float arithmetic; the true-positive rate at a false-alarm rate f is
+  reported as log10 (``scipy.stats.norm.logcdf``), since it can underflow double precision;
+  the true-positive rate at a false-alarm rate f is
   Phi((mu1 - mu0 - s0 Phi^-1(1 - f)) / s1).
 
 Work is split in blocks of keys over a ``ProcessPoolExecutor`` (``spawn`` start method, which
