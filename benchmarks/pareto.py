@@ -140,7 +140,10 @@ def timing(params, repeats: int = 3) -> dict:
     def rule():
         return mm.embed(mesh, 5, params)
 
+    import jax
+
     for label, fn in (("rule", rule), ("optimized_robust", opt), ("optimized_plain", opt_plain)):
+        jax.clear_caches()  # the first call then includes every compilation it needs
         first = timed(fn)
         runs = [timed(fn) for _ in range(repeats)]
         out[label] = {"first_call_s": first, "median_s": statistics.median(runs), "runs_s": runs,
@@ -177,7 +180,8 @@ def summarise(data) -> dict:
             z50 = [r["z_simplify50"] for r in rule]
             if xm[0] <= v["mrms_pct"] <= xm[-1]:
                 entry["rule_z50_at_equal_mrms"] = float(np.interp(v["mrms_pct"], xm, z50))
-                entry["z50_gain"] = v["z_simplify50"] / entry["rule_z50_at_equal_mrms"]
+                if entry["rule_z50_at_equal_mrms"] > 0.5:  # a ratio to ~0 means nothing
+                    entry["z50_gain"] = v["z_simplify50"] / entry["rule_z50_at_equal_mrms"]
             # rule's MRMS needed for the same z50 (rule z50 grows with its MRMS; take the
             # cheapest rule setting reaching it, linear between settings)
             order = np.argsort(z50)
@@ -265,11 +269,26 @@ def write_md(summary, data) -> None:
             lines.append(f"| {name} | {e['setting']} | {e['mrms_pct']:.4f} | {e['z50']:.2f} | "
                          f"{f('rule_z50_at_equal_mrms', '.2f')} | {f('z50_gain', '.2f')} | "
                          f"{f('rule_mrms_at_equal_z50', '.4f')} | {f('mrms_ratio', '.2f')} |")
+    lines += ["", "Verdict per mesh (optimiser settings inside the rule's range):", ""]
+    for name, s in summary.items():
+        gains = [e["z50_gain"] for e in s["domination"] if "z50_gain" in e]
+        ratios = [e["mrms_ratio"] for e in s["domination"] if "mrms_ratio" in e]
+        best_rule = max(v["z_simplify50"] for v in s["settings"].values()
+                        if v["method"] == "rule")
+        best_opt = max(v["z_simplify50"] for v in s["settings"].values()
+                       if v["method"] == "optimized")
+        text = f"- {name}: "
+        text += (f"z50 gain at equal MRMS {min(gains):.2f}-{max(gains):.2f}x; " if gains
+                 else "rule z50 <= 0.5 wherever the MRMS ranges overlap; ")
+        text += (f"MRMS ratio at equal z50 {min(ratios):.2f}-{max(ratios):.2f}; " if ratios
+                 else "")
+        text += f"best z50: optimiser {best_opt:.2f}, rule {best_rule:.2f}."
+        lines.append(text)
     if "timing" in data:
         t = data["timing"]
         lines += ["", f"## Speed ({t['mesh']}, {t['vertices']} vertices, this 2-core CPU, "
                   "shared with other jobs: medians of 3, same process)", "",
-                  "| embedder | first call s (incl. compile) | median after compile s | "
+                  "| embedder | first call s (after jax.clear_caches) | median after compile s | "
                   "compile s (estimate) |", "|---|---|---|---|"]
         for label in ("rule", "optimized_plain", "optimized_robust"):
             v = t[label]

@@ -15,9 +15,11 @@ from meshmark_jax.operator import build_neighbourhood
 from meshmark_jax.soft import soft_ratio, soft_ratio_jit, soft_ratio_radii, soft_ratio_vertices
 
 # Largest |soft - hard| of D_w and of z over the cases of test_tends_to_hard (spot unmarked and
-# marked, three keys) must stay under these bounds. Measured maxima (Params() defaults, also in
-# benchmarks/RESULTS-optimize.md): tau 1: 0.32 / 2.1, 0.3: 0.17 / 1.4, 0.1: 0.057 / 0.44,
-# 0.03: 0.014 / 0.26, 0.01: 0.0053 / 0.075. The bounds keep a margin for retuned defaults.
+# marked, three keys) must stay under these bounds. Measured maxima on spot (D_w / z), t_deg 1.4:
+# tau 1: 0.32 / 2.1, 0.3: 0.17 / 1.4, 0.1: 0.057 / 0.44, 0.03: 0.014 / 0.26, 0.01: 0.0053 / 0.075;
+# t_deg 0.7: 0.31 / 1.3, 0.15 / 0.92, 0.039 / 0.15, 0.0058 / 0.11, 0.0016 / 0.093.
+# benchmarks/RESULTS-optimize.md has the table on fish and the bunny. The bounds keep a margin
+# for retuned defaults.
 TAU_BOUNDS = [  # (tau, bound on |D_w error|, bound on |z error|)
     (1.0, 0.45, 3.2),
     (0.3, 0.25, 2.1),
