@@ -48,17 +48,49 @@ def analyse_arrays(vertices: jax.Array, faces: jax.Array, op: Neighbourhood, mom
     return frame, r, theta, jnp.where(valid, d, 0.0), valid
 
 
-def analyse(mesh: Mesh, params: Params | None = None) -> Analysis:
-    """Analyse a mesh: normalise on the host, build H, then the jit-compiled stage."""
+class Connectivity(NamedTuple):
+    """Host-side structures that depend only on the faces (built once, reused by passes).
+
+    Attributes:
+        faces: ``(g, 3) int32`` distinct faces (duplicates removed), for the frame.
+        op: the operator H when it depends on connectivity alone (``"umbrella"``), else None
+            (``"area"`` and ``"ball"`` weights follow the geometry and are rebuilt).
+    """
+
+    faces: jax.Array
+    op: Neighbourhood | None
+
+
+def connectivity(mesh: Mesh, params: Params | None = None) -> Connectivity:
+    """Build the ``Connectivity`` of a mesh for ``params`` (host, NumPy)."""
     params = params or Params()
-    validate_mesh(mesh)
+    faces = jnp.asarray(distinct_faces(mesh.faces), jnp.int32)
+    op = build_neighbourhood(mesh, "umbrella") if params.operator == "umbrella" else None
+    return Connectivity(faces, op)
+
+
+def analyse(
+    mesh: Mesh, params: Params | None = None, conn: Connectivity | None = None
+) -> Analysis:
+    """Analyse a mesh: normalise on the host, build H, then the jit-compiled stage.
+
+    Args:
+        mesh: the mesh; validated unless ``conn`` is given (callers that pass ``conn``, such
+            as the embedding passes, validated it once already).
+        params: settings (``moments``, ``operator``, ``radius``).
+        conn: prebuilt ``connectivity(mesh, params)`` for the same faces.
+    """
+    params = params or Params()
+    if conn is None:
+        validate_mesh(mesh)
+        conn = connectivity(mesh, params)
     v32, norm = normalise(mesh.vertices)
-    op = build_neighbourhood(
-        Mesh(v32.astype(np.float64), mesh.faces), params.operator, params.radius
-    )
-    frame, r, theta, d, valid = analyse_arrays(
-        jnp.asarray(v32), jnp.asarray(distinct_faces(mesh.faces), jnp.int32), op, params.moments
-    )
+    op = conn.op
+    if op is None:
+        op = build_neighbourhood(
+            Mesh(v32.astype(np.float64), mesh.faces), params.operator, params.radius
+        )
+    frame, r, theta, d, valid = analyse_arrays(jnp.asarray(v32), conn.faces, op, params.moments)
     return Analysis(frame, r, theta, d, valid, norm)
 
 
@@ -66,8 +98,16 @@ def distinct_faces(faces: np.ndarray) -> np.ndarray:
     """Faces with repeated copies (the same three vertices in any order) removed, ``(g, 3)``.
 
     A duplicated triangle is not more surface: without this, the surface moments of a mesh
-    that gained duplicate faces would shift its frame.
+    that gained duplicate faces would shift its frame. First occurrences keep their order.
     """
-    faces = np.asarray(faces)
-    _, first = np.unique(np.sort(faces, axis=1), axis=0, return_index=True)
+    faces = np.asarray(faces, np.int64)
+    if faces.shape[0] == 0:
+        return faces.reshape(0, 3)
+    s = np.sort(faces, axis=1)
+    base = int(s.max()) + 1
+    code = (s[:, 0] * base + s[:, 1]) * base + s[:, 2]  # exact while base**3 < 2**63
+    if base < 2_000_000:
+        _, first = np.unique(code, return_index=True)
+    else:
+        _, first = np.unique(s, axis=0, return_index=True)
     return faces[np.sort(first)]

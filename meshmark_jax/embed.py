@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .analysis import analyse
+from .analysis import Connectivity, analyse, connectivity
 from .errors import MeshGeometryError
 from .keys import Key, LabelledIntervals, labelled_intervals
 from .mesh import Mesh, validate_mesh
@@ -91,7 +91,8 @@ def embed(
         raise ValueError(f"unknown embedding method {method!r} (rule, optimized)")
     intervals = labelled_intervals(key, params)
     vertices = np.array(mesh.vertices, np.float64, copy=True)
-    first = analyse(mesh, params)
+    conn = connectivity(mesh, params)
+    first = analyse(mesh, params, conn)
     usable = int(
         _usable_count(first.theta, first.d, first.valid, intervals, b=params.b,
                       min_vertices=params.min_vertices)
@@ -104,7 +105,7 @@ def embed(
         )
     for i in range(params.passes):
         an = first if i == 0 else None
-        vertices = _rule_pass(Mesh(vertices, mesh.faces), intervals, params, an)
+        vertices = _rule_pass(Mesh(vertices, mesh.faces), intervals, params, conn, an)
     return Mesh(vertices, np.array(mesh.faces, copy=True))
 
 
@@ -122,9 +123,9 @@ def _usable_count(theta, d, valid, intervals: LabelledIntervals, b, min_vertices
 
 
 def _rule_pass(
-    mesh: Mesh, intervals: LabelledIntervals, params: Params, an=None
+    mesh: Mesh, intervals: LabelledIntervals, params: Params, conn: Connectivity, an=None
 ) -> np.ndarray:
-    an = an if an is not None else analyse(mesh, params)
+    an = an if an is not None else analyse(mesh, params, conn)
     delta = rule_offsets(
         an.theta, an.d, an.valid, intervals,
         b=params.b, min_vertices=params.min_vertices,
