@@ -199,6 +199,7 @@ def summarise(data) -> dict:
 
 def plot(summary, data) -> None:
     import matplotlib
+    import matplotlib.ticker
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -220,6 +221,7 @@ def plot(summary, data) -> None:
             ax.axhline(math.sqrt(2 * math.log(1 / data["params"]["alpha"])), color="grey",
                        lw=0.8, ls="--", label="decision z (alpha)")
             ax.set_xscale("log")
+            ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
             ax.set_xlabel("MRMS, % of bbox diagonal")
             ax.set_ylabel("detection z")
             ax.set_title(f"{name}: {title}", fontsize=10)
