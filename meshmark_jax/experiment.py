@@ -225,6 +225,7 @@ class _Job:
     wrong: list
     mrms_keys: frozenset = field(default_factory=frozenset)
     mrms_samples: int = 50_000
+    embed_options: dict = field(default_factory=dict)
 
 
 def _run_block(job: _Job, indices: Sequence[int]) -> dict:
@@ -242,7 +243,7 @@ def _run_block(job: _Job, indices: Sequence[int]) -> dict:
     params = job.params
     for row, k in enumerate(indices):
         t0, c0 = time.perf_counter(), time.process_time()
-        marked = embed(job.mesh, job.right[k], params)
+        marked = embed(job.mesh, job.right[k], params, **job.embed_options)
         out["embed_s"][row] = time.perf_counter() - t0
         if k in job.mrms_keys:
             out["mrms_pct"][row] = metrics.mrms(job.mesh, marked, n_samples=job.mrms_samples)
@@ -628,6 +629,7 @@ def run_experiment(
     mrms_every: int = 50,
     mrms_samples: int = 50_000,
     mesh_name: str = "mesh",
+    embed_options: dict | None = None,
 ) -> ExperimentResult:
     """Embed ``n_keys`` keys, attack, detect with correct and wrong keys, summarise.
 
@@ -646,6 +648,8 @@ def run_experiment(
         simplifier: for the presets: ``"quadric"``, ``"vtk"`` or ``"both"`` (paper only).
         mrms_every: measure the embedding MRMS on keys 0, mrms_every, 2 mrms_every, ...
         mrms_samples: area samples per surface for MRMS.
+        embed_options: keyword arguments of ``embed`` (e.g. ``{"method": "optimized",
+            "lam": 1.0, "robust": True, "progress": False}``).
         mesh_name: recorded in the result.
 
     Returns:
@@ -663,7 +667,7 @@ def run_experiment(
     right, wrong = experiment_keys(seed, int(n_keys))
     mrms_keys = frozenset(range(0, n_keys, mrms_every)) if mrms_every else frozenset()
     job = _Job(Mesh(np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int64)),
-               params, specs, right, wrong, mrms_keys, mrms_samples)
+               params, specs, right, wrong, mrms_keys, mrms_samples, dict(embed_options or {}))
     blocks = _blocks(int(n_keys), int(workers))
     bar = _Progress(int(n_keys), progress)
     parts: dict[int, dict] = {}
@@ -691,6 +695,7 @@ def run_experiment(
         "n_keys": int(n_keys), "seed": int(seed), "workers": int(workers),
         "attacks": attacks if isinstance(attacks, str) else "custom",
         "simplifier": simplifier, "params": _params_dict(params),
+        "embed_options": {k: repr(v) for k, v in (embed_options or {}).items()},
         "key_rule": "correct key k: Key.from_secret(seed * 10**6 + k); wrong: + n_keys",
         "mrms_every": int(mrms_every), "mrms_samples": int(mrms_samples),
         "mrms_measured": int(np.isfinite(per_key["mrms_pct"]).sum()),

@@ -1,0 +1,59 @@
+"""Issue 3 with the optimised embedding: the attack set at an embedding MRMS near 0.01 %.
+
+    python benchmarks/optimized_experiment.py [--keys 20] [--meshes fish,stanford-bunny,dilo]
+                                              [--lam 1.0]
+
+Same machinery as benchmarks/run_experiment.py (``run_experiment``), with
+``embed(..., method="optimized", robust=True, lam=LAM)`` instead of the G1/G2 rule.
+Writes benchmarks/results/experiment-optimized-<mesh>/ and prints each summary table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from functools import partial
+from pathlib import Path
+
+import meshmark_jax as mm
+from meshmark_jax import attacks
+
+MESHES = Path(__file__).resolve().parents[2] / "shared" / "meshes"
+FILES = {"fish": "fish.off", "stanford-bunny": "stanford-bunny.obj", "dilo": "dilo.off"}
+ATTACKS = [
+    ("none", 0, None),
+    ("quadric", 50, partial(attacks.simplify, ratio=0.5)),
+    ("quadric", 70, partial(attacks.simplify, ratio=0.7)),
+    ("vtk", 50, partial(attacks.simplify, ratio=0.5, method="vtk")),
+    ("vtk", 70, partial(attacks.simplify, ratio=0.7, method="vtk")),
+    ("noise", 0.3, partial(attacks.noise, amplitude_pct=0.3, seed=3)),
+    ("smooth", 30, partial(attacks.smooth, iterations=30)),
+    ("quantize", 8, partial(attacks.quantize, bits=8)),
+    ("loop", 1, partial(attacks.subdivide, scheme="loop")),
+]
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--keys", type=int, default=20)
+    ap.add_argument("--meshes", default="fish,stanford-bunny,dilo")
+    ap.add_argument("--lam", type=float, default=1.0)
+    ap.add_argument("--workers", type=int, default=2)
+    args = ap.parse_args(argv)
+    for name in args.meshes.split(","):
+        mesh = mm.load_mesh(MESHES / FILES[name])
+        res = mm.run_experiment(
+            mesh, n_keys=args.keys, attacks=ATTACKS, workers=args.workers, seed=7,
+            mrms_every=5, mesh_name=name,
+            embed_options={"method": "optimized", "robust": True, "lam": args.lam,
+                           "progress": False},
+        )  # fmt: skip
+        out = Path(__file__).parent / "results" / f"experiment-optimized-{name}"
+        res.write(out)
+        print(f"== {name}: optimized, lam {args.lam}, {args.keys} keys")
+        print(res.table(), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
