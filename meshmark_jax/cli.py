@@ -306,7 +306,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "CSV on stdout")
     p.add_argument("--workers", type=int, default=1, help="local worker processes")
     p.add_argument("--scheduler", metavar="ADDRESS",
-                   help="run on a Dask distributed scheduler, e.g. tcp://10.0.0.5:8786")
+                   help="run on a Dask distributed scheduler, e.g. tcp://scheduler-host:8786")
     p.add_argument("--force", action="store_true", help="replace an existing --out file")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     _add_param_args(p)
