@@ -70,7 +70,11 @@ def connectivity(mesh: Mesh, params: Params | None = None) -> Connectivity:
 
 
 def analyse(
-    mesh: Mesh, params: Params | None = None, conn: Connectivity | None = None
+    mesh: Mesh,
+    params: Params | None = None,
+    conn: Connectivity | None = None,
+    *,
+    pad: bool = False,
 ) -> Analysis:
     """Analyse a mesh: normalise on the host, build H, then the jit-compiled stage.
 
@@ -79,6 +83,12 @@ def analyse(
             as the embedding passes, validated it once already).
         params: settings (``moments``, ``operator``, ``radius``).
         conn: prebuilt ``connectivity(mesh, params)`` for the same faces.
+        pad: pad vertices, faces and edges to bucketed sizes (``bucket_size``) so meshes of
+            similar size share one compilation. Padding never changes what the detector
+            sees: extra vertices sit at the vertex centroid in no face and no edge (so they
+            are not ``valid``), extra faces are the zero-area triangle (0, 0, 0) and extra
+            edges have weight 0; the frame is unchanged (vertex moments only rescale). The
+            returned ``(N,)`` arrays are then longer than ``n``, the extra entries invalid.
     """
     params = params or Params()
     if conn is None:
@@ -90,8 +100,36 @@ def analyse(
         op = build_neighbourhood(
             Mesh(v32.astype(np.float64), mesh.faces), params.operator, params.radius
         )
-    frame, r, theta, d, valid = analyse_arrays(jnp.asarray(v32), conn.faces, op, params.moments)
+    vertices, faces = jnp.asarray(v32), conn.faces
+    if pad:
+        vertices, faces, op = _padded(v32, np.asarray(conn.faces), op)
+    frame, r, theta, d, valid = analyse_arrays(vertices, faces, op, params.moments)
     return Analysis(frame, r, theta, d, valid, norm)
+
+
+def bucket_size(n: int, minimum: int = 256) -> int:
+    """Round ``n`` up to a multiple of 2^(bit_length(n) - 5): at most ~6 % padding."""
+    quantum = max(minimum, 1 << max(0, int(n).bit_length() - 5))
+    return max(quantum, -(-int(n) // quantum) * quantum)
+
+
+def _padded(v32: np.ndarray, faces: np.ndarray, op: Neighbourhood):
+    """Vertices, faces and operator padded to ``bucket_size`` (see ``analyse(pad=True)``)."""
+    n, f, e = v32.shape[0], faces.shape[0], int(op.senders.shape[0])
+    n_pad, f_pad, e_pad = bucket_size(n), bucket_size(f), bucket_size(e)
+    vertices = np.empty((n_pad, 3), np.float32)
+    vertices[:n] = v32
+    vertices[n:] = v32.astype(np.float64).mean(axis=0).astype(np.float32)
+    faces_pad = np.zeros((f_pad, 3), np.int32)
+    faces_pad[:f] = faces
+    extra = e_pad - e
+    op_pad = Neighbourhood(
+        jnp.concatenate([op.senders, jnp.zeros(extra, jnp.int32)]),
+        jnp.concatenate([op.receivers, jnp.zeros(extra, jnp.int32)]),
+        jnp.concatenate([op.weights, jnp.zeros(extra, jnp.float32)]),
+        jnp.concatenate([op.valid, jnp.zeros(n_pad - n, bool)]),
+    )
+    return jnp.asarray(vertices), jnp.asarray(faces_pad), op_pad
 
 
 def distinct_faces(faces: np.ndarray) -> np.ndarray:

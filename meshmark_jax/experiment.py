@@ -44,18 +44,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import NamedTuple
 
-import jax.numpy as jnp
 import numpy as np
 from scipy.stats import norm, rankdata
 
-from .analysis import Analysis, analyse_arrays, distinct_faces
+from .analysis import Analysis, analyse
 from .detect import IllConditionedAxisWarning, detect_many
 from .embed import embed
 from .errors import MeshmarkError
-from .frame import normalise
 from .keys import Key, stack_intervals
 from .mesh import Mesh, validate_mesh
-from .operator import Neighbourhood, build_neighbourhood
 from .params import Params
 
 __all__ = [
@@ -151,54 +148,9 @@ def experiment_keys(seed: int, n_keys: int) -> tuple[list[int], list[int]]:
 # Padded analysis: one compilation per size bucket
 
 
-def _bucket(n: int, minimum: int = 256) -> int:
-    """Round ``n`` up to a multiple of 2^(bit_length(n) - 5): at most ~6 % padding."""
-    quantum = max(minimum, 1 << max(0, int(n).bit_length() - 5))
-    return max(quantum, -(-int(n) // quantum) * quantum)
-
-
 def padded_analysis(mesh: Mesh, params: Params) -> Analysis:
-    """``analysis.analyse`` on a mesh padded to bucketed sizes (same results, fewer compiles).
-
-    Padding never changes what the detector sees: extra vertices sit at the vertex centroid
-    and belong to no face and no edge (so they are not ``valid``), which leaves the centroid,
-    the principal axis and the sign of the third moment of both moment kinds unchanged (vertex
-    moments only rescale by n / N); extra faces are the degenerate triangle (0, 0, 0) of zero
-    area; extra edges have weight 0.
-
-    Args:
-        mesh: ``(n, 3)`` vertices, ``(f, 3)`` faces.
-        params: selects ``moments`` and ``operator``.
-
-    Returns:
-        ``Analysis`` whose ``r``, ``theta``, ``d``, ``valid`` have the padded length ``N >= n``
-        (entries past ``n`` are invalid).
-    """
-    validate_mesh(mesh)
-    v32, norm = normalise(mesh.vertices)
-    # the same host steps as ``analysis.analyse``; only the padding is added
-    op = build_neighbourhood(
-        Mesh(v32.astype(np.float64), mesh.faces), params.operator, params.radius
-    )
-    frame_faces = distinct_faces(mesh.faces)
-    n, f, e = v32.shape[0], frame_faces.shape[0], int(op.senders.shape[0])
-    n_pad, f_pad, e_pad = _bucket(n), _bucket(f), _bucket(e)
-    vertices = np.empty((n_pad, 3), np.float32)
-    vertices[:n] = v32
-    vertices[n:] = v32.astype(np.float64).mean(axis=0).astype(np.float32)
-    faces = np.zeros((f_pad, 3), np.int32)
-    faces[:f] = frame_faces
-    pad_e = e_pad - e
-    op_pad = Neighbourhood(
-        jnp.concatenate([op.senders, jnp.zeros(pad_e, jnp.int32)]),
-        jnp.concatenate([op.receivers, jnp.zeros(pad_e, jnp.int32)]),
-        jnp.concatenate([op.weights, jnp.zeros(pad_e, jnp.float32)]),
-        jnp.concatenate([op.valid, jnp.zeros(n_pad - n, bool)]),
-    )
-    frame, r, theta, d, valid = analyse_arrays(
-        jnp.asarray(vertices), jnp.asarray(faces), op_pad, params.moments
-    )
-    return Analysis(frame, r, theta, d, valid, norm)
+    """``analysis.analyse(mesh, params, pad=True)``: same results, one compile per bucket."""
+    return analyse(mesh, params, pad=True)
 
 
 def axis_angle_deg(a, b) -> float:
