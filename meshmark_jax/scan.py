@@ -152,6 +152,7 @@ def scan_file(
     Never raises for a bad file: a ``MeshmarkError``, ``OSError`` or other failure of
     loading or analysis gives a single row whose ``error`` says what went wrong.
     """
+    from .analysis import analyse
     from .detect import IllConditionedAxisWarning, detect_many
     from .mesh import load_mesh
 
@@ -161,7 +162,8 @@ def scan_file(
         mesh = load_mesh(path)
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", IllConditionedAxisWarning)
-            batch = detect_many(mesh, intervals, params)
+            # padded to size buckets: files of similar size share one compilation
+            batch = detect_many(analyse(mesh, params, pad=True), intervals, params)
     except (MeshmarkError, OSError) as exc:
         return [_error_row(path, str(exc), time.perf_counter() - t0)]
     except Exception as exc:  # noqa: BLE001 - a scan reports any failure and goes on
