@@ -176,6 +176,15 @@ def cmd_demo(args) -> int:
     print(f"{'attacked, 100 wrong keys':<30} {np.mean(batch.ratio):7.4f} "
           f"{np.max(batch.z):7.2f} {np.min(batch.p_value):9.2g}  "
           f"{int(np.sum(batch.watermarked))} of 100 called watermarked (z shown: max)")
+    from .detect import z_threshold
+
+    attacked_z = rows[-1][1].z
+    rank = 1 + int(np.sum(batch.z >= attacked_z))
+    print()
+    print(f"after the attack the right key scores z = {attacked_z:.2f}, rank {rank} of 101 keys; "
+          f"the decision at level {params.alpha:g} needs z >= {z_threshold(params.alpha):.2f}.")
+    print("spot is small (2,930 vertices, a dozen per interval); larger meshes keep more of the "
+          "mark (benchmarks/RESULTS.md).")
     return 0
 
 
