@@ -79,9 +79,9 @@ def cmd_embed(args) -> int:
 
     src, out = Path(args.input), Path(args.output)
     params, key = _params(args), _key(args)
-    from .mesh import _resolve_output
+    from .mesh import check_output_path
 
-    _resolve_output(out, src, args.force)  # fail before the work, not after
+    check_output_path(out, src, args.force)  # fail before the work, not after
     mesh = load_mesh(src)
     t0 = time.perf_counter()
     options = {}

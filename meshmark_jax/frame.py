@@ -86,6 +86,11 @@ def _cubic_sum(f):
     )  # fmt: skip
 
 
+def face_areas(tri: jax.Array) -> jax.Array:
+    """Areas ``(f,)`` of triangles given by their corners ``tri (f, 3, 3)``."""
+    return 0.5 * jnp.linalg.norm(jnp.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+
+
 def surface_moments(vertices: jax.Array, faces: jax.Array):
     """Area, centroid and second moment of a uniform density on the surface.
 
@@ -100,7 +105,7 @@ def surface_moments(vertices: jax.Array, faces: jax.Array):
         ``(area (), centroid (3,), second (3, 3))`` with ``second = int x x^T dA / area``.
     """
     tri = vertices[faces]  # (f, 3, 3)
-    area = 0.5 * jnp.linalg.norm(jnp.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    area = face_areas(tri)
     total = jnp.sum(area)
     s = jnp.sum(tri, axis=1)  # (f, 3)
     centroid = jnp.sum(area[:, None] * s, axis=0) / (3.0 * total)
@@ -137,9 +142,7 @@ def principal_frame(vertices: jax.Array, faces: jax.Array, moments: str = "surfa
         m2 = jnp.mean(proj**2)
     else:
         tri = vertices[faces]
-        area = 0.5 * jnp.linalg.norm(
-            jnp.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1
-        )
+        area = face_areas(tri)  # the same expression as in surface_moments: XLA shares it
         f = (tri - center) @ axis  # (f, 3) linear coordinate at the corners
         m3 = jnp.sum(area * _cubic_sum(f)) / (10.0 * total)  # int f^3 dA = A h3 / 10
         m2 = evals[2]

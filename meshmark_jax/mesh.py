@@ -97,13 +97,18 @@ def validate_mesh(mesh: Mesh) -> None:
     if extent <= 0.0:
         raise MeshGeometryError("all vertices coincide: the mesh has no extent")
     # Area on the unit-sized box, so 1e-30 and 1e30 scales neither underflow nor overflow.
-    tri = (v[f] - 0.5 * (lo + hi)) / extent
-    area = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    area = 2.0 * triangle_areas((v - 0.5 * (lo + hi)) / extent, f)
     if not np.any(area > 1e-14):
         raise MeshGeometryError(
             f"all {f.shape[0]} faces have zero area (collinear or coincident points): "
             "the mesh has no surface"
         )
+
+
+def triangle_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Area of each triangle, ``(f,) float64``, for ``vertices (n, 3)`` and ``faces (f, 3)``."""
+    tri = np.asarray(vertices, np.float64)[np.asarray(faces)]
+    return 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
 
 
 def merge_duplicate_positions(vertices: np.ndarray, faces: np.ndarray) -> Mesh:
@@ -312,7 +317,9 @@ def load_mesh(path: str | os.PathLike) -> Mesh:
 # Writing
 
 
-def _resolve_output(path: Path, template: Path | None, force: bool) -> None:
+def check_output_path(path: Path, template: Path | None, force: bool) -> None:
+    """Raise unless ``path`` may be written: a supported suffix, not the template, absent
+    (or ``force``), in an existing folder. Callers check before doing the work."""
     if path.suffix.lower() not in SUPPORTED_SUFFIXES:
         raise MeshFormatError(f"{path}: unsupported output extension {path.suffix!r}")
     if template is not None and path.exists() and os.path.samefile(path, template):
@@ -568,7 +575,7 @@ def save_mesh(
     """
     path = Path(path)
     tpl = Path(template) if template is not None else None
-    _resolve_output(path, tpl, force)
+    check_output_path(path, tpl, force)
     verts = np.asarray(mesh.vertices, np.float64)
     if not np.all(np.isfinite(verts)):
         raise MeshGeometryError("refusing to write a mesh with NaN or Inf coordinates")

@@ -30,7 +30,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .errors import MeshGeometryError
-from .mesh import Mesh, validate_mesh
+from .mesh import Mesh, triangle_areas, validate_mesh
 
 DEFAULT_SAMPLES = 50_000  # area samples per surface; the vertices are added
 _CHUNK = 32_768  # points per block, to keep (m, k, 3) temporaries small
@@ -448,9 +448,7 @@ def sample_surface(
     if n_samples < 0:
         raise MeshGeometryError(f"n_samples must be >= 0, got {n_samples}")
     corners = mesh.vertices[mesh.faces]
-    area = 0.5 * np.linalg.norm(
-        np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]), axis=1
-    )
+    area = triangle_areas(mesh.vertices, mesh.faces)
     total = area.sum()
     parts = []
     if n_samples and total > 0:

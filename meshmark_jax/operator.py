@@ -19,7 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .errors import MeshmarkError
-from .mesh import Mesh
+from .mesh import Mesh, triangle_areas
 
 
 class Neighbourhood(NamedTuple):
@@ -54,11 +54,9 @@ def mesh_edges(faces: np.ndarray, n: int) -> np.ndarray:
 
 def vertex_areas(mesh: Mesh) -> np.ndarray:
     """Barycentric vertex areas ``(n,)``: a third of the area of each incident triangle."""
-    v = np.asarray(mesh.vertices, np.float64)
     f = np.asarray(mesh.faces, np.int64)
-    tri = v[f]
-    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-    return np.bincount(f.reshape(-1), np.repeat(area / 3.0, 3), minlength=len(v))
+    area = triangle_areas(mesh.vertices, f)
+    return np.bincount(f.reshape(-1), np.repeat(area / 3.0, 3), minlength=mesh.n_vertices)
 
 
 def _ball_edges(mesh: Mesh, radius: float) -> tuple[np.ndarray, np.ndarray]:
@@ -102,9 +100,7 @@ def build_neighbourhood(
         edges = mesh_edges(faces, n)
         w = np.ones(edges.shape[0])
     elif kind == "area":
-        v = np.asarray(mesh.vertices, np.float64)
-        tri = v[faces]
-        area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+        area = triangle_areas(mesh.vertices, faces)
         e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]], axis=0)
         a = np.tile(area, 3)
         e = np.sort(e, axis=1)
