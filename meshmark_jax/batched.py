@@ -33,6 +33,7 @@ compiled function, so memory stays bounded whatever the number of keys.
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from functools import partial
 from typing import NamedTuple
 
@@ -52,6 +53,12 @@ MIN_BUCKET = 1024
 #: 35k and 134k vertices, radix 4 beats radix 2 (more levels) and radix 16 (a 4x larger
 #: table to build) on build + 1000 keys.
 DIGIT_BITS = 2
+#: Keys per compiled step. Measured on 35k vertices (1000 keys): 512 is 25 % faster than
+#: 1024 (the working set of a chunk stays in cache) and no slower than 128 or 256.
+DEFAULT_CHUNK = 512
+#: Interval columns are trimmed to a multiple of this (t = 0.7 deg pads 258 columns for the
+#: ~206 labelled intervals a key has; trimming to 224 saves 13 % of the per-key work).
+TRIM = 16
 
 
 class GridIndex(NamedTuple):
@@ -187,10 +194,21 @@ def wavelet_matrix(values: np.ndarray, levels: int, digit_bits: int = 1) -> np.n
     radix = 1 << digit_bits
     out = np.empty((levels, p + 1, radix - 1), np.int32)
     out[:, 0] = 0
+    # The R - 1 running counts of one level are packed into bit fields of one int64 and
+    # accumulated by a single 1-D cumsum (3x fewer passes than a cumsum over (P, R - 1)).
+    width = 63 // (radix - 1)
+    packed = p < (1 << width)
+    fields = np.array([sum(1 << (width * (g - 1)) for g in range(dg + 1, radix))
+                       for dg in range(radix)], np.int64)  # fmt: skip
     below = np.arange(1, radix, dtype=np.uint8)[None, :]
     for k in range(levels):
         digit = ((cur >> (digit_bits * (levels - 1 - k))) & (radix - 1)).astype(np.uint8)
-        np.cumsum(digit[:, None] < below, axis=0, dtype=np.int32, out=out[k, 1:])
+        if packed:
+            run = np.cumsum(fields[digit])
+            for g in range(1, radix):
+                out[k, 1:, g - 1] = (run >> (width * (g - 1))) & ((1 << width) - 1)
+        else:
+            np.cumsum(digit[:, None] < below, axis=0, dtype=np.int32, out=out[k, 1:])
         cur = cur[np.argsort(digit, kind="stable")]  # a radix sort for uint8 keys
     return out
 
@@ -224,6 +242,23 @@ def count_less(sm: SortedMesh, lo: jax.Array, hi: jax.Array, c: jax.Array) -> ja
     return jax.lax.fori_loop(0, levels, step, (lo, hi, jnp.zeros_like(lo)))[2]
 
 
+def _prefix_rows(d_s: np.ndarray, size: int) -> np.ndarray:
+    """``SortedMesh.prefix`` ``(size + 1, 8) float32`` of ``d_s`` (d_r in theta order)."""
+    n = d_s.shape[0]
+    neg, pos = d_s < 0, d_s > 0
+    sq = np.square(d_s.astype(np.float64))
+    prefix = np.zeros((size + 1, 8), np.float64)
+    prefix[1 : n + 1, 0] = np.cumsum(neg)
+    prefix[1 : n + 1, 1] = np.cumsum(pos)
+    prefix[1 : n + 1, 2] = np.cumsum(np.where(neg, sq, 0.0))
+    prefix[1 : n + 1, 4] = np.cumsum(np.where(pos, sq, 0.0))
+    prefix[n + 1 :] = prefix[n]
+    pref32 = prefix.astype(np.float32)
+    pref32[:, 3] = (prefix[:, 2] - pref32[:, 2].astype(np.float64)).astype(np.float32)
+    pref32[:, 5] = (prefix[:, 4] - pref32[:, 4].astype(np.float64)).astype(np.float32)
+    return pref32
+
+
 def sorted_mesh(theta, d, valid, size: int | None = None) -> SortedMesh:
     """Build the per-mesh structures on the host (O(n log n), once per mesh).
 
@@ -239,30 +274,25 @@ def sorted_mesh(theta, d, valid, size: int | None = None) -> SortedMesh:
     size = bucket_size(n) if size is None else int(size)
     if size < n:
         raise ValueError(f"padded size must be >= the {n} valid vertices, got {size}")
-    order = np.argsort(theta, kind="stable")
+    # Tie order is irrelevant: every query is a count by value (ties fall on one side of any
+    # bound or threshold), so the faster unstable sort gives the same statistics.
+    order = np.argsort(theta)
     theta_s, d_s = theta[order], d[order]
-    neg, pos = d_s < 0, d_s > 0
-    sq = np.square(d_s.astype(np.float64))
-    prefix = np.zeros((size + 1, 8), np.float64)
-    prefix[1 : n + 1, 0] = np.cumsum(neg)
-    prefix[1 : n + 1, 1] = np.cumsum(pos)
-    prefix[1 : n + 1, 2] = np.cumsum(np.where(neg, sq, 0.0))
-    prefix[1 : n + 1, 4] = np.cumsum(np.where(pos, sq, 0.0))
-    prefix[n + 1 :] = prefix[n]
-    pref32 = prefix.astype(np.float32)
-    pref32[:, 3] = (prefix[:, 2] - pref32[:, 2].astype(np.float64)).astype(np.float32)
-    pref32[:, 5] = (prefix[:, 4] - pref32[:, 4].astype(np.float64)).astype(np.float32)
     # ranks of d_r in theta order; padding entries rank above every real value
-    by_value = np.argsort(d_s, kind="stable")
+    by_value = np.argsort(d_s)
     ranks = np.arange(size, dtype=np.int64)
     ranks[by_value] = np.arange(n)
     levels = -(-int(size).bit_length() // DIGIT_BITS)  # a rank query c <= size < R^levels
-    host = SortedMesh(
-        theta=grid_index(theta_s, size),
-        prefix=pref32,
-        d=grid_index(d_s[by_value], size),
-        wavelet=wavelet_matrix(ranks, levels, DIGIT_BITS),
-    )
+    # The wavelet matrix is half of the build and independent of the rest; NumPy's sorts and
+    # cumsums release the GIL, so it runs beside the prefix sums on a second core.
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        wavelet = pool.submit(wavelet_matrix, ranks, levels, DIGIT_BITS)
+        host = SortedMesh(
+            theta=grid_index(theta_s, size),
+            prefix=_prefix_rows(d_s, size),
+            d=grid_index(d_s[by_value], size),
+            wavelet=wavelet.result(),
+        )
     return jax.device_put(host)  # one transfer of every leaf
 
 
@@ -304,15 +334,25 @@ def _chunk_detect(sm: SortedMesh, intervals: LabelledIntervals, b: float, min_ve
 
 
 def detect_sorted(
-    sm: SortedMesh, intervals: LabelledIntervals, b: float, min_vertices: int, chunk: int = 1024
+    sm: SortedMesh,
+    intervals: LabelledIntervals,
+    b: float,
+    min_vertices: int,
+    chunk: int = DEFAULT_CHUNK,
 ):
     """``DetectionArrays`` of K keys (``(K, M)`` intervals) as NumPy ``(K,)`` arrays.
 
     Keys go through one compiled function ``chunk`` at a time (the last chunk is padded by
-    repeating its last key), so compilation depends on (bucket, M, chunk) only.
+    repeating its last key), so compilation depends on (bucket, trimmed M, chunk) only.
     """
     k = intervals.starts.shape[0]
     chunk = max(1, min(int(chunk), 1 << max(k - 1, 0).bit_length()))
+    # Padding columns (label 0, after every key's labelled intervals) cost as much as real
+    # ones; keep only up to the longest key, rounded up to TRIM so few shapes are compiled.
+    labels = np.asarray(intervals.labels)
+    used = int(np.max(np.nonzero(labels.any(axis=0))[0], initial=-1)) + 1
+    width = min(labels.shape[1], max(TRIM, -(-used // TRIM) * TRIM))
+    intervals = LabelledIntervals(*(np.asarray(a)[:, :width] for a in intervals))
     outs = []
     for s in range(0, k, chunk):
         part = [np.asarray(a[s : s + chunk]) for a in intervals]

@@ -231,7 +231,7 @@ def detect_many(
 
     ``method="sorted"`` (default) builds per-mesh structures once (theta sorted, prefix
     sums, a wavelet matrix of d_r; see ``batched``) and costs O(M log n) per key, ``chunk``
-    keys (default 1024) per compiled step. ``method="vmap"`` is the plain ``vmap`` of the
+    keys (default 512) per compiled step. ``method="vmap"`` is the plain ``vmap`` of the
     one-key detector, ``chunk`` keys (default 128) at a time with ``lax.map``, scratch
     memory about ``chunk * n`` values. Both give ``detect``'s numbers for every key.
     ``method="auto"`` (default) takes "sorted" from ``SORTED_MIN_KEYS`` keys up, where the
@@ -251,10 +251,10 @@ def detect_many(
     if method == "auto":
         method = "sorted" if iv.starts.shape[0] >= SORTED_MIN_KEYS else "vmap"
     if method == "sorted":
-        from .batched import detect_sorted, sorted_mesh
+        from .batched import DEFAULT_CHUNK, detect_sorted, sorted_mesh
 
         out = detect_sorted(sorted_mesh(an.theta, an.d, an.valid), iv, params.b,
-                            params.min_vertices, chunk=chunk or 1024)  # fmt: skip
+                            params.min_vertices, chunk=chunk or DEFAULT_CHUNK)  # fmt: skip
         return _batch(out, params)
     if method != "vmap":
         raise ValueError(f"unknown detect_many method {method!r} (auto, sorted, vmap)")
