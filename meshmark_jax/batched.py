@@ -147,8 +147,10 @@ def grid_index(values: np.ndarray, size: int) -> GridIndex:
     while (span >> shift) >= size:
         shift += 1
     cells = ((keys - base) >> np.uint32(shift)).astype(np.int32)
-    first = np.searchsorted(cells, np.arange(size + 1, dtype=np.int32)).astype(np.int32)
-    steps = int(np.max(np.diff(first))).bit_length()
+    occupancy = np.bincount(cells, minlength=size)
+    first = np.zeros(size + 1, np.int32)
+    np.cumsum(occupancy, out=first[1:])
+    steps = int(occupancy.max()).bit_length()
     return GridIndex(padded, first, np.uint32(base), np.uint32(shift), np.int32(steps))
 
 
@@ -247,16 +249,16 @@ def _prefix_rows(d_s: np.ndarray, size: int) -> np.ndarray:
     n = d_s.shape[0]
     neg, pos = d_s < 0, d_s > 0
     sq = np.square(d_s.astype(np.float64))
-    prefix = np.zeros((size + 1, 8), np.float64)
-    prefix[1 : n + 1, 0] = np.cumsum(neg)
-    prefix[1 : n + 1, 1] = np.cumsum(pos)
-    prefix[1 : n + 1, 2] = np.cumsum(np.where(neg, sq, 0.0))
-    prefix[1 : n + 1, 4] = np.cumsum(np.where(pos, sq, 0.0))
-    prefix[n + 1 :] = prefix[n]
-    pref32 = prefix.astype(np.float32)
-    pref32[:, 3] = (prefix[:, 2] - pref32[:, 2].astype(np.float64)).astype(np.float32)
-    pref32[:, 5] = (prefix[:, 4] - pref32[:, 4].astype(np.float64)).astype(np.float32)
-    return pref32
+    out = np.zeros((size + 1, 8), np.float32)
+    out[1 : n + 1, 0] = np.cumsum(neg, dtype=np.int32)
+    out[1 : n + 1, 1] = np.cumsum(pos, dtype=np.int32)
+    for col, side in ((2, neg), (4, pos)):
+        run = np.cumsum(np.where(side, sq, 0.0))
+        hi = run.astype(np.float32)
+        out[1 : n + 1, col] = hi
+        out[1 : n + 1, col + 1] = (run - hi).astype(np.float32)
+    out[n + 1 :] = out[n]
+    return out
 
 
 def sorted_mesh(theta, d, valid, size: int | None = None) -> SortedMesh:
