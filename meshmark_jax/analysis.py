@@ -16,7 +16,7 @@ import numpy as np
 
 from .frame import Frame, Normalisation, normalise, principal_frame, spherical
 from .mesh import Mesh, validate_mesh
-from .operator import Neighbourhood, build_neighbourhood, residual
+from .operator import Neighbourhood, ball_pairs, build_neighbourhood, residual
 from .params import Params
 
 
@@ -49,16 +49,25 @@ def analyse_arrays(vertices: jax.Array, faces: jax.Array, op: Neighbourhood, mom
 
 
 class Connectivity(NamedTuple):
-    """Host-side structures that depend only on the faces (built once, reused by passes).
+    """Host-side structures built once per mesh and reused by the embedding passes.
 
     Attributes:
         faces: ``(g, 3) int32`` distinct faces (duplicates removed), for the frame.
         op: the operator H when it depends on connectivity alone (``"umbrella"``), else None
             (``"area"`` and ``"ball"`` weights follow the geometry and are rebuilt).
+        pairs: ``"ball"`` only, else None: the ``(e, 2) int64`` neighbour pairs
+            (``operator.ball_pairs``) found on the geometry ``connectivity`` was given, in
+            normalised coordinates. ``analyse`` recomputes only their weights. On that mesh
+            this is exactly a fresh build; the embedding moves vertices by ~1e-4 of the
+            bounding-box diagonal, a few percent of the ball radius (0.01-0.02 of
+            sqrt(area)), so only pairs at the rim (Gaussian weight exp(-2)) could change
+            membership, and the pass count stays one compilation (a fresh pair search
+            changes the number of edges, hence the shapes, every pass).
     """
 
     faces: jax.Array
     op: Neighbourhood | None
+    pairs: np.ndarray | None = None
 
 
 def connectivity(mesh: Mesh, params: Params | None = None) -> Connectivity:
@@ -66,7 +75,31 @@ def connectivity(mesh: Mesh, params: Params | None = None) -> Connectivity:
     params = params or Params()
     faces = jnp.asarray(distinct_faces(mesh.faces), jnp.int32)
     op = build_neighbourhood(mesh, "umbrella") if params.operator == "umbrella" else None
-    return Connectivity(faces, op)
+    pairs = None
+    if params.operator == "ball":
+        pairs = ball_pairs(_normalised_mesh(mesh), params.radius)
+    return Connectivity(faces, op, pairs)
+
+
+def neighbourhood_operator(
+    mesh: Mesh, params: Params | None = None, conn: Connectivity | None = None
+) -> Neighbourhood:
+    """The operator H that ``analyse(mesh, params, conn)`` applies (host build).
+
+    ``conn.op`` when it is there; else built on the normalised mesh with ``params.operator``
+    and ``params.radius``, reusing ``conn.pairs`` for the ball.
+    """
+    params = params or Params()
+    if conn is not None and conn.op is not None:
+        return conn.op
+    pairs = conn.pairs if conn is not None else None
+    return build_neighbourhood(_normalised_mesh(mesh), params.operator, params.radius, pairs)
+
+
+def _normalised_mesh(mesh: Mesh) -> Mesh:
+    """The mesh in the float32 normalised coordinates the analysis sees, as float64."""
+    v32, _ = normalise(mesh.vertices)
+    return Mesh(v32.astype(np.float64), mesh.faces)
 
 
 def analyse(
@@ -98,7 +131,7 @@ def analyse(
     op = conn.op
     if op is None:
         op = build_neighbourhood(
-            Mesh(v32.astype(np.float64), mesh.faces), params.operator, params.radius
+            Mesh(v32.astype(np.float64), mesh.faces), params.operator, params.radius, conn.pairs
         )
     vertices, faces = jnp.asarray(v32), conn.faces
     if pad:
@@ -141,11 +174,17 @@ def distinct_faces(faces: np.ndarray) -> np.ndarray:
     faces = np.asarray(faces, np.int64)
     if faces.shape[0] == 0:
         return faces.reshape(0, 3)
-    s = np.sort(faces, axis=1)
-    base = int(s.max()) + 1
-    code = (s[:, 0] * base + s[:, 1]) * base + s[:, 2]  # exact while base**3 < 2**63
+    a, b, c = faces[:, 0], faces[:, 1], faces[:, 2]
+    lo, hi = np.minimum(np.minimum(a, b), c), np.maximum(np.maximum(a, b), c)
+    mid = a + b + c - lo - hi
+    base = int(hi.max()) + 1
     if base < 2_000_000:
-        _, first = np.unique(code, return_index=True)
+        code = (lo * base + mid) * base + hi  # exact while base**3 < 2**63
+        order = np.argsort(code, kind="stable")  # sort-based: numpy 2's hashed unique is slower
+        sc = code[order]
+        new_run = np.concatenate([[True], sc[1:] != sc[:-1]])
     else:
-        _, first = np.unique(s, axis=0, return_index=True)
-    return faces[np.sort(first)]
+        order = np.lexsort((hi, mid, lo))
+        s = np.stack([lo, mid, hi], axis=1)[order]
+        new_run = np.concatenate([[True], np.any(s[1:] != s[:-1], axis=1)])
+    return faces[np.sort(order[new_run])]

@@ -42,12 +42,13 @@ class Neighbourhood(NamedTuple):
 def mesh_edges(faces: np.ndarray, n: int) -> np.ndarray:
     """Unique undirected edges ``(e, 2)`` of the triangles, self-loops removed, i < j."""
     f = np.asarray(faces, np.int64)
-    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]], axis=0)
-    e = np.sort(e, axis=1)
-    e = e[e[:, 0] != e[:, 1]]
-    if e.size == 0:
+    a = np.concatenate([f[:, 0], f[:, 1], f[:, 2]])
+    b = np.concatenate([f[:, 1], f[:, 2], f[:, 0]])
+    lo, hi = np.minimum(a, b), np.maximum(a, b)
+    keep = lo != hi
+    if not keep.any():
         return np.zeros((0, 2), np.int64)
-    key = np.sort(e[:, 0] * n + e[:, 1])  # sort + mask: numpy 2's hashed unique is ~20x slower
+    key = np.sort(lo[keep] * n + hi[keep])  # sort + mask: numpy 2's hashed unique is ~20x slower
     key = key[np.concatenate([[True], key[1:] != key[:-1]])]
     return np.stack([key // n, key % n], axis=1)
 
@@ -59,30 +60,47 @@ def vertex_areas(mesh: Mesh) -> np.ndarray:
     return np.bincount(f.reshape(-1), np.repeat(area / 3.0, 3), minlength=mesh.n_vertices)
 
 
-def _ball_edges(mesh: Mesh, radius: float) -> tuple[np.ndarray, np.ndarray]:
-    """Edges i < j of the 1-ring plus all pairs closer than ``radius * sqrt(area)``, weights.
+def ball_pairs(mesh: Mesh, radius: float) -> np.ndarray:
+    """Neighbour pairs ``(e, 2) int64``, i < j, of the ``"ball"`` operator (host, KD-tree).
 
-    The weight of neighbour j is its vertex area times a Gaussian of the distance with
-    standard deviation half the radius: a quadrature of the surface mean around i, so the
-    operator depends on the surface, not on how densely it is sampled.
+    The 1-ring edges plus every pair of vertices closer than ``radius * sqrt(total area)``,
+    sorted by ``i * n + j``. This is the expensive half of the ball operator; the weights
+    (``build_neighbourhood(..., pairs=...)``) are cheap, so a caller that moves vertices by
+    far less than the radius (the embedding passes) can find the pairs once and reuse them.
     """
     from scipy.spatial import cKDTree
 
     v = np.asarray(mesh.vertices, np.float64)
     n = len(v)
-    areas = vertex_areas(mesh)
-    rho = radius * np.sqrt(max(areas.sum(), 1e-300))
+    rho = radius * np.sqrt(max(vertex_areas(mesh).sum(), 1e-300))
     pairs = cKDTree(v).query_pairs(rho, output_type="ndarray").astype(np.int64)
     ring = mesh_edges(mesh.faces, n)
     key = np.unique(np.concatenate([pairs[:, 0] * n + pairs[:, 1], ring[:, 0] * n + ring[:, 1]]))
-    edges = np.stack([key // n, key % n], axis=1)
+    return np.stack([key // n, key % n], axis=1)
+
+
+def _ball_weights(
+    mesh: Mesh, radius: float, edges: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Gaussian of each pair's distance and the vertex areas, for ``edges (e, 2)``.
+
+    The weight of neighbour j is its vertex area times a Gaussian of the distance with
+    standard deviation half the radius: a quadrature of the surface mean around i, so the
+    operator depends on the surface, not on how densely it is sampled.
+    """
+    v = np.asarray(mesh.vertices, np.float64)
+    areas = vertex_areas(mesh)
+    rho = radius * np.sqrt(max(areas.sum(), 1e-300))
     dist2 = np.sum((v[edges[:, 0]] - v[edges[:, 1]]) ** 2, axis=1)
     gauss = np.exp(-dist2 / (2.0 * (0.5 * rho) ** 2))
-    return edges, gauss, areas
+    return gauss, areas
 
 
 def build_neighbourhood(
-    mesh: Mesh, kind: str = "umbrella", radius: float = 0.01
+    mesh: Mesh,
+    kind: str = "umbrella",
+    radius: float = 0.01,
+    pairs: np.ndarray | None = None,
 ) -> Neighbourhood:
     """Build H on the host from the mesh connectivity (and geometry for "area"/"ball").
 
@@ -90,6 +108,9 @@ def build_neighbourhood(
         mesh: the mesh (unique positions).
         kind: ``"umbrella"``, ``"area"`` or ``"ball"``.
         radius: ``"ball"`` radius as a fraction of sqrt(total surface area).
+        pairs: ``"ball"`` only: ``ball_pairs(m, radius)`` found on a mesh ``m`` with the same
+            faces, to skip the KD-tree search; the weights still follow ``mesh``'s geometry.
+            With ``m = mesh`` the result is identical to a build without ``pairs``.
 
     Returns:
         ``Neighbourhood`` with both directions of every edge.
@@ -112,7 +133,15 @@ def build_neighbourhood(
         # Zero-area fans would give zero rows: fall back to uniform weights there.
         w = np.where(w > 0, w, 0.0) + 1e-12 * max(float(w.max(initial=0.0)), 1e-300)
     elif kind == "ball":
-        edges, gauss, areas = _ball_edges(mesh, radius)
+        if pairs is None:
+            edges = ball_pairs(mesh, radius)
+        else:
+            edges = np.asarray(pairs, np.int64)
+            if edges.ndim != 2 or edges.shape[1] != 2 or (edges.size and edges.max() >= n):
+                raise MeshmarkError(
+                    f"pairs must be (e, 2) vertex indices below {n}, got shape {edges.shape}"
+                )
+        gauss, areas = _ball_weights(mesh, radius, edges)
         floor = 1e-12 * max(float(areas.max(initial=0.0)), 1e-300)
         # weight of sender j in row i: area_j * gauss_ij (not symmetric in i, j)
         w_fwd = gauss * (areas[edges[:, 1]] + floor)
