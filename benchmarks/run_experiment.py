@@ -106,7 +106,9 @@ def _eer(s, prefix=""):
 def write_report() -> Path:
     runs = []
     for path in sorted(RESULTS.glob("experiment-*/results.json")):
-        runs.append(json.loads(path.read_text()))
+        run = json.loads(path.read_text())
+        if "study" in run.get("config", {}):  # optimized_experiment.py's runs report elsewhere
+            runs.append(run)
     lines = [
         "# The paper's experiment and the benchmark's attacks: measured",
         "",
@@ -203,14 +205,14 @@ def _findings() -> list[str]:
         "## Time (issue 5)",
         "",
         "Timing study (`--study timing`): fish, Params(), quadric 0/15/30/40/50 %, 2 workers,",
-        "MRMS on every 50th key: **200 keys in 130 s wall** (machine load 3-3.5 from other jobs),",
-        "of which ~20 s is compilation (one per size bucket and worker). CPU time per key:",
-        "median 0.70 s, mean 0.90 s (embedding 0.17 s, each quadric level + analysis +",
-        "detection ~0.2 s). A 1000-key run therefore takes ~9.5 min at that load and ~6 min",
-        "(estimate: 1000 x 0.70 s / 2 cores + compilation) on 2 idle cores, against the",
-        "<= 5 min target: **not met** (close). Earlier runs at load 8-15 were 3-10x slower",
-        "(100 keys x 11 levels in 914 s). The simplification itself (fast-simplification plus",
-        "trimesh processing and re-indexing) is now the largest share.",
+        "MRMS on every 50th key. Latest run (2026-12-14 21:23 UTC, machine otherwise quiet,",
+        "after the host-side speedups of the analysis and simplification wrappers): **1000 keys",
+        "in 279 s wall** against the <= 5 min target: **met**. CPU time per key: median 0.38 s,",
+        "mean 0.46 s (embedding 0.074 s; per quadric level: fast-simplification itself ~38 ms,",
+        "trimesh's wrapper, validation and our re-indexing ~26 ms, padded analysis ~20 ms,",
+        "detection of the right and wrong key ~6 ms); ~20 s of the wall is compilation (one per",
+        "size bucket and worker). Before those speedups the same run took 345 s; a 200-key run",
+        "at load 3-3.5 took 130 s; at load 8-15 runs were 3-10x slower.",
         "",
         "The 200-key run also shows how much the Gaussian-fit EER depends on the sample: fish",
         "quadric 50 % gives 1e-5.7 with 200 keys against 1e-6.5 with 50 keys (the wrong-key sd",
