@@ -16,7 +16,13 @@ import numpy as np
 
 from .frame import Frame, Normalisation, normalise, principal_frame, spherical
 from .mesh import Mesh, validate_mesh
-from .operator import Neighbourhood, ball_pairs, build_neighbourhood, residual
+from .operator import (
+    BallCandidates,
+    Neighbourhood,
+    ball_candidates,
+    build_neighbourhood,
+    residual,
+)
 from .params import Params
 
 
@@ -53,32 +59,42 @@ class Connectivity(NamedTuple):
 
     Attributes:
         faces: ``(g, 3) int32`` distinct faces (duplicates removed), for the frame.
-        op: the operator H when it depends on connectivity alone (``"umbrella"``), else None
-            (``"area"`` and ``"ball"`` weights follow the geometry and are rebuilt).
-        pairs: ``"ball"`` only, else None: the ``(e, 2) int64`` neighbour pairs
-            (``operator.ball_pairs``) found on the geometry ``connectivity`` was given, in
-            normalised coordinates. ``analyse`` recomputes only their weights. On that mesh
-            this is exactly a fresh build; the embedding moves vertices by ~1e-4 of the
-            bounding-box diagonal, a few percent of the ball radius (0.01-0.02 of
-            sqrt(area)), so only pairs at the rim (Gaussian weight exp(-2)) could change
-            membership, and the pass count stays one compilation (a fresh pair search
-            changes the number of edges, hence the shapes, every pass).
+        op: the operator H to apply as is: built here when it depends on connectivity alone
+            (``"umbrella"``), else None (``"area"`` and ``"ball"`` weights follow the geometry
+            and are rebuilt by ``analyse``). A caller that analyses exactly the geometry an
+            operator was built on may put it here (``conn._replace(op=...)``).
+        ball: ``"ball"`` with ``for_moves`` only, else None: the candidate neighbour pairs
+            (``operator.ball_candidates``, in normalised coordinates) searched once on this
+            geometry, so that analysing moved copies weighs them instead of searching
+            again. The operator is still a fresh build's (``operator.candidate_neighbours``
+            checks how far vertices moved and searches around those that moved far), and
+            its number of edges stays fixed, so every pass reuses one compilation.
     """
 
     faces: jax.Array
     op: Neighbourhood | None
-    pairs: np.ndarray | None = None
+    ball: BallCandidates | None = None
 
 
-def connectivity(mesh: Mesh, params: Params | None = None) -> Connectivity:
-    """Build the ``Connectivity`` of a mesh for ``params`` (host, NumPy)."""
+def connectivity(
+    mesh: Mesh, params: Params | None = None, *, for_moves: bool = False
+) -> Connectivity:
+    """Build the ``Connectivity`` of a mesh for ``params`` (host, NumPy).
+
+    Args:
+        mesh: the mesh.
+        params: settings (``operator``, ``radius``).
+        for_moves: also search the ball operator's candidate pairs (1.25 times its radius),
+            for a caller that will analyse moved copies of this mesh (the embedding passes).
+            Detection leaves it off: a single analysis searches exactly the radius.
+    """
     params = params or Params()
     faces = jnp.asarray(distinct_faces(mesh.faces), jnp.int32)
     op = build_neighbourhood(mesh, "umbrella") if params.operator == "umbrella" else None
-    pairs = None
-    if params.operator == "ball":
-        pairs = ball_pairs(_normalised_mesh(mesh), params.radius)
-    return Connectivity(faces, op, pairs)
+    ball = None
+    if for_moves and params.operator == "ball":
+        ball = ball_candidates(_normalised_mesh(mesh), params.radius)
+    return Connectivity(faces, op, ball)
 
 
 def neighbourhood_operator(
@@ -86,14 +102,14 @@ def neighbourhood_operator(
 ) -> Neighbourhood:
     """The operator H that ``analyse(mesh, params, conn)`` applies (host build).
 
-    ``conn.op`` when it is there; else built on the normalised mesh with ``params.operator``
-    and ``params.radius``, reusing ``conn.pairs`` for the ball.
+    ``conn.op`` when it is set; else built on the normalised mesh with ``params.operator``
+    and ``params.radius`` (weighing ``conn.ball``'s candidates when there are some).
     """
     params = params or Params()
     if conn is not None and conn.op is not None:
         return conn.op
-    pairs = conn.pairs if conn is not None else None
-    return build_neighbourhood(_normalised_mesh(mesh), params.operator, params.radius, pairs)
+    ball = conn.ball if conn is not None else None
+    return build_neighbourhood(_normalised_mesh(mesh), params.operator, params.radius, ball)
 
 
 def _normalised_mesh(mesh: Mesh) -> Mesh:
@@ -115,7 +131,8 @@ def analyse(
         mesh: the mesh; validated unless ``conn`` is given (callers that pass ``conn``, such
             as the embedding passes, validated it once already).
         params: settings (``moments``, ``operator``, ``radius``).
-        conn: prebuilt ``connectivity(mesh, params)`` for the same faces.
+        conn: prebuilt ``connectivity(mesh, params)`` for the same faces (the embedding
+            passes build it once on the unmoved mesh, with ``for_moves=True``).
         pad: pad vertices, faces and edges to bucketed sizes (``bucket_size``) so meshes of
             similar size share one compilation. Padding never changes what the detector
             sees: extra vertices sit at the vertex centroid in no face and no edge (so they
@@ -131,7 +148,7 @@ def analyse(
     op = conn.op
     if op is None:
         op = build_neighbourhood(
-            Mesh(v32.astype(np.float64), mesh.faces), params.operator, params.radius, conn.pairs
+            Mesh(v32.astype(np.float64), mesh.faces), params.operator, params.radius, conn.ball
         )
     vertices, faces = jnp.asarray(v32), conn.faces
     if pad:

@@ -91,7 +91,7 @@ def embed(
         raise ValueError(f"unknown embedding method {method!r} (rule, optimized)")
     intervals = labelled_intervals(key, params)
     vertices = np.array(mesh.vertices, np.float64, copy=True)
-    conn = connectivity(mesh, params)
+    conn = connectivity(mesh, params, for_moves=True)  # the ball's pair search: once
     first = analyse(mesh, params, conn)
     usable = int(
         _usable_count(first.theta, first.d, first.valid, intervals, b=params.b,

@@ -60,23 +60,116 @@ def vertex_areas(mesh: Mesh) -> np.ndarray:
     return np.bincount(f.reshape(-1), np.repeat(area / 3.0, 3), minlength=mesh.n_vertices)
 
 
-def ball_pairs(mesh: Mesh, radius: float) -> np.ndarray:
-    """Neighbour pairs ``(e, 2) int64``, i < j, of the ``"ball"`` operator (host, KD-tree).
+def ball_length(mesh: Mesh, radius: float) -> float:
+    """The ball radius ``radius * sqrt(total surface area)``, in the mesh's units."""
+    return float(radius * np.sqrt(max(vertex_areas(mesh).sum(), 1e-300)))
 
-    The 1-ring edges plus every pair of vertices closer than ``radius * sqrt(total area)``,
-    sorted by ``i * n + j``. This is the expensive half of the ball operator; the weights
-    (``build_neighbourhood(..., pairs=...)``) are cheap, so a caller that moves vertices by
-    far less than the radius (the embedding passes) can find the pairs once and reuse them.
+
+def ball_pairs(mesh: Mesh, length: float) -> np.ndarray:
+    """The 1-ring edges and every pair closer than ``length``: ``(e, 2) int64``, i < j.
+
+    Rows are sorted by ``i * n + j``. A KD-tree search: the expensive half of the ball
+    operator (its weights are cheap).
     """
     from scipy.spatial import cKDTree
 
     v = np.asarray(mesh.vertices, np.float64)
     n = len(v)
-    rho = radius * np.sqrt(max(vertex_areas(mesh).sum(), 1e-300))
-    pairs = cKDTree(v).query_pairs(rho, output_type="ndarray").astype(np.int64)
+    pairs = cKDTree(v).query_pairs(length, output_type="ndarray").astype(np.int64)
     ring = mesh_edges(mesh.faces, n)
     key = np.unique(np.concatenate([pairs[:, 0] * n + pairs[:, 1], ring[:, 0] * n + ring[:, 1]]))
     return np.stack([key // n, key % n], axis=1)
+
+
+class BallCandidates(NamedTuple):
+    """Pairs found once that hold the ``"ball"`` neighbours of a mesh and of small moves of it.
+
+    Built on the host by ``ball_candidates``; ``build_neighbourhood(..., candidates=...)``
+    then weighs them instead of searching (``candidate_neighbours``). The operator is the
+    same as a fresh build's, and its number of edges stays ``2 * (e + spare)`` while the
+    mesh moves, so what is compiled for one shape serves every embedding pass.
+
+    Attributes:
+        pairs: ``(e, 2) int64``, i < j, sorted: the 1-ring edges and every pair closer than
+            ``length``.
+        ring: ``(e,) bool`` the pairs that are mesh edges (always neighbours).
+        vertices: ``(n, 3) float64`` the positions the search ran on.
+        length: the search distance (``reach`` times the ball radius of ``vertices``).
+        spare: room for pairs a far-moved vertex gains outside the candidates.
+    """
+
+    pairs: np.ndarray
+    ring: np.ndarray
+    vertices: np.ndarray
+    length: float
+    spare: int
+
+
+def ball_candidates(mesh: Mesh, radius: float, reach: float = 1.25) -> BallCandidates:
+    """Search the pairs within ``reach`` times the ball radius once (host, KD-tree)."""
+    if not (reach >= 1.0):
+        raise MeshmarkError(f"reach must be >= 1, got {reach}")
+    n = mesh.n_vertices
+    length = reach * ball_length(mesh, radius)
+    pairs = ball_pairs(mesh, length)
+    ring = mesh_edges(mesh.faces, n)
+    keys, ring_keys = pairs[:, 0] * n + pairs[:, 1], ring[:, 0] * n + ring[:, 1]
+    at = np.minimum(np.searchsorted(ring_keys, keys), max(len(ring_keys) - 1, 0))
+    is_ring = (ring_keys[at] == keys) if len(ring_keys) else np.zeros(len(keys), bool)
+    spare = max(256, len(pairs) // 100)
+    return BallCandidates(pairs, is_ring, np.array(mesh.vertices, np.float64), length, spare)
+
+
+def candidate_neighbours(
+    candidates: BallCandidates, mesh: Mesh, length: float
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """The ball neighbours of ``mesh`` as candidate pairs plus a few new ones, or None.
+
+    A pair closer than ``length`` now was closer than ``length + m_i + m_j`` when the
+    candidates were searched (``m``: how far each vertex moved since). Pairs of vertices
+    that moved less than half the slack ``candidates.length - length`` are therefore all
+    among the candidates; for the few vertices that moved more, the current neighbours are
+    searched, and those missing fill the ``spare`` slots.
+
+    Returns:
+        ``pairs (e + spare, 2)`` and ``keep (e + spare,) bool``: the candidates, then the
+        new pairs, then (0, 0) fillers; ``keep`` marks the neighbours (mesh edges, pairs
+        closer than ``length``). None when the candidates cannot serve ``mesh`` (another
+        vertex count, no slack, or more new pairs than spare slots): search afresh.
+    """
+    v = np.asarray(mesh.vertices, np.float64)
+    if v.shape != candidates.vertices.shape:
+        return None
+    slack = candidates.length - length
+    if slack < 0:
+        return None
+    pairs, n = candidates.pairs, len(v)
+    moved = np.linalg.norm(v - candidates.vertices, axis=1)
+    far = np.flatnonzero(moved > 0.5 * slack * (1.0 - 1e-9))
+    extra = np.zeros((0, 2), np.int64)
+    if far.size:
+        from scipy.spatial import cKDTree
+
+        hits = cKDTree(v).query_ball_point(v[far], length)  # each list holds the vertex
+        i = np.repeat(far, [len(h) for h in hits])
+        j = np.concatenate(hits).astype(np.int64)
+        lo, hi = np.minimum(i, j), np.maximum(i, j)
+        need = np.unique((lo * n + hi)[lo != hi])
+        keys = pairs[:, 0] * n + pairs[:, 1]
+        at = np.minimum(np.searchsorted(keys, need), max(len(keys) - 1, 0))
+        missing = need[keys[at] != need] if len(keys) else need
+        extra = np.stack([missing // n, missing % n], axis=1)
+    if len(extra) > candidates.spare:
+        return None
+    dist2 = np.sum((v[pairs[:, 0]] - v[pairs[:, 1]]) ** 2, axis=1)
+    filler = candidates.spare - len(extra)
+    out = np.concatenate([pairs, extra, np.zeros((filler, 2), np.int64)])
+    keep = np.concatenate([
+        candidates.ring | (dist2 <= length * length),
+        np.ones(len(extra), bool),
+        np.zeros(filler, bool),
+    ])  # fmt: skip
+    return out, keep
 
 
 def _ball_weights(
@@ -100,7 +193,7 @@ def build_neighbourhood(
     mesh: Mesh,
     kind: str = "umbrella",
     radius: float = 0.01,
-    pairs: np.ndarray | None = None,
+    candidates: BallCandidates | None = None,
 ) -> Neighbourhood:
     """Build H on the host from the mesh connectivity (and geometry for "area"/"ball").
 
@@ -108,9 +201,13 @@ def build_neighbourhood(
         mesh: the mesh (unique positions).
         kind: ``"umbrella"``, ``"area"`` or ``"ball"``.
         radius: ``"ball"`` radius as a fraction of sqrt(total surface area).
-        pairs: ``"ball"`` only: ``ball_pairs(m, radius)`` found on a mesh ``m`` with the same
-            faces, to skip the KD-tree search; the weights still follow ``mesh``'s geometry.
-            With ``m = mesh`` the result is identical to a build without ``pairs``.
+        candidates: ``"ball"`` only: ``ball_candidates`` of a mesh with the same faces in the
+            same coordinates (for example before an embedding moved it). When they can
+            serve ``mesh`` (``candidate_neighbours``) the full KD-tree search is skipped and
+            the operator keeps every candidate pair, those that are not neighbours with
+            weight 0: the same H as a fresh build (up to the order of the sums), with a
+            number of edges that does not change as vertices move. Otherwise the pairs are
+            searched afresh.
 
     Returns:
         ``Neighbourhood`` with both directions of every edge.
@@ -133,19 +230,16 @@ def build_neighbourhood(
         # Zero-area fans would give zero rows: fall back to uniform weights there.
         w = np.where(w > 0, w, 0.0) + 1e-12 * max(float(w.max(initial=0.0)), 1e-300)
     elif kind == "ball":
-        if pairs is None:
-            edges = ball_pairs(mesh, radius)
-        else:
-            edges = np.asarray(pairs, np.int64)
-            if edges.ndim != 2 or edges.shape[1] != 2 or (edges.size and edges.max() >= n):
-                raise MeshmarkError(
-                    f"pairs must be (e, 2) vertex indices below {n}, got shape {edges.shape}"
-                )
+        length = ball_length(mesh, radius)
+        found = None if candidates is None else candidate_neighbours(candidates, mesh, length)
+        edges, keep = (ball_pairs(mesh, length), None) if found is None else found
         gauss, areas = _ball_weights(mesh, radius, edges)
         floor = 1e-12 * max(float(areas.max(initial=0.0)), 1e-300)
         # weight of sender j in row i: area_j * gauss_ij (not symmetric in i, j)
         w_fwd = gauss * (areas[edges[:, 1]] + floor)
         w_bwd = gauss * (areas[edges[:, 0]] + floor)
+        if keep is not None:  # candidates that are not neighbours now: weight 0
+            w_fwd, w_bwd = np.where(keep, w_fwd, 0.0), np.where(keep, w_bwd, 0.0)
     else:
         raise MeshmarkError(f"unknown neighbourhood operator {kind!r} (umbrella, area, ball)")
     senders = np.concatenate([edges[:, 1], edges[:, 0]])
@@ -171,3 +265,45 @@ def neighbour_mean(op: Neighbourhood, x: jax.Array) -> jax.Array:
 def residual(op: Neighbourhood, r: jax.Array) -> jax.Array:
     """d_r = r - H r (eq 3), ``(n,)``; 0 where a vertex has no neighbour."""
     return jnp.where(op.valid, r - neighbour_mean(op, r), 0.0)
+
+
+def ball_neighbourhood(
+    vertices: jax.Array,
+    faces: jax.Array,
+    senders: jax.Array,
+    receivers: jax.Array,
+    valid: jax.Array,
+    radius: float,
+) -> Neighbourhood:
+    """The ``"ball"`` operator's weights as a pure ``jnp`` function of the positions.
+
+    The same weights as ``build_neighbourhood(mesh, "ball", radius)`` (vertex area of the
+    sender times a Gaussian of the distance, standard deviation half of ``radius *
+    sqrt(total area)``, rows normalised) for a fixed list of pairs, so that they can follow
+    the vertices under ``jit`` and ``grad``: the ball weights change with the geometry by
+    as much as the embedding changes d_r, so an optimiser that holds them fixed sees a mark
+    the detector (which rebuilds H on the marked mesh) does not.
+
+    Args:
+        vertices: ``(n, 3)`` positions; faces: ``(f, 3) int32`` (all faces, as the host
+            build's vertex areas use).
+        senders, receivers: ``(e,) int32`` both directions of every pair (those of a host
+            build).
+        valid: ``(n,) bool`` rows that have neighbours (the host build's).
+        radius: as for ``build_neighbourhood``.
+    """
+    n = vertices.shape[0]
+    tri = vertices[faces]
+    cross = jnp.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    # sqrt with a floor: a zero-area triangle would give a NaN gradient
+    area = 0.5 * jnp.sqrt(jnp.maximum(jnp.sum(cross * cross, axis=1), 1e-30))
+    vertex_area = jax.ops.segment_sum(jnp.repeat(area / 3.0, 3), faces.reshape(-1),
+                                      num_segments=n)  # fmt: skip
+    rho = radius * jnp.sqrt(jnp.sum(area))
+    dist2 = jnp.sum((vertices[receivers] - vertices[senders]) ** 2, axis=1)
+    gauss = jnp.exp(-dist2 / (2.0 * (0.5 * rho) ** 2))
+    floor = 1e-12 * jnp.max(vertex_area)
+    w = gauss * (vertex_area[senders] + floor)
+    row = jax.ops.segment_sum(w, receivers, num_segments=n)
+    w = w / jnp.where(valid, row, 1.0)[receivers]
+    return Neighbourhood(senders, receivers, w, valid)

@@ -11,18 +11,24 @@ is in sigmas) minimise
 - ``D`` is what a viewer (and Metro's MRMS) sees, in units of (0.01 % of the bounding-box
   diagonal)^2: the area-weighted mean of the squared *normal* component of the offset,
   (delta_i n_i . u_i)^2 (a radial step along a ray that grazes the surface barely moves it),
-  plus ``smooth_weight`` times the area-weighted mean of (delta - H delta)^2, the umbrella
-  Laplacian of the displacement field: spikes cost more than smooth bumps, which are also
-  what survives a simplification.
+  plus ``smooth_weight`` times the area-weighted mean of (delta - U delta)^2, with U the
+  umbrella (1-ring mean) whatever ``params.operator`` is: the Laplacian of the displacement
+  field, so spikes cost more than smooth bumps, which are also what survives a
+  simplification. (With a wider H, (delta - H delta) would be the change of d_r itself,
+  the very signal.)
 - ``z_soft`` is ``soft.soft_ratio``'s z; the expectation over perturbations ``pi`` is taken
   only with ``robust=True`` (otherwise ``pi`` is the identity): each step draws ``samples``
-  random, differentiable attacks: radial noise, a few Laplacian smoothing steps of r, a
+  random, differentiable attacks: radial noise, a few Laplacian (U) smoothing steps of r, a
   small tilt of the principal axis (theta recomputed, so vertices change interval), a
   widened neighbourhood operator ((1 - c) H + c H^2, the coarser 1-ring a simplification
   leaves) and a random share of vertices dropped from the statistics.
 
 The frame is held fixed while optimising (radial offsets of this size tilt it by far less
-than an interval); the result is moved in the input coordinates, the frame recomputed and
+than an interval). So is H for ``"umbrella"``; the ``"ball"`` weights (vertex areas and
+distances) follow the offsets, recomputed from the positions at every step: held fixed,
+they let the optimiser build a mark that the detector, rebuilding H on the marked mesh,
+mostly does not see (spot: z 7.7 with the input's H, 3.4 with the marked mesh's). The
+result is moved in the input coordinates, the frame recomputed and
 the real (hard) detection reported. The step is one ``jax.jit`` of ``check_every`` optax
 updates (``lax.scan``), compiled once per mesh size and settings.
 """
@@ -40,13 +46,19 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from .analysis import analyse
+from .analysis import analyse, connectivity, neighbourhood_operator
 from .detect import detect, detection_arrays
 from .embed import radial_move, rule_offsets
 from .errors import MeshmarkError
 from .keys import Key, LabelledIntervals, labelled_intervals
 from .mesh import Mesh, validate_mesh
-from .operator import Neighbourhood, build_neighbourhood, neighbour_mean, residual
+from .operator import (
+    Neighbourhood,
+    ball_neighbourhood,
+    build_neighbourhood,
+    neighbour_mean,
+    residual,
+)
 from .params import Params
 from .soft import soft_ratio
 from .statistics import interval_index, interval_statistics
@@ -65,8 +77,13 @@ class Problem(NamedTuple):
         area: vertex area / total area (sums to 1).
         normal_cos: |n_i . u_i|, the share of a radial step that moves the surface.
         diag: bounding-box diagonal (normalised units), scalar.
-        op: the neighbourhood operator H.
+        op: the neighbourhood operator H of ``params`` (operator and radius), built once on
+            the input mesh (the offsets are ~1e-4 of its size).
+        umbrella: the 1-ring mean U, for the Laplacian in ``D`` and the smoothing attack
+            (the same object as ``op`` when ``params.operator`` is ``"umbrella"``).
         intervals: the key's labelled intervals.
+        ball: for ``params.operator == "ball"``, what its weights depend on, so that H
+            follows the offsets (``current_operator``); else None (H is fixed).
     """
 
     r0: jax.Array
@@ -79,7 +96,36 @@ class Problem(NamedTuple):
     normal_cos: jax.Array
     diag: jax.Array
     op: Neighbourhood
+    umbrella: Neighbourhood
     intervals: LabelledIntervals
+    ball: BallGeometry | None = None
+
+
+class BallGeometry(NamedTuple):
+    """The geometry the ball operator's weights follow (a pytree, normalised coordinates).
+
+    Attributes:
+        center: ``(3,)`` the fixed frame's centre; a vertex sits at
+            ``center + r * direction``.
+        faces: ``(f, 3) int32`` the mesh's faces (vertex areas).
+        radius: scalar, ``params.radius``.
+    """
+
+    center: jax.Array
+    faces: jax.Array
+    radius: jax.Array
+
+
+def current_operator(r: jax.Array, problem: Problem) -> Neighbourhood:
+    """H at radii ``r (n,)``: ``problem.op``, or for the ball its weights recomputed from
+    the positions ``center + r * direction`` (the pairs stay those of ``problem.op``)."""
+    if problem.ball is None:
+        return problem.op
+    ball = problem.ball
+    vertices = ball.center + r[:, None] * problem.directions
+    op = problem.op
+    return ball_neighbourhood(vertices, ball.faces, op.senders, op.receivers, op.valid,
+                              ball.radius)  # fmt: skip
 
 
 class Settings(NamedTuple):
@@ -152,7 +198,7 @@ def interval_unit(theta, d, valid, intervals: LabelledIntervals, b: float, min_v
 
 def distortion(delta: jax.Array, problem: Problem, smooth_weight: float) -> jax.Array:
     """D(delta) in (0.01 % of the bbox diagonal)^2: normal offsets plus their Laplacian."""
-    lap = delta - neighbour_mean(problem.op, delta)
+    lap = delta - neighbour_mean(problem.umbrella, delta)
     scale = (1e-4 * problem.diag) ** 2
     normal_part = jnp.sum(problem.area * (delta * problem.normal_cos) ** 2)
     smooth_part = jnp.sum(problem.area * lap * lap)
@@ -169,17 +215,17 @@ def _tilted_theta(problem: Problem, rng, tilt_rad):
     return jnp.arccos(jnp.clip(problem.directions @ axis, -1.0, 1.0))
 
 
-def _perturbed_z(r, problem: Problem, rng, cfg: Settings, wt: Weights):
-    """Soft z of one random differentiable attack applied to radii ``r (n,)``."""
+def _perturbed_z(r, op: Neighbourhood, problem: Problem, rng, cfg: Settings, wt: Weights):
+    """Soft z of one random differentiable attack applied to radii ``r (n,)`` (H = ``op``)."""
     k_noise, k_smooth, k_tilt, k_coarse, k_drop, k_angle = jax.random.split(rng, 6)
     glob = jnp.mean(problem.unit)
     r = r + wt.noise * glob * jax.random.normal(k_noise, r.shape)
     amount = wt.smooth_max * jax.random.uniform(k_smooth)
-    for _ in range(cfg.smooth_steps):  # Laplacian smoothing r <- r + a (H r - r)
-        r = r + amount * (neighbour_mean(problem.op, r) - r)
+    for _ in range(cfg.smooth_steps):  # Laplacian smoothing r <- r + a (U r - r)
+        r = r + amount * (neighbour_mean(problem.umbrella, r) - r)
     c = wt.coarsen * jax.random.uniform(k_coarse)
-    hr = neighbour_mean(problem.op, r)
-    wide = (1.0 - c) * hr + c * neighbour_mean(problem.op, hr)
+    hr = neighbour_mean(op, r)
+    wide = (1.0 - c) * hr + c * neighbour_mean(op, hr)
     d = jnp.where(problem.valid, r - wide, 0.0)
     tilt = wt.tilt_rad * jax.random.uniform(k_angle)
     theta = _tilted_theta(problem, k_tilt, tilt)
@@ -196,10 +242,11 @@ def loss_fn(x, rng, problem: Problem, cfg: Settings, wt: Weights):
     dist = distortion(delta, problem, wt.smooth_weight)
     if cfg.robust:
         keys = jax.random.split(rng, cfg.samples)
-        zs = jax.vmap(lambda k: _perturbed_z(r, problem, k, cfg, wt))(keys)
+        op = current_operator(r, problem)  # the clean mesh's H, shared by the samples
+        zs = jax.vmap(lambda k: _perturbed_z(r, op, problem, k, cfg, wt))(keys)
         z = jnp.mean(zs)
     else:
-        d = residual(problem.op, r)
+        d = residual(current_operator(r, problem), r)
         z = soft_ratio(problem.theta, jnp.where(problem.valid, d, 0.0), problem.valid,
                        problem.intervals, cfg.b, wt.tau, cfg.min_vertices).z  # fmt: skip
     return dist - wt.lam * z, (dist, z)
@@ -219,7 +266,8 @@ def _run_chunk(x, opt_state, rng, problem: Problem, wt: Weights, optimizer, cfg:
     (x, opt_state, rng), (loss, dist, z) = jax.lax.scan(
         one, (x, opt_state, rng), None, length=cfg.check_every
     )
-    d = jnp.where(problem.valid, residual(problem.op, problem.r0 + x * problem.unit), 0.0)
+    r = problem.r0 + x * problem.unit
+    d = jnp.where(problem.valid, residual(current_operator(r, problem), r), 0.0)
     hard = detection_arrays(problem.theta, d, problem.valid, problem.intervals, cfg.b,
                             cfg.min_vertices)  # fmt: skip
     return x, opt_state, rng, loss[-1], dist[-1], z[-1], hard.z
@@ -236,10 +284,18 @@ def _progress(step: int, total: int, loss: float, z_soft: float, z_hard: float) 
 
 
 def build_problem(mesh: Mesh, key: Key, params: Params):
-    """Host build: analysis, operator, interval units and vertex geometry."""
-    an = analyse(mesh, params)
-    v32 = ((np.asarray(mesh.vertices, np.float64) - an.norm.offset) / an.norm.scale)
-    op = build_neighbourhood(Mesh(v32, mesh.faces), params.operator)
+    """Host build: analysis, operator, interval units and vertex geometry.
+
+    H is built once (``params.operator`` and ``params.radius``) and is exactly the operator
+    of the returned analysis.
+    """
+    conn = connectivity(mesh, params)
+    op = neighbourhood_operator(mesh, params, conn)  # a fresh build on this geometry
+    an = analyse(mesh, params, conn._replace(op=op))
+    v32 = (np.asarray(mesh.vertices, np.float64) - an.norm.offset) / an.norm.scale
+    umbrella = op
+    if params.operator != "umbrella":
+        umbrella = build_neighbourhood(Mesh(v32, mesh.faces), "umbrella")
     intervals = labelled_intervals(key, params)
     center = np.asarray(an.frame.center, np.float64)
     area, cos = vertex_geometry(v32, np.asarray(mesh.faces), center)
@@ -250,8 +306,12 @@ def build_problem(mesh: Mesh, key: Key, params: Params):
     diag = float(np.linalg.norm(v32.max(axis=0) - v32.min(axis=0)))
     problem = Problem(
         an.r, an.theta, an.valid, jnp.asarray(directions, F32), an.frame.axis, unit,
-        jnp.asarray(area), jnp.asarray(cos), jnp.asarray(diag, F32), op, intervals,
+        jnp.asarray(area), jnp.asarray(cos), jnp.asarray(diag, F32), op, umbrella, intervals,
     )  # fmt: skip
+    if params.operator == "ball":
+        ball = BallGeometry(jnp.asarray(center, F32), jnp.asarray(mesh.faces, jnp.int32),
+                            jnp.asarray(params.radius, F32))  # fmt: skip
+        problem = problem._replace(ball=ball)
     return problem, an
 
 

@@ -1,6 +1,7 @@
 """Embedding: a new mesh, radial moves only, input untouched, unmoved rows bit-identical."""
 
 import numpy as np
+import pytest
 
 import meshmark_jax as mm
 from meshmark_jax.embed import radial_move, rule_offsets
@@ -58,3 +59,24 @@ def test_radial_move_keeps_unmoved_rows_exact():
 def test_embedding_deterministic(spot):
     a, b = mm.embed(spot, "k"), mm.embed(spot, "k")
     np.testing.assert_array_equal(a.vertices, b.vertices)
+
+
+def test_ball_operator_embeds_and_detects(spot, monkeypatch):
+    """G1/G2 with the ball operator: detected, and searching the ball's pairs once
+    (``connectivity(for_moves=True)``) embeds as a fresh search every pass does."""
+    import importlib
+
+    from meshmark_jax.analysis import connectivity
+
+    embed_module = importlib.import_module("meshmark_jax.embed")  # mm.embed is the function
+
+    params = mm.Params(operator="ball", radius=0.02)
+    marked = mm.embed(spot, 42, params)
+    det = mm.detect(marked, 42, params)
+    assert det.watermarked and det.z > 5.0  # spot has 2.9k vertices: 79 intervals
+    assert mm.detect(spot, 42, params).z < 3.0
+    monkeypatch.setattr(embed_module, "connectivity",
+                        lambda mesh, params, for_moves=False: connectivity(mesh, params))
+    fresh = mm.embed(spot, 42, params)  # every pass searches its pairs afresh
+    np.testing.assert_allclose(marked.vertices, fresh.vertices, rtol=0, atol=1e-6)
+    assert mm.detect(fresh, 42, params).z == pytest.approx(det.z, abs=0.05)

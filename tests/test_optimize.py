@@ -9,7 +9,12 @@ import meshmark_jax as mm
 from meshmark_jax.detect import z_threshold
 from meshmark_jax.errors import MeshmarkError
 from meshmark_jax.frame import canonical_frame
-from meshmark_jax.optimize import build_problem, distortion, vertex_geometry
+from meshmark_jax.optimize import (
+    build_problem,
+    current_operator,
+    distortion,
+    vertex_geometry,
+)
 
 KEY = 77
 
@@ -95,7 +100,7 @@ def test_distortion_matches_numpy(spot):
     delta = np.random.default_rng(1).standard_normal(spot.n_vertices) * 1e-4
     got = float(distortion(jnp.asarray(delta, jnp.float32), problem, 0.5))
     # NumPy reference: area-weighted normal part + 0.5 x umbrella Laplacian of delta.
-    op = problem.op
+    op = problem.umbrella
     h = np.zeros(spot.n_vertices)
     np.add.at(h, np.asarray(op.receivers), np.asarray(op.weights) * delta[np.asarray(op.senders)])
     lap = delta - h
@@ -113,3 +118,31 @@ def test_vertex_geometry_on_sphere():
     assert area.sum() == pytest.approx(1.0, rel=1e-5)
     assert area.min() > 0.3 / len(s.vertices)
     assert cos.min() > 0.99  # rays from the centre are normal to a sphere
+
+
+def test_ball_operator_honours_radius(spot):
+    """The optimiser's H is the detector's (operator and radius); the distortion's
+    Laplacian stays the 1-ring umbrella."""
+    from meshmark_jax.analysis import neighbourhood_operator
+    from meshmark_jax.operator import mesh_edges, residual
+
+    params = mm.Params(operator="ball", radius=0.03)
+    problem, an = build_problem(spot, mm.Key.from_secret(KEY), params)
+    want = neighbourhood_operator(spot, params)  # what analyse (and detect) apply
+    for got, ref in zip(problem.op, want, strict=True):
+        np.testing.assert_array_equal(np.asarray(got), np.asarray(ref))
+    narrow = neighbourhood_operator(spot, params.replace(radius=0.01))
+    assert len(problem.op.senders) > len(narrow.senders)
+    d = np.where(np.asarray(an.valid), np.asarray(residual(problem.op, an.r)), 0.0)
+    np.testing.assert_allclose(d, np.asarray(an.d), atol=1e-7)
+    assert len(problem.umbrella.senders) == 2 * len(mesh_edges(spot.faces, spot.n_vertices))
+    # the ball weights follow the radii: at r0 they are the host build's
+    np.testing.assert_allclose(np.asarray(current_operator(an.r, problem).weights),
+                               np.asarray(problem.op.weights), rtol=1e-3, atol=1e-6)
+
+
+def test_ball_operator_optimised_detects(spot):
+    params = mm.Params(operator="ball", radius=0.02)
+    marked = mm.embed(spot, KEY, params, method="optimized", steps=80, lam=4.0, progress=False)
+    assert mm.detect(marked, KEY, params).z > z_threshold(params.alpha)
+    assert mm.detect(spot, KEY, params).z < 3.0
