@@ -38,6 +38,15 @@ _K_SCHEDULE = (12, 32, 96, 384, 1536, 6144)
 _PAIRS_PER_BLOCK = 1 << 21  # (points x candidates) per evaluation block
 _SQRT3 = math.sqrt(3.0)
 
+
+#: Coverage starts no larger than the bounding-box diagonal / this (see _build_anchor_index).
+_COVERAGE_DIVISOR = 256
+
+
+def _anchor_budget(n_faces: int) -> int:
+    """Most anchors the index may use: ~4 per face normally, up to 256 per face (2M in all)."""
+    return min(max(4 * n_faces + 1024, 256 * n_faces), 2_000_000)
+
 __all__ = [
     "DEFAULT_SAMPLES",
     "SurfaceDistances",
@@ -250,8 +259,13 @@ def _build_anchor_index(mesh: Mesh, coverage_quantile: float = 0.9) -> _AnchorIn
     n_faces = corners.shape[0]
     # Small triangles are covered by the centre of their smallest enclosing ball; large ones
     # by a barycentric grid of step 1/n, whose sub-triangles have longest edge L/n, so every
-    # point lies within L / (n sqrt 3) of a grid node. Grow h until the anchors fit in ~4 per face.
-    coverage = float(np.quantile(radius, coverage_quantile))
+    # point lies within L / (n sqrt 3) of a grid node. h starts at the 90 % quantile of the
+    # enclosing radii but no larger than diagonal / 256 (a soup of long triangles, as in a
+    # file with shuffled face lines, would otherwise get an h near the model's size, and every
+    # query would have to visit every face), then grows until the anchors fit the budget.
+    extent = corners.reshape(-1, 3)
+    diagonal = float(np.linalg.norm(extent.max(axis=0) - extent.min(axis=0)))
+    coverage = min(float(np.quantile(radius, coverage_quantile)), diagonal / _COVERAGE_DIVISOR)
     if coverage <= 0:
         coverage = float(radius.max()) or 1.0
     while True:
@@ -261,7 +275,7 @@ def _build_anchor_index(mesh: Mesh, coverage_quantile: float = 0.9) -> _AnchorIn
         n_div = np.maximum(n_div, 1)
         grid_count = (n_div + 1) * (n_div + 2) // 2
         total = int(np.where(big, grid_count, 1).sum())
-        if total <= 4 * n_faces + 1024:
+        if total <= _anchor_budget(n_faces):
             break
         coverage *= 1.5
     anchors = [centres[~big]]

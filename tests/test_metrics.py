@@ -12,6 +12,7 @@ import trimesh
 from meshmark_jax.errors import MeshGeometryError
 from meshmark_jax.mesh import Mesh, load_mesh, make_mesh
 from meshmark_jax.metrics import (
+    _build_anchor_index,
     bbox_diagonal,
     distortion_report,
     hausdorff,
@@ -128,6 +129,25 @@ def test_point_to_mesh_distance_with_a_few_huge_triangles():
     mesh = make_mesh(vertices, faces)
     rng = np.random.default_rng(2)
     points = rng.uniform(-30, 30, size=(400, 3))
+    corners = mesh.vertices[mesh.faces]
+    brute = point_triangle_distance(
+        points[:, None], corners[None, :, 0], corners[None, :, 1], corners[None, :, 2]
+    ).min(axis=1)
+    np.testing.assert_allclose(point_to_mesh_distance(points, mesh), brute, atol=1e-12)
+
+
+def test_point_to_mesh_distance_on_a_soup_of_long_triangles(spot):
+    # A file with shuffled face lines: a third of the faces span the model. The anchor index
+    # must keep a small coverage radius (not one near the model's size) and stay exact.
+    rng = np.random.default_rng(5)
+    faces = spot.faces.copy()
+    rows = rng.choice(len(faces), len(faces) // 3, replace=False)
+    faces[rows, 0] = rng.integers(0, spot.n_vertices, rows.size)
+    mesh = make_mesh(spot.vertices, faces)
+    index = _build_anchor_index(mesh)
+    assert index.coverage <= bbox_diagonal(mesh) / 256 * 1.5**6  # a few growth steps at most
+    points = spot.vertices[rng.choice(spot.n_vertices, 300, replace=False)]
+    points = points + rng.normal(0.0, 0.01, points.shape)
     corners = mesh.vertices[mesh.faces]
     brute = point_triangle_distance(
         points[:, None], corners[None, :, 0], corners[None, :, 1], corners[None, :, 2]
