@@ -1,11 +1,13 @@
 """Issue 3 with the optimised embedding: the attack set at an embedding MRMS near 0.01 %.
 
     python benchmarks/optimized_experiment.py [--keys 20] [--meshes fish,stanford-bunny,dilo]
-                                              [--lam 1.0]
+                                              [--lam 1.0] [--operator umbrella] [--radius 0.01]
 
 Same machinery as benchmarks/run_experiment.py (``run_experiment``), with
-``embed(..., method="optimized", robust=True, lam=LAM)`` instead of the G1/G2 rule.
-Writes benchmarks/results/experiment-optimized-<mesh>/ and prints each summary table.
+``embed(..., method="optimized", robust=True, lam=LAM)`` instead of the G1/G2 rule, and
+``Params(operator=OPERATOR, radius=RADIUS)`` for embedding and detection.
+Writes benchmarks/results/experiment-optimized-<mesh>/ (the defaults) or
+experiment-optimized-<operator>-r<radius>[-lam<lam>]-<mesh>/ and prints each summary table.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from pathlib import Path
 
 import meshmark_jax as mm
 from meshmark_jax import attacks
+from meshmark_jax.params import OPERATORS
 
 MESHES = Path(__file__).resolve().parents[2] / "shared" / "meshes"
 FILES = {"fish": "fish.off", "stanford-bunny": "stanford-bunny.obj", "dilo": "dilo.off"}
@@ -39,18 +42,29 @@ def main(argv=None) -> int:
     ap.add_argument("--meshes", default="fish,stanford-bunny,dilo")
     ap.add_argument("--lam", type=float, default=1.0)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--operator", default="umbrella", choices=OPERATORS)
+    ap.add_argument("--radius", type=float, default=mm.Params().radius,
+                    help="ball radius, a fraction of sqrt(surface area)")
     args = ap.parse_args(argv)
+    params = mm.Params(operator=args.operator, radius=args.radius)
+    tag = ""
+    if (params.operator, params.radius) != (mm.Params().operator, mm.Params().radius):
+        tag += f"-{params.operator}-r{params.radius:g}"
+    if tag and args.lam != 1.0:
+        tag += f"-lam{args.lam:g}"
     for name in args.meshes.split(","):
         mesh = mm.load_mesh(MESHES / FILES[name])
         res = mm.run_experiment(
-            mesh, n_keys=args.keys, attacks=ATTACKS, workers=args.workers, seed=7,
-            mrms_every=5, mesh_name=name,
+            mesh, n_keys=args.keys, attacks=ATTACKS, params=params, workers=args.workers,
+            seed=7, mrms_every=5, mesh_name=name,
             embed_options={"method": "optimized", "robust": True, "lam": args.lam,
                            "progress": False},
         )  # fmt: skip
-        out = Path(__file__).parent / "results" / f"experiment-optimized-{name}"
+        out = Path(__file__).parent / "results" / f"experiment-optimized{tag}-{name}"
         res.write(out)
-        print(f"== {name}: optimized, lam {args.lam}, {args.keys} keys")
+        print(f"== {name}: optimized, lam {args.lam}, operator {params.operator}"
+              f"{f' radius {params.radius:g}' if params.operator == 'ball' else ''}, "
+              f"{args.keys} keys -> {out.name}")
         print(res.table(), flush=True)
     return 0
 
