@@ -12,6 +12,7 @@ follows the surface rather than the vertex count (a re-meshed region keeps simil
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import jax
@@ -112,10 +113,7 @@ def ball_candidates(mesh: Mesh, radius: float, reach: float = 1.25) -> BallCandi
     n = mesh.n_vertices
     length = reach * ball_length(mesh, radius)
     pairs = ball_pairs(mesh, length)
-    ring = mesh_edges(mesh.faces, n)
-    keys, ring_keys = pairs[:, 0] * n + pairs[:, 1], ring[:, 0] * n + ring[:, 1]
-    at = np.minimum(np.searchsorted(ring_keys, keys), max(len(ring_keys) - 1, 0))
-    is_ring = (ring_keys[at] == keys) if len(ring_keys) else np.zeros(len(keys), bool)
+    is_ring = ring_mask(pairs, mesh.faces, n)
     spare = max(256, len(pairs) // 100)
     return BallCandidates(pairs, is_ring, np.array(mesh.vertices, np.float64), length, spare)
 
@@ -172,21 +170,48 @@ def candidate_neighbours(
     return out, keep
 
 
+#: Weight of a mesh edge of the ball operator on top of its kernel value, so that a vertex
+#: whose ring lies beyond the radius (a coarse mesh) still has neighbours. Mesh edges never
+#: change with the geometry, so the weights stay continuous in the positions.
+BALL_RING_FLOOR = 1e-3
+#: The Gaussian's value at the rim, exp(-rho^2 / (2 (rho / 2)^2)); subtracted so the kernel
+#: reaches 0 at the radius instead of jumping from 0.135 to 0 there.
+_BALL_RIM = math.exp(-2.0)
+
+
+def ball_kernel(dist2, rho, ring, xp=np):
+    """Ball weight of pairs at squared distances ``dist2``: a Gaussian of standard deviation
+    ``rho / 2`` minus its value at ``rho``, zero beyond (continuous at the rim), plus
+    ``BALL_RING_FLOOR`` for mesh edges (``ring``). ``xp``: ``numpy`` or ``jax.numpy``."""
+    g = xp.exp(-dist2 / (2.0 * (0.5 * rho) ** 2)) - _BALL_RIM
+    return xp.maximum(g, 0.0) + BALL_RING_FLOOR * ring
+
+
+def ring_mask(pairs: np.ndarray, faces: np.ndarray, n: int) -> np.ndarray:
+    """``(e,) bool``: which rows of ``pairs (e, 2)`` (i < j) are edges of the triangles."""
+    ring = mesh_edges(faces, n)
+    keys, ring_keys = pairs[:, 0] * n + pairs[:, 1], ring[:, 0] * n + ring[:, 1]
+    if len(ring_keys) == 0:
+        return np.zeros(len(keys), bool)
+    at = np.minimum(np.searchsorted(ring_keys, keys), len(ring_keys) - 1)
+    return ring_keys[at] == keys
+
+
 def _ball_weights(
     mesh: Mesh, radius: float, edges: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Gaussian of each pair's distance and the vertex areas, for ``edges (e, 2)``.
+    """``ball_kernel`` of each pair of ``edges (e, 2)`` and the vertex areas.
 
-    The weight of neighbour j is its vertex area times a Gaussian of the distance with
-    standard deviation half the radius: a quadrature of the surface mean around i, so the
-    operator depends on the surface, not on how densely it is sampled.
+    The weight of neighbour j is its vertex area times the kernel of the distance: a
+    quadrature of the surface mean around i, so the operator depends on the surface, not on
+    how densely it is sampled.
     """
     v = np.asarray(mesh.vertices, np.float64)
     areas = vertex_areas(mesh)
     rho = radius * np.sqrt(max(areas.sum(), 1e-300))
     dist2 = np.sum((v[edges[:, 0]] - v[edges[:, 1]]) ** 2, axis=1)
-    gauss = np.exp(-dist2 / (2.0 * (0.5 * rho) ** 2))
-    return gauss, areas
+    ring = ring_mask(edges, mesh.faces, mesh.n_vertices)
+    return ball_kernel(dist2, rho, ring), areas
 
 
 def build_neighbourhood(
@@ -233,11 +258,11 @@ def build_neighbourhood(
         length = ball_length(mesh, radius)
         found = None if candidates is None else candidate_neighbours(candidates, mesh, length)
         edges, keep = (ball_pairs(mesh, length), None) if found is None else found
-        gauss, areas = _ball_weights(mesh, radius, edges)
+        kernel, areas = _ball_weights(mesh, radius, edges)
         floor = 1e-12 * max(float(areas.max(initial=0.0)), 1e-300)
-        # weight of sender j in row i: area_j * gauss_ij (not symmetric in i, j)
-        w_fwd = gauss * (areas[edges[:, 1]] + floor)
-        w_bwd = gauss * (areas[edges[:, 0]] + floor)
+        # weight of sender j in row i: area_j * kernel_ij (not symmetric in i, j)
+        w_fwd = kernel * (areas[edges[:, 1]] + floor)
+        w_bwd = kernel * (areas[edges[:, 0]] + floor)
         if keep is not None:  # candidates that are not neighbours now: weight 0
             w_fwd, w_bwd = np.where(keep, w_fwd, 0.0), np.where(keep, w_bwd, 0.0)
     else:
@@ -274,15 +299,16 @@ def ball_neighbourhood(
     receivers: jax.Array,
     valid: jax.Array,
     radius: float,
+    ring: jax.Array,
 ) -> Neighbourhood:
     """The ``"ball"`` operator's weights as a pure ``jnp`` function of the positions.
 
     The same weights as ``build_neighbourhood(mesh, "ball", radius)`` (vertex area of the
-    sender times a Gaussian of the distance, standard deviation half of ``radius *
-    sqrt(total area)``, rows normalised) for a fixed list of pairs, so that they can follow
-    the vertices under ``jit`` and ``grad``: the ball weights change with the geometry by
-    as much as the embedding changes d_r, so an optimiser that holds them fixed sees a mark
-    the detector (which rebuilds H on the marked mesh) does not.
+    sender times ``ball_kernel`` of the distance, rows normalised) for a fixed list of
+    pairs, so that they can follow the vertices under ``jit`` and ``grad``: the ball
+    weights change with the geometry by as much as the embedding changes d_r, so an
+    optimiser that holds them fixed sees a mark the detector (which rebuilds H on the
+    marked mesh) does not.
 
     Args:
         vertices: ``(n, 3)`` positions; faces: ``(f, 3) int32`` (all faces, as the host
@@ -291,6 +317,7 @@ def ball_neighbourhood(
             build).
         valid: ``(n,) bool`` rows that have neighbours (the host build's).
         radius: as for ``build_neighbourhood``.
+        ring: ``(e,)`` 1 where the pair is a mesh edge (``ring_mask``), else 0.
     """
     n = vertices.shape[0]
     tri = vertices[faces]
@@ -301,9 +328,9 @@ def ball_neighbourhood(
                                       num_segments=n)  # fmt: skip
     rho = radius * jnp.sqrt(jnp.sum(area))
     dist2 = jnp.sum((vertices[receivers] - vertices[senders]) ** 2, axis=1)
-    gauss = jnp.exp(-dist2 / (2.0 * (0.5 * rho) ** 2))
+    kernel = ball_kernel(dist2, rho, ring, xp=jnp)
     floor = 1e-12 * jnp.max(vertex_area)
-    w = gauss * (vertex_area[senders] + floor)
+    w = kernel * (vertex_area[senders] + floor)
     row = jax.ops.segment_sum(w, receivers, num_segments=n)
     w = w / jnp.where(valid, row, 1.0)[receivers]
     return Neighbourhood(senders, receivers, w, valid)

@@ -58,6 +58,7 @@ from .operator import (
     build_neighbourhood,
     neighbour_mean,
     residual,
+    ring_mask,
 )
 from .params import Params
 from .soft import soft_ratio
@@ -109,11 +110,13 @@ class BallGeometry(NamedTuple):
             ``center + r * direction``.
         faces: ``(f, 3) int32`` the mesh's faces (vertex areas).
         radius: scalar, ``params.radius``.
+        ring: ``(e,) float32`` 1 where the operator's pair is a mesh edge.
     """
 
     center: jax.Array
     faces: jax.Array
     radius: jax.Array
+    ring: jax.Array
 
 
 def current_operator(r: jax.Array, problem: Problem) -> Neighbourhood:
@@ -125,7 +128,7 @@ def current_operator(r: jax.Array, problem: Problem) -> Neighbourhood:
     vertices = ball.center + r[:, None] * problem.directions
     op = problem.op
     return ball_neighbourhood(vertices, ball.faces, op.senders, op.receivers, op.valid,
-                              ball.radius)  # fmt: skip
+                              ball.radius, ball.ring)  # fmt: skip
 
 
 class Settings(NamedTuple):
@@ -309,8 +312,11 @@ def build_problem(mesh: Mesh, key: Key, params: Params):
         jnp.asarray(area), jnp.asarray(cos), jnp.asarray(diag, F32), op, umbrella, intervals,
     )  # fmt: skip
     if params.operator == "ball":
+        snd, rcv = np.asarray(op.senders, np.int64), np.asarray(op.receivers, np.int64)
+        pairs = np.stack([np.minimum(snd, rcv), np.maximum(snd, rcv)], axis=1)
+        ring = ring_mask(pairs, np.asarray(mesh.faces), mesh.n_vertices)
         ball = BallGeometry(jnp.asarray(center, F32), jnp.asarray(mesh.faces, jnp.int32),
-                            jnp.asarray(params.radius, F32))  # fmt: skip
+                            jnp.asarray(params.radius, F32), jnp.asarray(ring, F32))  # fmt: skip
         problem = problem._replace(ball=ball)
     return problem, an
 

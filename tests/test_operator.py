@@ -16,6 +16,7 @@ from meshmark_jax.operator import (
     mesh_edges,
     neighbour_mean,
     residual,
+    ring_mask,
 )
 
 
@@ -65,7 +66,8 @@ def test_umbrella_matches_dense_reference(spot):
 
 
 def dense_ball(vertices, faces, radius):
-    """Dense reference of the ball operator: area_j x Gaussian(|v_i - v_j|), rows normalised."""
+    """Dense reference of the ball operator: area_j x (Gaussian(|v_i - v_j|) minus its value at
+    the radius, + 1e-3 on mesh edges), rows normalised."""
     n = len(vertices)
     tri = vertices[faces]
     area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
@@ -76,7 +78,9 @@ def dense_ball(vertices, faces, radius):
     dist2 = np.sum((vertices[:, None] - vertices[None]) ** 2, axis=2)
     ring, _ = dense_umbrella(faces, n)
     near = ((dist2 < rho**2) | (ring > 0)) & ~np.eye(n, dtype=bool)
-    w = np.where(near, np.exp(-dist2 / (2 * (0.5 * rho) ** 2)) * va[None, :], 0.0)
+    kernel = np.maximum(np.exp(-dist2 / (2 * (0.5 * rho) ** 2)) - np.exp(-2.0), 0.0)
+    kernel = kernel + 1e-3 * (ring > 0)  # mesh edges keep a floor weight
+    w = np.where(near, kernel * va[None, :], 0.0)
     rows = w.sum(1)
     return w / np.where(rows > 0, rows, 1)[:, None], rows > 0
 
@@ -173,8 +177,8 @@ def test_connectivity_for_moves_keeps_d_r(spot):
                                    atol=1e-4 * spread)
 
 
-def ball_weights_reference(v, faces, senders, receivers, radius):
-    """NumPy ball weights for given pairs: area_j x Gaussian(|v_i - v_j|), rows normalised."""
+def ball_weights_reference(v, faces, senders, receivers, radius, ring):
+    """NumPy ball weights for given pairs: area_j x kernel(|v_i - v_j|), rows normalised."""
     tri = v[faces]
     area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
     va = np.zeros(len(v))
@@ -182,6 +186,7 @@ def ball_weights_reference(v, faces, senders, receivers, radius):
         np.add.at(va, faces[:, k], area / 3)
     rho = radius * np.sqrt(area.sum())
     w = np.exp(-np.sum((v[receivers] - v[senders]) ** 2, 1) / (2 * (0.5 * rho) ** 2))
+    w = np.maximum(w - np.exp(-2.0), 0.0) + 1e-3 * ring
     w = w * (va[senders] + 1e-12 * va.max())
     row = np.bincount(receivers, w, minlength=len(v))
     return w / np.where(row > 0, row, 1)[receivers]
@@ -194,16 +199,19 @@ def test_ball_neighbourhood_in_jit_matches_references(spot):
 
     host = build_neighbourhood(spot, "ball", 0.02)
     faces = jnp.asarray(spot.faces, jnp.int32)
+    snd, rcv = np.asarray(host.senders), np.asarray(host.receivers)
+    ring = ring_mask(np.stack([np.minimum(snd, rcv), np.maximum(snd, rcv)], 1).astype(np.int64),
+                     spot.faces, spot.n_vertices).astype(np.float32)  # fmt: skip
     apply = jax.jit(lambda v: ball_neighbourhood(v, faces, host.senders, host.receivers,
-                                                 host.valid, 0.02))  # fmt: skip
+                                                 host.valid, 0.02, jnp.asarray(ring)))  # fmt: skip
     got = apply(jnp.asarray(spot.vertices, jnp.float32))
+    # float32 vs float64: near the rim the kernel is a difference of two close numbers
     np.testing.assert_allclose(np.asarray(got.weights), np.asarray(host.weights), rtol=1e-4,
-                               atol=1e-7)
+                               atol=3e-5)
     moved = moved_copy(spot, 1e-3)
     got = apply(jnp.asarray(moved.vertices, jnp.float32))
-    ref = ball_weights_reference(moved.vertices, spot.faces, np.asarray(host.senders),
-                                 np.asarray(host.receivers), 0.02)  # fmt: skip
-    np.testing.assert_allclose(np.asarray(got.weights), ref, rtol=1e-4, atol=1e-7)
+    ref = ball_weights_reference(moved.vertices, spot.faces, snd, rcv, 0.02, ring)
+    np.testing.assert_allclose(np.asarray(got.weights), ref, rtol=1e-4, atol=3e-5)
     assert np.abs(ref - np.asarray(host.weights)).max() > 1e-3  # the weights did move
     r = jnp.asarray(np.random.default_rng(4).random(spot.n_vertices), jnp.float32)
     v0 = jnp.asarray(spot.vertices, jnp.float32)
