@@ -1,0 +1,62 @@
+"""One key, one mesh: embed, then z after each attack of the issue-3 set (a quick check).
+
+    python benchmarks/one_key_attacks.py fish.off --operator ball --radius 0.02 \
+        --method optimized --lam 0.45
+
+Prints the embedding time, the embedding MRMS (20,000 samples) and the calibrated z of the
+right key after: none, quadric 50 / 70 %, uniform noise 0.3 %, 30 smoothing iterations,
+8-bit quantisation and one Loop subdivision. For statistics over keys use
+run_experiment.py or optimized_experiment.py.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import meshmark_jax as mm
+from meshmark_jax import attacks, metrics
+from meshmark_jax.params import OPERATORS
+
+MESHES = Path(__file__).resolve().parents[2] / "shared" / "meshes"
+ATTACKS = [
+    ("none", None),
+    ("quadric 50", lambda m: attacks.simplify(m, 0.5)),
+    ("quadric 70", lambda m: attacks.simplify(m, 0.7)),
+    ("noise 0.3", lambda m: attacks.noise(m, 0.3, seed=3)),
+    ("smooth 30", lambda m: attacks.smooth(m, 30)),
+    ("quantize 8", lambda m: attacks.quantize(m, 8)),
+    ("loop 1", lambda m: attacks.subdivide(m, "loop")),
+]
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("mesh", help="file name in ../shared/meshes")
+    ap.add_argument("--key", type=int, default=12345)
+    ap.add_argument("--operator", default="umbrella", choices=OPERATORS)
+    ap.add_argument("--radius", type=float, default=mm.Params().radius)
+    ap.add_argument("--method", default="rule", choices=["rule", "optimized"])
+    ap.add_argument("--lam", type=float, default=1.0)
+    args = ap.parse_args(argv)
+    mesh = mm.load_mesh(MESHES / args.mesh)
+    params = mm.Params(operator=args.operator, radius=args.radius)
+    options = {}
+    if args.method == "optimized":
+        options = {"method": "optimized", "robust": True, "lam": args.lam, "progress": False}
+    t0 = time.perf_counter()
+    marked = mm.embed(mesh, args.key, params, **options)
+    seconds = time.perf_counter() - t0
+    mrms = metrics.mrms(mesh, marked, n_samples=20_000)
+    print(f"{args.mesh}: {args.operator} r={args.radius:g}, {args.method} lam={args.lam:g}, "
+          f"embed {seconds:.1f} s, MRMS {mrms:.4f} %")  # fmt: skip
+    for name, fn in ATTACKS:
+        attacked = marked if fn is None else fn(marked)
+        print(f"  {name:12s} z = {mm.detect(attacked, args.key, params).z:6.2f}", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
