@@ -42,12 +42,15 @@ def main(argv=None) -> int:
     ap.add_argument("--meshes", default="fish,stanford-bunny,dilo")
     ap.add_argument("--lam", type=float, default=1.0)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--only-50", action="store_true",
+                    help="attacks: none, quadric 50 %% and VTK 50 %% only (for more keys)")
     ap.add_argument("--operator", default="umbrella", choices=OPERATORS)
     ap.add_argument("--radius", type=float, default=mm.Params().radius,
                     help="ball radius, a fraction of sqrt(surface area)")
     args = ap.parse_args(argv)
     params = mm.Params(operator=args.operator, radius=args.radius)
-    tag = ""
+    specs = [a for a in ATTACKS if a[0] == "none" or a[1] == 50] if args.only_50 else ATTACKS
+    tag = "-50" if args.only_50 else ""
     if (params.operator, params.radius) != (mm.Params().operator, mm.Params().radius):
         tag += f"-{params.operator}-r{params.radius:g}"
     if tag and args.lam != 1.0:
@@ -55,7 +58,7 @@ def main(argv=None) -> int:
     for name in args.meshes.split(","):
         mesh = mm.load_mesh(MESHES / FILES[name])
         res = mm.run_experiment(
-            mesh, n_keys=args.keys, attacks=ATTACKS, params=params, workers=args.workers,
+            mesh, n_keys=args.keys, attacks=specs, params=params, workers=args.workers,
             seed=7, mrms_every=5, mesh_name=name,
             embed_options={"method": "optimized", "robust": True, "lam": args.lam,
                            "progress": False},
