@@ -118,6 +118,39 @@ def _segment_closest(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return a + np.clip(t, 0.0, 1.0)[..., None] * ab
 
 
+def _ratio(num, den):
+    return num / np.where(den != 0, den, 1.0)
+
+
+def _region_coords(d1, d2, d3, d4, d5, d6):
+    """Ericson's Voronoi-region tests: the closest point of triangle abc to p is
+    ``a + s ab + t ac``; returns ``(s, t)``.
+
+    With ap = p - a, bp = p - b, cp = p - c: d1 = ab.ap, d2 = ac.ap, d3 = ab.bp,
+    d4 = ac.bp, d5 = ab.cp, d6 = ac.cp (any broadcastable shapes). The face region is set
+    first and regions of higher priority overwrite it, in the reverse of Ericson's test
+    order, so the first test that holds wins. Not for zero-area triangles.
+    """
+    vc = d1 * d4 - d3 * d2
+    vb = d5 * d2 - d1 * d6
+    va = d3 * d6 - d5 * d4
+    denom = va + vb + vc
+    s, t = _ratio(vb, denom), _ratio(vc, denom)
+    on_bc = (va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0)
+    u = _ratio(d4 - d3, (d4 - d3) + (d5 - d6))
+    s, t = np.where(on_bc, 1 - u, s), np.where(on_bc, u, t)
+    on_ac = (vb <= 0) & (d2 >= 0) & (d6 <= 0)
+    s, t = np.where(on_ac, 0.0, s), np.where(on_ac, _ratio(d2, d2 - d6), t)
+    at_c = (d6 >= 0) & (d5 <= d6)
+    s, t = np.where(at_c, 0.0, s), np.where(at_c, 1.0, t)
+    on_ab = (vc <= 0) & (d1 >= 0) & (d3 <= 0)
+    s, t = np.where(on_ab, _ratio(d1, d1 - d3), s), np.where(on_ab, 0.0, t)
+    at_b = (d3 >= 0) & (d4 <= d3)
+    s, t = np.where(at_b, 1.0, s), np.where(at_b, 0.0, t)
+    at_a = (d1 <= 0) & (d2 <= 0)
+    return np.where(at_a, 0.0, s), np.where(at_a, 0.0, t)
+
+
 def closest_point_on_triangle(
     p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray
 ) -> np.ndarray:
@@ -140,32 +173,8 @@ def closest_point_on_triangle(
     d3, d4 = _dot(ab, bp), _dot(ac, bp)
     cp = p - c
     d5, d6 = _dot(ab, cp), _dot(ac, cp)
-    vc = d1 * d4 - d3 * d2
-    vb = d5 * d2 - d1 * d6
-    va = d3 * d6 - d5 * d4
-
-    def ratio(num, den):
-        return num / np.where(den != 0, den, 1.0)
-
-    # Interior (face region) first, then overwrite with regions of higher priority, in the
-    # reverse of Ericson's test order so the first test that holds wins.
-    denom = va + vb + vc
-    v = ratio(vb, denom)[..., None]
-    w = ratio(vc, denom)[..., None]
-    out = a + v * ab + w * ac
-    edge_bc = (va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0)
-    t_bc = ratio(d4 - d3, (d4 - d3) + (d5 - d6))[..., None]
-    out = np.where(edge_bc[..., None], b + t_bc * (c - b), out)
-    edge_ac = (vb <= 0) & (d2 >= 0) & (d6 <= 0)
-    out = np.where(edge_ac[..., None], a + ratio(d2, d2 - d6)[..., None] * ac, out)
-    vert_c = (d6 >= 0) & (d5 <= d6)
-    out = np.where(vert_c[..., None], c, out)
-    edge_ab = (vc <= 0) & (d1 >= 0) & (d3 <= 0)
-    out = np.where(edge_ab[..., None], a + ratio(d1, d1 - d3)[..., None] * ab, out)
-    vert_b = (d3 >= 0) & (d4 <= d3)
-    out = np.where(vert_b[..., None], b, out)
-    vert_a = (d1 <= 0) & (d2 <= 0)
-    out = np.where(vert_a[..., None], a, out)
+    s, t = _region_coords(d1, d2, d3, d4, d5, d6)
+    out = a + s[..., None] * ab + t[..., None] * ac
 
     # Zero-area triangles: the region formulas divide by ~0; use the nearest edge instead.
     area2 = _dot(np.cross(ab, ac), np.cross(ab, ac))
@@ -319,39 +328,17 @@ def _squared_distances(index: _AnchorIndex, points: np.ndarray, tri: np.ndarray)
     aa, bc, cc = g[..., 0], g[..., 1], g[..., 2]
     d3, d4 = d1 - aa, d2 - bc
     d5, d6 = d1 - bc, d2 - cc
-    vc = d1 * d4 - d3 * d2
-    vb = d5 * d2 - d1 * d6
-    va = d3 * d6 - d5 * d4
-
-    def ratio(num, den):
-        return num / np.where(den != 0, den, 1.0)
-
-    # Face region, then regions of higher priority overwrite it (reverse of Ericson's order).
-    denom = va + vb + vc
-    s, t = ratio(vb, denom), ratio(vc, denom)
-    on_bc = (va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0)
-    u = ratio(d4 - d3, (d4 - d3) + (d5 - d6))
-    s, t = np.where(on_bc, 1 - u, s), np.where(on_bc, u, t)
-    on_ac = (vb <= 0) & (d2 >= 0) & (d6 <= 0)
-    s, t = np.where(on_ac, 0.0, s), np.where(on_ac, ratio(d2, d2 - d6), t)
-    at_c = (d6 >= 0) & (d5 <= d6)
-    s, t = np.where(at_c, 0.0, s), np.where(at_c, 1.0, t)
-    on_ab = (vc <= 0) & (d1 >= 0) & (d3 <= 0)
-    s, t = np.where(on_ab, ratio(d1, d1 - d3), s), np.where(on_ab, 0.0, t)
-    at_b = (d3 >= 0) & (d4 <= d3)
-    s, t = np.where(at_b, 1.0, s), np.where(at_b, 0.0, t)
-    at_a = (d1 <= 0) & (d2 <= 0)
-    s, t = np.where(at_a, 0.0, s), np.where(at_a, 0.0, t)
+    s, t = _region_coords(d1, d2, d3, d4, d5, d6)
     dist2 = pp - 2 * s * d1 - 2 * t * d2 + s * s * aa + 2 * s * t * bc + t * t * cc
 
     degenerate = index.degenerate[tri]
     if np.any(degenerate):  # zero-area faces: nearest of the three edges
         bb = aa + cc - 2 * bc  # |c - b|^2
         segments = [
-            (np.clip(ratio(d1, aa), 0, 1), 0.0),
-            (0.0, np.clip(ratio(d2, cc), 0, 1)),
+            (np.clip(_ratio(d1, aa), 0, 1), 0.0),
+            (0.0, np.clip(_ratio(d2, cc), 0, 1)),
         ]
-        w = np.clip(ratio(d4 - d3, bb), 0, 1)
+        w = np.clip(_ratio(d4 - d3, bb), 0, 1)
         segments.append((1 - w, w))
         seg = np.min(
             [
