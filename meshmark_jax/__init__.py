@@ -16,8 +16,9 @@ from .errors import (
 )
 from .experiment import ExperimentResult, run_experiment
 from .frame import Frame, canonical_frame
+from .io import bundled_mesh_path, load_mesh, save_mesh
 from .keys import Key, Schedule, schedule
-from .mesh import Mesh, bundled_mesh_path, load_mesh, make_mesh, save_mesh
+from .mesh import Mesh, make_mesh
 from .params import Params
 from .soft import SoftDetection, soft_ratio
 

@@ -75,11 +75,11 @@ def cmd_keygen(args) -> int:
 def cmd_embed(args) -> int:
     from .detect import detect
     from .embed import embed
-    from .mesh import load_mesh, save_mesh
+    from .io import load_mesh, save_mesh
 
     src, out = Path(args.input), Path(args.output)
     params, key = _params(args), _key(args)
-    from .mesh import check_output_path
+    from .io import check_output_path
 
     check_output_path(out, src, args.force)  # fail before the work, not after
     mesh = load_mesh(src)
@@ -119,7 +119,7 @@ def cmd_embed(args) -> int:
 
 def cmd_detect(args) -> int:
     from .detect import detect
-    from .mesh import load_mesh
+    from .io import load_mesh
 
     params, key = _params(args), _key(args)
     mesh = load_mesh(args.file)
@@ -141,8 +141,8 @@ def cmd_demo(args) -> int:
     from . import attacks
     from .detect import detect, detect_many
     from .embed import embed
+    from .io import bundled_mesh_path, load_mesh
     from .keys import Key
-    from .mesh import bundled_mesh_path, load_mesh
     from .metrics import distortion_report
     from .params import Params
 
@@ -190,7 +190,7 @@ def cmd_demo(args) -> int:
 
 def cmd_experiment(args) -> int:
     from .experiment import run_experiment
-    from .mesh import load_mesh
+    from .io import load_mesh
     from .params import Params
 
     params = Params.paper() if args.params == "paper" else Params()

@@ -37,11 +37,12 @@ from typing import NamedTuple, TextIO
 import numpy as np
 
 from .errors import MeshmarkError, MissingExtraError, SecretError
+from .io.formats import SUPPORTED_SUFFIXES
 from .keys import Key, LabelledIntervals, stack_intervals
 from .params import Params
 
-#: File suffixes a folder walk picks up (case-insensitive).
-MESH_SUFFIXES = (".obj", ".ply", ".off", ".stl", ".glb")
+#: File suffixes a folder walk picks up (case-insensitive): the ones the loader reads.
+MESH_SUFFIXES = SUPPORTED_SUFFIXES
 #: Columns of a result row, in CSV order.
 COLUMNS = ("file", "vertices", "key", "fingerprint", "z", "p_value", "watermarked",
            "n_intervals", "ratio", "seconds", "note", "error")  # fmt: skip
@@ -154,7 +155,7 @@ def scan_file(
     """
     from .analysis import analyse
     from .detect import IllConditionedAxisWarning, detect_many
-    from .mesh import load_mesh
+    from .io import load_mesh
 
     path = Path(path)
     t0 = time.perf_counter()

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 import trimesh
 
+from meshmark_jax import Mesh, load_mesh, make_mesh
 from meshmark_jax.errors import MeshGeometryError
-from meshmark_jax.mesh import Mesh, load_mesh, make_mesh
 from meshmark_jax.metrics import (
     _build_anchor_index,
     bbox_diagonal,
