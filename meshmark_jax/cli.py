@@ -75,13 +75,15 @@ def cmd_keygen(args) -> int:
 def cmd_embed(args) -> int:
     from .detect import detect
     from .embed import embed
-    from .io import load_mesh, save_mesh
+    from .io import check_output_path, is_conversion, load_mesh, write_verified
 
     src, out = Path(args.input), Path(args.output)
     params, key = _params(args), _key(args)
-    from .io import check_output_path
-
     check_output_path(out, src, args.force)  # fail before the work, not after
+    if is_conversion(src, out):
+        print(f"meshmark: note: {src.suffix} -> {out.suffix}: writing a plain "
+              f"{out.suffix.lstrip('.').upper()} file (positions and triangles only)",
+              file=sys.stderr)
     mesh = load_mesh(src)
     t0 = time.perf_counter()
     options = {}
@@ -96,7 +98,15 @@ def cmd_embed(args) -> int:
             f"{check.p_value:.2g} > alpha {params.alpha:g}; the mesh is too small, smooth or "
             "symmetric for this key); nothing written"
         )
-    save_mesh(marked, out, template=src, original=mesh, force=args.force)
+    def check_written(written):  # the reported check is the written file's, read back
+        nonlocal check
+        check = detect(written, key, params)
+        if not check.watermarked:
+            raise MeshGeometryError(f"{out}: the written file does not test as marked "
+                                    f"(z = {check.z:.2f}); nothing written")
+
+    write_verified(marked, out, template=src, original=mesh, force=args.force,
+                   accept=check_written)
     from .metrics import distortion_report
 
     report = distortion_report(mesh, marked)

@@ -29,3 +29,7 @@ class OutputExistsError(MeshmarkError):
 
 class MissingExtraError(MeshmarkError, ImportError):
     """An optional dependency is needed; the message names the extra to install."""
+
+
+class WriteVerificationError(MeshFormatError):
+    """A written file did not read back as the mesh that was written; nothing was kept."""

@@ -14,9 +14,16 @@ row rewriter; ``formats.FORMATS`` is the one table from suffix to both.
 
 from .formats import FORMATS, SUPPORTED_SUFFIXES, Format, format_of
 from .read import bundled_mesh_path, load_mesh
-from .write import atomic_write_bytes, check_output_path, save_mesh
+from .write import (
+    atomic_write_bytes,
+    check_output_path,
+    is_conversion,
+    save_mesh,
+    write_verified,
+)
 
 __all__ = [
     "FORMATS", "Format", "SUPPORTED_SUFFIXES", "atomic_write_bytes", "bundled_mesh_path",
-    "check_output_path", "format_of", "load_mesh", "save_mesh",
+    "check_output_path", "format_of", "is_conversion", "load_mesh", "save_mesh",
+    "write_verified",
 ]  # fmt: skip

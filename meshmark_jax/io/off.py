@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import MeshFormatError
-from .rows import PositionMap, rewrite_text_rows
+from .rows import PositionMap, Written, rewrite_text_rows
 from .sniff import trimesh_arrays
 
 
@@ -32,8 +32,8 @@ def vertex_rows(lines: list[str]) -> list[int]:
     return content[first : first + n]
 
 
-def rewrite(raw: bytes, pmap: PositionMap, template: Path) -> bytes:
+def rewrite(raw: bytes, pmap: PositionMap, template: Path, out: Path) -> Written:
     """The template's bytes with the moved vertex rows' x, y, z replaced."""
     lines = raw.decode("utf-8", errors="surrogateescape").splitlines(keepends=True)
     out = rewrite_text_rows(lines, vertex_rows(lines), (0, 1, 2), pmap)
-    return "".join(out).encode("utf-8", errors="surrogateescape")
+    return Written("".join(out).encode("utf-8", errors="surrogateescape"))

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import MeshFormatError
-from .rows import PositionMap, rewrite_text_rows
+from .rows import PositionMap, Written, rewrite_text_rows
 from .sniff import trimesh_arrays
 
 #: PLY scalar type names -> NumPy type codes (byte order added per file).
@@ -85,7 +85,7 @@ def read(path: Path, raw: bytes) -> tuple[np.ndarray, np.ndarray]:
     return trimesh_arrays(path, raw, text=False)
 
 
-def rewrite(raw: bytes, pmap: PositionMap, template: Path) -> bytes:
+def rewrite(raw: bytes, pmap: PositionMap, template: Path, out: Path) -> Written:
     """The template's bytes with the moved vertex rows' x, y, z replaced in their own type."""
     fmt, elements, body = parse_header(raw)
     names = [e[0] for e in elements]
@@ -101,7 +101,7 @@ def rewrite(raw: bytes, pmap: PositionMap, template: Path) -> bytes:
         skip = sum(e[1] for e in elements[:vi])
         cols = [pnames.index(c) for c in "xyz"]
         out = rewrite_text_rows(lines, range(skip, skip + n), cols, pmap)
-        return raw[:body] + "".join(out).encode("ascii")
+        return Written(raw[:body] + "".join(out).encode("ascii"))
     if any(t is None for e in elements[: vi + 1] for _, t in e[2]):
         raise MeshFormatError("binary PLY with list properties before or in the vertex element")
     order = "<" if fmt == "binary_little_endian" else ">"
@@ -117,4 +117,4 @@ def rewrite(raw: bytes, pmap: PositionMap, template: Path) -> bytes:
     new, moved = pmap(rows)
     for j, c in enumerate("xyz"):
         block[c][moved] = new[moved, j].astype(block[c].dtype)
-    return raw[:offset] + block.tobytes() + raw[offset + size :]
+    return Written(raw[:offset] + block.tobytes() + raw[offset + size :])

@@ -10,12 +10,26 @@ from __future__ import annotations
 
 import re
 from collections.abc import Sequence
+from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
 from ..errors import MeshFormatError, MeshGeometryError
 
 _TOKEN = re.compile(r"\S+")
+
+
+class Written(NamedTuple):
+    """What a rewriter produces: the output file's bytes and any files written beside it.
+
+    Attributes:
+        data: the bytes of the output file.
+        companions: ``((path, bytes), ...)`` of new files it refers to (glTF ``.bin`` buffers).
+    """
+
+    data: bytes
+    companions: tuple[tuple[Path, bytes], ...] = ()
 
 
 class PositionMap:

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import MeshFormatError
-from .rows import PositionMap, rewrite_text_rows
+from .rows import PositionMap, Written, rewrite_text_rows
 from .sniff import trimesh_arrays
 
 #: One binary STL triangle record: normal, three corners, attribute byte count.
@@ -39,7 +39,7 @@ def read(path: Path, raw: bytes) -> tuple[np.ndarray, np.ndarray]:
     return trimesh_arrays(path, raw, text=not is_binary(path, raw))
 
 
-def rewrite(raw: bytes, pmap: PositionMap, template: Path) -> bytes:
+def rewrite(raw: bytes, pmap: PositionMap, template: Path, out: Path) -> Written:
     """The template's bytes with the moved corners replaced (float32 in binary files)."""
     if is_binary(template, raw):
         count = (len(raw) - 84) // RECORD.itemsize
@@ -48,7 +48,7 @@ def rewrite(raw: bytes, pmap: PositionMap, template: Path) -> bytes:
         new, moved = pmap(flat.astype(np.float64))
         flat[moved] = new[moved].astype(np.float32)
         tri["v"] = flat.reshape(-1, 3, 3)
-        return raw[:84] + tri.tobytes()
+        return Written(raw[:84] + tri.tobytes())
     lines = raw.decode("ascii", errors="strict").splitlines(keepends=True)
     where = [i for i, ln in enumerate(lines) if ln.lstrip().startswith("vertex")]
-    return "".join(rewrite_text_rows(lines, where, (1, 2, 3), pmap)).encode("ascii")
+    return Written("".join(rewrite_text_rows(lines, where, (1, 2, 3), pmap)).encode("ascii"))

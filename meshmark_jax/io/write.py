@@ -1,25 +1,42 @@
-"""Writing: atomic, never over the input, keeping the template file's layout."""
+"""Writing: atomic, never over the input, keeping the template's layout, verified on reading.
+
+Every write is checked before it is kept: the new file is read back with ``load_mesh`` (the
+reader the detector uses) and its triangles' corners are compared with the mesh that was meant
+to be written, within the format's precision (``Format.precision``). A mismatch raises
+``WriteVerificationError`` and leaves nothing behind: the output (and any ``.bin`` written beside
+it) is removed, the input untouched.
+"""
 
 from __future__ import annotations
 
 import os
 import struct
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import MeshFormatError, MeshGeometryError, OutputExistsError
+from ..errors import (
+    MeshFormatError,
+    MeshGeometryError,
+    MeshmarkError,
+    OutputExistsError,
+    WriteVerificationError,
+)
 from ..mesh import Mesh
-from .formats import FORMATS
-from .rows import PositionMap
+from .formats import FORMATS, Format
+from .read import load_mesh
+from .rows import PositionMap, Written
 
 
 def check_output_path(path: Path, template: Path | None, force: bool) -> None:
     """Raise unless ``path`` may be written: a supported suffix, not the template, absent
-    (or ``force``), in an existing folder. Callers check before doing the work."""
+    (or ``force``), in an existing folder, and (same format) a template that can be rewritten.
+    Callers check before doing the work."""
     path = Path(path)
-    if path.suffix.lower() not in FORMATS:
+    fmt = FORMATS.get(path.suffix.lower())
+    if fmt is None:
         raise MeshFormatError(f"{path}: unsupported output extension {path.suffix!r}")
     if template is not None and path.exists() and os.path.samefile(path, template):
         raise OutputExistsError(f"{path}: refusing to overwrite the input file")
@@ -27,44 +44,171 @@ def check_output_path(path: Path, template: Path | None, force: bool) -> None:
         raise OutputExistsError(f"{path}: exists (pass force=True / --force to replace it)")
     if not path.parent.exists():
         raise MeshFormatError(f"{path.parent}: output folder does not exist")
+    template = Path(template) if template is not None else None
+    if template is not None and is_conversion(template, path) is False and fmt.check_template:
+        try:
+            fmt.check_template(template, template.read_bytes(), path, force)
+        except (OSError, ValueError, KeyError, IndexError, TypeError) as exc:
+            if isinstance(exc, MeshmarkError):
+                raise type(exc)(f"{template}: {exc}") from None
+            raise MeshFormatError(f"{template}: cannot be rewritten ({exc})") from None
 
 
-def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file in the same folder and a rename."""
+def is_conversion(template: Path | None, path: Path) -> bool:
+    """True when writing ``path`` from ``template`` changes the format (a plain file is written)."""
+    return template is not None and Path(template).suffix.lower() != Path(path).suffix.lower()
+
+
+def _temp_path(path: Path) -> Path:
+    # The temporary name keeps the suffix so that the loader can read it back before the rename.
+    fd, tmp = tempfile.mkstemp(
+        prefix=f".{path.name}.", suffix=f".tmp{path.suffix}", dir=path.parent
+    )
+    os.close(fd)
+    return Path(tmp)
+
+
+def _write_file(path: Path, data: bytes) -> None:
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(path, 0o666 & ~umask)  # mkstemp makes 0600; a mesh is not a secret
+    with open(path, "wb") as fh:
+        fh.write(data)
+        fh.flush()
+        os.fsync(fh.fileno())
+
+
+def atomic_write_bytes(path: str | os.PathLike, data: bytes, verify=None) -> None:
+    """Write ``data`` to ``path`` through a temporary file in the same folder and a rename.
+
+    Args:
+        path: the destination.
+        data: its bytes.
+        verify: optional callable given the temporary file's path before the rename; an
+            exception from it removes the temporary file and propagates.
+    """
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    tmp = _temp_path(path)
     try:
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; a mesh is not a secret
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
+        _write_file(tmp, data)
+        if verify is not None:
+            verify(tmp)
         os.replace(tmp, path)
     except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+        if tmp.exists():
+            tmp.unlink()
         raise
 
 
-def _plain_bytes(mesh: Mesh, suffix: str) -> bytes:
+def _plain_bytes(mesh: Mesh, fmt: Format, suffix: str) -> Written:
     import trimesh
 
     out = trimesh.Trimesh(np.asarray(mesh.vertices), np.asarray(mesh.faces), process=False)
-    data = out.export(file_type=suffix.lstrip("."))
-    return data if isinstance(data, bytes) else data.encode()
+    data = out.export(file_type=suffix.lstrip("."), **dict(fmt.export_options))
+    if isinstance(data, dict):  # glTF: one file, buffers embedded
+        data = next(v for k, v in data.items() if k.endswith(suffix))
+    return Written(data if isinstance(data, bytes) else data.encode())
 
 
-def _template_bytes(mesh: Mesh, template: Path, original: Mesh) -> bytes:
+def _template_bytes(mesh: Mesh, template: Path, original: Mesh, path: Path) -> Written:
     pmap = PositionMap(np.asarray(original.vertices, np.float64), mesh.vertices)
     raw = template.read_bytes()
     try:
-        return FORMATS[template.suffix.lower()].rewrite(raw, pmap, template)
+        return FORMATS[template.suffix.lower()].rewrite(raw, pmap, template, path)
     except MeshFormatError:
         raise
-    except (ValueError, IndexError, UnicodeDecodeError, struct.error) as exc:
+    except (ValueError, IndexError, KeyError, TypeError, UnicodeDecodeError, struct.error) as exc:
         raise MeshFormatError(f"{template}: could not rewrite the template ({exc})") from None
+
+
+def verify_written(tmp: Path, mesh: Mesh, path: Path) -> Mesh:
+    """Read ``tmp`` back with ``load_mesh`` and check it holds ``mesh``'s triangles.
+
+    Returns:
+        The mesh read back.
+
+    Raises:
+        WriteVerificationError: unreadable, other faces, or corners off by more than the
+            format's precision times the largest coordinate.
+    """
+    try:
+        back = load_mesh(tmp)
+    except MeshmarkError as exc:
+        reason = str(exc).replace(str(tmp), str(path))
+        raise WriteVerificationError(
+            f"{path}: the written file does not read back ({reason})"
+        ) from None
+    want = mesh.vertices[mesh.faces]
+    got = back.vertices[back.faces]
+    if got.shape != want.shape:
+        raise WriteVerificationError(
+            f"{path}: the written file reads back with {back.n_faces} faces, not {mesh.n_faces}"
+        )
+    tol = FORMATS[path.suffix.lower()].precision * max(float(np.abs(want).max()), 1e-300)
+    err = float(np.abs(got - want).max()) if want.size else 0.0
+    if not err <= tol:
+        raise WriteVerificationError(
+            f"{path}: the written file reads back up to {err:.3g} away from the mesh written "
+            f"(tolerance {tol:.3g}); nothing kept"
+        )
+    return back
+
+
+def _commit(path: Path, written: Written, mesh: Mesh, accept) -> Mesh:
+    """Write companions, then the verified main file; on any failure remove what was written."""
+    done: list[Path] = []
+    result: list[Mesh] = []
+
+    def verify(tmp: Path) -> None:
+        result.append(verify_written(tmp, mesh, path))
+        if accept is not None:
+            accept(result[0])
+
+    try:
+        for companion, data in written.companions:
+            atomic_write_bytes(companion, data)
+            done.append(companion)
+        atomic_write_bytes(path, written.data, verify)
+    except BaseException:
+        for companion in done:
+            companion.unlink(missing_ok=True)
+        raise
+    return result[0]
+
+
+def write_verified(
+    mesh: Mesh,
+    path: str | os.PathLike,
+    *,
+    template: str | os.PathLike | None = None,
+    original: Mesh | None = None,
+    force: bool = False,
+    accept: Callable[[Mesh], None] | None = None,
+) -> Mesh:
+    """``save_mesh``, returning the mesh read back from the written file.
+
+    Args:
+        mesh, path, template, original, force: as for ``save_mesh``.
+        accept: optional last check given the mesh read back, before the file is kept; an
+            exception from it removes everything written (the CLI runs its self-check here).
+
+    Returns:
+        The written file as ``load_mesh`` reads it (what ``detect`` will see).
+    """
+    path = Path(path)
+    tpl = Path(template) if template is not None else None
+    check_output_path(path, tpl, force)
+    verts = np.asarray(mesh.vertices, np.float64)
+    if not np.all(np.isfinite(verts)):
+        raise MeshGeometryError("refusing to write a mesh with NaN or Inf coordinates")
+    mesh = Mesh(verts, np.asarray(mesh.faces, np.int64))
+    if tpl is None or is_conversion(tpl, path):
+        written = _plain_bytes(mesh, FORMATS[path.suffix.lower()], path.suffix.lower())
+    else:
+        if original is None:
+            original = load_mesh(tpl)
+        written = _template_bytes(mesh, tpl, original, path)
+    return _commit(path, written, mesh, accept)
 
 
 def save_mesh(
@@ -75,12 +219,14 @@ def save_mesh(
     original: Mesh | None = None,
     force: bool = False,
 ) -> Path:
-    """Write ``mesh`` atomically.
+    """Write ``mesh`` atomically and check that the file reads back as ``mesh``.
 
-    With ``template`` (the file ``original`` was loaded from), the template's bytes are copied
-    and only the coordinates of its vertex rows change: each row takes the new position of the
-    unique vertex it was merged into. The output keeps the template's format. Without a
-    template, trimesh writes a plain file in the format of ``path``'s extension.
+    With ``template`` (the file ``original`` was loaded from) in the same format as ``path``,
+    the template's bytes are copied and only the coordinates of its vertex rows change: each
+    row takes the new position of the unique vertex it was merged into. Without a template, or
+    when ``path``'s suffix names another format (a conversion), trimesh writes a plain file of
+    ``path``'s format (positions and triangles only). Either way the written file is read back
+    with ``load_mesh`` and compared with ``mesh`` before it is kept.
 
     Args:
         mesh: mesh to write; with a template, on the same unique vertices as ``original``.
@@ -92,24 +238,7 @@ def save_mesh(
     Raises:
         OutputExistsError: ``path`` is the template, or exists and ``force`` is false.
         MeshFormatError: the template cannot be rewritten.
+        WriteVerificationError: the written file did not read back as ``mesh`` (removed).
     """
-    path = Path(path)
-    tpl = Path(template) if template is not None else None
-    check_output_path(path, tpl, force)
-    verts = np.asarray(mesh.vertices, np.float64)
-    if not np.all(np.isfinite(verts)):
-        raise MeshGeometryError("refusing to write a mesh with NaN or Inf coordinates")
-    mesh = Mesh(verts, np.asarray(mesh.faces))
-    if tpl is None:
-        atomic_write_bytes(path, _plain_bytes(mesh, path.suffix.lower()))
-        return path
-    if tpl.suffix.lower() != path.suffix.lower():
-        raise MeshFormatError(
-            f"output {path.name} must keep the input's format ({tpl.suffix}) to keep its layout"
-        )
-    if original is None:
-        from .read import load_mesh
-
-        original = load_mesh(tpl)
-    atomic_write_bytes(path, _template_bytes(mesh, tpl, original))
-    return path
+    write_verified(mesh, path, template=template, original=original, force=force)
+    return Path(path)
