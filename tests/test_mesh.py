@@ -37,7 +37,7 @@ def embed_moved(mesh: mm.Mesh, key: int = 11) -> tuple[mm.Mesh, np.ndarray]:
 
 
 def no_temp_files(folder) -> bool:
-    return not [p for p in os.listdir(folder) if p.endswith(".tmp")]
+    return not [p for p in os.listdir(folder) if ".tmp" in p]
 
 
 # ---------------------------------------------------------------------------------------------

@@ -119,52 +119,51 @@ def drawn_meshes(doc: dict) -> list[tuple[int, np.ndarray]]:
     return out
 
 
+_INSTANCED = (
+    "is drawn {count} times (instancing): one stored copy of its vertices cannot carry the "
+    "scene's mark at every instance; write the output as .ply or .obj to get the scene as one "
+    "marked mesh"
+)
+
+
+def _check_positions(doc: dict, prim: dict) -> None:
+    index = prim["attributes"]["POSITION"]
+    acc = doc["accessors"][index]
+    if set(prim.get("extensions", ())) & {"KHR_draco_mesh_compression", "EXT_meshopt_compression"}:
+        raise MeshFormatError("compressed glTF geometry cannot be rewritten in place")
+    plain = acc.get("componentType") == _FLOAT and acc.get("type") == "VEC3"
+    if not plain or "sparse" in acc or "bufferView" not in acc:
+        raise MeshFormatError(
+            f"POSITION accessor {index} is not plain float VEC3 data (quantised, sparse or "
+            "empty positions cannot be rewritten in place)"
+        )
+
+
 def _position_accessors(doc: dict) -> list[tuple[int, np.ndarray]]:
     """``[(accessor index, world transform)]`` of every drawn triangle primitive's POSITION.
 
     Raises:
-        MeshFormatError: a mesh or accessor is drawn more than once (instancing), or a
-            POSITION accessor is not plain float32 VEC3 data in a buffer view.
+        MeshFormatError: a mesh or POSITION accessor is drawn more than once (instancing), or
+            a POSITION accessor is not plain float32 VEC3 data in a buffer view.
     """
     drawn = drawn_meshes(doc)
-    counts: dict[int, int] = {}
-    for mesh_index, _ in drawn:
-        counts[mesh_index] = counts.get(mesh_index, 0) + 1
-    shared = sorted(m for m, c in counts.items() if c > 1)
-    if shared:
-        raise MeshFormatError(
-            f"mesh {shared[0]} is drawn by {counts[shared[0]]} nodes (instancing): one shared "
-            "copy of its vertices cannot carry the scene's mark at every instance; write the "
-            "output as .ply or .obj to get the scene as one marked mesh"
-        )
-    out, used = [], set()
+    for mesh_index in {m for m, _ in drawn}:
+        count = sum(m == mesh_index for m, _ in drawn)
+        if count > 1:
+            raise MeshFormatError(f"mesh {mesh_index} " + _INSTANCED.format(count=count))
+    out = []
     for mesh_index, world in drawn:
         for prim in doc["meshes"][mesh_index].get("primitives", []):
-            if prim.get("mode", _TRIANGLES) != _TRIANGLES or "POSITION" not in prim.get(
-                "attributes", {}
-            ):
+            if prim.get("mode", _TRIANGLES) != _TRIANGLES:
                 continue
-            if "extensions" in prim and set(prim["extensions"]) & {
-                "KHR_draco_mesh_compression",
-                "EXT_meshopt_compression",
-            }:
-                raise MeshFormatError("compressed glTF geometry cannot be rewritten in place")
-            index = prim["attributes"]["POSITION"]
-            acc = doc["accessors"][index]
-            if index in used:
-                raise MeshFormatError(f"POSITION accessor {index} is shared by two primitives")
-            if (
-                acc.get("componentType") != _FLOAT
-                or acc.get("type") != "VEC3"
-                or "sparse" in acc
-                or "bufferView" not in acc
-            ):
-                raise MeshFormatError(
-                    f"POSITION accessor {index} is not plain float VEC3 data (quantised, "
-                    "sparse or empty positions cannot be rewritten in place)"
-                )
-            used.add(index)
-            out.append((index, world))
+            if "POSITION" not in prim.get("attributes", {}):
+                continue
+            _check_positions(doc, prim)
+            out.append((prim["attributes"]["POSITION"], world))
+    shared = [i for i in {i for i, _ in out} if sum(j == i for j, _ in out) > 1]
+    if shared:
+        count = sum(j == shared[0] for j, _ in out)
+        raise MeshFormatError(f"POSITION accessor {shared[0]} " + _INSTANCED.format(count=count))
     return out
 
 

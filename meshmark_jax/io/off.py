@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -10,9 +11,17 @@ from ..errors import MeshFormatError
 from .rows import PositionMap, Written, rewrite_text_rows
 from .sniff import trimesh_arrays
 
+_COMMENT = re.compile(rb"^[ \t]*#[^\n]*\n?", re.MULTILINE)
+
 
 def read(path: Path, raw: bytes) -> tuple[np.ndarray, np.ndarray]:
-    """``(vertices (m, 3), faces (f, 3))`` of an OFF file's bytes."""
+    """``(vertices (m, 3), faces (f, 3))`` of an OFF file's bytes.
+
+    Comment lines (``#``) may stand anywhere; trimesh reads them only before the counts, so
+    they are dropped before parsing (the writer keeps them).
+    """
+    if _COMMENT.search(raw):
+        raw = _COMMENT.sub(b"", raw)
     return trimesh_arrays(path, raw, text=True)
 
 

@@ -80,9 +80,81 @@ def check_sizes(path: Path, raw: bytes) -> None:
 
 
 def read(path: Path, raw: bytes) -> tuple[np.ndarray, np.ndarray]:
-    """``(vertices (m, 3), faces (f, 3))`` of a PLY file, after ``check_sizes``."""
+    """``(vertices (m, 3), faces (f, 3))`` of a PLY file, after ``check_sizes``.
+
+    trimesh reads binary PLY only when every face has the same number of corners; a binary
+    file mixing triangles, quads and n-gons (as MeshLab writes them) is read by
+    ``read_binary_polygons`` instead.
+    """
     check_sizes(path, raw)
-    return trimesh_arrays(path, raw, text=False)
+    try:
+        return trimesh_arrays(path, raw, text=False)
+    except ValueError as exc:
+        if "unexpected length" not in str(exc) or raw[:200].find(b"format ascii") >= 0:
+            raise
+    return read_binary_polygons(raw)
+
+
+def _list_types(raw: bytes, element: str) -> tuple[str, str]:
+    """``(count type, index type)`` of the list property of ``element`` in the header."""
+    current = None
+    for line in raw[: raw.find(b"end_header")].decode("ascii", "replace").splitlines():
+        tok = line.split()
+        if tok[:1] == ["element"]:
+            current = tok[1]
+        elif current == element and tok[:2] == ["property", "list"]:
+            return TYPES[tok[2]], TYPES[tok[3]]
+    raise MeshFormatError(f"PLY element {element} has no list property")
+
+
+def _polygon_rows(raw: bytes, offset: int, count: int, props, types, order) -> tuple:
+    """Scan ``count`` face rows from ``offset``: ``(list of index arrays, end offset)``."""
+    k = next(i for i, (_, t) in enumerate(props) if t is None)
+    if any(t is None for _, t in props[k + 1 :]):
+        raise MeshFormatError("binary PLY face element with more than one list property")
+    before = sum(np.dtype(t).itemsize for _, t in props[:k])
+    after = sum(np.dtype(t).itemsize for _, t in props[k + 1 :])
+    count_type, index_type = np.dtype(order + types[0]), np.dtype(order + types[1])
+    polygons = []
+    for _ in range(count):
+        offset += before
+        (n,) = np.frombuffer(raw, count_type, 1, offset)
+        offset += count_type.itemsize
+        polygons.append(np.frombuffer(raw, index_type, int(n), offset))
+        offset += int(n) * index_type.itemsize + after
+    return polygons, offset
+
+
+def fan_triangles(polygons: list[np.ndarray]) -> np.ndarray:
+    """``(t, 3)`` triangles fanned from each polygon's first corner."""
+    tris = [
+        np.stack([np.full(len(p) - 2, p[0]), p[1:-1], p[2:]], axis=1)
+        for p in polygons
+        if len(p) >= 3
+    ]
+    return np.concatenate(tris).astype(np.int64) if tris else np.zeros((0, 3), np.int64)
+
+
+def read_binary_polygons(raw: bytes) -> tuple[np.ndarray, np.ndarray]:
+    """``(vertices (m, 3), faces (f, 3))`` of a binary PLY with faces of mixed sizes."""
+    fmt, elements, offset = parse_header(raw)
+    order = "<" if fmt == "binary_little_endian" else ">"
+    vertices, faces = np.zeros((0, 3)), np.zeros((0, 3), np.int64)
+    for name, count, props in elements:
+        if all(t is not None for _, t in props):
+            dtype = np.dtype([(p, order + t) for p, t in props])
+            if name == "vertex":
+                block = np.frombuffer(raw, dtype, count, offset)
+                vertices = np.stack([block[c].astype(np.float64) for c in "xyz"], axis=1)
+            offset += count * dtype.itemsize
+        elif name == "face":
+            polygons, offset = _polygon_rows(
+                raw, offset, count, props, _list_types(raw, name), order
+            )
+            faces = fan_triangles(polygons)
+        else:
+            raise MeshFormatError(f"binary PLY element {name!r} with a list property")
+    return vertices, faces
 
 
 def rewrite(raw: bytes, pmap: PositionMap, template: Path, out: Path) -> Written:
