@@ -115,7 +115,7 @@ def test_cli_one_line_errors_and_no_output(tmp_path, spot, key_file, capsys):
         rc, stdout, err = run_cli(capsys, "detect", path, "--key-file", key_file, "--json")
         assert_one_line_error(rc, err)
         assert "WATERMARKED" not in stdout and '"watermarked": true' not in stdout
-    assert not [p for p in os.listdir(tmp_path) if p.startswith("out_") or p.endswith(".tmp")]
+    assert not [p for p in os.listdir(tmp_path) if p.startswith("out_") or ".tmp" in p]
 
 
 def test_cli_missing_files_and_folders(tmp_path, spot_path, key_file, capsys):
