@@ -2,7 +2,8 @@
 
 Seeds are the bundled spot.obj, small meshes from ../shared/meshes and a small bumpy
 ellipsoid written in every supported format (PLY ascii / binary little and big endian with
-colours, OFF, STL ascii and binary, GLB, OBJ). Each case applies one to three mutations
+colours, OFF, STL ascii and binary, GLB, glTF with an embedded buffer, OBJ, and an OBJ whose
+faces follow their own ``v`` rows with relative indices). Each case applies one to three mutations
 (bit flips, truncation, byte insertion, chunk duplication, line shuffles, number
 replacement with nan/inf/huge values), writes the result and calls ``load_mesh``; some cases
 also run the command line (``meshmark detect --json`` and ``meshmark embed``) in process.
@@ -64,6 +65,9 @@ def seed_files(folder: Path) -> dict[str, bytes]:
                      ("e.glb", dict(file_type="glb"))]:
         data = tm.export(**kw)
         seeds[name] = data if isinstance(data, bytes) else data.encode()
+    seeds["e_interleaved.obj"] = interleaved_obj(tm)
+    scene = trimesh.Scene(tm).export(file_type="gltf", embed_buffers=True)
+    seeds["e.gltf"] = scene["model.gltf"]
     le = seeds["e_le.ply"]
     cut = le.index(b"end_header\n") + len(b"end_header\n")
     # Big-endian twin: same header with the byte order swapped in every fixed-size field.
@@ -76,6 +80,15 @@ def seed_files(folder: Path) -> dict[str, bytes]:
         seeds["e_be.ply"] = (head + verts.astype(vdt.newbyteorder(">")).tobytes()
                              + faces.astype(fdt.newbyteorder(">")).tobytes())
     return seeds
+
+
+def interleaved_obj(tm) -> bytes:
+    """Each face after its own ``v`` rows, indexed relatively (``v v v f -3 -2 -1``)."""
+    rows = []
+    for face in tm.faces:
+        rows += ["v " + " ".join(repr(float(c)) for c in tm.vertices[v]) for v in face]
+        rows.append("f -3 -2 -1")
+    return ("\n".join(rows) + "\n").encode()
 
 
 def mutate(data: bytes, rng: random.Random) -> tuple[bytes, list[str]]:
