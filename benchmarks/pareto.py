@@ -31,10 +31,11 @@ sys.path.insert(0, str(ROOT))
 import meshmark_jax as mm  # noqa: E402
 from meshmark_jax import attacks, metrics  # noqa: E402
 from meshmark_jax.analysis import analyse  # noqa: E402
-from meshmark_jax.detect import detection_arrays  # noqa: E402
 from meshmark_jax.keys import labelled_intervals  # noqa: E402
 from meshmark_jax.optimize import embed_optimized  # noqa: E402
+from meshmark_jax.score import detection_arrays  # noqa: E402
 from meshmark_jax.soft import soft_ratio_jit  # noqa: E402
+from meshmark_jax.statistics import Thresholds  # noqa: E402
 
 MESHES = ROOT.parent / "shared" / "meshes"
 OUT_JSON = ROOT / "benchmarks" / "results" / "pareto.json"
@@ -111,11 +112,9 @@ def soft_table(names, params) -> dict:
             an = analyse(m, params)
             for key in (7, 8, 9):
                 iv = labelled_intervals(mm.Key.from_secret(key), params)
-                hard = detection_arrays(an.theta, an.d, an.valid, iv, params.b,
-                                        params.min_vertices)
+                hard = detection_arrays(an.samples, iv, Thresholds.of(params))
                 for t in TAUS:
-                    soft = soft_ratio_jit(an.theta, an.d, an.valid, iv, params.b, t,
-                                          params.min_vertices)
+                    soft = soft_ratio_jit(an.samples, iv, Thresholds.of(params), t)
                     e = err[str(t)]
                     e[0] = max(e[0], abs(float(soft.ratio - hard.ratio)))
                     e[1] = max(e[1], abs(float(soft.z - hard.z)))

@@ -24,6 +24,7 @@ from .operator import (
     residual,
 )
 from .params import Params
+from .statistics import Samples
 
 
 class Analysis(NamedTuple):
@@ -42,6 +43,11 @@ class Analysis(NamedTuple):
     d: jax.Array
     valid: jax.Array
     norm: Normalisation
+
+    @property
+    def samples(self) -> Samples:
+        """theta, d_r and validity: what the interval statistics read (a pytree)."""
+        return Samples(self.theta, self.d, self.valid)
 
 
 @partial(jax.jit, static_argnames=("moments",))

@@ -1,9 +1,9 @@
 """Many-key detection in O(M log n) per key: structures built once per mesh, exact statistics.
 
-``detect.detection_arrays`` makes a pass over all n vertices for each key (searchsorted of
+``score.detection_arrays`` makes a pass over all n vertices for each key (searchsorted of
 every theta into the key's intervals, then ``segment_sum``). Here the per-mesh work is done
 once, on the host, and each key costs only O(M log n) gathers, where M is the number of
-labelled intervals (~129):
+labelled intervals (about 206 at the default t = 0.7 deg):
 
 1. The valid vertices are sorted by theta. Interval j of a key, [start_j, end_j), is then the
    index range [lo_j, hi_j) with lo_j = #{theta < start_j} and hi_j = #{theta < end_j}: two
@@ -21,8 +21,9 @@ labelled intervals (~129):
    table on the floats' bit patterns (``GridIndex``), so each takes a handful of probes.
 
 Everything of one key is then as in ``statistics.IntervalStats`` (intervals [start, end),
-sigma_l and sigma_r of eqs 6-7 without mean subtraction, the same ``usable`` rule) and the
-score is ``detect.detection_from_stats``, the very function the one-key detector ends with.
+sigma_l and sigma_r from ``statistics.sigma_estimate``, the same ``statistics.usable_rule``)
+and the score is ``score.detection_from_stats``, the very function the one-key detector ends
+with.
 The sums of squares are more accurate than the reference's float32 ``segment_sum``, so a
 vertex lying within float32 rounding of b sigma can, rarely, be counted on the other side.
 
@@ -41,9 +42,24 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .detect import DetectionArrays, detection_from_stats
+from .errors import MeshmarkError
 from .keys import LabelledIntervals
-from .statistics import IntervalStats
+from .score import DetectionArrays, detection_from_stats
+from .statistics import IntervalStats, Thresholds, sigma_estimate, usable_rule
+
+__all__ = [
+    "DEFAULT_CHUNK",
+    "GridIndex",
+    "SortedMesh",
+    "bucket_size",
+    "count_below",
+    "count_less",
+    "detect_sorted",
+    "grid_index",
+    "sorted_mesh",
+    "sorted_statistics",
+    "wavelet_matrix",
+]
 
 #: theta of padding vertices: above pi and above the padding intervals' 4.0.
 PAD_THETA = 8.0
@@ -275,7 +291,7 @@ def sorted_mesh(theta, d, valid, size: int | None = None) -> SortedMesh:
     n = theta.shape[0]
     size = bucket_size(n) if size is None else int(size)
     if size < n:
-        raise ValueError(f"padded size must be >= the {n} valid vertices, got {size}")
+        raise MeshmarkError(f"padded size must be >= the {n} valid vertices, got {size}")
     # Tie order is irrelevant: every query is a count by value (ties fall on one side of any
     # bound or threshold), so the faster unstable sort gives the same statistics.
     order = np.argsort(theta)
@@ -299,7 +315,7 @@ def sorted_mesh(theta, d, valid, size: int | None = None) -> SortedMesh:
 
 
 def sorted_statistics(
-    sm: SortedMesh, intervals: LabelledIntervals, b: float, min_vertices: int
+    sm: SortedMesh, intervals: LabelledIntervals, thresholds: Thresholds
 ) -> IntervalStats:
     """``IntervalStats`` from the per-mesh structures; fields shaped like the intervals'.
 
@@ -315,33 +331,32 @@ def sorted_statistics(
     n_neg, n_pos = rows[..., 0], rows[..., 1]
     sq_neg = jnp.maximum(rows[..., 2] + rows[..., 3], 0.0)
     sq_pos = jnp.maximum(rows[..., 4] + rows[..., 5], 0.0)
-    sigma_l = jnp.sqrt(sq_neg / jnp.maximum(n_neg - 1.0, 1.0))  # eq 6
-    sigma_r = jnp.sqrt(sq_pos / jnp.maximum(n_pos - 1.0, 1.0))  # eq 7
-    thr_r, thr_l = b * sigma_l, b * sigma_r
+    sigma_l = sigma_estimate(sq_neg, n_neg)  # eq 6
+    sigma_r = sigma_estimate(sq_pos, n_pos)  # eq 7
+    thr_r, thr_l = thresholds.b * sigma_l, thresholds.b * sigma_r
     # d > thr  <=>  rank(d) >= #{d <= thr};   d < -thr  <=>  rank(d) < #{d < -thr}
     inclusive = jnp.array([True, False]).reshape((2,) + (1,) * thr_r.ndim)
     ranks = count_below(sm.d, jnp.stack([thr_r, -thr_l]), inclusive)
     below = count_less(sm, jnp.stack([lo, lo]), jnp.stack([hi, hi]), ranks)
     tail_r = (count_i - below[0]).astype(jnp.float32)  # N(I_r), eq 9
     tail_l = below[1].astype(jnp.float32)  # N(I_l), eq 10
-    labels = jnp.asarray(intervals.labels)
-    usable = (labels != 0) & (count >= min_vertices) & (n_neg >= 2) & (n_pos >= 2)
+    usable = usable_rule(jnp.asarray(intervals.labels), count, n_neg, n_pos,
+                         thresholds.min_vertices)  # fmt: skip
     return IntervalStats(count, n_neg, n_pos, sigma_l, sigma_r, tail_r, tail_l, usable)
 
 
-@partial(jax.jit, static_argnames=("b", "min_vertices"))
-def _chunk_detect(sm: SortedMesh, intervals: LabelledIntervals, b: float, min_vertices: int):
-    stats = sorted_statistics(sm, intervals, b, min_vertices)
+@partial(jax.jit, static_argnames=("thresholds",))
+def _chunk_detect(sm: SortedMesh, intervals: LabelledIntervals, thresholds: Thresholds):
+    stats = sorted_statistics(sm, intervals, thresholds)
     return jax.vmap(detection_from_stats)(stats, jnp.asarray(intervals.labels))
 
 
 def detect_sorted(
     sm: SortedMesh,
     intervals: LabelledIntervals,
-    b: float,
-    min_vertices: int,
+    thresholds: Thresholds,
     chunk: int = DEFAULT_CHUNK,
-):
+) -> DetectionArrays:
     """``DetectionArrays`` of K keys (``(K, M)`` intervals) as NumPy ``(K,)`` arrays.
 
     Keys go through one compiled function ``chunk`` at a time (the last chunk is padded by
@@ -361,6 +376,6 @@ def detect_sorted(
         pad = chunk - part[0].shape[0]
         if pad:
             part = [np.concatenate([a, np.repeat(a[-1:], pad, 0)]) for a in part]
-        outs.append((_chunk_detect(sm, LabelledIntervals(*part), b, min_vertices), chunk - pad))
+        outs.append((_chunk_detect(sm, LabelledIntervals(*part), thresholds), chunk - pad))
     fields = zip(*[[np.asarray(a)[:keep] for a in out] for out, keep in outs], strict=True)
     return DetectionArrays(*(np.concatenate(f) for f in fields))

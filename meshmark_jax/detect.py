@@ -1,43 +1,40 @@
-"""Detection (sec. 3.3): the detection ratio D_w (eqs 14-15) and a calibrated decision.
+"""Detection (sec. 3.3): ``detect`` and ``detect_many``, a calibrated decision on D_w.
 
-The paper compares D_w with a fixed threshold near G(-b). NOTES.md (fact 1) measured that
-real meshes have null D_w of 0.14-0.28, so no fixed threshold works. We calibrate against the
-suspect mesh itself, exactly, conditionally on the key's interval positions:
-
-For an unmarked mesh (or one marked with another key) the labels w_j = +-1 are independent
-fair coins given the mesh and the interval positions. With p_r,j and p_l,j the right and left
-tail fractions of interval j over the M usable intervals,
-
-    D_w = (1/M) sum_j [w_j = 1] p_r,j + [w_j = -1] p_l,j
-        = mu + (1/M) sum_j w_j (p_r,j - p_l,j) / 2,          mu = (1/M) sum_j (p_r,j + p_l,j)/2
-
-so under the null D_w - mu is a Rademacher sum with standard deviation
-sd = sqrt(sum_j ((p_r,j - p_l,j)/2)^2) / M. The score is z = (mu - D_w) / sd (embedding
-lowers D_w, eq 17). Two classical bounds hold for any weighted Rademacher sum and so bound
-the false-alarm probability P(z >= x) whatever the mesh: Hoeffding's exp(-x^2 / 2), and
-Pinelis's (1994) (2 e^3 / 9) (1 - Phi(x)), tighter in the far tail. ``p_value`` is the smaller
-of the two. No Gaussian assumption is made; the only assumption is that the key's labels are
-independent of the mesh, which holds unless the mesh was made with knowledge of the key. The
-decision is p_value <= alpha.
+The score (D_w of eqs 14-15, its conditional null, z and the p-value bound) is ``score``'s;
+this module analyses the suspect mesh, picks the one-key or the many-key path (``batched``)
+and turns the arrays into ``Detection`` records. The decision is p_value <= alpha.
 """
 
 from __future__ import annotations
 
-import math
 import warnings
 from functools import partial
 from typing import NamedTuple
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from .analysis import Analysis, analyse
+from .batched import DEFAULT_CHUNK, detect_sorted, sorted_mesh
+from .errors import MeshmarkError
 from .frame import eigen_gap
 from .keys import Key, LabelledIntervals, labelled_intervals, stack_intervals
 from .mesh import Mesh
 from .params import Params
-from .statistics import IntervalStats, interval_statistics, tail_fractions
+from .score import DetectionArrays, detection_arrays, p_value_from_z, z_threshold
+from .statistics import Thresholds
+
+__all__ = [
+    "MIN_EIGEN_GAP",
+    "SORTED_MIN_KEYS",
+    "Detection",
+    "DetectionBatch",
+    "IllConditionedAxisWarning",
+    "detect",
+    "detect_many",
+    "p_value_from_z",
+    "z_threshold",
+]
 
 #: Below this relative eigenvalue gap (l1 - l2)/l1 the principal axis is ill-conditioned.
 MIN_EIGEN_GAP = 0.02
@@ -45,16 +42,6 @@ MIN_EIGEN_GAP = 0.02
 
 class IllConditionedAxisWarning(UserWarning):
     """The principal axis is nearly undefined; detection after rotation may fail."""
-
-
-class DetectionArrays(NamedTuple):
-    """Jit-side detection result for one key (scalars) or many (``(K,)`` arrays)."""
-
-    ratio: jax.Array
-    z: jax.Array
-    null_mean: jax.Array
-    null_sd: jax.Array
-    n_intervals: jax.Array
 
 
 class Detection(NamedTuple):
@@ -88,72 +75,13 @@ class Detection(NamedTuple):
         return out
 
 
-def detection_arrays(
-    theta: jax.Array,
-    d: jax.Array,
-    valid: jax.Array,
-    intervals: LabelledIntervals,
-    b: float,
-    min_vertices: int,
-) -> DetectionArrays:
-    """D_w (eqs 14-15) and its conditional null for one key (pure; jit and vmap it).
-
-    Args:
-        theta, d, valid: ``(n,)`` from ``Analysis``.
-        intervals: one key's ``(M,)`` labelled intervals.
-        b, min_vertices: static settings.
-    """
-    stats = interval_statistics(theta, d, valid, intervals, b, min_vertices)
-    return detection_from_stats(stats, intervals.labels)
+_detect_one = jax.jit(detection_arrays, static_argnames=("thresholds",))
 
 
-def detection_from_stats(stats: IntervalStats, labels: jax.Array) -> DetectionArrays:
-    """D_w (eqs 14-15) and its conditional null from one key's ``(M,)`` interval statistics.
-
-    Shared by ``detection_arrays`` and the many-key detector of ``batched``.
-    """
-    p_r, p_l = tail_fractions(stats)
-    use = stats.usable.astype(jnp.float32)
-    m = jnp.sum(use)
-    labels = jnp.asarray(labels)
-    signal = jnp.where(labels == 1, p_r, p_l)  # eq 14
-    ratio = jnp.sum(use * signal) / jnp.maximum(m, 1.0)  # eq 15
-    null_mean = jnp.sum(use * 0.5 * (p_r + p_l)) / jnp.maximum(m, 1.0)
-    null_sd = jnp.sqrt(jnp.sum(use * (0.5 * (p_r - p_l)) ** 2)) / jnp.maximum(m, 1.0)
-    z = jnp.where(null_sd > 0, (null_mean - ratio) / jnp.where(null_sd > 0, null_sd, 1.0), 0.0)
-    return DetectionArrays(ratio, z, null_mean, null_sd, m.astype(jnp.int32))
-
-
-_detect_one = jax.jit(detection_arrays, static_argnames=("b", "min_vertices"))
-
-
-@partial(jax.jit, static_argnames=("b", "min_vertices", "chunk"))
-def _detect_batch(theta, d, valid, intervals: LabelledIntervals, b, min_vertices, chunk):
-    one = partial(detection_arrays, theta, d, valid, b=b, min_vertices=min_vertices)
+@partial(jax.jit, static_argnames=("thresholds", "chunk"))
+def _detect_batch(samples, intervals: LabelledIntervals, thresholds: Thresholds, chunk: int):
+    one = partial(detection_arrays, samples, thresholds=thresholds)
     return jax.lax.map(one, intervals, batch_size=chunk)
-
-
-#: Pinelis's constant: P(sum a_i e_i >= x) <= PINELIS_C (1 - Phi(x)) when sum a_i^2 = 1.
-PINELIS_C = 2.0 * math.e**3 / 9.0
-
-
-def p_value_from_z(z) -> np.ndarray:
-    """Bound on P(Z_null >= z): min(1, exp(-z^2/2), PINELIS_C (1 - Phi(z))), elementwise."""
-    from scipy.special import ndtr
-
-    z = np.asarray(z, np.float64)
-    zp = np.maximum(z, 0.0)
-    p = np.minimum(np.exp(-0.5 * zp * zp), PINELIS_C * ndtr(-zp))
-    return np.where(z > 0, np.minimum(p, 1.0), 1.0)
-
-
-def z_threshold(alpha: float) -> float:
-    """The smallest z whose ``p_value_from_z`` is <= ``alpha``."""
-    from scipy.special import ndtri
-
-    hoeffding = math.sqrt(2.0 * math.log(1.0 / alpha))
-    pinelis = float(-ndtri(alpha / PINELIS_C)) if alpha < PINELIS_C / 2 else 0.0
-    return min(hoeffding, pinelis) if pinelis > 0 else hoeffding
 
 
 def _finish(arr: DetectionArrays, params: Params, gap: float) -> Detection:
@@ -199,7 +127,7 @@ def detect(
     an = mesh if isinstance(mesh, Analysis) else analyse(mesh, params)
     gap = _check_axis(an)
     iv = labelled_intervals(Key.from_secret(key), params)
-    arr = _detect_one(an.theta, an.d, an.valid, iv, b=params.b, min_vertices=params.min_vertices)
+    arr = _detect_one(an.samples, iv, Thresholds.of(params))
     return _finish(arr, params, gap)
 
 
@@ -251,21 +179,17 @@ def detect_many(
     if method == "auto":
         method = "sorted" if iv.starts.shape[0] >= SORTED_MIN_KEYS else "vmap"
     if method == "sorted":
-        from .batched import DEFAULT_CHUNK, detect_sorted, sorted_mesh
-
-        out = detect_sorted(sorted_mesh(an.theta, an.d, an.valid), iv, params.b,
-                            params.min_vertices, chunk=chunk or DEFAULT_CHUNK)  # fmt: skip
+        out = detect_sorted(sorted_mesh(an.theta, an.d, an.valid), iv, Thresholds.of(params),
+                            chunk=chunk or DEFAULT_CHUNK)  # fmt: skip
         return _batch(out, params)
     if method != "vmap":
-        raise ValueError(f"unknown detect_many method {method!r} (auto, sorted, vmap)")
+        raise MeshmarkError(f"unknown detect_many method {method!r} (auto, sorted, vmap)")
     chunk = chunk or 128
     k = iv.starts.shape[0]
     pad = (-k) % chunk
     if pad:
         iv = LabelledIntervals(*(np.concatenate([a, np.repeat(a[-1:], pad, 0)]) for a in iv))
-    out = _detect_batch(
-        an.theta, an.d, an.valid, iv, b=params.b, min_vertices=params.min_vertices, chunk=chunk
-    )
+    out = _detect_batch(an.samples, iv, Thresholds.of(params), chunk)
     return _batch(jax.tree_util.tree_map(lambda a: np.asarray(a)[:k], out), params)
 
 

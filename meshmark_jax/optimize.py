@@ -1,6 +1,6 @@
 """Optimised embedding: optax decides how far each vertex moves along its ray.
 
-The G1/G2 rule (``embed.py``) moves every tail vertex by a fixed recipe. Here the per-vertex
+The G1/G2 rule (``rule.py``) moves every tail vertex by a fixed recipe. Here the per-vertex
 radial offsets ``delta = x * unit`` (``unit``: the d_r scale of the vertex's interval, so ``x``
 is in sigmas) minimise
 
@@ -47,8 +47,7 @@ import numpy as np
 import optax
 
 from .analysis import analyse, connectivity, neighbourhood_operator
-from .detect import detect, detection_arrays
-from .embed import radial_move, rule_offsets
+from .detect import detect
 from .errors import MeshmarkError
 from .keys import Key, LabelledIntervals, labelled_intervals
 from .mesh import Mesh, validate_mesh
@@ -61,8 +60,10 @@ from .operator import (
     ring_mask,
 )
 from .params import Params
+from .rule import radial_move, rule_offsets
+from .score import detection_arrays
 from .soft import soft_ratio
-from .statistics import interval_index, interval_statistics
+from .statistics import Samples, Thresholds, interval_index, interval_statistics, per_vertex
 
 F32 = jnp.float32
 
@@ -188,14 +189,15 @@ def vertex_geometry(vertices: np.ndarray, faces: np.ndarray, center: np.ndarray)
     return area.astype(np.float32), np.where(nn > 0, cos, 1.0).astype(np.float32)
 
 
-def interval_unit(theta, d, valid, intervals: LabelledIntervals, b: float, min_vertices: int):
+def interval_unit(samples: Samples, intervals: LabelledIntervals, thresholds: Thresholds):
     """Per-vertex d_r scale: RMS of (sigma_l, sigma_r) of its interval, else the global RMS."""
-    stats = interval_statistics(theta, d, valid, intervals, b, min_vertices)
+    theta, d, valid = samples
+    stats = interval_statistics(samples, intervals, thresholds)
     idx = interval_index(theta, valid, intervals)
     glob = jnp.sqrt(jnp.sum(jnp.where(valid, d * d, 0.0)) / jnp.maximum(jnp.sum(valid), 1))
     sig = jnp.sqrt(0.5 * (stats.sigma_l**2 + stats.sigma_r**2))
     sig = jnp.where(stats.count > 0, sig, glob)
-    unit = jnp.concatenate([sig, glob[None]])[idx]
+    unit = per_vertex(sig, idx, glob)
     return jnp.where(unit > 0, unit, jnp.maximum(glob, 1e-9))
 
 
@@ -233,8 +235,8 @@ def _perturbed_z(r, op: Neighbourhood, problem: Problem, rng, cfg: Settings, wt:
     tilt = wt.tilt_rad * jax.random.uniform(k_angle)
     theta = _tilted_theta(problem, k_tilt, tilt)
     keep = (jax.random.uniform(k_drop, r.shape) >= wt.drop).astype(F32)
-    out = soft_ratio(theta, d, problem.valid, problem.intervals, cfg.b, wt.tau,
-                     cfg.min_vertices, keep)  # fmt: skip
+    out = soft_ratio(Samples(theta, d, problem.valid), problem.intervals,
+                     Thresholds(cfg.b, cfg.min_vertices), wt.tau, keep)  # fmt: skip
     return out.z
 
 
@@ -250,8 +252,9 @@ def loss_fn(x, rng, problem: Problem, cfg: Settings, wt: Weights):
         z = jnp.mean(zs)
     else:
         d = residual(current_operator(r, problem), r)
-        z = soft_ratio(problem.theta, jnp.where(problem.valid, d, 0.0), problem.valid,
-                       problem.intervals, cfg.b, wt.tau, cfg.min_vertices).z  # fmt: skip
+        samples = Samples(problem.theta, jnp.where(problem.valid, d, 0.0), problem.valid)
+        z = soft_ratio(samples, problem.intervals, Thresholds(cfg.b, cfg.min_vertices),
+                       wt.tau).z  # fmt: skip
     return dist - wt.lam * z, (dist, z)
 
 
@@ -271,8 +274,8 @@ def _run_chunk(x, opt_state, rng, problem: Problem, wt: Weights, optimizer, cfg:
     )
     r = problem.r0 + x * problem.unit
     d = jnp.where(problem.valid, residual(current_operator(r, problem), r), 0.0)
-    hard = detection_arrays(problem.theta, d, problem.valid, problem.intervals, cfg.b,
-                            cfg.min_vertices)  # fmt: skip
+    hard = detection_arrays(Samples(problem.theta, d, problem.valid), problem.intervals,
+                            Thresholds(cfg.b, cfg.min_vertices))  # fmt: skip
     return x, opt_state, rng, loss[-1], dist[-1], z[-1], hard.z
 
 
@@ -305,7 +308,7 @@ def build_problem(mesh: Mesh, key: Key, params: Params):
     x = v32 - center
     norm = np.linalg.norm(x, axis=1, keepdims=True)
     directions = np.where(norm > 0, x / np.where(norm > 0, norm, 1.0), 0.0)
-    unit = interval_unit(an.theta, an.d, an.valid, intervals, params.b, params.min_vertices)
+    unit = interval_unit(an.samples, intervals, Thresholds.of(params))
     diag = float(np.linalg.norm(v32.max(axis=0) - v32.min(axis=0)))
     problem = Problem(
         an.r, an.theta, an.valid, jnp.asarray(directions, F32), an.frame.axis, unit,
@@ -400,9 +403,8 @@ def embed_optimized(
     t0 = time.perf_counter()
     problem, an = build_problem(mesh, key, params)
     if init == "rule":
-        delta0 = rule_offsets(an.theta, an.d, an.valid, problem.intervals, b=params.b,
-                              min_vertices=params.min_vertices, target=params.target,
-                              reach=params.reach)  # fmt: skip
+        delta0 = rule_offsets(an.samples, problem.intervals, Thresholds.of(params),
+                              params.target, params.reach)  # fmt: skip
         x = (delta0 / problem.unit).astype(F32)
     else:
         x = jnp.zeros_like(problem.r0)

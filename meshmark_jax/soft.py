@@ -1,6 +1,6 @@
 """A differentiable detection ratio: D_w and its conditional null with smooth counts.
 
-The hard detector (``detect.detection_arrays``) counts vertices: the signs of d_r pick the
+The hard detector (``score.detection_arrays``) counts vertices: the signs of d_r pick the
 halves used by the sigma estimators (eqs 6-7) and the tail sets I_r, I_l compare d_r with
 b sigma (eqs 9-10, 14). Counts are piecewise constant, so their gradient is zero almost
 everywhere. ``soft_ratio`` replaces every indicator by a logistic sigmoid
@@ -13,11 +13,12 @@ everywhere. ``soft_ratio`` replaces every indicator by a logistic sigmoid
     [d < -b \\sigma_r] \\to s\\big((-b \\sigma_r - d) / (\\tau \\sigma_r)\\big)
 
 with ``sigma_0,j`` the root mean square of d_r over interval j. Everything else (eq 15, the
-null mean and standard deviation and ``z``) is the hard detector's formula applied to the
-smooth counts, so ``soft_ratio`` tends to ``detection_arrays`` as ``tau -> 0`` (measured in
-tests/test_soft.py and benchmarks/RESULTS-optimize.md). Interval membership
-(``statistics.interval_index``) and the usability of an interval stay hard: they are
-piecewise constant in theta and in the sign counts, and are treated as fixed.
+null mean and standard deviation and ``z``) is the hard detector's formula
+(``score.detection_from_stats``) applied to the smooth counts, so ``soft_ratio`` tends to
+``detection_arrays`` as ``tau -> 0`` (measured in tests/test_soft.py and
+benchmarks/RESULTS-optimize.md). Interval membership (``statistics.interval_index``) and the
+usability of an interval stay hard: they are piecewise constant in theta and in the sign
+counts, and are treated as fixed.
 
 Optional per-vertex ``weights`` in [0, 1] scale each vertex's contribution to every count;
 a random 0/1 mask drops vertices from the statistics the way a simplification does.
@@ -38,13 +39,32 @@ import jax.numpy as jnp
 from .frame import principal_frame, spherical
 from .keys import LabelledIntervals
 from .operator import Neighbourhood, residual
-from .statistics import interval_index
+from .score import detection_from_stats, tail_fractions
+from .statistics import (
+    IntervalStats,
+    Samples,
+    Thresholds,
+    interval_index,
+    interval_sum,
+    per_vertex,
+    sigma_estimate,
+    tail_indicators,
+    usable_rule,
+)
+
+__all__ = [
+    "SoftDetection",
+    "soft_ratio",
+    "soft_ratio_jit",
+    "soft_ratio_radii",
+    "soft_ratio_vertices",
+]
 
 F32 = jnp.float32
 
 
 class SoftDetection(NamedTuple):
-    """Smooth counterpart of ``detect.DetectionArrays`` (scalars for one key).
+    """Smooth counterpart of ``score.DetectionArrays`` (scalars for one key).
 
     Attributes:
         ratio: soft D_w (eq 15).
@@ -64,42 +84,35 @@ class SoftDetection(NamedTuple):
 
 
 def soft_ratio(
-    theta: jax.Array,
-    d: jax.Array,
-    valid: jax.Array,
+    samples: Samples,
     intervals: LabelledIntervals,
-    b: float,
+    thresholds: Thresholds,
     tau: float,
-    min_vertices: int = 10,
     weights: jax.Array | None = None,
 ) -> SoftDetection:
     """Soft D_w, null and z of one key (pure: jit or vmap it).
 
     Args:
-        theta: ``(n,) float32`` polar angles (membership only; no gradient flows through it).
-        d: ``(n,) float32`` residuals d_r (eq 3); the score is differentiable in ``d``.
-        valid: ``(n,) bool`` vertices taking part.
+        samples: ``(n,)`` theta (membership only; no gradient flows through it), residuals
+            d_r (eq 3; the score is differentiable in them) and validity.
         intervals: one key's ``(M,)`` labelled intervals.
-        b: tail threshold in sigmas (eqs 9-10).
+        thresholds: ``b`` (eqs 9-10) and the minimum (hard) count of a usable interval.
         tau: sigmoid width relative to the interval's sigma (``tau -> 0``: the hard counts).
-        min_vertices: minimum (hard) count of a usable interval.
         weights: optional ``(n,)`` vertex weights in [0, 1] (default all 1).
 
     Returns:
         ``SoftDetection``.
     """
+    theta, valid = samples.theta, samples.valid
     m = intervals.starts.shape[0]
     idx = interval_index(theta, valid, intervals)
-    dt = jnp.result_type(d.dtype, F32)  # float32, or float64 under x64
-    d = d.astype(dt)
+    dt = jnp.result_type(samples.d.dtype, F32)  # float32, or float64 under x64
+    d = samples.d.astype(dt)
     w = jnp.ones_like(d) if weights is None else weights.astype(dt)
     w = jnp.where(valid, w, 0.0)
 
     def seg(x):
-        return jax.ops.segment_sum(x.astype(dt), idx, num_segments=m + 1)[:m]
-
-    def per_vertex(x, fill=1.0):
-        return jnp.concatenate([x, jnp.full((1,), fill, dt)])[idx]
+        return interval_sum(x, idx, m, dt)
 
     d2 = d * d
     count = seg(w)
@@ -109,62 +122,57 @@ def soft_ratio(
     hard_neg, hard_pos = seg(hard_w * (d < 0)), seg(hard_w * (d > 0))
     # Scale of the sign sigmoids: RMS of d over the interval (eqs 6-7 need the sign first).
     rms = jnp.sqrt(seg(w * d2) / jnp.maximum(count, 1e-6) + 1e-30)
-    sign_scale = tau * per_vertex(rms)
-    s_pos = jax.nn.sigmoid(d / sign_scale)
+    s_pos = jax.nn.sigmoid(d / (tau * per_vertex(rms, idx, 1.0)))
     s_neg = 1.0 - s_pos
     n_neg, n_pos = seg(w * s_neg), seg(w * s_pos)
-    sigma_l = jnp.sqrt(seg(w * s_neg * d2) / jnp.maximum(n_neg - 1.0, 1.0) + 1e-30)  # eq 6
-    sigma_r = jnp.sqrt(seg(w * s_pos * d2) / jnp.maximum(n_pos - 1.0, 1.0) + 1e-30)  # eq 7
-    sl, sr = per_vertex(sigma_l), per_vertex(sigma_r)
-    tail_r = seg(w * jax.nn.sigmoid((d - b * sl) / (tau * sl)))  # N(I_r), eq 9
-    tail_l = seg(w * jax.nn.sigmoid((-b * sr - d) / (tau * sr)))  # N(I_l), eq 10
+    sigma_l = sigma_estimate(seg(w * s_neg * d2), n_neg, 1e-30)  # eq 6
+    sigma_r = sigma_estimate(seg(w * s_pos * d2), n_pos, 1e-30)  # eq 7
+    right, left = tail_indicators(d, per_vertex(sigma_l, idx, 1.0),
+                                  per_vertex(sigma_r, idx, 1.0), thresholds.b, tau)  # fmt: skip
     labels = jnp.asarray(intervals.labels)
-    usable = (labels != 0) & (hard_count >= min_vertices) & (hard_neg >= 2) & (hard_pos >= 2)
-    use = usable.astype(dt)
-    n = jnp.maximum(count, 1e-6)
-    p_r, p_l = tail_r / n, tail_l / n
-    k = jnp.sum(use)
-    kk = jnp.maximum(k, 1.0)
-    signal = jnp.where(labels == 1, p_r, p_l)  # eq 14
-    ratio = jnp.sum(use * signal) / kk  # eq 15
-    null_mean = jnp.sum(use * 0.5 * (p_r + p_l)) / kk
+    usable = usable_rule(labels, hard_count, hard_neg, hard_pos, thresholds.min_vertices)
+    stats = IntervalStats(count, n_neg, n_pos, sigma_l, sigma_r, seg(w * right), seg(w * left),
+                          usable)  # eqs 9-10 with soft counts  # fmt: skip
+    out = detection_from_stats(stats, labels, eps=1e-20)
+    p_r, p_l = tail_fractions(stats)
     half = 0.5 * (p_r - p_l)
-    null_var = jnp.sum(use * half * half)
-    null_sd = jnp.sqrt(null_var + 1e-20) / kk
-    z = jnp.where(null_var > 0, (null_mean - ratio) / null_sd, 0.0)
-    margin = use * jnp.where(labels == 1, -half, half)
-    return SoftDetection(ratio, z, null_mean, null_sd, k.astype(jnp.int32), margin)
+    margin = usable.astype(dt) * jnp.where(labels == 1, -half, half)
+    return SoftDetection(*out, margin)
 
 
-soft_ratio_jit = jax.jit(soft_ratio, static_argnames=("b", "min_vertices"))
+soft_ratio_jit = jax.jit(soft_ratio, static_argnames=("thresholds",))
 
 
-@partial(jax.jit, static_argnames=("b", "min_vertices"))
+@partial(jax.jit, static_argnames=("thresholds",))
 def soft_ratio_radii(
     r: jax.Array,
     theta: jax.Array,
     valid: jax.Array,
     op: Neighbourhood,
     intervals: LabelledIntervals,
-    b: float,
+    thresholds: Thresholds,
     tau: float,
-    min_vertices: int = 10,
     weights: jax.Array | None = None,
 ) -> SoftDetection:
-    """``soft_ratio`` of radii ``r (n,)`` in a fixed frame: d_r = r - H r (eq 3) inside."""
+    """``soft_ratio`` of radii ``r (n,)`` in a fixed frame: d_r = r - H r (eq 3) inside.
+
+    Args:
+        r: ``(n,)`` radii; theta: ``(n,)`` their polar angles (fixed); valid: ``(n,) bool``.
+        op: the neighbourhood operator H.
+        intervals, thresholds, tau, weights: as for ``soft_ratio``.
+    """
     d = jnp.where(valid, residual(op, r), 0.0)
-    return soft_ratio(theta, d, valid, intervals, b, tau, min_vertices, weights)
+    return soft_ratio(Samples(theta, d, valid), intervals, thresholds, tau, weights)
 
 
-@partial(jax.jit, static_argnames=("b", "min_vertices", "moments"))
+@partial(jax.jit, static_argnames=("thresholds", "moments"))
 def soft_ratio_vertices(
     vertices: jax.Array,
     faces: jax.Array,
     op: Neighbourhood,
     intervals: LabelledIntervals,
-    b: float,
+    thresholds: Thresholds,
     tau: float,
-    min_vertices: int = 10,
     moments: str = "surface",
     membership_theta: jax.Array | None = None,
 ) -> SoftDetection:
@@ -177,7 +185,7 @@ def soft_ratio_vertices(
         vertices: ``(n, 3) float32`` normalised positions (``frame.normalise``).
         faces: ``(f, 3) int32``.
         op: the mesh's ``Neighbourhood``.
-        intervals, b, tau, min_vertices: as for ``soft_ratio``.
+        intervals, thresholds, tau: as for ``soft_ratio``.
         moments: ``"surface"`` or ``"vertex"`` (static).
         membership_theta: optional ``(n,)`` polar angles that decide interval membership
             (e.g. those of the unperturbed mesh), so that it stays fixed; default: the
@@ -185,7 +193,7 @@ def soft_ratio_vertices(
     """
     frame = principal_frame(vertices, faces, moments=moments)
     r, theta = spherical(vertices, frame)
-    valid = op.valid & (r > 1e-9)
-    d = jnp.where(valid, residual(op, r), 0.0)
     theta = theta if membership_theta is None else membership_theta
-    return soft_ratio(jax.lax.stop_gradient(theta), d, valid, intervals, b, tau, min_vertices)
+    valid = op.valid & (r > 1e-9)
+    return soft_ratio_radii(r, jax.lax.stop_gradient(theta), valid, op, intervals, thresholds,
+                            tau)  # fmt: skip

@@ -8,12 +8,20 @@ import pytest
 import meshmark_jax as mm
 from meshmark_jax import batched
 from meshmark_jax.keys import LabelledIntervals, labelled_intervals, stack_intervals
-from meshmark_jax.statistics import interval_statistics
+from meshmark_jax.statistics import Samples, Thresholds, interval_statistics
 
 from .conftest import shared_mesh_path
 
-_stats_one = jax.jit(interval_statistics, static_argnames=("b", "min_vertices"))
-_stats_sorted = jax.jit(batched.sorted_statistics, static_argnames=("b", "min_vertices"))
+_one = jax.jit(interval_statistics, static_argnames=("thresholds",))
+_sorted = jax.jit(batched.sorted_statistics, static_argnames=("thresholds",))
+
+
+def _stats_one(theta, d, valid, iv, b, min_vertices):
+    return _one(Samples(theta, d, valid), iv, Thresholds(b, min_vertices))
+
+
+def _stats_sorted(sm, iv, b, min_vertices):
+    return _sorted(sm, iv, Thresholds(b, min_vertices))
 
 
 def _arrays(an):
@@ -137,8 +145,8 @@ def test_key_counts_not_a_multiple_of_the_chunk(spot, count):
     iv = stack_intervals(range(50, 50 + count), params)
     an = mm.analyse(spot, params)
     theta, d, valid = _arrays(an)
-    out = batched.detect_sorted(batched.sorted_mesh(theta, d, valid), iv, params.b,
-                                params.min_vertices, chunk=16)
+    out = batched.detect_sorted(batched.sorted_mesh(theta, d, valid), iv,
+                                Thresholds.of(params), chunk=16)
     assert out.z.shape == (count,)
     ref = mm.detect_many(an, iv, params, method="vmap")
     np.testing.assert_array_equal(out.n_intervals, ref.n_intervals)
@@ -154,11 +162,11 @@ def test_meshes_in_one_bucket_share_one_compilation(spot):
     fewer = valid.copy()
     fewer[::5] = False  # 2344 of 2930 vertices: the same 3072 bucket
     assert batched.bucket_size(int(valid.sum())) == batched.bucket_size(int(fewer.sum()))
-    batched.detect_sorted(batched.sorted_mesh(theta, d, valid), iv, params.b,
-                          params.min_vertices, chunk=8)
+    batched.detect_sorted(batched.sorted_mesh(theta, d, valid), iv, Thresholds.of(params),
+                          chunk=8)
     before = batched._chunk_detect._cache_size()
-    out = batched.detect_sorted(batched.sorted_mesh(theta, d, fewer), iv, params.b,
-                                params.min_vertices, chunk=8)
+    out = batched.detect_sorted(batched.sorted_mesh(theta, d, fewer), iv,
+                                Thresholds.of(params), chunk=8)
     assert batched._chunk_detect._cache_size() == before
     ref = mm.detect_many(mm.Analysis(an.frame, an.r, an.theta, an.d, jnp.asarray(fewer),
                                      an.norm), iv, params, method="vmap")

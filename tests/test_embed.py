@@ -4,8 +4,9 @@ import numpy as np
 import pytest
 
 import meshmark_jax as mm
-from meshmark_jax.embed import radial_move, rule_offsets
 from meshmark_jax.keys import labelled_intervals
+from meshmark_jax.rule import radial_move, rule_offsets
+from meshmark_jax.statistics import Thresholds
 
 
 def test_input_untouched_and_topology_kept(spot):
@@ -31,9 +32,7 @@ def test_rule_offsets_follow_g1_g2(spot):
     params = mm.Params()
     an = mm.analyse(spot, params)
     iv = labelled_intervals(42, params)
-    delta = np.asarray(rule_offsets(an.theta, an.d, an.valid, iv, b=params.b,
-                                    min_vertices=params.min_vertices, target=0.5,
-                                    reach=float("inf")))
+    delta = np.asarray(rule_offsets(an.samples, iv, Thresholds.of(params), 0.5, float("inf")))
     theta, d = np.asarray(an.theta), np.asarray(an.d)
     j = np.searchsorted(iv.starts, theta, side="right") - 1
     inside = (j >= 0) & (theta < iv.ends[np.clip(j, 0, None)])

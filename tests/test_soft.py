@@ -8,11 +8,12 @@ from jax.test_util import check_grads
 
 import meshmark_jax as mm
 from meshmark_jax.analysis import analyse
-from meshmark_jax.detect import detection_arrays
 from meshmark_jax.frame import normalise
 from meshmark_jax.keys import labelled_intervals
 from meshmark_jax.operator import build_neighbourhood
+from meshmark_jax.score import detection_arrays
 from meshmark_jax.soft import soft_ratio, soft_ratio_jit, soft_ratio_radii, soft_ratio_vertices
+from meshmark_jax.statistics import Samples, Thresholds
 
 # Largest |soft - hard| of D_w and of z over the cases of test_tends_to_hard (spot unmarked and
 # marked, three keys) must stay under these bounds. Measured maxima on spot (D_w / z), t_deg 1.4:
@@ -78,7 +79,7 @@ def test_matches_numpy_reference(spot):
     an = analyse(spot, params)
     iv = labelled_intervals(mm.Key.from_secret(11), params)
     for tau in (0.5, 0.05):
-        got = soft_ratio_jit(an.theta, an.d, an.valid, iv, params.b, tau, params.min_vertices)
+        got = soft_ratio_jit(an.samples, iv, Thresholds.of(params), tau)
         ratio, z, margin = soft_reference(
             np.asarray(an.theta), np.asarray(an.d), np.asarray(an.valid),
             iv.starts, iv.ends, iv.labels, params.b, tau, params.min_vertices,
@@ -99,11 +100,9 @@ def test_tends_to_hard(spot, spot_marked):
         an = analyse(mesh, params)
         for key in (5, 1234, 99):
             iv = labelled_intervals(mm.Key.from_secret(key), params)
-            hard = detection_arrays(an.theta, an.d, an.valid, iv, params.b, params.min_vertices)
+            hard = detection_arrays(an.samples, iv, Thresholds.of(params))
             for tau, _, _ in TAU_BOUNDS:
-                soft = soft_ratio_jit(
-                    an.theta, an.d, an.valid, iv, params.b, tau, params.min_vertices
-                )
+                soft = soft_ratio_jit(an.samples, iv, Thresholds.of(params), tau)
                 assert int(soft.n_intervals) == int(hard.n_intervals)
                 e = errors[tau]
                 e[0] = max(e[0], abs(float(soft.ratio - hard.ratio)))
@@ -122,10 +121,9 @@ def test_weights_drop_vertices(spot):
     an = analyse(spot, params)
     iv = labelled_intervals(mm.Key.from_secret(3), params)
     keep = np.random.default_rng(0).random(spot.n_vertices) > 0.3
-    a = soft_ratio_jit(an.theta, an.d, an.valid, iv, params.b, 0.1, params.min_vertices,
-                       jnp.asarray(keep, jnp.float32))
-    b = soft_ratio_jit(an.theta, an.d, an.valid & jnp.asarray(keep), iv, params.b, 0.1,
-                       params.min_vertices)
+    th = Thresholds.of(params)
+    a = soft_ratio_jit(an.samples, iv, th, 0.1, jnp.asarray(keep, jnp.float32))
+    b = soft_ratio_jit(Samples(an.theta, an.d, an.valid & jnp.asarray(keep)), iv, th, 0.1)
     np.testing.assert_allclose(float(a.ratio), float(b.ratio), rtol=1e-5)
     np.testing.assert_allclose(float(a.z), float(b.z), rtol=1e-4)
 
@@ -145,10 +143,11 @@ def test_gradients_residuals_and_radii():
     with jax.enable_x64(True):
         d = jnp.asarray(np.asarray(an.d), jnp.float64)
         r = jnp.asarray(np.asarray(an.r), jnp.float64)
-        assert int(soft_ratio(an.theta, d, an.valid, iv, p.b, 0.2, p.min_vertices).n_intervals) > 5
+        th = Thresholds.of(p)
+        assert int(soft_ratio(Samples(an.theta, d, an.valid), iv, th, 0.2).n_intervals) > 5
 
         def z_of_r(x):
-            return soft_ratio_radii(x, an.theta, an.valid, op, iv, p.b, 0.2, p.min_vertices).z
+            return soft_ratio_radii(x, an.theta, an.valid, op, iv, th, 0.2).z
 
         z_of_r = jax.jit(z_of_r)
         check_grads(z_of_r, (r,), order=1, modes=("fwd", "rev"), eps=1e-6, atol=1e-5, rtol=1e-5)
@@ -163,7 +162,7 @@ def test_gradients_vertices():
     faces = jnp.asarray(mesh.faces, jnp.int32)
 
     def ratio_of_v(v):  # membership fixed at the unperturbed theta, as the optimiser uses it
-        return soft_ratio_vertices(v, faces, op, iv, p.b, 0.3, p.min_vertices,
+        return soft_ratio_vertices(v, faces, op, iv, Thresholds.of(p), 0.3,
                                    membership_theta=an.theta).ratio
 
     # d_r is ~8e-3 here and the sigmoids ~2e-3 wide: finite differences need eps ~ 1e-4.

@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 
 import meshmark_jax as mm
-from meshmark_jax.detect import detection_arrays
 from meshmark_jax.keys import labelled_intervals
-from meshmark_jax.statistics import interval_statistics
+from meshmark_jax.score import detection_arrays
+from meshmark_jax.statistics import Samples, Thresholds, interval_statistics
 
 
 def reference(theta, d, valid, iv, b, min_vertices):
@@ -39,15 +39,15 @@ def test_statistics_and_ratio_match_reference(spot, key):
     iv = labelled_intervals(key, params)
     theta, d, valid = (np.asarray(a) for a in (an.theta, an.d, an.valid))
     ref = reference(theta, d, valid, iv, params.b, params.min_vertices)
-    st = jax.jit(interval_statistics, static_argnames=("b", "min_vertices"))(
-        an.theta, an.d, an.valid, iv, b=params.b, min_vertices=params.min_vertices)
+    st = jax.jit(interval_statistics, static_argnames=("thresholds",))(
+        an.samples, iv, Thresholds.of(params))
     np.testing.assert_array_equal(np.asarray(st.count), ref["count"])
     np.testing.assert_allclose(np.asarray(st.sigma_l), ref["sigma_l"], rtol=1e-4, atol=1e-9)
     np.testing.assert_allclose(np.asarray(st.sigma_r), ref["sigma_r"], rtol=1e-4, atol=1e-9)
     n = np.maximum(ref["count"], 1)
     np.testing.assert_allclose(np.asarray(st.tail_r) / n, ref["pr"], atol=1.5 / n.min())
     np.testing.assert_array_equal(np.asarray(st.usable), ref["usable"])
-    out = detection_arrays(an.theta, an.d, an.valid, iv, params.b, params.min_vertices)
+    out = detection_arrays(an.samples, iv, Thresholds.of(params))
     assert float(out.ratio) == pytest.approx(ref["ratio"], abs=2e-4)
     assert float(out.z) == pytest.approx(ref["z"], abs=0.05)
 
@@ -59,7 +59,7 @@ def test_hand_worked_interval():
     theta = np.array([0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 2.0], np.float32)
     d = np.array([-2.0, -1.0, 0.5, 1.0, 3.0, -3.0, 9.0], np.float32)
     valid = np.ones(7, bool)
-    st = interval_statistics(theta, d, valid, iv, b=1.0, min_vertices=3)
+    st = interval_statistics(Samples(theta, d, valid), iv, Thresholds(b=1.0, min_vertices=3))
     # sigma_l^2 = (4 + 1 + 9) / (3 - 1) = 7; right tail: d > sqrt(7) -> {3.0}
     assert float(st.sigma_l[0]) == pytest.approx(np.sqrt(7.0), rel=1e-6)
     # sigma_r^2 = (0.25 + 1 + 9) / 2 = 5.125; left tail: d < -sqrt(5.125) -> {-3.0}

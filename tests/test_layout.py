@@ -1,0 +1,125 @@
+"""The package's import graph: no circles, and a detection path that stays small.
+
+Built from the source with ``ast`` (every ``import`` in a module, also those inside
+functions), so a lazy import cannot hide a circle.
+"""
+
+import ast
+from pathlib import Path
+
+import pytest
+
+PACKAGE = Path(__file__).resolve().parents[1] / "meshmark_jax"
+#: The detection path: everything ``detect`` needs. None of it may reach the studies, the
+#: optimiser, the attacks, the distortion metrics or the command line.
+DETECTION_PATH = ("analysis", "frame", "operator", "keys", "statistics", "score", "batched",
+                  "detect")  # fmt: skip
+FORBIDDEN = ("evaluation", "optimize", "attacks", "metrics", "cli", "experiment", "plots")
+
+
+def module_name(path: Path, root: Path = PACKAGE) -> str:
+    parts = list(path.relative_to(root.parent).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts.pop()
+    return ".".join(parts)
+
+
+def import_graph(root: Path = PACKAGE) -> dict[str, set[str]]:
+    """Module -> the package modules it imports (``meshmark_jax.x.y`` names)."""
+    files = {module_name(p, root): p for p in sorted(root.rglob("*.py"))}
+    graph: dict[str, set[str]] = {}
+    for name, path in files.items():
+        is_package = path.name == "__init__.py"
+        package = name if is_package else name.rpartition(".")[0]
+        out: set[str] = set()
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.Import):
+                targets = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                if node.level:
+                    base = package.split(".")
+                    base = base[: len(base) - (node.level - 1)]
+                    stem = ".".join(base + ([node.module] if node.module else []))
+                else:
+                    stem = node.module or ""
+                # ``from pkg import sub`` imports the submodule ``pkg.sub`` when there is one
+                targets = [f"{stem}.{a.name}" if f"{stem}.{a.name}" in files else stem
+                           for a in node.names]  # fmt: skip
+            else:
+                continue
+            for target in targets:
+                while target and target not in files:  # ``import a.b.c`` of a package
+                    target = target.rpartition(".")[0]
+                if target and target != name:
+                    out.add(target)
+        graph[name] = out
+    return graph
+
+
+def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
+    """One import circle as a list of modules (first repeated last), or None."""
+    state: dict[str, int] = {}  # 1: on the current path, 2: done
+    path: list[str] = []
+
+    def visit(node):
+        state[node] = 1
+        path.append(node)
+        for nxt in sorted(graph.get(node, ())):
+            if state.get(nxt) == 1:
+                return path[path.index(nxt):] + [nxt]
+            if nxt not in state and (found := visit(nxt)):
+                return found
+        path.pop()
+        state[node] = 2
+        return None
+
+    for node in sorted(graph):
+        if node not in state and (found := visit(node)):
+            return found
+    return None
+
+
+def reachable(graph: dict[str, set[str]], start: str) -> set[str]:
+    seen, todo = set(), [start]
+    while todo:
+        for nxt in graph.get(todo.pop(), ()):
+            if nxt not in seen:
+                seen.add(nxt)
+                todo.append(nxt)
+    return seen
+
+
+def test_import_graph_sees_the_package():
+    graph = import_graph()
+    assert {"meshmark_jax.detect", "meshmark_jax.score", "meshmark_jax.rule"} <= set(graph)
+    assert "meshmark_jax.score" in graph["meshmark_jax.detect"]
+    assert "meshmark_jax.rule" in graph["meshmark_jax.embed"]
+
+
+def test_no_import_circles():
+    assert find_cycle(import_graph()) is None
+
+
+@pytest.mark.parametrize("name", DETECTION_PATH)
+def test_detection_path_imports_no_studies_optimiser_or_cli(name):
+    graph = import_graph()
+    below = reachable(graph, f"meshmark_jax.{name}")
+    bad = sorted(m for m in below if m.split(".")[1] in FORBIDDEN)
+    assert not bad, f"{name} reaches {bad}"
+
+
+def test_checker_finds_a_circle_and_a_forbidden_import(tmp_path):
+    """The checks above can fail: a toy package with a lazy circle and a bad import."""
+    pkg = tmp_path / "meshmark_jax"
+    (pkg / "evaluation").mkdir(parents=True)
+    (pkg / "__init__.py").write_text("from .detect import detect\n")
+    (pkg / "score.py").write_text("def f():\n    from .detect import g\n")
+    (pkg / "detect.py").write_text("from . import score\nfrom .evaluation.roc import eer\n")
+    (pkg / "evaluation" / "__init__.py").write_text("")
+    (pkg / "evaluation" / "roc.py").write_text("import numpy\n")
+    graph = import_graph(pkg)
+    assert graph["meshmark_jax.detect"] == {"meshmark_jax.score",
+                                            "meshmark_jax.evaluation.roc"}  # fmt: skip
+    assert find_cycle(graph) == ["meshmark_jax.detect", "meshmark_jax.score",
+                                 "meshmark_jax.detect"]  # fmt: skip
+    assert "meshmark_jax.evaluation.roc" in reachable(graph, "meshmark_jax.detect")
