@@ -38,6 +38,9 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+from tests import reference  # noqa: E402  (the NumPy reference of the formulas)
+
 SHARED = ROOT.parent / "shared" / "meshes"
 MESHES = {"spot": "spot.obj", "fandisk": "fandisk.obj", "bunny": "stanford-bunny.obj",
           "igea": "igea.ply"}  # fmt: skip
@@ -47,21 +50,15 @@ MESHES = {"spot": "spot.obj", "fandisk": "fandisk.obj", "bunny": "stanford-bunny
 
 
 def _finish(count, n_neg, n_pos, tail_r, tail_l, labels, min_vertices):
-    """D_w, its conditional null and z from per-interval counts (as detect.py)."""
-    usable = (labels != 0) & (count >= min_vertices) & (n_neg >= 2) & (n_pos >= 2)
-    n = np.maximum(count, 1)
-    p_r, p_l = tail_r / n, tail_l / n
-    m = max(int(usable.sum()), 1)
-    ratio = np.sum(np.where(labels == 1, p_r, p_l)[usable]) / m
-    mu = np.sum((0.5 * (p_r + p_l))[usable]) / m
-    sd = np.sqrt(np.sum((0.5 * (p_r - p_l))[usable] ** 2)) / m
-    return (mu - ratio) / sd if sd > 0 else 0.0
+    """z from per-interval counts: the reference's ``usable`` and ``score`` (eqs 14-15)."""
+    use = reference.usable(labels, count, n_neg, n_pos, min_vertices)
+    return reference.score(count, tail_r, tail_l, use, labels)["z"]
 
 
 def _sigma_thresholds(sq_neg, n_neg, sq_pos, n_pos, b):
-    sigma_l = np.sqrt(sq_neg / np.maximum(n_neg - 1, 1)).astype(np.float32)
-    sigma_r = np.sqrt(sq_pos / np.maximum(n_pos - 1, 1)).astype(np.float32)
-    return np.float32(b) * sigma_l, np.float32(b) * sigma_r
+    """b sigma_l and b sigma_r (eqs 6-7) in float32, as the detector compares them."""
+    sigma_l, sigma_r = reference.sigmas(sq_neg, n_neg, sq_pos, n_pos)
+    return np.float32(b) * sigma_l.astype(np.float32), np.float32(b) * sigma_r.astype(np.float32)
 
 
 def numpy_naive(theta, d, valid, iv, b, min_vertices):

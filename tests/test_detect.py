@@ -44,9 +44,10 @@ def test_detection_survives_similarity_and_reordering(spot_marked, case):
     assert det.watermarked and det.p_value < 1e-6
 
 
-def test_detect_many_equals_loop(spot_marked):
+@pytest.mark.parametrize("method", ["sorted", "vmap"])
+def test_detect_many_equals_loop(spot_marked, method):
     keys = [1234, 1, 2, 3, "x", bytes(32)] + list(range(100, 110))
-    batch = mm.detect_many(spot_marked, keys, chunk=4)
+    batch = mm.detect_many(spot_marked, keys, chunk=4, method=method)
     loop = [mm.detect(spot_marked, k) for k in keys]
     np.testing.assert_allclose(batch.ratio, [d.ratio for d in loop], rtol=1e-6)
     np.testing.assert_allclose(batch.z, [d.z for d in loop], rtol=1e-5, atol=1e-5)

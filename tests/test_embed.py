@@ -8,6 +8,8 @@ from meshmark_jax.keys import labelled_intervals
 from meshmark_jax.rule import radial_move, rule_offsets
 from meshmark_jax.statistics import Thresholds
 
+from . import reference
+
 
 def test_input_untouched_and_topology_kept(spot):
     v0, f0 = spot.vertices.copy(), spot.faces.copy()
@@ -28,21 +30,23 @@ def test_moves_are_radial_about_the_centroid(spot):
     assert np.all(cos > 1 - 1e-9)
 
 
-def test_rule_offsets_follow_g1_g2(spot):
+@pytest.mark.parametrize(("target", "reach"), [(0.5, float("inf")), (0.0, 3.0)])
+def test_rule_offsets_match_the_eq5_reference(spot, target, reach):
+    """Which vertices move and where they land, against the NumPy transcription of eq 5."""
     params = mm.Params()
     an = mm.analyse(spot, params)
     iv = labelled_intervals(42, params)
-    delta = np.asarray(rule_offsets(an.samples, iv, Thresholds.of(params), 0.5, float("inf")))
-    theta, d = np.asarray(an.theta), np.asarray(an.d)
-    j = np.searchsorted(iv.starts, theta, side="right") - 1
-    inside = (j >= 0) & (theta < iv.ends[np.clip(j, 0, None)])
-    lab = np.where(inside, iv.labels[np.clip(j, 0, None)], 0)
-    assert np.all(delta[lab == 1] <= 0) and np.all(delta[lab == -1] >= 0)
-    assert np.all(delta[lab == 0] == 0)
-    moved = delta != 0
-    # G1 lands the moved vertices at half the threshold: d + delta has one value per interval
-    new_d = d + delta
-    assert np.all(np.abs(new_d[moved & (lab == 1)]) < np.abs(d[moved & (lab == 1)]))
+    delta = np.asarray(rule_offsets(an.samples, iv, Thresholds.of(params), target, reach))
+    theta, d, valid = (np.asarray(a) for a in (an.theta, an.d, an.valid))
+    want = reference.rule_offsets(theta, d, valid, iv, params.b, params.min_vertices, target,
+                                  reach)  # fmt: skip
+    moved = want != 0
+    assert moved.sum() > 100  # G1 and G2 both at work
+    assert (want[moved] < 0).any() and (want[moved] > 0).any()
+    np.testing.assert_array_equal(delta != 0, moved)
+    # where they land: d_r + delta = +-target * b * sigma of the interval
+    np.testing.assert_allclose(d[moved] + delta[moved], d[moved] + want[moved], rtol=1e-5,
+                               atol=1e-7 * np.abs(d).max())  # fmt: skip
 
 
 def test_radial_move_keeps_unmoved_rows_exact():

@@ -3,11 +3,13 @@
 Meshes are bumpy ellipsoids on one icosphere connectivity (so one compilation serves every
 example) with a clear principal axis. Properties: the detection statistics are invariant to
 rotations (including reflections and axis flips), scaling, translation and vertex/face
-reordering; ``embed`` never modifies its input; ``detect_many`` equals a loop of ``detect``.
+reordering; ``embed`` never modifies its input; ``detect_many`` equals a loop of ``detect``
+on both of its paths (sorted and vmap).
 Runs are derandomised so that the suite is reproducible; budgets are small (< 60 s).
 """
 
 import numpy as np
+import pytest
 import trimesh
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -77,10 +79,11 @@ def test_embed_never_modifies_its_input(mesh, key):
     np.testing.assert_array_equal(marked.faces, f_before)
 
 
+@pytest.mark.parametrize("method", ["sorted", "vmap"])
 @settings(max_examples=12, **SETTINGS)
 @given(mesh=ellipsoids(), keys=st.lists(st.integers(0, 2**64), min_size=1, max_size=6))
-def test_detect_many_equals_the_loop(mesh, keys):
-    batch = mm.detect_many(mesh, keys, chunk=4)
+def test_detect_many_equals_the_loop(method, mesh, keys):
+    batch = mm.detect_many(mesh, keys, chunk=4, method=method)
     for i, key in enumerate(keys):
         one = mm.detect(mesh, key)
         assert batch.n_intervals[i] == one.n_intervals

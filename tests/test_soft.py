@@ -15,6 +15,8 @@ from meshmark_jax.score import detection_arrays
 from meshmark_jax.soft import soft_ratio, soft_ratio_jit, soft_ratio_radii, soft_ratio_vertices
 from meshmark_jax.statistics import Samples, Thresholds
 
+from . import reference
+
 # Largest |soft - hard| of D_w and of z over the cases of test_tends_to_hard (spot unmarked and
 # marked, three keys) must stay under these bounds. Measured maxima on spot (D_w / z), t_deg 1.4:
 # tau 1: 0.32 / 2.1, 0.3: 0.17 / 1.4, 0.1: 0.057 / 0.44, 0.03: 0.014 / 0.26, 0.01: 0.0053 / 0.075;
@@ -28,37 +30,6 @@ TAU_BOUNDS = [  # (tau, bound on |D_w error|, bound on |z error|)
     (0.03, 0.025, 0.4),
     (0.01, 0.01, 0.15),
 ]
-
-
-def sigmoid(x):
-    return 1.0 / (1.0 + np.exp(-x))
-
-
-def soft_reference(theta, d, valid, starts, ends, labels, b, tau, min_vertices):
-    """Straight NumPy transcription of the soft statistics, one interval at a time."""
-    margins, p_rs, p_ls, uses = [], [], [], []
-    for s, e, lab in zip(starts, ends, labels, strict=True):
-        x = d[valid & (theta >= s) & (theta < e)].astype(np.float64)
-        usable = lab != 0 and x.size >= min_vertices and (x < 0).sum() >= 2 and (x > 0).sum() >= 2
-        if x.size == 0:
-            p_rs.append(0.0), p_ls.append(0.0), uses.append(False), margins.append(0.0)
-            continue
-        rms = np.sqrt(np.mean(x * x))
-        pos = sigmoid(x / (tau * rms))
-        neg = 1.0 - pos
-        sl = np.sqrt(np.sum(neg * x * x) / max(neg.sum() - 1.0, 1.0))
-        sr = np.sqrt(np.sum(pos * x * x) / max(pos.sum() - 1.0, 1.0))
-        p_r = sigmoid((x - b * sl) / (tau * sl)).sum() / x.size
-        p_l = sigmoid((-b * sr - x) / (tau * sr)).sum() / x.size
-        p_rs.append(p_r), p_ls.append(p_l), uses.append(usable)
-        margins.append(float(usable) * lab * (p_l - p_r) / 2)
-    p_r, p_l, use = np.array(p_rs), np.array(p_ls), np.array(uses, float)
-    k = max(use.sum(), 1.0)
-    signal = np.where(np.asarray(labels) == 1, p_r, p_l)
-    ratio = np.sum(use * signal) / k
-    mean = np.sum(use * (p_r + p_l) / 2) / k
-    sd = np.sqrt(np.sum(use * ((p_r - p_l) / 2) ** 2)) / k
-    return ratio, (mean - ratio) / sd, np.array(margins)
 
 
 def small_mesh(seed=0):
@@ -80,13 +51,14 @@ def test_matches_numpy_reference(spot):
     iv = labelled_intervals(mm.Key.from_secret(11), params)
     for tau in (0.5, 0.05):
         got = soft_ratio_jit(an.samples, iv, Thresholds.of(params), tau)
-        ratio, z, margin = soft_reference(
-            np.asarray(an.theta), np.asarray(an.d), np.asarray(an.valid),
-            iv.starts, iv.ends, iv.labels, params.b, tau, params.min_vertices,
-        )  # fmt: skip
-        np.testing.assert_allclose(float(got.ratio), ratio, rtol=2e-4, atol=2e-6)
-        np.testing.assert_allclose(float(got.z), z, rtol=2e-3, atol=2e-3)
-        np.testing.assert_allclose(np.asarray(got.margin), margin, atol=2e-5)
+        ref = reference.soft_detection(np.asarray(an.theta), np.asarray(an.d),
+                                       np.asarray(an.valid), iv, params.b, tau,
+                                       params.min_vertices)  # fmt: skip
+        assert int(got.n_intervals) == ref["n_intervals"]
+        np.testing.assert_allclose(float(got.ratio), ref["ratio"], rtol=2e-4, atol=2e-6)
+        np.testing.assert_allclose(float(got.null_mean), ref["null_mean"], rtol=2e-4)
+        np.testing.assert_allclose(float(got.z), ref["z"], rtol=2e-3, atol=2e-3)
+        np.testing.assert_allclose(np.asarray(got.margin), ref["margin"], atol=2e-5)
         # z is sqrt(M) times the cosine between the margins and the all-ones vector.
         mg = np.asarray(got.margin, np.float64)
         assert float(got.z) == pytest.approx(mg.sum() / np.sqrt((mg**2).sum()), rel=1e-3)
@@ -124,8 +96,13 @@ def test_weights_drop_vertices(spot):
     th = Thresholds.of(params)
     a = soft_ratio_jit(an.samples, iv, th, 0.1, jnp.asarray(keep, jnp.float32))
     b = soft_ratio_jit(Samples(an.theta, an.d, an.valid & jnp.asarray(keep)), iv, th, 0.1)
+    full = soft_ratio_jit(an.samples, iv, th, 0.1)
     np.testing.assert_allclose(float(a.ratio), float(b.ratio), rtol=1e-5)
     np.testing.assert_allclose(float(a.z), float(b.z), rtol=1e-4)
+    assert abs(float(a.z) - float(full.z)) > 0.05  # the weights changed something
+    ref = reference.soft_detection(np.asarray(an.theta), np.asarray(an.d), np.asarray(an.valid),
+                                   iv, params.b, 0.1, params.min_vertices, weights=keep)
+    np.testing.assert_allclose(float(a.z), ref["z"], rtol=2e-3, atol=2e-3)
 
 
 def _small_setup():

@@ -1,35 +1,17 @@
-"""Per-interval statistics and D_w against a plain NumPy reference (eqs 6-7, 9-10, 14-15)."""
+"""Per-interval statistics and D_w against the NumPy reference (eqs 6-7, 9-10, 14-15)."""
 
 import jax
 import numpy as np
 import pytest
 
 import meshmark_jax as mm
-from meshmark_jax.keys import labelled_intervals
+from meshmark_jax.keys import LabelledIntervals, labelled_intervals
 from meshmark_jax.score import detection_arrays
 from meshmark_jax.statistics import Samples, Thresholds, interval_statistics
 
+from . import reference
 
-def reference(theta, d, valid, iv, b, min_vertices):
-    """Loop-per-interval NumPy version of the statistics and of the detector."""
-    rows = []
-    for s, e, lab in zip(iv.starts, iv.ends, iv.labels, strict=True):
-        x = d[(theta >= s) & (theta < e) & valid].astype(np.float64)
-        neg, pos = x[x < 0], x[x > 0]
-        sl = np.sqrt(np.sum(neg**2) / max(len(neg) - 1, 1))  # eq 6
-        sr = np.sqrt(np.sum(pos**2) / max(len(pos) - 1, 1))  # eq 7
-        n = len(x)
-        pr = np.sum(x > b * sl) / max(n, 1)  # eq 9
-        pl = np.sum(x < -b * sr) / max(n, 1)  # eq 10
-        ok = lab != 0 and n >= min_vertices and len(neg) >= 2 and len(pos) >= 2
-        rows.append((n, sl, sr, pr, pl, ok, lab))
-    n, sl, sr, pr, pl, ok, lab = map(np.array, zip(*rows, strict=True))
-    sig = np.where(lab == 1, pr, pl)[ok]  # eq 14
-    ratio = sig.mean()  # eq 15
-    mu = (0.5 * (pr + pl))[ok].mean()
-    sd = np.sqrt(np.sum((0.5 * (pr - pl))[ok] ** 2)) / ok.sum()
-    return dict(count=n, sigma_l=sl, sigma_r=sr, pr=pr, pl=pl, usable=ok, ratio=ratio,
-                z=(mu - ratio) / sd)
+_stats = jax.jit(interval_statistics, static_argnames=("thresholds",))
 
 
 @pytest.mark.parametrize("key", [3, 17])
@@ -38,24 +20,23 @@ def test_statistics_and_ratio_match_reference(spot, key):
     an = mm.analyse(spot, params)
     iv = labelled_intervals(key, params)
     theta, d, valid = (np.asarray(a) for a in (an.theta, an.d, an.valid))
-    ref = reference(theta, d, valid, iv, params.b, params.min_vertices)
-    st = jax.jit(interval_statistics, static_argnames=("thresholds",))(
-        an.samples, iv, Thresholds.of(params))
-    np.testing.assert_array_equal(np.asarray(st.count), ref["count"])
-    np.testing.assert_allclose(np.asarray(st.sigma_l), ref["sigma_l"], rtol=1e-4, atol=1e-9)
-    np.testing.assert_allclose(np.asarray(st.sigma_r), ref["sigma_r"], rtol=1e-4, atol=1e-9)
-    n = np.maximum(ref["count"], 1)
-    np.testing.assert_allclose(np.asarray(st.tail_r) / n, ref["pr"], atol=1.5 / n.min())
-    np.testing.assert_array_equal(np.asarray(st.usable), ref["usable"])
+    ref = reference.detection(theta, d, valid, iv, params.b, params.min_vertices)
+    st = _stats(an.samples, iv, Thresholds.of(params))
+    assert (ref["count"] == 0).any() and ref["usable"].sum() > 50  # empty intervals included
+    for name in ("count", "n_neg", "n_pos", "tail_r", "tail_l", "usable"):  # exact counts
+        np.testing.assert_array_equal(np.asarray(getattr(st, name)), ref[name], err_msg=name)
+    np.testing.assert_allclose(np.asarray(st.sigma_l), ref["sigma_l"], rtol=1e-5, atol=0)
+    np.testing.assert_allclose(np.asarray(st.sigma_r), ref["sigma_r"], rtol=1e-5, atol=0)
     out = detection_arrays(an.samples, iv, Thresholds.of(params))
-    assert float(out.ratio) == pytest.approx(ref["ratio"], abs=2e-4)
-    assert float(out.z) == pytest.approx(ref["z"], abs=0.05)
+    assert int(out.n_intervals) == ref["n_intervals"]
+    for name in ("ratio", "null_mean", "null_sd", "z"):
+        assert float(getattr(out, name)) == pytest.approx(ref[name], rel=1e-5), name
 
 
 def test_hand_worked_interval():
     # one interval [0, 1) holding six vertices; the rest of [0, pi] empty
-    iv = mm.keys.LabelledIntervals(np.array([0.0, 4.0], np.float32),
-                                   np.array([1.0, 4.0], np.float32), np.array([1, 0], np.int32))
+    iv = LabelledIntervals(np.array([0.0, 4.0], np.float32), np.array([1.0, 4.0], np.float32),
+                           np.array([1, 0], np.int32))  # fmt: skip
     theta = np.array([0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 2.0], np.float32)
     d = np.array([-2.0, -1.0, 0.5, 1.0, 3.0, -3.0, 9.0], np.float32)
     valid = np.ones(7, bool)
@@ -65,4 +46,8 @@ def test_hand_worked_interval():
     # sigma_r^2 = (0.25 + 1 + 9) / 2 = 5.125; left tail: d < -sqrt(5.125) -> {-3.0}
     assert float(st.sigma_r[0]) == pytest.approx(np.sqrt(5.125), rel=1e-6)
     assert float(st.count[0]) == 6 and float(st.tail_r[0]) == 1 and float(st.tail_l[0]) == 1
+    assert float(st.n_neg[0]) == 3 and float(st.n_pos[0]) == 3
     assert bool(st.usable[0]) and not bool(st.usable[1])
+    ref = reference.statistics(theta, d, valid, iv, 1.0, 3)
+    np.testing.assert_array_equal(ref["tail_r"], [1, 0])
+    np.testing.assert_allclose(ref["sigma_l"], [np.sqrt(7.0), 0.0])
