@@ -84,12 +84,14 @@ def test_embed_never_modifies_its_input(mesh, key):
 @given(mesh=ellipsoids(), keys=st.lists(st.integers(0, 2**64), min_size=1, max_size=6))
 def test_detect_many_equals_the_loop(method, mesh, keys):
     batch = mm.detect_many(mesh, keys, chunk=4, method=method)
+    # the sorted path sums squares in float64 (batched.py), the loop in float32
+    rtol, atol = (1e-5, 1e-6) if method == "vmap" else (1e-4, 1e-5)
     for i, key in enumerate(keys):
         one = mm.detect(mesh, key)
         assert batch.n_intervals[i] == one.n_intervals
         np.testing.assert_allclose(
             [batch.ratio[i], batch.z[i], batch.null_mean[i], batch.null_sd[i]],
-            [one.ratio, one.z, one.null_mean, one.null_sd], rtol=1e-5, atol=1e-6,
+            [one.ratio, one.z, one.null_mean, one.null_sd], rtol=rtol, atol=atol,
         )
         assert bool(batch.watermarked[i]) == one.watermarked
 
