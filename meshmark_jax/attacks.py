@@ -31,6 +31,8 @@ Attack = Callable[[Mesh], Mesh]
 __all__ = [
     "ATTACKS",
     "Attack",
+    "add_mesh",
+    "add_triangles",
     "chain",
     "crop",
     "flip",
@@ -467,6 +469,75 @@ def crop(
     used[faces.ravel()] = True
     new_index = np.cumsum(used) - 1
     return Mesh(v[used].copy(), new_index[faces].astype(np.int64))
+
+
+def add_triangles(
+    mesh: Mesh,
+    count: int,
+    edge_fraction: float = 0.3,
+    seed: int = 0,
+    connected: bool = False,
+) -> Mesh:
+    """Add ``count`` large random triangles (the cheapest attack on an area-weighted frame).
+
+    Each triangle is equilateral with an edge of ``edge_fraction`` times the bounding-box
+    diagonal, randomly oriented, its centre uniform in the bounding box grown by half the
+    edge. With ``connected``, each instead joins three random existing vertices (no new
+    vertex, and one connected component with the mesh).
+
+    Args:
+        mesh: input mesh.
+        count: triangles to add (>= 1).
+        edge_fraction: edge length over the bounding-box diagonal, in (0, 2].
+        seed: random seed.
+        connected: reuse existing vertices instead of adding three per triangle.
+    """
+    _check_mesh(mesh)
+    if int(count) != count or count < 1:
+        raise MeshmarkError(f"count must be a positive integer, got {count!r}")
+    _check_range("edge_fraction", float(edge_fraction), 0.0, 2.0)
+    rng = np.random.default_rng(seed)
+    v = mesh.vertices
+    n = v.shape[0]
+    if connected:
+        new = rng.choice(n, size=(int(count), 3), replace=True)
+        new = new[(new[:, 0] != new[:, 1]) & (new[:, 1] != new[:, 2]) & (new[:, 0] != new[:, 2])]
+        return Mesh(v.copy(), np.concatenate([mesh.faces, new]).astype(np.int64))
+    lo, hi = v.min(axis=0), v.max(axis=0)
+    edge = float(edge_fraction) * float(np.linalg.norm(hi - lo))
+    h = math.sqrt(3) / 2
+    unit = np.array([[1.0, 0.0, 0.0], [-0.5, h, 0.0], [-0.5, -h, 0.0]])  # unit circumradius
+    corners = []
+    for _ in range(int(count)):
+        rot = random_rotation_matrix(int(rng.integers(2**31)))
+        centre = rng.uniform(lo - edge / 2, hi + edge / 2)
+        corners.append(centre + (edge / math.sqrt(3)) * unit @ rot.T)
+    added = np.concatenate(corners)
+    faces = np.arange(added.shape[0], dtype=np.int64).reshape(-1, 3) + n
+    return Mesh(np.concatenate([v, added]), np.concatenate([mesh.faces, faces]))
+
+
+def add_mesh(mesh: Mesh, other: Mesh, offset: Sequence[float] = (1.2, 0.0, 0.0)) -> Mesh:
+    """Place a copy of ``other``, scaled to ``mesh``'s size, beside ``mesh`` (one file).
+
+    ``other`` is scaled so that its bounding-box diagonal equals ``mesh``'s and centred at
+    ``mesh``'s bounding-box centre plus ``offset`` times that diagonal.
+
+    Args:
+        mesh: input mesh.
+        other: the mesh to add (e.g. another model simplified to some fraction of the count).
+        offset: displacement of the added copy, in diagonals of ``mesh``.
+    """
+    _check_mesh(mesh)
+    _check_mesh(other)
+    v, w = mesh.vertices, other.vertices
+    diag = float(np.linalg.norm(np.ptp(v, axis=0)))
+    centre = 0.5 * (v.min(axis=0) + v.max(axis=0))
+    w_centre = 0.5 * (w.min(axis=0) + w.max(axis=0))
+    scale = diag / max(float(np.linalg.norm(np.ptp(w, axis=0))), 1e-300)
+    placed = (w - w_centre) * scale + centre + diag * np.asarray(offset, np.float64)
+    faces = np.concatenate([mesh.faces, other.faces + v.shape[0]]).astype(np.int64)
+    return Mesh(np.concatenate([v, placed]), faces)
 
 
 # ----------------------------------------------------------------------------------------------

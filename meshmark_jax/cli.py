@@ -33,6 +33,14 @@ def _add_key_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--key", metavar="PASSPHRASE", help="passphrase (visible in shell history)")
 
 
+def _add_search_arg(p) -> None:
+    p.add_argument("--search", nargs="?", const="crop", default="robust",
+                   choices=("off", "robust", "crop"),
+                   help="frames tested (p corrected exactly): robust (default) the plain frame "
+                   "and candidates leaving added geometry out; crop (also plain --search) "
+                   "adds a search for a cropped mesh's frame (seconds); off the plain frame")
+
+
 def _add_param_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--preset", choices=["default", "paper"], default="default",
                    help="'paper': exactly the paper's equations (vertex moments, t=1.4, b=0.6)")
@@ -133,7 +141,7 @@ def cmd_detect(args) -> int:
 
     params, key = _params(args), _key(args)
     mesh = load_mesh(args.file)
-    det = detect(mesh, key, params)
+    det = detect(mesh, key, params, search=args.search)
     if args.json:
         print(json.dumps({"file": str(args.file), "key_fingerprint": key.fingerprint,
                           **det.to_dict()}, indent=2))
@@ -142,6 +150,13 @@ def cmd_detect(args) -> int:
         print(f"{args.file}: {verdict} (key {key.fingerprint}): z = {det.z:.2f}, "
               f"p <= {det.p_value:.3g} (level {det.alpha:g}), D_w = {det.ratio:.4f} "
               f"vs null {det.null_mean:.4f} +- {det.null_sd:.4f}, {det.n_intervals} intervals")
+        if det.frame != "plain":
+            print(f"  frame: {det.frame} (axis turned {det.axis_turn_deg:.1f} deg, centre moved "
+                  f"{det.center_shift:.4f} of the extent), p corrected for "
+                  f"{det.frames_tested} frames tested")
+        elif not det.watermarked and args.search != "crop":
+            print("  not detected in the plain frame or the robust candidates; if the mesh was "
+                  "cropped, try --search crop")
     return 0 if det.watermarked or not args.exit_code else 1
 
 
@@ -235,7 +250,8 @@ def cmd_scan(args) -> int:
         writer = RowWriter(stream, fmt)
         current = None
         for row in scan(args.paths, keys, params, workers=args.workers,
-                        scheduler=args.scheduler, progress=None if args.quiet else sys.stderr):
+                        scheduler=args.scheduler, progress=None if args.quiet else sys.stderr,
+                        search=args.search):
             writer.write([row])
             if row["file"] != current:
                 current, files = row["file"], files + 1
@@ -295,6 +311,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print a JSON report")
     p.add_argument("--exit-code", action="store_true",
                    help="exit with status 1 when the mark is not detected")
+    _add_search_arg(p)
     p.set_defaults(func=cmd_detect)
 
     p = sub.add_parser("demo", help="embed, attack and detect on the bundled mesh")
@@ -329,6 +346,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true", help="replace an existing --out file")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     _add_param_args(p)
+    _add_search_arg(p)
     p.set_defaults(func=cmd_scan)
 
     p = sub.add_parser("keys-add", help="append key files to a scan key list (mode 0600)")

@@ -57,6 +57,13 @@ class Detection(NamedTuple):
         alpha: the decision level used.
         eigen_gap: (l1 - l2) / l1 of the frame's covariance; small means the axis is
             ill-conditioned (a warning is issued below ``MIN_EIGEN_GAP``).
+        frame: the frame the statistics come from: ``"plain"`` (the canonical frame) or a
+            candidate of the frame search (``search.py``).
+        frames_tested: hypotheses behind ``p_value`` (1: the plain test alone); with more,
+            ``p_value`` is the search's corrected bound and ``z`` the z whose one-test bound
+            equals it.
+        axis_turn_deg, center_shift: how far ``frame`` lies from the plain frame (degrees;
+            fraction of the largest extent).
     """
 
     ratio: float
@@ -68,6 +75,10 @@ class Detection(NamedTuple):
     null_sd: float
     alpha: float
     eigen_gap: float
+    frame: str = "plain"
+    frames_tested: int = 1
+    axis_turn_deg: float = 0.0
+    center_shift: float = 0.0
 
     def to_dict(self) -> dict:
         out = self._asdict()
@@ -75,7 +86,8 @@ class Detection(NamedTuple):
         return out
 
 
-_detect_one = jax.jit(detection_arrays, static_argnames=("thresholds",))
+#: ``detection_arrays`` compiled once (the one-key detector and the frame search share it).
+detect_one_arrays = jax.jit(detection_arrays, static_argnames=("thresholds",))
 
 
 @partial(jax.jit, static_argnames=("thresholds", "chunk"))
@@ -84,7 +96,8 @@ def _detect_batch(samples, intervals: LabelledIntervals, thresholds: Thresholds,
     return jax.lax.map(one, intervals, batch_size=chunk)
 
 
-def _finish(arr: DetectionArrays, params: Params, gap: float) -> Detection:
+def finish_detection(arr: DetectionArrays, params: Params, gap: float) -> Detection:
+    """The ``Detection`` of one key's jit-side result (p-value bound and decision)."""
     z = float(arr.z)
     p = float(p_value_from_z(z))
     return Detection(
@@ -100,7 +113,8 @@ def _finish(arr: DetectionArrays, params: Params, gap: float) -> Detection:
     )
 
 
-def _check_axis(analysis: Analysis) -> float:
+def check_axis(analysis: Analysis) -> float:
+    """Eigen gap of the analysis's frame; warns (``IllConditionedAxisWarning``) when small."""
     gap = eigen_gap(analysis.frame)
     if gap < MIN_EIGEN_GAP:
         warnings.warn(
@@ -113,7 +127,11 @@ def _check_axis(analysis: Analysis) -> float:
 
 
 def detect(
-    mesh: Mesh | Analysis, key: Key | str | bytes | int, params: Params | None = None
+    mesh: Mesh | Analysis,
+    key: Key | str | bytes | int,
+    params: Params | None = None,
+    *,
+    search: str | bool = "robust",
 ) -> Detection:
     """Detect one key's watermark in a suspect mesh (blind: no original needed).
 
@@ -122,13 +140,22 @@ def detect(
         key: the owner's key (or a secret for ``Key.from_secret``).
         params: must match the embedding's ``t_deg``, ``eps_deg``, ``b``, ``moments`` and
             ``operator``; ``Params()`` if omitted.
+        search: which frames to test (``search.py``; the p-value stays exact):
+            ``"robust"`` (default) the plain frame and the few candidates that leave added
+            geometry out; ``"crop"`` (or ``True``) those and a search for the frame of a
+            cropped mesh (seconds); ``"off"`` (or ``False``) the plain frame alone. An
+            ``Analysis`` has only its own frame.
     """
     params = params or Params()
+    if not isinstance(mesh, Analysis) and search not in (False, "off"):
+        from .search import detect_searched
+
+        return detect_searched(mesh, key, params, search)
     an = mesh if isinstance(mesh, Analysis) else analyse(mesh, params)
-    gap = _check_axis(an)
+    gap = check_axis(an)
     iv = labelled_intervals(Key.from_secret(key), params)
-    arr = _detect_one(an.samples, iv, Thresholds.of(params))
-    return _finish(arr, params, gap)
+    arr = detect_one_arrays(an.samples, iv, Thresholds.of(params))
+    return finish_detection(arr, params, gap)
 
 
 #: ``detect_many(method="auto")`` uses the sorted detector from this many keys up.
@@ -145,6 +172,8 @@ class DetectionBatch(NamedTuple):
     n_intervals: np.ndarray
     null_mean: np.ndarray
     null_sd: np.ndarray
+    frame: np.ndarray | None = None  # (K,) str, with a frame search (see ``Detection``)
+    frames_tested: int = 1
 
 
 def detect_many(
@@ -154,6 +183,7 @@ def detect_many(
     *,
     chunk: int | None = None,
     method: str = "auto",
+    search: str | bool = "robust",
 ) -> DetectionBatch:
     """``detect`` for many keys at once.
 
@@ -171,17 +201,28 @@ def detect_many(
         params: as for ``detect``.
         chunk: keys per vectorised step.
         method: ``"auto"``, ``"sorted"`` or ``"vmap"``.
+        search: as for ``detect``; every key is tested in every candidate frame.
     """
     params = params or Params()
-    an = mesh if isinstance(mesh, Analysis) else analyse(mesh, params)
-    _check_axis(an)
     iv = keys if isinstance(keys, LabelledIntervals) else stack_intervals(keys, params)
+    if not isinstance(mesh, Analysis) and search not in (False, "off"):
+        from .search import detect_many_searched
+
+        return detect_many_searched(mesh, iv, params, search, chunk=chunk, method=method)
+    an = mesh if isinstance(mesh, Analysis) else analyse(mesh, params)
+    check_axis(an)
+    return finish_batch(many_arrays(an, iv, params, chunk=chunk, method=method), params)
+
+
+def many_arrays(
+    an: Analysis, iv: LabelledIntervals, params: Params, *, chunk=None, method="auto"
+) -> DetectionArrays:
+    """``DetectionArrays`` ``(K,)`` (NumPy) of stacked intervals in one analysis's frame."""
     if method == "auto":
         method = "sorted" if iv.starts.shape[0] >= SORTED_MIN_KEYS else "vmap"
     if method == "sorted":
-        out = detect_sorted(sorted_mesh(an.theta, an.d, an.valid), iv, Thresholds.of(params),
-                            chunk=chunk or DEFAULT_CHUNK)  # fmt: skip
-        return _batch(out, params)
+        return detect_sorted(sorted_mesh(an.theta, an.d, an.valid), iv, Thresholds.of(params),
+                             chunk=chunk or DEFAULT_CHUNK)  # fmt: skip
     if method != "vmap":
         raise MeshmarkError(f"unknown detect_many method {method!r} (auto, sorted, vmap)")
     chunk = chunk or 128
@@ -190,10 +231,11 @@ def detect_many(
     if pad:
         iv = LabelledIntervals(*(np.concatenate([a, np.repeat(a[-1:], pad, 0)]) for a in iv))
     out = _detect_batch(an.samples, iv, Thresholds.of(params), chunk)
-    return _batch(jax.tree_util.tree_map(lambda a: np.asarray(a)[:k], out), params)
+    return jax.tree_util.tree_map(lambda a: np.asarray(a)[:k], out)
 
 
-def _batch(out: DetectionArrays, params: Params) -> DetectionBatch:
+def finish_batch(out: DetectionArrays, params: Params) -> DetectionBatch:
+    """The ``DetectionBatch`` of many keys' results (p-value bounds and decisions)."""
     p = p_value_from_z(out.z)
     return DetectionBatch(
         ratio=out.ratio.astype(np.float64),

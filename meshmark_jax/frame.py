@@ -91,7 +91,7 @@ def face_areas(tri: jax.Array) -> jax.Array:
     return 0.5 * jnp.linalg.norm(jnp.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
 
 
-def surface_moments(vertices: jax.Array, faces: jax.Array):
+def surface_moments(vertices: jax.Array, faces: jax.Array, face_weights: jax.Array | None = None):
     """Area, centroid and second moment of a uniform density on the surface.
 
     For a triangle (a, b, c) of area A:  int x dA = A (a + b + c) / 3 and
@@ -100,12 +100,16 @@ def surface_moments(vertices: jax.Array, faces: jax.Array):
     Args:
         vertices: ``(n, 3) float32``.
         faces: ``(f, 3) int32``.
+        face_weights: optional ``(f,)`` density of each triangle (default 1): 0 leaves a
+            triangle out, as the frame search's robust candidates do (``search``).
 
     Returns:
         ``(area (), centroid (3,), second (3, 3))`` with ``second = int x x^T dA / area``.
     """
     tri = vertices[faces]  # (f, 3, 3)
     area = face_areas(tri)
+    if face_weights is not None:
+        area = area * face_weights
     total = jnp.sum(area)
     s = jnp.sum(tri, axis=1)  # (f, 3)
     centroid = jnp.sum(area[:, None] * s, axis=0) / (3.0 * total)
@@ -115,34 +119,57 @@ def surface_moments(vertices: jax.Array, faces: jax.Array):
 
 
 @partial(jax.jit, static_argnames=("moments",))
-def principal_frame(vertices: jax.Array, faces: jax.Array, moments: str = "surface") -> Frame:
+def principal_frame(
+    vertices: jax.Array,
+    faces: jax.Array,
+    moments: str = "surface",
+    face_weights: jax.Array | None = None,
+    vertex_weights: jax.Array | None = None,
+) -> Frame:
     """Centroid, principal axis and its sign (sec. 2, eqs 1-2).
 
     Args:
         vertices: ``(n, 3) float32`` normalised positions.
         faces: ``(f, 3) int32`` triangles (used by ``moments="surface"``).
         moments: ``"surface"`` or ``"vertex"`` (static).
+        face_weights: optional ``(f,)`` weight of each triangle in the surface moments.
+        vertex_weights: optional ``(n,)`` weight of each vertex in the vertex moments (eqs
+            1-2 weighted). Both default to 1, the canonical frame; the frame search
+            (``search``) sets them to 0 on geometry it leaves out.
 
     Returns:
         ``Frame``. The axis sign makes the third central moment along it non-negative.
     """
     vertices = vertices.astype(F32)
     if moments == "vertex":
-        center = jnp.mean(vertices, axis=0)  # eq 1
-        x = vertices - center
-        cov = x.T @ x / x.shape[0]  # eq 2 (normalised; the scale does not move the axis)
+        if vertex_weights is None:
+            center = jnp.mean(vertices, axis=0)  # eq 1
+            x = vertices - center
+            cov = x.T @ x / x.shape[0]  # eq 2 (normalised; the scale does not move the axis)
+        else:
+            wv = vertex_weights.astype(F32)
+            total_v = jnp.maximum(jnp.sum(wv), 1e-30)
+            center = jnp.sum(wv[:, None] * vertices, axis=0) / total_v
+            x = vertices - center
+            cov = (wv[:, None] * x).T @ x / total_v
     else:
-        total, center, second = surface_moments(vertices, faces)
+        total, center, second = surface_moments(vertices, faces, face_weights)
         cov = second - jnp.outer(center, center)
     evals, evecs = jnp.linalg.eigh(cov)
     axis = evecs[:, 2]
     if moments == "vertex":
         proj = (vertices - center) @ axis
-        m3 = jnp.mean(proj**3)
-        m2 = jnp.mean(proj**2)
+        if vertex_weights is None:
+            m3 = jnp.mean(proj**3)
+            m2 = jnp.mean(proj**2)
+        else:
+            m3 = jnp.sum(wv * proj**3) / total_v
+            m2 = jnp.sum(wv * proj**2) / total_v
     else:
         tri = vertices[faces]
         area = face_areas(tri)  # the same expression as in surface_moments: XLA shares it
+        if face_weights is not None:
+            area = area * face_weights
         f = (tri - center) @ axis  # (f, 3) linear coordinate at the corners
         m3 = jnp.sum(area * _cubic_sum(f)) / (10.0 * total)  # int f^3 dA = A h3 / 10
         m2 = evals[2]

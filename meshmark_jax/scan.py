@@ -147,15 +147,18 @@ def scan_file(
     names: Sequence[str],
     fingerprints: Sequence[str],
     params: Params,
+    search: str | bool = "robust",
 ) -> list[dict]:
     """Rows of one file against every key (``intervals`` stacked ``(K, M)``, pure NumPy).
 
     Never raises for a bad file: a ``MeshmarkError``, ``OSError`` or other failure of
     loading or analysis gives a single row whose ``error`` says what went wrong.
+    ``search`` is ``detect``'s (the frames tested; ``search.py``).
     """
     from .analysis import analyse
     from .detect import IllConditionedAxisWarning, detect_many
     from .io import load_mesh
+    from .search import detect_many_searched
 
     path = Path(path)
     t0 = time.perf_counter()
@@ -164,7 +167,10 @@ def scan_file(
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", IllConditionedAxisWarning)
             # padded to size buckets: files of similar size share one compilation
-            batch = detect_many(analyse(mesh, params, pad=True), intervals, params)
+            if search in (False, "off"):
+                batch = detect_many(analyse(mesh, params, pad=True), intervals, params)
+            else:
+                batch = detect_many_searched(mesh, intervals, params, search, pad=True)
     except (MeshmarkError, OSError) as exc:
         return [_error_row(path, str(exc), time.perf_counter() - t0)]
     except Exception as exc:  # noqa: BLE001 - a scan reports any failure and goes on
@@ -185,9 +191,9 @@ def scan_file(
 _WORKER_STATE: tuple | None = None
 
 
-def _init_worker(intervals, names, fingerprints, params) -> None:
+def _init_worker(intervals, names, fingerprints, params, search="robust") -> None:
     global _WORKER_STATE
-    _WORKER_STATE = (intervals, names, fingerprints, params)
+    _WORKER_STATE = (intervals, names, fingerprints, params, search)
 
 
 def _scan_in_worker(path: str) -> list[dict]:
@@ -202,6 +208,7 @@ def scan(
     workers: int = 1,
     scheduler: str | None = None,
     progress: TextIO | None = None,
+    search: str | bool = "robust",
 ) -> Iterator[dict]:
     """Scan mesh files (folders walked) for every key; yields rows as files finish.
 
@@ -212,6 +219,7 @@ def scan(
         workers: local processes (1: in this process).
         scheduler: address of a Dask distributed scheduler; overrides ``workers``.
         progress: a stream for a plain-text progress bar (e.g. ``sys.stderr``), or None.
+        search: the frames tested, as for ``detect`` (default ``"robust"``).
 
     Yields:
         dicts with the fields of ``COLUMNS``: one per (file, key), or one with ``error`` per
@@ -227,11 +235,11 @@ def scan(
     fps = [k.key.fingerprint for k in named]
     bar = _Progress(len(files), progress)
     if scheduler is not None:
-        results = _dask_results(scheduler, files, intervals, names, fps, params)
+        results = _dask_results(scheduler, files, intervals, names, fps, params, search)
     elif workers > 1 and len(files) > 1:
-        results = _pool_results(workers, files, intervals, names, fps, params)
+        results = _pool_results(workers, files, intervals, names, fps, params, search)
     else:
-        results = (scan_file(f, intervals, names, fps, params) for f in files)
+        results = (scan_file(f, intervals, names, fps, params, search) for f in files)
     try:
         for rows in results:
             bar.update(error=rows[0]["error"] is not None)
@@ -244,19 +252,19 @@ def _named(key: Key) -> NamedKey:
     return NamedKey(key.fingerprint, key)
 
 
-def _pool_results(workers, files, intervals, names, fps, params) -> Iterator[list[dict]]:
+def _pool_results(workers, files, intervals, names, fps, params, search) -> Iterator[list[dict]]:
     import multiprocessing
 
     ctx = multiprocessing.get_context("spawn")  # JAX is multithreaded: never fork it
     with ProcessPoolExecutor(max_workers=min(workers, len(files)), mp_context=ctx,
                              initializer=_init_worker,
-                             initargs=(intervals, names, fps, params)) as pool:  # fmt: skip
+                             initargs=(intervals, names, fps, params, search)) as pool:  # fmt: skip
         futures = [pool.submit(_scan_in_worker, f) for f in files]
         for fut in as_completed(futures):
             yield fut.result()
 
 
-def _dask_results(address, files, intervals, names, fps, params) -> Iterator[list[dict]]:
+def _dask_results(address, files, intervals, names, fps, params, search) -> Iterator[list[dict]]:
     try:
         from dask.distributed import Client
         from dask.distributed import as_completed as dask_completed
@@ -265,7 +273,7 @@ def _dask_results(address, files, intervals, names, fps, params) -> Iterator[lis
             "--scheduler needs Dask distributed: pip install 'meshmark-jax[dask]'") from None
     with Client(address) as client:
         # a list of one item: scatter sends the tuple whole, once to every worker
-        [shared] = client.scatter([(intervals, names, fps, params)], broadcast=True)
+        [shared] = client.scatter([(intervals, names, fps, params, search)], broadcast=True)
         futures = [client.submit(_scan_with, f, shared, pure=False) for f in files]
         for fut in dask_completed(futures):
             yield fut.result()
