@@ -25,9 +25,11 @@ import numpy as np
 
 import meshmark_jax as mm
 from meshmark_jax import attacks, search
-from meshmark_jax.detect import IllConditionedAxisWarning, detection_arrays
+from meshmark_jax.detect import IllConditionedAxisWarning
 from meshmark_jax.frame import normalise, principal_frame
 from meshmark_jax.keys import labelled_intervals
+from meshmark_jax.score import detection_arrays
+from meshmark_jax.statistics import Samples, Thresholds
 
 # the shared meshes sit beside the checkout (../shared/meshes), whatever its depth
 MESHES = next((p / "shared" / "meshes" for p in Path(__file__).resolve().parents
@@ -53,7 +55,7 @@ def original_frame_seen_from(marked: mm.Mesh, suspect: mm.Mesh, key: int) -> dic
     theta = search.polar_angles(jnp.asarray(v1), jnp.asarray(axis0, jnp.float32),
                           jnp.asarray(center0, jnp.float32))  # fmt: skip
     iv = labelled_intervals(mm.Key.from_secret(key))
-    z_true = float(detection_arrays(theta, an.d, an.valid, iv, 0.6, 10).z)
+    z_true = float(detection_arrays(Samples(theta, an.d, an.valid), iv, Thresholds(0.6, 10)).z)
     reach = (angle <= search.CROP_TILT_DEG + search.CROP_TILT_STEP_DEG
              and abs(along) <= search.CROP_SHIFT and across <= 0.005)  # fmt: skip
     return dict(angle_to_nearest_direction=angle, shift_along=along, shift_across=across,

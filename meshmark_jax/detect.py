@@ -148,9 +148,18 @@ def detect(
     """
     params = params or Params()
     if not isinstance(mesh, Analysis) and search not in (False, "off"):
-        from .search import detect_searched
+        from .search import search_frames
 
-        return detect_searched(mesh, key, params, search)
+        found = search_frames(mesh, labelled_intervals(Key.from_secret(key), params), params,
+                              search)  # fmt: skip
+        det = finish_detection(found.arrays, params, check_axis(found.plain))
+        if found.frames_tested == 1:
+            return det
+        p = float(found.p_value)
+        return det._replace(z=float(found.z), p_value=p, frame=found.frame,
+                            watermarked=bool(p <= params.alpha and det.n_intervals > 0),
+                            frames_tested=found.frames_tested, axis_turn_deg=found.turn_deg,
+                            center_shift=found.shift)  # fmt: skip
     an = mesh if isinstance(mesh, Analysis) else analyse(mesh, params)
     gap = check_axis(an)
     iv = labelled_intervals(Key.from_secret(key), params)
@@ -184,6 +193,7 @@ def detect_many(
     chunk: int | None = None,
     method: str = "auto",
     search: str | bool = "robust",
+    pad: bool = False,
 ) -> DetectionBatch:
     """``detect`` for many keys at once.
 
@@ -202,16 +212,32 @@ def detect_many(
         chunk: keys per vectorised step.
         method: ``"auto"``, ``"sorted"`` or ``"vmap"``.
         search: as for ``detect``; every key is tested in every candidate frame.
+        pad: analyse a ``Mesh`` padded to bucketed sizes (``analyse(pad=True)``), so meshes
+            of similar size share one compilation (``scan``).
     """
     params = params or Params()
     iv = keys if isinstance(keys, LabelledIntervals) else stack_intervals(keys, params)
     if not isinstance(mesh, Analysis) and search not in (False, "off"):
-        from .search import detect_many_searched
-
-        return detect_many_searched(mesh, iv, params, search, chunk=chunk, method=method)
-    an = mesh if isinstance(mesh, Analysis) else analyse(mesh, params)
+        return _many_searched(mesh, iv, params, search, chunk=chunk, method=method, pad=pad)
+    an = mesh if isinstance(mesh, Analysis) else analyse(mesh, params, pad=pad)
     check_axis(an)
     return finish_batch(many_arrays(an, iv, params, chunk=chunk, method=method), params)
+
+
+def _many_searched(mesh, iv, params, search, *, chunk=None, method="auto", pad=False):
+    from .search import search_frames_many
+
+    def score(an, intervals):
+        return many_arrays(an, intervals, params, chunk=chunk, method=method)
+
+    found = search_frames_many(mesh, iv, params, search, score, pad=pad)
+    check_axis(found.plain)
+    base = finish_batch(found.arrays, params)
+    if found.frames_tested == 1:
+        return base
+    return base._replace(z=found.z, p_value=found.p_value, frame=found.frame,
+                         watermarked=(found.p_value <= params.alpha) & (base.n_intervals > 0),
+                         frames_tested=found.frames_tested)  # fmt: skip
 
 
 def many_arrays(

@@ -158,7 +158,6 @@ def scan_file(
     from .analysis import analyse
     from .detect import IllConditionedAxisWarning, detect_many
     from .io import load_mesh
-    from .search import detect_many_searched
 
     path = Path(path)
     t0 = time.perf_counter()
@@ -170,7 +169,7 @@ def scan_file(
             if search in (False, "off"):
                 batch = detect_many(analyse(mesh, params, pad=True), intervals, params)
             else:
-                batch = detect_many_searched(mesh, intervals, params, search, pad=True)
+                batch = detect_many(mesh, intervals, params, search=search, pad=True)
     except (MeshmarkError, OSError) as exc:
         return [_error_row(path, str(exc), time.perf_counter() - t0)]
     except Exception as exc:  # noqa: BLE001 - a scan reports any failure and goes on

@@ -39,25 +39,14 @@ import jax.numpy as jnp
 import numpy as np
 
 from .analysis import Analysis, analyse, analyse_arrays, connectivity, neighbourhood_operator
-from .detect import (
-    PINELIS_C,
-    Detection,
-    DetectionArrays,
-    DetectionBatch,
-    check_axis,
-    detect_one_arrays,
-    detection_arrays,
-    finish_batch,
-    finish_detection,
-    many_arrays,
-    p_value_from_z,
-)
 from .errors import MeshmarkError
 from .frame import normalise, principal_frame, spherical, surface_moments
-from .keys import Key, LabelledIntervals, labelled_intervals
+from .keys import LabelledIntervals
 from .mesh import Mesh, validate_mesh
 from .operator import Neighbourhood, build_neighbourhood, residual
 from .params import Params
+from .score import PINELIS_C, DetectionArrays, detection_arrays, p_value_from_z
+from .statistics import Samples, Thresholds
 
 #: Components holding at least this fraction of the vertices make the "main" candidate.
 MAIN_COMPONENT_FRACTION = 0.01
@@ -316,29 +305,47 @@ def z_equivalent(p: np.ndarray) -> np.ndarray:
                     0.0)  # fmt: skip
 
 
-def detect_searched(mesh: Mesh, key, params: Params, search: str | bool = "robust") -> Detection:
-    """``detect`` over the candidate frames of ``search`` (the ``search`` hook of detect).
+class FrameSearch(NamedTuple):
+    """Outcome of testing a key (or ``K`` keys) in every candidate frame.
 
-    Args:
-        mesh: the suspect mesh.
-        key: the key or its secret.
-        params: as for ``detect``.
-        search: ``"robust"`` or ``"crop"`` (``search_mode``).
+    Attributes:
+        arrays: ``DetectionArrays`` of the winning candidate (scalars, or ``(K,)``).
+        p_value: the combined bound (weighted Bonferroni over the candidates).
+        z: the z whose one-test bound equals ``p_value`` (``z_equivalent``); where
+            ``p_value`` is 1, the winner's z capped at 0.
+        frame: the winning candidate's name (``str``, or ``(K,)`` object array).
+        frames_tested: candidates behind ``p_value``.
+        turn_deg, shift: the winner's axis turn and centre shift from the plain frame
+            (one key only; 0 for many keys).
+        plain: the plain ``Analysis``.
+    """
 
-    Returns:
-        ``Detection`` of the candidate attaining the combined bound; with one candidate,
-        exactly the plain ``detect``.
+    arrays: DetectionArrays
+    p_value: np.ndarray
+    z: np.ndarray
+    frame: object
+    frames_tested: int
+    turn_deg: float
+    shift: float
+    plain: Analysis
+
+
+#: ``score.detection_arrays`` compiled for the crop search's test half.
+_score_one = jax.jit(detection_arrays, static_argnames=("thresholds",))
+
+
+def search_frames(
+    mesh: Mesh, iv: LabelledIntervals, params: Params, search: str | bool = "robust"
+) -> FrameSearch:
+    """Test one key's ``(M,)`` intervals in every candidate frame of ``search``.
+
+    The hook of ``detect(..., search=...)``: the robust candidates (``robust_analyses``),
+    and with ``"crop"`` the crop search's test half too, combined by ``combine_p``.
     """
     mode = search_mode(search)
     cands = robust_analyses(mesh, params)
-    gap = check_axis(cands.analyses[0])
-    iv = labelled_intervals(Key.from_secret(key), params)
-    arrays = []
-    for an in cands.analyses:
-        arrays.append(detect_one_arrays(an.theta, an.d, an.valid, iv, b=params.b,
-                                        min_vertices=params.min_vertices))  # fmt: skip
-    if mode == "robust" and len(arrays) == 1:
-        return finish_detection(arrays[0], params, gap)
+    thresholds = Thresholds.of(params)
+    arrays = [_score_one(an.samples, iv, thresholds) for an in cands.analyses]
     names, weights = list(cands.names), cands.weights
     frames = [(np.asarray(an.frame.axis), np.asarray(an.frame.center)) for an in cands.analyses]
     if mode == "crop":
@@ -350,32 +357,32 @@ def detect_searched(mesh: Mesh, key, params: Params, search: str | bool = "robus
     z = np.array([float(a.z) for a in arrays])
     p, best = combine_p(p_value_from_z(z), weights)
     best, p = int(best), float(p)
-    det = finish_detection(arrays[best], params, gap)
     turn, shift = frame_change(frames[0], frames[best])
-    return det._replace(
-        z=float(z_equivalent(p)) if p < 1.0 else min(det.z, 0.0),
-        p_value=p,
-        watermarked=bool(p <= params.alpha and det.n_intervals > 0),
-        frame=names[best],
-        frames_tested=len(arrays),
-        axis_turn_deg=turn,
-        center_shift=shift,
-    )
+    z_out = float(z_equivalent(p)) if p < 1.0 else min(float(z[best]), 0.0)
+    return FrameSearch(arrays[best], np.float64(p), np.float64(z_out), names[best],
+                       len(arrays), turn, shift, cands.analyses[0])  # fmt: skip
 
 
-def detect_many_searched(
-    mesh: Mesh, iv: LabelledIntervals, params: Params, search: str | bool = "robust", *,
-    chunk: int | None = None, method: str = "auto", pad: bool = False,
-) -> DetectionBatch:
-    """``detect_many`` over the candidate frames of ``search`` (``detect_searched`` per key).
+def search_frames_many(
+    mesh: Mesh,
+    iv: LabelledIntervals,
+    params: Params,
+    search: str | bool,
+    score_many,
+    pad: bool = False,
+) -> FrameSearch:
+    """``search_frames`` for ``(K, M)`` stacked intervals (the hook of ``detect_many``).
 
-    ``pad`` pads the plain analysis to bucketed sizes (``analyse(pad=True)``, as ``scan``
-    does, so files of similar size share one compilation).
+    Args:
+        mesh, iv, params, search: as for ``search_frames``.
+        score_many: ``(Analysis, LabelledIntervals) -> DetectionArrays`` of ``(K,)`` NumPy
+            arrays (the many-key detector, ``detect.many_arrays``).
+        pad: pad the plain analysis to bucketed sizes (``analyse(pad=True)``, as ``scan``
+            does); ignored with ``"crop"``, whose grid needs the unpadded vertices.
     """
     mode = search_mode(search)
-    cands = robust_analyses(mesh, params, pad=pad and mode != "crop")  # the grid is unpadded
-    check_axis(cands.analyses[0])
-    outs = [many_arrays(an, iv, params, chunk=chunk, method=method) for an in cands.analyses]
+    cands = robust_analyses(mesh, params, pad=pad and mode != "crop")
+    outs = [score_many(an, iv) for an in cands.analyses]
     weights, names = cands.weights, list(cands.names)
     if mode == "crop":
         # one search per key (the grid of each key is one vectorised pass)
@@ -386,19 +393,15 @@ def detect_many_searched(
                                       for f in DetectionArrays._fields)))  # fmt: skip
         weights = bonferroni_weights(len(cands.names), searched=True)
         names.append("crop-search")
-    if mode == "robust" and len(outs) == 1:
-        return finish_batch(outs[0], params)
-    z = np.stack([o.z.astype(np.float64) for o in outs])
+    z = np.stack([np.asarray(o.z, np.float64) for o in outs])
     p, best = combine_p(p_value_from_z(z), weights)
     pick = [np.take_along_axis(np.stack([np.asarray(getattr(o, f)) for o in outs]),
                                best[None], 0)[0] for f in DetectionArrays._fields]  # fmt: skip
     chosen = DetectionArrays(*pick)
-    base = finish_batch(chosen, params)
-    z_out = np.where(p < 1.0, z_equivalent(p), np.minimum(base.z, 0.0))
-    return base._replace(
-        z=z_out, p_value=p, watermarked=(p <= params.alpha) & (chosen.n_intervals > 0),
-        frame=np.asarray(names, dtype=object)[best], frames_tested=len(outs),
-    )
+    z_best = np.take_along_axis(z, best[None], 0)[0]
+    z_out = np.where(p < 1.0, z_equivalent(p), np.minimum(z_best, 0.0))
+    return FrameSearch(chosen, p, z_out, np.asarray(names, dtype=object)[best], len(outs),
+                       0.0, 0.0, cands.analyses[0])  # fmt: skip
 
 
 # ----------------------------------------------------------------------------------------------
@@ -505,7 +508,7 @@ def polar_angles(vertices: jax.Array, axis: jax.Array, center: jax.Array) -> jax
     return jnp.arccos(jnp.clip((x @ axis) / jnp.maximum(r, 1e-30), -1.0, 1.0))
 
 
-@partial(jax.jit, static_argnames=("b", "min_vertices", "batch"))
+@partial(jax.jit, static_argnames=("thresholds", "batch"))
 def frame_scores(
     vertices: jax.Array,
     d: jax.Array,
@@ -513,8 +516,7 @@ def frame_scores(
     axes: jax.Array,
     centers: jax.Array,
     intervals: LabelledIntervals,
-    b: float,
-    min_vertices: int,
+    thresholds: Thresholds,
     batch: int = CROP_BATCH,
 ) -> jax.Array:
     """z of one key (``detect.detection_arrays``) in each of C candidate frames, ``(C,)``.
@@ -528,12 +530,12 @@ def frame_scores(
         d, valid: ``(n,)`` residuals and validity of the suspect's analysis.
         axes, centers: ``(C, 3)`` candidate axes (unit) and centres.
         intervals: one key's ``(M,)`` labelled intervals (typically one half of them).
-        b, min_vertices: static settings; batch: candidates per vectorised step (static).
+        thresholds: static settings; batch: candidates per vectorised step (static).
     """
 
     def one(frame):
         theta = polar_angles(vertices, frame[0], frame[1])
-        return detection_arrays(theta, d, valid, intervals, b, min_vertices).z
+        return detection_arrays(Samples(theta, d, valid), intervals, thresholds).z
 
     return jax.lax.map(one, (axes, centers), batch_size=batch)
 
@@ -595,9 +597,9 @@ def crop_search(
     halves = split_intervals(iv)
     center0 = np.asarray(an.frame.center, np.float64)
     axes, centers = crop_grid(principal_directions(vertices, faces, params.moments), center0)
+    thresholds = Thresholds.of(params)
     scores = np.asarray(frame_scores(vertices, an.d, an.valid, jnp.asarray(axes),
-                                     jnp.asarray(centers), halves.choose, params.b,
-                                     params.min_vertices))  # fmt: skip
+                                     jnp.asarray(centers), halves.choose, thresholds))  # fmt: skip
     count = axes.shape[0]
     best = int(np.argmax(scores))
     axis, center, score = axes[best].astype(np.float64), centers[best].astype(np.float64), scores[best]  # noqa: E501
@@ -611,8 +613,8 @@ def crop_search(
         cand_a = np.asarray(moves_a, np.float32)
         cand_c = np.asarray(moves_c, np.float32)
         got = np.asarray(frame_scores(vertices, an.d, an.valid, jnp.asarray(cand_a),
-                                      jnp.asarray(cand_c), halves.choose, params.b,
-                                      params.min_vertices, batch=10))  # fmt: skip
+                                      jnp.asarray(cand_c), halves.choose, thresholds,
+                                      batch=10))  # fmt: skip
         count += cand_a.shape[0]
         k = int(np.argmax(got))
         if got[k] > score:
@@ -620,6 +622,5 @@ def crop_search(
         else:
             tilt, shift = tilt / 2, shift / 2
     theta = polar_angles(vertices, jnp.asarray(axis, jnp.float32), jnp.asarray(center, jnp.float32))
-    test = detect_one_arrays(theta, an.d, an.valid, halves.test, b=params.b,
-                             min_vertices=params.min_vertices)  # fmt: skip
+    test = _score_one(Samples(theta, an.d, an.valid), halves.test, thresholds)
     return CropSearch(axis, center, float(score), test, count)

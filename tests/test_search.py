@@ -19,6 +19,7 @@ from meshmark_jax.search import (
     split_intervals,
     z_equivalent,
 )
+from meshmark_jax.statistics import Samples, Thresholds
 
 
 def test_combine_p_weighted_bonferroni_by_hand():
@@ -134,8 +135,8 @@ def test_crop_search_recovers_a_displaced_centre_and_tests_on_the_other_half(spo
     axis = np.asarray(an.frame.axis)
     moved = an._replace(frame=an.frame._replace(center=an.frame.center + 0.009 * axis))
     iv = labelled_intervals(mm.Key.from_secret(1234))
-    lost = detect_one_arrays(polar_angles(cands.vertices, an.frame.axis, moved.frame.center),
-                             an.d, an.valid, iv, b=0.6, min_vertices=10)  # fmt: skip
+    theta = polar_angles(cands.vertices, an.frame.axis, moved.frame.center)
+    lost = detect_one_arrays(Samples(theta, an.d, an.valid), iv, Thresholds(0.6, 10))
     assert float(lost.z) < 3.0  # 0.009 of the extent along the axis hides the mark
     found = crop_search(cands.vertices, cands.faces, moved, iv, mm.Params())
     assert np.linalg.norm(found.center - np.asarray(an.frame.center)) < 0.003
