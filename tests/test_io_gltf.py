@@ -186,3 +186,31 @@ def test_instanced_glb_is_refused_before_the_work_and_converts(tmp_path, capsys)
     rc = main(["embed", str(src), str(tmp_path / "flat.ply"), "--key-file", str(key)])
     assert rc == 0 and "plain PLY" in capsys.readouterr().err
     assert mm.detect(mm.load_mesh(tmp_path / "flat.ply"), 5).watermarked
+
+
+def test_new_buffers_never_replace_the_inputs_and_need_force_over_others(tmp_path):
+    files = two_mesh_scene().export(file_type="gltf")
+    doc = json.loads(files.pop("model.gltf"))
+    renamed = {}
+    for k, buf in enumerate(doc["buffers"]):  # the input's buffers carry the output's names
+        renamed[f"marked_{k}.bin"] = files[buf["uri"]]
+        buf["uri"] = f"marked_{k}.bin"
+    for name, data in renamed.items():
+        (tmp_path / name).write_bytes(data)
+    src = tmp_path / "model.gltf"
+    src.write_text(json.dumps(doc))
+    mesh = mm.load_mesh(src)
+    for force in (False, True):
+        with pytest.raises(mm.OutputExistsError, match="input's buffer"):
+            mm.save_mesh(
+                embed_like(mesh), tmp_path / "marked.gltf", template=src, original=mesh, force=force
+            )
+    assert {n: (tmp_path / n).read_bytes() for n in renamed} == renamed
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "marked_0.bin").write_bytes(b"keep")
+    with pytest.raises(mm.OutputExistsError, match="exists"):
+        mm.save_mesh(embed_like(mesh), other / "marked.gltf", template=src, original=mesh)
+    assert (other / "marked_0.bin").read_bytes() == b"keep"
+    mm.save_mesh(embed_like(mesh), other / "marked.gltf", template=src, original=mesh, force=True)
+    assert (other / "marked_0.bin").read_bytes() != b"keep"

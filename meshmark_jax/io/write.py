@@ -45,13 +45,16 @@ def check_output_path(path: Path, template: Path | None, force: bool) -> None:
     if not path.parent.exists():
         raise MeshFormatError(f"{path.parent}: output folder does not exist")
     template = Path(template) if template is not None else None
-    if template is not None and is_conversion(template, path) is False and fmt.check_template:
-        try:
-            fmt.check_template(template, template.read_bytes(), path, force)
-        except (OSError, ValueError, KeyError, IndexError, TypeError) as exc:
-            if isinstance(exc, MeshmarkError):
-                raise type(exc)(f"{template}: {exc}") from None
-            raise MeshFormatError(f"{template}: cannot be rewritten ({exc})") from None
+    if template is None or is_conversion(template, path) or fmt.check_template is None:
+        return
+    try:
+        fmt.check_template(template, template.read_bytes(), path, force)
+    except OutputExistsError:
+        raise
+    except MeshFormatError as exc:
+        raise MeshFormatError(f"{template}: {exc}") from None
+    except (OSError, ValueError, KeyError, IndexError, TypeError) as exc:
+        raise MeshFormatError(f"{template}: cannot be rewritten ({exc})") from None
 
 
 def is_conversion(template: Path | None, path: Path) -> bool:
