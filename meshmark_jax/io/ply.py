@@ -8,7 +8,7 @@ import numpy as np
 
 from ..errors import MeshFormatError
 from .rows import PositionMap, Written, rewrite_text_rows
-from .sniff import trimesh_arrays
+from .sniff import quiet, trimesh_arrays
 
 #: PLY scalar type names -> NumPy type codes (byte order added per file).
 TYPES = {
@@ -92,7 +92,8 @@ def read(path: Path, raw: bytes) -> tuple[np.ndarray, np.ndarray]:
     except ValueError as exc:
         if "unexpected length" not in str(exc) or raw[:200].find(b"format ascii") >= 0:
             raise
-    return read_binary_polygons(raw)
+    with quiet():
+        return read_binary_polygons(raw)
 
 
 def _list_types(raw: bytes, element: str) -> tuple[str, str]:
