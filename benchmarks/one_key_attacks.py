@@ -1,7 +1,7 @@
 """One key, one mesh: embed, then z after each attack of the issue-3 set (a quick check).
 
     python benchmarks/one_key_attacks.py fish.off --operator ball --radius 0.02 \
-        --method optimized --lam 0.45
+        --method optimized --max-mrms 0.01
 
 Prints the embedding time, the embedding MRMS (20,000 samples) and the calibrated z of the
 right key after: none, quadric 50 / 70 %, uniform noise 0.3 %, 30 smoothing iterations,
@@ -39,18 +39,21 @@ def main(argv=None) -> int:
     ap.add_argument("--operator", default="umbrella", choices=OPERATORS)
     ap.add_argument("--radius", type=float, default=mm.Params().radius)
     ap.add_argument("--method", default="rule", choices=["rule", "optimized"])
-    ap.add_argument("--lam", type=float, default=1.0)
+    ap.add_argument("--max-mrms", type=float, default=0.01)
     args = ap.parse_args(argv)
     mesh = mm.load_mesh(MESHES / args.mesh)
     params = mm.Params(operator=args.operator, radius=args.radius)
     options = {}
     if args.method == "optimized":
-        options = {"method": "optimized", "robust": True, "lam": args.lam, "progress": False}
+        from meshmark_jax.optimize import OptimizeConfig
+
+        options = {"method": "optimized", "config": OptimizeConfig(max_mrms=args.max_mrms)}
     t0 = time.perf_counter()
     marked = mm.embed(mesh, args.key, params, **options)
     seconds = time.perf_counter() - t0
     mrms = metrics.mrms(mesh, marked, n_samples=20_000)
-    print(f"{args.mesh}: {args.operator} r={args.radius:g}, {args.method} lam={args.lam:g}, "
+    print(f"{args.mesh}: {args.operator} r={args.radius:g}, {args.method} "
+          f"max_mrms={args.max_mrms:g}, "
           f"embed {seconds:.1f} s, MRMS {mrms:.4f} %")  # fmt: skip
     for name, fn in ATTACKS:
         attacked = marked if fn is None else fn(marked)

@@ -1,13 +1,16 @@
 """Issue 3 with the optimised embedding: the attack set at an embedding MRMS near 0.01 %.
 
     python benchmarks/optimized_experiment.py [--keys 20] [--meshes fish,stanford-bunny,dilo]
-                                              [--lam 1.0] [--operator umbrella] [--radius 0.01]
+                                              [--max-mrms 0.01] [--operator umbrella]
+                                              [--radius 0.01]
 
 Same machinery as benchmarks/run_experiment.py (``run_experiment``), with
-``embed(..., method="optimized", robust=True, lam=LAM)`` instead of the G1/G2 rule, and
+``embed(..., method="optimized", config=OptimizeConfig(max_mrms=BUDGET))`` instead of the
+G1/G2 rule (the results of the previous optimiser, ``robust=True, lam=LAM`` at commit 0a729cc,
+are under the ``-lam`` names), and
 ``Params(operator=OPERATOR, radius=RADIUS)`` for embedding and detection.
 Writes benchmarks/results/experiment-optimized-<mesh>/ (the defaults) or
-experiment-optimized-<operator>-r<radius>[-lam<lam>]-<mesh>/ and prints each summary table.
+experiment-optimized-<operator>-r<radius>[-mrms<budget>]-<mesh>/ and prints each summary table.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ from pathlib import Path
 
 import meshmark_jax as mm
 from meshmark_jax import attacks
+from meshmark_jax.optimize import OptimizeConfig
 from meshmark_jax.params import OPERATORS
 
 MESHES = Path(__file__).resolve().parents[2] / "shared" / "meshes"
@@ -40,7 +44,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--keys", type=int, default=20)
     ap.add_argument("--meshes", default="fish,stanford-bunny,dilo")
-    ap.add_argument("--lam", type=float, default=1.0)
+    ap.add_argument("--max-mrms", type=float, default=0.01)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--only-50", action="store_true",
                     help="attacks: none, quadric 50 %% and VTK 50 %% only (for more keys)")
@@ -53,19 +57,19 @@ def main(argv=None) -> int:
     tag = "-50" if args.only_50 else ""
     if (params.operator, params.radius) != (mm.Params().operator, mm.Params().radius):
         tag += f"-{params.operator}-r{params.radius:g}"
-    if tag and args.lam != 1.0:
-        tag += f"-lam{args.lam:g}"
+    if tag and args.max_mrms != 0.01:
+        tag += f"-mrms{args.max_mrms:g}"
     for name in args.meshes.split(","):
         mesh = mm.load_mesh(MESHES / FILES[name])
         res = mm.run_experiment(
             mesh, n_keys=args.keys, attacks=specs, params=params, workers=args.workers,
             seed=7, mrms_every=5, mesh_name=name,
-            embed_options={"method": "optimized", "robust": True, "lam": args.lam,
-                           "progress": False},
+            embed_options={"method": "optimized",
+                           "config": OptimizeConfig(max_mrms=args.max_mrms)},
         )  # fmt: skip
         out = Path(__file__).parent / "results" / f"experiment-optimized{tag}-{name}"
         res.write(out)
-        print(f"== {name}: optimized, lam {args.lam}, operator {params.operator}"
+        print(f"== {name}: optimized, max_mrms {args.max_mrms}, operator {params.operator}"
               f"{f' radius {params.radius:g}' if params.operator == 'ball' else ''}, "
               f"{args.keys} keys -> {out.name}")
         print(res.table(), flush=True)

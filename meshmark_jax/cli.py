@@ -80,6 +80,30 @@ def cmd_keygen(args) -> int:
     return 0
 
 
+def _progress_bar(event) -> None:
+    """Draw one optimiser check (``optimize.Progress``) as a bar on stderr."""
+    width = 24
+    done = int(round(width * event.step / max(event.total, 1)))
+    worst = min(event.hard_z)
+    sys.stderr.write(f"\roptimise [{'#' * done}{'.' * (width - done)}] {event.step:4d}/"
+                     f"{event.total}  z {event.hard_z[0]:5.2f}  worst attacked z {worst:5.2f}"
+                     f"  MRMS {event.mrms_proxy:.4f} %")  # fmt: skip
+    sys.stderr.flush()
+
+
+def _optimize_options(args) -> dict:
+    from .optimize import OptimizeConfig
+
+    if args.lam is not None:
+        raise MeshmarkError("--lam is gone: the optimiser now meets a distortion budget; use "
+                            "--max-mrms PERCENT (default 0.01)")  # fmt: skip
+    if args.robust:
+        warnings.warn("--robust is a no-op: --method optimized optimises against the real "
+                      "attacks by default", UserWarning, stacklevel=2)  # fmt: skip
+    config = OptimizeConfig() if args.max_mrms is None else OptimizeConfig(max_mrms=args.max_mrms)
+    return {"config": config, "progress": None if args.json else _progress_bar}
+
+
 def cmd_embed(args) -> int:
     from .detect import detect
     from .embed import embed
@@ -94,10 +118,15 @@ def cmd_embed(args) -> int:
               file=sys.stderr)
     mesh = load_mesh(src)
     t0 = time.perf_counter()
+    method = getattr(args, "method", "rule")
     options = {}
-    if getattr(args, "method", "rule") == "optimized":
-        options = {"lam": args.lam, "robust": args.robust, "progress": not args.json}
-    marked = embed(mesh, key, params, method=getattr(args, "method", "rule"), **options)
+    if method == "optimized":
+        options = _optimize_options(args)
+    elif args.robust or args.lam is not None or args.max_mrms is not None:
+        raise MeshmarkError("--max-mrms, --robust and --lam apply to --method optimized only")
+    marked = embed(mesh, key, params, method=method, **options)
+    if options.get("progress") is not None:
+        sys.stderr.write("\n")
     seconds = time.perf_counter() - t0
     check = detect(marked, key, params)
     if not check.watermarked:  # never write a file that would not test as marked
@@ -297,11 +326,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true", help="replace an existing output file")
     p.add_argument("--json", action="store_true", help="print a JSON report")
     p.add_argument("--method", choices=["rule", "optimized"], default="rule",
-                   help="'rule': the paper's G1/G2; 'optimized': optax (docs/optimize.md)")
-    p.add_argument("--lam", type=float, default=1.0,
-                   help="--method optimized: weight of the detection margin vs distortion")
+                   help="'rule': the paper's G1/G2; 'optimized': optax against the real "
+                        "simplifiers under an MRMS budget (docs/optimize.md)")
+    p.add_argument("--max-mrms", type=float, metavar="PERCENT",
+                   help="--method optimized: distortion budget, MRMS in %% of the "
+                        "bounding-box diagonal (default 0.01)")
     p.add_argument("--robust", action="store_true",
-                   help="--method optimized: optimise the margin under random attacks")
+                   help="no-op kept for old scripts (--method optimized is robust)")
+    p.add_argument("--lam", type=float, help=argparse.SUPPRESS)
     p.set_defaults(func=cmd_embed)
 
     p = sub.add_parser("detect", help="test a mesh file for a key's watermark")

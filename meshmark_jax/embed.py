@@ -25,7 +25,8 @@ def embed(
     params: Params | None = None,
     *,
     method: str = "rule",
-    **options,
+    config=None,
+    progress=None,
 ) -> Mesh:
     """Embed the key's watermark; returns a new ``Mesh`` (same vertices order and faces).
 
@@ -33,8 +34,12 @@ def embed(
         mesh: the mesh to protect (not modified).
         key: the owner's key or secret.
         params: scheme settings; ``Params()`` if omitted.
-        method: ``"rule"`` (G1/G2, default) or ``"optimized"`` (optax, see ``optimize``).
-        **options: passed to the optimiser for ``method="optimized"``.
+        method: ``"rule"`` (G1/G2, default) or ``"optimized"`` (optax against the real
+            attacks under an MRMS budget, see ``optimize``).
+        config: ``optimize.OptimizeConfig`` for ``method="optimized"`` (default
+            ``OptimizeConfig()``); rejected with ``method="rule"``.
+        progress: ``method="optimized"``: callable receiving an ``optimize.Progress`` at
+            every check (None: silent); rejected with ``method="rule"``.
 
     Raises:
         MeshGeometryError: the mesh is unusable (``validate_mesh``) or no labelled interval of
@@ -45,11 +50,13 @@ def embed(
     validate_mesh(mesh)
     key = Key.from_secret(key)
     if method == "optimized":
-        from .optimize import embed_optimized
+        from .optimize import optimize
 
-        return embed_optimized(mesh, key, params, **options)
+        return optimize(mesh, key, params, config, progress).mesh
     if method != "rule":
         raise ValueError(f"unknown embedding method {method!r} (rule, optimized)")
+    if config is not None or progress is not None:
+        raise TypeError("config and progress apply to method='optimized' only")
     intervals = labelled_intervals(key, params)
     vertices = np.array(mesh.vertices, np.float64, copy=True)
     conn = connectivity(mesh, params, for_moves=True)  # the ball's pair search: once

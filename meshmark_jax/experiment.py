@@ -601,7 +601,7 @@ def run_experiment(
         mrms_every: measure the embedding MRMS on keys 0, mrms_every, 2 mrms_every, ...
         mrms_samples: area samples per surface for MRMS.
         embed_options: keyword arguments of ``embed`` (e.g. ``{"method": "optimized",
-            "lam": 1.0, "robust": True, "progress": False}``).
+            "config": OptimizeConfig(max_mrms=0.01)}``).
         mesh_name: recorded in the result.
 
     Returns:

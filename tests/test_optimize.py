@@ -1,148 +1,214 @@
-"""The optax-optimised embedding."""
+"""The optax-optimised embedding against the real attacks, under an MRMS budget."""
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
 import pytest
 
 import meshmark_jax as mm
-from meshmark_jax.detect import z_threshold
+from meshmark_jax import attacks
+from meshmark_jax.attack_maps import attacked_radii, build_map, correspondence
 from meshmark_jax.errors import MeshmarkError
-from meshmark_jax.frame import canonical_frame
+from meshmark_jax.frame import canonical_frame, normalise
+from meshmark_jax.keys import labelled_intervals
+from meshmark_jax.metrics import mrms, point_to_mesh_distance
 from meshmark_jax.optimize import (
+    OptimizeConfig,
+    Progress,
     build_problem,
-    current_operator,
-    distortion,
-    vertex_geometry,
+    compiled_chunk,
+    mrms_proxy,
+    optimize,
 )
+from meshmark_jax.score import z_threshold
 
 KEY = 77
+# spot has 2.9k vertices: a coarser mesh needs a larger budget for the same z.
+FAST = OptimizeConfig(max_mrms=0.05, steps=20, refresh_every=10,
+                      attacks=(("quadric", 0.5), ("vtk", 0.5)))  # fmt: skip
 
 
 @pytest.fixture(scope="module")
 def optimised(spot):
-    return mm.embed(spot, KEY, method="optimized", steps=80, lam=4.0, progress=False,
-                    return_info=True)
+    events = []
+    config = FAST.replace(verify_mrms=False)  # the kept iterate exactly (no final rescaling)
+    return optimize(spot, KEY, config=config, progress=events.append), events
 
 
 def test_detects_and_moves_radially(spot, optimised):
-    marked, info = optimised
+    result, _ = optimised
     params = mm.Params()
-    assert marked.faces.shape == spot.faces.shape and np.array_equal(marked.faces, spot.faces)
-    det = mm.detect(marked, KEY, params)
-    assert det.z == pytest.approx(info["detection"]["z"])
-    assert det.z > z_threshold(params.alpha) and det.watermarked
+    marked = result.mesh
+    assert np.array_equal(marked.faces, spot.faces)
+    assert result.detection.z > z_threshold(params.alpha) and result.detection.watermarked
     assert mm.detect(spot, KEY, params).z < 3.0  # the mark was not there before
-    # Every vertex moved along its ray from the (original) centroid, by a small amount.
     center = canonical_frame(spot, params).center
     a, b = spot.vertices - center, marked.vertices - center
     cross = np.linalg.norm(np.cross(a, b), axis=1) / np.linalg.norm(a, axis=1) ** 2
-    assert cross.max() < 1e-6
-    moved = np.linalg.norm(b - a, axis=1)
-    diag = np.linalg.norm(np.ptp(spot.vertices, axis=0))
-    assert 0 < np.count_nonzero(moved) and moved.max() < 0.01 * diag
+    assert cross.max() < 1e-6  # every vertex moved along its ray
+    assert np.count_nonzero(np.linalg.norm(b - a, axis=1)) > 0
 
 
-def test_less_distortion_than_rule_at_detection(spot, optimised):
-    """The optimiser reaches a detectable mark with a smaller displacement than G1/G2."""
-    marked, _ = optimised
-    rule = mm.embed(spot, KEY)
-    rms_opt = np.sqrt(np.mean(np.sum((marked.vertices - spot.vertices) ** 2, axis=1)))
-    rms_rule = np.sqrt(np.mean(np.sum((rule.vertices - spot.vertices) ** 2, axis=1)))
-    assert rms_opt < rms_rule
+def test_keeps_the_best_checked_iterate(optimised):
+    """The returned mesh is the iterate whose worst hard z over the attack set was best."""
+    result, events = optimised
+    worst = [min(e.hard_z) for e in events]
+    best = int(np.argmax(worst))
+    assert result.best_step == events[best].step and events[best].best
+    assert result.hard_z == dict(zip(events[best].names, events[best].hard_z, strict=True))
+    assert result.detection.z == pytest.approx(events[best].hard_z[0], abs=1e-4)
 
 
-def test_early_stop(spot):
-    marked, info = mm.embed(spot, KEY, method="optimized", steps=400, lam=4.0, target_z=3.0,
-                            progress=False, return_info=True)
-    assert info["stopped_early"] and info["steps"] < 400
-    assert info["hard_z_fixed_frame"] >= 3.0
-    assert mm.detect(marked, KEY).z > 2.5  # frame recomputed: close to the fixed-frame z
+def test_meets_and_uses_the_budget(spot):
+    for budget in (0.05, 0.02):
+        events = []
+        result = optimize(spot, KEY, config=FAST.replace(max_mrms=budget, steps=10),
+                          progress=events.append)  # fmt: skip
+        proxy = [e.mrms_proxy for e in events]
+        assert max(proxy) <= budget * 1.0001 and proxy[-1] >= 0.99 * budget  # every iterate
+        real = mrms(spot, result.mesh)
+        assert real == pytest.approx(result.mrms, rel=1e-9)
+        assert 0.85 * budget < real <= budget  # met, and the budget is used
 
 
-def test_zero_lambda_leaves_mesh(spot):
-    marked = mm.embed(spot, KEY, method="optimized", steps=20, lam=0.0, progress=False)
-    np.testing.assert_array_equal(marked.vertices, spot.vertices)
+def test_mrms_proxy_matches_metro(spot):
+    """The closed-form proxy against Metro's sampled MRMS, for a rough (independent) and a
+    smooth offset field (the smooth one needs the cross terms of the in-face integral)."""
+    from meshmark_jax.rule import radial_move
+
+    problem, an = build_problem(spot, mm.Key.from_secret(KEY), mm.Params())
+    center = np.asarray(an.frame.center, np.float64) * an.norm.scale + an.norm.offset
+    rough = np.random.default_rng(3).standard_normal(spot.n_vertices) * 2e-4
+    smooth = 2e-4 * (1.5 + np.sin(8.0 * np.asarray(an.theta)))
+    for delta in (rough, smooth):
+        moved = mm.Mesh(radial_move(spot.vertices, center, delta * an.norm.scale), spot.faces)
+        proxy = float(mrms_proxy(jnp.asarray(delta, jnp.float32), problem))
+        assert proxy == pytest.approx(mrms(spot, moved), rel=0.05)
 
 
-def test_progress_bar(spot, capsys):
-    mm.embed(spot, KEY, method="optimized", steps=20, progress=True)
-    err = capsys.readouterr().err
-    assert "optimise [" in err and "20/20" in err
-    mm.embed(spot, KEY, method="optimized", steps=20, progress=False)
-    assert capsys.readouterr().err == ""
+def test_correspondence_on_the_surface(spot):
+    vtk_out = attacks.simplify(spot, 0.5, method="vtk")
+    tri, bary, dist = correspondence(vtk_out.vertices, spot)
+    back = np.einsum("mk,mkd->md", bary, spot.vertices[spot.faces[tri]])
+    np.testing.assert_allclose(back, vtk_out.vertices, atol=1e-12)  # VTK keeps input vertices
+    quad = attacks.simplify(spot, 0.5)
+    tri, bary, dist = correspondence(quad.vertices, spot)
+    assert np.all(bary >= 0) and np.allclose(bary.sum(axis=1), 1.0)
+    exact = point_to_mesh_distance(quad.vertices, spot)
+    assert np.quantile(dist - exact, 0.99) < 1e-9  # the closest triangle, almost always
+    back = np.einsum("mk,mkd->md", bary, spot.vertices[spot.faces[tri]])
+    np.testing.assert_allclose(np.linalg.norm(back - quad.vertices, axis=1), dist, atol=1e-9)
 
 
-def test_any_optax_transformation(spot):
-    opt = optax.chain(optax.clip_by_global_norm(10.0), optax.sgd(0.5, momentum=0.9))
-    marked, info = mm.embed(spot, KEY, method="optimized", optimizer=opt, steps=40,
-                            progress=False, return_info=True)
-    assert info["steps"] == 40 and np.isfinite(info["loss"])
-    assert not np.array_equal(marked.vertices, spot.vertices)
-    with pytest.raises(MeshmarkError, match="GradientTransformation"):
-        mm.embed(spot, KEY, method="optimized", optimizer="adam", progress=False)
-    with pytest.raises(MeshmarkError, match="steps"):
-        mm.embed(spot, KEY, method="optimized", steps=0, progress=False)
-
-
-def test_robust_runs_and_detects(spot):
-    # spot has 2.9k vertices: each moved vertex is a larger share of the area, so a larger
-    # lambda buys the same z as lam = 1 on the 25-35k-vertex meshes of the benchmark.
-    marked, info = mm.embed(spot, KEY, method="optimized", robust=True, steps=80, lam=8.0,
-                            progress=False, return_info=True)
-    assert info["detection"]["z"] > 3.5  # p <= 2e-3 after 80 steps; the benchmark runs 200
-    assert mm.detect(spot, KEY).z < 2.0
-
-
-def test_distortion_matches_numpy(spot):
+def _map_and_real(spot, name, level, delta):
+    """The map's attacked radii at ``delta`` and the real attack's, in one normalisation."""
     params = mm.Params()
     problem, an = build_problem(spot, mm.Key.from_secret(KEY), params)
-    delta = np.random.default_rng(1).standard_normal(spot.n_vertices) * 1e-4
-    got = float(distortion(jnp.asarray(delta, jnp.float32), problem, 0.5))
-    # NumPy reference: area-weighted normal part + 0.5 x umbrella Laplacian of delta.
-    op = problem.umbrella
-    h = np.zeros(spot.n_vertices)
-    np.add.at(h, np.asarray(op.receivers), np.asarray(op.weights) * delta[np.asarray(op.senders)])
-    lap = delta - h
-    area, cos = np.asarray(problem.area, float), np.asarray(problem.normal_cos, float)
-    ref = (np.sum(area * (delta * cos) ** 2) + 0.5 * np.sum(area * lap**2))
-    ref /= (1e-4 * float(problem.diag)) ** 2
-    assert got == pytest.approx(ref, rel=1e-4)
+    iv = labelled_intervals(mm.Key.from_secret(KEY), params)
+    ref = build_map(name, level, spot, np.zeros(spot.n_vertices), an.norm.scale, params, iv)
+    r_map = attacked_radii(name, level, ref.amap, jnp.asarray(delta, jnp.float32),
+                           problem.directions, problem.umbrella, jax.random.PRNGKey(0))
+    _, norm = normalise(attacks.smooth(spot, 30, 0.03).vertices if name == "smooth"
+                        else spot.vertices)  # fmt: skip
+    return problem, an, ref, np.asarray(r_map)[: spot.n_vertices], norm
 
 
-def test_vertex_geometry_on_sphere():
-    import trimesh
+def test_smoothing_map_is_the_real_smoothing(spot):
+    delta = np.random.default_rng(0).standard_normal(spot.n_vertices) * 1e-3
+    problem, an, ref, r_map, norm = _map_and_real(spot, "smooth", 30, delta)
+    center = np.asarray(an.frame.center, np.float64) * an.norm.scale + an.norm.offset
+    from meshmark_jax.rule import radial_move
 
-    s = trimesh.creation.icosphere(subdivisions=3)
-    area, cos = vertex_geometry(s.vertices, s.faces, np.zeros(3))
-    assert area.sum() == pytest.approx(1.0, rel=1e-5)
-    assert area.min() > 0.3 / len(s.vertices)
-    assert cos.min() > 0.99  # rays from the centre are normal to a sphere
-
-
-def test_ball_operator_honours_radius(spot):
-    """The optimiser's H is the detector's (operator and radius); the distortion's
-    Laplacian stays the 1-ring umbrella."""
-    from meshmark_jax.analysis import neighbourhood_operator
-    from meshmark_jax.operator import mesh_edges, residual
-
-    params = mm.Params(operator="ball", radius=0.03)
-    problem, an = build_problem(spot, mm.Key.from_secret(KEY), params)
-    want = neighbourhood_operator(spot, params)  # what analyse (and detect) apply
-    for got, ref in zip(problem.op, want, strict=True):
-        np.testing.assert_array_equal(np.asarray(got), np.asarray(ref))
-    narrow = neighbourhood_operator(spot, params.replace(radius=0.01))
-    assert len(problem.op.senders) > len(narrow.senders)
-    d = np.where(np.asarray(an.valid), np.asarray(residual(problem.op, an.r)), 0.0)
-    np.testing.assert_allclose(d, np.asarray(an.d), atol=1e-7)
-    assert len(problem.umbrella.senders) == 2 * len(mesh_edges(spot.faces, spot.n_vertices))
-    # the ball weights follow the radii: at r0 they are the host build's
-    np.testing.assert_allclose(np.asarray(current_operator(an.r, problem).weights),
-                               np.asarray(problem.op.weights), rtol=1e-3, atol=1e-6)
+    moved = mm.Mesh(radial_move(spot.vertices, center, delta * an.norm.scale), spot.faces)
+    real = (attacks.smooth(moved, 30, 0.03).vertices - norm.offset) / norm.scale
+    r_real = np.linalg.norm(real - np.asarray(ref.amap.center, np.float64), axis=1)
+    np.testing.assert_allclose(r_map, r_real, atol=3e-6)
+    unmoved = np.linalg.norm(np.asarray(ref.amap.base)[: spot.n_vertices]
+                             - np.asarray(ref.amap.center), axis=1)  # fmt: skip
+    assert np.abs(r_real - unmoved).max() > 1e-4  # the offsets did reach the attacked mesh
 
 
-def test_ball_operator_optimised_detects(spot):
-    params = mm.Params(operator="ball", radius=0.02)
-    marked = mm.embed(spot, KEY, params, method="optimized", steps=80, lam=4.0, progress=False)
-    assert mm.detect(marked, KEY, params).z > z_threshold(params.alpha)
-    assert mm.detect(spot, KEY, params).z < 3.0
+def test_map_reproduces_the_real_attack_at_the_refresh(spot):
+    params = mm.Params()
+    for name, level in (("quadric", 0.5), ("vtk", 0.5), ("quantize", 8)):
+        problem, an, ref, _, _ = _map_and_real(spot, name, level, np.zeros(spot.n_vertices))
+        real = attacks.simplify(spot, level, name) if name != "quantize" else \
+            attacks.quantize(spot, 8)  # fmt: skip
+        assert ref.n_vertices == real.n_vertices
+        assert ref.hard_z == pytest.approx(mm.detect(real, KEY, params).z, abs=1e-3)
+
+
+def test_user_optimizer_is_used_compiled_once_and_best_kept(spot):
+    """A user's optax transformation drives the steps (here Adam climbing the loss, so z
+    falls), the earlier, better iterate is the one returned, and a config reused with the
+    same optimizer object compiles its step once."""
+    worse = FAST.replace(optimizer=optax.adam(-0.05), steps=10, verify_mrms=False)
+    result = optimize(spot, KEY, config=worse)
+    first, last = result.history
+    assert min(last.hard_z) < min(first.hard_z) - 0.3 and last.hard_z[0] < first.hard_z[0]
+    assert result.best_step == 0 and first.best and not last.best
+    assert result.detection.z == pytest.approx(first.hard_z[0], abs=1e-4)
+    misses = compiled_chunk.cache_info().misses
+    optimize(spot, KEY + 1, config=worse)
+    assert compiled_chunk.cache_info().misses == misses
+    assert compiled_chunk(worse.static(mm.Params()), worse.optimizer)._cache_size() == 1
+
+
+def test_default_optimizer_moves(optimised):
+    _, events = optimised
+    assert events[-1].hard_z[0] > events[0].hard_z[0] + 0.5  # the steps raise the clean z
+
+
+def test_progress_callback_and_silence(spot, capsys):
+    events = []
+    optimize(spot, KEY, config=FAST.replace(steps=10, verify_mrms=False),
+             progress=events.append)  # fmt: skip
+    assert all(isinstance(e, Progress) for e in events)
+    assert [e.step for e in events] == [0, 10]
+    assert events[0].names == ("none", "quadric 0.5", "vtk 0.5")
+    assert np.isnan(events[0].soft_z[0]) and np.isfinite(events[1].soft_z[0])
+    mm.embed(spot, KEY, method="optimized", config=FAST.replace(steps=10, verify_mrms=False))
+    captured = capsys.readouterr()
+    assert captured.err == "" and captured.out == ""
+
+
+def test_fragile_only_by_name(spot):
+    assert OptimizeConfig().attacks  # the default optimises against attacks
+    result = optimize(spot, KEY, config=OptimizeConfig.fragile(max_mrms=0.05, steps=10,
+                                                                refresh_every=10))
+    assert list(result.hard_z) == ["none"] and result.detection.z > 3.0
+
+
+def test_bad_configuration(spot):
+    with pytest.raises(MeshmarkError, match="max_mrms"):
+        OptimizeConfig(max_mrms=0)
+    with pytest.raises(MeshmarkError, match="steps"):
+        OptimizeConfig(steps=0)
+    with pytest.raises(MeshmarkError, match="unknown attack"):
+        OptimizeConfig(attacks=(("melt", 1),))
+    with pytest.raises(MeshmarkError, match="GradientTransformation"):
+        OptimizeConfig(optimizer="adam")
+    with pytest.raises(TypeError, match="method='optimized'"):
+        mm.embed(spot, KEY, config=FAST)
+    with pytest.raises(TypeError, match="OptimizeConfig"):
+        optimize(spot, KEY, config={"steps": 3})
+    assert hash(FAST) == hash(FAST.replace())  # hashable, equal by value
+
+
+def test_cli_method_optimized(tmp_path, spot_path, capsys):
+    from meshmark_jax.cli import main
+
+    out = tmp_path / "marked.obj"
+    base = ["embed", str(spot_path), str(out), "--key", "a passphrase"]
+    assert main(base + ["--method", "optimized", "--lam", "1"]) == 2
+    assert "--max-mrms" in capsys.readouterr().err and not out.exists()
+    assert main(base + ["--max-mrms", "0.05"]) == 2  # the rule has no budget to meet
+    assert "--method optimized only" in capsys.readouterr().err and not out.exists()
+    assert main(base + ["--method", "optimized", "--max-mrms", "0.1", "--robust"]) == 0
+    err = capsys.readouterr().err
+    assert "--robust is a no-op" in err  # a one-line warning, and the run goes on
+    assert "optimise [" in err and "60/60" in err  # the bar, from the progress callback
+    marked = mm.load_mesh(out)
+    assert mrms(mm.load_mesh(spot_path), marked) <= 0.1
+    assert mm.detect(marked, "a passphrase").watermarked
