@@ -51,14 +51,14 @@ def _save(result, folder: Path, png: Path | None) -> None:
         fh.write(keys.read_text())
     keys.unlink()
     if png is not None:
-        from meshmark_jax.plots import roc_figure
+        from meshmark_jax.evaluation.plots import roc_figure
 
         roc_figure(result, png)
 
 
 def run_one(study: str, mesh_name: str, params_name: str, keys: int, workers: int, seed: int):
     from meshmark_jax import load_mesh
-    from meshmark_jax.experiment import paper_attacks, run_experiment
+    from meshmark_jax.evaluation import paper_attacks, run_experiment
 
     mesh = load_mesh(MESH_DIR / MESH_FILES[mesh_name])
     if study == "paper":

@@ -14,7 +14,7 @@ from .errors import (
     OutputExistsError,
     SecretError,
 )
-from .experiment import ExperimentResult, run_experiment
+from .evaluation import ExperimentResult, run_experiment
 from .frame import Frame, canonical_frame
 from .io import bundled_mesh_path, load_mesh, save_mesh
 from .keys import Key, Schedule, schedule

@@ -243,7 +243,9 @@ def cmd_demo(args) -> int:
 
 
 def cmd_experiment(args) -> int:
-    from .experiment import run_experiment
+    from .errors import MissingExtraError
+    from .evaluation import run_experiment
+    from .evaluation.plots import PLOT_HINT, roc_figure
     from .io import load_mesh
     from .params import Params
 
@@ -256,10 +258,14 @@ def cmd_experiment(args) -> int:
         mrms_every=args.mrms_every, mesh_name=Path(args.mesh).stem,
     )  # fmt: skip
     result.config["params_preset"] = args.params
-    paths = result.write(out)
+    paths = result.write(out, plot=False)
     print(result.table())
     for line in result.errors[:5]:
         print(f"  failed: {line}")
+    try:
+        paths["roc"] = roc_figure(result, out / "roc.png")
+    except MissingExtraError:  # a plain install: the numbers are all there, the figure is not
+        print(f"no ROC figure: it needs matplotlib ({PLOT_HINT})")
     print("wrote " + ", ".join(str(p) for p in paths.values()))
     return 0
 

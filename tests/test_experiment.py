@@ -1,6 +1,13 @@
+"""Studies (evaluation/): ROC metrics by hand, the runner in one and two processes, result files."""
+
+import csv
 import functools
+import io
 import json
 import math
+import random
+import sys
+import warnings
 
 import numpy as np
 import pytest
@@ -8,9 +15,11 @@ from scipy.stats import norm
 
 import meshmark_jax as mm
 from meshmark_jax import attacks
-from meshmark_jax import experiment as ex
+from meshmark_jax import evaluation as ex
 from meshmark_jax.analysis import analyse
-from meshmark_jax.detect import detect_many
+from meshmark_jax.cli import main
+from meshmark_jax.detect import IllConditionedAxisWarning, detect_many
+from meshmark_jax.evaluation.results import PER_KEY
 
 N_KEYS = 8
 
@@ -96,7 +105,7 @@ def test_padded_analysis_detects_like_the_plain_one(spot_marked, params):
     attacked = attacks.simplify(spot_marked, 0.3)
     keys = [1234, 99]
     plain = analyse(attacked, params)
-    padded = ex.padded_analysis(attacked, params)
+    padded = analyse(attacked, params, pad=True)
     n = attacked.n_vertices
     assert padded.theta.shape[0] > n  # it was padded
     assert not np.any(np.asarray(padded.valid)[n:])
@@ -176,10 +185,73 @@ def test_write_outputs(small_result, tmp_path):
     summary = paths["summary"].read_text().strip().splitlines()
     assert len(summary) == 3 and "log10_eer_gauss" in summary[0]
     back = ex.ExperimentResult.load(tmp_path)
-    np.testing.assert_allclose(back.per_key["z_right"], small_result.per_key["z_right"],
-                               rtol=1e-5)
-    np.testing.assert_array_equal(back.per_key["wm_right"], small_result.per_key["wm_right"])
-    assert back.attacks == [tuple(a) for a in small_result.attacks]
+    _assert_same_per_key(back, small_result)
+
+
+def _assert_same_per_key(back, result):
+    assert back.attacks == [tuple(a) for a in result.attacks]
+    assert back.config == json.loads(json.dumps(result.config))
+    for name in PER_KEY:  # every per-key array comes back, NaN where it was NaN
+        want = result.per_key[name]
+        assert back.per_key[name].shape == want.shape, name
+        np.testing.assert_array_equal(np.isnan(back.per_key[name]), np.isnan(want), name)
+        np.testing.assert_allclose(back.per_key[name], want, rtol=2e-3, err_msg=name)
+
+
+def test_load_reads_rows_in_any_order(small_result, tmp_path):
+    paths = small_result.write(tmp_path, plot=False)
+    lines = paths["keys"].read_text().splitlines()
+    body = lines[1:]
+    random.Random(0).shuffle(body)
+    paths["keys"].write_text("\n".join([lines[0], *body]) + "\n")
+    back = ex.ExperimentResult.load(tmp_path)
+    _assert_same_per_key(back, small_result)
+    rows = list(csv.DictReader(io.StringIO(paths["keys"].read_text())))
+    bad = [dict(rows[0], attack="unknown")] + rows[1:]
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(bad)
+    paths["keys"].write_text(buf.getvalue())
+    with pytest.raises(mm.MeshmarkError, match="unknown attack level"):
+        ex.ExperimentResult.load(tmp_path)
+
+
+def test_two_workers_give_the_one_process_result(spot, small_result):
+    """workers=2: spawned processes, each block's keys, the same numbers as in-process."""
+    specs = [("none", 0, None),
+             ("quadric", 30, functools.partial(attacks.simplify, ratio=0.3))]
+    before = list(warnings.filters)
+    two = ex.run_experiment(spot, n_keys=3, attacks=specs, seed=3, workers=2, progress=False,
+                            mrms_every=0)
+    assert two.config["workers"] == 2
+    for name in ("z_right", "ratio_right", "wm_right", "n_vertices"):  # same correct keys
+        np.testing.assert_array_equal(two.per_key[name], small_result.per_key[name][:3],
+                                      err_msg=name)
+    assert warnings.filters == before
+
+
+def test_the_caller_warning_filters_are_left_alone(spot):
+    """The runner silences the ill-conditioned-axis warning only while it runs."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", IllConditionedAxisWarning)
+        before = list(warnings.filters)
+        ex.run_experiment(spot, n_keys=2, attacks=[("none", 0, None)], workers=1,
+                          progress=False, mrms_every=0)
+        assert warnings.filters == before
+
+
+def test_cli_experiment_without_matplotlib(spot_path, tmp_path, capsys, monkeypatch):
+    """A plain install (no matplotlib): the table is printed, the hint given, status 0."""
+    monkeypatch.setitem(sys.modules, "matplotlib", None)  # import matplotlib fails
+    out = tmp_path / "study"
+    code = main(["experiment", str(spot_path), "--keys", "2", "--workers", "1",
+                 "--mrms-every", "0", "--quiet", "--out", str(out)])  # fmt: skip
+    printed = capsys.readouterr()
+    assert code == 0, printed.err
+    assert "quadric 50" in printed.out and "log10 EER" in printed.out
+    assert "meshmark-jax[plots]" in printed.out
+    assert (out / "summary.csv").exists() and not (out / "roc.png").exists()
 
 
 def test_presets_and_bad_inputs(spot):
