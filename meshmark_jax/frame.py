@@ -86,9 +86,19 @@ def _cubic_sum(f):
     )  # fmt: skip
 
 
-def face_areas(tri: jax.Array) -> jax.Array:
-    """Areas ``(f,)`` of triangles given by their corners ``tri (f, 3, 3)``."""
-    return 0.5 * jnp.linalg.norm(jnp.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+def face_areas(tri: jax.Array, floor: float | None = None) -> jax.Array:
+    """Areas ``(f,)`` of triangles given by their corners ``tri (f, 3, 3)`` (jit; the host
+    version is ``mesh.triangle_areas``).
+
+    Args:
+        tri: ``(f, 3, 3)`` corners.
+        floor: if given, the squared doubled area is floored at it before the root, so that
+            the gradient stays finite on zero-area triangles.
+    """
+    cross = jnp.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    if floor is None:
+        return 0.5 * jnp.linalg.norm(cross, axis=1)
+    return 0.5 * jnp.sqrt(jnp.maximum(jnp.sum(cross * cross, axis=1), floor))
 
 
 def surface_moments(vertices: jax.Array, faces: jax.Array, face_weights: jax.Array | None = None):

@@ -101,6 +101,13 @@ def triangle_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return 0.5 * np.sqrt(cx * cx + cy * cy + cz * cz)
 
 
+def vertex_areas(mesh: Mesh) -> np.ndarray:
+    """Barycentric vertex areas ``(n,) float64``: a third of each incident triangle's area."""
+    f = np.asarray(mesh.faces, np.int64)
+    area = triangle_areas(mesh.vertices, f)
+    return np.bincount(f.reshape(-1), np.repeat(area / 3.0, 3), minlength=mesh.n_vertices)
+
+
 def merge_duplicate_positions(vertices: np.ndarray, faces: np.ndarray) -> Mesh:
     """Merge rows with identical positions; the first occurrence keeps its order.
 

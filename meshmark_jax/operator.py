@@ -20,7 +20,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from .errors import MeshmarkError
-from .mesh import Mesh, triangle_areas
+from .frame import face_areas
+from .mesh import Mesh, triangle_areas, vertex_areas
 
 
 class Neighbourhood(NamedTuple):
@@ -52,13 +53,6 @@ def mesh_edges(faces: np.ndarray, n: int) -> np.ndarray:
     key = np.sort(lo[keep] * n + hi[keep])  # sort + mask: numpy 2's hashed unique is ~20x slower
     key = key[np.concatenate([[True], key[1:] != key[:-1]])]
     return np.stack([key // n, key % n], axis=1)
-
-
-def vertex_areas(mesh: Mesh) -> np.ndarray:
-    """Barycentric vertex areas ``(n,)``: a third of the area of each incident triangle."""
-    f = np.asarray(mesh.faces, np.int64)
-    area = triangle_areas(mesh.vertices, f)
-    return np.bincount(f.reshape(-1), np.repeat(area / 3.0, 3), minlength=mesh.n_vertices)
 
 
 def ball_length(mesh: Mesh, radius: float) -> float:
@@ -320,10 +314,7 @@ def ball_neighbourhood(
         ring: ``(e,)`` 1 where the pair is a mesh edge (``ring_mask``), else 0.
     """
     n = vertices.shape[0]
-    tri = vertices[faces]
-    cross = jnp.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    # sqrt with a floor: a zero-area triangle would give a NaN gradient
-    area = 0.5 * jnp.sqrt(jnp.maximum(jnp.sum(cross * cross, axis=1), 1e-30))
+    area = face_areas(vertices[faces], floor=1e-30)  # a zero area would give a NaN gradient
     vertex_area = jax.ops.segment_sum(jnp.repeat(area / 3.0, 3), faces.reshape(-1),
                                       num_segments=n)  # fmt: skip
     rho = radius * jnp.sqrt(jnp.sum(area))

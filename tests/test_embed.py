@@ -83,3 +83,37 @@ def test_ball_operator_embeds_and_detects(spot, monkeypatch):
     fresh = mm.embed(spot, 42, params)  # every pass searches its pairs afresh
     np.testing.assert_allclose(marked.vertices, fresh.vertices, rtol=0, atol=1e-6)
     assert mm.detect(fresh, 42, params).z == pytest.approx(det.z, abs=0.05)
+
+
+def test_area_operator_round_trip(spot):
+    """G1/G2 with the area-weighted operator, end to end: found with its key, not without."""
+    params = mm.Params(operator="area")
+    marked = mm.embed(spot, 42, params)
+    det = mm.detect(marked, 42, params)
+    assert det.watermarked and det.z > 5.0
+    assert mm.detect(spot, 42, params).z < 3.0
+    assert not mm.detect(marked, 43, params).watermarked
+    # the operator matters: the umbrella H sees a weaker mark than the one embedded for it
+    assert mm.detect(marked, 42, mm.Params()).z < det.z
+
+
+def test_embedding_passes_share_one_compilation():
+    """The passes of one embedding, and later embeddings of the same mesh size, reuse one
+    compilation of each jitted stage: the frame and d_r, the rule's offsets, the count."""
+    import trimesh
+
+    from meshmark_jax.analysis import analyse_arrays
+    from meshmark_jax.rule import usable_count
+
+    sphere = trimesh.creation.icosphere(subdivisions=4)  # 2562 vertices: a size of its own
+    rng = np.random.default_rng(1)
+    v = sphere.vertices * (1.0 + 0.02 * rng.standard_normal((len(sphere.vertices), 1)))
+    mesh = mm.make_mesh(v * np.array([1.0, 1.3, 2.0]), sphere.faces)
+    params = mm.Params(passes=4, t_deg=2.0, eps_deg=1.0)
+    stages = (analyse_arrays, rule_offsets, usable_count)
+    before = [f._cache_size() for f in stages]
+    marked = mm.embed(mesh, 1, params)
+    assert np.any(marked.vertices != mesh.vertices)
+    assert [f._cache_size() - b for f, b in zip(stages, before, strict=True)] == [1, 1, 1]
+    mm.embed(mesh, 2, params)  # another key: nothing new to compile
+    assert [f._cache_size() - b for f, b in zip(stages, before, strict=True)] == [1, 1, 1]

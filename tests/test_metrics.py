@@ -233,8 +233,10 @@ def test_distortion_report_is_consistent(spot):
     rng = np.random.default_rng(4)
     moved = Mesh(spot.vertices + rng.uniform(-1e-3, 1e-3, spot.vertices.shape), spot.faces)
     report = distortion_report(spot, moved, n_samples=4000)
-    assert report["mrms_pct"] == pytest.approx(mrms(spot, moved, n_samples=4000), rel=1e-12)
-    assert report["hausdorff_pct"] == pytest.approx(hausdorff(spot, moved, n_samples=4000))
+    diagonal = bbox_diagonal(spot)
+    assert report["mrms_pct"] == pytest.approx(100.0 * report["mrms"] / diagonal, rel=1e-12)
+    assert report["hausdorff_pct"] == pytest.approx(100.0 * report["hausdorff"] / diagonal)
+    assert max(report["rms_a_to_b"], report["rms_b_to_a"]) <= report["hausdorff"]
     assert report["mrms"] == pytest.approx(max(report["rms_a_to_b"], report["rms_b_to_a"]))
     assert report["snr_db"] == pytest.approx(vertex_snr_db(spot, moved))
     assert report["max_displacement"] <= math.sqrt(3) * 1e-3
@@ -242,6 +244,30 @@ def test_distortion_report_is_consistent(spot):
     assert report["hausdorff"] <= report["max_displacement"] + 1e-12
     different = Mesh(spot.vertices[:-1], spot.faces[(spot.faces < spot.n_vertices - 1).all(1)])
     assert math.isnan(distortion_report(spot, different, n_samples=1000)["snr_db"])
+
+
+def test_distortion_report_of_a_known_displacement():
+    """A unit square lifted by h: every surface point is exactly h from the other surface,
+    so MRMS = Hausdorff = h, and the SNR is the vertex spread over n h^2."""
+    g = np.linspace(0.0, 1.0, 9)
+    x, y = np.meshgrid(g, g, indexing="ij")
+    vertices = np.stack([x.ravel(), y.ravel(), np.zeros(x.size)], axis=1)
+    idx = np.arange(x.size).reshape(9, 9)
+    a, b = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel()
+    c, d = idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
+    faces = np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
+    square = make_mesh(vertices, faces)
+    h = 0.01
+    lifted = Mesh(vertices + [0.0, 0.0, h], faces)
+    report = distortion_report(square, lifted, n_samples=2000)
+    for name in ("mrms", "rms_a_to_b", "rms_b_to_a", "hausdorff", "max_displacement"):
+        assert report[name] == pytest.approx(h, rel=1e-9), name
+    diagonal = math.sqrt(2.0)
+    assert report["bbox_diagonal"] == pytest.approx(diagonal)
+    assert report["mrms_pct"] == pytest.approx(100.0 * h / diagonal, rel=1e-9)
+    assert report["hausdorff_pct"] == pytest.approx(100.0 * h / diagonal, rel=1e-9)
+    spread = np.sum((vertices - vertices.mean(axis=0)) ** 2)
+    assert report["snr_db"] == pytest.approx(10.0 * math.log10(spread / (x.size * h * h)))
 
 
 def test_vertex_metrics_reject_different_vertex_counts(spot):
