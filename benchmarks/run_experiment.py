@@ -175,7 +175,7 @@ def _findings() -> list[str]:
         "  deg (fish), 1.2-9 deg (dilo) and 0.8-3.9 deg (bunny) already at 15-50 %",
         "  simplification, more than t/2 = 0.7 deg, and the",
         "  mark is gone: EER 1e-1.1 (quadric) / 1e-2.1 (VTK) at 15 % on fish, 0.3-0.5 from 30 %.",
-        "  The paper reports 0.7 deg at 40 % on its Foot; NOTES fact 2 measured 0.8-3 deg.",
+        "  The paper reports 0.7 deg at 40 % on its Foot.",
         "- **The library default (surface moments, t = 0.7, eps = 0.35 deg, umbrella H)",
         "  reproduces and, on fish and the bunny, beats the paper's 1e-3 at 50 %:** fish",
         "  EER 1e-6.5 (quadric, 50 keys; 1e-5.7 with 200 keys) / 1e-6.4 (VTK), bunny 1e-4.7 /",
@@ -281,7 +281,7 @@ def _targets(runs) -> list[str]:
 
 def _benchmark_comparison() -> list[str]:
     return [
-        "## Beside the benchmark's published figures (BENCHMARK.md)",
+        "## Beside the benchmark's published figures (Wang et al., SMI 2010)",
         "",
         "Wang et al. (SMI 2010), Venus model, 64-bit payload, bit error rate (0 = perfect) for",
         "Cho et al. 2007 and Wang et al., perceptual (P) / geometric (G) protocols, at MRMS",

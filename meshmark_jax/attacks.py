@@ -2,7 +2,7 @@
 
 Every attack takes a ``Mesh`` and returns a *new* ``Mesh``; input arrays are never modified.
 Random attacks take an explicit ``seed`` (``np.random.default_rng(seed)``), so the same call
-gives the same mesh. Levels mean what the benchmark's tool means (``paper/BENCHMARK.md``):
+gives the same mesh. Levels mean what the benchmark's attack tool means:
 
 * noise: amplitude in % of the mean distance of the vertices to their centroid;
 * smoothing: Laplacian, ``v += lambda (mean of the 1-ring - v)`` with ``lambda = 0.03``;

@@ -1,10 +1,11 @@
 """Canonical frame (sec. 2): centroid, principal axis to z, spherical coordinates.
 
-Two sets of moments are offered. The paper's (eqs 1-2) average the vertices; NOTES.md (fact 2)
-measured that simplification tilts that axis by 0.8-3 degrees because decimation removes
-vertices unevenly. The default integrates over the surface instead: each triangle contributes
-its area times the exact first, second and third moments of a uniform density on it, which
-depend on the shape, not on how densely it is sampled.
+Two sets of moments are offered. The paper's (eqs 1-2) average the vertices; 15-50 %
+simplification tilts that axis by 0.5-9 degrees (fish, bunny, dilo; see
+benchmarks/RESULTS-experiment.md) because decimation removes vertices unevenly. The default
+integrates over the surface instead: each triangle contributes its area times the exact first,
+second and third moments of a uniform density on it, which depend on the shape, not on how
+densely it is sampled.
 
 Work is split the usual way: ``normalise`` runs on the host in float64 (translation and scale
 out of the way, so float32 in the kernels never overflows for coordinates of 1e30 or underflows
@@ -38,12 +39,16 @@ class Normalisation(NamedTuple):
 
 
 class Frame(NamedTuple):
-    """Canonical frame in normalised coordinates.
+    """Canonical frame: centroid, principal axis and the covariance's eigenvalues.
+
+    ``principal_frame`` (and so ``Analysis.frame``) gives it in the normalised coordinates
+    of the kernels (``normalise``); ``canonical_frame`` in the mesh's own units.
 
     Attributes:
         center: ``(3,)`` centroid K (eq 1, or its surface version).
         axis: ``(3,)`` unit principal axis u, sign fixed so the third moment along it is >= 0.
-        eigenvalues: ``(3,)`` eigenvalues of the covariance C (eq 2), ascending.
+        eigenvalues: ``(3,)`` eigenvalues of the covariance C (eq 2), ascending (squared
+            units of the coordinates the frame is in).
         skewness: third central moment along ``axis`` over (second moment)^(3/2); near 0 the
             sign of the axis is ill-determined.
     """

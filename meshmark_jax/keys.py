@@ -3,7 +3,7 @@
 A ``Key`` holds 32 bytes of key material. Passphrases are stretched with scrypt (a slow,
 memory-hard standard KDF), so guessing passphrases to find and strip a mark is expensive;
 32 raw bytes are used as they are. The schedule never uses ``jax.random`` (whose streams
-changed between JAX releases, NOTES.md fact 6) but a construction fixed forever:
+have changed between JAX releases) but a construction fixed forever:
 
     u_k = (first 8 bytes of HMAC-SHA256(material, b"meshmark-jax/schedule/v1" || k_be64)) >> 11
           divided by 2**53,  k = 0, 1, 2, ...

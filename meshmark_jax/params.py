@@ -22,14 +22,14 @@ class Params:
     """Settings of key schedule, embedding and detection.
 
     The defaults differ from the paper where measurement said so (benchmarks/tune_defaults.py,
-    results in benchmarks/results/): surface moments (the vertex frame tilts under
-    simplification, NOTES fact 2), and intervals of 0.7 deg with gaps under 0.35 deg (the
-    surface frame tilts by < 0.05 deg, so narrower intervals are safe, and twice as many of
-    them raise z by about sqrt(2): on fish 13.8 vs 8.9 unattacked, 8.2 vs 5.7 after 50 %
-    quadric simplification).
+    results in benchmarks/results/): surface moments (the vertex frame tilts by 0.5-9 deg
+    under 15-50 % simplification, benchmarks/RESULTS-experiment.md), and intervals of 0.7 deg
+    with gaps under 0.35 deg (the surface frame tilts by < 0.05 deg, so narrower intervals are
+    safe, and twice as many of them raise z by about sqrt(2): on fish 13.8 vs 8.9 unattacked,
+    8.2 vs 5.7 after 50 % quadric simplification).
 
     Attributes:
-        t_deg: length t of each labelled theta-interval, degrees (sec. 3.1; NOTES: degrees).
+        t_deg: length t of each labelled theta-interval, degrees (sec. 3.1).
         eps_deg: gaps between labelled intervals are U(0, eps) degrees; the first interval
             starts in [0, eps) (sec. 3.2).
         b: tail threshold in units of sigma (eqs 9-10); G(-0.6) = 0.2743.
