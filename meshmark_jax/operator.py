@@ -208,6 +208,52 @@ def _ball_weights(
     return ball_kernel(dist2, rho, ring), areas
 
 
+def _umbrella(mesh: Mesh, faces: np.ndarray, radius, candidates):
+    """The paper's uniform 1-ring mean: every mesh edge, weight 1."""
+    edges = mesh_edges(faces, mesh.n_vertices)
+    w = np.ones(edges.shape[0])
+    return edges, w, w
+
+
+def _area(mesh: Mesh, faces: np.ndarray, radius, candidates):
+    """Mesh edges weighted by the area of the triangles that share them."""
+    n = mesh.n_vertices
+    area = triangle_areas(mesh.vertices, faces)
+    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]], axis=0)
+    a = np.tile(area, 3)
+    e = np.sort(e, axis=1)
+    keep = e[:, 0] != e[:, 1]
+    key = e[keep, 0] * n + e[keep, 1]
+    uniq, inv = np.unique(key, return_inverse=True)
+    w = np.bincount(inv, weights=a[keep], minlength=uniq.size)
+    edges = np.stack([uniq // n, uniq % n], axis=1)
+    # Zero-area fans would give zero rows: fall back to uniform weights there.
+    w = np.where(w > 0, w, 0.0) + 1e-12 * max(float(w.max(initial=0.0)), 1e-300)
+    return edges, w, w
+
+
+def _ball(mesh: Mesh, faces: np.ndarray, radius, candidates):
+    """Pairs within the ball, weighted by the sender's vertex area times ``ball_kernel``."""
+    length = ball_length(mesh, radius)
+    found = None if candidates is None else candidate_neighbours(candidates, mesh, length)
+    edges, keep = (ball_pairs(mesh, length), None) if found is None else found
+    kernel, areas = _ball_weights(mesh, radius, edges)
+    floor = 1e-12 * max(float(areas.max(initial=0.0)), 1e-300)
+    # weight of sender j in row i: area_j * kernel_ij (not symmetric in i, j)
+    w_fwd = kernel * (areas[edges[:, 1]] + floor)
+    w_bwd = kernel * (areas[edges[:, 0]] + floor)
+    if keep is not None:  # candidates that are not neighbours now: weight 0
+        w_fwd, w_bwd = np.where(keep, w_fwd, 0.0), np.where(keep, w_bwd, 0.0)
+    return edges, w_fwd, w_bwd
+
+
+#: The operators by name: ``(mesh, faces, radius, candidates) -> (edges (e, 2), weight of
+#: the second vertex in the first's row (e,), weight of the first in the second's (e,))``,
+#: before row normalisation. A new operator is a builder here and a name in
+#: ``params.OPERATORS``.
+OPERATOR_BUILDERS = {"umbrella": _umbrella, "area": _area, "ball": _ball}
+
+
 def build_neighbourhood(
     mesh: Mesh,
     kind: str = "umbrella",
@@ -231,39 +277,14 @@ def build_neighbourhood(
     Returns:
         ``Neighbourhood`` with both directions of every edge.
     """
-    n = mesh.n_vertices
-    faces = np.asarray(mesh.faces, np.int64)
-    if kind == "umbrella":
-        edges = mesh_edges(faces, n)
-        w = np.ones(edges.shape[0])
-    elif kind == "area":
-        area = triangle_areas(mesh.vertices, faces)
-        e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]], axis=0)
-        a = np.tile(area, 3)
-        e = np.sort(e, axis=1)
-        keep = e[:, 0] != e[:, 1]
-        key = e[keep, 0] * n + e[keep, 1]
-        uniq, inv = np.unique(key, return_inverse=True)
-        w = np.bincount(inv, weights=a[keep], minlength=uniq.size)
-        edges = np.stack([uniq // n, uniq % n], axis=1)
-        # Zero-area fans would give zero rows: fall back to uniform weights there.
-        w = np.where(w > 0, w, 0.0) + 1e-12 * max(float(w.max(initial=0.0)), 1e-300)
-    elif kind == "ball":
-        length = ball_length(mesh, radius)
-        found = None if candidates is None else candidate_neighbours(candidates, mesh, length)
-        edges, keep = (ball_pairs(mesh, length), None) if found is None else found
-        kernel, areas = _ball_weights(mesh, radius, edges)
-        floor = 1e-12 * max(float(areas.max(initial=0.0)), 1e-300)
-        # weight of sender j in row i: area_j * kernel_ij (not symmetric in i, j)
-        w_fwd = kernel * (areas[edges[:, 1]] + floor)
-        w_bwd = kernel * (areas[edges[:, 0]] + floor)
-        if keep is not None:  # candidates that are not neighbours now: weight 0
-            w_fwd, w_bwd = np.where(keep, w_fwd, 0.0), np.where(keep, w_bwd, 0.0)
-    else:
+    builder = OPERATOR_BUILDERS.get(kind)
+    if builder is None:
         raise MeshmarkError(f"unknown neighbourhood operator {kind!r} (umbrella, area, ball)")
+    n = mesh.n_vertices
+    edges, w_fwd, w_bwd = builder(mesh, np.asarray(mesh.faces, np.int64), radius, candidates)
     senders = np.concatenate([edges[:, 1], edges[:, 0]])
     receivers = np.concatenate([edges[:, 0], edges[:, 1]])
-    weights = np.concatenate([w_fwd, w_bwd]) if kind == "ball" else np.concatenate([w, w])
+    weights = np.concatenate([w_fwd, w_bwd])
     row = np.bincount(receivers, weights=weights, minlength=n)
     valid = row > 0
     weights = weights / np.where(valid, row, 1.0)[receivers]

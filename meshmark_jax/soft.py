@@ -145,15 +145,10 @@ soft_ratio_jit = jax.jit(soft_ratio, static_argnames=("thresholds",))
 
 @partial(jax.jit, static_argnames=("thresholds",))
 def soft_ratio_radii(
-    r: jax.Array,
-    theta: jax.Array,
-    valid: jax.Array,
-    op: Neighbourhood,
-    intervals: LabelledIntervals,
-    thresholds: Thresholds,
-    tau: float,
+    r: jax.Array, theta: jax.Array, valid: jax.Array, op: Neighbourhood,
+    intervals: LabelledIntervals, thresholds: Thresholds, tau: float,
     weights: jax.Array | None = None,
-) -> SoftDetection:
+) -> SoftDetection:  # fmt: skip
     """``soft_ratio`` of radii ``r (n,)`` in a fixed frame: d_r = r - H r (eq 3) inside.
 
     Args:
