@@ -26,6 +26,17 @@ from .operator import (
 from .params import Params
 from .statistics import Samples
 
+__all__ = [
+    "analyse",
+    "analyse_arrays",
+    "Analysis",
+    "bucket_size",
+    "Connectivity",
+    "connectivity",
+    "distinct_faces",
+    "neighbourhood_operator",
+]
+
 
 class Analysis(NamedTuple):
     """What the scheme sees of a mesh (normalised coordinates, float32).

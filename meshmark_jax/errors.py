@@ -6,6 +6,16 @@ Every error a user can cause (a bad file, bad array, degenerate geometry, a bad 
 
 from __future__ import annotations
 
+__all__ = [
+    "MeshFormatError",
+    "MeshGeometryError",
+    "MeshmarkError",
+    "MissingExtraError",
+    "OutputExistsError",
+    "SecretError",
+    "WriteVerificationError",
+]
+
 
 class MeshmarkError(ValueError):
     """Base class of the errors that a user's input can cause."""

@@ -25,6 +25,19 @@ from .errors import MeshGeometryError
 from .mesh import Mesh
 from .params import Params
 
+__all__ = [
+    "F32",
+    "canonical_frame",
+    "eigen_gap",
+    "face_areas",
+    "Frame",
+    "Normalisation",
+    "normalise",
+    "principal_frame",
+    "spherical",
+    "surface_moments",
+]
+
 F32 = jnp.float32
 
 

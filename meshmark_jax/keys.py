@@ -31,6 +31,19 @@ import numpy as np
 from .errors import SecretError
 from .params import Params
 
+__all__ = [
+    "KEY_FILE_HEADER",
+    "SCHEDULE_DOMAIN",
+    "SCRYPT_SALT",
+    "Key",
+    "labelled_intervals",
+    "LabelledIntervals",
+    "Schedule",
+    "schedule",
+    "stack_intervals",
+    "uniform_stream",
+]
+
 SCHEDULE_DOMAIN = b"meshmark-jax/schedule/v1"
 SCRYPT_SALT = b"meshmark-jax/passphrase/v1"
 SCRYPT_N, SCRYPT_R, SCRYPT_P = 2**15, 8, 1

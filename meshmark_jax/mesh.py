@@ -11,6 +11,15 @@ import numpy as np
 
 from .errors import MeshGeometryError
 
+__all__ = [
+    "make_mesh",
+    "merge_duplicate_positions",
+    "Mesh",
+    "triangle_areas",
+    "validate_mesh",
+    "vertex_areas",
+]
+
 
 class Mesh(NamedTuple):
     """A triangle mesh on unique vertex positions (a pytree).

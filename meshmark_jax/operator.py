@@ -23,6 +23,24 @@ from .errors import MeshmarkError
 from .frame import face_areas
 from .mesh import Mesh, triangle_areas, vertex_areas
 
+__all__ = [
+    "BALL_RING_FLOOR",
+    "OPERATOR_BUILDERS",
+    "ball_candidates",
+    "ball_kernel",
+    "ball_length",
+    "ball_neighbourhood",
+    "ball_pairs",
+    "BallCandidates",
+    "build_neighbourhood",
+    "candidate_neighbours",
+    "mesh_edges",
+    "neighbour_mean",
+    "Neighbourhood",
+    "residual",
+    "ring_mask",
+]
+
 
 class Neighbourhood(NamedTuple):
     """Sparse row-normalised operator H as an edge list (a pytree).

@@ -62,6 +62,22 @@ from .rule import radial_move, rule_offsets
 from .soft import soft_ratio
 from .statistics import Samples, Thresholds
 
+__all__ = [
+    "F32",
+    "BallGeometry",
+    "build_problem",
+    "current_operator",
+    "default_optimizer",
+    "distortion",
+    "embed_optimized",
+    "interval_unit",
+    "loss_fn",
+    "Problem",
+    "Settings",
+    "vertex_geometry",
+    "Weights",
+]
+
 F32 = jnp.float32
 
 #: The default attack set: where a mark at a 0.01 % budget dies (issue 12's measurements).

@@ -13,6 +13,8 @@ from dataclasses import dataclass
 
 from .errors import MeshmarkError
 
+__all__ = ["MOMENTS", "OPERATORS", "Params"]
+
 MOMENTS = ("surface", "vertex")
 OPERATORS = ("umbrella", "area", "ball")
 

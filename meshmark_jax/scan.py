@@ -41,6 +41,20 @@ from .io.formats import SUPPORTED_SUFFIXES
 from .keys import Key, LabelledIntervals, stack_intervals
 from .params import Params
 
+__all__ = [
+    "COLUMNS",
+    "MESH_SUFFIXES",
+    "add_keys",
+    "find_meshes",
+    "format_for",
+    "NamedKey",
+    "read_keyfile",
+    "rows_to_text",
+    "RowWriter",
+    "scan",
+    "scan_file",
+]
+
 #: File suffixes a folder walk picks up (case-insensitive): the ones the loader reads.
 MESH_SUFFIXES = SUPPORTED_SUFFIXES
 #: Columns of a result row, in CSV order.

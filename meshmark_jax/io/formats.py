@@ -17,6 +17,8 @@ import numpy as np
 from . import gltf, obj, off, ply, stl
 from .rows import PositionMap, Written
 
+__all__ = ["FORMATS", "SUPPORTED_SUFFIXES", "Format", "format_of"]
+
 #: Relative precision of coordinates as written: float32 binary data, or text that reads back
 #: as the float64 that was written.
 FLOAT32, FLOAT64 = 2.0**-20, 1e-12

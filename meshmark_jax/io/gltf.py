@@ -30,6 +30,16 @@ from ..errors import MeshFormatError, OutputExistsError
 from .rows import PositionMap, Written
 from .sniff import trimesh_arrays
 
+__all__ = [
+    "check_template",
+    "companion_names",
+    "drawn_meshes",
+    "join_glb",
+    "read",
+    "rewrite",
+    "split_glb",
+]
+
 _JSON, _BIN = 0x4E4F534A, 0x004E4942
 _FLOAT, _TRIANGLES = 5126, 4
 

@@ -19,6 +19,8 @@ from ..errors import MeshFormatError
 from .rows import PositionMap, Written, rewrite_text_rows
 from .sniff import text_bytes, trimesh_arrays
 
+__all__ = ["read", "resolve_relative_indices", "rewrite"]
+
 # A face or line element holding a negative index anywhere (checked before the slow path).
 _RELATIVE = re.compile(rb"^[ \t]*[fl][ \t][^\n]*-\d", re.MULTILINE)
 _KINDS = {"v": 0, "vt": 1, "vn": 2}

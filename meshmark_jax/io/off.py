@@ -11,6 +11,8 @@ from ..errors import MeshFormatError
 from .rows import PositionMap, Written, rewrite_text_rows
 from .sniff import trimesh_arrays
 
+__all__ = ["read", "rewrite", "vertex_rows"]
+
 _COMMENT = re.compile(rb"^[ \t]*#[^\n]*\n?", re.MULTILINE)
 
 

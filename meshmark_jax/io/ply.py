@@ -10,6 +10,16 @@ from ..errors import MeshFormatError
 from .rows import PositionMap, Written, rewrite_text_rows
 from .sniff import quiet, trimesh_arrays
 
+__all__ = [
+    "TYPES",
+    "check_sizes",
+    "fan_triangles",
+    "parse_header",
+    "read",
+    "read_binary_polygons",
+    "rewrite",
+]
+
 #: PLY scalar type names -> NumPy type codes (byte order added per file).
 TYPES = {
     "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1",

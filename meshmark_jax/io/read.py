@@ -12,6 +12,8 @@ from ..mesh import Mesh, merge_duplicate_positions, validate_mesh
 from .formats import FORMATS, SUPPORTED_SUFFIXES, Format
 from .sniff import count_points
 
+__all__ = ["bundled_mesh_path", "load_mesh", "read_arrays"]
+
 
 def _check_readable(path: Path) -> Format:
     if not path.exists():

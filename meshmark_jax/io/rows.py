@@ -17,6 +17,8 @@ import numpy as np
 
 from ..errors import MeshFormatError, MeshGeometryError
 
+__all__ = ["format_float", "PositionMap", "rewrite_text_rows", "Written"]
+
 _TOKEN = re.compile(r"\S+")
 
 

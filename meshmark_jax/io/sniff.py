@@ -12,6 +12,8 @@ import numpy as np
 
 from ..errors import MeshFormatError
 
+__all__ = ["count_points", "quiet", "text_bytes", "trimesh_arrays"]
+
 
 @contextlib.contextmanager
 def quiet():

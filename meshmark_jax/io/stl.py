@@ -11,6 +11,8 @@ from ..errors import MeshFormatError
 from .rows import PositionMap, Written, rewrite_text_rows
 from .sniff import trimesh_arrays
 
+__all__ = ["RECORD", "is_binary", "read", "rewrite"]
+
 #: One binary STL triangle record: normal, three corners, attribute byte count.
 RECORD = np.dtype([("n", "<f4", 3), ("v", "<f4", (3, 3)), ("a", "<u2")])
 

@@ -29,6 +29,15 @@ from .formats import FORMATS, Format
 from .read import load_mesh
 from .rows import PositionMap, Written
 
+__all__ = [
+    "atomic_write_bytes",
+    "check_output_path",
+    "is_conversion",
+    "save_mesh",
+    "verify_written",
+    "write_verified",
+]
+
 
 def check_output_path(path: Path, template: Path | None, force: bool) -> None:
     """Raise unless ``path`` may be written: a supported suffix, not the template, absent
