@@ -11,14 +11,12 @@ from __future__ import annotations
 import numpy as np
 
 from .analysis import Connectivity, analyse, connectivity
-from .errors import MeshGeometryError
+from .errors import MeshGeometryError, MeshmarkError
 from .keys import Key, LabelledIntervals, labelled_intervals
 from .mesh import Mesh, validate_mesh
 from .params import Params
 from .rule import radial_move, rule_offsets, usable_count
 from .statistics import Thresholds
-
-__all__ = ["embed"]
 
 
 def embed(
@@ -56,7 +54,7 @@ def embed(
 
         return optimize(mesh, key, params, config, progress).mesh
     if method != "rule":
-        raise ValueError(f"unknown embedding method {method!r} (rule, optimized)")
+        raise MeshmarkError(f"unknown embedding method {method!r} (rule, optimized)")
     if config is not None or progress is not None:
         raise TypeError("config and progress apply to method='optimized' only")
     intervals = labelled_intervals(key, params)

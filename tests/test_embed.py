@@ -117,3 +117,10 @@ def test_embedding_passes_share_one_compilation():
     assert [f._cache_size() - b for f, b in zip(stages, before, strict=True)] == [1, 1, 1]
     mm.embed(mesh, 2, params)  # another key: nothing new to compile
     assert [f._cache_size() - b for f, b in zip(stages, before, strict=True)] == [1, 1, 1]
+
+
+def test_options_that_do_not_apply_are_refused(spot):
+    with pytest.raises(TypeError, match="steps"):
+        mm.embed(spot, 1, steps=80)  # an optimiser option: the rule would ignore it
+    with pytest.raises(mm.MeshmarkError, match="unknown embedding method"):
+        mm.embed(spot, 1, method="gradient")
