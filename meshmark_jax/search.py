@@ -48,6 +48,46 @@ from .params import Params
 from .score import PINELIS_C, DetectionArrays, detection_arrays, p_value_from_z
 from .statistics import Samples, Thresholds
 
+__all__ = [
+    "CROP_BATCH",
+    "CROP_SHIFT",
+    "CROP_SHIFT_STEP",
+    "CROP_TILT_DEG",
+    "CROP_TILT_STEP_DEG",
+    "EDGE_TRIM_FACTOR",
+    "EDGE_TRIM_QUANTILE",
+    "LOCAL_TRIM_FACTOR",
+    "MAIN_COMPONENT_FRACTION",
+    "PLAIN_WEIGHT",
+    "REFINE_ROUNDS",
+    "REFINE_SHIFT",
+    "REFINE_TILT_DEG",
+    "SEARCH_MODES",
+    "SEARCH_WEIGHT",
+    "bonferroni_weights",
+    "candidate_arrays",
+    "CandidateAnalyses",
+    "combine_p",
+    "component_labels",
+    "crop_grid",
+    "crop_search",
+    "CropSearch",
+    "frame_change",
+    "frame_scores",
+    "FrameCandidate",
+    "FrameSearch",
+    "polar_angles",
+    "principal_directions",
+    "robust_analyses",
+    "robust_candidates",
+    "search_frames",
+    "search_frames_many",
+    "search_mode",
+    "split_intervals",
+    "SplitIntervals",
+    "z_equivalent",
+]
+
 #: Components holding at least this fraction of the vertices make the "main" candidate.
 MAIN_COMPONENT_FRACTION = 0.01
 #: Triangles whose longest edge exceeds EDGE_TRIM_FACTOR x (the EDGE_TRIM_QUANTILE quantile
