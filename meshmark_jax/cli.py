@@ -23,18 +23,8 @@ from pathlib import Path
 
 from .errors import MeshGeometryError, MeshmarkError, SecretError
 
-__all__ = [
-    "EXIT_USAGE",
-    "build_parser",
-    "cmd_demo",
-    "cmd_detect",
-    "cmd_embed",
-    "cmd_experiment",
-    "cmd_keygen",
-    "cmd_keys_add",
-    "cmd_scan",
-    "main",
-]
+__all__ = ["EXIT_USAGE", "build_parser", "cmd_demo", "cmd_detect", "cmd_embed",
+    "cmd_experiment", "cmd_keygen", "cmd_keys_add", "cmd_scan", "main"]  # fmt: skip
 
 EXIT_USAGE = 2
 
