@@ -43,7 +43,7 @@ from meshmark_jax.optimize import OptimizeConfig, optimize  # noqa: E402
 try:  # the study helpers move to evaluation/ (issue 11)
     from meshmark_jax.evaluation.roc import gaussian_fit_metrics  # noqa: E402
 except ImportError:
-    from meshmark_jax.experiment import gaussian_fit_metrics  # noqa: E402
+    from meshmark_jax.evaluation import gaussian_fit_metrics  # noqa: E402
 
 # MESHMARK_MESHES: the folder of test meshes (default: ../shared/meshes beside the checkout)
 MESHES = Path(os.environ.get("MESHMARK_MESHES",

@@ -51,6 +51,20 @@ from .score import detection_arrays
 from .soft import soft_ratio
 from .statistics import Samples, Thresholds
 
+__all__ = [
+    "ATTACK_KINDS",
+    "F32",
+    "SMOOTH_LAMBDA",
+    "attacked_radii",
+    "attacked_soft_z",
+    "AttackMap",
+    "build_map",
+    "check_attacks",
+    "correspondence",
+    "Refresh",
+    "run_attack",
+]
+
 F32 = jnp.float32
 
 #: Attacks the optimiser can put in its loop: name -> what ``level`` means.

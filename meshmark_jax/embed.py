@@ -18,6 +18,8 @@ from .params import Params
 from .rule import radial_move, rule_offsets, usable_count
 from .statistics import Thresholds
 
+__all__ = ["embed"]
+
 
 def embed(
     mesh: Mesh,

@@ -63,20 +63,18 @@ from .soft import soft_ratio
 from .statistics import Samples, Thresholds
 
 __all__ = [
+    "DEFAULT_ATTACKS",
     "F32",
-    "BallGeometry",
-    "build_problem",
-    "current_operator",
-    "default_optimizer",
-    "distortion",
-    "embed_optimized",
-    "interval_unit",
-    "loss_fn",
-    "Problem",
-    "Settings",
-    "vertex_geometry",
-    "Weights",
+    "compiled_chunk",
+    "optimize",
+    "OptimizeConfig",
+    "OptimizeResult",
+    "Progress",
+    "soft_minimum",
+    "Static",
+    "Traced",
 ]
+
 
 F32 = jnp.float32
 

@@ -28,6 +28,19 @@ from .operator import (
 from .params import Params
 from .statistics import Samples, Thresholds, interval_index, interval_statistics
 
+__all__ = [
+    "F32",
+    "BallGeometry",
+    "build_problem",
+    "current_operator",
+    "interval_unit",
+    "mrms_proxy",
+    "offsets",
+    "Problem",
+    "project",
+    "vertex_geometry",
+]
+
 F32 = jnp.float32
 
 
