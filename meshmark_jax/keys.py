@@ -12,6 +12,11 @@ a stream of uniform doubles in [0, 1). The schedule draws from it in this order:
 theta^k(1) = eps u_0; then for each step m a label w(m) = +1 if u < 1/2 else -1, and a gap
 theta_1(m) = eps u. The labelled interval is [theta^k(m), theta^k(m) + t), the gap after it
 is labelled 0, and theta^k(m+1) = theta^k(m) + t + theta_1(m), until pi is covered.
+
+Many keys are built at once (``stack_intervals``): the stream of each key is one C call
+(PBKDF2-HMAC-SHA256 with one iteration is exactly this HMAC over consecutive counters), and
+the recursion is one running sum over all keys, the same float64 additions in the same order,
+so the schedules are bit for bit those of the step-by-step construction.
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ import math
 import os
 import secrets
 import unicodedata
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import NamedTuple
@@ -140,11 +146,93 @@ class Key:
 
 def uniform_stream(key: Key, count: int) -> np.ndarray:
     """The first ``count`` uniforms in [0, 1) of the key's schedule stream, ``(count,) f64``."""
-    out = np.empty(count, np.float64)
-    for k in range(count):
-        digest = hmac.new(key.material, SCHEDULE_DOMAIN + k.to_bytes(8, "big"), "sha256").digest()
-        out[k] = (int.from_bytes(digest[:8], "big") >> 11) * 2.0**-53
+    return uniform_streams([key], count)[0]
+
+
+def _hmac_words(material: bytes, count: int) -> np.ndarray:
+    """The first 8 digest bytes of HMAC-SHA256(material, SCHEDULE_DOMAIN || k_be64),
+    k = 0 .. count - 1, as ``(count,) >u8``.
+
+    PBKDF2-HMAC-SHA256 with one iteration is, block by block, T_i = HMAC(P, S || INT_be32(i))
+    for i = 1, 2, ... (RFC 8018, sec. 5.2), so with S = SCHEDULE_DOMAIN || 4 zero bytes one
+    C call returns the stream from k = 1 on; k = 0 is one plain HMAC.
+    """
+    if count <= 0:
+        return np.empty(0, ">u8")
+    raw = hmac.new(material, SCHEDULE_DOMAIN + bytes(8), "sha256").digest()
+    if count > 1:
+        raw += hashlib.pbkdf2_hmac("sha256", material, SCHEDULE_DOMAIN + bytes(4), 1,
+                                   dklen=32 * (count - 1))  # fmt: skip
+    return np.frombuffer(raw, ">u8").reshape(count, 4)[:, 0]
+
+
+#: Keys from which ``uniform_streams`` hashes on several threads (hashlib releases the GIL).
+THREADED_KEYS = 64
+
+
+def uniform_streams(keys, count: int) -> np.ndarray:
+    """``uniform_stream`` of many keys, ``(K, count) float64`` (one C call per key)."""
+    materials = [Key.from_secret(k).material for k in keys]
+    out = np.empty((len(materials), max(int(count), 0)), np.float64)
+
+    def fill(rows: range) -> None:
+        for i in rows:
+            out[i] = (_hmac_words(materials[i], count) >> np.uint64(11)) * 2.0**-53
+
+    workers = min(4, os.cpu_count() or 1) if len(materials) >= THREADED_KEYS else 1
+    if workers == 1:
+        fill(range(len(materials)))
+    else:
+        step = -(-len(materials) // workers)
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            list(pool.map(fill, [range(s, min(s + step, len(materials)))
+                                 for s in range(0, len(materials), step)]))  # fmt: skip
     return out
+
+
+def _boundaries(u: np.ndarray, params: Params) -> np.ndarray:
+    """Unclipped interval boundaries ``(K, 2S)`` from streams ``u (K, 2S + 1)``.
+
+    Column 2m is theta^k(m) (the start of labelled interval m), column 2m + 1 is
+    theta^k(m) + t (its end before clipping at pi). They are one running sum of
+    eps u_0, t, eps u_2, t, eps u_4, ... added left to right, the very float64 additions of
+    sec. 3.2's recursion theta^k(m+1) = (theta^k(m) + t) + theta_1(m), so the values are
+    bit for bit those of the step-by-step loop.
+    """
+    steps = (u.shape[1] - 1) // 2
+    inc = np.empty((u.shape[0], 2 * steps + 1), np.float64)
+    inc[:, 0::2] = params.eps * u[:, 0 : 2 * steps + 1 : 2]
+    inc[:, 1::2] = params.t
+    return np.cumsum(inc, axis=1)[:, : 2 * steps]
+
+
+#: Steps hashed for every key beyond the typical pi / (t + eps / 2): this many standard
+#: deviations of the number of steps, plus a constant (a key that needs more is rehashed).
+STEP_MARGIN = (6.0, 4)
+
+
+def _streams_covering_pi(keys, params: Params) -> tuple[np.ndarray, np.ndarray]:
+    """Streams ``u (K, 2S + 1)`` long enough that every key's schedule reaches pi, and
+    their ``_boundaries``.
+
+    Most keys need about pi / (t + eps / 2) steps, far fewer than the bound
+    ``params.max_intervals + 1``: all keys first get that many plus a margin of several
+    standard deviations, and the rare key whose schedule falls short gets the full bound.
+    """
+    keys = [Key.from_secret(k) for k in keys]
+    full = params.max_intervals + 1
+    typical = math.pi / (params.t + params.eps / 2)
+    spread = math.sqrt(typical / 12) * params.eps / (params.t + params.eps / 2)
+    steps = min(full, int(typical + STEP_MARGIN[0] * spread) + STEP_MARGIN[1])
+    u = uniform_streams(keys, 1 + 2 * steps)
+    bounds = _boundaries(u, params)
+    short = np.nonzero(bounds[:, -1] < math.pi)[0]
+    if short.size:  # zeros after the end of a finished schedule leave it unchanged
+        u_full = np.zeros((len(keys), 1 + 2 * full))
+        u_full[:, : u.shape[1]] = u
+        u_full[short] = uniform_streams([keys[i] for i in short], 1 + 2 * full)
+        u, bounds = u_full, _boundaries(u_full, params)
+    return u, bounds
 
 
 class Schedule(NamedTuple):
@@ -164,27 +252,21 @@ class Schedule(NamedTuple):
 def schedule(key: Key | str | bytes | int, params: Params | None = None) -> Schedule:
     """The key's intervals and labels, exactly as sec. 3.2 builds them.
 
-    The last labelled interval is clipped at pi.
+    The partition points are 0, theta^k(1), theta^k(1) + t, theta^k(2), ... clipped at pi,
+    up to the first that reaches pi; pieces of zero length (the leading gap when u_0 == 0)
+    are dropped. The last labelled interval is clipped at pi.
     """
-    key = Key.from_secret(key)
     params = params or Params()
-    t, eps = params.t, params.eps
-    steps = params.max_intervals + 1
-    u = uniform_stream(key, 1 + 2 * steps)
-    starts, ends, labels = [0.0], [eps * u[0]], [0]
-    theta, m = eps * u[0], 0
-    while theta < math.pi:
-        w = 1 if u[1 + 2 * m] < 0.5 else -1
-        gap = eps * u[2 + 2 * m]
-        end = min(theta + t, math.pi)
-        starts.append(theta), ends.append(end), labels.append(w)
-        if end < math.pi:
-            g_end = min(end + gap, math.pi)
-            starts.append(end), ends.append(g_end), labels.append(0)
-        theta, m = theta + t + gap, m + 1
-    s, e, lab = np.array(starts), np.array(ends), np.array(labels, np.int8)
-    keep = e > s  # drop the empty leading gap when u_0 == 0
-    return Schedule(s[keep], e[keep], lab[keep])
+    u, bounds = _streams_covering_pi([key], params)
+    c = bounds[0]
+    last = int(np.argmax(c >= math.pi))  # the first boundary at or beyond pi
+    points = np.minimum(np.concatenate([[0.0], c[: last + 1]]), math.pi)
+    labels = np.zeros(last + 1, np.int8)
+    w = np.where(u[0, 1 : 2 * (last // 2) + 2 : 2] < 0.5, 1, -1)
+    labels[1::2] = w[: labels[1::2].size]
+    s, e = points[:-1], points[1:]
+    keep = e > s
+    return Schedule(s[keep], e[keep], labels[keep])
 
 
 class LabelledIntervals(NamedTuple):
@@ -203,20 +285,29 @@ class LabelledIntervals(NamedTuple):
 
 def labelled_intervals(key, params: Params | None = None) -> LabelledIntervals:
     """Labelled intervals of ``schedule(key, params)`` padded to ``params.max_intervals``."""
-    params = params or Params()
-    sch = schedule(key, params)
-    sel = sch.labels != 0
-    m = params.max_intervals
-    starts = np.full(m, 4.0, np.float32)
-    ends = np.full(m, 4.0, np.float32)
-    labels = np.zeros(m, np.int32)
-    k = int(sel.sum())
-    starts[:k], ends[:k], labels[:k] = sch.starts[sel], sch.ends[sel], sch.labels[sel]
-    return LabelledIntervals(starts, ends, labels)
+    return LabelledIntervals(*(a[0] for a in stack_intervals([key], params)))
 
 
 def stack_intervals(keys, params: Params | None = None) -> LabelledIntervals:
-    """``labelled_intervals`` of many keys stacked on a leading axis ``(K, M)``."""
+    """``labelled_intervals`` of many keys stacked on a leading axis ``(K, M)``.
+
+    Built for all keys at once (one hash call per key, then array operations); equal, entry
+    for entry, to the labelled pieces of ``schedule`` of each key.
+    """
     params = params or Params()
-    items = [labelled_intervals(k, params) for k in keys]
-    return LabelledIntervals(*(np.stack(col) for col in zip(*items, strict=True)))
+    m = params.max_intervals
+    keys = list(keys)
+    starts = np.full((len(keys), m), 4.0, np.float32)
+    ends = np.full((len(keys), m), 4.0, np.float32)
+    labels = np.zeros((len(keys), m), np.int32)
+    if not keys:
+        return LabelledIntervals(starts, ends, labels)
+    u, bounds = _streams_covering_pi(keys, params)
+    theta = bounds[:, 0::2]  # (K, S) starts theta^k(m)
+    end = np.minimum(bounds[:, 1::2], math.pi)
+    sel = (theta < math.pi) & (end > theta)
+    w = np.where(u[:, 1 : 2 * theta.shape[1] : 2] < 0.5, 1, -1).astype(np.int32)
+    row, col = np.nonzero(sel)
+    pos = np.cumsum(sel, axis=1)[row, col] - 1  # compact each key's intervals to the left
+    starts[row, pos], ends[row, pos], labels[row, pos] = theta[row, col], end[row, col], w[row, col]
+    return LabelledIntervals(starts, ends, labels)

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 import meshmark_jax as mm
-from meshmark_jax.keys import labelled_intervals, uniform_stream
+from meshmark_jax import keys as keys_module
+from meshmark_jax.keys import labelled_intervals, stack_intervals, uniform_stream, uniform_streams
 
 RAW = bytes(range(32))
 
@@ -93,3 +94,69 @@ def test_key_types_and_secrecy(tmp_path):
     (tmp_path / "bad.key").write_text("nonsense")
     with pytest.raises(mm.SecretError):
         mm.Key.from_file(tmp_path / "bad.key")
+
+
+def _loop_schedule(material: bytes, params):
+    """Sec. 3.2 step by step, one HMAC per uniform: the construction of release 0.1.0."""
+    t, eps = params.t, params.eps
+
+    def u(k):
+        digest = hmac.new(material, b"meshmark-jax/schedule/v1" + k.to_bytes(8, "big"),
+                          hashlib.sha256).digest()
+        return (int.from_bytes(digest[:8], "big") >> 11) * 2.0**-53
+
+    starts, ends, labels = [0.0], [eps * u(0)], [0]
+    theta, m = eps * u(0), 0
+    while theta < math.pi:
+        w = 1 if u(1 + 2 * m) < 0.5 else -1
+        gap = eps * u(2 + 2 * m)
+        end = min(theta + t, math.pi)
+        starts.append(theta), ends.append(end), labels.append(w)
+        if end < math.pi:
+            starts.append(end), ends.append(min(end + gap, math.pi)), labels.append(0)
+        theta, m = theta + t + gap, m + 1
+    s, e, lab = np.array(starts), np.array(ends), np.array(labels, np.int8)
+    keep = e > s
+    return s[keep], e[keep], lab[keep]
+
+
+EDGE_PARAMS = [mm.Params(), mm.Params.paper(), mm.Params(t_deg=179.0, eps_deg=179.0),
+               mm.Params(t_deg=0.05, eps_deg=0.01), mm.Params(t_deg=3.0, eps_deg=100.0),
+               mm.Params(t_deg=90.0, eps_deg=0.001)]  # fmt: skip
+
+
+@pytest.mark.parametrize("params", EDGE_PARAMS, ids=lambda p: f"t{p.t_deg}-eps{p.eps_deg}")
+def test_bulk_schedules_equal_the_step_by_step_loop_bit_for_bit(params):
+    secrets_ = [bytes(32), b"\xff" * 32, RAW] + [i.to_bytes(32, "big") for i in range(60)]
+    keys = [mm.Key(s) for s in secrets_]
+    iv = stack_intervals(keys, params)
+    assert iv.starts.shape == (len(keys), params.max_intervals)
+    for i, material in enumerate(secrets_):
+        s, e, lab = _loop_schedule(material, params)
+        got = mm.schedule(keys[i], params)
+        for a, b in zip(got, (s, e, lab), strict=True):
+            assert a.dtype == b.dtype and np.array_equal(a, b)
+        sel = lab != 0
+        n = int(sel.sum())
+        np.testing.assert_array_equal(iv.starts[i, :n], s[sel].astype(np.float32))
+        np.testing.assert_array_equal(iv.ends[i, :n], e[sel].astype(np.float32))
+        np.testing.assert_array_equal(iv.labels[i, :n], lab[sel])
+        assert np.all(iv.starts[i, n:] == 4.0) and np.all(iv.labels[i, n:] == 0)
+
+
+def test_bulk_stream_matches_hmac_and_covers_keys_needing_the_full_bound(monkeypatch):
+    keys = [mm.Key(i.to_bytes(32, "big")) for i in range(100)]  # threaded from 64 keys up
+    u = uniform_streams(keys, 7)
+    for i in (0, 63, 99):
+        np.testing.assert_array_equal(u[i], uniform_stream(keys[i], 7))
+        for k in (0, 1, 6):
+            digest = hmac.new(keys[i].material, b"meshmark-jax/schedule/v1"
+                              + k.to_bytes(8, "big"), hashlib.sha256).digest()
+            assert u[i, k] == (int.from_bytes(digest[:8], "big") >> 11) / 2**53
+    # without the margin about half the keys fall short of pi and are hashed again in full
+    params = mm.Params()
+    monkeypatch.setattr(keys_module, "STEP_MARGIN", (0.0, 0))
+    iv = stack_intervals(keys, params)
+    for i in range(100):
+        s, e, lab = _loop_schedule(keys[i].material, params)
+        np.testing.assert_array_equal(iv.labels[i, : int(np.count_nonzero(lab))], lab[lab != 0])
