@@ -1,11 +1,17 @@
 """meshmark-jax: blind robust watermarking of 3D meshes (Zafeiriou, Tefas, Pitas, ICIP 2005).
 
 Pipeline: mesh -> canonical frame -> neighbourhood operator -> key schedule -> embed / detect.
+
+The public names are loaded on first use (PEP 562 module ``__getattr__``): ``import
+meshmark_jax`` itself imports neither JAX nor SciPy, so the ``meshmark`` command answers
+``--help`` at once, and ``meshmark_jax.detect`` pulls in JAX and the detector only, never the
+evaluation code (experiments, plots, attacks, metrics, scans) or its dependencies.
 """
 
-from .analysis import Analysis, analyse
-from .detect import Detection, DetectionBatch, detect, detect_many
-from .embed import embed
+from __future__ import annotations
+
+import importlib
+
 from .errors import (
     MeshFormatError,
     MeshGeometryError,
@@ -14,15 +20,45 @@ from .errors import (
     OutputExistsError,
     SecretError,
 )
-from .evaluation import ExperimentResult, run_experiment
-from .frame import Frame, canonical_frame
-from .io import bundled_mesh_path, load_mesh, save_mesh
-from .keys import Key, Schedule, schedule
-from .mesh import Mesh, make_mesh
-from .params import Params
-from .soft import SoftDetection, soft_ratio
 
 __version__ = "0.1.0"
+
+#: public name -> the submodule defining it (imported when the name is first used)
+_LAZY = {
+    "Analysis": "analysis", "analyse": "analysis",
+    "Detection": "detect", "DetectionBatch": "detect", "detect": "detect",
+    "detect_many": "detect",
+    "embed": "embed",
+    "ExperimentResult": "evaluation", "run_experiment": "evaluation",
+    "Frame": "frame", "canonical_frame": "frame",
+    "Key": "keys", "Schedule": "keys", "schedule": "keys",
+    "Mesh": "mesh", "make_mesh": "mesh",
+    "bundled_mesh_path": "io", "load_mesh": "io", "save_mesh": "io",
+    "Params": "params",
+    "SoftDetection": "soft", "soft_ratio": "soft",
+}  # fmt: skip
+#: submodules reachable as attributes without an explicit import
+_SUBMODULES = frozenset({
+    "analysis", "attacks", "batched", "cli", "detect", "embed", "experiment", "frame", "io",
+    "keys",
+    "mesh", "metrics", "operator", "optimize", "padding", "params", "plots", "scan", "soft",
+    "statistics",
+})  # fmt: skip
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        value = getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+        globals()[name] = value  # later lookups skip this function
+        return value
+    if name in _SUBMODULES:
+        return importlib.import_module(f".{name}", __name__)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY) | _SUBMODULES)
+
 
 __all__ = [
     "Analysis", "Detection", "DetectionBatch", "ExperimentResult", "Frame", "Key", "Mesh",

@@ -23,6 +23,7 @@ from .operator import (
     build_neighbourhood,
     residual,
 )
+from .padding import padded_size
 from .params import Params
 from .statistics import Samples
 
@@ -30,12 +31,13 @@ __all__ = [
     "analyse",
     "analyse_arrays",
     "Analysis",
-    "bucket_size",
     "Connectivity",
     "connectivity",
     "distinct_faces",
     "neighbourhood_operator",
 ]
+#: Smallest padded length of the vertex, face and edge arrays.
+MIN_PADDED = 256
 
 
 class Analysis(NamedTuple):
@@ -106,7 +108,7 @@ def connectivity(
             Detection leaves it off: a single analysis searches exactly the radius.
     """
     params = params or Params()
-    faces = jnp.asarray(distinct_faces(mesh.faces), jnp.int32)
+    faces = jax.device_put(distinct_faces(mesh.faces).astype(np.int32))
     op = build_neighbourhood(mesh, "umbrella") if params.operator == "umbrella" else None
     ball = None
     if for_moves and params.operator == "ball":
@@ -150,8 +152,8 @@ def analyse(
         params: settings (``moments``, ``operator``, ``radius``).
         conn: prebuilt ``connectivity(mesh, params)`` for the same faces (the embedding
             passes build it once on the unmoved mesh, with ``for_moves=True``).
-        pad: pad vertices, faces and edges to bucketed sizes (``bucket_size``) so meshes of
-            similar size share one compilation. Padding never changes what the detector
+        pad: pad vertices, faces and edges to bucketed sizes (``padding.padded_size``) so
+            meshes of similar size share one compilation. Padding never changes what the detector
             sees: extra vertices sit at the vertex centroid in no face and no edge (so they
             are not ``valid``), extra faces are the zero-area triangle (0, 0, 0) and extra
             edges have weight 0; the frame is unchanged (vertex moments only rescale). The
@@ -167,36 +169,32 @@ def analyse(
         op = build_neighbourhood(
             Mesh(v32.astype(np.float64), mesh.faces), params.operator, params.radius, conn.ball
         )
-    vertices, faces = jnp.asarray(v32), conn.faces
     if pad:
         vertices, faces, op = _padded(v32, np.asarray(conn.faces), op)
+    else:
+        vertices, faces = jax.device_put(v32), conn.faces
     frame, r, theta, d, valid = analyse_arrays(vertices, faces, op, params.moments)
     return Analysis(frame, r, theta, d, valid, norm)
 
 
-def bucket_size(n: int, minimum: int = 256) -> int:
-    """Round ``n`` up to a multiple of 2^(bit_length(n) - 5): at most ~6 % padding."""
-    quantum = max(minimum, 1 << max(0, int(n).bit_length() - 5))
-    return max(quantum, -(-int(n) // quantum) * quantum)
-
-
 def _padded(v32: np.ndarray, faces: np.ndarray, op: Neighbourhood):
-    """Vertices, faces and operator padded to ``bucket_size`` (see ``analyse(pad=True)``)."""
+    """Vertices, faces and operator padded to ``padded_size`` (see ``analyse(pad=True)``)."""
     n, f, e = v32.shape[0], faces.shape[0], int(op.senders.shape[0])
-    n_pad, f_pad, e_pad = bucket_size(n), bucket_size(f), bucket_size(e)
+    n_pad, f_pad, e_pad = (padded_size(x, MIN_PADDED) for x in (n, f, e))
     vertices = np.empty((n_pad, 3), np.float32)
     vertices[:n] = v32
     vertices[n:] = v32.astype(np.float64).mean(axis=0).astype(np.float32)
     faces_pad = np.zeros((f_pad, 3), np.int32)
     faces_pad[:f] = faces
     extra = e_pad - e
+    # padded on the host and sent in one transfer (eager jnp ops would compile per shape)
     op_pad = Neighbourhood(
-        jnp.concatenate([op.senders, jnp.zeros(extra, jnp.int32)]),
-        jnp.concatenate([op.receivers, jnp.zeros(extra, jnp.int32)]),
-        jnp.concatenate([op.weights, jnp.zeros(extra, jnp.float32)]),
-        jnp.concatenate([op.valid, jnp.zeros(n_pad - n, bool)]),
+        np.concatenate([np.asarray(op.senders), np.zeros(extra, np.int32)]),
+        np.concatenate([np.asarray(op.receivers), np.zeros(extra, np.int32)]),
+        np.concatenate([np.asarray(op.weights), np.zeros(extra, np.float32)]),
+        np.concatenate([np.asarray(op.valid), np.zeros(n_pad - n, bool)]),
     )
-    return jnp.asarray(vertices), jnp.asarray(faces_pad), op_pad
+    return jax.device_put((vertices, faces_pad, op_pad))
 
 
 def distinct_faces(faces: np.ndarray) -> np.ndarray:

@@ -27,9 +27,10 @@ with.
 The sums of squares are more accurate than the reference's float32 ``segment_sum``, so a
 vertex lying within float32 rounding of b sigma can, rarely, be counted on the other side.
 
-Vertex counts are padded to size buckets (powers of two and 1.5 times powers of two), so meshes
-of similar size share one compilation, and keys are processed ``chunk`` at a time by one
-compiled function, so memory stays bounded whatever the number of keys.
+Vertex counts are padded to size buckets (``padding.padded_size``), so meshes of similar size
+share one compilation, and keys are processed ``chunk`` at a time by one compiled function
+(the last chunk padded), so every key count runs one compilation per bucket and memory stays
+bounded whatever the number of keys.
 """
 
 from __future__ import annotations
@@ -43,7 +44,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from .errors import MeshmarkError
-from .keys import LabelledIntervals
+from .keys import LabelledIntervals, likely_intervals
+from .padding import padded_size
+from .params import Params
 from .score import DetectionArrays, detection_from_stats
 from .statistics import IntervalStats, Thresholds, sigma_estimate, usable_rule
 
@@ -51,7 +54,6 @@ __all__ = [
     "DEFAULT_CHUNK",
     "GridIndex",
     "SortedMesh",
-    "bucket_size",
     "count_below",
     "count_less",
     "detect_sorted",
@@ -69,9 +71,10 @@ MIN_BUCKET = 1024
 #: 35k and 134k vertices, radix 4 beats radix 2 (more levels) and radix 16 (a 4x larger
 #: table to build) on build + 1000 keys.
 DIGIT_BITS = 2
-#: Keys per compiled step. Measured on 35k vertices (1000 keys): 512 is 25 % faster than
-#: 1024 (the working set of a chunk stays in cache) and no slower than 128 or 256.
-DEFAULT_CHUNK = 512
+#: Keys per compiled step, whatever the number of keys (the last chunk is padded), so one
+#: compilation serves every key count. Measured on 35k vertices (1000 keys): 512 is 25 %
+#: faster than 1024 (the working set of a chunk stays in cache) and no faster than 128.
+DEFAULT_CHUNK = 128
 #: Interval columns are trimmed to a multiple of this (t = 0.7 deg pads 258 columns for the
 #: ~206 labelled intervals a key has; trimming to 224 saves 13 % of the per-key work).
 TRIM = 16
@@ -120,14 +123,6 @@ class SortedMesh(NamedTuple):
     prefix: jax.Array
     d: GridIndex
     wavelet: jax.Array
-
-
-def bucket_size(n: int) -> int:
-    """Padded vertex count: the smallest 2^k or 1.5 * 2^k >= max(n, ``MIN_BUCKET``)."""
-    size = MIN_BUCKET
-    while size < n:
-        size = size * 3 // 2 if size & (size - 1) == 0 else size * 4 // 3
-    return size
 
 
 def _order_key_np(x: np.ndarray) -> np.ndarray:
@@ -282,14 +277,14 @@ def sorted_mesh(theta, d, valid, size: int | None = None) -> SortedMesh:
 
     Args:
         theta, d, valid: ``(n,)`` from ``Analysis`` (float32, float32, bool).
-        size: padded vertex count (``bucket_size`` of the valid count if omitted).
+        size: padded vertex count (``padded_size(valid count, MIN_BUCKET)`` if omitted).
     """
     theta = np.asarray(theta, np.float32)
     d = np.asarray(d, np.float32)
     valid = np.asarray(valid, bool)
     theta, d = theta[valid], d[valid]
     n = theta.shape[0]
-    size = bucket_size(n) if size is None else int(size)
+    size = padded_size(n, MIN_BUCKET) if size is None else int(size)
     if size < n:
         raise MeshmarkError(f"padded size must be >= the {n} valid vertices, got {size}")
     # Tie order is irrelevant: every query is a count by value (ties fall on one side of any
@@ -356,18 +351,23 @@ def detect_sorted(
     intervals: LabelledIntervals,
     thresholds: Thresholds,
     chunk: int = DEFAULT_CHUNK,
+    params: Params | None = None,
 ) -> DetectionArrays:
     """``DetectionArrays`` of K keys (``(K, M)`` intervals) as NumPy ``(K,)`` arrays.
 
     Keys go through one compiled function ``chunk`` at a time (the last chunk is padded by
     repeating its last key), so compilation depends on (bucket, trimmed M, chunk) only.
+    ``params`` (the schedule's settings) fixes the trimmed M for nearly every key set.
     """
     k = intervals.starts.shape[0]
-    chunk = max(1, min(int(chunk), 1 << max(k - 1, 0).bit_length()))
+    chunk = max(1, int(chunk))
     # Padding columns (label 0, after every key's labelled intervals) cost as much as real
-    # ones; keep only up to the longest key, rounded up to TRIM so few shapes are compiled.
+    # ones; keep only up to the longest key, rounded up to TRIM. Nearly every key set fits
+    # ``likely_intervals``, so nearly every call has the same width, one compiled shape.
     labels = np.asarray(intervals.labels)
     used = int(np.max(np.nonzero(labels.any(axis=0))[0], initial=-1)) + 1
+    if params is not None:
+        used = max(used, likely_intervals(params))
     width = min(labels.shape[1], max(TRIM, -(-used // TRIM) * TRIM))
     intervals = LabelledIntervals(*(np.asarray(a)[:, :width] for a in intervals))
     outs = []

@@ -20,6 +20,7 @@ from .errors import MeshmarkError
 from .frame import eigen_gap
 from .keys import Key, LabelledIntervals, labelled_intervals, stack_intervals
 from .mesh import Mesh
+from .padding import padded_size
 from .params import Params
 from .score import DetectionArrays, detection_arrays, p_value_from_z, z_threshold
 from .statistics import Thresholds
@@ -160,7 +161,7 @@ def detect(
                             watermarked=bool(p <= params.alpha and det.n_intervals > 0),
                             frames_tested=found.frames_tested, axis_turn_deg=found.turn_deg,
                             center_shift=found.shift)  # fmt: skip
-    an = mesh if isinstance(mesh, Analysis) else analyse(mesh, params)
+    an = mesh if isinstance(mesh, Analysis) else analyse(mesh, params, pad=True)
     gap = check_axis(an)
     iv = labelled_intervals(Key.from_secret(key), params)
     arr = detect_one_arrays(an.samples, iv, Thresholds.of(params))
@@ -199,7 +200,7 @@ def detect_many(
 
     ``method="sorted"`` (default) builds per-mesh structures once (theta sorted, prefix
     sums, a wavelet matrix of d_r; see ``batched``) and costs O(M log n) per key, ``chunk``
-    keys (default 512) per compiled step. ``method="vmap"`` is the plain ``vmap`` of the
+    keys (default 128) per compiled step. ``method="vmap"`` is the plain ``vmap`` of the
     one-key detector, ``chunk`` keys (default 128) at a time with ``lax.map``, scratch
     memory about ``chunk * n`` values. Both give ``detect``'s numbers for every key.
     ``method="auto"`` (default) takes "sorted" from ``SORTED_MIN_KEYS`` keys up, where the
@@ -248,12 +249,12 @@ def many_arrays(
         method = "sorted" if iv.starts.shape[0] >= SORTED_MIN_KEYS else "vmap"
     if method == "sorted":
         return detect_sorted(sorted_mesh(an.theta, an.d, an.valid), iv, Thresholds.of(params),
-                             chunk=chunk or DEFAULT_CHUNK)  # fmt: skip
+                             chunk=chunk or DEFAULT_CHUNK, params=params)  # fmt: skip
     if method != "vmap":
         raise MeshmarkError(f"unknown detect_many method {method!r} (auto, sorted, vmap)")
-    chunk = chunk or 128
     k = iv.starts.shape[0]
-    pad = (-k) % chunk
+    chunk = min(chunk or 128, padded_size(k))  # key counts of one bucket share a compilation
+    pad = -(-padded_size(k) // chunk) * chunk - k
     if pad:
         iv = LabelledIntervals(*(np.concatenate([a, np.repeat(a[-1:], pad, 0)]) for a in iv))
     out = _detect_batch(an.samples, iv, Thresholds.of(params), chunk)

@@ -211,6 +211,19 @@ def _boundaries(u: np.ndarray, params: Params) -> np.ndarray:
 STEP_MARGIN = (6.0, 4)
 
 
+def likely_intervals(params: Params) -> int:
+    """A count of labelled intervals that keys exceed with probability far below 1e-6.
+
+    A schedule takes about pi / (t + eps / 2) steps (the gaps are U(0, eps)); this adds
+    ``STEP_MARGIN`` (standard deviations of that count, then a constant). Used to size
+    work and shapes; nothing relies on it being a strict bound.
+    """
+    step = params.t + params.eps / 2
+    typical = math.pi / step
+    spread = math.sqrt(typical / 12) * params.eps / step
+    return int(typical + STEP_MARGIN[0] * spread) + STEP_MARGIN[1]
+
+
 def _streams_covering_pi(keys, params: Params) -> tuple[np.ndarray, np.ndarray]:
     """Streams ``u (K, 2S + 1)`` long enough that every key's schedule reaches pi, and
     their ``_boundaries``.
@@ -221,9 +234,7 @@ def _streams_covering_pi(keys, params: Params) -> tuple[np.ndarray, np.ndarray]:
     """
     keys = [Key.from_secret(k) for k in keys]
     full = params.max_intervals + 1
-    typical = math.pi / (params.t + params.eps / 2)
-    spread = math.sqrt(typical / 12) * params.eps / (params.t + params.eps / 2)
-    steps = min(full, int(typical + STEP_MARGIN[0] * spread) + STEP_MARGIN[1])
+    steps = min(full, likely_intervals(params))
     u = uniform_streams(keys, 1 + 2 * steps)
     bounds = _boundaries(u, params)
     short = np.nonzero(bounds[:, -1] < math.pi)[0]

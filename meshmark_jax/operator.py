@@ -306,12 +306,11 @@ def build_neighbourhood(
     row = np.bincount(receivers, weights=weights, minlength=n)
     valid = row > 0
     weights = weights / np.where(valid, row, 1.0)[receivers]
-    return Neighbourhood(
-        jnp.asarray(senders, jnp.int32),
-        jnp.asarray(receivers, jnp.int32),
-        jnp.asarray(weights, jnp.float32),
-        jnp.asarray(valid),
-    )
+    # device_put of host arrays already in their dtype: jnp.asarray would compile a copy
+    return Neighbourhood(*jax.device_put((
+        np.asarray(senders, np.int32), np.asarray(receivers, np.int32),
+        np.asarray(weights, np.float32), np.asarray(valid),
+    )))  # fmt: skip
 
 
 def neighbour_mean(op: Neighbourhood, x: jax.Array) -> jax.Array:

@@ -8,6 +8,7 @@ import pytest
 import meshmark_jax as mm
 from meshmark_jax import batched
 from meshmark_jax.keys import LabelledIntervals, labelled_intervals, stack_intervals
+from meshmark_jax.padding import padded_size
 from meshmark_jax.statistics import Samples, Thresholds, interval_statistics
 
 from .conftest import shared_mesh_path
@@ -72,7 +73,7 @@ def test_count_below_equals_searchsorted(inclusive):
         rng.standard_normal(3000) * 1e-3, np.zeros(50), -np.zeros(20), np.full(40, 2.5e-4),
         rng.standard_normal(30) * 10.0, [1e-30, -1e-30, 3.0e38],
     ]).astype(np.float32)  # fmt: skip
-    grid = batched.grid_index(values, batched.bucket_size(values.size))
+    grid = batched.grid_index(values, padded_size(values.size, batched.MIN_BUCKET))
     queries = np.concatenate([values[::7], rng.standard_normal(500) * 1e-3, [0.0, -0.0, -1e9,
                               1e9, np.inf, -np.inf, 2.5e-4]]).astype(np.float32)  # fmt: skip
     got = jax.jit(batched.count_below)(grid, jnp.asarray(queries), inclusive)
@@ -160,8 +161,8 @@ def test_meshes_in_one_bucket_share_one_compilation(spot):
     theta, d, valid = _arrays(an)
     iv = stack_intervals(range(8), params)
     fewer = valid.copy()
-    fewer[::5] = False  # 2344 of 2930 vertices: the same 3072 bucket
-    assert batched.bucket_size(int(valid.sum())) == batched.bucket_size(int(fewer.sum()))
+    fewer[::10] = False  # 2637 of 2930 vertices: the same 3072 bucket
+    assert padded_size(int(valid.sum()), 1024) == padded_size(int(fewer.sum()), 1024) == 3072
     batched.detect_sorted(batched.sorted_mesh(theta, d, valid), iv, Thresholds.of(params),
                           chunk=8)
     before = batched._chunk_detect._cache_size()
@@ -174,9 +175,12 @@ def test_meshes_in_one_bucket_share_one_compilation(spot):
     np.testing.assert_allclose(out.z, ref.z, rtol=1e-4, atol=1e-4)
 
 
-def test_bucket_sizes():
-    assert [batched.bucket_size(n) for n in (1, 1024, 1025, 1537, 2049, 34834, 134345)] == [
-        1024, 1024, 1536, 2048, 3072, 49152, 196608]
+def test_padding_rule_and_a_too_small_size():
+    sizes = [padded_size(n, 1024) for n in (1, 1024, 1025, 1537, 2049, 34834, 134345)]
+    assert sizes == [1024, 1024, 1280, 1792, 2560, 40960, 163840]
+    every = [padded_size(n) for n in range(1, 20_000)]
+    assert all(n <= s <= max(4, 1.25 * n) for n, s in enumerate(every, 1))
+    assert sorted({padded_size(n) for n in range(1025, 2049)}) == [1280, 1536, 1792, 2048]
     with pytest.raises(ValueError, match="padded size"):
         batched.sorted_mesh(np.zeros(10, np.float32), np.zeros(10, np.float32),
                             np.ones(10, bool), size=8)
