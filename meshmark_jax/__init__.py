@@ -11,6 +11,8 @@ evaluation code (experiments, plots, attacks, metrics, scans) or its dependencie
 from __future__ import annotations
 
 import importlib
+import sys
+import types
 
 from .errors import (
     MeshFormatError,
@@ -44,6 +46,20 @@ _SUBMODULES = frozenset({
     "mesh", "metrics", "operator", "optimize", "padding", "params", "plots", "scan", "soft",
     "statistics",
 })  # fmt: skip
+
+
+class _Package(types.ModuleType):
+    """The package's module type: importing the submodule ``detect`` (or ``embed``) binds it
+    on the package, where the function of the same name must stay (as an eager
+    ``from .detect import detect`` left it)."""
+
+    def __setattr__(self, name: str, value) -> None:
+        if isinstance(value, types.ModuleType) and _LAZY.get(name) == name:
+            value = getattr(value, name)
+        super().__setattr__(name, value)
+
+
+sys.modules[__name__].__class__ = _Package
 
 
 def __getattr__(name: str):

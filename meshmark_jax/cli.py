@@ -21,12 +21,15 @@ import time
 import warnings
 from pathlib import Path
 
+from . import __version__
 from .errors import MeshGeometryError, MeshmarkError, SecretError
 
 __all__ = ["EXIT_USAGE", "build_parser", "cmd_demo", "cmd_detect", "cmd_embed",
     "cmd_experiment", "cmd_keygen", "cmd_keys_add", "cmd_scan", "main"]  # fmt: skip
 
 EXIT_USAGE = 2
+#: Subcommands that run JAX, so take the compilation cache flags (``compile_cache``).
+JAX_COMMANDS = ("embed", "detect", "demo", "experiment", "scan")
 
 
 def _add_key_args(p: argparse.ArgumentParser) -> None:
@@ -320,6 +323,7 @@ def cmd_keys_add(args) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="meshmark", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--version", action="version", version=f"meshmark {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("keygen", help="write a new random key file (owner-only permissions)")
@@ -395,7 +399,29 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("key_files", nargs="+", type=Path, help="key files from 'meshmark keygen'")
     p.add_argument("--name", help="name to report the key under (default: file stem)")
     p.set_defaults(func=cmd_keys_add)
+    for name in JAX_COMMANDS:
+        _add_cache_args(sub.choices[name])
     return parser
+
+
+def _add_cache_args(p: argparse.ArgumentParser) -> None:
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--jax-cache", metavar="DIR",
+                   help="compilation cache folder (default: $MESHMARK_JAX_CACHE, else "
+                        "~/.cache/meshmark-jax/jax)")  # fmt: skip
+    g.add_argument("--no-jax-cache", action="store_true", help="compile without the cache")
+
+
+def _use_compile_cache(args) -> None:
+    """Turn on JAX's persistent compilation cache for a JAX subcommand (and its workers)."""
+    if not hasattr(args, "no_jax_cache"):
+        return
+    from . import compile_cache
+
+    path = compile_cache.resolve(args.jax_cache, args.no_jax_cache)
+    if path is not None:
+        path = compile_cache.enable(path)
+    os.environ[compile_cache.ENV] = str(path) if path is not None else "off"  # scan workers
 
 
 def _one_line_warning(message, category, filename, lineno, file=None, line=None):
@@ -408,6 +434,7 @@ def main(argv=None) -> int:
     try:
         with warnings.catch_warnings():
             warnings.showwarning = _one_line_warning
+            _use_compile_cache(args)
             return args.func(args)
     except MeshmarkError as exc:
         print(f"meshmark: error: {' '.join(str(exc).split())}", file=sys.stderr)

@@ -206,6 +206,9 @@ _WORKER_STATE: tuple | None = None
 
 def _init_worker(intervals, names, fingerprints, params, search="robust") -> None:
     global _WORKER_STATE
+    from .compile_cache import enable_from_environment
+
+    enable_from_environment()  # the command line's cache choice, passed on by environment
     _WORKER_STATE = (intervals, names, fingerprints, params, search)
 
 

@@ -1,9 +1,13 @@
+import os
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 import meshmark_jax as mm
+
+# CLI tests run in-process: keep them off the user's compilation cache (compile_cache.py)
+os.environ["MESHMARK_JAX_CACHE"] = "off"
 
 SHARED_MESHES = Path(__file__).resolve().parents[2] / "shared" / "meshes"
 
