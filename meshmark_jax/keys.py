@@ -27,6 +27,7 @@ import math
 import os
 import secrets
 import unicodedata
+import weakref
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -299,20 +300,41 @@ def labelled_intervals(key, params: Params | None = None) -> LabelledIntervals:
     return LabelledIntervals(*(a[0] for a in stack_intervals([key], params)))
 
 
+#: Each live ``Key``'s labelled intervals per ``Params`` (weak: dropped with the key, so the
+#: cache holds no secret longer than the caller does).
+_INTERVALS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
 def stack_intervals(keys, params: Params | None = None) -> LabelledIntervals:
     """``labelled_intervals`` of many keys stacked on a leading axis ``(K, M)``.
 
     Built for all keys at once (one hash call per key, then array operations); equal, entry
-    for entry, to the labelled pieces of ``schedule`` of each key.
+    for entry, to the labelled pieces of ``schedule`` of each key. The rows of a ``Key``
+    object are kept while that object lives, so a caller that tests many meshes against one
+    list of keys builds each schedule once.
     """
     params = params or Params()
+    keys = [Key.from_secret(k) for k in keys]
     m = params.max_intervals
-    keys = list(keys)
     starts = np.full((len(keys), m), 4.0, np.float32)
     ends = np.full((len(keys), m), 4.0, np.float32)
     labels = np.zeros((len(keys), m), np.int32)
-    if not keys:
-        return LabelledIntervals(starts, ends, labels)
+    known = [_INTERVALS.get(k, {}).get(params) for k in keys]
+    todo = [i for i, row in enumerate(known) if row is None]
+    for i, row in enumerate(known):
+        if row is not None:
+            starts[i, : row[0].size], ends[i, : row[0].size], labels[i, : row[0].size] = row
+    if todo:
+        _build_intervals([keys[i] for i in todo], params, starts, ends, labels, todo)
+    for i in todo:
+        n = int(np.count_nonzero(labels[i]))
+        row = (starts[i, :n].copy(), ends[i, :n].copy(), labels[i, :n].copy())
+        _INTERVALS.setdefault(keys[i], {})[params] = row
+    return LabelledIntervals(starts, ends, labels)
+
+
+def _build_intervals(keys, params, starts, ends, labels, rows) -> None:
+    """Write the labelled intervals of ``keys`` into rows ``rows`` of the padded arrays."""
     u, bounds = _streams_covering_pi(keys, params)
     theta = bounds[:, 0::2]  # (K, S) starts theta^k(m)
     end = np.minimum(bounds[:, 1::2], math.pi)
@@ -320,5 +342,5 @@ def stack_intervals(keys, params: Params | None = None) -> LabelledIntervals:
     w = np.where(u[:, 1 : 2 * theta.shape[1] : 2] < 0.5, 1, -1).astype(np.int32)
     row, col = np.nonzero(sel)
     pos = np.cumsum(sel, axis=1)[row, col] - 1  # compact each key's intervals to the left
-    starts[row, pos], ends[row, pos], labels[row, pos] = theta[row, col], end[row, col], w[row, col]
-    return LabelledIntervals(starts, ends, labels)
+    out = np.asarray(rows)[row]
+    starts[out, pos], ends[out, pos], labels[out, pos] = theta[row, col], end[row, col], w[row, col]

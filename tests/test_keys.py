@@ -160,3 +160,24 @@ def test_bulk_stream_matches_hmac_and_covers_keys_needing_the_full_bound(monkeyp
     for i in range(100):
         s, e, lab = _loop_schedule(keys[i].material, params)
         np.testing.assert_array_equal(iv.labels[i, : int(np.count_nonzero(lab))], lab[lab != 0])
+
+
+def test_schedules_of_live_keys_are_built_once_and_dropped_with_them(monkeypatch):
+    import gc
+
+    keys = [mm.Key(bytes([7]) * 31 + bytes([i])) for i in range(5)]
+    first = stack_intervals(keys)
+    built = []
+    real = keys_module._build_intervals
+    monkeypatch.setattr(keys_module, "_build_intervals",
+                        lambda ks, *rest: built.append(len(ks)) or real(ks, *rest))  # fmt: skip
+    again = stack_intervals(keys + [mm.Key(bytes(31) + b"\x63")])
+    assert built == [1]  # only the new key is built
+    for a, b in zip(first, again, strict=True):
+        np.testing.assert_array_equal(a, b[:5])
+    stack_intervals(keys, mm.Params.paper())
+    assert built == [1, 5]  # another Params is another schedule
+    held = len(keys_module._INTERVALS)
+    del keys
+    gc.collect()
+    assert len(keys_module._INTERVALS) <= held - 5
