@@ -1,24 +1,35 @@
-"""Many-key detection throughput: ``detect_many`` beside two NumPy baselines.
+"""Many-key detection as users call it: ``detect_many(mesh, [Key, ...])`` end to end, beside
+the kernel and two NumPy baselines, all timed in one process.
 
-    python benchmarks/bench_detect.py            # full table (about 10 minutes on 2 cores)
+    python benchmarks/bench_detect.py            # bunny and horse x 1000 keys, igea x 10,000
     python benchmarks/bench_detect.py --quick    # spot and bunny, 200 keys
+    python benchmarks/bench_detect.py --runs bunny:1000,igea:1000
 
 Each (mesh, keys) runs in a fresh subprocess that times every method, interleaved over
 ``--rounds`` rounds (the machine is shared: the best round of each is kept, CPU time is
-recorded beside wall time); the peak RSS (``ru_maxrss``) of ``detect_many`` comes from
+recorded beside wall time); the peak RSS (``ru_maxrss``) of the end-to-end call comes from
 another subprocess that runs nothing else. Methods:
 
-- ``detect_many``: the library's default (``method="sorted"``, batched.py); the time includes
-  building the per-mesh structures; compile time is the first call minus a warm call.
+- ``end_to_end``: ``detect_many(mesh, keys)`` from a loaded ``Mesh`` and fresh ``Key``
+  objects: key schedules, analysis, per-mesh structures and detection. Its ``cold`` figure is
+  the first call of the process (everything compiled then, no compilation cache); the warm
+  figure is the best later call, each with new ``Key`` objects (schedules built again).
+- ``end_to_end_known_keys``: the same call with ``Key`` objects seen before in the process
+  (their schedules are kept while they live: a list of keys tested against many meshes).
+- ``detect_many``: the kernel figure: from an ``Analysis`` and prebuilt schedules (the time
+  includes building the per-mesh structures); compile time is the first call minus a warm one.
 - ``vmap``: ``detect_many(method="vmap")``, the plain ``vmap`` of the one-key detector.
 - ``numpy_naive``: a NumPy loop over keys, each a pass over all vertices (searchsorted of
-  every theta into the intervals, ``bincount`` per interval), as statistics.py does it.
+  every theta into the intervals, ``bincount`` per interval), as statistics.py does it;
+  schedules and analysis given free.
 - ``numpy_sorted``: theta sorted once with float64 prefix sums; per key, searchsorted of the
-  interval bounds and a vectorised pass over the vertices inside the intervals.
+  interval bounds and a vectorised pass over the vertices inside the intervals; schedules and
+  analysis given free.
 
-The naive loop and vmap get one warm run on at most 1000 keys; a 10,000-key row of theirs is
-that per-key time times 10,000 (marked). vmap is skipped on igea (minutes).
-Throughput is keys x vertices per second. Results: benchmarks/results/bench_detect.json.
+The end-to-end row also records where its time goes (schedules, analysis, per-mesh build,
+detection), each timed alone in the same process. The naive loop and vmap get one warm run on
+at most 1000 keys; a 10,000-key row of theirs is that per-key time times 10,000 (marked).
+vmap is skipped on igea (minutes). Results: benchmarks/results/bench_detect.json.
 """
 
 from __future__ import annotations
@@ -43,7 +54,9 @@ from tests import reference  # noqa: E402  (the NumPy reference of the formulas)
 
 SHARED = ROOT.parent / "shared" / "meshes"
 MESHES = {"spot": "spot.obj", "fandisk": "fandisk.obj", "bunny": "stanford-bunny.obj",
-          "igea": "igea.ply"}  # fmt: skip
+          "horse": "horse.ply", "igea": "igea.ply"}  # fmt: skip
+#: (mesh, keys) of the default run: 35-50k vertices at 1000 keys, 134k at 10,000
+RUNS = "bunny:1000,horse:1000,igea:10000"
 
 
 # ---------------------------------------------------------------- NumPy baselines
@@ -134,16 +147,33 @@ def worker(mesh_name: str, n_keys: int, methods: list[str], cache: Path, rounds:
 
     params = mm.Params()
     mesh = mm.load_mesh(SHARED / MESHES[mesh_name])
+    base = 10**6  # fresh Key objects per call: material from a counter never used twice
+
+    def fresh_keys():
+        nonlocal base
+        base += n_keys
+        return [mm.Key.from_secret(base + i) for i in range(n_keys)]
+
+    cold = None
+    if "end_to_end" in methods:  # first thing the process does: every compilation inside
+        keys = fresh_keys()
+        cold = _clock(lambda: mm.detect_many(mesh, keys, params))
     an = mm.analyse(mesh, params)
     jax.block_until_ready(an.d)
     with np.load(cache / "intervals.npz") as z:
         iv = LabelledIntervals(z["starts"][:n_keys], z["ends"][:n_keys], z["labels"][:n_keys])
+    known = [mm.Key.from_secret(i) for i in range(1, n_keys + 1)]  # the keys of intervals.npz
     theta, d, valid = (np.asarray(a) for a in (an.theta, an.d, an.valid))
     rss_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     slow_keys = min(n_keys, 1000)  # the naive loop and vmap are timed on at most 1000 keys
     slow_iv = LabelledIntervals(*(a[:slow_keys] for a in iv))
 
     def run(method):
+        if method == "end_to_end":
+            keys = fresh_keys()
+            return mm.detect_many(mesh, keys, params).z
+        if method == "end_to_end_known_keys":
+            return mm.detect_many(mesh, known, params).z
         if method == "detect_many":
             return mm.detect_many(an, iv, params).z
         if method == "vmap":
@@ -157,6 +187,9 @@ def worker(mesh_name: str, n_keys: int, methods: list[str], cache: Path, rounds:
         wall, _, z = _clock(lambda m=method: run(m))
         rows[method] = {"mesh": mesh_name, "vertices": mesh.n_vertices, "keys": n_keys,
                         "method": method, "first_s": wall, "walls": [], "cpus": []}  # fmt: skip
+        if method == "end_to_end":  # its keys are not those of the others: no z file
+            rows[method]["cold_s"], rows[method]["cold_cpu_s"] = cold[0], cold[1]
+            continue
         np.save(cache / f"z-{mesh_name}-{n_keys}-{method}.npy", np.asarray(z, np.float64))
     for r in range(rounds):
         for method in methods:
@@ -180,6 +213,8 @@ def worker(mesh_name: str, n_keys: int, methods: list[str], cache: Path, rounds:
         wall, _, sm = _clock(lambda: jax.block_until_ready(
             batched.sorted_mesh(an.theta, an.d, an.valid)))
         rows["detect_many"].update(build_s=wall, bucket=int(sm.prefix.shape[0] - 1))
+    if "end_to_end" in rows:
+        rows["end_to_end"]["parts"] = _parts(mm, batched, mesh, fresh_keys, params, rounds)
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     for row in out:
         row["process_peak_rss_mib"] = peak
@@ -187,18 +222,43 @@ def worker(mesh_name: str, n_keys: int, methods: list[str], cache: Path, rounds:
     return out
 
 
+def _parts(mm, batched, mesh, fresh_keys, params, rounds: int) -> dict:
+    """Best-of-``rounds`` wall seconds of each stage of the end-to-end call, alone."""
+    import jax
+
+    from meshmark_jax.detect import _check_axis
+    from meshmark_jax.keys import stack_intervals
+
+    best: dict[str, float] = {}
+
+    def clock(name, fn):
+        wall, _, out = _clock(fn)
+        best[name] = min(best.get(name, wall), wall)
+        return out
+
+    for _ in range(max(rounds, 1)):
+        keys = fresh_keys()
+        iv = clock("schedules_s", lambda k=keys: stack_intervals(k, params))
+        an = clock("analysis_s", lambda: jax.block_until_ready(
+            mm.analyse(mesh, params, pad=True)))  # fmt: skip
+        _check_axis(an)
+        sm = clock("mesh_build_s", lambda a=an: jax.block_until_ready(
+            batched.sorted_mesh(a.theta, a.d, a.valid)))  # fmt: skip
+        clock("detection_s", lambda s=sm, i=iv: batched.detect_sorted(
+            s, i, params.b, params.min_vertices, params=params))  # fmt: skip
+    return best
+
+
 def memory_worker(mesh_name: str, n_keys: int, cache: Path) -> dict:
-    """Peak RSS of a process that loads, analyses and runs ``detect_many`` (twice) only."""
+    """Peak RSS of a process that loads a mesh and runs ``detect_many(mesh, keys)`` (twice)."""
     import meshmark_jax as mm
-    from meshmark_jax.keys import LabelledIntervals
 
     params = mm.Params()
-    an = mm.analyse(mm.load_mesh(SHARED / MESHES[mesh_name]), params)
-    with np.load(cache / "intervals.npz") as z:
-        iv = LabelledIntervals(z["starts"][:n_keys], z["ends"][:n_keys], z["labels"][:n_keys])
+    mesh = mm.load_mesh(SHARED / MESHES[mesh_name])
+    keys = [mm.Key.from_secret(i) for i in range(1, n_keys + 1)]
     before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     for _ in range(2):
-        mm.detect_many(an, iv, params)
+        mm.detect_many(mesh, keys, params)
     return {"mesh": mesh_name, "keys": n_keys, "rss_before_detection_mib": before,
             "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
 
@@ -235,8 +295,7 @@ def _subprocess(args: list[str]):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="spot and bunny, 200 keys")
-    ap.add_argument("--meshes", default=",".join(MESHES))
-    ap.add_argument("--keys", default="1000,10000")
+    ap.add_argument("--runs", default=RUNS, help=f"MESH:KEYS,... (default {RUNS})")
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/bench_detect.json")
     ap.add_argument("--worker", nargs=5, help=argparse.SUPPRESS)
@@ -255,8 +314,9 @@ def main(argv=None) -> int:
     import meshmark_jax as mm
     from meshmark_jax.keys import stack_intervals
 
-    meshes = ["spot", "bunny"] if args.quick else args.meshes.split(",")
-    key_counts = [200] if args.quick else [int(k) for k in args.keys.split(",")]
+    plan = "spot:200,bunny:200" if args.quick else args.runs
+    runs = [(m, int(k)) for m, k in (r.split(":") for r in plan.split(","))]
+    key_counts = [k for _, k in runs]
     info = machine()
     rows, memory = [], []
     with tempfile.TemporaryDirectory() as tmp:
@@ -267,18 +327,20 @@ def main(argv=None) -> int:
         np.savez(cache / "intervals.npz", **iv._asdict())
         print(f"key schedules of {max(key_counts)} keys: {schedule_s:.1f} s (host, once)",
               file=sys.stderr)
-        for mesh_name in meshes:
-            for n_keys in key_counts:
-                methods = ["detect_many", "numpy_sorted", "numpy_naive"]
-                if n_keys <= 1000 and mesh_name != "igea":
-                    methods.append("vmap")
-                got = _subprocess(["--worker", mesh_name, str(n_keys), ",".join(methods), tmp,
-                                   str(args.rounds)])  # fmt: skip
-                for row in got:
-                    print(f"  {mesh_name:8s} {n_keys:6d} {row['method']:13s} "
-                          f"{row['run_s']:8.3f} s wall {row['cpu_s']:8.3f} s cpu", file=sys.stderr)
-                rows += got
-                memory.append(_subprocess(["--memory-worker", mesh_name, str(n_keys), tmp]))
+        for mesh_name, n_keys in runs:
+            methods = ["end_to_end", "end_to_end_known_keys", "detect_many", "numpy_sorted",
+                       "numpy_naive"]  # fmt: skip
+            if n_keys <= 1000 and mesh_name != "igea":
+                methods.append("vmap")
+            got = _subprocess(["--worker", mesh_name, str(n_keys), ",".join(methods), tmp,
+                               str(args.rounds)])  # fmt: skip
+            for row in got:
+                print(f"  {mesh_name:8s} {n_keys:6d} {row['method']:22s} "
+                      f"{row['run_s']:8.3f} s wall {row['cpu_s']:8.3f} s cpu", file=sys.stderr)
+            rows += got
+            memory.append(_subprocess(["--memory-worker", mesh_name, str(n_keys), tmp]))
+            print(f"  {mesh_name:8s} {n_keys:6d} peak RSS {memory[-1]['peak_rss_mib']:.0f} MiB"
+                  f", load {os.getloadavg()[0]:.1f}", file=sys.stderr)
         _agreement(rows, cache)
     _ratios(rows)
     report = {"machine": info, "load_average_at_end": os.getloadavg(),
@@ -318,20 +380,30 @@ def table(report) -> str:
              f"{m['date']}, load average {m['load_average_at_start'][0]:.1f} at start, "
              f"{report['load_average_at_end'][0]:.1f} at end",
              "",
-             "| mesh | vertices | keys | method | compile s | run s (wall) | ms/key | "
+             "| mesh | vertices | keys | method | cold s | compile s | run s (wall) | ms/key | "
              "M key-vertex/s | x sorted (wall / cpu) | x naive (wall / cpu) |",
-             "|---|---:|---:|---|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
+             "|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
     for r in report["rows"]:
         note = (f" (timed on {r['extrapolated_from']} keys)"
                 if "extrapolated_from" in r else "")
+        cold = f"{r['cold_s']:.2f}" if "cold_s" in r else "-"
         lines.append(
-            f"| {r['mesh']} | {r['vertices']} | {r['keys']} | {r['method']}{note} | "
+            f"| {r['mesh']} | {r['vertices']} | {r['keys']} | {r['method']}{note} | {cold} | "
             f"{r['compile_s']:.2f} | {r['run_s']:.3f} | {r['ms_per_key']:.4f} | "
             f"{r['mkeyvertex_per_s']:.0f} | "
             f"{r.get('speedup_vs_numpy_sorted', float('nan')):.1f} / "
             f"{r.get('cpu_speedup_vs_numpy_sorted', float('nan')):.1f} | "
             f"{r.get('speedup_vs_numpy_naive', float('nan')):.1f} / "
             f"{r.get('cpu_speedup_vs_numpy_naive', float('nan')):.1f} |")
+    parts = [r for r in report["rows"] if "parts" in r]
+    if parts:
+        lines += ["", "| mesh | keys | end to end s | schedules s | analysis s | per-mesh build s "
+                  "| detection s |", "|---|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
+        for r in parts:
+            q = r["parts"]
+            lines.append(f"| {r['mesh']} | {r['keys']} | {r['run_s']:.3f} | "
+                         f"{q['schedules_s']:.3f} | {q['analysis_s']:.3f} | "
+                         f"{q['mesh_build_s']:.3f} | {q['detection_s']:.3f} |")
     lines += ["", "| mesh | keys | RSS before detect_many MiB | peak RSS MiB |",
               "|---|---:|---:|---:|"]
     for r in report["memory"]:

@@ -62,7 +62,7 @@ def embed(
     intervals = labelled_intervals(key, params)
     vertices = np.array(mesh.vertices, np.float64, copy=True)
     conn = connectivity(mesh, params, for_moves=True)  # the ball's pair search: once
-    first = analyse(mesh, params, conn)
+    first = analyse(mesh, params, conn, pad=True)  # the detector's shapes: one compilation
     usable = int(usable_count(first.samples, intervals, Thresholds.of(params)))
     if usable == 0:
         raise MeshGeometryError(
@@ -79,8 +79,9 @@ def embed(
 def _rule_pass(
     mesh: Mesh, intervals: LabelledIntervals, params: Params, conn: Connectivity, an=None
 ) -> np.ndarray:
-    an = an if an is not None else analyse(mesh, params, conn)
+    an = an if an is not None else analyse(mesh, params, conn, pad=True)
     delta = rule_offsets(an.samples, intervals, Thresholds.of(params), params.target,
                          params.reach)  # fmt: skip
     center = np.asarray(an.frame.center, np.float64) * an.norm.scale + an.norm.offset
-    return radial_move(mesh.vertices, center, np.asarray(delta, np.float64) * an.norm.scale)
+    delta = np.asarray(delta, np.float64)[: mesh.n_vertices]  # padding vertices: no move
+    return radial_move(mesh.vertices, center, delta * an.norm.scale)

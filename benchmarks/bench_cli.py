@@ -1,0 +1,106 @@
+"""Wall time of the ``meshmark`` command as a user runs it: fresh processes, cache empty and warm.
+
+    python benchmarks/bench_cli.py                    # horse.ply (48k vertices), 3 rounds
+    python benchmarks/bench_cli.py --mesh igea.ply --rounds 5
+
+Every figure is a new Python process (``python -m meshmark_jax.cli ...``), timed from spawn
+to exit, so it includes interpreter start, imports, loading, compilation and detection:
+
+- ``import jax`` and ``import meshmark_jax; meshmark_jax.detect`` (the library as used);
+- ``meshmark --version`` (must not import JAX);
+- ``meshmark detect MESH --key-file K`` with one key: ``--no-jax-cache`` (compiles
+  everything), the first run into an empty ``--jax-cache`` folder (compiles and writes), and
+  later runs with that folder warm (loads compiled programs).
+
+The rounds are interleaved (the machine is shared) and the best and median of each are
+reported with the load average. Results: benchmarks/results/bench_cli.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+SHARED = ROOT.parent / "shared" / "meshes"
+
+
+def _run(argv: list[str]) -> float:
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    env.pop("MESHMARK_JAX_CACHE", None)  # the flags below decide
+    t0 = time.perf_counter()
+    res = subprocess.run([sys.executable, *argv], capture_output=True, text=True, env=env,
+                         cwd=ROOT)  # fmt: skip
+    wall = time.perf_counter() - t0
+    if res.returncode not in (0, 1):
+        raise SystemExit(f"failed: {' '.join(argv)}\n{res.stderr}")
+    return wall
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--mesh", default="horse.ply", help="a mesh of the shared folder")
+    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/bench_cli.json")
+    args = ap.parse_args(argv)
+    mesh = SHARED / args.mesh
+    sys.path.insert(0, str(ROOT))
+    import meshmark_jax as mm
+
+    n_vertices = mm.load_mesh(mesh).n_vertices
+    load_start = os.getloadavg()
+    times: dict[str, list[float]] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        key = Path(tmp) / "owner.key"
+        mm.Key.random().save(key)
+        cli = ["-m", "meshmark_jax.cli"]
+        detect = [*cli, "detect", str(mesh), "--key-file", str(key)]
+        cases = {
+            "import jax": ["-c", "import jax"],
+            "import meshmark_jax; meshmark_jax.detect": [
+                "-c", "import meshmark_jax; meshmark_jax.detect"],
+            "meshmark --version": [*cli, "--version"],
+            "meshmark detect, --no-jax-cache": [*detect, "--no-jax-cache"],
+        }  # fmt: skip
+        for r in range(args.rounds):
+            cache = Path(tmp) / f"cache-{r}"  # empty for the first detect of this round
+            for name, case in cases.items():
+                times.setdefault(name, []).append(_run(case))
+            times.setdefault("meshmark detect, empty cache", []).append(
+                _run([*detect, "--jax-cache", str(cache)]))
+            for _ in range(2):
+                times.setdefault("meshmark detect, warm cache", []).append(
+                    _run([*detect, "--jax-cache", str(cache)]))
+            print(f"round {r + 1}: " + ", ".join(f"{k} {v[-1]:.2f}" for k, v in times.items()),
+                  file=sys.stderr)  # fmt: skip
+    import jax
+
+    report = {
+        "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC"),
+        "cpu_count": os.cpu_count(), "jax": jax.__version__, "mesh": args.mesh,
+        "vertices": n_vertices, "load_average_at_start": load_start,
+        "load_average_at_end": os.getloadavg(),
+        "seconds": {k: {"best": min(v), "median": statistics.median(v), "all": v}
+                    for k, v in times.items()},
+    }  # fmt: skip
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(report, indent=2))
+    print(f"{args.mesh} ({n_vertices} vertices), {report['date']}, load "
+          f"{load_start[0]:.1f} -> {report['load_average_at_end'][0]:.1f}\n")
+    print("| command (fresh process) | best s | median s |\n|---|---:|---:|")
+    for k, v in report["seconds"].items():
+        print(f"| {k} | {v['best']:.2f} | {v['median']:.2f} |")
+    print(f"\nwrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
