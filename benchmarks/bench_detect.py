@@ -228,6 +228,7 @@ def _parts(mm, batched, mesh, fresh_keys, params, rounds: int) -> dict:
 
     from meshmark_jax.detect import _check_axis
     from meshmark_jax.keys import stack_intervals
+    from meshmark_jax.statistics import Thresholds
 
     best: dict[str, float] = {}
 
@@ -245,7 +246,7 @@ def _parts(mm, batched, mesh, fresh_keys, params, rounds: int) -> dict:
         sm = clock("mesh_build_s", lambda a=an: jax.block_until_ready(
             batched.sorted_mesh(a.theta, a.d, a.valid)))  # fmt: skip
         clock("detection_s", lambda s=sm, i=iv: batched.detect_sorted(
-            s, i, params.b, params.min_vertices, params=params))  # fmt: skip
+            s, i, Thresholds.of(params), params=params))  # fmt: skip
     return best
 
 

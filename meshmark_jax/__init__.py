@@ -41,10 +41,9 @@ _LAZY = {
 }  # fmt: skip
 #: submodules reachable as attributes without an explicit import
 _SUBMODULES = frozenset({
-    "analysis", "attacks", "batched", "cli", "detect", "embed", "experiment", "frame", "io",
-    "keys",
-    "mesh", "metrics", "operator", "optimize", "padding", "params", "plots", "scan", "soft",
-    "statistics",
+    "analysis", "attacks", "batched", "cli", "compile_cache", "detect", "embed", "experiment",
+    "frame", "io", "keys", "mesh", "metrics", "operator", "optimize", "padding", "params",
+    "plots", "rule", "scan", "score", "soft", "statistics",
 })  # fmt: skip
 
 
