@@ -226,7 +226,7 @@ def _parts(mm, batched, mesh, fresh_keys, params, rounds: int) -> dict:
     """Best-of-``rounds`` wall seconds of each stage of the end-to-end call, alone."""
     import jax
 
-    from meshmark_jax.detect import _check_axis
+    from meshmark_jax.detect import check_axis
     from meshmark_jax.keys import stack_intervals
     from meshmark_jax.statistics import Thresholds
 
@@ -242,7 +242,7 @@ def _parts(mm, batched, mesh, fresh_keys, params, rounds: int) -> dict:
         iv = clock("schedules_s", lambda k=keys: stack_intervals(k, params))
         an = clock("analysis_s", lambda: jax.block_until_ready(
             mm.analyse(mesh, params, pad=True)))  # fmt: skip
-        _check_axis(an)
+        check_axis(an)
         sm = clock("mesh_build_s", lambda a=an: jax.block_until_ready(
             batched.sorted_mesh(a.theta, a.d, a.valid)))  # fmt: skip
         clock("detection_s", lambda s=sm, i=iv: batched.detect_sorted(

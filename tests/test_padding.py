@@ -5,7 +5,7 @@ import numpy as np
 
 import meshmark_jax as mm
 from meshmark_jax import attacks
-from meshmark_jax.detect import _check_axis
+from meshmark_jax.detect import check_axis
 from meshmark_jax.keys import LabelledIntervals, stack_intervals
 from meshmark_jax.padding import padded_size
 
@@ -31,7 +31,7 @@ def _count_compilations(fn):
 def test_key_counts_1_100_1000_1001_compile_at_most_twice(spot):
     params = mm.Params()
     an = mm.analyse(spot.copy() if hasattr(spot, "copy") else spot, params, pad=True)
-    _check_axis(an)  # eager one-off work of every call, outside the count
+    check_axis(an)  # eager one-off work of every call, outside the count
     iv = stack_intervals(range(7000, 8001), params)
     runs = {}
 

@@ -103,10 +103,11 @@ def test_second_cli_detect_of_a_similar_mesh_compiles_nothing(tmp_path, spot, sp
     mm.save_mesh(attacks.simplify(spot, 0.05), smaller)
     cache = tmp_path / "cache"
     env = {compile_cache.ENV: str(cache)}
-    first = _cli_compiles(["detect", spot_path, "--key-file", tmp_path / "k.key"], env)
+    plain = ["--key-file", tmp_path / "k.key", "--search", "off"]  # the plain frame's shapes
+    first = _cli_compiles(["detect", spot_path, *plain], env)
     assert first["compiles"] > first["cache_hits"] and first["cache"] == str(cache)
     assert any(cache.iterdir())
-    second = _cli_compiles(["detect", smaller, "--key-file", tmp_path / "k.key"], env)
+    second = _cli_compiles(["detect", smaller, *plain], env)
     assert second["compiles"] == second["cache_hits"] > 0, second  # every program from disk
 
 def test_the_library_alone_never_turns_the_cache_on(spot):
