@@ -31,6 +31,7 @@ __all__ = [
     "analyse",
     "analyse_arrays",
     "Analysis",
+    "bucket_size",
     "Connectivity",
     "connectivity",
     "distinct_faces",
@@ -175,6 +176,11 @@ def analyse(
         vertices, faces = jax.device_put(v32), conn.faces
     frame, r, theta, d, valid = analyse_arrays(vertices, faces, op, params.moments)
     return Analysis(frame, r, theta, d, valid, norm)
+
+
+def bucket_size(n: int, minimum: int = MIN_PADDED) -> int:
+    """The padded length of ``n`` array rows: ``padding.padded_size`` (the one rule)."""
+    return padded_size(n, minimum)
 
 
 def _padded(v32: np.ndarray, faces: np.ndarray, op: Neighbourhood):
