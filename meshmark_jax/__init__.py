@@ -7,6 +7,7 @@ from .analysis import Analysis, analyse
 from .detect import Detection, DetectionBatch, detect, detect_many
 from .embed import embed
 from .errors import (
+    MarkNotTakenError,
     MeshFormatError,
     MeshGeometryError,
     MeshmarkError,
@@ -26,7 +27,7 @@ __version__ = "0.1.0"
 
 __all__ = [
     "Analysis", "Detection", "DetectionBatch", "ExperimentResult", "Frame", "Key", "Mesh",
-    "MeshFormatError",
+    "MarkNotTakenError", "MeshFormatError",
     "MeshGeometryError", "MeshmarkError", "MissingExtraError", "OutputExistsError", "Params",
     "Schedule", "SecretError", "analyse", "bundled_mesh_path", "canonical_frame", "detect",
     "detect_many", "embed", "load_mesh", "make_mesh", "run_experiment", "save_mesh", "schedule",

@@ -21,7 +21,7 @@ import time
 import warnings
 from pathlib import Path
 
-from .errors import MeshGeometryError, MeshmarkError, SecretError
+from .errors import MeshmarkError, SecretError
 
 EXIT_USAGE = 2
 
@@ -81,9 +81,10 @@ def cmd_keygen(args) -> int:
 
 
 def cmd_embed(args) -> int:
-    from .detect import detect
-    from .embed import embed
+    from .embed import embed, self_check
+    from .errors import MarkNotTakenError
     from .io import check_output_path, is_conversion, load_mesh, write_verified
+    from .progress import stderr_bar
 
     src, out = Path(args.input), Path(args.output)
     params, key = _params(args), _key(args)
@@ -94,24 +95,19 @@ def cmd_embed(args) -> int:
               file=sys.stderr)
     mesh = load_mesh(src)
     t0 = time.perf_counter()
-    options = {}
-    if getattr(args, "method", "rule") == "optimized":
-        options = {"lam": args.lam, "robust": args.robust, "progress": not args.json}
-    marked = embed(mesh, key, params, method=getattr(args, "method", "rule"), **options)
+    method = getattr(args, "method", "rule")
+    options = {"lam": args.lam, "robust": args.robust} if method == "optimized" else {}
+    bar = None if args.json else stderr_bar()
+    marked = embed(mesh, key, params, method=method, progress=bar, check=False, **options)
     seconds = time.perf_counter() - t0
-    check = detect(marked, key, params)
-    if not check.watermarked:  # never write a file that would not test as marked
-        raise MeshGeometryError(
-            f"{src}: the mark did not take (self-check z = {check.z:.2f}, p <= "
-            f"{check.p_value:.2g} > alpha {params.alpha:g}; the mesh is too small, smooth or "
-            "symmetric for this key); nothing written"
-        )
-    def check_written(written):  # the reported check is the written file's, read back
+    check = None
+
+    def check_written(written):  # the library's self-check, once, on the file read back
         nonlocal check
-        check = detect(written, key, params)
-        if not check.watermarked:
-            raise MeshGeometryError(f"{out}: the written file does not test as marked "
-                                    f"(z = {check.z:.2f}); nothing written")
+        try:
+            check = self_check(written, key, params)
+        except MarkNotTakenError as exc:
+            raise MarkNotTakenError(f"{src}: {exc}; nothing written", exc.detection) from None
 
     write_verified(marked, out, template=src, original=mesh, force=args.force,
                    accept=check_written)

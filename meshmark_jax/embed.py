@@ -8,13 +8,16 @@ mesh are what count.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from .analysis import Connectivity, analyse, connectivity
-from .errors import MeshGeometryError
+from .errors import MarkNotTakenError, MeshGeometryError
 from .keys import Key, LabelledIntervals, labelled_intervals
 from .mesh import Mesh, validate_mesh
 from .params import Params
+from .progress import Progress
 from .rule import radial_move, rule_offsets, usable_count
 from .statistics import Thresholds
 
@@ -25,6 +28,9 @@ def embed(
     params: Params | None = None,
     *,
     method: str = "rule",
+    config=None,
+    progress: Callable | None = None,
+    check: bool = True,
     **options,
 ) -> Mesh:
     """Embed the key's watermark; returns a new ``Mesh`` (same vertices order and faces).
@@ -34,22 +40,75 @@ def embed(
         key: the owner's key or secret.
         params: scheme settings; ``Params()`` if omitted.
         method: ``"rule"`` (G1/G2, default) or ``"optimized"`` (optax, see ``optimize``).
+        config: the optimiser's settings, only with ``method="optimized"``.
+        progress: optional callable receiving ``progress.Progress`` events (None: silent).
+        check: run the detector on the result (``self_check``) and raise
+            ``MarkNotTakenError`` if it does not find the mark; False returns the mesh
+            whatever the detector says.
         **options: passed to the optimiser for ``method="optimized"``.
 
     Raises:
         MeshGeometryError: the mesh is unusable (``validate_mesh``) or no labelled interval of
             this key holds ``params.min_vertices`` vertices with residuals of both signs, so
             there is nothing to embed (a mesh this small or regular cannot carry the mark).
+        MarkNotTakenError: ``check`` and the detector does not find the mark in the result.
     """
     params = params or Params()
     validate_mesh(mesh)
     key = Key.from_secret(key)
+    if config is not None and method != "optimized":
+        raise TypeError("config is an optimiser setting: only with method='optimized'")
     if method == "optimized":
         from .optimize import embed_optimized
 
-        return embed_optimized(mesh, key, params, **options)
+        if config is not None:
+            options["config"] = config
+        out = embed_optimized(mesh, key, params, progress=progress, **options)
+        if check:
+            self_check(out[0] if isinstance(out, tuple) else out, key, params)
+        return out
     if method != "rule":
         raise ValueError(f"unknown embedding method {method!r} (rule, optimized)")
+    marked = _embed_rule(mesh, key, params, progress)
+    if check:
+        self_check(marked, key, params)
+    return marked
+
+
+def self_check(marked: Mesh, key: Key | str | bytes | int, params: Params | None = None):
+    """Detect ``key`` in ``marked`` as a suspect would be tested; raise if it is not found.
+
+    Returns:
+        The ``Detection`` when the mark is found (``watermarked``).
+
+    Raises:
+        MarkNotTakenError: not detected; the message says what may work instead and the
+            exception carries the ``Detection``.
+    """
+    from .detect import detect
+
+    params = params or Params()
+    det = detect(marked, key, params)
+    if not det.watermarked:
+        raise MarkNotTakenError(
+            f"the mark did not take (self-check z = {det.z:.2f}, p <= {det.p_value:.2g} > "
+            f"alpha {params.alpha:g}, {det.n_intervals} usable intervals). "
+            + _advice(params),
+            det,
+        )
+    return det
+
+
+def _advice(params: Params) -> str:
+    return (
+        "What may work: method='optimized' (it chooses which vertices to move; CLI --method "
+        "optimized), a stronger rule (Params(target=0.0) moves tail vertices further), "
+        "or wider intervals (a larger t_deg holds more vertices each); check=False returns "
+        "the mesh anyway"
+    )
+
+
+def _embed_rule(mesh: Mesh, key: Key, params: Params, progress) -> Mesh:
     intervals = labelled_intervals(key, params)
     vertices = np.array(mesh.vertices, np.float64, copy=True)
     conn = connectivity(mesh, params, for_moves=True)  # the ball's pair search: once
@@ -64,6 +123,8 @@ def embed(
     for i in range(params.passes):
         an = first if i == 0 else None
         vertices = _rule_pass(Mesh(vertices, mesh.faces), intervals, params, conn, an)
+        if progress is not None:
+            progress(Progress("embed", i + 1, params.passes))
     return Mesh(vertices, np.array(mesh.faces, copy=True))
 
 

@@ -33,3 +33,16 @@ class MissingExtraError(MeshmarkError, ImportError):
 
 class WriteVerificationError(MeshFormatError):
     """A written file did not read back as the mesh that was written; nothing was kept."""
+
+
+class MarkNotTakenError(MeshmarkError):
+    """The embedding ran but the detector's self-check on the result does not find the mark.
+
+    Attributes:
+        detection: the self-check's ``Detection`` (z, p-value, usable intervals) on the
+            would-be marked mesh.
+    """
+
+    def __init__(self, message: str, detection=None):
+        super().__init__(message)
+        self.detection = detection

@@ -44,10 +44,12 @@ _COVERAGE_DIVISOR = 256
 
 
 def _anchor_budget(n_faces: int) -> int:
-    """Most anchors the index may use: ~4 per face normally, up to 256 per face (2M in all)."""
-    return min(max(4 * n_faces + 1024, 256 * n_faces), 2_000_000)
+    """Most anchors the index may use: up to 256 per face, 2M in all, and never fewer than
+    one per face (the least any coverage needs, reached once no triangle is subdivided)."""
+    return max(n_faces, min(max(4 * n_faces + 1024, 256 * n_faces), 2_000_000))
 
 __all__ = [
+    "DEFAULT_MAX_VERTICES",
     "DEFAULT_SAMPLES",
     "SurfaceDistances",
     "bbox_diagonal",
@@ -259,34 +261,44 @@ def _enclosing_balls(corners: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return centre, radius
 
 
-def _build_anchor_index(mesh: Mesh, coverage_quantile: float = 0.9) -> _AnchorIndex:
+def _build_anchor_index(
+    mesh: Mesh, coverage_quantile: float = 0.9, budget: int | None = None
+) -> _AnchorIndex:
     corners = mesh.vertices[mesh.faces]  # (f, 3, 3)
     centres, radius = _enclosing_balls(corners)
     longest = np.stack(
         [np.linalg.norm(corners[:, i] - corners[:, (i + 1) % 3], axis=1) for i in range(3)]
     ).max(axis=0)
     n_faces = corners.shape[0]
+    budget = _anchor_budget(n_faces) if budget is None else int(budget)
     # Small triangles are covered by the centre of their smallest enclosing ball; large ones
     # by a barycentric grid of step 1/n, whose sub-triangles have longest edge L/n, so every
     # point lies within L / (n sqrt 3) of a grid node. h starts at the 90 % quantile of the
     # enclosing radii but no larger than diagonal / 256 (a soup of long triangles, as in a
     # file with shuffled face lines, would otherwise get an h near the model's size, and every
     # query would have to visit every face), then grows until the anchors fit the budget.
+    # Growth stops once no triangle is subdivided (one anchor per face, the fewest possible),
+    # and h is then the largest enclosing radius: the loop ends whatever the budget.
     extent = corners.reshape(-1, 3)
     diagonal = float(np.linalg.norm(extent.max(axis=0) - extent.min(axis=0)))
+    r_max = float(radius.max())
     coverage = min(float(np.quantile(radius, coverage_quantile)), diagonal / _COVERAGE_DIVISOR)
     if coverage <= 0:
-        coverage = float(radius.max()) or 1.0
+        coverage = r_max or 1.0
     while True:
         big = radius > coverage
+        if not big.any():
+            coverage = min(coverage, r_max) if r_max > 0 else coverage
+            n_div = np.ones(n_faces, dtype=np.int64)
+            break
         n_div = np.ones(n_faces, dtype=np.int64)
         n_div[big] = np.ceil(longest[big] / (_SQRT3 * coverage)).astype(np.int64)
         n_div = np.maximum(n_div, 1)
         grid_count = (n_div + 1) * (n_div + 2) // 2
         total = int(np.where(big, grid_count, 1).sum())
-        if total <= _anchor_budget(n_faces):
+        if total <= budget:
             break
-        coverage *= 1.5
+        coverage = min(coverage * 1.5, r_max)  # at r_max no triangle is big: the next stops
     anchors = [centres[~big]]
     owners = [np.nonzero(~big)[0]]
     big_faces = np.nonzero(big)[0]
@@ -598,38 +610,85 @@ def max_displacement(original: Mesh, modified: Mesh, relative: bool = False) -> 
     return _scaled(disp, bbox_diagonal(original), relative)
 
 
+#: ``distortion_report`` measures every vertex up to this many; beyond, a random subset of
+#: this size stands for them (an unbiased estimate of the mean square; see the function).
+DEFAULT_MAX_VERTICES = 100_000
+
+
 def distortion_report(
-    original: Mesh, modified: Mesh, n_samples: int = DEFAULT_SAMPLES, seed: int = 0
+    original: Mesh,
+    modified: Mesh,
+    n_samples: int = DEFAULT_SAMPLES,
+    seed: int = 0,
+    *,
+    max_vertices: int | None = DEFAULT_MAX_VERTICES,
 ) -> dict[str, float]:
     """All distortion figures of ``modified`` against ``original``.
 
-    Surface figures are computed on one shared set of samples. Vertex-correspondence figures
-    (SNR, displacement) are ``nan`` when the vertex counts differ.
+    Surface figures use Metro's samples (``n_samples`` area-uniform points plus the
+    vertices). A mesh with more than ``max_vertices`` used vertices has a random subset of
+    ``max_vertices`` of them measured instead, each weighted by ``n_used / max_vertices``,
+    so the mean square distance (hence MRMS) is an unbiased estimate of the exact figure's,
+    and Hausdorff, a maximum over fewer points, can only be lower than on all of them
+    (``max_displacement`` bounds it from above when the vertices correspond).
+    ``max_vertices=None`` measures every vertex. Vertex-correspondence figures (SNR,
+    displacement) are exact, and ``nan`` when the vertex counts differ.
 
     Returns:
         dict with keys ``mrms_pct``, ``mrms``, ``rms_a_to_b``, ``rms_b_to_a`` (absolute),
         ``hausdorff_pct``, ``hausdorff``, ``snr_db``, ``max_displacement``,
-        ``max_displacement_pct``, ``bbox_diagonal``, ``n_samples``.
+        ``max_displacement_pct``, ``bbox_diagonal``, ``n_samples`` (int), ``exact`` (bool:
+        every vertex measured) and ``vertex_samples`` (int, vertices measured per side).
     """
-    sd = surface_distances(original, modified, n_samples, seed)
-    rms_ab, rms_ba = _rms(sd.a_to_b), _rms(sd.b_to_a)
-    haus = max(float(sd.a_to_b.max()), float(sd.b_to_a.max()))
+    _check_mesh(original, "original")
+    _check_mesh(modified, "modified")
+    if max_vertices is not None and int(max_vertices) < 1:
+        raise MeshGeometryError(f"max_vertices must be >= 1 or None, got {max_vertices}")
+    rms_ab, max_ab, m_a = _one_side(original, modified, n_samples, seed, max_vertices)
+    rms_ba, max_ba, m_b = _one_side(modified, original, n_samples, seed, max_vertices)
+    diagonal = bbox_diagonal(original)
+    haus = max(max_ab, max_ba)
     report = {
-        "mrms_pct": _scaled(max(rms_ab, rms_ba), sd.diagonal, True),
+        "mrms_pct": _scaled(max(rms_ab, rms_ba), diagonal, True),
         "mrms": max(rms_ab, rms_ba),
         "rms_a_to_b": rms_ab,
         "rms_b_to_a": rms_ba,
-        "hausdorff_pct": _scaled(haus, sd.diagonal, True),
+        "hausdorff_pct": _scaled(haus, diagonal, True),
         "hausdorff": haus,
         "snr_db": math.nan,
         "max_displacement": math.nan,
         "max_displacement_pct": math.nan,
-        "bbox_diagonal": sd.diagonal,
-        "n_samples": float(n_samples),
+        "bbox_diagonal": diagonal,
+        "n_samples": int(n_samples),
+        "exact": bool(m_a == int(np.unique(original.faces).size)
+                      and m_b == int(np.unique(modified.faces).size)),
+        "vertex_samples": int(max(m_a, m_b)),
     }
     if original.vertices.shape == modified.vertices.shape:
         report["snr_db"] = vertex_snr_db(original, modified)
         disp = max_displacement(original, modified)
         report["max_displacement"] = disp
-        report["max_displacement_pct"] = _scaled(disp, sd.diagonal, True)
+        report["max_displacement_pct"] = _scaled(disp, diagonal, True)
     return report
+
+
+def _one_side(source: Mesh, target: Mesh, n_samples: int, seed: int, max_vertices):
+    """RMS and maximum of the distances from samples of ``source`` to ``target``, and how
+    many vertices were measured: all when they are at most ``max_vertices``, else a random
+    subset weighted to stand for all of them."""
+    points = sample_surface(source, n_samples, seed)  # area samples, then the used vertices
+    n_used = int(np.unique(source.faces).size)
+    n_area = points.shape[0] - n_used
+    weight, keep = 1.0, n_used
+    if max_vertices is not None and n_used > int(max_vertices):
+        keep = int(max_vertices)
+        weight = n_used / keep
+        rng = np.random.default_rng([seed, 1])
+        pick = np.sort(rng.choice(n_used, keep, replace=False))
+        points = np.concatenate([points[:n_area], points[n_area + pick]])
+    d = point_to_mesh_distance(points, target)  # one index on target for both parts
+    d_area, d_vert = d[:n_area], d[n_area:]
+    total = n_area + weight * keep
+    mean_sq = (float(np.sum(d_area * d_area)) + weight * float(np.sum(d_vert * d_vert))) / total
+    peak = float(d.max())
+    return math.sqrt(mean_sq), peak, keep

@@ -305,7 +305,7 @@ def test_planar_point_set_has_a_defined_result():
         warnings.simplefilter("error")  # the in-plane axis is well defined: no warning
         det = mm.detect(mesh, KEY)
     assert det.eigen_gap > MIN_EIGEN_GAP and not det.watermarked and det.n_intervals > 0
-    marked = mm.embed(mesh, KEY)
+    marked = mm.embed(mesh, KEY, check=False)
     assert np.isfinite(marked.vertices).all()
     assert mm.detect(marked, KEY).z > det.z
 

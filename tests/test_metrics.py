@@ -13,6 +13,7 @@ from meshmark_jax import Mesh, load_mesh, make_mesh
 from meshmark_jax.errors import MeshGeometryError
 from meshmark_jax.metrics import (
     _build_anchor_index,
+    _query_block,
     bbox_diagonal,
     distortion_report,
     hausdorff,
@@ -268,3 +269,59 @@ def test_fish_distances_agree_with_trimesh():
     tm = trimesh.Trimesh(fish.vertices, fish.faces, process=False)
     _, expected, _ = trimesh.proximity.closest_point(tm, points)
     np.testing.assert_allclose(point_to_mesh_distance(points, fish), expected, atol=1e-7)
+
+
+def _time_limit(seconds: float):
+    """Raise TimeoutError in the main thread after ``seconds`` (a hang becomes a failure)."""
+    import contextlib
+    import signal
+
+    @contextlib.contextmanager
+    def guard():
+        def on_alarm(signum, frame):
+            raise TimeoutError(f"did not finish within {seconds} s")
+
+        old = signal.signal(signal.SIGALRM, on_alarm)
+        signal.setitimer(signal.ITIMER_REAL, seconds)
+        try:
+            yield
+        finally:
+            signal.setitimer(signal.ITIMER_REAL, 0)
+            signal.signal(signal.SIGALRM, old)
+
+    return guard()
+
+
+def test_anchor_index_ends_when_faces_exceed_the_budget(spot):
+    # More faces than anchors allowed (a 4M-face mesh against the 2M budget did this): the
+    # coverage must stop growing once every face has one anchor, and stay exact.
+    with _time_limit(30):
+        index = _build_anchor_index(spot, budget=spot.n_faces // 4)
+    assert math.isfinite(index.coverage)
+    assert index.triangle_of_anchor.size == spot.n_faces  # one anchor (its ball's centre) each
+    corners = spot.vertices[spot.faces]
+    radius = np.linalg.norm(corners - corners.mean(axis=1, keepdims=True), axis=2).max(axis=1)
+    assert index.coverage <= radius.max() + 1e-12
+    rng = np.random.default_rng(3)
+    points = spot.vertices[rng.choice(spot.n_vertices, 200, replace=False)]
+    points = points + rng.normal(0.0, 0.02, points.shape)
+    brute = point_triangle_distance(
+        points[:, None], corners[None, :, 0], corners[None, :, 1], corners[None, :, 2]
+    ).min(axis=1)
+    np.testing.assert_allclose(_query_block(index, points), brute, atol=1e-12)
+
+
+def test_distortion_report_samples_vertices_beyond_max_vertices(spot):
+    rng = np.random.default_rng(6)
+    moved = Mesh(spot.vertices + rng.normal(0, 2e-4, spot.vertices.shape), spot.faces)
+    exact = distortion_report(spot, moved, n_samples=2000)
+    assert exact["exact"] and exact["vertex_samples"] == spot.n_vertices
+    assert isinstance(exact["n_samples"], int)
+    sampled = distortion_report(spot, moved, n_samples=2000, max_vertices=600)
+    assert not sampled["exact"] and sampled["vertex_samples"] == 600
+    # The same area samples and a subset of the vertices: the maximum cannot grow.
+    assert sampled["hausdorff"] <= exact["hausdorff"]
+    # 600 of 2,930 vertices, weighted: the MRMS estimate is within a few per cent.
+    assert sampled["mrms"] == pytest.approx(exact["mrms"], rel=0.05)
+    assert sampled["mrms"] != exact["mrms"]
+    assert sampled["snr_db"] == exact["snr_db"]
