@@ -70,14 +70,15 @@ def main(argv=None) -> int:
         "analyse": _time(lambda: jax.block_until_ready(mm.analyse(mesh, params).d),
                          args.repeats),
         "detect": _time(lambda: mm.detect(mesh, key, params), args.repeats),
-        "embed_rule": _time(lambda: mm.embed(mesh, key, params), args.repeats),
+        "embed_rule": _time(lambda: mm.embed(mesh, key, params, check=False), args.repeats),
     }
-    marked = mm.embed(mesh, key, params)
+    marked = mm.embed(mesh, key, params, check=False)
     check = mm.detect(marked, key, params)
     if not args.no_optimized:
         try:
             rows["embed_optimized"] = _time(
-                lambda: mm.embed(mesh, key, params, method="optimized"), max(args.repeats // 2, 1))
+                lambda: mm.embed(mesh, key, params, method="optimized", check=False),
+                max(args.repeats // 2, 1))
         except Exception as exc:  # noqa: BLE001 - report, do not hide, a failing optimiser
             rows["embed_optimized"] = {"error": f"{exc.__class__.__name__}: {exc}"}
     report = {

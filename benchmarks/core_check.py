@@ -37,7 +37,7 @@ def main(argv=None) -> int:
         t0 = time.perf_counter()
         mesh = mm.load_mesh(path)
         key = mm.Key.from_secret(2024)
-        marked = mm.embed(mesh, key, params)
+        marked = mm.embed(mesh, key, params, check=False)
         cases = {
             "translate": attacks.similarity(marked, rotation=np.eye(3), translation=(5, -2, 9)),
             "rotate": attacks.similarity(marked, rotation=attacks.random_rotation_matrix(3)),

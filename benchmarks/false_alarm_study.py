@@ -168,7 +168,7 @@ def main(argv=None) -> int:
         k = args.keys if mesh.n_vertices <= args.big_vertices else args.big_keys
         iv = take(all_iv, k)
         entry = {"vertices": mesh.n_vertices, "faces": mesh.n_faces}
-        marked = mm.embed(mesh, MARK_KEY, params)
+        marked = mm.embed(mesh, MARK_KEY, params, check=False)
         entry["mark_self_check_z"] = mm.detect(marked, MARK_KEY, params).z
         for name, m in (("unwatermarked", mesh), ("watermarked_other_key", marked)):
             an = mm.analyse(m, params)

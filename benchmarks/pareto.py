@@ -78,7 +78,7 @@ def run_pareto(names, keys, params, data) -> None:
                     continue
                 p = params.replace(target=target, reach=reach)
                 t0 = time.perf_counter()
-                marked = mm.embed(mesh, key, p)
+                marked = mm.embed(mesh, key, p, check=False)
                 row = {"mesh": name, "method": "rule", "target": target, "reach": reach,
                        "key": key, "embed_s": time.perf_counter() - t0}
                 row.update(evaluate(mesh, marked, key, params))
@@ -108,7 +108,7 @@ def soft_table(names, params) -> dict:
     err = {str(t): [0.0, 0.0] for t in TAUS}
     for name in names:
         mesh = mm.load_mesh(MESHES / name)
-        for m in (mesh, mm.embed(mesh, 7, params)):
+        for m in (mesh, mm.embed(mesh, 7, params, check=False)):
             an = analyse(m, params)
             for key in (7, 8, 9):
                 iv = labelled_intervals(mm.Key.from_secret(key), params)
@@ -137,7 +137,7 @@ def timing(params, repeats: int = 3) -> dict:
         return embed_optimized(mesh, 5, params, robust=False, progress=False)
 
     def rule():
-        return mm.embed(mesh, 5, params)
+        return mm.embed(mesh, 5, params, check=False)
 
     import jax
 

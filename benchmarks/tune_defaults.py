@@ -70,7 +70,7 @@ def main(argv=None) -> int:
             t0 = time.perf_counter()
             for k in range(args.keys):
                 key = mm.Key.from_secret(777 + k)
-                marked = mm.embed(mesh, key, params)
+                marked = mm.embed(mesh, key, params, check=False)
                 mrms.append(metrics.mrms(mesh, marked))
                 for a, fn in ATTACKS.items():
                     zs[a].append(mm.detect(fn(marked), key, params).z)

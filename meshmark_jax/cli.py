@@ -21,7 +21,7 @@ import time
 import warnings
 from pathlib import Path
 
-from .errors import MeshmarkError, SecretError
+from .errors import MeshmarkError, OutputExistsError, SecretError
 
 EXIT_USAGE = 2
 
@@ -42,17 +42,22 @@ def _add_search_arg(p) -> None:
 
 
 def _add_param_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--preset", choices=["default", "paper"], default="default",
-                   help="'paper': exactly the paper's equations (vertex moments, t=1.4, b=0.6)")
+    p.add_argument("--preset", choices=["default", "paper"], default=None,
+                   help="scheme settings: 'default', or 'paper': exactly the paper's equations "
+                   "(vertex moments, t=1.4, b=0.6)")
     p.add_argument("--t-deg", type=float, help="interval length t in degrees")
     p.add_argument("--b", type=float, help="tail threshold b in sigmas")
     p.add_argument("--alpha", type=float, help="false-alarm level of the decision")
 
 
-def _params(args):
+def _params(args, base=None):
+    """Params from the flags: ``--preset`` (else ``base``, else the defaults), then overrides."""
     from .params import Params
 
-    params = Params.paper() if args.preset == "paper" else Params()
+    preset = getattr(args, "preset", None)
+    if preset is not None:
+        base = Params.paper() if preset == "paper" else Params()
+    params = base or Params()
     changes = {k: v for k, v in (("t_deg", args.t_deg), ("b", args.b),
                                  ("alpha", getattr(args, "alpha", None))) if v is not None}
     return params.replace(**changes) if changes else params
@@ -93,6 +98,14 @@ def cmd_embed(args) -> int:
         print(f"meshmark: note: {src.suffix} -> {out.suffix}: writing a plain "
               f"{out.suffix.lstrip('.').upper()} file (positions and triangles only)",
               file=sys.stderr)
+    record_file = None
+    if not args.no_record:
+        from .record import record_path
+
+        record_file = record_path(out)
+        if record_file.exists() and (not args.force or os.path.samefile(record_file, src)):
+            raise OutputExistsError(f"{record_file}: the mark record exists (use --force to "
+                                    "replace it, or --no-record)")
     mesh = load_mesh(src)
     t0 = time.perf_counter()
     method = getattr(args, "method", "rule")
@@ -113,34 +126,88 @@ def cmd_embed(args) -> int:
                    accept=check_written)
     from .metrics import distortion_report
 
-    report = distortion_report(mesh, marked)
+    report = distortion_report(mesh, marked, progress=bar)
+    distortion = {k: v for k, v in report.items() if k != "mrms"}  # mrms: one of the rms_*
     result = {
         "input": str(src), "output": str(out), "key_fingerprint": key.fingerprint,
         "vertices": mesh.n_vertices, "faces": mesh.n_faces, "embed_seconds": seconds,
         "z": check.z, "p_value": check.p_value, "watermarked": check.watermarked,
-        **{f"distortion_{k}": v for k, v in report.items()},
+        **{f"distortion_{k}": v for k, v in distortion.items()},
     }  # fmt: skip
+    if record_file is not None or args.json:
+        from . import __version__
+        from .record import make_record
+
+        rec = make_record(params=params, key_fingerprint=key.fingerprint, method=method,
+                          input_path=src, output_path=out, z=check.z, p_value=check.p_value,
+                          n_intervals=check.n_intervals, version=__version__,
+                          distortion=distortion)  # fmt: skip
+        result["record"] = rec
+        if record_file is not None:
+            _write_text_new(record_file, json.dumps(rec, indent=2) + "\n")
+            result["record_file"] = str(record_file)
     if args.json:
         print(json.dumps(result, indent=2))
     else:
+        estimate = "" if report["exact"] else f" (estimate from {report['vertex_samples']:,} " \
+            "sampled vertices)"
         print(f"embedded key {key.fingerprint} into {out} ({mesh.n_vertices} vertices, "
               f"{seconds:.2f} s)")
         print(f"  check: z = {check.z:.2f}, p <= {check.p_value:.2g}, "
-              f"MRMS = {report['mrms_pct']:.4f} % of bbox diagonal, "
+              f"MRMS = {report['mrms_pct']:.4f} % of bbox diagonal{estimate}, "
               f"SNR = {report['snr_db']:.1f} dB")
+        if record_file is not None:
+            print(f"  record: {record_file}")
     return 0
+
+
+def _write_text_new(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file beside it (no partial file)."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        tmp.write_text(text, encoding="utf-8")
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 def cmd_detect(args) -> int:
     from .detect import detect
     from .io import load_mesh
+    from .record import params_from_dict, read_record, record_path, settings_mismatch
 
-    params, key = _params(args), _key(args)
+    key = _key(args)
+    record_file = Path(args.record) if args.record else None
+    if record_file is None and not args.no_record and record_path(args.file).is_file():
+        record_file = record_path(args.file)
+    record = read_record(record_file) if record_file is not None else None
+    recorded = params_from_dict(record["params"]) if record is not None else None
+    params = _params(args, base=recorded)
     mesh = load_mesh(args.file)
     det = detect(mesh, key, params, search=args.search)
+    info, notes = None, []
+    if record is not None:
+        mismatch = settings_mismatch(recorded, params)
+        info = {"file": str(record_file), "settings_mismatch": mismatch,
+                "key_matches": record.get("key_fingerprint") == key.fingerprint}
+        if not info["key_matches"]:
+            notes.append(f"the record {record_file} is of key {record.get('key_fingerprint')}, "
+                         f"not {key.fingerprint}")
+        if mismatch:
+            alt = detect(mesh, key, recorded.replace(alpha=params.alpha), search=args.search)
+            info["with_recorded_settings"] = alt.to_dict()
+            notes.append(
+                f"settings differ from the record {record_file} ({'; '.join(mismatch)}); "
+                f"with the recorded settings: z = {alt.z:.2f}, "
+                f"{'WATERMARKED' if alt.watermarked else 'not detected'}"
+            )
+    for note in notes:
+        warnings.warn(note, stacklevel=1)
     if args.json:
-        print(json.dumps({"file": str(args.file), "key_fingerprint": key.fingerprint,
-                          **det.to_dict()}, indent=2))
+        out = {"file": str(args.file), "key_fingerprint": key.fingerprint, **det.to_dict()}
+        if info is not None:
+            out["record"] = info
+        print(json.dumps(out, indent=2))
     else:
         verdict = "WATERMARKED" if det.watermarked else "not detected"
         print(f"{args.file}: {verdict} (key {key.fingerprint}): z = {det.z:.2f}, "
@@ -153,6 +220,8 @@ def cmd_detect(args) -> int:
         elif not det.watermarked and args.search != "crop":
             print("  not detected in the plain frame or the robust candidates; if the mesh was "
                   "cropped, try --search crop")
+        if info is not None:
+            print(f"  settings from the record {record_file}")
     return 0 if det.watermarked or not args.exit_code else 1
 
 
@@ -298,6 +367,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="--method optimized: weight of the detection margin vs distortion")
     p.add_argument("--robust", action="store_true",
                    help="--method optimized: optimise the margin under random attacks")
+    p.add_argument("--no-record", action="store_true",
+                   help="do not write the mark record OUTPUT.mark.json (settings, key "
+                   "fingerprint, hashes, self-check) beside the output")
     p.set_defaults(func=cmd_embed)
 
     p = sub.add_parser("detect", help="test a mesh file for a key's watermark")
@@ -308,6 +380,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--exit-code", action="store_true",
                    help="exit with status 1 when the mark is not detected")
     _add_search_arg(p)
+    p.add_argument("--record", type=Path, metavar="RECORD",
+                   help="mark record written by 'meshmark embed' (default: FILE.mark.json "
+                   "beside FILE, when there is one): detect with its settings")
+    p.add_argument("--no-record", action="store_true",
+                   help="ignore a FILE.mark.json beside FILE")
     p.set_defaults(func=cmd_detect)
 
     p = sub.add_parser("demo", help="embed, attack and detect on the bundled mesh")

@@ -195,7 +195,7 @@ def _run_block(job: _Job, indices: Sequence[int]) -> dict:
     params = job.params
     for row, k in enumerate(indices):
         t0, c0 = time.perf_counter(), time.process_time()
-        marked = embed(job.mesh, job.right[k], params, **job.embed_options)
+        marked = embed(job.mesh, job.right[k], params, **{"check": False, **job.embed_options})
         out["embed_s"][row] = time.perf_counter() - t0
         if k in job.mrms_keys:
             out["mrms_pct"][row] = metrics.mrms(job.mesh, marked, n_samples=job.mrms_samples)

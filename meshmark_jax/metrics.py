@@ -24,6 +24,7 @@ that no other triangle can be closer, so the result is exact, not a sampled appr
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import NamedTuple
 
 import numpy as np
@@ -31,6 +32,7 @@ from scipy.spatial import cKDTree
 
 from .errors import MeshGeometryError
 from .mesh import Mesh, triangle_areas, validate_mesh
+from .progress import Progress
 
 DEFAULT_SAMPLES = 50_000  # area samples per surface; the vertices are added
 _CHUNK = 32_768  # points per block, to keep (m, k, 3) temporaries small
@@ -622,6 +624,7 @@ def distortion_report(
     seed: int = 0,
     *,
     max_vertices: int | None = DEFAULT_MAX_VERTICES,
+    progress: Callable | None = None,
 ) -> dict[str, float]:
     """All distortion figures of ``modified`` against ``original``.
 
@@ -632,7 +635,8 @@ def distortion_report(
     and Hausdorff, a maximum over fewer points, can only be lower than on all of them
     (``max_displacement`` bounds it from above when the vertices correspond).
     ``max_vertices=None`` measures every vertex. Vertex-correspondence figures (SNR,
-    displacement) are exact, and ``nan`` when the vertex counts differ.
+    displacement) are exact, and ``nan`` when the vertex counts differ. ``progress``, if
+    given, receives a ``progress.Progress("distortion", i, 2)`` after each direction.
 
     Returns:
         dict with keys ``mrms_pct``, ``mrms``, ``rms_a_to_b``, ``rms_b_to_a`` (absolute),
@@ -645,7 +649,11 @@ def distortion_report(
     if max_vertices is not None and int(max_vertices) < 1:
         raise MeshGeometryError(f"max_vertices must be >= 1 or None, got {max_vertices}")
     rms_ab, max_ab, m_a = _one_side(original, modified, n_samples, seed, max_vertices)
+    if progress is not None:
+        progress(Progress("distortion", 1, 2))
     rms_ba, max_ba, m_b = _one_side(modified, original, n_samples, seed, max_vertices)
+    if progress is not None:
+        progress(Progress("distortion", 2, 2))
     diagonal = bbox_diagonal(original)
     haus = max(max_ab, max_ba)
     report = {

@@ -54,29 +54,30 @@ def test_less_distortion_than_rule_at_detection(spot, optimised):
 
 def test_early_stop(spot):
     marked, info = mm.embed(spot, KEY, method="optimized", steps=400, lam=4.0, target_z=3.0,
-                            progress=False, return_info=True)
+                            progress=False, return_info=True, check=False)
     assert info["stopped_early"] and info["steps"] < 400
     assert info["hard_z_fixed_frame"] >= 3.0
     assert mm.detect(marked, KEY).z > 2.5  # frame recomputed: close to the fixed-frame z
 
 
 def test_zero_lambda_leaves_mesh(spot):
-    marked = mm.embed(spot, KEY, method="optimized", steps=20, lam=0.0, progress=False)
+    marked = mm.embed(spot, KEY, method="optimized", steps=20, lam=0.0, progress=False,
+                      check=False)
     np.testing.assert_array_equal(marked.vertices, spot.vertices)
 
 
 def test_progress_bar(spot, capsys):
-    mm.embed(spot, KEY, method="optimized", steps=20, progress=True)
+    mm.embed(spot, KEY, method="optimized", steps=20, progress=True, check=False)
     err = capsys.readouterr().err
     assert "optimise [" in err and "20/20" in err
-    mm.embed(spot, KEY, method="optimized", steps=20, progress=False)
+    mm.embed(spot, KEY, method="optimized", steps=20, progress=False, check=False)
     assert capsys.readouterr().err == ""
 
 
 def test_any_optax_transformation(spot):
     opt = optax.chain(optax.clip_by_global_norm(10.0), optax.sgd(0.5, momentum=0.9))
     marked, info = mm.embed(spot, KEY, method="optimized", optimizer=opt, steps=40,
-                            progress=False, return_info=True)
+                            progress=False, return_info=True, check=False)
     assert info["steps"] == 40 and np.isfinite(info["loss"])
     assert not np.array_equal(marked.vertices, spot.vertices)
     with pytest.raises(MeshmarkError, match="GradientTransformation"):
@@ -89,7 +90,7 @@ def test_robust_runs_and_detects(spot):
     # spot has 2.9k vertices: each moved vertex is a larger share of the area, so a larger
     # lambda buys the same z as lam = 1 on the 25-35k-vertex meshes of the benchmark.
     marked, info = mm.embed(spot, KEY, method="optimized", robust=True, steps=80, lam=8.0,
-                            progress=False, return_info=True)
+                            progress=False, return_info=True, check=False)
     assert info["detection"]["z"] > 3.5  # p <= 2e-3 after 80 steps; the benchmark runs 200
     assert mm.detect(spot, KEY).z < 2.0
 

@@ -71,7 +71,7 @@ def test_detection_statistics_are_similarity_and_order_invariant(mesh, sim, key)
 @given(mesh=ellipsoids(), key=st.integers(0, 2**64))
 def test_embed_never_modifies_its_input(mesh, key):
     v_before, f_before = mesh.vertices.copy(), mesh.faces.copy()
-    marked = mm.embed(mesh, key, mm.Params(passes=1))
+    marked = mm.embed(mesh, key, mm.Params(passes=1), check=False)
     np.testing.assert_array_equal(mesh.vertices, v_before)
     np.testing.assert_array_equal(mesh.faces, f_before)
     assert marked.vertices is not mesh.vertices and marked.faces is not mesh.faces

@@ -1,0 +1,84 @@
+"""The mark record: embed writes it, detect reads it (settings, mismatch, provenance)."""
+
+import hashlib
+import json
+
+import pytest
+
+import meshmark_jax as mm
+from meshmark_jax.cli import main
+from meshmark_jax.record import params_from_dict, params_to_dict
+
+SECRET = "correct horse battery staple"
+
+
+def sha(path):
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+@pytest.fixture(scope="module")
+def paper_marked(tmp_path_factory, spot_path):
+    folder = tmp_path_factory.mktemp("rec")
+    out = folder / "marked.obj"
+    assert main(["embed", str(spot_path), str(out), "--key", SECRET, "--preset", "paper",
+                 "--json"]) == 0
+    return out
+
+
+def test_embed_writes_the_record(paper_marked, spot_path, capsys):
+    rec_path = paper_marked.with_name("marked.obj.mark.json")
+    text = rec_path.read_text()
+    assert SECRET not in text
+    rec = json.loads(text)
+    assert params_from_dict(rec["params"]) == mm.Params.paper()
+    assert rec["key_fingerprint"] == mm.Key.from_secret(SECRET).fingerprint
+    assert rec["input"]["sha256"] == sha(spot_path)
+    assert rec["output"]["sha256"] == sha(paper_marked)
+    assert rec["method"] == "rule" and rec["meshmark_version"] == mm.__version__
+    assert rec["created_utc"].endswith("+00:00")
+    det = mm.detect(mm.load_mesh(paper_marked), SECRET, mm.Params.paper())
+    assert rec["self_check"]["z"] == pytest.approx(det.z, abs=1e-9)
+    assert isinstance(rec["distortion"]["n_samples"], int)
+    assert "mrms" not in rec["distortion"] and "mrms_pct" in rec["distortion"]
+
+
+def test_detect_uses_the_record_beside_the_file(paper_marked, capsys):
+    capsys.readouterr()
+    # Without the record the defaults would be used: the paper-preset mark reads low there.
+    assert main(["detect", str(paper_marked), "--key", SECRET, "--no-record", "--json"]) == 0
+    plain = json.loads(capsys.readouterr().out)
+    assert main(["detect", str(paper_marked), "--key", SECRET, "--json"]) == 0
+    found = json.loads(capsys.readouterr().out)
+    assert found["watermarked"] and found["z"] > plain["z"] + 2
+    assert found["record"]["settings_mismatch"] == [] and found["record"]["key_matches"]
+
+
+def test_settings_mismatch_is_reported(paper_marked, capsys):
+    capsys.readouterr()
+    assert main(["detect", str(paper_marked), "--key", SECRET, "--preset", "default"]) == 0
+    out, err = capsys.readouterr()
+    assert "settings differ from the record" in err and "t_deg" in err
+    assert "with the recorded settings" in err and "WATERMARKED" in err
+    assert main(["detect", str(paper_marked), "--key", "another key", "--json"]) == 0
+    out, err = capsys.readouterr()
+    assert json.loads(out)["record"]["key_matches"] is False and "is of key" in err
+
+
+def test_record_opt_out_and_no_overwrite(tmp_path, spot_path, capsys):
+    out = tmp_path / "m.obj"
+    assert main(["embed", str(spot_path), str(out), "--key", SECRET, "--no-record"]) == 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["m.obj"]
+    out.unlink()
+    (tmp_path / "m.obj.mark.json").write_text("mine")
+    assert main(["embed", str(spot_path), str(out), "--key", SECRET]) == 2
+    assert "record exists" in capsys.readouterr().err and not out.exists()
+    assert (tmp_path / "m.obj.mark.json").read_text() == "mine"
+    assert main(["detect", str(spot_path), "--key", SECRET, "--record",
+                 str(tmp_path / "m.obj.mark.json")]) == 2
+    assert "not a meshmark record" in capsys.readouterr().err
+
+
+def test_params_round_trip_with_infinite_reach():
+    params = mm.Params(reach=float("inf"), t_deg=1.1)
+    text = json.dumps(params_to_dict(params), allow_nan=False)  # strict JSON
+    assert params_from_dict(json.loads(text)) == params
