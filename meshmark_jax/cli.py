@@ -106,6 +106,12 @@ def cmd_embed(args) -> int:
         if record_file.exists() and (not args.force or os.path.samefile(record_file, src)):
             raise OutputExistsError(f"{record_file}: the mark record exists (use --force to "
                                     "replace it, or --no-record)")
+    if args.heatmap is not None:
+        from .heatmap import require_matplotlib
+
+        require_matplotlib()
+        if args.heatmap.exists() and not args.force:
+            raise OutputExistsError(f"{args.heatmap}: exists (use --force to replace it)")
     mesh = load_mesh(src)
     t0 = time.perf_counter()
     method = getattr(args, "method", "rule")
@@ -146,6 +152,10 @@ def cmd_embed(args) -> int:
         if record_file is not None:
             _write_text_new(record_file, json.dumps(rec, indent=2) + "\n")
             result["record_file"] = str(record_file)
+    if args.heatmap is not None:
+        from .heatmap import displacement_heatmap
+
+        result["heatmap"] = str(displacement_heatmap(mesh, marked, args.heatmap, force=True))
     if args.json:
         print(json.dumps(result, indent=2))
     else:
@@ -158,6 +168,8 @@ def cmd_embed(args) -> int:
               f"SNR = {report['snr_db']:.1f} dB")
         if record_file is not None:
             print(f"  record: {record_file}")
+        if args.heatmap is not None:
+            print(f"  heatmap: {args.heatmap}")
     return 0
 
 
@@ -250,13 +262,15 @@ def cmd_demo(args) -> int:
           f"{rep['hausdorff_pct']:.4f} %, SNR {rep['snr_db']:.1f} dB")
     rot = attacks.random_rotation_matrix(seed=7)
     moved = attacks.similarity(marked, rotation=rot, scale=2.5, translation=(3.0, -1.0, 0.5))
-    attacked = attacks.simplify(moved, 0.3)
-    print(f"attack: rotate + scale x2.5 + translate, then 30 % simplification "
+    attacked = attacks.simplify(moved, 0.2)
+    harder = attacks.simplify(moved, 0.4)
+    print(f"attack: rotate + scale x2.5 + translate, then 20 % simplification "
           f"-> {attacked.n_vertices} vertices, {attacked.n_faces} faces")
     wrong = [Key.from_secret(1_000_000 + i) for i in range(100)]
     rows = [("original, right key", detect(mesh, key, params)),
             ("watermarked, right key", detect(marked, key, params)),
-            ("attacked, right key", detect(attacked, key, params))]
+            ("attacked, right key", detect(attacked, key, params)),
+            ("harder (40 %), right key", detect(harder, key, params))]
     batch = detect_many(attacked, wrong, params)
     print()
     print(f"{'case':<30} {'D_w':>7} {'z':>7} {'p <=':>9}  decision")
@@ -268,14 +282,25 @@ def cmd_demo(args) -> int:
           f"{int(np.sum(batch.watermarked))} of 100 called watermarked (z shown: max)")
     from .detect import z_threshold
 
-    attacked_z = rows[-1][1].z
+    attacked_z = rows[2][1].z
     rank = 1 + int(np.sum(batch.z >= attacked_z))
     print()
     print(f"after the attack the right key scores z = {attacked_z:.2f}, rank {rank} of 101 keys; "
           f"the decision at level {params.alpha:g} needs z >= {z_threshold(params.alpha):.2f}.")
-    print("spot is small (2,930 vertices, a dozen per interval); larger meshes keep more of the "
-          "mark (benchmarks/RESULTS.md).")
+    print("spot is small (2,930 vertices, a dozen per interval): 40 % simplification takes the "
+          "mark below the decision level; larger meshes keep more of it (benchmarks/RESULTS.md).")
     return 0
+
+
+def _attack_set(args) -> str:
+    """``--attacks``; the old ``experiment --preset`` still works, with a warning (elsewhere
+    ``--preset`` names scheme settings)."""
+    if args.attacks_deprecated is not None:
+        warnings.warn("'meshmark experiment --preset' is deprecated: use --attacks (--preset "
+                      "names scheme settings in the other commands)", FutureWarning, stacklevel=1)
+        if args.attacks is None:
+            return args.attacks_deprecated
+    return args.attacks or "paper"
 
 
 def cmd_experiment(args) -> int:
@@ -287,7 +312,7 @@ def cmd_experiment(args) -> int:
     mesh = load_mesh(args.mesh)
     out = Path(args.out) if args.out else Path(f"experiment-{Path(args.mesh).stem}")
     result = run_experiment(
-        mesh, n_keys=args.keys, attacks=args.preset, params=params, seed=args.seed,
+        mesh, n_keys=args.keys, attacks=_attack_set(args), params=params, seed=args.seed,
         workers=args.workers, progress=not args.quiet, simplifier=args.simplifier,
         mrms_every=args.mrms_every, mesh_name=Path(args.mesh).stem,
     )  # fmt: skip
@@ -370,6 +395,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-record", action="store_true",
                    help="do not write the mark record OUTPUT.mark.json (settings, key "
                    "fingerprint, hashes, self-check) beside the output")
+    p.add_argument("--heatmap", type=Path, metavar="PNG",
+                   help="also draw the mesh coloured by how far each vertex moved (needs the "
+                   "'plots' extra)")
     p.set_defaults(func=cmd_embed)
 
     p = sub.add_parser("detect", help="test a mesh file for a key's watermark")
@@ -393,8 +421,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("experiment", help="ROC/EER study over many keys and attacks")
     p.add_argument("mesh", type=Path)
     p.add_argument("--keys", type=int, default=1000, help="number of keys (default 1000)")
-    p.add_argument("--preset", choices=["paper", "benchmark"], default="paper",
-                   help="attacks: 'paper' (simplification 0/15/30/40/50 %%) or 'benchmark'")
+    p.add_argument("--attacks", choices=["paper", "benchmark"], default=None,
+                   help="attacks: 'paper' (simplification 0/15/30/40/50 %%, default) or "
+                   "'benchmark'")
+    p.add_argument("--preset", dest="attacks_deprecated", choices=["paper", "benchmark"],
+                   help=argparse.SUPPRESS)  # the old spelling of --attacks
     p.add_argument("--simplifier", choices=["quadric", "vtk", "both"], default="quadric",
                    help="simplification by edge collapse, Schroeder decimation (vtk) or both")
     p.add_argument("--params", choices=["default", "paper"], default="default",

@@ -83,5 +83,6 @@ def test_secret_never_printed(tmp_path, spot_path, capsys, monkeypatch):
 def test_demo_runs_and_reports(capsys):
     assert main(["demo"]) == 0
     out = capsys.readouterr().out
-    assert "attacked, right key" in out and "WATERMARKED" in out
+    attacked = next(line for line in out.splitlines() if line.startswith("attacked, right key"))
+    assert attacked.endswith("WATERMARKED")  # the headline attack is detected
     assert "0 of 100 called watermarked" in out
