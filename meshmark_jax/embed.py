@@ -65,7 +65,7 @@ def embed(
             options["config"] = config
         out = embed_optimized(mesh, key, params, progress=progress, **options)
         if check:
-            self_check(out[0] if isinstance(out, tuple) else out, key, params)
+            self_check(out if isinstance(out, Mesh) else out[0], key, params)  # (mesh, info)
         return out
     if method != "rule":
         raise ValueError(f"unknown embedding method {method!r} (rule, optimized)")
