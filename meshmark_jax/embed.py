@@ -100,11 +100,13 @@ def self_check(marked: Mesh, key: Key | str | bytes | int, params: Params | None
 
 
 def _advice(params: Params) -> str:
+    wider = round(min(2 * params.t_deg, 5.0), 2)
     return (
-        "What may work: method='optimized' (it chooses which vertices to move; CLI --method "
-        "optimized), a stronger rule (Params(target=0.0) moves tail vertices further), "
-        "or wider intervals (a larger t_deg holds more vertices each); check=False returns "
-        "the mesh anyway"
+        f"What may work: wider intervals, which hold more vertices each (Params(t_deg={wider})"
+        f", CLI --t-deg {wider}; detection must use the same setting, which the CLI's mark "
+        "record keeps), method='optimized' (it chooses which vertices to move; CLI --method "
+        "optimized --robust), or more passes (Params(passes=8)); check=False returns the "
+        "mesh anyway"
     )
 
 

@@ -1,0 +1,103 @@
+"""CAD parts: does the mark take, at what distortion, and does it survive 50 % simplification?
+
+    python benchmarks/bench_cad.py                  # fandisk, rocker-arm, a built part
+    python benchmarks/bench_cad.py --keys 1 2 3     # more keys per case
+
+Meshes: fandisk and rocker-arm from the shared meshes, and a machined part built here from
+trimesh primitives with manifold3d booleans (a 4 x 2 x 1 block with two through holes, a
+boss and a centre bore), split with ``trimesh.remesh.subdivide_to_size`` to ~65k vertices so
+that its large flat faces carry many vertices on planes. For each embedding setting: the
+self-check z, MRMS (% of the bounding-box diagonal, exact Metro figure) and z after 50 %
+quadric (fast-simplification) and VTK (decimate_pro) simplification. The decision level
+1e-6 needs z >= 5.05. Results: benchmarks/results/bench_cad.json, summary in
+benchmarks/RESULTS-large.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+SHARED = ROOT.parent / "shared" / "meshes"
+
+
+def machined_part(target_vertices: int = 60_000):
+    """A block with holes, a boss and a bore (manifold3d booleans), subdivided."""
+    import trimesh
+    from trimesh.transformations import rotation_matrix, translation_matrix
+
+    import meshmark_jax as mm
+
+    box = trimesh.creation.box(extents=[4.0, 2.0, 1.0])
+    holes = [trimesh.creation.cylinder(radius=0.35, height=3.0, sections=64,
+                                       transform=translation_matrix([x, 0, 0]))
+             for x in (-1.3, 1.3)]  # fmt: skip
+    body = trimesh.boolean.difference([box, *holes], engine="manifold")
+    body = trimesh.boolean.union([body, trimesh.creation.cylinder(0.6, 1.6, sections=96)],
+                                 engine="manifold")  # fmt: skip
+    bore = trimesh.creation.cylinder(0.3, 3.0, sections=64)
+    side = trimesh.creation.cylinder(0.12, 5.0, sections=32,
+                                     transform=rotation_matrix(np.pi / 2, [0, 1, 0]))
+    body = trimesh.boolean.difference([body, bore, side], engine="manifold")
+    edge = 3.0 * np.sqrt(body.area / target_vertices)
+    v, f = trimesh.remesh.subdivide_to_size(body.vertices, body.faces, max_edge=edge)
+    return mm.make_mesh(v, f)
+
+
+SETTINGS = {
+    "rule (default)": ({}, {}),
+    "rule reach=4": ({"reach": 4.0}, {}),
+    "rule ball r=0.02": ({"operator": "ball", "radius": 0.02}, {}),
+    "optimized robust lam=4": ({}, {"method": "optimized", "robust": True, "lam": 4.0,
+                                    "progress": False}),
+    "optimized robust lam=12": ({}, {"method": "optimized", "robust": True, "lam": 12.0,
+                                     "progress": False}),
+}  # fmt: skip
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--meshes", type=Path, default=SHARED)
+    ap.add_argument("--keys", type=int, nargs="+", default=[1])
+    ap.add_argument("--only", nargs="+", help="mesh names to run (fandisk rocker-arm part)")
+    ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "bench_cad.json")
+    args = ap.parse_args()
+    sys.path.insert(0, str(ROOT))
+    import meshmark_jax as mm
+    from meshmark_jax import attacks
+    from meshmark_jax.metrics import distortion_report
+
+    meshes = {"fandisk": lambda: mm.load_mesh(args.meshes / "fandisk.obj"),
+              "rocker-arm": lambda: mm.load_mesh(args.meshes / "rocker-arm.obj"),
+              "part": machined_part}  # fmt: skip
+    rows = []
+    for name, make in meshes.items():
+        if args.only and name not in args.only:
+            continue
+        mesh = make()
+        for label, (changes, options) in SETTINGS.items():
+            params = mm.Params(**changes)
+            for key in args.keys:
+                t0 = time.process_time()
+                marked = mm.embed(mesh, key, params, check=False, **options)
+                cpu = time.process_time() - t0
+                row = {"mesh": name, "vertices": mesh.n_vertices, "setting": label, "key": key,
+                       "z": mm.detect(marked, key, params).z,
+                       "mrms_pct": distortion_report(mesh, marked, max_vertices=None)["mrms_pct"],
+                       "z_quadric_50": mm.detect(attacks.simplify(marked, 0.5), key, params).z,
+                       "z_vtk_50": mm.detect(attacks.simplify(marked, 0.5, "vtk"), key, params).z,
+                       "embed_cpu_s": cpu}  # fmt: skip
+                print(json.dumps(row), flush=True)
+                rows.append(row)
+    args.out.write_text(json.dumps({"rows": rows}, indent=2) + "\n")
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
