@@ -16,7 +16,8 @@ recorded beside each run, and the CPU seconds are the figure that does not depen
 ``--report-error`` measures the distortion report's sampled estimate (``max_vertices``)
 against the exact one on the shared meshes (with ``max_vertices`` set to an eighth of the
 vertex count, the ratio the default gives at 0.8M) and on the 0.8M mesh (default).
-Results: benchmarks/results/bench_large.json; summary in benchmarks/RESULTS-large.md.
+Results: benchmarks/results/bench_large.json (``--report-error``: run with ``--out
+benchmarks/results/bench_large_err.json``); summary in benchmarks/RESULTS-large.md.
 """
 
 from __future__ import annotations
@@ -105,13 +106,14 @@ def bench_cli(sizes, cache: Path, meshes: Path) -> list[dict]:
     return rows
 
 
-def report_error(cache: Path, meshes: Path) -> list[dict]:
+def report_error(cache: Path, meshes: Path, names, big: bool) -> list[dict]:
     """Sampled vs exact distortion report (the rule's embedding, key 1)."""
     import meshmark_jax as mm
     from meshmark_jax.metrics import DEFAULT_MAX_VERTICES, distortion_report
 
-    cases = [(n, None) for n in ("fish.off", "stanford-bunny.obj", "horse.ply", "igea.ply")]
-    cases.append(("800k", DEFAULT_MAX_VERTICES))
+    cases = [(n, None) for n in names]
+    if big:
+        cases.append(("800k", DEFAULT_MAX_VERTICES))
     rows = []
     for name, max_v in cases:
         path = make_big(name, cache, meshes) if name in SIZES else meshes / name
@@ -142,6 +144,11 @@ def main() -> None:
     ap.add_argument("--meshes", type=Path, default=SHARED, help="the shared test meshes")
     ap.add_argument("--report-error", action="store_true",
                     help="sampled vs exact distortion report instead of the CLI runs")
+    ap.add_argument("--error-meshes", nargs="+",
+                    default=["fish.off", "stanford-bunny.obj", "horse.ply", "igea.ply"],
+                    help="--report-error: shared meshes (max_vertices = vertices / 8)")
+    ap.add_argument("--error-big", action="store_true",
+                    help="--report-error: also the 0.8M mesh at the default max_vertices")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" /
                     "bench_large.json")  # fmt: skip
     args = ap.parse_args()
@@ -152,7 +159,9 @@ def main() -> None:
     result["machine"] = {"cpus": os.cpu_count(), "python": sys.version.split()[0]}
     stamp = datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
     if args.report_error:
-        result["report_error"] = {"date": stamp, "rows": report_error(cache, args.meshes)}
+        result["report_error"] = {"date": stamp, "rows": report_error(cache, args.meshes,
+                                                                args.error_meshes,
+                                                                args.error_big)}
     else:
         result["cli"] = {"date": stamp, "rows": bench_cli(args.sizes, cache, args.meshes)}
     args.out.write_text(json.dumps(result, indent=2) + "\n")
