@@ -15,6 +15,7 @@ import sys
 import types
 
 from .errors import (
+    MarkNotTakenError,
     MeshFormatError,
     MeshGeometryError,
     MeshmarkError,
@@ -77,7 +78,7 @@ def __dir__() -> list[str]:
 
 __all__ = [
     "Analysis", "Detection", "DetectionBatch", "ExperimentResult", "Frame", "Key", "Mesh",
-    "MeshFormatError",
+    "MarkNotTakenError", "MeshFormatError",
     "MeshGeometryError", "MeshmarkError", "MissingExtraError", "OutputExistsError", "Params",
     "Schedule", "SecretError", "analyse", "bundled_mesh_path", "canonical_frame", "detect",
     "detect_many", "embed", "load_mesh", "make_mesh", "run_experiment", "save_mesh", "schedule",

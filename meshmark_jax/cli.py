@@ -22,7 +22,7 @@ import warnings
 from pathlib import Path
 
 from . import __version__
-from .errors import MeshGeometryError, MeshmarkError, SecretError
+from .errors import MeshmarkError, OutputExistsError, SecretError
 
 __all__ = ["EXIT_USAGE", "build_parser", "cmd_demo", "cmd_detect", "cmd_embed",
     "cmd_experiment", "cmd_keygen", "cmd_keys_add", "cmd_scan", "main"]  # fmt: skip
@@ -48,17 +48,22 @@ def _add_search_arg(p) -> None:
 
 
 def _add_param_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--preset", choices=["default", "paper"], default="default",
-                   help="'paper': exactly the paper's equations (vertex moments, t=1.4, b=0.6)")
+    p.add_argument("--preset", choices=["default", "paper"], default=None,
+                   help="scheme settings: 'default', or 'paper': exactly the paper's equations "
+                   "(vertex moments, t=1.4, b=0.6)")
     p.add_argument("--t-deg", type=float, help="interval length t in degrees")
     p.add_argument("--b", type=float, help="tail threshold b in sigmas")
     p.add_argument("--alpha", type=float, help="false-alarm level of the decision")
 
 
-def _params(args):
+def _params(args, base=None):
+    """Params from the flags: ``--preset`` (else ``base``, else the defaults), then overrides."""
     from .params import Params
 
-    params = Params.paper() if args.preset == "paper" else Params()
+    preset = getattr(args, "preset", None)
+    if preset is not None:
+        base = Params.paper() if preset == "paper" else Params()
+    params = base or Params()
     changes = {k: v for k, v in (("t_deg", args.t_deg), ("b", args.b),
                                  ("alpha", getattr(args, "alpha", None))) if v is not None}
     return params.replace(**changes) if changes else params
@@ -111,9 +116,10 @@ def _optimize_options(args) -> dict:
 
 
 def cmd_embed(args) -> int:
-    from .detect import detect
-    from .embed import embed
+    from .embed import embed, self_check
+    from .errors import MarkNotTakenError
     from .io import check_output_path, is_conversion, load_mesh, write_verified
+    from .progress import stderr_bar
 
     src, out = Path(args.input), Path(args.output)
     params, key = _params(args), _key(args)
@@ -122,64 +128,134 @@ def cmd_embed(args) -> int:
         print(f"meshmark: note: {src.suffix} -> {out.suffix}: writing a plain "
               f"{out.suffix.lstrip('.').upper()} file (positions and triangles only)",
               file=sys.stderr)
+    record_file = None
+    if not args.no_record:
+        from .record import record_path
+
+        record_file = record_path(out)
+        if record_file.exists() and (not args.force or os.path.samefile(record_file, src)):
+            raise OutputExistsError(f"{record_file}: the mark record exists (use --force to "
+                                    "replace it, or --no-record)")
+    if args.heatmap is not None:
+        from .heatmap import require_matplotlib
+
+        require_matplotlib()
+        if args.heatmap.exists() and not args.force:
+            raise OutputExistsError(f"{args.heatmap}: exists (use --force to replace it)")
     mesh = load_mesh(src)
     t0 = time.perf_counter()
     method = getattr(args, "method", "rule")
-    options = {}
+    bar = None if args.json else stderr_bar()
+    options = {"progress": bar}
     if method == "optimized":
         options = _optimize_options(args)
     elif args.robust or args.lam is not None or args.max_mrms is not None:
         raise MeshmarkError("--max-mrms, --robust and --lam apply to --method optimized only")
-    marked = embed(mesh, key, params, method=method, **options)
-    if options.get("progress") is not None:
+    marked = embed(mesh, key, params, method=method, check=False, **options)
+    if method == "optimized" and options.get("progress") is not None:
         sys.stderr.write("\n")
     seconds = time.perf_counter() - t0
-    check = detect(marked, key, params)
-    if not check.watermarked:  # never write a file that would not test as marked
-        raise MeshGeometryError(
-            f"{src}: the mark did not take (self-check z = {check.z:.2f}, p <= "
-            f"{check.p_value:.2g} > alpha {params.alpha:g}; the mesh is too small, smooth or "
-            "symmetric for this key); nothing written"
-        )
-    def check_written(written):  # the reported check is the written file's, read back
+    check = None
+
+    def check_written(written):  # the library's self-check, once, on the file read back
         nonlocal check
-        check = detect(written, key, params)
-        if not check.watermarked:
-            raise MeshGeometryError(f"{out}: the written file does not test as marked "
-                                    f"(z = {check.z:.2f}); nothing written")
+        try:
+            check = self_check(written, key, params)
+        except MarkNotTakenError as exc:
+            raise MarkNotTakenError(f"{src}: {exc}; nothing written", exc.detection) from None
 
     write_verified(marked, out, template=src, original=mesh, force=args.force,
                    accept=check_written)
     from .metrics import distortion_report
 
-    report = distortion_report(mesh, marked)
+    report = distortion_report(mesh, marked, progress=bar)
+    distortion = {k: v for k, v in report.items() if k != "mrms"}  # mrms: one of the rms_*
     result = {
         "input": str(src), "output": str(out), "key_fingerprint": key.fingerprint,
         "vertices": mesh.n_vertices, "faces": mesh.n_faces, "embed_seconds": seconds,
         "z": check.z, "p_value": check.p_value, "watermarked": check.watermarked,
-        **{f"distortion_{k}": v for k, v in report.items()},
+        **{f"distortion_{k}": v for k, v in distortion.items()},
     }  # fmt: skip
+    if record_file is not None or args.json:
+        from . import __version__
+        from .record import make_record
+
+        rec = make_record(params=params, key_fingerprint=key.fingerprint, method=method,
+                          input_path=src, output_path=out, z=check.z, p_value=check.p_value,
+                          n_intervals=check.n_intervals, version=__version__,
+                          distortion=distortion)  # fmt: skip
+        result["record"] = rec
+        if record_file is not None:
+            _write_text_new(record_file, json.dumps(rec, indent=2) + "\n")
+            result["record_file"] = str(record_file)
+    if args.heatmap is not None:
+        from .heatmap import displacement_heatmap
+
+        result["heatmap"] = str(displacement_heatmap(mesh, marked, args.heatmap, force=True))
     if args.json:
         print(json.dumps(result, indent=2))
     else:
+        estimate = "" if report["exact"] else f" (estimate from {report['vertex_samples']:,} " \
+            "sampled vertices)"
         print(f"embedded key {key.fingerprint} into {out} ({mesh.n_vertices} vertices, "
               f"{seconds:.2f} s)")
         print(f"  check: z = {check.z:.2f}, p <= {check.p_value:.2g}, "
-              f"MRMS = {report['mrms_pct']:.4f} % of bbox diagonal, "
+              f"MRMS = {report['mrms_pct']:.4f} % of bbox diagonal{estimate}, "
               f"SNR = {report['snr_db']:.1f} dB")
+        if record_file is not None:
+            print(f"  record: {record_file}")
+        if args.heatmap is not None:
+            print(f"  heatmap: {args.heatmap}")
     return 0
+
+
+def _write_text_new(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file beside it (no partial file)."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        tmp.write_text(text, encoding="utf-8")
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 def cmd_detect(args) -> int:
     from .detect import detect
     from .io import load_mesh
+    from .record import params_from_dict, read_record, record_path, settings_mismatch
 
-    params, key = _params(args), _key(args)
+    key = _key(args)
+    record_file = Path(args.record) if args.record else None
+    if record_file is None and not args.no_record and record_path(args.file).is_file():
+        record_file = record_path(args.file)
+    record = read_record(record_file) if record_file is not None else None
+    recorded = params_from_dict(record["params"]) if record is not None else None
+    params = _params(args, base=recorded)
     mesh = load_mesh(args.file)
     det = detect(mesh, key, params, search=args.search)
+    info, notes = None, []
+    if record is not None:
+        mismatch = settings_mismatch(recorded, params)
+        info = {"file": str(record_file), "settings_mismatch": mismatch,
+                "key_matches": record.get("key_fingerprint") == key.fingerprint}
+        if not info["key_matches"]:
+            notes.append(f"the record {record_file} is of key {record.get('key_fingerprint')}, "
+                         f"not {key.fingerprint}")
+        if mismatch:
+            alt = detect(mesh, key, recorded.replace(alpha=params.alpha), search=args.search)
+            info["with_recorded_settings"] = alt.to_dict()
+            notes.append(
+                f"settings differ from the record {record_file} ({'; '.join(mismatch)}); "
+                f"with the recorded settings: z = {alt.z:.2f}, "
+                f"{'WATERMARKED' if alt.watermarked else 'not detected'}"
+            )
+    for note in notes:
+        warnings.warn(note, stacklevel=1)
     if args.json:
-        print(json.dumps({"file": str(args.file), "key_fingerprint": key.fingerprint,
-                          **det.to_dict()}, indent=2))
+        out = {"file": str(args.file), "key_fingerprint": key.fingerprint, **det.to_dict()}
+        if info is not None:
+            out["record"] = info
+        print(json.dumps(out, indent=2))
     else:
         verdict = "WATERMARKED" if det.watermarked else "not detected"
         print(f"{args.file}: {verdict} (key {key.fingerprint}): z = {det.z:.2f}, "
@@ -192,6 +268,8 @@ def cmd_detect(args) -> int:
         elif not det.watermarked and args.search != "crop":
             print("  not detected in the plain frame or the robust candidates; if the mesh was "
                   "cropped, try --search crop")
+        if info is not None:
+            print(f"  settings from the record {record_file}")
     return 0 if det.watermarked or not args.exit_code else 1
 
 
@@ -220,13 +298,15 @@ def cmd_demo(args) -> int:
           f"{rep['hausdorff_pct']:.4f} %, SNR {rep['snr_db']:.1f} dB")
     rot = attacks.random_rotation_matrix(seed=7)
     moved = attacks.similarity(marked, rotation=rot, scale=2.5, translation=(3.0, -1.0, 0.5))
-    attacked = attacks.simplify(moved, 0.3)
-    print(f"attack: rotate + scale x2.5 + translate, then 30 % simplification "
+    attacked = attacks.simplify(moved, 0.2)
+    harder = attacks.simplify(moved, 0.4)
+    print(f"attack: rotate + scale x2.5 + translate, then 20 % simplification "
           f"-> {attacked.n_vertices} vertices, {attacked.n_faces} faces")
     wrong = [Key.from_secret(1_000_000 + i) for i in range(100)]
     rows = [("original, right key", detect(mesh, key, params)),
             ("watermarked, right key", detect(marked, key, params)),
-            ("attacked, right key", detect(attacked, key, params))]
+            ("attacked, right key", detect(attacked, key, params)),
+            ("harder (40 %), right key", detect(harder, key, params))]
     batch = detect_many(attacked, wrong, params)
     print()
     print(f"{'case':<30} {'D_w':>7} {'z':>7} {'p <=':>9}  decision")
@@ -238,14 +318,25 @@ def cmd_demo(args) -> int:
           f"{int(np.sum(batch.watermarked))} of 100 called watermarked (z shown: max)")
     from .detect import z_threshold
 
-    attacked_z = rows[-1][1].z
+    attacked_z = rows[2][1].z
     rank = 1 + int(np.sum(batch.z >= attacked_z))
     print()
     print(f"after the attack the right key scores z = {attacked_z:.2f}, rank {rank} of 101 keys; "
           f"the decision at level {params.alpha:g} needs z >= {z_threshold(params.alpha):.2f}.")
-    print("spot is small (2,930 vertices, a dozen per interval); larger meshes keep more of the "
-          "mark (benchmarks/RESULTS.md).")
+    print("spot is small (2,930 vertices, a dozen per interval): 40 % simplification takes the "
+          "mark below the decision level; larger meshes keep more of it (benchmarks/RESULTS.md).")
     return 0
+
+
+def _attack_set(args) -> str:
+    """``--attacks``; the old ``experiment --preset`` still works, with a warning (elsewhere
+    ``--preset`` names scheme settings)."""
+    if args.attacks_deprecated is not None:
+        warnings.warn("'meshmark experiment --preset' is deprecated: use --attacks (--preset "
+                      "names scheme settings in the other commands)", FutureWarning, stacklevel=1)
+        if args.attacks is None:
+            return args.attacks_deprecated
+    return args.attacks or "paper"
 
 
 def cmd_experiment(args) -> int:
@@ -259,7 +350,7 @@ def cmd_experiment(args) -> int:
     mesh = load_mesh(args.mesh)
     out = Path(args.out) if args.out else Path(f"experiment-{Path(args.mesh).stem}")
     result = run_experiment(
-        mesh, n_keys=args.keys, attacks=args.preset, params=params, seed=args.seed,
+        mesh, n_keys=args.keys, attacks=_attack_set(args), params=params, seed=args.seed,
         workers=args.workers, progress=not args.quiet, simplifier=args.simplifier,
         mrms_every=args.mrms_every, mesh_name=Path(args.mesh).stem,
     )  # fmt: skip
@@ -347,6 +438,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--robust", action="store_true",
                    help="no-op kept for old scripts (--method optimized is robust)")
     p.add_argument("--lam", type=float, help=argparse.SUPPRESS)
+    p.add_argument("--no-record", action="store_true",
+                   help="do not write the mark record OUTPUT.mark.json (settings, key "
+                   "fingerprint, hashes, self-check) beside the output")
+    p.add_argument("--heatmap", type=Path, metavar="PNG",
+                   help="also draw the mesh coloured by how far each vertex moved (needs the "
+                   "'plots' extra)")
     p.set_defaults(func=cmd_embed)
 
     p = sub.add_parser("detect", help="test a mesh file for a key's watermark")
@@ -357,6 +454,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--exit-code", action="store_true",
                    help="exit with status 1 when the mark is not detected")
     _add_search_arg(p)
+    p.add_argument("--record", type=Path, metavar="RECORD",
+                   help="mark record written by 'meshmark embed' (default: FILE.mark.json "
+                   "beside FILE, when there is one): detect with its settings")
+    p.add_argument("--no-record", action="store_true",
+                   help="ignore a FILE.mark.json beside FILE")
     p.set_defaults(func=cmd_detect)
 
     p = sub.add_parser("demo", help="embed, attack and detect on the bundled mesh")
@@ -365,8 +467,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("experiment", help="ROC/EER study over many keys and attacks")
     p.add_argument("mesh", type=Path)
     p.add_argument("--keys", type=int, default=1000, help="number of keys (default 1000)")
-    p.add_argument("--preset", choices=["paper", "benchmark"], default="paper",
-                   help="attacks: 'paper' (simplification 0/15/30/40/50 %%) or 'benchmark'")
+    p.add_argument("--attacks", choices=["paper", "benchmark"], default=None,
+                   help="attacks: 'paper' (simplification 0/15/30/40/50 %%, default) or "
+                   "'benchmark'")
+    p.add_argument("--preset", dest="attacks_deprecated", choices=["paper", "benchmark"],
+                   help=argparse.SUPPRESS)  # the old spelling of --attacks
     p.add_argument("--simplifier", choices=["quadric", "vtk", "both"], default="quadric",
                    help="simplification by edge collapse, Schroeder decimation (vtk) or both")
     p.add_argument("--params", choices=["default", "paper"], default="default",

@@ -8,13 +8,16 @@ mesh are what count.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from .analysis import Connectivity, analyse, connectivity
-from .errors import MeshGeometryError, MeshmarkError
+from .errors import MarkNotTakenError, MeshGeometryError, MeshmarkError
 from .keys import Key, LabelledIntervals, labelled_intervals
 from .mesh import Mesh, validate_mesh
 from .params import Params
+from .progress import Progress
 from .rule import radial_move, rule_offsets, usable_count
 from .statistics import Thresholds
 
@@ -28,7 +31,8 @@ def embed(
     *,
     method: str = "rule",
     config=None,
-    progress=None,
+    progress: Callable | None = None,
+    check: bool = True,
 ) -> Mesh:
     """Embed the key's watermark; returns a new ``Mesh`` (same vertices order and faces).
 
@@ -40,25 +44,74 @@ def embed(
             attacks under an MRMS budget, see ``optimize``).
         config: ``optimize.OptimizeConfig`` for ``method="optimized"`` (default
             ``OptimizeConfig()``); rejected with ``method="rule"``.
-        progress: ``method="optimized"``: callable receiving an ``optimize.Progress`` at
-            every check (None: silent); rejected with ``method="rule"``.
+        progress: optional callable receiving progress events (None: silent): a
+            ``progress.Progress`` per rule pass, an ``optimize.Progress`` per optimiser check.
+        check: run the detector on the result (``self_check``) and raise
+            ``MarkNotTakenError`` if it does not find the mark; False returns the mesh
+            whatever the detector says.
 
     Raises:
         MeshGeometryError: the mesh is unusable (``validate_mesh``) or no labelled interval of
             this key holds ``params.min_vertices`` vertices with residuals of both signs, so
             there is nothing to embed (a mesh this small or regular cannot carry the mark).
+        MarkNotTakenError: ``check`` and the detector does not find the mark in the result.
     """
     params = params or Params()
     validate_mesh(mesh)
     key = Key.from_secret(key)
+    if config is not None and method != "optimized":
+        raise TypeError("config is an optimiser setting: only with method='optimized'")
     if method == "optimized":
         from .optimize import optimize
 
-        return optimize(mesh, key, params, config, progress).mesh
+        out = optimize(mesh, key, params, config, progress).mesh
+        if check:
+            self_check(out, key, params)
+        return out
     if method != "rule":
         raise MeshmarkError(f"unknown embedding method {method!r} (rule, optimized)")
-    if config is not None or progress is not None:
-        raise TypeError("config and progress apply to method='optimized' only")
+    marked = _embed_rule(mesh, key, params, progress)
+    if check:
+        self_check(marked, key, params)
+    return marked
+
+
+def self_check(marked: Mesh, key: Key | str | bytes | int, params: Params | None = None):
+    """Detect ``key`` in ``marked`` as a suspect would be tested; raise if it is not found.
+
+    Returns:
+        The ``Detection`` when the mark is found (``watermarked``).
+
+    Raises:
+        MarkNotTakenError: not detected; the message says what may work instead and the
+            exception carries the ``Detection``.
+    """
+    from .detect import detect
+
+    params = params or Params()
+    det = detect(marked, key, params, search="off")  # the frame it was made in
+    if not det.watermarked:
+        raise MarkNotTakenError(
+            f"the mark did not take (self-check z = {det.z:.2f}, p <= {det.p_value:.2g} > "
+            f"alpha {params.alpha:g}, {det.n_intervals} usable intervals). "
+            + _advice(params),
+            det,
+        )
+    return det
+
+
+def _advice(params: Params) -> str:
+    wider = round(min(2 * params.t_deg, 5.0), 2)
+    return (
+        f"What may work: wider intervals, which hold more vertices each (Params(t_deg={wider})"
+        f", CLI --t-deg {wider}; detection must use the same setting, which the CLI's mark "
+        "record keeps), method='optimized' (it chooses which vertices to move; CLI --method "
+        "optimized), or more passes (Params(passes=8)); check=False returns the "
+        "mesh anyway"
+    )
+
+
+def _embed_rule(mesh: Mesh, key: Key, params: Params, progress) -> Mesh:
     intervals = labelled_intervals(key, params)
     vertices = np.array(mesh.vertices, np.float64, copy=True)
     conn = connectivity(mesh, params, for_moves=True)  # the ball's pair search: once
@@ -73,6 +126,8 @@ def embed(
     for i in range(params.passes):
         an = first if i == 0 else None
         vertices = _rule_pass(Mesh(vertices, mesh.faces), intervals, params, conn, an)
+        if progress is not None:
+            progress(Progress("embed", i + 1, params.passes))
     return Mesh(vertices, np.array(mesh.faces, copy=True))
 
 

@@ -109,7 +109,7 @@ def _run_block(job: _Job, indices: Sequence[int]) -> dict:
         warnings.simplefilter("ignore", IllConditionedAxisWarning)
         for row, k in enumerate(indices):
             t0, c0 = time.perf_counter(), time.process_time()
-            marked = embed(job.mesh, job.right[k], job.params, **job.embed_options)
+            marked = embed(job.mesh, job.right[k], job.params, check=False, **job.embed_options)
             out["embed_s"][row] = time.perf_counter() - t0
             if k in job.mrms_keys:
                 out["mrms_pct"][row] = metrics.mrms(job.mesh, marked,
