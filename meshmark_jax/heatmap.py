@@ -21,7 +21,7 @@ __all__ = ["displacement_heatmap", "require_matplotlib"]
 
 def require_matplotlib() -> None:
     """Raise ``MissingExtraError`` now if matplotlib is absent (callers check before work)."""
-    from .plots import _pyplot
+    from .evaluation.plots import _pyplot
 
     _pyplot()
 
@@ -53,7 +53,7 @@ def displacement_heatmap(
         OutputExistsError: ``path`` exists and not ``force``.
         MissingExtraError: matplotlib is not installed (``pip install 'meshmark-jax[plots]'``).
     """
-    from .plots import _pyplot
+    from .evaluation.plots import _pyplot
 
     path = Path(path)
     if original.vertices.shape != marked.vertices.shape:
