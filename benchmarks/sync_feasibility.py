@@ -47,7 +47,8 @@ SHIFTS = (0.005, 0.01, 0.02, 0.04)
 
 def z_in(v1, an, axis, center, iv, th) -> float:
     """z of one key in the frame (axis, center) of the suspect's normalised vertices."""
-    theta = search.polar_angles(v1, jnp.asarray(axis, jnp.float32), jnp.asarray(center, jnp.float32))
+    axis, center = jnp.asarray(axis, jnp.float32), jnp.asarray(center, jnp.float32)
+    theta = search.polar_angles(v1, axis, center)
     return float(detection_arrays(Samples(theta, an.d, an.valid), iv, th).z)
 
 
@@ -82,13 +83,19 @@ def run(mesh_name: str, width: float, key: int, rng) -> dict:
     v1 = jnp.asarray(normalise(suspect.vertices)[0])
     axis0, center0 = original_frame(marked, suspect)
     u, w = search._orthonormal(axis0)
+    usable = int(mm.detect(marked, key, params, search="off").n_intervals)
     row = {"mesh": mesh_name, "width_deg": width, "key": key, "mrms_percent": mrms,
-           "embed_s": t_embed, "usable": int(mm.detect(marked, key, params, search="off").n_intervals),
-           "z_unattacked": z0, "z_crop_original_frame": z_in(v1, an, axis0, center0, iv, th)}  # fmt: skip
-    row["z_tilt"] = {str(t): z_in(v1, an, np.cos(np.radians(t)) * axis0 + np.sin(np.radians(t)) * u,
-                                  center0, iv, th) for t in TILTS}  # fmt: skip
-    row["z_shift_along"] = {str(s): z_in(v1, an, axis0, center0 + s * axis0, iv, th) for s in SHIFTS}
-    row["z_shift_across"] = {str(s): z_in(v1, an, axis0, center0 + s * w, iv, th) for s in SHIFTS}
+           "embed_s": t_embed, "usable": usable, "z_unattacked": z0,
+           "z_crop_original_frame": z_in(v1, an, axis0, center0, iv, th)}  # fmt: skip
+
+    def tilted(t):
+        return np.cos(np.radians(t)) * axis0 + np.sin(np.radians(t)) * u
+
+    row["z_tilt"] = {str(t): z_in(v1, an, tilted(t), center0, iv, th) for t in TILTS}
+    row["z_shift_along"] = {str(s): z_in(v1, an, axis0, center0 + s * axis0, iv, th)
+                            for s in SHIFTS}  # fmt: skip
+    row["z_shift_across"] = {str(s): z_in(v1, an, axis0, center0 + s * w, iv, th)
+                             for s in SHIFTS}  # fmt: skip
     axes, centres = random_frames(2000, rng)
     scores = np.asarray(search.frame_scores(v1, an.d, an.valid, jnp.asarray(axes, jnp.float32),
                                             jnp.asarray(centres, jnp.float32), iv, th))  # fmt: skip
