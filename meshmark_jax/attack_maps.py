@@ -41,7 +41,7 @@ import numpy as np
 from . import attacks as real_attacks
 from .analysis import _padded, analyse_arrays, bucket_size, connectivity, neighbourhood_operator
 from .errors import MeshmarkError
-from .frame import normalise
+from .frame import Normalisation, normalise
 from .keys import LabelledIntervals
 from .mesh import Mesh
 from .metrics import closest_point_on_triangle
@@ -236,6 +236,27 @@ class Refresh(NamedTuple):
     n_vertices: int
 
 
+def _in_loop_settings(
+    name: str, level: float, marked: Mesh, norm: Normalisation
+) -> tuple[float, np.ndarray, float]:
+    """The noise amplitude and the quantisation grid (origin, step) in normalised units.
+
+    Only ``noise`` and ``quantize`` run inside the loop; every other attack gets zeros.
+    """
+    noise_amp = q_step = 0.0
+    q_lo = np.zeros(3)
+    if name == "noise":
+        centre = np.asarray(marked.vertices).mean(axis=0)
+        mean_r = np.linalg.norm(np.asarray(marked.vertices) - centre, axis=1).mean()
+        noise_amp = level / 100.0 * mean_r / norm.scale
+    if name == "quantize":
+        vv = np.asarray(marked.vertices, np.float64)
+        lo, extent = vv.min(axis=0), np.ptp(vv, axis=0)
+        q_lo = (lo - norm.offset) / norm.scale
+        q_step = np.where(extent > 0, extent / 2 ** int(level), 0.0) / norm.scale
+    return noise_amp, q_lo, q_step
+
+
 def build_map(
     name: str,
     level: float,
@@ -282,17 +303,7 @@ def build_map(
             clean = (np.asarray(marked.vertices, np.float64) - norm.offset) / norm.scale
             base = base.copy()
             base[:m] = clean
-    noise_amp = q_step = 0.0
-    q_lo = np.zeros(3)
-    if name == "noise":
-        centre = np.asarray(marked.vertices).mean(axis=0)
-        mean_r = np.linalg.norm(np.asarray(marked.vertices) - centre, axis=1).mean()
-        noise_amp = level / 100.0 * mean_r / norm.scale
-    if name == "quantize":
-        vv = np.asarray(marked.vertices, np.float64)
-        lo, extent = vv.min(axis=0), np.ptp(vv, axis=0)
-        q_lo = (lo - norm.offset) / norm.scale
-        q_step = np.where(extent > 0, extent / 2 ** int(level), 0.0) / norm.scale
+    noise_amp, q_lo, q_step = _in_loop_settings(name, level, marked, norm)
     k = bucket_size(rows.size)
     amap = AttackMap(
         jnp.asarray(base, F32), jnp.asarray(_pad(rows, k), jnp.int32),

@@ -49,31 +49,14 @@ from .keys import Key
 from .mesh import Mesh, validate_mesh
 from .metrics import mrms
 from .operator import residual
-from .optimize_problem import (
-    Problem,
-    build_problem,
-    current_operator,
-    mrms_proxy,
-    offsets,
-    project,
-)
+from .optimize_problem import Problem, build_problem, current_operator, mrms_proxy, offsets, project
 from .params import Params
 from .rule import radial_move, rule_offsets
 from .soft import soft_ratio
 from .statistics import Samples, Thresholds
 
-__all__ = [
-    "DEFAULT_ATTACKS",
-    "F32",
-    "compiled_chunk",
-    "optimize",
-    "OptimizeConfig",
-    "OptimizeResult",
-    "Progress",
-    "soft_minimum",
-    "Static",
-    "Traced",
-]
+__all__ = ["DEFAULT_ATTACKS", "F32", "compiled_chunk", "optimize", "OptimizeConfig",
+           "OptimizeResult", "Progress", "soft_minimum", "Static", "Traced"]  # fmt: skip
 
 
 F32 = jnp.float32
@@ -303,12 +286,51 @@ def _materialise(mesh: Mesh, an, delta: np.ndarray) -> Mesh:
 
 
 def _initial_x(an, problem: Problem, params: Params, config: OptimizeConfig) -> jax.Array:
-    if config.init == "zeros":
-        return jnp.zeros_like(problem.r0)
-    delta0 = rule_offsets(Samples(an.theta, an.d, an.valid), problem.intervals,
-                          Thresholds.of(params), target=params.target,
-                          reach=params.reach)  # fmt: skip
-    return (delta0 / problem.unit).astype(F32)
+    """The start (zeros, or the rule's offsets in sigmas), projected onto the budget."""
+    x0 = jnp.zeros_like(problem.r0)
+    if config.init != "zeros":
+        delta0 = rule_offsets(Samples(an.theta, an.d, an.valid), problem.intervals,
+                              Thresholds.of(params), target=params.target,
+                              reach=params.reach)  # fmt: skip
+        x0 = (delta0 / problem.unit).astype(F32)
+    budget = jnp.asarray(config.max_mrms, F32)
+    return _project_jit(x0, problem, budget, config.smoothing, fill=True)
+
+
+def _check(mesh: Mesh, an, problem: Problem, x: jax.Array, key: Key, params: Params,
+           config: OptimizeConfig) -> tuple[np.ndarray, list, tuple[float, ...]]:  # fmt: skip
+    """At a check: the offsets ``(n,)``, every attack's refreshed map, the hard z's."""
+    delta = np.asarray(_offsets_jit(x, problem, config.smoothing), np.float64)
+    marked = _materialise(mesh, an, delta)
+    refreshed = [build_map(n, lv, marked, delta, an.norm.scale, params, problem.intervals,
+                           config.seed) for n, lv in config.attacks]  # fmt: skip
+    hard = (float(detect(marked, key, params).z),) + tuple(r.hard_z for r in refreshed)
+    return delta, refreshed, hard
+
+
+def _advance(step_fn, x, opt_state, rng, problem: Problem, maps, traced: Traced) -> tuple:
+    """One compiled chunk of steps; the soft z's at its start and end, as floats."""
+    x, opt_state, rng, z0, z1 = step_fn(x, opt_state, rng, problem, maps, traced)
+    soft, soft_end = (tuple(float(v) for v in np.asarray(z)) for z in (z0, z1))
+    if not np.all(np.isfinite(np.asarray(x))):
+        raise MeshmarkError("the optimisation diverged (non-finite offsets); lower the "
+                            "optimizer's learning rate")  # fmt: skip
+    return x, opt_state, rng, soft, soft_end
+
+
+def _final(mesh: Mesh, an, problem: Problem, x: jax.Array,
+           config: OptimizeConfig) -> tuple[Mesh, np.ndarray, float | None]:  # fmt: skip
+    """The marked mesh, offsets ``(n,)`` and real MRMS (None unverified) of ``x``."""
+    delta = np.asarray(_offsets_jit(x, problem, config.smoothing), np.float64)
+    marked = _materialise(mesh, an, delta)
+    measured = None
+    if config.verify_mrms:
+        measured = mrms(mesh, marked)
+        if measured > config.max_mrms:  # the proxy was short: scale onto the real budget
+            delta = delta * (0.995 * config.max_mrms / measured)
+            marked = _materialise(mesh, an, delta)
+            measured = mrms(mesh, marked)
+    return marked, delta, measured
 
 
 def optimize(
@@ -340,53 +362,33 @@ def optimize(
     problem, an = build_problem(mesh, key, params)
     optimizer = config.optimizer or _default_optimizer()
     step_fn = compiled_chunk(config.static(params), optimizer)
-    budget = jnp.asarray(config.max_mrms, F32)
-    sm = config.smoothing
-    x = _project_jit(_initial_x(an, problem, params, config), problem, budget, sm, fill=True)
+    x = _initial_x(an, problem, params, config)
     opt_state = _init_state(optimizer, x, config)
     rng = jax.random.PRNGKey(config.seed)
     chunks = -(-config.steps // config.refresh_every)
-    total = chunks * config.refresh_every
     names = ("none",) + tuple(f"{n} {lv:g}" for n, lv in config.attacks)
     history, best = [], None
     soft = soft_end = (float("nan"),) * len(names)
     for k in range(chunks + 1):
-        delta = np.asarray(_offsets_jit(x, problem, sm), np.float64)
-        marked = _materialise(mesh, an, delta)
-        refreshed = [build_map(n, lv, marked, delta, an.norm.scale, params, problem.intervals,
-                               config.seed) for n, lv in config.attacks]  # fmt: skip
-        hard = (float(detect(marked, key, params).z),) + tuple(r.hard_z for r in refreshed)
-        score = min(hard)
-        is_best = best is None or score > best[0]
+        delta, refreshed, hard = _check(mesh, an, problem, x, key, params, config)
+        is_best = best is None or min(hard) > best[0]
         if is_best:
-            best = (score, k * config.refresh_every, x, hard)
+            best = (min(hard), k * config.refresh_every, x, hard)
         tau = config.tau(min(k, chunks - 1), chunks)
-        event = Progress(k * config.refresh_every, total, names, soft, soft_end, hard,
-                         float(_proxy_jit(jnp.asarray(delta, F32), problem)), tau,
-                         is_best)  # fmt: skip
+        event = Progress(k * config.refresh_every, chunks * config.refresh_every, names, soft,
+                         soft_end, hard, float(_proxy_jit(jnp.asarray(delta, F32), problem)),
+                         tau, is_best)  # fmt: skip
         history.append(event)
         if progress is not None:
             progress(event)
         if k == chunks:
             break
         maps = tuple(r.amap for r in refreshed)
-        x, opt_state, rng, z0, z1 = step_fn(x, opt_state, rng, problem, maps,
-                                            config.traced(tau, config.max_mrms))  # fmt: skip
-        soft, soft_end = (tuple(float(v) for v in np.asarray(z)) for z in (z0, z1))
-        if not np.all(np.isfinite(np.asarray(x))):
-            raise MeshmarkError("the optimisation diverged (non-finite offsets); lower the "
-                                "optimizer's learning rate")  # fmt: skip
+        traced = config.traced(tau, config.max_mrms)
+        x, opt_state, rng, soft, soft_end = _advance(step_fn, x, opt_state, rng, problem, maps,
+                                                     traced)  # fmt: skip
     _, best_step, x, hard = best
-    delta = np.asarray(_offsets_jit(x, problem, sm), np.float64)
-    marked = _materialise(mesh, an, delta)
-    measured = None
-    if config.verify_mrms:
-        measured = mrms(mesh, marked)
-        if measured > config.max_mrms:  # the proxy was short: scale onto the real budget
-            scale = 0.995 * config.max_mrms / measured
-            delta = delta * scale
-            marked = _materialise(mesh, an, delta)
-            measured = mrms(mesh, marked)
+    marked, delta, measured = _final(mesh, an, problem, x, config)
     proxy = float(_proxy_jit(jnp.asarray(delta, F32), problem))
     return OptimizeResult(marked, detect(marked, key, params), best_step,
                           dict(zip(names, hard, strict=True)), measured, proxy, history,
