@@ -88,13 +88,27 @@ def validate_mesh(mesh: Mesh) -> None:
         raise MeshGeometryError("mesh extent overflows float64 (coordinates near 1e308)")
     if extent <= 0.0:
         raise MeshGeometryError("all vertices coincide: the mesh has no extent")
-    # Area on the unit-sized box, so 1e-30 and 1e30 scales neither underflow nor overflow.
-    area = 2.0 * triangle_areas((v - 0.5 * (lo + hi)) / extent, f)
-    if not np.any(area > 1e-14):
+    if not _has_surface(v, f, 0.5 * (lo + hi), extent):
         raise MeshGeometryError(
             f"all {f.shape[0]} faces have zero area (collinear or coincident points): "
             "the mesh has no surface"
         )
+
+
+def _has_surface(v: np.ndarray, f: np.ndarray, mid: np.ndarray, extent: float) -> bool:
+    """Whether some face has a non-zero area, on the unit-sized box (1e-30 and 1e30 scales
+    neither underflow nor overflow). Faces are tried in growing blocks, so a mesh whose first
+    faces have area costs almost nothing however large it is (validation runs on every call).
+    """
+    start, block = 0, 4096
+    while start < f.shape[0]:
+        part = f[start : start + block]
+        used = np.unique(part)
+        local = np.searchsorted(used, part)
+        if np.any(2.0 * triangle_areas((v[used] - mid) / extent, local) > 1e-14):
+            return True
+        start, block = start + block, block * 8
+    return False
 
 
 def triangle_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:

@@ -302,3 +302,17 @@ def test_unreferenced_rows_of_stanford_bunny_stay_unchanged(tmp_path):
     changed = np.array([lines[i] != after[i] for i in v_rows])
     np.testing.assert_array_equal(changed, used)
     np.testing.assert_array_equal(mm.load_mesh(out).vertices, moved.vertices)
+
+
+def test_surface_found_past_the_first_blocks_of_degenerate_faces():
+    """validate_mesh tries faces in growing blocks: a mesh whose only face with area comes
+    after 40,000 degenerate ones is valid, and the same mesh without it is refused."""
+    rng = np.random.default_rng(0)
+    v = rng.random((1000, 3))
+    f = rng.integers(0, 1000, size=(40_001, 3))
+    f[:, 1] = f[:, 0]  # every face has a repeated corner: zero area
+    f[-1] = [0, 1, 2]
+    mm.mesh.validate_mesh(mm.Mesh(v, f))
+    f[-1] = [0, 0, 1]
+    with pytest.raises(mm.MeshGeometryError, match="zero area"):
+        mm.mesh.validate_mesh(mm.Mesh(v, f))
