@@ -36,6 +36,7 @@ __all__ = [
     "connectivity",
     "distinct_faces",
     "neighbourhood_operator",
+    "padded_inputs",
 ]
 #: Smallest padded length of the vertex, face and edge arrays.
 MIN_PADDED = 256
@@ -171,7 +172,7 @@ def analyse(
             Mesh(v32.astype(np.float64), mesh.faces), params.operator, params.radius, conn.ball
         )
     if pad:
-        vertices, faces, op = _padded(v32, np.asarray(conn.faces), op)
+        vertices, faces, op = padded_inputs(v32, np.asarray(conn.faces), op)
     else:
         vertices, faces = jax.device_put(v32), conn.faces
     frame, r, theta, d, valid = analyse_arrays(vertices, faces, op, params.moments)
@@ -183,10 +184,18 @@ def bucket_size(n: int, minimum: int = MIN_PADDED) -> int:
     return padded_size(n, minimum)
 
 
-def _padded(v32: np.ndarray, faces: np.ndarray, op: Neighbourhood):
-    """Vertices, faces and operator padded to ``padded_size`` (see ``analyse(pad=True)``)."""
+def padded_inputs(
+    v32: np.ndarray, faces: np.ndarray, op: Neighbourhood, min_edges: int = 0
+) -> tuple[jax.Array, jax.Array, Neighbourhood]:
+    """Vertices ``(N, 3)``, faces ``(F, 3)`` and operator (``E`` edges) padded to
+    ``padded_size`` buckets (see ``analyse(pad=True)``), on the device.
+
+    ``min_edges``: pad the edges to the bucket of at least this many (an operator of a
+    subset of the faces then shares the full operator's shape).
+    """
     n, f, e = v32.shape[0], faces.shape[0], int(op.senders.shape[0])
-    n_pad, f_pad, e_pad = (padded_size(x, MIN_PADDED) for x in (n, f, e))
+    n_pad, f_pad = (padded_size(x, MIN_PADDED) for x in (n, f))
+    e_pad = padded_size(max(e, min_edges), MIN_PADDED)
     vertices = np.empty((n_pad, 3), np.float32)
     vertices[:n] = v32
     vertices[n:] = v32.astype(np.float64).mean(axis=0).astype(np.float32)
@@ -201,6 +210,9 @@ def _padded(v32: np.ndarray, faces: np.ndarray, op: Neighbourhood):
         np.concatenate([np.asarray(op.valid), np.zeros(n_pad - n, bool)]),
     )
     return jax.device_put((vertices, faces_pad, op_pad))
+
+
+_padded = padded_inputs  # the name attack_maps imports
 
 
 def distinct_faces(faces: np.ndarray) -> np.ndarray:

@@ -22,7 +22,13 @@ from .keys import Key, LabelledIntervals, labelled_intervals, stack_intervals
 from .mesh import Mesh
 from .padding import padded_size
 from .params import Params
-from .score import DetectionArrays, detection_arrays, p_value_from_z, z_threshold
+from .score import (
+    DetectionArrays,
+    detection_arrays,
+    p_value_from_z,
+    score_one,
+    z_threshold,
+)
 from .statistics import Thresholds
 
 __all__ = [
@@ -87,8 +93,8 @@ class Detection(NamedTuple):
         return out
 
 
-#: ``detection_arrays`` compiled once (the one-key detector and the frame search share it).
-detect_one_arrays = jax.jit(detection_arrays, static_argnames=("thresholds",))
+#: ``detection_arrays`` compiled once (``score.score_one``: the frame search shares it).
+detect_one_arrays = score_one
 
 
 @partial(jax.jit, static_argnames=("thresholds", "chunk"))
@@ -194,7 +200,7 @@ def detect_many(
     chunk: int | None = None,
     method: str = "auto",
     search: str | bool = "robust",
-    pad: bool = False,
+    pad: bool = True,
 ) -> DetectionBatch:
     """``detect`` for many keys at once.
 
@@ -213,25 +219,25 @@ def detect_many(
         chunk: keys per vectorised step.
         method: ``"auto"``, ``"sorted"`` or ``"vmap"``.
         search: as for ``detect``; every key is tested in every candidate frame.
-        pad: analyse a ``Mesh`` padded to bucketed sizes (``analyse(pad=True)``), so meshes
-            of similar size share one compilation (``scan``).
+        pad: analyse a ``Mesh`` padded to bucketed sizes (``analyse(pad=True)``, default),
+            so meshes of similar size share one compilation; the frame search always pads.
     """
     params = params or Params()
     iv = keys if isinstance(keys, LabelledIntervals) else stack_intervals(keys, params)
     if not isinstance(mesh, Analysis) and search not in (False, "off"):
-        return _many_searched(mesh, iv, params, search, chunk=chunk, method=method, pad=pad)
+        return _many_searched(mesh, iv, params, search, chunk=chunk, method=method)
     an = mesh if isinstance(mesh, Analysis) else analyse(mesh, params, pad=pad)
     check_axis(an)
     return finish_batch(many_arrays(an, iv, params, chunk=chunk, method=method), params)
 
 
-def _many_searched(mesh, iv, params, search, *, chunk=None, method="auto", pad=False):
+def _many_searched(mesh, iv, params, search, *, chunk=None, method="auto"):
     from .search import search_frames_many
 
     def score(an, intervals):
         return many_arrays(an, intervals, params, chunk=chunk, method=method)
 
-    found = search_frames_many(mesh, iv, params, search, score, pad=pad)
+    found = search_frames_many(mesh, iv, params, search, score)
     check_axis(found.plain)
     base = finish_batch(found.arrays, params)
     if found.frames_tested == 1:

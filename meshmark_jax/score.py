@@ -29,6 +29,7 @@ detector and the soft detector (which feeds it smooth counts) all end in
 from __future__ import annotations
 
 import math
+from statistics import NormalDist  # the standard library's, not .statistics
 from typing import NamedTuple
 
 import jax
@@ -43,7 +44,10 @@ __all__ = [
     "DetectionArrays",
     "detection_arrays",
     "detection_from_stats",
+    "normal_isf",
+    "normal_sf",
     "p_value_from_z",
+    "score_one",
     "tail_fractions",
     "z_threshold",
 ]
@@ -124,20 +128,35 @@ def detection_arrays(
     return detection_from_stats(stats, intervals.labels)
 
 
+#: ``detection_arrays`` compiled once: the one-key detector and the frame search share it.
+score_one = jax.jit(detection_arrays, static_argnames=("thresholds",))
+
+_erfc = np.frompyfunc(math.erfc, 1, 1)
+_inv_cdf = np.frompyfunc(NormalDist().inv_cdf, 1, 1)
+
+
+def normal_sf(z) -> np.ndarray:
+    """1 - Phi(z), elementwise (float64; ``math.erfc``, so no SciPy on the detection path)."""
+    z = np.asarray(z, np.float64)
+    return np.asarray(0.5 * _erfc(z / math.sqrt(2.0)), np.float64)
+
+
+def normal_isf(p) -> np.ndarray:
+    """The z with 1 - Phi(z) = p, for p in (0, 1), elementwise (``NormalDist.inv_cdf``)."""
+    p = np.asarray(p, np.float64)
+    return np.asarray(-_inv_cdf(p), np.float64)
+
+
 def p_value_from_z(z) -> np.ndarray:
     """Bound on P(Z_null >= z): min(1, exp(-z^2/2), PINELIS_C (1 - Phi(z))), elementwise."""
-    from scipy.special import ndtr
-
     z = np.asarray(z, np.float64)
     zp = np.maximum(z, 0.0)
-    p = np.minimum(np.exp(-0.5 * zp * zp), PINELIS_C * ndtr(-zp))
+    p = np.minimum(np.exp(-0.5 * zp * zp), PINELIS_C * normal_sf(zp))
     return np.where(z > 0, np.minimum(p, 1.0), 1.0)
 
 
 def z_threshold(alpha: float) -> float:
     """The smallest z whose ``p_value_from_z`` is <= ``alpha``."""
-    from scipy.special import ndtri
-
     hoeffding = math.sqrt(2.0 * math.log(1.0 / alpha))
-    pinelis = float(-ndtri(alpha / PINELIS_C)) if alpha < PINELIS_C / 2 else 0.0
+    pinelis = float(normal_isf(alpha / PINELIS_C)) if alpha < PINELIS_C / 2 else 0.0
     return min(hoeffding, pinelis) if pinelis > 0 else hoeffding

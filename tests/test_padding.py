@@ -56,3 +56,18 @@ def test_meshes_of_one_bucket_detect_without_compiling_again(spot):
     again, compiled = _count_compilations(lambda: mm.detect(smaller, 5, params, search="off"))
     assert compiled == [], sorted(set(compiled))
     assert first.n_intervals > 0 and again.n_intervals > 0
+
+
+def test_robust_candidates_compile_once_per_bucket(spot):
+    params = mm.Params()
+
+    def attack(m):  # joined triangles (trimmed) and loose ones (largest component)
+        joined = attacks.add_triangles(m, 3, 0.3, seed=6, connected=True)
+        return attacks.add_triangles(joined, 2, 0.3, seed=2)
+
+    first = mm.detect(attack(spot), 5, params)
+    smaller = attack(attacks.simplify(spot, 0.05))
+    assert first.frames_tested >= 3  # plain, largest, trimmed candidates: all analysed
+    again, compiled = _count_compilations(lambda: mm.detect(smaller, 5, params))
+    assert again.frames_tested >= 3
+    assert compiled == [], sorted(set(compiled))

@@ -47,6 +47,34 @@ def test_component_labels_numbered_by_size():
     assert lab[8] == 2  # a vertex in no face is a component of its own
 
 
+def test_component_labels_match_scipy_on_random_graphs():
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        n = int(rng.integers(3, 400))
+        faces = rng.integers(0, n, (int(rng.integers(1, n)), 3))
+        edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]]])
+        graph = coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n, n))
+        count, labels = connected_components(graph, directed=False)
+        sizes = np.bincount(labels)
+        rank = np.empty_like(sizes)
+        rank[np.argsort(-sizes, kind="stable")] = np.arange(count)
+        np.testing.assert_array_equal(component_labels(n, faces), rank[labels])
+
+
+def test_normal_tails_match_scipy():
+    from scipy.special import ndtr, ndtri
+
+    from meshmark_jax.score import normal_isf, normal_sf
+
+    z = np.linspace(0.0, 30.0, 601)
+    np.testing.assert_allclose(normal_sf(z), ndtr(-z), rtol=1e-12)
+    p = np.logspace(-300, np.log10(0.5), 601)
+    np.testing.assert_allclose(normal_isf(p), -ndtri(p), rtol=1e-12, atol=1e-15)
+
+
 def test_candidates_of_a_clean_mesh_are_the_plain_frame_alone(spot):
     cands = robust_candidates(spot.vertices, distinct_faces(spot.faces))
     assert [c.name for c in cands] == ["plain"]

@@ -103,7 +103,7 @@ def test_second_cli_detect_of_a_similar_mesh_compiles_nothing(tmp_path, spot, sp
     mm.save_mesh(attacks.simplify(spot, 0.05), smaller)
     cache = tmp_path / "cache"
     env = {compile_cache.ENV: str(cache)}
-    plain = ["--key-file", tmp_path / "k.key", "--search", "off"]  # the plain frame's shapes
+    plain = ["--key-file", tmp_path / "k.key"]  # the default search: padded shapes too
     first = _cli_compiles(["detect", spot_path, *plain], env)
     assert first["compiles"] > first["cache_hits"] and first["cache"] == str(cache)
     assert any(cache.iterdir())

@@ -1,4 +1,11 @@
-"""PLY, ascii and binary: header checks before parsing, vertex rows rewritten in place."""
+"""PLY, ascii and binary: header checks before parsing, vertex rows rewritten in place.
+
+Triangle meshes (every face a ``list`` of three indices, as scanners and most exporters
+write them) are read here with NumPy alone (``read_triangles``): one structured
+``np.frombuffer`` per element for binary files, one text parse per element for ascii ones.
+Anything else (polygon faces, list properties outside the faces, odd layouts) goes through
+trimesh as before, so the fast path never decides a case that trimesh would read otherwise.
+"""
 
 from __future__ import annotations
 
@@ -17,8 +24,12 @@ __all__ = [
     "parse_header",
     "read",
     "read_binary_polygons",
+    "read_triangles",
     "rewrite",
 ]
+
+#: Names of the face element's index list that trimesh reads as the faces.
+INDEX_NAMES = ("vertex_indices", "vertex_index")
 
 #: PLY scalar type names -> NumPy type codes (byte order added per file).
 TYPES = {
@@ -92,11 +103,15 @@ def check_sizes(path: Path, raw: bytes) -> None:
 def read(path: Path, raw: bytes) -> tuple[np.ndarray, np.ndarray]:
     """``(vertices (m, 3), faces (f, 3))`` of a PLY file, after ``check_sizes``.
 
-    trimesh reads binary PLY only when every face has the same number of corners; a binary
+    Triangle meshes take ``read_triangles``; the rest is trimesh's. trimesh reads binary PLY
+    only when every face has the same number of corners; a binary
     file mixing triangles, quads and n-gons (as MeshLab writes them) is read by
     ``read_binary_polygons`` instead.
     """
     check_sizes(path, raw)
+    fast = read_triangles(raw)
+    if fast is not None:
+        return fast
     try:
         return trimesh_arrays(path, raw, text=False)
     except ValueError as exc:
@@ -104,6 +119,110 @@ def read(path: Path, raw: bytes) -> tuple[np.ndarray, np.ndarray]:
             raise
     with quiet():
         return read_binary_polygons(raw)
+
+
+def _triangle_layout(elements) -> tuple[int, int] | None:
+    """``(vertex element index, face element index)`` when the fast path can read the file.
+
+    It can when there is a non-empty ``vertex`` element with scalar ``x, y, z``, a non-empty
+    ``face`` element whose one list property holds the indices, and no other list property
+    up to the later of the two. None otherwise.
+    """
+    names = [e[0] for e in elements]
+    if "vertex" not in names or "face" not in names:
+        return None
+    vi, fi = names.index("vertex"), names.index("face")
+    vprops = dict(elements[vi][2])
+    if elements[vi][1] == 0 or any(vprops.get(c) is None for c in "xyz"):
+        return None
+    fprops = elements[fi][2]
+    lists = [p for p, t in fprops if t is None]
+    if elements[fi][1] == 0 or len(lists) != 1:
+        return None
+    if len(fprops) > 1 and lists[0] not in INDEX_NAMES:
+        return None
+    if any(t is None for k, e in enumerate(elements[: max(vi, fi) + 1]) if k != fi
+           for _, t in e[2]):  # fmt: skip
+        return None
+    return vi, fi
+
+
+def read_triangles(raw: bytes) -> tuple[np.ndarray, np.ndarray] | None:
+    """``(vertices (m, 3) float64, faces (f, 3) int64)`` of a triangle-mesh PLY, or None.
+
+    NumPy alone, no trimesh: the arrays trimesh gives for such a file (coordinates in their
+    declared type, then float64; indices in theirs, then int64). None when the fast path
+    does not read the file (``_triangle_layout``; a face with other than three corners;
+    ascii rows that are not one row of numbers a line): the caller then asks trimesh.
+    """
+    try:
+        fmt, elements, body = parse_header(raw)
+        layout = _triangle_layout(elements)
+        types = _list_types(raw, "face") if layout is not None else None
+    except (ValueError, KeyError, IndexError, MeshFormatError):
+        return None
+    if layout is None:
+        return None
+    if fmt == "ascii":
+        rows = _ascii_rows(raw[body:], elements, layout)
+        if rows is None:
+            return None
+        (vertices, vprops), (faces, fprops) = rows
+        cols = [p for p, _ in vprops]
+        at = next(j for j, (_, t) in enumerate(fprops) if t is None)
+        if not np.all(faces[:, at] == 3):
+            return None
+        return (np.stack([vertices[:, cols.index(c)].astype(dict(vprops)[c]) for c in "xyz"],
+                         axis=1).astype(np.float64),
+                faces[:, at + 1 : at + 4].astype(types[1]).astype(np.int64))  # fmt: skip
+    if fmt not in ("binary_little_endian", "binary_big_endian"):
+        return None
+    order = "<" if fmt == "binary_little_endian" else ">"
+    vi, fi = layout
+    offset, out = body, {}
+    for k, (_, count, props) in enumerate(elements[: max(vi, fi) + 1]):
+        triangle = [("n", order + types[0]), ("i", order + types[1], (3,))]
+        dtype = np.dtype([(p, order + t if t is not None else triangle) for p, t in props])
+        if offset + count * dtype.itemsize > len(raw):
+            return None
+        block = np.frombuffer(raw, dtype, count, offset)
+        offset += count * dtype.itemsize
+        if k == vi:
+            out["v"] = np.stack([block[c].astype(np.float64) for c in "xyz"], axis=1)
+        elif k == fi:
+            (name,) = (p for p, t in props if t is None)
+            # Rows have the triangle layout up to the first that is not a triangle, whose
+            # count is then read at its true offset: so "every count is 3" is exact.
+            if not np.all(block[name]["n"] == 3):
+                return None
+            out["f"] = block[name]["i"].astype(np.int64)
+    return out["v"], out["f"]
+
+
+def _ascii_rows(body: bytes, elements, layout) -> tuple | None:
+    """The vertex and face rows of an ascii body as ``((values, props), (values, props))``.
+
+    One element row a line, as trimesh reads them; a vertex row has one number per
+    property, a face row its scalars and a list of (count, three indices). None when a line
+    does not hold that many numbers.
+    """
+    lines = body.splitlines()
+    row, got = 0, {}
+    for k, (_, count, props) in enumerate(elements[: max(layout) + 1]):
+        chunk = lines[row : row + count]
+        row += count
+        if k not in layout:
+            continue
+        width = len(props) + (3 if k == layout[1] else 0)
+        tokens = [line.split() for line in chunk]
+        if len(tokens) != count or any(len(t) != width for t in tokens):
+            return None
+        try:
+            values = np.array([x for t in tokens for x in t], dtype=np.float64)
+        except ValueError:
+            return None
+        got[k] = (values.reshape(count, width), props)
+    return got[layout[0]], got[layout[1]]
 
 
 def _list_types(raw: bytes, element: str) -> tuple[str, str]:
