@@ -53,11 +53,11 @@ def machined_part(target_vertices: int = 60_000):
 SETTINGS = {
     "rule (default)": ({}, {}),
     "rule reach=4": ({"reach": 4.0}, {}),
-    "rule ball r=0.02": ({"operator": "ball", "radius": 0.02}, {}),
-    "optimized robust lam=4": ({}, {"method": "optimized", "robust": True, "lam": 4.0,
-                                    "progress": False}),
-    "optimized robust lam=12": ({}, {"method": "optimized", "robust": True, "lam": 12.0,
-                                     "progress": False}),
+    "rule reach=2": ({"reach": 2.0}, {}),
+    "rule t=1.4": ({"t_deg": 1.4, "eps_deg": 0.7}, {}),
+    "rule t=1.4 reach=4": ({"t_deg": 1.4, "eps_deg": 0.7, "reach": 4.0}, {}),
+    "rule passes=2 reach=4": ({"passes": 2, "reach": 4.0}, {}),
+    "optimized max_mrms=0.03": ({}, {"method": "optimized", "config": {"max_mrms": 0.03}}),
 }  # fmt: skip
 
 
@@ -72,6 +72,7 @@ def main() -> None:
     import meshmark_jax as mm
     from meshmark_jax import attacks
     from meshmark_jax.metrics import distortion_report
+    from meshmark_jax.optimize import OptimizeConfig
 
     meshes = {"fandisk": lambda: mm.load_mesh(args.meshes / "fandisk.obj"),
               "rocker-arm": lambda: mm.load_mesh(args.meshes / "rocker-arm.obj"),
@@ -85,6 +86,8 @@ def main() -> None:
             params = mm.Params(**changes)
             for key in args.keys:
                 t0 = time.process_time()
+                if "config" in options:
+                    options = {**options, "config": OptimizeConfig(**options["config"])}
                 marked = mm.embed(mesh, key, params, check=False, **options)
                 cpu = time.process_time() - t0
                 row = {"mesh": name, "vertices": mesh.n_vertices, "setting": label, "key": key,
