@@ -13,7 +13,8 @@ to exit, so it includes interpreter start, imports, loading, compilation and det
   later runs with that folder warm (loads compiled programs).
 
 The rounds are interleaved (the machine is shared) and the best and median of each are
-reported with the load average. Results: benchmarks/results/bench_cli.json.
+reported with the load average, and the best CPU time (user + system of the child).
+Results: benchmarks/results/bench_cli.json.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ import argparse
 import datetime
 import json
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -33,13 +35,22 @@ ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared" / "meshes"
 
 
-def _run(argv: list[str]) -> float:
+#: CPU seconds (user + system) of each run, beside its wall time: on a loaded machine the
+#: CPU time of a mostly serial process is the better guide to its wall time when quiet.
+CPU: dict[str, list[float]] = {}
+
+
+def _run(argv: list[str], name: str = "") -> float:
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     env.pop("MESHMARK_JAX_CACHE", None)  # the flags below decide
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     res = subprocess.run([sys.executable, *argv], capture_output=True, text=True, env=env,
                          cwd=ROOT)  # fmt: skip
     wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    CPU.setdefault(name, []).append(after.ru_utime + after.ru_stime
+                                    - before.ru_utime - before.ru_stime)  # fmt: skip
     if res.returncode not in (0, 1):
         raise SystemExit(f"failed: {' '.join(argv)}\n{res.stderr}")
     return wall
@@ -73,12 +84,13 @@ def main(argv=None) -> int:
         for r in range(args.rounds):
             cache = Path(tmp) / f"cache-{r}"  # empty for the first detect of this round
             for name, case in cases.items():
-                times.setdefault(name, []).append(_run(case))
-            times.setdefault("meshmark detect, empty cache", []).append(
-                _run([*detect, "--jax-cache", str(cache)]))
+                times.setdefault(name, []).append(_run(case, name))
+            name = "meshmark detect, empty cache"
+            times.setdefault(name, []).append(_run([*detect, "--jax-cache", str(cache)], name))
+            name = "meshmark detect, warm cache"
             for _ in range(2):
-                times.setdefault("meshmark detect, warm cache", []).append(
-                    _run([*detect, "--jax-cache", str(cache)]))
+                times.setdefault(name, []).append(
+                    _run([*detect, "--jax-cache", str(cache)], name))
             print(f"round {r + 1}: " + ", ".join(f"{k} {v[-1]:.2f}" for k, v in times.items()),
                   file=sys.stderr)  # fmt: skip
     import jax
@@ -88,16 +100,18 @@ def main(argv=None) -> int:
         "cpu_count": os.cpu_count(), "jax": jax.__version__, "mesh": args.mesh,
         "vertices": n_vertices, "load_average_at_start": load_start,
         "load_average_at_end": os.getloadavg(),
-        "seconds": {k: {"best": min(v), "median": statistics.median(v), "all": v}
+        "seconds": {k: {"best": min(v), "median": statistics.median(v), "all": v,
+                        "cpu_best": min(CPU[k]), "cpu_all": CPU[k]}
                     for k, v in times.items()},
     }  # fmt: skip
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(report, indent=2))
     print(f"{args.mesh} ({n_vertices} vertices), {report['date']}, load "
           f"{load_start[0]:.1f} -> {report['load_average_at_end'][0]:.1f}\n")
-    print("| command (fresh process) | best s | median s |\n|---|---:|---:|")
+    print("| command (fresh process) | best s wall | median s wall | best s cpu |\n"
+          "|---|---:|---:|---:|")
     for k, v in report["seconds"].items():
-        print(f"| {k} | {v['best']:.2f} | {v['median']:.2f} |")
+        print(f"| {k} | {v['best']:.2f} | {v['median']:.2f} | {v['cpu_best']:.2f} |")
     print(f"\nwrote {args.out}")
     return 0
 
