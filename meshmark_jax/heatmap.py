@@ -64,8 +64,6 @@ def displacement_heatmap(
     if path.exists() and not force:
         raise OutputExistsError(f"{path}: exists (use force=True / --force to replace it)")
     plt = _pyplot()
-    from matplotlib.collections import PolyCollection
-
     v = np.asarray(original.vertices, np.float64)
     faces = np.asarray(marked.faces, np.int64)
     diag = float(np.linalg.norm(v.max(axis=0) - v.min(axis=0))) or 1.0
@@ -77,30 +75,7 @@ def displacement_heatmap(
     cmap = plt.get_cmap("YlOrRd")
     fig, axes = plt.subplots(1, 2, figsize=(11, 5.2), constrained_layout=True)
     for ax, view in zip(axes, (0, 1), strict=True):
-        depth_axis = vecs[:, view]
-        right = vecs[:, 2]
-        up = np.cross(depth_axis, right)
-        x = (v - centre) @ np.stack([right, up], axis=1)  # (n, 2)
-        depth = (v - centre) @ depth_axis
-        if faces.shape[0] <= max_faces:
-            tri = v[faces]
-            normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-            norm = np.linalg.norm(normal, axis=1)
-            facing = np.abs(normal @ depth_axis) / np.where(norm > 0, norm, 1.0)
-            order = np.argsort(-depth[faces].mean(axis=1))  # far first (viewer at -depth)
-            colour = cmap(disp[faces].mean(axis=1)[order] / vmax)
-            colour[:, :3] *= (0.35 + 0.65 * facing[order])[:, None]
-            ax.add_collection(PolyCollection(x[faces[order]], facecolors=colour,
-                                             edgecolors="none"))  # fmt: skip
-        else:
-            order = used[np.argsort(-depth[used])]
-            ax.scatter(x[order, 0], x[order, 1], c=disp[order], cmap=cmap, vmin=0, vmax=vmax,
-                       s=0.3, linewidths=0)  # fmt: skip
-        ax.set_xlim(x[used, 0].min(), x[used, 0].max())
-        ax.set_ylim(x[used, 1].min(), x[used, 1].max())
-        ax.set_aspect("equal")
-        ax.set_axis_off()
-        ax.set_title(("front", "side")[view])
+        _draw_view(ax, view, v, faces, used, disp, vecs, centre, (cmap, vmax), max_faces)
     mappable = plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(0, vmax))
     fig.colorbar(mappable, ax=axes, shrink=0.8, label="vertex displacement, % of bbox diagonal")
     moved = float(np.mean(disp[used] > 0)) * 100
@@ -108,3 +83,40 @@ def displacement_heatmap(
     fig.savefig(path, dpi=dpi)
     plt.close(fig)
     return path
+
+
+def _draw_view(ax, view: int, v: np.ndarray, faces: np.ndarray, used: np.ndarray,
+               disp: np.ndarray, vecs: np.ndarray, centre: np.ndarray, colours: tuple,
+               max_faces: int) -> None:  # fmt: skip
+    """One orthographic view along principal direction ``vecs[:, view]`` (0 front, 1 side).
+
+    ``v`` ``(n, 3)`` vertices, ``faces`` ``(f, 3)``, ``used`` the referenced vertices, ``disp``
+    ``(n,)`` displacements (% of the diagonal), ``colours`` ``(colour map, its maximum)``.
+    """
+    from matplotlib.collections import PolyCollection
+
+    cmap, vmax = colours
+    depth_axis = vecs[:, view]
+    right = vecs[:, 2]
+    up = np.cross(depth_axis, right)
+    x = (v - centre) @ np.stack([right, up], axis=1)  # (n, 2)
+    depth = (v - centre) @ depth_axis
+    if faces.shape[0] <= max_faces:
+        tri = v[faces]
+        normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        norm = np.linalg.norm(normal, axis=1)
+        facing = np.abs(normal @ depth_axis) / np.where(norm > 0, norm, 1.0)
+        order = np.argsort(-depth[faces].mean(axis=1))  # far first (viewer at -depth)
+        colour = cmap(disp[faces].mean(axis=1)[order] / vmax)
+        colour[:, :3] *= (0.35 + 0.65 * facing[order])[:, None]
+        ax.add_collection(PolyCollection(x[faces[order]], facecolors=colour,
+                                         edgecolors="none"))  # fmt: skip
+    else:
+        order = used[np.argsort(-depth[used])]
+        ax.scatter(x[order, 0], x[order, 1], c=disp[order], cmap=cmap, vmin=0, vmax=vmax,
+                   s=0.3, linewidths=0)  # fmt: skip
+    ax.set_xlim(x[used, 0].min(), x[used, 0].max())
+    ax.set_ylim(x[used, 1].min(), x[used, 1].max())
+    ax.set_aspect("equal")
+    ax.set_axis_off()
+    ax.set_title(("front", "side")[view])

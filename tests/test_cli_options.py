@@ -2,7 +2,8 @@
 
 import pytest
 
-from meshmark_jax.cli import _attack_set, build_parser
+from meshmark_jax.cli import build_parser
+from meshmark_jax.cli.commands import _attack_set
 
 
 def test_experiment_attacks_and_the_deprecated_preset():

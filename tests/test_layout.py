@@ -12,9 +12,15 @@ import pytest
 PACKAGE = Path(__file__).resolve().parents[1] / "meshmark_jax"
 #: The detection path: everything ``detect`` needs. None of it may reach the studies, the
 #: optimiser, the attacks, the distortion metrics or the command line.
-DETECTION_PATH = ("analysis", "frame", "operator", "keys", "statistics", "score", "batched",
-                  "detect")  # fmt: skip
-FORBIDDEN = ("evaluation", "optimize", "attacks", "metrics", "cli", "experiment", "plots")
+DETECTION_PATH = ("analysis", "frame", "operator", "keys", "padding", "statistics", "score",
+                  "soft", "batched", "search", "detect")  # fmt: skip
+FORBIDDEN = ("evaluation", "optimize", "optimize_problem", "attack_maps", "attacks", "metrics",
+             "proximity", "heatmap", "cli", "scan", "experiment", "plots")  # fmt: skip
+#: Longest package file and function (lines, docstrings included).
+MAX_FILE_LINES = 400
+MAX_FUNCTION_LINES = 60
+#: Files allowed over the limit for now, with the reason (the list may only shrink).
+LONG_FILES_ALLOWED = {"search.py": "the frame search, being split by its owner"}
 
 
 def module_name(path: Path, root: Path = PACKAGE) -> str:
@@ -54,6 +60,25 @@ def import_graph(root: Path = PACKAGE) -> dict[str, set[str]]:
                     out.add(target)
         graph[name] = out
     return graph
+
+
+def long_files(root: Path = PACKAGE, limit: int = MAX_FILE_LINES) -> dict[str, int]:
+    """Package files over ``limit`` lines: relative path -> line count."""
+    counts = {str(p.relative_to(root)): len(p.read_text().splitlines())
+              for p in sorted(root.rglob("*.py"))}  # fmt: skip
+    return {name: n for name, n in counts.items() if n > limit}
+
+
+def long_functions(root: Path = PACKAGE, limit: int = MAX_FUNCTION_LINES) -> dict[str, int]:
+    """Functions (also methods and nested ones) over ``limit`` lines: ``file:name`` -> lines."""
+    out = {}
+    for path in sorted(root.rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+                n = node.end_lineno - node.lineno + 1
+                if n > limit:
+                    out[f"{path.relative_to(root)}:{node.name}"] = n
+    return out
 
 
 def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
@@ -123,3 +148,22 @@ def test_checker_finds_a_circle_and_a_forbidden_import(tmp_path):
     assert find_cycle(graph) == ["meshmark_jax.detect", "meshmark_jax.score",
                                  "meshmark_jax.detect"]  # fmt: skip
     assert "meshmark_jax.evaluation.roc" in reachable(graph, "meshmark_jax.detect")
+
+
+def test_no_package_file_over_400_lines():
+    assert set(long_files()) <= set(LONG_FILES_ALLOWED), long_files()
+
+
+def test_no_function_over_60_lines():
+    assert long_functions() == {}
+
+
+def test_size_checks_can_fail(tmp_path):
+    """The two size checks see a long file and a long function in a toy package."""
+    pkg = tmp_path / "meshmark_jax"
+    pkg.mkdir()
+    (pkg / "short.py").write_text("def f():\n    return 1\n")
+    body = "".join(f"    x{i} = {i}\n" for i in range(MAX_FUNCTION_LINES))
+    (pkg / "long.py").write_text("def g():\n" + body + "\n" * (MAX_FILE_LINES - 60))
+    assert long_files(pkg) == {"long.py": MAX_FILE_LINES + 1}
+    assert long_functions(pkg) == {"long.py:g": MAX_FUNCTION_LINES + 1}

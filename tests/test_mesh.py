@@ -36,6 +36,19 @@ def embed_moved(mesh: mm.Mesh, key: int = 11) -> tuple[mm.Mesh, np.ndarray]:
     return marked, moved
 
 
+def float32_round_trip(src, out):
+    """Embed the mesh of ``src``, save it on ``src``'s layout to ``out`` and read it back:
+    same faces, moved vertices within float32 rounding, the others bit for bit."""
+    mesh = mm.load_mesh(src)
+    marked, moved = embed_moved(mesh)
+    mm.save_mesh(marked, out, template=src, original=mesh)
+    back = mm.load_mesh(out)
+    np.testing.assert_array_equal(back.faces, mesh.faces)
+    np.testing.assert_allclose(back.vertices, marked.vertices, rtol=0, atol=1.2e-7)
+    np.testing.assert_array_equal(back.vertices[~moved], mesh.vertices[~moved])
+    return mesh, marked, moved, back
+
+
 def no_temp_files(folder) -> bool:
     return not [p for p in os.listdir(folder) if ".tmp" in p]
 
@@ -120,14 +133,8 @@ def test_ply_round_trip_keeps_colours_and_extra_properties(tmp_path, fmt):
     quality = rng.random(len(tm.vertices)).astype(np.float32)
     src, out = tmp_path / "in.ply", tmp_path / "out.ply"
     write_ply(src, tm, fmt, colours, quality)
-    mesh = mm.load_mesh(src)
-    marked, moved = embed_moved(mesh)
-    mm.save_mesh(marked, out, template=src, original=mesh)
-    back = mm.load_mesh(out)
-    np.testing.assert_array_equal(back.faces, mesh.faces)
     # Float32 properties: the new positions are the embedded ones rounded to float32.
-    np.testing.assert_allclose(back.vertices, marked.vertices, rtol=0, atol=1.2e-7)
-    np.testing.assert_array_equal(back.vertices[~moved], mesh.vertices[~moved])
+    mesh, marked, moved, back = float32_round_trip(src, out)
     assert np.all(np.any(back.vertices[moved] != mesh.vertices[moved], axis=1))
     if fmt == "ascii":
         head_in, rows_in = read_ply_columns(src)
@@ -208,13 +215,7 @@ def test_glb_round_trip_keeps_colours(tmp_path):
     tm.visual = trimesh.visual.ColorVisuals(tm, vertex_colors=colours)
     src, out = tmp_path / "in.glb", tmp_path / "out.glb"
     src.write_bytes(tm.export(file_type="glb"))
-    mesh = mm.load_mesh(src)
-    marked, moved = embed_moved(mesh)
-    mm.save_mesh(marked, out, template=src, original=mesh)
-    back = mm.load_mesh(out)
-    np.testing.assert_array_equal(back.faces, mesh.faces)
-    np.testing.assert_allclose(back.vertices, marked.vertices, rtol=0, atol=1.2e-7)
-    np.testing.assert_array_equal(back.vertices[~moved], mesh.vertices[~moved])
+    float32_round_trip(src, out)
     reread = trimesh.load(str(out), force="mesh", process=False)
     np.testing.assert_array_equal(np.asarray(reread.visual.vertex_colors), colours)
 

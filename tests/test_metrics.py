@@ -12,8 +12,6 @@ import trimesh
 from meshmark_jax import Mesh, load_mesh, make_mesh
 from meshmark_jax.errors import MeshGeometryError
 from meshmark_jax.metrics import (
-    _build_anchor_index,
-    _query_block,
     bbox_diagonal,
     distortion_report,
     hausdorff,
@@ -25,6 +23,7 @@ from meshmark_jax.metrics import (
     sample_surface,
     vertex_snr_db,
 )
+from meshmark_jax.proximity import _build_anchor_index, _query_block
 
 SPOT = Path(__file__).resolve().parents[1] / "meshmark_jax" / "data" / "spot.obj"
 SHARED_MESHES = Path(__file__).resolve().parents[2] / "shared" / "meshes"
@@ -106,6 +105,14 @@ def test_degenerate_triangle_is_its_edges():
     np.testing.assert_allclose(got, [1.0, 1.0, math.sqrt(10.0)], rtol=1e-12)
 
 
+def brute_distance(points: np.ndarray, mesh: Mesh) -> np.ndarray:
+    """``(m,)`` distances to the closest of all of ``mesh``'s triangles, tried one by one."""
+    corners = mesh.vertices[mesh.faces]
+    return point_triangle_distance(
+        points[:, None], corners[None, :, 0], corners[None, :, 1], corners[None, :, 2]
+    ).min(axis=1)
+
+
 def test_point_to_mesh_distance_matches_brute_force(spot):
     rng = np.random.default_rng(1)
     lo, hi = spot.vertices.min(axis=0), spot.vertices.max(axis=0)
@@ -113,10 +120,7 @@ def test_point_to_mesh_distance_matches_brute_force(spot):
     near += rng.normal(scale=0.01 * np.linalg.norm(hi - lo), size=near.shape)
     far = rng.uniform(lo - (hi - lo), hi + (hi - lo), size=(100, 3))
     points = np.concatenate([near, far])
-    corners = spot.vertices[spot.faces]
-    brute = point_triangle_distance(
-        points[:, None], corners[None, :, 0], corners[None, :, 1], corners[None, :, 2]
-    ).min(axis=1)
+    brute = brute_distance(points, spot)
     np.testing.assert_allclose(point_to_mesh_distance(points, spot), brute, rtol=0, atol=1e-12)
 
 
@@ -130,10 +134,7 @@ def test_point_to_mesh_distance_with_a_few_huge_triangles():
     mesh = make_mesh(vertices, faces)
     rng = np.random.default_rng(2)
     points = rng.uniform(-30, 30, size=(400, 3))
-    corners = mesh.vertices[mesh.faces]
-    brute = point_triangle_distance(
-        points[:, None], corners[None, :, 0], corners[None, :, 1], corners[None, :, 2]
-    ).min(axis=1)
+    brute = brute_distance(points, mesh)
     np.testing.assert_allclose(point_to_mesh_distance(points, mesh), brute, atol=1e-12)
 
 
@@ -149,10 +150,7 @@ def test_point_to_mesh_distance_on_a_soup_of_long_triangles(spot):
     assert index.coverage <= bbox_diagonal(mesh) / 256 * 1.5**6  # a few growth steps at most
     points = spot.vertices[rng.choice(spot.n_vertices, 300, replace=False)]
     points = points + rng.normal(0.0, 0.01, points.shape)
-    corners = mesh.vertices[mesh.faces]
-    brute = point_triangle_distance(
-        points[:, None], corners[None, :, 0], corners[None, :, 1], corners[None, :, 2]
-    ).min(axis=1)
+    brute = brute_distance(points, mesh)
     np.testing.assert_allclose(point_to_mesh_distance(points, mesh), brute, atol=1e-12)
 
 
@@ -331,9 +329,7 @@ def test_anchor_index_ends_when_faces_exceed_the_budget(spot):
     rng = np.random.default_rng(3)
     points = spot.vertices[rng.choice(spot.n_vertices, 200, replace=False)]
     points = points + rng.normal(0.0, 0.02, points.shape)
-    brute = point_triangle_distance(
-        points[:, None], corners[None, :, 0], corners[None, :, 1], corners[None, :, 2]
-    ).min(axis=1)
+    brute = brute_distance(points, spot)
     np.testing.assert_allclose(_query_block(index, points), brute, atol=1e-12)
 
 

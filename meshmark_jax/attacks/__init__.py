@@ -1,0 +1,127 @@
+"""The benchmark's attacks (Wang, Lavoue, Denis, Baskurt et al., SMI 2010), each a pure function.
+
+Every attack takes a ``Mesh`` and returns a *new* ``Mesh``; input arrays are never modified.
+Random attacks take an explicit ``seed`` (``np.random.default_rng(seed)``), so the same call
+gives the same mesh. Levels mean what the benchmark's attack tool means:
+
+* noise: amplitude in % of the mean distance of the vertices to their centroid;
+* smoothing: Laplacian, ``v += lambda (mean of the 1-ring - v)`` with ``lambda = 0.03``;
+* quantisation: ``2^R`` levels per axis over the bounding box;
+* simplification: the fraction of faces removed (on a closed manifold mesh ``E = 3F/2``, so this
+  is also the fraction of edges the benchmark's edge collapse removes);
+* cropping: the fraction of vertices cut away by a plane.
+
+Attacks that keep the vertex count and order (similarity, noise, smoothing, quantisation, flip)
+keep vertex correspondence, so vertex metrics (SNR, displacement) apply to them.
+
+The attacks live by kind: ``similarity`` (similarity, rotation, flip, reordering),
+``geometry`` (noise, smoothing, quantisation: vertices moved in place), ``remesh``
+(simplification, subdivision: new connectivity) and ``cut`` (cropping, added geometry). Every
+one is importable from here; ``chain``, ``ATTACKS`` and ``standard_attack_set`` compose them.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable
+
+import numpy as np
+
+from ..errors import MeshmarkError
+from ..mesh import Mesh
+from ._checks import _check_mesh
+from .cut import add_mesh, add_triangles, crop
+from .geometry import noise, quantize, smooth
+from .remesh import simplify, subdivide
+from .similarity import flip, random_rotation_matrix, reorder, rotate, similarity
+
+Attack = Callable[[Mesh], Mesh]
+
+__all__ = [
+    "ATTACKS",
+    "Attack",
+    "add_mesh",
+    "add_triangles",
+    "chain",
+    "crop",
+    "flip",
+    "noise",
+    "quantize",
+    "random_rotation_matrix",
+    "reorder",
+    "rotate",
+    "similarity",
+    "simplify",
+    "smooth",
+    "standard_attack_set",
+    "subdivide",
+]
+
+
+def chain(mesh: Mesh, *attacks: Attack) -> Mesh:
+    """Apply attacks in order: ``chain(m, f, g) == g(f(m))``.
+
+    Args:
+        mesh: input mesh.
+        *attacks: callables ``Mesh -> Mesh`` (e.g. ``functools.partial(noise, ...)``).
+    """
+    _check_mesh(mesh)
+    out = mesh
+    for attack in attacks:
+        if not callable(attack):
+            raise MeshmarkError(f"every attack must be a callable Mesh -> Mesh, got {attack!r}")
+        out = attack(out)
+    return out
+
+
+ATTACKS: dict[str, Callable[..., Mesh]] = {
+    "similarity": similarity,
+    "rotate": rotate,
+    "flip": flip,
+    "reorder": reorder,
+    "simplify": simplify,
+    "noise": noise,
+    "smooth": smooth,
+    "quantize": quantize,
+    "subdivide": subdivide,
+    "crop": crop,
+}
+
+
+def standard_attack_set(
+    seed: int = 0, simplify_method: str = "quadric"
+) -> list[tuple[str, float | int | str, Attack]]:
+    """The benchmark's attacks at its levels, as ``(name, level, attack)`` triples.
+
+    Levels: noise 0.05/0.1/0.3/0.5 % (uniform), smoothing 5/10/30/50 iterations
+    (lambda 0.03), quantisation 11/10/9/8/7 bits, simplification 10/30/50/70 % of faces,
+    midpoint and Loop subdivision, cropping 10/30/50 % of vertices, a random similarity
+    (rotation, scale in [0.5, 2], translation) and a random reordering. The sqrt(3)
+    subdivision of the benchmark is not included.
+
+    Args:
+        seed: seed passed to every random attack.
+        simplify_method: ``"quadric"`` or ``"vtk"`` (needs the ``vtk`` extra).
+    """
+    rng = np.random.default_rng(seed)
+    scale = float(np.exp(rng.uniform(np.log(0.5), np.log(2.0))))
+    translation = tuple(float(x) for x in rng.uniform(-1.0, 1.0, 3))
+    p = functools.partial
+    attacks: list[tuple[str, float | int | str, Attack]] = [
+        (
+            "similarity",
+            "random",
+            p(similarity, rotation=None, scale=scale, translation=translation, seed=seed),
+        ),
+        ("reorder", "random", p(reorder, seed=seed)),
+    ]
+    attacks += [("noise", a, p(noise, amplitude_pct=a, seed=seed)) for a in (0.05, 0.1, 0.3, 0.5)]
+    attacks += [("smoothing", n, p(smooth, iterations=n, lam=0.03)) for n in (5, 10, 30, 50)]
+    attacks += [("quantization", r, p(quantize, bits=r)) for r in (11, 10, 9, 8, 7)]
+    attacks += [
+        ("simplification", pct, p(simplify, ratio=pct / 100, method=simplify_method))
+        for pct in (10, 30, 50, 70)
+    ]
+    attacks += [("subdivision", s, p(subdivide, scheme=s)) for s in ("midpoint", "loop")]
+    attacks += [("crop", pct, p(crop, fraction=pct / 100, seed=seed)) for pct in (10, 30, 50)]
+    return attacks

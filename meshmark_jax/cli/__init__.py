@@ -1,0 +1,63 @@
+"""The ``meshmark`` command.
+
+    meshmark keygen KEYFILE                       write a random key (mode 0600)
+    meshmark embed IN OUT --key-file KEYFILE      watermark IN into a new file OUT
+    meshmark detect FILE --key-file KEYFILE       is the mark there? (--json for machines)
+    meshmark demo                                 the whole story on the bundled mesh
+
+Secrets come from ``--key-file``, ``--key-env VAR`` (an environment variable) or ``--key``
+(a passphrase on the command line, which lands in shell history). They never appear in
+output; the key's public fingerprint does. Every error a user can cause is one line on stderr
+and exit status 2; nothing is written on error.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import warnings
+
+from ..errors import MeshmarkError
+from .commands import cmd_demo, cmd_detect, cmd_experiment, cmd_keygen, cmd_keys_add, cmd_scan
+from .common import EXIT_USAGE
+from .embed import cmd_embed
+from .parser import build_parser
+
+__all__ = ["EXIT_USAGE", "build_parser", "cmd_demo", "cmd_detect", "cmd_embed",
+    "cmd_experiment", "cmd_keygen", "cmd_keys_add", "cmd_scan", "main"]  # fmt: skip
+
+
+def _use_compile_cache(args) -> None:
+    """Turn on JAX's persistent compilation cache for a JAX subcommand (and its workers)."""
+    if not hasattr(args, "no_jax_cache"):
+        return
+    from .. import compile_cache
+
+    path = compile_cache.resolve(args.jax_cache, args.no_jax_cache)
+    if path is not None:
+        path = compile_cache.enable(path)
+    os.environ[compile_cache.ENV] = str(path) if path is not None else "off"  # scan workers
+
+
+def _one_line_warning(message, category, filename, lineno, file=None, line=None):
+    print(f"meshmark: warning: {' '.join(str(message).split())}", file=sys.stderr)
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        with warnings.catch_warnings():
+            warnings.showwarning = _one_line_warning
+            _use_compile_cache(args)
+            return args.func(args)
+    except MeshmarkError as exc:
+        print(f"meshmark: error: {' '.join(str(exc).split())}", file=sys.stderr)
+        return EXIT_USAGE
+    except OSError as exc:
+        print(f"meshmark: error: {exc.strerror or exc}: {exc.filename or ''}".rstrip(": "),
+              file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("meshmark: interrupted", file=sys.stderr)
+        return 130

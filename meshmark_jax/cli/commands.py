@@ -1,0 +1,220 @@
+"""The other subcommands: keygen, detect, demo, experiment, scan, keys-add.
+
+Each takes the parsed ``argparse.Namespace`` and returns the exit status; heavy modules (JAX,
+the evaluation code) are imported inside, so ``meshmark --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+import warnings
+from pathlib import Path
+
+from ..errors import MeshmarkError
+from .common import _key, _params
+
+__all__ = ["cmd_demo", "cmd_detect", "cmd_experiment", "cmd_keygen", "cmd_keys_add", "cmd_scan"]
+
+
+def cmd_keygen(args) -> int:
+    from ..keys import Key
+
+    key = Key.random()
+    key.save(args.keyfile, force=args.force)
+    print(f"wrote key {key.fingerprint} to {args.keyfile} (mode 0600); keep it secret")
+    return 0
+
+
+def cmd_detect(args) -> int:
+    from ..detect import detect
+    from ..io import load_mesh
+    from ..record import params_from_dict, read_record, record_path, settings_mismatch
+
+    key = _key(args)
+    record_file = Path(args.record) if args.record else None
+    if record_file is None and not args.no_record and record_path(args.file).is_file():
+        record_file = record_path(args.file)
+    record = read_record(record_file) if record_file is not None else None
+    recorded = params_from_dict(record["params"]) if record is not None else None
+    params = _params(args, base=recorded)
+    mesh = load_mesh(args.file)
+    det = detect(mesh, key, params, search=args.search)
+    info, notes = None, []
+    if record is not None:
+        mismatch = settings_mismatch(recorded, params)
+        info = {"file": str(record_file), "settings_mismatch": mismatch,
+                "key_matches": record.get("key_fingerprint") == key.fingerprint}
+        if not info["key_matches"]:
+            notes.append(f"the record {record_file} is of key {record.get('key_fingerprint')}, "
+                         f"not {key.fingerprint}")
+        if mismatch:
+            alt = detect(mesh, key, recorded.replace(alpha=params.alpha), search=args.search)
+            info["with_recorded_settings"] = alt.to_dict()
+            notes.append(
+                f"settings differ from the record {record_file} ({'; '.join(mismatch)}); "
+                f"with the recorded settings: z = {alt.z:.2f}, "
+                f"{'WATERMARKED' if alt.watermarked else 'not detected'}"
+            )
+    for note in notes:
+        warnings.warn(note, stacklevel=1)
+    if args.json:
+        out = {"file": str(args.file), "key_fingerprint": key.fingerprint, **det.to_dict()}
+        if info is not None:
+            out["record"] = info
+        print(json.dumps(out, indent=2))
+    else:
+        verdict = "WATERMARKED" if det.watermarked else "not detected"
+        print(f"{args.file}: {verdict} (key {key.fingerprint}): z = {det.z:.2f}, "
+              f"p <= {det.p_value:.3g} (level {det.alpha:g}), D_w = {det.ratio:.4f} "
+              f"vs null {det.null_mean:.4f} +- {det.null_sd:.4f}, {det.n_intervals} intervals")
+        if det.frame != "plain":
+            print(f"  frame: {det.frame} (axis turned {det.axis_turn_deg:.1f} deg, centre moved "
+                  f"{det.center_shift:.4f} of the extent), p corrected for "
+                  f"{det.frames_tested} frames tested")
+        elif not det.watermarked and args.search != "crop":
+            print("  not detected in the plain frame or the robust candidates; if the mesh was "
+                  "cropped, try --search crop")
+        if info is not None:
+            print(f"  settings from the record {record_file}")
+    return 0 if det.watermarked or not args.exit_code else 1
+
+
+def cmd_demo(args) -> int:
+    import numpy as np
+
+    from .. import attacks
+    from ..detect import detect, detect_many
+    from ..embed import embed
+    from ..io import bundled_mesh_path, load_mesh
+    from ..keys import Key
+    from ..metrics import distortion_report
+    from ..params import Params
+
+    params = Params()
+    path = bundled_mesh_path()
+    mesh = load_mesh(path)
+    key = Key.from_secret(b"meshmark-demo-key".ljust(32, b"\0"))
+    print(f"bundled mesh: {path.name} (Keenan Crane's 'spot', CC0), "
+          f"{mesh.n_vertices} vertices, {mesh.n_faces} faces")
+    t0 = time.perf_counter()
+    marked = embed(mesh, key, params)
+    print(f"embedded key {key.fingerprint} in {time.perf_counter() - t0:.2f} s")
+    rep = distortion_report(mesh, marked)
+    print(f"distortion: MRMS {rep['mrms_pct']:.4f} % of bbox diagonal, Hausdorff "
+          f"{rep['hausdorff_pct']:.4f} %, SNR {rep['snr_db']:.1f} dB")
+    rot = attacks.random_rotation_matrix(seed=7)
+    moved = attacks.similarity(marked, rotation=rot, scale=2.5, translation=(3.0, -1.0, 0.5))
+    attacked = attacks.simplify(moved, 0.2)
+    harder = attacks.simplify(moved, 0.4)
+    print(f"attack: rotate + scale x2.5 + translate, then 20 % simplification "
+          f"-> {attacked.n_vertices} vertices, {attacked.n_faces} faces")
+    wrong = [Key.from_secret(1_000_000 + i) for i in range(100)]
+    rows = [("original, right key", detect(mesh, key, params)),
+            ("watermarked, right key", detect(marked, key, params)),
+            ("attacked, right key", detect(attacked, key, params)),
+            ("harder (40 %), right key", detect(harder, key, params))]
+    batch = detect_many(attacked, wrong, params)
+    print()
+    print(f"{'case':<30} {'D_w':>7} {'z':>7} {'p <=':>9}  decision")
+    for name, det in rows:
+        print(f"{name:<30} {det.ratio:7.4f} {det.z:7.2f} {det.p_value:9.2g}  "
+              f"{'WATERMARKED' if det.watermarked else 'not detected'}")
+    print(f"{'attacked, 100 wrong keys':<30} {np.mean(batch.ratio):7.4f} "
+          f"{np.max(batch.z):7.2f} {np.min(batch.p_value):9.2g}  "
+          f"{int(np.sum(batch.watermarked))} of 100 called watermarked (z shown: max)")
+    from ..detect import z_threshold
+
+    attacked_z = rows[2][1].z
+    rank = 1 + int(np.sum(batch.z >= attacked_z))
+    print()
+    print(f"after the attack the right key scores z = {attacked_z:.2f}, rank {rank} of 101 keys; "
+          f"the decision at level {params.alpha:g} needs z >= {z_threshold(params.alpha):.2f}.")
+    print("spot is small (2,930 vertices, a dozen per interval): 40 % simplification takes the "
+          "mark below the decision level; larger meshes keep more of it (benchmarks/RESULTS.md).")
+    return 0
+
+
+def _attack_set(args) -> str:
+    """``--attacks``; the old ``experiment --preset`` still works, with a warning (elsewhere
+    ``--preset`` names scheme settings)."""
+    if args.attacks_deprecated is not None:
+        warnings.warn("'meshmark experiment --preset' is deprecated: use --attacks (--preset "
+                      "names scheme settings in the other commands)", FutureWarning, stacklevel=1)
+        if args.attacks is None:
+            return args.attacks_deprecated
+    return args.attacks or "paper"
+
+
+def cmd_experiment(args) -> int:
+    from ..errors import MissingExtraError
+    from ..evaluation import run_experiment
+    from ..evaluation.plots import PLOT_HINT, roc_figure
+    from ..io import load_mesh
+    from ..params import Params
+
+    params = Params.paper() if args.params == "paper" else Params()
+    mesh = load_mesh(args.mesh)
+    out = Path(args.out) if args.out else Path(f"experiment-{Path(args.mesh).stem}")
+    result = run_experiment(
+        mesh, n_keys=args.keys, attacks=_attack_set(args), params=params, seed=args.seed,
+        workers=args.workers, progress=not args.quiet, simplifier=args.simplifier,
+        mrms_every=args.mrms_every, mesh_name=Path(args.mesh).stem,
+    )  # fmt: skip
+    result.config["params_preset"] = args.params
+    paths = result.write(out, plot=False)
+    print(result.table())
+    for line in result.errors[:5]:
+        print(f"  failed: {line}")
+    try:
+        paths["roc"] = roc_figure(result, out / "roc.png")
+    except MissingExtraError:  # a plain install: the numbers are all there, the figure is not
+        print(f"no ROC figure: it needs matplotlib ({PLOT_HINT})")
+    print("wrote " + ", ".join(str(p) for p in paths.values()))
+    return 0
+
+
+def cmd_scan(args) -> int:
+    from ..scan import RowWriter, format_for, read_keyfile, scan
+
+    params = _params(args)
+    keys = read_keyfile(args.keys)
+    fmt = format_for(args.out)
+    if args.out is not None and Path(args.out).exists() and not args.force:
+        raise MeshmarkError(f"{args.out}: exists (use --force to replace it)")
+    stream = open(args.out, "w", encoding="utf-8", newline="") if args.out else sys.stdout
+    t0 = time.perf_counter()
+    files = errors = marks = 0
+    try:
+        writer = RowWriter(stream, fmt)
+        current = None
+        for row in scan(args.paths, keys, params, workers=args.workers,
+                        scheduler=args.scheduler, progress=None if args.quiet else sys.stderr,
+                        search=args.search):
+            writer.write([row])
+            if row["file"] != current:
+                current, files = row["file"], files + 1
+            errors += row["error"] is not None
+            marks += bool(row["watermarked"])
+    finally:
+        if stream is not sys.stdout:
+            stream.close()
+    seconds = time.perf_counter() - t0
+    print(f"scanned {files} files against {len(keys)} keys in {seconds:.1f} s "
+          f"({files / max(seconds, 1e-9):.2f} files/s): {marks} marks found, {errors} files "
+          f"failed" + (f"; rows in {args.out}" if args.out else ""), file=sys.stderr)
+    return 0
+
+
+def cmd_keys_add(args) -> int:
+    from ..keys import Key
+    from ..scan import NamedKey, add_keys
+
+    if args.name and len(args.key_files) != 1:
+        raise MeshmarkError("--name needs exactly one key file")
+    items = [NamedKey(args.name or Path(f).stem, Key.from_file(f)) for f in args.key_files]
+    add_keys(args.keylist, items)
+    for item in items:
+        print(f"added key {item.name} ({item.key.fingerprint}) to {args.keylist} (mode 0600)")
+    return 0
