@@ -42,9 +42,9 @@ _LAZY = {
 }  # fmt: skip
 #: submodules reachable as attributes without an explicit import
 _SUBMODULES = frozenset({
-    "analysis", "attacks", "batched", "cli", "compile_cache", "detect", "embed", "experiment",
+    "analysis", "attacks", "batched", "cli", "compile_cache", "detect", "embed", "evaluation",
     "frame", "io", "keys", "mesh", "metrics", "operator", "optimize", "padding", "params",
-    "plots", "rule", "scan", "score", "soft", "statistics",
+    "proximity", "rule", "scan", "score", "search", "soft", "statistics",
 })  # fmt: skip
 
 

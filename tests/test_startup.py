@@ -10,8 +10,8 @@ import meshmark_jax as mm
 from meshmark_jax import compile_cache
 
 ROOT = Path(__file__).resolve().parents[1]
-EVALUATION = ("scipy.stats", "matplotlib", "vtk", "dask", "meshmark_jax.experiment",
-              "meshmark_jax.plots", "meshmark_jax.attacks", "meshmark_jax.metrics",
+EVALUATION = ("scipy.stats", "matplotlib", "vtk", "dask", "meshmark_jax.evaluation",
+              "meshmark_jax.attacks", "meshmark_jax.metrics", "meshmark_jax.proximity",
               "meshmark_jax.scan")  # fmt: skip
 
 

@@ -1,0 +1,284 @@
+"""Mutation check: every fixed test must fail on a deliberately broken implementation.
+
+    python benchmarks/mutation_check.py                 # every mutation (about 10-20 min)
+    python benchmarks/mutation_check.py --only rule     # the mutations whose name has "rule"
+    python benchmarks/mutation_check.py --list
+
+Each mutation is a text substitution in one package file. The package and the tests are
+copied into a temporary folder (the working tree is never edited); for each mutation the
+file is broken there, the named tests run (``pytest -x -q``), and the file is restored. A
+mutation is *caught* when pytest reports failing tests (exit status 1); one that survives
+(status 0) points at a weak test. Any other status (collection error, no test selected) is
+reported as an error, not as a catch. Before the mutations, each distinct test selection runs
+once on the unbroken copy and must pass, so a catch is the mutation's doing.
+
+Results: benchmarks/results/mutation.json (one row per mutation) and a Markdown table on
+stdout (benchmarks/RESULTS-mutation.md holds the committed run).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import NamedTuple
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+class Mutation(NamedTuple):
+    name: str
+    file: str  # package file, relative to meshmark_jax/
+    edits: tuple[tuple[str, str], ...]  # (old, new): each old must occur exactly once
+    tests: tuple[str, ...]  # pytest arguments (files, -k expressions)
+    what: str
+
+
+def _m(name, file, edits, tests, what) -> Mutation:
+    return Mutation(name, file, tuple(edits), tuple(tests), what)
+
+
+STATS = ("tests/test_statistics.py",)
+SORTED = ("tests/test_detect.py", "tests/test_properties.py", "-k", "sorted")
+VMAP = ("tests/test_detect.py", "tests/test_properties.py", "-k", "vmap")
+LAYOUT = ("tests/test_layout.py",)
+
+MUTATIONS = [
+    # statistics.py: the usable rule and eqs 6-7, 9-10
+    _m("usable: one value a side", "statistics.py",
+       [("(n_neg >= 2) & (n_pos >= 2)", "(n_neg >= 1) & (n_pos >= 1)")], STATS,
+       "usable_rule asks one value on each side instead of two"),
+    _m("usable: count > min_vertices", "statistics.py",
+       [("(count >= min_vertices)", "(count > min_vertices)")], STATS,
+       "an interval of exactly min_vertices vertices is dropped"),
+    _m("usable: labels ignored", "statistics.py",
+       [("(labels != 0) & (count", "(labels == labels) & (count")], STATS,
+       "padding intervals (label 0) take part"),
+    _m("sigma: n instead of n - 1 (eqs 6-7)", "statistics.py",
+       [("jnp.maximum(n - 1.0, 1.0)", "jnp.maximum(n, 1.0)")], STATS,
+       "biased variance in sigma_l and sigma_r"),
+    _m("sigma: same shared formula, soft detector", "statistics.py",
+       [("jnp.maximum(n - 1.0, 1.0)", "jnp.maximum(n, 1.0)")],
+       ("tests/test_soft.py", "-k", "reference"),
+       "the one sigma formula, seen from the soft detector's reference test"),
+    _m("sigma_l from the positive side", "statistics.py",
+       [("sigma_estimate(seg(jnp.where(neg, d * d, 0.0)), n_neg)",
+         "sigma_estimate(seg(jnp.where(pos, d * d, 0.0)), n_pos)")], STATS,
+       "eq 6 computed on the positive residuals"),
+    _m("tails: sigmas crossed (eqs 9-10)", "statistics.py",
+       [("return d > b * sigma_l, d < -(b * sigma_r)",
+         "return d > b * sigma_r, d < -(b * sigma_l)")],
+       STATS, "I_r measured against sigma_r and I_l against sigma_l"),
+    _m("n_neg and n_pos swapped in the result", "statistics.py",
+       [("return IntervalStats(count, n_neg, n_pos,", "return IntervalStats(count, n_pos, n_neg,")],
+       STATS, "the count fields the old test never compared"),
+    # score.py: D_w, its null, z (eqs 14-15)
+    _m("D_w: labels read the other tail (eq 14)", "score.py",
+       [("jnp.where(labels == 1, p_r, p_l)", "jnp.where(labels == 1, p_l, p_r)")], STATS,
+       "a +1 interval scores its left tail"),
+    _m("null mean: right tail twice", "score.py",
+       [("0.5 * (p_r + p_l)) / mm", "0.5 * (p_r + p_r)) / mm")], STATS,
+       "the conditional null mean ignores the left tail"),
+    _m("null sd: sum for difference", "score.py",
+       [("half = 0.5 * (p_r - p_l)", "half = 0.5 * (p_r + p_l)")], STATS,
+       "the null variance from (p_r + p_l) / 2"),
+    _m("z: sign flipped", "score.py",
+       [("(null_mean - ratio) / jnp.where(ok, null_sd, 1.0)",
+         "(ratio - null_mean) / jnp.where(ok, null_sd, 1.0)")], STATS,
+       "z measured the wrong way round (hard path)"),
+    # rule.py: eq 5
+    _m("rule: offsets all zero", "rule.py",
+       [("return jnp.where(g2, -target * thr_l - d, delta)", "return jnp.zeros_like(d)")],
+       ("tests/test_embed.py", "-k", "eq5"), "rule_offsets moves nothing"),
+    _m("rule: wrong side moved", "rule.py",
+       [("g1 = usable & (labels > 0)", "g1 = usable & (labels < 0)"),
+        ("g2 = usable & (labels < 0)", "g2 = usable & (labels > 0)")],
+       ("tests/test_embed.py", "-k", "eq5"), "G1 acts on -1 intervals and G2 on +1"),
+    _m("rule: lands with the other sigma", "rule.py",
+       [("jnp.where(g1, target * thr_r - d, 0.0)", "jnp.where(g1, target * thr_l - d, 0.0)")],
+       ("tests/test_embed.py", "-k", "eq5"), "G1's target is target * b * sigma_r"),
+    # the two many-key detector paths
+    _m("sorted path: n_neg and n_pos swapped", "batched.py",
+       [("n_neg, n_pos = rows[..., 0], rows[..., 1]", "n_neg, n_pos = rows[..., 1], rows[..., 0]")],
+       SORTED, "the sorted statistics mix up the sides"),
+    _m("sorted path: last chunk misaligned", "batched.py",
+       [("[np.asarray(a)[:keep] for a in out]", "[np.asarray(a)[-keep:] for a in out]")],
+       SORTED, "a padded last chunk returns the padding keys' rows"),
+    _m("vmap path: keys reversed", "detect.py",
+       [("jax.lax.map(one, intervals, batch_size=chunk)",
+         "jax.lax.map(one, jax.tree_util.tree_map(lambda a: a[::-1], intervals), "
+         "batch_size=chunk)")], VMAP, "the vmap path answers keys in the wrong order"),
+    _m("vmap path: padded keys kept", "detect.py",
+       [("lambda a: np.asarray(a)[:k], out", "lambda a: np.asarray(a)[-k:], out")], VMAP,
+       "the vmap path drops real keys for padding copies"),
+    # optimiser
+    _m("optimizer= ignored", "optimize.py",
+       [("optimizer = config.optimizer or _default_optimizer()",
+         "optimizer = _default_optimizer()")],
+       ("tests/test_optimize.py", "-k", "user_optimizer"), "the user's optax optimiser unused"),
+    # padding rule
+    _m("padding: two buckets per octave", "padding.py",
+       [("k = n.bit_length() - 3", "k = n.bit_length() - 2")],
+       ("tests/test_batched.py", "-k", "padding_rule"), "coarser buckets (up to 50 % padding)"),
+    _m("padding: rounds down", "padding.py",
+       [("return -(-n // quantum) * quantum", "return (n // quantum) * quantum")],
+       ("tests/test_batched.py", "-k", "padding_rule"), "a bucket smaller than the length"),
+    # OBJ relative indices
+    _m("OBJ: relative index from the v count for every kind", "io/obj.py",
+       [("index = seen[slot] + int(part) + 1", "index = seen[0] + int(part) + 1")],
+       ("tests/test_io_obj.py",), "vt/vn relative indices counted against v rows"),
+    _m("OBJ: relative index off by one", "io/obj.py",
+       [("index = seen[slot] + int(part) + 1", "index = seen[slot] + int(part)")],
+       ("tests/test_io_obj.py",), "-1 points at the row before the last"),
+    _m("OBJ: relative indices left to trimesh", "io/obj.py",
+       [("if _RELATIVE.search(raw):", "if False:")],
+       ("tests/test_io_obj.py",), "the fix switched off"),
+    # write read-back verification
+    _m("write: coordinates not compared", "io/write.py",
+       [("if not err <= tol:", "if False:")],
+       ("tests/test_io_formats.py", "-k", "read_back"),
+       "a file that reads back elsewhere is kept"),
+    _m("write: face count not compared", "io/write.py",
+       [("if got.shape != want.shape:", "if False:")],
+       ("tests/test_io_formats.py", "-k", "read_back"),
+       "a file that lost faces is kept (the corner comparison then fails on shapes)"),
+    # layout
+    _m("layout: an import circle (lazy)", "score.py",
+       [('    """The smallest z whose ``p_value_from_z`` is <= ``alpha``."""\n',
+         '    """The smallest z whose ``p_value_from_z`` is <= ``alpha``."""\n'
+         "    from .detect import detect  # noqa: F401\n")], LAYOUT,
+       "score imports detect inside a function: score -> detect -> score"),
+    _m("layout: detection path imports the metrics", "analysis.py",
+       [("from __future__ import annotations\n",
+         "from __future__ import annotations\n\nfrom . import metrics  # noqa: F401\n")],
+       LAYOUT, "analysis (detection path) reaches the distortion metrics"),
+    _m("layout: a file over 400 lines", "padding.py",
+       [('STEPS = (4, 5, 6, 7)\n', 'STEPS = (4, 5, 6, 7)\n' + "\n" * 400)], LAYOUT,
+       "padding.py grows past the limit"),
+    _m("layout: a function over 60 lines", "padding.py",
+       [("    quantum = 1 << k\n", "    quantum = 1 << k\n" + "    quantum = quantum\n" * 60)],
+       LAYOUT, "padded_size grows past the limit"),
+    # metrics
+    _m("MRMS: min of the two sides", "metrics.py",
+       [("max(_rms(sd.a_to_b), _rms(sd.b_to_a))", "min(_rms(sd.a_to_b), _rms(sd.b_to_a))")],
+       ("tests/test_metrics.py", "-k", "mrms"), "MRMS takes the smaller one-sided RMS"),
+    _m("distortion_report: sampled vertices unweighted", "metrics.py",
+       [("weight = n_used / keep", "weight = 1.0")],
+       ("tests/test_metrics.py", "-k", "max_vertices"),
+       "beyond max_vertices the MRMS estimate is biased to the area samples"),
+]
+
+
+class Outcome(NamedTuple):
+    status: int
+    seconds: float
+    first_failure: str
+
+
+def _copy_tree(dest: Path) -> Path:
+    """The package, the tests and pyproject.toml in ``dest/repo``; ``dest/shared`` links to
+    the shared meshes beside the repository when they exist (tests find them there)."""
+    repo = dest / "repo"
+    ignore = shutil.ignore_patterns("__pycache__", "*.pyc")
+    shutil.copytree(ROOT / "meshmark_jax", repo / "meshmark_jax", ignore=ignore)
+    shutil.copytree(ROOT / "tests", repo / "tests", ignore=ignore)
+    shutil.copy2(ROOT / "pyproject.toml", repo / "pyproject.toml")
+    shared = ROOT.parent / "shared"
+    if shared.exists():
+        (dest / "shared").symlink_to(shared.resolve(), target_is_directory=True)
+    return repo
+
+
+def _run_tests(repo: Path, tests: tuple[str, ...], timeout: float) -> Outcome:
+    env = {**os.environ, "PYTHONPATH": str(repo), "MESHMARK_JAX_CACHE": "off"}
+    cmd = [sys.executable, "-m", "pytest", "-x", "-q", "-rf", "-p", "no:cacheprovider", *tests]
+    t0 = time.perf_counter()
+    try:
+        out = subprocess.run(cmd, cwd=repo, env=env, capture_output=True, text=True,
+                             timeout=timeout)  # fmt: skip
+    except subprocess.TimeoutExpired:
+        return Outcome(-1, time.perf_counter() - t0, "timed out")
+    failed = re.search(r"^FAILED (\S+)", out.stdout, re.MULTILINE)
+    first = failed.group(1) if failed else ""
+    if out.returncode not in (0, 1):
+        first = (out.stdout + out.stderr).strip().splitlines()[-1:] or [""]
+        first = first[0][:160]
+    return Outcome(out.returncode, time.perf_counter() - t0, first)
+
+
+def apply(text: str, edits: tuple[tuple[str, str], ...], where: str) -> str:
+    """``text`` with every ``(old, new)`` substitution made; each old must occur once."""
+    for old, new in edits:
+        n = text.count(old)
+        if n != 1:
+            raise SystemExit(f"{where}: {old!r} occurs {n} times (must be exactly once)")
+        text = text.replace(old, new)
+    return text
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--only", help="run the mutations whose name contains this (any case)")
+    ap.add_argument("--list", action="store_true", help="list the mutations and exit")
+    ap.add_argument("--timeout", type=float, default=900, help="seconds per pytest run")
+    ap.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/mutation.json")
+    args = ap.parse_args()
+    chosen = [m for m in MUTATIONS if not args.only or args.only.lower() in m.name.lower()]
+    if args.list:
+        for m in chosen:
+            print(f"{m.name:55s} {m.file:14s} {' '.join(m.tests)}")
+        return 0
+    for m in chosen:  # check every substitution applies before the long part
+        apply((ROOT / "meshmark_jax" / m.file).read_text(), m.edits, m.name)
+    rows, t_all = [], time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="meshmark-mutation-") as tmp:
+        repo = _copy_tree(Path(tmp))
+        baseline = {}
+        for tests in dict.fromkeys(m.tests for m in chosen):
+            base = _run_tests(repo, tests, args.timeout)
+            baseline[tests] = base
+            print(f"baseline {' '.join(tests)}: status {base.status} ({base.seconds:.0f} s) "
+                  f"{base.first_failure}", flush=True)  # fmt: skip
+        for i, m in enumerate(chosen, 1):
+            path = repo / "meshmark_jax" / m.file
+            pristine = path.read_text()
+            path.write_text(apply(pristine, m.edits, m.name))
+            try:
+                got = _run_tests(repo, m.tests, args.timeout)
+            finally:
+                path.write_text(pristine)
+            base_ok = baseline[m.tests].status == 0
+            verdict = ("caught" if got.status == 1 else "SURVIVED" if got.status == 0
+                       else f"error ({got.status})") if base_ok else "baseline failed"  # fmt: skip
+            rows.append({"mutation": m.name, "file": m.file, "what": m.what,
+                         "tests": " ".join(m.tests), "status": got.status, "verdict": verdict,
+                         "first_failure": got.first_failure,
+                         "seconds": round(got.seconds, 1)})  # fmt: skip
+            print(f"[{i}/{len(chosen)}] {verdict:8s} {m.name} ({got.seconds:.0f} s) "
+                  f"{got.first_failure}", flush=True)  # fmt: skip
+    load = os.getloadavg()
+    record = {"rows": rows, "seconds": round(time.perf_counter() - t_all, 1),
+              "loadavg": [round(x, 2) for x in load]}  # fmt: skip
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    if not args.only:
+        args.out.write_text(json.dumps(record, indent=2) + "\n")
+    print("\n| mutation | file | tests | failed | first failing test |\n|---|---|---|---|---|")
+    for r in rows:
+        failed = "yes" if r["verdict"] == "caught" else f"**no** ({r['verdict']})"
+        print(f"| {r['mutation']} | {r['file']} | `{r['tests']}` | {failed} | "
+              f"`{r['first_failure']}` |")
+    survivors = [r for r in rows if r["verdict"] != "caught"]
+    print(f"\n{len(rows) - len(survivors)} of {len(rows)} caught in {record['seconds']:.0f} s "
+          f"(load {load[0]:.1f})")
+    return 1 if survivors else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
