@@ -177,26 +177,43 @@ def test_cli_converts_and_says_so_before_the_work(tmp_path, capsys, spot_path):
     assert rc == 2 and "unsupported output" in capsys.readouterr().err
 
 
-def test_a_write_that_does_not_read_back_is_an_error_and_leaves_nothing(tmp_path, monkeypatch):
+def _drops_a_moved_row(raw: bytes, data: bytes) -> bytes:
+    """The first vertex row the rewrite changed, put back as it was (a lost move)."""
+    lines, old = data.split(b"\n"), raw.split(b"\n")
+    first = next(i for i, ln in enumerate(lines) if ln.startswith(b"v ") and ln != old[i])
+    lines[first] = old[first]
+    return b"\n".join(lines)
+
+
+def _drops_a_face(raw: bytes, data: bytes) -> bytes:
+    """The last face row left out (a rewrite that loses a triangle)."""
+    lines = data.split(b"\n")
+    last = max(i for i, ln in enumerate(lines) if ln.startswith(b"f "))
+    return b"\n".join(lines[:last] + lines[last + 1 :])
+
+
+@pytest.mark.parametrize(("breakage", "message"), [
+    (_drops_a_moved_row, "reads back up to .* away from the mesh written"),
+    (_drops_a_face, "reads back with 287 faces, not 288"),
+])  # fmt: skip
+def test_a_write_that_does_not_read_back_is_an_error_and_leaves_nothing(
+    tmp_path, monkeypatch, breakage, message
+):
     verts, quads = quad_grid()
     src, out = tmp_path / "in.obj", tmp_path / "out.obj"
     tm = trimesh.Trimesh(verts, np.concatenate([quads[:, :3], quads[:, [0, 2, 3]]]), process=False)
     src.write_bytes(tm.export(file_type="obj").encode())
     before = src.read_bytes()
     mesh = mm.load_mesh(src)
+    assert mesh.n_faces == 2 * GRID * GRID
     honest = FORMATS[".obj"].rewrite
 
-    def drops_a_row(raw, pmap, template, path):  # a rewriter that loses one moved row
+    def broken(raw, pmap, template, path):  # the real rewriter, then the breakage
         written = honest(raw, pmap, template, path)
-        lines = written.data.split(b"\n")
-        first = next(
-            i for i, ln in enumerate(lines) if ln.startswith(b"v ") and ln != raw.split(b"\n")[i]
-        )
-        lines[first] = raw.split(b"\n")[first]
-        return written._replace(data=b"\n".join(lines))
+        return written._replace(data=breakage(raw, written.data))
 
-    monkeypatch.setitem(FORMATS, ".obj", FORMATS[".obj"]._replace(rewrite=drops_a_row))
-    with pytest.raises(mm.errors.WriteVerificationError, match="reads back"):
+    monkeypatch.setitem(FORMATS, ".obj", FORMATS[".obj"]._replace(rewrite=broken))
+    with pytest.raises(mm.errors.WriteVerificationError, match=message):
         mm.save_mesh(embed_like(mesh), out, template=src, original=mesh)
     assert not out.exists() and src.read_bytes() == before
     assert sorted(os.listdir(tmp_path)) == ["in.obj"]

@@ -176,6 +176,21 @@ def test_translated_plane_has_mrms_and_hausdorff_h():
     assert mrms(plane, moved, n_samples=2000, relative=False) == pytest.approx(h, rel=1e-9)
 
 
+def test_mrms_is_the_larger_one_sided_rms():
+    # b is a plus a copy lifted by 0.5: every point of a lies on b (a -> b is 0), while half
+    # of b (by area and by vertices) lies 0.5 from a, so b -> a is near 0.5 sqrt(1/2).
+    a = _grid_plane()
+    n = a.n_vertices
+    b = Mesh(np.concatenate([a.vertices, a.vertices + [0.0, 0.0, 0.5]]),
+             np.concatenate([a.faces, a.faces + n]))  # fmt: skip
+    ab = rms_one_sided(a, b, n_samples=4000)
+    ba = rms_one_sided(b, a, n_samples=4000)
+    assert ab < 1e-12 and ba == pytest.approx(0.5 * math.sqrt(0.5), rel=0.05)
+    for first, second in ((a, b), (b, a)):
+        assert mrms(first, second, n_samples=4000, relative=False) == ba
+        assert hausdorff(first, second, n_samples=4000, relative=False) == pytest.approx(0.5)
+
+
 def test_scaled_sphere_one_sided_distances_are_about_one_percent():
     sphere = trimesh.creation.icosphere(subdivisions=4, radius=1.0)
     a = make_mesh(sphere.vertices, sphere.faces)

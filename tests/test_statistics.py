@@ -51,3 +51,8 @@ def test_hand_worked_interval():
     ref = reference.statistics(theta, d, valid, iv, 1.0, 3)
     np.testing.assert_array_equal(ref["tail_r"], [1, 0])
     np.testing.assert_allclose(ref["sigma_l"], [np.sqrt(7.0), 0.0])
+    # label 0 (a padding column of stacked keys) never takes part, however full the interval
+    unlabelled = iv._replace(labels=np.array([0, 0], np.int32))
+    st0 = interval_statistics(Samples(theta, d, valid), unlabelled, Thresholds(1.0, 3))
+    assert float(st0.count[0]) == 6 and not bool(st0.usable[0])
+    assert not reference.statistics(theta, d, valid, unlabelled, 1.0, 3)["usable"].any()
