@@ -19,8 +19,6 @@ FORBIDDEN = ("evaluation", "optimize", "optimize_problem", "attack_maps", "attac
 #: Longest package file and function (lines, docstrings included).
 MAX_FILE_LINES = 400
 MAX_FUNCTION_LINES = 60
-#: Files allowed over the limit for now, with the reason (the list may only shrink).
-LONG_FILES_ALLOWED = {"search.py": "the frame search, being split by its owner"}
 
 
 def module_name(path: Path, root: Path = PACKAGE) -> str:
@@ -151,7 +149,7 @@ def test_checker_finds_a_circle_and_a_forbidden_import(tmp_path):
 
 
 def test_no_package_file_over_400_lines():
-    assert set(long_files()) <= set(LONG_FILES_ALLOWED), long_files()
+    assert long_files() == {}
 
 
 def test_no_function_over_60_lines():
