@@ -228,6 +228,11 @@ def _find(run, attack, level):
     return None
 
 
+def _of_study(runs, study: str):
+    """``(run, its config)`` for the runs of one study (``"paper"`` or ``"benchmark"``)."""
+    return [(run, run["config"]) for run in runs if run["config"].get("study") == study]
+
+
 def _targets(runs) -> list[str]:
     """Issue 3's targets, one line per run."""
     out = ["## Against the targets of issue 3", "",
@@ -237,10 +242,7 @@ def _targets(runs) -> list[str]:
            "| mesh | Params | keys | EER 50 % quadric | EER 50 % vtk | TPR@1e-6 70 % quadric "
            "| TPR@1e-6 70 % vtk | drift 40 % q / vtk (deg) | MRMS % |",
            "|---|---|---|---|---|---|---|---|---|"]
-    for run in runs:
-        c = run["config"]
-        if c.get("study") != "paper":
-            continue
+    for run, c in _of_study(runs, "paper"):
         q50, v50 = _find(run, "quadric", 50), _find(run, "vtk", 50)
         q70, v70 = _find(run, "quadric", 70), _find(run, "vtk", 70)
         q40, v40 = _find(run, "quadric", 40), _find(run, "vtk", 40)
@@ -262,10 +264,7 @@ def _targets(runs) -> list[str]:
             "| mesh | keys | noise 0.3 % | smoothing 30 | quantisation 8 bits | Loop "
             "| midpoint | crop 10 % | simplification 70 % | MRMS % |",
             "|---|---|---|---|---|---|---|---|---|---|"]
-    for run in runs:
-        c = run["config"]
-        if c.get("study") != "benchmark":
-            continue
+    for run, c in _of_study(runs, "benchmark"):
         cells = []
         for attack, level in (("noise", 0.3), ("smoothing", 30), ("quantization", 8),
                               ("subdivision", "loop"), ("subdivision", "midpoint"),
