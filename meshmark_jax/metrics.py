@@ -39,12 +39,14 @@ from .proximity import (
 DEFAULT_SAMPLES = 50_000  # area samples per surface; the vertices are added
 
 __all__ = [
+    "DEFAULT_FIRST_ORDER_VERTICES",
     "DEFAULT_MAX_VERTICES",
     "DEFAULT_SAMPLES",
     "SurfaceDistances",
     "bbox_diagonal",
     "closest_point_on_triangle",
     "distortion_report",
+    "first_order_rms",
     "hausdorff",
     "max_displacement",
     "mrms",
@@ -55,10 +57,6 @@ __all__ = [
     "surface_distances",
     "vertex_snr_db",
 ]
-
-
-# ----------------------------------------------------------------------------------------------
-# Checks
 
 
 def _check_same_vertex_count(original: Mesh, modified: Mesh) -> None:
@@ -253,6 +251,9 @@ def max_displacement(original: Mesh, modified: Mesh, relative: bool = False) -> 
 #: ``distortion_report`` measures every vertex up to this many; beyond, a random subset of
 #: this size stands for them (an unbiased estimate of the mean square; see the function).
 DEFAULT_MAX_VERTICES = 100_000
+#: Beyond this many used vertices, when the two meshes share their faces (an embedding's
+#: output), the report's surface figures are first-order estimates (``first_order_rms``).
+DEFAULT_FIRST_ORDER_VERTICES = 1_000_000
 
 
 def distortion_report(
@@ -262,6 +263,7 @@ def distortion_report(
     seed: int = 0,
     *,
     max_vertices: int | None = DEFAULT_MAX_VERTICES,
+    first_order_above: int | None = DEFAULT_FIRST_ORDER_VERTICES,
     progress: Callable | None = None,
 ) -> dict[str, float]:
     """All distortion figures of ``modified`` against ``original``.
@@ -272,29 +274,27 @@ def distortion_report(
     so the mean square distance (hence MRMS) is an unbiased estimate of the exact figure's,
     and Hausdorff, a maximum over fewer points, can only be lower than on all of them
     (``max_displacement`` bounds it from above when the vertices correspond).
-    ``max_vertices=None`` measures every vertex. Vertex-correspondence figures (SNR,
-    displacement) are exact, and ``nan`` when the vertex counts differ. ``progress``, if
-    given, receives a ``progress.Progress("distortion", i, 2)`` after each direction.
+    ``max_vertices=None`` measures every vertex. Beyond ``first_order_above`` used vertices
+    (``None``: never), meshes with the same faces get ``first_order_rms`` (seconds, not
+    minutes, at millions of vertices) and Hausdorff's upper bound ``max_displacement``.
+    SNR and displacement are exact, ``nan`` when the vertex counts differ. ``progress``
+    receives a ``progress.Progress("distortion", i, 2)`` after each direction.
 
     Returns:
         dict with keys ``mrms_pct``, ``mrms``, ``rms_a_to_b``, ``rms_b_to_a`` (absolute),
         ``hausdorff_pct``, ``hausdorff``, ``snr_db``, ``max_displacement``,
         ``max_displacement_pct``, ``bbox_diagonal``, ``n_samples`` (int), ``exact`` (bool:
-        every vertex measured) and ``vertex_samples`` (int, vertices measured per side).
+        every vertex measured), ``vertex_samples`` (int, vertices measured per side) and
+        ``method`` (``"metro"``, ``"metro-sampled"`` or ``"first-order"``).
     """
     _check_mesh(original, "original")
     _check_mesh(modified, "modified")
     if max_vertices is not None and int(max_vertices) < 1:
         raise MeshGeometryError(f"max_vertices must be >= 1 or None, got {max_vertices}")
-    rms_ab, max_ab, m_a = _one_side(original, modified, n_samples, seed, max_vertices)
-    if progress is not None:
-        progress(Progress("distortion", 1, 2))
-    rms_ba, max_ba, m_b = _one_side(modified, original, n_samples, seed, max_vertices)
-    if progress is not None:
-        progress(Progress("distortion", 2, 2))
+    rms_ab, rms_ba, haus, vertex_samples, method = _surface_figures(
+        original, modified, n_samples, seed, max_vertices, first_order_above, progress)
     diagonal = bbox_diagonal(original)
-    haus = max(max_ab, max_ba)
-    report = {
+    return {
         "mrms_pct": _scaled(max(rms_ab, rms_ba), diagonal, True),
         "mrms": max(rms_ab, rms_ba),
         "rms_a_to_b": rms_ab,
@@ -304,11 +304,69 @@ def distortion_report(
         **_correspondence_figures(original, modified, diagonal),
         "bbox_diagonal": diagonal,
         "n_samples": int(n_samples),
-        "exact": bool(m_a == int(np.unique(original.faces).size)
-                      and m_b == int(np.unique(modified.faces).size)),
-        "vertex_samples": int(max(m_a, m_b)),
+        "exact": method == "metro",
+        "vertex_samples": vertex_samples,
+        "method": method,
     }
-    return report
+
+
+def _surface_figures(original, modified, n_samples, seed, max_vertices, first_order_above,
+                     progress):  # fmt: skip
+    """Both one-sided RMS, Hausdorff, vertices measured per side and the method's name."""
+    n_used = int(np.unique(original.faces).size)
+    if first_order_above is not None and n_used > int(first_order_above) \
+            and _same_faces(original, modified):  # fmt: skip
+        out = (*first_order_rms(original, modified, n_samples),
+               max_displacement(original, modified), 0, "first-order")  # fmt: skip
+    else:
+        rms_ab, max_ab, m_a = _one_side(original, modified, n_samples, seed, max_vertices)
+        if progress is not None:
+            progress(Progress("distortion", 1, 2))
+        rms_ba, max_ba, m_b = _one_side(modified, original, n_samples, seed, max_vertices)
+        exact = m_a == n_used and m_b == int(np.unique(modified.faces).size)
+        out = (rms_ab, rms_ba, max(max_ab, max_ba), int(max(m_a, m_b)),
+               "metro" if exact else "metro-sampled")  # fmt: skip
+    if progress is not None:
+        progress(Progress("distortion", 2, 2))
+    return out
+
+
+def _same_faces(a: Mesh, b: Mesh) -> bool:
+    return a.vertices.shape == b.vertices.shape and np.array_equal(a.faces, b.faces)
+
+
+def first_order_rms(original: Mesh, modified: Mesh, n_samples: int = DEFAULT_SAMPLES):
+    """First-order estimates ``(rms_a_to_b, rms_b_to_a)`` of Metro's one-sided RMS distances,
+    for ``modified`` made by moving ``original``'s vertices (same faces).
+
+    For a displacement delta small against the feature size, the distance from a point p of
+    one surface to the other is, to first order, n . delta(p) with n the other surface's
+    normal (face normal inside a face, where delta is linear; vertex normal at a vertex). Over
+    a face with corner components c_i, area-uniform barycentric lambda give a mean
+    (sum_i lambda_i c_i)^2 of (sum_i c_i^2 + (sum_i c_i)^2) / 12: the area part needs no
+    sampling. Vertices are weighted as in Metro's samples (``n_samples`` area points beside
+    every used vertex). O(faces), no distance index; error against the exact report -5 % to
+    +12 % on four shared meshes (benchmarks/RESULTS-large.md).
+    """
+    d = np.asarray(modified.vertices, np.float64) - np.asarray(original.vertices, np.float64)
+    f = np.asarray(original.faces, np.int64)
+    used = np.unique(f)
+    out = []
+    for src, dst in ((original, modified), (modified, original)):
+        v = np.asarray(dst.vertices, np.float64)
+        cross = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+        unit = cross / np.maximum(np.linalg.norm(cross, axis=1), 1e-300)[:, None]
+        c = np.stack([np.einsum("gj,gj->g", unit, d[f[:, k]]) for k in range(3)], axis=1)
+        per_face = (np.einsum("gk,gk->g", c, c) + c.sum(axis=1) ** 2) / 12.0
+        area = triangle_areas(src.vertices, f)
+        area_part = float(per_face @ area) / max(float(area.sum()), 1e-300)
+        normal = np.stack([np.bincount(f.ravel(), np.repeat(cross[:, j], 3), v.shape[0])
+                           for j in range(3)], axis=1)  # fmt: skip
+        normal /= np.maximum(np.linalg.norm(normal, axis=1), 1e-300)[:, None]
+        at_vertex = np.einsum("ij,ij->i", normal[used], d[used])
+        mean_sq = (n_samples * area_part + float(at_vertex @ at_vertex)) / (n_samples + used.size)
+        out.append(math.sqrt(mean_sq))
+    return out[0], out[1]
 
 
 def _correspondence_figures(original: Mesh, modified: Mesh, diagonal: float) -> dict:

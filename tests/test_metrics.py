@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import trimesh
 
+import meshmark_jax as mm
 from meshmark_jax import Mesh, load_mesh, make_mesh
 from meshmark_jax.errors import MeshGeometryError
 from meshmark_jax.metrics import (
@@ -362,3 +363,33 @@ def test_distortion_report_samples_vertices_beyond_max_vertices(spot):
     assert sampled["mrms"] == pytest.approx(exact["mrms"], rel=0.05)
     assert sampled["mrms"] != exact["mrms"]
     assert sampled["snr_db"] == exact["snr_db"]
+
+
+def test_first_order_report_against_the_exact_one(spot):
+    """Beyond ``first_order_above`` vertices the report estimates the RMS figures from the
+    displacements: exact for a rigid lift (every point h from the other surface), within a
+    few per cent of Metro's figure on a real embedding, and Hausdorff by its upper bound."""
+    g = np.linspace(0.0, 1.0, 9)
+    x, y = np.meshgrid(g, g, indexing="ij")
+    vertices = np.stack([x.ravel(), y.ravel(), np.zeros(x.size)], axis=1)
+    idx = np.arange(x.size).reshape(9, 9)
+    a, b = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel()
+    c, d = idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
+    faces = np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
+    lifted = Mesh(vertices + [0.0, 0.0, 0.01], faces)
+    fo = distortion_report(make_mesh(vertices, faces), lifted, n_samples=2000, first_order_above=0)
+    assert fo["method"] == "first-order" and not fo["exact"]
+    assert fo["rms_a_to_b"] == pytest.approx(0.01, rel=1e-9)
+    assert fo["rms_b_to_a"] == pytest.approx(0.01, rel=1e-9)
+    spot_marked = mm.embed(spot, 7, check=False)
+    exact = distortion_report(spot, spot_marked, max_vertices=None)
+    assert exact["method"] == "metro"
+    assert distortion_report(spot, spot_marked, n_samples=2000)["method"] == "metro"  # default
+    fo = distortion_report(spot, spot_marked, first_order_above=0)
+    assert fo["mrms"] == pytest.approx(exact["mrms"], rel=0.05)
+    # with few area samples the vertices dominate Metro's figure, and the estimate's
+    few = distortion_report(spot, spot_marked, 200, max_vertices=None)
+    fo_few = distortion_report(spot, spot_marked, 200, first_order_above=0)
+    assert fo_few["mrms"] == pytest.approx(few["mrms"], rel=0.08)
+    assert fo["hausdorff"] == fo["max_displacement"] >= exact["hausdorff"]
+    assert fo["snr_db"] == exact["snr_db"]

@@ -152,8 +152,9 @@ def _add_record(result: dict, record_file: Path | None, params, key, method: str
 
 def _print_summary(args, key, mesh, out: Path, seconds: float, check, report: dict,
                    record_file: Path | None) -> None:  # fmt: skip
-    estimate = "" if report["exact"] else f" (estimate from {report['vertex_samples']:,} " \
-        "sampled vertices)"
+    estimate = {"metro": "", "first-order": " (first-order estimate from the displacements)",
+                "metro-sampled": f" (estimate from {report['vertex_samples']:,} sampled "
+                                 "vertices)"}[report["method"]]  # fmt: skip
     print(f"embedded key {key.fingerprint} into {out} ({mesh.n_vertices} vertices, "
           f"{seconds:.2f} s)")
     print(f"  check: z = {check.z:.2f}, p <= {check.p_value:.2g}, "
