@@ -32,6 +32,7 @@ refresh of a mesh.
 
 from __future__ import annotations
 
+from functools import partial
 from typing import NamedTuple
 
 import jax
@@ -55,6 +56,7 @@ __all__ = [
     "ATTACK_KINDS",
     "F32",
     "SMOOTH_LAMBDA",
+    "attacked_positions",
     "attacked_radii",
     "attacked_soft_z",
     "AttackMap",
@@ -222,6 +224,12 @@ def _barycentric(q, a, b, c):
     return bary / np.maximum(bary.sum(axis=1, keepdims=True), 1e-30)
 
 
+@partial(jax.jit, static_argnames=("thresholds",))
+def _hard_z(samples: Samples, intervals: LabelledIntervals, thresholds: Thresholds):
+    """The detector's z of one key (``score.detection_arrays``), compiled once per shape."""
+    return detection_arrays(samples, intervals, thresholds)
+
+
 def _pad(x: np.ndarray, size: int, fill=0) -> np.ndarray:
     out = np.full((size,) + x.shape[1:], fill, x.dtype)
     out[: x.shape[0]] = x
@@ -284,7 +292,7 @@ def build_map(
     op = neighbourhood_operator(attacked, params, conn)
     vp, fp, opp = _padded(v32, np.asarray(conn.faces), op)
     frame, _, theta, d, valid = analyse_arrays(vp, fp, opp, params.moments)
-    hard = detection_arrays(Samples(theta, d, valid), intervals, Thresholds.of(params))
+    hard = _hard_z(Samples(theta, d, valid), intervals, Thresholds.of(params))
     m, n = attacked.n_vertices, marked.n_vertices
     gain = norm_scale / norm.scale
     if name in _SURFACE:
@@ -319,7 +327,18 @@ def attacked_radii(
     name: str, level: float, amap: AttackMap, delta: jax.Array, directions: jax.Array,
     umbrella: Neighbourhood, rng: jax.Array,
 ) -> jax.Array:  # fmt: skip
-    """Radii ``(m,)`` of the attacked mesh at offsets ``delta (n,)`` (jit side).
+    """Radii ``(m,)`` of the attacked mesh at offsets ``delta (n,)`` (jit side), from the
+    frame centre held at the refresh; arguments as for ``attacked_positions``."""
+    p = attacked_positions(name, level, amap, delta, directions, umbrella, rng)
+    return jnp.linalg.norm(p - amap.center, axis=1)
+
+
+def attacked_positions(
+    name: str, level: float, amap: AttackMap, delta: jax.Array, directions: jax.Array,
+    umbrella: Neighbourhood, rng: jax.Array,
+) -> jax.Array:  # fmt: skip
+    """Positions ``(m, 3)`` of the attacked mesh at offsets ``delta (n,)`` (jit side), in
+    the attacked mesh's normalisation.
 
     Args:
         name, level: the attack (static).
@@ -331,9 +350,13 @@ def attacked_radii(
     """
     disp = (delta - amap.delta_ref)[:, None] * directions  # (n, 3)
     if name == "smooth":  # P = S^k V: the exact linear map of attacks.smooth
-        for _ in range(int(level)):
-            moved = jnp.stack([neighbour_mean(umbrella, disp[:, i]) for i in range(3)], axis=1)
-            disp = disp + SMOOTH_LAMBDA * jnp.where(umbrella.valid[:, None], moved - disp, 0.0)
+
+        def step(_, disp):
+            moved = jax.ops.segment_sum(umbrella.weights[:, None] * disp[umbrella.senders],
+                                        umbrella.receivers, num_segments=disp.shape[0])
+            return disp + SMOOTH_LAMBDA * jnp.where(umbrella.valid[:, None], moved - disp, 0.0)
+
+        disp = jax.lax.fori_loop(0, int(level), step, disp)
     m = amap.base.shape[0]
     p = amap.base + jax.ops.segment_sum(amap.coef[:, None] * disp[amap.cols], amap.rows,
                                         num_segments=m)  # fmt: skip
@@ -343,7 +366,7 @@ def attacked_radii(
         step = jnp.where(amap.q_step > 0, amap.q_step, 1.0)
         q = amap.q_lo + (jnp.floor((p - amap.q_lo) / step) + 0.5) * step
         p = p + jax.lax.stop_gradient(jnp.where(amap.q_step > 0, q, p) - p)
-    return jnp.linalg.norm(p - amap.center, axis=1)
+    return p
 
 
 def attacked_soft_z(name, level, amap: AttackMap, delta, directions, umbrella, rng, intervals,

@@ -55,8 +55,9 @@ from .rule import radial_move, rule_offsets
 from .soft import soft_ratio
 from .statistics import Samples, Thresholds
 
-__all__ = ["DEFAULT_ATTACKS", "F32", "compiled_chunk", "optimize", "OptimizeConfig",
-           "OptimizeResult", "Progress", "soft_minimum", "Static", "Traced"]  # fmt: skip
+__all__ = ["DEFAULT_ATTACKS", "F32", "compiled_check", "compiled_chunk", "optimize",
+           "OptimizeConfig", "OptimizeResult", "Progress", "soft_minimum", "Static",
+           "Traced"]  # fmt: skip
 
 
 F32 = jnp.float32
@@ -174,6 +175,8 @@ class Progress(NamedTuple):
             (the real attacked meshes) and ``soft_z_end`` at this check (the maps' prediction
             of ``hard_z``), at that chunk's tau; NaN at the first check.
         hard_z: the detector's z on the real (attacked) meshes at this check.
+        soft_z_now: the soft z of the same meshes (maps just refreshed, this iterate) at
+            ``tau_end``: the soft counterpart of ``hard_z`` (noise: a fresh draw).
         mrms_proxy: the proxy MRMS (percent of the diagonal) of the current offsets.
         tau: sigmoid width of the chunk that starts here.
         best: this check is the best so far (minimum hard z over ``names``).
@@ -185,6 +188,7 @@ class Progress(NamedTuple):
     soft_z: tuple
     soft_z_end: tuple
     hard_z: tuple
+    soft_z_now: tuple
     mrms_proxy: float
     tau: float
     best: bool
@@ -196,7 +200,8 @@ class OptimizeResult(NamedTuple):
     Attributes:
         mesh: the watermarked ``Mesh`` (same vertex order and faces).
         detection: ``detect`` on it (frame recomputed).
-        best_step: the step of the kept iterate; hard_z: its check's ``dict`` name -> z.
+        best_step: the step of the kept iterate; hard_z: its check's ``dict`` name -> z;
+            soft_z: the same check's soft z at ``tau_end`` (``Progress.soft_z_now``).
         mrms: the real MRMS in percent (``metrics.mrms``), None without ``verify_mrms``.
         mrms_proxy: the proxy MRMS of the result, percent.
         history: one ``Progress`` per check.
@@ -207,6 +212,7 @@ class OptimizeResult(NamedTuple):
     detection: Detection
     best_step: int
     hard_z: dict
+    soft_z: dict
     mrms: float | None
     mrms_proxy: float
     history: list
@@ -259,6 +265,13 @@ def compiled_chunk(static: Static, optimizer: optax.GradientTransformation):
     return jax.jit(chunk)
 
 
+@lru_cache(maxsize=16)
+def compiled_check(static: Static):
+    """Soft z ``(A + 1,)`` at one iterate on freshly refreshed maps (no step; compiled once
+    per static part): at tau_end it is the soft counterpart of the check's hard z."""
+    return jax.jit(lambda x, rng, problem, maps, tr: _soft_zs(x, rng, problem, maps, static, tr))
+
+
 _offsets_jit = jax.jit(offsets, static_argnames=("smoothing",))
 _proxy_jit = jax.jit(mrms_proxy)
 _project_jit = jax.jit(project, static_argnames=("smoothing", "fill"))
@@ -297,15 +310,20 @@ def _initial_x(an, problem: Problem, params: Params, config: OptimizeConfig) -> 
     return _project_jit(x0, problem, budget, config.smoothing, fill=True)
 
 
-def _check(mesh: Mesh, an, problem: Problem, x: jax.Array, key: Key, params: Params,
-           config: OptimizeConfig) -> tuple[np.ndarray, list, tuple[float, ...]]:  # fmt: skip
-    """At a check: the offsets ``(n,)``, every attack's refreshed map, the hard z's."""
+def _check(mesh: Mesh, an, problem: Problem, x: jax.Array, rng: jax.Array, key: Key,
+           params: Params, config: OptimizeConfig) -> tuple:  # fmt: skip
+    """At a check: the offsets ``(n,)``, the attacks' refreshed maps, the hard z's and the
+    soft z's at ``tau_end`` on those maps (the plain frame: the one the mark is made in)."""
     delta = np.asarray(_offsets_jit(x, problem, config.smoothing), np.float64)
     marked = _materialise(mesh, an, delta)
     refreshed = [build_map(n, lv, marked, delta, an.norm.scale, params, problem.intervals,
                            config.seed) for n, lv in config.attacks]  # fmt: skip
-    hard = (float(detect(marked, key, params).z),) + tuple(r.hard_z for r in refreshed)
-    return delta, refreshed, hard
+    hard = (float(detect(marked, key, params, search="off").z),) + tuple(
+        r.hard_z for r in refreshed)
+    maps = tuple(r.amap for r in refreshed)
+    end = config.traced(config.tau_end, config.max_mrms)
+    soft = compiled_check(config.static(params))(x, rng, problem, maps, end)
+    return delta, maps, hard, tuple(float(v) for v in np.asarray(soft))
 
 
 def _advance(step_fn, x, opt_state, rng, problem: Problem, maps, traced: Traced) -> tuple:
@@ -370,26 +388,26 @@ def optimize(
     history, best = [], None
     soft = soft_end = (float("nan"),) * len(names)
     for k in range(chunks + 1):
-        delta, refreshed, hard = _check(mesh, an, problem, x, key, params, config)
+        delta, maps, hard, now = _check(mesh, an, problem, x, rng, key, params, config)
         is_best = best is None or min(hard) > best[0]
         if is_best:
-            best = (min(hard), k * config.refresh_every, x, hard)
+            best = (min(hard), k * config.refresh_every, x, hard, now)
         tau = config.tau(min(k, chunks - 1), chunks)
         event = Progress(k * config.refresh_every, chunks * config.refresh_every, names, soft,
-                         soft_end, hard, float(_proxy_jit(jnp.asarray(delta, F32), problem)),
+                         soft_end, hard, now, float(_proxy_jit(jnp.asarray(delta, F32), problem)),
                          tau, is_best)  # fmt: skip
         history.append(event)
         if progress is not None:
             progress(event)
         if k == chunks:
             break
-        maps = tuple(r.amap for r in refreshed)
         traced = config.traced(tau, config.max_mrms)
         x, opt_state, rng, soft, soft_end = _advance(step_fn, x, opt_state, rng, problem, maps,
                                                      traced)  # fmt: skip
-    _, best_step, x, hard = best
+    _, best_step, x, hard, now = best
     marked, delta, measured = _final(mesh, an, problem, x, config)
     proxy = float(_proxy_jit(jnp.asarray(delta, F32), problem))
-    return OptimizeResult(marked, detect(marked, key, params), best_step,
-                          dict(zip(names, hard, strict=True)), measured, proxy, history,
+    return OptimizeResult(marked, detect(marked, key, params, search="off"), best_step,
+                          dict(zip(names, hard, strict=True)), dict(zip(names, now, strict=True)),
+                          measured, proxy, history,
                           time.perf_counter() - t0)  # fmt: skip

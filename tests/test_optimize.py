@@ -8,7 +8,13 @@ import pytest
 
 import meshmark_jax as mm
 from meshmark_jax import attacks
-from meshmark_jax.attack_maps import attacked_radii, build_map, correspondence
+from meshmark_jax.attack_maps import (
+    attacked_positions,
+    attacked_radii,
+    attacked_soft_z,
+    build_map,
+    correspondence,
+)
 from meshmark_jax.errors import MeshmarkError
 from meshmark_jax.frame import canonical_frame, normalise
 from meshmark_jax.keys import labelled_intervals
@@ -137,6 +143,55 @@ def test_map_reproduces_the_real_attack_at_the_refresh(spot):
             attacks.quantize(spot, 8)  # fmt: skip
         assert ref.n_vertices == real.n_vertices
         assert ref.hard_z == pytest.approx(mm.detect(real, KEY, params).z, abs=1e-3)
+
+
+def test_noise_map_draws_the_attacks_law_afresh(spot):
+    """In the loop the noise is uniform on [-A, A] per coordinate, A the real attack's
+    amplitude (``attacks.noise``) in the attacked normalisation, and a new draw per step."""
+    problem, an, ref, _, _ = _map_and_real(spot, "noise", 0.3, np.zeros(spot.n_vertices))
+    n = spot.n_vertices
+    clean = np.asarray(ref.amap.base)[:n]
+    draws = [np.asarray(attacked_positions("noise", 0.3, ref.amap, jnp.zeros(n),
+                                           problem.directions, problem.umbrella,
+                                           jax.random.PRNGKey(s)))[:n] - clean
+             for s in (1, 2)]  # fmt: skip
+    _, norm = normalise(spot.vertices)
+    real = (attacks.noise(spot, 0.3, seed=4).vertices - spot.vertices) / norm.scale
+    amp = np.abs(real).max()
+    for e in draws:
+        assert np.abs(e).max() == pytest.approx(amp, rel=0.01)
+        assert e.std() == pytest.approx(amp / np.sqrt(3.0), rel=0.03)  # uniform's sd
+    assert np.corrcoef(draws[0].ravel(), draws[1].ravel())[0, 1] < 0.05  # resampled
+
+
+def test_quantisation_is_straight_through(spot):
+    """Forward: the real grid (the map's hard z is the real attack's, above); backward: the
+    derivative of the unrounded positions, not floor's zero."""
+    problem, an, ref, _, _ = _map_and_real(spot, "quantize", 8, np.zeros(spot.n_vertices))
+    n = spot.n_vertices
+    w = jnp.asarray(np.random.default_rng(1).standard_normal(n), jnp.float32)
+
+    def total(delta, name):
+        p = attacked_positions(name, 8, ref.amap, delta, problem.directions, problem.umbrella,
+                               jax.random.PRNGKey(0))  # fmt: skip
+        return jnp.sum(p[:n] @ jnp.ones(3) * w)
+
+    g_q = jax.grad(total)(jnp.zeros(n), "quantize")
+    g_id = jax.grad(total)(jnp.zeros(n), "vtk")  # the same map, unrounded
+    assert float(jnp.abs(g_q).max()) > 0.1
+    np.testing.assert_allclose(np.asarray(g_q), np.asarray(g_id), rtol=1e-5, atol=1e-6)
+
+
+def test_soft_z_of_the_maps_tends_to_the_hard_z(spot):
+    """At a small tau the soft z of each attacked mesh (through its map, at the refresh)
+    is the detector's z on the real attacked mesh."""
+    params = mm.Params()
+    for name, level in (("quadric", 0.5), ("vtk", 0.7), ("smooth", 30), ("quantize", 8)):
+        problem, an, ref, _, _ = _map_and_real(spot, name, level, np.zeros(spot.n_vertices))
+        soft = attacked_soft_z(name, level, ref.amap, jnp.zeros(spot.n_vertices),
+                               problem.directions, problem.umbrella, jax.random.PRNGKey(0),
+                               problem.intervals, params.b, 0.01, params.min_vertices)
+        assert abs(float(soft) - ref.hard_z) < 0.3, name
 
 
 def test_user_optimizer_is_used_compiled_once_and_best_kept(spot):
