@@ -1,6 +1,7 @@
 """The optimiser against the real attacks, beside the G1/G2 rule and the previous optimiser.
 
-For each mesh and key, four embeddings:
+For each mesh and key, up to four embeddings (``--methods``; the default runs the first,
+second and fourth):
 
 - ``rule``: the G1/G2 rule with the default ``Params`` (its own MRMS, about 0.02 %);
 - ``rule@budget``: the same offsets scaled down onto the MRMS budget (the rule at the same
@@ -17,6 +18,7 @@ share of right keys detected at p <= 1e-6, mean z and the Gaussian-fit EER and T
 (``gaussian_fit_metrics``). Raw rows go to ``--out`` (JSON, written after every mesh).
 
     python benchmarks/optimize_real.py --meshes fish.off --keys 3 --wrong 200
+    python benchmarks/optimize_real.py --meshes dilo.off --save-marks DIR --false-alarm 10000
 """
 
 from __future__ import annotations
@@ -67,6 +69,10 @@ for k in sys.argv[3].split(","):
     out = mm.embed(m, int(k), method="optimized", robust=True, lam=1.0, progress=False)
     np.save(f"{sys.argv[2]}/{k}.npy", out.vertices)
 """
+
+
+def _round(d: dict) -> dict:
+    return {k: round(float(v), 2) for k, v in d.items()}
 
 
 def old_robust(path: Path, keys: list[int], tree: Path) -> dict[int, mm.Mesh]:
@@ -164,7 +170,7 @@ def main(argv=None) -> int:
     ap.add_argument("--keys", type=int, default=3)
     ap.add_argument("--wrong", type=int, default=200)
     ap.add_argument("--max-mrms", type=float, default=0.01)
-    ap.add_argument("--methods", default="rule,rule@budget,old robust,optimized")
+    ap.add_argument("--methods", default="rule,rule@budget,optimized")
     ap.add_argument("--old-tree", type=Path, default=Path("/tmp/meshmark-old"))
     ap.add_argument("--out", type=Path,
                     default=Path(__file__).parent / "results" / "optimize_real.json")
@@ -183,7 +189,7 @@ def main(argv=None) -> int:
     results = json.loads(args.out.read_text()) if args.out.exists() else {}
     keys = [9000 + i for i in range(args.keys)]
     wrong = [50_000 + i for i in range(args.wrong)]
-    config = OptimizeConfig(max_mrms=args.max_mrms)
+    config = OptimizeConfig(max_mrms=args.max_mrms)  # the defaults otherwise
     for name in args.meshes:
         path = MESHES / name
         mesh = mm.load_mesh(path)
@@ -203,10 +209,17 @@ def main(argv=None) -> int:
             elif method == "old robust":
                 marked = old_robust(path, keys, args.old_tree)
             else:
-                res = {k: optimize(mesh, k, params, config) for k in keys}
+                res = {}
+                for k in keys:
+                    res[k] = optimize(mesh, k, params, config)
+                    print(f"  {name} key {k}: {res[k].seconds:.0f} s, load "
+                          f"{os.getloadavg()[0]:.1f}, hard {_round(res[k].hard_z)}, soft "
+                          f"{_round(res[k].soft_z)}", flush=True)  # fmt: skip
                 marked = {k: r.mesh for k, r in res.items()}
                 info["embed_s"] = [r.seconds for r in res.values()]
                 info["best_step"] = [r.best_step for r in res.values()]
+                info["hard_z"] = [r.hard_z for r in res.values()]
+                info["soft_z"] = [r.soft_z for r in res.values()]
             info["seconds"] = time.perf_counter() - t0
             if args.save_marks:
                 args.save_marks.mkdir(parents=True, exist_ok=True)

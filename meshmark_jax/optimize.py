@@ -62,8 +62,12 @@ __all__ = ["DEFAULT_ATTACKS", "F32", "compiled_check", "compiled_chunk", "optimi
 
 F32 = jnp.float32
 
-#: The default attack set: where a mark at a 0.01 % budget dies (issue 12's measurements).
-DEFAULT_ATTACKS = (("quadric", 0.5), ("quadric", 0.7), ("vtk", 0.5))
+#: The default attack set: the simplifiers where a mark at a 0.01 % budget dies (issue 12's
+#: measurements) and the benchmark's smoothing, noise and quantisation. Loop subdivision is
+#: left out: its map has four times the vertices, and it follows from smoothing (measured in
+#: benchmarks/RESULTS-optimize.md).
+DEFAULT_ATTACKS = (("quadric", 0.5), ("quadric", 0.7), ("vtk", 0.5), ("smooth", 30),
+                   ("noise", 0.3), ("quantize", 8))  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -93,7 +97,7 @@ class OptimizeConfig:
 
     attacks: tuple = DEFAULT_ATTACKS
     max_mrms: float = 0.01
-    steps: int = 60
+    steps: int = 40
     refresh_every: int = 10
     tau_start: float = 0.2
     tau_end: float = 0.05

@@ -263,7 +263,7 @@ def test_cli_method_optimized(tmp_path, spot_path, capsys):
     assert main(base + ["--method", "optimized", "--max-mrms", "0.1", "--robust"]) == 0
     err = capsys.readouterr().err
     assert "--robust is a no-op" in err  # a one-line warning, and the run goes on
-    assert "optimise [" in err and "60/60" in err  # the bar, from the progress callback
+    assert "optimise [" in err and "40/40" in err  # the bar, from the progress callback
     marked = mm.load_mesh(out)
     assert mrms(mm.load_mesh(spot_path), marked) <= 0.1
     assert mm.detect(marked, "a passphrase").watermarked
