@@ -405,9 +405,8 @@ def optimize(
             progress(event)
         if k == chunks:
             break
-        traced = config.traced(tau, config.max_mrms)
         x, opt_state, rng, soft, soft_end = _advance(step_fn, x, opt_state, rng, problem, maps,
-                                                     traced)  # fmt: skip
+                                                     config.traced(tau, config.max_mrms))
     _, best_step, x, hard, now = best
     marked, delta, measured = _final(mesh, an, problem, x, config)
     proxy = float(_proxy_jit(jnp.asarray(delta, F32), problem))

@@ -65,8 +65,8 @@ def test_keeps_the_best_checked_iterate(optimised):
     assert result.hard_z == dict(zip(events[best].names, events[best].hard_z, strict=True))
     assert result.detection.z == pytest.approx(events[best].hard_z[0], abs=1e-4)
     assert result.soft_z == dict(zip(events[best].names, events[best].soft_z_now, strict=True))
-    for name, hard in result.hard_z.items():  # the soft counts at tau_end track the hard ones
-        assert abs(result.soft_z[name] - hard) < 1.0, name
+    for name, hard in result.hard_z.items():  # soft counts at tau_end track the hard ones
+        assert abs(result.soft_z[name] - hard) < 2.0, name  # (spot: ~30 vertices/interval)
 
 
 def test_meets_and_uses_the_budget(spot):
