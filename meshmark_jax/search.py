@@ -34,40 +34,18 @@ from typing import NamedTuple
 
 import numpy as np
 
+from . import candidates as _candidates
+from . import crop as _crop
 from .analysis import Analysis
+from .candidates import *  # noqa: F403  (re-exported: the search's parts)
 from .candidates import (
-    EDGE_TRIM_FACTOR,
-    EDGE_TRIM_QUANTILE,
-    LOCAL_TRIM_FACTOR,
-    MAIN_COMPONENT_FRACTION,
-    PLAIN_WEIGHT,
-    SEARCH_WEIGHT,
-    CandidateAnalyses,
-    FrameCandidate,
     bonferroni_weights,
-    candidate_arrays,
     combine_p,
-    component_labels,
     robust_analyses,
-    robust_candidates,
 )
+from .crop import *  # noqa: F403
 from .crop import (
-    CROP_BATCH,
-    CROP_SHIFT,
-    CROP_SHIFT_STEP,
-    CROP_TILT_DEG,
-    CROP_TILT_STEP_DEG,
-    REFINE_ROUNDS,
-    REFINE_SHIFT,
-    REFINE_TILT_DEG,
-    CropSearch,
-    SplitIntervals,
-    crop_grid,
     crop_search,
-    frame_scores,
-    polar_angles,
-    principal_directions,
-    split_intervals,
 )
 from .errors import MeshmarkError
 from .keys import LabelledIntervals
@@ -76,45 +54,9 @@ from .params import Params
 from .score import PINELIS_C, DetectionArrays, normal_isf, p_value_from_z, score_one
 from .statistics import Thresholds
 
-__all__ = [
-    "CROP_BATCH",
-    "CROP_SHIFT",
-    "CROP_SHIFT_STEP",
-    "CROP_TILT_DEG",
-    "CROP_TILT_STEP_DEG",
-    "EDGE_TRIM_FACTOR",
-    "EDGE_TRIM_QUANTILE",
-    "LOCAL_TRIM_FACTOR",
-    "MAIN_COMPONENT_FRACTION",
-    "PLAIN_WEIGHT",
-    "REFINE_ROUNDS",
-    "REFINE_SHIFT",
-    "REFINE_TILT_DEG",
-    "SEARCH_MODES",
-    "SEARCH_WEIGHT",
-    "bonferroni_weights",
-    "candidate_arrays",
-    "CandidateAnalyses",
-    "combine_p",
-    "component_labels",
-    "crop_grid",
-    "crop_search",
-    "CropSearch",
-    "frame_change",
-    "frame_scores",
-    "FrameCandidate",
-    "FrameSearch",
-    "polar_angles",
-    "principal_directions",
-    "robust_analyses",
-    "robust_candidates",
-    "search_frames",
-    "search_frames_many",
-    "search_mode",
-    "split_intervals",
-    "SplitIntervals",
-    "z_equivalent",
-]
+# the parts' public names, and the search's own
+__all__ = [*_candidates.__all__, *_crop.__all__, "SEARCH_MODES", "FrameSearch", "frame_change",
+           "search_frames", "search_frames_many", "search_mode", "z_equivalent"]  # fmt: skip
 
 
 def frame_change(plain, other) -> tuple[float, float]:

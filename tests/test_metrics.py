@@ -261,9 +261,8 @@ def test_distortion_report_is_consistent(spot):
     assert math.isnan(distortion_report(spot, different, n_samples=1000)["snr_db"])
 
 
-def test_distortion_report_of_a_known_displacement():
-    """A unit square lifted by h: every surface point is exactly h from the other surface,
-    so MRMS = Hausdorff = h, and the SNR is the vertex spread over n h^2."""
+def _unit_square_grid():
+    """A 9 x 9 grid of the unit square in the plane z = 0: ``(vertices (81, 3), faces)``."""
     g = np.linspace(0.0, 1.0, 9)
     x, y = np.meshgrid(g, g, indexing="ij")
     vertices = np.stack([x.ravel(), y.ravel(), np.zeros(x.size)], axis=1)
@@ -271,6 +270,13 @@ def test_distortion_report_of_a_known_displacement():
     a, b = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel()
     c, d = idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
     faces = np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
+    return vertices, faces
+
+
+def test_distortion_report_of_a_known_displacement():
+    """A unit square lifted by h: every surface point is exactly h from the other surface,
+    so MRMS = Hausdorff = h, and the SNR is the vertex spread over n h^2."""
+    vertices, faces = _unit_square_grid()
     square = make_mesh(vertices, faces)
     h = 0.01
     lifted = Mesh(vertices + [0.0, 0.0, h], faces)
@@ -282,7 +288,7 @@ def test_distortion_report_of_a_known_displacement():
     assert report["mrms_pct"] == pytest.approx(100.0 * h / diagonal, rel=1e-9)
     assert report["hausdorff_pct"] == pytest.approx(100.0 * h / diagonal, rel=1e-9)
     spread = np.sum((vertices - vertices.mean(axis=0)) ** 2)
-    assert report["snr_db"] == pytest.approx(10.0 * math.log10(spread / (x.size * h * h)))
+    assert report["snr_db"] == pytest.approx(10.0 * math.log10(spread / (vertices.shape[0] * h * h)))
 
 
 def test_vertex_metrics_reject_different_vertex_counts(spot):
@@ -369,13 +375,7 @@ def test_first_order_report_against_the_exact_one(spot):
     """Beyond ``first_order_above`` vertices the report estimates the RMS figures from the
     displacements: exact for a rigid lift (every point h from the other surface), within a
     few per cent of Metro's figure on a real embedding, and Hausdorff by its upper bound."""
-    g = np.linspace(0.0, 1.0, 9)
-    x, y = np.meshgrid(g, g, indexing="ij")
-    vertices = np.stack([x.ravel(), y.ravel(), np.zeros(x.size)], axis=1)
-    idx = np.arange(x.size).reshape(9, 9)
-    a, b = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel()
-    c, d = idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
-    faces = np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
+    vertices, faces = _unit_square_grid()
     lifted = Mesh(vertices + [0.0, 0.0, 0.01], faces)
     fo = distortion_report(make_mesh(vertices, faces), lifted, n_samples=2000, first_order_above=0)
     assert fo["method"] == "first-order" and not fo["exact"]
