@@ -288,7 +288,8 @@ def test_distortion_report_of_a_known_displacement():
     assert report["mrms_pct"] == pytest.approx(100.0 * h / diagonal, rel=1e-9)
     assert report["hausdorff_pct"] == pytest.approx(100.0 * h / diagonal, rel=1e-9)
     spread = np.sum((vertices - vertices.mean(axis=0)) ** 2)
-    assert report["snr_db"] == pytest.approx(10.0 * math.log10(spread / (vertices.shape[0] * h * h)))
+    n = vertices.shape[0]
+    assert report["snr_db"] == pytest.approx(10.0 * math.log10(spread / (n * h * h)))
 
 
 def test_vertex_metrics_reject_different_vertex_counts(spot):
