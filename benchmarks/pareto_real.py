@@ -7,7 +7,7 @@ the previous robust optimiser (``robust=True`` at several ``lam``, run from the 
 commit 0a729cc, see ``optimize_real.py``) and the optimiser against the real attacks at
 several MRMS budgets. Each point: MRMS (``metrics.mrms``, % of the diagonal), z unattacked,
 after quadric 50 / 70 % and VTK 50 %. Writes benchmarks/results/pareto_real.json (resumable)
-and docs/pareto.png.
+and docs/pareto_real.png.
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ from meshmark_jax.optimize import OptimizeConfig, optimize  # noqa: E402
 MESHES = Path(os.environ.get("MESHMARK_MESHES",
                              Path(__file__).resolve().parents[2] / "shared" / "meshes"))
 OUT_JSON = ROOT / "benchmarks" / "results" / "pareto_real.json"
-OUT_PNG = ROOT / "docs" / "pareto.png"
+OUT_PNG = ROOT / "docs" / "pareto_real.png"
 RULE = [(0.9, 1.5), (0.8, 2.0), (0.6, 3.0), (0.5, math.inf), (0.2, math.inf)]
 LAMBDAS = [0.5, 1.0, 2.0, 4.0]
 BUDGETS = [0.005, 0.01, 0.02]
@@ -81,6 +81,7 @@ def run(args, data: dict) -> None:
             jobs = [("rule", f"t{t}-r{r}") for t, r in RULE]
             jobs += [("old robust", f"lam{lam}") for lam in LAMBDAS]
             jobs += [("optimized", f"mrms{b}") for b in args.budgets]
+            jobs = [j for j in jobs if j[0] in args.methods.split(",")]
             for method, setting in jobs:
                 tag = f"{name}|{method}|{setting}|{key}"
                 if tag in data:
@@ -141,6 +142,7 @@ def main(argv=None) -> int:
     ap.add_argument("--budgets", type=float, nargs="+", default=BUDGETS)
     ap.add_argument("--old-tree", type=Path, default=Path("/tmp/meshmark-old"))
     ap.add_argument("--plot-only", action="store_true")
+    ap.add_argument("--methods", default="rule,old robust,optimized")
     args = ap.parse_args(argv)
     data = json.loads(OUT_JSON.read_text()) if OUT_JSON.exists() else {}
     if not args.plot_only:
