@@ -10,23 +10,15 @@ real attacks, under a distortion budget:
     \\max_x \\; -T \\log \\frac{1}{A + 1} \\sum_{a} \\exp(-z_{soft}(P_a(\\delta)) / T)
     \\quad \\text{s.t.} \\quad \\mathrm{MRMS}(\\delta) \\le \\text{max\\_mrms}
 
-- ``P_a`` is the attacked mesh as a function of the offsets (``attack_maps``): every
-  ``refresh_every`` steps the real attacks (fast-simplification quadric, VTK decimate_pro,
-  ...) run on the current marked mesh and their outputs are tied back to the input vertices
-  (barycentric points of the input surface, or the attack's exact linear map).
-- ``z_soft`` is ``soft.soft_ratio`` with a sigmoid width ``tau`` annealed geometrically from
-  ``tau_start`` to ``tau_end``, so the soft counts approach the hard ones; at every refresh
-  the hard z of the real attacked meshes is measured and the iterate with the best minimum
-  hard z over the attack set is kept.
-- The MRMS (percent of the bounding-box diagonal, ``metrics.mrms``) is a constraint: after
-  every optax step ``x`` is scaled back onto the budget of a differentiable proxy (Metro's
-  sampling of the normal displacement in closed form, ``mrms_proxy``); at the end the real
-  ``metrics.mrms`` is measured and the offsets scaled down if it exceeds the budget.
+- ``P_a``: the attacked mesh as a function of the offsets (``attack_maps``), the real
+  attacks rerun on the current mark every ``refresh_every`` steps and tied back to the input.
+- ``z_soft``: ``soft.soft_ratio``, tau annealed from ``tau_start`` to ``tau_end``; at every
+  refresh the hard z of the real attacked meshes is measured, the best worst-case iterate kept.
+- MRMS (``metrics.mrms``, % of the diagonal) is a constraint: projection on a closed-form proxy
+  (``mrms_proxy``) after every step, the real MRMS checked (and met) at the end.
 
-The frame of the unattacked mesh is held fixed while optimising (radial offsets of this size
-tilt it by far less than an interval); the result is moved in the input coordinates.
-``OptimizeConfig.fragile()`` (no attacks) is the plain variant, only when asked for by name.
-"""
+The unattacked mesh's frame is held fixed. ``OptimizeConfig.fragile()`` (no attacks) is the
+plain variant, only when asked for by name."""
 
 from __future__ import annotations
 
@@ -49,9 +41,17 @@ from .keys import Key
 from .mesh import Mesh, validate_mesh
 from .metrics import mrms
 from .operator import residual
-from .optimize_problem import Problem, build_problem, current_operator, mrms_proxy, offsets, project
+from .optimize_problem import (
+    Problem,
+    build_problem,
+    current_operator,
+    materialise,
+    mrms_proxy,
+    offsets,  # fmt: skip
+    project,
+    rule_start,
+)
 from .params import Params
-from .rule import radial_move, rule_offsets
 from .soft import soft_ratio
 from .statistics import Samples, Thresholds
 
@@ -62,10 +62,7 @@ __all__ = ["DEFAULT_ATTACKS", "F32", "compiled_check", "compiled_chunk", "optimi
 
 F32 = jnp.float32
 
-#: The default attack set: the simplifiers where a mark at a 0.01 % budget dies (issue 12's
-#: measurements) and the benchmark's smoothing, noise and quantisation. Loop subdivision is
-#: left out: its map has four times the vertices, and it follows from smoothing (measured in
-#: benchmarks/RESULTS-optimize.md).
+#: The default attack set (Loop subdivision, 4x the vertices, left out; RESULTS-optimize.md).
 DEFAULT_ATTACKS = (("quadric", 0.5), ("quadric", 0.7), ("vtk", 0.5), ("smooth", 30),
                    ("noise", 0.3), ("quantize", 8))  # fmt: skip
 
@@ -294,22 +291,9 @@ def _init_state(optimizer, x, config: OptimizeConfig):
     return state
 
 
-def _materialise(mesh: Mesh, an, delta: np.ndarray) -> Mesh:
-    """The input moved by radial offsets ``delta`` (normalised units) along its rays."""
-    center = np.asarray(an.frame.center, np.float64) * an.norm.scale + an.norm.offset
-    d = np.asarray(delta, np.float64) * an.norm.scale
-    return Mesh(radial_move(np.asarray(mesh.vertices, np.float64), center, d),
-                np.array(mesh.faces, copy=True))  # fmt: skip
-
-
 def _initial_x(an, problem: Problem, params: Params, config: OptimizeConfig) -> jax.Array:
     """The start (zeros, or the rule's offsets in sigmas), projected onto the budget."""
-    x0 = jnp.zeros_like(problem.r0)
-    if config.init != "zeros":
-        delta0 = rule_offsets(Samples(an.theta, an.d, an.valid), problem.intervals,
-                              Thresholds.of(params), target=params.target,
-                              reach=params.reach)  # fmt: skip
-        x0 = (delta0 / problem.unit).astype(F32)
+    x0 = jnp.zeros_like(problem.r0) if config.init == "zeros" else rule_start(an, problem, params)
     budget = jnp.asarray(config.max_mrms, F32)
     return _project_jit(x0, problem, budget, config.smoothing, fill=True)
 
@@ -319,7 +303,7 @@ def _check(mesh: Mesh, an, problem: Problem, x: jax.Array, rng: jax.Array, key: 
     """At a check: the offsets ``(n,)``, the attacks' refreshed maps, the hard z's and the
     soft z's at ``tau_end`` on those maps (the plain frame: the one the mark is made in)."""
     delta = np.asarray(_offsets_jit(x, problem, config.smoothing), np.float64)
-    marked = _materialise(mesh, an, delta)
+    marked = materialise(mesh, an, delta)
     refreshed = [build_map(n, lv, marked, delta, an.norm.scale, params, problem.intervals,
                            config.seed) for n, lv in config.attacks]  # fmt: skip
     hard = (float(detect(marked, key, params, search="off").z),) + tuple(
@@ -344,13 +328,13 @@ def _final(mesh: Mesh, an, problem: Problem, x: jax.Array,
            config: OptimizeConfig) -> tuple[Mesh, np.ndarray, float | None]:  # fmt: skip
     """The marked mesh, offsets ``(n,)`` and real MRMS (None unverified) of ``x``."""
     delta = np.asarray(_offsets_jit(x, problem, config.smoothing), np.float64)
-    marked = _materialise(mesh, an, delta)
+    marked = materialise(mesh, an, delta)
     measured = None
     if config.verify_mrms:
         measured = mrms(mesh, marked)
         if measured > config.max_mrms:  # the proxy was short: scale onto the real budget
             delta = delta * (0.995 * config.max_mrms / measured)
-            marked = _materialise(mesh, an, delta)
+            marked = materialise(mesh, an, delta)
             measured = mrms(mesh, marked)
     return marked, delta, measured
 

@@ -26,6 +26,7 @@ from .operator import (
     ring_mask,
 )
 from .params import Params
+from .rule import radial_move, rule_offsets
 from .statistics import Samples, Thresholds, interval_index, interval_statistics
 
 __all__ = [
@@ -34,10 +35,12 @@ __all__ = [
     "build_problem",
     "current_operator",
     "interval_unit",
+    "materialise",
     "mrms_proxy",
     "offsets",
     "Problem",
     "project",
+    "rule_start",
     "vertex_geometry",
 ]
 
@@ -220,3 +223,19 @@ def project(
     p = mrms_proxy(offsets(x, problem, smoothing), problem)
     factor = budget / jnp.maximum(p, 1e-30)
     return x * (jnp.where(p > 0, factor, 1.0) if fill else jnp.minimum(1.0, factor))
+
+
+def materialise(mesh: Mesh, an, delta: np.ndarray) -> Mesh:
+    """The input moved by radial offsets ``delta (n,)`` (normalised units) along its rays."""
+    center = np.asarray(an.frame.center, np.float64) * an.norm.scale + an.norm.offset
+    d = np.asarray(delta, np.float64) * an.norm.scale
+    return Mesh(radial_move(np.asarray(mesh.vertices, np.float64), center, d),
+                np.array(mesh.faces, copy=True))  # fmt: skip
+
+
+def rule_start(an, problem: Problem, params: Params) -> jax.Array:
+    """One G1/G2 pass (eq 5, ``rule.rule_offsets``) as variables ``(n,)`` in sigmas."""
+    delta0 = rule_offsets(Samples(an.theta, an.d, an.valid), problem.intervals,
+                          Thresholds.of(params), target=params.target,
+                          reach=params.reach)  # fmt: skip
+    return (delta0 / problem.unit).astype(F32)
