@@ -86,3 +86,19 @@ def test_demo_runs_and_reports(capsys):
     attacked = next(line for line in out.splitlines() if line.startswith("attacked, right key"))
     assert attacked.endswith("WATERMARKED")  # the headline attack is detected
     assert "0 of 100 called watermarked" in out
+
+
+def test_embed_report_is_exact_below_the_size_and_first_order_beyond(tmp_path, spot_path,
+                                                                     capsys, monkeypatch):
+    """``meshmark embed`` prints Metro's exact MRMS for a mesh under EMBED_REPORT_EXACT
+    vertices and says it printed the first-order estimate for one over it."""
+    from meshmark_jax.cli import embed as cli_embed
+
+    assert main(["embed", str(spot_path), str(tmp_path / "a.obj"), "--key", "k1"]) == 0
+    exact = capsys.readouterr().out
+    assert "MRMS = " in exact and "estimate" not in exact
+    monkeypatch.setattr(cli_embed, "EMBED_REPORT_EXACT", 1000)  # spot has 2,930 vertices
+    assert main(["embed", str(spot_path), str(tmp_path / "b.obj"), "--key", "k1", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["distortion_method"] == "first-order"
+    assert result["distortion_hausdorff"] == result["distortion_max_displacement"]

@@ -39,6 +39,11 @@ def _optimize_options(args) -> dict:
     return {"config": config, "progress": None if args.json else _progress_bar}
 
 
+#: ``meshmark embed`` reports Metro's exact figures up to this many vertices (a few seconds),
+#: the first-order estimate (``metrics.first_order_rms``) beyond.
+EMBED_REPORT_EXACT = 100_000
+
+
 def cmd_embed(args) -> int:
     from ..embed import embed
     from ..io import load_mesh
@@ -58,7 +63,9 @@ def cmd_embed(args) -> int:
         sys.stderr.write("\n")
     seconds = time.perf_counter() - t0
     check = _write_checked(args, mesh, marked, key, params, src, out)
-    report = distortion_report(mesh, marked, progress=bar)
+    # the summary's figures: Metro's exact report up to 100,000 vertices, beyond it the
+    # first-order estimate, so the report never costs more than the embedding
+    report = distortion_report(mesh, marked, progress=bar, first_order_above=EMBED_REPORT_EXACT)
     distortion = {k: v for k, v in report.items() if k != "mrms"}  # mrms: one of the rms_*
     result = {
         "input": str(src), "output": str(out), "key_fingerprint": key.fingerprint,
