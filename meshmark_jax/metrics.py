@@ -313,17 +313,17 @@ def distortion_report(
 def _surface_figures(original, modified, n_samples, seed, max_vertices, first_order_above,
                      progress):  # fmt: skip
     """Both one-sided RMS, Hausdorff, vertices measured per side and the method's name."""
-    n_used = int(np.unique(original.faces).size)
-    if first_order_above is not None and n_used > int(first_order_above) \
+    used = np.unique(original.faces)
+    if first_order_above is not None and used.size > int(first_order_above) \
             and _same_faces(original, modified):  # fmt: skip
-        out = (*first_order_rms(original, modified, n_samples),
+        out = (*first_order_rms(original, modified, n_samples, used=used),
                max_displacement(original, modified), 0, "first-order")  # fmt: skip
     else:
         rms_ab, max_ab, m_a = _one_side(original, modified, n_samples, seed, max_vertices)
         if progress is not None:
             progress(Progress("distortion", 1, 2))
         rms_ba, max_ba, m_b = _one_side(modified, original, n_samples, seed, max_vertices)
-        exact = m_a == n_used and m_b == int(np.unique(modified.faces).size)
+        exact = m_a == used.size and m_b == int(np.unique(modified.faces).size)
         out = (rms_ab, rms_ba, max(max_ab, max_ba), int(max(m_a, m_b)),
                "metro" if exact else "metro-sampled")  # fmt: skip
     if progress is not None:
@@ -335,7 +335,7 @@ def _same_faces(a: Mesh, b: Mesh) -> bool:
     return a.vertices.shape == b.vertices.shape and np.array_equal(a.faces, b.faces)
 
 
-def first_order_rms(original: Mesh, modified: Mesh, n_samples: int = DEFAULT_SAMPLES):
+def first_order_rms(original: Mesh, modified: Mesh, n_samples: int = DEFAULT_SAMPLES, *, used=None):
     """First-order estimates ``(rms_a_to_b, rms_b_to_a)`` of Metro's one-sided RMS distances,
     for ``modified`` made by moving ``original``'s vertices (same faces).
 
@@ -350,7 +350,7 @@ def first_order_rms(original: Mesh, modified: Mesh, n_samples: int = DEFAULT_SAM
     """
     d = np.asarray(modified.vertices, np.float64) - np.asarray(original.vertices, np.float64)
     f = np.asarray(original.faces, np.int64)
-    used = np.unique(f)
+    used = np.unique(f) if used is None else used  # the vertices faces use (callers may know)
     out = []
     for src, dst in ((original, modified), (modified, original)):
         v = np.asarray(dst.vertices, np.float64)
