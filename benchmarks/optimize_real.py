@@ -91,11 +91,14 @@ def scaled_rule(mesh: mm.Mesh, marked: mm.Mesh, budget: float, measured: float) 
     return mm.Mesh(mesh.vertices + s * (marked.vertices - mesh.vertices), mesh.faces)
 
 
-def evaluate(marked: dict[int, mm.Mesh], wrong: list[int], params: mm.Params) -> dict:
+def evaluate(marked: dict[int, mm.Mesh], wrong: list[int], params: mm.Params,
+             only: list[str] | None = None) -> dict:  # fmt: skip
     """Right-key z per attack and key, wrong-key z on the first key's attacked meshes."""
     rows = {}
     first = min(marked)
     for name, attack in ATTACKS:
+        if only and name not in only:
+            continue
         zs, null = [], []
         for k, m in marked.items():
             a = m if attack is None else attack(m)
@@ -169,6 +172,8 @@ def main(argv=None) -> int:
     ap.add_argument("--meshes", nargs="+", default=["fish.off"])
     ap.add_argument("--keys", type=int, default=3)
     ap.add_argument("--wrong", type=int, default=200)
+    ap.add_argument("--first-key", type=int, default=9000, help="keys FIRST, FIRST + 1, ...")
+    ap.add_argument("--attacks", help="comma-separated attack names to run (default: all)")
     ap.add_argument("--max-mrms", type=float, default=0.01)
     ap.add_argument("--methods", default="rule,rule@budget,optimized")
     ap.add_argument("--old-tree", type=Path, default=Path("/tmp/meshmark-old"))
@@ -187,7 +192,8 @@ def main(argv=None) -> int:
     params = mm.Params()
     methods = args.methods.split(",")
     results = json.loads(args.out.read_text()) if args.out.exists() else {}
-    keys = [9000 + i for i in range(args.keys)]
+    keys = [args.first_key + i for i in range(args.keys)]
+    only = args.attacks.split(",") if args.attacks else None
     wrong = [50_000 + i for i in range(args.wrong)]
     config = OptimizeConfig(max_mrms=args.max_mrms)  # the defaults otherwise
     for name in args.meshes:
@@ -226,7 +232,7 @@ def main(argv=None) -> int:
                 for k, m in marked.items():
                     np.save(args.save_marks / f"{name}-{method}-{k}.npy", m.vertices)
             info["mrms"] = [mrms(mesh, marked[k]) for k in keys[:2]]
-            info["rows"] = evaluate(marked, wrong, params)
+            info["rows"] = evaluate(marked, wrong, params, only)
             info["summary"] = summarise(info["rows"])
             info["load"] = load
             entry[method] = info

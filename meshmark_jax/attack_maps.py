@@ -195,19 +195,20 @@ def correspondence(points: np.ndarray, mesh: Mesh, k: int = 3):
     out_d = dist[:, 0].copy()
     rest = np.nonzero(dist[:, 0] > 0)[0]
     if rest.size:
-        cand = incident[near[rest]].reshape(rest.size, -1)  # (r, k * cap)
+        cand = np.sort(incident[near[rest]].reshape(rest.size, -1), axis=1)  # (r, k * cap)
         ok = cand >= 0
-        cf = f[np.where(ok, cand, 0)]
-        pr = p[rest, None]
-        a, b, c = v[cf[..., 0]], v[cf[..., 1]], v[cf[..., 2]]
-        q = closest_point_on_triangle(pr, a, b, c)
-        d2 = np.where(ok, np.sum((q - pr) ** 2, axis=-1), np.inf)
-        best = np.argmin(d2, axis=1)
-        rows = np.arange(rest.size)
-        tri[rest] = cand[rows, best]
-        a, b, c, q = a[rows, best], b[rows, best], c[rows, best], q[rows, best]
-        bary[rest] = _barycentric(q, a, b, c)
-        out_d[rest] = np.sqrt(d2[rows, best])
+        ok[:, 1:] &= cand[:, 1:] != cand[:, :-1]  # each incident triangle once
+        owner, slot = np.nonzero(ok)  # the distinct (point, triangle) pairs, point-major
+        cf = f[cand[owner, slot]]
+        pr = p[rest[owner]]
+        q = closest_point_on_triangle(pr, v[cf[:, 0]], v[cf[:, 1]], v[cf[:, 2]])
+        d2 = np.sum((q - pr) ** 2, axis=-1)
+        order = np.lexsort((d2, owner))  # per point, the nearest pair first
+        first = order[np.searchsorted(owner[order], np.arange(rest.size))]
+        tri[rest] = cand[owner[first], slot[first]]
+        abc = v[cf[first]]
+        bary[rest] = _barycentric(q[first], abc[:, 0], abc[:, 1], abc[:, 2])
+        out_d[rest] = np.sqrt(d2[first])
     return tri, bary, out_d
 
 
