@@ -264,9 +264,34 @@ def test_cli_method_optimized(tmp_path, spot_path, capsys):
     assert main(base + ["--max-mrms", "0.05"]) == 2  # the rule has no budget to meet
     assert "--method optimized only" in capsys.readouterr().err and not out.exists()
     assert main(base + ["--method", "optimized", "--max-mrms", "0.1", "--robust"]) == 0
-    err = capsys.readouterr().err
+    said, err = capsys.readouterr()
     assert "--robust is a no-op" in err  # a one-line warning, and the run goes on
     assert "optimise [" in err and "40/40" in err  # the bar, from the progress callback
+    line = next(x for x in said.splitlines() if "z after the real attacks" in x)
+    for name, level in OptimizeConfig().attacks:  # the kept iterate's z after each attack
+        assert f"{name} {level:g} " in line
     marked = mm.load_mesh(out)
     assert mrms(mm.load_mesh(spot_path), marked) <= 0.1
     assert mm.detect(marked, "a passphrase").watermarked
+
+
+def test_cli_reports_the_kept_iterate_and_warns_on_weak_attacks(capsys):
+    from meshmark_jax.cli.embed import _KeptCheck, _print_attacked
+    from meshmark_jax.optimize import Progress
+
+    def event(hard, best):
+        names = ("none", "quadric 0.5", "vtk 0.5")
+        return Progress(0, 10, names, (0.0,) * 3, (0.0,) * 3, hard, hard, 0.01, 0.1, best)
+
+    kept = _KeptCheck(draw=False)
+    for hard, best in (((9.0, 4.0, 3.0), True), ((10.0, 7.0, 2.5), True),
+                       ((11.0, 1.0, 1.0), False)):  # fmt: skip
+        kept(event(hard, best))
+    assert kept.attacked() == {"quadric 0.5": 7.0, "vtk 0.5": 2.5}  # the last best, not the last
+    _print_attacked(kept.attacked(), mm.Params())
+    out = capsys.readouterr().out
+    assert "quadric 0.5 7.00, vtk 0.5 2.50" in out
+    note = next(x for x in out.splitlines() if "note:" in x)
+    assert "after vtk 0.5:" in note and "quadric" not in note and "--max-mrms" in note
+    _print_attacked({"quadric 0.5": 7.0}, mm.Params())
+    assert "note:" not in capsys.readouterr().out

@@ -26,6 +26,27 @@ def _progress_bar(event) -> None:
     sys.stderr.flush()
 
 
+class _KeptCheck:
+    """The optimiser's progress callback: draws the bar (unless ``--json``) and keeps the
+    check of the iterate it returns (the last one marked ``best``), whose hard z's after
+    the real attacks the summary reports."""
+
+    def __init__(self, draw: bool):
+        self.draw, self.kept = draw, None
+
+    def __call__(self, event) -> None:
+        if event.best:
+            self.kept = event
+        if self.draw:
+            _progress_bar(event)
+
+    def attacked(self) -> dict:
+        """``{attack: z}`` of the kept iterate on the real attacked meshes."""
+        if self.kept is None:
+            return {}
+        return dict(zip(self.kept.names[1:], self.kept.hard_z[1:], strict=True))
+
+
 def _optimize_options(args) -> dict:
     from ..optimize import OptimizeConfig
 
@@ -36,7 +57,7 @@ def _optimize_options(args) -> dict:
         warnings.warn("--robust is a no-op: --method optimized optimises against the real "
                       "attacks by default", UserWarning, stacklevel=2)  # fmt: skip
     config = OptimizeConfig() if args.max_mrms is None else OptimizeConfig(max_mrms=args.max_mrms)
-    return {"config": config, "progress": None if args.json else _progress_bar}
+    return {"config": config, "progress": _KeptCheck(draw=not args.json)}
 
 
 #: ``meshmark embed`` reports Metro's exact figures up to this many vertices (a few seconds),
@@ -59,7 +80,8 @@ def cmd_embed(args) -> int:
     bar = None if args.json else stderr_bar()
     options = _embed_options(args, method, bar)
     marked = embed(mesh, key, params, method=method, check=False, **options)
-    if method == "optimized" and options.get("progress") is not None:
+    kept = options.get("progress") if method == "optimized" else None
+    if kept is not None and kept.draw:
         sys.stderr.write("\n")
     seconds = time.perf_counter() - t0
     check = _write_checked(args, mesh, marked, key, params, src, out)
@@ -73,6 +95,8 @@ def cmd_embed(args) -> int:
         "z": check.z, "p_value": check.p_value, "watermarked": check.watermarked,
         **{f"distortion_{k}": v for k, v in distortion.items()},
     }  # fmt: skip
+    if kept is not None:
+        result["attacked_z"] = kept.attacked()
     if record_file is not None or args.json:
         _add_record(result, record_file, params, key, method, check, distortion)
     if args.heatmap is not None:
@@ -82,7 +106,8 @@ def cmd_embed(args) -> int:
     if args.json:
         print(json.dumps(result, indent=2))
     else:
-        _print_summary(args, key, mesh, out, seconds, check, report, record_file)
+        _print_summary(args, key, mesh, out, seconds, check, report, record_file, result,
+                       params)  # fmt: skip
     return 0
 
 
@@ -158,7 +183,7 @@ def _add_record(result: dict, record_file: Path | None, params, key, method: str
 
 
 def _print_summary(args, key, mesh, out: Path, seconds: float, check, report: dict,
-                   record_file: Path | None) -> None:  # fmt: skip
+                   record_file: Path | None, result: dict, params) -> None:  # fmt: skip
     estimate = {"metro": "", "first-order": " (first-order estimate from the displacements)",
                 "metro-sampled": f" (estimate from {report['vertex_samples']:,} sampled "
                                  "vertices)"}[report["method"]]  # fmt: skip
@@ -167,10 +192,28 @@ def _print_summary(args, key, mesh, out: Path, seconds: float, check, report: di
     print(f"  check: z = {check.z:.2f}, p <= {check.p_value:.2g}, "
           f"MRMS = {report['mrms_pct']:.4f} % of bbox diagonal{estimate}, "
           f"SNR = {report['snr_db']:.1f} dB")
+    if "attacked_z" in result:
+        _print_attacked(result["attacked_z"], params)
     if record_file is not None:
         print(f"  record: {record_file}")
     if args.heatmap is not None:
         print(f"  heatmap: {args.heatmap}")
+
+
+def _print_attacked(attacked: dict, params) -> None:
+    """The optimiser's z after each real attack, and what to do about the weak ones."""
+    from ..score import z_threshold
+
+    if not attacked:
+        return
+    level = z_threshold(params.alpha)
+    print("  z after the real attacks (kept iterate): "
+          + ", ".join(f"{name} {z:.2f}" for name, z in attacked.items()))  # fmt: skip
+    weak = [name for name, z in attacked.items() if z < level]
+    if weak:
+        print(f"  note: below the detection level z {level:.2f} (p {params.alpha:g}) after "
+              f"{', '.join(weak)}: the mark may not survive them; a larger --max-mrms "
+              "makes it stronger (try twice the budget)")  # fmt: skip
 
 
 def _write_text_new(path: Path, text: str) -> None:
