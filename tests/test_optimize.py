@@ -1,5 +1,7 @@
 """The optax-optimised embedding against the real attacks, under an MRMS budget."""
 
+import json
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -263,6 +265,17 @@ def test_cli_method_optimized(tmp_path, spot_path, capsys):
     assert "--max-mrms" in capsys.readouterr().err and not out.exists()
     assert main(base + ["--max-mrms", "0.05"]) == 2  # the rule has no budget to meet
     assert "--method optimized only" in capsys.readouterr().err and not out.exists()
+    for bad, says in (("quadric", "NAME:LEVEL"), ("warp:1", "unknown attack"),
+                      ("quadric:1.5", "must lie in (0, 1)"), (",", "at least one")):  # fmt: skip
+        assert main(base + ["--method", "optimized", "--attacks", bad]) == 2
+        assert says in capsys.readouterr().err and not out.exists()
+    assert main(base + ["--method", "optimized", "--steps", "0"]) == 2
+    assert "steps must be" in capsys.readouterr().err and not out.exists()
+    chosen = base + ["--method", "optimized", "--attacks", "quadric:0.5", "--steps", "10"]
+    assert main(chosen + ["--max-mrms", "0.1", "--json"]) == 0
+    assert set(json.loads(capsys.readouterr().out)["attacked_z"]) == {"quadric 0.5"}
+    out.unlink()
+    out.with_name(out.name + ".mark.json").unlink()
     assert main(base + ["--method", "optimized", "--max-mrms", "0.1", "--robust"]) == 0
     said, err = capsys.readouterr()
     assert "--robust is a no-op" in err  # a one-line warning, and the run goes on

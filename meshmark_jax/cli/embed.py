@@ -56,8 +56,26 @@ def _optimize_options(args) -> dict:
     if args.robust:
         warnings.warn("--robust is a no-op: --method optimized optimises against the real "
                       "attacks by default", UserWarning, stacklevel=2)  # fmt: skip
-    config = OptimizeConfig() if args.max_mrms is None else OptimizeConfig(max_mrms=args.max_mrms)
+    changes = {"max_mrms": args.max_mrms, "steps": args.steps,
+               "attacks": None if args.attacks is None else _parse_attacks(args.attacks)}
+    config = OptimizeConfig(**{k: v for k, v in changes.items() if v is not None})
     return {"config": config, "progress": _KeptCheck(draw=not args.json)}
+
+
+def _parse_attacks(text: str) -> tuple:
+    """``"quadric:0.5,vtk:0.5"`` -> ``(("quadric", 0.5), ("vtk", 0.5))`` (checked by
+    ``OptimizeConfig``)."""
+    out = []
+    for item in filter(None, (part.strip() for part in text.split(","))):
+        name, _, level = item.partition(":")
+        try:
+            out.append((name.strip(), float(level)))
+        except ValueError:
+            raise MeshmarkError(f"--attacks: {item!r} is not NAME:LEVEL (e.g. quadric:0.5)"
+                                ) from None  # fmt: skip
+    if not out:
+        raise MeshmarkError("--attacks: give at least one NAME:LEVEL (e.g. quadric:0.5)")
+    return tuple(out)
 
 
 #: ``meshmark embed`` reports Metro's exact figures up to this many vertices (a few seconds),
@@ -141,8 +159,11 @@ def _embed_options(args, method: str, bar) -> dict:
     """``embed``'s keyword options for ``method``; optimiser flags only with ``optimized``."""
     if method == "optimized":
         return _optimize_options(args)
-    if args.robust or args.lam is not None or args.max_mrms is not None:
-        raise MeshmarkError("--max-mrms, --robust and --lam apply to --method optimized only")
+    if args.robust or args.lam is not None or args.max_mrms is not None or (
+        args.attacks is not None or args.steps is not None
+    ):
+        raise MeshmarkError("--max-mrms, --attacks, --steps, --robust and --lam apply to "
+                            "--method optimized only")  # fmt: skip
     return {"progress": bar}
 
 

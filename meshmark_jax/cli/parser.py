@@ -75,6 +75,13 @@ def _add_embed(sub) -> None:
     p.add_argument("--max-mrms", type=float, metavar="PERCENT",
                    help="--method optimized: distortion budget, MRMS in %% of the "
                         "bounding-box diagonal (default 0.01)")
+    p.add_argument("--attacks", metavar="NAME:LEVEL,...",
+                   help="--method optimized: the attacks to optimise against, e.g. "
+                        "'quadric:0.5,vtk:0.5' (names: quadric, vtk, smooth, noise, "
+                        "quantize, loop, midpoint; default: quadric 0.5 and 0.7, vtk 0.5, "
+                        "smooth 30, noise 0.3, quantize 8)")
+    p.add_argument("--steps", type=int, metavar="N",
+                   help="--method optimized: optax steps (default 40)")
     p.add_argument("--robust", action="store_true",
                    help="no-op kept for old scripts (--method optimized is robust)")
     p.add_argument("--lam", type=float, help=argparse.SUPPRESS)
