@@ -58,6 +58,12 @@ SETTINGS = {
     "rule t=1.4 reach=4": ({"t_deg": 1.4, "eps_deg": 0.7, "reach": 4.0}, {}),
     "rule passes=2 reach=4": ({"passes": 2, "reach": 4.0}, {}),
     "optimized max_mrms=0.03": ({}, {"method": "optimized", "config": {"max_mrms": 0.03}}),
+    "optimized 0.03 simplify-only": ({}, {"method": "optimized", "config": {
+        "max_mrms": 0.03, "attacks": (("quadric", 0.5), ("vtk", 0.5))}}),
+    "optimized 0.03 simplify-only 80": ({}, {"method": "optimized", "config": {
+        "max_mrms": 0.03, "attacks": (("quadric", 0.5), ("vtk", 0.5)), "steps": 80}}),
+    "optimized 0.03 80": ({}, {"method": "optimized", "config": {"max_mrms": 0.03,
+                                                                "steps": 80}}),
 }  # fmt: skip
 
 
@@ -66,6 +72,7 @@ def main() -> None:
     ap.add_argument("--meshes", type=Path, default=SHARED)
     ap.add_argument("--keys", type=int, nargs="+", default=[1])
     ap.add_argument("--only", nargs="+", help="mesh names to run (fandisk rocker-arm part)")
+    ap.add_argument("--settings", nargs="+", help="setting labels to run (default: all)")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "bench_cad.json")
     args = ap.parse_args()
     sys.path.insert(0, str(ROOT))
@@ -83,12 +90,15 @@ def main() -> None:
             continue
         mesh = make()
         for label, (changes, options) in SETTINGS.items():
+            if args.settings and label not in args.settings:
+                continue
             params = mm.Params(**changes)
             for key in args.keys:
                 t0 = time.process_time()
-                if "config" in options:
-                    options = {**options, "config": OptimizeConfig(**options["config"])}
-                marked = mm.embed(mesh, key, params, check=False, **options)
+                call = dict(options)
+                if "config" in call:
+                    call["config"] = OptimizeConfig(**call["config"])
+                marked = mm.embed(mesh, key, params, check=False, **call)
                 cpu = time.process_time() - t0
                 row = {"mesh": name, "vertices": mesh.n_vertices, "setting": label, "key": key,
                        "z": mm.detect(marked, key, params).z,
