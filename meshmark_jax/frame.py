@@ -22,6 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .errors import MeshGeometryError
+from .lapack_kernels import preload as _preload_lapack
 from .mesh import Mesh
 from .params import Params
 
@@ -183,6 +184,7 @@ def principal_frame(
     else:
         total, center, second = surface_moments(vertices, faces, face_weights)
         cov = second - jnp.outer(center, center)
+    _preload_lapack()  # at trace time: jaxlib's eigh kernels without all of scipy.linalg
     evals, evecs = jnp.linalg.eigh(cov)
     axis = evecs[:, 2]
     if moments == "vertex":

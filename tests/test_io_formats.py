@@ -5,6 +5,7 @@ reload, checking the positions and that everything else in the file is unchanged
 """
 
 import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -217,3 +218,52 @@ def test_a_write_that_does_not_read_back_is_an_error_and_leaves_nothing(
         mm.save_mesh(embed_like(mesh), out, template=src, original=mesh)
     assert not out.exists() and src.read_bytes() == before
     assert sorted(os.listdir(tmp_path)) == ["in.obj"]
+
+
+OFF_TRIANGLES = {  # files the NumPy OFF reader takes: each must read as trimesh reads it
+    "counts on the header line": b"OFF 4 2 0\n0 0 0\n1 0 0\n0 1 0\n1 1 0.5\n3 0 1 2\n3 1 3 2\n",
+    "comments, blank lines, CRLF and tabs": (b"# exported\r\nOFF\r\n# counts next\r\n4 2 0\r\n\r\n"
+                                             b"0 0 0\r\n1\t0 0\r\n0 1 0\r\n# mid\r\n1 1 0.5\r\n"
+                                             b"3 0 1 2\r\n3  1 3 2\r\n"),
+    "vertex and face colours": (b"OFF\n4 2 0\n0 0 0 255 0 0\n1 0 0 0 255 0\n0 1 0 0 0 255\n"
+                                b"1 1 0.5 9 9 9\n3 0 1 2 200 10 10\n3 1 3 2 10 200 10\n"),
+}
+OFF_OTHERS = {  # left to trimesh (None): the fast reader must not guess
+    "COFF header": b"COFF\n3 1 0\n0 0 0 1 1 1 1\n1 0 0 1 1 1 1\n0 1 0 1 1 1 1\n3 0 1 2\n",
+    "a quad": b"OFF\n4 1 0\n0 0 0\n1 0 0\n1 1 0\n0 1 0\n4 0 1 2 3\n",
+    "ragged vertex rows": b"OFF\n3 1 0\n0 0 0\n1 0 0 7\n0 1 0\n3 0 1 2\n",
+    "rows after the faces": b"OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n3 0 2 1\n",
+}
+
+
+@pytest.mark.parametrize("case", sorted(OFF_TRIANGLES))
+def test_numpy_off_reader_reads_what_trimesh_reads(case):
+    from meshmark_jax.io import off
+    from meshmark_jax.io.sniff import trimesh_arrays
+
+    raw = off._COMMENT.sub(b"", OFF_TRIANGLES[case])
+    fast = off.read_triangles(raw)
+    ref = trimesh_arrays(Path("x.off"), raw, text=True)
+    assert fast is not None
+    assert np.array_equal(fast[0], ref[0]) and np.array_equal(fast[1], ref[1])
+    assert fast[1].tolist() == [[0, 1, 2], [1, 3, 2]] and fast[0][3].tolist() == [1, 1, 0.5]
+
+
+@pytest.mark.parametrize("case", sorted(OFF_OTHERS))
+def test_numpy_off_reader_leaves_other_files_to_trimesh(case):
+    from meshmark_jax.io import off
+
+    assert off.read_triangles(OFF_OTHERS[case]) is None
+
+
+@pytest.mark.parametrize("name", ["dilo.off", "fish.off", "foot_vhacd.off"])
+def test_numpy_off_reader_on_the_shared_meshes(name):
+    from meshmark_jax.io import off
+    from meshmark_jax.io.sniff import trimesh_arrays
+
+    from .conftest import shared_mesh_path
+
+    path = shared_mesh_path(name)
+    raw = path.read_bytes()
+    fast, ref = off.read_triangles(raw), trimesh_arrays(path, raw, text=True)
+    assert np.array_equal(fast[0], ref[0]) and np.array_equal(fast[1], ref[1])

@@ -33,6 +33,27 @@ print(bare, [m for m in {EVALUATION!r} if m in sys.modules], callable(meshmark_j
     assert _python(code) == "False [] True"
 
 
+def test_detection_loads_lapack_without_scipy_linalg_and_scipy_still_works(spot, tmp_path):
+    # jaxlib's eigh kernels come from scipy.linalg's Cython modules: the detection path loads
+    # only those (lapack_kernels.preload); scipy.linalg proper still imports whole afterwards.
+    # An OFF file: its NumPy reader does not import trimesh (which imports scipy.spatial).
+    path = tmp_path / "spot.off"
+    rows = [f"{x!r} {y!r} {z!r}" for x, y, z in spot.vertices.tolist()]
+    rows += [f"3 {a} {b} {c}" for a, b, c in spot.faces.tolist()]
+    path.write_text(f"OFF\n{spot.n_vertices} {spot.n_faces} 0\n" + "\n".join(rows) + "\n")
+    code = f"""import sys
+import numpy as np
+import meshmark_jax as mm
+z = mm.detect(mm.load_mesh({str(path)!r}), 5).z
+assert 'trimesh' not in sys.modules
+before = 'scipy.linalg' in sys.modules
+import scipy.linalg
+w = scipy.linalg.eigh(np.diag([3.0, 1.0, 2.0]), eigvals_only=True)
+print(before, np.isfinite(z), w.tolist(), callable(scipy.linalg.solve))
+"""
+    assert _python(code) == "False True [1.0, 2.0, 3.0] True"
+
+
 def test_names_stay_functions_after_their_submodules_are_imported():
     import meshmark_jax.detect  # noqa: F401  (binds the submodule on the package)
     import meshmark_jax.embed  # noqa: F401

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import re
 from pathlib import Path
 
@@ -11,7 +12,7 @@ from ..errors import MeshFormatError
 from .rows import PositionMap, Written, rewrite_text_rows
 from .sniff import trimesh_arrays
 
-__all__ = ["read", "rewrite", "vertex_rows"]
+__all__ = ["read", "read_triangles", "rewrite", "vertex_rows"]
 
 _COMMENT = re.compile(rb"^[ \t]*#[^\n]*\n?", re.MULTILINE)
 
@@ -24,7 +25,49 @@ def read(path: Path, raw: bytes) -> tuple[np.ndarray, np.ndarray]:
     """
     if _COMMENT.search(raw):
         raw = _COMMENT.sub(b"", raw)
-    return trimesh_arrays(path, raw, text=True)
+    fast = read_triangles(raw)
+    return fast if fast is not None else trimesh_arrays(path, raw, text=True)
+
+
+def read_triangles(raw: bytes) -> tuple[np.ndarray, np.ndarray] | None:
+    """NumPy reading of the common OFF (comments removed): an ``OFF`` header, the counts,
+    vertex rows of one width (x y z, then colours or other values, ignored) and triangle rows
+    ``3 i j k`` of one width, nothing after them. None for anything else (polygons, ``COFF``
+    or other header variants, ragged rows, NUL bytes), which trimesh reads; on the files this
+    reads, the result is trimesh's (``tests/test_io_formats.py``). It spares the CLI the
+    import of trimesh and SciPy's spatial modules (about 1 s).
+    """
+    if b"\0" in raw:
+        return None
+    lines = [ln for ln in (x.strip() for x in raw.split(b"\n")) if ln]
+    if not lines:
+        return None
+    head = lines[0].split()
+    if head[0] != b"OFF":
+        return None
+    counts, first = (head[1:4], 1) if len(head) >= 4 else (lines[1].split()[:3], 2)
+    try:
+        n, f = int(counts[0]), int(counts[1])
+        if n <= 0 or f <= 0 or len(lines) != first + n + f:
+            return None
+        vertices = _table(lines[first : first + n], np.float64)
+        faces = _table(lines[first + n :], np.int64)
+    except (ValueError, IndexError):
+        return None
+    if vertices is None or faces is None or vertices.shape[1] < 3 or faces.shape[1] < 4:
+        return None
+    if np.any(faces[:, 0] != 3):
+        return None
+    return np.ascontiguousarray(vertices[:, :3]), np.ascontiguousarray(faces[:, 1:4])
+
+
+def _table(rows: list[bytes], dtype) -> np.ndarray | None:
+    """Rows of whitespace-separated numbers as a ``(len(rows), width)`` array; None if ragged
+    (NumPy's C parser raises on a row of another width)."""
+    try:
+        return np.loadtxt(io.BytesIO(b"\n".join(rows)), dtype=dtype, ndmin=2, comments=None)
+    except ValueError:
+        return None
 
 
 def vertex_rows(lines: list[str]) -> list[int]:
