@@ -32,6 +32,7 @@ refresh of a mesh.
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from functools import partial
 from typing import NamedTuple
 
@@ -61,6 +62,7 @@ __all__ = [
     "attacked_soft_z",
     "AttackMap",
     "build_map",
+    "build_maps",
     "check_attacks",
     "correspondence",
     "Refresh",
@@ -322,6 +324,27 @@ def build_map(
         hard.z,
     )  # fmt: skip
     return Refresh(amap, float(hard.z), m)
+
+
+def build_maps(
+    attacks: tuple, marked: Mesh, delta_ref: np.ndarray, norm_scale: float, params: Params,
+    intervals: LabelledIntervals, seed: int = 0,
+) -> list[Refresh]:  # fmt: skip
+    """``build_map`` of each ``(name, level)`` of ``attacks``, in that order.
+
+    VTK's decimation releases the GIL, so the VTK attacks run one after another on a side
+    thread while the others run here: the refresh uses both cores. fast-simplification is not
+    safe to run twice at once, so nothing else runs concurrently.
+    """
+    def one(attack):
+        return build_map(*attack, marked, delta_ref, norm_scale, params, intervals, seed)
+
+    side = [a for a in attacks if a[0] == "vtk"]
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        futures = {a: pool.submit(one, a) for a in side}
+        done = {a: one(a) for a in attacks if a[0] != "vtk"}
+        done.update((a, f.result()) for a, f in futures.items())
+    return [done[a] for a in attacks]
 
 
 def attacked_radii(

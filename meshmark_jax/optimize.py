@@ -34,7 +34,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from .attack_maps import attacked_soft_z, build_map, check_attacks
+from .attack_maps import attacked_soft_z, build_maps, check_attacks
 from .detect import Detection, detect
 from .errors import MeshmarkError
 from .keys import Key
@@ -304,8 +304,8 @@ def _check(mesh: Mesh, an, problem: Problem, x: jax.Array, rng: jax.Array, key: 
     soft z's at ``tau_end`` on those maps (the plain frame: the one the mark is made in)."""
     delta = np.asarray(_offsets_jit(x, problem, config.smoothing), np.float64)
     marked = materialise(mesh, an, delta)
-    refreshed = [build_map(n, lv, marked, delta, an.norm.scale, params, problem.intervals,
-                           config.seed) for n, lv in config.attacks]  # fmt: skip
+    refreshed = build_maps(config.attacks, marked, delta, an.norm.scale, params,
+                           problem.intervals, config.seed)  # fmt: skip
     hard = (float(detect(marked, key, params, search="off").z),) + tuple(
         r.hard_z for r in refreshed)
     maps = tuple(r.amap for r in refreshed)
