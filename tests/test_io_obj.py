@@ -5,12 +5,16 @@ end of the file, so ``v v v f -3 -2 -1`` repeated reads as three vertices withou
 ``io.obj.resolve_relative_indices``.
 """
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import trimesh
 
 import meshmark_jax as mm
 from meshmark_jax.io.obj import resolve_relative_indices
+
+from .conftest import shared_mesh_path
 
 
 def bumpy(subdivisions: int = 2, seed: int = 0) -> trimesh.Trimesh:
@@ -125,3 +129,49 @@ def test_rich_obj_keeps_every_non_position_byte(tmp_path):
         else:
             assert a == b
     assert sum(a != b for a, b in zip(before, after, strict=True)) > 10
+
+
+OBJ_PLAIN = {  # the NumPy reader takes these: each must read as trimesh reads it
+    "unused rows dropped, file order kept": b"v 0 0 0\nv 9 9 9\nv 1 0 0\nv 0 1 0\nv 1 1 .5\n"
+                                            b"f 5 3 4\nf 3 1 4\n",
+    "colours, names, comments, CRLF": (b"# scan\r\nmtllib m.mtl\r\no part\r\nv 0 0 0 1 0 0\r\n"
+                                       b"v 1 0 0 0 1 0\r\nv 0 1 0 0 0 1\r\ng a\r\ns 1\r\n"
+                                       b"usemtl red\r\nv 1 1 .5 1 1 1\r\nf 1 2 3\r\nf  2 4 3\r\n"),
+}
+OBJ_OTHERS = {  # left to trimesh (None)
+    "uv corners": b"v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nf 1/1 2/1 3/1\n",
+    "a quad": b"v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2 3 4\n",
+    "w coordinates": b"v 0 0 0 1\nv 1 0 0 1\nv 0 1 0 1\nf 1 2 3\n",
+    "a polyline": b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\nl 1 2\n",
+    "index past the end": b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 4\n",
+    "relative indices": b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf -3 -2 -1\n",
+}
+
+
+@pytest.mark.parametrize("case", sorted(OBJ_PLAIN))
+def test_numpy_obj_reader_reads_what_trimesh_reads(case):
+    from meshmark_jax.io.obj import read_plain
+    from meshmark_jax.io.sniff import trimesh_arrays
+
+    fast = read_plain(OBJ_PLAIN[case])
+    ref = trimesh_arrays(Path("x.obj"), OBJ_PLAIN[case], text=True)
+    assert fast is not None and len(fast[0]) == 4
+    assert np.array_equal(fast[0], ref[0]) and np.array_equal(fast[1], ref[1])
+
+
+@pytest.mark.parametrize("case", sorted(OBJ_OTHERS))
+def test_numpy_obj_reader_leaves_other_files_to_trimesh(case):
+    from meshmark_jax.io.obj import read_plain
+
+    assert read_plain(OBJ_OTHERS[case]) is None
+
+
+@pytest.mark.parametrize("name", ["cow.obj", "fandisk.obj", "stanford-bunny.obj"])
+def test_numpy_obj_reader_on_the_shared_meshes(name):
+    from meshmark_jax.io.obj import read_plain
+    from meshmark_jax.io.sniff import trimesh_arrays
+
+    path = shared_mesh_path(name)
+    raw = path.read_bytes()
+    fast, ref = read_plain(raw), trimesh_arrays(path, raw, text=True)
+    assert np.array_equal(fast[0], ref[0]) and np.array_equal(fast[1], ref[1])

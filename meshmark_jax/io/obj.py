@@ -17,9 +17,9 @@ import numpy as np
 
 from ..errors import MeshFormatError
 from .rows import PositionMap, Written, rewrite_text_rows
-from .sniff import text_bytes, trimesh_arrays
+from .sniff import number_table, text_bytes, trimesh_arrays
 
-__all__ = ["read", "resolve_relative_indices", "rewrite"]
+__all__ = ["read", "read_plain", "resolve_relative_indices", "rewrite"]
 
 # A face or line element holding a negative index anywhere (checked before the slow path).
 _RELATIVE = re.compile(rb"^[ \t]*[fl][ \t][^\n]*-\d", re.MULTILINE)
@@ -69,7 +69,42 @@ def read(path: Path, raw: bytes) -> tuple[np.ndarray, np.ndarray]:
     """``(vertices (m, 3), faces (f, 3))`` of an OBJ file's bytes."""
     if _RELATIVE.search(raw):
         raw = resolve_relative_indices(text_bytes(path, raw).decode("utf-8")).encode("utf-8")
-    return trimesh_arrays(path, raw, text=True)
+    fast = read_plain(raw)
+    return fast if fast is not None else trimesh_arrays(path, raw, text=True)
+
+
+#: Rows the NumPy reader passes over (they name objects, groups, smoothing and materials).
+_NAMING = frozenset((b"o", b"g", b"s", b"usemtl", b"mtllib"))
+
+
+def read_plain(raw: bytes) -> tuple[np.ndarray, np.ndarray] | None:
+    """NumPy reading of the plainest OBJ: ``v x y z`` rows (or ``x y z r g b``, one width for
+    all), triangles ``f i j k`` of absolute indices, and only comments, blank rows and
+    ``o``/``g``/``s``/``usemtl``/``mtllib`` besides. None for anything else (``vt``, ``vn``,
+    ``a/b/c`` corners, polygons, ``w``, lines, relative or out-of-range indices), which
+    trimesh reads. Like trimesh, it keeps only the vertices that faces use, in file order
+    (``tests/test_io_obj.py`` compares the two). Spares the CLI the import of trimesh and
+    SciPy's spatial modules (about 1 s).
+    """
+    if b"\0" in raw:
+        return None
+    rows: dict[bytes, list[bytes]] = {b"v": [], b"f": []}
+    for line in raw.split(b"\n"):
+        head, _, rest = line.strip().partition(b" ")
+        if head in rows:
+            rows[head].append(rest)
+        elif head and not head.startswith(b"#") and head not in _NAMING:
+            return None
+    if not rows[b"v"] or not rows[b"f"]:
+        return None
+    table = number_table(rows[b"v"], np.float64)
+    faces = number_table(rows[b"f"], np.int64)
+    if table is None or faces is None or table.shape[1] not in (3, 6) or faces.shape[1] != 3:
+        return None
+    if faces.min() < 1 or faces.max() > table.shape[0]:
+        return None
+    used = np.unique(faces)  # 1-based, ascending: the file order of the used rows
+    return np.ascontiguousarray(table[used - 1, :3]), np.searchsorted(used, faces)
 
 
 def rewrite(raw: bytes, pmap: PositionMap, template: Path, out: Path) -> Written:

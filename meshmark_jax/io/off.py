@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import io
 import re
 from pathlib import Path
 
@@ -10,7 +9,7 @@ import numpy as np
 
 from ..errors import MeshFormatError
 from .rows import PositionMap, Written, rewrite_text_rows
-from .sniff import trimesh_arrays
+from .sniff import number_table, trimesh_arrays
 
 __all__ = ["read", "read_triangles", "rewrite", "vertex_rows"]
 
@@ -50,8 +49,8 @@ def read_triangles(raw: bytes) -> tuple[np.ndarray, np.ndarray] | None:
         n, f = int(counts[0]), int(counts[1])
         if n <= 0 or f <= 0 or len(lines) != first + n + f:
             return None
-        vertices = _table(lines[first : first + n], np.float64)
-        faces = _table(lines[first + n :], np.int64)
+        vertices = number_table(lines[first : first + n], np.float64)
+        faces = number_table(lines[first + n :], np.int64)
     except (ValueError, IndexError):
         return None
     if vertices is None or faces is None or vertices.shape[1] < 3 or faces.shape[1] < 4:
@@ -59,15 +58,6 @@ def read_triangles(raw: bytes) -> tuple[np.ndarray, np.ndarray] | None:
     if np.any(faces[:, 0] != 3):
         return None
     return np.ascontiguousarray(vertices[:, :3]), np.ascontiguousarray(faces[:, 1:4])
-
-
-def _table(rows: list[bytes], dtype) -> np.ndarray | None:
-    """Rows of whitespace-separated numbers as a ``(len(rows), width)`` array; None if ragged
-    (NumPy's C parser raises on a row of another width)."""
-    try:
-        return np.loadtxt(io.BytesIO(b"\n".join(rows)), dtype=dtype, ndmin=2, comments=None)
-    except ValueError:
-        return None
 
 
 def vertex_rows(lines: list[str]) -> list[int]:

@@ -12,7 +12,7 @@ import numpy as np
 
 from ..errors import MeshFormatError
 
-__all__ = ["count_points", "quiet", "text_bytes", "trimesh_arrays"]
+__all__ = ["count_points", "number_table", "quiet", "text_bytes", "trimesh_arrays"]
 
 
 @contextlib.contextmanager
@@ -81,3 +81,14 @@ def count_points(path: Path, raw: bytes, *, text: bool) -> int:
         return int(len(getattr(cloud, "vertices", ())))
     except Exception:  # only used to word the error message
         return 0
+
+
+def number_table(rows: list[bytes], dtype) -> np.ndarray | None:
+    """Rows of whitespace-separated numbers as a ``(len(rows), width)`` array; None when the
+    rows differ in width or hold anything that is not a number of ``dtype`` (NumPy's C parser
+    raises on both), so that the caller can leave the file to trimesh."""
+    try:
+        return np.loadtxt(io.BytesIO(b"\n".join(rows)), dtype=dtype, ndmin=2, comments=None)
+    except ValueError:
+        return None
+
