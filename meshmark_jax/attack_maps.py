@@ -23,11 +23,9 @@ with ``u`` the unit rays of the input vertices (a radial offset moves a vertex a
 - ``quantize``: straight-through rounding: the forward value is the real quantisation of
   P, the derivative the identity.
 
-The attacked mesh's own faces give H, its frame (centre, axis) and theta are those of the real
-attacked mesh at the refresh, held fixed until the next one (the offsets tilt the frame by far
-less than an interval; ``benchmarks/RESULTS-optimize.md`` measures the drift between
-refreshes). Everything is padded (``analysis.bucket_size``) so one compilation serves every
-refresh of a mesh.
+The attacked mesh's own faces give H; its frame and theta are the real attacked mesh's at the
+refresh, held fixed until the next (the offsets tilt the frame by far less than an interval).
+Everything is padded (``analysis.bucket_size``): one compilation serves every refresh.
 """
 
 from __future__ import annotations
@@ -330,12 +328,10 @@ def build_maps(
     attacks: tuple, marked: Mesh, delta_ref: np.ndarray, norm_scale: float, params: Params,
     intervals: LabelledIntervals, seed: int = 0,
 ) -> list[Refresh]:  # fmt: skip
-    """``build_map`` of each ``(name, level)`` of ``attacks``, in that order.
+    """``build_map`` of each ``(name, level)`` of ``attacks``, in that order. VTK releases the
+    GIL: the VTK attacks run on a side thread while the others run here (fast-simplification
+    is not safe to run twice at once, so nothing else runs concurrently)."""
 
-    VTK's decimation releases the GIL, so the VTK attacks run one after another on a side
-    thread while the others run here: the refresh uses both cores. fast-simplification is not
-    safe to run twice at once, so nothing else runs concurrently.
-    """
     def one(attack):
         return build_map(*attack, marked, delta_ref, norm_scale, params, intervals, seed)
 
