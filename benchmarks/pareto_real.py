@@ -88,7 +88,7 @@ def run(args, data: dict) -> None:
                     continue
                 if method == "rule":
                     t, r = RULE[[f"t{a}-r{b}" for a, b in RULE].index(setting)]
-                    marked = mm.embed(mesh, key, params.replace(target=t, reach=r))
+                    marked = mm.embed(mesh, key, params.replace(target=t, reach=r), check=False)
                 elif method == "old robust":
                     marked = old_mark(path, key, float(setting[3:]), args.old_tree)
                 else:
