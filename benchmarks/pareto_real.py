@@ -112,11 +112,11 @@ def plot(data: dict) -> None:
     rows = ("z_q50", "z_q70")
     fig, axes = plt.subplots(len(rows), len(names), figsize=(4.2 * len(names), 7),
                              squeeze=False)  # fmt: skip
-    styles = {"rule": "o-", "old robust": "s--", "optimized": "^-"}
+    styles = {"rule": ("o-", "C0"), "old robust": ("s--", "C1"), "optimized": ("^-", "C2")}
     for j, name in enumerate(names):
         for i, field in enumerate(rows):
             ax = axes[i][j]
-            for method, style in styles.items():
+            for method, (style, colour) in styles.items():
                 pts = {}
                 for r in data.values():
                     if r["mesh"] == name and r["method"] == method:
@@ -124,7 +124,7 @@ def plot(data: dict) -> None:
                 xy = sorted((np.mean([p[0] for p in v]), np.mean([p[1] for p in v]))
                             for v in pts.values())  # fmt: skip
                 if xy:
-                    ax.plot(*zip(*xy, strict=True), style, label=method)
+                    ax.plot(*zip(*xy, strict=True), style, color=colour, label=method)
             ax.axvline(0.01, color="grey", lw=0.8, ls=":")
             ax.set_title(f"{name}: {field[2:]} % quadric")
             ax.set_xlabel("MRMS % of diagonal")
