@@ -20,7 +20,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import MeshFormatError
-from .roc import _clean, summarise_scores
+from ..score import p_value_from_z
+from .roc import FARS, _clean, summarise_scores
 
 __all__ = ["KEY_FIELDS", "PER_KEY", "ExperimentResult"]
 
@@ -74,8 +75,28 @@ def _level_summary(pk: dict, col: int, name: str, level, mrms: np.ndarray) -> di
         "embed_mrms_pct_max": float(mrms.max()) if mrms.size else None,
     }  # fmt: skip
     row.update(summarise_scores(zr[ok], zw[ok]))
+    row.update(_calibrated_tpr(zr, pk["n_intervals"][:, col], ok))
     row.update({f"dw_{k}": v for k, v in summarise_scores(-dr[ok], -dw[ok]).items()})
     return row
+
+
+def _calibrated_tpr(z_right: np.ndarray, n_intervals: np.ndarray, ok: np.ndarray) -> dict:
+    """Share of correct keys detected at each false-alarm level f of ``FARS``.
+
+    z is calibrated: the detector's bound p(z) <= f holds whatever the mesh, so "p(z) <= f"
+    is a test of false-alarm rate at most f, and the share of correct keys it passes is the
+    true-positive rate at f, with no wrong-key sample needed. (The empirical figure needs
+    1 / f wrong keys; the Gaussian-fit one extrapolates the wrong keys' spread to f and can
+    call 1.0 what the detector calls 0.0 when the keys are few.) At f = ``params.alpha`` it
+    is the detection rate.
+    """
+    passed = (p_value_from_z(z_right) <= np.asarray(FARS)[:, None]) & (n_intervals > 0)
+    return {f"tpr_at_{_far_tag(f)}_calibrated": _mean(hit.astype(np.float64), ok)
+            for f, hit in zip(FARS, passed, strict=True)}  # fmt: skip
+
+
+def _far_tag(far: float) -> str:
+    return f"{far:.0e}".replace("e-0", "e-")  # the tag of ``roc.summarise_scores``' keys
 
 
 def _fmt(x, digits: int = 6) -> str:
@@ -184,10 +205,12 @@ class ExperimentResult:
                 f"{s['label']:<22} {_num(s['detection_rate'], 3):>6} "
                 f"{_num(s['false_alarm_rate'], 3):>6} {zr:>13} {zw:>12} "
                 f"{_num(s['log10_eer_gauss'], 1):>9} {_num(s['eer_empirical'], 4):>8} "
-                f"{_num(s['auc_empirical'], 4):>6} {_num(s['tpr_at_1e-6_gauss'], 3):>8} "
+                f"{_num(s['auc_empirical'], 4):>6} {_num(s.get('tpr_at_1e-6_calibrated'), 3):>8} "
                 f"{_num(s['axis_drift_deg_mean'], 3):>6}"
             )
         c = self.config
+        lines.append("TPR@1e-6: share of correct keys at p <= 1e-6 (the detector's calibrated "
+                     "bound); the Gaussian-fit extrapolation is tpr_at_1e-6_gauss in summary.csv")
         lines.append(f"{c['n_keys']} keys on {c['mesh']} ({c['n_vertices']} vertices), "
                      f"embedding MRMS {_num(self.summary[0]['embed_mrms_pct_mean'], 5)} % "
                      f"(mean of {c['mrms_measured']} keys), wall {c['wall_s']:.1f} s "
