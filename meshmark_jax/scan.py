@@ -8,7 +8,9 @@ the scan goes on.
 
 Three engines: in-process (``workers=1``), a local ``ProcessPoolExecutor`` (``workers=N``,
 spawned processes, since JAX must not be forked), or an existing Dask distributed cluster
-(``scheduler="tcp://host:port"``; needs ``pip install "meshmark-jax[dask]"``).
+(``scheduler="tcp://host:port"``; needs ``pip install "meshmark-jax[dask]"``). Workers are
+sent absolute paths, made on the client (a Dask worker runs in its own folder, and must see
+the files at the same paths); rows name each file as it was given.
 
 KEYFILE format (UTF-8 text, one key per line; blank lines and lines starting with ``#`` are
 ignored):
@@ -245,7 +247,11 @@ def scan(
     named = [k if isinstance(k, NamedKey) else _named(Key.from_secret(k)) for k in keys]
     if not named:
         raise SecretError("no keys to scan for")
-    files = [str(f) for f in find_meshes(paths)]
+    typed = [str(f) for f in find_meshes(paths)]
+    # workers read absolute paths (a Dask worker runs in its own folder, often on another
+    # host sharing the files); rows name each file as it was typed
+    files = [os.path.abspath(f) for f in typed]
+    as_typed = dict(zip(files, typed, strict=True))
     intervals = stack_intervals([k.key for k in named], params)
     names = [k.name for k in named]
     fps = [k.key.fingerprint for k in named]
@@ -259,9 +265,22 @@ def scan(
     try:
         for rows in results:
             bar.update(error=rows[0]["error"] is not None)
-            yield from rows
+            for row in rows:
+                yield _as_typed(row, as_typed)
     finally:
         bar.close()
+
+
+def _as_typed(row: dict, as_typed: dict[str, str]) -> dict:
+    """The row with its file named as typed (and so in its error message)."""
+    path = row["file"]
+    typed = as_typed.get(path, path)
+    if typed == path:
+        return row
+    out = dict(row, file=typed)
+    if out["error"]:
+        out["error"] = out["error"].replace(path, typed)
+    return out
 
 
 def _named(key: Key) -> NamedKey:

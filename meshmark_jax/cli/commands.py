@@ -176,16 +176,24 @@ def cmd_experiment(args) -> int:
 
 
 def cmd_scan(args) -> int:
+    """Scan; rows go to ``--out`` through ``OUT.partial``, renamed to OUT once the scan is
+    whole (an interrupted or failed scan leaves ``OUT.partial`` and says so). Exit status 2
+    when no file was scanned successfully (none found, or every one failed)."""
+    import os
+
     from ..scan import RowWriter, format_for, read_keyfile, scan
 
     params = _params(args)
     keys = read_keyfile(args.keys)
     fmt = format_for(args.out)
-    if args.out is not None and Path(args.out).exists() and not args.force:
-        raise MeshmarkError(f"{args.out}: exists (use --force to replace it)")
-    stream = open(args.out, "w", encoding="utf-8", newline="") if args.out else sys.stdout
+    out = Path(args.out) if args.out else None
+    if out is not None and out.exists() and not args.force:
+        raise MeshmarkError(f"{out}: exists (use --force to replace it)")
+    partial = out.with_name(out.name + ".partial") if out is not None else None
+    stream = open(partial, "w", encoding="utf-8", newline="") if partial else sys.stdout
     t0 = time.perf_counter()
     files = errors = marks = 0
+    first_error, whole = None, False
     try:
         writer = RowWriter(stream, fmt)
         current = None
@@ -196,14 +204,27 @@ def cmd_scan(args) -> int:
             if row["file"] != current:
                 current, files = row["file"], files + 1
             errors += row["error"] is not None
+            first_error = first_error or row["error"]
             marks += bool(row["watermarked"])
+        whole = True
     finally:
         if stream is not sys.stdout:
             stream.close()
+        if not whole:
+            where = f"in {partial}" if partial else "above on stdout"
+            print(f"meshmark: scan stopped after {files} files: the rows {where} are partial",
+                  file=sys.stderr)
+    if partial is not None:
+        os.replace(partial, out)
     seconds = time.perf_counter() - t0
     print(f"scanned {files} files against {len(keys)} keys in {seconds:.1f} s "
           f"({files / max(seconds, 1e-9):.2f} files/s): {marks} marks found, {errors} files "
-          f"failed" + (f"; rows in {args.out}" if args.out else ""), file=sys.stderr)
+          f"failed" + (f"; rows in {out}" if out else ""), file=sys.stderr)
+    if files == 0:
+        raise MeshmarkError("no mesh files found in " + ", ".join(map(str, args.paths)))
+    if errors == files:
+        hint = "; the workers must see the files at the same paths" if args.scheduler else ""
+        raise MeshmarkError(f"every file failed ({errors} of {files}), e.g. {first_error}{hint}")
     return 0
 
 

@@ -143,8 +143,10 @@ def _add_scan(sub) -> None:
     p.add_argument("paths", nargs="+", type=Path, help="mesh files or folders (walked)")
     p.add_argument("--keys", type=Path, required=True, metavar="KEYFILE",
                    help="key list: one key file path, or NAME<TAB>64 hex digits, per line")
-    p.add_argument("--out", type=Path, help="results .csv or .json (JSON lines); default: "
-                   "CSV on stdout")
+    p.add_argument("--out", type=Path, help="results .csv or .json (JSON lines), written to "
+                   "OUT.partial and renamed to OUT when the scan is complete (an interrupted "
+                   "scan leaves OUT.partial); default: CSV on stdout. Exit status 2 when no "
+                   "file could be scanned")
     p.add_argument("--workers", type=int, default=1, help="local worker processes")
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="run on a Dask distributed scheduler, e.g. tcp://scheduler-host:8786")
