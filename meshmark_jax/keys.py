@@ -1,22 +1,35 @@
-"""Keys and the interval schedule (sec. 3.1-3.2).
+"""Keys and the interval schedule (sec. 3.2), with versioned uniform streams.
 
 A ``Key`` holds 32 bytes of key material. Passphrases are stretched with scrypt (a slow,
 memory-hard standard KDF), so guessing passphrases to find and strip a mark is expensive;
 32 raw bytes are used as they are. The schedule never uses ``jax.random`` (whose streams
-have changed between JAX releases) but a construction fixed forever:
+have changed between JAX releases) but a stream of uniform doubles in [0, 1) fixed forever
+for each schedule version (``Params.schedule``):
 
-    u_k = (first 8 bytes of HMAC-SHA256(material, b"meshmark-jax/schedule/v1" || k_be64)) >> 11
-          divided by 2**53,  k = 0, 1, 2, ...
+- ``"v2"`` (the default from release 0.2.0): one extendable-output call per key,
 
-a stream of uniform doubles in [0, 1). The schedule draws from it in this order: the start
-theta^k(1) = eps u_0; then for each step m a label w(m) = +1 if u < 1/2 else -1, and a gap
-theta_1(m) = eps u. The labelled interval is [theta^k(m), theta^k(m) + t), the gap after it
-is labelled 0, and theta^k(m+1) = theta^k(m) + t + theta_1(m), until pi is covered.
+      bytes = SHAKE-256(b"meshmark-jax/schedule/v2" || material)   (FIPS 202)
+      u_k = (bytes[8k : 8k + 8] read as a big-endian uint64) >> 11, divided by 2**53
 
-Many keys are built at once (``stack_intervals``): the stream of each key is one C call
-(PBKDF2-HMAC-SHA256 with one iteration is exactly this HMAC over consecutive counters), and
-the recursion is one running sum over all keys, the same float64 additions in the same order,
-so the schedules are bit for bit those of the step-by-step construction.
+  An XOF's output is a prefix of any longer output of the same input, so a key whose
+  schedule needs more uniforms gets the same first ones.
+- ``"v1"`` (release 0.1.0, kept so that its marks stay detectable): one HMAC per uniform,
+
+      u_k = (first 8 bytes of HMAC-SHA256(material, b"meshmark-jax/schedule/v1" || k_be64))
+            >> 11, divided by 2**53
+
+  about 880 SHA-256 compressions per key, 11x slower than v2 on a CPU without SHA
+  instructions.
+
+The schedule draws from the stream in this order: the start theta^k(1) = eps u_0; then for
+each step m a label w(m) = +1 if u < 1/2 else -1, and a gap theta_1(m) = eps u. The labelled
+interval is [theta^k(m), theta^k(m) + t), the gap after it is labelled 0, and
+theta^k(m+1) = theta^k(m) + t + theta_1(m), until pi is covered.
+
+Many keys are built at once (``stack_intervals``): the streams of all keys are cut into one
+``(K, count)`` array of words, and the recursion is one running sum over all keys, the same
+float64 additions in the same order, so the schedules are bit for bit those of the
+step-by-step construction.
 """
 
 from __future__ import annotations
@@ -41,6 +54,7 @@ from .params import Params
 __all__ = [
     "KEY_FILE_HEADER",
     "SCHEDULE_DOMAIN",
+    "SCHEDULE_DOMAINS",
     "SCRYPT_SALT",
     "Key",
     "labelled_intervals",
@@ -51,7 +65,10 @@ __all__ = [
     "uniform_stream",
 ]
 
-SCHEDULE_DOMAIN = b"meshmark-jax/schedule/v1"
+#: The domain string of each schedule version's stream (``Params.schedule``).
+SCHEDULE_DOMAINS = {"v1": b"meshmark-jax/schedule/v1", "v2": b"meshmark-jax/schedule/v2"}
+#: Release 0.1.0's name for the v1 domain.
+SCHEDULE_DOMAIN = SCHEDULE_DOMAINS["v1"]
 SCRYPT_SALT = b"meshmark-jax/passphrase/v1"
 SCRYPT_N, SCRYPT_R, SCRYPT_P = 2**15, 8, 1
 KEY_FILE_HEADER = "meshmark-key-v1"
@@ -120,9 +137,19 @@ class Key:
         """Read a key file written by ``Key.save`` (``meshmark keygen``)."""
         path = Path(path)
         try:
-            text = path.read_text(encoding="ascii").split()
-        except (OSError, UnicodeDecodeError) as exc:
+            data = path.read_bytes()
+        except OSError as exc:
             raise SecretError(f"{path}: cannot read key file ({exc.__class__.__name__})") from None
+        # an editor may have saved the file as UTF-8 with a byte-order mark, or as UTF-16
+        for bom, codec in ((b"\xef\xbb\xbf", "utf-8"), (b"\xff\xfe", "utf-16-le"),
+                           (b"\xfe\xff", "utf-16-be")):  # fmt: skip
+            if data.startswith(bom):
+                data = data[len(bom) :].decode(codec, errors="replace").encode("ascii", "replace")
+                break
+        try:
+            text = data.decode("ascii").split()
+        except UnicodeDecodeError:
+            raise SecretError(f"{path}: not a meshmark key file (not ASCII text)") from None
         if len(text) != 2 or text[0] != KEY_FILE_HEADER:
             raise SecretError(f"{path}: not a meshmark key file")
         try:
@@ -145,40 +172,41 @@ class Key:
         return path
 
 
-def uniform_stream(key: Key, count: int) -> np.ndarray:
+def uniform_stream(key: Key, count: int, version: str = "v2") -> np.ndarray:
     """The first ``count`` uniforms in [0, 1) of the key's schedule stream, ``(count,) f64``."""
-    return uniform_streams([key], count)[0]
+    return uniform_streams([key], count, version)[0]
 
 
 def _hmac_words(material: bytes, count: int) -> np.ndarray:
-    """The first 8 digest bytes of HMAC-SHA256(material, SCHEDULE_DOMAIN || k_be64),
-    k = 0 .. count - 1, as ``(count,) >u8``.
+    """Stream v1's words: the first 8 digest bytes of
+    HMAC-SHA256(material, b"meshmark-jax/schedule/v1" || k_be64), k = 0 .. count - 1,
+    as ``(count,) >u8``.
 
     PBKDF2-HMAC-SHA256 with one iteration is, block by block, T_i = HMAC(P, S || INT_be32(i))
-    for i = 1, 2, ... (RFC 8018, sec. 5.2), so with S = SCHEDULE_DOMAIN || 4 zero bytes one
+    for i = 1, 2, ... (RFC 8018, sec. 5.2), so with S = the domain || 4 zero bytes one
     C call returns the stream from k = 1 on; k = 0 is one plain HMAC.
     """
     if count <= 0:
         return np.empty(0, ">u8")
-    raw = hmac.new(material, SCHEDULE_DOMAIN + bytes(8), "sha256").digest()
+    domain = SCHEDULE_DOMAINS["v1"]
+    raw = hmac.new(material, domain + bytes(8), "sha256").digest()
     if count > 1:
-        raw += hashlib.pbkdf2_hmac("sha256", material, SCHEDULE_DOMAIN + bytes(4), 1,
+        raw += hashlib.pbkdf2_hmac("sha256", material, domain + bytes(4), 1,
                                    dklen=32 * (count - 1))  # fmt: skip
     return np.frombuffer(raw, ">u8").reshape(count, 4)[:, 0]
 
 
-#: Keys from which ``uniform_streams`` hashes on several threads (hashlib releases the GIL).
+#: Keys from which stream v1 hashes on several threads (hashlib releases the GIL).
 THREADED_KEYS = 64
 
 
-def uniform_streams(keys, count: int) -> np.ndarray:
-    """``uniform_stream`` of many keys, ``(K, count) float64`` (one C call per key)."""
-    materials = [Key.from_secret(k).material for k in keys]
-    out = np.empty((len(materials), max(int(count), 0)), np.float64)
+def _words_v1(materials: list[bytes], count: int) -> np.ndarray:
+    """Stream v1's words of many keys, ``(K, count) uint64`` (one PBKDF2 call per key)."""
+    out = np.empty((len(materials), count), np.uint64)
 
     def fill(rows: range) -> None:
         for i in rows:
-            out[i] = (_hmac_words(materials[i], count) >> np.uint64(11)) * 2.0**-53
+            out[i] = _hmac_words(materials[i], count)
 
     workers = min(4, os.cpu_count() or 1) if len(materials) >= THREADED_KEYS else 1
     if workers == 1:
@@ -189,6 +217,29 @@ def uniform_streams(keys, count: int) -> np.ndarray:
             list(pool.map(fill, [range(s, min(s + step, len(materials)))
                                  for s in range(0, len(materials), step)]))  # fmt: skip
     return out
+
+
+def _words_v2(materials: list[bytes], count: int) -> np.ndarray:
+    """Stream v2's words of many keys, ``(K, count) uint64``: one SHAKE-256 call per key,
+    all outputs joined and read as big-endian words in one NumPy call."""
+    domain = SCHEDULE_DOMAINS["v2"]
+    raw = b"".join([hashlib.shake_256(domain + m).digest(8 * count) for m in materials])
+    return np.frombuffer(raw, ">u8").reshape(len(materials), count).astype(np.uint64)
+
+
+_WORDS = {"v1": _words_v1, "v2": _words_v2}
+
+
+def uniform_streams(keys, count: int, version: str = "v2") -> np.ndarray:
+    """``uniform_stream`` of many keys, ``(K, count) float64``."""
+    if version not in _WORDS:
+        raise SecretError(f"unknown schedule version {version!r} (known: {', '.join(_WORDS)})")
+    materials = [Key.from_secret(k).material for k in keys]
+    count = max(int(count), 0)
+    if not materials or count == 0:
+        return np.empty((len(materials), count), np.float64)
+    words = _WORDS[version](materials, count)
+    return (words >> np.uint64(11)) * 2.0**-53
 
 
 def _boundaries(u: np.ndarray, params: Params) -> np.ndarray:
@@ -236,13 +287,14 @@ def _streams_covering_pi(keys, params: Params) -> tuple[np.ndarray, np.ndarray]:
     keys = [Key.from_secret(k) for k in keys]
     full = params.max_intervals + 1
     steps = min(full, likely_intervals(params))
-    u = uniform_streams(keys, 1 + 2 * steps)
+    u = uniform_streams(keys, 1 + 2 * steps, params.schedule)
     bounds = _boundaries(u, params)
     short = np.nonzero(bounds[:, -1] < math.pi)[0]
     if short.size:  # zeros after the end of a finished schedule leave it unchanged
         u_full = np.zeros((len(keys), 1 + 2 * full))
         u_full[:, : u.shape[1]] = u
-        u_full[short] = uniform_streams([keys[i] for i in short], 1 + 2 * full)
+        u_full[short] = uniform_streams([keys[i] for i in short], 1 + 2 * full,
+                                        params.schedule)  # fmt: skip
         u, bounds = u_full, _boundaries(u_full, params)
     return u, bounds
 
@@ -334,13 +386,19 @@ def stack_intervals(keys, params: Params | None = None) -> LabelledIntervals:
 
 
 def _build_intervals(keys, params, starts, ends, labels, rows) -> None:
-    """Write the labelled intervals of ``keys`` into rows ``rows`` of the padded arrays."""
+    """Write the labelled intervals of ``keys`` into rows ``rows`` of the padded arrays.
+
+    The starts theta^k(m) increase strictly (every step adds t > 0), so the intervals that
+    begin below pi, the labelled ones, are a prefix of each row: no compaction is needed,
+    and the entries past it keep the padding.
+    """
     u, bounds = _streams_covering_pi(keys, params)
-    theta = bounds[:, 0::2]  # (K, S) starts theta^k(m)
-    end = np.minimum(bounds[:, 1::2], math.pi)
-    sel = (theta < math.pi) & (end > theta)
-    w = np.where(u[:, 1 : 2 * theta.shape[1] : 2] < 0.5, 1, -1).astype(np.int32)
-    row, col = np.nonzero(sel)
-    pos = np.cumsum(sel, axis=1)[row, col] - 1  # compact each key's intervals to the left
-    out = np.asarray(rows)[row]
-    starts[out, pos], ends[out, pos], labels[out, pos] = theta[row, col], end[row, col], w[row, col]
+    m = min(starts.shape[1], bounds.shape[1] // 2)  # no key has more than m labelled ones
+    theta = bounds[:, 0 : 2 * m : 2]  # (K, m) starts theta^k(m)
+    inside = theta < math.pi
+    end = np.minimum(bounds[:, 1 : 2 * m : 2], math.pi)
+    sign = np.where(u[:, 1 : 2 * m : 2] < 0.5, 1, -1).astype(np.int32)
+    rows = np.asarray(rows)
+    starts[rows, :m] = np.where(inside, theta, 4.0)
+    ends[rows, :m] = np.where(inside, end, 4.0)
+    labels[rows, :m] = np.where(inside, sign, 0)

@@ -13,10 +13,12 @@ from dataclasses import dataclass
 
 from .errors import MeshmarkError
 
-__all__ = ["MOMENTS", "OPERATORS", "Params"]
+__all__ = ["MOMENTS", "OPERATORS", "SCHEDULES", "Params"]
 
 MOMENTS = ("surface", "vertex")
 OPERATORS = ("umbrella", "area", "ball")
+#: Key schedule versions (keys.py): "v1" of release 0.1.0, "v2" from 0.2.0 on.
+SCHEDULES = ("v1", "v2")
 
 
 @dataclass(frozen=True)
@@ -48,6 +50,9 @@ class Params:
             them, as the paper does); the nearest-to-threshold ones cost least distortion.
         passes: embedding passes; each recomputes the frame and the statistics on the output.
         alpha: false-alarm level of the decision ``watermarked = p_value <= alpha``.
+        schedule: the key schedule's stream version (keys.py): ``"v2"`` (one SHAKE-256 call
+            per key, the default for new marks) or ``"v1"`` (one HMAC per uniform, the
+            stream of release 0.1.0, whose marks it detects).
     """
 
     t_deg: float = 0.7
@@ -61,6 +66,7 @@ class Params:
     reach: float = math.inf
     passes: int = 4
     alpha: float = 1e-6
+    schedule: str = "v2"
 
     def __post_init__(self):
         if not (0.0 < self.t_deg < 180.0):
@@ -85,6 +91,8 @@ class Params:
             raise MeshmarkError(f"passes must be a positive integer, got {self.passes}")
         if not (0.0 < self.alpha < 1.0):
             raise MeshmarkError(f"alpha must lie in (0, 1), got {self.alpha}")
+        if self.schedule not in SCHEDULES:
+            raise MeshmarkError(f"schedule must be one of {SCHEDULES}, got {self.schedule!r}")
 
     @classmethod
     def paper(cls) -> Params:

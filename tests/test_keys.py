@@ -1,4 +1,5 @@
-"""Key derivation and the interval schedule: golden vectors and the rules of sec. 3.2."""
+"""Key derivation and the interval schedule: golden vectors of both schedule versions and the
+rules of sec. 3.2."""
 
 import hashlib
 import hmac
@@ -16,8 +17,8 @@ from meshmark_jax.keys import labelled_intervals, stack_intervals, uniform_strea
 RAW = bytes(range(32))
 
 
-def test_golden_uniform_stream_and_its_documented_construction():
-    got = uniform_stream(mm.Key(RAW), 3)
+def test_golden_uniform_stream_v1_and_its_documented_construction():
+    got = uniform_stream(mm.Key(RAW), 3, "v1")
     assert got.tolist() == [0.24911953227628536, 0.504816623036153, 0.7662435763775577]
     for k, u in enumerate(got):  # the construction stated in keys.py, recomputed here
         digest = hmac.new(RAW, b"meshmark-jax/schedule/v1" + k.to_bytes(8, "big"),
@@ -25,12 +26,41 @@ def test_golden_uniform_stream_and_its_documented_construction():
         assert u == (int.from_bytes(digest[:8], "big") >> 11) / 2**53
 
 
-def test_golden_schedule():
-    s = mm.schedule(mm.Key(RAW), mm.Params(t_deg=1.4, eps_deg=1.4))
+def _shake_uniforms(material: bytes, count: int) -> list[float]:
+    """Stream v2 as keys.py states it: SHAKE-256 over the domain and the material, cut into
+    big-endian 64-bit words, each shifted right by 11 and divided by 2**53."""
+    raw = hashlib.shake_256(b"meshmark-jax/schedule/v2" + material).digest(8 * count)
+    return [(int.from_bytes(raw[8 * k : 8 * k + 8], "big") >> 11) / 2**53 for k in range(count)]
+
+
+def test_golden_uniform_stream_v2_and_its_documented_construction():
+    got = uniform_stream(mm.Key(RAW), 3, "v2")
+    assert got.tolist() == [0.4144852195336023, 0.579712582145978, 0.11304019542807253]
+    assert got.tolist() == _shake_uniforms(RAW, 3)
+    assert uniform_stream(mm.Key(RAW), 3).tolist() == got.tolist()  # v2 is the default
+    longer = uniform_stream(mm.Key(RAW), 500, "v2")  # an XOF: a longer stream extends it
+    assert longer[:3].tolist() == got.tolist() and longer.tolist() == _shake_uniforms(RAW, 500)
+    with pytest.raises(mm.SecretError, match="schedule version"):
+        uniform_stream(mm.Key(RAW), 3, "v3")
+
+
+def test_golden_schedule_v1():
+    s = mm.schedule(mm.Key(RAW), mm.Params(t_deg=1.4, eps_deg=1.4, schedule="v1"))
     assert len(s.starts) == 176 and int(np.count_nonzero(s.labels)) == 88
     np.testing.assert_array_equal(s.labels[:8], [0, -1, 0, -1, 0, -1, 0, 1])
     np.testing.assert_allclose(s.starts[:4], [0.0, 0.006087138496949249, 0.03052174802486986,
                                               0.0492446106169329], rtol=0, atol=1e-15)
+
+
+def test_golden_schedule_v2_is_the_default():
+    s = mm.schedule(mm.Key(RAW), mm.Params(t_deg=1.4, eps_deg=1.4))
+    assert mm.Params().schedule == "v2"
+    assert len(s.starts) == 175 and int(np.count_nonzero(s.labels)) == 87
+    np.testing.assert_array_equal(s.labels[:8], [0, -1, 0, 1, 0, -1, 0, -1])
+    np.testing.assert_allclose(s.starts[:4], [0.0, 0.010127784494398025, 0.034562394022318636,
+                                              0.03732448705856343], rtol=0, atol=1e-15)
+    with pytest.raises(mm.MeshmarkError, match="schedule"):
+        mm.Params(schedule="v3")
 
 
 def test_golden_passphrase_and_fingerprint():
@@ -97,13 +127,18 @@ def test_key_types_and_secrecy(tmp_path):
 
 
 def _loop_schedule(material: bytes, params):
-    """Sec. 3.2 step by step, one HMAC per uniform: the construction of release 0.1.0."""
+    """Sec. 3.2 step by step, one uniform at a time: the construction of release 0.1.0 (one
+    HMAC per uniform, stream v1) or of 0.2.0 (a SHAKE-256 output, stream v2)."""
     t, eps = params.t, params.eps
+    xof = hashlib.shake_256(b"meshmark-jax/schedule/v2" + material).digest(8 * 20_000)
 
     def u(k):
-        digest = hmac.new(material, b"meshmark-jax/schedule/v1" + k.to_bytes(8, "big"),
-                          hashlib.sha256).digest()
-        return (int.from_bytes(digest[:8], "big") >> 11) * 2.0**-53
+        if params.schedule == "v2":
+            word = xof[8 * k : 8 * k + 8]
+        else:
+            word = hmac.new(material, b"meshmark-jax/schedule/v1" + k.to_bytes(8, "big"),
+                            hashlib.sha256).digest()[:8]  # fmt: skip
+        return (int.from_bytes(word, "big") >> 11) * 2.0**-53
 
     starts, ends, labels = [0.0], [eps * u(0)], [0]
     theta, m = eps * u(0), 0
@@ -125,8 +160,10 @@ EDGE_PARAMS = [mm.Params(), mm.Params.paper(), mm.Params(t_deg=179.0, eps_deg=17
                mm.Params(t_deg=90.0, eps_deg=0.001)]  # fmt: skip
 
 
+@pytest.mark.parametrize("version", ["v1", "v2"])
 @pytest.mark.parametrize("params", EDGE_PARAMS, ids=lambda p: f"t{p.t_deg}-eps{p.eps_deg}")
-def test_bulk_schedules_equal_the_step_by_step_loop_bit_for_bit(params):
+def test_bulk_schedules_equal_the_step_by_step_loop_bit_for_bit(params, version):
+    params = params.replace(schedule=version)
     secrets_ = [bytes(32), b"\xff" * 32, RAW] + [i.to_bytes(32, "big") for i in range(60)]
     keys = [mm.Key(s) for s in secrets_]
     iv = stack_intervals(keys, params)
@@ -146,20 +183,22 @@ def test_bulk_schedules_equal_the_step_by_step_loop_bit_for_bit(params):
 
 def test_bulk_stream_matches_hmac_and_covers_keys_needing_the_full_bound(monkeypatch):
     keys = [mm.Key(i.to_bytes(32, "big")) for i in range(100)]  # threaded from 64 keys up
-    u = uniform_streams(keys, 7)
+    u = uniform_streams(keys, 7, "v1")
     for i in (0, 63, 99):
-        np.testing.assert_array_equal(u[i], uniform_stream(keys[i], 7))
+        np.testing.assert_array_equal(u[i], uniform_stream(keys[i], 7, "v1"))
         for k in (0, 1, 6):
             digest = hmac.new(keys[i].material, b"meshmark-jax/schedule/v1"
                               + k.to_bytes(8, "big"), hashlib.sha256).digest()
             assert u[i, k] == (int.from_bytes(digest[:8], "big") >> 11) / 2**53
     # without the margin about half the keys fall short of pi and are hashed again in full
-    params = mm.Params()
     monkeypatch.setattr(keys_module, "STEP_MARGIN", (0.0, 0))
-    iv = stack_intervals(keys, params)
-    for i in range(100):
-        s, e, lab = _loop_schedule(keys[i].material, params)
-        np.testing.assert_array_equal(iv.labels[i, : int(np.count_nonzero(lab))], lab[lab != 0])
+    for params in (mm.Params(schedule="v1"), mm.Params()):
+        iv = stack_intervals(keys, params)
+        for i in range(100):
+            s, e, lab = _loop_schedule(keys[i].material, params)
+            n = int(np.count_nonzero(lab))
+            np.testing.assert_array_equal(iv.labels[i, :n], lab[lab != 0])
+            np.testing.assert_array_equal(iv.starts[i, :n], s[lab != 0].astype(np.float32))
 
 
 def test_schedules_of_live_keys_are_built_once_and_dropped_with_them(monkeypatch):
@@ -181,3 +220,15 @@ def test_schedules_of_live_keys_are_built_once_and_dropped_with_them(monkeypatch
     del keys
     gc.collect()
     assert len(keys_module._INTERVALS) <= held - 5
+
+
+def test_key_file_saved_with_a_byte_order_mark_is_read(tmp_path):
+    key = mm.Key.from_secret(11)
+    text = f"meshmark-key-v1 {key.material.hex()}\n"
+    (tmp_path / "bom8.key").write_bytes(b"\xef\xbb\xbf" + text.encode("ascii"))
+    (tmp_path / "utf16.key").write_bytes(text.encode("utf-16"))  # BOM + little-endian
+    assert mm.Key.from_file(tmp_path / "bom8.key") == key
+    assert mm.Key.from_file(tmp_path / "utf16.key") == key
+    (tmp_path / "latin.key").write_bytes(b"meshmark-key-v1 \xe9\xe9\n")
+    with pytest.raises(mm.SecretError, match="not a meshmark key file"):
+        mm.Key.from_file(tmp_path / "latin.key")
