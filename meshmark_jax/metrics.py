@@ -15,12 +15,15 @@ figures of the two directions are combined:
 and the Hausdorff distance uses ``max`` in place of the RMS. Relative figures are in % of the
 bounding-box diagonal of the *first* (reference) mesh.
 
-Distances are exact point-to-triangle distances (``proximity``), not a sampled approximation.
+Distances are exact point-to-triangle distances (``proximity``, libigl's AABB tree), not a
+sampled approximation; ``distortion_report`` bounds its time (``max_seconds``) by measuring
+fewer points where the tree is slow, and says so in its ``method``.
 """
 
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable
 from typing import NamedTuple
 
@@ -31,31 +34,20 @@ from .mesh import Mesh, triangle_areas
 from .progress import Progress
 from .proximity import (
     _check_mesh,
+    build_surface_index,
     closest_point_on_triangle,
+    distances_within,
     point_to_mesh_distance,
     point_triangle_distance,
 )
 
 DEFAULT_SAMPLES = 50_000  # area samples per surface; the vertices are added
-
 __all__ = [
-    "DEFAULT_FIRST_ORDER_VERTICES",
-    "DEFAULT_MAX_VERTICES",
-    "DEFAULT_SAMPLES",
-    "SurfaceDistances",
-    "bbox_diagonal",
-    "closest_point_on_triangle",
-    "distortion_report",
-    "first_order_rms",
-    "hausdorff",
-    "max_displacement",
-    "mrms",
-    "point_to_mesh_distance",
-    "point_triangle_distance",
-    "rms_one_sided",
-    "sample_surface",
-    "surface_distances",
-    "vertex_snr_db",
+    "DEFAULT_FIRST_ORDER_VERTICES", "DEFAULT_MAX_VERTICES", "DEFAULT_REPORT_SECONDS",
+    "DEFAULT_SAMPLES", "SurfaceDistances", "bbox_diagonal", "closest_point_on_triangle",
+    "distortion_report", "first_order_rms", "hausdorff", "max_displacement", "mrms",
+    "point_to_mesh_distance", "point_triangle_distance", "rms_one_sided", "sample_surface",
+    "surface_distances", "vertex_snr_db",
 ]
 
 
@@ -254,6 +246,8 @@ DEFAULT_MAX_VERTICES = 100_000
 #: Beyond this many used vertices, when the two meshes share their faces (an embedding's
 #: output), the report's surface figures are first-order estimates (``first_order_rms``).
 DEFAULT_FIRST_ORDER_VERTICES = 1_000_000
+#: ``distortion_report``'s default time budget, seconds (benchmarks/RESULTS-speed.md).
+DEFAULT_REPORT_SECONDS = 60.0
 
 
 def distortion_report(
@@ -264,6 +258,7 @@ def distortion_report(
     *,
     max_vertices: int | None = DEFAULT_MAX_VERTICES,
     first_order_above: int | None = DEFAULT_FIRST_ORDER_VERTICES,
+    max_seconds: float | None = DEFAULT_REPORT_SECONDS,
     progress: Callable | None = None,
 ) -> dict[str, float]:
     """All distortion figures of ``modified`` against ``original``.
@@ -277,7 +272,11 @@ def distortion_report(
     ``max_vertices=None`` measures every vertex. Beyond ``first_order_above`` used vertices
     (``None``: never), meshes with the same faces get ``first_order_rms`` (seconds, not
     minutes, at millions of vertices) and Hausdorff's upper bound ``max_displacement``.
-    SNR and displacement are exact, ``nan`` when the vertex counts differ. ``progress``
+    ``max_seconds`` (``None``: no limit) bounds the surface figures' time: each side measures
+    its samples in a seeded random order until its share of the budget (half, then the rest)
+    is spent; a side cut short makes meshes with the same faces fall back to
+    ``first_order_rms``, others to the measured subset (``"metro-sampled"``). SNR and
+    displacement are exact, ``nan`` when the vertex counts differ. ``progress``
     receives a ``progress.Progress("distortion", i, 2)`` after each direction.
 
     Returns:
@@ -292,40 +291,38 @@ def distortion_report(
     if max_vertices is not None and int(max_vertices) < 1:
         raise MeshGeometryError(f"max_vertices must be >= 1 or None, got {max_vertices}")
     rms_ab, rms_ba, haus, vertex_samples, method = _surface_figures(
-        original, modified, n_samples, seed, max_vertices, first_order_above, progress)
-    diagonal = bbox_diagonal(original)
-    return {
-        "mrms_pct": _scaled(max(rms_ab, rms_ba), diagonal, True),
-        "mrms": max(rms_ab, rms_ba),
-        "rms_a_to_b": rms_ab,
-        "rms_b_to_a": rms_ba,
-        "hausdorff_pct": _scaled(haus, diagonal, True),
-        "hausdorff": haus,
-        **_correspondence_figures(original, modified, diagonal),
-        "bbox_diagonal": diagonal,
-        "n_samples": int(n_samples),
-        "exact": method == "metro",
-        "vertex_samples": vertex_samples,
-        "method": method,
-    }
+        original, modified, n_samples, seed, max_vertices, first_order_above, max_seconds,
+        progress)  # fmt: skip
+    diagonal, mrms_abs = bbox_diagonal(original), max(rms_ab, rms_ba)
+    return {"mrms_pct": _scaled(mrms_abs, diagonal, True), "mrms": mrms_abs,
+            "rms_a_to_b": rms_ab, "rms_b_to_a": rms_ba,
+            "hausdorff_pct": _scaled(haus, diagonal, True), "hausdorff": haus,
+            **_correspondence_figures(original, modified, diagonal), "bbox_diagonal": diagonal,
+            "n_samples": int(n_samples), "exact": method == "metro",
+            "vertex_samples": vertex_samples, "method": method}  # fmt: skip
 
 
 def _surface_figures(original, modified, n_samples, seed, max_vertices, first_order_above,
-                     progress):  # fmt: skip
+                     max_seconds, progress):  # fmt: skip
     """Both one-sided RMS, Hausdorff, vertices measured per side and the method's name."""
     used = np.unique(original.faces)
-    if first_order_above is not None and used.size > int(first_order_above) \
-            and _same_faces(original, modified):  # fmt: skip
+    start = time.perf_counter()
+    budget = math.inf if max_seconds is None else max(float(max_seconds), 0.0)
+    same = _same_faces(original, modified)
+    first_order = first_order_above is not None and used.size > int(first_order_above) and same
+    if not first_order:
+        ab = _one_side(original, modified, n_samples, seed, max_vertices, start + budget / 2)
+        if progress is not None:
+            progress(Progress("distortion", 1, 2))
+        ba = _one_side(modified, original, n_samples, seed, max_vertices, start + budget)
+        first_order = same and not (ab[3] and ba[3])  # a side cut short by the budget
+    if first_order:
         out = (*first_order_rms(original, modified, n_samples, used=used),
                max_displacement(original, modified), 0, "first-order")  # fmt: skip
     else:
-        rms_ab, max_ab, m_a = _one_side(original, modified, n_samples, seed, max_vertices)
-        if progress is not None:
-            progress(Progress("distortion", 1, 2))
-        rms_ba, max_ba, m_b = _one_side(modified, original, n_samples, seed, max_vertices)
-        exact = m_a == used.size and m_b == int(np.unique(modified.faces).size)
-        out = (rms_ab, rms_ba, max(max_ab, max_ba), int(max(m_a, m_b)),
-               "metro" if exact else "metro-sampled")  # fmt: skip
+        exact = ab[2] == used.size and ba[2] == int(np.unique(modified.faces).size)
+        out = (ab[0], ba[0], max(ab[1], ba[1]), int(max(ab[2], ba[2])),
+               "metro" if exact and ab[3] and ba[3] else "metro-sampled")  # fmt: skip
     if progress is not None:
         progress(Progress("distortion", 2, 2))
     return out
@@ -378,10 +375,12 @@ def _correspondence_figures(original: Mesh, modified: Mesh, diagonal: float) -> 
             "max_displacement_pct": _scaled(disp, diagonal, True)}  # fmt: skip
 
 
-def _one_side(source: Mesh, target: Mesh, n_samples: int, seed: int, max_vertices):
-    """RMS and maximum of the distances from samples of ``source`` to ``target``, and how
-    many vertices were measured: all when they are at most ``max_vertices``, else a random
-    subset weighted to stand for all of them."""
+def _one_side(source: Mesh, target: Mesh, n_samples: int, seed: int, max_vertices,
+              deadline: float):  # fmt: skip
+    """RMS and maximum of the distances from samples of ``source`` to ``target``, vertices
+    measured, and whether every sample was: all vertices up to ``max_vertices``, else a
+    random subset weighted to stand for all; the samples go in a seeded random order, so
+    those measured before ``deadline`` (a ``time.perf_counter`` reading) are a random subset."""
     points = sample_surface(source, n_samples, seed)  # area samples, then the used vertices
     n_used = int(np.unique(source.faces).size)
     n_area = points.shape[0] - n_used
@@ -392,9 +391,10 @@ def _one_side(source: Mesh, target: Mesh, n_samples: int, seed: int, max_vertice
         rng = np.random.default_rng([seed, 1])
         pick = np.sort(rng.choice(n_used, keep, replace=False))
         points = np.concatenate([points[:n_area], points[n_area + pick]])
-    d = point_to_mesh_distance(points, target)  # one index on target for both parts
-    d_area, d_vert = d[:n_area], d[n_area:]
-    total = n_area + weight * keep
-    mean_sq = (float(np.sum(d_area * d_area)) + weight * float(np.sum(d_vert * d_vert))) / total
-    peak = float(d.max())
-    return math.sqrt(mean_sq), peak, keep
+    order = np.random.default_rng([seed, 2]).permutation(points.shape[0])
+    index = build_surface_index(target)  # one index on target for both parts
+    d = distances_within(index, points[order], None if math.isinf(deadline) else deadline)
+    w = np.where(order[: d.size] < n_area, 1.0, weight)
+    mean_sq = float(np.sum(w * d * d)) / float(np.sum(w))
+    n_vertices = int(np.count_nonzero(order[: d.size] >= n_area))
+    return math.sqrt(mean_sq), float(d.max()), n_vertices, d.size == points.shape[0]

@@ -1,40 +1,46 @@
 """Exact distance from points to a triangle mesh's surface (the distortion metrics' core).
 
-Distances are exact point-to-triangle distances (Ericson, *Real-Time Collision Detection*,
-sec. 5.1.5), with candidate triangles found through a KD-tree on "anchor" points that cover
-every triangle to within a radius ``h``; a candidate set is accepted only once a bound proves
-that no other triangle can be closer, so the result is exact, not a sampled approximation.
-Runs on the host in NumPy/SciPy. ``metrics`` builds Metro's MRMS and Hausdorff on it, and
-``attack_maps`` its barycentric correspondences.
+Distances are exact point-to-triangle distances, the closest triangle found with an AABB tree:
+libigl's ``igl.AABB`` (``point_mesh_squared_distance``'s tree; pip package ``libigl``, a
+dependency). It replaced a KD-tree on "anchor" points with one global coverage radius ``h``:
+a candidate was certified only once the k-th nearest anchor lay beyond ``best + h``, and
+beside a large part (which sets ``h``) a part smaller than ``h`` never got there, so each of
+its points ended in a per-point ball query holding every anchor of the part, 22 ms a point:
+hours on a 100:1 two-sphere scene. The tree has no such radius; on the shared meshes it is
+4-7x faster and equal to 1e-13 relative (benchmarks/RESULTS-speed.md, bench_proximity.py).
+``embreex`` only casts rays, ``pykdtree`` is a KD-tree of points (the anchors' cliff stays),
+and trimesh's proximity is an rtree plus Python, slower than either.
+
+A tree query is still O(faces) for points equidistant from many triangles (the centre of a
+sphere: 17 ms a point on 82k faces), so ``distances_within`` measures points in growing
+chunks up to a deadline and returns the prefix it reached; ``metrics`` turns that into a
+sampled figure. Runs on the host; ``closest_point_on_triangle`` (Ericson, *Real-Time Collision
+Detection*, sec. 5.1.5) serves ``attack_maps`` and the tests' references.
 """
 
 from __future__ import annotations
 
-import math
-from typing import NamedTuple
+import time
+from collections.abc import Callable
+from typing import Any, NamedTuple
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from .errors import MeshGeometryError
 from .mesh import Mesh, validate_mesh
 
-__all__ = ["closest_point_on_triangle", "point_to_mesh_distance", "point_triangle_distance"]
+__all__ = [
+    "SurfaceIndex",
+    "build_surface_index",
+    "closest_point_on_triangle",
+    "distances_within",
+    "point_to_mesh_distance",
+    "point_triangle_distance",
+    "surface_distance",
+]
 
-_CHUNK = 32_768  # points per block, to keep (m, k, 3) temporaries small
-_K_SCHEDULE = (12, 32, 96, 384, 1536, 6144)
-_PAIRS_PER_BLOCK = 1 << 21  # (points x candidates) per evaluation block
-_SQRT3 = math.sqrt(3.0)
-
-
-#: Coverage starts no larger than the bounding-box diagonal / this (see _build_anchor_index).
-_COVERAGE_DIVISOR = 256
-
-
-def _anchor_budget(n_faces: int) -> int:
-    """Most anchors the index may use: up to 256 per face, 2M in all, and never fewer than
-    one per face (the least any coverage needs, reached once no triangle is subdivided)."""
-    return max(n_faces, min(max(4 * n_faces + 1024, 256 * n_faces), 2_000_000))
+_FIRST_CHUNK = 256  # points in the first timed chunk: small, so a slow query shows up early
+_MAX_CHUNK = 32_768  # chunks double up to this many points
 
 
 # ----------------------------------------------------------------------------------------------
@@ -56,7 +62,7 @@ def _check_points(points, name: str = "points") -> np.ndarray:
         raise MeshGeometryError(f"{name} must have shape (m, 3), got {p.shape}")
     if not np.all(np.isfinite(p)):
         raise MeshGeometryError(f"{name} contain NaN or Inf")
-    return p
+    return np.ascontiguousarray(p)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -171,203 +177,84 @@ def point_triangle_distance(
 
 
 # ----------------------------------------------------------------------------------------------
-# Point-to-mesh distance through a KD-tree on anchors
+# Point-to-mesh distance through libigl's AABB tree
 
 
-class _AnchorIndex(NamedTuple):
-    tree: cKDTree
-    triangle_of_anchor: np.ndarray  # (n_anchors,) int
-    coverage: float  # every point of triangle t is within `coverage` of one of t's anchors
-    corners: np.ndarray  # (f, 3, 3) float
-    edge_ab: np.ndarray  # (f, 3) float, b - a
-    edge_ac: np.ndarray  # (f, 3) float, c - a
-    gram: np.ndarray  # (f, 3) float: |ab|^2, ab.ac, |ac|^2
-    degenerate: np.ndarray  # (f,) bool, zero-area faces
+class SurfaceIndex(NamedTuple):
+    """An AABB tree on a mesh's triangles (host-side; build once, query many times).
 
-
-def _enclosing_balls(corners: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Smallest enclosing balls ``(f, 3), (f,)`` of triangles ``(f, 3, 3)``.
-
-    Acute triangles: the circumcircle. Right, obtuse and degenerate ones: the ball on the
-    longest edge.
+    Attributes:
+        tree: the ``igl.AABB`` built on ``vertices`` and ``faces``.
+        vertices: ``(n, 3) float64`` C-contiguous positions the tree was built on.
+        faces: ``(f, 3) int64`` C-contiguous triangles; unreferenced vertices are ignored.
     """
-    a, b, c = corners[:, 0], corners[:, 1], corners[:, 2]
-    edges = np.stack([c - b, a - c, b - a], axis=1)  # edge i is opposite corner i
-    sq = _dot(edges, edges)  # (f, 3)
-    i_long = sq.argmax(axis=1)
-    rows = np.arange(corners.shape[0])
-    longest2 = sq[rows, i_long]
-    others2 = sq.sum(axis=1) - longest2
-    # Midpoint of the longest edge: the mean of the two corners other than i_long.
-    centre = (corners.sum(axis=1) - corners[rows, i_long]) / 2
-    radius = np.sqrt(longest2) / 2
-    acute = longest2 < others2
-    if np.any(acute):
-        ab, ac = b[acute] - a[acute], c[acute] - a[acute]
-        n = np.cross(ab, ac)
-        n2 = _dot(n, n)
-        offset = np.cross(n, ab) * _dot(ac, ac)[:, None] + np.cross(ac, n) * _dot(ab, ab)[:, None]
-        offset /= 2 * n2[:, None]
-        centre[acute] = a[acute] + offset
-        radius[acute] = np.linalg.norm(offset, axis=1)
-    # Guard rounding: the ball must contain every corner.
-    radius = np.maximum(radius, np.linalg.norm(corners - centre[:, None], axis=2).max(axis=1))
-    return centre, radius
+
+    tree: Any
+    vertices: np.ndarray
+    faces: np.ndarray
 
 
-def _build_anchor_index(
-    mesh: Mesh, coverage_quantile: float = 0.9, budget: int | None = None
-) -> _AnchorIndex:
-    corners = mesh.vertices[mesh.faces]  # (f, 3, 3)
-    centres, radius = _enclosing_balls(corners)
-    longest = np.stack(
-        [np.linalg.norm(corners[:, i] - corners[:, (i + 1) % 3], axis=1) for i in range(3)]
-    ).max(axis=0)
-    n_faces = corners.shape[0]
-    budget = _anchor_budget(n_faces) if budget is None else int(budget)
-    # Small triangles are covered by the centre of their smallest enclosing ball; large ones
-    # by a barycentric grid of step 1/n, whose sub-triangles have longest edge L/n, so every
-    # point lies within L / (n sqrt 3) of a grid node. h starts at the 90 % quantile of the
-    # enclosing radii but no larger than diagonal / 256 (a soup of long triangles, as in a
-    # file with shuffled face lines, would otherwise get an h near the model's size, and every
-    # query would have to visit every face), then grows until the anchors fit the budget.
-    # Growth stops once no triangle is subdivided (one anchor per face, the fewest possible),
-    # and h is then the largest enclosing radius: the loop ends whatever the budget.
-    extent = corners.reshape(-1, 3)
-    diagonal = float(np.linalg.norm(extent.max(axis=0) - extent.min(axis=0)))
-    r_max = float(radius.max())
-    coverage = min(float(np.quantile(radius, coverage_quantile)), diagonal / _COVERAGE_DIVISOR)
-    if coverage <= 0:
-        coverage = r_max or 1.0
-    while True:
-        big = radius > coverage
-        if not big.any():
-            coverage = min(coverage, r_max) if r_max > 0 else coverage
-            n_div = np.ones(n_faces, dtype=np.int64)
-            break
-        n_div = np.ones(n_faces, dtype=np.int64)
-        n_div[big] = np.ceil(longest[big] / (_SQRT3 * coverage)).astype(np.int64)
-        n_div = np.maximum(n_div, 1)
-        grid_count = (n_div + 1) * (n_div + 2) // 2
-        total = int(np.where(big, grid_count, 1).sum())
-        if total <= budget:
-            break
-        coverage = min(coverage * 1.5, r_max)  # at r_max no triangle is big: the next stops
-    anchors = [centres[~big]]
-    owners = [np.nonzero(~big)[0]]
-    big_faces = np.nonzero(big)[0]
-    for n in np.unique(n_div[big_faces]):
-        faces_n = big_faces[n_div[big_faces] == n]
-        i, j = np.meshgrid(np.arange(n + 1), np.arange(n + 1), indexing="ij")
-        keep = i + j <= n
-        bary = np.stack([i[keep], j[keep], n - i[keep] - j[keep]], axis=1) / n  # (g, 3)
-        pts = np.einsum("gk,fkd->fgd", bary, corners[faces_n])
-        anchors.append(pts.reshape(-1, 3))
-        owners.append(np.repeat(faces_n, bary.shape[0]))
-    anchor_points = np.concatenate(anchors, axis=0)
-    owner = np.concatenate(owners).astype(np.int64)
-    ab = corners[:, 1] - corners[:, 0]
-    ac = corners[:, 2] - corners[:, 0]
-    gram = np.stack([_dot(ab, ab), _dot(ab, ac), _dot(ac, ac)], axis=1)
-    cross = np.cross(ab, ac)
-    scale = np.maximum(gram[:, 0], gram[:, 2])
-    degenerate = _dot(cross, cross) <= 1e-24 * scale * scale
-    return _AnchorIndex(
-        cKDTree(anchor_points), owner, float(coverage), corners, ab, ac, gram, degenerate
-    )
+def build_surface_index(mesh: Mesh) -> SurfaceIndex:
+    """Validate ``mesh`` and build its AABB tree (O(f log f); 0.34 s for igea's 269k faces)."""
+    _check_mesh(mesh, "mesh")
+    import igl  # here, not at the top: its import costs 0.3 s that embedding does not need
+
+    vertices = np.ascontiguousarray(mesh.vertices, dtype=np.float64)
+    faces = np.ascontiguousarray(mesh.faces, dtype=np.int64)
+    tree = igl.AABB()
+    tree.init(vertices, faces)
+    return SurfaceIndex(tree, vertices, faces)
 
 
-def _squared_distances(index: _AnchorIndex, points: np.ndarray, tri: np.ndarray) -> np.ndarray:
-    """Squared distances ``(m, k)`` from ``points (m, 3)`` to triangles ``tri (m, k)``.
+def surface_distance(index: SurfaceIndex, points) -> np.ndarray:
+    """Exact distances ``(m,)`` from ``points (m, 3)`` to the surface of ``index``."""
+    p = _check_points(points)
+    if p.shape[0] == 0:
+        return np.empty(0)
+    sq, _, _ = index.tree.squared_distance(index.vertices, index.faces, p)
+    return np.sqrt(np.maximum(sq, 0.0))
 
-    Ericson's region tests written on the scalars d1..d6 only: with ap = p - a,
-    d1 = ab.ap and d2 = ac.ap, the others follow from the face's Gram matrix, so each pair
-    costs three dot products. The closest point is a + s ab + t ac and
-    |ap - s ab - t ac|^2 is expanded; the cancellation this risks is removed by the exact
-    recomputation of the winner in ``_query_block``.
+
+def distances_within(
+    index: SurfaceIndex,
+    points,
+    deadline: float | None = None,
+    clock: Callable[[], float] = time.perf_counter,
+) -> np.ndarray:
+    """Exact distances of the first points that fit before ``deadline``.
+
+    Points are measured in chunks of 256, 512, ... up to 32,768; before each chunk the time
+    it will take is predicted from the rate so far, and a chunk that would end past the
+    deadline is cut to what fits, or not started. The first chunk is always measured.
+
+    Args:
+        index: from ``build_surface_index``.
+        points: ``(m, 3) float`` query points, in the order they should be measured (shuffle
+            them first if a prefix must be a random sample).
+        deadline: a ``clock()`` reading; ``None`` measures every point.
+        clock: the time source (seconds), ``time.perf_counter`` unless a test drives it.
+
+    Returns:
+        ``(k,) float`` distances of ``points[:k]``, ``1 <= k <= m`` (``k = m`` without a
+        deadline; ``k = 0`` only for no points).
     """
-    ap = points[:, None, :] - index.corners[tri, 0]
-    d1 = _dot(index.edge_ab[tri], ap)
-    d2 = _dot(index.edge_ac[tri], ap)
-    pp = _dot(ap, ap)
-    g = index.gram[tri]
-    aa, bc, cc = g[..., 0], g[..., 1], g[..., 2]
-    d3, d4 = d1 - aa, d2 - bc
-    d5, d6 = d1 - bc, d2 - cc
-    s, t = _region_coords(d1, d2, d3, d4, d5, d6)
-    dist2 = pp - 2 * s * d1 - 2 * t * d2 + s * s * aa + 2 * s * t * bc + t * t * cc
-
-    degenerate = index.degenerate[tri]
-    if np.any(degenerate):  # zero-area faces: nearest of the three edges
-        bb = aa + cc - 2 * bc  # |c - b|^2
-        segments = [
-            (np.clip(_ratio(d1, aa), 0, 1), 0.0),
-            (0.0, np.clip(_ratio(d2, cc), 0, 1)),
-        ]
-        w = np.clip(_ratio(d4 - d3, bb), 0, 1)
-        segments.append((1 - w, w))
-        seg = np.min(
-            [
-                pp - 2 * s_ * d1 - 2 * t_ * d2 + s_ * s_ * aa + 2 * s_ * t_ * bc + t_ * t_ * cc
-                for s_, t_ in segments
-            ],
-            axis=0,
-        )
-        dist2 = np.where(degenerate, seg, dist2)
-    return np.maximum(dist2, 0.0)
-
-
-def _query_block(index: _AnchorIndex, points: np.ndarray) -> np.ndarray:
-    n_anchors = index.triangle_of_anchor.shape[0]
-    m = points.shape[0]
-    best2 = np.full(m, np.inf)
-    best_tri = np.zeros(m, dtype=np.int64)
-    radius_k = np.zeros(m)  # distance to the k-th nearest anchor of the last round
-    todo = np.arange(m)
-    done_k = 0
-    for k in _K_SCHEDULE:
-        k = min(k, n_anchors)
-        for sub in np.array_split(todo, max(1, todo.size * (k - done_k) // _PAIRS_PER_BLOCK)):
-            if sub.size == 0:
-                continue
-            dist_anchor, idx = index.tree.query(points[sub], k=k, workers=-1)
-            dist_anchor = dist_anchor.reshape(sub.size, k)
-            # Anchors nearer than last round's radius were evaluated then; anchors tied with
-            # it may come back in another order, so start at the first one that reaches it.
-            start = 0
-            if done_k:
-                reached = dist_anchor >= radius_k[sub][:, None]
-                start = int(min(done_k, reached.argmax(axis=1).min()))
-            radius_k[sub] = dist_anchor[:, -1]
-            tri = index.triangle_of_anchor[idx.reshape(sub.size, k)[:, start:]]
-            d2 = _squared_distances(index, points[sub], tri)
-            j = d2.argmin(axis=1)
-            d2_min = d2[np.arange(sub.size), j]
-            better = d2_min < best2[sub]
-            best2[sub[better]] = d2_min[better]
-            best_tri[sub[better]] = tri[better, j[better]]
-        if k == n_anchors:  # every triangle has been seen
-            todo = todo[:0]
-            break
-        # Every anchor of a triangle not yet seen is at >= r_k from the point, so each point
-        # of that triangle is at >= r_k - h: the current best is then certified.
-        todo = todo[np.sqrt(best2[todo]) > radius_k[todo] - index.coverage]
-        done_k = k
-        if todo.size == 0:
-            break
-    # The rest (far from the surface): every triangle that could beat the best has an anchor
-    # within best + h of the point.
-    for i in todo:
-        cand = index.tree.query_ball_point(points[i], np.sqrt(best2[i]) + index.coverage)
-        tri = np.unique(index.triangle_of_anchor[np.asarray(cand, dtype=np.int64)])
-        if tri.size:
-            d2 = _squared_distances(index, points[i : i + 1], tri[None, :])[0]
-            j = int(d2.argmin())
-            if d2[j] < best2[i]:
-                best2[i], best_tri[i] = d2[j], tri[j]
-    # Exact distance to the winning triangle (no cancellation from the expanded square).
-    c = index.corners[best_tri]
-    return point_triangle_distance(points, c[:, 0], c[:, 1], c[:, 2])
+    p = _check_points(points)
+    if deadline is None or p.shape[0] <= _FIRST_CHUNK:
+        return surface_distance(index, p)
+    start = clock()
+    parts, done, chunk = [], 0, _FIRST_CHUNK
+    while done < p.shape[0]:
+        if done:
+            now = clock()
+            per_point = max(now - start, 0.0) / done
+            fits = (deadline - now) / per_point if per_point > 0 else np.inf
+            chunk = int(min(chunk, fits))
+            if chunk < 1:
+                break
+        parts.append(surface_distance(index, p[done : done + chunk]))
+        done += parts[-1].shape[0]
+        chunk = min(2 * chunk, _MAX_CHUNK)
+    return np.concatenate(parts)
 
 
 def point_to_mesh_distance(points, mesh: Mesh) -> np.ndarray:
@@ -384,9 +271,4 @@ def point_to_mesh_distance(points, mesh: Mesh) -> np.ndarray:
         MeshGeometryError: bad point array or unusable mesh.
     """
     p = _check_points(points)
-    _check_mesh(mesh, "mesh")
-    index = _build_anchor_index(mesh)
-    out = np.empty(p.shape[0])
-    for start in range(0, p.shape[0], _CHUNK):
-        out[start : start + _CHUNK] = _query_block(index, p[start : start + _CHUNK])
-    return out
+    return surface_distance(build_surface_index(mesh), p)

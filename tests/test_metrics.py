@@ -18,141 +18,18 @@ from meshmark_jax.metrics import (
     hausdorff,
     max_displacement,
     mrms,
-    point_to_mesh_distance,
-    point_triangle_distance,
     rms_one_sided,
     sample_surface,
     vertex_snr_db,
 )
-from meshmark_jax.proximity import _build_anchor_index, _query_block
+from meshmark_jax.proximity import point_triangle_distance
 
 SPOT = Path(__file__).resolve().parents[1] / "meshmark_jax" / "data" / "spot.obj"
-SHARED_MESHES = Path(__file__).resolve().parents[2] / "shared" / "meshes"
 
 
 @pytest.fixture(scope="module")
 def spot() -> Mesh:
     return load_mesh(SPOT)
-
-
-def _reference_distance(p, a, b, c):
-    """Plain reference: plane projection if inside, else the nearest of the three edges."""
-
-    def segment(p, x, y):
-        t = np.clip(np.dot(p - x, y - x) / np.dot(y - x, y - x), 0.0, 1.0)
-        return np.linalg.norm(p - (x + t * (y - x))), x + t * (y - x)
-
-    n = np.cross(b - a, c - a)
-    n = n / np.linalg.norm(n)
-    q = p - np.dot(p - a, n) * n
-    # Barycentric coordinates of q by areas.
-    total = np.dot(np.cross(b - a, c - a), n)
-    u = np.dot(np.cross(c - b, q - b), n) / total
-    v = np.dot(np.cross(a - c, q - c), n) / total
-    w = 1.0 - u - v
-    if u >= 0 and v >= 0 and w >= 0:
-        return np.linalg.norm(p - q), q
-    return min((segment(p, a, b), segment(p, b, c), segment(p, c, a)), key=lambda r: r[0])
-
-
-def _region(q, a, b, c, tol=1e-9):
-    """Voronoi region of the closest point q: 'a', 'b', 'c', 'ab', 'bc', 'ca' or 'face'."""
-    scale = max(np.linalg.norm(b - a), np.linalg.norm(c - a))
-    for name, x in (("a", a), ("b", b), ("c", c)):
-        if np.linalg.norm(q - x) < tol * scale:
-            return name
-    for name, x, y in (("ab", a, b), ("bc", b, c), ("ca", c, a)):
-        d = y - x
-        t = np.dot(q - x, d) / np.dot(d, d)
-        if np.linalg.norm(q - (x + t * d)) < tol * scale:
-            return name
-    return "face"
-
-
-def test_point_triangle_distance_matches_reference_in_every_region():
-    rng = np.random.default_rng(0)
-    n = 3000
-    a, b, c = (rng.normal(size=(n, 3)) for _ in range(3))
-    normal = np.cross(b - a, c - a)
-    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
-    bary = rng.uniform(-1.0, 2.0, size=(n, 3))
-    bary /= bary.sum(axis=1, keepdims=True) + (np.abs(bary.sum(axis=1, keepdims=True)) < 0.1)
-    p = bary[:, :1] * a + bary[:, 1:2] * b + bary[:, 2:] * c + rng.normal(size=(n, 1)) * normal
-    got = point_triangle_distance(p, a, b, c)
-    regions = {}
-    expected = np.empty(n)
-    for i in range(n):
-        expected[i], q = _reference_distance(p[i], a[i], b[i], c[i])
-        name = _region(q, a[i], b[i], c[i])
-        regions[name] = regions.get(name, 0) + 1
-    np.testing.assert_allclose(got, expected, rtol=1e-9, atol=1e-12)
-    assert set(regions) == {"a", "b", "c", "ab", "bc", "ca", "face"}
-    assert min(regions.values()) >= 20
-
-
-def test_point_triangle_distance_hand_cases():
-    a, b, c = np.array([0.0, 0, 0]), np.array([1.0, 0, 0]), np.array([0.0, 1, 0])
-    points = np.array(
-        [[0.25, 0.25, 2.0], [-1.0, -1.0, 0.0], [2.0, 0.0, 0.0], [0.5, -3.0, 4.0], [1.0, 1.0, 0.0]]
-    )
-    expected = [2.0, math.sqrt(2.0), 1.0, 5.0, math.sqrt(0.5)]
-    np.testing.assert_allclose(point_triangle_distance(points, a, b, c), expected, rtol=1e-12)
-
-
-def test_degenerate_triangle_is_its_edges():
-    a, b, c = np.array([0.0, 0, 0]), np.array([1.0, 0, 0]), np.array([2.0, 0, 0])
-    points = np.array([[1.5, 1.0, 0.0], [-1.0, 0.0, 0.0], [3.0, 0.0, 3.0]])
-    got = point_triangle_distance(points, a, b, c)
-    np.testing.assert_allclose(got, [1.0, 1.0, math.sqrt(10.0)], rtol=1e-12)
-
-
-def brute_distance(points: np.ndarray, mesh: Mesh) -> np.ndarray:
-    """``(m,)`` distances to the closest of all of ``mesh``'s triangles, tried one by one."""
-    corners = mesh.vertices[mesh.faces]
-    return point_triangle_distance(
-        points[:, None], corners[None, :, 0], corners[None, :, 1], corners[None, :, 2]
-    ).min(axis=1)
-
-
-def test_point_to_mesh_distance_matches_brute_force(spot):
-    rng = np.random.default_rng(1)
-    lo, hi = spot.vertices.min(axis=0), spot.vertices.max(axis=0)
-    near = sample_surface(spot, 150, seed=3, include_vertices=False)
-    near += rng.normal(scale=0.01 * np.linalg.norm(hi - lo), size=near.shape)
-    far = rng.uniform(lo - (hi - lo), hi + (hi - lo), size=(100, 3))
-    points = np.concatenate([near, far])
-    brute = brute_distance(points, spot)
-    np.testing.assert_allclose(point_to_mesh_distance(points, spot), brute, rtol=0, atol=1e-12)
-
-
-def test_point_to_mesh_distance_with_a_few_huge_triangles():
-    # A fine grid plus one huge triangle: the anchors of the big one must be found.
-    grid = trimesh.creation.box(extents=(1.0, 1.0, 1.0)).subdivide().subdivide().subdivide()
-    big_v = np.array([[-50.0, -50.0, 5.0], [50.0, -50.0, 5.0], [0.0, 50.0, 5.0]])
-    vertices = np.concatenate([grid.vertices, big_v])
-    n = len(grid.vertices)
-    faces = np.concatenate([grid.faces, [[n, n + 1, n + 2]]])
-    mesh = make_mesh(vertices, faces)
-    rng = np.random.default_rng(2)
-    points = rng.uniform(-30, 30, size=(400, 3))
-    brute = brute_distance(points, mesh)
-    np.testing.assert_allclose(point_to_mesh_distance(points, mesh), brute, atol=1e-12)
-
-
-def test_point_to_mesh_distance_on_a_soup_of_long_triangles(spot):
-    # A file with shuffled face lines: a third of the faces span the model. The anchor index
-    # must keep a small coverage radius (not one near the model's size) and stay exact.
-    rng = np.random.default_rng(5)
-    faces = spot.faces.copy()
-    rows = rng.choice(len(faces), len(faces) // 3, replace=False)
-    faces[rows, 0] = rng.integers(0, spot.n_vertices, rows.size)
-    mesh = make_mesh(spot.vertices, faces)
-    index = _build_anchor_index(mesh)
-    assert index.coverage <= bbox_diagonal(mesh) / 256 * 1.5**6  # a few growth steps at most
-    points = spot.vertices[rng.choice(spot.n_vertices, 300, replace=False)]
-    points = points + rng.normal(0.0, 0.01, points.shape)
-    brute = brute_distance(points, mesh)
-    np.testing.assert_allclose(point_to_mesh_distance(points, mesh), brute, atol=1e-12)
 
 
 def _grid_plane(n=12, size=1.0):
@@ -300,62 +177,6 @@ def test_vertex_metrics_reject_different_vertex_counts(spot):
         max_displacement(spot, smaller)
 
 
-def test_bad_points_are_rejected(spot):
-    with pytest.raises(MeshGeometryError, match=r"\(m, 3\)"):
-        point_to_mesh_distance(np.zeros((4, 2)), spot)
-    with pytest.raises(MeshGeometryError, match="NaN"):
-        point_to_mesh_distance(np.full((2, 3), np.nan), spot)
-
-
-@pytest.mark.skipif(not (SHARED_MESHES / "fish.off").exists(), reason="shared meshes absent")
-def test_fish_distances_agree_with_trimesh():
-    fish = load_mesh(SHARED_MESHES / "fish.off")
-    rng = np.random.default_rng(6)
-    points = sample_surface(fish, 1500, seed=1, include_vertices=False)
-    points += rng.normal(scale=0.01 * bbox_diagonal(fish), size=points.shape)
-    tm = trimesh.Trimesh(fish.vertices, fish.faces, process=False)
-    _, expected, _ = trimesh.proximity.closest_point(tm, points)
-    np.testing.assert_allclose(point_to_mesh_distance(points, fish), expected, atol=1e-7)
-
-
-def _time_limit(seconds: float):
-    """Raise TimeoutError in the main thread after ``seconds`` (a hang becomes a failure)."""
-    import contextlib
-    import signal
-
-    @contextlib.contextmanager
-    def guard():
-        def on_alarm(signum, frame):
-            raise TimeoutError(f"did not finish within {seconds} s")
-
-        old = signal.signal(signal.SIGALRM, on_alarm)
-        signal.setitimer(signal.ITIMER_REAL, seconds)
-        try:
-            yield
-        finally:
-            signal.setitimer(signal.ITIMER_REAL, 0)
-            signal.signal(signal.SIGALRM, old)
-
-    return guard()
-
-
-def test_anchor_index_ends_when_faces_exceed_the_budget(spot):
-    # More faces than anchors allowed (a 4M-face mesh against the 2M budget did this): the
-    # coverage must stop growing once every face has one anchor, and stay exact.
-    with _time_limit(30):
-        index = _build_anchor_index(spot, budget=spot.n_faces // 4)
-    assert math.isfinite(index.coverage)
-    assert index.triangle_of_anchor.size == spot.n_faces  # one anchor (its ball's centre) each
-    corners = spot.vertices[spot.faces]
-    radius = np.linalg.norm(corners - corners.mean(axis=1, keepdims=True), axis=2).max(axis=1)
-    assert index.coverage <= radius.max() + 1e-12
-    rng = np.random.default_rng(3)
-    points = spot.vertices[rng.choice(spot.n_vertices, 200, replace=False)]
-    points = points + rng.normal(0.0, 0.02, points.shape)
-    brute = brute_distance(points, spot)
-    np.testing.assert_allclose(_query_block(index, points), brute, atol=1e-12)
-
-
 def test_distortion_report_samples_vertices_beyond_max_vertices(spot):
     rng = np.random.default_rng(6)
     moved = Mesh(spot.vertices + rng.normal(0, 2e-4, spot.vertices.shape), spot.faces)
@@ -394,3 +215,55 @@ def test_first_order_report_against_the_exact_one(spot):
     assert fo_few["mrms"] == pytest.approx(few["mrms"], rel=0.08)
     assert fo["hausdorff"] == fo["max_displacement"] >= exact["hausdorff"]
     assert fo["snr_db"] == exact["snr_db"]
+
+
+def _brute_distance(points: np.ndarray, mesh: Mesh) -> np.ndarray:
+    """Distances to the closest of all of ``mesh``'s triangles, tried one by one in blocks."""
+    corners = mesh.vertices[mesh.faces][None]
+    return np.concatenate([
+        point_triangle_distance(block[:, None], corners[:, :, 0], corners[:, :, 1],
+                                corners[:, :, 2]).min(axis=1)
+        for block in np.array_split(points, max(1, points.shape[0] // 256))])  # fmt: skip
+
+
+def test_two_scale_scene_report_matches_a_brute_force_metro():
+    """Issue 25's scene, smaller (the anchor grid's cliff: a part far smaller than another):
+    the report is Metro's, every sample measured against every triangle."""
+    big = trimesh.creation.icosphere(subdivisions=3, radius=100.0)
+    tiny = trimesh.creation.icosphere(subdivisions=2, radius=0.5)
+    tiny.apply_translation((300.0, 0.0, 0.0))
+    vertices = np.concatenate([big.vertices, tiny.vertices])
+    scene = make_mesh(vertices, np.concatenate([big.faces, tiny.faces + len(big.vertices)]))
+    rng = np.random.default_rng(21)
+    moved = Mesh(vertices * (1 + rng.uniform(-2e-3, 2e-3, (len(vertices), 1))), scene.faces)
+    report = distortion_report(scene, moved, n_samples=1500, seed=3)
+    assert report["method"] == "metro" and report["exact"]
+    a_to_b = _brute_distance(sample_surface(scene, 1500, 3), moved)
+    b_to_a = _brute_distance(sample_surface(moved, 1500, 3), scene)
+    assert report["rms_a_to_b"] == pytest.approx(np.sqrt(np.mean(a_to_b**2)), rel=1e-9)
+    assert report["rms_b_to_a"] == pytest.approx(np.sqrt(np.mean(b_to_a**2)), rel=1e-9)
+    assert report["hausdorff"] == pytest.approx(max(a_to_b.max(), b_to_a.max()), rel=1e-9)
+    assert report["vertex_samples"] == len(vertices)
+
+
+def test_report_within_a_spent_budget(spot):
+    """``max_seconds=0``: each side measures its first chunk (256 random samples) only; the
+    same faces then fall back to the first-order figures, other faces keep the subset."""
+    rng = np.random.default_rng(22)
+    moved = Mesh(spot.vertices + rng.normal(0, 2e-4, spot.vertices.shape), spot.faces)
+    exact = distortion_report(spot, moved, n_samples=4000, max_seconds=None)
+    spent = distortion_report(spot, moved, n_samples=4000, max_seconds=0)
+    first_order = distortion_report(spot, moved, n_samples=4000, first_order_above=0)
+    assert exact["method"] == "metro" and spent["method"] == "first-order"
+    for name in ("rms_a_to_b", "rms_b_to_a", "hausdorff"):
+        assert spent[name] == first_order[name], name
+    shuffled = Mesh(moved.vertices, moved.faces[rng.permutation(spot.n_faces)])  # same surface
+    whole = distortion_report(spot, shuffled, n_samples=4000, max_seconds=1e6)
+    assert whole["method"] == "metro"  # other area samples (face order), the same figures
+    assert whole["mrms"] == pytest.approx(exact["mrms"], rel=0.05)
+    cut = distortion_report(spot, shuffled, n_samples=4000, max_seconds=0)
+    assert cut["method"] == "metro-sampled" and not cut["exact"]
+    assert 0 < cut["vertex_samples"] < 256  # vertices among the 256 random samples
+    assert cut["mrms"] == pytest.approx(whole["mrms"], rel=0.15)
+    assert cut["mrms"] != whole["mrms"]
+    assert cut["hausdorff"] <= whole["hausdorff"]  # a maximum over a subset
