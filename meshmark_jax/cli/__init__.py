@@ -8,7 +8,8 @@
 Secrets come from ``--key-file``, ``--key-env VAR`` (an environment variable) or ``--key``
 (a passphrase on the command line, which lands in shell history). They never appear in
 output; the key's public fingerprint does. Every error a user can cause is one line on stderr
-and exit status 2; nothing is written on error.
+and exit status 2; nothing is written on error. A reader that goes away (``meshmark detect ...
+| head``) ends the command quietly with status 141, as the pipe's signal ends a Unix tool.
 """
 
 from __future__ import annotations
@@ -39,6 +40,22 @@ def _use_compile_cache(args) -> None:
     os.environ[compile_cache.ENV] = str(path) if path is not None else "off"  # scan workers
 
 
+#: Exit status after the reader of stdout went away: 128 + SIGPIPE, as for a Unix tool that
+#: the signal ended (Python ignores SIGPIPE, so a write raises BrokenPipeError instead).
+EXIT_PIPE = 141
+
+
+def _discard_stdout() -> None:
+    """Point file descriptor 1 at /dev/null: what is still buffered for the closed pipe is
+    dropped at exit instead of raising again ("Exception ignored ... BrokenPipeError")."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError, AttributeError):  # no descriptor (a test's stand-in)
+        pass
+
+
 def _one_line_warning(message, category, filename, lineno, file=None, line=None):
     print(f"meshmark: warning: {' '.join(str(message).split())}", file=sys.stderr)
 
@@ -50,7 +67,12 @@ def main(argv=None) -> int:
         with warnings.catch_warnings():
             warnings.showwarning = _one_line_warning
             _use_compile_cache(args)
-            return args.func(args)
+            status = args.func(args)
+            sys.stdout.flush()  # a closed pipe shows here, not in the interpreter's exit
+            return status
+    except BrokenPipeError:  # 'meshmark detect ... | head': the reader has all it wanted
+        _discard_stdout()
+        return EXIT_PIPE
     except MeshmarkError as exc:
         print(f"meshmark: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return EXIT_USAGE

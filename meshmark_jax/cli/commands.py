@@ -193,7 +193,7 @@ def cmd_scan(args) -> int:
     stream = open(partial, "w", encoding="utf-8", newline="") if partial else sys.stdout
     t0 = time.perf_counter()
     files = errors = marks = 0
-    first_error, whole = None, False
+    first_error = None
     try:
         writer = RowWriter(stream, fmt)
         current = None
@@ -206,14 +206,15 @@ def cmd_scan(args) -> int:
             errors += row["error"] is not None
             first_error = first_error or row["error"]
             marks += bool(row["watermarked"])
-        whole = True
-    finally:
-        if stream is not sys.stdout:
-            stream.close()
-        if not whole:
+    except BaseException as exc:
+        if partial is not None or not isinstance(exc, BrokenPipeError):  # '| head' is quiet
             where = f"in {partial}" if partial else "above on stdout"
             print(f"meshmark: scan stopped after {files} files: the rows {where} are partial",
                   file=sys.stderr)
+        raise
+    finally:
+        if stream is not sys.stdout:
+            stream.close()
     if partial is not None:
         os.replace(partial, out)
     seconds = time.perf_counter() - t0
