@@ -66,7 +66,13 @@ def resolve_relative_indices(text: str) -> str:
 
 
 def read(path: Path, raw: bytes) -> tuple[np.ndarray, np.ndarray]:
-    """``(vertices (m, 3), faces (f, 3))`` of an OBJ file's bytes."""
+    """``(vertices (m, 3), faces (f, 3))`` of an OBJ file's bytes.
+
+    Tabs separate a row's tokens as spaces do (the format says "white space"); trimesh and the
+    NumPy reader split on spaces, so they read the file with its tabs made spaces.
+    """
+    if b"\t" in raw:
+        raw = raw.replace(b"\t", b" ")
     if _RELATIVE.search(raw):
         raw = resolve_relative_indices(text_bytes(path, raw).decode("utf-8")).encode("utf-8")
     fast = read_plain(raw)
