@@ -16,7 +16,9 @@ keep vertex correspondence, so vertex metrics (SNR, displacement) apply to them.
 
 The attacks live by kind: ``similarity`` (similarity, rotation, flip, reordering),
 ``geometry`` (noise, smoothing, quantisation: vertices moved in place), ``remesh``
-(simplification, subdivision: new connectivity) and ``cut`` (cropping, added geometry). Every
+(simplification, subdivision: new connectivity), ``resample`` (isotropic re-meshing, re-scan,
+signed-distance extraction: the same surface sampled anew; the ``resample`` extra) and ``cut``
+(cropping, added geometry). Every
 one is importable from here; ``chain``, ``ATTACKS`` and ``standard_attack_set`` compose them.
 """
 
@@ -33,6 +35,7 @@ from ._checks import _check_mesh
 from .cut import add_mesh, add_triangles, crop
 from .geometry import noise, quantize, smooth
 from .remesh import simplify, subdivide
+from .resample import remesh_isotropic, rescan, sdf_extract
 from .similarity import flip, random_rotation_matrix, reorder, rotate, similarity
 
 Attack = Callable[[Mesh], Mesh]
@@ -48,8 +51,11 @@ __all__ = [
     "noise",
     "quantize",
     "random_rotation_matrix",
+    "remesh_isotropic",
     "reorder",
+    "rescan",
     "rotate",
+    "sdf_extract",
     "similarity",
     "simplify",
     "smooth",
