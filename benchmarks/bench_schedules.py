@@ -1,17 +1,22 @@
-"""Key schedules in bulk (``keys.stack_intervals``) against the 0.1.0 loop and the hash floor.
+"""Key schedules in bulk (``keys.stack_intervals``): v2 and v1 against the 0.1.0 loop and the
+hash floors.
 
-    python benchmarks/bench_schedules.py             # 1000 keys, 3 rounds
+    python benchmarks/bench_schedules.py             # 10,000 keys, 3 rounds
 
 One process, methods interleaved over rounds (best kept, CPU time beside wall time):
 
 - ``loop_0.1.0``: one ``hmac.new`` per uniform, the schedule built step by step (timed on
   100 keys and scaled);
-- ``bulk``: ``stack_intervals`` of new ``Key`` objects (one PBKDF2-HMAC-SHA256 C call per key,
-  the recursion as one running sum);
-- ``bulk, known keys``: the same ``Key`` objects again (their rows are kept while they live);
-- ``sha256 floor``: hashlib's SHA-256 over as many 64-byte blocks as the bulk path compresses
-  (two per uniform: the inner and the outer hash of HMAC; the ipad/opad blocks are per key),
-  i.e. what any exact implementation of the stream costs on this CPU with OpenSSL's code.
+- ``bulk v1``: ``stack_intervals`` of new ``Key`` objects with ``Params(schedule="v1")`` (one
+  PBKDF2-HMAC-SHA256 C call per key, the recursion as one running sum);
+- ``bulk v2``: the same with the default schedule v2 (one SHAKE-256 call per key);
+- ``bulk v2, known keys``: the same ``Key`` objects again (their rows are kept while they
+  live);
+- ``sha256 floor (v1)``: hashlib's SHA-256 over as many 64-byte blocks as stream v1 compresses
+  (two per uniform: the inner and the outer hash of HMAC), what any exact implementation of
+  v1 costs on this CPU with OpenSSL's code;
+- ``shake256 floor (v2)``: one ``hashlib.shake_256`` call per key producing the bytes stream
+  v2 needs, nothing else.
 
 Results: benchmarks/results/bench_schedules.json.
 """
@@ -61,11 +66,12 @@ def _clock(fn):
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--keys", type=int, default=1000)
+    ap.add_argument("--keys", type=int, default=10_000)
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/bench_schedules.json")
     args = ap.parse_args(argv)
     params = mm.Params()
+    v1 = params.replace(schedule="v1")
     n = args.keys
     steps = min(params.max_intervals + 1, keys_module.likely_intervals(params))
     blocks = n * 2 * (1 + 2 * steps)
@@ -76,14 +82,22 @@ def main(argv=None) -> int:
         counter[0] += n
         return [mm.Key.from_secret(counter[0] + i) for i in range(n)]
 
+    def shake_floor(materials):
+        return [hashlib.shake_256(b"meshmark-jax/schedule/v2" + m).digest(8 * (1 + 2 * steps))
+                for m in materials]  # fmt: skip
+
     known = fresh()
     keys_module.stack_intervals(known, params)
-    loop_keys = [k.material for k in known[:100]]
+    materials = [k.material for k in known]
+    loop_keys = materials[:100]
+    v1_keys = min(n, 1000)  # v1 is ~30x slower: timed on at most 1000 keys and scaled
     methods = {
-        "loop_0.1.0": (lambda: [loop_schedule(m, params) for m in loop_keys], n / 100),
-        "bulk": (lambda: keys_module.stack_intervals(fresh(), params), 1.0),
-        "bulk, known keys": (lambda: keys_module.stack_intervals(known, params), 1.0),
-        "sha256 floor": (lambda: hashlib.sha256(data).digest(), 1.0),
+        "loop_0.1.0": (lambda: [loop_schedule(m, v1) for m in loop_keys], n / 100),
+        "bulk v1": (lambda: keys_module.stack_intervals(fresh()[:v1_keys], v1), n / v1_keys),
+        "bulk v2": (lambda: keys_module.stack_intervals(fresh(), params), 1.0),
+        "bulk v2, known keys": (lambda: keys_module.stack_intervals(known, params), 1.0),
+        "sha256 floor (v1)": (lambda: hashlib.sha256(data).digest(), 1.0),
+        "shake256 floor (v2)": (lambda: shake_floor(materials), 1.0),
     }
     best = {k: [math.inf, math.inf] for k in methods}
     load = [os.getloadavg()[0]]

@@ -378,10 +378,12 @@ def stack_intervals(keys, params: Params | None = None) -> LabelledIntervals:
             starts[i, : row[0].size], ends[i, : row[0].size], labels[i, : row[0].size] = row
     if todo:
         _build_intervals([keys[i] for i in todo], params, starts, ends, labels, todo)
-    for i in todo:
-        n = int(np.count_nonzero(labels[i]))
-        row = (starts[i, :n].copy(), ends[i, :n].copy(), labels[i, :n].copy())
-        _INTERVALS.setdefault(keys[i], {})[params] = row
+    if todo:  # one private copy of the new rows; each key keeps views of its own row
+        block = (starts[todo], ends[todo], labels[todo])
+        counts = np.count_nonzero(block[2], axis=1).tolist()
+        for j, (i, n) in enumerate(zip(todo, counts, strict=True)):
+            row = (block[0][j, :n], block[1][j, :n], block[2][j, :n])
+            _INTERVALS.setdefault(keys[i], {})[params] = row
     return LabelledIntervals(starts, ends, labels)
 
 
