@@ -11,7 +11,7 @@ from ..errors import MeshFormatError
 from .rows import PositionMap, Written, rewrite_text_rows
 from .sniff import number_table, trimesh_arrays
 
-__all__ = ["read", "read_triangles", "rewrite", "vertex_rows"]
+__all__ = ["check_counts", "read", "read_triangles", "rewrite", "vertex_rows"]
 
 _COMMENT = re.compile(rb"^[ \t]*#[^\n]*\n?", re.MULTILINE)
 
@@ -25,7 +25,52 @@ def read(path: Path, raw: bytes) -> tuple[np.ndarray, np.ndarray]:
     if _COMMENT.search(raw):
         raw = _COMMENT.sub(b"", raw)
     fast = read_triangles(raw)
-    return fast if fast is not None else trimesh_arrays(path, raw, text=True)
+    if fast is not None:
+        return fast
+    check_counts(path, raw)
+    try:
+        return trimesh_arrays(path, raw, text=True)
+    except ValueError as exc:  # NumPy's words for ragged rows: say it in the format's terms
+        if "inhomogeneous" not in str(exc):
+            raise
+        raise MeshFormatError(
+            f"{path}: rows of unequal length where the OFF header's counts put vertex rows "
+            "(x y z ...) or face rows (n i_1 ... i_n)"
+        ) from None
+
+
+def check_counts(path: Path, raw: bytes) -> None:
+    """Raise if the header's counts need more values than an OFF file's bytes hold.
+
+    Every vertex row holds at least x y z and every face row at least ``3 i j k``, so
+    ``n`` vertices and ``f`` faces need ``3 n + 4 f`` values after the counts; fewer means
+    the file was cut short (a partial download or copy). Other header variants (``nOFF``,
+    unparsable counts) are left to the reader.
+
+    Raises:
+        MeshFormatError: the file is truncated.
+    """
+    lines = [ln.split() for ln in raw.split(b"\n")]
+    lines = [ln for ln in lines if ln]
+    if not lines or not lines[0][0].upper().endswith(b"OFF") or lines[0][0].startswith(b"n"):
+        return
+    if len(lines[0]) >= 4:
+        counts, rest = lines[0][1:], lines[1:]
+    elif len(lines) >= 2:
+        counts, rest = lines[1], lines[2:]
+    else:
+        return
+    try:
+        n, f = int(counts[0]), int(counts[1])
+    except (ValueError, IndexError):
+        return
+    body = sum(len(ln) for ln in rest) + max(len(counts) - 3, 0)
+    need = 3 * n + 4 * f
+    if body < need:
+        raise MeshFormatError(
+            f"{path}: truncated OFF file: its header promises {n} vertices and {f} faces "
+            f"(at least {need} values), the file holds {body}"
+        )
 
 
 def read_triangles(raw: bytes) -> tuple[np.ndarray, np.ndarray] | None:
