@@ -22,7 +22,9 @@ def _params(args, base=None):
         base = Params.paper() if preset == "paper" else Params()
     params = base or Params()
     changes = {k: v for k, v in (("t_deg", args.t_deg), ("b", args.b),
-                                 ("alpha", getattr(args, "alpha", None))) if v is not None}
+                                 ("alpha", getattr(args, "alpha", None)),
+                                 ("schedule", getattr(args, "schedule", None)))
+               if v is not None}  # fmt: skip
     return params.replace(**changes) if changes else params
 
 

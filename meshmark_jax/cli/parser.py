@@ -35,6 +35,9 @@ def _add_param_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--t-deg", type=float, help="interval length t in degrees")
     p.add_argument("--b", type=float, help="tail threshold b in sigmas")
     p.add_argument("--alpha", type=float, help="false-alarm level of the decision")
+    p.add_argument("--schedule", choices=["v1", "v2"], default=None,
+                   help="key schedule version: v2 (default for new marks) or v1 (marks made "
+                   "by meshmark 0.1.0; a record beside the file says which)")
 
 
 def build_parser() -> argparse.ArgumentParser:
