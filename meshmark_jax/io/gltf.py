@@ -32,6 +32,7 @@ from .sniff import trimesh_arrays
 
 __all__ = [
     "check_template",
+    "check_uncompressed",
     "companion_names",
     "drawn_meshes",
     "join_glb",
@@ -45,8 +46,42 @@ _FLOAT, _TRIANGLES = 5126, 4
 
 
 def read(path: Path, raw: bytes) -> tuple[np.ndarray, np.ndarray]:
-    """``(vertices (m, 3), faces (f, 3))`` of the default scene, node transforms applied."""
+    """``(vertices (m, 3), faces (f, 3))`` of the default scene, node transforms applied.
+
+    Raises:
+        MeshFormatError: the geometry is compressed (Draco, meshopt), which trimesh does not
+            decode: it would read every position as the origin.
+    """
+    check_uncompressed(path, raw)
     return trimesh_arrays(path, raw, text=False)
+
+
+#: Geometry compression extensions (the reader decodes neither) and their common names.
+_COMPRESSION = {"KHR_draco_mesh_compression": "Draco", "EXT_meshopt_compression": "meshopt",
+                "KHR_meshopt_compression": "meshopt"}  # fmt: skip
+
+
+def check_uncompressed(path: Path, raw: bytes) -> None:
+    """Raise ``MeshFormatError`` if the file requires, or its primitives or buffer views use,
+    a geometry compression extension. A document that does not parse is left to trimesh."""
+    try:
+        doc = _document(raw, path)[0]
+    except (MeshFormatError, ValueError):
+        return
+    if not isinstance(doc, dict):
+        return
+    found = set(doc.get("extensionsRequired") or ())
+    for mesh in doc.get("meshes") or ():
+        for prim in mesh.get("primitives") or ():
+            found |= set(prim.get("extensions") or ())
+    for view in doc.get("bufferViews") or ():
+        found |= set(view.get("extensions") or ())
+    used = sorted(found & set(_COMPRESSION))
+    if used:
+        raise MeshFormatError(
+            f"{path}: {_COMPRESSION[used[0]]}-compressed geometry ({used[0]}) cannot be read; "
+            "export it again without mesh compression (e.g. from Blender, compression off)"
+        )
 
 
 def split_glb(raw: bytes) -> tuple[dict, bytes | None]:
@@ -139,8 +174,10 @@ _INSTANCED = (
 def _check_positions(doc: dict, prim: dict) -> None:
     index = prim["attributes"]["POSITION"]
     acc = doc["accessors"][index]
-    if set(prim.get("extensions", ())) & {"KHR_draco_mesh_compression", "EXT_meshopt_compression"}:
-        raise MeshFormatError("compressed glTF geometry cannot be rewritten in place")
+    used = sorted(set(prim.get("extensions", ())) & set(_COMPRESSION))
+    if used:
+        raise MeshFormatError(f"{_COMPRESSION[used[0]]}-compressed glTF geometry ({used[0]}) "
+                              "cannot be rewritten in place")
     plain = acc.get("componentType") == _FLOAT and acc.get("type") == "VEC3"
     if not plain or "sparse" in acc or "bufferView" not in acc:
         raise MeshFormatError(
