@@ -6,6 +6,12 @@ The candidates of ``robust_candidates`` leave that geometry out: the largest con
 component, the components holding at least ``MAIN_COMPONENT_FRACTION`` of the vertices, and
 the surface with every triangle far longer than the mesh's typical ones left out.
 
+A scene (several models in one mesh) hides a marked model that is not its largest part the
+same way. ``part_candidates`` adds each sizeable connected component and each group of
+components that belong together (bounding boxes within ``GROUP_GAP`` of each other: a model
+may itself be several components), the largest ``MAX_PART_CANDIDATES`` of them, each named
+by where it lies, so that the detection says which part carries the mark.
+
 Each candidate is decided by the mesh alone (never by a key), so given the mesh its p-value
 is exact, and ``combine_p`` makes the multiple test exact too (``search`` explains the
 weights). ``robust_analyses`` analyses them all at the detector's padded shapes
@@ -36,8 +42,12 @@ from .params import Params
 __all__ = [
     "EDGE_TRIM_FACTOR",
     "EDGE_TRIM_QUANTILE",
+    "GROUP_GAP",
+    "GROUP_MAX_COMPONENTS",
     "LOCAL_TRIM_FACTOR",
     "MAIN_COMPONENT_FRACTION",
+    "MAX_PART_CANDIDATES",
+    "MIN_PART_VERTICES",
     "PLAIN_WEIGHT",
     "SEARCH_WEIGHT",
     "bonferroni_weights",
@@ -46,6 +56,7 @@ __all__ = [
     "combine_p",
     "component_labels",
     "FrameCandidate",
+    "part_candidates",
     "robust_analyses",
     "robust_candidates",
 ]
@@ -65,6 +76,18 @@ EDGE_TRIM_QUANTILE = 0.99
 #: when a coarse part of the mesh has edges as long. Genuine faces of the shared meshes stay
 #: under 4.1 (horse 6.2, foot_vhacd 24); triangles joining random vertices of dilo are 10.6+.
 LOCAL_TRIM_FACTOR = 8.0
+#: Scene parts (a component, or a group of them) with fewer vertices are not tested on their
+#: own. With the default settings a model marked alone reaches the 1e-6 level from about
+#: 1,400 vertices (spot and cow simplified: z 5.3-5.9 at 1,450 V, 4.6-4.7 at 1,170 V, 2.5-2.8
+#: at 590 V; ``benchmarks/RESULTS-scenes.md``): a part under 500 cannot carry a detectable mark.
+MIN_PART_VERTICES = 500
+#: Components whose bounding boxes lie within GROUP_GAP x the smaller box's diagonal of each
+#: other belong to one group (single linkage): a model made of several components.
+GROUP_GAP = 0.1
+#: Only the largest GROUP_MAX_COMPONENTS components are grouped (the gaps are pairwise).
+GROUP_MAX_COMPONENTS = 256
+#: At most this many scene parts (components and groups, the largest first) are candidates.
+MAX_PART_CANDIDATES = 24
 #: Share of the Bonferroni weight kept by the plain (canonical) frame.
 PLAIN_WEIGHT = 0.5
 #: Bonferroni weight of the crop search's test (the plain frame keeps PLAIN_WEIGHT).
@@ -76,7 +99,9 @@ class FrameCandidate(NamedTuple):
 
     Attributes:
         name: a short label (``"plain"``, ``"largest"``, ``"main"``, ``"trimmed"``,
-            ``"largest+trimmed"``, ``"main+trimmed"``).
+            ``"largest+trimmed"``, ``"main+trimmed"``), or a scene part's description
+            (``"component 3 of 7: 2,930 vertices about (x, y, z)"``, ``"group of 2
+            components (1, 4): ..."``; components numbered by size, 1 the largest).
         face_weights: ``(g,) float32`` in {0, 1} over the distinct faces: the surface
             density of the moments. The vertices of the weighted faces are the ones counted
             by the detector.
@@ -117,13 +142,14 @@ def component_labels(n_vertices: int, faces: np.ndarray) -> np.ndarray:
 
 
 def robust_candidates(vertices: np.ndarray, faces: np.ndarray) -> list[FrameCandidate]:
-    """The candidate frames against added geometry, duplicates of the plain frame removed.
+    """The candidate frames against added geometry and of a scene's parts, duplicates removed.
 
     Everything here is decided by the mesh alone (never by a key), which is what keeps each
     candidate's p-value exact.
 
     Args:
-        vertices: ``(n, 3)`` positions (any coordinates: only areas and connectivity count).
+        vertices: ``(n, 3)`` positions (any coordinates: only ratios of lengths count; the
+            parts' names give their centres in these coordinates).
         faces: ``(g, 3)`` distinct faces (``analysis.distinct_faces``).
 
     Returns:
@@ -144,16 +170,90 @@ def robust_candidates(vertices: np.ndarray, faces: np.ndarray) -> list[FrameCand
     for k in range(3):
         np.minimum.at(local, faces[:, k], longest)
     small = (longest <= cap) & (longest <= LOCAL_TRIM_FACTOR * local[faces].max(axis=1))
-    masks = [("plain", np.ones(faces.shape[0], bool)), ("largest", largest), ("main", main),
-             ("trimmed", small), ("largest+trimmed", largest & small),
-             ("main+trimmed", main & small)]  # fmt: skip
+    # the scene's parts before the others, so that a part keeps its descriptive name
+    masks = [("plain", np.ones(faces.shape[0], bool)), *part_candidates(vertices, faces, labels),
+             ("largest", largest), ("main", main), ("trimmed", small),
+             ("largest+trimmed", largest & small), ("main+trimmed", main & small)]  # fmt: skip
     out: list[FrameCandidate] = []
-    seen: list[np.ndarray] = []
+    seen: set[bytes] = set()
     for name, mask in masks:
-        if not mask.any() or any(np.array_equal(mask, s) for s in seen):
+        tag = np.packbits(mask).tobytes()
+        if not mask.any() or tag in seen:
             continue
-        seen.append(mask)
+        seen.add(tag)
         out.append(FrameCandidate(name, mask.astype(np.float32)))
+    return out
+
+
+def component_groups(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Group of each component by single linkage on bounding-box gaps, ``(k,) int64``.
+
+    Two components are linked when the gap between their boxes (0 where they overlap) is at
+    most ``GROUP_GAP`` times the smaller box's diagonal; groups are numbered by size.
+
+    Args:
+        lo, hi: ``(k, 3)`` each component's bounding box.
+    """
+    diag = np.linalg.norm(hi - lo, axis=1)
+    apart = np.maximum(lo[None] - hi[:, None], lo[:, None] - hi[None]).clip(min=0.0)
+    gap = np.linalg.norm(apart, axis=2)  # (k, k)
+    i, j = np.nonzero(np.triu(gap <= GROUP_GAP * np.minimum(diag[None], diag[:, None]), 1))
+    return component_labels(lo.shape[0], np.stack([i, j, j], axis=1))
+
+
+def part_candidates(
+    vertices: np.ndarray, faces: np.ndarray, labels: np.ndarray
+) -> list[tuple[str, np.ndarray]]:
+    """The scene's parts: sizeable components and groups of components, largest first.
+
+    A part is tested when it holds at least ``MIN_PART_VERTICES`` vertices, a group when it
+    joins two components or more (``component_groups``); the largest ``MAX_PART_CANDIDATES``
+    are kept. A mesh with one sizeable component and nothing near it has no parts: its
+    largest component is already the ``"largest"`` candidate.
+
+    Args:
+        vertices: ``(n, 3)`` positions (the names give the parts' centres in them).
+        faces: ``(g, 3) int64`` distinct faces.
+        labels: ``(n,)`` ``component_labels`` of the vertices.
+
+    Returns:
+        ``[(name, face mask (g,) bool), ...]``.
+    """
+    face_comp = labels[faces[:, 0]]
+    ranks = np.unique(face_comp)  # by size: the largest first
+    comps = ranks[:GROUP_MAX_COMPONENTS]
+    slot = np.full(labels.shape[0], -1)
+    slot[comps] = np.arange(comps.size)
+    vslot = slot[labels]
+    used = np.zeros(labels.shape[0], bool)
+    used[faces.reshape(-1)] = True
+    keep = used & (vslot >= 0)
+    v = np.asarray(vertices, np.float64)
+    lo = np.full((comps.size, 3), np.inf)
+    hi = np.full((comps.size, 3), -np.inf)
+    np.minimum.at(lo, vslot[keep], v[keep])
+    np.maximum.at(hi, vslot[keep], v[keep])
+    sizes = np.bincount(vslot[keep], minlength=comps.size)
+    group = component_groups(lo, hi)
+    sizeable = np.nonzero(sizes >= MIN_PART_VERTICES)[0]
+    # one sizeable component alone is the "largest" candidate already
+    parts = [(int(sizes[c]), [int(c)]) for c in sizeable] if sizeable.size > 1 else []
+    for g in np.unique(group):
+        members = np.nonzero(group == g)[0]
+        if members.size >= 2 and sizes[members].sum() >= MIN_PART_VERTICES:
+            parts.append((int(sizes[members].sum()), members.tolist()))
+    parts = sorted(parts, key=lambda part: -part[0])[:MAX_PART_CANDIDATES]
+    out = []
+    for count, members in parts:
+        where = 0.5 * (lo[members].min(axis=0) + hi[members].max(axis=0))
+        place = f"{count:,} vertices about ({', '.join(f'{x:.4g}' for x in where)})"
+        ids = [int(ranks[m]) + 1 for m in members]
+        if len(ids) == 1:
+            name = f"component {ids[0]} of {ranks.size}: {place}"
+        else:
+            listed = ", ".join(map(str, ids[:6])) + (", ..." if len(ids) > 6 else "")
+            name = f"group of {len(ids)} components ({listed}): {place}"
+        out.append((name, np.isin(face_comp, ranks[members])))
     return out
 
 
@@ -258,7 +358,7 @@ def robust_analyses(mesh: Mesh, params: Params | None = None) -> CandidateAnalys
     faces = np.asarray(conn.faces)
     vertices, faces_pad, op_pad = padded_inputs(v32, faces, op)
     plain = Analysis(*analyse_arrays(vertices, faces_pad, op_pad, params.moments), norm)
-    cands = robust_candidates(v32, faces)
+    cands = robust_candidates(mesh.vertices, faces)  # parts named in the file's coordinates
     analyses = [plain]
     edges = int(op.senders.shape[0])
     trimmed_ops: dict[bytes, Neighbourhood] = {}

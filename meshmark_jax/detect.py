@@ -65,7 +65,8 @@ class Detection(NamedTuple):
         eigen_gap: (l1 - l2) / l1 of the frame's covariance; small means the axis is
             ill-conditioned (a warning is issued below ``MIN_EIGEN_GAP``).
         frame: the frame the statistics come from: ``"plain"`` (the canonical frame) or a
-            candidate of the frame search (``search.py``).
+            candidate of the frame search (``search.py``); in a scene, the part that carries
+            the mark (``"component 2 of 5: 2,930 vertices about (x, y, z)"``).
         frames_tested: hypotheses behind ``p_value`` (1: the plain test alone); with more,
             ``p_value`` is the search's corrected bound and ``z`` the z whose one-test bound
             equals it.

@@ -10,6 +10,9 @@ adversary nothing:
   of ``candidates.robust_candidates`` leave it out: the largest connected component, the
   components holding at least ``MAIN_COMPONENT_FRACTION`` of the vertices, and the surface
   with every triangle far longer than the mesh's typical ones left out.
+- **A scene** (several models in one mesh, the marked one not the largest): each sizeable
+  connected component and each group of components that belong together is a candidate
+  (``candidates.part_candidates``), named so that the detection says which part is marked.
 - **Cropping** (``crop.crop_search``): see there.
 
 **Exact calibration.** A candidate frame that depends on the suspect mesh alone (not on the
