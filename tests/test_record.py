@@ -7,7 +7,7 @@ import pytest
 
 import meshmark_jax as mm
 from meshmark_jax.cli import main
-from meshmark_jax.record import params_from_dict, params_to_dict
+from meshmark_jax.record import check_record, params_from_dict, params_to_dict, sign_record
 
 SECRET = "correct horse battery staple"
 
@@ -82,3 +82,62 @@ def test_params_round_trip_with_infinite_reach():
     params = mm.Params(reach=float("inf"), t_deg=1.1)
     text = json.dumps(params_to_dict(params), allow_nan=False)  # strict JSON
     assert params_from_dict(json.loads(text)) == params
+
+
+def _signed(secret=SECRET):
+    rec = {"format": "meshmark-record", "format_version": 2, "key_fingerprint":
+           mm.Key.from_secret(secret).fingerprint, "params": params_to_dict(mm.Params()),
+           "output": {"path": "x.obj", "sha256": "0" * 64}, "self_check": {"z": 7.25}}
+    return sign_record(rec, mm.Key.from_secret(secret))
+
+
+def test_the_record_mac_authenticates_every_field():
+    key = mm.Key.from_secret(SECRET)
+    rec = _signed()
+    assert len(rec["mac"]) == 64 and SECRET not in json.dumps(rec)
+    assert check_record(rec, key).status == "verified"
+    # the canonical form ignores key order and whitespace: a pretty-printed copy verifies
+    again = json.loads(json.dumps(dict(reversed(list(rec.items()))), indent=4))
+    assert check_record(again, key).status == "verified"
+    for edit in (("params", "alpha", 0.99), ("self_check", "z", 9.0), ("output", "sha256",
+                                                                     "1" * 64)):
+        forged = json.loads(json.dumps(rec))
+        forged[edit[0]][edit[1]] = edit[2]
+        assert check_record(forged, key).status == "bad-mac"
+    other = mm.Key.from_secret("another key")
+    assert check_record(rec, other).status == "other-key"
+    rec["key_fingerprint"] = other.fingerprint  # claimed for the other key: still no MAC match
+    assert check_record(rec, other).status == "bad-mac"
+    unsigned = {k: v for k, v in _signed().items() if k != "mac"}
+    assert check_record(unsigned, key).status == "unsigned"
+
+
+def test_the_record_output_hash_is_checked_against_the_file(tmp_path):
+    key = mm.Key.from_secret(SECRET)
+    suspect = tmp_path / "s.obj"
+    suspect.write_bytes(b"v 0 0 0\n")
+    rec = _signed()
+    assert check_record(rec, key, suspect).output_matches is False
+    rec = {k: v for k, v in rec.items() if k != "mac"}
+    rec["output"]["sha256"] = sha(suspect)
+    assert check_record(sign_record(rec, key), key, suspect).output_matches is True
+
+
+@pytest.mark.parametrize("field, value", [("t_deg", "wide"), ("t_deg", -1.0), ("passes", 2.5),
+                                          ("moments", 3), ("b", None), ("alpha", True)])
+def test_bad_settings_in_a_record_are_a_format_error(field, value):
+    values = params_to_dict(mm.Params())
+    values[field] = value
+    with pytest.raises(mm.errors.MeshFormatError, match=field):
+        params_from_dict(values)
+
+
+def test_a_record_without_schedule_means_the_old_schedule():
+    import dataclasses
+
+    if "schedule" not in {f.name for f in dataclasses.fields(mm.Params)}:
+        pytest.skip("Params has no schedule field yet")
+    values = params_to_dict(mm.Params())
+    assert params_from_dict(values).schedule == mm.Params().schedule
+    del values["schedule"]
+    assert params_from_dict(values).schedule == "v1"

@@ -1,10 +1,20 @@
-"""``meshmark embed``: watermark a mesh file into a new file, with its record and report."""
+"""``meshmark embed``: watermark a mesh file into a new file, with its record and report.
+
+Every path and option is checked before the work. The marked mesh, its record and the
+heatmap are then written as one transaction (``io.write.Staging``): staged beside their
+destinations, verified, and published together with ``os.link`` (which fails if a name was
+taken meanwhile, so two embeds to one output cannot both succeed); an error, Ctrl-C or
+SIGTERM before publication leaves nothing behind.
+"""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
+import signal
 import sys
+import threading
 import time
 import warnings
 from pathlib import Path
@@ -83,44 +93,86 @@ def _parse_attacks(text: str) -> tuple:
 EMBED_REPORT_EXACT = 100_000
 
 
+class _Terminated(BaseException):
+    """SIGTERM, raised in the main thread so that the transaction is rolled back."""
+
+
+@contextlib.contextmanager
+def _sigterm_raises():
+    """While embedding, SIGTERM raises ``_Terminated`` (not an instant exit that would leave
+    staged files); the previous handler is restored after. Only the main thread can."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def terminated(signum, frame):
+        raise _Terminated
+
+    previous = signal.signal(signal.SIGTERM, terminated)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def cmd_embed(args) -> int:
+    try:
+        with _sigterm_raises():
+            return _embed(args)
+    except _Terminated:
+        print("meshmark: terminated", file=sys.stderr)
+        return 128 + signal.SIGTERM
+
+
+def _embed(args) -> int:
     from ..embed import embed
     from ..io import load_mesh
+    from ..io.write import Staging
     from ..metrics import distortion_report
     from ..progress import stderr_bar
+    from ..record import sign_record
 
     src, out = Path(args.input), Path(args.output)
     params, key = _params(args), _key(args)
-    record_file = _check_outputs(args, src, out)  # fail before the work, not after
-    mesh = load_mesh(src)
-    t0 = time.perf_counter()
     method = getattr(args, "method", "rule")
     bar = None if args.json else stderr_bar()
     options = _embed_options(args, method, bar)
-    marked = embed(mesh, key, params, method=method, check=False, **options)
-    kept = options.get("progress") if method == "optimized" else None
-    if kept is not None and kept.draw:
-        sys.stderr.write("\n")
-    seconds = time.perf_counter() - t0
-    check = _write_checked(args, mesh, marked, key, params, src, out)
-    # the summary's figures: Metro's exact report up to 100,000 vertices, beyond it the
-    # first-order estimate, so the report never costs more than the embedding
-    report = distortion_report(mesh, marked, progress=bar, first_order_above=EMBED_REPORT_EXACT)
-    distortion = {k: v for k, v in report.items() if k != "mrms"}  # mrms: one of the rms_*
-    result = {
-        "input": str(src), "output": str(out), "key_fingerprint": key.fingerprint,
-        "vertices": mesh.n_vertices, "faces": mesh.n_faces, "embed_seconds": seconds,
-        "z": check.z, "p_value": check.p_value, "watermarked": check.watermarked,
-        **{f"distortion_{k}": v for k, v in distortion.items()},
-    }  # fmt: skip
-    if kept is not None:
-        result["attacked_z"] = kept.attacked()
-    if record_file is not None or args.json:
-        _add_record(result, record_file, params, key, method, check, distortion)
-    if args.heatmap is not None:
-        from ..heatmap import displacement_heatmap
+    with Staging() as staging:  # leaving it before publish() removes everything staged
+        record_file = _check_outputs(args, src, out, staging)  # fail before the work
+        mesh = load_mesh(src)
+        t0 = time.perf_counter()
+        marked = embed(mesh, key, params, method=method, check=False, **options)
+        kept = options.get("progress") if method == "optimized" else None
+        if kept is not None and kept.draw:
+            sys.stderr.write("\n")
+        seconds = time.perf_counter() - t0
+        check = _stage_checked(staging, args, mesh, marked, key, params, src, out)
+        # the summary's figures: Metro's exact report up to 100,000 vertices, beyond it the
+        # first-order estimate, so the report never costs more than the embedding
+        report = distortion_report(mesh, marked, progress=bar,
+                                   first_order_above=EMBED_REPORT_EXACT)  # fmt: skip
+        distortion = {k: v for k, v in report.items() if k != "mrms"}  # mrms: one of the rms_*
+        result = {
+            "input": str(src), "output": str(out), "key_fingerprint": key.fingerprint,
+            "vertices": mesh.n_vertices, "faces": mesh.n_faces, "embed_seconds": seconds,
+            "z": check.z, "p_value": check.p_value, "watermarked": check.watermarked,
+            **{f"distortion_{k}": v for k, v in distortion.items()},
+        }  # fmt: skip
+        if kept is not None:
+            result["attacked_z"] = kept.attacked()
+        if record_file is not None or args.json:
+            rec = sign_record(_make_record(result, staging.staged(out), params, key, method,
+                                           check, distortion), key)  # fmt: skip
+            result["record"] = rec
+            if record_file is not None:
+                staging.write_bytes(record_file, (json.dumps(rec, indent=2) + "\n").encode())
+                result["record_file"] = str(record_file)
+        if args.heatmap is not None:
+            from ..heatmap import displacement_heatmap
 
-        result["heatmap"] = str(displacement_heatmap(mesh, marked, args.heatmap, force=True))
+            displacement_heatmap(mesh, marked, staging.path(args.heatmap), force=True)
+            result["heatmap"] = str(args.heatmap)
+        staging.publish(force=args.force)  # the mesh, its record, the heatmap: all or none
     if args.json:
         print(json.dumps(result, indent=2))
     else:
@@ -129,30 +181,65 @@ def cmd_embed(args) -> int:
     return 0
 
 
-def _check_outputs(args, src: Path, out: Path) -> Path | None:
-    """Refuse outputs that exist (without ``--force``); returns the record's path, or None."""
+def _check_outputs(args, src: Path, out: Path, staging) -> Path | None:
+    """Check every path before the work: refuse outputs that exist (without ``--force``), a
+    heatmap path that is another file of the run or that matplotlib cannot write, folders
+    that are missing or not writable (``staging.prepare``). Returns the record's path, or
+    None with ``--no-record``."""
     from ..io import check_output_path, is_conversion
+    from ..record import record_path
 
     check_output_path(out, src, args.force)
-    if is_conversion(src, out):
-        print(f"meshmark: note: {src.suffix} -> {out.suffix}: writing a plain "
-              f"{out.suffix.lstrip('.').upper()} file (positions and triangles only)",
-              file=sys.stderr)
     record_file = None
     if not args.no_record:
-        from ..record import record_path
-
         record_file = record_path(out)
         if record_file.exists() and (not args.force or os.path.samefile(record_file, src)):
             raise OutputExistsError(f"{record_file}: the mark record exists (use --force to "
                                     "replace it, or --no-record)")
     if args.heatmap is not None:
-        from ..heatmap import require_matplotlib
-
-        require_matplotlib()
-        if args.heatmap.exists() and not args.force:
-            raise OutputExistsError(f"{args.heatmap}: exists (use --force to replace it)")
+        _check_heatmap(args, src, out, record_file)
+    staging.prepare([out] + ([args.heatmap] if args.heatmap is not None else []))
+    if is_conversion(src, out):
+        print(f"meshmark: note: {src.suffix} -> {out.suffix}: writing a plain "
+              f"{out.suffix.lstrip('.').upper()} file (positions and triangles only)",
+              file=sys.stderr)
+    stale = record_path(out)
+    if args.no_record and args.force and out.exists() and stale.exists():
+        warnings.warn(f"{stale} describes the file this embed replaces; it is left as it is, "
+                      "and detect will report it and not use it", UserWarning, stacklevel=2)
     return record_file
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    if os.path.realpath(a) == os.path.realpath(b):
+        return True
+    return a.exists() and b.exists() and os.path.samefile(a, b)
+
+
+def _check_heatmap(args, src: Path, out: Path, record_file: Path | None) -> None:
+    """``--heatmap``: its own new file, in an existing folder, of a format matplotlib writes."""
+    from ..heatmap import require_matplotlib
+
+    heatmap = args.heatmap
+    others = {"the output": out, "the input": src, "the mark record": record_file,
+              "the key file": getattr(args, "key_file", None)}  # fmt: skip
+    for what, other in others.items():
+        if other is not None and _same_file(heatmap, Path(other)):
+            raise MeshmarkError(f"--heatmap {heatmap}: that is {what}; give the image a name "
+                                f"of its own (e.g. {out.with_suffix('.png')})")  # fmt: skip
+    if heatmap.is_dir():
+        raise MeshmarkError(f"--heatmap {heatmap}: is a folder; name the image file")
+    if not heatmap.parent.is_dir():
+        raise MeshmarkError(f"--heatmap {heatmap}: folder {heatmap.parent} does not exist")
+    require_matplotlib()
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    kinds = FigureCanvasBase.get_supported_filetypes()
+    if heatmap.suffix.lower().lstrip(".") not in kinds:
+        raise MeshmarkError(f"--heatmap {heatmap}: not an image name matplotlib writes (it "
+                            f"writes {', '.join('.' + k for k in sorted(kinds))})")  # fmt: skip
+    if heatmap.exists() and not args.force:
+        raise OutputExistsError(f"--heatmap {heatmap}: exists (use --force to replace it)")
 
 
 def _embed_options(args, method: str, bar) -> dict:
@@ -167,11 +254,11 @@ def _embed_options(args, method: str, bar) -> dict:
     return {"progress": bar}
 
 
-def _write_checked(args, mesh, marked, key, params, src: Path, out: Path):
-    """Write ``marked`` to ``out``, self-checking the file read back; returns the check."""
+def _stage_checked(staging, args, mesh, marked, key, params, src: Path, out: Path):
+    """Stage ``marked`` as ``out``, self-checking the file read back; returns the check."""
     from ..embed import self_check
     from ..errors import MarkNotTakenError
-    from ..io import write_verified
+    from ..io.write import stage_verified
 
     check = None
 
@@ -182,25 +269,22 @@ def _write_checked(args, mesh, marked, key, params, src: Path, out: Path):
         except MarkNotTakenError as exc:
             raise MarkNotTakenError(f"{src}: {exc}; nothing written", exc.detection) from None
 
-    write_verified(marked, out, template=src, original=mesh, force=args.force,
+    stage_verified(staging, marked, out, template=src, original=mesh, force=args.force,
                    accept=check_written)  # fmt: skip
     return check
 
 
-def _add_record(result: dict, record_file: Path | None, params, key, method: str, check,
-                distortion: dict) -> None:  # fmt: skip
-    """Put the mark record in ``result`` and write it beside the output when asked to."""
+def _make_record(result: dict, staged_output: Path, params, key, method: str, check,
+                 distortion: dict) -> dict:  # fmt: skip
+    """The mark record (unsigned) of this embedding; the output hashed from its staged copy."""
     from .. import __version__
     from ..record import make_record
 
-    rec = make_record(params=params, key_fingerprint=key.fingerprint, method=method,
-                      input_path=result["input"], output_path=result["output"], z=check.z,
-                      p_value=check.p_value, n_intervals=check.n_intervals,
-                      version=__version__, distortion=distortion)  # fmt: skip
-    result["record"] = rec
-    if record_file is not None:
-        _write_text_new(record_file, json.dumps(rec, indent=2) + "\n")
-        result["record_file"] = str(record_file)
+    return make_record(params=params, key_fingerprint=key.fingerprint, method=method,
+                       input_path=result["input"], output_path=result["output"], z=check.z,
+                       p_value=check.p_value, n_intervals=check.n_intervals,
+                       version=__version__, distortion=distortion,
+                       output_file=staged_output)  # fmt: skip
 
 
 def _print_summary(args, key, mesh, out: Path, seconds: float, check, report: dict,
@@ -235,13 +319,3 @@ def _print_attacked(attacked: dict, params) -> None:
         print(f"  note: below the detection level z {level:.2f} (p {params.alpha:g}) after "
               f"{', '.join(weak)}: the mark may not survive them; a larger --max-mrms "
               "makes it stronger (try twice the budget)")  # fmt: skip
-
-
-def _write_text_new(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file beside it (no partial file)."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
