@@ -11,6 +11,7 @@ __all__ = [
     "MeshGeometryError",
     "MeshmarkError",
     "MissingExtraError",
+    "NotAMeshError",
     "OutputExistsError",
     "SecretError",
     "WriteVerificationError",
@@ -27,6 +28,10 @@ class MeshFormatError(MeshmarkError):
 
 class MeshGeometryError(MeshmarkError):
     """A mesh has unusable geometry: NaN/Inf, no faces, too few vertices, all points equal."""
+
+
+class NotAMeshError(MeshmarkError, TypeError):
+    """Something other than a ``Mesh`` of arrays was given (a ``trimesh.Trimesh``, a list)."""
 
 
 class SecretError(MeshmarkError):

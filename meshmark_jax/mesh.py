@@ -9,12 +9,13 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .errors import MeshGeometryError
+from .errors import MeshGeometryError, NotAMeshError
 
 __all__ = [
     "make_mesh",
     "merge_duplicate_positions",
     "Mesh",
+    "require_mesh",
     "triangle_areas",
     "validate_mesh",
     "vertex_areas",
@@ -62,13 +63,44 @@ def make_mesh(vertices, faces, *, check: bool = True) -> Mesh:
     return Mesh(v, f)
 
 
+def _kind(value) -> str:
+    """``trimesh.Trimesh``, ``list``, ``numpy.ndarray of shape (n, 3)``: what was given."""
+    cls = type(value)
+    package = cls.__module__.split(".")[0]
+    name = cls.__qualname__ if package == "builtins" else f"{package}.{cls.__qualname__}"
+    shape = getattr(value, "shape", None)
+    return f"{name} of shape {tuple(shape)}" if shape is not None else name
+
+
+def require_mesh(mesh) -> None:
+    """Raise ``NotAMeshError`` unless ``mesh`` is a ``Mesh`` of ``(n, 3)`` and ``(f, 3)`` arrays.
+
+    The first check of ``validate_mesh``, so of ``embed``, ``detect`` and ``detect_many``: a
+    ``trimesh.Trimesh``, a list or a bare array is named, with the two ways to a ``Mesh``.
+    """
+    ways = "mm.make_mesh(vertices, faces) builds one from arrays, mm.load_mesh(path) reads a file"
+    if not isinstance(mesh, Mesh):
+        if hasattr(mesh, "vertices") and hasattr(mesh, "faces"):
+            ways = ("convert it with mm.make_mesh(m.vertices, m.faces), or read the file with "
+                    "mm.load_mesh(path)")  # fmt: skip
+        raise NotAMeshError(f"expected a meshmark_jax Mesh (mm.Mesh), got {_kind(mesh)}: {ways}")
+    for field, rows in (("vertices", "n"), ("faces", "f")):
+        value = getattr(mesh, field)
+        shape = getattr(value, "shape", None)
+        if shape is None or not hasattr(value, "dtype") or len(shape) != 2 or shape[1] != 3:
+            raise NotAMeshError(f"Mesh.{field} must be an ({rows}, 3) array, got {_kind(value)}: "
+                                f"{ways}")  # fmt: skip
+
+
 def validate_mesh(mesh: Mesh) -> None:
     """Raise ``MeshGeometryError`` if a mesh cannot be watermarked or analysed.
 
-    Checks, in order: some vertices, finite coordinates, a finite non-zero extent, some
+    Checks, in order: a ``Mesh`` of ``(n, 3)`` and ``(f, 3)`` arrays (``require_mesh``, else
+    ``NotAMeshError``), some vertices, finite coordinates, a finite non-zero extent, some
     faces, face indices in range, and a non-zero total surface area (collinear points and
     all-degenerate faces have none, so no canonical frame exists).
     """
+    require_mesh(mesh)
     v, f = mesh.vertices, mesh.faces
     if v.shape[0] == 0:
         raise MeshGeometryError("mesh has no vertices")
