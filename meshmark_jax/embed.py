@@ -103,10 +103,12 @@ def self_check(marked: Mesh, key: Key | str | bytes | int, params: Params | None
 def _advice(params: Params) -> str:
     wider = round(min(2 * params.t_deg, 5.0), 2)
     return (
-        f"What may work: wider intervals, which hold more vertices each (Params(t_deg={wider})"
-        f", CLI --t-deg {wider}; detection must use the same setting, which the CLI's mark "
-        "record keeps), method='optimized' (it chooses which vertices to move; CLI --method "
-        "optimized), or more passes (Params(passes=8)); check=False returns the "
+        f"What may work: wider intervals, which hold more vertices each (CLI --t-deg {wider}, "
+        f"library Params(t_deg={wider}); detection must use the same setting, which the CLI's "
+        "mark record keeps); the optimiser, which chooses which vertices to move (CLI --method "
+        "optimized, then a larger budget such as --max-mrms 0.02 if the mark still does not "
+        "take; library method='optimized', config=OptimizeConfig(max_mrms=0.02)); in the "
+        "library only, more rule passes (Params(passes=8)) or check=False, which returns the "
         "mesh anyway"
     )
 
