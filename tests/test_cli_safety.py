@@ -257,3 +257,60 @@ def test_a_record_with_a_bad_setting_is_one_line(tmp_path, marked, capsys):
     assert main(["detect", str(marked), "--key", SECRET, "--record", str(bad)]) == 2
     err = _errors(capsys)
     assert len(err) == 1 and "t_deg" in err[0] and str(bad) in err[0]
+
+
+# --- the transaction itself (io.write.Staging)
+
+
+def test_staging_publishes_all_or_nothing(tmp_path):
+    from meshmark_jax.errors import OutputExistsError
+    from meshmark_jax.io.write import Staging
+
+    a, b = tmp_path / "a.obj", tmp_path / "a.obj.mark.json"
+    with Staging() as first, Staging() as second:
+        first.write_bytes(a, b"first mesh")
+        first.write_bytes(b, b"first record")
+        second.write_bytes(a, b"second mesh")
+        second.write_bytes(b, b"second record")
+        first.publish()
+        with pytest.raises(OutputExistsError, match="a.obj: exists"):
+            second.publish()  # the loser of the race publishes nothing
+    assert a.read_bytes() == b"first mesh" and b.read_bytes() == b"first record"
+    assert _names(tmp_path) == ["a.obj", "a.obj.mark.json"]  # staging folders gone
+
+
+def test_staging_takes_back_what_it_published(tmp_path):
+    from meshmark_jax.errors import OutputExistsError
+    from meshmark_jax.io.write import Staging
+
+    mesh, record = tmp_path / "m.obj", tmp_path / "m.obj.mark.json"
+    record.write_bytes(b"someone's record")
+    with Staging() as staging:
+        staging.write_bytes(mesh, b"mesh")
+        staging.write_bytes(record, b"record")
+        with pytest.raises(OutputExistsError, match="mark.json: exists"):
+            staging.publish()
+    assert _names(tmp_path) == ["m.obj.mark.json"] and record.read_bytes() == b"someone's record"
+    # forced, a failure restores the file it replaced
+    mesh.write_bytes(b"old mesh")
+    (tmp_path / "folder").mkdir()
+    with Staging() as staging:
+        staging.write_bytes(mesh, b"new mesh")
+        staging.write_bytes(tmp_path / "folder", b"cannot replace a folder")
+        with pytest.raises(mm.errors.MeshFormatError, match="folder"):
+            staging.publish(force=True)
+    assert mesh.read_bytes() == b"old mesh"
+    assert _names(tmp_path) == ["folder", "m.obj", "m.obj.mark.json"]
+
+
+def test_staging_files_follow_the_umask(tmp_path):
+    from meshmark_jax.io.write import Staging
+
+    old = os.umask(0o027)
+    try:
+        with Staging() as staging:
+            staging.write_bytes(tmp_path / "x.obj", b"x")
+            staging.publish()
+    finally:
+        os.umask(old)
+    assert (tmp_path / "x.obj").stat().st_mode & 0o777 == 0o640

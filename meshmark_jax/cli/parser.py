@@ -107,8 +107,11 @@ def _add_detect(sub) -> None:
                    help="exit with status 1 when the mark is not detected")
     _add_search_arg(p)
     p.add_argument("--record", type=Path, metavar="RECORD",
-                   help="mark record written by 'meshmark embed' (default: FILE.mark.json "
-                   "beside FILE, when there is one): detect with its settings")
+                   help="mark record written by 'meshmark embed': detect with its settings "
+                   "(never its alpha). Default: FILE.mark.json beside FILE, used only when "
+                   "its MAC verifies with the key and its hash is FILE's; named here, it is "
+                   "also used for a changed copy or when unsigned (0.1.0), with a warning, "
+                   "and refused when it fails the MAC")
     p.add_argument("--no-record", action="store_true",
                    help="ignore a FILE.mark.json beside FILE")
     p.set_defaults(func=cmd_detect)
