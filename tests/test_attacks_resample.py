@@ -179,3 +179,21 @@ def test_upsample_is_trilinear():
     fine = resample._upsample(grid)
     x, y, z = np.meshgrid(*[np.linspace(0, 1, 3)] * 3, indexing="ij")
     np.testing.assert_allclose(fine, 4 * x + 2 * y + z)
+
+
+def test_sdf_extract_reads_an_inward_facing_mesh_as_the_same_solid(spot):
+    pytest.importorskip("gpytoolbox")
+    pytest.importorskip("skimage")
+    inward = Mesh(spot.vertices.copy(), spot.faces[:, ::-1].copy())
+    out = resample.sdf_extract(inward, 32)
+    same = resample.sdf_extract(spot, 32)
+    assert out.n_vertices == same.n_vertices
+    np.testing.assert_allclose(np.sort(out.vertices, axis=0), np.sort(same.vertices, axis=0))
+
+
+def test_sdf_extract_of_an_open_patch_without_inside_is_refused():
+    pytest.importorskip("gpytoolbox")
+    pytest.importorskip("skimage")
+    square = make_mesh([[0.0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], [[0, 1, 2], [0, 2, 3]])
+    with pytest.raises(MeshmarkError, match="no inside"):
+        resample.sdf_extract(square, 16)

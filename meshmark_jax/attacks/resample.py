@@ -182,8 +182,9 @@ def rescan(
 
 class _SignedDistance:
     """Signed distance to a triangle mesh: exact distance (AABB tree), sign from the fast
-    generalised winding number (inside where it exceeds 1/2, so an open mesh is closed
-    across its holes)."""
+    generalised winding number (inside where its magnitude exceeds 1/2, so an open mesh is
+    closed across its holes, and a mesh whose faces all point inwards, winding -1 inside,
+    is read as the same solid)."""
 
     def __init__(self, mesh: Mesh, gpy):
         self.vertices = np.asarray(mesh.vertices, np.float64)
@@ -195,7 +196,7 @@ class _SignedDistance:
     def __call__(self, points: np.ndarray) -> np.ndarray:
         gpy, v, f = self.gpy, self.vertices, self.faces
         sq, _, _ = gpy.squared_distance(points, v, f, use_cpp=True, cpp_aabb=self.tree)
-        inside = gpy.fast_winding_number(points, v, f, fwn_bvh=self.bvh) > 0.5
+        inside = np.abs(gpy.fast_winding_number(points, v, f, fwn_bvh=self.bvh)) > 0.5
         return np.where(inside, -1.0, 1.0) * np.sqrt(np.maximum(sq, 0.0))
 
 
@@ -308,6 +309,11 @@ def sdf_extract(mesh: Mesh, resolution: int = 256) -> Mesh:
     cells = np.ceil(((hi - lo) + 2 * _GRID_PAD_CELLS * step) / coarse).astype(int)
     origin = 0.5 * (lo + hi) - 0.5 * coarse * cells
     values = _narrow_band_grid(_SignedDistance(mesh, gpy), origin, cells, levels, step)
+    if not (values.min() < 0.0 < values.max()):
+        raise MeshGeometryError(
+            f"sdf_extract(resolution={resolution}): the winding number finds no inside (a mesh "
+            "without volume, or one thinner than a grid cell everywhere)"
+        )
     spacing = (step, step, step)
     verts, faces, _, _ = marching_cubes(values.astype(np.float32), level=0.0, spacing=spacing,
                                         allow_degenerate=False)  # fmt: skip
