@@ -209,8 +209,8 @@ class ExperimentResult:
                 f"{_num(s['axis_drift_deg_mean'], 3):>6}"
             )
         c = self.config
-        lines.append("TPR@1e-6: share of correct keys at p <= 1e-6 (the detector's calibrated "
-                     "bound); the Gaussian-fit extrapolation is tpr_at_1e-6_gauss in summary.csv")
+        lines.append("TPR@1e-6: correct keys at p <= 1e-6, the calibrated bound (the Gaussian "
+                     "fit's figure: summary.csv)")
         lines.append(f"{c['n_keys']} keys on {c['mesh']} ({c['n_vertices']} vertices), "
                      f"embedding MRMS {_num(self.summary[0]['embed_mrms_pct_mean'], 5)} % "
                      f"(mean of {c['mrms_measured']} keys), wall {c['wall_s']:.1f} s "
