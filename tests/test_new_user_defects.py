@@ -156,10 +156,13 @@ def _result(z_right, z_wrong, alpha=1e-6):
 
 
 def _table_row(result):
-    lines = result.table().splitlines()
-    head = lines[0].split()
-    row = lines[2].split()[2:]  # "quadric 70" is two words
-    return dict(zip(head[1:], row, strict=False))
+    """The first level's printed figures by column name (columns are right-aligned)."""
+    head, _, row = result.table().splitlines()[:3]
+    out = {}
+    for name in ("det", "FA", "TPR@1e-6"):
+        end = head.index(name) + len(name)
+        out[name] = row[:end].split()[-1]
+    return out
 
 
 def test_experiment_table_tpr_does_not_contradict_the_detection_rate():
