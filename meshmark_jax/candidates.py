@@ -8,9 +8,9 @@ the surface with every triangle far longer than the mesh's typical ones left out
 
 A scene (several models in one mesh) hides a marked model that is not its largest part the
 same way. ``part_candidates`` adds each sizeable connected component and each group of
-components that belong together (bounding boxes within ``GROUP_GAP`` of each other: a model
-may itself be several components), the largest ``MAX_PART_CANDIDATES`` of them, each named
-by where it lies, so that the detection says which part carries the mark.
+components that belong together (bounding boxes that overlap, or lie within ``GROUP_GAP`` of
+each other: a model may itself be several components), the largest ``MAX_PART_CANDIDATES``
+of them, each named by where it lies, so that the detection says which part is marked.
 
 Each candidate is decided by the mesh alone (never by a key), so given the mesh its p-value
 is exact, and ``combine_p`` makes the multiple test exact too (``search`` explains the
@@ -82,7 +82,9 @@ LOCAL_TRIM_FACTOR = 8.0
 #: at 590 V; ``benchmarks/RESULTS-scenes.md``): a part under 500 cannot carry a detectable mark.
 MIN_PART_VERTICES = 500
 #: Components whose bounding boxes lie within GROUP_GAP x the smaller box's diagonal of each
-#: other belong to one group (single linkage): a model made of several components.
+#: other belong to one group (single linkage): a model made of several components. Groups of
+#: overlapping (or touching) boxes are candidates too: in a packed scene the near groups join
+#: neighbouring models, the overlapping ones keep a model's parts apart from its neighbours.
 GROUP_GAP = 0.1
 #: Only the largest GROUP_MAX_COMPONENTS components are grouped (the gaps are pairwise).
 GROUP_MAX_COMPONENTS = 256
@@ -185,19 +187,20 @@ def robust_candidates(vertices: np.ndarray, faces: np.ndarray) -> list[FrameCand
     return out
 
 
-def component_groups(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+def component_groups(lo: np.ndarray, hi: np.ndarray, gap_factor: float = GROUP_GAP) -> np.ndarray:
     """Group of each component by single linkage on bounding-box gaps, ``(k,) int64``.
 
     Two components are linked when the gap between their boxes (0 where they overlap) is at
-    most ``GROUP_GAP`` times the smaller box's diagonal; groups are numbered by size.
+    most ``gap_factor`` times the smaller box's diagonal; groups are numbered by size.
 
     Args:
         lo, hi: ``(k, 3)`` each component's bounding box.
+        gap_factor: ``GROUP_GAP``, or 0 for overlapping (or touching) boxes only.
     """
     diag = np.linalg.norm(hi - lo, axis=1)
     apart = np.maximum(lo[None] - hi[:, None], lo[:, None] - hi[None]).clip(min=0.0)
     gap = np.linalg.norm(apart, axis=2)  # (k, k)
-    i, j = np.nonzero(np.triu(gap <= GROUP_GAP * np.minimum(diag[None], diag[:, None]), 1))
+    i, j = np.nonzero(np.triu(gap <= gap_factor * np.minimum(diag[None], diag[:, None]), 1))
     return component_labels(lo.shape[0], np.stack([i, j, j], axis=1))
 
 
@@ -207,9 +210,9 @@ def part_candidates(
     """The scene's parts: sizeable components and groups of components, largest first.
 
     A part is tested when it holds at least ``MIN_PART_VERTICES`` vertices, a group when it
-    joins two components or more (``component_groups``); the largest ``MAX_PART_CANDIDATES``
-    are kept. A mesh with one sizeable component and nothing near it has no parts: its
-    largest component is already the ``"largest"`` candidate.
+    joins two components or more (``component_groups``: boxes that overlap, and boxes within
+    ``GROUP_GAP``); the largest ``MAX_PART_CANDIDATES`` are kept. A single sizeable
+    component is not a part (it is the ``"largest"`` candidate already).
 
     Args:
         vertices: ``(n, 3)`` positions (the names give the parts' centres in them).
@@ -234,14 +237,16 @@ def part_candidates(
     np.minimum.at(lo, vslot[keep], v[keep])
     np.maximum.at(hi, vslot[keep], v[keep])
     sizes = np.bincount(vslot[keep], minlength=comps.size)
-    group = component_groups(lo, hi)
     sizeable = np.nonzero(sizes >= MIN_PART_VERTICES)[0]
     # one sizeable component alone is the "largest" candidate already
     parts = [(int(sizes[c]), [int(c)]) for c in sizeable] if sizeable.size > 1 else []
-    for g in np.unique(group):
-        members = np.nonzero(group == g)[0]
-        if members.size >= 2 and sizes[members].sum() >= MIN_PART_VERTICES:
-            parts.append((int(sizes[members].sum()), members.tolist()))
+    for gap_factor in (0.0, GROUP_GAP):
+        group = component_groups(lo, hi, gap_factor)
+        for g in np.unique(group):
+            members = np.nonzero(group == g)[0].tolist()
+            count = int(sizes[members].sum())
+            if len(members) >= 2 and count >= MIN_PART_VERTICES and (count, members) not in parts:
+                parts.append((count, members))
     parts = sorted(parts, key=lambda part: -part[0])[:MAX_PART_CANDIDATES]
     out = []
     for count, members in parts:

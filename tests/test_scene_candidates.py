@@ -75,12 +75,20 @@ def test_unmarked_scene_is_not_detected(spot, beside):
     assert np.mean(batch.p_value <= 0.05) <= 0.05 + 3 * np.sqrt(0.05 * 0.95 / 200)
 
 
-def test_a_model_of_two_components_is_found_as_a_group(spot):
+@pytest.mark.parametrize("gap", [1.0, 0.02], ids=["apart", "packed"])
+def test_a_model_of_two_components_is_found_as_a_group(spot, gap):
     centre, diag = extent(spot)
     # a small ball on spot's back: one model, two components, marked as one
     ball = ellipsoid(0.25 * diag, centre + [0.0, 0.25 * diag, 0.0], subdivisions=3)
     model = mm.embed(merged(spot, ball), KEY)
-    scene = merged(ellipsoid(1.5 * diag, centre + [2.0 * diag, 0.0, 0.0]), model)
+    lo, hi = model.vertices.min(axis=0), model.vertices.max(axis=0)
+    other = ellipsoid(1.5 * diag, [0.0, 0.0, 0.0])
+    width = np.ptp(other.vertices[:, 0])
+    # the larger model's box ``gap`` x spot's diagonal beside the model's box (0.02: the
+    # near groups join the two models, the overlapping ones keep spot and its ball)
+    other = other._replace(vertices=other.vertices + [hi[0] + gap * diag + width / 2,
+                                                      0.5 * (lo[1] + hi[1]), 0.0])  # fmt: skip
+    scene = merged(other, model)
     found = mm.detect(scene, KEY)
     assert found.watermarked
     assert found.frame.startswith("group of 2 components (2, 3): 3,572 vertices")
@@ -98,6 +106,8 @@ def test_component_groups_link_boxes_closer_than_the_gap():
     far = lo.copy()
     far[1, 0] = 1.0 + 1.01 * gap
     assert component_groups(far, far + 1.0)[0] != component_groups(far, far + 1.0)[1]
+    overlapping = component_groups(lo, hi, 0.0)  # boxes that overlap (or touch) only
+    assert overlapping[0] != overlapping[1] and overlapping[2] == overlapping[3]
 
 
 def test_small_parts_are_left_out_and_the_parts_are_capped(spot):
