@@ -1,25 +1,12 @@
-"""Keys and the interval schedule (sec. 3.2), with versioned uniform streams.
+"""Keys and the interval schedule (sec. 3.2).
 
 A ``Key`` holds 32 bytes of key material. Passphrases are stretched with scrypt (a slow,
 memory-hard standard KDF), so guessing passphrases to find and strip a mark is expensive;
 32 raw bytes are used as they are. The schedule never uses ``jax.random`` (whose streams
 have changed between JAX releases) but a stream of uniform doubles in [0, 1) fixed forever
-for each schedule version (``Params.schedule``):
-
-- ``"v2"`` (the default from release 0.2.0): one extendable-output call per key,
-
-      bytes = SHAKE-256(b"meshmark-jax/schedule/v2" || material)   (FIPS 202)
-      u_k = (bytes[8k : 8k + 8] read as a big-endian uint64) >> 11, divided by 2**53
-
-  An XOF's output is a prefix of any longer output of the same input, so a key whose
-  schedule needs more uniforms gets the same first ones.
-- ``"v1"`` (release 0.1.0, kept so that its marks stay detectable): one HMAC per uniform,
-
-      u_k = (first 8 bytes of HMAC-SHA256(material, b"meshmark-jax/schedule/v1" || k_be64))
-            >> 11, divided by 2**53
-
-  about 880 SHA-256 compressions per key, 11x slower than v2 on a CPU without SHA
-  instructions.
+for each schedule version (``Params.schedule``, defined in ``streams``): ``"v2"``, one
+SHAKE-256 call per key, the default from release 0.2.0; ``"v1"``, one HMAC-SHA256 per
+uniform, the stream of release 0.1.0, kept so that its marks stay detectable.
 
 The schedule draws from the stream in this order: the start theta^k(1) = eps u_0; then for
 each step m a label w(m) = +1 if u < 1/2 else -1, and a gap theta_1(m) = eps u. The labelled
@@ -35,13 +22,11 @@ step-by-step construction.
 from __future__ import annotations
 
 import hashlib
-import hmac
 import math
 import os
 import secrets
 import unicodedata
 import weakref
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import NamedTuple
@@ -50,6 +35,7 @@ import numpy as np
 
 from .errors import SecretError
 from .params import Params
+from .streams import SCHEDULE_DOMAIN, SCHEDULE_DOMAINS, uniforms
 
 __all__ = [
     "KEY_FILE_HEADER",
@@ -65,10 +51,6 @@ __all__ = [
     "uniform_stream",
 ]
 
-#: The domain string of each schedule version's stream (``Params.schedule``).
-SCHEDULE_DOMAINS = {"v1": b"meshmark-jax/schedule/v1", "v2": b"meshmark-jax/schedule/v2"}
-#: Release 0.1.0's name for the v1 domain.
-SCHEDULE_DOMAIN = SCHEDULE_DOMAINS["v1"]
 SCRYPT_SALT = b"meshmark-jax/passphrase/v1"
 SCRYPT_N, SCRYPT_R, SCRYPT_P = 2**15, 8, 1
 KEY_FILE_HEADER = "meshmark-key-v1"
@@ -177,69 +159,9 @@ def uniform_stream(key: Key, count: int, version: str = "v2") -> np.ndarray:
     return uniform_streams([key], count, version)[0]
 
 
-def _hmac_words(material: bytes, count: int) -> np.ndarray:
-    """Stream v1's words: the first 8 digest bytes of
-    HMAC-SHA256(material, b"meshmark-jax/schedule/v1" || k_be64), k = 0 .. count - 1,
-    as ``(count,) >u8``.
-
-    PBKDF2-HMAC-SHA256 with one iteration is, block by block, T_i = HMAC(P, S || INT_be32(i))
-    for i = 1, 2, ... (RFC 8018, sec. 5.2), so with S = the domain || 4 zero bytes one
-    C call returns the stream from k = 1 on; k = 0 is one plain HMAC.
-    """
-    if count <= 0:
-        return np.empty(0, ">u8")
-    domain = SCHEDULE_DOMAINS["v1"]
-    raw = hmac.new(material, domain + bytes(8), "sha256").digest()
-    if count > 1:
-        raw += hashlib.pbkdf2_hmac("sha256", material, domain + bytes(4), 1,
-                                   dklen=32 * (count - 1))  # fmt: skip
-    return np.frombuffer(raw, ">u8").reshape(count, 4)[:, 0]
-
-
-#: Keys from which stream v1 hashes on several threads (hashlib releases the GIL).
-THREADED_KEYS = 64
-
-
-def _words_v1(materials: list[bytes], count: int) -> np.ndarray:
-    """Stream v1's words of many keys, ``(K, count) uint64`` (one PBKDF2 call per key)."""
-    out = np.empty((len(materials), count), np.uint64)
-
-    def fill(rows: range) -> None:
-        for i in rows:
-            out[i] = _hmac_words(materials[i], count)
-
-    workers = min(4, os.cpu_count() or 1) if len(materials) >= THREADED_KEYS else 1
-    if workers == 1:
-        fill(range(len(materials)))
-    else:
-        step = -(-len(materials) // workers)
-        with ThreadPoolExecutor(max_workers=workers) as pool:
-            list(pool.map(fill, [range(s, min(s + step, len(materials)))
-                                 for s in range(0, len(materials), step)]))  # fmt: skip
-    return out
-
-
-def _words_v2(materials: list[bytes], count: int) -> np.ndarray:
-    """Stream v2's words of many keys, ``(K, count) uint64``: one SHAKE-256 call per key,
-    all outputs joined and read as big-endian words in one NumPy call."""
-    domain = SCHEDULE_DOMAINS["v2"]
-    raw = b"".join([hashlib.shake_256(domain + m).digest(8 * count) for m in materials])
-    return np.frombuffer(raw, ">u8").reshape(len(materials), count).astype(np.uint64)
-
-
-_WORDS = {"v1": _words_v1, "v2": _words_v2}
-
-
 def uniform_streams(keys, count: int, version: str = "v2") -> np.ndarray:
-    """``uniform_stream`` of many keys, ``(K, count) float64``."""
-    if version not in _WORDS:
-        raise SecretError(f"unknown schedule version {version!r} (known: {', '.join(_WORDS)})")
-    materials = [Key.from_secret(k).material for k in keys]
-    count = max(int(count), 0)
-    if not materials or count == 0:
-        return np.empty((len(materials), count), np.float64)
-    words = _WORDS[version](materials, count)
-    return (words >> np.uint64(11)) * 2.0**-53
+    """``uniform_stream`` of many keys, ``(K, count) float64`` (``streams.uniforms``)."""
+    return uniforms([Key.from_secret(k).material for k in keys], count, version)
 
 
 def _boundaries(u: np.ndarray, params: Params) -> np.ndarray:

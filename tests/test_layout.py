@@ -12,8 +12,8 @@ import pytest
 PACKAGE = Path(__file__).resolve().parents[1] / "meshmark_jax"
 #: The detection path: everything ``detect`` needs. None of it may reach the studies, the
 #: optimiser, the attacks, the distortion metrics or the command line.
-DETECTION_PATH = ("analysis", "frame", "operator", "keys", "padding", "statistics", "score",
-                  "soft", "batched", "search", "detect")  # fmt: skip
+DETECTION_PATH = ("analysis", "frame", "operator", "keys", "streams", "padding", "statistics",
+                  "score", "soft", "batched", "search", "detect")  # fmt: skip
 FORBIDDEN = ("evaluation", "optimize", "optimize_problem", "attack_maps", "attacks", "metrics",
              "proximity", "heatmap", "cli", "scan", "experiment", "plots")  # fmt: skip
 #: Longest package file and function (lines, docstrings included).
