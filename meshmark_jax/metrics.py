@@ -102,7 +102,7 @@ def sample_surface(
         bary = np.stack([1 - s, s * (1 - r2), s * r2], axis=1)
         parts.append(np.einsum("mk,mkd->md", bary, corners[face]))
     if include_vertices:
-        parts.append(mesh.vertices[np.unique(mesh.faces)])
+        parts.append(mesh.vertices[np.flatnonzero(np.bincount(mesh.faces.ravel()))])
     if not parts:
         raise MeshGeometryError("mesh has zero area and include_vertices=False: nothing to sample")
     return np.concatenate(parts, axis=0)
@@ -273,11 +273,10 @@ def distortion_report(
     (``None``: never), meshes with the same faces get ``first_order_rms`` (seconds, not
     minutes, at millions of vertices) and Hausdorff's upper bound ``max_displacement``.
     ``max_seconds`` (``None``: no limit) bounds the surface figures' time: each side measures
-    its samples in a seeded random order until its share of the budget (half, then the rest)
-    is spent; a side cut short makes meshes with the same faces fall back to
-    ``first_order_rms``, others to the measured subset (``"metro-sampled"``). SNR and
-    displacement are exact, ``nan`` when the vertex counts differ. ``progress``
-    receives a ``progress.Progress("distortion", i, 2)`` after each direction.
+    its samples in a seeded random order until its share (half, then the rest) is spent; a
+    side cut short gives meshes with the same faces ``first_order_rms``, others the measured
+    subset (``"metro-sampled"``). SNR and displacement are exact, ``nan`` when the vertex
+    counts differ. ``progress`` gets ``progress.Progress("distortion", i, 2)`` per direction.
 
     Returns:
         dict with keys ``mrms_pct``, ``mrms``, ``rms_a_to_b``, ``rms_b_to_a`` (absolute),
@@ -305,7 +304,7 @@ def distortion_report(
 def _surface_figures(original, modified, n_samples, seed, max_vertices, first_order_above,
                      max_seconds, progress):  # fmt: skip
     """Both one-sided RMS, Hausdorff, vertices measured per side and the method's name."""
-    used = np.unique(original.faces)
+    used = np.flatnonzero(np.bincount(original.faces.ravel()))  # np.unique, 20x faster
     start = time.perf_counter()
     budget = math.inf if max_seconds is None else max(float(max_seconds), 0.0)
     same = _same_faces(original, modified)
@@ -320,7 +319,8 @@ def _surface_figures(original, modified, n_samples, seed, max_vertices, first_or
         out = (*first_order_rms(original, modified, n_samples, used=used),
                max_displacement(original, modified), 0, "first-order")  # fmt: skip
     else:
-        exact = ab[2] == used.size and ba[2] == int(np.unique(modified.faces).size)
+        n_modified = np.count_nonzero(np.bincount(modified.faces.ravel()))
+        exact = ab[2] == used.size and ba[2] == n_modified
         out = (ab[0], ba[0], max(ab[1], ba[1]), int(max(ab[2], ba[2])),
                "metro" if exact and ab[3] and ba[3] else "metro-sampled")  # fmt: skip
     if progress is not None:
@@ -382,7 +382,7 @@ def _one_side(source: Mesh, target: Mesh, n_samples: int, seed: int, max_vertice
     random subset weighted to stand for all; the samples go in a seeded random order, so
     those measured before ``deadline`` (a ``time.perf_counter`` reading) are a random subset."""
     points = sample_surface(source, n_samples, seed)  # area samples, then the used vertices
-    n_used = int(np.unique(source.faces).size)
+    n_used = int(np.count_nonzero(np.bincount(source.faces.ravel())))
     n_area = points.shape[0] - n_used
     weight, keep = 1.0, n_used
     if max_vertices is not None and n_used > int(max_vertices):
