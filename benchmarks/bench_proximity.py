@@ -16,6 +16,9 @@ embeds (rule, key 1; compile included, as in a fresh ``meshmark embed``), then t
 * the largest difference of the two methods' distances on the same points, and of the report's
   figures (MRMS, Hausdorff).
 
+``cli-scene`` runs ``meshmark embed`` on the scene as a two-node glTF file (wall and CPU
+seconds of the whole command, report included; the issue's target is <= 30 s).
+
 ``nested`` is the tree's own slow case: a unit sphere (``icosphere(6)``) against itself plus a
 tiny sphere (``icosphere(5)``, radius 0.01) at its centre, whose 10k samples are equidistant
 from every triangle of the big one. Its report is timed with ``max_seconds=NESTED_BUDGET_S``
@@ -42,7 +45,8 @@ SHARED = ROOT.parent / "shared" / "meshes"
 OLD_COMMIT = "ba1a630"  # the last proximity.py with the anchor KD-tree
 SCENE = "scene"
 NESTED = "nested"
-DEFAULT_CASES = (SCENE, "stanford-bunny.obj", "horse.ply", "igea.ply", NESTED)
+CLI_SCENE = "cli-scene"
+DEFAULT_CASES = (CLI_SCENE, SCENE, "stanford-bunny.obj", "horse.ply", "igea.ply", NESTED)
 NESTED_BUDGET_S = 10.0
 #: On the scene the old search is timed on this many samples of each kind per side.
 OLD_SUBSET = 300
@@ -141,32 +145,71 @@ def bench_nested() -> dict:
             "unbounded_nested_side_extrapolated_s": unbounded, "load": _load()}  # fmt: skip
 
 
+def bench_cli_scene() -> dict:
+    """``meshmark embed`` of the scene as a two-node glTF file, in a fresh process."""
+    import resource
+    import shutil
+    import tempfile
+
+    import trimesh
+
+    big = trimesh.creation.icosphere(subdivisions=6)
+    big.apply_scale(100.0)
+    tiny = trimesh.creation.icosphere(subdivisions=5)
+    tiny.apply_scale(0.5)
+    tiny.apply_translation((300.0, 0.0, 0.0))
+    scene = trimesh.Scene()
+    scene.add_geometry(big, node_name="big")
+    scene.add_geometry(tiny, node_name="tiny")
+    with tempfile.TemporaryDirectory() as folder:
+        src = Path(folder) / "scene.glb"
+        scene.export(src)
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        t0 = time.perf_counter()
+        res = subprocess.run([shutil.which("meshmark") or "meshmark", "embed", str(src),
+                              str(Path(folder) / "out.glb"), "--key", "7", "--json"],
+                             capture_output=True, text=True, timeout=600)  # fmt: skip
+        wall = time.perf_counter() - t0
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    out = json.loads(res.stdout) if res.returncode == 0 else {}
+    return {"case": CLI_SCENE, "returncode": res.returncode, "wall_s": wall,
+            "cpu_s": after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime,
+            "embed_seconds": out.get("embed_seconds"), "method": out.get("distortion_method"),
+            "stderr_tail": res.stderr[-300:] if res.returncode else "",
+            "load": _load()}  # fmt: skip
+
+
 def bench_case(name: str, repeats: int, old) -> dict:
     import meshmark_jax as mm
     from meshmark_jax import metrics
 
     if name == NESTED:
         return bench_nested()
+    if name == CLI_SCENE:
+        return bench_cli_scene()
     mesh = scene_mesh() if name == SCENE else mm.load_mesh(SHARED / name)
     t0 = time.perf_counter()
     marked = mm.embed(mesh, 1, check=False)
     embed_s = time.perf_counter() - t0
-    times, report = [], None
+    times, cpu, report = [], [], None
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         report = metrics.distortion_report(mesh, marked)
         times.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
     row = {"case": name, "vertices": mesh.n_vertices, "faces": mesh.n_faces,
            "embed_s_with_compile": embed_s, "new_report_s": statistics.median(times),
-           "new_report_runs_s": times, "method": report["method"],
+           "new_report_runs_s": times, "new_report_cpu_s": statistics.median(cpu),
+           "method": report["method"],
            "new_mrms": report["mrms"], "new_hausdorff": report["hausdorff"],
            "load": _load()}  # fmt: skip
     if name == SCENE:
         row.update(old_scene_seconds(old, mesh, marked, metrics))
         return row
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     before = old_report(old, mesh, marked, metrics)
-    row.update({"old_report_s": time.perf_counter() - t0, "old_mrms": before["mrms"],
+    row.update({"old_report_s": time.perf_counter() - t0,
+                "old_report_cpu_s": time.process_time() - c0, "old_mrms": before["mrms"],
                 "old_hausdorff": before["hausdorff"],
                 "mrms_rel_diff": abs(report["mrms"] / before["mrms"] - 1),
                 "hausdorff_rel_diff": abs(report["hausdorff"] / before["hausdorff"] - 1),

@@ -39,7 +39,7 @@ __all__ = [
     "surface_distance",
 ]
 
-_FIRST_CHUNK = 256  # points in the first timed chunk: small, so a slow query shows up early
+_FIRST_CHUNK = 64  # points in the first timed chunk: few, as a slow point may cost 200 ns a face
 _MAX_CHUNK = 8192  # chunks double up to this many (small: a wrong rate overshoots less)
 
 
@@ -223,7 +223,7 @@ def distances_within(
 ) -> np.ndarray:
     """Exact distances of the first points that fit before ``deadline``.
 
-    Points are measured in chunks of 256, 512, ... up to 8,192; before each chunk the time
+    Points are measured in chunks of 64, 128, ... up to 8,192; before each chunk the time
     it will take is predicted from the rate so far, and a chunk that would end past the
     deadline is cut to what fits, or not started. The first chunk is always measured.
 

@@ -247,7 +247,7 @@ def test_two_scale_scene_report_matches_a_brute_force_metro():
 
 
 def test_report_within_a_spent_budget(spot):
-    """``max_seconds=0``: each side measures its first chunk (256 random samples) only; the
+    """``max_seconds=0``: each side measures its first chunk (64 random samples) only; the
     same faces then fall back to the first-order figures, other faces keep the subset."""
     rng = np.random.default_rng(22)
     moved = Mesh(spot.vertices + rng.normal(0, 2e-4, spot.vertices.shape), spot.faces)
@@ -263,7 +263,7 @@ def test_report_within_a_spent_budget(spot):
     assert whole["mrms"] == pytest.approx(exact["mrms"], rel=0.05)
     cut = distortion_report(spot, shuffled, n_samples=4000, max_seconds=0)
     assert cut["method"] == "metro-sampled" and not cut["exact"]
-    assert 0 < cut["vertex_samples"] < 256  # vertices among the 256 random samples
+    assert 0 < cut["vertex_samples"] < 64  # vertices among the 64 random samples
     assert cut["mrms"] == pytest.approx(whole["mrms"], rel=0.15)
     assert cut["mrms"] != whole["mrms"]
     assert cut["hausdorff"] <= whole["hausdorff"]  # a maximum over a subset

@@ -14,6 +14,7 @@ from meshmark_jax import Mesh, load_mesh, make_mesh
 from meshmark_jax.errors import MeshGeometryError
 from meshmark_jax.metrics import bbox_diagonal, sample_surface
 from meshmark_jax.proximity import (
+    _FIRST_CHUNK,
     build_surface_index,
     distances_within,
     point_to_mesh_distance,
@@ -237,13 +238,14 @@ def test_distances_within_stops_at_the_deadline(spot):
         got = distances_within(index, points, deadline=deadline, clock=StepClock())
         np.testing.assert_array_equal(got, full[: got.size])  # a prefix, in order
         lengths.append(got.size)
-    assert lengths[0] == 256  # past the deadline already: the first chunk only
+    assert lengths[0] == _FIRST_CHUNK  # past the deadline already: the first chunk only
     assert lengths == sorted(lengths) and len(set(lengths)) == 5
     assert lengths[1] < points.shape[0] // 4 and lengths[-1] == points.shape[0]
 
 
 def test_distances_within_short_inputs_ignore_the_deadline(spot):
     index = build_surface_index(spot)
-    points = spot.vertices[:100]
-    assert distances_within(index, points, deadline=-1.0, clock=StepClock()).size == 100
+    points = spot.vertices[:_FIRST_CHUNK]
+    got = distances_within(index, points, deadline=-1.0, clock=StepClock())
+    assert got.size == _FIRST_CHUNK
     np.testing.assert_allclose(distances_within(index, points), 0.0, atol=1e-12)
