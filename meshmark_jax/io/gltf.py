@@ -9,6 +9,10 @@ written back as it was. A ``.glb`` keeps its binary chunk's layout. A ``.gltf`` 
 ``.bin`` buffers gets new buffers beside the output (``out.bin``, or ``out_0.bin``, ... for
 several); the input's own files are never written. Embedded (data URI) buffers stay embedded.
 
+A scene's objects (``read_objects``) are its nodes that draw a mesh, each with the world
+positions of its triangle primitives' vertices: ``meshmark_jax.parts`` marks and tests each
+object in its own frame, so that one node pulled out of the file or moved still holds a mark.
+
 A mesh drawn by two or more nodes (instancing) is refused: the file holds one copy of its
 vertices, so its instances cannot carry the different displacements the scene-as-one-mesh
 mark gives them, and a written file would not read back as the marked mesh. Writing the
@@ -35,8 +39,10 @@ __all__ = [
     "check_uncompressed",
     "companion_names",
     "drawn_meshes",
+    "drawn_nodes",
     "join_glb",
     "read",
+    "read_objects",
     "rewrite",
     "split_glb",
 ]
@@ -140,9 +146,9 @@ def _node_matrix(node: dict) -> np.ndarray:
     return m
 
 
-def drawn_meshes(doc: dict) -> list[tuple[int, np.ndarray]]:
-    """``[(mesh index, world transform (4, 4))]`` for each node of the default scene that
-    draws a mesh, in the order of a depth-first walk (the nodes trimesh reads)."""
+def drawn_nodes(doc: dict) -> list[tuple[int, int, np.ndarray]]:
+    """``[(node index, mesh index, world transform (4, 4))]`` for each node of the default
+    scene that draws a mesh, in the order of a depth-first walk (the nodes trimesh reads)."""
     scenes = doc.get("scenes") or []
     if not scenes:
         return []
@@ -159,8 +165,47 @@ def drawn_meshes(doc: dict) -> list[tuple[int, np.ndarray]]:
         if "camera" in node:  # trimesh drops camera nodes from the graph
             continue
         if "mesh" in node:
-            out.append((node["mesh"], world))
+            out.append((index, node["mesh"], world))
         stack.extend((child, world) for child in node.get("children", []))
+    return out
+
+
+def drawn_meshes(doc: dict) -> list[tuple[int, np.ndarray]]:
+    """``[(mesh index, world transform (4, 4))]`` of ``drawn_nodes``."""
+    return [(mesh, world) for _, mesh, world in drawn_nodes(doc)]
+
+
+def _node_name(doc: dict, node: int, mesh: int) -> str:
+    """A node's name, else its mesh's, else ``node N``."""
+    name = doc["nodes"][node].get("name") or doc["meshes"][mesh].get("name")
+    return str(name) if name else f"node {node}"
+
+
+def read_objects(path: Path, raw: bytes) -> list[tuple[str, np.ndarray]]:
+    """The scene's objects: ``[(name, world positions (m, 3) float64)]``, one per node that
+    draws a mesh (all its triangle primitives' POSITION rows, node transforms applied).
+
+    Names are the nodes' (else their meshes', else ``node N``). Empty when the file cannot be
+    read this way (compressed, quantised or sparse positions, a missing buffer): the file is
+    then one object, as before.
+    """
+    try:
+        doc, binary = _document(raw, path)
+        buffers = _load_buffers(doc, binary, path)
+        out: list[tuple[str, np.ndarray]] = []
+        for node, mesh_index, world in drawn_nodes(doc):
+            rows = []
+            for prim in doc["meshes"][mesh_index].get("primitives", []):
+                triangles = prim.get("mode", _TRIANGLES) == _TRIANGLES
+                if not triangles or "POSITION" not in prim.get("attributes", {}):
+                    continue
+                _check_positions(doc, prim)
+                local = _positions(doc, buffers, prim["attributes"]["POSITION"])[1]
+                rows.append(_apply(world, local.astype(np.float64)))
+            if rows:
+                out.append((_node_name(doc, node, mesh_index), np.concatenate(rows)))
+    except (MeshFormatError, ValueError, KeyError, IndexError, TypeError):
+        return []
     return out
 
 

@@ -6,6 +6,9 @@ trimesh 4.x/5.x resolves them against the end of the whole file instead, which r
 file as three vertices; ``resolve_relative_indices`` rewrites them to absolute indices before
 trimesh parses the text. Everything else (colours after ``x y z``, ``w``, groups, materials,
 ``vt``/``vn``) is left to trimesh on reading and kept byte for byte on writing.
+
+A file's objects (``read_objects``) are its ``o`` objects, or, in a file with fewer than two,
+its ``g`` groups: ``meshmark_jax.parts`` marks and tests each in its own frame.
 """
 
 from __future__ import annotations
@@ -19,7 +22,7 @@ from ..errors import MeshFormatError
 from .rows import PositionMap, Written, rewrite_text_rows
 from .sniff import number_table, text_bytes, trimesh_arrays
 
-__all__ = ["read", "read_plain", "resolve_relative_indices", "rewrite"]
+__all__ = ["read", "read_objects", "read_plain", "resolve_relative_indices", "rewrite"]
 
 # A face or line element holding a negative index anywhere (checked before the slow path).
 _RELATIVE = re.compile(rb"^[ \t]*[fl][ \t][^\n]*-\d", re.MULTILINE)
@@ -111,6 +114,45 @@ def read_plain(raw: bytes) -> tuple[np.ndarray, np.ndarray] | None:
         return None
     used = np.unique(faces)  # 1-based, ascending: the file order of the used rows
     return np.ascontiguousarray(table[used - 1, :3]), np.searchsorted(used, faces)
+
+
+#: An ``o`` or ``g`` row (a file with fewer than two has one object and is not parsed again).
+_OBJECT_ROW = re.compile(rb"^[ \t]*[og][ \t]", re.MULTILINE)
+
+
+def read_objects(path: Path, raw: bytes) -> list[tuple[str, np.ndarray]]:
+    """The file's objects: ``[(name, positions (m, 3) float64)]`` of the ``v`` rows each
+    object's faces use, per ``o`` object when two or more hold faces, else per ``g`` group
+    (the whole ``g`` line names it). Faces before the first ``o`` (``g``) make an object
+    ``(none)``. Empty when the file has fewer than two objects of either kind.
+    """
+    if len(_OBJECT_ROW.findall(raw, 0)) < 2:
+        return []
+    text = text_bytes(path, raw).decode("utf-8").replace("\t", " ")
+    if _RELATIVE.search(text.encode("utf-8")):
+        text = resolve_relative_indices(text)
+    coords: list[list[str]] = []
+    used: dict[str, dict[str, list[int]]] = {"o": {}, "g": {}}
+    current = {"o": "(none)", "g": "(none)"}
+    for line in text.splitlines():
+        head, _, rest = line.strip().partition(" ")
+        if head == "v":
+            coords.append(rest.split()[:3])
+        elif head in current:
+            current[head] = " ".join(rest.split()) or "(none)"
+        elif head == "f":
+            corners = [int(token.split("/")[0]) - 1 for token in rest.split()]
+            for kind, name in current.items():
+                used[kind].setdefault(name, []).extend(corners)
+    kind = "o" if len(used["o"]) >= 2 else "g"
+    if len(used[kind]) < 2:
+        return []
+    positions = np.array(coords, np.float64).reshape(-1, 3)
+    out = []
+    for name, corners in used[kind].items():
+        rows = np.unique(np.asarray(corners, np.int64))
+        out.append((name, positions[rows[(rows >= 0) & (rows < positions.shape[0])]]))
+    return out
 
 
 def rewrite(raw: bytes, pmap: PositionMap, template: Path, out: Path) -> Written:
