@@ -127,11 +127,14 @@ def make_record(
     version: str,
     distortion: dict | None = None,
     output_file: str | Path | None = None,
+    objects: list[dict] | None = None,
 ) -> dict:
     """The record of one embedding (a JSON-ready dict, without its MAC: ``sign_record``).
 
     ``output_file`` is the file whose bytes are hashed as the output (default
     ``output_path``): the staged copy, before it is published under ``output_path``.
+    ``objects``: a scene's per-object results (``parts.ObjectResult.to_dict``: name,
+    vertices, whether marked, its own z and p-value, why not), listed under ``"objects"``.
     """
     output_file = output_path if output_file is None else output_file
     return {
@@ -146,6 +149,7 @@ def make_record(
         "output": {"path": str(output_path), "sha256": sha256_file(output_file)},
         "self_check": {"z": float(z), "p_value": float(p_value), "n_intervals": int(n_intervals)},
         **({"distortion": distortion} if distortion is not None else {}),
+        **({"objects": list(objects)} if objects else {}),
     }
 
 

@@ -5,6 +5,10 @@ heatmap are then written as one transaction (``io.write.Staging``): staged besid
 destinations, verified, and published together with ``os.link`` (which fails if a name was
 taken meanwhile, so two embeds to one output cannot both succeed); an error, Ctrl-C or
 SIGTERM before publication leaves nothing behind.
+
+A file of several objects (glTF nodes, OBJ ``o`` objects or ``g`` groups) has each object of
+``parts.MIN_OBJECT_VERTICES`` vertices or more marked in its own frame (``parts.embed_scene``);
+the report and the record list every object, naming those too small to carry a mark.
 """
 
 from __future__ import annotations
@@ -125,10 +129,9 @@ def cmd_embed(args) -> int:
 
 
 def _embed(args) -> int:
-    from ..embed import embed
-    from ..io import load_mesh
     from ..io.write import Staging
     from ..metrics import distortion_report
+    from ..parts import load_scene
     from ..progress import stderr_bar
     from ..record import sign_record
 
@@ -139,14 +142,16 @@ def _embed(args) -> int:
     options = _embed_options(args, method, bar)
     with Staging() as staging:  # leaving it before publish() removes everything staged
         record_file = _check_outputs(args, src, out, staging)  # fail before the work
-        mesh = load_mesh(src)
+        scene = load_scene(src)
+        mesh = scene.mesh
         t0 = time.perf_counter()
-        marked = embed(mesh, key, params, method=method, check=False, **options)
+        marked, objects = _mark(scene, key, params, method, options, args)
         kept = options.get("progress") if method == "optimized" else None
         if kept is not None and kept.draw:
             sys.stderr.write("\n")
         seconds = time.perf_counter() - t0
-        check = _stage_checked(staging, args, mesh, marked, key, params, src, out)
+        check, objects = _stage_checked(staging, args, mesh, marked, key, params, src, out,
+                                        scene.parts, objects)  # fmt: skip
         # the summary's figures: Metro's exact report up to 100,000 vertices, beyond it the
         # first-order estimate, so the report never costs more than the embedding
         report = distortion_report(mesh, marked, progress=bar,
@@ -160,6 +165,8 @@ def _embed(args) -> int:
         }  # fmt: skip
         if kept is not None:
             result["attacked_z"] = kept.attacked()
+        if objects:
+            result["objects"] = [o.to_dict() for o in objects]
         if record_file is not None or args.json:
             rec = sign_record(_make_record(result, staging.staged(out), params, key, method,
                                            check, distortion), key)  # fmt: skip
@@ -254,24 +261,42 @@ def _embed_options(args, method: str, bar) -> dict:
     return {"progress": bar}
 
 
-def _stage_checked(staging, args, mesh, marked, key, params, src: Path, out: Path):
-    """Stage ``marked`` as ``out``, self-checking the file read back; returns the check."""
+def _mark(scene, key, params, method: str, options: dict, args):
+    """``(marked mesh, ObjectResult per object)``: a file of several objects has each marked
+    in its own frame (``parts.embed_scene``), unless ``--whole-scene``; () for one object."""
+    from ..embed import embed
+    from ..parts import embed_scene
+
+    if not scene.parts or getattr(args, "whole_scene", False):
+        return embed(scene.mesh, key, params, method=method, check=False, **options), ()
+    found = embed_scene(scene, key, params, method=method, check=False, **options)
+    return found.mesh, found.objects
+
+
+def _stage_checked(staging, args, mesh, marked, key, params, src: Path, out: Path, parts=(),
+                   objects=()):  # fmt: skip
+    """Stage ``marked`` as ``out``, self-checking the file read back (each object's, with
+    ``objects``: ``parts.check_scene``); returns ``(check, objects re-tested)``."""
     from ..embed import self_check
     from ..errors import MarkNotTakenError
     from ..io.write import stage_verified
+    from ..parts import check_scene
 
     check = None
 
     def check_written(written):  # the library's self-check, once, on the file read back
-        nonlocal check
+        nonlocal check, objects
         try:
-            check = self_check(written, key, params)
+            if objects:
+                check, objects = check_scene(written, parts, objects, key, params)
+            else:
+                check = self_check(written, key, params)
         except MarkNotTakenError as exc:
             raise MarkNotTakenError(f"{src}: {exc}; nothing written", exc.detection) from None
 
     stage_verified(staging, marked, out, template=src, original=mesh, force=args.force,
                    accept=check_written)  # fmt: skip
-    return check
+    return check, objects
 
 
 def _make_record(result: dict, staged_output: Path, params, key, method: str, check,
@@ -284,7 +309,8 @@ def _make_record(result: dict, staged_output: Path, params, key, method: str, ch
                        input_path=result["input"], output_path=result["output"], z=check.z,
                        p_value=check.p_value, n_intervals=check.n_intervals,
                        version=__version__, distortion=distortion,
-                       output_file=staged_output)  # fmt: skip
+                       output_file=staged_output,
+                       objects=result.get("objects"))  # fmt: skip
 
 
 def _print_summary(args, key, mesh, out: Path, seconds: float, check, report: dict,
@@ -297,12 +323,23 @@ def _print_summary(args, key, mesh, out: Path, seconds: float, check, report: di
     print(f"  check: z = {check.z:.2f}, p <= {check.p_value:.2g}, "
           f"MRMS = {report['mrms_pct']:.4f} % of bbox diagonal{estimate}, "
           f"SNR = {report['snr_db']:.1f} dB")
+    if "objects" in result:
+        _print_objects(result["objects"])
     if "attacked_z" in result:
         _print_attacked(result["attacked_z"], params)
     if record_file is not None:
         print(f"  record: {record_file}")
     if args.heatmap is not None:
         print(f"  heatmap: {args.heatmap}")
+
+
+def _print_objects(objects: list[dict]) -> None:
+    """One line per object of a scene: its own z, or why it carries no mark."""
+    marked = sum(o["carries_mark"] for o in objects)
+    print(f"  objects: {marked} of {len(objects)} marked, each in its own frame")
+    for o in objects:
+        state = f"z = {o['z']:.2f}" if o["carries_mark"] else o["note"]
+        print(f"    {o['name']} ({o['vertices']:,} vertices): {state}")
 
 
 def _print_attacked(attacked: dict, params) -> None:
