@@ -204,16 +204,16 @@ def test_sigterm_during_the_distortion_step_leaves_nothing(tmp_path, spot_path):
 
 
 def test_no_room_for_the_record_keeps_no_mesh(tmp_path, spot_path, capsys, monkeypatch):
-    from meshmark_jax.io import write
+    from meshmark_jax.io import staging
 
-    real = write._write_file
+    real = staging._write_file
 
     def full_disk(path, data):
         if path.name.endswith(".mark.json"):
             raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))  # no filename, as write()
         return real(path, data)
 
-    monkeypatch.setattr(write, "_write_file", full_disk)
+    monkeypatch.setattr(staging, "_write_file", full_disk)
     out = tmp_path / "out.obj"
     assert main(["embed", str(spot_path), str(out), "--key", SECRET]) == 2
     err = _errors(capsys)
@@ -259,12 +259,15 @@ def test_a_record_with_a_bad_setting_is_one_line(tmp_path, marked, capsys):
     assert len(err) == 1 and "t_deg" in err[0] and str(bad) in err[0]
 
 
-# --- the transaction itself (io.write.Staging)
+# --- the transaction itself (io.staging.Staging)
 
 
 def test_staging_publishes_all_or_nothing(tmp_path):
     from meshmark_jax.errors import OutputExistsError
-    from meshmark_jax.io.write import Staging
+    from meshmark_jax.io import write
+    from meshmark_jax.io.staging import Staging
+
+    assert write.Staging is Staging  # still importable from io.write
 
     a, b = tmp_path / "a.obj", tmp_path / "a.obj.mark.json"
     with Staging() as first, Staging() as second:
@@ -281,7 +284,7 @@ def test_staging_publishes_all_or_nothing(tmp_path):
 
 def test_staging_takes_back_what_it_published(tmp_path):
     from meshmark_jax.errors import OutputExistsError
-    from meshmark_jax.io.write import Staging
+    from meshmark_jax.io.staging import Staging
 
     mesh, record = tmp_path / "m.obj", tmp_path / "m.obj.mark.json"
     record.write_bytes(b"someone's record")
@@ -304,7 +307,7 @@ def test_staging_takes_back_what_it_published(tmp_path):
 
 
 def test_staging_files_follow_the_umask(tmp_path):
-    from meshmark_jax.io.write import Staging
+    from meshmark_jax.io.staging import Staging
 
     old = os.umask(0o027)
     try:

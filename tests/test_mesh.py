@@ -280,7 +280,7 @@ def test_failed_writes_leave_nothing(tmp_path, monkeypatch):
         raise OSError(28, "No space left on device")
 
     monkeypatch.setattr(os, "replace", broken_replace)
-    monkeypatch.setattr(os, "link", broken_replace)  # publication is a link (io.write.Staging)
+    monkeypatch.setattr(os, "link", broken_replace)  # publication is a link (io.staging.Staging)
     with pytest.raises(mm.MeshFormatError, match="No space"):
         mm.save_mesh(mesh, out, template=src, original=mesh)
     assert not out.exists() and no_temp_files(tmp_path)

@@ -19,8 +19,9 @@ import sys
 import warnings
 
 from ..errors import MeshmarkError
-from .commands import cmd_demo, cmd_detect, cmd_experiment, cmd_keygen, cmd_keys_add, cmd_scan
+from .commands import cmd_demo, cmd_experiment, cmd_keygen, cmd_keys_add, cmd_scan
 from .common import EXIT_USAGE
+from .detect import cmd_detect
 from .embed import cmd_embed
 from .parser import build_parser
 

@@ -1,4 +1,5 @@
-"""The other subcommands: keygen, detect, demo, experiment, scan, keys-add.
+"""The other subcommands: keygen, demo, experiment, scan, keys-add (embed and detect have
+their own modules).
 
 Each takes the parsed ``argparse.Namespace`` and returns the exit status; heavy modules (JAX,
 the evaluation code) are imported inside, so ``meshmark --help`` stays fast.
@@ -6,16 +7,15 @@ the evaluation code) are imported inside, so ``meshmark --help`` stays fast.
 
 from __future__ import annotations
 
-import json
 import sys
 import time
 import warnings
 from pathlib import Path
 
 from ..errors import MeshmarkError
-from .common import _key, _params
+from .common import _params
 
-__all__ = ["cmd_demo", "cmd_detect", "cmd_experiment", "cmd_keygen", "cmd_keys_add", "cmd_scan"]
+__all__ = ["cmd_demo", "cmd_experiment", "cmd_keygen", "cmd_keys_add", "cmd_scan"]
 
 
 def cmd_keygen(args) -> int:
@@ -25,109 +25,6 @@ def cmd_keygen(args) -> int:
     key.save(args.keyfile, force=args.force)
     print(f"wrote key {key.fingerprint} to {args.keyfile} (mode 0600); keep it secret")
     return 0
-
-
-def cmd_detect(args) -> int:
-    """Test FILE for the key's mark. A mark record (``--record``, or FILE.mark.json beside
-    FILE) gives the detection settings only when ``check_record`` authenticates it with the
-    key and its output hash is FILE's; a record named with ``--record`` is also used for a
-    changed copy (hash differs) and, unverified, when it is an old unsigned one. Anything else
-    is named in a warning and not used; a named record that fails is refused (exit 2). The
-    decision level is never the record's: ``--alpha``, the preset's or the default."""
-    from ..detect import detect
-    from ..errors import MeshFormatError
-    from ..io import load_mesh
-    from ..params import Params
-    from ..record import (
-        check_record,
-        params_from_dict,
-        read_record,
-        record_path,
-        settings_mismatch,
-    )
-
-    key = _key(args)
-    mesh = load_mesh(args.file)
-    named = args.record is not None
-    record_file = Path(args.record) if named else None
-    if record_file is None and not args.no_record and record_path(args.file).is_file():
-        record_file = record_path(args.file)
-    record = recorded = info = None
-    notes = []
-    if record_file is not None:
-        try:
-            record = read_record(record_file)
-        except MeshFormatError as exc:
-            if named:
-                raise
-            notes.append(f"the record beside the file is not used: {exc}")
-    if record is not None:
-        check = check_record(record, key, args.file)
-        info = {"file": str(record_file), "status": check.status,
-                "output_matches": check.output_matches,
-                "key_matches": record.get("key_fingerprint") == key.fingerprint,
-                "used": False, "settings_mismatch": []}  # fmt: skip
-        usable = check.trusted or (named and check.status in ("verified", "unsigned"))
-        if named and not usable:
-            raise MeshmarkError(f"{record_file}: refusing this record: {check.reason} (detect "
-                                "without --record uses the default settings)")  # fmt: skip
-        if usable:
-            try:
-                recorded = params_from_dict(record["params"])
-            except MeshFormatError as exc:
-                if named:
-                    raise MeshFormatError(f"{record_file}: {exc}") from None
-                notes.append(f"the record {record_file} is not used: {exc}")
-        if recorded is not None:
-            info["used"] = True
-            if not check.trusted:
-                notes.append(f"the record {record_file} is used because --record names it, "
-                             f"though {check.reason}")  # fmt: skip
-        elif check.reason:
-            info["warning"] = check.reason
-            hint = (" (name it with --record to use its settings)"
-                    if check.status in ("verified", "unsigned") else "")  # fmt: skip
-            notes.append(f"the record {record_file} is not used: {check.reason}{hint}")
-    # the decision level is the tester's (--alpha, else the default), never the record's
-    base = recorded.replace(alpha=Params().alpha) if recorded is not None else None
-    params = _params(args, base=base)
-    det = detect(mesh, key, params, search=args.search)
-    if recorded is not None:
-        mismatch = settings_mismatch(recorded, params)
-        info["settings_mismatch"] = mismatch
-        if mismatch:
-            alt = detect(mesh, key, recorded.replace(alpha=params.alpha), search=args.search)
-            info["with_recorded_settings"] = alt.to_dict()
-            notes.append(
-                f"settings differ from the record {record_file} ({'; '.join(mismatch)}); "
-                f"with the recorded settings: z = {alt.z:.2f}, "
-                f"{'WATERMARKED' if alt.watermarked else 'not detected'}"
-            )
-    for note in notes:
-        warnings.warn(note, stacklevel=1)
-    if args.json:
-        out = {"file": str(args.file), "key_fingerprint": key.fingerprint, **det.to_dict()}
-        if info is not None:
-            out["record"] = info
-        print(json.dumps(out, indent=2))
-    else:
-        verdict = "WATERMARKED" if det.watermarked else "not detected"
-        print(f"{args.file}: {verdict} (key {key.fingerprint}): z = {det.z:.2f}, "
-              f"p <= {det.p_value:.3g} (level {det.alpha:g}), D_w = {det.ratio:.4f} "
-              f"vs null {det.null_mean:.4f} +- {det.null_sd:.4f}, {det.n_intervals} intervals")
-        if det.frame != "plain":
-            print(f"  frame: {det.frame} (axis turned {det.axis_turn_deg:.1f} deg, centre moved "
-                  f"{det.center_shift:.4f} of the extent), p corrected for "
-                  f"{det.frames_tested} frames tested")
-        elif not det.watermarked and args.search != "crop":
-            print("  not detected in the plain frame or the robust candidates; if the mesh was "
-                  "cropped, try --search crop")
-        if info is not None and info["used"]:
-            print(f"  settings from the record {record_file}")
-        elif info is not None:
-            print(f"  record {record_file} not used ({info['status']}"
-                  f"{'' if info['output_matches'] else ', describes another file'})")
-    return 0 if det.watermarked or not args.exit_code else 1
 
 
 def cmd_demo(args) -> int:

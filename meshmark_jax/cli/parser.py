@@ -6,8 +6,9 @@ import argparse
 from pathlib import Path
 
 from .. import __version__
-from .commands import cmd_demo, cmd_detect, cmd_experiment, cmd_keygen, cmd_keys_add, cmd_scan
+from .commands import cmd_demo, cmd_experiment, cmd_keygen, cmd_keys_add, cmd_scan
 from .common import JAX_COMMANDS
+from .detect import cmd_detect
 from .embed import cmd_embed
 
 __all__ = ["build_parser"]

@@ -1,0 +1,186 @@
+"""``meshmark detect``: test a mesh file for a key's mark, with its record's settings if trusted.
+
+A mark record (``--record``, or FILE.mark.json beside FILE) gives the detection settings only
+when ``check_record`` authenticates it with the key and its output hash is FILE's; a record
+named with ``--record`` is also used for a changed copy (hash differs) and, unverified, when it
+is an old unsigned one. Anything else is named in a warning and not used; a named record that
+fails is refused (exit 2). The decision level is never the record's: ``--alpha``, the preset's
+or the default.
+
+The steps, in order: the key and the mesh are read (``_key``, ``load_mesh``), the record is
+found, read and checked (``_record_settings``), the mark is tested (``_run_detection``, again
+with the recorded settings when the flags differ from them), the notes are given as warnings
+and the verdict printed (``_print_json`` or ``_print_text``).
+"""
+
+from __future__ import annotations
+
+import json
+import warnings
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from ..errors import MeshmarkError
+from .common import _key, _params
+
+if TYPE_CHECKING:
+    from ..detect import Detection
+    from ..keys import Key
+    from ..params import Params
+
+__all__ = ["cmd_detect"]
+
+
+def _record_file(args) -> Path | None:
+    """The record to consider: the one ``--record`` names, else FILE.mark.json when it is
+    there (and ``--no-record`` is not given), else None."""
+    from ..record import record_path
+
+    if args.record is not None:
+        return Path(args.record)
+    if not args.no_record and record_path(args.file).is_file():
+        return record_path(args.file)
+    return None
+
+
+def _record_params(record: dict, record_file: Path, named: bool, notes: list[str]):
+    """The record's settings as ``Params``; a bad setting refuses a named record and only
+    notes one found beside the file (then None)."""
+    from ..errors import MeshFormatError
+    from ..record import params_from_dict
+
+    try:
+        return params_from_dict(record["params"])
+    except MeshFormatError as exc:
+        if named:
+            raise MeshFormatError(f"{record_file}: {exc}") from None
+        notes.append(f"the record {record_file} is not used: {exc}")
+        return None
+
+
+def _record_settings(args, key: Key, notes: list[str]) -> tuple[Params | None, dict | None,
+                                                                  Path | None]:  # fmt: skip
+    """Find, read and check the record (see the module docstring for when it is used).
+
+    Returns:
+        ``(recorded, info, record_file)``: the recorded settings to detect with (None when no
+        record is used), the record's summary for ``--json`` (None when no record was read)
+        and the record's path (None when there is none). Why a record is not used, or is used
+        though not trusted, is appended to ``notes``.
+
+    Raises:
+        MeshmarkError: a record named with ``--record`` that is unreadable, fails its check or
+            holds a bad setting.
+    """
+    from ..errors import MeshFormatError
+    from ..record import check_record, read_record
+
+    named = args.record is not None
+    record_file = _record_file(args)
+    if record_file is None:
+        return None, None, None
+    try:
+        record = read_record(record_file)
+    except MeshFormatError as exc:
+        if named:
+            raise
+        notes.append(f"the record beside the file is not used: {exc}")
+        return None, None, record_file
+    check = check_record(record, key, args.file)
+    info = {"file": str(record_file), "status": check.status,
+            "output_matches": check.output_matches,
+            "key_matches": record.get("key_fingerprint") == key.fingerprint,
+            "used": False, "settings_mismatch": []}  # fmt: skip
+    usable = check.trusted or (named and check.status in ("verified", "unsigned"))
+    if named and not usable:
+        raise MeshmarkError(f"{record_file}: refusing this record: {check.reason} (detect "
+                            "without --record uses the default settings)")  # fmt: skip
+    recorded = _record_params(record, record_file, named, notes) if usable else None
+    if recorded is not None:
+        info["used"] = True
+        if not check.trusted:
+            notes.append(f"the record {record_file} is used because --record names it, "
+                         f"though {check.reason}")  # fmt: skip
+    elif check.reason:
+        info["warning"] = check.reason
+        hint = (" (name it with --record to use its settings)"
+                if check.status in ("verified", "unsigned") else "")  # fmt: skip
+        notes.append(f"the record {record_file} is not used: {check.reason}{hint}")
+    return recorded, info, record_file
+
+
+def _run_detection(args, mesh, key: Key, recorded: Params | None, info: dict | None,
+                   record_file: Path | None, notes: list[str]) -> Detection:  # fmt: skip
+    """Detect with the flags' settings (the record's, when used, under the flags); when they
+    differ from the record's, detect again with the recorded ones (at the tester's alpha) and
+    note both in ``info`` and ``notes``."""
+    from ..detect import detect
+    from ..params import Params
+    from ..record import settings_mismatch
+
+    # the decision level is the tester's (--alpha, else the default), never the record's
+    base = recorded.replace(alpha=Params().alpha) if recorded is not None else None
+    params = _params(args, base=base)
+    det = detect(mesh, key, params, search=args.search)
+    if recorded is not None:
+        mismatch = settings_mismatch(recorded, params)
+        info["settings_mismatch"] = mismatch
+        if mismatch:
+            alt = detect(mesh, key, recorded.replace(alpha=params.alpha), search=args.search)
+            info["with_recorded_settings"] = alt.to_dict()
+            notes.append(
+                f"settings differ from the record {record_file} ({'; '.join(mismatch)}); "
+                f"with the recorded settings: z = {alt.z:.2f}, "
+                f"{'WATERMARKED' if alt.watermarked else 'not detected'}"
+            )
+    return det
+
+
+def _print_json(args, key: Key, det: Detection, info: dict | None) -> None:
+    """The verdict as one JSON object: the file, the key's fingerprint, the detection and,
+    when a record was read, its summary under ``"record"``."""
+    out = {"file": str(args.file), "key_fingerprint": key.fingerprint, **det.to_dict()}
+    if info is not None:
+        out["record"] = info
+    print(json.dumps(out, indent=2))
+
+
+def _print_text(args, key: Key, det: Detection, info: dict | None,
+                record_file: Path | None) -> None:  # fmt: skip
+    """The verdict for a person: the decision and its numbers, the frame it was found in (or a
+    hint to try ``--search crop``) and whether the record's settings were used."""
+    verdict = "WATERMARKED" if det.watermarked else "not detected"
+    print(f"{args.file}: {verdict} (key {key.fingerprint}): z = {det.z:.2f}, "
+          f"p <= {det.p_value:.3g} (level {det.alpha:g}), D_w = {det.ratio:.4f} "
+          f"vs null {det.null_mean:.4f} +- {det.null_sd:.4f}, {det.n_intervals} intervals")
+    if det.frame != "plain":
+        print(f"  frame: {det.frame} (axis turned {det.axis_turn_deg:.1f} deg, centre moved "
+              f"{det.center_shift:.4f} of the extent), p corrected for "
+              f"{det.frames_tested} frames tested")
+    elif not det.watermarked and args.search != "crop":
+        print("  not detected in the plain frame or the robust candidates; if the mesh was "
+              "cropped, try --search crop")
+    if info is not None and info["used"]:
+        print(f"  settings from the record {record_file}")
+    elif info is not None:
+        print(f"  record {record_file} not used ({info['status']}"
+              f"{'' if info['output_matches'] else ', describes another file'})")
+
+
+def cmd_detect(args) -> int:
+    """Test FILE for the key's mark, with the record's settings when it may be used (see the
+    module docstring). Exit status 0, or 1 with ``--exit-code`` when not detected."""
+    from ..io import load_mesh
+
+    key = _key(args)
+    mesh = load_mesh(args.file)
+    notes: list[str] = []
+    recorded, info, record_file = _record_settings(args, key, notes)
+    det = _run_detection(args, mesh, key, recorded, info, record_file, notes)
+    for note in notes:
+        warnings.warn(note, stacklevel=1)
+    if args.json:
+        _print_json(args, key, det, info)
+    else:
+        _print_text(args, key, det, info, record_file)
+    return 0 if det.watermarked or not args.exit_code else 1
