@@ -20,6 +20,7 @@ from .errors import (
     MeshGeometryError,
     MeshmarkError,
     MissingExtraError,
+    NotAMeshError,
     OutputExistsError,
     SecretError,
 )
@@ -79,7 +80,8 @@ def __dir__() -> list[str]:
 __all__ = [
     "Analysis", "Detection", "DetectionBatch", "ExperimentResult", "Frame", "Key", "Mesh",
     "MarkNotTakenError", "MeshFormatError",
-    "MeshGeometryError", "MeshmarkError", "MissingExtraError", "OutputExistsError", "Params",
+    "MeshGeometryError", "MeshmarkError", "MissingExtraError", "NotAMeshError",
+    "OutputExistsError", "Params",
     "Schedule", "SecretError", "analyse", "bundled_mesh_path", "canonical_frame", "detect",
     "detect_many", "embed", "load_mesh", "make_mesh", "run_experiment", "save_mesh", "schedule",
     "SoftDetection", "soft_ratio",

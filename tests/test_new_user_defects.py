@@ -331,6 +331,13 @@ def test_not_a_mesh_is_named_as_such(sphere, name, call):
         assert "trimesh.Trimesh" in message
 
 
+def test_not_a_mesh_error_is_exported_as_both_kinds():
+    assert "NotAMeshError" in mm.__all__
+    assert issubclass(mm.NotAMeshError, mm.MeshmarkError)
+    assert issubclass(mm.NotAMeshError, TypeError)
+    assert mm.NotAMeshError is mm.errors.NotAMeshError
+
+
 def test_self_check_advice_is_one_a_command_line_user_can_follow(spot):
     with pytest.raises(mm.MarkNotTakenError) as info:
         self_check(spot, KEY)  # an unmarked mesh: the check fails at once
