@@ -185,10 +185,13 @@ class SceneEmbedding(NamedTuple):
     Attributes:
         mesh: the marked mesh (the scene's vertices, each marked object's moved).
         objects: one ``ObjectResult`` per part, the largest first (empty for one object).
+        as_one: no object could carry the mark alone, so the scene was marked as one mesh
+            (``embed(scene.mesh)``); ``objects`` say why each could not.
     """
 
     mesh: Mesh
     objects: tuple[ObjectResult, ...]
+    as_one: bool = False
 
 
 def embed_scene(scene: Scene, key, params: Params | None = None, *, check: bool = True,
@@ -198,7 +201,8 @@ def embed_scene(scene: Scene, key, params: Params | None = None, *, check: bool 
     Each object is the sub-mesh of its faces (``part_mesh``), marked by ``embed`` with its
     own self-check; an object whose mark does not take is left as it was and named, as are
     the objects too small to carry a mark. A vertex shared by two objects is moved by the
-    larger one only. A scene without parts is ``embed(scene.mesh, ...)``.
+    larger one only. A scene without parts is ``embed(scene.mesh, ...)``, and so is one
+    where no object can carry the mark alone (``as_one``: small objects that together can).
 
     Args:
         scene: ``load_scene``'s result.
@@ -225,20 +229,29 @@ def embed_scene(scene: Scene, key, params: Params | None = None, *, check: bool 
         try:
             marked = embed(part_mesh(scene.mesh, part), key, params, check=True, **options)
         except (MarkNotTakenError, MeshGeometryError) as exc:
-            det = getattr(exc, "detection", None)
-            results.append(ObjectResult(part.name, int(part.vertices.size), True,
-                                        det.z if det else 0.0, det.p_value if det else 1.0,
-                                        det.n_intervals if det else 0, False,
-                                        f"left unmarked: {exc}"))  # fmt: skip
+            results.append(_not_taken(part, exc))
             continue
         free = ~moved[part.vertices]
         vertices[part.vertices[free]] = marked.vertices[free]
         moved[part.vertices] = True
         results.append(ObjectResult(part.name, int(part.vertices.size), True, 0.0, 1.0, 0,
                                     True))  # fmt: skip
+    if not moved.any():  # small objects: the scene as one mesh may still carry it
+        whole = embed(scene.mesh, key, params, check=check, **options)
+        return SceneEmbedding(whole, tuple(results), as_one=True)
     out = Mesh(vertices, np.array(scene.mesh.faces, copy=True))
     checked = check_scene(out, scene.parts, results, key, params, raise_if_none=check)
     return SceneEmbedding(out, checked[1])
+
+
+def _not_taken(part: Part, exc: Exception) -> ObjectResult:
+    det = getattr(exc, "detection", None)
+    if det is None:  # no usable interval: MeshGeometryError
+        return ObjectResult(part.name, int(part.vertices.size), True, 0.0, 1.0, 0, False,
+                            "left unmarked: no usable interval for this key")  # fmt: skip
+    return ObjectResult(part.name, int(part.vertices.size), True, det.z, det.p_value,
+                        det.n_intervals, False,
+                        f"left unmarked: the mark did not take (z = {det.z:.2f})")  # fmt: skip
 
 
 class SceneDetection(NamedTuple):

@@ -270,6 +270,11 @@ def _mark(scene, key, params, method: str, options: dict, args):
     if not scene.parts or getattr(args, "whole_scene", False):
         return embed(scene.mesh, key, params, method=method, check=False, **options), ()
     found = embed_scene(scene, key, params, method=method, check=False, **options)
+    if found.as_one:
+        print(f"meshmark: note: none of the {len(found.objects)} objects can carry the mark "
+              "alone (" + "; ".join(f"{o.name}: {o.note}" for o in found.objects) + "); the "
+              "file is marked as one mesh", file=sys.stderr)  # fmt: skip
+        return found.mesh, ()
     return found.mesh, found.objects
 
 
