@@ -11,6 +11,10 @@ The steps, in order: the key and the mesh are read (``_key``, ``load_mesh``), th
 found, read and checked (``_record_settings``), the mark is tested (``_run_detection``, again
 with the recorded settings when the flags differ from them), the notes are given as warnings
 and the verdict printed (``_print_json`` or ``_print_text``).
+
+A file of several objects (glTF nodes, OBJ ``o`` objects or ``g`` groups) is tested whole and
+object by object, each in its own frame, combined exactly (``parts.detect_scene``); the
+verdict names the object that carries the mark and lists every object's own z.
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ if TYPE_CHECKING:
     from ..detect import Detection
     from ..keys import Key
     from ..params import Params
+    from ..parts import SceneDetection
 
 __all__ = ["cmd_detect"]
 
@@ -109,24 +114,26 @@ def _record_settings(args, key: Key, notes: list[str]) -> tuple[Params | None, d
     return recorded, info, record_file
 
 
-def _run_detection(args, mesh, key: Key, recorded: Params | None, info: dict | None,
-                   record_file: Path | None, notes: list[str]) -> Detection:  # fmt: skip
+def _run_detection(args, scene, key: Key, recorded: Params | None, info: dict | None,
+                   record_file: Path | None, notes: list[str]) -> SceneDetection:  # fmt: skip
     """Detect with the flags' settings (the record's, when used, under the flags); when they
     differ from the record's, detect again with the recorded ones (at the tester's alpha) and
-    note both in ``info`` and ``notes``."""
-    from ..detect import detect
+    note both in ``info`` and ``notes``. ``scene``: ``parts.load_scene``'s (its objects, if
+    several, are tested too)."""
     from ..params import Params
+    from ..parts import detect_scene
     from ..record import settings_mismatch
 
     # the decision level is the tester's (--alpha, else the default), never the record's
     base = recorded.replace(alpha=Params().alpha) if recorded is not None else None
     params = _params(args, base=base)
-    det = detect(mesh, key, params, search=args.search)
+    det = detect_scene(scene, key, params, search=args.search)
     if recorded is not None:
         mismatch = settings_mismatch(recorded, params)
         info["settings_mismatch"] = mismatch
         if mismatch:
-            alt = detect(mesh, key, recorded.replace(alpha=params.alpha), search=args.search)
+            alt = detect_scene(scene, key, recorded.replace(alpha=params.alpha),
+                               search=args.search).detection  # fmt: skip
             info["with_recorded_settings"] = alt.to_dict()
             notes.append(
                 f"settings differ from the record {record_file} ({'; '.join(mismatch)}); "
@@ -136,9 +143,10 @@ def _run_detection(args, mesh, key: Key, recorded: Params | None, info: dict | N
     return det
 
 
-def _print_json(args, key: Key, det: Detection, info: dict | None) -> None:
-    """The verdict as one JSON object: the file, the key's fingerprint, the detection and,
-    when a record was read, its summary under ``"record"``."""
+def _print_json(args, key: Key, det: Detection | SceneDetection, info: dict | None) -> None:
+    """The verdict as one JSON object: the file, the key's fingerprint, the detection (a
+    scene's objects under ``"objects"``) and, when a record was read, its summary under
+    ``"record"``."""
     out = {"file": str(args.file), "key_fingerprint": key.fingerprint, **det.to_dict()}
     if info is not None:
         out["record"] = info
@@ -153,7 +161,9 @@ def _print_text(args, key: Key, det: Detection, info: dict | None,
     print(f"{args.file}: {verdict} (key {key.fingerprint}): z = {det.z:.2f}, "
           f"p <= {det.p_value:.3g} (level {det.alpha:g}), D_w = {det.ratio:.4f} "
           f"vs null {det.null_mean:.4f} +- {det.null_sd:.4f}, {det.n_intervals} intervals")
-    if det.frame != "plain":
+    if det.frame.startswith("object "):  # a scene's object (parts.detect_scene)
+        print(f"  frame: {det.frame}'s own, p corrected for {det.frames_tested} frames tested")
+    elif det.frame != "plain":
         print(f"  frame: {det.frame} (axis turned {det.axis_turn_deg:.1f} deg, centre moved "
               f"{det.center_shift:.4f} of the extent), p corrected for "
               f"{det.frames_tested} frames tested")
@@ -167,20 +177,33 @@ def _print_text(args, key: Key, det: Detection, info: dict | None,
               f"{'' if info['output_matches'] else ', describes another file'})")
 
 
+def _print_objects(objects) -> None:
+    """One line per object of a scene: its own z (and whether it carries the mark at the
+    corrected level), or why it was not tested."""
+    if objects:
+        print(f"  objects tested each in its own frame ({len(objects)} in the file):")
+    for o in objects:
+        state = (f"z = {o.z:.2f}{', carries the mark' if o.carries_mark else ''}" if o.tested
+                 else o.note)  # fmt: skip
+        print(f"    {o.name} ({o.vertices:,} vertices): {state}")
+
+
 def cmd_detect(args) -> int:
     """Test FILE for the key's mark, with the record's settings when it may be used (see the
     module docstring). Exit status 0, or 1 with ``--exit-code`` when not detected."""
-    from ..io import load_mesh
+    from ..parts import load_scene
 
     key = _key(args)
-    mesh = load_mesh(args.file)
+    scene = load_scene(args.file)
     notes: list[str] = []
     recorded, info, record_file = _record_settings(args, key, notes)
-    det = _run_detection(args, mesh, key, recorded, info, record_file, notes)
+    found = _run_detection(args, scene, key, recorded, info, record_file, notes)
+    det = found.detection
     for note in notes:
         warnings.warn(note, stacklevel=1)
     if args.json:
-        _print_json(args, key, det, info)
+        _print_json(args, key, found, info)
     else:
         _print_text(args, key, det, info, record_file)
+        _print_objects(found.objects)
     return 0 if det.watermarked or not args.exit_code else 1
