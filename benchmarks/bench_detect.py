@@ -54,7 +54,10 @@ from tests import reference  # noqa: E402  (the NumPy reference of the formulas)
 
 SHARED = ROOT.parent / "shared" / "meshes"
 MESHES = {"spot": "spot.obj", "fandisk": "fandisk.obj", "bunny": "stanford-bunny.obj",
-          "horse": "horse.ply", "igea": "igea.ply"}  # fmt: skip
+          "horse": "horse.ply", "igea": "igea.ply", "horse-x4": "horse.ply"}  # fmt: skip
+#: Meshes built from a shared one: horse with every triangle split in four (194k vertices),
+#: the 200k-vertex case of the many-key target.
+SUBDIVIDED = {"horse-x4"}
 #: (mesh, keys) of the default run: 35-50k vertices at 1000 keys, 134k at 10,000
 RUNS = "bunny:1000,horse:1000,igea:10000"
 
@@ -130,6 +133,17 @@ def numpy_sorted(theta, d, valid, iv, b, min_vertices):
 # ---------------------------------------------------------------- one (mesh, keys) per process
 
 
+def load(mm, mesh_name: str):
+    """A shared mesh by its short name; ``SUBDIVIDED`` ones split once (trimesh's subdivide)."""
+    mesh = mm.load_mesh(SHARED / MESHES[mesh_name])
+    if mesh_name in SUBDIVIDED:
+        import trimesh
+
+        v, f = trimesh.remesh.subdivide(np.asarray(mesh.vertices), np.asarray(mesh.faces))
+        mesh = mm.make_mesh(v, f)
+    return mesh
+
+
 def _clock(fn):
     w, c = time.perf_counter(), time.process_time()
     result = fn()
@@ -146,7 +160,7 @@ def worker(mesh_name: str, n_keys: int, methods: list[str], cache: Path, rounds:
     from meshmark_jax.keys import LabelledIntervals
 
     params = mm.Params()
-    mesh = mm.load_mesh(SHARED / MESHES[mesh_name])
+    mesh = load(mm, mesh_name)
     base = 10**6  # fresh Key objects per call: material from a counter never used twice
 
     def fresh_keys():
@@ -255,7 +269,7 @@ def memory_worker(mesh_name: str, n_keys: int, cache: Path) -> dict:
     import meshmark_jax as mm
 
     params = mm.Params()
-    mesh = mm.load_mesh(SHARED / MESHES[mesh_name])
+    mesh = load(mm, mesh_name)
     keys = [mm.Key.from_secret(i) for i in range(1, n_keys + 1)]
     before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     for _ in range(2):
