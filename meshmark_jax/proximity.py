@@ -6,10 +6,13 @@ dependency). It replaced a KD-tree on "anchor" points with one global coverage r
 a candidate was certified only once the k-th nearest anchor lay beyond ``best + h``, and
 beside a large part (which sets ``h``) a part smaller than ``h`` never got there, so each of
 its points ended in a per-point ball query holding every anchor of the part, 22 ms a point:
-hours on a 100:1 two-sphere scene. The tree has no such radius; on the shared meshes it is
-4-7x faster and equal to 1e-13 relative (benchmarks/RESULTS-speed.md, bench_proximity.py).
+~10 minutes on issue 25's two-sphere scene (1.2 CPU s now). The tree has no such radius; on
+bunny, horse and igea the report takes 2-3x less CPU time, its distances agree with the old
+ones to 1e-14 of the diagonal (benchmarks/RESULTS-speed.md, benchmarks/bench_proximity.py).
 ``embreex`` only casts rays, ``pykdtree`` is a KD-tree of points (the anchors' cliff stays),
-and trimesh's proximity is an rtree plus Python, slower than either.
+and trimesh's proximity (an rtree plus Python) took 61 us a point on bunny against the tree's
+6.5, and missed the closest triangle there (distances 4e-5 too long, brute force agreeing
+with the tree).
 
 A tree query is still O(faces) for points equidistant from many triangles (the centre of a
 sphere: 17 ms a point on 82k faces), so ``distances_within`` measures points in growing
@@ -197,7 +200,10 @@ class SurfaceIndex(NamedTuple):
 def build_surface_index(mesh: Mesh) -> SurfaceIndex:
     """Validate ``mesh`` and build its AABB tree (O(f log f); 0.34 s for igea's 269k faces)."""
     _check_mesh(mesh, "mesh")
-    import igl  # here, not at the top: its import costs 0.3 s that embedding does not need
+    try:  # here, not at the top: its import costs 0.3 s that embedding does not need
+        import igl
+    except ImportError as exc:
+        raise ImportError("the distortion metrics need libigl: pip install libigl") from exc
 
     vertices = np.ascontiguousarray(mesh.vertices, dtype=np.float64)
     faces = np.ascontiguousarray(mesh.faces, dtype=np.int64)
