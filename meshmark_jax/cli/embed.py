@@ -153,8 +153,9 @@ def _embed(args) -> int:
         check, objects = _stage_checked(staging, args, mesh, marked, key, params, src, out,
                                         scene.parts, objects)  # fmt: skip
         # the summary's figures: Metro's exact report up to 100,000 vertices, beyond it the
-        # first-order estimate, so the report never costs more than the embedding
-        report = distortion_report(mesh, marked, progress=bar,
+        # first-order estimate, and never longer than the embedding took: a report cut short
+        # falls back to the first-order estimate (or a measured subset) and says so
+        report = distortion_report(mesh, marked, progress=bar, max_seconds=seconds,
                                    first_order_above=EMBED_REPORT_EXACT)  # fmt: skip
         distortion = {k: v for k, v in report.items() if k != "mrms"}  # mrms: one of the rms_*
         result = {
