@@ -95,6 +95,9 @@ def _parse_attacks(text: str) -> tuple:
 #: ``meshmark embed`` reports Metro's exact figures up to this many vertices (a few seconds),
 #: the first-order estimate (``metrics.first_order_rms``) beyond.
 EMBED_REPORT_EXACT = 100_000
+#: Seconds the report may take whatever the embedding took (a spot-sized mesh's exact report
+#: takes about 1 s under load; the budget only bites on pathological inputs).
+EMBED_REPORT_FLOOR_S = 10.0
 
 
 class _Terminated(BaseException):
@@ -153,9 +156,12 @@ def _embed(args) -> int:
         check, objects = _stage_checked(staging, args, mesh, marked, key, params, src, out,
                                         scene.parts, objects)  # fmt: skip
         # the summary's figures: Metro's exact report up to 100,000 vertices, beyond it the
-        # first-order estimate, and never longer than the embedding took: a report cut short
-        # falls back to the first-order estimate (or a measured subset) and says so
-        report = distortion_report(mesh, marked, progress=bar, max_seconds=seconds,
+        # first-order estimate, and never longer than the embedding took (or than
+        # EMBED_REPORT_FLOOR_S, so a small mesh keeps its exact figures on a busy machine):
+        # a report cut short falls back to the first-order estimate or a measured subset, and
+        # says which
+        report = distortion_report(mesh, marked, progress=bar,
+                                   max_seconds=max(seconds, EMBED_REPORT_FLOOR_S),
                                    first_order_above=EMBED_REPORT_EXACT)  # fmt: skip
         distortion = {k: v for k, v in report.items() if k != "mrms"}  # mrms: one of the rms_*
         result = {
