@@ -50,12 +50,23 @@ def main() -> None:
     ap.add_argument("--keys", type=int, default=3)
     ap.add_argument("--seeds", type=int, default=4)
     ap.add_argument("--null-keys", type=int, default=400)
+    ap.add_argument("--out", type=Path, default=OUT)
+    ap.add_argument("--smoke", action="store_true",
+                    help="a few seconds' check that the script runs: the bundled spot mesh "
+                         "(beside a copy of itself), one key, one seed, 4 null keys")
     args = ap.parse_args()
+    if args.smoke and args.out == ap.get_default("out"):
+        ap.error("--smoke needs --out (a scratch path, never the committed results)")
     warnings.simplefilter("ignore", IllConditionedAxisWarning)
+    names, other_of = NAMES, {n: MESHES / o for n, o in OTHER.items()}
+    if args.smoke:
+        spot = str(mm.bundled_mesh_path())
+        names, other_of = [spot], {spot: spot}
+        args.keys, args.seeds, args.null_keys = 1, 1, 4
     rows, nulls = [], []
-    for name in NAMES:
+    for name in names:
         mesh = mm.load_mesh(MESHES / name)
-        source = mm.load_mesh(MESHES / OTHER[name])
+        source = mm.load_mesh(other_of[name])
         keep = 0.3 * mesh.n_vertices / source.n_vertices
         other = attacks.simplify(source, 1.0 - keep) if keep < 1 else source
         for k in range(args.keys):
@@ -95,12 +106,12 @@ def main() -> None:
                                           frames=batch.frames_tested))  # fmt: skip
                         print(f"{name} null {origin} {label}: min p {batch.p_value.min():.3g}",
                               flush=True)  # fmt: skip
-    OUT.parent.mkdir(exist_ok=True)
-    OUT.write_text(json.dumps(dict(rows=rows, nulls=nulls), indent=1))
-    summarise(rows, nulls)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(dict(rows=rows, nulls=nulls), indent=1))
+    summarise(rows, nulls, names)
 
 
-def summarise(rows, nulls) -> None:
+def summarise(rows, nulls, names=NAMES) -> None:
     from meshmark_jax.detect import z_threshold
 
     thr = z_threshold(1e-6)
@@ -108,7 +119,7 @@ def summarise(rows, nulls) -> None:
           "mean z default | min z default |")
     print("|---|---|---|---|---|---|---|---|")
     for attack in dict.fromkeys(r["attack"] for r in rows):
-        for name in NAMES:
+        for name in names:
             sel = [r for r in rows if r["attack"] == attack and r["mesh"] == name]
             if not sel:
                 continue

@@ -74,7 +74,12 @@ def main() -> None:
     ap.add_argument("--only", nargs="+", help="mesh names to run (fandisk rocker-arm part)")
     ap.add_argument("--settings", nargs="+", help="setting labels to run (default: all)")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "bench_cad.json")
+    ap.add_argument("--smoke", action="store_true",
+                    help="a few seconds' check that the script runs: the bundled spot mesh "
+                         "instead of the CAD parts, the default setting, key 1")
     args = ap.parse_args()
+    if args.smoke and args.out == ap.get_default("out"):
+        ap.error("--smoke needs --out (a scratch path, never the committed results)")
     sys.path.insert(0, str(ROOT))
     import meshmark_jax as mm
     from meshmark_jax import attacks
@@ -84,6 +89,9 @@ def main() -> None:
     meshes = {"fandisk": lambda: mm.load_mesh(args.meshes / "fandisk.obj"),
               "rocker-arm": lambda: mm.load_mesh(args.meshes / "rocker-arm.obj"),
               "part": machined_part}  # fmt: skip
+    if args.smoke:
+        meshes = {"spot": lambda: mm.load_mesh(mm.bundled_mesh_path())}
+        args.only, args.settings, args.keys = None, ["rule (default)"], [1]
     rows = []
     for name, make in meshes.items():
         if args.only and name not in args.only:
@@ -108,6 +116,7 @@ def main() -> None:
                        "embed_cpu_s": cpu}  # fmt: skip
                 print(json.dumps(row), flush=True)
                 rows.append(row)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps({"rows": rows}, indent=2) + "\n")
     print(f"wrote {args.out}")
 

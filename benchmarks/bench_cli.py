@@ -61,8 +61,17 @@ def main(argv=None) -> int:
     ap.add_argument("--mesh", default="horse.ply", help="a mesh of the shared folder")
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/bench_cli.json")
+    ap.add_argument("--smoke", action="store_true",
+                    help="a quick check that the script runs: the bundled spot mesh, one round")
     args = ap.parse_args(argv)
+    if args.smoke and args.out == ap.get_default("out"):
+        ap.error("--smoke needs --out (a scratch path, never the committed results)")
     mesh = SHARED / args.mesh
+    if args.smoke:
+        sys.path.insert(0, str(ROOT))
+        from meshmark_jax import bundled_mesh_path
+
+        mesh, args.mesh, args.rounds = bundled_mesh_path(), "spot.obj (bundled)", 1
     sys.path.insert(0, str(ROOT))
     import meshmark_jax as mm
 

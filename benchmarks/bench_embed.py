@@ -57,13 +57,20 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--no-optimized", action="store_true")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/bench_embed.json")
+    ap.add_argument("--smoke", action="store_true",
+                    help="a few seconds' check that the script runs: the bundled spot mesh, "
+                         "one repeat, the rule only")
     args = ap.parse_args(argv)
+    if args.smoke and args.out == ap.get_default("out"):
+        ap.error("--smoke needs --out (a scratch path, never the committed results)")
 
     import jax
 
     import meshmark_jax as mm
 
     params = mm.Params()
+    if args.smoke:
+        args.mesh, args.repeats, args.no_optimized = str(mm.bundled_mesh_path()), 1, True
     mesh = mm.load_mesh(SHARED / args.mesh)
     key = mm.Key.from_secret(2024)
     rows = {

@@ -151,7 +151,15 @@ def main() -> None:
                     help="--report-error: also the 0.8M mesh at the default max_vertices")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" /
                     "bench_large.json")  # fmt: skip
+    ap.add_argument("--smoke", action="store_true",
+                    help="a few seconds' check that the script runs: --report-error on the "
+                         "bundled spot mesh alone (no big mesh, no CLI run)")
     args = ap.parse_args()
+    if args.smoke and args.out == ap.get_default("out"):
+        ap.error("--smoke needs --out (a scratch path, never the committed results)")
+    if args.smoke:
+        args.report_error, args.error_big = True, False
+        args.meshes, args.error_meshes = ROOT / "meshmark_jax" / "data", ["spot.obj"]
     cache = args.cache or Path(tempfile.gettempdir()) / "meshmark-large"
     cache.mkdir(parents=True, exist_ok=True)
     sys.path.insert(0, str(ROOT))
@@ -164,6 +172,7 @@ def main() -> None:
                                                                 args.error_big)}
     else:
         result["cli"] = {"date": stamp, "rows": bench_cli(args.sizes, cache, args.meshes)}
+    args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2) + "\n")
     print(f"wrote {args.out}")
 

@@ -12,6 +12,7 @@ in the same process, PBKDF2 (what ``keys`` uses) and hashlib's SHA-256 over as m
 A prototype kept for the measurement in RESULTS-speed.md, not library code.
 """
 
+import argparse
 import hashlib
 import hmac
 import sys
@@ -207,8 +208,15 @@ def _clock(label: str, fn, keys: int):
     return out
 
 
-def main() -> int:
-    nk, count = int(sys.argv[1]), int(sys.argv[2])
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("keys", type=int, nargs="?", default=1000, help="keys (default 1000)")
+    ap.add_argument("uniforms", type=int, nargs="?", default=439,
+                    help="uniforms per key (default 439)")
+    ap.add_argument("--smoke", action="store_true",
+                    help="a few seconds' check that the script runs: 4 keys, 8 uniforms")
+    args = ap.parse_args(argv)
+    nk, count = (4, 8) if args.smoke else (args.keys, args.uniforms)
     mats = [hashlib.sha256(b"k%d" % i).digest() for i in range(nk)]
     states = _clock("host key states (Python ints)", lambda: [key_states(m) for m in mats], nk)
     istate = np.stack([s[0] for s in states], 1)

@@ -26,10 +26,18 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--wrong-keys", type=int, default=1000)
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "core_check.json"))
+    ap.add_argument("--smoke", action="store_true",
+                    help="a few seconds' check that the script runs: the bundled spot mesh, "
+                         "8 wrong keys")
     args = ap.parse_args(argv)
+    if args.smoke and args.out == ap.get_default("out"):
+        ap.error("--smoke needs --out (a scratch path, never the committed results)")
     params = mm.Params()
     rows = []
-    files = sorted(p for p in MESHES.iterdir() if p.suffix in (".obj", ".ply", ".off"))
+    if args.smoke:
+        files, args.wrong_keys = [mm.bundled_mesh_path()], 8
+    else:
+        files = sorted(p for p in MESHES.iterdir() if p.suffix in (".obj", ".ply", ".off"))
     print("| mesh | vertices | MRMS % | z marked | min z after similarity/reorder (5 cases) "
           "| original z | wrong keys: max z, called marked |")
     print("|---|---|---|---|---|---|---|")

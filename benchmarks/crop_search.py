@@ -24,7 +24,14 @@ import jax.numpy as jnp
 import numpy as np
 
 import meshmark_jax as mm
-from meshmark_jax import attacks, search
+from meshmark_jax import attacks
+from meshmark_jax.crop import (
+    CROP_SHIFT,
+    CROP_TILT_DEG,
+    CROP_TILT_STEP_DEG,
+    polar_angles,
+    principal_directions,
+)
 from meshmark_jax.detect import IllConditionedAxisWarning
 from meshmark_jax.frame import normalise, principal_frame
 from meshmark_jax.keys import labelled_intervals
@@ -47,17 +54,17 @@ def original_frame_seen_from(marked: mm.Mesh, suspect: mm.Mesh, key: int) -> dic
     an = mm.analyse(suspect)
     center0 = (np.asarray(f0.center, np.float64) * n0.scale + n0.offset - n1.offset) / n1.scale
     axis0 = np.asarray(f0.axis, np.float64)
-    dirs = search.principal_directions(jnp.asarray(v1), faces, "surface")
+    dirs = principal_directions(jnp.asarray(v1), faces, "surface")
     angle = float(np.degrees(np.arccos(np.clip(np.abs(dirs.T @ axis0).max(), 0, 1))))
     shift = center0 - np.asarray(an.frame.center, np.float64)
     along = float(shift @ axis0)
     across = float(np.linalg.norm(shift - along * axis0))
-    theta = search.polar_angles(jnp.asarray(v1), jnp.asarray(axis0, jnp.float32),
-                          jnp.asarray(center0, jnp.float32))  # fmt: skip
+    theta = polar_angles(jnp.asarray(v1), jnp.asarray(axis0, jnp.float32),
+                         jnp.asarray(center0, jnp.float32))  # fmt: skip
     iv = labelled_intervals(mm.Key.from_secret(key))
     z_true = float(detection_arrays(Samples(theta, an.d, an.valid), iv, Thresholds(0.6, 10)).z)
-    reach = (angle <= search.CROP_TILT_DEG + search.CROP_TILT_STEP_DEG
-             and abs(along) <= search.CROP_SHIFT and across <= 0.005)  # fmt: skip
+    reach = (angle <= CROP_TILT_DEG + CROP_TILT_STEP_DEG
+             and abs(along) <= CROP_SHIFT and across <= 0.005)  # fmt: skip
     return dict(angle_to_nearest_direction=angle, shift_along=along, shift_across=across,
                 z_original_frame=z_true, within_reach=bool(reach))  # fmt: skip
 
@@ -84,16 +91,26 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--meshes", default="fish.off,dilo.off,stanford-bunny.obj,horse.ply")
     ap.add_argument("--no-search", action="store_true")
+    ap.add_argument("--out", type=Path, default=OUT)
+    ap.add_argument("--smoke", action="store_true",
+                    help="a few seconds' check that the script runs: the bundled spot mesh, "
+                         "unattacked and one 10 %% crop, without the crop search")
     args = ap.parse_args()
+    if args.smoke and args.out == ap.get_default("out"):
+        ap.error("--smoke needs --out (a scratch path, never the committed results)")
     warnings.simplefilter("ignore", IllConditionedAxisWarning)
+    fracs, axes, sides = (0.1, 0.3), range(3), ("low", "high")
+    if args.smoke:
+        args.meshes, args.no_search = str(mm.bundled_mesh_path()), True
+        fracs, axes, sides = (0.1,), range(1), ("low",)
     rows = []
     for name in args.meshes.split(","):
         mesh = mm.load_mesh(MESHES / name)
         marked = mm.embed(mesh, KEY)
         rows.append(run_case(marked, marked, "none", name, not args.no_search))
-        for frac in (0.1, 0.3):
-            for axis in range(3):
-                for side in ("low", "high"):
+        for frac in fracs:
+            for axis in axes:
+                for side in sides:
                     cropped = attacks.crop(marked, frac, axis=axis, side=side)
                     label = f"crop {frac:.0%} {'xyz'[axis]} {side}"
                     rows.append(run_case(marked, cropped, label, name, not args.no_search))
@@ -101,8 +118,8 @@ def main() -> None:
             simplified = attacks.simplify(marked, 0.7, method="vtk")
             rows.append(run_case(marked, simplified, "vtk decimate_pro 70 %", name,
                                  not args.no_search))  # fmt: skip
-    OUT.parent.mkdir(exist_ok=True)
-    OUT.write_text(json.dumps(rows, indent=1))
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(rows, indent=1))
 
 
 if __name__ == "__main__":

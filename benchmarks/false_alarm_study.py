@@ -127,7 +127,15 @@ def main(argv=None) -> int:
     ap.add_argument("--table", action="store_true", help="print the tables of --out and stop")
     ap.add_argument("--merge", nargs="+", type=Path,
                     help="merge the meshes of these result files into --out and stop")
+    ap.add_argument("--smoke", action="store_true",
+                    help="a few seconds' check that the script runs: the bundled spot mesh, "
+                         "20 keys")
     args = ap.parse_args(argv)
+    if args.smoke and args.out == ap.get_default("out"):
+        ap.error("--smoke needs --out (a scratch path, never the committed results)")
+    if args.smoke:
+        args.meshes, args.only = mm.bundled_mesh_path().parent, [mm.bundled_mesh_path().name]
+        args.keys = args.big_keys = 20
     if args.merge:
         parts = [json.loads(f.read_text()) for f in args.merge]
         result = {**parts[0], "meshes": {}, "merged_from": [str(f.name) for f in args.merge]}

@@ -166,7 +166,15 @@ def main(argv=None) -> int:
     ap.add_argument("--cli-every", type=int, default=8,
                     help="run the CLI on every n-th case (compiles per vertex count)")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/fuzz_loader.json")
+    ap.add_argument("--cases", type=int, help="stop after this many cases (default: no limit)")
+    ap.add_argument("--smoke", action="store_true",
+                    help="a few seconds' check that the script runs: 6 cases (the first one "
+                         "through the CLI's detect and embed)")
     args = ap.parse_args(argv)
+    if args.smoke and args.out == ap.get_default("out"):
+        ap.error("--smoke needs --out (a scratch path, never the committed results)")
+    if args.smoke:
+        args.cases = 6
     rng = random.Random(args.seed)
     outcomes, crashes, alarms = Counter(), [], []
     per_seed = Counter()
@@ -178,7 +186,8 @@ def main(argv=None) -> int:
         mm.Key.from_secret(2024).save(key_file)
         start = time.perf_counter()
         case = 0
-        while time.perf_counter() - start < args.seconds:
+        while (time.perf_counter() - start < args.seconds
+               and (args.cases is None or case < args.cases)):  # fmt: skip
             name = rng.choice(sorted(seeds))
             data, ops = mutate(seeds[name], rng)
             path = tmp / f"case{case}{Path(name).suffix}"

@@ -229,7 +229,13 @@ def main() -> int:
     ap.add_argument("--list", action="store_true", help="list the mutations and exit")
     ap.add_argument("--timeout", type=float, default=900, help="seconds per pytest run")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/mutation.json")
+    ap.add_argument("--smoke", action="store_true",
+                    help="a quick check that the script runs: check that every substitution "
+                         "still applies to the package and that every named test file exists, "
+                         "write them to --out, run no tests")
     args = ap.parse_args()
+    if args.smoke and args.out == ap.get_default("out"):
+        ap.error("--smoke needs --out (a scratch path, never the committed results)")
     chosen = [m for m in MUTATIONS if not args.only or args.only.lower() in m.name.lower()]
     if args.list:
         for m in chosen:
@@ -237,6 +243,14 @@ def main() -> int:
         return 0
     for m in chosen:  # check every substitution applies before the long part
         apply((ROOT / "meshmark_jax" / m.file).read_text(), m.edits, m.name)
+    if args.smoke:
+        missing = sorted({t for m in chosen for t in m.tests
+                          if t.endswith(".py") and not (ROOT / t).exists()})  # fmt: skip
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps({"mutations": [m.name for m in chosen],
+                                        "missing_test_files": missing}, indent=2) + "\n")
+        print(f"{len(chosen)} mutations apply; missing test files: {missing or 'none'}")
+        return 1 if missing else 0
     rows, t_all = [], time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="meshmark-mutation-") as tmp:
         repo = _copy_tree(Path(tmp))

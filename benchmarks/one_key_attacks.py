@@ -12,6 +12,7 @@ run_experiment.py or optimized_experiment.py.
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
 from pathlib import Path
@@ -40,7 +41,15 @@ def main(argv=None) -> int:
     ap.add_argument("--radius", type=float, default=mm.Params().radius)
     ap.add_argument("--method", default="rule", choices=["rule", "optimized"])
     ap.add_argument("--max-mrms", type=float, default=0.01)
+    ap.add_argument("--out", type=Path, help="also write the figures to this JSON file")
+    ap.add_argument("--smoke", action="store_true",
+                    help="a few seconds' check that the script runs: the bundled spot mesh "
+                         "(MESH is ignored), the rule, attacks none and quadric 50")
     args = ap.parse_args(argv)
+    attack_set = ATTACKS
+    if args.smoke:
+        args.mesh, args.method = str(mm.bundled_mesh_path()), "rule"
+        attack_set = ATTACKS[:2]
     mesh = mm.load_mesh(MESHES / args.mesh)
     params = mm.Params(operator=args.operator, radius=args.radius)
     options = {}
@@ -55,9 +64,16 @@ def main(argv=None) -> int:
     print(f"{args.mesh}: {args.operator} r={args.radius:g}, {args.method} "
           f"max_mrms={args.max_mrms:g}, "
           f"embed {seconds:.1f} s, MRMS {mrms:.4f} %")  # fmt: skip
-    for name, fn in ATTACKS:
+    zs = {}
+    for name, fn in attack_set:
         attacked = marked if fn is None else fn(marked)
-        print(f"  {name:12s} z = {mm.detect(attacked, args.key, params).z:6.2f}", flush=True)
+        zs[name] = float(mm.detect(attacked, args.key, params).z)
+        print(f"  {name:12s} z = {zs[name]:6.2f}", flush=True)
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps({"mesh": args.mesh, "method": args.method,
+                                        "embed_s": seconds, "mrms_pct": mrms, "z": zs},
+                                       indent=1) + "\n")
     return 0
 
 

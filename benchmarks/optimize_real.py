@@ -183,7 +183,17 @@ def main(argv=None) -> int:
     ap.add_argument("--save-marks", type=Path, help="folder for the marked vertices (.npy)")
     ap.add_argument("--false-alarm", type=int, default=0, metavar="N",
                     help="with --save-marks: N wrong keys on each saved optimised mark")
+    ap.add_argument("--smoke", action="store_true",
+                    help="a quick check that the script runs: the bundled spot mesh, one key, "
+                         "4 wrong keys, attacks none and quadric 50, the optimiser (if in "
+                         "--methods) for 2 steps")
     args = ap.parse_args(argv)
+    if args.smoke and args.out == ap.get_default("out"):
+        ap.error("--smoke needs --out (a scratch path, never the committed results)")
+    steps = {}
+    if args.smoke:
+        args.meshes, args.keys, args.wrong = [str(mm.bundled_mesh_path())], 1, 4
+        args.attacks, steps = "none,quadric 50", {"steps": 2, "refresh_every": 1}
     if args.report:
         print(report(json.loads(args.out.read_text())))
         return 0
@@ -195,7 +205,7 @@ def main(argv=None) -> int:
     keys = [args.first_key + i for i in range(args.keys)]
     only = args.attacks.split(",") if args.attacks else None
     wrong = [50_000 + i for i in range(args.wrong)]
-    config = OptimizeConfig(max_mrms=args.max_mrms)  # the defaults otherwise
+    config = OptimizeConfig(max_mrms=args.max_mrms, **steps)  # the defaults otherwise
     for name in args.meshes:
         path = MESHES / name
         mesh = mm.load_mesh(path)

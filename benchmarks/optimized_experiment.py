@@ -51,23 +51,35 @@ def main(argv=None) -> int:
     ap.add_argument("--operator", default="umbrella", choices=OPERATORS)
     ap.add_argument("--radius", type=float, default=mm.Params().radius,
                     help="ball radius, a fraction of sqrt(surface area)")
+    ap.add_argument("--out", type=Path, default=Path(__file__).parent / "results",
+                    help="the folder that gets the experiment-optimized-* folders")
+    ap.add_argument("--smoke", action="store_true",
+                    help="a quick check that the script runs: the bundled spot mesh, 2 keys, "
+                         "one worker, attacks none and quadric 50, the optimiser for 2 steps")
     args = ap.parse_args(argv)
+    if args.smoke and args.out == ap.get_default("out"):
+        ap.error("--smoke needs --out (a scratch path, never the committed results)")
     params = mm.Params(operator=args.operator, radius=args.radius)
     specs = [a for a in ATTACKS if a[0] == "none" or a[1] == 50] if args.only_50 else ATTACKS
+    files, steps = FILES, {}
+    if args.smoke:
+        files, specs = {"spot": mm.bundled_mesh_path()}, ATTACKS[:2]
+        args.meshes, args.keys, args.workers = "spot", 2, 1
+        steps = {"steps": 2, "refresh_every": 1}
     tag = "-50" if args.only_50 else ""
     if (params.operator, params.radius) != (mm.Params().operator, mm.Params().radius):
         tag += f"-{params.operator}-r{params.radius:g}"
     if tag and args.max_mrms != 0.01:
         tag += f"-mrms{args.max_mrms:g}"
     for name in args.meshes.split(","):
-        mesh = mm.load_mesh(MESHES / FILES[name])
+        mesh = mm.load_mesh(MESHES / files[name])
         res = mm.run_experiment(
             mesh, n_keys=args.keys, attacks=specs, params=params, workers=args.workers,
             seed=7, mrms_every=5, mesh_name=name,
             embed_options={"method": "optimized",
-                           "config": OptimizeConfig(max_mrms=args.max_mrms)},
+                           "config": OptimizeConfig(max_mrms=args.max_mrms, **steps)},
         )  # fmt: skip
-        out = Path(__file__).parent / "results" / f"experiment-optimized{tag}-{name}"
+        out = args.out / f"experiment-optimized{tag}-{name}"
         res.write(out)
         print(f"== {name}: optimized, max_mrms {args.max_mrms}, operator {params.operator}"
               f"{f' radius {params.radius:g}' if params.operator == 'ball' else ''}, "

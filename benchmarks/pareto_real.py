@@ -72,13 +72,13 @@ def old_mark(path: Path, key: int, lam: float, tree: Path) -> mm.Mesh:
         return mm.Mesh(np.load(out), mm.load_mesh(path).faces)
 
 
-def run(args, data: dict) -> None:
+def run(args, data: dict, rules=RULE, out_json: Path = OUT_JSON) -> None:
     params = mm.Params()
     for name in args.meshes:
         path = MESHES / name
         mesh = mm.load_mesh(path)
         for key in range(4000, 4000 + args.keys):
-            jobs = [("rule", f"t{t}-r{r}") for t, r in RULE]
+            jobs = [("rule", f"t{t}-r{r}") for t, r in rules]
             jobs += [("old robust", f"lam{lam}") for lam in LAMBDAS]
             jobs += [("optimized", f"mrms{b}") for b in args.budgets]
             jobs = [j for j in jobs if j[0] in args.methods.split(",")]
@@ -98,11 +98,11 @@ def run(args, data: dict) -> None:
                              **point(mesh, marked, key, params)}  # fmt: skip
                 print(tag, {k: round(v, 4) for k, v in data[tag].items()
                             if isinstance(v, float)}, flush=True)  # fmt: skip
-                OUT_JSON.parent.mkdir(parents=True, exist_ok=True)
-                OUT_JSON.write_text(json.dumps(data, indent=1))
+                out_json.parent.mkdir(parents=True, exist_ok=True)
+                out_json.write_text(json.dumps(data, indent=1))
 
 
-def plot(data: dict) -> None:
+def plot(data: dict, out_png: Path = OUT_PNG) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -132,7 +132,8 @@ def plot(data: dict) -> None:
             ax.grid(alpha=0.3)
             ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(OUT_PNG, dpi=110)
+    out_png.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out_png, dpi=110)
 
 
 def main(argv=None) -> int:
@@ -143,11 +144,22 @@ def main(argv=None) -> int:
     ap.add_argument("--old-tree", type=Path, default=Path("/tmp/meshmark-old"))
     ap.add_argument("--plot-only", action="store_true")
     ap.add_argument("--methods", default="rule,old robust,optimized")
+    ap.add_argument("--out", type=Path, default=OUT_JSON, help="the JSON file (resumable)")
+    ap.add_argument("--png", type=Path, default=OUT_PNG)
+    ap.add_argument("--smoke", action="store_true",
+                    help="a few seconds' check that the script runs: the bundled spot mesh, one "
+                         "strength of the rule; the figure beside --out")
     args = ap.parse_args(argv)
-    data = json.loads(OUT_JSON.read_text()) if OUT_JSON.exists() else {}
+    if args.smoke and args.out == ap.get_default("out"):
+        ap.error("--smoke needs --out (a scratch path, never the committed results)")
+    rules = RULE
+    if args.smoke:
+        args.meshes, args.keys, args.methods = [str(mm.bundled_mesh_path())], 1, "rule"
+        rules, args.png = RULE[:1], args.out.with_suffix(".png")
+    data = json.loads(args.out.read_text()) if args.out.exists() else {}
     if not args.plot_only:
-        run(args, data)
-    plot(data)
+        run(args, data, rules, args.out)
+    plot(data, args.png)
     return 0
 
 

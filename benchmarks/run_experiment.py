@@ -56,11 +56,12 @@ def _save(result, folder: Path, png: Path | None) -> None:
         roc_figure(result, png)
 
 
-def run_one(study: str, mesh_name: str, params_name: str, keys: int, workers: int, seed: int):
+def run_one(study: str, mesh_name: str, params_name: str, keys: int, workers: int, seed: int,
+            results: Path = RESULTS, docs: Path = DOCS, mesh_path: Path | None = None):
     from meshmark_jax import load_mesh
     from meshmark_jax.evaluation import paper_attacks, run_experiment
 
-    mesh = load_mesh(MESH_DIR / MESH_FILES[mesh_name])
+    mesh = load_mesh(mesh_path or MESH_DIR / MESH_FILES[mesh_name])
     if study == "paper":
         attacks = paper_attacks(("quadric", "vtk"), PAPER_LEVELS)
         png = f"roc-{mesh_name}-{params_name}"
@@ -76,8 +77,8 @@ def run_one(study: str, mesh_name: str, params_name: str, keys: int, workers: in
     result.config.update(study=study, params_preset=params_name, machine=_machine())
     if study == "paper":
         result.config["attacks"] = "paper (quadric + vtk, 0/15/30/40/50/70 %)"
-    folder = RESULTS / f"experiment-{study}-{mesh_name}-{params_name}"
-    _save(result, folder, DOCS / f"{png}.png" if png else None)
+    folder = results / f"experiment-{study}-{mesh_name}-{params_name}"
+    _save(result, folder, docs / f"{png}.png" if png else None)
     print(result.table(), flush=True)
     return result
 
@@ -103,9 +104,9 @@ def _eer(s, prefix=""):
     return "-" if lg is None else f"1e{lg:.1f}"
 
 
-def write_report() -> Path:
+def write_report(results: Path = RESULTS, report: Path = REPORT) -> Path:
     runs = []
-    for path in sorted(RESULTS.glob("experiment-*/results.json")):
+    for path in sorted(results.glob("experiment-*/results.json")):
         run = json.loads(path.read_text())
         if "study" in run.get("config", {}):  # optimized_experiment.py's runs report elsewhere
             runs.append(run)
@@ -160,8 +161,8 @@ def write_report() -> Path:
                          f"`{run['errors'][0]}`.")
         lines.append("")
     lines += _benchmark_comparison()
-    REPORT.write_text("\n".join(lines) + "\n")
-    return REPORT
+    report.write_text("\n".join(lines) + "\n")
+    return report
 
 
 def _findings() -> list[str]:
@@ -311,7 +312,23 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--report-only", action="store_true")
+    ap.add_argument("--out", type=Path, help="one folder for the results, the ROC figures and "
+                    "the report (default: benchmarks/results, docs, benchmarks)")
+    ap.add_argument("--smoke", action="store_true",
+                    help="a quick check that the script runs: the timing study (the paper's "
+                         "attacks) on the bundled spot mesh, 2 keys, one worker")
     args = ap.parse_args(argv)
+    if args.smoke and args.out == ap.get_default("out"):
+        ap.error("--smoke needs --out (a scratch path, never the committed results)")
+    out = {}
+    if args.out:
+        out = {"results": args.out, "docs": args.out}
+    mesh_path = None
+    if args.smoke:
+        from meshmark_jax import bundled_mesh_path
+
+        args.study, args.meshes, args.keys, args.workers = "timing", "spot", 2, 1
+        mesh_path = bundled_mesh_path()
     if not args.report_only:
         meshes = [m for m in args.meshes.split(",") if m]
         plist = ["paper", "default"] if args.params == "both" else [args.params]
@@ -319,14 +336,20 @@ def main(argv=None) -> int:
         if args.study in ("all", "paper"):
             for mesh in meshes:
                 for pname in plist:
-                    run_one("paper", mesh, pname, args.keys, args.workers, args.seed)
+                    run_one("paper", mesh, pname, args.keys, args.workers, args.seed, **out)
         if args.study in ("all", "benchmark"):
             for mesh in meshes:
-                run_one("benchmark", mesh, "default", args.bench_keys, args.workers, args.seed)
+                run_one("benchmark", mesh, "default", args.bench_keys, args.workers, args.seed,
+                        **out)
         if args.study in ("all", "timing"):
-            run_one("timing", meshes[0], "default", args.keys, args.workers, args.seed)
+            run_one("timing", meshes[0], "default", args.keys, args.workers, args.seed,
+                    mesh_path=mesh_path, **out)
         print(f"total {time.perf_counter() - t0:.0f} s")
-    print(f"wrote {write_report()}")
+    if args.out:
+        args.out.mkdir(parents=True, exist_ok=True)
+        print(f"wrote {write_report(args.out, args.out / REPORT.name)}")
+    else:
+        print(f"wrote {write_report()}")
     return 0
 
 

@@ -30,7 +30,8 @@ import jax.numpy as jnp
 import numpy as np
 
 import meshmark_jax as mm
-from meshmark_jax import attacks, search
+from meshmark_jax import attacks
+from meshmark_jax.crop import _orthonormal, frame_scores, polar_angles
 from meshmark_jax.frame import normalise, principal_frame
 from meshmark_jax.keys import labelled_intervals
 from meshmark_jax.metrics import distortion_report
@@ -48,7 +49,7 @@ SHIFTS = (0.005, 0.01, 0.02, 0.04)
 def z_in(v1, an, axis, center, iv, th) -> float:
     """z of one key in the frame (axis, center) of the suspect's normalised vertices."""
     axis, center = jnp.asarray(axis, jnp.float32), jnp.asarray(center, jnp.float32)
-    theta = search.polar_angles(v1, axis, center)
+    theta = polar_angles(v1, axis, center)
     return float(detection_arrays(Samples(theta, an.d, an.valid), iv, th).z)
 
 
@@ -68,7 +69,7 @@ def random_frames(n: int, rng) -> tuple[np.ndarray, np.ndarray]:
     return a, rng.uniform(-0.1, 0.1, size=(n, 3))
 
 
-def run(mesh_name: str, width: float, key: int, rng) -> dict:
+def run(mesh_name: str, width: float, key: int, rng, n_random: int = 2000) -> dict:
     mesh = mm.load_mesh(MESHES / mesh_name)
     params = mm.Params(t_deg=width, eps_deg=width / 2)
     t0 = time.perf_counter()
@@ -82,7 +83,7 @@ def run(mesh_name: str, width: float, key: int, rng) -> dict:
     an = mm.analyse(suspect, params)
     v1 = jnp.asarray(normalise(suspect.vertices)[0])
     axis0, center0 = original_frame(marked, suspect)
-    u, w = search._orthonormal(axis0)
+    u, w = _orthonormal(axis0)
     usable = int(mm.detect(marked, key, params, search="off").n_intervals)
     row = {"mesh": mesh_name, "width_deg": width, "key": key, "mrms_percent": mrms,
            "embed_s": t_embed, "usable": usable, "z_unattacked": z0,
@@ -96,9 +97,9 @@ def run(mesh_name: str, width: float, key: int, rng) -> dict:
                             for s in SHIFTS}  # fmt: skip
     row["z_shift_across"] = {str(s): z_in(v1, an, axis0, center0 + s * w, iv, th)
                              for s in SHIFTS}  # fmt: skip
-    axes, centres = random_frames(2000, rng)
-    scores = np.asarray(search.frame_scores(v1, an.d, an.valid, jnp.asarray(axes, jnp.float32),
-                                            jnp.asarray(centres, jnp.float32), iv, th))  # fmt: skip
+    axes, centres = random_frames(n_random, rng)
+    scores = np.asarray(frame_scores(v1, an.d, an.valid, jnp.asarray(axes, jnp.float32),
+                                     jnp.asarray(centres, jnp.float32), iv, th))  # fmt: skip
     row["null_max_2000"] = float(np.max(scores))
     row["null_sd_2000"] = float(np.std(scores))
     return row
@@ -108,17 +109,26 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--meshes", default="fish.off,dilo.off")
     ap.add_argument("--keys", type=int, default=2)
+    ap.add_argument("--out", type=Path, default=OUT)
+    ap.add_argument("--smoke", action="store_true",
+                    help="a few seconds' check that the script runs: the bundled spot mesh, one "
+                         "width, one key, 50 random frames (the key fields keep their names)")
     args = ap.parse_args()
+    if args.smoke and args.out == ap.get_default("out"):
+        ap.error("--smoke needs --out (a scratch path, never the committed results)")
     rng = np.random.default_rng(0)
+    names, widths, n_random = args.meshes.split(","), WIDTHS, 2000
+    if args.smoke:
+        names, widths, n_random, args.keys = [str(mm.bundled_mesh_path())], WIDTHS[1:2], 50, 1
     rows = []
-    for name in args.meshes.split(","):
-        for width in WIDTHS:
+    for name in names:
+        for width in widths:
             for key in range(7, 7 + args.keys):
-                row = run(name, width, key, rng)
+                row = run(name, width, key, rng, n_random)
                 rows.append(row)
                 print(json.dumps(row), flush=True)
-    OUT.parent.mkdir(exist_ok=True)
-    OUT.write_text(json.dumps(rows, indent=1))
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(rows, indent=1))
 
 
 if __name__ == "__main__":

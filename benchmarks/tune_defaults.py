@@ -59,27 +59,36 @@ def main(argv=None) -> int:
     ap.add_argument("--meshes", default="fish.off,stanford-bunny.obj,dilo.off")
     ap.add_argument("--candidates", default=",".join(CANDIDATES))
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "tune_defaults.json"))
+    ap.add_argument("--smoke", action="store_true",
+                    help="a few seconds' check that the script runs: the bundled spot mesh, "
+                         "one candidate, one key, attacks none and quadric50")
     args = ap.parse_args(argv)
+    if args.smoke and args.out == ap.get_default("out"):
+        ap.error("--smoke needs --out (a scratch path, never the committed results)")
+    attack_set = ATTACKS
+    if args.smoke:
+        args.meshes, args.candidates, args.keys = str(mm.bundled_mesh_path()), "t0.7-e0.35", 1
+        attack_set = {a: ATTACKS[a] for a in ("none", "quadric50")}
     rows = []
     for name in args.candidates.split(","):
         params = CANDIDATES[name]
         for mesh_name in args.meshes.split(","):
             mesh = mm.load_mesh(MESHES / mesh_name)
-            zs = {a: [] for a in ATTACKS}
+            zs = {a: [] for a in attack_set}
             mrms = []
             t0 = time.perf_counter()
             for k in range(args.keys):
                 key = mm.Key.from_secret(777 + k)
                 marked = mm.embed(mesh, key, params, check=False)
                 mrms.append(metrics.mrms(mesh, marked))
-                for a, fn in ATTACKS.items():
+                for a, fn in attack_set.items():
                     zs[a].append(mm.detect(fn(marked), key, params).z)
             row = {"candidate": name, "mesh": mesh_name, "mrms_pct": float(np.mean(mrms)),
                    "seconds": time.perf_counter() - t0,
                    **{a: float(np.mean(v)) for a, v in zs.items()}}
             rows.append(row)
             print(f"{name:<20} {mesh_name:<20} mrms {row['mrms_pct']:.4f} "
-                  + " ".join(f"{a}={row[a]:.1f}" for a in ATTACKS), flush=True)
+                  + " ".join(f"{a}={row[a]:.1f}" for a in attack_set), flush=True)
     Path(args.out).write_text(json.dumps(rows, indent=1))
     return 0
 

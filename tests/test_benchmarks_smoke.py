@@ -1,0 +1,205 @@
+"""Every benchmark script still runs (issue 24): a smoke run of each, or at least ``--help``.
+
+A star import once hid a moved private name and ``benchmarks/sync_feasibility.py`` failed for
+weeks, because nothing ran the benchmarks. Here each script in ``SMOKE`` runs its ``--smoke``
+mode (the bundled spot mesh, one or two keys, a few steps) in a fresh process from the
+repository root, writing to a scratch ``--out``; the test asserts that it exited 0, wrote its
+output, and that one number in it is plausible. Every other script in ``benchmarks/`` (those
+too slow for a smoke run, and any new one) must at least import and parse ``--help``, which
+catches rotten imports.
+
+The processes run two at a time (``WORKERS``) and share one JAX compilation cache, so a kernel
+compiled by one script is loaded by the next.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+BENCH = ROOT / "benchmarks"
+WORKERS = 2
+#: One script's limit (seconds); a smoke run takes 5-40 s on a loaded 2-core machine.
+TIMEOUT_S = 300
+
+
+def _finite(x, lo=-math.inf, hi=math.inf) -> bool:
+    return isinstance(x, int | float) and math.isfinite(x) and lo <= x <= hi
+
+
+def _json(path: Path):
+    return json.loads(path.read_text())
+
+
+def _check_core(out: Path) -> None:
+    row = _json(out)[0]
+    assert row["detected"] and _finite(row["z"], 3.0)
+
+
+def _check_sync(out: Path) -> None:
+    row = _json(out)[0]
+    assert _finite(row["z_unattacked"], 3.0) and _finite(row["null_max_2000"])
+
+
+def _check_added(out: Path) -> None:
+    data = _json(out)
+    none = next(r for r in data["rows"] if r["attack"] == "none")
+    assert _finite(none["z_on"], 3.0) and data["nulls"]
+
+
+def _check_tune(out: Path) -> None:
+    assert _finite(_json(out)[0]["none"], 3.0)
+
+
+def _check_cad(out: Path) -> None:
+    row = _json(out)["rows"][0]
+    assert _finite(row["z"], 3.0) and _finite(row["mrms_pct"], 0.0, 1.0)
+
+
+def _check_embed(out: Path) -> None:
+    report = _json(out)
+    assert _finite(report["marked_z"], 3.0) and _finite(report["rows"]["embed_rule"]["best_s"], 0)
+
+
+def _check_large(out: Path) -> None:
+    row = _json(out)["report_error"]["rows"][0]
+    assert all(_finite(x, 0.0, 1.0) for x in row["mrms_pct"])
+
+
+def _check_crop_frame(out: Path) -> None:
+    assert "| spot.obj | 10% |" in out.read_text()
+
+
+def _check_crop_search(out: Path) -> None:
+    rows = _json(out)
+    assert len(rows) == 2 and _finite(rows[0]["z_plain"], 3.0)
+
+
+def _check_false_alarm(out: Path) -> None:
+    entry = _json(out)["meshes"]["spot.obj"]
+    assert _finite(entry["mark_self_check_z"], 3.0)
+
+
+def _check_fuzz(out: Path) -> None:
+    result = _json(out)
+    assert result["cases"] == 6 and result["crashes"] == 0
+
+
+def _check_one_key(out: Path) -> None:
+    assert _finite(_json(out)["z"]["none"], 3.0)
+
+
+def _check_pareto(out: Path) -> None:
+    (row,) = _json(out).values()
+    # the first strength of the rule (target 0.9, reach 1.5) is the weakest: z ~ 0.5 on spot
+    assert _finite(row["z"], -10.0, 50.0) and _finite(row["mrms"], 0.0, 1.0)
+    assert out.with_suffix(".png").stat().st_size > 0
+
+
+def _check_optimize_real(out: Path) -> None:
+    (entry,) = _json(out).values()
+    assert _finite(entry["rule"]["summary"]["none"]["z"], 3.0)
+    assert _finite(entry["rule@budget"]["summary"]["none"]["z"])
+
+
+def _check_mutation(out: Path) -> None:
+    result = _json(out)
+    assert result["mutations"] and result["missing_test_files"] == []
+
+
+#: script -> (its output under the scratch folder, extra arguments, the check of that output)
+SMOKE = {
+    "core_check": ("core_check.json", [], _check_core),
+    "sync_feasibility": ("sync_feasibility.json", [], _check_sync),
+    "added_geometry": ("added_geometry.json", [], _check_added),
+    "tune_defaults": ("tune_defaults.json", [], _check_tune),
+    "bench_cad": ("bench_cad.json", [], _check_cad),
+    "bench_embed": ("bench_embed.json", [], _check_embed),
+    "bench_large": ("bench_large.json", [], _check_large),
+    "crop_frame": ("crop_frame.md", [], _check_crop_frame),
+    "crop_search": ("crop_search.json", [], _check_crop_search),
+    "false_alarm_study": ("false_alarm.json", [], _check_false_alarm),
+    "fuzz_loader": ("fuzz_loader.json", [], _check_fuzz),
+    "one_key_attacks": ("one_key_attacks.json", ["spot.obj"], _check_one_key),
+    "pareto_real": ("pareto_real.json", [], _check_pareto),
+    "optimize_real": ("optimize_real.json", ["--methods", "rule,rule@budget"],
+                      _check_optimize_real),
+    "mutation_check": ("mutation.json", [], _check_mutation),
+}
+
+#: Scripts with a ``--smoke`` mode too slow for this file: import and ``--help`` only.
+HELP_ONLY = {
+    "bench_sha256_jax": "its SHA-256 kernel compiles for ~20 s of CPU whatever the input",
+    "optimized_experiment": "the optimiser compiles for over a minute of CPU",
+    "run_experiment": "its smallest study simplifies at five levels a key (not timed here)",
+    "bench_cli": "each round is seven fresh CLI processes, two of them compiling everything",
+}
+
+SCRIPTS = sorted(p.stem for p in BENCH.glob("*.py"))
+
+
+def _command(name: str, scratch: Path) -> list[str]:
+    if name in SMOKE:
+        out, extra, _ = SMOKE[name]
+        return [sys.executable, f"benchmarks/{name}.py", *extra, "--smoke", "--out",
+                str(scratch / out)]  # fmt: skip
+    return [sys.executable, f"benchmarks/{name}.py", "--help"]
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory) -> dict[str, tuple[subprocess.CompletedProcess, Path]]:
+    """Every script's run, ``WORKERS`` at a time: name -> (finished process, scratch folder)."""
+    scratch = tmp_path_factory.mktemp("bench-smoke")
+    env = dict(os.environ, PYTHONPATH=str(ROOT), MESHMARK_JAX_CACHE="off",
+               JAX_COMPILATION_CACHE_DIR=str(scratch / "jax-cache"),
+               JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0",
+               JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES="0")  # fmt: skip
+
+    def run(name: str):
+        cmd = _command(name, scratch)
+        try:
+            proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True,
+                                  timeout=TIMEOUT_S)  # fmt: skip
+        except subprocess.TimeoutExpired as exc:
+            proc = subprocess.CompletedProcess(cmd, -1, str(exc.stdout), f"timed out: {exc}")
+        return name, (proc, scratch)
+
+    # the slowest smoke runs first, so that the pool does not end on one of them alone
+    slow = ["added_geometry", "sync_feasibility", "crop_search", "pareto_real"]
+    order = [*slow, *(n for n in SMOKE if n not in slow), *(n for n in SCRIPTS if n not in SMOKE)]
+    with ThreadPoolExecutor(WORKERS) as pool:
+        return dict(pool.map(run, [n for n in order if n in SCRIPTS]))
+
+
+def _failure(proc: subprocess.CompletedProcess) -> str:
+    return f"exit {proc.returncode}: {' '.join(proc.args[1:])}\n{proc.stdout[-2000:]}\n" \
+           f"{proc.stderr[-3000:]}"  # fmt: skip
+
+
+def test_every_script_is_covered() -> None:
+    assert set(SMOKE) <= set(SCRIPTS), set(SMOKE) - set(SCRIPTS)
+    assert not set(HELP_ONLY) & set(SMOKE)
+
+
+@pytest.mark.parametrize("name", sorted(SMOKE))
+def test_smoke_run(name: str, runs) -> None:
+    proc, scratch = runs[name]
+    assert proc.returncode == 0, _failure(proc)
+    out, _, check = SMOKE[name]
+    assert (scratch / out).exists(), f"{name} wrote no {out}\n{_failure(proc)}"
+    check(scratch / out)
+
+
+@pytest.mark.parametrize("name", [n for n in SCRIPTS if n not in SMOKE])
+def test_imports_and_help(name: str, runs) -> None:
+    proc, _ = runs[name]
+    assert proc.returncode == 0, _failure(proc)
+    assert "usage:" in proc.stdout
