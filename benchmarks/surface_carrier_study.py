@@ -515,9 +515,25 @@ def part_pool(name, w, amplitude, kappa, variant, sdf) -> list[dict]:
     return [row]
 
 
+def part_keys(name, w, amplitude, kappa, variant, n_keys) -> list[dict]:
+    """TPR proxy: ``n_keys`` true keys, each embedded and attacked (re-mesh 2x, re-scan)."""
+    mesh = load(name)
+    grid = Grid(w)
+    rows = []
+    for i in range(n_keys):
+        key = Key.from_secret(20_000 + i)
+        marked, labels = embed(mesh, key, grid, amplitude, kappa)
+        row = {"key": 20_000 + i, "unattacked": scores(both_signs(marked, grid), labels, (variant,))[variant]}
+        for attack, fn in resamplings()[1:]:
+            row[attack] = scores(both_signs(fn(marked), grid), labels, (variant,))[variant]
+        print(row, flush=True)
+        rows.append(row)
+    return rows
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("part", choices=("probe", "tune", "table", "pool"))
+    parser.add_argument("part", choices=("probe", "tune", "table", "pool", "keys"))
     parser.add_argument("--meshes", nargs="+", default=["dilo"], choices=sorted(MESHES))
     parser.add_argument("--widths", nargs="+", type=float, default=[6.0, 8.0, 10.0])
     parser.add_argument("--amplitudes", nargs="+", type=float, default=[2.5e-4])
@@ -536,6 +552,9 @@ def main(argv=None) -> None:
     elif args.part == "table":
         rows = part_table(args.meshes[0], args.widths[0], args.amplitudes, args.kappa,
                           args.variant, args.sdf, args.wrong, args.density)  # fmt: skip
+    elif args.part == "keys":
+        rows = part_keys(args.meshes[0], args.widths[0], args.amplitudes[0], args.kappa,
+                         args.variant, args.wrong)  # fmt: skip
     else:
         rows = part_pool(args.meshes[0], args.widths[0], args.amplitudes[0], args.kappa,
                          args.variant, args.sdf)  # fmt: skip
