@@ -145,16 +145,14 @@ def _embed(args) -> int:
     options = _embed_options(args, method, bar)
     with Staging() as staging:  # leaving it before publish() removes everything staged
         record_file = _check_outputs(args, src, out, staging)  # fail before the work
-        scene = load_scene(src)
-        mesh = scene.mesh
+        mesh = (scene := load_scene(src)).mesh
         t0 = time.perf_counter()
         marked, objects = _mark(scene, key, params, method, options, args)
         kept = options.get("progress") if method == "optimized" else None
         if kept is not None and kept.draw:
             sys.stderr.write("\n")
         seconds = time.perf_counter() - t0
-        check, objects = _stage_checked(staging, args, mesh, marked, key, params, src, out,
-                                        scene.parts, objects)  # fmt: skip
+        check, objects = _stage_checked(staging, args, scene, marked, objects, key, params)
         # the summary's figures: Metro's exact report up to 100,000 vertices, beyond it the
         # first-order estimate, and never longer than the embedding took (or than
         # EMBED_REPORT_FLOOR_S, so a small mesh keeps its exact figures on a busy machine):
@@ -169,11 +167,10 @@ def _embed(args) -> int:
             "vertices": mesh.n_vertices, "faces": mesh.n_faces, "embed_seconds": seconds,
             "z": check.z, "p_value": check.p_value, "watermarked": check.watermarked,
             **{f"distortion_{k}": v for k, v in distortion.items()},
+            **({"objects": [o.to_dict() for o in objects]} if objects else {}),
         }  # fmt: skip
         if kept is not None:
             result["attacked_z"] = kept.attacked()
-        if objects:
-            result["objects"] = [o.to_dict() for o in objects]
         if record_file is not None or args.json:
             rec = sign_record(_make_record(result, staging.staged(out), params, key, method,
                                            check, distortion), key)  # fmt: skip
@@ -285,22 +282,21 @@ def _mark(scene, key, params, method: str, options: dict, args):
     return found.mesh, found.objects
 
 
-def _stage_checked(staging, args, mesh, marked, key, params, src: Path, out: Path, parts=(),
-                   objects=()):  # fmt: skip
-    """Stage ``marked`` as ``out``, self-checking the file read back (each object's, with
+def _stage_checked(staging, args, scene, marked, objects, key, params):
+    """Stage ``marked`` as the output, self-checking the file read back (each object's, with
     ``objects``: ``parts.check_scene``); returns ``(check, objects re-tested)``."""
     from ..embed import self_check
     from ..errors import MarkNotTakenError
     from ..io.write import stage_verified
     from ..parts import check_scene
 
-    check = None
+    src, out, mesh, check = Path(args.input), Path(args.output), scene.mesh, None
 
     def check_written(written):  # the library's self-check, once, on the file read back
         nonlocal check, objects
         try:
             if objects:
-                check, objects = check_scene(written, parts, objects, key, params)
+                check, objects = check_scene(written, scene.parts, objects, key, params)
             else:
                 check = self_check(written, key, params)
         except MarkNotTakenError as exc:
