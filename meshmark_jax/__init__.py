@@ -39,12 +39,14 @@ _LAZY = {
     "Mesh": "mesh", "make_mesh": "mesh",
     "bundled_mesh_path": "io", "load_mesh": "io", "save_mesh": "io",
     "Params": "params",
+    "Part": "parts", "Scene": "parts", "detect_scene": "parts", "embed_scene": "parts",
+    "load_scene": "parts",
     "SoftDetection": "soft", "soft_ratio": "soft",
 }  # fmt: skip
 #: submodules reachable as attributes without an explicit import
 _SUBMODULES = frozenset({
     "analysis", "attacks", "batched", "cli", "compile_cache", "detect", "embed", "evaluation",
-    "frame", "io", "keys", "mesh", "metrics", "operator", "optimize", "padding", "params",
+    "frame", "io", "keys", "mesh", "metrics", "operator", "optimize", "padding", "params", "parts",
     "proximity", "rule", "scan", "score", "search", "soft", "statistics",
 })  # fmt: skip
 
@@ -79,10 +81,9 @@ def __dir__() -> list[str]:
 
 __all__ = [
     "Analysis", "Detection", "DetectionBatch", "ExperimentResult", "Frame", "Key", "Mesh",
-    "MarkNotTakenError", "MeshFormatError",
-    "MeshGeometryError", "MeshmarkError", "MissingExtraError", "NotAMeshError",
-    "OutputExistsError", "Params",
+    "MarkNotTakenError", "MeshFormatError", "MeshGeometryError", "MeshmarkError",
+    "MissingExtraError", "NotAMeshError", "OutputExistsError", "Params", "Part", "Scene",
     "Schedule", "SecretError", "analyse", "bundled_mesh_path", "canonical_frame", "detect",
-    "detect_many", "embed", "load_mesh", "make_mesh", "run_experiment", "save_mesh", "schedule",
-    "SoftDetection", "soft_ratio",
+    "detect_many", "detect_scene", "embed", "embed_scene", "load_mesh", "load_scene", "make_mesh",
+    "run_experiment", "save_mesh", "schedule", "SoftDetection", "soft_ratio",
 ]  # fmt: skip

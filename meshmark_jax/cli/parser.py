@@ -95,6 +95,9 @@ def _add_embed(sub) -> None:
     p.add_argument("--heatmap", type=Path, metavar="PNG",
                    help="also draw the mesh coloured by how far each vertex moved (needs the "
                    "'plots' extra)")
+    p.add_argument("--whole-scene", action="store_true",
+                   help="mark a multi-object file (glTF nodes, OBJ objects or groups) as one "
+                   "mesh in one frame, not object by object (the default)")
     p.set_defaults(func=cmd_embed)
 
 
