@@ -189,3 +189,15 @@ def test_an_unmarked_scene_is_not_detected(marked_scene):
     found = detect_scene(load_scene(marked_scene["src"]), KEY_SECRET)
     assert not found.detection.watermarked
     assert not any(o.carries_mark for o in found.objects)
+
+
+def test_whole_scene_flag_marks_one_mesh_in_one_frame(marked_scene, tmp_path):
+    out = tmp_path / "whole.glb"
+    rc, report = run_cli(["embed", str(marked_scene["src"]), str(out), "--key-file",
+                          str(marked_scene["key"]), "--whole-scene", "--json"])  # fmt: skip
+    assert rc == 0
+    result = json.loads(report)
+    assert "objects" not in result and result["watermarked"]
+    # one frame for the whole file: the ellipsoid pulled out alone is not detected
+    ell = pull_out(out, "ell", tmp_path / "ell.glb")
+    assert not mm.detect(ell, KEY_SECRET).watermarked
