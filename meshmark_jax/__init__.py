@@ -25,7 +25,7 @@ from .errors import (
     SecretError,
 )
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 #: public name -> the submodule defining it (imported when the name is first used)
 _LAZY = {
