@@ -47,7 +47,7 @@ _LAZY = {
 _SUBMODULES = frozenset({
     "analysis", "attacks", "batched", "cli", "compile_cache", "detect", "embed", "evaluation",
     "frame", "io", "keys", "mesh", "metrics", "operator", "optimize", "padding", "params", "parts",
-    "proximity", "rule", "scan", "score", "search", "soft", "statistics",
+    "proximity", "rule", "scan", "score", "search", "soft", "statistics", "carriers",
 })  # fmt: skip
 
 

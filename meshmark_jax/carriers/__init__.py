@@ -1,0 +1,44 @@
+"""Carriers: ways of turning an analysed mesh and a key into labelled units.
+
+The default scheme's carrier (polar-angle intervals of one global frame) lives in ``keys`` and
+``statistics``. This package holds the others; for now one, experimental and asked for by name
+only (``mm.embed`` / ``mm.detect`` do not use it):
+
+* ``surface``: (theta, phi) cells of a frame with a smooth radial bump each, read back from
+  seeded surface samples, so that re-meshing, re-scanning and SDF extraction keep the mark
+  (``embed_surface``, ``detect_surface``, ``detect_surface_many``; settings ``SurfaceCells``).
+"""
+
+from __future__ import annotations
+
+from .surface import (
+    FRAMES_TESTED,
+    SurfaceDetection,
+    SurfaceDetectionBatch,
+    analyse_surface,
+    detect_surface,
+    detect_surface_many,
+    embed_surface,
+    surface_displacement,
+)
+from .surface_cells import SURFACE_LABEL_DOMAIN, CellGrid, SurfaceCells, cell_grid, surface_labels
+from .surface_stats import SurfaceEvidence, SurfaceFrame, surface_frame
+
+__all__ = [
+    "FRAMES_TESTED",
+    "SURFACE_LABEL_DOMAIN",
+    "CellGrid",
+    "SurfaceCells",
+    "SurfaceDetection",
+    "SurfaceDetectionBatch",
+    "SurfaceEvidence",
+    "SurfaceFrame",
+    "analyse_surface",
+    "cell_grid",
+    "detect_surface",
+    "detect_surface_many",
+    "embed_surface",
+    "surface_displacement",
+    "surface_frame",
+    "surface_labels",
+]

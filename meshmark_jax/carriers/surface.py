@@ -1,0 +1,245 @@
+"""A surface-bound carrier (experimental, opt-in): a mark that re-sampling the surface keeps.
+
+The default scheme (``meshmark_jax.embed`` / ``detect``) moves single vertices against their
+neighbours' mean, so re-meshing, re-scanning and SDF extraction (``attacks.resample``) average
+it away. This carrier writes a smooth function of the *direction* into the surface instead, and
+reads it back from the surface, not from the vertex list (prototype and measurements:
+benchmarks/surface_carrier_study.py and benchmarks/RESULTS-resampling.md).
+
+**Units.** The (theta, phi) cells of the frame ``surface_frame`` (``surface_cells``: about
+``cell_deg`` square, polar caps unused; M = 398 at 10 degrees), one label l_j in {-1, +1} per
+cell from the key (``surface_labels``).
+
+**Embedding** (``embed_surface``). Every vertex x, at radius r in direction r_hat with local
+coordinates (u, v) in cell j, moves radially:
+
+.. math::
+
+    x' = x + a\\, D\\, l_j\\, \\psi(u, v)\\, \\hat r,
+
+a = ``amplitude``, D the bounding-box diagonal. The displacement is a C1 function of the
+direction (psi and its slope vanish on the cell edges), so a re-sampled copy of the marked
+surface inherits it.
+
+**Detection** (``detect_surface``). x_j, the cell's psi-coefficient over its residual spread,
+from seeded surface samples (``surface_stats``), in the frame and with u2 negated (the sign of
+u2 is the weakest part of the frame). For each of the two frames f,
+
+.. math::
+
+    z_f = \\frac{\\sum_j l_j x_{f,j}}{\\sqrt{\\sum_j x_{f,j}^2}}, \\qquad
+    z = \\max_f z_f, \\qquad p = \\min(1, 2\\, p_1(z)),
+
+with p_1 = ``score.p_value_from_z`` (Hoeffding / Pinelis). Given the mesh, x is fixed and the
+labels are fair coins independent of it (their own SHAKE-256 domain), so each sum is a
+Rademacher sum and p_1 bounds its tail exactly; the factor 2 is Bonferroni over the two frames.
+z <= sqrt(M) by Cauchy-Schwarz.
+
+**Many keys** (``detect_surface_many``). x does not depend on the key: it is computed once, and
+the z of K keys is one ``(K, M) @ (M, 2)`` product.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from ..errors import MeshmarkError
+from ..mesh import Mesh, validate_mesh
+from ..params import Params
+from ..score import p_value_from_z
+from .surface_cells import SurfaceCells, bump, cell_grid, locate, surface_labels_many
+from .surface_stats import (
+    SurfaceEvidence,
+    _normalised_frame,
+    spherical_coordinates,
+    surface_evidence,
+    unit_mesh,
+)
+
+__all__ = [
+    "FRAMES_TESTED",
+    "analyse_surface",
+    "SurfaceDetection",
+    "SurfaceDetectionBatch",
+    "detect_surface",
+    "detect_surface_many",
+    "embed_surface",
+    "surface_displacement",
+]
+
+#: Frames the detector tests (u2 and -u2): the Bonferroni factor of the p-value.
+FRAMES_TESTED = 2
+
+
+class SurfaceDetection(NamedTuple):
+    """Result of ``detect_surface``.
+
+    Attributes:
+        z: the larger of the two frames' z.
+        p_value: min(1, 2 p_1(z)), a bound on the false-alarm probability (two frames).
+        watermarked: ``p_value <= alpha``.
+        n_cells: cells used in the frame that gave ``z``.
+        frames_tested: 2 (u2 and -u2).
+        alpha: the decision level used.
+        z_frames: ``(2,)`` z in the frame and with u2 negated.
+    """
+
+    z: float
+    p_value: float
+    watermarked: bool
+    n_cells: int
+    frames_tested: int
+    alpha: float
+    z_frames: np.ndarray
+
+
+class SurfaceDetectionBatch(NamedTuple):
+    """Result of ``detect_surface_many``: the fields of ``SurfaceDetection`` per key.
+
+    Attributes:
+        z, p_value, watermarked, n_cells: ``(K,)`` arrays.
+        frames_tested: 2.
+        alpha: the decision level used.
+        z_frames: ``(K, 2)``.
+    """
+
+    z: np.ndarray
+    p_value: np.ndarray
+    watermarked: np.ndarray
+    n_cells: np.ndarray
+    frames_tested: int
+    alpha: float
+    z_frames: np.ndarray
+
+
+def _settings(settings: SurfaceCells | None) -> SurfaceCells:
+    if settings is None:
+        return SurfaceCells()
+    if not isinstance(settings, SurfaceCells):
+        raise MeshmarkError(f"settings must be a SurfaceCells, got {type(settings).__name__}")
+    return settings
+
+
+def _alpha(alpha: float | None) -> float:
+    alpha = Params().alpha if alpha is None else float(alpha)
+    if not 0.0 < alpha < 1.0:
+        raise MeshmarkError(f"alpha must lie in (0, 1), got {alpha}")
+    return alpha
+
+
+def surface_displacement(mesh: Mesh, key, settings: SurfaceCells | None = None) -> np.ndarray:
+    """The embedding's displacement of every vertex, ``(n, 3) float64`` in mesh units.
+
+    Args:
+        mesh: a valid mesh (validated).
+        key: the key (``Key``, passphrase, 32 raw bytes or integer).
+        settings: ``SurfaceCells()`` if omitted.
+
+    Returns:
+        a D l_j psi(u, v) r_hat per vertex (module docstring); 0 on the polar caps.
+    """
+    settings = _settings(settings)
+    validate_mesh(mesh)
+    unit, norm = unit_mesh(mesh)
+    frame = _normalised_frame(unit.vertices, unit.faces)
+    grid = cell_grid(settings)
+    labels = surface_labels_many([key], settings)[0].astype(np.float64)
+    diagonal = float(np.linalg.norm(np.ptp(unit.vertices, axis=0)))
+    _, theta, phi, direction = spherical_coordinates(unit.vertices, frame)
+    cell, u, v = locate(grid, theta, phi)
+    coefficient = np.append(settings.amplitude * diagonal * labels, 0.0)  # index M: no cell
+    radial = coefficient[cell] * bump(u, v)
+    return (radial * norm.scale)[:, None] * direction
+
+
+def embed_surface(mesh: Mesh, key, settings: SurfaceCells | None = None) -> Mesh:
+    """Mark ``mesh`` with the surface carrier (module docstring); a new mesh, same faces.
+
+    No solve and no self-check: the cost is one frame and one pass over the vertices. The
+    input is not modified.
+
+    Args:
+        mesh: a valid mesh.
+        key: the key (``Key``, passphrase, 32 raw bytes or integer).
+        settings: ``SurfaceCells()`` if omitted.
+
+    Returns:
+        ``Mesh`` with the displaced vertices and a copy of the faces.
+
+    Raises:
+        MeshGeometryError, NotAMeshError: an unusable mesh. SecretError: an unusable key.
+        MeshmarkError: ``settings`` is not a ``SurfaceCells``.
+    """
+    displacement = surface_displacement(mesh, key, settings)
+    vertices = np.asarray(mesh.vertices, np.float64) + displacement
+    return Mesh(vertices, np.array(mesh.faces, np.int64, copy=True))
+
+
+def analyse_surface(mesh: Mesh, settings: SurfaceCells | None = None) -> SurfaceEvidence:
+    """Validate ``mesh`` and compute its key-independent evidence (``surface_evidence``)."""
+    settings = _settings(settings)
+    validate_mesh(mesh)
+    return surface_evidence(mesh, settings)
+
+
+def _frame_norms(evidence: np.ndarray) -> np.ndarray:
+    """sqrt(sum_j x_{f,j}^2) of each frame, ``(2,)``; inf where a frame has no evidence (z 0)."""
+    norms = np.sqrt(np.sum(evidence * evidence, axis=1))
+    return np.where(norms > 0, norms, np.inf)
+
+
+def detect_surface(mesh: Mesh, key, settings: SurfaceCells | None = None,
+                   alpha: float | None = None) -> SurfaceDetection:  # fmt: skip
+    """Test ``mesh`` for ``key``'s surface mark (module docstring).
+
+    Args:
+        mesh: a valid mesh (any sampling of the marked surface).
+        key: the key.
+        settings: those of the embedding (``SurfaceCells()`` if omitted).
+        alpha: decision level (``Params().alpha``, 1e-6, if omitted).
+
+    Returns:
+        ``SurfaceDetection``.
+
+    Raises:
+        MeshGeometryError, NotAMeshError: an unusable mesh. SecretError: an unusable key.
+    """
+    alpha = _alpha(alpha)
+    found = analyse_surface(mesh, settings)
+    labels = surface_labels_many([key], _settings(settings))[0].astype(np.float64)
+    norms = _frame_norms(found.evidence)
+    z_frames = np.array([float(np.dot(labels, x)) for x in found.evidence]) / norms
+    best = int(np.argmax(z_frames))
+    z = float(z_frames[best])
+    p_value = float(min(1.0, FRAMES_TESTED * float(p_value_from_z(z))))
+    return SurfaceDetection(z, p_value, p_value <= alpha, int(found.used[best].sum()),
+                            FRAMES_TESTED, alpha, z_frames)  # fmt: skip
+
+
+def detect_surface_many(mesh: Mesh, keys, settings: SurfaceCells | None = None,
+                        alpha: float | None = None) -> SurfaceDetectionBatch:  # fmt: skip
+    """``detect_surface`` for K keys: the evidence once, then one matrix product.
+
+    Args:
+        mesh: a valid mesh.
+        keys: a sequence of K keys.
+        settings, alpha: as in ``detect_surface``.
+
+    Returns:
+        ``SurfaceDetectionBatch`` whose entry k equals ``detect_surface(mesh, keys[k])``
+        (z to rounding, about 1e-15).
+    """
+    alpha = _alpha(alpha)
+    keys = list(keys)
+    if not keys:
+        raise MeshmarkError("detect_surface_many needs at least one key")
+    found = analyse_surface(mesh, settings)
+    labels = surface_labels_many(keys, _settings(settings)).astype(np.float64)  # (K, M)
+    z_frames = (labels @ found.evidence.T) / _frame_norms(found.evidence)  # (K, 2)
+    best = np.argmax(z_frames, axis=1)
+    z = z_frames[np.arange(len(keys)), best]
+    p_value = np.minimum(1.0, FRAMES_TESTED * p_value_from_z(z))
+    return SurfaceDetectionBatch(z, p_value, p_value <= alpha, found.used.sum(axis=1)[best],
+                                 FRAMES_TESTED, alpha, z_frames)  # fmt: skip

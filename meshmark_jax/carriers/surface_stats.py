@@ -1,0 +1,302 @@
+"""The surface carrier's frame, surface samples and per-cell statistics (host NumPy).
+
+Everything here is a function of the mesh alone (never of a key), so the detector computes it
+once per mesh and scores any number of keys against it (``surface.detect_surface_many``).
+
+**Frame.** The library's surface moments (``frame.surface_moments``: area-weighted exact
+moments of a uniform density on the triangles, float32 on the box-normalised coordinates of
+``frame.normalise``) give the centre c and the covariance C; its eigenvectors (float64
+``numpy.linalg.eigh`` on the host) are u1 (largest eigenvalue) and u2 (middle one), each signed
+so that the third central moment along it is >= 0 (the same sign rule as
+``frame.principal_frame``'s axis); u3 = u1 x u2. ``frame.py`` exposes u1 only, so u2 and its
+third moment are computed here, from the same covariance.
+
+**Samples.** ``samples`` area-uniform points on the triangles: faces chosen by inverse CDF of
+their areas, barycentric coordinates by the square-root-free fold (a + b > 1 -> 1 - a, 1 - b),
+from ``numpy.random.default_rng(seed)`` (PCG64, bit-identical on every platform). The faces
+are first put in a canonical order (their centroids' coordinate along u1), so that the points
+do not depend on how the file orders its faces or vertices. What can differ between machines
+is rounding only (float32 moments reduced in another order, libm's trigonometry): it moves the
+frame by ~1e-7 rad and a point's cell only when it lies within that of a cell edge, where the
+bump and its slope vanish, so z agrees to about 1e-5.
+
+**Statistic** (a surface integral, so the vertex density cancels). Sample i at radius r_i in
+direction (theta_i, phi_i) of cell j with local (u_i, v_i) gets the solid angle it subtends,
+
+.. math::
+
+    \\omega_i = \\frac{A}{N} \\frac{|n_i \\cdot \\hat r_i|}{r_i^2},
+
+and per cell the weighted least squares of r on the columns [1, u, v, u^2, uv, v^2, psi(u, v)]
+gives s_j, the coefficient of psi, and sigma_j, the weighted residual rms. A radial
+displacement a_j psi_j adds exactly a_j to s_j. The cell's evidence is
+
+.. math::
+
+    x_j = s_j / \\max(\\sigma_j, \\text{sigma\\_floor} \\cdot \\mathrm{median}_k\\,\\sigma_k)
+
+for the used cells (at least ``min_samples`` points, at least ``min_cover`` of the cell's solid
+angle covered) and 0 for the others.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax.numpy as jnp
+import numpy as np
+
+from ..frame import Normalisation, _cubic_sum, normalise, surface_moments
+from ..mesh import Mesh, triangle_areas
+from .surface_cells import CellGrid, SurfaceCells, bump, cell_grid, locate
+
+__all__ = [
+    "CellStatistics",
+    "SurfaceEvidence",
+    "SurfaceFrame",
+    "cell_statistics",
+    "flip_u2",
+    "spherical_coordinates",
+    "surface_evidence",
+    "surface_frame",
+    "surface_samples",
+    "unit_mesh",
+]
+
+#: Columns of the per-cell regression: 1, u, v, u^2, uv, v^2 and psi.
+N_COLUMNS = 7
+
+
+class SurfaceFrame(NamedTuple):
+    """The carrier's frame, in the mesh's own units.
+
+    Attributes:
+        centre: ``(3,) float64`` surface centroid c.
+        axes: ``(3, 3) float64`` rows u1, u2, u3 (orthonormal, right-handed); u1 and u2 signed
+            by their third moments.
+        skewness: ``(2,) float64`` |third moment| / second^(3/2) along u1 and u2; near 0 the
+            sign of that axis is ill-determined (the detector tests both signs of u2).
+        eigenvalues: ``(3,) float64`` of the covariance, descending (squared mesh units).
+    """
+
+    centre: np.ndarray
+    axes: np.ndarray
+    skewness: np.ndarray
+    eigenvalues: np.ndarray
+
+
+def _third_moment(tri: np.ndarray, area: np.ndarray, centre, axis) -> float:
+    """int ((x - c) . a)^3 dA / A over triangles ``tri (f, 3, 3)`` (= A h3 / 10 each)."""
+    f = (tri - centre) @ axis
+    return float(np.sum(area * _cubic_sum(f)) / (10.0 * np.sum(area)))
+
+
+def _normalised_frame(unit: np.ndarray, faces: np.ndarray) -> SurfaceFrame:
+    """``surface_frame`` on box-normalised float64 positions ``unit (n, 3)``."""
+    _, centroid, second = surface_moments(jnp.asarray(unit, jnp.float32),
+                                          jnp.asarray(faces, jnp.int32))  # fmt: skip
+    centre = np.asarray(centroid, np.float64)
+    cov = np.asarray(second, np.float64) - np.outer(centre, centre)
+    evals, evecs = np.linalg.eigh(0.5 * (cov + cov.T))
+    evals, evecs = evals[::-1], evecs[:, ::-1]
+    tri = unit[faces]
+    area = triangle_areas(unit, faces)
+    axes, skew = [], []
+    for k in range(2):
+        m3 = _third_moment(tri, area, centre, evecs[:, k])
+        axes.append(evecs[:, k] if m3 >= 0 else -evecs[:, k])
+        skew.append(abs(m3) / max(evals[k], 1e-300) ** 1.5)
+    axes.append(np.cross(axes[0], axes[1]))
+    return SurfaceFrame(centre, np.stack(axes), np.asarray(skew), evals)
+
+
+def surface_frame(mesh: Mesh) -> SurfaceFrame:
+    """The carrier's frame of ``mesh`` (see the module docstring), in the mesh's units.
+
+    Args:
+        mesh: a valid mesh (not validated here).
+
+    Returns:
+        ``SurfaceFrame``.
+    """
+    unit, norm = unit_mesh(mesh)
+    return _to_mesh_units(_normalised_frame(unit.vertices, unit.faces), norm)
+
+
+def unit_mesh(mesh: Mesh) -> tuple[Mesh, Normalisation]:
+    """The mesh in float64 box-normalised coordinates (``frame.normalise``'s similarity), so
+    that squares of radii neither overflow nor underflow whatever the mesh's units."""
+    _, norm = normalise(mesh.vertices)
+    unit = Mesh((np.asarray(mesh.vertices, np.float64) - norm.offset) / norm.scale,
+                np.asarray(mesh.faces, np.int64))  # fmt: skip
+    return unit, norm
+
+
+def _to_mesh_units(frame: SurfaceFrame, norm: Normalisation) -> SurfaceFrame:
+    return frame._replace(centre=frame.centre * norm.scale + norm.offset,
+                          eigenvalues=frame.eigenvalues * norm.scale**2)  # fmt: skip
+
+
+def flip_u2(frame: SurfaceFrame) -> SurfaceFrame:
+    """The frame with u2 (and so u3) negated: phi -> phi + pi."""
+    return frame._replace(axes=frame.axes * np.array([[1.0], [-1.0], [-1.0]]))
+
+
+def spherical_coordinates(points: np.ndarray, frame: SurfaceFrame):
+    """Radius, polar angle, azimuth and unit direction of points about the frame's centre.
+
+    Args:
+        points: ``(n, 3)`` positions in the frame's units.
+        frame: ``SurfaceFrame``.
+
+    Returns:
+        ``r (n,)``, ``theta (n,)`` in [0, pi] from u1, ``phi (n,)`` in [0, 2 pi) about u1
+        from u2, ``direction (n, 3)`` (zero where r = 0).
+    """
+    p = np.asarray(points, np.float64) - frame.centre
+    r = np.linalg.norm(p, axis=1)
+    safe = np.where(r > 0, r, 1.0)
+    q = p @ frame.axes.T
+    theta = np.arccos(np.clip(q[:, 0] / safe, -1.0, 1.0))
+    phi = np.mod(np.arctan2(q[:, 2], q[:, 1]), 2.0 * np.pi)
+    return r, theta, phi, p / safe[:, None]
+
+
+def surface_samples(mesh: Mesh, frame: SurfaceFrame, n: int, seed: int):
+    """``n`` seeded area-uniform points on the surface (see the module docstring).
+
+    Args:
+        mesh: the mesh.
+        frame: its ``SurfaceFrame`` (orders the faces canonically).
+        n: number of points.
+        seed: seed of ``numpy.random.default_rng``.
+
+    Returns:
+        ``points (n, 3)``, ``normals (n, 3)`` (unit normals of their faces) and the total
+        area (float).
+    """
+    v = np.asarray(mesh.vertices, np.float64)
+    f = np.asarray(mesh.faces, np.int64)
+    tri = v[f]
+    order = np.argsort((tri.mean(axis=1) - frame.centre) @ frame.axes[0], kind="stable")
+    tri = tri[order]
+    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    double_area = np.linalg.norm(cross, axis=1)
+    cdf = np.cumsum(double_area)
+    total = float(cdf[-1])
+    rng = np.random.default_rng(seed)
+    face = np.minimum(np.searchsorted(cdf, rng.random(n) * total, side="right"), len(f) - 1)
+    a, b = rng.random(n), rng.random(n)
+    fold = a + b > 1.0
+    a, b = np.where(fold, 1.0 - a, a), np.where(fold, 1.0 - b, b)
+    t = tri[face]
+    points = t[:, 0] + a[:, None] * (t[:, 1] - t[:, 0]) + b[:, None] * (t[:, 2] - t[:, 0])
+    normals = cross[face] / np.maximum(double_area[face], 1e-300)[:, None]
+    return points, normals, 0.5 * total
+
+
+class CellStatistics(NamedTuple):
+    """Per-cell statistics of one frame, ``(M,)`` arrays.
+
+    Attributes:
+        coefficient: s_j, the weighted least-squares coefficient of psi_j (mesh units).
+        spread: sigma_j, the weighted residual rms (mesh units).
+        used: whether the cell counts (enough points, enough solid angle covered).
+        count: points in the cell.
+        cover: the points' solid angle over the cell's.
+        evidence: x_j (module docstring); 0 where not used.
+    """
+
+    coefficient: np.ndarray
+    spread: np.ndarray
+    used: np.ndarray
+    count: np.ndarray
+    cover: np.ndarray
+    evidence: np.ndarray
+
+
+def _design(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """The regression's columns ``(n, 7)``: 1, u, v, u^2, uv, v^2, psi(u, v)."""
+    return np.stack([np.ones_like(u), u, v, u * u, u * v, v * v, bump(u, v)], axis=1)
+
+
+def cell_statistics(points, normals, area: float, frame: SurfaceFrame, grid: CellGrid,
+                    settings: SurfaceCells) -> CellStatistics:  # fmt: skip
+    """The per-cell regression of one frame (module docstring).
+
+    Args:
+        points: ``(N, 3)`` surface samples; normals: ``(N, 3)`` their unit normals.
+        area: the surface's total area.
+        frame: the frame; grid: its cells; settings: the thresholds.
+
+    Returns:
+        ``CellStatistics``.
+    """
+    r, theta, phi, direction = spherical_coordinates(points, frame)
+    weight = (area / len(r)) * np.abs(np.sum(normals * direction, axis=1))
+    weight = weight / np.where(r > 0, r * r, np.inf)
+    cell, u, v = locate(grid, theta, phi)
+    m = grid.n_cells
+    keep = cell < m
+    cell, x, r, weight = cell[keep], _design(u[keep], v[keep]), r[keep], weight[keep]
+    gram = np.zeros((m, N_COLUMNS, N_COLUMNS))
+    moment = np.zeros((m, N_COLUMNS))
+    for a in range(N_COLUMNS):
+        moment[:, a] = np.bincount(cell, weights=weight * x[:, a] * r, minlength=m)
+        for b in range(a, N_COLUMNS):
+            gram[:, a, b] = gram[:, b, a] = np.bincount(cell, weights=weight * x[:, a] * x[:, b],
+                                                        minlength=m)  # fmt: skip
+    count = np.bincount(cell, minlength=m)
+    covered = gram[:, 0, 0]
+    cover = covered / grid.solid_angle
+    used = (count >= settings.min_samples) & (cover >= settings.min_cover)
+    ridge = 1e-12 * covered[used, None, None] * np.eye(N_COLUMNS)
+    beta = np.zeros((m, N_COLUMNS))
+    beta[used] = np.linalg.solve(gram[used] + ridge, moment[used][..., None])[..., 0]
+    residual = r - np.sum(x * beta[cell], axis=1)
+    rss = np.bincount(cell, weights=weight * residual * residual, minlength=m)
+    spread = np.sqrt(rss / np.maximum(covered, 1e-300))
+    evidence = _evidence(beta[:, -1], spread, used, settings.sigma_floor)
+    return CellStatistics(beta[:, -1], spread, used, count, cover, evidence)
+
+
+def _evidence(coefficient, spread, used, sigma_floor: float) -> np.ndarray:
+    """x_j = s_j / max(sigma_j, floor), 0 on unused cells (a function of the mesh only)."""
+    if not used.any():
+        return np.zeros_like(coefficient)
+    floor = max(sigma_floor * float(np.median(spread[used])), 1e-300)
+    return np.where(used, coefficient / np.maximum(spread, floor), 0.0)
+
+
+class SurfaceEvidence(NamedTuple):
+    """What the detector needs of a mesh, for every key: the evidence of both frames.
+
+    Attributes:
+        evidence: ``(2, M) float64`` x_j in the frame (row 0) and with u2 negated (row 1).
+        used: ``(2, M) bool`` the cells used in each frame.
+        frame: the ``SurfaceFrame`` (row 0's).
+    """
+
+    evidence: np.ndarray
+    used: np.ndarray
+    frame: SurfaceFrame
+
+
+def surface_evidence(mesh: Mesh, settings: SurfaceCells) -> SurfaceEvidence:
+    """The per-cell evidence of ``mesh`` in both frames (one set of samples for both).
+
+    The work is done in the box-normalised coordinates (``unit_mesh``); x_j is scale-free.
+
+    Args:
+        mesh: a valid mesh (not validated here).
+        settings: the carrier's settings.
+    """
+    unit, norm = unit_mesh(mesh)
+    frame = _normalised_frame(unit.vertices, unit.faces)
+    grid = cell_grid(settings)
+    points, normals, area = surface_samples(unit, frame, settings.samples, settings.seed)
+    stats = [cell_statistics(points, normals, area, fr, grid, settings)
+             for fr in (frame, flip_u2(frame))]  # fmt: skip
+    return SurfaceEvidence(np.stack([s.evidence for s in stats]),
+                           np.stack([s.used for s in stats]),
+                           _to_mesh_units(frame, norm))  # fmt: skip
