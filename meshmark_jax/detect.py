@@ -24,6 +24,7 @@ from .padding import padded_size
 from .params import Params
 from .score import (
     DetectionArrays,
+    decide,
     detection_arrays,
     p_value_from_z,
     score_one,
@@ -112,7 +113,7 @@ def finish_detection(arr: DetectionArrays, params: Params, gap: float) -> Detect
         ratio=float(arr.ratio),
         z=z,
         p_value=p,
-        watermarked=bool(p <= params.alpha and int(arr.n_intervals) > 0),
+        watermarked=decide(p, arr.n_intervals, params.alpha),
         n_intervals=int(arr.n_intervals),
         null_mean=float(arr.null_mean),
         null_sd=float(arr.null_sd),
@@ -165,7 +166,7 @@ def detect(
             return det
         p = float(found.p_value)
         return det._replace(z=float(found.z), p_value=p, frame=found.frame,
-                            watermarked=bool(p <= params.alpha and det.n_intervals > 0),
+                            watermarked=decide(p, det.n_intervals, params.alpha),
                             frames_tested=found.frames_tested, axis_turn_deg=found.turn_deg,
                             center_shift=found.shift)  # fmt: skip
     an = mesh if isinstance(mesh, Analysis) else analyse(mesh, params, pad=True)
@@ -244,7 +245,7 @@ def _many_searched(mesh, iv, params, search, *, chunk=None, method="auto"):
     if found.frames_tested == 1:
         return base
     return base._replace(z=found.z, p_value=found.p_value, frame=found.frame,
-                         watermarked=(found.p_value <= params.alpha) & (base.n_intervals > 0),
+                         watermarked=decide(found.p_value, base.n_intervals, params.alpha),
                          frames_tested=found.frames_tested)  # fmt: skip
 
 
@@ -275,7 +276,7 @@ def finish_batch(out: DetectionArrays, params: Params) -> DetectionBatch:
         ratio=out.ratio.astype(np.float64),
         z=out.z.astype(np.float64),
         p_value=p,
-        watermarked=(p <= params.alpha) & (out.n_intervals > 0),
+        watermarked=decide(p, out.n_intervals, params.alpha),
         n_intervals=out.n_intervals,
         null_mean=out.null_mean.astype(np.float64),
         null_sd=out.null_sd.astype(np.float64),

@@ -35,6 +35,7 @@ from .errors import MarkNotTakenError, MeshGeometryError
 from .keys import Key
 from .mesh import Mesh
 from .params import Params
+from .score import decide, z_from_p
 
 __all__ = [
     "MIN_OBJECT_VERTICES",
@@ -283,7 +284,6 @@ def detect_scene(scene: Scene, key, params: Params | None = None, *,
     or moved with its node, keeps that frame). A scene without parts is ``detect``'s result.
     """
     from .detect import detect
-    from .search import z_equivalent
 
     params = params or Params()
     key = Key.from_secret(key)
@@ -297,9 +297,9 @@ def detect_scene(scene: Scene, key, params: Params | None = None, *,
     p, best = combine_p(np.array([d.p_value for d in dets]), np.full(k, 1.0 / k))
     p, best = float(p), int(best)
     win = dets[best]
-    z = float(z_equivalent(p)) if p < 1.0 else min(win.z, 0.0)
+    z = float(z_from_p(p)) if p < 1.0 else min(win.z, 0.0)
     combined = win._replace(
-        z=z, p_value=p, watermarked=bool(p <= params.alpha and win.n_intervals > 0),
+        z=z, p_value=p, watermarked=decide(p, win.n_intervals, params.alpha),
         frame=whole.frame if best == 0 else f"object {tested[best - 1].name!r}",
         frames_tested=whole.frames_tested + k - 1,
         axis_turn_deg=whole.axis_turn_deg if best == 0 else 0.0,
@@ -311,7 +311,7 @@ def detect_scene(scene: Scene, key, params: Params | None = None, *,
         if d is None:
             objects.append(_too_small(part))
             continue
-        carries = d.n_intervals > 0 and k * d.p_value <= params.alpha
+        carries = decide(k * d.p_value, d.n_intervals, params.alpha)
         objects.append(ObjectResult(part.name, int(part.vertices.size), True, d.z, d.p_value,
                                     d.n_intervals, bool(carries)))  # fmt: skip
     return SceneDetection(combined, tuple(objects))
@@ -342,7 +342,7 @@ def check_scene(marked: Mesh, parts: tuple[Part, ...], objects, key, params: Par
             out.append(kept)
             continue
         t = tests[kept.name]
-        carries = t.n_intervals > 0 and t.p_value <= params.alpha
+        carries = decide(t.p_value, t.n_intervals, params.alpha)
         note = "" if carries else "the mark did not survive the write"
         out.append(t._replace(carries_mark=bool(carries), note=note))
     det = found.detection

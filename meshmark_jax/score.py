@@ -155,8 +155,26 @@ def p_value_from_z(z) -> np.ndarray:
     return np.where(z > 0, np.minimum(p, 1.0), 1.0)
 
 
+def z_from_p(p) -> np.ndarray:
+    """The inverse of ``p_value_from_z``: the smallest z whose bound is <= ``p``, elementwise.
+
+    Used to report a combined p-value (a multiple test over frames or objects) as the z of
+    one test, and, at ``p = alpha``, as the decision's z level. ``p = 1`` maps to 0.
+    """
+    p = np.clip(np.asarray(p, np.float64), 1e-300, 1.0)
+    hoeffding = np.sqrt(2.0 * np.log(1.0 / p))
+    pinelis = np.where(p < PINELIS_C / 2, normal_isf(np.minimum(p / PINELIS_C, 0.5)), 0.0)
+    return np.where(p < 1.0, np.minimum(hoeffding, np.where(pinelis > 0, pinelis, np.inf)),
+                    0.0)  # fmt: skip
+
+
 def z_threshold(alpha: float) -> float:
-    """The smallest z whose ``p_value_from_z`` is <= ``alpha``."""
-    hoeffding = math.sqrt(2.0 * math.log(1.0 / alpha))
-    pinelis = float(normal_isf(alpha / PINELIS_C)) if alpha < PINELIS_C / 2 else 0.0
-    return min(hoeffding, pinelis) if pinelis > 0 else hoeffding
+    """The smallest z whose ``p_value_from_z`` is <= ``alpha`` (the decision's z level)."""
+    return float(z_from_p(alpha))
+
+
+def decide(p_value, n_intervals, alpha: float):
+    """The decision of every detector: ``p_value <= alpha`` with at least one usable unit
+    (elementwise; a Python bool for scalars)."""
+    out = (np.asarray(p_value) <= alpha) & (np.asarray(n_intervals) > 0)
+    return bool(out) if out.ndim == 0 else out

@@ -54,7 +54,7 @@ from .errors import MeshmarkError
 from .keys import LabelledIntervals
 from .mesh import Mesh
 from .params import Params
-from .score import PINELIS_C, DetectionArrays, normal_isf, p_value_from_z, score_one
+from .score import DetectionArrays, p_value_from_z, score_one, z_from_p
 from .statistics import Thresholds
 
 # the parts' public names, and the search's own
@@ -88,16 +88,8 @@ def search_mode(search: str | bool) -> str:
     return search
 
 
-def z_equivalent(p: np.ndarray) -> np.ndarray:
-    """The z whose one-test bound (``detect.p_value_from_z``) equals ``p`` (elementwise).
-
-    ``p = 1`` maps to 0.
-    """
-    p = np.clip(np.asarray(p, np.float64), 1e-300, 1.0)
-    hoeffding = np.sqrt(2.0 * np.log(1.0 / p))
-    pinelis = np.where(p < PINELIS_C / 2, normal_isf(np.minimum(p / PINELIS_C, 0.5)), 0.0)
-    return np.where(p < 1.0, np.minimum(hoeffding, np.where(pinelis > 0, pinelis, np.inf)),
-                    0.0)  # fmt: skip
+#: The z of one test whose bound equals a combined p-value (``score.z_from_p``).
+z_equivalent = z_from_p
 
 
 class FrameSearch(NamedTuple):
