@@ -235,7 +235,7 @@ def cmd_theta(args):
     c0, U0, _ = frame_np(v0, f)
     th0 = thetas(v0, c0, U0[:, 2])
     rng = np.random.default_rng(11)
-    grid = np.arange(-0.12, 0.1201, 0.01)
+    grid = np.arange(-0.12, 0.1201, args.step)
     rows = []
     for s in (1.02, 1.05, 1.10):
         for i in range(args.axes):
@@ -360,6 +360,7 @@ def main(argv=None):
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--n", type=int, default=200)
     p.add_argument("--reps", type=int, default=10)
+    p.add_argument("--step", type=float, default=0.02)
     args = p.parse_args(argv)
     globals()[f"cmd_{args.cmd}"](args)
 
