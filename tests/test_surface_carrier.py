@@ -110,10 +110,13 @@ def test_labels_are_the_domain_separated_shake256_bits():
     assert labels.dtype == np.int8 and labels.shape == (398,)
     assert set(np.unique(labels)) == {-1, 1}
     material = Key.from_secret(KEY).material
-    raw = hashlib.shake_256(SURFACE_LABEL_DOMAIN + material).digest(50)
+    assert SURFACE_LABEL_DOMAIN == b"meshmark-jax/surface-cells/v1"  # fixed forever (v1)
+    raw = hashlib.shake_256(b"meshmark-jax/surface-cells/v1" + material).digest(50)
     first = [(raw[0] >> (7 - k)) & 1 for k in range(8)]  # most significant bit first
     assert labels[:8].tolist() == [2 * b - 1 for b in first]
     assert np.array_equal(surface_labels(KEY), labels)
+    golden = "10000010001101001000110000110111"  # integer key 7, first 32 cells (v1, pinned)
+    assert "".join("1" if x > 0 else "0" for x in surface_labels(7)[:32]) == golden
     other = surface_labels(Key.from_secret(1))
     assert 0.35 < np.mean(other != labels) < 0.65
     # an extendable output: a finer grid extends the same labels
@@ -177,7 +180,7 @@ def test_marked_spot_is_detected_and_unmarked_or_wrong_keys_are_not(spot, marked
     assert found.watermarked and found.z > 10.0 and found.z == marked_spot_z
     assert found.frames_tested == 2 and found.n_cells >= 390 and found.alpha == 1e-6
     assert found.z <= math.sqrt(398)
-    assert found.p_value == pytest.approx(min(1.0, 2 * mm.score.p_value_from_z(found.z)))
+    assert found.p_value == pytest.approx(2 * mm.score.p_value_from_z(found.z), rel=1e-9, abs=0)
     clean = detect_surface(spot, KEY)
     assert not clean.watermarked and clean.z < 4.5
     for mesh in (spot, marked_spot):
@@ -212,9 +215,9 @@ def test_detection_is_invariant(marked_spot, marked_spot_z, how):
         moved = mm.make_mesh(v[perm], inverse[f])
     else:
         moved = mm.make_mesh(v, np.roll(f[rng.permutation(len(f))], 1, axis=1))
-    # measured: 0.004 (similarity), 0 (vertex order), 0.007 (faces shuffled, corners rolled);
-    # another seed of the surface points moves z by ~0.1-0.3
-    tolerance = 1e-9 if how == "vertex order" else 0.05
+    # reordering gives the same surface points (canonical face and corner order), a
+    # similarity the same up to rounding (measured: 1e-11); another seed moves z by ~0.1
+    tolerance = 1e-6 if how == "similarity" else 1e-9
     assert detect_surface(moved, KEY).z == pytest.approx(marked_spot_z, abs=tolerance)
 
 

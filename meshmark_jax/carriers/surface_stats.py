@@ -3,22 +3,26 @@
 Everything here is a function of the mesh alone (never of a key), so the detector computes it
 once per mesh and scores any number of keys against it (``surface.detect_surface_many``).
 
-**Frame.** The library's surface moments (``frame.surface_moments``: area-weighted exact
-moments of a uniform density on the triangles, float32 on the box-normalised coordinates of
-``frame.normalise``) give the centre c and the covariance C; its eigenvectors (float64
-``numpy.linalg.eigh`` on the host) are u1 (largest eigenvalue) and u2 (middle one), each signed
-so that the third central moment along it is >= 0 (the same sign rule as
-``frame.principal_frame``'s axis); u3 = u1 x u2. ``frame.py`` exposes u1 only, so u2 and its
-third moment are computed here, from the same covariance.
+**Frame.** The library's surface moments (``frame.surface_moments``: exact moments of a
+uniform density on the triangles) give the centre c and the covariance C, on the box-normalised
+coordinates of ``frame.normalise``; its eigenvectors are u1 (largest eigenvalue) and u2 (middle
+one), each signed so that the third central moment along it is >= 0 (the sign rule of
+``frame.principal_frame``'s axis and its ``_cubic_sum``); u3 = u1 x u2. ``frame.py`` exposes
+u1 only, and its moments run in float32 under ``jit``, where the axes move by ~1e-6 with the
+order of the faces (a different reduction order), enough to reorder faces whose centroids
+nearly tie and so change ~0.3 % of the surface points below; so the same formulas run here on
+the host in float64 (``_surface_covariance``), once per mesh.
 
 **Samples.** ``samples`` area-uniform points on the triangles: faces chosen by inverse CDF of
 their areas, barycentric coordinates by the square-root-free fold (a + b > 1 -> 1 - a, 1 - b),
 from ``numpy.random.default_rng(seed)`` (PCG64, bit-identical on every platform). The faces
-are first put in a canonical order (their centroids' coordinate along u1), so that the points
-do not depend on how the file orders its faces or vertices. What can differ between machines
-is rounding only (float32 moments reduced in another order, libm's trigonometry): it moves the
-frame by ~1e-7 rad and a point's cell only when it lies within that of a cell edge, where the
-bump and its slope vanish, so z agrees to about 1e-5.
+are first put in a canonical order (their centroids' coordinate along u1) and each face's
+corners turned to start at the highest along u1, so that the points do not depend on how the
+file orders its faces, their corners or its vertices. What can differ between machines
+is rounding only (float64 sums in another order, libm's trigonometry): it moves the frame and
+the points by ~1e-15, which changes a point's cell only within that of a cell edge (where the
+bump and its slope vanish) and a face's place in the order only on a near-exact tie, so z
+agrees to far below its sampling spread (another seed: ~0.1).
 
 **Statistic** (a surface integral, so the vertex density cancels). Sample i at radius r_i in
 direction (theta_i, phi_i) of cell j with local (u_i, v_i) gets the solid angle it subtends,
@@ -43,10 +47,9 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-import jax.numpy as jnp
 import numpy as np
 
-from ..frame import Normalisation, _cubic_sum, normalise, surface_moments
+from ..frame import Normalisation, _cubic_sum, normalise
 from ..mesh import Mesh, triangle_areas
 from .surface_cells import CellGrid, SurfaceCells, bump, cell_grid, locate
 
@@ -91,16 +94,25 @@ def _third_moment(tri: np.ndarray, area: np.ndarray, centre, axis) -> float:
     return float(np.sum(area * _cubic_sum(f)) / (10.0 * np.sum(area)))
 
 
+def _surface_covariance(tri: np.ndarray, area: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Centroid ``(3,)`` and covariance ``(3, 3)`` of a uniform density on triangles ``tri
+    (f, 3, 3)`` of areas ``area (f,)``: ``frame.surface_moments``'s formulas, in float64."""
+    total = float(np.sum(area))
+    s = tri.sum(axis=1)
+    centre = (area @ s) / (3.0 * total)
+    second = (np.einsum("f,fki,fkj->ij", area, tri, tri)
+              + np.einsum("f,fi,fj->ij", area, s, s)) / (12.0 * total)  # fmt: skip
+    cov = second - np.outer(centre, centre)
+    return centre, 0.5 * (cov + cov.T)
+
+
 def _normalised_frame(unit: np.ndarray, faces: np.ndarray) -> SurfaceFrame:
     """``surface_frame`` on box-normalised float64 positions ``unit (n, 3)``."""
-    _, centroid, second = surface_moments(jnp.asarray(unit, jnp.float32),
-                                          jnp.asarray(faces, jnp.int32))  # fmt: skip
-    centre = np.asarray(centroid, np.float64)
-    cov = np.asarray(second, np.float64) - np.outer(centre, centre)
-    evals, evecs = np.linalg.eigh(0.5 * (cov + cov.T))
-    evals, evecs = evals[::-1], evecs[:, ::-1]
     tri = unit[faces]
     area = triangle_areas(unit, faces)
+    centre, cov = _surface_covariance(tri, area)
+    evals, evecs = np.linalg.eigh(cov)
+    evals, evecs = evals[::-1], evecs[:, ::-1]
     axes, skew = [], []
     for k in range(2):
         m3 = _third_moment(tri, area, centre, evecs[:, k])
@@ -178,8 +190,11 @@ def surface_samples(mesh: Mesh, frame: SurfaceFrame, n: int, seed: int):
     v = np.asarray(mesh.vertices, np.float64)
     f = np.asarray(mesh.faces, np.int64)
     tri = v[f]
-    order = np.argsort((tri.mean(axis=1) - frame.centre) @ frame.axes[0], kind="stable")
-    tri = tri[order]
+    height = (tri - frame.centre) @ frame.axes[0]  # (f, 3) corners along u1
+    order = np.argsort(height.mean(axis=1), kind="stable")
+    first = np.argmax(height[order], axis=1)  # each face from its highest corner, same turn
+    turn = (first[:, None] + np.arange(3)) % 3
+    tri = np.take_along_axis(tri[order], turn[:, :, None], axis=1)
     cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     double_area = np.linalg.norm(cross, axis=1)
     cdf = np.cumsum(double_area)
