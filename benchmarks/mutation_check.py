@@ -151,9 +151,9 @@ MUTATIONS = [
        "a file that lost faces is kept (the corner comparison then fails on shapes)"),
     # layout
     _m("layout: an import circle (lazy)", "score.py",
-       [('    """The smallest z whose ``p_value_from_z`` is <= ``alpha``."""\n',
-         '    """The smallest z whose ``p_value_from_z`` is <= ``alpha``."""\n'
-         "    from .detect import detect  # noqa: F401\n")], LAYOUT,
+       [("    return float(z_from_p(alpha))\n",
+         "    from .detect import detect  # noqa: F401\n\n    return float(z_from_p(alpha))\n")],
+       LAYOUT,
        "score imports detect inside a function: score -> detect -> score"),
     _m("layout: detection path imports the metrics", "analysis.py",
        [("from __future__ import annotations\n",

@@ -29,7 +29,10 @@ def test_embed_raises_when_the_mark_does_not_take(flat_mesh):
     assert "method='optimized'" in str(info.value)
     det = info.value.detection
     unchecked = mm.embed(flat_mesh, KEY, check=False)
-    assert det.z == mm.detect(unchecked, KEY).z and not det.watermarked and det.n_intervals > 0
+    # the self-check tests the frame the mark was made in (search="off"), not the candidates
+    plain = mm.detect(unchecked, KEY, search="off")
+    assert det.z == pytest.approx(plain.z, abs=1e-6) and det.frames_tested == 1
+    assert not det.watermarked and det.n_intervals > 0
 
 
 def test_embed_check_passes_through_a_mark_that_takes(spot, spot_marked):
