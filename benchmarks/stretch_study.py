@@ -177,7 +177,13 @@ def cmd_tune(args):
             elif att == "noise":
                 a = attacks.noise(m, 0.1, seed=1)
             else:
-                a = attacks.noise(attacks.simplify(linear(m, stretch_matrix(1.1, unit(np.random.default_rng(3)))), 0.5), 0.1, seed=1)
+                a = attacks.noise(
+                    attacks.simplify(
+                        linear(m, stretch_matrix(1.1, unit(np.random.default_rng(3)))), 0.5
+                    ),
+                    0.1,
+                    seed=1,
+                )
                 a_lin = stretch_matrix(1.1, unit(np.random.default_rng(3)))
             aw, W2, c2 = to_white(a, measure)
             fr1 = mm.canonical_frame(aw)
@@ -188,13 +194,17 @@ def cmd_tune(args):
                 Q = W2 @ np.linalg.inv(W)
             ax = np.linalg.solve(Q, fr1.axis)
             ax /= np.linalg.norm(ax)
-            row[f"turn_{att}_deg"] = round(float(np.degrees(np.arccos(min(1, abs(ax @ fr0.axis))))), 3)
+            row[f"turn_{att}_deg"] = round(
+                float(np.degrees(np.arccos(min(1, abs(ax @ fr0.axis))))), 3
+            )
             q = Q / np.cbrt(np.linalg.det(Q))
             row[f"Q_nonortho_{att}"] = round(float(np.abs(q @ q.T - np.eye(3)).max()), 5)
         fr_today = mm.canonical_frame(m)
         a = attacks.simplify(m, 0.5)
         ax = mm.canonical_frame(a).axis
-        row["turn_simplify_today_deg"] = round(float(np.degrees(np.arccos(min(1, abs(ax @ fr_today.axis))))), 3)
+        row["turn_simplify_today_deg"] = round(
+            float(np.degrees(np.arccos(min(1, abs(ax @ fr_today.axis))))), 3
+        )
         print(row, flush=True)
         rows.append(row)
     # z: today vs affine, unattacked and stretched (1 key)
@@ -238,15 +248,17 @@ def cmd_theta(args):
     grid = np.arange(-0.12, 0.1201, args.step)
     rows = []
     for s in (1.02, 1.05, 1.10):
-        for i in range(args.axes):
+        for _ in range(args.axes):
             a = unit(rng)
             L = stretch_matrix(s, a)
             v = v0 @ L.T
             c, U, ev = frame_np(v, f)
+
             def err(th):
                 d = np.abs(th - th0)
                 d = np.minimum(d, np.abs(np.pi - th - th0))  # axis sign
                 return float(np.mean(d < T_HALF)), float(np.degrees(np.sqrt(np.mean(d**2))))
+
             plain = err(thetas(v, c, U[:, 2]))
             best = (-1, None, None)
             for eu in grid:  # correction diag(1+eu, 1+ev, 1) in the suspect's principal frame
@@ -271,10 +283,17 @@ def cmd_theta(args):
                 if e[0] > best1[0]:
                     best1 = e
             ang = float(np.degrees(np.arccos(abs(a @ U0[:, 2]))))
-            row = dict(s=s, axis_to_principal_deg=round(ang, 1), in_tol_plain=round(plain[0], 3),
-                       rms_plain_deg=round(plain[1], 3), in_tol_best_axis=round(best1[0], 3),
-                       in_tol_best_diag=round(best[0], 3), rms_best_diag_deg=round(best[1], 3),
-                       best_diag=best[2], true_offdiag=round(off, 4))
+            row = dict(
+                s=s,
+                axis_to_principal_deg=round(ang, 1),
+                in_tol_plain=round(plain[0], 3),
+                rms_plain_deg=round(plain[1], 3),
+                in_tol_best_axis=round(best1[0], 3),
+                in_tol_best_diag=round(best[0], 3),
+                rms_best_diag_deg=round(best[1], 3),
+                best_diag=best[2],
+                true_offdiag=round(off, 4),
+            )
             print(row, flush=True)
             rows.append(row)
     dump(f"stretch_study-theta-{Path(args.mesh).stem}.json", rows)
@@ -292,19 +311,56 @@ def cmd_table(args):
         for route in ("today", "affine"):
             w = marked[route]
             dist = mm.metrics.mrms(m, w)
-            rows.append(dict(key=key, route=route, attack="none", axis=-1, chained=False,
-                             z=z_of(det[route](w, key)), mrms_pct=round(dist, 4)))
-            rows.append(dict(key=key, route=route, attack="none", axis=-1, chained=True,
-                             z=z_of(det[route](chain_attack(w, key), key))))
+            rows.append(
+                dict(
+                    key=key,
+                    route=route,
+                    attack="none",
+                    axis=-1,
+                    chained=False,
+                    z=z_of(det[route](w, key)),
+                    mrms_pct=round(dist, 4),
+                )
+            )
+            rows.append(
+                dict(
+                    key=key,
+                    route=route,
+                    attack="none",
+                    axis=-1,
+                    chained=True,
+                    z=z_of(det[route](chain_attack(w, key), key)),
+                )
+            )
             for nm, i, L in grid:
                 s = linear(w, L)
-                rows.append(dict(key=key, route=route, attack=nm, axis=i, chained=False,
-                                 z=z_of(det[route](s, key))))
+                rows.append(
+                    dict(
+                        key=key,
+                        route=route,
+                        attack=nm,
+                        axis=i,
+                        chained=False,
+                        z=z_of(det[route](s, key)),
+                    )
+                )
                 if i < args.chain_axes:
-                    rows.append(dict(key=key, route=route, attack=nm, axis=i, chained=True,
-                                     z=z_of(det[route](chain_attack(s, 100 * key + i), key))))
-            print(key, route, [r["z"] for r in rows if r["route"] == route and r["key"] == key],
-                  flush=True)
+                    rows.append(
+                        dict(
+                            key=key,
+                            route=route,
+                            attack=nm,
+                            axis=i,
+                            chained=True,
+                            z=z_of(det[route](chain_attack(s, 100 * key + i), key)),
+                        )
+                    )
+            print(
+                key,
+                route,
+                [r["z"] for r in rows if r["route"] == route and r["key"] == key],
+                flush=True,
+            )
         dump(f"stretch_study-table-{Path(args.mesh).stem}.json", rows)
 
 
@@ -314,18 +370,25 @@ def cmd_false(args):
     m = load(args.mesh)
     w = embed_affine(m, 1)
     rng = np.random.default_rng(5)
-    suspects = {"unattacked": w,
-                "scale1.10+chain": chain_attack(linear(w, stretch_matrix(1.1, unit(rng))), 9),
-                "original (unmarked)": m}
+    suspects = {
+        "unattacked": w,
+        "scale1.10+chain": chain_attack(linear(w, stretch_matrix(1.1, unit(rng))), 9),
+        "original (unmarked)": m,
+    }
     out = {}
     for nm, s in suspects.items():
         sw, _, _ = to_white(s)
         keys = list(range(1000, 1000 + args.n))
         b = mm.detect_many(sw, keys)
         z = np.asarray(b.z)
-        out[nm] = dict(n=len(keys), max_z=round(float(z.max()), 2), mean_z=round(float(z.mean()), 3),
-                       sd_z=round(float(z.std()), 3), over_5_05=int((z > 5.05).sum()),
-                       frames_tested=int(b.frames_tested))
+        out[nm] = dict(
+            n=len(keys),
+            max_z=round(float(z.max()), 2),
+            mean_z=round(float(z.mean()), 3),
+            sd_z=round(float(z.std()), 3),
+            over_5_05=int((z > 5.05).sum()),
+            frames_tested=int(b.frames_tested),
+        )
         print(nm, out[nm], flush=True)
     dump(f"stretch_study-false-{Path(args.mesh).stem}.json", out)
 

@@ -163,8 +163,12 @@ class Grid:
         self.offset = np.concatenate([[0], np.cumsum(n_phi)])
         self.M = int(self.offset[-1])
         # the solid angle of each cell
-        band_omega = 2 * np.pi * (np.cos(centres - self.band_w / 2) - np.cos(centres + self.band_w / 2))
-        self.cell_omega = np.concatenate([np.full(n, band_omega[k] / n) for k, n in enumerate(n_phi) if n])
+        band_omega = (
+            2 * np.pi * (np.cos(centres - self.band_w / 2) - np.cos(centres + self.band_w / 2))
+        )
+        self.cell_omega = np.concatenate(
+            [np.full(n, band_omega[k] / n) for k, n in enumerate(n_phi) if n]
+        )
 
     def locate(self, theta, phi):
         """Cell index (M = none) and local (u, v) in [-1/2, 1/2)."""
@@ -224,8 +228,9 @@ def flipped(fr: dict) -> dict:
     return {**fr, "axes": fr["axes"] * np.array([[1.0], [-1.0], [-1.0]])}
 
 
-def cell_stats(mesh, grid: Grid, fr: dict | None = None, order: int = 2,
-               n_samples: int | None = None) -> dict:
+def cell_stats(
+    mesh, grid: Grid, fr: dict | None = None, order: int = 2, n_samples: int | None = None
+) -> dict:
     """Per cell: s_j (coefficient of psi_j), sigma_j (residual rms), samples, cover.
 
     ``n_samples``: the surface's area-uniform points (default ``N_SAMPLES``; 0: the
@@ -389,8 +394,12 @@ def part_probe(names, widths) -> list[dict]:
         re2 = A.remesh_isotropic(mesh, 2.0)
         row["remesh2x_frame"] = frame_change(fr, frame3(re2))
         row["remesh2x_s"] = round(time.perf_counter() - t0, 1)
-        print(name, {k: row[k] for k in ("gap12", "gap23", "skew", "edge_deg")}, row["remesh2x_frame"],
-              flush=True)
+        print(
+            name,
+            {k: row[k] for k in ("gap12", "gap23", "skew", "edge_deg")},
+            row["remesh2x_frame"],
+            flush=True,
+        )
         row["widths"] = {}
         for w in widths:
             grid = Grid(w)
@@ -433,9 +442,16 @@ def evaluate(mesh, marked, labels, grid, attacks, variants, keys=(), wrong_varia
         if keys:
             item["wrong"] = wrong_z(st1, keys, wrong_variant)
         out[name] = item
-        print("   ", name, {k: round(v, 2) for k, v in item["z"].items()}, f"M={item['M']}",
-              f"tilt u1 {item['tilt_u1_deg']:.3f} u2 {item['tilt_u2_deg']:.3f}",
-              f"wrong max {item['wrong']['max']:.2f}" if keys else "", f"{sec:.0f}s", flush=True)
+        print(
+            "   ",
+            name,
+            {k: round(v, 2) for k, v in item["z"].items()},
+            f"M={item['M']}",
+            f"tilt u1 {item['tilt_u1_deg']:.3f} u2 {item['tilt_u2_deg']:.3f}",
+            f"wrong max {item['wrong']['max']:.2f}" if keys else "",
+            f"{sec:.0f}s",
+            flush=True,
+        )
     return out
 
 
@@ -447,7 +463,9 @@ def part_tune(name, widths, amplitudes, kappa, sdf) -> list[dict]:
         for a in amplitudes:
             marked, labels = embed(mesh, KEY, grid, a, kappa)
             dr = distortion_report(mesh, marked)
-            print(name, f"w={w} a={a} kappa={kappa} M={grid.M} mrms={dr['mrms_pct']:.4f}", flush=True)
+            print(
+                name, f"w={w} a={a} kappa={kappa} M={grid.M} mrms={dr['mrms_pct']:.4f}", flush=True
+            )
             row = {"mesh": name, "w_deg": w, "amplitude": a, "kappa": kappa, "M_grid": grid.M,
                    "mrms_pct": dr["mrms_pct"], "hausdorff_pct": dr["hausdorff_pct"]}  # fmt: skip
             row.update(evaluate(mesh, marked, labels, grid, resamplings(sdf), VARIANTS))
@@ -461,8 +479,10 @@ def part_table(name, w, amplitudes, kappa, variant, sdf, n_wrong, density) -> li
     keys = wrong_keys(n_wrong)
     rows = []
     unmarked = both_signs(mesh, grid)
-    base = {"unmarked_true_key_z": scores(unmarked, labels_of(KEY, grid.M)),
-            "unmarked_wrong": wrong_z(unmarked, keys, variant)}
+    base = {
+        "unmarked_true_key_z": scores(unmarked, labels_of(KEY, grid.M)),
+        "unmarked_wrong": wrong_z(unmarked, keys, variant),
+    }
     print(name, "unmarked", base, flush=True)
     for i, a in enumerate(amplitudes):
         marked, labels = embed(mesh, KEY, grid, a, kappa)
@@ -481,8 +501,13 @@ def part_table(name, w, amplitudes, kappa, variant, sdf, n_wrong, density) -> li
                 for v in VARIANTS:
                     zs[v].append(sc[v])
                 counts.append(att.n_vertices)
-                print("    density", scale, att.n_vertices, {k: round(x, 2) for k, x in sc.items()},
-                      flush=True)
+                print(
+                    "    density",
+                    scale,
+                    att.n_vertices,
+                    {k: round(x, 2) for k, x in sc.items()},
+                    flush=True,
+                )
             row["density"] = {"scales": [0.7, 1.0, 1.4, 2.0, 2.8], "n_vertices": counts, "z": zs,
                               "spread": {v: max(zs[v]) - min(zs[v]) for v in VARIANTS},
                               "sd": {v: float(np.std(zs[v])) for v in VARIANTS}}  # fmt: skip
@@ -510,8 +535,12 @@ def part_pool(name, w, amplitude, kappa, variant, sdf) -> list[dict]:
         z_pool = (z_rule + z_surf) / math.sqrt(2.0)
         row[attack] = {"z_rule": z_rule, "z_surface": z_surf, "z_pooled": z_pool,
                        "p_pooled": float(p_value_from_z(z_pool))}  # fmt: skip
-        print("   ", attack, {k: round(v, 2) for k, v in row[attack].items() if k != "p_pooled"},
-              flush=True)
+        print(
+            "   ",
+            attack,
+            {k: round(v, 2) for k, v in row[attack].items() if k != "p_pooled"},
+            flush=True,
+        )
     return [row]
 
 
@@ -523,7 +552,10 @@ def part_keys(name, w, amplitude, kappa, variant, n_keys) -> list[dict]:
     for i in range(n_keys):
         key = Key.from_secret(20_000 + i)
         marked, labels = embed(mesh, key, grid, amplitude, kappa)
-        row = {"key": 20_000 + i, "unattacked": scores(both_signs(marked, grid), labels, (variant,))[variant]}
+        row = {
+            "key": 20_000 + i,
+            "unattacked": scores(both_signs(marked, grid), labels, (variant,))[variant],
+        }
         for attack, fn in resamplings()[1:]:
             row[attack] = scores(both_signs(fn(marked), grid), labels, (variant,))[variant]
         print(row, flush=True)

@@ -48,7 +48,7 @@ import numpy as np
 from ..errors import MeshmarkError
 from ..mesh import Mesh, validate_mesh
 from ..params import Params
-from ..score import p_value_from_z
+from ..score import decide, p_value_from_z
 from .surface_cells import SurfaceCells, bump, cell_grid, locate, surface_labels_many
 from .surface_stats import (
     SurfaceEvidence,
@@ -214,7 +214,8 @@ def detect_surface(mesh: Mesh, key, settings: SurfaceCells | None = None,
     best = int(np.argmax(z_frames))
     z = float(z_frames[best])
     p_value = float(min(1.0, FRAMES_TESTED * float(p_value_from_z(z))))
-    return SurfaceDetection(z, p_value, p_value <= alpha, int(found.used[best].sum()),
+    n_cells = int(found.used[best].sum())
+    return SurfaceDetection(z, p_value, decide(p_value, n_cells, alpha), n_cells,
                             FRAMES_TESTED, alpha, z_frames)  # fmt: skip
 
 
@@ -241,5 +242,6 @@ def detect_surface_many(mesh: Mesh, keys, settings: SurfaceCells | None = None,
     best = np.argmax(z_frames, axis=1)
     z = z_frames[np.arange(len(keys)), best]
     p_value = np.minimum(1.0, FRAMES_TESTED * p_value_from_z(z))
-    return SurfaceDetectionBatch(z, p_value, p_value <= alpha, found.used.sum(axis=1)[best],
+    n_cells = found.used.sum(axis=1)[best]
+    return SurfaceDetectionBatch(z, p_value, decide(p_value, n_cells, alpha), n_cells,
                                  FRAMES_TESTED, alpha, z_frames)  # fmt: skip
