@@ -274,9 +274,15 @@ def labelled_intervals(key, params: Params | None = None) -> LabelledIntervals:
     return LabelledIntervals(*(a[0] for a in stack_intervals([key], params)))
 
 
-#: Each live ``Key``'s labelled intervals per ``Params`` (weak: dropped with the key, so the
-#: cache holds no secret longer than the caller does).
+#: Each live ``Key``'s labelled intervals per ``schedule_token`` (weak: dropped with the key,
+#: so the cache holds no secret longer than the caller does).
 _INTERVALS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def schedule_token(params: Params) -> tuple:
+    """The settings a schedule depends on: its stream version, t and eps (a small hashable
+    key, cheaper to hash than the whole ``Params``)."""
+    return (params.schedule, params.t_deg, params.eps_deg)
 
 
 def stack_intervals(keys, params: Params | None = None) -> LabelledIntervals:
@@ -289,40 +295,60 @@ def stack_intervals(keys, params: Params | None = None) -> LabelledIntervals:
     """
     params = params or Params()
     keys = [Key.from_secret(k) for k in keys]
-    m = params.max_intervals
-    starts = np.full((len(keys), m), 4.0, np.float32)
-    ends = np.full((len(keys), m), 4.0, np.float32)
-    labels = np.zeros((len(keys), m), np.int32)
-    known = [_INTERVALS.get(k, {}).get(params) for k in keys]
+    token = schedule_token(params)
+    known = [_INTERVALS.get(k, {}).get(token) for k in keys]
     todo = [i for i, row in enumerate(known) if row is None]
-    for i, row in enumerate(known):
-        if row is not None:
-            starts[i, : row[0].size], ends[i, : row[0].size], labels[i, : row[0].size] = row
-    if todo:
-        _build_intervals([keys[i] for i in todo], params, starts, ends, labels, todo)
-    if todo:  # one private copy of the new rows; each key keeps views of its own row
-        block = (starts[todo], ends[todo], labels[todo])
-        counts = np.count_nonzero(block[2], axis=1).tolist()
+    built = _build_intervals([keys[i] for i in todo], params) if todo else None
+    if len(todo) == len(keys) and built is not None:
+        out = LabelledIntervals(*(a.copy() for a in built))  # the caller's; ``built`` is kept
+    else:
+        m = params.max_intervals
+        out = LabelledIntervals(np.full((len(keys), m), 4.0, np.float32),
+                                np.full((len(keys), m), 4.0, np.float32),
+                                np.zeros((len(keys), m), np.int32))  # fmt: skip
+        for i, row in enumerate(known):
+            if row is not None:
+                n = row[0].size
+                out.starts[i, :n], out.ends[i, :n], out.labels[i, :n] = row
+        if built is not None:
+            out.starts[todo], out.ends[todo], out.labels[todo] = built
+    if built is not None:  # each new key keeps views of its own row of ``built``
+        counts = np.count_nonzero(built.labels, axis=1).tolist()
         for j, (i, n) in enumerate(zip(todo, counts, strict=True)):
-            row = (block[0][j, :n], block[1][j, :n], block[2][j, :n])
-            _INTERVALS.setdefault(keys[i], {})[params] = row
-    return LabelledIntervals(starts, ends, labels)
+            row = (built.starts[j, :n], built.ends[j, :n], built.labels[j, :n])
+            _INTERVALS.setdefault(keys[i], {})[token] = row
+    return out
 
 
-def _build_intervals(keys, params, starts, ends, labels, rows) -> None:
-    """Write the labelled intervals of ``keys`` into rows ``rows`` of the padded arrays.
+#: Keys whose streams are built together: a chunk's working arrays (about 3.5 kB of words
+#: and as many doubles per key) stay in cache and their memory is reused, where one pass over
+#: 10,000 keys touches 100 MB of fresh pages (measured on 10,000 keys, idle machine: 40 -> 33
+#: us per key; chunks of 128-1024 are within noise of each other).
+BUILD_CHUNK = 512
+
+
+def _build_intervals(keys, params) -> LabelledIntervals:
+    """The padded labelled intervals ``(K, M)`` of ``keys``, built anew, ``BUILD_CHUNK``
+    keys at a time.
 
     The starts theta^k(m) increase strictly (every step adds t > 0), so the intervals that
     begin below pi, the labelled ones, are a prefix of each row: no compaction is needed,
-    and the entries past it keep the padding.
+    and the entries past it are padding.
     """
-    u, bounds = _streams_covering_pi(keys, params)
-    m = min(starts.shape[1], bounds.shape[1] // 2)  # no key has more than m labelled ones
-    theta = bounds[:, 0 : 2 * m : 2]  # (K, m) starts theta^k(m)
-    inside = theta < math.pi
-    end = np.minimum(bounds[:, 1 : 2 * m : 2], math.pi)
-    sign = np.where(u[:, 1 : 2 * m : 2] < 0.5, 1, -1).astype(np.int32)
-    rows = np.asarray(rows)
-    starts[rows, :m] = np.where(inside, theta, 4.0)
-    ends[rows, :m] = np.where(inside, end, 4.0)
-    labels[rows, :m] = np.where(inside, sign, 0)
+    big = params.max_intervals
+    out = LabelledIntervals(np.full((len(keys), big), 4.0, np.float32),
+                            np.full((len(keys), big), 4.0, np.float32),
+                            np.zeros((len(keys), big), np.int32))  # fmt: skip
+    for lo in range(0, len(keys), BUILD_CHUNK):
+        u, bounds = _streams_covering_pi(keys[lo : lo + BUILD_CHUNK], params)
+        rows = slice(lo, lo + u.shape[0])
+        m = min(big, bounds.shape[1] // 2)  # no key has more than max_intervals labelled ones
+        theta = bounds[:, 0 : 2 * m : 2]  # (k, m) starts theta^k(m)
+        outside = theta >= math.pi
+        starts, ends, labels = (a[rows, :m] for a in out)
+        starts[...] = theta
+        np.minimum(bounds[:, 1 : 2 * m : 2], math.pi, out=ends, casting="same_kind")
+        labels[...] = 1 - 2 * (u[:, 1 : 2 * m : 2] >= 0.5)  # w = +1 if u < 1/2 else -1
+        for a, pad in ((starts, 4.0), (ends, 4.0), (labels, 0)):
+            a[outside] = pad
+    return out
