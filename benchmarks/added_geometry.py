@@ -24,7 +24,7 @@ import numpy as np
 
 import meshmark_jax as mm
 from meshmark_jax import attacks
-from meshmark_jax.detect import IllConditionedAxisWarning
+from meshmark_jax.detection.detect import IllConditionedAxisWarning
 
 # the shared meshes sit beside the checkout (../shared/meshes), whatever its depth
 MESHES = next((p / "shared" / "meshes" for p in Path(__file__).resolve().parents
@@ -112,7 +112,7 @@ def main() -> None:
 
 
 def summarise(rows, nulls, names=NAMES) -> None:
-    from meshmark_jax.detect import z_threshold
+    from meshmark_jax.detection.detect import z_threshold
 
     thr = z_threshold(1e-6)
     print("\n| attack | mesh | trials | rate plain (1e-6) | rate default | mean z plain | "

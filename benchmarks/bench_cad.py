@@ -83,8 +83,8 @@ def main() -> None:
     sys.path.insert(0, str(ROOT))
     import meshmark_jax as mm
     from meshmark_jax import attacks
-    from meshmark_jax.metrics import distortion_report
-    from meshmark_jax.optimize import OptimizeConfig
+    from meshmark_jax.embedding.optimize import OptimizeConfig
+    from meshmark_jax.metrics.distortion import distortion_report
 
     meshes = {"fandisk": lambda: mm.load_mesh(args.meshes / "fandisk.obj"),
               "rocker-arm": lambda: mm.load_mesh(args.meshes / "rocker-arm.obj"),

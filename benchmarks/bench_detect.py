@@ -156,8 +156,8 @@ def worker(mesh_name: str, n_keys: int, methods: list[str], cache: Path, rounds:
     import jax
 
     import meshmark_jax as mm
-    from meshmark_jax import batched
-    from meshmark_jax.keys import LabelledIntervals
+    from meshmark_jax.core.keys import LabelledIntervals
+    from meshmark_jax.detection import batched
 
     params = mm.Params()
     mesh = load(mm, mesh_name)
@@ -240,9 +240,9 @@ def _parts(mm, batched, mesh, fresh_keys, params, rounds: int) -> dict:
     """Best-of-``rounds`` wall seconds of each stage of the end-to-end call, alone."""
     import jax
 
-    from meshmark_jax.detect import check_axis
-    from meshmark_jax.keys import stack_intervals
-    from meshmark_jax.statistics import Thresholds
+    from meshmark_jax.core.keys import stack_intervals
+    from meshmark_jax.core.statistics import Thresholds
+    from meshmark_jax.detection.detect import check_axis
 
     best: dict[str, float] = {}
 
@@ -327,7 +327,7 @@ def main(argv=None) -> int:
         return 0
 
     import meshmark_jax as mm
-    from meshmark_jax.keys import stack_intervals
+    from meshmark_jax.core.keys import stack_intervals
 
     plan = "spot:200,bunny:200" if args.quick else args.runs
     runs = [(m, int(k)) for m, k in (r.split(":") for r in plan.split(","))]

@@ -109,7 +109,7 @@ def bench_cli(sizes, cache: Path, meshes: Path) -> list[dict]:
 def report_error(cache: Path, meshes: Path, names, big: bool) -> list[dict]:
     """Sampled vs exact distortion report (the rule's embedding, key 1)."""
     import meshmark_jax as mm
-    from meshmark_jax.metrics import DEFAULT_MAX_VERTICES, distortion_report
+    from meshmark_jax.metrics.distortion import DEFAULT_MAX_VERTICES, distortion_report
 
     cases = [(n, None) for n in names]
     if big:

@@ -95,7 +95,7 @@ def old_report(old, mesh, marked, metrics):
 
 def old_scene_seconds(old, mesh, marked, metrics) -> dict:
     """Old search on the scene, extrapolated from subsets (tiny sphere's samples, the rest)."""
-    from meshmark_jax.proximity import point_to_mesh_distance
+    from meshmark_jax.metrics.proximity import point_to_mesh_distance
 
     rng = np.random.default_rng(0)
     total, worst = 0.0, 0.0
@@ -122,7 +122,8 @@ def bench_nested() -> dict:
     import trimesh
 
     import meshmark_jax as mm
-    from meshmark_jax import metrics, proximity
+    from meshmark_jax.metrics import distortion as metrics
+    from meshmark_jax.metrics import proximity
 
     big = trimesh.creation.icosphere(subdivisions=6)
     tiny = trimesh.creation.icosphere(subdivisions=5, radius=0.01)
@@ -181,7 +182,7 @@ def bench_cli_scene() -> dict:
 
 def bench_case(name: str, repeats: int, old) -> dict:
     import meshmark_jax as mm
-    from meshmark_jax import metrics
+    from meshmark_jax.metrics import distortion as metrics
 
     if name == NESTED:
         return bench_nested()

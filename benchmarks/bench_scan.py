@@ -36,8 +36,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
 
     import meshmark_jax as mm
-    from meshmark_jax.keys import stack_intervals
-    from meshmark_jax.scan import NamedKey, find_meshes, scan
+    from meshmark_jax.core.keys import stack_intervals
+    from meshmark_jax.detection.scan import NamedKey, find_meshes, scan
 
     files = find_meshes([SHARED])
     keys = [NamedKey(f"k{i}", mm.Key.from_secret(i)) for i in range(1, args.keys + 1)]

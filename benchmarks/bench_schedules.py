@@ -39,7 +39,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import meshmark_jax as mm  # noqa: E402
-from meshmark_jax import keys as keys_module  # noqa: E402
+from meshmark_jax.core import keys as keys_module  # noqa: E402
 
 
 def loop_schedule(material: bytes, params) -> np.ndarray:

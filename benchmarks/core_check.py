@@ -17,7 +17,8 @@ from pathlib import Path
 import numpy as np
 
 import meshmark_jax as mm
-from meshmark_jax import attacks, metrics
+from meshmark_jax import attacks
+from meshmark_jax.metrics import distortion as metrics
 
 MESHES = Path(__file__).resolve().parents[2] / "shared" / "meshes"
 

@@ -25,18 +25,18 @@ import numpy as np
 
 import meshmark_jax as mm
 from meshmark_jax import attacks
-from meshmark_jax.crop import (
+from meshmark_jax.core.frame import normalise, principal_frame
+from meshmark_jax.core.keys import labelled_intervals
+from meshmark_jax.core.score import detection_arrays
+from meshmark_jax.core.statistics import Samples, Thresholds
+from meshmark_jax.detection.crop import (
     CROP_SHIFT,
     CROP_TILT_DEG,
     CROP_TILT_STEP_DEG,
     polar_angles,
     principal_directions,
 )
-from meshmark_jax.detect import IllConditionedAxisWarning
-from meshmark_jax.frame import normalise, principal_frame
-from meshmark_jax.keys import labelled_intervals
-from meshmark_jax.score import detection_arrays
-from meshmark_jax.statistics import Samples, Thresholds
+from meshmark_jax.detection.detect import IllConditionedAxisWarning
 
 # the shared meshes sit beside the checkout (../shared/meshes), whatever its depth
 MESHES = next((p / "shared" / "meshes" for p in Path(__file__).resolve().parents

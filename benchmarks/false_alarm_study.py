@@ -32,7 +32,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import meshmark_jax as mm  # noqa: E402
-from meshmark_jax.keys import LabelledIntervals, stack_intervals  # noqa: E402
+from meshmark_jax.core.keys import LabelledIntervals, stack_intervals  # noqa: E402
 
 ALPHAS = (1e-2, 1e-3, 1e-4)
 MARK_KEY = 987_654_321  # the "other" key used to watermark; never among the trial keys

@@ -18,8 +18,9 @@ import time
 from pathlib import Path
 
 import meshmark_jax as mm
-from meshmark_jax import attacks, metrics
-from meshmark_jax.params import OPERATORS
+from meshmark_jax import attacks
+from meshmark_jax.core.params import OPERATORS
+from meshmark_jax.metrics import distortion as metrics
 
 MESHES = Path(__file__).resolve().parents[2] / "shared" / "meshes"
 ATTACKS = [
@@ -54,7 +55,7 @@ def main(argv=None) -> int:
     params = mm.Params(operator=args.operator, radius=args.radius)
     options = {}
     if args.method == "optimized":
-        from meshmark_jax.optimize import OptimizeConfig
+        from meshmark_jax.embedding.optimize import OptimizeConfig
 
         options = {"method": "optimized", "config": OptimizeConfig(max_mrms=args.max_mrms)}
     t0 = time.perf_counter()

@@ -39,8 +39,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import meshmark_jax as mm  # noqa: E402
 from meshmark_jax import attacks  # noqa: E402
-from meshmark_jax.metrics import mrms  # noqa: E402
-from meshmark_jax.optimize import OptimizeConfig, optimize  # noqa: E402
+from meshmark_jax.embedding.optimize import OptimizeConfig, optimize  # noqa: E402
+from meshmark_jax.metrics.distortion import mrms  # noqa: E402
 
 try:  # the study helpers move to evaluation/ (issue 11)
     from meshmark_jax.evaluation.roc import gaussian_fit_metrics  # noqa: E402
@@ -122,7 +122,7 @@ def summarise(rows: dict) -> dict:
 
 def false_alarm(args) -> int:
     """Wrong keys on saved optimised marks: the null must not depend on how it was made."""
-    from meshmark_jax.detect import z_threshold
+    from meshmark_jax.detection.detect import z_threshold
 
     params = mm.Params()
     wrong = [10**7 + i for i in range(args.false_alarm)]

@@ -22,8 +22,8 @@ from pathlib import Path
 
 import meshmark_jax as mm
 from meshmark_jax import attacks
-from meshmark_jax.optimize import OptimizeConfig
-from meshmark_jax.params import OPERATORS
+from meshmark_jax.core.params import OPERATORS
+from meshmark_jax.embedding.optimize import OptimizeConfig
 
 MESHES = Path(__file__).resolve().parents[2] / "shared" / "meshes"
 FILES = {"fish": "fish.off", "stanford-bunny": "stanford-bunny.obj", "dilo": "dilo.off"}

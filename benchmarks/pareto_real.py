@@ -26,8 +26,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import meshmark_jax as mm  # noqa: E402
-from meshmark_jax import attacks, metrics  # noqa: E402
-from meshmark_jax.optimize import OptimizeConfig, optimize  # noqa: E402
+from meshmark_jax import attacks  # noqa: E402
+from meshmark_jax.embedding.optimize import OptimizeConfig, optimize  # noqa: E402
+from meshmark_jax.metrics import distortion as metrics  # noqa: E402
 
 # MESHMARK_MESHES: the folder of test meshes (default: ../shared/meshes beside the checkout)
 MESHES = Path(os.environ.get("MESHMARK_MESHES",

@@ -41,11 +41,11 @@ import numpy as np
 
 import meshmark_jax as mm
 from meshmark_jax import attacks as A
-from meshmark_jax.attack_maps import correspondence
-from meshmark_jax.keys import Key, labelled_intervals
-from meshmark_jax.mesh import vertex_areas
-from meshmark_jax.metrics import distortion_report
-from meshmark_jax.operator import build_neighbourhood, residual
+from meshmark_jax.core.keys import Key, labelled_intervals
+from meshmark_jax.core.mesh import vertex_areas
+from meshmark_jax.core.operator import build_neighbourhood, residual
+from meshmark_jax.embedding.attack_maps import correspondence
+from meshmark_jax.metrics.distortion import distortion_report
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared" / "meshes"

@@ -285,7 +285,7 @@ def main() -> None:
     ap.add_argument("--detect-saved", type=Path, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
     import meshmark_jax as mm
-    from meshmark_jax.detect import IllConditionedAxisWarning
+    from meshmark_jax.detection.detect import IllConditionedAxisWarning
 
     warnings.simplefilter("ignore", IllConditionedAxisWarning)
     if args.detect_saved is not None:

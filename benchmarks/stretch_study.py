@@ -32,7 +32,7 @@ import numpy as np
 
 import meshmark_jax as mm
 from meshmark_jax import attacks
-from meshmark_jax.mesh import Mesh
+from meshmark_jax.core.mesh import Mesh
 
 warnings.filterwarnings("ignore")
 MESHES = Path("/work/shared/meshes")

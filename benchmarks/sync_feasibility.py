@@ -31,12 +31,12 @@ import numpy as np
 
 import meshmark_jax as mm
 from meshmark_jax import attacks
-from meshmark_jax.crop import _orthonormal, frame_scores, polar_angles
-from meshmark_jax.frame import normalise, principal_frame
-from meshmark_jax.keys import labelled_intervals
-from meshmark_jax.metrics import distortion_report
-from meshmark_jax.score import detection_arrays
-from meshmark_jax.statistics import Samples, Thresholds
+from meshmark_jax.core.frame import normalise, principal_frame
+from meshmark_jax.core.keys import labelled_intervals
+from meshmark_jax.core.score import detection_arrays
+from meshmark_jax.core.statistics import Samples, Thresholds
+from meshmark_jax.detection.crop import _orthonormal, frame_scores, polar_angles
+from meshmark_jax.metrics.distortion import distortion_report
 
 MESHES = next((p / "shared" / "meshes" for p in Path(__file__).resolve().parents
                if (p / "shared" / "meshes").is_dir()), Path("shared/meshes"))  # fmt: skip

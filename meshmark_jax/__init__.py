@@ -14,7 +14,8 @@ import importlib
 import sys
 import types
 
-from .errors import (
+from . import _compat
+from .core.errors import (
     MarkNotTakenError,
     MeshFormatError,
     MeshGeometryError,
@@ -25,44 +26,44 @@ from .errors import (
     SecretError,
 )
 
-__version__ = "0.2.0"
+__version__ = "0.3.0"
 
 #: public name -> the submodule defining it (imported when the name is first used)
 _LAZY = {
-    "Analysis": "analysis", "analyse": "analysis",
-    "Detection": "detect", "DetectionBatch": "detect", "detect": "detect",
-    "detect_many": "detect",
-    "embed": "embed",
+    "Analysis": "core.analysis", "analyse": "core.analysis",
+    "Detection": "detection.detect", "DetectionBatch": "detection.detect",
+    "detect": "detection.detect", "detect_many": "detection.detect",
+    "embed": "embedding.embed",
     "ExperimentResult": "evaluation", "run_experiment": "evaluation",
-    "Frame": "frame", "canonical_frame": "frame",
-    "Key": "keys", "Schedule": "keys", "schedule": "keys",
-    "Mesh": "mesh", "make_mesh": "mesh",
+    "Frame": "core.frame", "canonical_frame": "core.frame",
+    "Key": "core.keys", "Schedule": "core.keys", "schedule": "core.keys",
+    "Mesh": "core.mesh", "make_mesh": "core.mesh",
     "bundled_mesh_path": "io", "load_mesh": "io", "save_mesh": "io",
-    "Params": "params",
+    "Params": "core.params",
     "Part": "parts", "Scene": "parts", "detect_scene": "parts", "embed_scene": "parts",
     "load_scene": "parts",
-    "SoftDetection": "soft", "soft_ratio": "soft",
+    "SoftDetection": "detection.soft", "soft_ratio": "detection.soft",
 }  # fmt: skip
-#: submodules reachable as attributes without an explicit import
+#: subpackages and modules reachable as attributes without an explicit import
 _SUBMODULES = frozenset({
-    "analysis", "attacks", "batched", "cli", "compile_cache", "detect", "embed", "evaluation",
-    "frame", "io", "keys", "mesh", "metrics", "operator", "optimize", "padding", "params", "parts",
-    "proximity", "rule", "scan", "score", "search", "soft", "statistics", "carriers",
+    "attacks", "carriers", "cli", "core", "detection", "embedding", "evaluation", "io", "metrics",
+    "parts",
 })  # fmt: skip
 
 
 class _Package(types.ModuleType):
-    """The package's module type: importing the submodule ``detect`` (or ``embed``) binds it
-    on the package, where the function of the same name must stay (as an eager
-    ``from .detect import detect`` left it)."""
+    """The package's module type: importing the 0.2.0 path ``meshmark_jax.detect`` (or
+    ``meshmark_jax.embed``, see ``_compat``) binds that module on the package, where the
+    function of the same name must stay."""
 
     def __setattr__(self, name: str, value) -> None:
-        if isinstance(value, types.ModuleType) and _LAZY.get(name) == name:
+        if isinstance(value, types.ModuleType) and _LAZY.get(name, "").endswith(f".{name}"):
             value = getattr(value, name)
         super().__setattr__(name, value)
 
 
 sys.modules[__name__].__class__ = _Package
+_compat.install(__name__)
 
 
 def __getattr__(name: str):
@@ -70,7 +71,7 @@ def __getattr__(name: str):
         value = getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
         globals()[name] = value  # later lookups skip this function
         return value
-    if name in _SUBMODULES:
+    if name in _SUBMODULES or name in _compat.OLD_PATHS:  # the old names warn (``_compat``)
         return importlib.import_module(f".{name}", __name__)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 

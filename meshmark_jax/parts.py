@@ -30,12 +30,12 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .candidates import MIN_PART_VERTICES, combine_p
-from .errors import MarkNotTakenError, MeshGeometryError
-from .keys import Key
-from .mesh import Mesh
-from .params import Params
-from .score import decide, z_from_p
+from .core.errors import MarkNotTakenError, MeshGeometryError
+from .core.keys import Key
+from .core.mesh import Mesh
+from .core.params import Params
+from .core.score import decide, z_from_p
+from .detection.candidates import MIN_PART_VERTICES, combine_p
 
 __all__ = [
     "MIN_OBJECT_VERTICES",
@@ -214,7 +214,7 @@ def embed_scene(scene: Scene, key, params: Params | None = None, *, check: bool 
     Raises:
         MarkNotTakenError: ``check`` and no object took the mark.
     """
-    from .embed import embed
+    from .embedding.embed import embed
 
     params = params or Params()
     key = Key.from_secret(key)
@@ -283,7 +283,7 @@ def detect_scene(scene: Scene, key, params: Params | None = None, *,
     ``MIN_OBJECT_VERTICES`` or more in its own frame (``search="off"``: an object pulled out,
     or moved with its node, keeps that frame). A scene without parts is ``detect``'s result.
     """
-    from .detect import detect
+    from .detection.detect import detect
 
     params = params or Params()
     key = Key.from_secret(key)

@@ -12,7 +12,7 @@ import pytest
 
 from meshmark_jax import Mesh, load_mesh, make_mesh
 from meshmark_jax import attacks as A
-from meshmark_jax.errors import MeshGeometryError, MeshmarkError, MissingExtraError
+from meshmark_jax.core.errors import MeshGeometryError, MeshmarkError, MissingExtraError
 
 SPOT = Path(__file__).resolve().parents[1] / "meshmark_jax" / "data" / "spot.obj"
 SHARED_MESHES = Path(__file__).resolve().parents[2] / "shared" / "meshes"

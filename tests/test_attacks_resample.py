@@ -13,8 +13,8 @@ import pytest
 from meshmark_jax import Mesh, load_mesh, make_mesh
 from meshmark_jax import attacks as A
 from meshmark_jax.attacks import resample
-from meshmark_jax.errors import MeshmarkError, MissingExtraError
-from meshmark_jax.proximity import point_to_mesh_distance
+from meshmark_jax.core.errors import MeshmarkError, MissingExtraError
+from meshmark_jax.metrics.proximity import point_to_mesh_distance
 
 SPOT = Path(__file__).resolve().parents[1] / "meshmark_jax" / "data" / "spot.obj"
 

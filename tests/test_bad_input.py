@@ -15,7 +15,7 @@ import trimesh
 
 import meshmark_jax as mm
 from meshmark_jax.cli import main
-from meshmark_jax.detect import MIN_EIGEN_GAP, IllConditionedAxisWarning
+from meshmark_jax.detection.detect import MIN_EIGEN_GAP, IllConditionedAxisWarning
 
 KEY = 1234  # spot_marked (conftest) carries this key
 

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 import meshmark_jax as mm
-from meshmark_jax import batched
-from meshmark_jax.keys import LabelledIntervals, labelled_intervals, stack_intervals
-from meshmark_jax.padding import padded_size
-from meshmark_jax.statistics import Samples, Thresholds, interval_statistics
+from meshmark_jax.core.keys import LabelledIntervals, labelled_intervals, stack_intervals
+from meshmark_jax.core.padding import padded_size
+from meshmark_jax.core.statistics import Samples, Thresholds, interval_statistics
+from meshmark_jax.detection import batched
 
 from .conftest import shared_mesh_path
 

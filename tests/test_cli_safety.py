@@ -19,7 +19,7 @@ import pytest
 
 import meshmark_jax as mm
 from meshmark_jax.cli import main
-from meshmark_jax.record import record_path
+from meshmark_jax.io.record import record_path
 
 SECRET = "owner passphrase for the safety tests"
 
@@ -171,7 +171,7 @@ def test_a_record_that_appears_during_the_work_takes_the_mesh_back(tmp_path, spo
 
 
 def test_ctrl_c_during_the_distortion_step_leaves_nothing(tmp_path, spot_path, monkeypatch):
-    import meshmark_jax.metrics as metrics
+    import meshmark_jax.metrics.distortion as metrics
 
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
@@ -184,7 +184,7 @@ def test_ctrl_c_during_the_distortion_step_leaves_nothing(tmp_path, spot_path, m
 def test_sigterm_during_the_distortion_step_leaves_nothing(tmp_path, spot_path):
     script = textwrap.dedent(f"""
         import os, signal, time
-        import meshmark_jax.metrics as metrics
+        import meshmark_jax.metrics.distortion as metrics
         from meshmark_jax.cli import main
 
         def terminated(*args, **kwargs):
@@ -263,7 +263,7 @@ def test_a_record_with_a_bad_setting_is_one_line(tmp_path, marked, capsys):
 
 
 def test_staging_publishes_all_or_nothing(tmp_path):
-    from meshmark_jax.errors import OutputExistsError
+    from meshmark_jax.core.errors import OutputExistsError
     from meshmark_jax.io import write
     from meshmark_jax.io.staging import Staging
 
@@ -283,7 +283,7 @@ def test_staging_publishes_all_or_nothing(tmp_path):
 
 
 def test_staging_takes_back_what_it_published(tmp_path):
-    from meshmark_jax.errors import OutputExistsError
+    from meshmark_jax.core.errors import OutputExistsError
     from meshmark_jax.io.staging import Staging
 
     mesh, record = tmp_path / "m.obj", tmp_path / "m.obj.mark.json"

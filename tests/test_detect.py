@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import meshmark_jax as mm
-from meshmark_jax.detect import IllConditionedAxisWarning, z_threshold
+from meshmark_jax.detection.detect import IllConditionedAxisWarning, z_threshold
 
 from .conftest import rotation
 

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 import meshmark_jax as mm
-from meshmark_jax.keys import labelled_intervals
-from meshmark_jax.rule import radial_move, rule_offsets
-from meshmark_jax.statistics import Thresholds
+from meshmark_jax.core.keys import labelled_intervals
+from meshmark_jax.core.statistics import Thresholds
+from meshmark_jax.embedding.rule import radial_move, rule_offsets
 
 from . import reference
 
@@ -69,9 +69,9 @@ def test_ball_operator_embeds_and_detects(spot, monkeypatch):
     (``connectivity(for_moves=True)``) embeds as a fresh search every pass does."""
     import importlib
 
-    from meshmark_jax.analysis import connectivity
+    from meshmark_jax.core.analysis import connectivity
 
-    embed_module = importlib.import_module("meshmark_jax.embed")  # mm.embed is the function
+    embed_module = importlib.import_module("meshmark_jax.embedding.embed")  # not mm.embed
 
     params = mm.Params(operator="ball", radius=0.02)
     marked = mm.embed(spot, 42, params)
@@ -102,8 +102,8 @@ def test_embedding_passes_share_one_compilation():
     compilation of each jitted stage: the frame and d_r, the rule's offsets, the count."""
     import trimesh
 
-    from meshmark_jax.analysis import analyse_arrays
-    from meshmark_jax.rule import usable_count
+    from meshmark_jax.core.analysis import analyse_arrays
+    from meshmark_jax.embedding.rule import usable_count
 
     sphere = trimesh.creation.icosphere(subdivisions=4)  # 2562 vertices: a size of its own
     rng = np.random.default_rng(1)

@@ -16,9 +16,9 @@ from scipy.stats import norm
 import meshmark_jax as mm
 from meshmark_jax import attacks
 from meshmark_jax import evaluation as ex
-from meshmark_jax.analysis import analyse
 from meshmark_jax.cli import main
-from meshmark_jax.detect import IllConditionedAxisWarning, detect_many
+from meshmark_jax.core.analysis import analyse
+from meshmark_jax.detection.detect import IllConditionedAxisWarning, detect_many
 from meshmark_jax.evaluation.results import PER_KEY
 
 N_KEYS = 8

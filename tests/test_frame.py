@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import meshmark_jax as mm
-from meshmark_jax.frame import normalise, principal_frame, spherical, surface_moments
+from meshmark_jax.core.frame import normalise, principal_frame, spherical, surface_moments
 
 from .conftest import rotation
 

@@ -8,7 +8,7 @@ from PIL import Image
 
 import meshmark_jax as mm
 from meshmark_jax.cli import main
-from meshmark_jax.heatmap import displacement_heatmap
+from meshmark_jax.metrics.heatmap import displacement_heatmap
 
 
 def _reddish(path) -> float:

@@ -11,8 +11,13 @@ import numpy as np
 import pytest
 
 import meshmark_jax as mm
-from meshmark_jax import keys as keys_module
-from meshmark_jax.keys import labelled_intervals, stack_intervals, uniform_stream, uniform_streams
+from meshmark_jax.core import keys as keys_module
+from meshmark_jax.core.keys import (
+    labelled_intervals,
+    stack_intervals,
+    uniform_stream,
+    uniform_streams,
+)
 
 RAW = bytes(range(32))
 

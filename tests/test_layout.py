@@ -12,10 +12,14 @@ import pytest
 PACKAGE = Path(__file__).resolve().parents[1] / "meshmark_jax"
 #: The detection path: everything ``detect`` needs. None of it may reach the studies, the
 #: optimiser, the attacks, the distortion metrics or the command line.
-DETECTION_PATH = ("analysis", "frame", "operator", "keys", "streams", "padding", "statistics",
-                  "score", "soft", "batched", "search", "detect")  # fmt: skip
-FORBIDDEN = ("evaluation", "optimize", "optimize_problem", "attack_maps", "attacks", "metrics",
-             "proximity", "heatmap", "cli", "scan", "experiment", "plots")  # fmt: skip
+DETECTION_PATH = ("core.analysis", "core.frame", "core.operator", "core.keys", "core.streams",
+                  "core.padding", "core.statistics", "core.score", "detection.soft",
+                  "detection.batched", "detection.search", "detection.detect")  # fmt: skip
+FORBIDDEN = ("evaluation", "embedding", "attacks", "metrics", "cli", "detection.scan")
+#: The layers, lowest first: a module imports only modules of its own subpackage or of a lower
+#: layer (the package root, the lazy facade, and ``_compat`` stand outside).
+LAYERS = (("core",), ("io", "carriers", "attacks"), ("metrics",), ("detection",), ("embedding",),
+          ("parts",), ("evaluation",), ("cli",))  # fmt: skip
 #: Longest package file and function (lines, docstrings included).
 MAX_FILE_LINES = 400
 MAX_FUNCTION_LINES = 60
@@ -114,9 +118,49 @@ def reachable(graph: dict[str, set[str]], start: str) -> set[str]:
 
 def test_import_graph_sees_the_package():
     graph = import_graph()
-    assert {"meshmark_jax.detect", "meshmark_jax.score", "meshmark_jax.rule"} <= set(graph)
-    assert "meshmark_jax.score" in graph["meshmark_jax.detect"]
-    assert "meshmark_jax.rule" in graph["meshmark_jax.embed"]
+    detect, score = "meshmark_jax.detection.detect", "meshmark_jax.core.score"
+    assert {detect, score, "meshmark_jax.embedding.rule"} <= set(graph)
+    assert score in graph[detect]
+    assert "meshmark_jax.embedding.rule" in graph["meshmark_jax.embedding.embed"]
+
+
+def layer_violations(graph: dict[str, set[str]]) -> list[str]:
+    """Imports of a module from a higher layer or a sibling of its layer (``a -> b``)."""
+    rank = {pkg: i for i, layer in enumerate(LAYERS) for pkg in layer}
+
+    def layer(module: str):
+        parts = module.split(".")
+        return parts[1] if len(parts) > 1 and parts[1] in rank else None
+
+    bad = []
+    for a, targets in graph.items():
+        for b in targets:
+            la, lb = layer(a), layer(b)
+            if la and lb and la != lb and rank[lb] >= rank[la]:
+                bad.append(f"{a} -> {b}")
+    return sorted(bad)
+
+
+def test_every_module_sits_in_a_layer():
+    files = [p for p in PACKAGE.rglob("*.py") if p.parent != PACKAGE]
+    homes = {p.relative_to(PACKAGE).parts[0] for p in files}
+    assert homes <= {pkg for layer in LAYERS for pkg in layer} | {"data"}
+    top = sorted(p.name for p in PACKAGE.glob("*.py"))
+    assert top == ["__init__.py", "_compat.py", "parts.py"]
+
+
+def test_imports_go_down_the_layers():
+    assert layer_violations(import_graph()) == []
+
+
+def test_layer_check_can_fail():
+    graph = {"meshmark_jax.core.score": {"meshmark_jax.detection.detect"},
+             "meshmark_jax.io.read": {"meshmark_jax.attacks.cut"},
+             "meshmark_jax.cli.main": {"meshmark_jax.core.score"}}  # fmt: skip
+    assert layer_violations(graph) == [
+        "meshmark_jax.core.score -> meshmark_jax.detection.detect",
+        "meshmark_jax.io.read -> meshmark_jax.attacks.cut",
+    ]
 
 
 def test_no_import_circles():
@@ -127,7 +171,8 @@ def test_no_import_circles():
 def test_detection_path_imports_no_studies_optimiser_or_cli(name):
     graph = import_graph()
     below = reachable(graph, f"meshmark_jax.{name}")
-    bad = sorted(m for m in below if m.split(".")[1] in FORBIDDEN)
+    bad = sorted(m for m in below
+                 if any(f"{m}.".startswith(f"meshmark_jax.{f}.") for f in FORBIDDEN))  # fmt: skip
     assert not bad, f"{name} reaches {bad}"
 
 

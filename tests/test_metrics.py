@@ -11,8 +11,8 @@ import trimesh
 
 import meshmark_jax as mm
 from meshmark_jax import Mesh, load_mesh, make_mesh
-from meshmark_jax.errors import MeshGeometryError
-from meshmark_jax.metrics import (
+from meshmark_jax.core.errors import MeshGeometryError
+from meshmark_jax.metrics.distortion import (
     bbox_diagonal,
     distortion_report,
     hausdorff,
@@ -22,7 +22,7 @@ from meshmark_jax.metrics import (
     sample_surface,
     vertex_snr_db,
 )
-from meshmark_jax.proximity import point_triangle_distance
+from meshmark_jax.metrics.proximity import point_triangle_distance
 
 SPOT = Path(__file__).resolve().parents[1] / "meshmark_jax" / "data" / "spot.obj"
 

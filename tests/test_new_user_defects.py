@@ -18,12 +18,12 @@ import trimesh
 
 import meshmark_jax as mm
 from meshmark_jax import cli
-from meshmark_jax import scan as scan_module
-from meshmark_jax.embed import self_check
+from meshmark_jax.core.score import p_value_from_z
+from meshmark_jax.detection import scan as scan_module
+from meshmark_jax.detection.scan import NamedKey, scan
+from meshmark_jax.embedding.embed import self_check
 from meshmark_jax.evaluation.results import ExperimentResult, _empty_per_key
 from meshmark_jax.io.gltf import join_glb, split_glb
-from meshmark_jax.scan import NamedKey, scan
-from meshmark_jax.score import p_value_from_z
 
 KEY = 1234  # spot_marked (tests/conftest.py) carries this key
 

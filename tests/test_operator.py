@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 import meshmark_jax as mm
-from meshmark_jax.analysis import connectivity
-from meshmark_jax.operator import (
+from meshmark_jax.core.analysis import connectivity
+from meshmark_jax.core.operator import (
     ball_candidates,
     ball_length,
     ball_neighbourhood,

@@ -10,18 +10,18 @@ import pytest
 
 import meshmark_jax as mm
 from meshmark_jax import attacks
-from meshmark_jax.attack_maps import (
+from meshmark_jax.core.errors import MeshmarkError
+from meshmark_jax.core.frame import canonical_frame, normalise
+from meshmark_jax.core.keys import labelled_intervals
+from meshmark_jax.core.score import z_threshold
+from meshmark_jax.embedding.attack_maps import (
     attacked_positions,
     attacked_radii,
     attacked_soft_z,
     build_map,
     correspondence,
 )
-from meshmark_jax.errors import MeshmarkError
-from meshmark_jax.frame import canonical_frame, normalise
-from meshmark_jax.keys import labelled_intervals
-from meshmark_jax.metrics import mrms, point_to_mesh_distance
-from meshmark_jax.optimize import (
+from meshmark_jax.embedding.optimize import (
     OptimizeConfig,
     Progress,
     build_problem,
@@ -29,7 +29,7 @@ from meshmark_jax.optimize import (
     mrms_proxy,
     optimize,
 )
-from meshmark_jax.score import z_threshold
+from meshmark_jax.metrics.distortion import mrms, point_to_mesh_distance
 
 KEY = 77
 # spot has 2.9k vertices: a coarser mesh needs a larger budget for the same z.
@@ -86,7 +86,7 @@ def test_meets_and_uses_the_budget(spot):
 def test_mrms_proxy_matches_metro(spot):
     """The closed-form proxy against Metro's sampled MRMS, for a rough (independent) and a
     smooth offset field (the smooth one needs the cross terms of the in-face integral)."""
-    from meshmark_jax.rule import radial_move
+    from meshmark_jax.embedding.rule import radial_move
 
     problem, an = build_problem(spot, mm.Key.from_secret(KEY), mm.Params())
     center = np.asarray(an.frame.center, np.float64) * an.norm.scale + an.norm.offset
@@ -129,7 +129,7 @@ def test_smoothing_map_is_the_real_smoothing(spot):
     delta = np.random.default_rng(0).standard_normal(spot.n_vertices) * 1e-3
     problem, an, ref, r_map, norm = _map_and_real(spot, "smooth", 30, delta)
     center = np.asarray(an.frame.center, np.float64) * an.norm.scale + an.norm.offset
-    from meshmark_jax.rule import radial_move
+    from meshmark_jax.embedding.rule import radial_move
 
     moved = mm.Mesh(radial_move(spot.vertices, center, delta * an.norm.scale), spot.faces)
     real = (attacks.smooth(moved, 30, 0.03).vertices - norm.offset) / norm.scale
@@ -290,7 +290,7 @@ def test_cli_method_optimized(tmp_path, spot_path, capsys):
 
 def test_cli_reports_the_kept_iterate_and_warns_on_weak_attacks(capsys):
     from meshmark_jax.cli.embed import _KeptCheck, _print_attacked
-    from meshmark_jax.optimize import Progress
+    from meshmark_jax.embedding.optimize import Progress
 
     def event(hard, best):
         names = ("none", "quadric 0.5", "vtk 0.5")

@@ -5,9 +5,9 @@ import numpy as np
 
 import meshmark_jax as mm
 from meshmark_jax import attacks
-from meshmark_jax.detect import check_axis
-from meshmark_jax.keys import LabelledIntervals, stack_intervals
-from meshmark_jax.padding import padded_size
+from meshmark_jax.core.keys import LabelledIntervals, stack_intervals
+from meshmark_jax.core.padding import padded_size
+from meshmark_jax.detection.detect import check_axis
 
 COMPILE_EVENT = "/jax/core/compile/backend_compile_duration"
 

@@ -11,9 +11,9 @@ import pytest
 import trimesh
 
 from meshmark_jax import Mesh, load_mesh, make_mesh
-from meshmark_jax.errors import MeshGeometryError
-from meshmark_jax.metrics import bbox_diagonal, sample_surface
-from meshmark_jax.proximity import (
+from meshmark_jax.core.errors import MeshGeometryError
+from meshmark_jax.metrics.distortion import bbox_diagonal, sample_surface
+from meshmark_jax.metrics.proximity import (
     _FIRST_CHUNK,
     build_surface_index,
     distances_within,

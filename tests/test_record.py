@@ -7,7 +7,7 @@ import pytest
 
 import meshmark_jax as mm
 from meshmark_jax.cli import main
-from meshmark_jax.record import check_record, params_from_dict, params_to_dict, sign_record
+from meshmark_jax.io.record import check_record, params_from_dict, params_to_dict, sign_record
 
 SECRET = "correct horse battery staple"
 

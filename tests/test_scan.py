@@ -10,8 +10,8 @@ import pytest
 
 import meshmark_jax as mm
 from meshmark_jax import cli
-from meshmark_jax.errors import SecretError
-from meshmark_jax.scan import (
+from meshmark_jax.core.errors import SecretError
+from meshmark_jax.detection.scan import (
     COLUMNS,
     NamedKey,
     add_keys,

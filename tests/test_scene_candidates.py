@@ -5,8 +5,8 @@ import pytest
 import trimesh
 
 import meshmark_jax as mm
-from meshmark_jax.analysis import distinct_faces
-from meshmark_jax.candidates import (
+from meshmark_jax.core.analysis import distinct_faces
+from meshmark_jax.detection.candidates import (
     GROUP_GAP,
     MAX_PART_CANDIDATES,
     MIN_PART_VERTICES,
@@ -14,7 +14,7 @@ from meshmark_jax.candidates import (
     robust_analyses,
     robust_candidates,
 )
-from meshmark_jax.detect import z_threshold
+from meshmark_jax.detection.detect import z_threshold
 
 KEY = 1234
 

@@ -5,10 +5,11 @@ import pytest
 
 import meshmark_jax as mm
 from meshmark_jax import attacks
-from meshmark_jax.analysis import distinct_faces
-from meshmark_jax.detect import detect_one_arrays, p_value_from_z, z_threshold
-from meshmark_jax.keys import labelled_intervals
-from meshmark_jax.search import (
+from meshmark_jax.core.analysis import distinct_faces
+from meshmark_jax.core.keys import labelled_intervals
+from meshmark_jax.core.statistics import Samples, Thresholds
+from meshmark_jax.detection.detect import detect_one_arrays, p_value_from_z, z_threshold
+from meshmark_jax.detection.search import (
     bonferroni_weights,
     combine_p,
     component_labels,
@@ -19,7 +20,6 @@ from meshmark_jax.search import (
     split_intervals,
     z_equivalent,
 )
-from meshmark_jax.statistics import Samples, Thresholds
 
 
 def test_combine_p_weighted_bonferroni_by_hand():
@@ -67,7 +67,7 @@ def test_component_labels_match_scipy_on_random_graphs():
 def test_normal_tails_match_scipy():
     from scipy.special import ndtr, ndtri
 
-    from meshmark_jax.score import normal_isf, normal_sf
+    from meshmark_jax.core.score import normal_isf, normal_sf
 
     z = np.linspace(0.0, 30.0, 601)
     np.testing.assert_allclose(normal_sf(z), ndtr(-z), rtol=1e-12)
@@ -120,7 +120,7 @@ def test_added_geometry_no_longer_hides_the_mark(spot_marked, attack):
 
 def _raw_z(mesh, found):
     """z of the winning candidate computed directly from its analysis."""
-    from meshmark_jax.detect import detect
+    from meshmark_jax.detection.detect import detect
 
     cands = robust_analyses(mesh)
     an = cands.analyses[cands.names.index(found.frame)]

@@ -10,7 +10,7 @@ import meshmark_jax as mm
 from meshmark_jax.cli import main
 
 KEY = 77
-detect_module = importlib.import_module("meshmark_jax.detect")  # mm.detect: the function
+detect_module = importlib.import_module("meshmark_jax.detection.detect")  # mm.detect: the function
 
 
 @pytest.fixture(scope="module")

@@ -7,13 +7,18 @@ import pytest
 from jax.test_util import check_grads
 
 import meshmark_jax as mm
-from meshmark_jax.analysis import analyse
-from meshmark_jax.frame import normalise
-from meshmark_jax.keys import labelled_intervals
-from meshmark_jax.operator import build_neighbourhood
-from meshmark_jax.score import detection_arrays
-from meshmark_jax.soft import soft_ratio, soft_ratio_jit, soft_ratio_radii, soft_ratio_vertices
-from meshmark_jax.statistics import Samples, Thresholds
+from meshmark_jax.core.analysis import analyse
+from meshmark_jax.core.frame import normalise
+from meshmark_jax.core.keys import labelled_intervals
+from meshmark_jax.core.operator import build_neighbourhood
+from meshmark_jax.core.score import detection_arrays
+from meshmark_jax.core.statistics import Samples, Thresholds
+from meshmark_jax.detection.soft import (
+    soft_ratio,
+    soft_ratio_jit,
+    soft_ratio_radii,
+    soft_ratio_vertices,
+)
 
 from . import reference
 

@@ -7,12 +7,12 @@ import sys
 from pathlib import Path
 
 import meshmark_jax as mm
-from meshmark_jax import compile_cache
+from meshmark_jax.core import compile_cache
 
 ROOT = Path(__file__).resolve().parents[1]
 EVALUATION = ("scipy.stats", "matplotlib", "vtk", "dask", "meshmark_jax.evaluation",
-              "meshmark_jax.attacks", "meshmark_jax.metrics", "meshmark_jax.proximity",
-              "meshmark_jax.scan")  # fmt: skip
+              "meshmark_jax.attacks", "meshmark_jax.metrics", "meshmark_jax.metrics.proximity",
+              "meshmark_jax.detection.scan", "meshmark_jax.embedding.optimize")  # fmt: skip
 
 
 def _python(code: str, env: dict | None = None) -> str:
@@ -55,11 +55,34 @@ print(before, np.isfinite(z), w.tolist(), callable(scipy.linalg.solve))
 
 
 def test_names_stay_functions_after_their_submodules_are_imported():
-    import meshmark_jax.detect  # noqa: F401  (binds the submodule on the package)
-    import meshmark_jax.embed  # noqa: F401
+    import meshmark_jax.detection.detect  # noqa: F401
+    import meshmark_jax.embedding.embed  # noqa: F401
 
     assert callable(mm.detect) and callable(mm.embed)
-    assert mm.detect.__module__ == "meshmark_jax.detect" and mm.attacks.__name__.endswith("attacks")
+    assert mm.detect.__module__ == "meshmark_jax.detection.detect"
+    assert mm.attacks.__name__.endswith("attacks")
+
+
+def test_the_old_import_paths_still_work_and_warn():
+    # 0.2.0's flat paths answer with the module at its new home (the same object), and say so
+    code = """import warnings
+warnings.simplefilter("always")
+with warnings.catch_warnings(record=True) as caught:
+    import meshmark_jax.detect
+    import meshmark_jax.frame as old_frame
+    from meshmark_jax.score import z_from_p
+    from meshmark_jax import statistics
+import meshmark_jax as mm
+from meshmark_jax.core import frame, score
+print(callable(mm.detect), old_frame is frame, z_from_p is score.z_from_p,
+      statistics.__name__, old_frame.__spec__.name,
+      sorted({str(w.message).split()[0] for w in caught if w.category is DeprecationWarning}))
+"""
+    assert _python(code) == (
+        "True True True meshmark_jax.core.statistics meshmark_jax.core.frame "
+        "['meshmark_jax.detect', 'meshmark_jax.frame', 'meshmark_jax.score', "
+        "'meshmark_jax.statistics']"
+    )
 
 
 def test_help_and_version_do_not_import_jax():

@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 
 import meshmark_jax as mm
-from meshmark_jax.keys import LabelledIntervals, labelled_intervals
-from meshmark_jax.score import detection_arrays
-from meshmark_jax.statistics import Samples, Thresholds, interval_statistics
+from meshmark_jax.core.keys import LabelledIntervals, labelled_intervals
+from meshmark_jax.core.score import detection_arrays
+from meshmark_jax.core.statistics import Samples, Thresholds, interval_statistics
 
 from . import reference
 

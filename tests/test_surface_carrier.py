@@ -23,9 +23,9 @@ from meshmark_jax.carriers import (
 )
 from meshmark_jax.carriers.surface_cells import bump, locate
 from meshmark_jax.carriers.surface_stats import cell_statistics, surface_samples, unit_mesh
-from meshmark_jax.errors import MeshmarkError, NotAMeshError
-from meshmark_jax.keys import Key
-from meshmark_jax.score import z_threshold
+from meshmark_jax.core.errors import MeshmarkError, NotAMeshError
+from meshmark_jax.core.keys import Key
+from meshmark_jax.core.score import z_threshold
 
 from .test_layout import FORBIDDEN, import_graph, reachable
 

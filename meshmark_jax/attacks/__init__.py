@@ -20,6 +20,8 @@ The attacks live by kind: ``similarity`` (similarity, rotation, flip, reordering
 signed-distance extraction: the same surface sampled anew; the ``resample`` extra) and ``cut``
 (cropping, added geometry). Every
 one is importable from here; ``chain``, ``ATTACKS`` and ``standard_attack_set`` compose them.
+``registry`` names each attack once (``REGISTRY``, ``run``): its level unit, how to run it at a
+level, and how its vertices follow the input's (what the optimiser's maps need).
 """
 
 from __future__ import annotations
@@ -29,11 +31,12 @@ from collections.abc import Callable
 
 import numpy as np
 
-from ..errors import MeshmarkError
-from ..mesh import Mesh
+from ..core.errors import MeshmarkError
+from ..core.mesh import Mesh
 from ._checks import _check_mesh
 from .cut import add_mesh, add_triangles, crop
 from .geometry import noise, quantize, smooth
+from .registry import REGISTRY, AttackKind, attack_kind, run
 from .remesh import simplify, subdivide
 from .resample import remesh_isotropic, rescan, sdf_extract
 from .similarity import flip, random_rotation_matrix, reorder, rotate, similarity
@@ -42,7 +45,10 @@ Attack = Callable[[Mesh], Mesh]
 
 __all__ = [
     "ATTACKS",
+    "REGISTRY",
     "Attack",
+    "AttackKind",
+    "attack_kind",
     "add_mesh",
     "add_triangles",
     "chain",
@@ -55,6 +61,7 @@ __all__ = [
     "reorder",
     "rescan",
     "rotate",
+    "run",
     "sdf_extract",
     "similarity",
     "simplify",
@@ -121,13 +128,17 @@ def standard_attack_set(
         ),
         ("reorder", "random", p(reorder, seed=seed)),
     ]
-    attacks += [("noise", a, p(noise, amplitude_pct=a, seed=seed)) for a in (0.05, 0.1, 0.3, 0.5)]
-    attacks += [("smoothing", n, p(smooth, iterations=n, lam=0.03)) for n in (5, 10, 30, 50)]
-    attacks += [("quantization", r, p(quantize, bits=r)) for r in (11, 10, 9, 8, 7)]
-    attacks += [
-        ("simplification", pct, p(simplify, ratio=pct / 100, method=simplify_method))
-        for pct in (10, 30, 50, 70)
-    ]
-    attacks += [("subdivision", s, p(subdivide, scheme=s)) for s in ("midpoint", "loop")]
-    attacks += [("crop", pct, p(crop, fraction=pct / 100, seed=seed)) for pct in (10, 30, 50)]
+    # registry name -> (the tables' level, the registry's level): percent for fractions
+    levels = {
+        "noise": [(a, a) for a in (0.05, 0.1, 0.3, 0.5)],
+        "smooth": [(n, n) for n in (5, 10, 30, 50)],
+        "quantize": [(r, r) for r in (11, 10, 9, 8, 7)],
+        simplify_method: [(pct, pct / 100) for pct in (10, 30, 50, 70)],
+        "midpoint": [("midpoint", 0)],
+        "loop": [("loop", 0)],
+        "crop": [(pct, pct / 100) for pct in (10, 30, 50)],
+    }
+    for name, pairs in levels.items():
+        label = attack_kind(name).label
+        attacks += [(label, shown, p(run, name=name, level=lv, seed=seed)) for shown, lv in pairs]
     return attacks

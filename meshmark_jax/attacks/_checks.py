@@ -6,8 +6,8 @@ import math
 
 import numpy as np
 
-from ..errors import MeshGeometryError, MeshmarkError
-from ..mesh import Mesh, merge_duplicate_positions, validate_mesh
+from ..core.errors import MeshGeometryError, MeshmarkError
+from ..core.mesh import Mesh, merge_duplicate_positions, validate_mesh
 
 
 def _check_mesh(mesh: Mesh) -> None:

@@ -7,8 +7,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ..errors import MeshGeometryError, MeshmarkError
-from ..mesh import Mesh
+from ..core.errors import MeshGeometryError, MeshmarkError
+from ..core.mesh import Mesh
 from ._checks import _check_mesh, _check_range
 from .similarity import random_rotation_matrix
 

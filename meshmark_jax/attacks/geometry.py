@@ -8,8 +8,8 @@ import math
 
 import numpy as np
 
-from ..errors import MeshmarkError
-from ..mesh import Mesh
+from ..core.errors import MeshmarkError
+from ..core.mesh import Mesh
 from ._checks import _check_mesh, _check_range, _mean_distance_to_centroid
 
 __all__ = ["noise", "quantize", "smooth"]

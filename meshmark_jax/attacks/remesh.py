@@ -6,8 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import MeshGeometryError, MeshmarkError, MissingExtraError
-from ..mesh import Mesh, merge_duplicate_positions
+from ..core.errors import MeshGeometryError, MeshmarkError, MissingExtraError
+from ..core.mesh import Mesh, merge_duplicate_positions
 from ._checks import _check_mesh, _check_range, _compact
 
 __all__ = ["simplify", "subdivide"]

@@ -24,8 +24,8 @@ import math
 
 import numpy as np
 
-from ..errors import MeshGeometryError, MeshmarkError, MissingExtraError
-from ..mesh import Mesh, triangle_areas
+from ..core.errors import MeshGeometryError, MeshmarkError, MissingExtraError
+from ..core.mesh import Mesh, triangle_areas
 from ._checks import _check_mesh, _check_range, _compact
 
 __all__ = ["mean_edge_length", "remesh_isotropic", "rescan", "sdf_extract"]

@@ -9,8 +9,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ..errors import MeshmarkError
-from ..mesh import Mesh
+from ..core.errors import MeshmarkError
+from ..core.mesh import Mesh
 from ._checks import _check_mesh
 
 __all__ = ["flip", "random_rotation_matrix", "reorder", "rotate", "similarity"]

@@ -45,10 +45,10 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..errors import MeshmarkError
-from ..mesh import Mesh, validate_mesh
-from ..params import Params
-from ..score import decide, p_value_from_z
+from ..core.errors import MeshmarkError
+from ..core.mesh import Mesh, validate_mesh
+from ..core.params import Params
+from ..core.score import decide, p_value_from_z
 from .surface_cells import SurfaceCells, bump, cell_grid, locate, surface_labels_many
 from .surface_stats import (
     SurfaceEvidence,

@@ -40,8 +40,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..errors import MeshmarkError
-from ..keys import Key
+from ..core.errors import MeshmarkError
+from ..core.keys import Key
 
 __all__ = [
     "SURFACE_LABEL_DOMAIN",

@@ -49,8 +49,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..frame import Normalisation, _cubic_sum, normalise
-from ..mesh import Mesh, triangle_areas
+from ..core.frame import Normalisation, _cubic_sum, normalise
+from ..core.mesh import Mesh, triangle_areas
 from .surface_cells import CellGrid, SurfaceCells, bump, cell_grid, locate
 
 __all__ = [

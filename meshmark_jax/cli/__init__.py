@@ -18,7 +18,7 @@ import os
 import sys
 import warnings
 
-from ..errors import MeshmarkError
+from ..core.errors import MeshmarkError
 from .commands import cmd_demo, cmd_experiment, cmd_keygen, cmd_keys_add, cmd_scan
 from .common import EXIT_USAGE
 from .detect import cmd_detect
@@ -33,7 +33,7 @@ def _use_compile_cache(args) -> None:
     """Turn on JAX's persistent compilation cache for a JAX subcommand (and its workers)."""
     if not hasattr(args, "no_jax_cache"):
         return
-    from .. import compile_cache
+    from ..core import compile_cache
 
     path = compile_cache.resolve(args.jax_cache, args.no_jax_cache)
     if path is not None:

@@ -12,14 +12,14 @@ import time
 import warnings
 from pathlib import Path
 
-from ..errors import MeshmarkError
+from ..core.errors import MeshmarkError
 from .common import _params
 
 __all__ = ["cmd_demo", "cmd_experiment", "cmd_keygen", "cmd_keys_add", "cmd_scan"]
 
 
 def cmd_keygen(args) -> int:
-    from ..keys import Key
+    from ..core.keys import Key
 
     key = Key.random()
     key.save(args.keyfile, force=args.force)
@@ -31,12 +31,12 @@ def cmd_demo(args) -> int:
     import numpy as np
 
     from .. import attacks
-    from ..detect import detect, detect_many
-    from ..embed import embed
+    from ..core.keys import Key
+    from ..core.params import Params
+    from ..detection.detect import detect, detect_many
+    from ..embedding.embed import embed
     from ..io import bundled_mesh_path, load_mesh
-    from ..keys import Key
-    from ..metrics import distortion_report
-    from ..params import Params
+    from ..metrics.distortion import distortion_report
 
     params = Params()
     path = bundled_mesh_path()
@@ -70,7 +70,7 @@ def cmd_demo(args) -> int:
     print(f"{'attacked, 100 wrong keys':<30} {np.mean(batch.ratio):7.4f} "
           f"{np.max(batch.z):7.2f} {np.min(batch.p_value):9.2g}  "
           f"{int(np.sum(batch.watermarked))} of 100 called watermarked (z shown: max)")
-    from ..detect import z_threshold
+    from ..detection.detect import z_threshold
 
     attacked_z = rows[2][1].z
     rank = 1 + int(np.sum(batch.z >= attacked_z))
@@ -94,11 +94,11 @@ def _attack_set(args) -> str:
 
 
 def cmd_experiment(args) -> int:
-    from ..errors import MissingExtraError
+    from ..core.errors import MissingExtraError
+    from ..core.params import Params
     from ..evaluation import run_experiment
     from ..evaluation.plots import PLOT_HINT, roc_figure
     from ..io import load_mesh
-    from ..params import Params
 
     params = Params.paper() if args.params == "paper" else Params()
     mesh = load_mesh(args.mesh)
@@ -127,7 +127,7 @@ def cmd_scan(args) -> int:
     when no file was scanned successfully (none found, or every one failed)."""
     import os
 
-    from ..scan import RowWriter, format_for, read_keyfile, scan
+    from ..detection.scan import RowWriter, format_for, read_keyfile, scan
 
     params = _params(args)
     keys = read_keyfile(args.keys)
@@ -176,8 +176,8 @@ def cmd_scan(args) -> int:
 
 
 def cmd_keys_add(args) -> int:
-    from ..keys import Key
-    from ..scan import NamedKey, add_keys
+    from ..core.keys import Key
+    from ..detection.scan import NamedKey, add_keys
 
     if args.name and len(args.key_files) != 1:
         raise MeshmarkError("--name needs exactly one key file")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 
-from ..errors import SecretError
+from ..core.errors import SecretError
 
 __all__ = ["EXIT_USAGE", "JAX_COMMANDS"]
 
@@ -15,7 +15,7 @@ JAX_COMMANDS = ("embed", "detect", "demo", "experiment", "scan")
 
 def _params(args, base=None):
     """Params from the flags: ``--preset`` (else ``base``, else the defaults), then overrides."""
-    from ..params import Params
+    from ..core.params import Params
 
     preset = getattr(args, "preset", None)
     if preset is not None:
@@ -29,7 +29,7 @@ def _params(args, base=None):
 
 
 def _key(args):
-    from ..keys import Key
+    from ..core.keys import Key
 
     if args.key_file is not None:
         return Key.from_file(args.key_file)

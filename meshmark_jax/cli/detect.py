@@ -24,13 +24,13 @@ import warnings
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from ..errors import MeshmarkError
+from ..core.errors import MeshmarkError
 from .common import _key, _params
 
 if TYPE_CHECKING:
-    from ..detect import Detection
-    from ..keys import Key
-    from ..params import Params
+    from ..core.keys import Key
+    from ..core.params import Params
+    from ..detection.detect import Detection
     from ..parts import SceneDetection
 
 __all__ = ["cmd_detect"]
@@ -39,7 +39,7 @@ __all__ = ["cmd_detect"]
 def _record_file(args) -> Path | None:
     """The record to consider: the one ``--record`` names, else FILE.mark.json when it is
     there (and ``--no-record`` is not given), else None."""
-    from ..record import record_path
+    from ..io.record import record_path
 
     if args.record is not None:
         return Path(args.record)
@@ -51,8 +51,8 @@ def _record_file(args) -> Path | None:
 def _record_params(record: dict, record_file: Path, named: bool, notes: list[str]):
     """The record's settings as ``Params``; a bad setting refuses a named record and only
     notes one found beside the file (then None)."""
-    from ..errors import MeshFormatError
-    from ..record import params_from_dict
+    from ..core.errors import MeshFormatError
+    from ..io.record import params_from_dict
 
     try:
         return params_from_dict(record["params"])
@@ -77,8 +77,8 @@ def _record_settings(args, key: Key, notes: list[str]) -> tuple[Params | None, d
         MeshmarkError: a record named with ``--record`` that is unreadable, fails its check or
             holds a bad setting.
     """
-    from ..errors import MeshFormatError
-    from ..record import check_record, read_record
+    from ..core.errors import MeshFormatError
+    from ..io.record import check_record, read_record
 
     named = args.record is not None
     record_file = _record_file(args)
@@ -120,9 +120,9 @@ def _run_detection(args, scene, key: Key, recorded: Params | None, info: dict | 
     differ from the record's, detect again with the recorded ones (at the tester's alpha) and
     note both in ``info`` and ``notes``. ``scene``: ``parts.load_scene``'s (its objects, if
     several, are tested too)."""
-    from ..params import Params
+    from ..core.params import Params
+    from ..io.record import settings_mismatch
     from ..parts import detect_scene
-    from ..record import settings_mismatch
 
     # the decision level is the tester's (--alpha, else the default), never the record's
     base = recorded.replace(alpha=Params().alpha) if recorded is not None else None

@@ -23,7 +23,7 @@ import time
 import warnings
 from pathlib import Path
 
-from ..errors import MeshmarkError, OutputExistsError
+from ..core.errors import MeshmarkError, OutputExistsError
 from .common import _key, _params
 
 __all__ = ["cmd_embed"]
@@ -62,7 +62,7 @@ class _KeptCheck:
 
 
 def _optimize_options(args) -> dict:
-    from ..optimize import OptimizeConfig
+    from ..embedding.optimize import OptimizeConfig
 
     if args.lam is not None:
         raise MeshmarkError("--lam is gone: the optimiser now meets a distortion budget; use "
@@ -132,11 +132,11 @@ def cmd_embed(args) -> int:
 
 
 def _embed(args) -> int:
+    from ..core.progress import stderr_bar
+    from ..io.record import sign_record
     from ..io.write import Staging
-    from ..metrics import distortion_report
+    from ..metrics.distortion import distortion_report
     from ..parts import load_scene
-    from ..progress import stderr_bar
-    from ..record import sign_record
 
     src, out = Path(args.input), Path(args.output)
     params, key = _params(args), _key(args)
@@ -179,7 +179,7 @@ def _embed(args) -> int:
                 staging.write_bytes(record_file, (json.dumps(rec, indent=2) + "\n").encode())
                 result["record_file"] = str(record_file)
         if args.heatmap is not None:
-            from ..heatmap import displacement_heatmap
+            from ..metrics.heatmap import displacement_heatmap
 
             displacement_heatmap(mesh, marked, staging.path(args.heatmap), force=True)
             result["heatmap"] = str(args.heatmap)
@@ -198,7 +198,7 @@ def _check_outputs(args, src: Path, out: Path, staging) -> Path | None:
     that are missing or not writable (``staging.prepare``). Returns the record's path, or
     None with ``--no-record``."""
     from ..io import check_output_path, is_conversion
-    from ..record import record_path
+    from ..io.record import record_path
 
     check_output_path(out, src, args.force)
     record_file = None
@@ -229,7 +229,7 @@ def _same_file(a: Path, b: Path) -> bool:
 
 def _check_heatmap(args, src: Path, out: Path, record_file: Path | None) -> None:
     """``--heatmap``: its own new file, in an existing folder, of a format matplotlib writes."""
-    from ..heatmap import require_matplotlib
+    from ..metrics.heatmap import require_matplotlib
 
     heatmap = args.heatmap
     others = {"the output": out, "the input": src, "the mark record": record_file,
@@ -268,7 +268,7 @@ def _embed_options(args, method: str, bar) -> dict:
 def _mark(scene, key, params, method: str, options: dict, args):
     """``(marked mesh, ObjectResult per object)``: a file of several objects has each marked
     in its own frame (``parts.embed_scene``), unless ``--whole-scene``; () for one object."""
-    from ..embed import embed
+    from ..embedding.embed import embed
     from ..parts import embed_scene
 
     if not scene.parts or getattr(args, "whole_scene", False):
@@ -285,8 +285,8 @@ def _mark(scene, key, params, method: str, options: dict, args):
 def _stage_checked(staging, args, scene, marked, objects, key, params):
     """Stage ``marked`` as the output, self-checking the file read back (each object's, with
     ``objects``: ``parts.check_scene``); returns ``(check, objects re-tested)``."""
-    from ..embed import self_check
-    from ..errors import MarkNotTakenError
+    from ..core.errors import MarkNotTakenError
+    from ..embedding.embed import self_check
     from ..io.write import stage_verified
     from ..parts import check_scene
 
@@ -311,7 +311,7 @@ def _make_record(result: dict, staged_output: Path, params, key, method: str, ch
                  distortion: dict) -> dict:  # fmt: skip
     """The mark record (unsigned) of this embedding; the output hashed from its staged copy."""
     from .. import __version__
-    from ..record import make_record
+    from ..io.record import make_record
 
     return make_record(params=params, key_fingerprint=key.fingerprint, method=method,
                        input_path=result["input"], output_path=result["output"], z=check.z,
@@ -352,7 +352,7 @@ def _print_objects(objects: list[dict]) -> None:
 
 def _print_attacked(attacked: dict, params) -> None:
     """The optimiser's z after each real attack, and what to do about the weak ones."""
-    from ..score import z_threshold
+    from ..core.score import z_threshold
 
     if not attacked:
         return

@@ -15,24 +15,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import MeshmarkError, MissingExtraError
+from ..core.errors import MeshmarkError
+from ..core.extras import PLOT_HINT
+from ..core.extras import pyplot as _pyplot
 from .roc import empirical_roc, gaussian_roc
 
 __all__ = ["PLOT_HINT", "roc_figure"]
-
-#: How to get the figures.
-PLOT_HINT = "pip install 'meshmark-jax[plots]'"
-
-
-def _pyplot():
-    try:
-        import matplotlib
-    except ImportError:
-        raise MissingExtraError(f"plots need matplotlib: {PLOT_HINT}") from None
-    matplotlib.use("Agg", force=True)
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 def _default_floor(summary: list, prefix: str) -> float:

@@ -12,8 +12,8 @@ import functools
 from collections.abc import Callable, Sequence
 
 from .. import attacks
-from ..errors import MeshmarkError
-from ..mesh import Mesh
+from ..core.errors import MeshmarkError
+from ..core.mesh import Mesh
 
 __all__ = ["PAPER_LEVELS", "PRESETS", "AttackSpec", "benchmark_attacks", "paper_attacks",
            "resolve_attacks"]  # fmt: skip
@@ -40,11 +40,11 @@ def paper_attacks(
     if any(float(lv) == 0 for lv in levels):
         out.append(("none", 0, None))
     for method in simplifiers:
-        if method not in ("quadric", "vtk"):
+        if method not in attacks.REGISTRY or attacks.REGISTRY[method].label != "simplification":
             raise MeshmarkError(f"simplifier must be 'quadric' or 'vtk', got {method!r}")
         for lv in levels:
             if float(lv) != 0:
-                fn = functools.partial(attacks.simplify, ratio=float(lv) / 100, method=method)
+                fn = functools.partial(attacks.run, name=method, level=float(lv) / 100)
                 out.append((method, lv, fn))
     return out
 

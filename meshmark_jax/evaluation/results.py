@@ -19,8 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import MeshFormatError
-from ..score import p_value_from_z
+from ..core.errors import MeshFormatError
+from ..core.score import p_value_from_z
 from .roc import FARS, _clean, summarise_scores
 
 __all__ = ["KEY_FIELDS", "PER_KEY", "ExperimentResult"]

@@ -28,14 +28,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .. import metrics
-from ..analysis import analyse
-from ..detect import IllConditionedAxisWarning, detect_many
-from ..embed import embed
-from ..errors import MeshmarkError
-from ..keys import Key, stack_intervals
-from ..mesh import Mesh, validate_mesh
-from ..params import Params
+from ..core.analysis import analyse
+from ..core.errors import MeshmarkError
+from ..core.keys import Key, stack_intervals
+from ..core.mesh import Mesh, validate_mesh
+from ..core.params import Params
+from ..detection.detect import IllConditionedAxisWarning, detect_many
+from ..embedding.embed import embed
+from ..metrics import distortion as metrics
 from .presets import AttackSpec, resolve_attacks
 from .results import KEY_FIELDS, PER_KEY, ExperimentResult
 

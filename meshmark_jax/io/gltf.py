@@ -30,7 +30,7 @@ from urllib.parse import quote, unquote
 
 import numpy as np
 
-from ..errors import MeshFormatError, OutputExistsError
+from ..core.errors import MeshFormatError, OutputExistsError
 from .rows import PositionMap, Written
 from .sniff import trimesh_arrays
 

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import MeshFormatError
+from ..core.errors import MeshFormatError
 from .rows import PositionMap, Written, rewrite_text_rows
 from .sniff import number_table, text_bytes, trimesh_arrays
 

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import MeshFormatError, MeshGeometryError
-from ..mesh import Mesh, merge_duplicate_positions, validate_mesh
+from ..core.errors import MeshFormatError, MeshGeometryError
+from ..core.mesh import Mesh, merge_duplicate_positions, validate_mesh
 from .formats import FORMATS, SUPPORTED_SUFFIXES, Format
 from .sniff import count_points
 

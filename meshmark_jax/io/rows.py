@@ -15,7 +15,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..errors import MeshFormatError, MeshGeometryError
+from ..core.errors import MeshFormatError, MeshGeometryError
 
 __all__ = ["format_float", "PositionMap", "rewrite_text_rows", "Written"]
 

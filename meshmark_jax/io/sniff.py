@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import MeshFormatError
+from ..core.errors import MeshFormatError
 
 __all__ = ["count_points", "number_table", "quiet", "text_bytes", "trimesh_arrays"]
 

@@ -19,7 +19,7 @@ import tempfile
 from collections.abc import Iterable
 from pathlib import Path
 
-from ..errors import MeshFormatError, MeshmarkError, OutputExistsError
+from ..core.errors import MeshFormatError, MeshmarkError, OutputExistsError
 
 __all__ = ["STAGE_PREFIX", "STAGE_SUFFIX", "Staging"]
 

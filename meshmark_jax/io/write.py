@@ -22,14 +22,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import (
+from ..core.errors import (
     MeshFormatError,
     MeshGeometryError,
     MeshmarkError,
     OutputExistsError,
     WriteVerificationError,
 )
-from ..mesh import Mesh
+from ..core.mesh import Mesh
 from .formats import FORMATS, Format
 from .read import load_mesh
 from .rows import PositionMap, Written

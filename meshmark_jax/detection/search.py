@@ -37,9 +37,15 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ..core.analysis import Analysis
+from ..core.errors import MeshmarkError
+from ..core.keys import LabelledIntervals
+from ..core.mesh import Mesh
+from ..core.params import Params
+from ..core.score import DetectionArrays, p_value_from_z, score_one, z_from_p
+from ..core.statistics import Thresholds
 from . import candidates as _candidates
 from . import crop as _crop
-from .analysis import Analysis
 from .candidates import *  # noqa: F403  (re-exported: the search's parts)
 from .candidates import (
     bonferroni_weights,
@@ -50,12 +56,6 @@ from .crop import *  # noqa: F403
 from .crop import (
     crop_search,
 )
-from .errors import MeshmarkError
-from .keys import LabelledIntervals
-from .mesh import Mesh
-from .params import Params
-from .score import DetectionArrays, p_value_from_z, score_one, z_from_p
-from .statistics import Thresholds
 
 # the parts' public names, and the search's own
 __all__ = [*_candidates.__all__, *_crop.__all__, "SEARCH_MODES", "FrameSearch", "frame_change",

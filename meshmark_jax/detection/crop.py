@@ -18,12 +18,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .analysis import Analysis
-from .frame import surface_moments
-from .keys import LabelledIntervals
-from .params import Params
-from .score import DetectionArrays, detection_arrays, score_one
-from .statistics import Samples, Thresholds
+from ..core.analysis import Analysis
+from ..core.frame import surface_moments
+from ..core.keys import LabelledIntervals
+from ..core.params import Params
+from ..core.score import DetectionArrays, detection_arrays, score_one
+from ..core.statistics import Samples, Thresholds
 
 __all__ = [
     "CROP_BATCH",

@@ -43,12 +43,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .errors import MeshmarkError
-from .keys import LabelledIntervals, likely_intervals
-from .padding import padded_size
-from .params import Params
-from .score import DetectionArrays, detection_from_stats
-from .statistics import IntervalStats, Thresholds, sigma_estimate, usable_rule
+from ..core.errors import MeshmarkError
+from ..core.keys import LabelledIntervals, likely_intervals
+from ..core.padding import padded_size
+from ..core.params import Params
+from ..core.score import DetectionArrays, detection_from_stats
+from ..core.statistics import IntervalStats, Thresholds, sigma_estimate, usable_rule
 
 __all__ = [
     "DEFAULT_CHUNK",

@@ -29,8 +29,8 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from .errors import MeshGeometryError
-from .mesh import Mesh, validate_mesh
+from ..core.errors import MeshGeometryError
+from ..core.mesh import Mesh, validate_mesh
 
 __all__ = [
     "SurfaceIndex",

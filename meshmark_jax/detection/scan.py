@@ -38,10 +38,10 @@ from typing import NamedTuple, TextIO
 
 import numpy as np
 
-from .errors import MeshmarkError, MissingExtraError, SecretError
-from .io.formats import SUPPORTED_SUFFIXES
-from .keys import Key, LabelledIntervals, stack_intervals
-from .params import Params
+from ..core.errors import MeshmarkError, MissingExtraError, SecretError
+from ..core.keys import Key, LabelledIntervals, stack_intervals
+from ..core.params import Params
+from ..io.formats import SUPPORTED_SUFFIXES
 
 __all__ = [
     "COLUMNS",
@@ -171,9 +171,9 @@ def scan_file(
     loading or analysis gives a single row whose ``error`` says what went wrong.
     ``search`` is ``detect``'s (the frames tested; ``search.py``).
     """
-    from .analysis import analyse
+    from ..core.analysis import analyse
+    from ..io import load_mesh
     from .detect import IllConditionedAxisWarning, detect_many
-    from .io import load_mesh
 
     path = Path(path)
     t0 = time.perf_counter()
@@ -208,7 +208,7 @@ _WORKER_STATE: tuple | None = None
 
 def _init_worker(intervals, names, fingerprints, params, search="robust") -> None:
     global _WORKER_STATE
-    from .compile_cache import enable_from_environment
+    from ..core.compile_cache import enable_from_environment
 
     enable_from_environment()  # the command line's cache choice, passed on by environment
     _WORKER_STATE = (intervals, names, fingerprints, params, search)

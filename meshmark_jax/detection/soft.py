@@ -36,11 +36,11 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from .frame import principal_frame, spherical
-from .keys import LabelledIntervals
-from .operator import Neighbourhood, residual
-from .score import detection_from_stats, tail_fractions
-from .statistics import (
+from ..core.frame import principal_frame, spherical
+from ..core.keys import LabelledIntervals
+from ..core.operator import Neighbourhood, residual
+from ..core.score import detection_from_stats, tail_fractions
+from ..core.statistics import (
     IntervalStats,
     Samples,
     Thresholds,

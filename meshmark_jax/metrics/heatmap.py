@@ -13,15 +13,15 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import MeshGeometryError, OutputExistsError
-from .mesh import Mesh
+from ..core.errors import MeshGeometryError, OutputExistsError
+from ..core.mesh import Mesh
 
 __all__ = ["displacement_heatmap", "require_matplotlib"]
 
 
 def require_matplotlib() -> None:
     """Raise ``MissingExtraError`` now if matplotlib is absent (callers check before work)."""
-    from .evaluation.plots import _pyplot
+    from ..core.extras import pyplot as _pyplot
 
     _pyplot()
 
@@ -53,7 +53,7 @@ def displacement_heatmap(
         OutputExistsError: ``path`` exists and not ``force``.
         MissingExtraError: matplotlib is not installed (``pip install 'meshmark-jax[plots]'``).
     """
-    from .evaluation.plots import _pyplot
+    from ..core.extras import pyplot as _pyplot
 
     path = Path(path)
     if original.vertices.shape != marked.vertices.shape:

@@ -14,20 +14,20 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .analysis import analyse, connectivity, neighbourhood_operator
-from .keys import Key, LabelledIntervals, labelled_intervals
-from .mesh import Mesh
-from .metrics import DEFAULT_SAMPLES
-from .operator import (
+from ..core.analysis import analyse, connectivity, neighbourhood_operator
+from ..core.keys import Key, LabelledIntervals, labelled_intervals
+from ..core.mesh import Mesh
+from ..core.operator import (
     Neighbourhood,
     ball_neighbourhood,
     build_neighbourhood,
     neighbour_mean,
     ring_mask,
 )
-from .params import Params
+from ..core.params import Params
+from ..core.statistics import Samples, Thresholds, interval_index, interval_statistics
+from ..metrics.distortion import DEFAULT_SAMPLES
 from .rule import radial_move, rule_offsets
-from .statistics import Samples, Thresholds, interval_index, interval_statistics
 
 __all__ = [
     "F32",

@@ -34,13 +34,16 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from ..core.errors import MeshmarkError
+from ..core.keys import Key
+from ..core.mesh import Mesh, validate_mesh
+from ..core.operator import residual
+from ..core.params import Params
+from ..core.statistics import Samples, Thresholds
+from ..detection.detect import Detection, detect
+from ..detection.soft import soft_ratio
+from ..metrics.distortion import mrms
 from .attack_maps import attacked_soft_z, build_maps, check_attacks
-from .detect import Detection, detect
-from .errors import MeshmarkError
-from .keys import Key
-from .mesh import Mesh, validate_mesh
-from .metrics import mrms
-from .operator import residual
 from .optimize_problem import (
     Problem,
     build_problem,
@@ -51,9 +54,6 @@ from .optimize_problem import (
     project,
     rule_start,
 )
-from .params import Params
-from .soft import soft_ratio
-from .statistics import Samples, Thresholds
 
 __all__ = ["DEFAULT_ATTACKS", "F32", "compiled_check", "compiled_chunk", "optimize",
            "OptimizeConfig", "OptimizeResult", "Progress", "soft_minimum", "Static",

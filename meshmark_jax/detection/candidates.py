@@ -27,17 +27,17 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .analysis import (
+from ..core.analysis import (
     Analysis,
     analyse_arrays,
     connectivity,
     neighbourhood_operator,
     padded_inputs,
 )
-from .frame import normalise, principal_frame, spherical
-from .mesh import Mesh, validate_mesh
-from .operator import Neighbourhood, build_neighbourhood, residual
-from .params import Params
+from ..core.frame import normalise, principal_frame, spherical
+from ..core.mesh import Mesh, validate_mesh
+from ..core.operator import Neighbourhood, build_neighbourhood, residual
+from ..core.params import Params
 
 __all__ = [
     "EDGE_TRIM_FACTOR",

@@ -38,18 +38,25 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import attacks as real_attacks
-from .analysis import _padded, analyse_arrays, bucket_size, connectivity, neighbourhood_operator
-from .errors import MeshmarkError
-from .frame import Normalisation, normalise
-from .keys import LabelledIntervals
-from .mesh import Mesh
-from .metrics import closest_point_on_triangle
-from .operator import Neighbourhood, neighbour_mean
-from .params import Params
-from .score import detection_arrays
-from .soft import soft_ratio
-from .statistics import Samples, Thresholds
+from ..attacks.registry import REGISTRY, SMOOTH_LAMBDA, check_level
+from ..attacks.registry import run as run_attack
+from ..core.analysis import (
+    _padded,
+    analyse_arrays,
+    bucket_size,
+    connectivity,
+    neighbourhood_operator,
+)
+from ..core.errors import MeshmarkError
+from ..core.frame import Normalisation, normalise
+from ..core.keys import LabelledIntervals
+from ..core.mesh import Mesh
+from ..core.operator import Neighbourhood, neighbour_mean
+from ..core.params import Params
+from ..core.score import detection_arrays
+from ..core.statistics import Samples, Thresholds
+from ..detection.soft import soft_ratio
+from ..metrics.distortion import closest_point_on_triangle
 
 __all__ = [
     "ATTACK_KINDS",
@@ -69,52 +76,28 @@ __all__ = [
 
 F32 = jnp.float32
 
-#: Attacks the optimiser can put in its loop: name -> what ``level`` means.
-ATTACK_KINDS = {
-    "quadric": "fraction of faces removed (fast-simplification quadric collapse)",
-    "vtk": "fraction of faces removed (VTK decimate_pro)",
-    "smooth": "Laplacian smoothing iterations, lambda 0.03",
-    "noise": "uniform noise amplitude, % of the mean vertex distance to the centroid",
-    "quantize": "bits per coordinate",
-    "loop": "Loop subdivision (level ignored)",
-    "midpoint": "midpoint subdivision (level ignored)",
-}
-_SURFACE = ("quadric", "vtk", "loop", "midpoint")
-SMOOTH_LAMBDA = 0.03  # the step of attacks.smooth the benchmark uses
+#: Attacks the optimiser can put in its loop (those of the registry with a map): name -> level.
+ATTACK_KINDS = {k.name: k.level for k in REGISTRY.values() if k.follows}
 
 
 def check_attacks(attack_set) -> tuple[tuple[str, float], ...]:
-    """Validate ``((name, level), ...)`` and return it as a hashable tuple."""
+    """Validate ``((name, level), ...)`` (``attacks.registry``) and return it as a tuple."""
     out = []
     for item in attack_set:
         try:
             name, level = item
-            level = float(level)
         except (TypeError, ValueError):
             raise MeshmarkError(f"each attack must be a (name, level) pair, got {item!r}") from None
-        if name not in ATTACK_KINDS:
-            raise MeshmarkError(f"unknown attack {name!r} (one of {', '.join(ATTACK_KINDS)})")
-        if name in ("quadric", "vtk") and not 0.0 < level < 1.0:
-            raise MeshmarkError(f"{name}: the fraction of faces removed must lie in (0, 1)")
-        if name in ("smooth", "quantize") and (level < 1 or level != int(level)):
-            raise MeshmarkError(f"{name}: level must be a positive integer, got {level}")
-        if name == "noise" and not level > 0:
-            raise MeshmarkError(f"noise: amplitude must be positive, got {level}")
-        out.append((str(name), level))
+        name, level = check_level(name, level)
+        if REGISTRY[name].follows is None:
+            raise MeshmarkError(f"the optimiser has no map of attack {name!r} "
+                                f"(one of {', '.join(ATTACK_KINDS)})")  # fmt: skip
+        out.append((name, level))
     return tuple(out)
 
 
-def run_attack(mesh: Mesh, name: str, level: float, seed: int = 0) -> Mesh:
-    """The real attack ``name`` at ``level`` (``attacks``) on ``mesh``."""
-    if name in ("quadric", "vtk"):
-        return real_attacks.simplify(mesh, level, method=name)
-    if name == "smooth":
-        return real_attacks.smooth(mesh, int(level), lam=SMOOTH_LAMBDA)
-    if name == "noise":
-        return real_attacks.noise(mesh, level, seed=seed)
-    if name == "quantize":
-        return real_attacks.quantize(mesh, int(level))
-    return real_attacks.subdivide(mesh, scheme=name)
+def _follows(name: str) -> str:
+    return REGISTRY[name].follows
 
 
 class AttackMap(NamedTuple):
@@ -254,11 +237,11 @@ def _in_loop_settings(
     """
     noise_amp = q_step = 0.0
     q_lo = np.zeros(3)
-    if name == "noise":
+    if _follows(name) == "noise":
         centre = np.asarray(marked.vertices).mean(axis=0)
         mean_r = np.linalg.norm(np.asarray(marked.vertices) - centre, axis=1).mean()
         noise_amp = level / 100.0 * mean_r / norm.scale
-    if name == "quantize":
+    if _follows(name) == "quantize":
         vv = np.asarray(marked.vertices, np.float64)
         lo, extent = vv.min(axis=0), np.ptp(vv, axis=0)
         q_lo = (lo - norm.offset) / norm.scale
@@ -296,7 +279,7 @@ def build_map(
     hard = _hard_z(Samples(theta, d, valid), intervals, Thresholds.of(params))
     m, n = attacked.n_vertices, marked.n_vertices
     gain = norm_scale / norm.scale
-    if name in _SURFACE:
+    if _follows(name) == "surface":
         tri, bary, _ = correspondence(attacked.vertices, marked)
         rows = np.repeat(np.arange(m), 3)
         cols = np.asarray(marked.faces, np.int64)[tri].ravel()
@@ -308,7 +291,7 @@ def build_map(
         rows = cols = np.arange(n)
         coef = np.full(n, gain)
         base = np.asarray(vp)
-        if name in ("noise", "quantize"):  # the clean positions; the attack runs in the loop
+        if _follows(name) in ("noise", "quantize"):  # the clean positions; attacked in the loop
             clean = (np.asarray(marked.vertices, np.float64) - norm.offset) / norm.scale
             base = base.copy()
             base[:m] = clean
@@ -369,7 +352,7 @@ def attacked_positions(
         rng: PRNG key of this step (noise).
     """
     disp = (delta - amap.delta_ref)[:, None] * directions  # (n, 3)
-    if name == "smooth":  # P = S^k V: the exact linear map of attacks.smooth
+    if _follows(name) == "smooth":  # P = S^k V: the exact linear map of attacks.smooth
 
         def step(_, disp):
             moved = jax.ops.segment_sum(umbrella.weights[:, None] * disp[umbrella.senders],
@@ -380,9 +363,9 @@ def attacked_positions(
     m = amap.base.shape[0]
     p = amap.base + jax.ops.segment_sum(amap.coef[:, None] * disp[amap.cols], amap.rows,
                                         num_segments=m)  # fmt: skip
-    if name == "noise":
+    if _follows(name) == "noise":
         p = p + jax.random.uniform(rng, p.shape, F32, -amap.noise_amp, amap.noise_amp)
-    if name == "quantize":  # straight-through: forward the real rounding, derivative 1
+    if _follows(name) == "quantize":  # straight-through: forward the real rounding, derivative 1
         step = jnp.where(amap.q_step > 0, amap.q_step, 1.0)
         q = amap.q_lo + (jnp.floor((p - amap.q_lo) / step) + 0.5) * step
         p = p + jax.lax.stop_gradient(jnp.where(amap.q_step > 0, q, p) - p)

@@ -32,8 +32,8 @@ import math
 from pathlib import Path
 from typing import NamedTuple
 
-from .errors import MeshFormatError
-from .params import Params
+from ..core.errors import MeshFormatError
+from ..core.params import Params
 
 FORMAT = "meshmark-record"
 FORMAT_VERSION = 2

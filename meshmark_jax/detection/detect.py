@@ -14,15 +14,14 @@ from typing import NamedTuple
 import jax
 import numpy as np
 
-from .analysis import Analysis, analyse
-from .batched import DEFAULT_CHUNK, detect_sorted, sorted_mesh
-from .errors import MeshmarkError
-from .frame import eigen_gap
-from .keys import Key, LabelledIntervals, labelled_intervals, stack_intervals
-from .mesh import Mesh
-from .padding import padded_size
-from .params import Params
-from .score import (
+from ..core.analysis import Analysis, analyse
+from ..core.errors import MeshmarkError
+from ..core.frame import eigen_gap
+from ..core.keys import Key, LabelledIntervals, labelled_intervals, stack_intervals
+from ..core.mesh import Mesh
+from ..core.padding import padded_size
+from ..core.params import Params
+from ..core.score import (
     DetectionArrays,
     decide,
     detection_arrays,
@@ -30,7 +29,8 @@ from .score import (
     score_one,
     z_threshold,
 )
-from .statistics import Thresholds
+from ..core.statistics import Thresholds
+from .batched import DEFAULT_CHUNK, detect_sorted, sorted_mesh
 
 __all__ = [
     "MIN_EIGEN_GAP",

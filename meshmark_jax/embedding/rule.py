@@ -18,8 +18,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .keys import LabelledIntervals
-from .statistics import (
+from ..core.keys import LabelledIntervals
+from ..core.statistics import (
     Samples,
     Thresholds,
     interval_index,

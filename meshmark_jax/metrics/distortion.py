@@ -29,9 +29,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .errors import MeshGeometryError
-from .mesh import Mesh, triangle_areas
-from .progress import Progress
+from ..core.errors import MeshGeometryError
+from ..core.mesh import Mesh, triangle_areas
+from ..core.progress import Progress
 from .proximity import (
     _check_mesh,
     build_surface_index,

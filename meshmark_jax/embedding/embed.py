@@ -12,14 +12,14 @@ from collections.abc import Callable
 
 import numpy as np
 
-from .analysis import Connectivity, analyse, connectivity
-from .errors import MarkNotTakenError, MeshGeometryError, MeshmarkError
-from .keys import Key, LabelledIntervals, labelled_intervals
-from .mesh import Mesh, validate_mesh
-from .params import Params
-from .progress import Progress
+from ..core.analysis import Connectivity, analyse, connectivity
+from ..core.errors import MarkNotTakenError, MeshGeometryError, MeshmarkError
+from ..core.keys import Key, LabelledIntervals, labelled_intervals
+from ..core.mesh import Mesh, validate_mesh
+from ..core.params import Params
+from ..core.progress import Progress
+from ..core.statistics import Thresholds
 from .rule import radial_move, rule_offsets, usable_count
-from .statistics import Thresholds
 
 __all__ = ["embed"]
 
@@ -86,7 +86,7 @@ def self_check(marked: Mesh, key: Key | str | bytes | int, params: Params | None
         MarkNotTakenError: not detected; the message says what may work instead and the
             exception carries the ``Detection``.
     """
-    from .detect import detect
+    from ..detection.detect import detect
 
     params = params or Params()
     det = detect(marked, key, params, search="off")  # the frame it was made in

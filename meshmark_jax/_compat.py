@@ -1,0 +1,57 @@
+"""The import paths of 0.2.0, kept working for one release.
+
+In 0.2.0 the package was flat (``meshmark_jax.frame``, ``meshmark_jax.detect``, ...). The
+modules now live in layer subpackages (``core``, ``detection``, ``embedding``, ``metrics``,
+``io``). A meta-path finder answers an old dotted path with the module at its new home (the
+same module object, so private names and monkeypatching behave as before) and warns once per
+path with a ``DeprecationWarning`` that names the new path.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.abc
+import importlib.util
+import sys
+import warnings
+
+LAYERS = {
+    "core": ("errors", "params", "mesh", "padding", "lapack_kernels", "compile_cache", "progress",
+             "frame", "operator", "analysis", "streams", "keys", "statistics", "score"),
+    "detection": ("soft", "batched", "candidates", "crop", "search", "detect", "scan"),
+    "embedding": ("rule", "embed", "optimize", "optimize_problem", "attack_maps"),
+    "metrics": ("proximity", "heatmap"),
+    "io": ("record",),
+}  # fmt: skip
+#: old module name (without the package prefix) -> its home now
+OLD_PATHS = {name: f"{layer}.{name}" for layer, names in LAYERS.items() for name in names}
+
+
+class _Alias(importlib.abc.MetaPathFinder, importlib.abc.Loader):
+    """Finder and loader of the old paths: ``meshmark_jax.<old>`` -> ``meshmark_jax.<new>``."""
+
+    def __init__(self, package: str):
+        self.package = package
+
+    def find_spec(self, fullname, path=None, target=None):
+        prefix, _, name = fullname.rpartition(".")
+        if prefix != self.package or name not in OLD_PATHS:
+            return None
+        return importlib.util.spec_from_loader(fullname, self)
+
+    def create_module(self, spec):
+        new = f"{self.package}.{OLD_PATHS[spec.name.rpartition('.')[2]]}"
+        warnings.warn(f"{spec.name} moved to {new} in 0.3.0; the old path will be removed in "
+                      "0.4.0", DeprecationWarning, stacklevel=2)  # fmt: skip
+        module = importlib.import_module(new)
+        self._spec = module.__spec__  # importlib overwrites it with the alias's spec
+        return module
+
+    def exec_module(self, module) -> None:
+        module.__spec__ = self._spec
+
+
+def install(package: str) -> None:
+    """Answer the old paths of ``package`` (idempotent)."""
+    if not any(isinstance(f, _Alias) and f.package == package for f in sys.meta_path):
+        sys.meta_path.append(_Alias(package))
