@@ -103,14 +103,14 @@ def test_embedding_passes_share_one_compilation():
     import trimesh
 
     from meshmark_jax.core.analysis import analyse_arrays
-    from meshmark_jax.embedding.rule import usable_count
+    from meshmark_jax.embedding.rule import carrier_offsets, carrier_usable
 
     sphere = trimesh.creation.icosphere(subdivisions=4)  # 2562 vertices: a size of its own
     rng = np.random.default_rng(1)
     v = sphere.vertices * (1.0 + 0.02 * rng.standard_normal((len(sphere.vertices), 1)))
     mesh = mm.make_mesh(v * np.array([1.0, 1.3, 2.0]), sphere.faces)
     params = mm.Params(passes=4, t_deg=2.0, eps_deg=1.0)
-    stages = (analyse_arrays, rule_offsets, usable_count)
+    stages = (analyse_arrays, carrier_offsets, carrier_usable)
     before = [f._cache_size() for f in stages]
     marked = mm.embed(mesh, 1, params)
     assert np.any(marked.vertices != mesh.vertices)

@@ -37,13 +37,21 @@ import jax.numpy as jnp
 import numpy as np
 
 from .keys import LabelledIntervals
-from .statistics import IntervalStats, Samples, Thresholds, interval_statistics
+from .statistics import (
+    IntervalStats,
+    Samples,
+    Thresholds,
+    Units,
+    interval_units,
+    unit_statistics,
+)
 
 __all__ = [
     "PINELIS_C",
     "DetectionArrays",
     "detection_arrays",
     "detection_from_stats",
+    "detection_units",
     "normal_isf",
     "normal_sf",
     "p_value_from_z",
@@ -124,8 +132,18 @@ def detection_arrays(
         intervals: one key's ``(M,)`` labelled intervals.
         thresholds: static settings ``b`` and ``min_vertices``.
     """
-    stats = interval_statistics(samples, intervals, thresholds)
-    return detection_from_stats(stats, intervals.labels)
+    return detection_units(samples.d, interval_units(samples, intervals), thresholds)
+
+
+def detection_units(d: jax.Array, units: Units, thresholds: Thresholds) -> DetectionArrays:
+    """D_w and its null for one key's units of any carrier (pure; jit and vmap it).
+
+    Args:
+        d: ``(n,)`` residuals d_r (0 where not valid).
+        units: the carrier's ``Units`` for this key.
+        thresholds: static settings ``b`` and ``min_vertices``.
+    """
+    return detection_from_stats(unit_statistics(d, units, thresholds), units.labels)
 
 
 #: ``detection_arrays`` compiled once: the one-key detector and the frame search share it.

@@ -8,9 +8,13 @@ key; callers ``vmap`` over keys.
 
 The pieces every statistic is built from live here once: ``sigma_estimate`` (eqs 6-7),
 ``tail_indicators`` (the sets I_r and I_l of eqs 9-10, hard or smooth) and ``usable_rule``.
-``interval_statistics`` combines them with hard counts; the many-key detector
+``unit_statistics`` combines them with hard counts; the many-key detector
 (``batched.sorted_statistics``) and the soft detector (``soft.soft_ratio``) feed them their
 own counts, so the three can never disagree about what an interval's tail is.
+
+The statistics read *units*, not intervals: a carrier (``carrier``) says which unit each vertex
+belongs to and which label each unit carries (``Units``). The paper's polar-angle intervals are
+one carrier (``interval_units``); ``interval_statistics`` is ``unit_statistics`` of theirs.
 """
 
 from __future__ import annotations
@@ -26,8 +30,12 @@ __all__ = [
     "IntervalStats",
     "Samples",
     "Thresholds",
+    "UnitStats",
+    "Units",
     "interval_index",
     "interval_statistics",
+    "interval_units",
+    "unit_statistics",
     "interval_sum",
     "per_vertex",
     "sigma_estimate",
@@ -86,6 +94,24 @@ class IntervalStats(NamedTuple):
     tail_r: jax.Array
     tail_l: jax.Array
     usable: jax.Array
+
+
+#: The statistics of a carrier's units (the name of 0.2.0, when every unit was an interval).
+UnitStats = IntervalStats
+
+
+class Units(NamedTuple):
+    """One key's units on one mesh: what a carrier hands the statistics (a pytree).
+
+    Attributes:
+        index: ``(n,) int32`` the unit of each vertex, ``M`` for a vertex in none (or not
+            valid).
+        labels: ``(M,)`` the key's label of each unit: +1, -1, or 0 for a unit not used
+            (padding).
+    """
+
+    index: jax.Array
+    labels: jax.Array
 
 
 def interval_index(theta: jax.Array, valid: jax.Array, intervals: LabelledIntervals) -> jax.Array:
@@ -155,22 +181,33 @@ def usable_rule(
     return (labels != 0) & (count >= min_vertices) & (n_neg >= 2) & (n_pos >= 2)
 
 
+def interval_units(samples: Samples, intervals: LabelledIntervals) -> Units:
+    """The paper's carrier: each vertex's unit is the labelled theta-interval holding it."""
+    return Units(interval_index(samples.theta, samples.valid, intervals),
+                 jnp.asarray(intervals.labels))  # fmt: skip
+
+
 def interval_statistics(
     samples: Samples, intervals: LabelledIntervals, thresholds: Thresholds
 ) -> IntervalStats:
-    """Counts, sigma estimators (eqs 6-7) and tail counts (eqs 9-10) of every interval.
+    """``unit_statistics`` of the key's labelled theta-intervals (``interval_units``)."""
+    return unit_statistics(samples.d, interval_units(samples, intervals), thresholds)
+
+
+def unit_statistics(d: jax.Array, units: Units, thresholds: Thresholds) -> UnitStats:
+    """Counts, sigma estimators (eqs 6-7) and tail counts (eqs 9-10) of every unit.
 
     Args:
-        samples: ``(n,)`` theta, d_r and validity of the vertices.
-        intervals: one key's labelled intervals, ``(M,)`` fields.
+        d: ``(n,)`` residuals d_r of the vertices (0 where not valid).
+        units: the carrier's ``Units`` (``(n,)`` index, ``(M,)`` labels).
         thresholds: ``b`` and ``min_vertices``.
 
     Returns:
-        ``IntervalStats`` with ``(M,)`` fields.
+        ``UnitStats`` with ``(M,)`` fields.
     """
-    m = intervals.starts.shape[0]
-    idx = interval_index(samples.theta, samples.valid, intervals)
-    d = samples.d.astype(jnp.float32)
+    m = units.labels.shape[0]
+    idx = units.index
+    d = d.astype(jnp.float32)
 
     def seg(x):
         return interval_sum(x, idx, m)
@@ -183,6 +220,6 @@ def interval_statistics(
     right, left = tail_indicators(d, per_vertex(sigma_l, idx), per_vertex(sigma_r, idx),
                                   thresholds.b)  # fmt: skip
     tail_r, tail_l = seg(right), seg(left)  # N(I_r), N(I_l): eqs 9-10
-    usable = usable_rule(jnp.asarray(intervals.labels), count, n_neg, n_pos,
+    usable = usable_rule(jnp.asarray(units.labels), count, n_neg, n_pos,
                          thresholds.min_vertices)  # fmt: skip
     return IntervalStats(count, n_neg, n_pos, sigma_l, sigma_r, tail_r, tail_l, usable)

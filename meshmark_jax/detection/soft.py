@@ -44,8 +44,9 @@ from ..core.statistics import (
     IntervalStats,
     Samples,
     Thresholds,
-    interval_index,
+    Units,
     interval_sum,
+    interval_units,
     per_vertex,
     sigma_estimate,
     tail_indicators,
@@ -58,6 +59,7 @@ __all__ = [
     "soft_ratio_jit",
     "soft_ratio_radii",
     "soft_ratio_vertices",
+    "soft_units",
 ]
 
 F32 = jnp.float32
@@ -103,11 +105,30 @@ def soft_ratio(
     Returns:
         ``SoftDetection``.
     """
-    theta, valid = samples.theta, samples.valid
-    m = intervals.starts.shape[0]
-    idx = interval_index(theta, valid, intervals)
-    dt = jnp.result_type(samples.d.dtype, F32)  # float32, or float64 under x64
-    d = samples.d.astype(dt)
+    units = interval_units(samples, intervals)
+    return soft_units(samples.d, units, samples.valid, thresholds, tau, weights)
+
+
+def soft_units(
+    d: jax.Array,
+    units: Units,
+    valid: jax.Array,
+    thresholds: Thresholds,
+    tau: float,
+    weights: jax.Array | None = None,
+) -> SoftDetection:
+    """Soft D_w, null and z over any carrier's units (pure: jit or vmap it).
+
+    Args:
+        d: ``(n,)`` residuals d_r (the score is differentiable in them).
+        units: the carrier's ``Units`` for the key (membership: no gradient through it).
+        valid: ``(n,) bool`` vertices taking part.
+        thresholds, tau, weights: as for ``soft_ratio``.
+    """
+    m = units.labels.shape[0]
+    idx = units.index
+    dt = jnp.result_type(d.dtype, F32)  # float32, or float64 under x64
+    d = d.astype(dt)
     w = jnp.ones_like(d) if weights is None else weights.astype(dt)
     w = jnp.where(valid, w, 0.0)
 
@@ -129,7 +150,7 @@ def soft_ratio(
     sigma_r = sigma_estimate(seg(w * s_pos * d2), n_pos, 1e-30)  # eq 7
     right, left = tail_indicators(d, per_vertex(sigma_l, idx, 1.0),
                                   per_vertex(sigma_r, idx, 1.0), thresholds.b, tau)  # fmt: skip
-    labels = jnp.asarray(intervals.labels)
+    labels = jnp.asarray(units.labels)
     usable = usable_rule(labels, hard_count, hard_neg, hard_pos, thresholds.min_vertices)
     stats = IntervalStats(count, n_neg, n_pos, sigma_l, sigma_r, seg(w * right), seg(w * left),
                           usable)  # eqs 9-10 with soft counts  # fmt: skip

@@ -13,15 +13,16 @@ from collections.abc import Callable
 import numpy as np
 
 from ..core.analysis import Connectivity, analyse, connectivity
+from ..core.carrier import INTERVALS, Carrier, one_plan
 from ..core.errors import MarkNotTakenError, MeshGeometryError, MeshmarkError
-from ..core.keys import Key, LabelledIntervals, labelled_intervals
+from ..core.keys import Key
 from ..core.mesh import Mesh, validate_mesh
 from ..core.params import Params
 from ..core.progress import Progress
 from ..core.statistics import Thresholds
-from .rule import radial_move, rule_offsets, usable_count
+from .rule import carrier_offsets, carrier_usable, radial_move
 
-__all__ = ["embed"]
+__all__ = ["embed", "embed_with"]
 
 
 def embed(
@@ -113,12 +114,35 @@ def _advice(params: Params) -> str:
     )
 
 
-def _embed_rule(mesh: Mesh, key: Key, params: Params, progress) -> Mesh:
-    intervals = labelled_intervals(key, params)
+def embed_with(mesh: Mesh, key, carrier: Carrier, params: Params | None = None, *,
+               progress: Callable | None = None, check: bool = True) -> Mesh:  # fmt: skip
+    """Embed with the paper's rule over the units of any carrier (``core.carrier``).
+
+    The rule (eq 5, ``rule.unit_offsets``) runs ``params.passes`` times on the carrier's
+    units, each vertex moving along its ray from the frame's centre; ``embed`` is this with
+    the paper's carrier. ``check`` tests the result with ``detection.units.detect_units``
+    (the plain frame) and raises ``MarkNotTakenError`` if the mark is not found.
+    """
+    params = params or Params()
+    validate_mesh(mesh)
+    key = Key.from_secret(key)
+    marked = _embed_rule(mesh, key, params, progress, carrier)
+    if check:
+        from ..detection.units import detect_units
+
+        det = detect_units(marked, key, carrier, params)
+        if not det.watermarked:
+            raise MarkNotTakenError(f"the mark did not take (self-check z = {det.z:.2f}, "
+                                    f"carrier {carrier.name})", det)  # fmt: skip
+    return marked
+
+
+def _embed_rule(mesh: Mesh, key: Key, params: Params, progress, carrier=INTERVALS) -> Mesh:
+    plan = one_plan(carrier, key, params)
     vertices = np.array(mesh.vertices, np.float64, copy=True)
     conn = connectivity(mesh, params, for_moves=True)  # the ball's pair search: once
     first = analyse(mesh, params, conn, pad=True)  # the detector's shapes: one compilation
-    usable = int(usable_count(first.samples, intervals, Thresholds.of(params)))
+    usable = int(carrier_usable(carrier, first.samples, plan, Thresholds.of(params)))
     if usable == 0:
         raise MeshGeometryError(
             f"no usable interval for this key ({mesh.n_vertices} vertices; each interval "
@@ -127,18 +151,18 @@ def _embed_rule(mesh: Mesh, key: Key, params: Params, progress) -> Mesh:
         )
     for i in range(params.passes):
         an = first if i == 0 else None
-        vertices = _rule_pass(Mesh(vertices, mesh.faces), intervals, params, conn, an)
+        vertices = _rule_pass(Mesh(vertices, mesh.faces), carrier, plan, params, conn, an)
         if progress is not None:
             progress(Progress("embed", i + 1, params.passes))
     return Mesh(vertices, np.array(mesh.faces, copy=True))
 
 
 def _rule_pass(
-    mesh: Mesh, intervals: LabelledIntervals, params: Params, conn: Connectivity, an=None
+    mesh: Mesh, carrier: Carrier, plan, params: Params, conn: Connectivity, an=None
 ) -> np.ndarray:
     an = an if an is not None else analyse(mesh, params, conn, pad=True)
-    delta = rule_offsets(an.samples, intervals, Thresholds.of(params), params.target,
-                         params.reach)  # fmt: skip
+    delta = carrier_offsets(carrier, an.samples, plan, Thresholds.of(params), params.target,
+                            params.reach)  # fmt: skip
     center = np.asarray(an.frame.center, np.float64) * an.norm.scale + an.norm.offset
     delta = np.asarray(delta, np.float64)[: mesh.n_vertices]  # padding vertices: no move
     return radial_move(mesh.vertices, center, delta * an.norm.scale)

@@ -18,17 +18,27 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..core.carrier import Carrier
 from ..core.keys import LabelledIntervals
 from ..core.statistics import (
     Samples,
     Thresholds,
-    interval_index,
+    Units,
     interval_statistics,
+    interval_units,
     per_vertex,
     tail_indicators,
+    unit_statistics,
 )
 
-__all__ = ["radial_move", "rule_offsets", "usable_count"]
+__all__ = [
+    "carrier_offsets",
+    "carrier_usable",
+    "radial_move",
+    "rule_offsets",
+    "unit_offsets",
+    "usable_count",
+]
 
 
 @partial(jax.jit, static_argnames=("thresholds", "target", "reach"))
@@ -39,23 +49,34 @@ def rule_offsets(
     target: float,
     reach: float,
 ) -> jax.Array:
-    """Radial offsets of one G1/G2 pass (eq 5), ``(n,) float32`` (normalised units).
+    """Radial offsets of one G1/G2 pass (eq 5) over the key's theta-intervals, ``(n,)``.
 
-    A vertex in a usable +1 interval with b sigma_l < d_r < reach b sigma_l gets the offset
-    that puts it at d_r = target * b sigma_l (G1); -1 intervals mirror this on the left tail
-    with sigma_r (G2); every other vertex keeps its radius.
+    ``unit_offsets`` of the paper's carrier (``statistics.interval_units``); arguments as
+    there, with ``samples`` (``Analysis.samples``) and the key's ``(M,)`` labelled intervals.
+    """
+    units = interval_units(samples, intervals)
+    return unit_offsets(samples.d, units, thresholds, target, reach)
+
+
+def unit_offsets(
+    d: jax.Array, units: Units, thresholds: Thresholds, target: float, reach: float
+) -> jax.Array:
+    """Radial offsets of one G1/G2 pass (eq 5) over any carrier's units, ``(n,) float32``.
+
+    A vertex in a usable +1 unit with b sigma_l < d_r < reach b sigma_l gets the offset that
+    puts it at d_r = target * b sigma_l (G1); -1 units mirror this on the left tail with
+    sigma_r (G2); every other vertex keeps its radius.
 
     Args:
-        samples: ``(n,)`` theta, d_r and validity (``Analysis.samples``).
-        intervals: the key's ``(M,)`` labelled intervals.
+        d: ``(n,)`` residuals d_r (0 where not valid).
+        units: the carrier's ``Units`` for the key.
         thresholds: ``b`` and ``min_vertices``.
         target: where a moved vertex lands, in units of the threshold b sigma.
         reach: only tail vertices within ``reach`` thresholds move (``inf``: all).
     """
-    d = samples.d
-    stats = interval_statistics(samples, intervals, thresholds)
-    idx = interval_index(samples.theta, samples.valid, intervals)
-    labels = per_vertex(jnp.asarray(intervals.labels).astype(jnp.float32), idx)
+    stats = unit_statistics(d, units, thresholds)
+    idx = units.index
+    labels = per_vertex(jnp.asarray(units.labels).astype(jnp.float32), idx)
     usable = per_vertex(stats.usable, idx, False)
     sigma_l, sigma_r = per_vertex(stats.sigma_l, idx), per_vertex(stats.sigma_r, idx)
     right, left = tail_indicators(d, sigma_l, sigma_r, thresholds.b)
@@ -64,6 +85,20 @@ def rule_offsets(
     g2 = usable & (labels < 0) & left & (d > -reach * thr_l)
     delta = jnp.where(g1, target * thr_r - d, 0.0)
     return jnp.where(g2, -target * thr_l - d, delta)
+
+
+@partial(jax.jit, static_argnames=("carrier", "thresholds", "target", "reach"))
+def carrier_offsets(carrier: Carrier, samples: Samples, plan, thresholds: Thresholds,
+                    target: float, reach: float) -> jax.Array:  # fmt: skip
+    """``unit_offsets`` of one key's plan under ``carrier`` (``core.carrier``), ``(n,)``."""
+    return unit_offsets(samples.d, carrier.units(samples, plan), thresholds, target, reach)
+
+
+@partial(jax.jit, static_argnames=("carrier", "thresholds"))
+def carrier_usable(carrier: Carrier, samples: Samples, plan, thresholds: Thresholds):
+    """How many of one key's units under ``carrier`` are usable, ``() int``."""
+    stats = unit_statistics(samples.d, carrier.units(samples, plan), thresholds)
+    return jnp.sum(stats.usable)
 
 
 @partial(jax.jit, static_argnames=("thresholds",))
