@@ -159,16 +159,17 @@ def detect(
     if not isinstance(mesh, Analysis) and search not in (False, "off"):
         from .search import search_frames
 
-        found = search_frames(mesh, labelled_intervals(Key.from_secret(key), params), params,
-                              search)  # fmt: skip
-        det = finish_detection(found.arrays, params, check_axis(found.plain))
+        found = search_frames(mesh, stack_intervals([key], params), params, search)
+        det = finish_detection(DetectionArrays(*(a[0] for a in found.arrays)), params,
+                               check_axis(found.plain))  # fmt: skip
         if found.frames_tested == 1:
             return det
-        p = float(found.p_value)
-        return det._replace(z=float(found.z), p_value=p, frame=found.frame,
+        p = float(found.p_value[0])
+        return det._replace(z=float(found.z[0]), p_value=p, frame=str(found.frame[0]),
                             watermarked=decide(p, det.n_intervals, params.alpha),
-                            frames_tested=found.frames_tested, axis_turn_deg=found.turn_deg,
-                            center_shift=found.shift)  # fmt: skip
+                            frames_tested=found.frames_tested,
+                            axis_turn_deg=float(found.turn_deg[0]),
+                            center_shift=float(found.shift[0]))  # fmt: skip
     an = mesh if isinstance(mesh, Analysis) else analyse(mesh, params, pad=True)
     gap = check_axis(an)
     iv = labelled_intervals(Key.from_secret(key), params)
@@ -234,12 +235,12 @@ def detect_many(
 
 
 def _many_searched(mesh, iv, params, search, *, chunk=None, method="auto"):
-    from .search import search_frames_many
+    from .search import search_frames
 
     def score(an, intervals):
         return many_arrays(an, intervals, params, chunk=chunk, method=method)
 
-    found = search_frames_many(mesh, iv, params, search, score)
+    found = search_frames(mesh, iv, params, search, score)
     check_axis(found.plain)
     base = finish_batch(found.arrays, params)
     if found.frames_tested == 1:

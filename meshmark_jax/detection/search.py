@@ -59,7 +59,7 @@ from .crop import (
 
 # the parts' public names, and the search's own
 __all__ = [*_candidates.__all__, *_crop.__all__, "SEARCH_MODES", "FrameSearch", "frame_change",
-           "search_frames", "search_frames_many", "search_mode", "z_equivalent"]  # fmt: skip
+           "score_each", "search_frames", "search_mode", "z_equivalent"]  # fmt: skip
 
 
 def frame_change(plain, other) -> tuple[float, float]:
@@ -93,94 +93,98 @@ z_equivalent = z_from_p
 
 
 class FrameSearch(NamedTuple):
-    """Outcome of testing a key (or ``K`` keys) in every candidate frame.
+    """Outcome of testing ``K`` keys (one key: K = 1) in every candidate frame.
 
     Attributes:
-        arrays: ``DetectionArrays`` of the winning candidate (scalars, or ``(K,)``).
-        p_value: the combined bound (weighted Bonferroni over the candidates).
-        z: the z whose one-test bound equals ``p_value`` (``z_equivalent``); where
+        arrays: ``DetectionArrays`` of each key's winning candidate, ``(K,)`` NumPy fields.
+        p_value: ``(K,)`` the combined bound (weighted Bonferroni over the candidates).
+        z: ``(K,)`` the z whose one-test bound equals ``p_value`` (``z_equivalent``); where
             ``p_value`` is 1, the winner's z capped at 0.
-        frame: the winning candidate's name (``str``, or ``(K,)`` object array).
+        frame: ``(K,)`` object array, the winning candidate's name.
         frames_tested: candidates behind ``p_value``.
-        turn_deg, shift: the winner's axis turn and centre shift from the plain frame
-            (one key only; 0 for many keys).
+        turn_deg, shift: ``(K,)`` the winner's axis turn and centre shift from the plain frame.
         plain: the plain ``Analysis``.
     """
 
     arrays: DetectionArrays
     p_value: np.ndarray
     z: np.ndarray
-    frame: object
+    frame: np.ndarray
     frames_tested: int
-    turn_deg: float
-    shift: float
+    turn_deg: np.ndarray
+    shift: np.ndarray
     plain: Analysis
 
 
-def search_frames(
-    mesh: Mesh, iv: LabelledIntervals, params: Params, search: str | bool = "robust"
-) -> FrameSearch:
-    """Test one key's ``(M,)`` intervals in every candidate frame of ``search``.
-
-    The hook of ``detect(..., search=...)``: the robust candidates (``robust_analyses``),
-    and with ``"crop"`` the crop search's test half too, combined by ``combine_p``.
-    """
-    mode = search_mode(search)
-    cands = robust_analyses(mesh, params)
+def score_each(params: Params):
+    """``(Analysis, (K, M) intervals) -> DetectionArrays (K,)``, one compiled key at a time
+    (``score.score_one``): the scorer of a single key, or of a few."""
     thresholds = Thresholds.of(params)
-    arrays = [score_one(an.samples, iv, thresholds) for an in cands.analyses]
-    names, weights = list(cands.names), cands.weights
-    frames = [(np.asarray(an.frame.axis), np.asarray(an.frame.center)) for an in cands.analyses]
-    if mode == "crop":
-        found = crop_search(cands.vertices, cands.faces, cands.analyses[0], iv, params)
-        arrays.append(found.test)
-        names.append("crop-search")
-        frames.append((found.axis, found.center))
-        weights = bonferroni_weights(len(cands.names), searched=True)
-    z = np.array([float(a.z) for a in arrays])
-    p, best = combine_p(p_value_from_z(z), weights)
-    best, p = int(best), float(p)
-    turn, shift = frame_change(frames[0], frames[best])
-    z_out = float(z_equivalent(p)) if p < 1.0 else min(float(z[best]), 0.0)
-    return FrameSearch(arrays[best], np.float64(p), np.float64(z_out), names[best],
-                       len(arrays), turn, shift, cands.analyses[0])  # fmt: skip
+
+    def score(an: Analysis, iv: LabelledIntervals) -> DetectionArrays:
+        rows = [score_one(an.samples, LabelledIntervals(*(np.asarray(a)[k] for a in iv)),
+                          thresholds) for k in range(np.asarray(iv.labels).shape[0])]  # fmt: skip
+        return DetectionArrays(*(np.stack([np.asarray(getattr(r, f)) for r in rows])
+                                 for f in DetectionArrays._fields))  # fmt: skip
+
+    return score
 
 
-def search_frames_many(
+def _crop_tests(cands, iv: LabelledIntervals, params: Params):
+    """The crop search's test half for each key (each key's grid is one vectorised pass):
+    ``DetectionArrays (K,)`` and each key's found frame ``[(axis, center)] * K``."""
+    found = [crop_search(cands.vertices, cands.faces, cands.analyses[0],
+                         LabelledIntervals(*(np.asarray(a)[k] for a in iv)), params)
+             for k in range(np.asarray(iv.labels).shape[0])]  # fmt: skip
+    arrays = DetectionArrays(*(np.stack([np.asarray(getattr(f.test, name)) for f in found])
+                               for name in DetectionArrays._fields))  # fmt: skip
+    return arrays, [(f.axis, f.center) for f in found]
+
+
+def search_frames(
     mesh: Mesh,
     iv: LabelledIntervals,
     params: Params,
-    search: str | bool,
-    score_many,
+    search: str | bool = "robust",
+    score_many=None,
 ) -> FrameSearch:
-    """``search_frames`` for ``(K, M)`` stacked intervals (the hook of ``detect_many``).
+    """Test ``(K, M)`` stacked intervals in every candidate frame of ``search``.
+
+    The hook of ``detect(..., search=...)`` (K = 1) and ``detect_many`` : the robust
+    candidates (``robust_analyses``), and with ``"crop"`` the crop search's test half too,
+    combined by ``combine_p``.
 
     Args:
-        mesh, iv, params, search: as for ``search_frames``.
+        mesh, params, search: the suspect, the settings, the search mode (``SEARCH_MODES``).
+        iv: the keys' stacked labelled intervals, ``(K, M)`` fields.
         score_many: ``(Analysis, LabelledIntervals) -> DetectionArrays`` of ``(K,)`` NumPy
-            arrays (the many-key detector, ``detect.many_arrays``).
+            arrays (default ``score_each``; ``detect_many`` passes its many-key detector).
 
     Every analysis is at the padded shapes (``robust_analyses``).
     """
     mode = search_mode(search)
     cands = robust_analyses(mesh, params)
-    outs = [score_many(an, iv) for an in cands.analyses]
+    k = np.asarray(iv.labels).shape[0]
+    outs = [(score_many or score_each(params))(an, iv) for an in cands.analyses]
+    frames = [(np.asarray(an.frame.axis), np.asarray(an.frame.center)) for an in cands.analyses]
+    changes = [[frame_change(frames[0], f)] * k for f in frames]  # (C, K, 2)
     weights, names = cands.weights, list(cands.names)
     if mode == "crop":
-        # one search per key (the grid of each key is one vectorised pass)
-        tests = [crop_search(cands.vertices, cands.faces, cands.analyses[0],
-                             LabelledIntervals(*(np.asarray(a)[k] for a in iv)), params).test
-                 for k in range(np.asarray(iv.labels).shape[0])]  # fmt: skip
-        outs.append(DetectionArrays(*(np.stack([np.asarray(getattr(t, f)) for t in tests])
-                                      for f in DetectionArrays._fields)))  # fmt: skip
+        tests, found = _crop_tests(cands, iv, params)
+        outs.append(tests)
+        changes.append([frame_change(frames[0], f) for f in found])
         weights = bonferroni_weights(len(cands.names), searched=True)
         names.append("crop-search")
     z = np.stack([np.asarray(o.z, np.float64) for o in outs])
     p, best = combine_p(p_value_from_z(z), weights)
-    pick = [np.take_along_axis(np.stack([np.asarray(getattr(o, f)) for o in outs]),
-                               best[None], 0)[0] for f in DetectionArrays._fields]  # fmt: skip
-    chosen = DetectionArrays(*pick)
-    z_best = np.take_along_axis(z, best[None], 0)[0]
-    z_out = np.where(p < 1.0, z_equivalent(p), np.minimum(z_best, 0.0))
+
+    def winner(stacked):
+        return np.take_along_axis(stacked, best.reshape((1, -1) + (1,) * (stacked.ndim - 2)),
+                                  0)[0]  # fmt: skip
+
+    chosen = DetectionArrays(*(winner(np.stack([np.asarray(getattr(o, f)) for o in outs]))
+                               for f in DetectionArrays._fields))  # fmt: skip
+    z_out = np.where(p < 1.0, z_equivalent(p), np.minimum(winner(z), 0.0))
+    turn_shift = winner(np.asarray(changes, np.float64))  # (K, 2)
     return FrameSearch(chosen, p, z_out, np.asarray(names, dtype=object)[best], len(outs),
-                       0.0, 0.0, cands.analyses[0])  # fmt: skip
+                       turn_shift[:, 0], turn_shift[:, 1], cands.analyses[0])  # fmt: skip
