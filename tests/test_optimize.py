@@ -290,11 +290,11 @@ def test_cli_method_optimized(tmp_path, spot_path, capsys):
 
 def test_cli_reports_the_kept_iterate_and_warns_on_weak_attacks(capsys):
     from meshmark_jax.cli.embed import _KeptCheck, _print_attacked
-    from meshmark_jax.embedding.optimize import Progress
+    from meshmark_jax.embedding.optimize import OptimizeCheck
 
     def event(hard, best):
         names = ("none", "quadric 0.5", "vtk 0.5")
-        return Progress(0, 10, names, (0.0,) * 3, (0.0,) * 3, hard, hard, 0.01, 0.1, best)
+        return OptimizeCheck(0, 10, names, (0.0,) * 3, (0.0,) * 3, hard, hard, 0.01, 0.1, best)
 
     kept = _KeptCheck(draw=False)
     for hard, best in (((9.0, 4.0, 3.0), True), ((10.0, 7.0, 2.5), True),

@@ -30,7 +30,7 @@ __all__ = ["cmd_embed"]
 
 
 def _progress_bar(event) -> None:
-    """Draw one optimiser check (``optimize.Progress``) as a bar on stderr."""
+    """Draw one optimiser check (``optimize.OptimizeCheck``) as a bar on stderr."""
     width = 24
     done = int(round(width * event.step / max(event.total, 1)))
     worst = min(event.hard_z)

@@ -255,7 +255,7 @@ def scan(
     intervals = stack_intervals([k.key for k in named], params)
     names = [k.name for k in named]
     fps = [k.key.fingerprint for k in named]
-    bar = _Progress(len(files), progress)
+    bar = _FileBar(len(files), progress)
     if scheduler is not None:
         results = _dask_results(scheduler, files, intervals, names, fps, params, search)
     elif workers > 1 and len(files) > 1:
@@ -318,7 +318,7 @@ def _scan_with(path: str, shared: tuple) -> list[dict]:
     return scan_file(path, *shared)
 
 
-class _Progress:
+class _FileBar:
     """A one-line text progress bar (``\\r``-rewritten on a terminal, lines otherwise)."""
 
     def __init__(self, total: int, stream: TextIO | None, width: int = 30):

@@ -46,7 +46,7 @@ def embed(
         config: ``optimize.OptimizeConfig`` for ``method="optimized"`` (default
             ``OptimizeConfig()``); rejected with ``method="rule"``.
         progress: optional callable receiving progress events (None: silent): a
-            ``progress.Progress`` per rule pass, an ``optimize.Progress`` per optimiser check.
+            ``progress.Progress`` per rule pass, an ``optimize.OptimizeCheck`` per optimiser check.
         check: run the detector on the result (``self_check``) and raise
             ``MarkNotTakenError`` if it does not find the mark; False returns the mesh
             whatever the detector says.

@@ -56,8 +56,8 @@ from .optimize_problem import (
 )
 
 __all__ = ["DEFAULT_ATTACKS", "F32", "compiled_check", "compiled_chunk", "optimize",
-           "OptimizeConfig", "OptimizeResult", "Progress", "soft_minimum", "Static",
-           "Traced"]  # fmt: skip
+           "OptimizeCheck", "OptimizeConfig", "OptimizeResult", "Progress", "soft_minimum",
+           "Static", "Traced"]  # fmt: skip
 
 
 F32 = jnp.float32
@@ -166,7 +166,7 @@ class Traced(NamedTuple):
     budget: jax.Array
 
 
-class Progress(NamedTuple):
+class OptimizeCheck(NamedTuple):
     """One check of the optimisation (given to the ``progress`` callback).
 
     Attributes:
@@ -195,6 +195,10 @@ class Progress(NamedTuple):
     best: bool
 
 
+
+#: The 0.2.0 name of ``OptimizeCheck`` (``core.progress.Progress`` is the stage counter).
+Progress = OptimizeCheck
+
 class OptimizeResult(NamedTuple):
     """What ``optimize`` returns.
 
@@ -202,10 +206,10 @@ class OptimizeResult(NamedTuple):
         mesh: the watermarked ``Mesh`` (same vertex order and faces).
         detection: ``detect`` on it (frame recomputed).
         best_step: the step of the kept iterate; hard_z: its check's ``dict`` name -> z;
-            soft_z: the same check's soft z at ``tau_end`` (``Progress.soft_z_now``).
+            soft_z: the same check's soft z at ``tau_end`` (``OptimizeCheck.soft_z_now``).
         mrms: the real MRMS in percent (``metrics.mrms``), None without ``verify_mrms``.
         mrms_proxy: the proxy MRMS of the result, percent.
-        history: one ``Progress`` per check.
+        history: one ``OptimizeCheck`` per check.
         seconds: wall time.
     """
 
@@ -344,7 +348,7 @@ def optimize(
     key: Key | str | bytes | int,
     params: Params | None = None,
     config: OptimizeConfig | None = None,
-    progress: Callable[[Progress], None] | None = None,
+    progress: Callable[[OptimizeCheck], None] | None = None,
 ) -> OptimizeResult:
     """Embed by maximising the soft minimum of z over real attacks under an MRMS budget.
 
@@ -353,7 +357,7 @@ def optimize(
         key: the owner's key or secret.
         params: scheme settings; ``Params()`` if omitted.
         config: ``OptimizeConfig()`` if omitted.
-        progress: called with a ``Progress`` at every check; None: silent.
+        progress: called with an ``OptimizeCheck`` at every check; None: silent.
 
     Returns:
         ``OptimizeResult`` (``.mesh`` is the watermarked mesh).
@@ -381,7 +385,7 @@ def optimize(
         if is_best:
             best = (min(hard), k * config.refresh_every, x, hard, now)
         tau = config.tau(min(k, chunks - 1), chunks)
-        event = Progress(k * config.refresh_every, chunks * config.refresh_every, names, soft,
+        event = OptimizeCheck(k * config.refresh_every, chunks * config.refresh_every, names, soft,
                          soft_end, hard, now, float(_proxy_jit(jnp.asarray(delta, F32), problem)),
                          tau, is_best)  # fmt: skip
         history.append(event)

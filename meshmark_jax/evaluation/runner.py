@@ -119,7 +119,7 @@ def _run_block(job: _Job, indices: Sequence[int]) -> dict:
     return out
 
 
-class _Progress:
+class _KeyBar:
     """A plain-text progress bar on stderr."""
 
     def __init__(self, total: int, enabled: bool, label: str = "keys"):
@@ -150,7 +150,7 @@ def _blocks(n: int, workers: int, max_block: int = 25) -> list[list[int]]:
     return [list(range(i, min(n, i + size))) for i in range(0, n, size)]
 
 
-def _run_blocks(job: _Job, blocks: list[list[int]], workers: int, bar: _Progress) -> list:
+def _run_blocks(job: _Job, blocks: list[list[int]], workers: int, bar: _KeyBar) -> list:
     """Each block's ``_run_block`` result, in block order (``workers`` processes)."""
     parts: dict[int, dict] = {}
     if workers == 1:
@@ -254,7 +254,7 @@ def run_experiment(
                params, specs, right, wrong, mrms_keys, mrms_samples, dict(embed_options or {}))
     blocks = _blocks(int(n_keys), int(workers))
     t0 = time.perf_counter()
-    parts = _run_blocks(job, blocks, int(workers), _Progress(int(n_keys), progress))
+    parts = _run_blocks(job, blocks, int(workers), _KeyBar(int(n_keys), progress))
     wall = time.perf_counter() - t0
     per_key = {name: np.concatenate([p[name] for p in parts]) for name in PER_KEY}
     errors = [e for p in parts for e in p["errors"]]
