@@ -39,3 +39,23 @@ def _key(args):
             raise SecretError(f"environment variable {args.key_env} is not set or empty")
         return Key.from_secret(value)
     return Key.from_secret(args.key)
+
+
+def _parse_attacks(text: str, flag: str = "--attacks", optional_level: bool = False) -> tuple:
+    """``"quadric:0.5,vtk:0.5"`` -> ``(("quadric", 0.5), ("vtk", 0.5))``: registry names
+    (``attacks.registry``) with their levels (checked by the registry where they run). With
+    ``optional_level``, a missing level reads as 0 (``"loop"``: an attack without a level)."""
+    from ..core.errors import MeshmarkError
+
+    out = []
+    for item in filter(None, (part.strip() for part in text.split(","))):
+        name, _, level = item.partition(":")
+        try:
+            missing = optional_level and not level.strip()
+            out.append((name.strip(), 0.0 if missing else float(level)))
+        except ValueError:
+            raise MeshmarkError(f"{flag}: {item!r} is not NAME:LEVEL (e.g. quadric:0.5)"
+                                ) from None  # fmt: skip
+    if not out:
+        raise MeshmarkError(f"{flag}: give at least one NAME:LEVEL (e.g. quadric:0.5)")
+    return tuple(out)

@@ -24,7 +24,7 @@ import warnings
 from pathlib import Path
 
 from ..core.errors import MeshmarkError, OutputExistsError
-from .common import _key, _params
+from .common import _key, _params, _parse_attacks
 
 __all__ = ["cmd_embed"]
 
@@ -74,22 +74,6 @@ def _optimize_options(args) -> dict:
                "attacks": None if args.attacks is None else _parse_attacks(args.attacks)}
     config = OptimizeConfig(**{k: v for k, v in changes.items() if v is not None})
     return {"config": config, "progress": _KeptCheck(draw=not args.json)}
-
-
-def _parse_attacks(text: str) -> tuple:
-    """``"quadric:0.5,vtk:0.5"`` -> ``(("quadric", 0.5), ("vtk", 0.5))`` (checked by
-    ``OptimizeConfig``)."""
-    out = []
-    for item in filter(None, (part.strip() for part in text.split(","))):
-        name, _, level = item.partition(":")
-        try:
-            out.append((name.strip(), float(level)))
-        except ValueError:
-            raise MeshmarkError(f"--attacks: {item!r} is not NAME:LEVEL (e.g. quadric:0.5)"
-                                ) from None  # fmt: skip
-    if not out:
-        raise MeshmarkError("--attacks: give at least one NAME:LEVEL (e.g. quadric:0.5)")
-    return tuple(out)
 
 
 #: ``meshmark embed`` reports Metro's exact figures up to this many vertices (a few seconds),

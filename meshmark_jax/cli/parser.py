@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from .. import __version__
+from .attack import cmd_attack
 from .commands import cmd_demo, cmd_experiment, cmd_keygen, cmd_keys_add, cmd_scan
 from .common import JAX_COMMANDS
 from .detect import cmd_detect
@@ -53,6 +54,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_experiment(sub)
     _add_scan(sub)
     _add_keys_add(sub)
+    _add_attack(sub)
     for name in JAX_COMMANDS:
         _add_cache_args(sub.choices[name])
     return parser
@@ -173,6 +175,18 @@ def _add_keys_add(sub) -> None:
     p.add_argument("key_files", nargs="+", type=Path, help="key files from 'meshmark keygen'")
     p.add_argument("--name", help="name to report the key under (default: file stem)")
     p.set_defaults(func=cmd_keys_add)
+
+
+def _add_attack(sub) -> None:
+    p = sub.add_parser("attack", help="attack a mesh file into a new file (robustness checks)")
+    p.add_argument("input", type=Path, nargs="?")
+    p.add_argument("output", type=Path, nargs="?")
+    p.add_argument("attacks", metavar="NAME:LEVEL,...", nargs="?",
+                   help="attacks in order, e.g. quadric:0.5,noise:0.1 (see --list)")
+    p.add_argument("--list", action="store_true", help="name the attacks and their levels")
+    p.add_argument("--seed", type=int, default=0, help="seed of the random attacks")
+    p.add_argument("--force", action="store_true", help="replace an existing output file")
+    p.set_defaults(func=cmd_attack)
 
 
 def _add_cache_args(p: argparse.ArgumentParser) -> None:
