@@ -14,6 +14,7 @@ from typing import NamedTuple
 import jax
 import numpy as np
 
+from .affine import to_similarity
 from .analysis import Analysis, analyse
 from .batched import DEFAULT_CHUNK, detect_sorted, sorted_mesh
 from .errors import MeshmarkError
@@ -147,8 +148,9 @@ def detect(
     Args:
         mesh: the suspect mesh (or its ``Analysis`` under the same ``params``).
         key: the owner's key (or a secret for ``Key.from_secret``).
-        params: must match the embedding's ``t_deg``, ``eps_deg``, ``b``, ``moments`` and
-            ``operator``; ``Params()`` if omitted.
+        params: must match the embedding's ``t_deg``, ``eps_deg``, ``b``, ``moments``,
+            ``operator`` and ``frame``; ``Params()`` if omitted. An ``Analysis`` is taken
+            as it is (for ``frame="affine"``, analyse the whitened mesh).
         search: which frames to test (``search.py``; the p-value stays exact):
             ``"robust"`` (default) the plain frame and the few candidates that leave added
             geometry out; ``"crop"`` (or ``True``) those and a search for the frame of a
@@ -156,6 +158,8 @@ def detect(
             ``Analysis`` has only its own frame.
     """
     params = params or Params()
+    if not isinstance(mesh, Analysis):  # frame="affine": the whitened mesh, from here on
+        mesh, params = to_similarity(mesh, params)
     if not isinstance(mesh, Analysis) and search not in (False, "off"):
         from .search import search_frames
 
@@ -226,6 +230,8 @@ def detect_many(
     """
     params = params or Params()
     iv = keys if isinstance(keys, LabelledIntervals) else stack_intervals(keys, params)
+    if not isinstance(mesh, Analysis):  # frame="affine": the whitened mesh, from here on
+        mesh, params = to_similarity(mesh, params)
     if not isinstance(mesh, Analysis) and search not in (False, "off"):
         return _many_searched(mesh, iv, params, search, chunk=chunk, method=method)
     an = mesh if isinstance(mesh, Analysis) else analyse(mesh, params, pad=pad)

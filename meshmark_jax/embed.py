@@ -39,7 +39,8 @@ def embed(
     Args:
         mesh: the mesh to protect (not modified).
         key: the owner's key or secret.
-        params: scheme settings; ``Params()`` if omitted.
+        params: scheme settings; ``Params()`` if omitted (``frame="affine"``: embedded in
+            the whitened mesh, ``affine_embed.whitened_embedding``).
         method: ``"rule"`` (G1/G2, default) or ``"optimized"`` (optax against the real
             attacks under an MRMS budget, see ``optimize``).
         config: ``optimize.OptimizeConfig`` for ``method="optimized"`` (default
@@ -61,6 +62,8 @@ def embed(
     key = Key.from_secret(key)
     if config is not None and method != "optimized":
         raise TypeError("config is an optimiser setting: only with method='optimized'")
+    if params.frame == "affine":
+        return _embed_affine(mesh, key, params, method, config, progress, check)
     if method == "optimized":
         from .optimize import optimize
 
@@ -71,6 +74,22 @@ def embed(
     if method != "rule":
         raise MeshmarkError(f"unknown embedding method {method!r} (rule, optimized)")
     marked = _embed_rule(mesh, key, params, progress)
+    if check:
+        self_check(marked, key, params)
+    return marked
+
+
+def _embed_affine(mesh, key, params, method, config, progress, check) -> Mesh:
+    """``frame="affine"``: the embedding in the whitened mesh, mapped back (``affine.py``)."""
+    from .affine_embed import whitened_embedding
+
+    def run(white, similarity, inner, move):
+        if method == "rule":  # the rule's moves: those the whitening asks for (``move``)
+            return _embed_rule(white, key, similarity, progress, move)
+        return embed(white, key, similarity, method=method, config=inner,
+                     progress=progress, check=False)  # fmt: skip
+
+    marked = whitened_embedding(mesh, params, run, method=method, config=config)
     if check:
         self_check(marked, key, params)
     return marked
@@ -113,7 +132,7 @@ def _advice(params: Params) -> str:
     )
 
 
-def _embed_rule(mesh: Mesh, key: Key, params: Params, progress) -> Mesh:
+def _embed_rule(mesh: Mesh, key: Key, params: Params, progress, move=radial_move) -> Mesh:
     intervals = labelled_intervals(key, params)
     vertices = np.array(mesh.vertices, np.float64, copy=True)
     conn = connectivity(mesh, params, for_moves=True)  # the ball's pair search: once
@@ -127,18 +146,19 @@ def _embed_rule(mesh: Mesh, key: Key, params: Params, progress) -> Mesh:
         )
     for i in range(params.passes):
         an = first if i == 0 else None
-        vertices = _rule_pass(Mesh(vertices, mesh.faces), intervals, params, conn, an)
+        vertices = _rule_pass(Mesh(vertices, mesh.faces), intervals, params, conn, an, move)
         if progress is not None:
             progress(Progress("embed", i + 1, params.passes))
     return Mesh(vertices, np.array(mesh.faces, copy=True))
 
 
 def _rule_pass(
-    mesh: Mesh, intervals: LabelledIntervals, params: Params, conn: Connectivity, an=None
+    mesh: Mesh, intervals: LabelledIntervals, params: Params, conn: Connectivity, an=None,
+    move=radial_move,
 ) -> np.ndarray:
     an = an if an is not None else analyse(mesh, params, conn, pad=True)
     delta = rule_offsets(an.samples, intervals, Thresholds.of(params), params.target,
                          params.reach)  # fmt: skip
     center = np.asarray(an.frame.center, np.float64) * an.norm.scale + an.norm.offset
     delta = np.asarray(delta, np.float64)[: mesh.n_vertices]  # padding vertices: no move
-    return radial_move(mesh.vertices, center, delta * an.norm.scale)
+    return move(mesh.vertices, center, delta * an.norm.scale)

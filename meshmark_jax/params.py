@@ -13,12 +13,14 @@ from dataclasses import dataclass
 
 from .errors import MeshmarkError
 
-__all__ = ["MOMENTS", "OPERATORS", "SCHEDULES", "Params"]
+__all__ = ["FRAMES", "MOMENTS", "OPERATORS", "SCHEDULES", "Params"]
 
 MOMENTS = ("surface", "vertex")
 OPERATORS = ("umbrella", "area", "ball")
 #: Key schedule versions (keys.py): "v1" of release 0.1.0, "v2" from 0.2.0 on.
 SCHEDULES = ("v1", "v2")
+#: The frame the intervals are drawn in (``affine.py``).
+FRAMES = ("similarity", "affine")
 
 
 @dataclass(frozen=True)
@@ -53,6 +55,10 @@ class Params:
         schedule: the key schedule's stream version (keys.py): ``"v2"`` (one SHAKE-256 call
             per key, the default for new marks) or ``"v1"`` (one HMAC per uniform, the
             stream of release 0.1.0, whose marks it detects).
+        frame: ``"similarity"`` (the canonical frame of sec. 2, the default) or
+            ``"affine"`` (experimental: the mesh whitened by its volume covariance first,
+            ``affine.py``, so that the mark survives non-uniform scale and shear; marks made
+            in one frame are not found in the other).
     """
 
     t_deg: float = 0.7
@@ -67,6 +73,7 @@ class Params:
     passes: int = 4
     alpha: float = 1e-6
     schedule: str = "v2"
+    frame: str = "similarity"
 
     def __post_init__(self):
         if not (0.0 < self.t_deg < 180.0):
@@ -93,6 +100,8 @@ class Params:
             raise MeshmarkError(f"alpha must lie in (0, 1), got {self.alpha}")
         if self.schedule not in SCHEDULES:
             raise MeshmarkError(f"schedule must be one of {SCHEDULES}, got {self.schedule!r}")
+        if self.frame not in FRAMES:
+            raise MeshmarkError(f"frame must be one of {FRAMES}, got {self.frame!r}")
 
     @classmethod
     def paper(cls) -> Params:
