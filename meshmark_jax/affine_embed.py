@@ -3,7 +3,10 @@
 What the owner's distortion is measured on is ``Y`` against ``X`` in the original space
 (MRMS in % of the original's bounding-box diagonal), so the moves are chosen there:
 
-- **The rule** (eq 5) asks for a change ``delta`` of the whitened radius
+- **The rule** (eq 5) runs its ``params.passes`` passes each in the whitening of the pass's
+  own input (as the frame is recomputed each pass: the detector whitens the marked mesh,
+  not the original; on the small spot mesh a whitening fixed at the original's left key 1
+  at z 4.85, re-whitened 7.97). Each pass asks for a change ``delta`` of the whitened radius
   ``r_w = |W (x - c)|``. Moved along the whitened ray (the similarity frame's move,
   ``rule.radial_move``), that is ``delta |W^-1 u|`` in the original space, ``u`` the unit
   whitened ray; the least original displacement with the same first-order change of
@@ -27,6 +30,7 @@ import numpy as np
 from .affine import AffineFrame, whiten
 from .mesh import Mesh
 from .params import Params
+from .progress import Progress
 
 __all__ = ["least_move", "whitened_budget", "whitened_embedding"]
 
@@ -79,6 +83,7 @@ def whitened_embedding(
     *,
     method: str = "rule",
     config=None,
+    progress: Callable | None = None,
 ) -> Mesh:
     """``w^-1(run(w(X)))``: embed in the whitened mesh and map the result back.
 
@@ -90,12 +95,19 @@ def whitened_embedding(
             move (``least_move``).
         method: ``"rule"`` or ``"optimized"`` (the budget is converted, see the module).
         config: the ``OptimizeConfig`` of ``method="optimized"`` (None: the default).
+        progress: called with a ``progress.Progress`` after each rule pass (None: silent).
     """
-    white, frame = whiten(mesh)
     similarity = params.replace(frame="similarity")
-    if method != "optimized":
-        marked = run(white, similarity, config, least_move(frame.matrix))
-        return Mesh(frame.invert(marked.vertices), np.array(mesh.faces, copy=True))
+    if method != "optimized":  # each pass in the whitening of its own input, as detected
+        out = mesh
+        for i in range(params.passes):
+            white, frame = whiten(out)
+            marked = run(white, similarity.replace(passes=1), config, least_move(frame.matrix))
+            out = Mesh(frame.invert(marked.vertices), np.array(mesh.faces, copy=True))
+            if progress is not None:
+                progress(Progress("embed", i + 1, params.passes))
+        return out
+    white, frame = whiten(mesh)
     from .metrics import mrms
     from .optimize import OptimizeConfig
 

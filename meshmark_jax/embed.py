@@ -85,11 +85,12 @@ def _embed_affine(mesh, key, params, method, config, progress, check) -> Mesh:
 
     def run(white, similarity, inner, move):
         if method == "rule":  # the rule's moves: those the whitening asks for (``move``)
-            return _embed_rule(white, key, similarity, progress, move)
+            return _embed_rule(white, key, similarity, None, move)
         return embed(white, key, similarity, method=method, config=inner,
                      progress=progress, check=False)  # fmt: skip
 
-    marked = whitened_embedding(mesh, params, run, method=method, config=config)
+    marked = whitened_embedding(mesh, params, run, method=method, config=config,
+                                progress=progress)  # fmt: skip
     if check:
         self_check(marked, key, params)
     return marked

@@ -110,6 +110,13 @@ def _check_optimize_real(out: Path) -> None:
     assert _finite(entry["rule@budget"]["summary"]["none"]["z"])
 
 
+def _check_affine(out: Path) -> None:
+    spot = _json(out)["spot"]
+    library = spot["mrms"][-1]
+    assert _finite(library["z"], 3.0) and _finite(library["mrms_pct"], 0.0, 1.0)
+    assert spot["false"]["unmarked original"]["n"] == 64
+
+
 def _check_mutation(out: Path) -> None:
     result = _json(out)
     assert result["mutations"] and result["missing_test_files"] == []
@@ -133,6 +140,7 @@ SMOKE = {
     "optimize_real": ("optimize_real.json", ["--methods", "rule,rule@budget"],
                       _check_optimize_real),
     "mutation_check": ("mutation.json", [], _check_mutation),
+    "affine_frame_study": ("affine_frame_study.json", [], _check_affine),
 }
 
 #: Scripts with a ``--smoke`` mode too slow for this file: import and ``--help`` only.

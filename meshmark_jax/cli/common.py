@@ -23,7 +23,8 @@ def _params(args, base=None):
     params = base or Params()
     changes = {k: v for k, v in (("t_deg", args.t_deg), ("b", args.b),
                                  ("alpha", getattr(args, "alpha", None)),
-                                 ("schedule", getattr(args, "schedule", None)))
+                                 ("schedule", getattr(args, "schedule", None)),
+                                 ("frame", getattr(args, "frame", None)))
                if v is not None}  # fmt: skip
     return params.replace(**changes) if changes else params
 

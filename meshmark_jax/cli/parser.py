@@ -39,6 +39,9 @@ def _add_param_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--schedule", choices=["v1", "v2"], default=None,
                    help="key schedule version: v2 (default for new marks) or v1 (marks made "
                    "by meshmark 0.1.0; a record beside the file says which)")
+    p.add_argument("--frame", choices=["similarity", "affine"], default=None,
+                   help="frame of the intervals: similarity (default) or affine "
+                   "(experimental: survives stretch and shear; a record says which)")
 
 
 def build_parser() -> argparse.ArgumentParser:
