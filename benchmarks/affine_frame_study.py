@@ -15,7 +15,9 @@ and horse (closed, elongated). Parts (``--parts``, comma-separated):
   Bonferroni candidate (similarity and affine, weights 1/2 each); and the same candidate's
   cost on similarity marks;
 * ``false``: wrong keys with the affine frame (``detect_many``), counts at 1e-2/1e-3/1e-4;
-* ``time``: ``detect`` warm, similarity vs affine, and the whitening alone.
+* ``time``: ``detect`` warm, similarity vs affine, and the whitening alone;
+* ``optimized`` (not in the default parts): ``method="optimized"`` in both frames at one
+  MRMS budget (``--max-mrms``, ``--steps``).
 
 ``--smoke``: the bundled spot mesh, one key, one attack, 64 wrong keys (seconds).
 """
@@ -283,19 +285,45 @@ def part_time(m, args):
     return out
 
 
+def part_optimized(m, args):
+    """``method="optimized"`` in both frames at one budget (MRMS in the original space)."""
+    from meshmark_jax.optimize import OptimizeConfig
+
+    config = OptimizeConfig(max_mrms=args.max_mrms, steps=args.steps)
+    out = []
+    for name, p in (("similarity", SIM), ("affine", AFF)):
+        t = time.perf_counter()
+        try:
+            e = mm.embed(m, 1, p, method="optimized", config=config)
+            row = dict(
+                frame=name,
+                z=round(mm.detect(e, 1, p).z, 2),
+                mrms_pct=round(mm.metrics.mrms(m, e), 5),
+            )
+        except mm.MeshmarkError as exc:  # the self-check refused: say so
+            row = dict(frame=name, refused=str(exc)[:200])
+        row.update(budget=args.max_mrms, steps=args.steps, seconds=round(time.perf_counter() - t))
+        print(row, flush=True)
+        out.append(row)
+    return out
+
+
 PARTS = {
     "stability": part_stability,
     "mrms": part_mrms,
     "table": part_table,
     "false": part_false,
     "time": part_time,
+    "optimized": part_optimized,
 }
 
 
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--meshes", default="stanford-bunny.obj,horse.ply")
-    p.add_argument("--parts", default=",".join(PARTS))
+    p.add_argument("--parts", default="stability,mrms,table,false,time")
+    p.add_argument("--max-mrms", type=float, default=0.02, help="optimized: the budget")
+    p.add_argument("--steps", type=int, default=40, help="optimized: optax steps")
     p.add_argument("--keys", default="1,2,3")
     p.add_argument("--axes", type=int, default=2, help="random axes per attack and key")
     p.add_argument("--seed", type=int, default=0)
