@@ -16,8 +16,10 @@ What the owner's distortion is measured on is ``Y`` against ``X`` in the origina
   unattacked z rose from 13.41 to 13.65 (13.76); benchmarks/RESULTS-stretch.md, session 7.
 - **The optimiser**'s budget (``OptimizeConfig.max_mrms``) is converted to whitened units
   with the largest stretch ``||W^-1||`` (a bound on what a whitened displacement becomes),
-  then the real MRMS of the result is measured and the displacement scaled onto the budget
-  if it is still over (the self-check then says whether the mark took).
+  then the real MRMS of the result is measured: if the bound left over 15 % of the budget
+  unused, the optimiser runs once more with the whitened budget scaled by the measured
+  ratio (spot, budget 0.05 %: 0.032 % used at the bound); a result still over the budget is
+  scaled onto it. The self-check then says whether the mark took (``MarkNotTakenError``).
 """
 
 from __future__ import annotations
@@ -107,18 +109,34 @@ def whitened_embedding(
             if progress is not None:
                 progress(Progress("embed", i + 1, params.passes))
         return out
-    white, frame = whiten(mesh)
+    return _optimized(mesh, similarity, run, config)
+
+
+#: The optimiser's budget is rescaled once when the bound left more than this share unused.
+RETRY_BELOW = 0.85
+
+
+def _optimized(mesh: Mesh, similarity: Params, run, config) -> Mesh:
+    """The optimiser in the whitened mesh, its budget met in the original space.
+
+    First run at the bound ``whitened_budget``; if the result's real MRMS uses less than
+    ``RETRY_BELOW`` of the budget, one more run with the whitened budget scaled by the
+    measured ratio; a result over the budget is scaled onto it.
+    """
     from .metrics import mrms
     from .optimize import OptimizeConfig
 
     config = config or OptimizeConfig()
-    inner = dataclasses.replace(config, max_mrms=whitened_budget(config.max_mrms, mesh, white,
-                                                                 frame))  # fmt: skip
-    marked = run(white, similarity, inner, None)
+    white, frame = whiten(mesh)
     v0 = np.asarray(mesh.vertices, np.float64)
-    v = frame.invert(marked.vertices)
-    out = Mesh(v, np.array(mesh.faces, copy=True))
-    measured = mrms(mesh, out)
-    if measured > config.max_mrms:  # the bound was short: scale onto the real budget
-        out = Mesh(v0 + (v - v0) * (0.995 * config.max_mrms / measured), out.faces)
-    return out
+    budget = whitened_budget(config.max_mrms, mesh, white, frame)
+    for attempt in range(2):
+        marked = run(white, similarity, dataclasses.replace(config, max_mrms=budget), None)
+        v = frame.invert(marked.vertices)
+        measured = mrms(mesh, Mesh(v, mesh.faces))
+        if attempt or measured >= RETRY_BELOW * config.max_mrms or measured <= 0:
+            break
+        budget *= 0.98 * config.max_mrms / measured
+    if measured > config.max_mrms:  # over the budget: scale the displacement onto it
+        v = v0 + (v - v0) * (0.995 * config.max_mrms / measured)
+    return Mesh(v, np.array(mesh.faces, copy=True))
