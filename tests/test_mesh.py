@@ -314,7 +314,7 @@ def test_surface_found_past_the_first_blocks_of_degenerate_faces():
     f = rng.integers(0, 1000, size=(40_001, 3))
     f[:, 1] = f[:, 0]  # every face has a repeated corner: zero area
     f[-1] = [0, 1, 2]
-    mm.mesh.validate_mesh(mm.Mesh(v, f))
+    mm.core.mesh.validate_mesh(mm.Mesh(v, f))
     f[-1] = [0, 0, 1]
     with pytest.raises(mm.MeshGeometryError, match="zero area"):
-        mm.mesh.validate_mesh(mm.Mesh(v, f))
+        mm.core.mesh.validate_mesh(mm.Mesh(v, f))

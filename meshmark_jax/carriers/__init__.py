@@ -42,3 +42,15 @@ __all__ = [
     "surface_frame",
     "surface_labels",
 ]
+
+
+def __getattr__(name: str):
+    """``package.module`` without an import first: the module is loaded on first use."""
+    import importlib
+
+    try:
+        return importlib.import_module(f".{name}", __name__)
+    except ModuleNotFoundError as exc:
+        if exc.name != f"{__name__}.{name}":
+            raise
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}") from None

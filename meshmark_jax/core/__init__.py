@@ -7,3 +7,15 @@ paper's scheme up to the score: the canonical frame (``frame``), the neighbourho
 ``streams``), the per-unit statistics (``statistics``) and the detection statistic with its
 null (``score``). Nothing here imports a carrier, a detector, the embedder or the studies.
 """
+
+
+def __getattr__(name: str):
+    """``package.module`` without an import first: the module is loaded on first use."""
+    import importlib
+
+    try:
+        return importlib.import_module(f".{name}", __name__)
+    except ModuleNotFoundError as exc:
+        if exc.name != f"{__name__}.{name}":
+            raise
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}") from None

@@ -40,7 +40,8 @@ def embed(
     Args:
         mesh: the mesh to protect (not modified).
         key: the owner's key or secret.
-        params: scheme settings; ``Params()`` if omitted.
+        params: scheme settings; ``Params()`` if omitted (``frame="affine"``: embedded in
+            the whitened mesh, ``affine_embed.whitened_embedding``).
         method: ``"rule"`` (G1/G2, default) or ``"optimized"`` (optax against the real
             attacks under an MRMS budget, see ``optimize``).
         config: ``optimize.OptimizeConfig`` for ``method="optimized"`` (default
@@ -62,6 +63,8 @@ def embed(
     key = Key.from_secret(key)
     if config is not None and method != "optimized":
         raise TypeError("config is an optimiser setting: only with method='optimized'")
+    if params.frame == "affine":
+        return _embed_affine(mesh, key, params, method, config, progress, check)
     if method == "optimized":
         from .optimize import optimize
 
@@ -72,6 +75,23 @@ def embed(
     if method != "rule":
         raise MeshmarkError(f"unknown embedding method {method!r} (rule, optimized)")
     marked = _embed_rule(mesh, key, params, progress)
+    if check:
+        self_check(marked, key, params)
+    return marked
+
+
+def _embed_affine(mesh, key, params, method, config, progress, check) -> Mesh:
+    """``frame="affine"``: the embedding in the whitened mesh, mapped back (``affine.py``)."""
+    from .affine_embed import whitened_embedding
+
+    def run(white, similarity, inner, move):
+        if method == "rule":  # the rule's moves: those the whitening asks for (``move``)
+            return _embed_rule(white, key, similarity, None, move=move)
+        return embed(white, key, similarity, method=method, config=inner,
+                     progress=progress, check=False)  # fmt: skip
+
+    marked = whitened_embedding(mesh, params, run, method=method, config=config,
+                                progress=progress)  # fmt: skip
     if check:
         self_check(marked, key, params)
     return marked
@@ -137,7 +157,8 @@ def embed_with(mesh: Mesh, key, carrier: Carrier, params: Params | None = None, 
     return marked
 
 
-def _embed_rule(mesh: Mesh, key: Key, params: Params, progress, carrier=INTERVALS) -> Mesh:
+def _embed_rule(mesh: Mesh, key: Key, params: Params, progress, carrier=INTERVALS,
+                move=radial_move) -> Mesh:  # fmt: skip
     plan = one_plan(carrier, key, params)
     vertices = np.array(mesh.vertices, np.float64, copy=True)
     conn = connectivity(mesh, params, for_moves=True)  # the ball's pair search: once
@@ -151,18 +172,20 @@ def _embed_rule(mesh: Mesh, key: Key, params: Params, progress, carrier=INTERVAL
         )
     for i in range(params.passes):
         an = first if i == 0 else None
-        vertices = _rule_pass(Mesh(vertices, mesh.faces), carrier, plan, params, conn, an)
+        vertices = _rule_pass(Mesh(vertices, mesh.faces), carrier, plan, params, conn, an,
+                              move)  # fmt: skip
         if progress is not None:
             progress(Progress("embed", i + 1, params.passes))
     return Mesh(vertices, np.array(mesh.faces, copy=True))
 
 
 def _rule_pass(
-    mesh: Mesh, carrier: Carrier, plan, params: Params, conn: Connectivity, an=None
+    mesh: Mesh, carrier: Carrier, plan, params: Params, conn: Connectivity, an=None,
+    move=radial_move,
 ) -> np.ndarray:
     an = an if an is not None else analyse(mesh, params, conn, pad=True)
     delta = carrier_offsets(carrier, an.samples, plan, Thresholds.of(params), params.target,
                             params.reach)  # fmt: skip
     center = np.asarray(an.frame.center, np.float64) * an.norm.scale + an.norm.offset
     delta = np.asarray(delta, np.float64)[: mesh.n_vertices]  # padding vertices: no move
-    return radial_move(mesh.vertices, center, delta * an.norm.scale)
+    return move(mesh.vertices, center, delta * an.norm.scale)
