@@ -6,11 +6,15 @@ only (``mm.embed`` / ``mm.detect`` do not use it):
 
 * ``surface``: (theta, phi) cells of a frame with a smooth radial bump each, read back from
   seeded surface samples, so that re-meshing, re-scanning and SDF extraction keep the mark
-  (``embed_surface``, ``detect_surface``, ``detect_surface_many``; settings ``SurfaceCells``).
+  (``embed_surface``, ``detect_surface``, ``detect_surface_many``, ``score_surface``;
+  settings ``SurfaceCells``);
+* ``combined``: ``detect_either``, the default detector and the surface carrier's for one key,
+  their p-values joined by a weighted Bonferroni rule (exact whatever their dependence).
 """
 
 from __future__ import annotations
 
+from .combined import EitherDetection, combine_p_values, detect_either
 from .surface import (
     FRAMES_TESTED,
     SurfaceDetection,
@@ -19,6 +23,7 @@ from .surface import (
     detect_surface,
     detect_surface_many,
     embed_surface,
+    score_surface,
     surface_displacement,
 )
 from .surface_cells import SURFACE_LABEL_DOMAIN, CellGrid, SurfaceCells, cell_grid, surface_labels
@@ -28,6 +33,7 @@ __all__ = [
     "FRAMES_TESTED",
     "SURFACE_LABEL_DOMAIN",
     "CellGrid",
+    "EitherDetection",
     "SurfaceCells",
     "SurfaceDetection",
     "SurfaceDetectionBatch",
@@ -35,9 +41,12 @@ __all__ = [
     "SurfaceFrame",
     "analyse_surface",
     "cell_grid",
+    "combine_p_values",
+    "detect_either",
     "detect_surface",
     "detect_surface_many",
     "embed_surface",
+    "score_surface",
     "surface_displacement",
     "surface_frame",
     "surface_labels",

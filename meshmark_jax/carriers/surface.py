@@ -66,6 +66,7 @@ __all__ = [
     "detect_surface",
     "detect_surface_many",
     "embed_surface",
+    "score_surface",
     "surface_displacement",
 ]
 
@@ -219,6 +220,30 @@ def detect_surface(mesh: Mesh, key, settings: SurfaceCells | None = None,
                             FRAMES_TESTED, alpha, z_frames)  # fmt: skip
 
 
+def score_surface(found: SurfaceEvidence, labels: np.ndarray,
+                  alpha: float | None = None) -> SurfaceDetectionBatch:  # fmt: skip
+    """The detection of K label rows against one mesh's evidence (no geometry work).
+
+    Args:
+        found: ``analyse_surface(mesh, settings)``.
+        labels: ``(K, M)`` labels in {-1, +1} (``surface_labels_many`` of K keys).
+        alpha: decision level (``Params().alpha``, 1e-6, if omitted).
+
+    Returns:
+        ``SurfaceDetectionBatch``; ``score_surface(analyse_surface(m), surface_labels_many(
+        keys))`` is ``detect_surface_many(m, keys)``.
+    """
+    alpha = _alpha(alpha)
+    labels = np.asarray(labels, np.float64)
+    z_frames = (labels @ found.evidence.T) / _frame_norms(found.evidence)  # (K, 2)
+    best = np.argmax(z_frames, axis=1)
+    z = z_frames[np.arange(len(labels)), best]
+    p_value = np.minimum(1.0, FRAMES_TESTED * p_value_from_z(z))
+    n_cells = found.used.sum(axis=1)[best]
+    return SurfaceDetectionBatch(z, p_value, decide(p_value, n_cells, alpha), n_cells,
+                                 FRAMES_TESTED, alpha, z_frames)  # fmt: skip
+
+
 def detect_surface_many(mesh: Mesh, keys, settings: SurfaceCells | None = None,
                         alpha: float | None = None) -> SurfaceDetectionBatch:  # fmt: skip
     """``detect_surface`` for K keys: the evidence once, then one matrix product.
@@ -237,11 +262,4 @@ def detect_surface_many(mesh: Mesh, keys, settings: SurfaceCells | None = None,
     if not keys:
         raise MeshmarkError("detect_surface_many needs at least one key")
     found = analyse_surface(mesh, settings)
-    labels = surface_labels_many(keys, _settings(settings)).astype(np.float64)  # (K, M)
-    z_frames = (labels @ found.evidence.T) / _frame_norms(found.evidence)  # (K, 2)
-    best = np.argmax(z_frames, axis=1)
-    z = z_frames[np.arange(len(keys)), best]
-    p_value = np.minimum(1.0, FRAMES_TESTED * p_value_from_z(z))
-    n_cells = found.used.sum(axis=1)[best]
-    return SurfaceDetectionBatch(z, p_value, decide(p_value, n_cells, alpha), n_cells,
-                                 FRAMES_TESTED, alpha, z_frames)  # fmt: skip
+    return score_surface(found, surface_labels_many(keys, _settings(settings)), alpha)

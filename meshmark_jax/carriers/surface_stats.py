@@ -59,6 +59,8 @@ __all__ = [
     "SurfaceFrame",
     "cell_statistics",
     "flip_u2",
+    "regress_cells",
+    "sample_geometry",
     "spherical_coordinates",
     "surface_evidence",
     "surface_frame",
@@ -100,8 +102,9 @@ def _surface_covariance(tri: np.ndarray, area: np.ndarray) -> tuple[np.ndarray, 
     total = float(np.sum(area))
     s = tri.sum(axis=1)
     centre = (area @ s) / (3.0 * total)
-    second = (np.einsum("f,fki,fkj->ij", area, tri, tri)
-              + np.einsum("f,fi,fj->ij", area, s, s)) / (12.0 * total)  # fmt: skip
+    corners = tri.reshape(-1, 3)
+    weighted = np.repeat(area, 3)[:, None] * corners
+    second = (weighted.T @ corners + (area[:, None] * s).T @ s) / (12.0 * total)
     cov = second - np.outer(centre, centre)
     return centre, 0.5 * (cov + cov.T)
 
@@ -189,24 +192,27 @@ def surface_samples(mesh: Mesh, frame: SurfaceFrame, n: int, seed: int):
     """
     v = np.asarray(mesh.vertices, np.float64)
     f = np.asarray(mesh.faces, np.int64)
-    tri = v[f]
-    height = (tri - frame.centre) @ frame.axes[0]  # (f, 3) corners along u1
+    height = ((v - frame.centre) @ frame.axes[0])[f]  # (f, 3) corners along u1
     order = np.argsort(height.mean(axis=1), kind="stable")
     first = np.argmax(height[order], axis=1)  # each face from its highest corner, same turn
     turn = (first[:, None] + np.arange(3)) % 3
-    tri = np.take_along_axis(tri[order], turn[:, :, None], axis=1)
-    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    f = np.take_along_axis(f[order], turn, axis=1)
+    corner, edge1, edge2 = v[f[:, 0]], v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]
+    cross = np.cross(edge1, edge2)
     double_area = np.linalg.norm(cross, axis=1)
+    unit_normal = cross / np.maximum(double_area, 1e-300)[:, None]
     cdf = np.cumsum(double_area)
     total = float(cdf[-1])
     rng = np.random.default_rng(seed)
-    face = np.minimum(np.searchsorted(cdf, rng.random(n) * total, side="right"), len(f) - 1)
+    query = rng.random(n) * total
+    rank = np.argsort(query)  # sorted queries: a cache-friendly search, the same faces
+    face = np.empty(n, np.int64)
+    face[rank] = np.minimum(np.searchsorted(cdf, query[rank], side="right"), len(f) - 1)
     a, b = rng.random(n), rng.random(n)
     fold = a + b > 1.0
     a, b = np.where(fold, 1.0 - a, a), np.where(fold, 1.0 - b, b)
-    t = tri[face]
-    points = t[:, 0] + a[:, None] * (t[:, 1] - t[:, 0]) + b[:, None] * (t[:, 2] - t[:, 0])
-    normals = cross[face] / np.maximum(double_area[face], 1e-300)[:, None]
+    points = corner[face] + a[:, None] * edge1[face] + b[:, None] * edge2[face]
+    normals = unit_normal[face]
     return points, normals, 0.5 * total
 
 
@@ -231,8 +237,21 @@ class CellStatistics(NamedTuple):
 
 
 def _design(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """The regression's columns ``(n, 7)``: 1, u, v, u^2, uv, v^2, psi(u, v)."""
-    return np.stack([np.ones_like(u), u, v, u * u, u * v, v * v, bump(u, v)], axis=1)
+    """The regression's columns as rows ``(7, n)``: 1, u, v, u^2, uv, v^2, psi(u, v)."""
+    return np.stack([np.ones_like(u), u, v, u * u, u * v, v * v, bump(u, v)], axis=0)
+
+
+def sample_geometry(points, normals, area: float, frame: SurfaceFrame):
+    """Radius, polar angle, azimuth and solid-angle weight of every sample in ``frame``.
+
+    Returns:
+        ``r, theta, phi, weight``, ``(N,)`` each. Negating u2 (``flip_u2``) changes phi
+        only, to phi + pi (mod 2 pi), so the two frames share r, theta and the weights.
+    """
+    r, theta, phi, direction = spherical_coordinates(points, frame)
+    weight = (area / len(r)) * np.abs(np.einsum("ij,ij->i", normals, direction))
+    weight = weight / np.where(r > 0, r * r, np.inf)
+    return r, theta, phi, weight
 
 
 def cell_statistics(points, normals, area: float, frame: SurfaceFrame, grid: CellGrid,
@@ -247,20 +266,31 @@ def cell_statistics(points, normals, area: float, frame: SurfaceFrame, grid: Cel
     Returns:
         ``CellStatistics``.
     """
-    r, theta, phi, direction = spherical_coordinates(points, frame)
-    weight = (area / len(r)) * np.abs(np.sum(normals * direction, axis=1))
-    weight = weight / np.where(r > 0, r * r, np.inf)
+    r, theta, phi, weight = sample_geometry(points, normals, area, frame)
+    return regress_cells(r, theta, phi, weight, grid, settings)
+
+
+def _gram_and_moment(cell, weight, x, r, m: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per-cell weighted Gram matrices ``(m, 7, 7)`` and moments ``(m, 7)`` of the columns
+    ``x (7, N)`` (rows contiguous: each ``bincount`` reads two rows, no strided copies)."""
+    weighted = weight * x
+    gram = np.zeros((m, N_COLUMNS, N_COLUMNS))
+    moment = np.stack([np.bincount(cell, weights=wa * r, minlength=m) for wa in weighted], 1)
+    for a in range(N_COLUMNS):
+        for b in range(a, N_COLUMNS):
+            gram[:, a, b] = gram[:, b, a] = np.bincount(cell, weights=weighted[a] * x[b],
+                                                        minlength=m)  # fmt: skip
+    return gram, moment
+
+
+def regress_cells(r, theta, phi, weight, grid: CellGrid, settings: SurfaceCells) -> CellStatistics:
+    """``cell_statistics`` from the samples' ``sample_geometry`` (``(N,)`` arrays)."""
     cell, u, v = locate(grid, theta, phi)
     m = grid.n_cells
     keep = cell < m
-    cell, x, r, weight = cell[keep], _design(u[keep], v[keep]), r[keep], weight[keep]
-    gram = np.zeros((m, N_COLUMNS, N_COLUMNS))
-    moment = np.zeros((m, N_COLUMNS))
-    for a in range(N_COLUMNS):
-        moment[:, a] = np.bincount(cell, weights=weight * x[:, a] * r, minlength=m)
-        for b in range(a, N_COLUMNS):
-            gram[:, a, b] = gram[:, b, a] = np.bincount(cell, weights=weight * x[:, a] * x[:, b],
-                                                        minlength=m)  # fmt: skip
+    cell, r, weight = cell[keep], r[keep], weight[keep]
+    x = _design(u[keep], v[keep])
+    gram, moment = _gram_and_moment(cell, weight, x, r, m)
     count = np.bincount(cell, minlength=m)
     covered = gram[:, 0, 0]
     cover = covered / grid.solid_angle
@@ -268,7 +298,7 @@ def cell_statistics(points, normals, area: float, frame: SurfaceFrame, grid: Cel
     ridge = 1e-12 * covered[used, None, None] * np.eye(N_COLUMNS)
     beta = np.zeros((m, N_COLUMNS))
     beta[used] = np.linalg.solve(gram[used] + ridge, moment[used][..., None])[..., 0]
-    residual = r - np.sum(x * beta[cell], axis=1)
+    residual = r - np.einsum("ji,ij->i", x, beta[cell])
     rss = np.bincount(cell, weights=weight * residual * residual, minlength=m)
     spread = np.sqrt(rss / np.maximum(covered, 1e-300))
     evidence = _evidence(beta[:, -1], spread, used, settings.sigma_floor)
@@ -310,8 +340,9 @@ def surface_evidence(mesh: Mesh, settings: SurfaceCells) -> SurfaceEvidence:
     frame = _normalised_frame(unit.vertices, unit.faces)
     grid = cell_grid(settings)
     points, normals, area = surface_samples(unit, frame, settings.samples, settings.seed)
-    stats = [cell_statistics(points, normals, area, fr, grid, settings)
-             for fr in (frame, flip_u2(frame))]  # fmt: skip
+    r, theta, phi, weight = sample_geometry(points, normals, area, frame)
+    flipped = np.mod(phi + np.pi, 2.0 * np.pi)  # the frame of flip_u2(frame)
+    stats = [regress_cells(r, theta, az, weight, grid, settings) for az in (phi, flipped)]
     return SurfaceEvidence(np.stack([s.evidence for s in stats]),
                            np.stack([s.used for s in stats]),
                            _to_mesh_units(frame, norm))  # fmt: skip

@@ -1,0 +1,255 @@
+"""The surface carrier (meshmark_jax.carriers, experimental), session 7 of issue 20.
+
+Parts:
+
+* ``tpr``: for each mesh, ``--keys`` true keys (integers 30000..), each embedded by
+  ``embed_surface`` at the given ``SurfaceCells`` and attacked by the set ``ATTACKS`` (none,
+  isotropic re-mesh 1x and 2x, re-scan 2N depth 9, SDF 256^3, 50 % quadric, noise 0.3 %,
+  10 smoothing steps, 8-bit quantisation; random attacks seeded by the key); per attacked
+  mesh the true key's z and the wrong-key z of ``--wrong`` integer keys 10_000_000.. (one
+  ``analyse_surface`` and one product, ``score_surface``): counts of p <= 1e-2, 1e-3, 1e-4,
+  1e-6. The unmarked mesh and its re-mesh 1x, re-scan and SDF copies are scored too.
+* ``remark``: the owner marks with ``embed_surface`` (key ``OWNER``), the pirate marks the
+  result again 1, 2, 3 times, either by the default ``mm.embed`` or by ``embed_surface``
+  (pirate keys ``pirate 1..3``); owner z after each, the pirate's own z, MRMS.
+* ``timing``: ``detect_surface`` beside ``mm.detect`` on the same marked mesh, same process
+  (median of ``--repeats`` after a first call).
+
+Run: ``nice -n 10 python benchmarks/surface_carrier_session7.py tpr --meshes bunny --keys 10``;
+writes ``benchmarks/results/surface_carrier_session7-<part>-<tag>.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+import meshmark_jax as mm
+from meshmark_jax import attacks as A
+from meshmark_jax.carriers import (
+    SurfaceCells,
+    analyse_surface,
+    detect_surface,
+    embed_surface,
+    score_surface,
+)
+from meshmark_jax.carriers.surface_cells import surface_labels_many
+from meshmark_jax.keys import Key
+from meshmark_jax.metrics import distortion_report
+from meshmark_jax.score import z_threshold
+
+ROOT = Path(__file__).resolve().parents[1]
+SHARED = ROOT.parent / "shared" / "meshes"
+RESULTS = ROOT / "benchmarks" / "results"
+MESHES = {"bunny": "stanford-bunny.obj", "horse": "horse.ply", "igea": "igea.ply",
+          "dilo": "dilo.off", "bob": "bob.obj", "fish": "fish.off"}  # fmt: skip
+OWNER = "issue-20 owner"
+#: alpha 1e-6 over the two frames the detector tests
+Z_DECIDE = z_threshold(0.5e-6)
+ALPHAS = (1e-2, 1e-3, 1e-4, 1e-6)
+
+
+def attack_set(seed: int, smoke: bool = False):
+    """``(name, attack)`` pairs; ``seed`` seeds the random ones."""
+    rows = [("none", lambda m: m),
+            ("remesh-1x", lambda m: A.remesh_isotropic(m, 1.0)),
+            ("remesh-2x", lambda m: A.remesh_isotropic(m, 2.0)),
+            ("rescan-2N-d9", lambda m: A.rescan(m, n_samples=2 * m.n_vertices, depth=9,
+                                                seed=seed)),
+            ("sdf-256", lambda m: A.sdf_extract(m, 256)),
+            ("simplify-50", lambda m: A.simplify(m, 0.5)),
+            ("noise-0.3", lambda m: A.noise(m, 0.3, seed=seed)),
+            ("smooth-10", lambda m: A.smooth(m, 10)),
+            ("quantize-8", lambda m: A.quantize(m, 8))]  # fmt: skip
+    return [r for r in rows if r[0] in ("none", "remesh-1x", "noise-0.3")] if smoke else rows
+
+
+def load(name: str) -> mm.Mesh:
+    if name == "spot":  # the bundled mesh, midpoint-subdivided once (11.7k vertices)
+        mesh = mm.load_mesh(mm.bundled_mesh_path())
+        v, f = trimesh.remesh.subdivide(mesh.vertices, mesh.faces)
+        return mm.make_mesh(v, f)
+    return mm.load_mesh(SHARED / MESHES[name])
+
+
+def null_counts(found, wrong_labels: np.ndarray) -> dict:
+    """Wrong-key figures of one analysed mesh."""
+    hit = score_surface(found, wrong_labels)
+    out = {"n": int(len(hit.z)), "max_z": float(hit.z.max()), "mean_z": float(hit.z.mean()),
+           "sd_z": float(hit.z.std())}  # fmt: skip
+    for alpha in ALPHAS:
+        out[f"p<={alpha:g}"] = int((hit.p_value <= alpha).sum())
+    return out
+
+
+def score_one(mesh, labels_true, wrong_labels, settings) -> dict:
+    found = analyse_surface(mesh, settings)
+    hit = score_surface(found, labels_true[None, :])
+    return {"z": float(hit.z[0]), "p": float(hit.p_value[0]), "n_cells": int(hit.n_cells[0]),
+            "n_vertices": int(mesh.n_vertices), "null": null_counts(found, wrong_labels)}
+
+
+def tpr_mesh(name: str, args, settings: SurfaceCells) -> dict:
+    mesh = load(name)
+    wrong = surface_labels_many([10_000_000 + i for i in range(args.wrong)], settings)
+    row = {"mesh": name, "n_vertices": mesh.n_vertices, "unmarked": {}, "keys": []}
+    some_true = surface_labels_many([30_000], settings)[0]
+    for attack, run in attack_set(0, args.smoke):
+        if attack in ("none", "remesh-1x", "rescan-2N-d9", "sdf-256"):
+            row["unmarked"][attack] = score_one(run(mesh), some_true, wrong, settings)
+            print(name, "unmarked", attack, row["unmarked"][attack]["null"], flush=True)
+    for k in range(args.keys):
+        key = 30_000 + k
+        labels = surface_labels_many([key], settings)[0]
+        marked = embed_surface(mesh, key, settings)
+        dist = distortion_report(mesh, marked)
+        entry = {"key": key, "mrms_pct": dist["mrms_pct"],
+                 "hausdorff_pct": dist["hausdorff_pct"], "attacks": {}}  # fmt: skip
+        for attack, run in attack_set(key, args.smoke):
+            t0 = time.perf_counter()
+            attacked = run(marked)
+            seconds = time.perf_counter() - t0
+            entry["attacks"][attack] = score_one(attacked, labels, wrong, settings)
+            entry["attacks"][attack]["attack_s"] = seconds
+        row["keys"].append(entry)
+        print(name, key, f"MRMS {entry['mrms_pct']:.4f}",
+              {a: round(v["z"], 1) for a, v in entry["attacks"].items()}, flush=True)
+        yield row
+
+
+def summarise_tpr(row: dict) -> dict:
+    out = {}
+    for attack in row["keys"][0]["attacks"]:
+        z = np.array([e["attacks"][attack]["z"] for e in row["keys"]])
+        p = np.array([e["attacks"][attack]["p"] for e in row["keys"]])
+        nulls = [e["attacks"][attack]["null"] for e in row["keys"]]
+        out[attack] = {"n_keys": len(z), "mean_z": float(z.mean()), "min_z": float(z.min()),
+                       "sd_z": float(z.std()), "tpr_1e-6": float(np.mean(p <= 1e-6)),
+                       "null_trials": sum(n["n"] for n in nulls),
+                       "null_max_z": max(n["max_z"] for n in nulls),
+                       **{f"null_p<={a:g}": sum(n[f"p<={a:g}"] for n in nulls)
+                          for a in ALPHAS}}  # fmt: skip
+    mrms = [e["mrms_pct"] for e in row["keys"]]
+    out["mrms_pct"] = {"mean": float(np.mean(mrms)), "max": float(np.max(mrms))}
+    return out
+
+
+def part_tpr(args, settings) -> dict:
+    doc = {"part": "tpr", "settings": vars(settings), "args": vars(args), "rows": []}
+    for name in args.meshes:
+        for row in tpr_mesh(name, args, settings):
+            row["summary"] = summarise_tpr(row)
+            doc["rows"] = [r for r in doc["rows"] if r["mesh"] != name] + [row]
+            write(args, doc)
+    return doc
+
+
+def remark_chain(marked, settings, how: str, rounds: int, owner_labels) -> list[dict]:
+    """Re-mark ``rounds`` times with pirate keys by ``how``; owner and pirate z each time."""
+    rows, mesh = [], marked
+    for i in range(1, rounds + 1):
+        pirate = f"pirate {i}"
+        t0 = time.perf_counter()
+        if how == "default":
+            mesh = mm.embed(mesh, pirate, check=False)
+            pirate_z = float(mm.detect(mesh, pirate).z)
+        else:
+            mesh = embed_surface(mesh, pirate, settings)
+            pirate_z = float(detect_surface(mesh, pirate, settings).z)
+        seconds = time.perf_counter() - t0
+        owner = score_surface(analyse_surface(mesh, settings), owner_labels[None, :])
+        rows.append({"round": i, "owner_z": float(owner.z[0]), "owner_p": float(owner.p_value[0]),
+                     "pirate_z": pirate_z, "seconds": seconds})  # fmt: skip
+        print("   ", how, i, f"owner z {owner.z[0]:.2f}", f"pirate z {pirate_z:.2f}", flush=True)
+    return rows
+
+
+def part_remark(args, settings) -> dict:
+    variants = [SurfaceCells(cell_deg=c, amplitude=a) for c in args.cell_deg
+                for a in args.amplitude]  # fmt: skip
+    doc = {"part": "remark", "args": vars(args), "rows": []}
+    for name in args.meshes:
+        mesh = load(name)
+        for variant in variants:
+            owner_labels = surface_labels_many([OWNER], variant)[0]
+            marked = embed_surface(mesh, OWNER, variant)
+            row = {"mesh": name, "settings": vars(variant),
+                   "mrms_pct": distortion_report(mesh, marked)["mrms_pct"],
+                   "owner_z": float(detect_surface(marked, OWNER, variant).z)}  # fmt: skip
+            print(name, vars(variant), f"MRMS {row['mrms_pct']:.4f} z {row['owner_z']:.2f}")
+            for how in args.pirate:
+                row[how] = remark_chain(marked, variant, how, args.rounds, owner_labels)
+            doc["rows"].append(row)
+            write(args, doc)
+    return doc
+
+
+def timed(fn, repeats: int) -> tuple[float, float]:
+    t0 = time.perf_counter()
+    fn()
+    first = time.perf_counter() - t0
+    runs = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        runs.append(time.perf_counter() - t0)
+    return first, statistics.median(runs)
+
+
+def part_timing(args, settings) -> dict:
+    doc = {"part": "timing", "settings": vars(settings), "args": vars(args), "rows": []}
+    key = Key.from_secret(OWNER)  # derived once: both detectors get the same Key
+    for name in args.meshes:
+        mesh = load(name)
+        marked = embed_surface(mesh, key, settings)
+        surf = timed(lambda m=marked: detect_surface(m, key, settings), args.repeats)
+        base = timed(lambda m=marked: mm.detect(m, key), args.repeats)
+        row = {"mesh": name, "n_vertices": mesh.n_vertices, "detect_surface_first": surf[0],
+               "detect_surface": surf[1], "mm_detect_first": base[0], "mm_detect": base[1],
+               "ratio": surf[1] / base[1]}  # fmt: skip
+        print(row, flush=True)
+        doc["rows"].append(row)
+        write(args, doc)
+    return doc
+
+
+def write(args, doc) -> None:
+    path = Path(args.out) if args.out else RESULTS / f"surface_carrier_session7-{args.part}-" \
+                                                     f"{args.tag}.json"  # fmt: skip
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(doc, indent=1, default=_plain) + "\n")
+
+
+def _plain(value):
+    return value.tolist() if isinstance(value, np.ndarray | np.generic) else str(value)
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("part", nargs="?", default="tpr", choices=["tpr", "remark", "timing"])
+    parser.add_argument("--meshes", nargs="+", default=["bunny"])
+    parser.add_argument("--keys", type=int, default=10)
+    parser.add_argument("--wrong", type=int, default=10_000)
+    parser.add_argument("--cell-deg", type=float, nargs="+", default=[10.0])
+    parser.add_argument("--amplitude", type=float, nargs="+", default=[2.2e-4])
+    parser.add_argument("--pirate", nargs="+", default=["default", "surface"])
+    parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--tag", default="run")
+    parser.add_argument("--out", default=None)
+    parser.add_argument("--smoke", action="store_true", help="spot, 2 keys, 3 attacks, 200 wrong")
+    args = parser.parse_args(argv)
+    if args.smoke:
+        args.meshes, args.keys, args.wrong, args.rounds, args.repeats = ["spot"], 2, 200, 1, 1
+    settings = SurfaceCells(cell_deg=args.cell_deg[0], amplitude=args.amplitude[0])
+    {"tpr": part_tpr, "remark": part_remark, "timing": part_timing}[args.part](args, settings)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,95 @@
+"""Both carriers of one key tested together (experimental, asked for by name only).
+
+``detect_either`` runs the default detector (``meshmark_jax.detect``: the polar-angle
+intervals) and the surface carrier's (``detect_surface``) on the same mesh for the same key,
+and combines their p-values by the weighted Bonferroni rule
+
+.. math::
+
+    p = \\min\\big(1,\\ \\min(p_I / w,\\ p_S / (1 - w))\\big),
+
+w = ``weight``. Each of p_I and p_S is itself a bound on its false-alarm probability under
+the null (a mesh that does not carry this key's mark), so by the union bound
+
+.. math::
+
+    P(p \\le \\alpha) \\le P(p_I \\le w \\alpha) + P(p_S \\le (1 - w) \\alpha) \\le \\alpha,
+
+whatever the dependence between the two statistics: the combined p-value is exact in the same
+sense as each of its parts. The price is a stricter level for each carrier (at w = 1/2,
+alpha / 2 each: about 0.1 in z at 1e-6).
+
+A mesh marked by both (``mm.embed`` then ``embed_surface``, each with the key) is then
+detected when either mark survives: the interval carrier where vertices are kept
+(simplification subsets, cropping with the frame search), the surface carrier where the surface
+is re-sampled (re-meshing, re-scanning, SDF extraction).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+from ..detect import Detection, detect
+from ..errors import MeshmarkError
+from ..mesh import Mesh
+from ..params import Params
+from .surface import SurfaceDetection, detect_surface
+from .surface_cells import SurfaceCells
+
+__all__ = ["EitherDetection", "combine_p_values", "detect_either"]
+
+
+class EitherDetection(NamedTuple):
+    """Result of ``detect_either``.
+
+    Attributes:
+        p_value: the weighted Bonferroni bound (module docstring).
+        watermarked: ``p_value <= alpha``.
+        carrier: which part gave ``p_value``: ``"intervals"`` or ``"surface"``.
+        weight: w, the intervals' share of alpha.
+        alpha: the decision level.
+        intervals: the default detector's ``Detection``.
+        surface: the surface carrier's ``SurfaceDetection``.
+    """
+
+    p_value: float
+    watermarked: bool
+    carrier: str
+    weight: float
+    alpha: float
+    intervals: Detection
+    surface: SurfaceDetection
+
+
+def combine_p_values(p_intervals: float, p_surface: float, weight: float = 0.5) -> tuple:
+    """``(p, carrier)``: min(1, min(p_I / w, p_S / (1 - w))) and the part that gave it."""
+    if not 0.0 < weight < 1.0:
+        raise MeshmarkError(f"weight must lie in (0, 1), got {weight!r}")
+    a, b = float(p_intervals) / weight, float(p_surface) / (1.0 - weight)
+    return (min(1.0, a), "intervals") if a <= b else (min(1.0, b), "surface")
+
+
+def detect_either(mesh: Mesh, key, params: Params | None = None,
+                  settings: SurfaceCells | None = None, *, weight: float = 0.5,
+                  search: str | bool = "robust") -> EitherDetection:  # fmt: skip
+    """Test ``mesh`` for ``key``'s mark on either carrier (module docstring).
+
+    Args:
+        mesh: the suspect mesh.
+        key: the key.
+        params: the default detector's settings (``Params()``); its ``alpha`` is the level.
+        settings: the surface carrier's (``SurfaceCells()``).
+        weight: the intervals' share w of alpha, in (0, 1).
+        search: the default detector's frame search (``detect``'s argument).
+
+    Returns:
+        ``EitherDetection``.
+    """
+    params = params or Params()
+    if not 0.0 < weight < 1.0:
+        raise MeshmarkError(f"weight must lie in (0, 1), got {weight!r}")
+    intervals = detect(mesh, key, params, search=search)
+    surface = detect_surface(mesh, key, settings, alpha=params.alpha)
+    p_value, carrier = combine_p_values(intervals.p_value, surface.p_value, weight)
+    return EitherDetection(p_value, p_value <= params.alpha, carrier, float(weight),
+                           params.alpha, intervals, surface)  # fmt: skip
