@@ -12,6 +12,8 @@ Parts:
 * ``remark``: the owner marks with ``embed_surface`` (key ``OWNER``), the pirate marks the
   result again 1, 2, 3 times, either by the default ``mm.embed`` or by ``embed_surface``
   (pirate keys ``pirate 1..3``); owner z after each, the pirate's own z, MRMS.
+* ``both``: the mesh marked by both carriers (``mm.embed`` then ``embed_surface``, key
+  ``OWNER``), read by ``detect_either`` (weighted Bonferroni, w = 1/2) after the attacks.
 * ``timing``: ``detect_surface`` beside ``mm.detect`` on the same marked mesh, same process
   (median of ``--repeats`` after a first call).
 
@@ -35,6 +37,7 @@ from meshmark_jax import attacks as A
 from meshmark_jax.carriers import (
     SurfaceCells,
     analyse_surface,
+    detect_either,
     detect_surface,
     embed_surface,
     score_surface,
@@ -53,6 +56,9 @@ OWNER = "issue-20 owner"
 #: alpha 1e-6 over the two frames the detector tests
 Z_DECIDE = z_threshold(0.5e-6)
 ALPHAS = (1e-2, 1e-3, 1e-4, 1e-6)
+SMOKE_ATTACKS = ("none", "remesh-1x", "noise-0.3", "crop-30")
+BOTH_ATTACKS = ("none", "remesh-1x", "remesh-2x", "rescan-2N-d9", "sdf-256", "simplify-50",
+                "noise-0.3", "crop-30")
 
 
 def attack_set(seed: int, smoke: bool = False):
@@ -67,7 +73,7 @@ def attack_set(seed: int, smoke: bool = False):
             ("noise-0.3", lambda m: A.noise(m, 0.3, seed=seed)),
             ("smooth-10", lambda m: A.smooth(m, 10)),
             ("quantize-8", lambda m: A.quantize(m, 8))]  # fmt: skip
-    return [r for r in rows if r[0] in ("none", "remesh-1x", "noise-0.3")] if smoke else rows
+    return [r for r in rows if r[0] in SMOKE_ATTACKS] if smoke else rows
 
 
 def load(name: str) -> mm.Mesh:
@@ -219,6 +225,32 @@ def part_timing(args, settings) -> dict:
     return doc
 
 
+def part_both(args, settings) -> dict:
+    """Both carriers on one mesh (``mm.embed`` then ``embed_surface``, one key), read by
+    ``detect_either`` unattacked and after the attacks of ``BOTH_ATTACKS``."""
+    doc = {"part": "both", "settings": vars(settings), "args": vars(args), "rows": []}
+    for name in args.meshes:
+        mesh = load(name)
+        rule = mm.embed(mesh, OWNER)
+        both = embed_surface(rule, OWNER, settings)
+        row = {"mesh": name, "mrms_pct_rule": distortion_report(mesh, rule)["mrms_pct"],
+               "mrms_pct_both": distortion_report(mesh, both)["mrms_pct"],
+               "rule_z_before_surface": float(mm.detect(rule, OWNER).z), "attacks": {}}  # fmt: skip
+        runs = [*attack_set(0, args.smoke), ("crop-30", lambda m: A.crop(m, 0.3, seed=0))]
+        for attack, run in runs:
+            if attack not in BOTH_ATTACKS:
+                continue
+            hit = detect_either(run(both), OWNER, settings=settings)
+            row["attacks"][attack] = {"p": hit.p_value, "carrier": hit.carrier,
+                                      "watermarked": hit.watermarked,
+                                      "z_intervals": float(hit.intervals.z),
+                                      "z_surface": float(hit.surface.z)}  # fmt: skip
+            print(name, attack, row["attacks"][attack], flush=True)
+        doc["rows"].append(row)
+        write(args, doc)
+    return doc
+
+
 def write(args, doc) -> None:
     path = Path(args.out) if args.out else RESULTS / f"surface_carrier_session7-{args.part}-" \
                                                      f"{args.tag}.json"  # fmt: skip
@@ -232,7 +264,8 @@ def _plain(value):
 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("part", nargs="?", default="tpr", choices=["tpr", "remark", "timing"])
+    parser.add_argument("part", nargs="?", default="tpr",
+                        choices=["tpr", "remark", "timing", "both"])
     parser.add_argument("--meshes", nargs="+", default=["bunny"])
     parser.add_argument("--keys", type=int, default=10)
     parser.add_argument("--wrong", type=int, default=10_000)
@@ -248,7 +281,8 @@ def main(argv=None) -> None:
     if args.smoke:
         args.meshes, args.keys, args.wrong, args.rounds, args.repeats = ["spot"], 2, 200, 1, 1
     settings = SurfaceCells(cell_deg=args.cell_deg[0], amplitude=args.amplitude[0])
-    {"tpr": part_tpr, "remark": part_remark, "timing": part_timing}[args.part](args, settings)
+    {"tpr": part_tpr, "remark": part_remark, "timing": part_timing,
+     "both": part_both}[args.part](args, settings)
 
 
 if __name__ == "__main__":

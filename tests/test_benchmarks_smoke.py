@@ -110,6 +110,13 @@ def _check_optimize_real(out: Path) -> None:
     assert _finite(entry["rule@budget"]["summary"]["none"]["z"])
 
 
+def _check_surface_session7(out: Path) -> None:
+    (row,) = _json(out)["rows"]
+    first = row["keys"][0]["attacks"]
+    assert _finite(first["none"]["z"], 8.0) and _finite(first["remesh-1x"]["z"], 5.0)
+    assert first["none"]["null"]["n"] == 200 and _finite(first["none"]["null"]["max_z"], -5, 5)
+
+
 def _check_mutation(out: Path) -> None:
     result = _json(out)
     assert result["mutations"] and result["missing_test_files"] == []
@@ -133,6 +140,7 @@ SMOKE = {
     "optimize_real": ("optimize_real.json", ["--methods", "rule,rule@budget"],
                       _check_optimize_real),
     "mutation_check": ("mutation.json", [], _check_mutation),
+    "surface_carrier_session7": ("s7.json", ["tpr"], _check_surface_session7),
 }
 
 #: Scripts with a ``--smoke`` mode too slow for this file: import and ``--help`` only.

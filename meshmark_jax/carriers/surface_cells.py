@@ -170,8 +170,9 @@ def locate(grid: CellGrid, theta: np.ndarray, phi: np.ndarray):
 def bump(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """psi(u, v) = g(u) g(v), g(u) = cos 2 pi u + cos 4 pi u, elementwise."""
 
-    def g(t):
-        return np.cos(2.0 * np.pi * t) + np.cos(4.0 * np.pi * t)
+    def g(t):  # cos 2 pi t + cos 4 pi t, with cos 4 pi t = 2 cos^2 2 pi t - 1: one cosine
+        c = np.cos(2.0 * np.pi * t)
+        return c + (2.0 * c * c - 1.0)
 
     return g(u) * g(v)
 
