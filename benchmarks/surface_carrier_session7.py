@@ -14,6 +14,7 @@ Parts:
   (pirate keys ``pirate 1..3``); owner z after each, the pirate's own z, MRMS.
 * ``both``: the mesh marked by both carriers (``mm.embed`` then ``embed_surface``, key
   ``OWNER``), read by ``detect_either`` (weighted Bonferroni, w = 1/2) after the attacks.
+* ``samples``: z and seconds of ``detect_surface`` at fewer surface samples.
 * ``timing``: ``detect_surface`` beside ``mm.detect`` on the same marked mesh, same process
   (median of ``--repeats`` after a first call).
 
@@ -24,7 +25,9 @@ writes ``benchmarks/results/surface_carrier_session7-<part>-<tag>.json``.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
+import os
 import statistics
 import time
 from pathlib import Path
@@ -196,16 +199,26 @@ def part_remark(args, settings) -> dict:
     return doc
 
 
-def timed(fn, repeats: int) -> tuple[float, float]:
-    t0 = time.perf_counter()
-    fn()
-    first = time.perf_counter() - t0
-    runs = []
-    for _ in range(repeats):
+def timed_pair(first_fn, second_fn, repeats: int) -> dict:
+    """First calls, then ``repeats`` rounds alternating the two (the machine's load changes
+    within a run): medians and the median of the per-round ratios."""
+    out = {}
+    for name, fn in (("a", first_fn), ("b", second_fn)):
         t0 = time.perf_counter()
         fn()
-        runs.append(time.perf_counter() - t0)
-    return first, statistics.median(runs)
+        out[f"{name}_first"] = time.perf_counter() - t0
+    rounds = []
+    for _ in range(repeats):
+        pair = []
+        for fn in (first_fn, second_fn):
+            t0 = time.perf_counter()
+            fn()
+            pair.append(time.perf_counter() - t0)
+        rounds.append(pair)
+    out["a"] = statistics.median(r[0] for r in rounds)
+    out["b"] = statistics.median(r[1] for r in rounds)
+    out["ratio"] = statistics.median(r[0] / r[1] for r in rounds)
+    return out
 
 
 def part_timing(args, settings) -> dict:
@@ -214,11 +227,12 @@ def part_timing(args, settings) -> dict:
     for name in args.meshes:
         mesh = load(name)
         marked = embed_surface(mesh, key, settings)
-        surf = timed(lambda m=marked: detect_surface(m, key, settings), args.repeats)
-        base = timed(lambda m=marked: mm.detect(m, key), args.repeats)
-        row = {"mesh": name, "n_vertices": mesh.n_vertices, "detect_surface_first": surf[0],
-               "detect_surface": surf[1], "mm_detect_first": base[0], "mm_detect": base[1],
-               "ratio": surf[1] / base[1]}  # fmt: skip
+        t = timed_pair(lambda m=marked: detect_surface(m, key, settings),
+                       lambda m=marked: mm.detect(m, key), args.repeats)  # fmt: skip
+        row = {"mesh": name, "n_vertices": mesh.n_vertices, "detect_surface_first": t["a_first"],
+               "detect_surface": t["a"], "mm_detect_first": t["b_first"], "mm_detect": t["b"],
+               "ratio_median_of_rounds": t["ratio"],
+               "load_avg_1min": os.getloadavg()[0]}  # fmt: skip
         print(row, flush=True)
         doc["rows"].append(row)
         write(args, doc)
@@ -251,6 +265,29 @@ def part_both(args, settings) -> dict:
     return doc
 
 
+def part_samples(args, settings) -> dict:
+    """z and seconds of ``detect_surface`` at fewer surface samples (``--sample-counts``), on
+    the marked mesh and its re-mesh 2x and SDF copies (the embedding does not use samples)."""
+    doc = {"part": "samples", "args": vars(args), "rows": []}
+    key = Key.from_secret(OWNER)
+    for name in args.meshes:
+        mesh = load(name)
+        marked = embed_surface(mesh, key, settings)
+        copies = [("none", marked), ("remesh-2x", A.remesh_isotropic(marked, 2.0)),
+                  ("sdf-256", A.sdf_extract(marked, 256))]  # fmt: skip
+        for attack, copy in copies:
+            row = {"mesh": name, "attack": attack, "z": {}, "seconds": {}}
+            for count in args.sample_counts:
+                variant = dataclasses.replace(settings, samples=count)
+                t0 = time.perf_counter()
+                row["z"][count] = float(detect_surface(copy, key, variant).z)
+                row["seconds"][count] = time.perf_counter() - t0
+            print(row, flush=True)
+            doc["rows"].append(row)
+            write(args, doc)
+    return doc
+
+
 def write(args, doc) -> None:
     path = Path(args.out) if args.out else RESULTS / f"surface_carrier_session7-{args.part}-" \
                                                      f"{args.tag}.json"  # fmt: skip
@@ -265,7 +302,7 @@ def _plain(value):
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("part", nargs="?", default="tpr",
-                        choices=["tpr", "remark", "timing", "both"])
+                        choices=["tpr", "remark", "timing", "both", "samples"])
     parser.add_argument("--meshes", nargs="+", default=["bunny"])
     parser.add_argument("--keys", type=int, default=10)
     parser.add_argument("--wrong", type=int, default=10_000)
@@ -274,6 +311,8 @@ def main(argv=None) -> None:
     parser.add_argument("--pirate", nargs="+", default=["default", "surface"])
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--sample-counts", type=int, nargs="+",
+                        default=[250_000, 150_000, 100_000, 60_000])
     parser.add_argument("--tag", default="run")
     parser.add_argument("--out", default=None)
     parser.add_argument("--smoke", action="store_true", help="spot, 2 keys, 3 attacks, 200 wrong")
@@ -282,7 +321,7 @@ def main(argv=None) -> None:
         args.meshes, args.keys, args.wrong, args.rounds, args.repeats = ["spot"], 2, 200, 1, 1
     settings = SurfaceCells(cell_deg=args.cell_deg[0], amplitude=args.amplitude[0])
     {"tpr": part_tpr, "remark": part_remark, "timing": part_timing,
-     "both": part_both}[args.part](args, settings)
+     "both": part_both, "samples": part_samples}[args.part](args, settings)
 
 
 if __name__ == "__main__":

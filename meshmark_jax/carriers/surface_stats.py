@@ -211,8 +211,9 @@ def surface_samples(mesh: Mesh, frame: SurfaceFrame, n: int, seed: int):
     a, b = rng.random(n), rng.random(n)
     fold = a + b > 1.0
     a, b = np.where(fold, 1.0 - a, a), np.where(fold, 1.0 - b, b)
-    points = corner[face] + a[:, None] * edge1[face] + b[:, None] * edge2[face]
-    normals = unit_normal[face]
+    table = np.concatenate([corner, edge1, edge2, unit_normal], axis=1)[face]  # one gather
+    points = table[:, 0:3] + a[:, None] * table[:, 3:6] + b[:, None] * table[:, 6:9]
+    normals = np.ascontiguousarray(table[:, 9:12])
     return points, normals, 0.5 * total
 
 
