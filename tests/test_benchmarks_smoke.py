@@ -117,6 +117,13 @@ def _check_affine(out: Path) -> None:
     assert spot["false"]["unmarked original"]["n"] == 64
 
 
+def _check_surface_session7(out: Path) -> None:
+    (row,) = _json(out)["rows"]
+    first = row["keys"][0]["attacks"]
+    assert _finite(first["none"]["z"], 8.0) and _finite(first["remesh-1x"]["z"], 5.0)
+    assert first["none"]["null"]["n"] == 200 and _finite(first["none"]["null"]["max_z"], -5, 5)
+
+
 def _check_mutation(out: Path) -> None:
     result = _json(out)
     assert result["mutations"] and result["missing_test_files"] == []
@@ -141,6 +148,7 @@ SMOKE = {
                       _check_optimize_real),
     "mutation_check": ("mutation.json", [], _check_mutation),
     "affine_frame_study": ("affine_frame_study.json", [], _check_affine),
+    "surface_carrier_session7": ("s7.json", ["tpr"], _check_surface_session7),
 }
 
 #: Scripts with a ``--smoke`` mode too slow for this file: import and ``--help`` only.

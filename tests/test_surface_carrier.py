@@ -180,7 +180,8 @@ def test_marked_spot_is_detected_and_unmarked_or_wrong_keys_are_not(spot, marked
     assert found.watermarked and found.z > 10.0 and found.z == marked_spot_z
     assert found.frames_tested == 2 and found.n_cells >= 390 and found.alpha == 1e-6
     assert found.z <= math.sqrt(398)
-    assert found.p_value == pytest.approx(2 * mm.core.score.p_value_from_z(found.z), rel=1e-9, abs=0)
+    bound = 2 * mm.core.score.p_value_from_z(found.z)
+    assert found.p_value == pytest.approx(bound, rel=1e-9, abs=0)
     clean = detect_surface(spot, KEY)
     assert not clean.watermarked and clean.z < 4.5
     for mesh in (spot, marked_spot):

@@ -1,12 +1,17 @@
 """Carriers: ways of turning an analysed mesh and a key into labelled units.
 
-The default scheme's carrier (polar-angle intervals of one global frame) lives in ``keys`` and
-``statistics``. This package holds the others; for now one, experimental and asked for by name
-only (``mm.embed`` / ``mm.detect`` do not use it):
+The default scheme's carrier (polar-angle intervals of one global frame) is
+``core.carrier.INTERVALS``. This package holds the others, experimental and asked for by
+name only (``mm.embed`` / ``mm.detect`` do not use them):
 
 * ``surface``: (theta, phi) cells of a frame with a smooth radial bump each, read back from
   seeded surface samples, so that re-meshing, re-scanning and SDF extraction keep the mark
-  (``embed_surface``, ``detect_surface``, ``detect_surface_many``; settings ``SurfaceCells``).
+  (``embed_surface``, ``detect_surface``, ``detect_surface_many``, ``score_surface``;
+  settings ``SurfaceCells``);
+
+``detection.combined.detect_either`` tests one key with the default detector and the surface
+carrier's, their p-values joined by a weighted Bonferroni rule (exact whatever their
+dependence). The carrier interface and the paper's carrier are in ``core.carrier``.
 """
 
 from __future__ import annotations
@@ -19,6 +24,7 @@ from .surface import (
     detect_surface,
     detect_surface_many,
     embed_surface,
+    score_surface,
     surface_displacement,
 )
 from .surface_cells import SURFACE_LABEL_DOMAIN, CellGrid, SurfaceCells, cell_grid, surface_labels
@@ -38,6 +44,7 @@ __all__ = [
     "detect_surface",
     "detect_surface_many",
     "embed_surface",
+    "score_surface",
     "surface_displacement",
     "surface_frame",
     "surface_labels",
