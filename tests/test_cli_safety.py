@@ -300,7 +300,7 @@ def test_staging_takes_back_what_it_published(tmp_path):
     with Staging() as staging:
         staging.write_bytes(mesh, b"new mesh")
         staging.write_bytes(tmp_path / "folder", b"cannot replace a folder")
-        with pytest.raises(mm.errors.MeshFormatError, match="folder"):
+        with pytest.raises(mm.core.errors.MeshFormatError, match="folder"):
             staging.publish(force=True)
     assert mesh.read_bytes() == b"old mesh"
     assert _names(tmp_path) == ["folder", "m.obj", "m.obj.mark.json"]

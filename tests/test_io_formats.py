@@ -214,7 +214,7 @@ def test_a_write_that_does_not_read_back_is_an_error_and_leaves_nothing(
         return written._replace(data=breakage(raw, written.data))
 
     monkeypatch.setitem(FORMATS, ".obj", FORMATS[".obj"]._replace(rewrite=broken))
-    with pytest.raises(mm.errors.WriteVerificationError, match=message):
+    with pytest.raises(mm.core.errors.WriteVerificationError, match=message):
         mm.save_mesh(embed_like(mesh), out, template=src, original=mesh)
     assert not out.exists() and src.read_bytes() == before
     assert sorted(os.listdir(tmp_path)) == ["in.obj"]

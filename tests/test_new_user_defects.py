@@ -335,7 +335,7 @@ def test_not_a_mesh_error_is_exported_as_both_kinds():
     assert "NotAMeshError" in mm.__all__
     assert issubclass(mm.NotAMeshError, mm.MeshmarkError)
     assert issubclass(mm.NotAMeshError, TypeError)
-    assert mm.NotAMeshError is mm.errors.NotAMeshError
+    assert mm.NotAMeshError is mm.core.errors.NotAMeshError
 
 
 def test_self_check_advice_is_one_a_command_line_user_can_follow(spot):

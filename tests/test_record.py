@@ -128,7 +128,7 @@ def test_the_record_output_hash_is_checked_against_the_file(tmp_path):
 def test_bad_settings_in_a_record_are_a_format_error(field, value):
     values = params_to_dict(mm.Params())
     values[field] = value
-    with pytest.raises(mm.errors.MeshFormatError, match=field):
+    with pytest.raises(mm.core.errors.MeshFormatError, match=field):
         params_from_dict(values)
 
 
