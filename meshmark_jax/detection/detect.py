@@ -107,17 +107,16 @@ def _detect_batch(samples, intervals: LabelledIntervals, thresholds: Thresholds,
 
 
 def finish_detection(arr: DetectionArrays, params: Params, gap: float) -> Detection:
-    """The ``Detection`` of one key's jit-side result (p-value bound and decision)."""
-    z = float(arr.z)
-    p = float(p_value_from_z(z))
+    """The ``Detection`` of one key's jit-side result: ``finish_batch`` of K = 1."""
+    batch = finish_batch(DetectionArrays(*(np.asarray(a)[None] for a in arr)), params)
     return Detection(
-        ratio=float(arr.ratio),
-        z=z,
-        p_value=p,
-        watermarked=decide(p, arr.n_intervals, params.alpha),
-        n_intervals=int(arr.n_intervals),
-        null_mean=float(arr.null_mean),
-        null_sd=float(arr.null_sd),
+        ratio=float(batch.ratio[0]),
+        z=float(batch.z[0]),
+        p_value=float(batch.p_value[0]),
+        watermarked=bool(batch.watermarked[0]),
+        n_intervals=int(batch.n_intervals[0]),
+        null_mean=float(batch.null_mean[0]),
+        null_sd=float(batch.null_sd[0]),
         alpha=params.alpha,
         eigen_gap=gap,
     )
