@@ -51,9 +51,12 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=4)
     ap.add_argument("--null-keys", type=int, default=400)
     ap.add_argument("--out", type=Path, default=OUT)
-    ap.add_argument("--smoke", action="store_true",
-                    help="a few seconds' check that the script runs: the bundled spot mesh "
-                         "(beside a copy of itself), one key, one seed, 4 null keys")
+    ap.add_argument(
+        "--smoke",
+        action="store_true",
+        help="a few seconds' check that the script runs: the bundled spot mesh "
+        "(beside a copy of itself), one key, one seed, 4 null keys",
+    )
     args = ap.parse_args()
     if args.smoke and args.out == ap.get_default("out"):
         ap.error("--smoke needs --out (a scratch path, never the committed results)")
@@ -115,8 +118,10 @@ def summarise(rows, nulls, names=NAMES) -> None:
     from meshmark_jax.detection.detect import z_threshold
 
     thr = z_threshold(1e-6)
-    print("\n| attack | mesh | trials | rate plain (1e-6) | rate default | mean z plain | "
-          "mean z default | min z default |")
+    print(
+        "\n| attack | mesh | trials | rate plain (1e-6) | rate default | mean z plain | "
+        "mean z default | min z default |"
+    )
     print("|---|---|---|---|---|---|---|---|")
     for attack in dict.fromkeys(r["attack"] for r in rows):
         for name in names:
@@ -125,9 +130,11 @@ def summarise(rows, nulls, names=NAMES) -> None:
                 continue
             zo = np.array([r["z_off"] for r in sel])
             zn = np.array([r["z_on"] for r in sel])
-            print(f"| {attack} | {name} | {len(sel)} | {np.mean(zo >= thr):.2f} | "
-                  f"{np.mean(zn >= thr):.2f} | {zo.mean():.2f} | {zn.mean():.2f} | "
-                  f"{zn.min():.2f} |")
+            print(
+                f"| {attack} | {name} | {len(sel)} | {np.mean(zo >= thr):.2f} | "
+                f"{np.mean(zn >= thr):.2f} | {zo.mean():.2f} | {zn.mean():.2f} | "
+                f"{zn.min():.2f} |"
+            )
     p = np.concatenate([np.asarray(n["p"]) for n in nulls])
     print(f"\nnull trials: {p.size}")
     for alpha in (1e-2, 1e-3, 1e-4):

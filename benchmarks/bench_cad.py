@@ -42,8 +42,9 @@ def machined_part(target_vertices: int = 60_000):
     body = trimesh.boolean.union([body, trimesh.creation.cylinder(0.6, 1.6, sections=96)],
                                  engine="manifold")  # fmt: skip
     bore = trimesh.creation.cylinder(0.3, 3.0, sections=64)
-    side = trimesh.creation.cylinder(0.12, 5.0, sections=32,
-                                     transform=rotation_matrix(np.pi / 2, [0, 1, 0]))
+    side = trimesh.creation.cylinder(
+        0.12, 5.0, sections=32, transform=rotation_matrix(np.pi / 2, [0, 1, 0])
+    )
     body = trimesh.boolean.difference([body, bore, side], engine="manifold")
     edge = 3.0 * np.sqrt(body.area / target_vertices)
     v, f = trimesh.remesh.subdivide_to_size(body.vertices, body.faces, max_edge=edge)
@@ -74,9 +75,12 @@ def main() -> None:
     ap.add_argument("--only", nargs="+", help="mesh names to run (fandisk rocker-arm part)")
     ap.add_argument("--settings", nargs="+", help="setting labels to run (default: all)")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "bench_cad.json")
-    ap.add_argument("--smoke", action="store_true",
-                    help="a few seconds' check that the script runs: the bundled spot mesh "
-                         "instead of the CAD parts, the default setting, key 1")
+    ap.add_argument(
+        "--smoke",
+        action="store_true",
+        help="a few seconds' check that the script runs: the bundled spot mesh "
+        "instead of the CAD parts, the default setting, key 1",
+    )
     args = ap.parse_args()
     if args.smoke and args.out == ap.get_default("out"):
         ap.error("--smoke needs --out (a scratch path, never the committed results)")
@@ -84,7 +88,7 @@ def main() -> None:
     import meshmark_jax as mm
     from meshmark_jax import attacks
     from meshmark_jax.embedding.optimize import OptimizeConfig
-    from meshmark_jax.metrics.distortion import distortion_report
+    from meshmark_jax.metrics.report import distortion_report
 
     meshes = {"fandisk": lambda: mm.load_mesh(args.meshes / "fandisk.obj"),
               "rocker-arm": lambda: mm.load_mesh(args.meshes / "rocker-arm.obj"),

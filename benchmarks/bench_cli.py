@@ -61,8 +61,11 @@ def main(argv=None) -> int:
     ap.add_argument("--mesh", default="horse.ply", help="a mesh of the shared folder")
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/bench_cli.json")
-    ap.add_argument("--smoke", action="store_true",
-                    help="a quick check that the script runs: the bundled spot mesh, one round")
+    ap.add_argument(
+        "--smoke",
+        action="store_true",
+        help="a quick check that the script runs: the bundled spot mesh, one round",
+    )
     args = ap.parse_args(argv)
     if args.smoke and args.out == ap.get_default("out"):
         ap.error("--smoke needs --out (a scratch path, never the committed results)")
@@ -98,8 +101,7 @@ def main(argv=None) -> int:
             times.setdefault(name, []).append(_run([*detect, "--jax-cache", str(cache)], name))
             name = "meshmark detect, warm cache"
             for _ in range(2):
-                times.setdefault(name, []).append(
-                    _run([*detect, "--jax-cache", str(cache)], name))
+                times.setdefault(name, []).append(_run([*detect, "--jax-cache", str(cache)], name))
             print(f"round {r + 1}: " + ", ".join(f"{k} {v[-1]:.2f}" for k, v in times.items()),
                   file=sys.stderr)  # fmt: skip
     import jax
@@ -115,10 +117,14 @@ def main(argv=None) -> int:
     }  # fmt: skip
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(report, indent=2))
-    print(f"{args.mesh} ({n_vertices} vertices), {report['date']}, load "
-          f"{load_start[0]:.1f} -> {report['load_average_at_end'][0]:.1f}\n")
-    print("| command (fresh process) | best s wall | median s wall | best s cpu |\n"
-          "|---|---:|---:|---:|")
+    print(
+        f"{args.mesh} ({n_vertices} vertices), {report['date']}, load "
+        f"{load_start[0]:.1f} -> {report['load_average_at_end'][0]:.1f}\n"
+    )
+    print(
+        "| command (fresh process) | best s wall | median s wall | best s cpu |\n"
+        "|---|---:|---:|---:|"
+    )
     for k, v in report["seconds"].items():
         print(f"| {k} | {v['best']:.2f} | {v['median']:.2f} | {v['cpu_best']:.2f} |")
     print(f"\nwrote {args.out}")

@@ -218,14 +218,18 @@ def worker(mesh_name: str, n_keys: int, methods: list[str], cache: Path, rounds:
         scale = n_keys / timed
         row["run_s"] = min(row["walls"]) * scale
         row["cpu_s"] = min(row["cpus"]) * scale
-        row["compile_s"] = max(row["first_s"] - min(row["walls"]), 0.0) if method in (
-            "detect_many", "vmap") else 0.0
+        row["compile_s"] = (
+            max(row["first_s"] - min(row["walls"]), 0.0)
+            if method in ("detect_many", "vmap")
+            else 0.0
+        )
         if timed != n_keys:
             row["extrapolated_from"] = timed
         out.append(row)
     if "detect_many" in rows:
-        wall, _, sm = _clock(lambda: jax.block_until_ready(
-            batched.sorted_mesh(an.theta, an.d, an.valid)))
+        wall, _, sm = _clock(
+            lambda: jax.block_until_ready(batched.sorted_mesh(an.theta, an.d, an.valid))
+        )
         rows["detect_many"].update(build_s=wall, bucket=int(sm.prefix.shape[0] - 1))
     if "end_to_end" in rows:
         rows["end_to_end"]["parts"] = _parts(mm, batched, mesh, fresh_keys, params, rounds)
@@ -274,8 +278,12 @@ def memory_worker(mesh_name: str, n_keys: int, cache: Path) -> dict:
     before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     for _ in range(2):
         mm.detect_many(mesh, keys, params)
-    return {"mesh": mesh_name, "keys": n_keys, "rss_before_detection_mib": before,
-            "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
+    return {
+        "mesh": mesh_name,
+        "keys": n_keys,
+        "rss_before_detection_mib": before,
+        "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+    }
 
 
 # ---------------------------------------------------------------- driver
@@ -340,8 +348,10 @@ def main(argv=None) -> int:
         iv = stack_intervals(range(1, max(key_counts) + 1), mm.Params())
         schedule_s = time.perf_counter() - t0
         np.savez(cache / "intervals.npz", **iv._asdict())
-        print(f"key schedules of {max(key_counts)} keys: {schedule_s:.1f} s (host, once)",
-              file=sys.stderr)
+        print(
+            f"key schedules of {max(key_counts)} keys: {schedule_s:.1f} s (host, once)",
+            file=sys.stderr,
+        )
         for mesh_name, n_keys in runs:
             methods = ["end_to_end", "end_to_end_known_keys", "detect_many", "numpy_sorted",
                        "numpy_naive"]  # fmt: skip
@@ -350,16 +360,27 @@ def main(argv=None) -> int:
             got = _subprocess(["--worker", mesh_name, str(n_keys), ",".join(methods), tmp,
                                str(args.rounds)])  # fmt: skip
             for row in got:
-                print(f"  {mesh_name:8s} {n_keys:6d} {row['method']:22s} "
-                      f"{row['run_s']:8.3f} s wall {row['cpu_s']:8.3f} s cpu", file=sys.stderr)
+                print(
+                    f"  {mesh_name:8s} {n_keys:6d} {row['method']:22s} "
+                    f"{row['run_s']:8.3f} s wall {row['cpu_s']:8.3f} s cpu",
+                    file=sys.stderr,
+                )
             rows += got
             memory.append(_subprocess(["--memory-worker", mesh_name, str(n_keys), tmp]))
-            print(f"  {mesh_name:8s} {n_keys:6d} peak RSS {memory[-1]['peak_rss_mib']:.0f} MiB"
-                  f", load {os.getloadavg()[0]:.1f}", file=sys.stderr)
+            print(
+                f"  {mesh_name:8s} {n_keys:6d} peak RSS {memory[-1]['peak_rss_mib']:.0f} MiB"
+                f", load {os.getloadavg()[0]:.1f}",
+                file=sys.stderr,
+            )
         _agreement(rows, cache)
     _ratios(rows)
-    report = {"machine": info, "load_average_at_end": os.getloadavg(),
-              "schedule_seconds": schedule_s, "rows": rows, "memory": memory}
+    report = {
+        "machine": info,
+        "load_average_at_end": os.getloadavg(),
+        "schedule_seconds": schedule_s,
+        "rows": rows,
+        "memory": memory,
+    }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(report, indent=2))
     print(table(report))
@@ -399,8 +420,7 @@ def table(report) -> str:
              "M key-vertex/s | x sorted (wall / cpu) | x naive (wall / cpu) |",
              "|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
     for r in report["rows"]:
-        note = (f" (timed on {r['extrapolated_from']} keys)"
-                if "extrapolated_from" in r else "")
+        note = f" (timed on {r['extrapolated_from']} keys)" if "extrapolated_from" in r else ""
         cold = f"{r['cold_s']:.2f}" if "cold_s" in r else "-"
         lines.append(
             f"| {r['mesh']} | {r['vertices']} | {r['keys']} | {r['method']}{note} | {cold} | "
@@ -409,21 +429,29 @@ def table(report) -> str:
             f"{r.get('speedup_vs_numpy_sorted', float('nan')):.1f} / "
             f"{r.get('cpu_speedup_vs_numpy_sorted', float('nan')):.1f} | "
             f"{r.get('speedup_vs_numpy_naive', float('nan')):.1f} / "
-            f"{r.get('cpu_speedup_vs_numpy_naive', float('nan')):.1f} |")
+            f"{r.get('cpu_speedup_vs_numpy_naive', float('nan')):.1f} |"
+        )
     parts = [r for r in report["rows"] if "parts" in r]
     if parts:
         lines += ["", "| mesh | keys | end to end s | schedules s | analysis s | per-mesh build s "
                   "| detection s |", "|---|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
         for r in parts:
             q = r["parts"]
-            lines.append(f"| {r['mesh']} | {r['keys']} | {r['run_s']:.3f} | "
-                         f"{q['schedules_s']:.3f} | {q['analysis_s']:.3f} | "
-                         f"{q['mesh_build_s']:.3f} | {q['detection_s']:.3f} |")
-    lines += ["", "| mesh | keys | RSS before detect_many MiB | peak RSS MiB |",
-              "|---|---:|---:|---:|"]
+            lines.append(
+                f"| {r['mesh']} | {r['keys']} | {r['run_s']:.3f} | "
+                f"{q['schedules_s']:.3f} | {q['analysis_s']:.3f} | "
+                f"{q['mesh_build_s']:.3f} | {q['detection_s']:.3f} |"
+            )
+    lines += [
+        "",
+        "| mesh | keys | RSS before detect_many MiB | peak RSS MiB |",
+        "|---|---:|---:|---:|",
+    ]
     for r in report["memory"]:
-        lines.append(f"| {r['mesh']} | {r['keys']} | {r['rss_before_detection_mib']:.0f} | "
-                     f"{r['peak_rss_mib']:.0f} |")
+        lines.append(
+            f"| {r['mesh']} | {r['keys']} | {r['rss_before_detection_mib']:.0f} | "
+            f"{r['peak_rss_mib']:.0f} |"
+        )
     return "\n".join(lines)
 
 

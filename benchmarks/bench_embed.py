@@ -57,9 +57,12 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--no-optimized", action="store_true")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/bench_embed.json")
-    ap.add_argument("--smoke", action="store_true",
-                    help="a few seconds' check that the script runs: the bundled spot mesh, "
-                         "one repeat, the rule only")
+    ap.add_argument(
+        "--smoke",
+        action="store_true",
+        help="a few seconds' check that the script runs: the bundled spot mesh, "
+        "one repeat, the rule only",
+    )
     args = ap.parse_args(argv)
     if args.smoke and args.out == ap.get_default("out"):
         ap.error("--smoke needs --out (a scratch path, never the committed results)")
@@ -74,8 +77,7 @@ def main(argv=None) -> int:
     mesh = mm.load_mesh(SHARED / args.mesh)
     key = mm.Key.from_secret(2024)
     rows = {
-        "analyse": _time(lambda: jax.block_until_ready(mm.analyse(mesh, params).d),
-                         args.repeats),
+        "analyse": _time(lambda: jax.block_until_ready(mm.analyse(mesh, params).d), args.repeats),
         "detect": _time(lambda: mm.detect(mesh, key, params), args.repeats),
         "embed_rule": _time(lambda: mm.embed(mesh, key, params, check=False), args.repeats),
     }
@@ -85,7 +87,8 @@ def main(argv=None) -> int:
         try:
             rows["embed_optimized"] = _time(
                 lambda: mm.embed(mesh, key, params, method="optimized", check=False),
-                max(args.repeats // 2, 1))
+                max(args.repeats // 2, 1),
+            )
         except Exception as exc:  # noqa: BLE001 - report, do not hide, a failing optimiser
             rows["embed_optimized"] = {"error": f"{exc.__class__.__name__}: {exc}"}
     report = {
@@ -99,9 +102,11 @@ def main(argv=None) -> int:
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(report, indent=2))
     m = report["machine"]
-    print(f"{args.mesh}: {mesh.n_vertices} vertices, {params.passes} passes, operator "
-          f"{params.operator}; {m['cpu']}, {m['cores']} cores, {m['date']}, load "
-          f"{m['load_average'][0]:.1f}")
+    print(
+        f"{args.mesh}: {mesh.n_vertices} vertices, {params.passes} passes, operator "
+        f"{params.operator}; {m['cpu']}, {m['cores']} cores, {m['date']}, load "
+        f"{m['load_average'][0]:.1f}"
+    )
     print("| step | compile s | best s | median s | best CPU s | x analyse |")
     print("|---|---:|---:|---:|---:|---:|")
     base = rows["analyse"]["best_s"]
@@ -109,11 +114,15 @@ def main(argv=None) -> int:
         if "error" in r:
             print(f"| {name} | failed: {r['error']} | | | | |")
             continue
-        print(f"| {name} | {r['compile_s']:.2f} | {r['best_s']:.3f} | {r['median_s']:.3f} | "
-              f"{r['best_cpu_s']:.3f} | {r['best_s'] / base:.1f} |")
-    print(f"rule target <= 0.5 s after compile: "
-          f"{'met' if rows['embed_rule']['best_s'] <= 0.5 else 'NOT met'}; marked z = "
-          f"{check.z:.1f}\nwrote {args.out}")
+        print(
+            f"| {name} | {r['compile_s']:.2f} | {r['best_s']:.3f} | {r['median_s']:.3f} | "
+            f"{r['best_cpu_s']:.3f} | {r['best_s'] / base:.1f} |"
+        )
+    print(
+        f"rule target <= 0.5 s after compile: "
+        f"{'met' if rows['embed_rule']['best_s'] <= 0.5 else 'NOT met'}; marked z = "
+        f"{check.z:.1f}\nwrote {args.out}"
+    )
     return 0
 
 

@@ -51,7 +51,7 @@ def make_big(name: str, cache: Path, meshes: Path) -> Path:
     import meshmark_jax as mm
 
     src, times = SIZES[name]
-    out = cache / f"{Path(src).stem}-x{4 ** times}.ply"
+    out = cache / f"{Path(src).stem}-x{4**times}.ply"
     if not out.exists():
         mesh = mm.load_mesh(meshes / src)
         tm = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False)
@@ -73,8 +73,15 @@ def timed_cli(args: list[str], env: dict) -> dict:
         return {"args": args, "error": f"did not finish within {TIME_BUDGET_S} s", "load": load}
     line = [ln for ln in proc.stderr.splitlines() if ln.startswith("TIME ")][-1].split()
     wall, user, system, rss_kb = float(line[1]), float(line[2]), float(line[3]), int(line[4])
-    out = {"args": args[:3], "rc": proc.returncode, "wall_s": wall, "cpu_s": user + system,
-           "peak_rss_gib": rss_kb / 2**20, "load_before": load, "load_after": _load()}
+    out = {
+        "args": args[:3],
+        "rc": proc.returncode,
+        "wall_s": wall,
+        "cpu_s": user + system,
+        "peak_rss_gib": rss_kb / 2**20,
+        "load_before": load,
+        "load_after": _load(),
+    }
     try:
         out["json"] = json.loads(proc.stdout)
     except json.JSONDecodeError:
@@ -97,11 +104,17 @@ def bench_cli(sizes, cache: Path, meshes: Path) -> list[dict]:
         print(f"[{name}] {path.name}: embed (load {_load()})", flush=True)
         emb = timed_cli(["embed", str(path), str(out), "--key-file", str(key), "--json",
                          "--force", "--no-record"], env)  # fmt: skip
-        print(f"  embed {emb.get('wall_s')} s wall, {emb.get('cpu_s')} s cpu, "
-              f"{emb.get('peak_rss_gib', 0):.2f} GiB", flush=True)
+        print(
+            f"  embed {emb.get('wall_s')} s wall, {emb.get('cpu_s')} s cpu, "
+            f"{emb.get('peak_rss_gib', 0):.2f} GiB",
+            flush=True,
+        )
         det = timed_cli(["detect", str(out), "--key-file", str(key), "--json"], env)
-        print(f"  detect {det.get('wall_s')} s wall, {det.get('cpu_s')} s cpu, "
-              f"{det.get('peak_rss_gib', 0):.2f} GiB", flush=True)
+        print(
+            f"  detect {det.get('wall_s')} s wall, {det.get('cpu_s')} s cpu, "
+            f"{det.get('peak_rss_gib', 0):.2f} GiB",
+            flush=True,
+        )
         rows.append({"size": name, "mesh": path.name, "embed": emb, "detect": det})
     return rows
 
@@ -109,7 +122,7 @@ def bench_cli(sizes, cache: Path, meshes: Path) -> list[dict]:
 def report_error(cache: Path, meshes: Path, names, big: bool) -> list[dict]:
     """Sampled vs exact distortion report (the rule's embedding, key 1)."""
     import meshmark_jax as mm
-    from meshmark_jax.metrics.distortion import DEFAULT_MAX_VERTICES, distortion_report
+    from meshmark_jax.metrics.report import DEFAULT_MAX_VERTICES, distortion_report
 
     cases = [(n, None) for n in names]
     if big:
@@ -142,18 +155,30 @@ def main() -> None:
     ap.add_argument("--sizes", nargs="+", choices=sorted(SIZES), default=["800k", "2m"])
     ap.add_argument("--cache", type=Path, help="folder for the generated meshes")
     ap.add_argument("--meshes", type=Path, default=SHARED, help="the shared test meshes")
-    ap.add_argument("--report-error", action="store_true",
-                    help="sampled vs exact distortion report instead of the CLI runs")
-    ap.add_argument("--error-meshes", nargs="+",
-                    default=["fish.off", "stanford-bunny.obj", "horse.ply", "igea.ply"],
-                    help="--report-error: shared meshes (max_vertices = vertices / 8)")
-    ap.add_argument("--error-big", action="store_true",
-                    help="--report-error: also the 0.8M mesh at the default max_vertices")
+    ap.add_argument(
+        "--report-error",
+        action="store_true",
+        help="sampled vs exact distortion report instead of the CLI runs",
+    )
+    ap.add_argument(
+        "--error-meshes",
+        nargs="+",
+        default=["fish.off", "stanford-bunny.obj", "horse.ply", "igea.ply"],
+        help="--report-error: shared meshes (max_vertices = vertices / 8)",
+    )
+    ap.add_argument(
+        "--error-big",
+        action="store_true",
+        help="--report-error: also the 0.8M mesh at the default max_vertices",
+    )
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" /
                     "bench_large.json")  # fmt: skip
-    ap.add_argument("--smoke", action="store_true",
-                    help="a few seconds' check that the script runs: --report-error on the "
-                         "bundled spot mesh alone (no big mesh, no CLI run)")
+    ap.add_argument(
+        "--smoke",
+        action="store_true",
+        help="a few seconds' check that the script runs: --report-error on the "
+        "bundled spot mesh alone (no big mesh, no CLI run)",
+    )
     args = ap.parse_args()
     if args.smoke and args.out == ap.get_default("out"):
         ap.error("--smoke needs --out (a scratch path, never the committed results)")
@@ -167,9 +192,10 @@ def main() -> None:
     result["machine"] = {"cpus": os.cpu_count(), "python": sys.version.split()[0]}
     stamp = datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
     if args.report_error:
-        result["report_error"] = {"date": stamp, "rows": report_error(cache, args.meshes,
-                                                                args.error_meshes,
-                                                                args.error_big)}
+        result["report_error"] = {
+            "date": stamp,
+            "rows": report_error(cache, args.meshes, args.error_meshes, args.error_big),
+        }
     else:
         result["cli"] = {"date": stamp, "rows": bench_cli(args.sizes, cache, args.meshes)}
     args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -86,7 +86,8 @@ def old_report(old, mesh, marked, metrics):
     saved = metrics.build_surface_index, metrics.distances_within
     metrics.build_surface_index = lambda target: target
     metrics.distances_within = lambda index, points, deadline=None: old.point_to_mesh_distance(
-        points, index)
+        points, index
+    )
     try:
         return metrics.distortion_report(mesh, marked, max_seconds=None)
     finally:

@@ -91,14 +91,18 @@ def main(argv=None) -> int:
     }  # fmt: skip
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(report, indent=2))
-    print(f"{len(files)} files x {args.keys} keys; key schedules {schedule_s:.1f} s per scan; "
-          f"load {report['load_average'][0]:.1f}")
+    print(
+        f"{len(files)} files x {args.keys} keys; key schedules {schedule_s:.1f} s per scan; "
+        f"load {report['load_average'][0]:.1f}"
+    )
     print("| engine | seconds | files/s | files/s without schedules | error files |")
     print("|---|---:|---:|---:|---|")
     for name, r in results.items():
         without = r["files_per_s_excluding_schedules"]
-        print(f"| {name} | {r['seconds']:.1f} | {r['files_per_s']:.3f} | "
-              f"{'-' if without is None else f'{without:.3f}'} | {len(r['errors'])} |")
+        print(
+            f"| {name} | {r['seconds']:.1f} | {r['files_per_s']:.3f} | "
+            f"{'-' if without is None else f'{without:.3f}'} | {len(r['errors'])} |"
+        )
     print(f"wrote {args.out}")
     return 0
 

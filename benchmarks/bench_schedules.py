@@ -115,8 +115,10 @@ def main(argv=None) -> int:
     print(f"{n} keys, {1 + 2 * steps} uniforms per key, load {load[0]:.1f} -> {load[1]:.1f}\n")
     print("| method | s (wall) | s (cpu) | us/key wall | us/key cpu |\n|---|---:|---:|---:|---:|")
     for k, r in rows.items():
-        print(f"| {k} | {r['wall_s']:.3f} | {r['cpu_s']:.3f} | {r['us_per_key_wall']:.0f} | "
-              f"{r['us_per_key_cpu']:.0f} |")
+        print(
+            f"| {k} | {r['wall_s']:.3f} | {r['cpu_s']:.3f} | {r['us_per_key_wall']:.0f} | "
+            f"{r['us_per_key_cpu']:.0f} |"
+        )
     return 0
 
 

@@ -211,10 +211,14 @@ def _clock(label: str, fn, keys: int):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("keys", type=int, nargs="?", default=1000, help="keys (default 1000)")
-    ap.add_argument("uniforms", type=int, nargs="?", default=439,
-                    help="uniforms per key (default 439)")
-    ap.add_argument("--smoke", action="store_true",
-                    help="a few seconds' check that the script runs: 4 keys, 8 uniforms")
+    ap.add_argument(
+        "uniforms", type=int, nargs="?", default=439, help="uniforms per key (default 439)"
+    )
+    ap.add_argument(
+        "--smoke",
+        action="store_true",
+        help="a few seconds' check that the script runs: 4 keys, 8 uniforms",
+    )
     args = ap.parse_args(argv)
     nk, count = (4, 8) if args.smoke else (args.keys, args.uniforms)
     mats = [hashlib.sha256(b"k%d" % i).digest() for i in range(nk)]

@@ -27,9 +27,11 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--wrong-keys", type=int, default=1000)
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "core_check.json"))
-    ap.add_argument("--smoke", action="store_true",
-                    help="a few seconds' check that the script runs: the bundled spot mesh, "
-                         "8 wrong keys")
+    ap.add_argument(
+        "--smoke",
+        action="store_true",
+        help="a few seconds' check that the script runs: the bundled spot mesh, 8 wrong keys",
+    )
     args = ap.parse_args(argv)
     if args.smoke and args.out == ap.get_default("out"):
         ap.error("--smoke needs --out (a scratch path, never the committed results)")
@@ -39,8 +41,10 @@ def main(argv=None) -> int:
         files, args.wrong_keys = [mm.bundled_mesh_path()], 8
     else:
         files = sorted(p for p in MESHES.iterdir() if p.suffix in (".obj", ".ply", ".off"))
-    print("| mesh | vertices | MRMS % | z marked | min z after similarity/reorder (5 cases) "
-          "| original z | wrong keys: max z, called marked |")
+    print(
+        "| mesh | vertices | MRMS % | z marked | min z after similarity/reorder (5 cases) "
+        "| original z | wrong keys: max z, called marked |"
+    )
     print("|---|---|---|---|---|---|---|")
     for path in files:
         t0 = time.perf_counter()
@@ -57,8 +61,9 @@ def main(argv=None) -> int:
         z = {name: mm.detect(m, key, params) for name, m in cases.items()}
         base = mm.detect(marked, key, params)
         orig = mm.detect(mesh, key, params)
-        wrong = mm.detect_many(marked, [mm.Key.from_secret(10**7 + i)
-                                        for i in range(args.wrong_keys)], params)
+        wrong = mm.detect_many(
+            marked, [mm.Key.from_secret(10**7 + i) for i in range(args.wrong_keys)], params
+        )
         row = {
             "mesh": path.name, "vertices": mesh.n_vertices,
             "mrms_pct": metrics.mrms(mesh, marked),
@@ -74,10 +79,12 @@ def main(argv=None) -> int:
         rows.append(row)
         zmin = min(c["z"] for c in row["cases"].values())
         alld = all(c["detected"] for c in row["cases"].values()) and base.watermarked
-        print(f"| {path.name} | {mesh.n_vertices} | {row['mrms_pct']:.4f} | {base.z:.2f} | "
-              f"{zmin:.2f} ({'all detected' if alld else 'NOT all detected'}) | {orig.z:.2f} | "
-              f"{row['wrong_max_z']:.2f}, {row['wrong_detected']} of {args.wrong_keys} |",
-              flush=True)
+        print(
+            f"| {path.name} | {mesh.n_vertices} | {row['mrms_pct']:.4f} | {base.z:.2f} | "
+            f"{zmin:.2f} ({'all detected' if alld else 'NOT all detected'}) | {orig.z:.2f} | "
+            f"{row['wrong_max_z']:.2f}, {row['wrong_detected']} of {args.wrong_keys} |",
+            flush=True,
+        )
     Path(args.out).write_text(json.dumps(rows, indent=1))
     return 0
 

@@ -23,8 +23,11 @@ MESHES = Path(__file__).resolve().parents[2] / "shared" / "meshes"
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", type=Path, help="also write the table to this Markdown file")
-    ap.add_argument("--smoke", action="store_true",
-                    help="a few seconds' check that the script runs: the bundled spot mesh")
+    ap.add_argument(
+        "--smoke",
+        action="store_true",
+        help="a few seconds' check that the script runs: the bundled spot mesh",
+    )
     args = ap.parse_args(argv)
     names = ["fish.off", "stanford-bunny.obj", "dilo.off", "horse.ply"]
     if args.smoke:
@@ -42,8 +45,9 @@ def main(argv=None) -> None:
             along = float(dc @ f0.axis)
             across = float(np.linalg.norm(dc - along * f0.axis))
             tilt = float(np.degrees(np.arccos(min(1.0, abs(float(f1.axis @ f0.axis))))))
-            lines.append(f"| {Path(name).name} | {frac:.0%} | {along:+.4f} | {across:.4f} | "
-                         f"{tilt:.2f} |")
+            lines.append(
+                f"| {Path(name).name} | {frac:.0%} | {along:+.4f} | {across:.4f} | {tilt:.2f} |"
+            )
             print(lines[-1])
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -92,9 +92,12 @@ def main() -> None:
     ap.add_argument("--meshes", default="fish.off,dilo.off,stanford-bunny.obj,horse.ply")
     ap.add_argument("--no-search", action="store_true")
     ap.add_argument("--out", type=Path, default=OUT)
-    ap.add_argument("--smoke", action="store_true",
-                    help="a few seconds' check that the script runs: the bundled spot mesh, "
-                         "unattacked and one 10 %% crop, without the crop search")
+    ap.add_argument(
+        "--smoke",
+        action="store_true",
+        help="a few seconds' check that the script runs: the bundled spot mesh, "
+        "unattacked and one 10 %% crop, without the crop search",
+    )
     args = ap.parse_args()
     if args.smoke and args.out == ap.get_default("out"):
         ap.error("--smoke needs --out (a scratch path, never the committed results)")

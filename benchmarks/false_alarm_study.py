@@ -53,8 +53,11 @@ def rates(p: np.ndarray) -> dict:
     out = {}
     for a in ALPHAS:
         k = int(np.count_nonzero(p <= a))
-        out[f"{a:g}"] = {"count": k, "rate": k / n if n else None,
-                         "binomial_se": math.sqrt(a * (1 - a) / n) if n else None}
+        out[f"{a:g}"] = {
+            "count": k,
+            "rate": k / n if n else None,
+            "binomial_se": math.sqrt(a * (1 - a) / n) if n else None,
+        }
     return out
 
 
@@ -78,8 +81,12 @@ def pooled(entries: list[dict], field: str) -> dict:
     for a in ALPHAS:
         k = sum(e[field][f"{a:g}"]["count"] for e in entries)
         se = math.sqrt(a * (1 - a) / n)
-        out[f"{a:g}"] = {"count": k, "rate": k / n, "binomial_se": se,
-                         "within_nominal_plus_se": k / n <= a + se}
+        out[f"{a:g}"] = {
+            "count": k,
+            "rate": k / n,
+            "binomial_se": se,
+            "within_nominal_plus_se": k / n <= a + se,
+        }
     return out
 
 
@@ -94,19 +101,26 @@ def table(result: dict) -> str:
             rows.append(
                 f"| {name} | {e['vertices']} | {cond.replace('_', ' ')} | {c['keys']} | "
                 f"{c['z_mean']:+.3f} | {c['z_sd']:.3f} | {c['z_max']:.2f} |"
-                + "".join(f" {c['p_value'][f'{a:g}']['count']} |" for a in ALPHAS))
+                + "".join(f" {c['p_value'][f'{a:g}']['count']} |" for a in ALPHAS)
+            )
     out = ["\n".join(rows), ""]
-    rows = ["| bound | trials | nominal | alarms | measured rate | nominal + 1 binomial se | "
-            "within |", "| --- | --- | --- | --- | --- | --- | --- |"]
-    for field, label in (("p_value", "p_value (Hoeffding/Pinelis, the decision)"),
-                         ("hoeffding", "Hoeffding exp(-z^2/2) alone"),
-                         ("gaussian_tail_not_a_bound", "Gaussian 1-Phi(z) (not a bound)")):
+    rows = [
+        "| bound | trials | nominal | alarms | measured rate | nominal + 1 binomial se | within |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for field, label in (
+        ("p_value", "p_value (Hoeffding/Pinelis, the decision)"),
+        ("hoeffding", "Hoeffding exp(-z^2/2) alone"),
+        ("gaussian_tail_not_a_bound", "Gaussian 1-Phi(z) (not a bound)"),
+    ):
         pooled_ = result["pooled"][field]
         for a in ALPHAS:
             r = pooled_[f"{a:g}"]
-            rows.append(f"| {label} | {pooled_['trials']} | {a:g} | {r['count']} | "
-                        f"{r['rate']:.2e} | {a + r['binomial_se']:.2e} | "
-                        f"{'yes' if r['within_nominal_plus_se'] else 'NO'} |")
+            rows.append(
+                f"| {label} | {pooled_['trials']} | {a:g} | {r['count']} | "
+                f"{r['rate']:.2e} | {a + r['binomial_se']:.2e} | "
+                f"{'yes' if r['within_nominal_plus_se'] else 'NO'} |"
+            )
     out.append("\n".join(rows))
     return "\n".join(out) + "\n"
 
@@ -119,17 +133,27 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--meshes", type=Path, default=ROOT.parent / "shared" / "meshes")
     ap.add_argument("--keys", type=int, default=10_000, help="random keys per mesh")
-    ap.add_argument("--big-vertices", type=int, default=30_000,
-                    help="meshes with more vertices use --big-keys keys")
+    ap.add_argument(
+        "--big-vertices",
+        type=int,
+        default=30_000,
+        help="meshes with more vertices use --big-keys keys",
+    )
     ap.add_argument("--big-keys", type=int, default=2_000)
     ap.add_argument("--only", nargs="*", help="mesh file names to include")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/false_alarm.json")
     ap.add_argument("--table", action="store_true", help="print the tables of --out and stop")
-    ap.add_argument("--merge", nargs="+", type=Path,
-                    help="merge the meshes of these result files into --out and stop")
-    ap.add_argument("--smoke", action="store_true",
-                    help="a few seconds' check that the script runs: the bundled spot mesh, "
-                         "20 keys")
+    ap.add_argument(
+        "--merge",
+        nargs="+",
+        type=Path,
+        help="merge the meshes of these result files into --out and stop",
+    )
+    ap.add_argument(
+        "--smoke",
+        action="store_true",
+        help="a few seconds' check that the script runs: the bundled spot mesh, 20 keys",
+    )
     args = ap.parse_args(argv)
     if args.smoke and args.out == ap.get_default("out"):
         ap.error("--smoke needs --out (a scratch path, never the committed results)")
@@ -142,10 +166,14 @@ def main(argv=None) -> int:
         for part in parts:
             result["meshes"].update(part["meshes"])
         result["meshes"] = dict(sorted(result["meshes"].items()))
-        entries = [e[c] for e in result["meshes"].values()
-                   for c in ("unwatermarked", "watermarked_other_key")]
-        result["pooled"] = {f: pooled(entries, f)
-                            for f in ("p_value", "hoeffding", "gaussian_tail_not_a_bound")}
+        entries = [
+            e[c]
+            for e in result["meshes"].values()
+            for c in ("unwatermarked", "watermarked_other_key")
+        ]
+        result["pooled"] = {
+            f: pooled(entries, f) for f in ("p_value", "hoeffding", "gaussian_tail_not_a_bound")
+        }
         args.out.write_text(json.dumps(result, indent=2) + "\n")
         print(table(result))
         return 0
@@ -154,22 +182,29 @@ def main(argv=None) -> int:
         return 0
 
     params = mm.Params()
-    files = sorted(p for p in args.meshes.iterdir()
-                   if p.suffix.lower() in (".obj", ".ply", ".off", ".stl", ".glb"))
+    files = sorted(
+        p
+        for p in args.meshes.iterdir()
+        if p.suffix.lower() in (".obj", ".ply", ".off", ".stl", ".glb")
+    )
     if args.only:
         files = [p for p in files if p.name in args.only]
     t0 = time.perf_counter()
-    all_iv = stack_intervals([KEY_BASE + i for i in range(max(args.keys, args.big_keys))],
-                             params)
+    all_iv = stack_intervals([KEY_BASE + i for i in range(max(args.keys, args.big_keys))], params)
     schedule_seconds = time.perf_counter() - t0
     print(f"schedules of {all_iv.starts.shape[0]} keys: {schedule_seconds:.1f} s", flush=True)
     result = {
         "description": "false-alarm rate of detect() against random int keys "
-                       "(Key.from_secret(KEY_BASE + i)); meshes unwatermarked and "
-                       "watermarked with MARK_KEY",
-        "params": repr(params), "key_base": KEY_BASE, "mark_key": MARK_KEY,
-        "alphas": list(ALPHAS), "jax": __import__("jax").__version__,
-        "machine": platform.machine(), "schedule_seconds": schedule_seconds, "meshes": {},
+        "(Key.from_secret(KEY_BASE + i)); meshes unwatermarked and "
+        "watermarked with MARK_KEY",
+        "params": repr(params),
+        "key_base": KEY_BASE,
+        "mark_key": MARK_KEY,
+        "alphas": list(ALPHAS),
+        "jax": __import__("jax").__version__,
+        "machine": platform.machine(),
+        "schedule_seconds": schedule_seconds,
+        "meshes": {},
     }
     for path in files:
         mesh = mm.load_mesh(path)
@@ -184,14 +219,21 @@ def main(argv=None) -> int:
             batch = mm.detect_many(an, iv, params)
             seconds = time.perf_counter() - t
             entry[name] = summarise(batch.z, batch.p_value, batch.n_intervals, seconds)
-            print(f"{path.name:<20} {name:<22} {k:6d} keys {seconds:7.1f} s  "
-                  f"z {np.mean(batch.z):+.2f} +- {np.std(batch.z):.2f} (max {np.max(batch.z):.2f})"
-                  f"  alarms@1e-2 {int(np.sum(batch.p_value <= 1e-2))}", flush=True)
+            print(
+                f"{path.name:<20} {name:<22} {k:6d} keys {seconds:7.1f} s  "
+                f"z {np.mean(batch.z):+.2f} +- {np.std(batch.z):.2f} (max {np.max(batch.z):.2f})"
+                f"  alarms@1e-2 {int(np.sum(batch.p_value <= 1e-2))}",
+                flush=True,
+            )
         result["meshes"][path.name] = entry
-        entries = [e[c] for e in result["meshes"].values()
-                   for c in ("unwatermarked", "watermarked_other_key")]
-        result["pooled"] = {f: pooled(entries, f)
-                            for f in ("p_value", "hoeffding", "gaussian_tail_not_a_bound")}
+        entries = [
+            e[c]
+            for e in result["meshes"].values()
+            for c in ("unwatermarked", "watermarked_other_key")
+        ]
+        result["pooled"] = {
+            f: pooled(entries, f) for f in ("p_value", "hoeffding", "gaussian_tail_not_a_bound")
+        }
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps(result, indent=2) + "\n")
     print(json.dumps(result["pooled"], indent=2))

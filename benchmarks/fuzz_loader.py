@@ -40,8 +40,21 @@ import meshmark_jax as mm  # noqa: E402
 from meshmark_jax.cli import main as cli_main  # noqa: E402
 
 SHARED = ROOT.parent / "shared" / "meshes"
-NUMBERS = [b"nan", b"inf", b"-inf", b"1e308", b"-1e308", b"1e-320", b"0", b"-0",
-           b"999999999999", b"4294967295", b"-1", b"1e30", b"3.4e38"]
+NUMBERS = [
+    b"nan",
+    b"inf",
+    b"-inf",
+    b"1e308",
+    b"-1e308",
+    b"1e-320",
+    b"0",
+    b"-0",
+    b"999999999999",
+    b"4294967295",
+    b"-1",
+    b"1e30",
+    b"3.4e38",
+]
 
 
 def seed_files(folder: Path) -> dict[str, bytes]:
@@ -57,12 +70,15 @@ def seed_files(folder: Path) -> dict[str, bytes]:
     v = sphere.vertices * [1.0, 0.6, 0.4] * (1 + 0.02 * rng.standard_normal((162, 1)))
     tm = trimesh.Trimesh(v, sphere.faces, process=False)
     tm.visual.vertex_colors = rng.integers(0, 256, (len(v), 4)).astype(np.uint8)
-    for name, kw in [("e_ascii.ply", dict(file_type="ply", encoding="ascii")),
-                     ("e_le.ply", dict(file_type="ply", encoding="binary")),
-                     ("e.off", dict(file_type="off")), ("e.obj", dict(file_type="obj")),
-                     ("e_bin.stl", dict(file_type="stl")),
-                     ("e_ascii.stl", dict(file_type="stl_ascii")),
-                     ("e.glb", dict(file_type="glb"))]:
+    for name, kw in [
+        ("e_ascii.ply", dict(file_type="ply", encoding="ascii")),
+        ("e_le.ply", dict(file_type="ply", encoding="binary")),
+        ("e.off", dict(file_type="off")),
+        ("e.obj", dict(file_type="obj")),
+        ("e_bin.stl", dict(file_type="stl")),
+        ("e_ascii.stl", dict(file_type="stl_ascii")),
+        ("e.glb", dict(file_type="glb")),
+    ]:
         data = tm.export(**kw)
         seeds[name] = data if isinstance(data, bytes) else data.encode()
     seeds["e_interleaved.obj"] = interleaved_obj(tm)
@@ -77,8 +93,11 @@ def seed_files(folder: Path) -> dict[str, bytes]:
         verts = np.frombuffer(le, vdt, 162, cut)
         fdt = np.dtype([("k", "u1"), ("i", "<i4", (3,))])
         faces = np.frombuffer(le, fdt, len(sphere.faces), cut + 162 * vdt.itemsize)
-        seeds["e_be.ply"] = (head + verts.astype(vdt.newbyteorder(">")).tobytes()
-                             + faces.astype(fdt.newbyteorder(">")).tobytes())
+        seeds["e_be.ply"] = (
+            head
+            + verts.astype(vdt.newbyteorder(">")).tobytes()
+            + faces.astype(fdt.newbyteorder(">")).tobytes()
+        )
     return seeds
 
 
@@ -95,8 +114,7 @@ def mutate(data: bytes, rng: random.Random) -> tuple[bytes, list[str]]:
     ops = []
     buf = bytearray(data)
     for _ in range(rng.randint(1, 3)):
-        op = rng.choice(["flip", "truncate", "insert", "duplicate", "shuffle", "number",
-                         "delete"])
+        op = rng.choice(["flip", "truncate", "insert", "duplicate", "shuffle", "number", "delete"])
         ops.append(op)
         if not buf:
             break
@@ -105,7 +123,7 @@ def mutate(data: bytes, rng: random.Random) -> tuple[bytes, list[str]]:
                 i = rng.randrange(len(buf))
                 buf[i] ^= 1 << rng.randrange(8)
         elif op == "truncate":
-            del buf[rng.randrange(len(buf)):]
+            del buf[rng.randrange(len(buf)) :]
         elif op == "insert":
             i = rng.randrange(len(buf) + 1)
             junk = bytes(rng.randrange(256) for _ in range(rng.randint(1, 64)))
@@ -116,7 +134,7 @@ def mutate(data: bytes, rng: random.Random) -> tuple[bytes, list[str]]:
             buf[j:j] = buf[i:j]
         elif op == "delete":
             i = rng.randrange(len(buf))
-            del buf[i:i + rng.randint(1, 4096)]
+            del buf[i : i + rng.randint(1, 4096)]
         elif op == "shuffle":
             lines = bytes(buf).split(b"\n")
             if len(lines) > 2:
@@ -163,13 +181,20 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seconds", type=float, default=120.0)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--cli-every", type=int, default=8,
-                    help="run the CLI on every n-th case (compiles per vertex count)")
+    ap.add_argument(
+        "--cli-every",
+        type=int,
+        default=8,
+        help="run the CLI on every n-th case (compiles per vertex count)",
+    )
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/fuzz_loader.json")
     ap.add_argument("--cases", type=int, help="stop after this many cases (default: no limit)")
-    ap.add_argument("--smoke", action="store_true",
-                    help="a few seconds' check that the script runs: 6 cases (the first one "
-                         "through the CLI's detect and embed)")
+    ap.add_argument(
+        "--smoke",
+        action="store_true",
+        help="a few seconds' check that the script runs: 6 cases (the first one "
+        "through the CLI's detect and embed)",
+    )
     args = ap.parse_args(argv)
     if args.smoke and args.out == ap.get_default("out"):
         ap.error("--smoke needs --out (a scratch path, never the committed results)")
@@ -203,13 +228,19 @@ def main(argv=None) -> int:
                 mesh = None
             except Exception as exc:  # noqa: BLE001
                 outcomes["load_crash"] += 1
-                crashes.append({**where, "stage": "load_mesh",
-                                "error": f"{type(exc).__name__}: {exc}"[:500],
-                                "traceback": traceback.format_exc()[-1500:]})
+                crashes.append(
+                    {
+                        **where,
+                        "stage": "load_mesh",
+                        "error": f"{type(exc).__name__}: {exc}"[:500],
+                        "traceback": traceback.format_exc()[-1500:],
+                    }
+                )
                 mesh = None
             if case % args.cli_every == 0:
                 rc, stdout, stderr, exc = run_cli(
-                    ["detect", path, "--key-file", key_file, "--json"])
+                    ["detect", path, "--key-file", key_file, "--json"]
+                )
                 problem = exc or cli_problem(rc, stderr)
                 outcomes[f"cli_detect_rc{rc}"] += 1
                 if problem:
@@ -218,8 +249,7 @@ def main(argv=None) -> int:
                     alarms.append(where)
                 if mesh is not None and case % (4 * args.cli_every) == 0:
                     out = tmp / f"marked{case}{Path(name).suffix}"
-                    rc, _, stderr, exc = run_cli(
-                        ["embed", path, out, "--key-file", key_file])
+                    rc, _, stderr, exc = run_cli(["embed", path, out, "--key-file", key_file])
                     problem = exc or cli_problem(rc, stderr)
                     outcomes[f"cli_embed_rc{rc}"] += 1
                     left = [p.name for p in tmp.iterdir() if p.name.endswith(".tmp")]
@@ -237,17 +267,24 @@ def main(argv=None) -> int:
             case += 1
         seconds = time.perf_counter() - start
     result = {
-        "seconds": seconds, "cases": case, "crashes": len(crashes),
-        "false_alarms_on_unmarked_seeds": len(alarms), "outcomes": dict(sorted(outcomes.items())),
+        "seconds": seconds,
+        "cases": case,
+        "crashes": len(crashes),
+        "false_alarms_on_unmarked_seeds": len(alarms),
+        "outcomes": dict(sorted(outcomes.items())),
         "cases_per_seed_file": dict(sorted(per_seed.items())),
-        "slowest_case_seconds": slowest[0], "slowest_case": slowest[1],
-        "crash_details": crashes[:50], "false_alarm_details": alarms[:50],
+        "slowest_case_seconds": slowest[0],
+        "slowest_case": slowest[1],
+        "crash_details": crashes[:50],
+        "false_alarm_details": alarms[:50],
         "rng_seed": args.seed,
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2) + "\n")
-    print(f"{case} cases in {seconds:.0f} s: {len(crashes)} crashes, {len(alarms)} false "
-          f"alarms; outcomes {dict(outcomes)}")
+    print(
+        f"{case} cases in {seconds:.0f} s: {len(crashes)} crashes, {len(alarms)} false "
+        f"alarms; outcomes {dict(outcomes)}"
+    )
     for c in crashes[:10]:
         print(" ", c["stage"], c["seed_file"], c["mutations"], c["error"][:200])
     return 1 if crashes or alarms else 0

@@ -52,128 +52,296 @@ LAYOUT = ("tests/test_layout.py",)
 
 MUTATIONS = [
     # statistics.py: the usable rule and eqs 6-7, 9-10
-    _m("usable: one value a side", "core/statistics.py",
-       [("(n_neg >= 2) & (n_pos >= 2)", "(n_neg >= 1) & (n_pos >= 1)")], STATS,
-       "usable_rule asks one value on each side instead of two"),
-    _m("usable: count > min_vertices", "core/statistics.py",
-       [("(count >= min_vertices)", "(count > min_vertices)")], STATS,
-       "an interval of exactly min_vertices vertices is dropped"),
-    _m("usable: labels ignored", "core/statistics.py",
-       [("(labels != 0) & (count", "(labels == labels) & (count")], STATS,
-       "padding intervals (label 0) take part"),
-    _m("sigma: n instead of n - 1 (eqs 6-7)", "core/statistics.py",
-       [("jnp.maximum(n - 1.0, 1.0)", "jnp.maximum(n, 1.0)")], STATS,
-       "biased variance in sigma_l and sigma_r"),
-    _m("sigma: same shared formula, soft detector", "core/statistics.py",
-       [("jnp.maximum(n - 1.0, 1.0)", "jnp.maximum(n, 1.0)")],
-       ("tests/test_soft.py", "-k", "reference"),
-       "the one sigma formula, seen from the soft detector's reference test"),
-    _m("sigma_l from the positive side", "core/statistics.py",
-       [("sigma_estimate(seg(jnp.where(neg, d * d, 0.0)), n_neg)",
-         "sigma_estimate(seg(jnp.where(pos, d * d, 0.0)), n_pos)")], STATS,
-       "eq 6 computed on the positive residuals"),
-    _m("tails: sigmas crossed (eqs 9-10)", "core/statistics.py",
-       [("return d > b * sigma_l, d < -(b * sigma_r)",
-         "return d > b * sigma_r, d < -(b * sigma_l)")],
-       STATS, "I_r measured against sigma_r and I_l against sigma_l"),
-    _m("n_neg and n_pos swapped in the result", "core/statistics.py",
-       [("return IntervalStats(count, n_neg, n_pos,", "return IntervalStats(count, n_pos, n_neg,")],
-       STATS, "the count fields the old test never compared"),
+    _m(
+        "usable: one value a side",
+        "core/statistics.py",
+        [("(n_neg >= 2) & (n_pos >= 2)", "(n_neg >= 1) & (n_pos >= 1)")],
+        STATS,
+        "usable_rule asks one value on each side instead of two",
+    ),
+    _m(
+        "usable: count > min_vertices",
+        "core/statistics.py",
+        [("(count >= min_vertices)", "(count > min_vertices)")],
+        STATS,
+        "an interval of exactly min_vertices vertices is dropped",
+    ),
+    _m(
+        "usable: labels ignored",
+        "core/statistics.py",
+        [("(labels != 0) & (count", "(labels == labels) & (count")],
+        STATS,
+        "padding intervals (label 0) take part",
+    ),
+    _m(
+        "sigma: n instead of n - 1 (eqs 6-7)",
+        "core/statistics.py",
+        [("jnp.maximum(n - 1.0, 1.0)", "jnp.maximum(n, 1.0)")],
+        STATS,
+        "biased variance in sigma_l and sigma_r",
+    ),
+    _m(
+        "sigma: same shared formula, soft detector",
+        "core/statistics.py",
+        [("jnp.maximum(n - 1.0, 1.0)", "jnp.maximum(n, 1.0)")],
+        ("tests/test_soft.py", "-k", "reference"),
+        "the one sigma formula, seen from the soft detector's reference test",
+    ),
+    _m(
+        "sigma_l from the positive side",
+        "core/statistics.py",
+        [
+            (
+                "sigma_estimate(seg(jnp.where(neg, d * d, 0.0)), n_neg)",
+                "sigma_estimate(seg(jnp.where(pos, d * d, 0.0)), n_pos)",
+            )
+        ],
+        STATS,
+        "eq 6 computed on the positive residuals",
+    ),
+    _m(
+        "tails: sigmas crossed (eqs 9-10)",
+        "core/statistics.py",
+        [
+            (
+                "return d > b * sigma_l, d < -(b * sigma_r)",
+                "return d > b * sigma_r, d < -(b * sigma_l)",
+            )
+        ],
+        STATS,
+        "I_r measured against sigma_r and I_l against sigma_l",
+    ),
+    _m(
+        "n_neg and n_pos swapped in the result",
+        "core/statistics.py",
+        [
+            (
+                "return IntervalStats(count, n_neg, n_pos,",
+                "return IntervalStats(count, n_pos, n_neg,",
+            )
+        ],
+        STATS,
+        "the count fields the old test never compared",
+    ),
     # score.py: D_w, its null, z (eqs 14-15)
-    _m("D_w: labels read the other tail (eq 14)", "core/score.py",
-       [("jnp.where(labels == 1, p_r, p_l)", "jnp.where(labels == 1, p_l, p_r)")], STATS,
-       "a +1 interval scores its left tail"),
-    _m("null mean: right tail twice", "core/score.py",
-       [("0.5 * (p_r + p_l)) / mm", "0.5 * (p_r + p_r)) / mm")], STATS,
-       "the conditional null mean ignores the left tail"),
-    _m("null sd: sum for difference", "core/score.py",
-       [("half = 0.5 * (p_r - p_l)", "half = 0.5 * (p_r + p_l)")], STATS,
-       "the null variance from (p_r + p_l) / 2"),
-    _m("z: sign flipped", "core/score.py",
-       [("(null_mean - ratio) / jnp.where(ok, null_sd, 1.0)",
-         "(ratio - null_mean) / jnp.where(ok, null_sd, 1.0)")], STATS,
-       "z measured the wrong way round (hard path)"),
+    _m(
+        "D_w: labels read the other tail (eq 14)",
+        "core/score.py",
+        [("jnp.where(labels == 1, p_r, p_l)", "jnp.where(labels == 1, p_l, p_r)")],
+        STATS,
+        "a +1 interval scores its left tail",
+    ),
+    _m(
+        "null mean: right tail twice",
+        "core/score.py",
+        [("0.5 * (p_r + p_l)) / mm", "0.5 * (p_r + p_r)) / mm")],
+        STATS,
+        "the conditional null mean ignores the left tail",
+    ),
+    _m(
+        "null sd: sum for difference",
+        "core/score.py",
+        [("half = 0.5 * (p_r - p_l)", "half = 0.5 * (p_r + p_l)")],
+        STATS,
+        "the null variance from (p_r + p_l) / 2",
+    ),
+    _m(
+        "z: sign flipped",
+        "core/score.py",
+        [
+            (
+                "(null_mean - ratio) / jnp.where(ok, null_sd, 1.0)",
+                "(ratio - null_mean) / jnp.where(ok, null_sd, 1.0)",
+            )
+        ],
+        STATS,
+        "z measured the wrong way round (hard path)",
+    ),
     # rule.py: eq 5
-    _m("rule: offsets all zero", "embedding/rule.py",
-       [("return jnp.where(g2, -target * thr_l - d, delta)", "return jnp.zeros_like(d)")],
-       ("tests/test_embed.py", "-k", "eq5"), "rule_offsets moves nothing"),
-    _m("rule: wrong side moved", "embedding/rule.py",
-       [("g1 = usable & (labels > 0)", "g1 = usable & (labels < 0)"),
-        ("g2 = usable & (labels < 0)", "g2 = usable & (labels > 0)")],
-       ("tests/test_embed.py", "-k", "eq5"), "G1 acts on -1 intervals and G2 on +1"),
-    _m("rule: lands with the other sigma", "embedding/rule.py",
-       [("jnp.where(g1, target * thr_r - d, 0.0)", "jnp.where(g1, target * thr_l - d, 0.0)")],
-       ("tests/test_embed.py", "-k", "eq5"), "G1's target is target * b * sigma_r"),
+    _m(
+        "rule: offsets all zero",
+        "embedding/rule.py",
+        [("return jnp.where(g2, -target * thr_l - d, delta)", "return jnp.zeros_like(d)")],
+        ("tests/test_embed.py", "-k", "eq5"),
+        "rule_offsets moves nothing",
+    ),
+    _m(
+        "rule: wrong side moved",
+        "embedding/rule.py",
+        [
+            ("g1 = usable & (labels > 0)", "g1 = usable & (labels < 0)"),
+            ("g2 = usable & (labels < 0)", "g2 = usable & (labels > 0)"),
+        ],
+        ("tests/test_embed.py", "-k", "eq5"),
+        "G1 acts on -1 intervals and G2 on +1",
+    ),
+    _m(
+        "rule: lands with the other sigma",
+        "embedding/rule.py",
+        [("jnp.where(g1, target * thr_r - d, 0.0)", "jnp.where(g1, target * thr_l - d, 0.0)")],
+        ("tests/test_embed.py", "-k", "eq5"),
+        "G1's target is target * b * sigma_r",
+    ),
     # the two many-key detector paths
-    _m("sorted path: n_neg and n_pos swapped", "detection/batched.py",
-       [("n_neg, n_pos = rows[..., 0], rows[..., 1]", "n_neg, n_pos = rows[..., 1], rows[..., 0]")],
-       SORTED, "the sorted statistics mix up the sides"),
-    _m("sorted path: last chunk misaligned", "detection/batched.py",
-       [("[np.asarray(a)[:keep] for a in out]", "[np.asarray(a)[-keep:] for a in out]")],
-       SORTED, "a padded last chunk returns the padding keys' rows"),
-    _m("vmap path: keys reversed", "detection/detect.py",
-       [("jax.lax.map(one, intervals, batch_size=chunk)",
-         "jax.lax.map(one, jax.tree_util.tree_map(lambda a: a[::-1], intervals), "
-         "batch_size=chunk)")], VMAP, "the vmap path answers keys in the wrong order"),
-    _m("vmap path: padded keys kept", "detection/detect.py",
-       [("lambda a: np.asarray(a)[:k], out", "lambda a: np.asarray(a)[-k:], out")], VMAP,
-       "the vmap path drops real keys for padding copies"),
+    _m(
+        "sorted path: n_neg and n_pos swapped",
+        "detection/batched.py",
+        [
+            (
+                "n_neg, n_pos = rows[..., 0], rows[..., 1]",
+                "n_neg, n_pos = rows[..., 1], rows[..., 0]",
+            )
+        ],
+        SORTED,
+        "the sorted statistics mix up the sides",
+    ),
+    _m(
+        "sorted path: last chunk misaligned",
+        "detection/batched.py",
+        [("[np.asarray(a)[:keep] for a in out]", "[np.asarray(a)[-keep:] for a in out]")],
+        SORTED,
+        "a padded last chunk returns the padding keys' rows",
+    ),
+    _m(
+        "vmap path: keys reversed",
+        "detection/detect.py",
+        [
+            (
+                "jax.lax.map(one, intervals, batch_size=chunk)",
+                "jax.lax.map(one, jax.tree_util.tree_map(lambda a: a[::-1], intervals), "
+                "batch_size=chunk)",
+            )
+        ],
+        VMAP,
+        "the vmap path answers keys in the wrong order",
+    ),
+    _m(
+        "vmap path: padded keys kept",
+        "detection/detect.py",
+        [("lambda a: np.asarray(a)[:k], out", "lambda a: np.asarray(a)[-k:], out")],
+        VMAP,
+        "the vmap path drops real keys for padding copies",
+    ),
     # optimiser
-    _m("optimizer= ignored", "embedding/optimize.py",
-       [("optimizer = config.optimizer or _default_optimizer()",
-         "optimizer = _default_optimizer()")],
-       ("tests/test_optimize.py", "-k", "user_optimizer"), "the user's optax optimiser unused"),
+    _m(
+        "optimizer= ignored",
+        "embedding/optimize.py",
+        [
+            (
+                "optimizer = config.optimizer or _default_optimizer()",
+                "optimizer = _default_optimizer()",
+            )
+        ],
+        ("tests/test_optimize.py", "-k", "user_optimizer"),
+        "the user's optax optimiser unused",
+    ),
     # padding rule
-    _m("padding: two buckets per octave", "core/padding.py",
-       [("k = n.bit_length() - 3", "k = n.bit_length() - 2")],
-       ("tests/test_batched.py", "-k", "padding_rule"), "coarser buckets (up to 50 % padding)"),
-    _m("padding: rounds down", "core/padding.py",
-       [("return -(-n // quantum) * quantum", "return (n // quantum) * quantum")],
-       ("tests/test_batched.py", "-k", "padding_rule"), "a bucket smaller than the length"),
+    _m(
+        "padding: two buckets per octave",
+        "core/padding.py",
+        [("k = n.bit_length() - 3", "k = n.bit_length() - 2")],
+        ("tests/test_batched.py", "-k", "padding_rule"),
+        "coarser buckets (up to 50 % padding)",
+    ),
+    _m(
+        "padding: rounds down",
+        "core/padding.py",
+        [("return -(-n // quantum) * quantum", "return (n // quantum) * quantum")],
+        ("tests/test_batched.py", "-k", "padding_rule"),
+        "a bucket smaller than the length",
+    ),
     # OBJ relative indices
-    _m("OBJ: relative index from the v count for every kind", "io/obj.py",
-       [("index = seen[slot] + int(part) + 1", "index = seen[0] + int(part) + 1")],
-       ("tests/test_io_obj.py",), "vt/vn relative indices counted against v rows"),
-    _m("OBJ: relative index off by one", "io/obj.py",
-       [("index = seen[slot] + int(part) + 1", "index = seen[slot] + int(part)")],
-       ("tests/test_io_obj.py",), "-1 points at the row before the last"),
-    _m("OBJ: relative indices left to trimesh", "io/obj.py",
-       [("if _RELATIVE.search(raw):", "if False:")],
-       ("tests/test_io_obj.py",), "the fix switched off"),
+    _m(
+        "OBJ: relative index from the v count for every kind",
+        "io/obj.py",
+        [("index = seen[slot] + int(part) + 1", "index = seen[0] + int(part) + 1")],
+        ("tests/test_io_obj.py",),
+        "vt/vn relative indices counted against v rows",
+    ),
+    _m(
+        "OBJ: relative index off by one",
+        "io/obj.py",
+        [("index = seen[slot] + int(part) + 1", "index = seen[slot] + int(part)")],
+        ("tests/test_io_obj.py",),
+        "-1 points at the row before the last",
+    ),
+    _m(
+        "OBJ: relative indices left to trimesh",
+        "io/obj.py",
+        [("if _RELATIVE.search(raw):", "if False:")],
+        ("tests/test_io_obj.py",),
+        "the fix switched off",
+    ),
     # write read-back verification
-    _m("write: coordinates not compared", "io/write.py",
-       [("if not err <= tol:", "if False:")],
-       ("tests/test_io_formats.py", "-k", "read_back"),
-       "a file that reads back elsewhere is kept"),
-    _m("write: face count not compared", "io/write.py",
-       [("if got.shape != want.shape:", "if False:")],
-       ("tests/test_io_formats.py", "-k", "read_back"),
-       "a file that lost faces is kept (the corner comparison then fails on shapes)"),
+    _m(
+        "write: coordinates not compared",
+        "io/write.py",
+        [("if not err <= tol:", "if False:")],
+        ("tests/test_io_formats.py", "-k", "read_back"),
+        "a file that reads back elsewhere is kept",
+    ),
+    _m(
+        "write: face count not compared",
+        "io/write.py",
+        [("if got.shape != want.shape:", "if False:")],
+        ("tests/test_io_formats.py", "-k", "read_back"),
+        "a file that lost faces is kept (the corner comparison then fails on shapes)",
+    ),
     # layout
-    _m("layout: an import circle (lazy)", "core/score.py",
-       [("    return float(z_from_p(alpha))\n",
-         "    from ..detection.detect import detect  # noqa: F401\n\n"
-         "    return float(z_from_p(alpha))\n")],
-       LAYOUT,
-       "score imports detect inside a function: score -> detect -> score"),
-    _m("layout: detection path imports the metrics", "core/analysis.py",
-       [("from __future__ import annotations\n",
-         "from __future__ import annotations\n\nfrom .. import metrics  # noqa: F401\n")],
-       LAYOUT, "analysis (detection path) reaches the distortion metrics"),
-    _m("layout: a file over 400 lines", "core/padding.py",
-       [('STEPS = (4, 5, 6, 7)\n', 'STEPS = (4, 5, 6, 7)\n' + "\n" * 400)], LAYOUT,
-       "padding.py grows past the limit"),
-    _m("layout: a function over 60 lines", "core/padding.py",
-       [("    quantum = 1 << k\n", "    quantum = 1 << k\n" + "    quantum = quantum\n" * 60)],
-       LAYOUT, "padded_size grows past the limit"),
+    _m(
+        "layout: an import circle (lazy)",
+        "core/score.py",
+        [
+            (
+                "    return float(z_from_p(alpha))\n",
+                "    from ..detection.detect import detect  # noqa: F401\n\n"
+                "    return float(z_from_p(alpha))\n",
+            )
+        ],
+        LAYOUT,
+        "score imports detect inside a function: score -> detect -> score",
+    ),
+    _m(
+        "layout: detection path imports the metrics",
+        "core/analysis.py",
+        [
+            (
+                "from __future__ import annotations\n",
+                "from __future__ import annotations\n\nfrom .. import metrics  # noqa: F401\n",
+            )
+        ],
+        LAYOUT,
+        "analysis (detection path) reaches the distortion metrics",
+    ),
+    _m(
+        "layout: a file over 400 lines",
+        "core/padding.py",
+        [("STEPS = (4, 5, 6, 7)\n", "STEPS = (4, 5, 6, 7)\n" + "\n" * 400)],
+        LAYOUT,
+        "padding.py grows past the limit",
+    ),
+    _m(
+        "layout: a function over 60 lines",
+        "core/padding.py",
+        [("    quantum = 1 << k\n", "    quantum = 1 << k\n" + "    quantum = quantum\n" * 60)],
+        LAYOUT,
+        "padded_size grows past the limit",
+    ),
     # metrics
-    _m("MRMS: min of the two sides", "metrics/distortion.py",
-       [("max(_rms(sd.a_to_b), _rms(sd.b_to_a))", "min(_rms(sd.a_to_b), _rms(sd.b_to_a))")],
-       ("tests/test_metrics.py", "-k", "mrms"), "MRMS takes the smaller one-sided RMS"),
-    _m("distortion_report: sampled vertices unweighted", "metrics/distortion.py",
-       [("weight = n_used / keep", "weight = 1.0")],
-       ("tests/test_metrics.py", "-k", "max_vertices"),
-       "beyond max_vertices the MRMS estimate is biased to the area samples"),
+    _m(
+        "MRMS: min of the two sides",
+        "metrics/distortion.py",
+        [("max(_rms(sd.a_to_b), _rms(sd.b_to_a))", "min(_rms(sd.a_to_b), _rms(sd.b_to_a))")],
+        ("tests/test_metrics.py", "-k", "mrms"),
+        "MRMS takes the smaller one-sided RMS",
+    ),
+    _m(
+        "distortion_report: sampled vertices unweighted",
+        "metrics/report.py",
+        [("weight = n_used / keep", "weight = 1.0")],
+        ("tests/test_metrics.py", "-k", "max_vertices"),
+        "beyond max_vertices the MRMS estimate is biased to the area samples",
+    ),
 ]
 
 
@@ -230,10 +398,13 @@ def main() -> int:
     ap.add_argument("--list", action="store_true", help="list the mutations and exit")
     ap.add_argument("--timeout", type=float, default=900, help="seconds per pytest run")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/mutation.json")
-    ap.add_argument("--smoke", action="store_true",
-                    help="a quick check that the script runs: check that every substitution "
-                         "still applies to the package and that every named test file exists, "
-                         "write them to --out, run no tests")
+    ap.add_argument(
+        "--smoke",
+        action="store_true",
+        help="a quick check that the script runs: check that every substitution "
+        "still applies to the package and that every named test file exists, "
+        "write them to --out, run no tests",
+    )
     args = ap.parse_args()
     if args.smoke and args.out == ap.get_default("out"):
         ap.error("--smoke needs --out (a scratch path, never the committed results)")
@@ -248,8 +419,12 @@ def main() -> int:
         missing = sorted({t for m in chosen for t in m.tests
                           if t.endswith(".py") and not (ROOT / t).exists()})  # fmt: skip
         args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps({"mutations": [m.name for m in chosen],
-                                        "missing_test_files": missing}, indent=2) + "\n")
+        args.out.write_text(
+            json.dumps(
+                {"mutations": [m.name for m in chosen], "missing_test_files": missing}, indent=2
+            )
+            + "\n"
+        )
         print(f"{len(chosen)} mutations apply; missing test files: {missing or 'none'}")
         return 1 if missing else 0
     rows, t_all = [], time.perf_counter()
@@ -287,11 +462,15 @@ def main() -> int:
     print("\n| mutation | file | tests | failed | first failing test |\n|---|---|---|---|---|")
     for r in rows:
         failed = "yes" if r["verdict"] == "caught" else f"**no** ({r['verdict']})"
-        print(f"| {r['mutation']} | {r['file']} | `{r['tests']}` | {failed} | "
-              f"`{r['first_failure']}` |")
+        print(
+            f"| {r['mutation']} | {r['file']} | `{r['tests']}` | {failed} | "
+            f"`{r['first_failure']}` |"
+        )
     survivors = [r for r in rows if r["verdict"] != "caught"]
-    print(f"\n{len(rows) - len(survivors)} of {len(rows)} caught in {record['seconds']:.0f} s "
-          f"(load {load[0]:.1f})")
+    print(
+        f"\n{len(rows) - len(survivors)} of {len(rows)} caught in {record['seconds']:.0f} s "
+        f"(load {load[0]:.1f})"
+    )
     return 1 if survivors else 0
 
 

@@ -43,9 +43,12 @@ def main(argv=None) -> int:
     ap.add_argument("--method", default="rule", choices=["rule", "optimized"])
     ap.add_argument("--max-mrms", type=float, default=0.01)
     ap.add_argument("--out", type=Path, help="also write the figures to this JSON file")
-    ap.add_argument("--smoke", action="store_true",
-                    help="a few seconds' check that the script runs: the bundled spot mesh "
-                         "(MESH is ignored), the rule, attacks none and quadric 50")
+    ap.add_argument(
+        "--smoke",
+        action="store_true",
+        help="a few seconds' check that the script runs: the bundled spot mesh "
+        "(MESH is ignored), the rule, attacks none and quadric 50",
+    )
     args = ap.parse_args(argv)
     attack_set = ATTACKS
     if args.smoke:
@@ -72,9 +75,19 @@ def main(argv=None) -> int:
         print(f"  {name:12s} z = {zs[name]:6.2f}", flush=True)
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps({"mesh": args.mesh, "method": args.method,
-                                        "embed_s": seconds, "mrms_pct": mrms, "z": zs},
-                                       indent=1) + "\n")
+        args.out.write_text(
+            json.dumps(
+                {
+                    "mesh": args.mesh,
+                    "method": args.method,
+                    "embed_s": seconds,
+                    "mrms_pct": mrms,
+                    "z": zs,
+                },
+                indent=1,
+            )
+            + "\n"
+        )
     return 0
 
 

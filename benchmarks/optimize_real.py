@@ -48,8 +48,9 @@ except ImportError:
     from meshmark_jax.evaluation import gaussian_fit_metrics  # noqa: E402
 
 # MESHMARK_MESHES: the folder of test meshes (default: ../shared/meshes beside the checkout)
-MESHES = Path(os.environ.get("MESHMARK_MESHES",
-                             Path(__file__).resolve().parents[2] / "shared" / "meshes"))
+MESHES = Path(
+    os.environ.get("MESHMARK_MESHES", Path(__file__).resolve().parents[2] / "shared" / "meshes")
+)
 ATTACKS = [
     ("none", None),
     ("quadric 50", partial(attacks.simplify, ratio=0.5)),
@@ -177,16 +178,25 @@ def main(argv=None) -> int:
     ap.add_argument("--max-mrms", type=float, default=0.01)
     ap.add_argument("--methods", default="rule,rule@budget,optimized")
     ap.add_argument("--old-tree", type=Path, default=Path("/tmp/meshmark-old"))
-    ap.add_argument("--out", type=Path,
-                    default=Path(__file__).parent / "results" / "optimize_real.json")
+    ap.add_argument(
+        "--out", type=Path, default=Path(__file__).parent / "results" / "optimize_real.json"
+    )
     ap.add_argument("--report", action="store_true", help="print the tables from --out")
     ap.add_argument("--save-marks", type=Path, help="folder for the marked vertices (.npy)")
-    ap.add_argument("--false-alarm", type=int, default=0, metavar="N",
-                    help="with --save-marks: N wrong keys on each saved optimised mark")
-    ap.add_argument("--smoke", action="store_true",
-                    help="a quick check that the script runs: the bundled spot mesh, one key, "
-                         "4 wrong keys, attacks none and quadric 50, the optimiser (if in "
-                         "--methods) for 2 steps")
+    ap.add_argument(
+        "--false-alarm",
+        type=int,
+        default=0,
+        metavar="N",
+        help="with --save-marks: N wrong keys on each saved optimised mark",
+    )
+    ap.add_argument(
+        "--smoke",
+        action="store_true",
+        help="a quick check that the script runs: the bundled spot mesh, one key, "
+        "4 wrong keys, attacks none and quadric 50, the optimiser (if in "
+        "--methods) for 2 steps",
+    )
     args = ap.parse_args(argv)
     if args.smoke and args.out == ap.get_default("out"):
         ap.error("--smoke needs --out (a scratch path, never the committed results)")

@@ -46,16 +46,30 @@ def main(argv=None) -> int:
     ap.add_argument("--meshes", default="fish,stanford-bunny,dilo")
     ap.add_argument("--max-mrms", type=float, default=0.01)
     ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--only-50", action="store_true",
-                    help="attacks: none, quadric 50 %% and VTK 50 %% only (for more keys)")
+    ap.add_argument(
+        "--only-50",
+        action="store_true",
+        help="attacks: none, quadric 50 %% and VTK 50 %% only (for more keys)",
+    )
     ap.add_argument("--operator", default="umbrella", choices=OPERATORS)
-    ap.add_argument("--radius", type=float, default=mm.Params().radius,
-                    help="ball radius, a fraction of sqrt(surface area)")
-    ap.add_argument("--out", type=Path, default=Path(__file__).parent / "results",
-                    help="the folder that gets the experiment-optimized-* folders")
-    ap.add_argument("--smoke", action="store_true",
-                    help="a quick check that the script runs: the bundled spot mesh, 2 keys, "
-                         "one worker, attacks none and quadric 50, the optimiser for 2 steps")
+    ap.add_argument(
+        "--radius",
+        type=float,
+        default=mm.Params().radius,
+        help="ball radius, a fraction of sqrt(surface area)",
+    )
+    ap.add_argument(
+        "--out",
+        type=Path,
+        default=Path(__file__).parent / "results",
+        help="the folder that gets the experiment-optimized-* folders",
+    )
+    ap.add_argument(
+        "--smoke",
+        action="store_true",
+        help="a quick check that the script runs: the bundled spot mesh, 2 keys, "
+        "one worker, attacks none and quadric 50, the optimiser for 2 steps",
+    )
     args = ap.parse_args(argv)
     if args.smoke and args.out == ap.get_default("out"):
         ap.error("--smoke needs --out (a scratch path, never the committed results)")
@@ -81,9 +95,11 @@ def main(argv=None) -> int:
         )  # fmt: skip
         out = args.out / f"experiment-optimized{tag}-{name}"
         res.write(out)
-        print(f"== {name}: optimized, max_mrms {args.max_mrms}, operator {params.operator}"
-              f"{f' radius {params.radius:g}' if params.operator == 'ball' else ''}, "
-              f"{args.keys} keys -> {out.name}")
+        print(
+            f"== {name}: optimized, max_mrms {args.max_mrms}, operator {params.operator}"
+            f"{f' radius {params.radius:g}' if params.operator == 'ball' else ''}, "
+            f"{args.keys} keys -> {out.name}"
+        )
         print(res.table(), flush=True)
     return 0
 

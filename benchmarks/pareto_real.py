@@ -31,8 +31,9 @@ from meshmark_jax.embedding.optimize import OptimizeConfig, optimize  # noqa: E4
 from meshmark_jax.metrics import distortion as metrics  # noqa: E402
 
 # MESHMARK_MESHES: the folder of test meshes (default: ../shared/meshes beside the checkout)
-MESHES = Path(os.environ.get("MESHMARK_MESHES",
-                             Path(__file__).resolve().parents[2] / "shared" / "meshes"))
+MESHES = Path(
+    os.environ.get("MESHMARK_MESHES", Path(__file__).resolve().parents[2] / "shared" / "meshes")
+)
 OUT_JSON = ROOT / "benchmarks" / "results" / "pareto_real.json"
 OUT_PNG = ROOT / "docs" / "pareto_real.png"
 RULE = [(0.9, 1.5), (0.8, 2.0), (0.6, 3.0), (0.5, math.inf), (0.2, math.inf)]
@@ -147,9 +148,12 @@ def main(argv=None) -> int:
     ap.add_argument("--methods", default="rule,old robust,optimized")
     ap.add_argument("--out", type=Path, default=OUT_JSON, help="the JSON file (resumable)")
     ap.add_argument("--png", type=Path, default=OUT_PNG)
-    ap.add_argument("--smoke", action="store_true",
-                    help="a few seconds' check that the script runs: the bundled spot mesh, one "
-                         "strength of the rule; the figure beside --out")
+    ap.add_argument(
+        "--smoke",
+        action="store_true",
+        help="a few seconds' check that the script runs: the bundled spot mesh, one "
+        "strength of the rule; the figure beside --out",
+    )
     args = ap.parse_args(argv)
     if args.smoke and args.out == ap.get_default("out"):
         ap.error("--smoke needs --out (a scratch path, never the committed results)")

@@ -45,7 +45,7 @@ from meshmark_jax.core.keys import Key, labelled_intervals
 from meshmark_jax.core.mesh import vertex_areas
 from meshmark_jax.core.operator import build_neighbourhood, residual
 from meshmark_jax.embedding.attack_maps import correspondence
-from meshmark_jax.metrics.distortion import distortion_report
+from meshmark_jax.metrics.report import distortion_report
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared" / "meshes"
@@ -157,8 +157,10 @@ def decompose(marked, attacked, params, intervals) -> dict:
     from scipy.spatial import cKDTree
 
     near = cKDTree(marked.vertices).query(attacked.vertices)[1]
-    out = {"marked": base,
-           "nn": interval_terms(theta_w[near], d_w[near], valid_w[near], intervals, params)}
+    out = {
+        "marked": base,
+        "nn": interval_terms(theta_w[near], d_w[near], valid_w[near], intervals, params),
+    }
     tri, bary, _ = correspondence(attacked.vertices, marked)
     d_bary = np.sum(bary * d_w[marked.faces[tri]], axis=1)
     out["bary"] = interval_terms(theta_af, d_bary, np.ones(len(d_bary), bool), intervals,
@@ -195,8 +197,12 @@ def load(name: str):
 def embed_timed(mesh, params, method: str) -> tuple[object, dict]:
     marked, seconds = timed(lambda: mm.embed(mesh, KEY, params, method=method, check=False))
     report = distortion_report(mesh, marked)
-    return marked, {"method": method, "embed_s": round(seconds, 1),
-                    "mrms_pct": report["mrms_pct"], "hausdorff_pct": report["hausdorff_pct"]}
+    return marked, {
+        "method": method,
+        "embed_s": round(seconds, 1),
+        "mrms_pct": report["mrms_pct"],
+        "hausdorff_pct": report["hausdorff_pct"],
+    }
 
 
 def detect_row(mesh, params, wrong: bool = True) -> dict:
@@ -222,8 +228,15 @@ def part_table(names, methods, sdf) -> list[dict]:
             for attack, fn in attacks:
                 out, seconds = timed(fn, marked)
                 row[attack] = {**detect_row(out, params), "attack_s": round(seconds, 1)}
-                print(name, method, attack, f"z={row[attack]['z']:.2f}",
-                      f"wrong max {row[attack]['wrong_z_max']:.2f}", f"{seconds:.1f}s", flush=True)
+                print(
+                    name,
+                    method,
+                    attack,
+                    f"z={row[attack]['z']:.2f}",
+                    f"wrong max {row[attack]['wrong_z_max']:.2f}",
+                    f"{seconds:.1f}s",
+                    flush=True,
+                )
             rows.append(row)
     return rows
 
@@ -280,8 +293,17 @@ def part_diagnose(names, configs, sdf) -> list[dict]:
                 parts["detect_off_z"] = mm.detect(out, KEY, params, search="off").z
                 parts["attack_s"] = round(seconds, 1)
                 row[attack] = parts
-                print(name, config, attack, {k: round(v["z"], 2) for k, v in parts.items()
-                                             if isinstance(v, dict) and "z" in v}, flush=True)
+                print(
+                    name,
+                    config,
+                    attack,
+                    {
+                        k: round(v["z"], 2)
+                        for k, v in parts.items()
+                        if isinstance(v, dict) and "z" in v
+                    },
+                    flush=True,
+                )
             rows.append(row)
     return rows
 
@@ -322,8 +344,10 @@ def report(paths) -> str:
                 f"{c}: detect / " + " / ".join(WAYS) for c in cols) + " |")  # fmt: skip
             lines.append("|---" * (4 + len(cols)) + "|")
             for r in rows:
-                cells = [f"{r[c]['detect_z']:.1f} / "
-                         + " / ".join(f"{r[c][w]['z']:.1f}" for w in WAYS) for c in cols]
+                cells = [
+                    f"{r[c]['detect_z']:.1f} / " + " / ".join(f"{r[c][w]['z']:.1f}" for w in WAYS)
+                    for c in cols
+                ]
                 lines.append(f"| {r['mesh']} | {r['config']} | {r['mrms_pct']:.4f} | "
                              f"{r['unattacked']['z']:.1f} ({r['unattacked']['z_area']:.1f}) | "
                              + " | ".join(cells) + " |")  # fmt: skip

@@ -29,8 +29,12 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 MESH_DIR = ROOT.parent / "shared" / "meshes"
-MESH_FILES = {"fish": "fish.off", "dilo": "dilo.off", "stanford-bunny": "stanford-bunny.obj",
-              "foot_vhacd": "foot_vhacd.off"}
+MESH_FILES = {
+    "fish": "fish.off",
+    "dilo": "dilo.off",
+    "stanford-bunny": "stanford-bunny.obj",
+    "foot_vhacd": "foot_vhacd.off",
+}
 RESULTS = ROOT / "benchmarks" / "results"
 DOCS = ROOT / "docs"
 REPORT = ROOT / "benchmarks" / "RESULTS-experiment.md"
@@ -56,8 +60,17 @@ def _save(result, folder: Path, png: Path | None) -> None:
         roc_figure(result, png)
 
 
-def run_one(study: str, mesh_name: str, params_name: str, keys: int, workers: int, seed: int,
-            results: Path = RESULTS, docs: Path = DOCS, mesh_path: Path | None = None):
+def run_one(
+    study: str,
+    mesh_name: str,
+    params_name: str,
+    keys: int,
+    workers: int,
+    seed: int,
+    results: Path = RESULTS,
+    docs: Path = DOCS,
+    mesh_path: Path | None = None,
+):
     from meshmark_jax import load_mesh
     from meshmark_jax.evaluation import paper_attacks, run_experiment
 
@@ -69,11 +82,21 @@ def run_one(study: str, mesh_name: str, params_name: str, keys: int, workers: in
         attacks, png = "paper", None
     else:
         attacks, png = "benchmark", f"roc-{mesh_name}-benchmark"
-    print(f"== {study}: {mesh_name} ({mesh.n_vertices} vertices), Params {params_name}, "
-          f"{keys} keys, {workers} workers", flush=True)
-    result = run_experiment(mesh, n_keys=keys, attacks=attacks, params=_params(params_name),
-                            seed=seed, workers=workers, mesh_name=mesh_name,
-                            mrms_every=50 if study != "benchmark" else 25)
+    print(
+        f"== {study}: {mesh_name} ({mesh.n_vertices} vertices), Params {params_name}, "
+        f"{keys} keys, {workers} workers",
+        flush=True,
+    )
+    result = run_experiment(
+        mesh,
+        n_keys=keys,
+        attacks=attacks,
+        params=_params(params_name),
+        seed=seed,
+        workers=workers,
+        mesh_name=mesh_name,
+        mrms_every=50 if study != "benchmark" else 25,
+    )
     result.config.update(study=study, params_preset=params_name, machine=_machine())
     if study == "paper":
         result.config["attacks"] = "paper (quadric + vtk, 0/15/30/40/50/70 %)"
@@ -85,8 +108,11 @@ def run_one(study: str, mesh_name: str, params_name: str, keys: int, workers: in
 
 def _machine() -> dict:
     load = os.getloadavg() if hasattr(os, "getloadavg") else None
-    return {"cpus": os.cpu_count(), "python": platform.python_version(),
-            "load_avg_at_end": [round(x, 2) for x in load] if load else None}
+    return {
+        "cpus": os.cpu_count(),
+        "python": platform.python_version(),
+        "load_avg_at_end": [round(x, 2) for x in load] if load else None,
+    }
 
 
 # ----------------------------------------------------------------------------------------------
@@ -157,8 +183,9 @@ def write_report(results: Path = RESULTS, report: Path = REPORT) -> Path:
                 f"| {_f(s['embed_mrms_pct_mean'], 4)} |"
             )
         if run.get("errors"):
-            lines.append(f"\n{len(run['errors'])} attacked meshes failed, e.g. "
-                         f"`{run['errors'][0]}`.")
+            lines.append(
+                f"\n{len(run['errors'])} attacked meshes failed, e.g. `{run['errors'][0]}`."
+            )
         lines.append("")
     lines += _benchmark_comparison()
     report.write_text("\n".join(lines) + "\n")
@@ -236,13 +263,17 @@ def _of_study(runs, study: str):
 
 def _targets(runs) -> list[str]:
     """Issue 3's targets, one line per run."""
-    out = ["## Against the targets of issue 3", "",
-           "Simplification (paper study): EER from Gaussian fits of z (of D_w in brackets), "
-           "TPR at false-alarm 1e-6 (Gaussian fit / empirical detection rate at the library's "
-           "decision level), axis drift at 40 %.", "",
-           "| mesh | Params | keys | EER 50 % quadric | EER 50 % vtk | TPR@1e-6 70 % quadric "
-           "| TPR@1e-6 70 % vtk | drift 40 % q / vtk (deg) | MRMS % |",
-           "|---|---|---|---|---|---|---|---|---|"]
+    out = [
+        "## Against the targets of issue 3",
+        "",
+        "Simplification (paper study): EER from Gaussian fits of z (of D_w in brackets), "
+        "TPR at false-alarm 1e-6 (Gaussian fit / empirical detection rate at the library's "
+        "decision level), axis drift at 40 %.",
+        "",
+        "| mesh | Params | keys | EER 50 % quadric | EER 50 % vtk | TPR@1e-6 70 % quadric "
+        "| TPR@1e-6 70 % vtk | drift 40 % q / vtk (deg) | MRMS % |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for run, c in _of_study(runs, "paper"):
         q50, v50 = _find(run, "quadric", 50), _find(run, "vtk", 50)
         q70, v70 = _find(run, "quadric", 70), _find(run, "vtk", 70)
@@ -252,29 +283,48 @@ def _targets(runs) -> list[str]:
             return "-" if s is None else f"{_eer(s)} ({_eer(s, 'dw_')})"
 
         def t(s):
-            return ("-" if s is None else
-                    f"{_f(s['tpr_at_1e-6_gauss'])} / {_f(s['detection_rate'])}")
+            return "-" if s is None else f"{_f(s['tpr_at_1e-6_gauss'])} / {_f(s['detection_rate'])}"
 
-        drift = (f"{_f(q40 and q40['axis_drift_deg_mean'], 3)} / "
-                 f"{_f(v40 and v40['axis_drift_deg_mean'], 3)}")
-        out.append(f"| {c['mesh']} | {c.get('params_preset')} | {c['n_keys']} | {e(q50)} "
-                   f"| {e(v50)} | {t(q70)} | {t(v70)} | {drift} "
-                   f"| {_f(run['summary'][0]['embed_mrms_pct_mean'], 4)} |")
-    out += ["", "Benchmark attacks (Params default): detection rate at the library's decision "
-            "level / TPR@1e-6 from the Gaussian fit.", "",
-            "| mesh | keys | noise 0.3 % | smoothing 30 | quantisation 8 bits | Loop "
-            "| midpoint | crop 10 % | simplification 70 % | MRMS % |",
-            "|---|---|---|---|---|---|---|---|---|---|"]
+        drift = (
+            f"{_f(q40 and q40['axis_drift_deg_mean'], 3)} / "
+            f"{_f(v40 and v40['axis_drift_deg_mean'], 3)}"
+        )
+        out.append(
+            f"| {c['mesh']} | {c.get('params_preset')} | {c['n_keys']} | {e(q50)} "
+            f"| {e(v50)} | {t(q70)} | {t(v70)} | {drift} "
+            f"| {_f(run['summary'][0]['embed_mrms_pct_mean'], 4)} |"
+        )
+    out += [
+        "",
+        "Benchmark attacks (Params default): detection rate at the library's decision "
+        "level / TPR@1e-6 from the Gaussian fit.",
+        "",
+        "| mesh | keys | noise 0.3 % | smoothing 30 | quantisation 8 bits | Loop "
+        "| midpoint | crop 10 % | simplification 70 % | MRMS % |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for run, c in _of_study(runs, "benchmark"):
         cells = []
-        for attack, level in (("noise", 0.3), ("smoothing", 30), ("quantization", 8),
-                              ("subdivision", "loop"), ("subdivision", "midpoint"),
-                              ("crop", 10), ("simplification", 70)):
+        for attack, level in (
+            ("noise", 0.3),
+            ("smoothing", 30),
+            ("quantization", 8),
+            ("subdivision", "loop"),
+            ("subdivision", "midpoint"),
+            ("crop", 10),
+            ("simplification", 70),
+        ):
             s = _find(run, attack, level)
-            cells.append("-" if s is None else
-                         f"{_f(s['detection_rate'], 2)} / {_f(s['tpr_at_1e-6_gauss'], 2)}")
-        out.append(f"| {c['mesh']} | {c['n_keys']} | " + " | ".join(cells)
-                   + f" | {_f(run['summary'][0]['embed_mrms_pct_mean'], 4)} |")
+            cells.append(
+                "-"
+                if s is None
+                else f"{_f(s['detection_rate'], 2)} / {_f(s['tpr_at_1e-6_gauss'], 2)}"
+            )
+        out.append(
+            f"| {c['mesh']} | {c['n_keys']} | "
+            + " | ".join(cells)
+            + f" | {_f(run['summary'][0]['embed_mrms_pct_mean'], 4)} |"
+        )
     out.append("")
     return out
 
@@ -312,11 +362,18 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--report-only", action="store_true")
-    ap.add_argument("--out", type=Path, help="one folder for the results, the ROC figures and "
-                    "the report (default: benchmarks/results, docs, benchmarks)")
-    ap.add_argument("--smoke", action="store_true",
-                    help="a quick check that the script runs: the timing study (the paper's "
-                         "attacks) on the bundled spot mesh, 2 keys, one worker")
+    ap.add_argument(
+        "--out",
+        type=Path,
+        help="one folder for the results, the ROC figures and "
+        "the report (default: benchmarks/results, docs, benchmarks)",
+    )
+    ap.add_argument(
+        "--smoke",
+        action="store_true",
+        help="a quick check that the script runs: the timing study (the paper's "
+        "attacks) on the bundled spot mesh, 2 keys, one worker",
+    )
     args = ap.parse_args(argv)
     if args.smoke and args.out == ap.get_default("out"):
         ap.error("--smoke needs --out (a scratch path, never the committed results)")
@@ -339,11 +396,20 @@ def main(argv=None) -> int:
                     run_one("paper", mesh, pname, args.keys, args.workers, args.seed, **out)
         if args.study in ("all", "benchmark"):
             for mesh in meshes:
-                run_one("benchmark", mesh, "default", args.bench_keys, args.workers, args.seed,
-                        **out)
+                run_one(
+                    "benchmark", mesh, "default", args.bench_keys, args.workers, args.seed, **out
+                )
         if args.study in ("all", "timing"):
-            run_one("timing", meshes[0], "default", args.keys, args.workers, args.seed,
-                    mesh_path=mesh_path, **out)
+            run_one(
+                "timing",
+                meshes[0],
+                "default",
+                args.keys,
+                args.workers,
+                args.seed,
+                mesh_path=mesh_path,
+                **out,
+            )
         print(f"total {time.perf_counter() - t0:.0f} s")
     if args.out:
         args.out.mkdir(parents=True, exist_ok=True)

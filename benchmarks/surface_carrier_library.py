@@ -27,7 +27,7 @@ from meshmark_jax import attacks as A
 from meshmark_jax.carriers import SurfaceCells, detect_surface, detect_surface_many, embed_surface
 from meshmark_jax.core.keys import Key
 from meshmark_jax.core.score import z_threshold
-from meshmark_jax.metrics.distortion import distortion_report
+from meshmark_jax.metrics.report import distortion_report
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared" / "meshes"
@@ -83,16 +83,28 @@ def one_mesh(name: str, settings: SurfaceCells, sdf: int, n_wrong: int, repeats:
                         "wrong": wrong_summary(mesh, keys, settings)},
            "unattacked": {"z": found.z, "n_cells": found.n_cells, "z_frames": found.z_frames,
                           "wrong": wrong_summary(marked, keys, settings)}}  # fmt: skip
-    print(name, {k: row[k] for k in ("n_vertices", "mrms_pct", "hausdorff_pct")},
-          "z", round(found.z, 2), {k: round(v, 2) for k, v in row["seconds"].items()}, flush=True)
+    print(
+        name,
+        {k: row[k] for k in ("n_vertices", "mrms_pct", "hausdorff_pct")},
+        "z",
+        round(found.z, 2),
+        {k: round(v, 2) for k, v in row["seconds"].items()},
+        flush=True,
+    )
     for attack, run in attacks(sdf):
         t0 = time.perf_counter()
         attacked = run(marked)
         seconds = time.perf_counter() - t0
         hit = detect_surface(attacked, KEY, settings)
-        row[attack] = {"z": hit.z, "watermarked": hit.watermarked, "n_cells": hit.n_cells,
-                       "z_frames": hit.z_frames, "n_vertices": attacked.n_vertices,
-                       "attack_s": seconds, "wrong": wrong_summary(attacked, keys, settings)}
+        row[attack] = {
+            "z": hit.z,
+            "watermarked": hit.watermarked,
+            "n_cells": hit.n_cells,
+            "z_frames": hit.z_frames,
+            "n_vertices": attacked.n_vertices,
+            "attack_s": seconds,
+            "wrong": wrong_summary(attacked, keys, settings),
+        }
         print("   ", attack, f"z {hit.z:.2f}", f"cells {hit.n_cells}",
               f"wrong max {row[attack]['wrong']['max']:.2f}", f"{attacked.n_vertices} vertices",
               f"{seconds:.0f}s", flush=True)  # fmt: skip

@@ -66,7 +66,7 @@ import meshmark_jax as mm
 from meshmark_jax import attacks as A
 from meshmark_jax.core.keys import Key
 from meshmark_jax.core.score import p_value_from_z, z_threshold
-from meshmark_jax.metrics.distortion import distortion_report
+from meshmark_jax.metrics.report import distortion_report
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared" / "meshes"

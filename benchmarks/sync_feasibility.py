@@ -36,7 +36,7 @@ from meshmark_jax.core.keys import labelled_intervals
 from meshmark_jax.core.score import detection_arrays
 from meshmark_jax.core.statistics import Samples, Thresholds
 from meshmark_jax.detection.crop import _orthonormal, frame_scores, polar_angles
-from meshmark_jax.metrics.distortion import distortion_report
+from meshmark_jax.metrics.report import distortion_report
 
 MESHES = next((p / "shared" / "meshes" for p in Path(__file__).resolve().parents
                if (p / "shared" / "meshes").is_dir()), Path("shared/meshes"))  # fmt: skip
@@ -110,9 +110,12 @@ def main() -> None:
     ap.add_argument("--meshes", default="fish.off,dilo.off")
     ap.add_argument("--keys", type=int, default=2)
     ap.add_argument("--out", type=Path, default=OUT)
-    ap.add_argument("--smoke", action="store_true",
-                    help="a few seconds' check that the script runs: the bundled spot mesh, one "
-                         "width, one key, 50 random frames (the key fields keep their names)")
+    ap.add_argument(
+        "--smoke",
+        action="store_true",
+        help="a few seconds' check that the script runs: the bundled spot mesh, one "
+        "width, one key, 50 random frames (the key fields keep their names)",
+    )
     args = ap.parse_args()
     if args.smoke and args.out == ap.get_default("out"):
         ap.error("--smoke needs --out (a scratch path, never the committed results)")

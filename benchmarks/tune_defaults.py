@@ -49,8 +49,9 @@ CANDIDATES = {
     "reach2-target0.3": BASE.replace(reach=2.0, target=0.3),
     "reach2-target0.0": BASE.replace(reach=2.0, target=0.0),
     "reach1.3-target0.0": BASE.replace(reach=1.3, target=0.0),
-    "ball0.02-reach1.5-target0.0": BASE.replace(reach=1.5, target=0.0, operator="ball",
-                                                radius=0.02),
+    "ball0.02-reach1.5-target0.0": BASE.replace(
+        reach=1.5, target=0.0, operator="ball", radius=0.02
+    ),
 }
 
 
@@ -60,9 +61,12 @@ def main(argv=None) -> int:
     ap.add_argument("--meshes", default="fish.off,stanford-bunny.obj,dilo.off")
     ap.add_argument("--candidates", default=",".join(CANDIDATES))
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "tune_defaults.json"))
-    ap.add_argument("--smoke", action="store_true",
-                    help="a few seconds' check that the script runs: the bundled spot mesh, "
-                         "one candidate, one key, attacks none and quadric50")
+    ap.add_argument(
+        "--smoke",
+        action="store_true",
+        help="a few seconds' check that the script runs: the bundled spot mesh, "
+        "one candidate, one key, attacks none and quadric50",
+    )
     args = ap.parse_args(argv)
     if args.smoke and args.out == ap.get_default("out"):
         ap.error("--smoke needs --out (a scratch path, never the committed results)")
@@ -84,12 +88,19 @@ def main(argv=None) -> int:
                 mrms.append(metrics.mrms(mesh, marked))
                 for a, fn in attack_set.items():
                     zs[a].append(mm.detect(fn(marked), key, params).z)
-            row = {"candidate": name, "mesh": mesh_name, "mrms_pct": float(np.mean(mrms)),
-                   "seconds": time.perf_counter() - t0,
-                   **{a: float(np.mean(v)) for a, v in zs.items()}}
+            row = {
+                "candidate": name,
+                "mesh": mesh_name,
+                "mrms_pct": float(np.mean(mrms)),
+                "seconds": time.perf_counter() - t0,
+                **{a: float(np.mean(v)) for a, v in zs.items()},
+            }
             rows.append(row)
-            print(f"{name:<20} {mesh_name:<20} mrms {row['mrms_pct']:.4f} "
-                  + " ".join(f"{a}={row[a]:.1f}" for a in attack_set), flush=True)
+            print(
+                f"{name:<20} {mesh_name:<20} mrms {row['mrms_pct']:.4f} "
+                + " ".join(f"{a}={row[a]:.1f}" for a in attack_set),
+                flush=True,
+            )
     Path(args.out).write_text(json.dumps(rows, indent=1))
     return 0
 

@@ -57,5 +57,5 @@ def test_the_benchmark_rows_run_their_attack_at_the_tables_level(spot):
     assert abs(simplified.n_faces - 0.7 * spot.n_faces) <= 0.02 * spot.n_faces
     cropped = rows[("crop", 50)](spot)
     assert abs(cropped.n_vertices - 0.5 * spot.n_vertices) <= 0.05 * spot.n_vertices
-    (_, _, fn), = [r for r in paper_attacks(levels=(40,))]
+    ((_, _, fn),) = [r for r in paper_attacks(levels=(40,))]
     assert abs(fn(spot).n_faces - 0.6 * spot.n_faces) <= 0.02 * spot.n_faces

@@ -71,25 +71,46 @@ def unreadable_cases(spot):
         "garbage.glb": (b"glTF" + os.urandom(500), mm.MeshFormatError, ""),
         "truncated.ply": (ply[: len(ply) // 2], mm.MeshFormatError, "truncated"),
         "forged_count.ply": (
-            ply.replace(f"element vertex {spot.n_vertices}".encode(),
-                        b"element vertex 4000000000"),
-            mm.MeshFormatError, "truncated",
+            ply.replace(f"element vertex {spot.n_vertices}".encode(), b"element vertex 4000000000"),
+            mm.MeshFormatError,
+            "truncated",
         ),
-        "nan.obj": (obj_text([[np.nan, 0, 0], [1, 0, 0], [0, 1, 0]], tri).encode(),
-                    mm.MeshGeometryError, "NaN"),
-        "inf.obj": (obj_text([[np.inf, 0, 0], [1, 0, 0], [0, 1, 0]], tri).encode(),
-                    mm.MeshGeometryError, "Inf"),
-        "overflow.obj": (obj_text([[1e308, 0, 0], [-1e308, 0, 0], [0, 1, 0]], tri).encode(),
-                         mm.MeshGeometryError, "overflow"),
-        "identical.obj": (obj_text([[1, 2, 3]] * 3, tri).encode(), mm.MeshGeometryError,
-                          "coincide"),
-        "collinear.obj": (obj_text(line, [[i, i + 1, i + 2] for i in range(28)]).encode(),
-                          mm.MeshGeometryError, "zero area"),
+        "nan.obj": (
+            obj_text([[np.nan, 0, 0], [1, 0, 0], [0, 1, 0]], tri).encode(),
+            mm.MeshGeometryError,
+            "NaN",
+        ),
+        "inf.obj": (
+            obj_text([[np.inf, 0, 0], [1, 0, 0], [0, 1, 0]], tri).encode(),
+            mm.MeshGeometryError,
+            "Inf",
+        ),
+        "overflow.obj": (
+            obj_text([[1e308, 0, 0], [-1e308, 0, 0], [0, 1, 0]], tri).encode(),
+            mm.MeshGeometryError,
+            "overflow",
+        ),
+        "identical.obj": (
+            obj_text([[1, 2, 3]] * 3, tri).encode(),
+            mm.MeshGeometryError,
+            "coincide",
+        ),
+        "collinear.obj": (
+            obj_text(line, [[i, i + 1, i + 2] for i in range(28)]).encode(),
+            mm.MeshGeometryError,
+            "zero area",
+        ),
         "points.obj": (obj_text(soup, []).encode(), mm.MeshGeometryError, "point cloud"),
-        "points.ply": (trimesh.PointCloud(soup).export(file_type="ply"), mm.MeshGeometryError,
-                       "point cloud"),
-        "bad_index.obj": (obj_text([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 7]]).encode(),
-                          mm.MeshmarkError, ""),
+        "points.ply": (
+            trimesh.PointCloud(soup).export(file_type="ply"),
+            mm.MeshGeometryError,
+            "point cloud",
+        ),
+        "bad_index.obj": (
+            obj_text([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 7]]).encode(),
+            mm.MeshmarkError,
+            "",
+        ),
         "unsupported.xyz": (b"0 0 0\n1 0 0\n", mm.MeshFormatError, "unsupported"),
     }
 
@@ -122,17 +143,19 @@ def test_cli_missing_files_and_folders(tmp_path, spot_path, key_file, capsys):
     rc, _, err = run_cli(capsys, "detect", tmp_path / "nope.obj", "--key-file", key_file)
     assert_one_line_error(rc, err)
     assert "no such file" in err
-    rc, _, err = run_cli(capsys, "embed", spot_path, tmp_path / "no" / "out.obj",
-                         "--key-file", key_file)
+    rc, _, err = run_cli(
+        capsys, "embed", spot_path, tmp_path / "no" / "out.obj", "--key-file", key_file
+    )
     assert_one_line_error(rc, err)
-    rc, _, err = run_cli(capsys, "embed", spot_path, spot_path, "--key-file", key_file,
-                         "--force")
+    rc, _, err = run_cli(capsys, "embed", spot_path, spot_path, "--key-file", key_file, "--force")
     assert_one_line_error(rc, err)
     assert "input" in err
 
 
-@pytest.mark.parametrize("content", [None, "", "meshmark-key-v1 zz", "meshmark-key-v1 abcd",
-                                     "\x00\xff binary", "other-format 00"])
+@pytest.mark.parametrize(
+    "content",
+    [None, "", "meshmark-key-v1 zz", "meshmark-key-v1 abcd", "\x00\xff binary", "other-format 00"],
+)
 def test_cli_key_file_errors_are_one_line(tmp_path, spot_path, capsys, content):
     key = tmp_path / "k.key"
     if content is None:
@@ -193,8 +216,7 @@ def test_huge_and_tiny_scales_embed_and_detect(spot, spot_marked, scale):
     mesh = mm.Mesh(spot.vertices * scale, spot.faces)
     marked = mm.embed(mesh, KEY)
     # The host normalisation removes the scale: the same vertices move by the same amount.
-    np.testing.assert_allclose(marked.vertices / scale, spot_marked.vertices, rtol=1e-9,
-                               atol=1e-12)
+    np.testing.assert_allclose(marked.vertices / scale, spot_marked.vertices, rtol=1e-9, atol=1e-12)
     det, ref = mm.detect(marked, KEY), mm.detect(spot_marked, KEY)
     assert det.watermarked and det.z == pytest.approx(ref.z, abs=1e-3)
     assert not mm.detect(mesh, KEY).watermarked
@@ -248,19 +270,22 @@ def test_degenerate_duplicate_and_non_manifold_faces(spot, spot_marked):
     assert mm.detect(marked, KEY).watermarked
     np.testing.assert_array_equal(marked.faces, mesh.faces)
     # A marked mesh that gains such faces afterwards still tests as marked.
-    assert mm.detect(with_extra(spot_marked, faces=np.concatenate([zero_area, duplicate])),
-                     KEY).watermarked
+    assert mm.detect(
+        with_extra(spot_marked, faces=np.concatenate([zero_area, duplicate])), KEY
+    ).watermarked
 
 
 def test_several_components(spot):
     shifted = spot.vertices + [3.0, 0.0, 0.0]
-    mesh = mm.make_mesh(np.concatenate([spot.vertices, shifted]),
-                        np.concatenate([spot.faces, spot.faces + spot.n_vertices]))
+    mesh = mm.make_mesh(
+        np.concatenate([spot.vertices, shifted]),
+        np.concatenate([spot.faces, spot.faces + spot.n_vertices]),
+    )
     assert not mm.detect(mesh, KEY).watermarked
     marked = mm.embed(mesh, KEY)
     assert mm.detect(marked, KEY).watermarked
     assert np.any(marked.vertices[: spot.n_vertices] != spot.vertices)
-    assert np.any(marked.vertices[spot.n_vertices:] != shifted)
+    assert np.any(marked.vertices[spot.n_vertices :] != shifted)
 
 
 def quad_ellipsoid(n_lat: int = 40, n_lon: int = 60) -> str:
@@ -273,12 +298,20 @@ def quad_ellipsoid(n_lat: int = 40, n_lon: int = 60) -> str:
     v = np.stack([np.cos(t), 0.6 * np.sin(t) * np.cos(p), 0.4 * np.sin(t) * np.sin(p)], -1)
     v = (v * r[..., None]).reshape(-1, 3)
     idx = np.arange(n_lat * n_lon).reshape(n_lat, n_lon) + 1
-    faces = [" ".join(map(str, [idx[i, j], idx[i + 1, j], idx[i + 1, (j + 1) % n_lon],
-                                idx[i, (j + 1) % n_lon]]))
-             for i in range(n_lat - 1) for j in range(n_lon)]
+    faces = [
+        " ".join(
+            map(
+                str,
+                [idx[i, j], idx[i + 1, j], idx[i + 1, (j + 1) % n_lon], idx[i, (j + 1) % n_lon]],
+            )
+        )
+        for i in range(n_lat - 1)
+        for j in range(n_lon)
+    ]
     faces += [" ".join(map(str, idx[0][::-1])), " ".join(map(str, idx[-1]))]  # 60-gons
     return "".join(f"v {x!r} {y!r} {z!r}\n" for x, y, z in v.tolist()) + "".join(
-        f"f {f}\n" for f in faces)
+        f"f {f}\n" for f in faces
+    )
 
 
 def test_quads_and_polygons_are_triangulated_and_written_back(tmp_path, key_file, capsys):
@@ -325,8 +358,7 @@ def test_make_mesh_rejects_bad_arrays():
 # Secrets never reach output, JSON or logs
 
 
-def test_secrets_never_appear_in_output_or_logs(tmp_path, spot_path, capsys, caplog,
-                                                monkeypatch):
+def test_secrets_never_appear_in_output_or_logs(tmp_path, spot_path, capsys, caplog, monkeypatch):
     secret = "Zebra-Quokka-7731-passphrase"
     material = mm.Key.from_secret(secret).material
     forbidden = [secret, material.hex(), material.hex().upper(), repr(material)]

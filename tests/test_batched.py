@@ -31,11 +31,13 @@ def _arrays(an):
 
 def _assert_same_stats(ref, got):
     for name in ("count", "n_neg", "n_pos", "tail_r", "tail_l", "usable"):
-        np.testing.assert_array_equal(np.asarray(getattr(got, name)),
-                                      np.asarray(getattr(ref, name)), err_msg=name)
+        np.testing.assert_array_equal(
+            np.asarray(getattr(got, name)), np.asarray(getattr(ref, name)), err_msg=name
+        )
     for name in ("sigma_l", "sigma_r"):
-        np.testing.assert_allclose(np.asarray(getattr(got, name)),
-                                   np.asarray(getattr(ref, name)), rtol=2e-5, err_msg=name)
+        np.testing.assert_allclose(
+            np.asarray(getattr(got, name)), np.asarray(getattr(ref, name)), rtol=2e-5, err_msg=name
+        )
 
 
 def _assert_same_batch(ref, got, z_atol=1e-4):
@@ -49,9 +51,11 @@ def _assert_same_batch(ref, got, z_atol=1e-4):
 
 def test_hand_worked_interval_and_an_empty_one():
     # [0, 1) holds six vertices, [1.5, 1.6) none, [2.5, 3) one; padding intervals at 4.0
-    iv = LabelledIntervals(np.array([0.0, 1.5, 2.5, 4.0], np.float32),
-                           np.array([1.0, 1.6, 3.0, 4.0], np.float32),
-                           np.array([1, -1, 1, 0], np.int32))
+    iv = LabelledIntervals(
+        np.array([0.0, 1.5, 2.5, 4.0], np.float32),
+        np.array([1.0, 1.6, 3.0, 4.0], np.float32),
+        np.array([1, -1, 1, 0], np.int32),
+    )
     theta = np.array([0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 2.0, 2.7, 0.0], np.float32)
     d = np.array([-2.0, -1.0, 0.5, 1.0, 3.0, -3.0, 9.0, 4.0, 7.0], np.float32)
     valid = np.array([1, 1, 1, 1, 1, 1, 1, 1, 0], bool)  # the last vertex takes no part
@@ -104,8 +108,9 @@ def test_statistics_equal_the_one_key_statistics(spot_marked, key):
     theta, d, valid = _arrays(mm.analyse(spot_marked, params))
     iv = labelled_intervals(key, params)
     ref = _stats_one(theta, d, valid, iv, b=params.b, min_vertices=params.min_vertices)
-    got = _stats_sorted(batched.sorted_mesh(theta, d, valid), iv, b=params.b,
-                        min_vertices=params.min_vertices)
+    got = _stats_sorted(
+        batched.sorted_mesh(theta, d, valid), iv, b=params.b, min_vertices=params.min_vertices
+    )
     _assert_same_stats(ref, got)
 
 
@@ -137,7 +142,8 @@ def test_detect_many_equals_vmap_on_a_shared_mesh():
         one = LabelledIntervals(*(a[k] for a in iv))
         _assert_same_stats(
             _stats_one(theta, d, valid, one, b=params.b, min_vertices=params.min_vertices),
-            _stats_sorted(sm, one, b=params.b, min_vertices=params.min_vertices))
+            _stats_sorted(sm, one, b=params.b, min_vertices=params.min_vertices),
+        )
 
 
 @pytest.mark.parametrize("count", [1, 5, 37])
@@ -146,8 +152,9 @@ def test_key_counts_not_a_multiple_of_the_chunk(spot, count):
     iv = stack_intervals(range(50, 50 + count), params)
     an = mm.analyse(spot, params)
     theta, d, valid = _arrays(an)
-    out = batched.detect_sorted(batched.sorted_mesh(theta, d, valid), iv,
-                                Thresholds.of(params), chunk=16)
+    out = batched.detect_sorted(
+        batched.sorted_mesh(theta, d, valid), iv, Thresholds.of(params), chunk=16
+    )
     assert out.z.shape == (count,)
     ref = mm.detect_many(an, iv, params, method="vmap")
     np.testing.assert_array_equal(out.n_intervals, ref.n_intervals)
@@ -163,14 +170,18 @@ def test_meshes_in_one_bucket_share_one_compilation(spot):
     fewer = valid.copy()
     fewer[::10] = False  # 2637 of 2930 vertices: the same 3072 bucket
     assert padded_size(int(valid.sum()), 1024) == padded_size(int(fewer.sum()), 1024) == 3072
-    batched.detect_sorted(batched.sorted_mesh(theta, d, valid), iv, Thresholds.of(params),
-                          chunk=8)
+    batched.detect_sorted(batched.sorted_mesh(theta, d, valid), iv, Thresholds.of(params), chunk=8)
     before = batched._chunk_detect._cache_size()
-    out = batched.detect_sorted(batched.sorted_mesh(theta, d, fewer), iv,
-                                Thresholds.of(params), chunk=8)
+    out = batched.detect_sorted(
+        batched.sorted_mesh(theta, d, fewer), iv, Thresholds.of(params), chunk=8
+    )
     assert batched._chunk_detect._cache_size() == before
-    ref = mm.detect_many(mm.Analysis(an.frame, an.r, an.theta, an.d, jnp.asarray(fewer),
-                                     an.norm), iv, params, method="vmap")
+    ref = mm.detect_many(
+        mm.Analysis(an.frame, an.r, an.theta, an.d, jnp.asarray(fewer), an.norm),
+        iv,
+        params,
+        method="vmap",
+    )
     np.testing.assert_array_equal(out.n_intervals, ref.n_intervals)
     np.testing.assert_allclose(out.z, ref.z, rtol=1e-4, atol=1e-4)
 
@@ -182,8 +193,9 @@ def test_padding_rule_and_a_too_small_size():
     assert all(n <= s <= max(4, 1.25 * n) for n, s in enumerate(every, 1))
     assert sorted({padded_size(n) for n in range(1025, 2049)}) == [1280, 1536, 1792, 2048]
     with pytest.raises(ValueError, match="padded size"):
-        batched.sorted_mesh(np.zeros(10, np.float32), np.zeros(10, np.float32),
-                            np.ones(10, bool), size=8)
+        batched.sorted_mesh(
+            np.zeros(10, np.float32), np.zeros(10, np.float32), np.ones(10, bool), size=8
+        )
 
 
 def test_unknown_method_is_refused(spot):

@@ -75,7 +75,10 @@ def test_a_new_carrier_embeds_and_detects_through_the_shared_code(spot):
 
 
 def test_a_carrier_with_too_few_vertices_per_unit_is_refused(spot):
-    tiny = Carrier("one-vertex-units", EQUAL_BANDS.plan,
-                   lambda s, lab: Units(jnp.full(s.theta.shape, BANDS, jnp.int32), lab))
+    tiny = Carrier(
+        "one-vertex-units",
+        EQUAL_BANDS.plan,
+        lambda s, lab: Units(jnp.full(s.theta.shape, BANDS, jnp.int32), lab),
+    )
     with pytest.raises(mm.MeshGeometryError, match="nothing to embed"):
         embed_with(spot, "bands", tiny, mm.Params())

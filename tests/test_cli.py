@@ -48,8 +48,15 @@ def test_refuses_to_overwrite(tmp_path, spot_path, keyfile, capsys):
     assert len(err) == 1 and "exists" in err[0] and "Traceback" not in err[0]
 
 
-@pytest.mark.parametrize("content", [b"", b"\x00\x01garbage\xff" * 10, b"v nan 0 0\nv 1 0 0\n"
-                                     b"v 0 1 0\nf 1 2 3\n", b"v 0 0 0\nv 1 0 0\nv 0 1 0\n"])
+@pytest.mark.parametrize(
+    "content",
+    [
+        b"",
+        b"\x00\x01garbage\xff" * 10,
+        b"v nan 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n",
+        b"v 0 0 0\nv 1 0 0\nv 0 1 0\n",
+    ],
+)
 def test_bad_input_is_one_line_and_writes_nothing(tmp_path, keyfile, capsys, content):
     bad = tmp_path / "bad.obj"
     bad.write_bytes(content)
@@ -73,8 +80,10 @@ def test_secret_never_printed(tmp_path, spot_path, capsys, monkeypatch):
     secret = "zebra-quartz-1729-passphrase"
     monkeypatch.setenv("MESHMARK_TEST_SECRET", secret)
     out = tmp_path / "m.obj"
-    assert main(["embed", str(spot_path), str(out), "--key-env", "MESHMARK_TEST_SECRET",
-                 "--json"]) == 0
+    assert (
+        main(["embed", str(spot_path), str(out), "--key-env", "MESHMARK_TEST_SECRET", "--json"])
+        == 0
+    )
     assert main(["detect", str(out), "--key", secret, "--json"]) == 0
     text = capsys.readouterr()
     assert secret not in text.out and secret not in text.err
@@ -88,8 +97,9 @@ def test_demo_runs_and_reports(capsys):
     assert "0 of 100 called watermarked" in out
 
 
-def test_embed_report_is_exact_below_the_size_and_first_order_beyond(tmp_path, spot_path,
-                                                                     capsys, monkeypatch):
+def test_embed_report_is_exact_below_the_size_and_first_order_beyond(
+    tmp_path, spot_path, capsys, monkeypatch
+):
     """``meshmark embed`` prints Metro's exact MRMS for a mesh under EMBED_REPORT_EXACT
     vertices and says it printed the first-order estimate for one over it."""
     from meshmark_jax.cli import embed as cli_embed

@@ -15,5 +15,6 @@ def test_experiment_attacks_and_the_deprecated_preset():
     with pytest.warns(FutureWarning, match="--attacks"):
         assert _attack_set(old) == "benchmark"
     # --preset in embed/detect names the scheme settings
-    assert parser.parse_args(["detect", "f.obj", "--key", "k", "--preset", "paper"]).preset == \
-        "paper"
+    assert (
+        parser.parse_args(["detect", "f.obj", "--key", "k", "--preset", "paper"]).preset == "paper"
+    )

@@ -42,7 +42,7 @@ def _detect_json(capsys, *argv):
 def _errors(capsys):
     """The lines of stderr that are meshmark's messages (progress bars left out)."""
     err = capsys.readouterr().err.replace("\r", "\n")
-    return [line[line.index("meshmark:"):] for line in err.splitlines() if "meshmark:" in line]
+    return [line[line.index("meshmark:") :] for line in err.splitlines() if "meshmark:" in line]
 
 
 def _names(folder):
@@ -52,8 +52,9 @@ def _names(folder):
 # --- item 3: the record is evidence only when the key authenticates it and the file matches
 
 
-def test_forged_record_beside_an_unmarked_mesh_is_named_and_ignored(tmp_path, spot_path,
-                                                                     marked, capsys):
+def test_forged_record_beside_an_unmarked_mesh_is_named_and_ignored(
+    tmp_path, spot_path, marked, capsys
+):
     plain = tmp_path / "spot.obj"
     shutil.copy(spot_path, plain)
     forged = json.loads(record_path(marked).read_text())
@@ -73,8 +74,9 @@ def test_forged_record_beside_an_unmarked_mesh_is_named_and_ignored(tmp_path, sp
     assert len(err) == 1 and str(record_path(plain)) in err[0]
 
 
-def test_a_genuine_record_of_another_file_is_not_used_unless_named(tmp_path, spot_path, marked,
-                                                                   capsys):
+def test_a_genuine_record_of_another_file_is_not_used_unless_named(
+    tmp_path, spot_path, marked, capsys
+):
     plain = tmp_path / "spot.obj"
     shutil.copy(spot_path, plain)
     shutil.copy(record_path(marked), record_path(plain))
@@ -91,8 +93,22 @@ def test_a_genuine_record_of_another_file_is_not_used_unless_named(tmp_path, spo
 def test_stale_record_after_force_no_record(tmp_path, spot_path, capsys):
     out = tmp_path / "o.obj"
     assert main(["embed", str(spot_path), str(out), "--key", "key a"]) == 0
-    assert main(["embed", str(spot_path), str(out), "--key", "key b", "--force", "--no-record",
-                 "--preset", "paper"]) == 0
+    assert (
+        main(
+            [
+                "embed",
+                str(spot_path),
+                str(out),
+                "--key",
+                "key b",
+                "--force",
+                "--no-record",
+                "--preset",
+                "paper",
+            ]
+        )
+        == 0
+    )
     rc, det, err = _detect_json(capsys, out, "--key", "key b")
     assert det["record"]["status"] == "other-key" and det["record"]["used"] is False
     assert str(record_path(out)) in err
@@ -145,8 +161,9 @@ def _race(monkeypatch, path, text):
     monkeypatch.setattr(write, "verify_written", then_the_other_process_writes)
 
 
-def test_an_output_that_appears_during_the_work_is_not_replaced(tmp_path, spot_path, capsys,
-                                                                monkeypatch):
+def test_an_output_that_appears_during_the_work_is_not_replaced(
+    tmp_path, spot_path, capsys, monkeypatch
+):
     out = tmp_path / "same.obj"
     _race(monkeypatch, out, "the other embed's output")
     assert main(["embed", str(spot_path), str(out), "--key", SECRET]) == 2
@@ -156,8 +173,9 @@ def test_an_output_that_appears_during_the_work_is_not_replaced(tmp_path, spot_p
     assert _names(tmp_path) == ["same.obj"]  # no record, no temporary file
 
 
-def test_a_record_that_appears_during_the_work_takes_the_mesh_back(tmp_path, spot_path, capsys,
-                                                                   monkeypatch):
+def test_a_record_that_appears_during_the_work_takes_the_mesh_back(
+    tmp_path, spot_path, capsys, monkeypatch
+):
     out = tmp_path / "same.obj"
     _race(monkeypatch, record_path(out), "the other embed's record")
     assert main(["embed", str(spot_path), str(out), "--key", SECRET]) == 2
@@ -171,7 +189,7 @@ def test_a_record_that_appears_during_the_work_takes_the_mesh_back(tmp_path, spo
 
 
 def test_ctrl_c_during_the_distortion_step_leaves_nothing(tmp_path, spot_path, monkeypatch):
-    import meshmark_jax.metrics.distortion as metrics
+    import meshmark_jax.metrics.report as metrics
 
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
@@ -184,7 +202,7 @@ def test_ctrl_c_during_the_distortion_step_leaves_nothing(tmp_path, spot_path, m
 def test_sigterm_during_the_distortion_step_leaves_nothing(tmp_path, spot_path):
     script = textwrap.dedent(f"""
         import os, signal, time
-        import meshmark_jax.metrics.distortion as metrics
+        import meshmark_jax.metrics.report as metrics
         from meshmark_jax.cli import main
 
         def terminated(*args, **kwargs):
@@ -196,8 +214,14 @@ def test_sigterm_during_the_distortion_step_leaves_nothing(tmp_path, spot_path):
     """)
     (tmp_path / "out").mkdir()
     env = {**os.environ, "MESHMARK_JAX_CACHE": "off"}
-    proc = subprocess.run([sys.executable, "-c", script], cwd=tmp_path, env=env,
-                          capture_output=True, text=True, timeout=300)
+    proc = subprocess.run(
+        [sys.executable, "-c", script],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert proc.returncode == 128 + signal.SIGTERM, proc.stderr
     assert "Traceback" not in proc.stderr
     assert _names(tmp_path / "out") == []
@@ -224,15 +248,25 @@ def test_no_room_for_the_record_keeps_no_mesh(tmp_path, spot_path, capsys, monke
 # --- item 6: every path and option is checked before the work
 
 
-@pytest.mark.parametrize("heatmap", ["out.obj", "in.obj", "out.obj.mark.json", "nodir/h.png",
-                                     "h.obj", "sub"])
+@pytest.mark.parametrize(
+    "heatmap", ["out.obj", "in.obj", "out.obj.mark.json", "nodir/h.png", "h.obj", "sub"]
+)
 def test_bad_heatmap_paths_are_refused_before_the_work(tmp_path, spot_path, capsys, heatmap):
     src = tmp_path / "in.obj"
     shutil.copy(spot_path, src)
     (tmp_path / "sub").mkdir()
     before = src.read_bytes()
-    rc = main(["embed", str(src), str(tmp_path / "out.obj"), "--key", SECRET,
-               "--heatmap", str(tmp_path / heatmap)])
+    rc = main(
+        [
+            "embed",
+            str(src),
+            str(tmp_path / "out.obj"),
+            "--key",
+            SECRET,
+            "--heatmap",
+            str(tmp_path / heatmap),
+        ]
+    )
     assert rc == 2
     err = _errors(capsys)
     assert len(err) == 1 and err[0].startswith("meshmark: error:") and "--heatmap" in err[0]
@@ -241,8 +275,20 @@ def test_bad_heatmap_paths_are_refused_before_the_work(tmp_path, spot_path, caps
 
 def test_heatmap_is_written_with_the_pair(tmp_path, spot_path):
     out = tmp_path / "out.obj"
-    assert main(["embed", str(spot_path), str(out), "--key", SECRET, "--heatmap",
-                 str(tmp_path / "h.png")]) == 0
+    assert (
+        main(
+            [
+                "embed",
+                str(spot_path),
+                str(out),
+                "--key",
+                SECRET,
+                "--heatmap",
+                str(tmp_path / "h.png"),
+            ]
+        )
+        == 0
+    )
     assert _names(tmp_path) == ["h.png", "out.obj", "out.obj.mark.json"]
     assert (tmp_path / "h.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 

@@ -33,12 +33,15 @@ def test_watermarked_spot_detected_and_original_not(spot, spot_marked):
     assert not orig.watermarked and orig.p_value > 1e-3
 
 
-@pytest.mark.parametrize("case", [
-    dict(rot=rotation([1, 0, 0], 180)),  # flips the principal axis
-    dict(rot=rotation([0, 1, 0], 180), scale=0.01),
-    dict(rot=rotation([1, 2, 3], 41), scale=25.0, shift=(100.0, -7.0, 3.0)),
-    dict(rot=np.eye(3), seed=5),  # vertex and face reordering
-])
+@pytest.mark.parametrize(
+    "case",
+    [
+        dict(rot=rotation([1, 0, 0], 180)),  # flips the principal axis
+        dict(rot=rotation([0, 1, 0], 180), scale=0.01),
+        dict(rot=rotation([1, 2, 3], 41), scale=25.0, shift=(100.0, -7.0, 3.0)),
+        dict(rot=np.eye(3), seed=5),  # vertex and face reordering
+    ],
+)
 def test_detection_survives_similarity_and_reordering(spot_marked, case):
     det = mm.detect(transformed(spot_marked, **case), 1234)
     assert det.watermarked and det.p_value < 1e-6

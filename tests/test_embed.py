@@ -55,8 +55,9 @@ def test_radial_move_keeps_unmoved_rows_exact():
     delta[:5] = 0.1
     out = radial_move(v, np.array([1.0, 2.0, 3.0]), delta)
     np.testing.assert_array_equal(out[5:], v[5:])
-    np.testing.assert_allclose(np.linalg.norm(out[:5] - [1, 2, 3], axis=1),
-                               np.linalg.norm(v[:5] - [1, 2, 3], axis=1) + 0.1)
+    np.testing.assert_allclose(
+        np.linalg.norm(out[:5] - [1, 2, 3], axis=1), np.linalg.norm(v[:5] - [1, 2, 3], axis=1) + 0.1
+    )
 
 
 def test_embedding_deterministic(spot):
@@ -78,8 +79,11 @@ def test_ball_operator_embeds_and_detects(spot, monkeypatch):
     det = mm.detect(marked, 42, params)
     assert det.watermarked and det.z > 5.0  # spot has 2.9k vertices: 79 intervals
     assert mm.detect(spot, 42, params).z < 3.0
-    monkeypatch.setattr(embed_module, "connectivity",
-                        lambda mesh, params, for_moves=False: connectivity(mesh, params))
+    monkeypatch.setattr(
+        embed_module,
+        "connectivity",
+        lambda mesh, params, for_moves=False: connectivity(mesh, params),
+    )
     fresh = mm.embed(spot, 42, params)  # every pass searches its pairs afresh
     np.testing.assert_allclose(marked.vertices, fresh.vertices, rtol=0, atol=1e-6)
     assert mm.detect(fresh, 42, params).z == pytest.approx(det.z, abs=0.05)

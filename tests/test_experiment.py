@@ -98,7 +98,8 @@ def test_axis_angle_is_sign_insensitive():
 
 
 @pytest.mark.parametrize(
-    "params", [mm.Params(), mm.Params.paper(), mm.Params(operator="ball")],
+    "params",
+    [mm.Params(), mm.Params.paper(), mm.Params(operator="ball")],
     ids=["default", "paper", "ball"],
 )
 def test_padded_analysis_detects_like_the_plain_one(spot_marked, params):
@@ -121,10 +122,18 @@ def test_padded_analysis_detects_like_the_plain_one(spot_marked, params):
 
 @pytest.fixture(scope="module")
 def small_result(spot):
-    specs = [("none", 0, None),
-             ("quadric", 30, functools.partial(attacks.simplify, ratio=0.3))]
-    return ex.run_experiment(spot, n_keys=N_KEYS, attacks=specs, seed=3, workers=1,
-                             progress=False, mrms_every=4, mrms_samples=5000, mesh_name="spot")
+    specs = [("none", 0, None), ("quadric", 30, functools.partial(attacks.simplify, ratio=0.3))]
+    return ex.run_experiment(
+        spot,
+        n_keys=N_KEYS,
+        attacks=specs,
+        seed=3,
+        workers=1,
+        progress=False,
+        mrms_every=4,
+        mrms_samples=5000,
+        mesh_name="spot",
+    )
 
 
 def test_result_structure(small_result):
@@ -155,16 +164,18 @@ def test_result_structure(small_result):
 
 
 def test_reproducible_from_seed(spot, small_result):
-    specs = [("none", 0, None),
-             ("quadric", 30, functools.partial(attacks.simplify, ratio=0.3))]
-    again = ex.run_experiment(spot, n_keys=N_KEYS, attacks=specs, seed=3, workers=1,
-                              progress=False, mrms_every=0)
+    specs = [("none", 0, None), ("quadric", 30, functools.partial(attacks.simplify, ratio=0.3))]
+    again = ex.run_experiment(
+        spot, n_keys=N_KEYS, attacks=specs, seed=3, workers=1, progress=False, mrms_every=0
+    )
     for name in ("z_right", "z_wrong", "ratio_right", "axis_drift_deg", "n_vertices"):
         np.testing.assert_array_equal(again.per_key[name], small_result.per_key[name])
-    other = ex.run_experiment(spot, n_keys=3, attacks=specs[:1], seed=4, workers=1,
-                              progress=False, mrms_every=0)
-    assert not np.array_equal(other.per_key["z_right"][:, 0],
-                              small_result.per_key["z_right"][:3, 0])
+    other = ex.run_experiment(
+        spot, n_keys=3, attacks=specs[:1], seed=4, workers=1, progress=False, mrms_every=0
+    )
+    assert not np.array_equal(
+        other.per_key["z_right"][:, 0], small_result.per_key["z_right"][:3, 0]
+    )
 
 
 def test_keys_follow_the_seed_rule():
@@ -219,15 +230,16 @@ def test_load_reads_rows_in_any_order(small_result, tmp_path):
 
 def test_two_workers_give_the_one_process_result(spot, small_result):
     """workers=2: spawned processes, each block's keys, the same numbers as in-process."""
-    specs = [("none", 0, None),
-             ("quadric", 30, functools.partial(attacks.simplify, ratio=0.3))]
+    specs = [("none", 0, None), ("quadric", 30, functools.partial(attacks.simplify, ratio=0.3))]
     before = list(warnings.filters)
-    two = ex.run_experiment(spot, n_keys=3, attacks=specs, seed=3, workers=2, progress=False,
-                            mrms_every=0)
+    two = ex.run_experiment(
+        spot, n_keys=3, attacks=specs, seed=3, workers=2, progress=False, mrms_every=0
+    )
     assert two.config["workers"] == 2
     for name in ("z_right", "ratio_right", "wm_right", "n_vertices"):  # same correct keys
-        np.testing.assert_array_equal(two.per_key[name], small_result.per_key[name][:3],
-                                      err_msg=name)
+        np.testing.assert_array_equal(
+            two.per_key[name], small_result.per_key[name][:3], err_msg=name
+        )
     assert warnings.filters == before
 
 
@@ -236,8 +248,9 @@ def test_the_caller_warning_filters_are_left_alone(spot):
     with warnings.catch_warnings():
         warnings.simplefilter("error", IllConditionedAxisWarning)
         before = list(warnings.filters)
-        ex.run_experiment(spot, n_keys=2, attacks=[("none", 0, None)], workers=1,
-                          progress=False, mrms_every=0)
+        ex.run_experiment(
+            spot, n_keys=2, attacks=[("none", 0, None)], workers=1, progress=False, mrms_every=0
+        )
         assert warnings.filters == before
 
 
@@ -273,8 +286,14 @@ def test_a_failing_attack_is_recorded_not_fatal(spot):
     def broken(mesh):
         raise RuntimeError("boom")
 
-    r = ex.run_experiment(spot, n_keys=2, attacks=[("none", 0, None), ("broken", 1, broken)],
-                          workers=1, progress=False, mrms_every=0)
+    r = ex.run_experiment(
+        spot,
+        n_keys=2,
+        attacks=[("none", 0, None), ("broken", 1, broken)],
+        workers=1,
+        progress=False,
+        mrms_every=0,
+    )
     assert len(r.errors) == 2 and "RuntimeError: boom" in r.errors[0]
     assert np.all(np.isnan(r.per_key["z_right"][:, 1]))
     assert np.all(np.isfinite(r.per_key["z_right"][:, 0]))

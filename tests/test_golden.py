@@ -32,8 +32,17 @@ import meshmark_jax as mm
 
 GOLDEN_KEY = bytes(range(32))  # raw 32-byte key material, used as it is
 # Every setting spelled out, so that retuning the library defaults does not move the vector.
-GOLDEN_PARAMS = dict(t_deg=1.4, eps_deg=1.4, b=0.6, min_vertices=10, moments="surface",
-                     operator="umbrella", target=0.5, reach=math.inf, passes=4)
+GOLDEN_PARAMS = dict(
+    t_deg=1.4,
+    eps_deg=1.4,
+    b=0.6,
+    min_vertices=10,
+    moments="surface",
+    operator="umbrella",
+    target=0.5,
+    reach=math.inf,
+    passes=4,
+)
 GOLDEN_FILE = Path(__file__).with_name("data") / "golden_marked_spot.npz"
 #: Largest deviation of a marked coordinate from the golden one, as a fraction of the
 #: bounding-box diagonal: 14x the largest difference measured between instruction sets, and
@@ -76,12 +85,24 @@ def test_golden_the_same_with_x64_and_partitionable_threefry_on_and_off(spot, tm
         for part in ("0", "1"):
             if (x64, part) == here:
                 continue  # test_golden_marked_spot ran this combination in this process
-            env = dict(os.environ, JAX_ENABLE_X64=x64, JAX_THREEFRY_PARTITIONABLE=part,
-                       JAX_PLATFORMS="cpu", PYTHONPATH=str(root))
+            env = dict(
+                os.environ,
+                JAX_ENABLE_X64=x64,
+                JAX_THREEFRY_PARTITIONABLE=part,
+                JAX_PLATFORMS="cpu",
+                PYTHONPATH=str(root),
+            )
             out = tmp_path / f"{x64}{part}.npy"
-            runs[x64, part] = out, subprocess.Popen(
-                [sys.executable, "-c", SNIPPET, "v2", str(out)], env=env, cwd=root, text=True,
-                stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+            runs[x64, part] = (
+                out,
+                subprocess.Popen(
+                    [sys.executable, "-c", SNIPPET, "v2", str(out)],
+                    env=env,
+                    cwd=root,
+                    text=True,
+                    stdout=subprocess.PIPE,
+                    stderr=subprocess.PIPE,
+                ),
             )
     flags = {"0": "False", "1": "True"}
     for (x64, part), (out, proc) in runs.items():

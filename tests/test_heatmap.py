@@ -37,8 +37,7 @@ def test_heatmap_shows_the_moved_vertices(tmp_path, spot, spot_marked):
     with pytest.raises(mm.OutputExistsError):
         displacement_heatmap(spot, spot_marked, marked)
     with pytest.raises(mm.MeshGeometryError, match="same vertices"):
-        displacement_heatmap(spot, mm.Mesh(spot.vertices[:-1], spot.faces[:10]),
-                             tmp_path / "x.png")
+        displacement_heatmap(spot, mm.Mesh(spot.vertices[:-1], spot.faces[:10]), tmp_path / "x.png")
 
 
 def test_cli_heatmap_and_missing_extra(tmp_path, spot_path, capsys, monkeypatch):
@@ -48,7 +47,19 @@ def test_cli_heatmap_and_missing_extra(tmp_path, spot_path, capsys, monkeypatch)
     assert png.stat().st_size > 10_000 and "heatmap" in capsys.readouterr().out
     monkeypatch.setitem(sys.modules, "matplotlib", None)  # as if the extra were not installed
     out2 = tmp_path / "m2.obj"
-    assert main(["embed", str(spot_path), str(out2), "--key", "k", "--heatmap",
-                 str(tmp_path / "w2.png")]) == 2
+    assert (
+        main(
+            [
+                "embed",
+                str(spot_path),
+                str(out2),
+                "--key",
+                "k",
+                "--heatmap",
+                str(tmp_path / "w2.png"),
+            ]
+        )
+        == 2
+    )
     err = capsys.readouterr().err
     assert "meshmark-jax[plots]" in err and not out2.exists()  # refused before the work

@@ -222,11 +222,15 @@ def test_a_write_that_does_not_read_back_is_an_error_and_leaves_nothing(
 
 OFF_TRIANGLES = {  # files the NumPy OFF reader takes: each must read as trimesh reads it
     "counts on the header line": b"OFF 4 2 0\n0 0 0\n1 0 0\n0 1 0\n1 1 0.5\n3 0 1 2\n3 1 3 2\n",
-    "comments, blank lines, CRLF and tabs": (b"# exported\r\nOFF\r\n# counts next\r\n4 2 0\r\n\r\n"
-                                             b"0 0 0\r\n1\t0 0\r\n0 1 0\r\n# mid\r\n1 1 0.5\r\n"
-                                             b"3 0 1 2\r\n3  1 3 2\r\n"),
-    "vertex and face colours": (b"OFF\n4 2 0\n0 0 0 255 0 0\n1 0 0 0 255 0\n0 1 0 0 0 255\n"
-                                b"1 1 0.5 9 9 9\n3 0 1 2 200 10 10\n3 1 3 2 10 200 10\n"),
+    "comments, blank lines, CRLF and tabs": (
+        b"# exported\r\nOFF\r\n# counts next\r\n4 2 0\r\n\r\n"
+        b"0 0 0\r\n1\t0 0\r\n0 1 0\r\n# mid\r\n1 1 0.5\r\n"
+        b"3 0 1 2\r\n3  1 3 2\r\n"
+    ),
+    "vertex and face colours": (
+        b"OFF\n4 2 0\n0 0 0 255 0 0\n1 0 0 0 255 0\n0 1 0 0 0 255\n"
+        b"1 1 0.5 9 9 9\n3 0 1 2 200 10 10\n3 1 3 2 10 200 10\n"
+    ),
 }
 OFF_OTHERS = {  # left to trimesh (None): the fast reader must not guess
     "COFF header": b"COFF\n3 1 0\n0 0 0 1 1 1 1\n1 0 0 1 1 1 1\n0 1 0 1 1 1 1\n3 0 1 2\n",

@@ -133,10 +133,12 @@ def test_rich_obj_keeps_every_non_position_byte(tmp_path):
 
 OBJ_PLAIN = {  # the NumPy reader takes these: each must read as trimesh reads it
     "unused rows dropped, file order kept": b"v 0 0 0\nv 9 9 9\nv 1 0 0\nv 0 1 0\nv 1 1 .5\n"
-                                            b"f 5 3 4\nf 3 1 4\n",
-    "colours, names, comments, CRLF": (b"# scan\r\nmtllib m.mtl\r\no part\r\nv 0 0 0 1 0 0\r\n"
-                                       b"v 1 0 0 0 1 0\r\nv 0 1 0 0 0 1\r\ng a\r\ns 1\r\n"
-                                       b"usemtl red\r\nv 1 1 .5 1 1 1\r\nf 1 2 3\r\nf  2 4 3\r\n"),
+    b"f 5 3 4\nf 3 1 4\n",
+    "colours, names, comments, CRLF": (
+        b"# scan\r\nmtllib m.mtl\r\no part\r\nv 0 0 0 1 0 0\r\n"
+        b"v 1 0 0 0 1 0\r\nv 0 1 0 0 0 1\r\ng a\r\ns 1\r\n"
+        b"usemtl red\r\nv 1 1 .5 1 1 1\r\nf 1 2 3\r\nf  2 4 3\r\n"
+    ),
 }
 OBJ_OTHERS = {  # left to trimesh (None)
     "uv corners": b"v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nf 1/1 2/1 3/1\n",

@@ -130,7 +130,7 @@ def test_cli_detect_of_a_ply_imports_neither_trimesh_nor_scipy_beyond_lapack(tmp
     mm.Key.from_secret(8).save(key)
     code = f"""import sys
 from meshmark_jax.cli import main
-main(['detect', {str(tmp_path / 'spot.ply')!r}, '--key-file', {str(key)!r}])
+main(['detect', {str(tmp_path / "spot.ply")!r}, '--key-file', {str(key)!r}])
 print(sorted(m for m in sys.modules if m.split('.')[0] == 'trimesh'
              or m.split('.')[:2] in (['scipy', 'spatial'], ['scipy', 'sparse'],
                                      ['scipy', 'special'], ['scipy', 'stats'])))

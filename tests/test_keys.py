@@ -26,8 +26,9 @@ def test_golden_uniform_stream_v1_and_its_documented_construction():
     got = uniform_stream(mm.Key(RAW), 3, "v1")
     assert got.tolist() == [0.24911953227628536, 0.504816623036153, 0.7662435763775577]
     for k, u in enumerate(got):  # the construction stated in keys.py, recomputed here
-        digest = hmac.new(RAW, b"meshmark-jax/schedule/v1" + k.to_bytes(8, "big"),
-                          hashlib.sha256).digest()
+        digest = hmac.new(
+            RAW, b"meshmark-jax/schedule/v1" + k.to_bytes(8, "big"), hashlib.sha256
+        ).digest()
         assert u == (int.from_bytes(digest[:8], "big") >> 11) / 2**53
 
 
@@ -53,8 +54,12 @@ def test_golden_schedule_v1():
     s = mm.schedule(mm.Key(RAW), mm.Params(t_deg=1.4, eps_deg=1.4, schedule="v1"))
     assert len(s.starts) == 176 and int(np.count_nonzero(s.labels)) == 88
     np.testing.assert_array_equal(s.labels[:8], [0, -1, 0, -1, 0, -1, 0, 1])
-    np.testing.assert_allclose(s.starts[:4], [0.0, 0.006087138496949249, 0.03052174802486986,
-                                              0.0492446106169329], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(
+        s.starts[:4],
+        [0.0, 0.006087138496949249, 0.03052174802486986, 0.0492446106169329],
+        rtol=0,
+        atol=1e-15,
+    )
 
 
 def test_golden_schedule_v2_is_the_default():
@@ -62,8 +67,12 @@ def test_golden_schedule_v2_is_the_default():
     assert mm.Params().schedule == "v2"
     assert len(s.starts) == 175 and int(np.count_nonzero(s.labels)) == 87
     np.testing.assert_array_equal(s.labels[:8], [0, -1, 0, 1, 0, -1, 0, -1])
-    np.testing.assert_allclose(s.starts[:4], [0.0, 0.010127784494398025, 0.034562394022318636,
-                                              0.03732448705856343], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(
+        s.starts[:4],
+        [0.0, 0.010127784494398025, 0.034562394022318636, 0.03732448705856343],
+        rtol=0,
+        atol=1e-15,
+    )
     with pytest.raises(mm.MeshmarkError, match="schedule"):
         mm.Params(schedule="v3")
 
@@ -71,15 +80,23 @@ def test_golden_schedule_v2_is_the_default():
 def test_golden_passphrase_and_fingerprint():
     key = mm.Key.from_secret("correct horse battery staple")
     assert key.material.hex() == (
-        "58d9f1ce9ab02cfa8457e3f3a4a833ad901ccc57589b0d17551e19a29d80e505")
-    assert key.material == hashlib.scrypt(b"correct horse battery staple",
-                                          salt=b"meshmark-jax/passphrase/v1", n=2**15, r=8,
-                                          p=1, maxmem=2**26, dklen=32)
+        "58d9f1ce9ab02cfa8457e3f3a4a833ad901ccc57589b0d17551e19a29d80e505"
+    )
+    assert key.material == hashlib.scrypt(
+        b"correct horse battery staple",
+        salt=b"meshmark-jax/passphrase/v1",
+        n=2**15,
+        r=8,
+        p=1,
+        maxmem=2**26,
+        dklen=32,
+    )
     assert mm.Key.from_secret(7).fingerprint == "75876cf4c0189076"
 
 
-@pytest.mark.parametrize("params", [mm.Params(), mm.Params.paper(),
-                                    mm.Params(t_deg=0.5, eps_deg=0.2)])
+@pytest.mark.parametrize(
+    "params", [mm.Params(), mm.Params.paper(), mm.Params(t_deg=0.5, eps_deg=0.2)]
+)
 @pytest.mark.parametrize("secret", [0, 99, "pass", RAW])
 def test_schedule_follows_section_3_2(secret, params):
     s = mm.schedule(secret, params)
@@ -192,8 +209,9 @@ def test_bulk_stream_matches_hmac_and_covers_keys_needing_the_full_bound(monkeyp
     for i in (0, 63, 99):
         np.testing.assert_array_equal(u[i], uniform_stream(keys[i], 7, "v1"))
         for k in (0, 1, 6):
-            digest = hmac.new(keys[i].material, b"meshmark-jax/schedule/v1"
-                              + k.to_bytes(8, "big"), hashlib.sha256).digest()
+            digest = hmac.new(
+                keys[i].material, b"meshmark-jax/schedule/v1" + k.to_bytes(8, "big"), hashlib.sha256
+            ).digest()
             assert u[i, k] == (int.from_bytes(digest[:8], "big") >> 11) / 2**53
     # without the margin about half the keys fall short of pi and are hashed again in full
     monkeypatch.setattr(keys_module, "STEP_MARGIN", (0.0, 0))

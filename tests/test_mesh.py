@@ -57,8 +57,7 @@ def no_temp_files(folder) -> bool:
 # OBJ: the bundled spot (UVs and normals) through the CLI
 
 
-def test_spot_obj_through_cli_keeps_every_non_position_line(tmp_path, spot_path, spot,
-                                                            spot_marked):
+def test_spot_obj_through_cli_keeps_every_non_position_line(tmp_path, spot_path, spot, spot_marked):
     key_file = tmp_path / "k.key"
     mm.Key.from_secret(1234).save(key_file)  # spot_marked is embedded with key 1234
     out = tmp_path / "spot_marked.obj"
@@ -104,8 +103,18 @@ def write_ply(path, mesh: trimesh.Trimesh, fmt: str, colours: np.ndarray, qualit
         path.write_bytes(header + ("\n".join(rows) + "\n").encode("ascii"))
         return
     e = "<" if fmt == "binary_little_endian" else ">"
-    vdt = np.dtype([("x", e + "f4"), ("y", e + "f4"), ("z", e + "f4"), ("red", "u1"),
-                    ("green", "u1"), ("blue", "u1"), ("alpha", "u1"), ("quality", e + "f4")])
+    vdt = np.dtype(
+        [
+            ("x", e + "f4"),
+            ("y", e + "f4"),
+            ("z", e + "f4"),
+            ("red", "u1"),
+            ("green", "u1"),
+            ("blue", "u1"),
+            ("alpha", "u1"),
+            ("quality", e + "f4"),
+        ]
+    )
     vert = np.zeros(n, vdt)
     for j, c in enumerate("xyz"):
         vert[c] = mesh.vertices[:, j]
@@ -154,7 +163,7 @@ def test_ply_round_trip_keeps_colours_and_extra_properties(tmp_path, fmt):
     np.testing.assert_array_equal(v_out["rgba"], colours)
     np.testing.assert_array_equal(v_out["quality"], quality)
     np.testing.assert_array_equal(v_out["xyz"], marked.vertices.astype(np.float32))
-    assert data_in[cut + n * vdt.itemsize:] == data_out[cut + n * vdt.itemsize:]  # faces
+    assert data_in[cut + n * vdt.itemsize :] == data_out[cut + n * vdt.itemsize :]  # faces
     assert np.any(v_in["xyz"] != v_out["xyz"])
 
 
@@ -165,8 +174,7 @@ def test_ply_round_trip_keeps_colours_and_extra_properties(tmp_path, fmt):
 def test_off_round_trip_keeps_comments_and_colours(tmp_path):
     tm = ellipsoid()
     src, out = tmp_path / "in.off", tmp_path / "out.off"
-    lines = ["OFF", "# a comment the writer must keep",
-             f"{len(tm.vertices)} {len(tm.faces)} 0"]
+    lines = ["OFF", "# a comment the writer must keep", f"{len(tm.vertices)} {len(tm.faces)} 0"]
     lines += [" ".join(repr(float(c)) for c in v) + " 0.5 0.25 1.0 1.0" for v in tm.vertices]
     lines += ["3 " + " ".join(map(str, t)) for t in tm.faces]
     src.write_text("\n".join(lines) + "\n")
@@ -176,8 +184,10 @@ def test_off_round_trip_keeps_comments_and_colours(tmp_path):
     np.testing.assert_array_equal(mm.load_mesh(out).vertices, marked.vertices)  # float64 text
     before, after = src.read_text().splitlines(), out.read_text().splitlines()
     n = len(tm.vertices)
-    assert before[:3] == after[:3] and before[3 + n:] == after[3 + n:]
-    assert [ln.split()[3:] for ln in before[3:3 + n]] == [ln.split()[3:] for ln in after[3:3 + n]]
+    assert before[:3] == after[:3] and before[3 + n :] == after[3 + n :]
+    assert [ln.split()[3:] for ln in before[3 : 3 + n]] == [
+        ln.split()[3:] for ln in after[3 : 3 + n]
+    ]
     assert sum(a != b for a, b in zip(before, after, strict=True)) == moved.sum()
 
 
@@ -205,8 +215,11 @@ def test_stl_round_trip(tmp_path, kind):
         np.testing.assert_array_equal(back.vertices, marked.vertices)
         before, after = src.read_text().splitlines(), out.read_text().splitlines()
         assert len(before) == len(after)
-        assert all(a == b for a, b in zip(before, after, strict=True)
-                   if not a.lstrip().startswith("vertex"))
+        assert all(
+            a == b
+            for a, b in zip(before, after, strict=True)
+            if not a.lstrip().startswith("vertex")
+        )
 
 
 def test_glb_round_trip_keeps_colours(tmp_path):
@@ -273,8 +286,12 @@ def test_failed_writes_leave_nothing(tmp_path, monkeypatch):
     with pytest.raises(mm.MeshFormatError, match="does not match"):
         mm.save_mesh(other, out, template=src, original=other)
     with pytest.raises(mm.MeshGeometryError, match="NaN"):
-        mm.save_mesh(mm.Mesh(np.full_like(mesh.vertices, np.nan), mesh.faces), out,
-                     template=src, original=mesh)
+        mm.save_mesh(
+            mm.Mesh(np.full_like(mesh.vertices, np.nan), mesh.faces),
+            out,
+            template=src,
+            original=mesh,
+        )
 
     def broken_replace(a, b):
         raise OSError(28, "No space left on device")

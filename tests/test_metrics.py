@@ -14,7 +14,6 @@ from meshmark_jax import Mesh, load_mesh, make_mesh
 from meshmark_jax.core.errors import MeshGeometryError
 from meshmark_jax.metrics.distortion import (
     bbox_diagonal,
-    distortion_report,
     hausdorff,
     max_displacement,
     mrms,
@@ -23,6 +22,7 @@ from meshmark_jax.metrics.distortion import (
     vertex_snr_db,
 )
 from meshmark_jax.metrics.proximity import point_triangle_distance
+from meshmark_jax.metrics.report import distortion_report
 
 SPOT = Path(__file__).resolve().parents[1] / "meshmark_jax" / "data" / "spot.obj"
 

@@ -53,17 +53,21 @@ def key_file(tmp_path_factory):
 # ---------------------------------------------------------------- item 7: Dask scans
 
 
-def test_dask_worker_in_another_folder_finds_files_typed_relative(tmp_path, sphere,
-                                                                  monkeypatch):
+def test_dask_worker_in_another_folder_finds_files_typed_relative(tmp_path, sphere, monkeypatch):
     distributed = pytest.importorskip("dask.distributed")
     (tmp_path / "shop").mkdir()
     (tmp_path / "elsewhere").mkdir()
     mm.save_mesh(sphere, tmp_path / "shop" / "ball.ply")
     keys = [NamedKey("alice", mm.Key.from_secret(KEY))]
     monkeypatch.chdir(tmp_path / "elsewhere")  # the worker process starts in this folder
-    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
-                                  protocol="tcp", host="127.0.0.1",
-                                  dashboard_address=None) as cluster:
+    with distributed.LocalCluster(
+        n_workers=1,
+        threads_per_worker=1,
+        processes=True,
+        protocol="tcp",
+        host="127.0.0.1",
+        dashboard_address=None,
+    ) as cluster:
         monkeypatch.chdir(tmp_path)  # the client's folder: paths are typed from here
         rows = list(scan(["shop"], keys, scheduler=cluster.scheduler_address, search="off"))
     assert len(rows) == 1
@@ -91,15 +95,15 @@ def test_scan_with_some_files_failed_still_exits_zero(tmp_path, sphere, key_file
     (tmp_path / "bad.obj").write_text("just words\n")
     keys = tmp_path / "keys.txt"
     keys.write_text(f"{key_file}\n")
-    rc, out, err = run_cli(capsys, "scan", tmp_path, "--keys", keys, "--quiet", "--search",
-                           "off")
+    rc, out, err = run_cli(capsys, "scan", tmp_path, "--keys", keys, "--quiet", "--search", "off")
     assert rc == 0, err
     assert "1 files failed" in err and len(out.strip().splitlines()) == 3  # header + 2 rows
 
 
 @pytest.mark.parametrize("failure", [KeyboardInterrupt, RuntimeError])
-def test_interrupted_scan_output_is_marked_partial(tmp_path, key_file, capsys, monkeypatch,
-                                                   failure):
+def test_interrupted_scan_output_is_marked_partial(
+    tmp_path, key_file, capsys, monkeypatch, failure
+):
     def two_rows_then_stop(*args, **kwargs):
         for i in range(2):
             row = dict.fromkeys(scan_module.COLUMNS)
@@ -130,8 +134,18 @@ def test_completed_scan_leaves_no_partial_file(tmp_path, sphere, key_file, capsy
     keys = tmp_path / "keys.txt"
     keys.write_text(f"{key_file}\n")
     out = tmp_path / "rows.json"
-    rc, _, err = run_cli(capsys, "scan", tmp_path / "ok.ply", "--keys", keys, "--out", out,
-                         "--quiet", "--search", "off")
+    rc, _, err = run_cli(
+        capsys,
+        "scan",
+        tmp_path / "ok.ply",
+        "--keys",
+        keys,
+        "--out",
+        out,
+        "--quiet",
+        "--search",
+        "off",
+    )
     assert rc == 0, err
     assert json.loads(out.read_text().splitlines()[0])["file"].endswith("ok.ply")
     assert not (tmp_path / "rows.json.partial").exists()
@@ -150,8 +164,15 @@ def _result(z_right, z_wrong, alpha=1e-6):
     pk["wm_right"][:, 0], pk["wm_wrong"][:, 0] = p_right <= alpha, p_wrong <= alpha
     pk["n_intervals"][:, 0], pk["axis_drift_deg"][:, 0], pk["n_vertices"][:, 0] = 40, 0.1, 900
     pk["mrms_pct"][:] = 0.01
-    config = {"mesh": "m", "n_vertices": 900, "n_keys": k, "mrms_measured": k, "wall_s": 1.0,
-              "workers": 1, "params": {"alpha": alpha}}
+    config = {
+        "mesh": "m",
+        "n_vertices": 900,
+        "n_keys": k,
+        "mrms_measured": k,
+        "wall_s": 1.0,
+        "workers": 1,
+        "params": {"alpha": alpha},
+    }
     return ExperimentResult(config, [("quadric", 70)], pk)
 
 
@@ -208,8 +229,9 @@ def test_obj_with_tab_separators_reads_like_spaces(tmp_path, sphere):
 
 
 def test_obj_with_tabs_and_slashes_goes_through_trimesh(tmp_path, sphere):
-    rows = ["vn\t0\t0\t1"] + [line for line in _obj_lines(sphere, "\t").splitlines()
-                               if line.startswith("v")]
+    rows = ["vn\t0\t0\t1"] + [
+        line for line in _obj_lines(sphere, "\t").splitlines() if line.startswith("v")
+    ]
     rows += ["f\t" + "\t".join(f"{i + 1}//1" for i in f) for f in sphere.faces]
     (tmp_path / "slashes.obj").write_text("\n".join(rows) + "\n")
     got = mm.load_mesh(tmp_path / "slashes.obj")
@@ -245,8 +267,9 @@ def test_off_with_a_count_over_the_rows_is_truncated_not_numpy(tmp_path):
 def _draco_glb(path, mesh):
     doc, binary = split_glb(trimesh.Trimesh(mesh.vertices, mesh.faces).export(file_type="glb"))
     prim = doc["meshes"][0]["primitives"][0]
-    prim["extensions"] = {"KHR_draco_mesh_compression": {"bufferView": 0,
-                                                          "attributes": {"POSITION": 0}}}
+    prim["extensions"] = {
+        "KHR_draco_mesh_compression": {"bufferView": 0, "attributes": {"POSITION": 0}}
+    }
     for acc in doc["accessors"]:  # Draco data lives in the extension's view, not the accessors'
         acc.pop("bufferView", None)
         acc.pop("byteOffset", None)
@@ -297,7 +320,11 @@ def test_command_into_a_closed_pipe_prints_nothing(tmp_path):
     try:
         proc = subprocess.run(
             [sys.executable, "-m", "meshmark_jax.cli", "keygen", str(tmp_path / "k.key")],
-            stdout=write_end, stderr=subprocess.PIPE, timeout=60, cwd=tmp_path)
+            stdout=write_end,
+            stderr=subprocess.PIPE,
+            timeout=60,
+            cwd=tmp_path,
+        )
     finally:
         os.close(write_end)
     assert proc.stderr.decode() == ""
@@ -309,19 +336,25 @@ def test_command_into_a_closed_pipe_prints_nothing(tmp_path):
 
 def _not_meshes(mesh):
     tm = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False)
-    return {"trimesh": tm, "list": [mesh.vertices.tolist(), mesh.faces.tolist()],
-            "tuple": (mesh.vertices, mesh.faces), "array": mesh.vertices,
-            "lists in a Mesh": mm.Mesh(mesh.vertices.tolist(), mesh.faces.tolist())}
+    return {
+        "trimesh": tm,
+        "list": [mesh.vertices.tolist(), mesh.faces.tolist()],
+        "tuple": (mesh.vertices, mesh.faces),
+        "array": mesh.vertices,
+        "lists in a Mesh": mm.Mesh(mesh.vertices.tolist(), mesh.faces.tolist()),
+    }
 
 
 @pytest.mark.parametrize("name", ["trimesh", "list", "tuple", "array", "lists in a Mesh"])
 @pytest.mark.parametrize("call", ["detect", "detect off", "detect_many", "embed"])
 def test_not_a_mesh_is_named_as_such(sphere, name, call):
     value = _not_meshes(sphere)[name]
-    run = {"detect": functools.partial(mm.detect, value, KEY),
-           "detect off": functools.partial(mm.detect, value, KEY, search="off"),
-           "detect_many": functools.partial(mm.detect_many, value, [KEY, 5]),
-           "embed": functools.partial(mm.embed, value, KEY)}[call]
+    run = {
+        "detect": functools.partial(mm.detect, value, KEY),
+        "detect off": functools.partial(mm.detect, value, KEY, search="off"),
+        "detect_many": functools.partial(mm.detect_many, value, [KEY, 5]),
+        "embed": functools.partial(mm.embed, value, KEY),
+    }[call]
     with pytest.raises(mm.MeshmarkError) as info:
         run()
     message = str(info.value)

@@ -37,8 +37,9 @@ def test_hand_case_tetrahedron_plus_isolated_vertex():
     op = build_neighbourhood(mesh)
     r = jnp.array([1.0, 2.0, 3.0, 4.0, 9.0])
     np.testing.assert_allclose(np.asarray(neighbour_mean(op, r))[:4], [3.0, 8 / 3, 7 / 3, 2.0])
-    np.testing.assert_allclose(np.asarray(residual(op, r)), [-2.0, -2 / 3, 2 / 3, 2.0, 0.0],
-                               rtol=1e-6)
+    np.testing.assert_allclose(
+        np.asarray(residual(op, r)), [-2.0, -2 / 3, 2 / 3, 2.0, 0.0], rtol=1e-6
+    )
     assert np.asarray(op.valid).tolist() == [True, True, True, True, False]
 
 
@@ -49,8 +50,9 @@ def test_operator_rows_sum_to_one_and_scale_covariant(spot, kind):
     rows = np.bincount(np.asarray(op.receivers), np.asarray(op.weights), minlength=n)
     np.testing.assert_allclose(rows[np.asarray(op.valid)], 1.0, rtol=1e-5)
     r = jnp.asarray(np.random.default_rng(1).random(n), jnp.float32)
-    np.testing.assert_allclose(np.asarray(residual(op, 3.5 * r)),
-                               3.5 * np.asarray(residual(op, r)), rtol=1e-4, atol=1e-6)  # eq 4
+    np.testing.assert_allclose(
+        np.asarray(residual(op, 3.5 * r)), 3.5 * np.asarray(residual(op, r)), rtol=1e-4, atol=1e-6
+    )  # eq 4
 
 
 def test_umbrella_matches_dense_reference(spot):
@@ -115,8 +117,9 @@ def assert_same_operator(a, b, r):
     """Same neighbours (non-zero weights), validity and H r as a fresh build."""
     np.testing.assert_array_equal(np.asarray(a.valid), np.asarray(b.valid))
     assert np.count_nonzero(np.asarray(a.weights)) == np.count_nonzero(np.asarray(b.weights))
-    np.testing.assert_allclose(np.asarray(residual(a, r)), np.asarray(residual(b, r)),
-                               rtol=0, atol=1e-6)
+    np.testing.assert_allclose(
+        np.asarray(residual(a, r)), np.asarray(residual(b, r)), rtol=0, atol=1e-6
+    )
 
 
 def test_ball_candidates_give_the_fresh_operator(spot):
@@ -151,12 +154,14 @@ def test_candidate_neighbours_search_around_far_moves(spot):
     moved = mm.Mesh(v, spot.faces)
     pairs, keep = candidate_neighbours(cand, moved, length)
     assert pairs.shape == (len(cand.pairs) + cand.spare, 2)
-    assert np.any(keep[len(cand.pairs):])  # it gained pairs that were no candidates
-    assert_same_operator(build_neighbourhood(moved, "ball", 0.02, candidates=cand),
-                         build_neighbourhood(moved, "ball", 0.02), r)
+    assert np.any(keep[len(cand.pairs) :])  # it gained pairs that were no candidates
+    assert_same_operator(
+        build_neighbourhood(moved, "ball", 0.02, candidates=cand),
+        build_neighbourhood(moved, "ball", 0.02),
+        r,
+    )
     assert candidate_neighbours(cand, spot, cand.length * 1.01) is None  # no slack left
-    assert candidate_neighbours(cand, mm.Mesh(spot.vertices[:-1], spot.faces[:10]),
-                                length) is None
+    assert candidate_neighbours(cand, mm.Mesh(spot.vertices[:-1], spot.faces[:10]), length) is None
     assert candidate_neighbours(cand, moved_copy(spot, 1e-2), length) is None  # > spare
 
 
@@ -173,8 +178,9 @@ def test_connectivity_for_moves_keeps_d_r(spot):
         fresh, cached = mm.analyse(mesh, params), mm.analyse(mesh, params, conn)
         np.testing.assert_array_equal(np.asarray(fresh.valid), np.asarray(cached.valid))
         spread = float(np.std(np.asarray(fresh.d)[np.asarray(fresh.valid)]))
-        np.testing.assert_allclose(np.asarray(cached.d), np.asarray(fresh.d), rtol=0,
-                                   atol=1e-4 * spread)
+        np.testing.assert_allclose(
+            np.asarray(cached.d), np.asarray(fresh.d), rtol=0, atol=1e-4 * spread
+        )
 
 
 def ball_weights_reference(v, faces, senders, receivers, radius, ring):
@@ -206,8 +212,9 @@ def test_ball_neighbourhood_in_jit_matches_references(spot):
                                                  host.valid, 0.02, jnp.asarray(ring)))  # fmt: skip
     got = apply(jnp.asarray(spot.vertices, jnp.float32))
     # float32 vs float64: near the rim the kernel is a difference of two close numbers
-    np.testing.assert_allclose(np.asarray(got.weights), np.asarray(host.weights), rtol=1e-4,
-                               atol=3e-5)
+    np.testing.assert_allclose(
+        np.asarray(got.weights), np.asarray(host.weights), rtol=1e-4, atol=3e-5
+    )
     moved = moved_copy(spot, 1e-3)
     got = apply(jnp.asarray(moved.vertices, jnp.float32))
     ref = ball_weights_reference(moved.vertices, spot.faces, snd, rcv, 0.02, ring)

@@ -118,8 +118,15 @@ def _map_and_real(spot, name, level, delta):
     problem, an = build_problem(spot, mm.Key.from_secret(KEY), params)
     iv = labelled_intervals(mm.Key.from_secret(KEY), params)
     ref = build_map(name, level, spot, np.zeros(spot.n_vertices), an.norm.scale, params, iv)
-    r_map = attacked_radii(name, level, ref.amap, jnp.asarray(delta, jnp.float32),
-                           problem.directions, problem.umbrella, jax.random.PRNGKey(0))
+    r_map = attacked_radii(
+        name,
+        level,
+        ref.amap,
+        jnp.asarray(delta, jnp.float32),
+        problem.directions,
+        problem.umbrella,
+        jax.random.PRNGKey(0),
+    )
     _, norm = normalise(attacks.smooth(spot, 30, 0.03).vertices if name == "smooth"
                         else spot.vertices)  # fmt: skip
     return problem, an, ref, np.asarray(r_map)[: spot.n_vertices], norm
@@ -193,9 +200,19 @@ def test_soft_z_of_the_maps_tends_to_the_hard_z(spot):
     params = mm.Params()
     for name, level in (("quadric", 0.5), ("vtk", 0.7), ("smooth", 30), ("quantize", 8)):
         problem, an, ref, _, _ = _map_and_real(spot, name, level, np.zeros(spot.n_vertices))
-        soft = attacked_soft_z(name, level, ref.amap, jnp.zeros(spot.n_vertices),
-                               problem.directions, problem.umbrella, jax.random.PRNGKey(0),
-                               problem.intervals, params.b, 0.01, params.min_vertices)
+        soft = attacked_soft_z(
+            name,
+            level,
+            ref.amap,
+            jnp.zeros(spot.n_vertices),
+            problem.directions,
+            problem.umbrella,
+            jax.random.PRNGKey(0),
+            problem.intervals,
+            params.b,
+            0.01,
+            params.min_vertices,
+        )
         assert abs(float(soft) - ref.hard_z) < 0.3, name
 
 
@@ -235,8 +252,9 @@ def test_progress_callback_and_silence(spot, capsys):
 
 def test_fragile_only_by_name(spot):
     assert OptimizeConfig().attacks  # the default optimises against attacks
-    result = optimize(spot, KEY, config=OptimizeConfig.fragile(max_mrms=0.05, steps=10,
-                                                                refresh_every=10))
+    result = optimize(
+        spot, KEY, config=OptimizeConfig.fragile(max_mrms=0.05, steps=10, refresh_every=10)
+    )
     assert list(result.hard_z) == ["none"] and result.detection.z > 3.0
 
 

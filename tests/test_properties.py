@@ -91,7 +91,9 @@ def test_detect_many_equals_the_loop(method, mesh, keys):
         assert batch.n_intervals[i] == one.n_intervals
         np.testing.assert_allclose(
             [batch.ratio[i], batch.z[i], batch.null_mean[i], batch.null_sd[i]],
-            [one.ratio, one.z, one.null_mean, one.null_sd], rtol=rtol, atol=atol,
+            [one.ratio, one.z, one.null_mean, one.null_sd],
+            rtol=rtol,
+            atol=atol,
         )
         assert bool(batch.watermarked[i]) == one.watermarked
 

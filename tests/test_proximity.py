@@ -149,8 +149,6 @@ def test_point_to_mesh_distance_on_a_soup_of_long_triangles(spot):
     np.testing.assert_allclose(point_to_mesh_distance(points, mesh), brute, atol=1e-12)
 
 
-
-
 def test_bad_points_are_rejected(spot):
     with pytest.raises(MeshGeometryError, match=r"\(m, 3\)"):
         point_to_mesh_distance(np.zeros((4, 2)), spot)

@@ -20,8 +20,10 @@ def sha(path):
 def paper_marked(tmp_path_factory, spot_path):
     folder = tmp_path_factory.mktemp("rec")
     out = folder / "marked.obj"
-    assert main(["embed", str(spot_path), str(out), "--key", SECRET, "--preset", "paper",
-                 "--json"]) == 0
+    assert (
+        main(["embed", str(spot_path), str(out), "--key", SECRET, "--preset", "paper", "--json"])
+        == 0
+    )
     return out
 
 
@@ -73,8 +75,19 @@ def test_record_opt_out_and_no_overwrite(tmp_path, spot_path, capsys):
     assert main(["embed", str(spot_path), str(out), "--key", SECRET]) == 2
     assert "record exists" in capsys.readouterr().err and not out.exists()
     assert (tmp_path / "m.obj.mark.json").read_text() == "mine"
-    assert main(["detect", str(spot_path), "--key", SECRET, "--record",
-                 str(tmp_path / "m.obj.mark.json")]) == 2
+    assert (
+        main(
+            [
+                "detect",
+                str(spot_path),
+                "--key",
+                SECRET,
+                "--record",
+                str(tmp_path / "m.obj.mark.json"),
+            ]
+        )
+        == 2
+    )
     assert "not a meshmark record" in capsys.readouterr().err
 
 
@@ -85,9 +98,14 @@ def test_params_round_trip_with_infinite_reach():
 
 
 def _signed(secret=SECRET):
-    rec = {"format": "meshmark-record", "format_version": 2, "key_fingerprint":
-           mm.Key.from_secret(secret).fingerprint, "params": params_to_dict(mm.Params()),
-           "output": {"path": "x.obj", "sha256": "0" * 64}, "self_check": {"z": 7.25}}
+    rec = {
+        "format": "meshmark-record",
+        "format_version": 2,
+        "key_fingerprint": mm.Key.from_secret(secret).fingerprint,
+        "params": params_to_dict(mm.Params()),
+        "output": {"path": "x.obj", "sha256": "0" * 64},
+        "self_check": {"z": 7.25},
+    }
     return sign_record(rec, mm.Key.from_secret(secret))
 
 
@@ -99,8 +117,11 @@ def test_the_record_mac_authenticates_every_field():
     # the canonical form ignores key order and whitespace: a pretty-printed copy verifies
     again = json.loads(json.dumps(dict(reversed(list(rec.items()))), indent=4))
     assert check_record(again, key).status == "verified"
-    for edit in (("params", "alpha", 0.99), ("self_check", "z", 9.0), ("output", "sha256",
-                                                                     "1" * 64)):
+    for edit in (
+        ("params", "alpha", 0.99),
+        ("self_check", "z", 9.0),
+        ("output", "sha256", "1" * 64),
+    ):
         forged = json.loads(json.dumps(rec))
         forged[edit[0]][edit[1]] = edit[2]
         assert check_record(forged, key).status == "bad-mac"
@@ -123,8 +144,17 @@ def test_the_record_output_hash_is_checked_against_the_file(tmp_path):
     assert check_record(sign_record(rec, key), key, suspect).output_matches is True
 
 
-@pytest.mark.parametrize("field, value", [("t_deg", "wide"), ("t_deg", -1.0), ("passes", 2.5),
-                                          ("moments", 3), ("b", None), ("alpha", True)])
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        ("t_deg", "wide"),
+        ("t_deg", -1.0),
+        ("passes", 2.5),
+        ("moments", 3),
+        ("b", None),
+        ("alpha", True),
+    ],
+)
 def test_bad_settings_in_a_record_are_a_format_error(field, value):
     values = params_to_dict(mm.Params())
     values[field] = value

@@ -36,11 +36,13 @@ def tree(tmp_path_factory, spot, spot_marked):
     key_dir.mkdir()
     mm.Key.from_secret(77).save(key_dir / "bob.key")
     keyfile = key_dir / "registered.tsv"
-    keyfile.write_text("# registered owners\n"
-                       f"alice\t{mm.Key.from_secret(MARK).material.hex()}\n"
-                       "\n"
-                       "bob.key\n"
-                       f"carol\t{mm.Key.from_secret(5).material.hex()}\n")
+    keyfile.write_text(
+        "# registered owners\n"
+        f"alice\t{mm.Key.from_secret(MARK).material.hex()}\n"
+        "\n"
+        "bob.key\n"
+        f"carol\t{mm.Key.from_secret(5).material.hex()}\n"
+    )
     return root, keyfile
 
 
@@ -50,8 +52,9 @@ def _by_file_key(rows):
 
 def _check_rows(rows):
     got = _by_file_key(rows)
-    assert set(got) == {(f, k) for f in ("cow.obj", "cow-copy.ply") for k in
-                        ("alice", "bob", "carol")} | {("broken.off", None)}
+    assert set(got) == {
+        (f, k) for f in ("cow.obj", "cow-copy.ply") for k in ("alice", "bob", "carol")
+    } | {("broken.off", None)}
     assert got[("cow-copy.ply", "alice")]["watermarked"]
     assert got[("cow-copy.ply", "alice")]["z"] > 5
     marked = [k for k, r in got.items() if r["watermarked"]]
@@ -71,12 +74,15 @@ def test_read_keyfile_resolves_paths_and_names(tree):
     assert mm.Key.from_secret(MARK).material.hex() not in repr(keys)
 
 
-@pytest.mark.parametrize("text, message", [
-    ("alice\t00ff\n", "line 1: expected NAME<TAB>64 hex"),
-    ("# only a comment\n", "holds no keys"),
-    (f"a\t{'11' * 32}\na\t{'22' * 32}\n", "repeated: a"),
-    ("missing.key\n", "missing.key"),
-])
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("alice\t00ff\n", "line 1: expected NAME<TAB>64 hex"),
+        ("# only a comment\n", "holds no keys"),
+        (f"a\t{'11' * 32}\na\t{'22' * 32}\n", "repeated: a"),
+        ("missing.key\n", "missing.key"),
+    ],
+)
 def test_bad_key_lists_are_refused(tmp_path, text, message):
     path = tmp_path / "keys.tsv"
     path.write_text(text)
@@ -96,8 +102,9 @@ def test_walk_picks_mesh_suffixes_only(tree):
     root, _ = tree
     names = [p.name for p in find_meshes([root])]
     assert names == ["broken.off", "cow.obj", "cow-copy.ply"]
-    assert [p.name for p in find_meshes([root / "shop" / "readme.txt", root / "shop"])][0] == \
-        "readme.txt"  # a file named explicitly is kept
+    assert [p.name for p in find_meshes([root / "shop" / "readme.txt", root / "shop"])][
+        0
+    ] == "readme.txt"  # a file named explicitly is kept
 
 
 def test_scan_in_process_and_in_local_processes_agree(tree):
@@ -119,9 +126,14 @@ def test_scan_on_a_dask_cluster_gives_the_same_rows(tree):
     distributed = pytest.importorskip("dask.distributed")
     root, keyfile = tree
     keys = read_keyfile(keyfile)
-    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
-                                  protocol="tcp", host="127.0.0.1",
-                                  dashboard_address=None) as cluster:
+    with distributed.LocalCluster(
+        n_workers=1,
+        threads_per_worker=1,
+        processes=False,
+        protocol="tcp",
+        host="127.0.0.1",
+        dashboard_address=None,
+    ) as cluster:
         rows = list(scan([root], keys, scheduler=cluster.scheduler_address))
     got = _check_rows(rows)
     local = _by_file_key(scan([root], keys))

@@ -34,8 +34,12 @@ def test_many_keys_use_the_version_of_their_params(v1_marked):
 
 def test_cli_schedule_flag(tmp_path, spot_path, capsys):
     out = tmp_path / "old.obj"
-    assert main(["embed", str(spot_path), str(out), "--key", "pass", "--schedule", "v1",
-                 "--no-record"]) == 0
+    assert (
+        main(
+            ["embed", str(spot_path), str(out), "--key", "pass", "--schedule", "v1", "--no-record"]
+        )
+        == 0
+    )
     capsys.readouterr()
     assert main(["detect", str(out), "--key", "pass", "--json", "--exit-code"]) == 1
     assert main(["detect", str(out), "--key", "pass", "--schedule", "v1", "--exit-code"]) == 0

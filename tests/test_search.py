@@ -100,12 +100,16 @@ def test_unattacked_detection_unchanged_by_the_default_search(spot_marked):
     assert robust.z == plain.z and robust.p_value == plain.p_value
 
 
-@pytest.mark.parametrize("attack", [
-    lambda m: attacks.add_triangles(m, 1, 0.3, seed=3),
-    lambda m: attacks.add_triangles(m, 50, 0.3, seed=4),
-    lambda m: attacks.add_triangles(m, 3, 0.3, seed=6, connected=True),
-    lambda m: attacks.add_mesh(m, attacks.simplify(m, 0.7)),
-], ids=["one-triangle", "fifty-triangles", "three-joined", "second-mesh"])
+@pytest.mark.parametrize(
+    "attack",
+    [
+        lambda m: attacks.add_triangles(m, 1, 0.3, seed=3),
+        lambda m: attacks.add_triangles(m, 50, 0.3, seed=4),
+        lambda m: attacks.add_triangles(m, 3, 0.3, seed=6, connected=True),
+        lambda m: attacks.add_mesh(m, attacks.simplify(m, 0.7)),
+    ],
+    ids=["one-triangle", "fifty-triangles", "three-joined", "second-mesh"],
+)
 def test_added_geometry_no_longer_hides_the_mark(spot_marked, attack):
     attacked = attack(spot_marked)
     plain = mm.detect(attacked, 1234, search="off")

@@ -36,8 +36,7 @@ def test_embed_raises_when_the_mark_does_not_take(flat_mesh):
 
 
 def test_embed_check_passes_through_a_mark_that_takes(spot, spot_marked):
-    np.testing.assert_array_equal(mm.embed(spot, 1234, check=True).vertices,
-                                  spot_marked.vertices)
+    np.testing.assert_array_equal(mm.embed(spot, 1234, check=True).vertices, spot_marked.vertices)
     with pytest.raises(TypeError, match="config"):
         mm.embed(spot, 1234, config=object())
 

@@ -105,8 +105,16 @@ def test_weights_drop_vertices(spot):
     np.testing.assert_allclose(float(a.ratio), float(b.ratio), rtol=1e-5)
     np.testing.assert_allclose(float(a.z), float(b.z), rtol=1e-4)
     assert abs(float(a.z) - float(full.z)) > 0.05  # the weights changed something
-    ref = reference.soft_detection(np.asarray(an.theta), np.asarray(an.d), np.asarray(an.valid),
-                                   iv, params.b, 0.1, params.min_vertices, weights=keep)
+    ref = reference.soft_detection(
+        np.asarray(an.theta),
+        np.asarray(an.d),
+        np.asarray(an.valid),
+        iv,
+        params.b,
+        0.1,
+        params.min_vertices,
+        weights=keep,
+    )
     np.testing.assert_allclose(float(a.z), ref["z"], rtol=2e-3, atol=2e-3)
 
 
@@ -144,9 +152,17 @@ def test_gradients_vertices():
     faces = jnp.asarray(mesh.faces, jnp.int32)
 
     def ratio_of_v(v):  # membership fixed at the unperturbed theta, as the optimiser uses it
-        return soft_ratio_vertices(v, faces, op, iv, Thresholds.of(p), 0.3,
-                                   membership_theta=an.theta).ratio
+        return soft_ratio_vertices(
+            v, faces, op, iv, Thresholds.of(p), 0.3, membership_theta=an.theta
+        ).ratio
 
     # d_r is ~8e-3 here and the sigmoids ~2e-3 wide: finite differences need eps ~ 1e-4.
-    check_grads(jax.jit(ratio_of_v), (jnp.asarray(v32),), order=1, modes=("fwd", "rev"),
-                eps=1e-4, atol=5e-3, rtol=1e-2)
+    check_grads(
+        jax.jit(ratio_of_v),
+        (jnp.asarray(v32),),
+        order=1,
+        modes=("fwd", "rev"),
+        eps=1e-4,
+        atol=5e-3,
+        rtol=1e-2,
+    )

@@ -154,6 +154,7 @@ def test_second_cli_detect_of_a_similar_mesh_compiles_nothing(tmp_path, spot, sp
     second = _cli_compiles(["detect", smaller, *plain], env)
     assert second["compiles"] == second["cache_hits"] > 0, second  # every program from disk
 
+
 def test_the_library_alone_never_turns_the_cache_on(spot):
     import jax
 

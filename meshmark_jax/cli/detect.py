@@ -158,23 +158,31 @@ def _print_text(args, key: Key, det: Detection, info: dict | None,
     """The verdict for a person: the decision and its numbers, the frame it was found in (or a
     hint to try ``--search crop``) and whether the record's settings were used."""
     verdict = "WATERMARKED" if det.watermarked else "not detected"
-    print(f"{args.file}: {verdict} (key {key.fingerprint}): z = {det.z:.2f}, "
-          f"p <= {det.p_value:.3g} (level {det.alpha:g}), D_w = {det.ratio:.4f} "
-          f"vs null {det.null_mean:.4f} +- {det.null_sd:.4f}, {det.n_intervals} intervals")
+    print(
+        f"{args.file}: {verdict} (key {key.fingerprint}): z = {det.z:.2f}, "
+        f"p <= {det.p_value:.3g} (level {det.alpha:g}), D_w = {det.ratio:.4f} "
+        f"vs null {det.null_mean:.4f} +- {det.null_sd:.4f}, {det.n_intervals} intervals"
+    )
     if det.frame.startswith("object "):  # a scene's object (parts.detect_scene)
         print(f"  frame: {det.frame}'s own, p corrected for {det.frames_tested} frames tested")
     elif det.frame != "plain":
-        print(f"  frame: {det.frame} (axis turned {det.axis_turn_deg:.1f} deg, centre moved "
-              f"{det.center_shift:.4f} of the extent), p corrected for "
-              f"{det.frames_tested} frames tested")
+        print(
+            f"  frame: {det.frame} (axis turned {det.axis_turn_deg:.1f} deg, centre moved "
+            f"{det.center_shift:.4f} of the extent), p corrected for "
+            f"{det.frames_tested} frames tested"
+        )
     elif not det.watermarked and args.search != "crop":
-        print("  not detected in the plain frame or the robust candidates; if the mesh was "
-              "cropped, try --search crop")
+        print(
+            "  not detected in the plain frame or the robust candidates; if the mesh was "
+            "cropped, try --search crop"
+        )
     if info is not None and info["used"]:
         print(f"  settings from the record {record_file}")
     elif info is not None:
-        print(f"  record {record_file} not used ({info['status']}"
-              f"{'' if info['output_matches'] else ', describes another file'})")
+        print(
+            f"  record {record_file} not used ({info['status']}"
+            f"{'' if info['output_matches'] else ', describes another file'})"
+        )
 
 
 def _print_objects(objects) -> None:

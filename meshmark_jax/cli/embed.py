@@ -70,8 +70,11 @@ def _optimize_options(args) -> dict:
     if args.robust:
         warnings.warn("--robust is a no-op: --method optimized optimises against the real "
                       "attacks by default", UserWarning, stacklevel=2)  # fmt: skip
-    changes = {"max_mrms": args.max_mrms, "steps": args.steps,
-               "attacks": None if args.attacks is None else _parse_attacks(args.attacks)}
+    changes = {
+        "max_mrms": args.max_mrms,
+        "steps": args.steps,
+        "attacks": None if args.attacks is None else _parse_attacks(args.attacks),
+    }
     config = OptimizeConfig(**{k: v for k, v in changes.items() if v is not None})
     return {"config": config, "progress": _KeptCheck(draw=not args.json)}
 
@@ -119,7 +122,7 @@ def _embed(args) -> int:
     from ..core.progress import stderr_bar
     from ..io.record import sign_record
     from ..io.write import Staging
-    from ..metrics.distortion import distortion_report
+    from ..metrics.report import distortion_report
     from ..parts import load_scene
 
     src, out = Path(args.input), Path(args.output)
@@ -189,19 +192,26 @@ def _check_outputs(args, src: Path, out: Path, staging) -> Path | None:
     if not args.no_record:
         record_file = record_path(out)
         if record_file.exists() and (not args.force or os.path.samefile(record_file, src)):
-            raise OutputExistsError(f"{record_file}: the mark record exists (use --force to "
-                                    "replace it, or --no-record)")
+            raise OutputExistsError(
+                f"{record_file}: the mark record exists (use --force to replace it, or --no-record)"
+            )
     if args.heatmap is not None:
         _check_heatmap(args, src, out, record_file)
     staging.prepare([out] + ([args.heatmap] if args.heatmap is not None else []))
     if is_conversion(src, out):
-        print(f"meshmark: note: {src.suffix} -> {out.suffix}: writing a plain "
-              f"{out.suffix.lstrip('.').upper()} file (positions and triangles only)",
-              file=sys.stderr)
+        print(
+            f"meshmark: note: {src.suffix} -> {out.suffix}: writing a plain "
+            f"{out.suffix.lstrip('.').upper()} file (positions and triangles only)",
+            file=sys.stderr,
+        )
     stale = record_path(out)
     if args.no_record and args.force and out.exists() and stale.exists():
-        warnings.warn(f"{stale} describes the file this embed replaces; it is left as it is, "
-                      "and detect will report it and not use it", UserWarning, stacklevel=2)
+        warnings.warn(
+            f"{stale} describes the file this embed replaces; it is left as it is, "
+            "and detect will report it and not use it",
+            UserWarning,
+            stacklevel=2,
+        )
     return record_file
 
 
@@ -241,8 +251,11 @@ def _embed_options(args, method: str, bar) -> dict:
     """``embed``'s keyword options for ``method``; optimiser flags only with ``optimized``."""
     if method == "optimized":
         return _optimize_options(args)
-    if args.robust or args.lam is not None or args.max_mrms is not None or (
-        args.attacks is not None or args.steps is not None
+    if (
+        args.robust
+        or args.lam is not None
+        or args.max_mrms is not None
+        or (args.attacks is not None or args.steps is not None)
     ):
         raise MeshmarkError("--max-mrms, --attacks, --steps, --robust and --lam apply to "
                             "--method optimized only")  # fmt: skip
@@ -310,11 +323,14 @@ def _print_summary(args, key, mesh, out: Path, seconds: float, check, report: di
     estimate = {"metro": "", "first-order": " (first-order estimate from the displacements)",
                 "metro-sampled": f" (estimate from {report['vertex_samples']:,} sampled "
                                  "vertices)"}[report["method"]]  # fmt: skip
-    print(f"embedded key {key.fingerprint} into {out} ({mesh.n_vertices} vertices, "
-          f"{seconds:.2f} s)")
-    print(f"  check: z = {check.z:.2f}, p <= {check.p_value:.2g}, "
-          f"MRMS = {report['mrms_pct']:.4f} % of bbox diagonal{estimate}, "
-          f"SNR = {report['snr_db']:.1f} dB")
+    print(
+        f"embedded key {key.fingerprint} into {out} ({mesh.n_vertices} vertices, {seconds:.2f} s)"
+    )
+    print(
+        f"  check: z = {check.z:.2f}, p <= {check.p_value:.2g}, "
+        f"MRMS = {report['mrms_pct']:.4f} % of bbox diagonal{estimate}, "
+        f"SNR = {report['snr_db']:.1f} dB"
+    )
     if "objects" in result:
         _print_objects(result["objects"])
     if "attacked_z" in result:

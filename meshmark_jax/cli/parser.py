@@ -23,26 +23,43 @@ def _add_key_args(p: argparse.ArgumentParser) -> None:
 
 
 def _add_search_arg(p) -> None:
-    p.add_argument("--search", nargs="?", const="crop", default="robust",
-                   choices=("off", "robust", "crop"),
-                   help="frames tested (p corrected exactly): robust (default) the plain frame "
-                   "and candidates leaving added geometry out; crop (also plain --search) "
-                   "adds a search for a cropped mesh's frame (seconds); off the plain frame")
+    p.add_argument(
+        "--search",
+        nargs="?",
+        const="crop",
+        default="robust",
+        choices=("off", "robust", "crop"),
+        help="frames tested (p corrected exactly): robust (default) the plain frame "
+        "and candidates leaving added geometry out; crop (also plain --search) "
+        "adds a search for a cropped mesh's frame (seconds); off the plain frame",
+    )
 
 
 def _add_param_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--preset", choices=["default", "paper"], default=None,
-                   help="scheme settings: 'default', or 'paper': exactly the paper's equations "
-                   "(vertex moments, t=1.4, b=0.6)")
+    p.add_argument(
+        "--preset",
+        choices=["default", "paper"],
+        default=None,
+        help="scheme settings: 'default', or 'paper': exactly the paper's equations "
+        "(vertex moments, t=1.4, b=0.6)",
+    )
     p.add_argument("--t-deg", type=float, help="interval length t in degrees")
     p.add_argument("--b", type=float, help="tail threshold b in sigmas")
     p.add_argument("--alpha", type=float, help="false-alarm level of the decision")
-    p.add_argument("--schedule", choices=["v1", "v2"], default=None,
-                   help="key schedule version: v2 (default for new marks) or v1 (marks made "
-                   "by meshmark 0.1.0; a record beside the file says which)")
-    p.add_argument("--frame", choices=["similarity", "affine"], default=None,
-                   help="frame of the intervals: similarity (default) or affine "
-                   "(experimental: survives stretch and shear; a record says which)")
+    p.add_argument(
+        "--schedule",
+        choices=["v1", "v2"],
+        default=None,
+        help="key schedule version: v2 (default for new marks) or v1 (marks made "
+        "by meshmark 0.1.0; a record beside the file says which)",
+    )
+    p.add_argument(
+        "--frame",
+        choices=["similarity", "affine"],
+        default=None,
+        help="frame of the intervals: similarity (default) or affine "
+        "(experimental: survives stretch and shear; a record says which)",
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -78,31 +95,55 @@ def _add_embed(sub) -> None:
     _add_param_args(p)
     p.add_argument("--force", action="store_true", help="replace an existing output file")
     p.add_argument("--json", action="store_true", help="print a JSON report")
-    p.add_argument("--method", choices=["rule", "optimized"], default="rule",
-                   help="'rule': the paper's G1/G2; 'optimized': optax against the real "
-                        "simplifiers under an MRMS budget (docs/optimize.md)")
-    p.add_argument("--max-mrms", type=float, metavar="PERCENT",
-                   help="--method optimized: distortion budget, MRMS in %% of the "
-                        "bounding-box diagonal (default 0.01)")
-    p.add_argument("--attacks", metavar="NAME:LEVEL,...",
-                   help="--method optimized: the attacks to optimise against, e.g. "
-                        "'quadric:0.5,vtk:0.5' (names: quadric, vtk, smooth, noise, "
-                        "quantize, loop, midpoint; default: quadric 0.5 and 0.7, vtk 0.5, "
-                        "smooth 30, noise 0.3, quantize 8)")
-    p.add_argument("--steps", type=int, metavar="N",
-                   help="--method optimized: optax steps (default 40)")
-    p.add_argument("--robust", action="store_true",
-                   help="no-op kept for old scripts (--method optimized is robust)")
+    p.add_argument(
+        "--method",
+        choices=["rule", "optimized"],
+        default="rule",
+        help="'rule': the paper's G1/G2; 'optimized': optax against the real "
+        "simplifiers under an MRMS budget (docs/optimize.md)",
+    )
+    p.add_argument(
+        "--max-mrms",
+        type=float,
+        metavar="PERCENT",
+        help="--method optimized: distortion budget, MRMS in %% of the "
+        "bounding-box diagonal (default 0.01)",
+    )
+    p.add_argument(
+        "--attacks",
+        metavar="NAME:LEVEL,...",
+        help="--method optimized: the attacks to optimise against, e.g. "
+        "'quadric:0.5,vtk:0.5' (names: quadric, vtk, smooth, noise, "
+        "quantize, loop, midpoint; default: quadric 0.5 and 0.7, vtk 0.5, "
+        "smooth 30, noise 0.3, quantize 8)",
+    )
+    p.add_argument(
+        "--steps", type=int, metavar="N", help="--method optimized: optax steps (default 40)"
+    )
+    p.add_argument(
+        "--robust",
+        action="store_true",
+        help="no-op kept for old scripts (--method optimized is robust)",
+    )
     p.add_argument("--lam", type=float, help=argparse.SUPPRESS)
-    p.add_argument("--no-record", action="store_true",
-                   help="do not write the mark record OUTPUT.mark.json (settings, key "
-                   "fingerprint, hashes, self-check) beside the output")
-    p.add_argument("--heatmap", type=Path, metavar="PNG",
-                   help="also draw the mesh coloured by how far each vertex moved (needs the "
-                   "'plots' extra)")
-    p.add_argument("--whole-scene", action="store_true",
-                   help="mark a multi-object file (glTF nodes, OBJ objects or groups) as one "
-                   "mesh in one frame, not object by object (the default)")
+    p.add_argument(
+        "--no-record",
+        action="store_true",
+        help="do not write the mark record OUTPUT.mark.json (settings, key "
+        "fingerprint, hashes, self-check) beside the output",
+    )
+    p.add_argument(
+        "--heatmap",
+        type=Path,
+        metavar="PNG",
+        help="also draw the mesh coloured by how far each vertex moved (needs the 'plots' extra)",
+    )
+    p.add_argument(
+        "--whole-scene",
+        action="store_true",
+        help="mark a multi-object file (glTF nodes, OBJ objects or groups) as one "
+        "mesh in one frame, not object by object (the default)",
+    )
     p.set_defaults(func=cmd_embed)
 
 
@@ -112,17 +153,21 @@ def _add_detect(sub) -> None:
     _add_key_args(p)
     _add_param_args(p)
     p.add_argument("--json", action="store_true", help="print a JSON report")
-    p.add_argument("--exit-code", action="store_true",
-                   help="exit with status 1 when the mark is not detected")
+    p.add_argument(
+        "--exit-code", action="store_true", help="exit with status 1 when the mark is not detected"
+    )
     _add_search_arg(p)
-    p.add_argument("--record", type=Path, metavar="RECORD",
-                   help="mark record written by 'meshmark embed': detect with its settings "
-                   "(never its alpha). Default: FILE.mark.json beside FILE, used only when "
-                   "its MAC verifies with the key and its hash is FILE's; named here, it is "
-                   "also used for a changed copy or when unsigned (0.1.0), with a warning, "
-                   "and refused when it fails the MAC")
-    p.add_argument("--no-record", action="store_true",
-                   help="ignore a FILE.mark.json beside FILE")
+    p.add_argument(
+        "--record",
+        type=Path,
+        metavar="RECORD",
+        help="mark record written by 'meshmark embed': detect with its settings "
+        "(never its alpha). Default: FILE.mark.json beside FILE, used only when "
+        "its MAC verifies with the key and its hash is FILE's; named here, it is "
+        "also used for a changed copy or when unsigned (0.1.0), with a warning, "
+        "and refused when it fails the MAC",
+    )
+    p.add_argument("--no-record", action="store_true", help="ignore a FILE.mark.json beside FILE")
     p.set_defaults(func=cmd_detect)
 
 
@@ -135,20 +180,39 @@ def _add_experiment(sub) -> None:
     p = sub.add_parser("experiment", help="ROC/EER study over many keys and attacks")
     p.add_argument("mesh", type=Path)
     p.add_argument("--keys", type=int, default=1000, help="number of keys (default 1000)")
-    p.add_argument("--attacks", choices=["paper", "benchmark"], default=None,
-                   help="attacks: 'paper' (simplification 0/15/30/40/50 %%, default) or "
-                   "'benchmark'")
-    p.add_argument("--preset", dest="attacks_deprecated", choices=["paper", "benchmark"],
-                   help=argparse.SUPPRESS)  # the old spelling of --attacks
-    p.add_argument("--simplifier", choices=["quadric", "vtk", "both"], default="quadric",
-                   help="simplification by edge collapse, Schroeder decimation (vtk) or both")
-    p.add_argument("--params", choices=["default", "paper"], default="default",
-                   help="scheme settings: Params() or Params.paper()")
+    p.add_argument(
+        "--attacks",
+        choices=["paper", "benchmark"],
+        default=None,
+        help="attacks: 'paper' (simplification 0/15/30/40/50 %%, default) or 'benchmark'",
+    )
+    p.add_argument(
+        "--preset",
+        dest="attacks_deprecated",
+        choices=["paper", "benchmark"],
+        help=argparse.SUPPRESS,
+    )  # the old spelling of --attacks
+    p.add_argument(
+        "--simplifier",
+        choices=["quadric", "vtk", "both"],
+        default="quadric",
+        help="simplification by edge collapse, Schroeder decimation (vtk) or both",
+    )
+    p.add_argument(
+        "--params",
+        choices=["default", "paper"],
+        default="default",
+        help="scheme settings: Params() or Params.paper()",
+    )
     p.add_argument("--out", type=Path, help="output folder (default experiment-<mesh>)")
     p.add_argument("--seed", type=int, default=0, help="derives keys and attack seeds")
     p.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
-    p.add_argument("--mrms-every", type=int, default=50,
-                   help="measure the embedding MRMS on every N-th key (0: never)")
+    p.add_argument(
+        "--mrms-every",
+        type=int,
+        default=50,
+        help="measure the embedding MRMS on every N-th key (0: never)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_experiment)
 
@@ -156,15 +220,27 @@ def _add_experiment(sub) -> None:
 def _add_scan(sub) -> None:
     p = sub.add_parser("scan", help="test every mesh of folder trees for every listed key")
     p.add_argument("paths", nargs="+", type=Path, help="mesh files or folders (walked)")
-    p.add_argument("--keys", type=Path, required=True, metavar="KEYFILE",
-                   help="key list: one key file path, or NAME<TAB>64 hex digits, per line")
-    p.add_argument("--out", type=Path, help="results .csv or .json (JSON lines), written to "
-                   "OUT.partial and renamed to OUT when the scan is complete (an interrupted "
-                   "scan leaves OUT.partial); default: CSV on stdout. Exit status 2 when no "
-                   "file could be scanned")
+    p.add_argument(
+        "--keys",
+        type=Path,
+        required=True,
+        metavar="KEYFILE",
+        help="key list: one key file path, or NAME<TAB>64 hex digits, per line",
+    )
+    p.add_argument(
+        "--out",
+        type=Path,
+        help="results .csv or .json (JSON lines), written to "
+        "OUT.partial and renamed to OUT when the scan is complete (an interrupted "
+        "scan leaves OUT.partial); default: CSV on stdout. Exit status 2 when no "
+        "file could be scanned",
+    )
     p.add_argument("--workers", type=int, default=1, help="local worker processes")
-    p.add_argument("--scheduler", metavar="ADDRESS",
-                   help="run on a Dask distributed scheduler, e.g. tcp://scheduler-host:8786")
+    p.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="run on a Dask distributed scheduler, e.g. tcp://scheduler-host:8786",
+    )
     p.add_argument("--force", action="store_true", help="replace an existing --out file")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     _add_param_args(p)
@@ -184,8 +260,12 @@ def _add_attack(sub) -> None:
     p = sub.add_parser("attack", help="attack a mesh file into a new file (robustness checks)")
     p.add_argument("input", type=Path, nargs="?")
     p.add_argument("output", type=Path, nargs="?")
-    p.add_argument("attacks", metavar="NAME:LEVEL,...", nargs="?",
-                   help="attacks in order, e.g. quadric:0.5,noise:0.1 (see --list)")
+    p.add_argument(
+        "attacks",
+        metavar="NAME:LEVEL,...",
+        nargs="?",
+        help="attacks in order, e.g. quadric:0.5,noise:0.1 (see --list)",
+    )
     p.add_argument("--list", action="store_true", help="name the attacks and their levels")
     p.add_argument("--seed", type=int, default=0, help="seed of the random attacks")
     p.add_argument("--force", action="store_true", help="replace an existing output file")

@@ -209,9 +209,7 @@ def ring_mask(pairs: np.ndarray, faces: np.ndarray, n: int) -> np.ndarray:
     return ring_keys[at] == keys
 
 
-def _ball_weights(
-    mesh: Mesh, radius: float, edges: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
+def _ball_weights(mesh: Mesh, radius: float, edges: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``ball_kernel`` of each pair of ``edges (e, 2)`` and the vertex areas.
 
     The weight of neighbour j is its vertex area times the kernel of the distance: a

@@ -42,8 +42,10 @@ def stderr_bar(stream: TextIO | None = None, min_seconds: float = 2.0):
         width = 24
         fill = int(width * min(event.done, event.total) / max(event.total, 1))
         end = "\n" if event.done >= event.total else ""
-        stream.write(f"\r{event.stage:<12} [{'#' * fill}{'.' * (width - fill)}] "
-                     f"{event.done}/{event.total}{end}")
+        stream.write(
+            f"\r{event.stage:<12} [{'#' * fill}{'.' * (width - fill)}] "
+            f"{event.done}/{event.total}{end}"
+        )
         stream.flush()
 
     return update

@@ -78,7 +78,7 @@ class SplitIntervals(NamedTuple):
 def split_intervals(iv: LabelledIntervals) -> SplitIntervals:
     """Even-indexed labelled intervals choose, odd-indexed ones test (``(M,)`` or ``(K, M)``)."""
     labels = np.asarray(iv.labels)
-    even = (np.arange(labels.shape[-1]) % 2 == 0)
+    even = np.arange(labels.shape[-1]) % 2 == 0
     choose = iv._replace(labels=np.where(even, labels, 0).astype(labels.dtype))
     test = iv._replace(labels=np.where(even, 0, labels).astype(labels.dtype))
     return SplitIntervals(choose, test)
@@ -238,7 +238,11 @@ def crop_search(
                                      jnp.asarray(centers), halves.choose, thresholds))  # fmt: skip
     count = axes.shape[0]
     best = int(np.argmax(scores))
-    axis, center, score = axes[best].astype(np.float64), centers[best].astype(np.float64), scores[best]  # noqa: E501
+    axis, center, score = (
+        axes[best].astype(np.float64),
+        centers[best].astype(np.float64),
+        scores[best],
+    )  # noqa: E501
     tilt, shift = np.radians(REFINE_TILT_DEG), REFINE_SHIFT
     for _ in range(REFINE_ROUNDS):
         u, v = _orthonormal(axis)

@@ -190,8 +190,11 @@ def scan_file(
         return [_error_row(path, str(exc), time.perf_counter() - t0)]
     except Exception as exc:  # noqa: BLE001 - a scan reports any failure and goes on
         return [_error_row(path, f"{exc.__class__.__name__}: {exc}", time.perf_counter() - t0)]
-    note = "ill-conditioned principal axis" if any(
-        issubclass(w.category, IllConditionedAxisWarning) for w in caught) else None
+    note = (
+        "ill-conditioned principal axis"
+        if any(issubclass(w.category, IllConditionedAxisWarning) for w in caught)
+        else None
+    )
     seconds = time.perf_counter() - t0
     return [
         {"file": str(path), "vertices": mesh.n_vertices, "key": name, "fingerprint": fp,
@@ -305,7 +308,8 @@ def _dask_results(address, files, intervals, names, fps, params, search) -> Iter
         from dask.distributed import as_completed as dask_completed
     except ImportError:
         raise MissingExtraError(
-            "--scheduler needs Dask distributed: pip install 'meshmark-jax[dask]'") from None
+            "--scheduler needs Dask distributed: pip install 'meshmark-jax[dask]'"
+        ) from None
     with Client(address) as client:
         # a list of one item: scatter sends the tuple whole, once to every worker
         [shared] = client.scatter([(intervals, names, fps, params, search)], broadcast=True)
@@ -334,8 +338,10 @@ class _FileBar:
             return
         filled = self.width * self.done // max(self.total, 1)
         rate = self.done / max(time.perf_counter() - self.t0, 1e-9)
-        text = (f"[{'#' * filled}{'.' * (self.width - filled)}] {self.done}/{self.total} files"
-                f"  {rate:.2f} files/s  {self.errors} errors")
+        text = (
+            f"[{'#' * filled}{'.' * (self.width - filled)}] {self.done}/{self.total} files"
+            f"  {rate:.2f} files/s  {self.errors} errors"
+        )
         self.stream.write(("\r" + text) if self.tty else (text + "\n"))
         self.stream.flush()
 
@@ -390,4 +396,3 @@ def rows_to_text(rows: Iterable[dict], fmt: str = "csv") -> str:
     buf = io.StringIO()
     RowWriter(buf, fmt).write(rows)
     return buf.getvalue()
-

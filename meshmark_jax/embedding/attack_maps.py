@@ -355,8 +355,11 @@ def attacked_positions(
     if _follows(name) == "smooth":  # P = S^k V: the exact linear map of attacks.smooth
 
         def step(_, disp):
-            moved = jax.ops.segment_sum(umbrella.weights[:, None] * disp[umbrella.senders],
-                                        umbrella.receivers, num_segments=disp.shape[0])
+            moved = jax.ops.segment_sum(
+                umbrella.weights[:, None] * disp[umbrella.senders],
+                umbrella.receivers,
+                num_segments=disp.shape[0],
+            )
             return disp + SMOOTH_LAMBDA * jnp.where(umbrella.valid[:, None], moved - disp, 0.0)
 
         disp = jax.lax.fori_loop(0, int(level), step, disp)
@@ -378,5 +381,6 @@ def attacked_soft_z(name, level, amap: AttackMap, delta, directions, umbrella, r
     r = attacked_radii(name, level, amap, delta, directions, umbrella, rng)
     d = r - neighbour_mean(amap.op, r)
     d = jnp.where(amap.valid, d, 0.0)
-    return soft_ratio(Samples(amap.theta, d, amap.valid), intervals, Thresholds(b, min_vertices),
-                      tau).z
+    return soft_ratio(
+        Samples(amap.theta, d, amap.valid), intervals, Thresholds(b, min_vertices), tau
+    ).z

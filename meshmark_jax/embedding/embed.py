@@ -114,8 +114,7 @@ def self_check(marked: Mesh, key: Key | str | bytes | int, params: Params | None
     if not det.watermarked:
         raise MarkNotTakenError(
             f"the mark did not take (self-check z = {det.z:.2f}, p <= {det.p_value:.2g} > "
-            f"alpha {params.alpha:g}, {det.n_intervals} usable intervals). "
-            + _advice(params),
+            f"alpha {params.alpha:g}, {det.n_intervals} usable intervals). " + _advice(params),
             det,
         )
     return det
@@ -180,7 +179,12 @@ def _embed_rule(mesh: Mesh, key: Key, params: Params, progress, carrier=INTERVAL
 
 
 def _rule_pass(
-    mesh: Mesh, carrier: Carrier, plan, params: Params, conn: Connectivity, an=None,
+    mesh: Mesh,
+    carrier: Carrier,
+    plan,
+    params: Params,
+    conn: Connectivity,
+    an=None,
     move=radial_move,
 ) -> np.ndarray:
     an = an if an is not None else analyse(mesh, params, conn, pad=True)

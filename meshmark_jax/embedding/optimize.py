@@ -154,7 +154,8 @@ def _check(mesh: Mesh, an, problem: Problem, x: jax.Array, rng: jax.Array, key: 
     refreshed = build_maps(config.attacks, marked, delta, an.norm.scale, params,
                            problem.intervals, config.seed)  # fmt: skip
     hard = (float(detect(marked, key, params, search="off").z),) + tuple(
-        r.hard_z for r in refreshed)
+        r.hard_z for r in refreshed
+    )
     maps = tuple(r.amap for r in refreshed)
     end = config.traced(config.tau_end, config.max_mrms)
     soft = compiled_check(config.static(params))(x, rng, problem, maps, end)
@@ -236,8 +237,9 @@ def optimize(
             progress(event)
         if k == chunks:
             break
-        x, opt_state, rng, soft, soft_end = _advance(step_fn, x, opt_state, rng, problem, maps,
-                                                     config.traced(tau, config.max_mrms))
+        x, opt_state, rng, soft, soft_end = _advance(
+            step_fn, x, opt_state, rng, problem, maps, config.traced(tau, config.max_mrms)
+        )
     _, best_step, x, hard, now = best
     marked, delta, measured = _final(mesh, an, problem, x, config)
     proxy = float(_proxy_jit(jnp.asarray(delta, F32), problem))

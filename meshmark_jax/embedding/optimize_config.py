@@ -158,9 +158,9 @@ class OptimizeCheck(NamedTuple):
     best: bool
 
 
-
 #: The 0.2.0 name of ``OptimizeCheck`` (``core.progress.Progress`` is the stage counter).
 Progress = OptimizeCheck
+
 
 class OptimizeResult(NamedTuple):
     """What ``optimize`` returns.

@@ -210,8 +210,10 @@ def offsets(x: jax.Array, problem: Problem, smoothing: int) -> jax.Array:
     scale, which simplification removes first."""
     delta = x * problem.unit
     for _ in range(smoothing):
-        delta = 0.5 * (delta + jnp.where(problem.umbrella.valid,
-                                         neighbour_mean(problem.umbrella, delta), delta))
+        delta = 0.5 * (
+            delta
+            + jnp.where(problem.umbrella.valid, neighbour_mean(problem.umbrella, delta), delta)
+        )
     return delta
 
 

@@ -40,8 +40,13 @@ def _draw_levels(ax, plt, result, score: str, floor: float) -> None:
     for col, s in enumerate(result.summary):
         colour = cmap(0.9 * levels.index(str(s["level"])) / max(1, len(levels) - 1))
         style = styles[names.index(s["attack"]) % len(styles)]
-        fa, fr = gaussian_roc(s[prefix + "mu_neg"], s[prefix + "sd_neg"],
-                              s[prefix + "mu_pos"], s[prefix + "sd_pos"], floor=floor)
+        fa, fr = gaussian_roc(
+            s[prefix + "mu_neg"],
+            s[prefix + "sd_neg"],
+            s[prefix + "mu_pos"],
+            s[prefix + "sd_pos"],
+            floor=floor,
+        )
         lg = s.get(prefix + "log10_eer_gauss")
         eer = f"EER 1e{lg:.1f}" if lg is not None and math.isfinite(lg) else "EER -"
         ax.plot(fa, fr, style, color=colour, lw=1.6, label=f"{s['label']} ({eer})")
@@ -72,7 +77,11 @@ def _decorate(ax, result, score: str, floor: float, title: str | None) -> None:
 
 
 def roc_figure(
-    result, path: str | os.PathLike, *, score: str = "z", title: str | None = None,
+    result,
+    path: str | os.PathLike,
+    *,
+    score: str = "z",
+    title: str | None = None,
     floor: float | None = None,
 ) -> Path:
     """Write the ROC curves of an ``ExperimentResult`` to a PNG (like the paper's Fig. 3).

@@ -193,14 +193,14 @@ class ExperimentResult:
         """The summary as a plain-text table (one line per attack level)."""
         if not self.summary:
             self.summarise()
-        head = (f"{'attack':<22} {'det':>6} {'FA':>6} {'z right':>13} {'z wrong':>12} "
-                f"{'log10 EER':>9} {'EER emp':>8} {'AUC':>6} {'TPR@1e-6':>8} {'drift':>6}")
+        head = (
+            f"{'attack':<22} {'det':>6} {'FA':>6} {'z right':>13} {'z wrong':>12} "
+            f"{'log10 EER':>9} {'EER emp':>8} {'AUC':>6} {'TPR@1e-6':>8} {'drift':>6}"
+        )
         lines = [head, "-" * len(head)]
         for s in self.summary:
-            zr = (f"{_num(s['z_right_mean'], 1)}+-{_num(s['z_right_sd'], 1)}"
-                  if s["n_keys"] else "-")
-            zw = (f"{_num(s['z_wrong_mean'], 2)}+-{_num(s['z_wrong_sd'], 2)}"
-                  if s["n_keys"] else "-")
+            zr = f"{_num(s['z_right_mean'], 1)}+-{_num(s['z_right_sd'], 1)}" if s["n_keys"] else "-"
+            zw = f"{_num(s['z_wrong_mean'], 2)}+-{_num(s['z_wrong_sd'], 2)}" if s["n_keys"] else "-"
             lines.append(
                 f"{s['label']:<22} {_num(s['detection_rate'], 3):>6} "
                 f"{_num(s['false_alarm_rate'], 3):>6} {zr:>13} {zw:>12} "
@@ -209,12 +209,16 @@ class ExperimentResult:
                 f"{_num(s['axis_drift_deg_mean'], 3):>6}"
             )
         c = self.config
-        lines.append("TPR@1e-6: correct keys at p <= 1e-6, the calibrated bound (the Gaussian "
-                     "fit's figure: summary.csv)")
-        lines.append(f"{c['n_keys']} keys on {c['mesh']} ({c['n_vertices']} vertices), "
-                     f"embedding MRMS {_num(self.summary[0]['embed_mrms_pct_mean'], 5)} % "
-                     f"(mean of {c['mrms_measured']} keys), wall {c['wall_s']:.1f} s "
-                     f"on {c['workers']} worker(s)")
+        lines.append(
+            "TPR@1e-6: correct keys at p <= 1e-6, the calibrated bound (the Gaussian "
+            "fit's figure: summary.csv)"
+        )
+        lines.append(
+            f"{c['n_keys']} keys on {c['mesh']} ({c['n_vertices']} vertices), "
+            f"embedding MRMS {_num(self.summary[0]['embed_mrms_pct_mean'], 5)} % "
+            f"(mean of {c['mrms_measured']} keys), wall {c['wall_s']:.1f} s "
+            f"on {c['workers']} worker(s)"
+        )
         return "\n".join(lines)
 
     @classmethod

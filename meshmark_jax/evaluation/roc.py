@@ -148,8 +148,13 @@ def gaussian_roc(mu_neg, sd_neg, mu_pos, sd_pos, floor: float = 1e-40, n: int = 
         return np.zeros(0), np.zeros(0)
     reach = float(norm.isf(floor))
     x = np.linspace(mu_neg - 7.0 * sd_neg, mu_pos + 7.0 * sd_pos, n)
-    x = np.concatenate([x, np.linspace(mu_neg + reach * sd_neg * 0.2, mu_neg + reach * sd_neg, n),
-                        np.linspace(mu_pos - reach * sd_pos, mu_pos - 0.2 * reach * sd_pos, n)])
+    x = np.concatenate(
+        [
+            x,
+            np.linspace(mu_neg + reach * sd_neg * 0.2, mu_neg + reach * sd_neg, n),
+            np.linspace(mu_pos - reach * sd_pos, mu_pos - 0.2 * reach * sd_pos, n),
+        ]
+    )
     x = np.sort(x)
     p_fa = np.exp(norm.logsf((x - mu_neg) / sd_neg))
     p_fr = np.exp(norm.logcdf((x - mu_pos) / sd_pos))

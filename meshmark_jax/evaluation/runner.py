@@ -138,8 +138,9 @@ class _KeyBar:
         frac = self.done / max(self.total, 1)
         bar = "#" * int(30 * frac) + "." * (30 - int(30 * frac))
         eta = now / frac - now if frac > 0 else float("nan")
-        sys.stderr.write(f"\r[{bar}] {self.done}/{self.total} {self.label}  "
-                         f"{now:6.0f} s  eta {eta:5.0f} s ")
+        sys.stderr.write(
+            f"\r[{bar}] {self.done}/{self.total} {self.label}  {now:6.0f} s  eta {eta:5.0f} s "
+        )
         if self.done >= self.total:
             sys.stderr.write("\n")
         sys.stderr.flush()
@@ -205,6 +206,16 @@ def _config(mesh: Mesh, job: _Job, per_key: dict, wall: float, settings: dict) -
     }  # fmt: skip
 
 
+def _job(mesh: Mesh, params: Params, specs, seed: int, n_keys: int, mrms: tuple, options):
+    """What every worker needs: the mesh, settings, attacks, keys and which keys get MRMS
+    (``mrms``: every how many keys, and the area samples per surface)."""
+    every, samples = mrms
+    right, wrong = experiment_keys(seed, n_keys)
+    mrms_keys = frozenset(range(0, n_keys, every)) if every else frozenset()
+    clean = Mesh(np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int64))
+    return _Job(clean, params, specs, right, wrong, mrms_keys, samples, dict(options or {}))
+
+
 def run_experiment(
     mesh: Mesh,
     n_keys: int = 1000,
@@ -248,10 +259,7 @@ def run_experiment(
     validate_mesh(mesh)
     _check_counts(n_keys, workers, mrms_every)
     specs = resolve_attacks(attacks, seed, simplifier)
-    right, wrong = experiment_keys(seed, int(n_keys))
-    mrms_keys = frozenset(range(0, n_keys, mrms_every)) if mrms_every else frozenset()
-    job = _Job(Mesh(np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int64)),
-               params, specs, right, wrong, mrms_keys, mrms_samples, dict(embed_options or {}))
+    job = _job(mesh, params, specs, seed, int(n_keys), (mrms_every, mrms_samples), embed_options)
     blocks = _blocks(int(n_keys), int(workers))
     t0 = time.perf_counter()
     parts = _run_blocks(job, blocks, int(workers), _KeyBar(int(n_keys), progress))

@@ -221,8 +221,10 @@ def _check_positions(doc: dict, prim: dict) -> None:
     acc = doc["accessors"][index]
     used = sorted(set(prim.get("extensions", ())) & set(_COMPRESSION))
     if used:
-        raise MeshFormatError(f"{_COMPRESSION[used[0]]}-compressed glTF geometry ({used[0]}) "
-                              "cannot be rewritten in place")
+        raise MeshFormatError(
+            f"{_COMPRESSION[used[0]]}-compressed glTF geometry ({used[0]}) "
+            "cannot be rewritten in place"
+        )
     plain = acc.get("componentType") == _FLOAT and acc.get("type") == "VEC3"
     if not plain or "sparse" in acc or "bufferView" not in acc:
         raise MeshFormatError(

@@ -91,4 +91,3 @@ def number_table(rows: list[bytes], dtype) -> np.ndarray | None:
         return np.loadtxt(io.BytesIO(b"\n".join(rows)), dtype=dtype, ndmin=2, comments=None)
     except ValueError:
         return None
-
