@@ -48,7 +48,7 @@ from meshmark_jax.carriers.surface_cells import surface_labels_many
 from meshmark_jax.core.keys import Key
 from meshmark_jax.core.score import z_threshold
 from meshmark_jax.detection.combined import detect_either
-from meshmark_jax.metrics.distortion import distortion_report
+from meshmark_jax.metrics.report import distortion_report
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared" / "meshes"
