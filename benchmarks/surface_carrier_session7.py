@@ -44,10 +44,10 @@ from meshmark_jax.carriers import (
     embed_surface,
     score_surface,
 )
+from meshmark_jax.carriers.combined import detect_either
 from meshmark_jax.carriers.surface_cells import surface_labels_many
 from meshmark_jax.core.keys import Key
 from meshmark_jax.core.score import z_threshold
-from meshmark_jax.detection.combined import detect_either
 from meshmark_jax.metrics.report import distortion_report
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -18,8 +18,8 @@ DETECTION_PATH = ("core.analysis", "core.frame", "core.operator", "core.keys", "
 FORBIDDEN = ("evaluation", "embedding", "attacks", "metrics", "cli", "detection.scan")
 #: The layers, lowest first: a module imports only modules of its own subpackage or of a lower
 #: layer (the package root, the lazy facade, and ``_compat`` stand outside).
-LAYERS = (("core",), ("io", "carriers", "attacks"), ("metrics",), ("detection",), ("embedding",),
-          ("parts",), ("evaluation",), ("cli",))  # fmt: skip
+LAYERS = (("core",), ("io", "attacks"), ("metrics",), ("detection",), ("embedding",),
+          ("parts", "carriers"), ("evaluation",), ("cli",))  # fmt: skip
 #: Longest package file and function (lines, docstrings included).
 MAX_FILE_LINES = 400
 MAX_FUNCTION_LINES = 60

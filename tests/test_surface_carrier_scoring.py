@@ -16,6 +16,7 @@ from meshmark_jax.carriers import (
     embed_surface,
     score_surface,
 )
+from meshmark_jax.carriers.combined import combine_p_values, detect_either
 from meshmark_jax.carriers.surface_cells import surface_labels_many
 from meshmark_jax.carriers.surface_stats import (
     _normalised_frame,
@@ -28,7 +29,6 @@ from meshmark_jax.carriers.surface_stats import (
     unit_mesh,
 )
 from meshmark_jax.core.errors import MeshmarkError
-from meshmark_jax.detection.combined import combine_p_values, detect_either
 
 from .test_surface_carrier import bumpy_sphere
 

@@ -9,9 +9,11 @@ name only (``mm.embed`` / ``mm.detect`` do not use them):
   (``embed_surface``, ``detect_surface``, ``detect_surface_many``, ``score_surface``;
   settings ``SurfaceCells``);
 
-``detection.combined.detect_either`` tests one key with the default detector and the surface
-carrier's, their p-values joined by a weighted Bonferroni rule (exact whatever their
-dependence). The carrier interface and the paper's carrier are in ``core.carrier``.
+``combined.detect_either`` tests one key with the default detector and the surface carrier's,
+their p-values joined by a weighted Bonferroni rule (exact whatever their dependence). The
+carrier interface and the paper's carrier are in ``core.carrier``. The carriers sit above the
+detectors and the embedder (``tests/test_layout.py``): each builds its embedding and its
+detection on them.
 """
 
 from __future__ import annotations
