@@ -36,7 +36,8 @@ Rademacher sum and p_1 bounds its tail exactly; the factor 2 is Bonferroni over 
 z <= sqrt(M) by Cauchy-Schwarz.
 
 **Many keys** (``detect_surface_many``). x does not depend on the key: it is computed once, and
-the z of K keys is one ``(K, M) @ (M, 2)`` product.
+the z of K keys is one ``(K, M) @ (M, 2)`` product; ``score_surface`` is that product alone,
+for a caller that keeps the evidence (``analyse_surface``) of a mesh and scores keys later.
 """
 
 from __future__ import annotations
