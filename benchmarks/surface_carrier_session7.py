@@ -14,6 +14,7 @@ Parts:
   (pirate keys ``pirate 1..3``); owner z after each, the pirate's own z, MRMS.
 * ``both``: the mesh marked by both carriers (``mm.embed`` then ``embed_surface``, key
   ``OWNER``), read by ``detect_either`` (weighted Bonferroni, w = 1/2) after the attacks.
+* ``mirror``: a reflected copy read with two frames and with ``SurfaceCells(mirrors=True)``.
 * ``samples``: z and seconds of ``detect_surface`` at fewer surface samples.
 * ``timing``: ``detect_surface`` beside ``mm.detect`` on the same marked mesh, same process
   (median of ``--repeats`` after a first call).
@@ -288,6 +289,29 @@ def part_samples(args, settings) -> dict:
     return doc
 
 
+def part_mirror(args, settings) -> dict:
+    """A reflected copy of the marked mesh read with two frames and with the four of
+    ``SurfaceCells(mirrors=True)``; wrong-key figures with four frames."""
+    doc = {"part": "mirror", "args": vars(args), "rows": []}
+    four = dataclasses.replace(settings, mirrors=True)
+    wrong = surface_labels_many([10_000_000 + i for i in range(args.wrong)], settings)
+    for name in args.meshes:
+        mesh = load(name)
+        marked = embed_surface(mesh, 30_000, settings)
+        v, f = np.asarray(marked.vertices), np.asarray(marked.faces)
+        mirrored = mm.make_mesh(v * [1.0, -1.0, 1.0], f[:, ::-1])
+        true = surface_labels_many([30_000], settings)[0]
+        row = {"mesh": name}
+        for label, copy in (("marked", marked), ("mirrored", mirrored), ("unmarked", mesh)):
+            for frames, variant in ((2, settings), (4, four)):
+                row[f"{label}-{frames}"] = score_one(copy, true, wrong, variant)
+                print(name, label, frames, round(row[f"{label}-{frames}"]["z"], 2),
+                      row[f"{label}-{frames}"]["null"], flush=True)  # fmt: skip
+        doc["rows"].append(row)
+        write(args, doc)
+    return doc
+
+
 def write(args, doc) -> None:
     path = Path(args.out) if args.out else RESULTS / f"surface_carrier_session7-{args.part}-" \
                                                      f"{args.tag}.json"  # fmt: skip
@@ -302,7 +326,7 @@ def _plain(value):
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("part", nargs="?", default="tpr",
-                        choices=["tpr", "remark", "timing", "both", "samples"])
+                        choices=["tpr", "remark", "timing", "both", "samples", "mirror"])
     parser.add_argument("--meshes", nargs="+", default=["bunny"])
     parser.add_argument("--keys", type=int, default=10)
     parser.add_argument("--wrong", type=int, default=10_000)
@@ -321,7 +345,7 @@ def main(argv=None) -> None:
         args.meshes, args.keys, args.wrong, args.rounds, args.repeats = ["spot"], 2, 200, 1, 1
     settings = SurfaceCells(cell_deg=args.cell_deg[0], amplitude=args.amplitude[0])
     {"tpr": part_tpr, "remark": part_remark, "timing": part_timing,
-     "both": part_both, "samples": part_samples}[args.part](args, settings)
+     "both": part_both, "samples": part_samples, "mirror": part_mirror}[args.part](args, settings)
 
 
 if __name__ == "__main__":

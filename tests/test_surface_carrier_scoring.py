@@ -136,3 +136,23 @@ def test_either_carrier_finds_its_own_mark(spot11k):
     assert not clean.watermarked and clean.p_value > 1e-4
     with pytest.raises(MeshmarkError, match="weight"):
         detect_either(spot11k, KEY, weight=1.0)
+
+
+def test_mirrored_copy_is_found_only_with_mirror_frames(spot11k):
+    marked = embed_surface(spot11k, KEY)
+    v, f = np.asarray(marked.vertices), np.asarray(marked.faces)
+    mirrored = mm.make_mesh(v * [1.0, -1.0, 1.0], f[:, ::-1])  # a reflection, faces turned
+    plain = detect_surface(mirrored, KEY)
+    assert plain.frames_tested == 2 and not plain.watermarked and plain.z < 4.0
+    settings = SurfaceCells(mirrors=True)
+    found = detect_surface(mirrored, KEY, settings)
+    assert found.frames_tested == 4 and found.z_frames.shape == (4,)
+    assert found.watermarked and int(np.argmax(found.z_frames)) >= 2  # a mirrored frame
+    unmirrored = detect_surface(marked, KEY)
+    assert abs(found.z - unmirrored.z) < 0.5  # the same surface, read the other way round
+    assert found.p_value == pytest.approx(min(1.0, 4 * mm.score.p_value_from_z(found.z)),
+                                          rel=1e-9)  # fmt: skip
+    again = detect_surface(marked, KEY, settings)  # unmirrored: rows 0, 1 are the 2-frame z
+    assert np.allclose(again.z_frames[:2], unmirrored.z_frames, atol=1e-9)
+    with pytest.raises(MeshmarkError, match="mirrors"):
+        SurfaceCells(mirrors=1)

@@ -33,6 +33,8 @@ u2 is the weakest part of the frame). For each of the two frames f,
 with p_1 = ``score.p_value_from_z`` (Hoeffding / Pinelis). Given the mesh, x is fixed and the
 labels are fair coins independent of it (their own SHAKE-256 domain), so each sum is a
 Rademacher sum and p_1 bounds its tail exactly; the factor 2 is Bonferroni over the two frames.
+With ``SurfaceCells(mirrors=True)`` the two mirrored frames (u3 negated, for a reflected copy)
+are tested too, and the factor is 4.
 z <= sqrt(M) by Cauchy-Schwarz.
 
 **Many keys** (``detect_surface_many``). x does not depend on the key: it is computed once, and
@@ -71,7 +73,8 @@ __all__ = [
     "surface_displacement",
 ]
 
-#: Frames the detector tests (u2 and -u2): the Bonferroni factor of the p-value.
+#: Frames the detector tests by default (u2 and -u2): the Bonferroni factor of the p-value
+#: (4 with ``SurfaceCells(mirrors=True)``).
 FRAMES_TESTED = 2
 
 
@@ -83,9 +86,9 @@ class SurfaceDetection(NamedTuple):
         p_value: min(1, 2 p_1(z)), a bound on the false-alarm probability (two frames).
         watermarked: ``p_value <= alpha``.
         n_cells: cells used in the frame that gave ``z``.
-        frames_tested: 2 (u2 and -u2).
+        frames_tested: 2 (u2 and -u2; 4 with ``SurfaceCells.mirrors``).
         alpha: the decision level used.
-        z_frames: ``(2,)`` z in the frame and with u2 negated.
+        z_frames: ``(2,)`` z in the frame and with u2 negated (``(4,)`` with mirrors).
     """
 
     z: float
@@ -102,9 +105,9 @@ class SurfaceDetectionBatch(NamedTuple):
 
     Attributes:
         z, p_value, watermarked, n_cells: ``(K,)`` arrays.
-        frames_tested: 2.
+        frames_tested: 2 (4 with ``SurfaceCells.mirrors``).
         alpha: the decision level used.
-        z_frames: ``(K, 2)``.
+        z_frames: ``(K, 2)`` (``(K, 4)`` with mirrors).
     """
 
     z: np.ndarray
@@ -215,10 +218,11 @@ def detect_surface(mesh: Mesh, key, settings: SurfaceCells | None = None,
     z_frames = np.array([float(np.dot(labels, x)) for x in found.evidence]) / norms
     best = int(np.argmax(z_frames))
     z = float(z_frames[best])
-    p_value = float(min(1.0, FRAMES_TESTED * float(p_value_from_z(z))))
+    frames = len(found.evidence)
+    p_value = float(min(1.0, frames * float(p_value_from_z(z))))
     n_cells = int(found.used[best].sum())
     return SurfaceDetection(z, p_value, decide(p_value, n_cells, alpha), n_cells,
-                            FRAMES_TESTED, alpha, z_frames)  # fmt: skip
+                            frames, alpha, z_frames)  # fmt: skip
 
 
 def score_surface(found: SurfaceEvidence, labels: np.ndarray,
@@ -239,10 +243,11 @@ def score_surface(found: SurfaceEvidence, labels: np.ndarray,
     z_frames = (labels @ found.evidence.T) / _frame_norms(found.evidence)  # (K, 2)
     best = np.argmax(z_frames, axis=1)
     z = z_frames[np.arange(len(labels)), best]
-    p_value = np.minimum(1.0, FRAMES_TESTED * p_value_from_z(z))
+    frames = len(found.evidence)
+    p_value = np.minimum(1.0, frames * p_value_from_z(z))
     n_cells = found.used.sum(axis=1)[best]
     return SurfaceDetectionBatch(z, p_value, decide(p_value, n_cells, alpha), n_cells,
-                                 FRAMES_TESTED, alpha, z_frames)  # fmt: skip
+                                 frames, alpha, z_frames)  # fmt: skip
 
 
 def detect_surface_many(mesh: Mesh, keys, settings: SurfaceCells | None = None,

@@ -80,6 +80,9 @@ class SurfaceCells:
             fraction of the cell's solid angle.
         sigma_floor: the residual spread of a cell is floored at this fraction of the median
             spread of the used cells, so an almost exactly fitted cell cannot dominate z.
+        mirrors: the detector also tests the two mirrored frames (u3 negated: phi -> -phi and
+            pi - phi), so a reflected copy of a marked mesh is found; four frames instead of
+            two, so the p-value's Bonferroni factor is 4 (the embedding is unchanged).
     """
 
     cell_deg: float = 10.0
@@ -89,6 +92,7 @@ class SurfaceCells:
     min_samples: int = 12
     min_cover: float = 0.5
     sigma_floor: float = 0.1
+    mirrors: bool = False
 
     def __post_init__(self):
         checks = (
@@ -100,6 +104,7 @@ class SurfaceCells:
              "be an integer >= 8 (the regression has 7 unknowns)"),
             ("min_cover", 0.0 < self.min_cover <= 1.0, "lie in (0, 1]"),
             ("sigma_floor", 0.0 < self.sigma_floor < 1.0, "lie in (0, 1)"),
+            ("mirrors", isinstance(self.mirrors, bool), "be a bool"),
         )  # fmt: skip
         for name, ok, rule in checks:
             if not ok:

@@ -318,8 +318,10 @@ class SurfaceEvidence(NamedTuple):
     """What the detector needs of a mesh, for every key: the evidence of both frames.
 
     Attributes:
-        evidence: ``(2, M) float64`` x_j in the frame (row 0) and with u2 negated (row 1).
-        used: ``(2, M) bool`` the cells used in each frame.
+        evidence: ``(F, M) float64`` x_j in the frame (row 0) and with u2 negated (row 1);
+            with ``SurfaceCells.mirrors`` also with u3 negated (rows 2, 3: phi -> -phi,
+            pi - phi).
+        used: ``(F, M) bool`` the cells used in each frame.
         frame: the ``SurfaceFrame`` (row 0's).
     """
 
@@ -342,8 +344,10 @@ def surface_evidence(mesh: Mesh, settings: SurfaceCells) -> SurfaceEvidence:
     grid = cell_grid(settings)
     points, normals, area = surface_samples(unit, frame, settings.samples, settings.seed)
     r, theta, phi, weight = sample_geometry(points, normals, area, frame)
-    flipped = np.mod(phi + np.pi, 2.0 * np.pi)  # the frame of flip_u2(frame)
-    stats = [regress_cells(r, theta, az, weight, grid, settings) for az in (phi, flipped)]
+    azimuths = [phi, np.mod(phi + np.pi, 2.0 * np.pi)]  # the frame, and flip_u2(frame)
+    if settings.mirrors:  # u3 negated (a reflection keeps u1, u2 and turns phi the other way)
+        azimuths += [np.mod(-phi, 2.0 * np.pi), np.mod(np.pi - phi, 2.0 * np.pi)]
+    stats = [regress_cells(r, theta, az, weight, grid, settings) for az in azimuths]
     return SurfaceEvidence(np.stack([s.evidence for s in stats]),
                            np.stack([s.used for s in stats]),
                            _to_mesh_units(frame, norm))  # fmt: skip
