@@ -29,12 +29,12 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-from ..carriers.surface import SurfaceDetection, detect_surface
-from ..carriers.surface_cells import SurfaceCells
 from ..core.errors import MeshmarkError
 from ..core.mesh import Mesh
 from ..core.params import Params
-from .detect import Detection, detect
+from ..detection.detect import Detection, detect
+from .surface import SurfaceDetection, detect_surface
+from .surface_cells import SurfaceCells
 
 __all__ = ["EitherDetection", "combine_p_values", "detect_either"]
 
