@@ -38,6 +38,7 @@ from .frame import normalise, principal_frame, spherical
 from .mesh import Mesh, validate_mesh
 from .operator import Neighbourhood, build_neighbourhood, residual
 from .params import Params
+from .part_analysis import submesh_analysis
 
 __all__ = [
     "EDGE_TRIM_FACTOR",
@@ -368,6 +369,10 @@ def robust_analyses(mesh: Mesh, params: Params | None = None) -> CandidateAnalys
     edges = int(op.senders.shape[0])
     trimmed_ops: dict[bytes, Neighbourhood] = {}
     for cand in cands[1:]:
+        sub = submesh_analysis(mesh, faces, cand, params, norm)  # whole components, or None
+        if sub is not None:
+            analyses.append(sub)
+            continue
         cand_op = op_pad
         if "trimmed" in cand.name:
             # A large triangle joining distant vertices also gives them far neighbours in H:
