@@ -117,6 +117,11 @@ def _check_affine(out: Path) -> None:
     assert spot["false"]["unmarked original"]["n"] == 64
 
 
+def _check_submesh(out: Path) -> None:
+    (row,) = _json(out).values()
+    assert _finite(row["new_z"], 3.0) and _finite(row["new"], 0.0) and row["new_frames"] >= 2
+
+
 def _check_mutation(out: Path) -> None:
     result = _json(out)
     assert result["mutations"] and result["missing_test_files"] == []
@@ -141,6 +146,7 @@ SMOKE = {
                       _check_optimize_real),
     "mutation_check": ("mutation.json", [], _check_mutation),
     "affine_frame_study": ("affine_frame_study.json", [], _check_affine),
+    "scene_submesh_timing": ("scene_submesh_timing.json", [], _check_submesh),
 }
 
 #: Scripts with a ``--smoke`` mode too slow for this file: import and ``--help`` only.
