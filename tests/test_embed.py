@@ -114,9 +114,12 @@ def test_embedding_passes_share_one_compilation():
     before = [f._cache_size() for f in stages]
     marked = mm.embed(mesh, 1, params)
     assert np.any(marked.vertices != mesh.vertices)
-    assert [f._cache_size() - b for f, b in zip(stages, before, strict=True)] == [1, 1, 1]
+    first = [f._cache_size() - b for f, b in zip(stages, before, strict=True)]
+    # at most one each (the analysis's bucket may be compiled already: a scene's part
+    # candidates analyse their own sub-meshes through the same function)
+    assert first[1:] == [1, 1] and first[0] in (0, 1)
     mm.embed(mesh, 2, params)  # another key: nothing new to compile
-    assert [f._cache_size() - b for f, b in zip(stages, before, strict=True)] == [1, 1, 1]
+    assert [f._cache_size() - b for f, b in zip(stages, before, strict=True)] == first
 
 
 def test_options_that_do_not_apply_are_refused(spot):
