@@ -49,6 +49,7 @@ STATS = ("tests/test_statistics.py",)
 SORTED = ("tests/test_detect.py", "tests/test_properties.py", "-k", "sorted")
 VMAP = ("tests/test_detect.py", "tests/test_properties.py", "-k", "vmap")
 LAYOUT = ("tests/test_layout.py",)
+AFFINE = ("tests/test_affine_frame.py",)
 
 MUTATIONS = [
     # statistics.py: the usable rule and eqs 6-7, 9-10
@@ -173,6 +174,30 @@ MUTATIONS = [
        [("weight = n_used / keep", "weight = 1.0")],
        ("tests/test_metrics.py", "-k", "max_vertices"),
        "beyond max_vertices the MRMS estimate is biased to the area samples"),
+    # the affine frame (issue 21) and the parts' sub-meshes
+    _m("affine: second volume moment / 10", "affine.py",
+       [("/ (20.0 * total)", "/ (10.0 * total)")], AFFINE + ("-k", "cube"),
+       "the tetrahedra's second moment off by a factor 2"),
+    _m("affine: no cone caps", "affine.py", [("    if caps.size:", "    if False:")],
+       AFFINE + ("-k", "cone_caps"), "open meshes' holes left open (apex-dependent moments)"),
+    _m("affine: C^1/2 for C^-1/2", "affine.py", [("np.diag(ev**-0.5)", "np.diag(ev**0.5)")],
+       AFFINE + ("-k", "undoes"), "the whitening squares the anisotropy instead of removing it"),
+    _m("affine: the frame setting ignored", "affine.py",
+       [('    if params.frame != "affine":', "    if True:")], AFFINE + ("-k", "stretch"),
+       "detect never whitens"),
+    _m("affine: least move along W", "affine_embed.py", [("w2 = w @ w", "w2 = w")],
+       AFFINE + ("-k", "least_move"), "the rule's move changes the whitened radius wrongly"),
+    _m("affine: budget without the stretch", "affine_embed.py",
+       [("/ (stretch * _diagonal(white.vertices))", "/ _diagonal(white.vertices)")],
+       AFFINE + ("-k", "budget"), "the optimiser's converted budget can exceed the original's"),
+    _m("parts: sub-mesh of every face", "part_analysis.py",
+       [("kept = np.asarray(faces)[np.asarray(candidate.face_weights) > 0]",
+         "kept = np.asarray(faces)")], ("tests/test_part_analysis.py", "-k", "match"),
+       "a part's sub-mesh is the whole scene"),
+    _m("parts: centre left in the sub-mesh's coordinates", "part_analysis.py",
+       [("center = ((center - scene_norm.offset) / scene_norm.scale).astype(np.float32)",
+         "center = np.asarray(an.frame.center)")], ("tests/test_part_analysis.py", "-k", "match"),
+       "the search's centre shift compares a part's centre in other units"),
 ]
 
 
