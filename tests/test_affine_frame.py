@@ -171,9 +171,10 @@ def test_many_keys_in_the_affine_frame(affine_marked):
 
 
 def test_record_round_trip_of_the_frame():
+    assert params_to_dict(AFF)["frame"] == "affine"
     assert params_from_dict(params_to_dict(AFF)).frame == "affine"
     values = params_to_dict(mm.Params())
-    del values["frame"]  # a record written before the setting: the similarity frame
+    assert "frame" not in values  # default records stay readable by 0.2.0
     assert params_from_dict(values).frame == "similarity"
 
 
