@@ -124,6 +124,11 @@ def _check_surface_session7(out: Path) -> None:
     assert first["none"]["null"]["n"] == 200 and _finite(first["none"]["null"]["max_z"], -5, 5)
 
 
+def _check_submesh(out: Path) -> None:
+    (row,) = _json(out).values()
+    assert _finite(row["new_z"], 3.0) and _finite(row["new"], 0.0) and row["new_frames"] >= 2
+
+
 def _check_mutation(out: Path) -> None:
     result = _json(out)
     assert result["mutations"] and result["missing_test_files"] == []
@@ -149,6 +154,7 @@ SMOKE = {
     "mutation_check": ("mutation.json", [], _check_mutation),
     "affine_frame_study": ("affine_frame_study.json", [], _check_affine),
     "surface_carrier_session7": ("s7.json", ["tpr"], _check_surface_session7),
+    "scene_submesh_timing": ("scene_submesh_timing.json", [], _check_submesh),
 }
 
 #: Scripts with a ``--smoke`` mode too slow for this file: import and ``--help`` only.
