@@ -27,13 +27,23 @@ from meshmark_jax import attacks
 from meshmark_jax.detection.detect import IllConditionedAxisWarning
 
 # the shared meshes sit beside the checkout (../shared/meshes), whatever its depth
-MESHES = next((p / "shared" / "meshes" for p in Path(__file__).resolve().parents
-               if (p / "shared" / "meshes").is_dir()), Path("shared/meshes"))  # fmt: skip
+MESHES = next(
+    (
+        p / "shared" / "meshes"
+        for p in Path(__file__).resolve().parents
+        if (p / "shared" / "meshes").is_dir()
+    ),
+    Path("shared/meshes"),
+)
 OUT = Path(__file__).resolve().parent / "results" / "added_geometry.json"
 NAMES = ["fish.off", "dilo.off", "stanford-bunny.obj", "horse.ply"]
 # the second mesh: another shared model, simplified to 30 % of the suspect's vertex count
-OTHER = {"fish.off": "horse.ply", "dilo.off": "stanford-bunny.obj",
-         "stanford-bunny.obj": "dilo.off", "horse.ply": "fish.off"}  # fmt: skip
+OTHER = {
+    "fish.off": "horse.ply",
+    "dilo.off": "stanford-bunny.obj",
+    "stanford-bunny.obj": "dilo.off",
+    "horse.ply": "fish.off",
+}
 
 
 def attack_set(mesh: mm.Mesh, other: mm.Mesh, seed: int):
@@ -80,10 +90,21 @@ def main() -> None:
             t1 = time.perf_counter()
             base_on = mm.detect(marked, key)
             t2 = time.perf_counter()
-            rows.append(dict(mesh=name, key=key, attack="none", seed=0, z_off=base_off.z,
-                             z_on=base_on.z, p_on=base_on.p_value, frame=base_on.frame,
-                             frames=base_on.frames_tested, t_off=t1 - t0,
-                             t_on=t2 - t1))  # fmt: skip
+            rows.append(
+                dict(
+                    mesh=name,
+                    key=key,
+                    attack="none",
+                    seed=0,
+                    z_off=base_off.z,
+                    z_on=base_on.z,
+                    p_on=base_on.p_value,
+                    frame=base_on.frame,
+                    frames=base_on.frames_tested,
+                    t_off=t1 - t0,
+                    t_on=t2 - t1,
+                )
+            )
             for seed in range(args.seeds):
                 for label, attacked in attack_set(marked, other, seed).items():
                     t0 = time.perf_counter()
@@ -91,24 +112,45 @@ def main() -> None:
                     t1 = time.perf_counter()
                     on = mm.detect(attacked, key)
                     t2 = time.perf_counter()
-                    rows.append(dict(mesh=name, key=key, attack=label, seed=seed, z_off=off.z,
-                                     z_on=on.z, p_on=on.p_value, frame=on.frame,
-                                     frames=on.frames_tested, t_off=t1 - t0,
-                                     t_on=t2 - t1))  # fmt: skip
-                    print(f"{name} key {key} seed {seed} {label}: z plain {off.z:.2f} "
-                          f"default {on.z:.2f} ({on.frame}, {on.frames_tested} frames)",
-                          flush=True)  # fmt: skip
+                    rows.append(
+                        dict(
+                            mesh=name,
+                            key=key,
+                            attack=label,
+                            seed=seed,
+                            z_off=off.z,
+                            z_on=on.z,
+                            p_on=on.p_value,
+                            frame=on.frame,
+                            frames=on.frames_tested,
+                            t_off=t1 - t0,
+                            t_on=t2 - t1,
+                        )
+                    )
+                    print(
+                        f"{name} key {key} seed {seed} {label}: z plain {off.z:.2f} "
+                        f"default {on.z:.2f} ({on.frame}, {on.frames_tested} frames)",
+                        flush=True,
+                    )
             if k == 0:
                 wrong = range(10**6 + 1000 * len(nulls), 10**6 + 1000 * len(nulls) + args.null_keys)
                 for origin, base in (("unmarked", mesh), ("marked", marked)):
                     cases = {"none": base, **attack_set(base, other, 0)}
                     for label, suspect in cases.items():
                         batch = mm.detect_many(suspect, wrong)
-                        nulls.append(dict(mesh=name, origin=origin, attack=label,
-                                          p=batch.p_value.tolist(),
-                                          frames=batch.frames_tested))  # fmt: skip
-                        print(f"{name} null {origin} {label}: min p {batch.p_value.min():.3g}",
-                              flush=True)  # fmt: skip
+                        nulls.append(
+                            dict(
+                                mesh=name,
+                                origin=origin,
+                                attack=label,
+                                p=batch.p_value.tolist(),
+                                frames=batch.frames_tested,
+                            )
+                        )
+                        print(
+                            f"{name} null {origin} {label}: min p {batch.p_value.min():.3g}",
+                            flush=True,
+                        )
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(dict(rows=rows, nulls=nulls), indent=1))
     summarise(rows, nulls, names)

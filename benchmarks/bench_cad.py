@@ -35,12 +35,16 @@ def machined_part(target_vertices: int = 60_000):
     import meshmark_jax as mm
 
     box = trimesh.creation.box(extents=[4.0, 2.0, 1.0])
-    holes = [trimesh.creation.cylinder(radius=0.35, height=3.0, sections=64,
-                                       transform=translation_matrix([x, 0, 0]))
-             for x in (-1.3, 1.3)]  # fmt: skip
+    holes = [
+        trimesh.creation.cylinder(
+            radius=0.35, height=3.0, sections=64, transform=translation_matrix([x, 0, 0])
+        )
+        for x in (-1.3, 1.3)
+    ]
     body = trimesh.boolean.difference([box, *holes], engine="manifold")
-    body = trimesh.boolean.union([body, trimesh.creation.cylinder(0.6, 1.6, sections=96)],
-                                 engine="manifold")  # fmt: skip
+    body = trimesh.boolean.union(
+        [body, trimesh.creation.cylinder(0.6, 1.6, sections=96)], engine="manifold"
+    )
     bore = trimesh.creation.cylinder(0.3, 3.0, sections=64)
     side = trimesh.creation.cylinder(
         0.12, 5.0, sections=32, transform=rotation_matrix(np.pi / 2, [0, 1, 0])
@@ -59,13 +63,22 @@ SETTINGS = {
     "rule t=1.4 reach=4": ({"t_deg": 1.4, "eps_deg": 0.7, "reach": 4.0}, {}),
     "rule passes=2 reach=4": ({"passes": 2, "reach": 4.0}, {}),
     "optimized max_mrms=0.03": ({}, {"method": "optimized", "config": {"max_mrms": 0.03}}),
-    "optimized 0.03 simplify-only": ({}, {"method": "optimized", "config": {
-        "max_mrms": 0.03, "attacks": (("quadric", 0.5), ("vtk", 0.5))}}),
-    "optimized 0.03 simplify-only 80": ({}, {"method": "optimized", "config": {
-        "max_mrms": 0.03, "attacks": (("quadric", 0.5), ("vtk", 0.5)), "steps": 80}}),
-    "optimized 0.03 80": ({}, {"method": "optimized", "config": {"max_mrms": 0.03,
-                                                                "steps": 80}}),
-}  # fmt: skip
+    "optimized 0.03 simplify-only": (
+        {},
+        {
+            "method": "optimized",
+            "config": {"max_mrms": 0.03, "attacks": (("quadric", 0.5), ("vtk", 0.5))},
+        },
+    ),
+    "optimized 0.03 simplify-only 80": (
+        {},
+        {
+            "method": "optimized",
+            "config": {"max_mrms": 0.03, "attacks": (("quadric", 0.5), ("vtk", 0.5)), "steps": 80},
+        },
+    ),
+    "optimized 0.03 80": ({}, {"method": "optimized", "config": {"max_mrms": 0.03, "steps": 80}}),
+}
 
 
 def main() -> None:
@@ -90,9 +103,11 @@ def main() -> None:
     from meshmark_jax.embedding.optimize import OptimizeConfig
     from meshmark_jax.metrics.report import distortion_report
 
-    meshes = {"fandisk": lambda: mm.load_mesh(args.meshes / "fandisk.obj"),
-              "rocker-arm": lambda: mm.load_mesh(args.meshes / "rocker-arm.obj"),
-              "part": machined_part}  # fmt: skip
+    meshes = {
+        "fandisk": lambda: mm.load_mesh(args.meshes / "fandisk.obj"),
+        "rocker-arm": lambda: mm.load_mesh(args.meshes / "rocker-arm.obj"),
+        "part": machined_part,
+    }
     if args.smoke:
         meshes = {"spot": lambda: mm.load_mesh(mm.bundled_mesh_path())}
         args.only, args.settings, args.keys = None, ["rule (default)"], [1]
@@ -112,12 +127,17 @@ def main() -> None:
                     call["config"] = OptimizeConfig(**call["config"])
                 marked = mm.embed(mesh, key, params, check=False, **call)
                 cpu = time.process_time() - t0
-                row = {"mesh": name, "vertices": mesh.n_vertices, "setting": label, "key": key,
-                       "z": mm.detect(marked, key, params).z,
-                       "mrms_pct": distortion_report(mesh, marked, max_vertices=None)["mrms_pct"],
-                       "z_quadric_50": mm.detect(attacks.simplify(marked, 0.5), key, params).z,
-                       "z_vtk_50": mm.detect(attacks.simplify(marked, 0.5, "vtk"), key, params).z,
-                       "embed_cpu_s": cpu}  # fmt: skip
+                row = {
+                    "mesh": name,
+                    "vertices": mesh.n_vertices,
+                    "setting": label,
+                    "key": key,
+                    "z": mm.detect(marked, key, params).z,
+                    "mrms_pct": distortion_report(mesh, marked, max_vertices=None)["mrms_pct"],
+                    "z_quadric_50": mm.detect(attacks.simplify(marked, 0.5), key, params).z,
+                    "z_vtk_50": mm.detect(attacks.simplify(marked, 0.5, "vtk"), key, params).z,
+                    "embed_cpu_s": cpu,
+                }
                 print(json.dumps(row), flush=True)
                 rows.append(row)
     args.out.parent.mkdir(parents=True, exist_ok=True)

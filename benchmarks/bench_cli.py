@@ -45,12 +45,12 @@ def _run(argv: list[str], name: str = "") -> float:
     env.pop("MESHMARK_JAX_CACHE", None)  # the flags below decide
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
-    res = subprocess.run([sys.executable, *argv], capture_output=True, text=True, env=env,
-                         cwd=ROOT)  # fmt: skip
+    res = subprocess.run([sys.executable, *argv], capture_output=True, text=True, env=env, cwd=ROOT)
     wall = time.perf_counter() - t0
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
-    CPU.setdefault(name, []).append(after.ru_utime + after.ru_stime
-                                    - before.ru_utime - before.ru_stime)  # fmt: skip
+    CPU.setdefault(name, []).append(
+        after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime
+    )
     if res.returncode not in (0, 1):
         raise SystemExit(f"failed: {' '.join(argv)}\n{res.stderr}")
     return wall
@@ -89,10 +89,12 @@ def main(argv=None) -> int:
         cases = {
             "import jax": ["-c", "import jax"],
             "import meshmark_jax; meshmark_jax.detect": [
-                "-c", "import meshmark_jax; meshmark_jax.detect"],
+                "-c",
+                "import meshmark_jax; meshmark_jax.detect",
+            ],
             "meshmark --version": [*cli, "--version"],
             "meshmark detect, --no-jax-cache": [*detect, "--no-jax-cache"],
-        }  # fmt: skip
+        }
         for r in range(args.rounds):
             cache = Path(tmp) / f"cache-{r}"  # empty for the first detect of this round
             for name, case in cases.items():
@@ -102,19 +104,31 @@ def main(argv=None) -> int:
             name = "meshmark detect, warm cache"
             for _ in range(2):
                 times.setdefault(name, []).append(_run([*detect, "--jax-cache", str(cache)], name))
-            print(f"round {r + 1}: " + ", ".join(f"{k} {v[-1]:.2f}" for k, v in times.items()),
-                  file=sys.stderr)  # fmt: skip
+            print(
+                f"round {r + 1}: " + ", ".join(f"{k} {v[-1]:.2f}" for k, v in times.items()),
+                file=sys.stderr,
+            )
     import jax
 
     report = {
         "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC"),
-        "cpu_count": os.cpu_count(), "jax": jax.__version__, "mesh": args.mesh,
-        "vertices": n_vertices, "load_average_at_start": load_start,
+        "cpu_count": os.cpu_count(),
+        "jax": jax.__version__,
+        "mesh": args.mesh,
+        "vertices": n_vertices,
+        "load_average_at_start": load_start,
         "load_average_at_end": os.getloadavg(),
-        "seconds": {k: {"best": min(v), "median": statistics.median(v), "all": v,
-                        "cpu_best": min(CPU[k]), "cpu_all": CPU[k]}
-                    for k, v in times.items()},
-    }  # fmt: skip
+        "seconds": {
+            k: {
+                "best": min(v),
+                "median": statistics.median(v),
+                "all": v,
+                "cpu_best": min(CPU[k]),
+                "cpu_all": CPU[k],
+            }
+            for k, v in times.items()
+        },
+    }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(report, indent=2))
     print(

@@ -53,8 +53,14 @@ sys.path.insert(0, str(ROOT))
 from tests import reference  # noqa: E402  (the NumPy reference of the formulas)
 
 SHARED = ROOT.parent / "shared" / "meshes"
-MESHES = {"spot": "spot.obj", "fandisk": "fandisk.obj", "bunny": "stanford-bunny.obj",
-          "horse": "horse.ply", "igea": "igea.ply", "horse-x4": "horse.ply"}  # fmt: skip
+MESHES = {
+    "spot": "spot.obj",
+    "fandisk": "fandisk.obj",
+    "bunny": "stanford-bunny.obj",
+    "horse": "horse.ply",
+    "igea": "igea.ply",
+    "horse-x4": "horse.ply",
+}
 #: Meshes built from a shared one: horse with every triangle split in four (194k vertices),
 #: the 200k-vertex case of the many-key target.
 SUBDIVIDED = {"horse-x4"}
@@ -119,8 +125,9 @@ def numpy_sorted(theta, d, valid, iv, b, min_vertices):
         hi = np.searchsorted(th, iv.ends[k], side="left")
         count = hi - lo
         n_neg, n_pos = c_neg[hi] - c_neg[lo], c_pos[hi] - c_pos[lo]
-        thr_r, thr_l = _sigma_thresholds(s_neg[hi] - s_neg[lo], n_neg,
-                                         s_pos[hi] - s_pos[lo], n_pos, b)  # fmt: skip
+        thr_r, thr_l = _sigma_thresholds(
+            s_neg[hi] - s_neg[lo], n_neg, s_pos[hi] - s_pos[lo], n_pos, b
+        )
         offs = np.cumsum(count) - count
         x = dd[np.arange(count.sum()) + np.repeat(lo - offs, count)]
         cr = np.concatenate([[0], np.cumsum(x > np.repeat(thr_r, count))])
@@ -199,8 +206,15 @@ def worker(mesh_name: str, n_keys: int, methods: list[str], cache: Path, rounds:
     rows = {}
     for method in methods:  # first calls: compilation
         wall, _, z = _clock(lambda m=method: run(m))
-        rows[method] = {"mesh": mesh_name, "vertices": mesh.n_vertices, "keys": n_keys,
-                        "method": method, "first_s": wall, "walls": [], "cpus": []}  # fmt: skip
+        rows[method] = {
+            "mesh": mesh_name,
+            "vertices": mesh.n_vertices,
+            "keys": n_keys,
+            "method": method,
+            "first_s": wall,
+            "walls": [],
+            "cpus": [],
+        }
         if method == "end_to_end":  # its keys are not those of the others: no z file
             rows[method]["cold_s"], rows[method]["cold_cpu_s"] = cold[0], cold[1]
             continue
@@ -258,13 +272,16 @@ def _parts(mm, batched, mesh, fresh_keys, params, rounds: int) -> dict:
     for _ in range(max(rounds, 1)):
         keys = fresh_keys()
         iv = clock("schedules_s", lambda k=keys: stack_intervals(k, params))
-        an = clock("analysis_s", lambda: jax.block_until_ready(
-            mm.analyse(mesh, params, pad=True)))  # fmt: skip
+        an = clock("analysis_s", lambda: jax.block_until_ready(mm.analyse(mesh, params, pad=True)))
         check_axis(an)
-        sm = clock("mesh_build_s", lambda a=an: jax.block_until_ready(
-            batched.sorted_mesh(a.theta, a.d, a.valid)))  # fmt: skip
-        clock("detection_s", lambda s=sm, i=iv: batched.detect_sorted(
-            s, i, Thresholds.of(params), params=params))  # fmt: skip
+        sm = clock(
+            "mesh_build_s",
+            lambda a=an: jax.block_until_ready(batched.sorted_mesh(a.theta, a.d, a.valid)),
+        )
+        clock(
+            "detection_s",
+            lambda s=sm, i=iv: batched.detect_sorted(s, i, Thresholds.of(params), params=params),
+        )
     return best
 
 
@@ -293,22 +310,29 @@ def machine() -> dict:
     model = platform.processor()
     try:
         out = subprocess.run(["lscpu"], capture_output=True, text=True, check=True).stdout
-        model = next(ln.split(":", 1)[1].strip() for ln in out.splitlines()
-                     if ln.startswith("Model name"))  # fmt: skip
+        model = next(
+            ln.split(":", 1)[1].strip() for ln in out.splitlines() if ln.startswith("Model name")
+        )
     except (OSError, subprocess.CalledProcessError, StopIteration):
         pass
     import jax
 
-    return {"cpu": model, "cores": os.cpu_count(), "python": platform.python_version(),
-            "jax": jax.__version__, "backend": jax.default_backend(),
-            "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC"),
-            "load_average_at_start": os.getloadavg()}  # fmt: skip
+    return {
+        "cpu": model,
+        "cores": os.cpu_count(),
+        "python": platform.python_version(),
+        "jax": jax.__version__,
+        "backend": jax.default_backend(),
+        "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC"),
+        "load_average_at_start": os.getloadavg(),
+    }
 
 
 def _subprocess(args: list[str]):
     cmd = [sys.executable, __file__, *args]
-    res = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT,
-                         env={**os.environ, "PYTHONPATH": str(ROOT)})  # fmt: skip
+    res = subprocess.run(
+        cmd, capture_output=True, text=True, cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)}
+    )
     if res.returncode != 0:
         print(res.stderr, file=sys.stderr)
         raise SystemExit(f"worker failed: {' '.join(args)}")
@@ -326,8 +350,9 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if args.worker:
         mesh_name, n_keys, methods, cache, rounds = args.worker
-        print(json.dumps(worker(mesh_name, int(n_keys), methods.split(","), Path(cache),
-                                int(rounds))))  # fmt: skip
+        print(
+            json.dumps(worker(mesh_name, int(n_keys), methods.split(","), Path(cache), int(rounds)))
+        )
         return 0
     if args.memory_worker:
         mesh_name, n_keys, cache = args.memory_worker
@@ -353,12 +378,18 @@ def main(argv=None) -> int:
             file=sys.stderr,
         )
         for mesh_name, n_keys in runs:
-            methods = ["end_to_end", "end_to_end_known_keys", "detect_many", "numpy_sorted",
-                       "numpy_naive"]  # fmt: skip
+            methods = [
+                "end_to_end",
+                "end_to_end_known_keys",
+                "detect_many",
+                "numpy_sorted",
+                "numpy_naive",
+            ]
             if n_keys <= 1000 and mesh_name != "igea":
                 methods.append("vmap")
-            got = _subprocess(["--worker", mesh_name, str(n_keys), ",".join(methods), tmp,
-                               str(args.rounds)])  # fmt: skip
+            got = _subprocess(
+                ["--worker", mesh_name, str(n_keys), ",".join(methods), tmp, str(args.rounds)]
+            )
             for row in got:
                 print(
                     f"  {mesh_name:8s} {n_keys:6d} {row['method']:22s} "
@@ -412,13 +443,15 @@ def _ratios(rows) -> None:
 
 def table(report) -> str:
     m = report["machine"]
-    lines = [f"machine: {m['cpu']}, {m['cores']} cores, jax {m['jax']} ({m['backend']}), "
-             f"{m['date']}, load average {m['load_average_at_start'][0]:.1f} at start, "
-             f"{report['load_average_at_end'][0]:.1f} at end",
-             "",
-             "| mesh | vertices | keys | method | cold s | compile s | run s (wall) | ms/key | "
-             "M key-vertex/s | x sorted (wall / cpu) | x naive (wall / cpu) |",
-             "|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
+    lines = [
+        f"machine: {m['cpu']}, {m['cores']} cores, jax {m['jax']} ({m['backend']}), "
+        f"{m['date']}, load average {m['load_average_at_start'][0]:.1f} at start, "
+        f"{report['load_average_at_end'][0]:.1f} at end",
+        "",
+        "| mesh | vertices | keys | method | cold s | compile s | run s (wall) | ms/key | "
+        "M key-vertex/s | x sorted (wall / cpu) | x naive (wall / cpu) |",
+        "|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|",
+    ]
     for r in report["rows"]:
         note = f" (timed on {r['extrapolated_from']} keys)" if "extrapolated_from" in r else ""
         cold = f"{r['cold_s']:.2f}" if "cold_s" in r else "-"
@@ -433,8 +466,12 @@ def table(report) -> str:
         )
     parts = [r for r in report["rows"] if "parts" in r]
     if parts:
-        lines += ["", "| mesh | keys | end to end s | schedules s | analysis s | per-mesh build s "
-                  "| detection s |", "|---|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
+        lines += [
+            "",
+            "| mesh | keys | end to end s | schedules s | analysis s | per-mesh build s "
+            "| detection s |",
+            "|---|---:|---:|---:|---:|---:|---:|",
+        ]
         for r in parts:
             q = r["parts"]
             lines.append(

@@ -31,8 +31,9 @@ SHARED = ROOT.parent / "shared" / "meshes"
 def _cpu_model() -> str:
     try:
         out = subprocess.run(["lscpu"], capture_output=True, text=True, check=True).stdout
-        return next(ln.split(":", 1)[1].strip() for ln in out.splitlines()
-                    if ln.startswith("Model name"))  # fmt: skip
+        return next(
+            ln.split(":", 1)[1].strip() for ln in out.splitlines() if ln.startswith("Model name")
+        )
     except (OSError, subprocess.CalledProcessError, StopIteration):
         return platform.processor()
 
@@ -47,8 +48,13 @@ def _time(fn, repeats):
         fn()
         walls.append(time.perf_counter() - w)
         cpus.append(time.process_time() - c)
-    return {"first_s": first, "compile_s": max(first - min(walls), 0.0), "best_s": min(walls),
-            "median_s": float(np.median(walls)), "best_cpu_s": min(cpus)}  # fmt: skip
+    return {
+        "first_s": first,
+        "compile_s": max(first - min(walls), 0.0),
+        "best_s": min(walls),
+        "median_s": float(np.median(walls)),
+        "best_cpu_s": min(cpus),
+    }
 
 
 def main(argv=None) -> int:
@@ -92,13 +98,23 @@ def main(argv=None) -> int:
         except Exception as exc:  # noqa: BLE001 - report, do not hide, a failing optimiser
             rows["embed_optimized"] = {"error": f"{exc.__class__.__name__}: {exc}"}
     report = {
-        "machine": {"cpu": _cpu_model(), "cores": os.cpu_count(), "jax": jax.__version__,
-                    "backend": jax.default_backend(), "load_average": os.getloadavg(),
-                    "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC")},
-        "mesh": args.mesh, "vertices": mesh.n_vertices, "passes": params.passes,
-        "operator": params.operator, "target_s": 0.5, "rows": rows,
-        "marked_z": check.z, "marked_detected": check.watermarked,
-    }  # fmt: skip
+        "machine": {
+            "cpu": _cpu_model(),
+            "cores": os.cpu_count(),
+            "jax": jax.__version__,
+            "backend": jax.default_backend(),
+            "load_average": os.getloadavg(),
+            "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC"),
+        },
+        "mesh": args.mesh,
+        "vertices": mesh.n_vertices,
+        "passes": params.passes,
+        "operator": params.operator,
+        "target_s": 0.5,
+        "rows": rows,
+        "marked_z": check.z,
+        "marked_detected": check.watermarked,
+    }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(report, indent=2))
     m = report["machine"]

@@ -63,12 +63,18 @@ def make_big(name: str, cache: Path, meshes: Path) -> Path:
 
 def timed_cli(args: list[str], env: dict) -> dict:
     """Run ``meshmark ARGS`` under /usr/bin/time; wall, cpu, peak RSS and the JSON it prints."""
-    cmd = ["/usr/bin/time", "-f", "TIME %e %U %S %M", sys.executable, "-m", "meshmark_jax.cli",
-           *args]  # fmt: skip
+    cmd = [
+        "/usr/bin/time",
+        "-f",
+        "TIME %e %U %S %M",
+        sys.executable,
+        "-m",
+        "meshmark_jax.cli",
+        *args,
+    ]
     load = _load()
     try:
-        proc = subprocess.run(cmd, capture_output=True, text=True, env=env,
-                              timeout=TIME_BUDGET_S)  # fmt: skip
+        proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=TIME_BUDGET_S)
     except subprocess.TimeoutExpired:
         return {"args": args, "error": f"did not finish within {TIME_BUDGET_S} s", "load": load}
     line = [ln for ln in proc.stderr.splitlines() if ln.startswith("TIME ")][-1].split()
@@ -95,15 +101,30 @@ def bench_cli(sizes, cache: Path, meshes: Path) -> list[dict]:
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     key = cache / "bench.key"
     if not key.exists():
-        subprocess.run([sys.executable, "-m", "meshmark_jax.cli", "keygen", str(key)],
-                       check=True, env=env, capture_output=True)  # fmt: skip
+        subprocess.run(
+            [sys.executable, "-m", "meshmark_jax.cli", "keygen", str(key)],
+            check=True,
+            env=env,
+            capture_output=True,
+        )
     rows = []
     for name in sizes:
         path = make_big(name, cache, meshes)
         out = cache / f"{path.stem}-marked.ply"
         print(f"[{name}] {path.name}: embed (load {_load()})", flush=True)
-        emb = timed_cli(["embed", str(path), str(out), "--key-file", str(key), "--json",
-                         "--force", "--no-record"], env)  # fmt: skip
+        emb = timed_cli(
+            [
+                "embed",
+                str(path),
+                str(out),
+                "--key-file",
+                str(key),
+                "--json",
+                "--force",
+                "--no-record",
+            ],
+            env,
+        )
         print(
             f"  embed {emb.get('wall_s')} s wall, {emb.get('cpu_s')} s cpu, "
             f"{emb.get('peak_rss_gib', 0):.2f} GiB",
@@ -138,13 +159,18 @@ def report_error(cache: Path, meshes: Path, names, big: bool) -> list[dict]:
         t1 = time.process_time()
         sampled = distortion_report(mesh, marked, max_vertices=m)
         t2 = time.process_time()
-        row = {"mesh": path.name, "vertices": mesh.n_vertices, "max_vertices": m,
-               "exact_cpu_s": t1 - t0, "sampled_cpu_s": t2 - t1,
-               "mrms_pct": [exact["mrms_pct"], sampled["mrms_pct"]],
-               "hausdorff_pct": [exact["hausdorff_pct"], sampled["hausdorff_pct"]],
-               "mrms_rel_error": sampled["mrms_pct"] / exact["mrms_pct"] - 1,
-               "hausdorff_rel_error": sampled["hausdorff_pct"] / exact["hausdorff_pct"] - 1,
-               "load": _load()}  # fmt: skip
+        row = {
+            "mesh": path.name,
+            "vertices": mesh.n_vertices,
+            "max_vertices": m,
+            "exact_cpu_s": t1 - t0,
+            "sampled_cpu_s": t2 - t1,
+            "mrms_pct": [exact["mrms_pct"], sampled["mrms_pct"]],
+            "hausdorff_pct": [exact["hausdorff_pct"], sampled["hausdorff_pct"]],
+            "mrms_rel_error": sampled["mrms_pct"] / exact["mrms_pct"] - 1,
+            "hausdorff_rel_error": sampled["hausdorff_pct"] / exact["hausdorff_pct"] - 1,
+            "load": _load(),
+        }
         print(json.dumps(row), flush=True)
         rows.append(row)
     return rows
@@ -171,8 +197,9 @@ def main() -> None:
         action="store_true",
         help="--report-error: also the 0.8M mesh at the default max_vertices",
     )
-    ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" /
-                    "bench_large.json")  # fmt: skip
+    ap.add_argument(
+        "--out", type=Path, default=ROOT / "benchmarks" / "results" / "bench_large.json"
+    )
     ap.add_argument(
         "--smoke",
         action="store_true",

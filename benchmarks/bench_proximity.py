@@ -113,8 +113,9 @@ def old_scene_seconds(old, mesh, marked, metrics) -> dict:
             got = old.point_to_mesh_distance(points[pick], target)
             per_point = (time.perf_counter() - t0 - build) / pick.size
             total += per_point * kind.sum()
-            worst = max(worst, float(np.abs(got - point_to_mesh_distance(points[pick], target))
-                                     .max()))  # fmt: skip
+            worst = max(
+                worst, float(np.abs(got - point_to_mesh_distance(points[pick], target)).max())
+            )
     return {"old_extrapolated_s": total, "max_abs_distance_diff_subset": worst}
 
 
@@ -129,8 +130,10 @@ def bench_nested() -> dict:
     big = trimesh.creation.icosphere(subdivisions=6)
     tiny = trimesh.creation.icosphere(subdivisions=5, radius=0.01)
     sphere = mm.make_mesh(np.asarray(big.vertices), np.asarray(big.faces))
-    nested = mm.make_mesh(np.concatenate([big.vertices, tiny.vertices]),
-                          np.concatenate([big.faces, tiny.faces + len(big.vertices)]))  # fmt: skip
+    nested = mm.make_mesh(
+        np.concatenate([big.vertices, tiny.vertices]),
+        np.concatenate([big.faces, tiny.faces + len(big.vertices)]),
+    )
     index = proximity.build_surface_index(sphere)
     t0 = time.perf_counter()
     proximity.surface_distance(index, np.asarray(tiny.vertices[:200]))
@@ -140,11 +143,18 @@ def bench_nested() -> dict:
     unbounded = time.perf_counter() - t0 + per_tiny_point * len(tiny.vertices)  # rough
     t0 = time.perf_counter()
     report = metrics.distortion_report(sphere, nested, max_seconds=NESTED_BUDGET_S)
-    return {"case": NESTED, "vertices": nested.n_vertices, "faces": nested.n_faces,
-            "max_seconds": NESTED_BUDGET_S, "bounded_report_s": time.perf_counter() - t0,
-            "method": report["method"], "vertex_samples": report["vertex_samples"],
-            "tree_s_per_tiny_point": per_tiny_point,
-            "unbounded_nested_side_extrapolated_s": unbounded, "load": _load()}  # fmt: skip
+    return {
+        "case": NESTED,
+        "vertices": nested.n_vertices,
+        "faces": nested.n_faces,
+        "max_seconds": NESTED_BUDGET_S,
+        "bounded_report_s": time.perf_counter() - t0,
+        "method": report["method"],
+        "vertex_samples": report["vertex_samples"],
+        "tree_s_per_tiny_point": per_tiny_point,
+        "unbounded_nested_side_extrapolated_s": unbounded,
+        "load": _load(),
+    }
 
 
 def bench_cli_scene() -> dict:
@@ -168,17 +178,33 @@ def bench_cli_scene() -> dict:
         scene.export(src)
         before = resource.getrusage(resource.RUSAGE_CHILDREN)
         t0 = time.perf_counter()
-        res = subprocess.run([shutil.which("meshmark") or "meshmark", "embed", str(src),
-                              str(Path(folder) / "out.glb"), "--key", "7", "--json"],
-                             capture_output=True, text=True, timeout=600)  # fmt: skip
+        res = subprocess.run(
+            [
+                shutil.which("meshmark") or "meshmark",
+                "embed",
+                str(src),
+                str(Path(folder) / "out.glb"),
+                "--key",
+                "7",
+                "--json",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=600,
+        )
         wall = time.perf_counter() - t0
         after = resource.getrusage(resource.RUSAGE_CHILDREN)
     out = json.loads(res.stdout) if res.returncode == 0 else {}
-    return {"case": CLI_SCENE, "returncode": res.returncode, "wall_s": wall,
-            "cpu_s": after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime,
-            "embed_seconds": out.get("embed_seconds"), "method": out.get("distortion_method"),
-            "stderr_tail": res.stderr[-300:] if res.returncode else "",
-            "load": _load()}  # fmt: skip
+    return {
+        "case": CLI_SCENE,
+        "returncode": res.returncode,
+        "wall_s": wall,
+        "cpu_s": after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime,
+        "embed_seconds": out.get("embed_seconds"),
+        "method": out.get("distortion_method"),
+        "stderr_tail": res.stderr[-300:] if res.returncode else "",
+        "load": _load(),
+    }
 
 
 def bench_case(name: str, repeats: int, old) -> dict:
@@ -199,26 +225,38 @@ def bench_case(name: str, repeats: int, old) -> dict:
         report = metrics.distortion_report(mesh, marked)
         times.append(time.perf_counter() - t0)
         cpu.append(time.process_time() - c0)
-    row = {"case": name, "vertices": mesh.n_vertices, "faces": mesh.n_faces,
-           "embed_s_with_compile": embed_s, "new_report_s": statistics.median(times),
-           "new_report_runs_s": times, "new_report_cpu_s": statistics.median(cpu),
-           "method": report["method"],
-           "new_mrms": report["mrms"], "new_hausdorff": report["hausdorff"],
-           "load": _load()}  # fmt: skip
+    row = {
+        "case": name,
+        "vertices": mesh.n_vertices,
+        "faces": mesh.n_faces,
+        "embed_s_with_compile": embed_s,
+        "new_report_s": statistics.median(times),
+        "new_report_runs_s": times,
+        "new_report_cpu_s": statistics.median(cpu),
+        "method": report["method"],
+        "new_mrms": report["mrms"],
+        "new_hausdorff": report["hausdorff"],
+        "load": _load(),
+    }
     if name == SCENE:
         row.update(old_scene_seconds(old, mesh, marked, metrics))
         return row
     t0, c0 = time.perf_counter(), time.process_time()
     before = old_report(old, mesh, marked, metrics)
-    row.update({"old_report_s": time.perf_counter() - t0,
-                "old_report_cpu_s": time.process_time() - c0, "old_mrms": before["mrms"],
-                "old_hausdorff": before["hausdorff"],
-                "mrms_rel_diff": abs(report["mrms"] / before["mrms"] - 1),
-                "hausdorff_rel_diff": abs(report["hausdorff"] / before["hausdorff"] - 1),
-                })  # fmt: skip
+    row.update(
+        {
+            "old_report_s": time.perf_counter() - t0,
+            "old_report_cpu_s": time.process_time() - c0,
+            "old_mrms": before["mrms"],
+            "old_hausdorff": before["hausdorff"],
+            "mrms_rel_diff": abs(report["mrms"] / before["mrms"] - 1),
+            "hausdorff_rel_diff": abs(report["hausdorff"] / before["hausdorff"] - 1),
+        }
+    )
     points = metrics.sample_surface(marked, metrics.DEFAULT_SAMPLES, 0)
-    diff = np.abs(metrics.point_to_mesh_distance(points, mesh)
-                  - old.point_to_mesh_distance(points, mesh))  # fmt: skip
+    diff = np.abs(
+        metrics.point_to_mesh_distance(points, mesh) - old.point_to_mesh_distance(points, mesh)
+    )
     row["max_abs_distance_diff"] = float(diff.max())
     row["max_distance_diff_pct_diagonal"] = 100 * float(diff.max()) / metrics.bbox_diagonal(mesh)
     return row
@@ -226,8 +264,12 @@ def bench_case(name: str, repeats: int, old) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--meshes", nargs="+", default=list(DEFAULT_CASES),
-                        help=f"shared mesh files, or {SCENE!r} for issue 25's scene")  # fmt: skip
+    parser.add_argument(
+        "--meshes",
+        nargs="+",
+        default=list(DEFAULT_CASES),
+        help=f"shared mesh files, or {SCENE!r} for issue 25's scene",
+    )
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--out", default=str(ROOT / "benchmarks/results/bench_proximity.json"))
     args = parser.parse_args()
@@ -236,9 +278,12 @@ def main() -> None:
     for name in args.meshes:
         rows.append(bench_case(name, args.repeats, old))
         print(json.dumps(rows[-1]), flush=True)
-    out = {"date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
-           "old": f"anchor KD-tree, proximity.py of {OLD_COMMIT}", "new": "igl.AABB (libigl)",
-           "rows": rows}  # fmt: skip
+    out = {
+        "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+        "old": f"anchor KD-tree, proximity.py of {OLD_COMMIT}",
+        "new": "igl.AABB (libigl)",
+        "rows": rows,
+    }
     Path(args.out).write_text(json.dumps(out, indent=2) + "\n")
 
 

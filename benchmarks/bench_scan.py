@@ -54,10 +54,14 @@ def main(argv=None) -> int:
             wall = min(wall, results[name]["seconds"])
         n_files = len({r["file"] for r in rows})
         errors = sorted({r["file"] for r in rows if r["error"]})
-        results[name] = {"seconds": wall, "files": n_files, "rows": len(rows),
-                         "files_per_s": n_files / wall, "errors": errors,
-                         "files_per_s_excluding_schedules": n_files / max(wall - schedule_s,
-                                                                          1e-9)}  # fmt: skip
+        results[name] = {
+            "seconds": wall,
+            "files": n_files,
+            "rows": len(rows),
+            "files_per_s": n_files / wall,
+            "errors": errors,
+            "files_per_s_excluding_schedules": n_files / max(wall - schedule_s, 1e-9),
+        }
         print(f"  {name:24s} {wall:7.1f} s  {n_files / wall:.3f} files/s", file=sys.stderr)
 
     run("in-process, cold")
@@ -72,23 +76,36 @@ def main(argv=None) -> int:
             name = f"in-process, warm, schedule {version}"
             best = min(wall, results.get(name, {}).get("seconds", wall))
             n_files = len({r["file"] for r in rows})
-            results[name] = {"seconds": best, "files": n_files, "rows": len(rows),
-                             "files_per_s": n_files / best,
-                             "errors": sorted({r["file"] for r in rows if r["error"]}),
-                             "files_per_s_excluding_schedules": None}  # fmt: skip
+            results[name] = {
+                "seconds": best,
+                "files": n_files,
+                "rows": len(rows),
+                "files_per_s": n_files / best,
+                "errors": sorted({r["file"] for r in rows if r["error"]}),
+                "files_per_s_excluding_schedules": None,
+            }
             print(f"  {name:24s} {best:7.1f} s  {n_files / best:.3f} files/s", file=sys.stderr)
     if args.engines == "all":
         run(f"process pool x{args.workers}", workers=args.workers)
         from dask.distributed import LocalCluster
 
-        with LocalCluster(n_workers=args.workers, threads_per_worker=1, processes=True,
-                          host="127.0.0.1", dashboard_address=None) as cluster:  # fmt: skip
+        with LocalCluster(
+            n_workers=args.workers,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address=None,
+        ) as cluster:
             run(f"dask LocalCluster x{args.workers}", scheduler=cluster.scheduler_address)
     report = {
         "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC"),
-        "cores": os.cpu_count(), "load_average": os.getloadavg(), "keys": args.keys,
-        "files": [f.name for f in files], "schedule_seconds": schedule_s, "engines": results,
-    }  # fmt: skip
+        "cores": os.cpu_count(),
+        "load_average": os.getloadavg(),
+        "keys": args.keys,
+        "files": [f.name for f in files],
+        "schedule_seconds": schedule_s,
+        "engines": results,
+    }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(report, indent=2))
     print(

@@ -47,8 +47,9 @@ def loop_schedule(material: bytes, params) -> np.ndarray:
     t, eps = params.t, params.eps
 
     def u(k):
-        digest = hmac.new(material, keys_module.SCHEDULE_DOMAIN + k.to_bytes(8, "big"),
-                          "sha256").digest()  # fmt: skip
+        digest = hmac.new(
+            material, keys_module.SCHEDULE_DOMAIN + k.to_bytes(8, "big"), "sha256"
+        ).digest()
         return (int.from_bytes(digest[:8], "big") >> 11) * 2.0**-53
 
     labels, theta, m = [], eps * u(0), 0
@@ -83,8 +84,10 @@ def main(argv=None) -> int:
         return [mm.Key.from_secret(counter[0] + i) for i in range(n)]
 
     def shake_floor(materials):
-        return [hashlib.shake_256(b"meshmark-jax/schedule/v2" + m).digest(8 * (1 + 2 * steps))
-                for m in materials]  # fmt: skip
+        return [
+            hashlib.shake_256(b"meshmark-jax/schedule/v2" + m).digest(8 * (1 + 2 * steps))
+            for m in materials
+        ]
 
     known = fresh()
     keys_module.stack_intervals(known, params)
@@ -106,10 +109,18 @@ def main(argv=None) -> int:
             wall, cpu = _clock(fn)
             best[name] = [min(best[name][0], wall * scale), min(best[name][1], cpu * scale)]
     load.append(os.getloadavg()[0])
-    rows = {k: {"wall_s": w, "cpu_s": c, "us_per_key_wall": 1e6 * w / n,
-                "us_per_key_cpu": 1e6 * c / n} for k, (w, c) in best.items()}  # fmt: skip
-    report = {"keys": n, "uniforms_per_key": 1 + 2 * steps, "sha256_blocks": blocks,
-              "cpu_count": os.cpu_count(), "load_average": load, "rows": rows}  # fmt: skip
+    rows = {
+        k: {"wall_s": w, "cpu_s": c, "us_per_key_wall": 1e6 * w / n, "us_per_key_cpu": 1e6 * c / n}
+        for k, (w, c) in best.items()
+    }
+    report = {
+        "keys": n,
+        "uniforms_per_key": 1 + 2 * steps,
+        "sha256_blocks": blocks,
+        "cpu_count": os.cpu_count(),
+        "load_average": load,
+        "rows": rows,
+    }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(report, indent=2))
     print(f"{n} keys, {1 + 2 * steps} uniforms per key, load {load[0]:.1f} -> {load[1]:.1f}\n")

@@ -21,8 +21,14 @@ from pathlib import Path
 
 import numpy as np
 
-MESHES = next((p / "shared" / "meshes" for p in Path(__file__).resolve().parents
-               if (p / "shared" / "meshes").is_dir()), Path("shared/meshes"))  # fmt: skip
+MESHES = next(
+    (
+        p / "shared" / "meshes"
+        for p in Path(__file__).resolve().parents
+        if (p / "shared" / "meshes").is_dir()
+    ),
+    Path("shared/meshes"),
+)
 OUT = Path(__file__).resolve().parent / "results" / "collusion_study.json"
 SUBSETS = {2: [(0, 1), (2, 3), (1, 4)], 3: [(0, 1, 2), (2, 3, 4)], 5: [(0, 1, 2, 3, 4)]}
 
@@ -47,12 +53,23 @@ def study(path: Path) -> dict:
                 z.append(float(det.z))
                 detected.append(bool(det.watermarked))
             null.append(float(mm.detect(average, outsider).z))
-        rows[count] = {"z": z, "z_mean": float(np.mean(z)), "z_min": float(np.min(z)),
-                       "detected": int(sum(detected)), "tests": len(z),
-                       "outsider_z": null}  # fmt: skip
-    return {"mesh": path.name, "vertices": mesh.n_vertices, "single_z": single,
-            "single_z_mean": float(np.mean(single)), "single_z_min": float(np.min(single)),
-            "averages": rows, "embed_seconds": embed_seconds}  # fmt: skip
+        rows[count] = {
+            "z": z,
+            "z_mean": float(np.mean(z)),
+            "z_min": float(np.min(z)),
+            "detected": int(sum(detected)),
+            "tests": len(z),
+            "outsider_z": null,
+        }
+    return {
+        "mesh": path.name,
+        "vertices": mesh.n_vertices,
+        "single_z": single,
+        "single_z_mean": float(np.mean(single)),
+        "single_z_min": float(np.min(single)),
+        "averages": rows,
+        "embed_seconds": embed_seconds,
+    }
 
 
 def main() -> None:
@@ -64,15 +81,25 @@ def main() -> None:
     for name in args.meshes:
         res = study(MESHES / name)
         results.append(res)
-        print(f"{name} ({res['vertices']:,} V): one copy z mean {res['single_z_mean']:.2f} "
-              f"min {res['single_z_min']:.2f}", flush=True)  # fmt: skip
+        print(
+            f"{name} ({res['vertices']:,} V): one copy z mean {res['single_z_mean']:.2f} "
+            f"min {res['single_z_min']:.2f}",
+            flush=True,
+        )
         for count, row in res["averages"].items():
-            print(f"  average of {count}: z mean {row['z_mean']:.2f} min {row['z_min']:.2f}, "
-                  f"{row['detected']}/{row['tests']} keys detected, outsider z "
-                  f"{', '.join(f'{z:.2f}' for z in row['outsider_z'])}", flush=True)  # fmt: skip
+            print(
+                f"  average of {count}: z mean {row['z_mean']:.2f} min {row['z_min']:.2f}, "
+                f"{row['detected']}/{row['tests']} keys detected, outsider z "
+                f"{', '.join(f'{z:.2f}' for z in row['outsider_z'])}",
+                flush=True,
+            )
     OUT.parent.mkdir(exist_ok=True)
-    OUT.write_text(json.dumps({"meshes": results, "subsets": SUBSETS,
-                               "seconds": time.perf_counter() - t0}, indent=2) + "\n")  # fmt: skip
+    OUT.write_text(
+        json.dumps(
+            {"meshes": results, "subsets": SUBSETS, "seconds": time.perf_counter() - t0}, indent=2
+        )
+        + "\n"
+    )
 
 
 if __name__ == "__main__":

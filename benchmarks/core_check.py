@@ -65,17 +65,23 @@ def main(argv=None) -> int:
             marked, [mm.Key.from_secret(10**7 + i) for i in range(args.wrong_keys)], params
         )
         row = {
-            "mesh": path.name, "vertices": mesh.n_vertices,
+            "mesh": path.name,
+            "vertices": mesh.n_vertices,
             "mrms_pct": metrics.mrms(mesh, marked),
-            "z": base.z, "p": base.p_value, "detected": base.watermarked,
-            "cases": {k: {"z": d.z, "p": d.p_value, "detected": d.watermarked}
-                      for k, d in z.items()},
-            "original_z": orig.z, "original_detected": orig.watermarked,
-            "wrong_max_z": float(wrong.z.max()), "wrong_detected": int(wrong.watermarked.sum()),
+            "z": base.z,
+            "p": base.p_value,
+            "detected": base.watermarked,
+            "cases": {
+                k: {"z": d.z, "p": d.p_value, "detected": d.watermarked} for k, d in z.items()
+            },
+            "original_z": orig.z,
+            "original_detected": orig.watermarked,
+            "wrong_max_z": float(wrong.z.max()),
+            "wrong_detected": int(wrong.watermarked.sum()),
             "wrong_fa_1e-2": float(np.mean(wrong.p_value <= 1e-2)),
             "wrong_fa_1e-3": float(np.mean(wrong.p_value <= 1e-3)),
             "seconds": time.perf_counter() - t0,
-        }  # fmt: skip
+        }
         rows.append(row)
         zmin = min(c["z"] for c in row["cases"].values())
         alld = all(c["detected"] for c in row["cases"].values()) and base.watermarked

@@ -32,8 +32,10 @@ def main(argv=None) -> None:
     names = ["fish.off", "stanford-bunny.obj", "dilo.off", "horse.ply"]
     if args.smoke:
         names = [str(mm.bundled_mesh_path())]
-    lines = ["| mesh | crop | centroid shift along axis | across | axis tilt (deg) |",
-             "|---|---|---|---|---|"]  # fmt: skip
+    lines = [
+        "| mesh | crop | centroid shift along axis | across | axis tilt (deg) |",
+        "|---|---|---|---|---|",
+    ]
     print("\n".join(lines))
     for name in names:
         mesh = mm.load_mesh(MESHES / name)

@@ -39,8 +39,14 @@ from meshmark_jax.detection.crop import (
 from meshmark_jax.detection.detect import IllConditionedAxisWarning
 
 # the shared meshes sit beside the checkout (../shared/meshes), whatever its depth
-MESHES = next((p / "shared" / "meshes" for p in Path(__file__).resolve().parents
-               if (p / "shared" / "meshes").is_dir()), Path("shared/meshes"))  # fmt: skip
+MESHES = next(
+    (
+        p / "shared" / "meshes"
+        for p in Path(__file__).resolve().parents
+        if (p / "shared" / "meshes").is_dir()
+    ),
+    Path("shared/meshes"),
+)
 OUT = Path(__file__).resolve().parent / "results" / "crop_search.json"
 KEY = 7
 
@@ -59,14 +65,21 @@ def original_frame_seen_from(marked: mm.Mesh, suspect: mm.Mesh, key: int) -> dic
     shift = center0 - np.asarray(an.frame.center, np.float64)
     along = float(shift @ axis0)
     across = float(np.linalg.norm(shift - along * axis0))
-    theta = polar_angles(jnp.asarray(v1), jnp.asarray(axis0, jnp.float32),
-                         jnp.asarray(center0, jnp.float32))  # fmt: skip
+    theta = polar_angles(
+        jnp.asarray(v1), jnp.asarray(axis0, jnp.float32), jnp.asarray(center0, jnp.float32)
+    )
     iv = labelled_intervals(mm.Key.from_secret(key))
     z_true = float(detection_arrays(Samples(theta, an.d, an.valid), iv, Thresholds(0.6, 10)).z)
-    reach = (angle <= CROP_TILT_DEG + CROP_TILT_STEP_DEG
-             and abs(along) <= CROP_SHIFT and across <= 0.005)  # fmt: skip
-    return dict(angle_to_nearest_direction=angle, shift_along=along, shift_across=across,
-                z_original_frame=z_true, within_reach=bool(reach))  # fmt: skip
+    reach = (
+        angle <= CROP_TILT_DEG + CROP_TILT_STEP_DEG and abs(along) <= CROP_SHIFT and across <= 0.005
+    )
+    return dict(
+        angle_to_nearest_direction=angle,
+        shift_along=along,
+        shift_across=across,
+        z_original_frame=z_true,
+        within_reach=bool(reach),
+    )
 
 
 def run_case(marked, suspect, label, name, do_search) -> dict:
@@ -80,9 +93,14 @@ def run_case(marked, suspect, label, name, do_search) -> dict:
     if do_search:
         t2 = time.perf_counter()
         found = mm.detect(suspect, KEY, search="crop")
-        row.update(z_search=found.z, p_search=found.p_value, frame=found.frame,
-                   t_search=time.perf_counter() - t2, turn=found.axis_turn_deg,
-                   centre_shift=found.center_shift)  # fmt: skip
+        row.update(
+            z_search=found.z,
+            p_search=found.p_value,
+            frame=found.frame,
+            t_search=time.perf_counter() - t2,
+            turn=found.axis_turn_deg,
+            centre_shift=found.center_shift,
+        )
     print(json.dumps(row), flush=True)
     return row
 
@@ -119,8 +137,9 @@ def main() -> None:
                     rows.append(run_case(marked, cropped, label, name, not args.no_search))
         if name == "dilo.off":
             simplified = attacks.simplify(marked, 0.7, method="vtk")
-            rows.append(run_case(marked, simplified, "vtk decimate_pro 70 %", name,
-                                 not args.no_search))  # fmt: skip
+            rows.append(
+                run_case(marked, simplified, "vtk decimate_pro 70 %", name, not args.no_search)
+            )
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(rows, indent=1))
 

@@ -211,8 +211,9 @@ def main(argv=None) -> int:
         mm.Key.from_secret(2024).save(key_file)
         start = time.perf_counter()
         case = 0
-        while (time.perf_counter() - start < args.seconds
-               and (args.cases is None or case < args.cases)):  # fmt: skip
+        while time.perf_counter() - start < args.seconds and (
+            args.cases is None or case < args.cases
+        ):
             name = rng.choice(sorted(seeds))
             data, ops = mutate(seeds[name], rng)
             path = tmp / f"case{case}{Path(name).suffix}"

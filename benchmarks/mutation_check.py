@@ -315,16 +315,16 @@ MUTATIONS = [
         "analysis (detection path) reaches the distortion metrics",
     ),
     _m(
-        "layout: a file over 400 lines",
+        "layout: a file over the line limit",
         "core/padding.py",
-        [("STEPS = (4, 5, 6, 7)\n", "STEPS = (4, 5, 6, 7)\n" + "\n" * 400)],
+        [("STEPS = (4, 5, 6, 7)\n", "STEPS = (4, 5, 6, 7)\n" + "\n" * 450)],
         LAYOUT,
         "padding.py grows past the limit",
     ),
     _m(
-        "layout: a function over 60 lines",
+        "layout: a function over the line limit",
         "core/padding.py",
-        [("    quantum = 1 << k\n", "    quantum = 1 << k\n" + "    quantum = quantum\n" * 60)],
+        [("    quantum = 1 << k\n", "    quantum = 1 << k\n" + "    quantum = quantum\n" * 80)],
         LAYOUT,
         "padded_size grows past the limit",
     ),
@@ -344,30 +344,72 @@ MUTATIONS = [
         "beyond max_vertices the MRMS estimate is biased to the area samples",
     ),
     # the affine frame (issue 21) and the parts' sub-meshes
-    _m("affine: second volume moment / 10", "detection/affine.py",
-       [("/ (20.0 * total)", "/ (10.0 * total)")], AFFINE + ("-k", "cube"),
-       "the tetrahedra's second moment off by a factor 2"),
-    _m("affine: no cone caps", "detection/affine.py", [("    if caps.size:", "    if False:")],
-       AFFINE + ("-k", "cone_caps"), "open meshes' holes left open (apex-dependent moments)"),
-    _m("affine: C^1/2 for C^-1/2", "detection/affine.py",
-       [("np.diag(ev**-0.5)", "np.diag(ev**0.5)")],
-       AFFINE + ("-k", "undoes"), "the whitening squares the anisotropy instead of removing it"),
-    _m("affine: the frame setting ignored", "detection/affine.py",
-       [('    if params.frame != "affine":', "    if True:")], AFFINE + ("-k", "stretch"),
-       "detect never whitens"),
-    _m("affine: least move along W", "embedding/affine_embed.py", [("w2 = w @ w", "w2 = w")],
-       AFFINE + ("-k", "least_move"), "the rule's move changes the whitened radius wrongly"),
-    _m("affine: budget without the stretch", "embedding/affine_embed.py",
-       [("/ (stretch * _diagonal(white.vertices))", "/ _diagonal(white.vertices)")],
-       AFFINE + ("-k", "budget"), "the optimiser's converted budget can exceed the original's"),
-    _m("parts: sub-mesh of every face", "detection/part_analysis.py",
-       [("kept = np.asarray(faces)[np.asarray(candidate.face_weights) > 0]",
-         "kept = np.asarray(faces)")], ("tests/test_part_analysis.py", "-k", "match"),
-       "a part's sub-mesh is the whole scene"),
-    _m("parts: centre left in the sub-mesh's coordinates", "detection/part_analysis.py",
-       [("center = ((center - scene_norm.offset) / scene_norm.scale).astype(np.float32)",
-         "center = np.asarray(an.frame.center)")], ("tests/test_part_analysis.py", "-k", "match"),
-       "the search's centre shift compares a part's centre in other units"),
+    _m(
+        "affine: second volume moment / 10",
+        "detection/affine.py",
+        [("/ (20.0 * total)", "/ (10.0 * total)")],
+        AFFINE + ("-k", "cube"),
+        "the tetrahedra's second moment off by a factor 2",
+    ),
+    _m(
+        "affine: no cone caps",
+        "detection/affine.py",
+        [("    if caps.size:", "    if False:")],
+        AFFINE + ("-k", "cone_caps"),
+        "open meshes' holes left open (apex-dependent moments)",
+    ),
+    _m(
+        "affine: C^1/2 for C^-1/2",
+        "detection/affine.py",
+        [("np.diag(ev**-0.5)", "np.diag(ev**0.5)")],
+        AFFINE + ("-k", "undoes"),
+        "the whitening squares the anisotropy instead of removing it",
+    ),
+    _m(
+        "affine: the frame setting ignored",
+        "detection/affine.py",
+        [('    if params.frame != "affine":', "    if True:")],
+        AFFINE + ("-k", "stretch"),
+        "detect never whitens",
+    ),
+    _m(
+        "affine: least move along W",
+        "embedding/affine_embed.py",
+        [("w2 = w @ w", "w2 = w")],
+        AFFINE + ("-k", "least_move"),
+        "the rule's move changes the whitened radius wrongly",
+    ),
+    _m(
+        "affine: budget without the stretch",
+        "embedding/affine_embed.py",
+        [("/ (stretch * _diagonal(white.vertices))", "/ _diagonal(white.vertices)")],
+        AFFINE + ("-k", "budget"),
+        "the optimiser's converted budget can exceed the original's",
+    ),
+    _m(
+        "parts: sub-mesh of every face",
+        "detection/part_analysis.py",
+        [
+            (
+                "kept = np.asarray(faces)[np.asarray(candidate.face_weights) > 0]",
+                "kept = np.asarray(faces)",
+            )
+        ],
+        ("tests/test_part_analysis.py", "-k", "match"),
+        "a part's sub-mesh is the whole scene",
+    ),
+    _m(
+        "parts: centre left in the sub-mesh's coordinates",
+        "detection/part_analysis.py",
+        [
+            (
+                "center = ((center - scene_norm.offset) / scene_norm.scale).astype(np.float32)",
+                "center = np.asarray(an.frame.center)",
+            )
+        ],
+        ("tests/test_part_analysis.py", "-k", "match"),
+        "the search's centre shift compares a part's centre in other units",
+    ),
 ]
 
 
@@ -396,8 +438,9 @@ def _run_tests(repo: Path, tests: tuple[str, ...], timeout: float) -> Outcome:
     cmd = [sys.executable, "-m", "pytest", "-x", "-q", "-rf", "-p", "no:cacheprovider", *tests]
     t0 = time.perf_counter()
     try:
-        out = subprocess.run(cmd, cwd=repo, env=env, capture_output=True, text=True,
-                             timeout=timeout)  # fmt: skip
+        out = subprocess.run(
+            cmd, cwd=repo, env=env, capture_output=True, text=True, timeout=timeout
+        )
     except subprocess.TimeoutExpired:
         return Outcome(-1, time.perf_counter() - t0, "timed out")
     failed = re.search(r"^FAILED (\S+)", out.stdout, re.MULTILINE)
@@ -442,8 +485,9 @@ def main() -> int:
     for m in chosen:  # check every substitution applies before the long part
         apply((ROOT / "meshmark_jax" / m.file).read_text(), m.edits, m.name)
     if args.smoke:
-        missing = sorted({t for m in chosen for t in m.tests
-                          if t.endswith(".py") and not (ROOT / t).exists()})  # fmt: skip
+        missing = sorted(
+            {t for m in chosen for t in m.tests if t.endswith(".py") and not (ROOT / t).exists()}
+        )
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(
             json.dumps(
@@ -460,8 +504,11 @@ def main() -> int:
         for tests in dict.fromkeys(m.tests for m in chosen):
             base = _run_tests(repo, tests, args.timeout)
             baseline[tests] = base
-            print(f"baseline {' '.join(tests)}: status {base.status} ({base.seconds:.0f} s) "
-                  f"{base.first_failure}", flush=True)  # fmt: skip
+            print(
+                f"baseline {' '.join(tests)}: status {base.status} ({base.seconds:.0f} s) "
+                f"{base.first_failure}",
+                flush=True,
+            )
         for i, m in enumerate(chosen, 1):
             path = repo / "meshmark_jax" / m.file
             pristine = path.read_text()
@@ -471,17 +518,40 @@ def main() -> int:
             finally:
                 path.write_text(pristine)
             base_ok = baseline[m.tests].status == 0
-            verdict = ("caught" if got.status == 1 else "SURVIVED" if got.status == 0
-                       else f"error ({got.status})") if base_ok else "baseline failed"  # fmt: skip
-            rows.append({"mutation": m.name, "file": m.file, "what": m.what,
-                         "tests": " ".join(m.tests), "status": got.status, "verdict": verdict,
-                         "first_failure": got.first_failure,
-                         "seconds": round(got.seconds, 1)})  # fmt: skip
-            print(f"[{i}/{len(chosen)}] {verdict:8s} {m.name} ({got.seconds:.0f} s) "
-                  f"{got.first_failure}", flush=True)  # fmt: skip
+            verdict = (
+                (
+                    "caught"
+                    if got.status == 1
+                    else "SURVIVED"
+                    if got.status == 0
+                    else f"error ({got.status})"
+                )
+                if base_ok
+                else "baseline failed"
+            )
+            rows.append(
+                {
+                    "mutation": m.name,
+                    "file": m.file,
+                    "what": m.what,
+                    "tests": " ".join(m.tests),
+                    "status": got.status,
+                    "verdict": verdict,
+                    "first_failure": got.first_failure,
+                    "seconds": round(got.seconds, 1),
+                }
+            )
+            print(
+                f"[{i}/{len(chosen)}] {verdict:8s} {m.name} ({got.seconds:.0f} s) "
+                f"{got.first_failure}",
+                flush=True,
+            )
     load = os.getloadavg()
-    record = {"rows": rows, "seconds": round(time.perf_counter() - t_all, 1),
-              "loadavg": [round(x, 2) for x in load]}  # fmt: skip
+    record = {
+        "rows": rows,
+        "seconds": round(time.perf_counter() - t_all, 1),
+        "loadavg": [round(x, 2) for x in load],
+    }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     if not args.only:
         args.out.write_text(json.dumps(record, indent=2) + "\n")

@@ -65,9 +65,11 @@ def main(argv=None) -> int:
     marked = mm.embed(mesh, args.key, params, **options)
     seconds = time.perf_counter() - t0
     mrms = metrics.mrms(mesh, marked, n_samples=20_000)
-    print(f"{args.mesh}: {args.operator} r={args.radius:g}, {args.method} "
-          f"max_mrms={args.max_mrms:g}, "
-          f"embed {seconds:.1f} s, MRMS {mrms:.4f} %")  # fmt: skip
+    print(
+        f"{args.mesh}: {args.operator} r={args.radius:g}, {args.method} "
+        f"max_mrms={args.max_mrms:g}, "
+        f"embed {seconds:.1f} s, MRMS {mrms:.4f} %"
+    )
     zs = {}
     for name, fn in attack_set:
         attacked = marked if fn is None else fn(marked)

@@ -81,8 +81,12 @@ def old_robust(path: Path, keys: list[int], tree: Path) -> dict[int, mm.Mesh]:
     faces = mm.load_mesh(path).faces
     with tempfile.TemporaryDirectory() as tmp:
         env = dict(os.environ, PYTHONPATH=str(tree))
-        subprocess.run([sys.executable, "-c", OLD, str(path), tmp, ",".join(map(str, keys))],
-                       check=True, env=env, cwd=tree)  # fmt: skip
+        subprocess.run(
+            [sys.executable, "-c", OLD, str(path), tmp, ",".join(map(str, keys))],
+            check=True,
+            env=env,
+            cwd=tree,
+        )
         return {k: mm.Mesh(np.load(f"{tmp}/{k}.npy"), faces) for k in keys}
 
 
@@ -92,8 +96,9 @@ def scaled_rule(mesh: mm.Mesh, marked: mm.Mesh, budget: float, measured: float) 
     return mm.Mesh(mesh.vertices + s * (marked.vertices - mesh.vertices), mesh.faces)
 
 
-def evaluate(marked: dict[int, mm.Mesh], wrong: list[int], params: mm.Params,
-             only: list[str] | None = None) -> dict:  # fmt: skip
+def evaluate(
+    marked: dict[int, mm.Mesh], wrong: list[int], params: mm.Params, only: list[str] | None = None
+) -> dict:
     """Right-key z per attack and key, wrong-key z on the first key's attacked meshes."""
     rows = {}
     first = min(marked)
@@ -115,9 +120,13 @@ def summarise(rows: dict) -> dict:
     for name, r in rows.items():
         right = np.asarray(r["right"])
         fit = gaussian_fit_metrics(right, np.asarray(r["wrong"]), fars=(1e-6,))
-        out[name] = {"det": float(np.mean(right >= 4.7534)), "z": float(right.mean()),
-                     "sd": float(right.std(ddof=1)) if right.size > 1 else 0.0,
-                     "log10_eer": fit.log10_eer, "tpr": fit.tpr.get(1e-6)}  # fmt: skip
+        out[name] = {
+            "det": float(np.mean(right >= 4.7534)),
+            "z": float(right.mean()),
+            "sd": float(right.std(ddof=1)) if right.size > 1 else 0.0,
+            "log10_eer": fit.log10_eer,
+            "tpr": fit.tpr.get(1e-6),
+        }
     return out
 
 
@@ -133,10 +142,15 @@ def false_alarm(args) -> int:
         for f in sorted(args.save_marks.glob(f"{name}-optimized-*.npy"))[:1]:
             t0 = time.perf_counter()
             z = mm.detect_many(mm.Mesh(np.load(f), faces), wrong, params).z.astype(float)
-            row = {"keys": len(wrong), "mean": float(z.mean()), "sd": float(z.std()),
-                   "above_1e-3": int(np.sum(z > z_threshold(1e-3))),
-                   "above_1e-6": int(np.sum(z > z_threshold(1e-6))), "max": float(z.max()),
-                   "seconds": time.perf_counter() - t0}  # fmt: skip
+            row = {
+                "keys": len(wrong),
+                "mean": float(z.mean()),
+                "sd": float(z.std()),
+                "above_1e-3": int(np.sum(z > z_threshold(1e-3))),
+                "above_1e-6": int(np.sum(z > z_threshold(1e-6))),
+                "max": float(z.max()),
+                "seconds": time.perf_counter() - t0,
+            }
             out[f.name] = row
             print(f.name, row, flush=True)
     path = args.out.with_name("false_alarm_optimized.json")
@@ -152,8 +166,12 @@ def report(results: dict) -> str:
         if not methods:
             continue
         head = " | ".join(f"{m} ({entry[m]['keys']} keys): det, z, log10 EER" for m in methods)
-        lines += [f"**{name}** ({entry['n_vertices']} vertices)", "",
-                  f"| attack | {head} |", "|---|" + "---|" * len(methods)]  # fmt: skip
+        lines += [
+            f"**{name}** ({entry['n_vertices']} vertices)",
+            "",
+            f"| attack | {head} |",
+            "|---|" + "---|" * len(methods),
+        ]
         for attack in entry[methods[0]]["summary"]:
             cells = []
             for m in methods:
@@ -163,8 +181,12 @@ def report(results: dict) -> str:
                 cells.append(f"{v['det']:.2f}, {v['z']:.1f} ± {v['sd']:.1f}{eer_s}")
             lines.append(f"| {attack} | " + " | ".join(cells) + " |")
         mr = ", ".join(f"{m} {np.mean(entry[m]['mrms']):.4f}" for m in methods)
-        lines += ["", f"MRMS % (mean of the first two keys): {mr}. Load average at the "
-                  f"start: {entry[methods[0]]['load']:.1f}.", ""]  # fmt: skip
+        lines += [
+            "",
+            f"MRMS % (mean of the first two keys): {mr}. Load average at the "
+            f"start: {entry[methods[0]]['load']:.1f}.",
+            "",
+        ]
     return "\n".join(lines)
 
 
@@ -230,17 +252,21 @@ def main(argv=None) -> int:
                 marked = {k: mm.embed(mesh, k, params) for k in keys}
                 if method == "rule@budget":
                     for k in keys:
-                        marked[k] = scaled_rule(mesh, marked[k], args.max_mrms,
-                                                mrms(mesh, marked[k]))  # fmt: skip
+                        marked[k] = scaled_rule(
+                            mesh, marked[k], args.max_mrms, mrms(mesh, marked[k])
+                        )
             elif method == "old robust":
                 marked = old_robust(path, keys, args.old_tree)
             else:
                 res = {}
                 for k in keys:
                     res[k] = optimize(mesh, k, params, config)
-                    print(f"  {name} key {k}: {res[k].seconds:.0f} s, load "
-                          f"{os.getloadavg()[0]:.1f}, hard {_round(res[k].hard_z)}, soft "
-                          f"{_round(res[k].soft_z)}", flush=True)  # fmt: skip
+                    print(
+                        f"  {name} key {k}: {res[k].seconds:.0f} s, load "
+                        f"{os.getloadavg()[0]:.1f}, hard {_round(res[k].hard_z)}, soft "
+                        f"{_round(res[k].soft_z)}",
+                        flush=True,
+                    )
                 marked = {k: r.mesh for k, r in res.items()}
                 info["embed_s"] = [r.seconds for r in res.values()]
                 info["best_step"] = [r.best_step for r in res.values()]
@@ -257,8 +283,11 @@ def main(argv=None) -> int:
             info["load"] = load
             entry[method] = info
             s = info["summary"]
-            print(f"{name} {method}: MRMS {np.mean(info['mrms']):.4f} "
-                  + " ".join(f"{a} {v['z']:.1f}" for a, v in s.items()), flush=True)  # fmt: skip
+            print(
+                f"{name} {method}: MRMS {np.mean(info['mrms']):.4f} "
+                + " ".join(f"{a} {v['z']:.1f}" for a, v in s.items()),
+                flush=True,
+            )
             args.out.parent.mkdir(parents=True, exist_ok=True)
             args.out.write_text(json.dumps(results, indent=1))
     return 0

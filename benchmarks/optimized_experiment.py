@@ -88,11 +88,19 @@ def main(argv=None) -> int:
     for name in args.meshes.split(","):
         mesh = mm.load_mesh(MESHES / files[name])
         res = mm.run_experiment(
-            mesh, n_keys=args.keys, attacks=specs, params=params, workers=args.workers,
-            seed=7, mrms_every=5, mesh_name=name,
-            embed_options={"method": "optimized",
-                           "config": OptimizeConfig(max_mrms=args.max_mrms, **steps)},
-        )  # fmt: skip
+            mesh,
+            n_keys=args.keys,
+            attacks=specs,
+            params=params,
+            workers=args.workers,
+            seed=7,
+            mrms_every=5,
+            mesh_name=name,
+            embed_options={
+                "method": "optimized",
+                "config": OptimizeConfig(max_mrms=args.max_mrms, **steps),
+            },
+        )
         out = args.out / f"experiment-optimized{tag}-{name}"
         res.write(out)
         print(

@@ -69,8 +69,12 @@ def old_mark(path: Path, key: int, lam: float, tree: Path) -> mm.Mesh:
     with tempfile.TemporaryDirectory() as tmp:
         out = f"{tmp}/v.npy"
         env = dict(os.environ, PYTHONPATH=str(tree))
-        subprocess.run([sys.executable, "-c", OLD, str(path), out, str(key), str(lam)],
-                       check=True, env=env, cwd=tree)  # fmt: skip
+        subprocess.run(
+            [sys.executable, "-c", OLD, str(path), out, str(key), str(lam)],
+            check=True,
+            env=env,
+            cwd=tree,
+        )
         return mm.Mesh(np.load(out), mm.load_mesh(path).faces)
 
 
@@ -96,10 +100,18 @@ def run(args, data: dict, rules=RULE, out_json: Path = OUT_JSON) -> None:
                 else:
                     config = OptimizeConfig(max_mrms=float(setting[4:]))
                     marked = optimize(mesh, key, params, config).mesh
-                data[tag] = {"mesh": name, "method": method, "setting": setting, "key": key,
-                             **point(mesh, marked, key, params)}  # fmt: skip
-                print(tag, {k: round(v, 4) for k, v in data[tag].items()
-                            if isinstance(v, float)}, flush=True)  # fmt: skip
+                data[tag] = {
+                    "mesh": name,
+                    "method": method,
+                    "setting": setting,
+                    "key": key,
+                    **point(mesh, marked, key, params),
+                }
+                print(
+                    tag,
+                    {k: round(v, 4) for k, v in data[tag].items() if isinstance(v, float)},
+                    flush=True,
+                )
                 out_json.parent.mkdir(parents=True, exist_ok=True)
                 out_json.write_text(json.dumps(data, indent=1))
 
@@ -112,8 +124,7 @@ def plot(data: dict, out_png: Path = OUT_PNG) -> None:
 
     names = sorted({r["mesh"] for r in data.values()})
     rows = ("z_q50", "z_q70")
-    fig, axes = plt.subplots(len(rows), len(names), figsize=(4.2 * len(names), 7),
-                             squeeze=False)  # fmt: skip
+    fig, axes = plt.subplots(len(rows), len(names), figsize=(4.2 * len(names), 7), squeeze=False)
     styles = {"rule": ("o-", "C0"), "old robust": ("s--", "C1"), "optimized": ("^-", "C2")}
     for j, name in enumerate(names):
         for i, field in enumerate(rows):
@@ -123,8 +134,9 @@ def plot(data: dict, out_png: Path = OUT_PNG) -> None:
                 for r in data.values():
                     if r["mesh"] == name and r["method"] == method:
                         pts.setdefault(r["setting"], []).append((r["mrms"], r[field]))
-                xy = sorted((np.mean([p[0] for p in v]), np.mean([p[1] for p in v]))
-                            for v in pts.values())  # fmt: skip
+                xy = sorted(
+                    (np.mean([p[0] for p in v]), np.mean([p[1] for p in v])) for v in pts.values()
+                )
                 if xy:
                     ax.plot(*zip(*xy, strict=True), style, color=colour, label=method)
             ax.axvline(0.01, color="grey", lw=0.8, ls=":")

@@ -50,8 +50,13 @@ from meshmark_jax.metrics.report import distortion_report
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared" / "meshes"
 RESULTS = ROOT / "benchmarks" / "results"
-MESHES = {"bunny": "stanford-bunny.obj", "horse": "horse.ply", "igea": "igea.ply",
-          "dilo": "dilo.off", "fish": "fish.off"}  # fmt: skip
+MESHES = {
+    "bunny": "stanford-bunny.obj",
+    "horse": "horse.ply",
+    "igea": "igea.ply",
+    "dilo": "dilo.off",
+    "fish": "fish.off",
+}
 KEY = "issue-20 resampling study"
 WRONG_KEYS = [f"issue-20 wrong key {i}" for i in range(4)]
 
@@ -70,9 +75,11 @@ CONFIGS = {
 
 def resamplings(sdf: tuple[int, ...] = (256, 128)) -> list[tuple[str, object]]:
     """The re-sampling attacks of the study, as ``(name, Mesh -> Mesh)``."""
-    out = [("remesh-1x", lambda m: A.remesh_isotropic(m, 1.0)),
-           ("remesh-2x", lambda m: A.remesh_isotropic(m, 2.0)),
-           ("rescan-2N-d9", lambda m: A.rescan(m, depth=9))]  # fmt: skip
+    out = [
+        ("remesh-1x", lambda m: A.remesh_isotropic(m, 1.0)),
+        ("remesh-2x", lambda m: A.remesh_isotropic(m, 2.0)),
+        ("rescan-2N-d9", lambda m: A.rescan(m, depth=9)),
+    ]
     out += [(f"sdf-{r}", lambda m, r=r: A.sdf_extract(m, r)) for r in sdf]
     return out
 
@@ -120,10 +127,12 @@ def interval_terms(theta, d, valid, intervals, params, weights=None) -> dict:
     count, n_neg, n_pos = seg(np.ones_like(d)), seg(neg * 1.0), seg(pos * 1.0)
     # weighted eqs 6-7: the weighted mean square of one side, with the count's n/(n-1)
     wn, wp = seg(w * neg), seg(w * pos)
-    sig_l = np.sqrt(seg(w * neg * d * d) / np.maximum(wn, 1e-300)
-                    * n_neg / np.maximum(n_neg - 1, 1))  # fmt: skip
-    sig_r = np.sqrt(seg(w * pos * d * d) / np.maximum(wp, 1e-300)
-                    * n_pos / np.maximum(n_pos - 1, 1))  # fmt: skip
+    sig_l = np.sqrt(
+        seg(w * neg * d * d) / np.maximum(wn, 1e-300) * n_neg / np.maximum(n_neg - 1, 1)
+    )
+    sig_r = np.sqrt(
+        seg(w * pos * d * d) / np.maximum(wp, 1e-300) * n_pos / np.maximum(n_pos - 1, 1)
+    )
     sl, sr = np.append(sig_l, 0)[idx], np.append(sig_r, 0)[idx]
     wall = np.maximum(seg(w), 1e-300)
     p_r = seg(w * (d > params.b * sl)) / wall
@@ -132,9 +141,14 @@ def interval_terms(theta, d, valid, intervals, params, weights=None) -> dict:
     h = 0.5 * (p_r - p_l)[use]
     signal = -labels[use] * h
     z = float(signal.sum() / math.sqrt(max(float((h * h).sum()), 1e-300)))
-    return {"z": z, "M": int(use.sum()), "signal": float(signal.mean()),
-            "rms_h": float(np.sqrt((h * h).mean())), "_signal_j": signal,
-            "_use": use}  # fmt: skip
+    return {
+        "z": z,
+        "M": int(use.sum()),
+        "signal": float(signal.mean()),
+        "rms_h": float(np.sqrt((h * h).mean())),
+        "_signal_j": signal,
+        "_use": use,
+    }
 
 
 def area_weights(mesh) -> np.ndarray:
@@ -163,15 +177,13 @@ def decompose(marked, attacked, params, intervals) -> dict:
     }
     tri, bary, _ = correspondence(attacked.vertices, marked)
     d_bary = np.sum(bary * d_w[marked.faces[tri]], axis=1)
-    out["bary"] = interval_terms(theta_af, d_bary, np.ones(len(d_bary), bool), intervals,
-                                 params)  # fmt: skip
+    out["bary"] = interval_terms(theta_af, d_bary, np.ones(len(d_bary), bool), intervals, params)
     d_af, valid_a = residual_on(attacked, r_af, params)
     out["frame_fixed"] = interval_terms(theta_af, d_af, valid_a, intervals, params)
     theta_a, r_a = theta_in_frame(attacked.vertices, frame_a)
     d_a, valid_a = residual_on(attacked, r_a, params)
     out["actual"] = interval_terms(theta_a, d_a, valid_a, intervals, params)
-    out["area"] = interval_terms(theta_a, d_a, valid_a, intervals, params,
-                                 area_weights(attacked))  # fmt: skip
+    out["area"] = interval_terms(theta_a, d_a, valid_a, intervals, params, area_weights(attacked))
     axis_w, axis_a = np.asarray(frame_w.axis), np.asarray(frame_a.axis)
     tilt = math.degrees(math.acos(min(1.0, abs(float(axis_w @ axis_a)))))
     result = {name: public(t) for name, t in out.items()}
@@ -181,8 +193,11 @@ def decompose(marked, attacked, params, intervals) -> dict:
     sig_a = np.zeros(len(both))
     sig_a[out["actual"]["_use"]] = out["actual"]["_signal_j"]
     corr = float(np.corrcoef(sig_w[both], sig_a[both])[0, 1]) if both.sum() > 2 else None
-    result["frame"] = {"axis_tilt_deg": tilt, "per_interval_signal_corr": corr,
-                       "n_vertices": attacked.n_vertices}  # fmt: skip
+    result["frame"] = {
+        "axis_tilt_deg": tilt,
+        "per_interval_signal_corr": corr,
+        "n_vertices": attacked.n_vertices,
+    }
     return result
 
 
@@ -221,8 +236,7 @@ def part_table(names, methods, sdf) -> list[dict]:
         mesh = load(name)
         for method in methods:
             marked, row = embed_timed(mesh, params, method)
-            row.update(mesh=name, n_vertices=mesh.n_vertices,
-                       unattacked=detect_row(marked, params))  # fmt: skip
+            row.update(mesh=name, n_vertices=mesh.n_vertices, unattacked=detect_row(marked, params))
             row["unmarked_true_key_z"] = mm.detect(mesh, KEY, params).z
             attacks = resamplings(sdf) + [("simplify-50", lambda m: A.simplify(m, 0.5))]
             for attack, fn in attacks:
@@ -250,22 +264,40 @@ def part_invariance(names, configs) -> list[dict]:
             marked, row = embed_timed(mesh, params, "rule")
             row.update(mesh=name, config=config, unattacked=detect_row(marked, params, False))
             weights = area_weights(marked)
-            for family, levels in (("remesh", (0.7, 1.0, 1.4, 2.0, 2.8)),
-                                   ("sdf", (64, 96, 128, 192, 256))):  # fmt: skip
+            for family, levels in (
+                ("remesh", (0.7, 1.0, 1.4, 2.0, 2.8)),
+                ("sdf", (64, 96, 128, 192, 256)),
+            ):
                 zs, za, counts = [], [], []
                 for level in levels:
-                    out = (A.remesh_isotropic(marked, level) if family == "remesh"
-                           else A.sdf_extract(marked, level))  # fmt: skip
+                    out = (
+                        A.remesh_isotropic(marked, level)
+                        if family == "remesh"
+                        else A.sdf_extract(marked, level)
+                    )
                     zs.append(mm.detect(out, KEY, params).z)
                     ana = mm.analyse(out, params)
                     iv = labelled_intervals(Key.from_secret(KEY), params)
-                    za.append(interval_terms(np.asarray(ana.theta), np.asarray(ana.d),
-                                             np.asarray(ana.valid), iv, params,
-                                             area_weights(out))["z"])  # fmt: skip
+                    za.append(
+                        interval_terms(
+                            np.asarray(ana.theta),
+                            np.asarray(ana.d),
+                            np.asarray(ana.valid),
+                            iv,
+                            params,
+                            area_weights(out),
+                        )["z"]
+                    )
                     counts.append(out.n_vertices)
-                row[family] = {"levels": list(levels), "n_vertices": counts, "z": zs,
-                               "z_area": za, "spread": max(zs) - min(zs),
-                               "sd": float(np.std(zs)), "mean": float(np.mean(zs))}  # fmt: skip
+                row[family] = {
+                    "levels": list(levels),
+                    "n_vertices": counts,
+                    "z": zs,
+                    "z_area": za,
+                    "spread": max(zs) - min(zs),
+                    "sd": float(np.std(zs)),
+                    "mean": float(np.mean(zs)),
+                }
                 print(name, config, family, [round(z, 2) for z in zs], flush=True)
             del weights
             rows.append(row)
@@ -283,8 +315,13 @@ def part_diagnose(names, configs, sdf) -> list[dict]:
             row.update(mesh=name, config=config, unattacked=detect_row(marked, params))
             ana = mm.analyse(marked, params)
             row["unattacked"]["z_area"] = interval_terms(
-                np.asarray(ana.theta), np.asarray(ana.d), np.asarray(ana.valid), intervals,
-                params, area_weights(marked))["z"]  # fmt: skip
+                np.asarray(ana.theta),
+                np.asarray(ana.d),
+                np.asarray(ana.valid),
+                intervals,
+                params,
+                area_weights(marked),
+            )["z"]
             attacks = resamplings(sdf) + [("simplify-50", lambda m: A.simplify(m, 0.5))]
             for attack, fn in attacks:
                 out, seconds = timed(fn, marked)
@@ -325,45 +362,65 @@ def report(paths) -> str:
         lines += [f"### {Path(path).name}", ""]
         if part == "table":
             cols = [c for c in ATTACK_COLUMNS if c in rows[0]]
-            lines.append("| mesh | N | embedding | MRMS % | z | " + " | ".join(cols)
-                         + " | wrong-key z max |")  # fmt: skip
+            lines.append(
+                "| mesh | N | embedding | MRMS % | z | " + " | ".join(cols) + " | wrong-key z max |"
+            )
             lines.append("|---" * (6 + len(cols)) + "|")
             for r in rows:
                 wrong = max([r["unattacked"]["wrong_z_max"]] + [r[c]["wrong_z_max"] for c in cols])
-                lines.append(f"| {r['mesh']} | {r['n_vertices']} | {r['method']} | "
-                             f"{r['mrms_pct']:.4f} | {r['unattacked']['z']:.1f} | "
-                             + " | ".join(f"{r[c]['z']:.1f}" for c in cols)
-                             + f" | {wrong:.1f} |")  # fmt: skip
+                lines.append(
+                    f"| {r['mesh']} | {r['n_vertices']} | {r['method']} | "
+                    f"{r['mrms_pct']:.4f} | {r['unattacked']['z']:.1f} | "
+                    + " | ".join(f"{r[c]['z']:.1f}" for c in cols)
+                    + f" | {wrong:.1f} |"
+                )
             lines.append("")
-            lines.append("attack time (s) and vertex count: " + "; ".join(
-                f"{r['mesh']} " + ", ".join(f"{c} {r[c]['attack_s']} s / {r[c]['n_vertices']}"
-                                           for c in cols) for r in rows))  # fmt: skip
+            lines.append(
+                "attack time (s) and vertex count: "
+                + "; ".join(
+                    f"{r['mesh']} "
+                    + ", ".join(f"{c} {r[c]['attack_s']} s / {r[c]['n_vertices']}" for c in cols)
+                    for r in rows
+                )
+            )
         elif part == "diagnose":
             cols = [c for c in ATTACK_COLUMNS if c in rows[0]]
-            lines.append("| mesh | config | MRMS % | z (area) | " + " | ".join(
-                f"{c}: detect / " + " / ".join(WAYS) for c in cols) + " |")  # fmt: skip
+            lines.append(
+                "| mesh | config | MRMS % | z (area) | "
+                + " | ".join(f"{c}: detect / " + " / ".join(WAYS) for c in cols)
+                + " |"
+            )
             lines.append("|---" * (4 + len(cols)) + "|")
             for r in rows:
                 cells = [
                     f"{r[c]['detect_z']:.1f} / " + " / ".join(f"{r[c][w]['z']:.1f}" for w in WAYS)
                     for c in cols
                 ]
-                lines.append(f"| {r['mesh']} | {r['config']} | {r['mrms_pct']:.4f} | "
-                             f"{r['unattacked']['z']:.1f} ({r['unattacked']['z_area']:.1f}) | "
-                             + " | ".join(cells) + " |")  # fmt: skip
+                lines.append(
+                    f"| {r['mesh']} | {r['config']} | {r['mrms_pct']:.4f} | "
+                    f"{r['unattacked']['z']:.1f} ({r['unattacked']['z_area']:.1f}) | "
+                    + " | ".join(cells)
+                    + " |"
+                )
             lines += ["", "signal mean(-w h) / rms(h) / M, marked -> actual:", ""]
             for r in rows:
                 m = r[cols[0]]["marked"]
-                lines.append(f"- {r['mesh']} {r['config']}: marked {m['signal']:.3f} / "
-                             f"{m['rms_h']:.3f} / {m['M']}; " + "; ".join(
-                                 f"{c} {r[c]['actual']['signal']:.3f} / "
-                                 f"{r[c]['actual']['rms_h']:.3f}"
-                                 f" / {r[c]['actual']['M']} (bary {r[c]['bary']['signal']:.3f},"
-                                 f" tilt {r[c]['frame']['axis_tilt_deg']:.3f} deg)"
-                                 for c in cols))  # fmt: skip
+                lines.append(
+                    f"- {r['mesh']} {r['config']}: marked {m['signal']:.3f} / "
+                    f"{m['rms_h']:.3f} / {m['M']}; "
+                    + "; ".join(
+                        f"{c} {r[c]['actual']['signal']:.3f} / "
+                        f"{r[c]['actual']['rms_h']:.3f}"
+                        f" / {r[c]['actual']['M']} (bary {r[c]['bary']['signal']:.3f},"
+                        f" tilt {r[c]['frame']['axis_tilt_deg']:.3f} deg)"
+                        for c in cols
+                    )
+                )
         else:
-            lines.append("| mesh | config | MRMS % | z | family | levels | vertices | z | "
-                         "z (area) | spread | sd |")  # fmt: skip
+            lines.append(
+                "| mesh | config | MRMS % | z | family | levels | vertices | z | "
+                "z (area) | spread | sd |"
+            )
             lines.append("|---" * 11 + "|")
             for r in rows:
                 for fam in ("remesh", "sdf"):
@@ -371,9 +428,11 @@ def report(paths) -> str:
                     lines.append(
                         f"| {r['mesh']} | {r['config']} | {r['mrms_pct']:.4f} | "
                         f"{r['unattacked']['z']:.1f} | {fam} | {f['levels']} | {f['n_vertices']} | "
-                        + ", ".join(_fmt(z) for z in f["z"]) + " | "
+                        + ", ".join(_fmt(z) for z in f["z"])
+                        + " | "
                         + ", ".join(_fmt(z) for z in f["z_area"])
-                        + f" | {f['spread']:.1f} | {f['sd']:.2f} |")  # fmt: skip
+                        + f" | {f['spread']:.1f} | {f['sd']:.2f} |"
+                    )
         lines.append("")
     return "\n".join(lines)
 
@@ -401,8 +460,14 @@ def main(argv=None) -> None:
     RESULTS.mkdir(parents=True, exist_ok=True)
     tag = f"-{args.tag}" if args.tag else ""
     path = RESULTS / f"resampling_study-{args.part}{tag}.json"
-    doc = {"part": args.part, "args": vars(args), "key": KEY, "wrong_keys": WRONG_KEYS,
-           "seconds": round(time.perf_counter() - start, 1), "rows": rows}  # fmt: skip
+    doc = {
+        "part": args.part,
+        "args": vars(args),
+        "key": KEY,
+        "wrong_keys": WRONG_KEYS,
+        "seconds": round(time.perf_counter() - start, 1),
+        "rows": rows,
+    }
     path.write_text(json.dumps(doc, indent=1, default=float) + "\n")
     print("wrote", path)
 

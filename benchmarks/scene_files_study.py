@@ -37,8 +37,14 @@ from pathlib import Path
 
 import numpy as np
 
-MESHES = next((p / "shared" / "meshes" for p in Path(__file__).resolve().parents
-               if (p / "shared" / "meshes").is_dir()), Path("shared/meshes"))  # fmt: skip
+MESHES = next(
+    (
+        p / "shared" / "meshes"
+        for p in Path(__file__).resolve().parents
+        if (p / "shared" / "meshes").is_dir()
+    ),
+    Path("shared/meshes"),
+)
 OUT = Path(__file__).resolve().parent / "results" / "scene_files_study.json"
 SCENES = {
     "glb-2": ["bob.obj", "fandisk.obj"],
@@ -166,8 +172,7 @@ def one_trial(label, names, meshes, transforms, key_index, folder, null_keys) ->
     if not key_file.exists():
         key.save(key_file)
     t0 = time.perf_counter()
-    report = cli(["embed", str(src), str(out), "--key-file", str(key_file), "--json",
-                  "--force"])  # fmt: skip
+    report = cli(["embed", str(src), str(out), "--key-file", str(key_file), "--json", "--force"])
     seconds = time.perf_counter() - t0
     in_file = {o["name"]: o for o in report.get("objects", [])}
     alone = pulled_out(out, folder)
@@ -177,13 +182,22 @@ def one_trial(label, names, meshes, transforms, key_index, folder, null_keys) ->
         det = mm.detect(alone[name], key)
         base = unmarked[name] if unmarked is not None else _world(meshes[i], transforms[i])
         own = mm.detect(mm.embed(base, key), key, search="off")
-        nulls = [mm.detect(alone[name], mm.Key.from_secret(f"null-{key_index}-{j}"))
-                 for j in range(null_keys)]  # fmt: skip
-        rows.append({"object": name, "vertices": alone[name].n_vertices,
-                     "z_in_file": in_file.get(name, {}).get("z"), "z_pulled_out": det.z,
-                     "detected_pulled_out": det.watermarked, "z_marked_alone": own.z,
-                     "null_z_max": max((d.z for d in nulls), default=None),
-                     "null_false_alarms": sum(d.watermarked for d in nulls)})  # fmt: skip
+        nulls = [
+            mm.detect(alone[name], mm.Key.from_secret(f"null-{key_index}-{j}"))
+            for j in range(null_keys)
+        ]
+        rows.append(
+            {
+                "object": name,
+                "vertices": alone[name].n_vertices,
+                "z_in_file": in_file.get(name, {}).get("z"),
+                "z_pulled_out": det.z,
+                "detected_pulled_out": det.watermarked,
+                "z_marked_alone": own.z,
+                "null_z_max": max((d.z for d in nulls), default=None),
+                "null_false_alarms": sum(d.watermarked for d in nulls),
+            }
+        )
     moved_name = names[key_index % len(names)]
     moved = folder / f"{label}-k{key_index}-moved{suffix}"
     move_one(out, moved, moved_name, np.random.default_rng(100 + key_index))
@@ -191,15 +205,29 @@ def one_trial(label, names, meshes, transforms, key_index, folder, null_keys) ->
     found = scene_found.detection
     own = next(o for o in scene_found.objects if o.name == moved_name)
     as_one = mm.detect(mm.load_mesh(moved), key)
-    null_moved = [detect_scene(load_scene(moved), mm.Key.from_secret(f"null-m-{key_index}-{j}"))
-                  .detection for j in range(null_keys)]  # fmt: skip
-    return {"scene": label, "key": key_index, "embed_seconds": seconds,
-            "file_z": report["z"], "objects": rows,
-            "moved": {"object": moved_name, "z": found.z, "detected": found.watermarked,
-                      "frame": found.frame, "frames_tested": found.frames_tested,
-                      "moved_object_z": own.z, "moved_object_carries_mark": own.carries_mark,
-                      "z_as_one_mesh": as_one.z, "detected_as_one_mesh": as_one.watermarked,
-                      "null_false_alarms": sum(d.watermarked for d in null_moved)}}  # fmt: skip
+    null_moved = [
+        detect_scene(load_scene(moved), mm.Key.from_secret(f"null-m-{key_index}-{j}")).detection
+        for j in range(null_keys)
+    ]
+    return {
+        "scene": label,
+        "key": key_index,
+        "embed_seconds": seconds,
+        "file_z": report["z"],
+        "objects": rows,
+        "moved": {
+            "object": moved_name,
+            "z": found.z,
+            "detected": found.watermarked,
+            "frame": found.frame,
+            "frames_tested": found.frames_tested,
+            "moved_object_z": own.z,
+            "moved_object_carries_mark": own.carries_mark,
+            "z_as_one_mesh": as_one.z,
+            "detected_as_one_mesh": as_one.watermarked,
+            "null_false_alarms": sum(d.watermarked for d in null_moved),
+        },
+    }
 
 
 def _world(mesh, m):
@@ -220,14 +248,16 @@ def summarise(trials) -> dict:
         "moved_trials": len(moved),
         "moved_tpr": float(np.mean([m["detected"] for m in moved])),
         "moved_z_min": float(min(m["z"] for m in moved)),
-        "moved_object_carries_mark": float(np.mean([m["moved_object_carries_mark"]
-                                                    for m in moved])),  # fmt: skip
+        "moved_object_carries_mark": float(
+            np.mean([m["moved_object_carries_mark"] for m in moved])
+        ),
         "moved_object_z_min": float(min(m["moved_object_z"] for m in moved)),
         "moved_as_one_mesh_tpr": float(np.mean([m["detected_as_one_mesh"] for m in moved])),
         "z_in_file_over_alone_median": float(np.median(ratio)),
         "z_in_file_over_alone_min": float(min(ratio)),
-        "false_alarms": int(sum(r["null_false_alarms"] for r in objs)
-                            + sum(m["null_false_alarms"] for m in moved)),  # fmt: skip
+        "false_alarms": int(
+            sum(r["null_false_alarms"] for r in objs) + sum(m["null_false_alarms"] for m in moved)
+        ),
     }
 
 
@@ -251,16 +281,35 @@ def main() -> None:
                 transforms = layout(meshes, np.random.default_rng(1000 * k + len(files)))
                 trial = one_trial(label, names, meshes, transforms, k, folder, args.null_keys)
                 trials.append(trial)
-                print(label, k, f"file z {trial['file_z']:.2f}", "pulled out z",
-                      [round(r["z_pulled_out"], 2) for r in trial["objects"]], "moved z",
-                      round(trial["moved"]["z"], 2), trial["moved"]["frame"], flush=True)
+                print(
+                    label,
+                    k,
+                    f"file z {trial['file_z']:.2f}",
+                    "pulled out z",
+                    [round(r["z_pulled_out"], 2) for r in trial["objects"]],
+                    "moved z",
+                    round(trial["moved"]["z"], 2),
+                    trial["moved"]["frame"],
+                    flush=True,
+                )
     summary = summarise(trials)
     n_null = sum(len(t["objects"]) + 1 for t in trials) * args.null_keys
     summary["null_tests"] = n_null
     OUT.parent.mkdir(exist_ok=True)
-    OUT.write_text(json.dumps({"keys": args.keys, "null_keys": args.null_keys,
-                               "scenes": SCENES, "summary": summary, "trials": trials,
-                               "seconds": time.perf_counter() - t0}, indent=2) + "\n")  # fmt: skip
+    OUT.write_text(
+        json.dumps(
+            {
+                "keys": args.keys,
+                "null_keys": args.null_keys,
+                "scenes": SCENES,
+                "summary": summary,
+                "trials": trials,
+                "seconds": time.perf_counter() - t0,
+            },
+            indent=2,
+        )
+        + "\n"
+    )
     print(json.dumps(summary, indent=2))
 
 

@@ -34,14 +34,36 @@ from pathlib import Path
 
 import numpy as np
 
-MESHES = next((p / "shared" / "meshes" for p in Path(__file__).resolve().parents
-               if (p / "shared" / "meshes").is_dir()), Path("shared/meshes"))  # fmt: skip
+MESHES = next(
+    (
+        p / "shared" / "meshes"
+        for p in Path(__file__).resolve().parents
+        if (p / "shared" / "meshes").is_dir()
+    ),
+    Path("shared/meshes"),
+)
 OUT = Path(__file__).resolve().parent / "results" / "scene_study.json"
 DEV = ["spot.obj", "cow.obj", "spot.obj+1"]
-REPORT = ["bob.obj", "fandisk.obj", "rocker-arm.obj", "foot_vhacd.off", "bob.obj+2",
-          "rocker-arm.obj+1"]  # fmt: skip
-FILLERS = ["spot.obj", "cow.obj", "bob.obj", "fandisk.obj", "rocker-arm.obj", "foot_vhacd.off",
-           "fish.off", "dilo.off", "stanford-bunny.obj", "horse.ply"]  # fmt: skip
+REPORT = [
+    "bob.obj",
+    "fandisk.obj",
+    "rocker-arm.obj",
+    "foot_vhacd.off",
+    "bob.obj+2",
+    "rocker-arm.obj+1",
+]
+FILLERS = [
+    "spot.obj",
+    "cow.obj",
+    "bob.obj",
+    "fandisk.obj",
+    "rocker-arm.obj",
+    "foot_vhacd.off",
+    "fish.off",
+    "dilo.off",
+    "stanford-bunny.obj",
+    "horse.ply",
+]
 SIZES = (2, 5, 10)
 TIMED = ("spot.obj", "rocker-arm.obj", "bob.obj+2")  # detection times: alone and in scenes
 LAYOUTS = {"spaced": (0.3, 0.6), "packed": (0.02, 0.02)}  # box gaps, in largest diagonals
@@ -111,8 +133,9 @@ def build_scene(marked, models, n_models: int, layout: str, rng):
     bigger = [m for m in models if m.n_vertices > marked.n_vertices]
     others = [bigger[rng.integers(len(bigger))]]
     others += [models[i] for i in rng.integers(len(models), size=n_models - 2)]
-    diags = [m_diag] + [rng.uniform(1.3 if k == 0 else 0.7, 2.0) * m_diag
-                        for k in range(len(others))]  # fmt: skip
+    diags = [m_diag] + [
+        rng.uniform(1.3 if k == 0 else 0.7, 2.0) * m_diag for k in range(len(others))
+    ]
     meshes = [marked, *others]
     parts = [placed(m.vertices, d, rng) for m, d in zip(meshes, diags, strict=True)]
     order = [int(i) for i in rng.permutation(np.arange(1, n_models))]
@@ -156,9 +179,19 @@ def detect_saved(folder: Path, runs: int = 3) -> list[dict]:
             t0 = time.perf_counter()
             mm.detect(mesh, key)
             warm.append(time.perf_counter() - t0)
-        out.append(dict(name=path.stem, n_vertices=mesh.n_vertices, z=det.z, p=det.p_value,
-                        watermarked=det.watermarked, frame=det.frame,
-                        frames_tested=det.frames_tested, first_s=first, warm_s=warm))  # fmt: skip
+        out.append(
+            dict(
+                name=path.stem,
+                n_vertices=mesh.n_vertices,
+                z=det.z,
+                p=det.p_value,
+                watermarked=det.watermarked,
+                frame=det.frame,
+                frames_tested=det.frames_tested,
+                first_s=first,
+                warm_s=warm,
+            )
+        )
     return out
 
 
@@ -209,8 +242,12 @@ def trials(models: dict, marked_names, keys: int, seed: int, save: Path | None):
             z_alone = mm.detect(marked, key).z
             alone[f"{name}/{key}"] = z_alone
             if save is not None and k == 0 and name in TIMED:
-                np.savez(save / f"alone-{name}.npz", vertices=marked.vertices,
-                         faces=marked.faces, key=key)  # fmt: skip
+                np.savez(
+                    save / f"alone-{name}.npz",
+                    vertices=marked.vertices,
+                    faces=marked.faces,
+                    key=key,
+                )
             for size in SIZES:
                 for layout in LAYOUTS:
                     rng = np.random.default_rng([seed, k, size, len(layout), len(name)])
@@ -218,21 +255,35 @@ def trials(models: dict, marked_names, keys: int, seed: int, save: Path | None):
                     t0 = time.perf_counter()
                     det = mm.detect(scene, key)
                     extent = float(np.max(np.ptp(scene.vertices, axis=0)))
-                    rows.append(dict(model=name, key=key, size=size, layout=layout,
-                                     n_vertices=scene.n_vertices, z=det.z, p=det.p_value,
-                                     watermarked=det.watermarked, z_alone=z_alone,
-                                     frame=det.frame, frames_tested=det.frames_tested,
-                                     named=named_part(det.frame, marked.n_vertices, centre,
-                                                      extent),
-                                     seconds=time.perf_counter() - t0))  # fmt: skip
+                    rows.append(
+                        dict(
+                            model=name,
+                            key=key,
+                            size=size,
+                            layout=layout,
+                            n_vertices=scene.n_vertices,
+                            z=det.z,
+                            p=det.p_value,
+                            watermarked=det.watermarked,
+                            z_alone=z_alone,
+                            frame=det.frame,
+                            frames_tested=det.frames_tested,
+                            named=named_part(det.frame, marked.n_vertices, centre, extent),
+                            seconds=time.perf_counter() - t0,
+                        )
+                    )
                     print(
                         f"{name} key {key} {size} {layout}: z {det.z:.2f} (alone "
                         f"{z_alone:.2f}) {det.frame} / {det.frames_tested}",
                         flush=True,
                     )
                     if save is not None and k == 0 and layout == "spaced" and name in TIMED:
-                        np.savez(save / f"scene{size:02d}-{name}.npz", vertices=scene.vertices,
-                                 faces=scene.faces, key=key)  # fmt: skip
+                        np.savez(
+                            save / f"scene{size:02d}-{name}.npz",
+                            vertices=scene.vertices,
+                            faces=scene.faces,
+                            key=key,
+                        )
     return rows, alone
 
 
@@ -251,11 +302,18 @@ def null_trials(models: dict, null_keys: int, seed: int) -> list[dict]:
             t0 = time.perf_counter()
             batch = mm.detect_many(scene, range(first, first + null_keys))
             p = np.asarray(batch.p_value)
-            rows.append(dict(size=size, layout=layout, model=name, keys=null_keys,
-                             frames_tested=batch.frames_tested, min_p=float(p.min()),
-                             **{f"p<={a:g}": int(np.sum(p <= a))
-                                for a in (1e-1, 1e-2, 1e-3, 1e-4, 1e-6)},
-                             seconds=time.perf_counter() - t0))  # fmt: skip
+            rows.append(
+                dict(
+                    size=size,
+                    layout=layout,
+                    model=name,
+                    keys=null_keys,
+                    frames_tested=batch.frames_tested,
+                    min_p=float(p.min()),
+                    **{f"p<={a:g}": int(np.sum(p <= a)) for a in (1e-1, 1e-2, 1e-3, 1e-4, 1e-6)},
+                    seconds=time.perf_counter() - t0,
+                )
+            )
             print(f"null {size} {layout}: {rows[-1]}", flush=True)
     return rows
 
@@ -269,10 +327,13 @@ def summary(rows: list[dict]) -> dict:
                 continue
             dz = np.array([r["z_alone"] - r["z"] for r in sel])
             out[f"{group} {size}"] = dict(
-                trials=len(sel), tpr=float(np.mean([r["watermarked"] for r in sel])),
+                trials=len(sel),
+                tpr=float(np.mean([r["watermarked"] for r in sel])),
                 named=float(np.mean([r["named"] for r in sel])),
-                z_loss_median=float(np.median(dz)), z_loss_max=float(dz.max()),
-                frames_tested_max=max(r["frames_tested"] for r in sel))  # fmt: skip
+                z_loss_median=float(np.median(dz)),
+                z_loss_max=float(dz.max()),
+                frames_tested_max=max(r["frames_tested"] for r in sel),
+            )
     return out
 
 
@@ -302,8 +363,14 @@ def main() -> None:
         timing = timed_versions(args.baseline_ref, saved)
     nulls = null_trials(models, args.null_keys, args.seed)
     settings = vars(args) | {"detect_saved": None, "package": str(Path(mm.__file__).parent)}
-    result = dict(settings=settings, summary=summary(rows),
-                  trials=rows, z_alone=alone, null=nulls, timing=timing)  # fmt: skip
+    result = dict(
+        settings=settings,
+        summary=summary(rows),
+        trials=rows,
+        z_alone=alone,
+        null=nulls,
+        timing=timing,
+    )
     OUT.write_text(json.dumps(result, indent=1, default=str))
     print(json.dumps(result["summary"], indent=1))
 

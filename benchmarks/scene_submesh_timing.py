@@ -47,8 +47,11 @@ def scenes(names, sizes):
 
 
 def timed(mesh, key, reps):
-    modes = {"old": dict(ops=(), search="robust"), "new": dict(ops=ON, search="robust"),
-             "plain": dict(ops=ON, search="off")}  # fmt: skip
+    modes = {
+        "old": dict(ops=(), search="robust"),
+        "new": dict(ops=ON, search="robust"),
+        "plain": dict(ops=ON, search="off"),
+    }
     res = {m: [] for m in modes}
     for spec in modes.values():  # first calls (compilations) apart
         part_analysis.SUBMESH_OPERATORS = spec["ops"]

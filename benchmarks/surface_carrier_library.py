@@ -39,11 +39,13 @@ Z_DECIDE = z_threshold(0.5e-6)
 
 
 def attacks(sdf: int):
-    return [("remesh-1x", lambda m: A.remesh_isotropic(m, 1.0)),
-            ("remesh-2x", lambda m: A.remesh_isotropic(m, 2.0)),
-            ("rescan-2N-d9", lambda m: A.rescan(m, n_samples=2 * m.n_vertices, depth=9)),
-            (f"sdf-{sdf}", lambda m: A.sdf_extract(m, sdf)),
-            ("simplify-50", lambda m: A.simplify(m, 0.5))]  # fmt: skip
+    return [
+        ("remesh-1x", lambda m: A.remesh_isotropic(m, 1.0)),
+        ("remesh-2x", lambda m: A.remesh_isotropic(m, 2.0)),
+        ("rescan-2N-d9", lambda m: A.rescan(m, n_samples=2 * m.n_vertices, depth=9)),
+        (f"sdf-{sdf}", lambda m: A.sdf_extract(m, sdf)),
+        ("simplify-50", lambda m: A.simplify(m, 0.5)),
+    ]
 
 
 def timed(fn, repeats: int) -> tuple[object, float, float]:
@@ -61,8 +63,13 @@ def timed(fn, repeats: int) -> tuple[object, float, float]:
 
 def wrong_summary(mesh, keys, settings) -> dict:
     z = detect_surface_many(mesh, keys, settings).z
-    return {"max": float(z.max()), "mean": float(z.mean()), "sd": float(z.std()),
-            "n": len(z), "at_or_above_decision": int((z >= Z_DECIDE).sum())}  # fmt: skip
+    return {
+        "max": float(z.max()),
+        "mean": float(z.mean()),
+        "sd": float(z.std()),
+        "n": len(z),
+        "at_or_above_decision": int((z >= Z_DECIDE).sum()),
+    }
 
 
 def one_mesh(name: str, settings: SurfaceCells, sdf: int, n_wrong: int, repeats: int) -> dict:
@@ -73,16 +80,32 @@ def one_mesh(name: str, settings: SurfaceCells, sdf: int, n_wrong: int, repeats:
     _, many_first, many_s = timed(lambda: detect_surface_many(marked, keys, settings), repeats)
     _, base_first, base_s = timed(lambda: mm.detect(marked, KEY), repeats)
     dist = distortion_report(mesh, marked)
-    row = {"mesh": name, "n_vertices": mesh.n_vertices, "settings": vars(settings),
-           "mrms_pct": dist["mrms_pct"], "hausdorff_pct": dist["hausdorff_pct"],
-           "seconds": {"embed_first": embed_first, "embed": embed_s,
-                       "detect_first": detect_first, "detect": detect_s,
-                       f"detect_many_{n_wrong}_keys": many_s,
-                       "baseline_mm_detect_first": base_first, "baseline_mm_detect": base_s},
-           "unmarked": {"z": detect_surface(mesh, KEY, settings).z,
-                        "wrong": wrong_summary(mesh, keys, settings)},
-           "unattacked": {"z": found.z, "n_cells": found.n_cells, "z_frames": found.z_frames,
-                          "wrong": wrong_summary(marked, keys, settings)}}  # fmt: skip
+    row = {
+        "mesh": name,
+        "n_vertices": mesh.n_vertices,
+        "settings": vars(settings),
+        "mrms_pct": dist["mrms_pct"],
+        "hausdorff_pct": dist["hausdorff_pct"],
+        "seconds": {
+            "embed_first": embed_first,
+            "embed": embed_s,
+            "detect_first": detect_first,
+            "detect": detect_s,
+            f"detect_many_{n_wrong}_keys": many_s,
+            "baseline_mm_detect_first": base_first,
+            "baseline_mm_detect": base_s,
+        },
+        "unmarked": {
+            "z": detect_surface(mesh, KEY, settings).z,
+            "wrong": wrong_summary(mesh, keys, settings),
+        },
+        "unattacked": {
+            "z": found.z,
+            "n_cells": found.n_cells,
+            "z_frames": found.z_frames,
+            "wrong": wrong_summary(marked, keys, settings),
+        },
+    }
     print(
         name,
         {k: row[k] for k in ("n_vertices", "mrms_pct", "hausdorff_pct")},
@@ -105,9 +128,16 @@ def one_mesh(name: str, settings: SurfaceCells, sdf: int, n_wrong: int, repeats:
             "attack_s": seconds,
             "wrong": wrong_summary(attacked, keys, settings),
         }
-        print("   ", attack, f"z {hit.z:.2f}", f"cells {hit.n_cells}",
-              f"wrong max {row[attack]['wrong']['max']:.2f}", f"{attacked.n_vertices} vertices",
-              f"{seconds:.0f}s", flush=True)  # fmt: skip
+        print(
+            "   ",
+            attack,
+            f"z {hit.z:.2f}",
+            f"cells {hit.n_cells}",
+            f"wrong max {row[attack]['wrong']['max']:.2f}",
+            f"{attacked.n_vertices} vertices",
+            f"{seconds:.0f}s",
+            flush=True,
+        )
     return row
 
 
@@ -123,8 +153,12 @@ def main(argv=None) -> None:
     rows = [r for r in old["rows"] if r["mesh"] not in args.meshes]
     for name in args.meshes:
         rows.append(one_mesh(name, settings, args.sdf, args.wrong, args.repeats))
-        doc = {"key": KEY, "z_decision_alpha_1e-6_two_frames": Z_DECIDE, "args": vars(args),
-               "rows": rows}  # fmt: skip
+        doc = {
+            "key": KEY,
+            "z_decision_alpha_1e-6_two_frames": Z_DECIDE,
+            "args": vars(args),
+            "rows": rows,
+        }
         RESULT.parent.mkdir(parents=True, exist_ok=True)
         RESULT.write_text(json.dumps(doc, indent=1, default=_plain) + "\n")
     print("wrote", RESULT)

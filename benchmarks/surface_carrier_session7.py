@@ -54,29 +54,44 @@ from meshmark_jax.metrics.report import distortion_report
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared" / "meshes"
 RESULTS = ROOT / "benchmarks" / "results"
-MESHES = {"bunny": "stanford-bunny.obj", "horse": "horse.ply", "igea": "igea.ply",
-          "dilo": "dilo.off", "bob": "bob.obj", "fish": "fish.off"}  # fmt: skip
+MESHES = {
+    "bunny": "stanford-bunny.obj",
+    "horse": "horse.ply",
+    "igea": "igea.ply",
+    "dilo": "dilo.off",
+    "bob": "bob.obj",
+    "fish": "fish.off",
+}
 OWNER = "issue-20 owner"
 #: alpha 1e-6 over the two frames the detector tests
 Z_DECIDE = z_threshold(0.5e-6)
 ALPHAS = (1e-2, 1e-3, 1e-4, 1e-6)
 SMOKE_ATTACKS = ("none", "remesh-1x", "noise-0.3", "crop-30")
-BOTH_ATTACKS = ("none", "remesh-1x", "remesh-2x", "rescan-2N-d9", "sdf-256", "simplify-50",
-                "noise-0.3", "crop-30")
+BOTH_ATTACKS = (
+    "none",
+    "remesh-1x",
+    "remesh-2x",
+    "rescan-2N-d9",
+    "sdf-256",
+    "simplify-50",
+    "noise-0.3",
+    "crop-30",
+)
 
 
 def attack_set(seed: int, smoke: bool = False):
     """``(name, attack)`` pairs; ``seed`` seeds the random ones."""
-    rows = [("none", lambda m: m),
-            ("remesh-1x", lambda m: A.remesh_isotropic(m, 1.0)),
-            ("remesh-2x", lambda m: A.remesh_isotropic(m, 2.0)),
-            ("rescan-2N-d9", lambda m: A.rescan(m, n_samples=2 * m.n_vertices, depth=9,
-                                                seed=seed)),
-            ("sdf-256", lambda m: A.sdf_extract(m, 256)),
-            ("simplify-50", lambda m: A.simplify(m, 0.5)),
-            ("noise-0.3", lambda m: A.noise(m, 0.3, seed=seed)),
-            ("smooth-10", lambda m: A.smooth(m, 10)),
-            ("quantize-8", lambda m: A.quantize(m, 8))]  # fmt: skip
+    rows = [
+        ("none", lambda m: m),
+        ("remesh-1x", lambda m: A.remesh_isotropic(m, 1.0)),
+        ("remesh-2x", lambda m: A.remesh_isotropic(m, 2.0)),
+        ("rescan-2N-d9", lambda m: A.rescan(m, n_samples=2 * m.n_vertices, depth=9, seed=seed)),
+        ("sdf-256", lambda m: A.sdf_extract(m, 256)),
+        ("simplify-50", lambda m: A.simplify(m, 0.5)),
+        ("noise-0.3", lambda m: A.noise(m, 0.3, seed=seed)),
+        ("smooth-10", lambda m: A.smooth(m, 10)),
+        ("quantize-8", lambda m: A.quantize(m, 8)),
+    ]
     return [r for r in rows if r[0] in SMOKE_ATTACKS] if smoke else rows
 
 
@@ -91,8 +106,12 @@ def load(name: str) -> mm.Mesh:
 def null_counts(found, wrong_labels: np.ndarray) -> dict:
     """Wrong-key figures of one analysed mesh."""
     hit = score_surface(found, wrong_labels)
-    out = {"n": int(len(hit.z)), "max_z": float(hit.z.max()), "mean_z": float(hit.z.mean()),
-           "sd_z": float(hit.z.std())}  # fmt: skip
+    out = {
+        "n": int(len(hit.z)),
+        "max_z": float(hit.z.max()),
+        "mean_z": float(hit.z.mean()),
+        "sd_z": float(hit.z.std()),
+    }
     for alpha in ALPHAS:
         out[f"p<={alpha:g}"] = int((hit.p_value <= alpha).sum())
     return out
@@ -101,8 +120,13 @@ def null_counts(found, wrong_labels: np.ndarray) -> dict:
 def score_one(mesh, labels_true, wrong_labels, settings) -> dict:
     found = analyse_surface(mesh, settings)
     hit = score_surface(found, labels_true[None, :])
-    return {"z": float(hit.z[0]), "p": float(hit.p_value[0]), "n_cells": int(hit.n_cells[0]),
-            "n_vertices": int(mesh.n_vertices), "null": null_counts(found, wrong_labels)}
+    return {
+        "z": float(hit.z[0]),
+        "p": float(hit.p_value[0]),
+        "n_cells": int(hit.n_cells[0]),
+        "n_vertices": int(mesh.n_vertices),
+        "null": null_counts(found, wrong_labels),
+    }
 
 
 def tpr_mesh(name: str, args, settings: SurfaceCells) -> dict:
@@ -119,8 +143,12 @@ def tpr_mesh(name: str, args, settings: SurfaceCells) -> dict:
         labels = surface_labels_many([key], settings)[0]
         marked = embed_surface(mesh, key, settings)
         dist = distortion_report(mesh, marked)
-        entry = {"key": key, "mrms_pct": dist["mrms_pct"],
-                 "hausdorff_pct": dist["hausdorff_pct"], "attacks": {}}  # fmt: skip
+        entry = {
+            "key": key,
+            "mrms_pct": dist["mrms_pct"],
+            "hausdorff_pct": dist["hausdorff_pct"],
+            "attacks": {},
+        }
         for attack, run in attack_set(key, args.smoke):
             t0 = time.perf_counter()
             attacked = run(marked)
@@ -128,8 +156,13 @@ def tpr_mesh(name: str, args, settings: SurfaceCells) -> dict:
             entry["attacks"][attack] = score_one(attacked, labels, wrong, settings)
             entry["attacks"][attack]["attack_s"] = seconds
         row["keys"].append(entry)
-        print(name, key, f"MRMS {entry['mrms_pct']:.4f}",
-              {a: round(v["z"], 1) for a, v in entry["attacks"].items()}, flush=True)
+        print(
+            name,
+            key,
+            f"MRMS {entry['mrms_pct']:.4f}",
+            {a: round(v["z"], 1) for a, v in entry["attacks"].items()},
+            flush=True,
+        )
         yield row
 
 
@@ -139,12 +172,16 @@ def summarise_tpr(row: dict) -> dict:
         z = np.array([e["attacks"][attack]["z"] for e in row["keys"]])
         p = np.array([e["attacks"][attack]["p"] for e in row["keys"]])
         nulls = [e["attacks"][attack]["null"] for e in row["keys"]]
-        out[attack] = {"n_keys": len(z), "mean_z": float(z.mean()), "min_z": float(z.min()),
-                       "sd_z": float(z.std()), "tpr_1e-6": float(np.mean(p <= 1e-6)),
-                       "null_trials": sum(n["n"] for n in nulls),
-                       "null_max_z": max(n["max_z"] for n in nulls),
-                       **{f"null_p<={a:g}": sum(n[f"p<={a:g}"] for n in nulls)
-                          for a in ALPHAS}}  # fmt: skip
+        out[attack] = {
+            "n_keys": len(z),
+            "mean_z": float(z.mean()),
+            "min_z": float(z.min()),
+            "sd_z": float(z.std()),
+            "tpr_1e-6": float(np.mean(p <= 1e-6)),
+            "null_trials": sum(n["n"] for n in nulls),
+            "null_max_z": max(n["max_z"] for n in nulls),
+            **{f"null_p<={a:g}": sum(n[f"p<={a:g}"] for n in nulls) for a in ALPHAS},
+        }
     mrms = [e["mrms_pct"] for e in row["keys"]]
     out["mrms_pct"] = {"mean": float(np.mean(mrms)), "max": float(np.max(mrms))}
     return out
@@ -174,24 +211,35 @@ def remark_chain(marked, settings, how: str, rounds: int, owner_labels) -> list[
             pirate_z = float(detect_surface(mesh, pirate, settings).z)
         seconds = time.perf_counter() - t0
         owner = score_surface(analyse_surface(mesh, settings), owner_labels[None, :])
-        rows.append({"round": i, "owner_z": float(owner.z[0]), "owner_p": float(owner.p_value[0]),
-                     "pirate_z": pirate_z, "seconds": seconds})  # fmt: skip
+        rows.append(
+            {
+                "round": i,
+                "owner_z": float(owner.z[0]),
+                "owner_p": float(owner.p_value[0]),
+                "pirate_z": pirate_z,
+                "seconds": seconds,
+            }
+        )
         print("   ", how, i, f"owner z {owner.z[0]:.2f}", f"pirate z {pirate_z:.2f}", flush=True)
     return rows
 
 
 def part_remark(args, settings) -> dict:
-    variants = [SurfaceCells(cell_deg=c, amplitude=a) for c in args.cell_deg
-                for a in args.amplitude]  # fmt: skip
+    variants = [
+        SurfaceCells(cell_deg=c, amplitude=a) for c in args.cell_deg for a in args.amplitude
+    ]
     doc = {"part": "remark", "args": vars(args), "rows": []}
     for name in args.meshes:
         mesh = load(name)
         for variant in variants:
             owner_labels = surface_labels_many([OWNER], variant)[0]
             marked = embed_surface(mesh, OWNER, variant)
-            row = {"mesh": name, "settings": vars(variant),
-                   "mrms_pct": distortion_report(mesh, marked)["mrms_pct"],
-                   "owner_z": float(detect_surface(marked, OWNER, variant).z)}  # fmt: skip
+            row = {
+                "mesh": name,
+                "settings": vars(variant),
+                "mrms_pct": distortion_report(mesh, marked)["mrms_pct"],
+                "owner_z": float(detect_surface(marked, OWNER, variant).z),
+            }
             print(name, vars(variant), f"MRMS {row['mrms_pct']:.4f} z {row['owner_z']:.2f}")
             for how in args.pirate:
                 row[how] = remark_chain(marked, variant, how, args.rounds, owner_labels)
@@ -228,12 +276,21 @@ def part_timing(args, settings) -> dict:
     for name in args.meshes:
         mesh = load(name)
         marked = embed_surface(mesh, key, settings)
-        t = timed_pair(lambda m=marked: detect_surface(m, key, settings),
-                       lambda m=marked: mm.detect(m, key), args.repeats)  # fmt: skip
-        row = {"mesh": name, "n_vertices": mesh.n_vertices, "detect_surface_first": t["a_first"],
-               "detect_surface": t["a"], "mm_detect_first": t["b_first"], "mm_detect": t["b"],
-               "ratio_median_of_rounds": t["ratio"],
-               "load_avg_1min": os.getloadavg()[0]}  # fmt: skip
+        t = timed_pair(
+            lambda m=marked: detect_surface(m, key, settings),
+            lambda m=marked: mm.detect(m, key),
+            args.repeats,
+        )
+        row = {
+            "mesh": name,
+            "n_vertices": mesh.n_vertices,
+            "detect_surface_first": t["a_first"],
+            "detect_surface": t["a"],
+            "mm_detect_first": t["b_first"],
+            "mm_detect": t["b"],
+            "ratio_median_of_rounds": t["ratio"],
+            "load_avg_1min": os.getloadavg()[0],
+        }
         print(row, flush=True)
         doc["rows"].append(row)
         write(args, doc)
@@ -248,18 +305,25 @@ def part_both(args, settings) -> dict:
         mesh = load(name)
         rule = mm.embed(mesh, OWNER)
         both = embed_surface(rule, OWNER, settings)
-        row = {"mesh": name, "mrms_pct_rule": distortion_report(mesh, rule)["mrms_pct"],
-               "mrms_pct_both": distortion_report(mesh, both)["mrms_pct"],
-               "rule_z_before_surface": float(mm.detect(rule, OWNER).z), "attacks": {}}  # fmt: skip
+        row = {
+            "mesh": name,
+            "mrms_pct_rule": distortion_report(mesh, rule)["mrms_pct"],
+            "mrms_pct_both": distortion_report(mesh, both)["mrms_pct"],
+            "rule_z_before_surface": float(mm.detect(rule, OWNER).z),
+            "attacks": {},
+        }
         runs = [*attack_set(0, args.smoke), ("crop-30", lambda m: A.crop(m, 0.3, seed=0))]
         for attack, run in runs:
             if attack not in BOTH_ATTACKS:
                 continue
             hit = detect_either(run(both), OWNER, settings=settings)
-            row["attacks"][attack] = {"p": hit.p_value, "carrier": hit.carrier,
-                                      "watermarked": hit.watermarked,
-                                      "z_intervals": float(hit.intervals.z),
-                                      "z_surface": float(hit.surface.z)}  # fmt: skip
+            row["attacks"][attack] = {
+                "p": hit.p_value,
+                "carrier": hit.carrier,
+                "watermarked": hit.watermarked,
+                "z_intervals": float(hit.intervals.z),
+                "z_surface": float(hit.surface.z),
+            }
             print(name, attack, row["attacks"][attack], flush=True)
         doc["rows"].append(row)
         write(args, doc)
@@ -274,8 +338,11 @@ def part_samples(args, settings) -> dict:
     for name in args.meshes:
         mesh = load(name)
         marked = embed_surface(mesh, key, settings)
-        copies = [("none", marked), ("remesh-2x", A.remesh_isotropic(marked, 2.0)),
-                  ("sdf-256", A.sdf_extract(marked, 256))]  # fmt: skip
+        copies = [
+            ("none", marked),
+            ("remesh-2x", A.remesh_isotropic(marked, 2.0)),
+            ("sdf-256", A.sdf_extract(marked, 256)),
+        ]
         for attack, copy in copies:
             row = {"mesh": name, "attack": attack, "z": {}, "seconds": {}}
             for count in args.sample_counts:
@@ -305,16 +372,25 @@ def part_mirror(args, settings) -> dict:
         for label, copy in (("marked", marked), ("mirrored", mirrored), ("unmarked", mesh)):
             for frames, variant in ((2, settings), (4, four)):
                 row[f"{label}-{frames}"] = score_one(copy, true, wrong, variant)
-                print(name, label, frames, round(row[f"{label}-{frames}"]["z"], 2),
-                      row[f"{label}-{frames}"]["null"], flush=True)  # fmt: skip
+                print(
+                    name,
+                    label,
+                    frames,
+                    round(row[f"{label}-{frames}"]["z"], 2),
+                    row[f"{label}-{frames}"]["null"],
+                    flush=True,
+                )
         doc["rows"].append(row)
         write(args, doc)
     return doc
 
 
 def write(args, doc) -> None:
-    path = Path(args.out) if args.out else RESULTS / f"surface_carrier_session7-{args.part}-" \
-                                                     f"{args.tag}.json"  # fmt: skip
+    path = (
+        Path(args.out)
+        if args.out
+        else RESULTS / f"surface_carrier_session7-{args.part}-{args.tag}.json"
+    )
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(doc, indent=1, default=_plain) + "\n")
 
@@ -325,8 +401,12 @@ def _plain(value):
 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("part", nargs="?", default="tpr",
-                        choices=["tpr", "remark", "timing", "both", "samples", "mirror"])
+    parser.add_argument(
+        "part",
+        nargs="?",
+        default="tpr",
+        choices=["tpr", "remark", "timing", "both", "samples", "mirror"],
+    )
     parser.add_argument("--meshes", nargs="+", default=["bunny"])
     parser.add_argument("--keys", type=int, default=10)
     parser.add_argument("--wrong", type=int, default=10_000)
@@ -335,8 +415,9 @@ def main(argv=None) -> None:
     parser.add_argument("--pirate", nargs="+", default=["default", "surface"])
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--sample-counts", type=int, nargs="+",
-                        default=[250_000, 150_000, 100_000, 60_000])
+    parser.add_argument(
+        "--sample-counts", type=int, nargs="+", default=[250_000, 150_000, 100_000, 60_000]
+    )
     parser.add_argument("--tag", default="run")
     parser.add_argument("--out", default=None)
     parser.add_argument("--smoke", action="store_true", help="spot, 2 keys, 3 attacks, 200 wrong")
@@ -344,8 +425,14 @@ def main(argv=None) -> None:
     if args.smoke:
         args.meshes, args.keys, args.wrong, args.rounds, args.repeats = ["spot"], 2, 200, 1, 1
     settings = SurfaceCells(cell_deg=args.cell_deg[0], amplitude=args.amplitude[0])
-    {"tpr": part_tpr, "remark": part_remark, "timing": part_timing,
-     "both": part_both, "samples": part_samples, "mirror": part_mirror}[args.part](args, settings)
+    {
+        "tpr": part_tpr,
+        "remark": part_remark,
+        "timing": part_timing,
+        "both": part_both,
+        "samples": part_samples,
+        "mirror": part_mirror,
+    }[args.part](args, settings)
 
 
 if __name__ == "__main__":

@@ -71,8 +71,13 @@ from meshmark_jax.metrics.report import distortion_report
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared" / "meshes"
 RESULTS = ROOT / "benchmarks" / "results"
-MESHES = {"bunny": "stanford-bunny.obj", "horse": "horse.ply", "dilo": "dilo.off",
-          "fish": "fish.off", "igea": "igea.ply"}  # fmt: skip
+MESHES = {
+    "bunny": "stanford-bunny.obj",
+    "horse": "horse.ply",
+    "dilo": "dilo.off",
+    "fish": "fish.off",
+    "igea": "igea.ply",
+}
 KEY = "issue-20 surface carrier"
 LABEL_DOMAIN = b"meshmark-jax/surface-carrier/labels/v0"
 MIN_SAMPLES = 12
@@ -90,8 +95,7 @@ Z_ALPHA_SEARCH = z_threshold(0.5e-6)
 
 def _cubic_sum(f):
     a, b, c = f[:, 0], f[:, 1], f[:, 2]
-    return (a**3 + b**3 + c**3 + a * a * (b + c) + b * b * (a + c) + c * c * (a + b)
-            + a * b * c)  # fmt: skip
+    return a**3 + b**3 + c**3 + a * a * (b + c) + b * b * (a + c) + c * c * (a + b) + a * b * c
 
 
 def frame3(mesh) -> dict:
@@ -117,9 +121,14 @@ def frame3(mesh) -> dict:
         axes.append(ax if m3 >= 0 else -ax)
         skew.append(abs(m3) / evals[k] ** 1.5)
     u3 = np.cross(axes[0], axes[1])
-    return {"centre": centre, "axes": np.stack([axes[0], axes[1], u3]), "evals": evals,
-            "gap12": float((evals[0] - evals[1]) / evals[0]),
-            "gap23": float((evals[1] - evals[2]) / evals[1]), "skew": skew}  # fmt: skip
+    return {
+        "centre": centre,
+        "axes": np.stack([axes[0], axes[1], u3]),
+        "evals": evals,
+        "gap12": float((evals[0] - evals[1]) / evals[0]),
+        "gap23": float((evals[1] - evals[2]) / evals[1]),
+        "skew": skew,
+    }
 
 
 def angles(points: np.ndarray, fr: dict):
@@ -311,9 +320,14 @@ def wrong_z(stats, keys, variant: str) -> dict:
     stats = stats if isinstance(stats, list) else [stats]
     xs = [per_cell_x(st, variant) for st in stats]
     zs = np.array([max(z_score(x, labels_of(k, len(x))) for x in xs) for k in keys])
-    return {"max": float(zs.max()), "min": float(zs.min()), "mean": float(zs.mean()),
-            "sd": float(zs.std()), "n": len(zs),
-            "above_alpha": int((zs >= Z_ALPHA_SEARCH).sum())}  # fmt: skip
+    return {
+        "max": float(zs.max()),
+        "min": float(zs.min()),
+        "mean": float(zs.mean()),
+        "sd": float(zs.std()),
+        "n": len(zs),
+        "above_alpha": int((zs >= Z_ALPHA_SEARCH).sum()),
+    }
 
 
 # ------------------------------------------------------------------------------------------
@@ -351,16 +365,20 @@ def mean_edge(mesh) -> float:
 
 
 def resamplings(sdf: int = 256):
-    return [("remesh-1x", lambda m: A.remesh_isotropic(m, 1.0)),
-            ("remesh-2x", lambda m: A.remesh_isotropic(m, 2.0)),
-            ("rescan-2N-d9", lambda m: A.rescan(m, n_samples=2 * m.n_vertices, depth=9)),
-            (f"sdf-{sdf}", lambda m: A.sdf_extract(m, sdf))]  # fmt: skip
+    return [
+        ("remesh-1x", lambda m: A.remesh_isotropic(m, 1.0)),
+        ("remesh-2x", lambda m: A.remesh_isotropic(m, 2.0)),
+        ("rescan-2N-d9", lambda m: A.rescan(m, n_samples=2 * m.n_vertices, depth=9)),
+        (f"sdf-{sdf}", lambda m: A.sdf_extract(m, sdf)),
+    ]
 
 
 def other_attacks():
-    return [("simplify-50", lambda m: A.simplify(m, 0.5)),
-            ("noise-0.3", lambda m: A.noise(m, 0.3, seed=1)),
-            ("noise-0.5", lambda m: A.noise(m, 0.5, seed=1))]  # fmt: skip
+    return [
+        ("simplify-50", lambda m: A.simplify(m, 0.5)),
+        ("noise-0.3", lambda m: A.noise(m, 0.3, seed=1)),
+        ("noise-0.5", lambda m: A.noise(m, 0.5, seed=1)),
+    ]
 
 
 def tilt(a, b) -> float:
@@ -368,10 +386,12 @@ def tilt(a, b) -> float:
 
 
 def frame_change(fr0: dict, fr1: dict) -> dict:
-    return {"tilt_u1_deg": tilt(fr0["axes"][0], fr1["axes"][0]),
-            "tilt_u2_deg": tilt(fr0["axes"][1], fr1["axes"][1]),
-            "u2_sign_flip": bool(fr0["axes"][1] @ fr1["axes"][1] < 0),
-            "u1_sign_flip": bool(fr0["axes"][0] @ fr1["axes"][0] < 0)}  # fmt: skip
+    return {
+        "tilt_u1_deg": tilt(fr0["axes"][0], fr1["axes"][0]),
+        "tilt_u2_deg": tilt(fr0["axes"][1], fr1["axes"][1]),
+        "u2_sign_flip": bool(fr0["axes"][1] @ fr1["axes"][1] < 0),
+        "u1_sign_flip": bool(fr0["axes"][0] @ fr1["axes"][0] < 0),
+    }
 
 
 # ------------------------------------------------------------------------------------------
@@ -386,10 +406,15 @@ def part_probe(names, widths) -> list[dict]:
         diag = diag_of(mesh)
         r = np.linalg.norm(mesh.vertices - fr["centre"], axis=1)
         edge = mean_edge(mesh)
-        row = {"mesh": name, "n_vertices": mesh.n_vertices, "gap12": fr["gap12"],
-               "gap23": fr["gap23"], "skew": fr["skew"],
-               "edge_deg": math.degrees(edge / float(np.median(r))),
-               "edge_pct_diag": 100 * edge / diag}  # fmt: skip
+        row = {
+            "mesh": name,
+            "n_vertices": mesh.n_vertices,
+            "gap12": fr["gap12"],
+            "gap23": fr["gap23"],
+            "skew": fr["skew"],
+            "edge_deg": math.degrees(edge / float(np.median(r))),
+            "edge_pct_diag": 100 * edge / diag,
+        }
         t0 = time.perf_counter()
         re2 = A.remesh_isotropic(mesh, 2.0)
         row["remesh2x_frame"] = frame_change(fr, frame3(re2))
@@ -409,14 +434,18 @@ def part_probe(names, widths) -> list[dict]:
             both = use & st2["use"]
             marked, _ = embed(mesh, KEY, grid, 1e-3)
             dr = distortion_report(mesh, marked)
-            item = {"M_grid": grid.M, "M_used": int(use.sum()),
-                    "host_rms_s_pct": 100 * float(np.sqrt(np.mean(st["s"][use] ** 2))) / diag,
-                    "host_median_abs_s_pct": 100 * float(np.median(np.abs(st["s"][use]))) / diag,
-                    "host_corr_remesh2x": float(np.corrcoef(st["s"][both], st2["s"][both])[0, 1]),
-                    "host_change_remesh2x_rms_pct":
-                        100 * float(np.sqrt(np.mean((st["s"][both] - st2["s"][both]) ** 2))) / diag,
-                    "mrms_pct_per_0.1pct_amplitude": dr["mrms_pct"],
-                    "median_samples": float(np.median(st["count"][use]))}  # fmt: skip
+            item = {
+                "M_grid": grid.M,
+                "M_used": int(use.sum()),
+                "host_rms_s_pct": 100 * float(np.sqrt(np.mean(st["s"][use] ** 2))) / diag,
+                "host_median_abs_s_pct": 100 * float(np.median(np.abs(st["s"][use]))) / diag,
+                "host_corr_remesh2x": float(np.corrcoef(st["s"][both], st2["s"][both])[0, 1]),
+                "host_change_remesh2x_rms_pct": 100
+                * float(np.sqrt(np.mean((st["s"][both] - st2["s"][both]) ** 2)))
+                / diag,
+                "mrms_pct_per_0.1pct_amplitude": dr["mrms_pct"],
+                "median_samples": float(np.median(st["count"][use])),
+            }
             row["widths"][str(w)] = item
             print(name, w, item, flush=True)
         rows.append(row)
@@ -436,9 +465,13 @@ def evaluate(mesh, marked, labels, grid, attacks, variants, keys=(), wrong_varia
         sec = time.perf_counter() - t0
         fr1 = frame3(att)
         st1 = both_signs(att, grid)
-        item = {"z": scores(st1, labels, variants), "M": int(st1[0]["use"].sum()),
-                "n_vertices": att.n_vertices, "attack_s": round(sec, 1),
-                **frame_change(fr0, fr1)}  # fmt: skip
+        item = {
+            "z": scores(st1, labels, variants),
+            "M": int(st1[0]["use"].sum()),
+            "n_vertices": att.n_vertices,
+            "attack_s": round(sec, 1),
+            **frame_change(fr0, fr1),
+        }
         if keys:
             item["wrong"] = wrong_z(st1, keys, wrong_variant)
         out[name] = item
@@ -466,8 +499,15 @@ def part_tune(name, widths, amplitudes, kappa, sdf) -> list[dict]:
             print(
                 name, f"w={w} a={a} kappa={kappa} M={grid.M} mrms={dr['mrms_pct']:.4f}", flush=True
             )
-            row = {"mesh": name, "w_deg": w, "amplitude": a, "kappa": kappa, "M_grid": grid.M,
-                   "mrms_pct": dr["mrms_pct"], "hausdorff_pct": dr["hausdorff_pct"]}  # fmt: skip
+            row = {
+                "mesh": name,
+                "w_deg": w,
+                "amplitude": a,
+                "kappa": kappa,
+                "M_grid": grid.M,
+                "mrms_pct": dr["mrms_pct"],
+                "hausdorff_pct": dr["hausdorff_pct"],
+            }
             row.update(evaluate(mesh, marked, labels, grid, resamplings(sdf), VARIANTS))
             rows.append(row)
     return rows
@@ -488,11 +528,30 @@ def part_table(name, w, amplitudes, kappa, variant, sdf, n_wrong, density) -> li
         marked, labels = embed(mesh, KEY, grid, a, kappa)
         dr = distortion_report(mesh, marked)
         print(name, f"w={w} a={a} kappa={kappa} M={grid.M} mrms={dr['mrms_pct']:.4f}", flush=True)
-        row = {"mesh": name, "n_vertices": mesh.n_vertices, "w_deg": w, "amplitude": a,
-               "kappa": kappa, "variant": variant, "M_grid": grid.M, "mrms_pct": dr["mrms_pct"],
-               "hausdorff_pct": dr["hausdorff_pct"], **base}  # fmt: skip
-        row.update(evaluate(mesh, marked, labels, grid, resamplings(sdf) + other_attacks(),
-                            VARIANTS, keys, variant))  # fmt: skip
+        row = {
+            "mesh": name,
+            "n_vertices": mesh.n_vertices,
+            "w_deg": w,
+            "amplitude": a,
+            "kappa": kappa,
+            "variant": variant,
+            "M_grid": grid.M,
+            "mrms_pct": dr["mrms_pct"],
+            "hausdorff_pct": dr["hausdorff_pct"],
+            **base,
+        }
+        row.update(
+            evaluate(
+                mesh,
+                marked,
+                labels,
+                grid,
+                resamplings(sdf) + other_attacks(),
+                VARIANTS,
+                keys,
+                variant,
+            )
+        )
         if density and i == 0:
             zs, counts = {v: [] for v in VARIANTS}, []
             for scale in (0.7, 1.0, 1.4, 2.0, 2.8):
@@ -508,9 +567,13 @@ def part_table(name, w, amplitudes, kappa, variant, sdf, n_wrong, density) -> li
                     {k: round(x, 2) for k, x in sc.items()},
                     flush=True,
                 )
-            row["density"] = {"scales": [0.7, 1.0, 1.4, 2.0, 2.8], "n_vertices": counts, "z": zs,
-                              "spread": {v: max(zs[v]) - min(zs[v]) for v in VARIANTS},
-                              "sd": {v: float(np.std(zs[v])) for v in VARIANTS}}  # fmt: skip
+            row["density"] = {
+                "scales": [0.7, 1.0, 1.4, 2.0, 2.8],
+                "n_vertices": counts,
+                "z": zs,
+                "spread": {v: max(zs[v]) - min(zs[v]) for v in VARIANTS},
+                "sd": {v: float(np.std(zs[v])) for v in VARIANTS},
+            }
         rows.append(row)
     return rows
 
@@ -522,9 +585,15 @@ def part_pool(name, w, amplitude, kappa, variant, sdf) -> list[dict]:
     params = mm.Params()
     rule = mm.embed(mesh, KEY, params, check=False)
     both, labels = embed(rule, KEY, grid, amplitude, kappa)
-    row = {"mesh": name, "w_deg": w, "amplitude": amplitude, "kappa": kappa, "variant": variant,
-           "mrms_rule_pct": distortion_report(mesh, rule)["mrms_pct"],
-           "mrms_both_pct": distortion_report(mesh, both)["mrms_pct"]}  # fmt: skip
+    row = {
+        "mesh": name,
+        "w_deg": w,
+        "amplitude": amplitude,
+        "kappa": kappa,
+        "variant": variant,
+        "mrms_rule_pct": distortion_report(mesh, rule)["mrms_pct"],
+        "mrms_both_pct": distortion_report(mesh, both)["mrms_pct"],
+    }
     print(name, row, flush=True)
     for attack, fn in [("unattacked", lambda m: m)] + resamplings(sdf) + other_attacks()[:1]:
         att = fn(both)
@@ -533,8 +602,12 @@ def part_pool(name, w, amplitude, kappa, variant, sdf) -> list[dict]:
         z_surf = scores(both_signs(att, grid), labels, (variant,))[variant]
         # pooled with equal weights on the two normalised sums (mesh-only weights): exact null
         z_pool = (z_rule + z_surf) / math.sqrt(2.0)
-        row[attack] = {"z_rule": z_rule, "z_surface": z_surf, "z_pooled": z_pool,
-                       "p_pooled": float(p_value_from_z(z_pool))}  # fmt: skip
+        row[attack] = {
+            "z_rule": z_rule,
+            "z_surface": z_surf,
+            "z_pooled": z_pool,
+            "p_pooled": float(p_value_from_z(z_pool)),
+        }
         print(
             "   ",
             attack,
@@ -582,19 +655,35 @@ def main(argv=None) -> None:
     elif args.part == "tune":
         rows = part_tune(args.meshes[0], args.widths, args.amplitudes, args.kappa, args.sdf)
     elif args.part == "table":
-        rows = part_table(args.meshes[0], args.widths[0], args.amplitudes, args.kappa,
-                          args.variant, args.sdf, args.wrong, args.density)  # fmt: skip
+        rows = part_table(
+            args.meshes[0],
+            args.widths[0],
+            args.amplitudes,
+            args.kappa,
+            args.variant,
+            args.sdf,
+            args.wrong,
+            args.density,
+        )
     elif args.part == "keys":
-        rows = part_keys(args.meshes[0], args.widths[0], args.amplitudes[0], args.kappa,
-                         args.variant, args.wrong)  # fmt: skip
+        rows = part_keys(
+            args.meshes[0], args.widths[0], args.amplitudes[0], args.kappa, args.variant, args.wrong
+        )
     else:
-        rows = part_pool(args.meshes[0], args.widths[0], args.amplitudes[0], args.kappa,
-                         args.variant, args.sdf)  # fmt: skip
+        rows = part_pool(
+            args.meshes[0], args.widths[0], args.amplitudes[0], args.kappa, args.variant, args.sdf
+        )
     RESULTS.mkdir(parents=True, exist_ok=True)
     tag = f"-{args.tag}" if args.tag else ""
     path = RESULTS / f"surface_carrier_study-{args.part}{tag}.json"
-    doc = {"part": args.part, "args": vars(args), "key": KEY, "z_alpha_1e-6": Z_ALPHA,
-           "seconds": round(time.perf_counter() - start, 1), "rows": rows}  # fmt: skip
+    doc = {
+        "part": args.part,
+        "args": vars(args),
+        "key": KEY,
+        "z_alpha_1e-6": Z_ALPHA,
+        "seconds": round(time.perf_counter() - start, 1),
+        "rows": rows,
+    }
     path.write_text(json.dumps(doc, indent=1, default=float) + "\n")
     print("wrote", path)
 

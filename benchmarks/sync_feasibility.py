@@ -38,8 +38,14 @@ from meshmark_jax.core.statistics import Samples, Thresholds
 from meshmark_jax.detection.crop import _orthonormal, frame_scores, polar_angles
 from meshmark_jax.metrics.report import distortion_report
 
-MESHES = next((p / "shared" / "meshes" for p in Path(__file__).resolve().parents
-               if (p / "shared" / "meshes").is_dir()), Path("shared/meshes"))  # fmt: skip
+MESHES = next(
+    (
+        p / "shared" / "meshes"
+        for p in Path(__file__).resolve().parents
+        if (p / "shared" / "meshes").is_dir()
+    ),
+    Path("shared/meshes"),
+)
 OUT = Path(__file__).resolve().parent / "results" / "sync_feasibility.json"
 WIDTHS = (0.7, 1.4, 2.8, 5.6)
 TILTS = (0.5, 1.0, 2.0, 4.0)
@@ -85,21 +91,37 @@ def run(mesh_name: str, width: float, key: int, rng, n_random: int = 2000) -> di
     axis0, center0 = original_frame(marked, suspect)
     u, w = _orthonormal(axis0)
     usable = int(mm.detect(marked, key, params, search="off").n_intervals)
-    row = {"mesh": mesh_name, "width_deg": width, "key": key, "mrms_percent": mrms,
-           "embed_s": t_embed, "usable": usable, "z_unattacked": z0,
-           "z_crop_original_frame": z_in(v1, an, axis0, center0, iv, th)}  # fmt: skip
+    row = {
+        "mesh": mesh_name,
+        "width_deg": width,
+        "key": key,
+        "mrms_percent": mrms,
+        "embed_s": t_embed,
+        "usable": usable,
+        "z_unattacked": z0,
+        "z_crop_original_frame": z_in(v1, an, axis0, center0, iv, th),
+    }
 
     def tilted(t):
         return np.cos(np.radians(t)) * axis0 + np.sin(np.radians(t)) * u
 
     row["z_tilt"] = {str(t): z_in(v1, an, tilted(t), center0, iv, th) for t in TILTS}
-    row["z_shift_along"] = {str(s): z_in(v1, an, axis0, center0 + s * axis0, iv, th)
-                            for s in SHIFTS}  # fmt: skip
-    row["z_shift_across"] = {str(s): z_in(v1, an, axis0, center0 + s * w, iv, th)
-                             for s in SHIFTS}  # fmt: skip
+    row["z_shift_along"] = {
+        str(s): z_in(v1, an, axis0, center0 + s * axis0, iv, th) for s in SHIFTS
+    }
+    row["z_shift_across"] = {str(s): z_in(v1, an, axis0, center0 + s * w, iv, th) for s in SHIFTS}
     axes, centres = random_frames(n_random, rng)
-    scores = np.asarray(frame_scores(v1, an.d, an.valid, jnp.asarray(axes, jnp.float32),
-                                     jnp.asarray(centres, jnp.float32), iv, th))  # fmt: skip
+    scores = np.asarray(
+        frame_scores(
+            v1,
+            an.d,
+            an.valid,
+            jnp.asarray(axes, jnp.float32),
+            jnp.asarray(centres, jnp.float32),
+            iv,
+            th,
+        )
+    )
     row["null_max_2000"] = float(np.max(scores))
     row["null_sd_2000"] = float(np.std(scores))
     return row

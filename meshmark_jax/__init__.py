@@ -30,25 +30,49 @@ __version__ = "0.3.0"
 
 #: public name -> the submodule defining it (imported when the name is first used)
 _LAZY = {
-    "Analysis": "core.analysis", "analyse": "core.analysis",
-    "Detection": "detection.detect", "DetectionBatch": "detection.detect",
-    "detect": "detection.detect", "detect_many": "detection.detect",
+    "Analysis": "core.analysis",
+    "analyse": "core.analysis",
+    "Detection": "detection.detect",
+    "DetectionBatch": "detection.detect",
+    "detect": "detection.detect",
+    "detect_many": "detection.detect",
     "embed": "embedding.embed",
-    "ExperimentResult": "evaluation", "run_experiment": "evaluation",
-    "Frame": "core.frame", "canonical_frame": "core.frame",
-    "Key": "core.keys", "Schedule": "core.keys", "schedule": "core.keys",
-    "Mesh": "core.mesh", "make_mesh": "core.mesh",
-    "bundled_mesh_path": "io", "load_mesh": "io", "save_mesh": "io",
+    "ExperimentResult": "evaluation",
+    "run_experiment": "evaluation",
+    "Frame": "core.frame",
+    "canonical_frame": "core.frame",
+    "Key": "core.keys",
+    "Schedule": "core.keys",
+    "schedule": "core.keys",
+    "Mesh": "core.mesh",
+    "make_mesh": "core.mesh",
+    "bundled_mesh_path": "io",
+    "load_mesh": "io",
+    "save_mesh": "io",
     "Params": "core.params",
-    "Part": "parts", "Scene": "parts", "detect_scene": "parts", "embed_scene": "parts",
+    "Part": "parts",
+    "Scene": "parts",
+    "detect_scene": "parts",
+    "embed_scene": "parts",
     "load_scene": "parts",
-    "SoftDetection": "detection.soft", "soft_ratio": "detection.soft",
-}  # fmt: skip
+    "SoftDetection": "detection.soft",
+    "soft_ratio": "detection.soft",
+}
 #: subpackages and modules reachable as attributes without an explicit import
-_SUBMODULES = frozenset({
-    "attacks", "carriers", "cli", "core", "detection", "embedding", "evaluation", "io", "metrics",
-    "parts",
-})  # fmt: skip
+_SUBMODULES = frozenset(
+    {
+        "attacks",
+        "carriers",
+        "cli",
+        "core",
+        "detection",
+        "embedding",
+        "evaluation",
+        "io",
+        "metrics",
+        "parts",
+    }
+)
 
 
 class _Package(types.ModuleType):
@@ -81,10 +105,39 @@ def __dir__() -> list[str]:
 
 
 __all__ = [
-    "Analysis", "Detection", "DetectionBatch", "ExperimentResult", "Frame", "Key", "Mesh",
-    "MarkNotTakenError", "MeshFormatError", "MeshGeometryError", "MeshmarkError",
-    "MissingExtraError", "NotAMeshError", "OutputExistsError", "Params", "Part", "Scene",
-    "Schedule", "SecretError", "analyse", "bundled_mesh_path", "canonical_frame", "detect",
-    "detect_many", "detect_scene", "embed", "embed_scene", "load_mesh", "load_scene", "make_mesh",
-    "run_experiment", "save_mesh", "schedule", "SoftDetection", "soft_ratio",
-]  # fmt: skip
+    "Analysis",
+    "Detection",
+    "DetectionBatch",
+    "ExperimentResult",
+    "Frame",
+    "Key",
+    "Mesh",
+    "MarkNotTakenError",
+    "MeshFormatError",
+    "MeshGeometryError",
+    "MeshmarkError",
+    "MissingExtraError",
+    "NotAMeshError",
+    "OutputExistsError",
+    "Params",
+    "Part",
+    "Scene",
+    "Schedule",
+    "SecretError",
+    "analyse",
+    "bundled_mesh_path",
+    "canonical_frame",
+    "detect",
+    "detect_many",
+    "detect_scene",
+    "embed",
+    "embed_scene",
+    "load_mesh",
+    "load_scene",
+    "make_mesh",
+    "run_experiment",
+    "save_mesh",
+    "schedule",
+    "SoftDetection",
+    "soft_ratio",
+]

@@ -16,13 +16,27 @@ import sys
 import warnings
 
 LAYERS = {
-    "core": ("errors", "params", "mesh", "padding", "lapack_kernels", "compile_cache", "progress",
-             "frame", "operator", "analysis", "streams", "keys", "statistics", "score"),
+    "core": (
+        "errors",
+        "params",
+        "mesh",
+        "padding",
+        "lapack_kernels",
+        "compile_cache",
+        "progress",
+        "frame",
+        "operator",
+        "analysis",
+        "streams",
+        "keys",
+        "statistics",
+        "score",
+    ),
     "detection": ("soft", "batched", "candidates", "crop", "search", "detect", "scan"),
     "embedding": ("rule", "embed", "optimize", "optimize_problem", "attack_maps"),
     "metrics": ("proximity", "heatmap"),
     "io": ("record",),
-}  # fmt: skip
+}
 #: old module name (without the package prefix) -> its home now
 OLD_PATHS = {name: f"{layer}.{name}" for layer, names in LAYERS.items() for name in names}
 
@@ -41,8 +55,11 @@ class _Alias(importlib.abc.MetaPathFinder, importlib.abc.Loader):
 
     def create_module(self, spec):
         new = f"{self.package}.{OLD_PATHS[spec.name.rpartition('.')[2]]}"
-        warnings.warn(f"{spec.name} moved to {new} in 0.3.0; the old path will be removed in "
-                      "0.4.0", DeprecationWarning, stacklevel=2)  # fmt: skip
+        warnings.warn(
+            f"{spec.name} moved to {new} in 0.3.0; the old path will be removed in 0.4.0",
+            DeprecationWarning,
+            stacklevel=2,
+        )
         module = importlib.import_module(new)
         self._spec = module.__spec__  # importlib overwrites it with the alias's spec
         return module

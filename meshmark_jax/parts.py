@@ -90,8 +90,9 @@ def load_scene(path: str | os.PathLike) -> Scene:
 
     path = Path(path)
     mesh = load_mesh(path)
-    reader = {".glb": gltf.read_objects, ".gltf": gltf.read_objects,
-              ".obj": obj.read_objects}.get(path.suffix.lower())  # fmt: skip
+    reader = {".glb": gltf.read_objects, ".gltf": gltf.read_objects, ".obj": obj.read_objects}.get(
+        path.suffix.lower()
+    )
     if reader is None:
         return Scene(mesh)
     try:
@@ -176,8 +177,16 @@ class ObjectResult(NamedTuple):
 
 def _too_small(part: Part) -> ObjectResult:
     n = int(part.vertices.size)
-    return ObjectResult(part.name, n, False, 0.0, 1.0, 0, False,
-                        f"too small to carry a mark ({n:,} vertices < {MIN_OBJECT_VERTICES})")
+    return ObjectResult(
+        part.name,
+        n,
+        False,
+        0.0,
+        1.0,
+        0,
+        False,
+        f"too small to carry a mark ({n:,} vertices < {MIN_OBJECT_VERTICES})",
+    )
 
 
 class SceneEmbedding(NamedTuple):
@@ -195,8 +204,9 @@ class SceneEmbedding(NamedTuple):
     as_one: bool = False
 
 
-def embed_scene(scene: Scene, key, params: Params | None = None, *, check: bool = True,
-                **options) -> SceneEmbedding:  # fmt: skip
+def embed_scene(
+    scene: Scene, key, params: Params | None = None, *, check: bool = True, **options
+) -> SceneEmbedding:
     """Mark each object of ``scene`` of ``MIN_OBJECT_VERTICES`` or more in its own frame.
 
     Each object is the sub-mesh of its faces (``part_mesh``), marked by ``embed`` with its
@@ -235,8 +245,7 @@ def embed_scene(scene: Scene, key, params: Params | None = None, *, check: bool 
         free = ~moved[part.vertices]
         vertices[part.vertices[free]] = marked.vertices[free]
         moved[part.vertices] = True
-        results.append(ObjectResult(part.name, int(part.vertices.size), True, 0.0, 1.0, 0,
-                                    True))  # fmt: skip
+        results.append(ObjectResult(part.name, int(part.vertices.size), True, 0.0, 1.0, 0, True))
     if not moved.any():  # small objects: the scene as one mesh may still carry it
         whole = embed(scene.mesh, key, params, check=check, **options)
         return SceneEmbedding(whole, tuple(results), as_one=True)
@@ -248,11 +257,26 @@ def embed_scene(scene: Scene, key, params: Params | None = None, *, check: bool 
 def _not_taken(part: Part, exc: Exception) -> ObjectResult:
     det = getattr(exc, "detection", None)
     if det is None:  # no usable interval: MeshGeometryError
-        return ObjectResult(part.name, int(part.vertices.size), True, 0.0, 1.0, 0, False,
-                            "left unmarked: no usable interval for this key")  # fmt: skip
-    return ObjectResult(part.name, int(part.vertices.size), True, det.z, det.p_value,
-                        det.n_intervals, False,
-                        f"left unmarked: the mark did not take (z = {det.z:.2f})")  # fmt: skip
+        return ObjectResult(
+            part.name,
+            int(part.vertices.size),
+            True,
+            0.0,
+            1.0,
+            0,
+            False,
+            "left unmarked: no usable interval for this key",
+        )
+    return ObjectResult(
+        part.name,
+        int(part.vertices.size),
+        True,
+        det.z,
+        det.p_value,
+        det.n_intervals,
+        False,
+        f"left unmarked: the mark did not take (z = {det.z:.2f})",
+    )
 
 
 class SceneDetection(NamedTuple):
@@ -275,8 +299,9 @@ class SceneDetection(NamedTuple):
         return out
 
 
-def detect_scene(scene: Scene, key, params: Params | None = None, *,
-                 search: str | bool = "robust") -> SceneDetection:  # fmt: skip
+def detect_scene(
+    scene: Scene, key, params: Params | None = None, *, search: str | bool = "robust"
+) -> SceneDetection:
     """Test a file's whole mesh and each of its objects, combined exactly (module docstring).
 
     The whole is tested with ``detect(..., search=search)``; each object of
@@ -299,12 +324,14 @@ def detect_scene(scene: Scene, key, params: Params | None = None, *,
     win = dets[best]
     z = float(z_from_p(p)) if p < 1.0 else min(win.z, 0.0)
     combined = win._replace(
-        z=z, p_value=p, watermarked=decide(p, win.n_intervals, params.alpha),
+        z=z,
+        p_value=p,
+        watermarked=decide(p, win.n_intervals, params.alpha),
         frame=whole.frame if best == 0 else f"object {tested[best - 1].name!r}",
         frames_tested=whole.frames_tested + k - 1,
         axis_turn_deg=whole.axis_turn_deg if best == 0 else 0.0,
         center_shift=whole.center_shift if best == 0 else 0.0,
-    )  # fmt: skip
+    )
     objects = []
     for part in scene.parts:
         d = alone.get(part.name)
@@ -312,13 +339,29 @@ def detect_scene(scene: Scene, key, params: Params | None = None, *,
             objects.append(_too_small(part))
             continue
         carries = decide(k * d.p_value, d.n_intervals, params.alpha)
-        objects.append(ObjectResult(part.name, int(part.vertices.size), True, d.z, d.p_value,
-                                    d.n_intervals, bool(carries)))  # fmt: skip
+        objects.append(
+            ObjectResult(
+                part.name,
+                int(part.vertices.size),
+                True,
+                d.z,
+                d.p_value,
+                d.n_intervals,
+                bool(carries),
+            )
+        )
     return SceneDetection(combined, tuple(objects))
 
 
-def check_scene(marked: Mesh, parts: tuple[Part, ...], objects, key, params: Params | None = None,
-                *, raise_if_none: bool = True):  # fmt: skip
+def check_scene(
+    marked: Mesh,
+    parts: tuple[Part, ...],
+    objects,
+    key,
+    params: Params | None = None,
+    *,
+    raise_if_none: bool = True,
+):
     """The self-check of a marked scene: ``detect_scene`` without the frame search.
 
     Args:
@@ -348,6 +391,7 @@ def check_scene(marked: Mesh, parts: tuple[Part, ...], objects, key, params: Par
     det = found.detection
     if raise_if_none and not det.watermarked:
         names = ", ".join(f"{o.name} ({o.note or f'z = {o.z:.2f}'})" for o in out) or "none"
-        raise MarkNotTakenError(f"no object of the scene carries the mark (objects: {names}; "
-                                f"file z = {det.z:.2f})", det)  # fmt: skip
+        raise MarkNotTakenError(
+            f"no object of the scene carries the mark (objects: {names}; file z = {det.z:.2f})", det
+        )
     return det, tuple(out)

@@ -44,8 +44,12 @@ def sigmas(sq_neg, n_neg, sq_pos, n_pos):
 def usable(labels, count, n_neg, n_pos, min_vertices) -> np.ndarray:
     """Labelled intervals with ``min_vertices`` vertices and two residuals of each sign."""
     labels = np.asarray(labels)
-    return (labels != 0) & (np.asarray(count) >= min_vertices) & (np.asarray(n_neg) >= 2) & (
-        np.asarray(n_pos) >= 2)  # fmt: skip
+    return (
+        (labels != 0)
+        & (np.asarray(count) >= min_vertices)
+        & (np.asarray(n_neg) >= 2)
+        & (np.asarray(n_pos) >= 2)
+    )
 
 
 def score(count, tail_r, tail_l, use, labels) -> dict:
@@ -64,8 +68,9 @@ def score(count, tail_r, tail_l, use, labels) -> dict:
     mean = np.sum((0.5 * (p_r + p_l))[use]) / m
     sd = np.sqrt(np.sum((0.5 * (p_r - p_l))[use] ** 2)) / m
     z = (mean - ratio) / sd if sd > 0 else 0.0
-    return dict(ratio=ratio, null_mean=mean, null_sd=sd, z=z, n_intervals=int(use.sum()),
-                p_r=p_r, p_l=p_l)  # fmt: skip
+    return dict(
+        ratio=ratio, null_mean=mean, null_sd=sd, z=z, n_intervals=int(use.sum()), p_r=p_r, p_l=p_l
+    )
 
 
 def statistics(theta, d, valid, intervals, b, min_vertices) -> dict:
@@ -78,8 +83,7 @@ def statistics(theta, d, valid, intervals, b, min_vertices) -> dict:
         rows.append((len(x), len(neg), len(pos), sl, sr, np.sum(x > b * sl), np.sum(x < -b * sr)))
     names = ("count", "n_neg", "n_pos", "sigma_l", "sigma_r", "tail_r", "tail_l")
     out = {k: np.array(v) for k, v in zip(names, zip(*rows, strict=True), strict=True)}
-    out["usable"] = usable(intervals.labels, out["count"], out["n_neg"], out["n_pos"],
-                           min_vertices)  # fmt: skip
+    out["usable"] = usable(intervals.labels, out["count"], out["n_neg"], out["n_pos"], min_vertices)
     return out
 
 
@@ -110,14 +114,19 @@ def soft_statistics(theta, d, valid, intervals, b, tau, min_vertices, weights=No
         rms = np.sqrt(np.sum(w * x * x) / w.sum())
         pos = _sigmoid(x / (tau * rms))
         neg = 1.0 - pos
-        sl, sr = sigmas(np.sum(w * neg * x * x), np.sum(w * neg), np.sum(w * pos * x * x),
-                        np.sum(w * pos))  # fmt: skip
+        sl, sr = sigmas(
+            np.sum(w * neg * x * x), np.sum(w * neg), np.sum(w * pos * x * x), np.sum(w * pos)
+        )
         tail_r = np.sum(w * _sigmoid((x - b * sl) / (tau * sl)))
         tail_l = np.sum(w * _sigmoid((-b * sr - x) / (tau * sr)))
         rows.append((w.sum(), tail_r, tail_l, *n_hard))
     count, tail_r, tail_l, n, n_neg, n_pos = map(np.array, zip(*rows, strict=True))
-    return dict(count=count, tail_r=tail_r, tail_l=tail_l,
-                usable=usable(intervals.labels, n, n_neg, n_pos, min_vertices))  # fmt: skip
+    return dict(
+        count=count,
+        tail_r=tail_r,
+        tail_l=tail_l,
+        usable=usable(intervals.labels, n, n_neg, n_pos, min_vertices),
+    )
 
 
 def soft_detection(theta, d, valid, intervals, b, tau, min_vertices, weights=None) -> dict:
@@ -139,8 +148,9 @@ def rule_offsets(theta, d, valid, intervals, b, min_vertices, target, reach) -> 
     st = statistics(theta, d, valid, intervals, b, min_vertices)
     delta = np.zeros(d.shape, np.float64)
     x = d.astype(np.float64)
-    for j, (s, e, lab) in enumerate(zip(intervals.starts, intervals.ends, intervals.labels,
-                                        strict=True)):  # fmt: skip
+    for j, (s, e, lab) in enumerate(
+        zip(intervals.starts, intervals.ends, intervals.labels, strict=True)
+    ):
         if not st["usable"][j]:
             continue
         inside = interval_members(theta, valid, s, e)

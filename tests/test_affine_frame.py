@@ -56,8 +56,10 @@ def procrustes_residual(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def test_volume_moments_of_the_cube_and_the_reference(spot):
-    vol, c, cov = (np.asarray(x, np.float64) for x in volume_moments(
-        cube().vertices.astype(np.float32), cube().faces.astype(np.int32)))  # fmt: skip
+    vol, c, cov = (
+        np.asarray(x, np.float64)
+        for x in volume_moments(cube().vertices.astype(np.float32), cube().faces.astype(np.int32))
+    )
     assert vol == pytest.approx(1.0, abs=1e-6)
     np.testing.assert_allclose(c, 0.5, atol=1e-6)
     np.testing.assert_allclose(cov, np.eye(3) / 12.0, atol=1e-6)

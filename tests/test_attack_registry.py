@@ -9,18 +9,30 @@ from meshmark_jax.evaluation.presets import paper_attacks
 
 
 def test_the_optimiser_offers_exactly_the_attacks_with_a_map():
-    assert set(ATTACK_KINDS) == {"quadric", "vtk", "smooth", "noise", "quantize", "loop",
-                                 "midpoint"}  # fmt: skip
+    assert set(ATTACK_KINDS) == {
+        "quadric",
+        "vtk",
+        "smooth",
+        "noise",
+        "quantize",
+        "loop",
+        "midpoint",
+    }
     assert all(A.REGISTRY[name].follows for name in ATTACK_KINDS)
     with pytest.raises(mm.MeshmarkError, match="no map of attack 'crop'"):
         check_attacks([("crop", 0.1)])
 
 
-@pytest.mark.parametrize("name,level,message", [
-    ("quadric", 1.0, "lie in \\(0, 1\\)"), ("smooth", 2.5, "positive integer"),
-    ("noise", 0.0, "positive"), ("quantize", "eight", "must be a number"),
-    ("decimate", 0.5, "unknown attack 'decimate'"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "name,level,message",
+    [
+        ("quadric", 1.0, "lie in \\(0, 1\\)"),
+        ("smooth", 2.5, "positive integer"),
+        ("noise", 0.0, "positive"),
+        ("quantize", "eight", "must be a number"),
+        ("decimate", 0.5, "unknown attack 'decimate'"),
+    ],
+)
 def test_bad_levels_and_names_are_refused_with_the_reason(name, level, message):
     with pytest.raises(mm.MeshmarkError, match=message):
         A.registry.check_level(name, level)

@@ -73,13 +73,24 @@ def test_hand_worked_interval_and_an_empty_one():
 @pytest.mark.parametrize("inclusive", [False, True])
 def test_count_below_equals_searchsorted(inclusive):
     rng = np.random.default_rng(0)
-    values = np.concatenate([
-        rng.standard_normal(3000) * 1e-3, np.zeros(50), -np.zeros(20), np.full(40, 2.5e-4),
-        rng.standard_normal(30) * 10.0, [1e-30, -1e-30, 3.0e38],
-    ]).astype(np.float32)  # fmt: skip
+    values = np.concatenate(
+        [
+            rng.standard_normal(3000) * 1e-3,
+            np.zeros(50),
+            -np.zeros(20),
+            np.full(40, 2.5e-4),
+            rng.standard_normal(30) * 10.0,
+            [1e-30, -1e-30, 3.0e38],
+        ]
+    ).astype(np.float32)
     grid = batched.grid_index(values, padded_size(values.size, batched.MIN_BUCKET))
-    queries = np.concatenate([values[::7], rng.standard_normal(500) * 1e-3, [0.0, -0.0, -1e9,
-                              1e9, np.inf, -np.inf, 2.5e-4]]).astype(np.float32)  # fmt: skip
+    queries = np.concatenate(
+        [
+            values[::7],
+            rng.standard_normal(500) * 1e-3,
+            [0.0, -0.0, -1e9, 1e9, np.inf, -np.inf, 2.5e-4],
+        ]
+    ).astype(np.float32)
     got = jax.jit(batched.count_below)(grid, jnp.asarray(queries), inclusive)
     want = np.searchsorted(np.sort(values), queries, side="right" if inclusive else "left")
     np.testing.assert_array_equal(np.asarray(got), want)

@@ -149,8 +149,11 @@ SMOKE = {
     "fuzz_loader": ("fuzz_loader.json", [], _check_fuzz),
     "one_key_attacks": ("one_key_attacks.json", ["spot.obj"], _check_one_key),
     "pareto_real": ("pareto_real.json", [], _check_pareto),
-    "optimize_real": ("optimize_real.json", ["--methods", "rule,rule@budget"],
-                      _check_optimize_real),
+    "optimize_real": (
+        "optimize_real.json",
+        ["--methods", "rule,rule@budget"],
+        _check_optimize_real,
+    ),
     "mutation_check": ("mutation.json", [], _check_mutation),
     "affine_frame_study": ("affine_frame_study.json", [], _check_affine),
     "surface_carrier_session7": ("s7.json", ["tpr"], _check_surface_session7),
@@ -171,8 +174,14 @@ SCRIPTS = sorted(p.stem for p in BENCH.glob("*.py"))
 def _command(name: str, scratch: Path) -> list[str]:
     if name in SMOKE:
         out, extra, _ = SMOKE[name]
-        return [sys.executable, f"benchmarks/{name}.py", *extra, "--smoke", "--out",
-                str(scratch / out)]  # fmt: skip
+        return [
+            sys.executable,
+            f"benchmarks/{name}.py",
+            *extra,
+            "--smoke",
+            "--out",
+            str(scratch / out),
+        ]
     return [sys.executable, f"benchmarks/{name}.py", "--help"]
 
 
@@ -180,16 +189,21 @@ def _command(name: str, scratch: Path) -> list[str]:
 def runs(tmp_path_factory) -> dict[str, tuple[subprocess.CompletedProcess, Path]]:
     """Every script's run, ``WORKERS`` at a time: name -> (finished process, scratch folder)."""
     scratch = tmp_path_factory.mktemp("bench-smoke")
-    env = dict(os.environ, PYTHONPATH=str(ROOT), MESHMARK_JAX_CACHE="off",
-               JAX_COMPILATION_CACHE_DIR=str(scratch / "jax-cache"),
-               JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0",
-               JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES="0")  # fmt: skip
+    env = dict(
+        os.environ,
+        PYTHONPATH=str(ROOT),
+        MESHMARK_JAX_CACHE="off",
+        JAX_COMPILATION_CACHE_DIR=str(scratch / "jax-cache"),
+        JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0",
+        JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES="0",
+    )
 
     def run(name: str):
         cmd = _command(name, scratch)
         try:
-            proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True,
-                                  timeout=TIMEOUT_S)  # fmt: skip
+            proc = subprocess.run(
+                cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=TIMEOUT_S
+            )
         except subprocess.TimeoutExpired as exc:
             proc = subprocess.CompletedProcess(cmd, -1, str(exc.stdout), f"timed out: {exc}")
         return name, (proc, scratch)
@@ -202,8 +216,10 @@ def runs(tmp_path_factory) -> dict[str, tuple[subprocess.CompletedProcess, Path]
 
 
 def _failure(proc: subprocess.CompletedProcess) -> str:
-    return f"exit {proc.returncode}: {' '.join(proc.args[1:])}\n{proc.stdout[-2000:]}\n" \
-           f"{proc.stderr[-3000:]}"  # fmt: skip
+    return (
+        f"exit {proc.returncode}: {' '.join(proc.args[1:])}\n{proc.stdout[-2000:]}\n"
+        f"{proc.stderr[-3000:]}"
+    )
 
 
 def test_every_script_is_covered() -> None:

@@ -22,8 +22,11 @@ def test_attack_writes_the_attacked_mesh_and_keeps_the_input(tmp_path, spot_path
 
 def test_attack_refuses_bad_requests_with_the_reason(tmp_path, spot_path, capsys):
     out = tmp_path / "a.obj"
-    for bad, says in (("warp:1", "unknown attack 'warp'"), ("quadric:2", "lie in (0, 1)"),
-                      ("quadric:x", "NAME:LEVEL")):  # fmt: skip
+    for bad, says in (
+        ("warp:1", "unknown attack 'warp'"),
+        ("quadric:2", "lie in (0, 1)"),
+        ("quadric:x", "NAME:LEVEL"),
+    ):
         assert main(["attack", str(spot_path), str(out), bad]) == 2
         assert says in capsys.readouterr().err and not out.exists()
     assert main(["attack", str(spot_path), str(spot_path), "loop"]) == 2

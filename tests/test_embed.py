@@ -38,15 +38,15 @@ def test_rule_offsets_match_the_eq5_reference(spot, target, reach):
     iv = labelled_intervals(42, params)
     delta = np.asarray(rule_offsets(an.samples, iv, Thresholds.of(params), target, reach))
     theta, d, valid = (np.asarray(a) for a in (an.theta, an.d, an.valid))
-    want = reference.rule_offsets(theta, d, valid, iv, params.b, params.min_vertices, target,
-                                  reach)  # fmt: skip
+    want = reference.rule_offsets(theta, d, valid, iv, params.b, params.min_vertices, target, reach)
     moved = want != 0
     assert moved.sum() > 100  # G1 and G2 both at work
     assert (want[moved] < 0).any() and (want[moved] > 0).any()
     np.testing.assert_array_equal(delta != 0, moved)
     # where they land: d_r + delta = +-target * b * sigma of the interval
-    np.testing.assert_allclose(d[moved] + delta[moved], d[moved] + want[moved], rtol=1e-5,
-                               atol=1e-7 * np.abs(d).max())  # fmt: skip
+    np.testing.assert_allclose(
+        d[moved] + delta[moved], d[moved] + want[moved], rtol=1e-5, atol=1e-7 * np.abs(d).max()
+    )
 
 
 def test_radial_move_keeps_unmoved_rows_exact():

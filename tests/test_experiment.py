@@ -258,8 +258,21 @@ def test_cli_experiment_without_matplotlib(spot_path, tmp_path, capsys, monkeypa
     """A plain install (no matplotlib): the table is printed, the hint given, status 0."""
     monkeypatch.setitem(sys.modules, "matplotlib", None)  # import matplotlib fails
     out = tmp_path / "study"
-    code = main(["experiment", str(spot_path), "--keys", "2", "--workers", "1",
-                 "--mrms-every", "0", "--quiet", "--out", str(out)])  # fmt: skip
+    code = main(
+        [
+            "experiment",
+            str(spot_path),
+            "--keys",
+            "2",
+            "--workers",
+            "1",
+            "--mrms-every",
+            "0",
+            "--quiet",
+            "--out",
+            str(out),
+        ]
+    )
     printed = capsys.readouterr()
     assert code == 0, printed.err
     assert "quadric 50" in printed.out and "log10 EER" in printed.out

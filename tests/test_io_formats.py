@@ -193,10 +193,13 @@ def _drops_a_face(raw: bytes, data: bytes) -> bytes:
     return b"\n".join(lines[:last] + lines[last + 1 :])
 
 
-@pytest.mark.parametrize(("breakage", "message"), [
-    (_drops_a_moved_row, "reads back up to .* away from the mesh written"),
-    (_drops_a_face, "reads back with 287 faces, not 288"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    ("breakage", "message"),
+    [
+        (_drops_a_moved_row, "reads back up to .* away from the mesh written"),
+        (_drops_a_face, "reads back with 287 faces, not 288"),
+    ],
+)
 def test_a_write_that_does_not_read_back_is_an_error_and_leaves_nothing(
     tmp_path, monkeypatch, breakage, message
 ):

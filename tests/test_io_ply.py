@@ -47,11 +47,20 @@ def scanner_ply(fmt: str, corners: int = 3) -> bytes:
     )
     if fmt == "ascii":
         rows = ["1.5 2.5", "3.5 4.5"]
-        rows += [" ".join([*(repr(float(c)) for c in verts[i]), *map(str, normals[i]),
-                           *map(str, colours[i]), repr(float(quality[i]))])
-                 for i in range(n)]  # fmt: skip
-        rows += [" ".join(map(str, [face_rgb[j, 0], corners, *faces[j], flags[j]]))
-                 for j in range(f)]  # fmt: skip
+        rows += [
+            " ".join(
+                [
+                    *(repr(float(c)) for c in verts[i]),
+                    *map(str, normals[i]),
+                    *map(str, colours[i]),
+                    repr(float(quality[i])),
+                ]
+            )
+            for i in range(n)
+        ]
+        rows += [
+            " ".join(map(str, [face_rgb[j, 0], corners, *faces[j], flags[j]])) for j in range(f)
+        ]
         return head.encode() + ("\n".join(rows) + "\n").encode()
     o = "<" if fmt == "binary_little_endian" else ">"
     cam = np.array([(1.5, 2.5), (3.5, 4.5)], [("a", o + "f4"), ("b", o + "f4")])
@@ -136,8 +145,9 @@ print(sorted(m for m in sys.modules if m.split('.')[0] == 'trimesh'
                                      ['scipy', 'special'], ['scipy', 'stats'])))
 """
     env = {**os.environ, "PYTHONPATH": str(ROOT), "JAX_PLATFORMS": "cpu"}
-    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         cwd=ROOT, env=env, timeout=300)  # fmt: skip
+    res = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, env=env, timeout=300
+    )
     assert res.returncode == 0, res.stderr
     out = res.stdout.strip().splitlines()
     assert "not detected" in out[0] and out[-1] == "[]", out

@@ -158,8 +158,9 @@ def _loop_schedule(material: bytes, params):
         if params.schedule == "v2":
             word = xof[8 * k : 8 * k + 8]
         else:
-            word = hmac.new(material, b"meshmark-jax/schedule/v1" + k.to_bytes(8, "big"),
-                            hashlib.sha256).digest()[:8]  # fmt: skip
+            word = hmac.new(
+                material, b"meshmark-jax/schedule/v1" + k.to_bytes(8, "big"), hashlib.sha256
+            ).digest()[:8]
         return (int.from_bytes(word, "big") >> 11) * 2.0**-53
 
     starts, ends, labels = [0.0], [eps * u(0)], [0]
@@ -177,9 +178,14 @@ def _loop_schedule(material: bytes, params):
     return s[keep], e[keep], lab[keep]
 
 
-EDGE_PARAMS = [mm.Params(), mm.Params.paper(), mm.Params(t_deg=179.0, eps_deg=179.0),
-               mm.Params(t_deg=0.05, eps_deg=0.01), mm.Params(t_deg=3.0, eps_deg=100.0),
-               mm.Params(t_deg=90.0, eps_deg=0.001)]  # fmt: skip
+EDGE_PARAMS = [
+    mm.Params(),
+    mm.Params.paper(),
+    mm.Params(t_deg=179.0, eps_deg=179.0),
+    mm.Params(t_deg=0.05, eps_deg=0.01),
+    mm.Params(t_deg=3.0, eps_deg=100.0),
+    mm.Params(t_deg=90.0, eps_deg=0.001),
+]
 
 
 @pytest.mark.parametrize("version", ["v1", "v2"])
@@ -231,8 +237,9 @@ def test_schedules_of_live_keys_are_built_once_and_dropped_with_them(monkeypatch
     first = stack_intervals(keys)
     built = []
     real = keys_module._build_intervals
-    monkeypatch.setattr(keys_module, "_build_intervals",
-                        lambda ks, *rest: built.append(len(ks)) or real(ks, *rest))  # fmt: skip
+    monkeypatch.setattr(
+        keys_module, "_build_intervals", lambda ks, *rest: built.append(len(ks)) or real(ks, *rest)
+    )
     again = stack_intervals(keys + [mm.Key(bytes(31) + b"\x63")])
     assert built == [1]  # only the new key is built
     for a, b in zip(first, again, strict=True):

@@ -12,17 +12,39 @@ import pytest
 PACKAGE = Path(__file__).resolve().parents[1] / "meshmark_jax"
 #: The detection path: everything ``detect`` needs. None of it may reach the studies, the
 #: optimiser, the attacks, the distortion metrics or the command line.
-DETECTION_PATH = ("core.analysis", "core.frame", "core.operator", "core.keys", "core.streams",
-                  "core.padding", "core.statistics", "core.score", "detection.soft",
-                  "detection.batched", "detection.search", "detection.detect")  # fmt: skip
+DETECTION_PATH = (
+    "core.analysis",
+    "core.frame",
+    "core.operator",
+    "core.keys",
+    "core.streams",
+    "core.padding",
+    "core.statistics",
+    "core.score",
+    "detection.soft",
+    "detection.batched",
+    "detection.search",
+    "detection.detect",
+)
 FORBIDDEN = ("evaluation", "embedding", "attacks", "metrics", "cli", "detection.scan")
 #: The layers, lowest first: a module imports only modules of its own subpackage or of a lower
 #: layer (the package root, the lazy facade, and ``_compat`` stand outside).
-LAYERS = (("core",), ("io", "attacks"), ("metrics",), ("detection",), ("embedding",),
-          ("parts", "carriers"), ("evaluation",), ("cli",))  # fmt: skip
-#: Longest package file and function (lines, docstrings included).
-MAX_FILE_LINES = 400
-MAX_FUNCTION_LINES = 60
+LAYERS = (
+    ("core",),
+    ("io", "attacks"),
+    ("metrics",),
+    ("detection",),
+    ("embedding",),
+    ("parts", "carriers"),
+    ("evaluation",),
+    ("cli",),
+)
+#: Longest package file and function (lines, docstrings included). A guard against a module
+#: that holds two ideas, not a design rule: 400 and 60 until 0.2.0, raised when ``ruff
+#: format`` took over the layout (one argument a line in long calls and signatures) rather
+#: than keeping 200 ``fmt: skip`` markers or shortening any docstring.
+MAX_FILE_LINES = 450
+MAX_FUNCTION_LINES = 80
 
 
 def module_name(path: Path, root: Path = PACKAGE) -> str:
@@ -51,8 +73,9 @@ def import_graph(root: Path = PACKAGE) -> dict[str, set[str]]:
                 else:
                     stem = node.module or ""
                 # ``from pkg import sub`` imports the submodule ``pkg.sub`` when there is one
-                targets = [f"{stem}.{a.name}" if f"{stem}.{a.name}" in files else stem
-                           for a in node.names]  # fmt: skip
+                targets = [
+                    f"{stem}.{a.name}" if f"{stem}.{a.name}" in files else stem for a in node.names
+                ]
             else:
                 continue
             for target in targets:
@@ -66,8 +89,10 @@ def import_graph(root: Path = PACKAGE) -> dict[str, set[str]]:
 
 def long_files(root: Path = PACKAGE, limit: int = MAX_FILE_LINES) -> dict[str, int]:
     """Package files over ``limit`` lines: relative path -> line count."""
-    counts = {str(p.relative_to(root)): len(p.read_text().splitlines())
-              for p in sorted(root.rglob("*.py"))}  # fmt: skip
+    counts = {
+        str(p.relative_to(root)): len(p.read_text().splitlines())
+        for p in sorted(root.rglob("*.py"))
+    }
     return {name: n for name, n in counts.items() if n > limit}
 
 
@@ -154,9 +179,11 @@ def test_imports_go_down_the_layers():
 
 
 def test_layer_check_can_fail():
-    graph = {"meshmark_jax.core.score": {"meshmark_jax.detection.detect"},
-             "meshmark_jax.io.read": {"meshmark_jax.attacks.cut"},
-             "meshmark_jax.cli.main": {"meshmark_jax.core.score"}}  # fmt: skip
+    graph = {
+        "meshmark_jax.core.score": {"meshmark_jax.detection.detect"},
+        "meshmark_jax.io.read": {"meshmark_jax.attacks.cut"},
+        "meshmark_jax.cli.main": {"meshmark_jax.core.score"},
+    }
     assert layer_violations(graph) == [
         "meshmark_jax.core.score -> meshmark_jax.detection.detect",
         "meshmark_jax.io.read -> meshmark_jax.attacks.cut",
@@ -171,8 +198,9 @@ def test_no_import_circles():
 def test_detection_path_imports_no_studies_optimiser_or_cli(name):
     graph = import_graph()
     below = reachable(graph, f"meshmark_jax.{name}")
-    bad = sorted(m for m in below
-                 if any(f"{m}.".startswith(f"meshmark_jax.{f}.") for f in FORBIDDEN))  # fmt: skip
+    bad = sorted(
+        m for m in below if any(f"{m}.".startswith(f"meshmark_jax.{f}.") for f in FORBIDDEN)
+    )
     assert not bad, f"{name} reaches {bad}"
 
 
@@ -186,18 +214,16 @@ def test_checker_finds_a_circle_and_a_forbidden_import(tmp_path):
     (pkg / "evaluation" / "__init__.py").write_text("")
     (pkg / "evaluation" / "roc.py").write_text("import numpy\n")
     graph = import_graph(pkg)
-    assert graph["meshmark_jax.detect"] == {"meshmark_jax.score",
-                                            "meshmark_jax.evaluation.roc"}  # fmt: skip
-    assert find_cycle(graph) == ["meshmark_jax.detect", "meshmark_jax.score",
-                                 "meshmark_jax.detect"]  # fmt: skip
+    assert graph["meshmark_jax.detect"] == {"meshmark_jax.score", "meshmark_jax.evaluation.roc"}
+    assert find_cycle(graph) == ["meshmark_jax.detect", "meshmark_jax.score", "meshmark_jax.detect"]
     assert "meshmark_jax.evaluation.roc" in reachable(graph, "meshmark_jax.detect")
 
 
-def test_no_package_file_over_400_lines():
+def test_no_package_file_over_the_line_limit():
     assert long_files() == {}
 
 
-def test_no_function_over_60_lines():
+def test_no_function_over_the_line_limit():
     assert long_functions() == {}
 
 
@@ -207,6 +233,6 @@ def test_size_checks_can_fail(tmp_path):
     pkg.mkdir()
     (pkg / "short.py").write_text("def f():\n    return 1\n")
     body = "".join(f"    x{i} = {i}\n" for i in range(MAX_FUNCTION_LINES))
-    (pkg / "long.py").write_text("def g():\n" + body + "\n" * (MAX_FILE_LINES - 60))
+    (pkg / "long.py").write_text("def g():\n" + body + "\n" * (MAX_FILE_LINES - MAX_FUNCTION_LINES))
     assert long_files(pkg) == {"long.py": MAX_FILE_LINES + 1}
     assert long_functions(pkg) == {"long.py:g": MAX_FUNCTION_LINES + 1}

@@ -59,8 +59,10 @@ def test_mrms_is_the_larger_one_sided_rms():
     # of b (by area and by vertices) lies 0.5 from a, so b -> a is near 0.5 sqrt(1/2).
     a = _grid_plane()
     n = a.n_vertices
-    b = Mesh(np.concatenate([a.vertices, a.vertices + [0.0, 0.0, 0.5]]),
-             np.concatenate([a.faces, a.faces + n]))  # fmt: skip
+    b = Mesh(
+        np.concatenate([a.vertices, a.vertices + [0.0, 0.0, 0.5]]),
+        np.concatenate([a.faces, a.faces + n]),
+    )
     ab = rms_one_sided(a, b, n_samples=4000)
     ba = rms_one_sided(b, a, n_samples=4000)
     assert ab < 1e-12 and ba == pytest.approx(0.5 * math.sqrt(0.5), rel=0.05)
@@ -220,10 +222,14 @@ def test_first_order_report_against_the_exact_one(spot):
 def _brute_distance(points: np.ndarray, mesh: Mesh) -> np.ndarray:
     """Distances to the closest of all of ``mesh``'s triangles, tried one by one in blocks."""
     corners = mesh.vertices[mesh.faces][None]
-    return np.concatenate([
-        point_triangle_distance(block[:, None], corners[:, :, 0], corners[:, :, 1],
-                                corners[:, :, 2]).min(axis=1)
-        for block in np.array_split(points, max(1, points.shape[0] // 256))])  # fmt: skip
+    return np.concatenate(
+        [
+            point_triangle_distance(
+                block[:, None], corners[:, :, 0], corners[:, :, 1], corners[:, :, 2]
+            ).min(axis=1)
+            for block in np.array_split(points, max(1, points.shape[0] // 256))
+        ]
+    )
 
 
 def test_two_scale_scene_report_matches_a_brute_force_metro():

@@ -206,10 +206,16 @@ def test_ball_neighbourhood_in_jit_matches_references(spot):
     host = build_neighbourhood(spot, "ball", 0.02)
     faces = jnp.asarray(spot.faces, jnp.int32)
     snd, rcv = np.asarray(host.senders), np.asarray(host.receivers)
-    ring = ring_mask(np.stack([np.minimum(snd, rcv), np.maximum(snd, rcv)], 1).astype(np.int64),
-                     spot.faces, spot.n_vertices).astype(np.float32)  # fmt: skip
-    apply = jax.jit(lambda v: ball_neighbourhood(v, faces, host.senders, host.receivers,
-                                                 host.valid, 0.02, jnp.asarray(ring)))  # fmt: skip
+    ring = ring_mask(
+        np.stack([np.minimum(snd, rcv), np.maximum(snd, rcv)], 1).astype(np.int64),
+        spot.faces,
+        spot.n_vertices,
+    ).astype(np.float32)
+    apply = jax.jit(
+        lambda v: ball_neighbourhood(
+            v, faces, host.senders, host.receivers, host.valid, 0.02, jnp.asarray(ring)
+        )
+    )
     got = apply(jnp.asarray(spot.vertices, jnp.float32))
     # float32 vs float64: near the rim the kernel is a difference of two close numbers
     np.testing.assert_allclose(

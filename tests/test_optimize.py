@@ -33,8 +33,9 @@ from meshmark_jax.metrics.distortion import mrms, point_to_mesh_distance
 
 KEY = 77
 # spot has 2.9k vertices: a coarser mesh needs a larger budget for the same z.
-FAST = OptimizeConfig(max_mrms=0.05, steps=20, refresh_every=10,
-                      attacks=(("quadric", 0.5), ("vtk", 0.5)))  # fmt: skip
+FAST = OptimizeConfig(
+    max_mrms=0.05, steps=20, refresh_every=10, attacks=(("quadric", 0.5), ("vtk", 0.5))
+)
 
 
 @pytest.fixture(scope="module")
@@ -74,8 +75,9 @@ def test_keeps_the_best_checked_iterate(optimised):
 def test_meets_and_uses_the_budget(spot):
     for budget in (0.05, 0.02):
         events = []
-        result = optimize(spot, KEY, config=FAST.replace(max_mrms=budget, steps=10),
-                          progress=events.append)  # fmt: skip
+        result = optimize(
+            spot, KEY, config=FAST.replace(max_mrms=budget, steps=10), progress=events.append
+        )
         proxy = [e.mrms_proxy for e in events]
         assert max(proxy) <= budget * 1.0001 and proxy[-1] >= 0.99 * budget  # every iterate
         real = mrms(spot, result.mesh)
@@ -127,8 +129,9 @@ def _map_and_real(spot, name, level, delta):
         problem.umbrella,
         jax.random.PRNGKey(0),
     )
-    _, norm = normalise(attacks.smooth(spot, 30, 0.03).vertices if name == "smooth"
-                        else spot.vertices)  # fmt: skip
+    _, norm = normalise(
+        attacks.smooth(spot, 30, 0.03).vertices if name == "smooth" else spot.vertices
+    )
     return problem, an, ref, np.asarray(r_map)[: spot.n_vertices], norm
 
 
@@ -142,8 +145,9 @@ def test_smoothing_map_is_the_real_smoothing(spot):
     real = (attacks.smooth(moved, 30, 0.03).vertices - norm.offset) / norm.scale
     r_real = np.linalg.norm(real - np.asarray(ref.amap.center, np.float64), axis=1)
     np.testing.assert_allclose(r_map, r_real, atol=3e-6)
-    unmoved = np.linalg.norm(np.asarray(ref.amap.base)[: spot.n_vertices]
-                             - np.asarray(ref.amap.center), axis=1)  # fmt: skip
+    unmoved = np.linalg.norm(
+        np.asarray(ref.amap.base)[: spot.n_vertices] - np.asarray(ref.amap.center), axis=1
+    )
     assert np.abs(r_real - unmoved).max() > 1e-4  # the offsets did reach the attacked mesh
 
 
@@ -151,8 +155,9 @@ def test_map_reproduces_the_real_attack_at_the_refresh(spot):
     params = mm.Params()
     for name, level in (("quadric", 0.5), ("vtk", 0.5), ("quantize", 8)):
         problem, an, ref, _, _ = _map_and_real(spot, name, level, np.zeros(spot.n_vertices))
-        real = attacks.simplify(spot, level, name) if name != "quantize" else \
-            attacks.quantize(spot, 8)  # fmt: skip
+        real = (
+            attacks.simplify(spot, level, name) if name != "quantize" else attacks.quantize(spot, 8)
+        )
         assert ref.n_vertices == real.n_vertices
         assert ref.hard_z == pytest.approx(mm.detect(real, KEY, params).z, abs=1e-3)
 
@@ -163,10 +168,21 @@ def test_noise_map_draws_the_attacks_law_afresh(spot):
     problem, an, ref, _, _ = _map_and_real(spot, "noise", 0.3, np.zeros(spot.n_vertices))
     n = spot.n_vertices
     clean = np.asarray(ref.amap.base)[:n]
-    draws = [np.asarray(attacked_positions("noise", 0.3, ref.amap, jnp.zeros(n),
-                                           problem.directions, problem.umbrella,
-                                           jax.random.PRNGKey(s)))[:n] - clean
-             for s in (1, 2)]  # fmt: skip
+    draws = [
+        np.asarray(
+            attacked_positions(
+                "noise",
+                0.3,
+                ref.amap,
+                jnp.zeros(n),
+                problem.directions,
+                problem.umbrella,
+                jax.random.PRNGKey(s),
+            )
+        )[:n]
+        - clean
+        for s in (1, 2)
+    ]
     _, norm = normalise(spot.vertices)
     real = (attacks.noise(spot, 0.3, seed=4).vertices - spot.vertices) / norm.scale
     amp = np.abs(real).max()
@@ -184,8 +200,9 @@ def test_quantisation_is_straight_through(spot):
     w = jnp.asarray(np.random.default_rng(1).standard_normal(n), jnp.float32)
 
     def total(delta, name):
-        p = attacked_positions(name, 8, ref.amap, delta, problem.directions, problem.umbrella,
-                               jax.random.PRNGKey(0))  # fmt: skip
+        p = attacked_positions(
+            name, 8, ref.amap, delta, problem.directions, problem.umbrella, jax.random.PRNGKey(0)
+        )
         return jnp.sum(p[:n] @ jnp.ones(3) * w)
 
     g_q = jax.grad(total)(jnp.zeros(n), "quantize")
@@ -239,8 +256,7 @@ def test_default_optimizer_moves(optimised):
 
 def test_progress_callback_and_silence(spot, capsys):
     events = []
-    optimize(spot, KEY, config=FAST.replace(steps=10, verify_mrms=False),
-             progress=events.append)  # fmt: skip
+    optimize(spot, KEY, config=FAST.replace(steps=10, verify_mrms=False), progress=events.append)
     assert all(isinstance(e, Progress) for e in events)
     assert [e.step for e in events] == [0, 10]
     assert events[0].names == ("none", "quadric 0.5", "vtk 0.5")
@@ -283,8 +299,12 @@ def test_cli_method_optimized(tmp_path, spot_path, capsys):
     assert "--max-mrms" in capsys.readouterr().err and not out.exists()
     assert main(base + ["--max-mrms", "0.05"]) == 2  # the rule has no budget to meet
     assert "--method optimized only" in capsys.readouterr().err and not out.exists()
-    for bad, says in (("quadric", "NAME:LEVEL"), ("warp:1", "unknown attack"),
-                      ("quadric:1.5", "must lie in (0, 1)"), (",", "at least one")):  # fmt: skip
+    for bad, says in (
+        ("quadric", "NAME:LEVEL"),
+        ("warp:1", "unknown attack"),
+        ("quadric:1.5", "must lie in (0, 1)"),
+        (",", "at least one"),
+    ):
         assert main(base + ["--method", "optimized", "--attacks", bad]) == 2
         assert says in capsys.readouterr().err and not out.exists()
     assert main(base + ["--method", "optimized", "--steps", "0"]) == 2
@@ -315,8 +335,11 @@ def test_cli_reports_the_kept_iterate_and_warns_on_weak_attacks(capsys):
         return OptimizeCheck(0, 10, names, (0.0,) * 3, (0.0,) * 3, hard, hard, 0.01, 0.1, best)
 
     kept = _KeptCheck(draw=False)
-    for hard, best in (((9.0, 4.0, 3.0), True), ((10.0, 7.0, 2.5), True),
-                       ((11.0, 1.0, 1.0), False)):  # fmt: skip
+    for hard, best in (
+        ((9.0, 4.0, 3.0), True),
+        ((10.0, 7.0, 2.5), True),
+        ((11.0, 1.0, 1.0), False),
+    ):
         kept(event(hard, best))
     assert kept.attacked() == {"quadric 0.5": 7.0, "vtk 0.5": 2.5}  # the last best, not the last
     _print_attacked(kept.attacked(), mm.Params())

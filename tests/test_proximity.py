@@ -175,8 +175,9 @@ def two_scale_scene(big=3, small=2, scale=100.0, tiny=0.5, offset=300.0) -> Mesh
     b = trimesh.creation.icosphere(subdivisions=small, radius=tiny)
     b.apply_translation((offset, 0.0, 0.0))
     n = len(a.vertices)
-    return make_mesh(np.concatenate([a.vertices, b.vertices]),
-                     np.concatenate([a.faces, b.faces + n]))  # fmt: skip
+    return make_mesh(
+        np.concatenate([a.vertices, b.vertices]), np.concatenate([a.faces, b.faces + n])
+    )
 
 
 def test_two_scale_scene_matches_brute_force():
@@ -209,8 +210,9 @@ def test_surface_index_is_reused_and_scale_invariant(spot):
     first = surface_distance(index, points)
     np.testing.assert_array_equal(surface_distance(index, points), first)
     for factor in (1e-6, 1e6):
-        scaled = surface_distance(build_surface_index(Mesh(spot.vertices * factor, spot.faces)),
-                                  points * factor)  # fmt: skip
+        scaled = surface_distance(
+            build_surface_index(Mesh(spot.vertices * factor, spot.faces)), points * factor
+        )
         np.testing.assert_allclose(scaled / factor, first, rtol=1e-9, atol=1e-15)
     assert surface_distance(index, np.empty((0, 3))).shape == (0,)
 

@@ -86,8 +86,9 @@ def test_a_model_of_two_components_is_found_as_a_group(spot, gap):
     width = np.ptp(other.vertices[:, 0])
     # the larger model's box ``gap`` x spot's diagonal beside the model's box (0.02: the
     # near groups join the two models, the overlapping ones keep spot and its ball)
-    other = other._replace(vertices=other.vertices + [hi[0] + gap * diag + width / 2,
-                                                      0.5 * (lo[1] + hi[1]), 0.0])  # fmt: skip
+    other = other._replace(
+        vertices=other.vertices + [hi[0] + gap * diag + width / 2, 0.5 * (lo[1] + hi[1]), 0.0]
+    )
     scene = merged(other, model)
     found = mm.detect(scene, KEY)
     assert found.watermarked
@@ -116,8 +117,10 @@ def test_small_parts_are_left_out_and_the_parts_are_capped(spot):
     assert small[0].n_vertices < MIN_PART_VERTICES
     names = [c.name for c in robust_candidates(*_inputs(merged(spot, *small)))]
     assert names[0] == "plain" and not any(n.startswith("component") for n in names)
-    many = [ellipsoid(diag, centre + [2.0 * diag * (k + 1), 0, 0], 4)
-            for k in range(MAX_PART_CANDIDATES + 6)]  # fmt: skip
+    many = [
+        ellipsoid(diag, centre + [2.0 * diag * (k + 1), 0, 0], 4)
+        for k in range(MAX_PART_CANDIDATES + 6)
+    ]
     names = [c.name for c in robust_candidates(*_inputs(merged(spot, *many)))]
     parts = [n for n in names if n.startswith(("component", "group"))]
     assert len(parts) == MAX_PART_CANDIDATES

@@ -40,11 +40,13 @@ def scene_glb(path) -> dict[str, np.ndarray]:
     """Write the three-object GLB; returns each node's world transform."""
     spot = mm.load_mesh(mm.bundled_mesh_path())
     nodes = {
-        "spot": (trimesh.Trimesh(spot.vertices, spot.faces, process=False),
-                 TF.rotation_matrix(0.5, [0, 1, 0]) @ TF.scale_matrix(1.3)),
+        "spot": (
+            trimesh.Trimesh(spot.vertices, spot.faces, process=False),
+            TF.rotation_matrix(0.5, [0, 1, 0]) @ TF.scale_matrix(1.3),
+        ),
         "ell": (bumpy(4, 0, (1.0, 0.6, 0.4)), TF.translation_matrix([2.5, 0.2, -0.3])),
         "tiny": (bumpy(1, 1, (0.2, 0.15, 0.1)), TF.translation_matrix([-1.5, 1.0, 0.0])),
-    }  # fmt: skip
+    }
     scene = trimesh.Scene()
     for name, (geometry, transform) in nodes.items():
         scene.add_geometry(geometry, node_name=name, geom_name=name, transform=transform)
@@ -101,10 +103,13 @@ def obj_text(kind: str, names: list[str]) -> str:
     for k, name in enumerate(names):
         base = 4 * k
         rows.append(f"{kind} {name}")
-        rows += [f"v {x + 3 * k} {y} {z}" for x, y, z in
-                 [(0, 0, 0), (1, 0, 0), (0, 1, 0), (0, 0, 1)]]  # fmt: skip
-        rows += [f"f {base + a} {base + b} {base + c}" for a, b, c in
-                 [(1, 2, 3), (1, 2, 4), (1, 3, 4), (2, 3, 4)]]  # fmt: skip
+        rows += [
+            f"v {x + 3 * k} {y} {z}" for x, y, z in [(0, 0, 0), (1, 0, 0), (0, 1, 0), (0, 0, 1)]
+        ]
+        rows += [
+            f"f {base + a} {base + b} {base + c}"
+            for a, b, c in [(1, 2, 3), (1, 2, 4), (1, 3, 4), (2, 3, 4)]
+        ]
     return "\n".join(rows) + "\n"
 
 
@@ -193,8 +198,17 @@ def test_an_unmarked_scene_is_not_detected(marked_scene):
 
 def test_whole_scene_flag_marks_one_mesh_in_one_frame(marked_scene, tmp_path):
     out = tmp_path / "whole.glb"
-    rc, report = run_cli(["embed", str(marked_scene["src"]), str(out), "--key-file",
-                          str(marked_scene["key"]), "--whole-scene", "--json"])  # fmt: skip
+    rc, report = run_cli(
+        [
+            "embed",
+            str(marked_scene["src"]),
+            str(out),
+            "--key-file",
+            str(marked_scene["key"]),
+            "--whole-scene",
+            "--json",
+        ]
+    )
     assert rc == 0
     result = json.loads(report)
     assert "objects" not in result and result["watermarked"]

@@ -173,8 +173,9 @@ def test_crop_search_recovers_a_displaced_centre_and_tests_on_the_other_half(spo
     found = crop_search(cands.vertices, cands.faces, moved, iv, mm.Params())
     assert np.linalg.norm(found.center - np.asarray(an.frame.center)) < 0.003
     assert float(found.test.z) > 4.0 and found.z_choose > 4.0
-    wrong = crop_search(cands.vertices, cands.faces, moved,
-                        labelled_intervals(mm.Key.from_secret(99)), mm.Params())  # fmt: skip
+    wrong = crop_search(
+        cands.vertices, cands.faces, moved, labelled_intervals(mm.Key.from_secret(99)), mm.Params()
+    )
     assert float(wrong.test.z) < 3.0  # the test half stays null for a wrong key
 
 

@@ -56,9 +56,15 @@ def test_matches_numpy_reference(spot):
     iv = labelled_intervals(mm.Key.from_secret(11), params)
     for tau in (0.5, 0.05):
         got = soft_ratio_jit(an.samples, iv, Thresholds.of(params), tau)
-        ref = reference.soft_detection(np.asarray(an.theta), np.asarray(an.d),
-                                       np.asarray(an.valid), iv, params.b, tau,
-                                       params.min_vertices)  # fmt: skip
+        ref = reference.soft_detection(
+            np.asarray(an.theta),
+            np.asarray(an.d),
+            np.asarray(an.valid),
+            iv,
+            params.b,
+            tau,
+            params.min_vertices,
+        )
         assert int(got.n_intervals) == ref["n_intervals"]
         np.testing.assert_allclose(float(got.ratio), ref["ratio"], rtol=2e-4, atol=2e-6)
         np.testing.assert_allclose(float(got.null_mean), ref["null_mean"], rtol=2e-4)

@@ -10,15 +10,25 @@ import meshmark_jax as mm
 from meshmark_jax.core import compile_cache
 
 ROOT = Path(__file__).resolve().parents[1]
-EVALUATION = ("scipy.stats", "matplotlib", "vtk", "dask", "meshmark_jax.evaluation",
-              "meshmark_jax.attacks", "meshmark_jax.metrics", "meshmark_jax.metrics.proximity",
-              "meshmark_jax.detection.scan", "meshmark_jax.embedding.optimize")  # fmt: skip
+EVALUATION = (
+    "scipy.stats",
+    "matplotlib",
+    "vtk",
+    "dask",
+    "meshmark_jax.evaluation",
+    "meshmark_jax.attacks",
+    "meshmark_jax.metrics",
+    "meshmark_jax.metrics.proximity",
+    "meshmark_jax.detection.scan",
+    "meshmark_jax.embedding.optimize",
+)
 
 
 def _python(code: str, env: dict | None = None) -> str:
     env = {**os.environ, "PYTHONPATH": str(ROOT), "JAX_PLATFORMS": "cpu", **(env or {})}
-    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         cwd=ROOT, env=env, timeout=300)  # fmt: skip
+    res = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, env=env, timeout=300
+    )
     assert res.returncode == 0, res.stderr
     return res.stdout.strip().splitlines()[-1]
 
@@ -96,9 +106,14 @@ for argv in (['--version'], ['--help'], ['detect', '--help']):
 print('jax' in sys.modules, 'numpy' in sys.modules)
 """
     assert _python(code) == "False False"
-    out = subprocess.run([sys.executable, "-m", "meshmark_jax.cli", "--version"], cwd=ROOT,
-                         capture_output=True, text=True, env={**os.environ,
-                         "PYTHONPATH": str(ROOT)}, timeout=120)  # fmt: skip
+    out = subprocess.run(
+        [sys.executable, "-m", "meshmark_jax.cli", "--version"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+        timeout=120,
+    )
     assert out.stdout.strip() == f"meshmark {mm.__version__}"
 
 

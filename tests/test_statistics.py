@@ -35,8 +35,11 @@ def test_statistics_and_ratio_match_reference(spot, key):
 
 def test_hand_worked_interval():
     # one interval [0, 1) holding six vertices; the rest of [0, pi] empty
-    iv = LabelledIntervals(np.array([0.0, 4.0], np.float32), np.array([1.0, 4.0], np.float32),
-                           np.array([1, 0], np.int32))  # fmt: skip
+    iv = LabelledIntervals(
+        np.array([0.0, 4.0], np.float32),
+        np.array([1.0, 4.0], np.float32),
+        np.array([1, 0], np.int32),
+    )
     theta = np.array([0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 2.0], np.float32)
     d = np.array([-2.0, -1.0, 0.5, 1.0, 3.0, -3.0, 9.0], np.float32)
     valid = np.ones(7, bool)

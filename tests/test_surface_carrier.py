@@ -40,9 +40,12 @@ def bumpy_sphere(level: int = 5) -> mm.Mesh:
     are well separated and each has a clear third moment (10,242 vertices at level 5)."""
     ico = trimesh.creation.icosphere(level)
     p = np.asarray(ico.vertices)
-    r = (1.0 + 0.25 * np.exp(-6 * np.sum((p - [1, 0, 0]) ** 2, 1))
-         + 0.12 * np.exp(-8 * np.sum((p - [0, 1, 0]) ** 2, 1))
-         + 0.10 * np.exp(-10 * np.sum((p - [0, 0, 1]) ** 2, 1)))  # fmt: skip
+    r = (
+        1.0
+        + 0.25 * np.exp(-6 * np.sum((p - [1, 0, 0]) ** 2, 1))
+        + 0.12 * np.exp(-8 * np.sum((p - [0, 1, 0]) ** 2, 1))
+        + 0.10 * np.exp(-10 * np.sum((p - [0, 0, 1]) ** 2, 1))
+    )
     return mm.make_mesh(p * r[:, None] * [1.3, 1.0, 0.8], ico.faces)
 
 
@@ -69,11 +72,22 @@ def marked_spot_z(marked_spot) -> float:
 # Settings, cells, bump, labels
 
 
-@pytest.mark.parametrize("change", [
-    {"cell_deg": 0.5}, {"cell_deg": 45.0}, {"amplitude": 0.0}, {"amplitude": 0.1},
-    {"samples": 10}, {"samples": 2.5e5}, {"seed": -1}, {"seed": True}, {"min_samples": 7},
-    {"min_cover": 0.0}, {"sigma_floor": 1.0},
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "change",
+    [
+        {"cell_deg": 0.5},
+        {"cell_deg": 45.0},
+        {"amplitude": 0.0},
+        {"amplitude": 0.1},
+        {"samples": 10},
+        {"samples": 2.5e5},
+        {"seed": -1},
+        {"seed": True},
+        {"min_samples": 7},
+        {"min_cover": 0.0},
+        {"sigma_floor": 1.0},
+    ],
+)
 def test_settings_are_validated(change):
     with pytest.raises(MeshmarkError, match=f"SurfaceCells.{next(iter(change))}"):
         SurfaceCells(**change)
@@ -159,14 +173,17 @@ def test_cell_regression_matches_a_least_squares_reference():
     w = area / len(r) * np.abs(np.sum(nrm * d, axis=1)) / r**2
     for j in np.flatnonzero(stats.used)[::40]:
         s = cell == j
-        cols = np.stack([np.ones(s.sum()), u[s], v[s], u[s] ** 2, u[s] * v[s], v[s] ** 2,
-                         bump(u[s], v[s])], axis=1)  # fmt: skip
+        cols = np.stack(
+            [np.ones(s.sum()), u[s], v[s], u[s] ** 2, u[s] * v[s], v[s] ** 2, bump(u[s], v[s])],
+            axis=1,
+        )
         sw = np.sqrt(w[s])
         beta = np.linalg.lstsq(cols * sw[:, None], r[s] * sw, rcond=None)[0]
         resid = r[s] - cols @ beta
         assert stats.coefficient[j] == pytest.approx(beta[-1], rel=1e-6, abs=1e-12)
-        assert stats.spread[j] == pytest.approx(np.sqrt(np.sum(w[s] * resid**2) / w[s].sum()),
-                                                rel=1e-6)  # fmt: skip
+        assert stats.spread[j] == pytest.approx(
+            np.sqrt(np.sum(w[s] * resid**2) / w[s].sum()), rel=1e-6
+        )
         assert stats.count[j] == s.sum()
 
 
@@ -174,8 +191,9 @@ def test_cell_regression_matches_a_least_squares_reference():
 # Detection
 
 
-def test_marked_spot_is_detected_and_unmarked_or_wrong_keys_are_not(spot, marked_spot,
-                                                                    marked_spot_z):  # fmt: skip
+def test_marked_spot_is_detected_and_unmarked_or_wrong_keys_are_not(
+    spot, marked_spot, marked_spot_z
+):
     found = detect_surface(marked_spot, KEY)
     assert found.watermarked and found.z > 10.0 and found.z == marked_spot_z
     assert found.frames_tested == 2 and found.n_cells >= 390 and found.alpha == 1e-6
@@ -252,8 +270,11 @@ def straddling_points(mesh: mm.Mesh, gap: float = 1e-7) -> tuple[np.ndarray, np.
     rows = np.array(rows)
 
     def point(theta, phi):
-        d = (np.cos(theta)[:, None] * fr.axes[0] + (np.sin(theta) * np.cos(phi))[:, None]
-             * fr.axes[1] + (np.sin(theta) * np.sin(phi))[:, None] * fr.axes[2])  # fmt: skip
+        d = (
+            np.cos(theta)[:, None] * fr.axes[0]
+            + (np.sin(theta) * np.cos(phi))[:, None] * fr.axes[1]
+            + (np.sin(theta) * np.sin(phi))[:, None] * fr.axes[2]
+        )
         return fr.centre + 0.5 * d
 
     a = point(rows[:, 0] - rows[:, 2], rows[:, 1] - rows[:, 3])
@@ -292,7 +313,8 @@ def test_embedding_leaves_its_input_untouched_and_moves_radially():
     move = marked.vertices - mesh.vertices
     radial = mesh.vertices - surface_frame(mesh).centre
     cos = np.abs(np.sum(move * radial, 1)) / np.maximum(
-        np.linalg.norm(move, axis=1) * np.linalg.norm(radial, axis=1), 1e-300)
+        np.linalg.norm(move, axis=1) * np.linalg.norm(radial, axis=1), 1e-300
+    )
     assert np.all(cos[np.linalg.norm(move, axis=1) > 0] > 1 - 1e-9)
 
 

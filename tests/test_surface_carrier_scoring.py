@@ -149,8 +149,9 @@ def test_mirrored_copy_is_found_only_with_mirror_frames(spot11k):
     assert found.watermarked and int(np.argmax(found.z_frames)) >= 2  # a mirrored frame
     unmirrored = detect_surface(marked, KEY)
     assert abs(found.z - unmirrored.z) < 0.5  # the same surface, read the other way round
-    assert found.p_value == pytest.approx(min(1.0, 4 * mm.core.score.p_value_from_z(found.z)),
-                                          rel=1e-9)  # fmt: skip
+    assert found.p_value == pytest.approx(
+        min(1.0, 4 * mm.core.score.p_value_from_z(found.z)), rel=1e-9
+    )
     again = detect_surface(marked, KEY, settings)  # unmirrored: rows 0, 1 are the 2-frame z
     assert np.allclose(again.z_frames[:2], unmirrored.z_frames, atol=1e-9)
     with pytest.raises(MeshmarkError, match="mirrors"):

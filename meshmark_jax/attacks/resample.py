@@ -175,8 +175,9 @@ def rescan(
     points, face_normals = _surface_samples(mesh, int(n), seed)
     if normals == "estimated":
         face_normals = _estimated_normals(points, face_normals, int(neighbours))
-    u, g = gpy.point_cloud_to_mesh(points, face_normals, psr_depth=int(depth),
-                                   psr_screening_weight=float(screening))  # fmt: skip
+    u, g = gpy.point_cloud_to_mesh(
+        points, face_normals, psr_depth=int(depth), psr_screening_weight=float(screening)
+    )
     return _finish(u, g, f"rescan(depth={depth})")
 
 
@@ -221,9 +222,14 @@ def _upsample(values: np.ndarray) -> np.ndarray:
 
 def _corners(values: np.ndarray):
     """The eight corner values of every cell of a node grid, as views ``(a-1, b-1, c-1)``."""
-    return [values[i:values.shape[0] - 1 + i, j:values.shape[1] - 1 + j,
-                   k:values.shape[2] - 1 + k]
-            for i in (0, 1) for j in (0, 1) for k in (0, 1)]  # fmt: skip
+    return [
+        values[
+            i : values.shape[0] - 1 + i, j : values.shape[1] - 1 + j, k : values.shape[2] - 1 + k
+        ]
+        for i in (0, 1)
+        for j in (0, 1)
+        for k in (0, 1)
+    ]
 
 
 def _cells_to_refine(values: np.ndarray, margin: float) -> np.ndarray:
@@ -246,7 +252,7 @@ def _nodes_of_cells(cells: np.ndarray) -> np.ndarray:
     for i in range(3):
         for j in range(3):
             for k in range(3):
-                nodes[i:i + 2 * a:2, j:j + 2 * b:2, k:k + 2 * c:2] |= cells  # fmt: skip
+                nodes[i : i + 2 * a : 2, j : j + 2 * b : 2, k : k + 2 * c : 2] |= cells
     return nodes
 
 
@@ -315,6 +321,7 @@ def sdf_extract(mesh: Mesh, resolution: int = 256) -> Mesh:
             "without volume, or one thinner than a grid cell everywhere)"
         )
     spacing = (step, step, step)
-    verts, faces, _, _ = marching_cubes(values.astype(np.float32), level=0.0, spacing=spacing,
-                                        allow_degenerate=False)  # fmt: skip
+    verts, faces, _, _ = marching_cubes(
+        values.astype(np.float32), level=0.0, spacing=spacing, allow_degenerate=False
+    )
     return _finish(verts + origin, faces, f"sdf_extract(resolution={resolution})")

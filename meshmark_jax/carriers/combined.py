@@ -69,9 +69,15 @@ def combine_p_values(p_intervals: float, p_surface: float, weight: float = 0.5) 
     return (min(1.0, a), "intervals") if a <= b else (min(1.0, b), "surface")
 
 
-def detect_either(mesh: Mesh, key, params: Params | None = None,
-                  settings: SurfaceCells | None = None, *, weight: float = 0.5,
-                  search: str | bool = "robust") -> EitherDetection:  # fmt: skip
+def detect_either(
+    mesh: Mesh,
+    key,
+    params: Params | None = None,
+    settings: SurfaceCells | None = None,
+    *,
+    weight: float = 0.5,
+    search: str | bool = "robust",
+) -> EitherDetection:
     """Test ``mesh`` for ``key``'s mark on either carrier (module docstring).
 
     Args:
@@ -91,5 +97,6 @@ def detect_either(mesh: Mesh, key, params: Params | None = None,
     intervals = detect(mesh, key, params, search=search)
     surface = detect_surface(mesh, key, settings, alpha=params.alpha)
     p_value, carrier = combine_p_values(intervals.p_value, surface.p_value, weight)
-    return EitherDetection(p_value, p_value <= params.alpha, carrier, float(weight),
-                           params.alpha, intervals, surface)  # fmt: skip
+    return EitherDetection(
+        p_value, p_value <= params.alpha, carrier, float(weight), params.alpha, intervals, surface
+    )

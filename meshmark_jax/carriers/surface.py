@@ -195,8 +195,9 @@ def _frame_norms(evidence: np.ndarray) -> np.ndarray:
     return np.where(norms > 0, norms, np.inf)
 
 
-def detect_surface(mesh: Mesh, key, settings: SurfaceCells | None = None,
-                   alpha: float | None = None) -> SurfaceDetection:  # fmt: skip
+def detect_surface(
+    mesh: Mesh, key, settings: SurfaceCells | None = None, alpha: float | None = None
+) -> SurfaceDetection:
     """Test ``mesh`` for ``key``'s surface mark (module docstring).
 
     Args:
@@ -221,12 +222,14 @@ def detect_surface(mesh: Mesh, key, settings: SurfaceCells | None = None,
     frames = len(found.evidence)
     p_value = float(min(1.0, frames * float(p_value_from_z(z))))
     n_cells = int(found.used[best].sum())
-    return SurfaceDetection(z, p_value, decide(p_value, n_cells, alpha), n_cells,
-                            frames, alpha, z_frames)  # fmt: skip
+    return SurfaceDetection(
+        z, p_value, decide(p_value, n_cells, alpha), n_cells, frames, alpha, z_frames
+    )
 
 
-def score_surface(found: SurfaceEvidence, labels: np.ndarray,
-                  alpha: float | None = None) -> SurfaceDetectionBatch:  # fmt: skip
+def score_surface(
+    found: SurfaceEvidence, labels: np.ndarray, alpha: float | None = None
+) -> SurfaceDetectionBatch:
     """The detection of K label rows against one mesh's evidence (no geometry work).
 
     Args:
@@ -246,12 +249,14 @@ def score_surface(found: SurfaceEvidence, labels: np.ndarray,
     frames = len(found.evidence)
     p_value = np.minimum(1.0, frames * p_value_from_z(z))
     n_cells = found.used.sum(axis=1)[best]
-    return SurfaceDetectionBatch(z, p_value, decide(p_value, n_cells, alpha), n_cells,
-                                 frames, alpha, z_frames)  # fmt: skip
+    return SurfaceDetectionBatch(
+        z, p_value, decide(p_value, n_cells, alpha), n_cells, frames, alpha, z_frames
+    )
 
 
-def detect_surface_many(mesh: Mesh, keys, settings: SurfaceCells | None = None,
-                        alpha: float | None = None) -> SurfaceDetectionBatch:  # fmt: skip
+def detect_surface_many(
+    mesh: Mesh, keys, settings: SurfaceCells | None = None, alpha: float | None = None
+) -> SurfaceDetectionBatch:
     """``detect_surface`` for K keys: the evidence once, then one matrix product.
 
     Args:

@@ -100,12 +100,15 @@ class SurfaceCells:
             ("amplitude", 0.0 < self.amplitude <= 0.05, "lie in (0, 0.05] (of the diagonal)"),
             ("samples", _is_int(self.samples) and self.samples >= 1000, "be an integer >= 1000"),
             ("seed", _is_int(self.seed) and self.seed >= 0, "be an integer >= 0"),
-            ("min_samples", _is_int(self.min_samples) and self.min_samples >= 8,
-             "be an integer >= 8 (the regression has 7 unknowns)"),
+            (
+                "min_samples",
+                _is_int(self.min_samples) and self.min_samples >= 8,
+                "be an integer >= 8 (the regression has 7 unknowns)",
+            ),
             ("min_cover", 0.0 < self.min_cover <= 1.0, "lie in (0, 1]"),
             ("sigma_floor", 0.0 < self.sigma_floor < 1.0, "lie in (0, 1)"),
             ("mirrors", isinstance(self.mirrors, bool), "be a bool"),
-        )  # fmt: skip
+        )
         for name, ok, rule in checks:
             if not ok:
                 raise MeshmarkError(f"SurfaceCells.{name} must {rule}, got {getattr(self, name)!r}")
@@ -194,8 +197,9 @@ def surface_labels_many(keys, settings: SurfaceCells | None = None) -> np.ndarra
     """
     m = cell_grid(settings or SurfaceCells()).n_cells
     materials = [Key.from_secret(k).material for k in keys]
-    raw = b"".join(hashlib.shake_256(SURFACE_LABEL_DOMAIN + mat).digest((m + 7) // 8)
-                   for mat in materials)  # fmt: skip
+    raw = b"".join(
+        hashlib.shake_256(SURFACE_LABEL_DOMAIN + mat).digest((m + 7) // 8) for mat in materials
+    )
     bits = np.unpackbits(np.frombuffer(raw, np.uint8).reshape(len(materials), -1), axis=1)
     return (2 * bits[:, :m].astype(np.int8) - 1).astype(np.int8)
 

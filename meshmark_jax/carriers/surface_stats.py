@@ -142,14 +142,18 @@ def unit_mesh(mesh: Mesh) -> tuple[Mesh, Normalisation]:
     """The mesh in float64 box-normalised coordinates (``frame.normalise``'s similarity), so
     that squares of radii neither overflow nor underflow whatever the mesh's units."""
     _, norm = normalise(mesh.vertices)
-    unit = Mesh((np.asarray(mesh.vertices, np.float64) - norm.offset) / norm.scale,
-                np.asarray(mesh.faces, np.int64))  # fmt: skip
+    unit = Mesh(
+        (np.asarray(mesh.vertices, np.float64) - norm.offset) / norm.scale,
+        np.asarray(mesh.faces, np.int64),
+    )
     return unit, norm
 
 
 def _to_mesh_units(frame: SurfaceFrame, norm: Normalisation) -> SurfaceFrame:
-    return frame._replace(centre=frame.centre * norm.scale + norm.offset,
-                          eigenvalues=frame.eigenvalues * norm.scale**2)  # fmt: skip
+    return frame._replace(
+        centre=frame.centre * norm.scale + norm.offset,
+        eigenvalues=frame.eigenvalues * norm.scale**2,
+    )
 
 
 def flip_u2(frame: SurfaceFrame) -> SurfaceFrame:
@@ -255,8 +259,9 @@ def sample_geometry(points, normals, area: float, frame: SurfaceFrame):
     return r, theta, phi, weight
 
 
-def cell_statistics(points, normals, area: float, frame: SurfaceFrame, grid: CellGrid,
-                    settings: SurfaceCells) -> CellStatistics:  # fmt: skip
+def cell_statistics(
+    points, normals, area: float, frame: SurfaceFrame, grid: CellGrid, settings: SurfaceCells
+) -> CellStatistics:
     """The per-cell regression of one frame (module docstring).
 
     Args:
@@ -279,8 +284,9 @@ def _gram_and_moment(cell, weight, x, r, m: int) -> tuple[np.ndarray, np.ndarray
     moment = np.stack([np.bincount(cell, weights=wa * r, minlength=m) for wa in weighted], 1)
     for a in range(N_COLUMNS):
         for b in range(a, N_COLUMNS):
-            gram[:, a, b] = gram[:, b, a] = np.bincount(cell, weights=weighted[a] * x[b],
-                                                        minlength=m)  # fmt: skip
+            gram[:, a, b] = gram[:, b, a] = np.bincount(
+                cell, weights=weighted[a] * x[b], minlength=m
+            )
     return gram, moment
 
 
@@ -348,6 +354,8 @@ def surface_evidence(mesh: Mesh, settings: SurfaceCells) -> SurfaceEvidence:
     if settings.mirrors:  # u3 negated (a reflection keeps u1, u2 and turns phi the other way)
         azimuths += [np.mod(-phi, 2.0 * np.pi), np.mod(np.pi - phi, 2.0 * np.pi)]
     stats = [regress_cells(r, theta, az, weight, grid, settings) for az in azimuths]
-    return SurfaceEvidence(np.stack([s.evidence for s in stats]),
-                           np.stack([s.used for s in stats]),
-                           _to_mesh_units(frame, norm))  # fmt: skip
+    return SurfaceEvidence(
+        np.stack([s.evidence for s in stats]),
+        np.stack([s.used for s in stats]),
+        _to_mesh_units(frame, norm),
+    )

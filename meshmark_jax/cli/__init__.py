@@ -25,8 +25,18 @@ from .detect import cmd_detect
 from .embed import cmd_embed
 from .parser import build_parser
 
-__all__ = ["EXIT_USAGE", "build_parser", "cmd_demo", "cmd_detect", "cmd_embed",
-    "cmd_experiment", "cmd_keygen", "cmd_keys_add", "cmd_scan", "main"]  # fmt: skip
+__all__ = [
+    "EXIT_USAGE",
+    "build_parser",
+    "cmd_demo",
+    "cmd_detect",
+    "cmd_embed",
+    "cmd_experiment",
+    "cmd_keygen",
+    "cmd_keys_add",
+    "cmd_scan",
+    "main",
+]
 
 
 def _use_compile_cache(args) -> None:

@@ -28,13 +28,17 @@ def cmd_attack(args) -> int:
         print(_listing())
         return 0
     if args.input is None or args.output is None or args.attacks is None:
-        raise MeshmarkError("meshmark attack INPUT OUTPUT NAME:LEVEL[,NAME:LEVEL...] "
-                            "(meshmark attack --list names the attacks)")  # fmt: skip
+        raise MeshmarkError(
+            "meshmark attack INPUT OUTPUT NAME:LEVEL[,NAME:LEVEL...] "
+            "(meshmark attack --list names the attacks)"
+        )
     from ..attacks.registry import check_level, run
     from ..io import load_mesh, save_mesh
 
-    steps = [check_level(name, level) for name, level in
-             _parse_attacks(args.attacks, "attack", optional_level=True)]  # fmt: skip
+    steps = [
+        check_level(name, level)
+        for name, level in _parse_attacks(args.attacks, "attack", optional_level=True)
+    ]
     if Path(args.output).resolve() == Path(args.input).resolve():
         raise MeshmarkError(f"{args.output}: the output must be a new file, not the input")
     mesh = out = load_mesh(args.input)
@@ -42,6 +46,8 @@ def cmd_attack(args) -> int:
         out = run(out, name, level, seed=args.seed)
     save_mesh(out, args.output, force=args.force)  # read back before it is kept
     done = ", ".join(f"{name}:{level:g}" for name, level in steps)
-    print(f"{args.input} ({mesh.n_vertices} vertices) -> {done} -> {args.output} "
-          f"({out.n_vertices} vertices, {out.n_faces} faces)")  # fmt: skip
+    print(
+        f"{args.input} ({mesh.n_vertices} vertices) -> {done} -> {args.output} "
+        f"({out.n_vertices} vertices, {out.n_faces} faces)"
+    )
     return 0

@@ -129,10 +129,17 @@ def cmd_experiment(args) -> int:
     mesh = load_mesh(args.mesh)
     out = Path(args.out) if args.out else Path(f"experiment-{Path(args.mesh).stem}")
     result = run_experiment(
-        mesh, n_keys=args.keys, attacks=_attack_set(args), params=params, seed=args.seed,
-        workers=args.workers, progress=not args.quiet, simplifier=args.simplifier,
-        mrms_every=args.mrms_every, mesh_name=Path(args.mesh).stem,
-    )  # fmt: skip
+        mesh,
+        n_keys=args.keys,
+        attacks=_attack_set(args),
+        params=params,
+        seed=args.seed,
+        workers=args.workers,
+        progress=not args.quiet,
+        simplifier=args.simplifier,
+        mrms_every=args.mrms_every,
+        mesh_name=Path(args.mesh).stem,
+    )
     result.config["params_preset"] = args.params
     paths = result.write(out, plot=False)
     print(result.table())

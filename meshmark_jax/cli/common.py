@@ -21,11 +21,17 @@ def _params(args, base=None):
     if preset is not None:
         base = Params.paper() if preset == "paper" else Params()
     params = base or Params()
-    changes = {k: v for k, v in (("t_deg", args.t_deg), ("b", args.b),
-                                 ("alpha", getattr(args, "alpha", None)),
-                                 ("schedule", getattr(args, "schedule", None)),
-                                 ("frame", getattr(args, "frame", None)))
-               if v is not None}  # fmt: skip
+    changes = {
+        k: v
+        for k, v in (
+            ("t_deg", args.t_deg),
+            ("b", args.b),
+            ("alpha", getattr(args, "alpha", None)),
+            ("schedule", getattr(args, "schedule", None)),
+            ("frame", getattr(args, "frame", None)),
+        )
+        if v is not None
+    }
     return params.replace(**changes) if changes else params
 
 
@@ -55,8 +61,7 @@ def _parse_attacks(text: str, flag: str = "--attacks", optional_level: bool = Fa
             missing = optional_level and not level.strip()
             out.append((name.strip(), 0.0 if missing else float(level)))
         except ValueError:
-            raise MeshmarkError(f"{flag}: {item!r} is not NAME:LEVEL (e.g. quadric:0.5)"
-                                ) from None  # fmt: skip
+            raise MeshmarkError(f"{flag}: {item!r} is not NAME:LEVEL (e.g. quadric:0.5)") from None
     if not out:
         raise MeshmarkError(f"{flag}: give at least one NAME:LEVEL (e.g. quadric:0.5)")
     return tuple(out)

@@ -63,8 +63,9 @@ def _record_params(record: dict, record_file: Path, named: bool, notes: list[str
         return None
 
 
-def _record_settings(args, key: Key, notes: list[str]) -> tuple[Params | None, dict | None,
-                                                                  Path | None]:  # fmt: skip
+def _record_settings(
+    args, key: Key, notes: list[str]
+) -> tuple[Params | None, dict | None, Path | None]:
     """Find, read and check the record (see the module docstring for when it is used).
 
     Returns:
@@ -92,30 +93,47 @@ def _record_settings(args, key: Key, notes: list[str]) -> tuple[Params | None, d
         notes.append(f"the record beside the file is not used: {exc}")
         return None, None, record_file
     check = check_record(record, key, args.file)
-    info = {"file": str(record_file), "status": check.status,
-            "output_matches": check.output_matches,
-            "key_matches": record.get("key_fingerprint") == key.fingerprint,
-            "used": False, "settings_mismatch": []}  # fmt: skip
+    info = {
+        "file": str(record_file),
+        "status": check.status,
+        "output_matches": check.output_matches,
+        "key_matches": record.get("key_fingerprint") == key.fingerprint,
+        "used": False,
+        "settings_mismatch": [],
+    }
     usable = check.trusted or (named and check.status in ("verified", "unsigned"))
     if named and not usable:
-        raise MeshmarkError(f"{record_file}: refusing this record: {check.reason} (detect "
-                            "without --record uses the default settings)")  # fmt: skip
+        raise MeshmarkError(
+            f"{record_file}: refusing this record: {check.reason} (detect "
+            "without --record uses the default settings)"
+        )
     recorded = _record_params(record, record_file, named, notes) if usable else None
     if recorded is not None:
         info["used"] = True
         if not check.trusted:
-            notes.append(f"the record {record_file} is used because --record names it, "
-                         f"though {check.reason}")  # fmt: skip
+            notes.append(
+                f"the record {record_file} is used because --record names it, though {check.reason}"
+            )
     elif check.reason:
         info["warning"] = check.reason
-        hint = (" (name it with --record to use its settings)"
-                if check.status in ("verified", "unsigned") else "")  # fmt: skip
+        hint = (
+            " (name it with --record to use its settings)"
+            if check.status in ("verified", "unsigned")
+            else ""
+        )
         notes.append(f"the record {record_file} is not used: {check.reason}{hint}")
     return recorded, info, record_file
 
 
-def _run_detection(args, scene, key: Key, recorded: Params | None, info: dict | None,
-                   record_file: Path | None, notes: list[str]) -> SceneDetection:  # fmt: skip
+def _run_detection(
+    args,
+    scene,
+    key: Key,
+    recorded: Params | None,
+    info: dict | None,
+    record_file: Path | None,
+    notes: list[str],
+) -> SceneDetection:
     """Detect with the flags' settings (the record's, when used, under the flags); when they
     differ from the record's, detect again with the recorded ones (at the tester's alpha) and
     note both in ``info`` and ``notes``. ``scene``: ``parts.load_scene``'s (its objects, if
@@ -132,8 +150,9 @@ def _run_detection(args, scene, key: Key, recorded: Params | None, info: dict | 
         mismatch = settings_mismatch(recorded, params)
         info["settings_mismatch"] = mismatch
         if mismatch:
-            alt = detect_scene(scene, key, recorded.replace(alpha=params.alpha),
-                               search=args.search).detection  # fmt: skip
+            alt = detect_scene(
+                scene, key, recorded.replace(alpha=params.alpha), search=args.search
+            ).detection
             info["with_recorded_settings"] = alt.to_dict()
             notes.append(
                 f"settings differ from the record {record_file} ({'; '.join(mismatch)}); "
@@ -153,8 +172,9 @@ def _print_json(args, key: Key, det: Detection | SceneDetection, info: dict | No
     print(json.dumps(out, indent=2))
 
 
-def _print_text(args, key: Key, det: Detection, info: dict | None,
-                record_file: Path | None) -> None:  # fmt: skip
+def _print_text(
+    args, key: Key, det: Detection, info: dict | None, record_file: Path | None
+) -> None:
     """The verdict for a person: the decision and its numbers, the frame it was found in (or a
     hint to try ``--search crop``) and whether the record's settings were used."""
     verdict = "WATERMARKED" if det.watermarked else "not detected"
@@ -191,8 +211,9 @@ def _print_objects(objects) -> None:
     if objects:
         print(f"  objects tested each in its own frame ({len(objects)} in the file):")
     for o in objects:
-        state = (f"z = {o.z:.2f}{', carries the mark' if o.carries_mark else ''}" if o.tested
-                 else o.note)  # fmt: skip
+        state = (
+            f"z = {o.z:.2f}{', carries the mark' if o.carries_mark else ''}" if o.tested else o.note
+        )
         print(f"    {o.name} ({o.vertices:,} vertices): {state}")
 
 

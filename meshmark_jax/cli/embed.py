@@ -34,9 +34,11 @@ def _progress_bar(event) -> None:
     width = 24
     done = int(round(width * event.step / max(event.total, 1)))
     worst = min(event.hard_z)
-    sys.stderr.write(f"\roptimise [{'#' * done}{'.' * (width - done)}] {event.step:4d}/"
-                     f"{event.total}  z {event.hard_z[0]:5.2f}  worst attacked z {worst:5.2f}"
-                     f"  MRMS {event.mrms_proxy:.4f} %")  # fmt: skip
+    sys.stderr.write(
+        f"\roptimise [{'#' * done}{'.' * (width - done)}] {event.step:4d}/"
+        f"{event.total}  z {event.hard_z[0]:5.2f}  worst attacked z {worst:5.2f}"
+        f"  MRMS {event.mrms_proxy:.4f} %"
+    )
     sys.stderr.flush()
 
 
@@ -65,11 +67,16 @@ def _optimize_options(args) -> dict:
     from ..embedding.optimize import OptimizeConfig
 
     if args.lam is not None:
-        raise MeshmarkError("--lam is gone: the optimiser now meets a distortion budget; use "
-                            "--max-mrms PERCENT (default 0.01)")  # fmt: skip
+        raise MeshmarkError(
+            "--lam is gone: the optimiser now meets a distortion budget; use "
+            "--max-mrms PERCENT (default 0.01)"
+        )
     if args.robust:
-        warnings.warn("--robust is a no-op: --method optimized optimises against the real "
-                      "attacks by default", UserWarning, stacklevel=2)  # fmt: skip
+        warnings.warn(
+            "--robust is a no-op: --method optimized optimises against the real attacks by default",
+            UserWarning,
+            stacklevel=2,
+        )
     changes = {
         "max_mrms": args.max_mrms,
         "steps": args.steps,
@@ -145,22 +152,34 @@ def _embed(args) -> int:
         # EMBED_REPORT_FLOOR_S, so a small mesh keeps its exact figures on a busy machine):
         # a report cut short falls back to the first-order estimate or a measured subset, and
         # says which
-        report = distortion_report(mesh, marked, progress=bar,
-                                   max_seconds=max(seconds, EMBED_REPORT_FLOOR_S),
-                                   first_order_above=EMBED_REPORT_EXACT)  # fmt: skip
+        report = distortion_report(
+            mesh,
+            marked,
+            progress=bar,
+            max_seconds=max(seconds, EMBED_REPORT_FLOOR_S),
+            first_order_above=EMBED_REPORT_EXACT,
+        )
         distortion = {k: v for k, v in report.items() if k != "mrms"}  # mrms: one of the rms_*
         result = {
-            "input": str(src), "output": str(out), "key_fingerprint": key.fingerprint,
-            "vertices": mesh.n_vertices, "faces": mesh.n_faces, "embed_seconds": seconds,
-            "z": check.z, "p_value": check.p_value, "watermarked": check.watermarked,
+            "input": str(src),
+            "output": str(out),
+            "key_fingerprint": key.fingerprint,
+            "vertices": mesh.n_vertices,
+            "faces": mesh.n_faces,
+            "embed_seconds": seconds,
+            "z": check.z,
+            "p_value": check.p_value,
+            "watermarked": check.watermarked,
             **{f"distortion_{k}": v for k, v in distortion.items()},
             **({"objects": [o.to_dict() for o in objects]} if objects else {}),
-        }  # fmt: skip
+        }
         if kept is not None:
             result["attacked_z"] = kept.attacked()
         if record_file is not None or args.json:
-            rec = sign_record(_make_record(result, staging.staged(out), params, key, method,
-                                           check, distortion), key)  # fmt: skip
+            rec = sign_record(
+                _make_record(result, staging.staged(out), params, key, method, check, distortion),
+                key,
+            )
             result["record"] = rec
             if record_file is not None:
                 staging.write_bytes(record_file, (json.dumps(rec, indent=2) + "\n").encode())
@@ -174,8 +193,7 @@ def _embed(args) -> int:
     if args.json:
         print(json.dumps(result, indent=2))
     else:
-        _print_summary(args, key, mesh, out, seconds, check, report, record_file, result,
-                       params)  # fmt: skip
+        _print_summary(args, key, mesh, out, seconds, check, report, record_file, result, params)
     return 0
 
 
@@ -226,12 +244,18 @@ def _check_heatmap(args, src: Path, out: Path, record_file: Path | None) -> None
     from ..metrics.heatmap import require_matplotlib
 
     heatmap = args.heatmap
-    others = {"the output": out, "the input": src, "the mark record": record_file,
-              "the key file": getattr(args, "key_file", None)}  # fmt: skip
+    others = {
+        "the output": out,
+        "the input": src,
+        "the mark record": record_file,
+        "the key file": getattr(args, "key_file", None),
+    }
     for what, other in others.items():
         if other is not None and _same_file(heatmap, Path(other)):
-            raise MeshmarkError(f"--heatmap {heatmap}: that is {what}; give the image a name "
-                                f"of its own (e.g. {out.with_suffix('.png')})")  # fmt: skip
+            raise MeshmarkError(
+                f"--heatmap {heatmap}: that is {what}; give the image a name "
+                f"of its own (e.g. {out.with_suffix('.png')})"
+            )
     if heatmap.is_dir():
         raise MeshmarkError(f"--heatmap {heatmap}: is a folder; name the image file")
     if not heatmap.parent.is_dir():
@@ -241,8 +265,10 @@ def _check_heatmap(args, src: Path, out: Path, record_file: Path | None) -> None
 
     kinds = FigureCanvasBase.get_supported_filetypes()
     if heatmap.suffix.lower().lstrip(".") not in kinds:
-        raise MeshmarkError(f"--heatmap {heatmap}: not an image name matplotlib writes (it "
-                            f"writes {', '.join('.' + k for k in sorted(kinds))})")  # fmt: skip
+        raise MeshmarkError(
+            f"--heatmap {heatmap}: not an image name matplotlib writes (it "
+            f"writes {', '.join('.' + k for k in sorted(kinds))})"
+        )
     if heatmap.exists() and not args.force:
         raise OutputExistsError(f"--heatmap {heatmap}: exists (use --force to replace it)")
 
@@ -257,8 +283,9 @@ def _embed_options(args, method: str, bar) -> dict:
         or args.max_mrms is not None
         or (args.attacks is not None or args.steps is not None)
     ):
-        raise MeshmarkError("--max-mrms, --attacks, --steps, --robust and --lam apply to "
-                            "--method optimized only")  # fmt: skip
+        raise MeshmarkError(
+            "--max-mrms, --attacks, --steps, --robust and --lam apply to --method optimized only"
+        )
     return {"progress": bar}
 
 
@@ -272,9 +299,12 @@ def _mark(scene, key, params, method: str, options: dict, args):
         return embed(scene.mesh, key, params, method=method, check=False, **options), ()
     found = embed_scene(scene, key, params, method=method, check=False, **options)
     if found.as_one:
-        print(f"meshmark: note: none of the {len(found.objects)} objects can carry the mark "
-              "alone (" + "; ".join(f"{o.name}: {o.note}" for o in found.objects) + "); the "
-              "file is marked as one mesh", file=sys.stderr)  # fmt: skip
+        print(
+            f"meshmark: note: none of the {len(found.objects)} objects can carry the mark "
+            "alone (" + "; ".join(f"{o.name}: {o.note}" for o in found.objects) + "); the "
+            "file is marked as one mesh",
+            file=sys.stderr,
+        )
         return found.mesh, ()
     return found.mesh, found.objects
 
@@ -299,30 +329,52 @@ def _stage_checked(staging, args, scene, marked, objects, key, params):
         except MarkNotTakenError as exc:
             raise MarkNotTakenError(f"{src}: {exc}; nothing written", exc.detection) from None
 
-    stage_verified(staging, marked, out, template=src, original=mesh, force=args.force,
-                   accept=check_written)  # fmt: skip
+    stage_verified(
+        staging, marked, out, template=src, original=mesh, force=args.force, accept=check_written
+    )
     return check, objects
 
 
-def _make_record(result: dict, staged_output: Path, params, key, method: str, check,
-                 distortion: dict) -> dict:  # fmt: skip
+def _make_record(
+    result: dict, staged_output: Path, params, key, method: str, check, distortion: dict
+) -> dict:
     """The mark record (unsigned) of this embedding; the output hashed from its staged copy."""
     from .. import __version__
     from ..io.record import make_record
 
-    return make_record(params=params, key_fingerprint=key.fingerprint, method=method,
-                       input_path=result["input"], output_path=result["output"], z=check.z,
-                       p_value=check.p_value, n_intervals=check.n_intervals,
-                       version=__version__, distortion=distortion,
-                       output_file=staged_output,
-                       objects=result.get("objects"))  # fmt: skip
+    return make_record(
+        params=params,
+        key_fingerprint=key.fingerprint,
+        method=method,
+        input_path=result["input"],
+        output_path=result["output"],
+        z=check.z,
+        p_value=check.p_value,
+        n_intervals=check.n_intervals,
+        version=__version__,
+        distortion=distortion,
+        output_file=staged_output,
+        objects=result.get("objects"),
+    )
 
 
-def _print_summary(args, key, mesh, out: Path, seconds: float, check, report: dict,
-                   record_file: Path | None, result: dict, params) -> None:  # fmt: skip
-    estimate = {"metro": "", "first-order": " (first-order estimate from the displacements)",
-                "metro-sampled": f" (estimate from {report['vertex_samples']:,} sampled "
-                                 "vertices)"}[report["method"]]  # fmt: skip
+def _print_summary(
+    args,
+    key,
+    mesh,
+    out: Path,
+    seconds: float,
+    check,
+    report: dict,
+    record_file: Path | None,
+    result: dict,
+    params,
+) -> None:
+    estimate = {
+        "metro": "",
+        "first-order": " (first-order estimate from the displacements)",
+        "metro-sampled": f" (estimate from {report['vertex_samples']:,} sampled vertices)",
+    }[report["method"]]
     print(
         f"embedded key {key.fingerprint} into {out} ({mesh.n_vertices} vertices, {seconds:.2f} s)"
     )
@@ -357,10 +409,14 @@ def _print_attacked(attacked: dict, params) -> None:
     if not attacked:
         return
     level = z_threshold(params.alpha)
-    print("  z after the real attacks (kept iterate): "
-          + ", ".join(f"{name} {z:.2f}" for name, z in attacked.items()))  # fmt: skip
+    print(
+        "  z after the real attacks (kept iterate): "
+        + ", ".join(f"{name} {z:.2f}" for name, z in attacked.items())
+    )
     weak = [name for name, z in attacked.items() if z < level]
     if weak:
-        print(f"  note: below the detection level z {level:.2f} (p {params.alpha:g}) after "
-              f"{', '.join(weak)}: the mark may not survive them; a larger --max-mrms "
-              "makes it stronger (try twice the budget)")  # fmt: skip
+        print(
+            f"  note: below the detection level z {level:.2f} (p {params.alpha:g}) after "
+            f"{', '.join(weak)}: the mark may not survive them; a larger --max-mrms "
+            "makes it stronger (try twice the budget)"
+        )

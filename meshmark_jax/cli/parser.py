@@ -274,7 +274,10 @@ def _add_attack(sub) -> None:
 
 def _add_cache_args(p: argparse.ArgumentParser) -> None:
     g = p.add_mutually_exclusive_group()
-    g.add_argument("--jax-cache", metavar="DIR",
-                   help="compilation cache folder (default: $MESHMARK_JAX_CACHE, else "
-                        "~/.cache/meshmark-jax/jax)")  # fmt: skip
+    g.add_argument(
+        "--jax-cache",
+        metavar="DIR",
+        help="compilation cache folder (default: $MESHMARK_JAX_CACHE, else "
+        "~/.cache/meshmark-jax/jax)",
+    )
     g.add_argument("--no-jax-cache", action="store_true", help="compile without the cache")

@@ -57,8 +57,11 @@ def enable(path: str | os.PathLike) -> Path | None:
     try:
         path.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        warnings.warn(f"{path}: cannot use as compilation cache ({exc.strerror or exc})",
-                      RuntimeWarning, stacklevel=2)  # fmt: skip
+        warnings.warn(
+            f"{path}: cannot use as compilation cache ({exc.strerror or exc})",
+            RuntimeWarning,
+            stacklevel=2,
+        )
         return None
     import jax
 

@@ -104,9 +104,14 @@ class Key:
         if len(passphrase) == 0:
             raise SecretError("the passphrase is empty")
         material = hashlib.scrypt(
-            passphrase, salt=SCRYPT_SALT, n=SCRYPT_N, r=SCRYPT_R, p=SCRYPT_P,
-            maxmem=128 * SCRYPT_R * SCRYPT_N * 2, dklen=32,
-        )  # fmt: skip
+            passphrase,
+            salt=SCRYPT_SALT,
+            n=SCRYPT_N,
+            r=SCRYPT_R,
+            p=SCRYPT_P,
+            maxmem=128 * SCRYPT_R * SCRYPT_N * 2,
+            dklen=32,
+        )
         return cls(material)
 
     @classmethod
@@ -123,8 +128,11 @@ class Key:
         except OSError as exc:
             raise SecretError(f"{path}: cannot read key file ({exc.__class__.__name__})") from None
         # an editor may have saved the file as UTF-8 with a byte-order mark, or as UTF-16
-        for bom, codec in ((b"\xef\xbb\xbf", "utf-8"), (b"\xff\xfe", "utf-16-le"),
-                           (b"\xfe\xff", "utf-16-be")):  # fmt: skip
+        for bom, codec in (
+            (b"\xef\xbb\xbf", "utf-8"),
+            (b"\xff\xfe", "utf-16-le"),
+            (b"\xfe\xff", "utf-16-be"),
+        ):
             if data.startswith(bom):
                 data = data[len(bom) :].decode(codec, errors="replace").encode("ascii", "replace")
                 break
@@ -215,8 +223,7 @@ def _streams_covering_pi(keys, params: Params) -> tuple[np.ndarray, np.ndarray]:
     if short.size:  # zeros after the end of a finished schedule leave it unchanged
         u_full = np.zeros((len(keys), 1 + 2 * full))
         u_full[:, : u.shape[1]] = u
-        u_full[short] = uniform_streams([keys[i] for i in short], 1 + 2 * full,
-                                        params.schedule)  # fmt: skip
+        u_full[short] = uniform_streams([keys[i] for i in short], 1 + 2 * full, params.schedule)
         u, bounds = u_full, _boundaries(u_full, params)
     return u, bounds
 
@@ -303,9 +310,11 @@ def stack_intervals(keys, params: Params | None = None) -> LabelledIntervals:
         out = LabelledIntervals(*(a.copy() for a in built))  # the caller's; ``built`` is kept
     else:
         m = params.max_intervals
-        out = LabelledIntervals(np.full((len(keys), m), 4.0, np.float32),
-                                np.full((len(keys), m), 4.0, np.float32),
-                                np.zeros((len(keys), m), np.int32))  # fmt: skip
+        out = LabelledIntervals(
+            np.full((len(keys), m), 4.0, np.float32),
+            np.full((len(keys), m), 4.0, np.float32),
+            np.zeros((len(keys), m), np.int32),
+        )
         for i, row in enumerate(known):
             if row is not None:
                 n = row[0].size
@@ -336,9 +345,11 @@ def _build_intervals(keys, params) -> LabelledIntervals:
     and the entries past it are padding.
     """
     big = params.max_intervals
-    out = LabelledIntervals(np.full((len(keys), big), 4.0, np.float32),
-                            np.full((len(keys), big), 4.0, np.float32),
-                            np.zeros((len(keys), big), np.int32))  # fmt: skip
+    out = LabelledIntervals(
+        np.full((len(keys), big), 4.0, np.float32),
+        np.full((len(keys), big), 4.0, np.float32),
+        np.zeros((len(keys), big), np.int32),
+    )
     for lo in range(0, len(keys), BUILD_CHUNK):
         u, bounds = _streams_covering_pi(keys[lo : lo + BUILD_CHUNK], params)
         rows = slice(lo, lo + u.shape[0])

@@ -81,15 +81,18 @@ def require_mesh(mesh) -> None:
     ways = "mm.make_mesh(vertices, faces) builds one from arrays, mm.load_mesh(path) reads a file"
     if not isinstance(mesh, Mesh):
         if hasattr(mesh, "vertices") and hasattr(mesh, "faces"):
-            ways = ("convert it with mm.make_mesh(m.vertices, m.faces), or read the file with "
-                    "mm.load_mesh(path)")  # fmt: skip
+            ways = (
+                "convert it with mm.make_mesh(m.vertices, m.faces), or read the file with "
+                "mm.load_mesh(path)"
+            )
         raise NotAMeshError(f"expected a meshmark_jax Mesh (mm.Mesh), got {_kind(mesh)}: {ways}")
     for field, rows in (("vertices", "n"), ("faces", "f")):
         value = getattr(mesh, field)
         shape = getattr(value, "shape", None)
         if shape is None or not hasattr(value, "dtype") or len(shape) != 2 or shape[1] != 3:
-            raise NotAMeshError(f"Mesh.{field} must be an ({rows}, 3) array, got {_kind(value)}: "
-                                f"{ways}")  # fmt: skip
+            raise NotAMeshError(
+                f"Mesh.{field} must be an ({rows}, 3) array, got {_kind(value)}: {ways}"
+            )
 
 
 def validate_mesh(mesh: Mesh) -> None:

@@ -174,11 +174,13 @@ def candidate_neighbours(
     dist2 = np.sum((v[pairs[:, 0]] - v[pairs[:, 1]]) ** 2, axis=1)
     filler = candidates.spare - len(extra)
     out = np.concatenate([pairs, extra, np.zeros((filler, 2), np.int64)])
-    keep = np.concatenate([
-        candidates.ring | (dist2 <= length * length),
-        np.ones(len(extra), bool),
-        np.zeros(filler, bool),
-    ])  # fmt: skip
+    keep = np.concatenate(
+        [
+            candidates.ring | (dist2 <= length * length),
+            np.ones(len(extra), bool),
+            np.zeros(filler, bool),
+        ]
+    )
     return out, keep
 
 
@@ -305,10 +307,16 @@ def build_neighbourhood(
     valid = row > 0
     weights = weights / np.where(valid, row, 1.0)[receivers]
     # device_put of host arrays already in their dtype: jnp.asarray would compile a copy
-    return Neighbourhood(*jax.device_put((
-        np.asarray(senders, np.int32), np.asarray(receivers, np.int32),
-        np.asarray(weights, np.float32), np.asarray(valid),
-    )))  # fmt: skip
+    return Neighbourhood(
+        *jax.device_put(
+            (
+                np.asarray(senders, np.int32),
+                np.asarray(receivers, np.int32),
+                np.asarray(weights, np.float32),
+                np.asarray(valid),
+            )
+        )
+    )
 
 
 def neighbour_mean(op: Neighbourhood, x: jax.Array) -> jax.Array:
@@ -351,8 +359,7 @@ def ball_neighbourhood(
     """
     n = vertices.shape[0]
     area = face_areas(vertices[faces], floor=1e-30)  # a zero area would give a NaN gradient
-    vertex_area = jax.ops.segment_sum(jnp.repeat(area / 3.0, 3), faces.reshape(-1),
-                                      num_segments=n)  # fmt: skip
+    vertex_area = jax.ops.segment_sum(jnp.repeat(area / 3.0, 3), faces.reshape(-1), num_segments=n)
     rho = radius * jnp.sqrt(jnp.sum(area))
     dist2 = jnp.sum((vertices[receivers] - vertices[senders]) ** 2, axis=1)
     kernel = ball_kernel(dist2, rho, ring, xp=jnp)

@@ -182,8 +182,7 @@ def z_from_p(p) -> np.ndarray:
     p = np.clip(np.asarray(p, np.float64), 1e-300, 1.0)
     hoeffding = np.sqrt(2.0 * np.log(1.0 / p))
     pinelis = np.where(p < PINELIS_C / 2, normal_isf(np.minimum(p / PINELIS_C, 0.5)), 0.0)
-    return np.where(p < 1.0, np.minimum(hoeffding, np.where(pinelis > 0, pinelis, np.inf)),
-                    0.0)  # fmt: skip
+    return np.where(p < 1.0, np.minimum(hoeffding, np.where(pinelis > 0, pinelis, np.inf)), 0.0)
 
 
 def z_threshold(alpha: float) -> float:

@@ -183,8 +183,9 @@ def usable_rule(
 
 def interval_units(samples: Samples, intervals: LabelledIntervals) -> Units:
     """The paper's carrier: each vertex's unit is the labelled theta-interval holding it."""
-    return Units(interval_index(samples.theta, samples.valid, intervals),
-                 jnp.asarray(intervals.labels))  # fmt: skip
+    return Units(
+        interval_index(samples.theta, samples.valid, intervals), jnp.asarray(intervals.labels)
+    )
 
 
 def interval_statistics(
@@ -217,9 +218,9 @@ def unit_statistics(d: jax.Array, units: Units, thresholds: Thresholds) -> UnitS
     n_neg, n_pos = seg(neg), seg(pos)
     sigma_l = sigma_estimate(seg(jnp.where(neg, d * d, 0.0)), n_neg)  # eq 6
     sigma_r = sigma_estimate(seg(jnp.where(pos, d * d, 0.0)), n_pos)  # eq 7
-    right, left = tail_indicators(d, per_vertex(sigma_l, idx), per_vertex(sigma_r, idx),
-                                  thresholds.b)  # fmt: skip
+    right, left = tail_indicators(
+        d, per_vertex(sigma_l, idx), per_vertex(sigma_r, idx), thresholds.b
+    )
     tail_r, tail_l = seg(right), seg(left)  # N(I_r), N(I_l): eqs 9-10
-    usable = usable_rule(jnp.asarray(units.labels), count, n_neg, n_pos,
-                         thresholds.min_vertices)  # fmt: skip
+    usable = usable_rule(jnp.asarray(units.labels), count, n_neg, n_pos, thresholds.min_vertices)
     return IntervalStats(count, n_neg, n_pos, sigma_l, sigma_r, tail_r, tail_l, usable)

@@ -53,8 +53,7 @@ def _hmac_words(material: bytes, count: int) -> np.ndarray:
     domain = SCHEDULE_DOMAINS["v1"]
     raw = hmac.new(material, domain + bytes(8), "sha256").digest()
     if count > 1:
-        raw += hashlib.pbkdf2_hmac("sha256", material, domain + bytes(4), 1,
-                                   dklen=32 * (count - 1))  # fmt: skip
+        raw += hashlib.pbkdf2_hmac("sha256", material, domain + bytes(4), 1, dklen=32 * (count - 1))
     return np.frombuffer(raw, ">u8").reshape(count, 4)[:, 0]
 
 
@@ -76,8 +75,15 @@ def _words_v1(materials: list[bytes], count: int) -> np.ndarray:
     else:
         step = -(-len(materials) // workers)
         with ThreadPoolExecutor(max_workers=workers) as pool:
-            list(pool.map(fill, [range(s, min(s + step, len(materials)))
-                                 for s in range(0, len(materials), step)]))  # fmt: skip
+            list(
+                pool.map(
+                    fill,
+                    [
+                        range(s, min(s + step, len(materials)))
+                        for s in range(0, len(materials), step)
+                    ],
+                )
+            )
     return out
 
 

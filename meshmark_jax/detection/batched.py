@@ -149,8 +149,9 @@ def grid_index(values: np.ndarray, size: int) -> GridIndex:
     padded = np.full(size, np.inf, np.float32)
     padded[:n] = vals
     if n == 0:
-        return GridIndex(padded, np.zeros(size + 1, np.int32), np.uint32(0), np.uint32(31),
-                         np.int32(0))  # fmt: skip
+        return GridIndex(
+            padded, np.zeros(size + 1, np.int32), np.uint32(0), np.uint32(31), np.int32(0)
+        )
     keys = _order_key_np(vals)
     base = keys[0]
     span = int(keys[-1]) - int(base)
@@ -211,8 +212,9 @@ def wavelet_matrix(values: np.ndarray, levels: int, digit_bits: int = 1) -> np.n
     # accumulated by a single 1-D cumsum (3x fewer passes than a cumsum over (P, R - 1)).
     width = 63 // (radix - 1)
     packed = p < (1 << width)
-    fields = np.array([sum(1 << (width * (g - 1)) for g in range(dg + 1, radix))
-                       for dg in range(radix)], np.int64)  # fmt: skip
+    fields = np.array(
+        [sum(1 << (width * (g - 1)) for g in range(dg + 1, radix)) for dg in range(radix)], np.int64
+    )
     below = np.arange(1, radix, dtype=np.uint8)[None, :]
     for k in range(levels):
         digit = ((cur >> (digit_bits * (levels - 1 - k))) & (radix - 1)).astype(np.uint8)
@@ -335,8 +337,9 @@ def sorted_statistics(
     below = count_less(sm, jnp.stack([lo, lo]), jnp.stack([hi, hi]), ranks)
     tail_r = (count_i - below[0]).astype(jnp.float32)  # N(I_r), eq 9
     tail_l = below[1].astype(jnp.float32)  # N(I_l), eq 10
-    usable = usable_rule(jnp.asarray(intervals.labels), count, n_neg, n_pos,
-                         thresholds.min_vertices)  # fmt: skip
+    usable = usable_rule(
+        jnp.asarray(intervals.labels), count, n_neg, n_pos, thresholds.min_vertices
+    )
     return IntervalStats(count, n_neg, n_pos, sigma_l, sigma_r, tail_r, tail_l, usable)
 
 

@@ -174,9 +174,15 @@ def robust_candidates(vertices: np.ndarray, faces: np.ndarray) -> list[FrameCand
         np.minimum.at(local, faces[:, k], longest)
     small = (longest <= cap) & (longest <= LOCAL_TRIM_FACTOR * local[faces].max(axis=1))
     # the scene's parts before the others, so that a part keeps its descriptive name
-    masks = [("plain", np.ones(faces.shape[0], bool)), *part_candidates(vertices, faces, labels),
-             ("largest", largest), ("main", main), ("trimmed", small),
-             ("largest+trimmed", largest & small), ("main+trimmed", main & small)]  # fmt: skip
+    masks = [
+        ("plain", np.ones(faces.shape[0], bool)),
+        *part_candidates(vertices, faces, labels),
+        ("largest", largest),
+        ("main", main),
+        ("trimmed", small),
+        ("largest+trimmed", largest & small),
+        ("main+trimmed", main & small),
+    ]
     out: list[FrameCandidate] = []
     seen: set[bytes] = set()
     for name, mask in masks:
@@ -319,10 +325,16 @@ def candidate_arrays(
         ``(frame, r, theta, d, valid)`` as ``analyse_arrays``.
     """
     n = vertices.shape[0]
-    counted = jax.ops.segment_sum(jnp.repeat(face_weights, 3), faces.reshape(-1),
-                                  num_segments=n) > 0  # fmt: skip
-    frame = principal_frame(vertices, faces, moments=moments, face_weights=face_weights,
-                            vertex_weights=counted.astype(jnp.float32))  # fmt: skip
+    counted = (
+        jax.ops.segment_sum(jnp.repeat(face_weights, 3), faces.reshape(-1), num_segments=n) > 0
+    )
+    frame = principal_frame(
+        vertices,
+        faces,
+        moments=moments,
+        face_weights=face_weights,
+        vertex_weights=counted.astype(jnp.float32),
+    )
     r, theta = spherical(vertices, frame)
     d = residual(op, r)
     valid = op.valid & (r > 1e-9) & counted
@@ -380,15 +392,18 @@ def robust_analyses(mesh: Mesh, params: Params | None = None) -> CandidateAnalys
             kept = cand.face_weights > 0
             tag = np.packbits(kept).tobytes()
             if tag not in trimmed_ops:
-                sub = build_neighbourhood(Mesh(v32.astype(np.float64), faces[kept]),
-                                          params.operator, params.radius)  # fmt: skip
+                sub = build_neighbourhood(
+                    Mesh(v32.astype(np.float64), faces[kept]), params.operator, params.radius
+                )
                 trimmed_ops[tag] = padded_inputs(v32, faces, sub, min_edges=edges)[2]
             cand_op = trimmed_ops[tag]
         weights = np.zeros(faces_pad.shape[0], np.float32)
         weights[: faces.shape[0]] = cand.face_weights
-        arrays = candidate_arrays(vertices, faces_pad, cand_op, jax.device_put(weights),
-                                  params.moments)  # fmt: skip
+        arrays = candidate_arrays(
+            vertices, faces_pad, cand_op, jax.device_put(weights), params.moments
+        )
         analyses.append(Analysis(*arrays, norm))
     names = tuple(c.name for c in cands)
-    return CandidateAnalyses(names, tuple(analyses), bonferroni_weights(len(cands)), vertices,
-                             faces_pad)  # fmt: skip
+    return CandidateAnalyses(
+        names, tuple(analyses), bonferroni_weights(len(cands)), vertices, faces_pad
+    )

@@ -234,8 +234,17 @@ def crop_search(
     center0 = np.asarray(an.frame.center, np.float64)
     axes, centers = crop_grid(principal_directions(vertices, faces, params.moments), center0)
     thresholds = Thresholds.of(params)
-    scores = np.asarray(frame_scores(vertices, an.d, an.valid, jnp.asarray(axes),
-                                     jnp.asarray(centers), halves.choose, thresholds))  # fmt: skip
+    scores = np.asarray(
+        frame_scores(
+            vertices,
+            an.d,
+            an.valid,
+            jnp.asarray(axes),
+            jnp.asarray(centers),
+            halves.choose,
+            thresholds,
+        )
+    )
     count = axes.shape[0]
     best = int(np.argmax(scores))
     axis, center, score = (
@@ -248,13 +257,23 @@ def crop_search(
         u, v = _orthonormal(axis)
         moves_a = [axis + tilt * u, axis - tilt * u, axis + tilt * v, axis - tilt * v]
         moves_a = [m / np.linalg.norm(m) for m in moves_a] + [axis] * 6
-        moves_c = [center] * 4 + [center + sign * shift * e for e in (axis, u, v)
-                                  for sign in (1.0, -1.0)]  # fmt: skip
+        moves_c = [center] * 4 + [
+            center + sign * shift * e for e in (axis, u, v) for sign in (1.0, -1.0)
+        ]
         cand_a = np.asarray(moves_a, np.float32)
         cand_c = np.asarray(moves_c, np.float32)
-        got = np.asarray(frame_scores(vertices, an.d, an.valid, jnp.asarray(cand_a),
-                                      jnp.asarray(cand_c), halves.choose, thresholds,
-                                      batch=10))  # fmt: skip
+        got = np.asarray(
+            frame_scores(
+                vertices,
+                an.d,
+                an.valid,
+                jnp.asarray(cand_a),
+                jnp.asarray(cand_c),
+                halves.choose,
+                thresholds,
+                batch=10,
+            )
+        )
         count += cand_a.shape[0]
         k = int(np.argmax(got))
         if got[k] > score:

@@ -163,16 +163,21 @@ def detect(
         from .search import search_frames
 
         found = search_frames(mesh, stack_intervals([key], params), params, search)
-        det = finish_detection(DetectionArrays(*(a[0] for a in found.arrays)), params,
-                               check_axis(found.plain))  # fmt: skip
+        det = finish_detection(
+            DetectionArrays(*(a[0] for a in found.arrays)), params, check_axis(found.plain)
+        )
         if found.frames_tested == 1:
             return det
         p = float(found.p_value[0])
-        return det._replace(z=float(found.z[0]), p_value=p, frame=str(found.frame[0]),
-                            watermarked=decide(p, det.n_intervals, params.alpha),
-                            frames_tested=found.frames_tested,
-                            axis_turn_deg=float(found.turn_deg[0]),
-                            center_shift=float(found.shift[0]))  # fmt: skip
+        return det._replace(
+            z=float(found.z[0]),
+            p_value=p,
+            frame=str(found.frame[0]),
+            watermarked=decide(p, det.n_intervals, params.alpha),
+            frames_tested=found.frames_tested,
+            axis_turn_deg=float(found.turn_deg[0]),
+            center_shift=float(found.shift[0]),
+        )
     an = mesh if isinstance(mesh, Analysis) else analyse(mesh, params, pad=True)
     gap = check_axis(an)
     iv = labelled_intervals(Key.from_secret(key), params)
@@ -250,9 +255,13 @@ def _many_searched(mesh, iv, params, search, *, chunk=None, method="auto"):
     base = finish_batch(found.arrays, params)
     if found.frames_tested == 1:
         return base
-    return base._replace(z=found.z, p_value=found.p_value, frame=found.frame,
-                         watermarked=decide(found.p_value, base.n_intervals, params.alpha),
-                         frames_tested=found.frames_tested)  # fmt: skip
+    return base._replace(
+        z=found.z,
+        p_value=found.p_value,
+        frame=found.frame,
+        watermarked=decide(found.p_value, base.n_intervals, params.alpha),
+        frames_tested=found.frames_tested,
+    )
 
 
 def many_arrays(
@@ -262,8 +271,13 @@ def many_arrays(
     if method == "auto":
         method = "sorted" if iv.starts.shape[0] >= SORTED_MIN_KEYS else "vmap"
     if method == "sorted":
-        return detect_sorted(sorted_mesh(an.theta, an.d, an.valid), iv, Thresholds.of(params),
-                             chunk=chunk or DEFAULT_CHUNK, params=params)  # fmt: skip
+        return detect_sorted(
+            sorted_mesh(an.theta, an.d, an.valid),
+            iv,
+            Thresholds.of(params),
+            chunk=chunk or DEFAULT_CHUNK,
+            params=params,
+        )
     if method != "vmap":
         raise MeshmarkError(f"unknown detect_many method {method!r} (auto, sorted, vmap)")
     k = iv.starts.shape[0]

@@ -21,8 +21,14 @@ from ..core.errors import MeshmarkError
 from ..core.mesh import Mesh
 from ..core.params import Params
 
-__all__ = ["MAX_SUBMESH_SHARE", "MIN_SUBMESH_VERTICES", "SUBMESH_OPERATORS",
-           "WHOLE_COMPONENT_NAMES", "submesh_analysis", "uses_submesh"]  # fmt: skip
+__all__ = [
+    "MAX_SUBMESH_SHARE",
+    "MIN_SUBMESH_VERTICES",
+    "SUBMESH_OPERATORS",
+    "WHOLE_COMPONENT_NAMES",
+    "submesh_analysis",
+    "uses_submesh",
+]
 
 #: Smaller candidates stay at the whole mesh's size (their analysis costs little there).
 MIN_SUBMESH_VERTICES = 64
@@ -36,12 +42,16 @@ WHOLE_COMPONENT_NAMES = ("component ", "group of ", "largest", "main")
 
 def uses_submesh(name: str, params: Params) -> bool:
     """Whether the candidate ``name`` is analysed on its own sub-mesh."""
-    return params.operator in SUBMESH_OPERATORS and name.startswith(WHOLE_COMPONENT_NAMES) \
-        and "trimmed" not in name  # fmt: skip
+    return (
+        params.operator in SUBMESH_OPERATORS
+        and name.startswith(WHOLE_COMPONENT_NAMES)
+        and "trimmed" not in name
+    )
 
 
-def submesh_analysis(mesh: Mesh, faces: np.ndarray, candidate, params: Params,
-                     scene_norm) -> Analysis | None:  # fmt: skip
+def submesh_analysis(
+    mesh: Mesh, faces: np.ndarray, candidate, params: Params, scene_norm
+) -> Analysis | None:
     """The candidate's ``Analysis`` on the mesh of its faces (padded to its own bucket).
 
     Args:

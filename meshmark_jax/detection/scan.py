@@ -60,8 +60,20 @@ __all__ = [
 #: File suffixes a folder walk picks up (case-insensitive): the ones the loader reads.
 MESH_SUFFIXES = SUPPORTED_SUFFIXES
 #: Columns of a result row, in CSV order.
-COLUMNS = ("file", "vertices", "key", "fingerprint", "z", "p_value", "watermarked",
-           "n_intervals", "ratio", "seconds", "note", "error")  # fmt: skip
+COLUMNS = (
+    "file",
+    "vertices",
+    "key",
+    "fingerprint",
+    "z",
+    "p_value",
+    "watermarked",
+    "n_intervals",
+    "ratio",
+    "seconds",
+    "note",
+    "error",
+)
 
 
 class NamedKey(NamedTuple):
@@ -139,8 +151,9 @@ def find_meshes(paths: Iterable[str | os.PathLike]) -> list[Path]:
         if p.is_dir():
             for root, dirs, files in os.walk(p):
                 dirs.sort()
-                found += [Path(root) / f for f in sorted(files)
-                          if Path(f).suffix.lower() in MESH_SUFFIXES]  # fmt: skip
+                found += [
+                    Path(root) / f for f in sorted(files) if Path(f).suffix.lower() in MESH_SUFFIXES
+                ]
         else:
             found.append(p)
     seen, out = set(), []
@@ -197,12 +210,22 @@ def scan_file(
     )
     seconds = time.perf_counter() - t0
     return [
-        {"file": str(path), "vertices": mesh.n_vertices, "key": name, "fingerprint": fp,
-         "z": float(batch.z[i]), "p_value": float(batch.p_value[i]),
-         "watermarked": bool(batch.watermarked[i]), "n_intervals": int(batch.n_intervals[i]),
-         "ratio": float(batch.ratio[i]), "seconds": seconds, "note": note, "error": None}
+        {
+            "file": str(path),
+            "vertices": mesh.n_vertices,
+            "key": name,
+            "fingerprint": fp,
+            "z": float(batch.z[i]),
+            "p_value": float(batch.p_value[i]),
+            "watermarked": bool(batch.watermarked[i]),
+            "n_intervals": int(batch.n_intervals[i]),
+            "ratio": float(batch.ratio[i]),
+            "seconds": seconds,
+            "note": note,
+            "error": None,
+        }
         for i, (name, fp) in enumerate(zip(names, fingerprints, strict=True))
-    ]  # fmt: skip
+    ]
 
 
 # worker-process state of the process pool: the key schedules, sent once per process
@@ -294,9 +317,12 @@ def _pool_results(workers, files, intervals, names, fps, params, search) -> Iter
     import multiprocessing
 
     ctx = multiprocessing.get_context("spawn")  # JAX is multithreaded: never fork it
-    with ProcessPoolExecutor(max_workers=min(workers, len(files)), mp_context=ctx,
-                             initializer=_init_worker,
-                             initargs=(intervals, names, fps, params, search)) as pool:  # fmt: skip
+    with ProcessPoolExecutor(
+        max_workers=min(workers, len(files)),
+        mp_context=ctx,
+        initializer=_init_worker,
+        initargs=(intervals, names, fps, params, search),
+    ) as pool:
         futures = [pool.submit(_scan_in_worker, f) for f in files]
         for fut in as_completed(futures):
             yield fut.result()

@@ -58,8 +58,17 @@ from .crop import (
 )
 
 # the parts' public names, and the search's own
-__all__ = [*_candidates.__all__, *_crop.__all__, "SEARCH_MODES", "FrameSearch", "frame_change",
-           "score_each", "search_frames", "search_mode", "z_equivalent"]  # fmt: skip
+__all__ = [
+    *_candidates.__all__,
+    *_crop.__all__,
+    "SEARCH_MODES",
+    "FrameSearch",
+    "frame_change",
+    "score_each",
+    "search_frames",
+    "search_mode",
+    "z_equivalent",
+]
 
 
 def frame_change(plain, other) -> tuple[float, float]:
@@ -122,10 +131,13 @@ def score_each(params: Params):
     thresholds = Thresholds.of(params)
 
     def score(an: Analysis, iv: LabelledIntervals) -> DetectionArrays:
-        rows = [score_one(an.samples, LabelledIntervals(*(np.asarray(a)[k] for a in iv)),
-                          thresholds) for k in range(np.asarray(iv.labels).shape[0])]  # fmt: skip
-        return DetectionArrays(*(np.stack([np.asarray(getattr(r, f)) for r in rows])
-                                 for f in DetectionArrays._fields))  # fmt: skip
+        rows = [
+            score_one(an.samples, LabelledIntervals(*(np.asarray(a)[k] for a in iv)), thresholds)
+            for k in range(np.asarray(iv.labels).shape[0])
+        ]
+        return DetectionArrays(
+            *(np.stack([np.asarray(getattr(r, f)) for r in rows]) for f in DetectionArrays._fields)
+        )
 
     return score
 
@@ -133,11 +145,22 @@ def score_each(params: Params):
 def _crop_tests(cands, iv: LabelledIntervals, params: Params):
     """The crop search's test half for each key (each key's grid is one vectorised pass):
     ``DetectionArrays (K,)`` and each key's found frame ``[(axis, center)] * K``."""
-    found = [crop_search(cands.vertices, cands.faces, cands.analyses[0],
-                         LabelledIntervals(*(np.asarray(a)[k] for a in iv)), params)
-             for k in range(np.asarray(iv.labels).shape[0])]  # fmt: skip
-    arrays = DetectionArrays(*(np.stack([np.asarray(getattr(f.test, name)) for f in found])
-                               for name in DetectionArrays._fields))  # fmt: skip
+    found = [
+        crop_search(
+            cands.vertices,
+            cands.faces,
+            cands.analyses[0],
+            LabelledIntervals(*(np.asarray(a)[k] for a in iv)),
+            params,
+        )
+        for k in range(np.asarray(iv.labels).shape[0])
+    ]
+    arrays = DetectionArrays(
+        *(
+            np.stack([np.asarray(getattr(f.test, name)) for f in found])
+            for name in DetectionArrays._fields
+        )
+    )
     return arrays, [(f.axis, f.center) for f in found]
 
 
@@ -179,12 +202,23 @@ def search_frames(
     p, best = combine_p(p_value_from_z(z), weights)
 
     def winner(stacked):
-        return np.take_along_axis(stacked, best.reshape((1, -1) + (1,) * (stacked.ndim - 2)),
-                                  0)[0]  # fmt: skip
+        return np.take_along_axis(stacked, best.reshape((1, -1) + (1,) * (stacked.ndim - 2)), 0)[0]
 
-    chosen = DetectionArrays(*(winner(np.stack([np.asarray(getattr(o, f)) for o in outs]))
-                               for f in DetectionArrays._fields))  # fmt: skip
+    chosen = DetectionArrays(
+        *(
+            winner(np.stack([np.asarray(getattr(o, f)) for o in outs]))
+            for f in DetectionArrays._fields
+        )
+    )
     z_out = np.where(p < 1.0, z_equivalent(p), np.minimum(winner(z), 0.0))
     turn_shift = winner(np.asarray(changes, np.float64))  # (K, 2)
-    return FrameSearch(chosen, p, z_out, np.asarray(names, dtype=object)[best], len(outs),
-                       turn_shift[:, 0], turn_shift[:, 1], cands.analyses[0])  # fmt: skip
+    return FrameSearch(
+        chosen,
+        p,
+        z_out,
+        np.asarray(names, dtype=object)[best],
+        len(outs),
+        turn_shift[:, 0],
+        turn_shift[:, 1],
+        cands.analyses[0],
+    )

@@ -148,12 +148,14 @@ def soft_units(
     n_neg, n_pos = seg(w * s_neg), seg(w * s_pos)
     sigma_l = sigma_estimate(seg(w * s_neg * d2), n_neg, 1e-30)  # eq 6
     sigma_r = sigma_estimate(seg(w * s_pos * d2), n_pos, 1e-30)  # eq 7
-    right, left = tail_indicators(d, per_vertex(sigma_l, idx, 1.0),
-                                  per_vertex(sigma_r, idx, 1.0), thresholds.b, tau)  # fmt: skip
+    right, left = tail_indicators(
+        d, per_vertex(sigma_l, idx, 1.0), per_vertex(sigma_r, idx, 1.0), thresholds.b, tau
+    )
     labels = jnp.asarray(units.labels)
     usable = usable_rule(labels, hard_count, hard_neg, hard_pos, thresholds.min_vertices)
-    stats = IntervalStats(count, n_neg, n_pos, sigma_l, sigma_r, seg(w * right), seg(w * left),
-                          usable)  # eqs 9-10 with soft counts  # fmt: skip
+    stats = IntervalStats(
+        count, n_neg, n_pos, sigma_l, sigma_r, seg(w * right), seg(w * left), usable
+    )  # eqs 9-10 with soft counts
     out = detection_from_stats(stats, labels, eps=1e-20)
     p_r, p_l = tail_fractions(stats)
     half = 0.5 * (p_r - p_l)
@@ -166,10 +168,15 @@ soft_ratio_jit = jax.jit(soft_ratio, static_argnames=("thresholds",))
 
 @partial(jax.jit, static_argnames=("thresholds",))
 def soft_ratio_radii(
-    r: jax.Array, theta: jax.Array, valid: jax.Array, op: Neighbourhood,
-    intervals: LabelledIntervals, thresholds: Thresholds, tau: float,
+    r: jax.Array,
+    theta: jax.Array,
+    valid: jax.Array,
+    op: Neighbourhood,
+    intervals: LabelledIntervals,
+    thresholds: Thresholds,
+    tau: float,
     weights: jax.Array | None = None,
-) -> SoftDetection:  # fmt: skip
+) -> SoftDetection:
     """``soft_ratio`` of radii ``r (n,)`` in a fixed frame: d_r = r - H r (eq 3) inside.
 
     Args:
@@ -211,5 +218,4 @@ def soft_ratio_vertices(
     r, theta = spherical(vertices, frame)
     theta = theta if membership_theta is None else membership_theta
     valid = op.valid & (r > 1e-9)
-    return soft_ratio_radii(r, jax.lax.stop_gradient(theta), valid, op, intervals, thresholds,
-                            tau)  # fmt: skip
+    return soft_ratio_radii(r, jax.lax.stop_gradient(theta), valid, op, intervals, thresholds, tau)

@@ -45,8 +45,9 @@ def _analysed(mesh: Mesh | Analysis, params: Params) -> Analysis:
     return mesh if isinstance(mesh, Analysis) else analyse(mesh, params, pad=True)
 
 
-def detect_units_many(mesh: Mesh | Analysis, keys, carrier: Carrier = INTERVALS,
-                      params: Params | None = None) -> DetectionBatch:  # fmt: skip
+def detect_units_many(
+    mesh: Mesh | Analysis, keys, carrier: Carrier = INTERVALS, params: Params | None = None
+) -> DetectionBatch:
     """Detect each of ``keys`` laid down by ``carrier`` in the suspect's plain frame.
 
     Args:
@@ -61,8 +62,9 @@ def detect_units_many(mesh: Mesh | Analysis, keys, carrier: Carrier = INTERVALS,
     return finish_batch(units_arrays(an, keys, carrier, params), params)
 
 
-def detect_units(mesh: Mesh | Analysis, key, carrier: Carrier = INTERVALS,
-                 params: Params | None = None) -> Detection:  # fmt: skip
+def detect_units(
+    mesh: Mesh | Analysis, key, carrier: Carrier = INTERVALS, params: Params | None = None
+) -> Detection:
     """``detect_units_many`` of one key, as a ``Detection``."""
     params = params or Params()
     an = _analysed(mesh, params)

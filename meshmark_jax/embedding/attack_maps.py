@@ -90,8 +90,9 @@ def check_attacks(attack_set) -> tuple[tuple[str, float], ...]:
             raise MeshmarkError(f"each attack must be a (name, level) pair, got {item!r}") from None
         name, level = check_level(name, level)
         if REGISTRY[name].follows is None:
-            raise MeshmarkError(f"the optimiser has no map of attack {name!r} "
-                                f"(one of {', '.join(ATTACK_KINDS)})")  # fmt: skip
+            raise MeshmarkError(
+                f"the optimiser has no map of attack {name!r} (one of {', '.join(ATTACK_KINDS)})"
+            )
         out.append((name, level))
     return tuple(out)
 
@@ -298,19 +299,33 @@ def build_map(
     noise_amp, q_lo, q_step = _in_loop_settings(name, level, marked, norm)
     k = bucket_size(rows.size)
     amap = AttackMap(
-        jnp.asarray(base, F32), jnp.asarray(_pad(rows, k), jnp.int32),
-        jnp.asarray(_pad(cols, k), jnp.int32), jnp.asarray(_pad(coef, k), F32),
-        jnp.asarray(delta_ref, F32), frame.center, frame.axis, theta, valid, opp,
-        jnp.asarray(noise_amp, F32), jnp.asarray(q_lo, F32), jnp.asarray(q_step, F32),
+        jnp.asarray(base, F32),
+        jnp.asarray(_pad(rows, k), jnp.int32),
+        jnp.asarray(_pad(cols, k), jnp.int32),
+        jnp.asarray(_pad(coef, k), F32),
+        jnp.asarray(delta_ref, F32),
+        frame.center,
+        frame.axis,
+        theta,
+        valid,
+        opp,
+        jnp.asarray(noise_amp, F32),
+        jnp.asarray(q_lo, F32),
+        jnp.asarray(q_step, F32),
         hard.z,
-    )  # fmt: skip
+    )
     return Refresh(amap, float(hard.z), m)
 
 
 def build_maps(
-    attacks: tuple, marked: Mesh, delta_ref: np.ndarray, norm_scale: float, params: Params,
-    intervals: LabelledIntervals, seed: int = 0,
-) -> list[Refresh]:  # fmt: skip
+    attacks: tuple,
+    marked: Mesh,
+    delta_ref: np.ndarray,
+    norm_scale: float,
+    params: Params,
+    intervals: LabelledIntervals,
+    seed: int = 0,
+) -> list[Refresh]:
     """``build_map`` of each ``(name, level)`` of ``attacks``, in that order. VTK releases the
     GIL: the VTK attacks run on a side thread while the others run here (fast-simplification
     is not safe to run twice at once, so nothing else runs concurrently)."""
@@ -327,9 +342,14 @@ def build_maps(
 
 
 def attacked_radii(
-    name: str, level: float, amap: AttackMap, delta: jax.Array, directions: jax.Array,
-    umbrella: Neighbourhood, rng: jax.Array,
-) -> jax.Array:  # fmt: skip
+    name: str,
+    level: float,
+    amap: AttackMap,
+    delta: jax.Array,
+    directions: jax.Array,
+    umbrella: Neighbourhood,
+    rng: jax.Array,
+) -> jax.Array:
     """Radii ``(m,)`` of the attacked mesh at offsets ``delta (n,)`` (jit side), from the
     frame centre held at the refresh; arguments as for ``attacked_positions``."""
     p = attacked_positions(name, level, amap, delta, directions, umbrella, rng)
@@ -337,9 +357,14 @@ def attacked_radii(
 
 
 def attacked_positions(
-    name: str, level: float, amap: AttackMap, delta: jax.Array, directions: jax.Array,
-    umbrella: Neighbourhood, rng: jax.Array,
-) -> jax.Array:  # fmt: skip
+    name: str,
+    level: float,
+    amap: AttackMap,
+    delta: jax.Array,
+    directions: jax.Array,
+    umbrella: Neighbourhood,
+    rng: jax.Array,
+) -> jax.Array:
     """Positions ``(m, 3)`` of the attacked mesh at offsets ``delta (n,)`` (jit side), in
     the attacked mesh's normalisation.
 
@@ -364,8 +389,9 @@ def attacked_positions(
 
         disp = jax.lax.fori_loop(0, int(level), step, disp)
     m = amap.base.shape[0]
-    p = amap.base + jax.ops.segment_sum(amap.coef[:, None] * disp[amap.cols], amap.rows,
-                                        num_segments=m)  # fmt: skip
+    p = amap.base + jax.ops.segment_sum(
+        amap.coef[:, None] * disp[amap.cols], amap.rows, num_segments=m
+    )
     if _follows(name) == "noise":
         p = p + jax.random.uniform(rng, p.shape, F32, -amap.noise_amp, amap.noise_amp)
     if _follows(name) == "quantize":  # straight-through: forward the real rounding, derivative 1
@@ -375,8 +401,19 @@ def attacked_positions(
     return p
 
 
-def attacked_soft_z(name, level, amap: AttackMap, delta, directions, umbrella, rng, intervals,
-                    b: float, tau, min_vertices: int) -> jax.Array:  # fmt: skip
+def attacked_soft_z(
+    name,
+    level,
+    amap: AttackMap,
+    delta,
+    directions,
+    umbrella,
+    rng,
+    intervals,
+    b: float,
+    tau,
+    min_vertices: int,
+) -> jax.Array:
     """Soft z (``soft.soft_ratio``) of the attacked mesh at offsets ``delta`` (jit side)."""
     r = attacked_radii(name, level, amap, delta, directions, umbrella, rng)
     d = r - neighbour_mean(amap.op, r)

@@ -87,11 +87,11 @@ def _embed_affine(mesh, key, params, method, config, progress, check) -> Mesh:
     def run(white, similarity, inner, move):
         if method == "rule":  # the rule's moves: those the whitening asks for (``move``)
             return _embed_rule(white, key, similarity, None, move=move)
-        return embed(white, key, similarity, method=method, config=inner,
-                     progress=progress, check=False)  # fmt: skip
+        return embed(
+            white, key, similarity, method=method, config=inner, progress=progress, check=False
+        )
 
-    marked = whitened_embedding(mesh, params, run, method=method, config=config,
-                                progress=progress)  # fmt: skip
+    marked = whitened_embedding(mesh, params, run, method=method, config=config, progress=progress)
     if check:
         self_check(marked, key, params)
     return marked
@@ -133,8 +133,15 @@ def _advice(params: Params) -> str:
     )
 
 
-def embed_with(mesh: Mesh, key, carrier: Carrier, params: Params | None = None, *,
-               progress: Callable | None = None, check: bool = True) -> Mesh:  # fmt: skip
+def embed_with(
+    mesh: Mesh,
+    key,
+    carrier: Carrier,
+    params: Params | None = None,
+    *,
+    progress: Callable | None = None,
+    check: bool = True,
+) -> Mesh:
     """Embed with the paper's rule over the units of any carrier (``core.carrier``).
 
     The rule (eq 5, ``rule.unit_offsets``) runs ``params.passes`` times on the carrier's
@@ -151,13 +158,15 @@ def embed_with(mesh: Mesh, key, carrier: Carrier, params: Params | None = None, 
 
         det = detect_units(marked, key, carrier, params)
         if not det.watermarked:
-            raise MarkNotTakenError(f"the mark did not take (self-check z = {det.z:.2f}, "
-                                    f"carrier {carrier.name})", det)  # fmt: skip
+            raise MarkNotTakenError(
+                f"the mark did not take (self-check z = {det.z:.2f}, carrier {carrier.name})", det
+            )
     return marked
 
 
-def _embed_rule(mesh: Mesh, key: Key, params: Params, progress, carrier=INTERVALS,
-                move=radial_move) -> Mesh:  # fmt: skip
+def _embed_rule(
+    mesh: Mesh, key: Key, params: Params, progress, carrier=INTERVALS, move=radial_move
+) -> Mesh:
     plan = one_plan(carrier, key, params)
     vertices = np.array(mesh.vertices, np.float64, copy=True)
     conn = connectivity(mesh, params, for_moves=True)  # the ball's pair search: once
@@ -171,8 +180,7 @@ def _embed_rule(mesh: Mesh, key: Key, params: Params, progress, carrier=INTERVAL
         )
     for i in range(params.passes):
         an = first if i == 0 else None
-        vertices = _rule_pass(Mesh(vertices, mesh.faces), carrier, plan, params, conn, an,
-                              move)  # fmt: skip
+        vertices = _rule_pass(Mesh(vertices, mesh.faces), carrier, plan, params, conn, an, move)
         if progress is not None:
             progress(Progress("embed", i + 1, params.passes))
     return Mesh(vertices, np.array(mesh.faces, copy=True))
@@ -188,8 +196,9 @@ def _rule_pass(
     move=radial_move,
 ) -> np.ndarray:
     an = an if an is not None else analyse(mesh, params, conn, pad=True)
-    delta = carrier_offsets(carrier, an.samples, plan, Thresholds.of(params), params.target,
-                            params.reach)  # fmt: skip
+    delta = carrier_offsets(
+        carrier, an.samples, plan, Thresholds.of(params), params.target, params.reach
+    )
     center = np.asarray(an.frame.center, np.float64) * an.norm.scale + an.norm.offset
     delta = np.asarray(delta, np.float64)[: mesh.n_vertices]  # padding vertices: no move
     return move(mesh.vertices, center, delta * an.norm.scale)

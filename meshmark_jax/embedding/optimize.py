@@ -57,14 +57,25 @@ from .optimize_problem import (
     current_operator,
     materialise,
     mrms_proxy,
-    offsets,  # fmt: skip
+    offsets,
     project,
     rule_start,
 )
 
-__all__ = ["DEFAULT_ATTACKS", "F32", "compiled_check", "compiled_chunk", "optimize",
-           "OptimizeCheck", "OptimizeConfig", "OptimizeResult", "Progress", "soft_minimum",
-           "Static", "Traced"]  # fmt: skip
+__all__ = [
+    "DEFAULT_ATTACKS",
+    "F32",
+    "compiled_check",
+    "compiled_chunk",
+    "optimize",
+    "OptimizeCheck",
+    "OptimizeConfig",
+    "OptimizeResult",
+    "Progress",
+    "soft_minimum",
+    "Static",
+    "Traced",
+]
 
 
 def _soft_zs(x, rng, problem: Problem, maps, static: Static, tr: Traced):
@@ -73,13 +84,28 @@ def _soft_zs(x, rng, problem: Problem, maps, static: Static, tr: Traced):
     r = problem.r0 + delta
     d = jnp.where(problem.valid, residual(current_operator(r, problem), r), 0.0)
     thresholds = Thresholds(static.b, static.min_vertices)
-    zs = [soft_ratio(Samples(problem.theta, d, problem.valid), problem.intervals, thresholds,
-                     tr.tau).z]  # fmt: skip
+    zs = [
+        soft_ratio(
+            Samples(problem.theta, d, problem.valid), problem.intervals, thresholds, tr.tau
+        ).z
+    ]
     keys = jax.random.split(rng, max(len(maps), 1))
     for (name, level), amap, k in zip(static.attacks, maps, keys, strict=False):
-        zs.append(attacked_soft_z(name, level, amap, delta, problem.directions,
-                                  problem.umbrella, k, problem.intervals, static.b, tr.tau,
-                                  static.min_vertices))  # fmt: skip
+        zs.append(
+            attacked_soft_z(
+                name,
+                level,
+                amap,
+                delta,
+                problem.directions,
+                problem.umbrella,
+                k,
+                problem.intervals,
+                static.b,
+                tr.tau,
+                static.min_vertices,
+            )
+        )
     return jnp.stack(zs)
 
 
@@ -106,8 +132,7 @@ def compiled_chunk(static: Static, optimizer: optax.GradientTransformation):
             x = project(optax.apply_updates(x, updates), problem, tr.budget, static.smoothing)
             return (x, state, rng), z
 
-        (x, opt_state, rng), z = jax.lax.scan(one, (x, opt_state, rng), None,
-                                              length=static.length)  # fmt: skip
+        (x, opt_state, rng), z = jax.lax.scan(one, (x, opt_state, rng), None, length=static.length)
         return x, opt_state, rng, z[0], z[-1]
 
     return jax.jit(chunk)
@@ -145,14 +170,23 @@ def _initial_x(an, problem: Problem, params: Params, config: OptimizeConfig) -> 
     return _project_jit(x0, problem, budget, config.smoothing, fill=True)
 
 
-def _check(mesh: Mesh, an, problem: Problem, x: jax.Array, rng: jax.Array, key: Key,
-           params: Params, config: OptimizeConfig) -> tuple:  # fmt: skip
+def _check(
+    mesh: Mesh,
+    an,
+    problem: Problem,
+    x: jax.Array,
+    rng: jax.Array,
+    key: Key,
+    params: Params,
+    config: OptimizeConfig,
+) -> tuple:
     """At a check: the offsets ``(n,)``, the attacks' refreshed maps, the hard z's and the
     soft z's at ``tau_end`` on those maps (the plain frame: the one the mark is made in)."""
     delta = np.asarray(_offsets_jit(x, problem, config.smoothing), np.float64)
     marked = materialise(mesh, an, delta)
-    refreshed = build_maps(config.attacks, marked, delta, an.norm.scale, params,
-                           problem.intervals, config.seed)  # fmt: skip
+    refreshed = build_maps(
+        config.attacks, marked, delta, an.norm.scale, params, problem.intervals, config.seed
+    )
     hard = (float(detect(marked, key, params, search="off").z),) + tuple(
         r.hard_z for r in refreshed
     )
@@ -167,13 +201,15 @@ def _advance(step_fn, x, opt_state, rng, problem: Problem, maps, traced: Traced)
     x, opt_state, rng, z0, z1 = step_fn(x, opt_state, rng, problem, maps, traced)
     soft, soft_end = (tuple(float(v) for v in np.asarray(z)) for z in (z0, z1))
     if not np.all(np.isfinite(np.asarray(x))):
-        raise MeshmarkError("the optimisation diverged (non-finite offsets); lower the "
-                            "optimizer's learning rate")  # fmt: skip
+        raise MeshmarkError(
+            "the optimisation diverged (non-finite offsets); lower the optimizer's learning rate"
+        )
     return x, opt_state, rng, soft, soft_end
 
 
-def _final(mesh: Mesh, an, problem: Problem, x: jax.Array,
-           config: OptimizeConfig) -> tuple[Mesh, np.ndarray, float | None]:  # fmt: skip
+def _final(
+    mesh: Mesh, an, problem: Problem, x: jax.Array, config: OptimizeConfig
+) -> tuple[Mesh, np.ndarray, float | None]:
     """The marked mesh, offsets ``(n,)`` and real MRMS (None unverified) of ``x``."""
     delta = np.asarray(_offsets_jit(x, problem, config.smoothing), np.float64)
     marked = materialise(mesh, an, delta)
@@ -229,9 +265,18 @@ def optimize(
         if is_best:
             best = (min(hard), k * config.refresh_every, x, hard, now)
         tau = config.tau(min(k, chunks - 1), chunks)
-        event = OptimizeCheck(k * config.refresh_every, chunks * config.refresh_every, names, soft,
-                         soft_end, hard, now, float(_proxy_jit(jnp.asarray(delta, F32), problem)),
-                         tau, is_best)  # fmt: skip
+        event = OptimizeCheck(
+            k * config.refresh_every,
+            chunks * config.refresh_every,
+            names,
+            soft,
+            soft_end,
+            hard,
+            now,
+            float(_proxy_jit(jnp.asarray(delta, F32), problem)),
+            tau,
+            is_best,
+        )
         history.append(event)
         if progress is not None:
             progress(event)
@@ -243,7 +288,14 @@ def optimize(
     _, best_step, x, hard, now = best
     marked, delta, measured = _final(mesh, an, problem, x, config)
     proxy = float(_proxy_jit(jnp.asarray(delta, F32), problem))
-    return OptimizeResult(marked, detect(marked, key, params, search="off"), best_step,
-                          dict(zip(names, hard, strict=True)), dict(zip(names, now, strict=True)),
-                          measured, proxy, history,
-                          time.perf_counter() - t0)  # fmt: skip
+    return OptimizeResult(
+        marked,
+        detect(marked, key, params, search="off"),
+        best_step,
+        dict(zip(names, hard, strict=True)),
+        dict(zip(names, now, strict=True)),
+        measured,
+        proxy,
+        history,
+        time.perf_counter() - t0,
+    )

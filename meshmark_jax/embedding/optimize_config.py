@@ -20,14 +20,28 @@ from ..core.params import Params
 from ..detection.detect import Detection
 from .attack_maps import check_attacks
 
-__all__ = ["DEFAULT_ATTACKS", "F32", "OptimizeCheck", "OptimizeConfig", "OptimizeResult",
-           "Progress", "Static", "Traced"]  # fmt: skip
+__all__ = [
+    "DEFAULT_ATTACKS",
+    "F32",
+    "OptimizeCheck",
+    "OptimizeConfig",
+    "OptimizeResult",
+    "Progress",
+    "Static",
+    "Traced",
+]
 
 F32 = jnp.float32
 
 #: The default attack set (Loop subdivision, 4x the vertices, left out; RESULTS-optimize.md).
-DEFAULT_ATTACKS = (("quadric", 0.5), ("quadric", 0.7), ("vtk", 0.5), ("smooth", 30),
-                   ("noise", 0.3), ("quantize", 8))  # fmt: skip
+DEFAULT_ATTACKS = (
+    ("quadric", 0.5),
+    ("quadric", 0.7),
+    ("vtk", 0.5),
+    ("smooth", 30),
+    ("noise", 0.3),
+    ("quantize", 8),
+)
 
 
 @dataclass(frozen=True)
@@ -84,8 +98,10 @@ class OptimizeConfig:
         if self.optimizer is not None and not isinstance(
             self.optimizer, optax.GradientTransformation
         ):
-            raise MeshmarkError("optimizer must be an optax.GradientTransformation, got "
-                                f"{type(self.optimizer).__name__}")  # fmt: skip
+            raise MeshmarkError(
+                "optimizer must be an optax.GradientTransformation, got "
+                f"{type(self.optimizer).__name__}"
+            )
 
     @classmethod
     def fragile(cls, **changes) -> OptimizeConfig:
@@ -97,13 +113,19 @@ class OptimizeConfig:
 
     def static(self, params: Params) -> Static:
         """The hashable part that shapes the compiled step."""
-        return Static(self.attacks, self.refresh_every, self.smoothing, float(params.b),
-                      int(params.min_vertices))  # fmt: skip
+        return Static(
+            self.attacks,
+            self.refresh_every,
+            self.smoothing,
+            float(params.b),
+            int(params.min_vertices),
+        )
 
     def traced(self, tau: float, budget: float) -> Traced:
         """The numeric part (a pytree of scalars) for one chunk of steps."""
-        return Traced(jnp.asarray(tau, F32), jnp.asarray(self.temperature, F32),
-                      jnp.asarray(budget, F32))  # fmt: skip
+        return Traced(
+            jnp.asarray(tau, F32), jnp.asarray(self.temperature, F32), jnp.asarray(budget, F32)
+        )
 
     def tau(self, chunk: int, chunks: int) -> float:
         """Sigmoid width of chunk ``chunk`` of ``chunks`` (geometric from start to end)."""

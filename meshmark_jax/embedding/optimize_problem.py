@@ -102,8 +102,9 @@ def current_operator(r: jax.Array, problem: Problem) -> Neighbourhood:
         return problem.op
     ball, op = problem.ball, problem.op
     vertices = ball.center + r[:, None] * problem.directions
-    return ball_neighbourhood(vertices, ball.faces, op.senders, op.receivers, op.valid,
-                              ball.radius, ball.ring)  # fmt: skip
+    return ball_neighbourhood(
+        vertices, ball.faces, op.senders, op.receivers, op.valid, ball.radius, ball.ring
+    )
 
 
 def mrms_proxy(delta: jax.Array, problem: Problem) -> jax.Array:
@@ -189,17 +190,32 @@ def build_problem(mesh: Mesh, key: Key, params: Params):
     used[np.unique(faces)] = 1.0
     share = used.sum() / (used.sum() + DEFAULT_SAMPLES)
     problem = Problem(
-        an.r, an.theta, an.valid, jnp.asarray(directions, F32), unit, jnp.asarray(cos),
-        jnp.asarray(faces, jnp.int32), jnp.asarray(face_cos), jnp.asarray(face_area),
-        jnp.asarray(used), jnp.asarray(share, F32), jnp.asarray(diag, F32), op, umbrella,
+        an.r,
+        an.theta,
+        an.valid,
+        jnp.asarray(directions, F32),
+        unit,
+        jnp.asarray(cos),
+        jnp.asarray(faces, jnp.int32),
+        jnp.asarray(face_cos),
+        jnp.asarray(face_area),
+        jnp.asarray(used),
+        jnp.asarray(share, F32),
+        jnp.asarray(diag, F32),
+        op,
+        umbrella,
         intervals,
-    )  # fmt: skip
+    )
     if params.operator == "ball":
         snd, rcv = np.asarray(op.senders, np.int64), np.asarray(op.receivers, np.int64)
         pairs = np.stack([np.minimum(snd, rcv), np.maximum(snd, rcv)], axis=1)
         ring = ring_mask(pairs, faces, mesh.n_vertices)
-        ball = BallGeometry(jnp.asarray(center, F32), jnp.asarray(faces, jnp.int32),
-                            jnp.asarray(params.radius, F32), jnp.asarray(ring, F32))  # fmt: skip
+        ball = BallGeometry(
+            jnp.asarray(center, F32),
+            jnp.asarray(faces, jnp.int32),
+            jnp.asarray(params.radius, F32),
+            jnp.asarray(ring, F32),
+        )
         problem = problem._replace(ball=ball)
     return problem, an
 
@@ -231,13 +247,19 @@ def materialise(mesh: Mesh, an, delta: np.ndarray) -> Mesh:
     """The input moved by radial offsets ``delta (n,)`` (normalised units) along its rays."""
     center = np.asarray(an.frame.center, np.float64) * an.norm.scale + an.norm.offset
     d = np.asarray(delta, np.float64) * an.norm.scale
-    return Mesh(radial_move(np.asarray(mesh.vertices, np.float64), center, d),
-                np.array(mesh.faces, copy=True))  # fmt: skip
+    return Mesh(
+        radial_move(np.asarray(mesh.vertices, np.float64), center, d),
+        np.array(mesh.faces, copy=True),
+    )
 
 
 def rule_start(an, problem: Problem, params: Params) -> jax.Array:
     """One G1/G2 pass (eq 5, ``rule.rule_offsets``) as variables ``(n,)`` in sigmas."""
-    delta0 = rule_offsets(Samples(an.theta, an.d, an.valid), problem.intervals,
-                          Thresholds.of(params), target=params.target,
-                          reach=params.reach)  # fmt: skip
+    delta0 = rule_offsets(
+        Samples(an.theta, an.d, an.valid),
+        problem.intervals,
+        Thresholds.of(params),
+        target=params.target,
+        reach=params.reach,
+    )
     return (delta0 / problem.unit).astype(F32)

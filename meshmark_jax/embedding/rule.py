@@ -88,8 +88,9 @@ def unit_offsets(
 
 
 @partial(jax.jit, static_argnames=("carrier", "thresholds", "target", "reach"))
-def carrier_offsets(carrier: Carrier, samples: Samples, plan, thresholds: Thresholds,
-                    target: float, reach: float) -> jax.Array:  # fmt: skip
+def carrier_offsets(
+    carrier: Carrier, samples: Samples, plan, thresholds: Thresholds, target: float, reach: float
+) -> jax.Array:
     """``unit_offsets`` of one key's plan under ``carrier`` (``core.carrier``), ``(n,)``."""
     return unit_offsets(samples.d, carrier.units(samples, plan), thresholds, target, reach)
 

@@ -15,7 +15,17 @@ from .roc import auc, empirical_eer, gaussian_fit_metrics, summarise_scores, tpr
 from .runner import axis_angle_deg, experiment_keys, run_experiment
 
 __all__ = [
-    "PAPER_LEVELS", "PRESETS", "ExperimentResult", "auc", "axis_angle_deg", "benchmark_attacks",
-    "empirical_eer", "experiment_keys", "gaussian_fit_metrics", "paper_attacks", "run_experiment",
-    "summarise_scores", "tpr_at_far",
-]  # fmt: skip
+    "PAPER_LEVELS",
+    "PRESETS",
+    "ExperimentResult",
+    "auc",
+    "axis_angle_deg",
+    "benchmark_attacks",
+    "empirical_eer",
+    "experiment_keys",
+    "gaussian_fit_metrics",
+    "paper_attacks",
+    "run_experiment",
+    "summarise_scores",
+    "tpr_at_far",
+]

@@ -69,9 +69,13 @@ def _decorate(ax, result, score: str, floor: float, title: str | None) -> None:
     c = result.config
     what = "z" if score == "z" else "D_w"
     preset = f", Params {c['params_preset']}" if c.get("params_preset") else ""
-    ax.set_title(title or f"{c['mesh']} ({c['n_vertices']} vertices): {c['n_keys']} keys"
-                 f"{preset}; {c['attacks']} attacks\nscore {what}; lines: Gaussian fits, "
-                 "dots: empirical", fontsize=8.5)  # fmt: skip
+    ax.set_title(
+        title
+        or f"{c['mesh']} ({c['n_vertices']} vertices): {c['n_keys']} keys"
+        f"{preset}; {c['attacks']} attacks\nscore {what}; lines: Gaussian fits, "
+        "dots: empirical",
+        fontsize=8.5,
+    )
     ax.grid(True, which="major", lw=0.4, alpha=0.5)
     ax.legend(fontsize=7, loc="lower left", ncol=2 if len(result.summary) > 8 else 1)
 

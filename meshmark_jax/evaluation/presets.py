@@ -15,8 +15,14 @@ from .. import attacks
 from ..core.errors import MeshmarkError
 from ..core.mesh import Mesh
 
-__all__ = ["PAPER_LEVELS", "PRESETS", "AttackSpec", "benchmark_attacks", "paper_attacks",
-           "resolve_attacks"]  # fmt: skip
+__all__ = [
+    "PAPER_LEVELS",
+    "PRESETS",
+    "AttackSpec",
+    "benchmark_attacks",
+    "paper_attacks",
+    "resolve_attacks",
+]
 
 AttackSpec = tuple[str, object, Callable[[Mesh], Mesh] | None]
 

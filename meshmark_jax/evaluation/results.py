@@ -26,16 +26,32 @@ from .roc import FARS, _clean, summarise_scores
 __all__ = ["KEY_FIELDS", "PER_KEY", "ExperimentResult"]
 
 #: Per-key arrays ``(K, A)`` (one value per key and attack level).
-KEY_FIELDS = ("ratio_right", "z_right", "wm_right", "ratio_wrong", "z_wrong", "wm_wrong",
-              "n_intervals", "axis_drift_deg", "n_vertices")  # fmt: skip
+KEY_FIELDS = (
+    "ratio_right",
+    "z_right",
+    "wm_right",
+    "ratio_wrong",
+    "z_wrong",
+    "wm_wrong",
+    "n_intervals",
+    "axis_drift_deg",
+    "n_vertices",
+)
 #: Every per-key array: ``KEY_FIELDS`` and ``attack_s`` ``(K, A)``, the rest ``(K,)``.
 PER_KEY = (*KEY_FIELDS, "mrms_pct", "embed_s", "attack_s", "cpu_s")
 #: keys.csv columns after key_index, attack, level: per (key, level) values with their
 #: significant digits (0: an integer), then per-key values (on the key's first row only).
 _COLUMNS = {
-    "ratio_right": 6, "z_right": 6, "wm_right": 0, "ratio_wrong": 6, "z_wrong": 6,
-    "wm_wrong": 0, "n_intervals": 0, "axis_drift_deg": 4, "n_vertices": 0,
-}  # fmt: skip
+    "ratio_right": 6,
+    "z_right": 6,
+    "wm_right": 0,
+    "ratio_wrong": 6,
+    "z_wrong": 6,
+    "wm_wrong": 0,
+    "n_intervals": 0,
+    "axis_drift_deg": 4,
+    "n_vertices": 0,
+}
 _PER_KEY_COLUMNS = {"embed_mrms_pct": "mrms_pct", "embed_s": "embed_s", "cpu_s": "cpu_s"}
 
 
@@ -59,21 +75,26 @@ def _level_summary(pk: dict, col: int, name: str, level, mrms: np.ndarray) -> di
     drift = _clean(pk["axis_drift_deg"][:, col])
     verts = _clean(pk["n_vertices"][:, col])
     row = {
-        "attack": name, "level": level, "label": _level_label(name, level),
+        "attack": name,
+        "level": level,
+        "label": _level_label(name, level),
         "n_keys": int(ok.sum()),
         "detection_rate": _mean(pk["wm_right"][:, col], ok),
         "false_alarm_rate": _mean(pk["wm_wrong"][:, col], ok),
-        "z_right_mean": _mean(zr, ok), "z_right_sd": _sd(zr, ok),
+        "z_right_mean": _mean(zr, ok),
+        "z_right_sd": _sd(zr, ok),
         "z_right_min": float(np.min(zr[ok])) if ok.any() else None,
-        "z_wrong_mean": _mean(zw, ok), "z_wrong_sd": _sd(zw, ok),
+        "z_wrong_mean": _mean(zw, ok),
+        "z_wrong_sd": _sd(zw, ok),
         "z_wrong_max": float(np.max(zw[ok])) if ok.any() else None,
-        "ratio_right_mean": _mean(dr, ok), "ratio_wrong_mean": _mean(dw, ok),
+        "ratio_right_mean": _mean(dr, ok),
+        "ratio_wrong_mean": _mean(dw, ok),
         "axis_drift_deg_mean": float(drift.mean()) if drift.size else None,
         "axis_drift_deg_max": float(drift.max()) if drift.size else None,
         "vertices_mean": float(np.mean(verts)) if verts.size else None,
         "embed_mrms_pct_mean": float(mrms.mean()) if mrms.size else None,
         "embed_mrms_pct_max": float(mrms.max()) if mrms.size else None,
-    }  # fmt: skip
+    }
     row.update(summarise_scores(zr[ok], zw[ok]))
     row.update(_calibrated_tpr(zr, pk["n_intervals"][:, col], ok))
     row.update({f"dw_{k}": v for k, v in summarise_scores(-dr[ok], -dw[ok]).items()})
@@ -91,8 +112,10 @@ def _calibrated_tpr(z_right: np.ndarray, n_intervals: np.ndarray, ok: np.ndarray
     is the detection rate.
     """
     passed = (p_value_from_z(z_right) <= np.asarray(FARS)[:, None]) & (n_intervals > 0)
-    return {f"tpr_at_{_far_tag(f)}_calibrated": _mean(hit.astype(np.float64), ok)
-            for f, hit in zip(FARS, passed, strict=True)}  # fmt: skip
+    return {
+        f"tpr_at_{_far_tag(f)}_calibrated": _mean(hit.astype(np.float64), ok)
+        for f, hit in zip(FARS, passed, strict=True)
+    }
 
 
 def _far_tag(far: float) -> str:
@@ -152,30 +175,51 @@ class ExperimentResult:
     def summarise(self) -> list[dict]:
         """Per-level summaries: rates, z, EER/AUC/TPR for score z and for score -D_w."""
         mrms = _clean(self.per_key["mrms_pct"])
-        self.summary = [_level_summary(self.per_key, col, name, level, mrms)
-                        for col, (name, level) in enumerate(self.attacks)]  # fmt: skip
+        self.summary = [
+            _level_summary(self.per_key, col, name, level, mrms)
+            for col, (name, level) in enumerate(self.attacks)
+        ]
         return self.summary
 
     def to_json(self) -> dict:
         """Configuration, attack labels, summaries and errors (what results.json holds)."""
-        return {"config": self.config, "attacks": [list(a) for a in self.attacks],
-                "summary": self.summary, "errors": self.errors}  # fmt: skip
+        return {
+            "config": self.config,
+            "attacks": [list(a) for a in self.attacks],
+            "summary": self.summary,
+            "errors": self.errors,
+        }
 
     def keys_csv(self) -> str:
         """One row per (key, attack level) with every per-key measurement."""
         buf = io.StringIO()
         w = csv.writer(buf, lineterminator="\n")
-        w.writerow(["key_index", "attack", "level", *_COLUMNS, "embed_mrms_pct", "attack_s",
-                    "embed_s", "cpu_s"])  # fmt: skip
+        w.writerow(
+            [
+                "key_index",
+                "attack",
+                "level",
+                *_COLUMNS,
+                "embed_mrms_pct",
+                "attack_s",
+                "embed_s",
+                "cpu_s",
+            ]
+        )
         pk = self.per_key
         for k in range(pk["z_right"].shape[0]):
             for col, (name, level) in enumerate(self.attacks):
-                w.writerow([k, name, level,
-                            *(_fmt(pk[c][k, col], dg) for c, dg in _COLUMNS.items()),
-                            _fmt(pk["mrms_pct"][k], 5) if col == 0 else "",
-                            _fmt(pk["attack_s"][k, col], 4),
-                            *(_fmt(pk[c][k], 4) if col == 0 else ""
-                              for c in ("embed_s", "cpu_s"))])  # fmt: skip
+                w.writerow(
+                    [
+                        k,
+                        name,
+                        level,
+                        *(_fmt(pk[c][k, col], dg) for c, dg in _COLUMNS.items()),
+                        _fmt(pk["mrms_pct"][k], 5) if col == 0 else "",
+                        _fmt(pk["attack_s"][k, col], 4),
+                        *(_fmt(pk[c][k], 4) if col == 0 else "" for c in ("embed_s", "cpu_s")),
+                    ]
+                )
         return buf.getvalue()
 
     def summary_csv(self) -> str:
@@ -237,8 +281,9 @@ class ExperimentResult:
             k = int(row["key_index"])
             col = column.get((row["attack"], row["level"]))
             if col is None:
-                raise MeshFormatError(f"keys.csv names an unknown attack level {row['attack']} "
-                                      f"{row['level']!r}")  # fmt: skip
+                raise MeshFormatError(
+                    f"keys.csv names an unknown attack level {row['attack']} {row['level']!r}"
+                )
             for name in (*_COLUMNS, "attack_s"):
                 if row.get(name, "") != "":
                     per_key[name][k, col] = float(row[name])
@@ -257,8 +302,11 @@ class ExperimentResult:
         out.mkdir(parents=True, exist_ok=True)
         if not self.summary:
             self.summarise()
-        paths = {"json": out / "results.json", "keys": out / "keys.csv",
-                 "summary": out / "summary.csv"}  # fmt: skip
+        paths = {
+            "json": out / "results.json",
+            "keys": out / "keys.csv",
+            "summary": out / "summary.csv",
+        }
         paths["json"].write_text(json.dumps(self.to_json(), indent=1) + "\n")
         paths["keys"].write_text(self.keys_csv())
         paths["summary"].write_text(self.summary_csv())

@@ -80,8 +80,9 @@ def _new_block(rows: int, a: int) -> dict:
 def _attack_row(job: _Job, out: dict, row: int, k: int, marked: Mesh) -> None:
     """Every attack level of ``job`` on the marked mesh of key ``k``, detected: ``out[row]``."""
     params = job.params
-    intervals = stack_intervals([Key.from_secret(job.right[k]),
-                                 Key.from_secret(job.wrong[k])], params)  # fmt: skip
+    intervals = stack_intervals(
+        [Key.from_secret(job.right[k]), Key.from_secret(job.wrong[k])], params
+    )
     marked_an = analyse(marked, params, pad=True)
     axis0 = np.asarray(marked_an.frame.axis)
     for col, (name, level, fn) in enumerate(job.attacks):
@@ -112,8 +113,7 @@ def _run_block(job: _Job, indices: Sequence[int]) -> dict:
             marked = embed(job.mesh, job.right[k], job.params, check=False, **job.embed_options)
             out["embed_s"][row] = time.perf_counter() - t0
             if k in job.mrms_keys:
-                out["mrms_pct"][row] = metrics.mrms(job.mesh, marked,
-                                                    n_samples=job.mrms_samples)  # fmt: skip
+                out["mrms_pct"][row] = metrics.mrms(job.mesh, marked, n_samples=job.mrms_samples)
             _attack_row(job, out, row, k, marked)
             out["cpu_s"][row] = time.process_time() - c0
     return out
@@ -190,20 +190,26 @@ def _params_dict(params: Params) -> dict:
 def _config(mesh: Mesh, job: _Job, per_key: dict, wall: float, settings: dict) -> dict:
     """The result's ``config``: the study's settings and its timings."""
     return {
-        "mesh": settings["mesh_name"], "n_vertices": mesh.n_vertices, "n_faces": mesh.n_faces,
-        "n_keys": len(job.right), "seed": int(settings["seed"]),
+        "mesh": settings["mesh_name"],
+        "n_vertices": mesh.n_vertices,
+        "n_faces": mesh.n_faces,
+        "n_keys": len(job.right),
+        "seed": int(settings["seed"]),
         "workers": int(settings["workers"]),
         "attacks": settings["attacks"] if isinstance(settings["attacks"], str) else "custom",
-        "simplifier": settings["simplifier"], "params": _params_dict(job.params),
+        "simplifier": settings["simplifier"],
+        "params": _params_dict(job.params),
         "embed_options": {k: repr(v) for k, v in job.embed_options.items()},
         "key_rule": "correct key k: Key.from_secret(seed * 10**6 + k); wrong: + n_keys",
-        "mrms_every": int(settings["mrms_every"]), "mrms_samples": int(job.mrms_samples),
+        "mrms_every": int(settings["mrms_every"]),
+        "mrms_samples": int(job.mrms_samples),
         "mrms_measured": int(np.isfinite(per_key["mrms_pct"]).sum()),
-        "wall_s": wall, "embed_s_mean": float(per_key["embed_s"].mean()),
+        "wall_s": wall,
+        "embed_s_mean": float(per_key["embed_s"].mean()),
         "cpu_s_per_key_mean": float(per_key["cpu_s"].mean()),
         "cpu_s_per_key_median": float(np.median(per_key["cpu_s"])),
         "attack_s_mean": [float(x) for x in per_key["attack_s"].mean(axis=0)],
-    }  # fmt: skip
+    }
 
 
 def _job(mesh: Mesh, params: Params, specs, seed: int, n_keys: int, mrms: tuple, options):
@@ -266,8 +272,14 @@ def run_experiment(
     wall = time.perf_counter() - t0
     per_key = {name: np.concatenate([p[name] for p in parts]) for name in PER_KEY}
     errors = [e for p in parts for e in p["errors"]]
-    settings = dict(mesh_name=mesh_name, seed=seed, workers=workers, attacks=attacks,
-                    simplifier=simplifier, mrms_every=mrms_every)  # fmt: skip
+    settings = dict(
+        mesh_name=mesh_name,
+        seed=seed,
+        workers=workers,
+        attacks=attacks,
+        simplifier=simplifier,
+        mrms_every=mrms_every,
+    )
     config = _config(mesh, job, per_key, wall, settings)
     result = ExperimentResult(config, [(n, lv) for n, lv, _ in specs], per_key, [], errors)
     result.summarise()

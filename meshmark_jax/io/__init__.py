@@ -23,7 +23,15 @@ from .write import (
 )
 
 __all__ = [
-    "FORMATS", "Format", "SUPPORTED_SUFFIXES", "atomic_write_bytes", "bundled_mesh_path",
-    "check_output_path", "format_of", "is_conversion", "load_mesh", "save_mesh",
+    "FORMATS",
+    "Format",
+    "SUPPORTED_SUFFIXES",
+    "atomic_write_bytes",
+    "bundled_mesh_path",
+    "check_output_path",
+    "format_of",
+    "is_conversion",
+    "load_mesh",
+    "save_mesh",
     "write_verified",
-]  # fmt: skip
+]

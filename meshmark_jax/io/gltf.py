@@ -63,8 +63,11 @@ def read(path: Path, raw: bytes) -> tuple[np.ndarray, np.ndarray]:
 
 
 #: Geometry compression extensions (the reader decodes neither) and their common names.
-_COMPRESSION = {"KHR_draco_mesh_compression": "Draco", "EXT_meshopt_compression": "meshopt",
-                "KHR_meshopt_compression": "meshopt"}  # fmt: skip
+_COMPRESSION = {
+    "KHR_draco_mesh_compression": "Draco",
+    "EXT_meshopt_compression": "meshopt",
+    "KHR_meshopt_compression": "meshopt",
+}
 
 
 def check_uncompressed(path: Path, raw: bytes) -> None:

@@ -33,11 +33,23 @@ INDEX_NAMES = ("vertex_indices", "vertex_index")
 
 #: PLY scalar type names -> NumPy type codes (byte order added per file).
 TYPES = {
-    "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1",
-    "short": "i2", "int16": "i2", "ushort": "u2", "uint16": "u2",
-    "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
-    "float": "f4", "float32": "f4", "double": "f8", "float64": "f8",
-}  # fmt: skip
+    "char": "i1",
+    "int8": "i1",
+    "uchar": "u1",
+    "uint8": "u1",
+    "short": "i2",
+    "int16": "i2",
+    "ushort": "u2",
+    "uint16": "u2",
+    "int": "i4",
+    "int32": "i4",
+    "uint": "u4",
+    "uint32": "u4",
+    "float": "f4",
+    "float32": "f4",
+    "double": "f8",
+    "float64": "f8",
+}
 
 
 def parse_header(data: bytes):
@@ -141,8 +153,9 @@ def _triangle_layout(elements) -> tuple[int, int] | None:
         return None
     if len(fprops) > 1 and lists[0] not in INDEX_NAMES:
         return None
-    if any(t is None for k, e in enumerate(elements[: max(vi, fi) + 1]) if k != fi
-           for _, t in e[2]):  # fmt: skip
+    if any(
+        t is None for k, e in enumerate(elements[: max(vi, fi) + 1]) if k != fi for _, t in e[2]
+    ):
         return None
     return vi, fi
 
@@ -172,9 +185,12 @@ def read_triangles(raw: bytes) -> tuple[np.ndarray, np.ndarray] | None:
         at = next(j for j, (_, t) in enumerate(fprops) if t is None)
         if not np.all(faces[:, at] == 3):
             return None
-        return (np.stack([vertices[:, cols.index(c)].astype(dict(vprops)[c]) for c in "xyz"],
-                         axis=1).astype(np.float64),
-                faces[:, at + 1 : at + 4].astype(types[1]).astype(np.int64))  # fmt: skip
+        return (
+            np.stack(
+                [vertices[:, cols.index(c)].astype(dict(vprops)[c]) for c in "xyz"], axis=1
+            ).astype(np.float64),
+            faces[:, at + 1 : at + 4].astype(types[1]).astype(np.int64),
+        )
     if fmt not in ("binary_little_endian", "binary_big_endian"):
         return None
     order = "<" if fmt == "binary_little_endian" else ">"

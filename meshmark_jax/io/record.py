@@ -110,10 +110,12 @@ def _setting(field: dataclasses.Field, value):
     if kind is float and value == "inf":
         return math.inf
     ok = (
-        isinstance(value, (int, float)) if kind is float
-        else isinstance(value, int) if kind is int
+        isinstance(value, (int, float))
+        if kind is float
+        else isinstance(value, int)
+        if kind is int
         else isinstance(value, kind)
-    ) and not isinstance(value, bool)  # fmt: skip
+    ) and not isinstance(value, bool)
     if not ok:
         raise MeshFormatError(
             f"the record's setting {field.name} = {value!r} is not a {kind.__name__}"
@@ -209,8 +211,9 @@ def check_record(record: dict, key, suspect: str | Path | None = None) -> Record
     mac = record.get(MAC_FIELD)
     if claimed != key.fingerprint:
         status = "other-key"
-        reason = (f"it is of key {claimed}, not {key.fingerprint}, so it cannot be verified "
-                  "with this key")  # fmt: skip
+        reason = (
+            f"it is of key {claimed}, not {key.fingerprint}, so it cannot be verified with this key"
+        )
     elif mac is None:
         status = "unsigned"
         reason = "it has no MAC (written by meshmark 0.1.0, or stripped), so it cannot be verified"
@@ -225,8 +228,10 @@ def check_record(record: dict, key, suspect: str | Path | None = None) -> Record
         recorded = output.get("sha256") if isinstance(output, dict) else None
         matches = recorded == sha256_file(suspect)
         if not matches:
-            sentence = ("it describes another file (its output SHA-256 is not this file's: the "
-                        "file was changed or replaced after embedding)")  # fmt: skip
+            sentence = (
+                "it describes another file (its output SHA-256 is not this file's: the "
+                "file was changed or replaced after embedding)"
+            )
             reason = f"{reason}; {sentence}" if reason else sentence
     return RecordCheck(status, matches, reason)
 
@@ -251,8 +256,10 @@ def read_record(path: str | Path) -> dict:
         raise MeshFormatError(f"{path}: the record's params are not a mapping")
     version = data.get("format_version")
     if version not in KNOWN_VERSIONS:
-        raise MeshFormatError(f"{path}: record format version {version!r} is not one of "
-                              f"{KNOWN_VERSIONS} (written by a newer meshmark?)")  # fmt: skip
+        raise MeshFormatError(
+            f"{path}: record format version {version!r} is not one of "
+            f"{KNOWN_VERSIONS} (written by a newer meshmark?)"
+        )
     return data
 
 

@@ -27,8 +27,7 @@ __all__ = ["STAGE_PREFIX", "STAGE_SUFFIX", "Staging"]
 #: The staging folders' names: hidden, and marked as temporary (``.tmp``).
 STAGE_PREFIX, STAGE_SUFFIX = ".meshmark-", ".tmp"
 #: ``os.link`` errors meaning the filesystem has no hard links (then: reserve, then rename).
-_NO_LINKS = {errno.EPERM, errno.ENOTSUP, errno.EOPNOTSUPP, errno.EXDEV, errno.EMLINK,
-             errno.ENOSYS}  # fmt: skip
+_NO_LINKS = {errno.EPERM, errno.ENOTSUP, errno.EOPNOTSUPP, errno.EXDEV, errno.EMLINK, errno.ENOSYS}
 
 
 def _write_file(path: Path, data: bytes) -> None:

@@ -208,8 +208,9 @@ def write_verified(
         The written file as ``load_mesh`` reads it (what ``detect`` will see).
     """
     with Staging() as staging:
-        back = stage_verified(staging, mesh, path, template=template, original=original,
-                              force=force, accept=accept)  # fmt: skip
+        back = stage_verified(
+            staging, mesh, path, template=template, original=original, force=force, accept=accept
+        )
         staging.publish(force=force)
     return back
 

@@ -85,9 +85,18 @@ def displacement_heatmap(
     return path
 
 
-def _draw_view(ax, view: int, v: np.ndarray, faces: np.ndarray, used: np.ndarray,
-               disp: np.ndarray, vecs: np.ndarray, centre: np.ndarray, colours: tuple,
-               max_faces: int) -> None:  # fmt: skip
+def _draw_view(
+    ax,
+    view: int,
+    v: np.ndarray,
+    faces: np.ndarray,
+    used: np.ndarray,
+    disp: np.ndarray,
+    vecs: np.ndarray,
+    centre: np.ndarray,
+    colours: tuple,
+    max_faces: int,
+) -> None:
     """One orthographic view along principal direction ``vecs[:, view]`` (0 front, 1 side).
 
     ``v`` ``(n, 3)`` vertices, ``faces`` ``(f, 3)``, ``used`` the referenced vertices, ``disp``
@@ -109,12 +118,19 @@ def _draw_view(ax, view: int, v: np.ndarray, faces: np.ndarray, used: np.ndarray
         order = np.argsort(-depth[faces].mean(axis=1))  # far first (viewer at -depth)
         colour = cmap(disp[faces].mean(axis=1)[order] / vmax)
         colour[:, :3] *= (0.35 + 0.65 * facing[order])[:, None]
-        ax.add_collection(PolyCollection(x[faces[order]], facecolors=colour,
-                                         edgecolors="none"))  # fmt: skip
+        ax.add_collection(PolyCollection(x[faces[order]], facecolors=colour, edgecolors="none"))
     else:
         order = used[np.argsort(-depth[used])]
-        ax.scatter(x[order, 0], x[order, 1], c=disp[order], cmap=cmap, vmin=0, vmax=vmax,
-                   s=0.3, linewidths=0)  # fmt: skip
+        ax.scatter(
+            x[order, 0],
+            x[order, 1],
+            c=disp[order],
+            cmap=cmap,
+            vmin=0,
+            vmax=vmax,
+            s=0.3,
+            linewidths=0,
+        )
     ax.set_xlim(x[used, 0].min(), x[used, 0].max())
     ax.set_ylim(x[used, 1].min(), x[used, 1].max())
     ax.set_aspect("equal")

@@ -88,19 +88,28 @@ def distortion_report(
     if max_vertices is not None and int(max_vertices) < 1:
         raise MeshGeometryError(f"max_vertices must be >= 1 or None, got {max_vertices}")
     rms_ab, rms_ba, haus, vertex_samples, method = _surface_figures(
-        original, modified, n_samples, seed, max_vertices, first_order_above, max_seconds,
-        progress)  # fmt: skip
+        original, modified, n_samples, seed, max_vertices, first_order_above, max_seconds, progress
+    )
     diagonal, mrms_abs = bbox_diagonal(original), max(rms_ab, rms_ba)
-    return {"mrms_pct": _scaled(mrms_abs, diagonal, True), "mrms": mrms_abs,
-            "rms_a_to_b": rms_ab, "rms_b_to_a": rms_ba,
-            "hausdorff_pct": _scaled(haus, diagonal, True), "hausdorff": haus,
-            **_correspondence_figures(original, modified, diagonal), "bbox_diagonal": diagonal,
-            "n_samples": int(n_samples), "exact": method == "metro",
-            "vertex_samples": vertex_samples, "method": method}  # fmt: skip
+    return {
+        "mrms_pct": _scaled(mrms_abs, diagonal, True),
+        "mrms": mrms_abs,
+        "rms_a_to_b": rms_ab,
+        "rms_b_to_a": rms_ba,
+        "hausdorff_pct": _scaled(haus, diagonal, True),
+        "hausdorff": haus,
+        **_correspondence_figures(original, modified, diagonal),
+        "bbox_diagonal": diagonal,
+        "n_samples": int(n_samples),
+        "exact": method == "metro",
+        "vertex_samples": vertex_samples,
+        "method": method,
+    }
 
 
-def _surface_figures(original, modified, n_samples, seed, max_vertices, first_order_above,
-                     max_seconds, progress):  # fmt: skip
+def _surface_figures(
+    original, modified, n_samples, seed, max_vertices, first_order_above, max_seconds, progress
+):
     """Both one-sided RMS, Hausdorff, vertices measured per side and the method's name."""
     used = np.flatnonzero(np.bincount(original.faces.ravel()))  # np.unique, 20x faster
     start = time.perf_counter()
@@ -114,13 +123,22 @@ def _surface_figures(original, modified, n_samples, seed, max_vertices, first_or
         ba = _one_side(modified, original, n_samples, seed, max_vertices, start + budget)
         first_order = same and not (ab[3] and ba[3])  # a side cut short by the budget
     if first_order:
-        out = (*first_order_rms(original, modified, n_samples, used=used),
-               max_displacement(original, modified), 0, "first-order")  # fmt: skip
+        out = (
+            *first_order_rms(original, modified, n_samples, used=used),
+            max_displacement(original, modified),
+            0,
+            "first-order",
+        )
     else:
         n_modified = np.count_nonzero(np.bincount(modified.faces.ravel()))
         exact = ab[2] == used.size and ba[2] == n_modified
-        out = (ab[0], ba[0], max(ab[1], ba[1]), int(max(ab[2], ba[2])),
-               "metro" if exact and ab[3] and ba[3] else "metro-sampled")  # fmt: skip
+        out = (
+            ab[0],
+            ba[0],
+            max(ab[1], ba[1]),
+            int(max(ab[2], ba[2])),
+            "metro" if exact and ab[3] and ba[3] else "metro-sampled",
+        )
     if progress is not None:
         progress(Progress("distortion", 2, 2))
     return out
@@ -155,8 +173,10 @@ def first_order_rms(original: Mesh, modified: Mesh, n_samples: int = DEFAULT_SAM
         per_face = (np.einsum("gk,gk->g", c, c) + c.sum(axis=1) ** 2) / 12.0
         area = triangle_areas(src.vertices, f)
         area_part = float(per_face @ area) / max(float(area.sum()), 1e-300)
-        normal = np.stack([np.bincount(f.ravel(), np.repeat(cross[:, j], 3), v.shape[0])
-                           for j in range(3)], axis=1)  # fmt: skip
+        normal = np.stack(
+            [np.bincount(f.ravel(), np.repeat(cross[:, j], 3), v.shape[0]) for j in range(3)],
+            axis=1,
+        )
         normal /= np.maximum(np.linalg.norm(normal, axis=1), 1e-300)[:, None]
         at_vertex = np.einsum("ij,ij->i", normal[used], d[used])
         mean_sq = (n_samples * area_part + float(at_vertex @ at_vertex)) / (n_samples + used.size)
@@ -169,12 +189,14 @@ def _correspondence_figures(original: Mesh, modified: Mesh, diagonal: float) -> 
     if original.vertices.shape != modified.vertices.shape:
         return dict.fromkeys(("snr_db", "max_displacement", "max_displacement_pct"), math.nan)
     disp = max_displacement(original, modified)
-    return {"snr_db": vertex_snr_db(original, modified), "max_displacement": disp,
-            "max_displacement_pct": _scaled(disp, diagonal, True)}  # fmt: skip
+    return {
+        "snr_db": vertex_snr_db(original, modified),
+        "max_displacement": disp,
+        "max_displacement_pct": _scaled(disp, diagonal, True),
+    }
 
 
-def _one_side(source: Mesh, target: Mesh, n_samples: int, seed: int, max_vertices,
-              deadline: float):  # fmt: skip
+def _one_side(source: Mesh, target: Mesh, n_samples: int, seed: int, max_vertices, deadline: float):
     """RMS and maximum of the distances from samples of ``source`` to ``target``, vertices
     measured, and whether every sample was: all vertices up to ``max_vertices``, else a
     random subset weighted to stand for all; the samples go in a seeded random order, so
