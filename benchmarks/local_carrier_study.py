@@ -1,0 +1,178 @@
+"""Issue 22: the experimental local carrier (meshmark_jax/carriers/local*.py) against crops.
+
+Three parts, each a function of (mesh, keys):
+
+* ``repeat``: unit repeatability. For each attack, the share of the attacked mesh's vertices
+  whose local coordinate (``local_units.local_coordinates``, best factor of rho) lies within
+  t/4 of the coordinate of the nearest vertex of the original (the original positions
+  carried through the similarity where there is one).
+* ``tpr``: marked with the default scheme and then the local carrier (``embed_with_local``),
+  each key cropped 10/30/50 % from either end of each axis (6 crops a fraction), and the
+  chain crop 30 % + simplification 50 % + similarity; global z (``detect``, its robust frame
+  search), local z and p (the factor search), and the combined p (weights 1/2, 1/2).
+* ``null``: wrong keys on the unmarked and on the marked mesh, uncropped and cropped 30 %,
+  through ``detect_local_many`` (the many-key path): the rate of p <= 1e-2, 1e-3, 1e-4.
+
+Usage: ``python benchmarks/local_carrier_study.py --meshes dilo.off --keys 2 --parts tpr``;
+``--smoke`` runs spot with one key, one crop and 100 wrong keys.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import meshmark_jax as mm  # noqa: E402
+from meshmark_jax import attacks  # noqa: E402
+from meshmark_jax.carriers.local import (  # noqa: E402
+    combine_p_values,
+    detect_local_many,
+    embed_with_local,
+    local_evidence,
+)
+from meshmark_jax.carriers.local_units import LocalUnits, local_coordinates  # noqa: E402
+
+MESHES = ROOT.parent / "shared" / "meshes"
+OUT = ROOT / "benchmarks" / "results" / "local_carrier_study.json"
+ROTATION = attacks.random_rotation_matrix(11)
+
+
+def load(name: str) -> mm.Mesh:
+    if name == "spot.obj":
+        return mm.load_mesh(mm.bundled_mesh_path())
+    return mm.load_mesh(MESHES / name)
+
+
+def crops(fractions):
+    for f in fractions:
+        for axis in range(3):
+            for side in ("low", "high"):
+                yield f"crop{int(f * 100)}-{'xyz'[axis]}-{side}", (
+                    lambda m, f=f, a=axis, s=side: attacks.crop(m, f, axis=a, side=s))
+
+
+def chain(m: mm.Mesh) -> mm.Mesh:
+    m = attacks.crop(m, 0.3, axis=1, side="high")
+    m = attacks.simplify(m, 0.5)
+    return attacks.similarity(m, ROTATION, scale=0.37, translation=(3.0, -1.0, 2.0))
+
+
+def part_repeat(mesh, settings, fractions):
+    from scipy.spatial import cKDTree
+
+    base = local_coordinates(mesh, settings, [1.0])[0]
+    tree = cKDTree(np.asarray(mesh.vertices))
+    tol = np.radians(settings.t_deg) / 4
+    named = list(crops(fractions)) + [
+        ("simplify50", lambda m: attacks.simplify(m, 0.5)),
+        ("noise0.1", lambda m: attacks.noise(m, 0.1, seed=1)),
+        ("similarity", lambda m: attacks.similarity(m, ROTATION, scale=2.7,
+                                                    translation=(1.0, 2.0, 3.0))),
+    ]  # fmt: skip
+    rows = []
+    for name, fn in named:
+        attacked = fn(mesh)
+        v = np.asarray(attacked.vertices, np.float64)
+        if name == "similarity":
+            v = ((v - np.array([1.0, 2.0, 3.0])) / 2.7) @ ROTATION
+        _, idx = tree.query(v)
+        theta = local_coordinates(attacked, settings)
+        share = np.mean(np.abs(theta - base[idx]) < tol, axis=1)
+        best = int(np.argmax(share))
+        rows.append({"attack": name, "share_within_t4": float(share[best]),
+                     "share_g1": float(share[0]),
+                     "factor": float(settings.search_factors[best])})  # fmt: skip
+        print(f"  repeat {name}: {share[best]:.3f} (g {settings.search_factors[best]:.3f}; "
+              f"g=1: {share[0]:.3f})", flush=True)  # fmt: skip
+    return rows
+
+
+def part_tpr(mesh, settings, keys, fractions):
+    rows = []
+    named = [("none", lambda m: m)] + list(crops(fractions)) + [("crop30+simp50+sim", chain)]
+    for key in keys:
+        t0 = time.perf_counter()
+        marked = embed_with_local(mesh, key, settings)
+        embed_s = time.perf_counter() - t0
+        mrms = mm.metrics.mrms(mesh, marked)
+        for name, fn in named:
+            attacked = fn(marked)
+            t0 = time.perf_counter()
+            glob = mm.detect(attacked, key)
+            loc = detect_local_many(attacked, [key], settings)
+            p = float(combine_p_values(glob.p_value, loc.p_value[0]))
+            rows.append({"key": key, "attack": name, "z_global": float(glob.z),
+                         "p_global": float(glob.p_value), "z_local": float(loc.z[0]),
+                         "p_local": float(loc.p_value[0]), "factor": float(loc.factor[0]),
+                         "p_combined": p, "mrms_pct": mrms, "embed_s": embed_s,
+                         "detect_s": time.perf_counter() - t0})  # fmt: skip
+            print(f"  key {key} {name}: z_global {glob.z:.2f} z_local {loc.z[0]:.2f} "
+                  f"p_comb {p:.2e} (g {loc.factor[0]:.2f})", flush=True)  # fmt: skip
+    return rows
+
+
+def part_null(mesh, settings, n_keys, marked_key=None):
+    wrong = list(range(10**7, 10**7 + n_keys))
+    suspects = {"unmarked": mesh}
+    if marked_key is not None:
+        suspects["marked"] = embed_with_local(mesh, marked_key, settings)
+    out = {}
+    for label, m in list(suspects.items()):
+        for crop_name, fn in (("none", lambda x: x),
+                              ("crop30-x-low", lambda x: attacks.crop(x, 0.3, 0, side="low"))):
+            suspect = fn(m)
+            ev = local_evidence(suspect, settings)
+            det = detect_local_many(suspect, wrong, settings, evidence=ev)
+            rates = {str(a): float(np.mean(det.p_value <= a)) for a in (1e-2, 1e-3, 1e-4)}
+            out[f"{label}/{crop_name}"] = {"n": n_keys, "rates": rates,
+                                           "z_mean": float(det.z.mean()),
+                                           "z_max": float(det.z.max())}  # fmt: skip
+            print(f"  null {label}/{crop_name}: {rates} z max {det.z.max():.2f}", flush=True)
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--meshes", default="dilo.off")
+    ap.add_argument("--keys", type=int, default=2)
+    ap.add_argument("--parts", default="repeat,tpr,null")
+    ap.add_argument("--fractions", default="0.1,0.3,0.5")
+    ap.add_argument("--null-keys", type=int, default=2500)
+    ap.add_argument("--out", type=Path, default=OUT)
+    ap.add_argument("--smoke", action="store_true", help="spot, one key, one crop, 100 nulls")
+    args = ap.parse_args(argv)
+    settings = LocalUnits.study()
+    fractions = [float(f) for f in args.fractions.split(",")]
+    meshes, n_keys, n_null = args.meshes.split(","), args.keys, args.null_keys
+    if args.smoke:
+        meshes, n_keys, n_null, fractions = ["spot.obj"], 1, 100, [0.1]
+    parts = args.parts.split(",")
+    result = {"settings": settings.__dict__ | {"search_factors": list(settings.search_factors)},
+              "meshes": {}}  # fmt: skip
+    for name in meshes:
+        print(name, flush=True)
+        mesh, entry = load(name), {}
+        if "repeat" in parts:
+            entry["repeat"] = part_repeat(mesh, settings, fractions)
+        if "tpr" in parts:
+            keys = [7 + k for k in range(n_keys)]
+            rows = part_tpr(mesh, settings, keys, fractions[:1] if args.smoke else fractions)
+            entry["tpr"] = rows[:2] if args.smoke else rows
+        if "null" in parts:
+            entry["null"] = part_null(mesh, settings, n_null, 7)
+        result["meshes"][name] = entry
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps(result, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,301 @@
+"""The local carrier (experimental, opt-in): units that a crop keeps for vertices away from it.
+
+Units are the key's intervals of a local shape coordinate (``local_units``) instead of the
+polar angle of one global frame. The residual each vertex carries is the default scheme's
+d_r = r - H r (``analysis``), whose value a crop changes only through the small shift of the
+centre, less its local mean, d = d_r - S d_r (``local_units.residual_smoother``, radius
+``highpass`` x rho): the descriptor is a curvature, and so is the mean of d_r, so without
+this every unit's residuals lean to one side and its tails cannot be emptied (on spot
+subdivided, t = 3 degrees: z 2.6 without, 4.7 with, at a sixth of the MRMS). Everything after the units is the default scheme's: the statistics of eqs 6-7 and
+9-10 (``statistics``), D_w, its conditional null and the p-value bound (``score``), the G1/G2
+rule (``rule``), and the many-key path (``batched``).
+
+**Null.** Given the mesh, the coordinate and d_r are fixed, and the key (through
+``local_units.local_key``, its own SHA-256 domain) draws interval positions and fair labels
+independent of them, so z is a weighted Rademacher sum at each factor g of rho and
+``score.p_value_from_z`` bounds its tail. The detector tries the ``S`` factors of
+``LocalUnits.search_factors`` and reports
+
+.. math::
+
+    p_{local} = \\min(1, S \\min_g p_1(z_g))
+
+(Bonferroni over the factors, valid whatever their dependence).
+
+**Combined** (``detect_with_local``): the global detector's p-value p_g (``detect.detect``,
+its own frame search included) and p_local, combined by weighted Bonferroni,
+
+.. math::
+
+    p = \\min(1, \\min(p_g / w_g, p_{local} / w_l)), \\qquad w_g + w_l = 1,
+
+so with w = 1/2 each an unattacked mesh pays at most a factor 2 on its better p-value.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax.numpy as jnp
+import numpy as np
+
+from ..analysis import analyse, connectivity
+from ..batched import detect_sorted, sorted_mesh
+from ..errors import MeshGeometryError, MeshmarkError
+from ..keys import LabelledIntervals, stack_intervals
+from ..mesh import Mesh, validate_mesh
+from ..params import Params
+from ..rule import radial_move, rule_offsets, usable_count
+from ..score import decide, p_value_from_z, z_from_p
+from ..statistics import Samples, Thresholds
+from .local_units import (
+    LocalUnits,
+    descriptor_radius,
+    local_coordinate,
+    local_coordinates,
+    local_key,
+    local_params,
+    residual_smoother,
+)
+
+__all__ = [
+    "CombinedDetection",
+    "LocalDetection",
+    "combine_p_values",
+    "detect_local",
+    "detect_local_many",
+    "detect_with_local",
+    "embed_local",
+    "embed_with_local",
+    "local_evidence",
+]
+
+
+class LocalDetection(NamedTuple):
+    """Result of ``detect_local_many`` (``(K,)`` arrays) or ``detect_local`` (scalars).
+
+    Attributes:
+        z: the best z over the factors of rho.
+        p_value: min(1, S p_1(z)), S = factors tried.
+        watermarked: ``p_value <= alpha`` with a usable interval.
+        n_intervals: usable intervals at the best factor.
+        factor: the factor g of rho that gave ``z``.
+        z_factors: ``(..., S)`` z at every factor.
+        alpha: the decision level.
+    """
+
+    z: np.ndarray
+    p_value: np.ndarray
+    watermarked: np.ndarray
+    n_intervals: np.ndarray
+    factor: np.ndarray
+    z_factors: np.ndarray
+    alpha: float
+
+
+class CombinedDetection(NamedTuple):
+    """Result of ``detect_with_local``: both carriers' evidence and their exact combination.
+
+    Attributes:
+        p_value: min(1, p_global / w_global, p_local / w_local).
+        z: ``score.z_from_p(p_value)``, the one-test z of the combined p-value.
+        watermarked: ``p_value <= alpha``.
+        global_detection: the default detector's ``Detection``.
+        local_detection: ``LocalDetection`` (scalars).
+        weights: ``(w_global, w_local)``.
+        alpha: the decision level.
+    """
+
+    p_value: float
+    z: float
+    watermarked: bool
+    global_detection: object
+    local_detection: LocalDetection
+    weights: tuple
+    alpha: float
+
+
+def _settings(settings) -> LocalUnits:
+    if settings is None:
+        return LocalUnits()
+    if not isinstance(settings, LocalUnits):
+        raise MeshmarkError(f"settings must be a LocalUnits, got {type(settings).__name__}")
+    return settings
+
+
+def _intervals(keys, params: Params) -> LabelledIntervals:
+    return stack_intervals([local_key(k) for k in keys], params)
+
+
+def _smoother(mesh: Mesh, settings: LocalUnits):
+    if settings.highpass == 0:
+        return None
+    return residual_smoother(mesh, settings.highpass * descriptor_radius(mesh, settings))
+
+
+def _samples(an, theta: np.ndarray, smoother=None) -> Samples:
+    """The analysis's residual (d_r, or d_r - S d_r with ``smoother`` S) and validity, with
+    the local coordinate as theta (padding: 4 > pi)."""
+    n = theta.shape[0]
+    full = np.full(an.theta.shape[0], 4.0, np.float32)
+    full[:n] = theta
+    d = an.d
+    if smoother is not None:
+        valid = np.asarray(an.valid)[:n]
+        dn = np.where(valid, np.asarray(an.d, np.float64)[:n], 0.0)
+        dn = dn - smoother @ dn
+        d = np.zeros(an.d.shape[0], np.float32)
+        d[:n] = np.where(valid, dn, 0.0)
+        d = jnp.asarray(d)
+    return Samples(jnp.asarray(full), d, an.valid)
+
+
+def embed_local(mesh: Mesh, key, settings: LocalUnits | None = None,
+                params: Params | None = None, *, coordinate=None) -> Mesh:  # fmt: skip
+    """Mark ``mesh`` with the local carrier: ``settings.passes`` G1/G2 passes (eq 5) on the
+    local units, each on the previous pass's output; a new mesh, same faces.
+
+    The coordinate is computed once, on the input (the passes move vertices by far less
+    than rho), unless ``coordinate`` (``(n,)``, from ``local_coordinate``) is given.
+    ``params`` gives b, min_vertices and the operator H (``Params()``).
+
+    Raises:
+        MeshGeometryError: no usable unit for this key.
+    """
+    settings = _settings(settings)
+    validate_mesh(mesh)
+    lp = local_params(settings, params)
+    iv = LabelledIntervals(*(a[0] for a in _intervals([key], lp)))
+    theta = local_coordinate(mesh, settings) if coordinate is None else coordinate
+    smoother = _smoother(mesh, settings)
+    conn = connectivity(mesh, lp, for_moves=True)
+    thresholds = Thresholds.of(lp)
+    vertices = np.array(mesh.vertices, np.float64, copy=True)
+    for i in range(settings.passes):
+        an = analyse(Mesh(vertices, mesh.faces), lp, conn, pad=True)
+        samples = _samples(an, theta, smoother)
+        if i == 0 and int(usable_count(samples, iv, thresholds)) == 0:
+            raise MeshGeometryError("no usable local unit for this key: nothing to embed")
+        delta = rule_offsets(samples, iv, thresholds, lp.target, lp.reach)
+        delta = np.asarray(delta, np.float64)[: mesh.n_vertices]
+        centre = np.asarray(an.frame.center, np.float64) * an.norm.scale + an.norm.offset
+        vertices = radial_move(vertices, centre, delta * an.norm.scale)
+    return Mesh(vertices, np.array(mesh.faces, copy=True))
+
+
+def embed_with_local(mesh: Mesh, key, settings: LocalUnits | None = None,
+                     params: Params | None = None) -> Mesh:  # fmt: skip
+    """Both marks with one key: passes of the default rule (``embed.embed``, one pass each)
+    and of the local rule, alternated, ``settings.passes`` of each.
+
+    The two carriers move the same residuals' tails with independent labels (the local
+    labels come from ``local_units.local_key``), so a vertex one carrier pulls out of a tail
+    also leaves the other carrier's statistics: the alternation gives each carrier's rule
+    the last word on the tails it labels, not a mark as strong as either alone
+    (benchmarks/RESULTS-crop-local.md measures both z).
+    """
+    from ..embed import embed
+
+    settings = _settings(settings)
+    params = params or Params()
+    theta = local_coordinate(mesh, settings)
+    one_global = params.__class__(**{**params.__dict__, "passes": 1})
+    one_local = LocalUnits(**{**settings.__dict__, "passes": 1})
+    out = mesh
+    for _ in range(settings.passes):
+        out = embed(out, key, one_global, check=False)
+        out = embed_local(out, key, one_local, params, coordinate=theta)
+    return out
+
+
+def local_evidence(mesh: Mesh, settings: LocalUnits | None = None,
+                   params: Params | None = None):  # fmt: skip
+    """The key-independent part of the detection: one ``SortedMesh`` per factor of rho.
+
+    Returns:
+        a list of S ``batched.SortedMesh``, in the order of ``settings.search_factors``.
+    """
+    settings = _settings(settings)
+    validate_mesh(mesh)
+    lp = local_params(settings, params)
+    an = analyse(mesh, lp, pad=True)
+    smoother = _smoother(mesh, settings)
+    out = []
+    for theta in local_coordinates(mesh, settings):
+        samples = _samples(an, theta, smoother)
+        out.append(sorted_mesh(samples.theta, samples.d, samples.valid))
+    return out
+
+
+def detect_local_many(mesh: Mesh, keys, settings: LocalUnits | None = None,
+                      params: Params | None = None, alpha: float | None = None,
+                      evidence=None) -> LocalDetection:  # fmt: skip
+    """``detect_local`` for K keys: the coordinate and the sorted structures once per factor,
+    then ``batched.detect_sorted`` (the default many-key path) for all keys.
+
+    Args:
+        mesh: the suspect mesh.
+        keys: a sequence of K keys.
+        settings, params: those of the embedding.
+        alpha: the decision level (``Params().alpha``, 1e-6, if omitted).
+        evidence: ``local_evidence(mesh, settings, params)`` if already computed.
+    """
+    settings = _settings(settings)
+    lp = local_params(settings, params)
+    alpha = lp.alpha if alpha is None else float(alpha)
+    keys = list(keys)
+    if not keys:
+        raise MeshmarkError("detect_local_many needs at least one key")
+    evidence = evidence if evidence is not None else local_evidence(mesh, settings, params)
+    iv = _intervals(keys, lp)
+    outs = [detect_sorted(sm, iv, Thresholds.of(lp), params=lp) for sm in evidence]
+    z_factors = np.stack([np.asarray(o.z, np.float64) for o in outs], axis=1)  # (K, S)
+    counts = np.stack([np.asarray(o.n_intervals) for o in outs], axis=1)
+    best = np.argmax(z_factors, axis=1)
+    rows = np.arange(len(keys))
+    z = z_factors[rows, best]
+    p = np.minimum(1.0, len(evidence) * p_value_from_z(z))  # Bonferroni over the factors
+    n = counts[rows, best]
+    factor = np.asarray(settings.search_factors, np.float64)[best]
+    return LocalDetection(z, p, decide(p, n, alpha), n, factor, z_factors, alpha)
+
+
+def detect_local(mesh: Mesh, key, settings: LocalUnits | None = None,
+                 params: Params | None = None, alpha: float | None = None) -> LocalDetection:
+    """Test ``mesh`` for ``key``'s local mark (module docstring); scalar fields."""
+    many = detect_local_many(mesh, [key], settings, params, alpha)
+    return LocalDetection(float(many.z[0]), float(many.p_value[0]), bool(many.watermarked[0]),
+                          int(many.n_intervals[0]), float(many.factor[0]), many.z_factors[0],
+                          many.alpha)  # fmt: skip
+
+
+def combine_p_values(p_global, p_local, weights=(0.5, 0.5)):
+    """Weighted Bonferroni: min(1, p_global / w_g, p_local / w_l), elementwise."""
+    w_g, w_l = (float(w) for w in weights)
+    if not (w_g > 0 and w_l > 0 and abs(w_g + w_l - 1.0) < 1e-12):
+        raise MeshmarkError(f"weights must be two positive numbers summing to 1, got {weights}")
+    p = np.minimum(np.asarray(p_global, np.float64) / w_g, np.asarray(p_local, np.float64) / w_l)
+    return np.minimum(1.0, p)
+
+
+def detect_with_local(mesh: Mesh, key, settings: LocalUnits | None = None,
+                      params: Params | None = None, weights=(0.5, 0.5),
+                      search="robust") -> CombinedDetection:  # fmt: skip
+    """The default detector and the local one on ``mesh``, combined exactly (module docstring).
+
+    Args:
+        mesh: the suspect mesh.
+        key: the key.
+        settings: the local carrier's settings; params: the default scheme's.
+        weights: (w_global, w_local), positive, summing to 1.
+        search: the default detector's frame search (``detect.detect``'s ``search``).
+    """
+    from ..detect import detect
+
+    params = params or Params()
+    found = detect(mesh, key, params, search=search)
+    local = detect_local(mesh, key, settings, params, params.alpha)
+    p = float(combine_p_values(found.p_value, local.p_value, weights))
+    usable = max(int(found.n_intervals), int(local.n_intervals))
+    return CombinedDetection(p, float(z_from_p(p)), decide(p, usable, params.alpha), found,
+                             local, tuple(weights), params.alpha)  # fmt: skip

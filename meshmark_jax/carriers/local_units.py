@@ -1,0 +1,249 @@
+"""The local carrier's units: bands of a shape descriptor that the mesh alone decides.
+
+The default carrier's units are polar-angle intervals of one global frame, and a crop moves
+that frame by up to 40 degrees (benchmarks/RESULTS-search.md). Here the coordinate that the
+key's intervals cut is a *local* shape quantity instead, so a vertex far from a cut keeps
+its coordinate, whatever else the crop removed (measurements: benchmarks/RESULTS-crop-local.md).
+
+**Descriptor** (a difference of Gaussians of the positions, a scale-space quantity in the
+spirit of the feature-point detectors the cropping literature uses, e.g. Alface, Macq and
+Cayre, ICIP 2007). With vertex areas a_j (``mesh.vertex_areas``) and the Gaussian means
+
+.. math::
+
+    m_s(x_i) = \\frac{\\sum_j a_j\\, k_s(|x_j - x_i|)\\, x_j}{\\sum_j a_j\\, k_s(|x_j - x_i|)},
+    \\qquad k_s(d) = (1 - d^2 / \\rho^2)_+^2\\, e^{-d^2 / 2 s^2},
+
+the descriptor of vertex i is
+
+.. math::
+
+    h_i = n_i \\cdot (m_{\\rho/4}(x_i) - m_{\\rho/2}(x_i)) / \\rho,
+
+n_i the least-variance axis of the rho/2-weighted covariance, oriented along the area-
+weighted vertex normal. h is dimensionless (about a mean curvature times rho), unchanged by
+a similarity, and depends only on the surface within rho of the vertex: a crop leaves it
+exactly as it was for every vertex farther than rho from the cut, once rho is the same.
+Both means are smooth, so the embedding's own small moves hardly change h (h of the vertex's
+own position, ``n . (x_i - m)``, would move by the embedding's step over rho).
+
+**Scale.** rho = ``scale`` x sqrt(total area): a similarity scales both. A crop removes area,
+so the detector also tries rho x g for the factors ``search_factors`` (one per crop size it
+expects) and pays for them with a Bonferroni factor (``local.detect_local``).
+
+**Coordinate.** theta_i = pi / 2 + atan(h_i / ``h0``) in (0, pi): the key's interval
+schedule (``keys.schedule`` with t = ``t_deg``, eps = ``eps_deg``) cuts it exactly as it
+cuts the polar angle of the default carrier, so the statistics, the score and the rule are
+``statistics``, ``score`` and ``rule`` unchanged.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import MeshmarkError
+from ..keys import Key
+from ..mesh import Mesh, triangle_areas, vertex_areas
+from ..params import Params
+
+__all__ = [
+    "LOCAL_KEY_DOMAIN",
+    "LocalUnits",
+    "local_coordinate",
+    "local_coordinates",
+    "residual_smoother",
+    "shape_descriptors",
+    "local_key",
+    "local_params",
+    "shape_descriptor",
+]
+
+#: Domain of the local carrier's key: its intervals and labels come from the schedule of
+#: SHA-256(domain || material), so they are independent of the default carrier's.
+LOCAL_KEY_DOMAIN = b"meshmark-jax/local-units/v1"
+
+
+@dataclass(frozen=True)
+class LocalUnits:
+    """Settings of the local carrier (experimental; frozen and hashable).
+
+    Attributes:
+        scale: rho as a fraction of sqrt(total area).
+        h0: the descriptor value mapped to 45 degrees off the middle (theta = pi/2 +- pi/4).
+        t_deg: width of a labelled interval of theta, degrees (the key schedule's t).
+        eps_deg: gaps between intervals are U(0, eps_deg) degrees.
+        search_factors: the factors g of rho the detector tries (1 first); a crop that keeps
+            a fraction q of the area is matched by g near 1 / sqrt(q).
+        passes: rule passes of the embedding.
+        target: where the rule puts a moved vertex, in thresholds b sigma (``Params.target``).
+        highpass: the residual's local mean over a kernel of radius ``highpass`` x rho is
+            subtracted (``residual_smoother``); 0: d_r as it is.
+    """
+
+    scale: float = 0.1
+    h0: float = 0.05
+    t_deg: float = 1.5
+    eps_deg: float = 0.75
+    search_factors: tuple = (1.0,)
+    passes: int = 4
+    target: float = 0.5
+    highpass: float = 0.25
+
+    @classmethod
+    def study(cls, step: float = 1.02, largest: float = 1.6, **kwargs) -> LocalUnits:
+        """Settings with the factor search of a crop study: g = step^k up to ``largest``
+        (1.02 to 1.6: 24 factors, crops that keep down to about 40 % of the area)."""
+        count = int(np.floor(np.log(largest) / np.log(step) + 1e-9)) + 1
+        return cls(search_factors=tuple(float(step**k) for k in range(count)), **kwargs)
+
+    def __post_init__(self):
+        checks = (
+            ("scale", 0.005 <= self.scale <= 0.5, "lie in [0.005, 0.5]"),
+            ("h0", self.h0 > 0, "be positive"),
+            ("t_deg", 0.1 <= self.t_deg <= 30.0, "lie in [0.1, 30] degrees"),
+            ("eps_deg", 0.0 < self.eps_deg <= 30.0, "lie in (0, 30] degrees"),
+            ("search_factors", len(self.search_factors) >= 1
+             and all(0.2 <= float(g) <= 5.0 for g in self.search_factors),
+             "be a non-empty tuple of factors in [0.2, 5]"),
+            ("passes", isinstance(self.passes, int) and self.passes >= 1, "be an integer >= 1"),
+            ("target", 0.0 <= self.target < 1.0, "lie in [0, 1)"),
+            ("highpass", 0.0 <= self.highpass <= 2.0, "lie in [0, 2]"),
+        )  # fmt: skip
+        for name, ok, rule in checks:
+            if not ok:
+                raise MeshmarkError(f"LocalUnits.{name} must {rule}, got {getattr(self, name)!r}")
+
+
+def local_params(settings: LocalUnits, params: Params | None = None) -> Params:
+    """The ``Params`` of the local carrier's schedule and rule (b, min_vertices, operator of
+    ``params``; t, eps and target of ``settings``)."""
+    params = params or Params()
+    return params.__class__(**{**params.__dict__, "t_deg": settings.t_deg,
+                               "eps_deg": settings.eps_deg, "target": settings.target})  # fmt: skip
+
+
+def local_key(key) -> Key:
+    """The key whose schedule gives the local carrier's intervals and labels."""
+    material = Key.from_secret(key).material
+    return Key(hashlib.sha256(LOCAL_KEY_DOMAIN + material).digest())
+
+
+def _oriented_normals(v: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """Area-weighted vertex normals ``(n, 3)`` (zero where a vertex has no face area)."""
+    face = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    normal = np.zeros_like(v)
+    for k in range(3):
+        np.add.at(normal, f[:, k], face)
+    return normal / np.maximum(np.linalg.norm(normal, axis=1), 1e-300)[:, None]
+
+
+def _neighbour_pairs(v: np.ndarray, radius: float):
+    """Ordered pairs (i, j) with |x_i - x_j| < ``radius``, self-pairs included, and their
+    squared distances."""
+    from scipy.spatial import cKDTree
+
+    n = len(v)
+    pairs = cKDTree(v).query_pairs(radius, output_type="ndarray")
+    i = np.concatenate([pairs[:, 0], pairs[:, 1], np.arange(n)])
+    j = np.concatenate([pairs[:, 1], pairs[:, 0], np.arange(n)])
+    return i, j, np.sum((v[i] - v[j]) ** 2, axis=1)
+
+
+def _kernel(i, j, d2, weight, sigma: float, radius: float, n: int):
+    """The windowed Gaussian kernel ``(n, n)`` (CSR) of the pairs within ``radius``:
+    a_j (1 - d^2 / radius^2)^2 exp(-d^2 / 2 sigma^2), which vanishes with its slope at
+    ``radius``, so that a pair entering or leaving the ball changes nothing abruptly."""
+    import scipy.sparse as sp
+
+    keep = d2 < radius * radius
+    window = (1.0 - d2[keep] / (radius * radius)) ** 2  # C1 at the radius: no jump in h
+    values = weight[j[keep]] * window * np.exp(-d2[keep] / (2.0 * sigma * sigma))
+    return sp.csr_matrix((values, (i[keep], j[keep])), shape=(n, n))
+
+
+def _mean(kernel, v: np.ndarray) -> np.ndarray:
+    return (kernel @ v) / np.asarray(kernel.sum(axis=1)).ravel()[:, None]
+
+
+def _normals(kernel, v: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """Least-variance axis of the kernel-weighted covariance, along the vertex normal."""
+    n = len(v)
+    total = np.asarray(kernel.sum(axis=1)).ravel()
+    m = (kernel @ v) / total[:, None]
+    cov = np.empty((n, 3, 3))
+    for a in range(3):
+        for b in range(a, 3):
+            cov[:, a, b] = cov[:, b, a] = (kernel @ (v[:, a] * v[:, b])) / total - m[:, a] * m[:, b]
+    normal = np.linalg.eigh(cov)[1][:, :, 0]
+    side = np.sign(np.sum(normal * _oriented_normals(v, f), axis=1))
+    return normal * np.where(side == 0, 1.0, side)[:, None]
+
+
+def shape_descriptors(mesh: Mesh, radii) -> np.ndarray:
+    """h_i of every vertex at each rho of ``radii`` (module docstring), ``(S, n) float64``.
+
+    The neighbour pairs are found once, at the largest radius; the normal n_i is that of
+    the first radius (a least-variance axis hardly moves with the scale).
+
+    Args:
+        mesh: a valid mesh (not validated here).
+        radii: S values of rho, in the mesh's units.
+    """
+    v = np.asarray(mesh.vertices, np.float64)
+    f = np.asarray(mesh.faces, np.int64)
+    n = len(v)
+    radii = [float(r) for r in radii]
+    i, j, d2 = _neighbour_pairs(v, max(radii))
+    weight = vertex_areas(mesh)
+    normal = None
+    out = np.empty((len(radii), n))
+    for k, rho in enumerate(radii):
+        coarse = _kernel(i, j, d2, weight, rho / 2.0, rho, n)
+        if normal is None:
+            normal = _normals(coarse, v, f)
+        fine = _mean(_kernel(i, j, d2, weight, rho / 4.0, rho, n), v)
+        out[k] = np.sum(normal * (fine - _mean(coarse, v)), axis=1) / rho
+    return out
+
+
+def residual_smoother(mesh: Mesh, radius: float):
+    """The row-normalised kernel ``S`` (CSR ``(n, n)``, sigma = ``radius`` / 2) whose
+    ``d - S d`` removes from a residual its local mean: the part that the shape (and so
+    the descriptor) explains, leaving each unit's residuals centred on 0."""
+    import scipy.sparse as sp
+
+    v = np.asarray(mesh.vertices, np.float64)
+    i, j, d2 = _neighbour_pairs(v, radius)
+    kernel = _kernel(i, j, d2, vertex_areas(mesh), radius / 2.0, radius, len(v))
+    total = np.asarray(kernel.sum(axis=1)).ravel()
+    return sp.diags(1.0 / np.where(total > 0, total, 1.0)) @ kernel
+
+
+def shape_descriptor(mesh: Mesh, radius: float) -> np.ndarray:
+    """h_i of every vertex at rho = ``radius``, ``(n,) float64`` (``shape_descriptors``)."""
+    return shape_descriptors(mesh, [radius])[0]
+
+
+def descriptor_radius(mesh: Mesh, settings: LocalUnits, factor: float = 1.0) -> float:
+    """rho = ``settings.scale`` x sqrt(total area) x ``factor``, in the mesh's units."""
+    area = float(np.sum(triangle_areas(np.asarray(mesh.vertices, np.float64), mesh.faces)))
+    return settings.scale * float(np.sqrt(area)) * float(factor)
+
+
+def local_coordinates(mesh: Mesh, settings: LocalUnits, factors=None) -> np.ndarray:
+    """theta_i = pi/2 + atan(h_i / h0) at rho x g for each factor g (default
+    ``settings.search_factors``), ``(S, n) float32`` in (0, pi); 4 (> pi, in no interval)
+    where h is not finite."""
+    factors = settings.search_factors if factors is None else factors
+    base = descriptor_radius(mesh, settings)
+    h = shape_descriptors(mesh, [base * float(g) for g in factors])
+    theta = np.pi / 2 + np.arctan(h / settings.h0)
+    return np.where(np.isfinite(theta), theta, 4.0).astype(np.float32)
+
+
+def local_coordinate(mesh: Mesh, settings: LocalUnits, factor: float = 1.0) -> np.ndarray:
+    """``local_coordinates`` at one factor, ``(n,) float32``."""
+    return local_coordinates(mesh, settings, [factor])[0]
