@@ -46,17 +46,25 @@ ROTATION = attacks.random_rotation_matrix(11)
 
 
 def load(name: str) -> mm.Mesh:
+    """A shared mesh by file name; ``spot.obj`` is the bundled one, ``spot-loop`` that mesh
+    after one Loop subdivision (11,702 vertices, the tests' mesh)."""
     if name == "spot.obj":
         return mm.load_mesh(mm.bundled_mesh_path())
+    if name == "spot-loop":
+        return attacks.subdivide(mm.load_mesh(mm.bundled_mesh_path()), "loop")
     return mm.load_mesh(MESHES / name)
 
 
-def crops(fractions):
+def crops(fractions, only=None):
+    """The crops of each fraction from either end of each axis (``only``: a subset of
+    names such as ``crop10-x-low``)."""
     for f in fractions:
         for axis in range(3):
             for side in ("low", "high"):
-                yield f"crop{int(f * 100)}-{'xyz'[axis]}-{side}", (
-                    lambda m, f=f, a=axis, s=side: attacks.crop(m, f, axis=a, side=s))
+                name = f"crop{int(round(f * 100))}-{'xyz'[axis]}-{side}"
+                if only is None or name in only:
+                    yield name, (lambda m, f=f, a=axis, s=side: attacks.crop(m, f, axis=a,
+                                                                              side=s))
 
 
 def chain(m: mm.Mesh) -> mm.Mesh:
@@ -95,9 +103,12 @@ def part_repeat(mesh, settings, fractions):
     return rows
 
 
-def part_tpr(mesh, settings, keys, fractions):
+def part_tpr(mesh, settings, keys, fractions, only=None, chained=True):
     rows = []
-    named = [("none", lambda m: m)] + list(crops(fractions)) + [("crop30+simp50+sim", chain)]
+    named = [("none", lambda m: m)] + list(crops(fractions, only))
+    if chained:
+        named += [("simplify50", lambda m: attacks.simplify(m, 0.5)),
+                  ("crop30+simp50+sim", chain)]  # fmt: skip
     for key in keys:
         t0 = time.perf_counter()
         marked = embed_with_local(mesh, key, settings)
@@ -119,11 +130,14 @@ def part_tpr(mesh, settings, keys, fractions):
     return rows
 
 
-def part_null(mesh, settings, n_keys, marked_key=None):
+def part_null(mesh, settings, n_keys, which=("unmarked", "marked")):
+    """Wrong keys on the unmarked mesh and on the one marked with key 7 (``which``)."""
     wrong = list(range(10**7, 10**7 + n_keys))
-    suspects = {"unmarked": mesh}
-    if marked_key is not None:
-        suspects["marked"] = embed_with_local(mesh, marked_key, settings)
+    suspects = {}
+    if "unmarked" in which:
+        suspects["unmarked"] = mesh
+    if "marked" in which:
+        suspects["marked"] = embed_with_local(mesh, 7, settings)
     out = {}
     for label, m in list(suspects.items()):
         for crop_name, fn in (("none", lambda x: x),
@@ -146,15 +160,23 @@ def main(argv=None) -> int:
     ap.add_argument("--parts", default="repeat,tpr,null")
     ap.add_argument("--fractions", default="0.1,0.3,0.5")
     ap.add_argument("--null-keys", type=int, default=2500)
+    ap.add_argument("--crops", default=None, help="comma-separated crop names (default: all)")
+    ap.add_argument("--step", type=float, default=1.04, help="factor grid step of rho")
+    ap.add_argument("--largest", type=float, default=1.5, help="largest factor of rho")
     ap.add_argument("--out", type=Path, default=OUT)
+    ap.add_argument("--null-of", default="unmarked,marked")
     ap.add_argument("--smoke", action="store_true", help="spot, one key, one crop, 100 nulls")
     args = ap.parse_args(argv)
-    settings = LocalUnits.study()
+    settings = LocalUnits.study(step=args.step, largest=args.largest)
+    only = None if args.crops is None else set(args.crops.split(","))
+    null_of = args.null_of.split(",")
     fractions = [float(f) for f in args.fractions.split(",")]
     meshes, n_keys, n_null = args.meshes.split(","), args.keys, args.null_keys
     if args.smoke:
         meshes, n_keys, n_null, fractions = ["spot.obj"], 1, 100, [0.1]
-    parts = args.parts.split(",")
+        only, null_of = {"crop10-x-low"}, ["unmarked"]
+        settings = LocalUnits.study(step=1.1, largest=1.25)
+    parts = ["tpr", "null"] if args.smoke else args.parts.split(",")
     result = {"settings": settings.__dict__ | {"search_factors": list(settings.search_factors)},
               "meshes": {}}  # fmt: skip
     for name in meshes:
@@ -164,10 +186,9 @@ def main(argv=None) -> int:
             entry["repeat"] = part_repeat(mesh, settings, fractions)
         if "tpr" in parts:
             keys = [7 + k for k in range(n_keys)]
-            rows = part_tpr(mesh, settings, keys, fractions[:1] if args.smoke else fractions)
-            entry["tpr"] = rows[:2] if args.smoke else rows
+            entry["tpr"] = part_tpr(mesh, settings, keys, fractions, only, not args.smoke)
         if "null" in parts:
-            entry["null"] = part_null(mesh, settings, n_null, 7)
+            entry["null"] = part_null(mesh, settings, n_null, null_of)
         result["meshes"][name] = entry
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps(result, indent=1))

@@ -110,6 +110,12 @@ def _check_optimize_real(out: Path) -> None:
     assert _finite(entry["rule@budget"]["summary"]["none"]["z"])
 
 
+def _check_local_carrier(out: Path) -> None:
+    entry = _json(out)["meshes"]["spot.obj"]
+    assert _finite(entry["tpr"][0]["z_global"], 3.0) and _finite(entry["tpr"][0]["z_local"])
+    assert _finite(entry["null"]["unmarked/none"]["rates"]["0.01"], 0.0, 0.1)
+
+
 def _check_mutation(out: Path) -> None:
     result = _json(out)
     assert result["mutations"] and result["missing_test_files"] == []
@@ -133,6 +139,7 @@ SMOKE = {
     "optimize_real": ("optimize_real.json", ["--methods", "rule,rule@budget"],
                       _check_optimize_real),
     "mutation_check": ("mutation.json", [], _check_mutation),
+    "local_carrier_study": ("local_carrier_study.json", [], _check_local_carrier),
 }
 
 #: Scripts with a ``--smoke`` mode too slow for this file: import and ``--help`` only.

@@ -21,12 +21,12 @@ from meshmark_jax.carriers.local_units import (
     LocalUnits,
     descriptor_radius,
     local_coordinate,
-    local_coordinates,
     local_key,
 )
 from meshmark_jax.errors import MeshmarkError
 from meshmark_jax.keys import Key, stack_intervals
 from meshmark_jax.mesh import triangle_areas
+from meshmark_jax.score import p_value_from_z
 
 KEY = "local carrier test key"
 #: wider units than the default, so that the 11,700-vertex test mesh fills them
@@ -103,8 +103,11 @@ def test_marked_detected_unmarked_not(mesh, marked):
 
 
 def test_null_calibrated_over_wrong_keys(marked):
-    """300 wrong keys, the 8-factor search: the Bonferroni p-value keeps the false-alarm
-    rate under its level (a max over factors without the factor 8 would not)."""
+    """300 wrong keys, the 8-factor search: the p-value keeps the false-alarm rate under its
+    level, and it is the Bonferroni bound over the 8 factors. (The rates alone cannot see a
+    missing factor 8 at 300 keys: the Pinelis/Hoeffding bound is conservative, and the max
+    over factors without it measured 0.07 at level 0.05 against 0.01 with it, both under
+    the 0.088 allowed here; hence the explicit check of the formula.)"""
     wrong = [Key.from_secret(90_000 + i) for i in range(300)]
     ev = local_evidence(marked, SEARCH)
     det = detect_local_many(marked, wrong, SEARCH, evidence=ev)
@@ -112,6 +115,8 @@ def test_null_calibrated_over_wrong_keys(marked):
     for level in (0.05, 0.2):
         bound = level + 3 * math.sqrt(level * (1 - level) / 300)
         assert np.mean(det.p_value <= level) <= bound
+    expected = np.minimum(1.0, 8 * p_value_from_z(det.z_factors.max(axis=1)))
+    np.testing.assert_allclose(det.p_value, expected, rtol=1e-12)
     one = det.z_factors[:, 0]
     assert abs(one.mean()) < 0.3 and 0.6 < one.std() < 1.3
 
