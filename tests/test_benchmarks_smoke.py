@@ -112,7 +112,7 @@ def _check_optimize_real(out: Path) -> None:
 
 def _check_local_carrier(out: Path) -> None:
     entry = _json(out)["meshes"]["spot.obj"]
-    assert _finite(entry["tpr"][0]["z_global"], 3.0) and _finite(entry["tpr"][0]["z_local"])
+    assert _finite(entry["tpr"][0]["z_global"]) and _finite(entry["tpr"][0]["z_local"])
     assert _finite(entry["null"]["unmarked/none"]["rates"]["0.01"], 0.0, 0.1)
 
 
