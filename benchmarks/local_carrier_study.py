@@ -73,13 +73,13 @@ def chain(m: mm.Mesh) -> mm.Mesh:
     return attacks.similarity(m, ROTATION, scale=0.37, translation=(3.0, -1.0, 2.0))
 
 
-def part_repeat(mesh, settings, fractions):
+def part_repeat(mesh, settings, fractions, only=None):
     from scipy.spatial import cKDTree
 
     base = local_coordinates(mesh, settings, [1.0])[0]
     tree = cKDTree(np.asarray(mesh.vertices))
     tol = np.radians(settings.t_deg) / 4
-    named = list(crops(fractions)) + [
+    named = list(crops(fractions, only)) + [
         ("simplify50", lambda m: attacks.simplify(m, 0.5)),
         ("noise0.1", lambda m: attacks.noise(m, 0.1, seed=1)),
         ("similarity", lambda m: attacks.similarity(m, ROTATION, scale=2.7,
@@ -183,7 +183,7 @@ def main(argv=None) -> int:
         print(name, flush=True)
         mesh, entry = load(name), {}
         if "repeat" in parts:
-            entry["repeat"] = part_repeat(mesh, settings, fractions)
+            entry["repeat"] = part_repeat(mesh, settings, fractions, only)
         if "tpr" in parts:
             keys = [7 + k for k in range(n_keys)]
             entry["tpr"] = part_tpr(mesh, settings, keys, fractions, only, not args.smoke)
