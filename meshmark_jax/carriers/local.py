@@ -6,11 +6,13 @@ d_r = r - H r (``analysis``), whose value a crop changes only through the small 
 centre, less its local mean, d = d_r - S d_r (``local_units.residual_smoother``, radius
 ``highpass`` x rho): the descriptor is a curvature, and so is the mean of d_r, so without
 this every unit's residuals lean to one side and its tails cannot be emptied (on spot
-subdivided, t = 3 degrees: z 2.6 without, 4.7 with, at a sixth of the MRMS). Everything after the units is the default scheme's: the statistics of eqs 6-7 and
-9-10 (``statistics``), D_w, its conditional null and the p-value bound (``score``), the G1/G2
-rule (``rule``), and the many-key path (``batched``).
+subdivided, t = 3 degrees: z 2.6 without, 4.7 with, at a sixth of the MRMS).
 
-**Null.** Given the mesh, the coordinate and d_r are fixed, and the key (through
+Everything after the units and the residual is the default scheme's: the statistics of
+eqs 6-7 and 9-10 (``statistics``), D_w, its conditional null and the p-value bound
+(``score``), the G1/G2 rule (``rule``), and the many-key path (``batched``).
+
+**Null.** Given the mesh, the coordinate and the residual are fixed, and the key (through
 ``local_units.local_key``, its own SHA-256 domain) draws interval positions and fair labels
 independent of them, so z is a weighted Rademacher sum at each factor g of rho and
 ``score.p_value_from_z`` bounds its tail. The detector tries the ``S`` factors of
