@@ -129,6 +129,12 @@ def _check_submesh(out: Path) -> None:
     assert _finite(row["new_z"], 3.0) and _finite(row["new"], 0.0) and row["new_frames"] >= 2
 
 
+def _check_local_carrier(out: Path) -> None:
+    entry = _json(out)["meshes"]["spot.obj"]
+    assert _finite(entry["tpr"][0]["z_global"]) and _finite(entry["tpr"][0]["z_local"])
+    assert _finite(entry["null"]["unmarked/none"]["rates"]["0.01"], 0.0, 0.1)
+
+
 def _check_mutation(out: Path) -> None:
     result = _json(out)
     assert result["mutations"] and result["missing_test_files"] == []
@@ -158,6 +164,7 @@ SMOKE = {
     "affine_frame_study": ("affine_frame_study.json", [], _check_affine),
     "surface_carrier_session7": ("s7.json", ["tpr"], _check_surface_session7),
     "scene_submesh_timing": ("scene_submesh_timing.json", [], _check_submesh),
+    "local_carrier_study": ("local_carrier_study.json", [], _check_local_carrier),
 }
 
 #: Scripts with a ``--smoke`` mode too slow for this file: import and ``--help`` only.
