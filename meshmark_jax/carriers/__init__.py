@@ -9,6 +9,11 @@ name only (``mm.embed`` / ``mm.detect`` do not use them):
   (``embed_surface``, ``detect_surface``, ``detect_surface_many``, ``score_surface``;
   settings ``SurfaceCells``);
 
+* ``local`` (``local_units``): units cut from a local shape value (a difference of two Gaussian
+  averages of nearby positions at a radius the surface sets), so that a crop thins every unit
+  instead of moving one global frame; ``embed_local``, ``detect_local``, ``detect_with_local``
+  (imported from ``meshmark_jax.carriers.local``; benchmarks/RESULTS-crop-local.md).
+
 ``combined.detect_either`` tests one key with the default detector and the surface carrier's,
 their p-values joined by a weighted Bonferroni rule (exact whatever their dependence). The
 carrier interface and the paper's carrier are in ``core.carrier``. The carriers sit above the

@@ -29,9 +29,12 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import numpy as np
+
 from ..core.errors import MeshmarkError
 from ..core.mesh import Mesh
 from ..core.params import Params
+from ..detection.candidates import combine_p
 from ..detection.detect import Detection, detect
 from .surface import SurfaceDetection, detect_surface
 from .surface_cells import SurfaceCells
@@ -65,8 +68,8 @@ def combine_p_values(p_intervals: float, p_surface: float, weight: float = 0.5) 
     """``(p, carrier)``: min(1, min(p_I / w, p_S / (1 - w))) and the part that gave it."""
     if not 0.0 < weight < 1.0:
         raise MeshmarkError(f"weight must lie in (0, 1), got {weight!r}")
-    a, b = float(p_intervals) / weight, float(p_surface) / (1.0 - weight)
-    return (min(1.0, a), "intervals") if a <= b else (min(1.0, b), "surface")
+    p, best = combine_p(np.array([p_intervals, p_surface], np.float64), [weight, 1.0 - weight])
+    return float(p), ("intervals", "surface")[int(best)]
 
 
 def detect_either(

@@ -49,6 +49,7 @@ from ..core.params import Params
 from ..core.score import decide, p_value_from_z, z_from_p
 from ..core.statistics import Samples, Thresholds
 from ..detection.batched import detect_sorted, sorted_mesh
+from ..detection.candidates import combine_p
 from ..embedding.rule import radial_move, rule_offsets, usable_count
 from .local_units import (
     LocalUnits,
@@ -298,8 +299,8 @@ def combine_p_values(p_global, p_local, weights=(0.5, 0.5)):
     w_g, w_l = (float(w) for w in weights)
     if not (w_g > 0 and w_l > 0 and abs(w_g + w_l - 1.0) < 1e-12):
         raise MeshmarkError(f"weights must be two positive numbers summing to 1, got {weights}")
-    p = np.minimum(np.asarray(p_global, np.float64) / w_g, np.asarray(p_local, np.float64) / w_l)
-    return np.minimum(1.0, p)
+    both = np.broadcast_arrays(np.asarray(p_global, np.float64), np.asarray(p_local, np.float64))
+    return combine_p(np.stack(both), np.array([w_g, w_l]))[0]
 
 
 def detect_with_local(
