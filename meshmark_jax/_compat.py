@@ -4,7 +4,8 @@ In 0.2.0 the package was flat (``meshmark_jax.frame``, ``meshmark_jax.detect``, 
 modules now live in layer subpackages (``core``, ``detection``, ``embedding``, ``metrics``,
 ``io``). A meta-path finder answers an old dotted path with the module at its new home (the
 same module object, so private names and monkeypatching behave as before) and warns once per
-path with a ``DeprecationWarning`` that names the new path.
+path with a ``DeprecationWarning`` that names the new path. ``lazy_submodules`` gives the
+subpackages their attribute access to modules not yet imported.
 """
 
 from __future__ import annotations
@@ -72,3 +73,18 @@ def install(package: str) -> None:
     """Answer the old paths of ``package`` (idempotent)."""
     if not any(isinstance(f, _Alias) and f.package == package for f in sys.meta_path):
         sys.meta_path.append(_Alias(package))
+
+
+def lazy_submodules(package: str):
+    """A module ``__getattr__`` for ``package``: ``package.module`` loads the module on first
+    use, so ``mm.core.score`` works without an import first."""
+
+    def __getattr__(name: str):
+        try:
+            return importlib.import_module(f".{name}", package)
+        except ModuleNotFoundError as exc:
+            if exc.name != f"{package}.{name}":
+                raise
+            raise AttributeError(f"module {package!r} has no attribute {name!r}") from None
+
+    return __getattr__

@@ -23,6 +23,7 @@ detection on them.
 
 from __future__ import annotations
 
+from .._compat import lazy_submodules
 from .surface import (
     FRAMES_TESTED,
     SurfaceDetection,
@@ -57,14 +58,4 @@ __all__ = [
     "surface_labels",
 ]
 
-
-def __getattr__(name: str):
-    """``package.module`` without an import first: the module is loaded on first use."""
-    import importlib
-
-    try:
-        return importlib.import_module(f".{name}", __name__)
-    except ModuleNotFoundError as exc:
-        if exc.name != f"{__name__}.{name}":
-            raise
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}") from None
+__getattr__ = lazy_submodules(__name__)

@@ -8,14 +8,6 @@ paper's scheme up to the score: the canonical frame (``frame``), the neighbourho
 null (``score``). Nothing here imports a carrier, a detector, the embedder or the studies.
 """
 
+from .._compat import lazy_submodules
 
-def __getattr__(name: str):
-    """``package.module`` without an import first: the module is loaded on first use."""
-    import importlib
-
-    try:
-        return importlib.import_module(f".{name}", __name__)
-    except ModuleNotFoundError as exc:
-        if exc.name != f"{__name__}.{name}":
-            raise
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}") from None
+__getattr__ = lazy_submodules(__name__)

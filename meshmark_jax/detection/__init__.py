@@ -8,14 +8,6 @@ package import the core and the carriers, never the embedder, the attacks, the m
 studies (``tests/test_layout.py``).
 """
 
+from .._compat import lazy_submodules
 
-def __getattr__(name: str):
-    """``package.module`` without an import first: the module is loaded on first use."""
-    import importlib
-
-    try:
-        return importlib.import_module(f".{name}", __name__)
-    except ModuleNotFoundError as exc:
-        if exc.name != f"{__name__}.{name}":
-            raise
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}") from None
+__getattr__ = lazy_submodules(__name__)

@@ -5,14 +5,6 @@ The paper's rule (``rule``: the G1/G2 offsets and the radial move), the public `
 loop; ``attack_maps``: the real attacks as differentiable maps of the offsets).
 """
 
+from .._compat import lazy_submodules
 
-def __getattr__(name: str):
-    """``package.module`` without an import first: the module is loaded on first use."""
-    import importlib
-
-    try:
-        return importlib.import_module(f".{name}", __name__)
-    except ModuleNotFoundError as exc:
-        if exc.name != f"{__name__}.{name}":
-            raise
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}") from None
+__getattr__ = lazy_submodules(__name__)
