@@ -232,6 +232,8 @@ def test_bulk_stream_matches_hmac_and_covers_keys_needing_the_full_bound(monkeyp
 
 def test_schedules_of_live_keys_are_built_once_and_dropped_with_them(monkeypatch):
     import gc
+    import pickle
+    import weakref
 
     keys = [mm.Key(bytes([7]) * 31 + bytes([i])) for i in range(5)]
     first = stack_intervals(keys)
@@ -246,10 +248,14 @@ def test_schedules_of_live_keys_are_built_once_and_dropped_with_them(monkeypatch
         np.testing.assert_array_equal(a, b[:5])
     stack_intervals(keys, mm.Params.paper())
     assert built == [1, 5]  # another Params is another schedule
-    held = len(keys_module._INTERVALS)
+    # the rows live on the key objects: a pickle leaves them out, and nothing else holds
+    # the keys (or their secrets) once the caller drops them
+    assert len(pickle.dumps(keys[0])) < 200
+    assert pickle.loads(pickle.dumps(keys[0])) == keys[0]
+    alive = [weakref.ref(k) for k in keys]
     del keys
     gc.collect()
-    assert len(keys_module._INTERVALS) <= held - 5
+    assert all(ref() is None for ref in alive)
 
 
 def test_key_file_saved_with_a_byte_order_mark_is_read(tmp_path):

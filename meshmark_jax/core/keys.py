@@ -26,7 +26,6 @@ import math
 import os
 import secrets
 import unicodedata
-import weakref
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import NamedTuple
@@ -68,6 +67,14 @@ class Key:
 
     def __repr__(self) -> str:
         return f"Key(fingerprint={self.fingerprint})"
+
+    def __getstate__(self) -> dict:
+        # the material only: the schedules kept on the object (``CACHE_ATTRIBUTE``) stay out
+        # of pickles, such as the keys a scan sends to its workers
+        return {"material": self.material}
+
+    def __setstate__(self, state: dict) -> None:
+        object.__setattr__(self, "material", state["material"])
 
     @property
     def fingerprint(self) -> str:
@@ -281,9 +288,11 @@ def labelled_intervals(key, params: Params | None = None) -> LabelledIntervals:
     return LabelledIntervals(*(a[0] for a in stack_intervals([key], params)))
 
 
-#: Each live ``Key``'s labelled intervals per ``schedule_token`` (weak: dropped with the key,
-#: so the cache holds no secret longer than the caller does).
-_INTERVALS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+#: The attribute of a ``Key`` object under which its schedules are kept, one row per
+#: ``schedule_token``: set on the object itself (a plain dict entry, far cheaper per key than
+#: a weak mapping), so the rows go with the object and no secret is held longer than the
+#: caller holds the key. ``Key.__getstate__`` leaves it out of pickles.
+CACHE_ATTRIBUTE = "_schedule_rows"
 
 
 def schedule_token(params: Params) -> tuple:
@@ -292,40 +301,53 @@ def schedule_token(params: Params) -> tuple:
     return (params.schedule, params.t_deg, params.eps_deg)
 
 
+def _cached_row(key: Key, token: tuple):
+    rows = key.__dict__.get(CACHE_ATTRIBUTE)
+    return None if rows is None else rows.get(token)
+
+
 def stack_intervals(keys, params: Params | None = None) -> LabelledIntervals:
     """``labelled_intervals`` of many keys stacked on a leading axis ``(K, M)``.
 
     Built for all keys at once (one hash call per key, then array operations); equal, entry
     for entry, to the labelled pieces of ``schedule`` of each key. The rows of a ``Key``
     object are kept while that object lives, so a caller that tests many meshes against one
-    list of keys builds each schedule once.
+    list of keys builds each schedule once. The arrays returned are read-only (they may be
+    the very rows kept for the keys).
     """
     params = params or Params()
     keys = [Key.from_secret(k) for k in keys]
     token = schedule_token(params)
-    known = [_INTERVALS.get(k, {}).get(token) for k in keys]
+    known = [_cached_row(k, token) for k in keys]
     todo = [i for i, row in enumerate(known) if row is None]
     built = _build_intervals([keys[i] for i in todo], params) if todo else None
-    if len(todo) == len(keys) and built is not None:
-        out = LabelledIntervals(*(a.copy() for a in built))  # the caller's; ``built`` is kept
-    else:
-        m = params.max_intervals
-        out = LabelledIntervals(
-            np.full((len(keys), m), 4.0, np.float32),
-            np.full((len(keys), m), 4.0, np.float32),
-            np.zeros((len(keys), m), np.int32),
-        )
-        for i, row in enumerate(known):
-            if row is not None:
-                n = row[0].size
-                out.starts[i, :n], out.ends[i, :n], out.labels[i, :n] = row
-        if built is not None:
-            out.starts[todo], out.ends[todo], out.labels[todo] = built
-    if built is not None:  # each new key keeps views of its own row of ``built``
-        counts = np.count_nonzero(built.labels, axis=1).tolist()
-        for j, (i, n) in enumerate(zip(todo, counts, strict=True)):
-            row = (built.starts[j, :n], built.ends[j, :n], built.labels[j, :n])
-            _INTERVALS.setdefault(keys[i], {})[token] = row
+    if built is not None:  # each new key keeps its row of ``built`` (a block, a row number)
+        for a in built:
+            a.flags.writeable = False
+        for j, i in enumerate(todo):
+            keys[i].__dict__.setdefault(CACHE_ATTRIBUTE, {})[token] = (built, j)
+        if len(todo) == len(keys):
+            return built
+    m = params.max_intervals
+    out = LabelledIntervals(
+        np.empty((len(keys), m), np.float32),
+        np.empty((len(keys), m), np.float32),
+        np.empty((len(keys), m), np.int32),
+    )
+    by_block: dict[int, tuple] = {}  # rows gathered block by block, one fancy index each
+    for i, row in enumerate(known):
+        if row is not None:
+            block, j = row
+            group = by_block.setdefault(id(block), (block, [], []))
+            group[1].append(i)
+            group[2].append(j)
+    if built is not None:
+        by_block[id(built)] = (built, todo, list(range(len(todo))))
+    for block, rows, cols in by_block.values():
+        for target, source in zip(out, block, strict=True):
+            target[rows] = source[cols]
+    for a in out:
+        a.flags.writeable = False
     return out
 
 
