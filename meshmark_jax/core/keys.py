@@ -190,7 +190,7 @@ def _boundaries(u: np.ndarray, params: Params) -> np.ndarray:
     """
     steps = (u.shape[1] - 1) // 2
     inc = np.empty((u.shape[0], 2 * steps + 1), np.float64)
-    inc[:, 0::2] = params.eps * u[:, 0 : 2 * steps + 1 : 2]
+    np.multiply(u[:, 0 : 2 * steps + 1 : 2], params.eps, out=inc[:, 0::2])
     inc[:, 1::2] = params.t
     return np.cumsum(inc, axis=1)[:, : 2 * steps]
 
@@ -221,16 +221,16 @@ def _streams_covering_pi(keys, params: Params) -> tuple[np.ndarray, np.ndarray]:
     ``params.max_intervals + 1``: all keys first get that many plus a margin of several
     standard deviations, and the rare key whose schedule falls short gets the full bound.
     """
-    keys = [Key.from_secret(k) for k in keys]
+    materials = [Key.from_secret(k).material for k in keys]
     full = params.max_intervals + 1
     steps = min(full, likely_intervals(params))
-    u = uniform_streams(keys, 1 + 2 * steps, params.schedule)
+    u = uniforms(materials, 1 + 2 * steps, params.schedule)
     bounds = _boundaries(u, params)
     short = np.nonzero(bounds[:, -1] < math.pi)[0]
     if short.size:  # zeros after the end of a finished schedule leave it unchanged
         u_full = np.zeros((len(keys), 1 + 2 * full))
         u_full[:, : u.shape[1]] = u
-        u_full[short] = uniform_streams([keys[i] for i in short], 1 + 2 * full, params.schedule)
+        u_full[short] = uniforms([materials[i] for i in short], 1 + 2 * full, params.schedule)
         u, bounds = u_full, _boundaries(u_full, params)
     return u, bounds
 
@@ -381,7 +381,8 @@ def _build_intervals(keys, params) -> LabelledIntervals:
         starts, ends, labels = (a[rows, :m] for a in out)
         starts[...] = theta
         np.minimum(bounds[:, 1 : 2 * m : 2], math.pi, out=ends, casting="same_kind")
-        labels[...] = 1 - 2 * (u[:, 1 : 2 * m : 2] >= 0.5)  # w = +1 if u < 1/2 else -1
+        labels[...] = 1  # w = +1 if u < 1/2 else -1
+        np.copyto(labels, -1, where=u[:, 1 : 2 * m : 2] >= 0.5)
         for a, pad in ((starts, 4.0), (ends, 4.0), (labels, 0)):
-            a[outside] = pad
+            np.copyto(a, pad, where=outside)
     return out

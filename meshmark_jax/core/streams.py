@@ -88,11 +88,11 @@ def _words_v1(materials: list[bytes], count: int) -> np.ndarray:
 
 
 def _words_v2(materials: list[bytes], count: int) -> np.ndarray:
-    """Stream v2's words of many keys, ``(K, count) uint64``: one SHAKE-256 call per key,
-    all outputs joined and read as big-endian words in one NumPy call."""
+    """Stream v2's words of many keys, ``(K, count) >u8`` (a read-only view of the joined
+    bytes): one SHAKE-256 call per key, all outputs joined and read as big-endian words."""
     domain = SCHEDULE_DOMAINS["v2"]
     raw = b"".join([hashlib.shake_256(domain + m).digest(8 * count) for m in materials])
-    return np.frombuffer(raw, ">u8").reshape(len(materials), count).astype(np.uint64)
+    return np.frombuffer(raw, ">u8").reshape(len(materials), count)  # shifts read it natively
 
 
 _WORDS = {"v1": _words_v1, "v2": _words_v2}
