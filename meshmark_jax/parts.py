@@ -52,7 +52,7 @@ __all__ = [
     "scene_parts",
 ]
 
-#: Objects with fewer vertices are not marked nor tested on their own: under 500 vertices a
+#: Objects with fewer vertices are not marked nor tested on their own: under 1,000 vertices a
 #: model marked alone does not reach the 1e-6 level with the default settings (about 1,400
 #: are needed; ``candidates.MIN_PART_VERTICES``, ``benchmarks/RESULTS-scenes.md``).
 MIN_OBJECT_VERTICES = MIN_PART_VERTICES

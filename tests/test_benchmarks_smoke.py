@@ -129,6 +129,12 @@ def _check_submesh(out: Path) -> None:
     assert _finite(row["new_z"], 3.0) and _finite(row["new"], 0.0) and row["new_frames"] >= 2
 
 
+def _check_scene_timing(out: Path) -> None:
+    row = _json(out)["2 models (spot.obj)"]
+    assert _finite(row["after"]["z"], 3.0) and row["after"]["frames"] > row["before"]["frames"]
+    assert _finite(row["ratio_cpu"], 0.0)
+
+
 def _check_local_carrier(out: Path) -> None:
     entry = _json(out)["meshes"]["spot.obj"]
     assert _finite(entry["tpr"][0]["z_global"]) and _finite(entry["tpr"][0]["z_local"])
@@ -164,6 +170,7 @@ SMOKE = {
     "affine_frame_study": ("affine_frame_study.json", [], _check_affine),
     "surface_carrier_session7": ("s7.json", ["tpr"], _check_surface_session7),
     "scene_submesh_timing": ("scene_submesh_timing.json", [], _check_submesh),
+    "scene_detect_timing": ("scene_detect_timing.json", [], _check_scene_timing),
     "local_carrier_study": ("local_carrier_study.json", [], _check_local_carrier),
 }
 

@@ -57,6 +57,7 @@ __all__ = [
     "combine_p",
     "component_labels",
     "FrameCandidate",
+    "longest_edges",
     "part_candidates",
     "robust_analyses",
     "robust_candidates",
@@ -78,10 +79,12 @@ EDGE_TRIM_QUANTILE = 0.99
 #: under 4.1 (horse 6.2, foot_vhacd 24); triangles joining random vertices of dilo are 10.6+.
 LOCAL_TRIM_FACTOR = 8.0
 #: Scene parts (a component, or a group of them) with fewer vertices are not tested on their
-#: own. With the default settings a model marked alone reaches the 1e-6 level from about
-#: 1,400 vertices (spot and cow simplified: z 5.3-5.9 at 1,450 V, 4.6-4.7 at 1,170 V, 2.5-2.8
-#: at 590 V; ``benchmarks/RESULTS-scenes.md``): a part under 500 cannot carry a detectable mark.
-MIN_PART_VERTICES = 500
+#: own. With the default settings a model marked alone reaches the 1e-6 level (z 5.05 for one
+#: test, more for a part's Bonferroni share) from about 1,400 vertices (spot and cow
+#: simplified: z 5.3-5.9 at 1,450 V, 4.6-4.7 at 1,170 V, 3.3-3.9 at 880 V, 2.5-2.8 at 590 V;
+#: ``benchmarks/RESULTS-scenes.md``): a part under 1,000 cannot carry a detectable mark, and
+#: testing it costs the others weight and the detector time (session 8: 500 before).
+MIN_PART_VERTICES = 1000
 #: Components whose bounding boxes lie within GROUP_GAP x the smaller box's diagonal of each
 #: other belong to one group (single linkage): a model made of several components. Groups of
 #: overlapping (or touching) boxes are candidates too: in a packed scene the near groups join
@@ -166,13 +169,15 @@ def robust_candidates(vertices: np.ndarray, faces: np.ndarray) -> list[FrameCand
     main_comps = np.nonzero(counts >= MAIN_COMPONENT_FRACTION * n)[0]
     largest = face_comp == 0
     main = np.isin(face_comp, main_comps) if main_comps.size else largest
-    corners = np.asarray(vertices, np.float64)[faces]  # (g, 3, 3)
-    longest = np.linalg.norm(corners - np.roll(corners, 1, axis=1), axis=2).max(axis=1)
+    longest = longest_edges(vertices, faces)
     cap = EDGE_TRIM_FACTOR * float(np.quantile(longest[main], EDGE_TRIM_QUANTILE))
     local = np.full(n, np.inf)
     for k in range(3):
         np.minimum.at(local, faces[:, k], longest)
-    small = (longest <= cap) & (longest <= LOCAL_TRIM_FACTOR * local[faces].max(axis=1))
+    corner_scale = np.maximum(
+        np.maximum(local[faces[:, 0]], local[faces[:, 1]]), local[faces[:, 2]]
+    )
+    small = (longest <= cap) & (longest <= LOCAL_TRIM_FACTOR * corner_scale)
     # the scene's parts before the others, so that a part keeps its descriptive name
     masks = [
         ("plain", np.ones(faces.shape[0], bool)),
@@ -192,6 +197,24 @@ def robust_candidates(vertices: np.ndarray, faces: np.ndarray) -> list[FrameCand
         seen.add(tag)
         out.append(FrameCandidate(name, mask.astype(np.float32)))
     return out
+
+
+def longest_edges(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Each face's longest edge, ``(g,) float64``.
+
+    Gathered one coordinate and one corner at a time from contiguous columns (the
+    ``(g, 3, 3)`` corners with ``np.roll`` and ``np.linalg.norm`` took 2-3x as long at 390k
+    faces on the 2-core box); the squares are summed in ``np.linalg.norm``'s order, so the
+    lengths are the same to the bit.
+    """
+    x, y, z = np.asarray(vertices, np.float64).T.copy()
+    corner = np.asarray(faces, np.int64).T.copy()  # (3, g)
+    sq = np.zeros(corner.shape[1], np.float64)
+    for k in range(3):
+        a, b = corner[k], corner[k - 1]
+        dx, dy, dz = x[a] - x[b], y[a] - y[b], z[a] - z[b]
+        sq = np.maximum(sq, dx * dx + dy * dy + dz * dz)
+    return np.sqrt(sq)
 
 
 def component_groups(lo: np.ndarray, hi: np.ndarray, gap_factor: float = GROUP_GAP) -> np.ndarray:
@@ -230,7 +253,7 @@ def part_candidates(
         ``[(name, face mask (g,) bool), ...]``.
     """
     face_comp = labels[faces[:, 0]]
-    ranks = np.unique(face_comp)  # by size: the largest first
+    ranks = np.flatnonzero(np.bincount(face_comp))  # by size: the largest first
     comps = ranks[:GROUP_MAX_COMPONENTS]
     slot = np.full(labels.shape[0], -1)
     slot[comps] = np.arange(comps.size)
@@ -239,10 +262,13 @@ def part_candidates(
     used[faces.reshape(-1)] = True
     keep = used & (vslot >= 0)
     v = np.asarray(vertices, np.float64)
-    lo = np.full((comps.size, 3), np.inf)
-    hi = np.full((comps.size, 3), -np.inf)
-    np.minimum.at(lo, vslot[keep], v[keep])
-    np.maximum.at(hi, vslot[keep], v[keep])
+    lo = np.full((3, comps.size), np.inf)
+    hi = np.full((3, comps.size), -np.inf)
+    at = vslot[keep]
+    for axis in range(3):  # 1-D ufunc.at: 3x faster than the (n, 3) rows at once
+        np.minimum.at(lo[axis], at, v[keep, axis])
+        np.maximum.at(hi[axis], at, v[keep, axis])
+    lo, hi = lo.T, hi.T
     sizes = np.bincount(vslot[keep], minlength=comps.size)
     sizeable = np.nonzero(sizes >= MIN_PART_VERTICES)[0]
     # one sizeable component alone is the "largest" candidate already
@@ -381,7 +407,7 @@ def robust_analyses(mesh: Mesh, params: Params | None = None) -> CandidateAnalys
     edges = int(op.senders.shape[0])
     trimmed_ops: dict[bytes, Neighbourhood] = {}
     for cand in cands[1:]:
-        sub = submesh_analysis(mesh, faces, cand, params, norm)  # whole components, or None
+        sub = submesh_analysis(mesh, faces, cand, params, norm, op)  # whole components
         if sub is not None:
             analyses.append(sub)
             continue

@@ -16,9 +16,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..core.analysis import Analysis, analyse
+from ..core.analysis import Analysis, analyse, analyse_arrays, padded_inputs
 from ..core.errors import MeshmarkError
+from ..core.frame import normalise
 from ..core.mesh import Mesh
+from ..core.operator import Neighbourhood
 from ..core.params import Params
 
 __all__ = [
@@ -26,6 +28,7 @@ __all__ = [
     "MIN_SUBMESH_VERTICES",
     "SUBMESH_OPERATORS",
     "WHOLE_COMPONENT_NAMES",
+    "slice_operator",
     "submesh_analysis",
     "uses_submesh",
 ]
@@ -50,7 +53,7 @@ def uses_submesh(name: str, params: Params) -> bool:
 
 
 def submesh_analysis(
-    mesh: Mesh, faces: np.ndarray, candidate, params: Params, scene_norm
+    mesh: Mesh, faces: np.ndarray, candidate, params: Params, scene_norm, op=None
 ) -> Analysis | None:
     """The candidate's ``Analysis`` on the mesh of its faces (padded to its own bucket).
 
@@ -62,6 +65,9 @@ def submesh_analysis(
         scene_norm: the whole mesh's ``Normalisation``: the frame's centre is given back in
             the whole mesh's normalised coordinates (as every candidate's), so that the
             search's axis turn and centre shift compare like with like.
+        op: the whole mesh's operator H (``Neighbourhood``, unpadded), or None. Given, the
+            sub-mesh's H is its rows (``slice_operator``) and nothing is rebuilt nor
+            validated again (the whole mesh was); None: ``analyse`` builds it afresh.
 
     Returns:
         None when the candidate is not analysed this way (``uses_submesh``, a sub-mesh of
@@ -74,14 +80,39 @@ def submesh_analysis(
     if not uses_submesh(candidate.name, params):
         return None
     kept = np.asarray(faces)[np.asarray(candidate.face_weights) > 0]
-    used, local = np.unique(kept.reshape(-1), return_inverse=True)
+    inside = np.zeros(mesh.n_vertices, bool)
+    inside[kept.reshape(-1)] = True
+    used = np.flatnonzero(inside)
     if used.size < MIN_SUBMESH_VERTICES or used.size > MAX_SUBMESH_SHARE * mesh.n_vertices:
         return None
-    sub = Mesh(np.asarray(mesh.vertices, np.float64)[used], local.reshape(-1, 3))
+    local = np.cumsum(inside) - 1  # the sub-mesh index of each used vertex
+    sub = Mesh(np.asarray(mesh.vertices, np.float64)[used], local[kept])
     try:
-        an = analyse(sub, params, pad=True)
+        if op is None:
+            an = analyse(sub, params, pad=True)
+        else:
+            v32, norm = normalise(sub.vertices)
+            arrays = padded_inputs(v32, sub.faces, slice_operator(op, inside, local))
+            an = Analysis(*analyse_arrays(*arrays, params.moments), norm)
     except MeshmarkError:
         return None
     center = np.asarray(an.frame.center, np.float64) * an.norm.scale + an.norm.offset
     center = ((center - scene_norm.offset) / scene_norm.scale).astype(np.float32)
     return an._replace(frame=an.frame._replace(center=center), norm=scene_norm)
+
+
+def slice_operator(op: Neighbourhood, inside: np.ndarray, local: np.ndarray) -> Neighbourhood:
+    """The rows of H over the vertices ``inside`` (whole components), renumbered ``local``.
+
+    An ``"umbrella"`` or ``"area"`` row reads the vertex's 1-ring, which lies in its
+    component, and its weights are ratios (of counts, of areas): the rows are the ones a
+    build on the sub-mesh gives (up to the order of the sums and float rounding), on the host.
+    """
+    senders, receivers = np.asarray(op.senders), np.asarray(op.receivers)
+    rows = inside[receivers]
+    return Neighbourhood(
+        local[senders[rows]].astype(np.int32),
+        local[receivers[rows]].astype(np.int32),
+        np.asarray(op.weights)[rows],
+        np.asarray(op.valid)[inside],
+    )
