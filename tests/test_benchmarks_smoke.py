@@ -135,6 +135,18 @@ def _check_scene_timing(out: Path) -> None:
     assert _finite(row["ratio_cpu"], 0.0)
 
 
+def _check_scene_check(out: Path) -> None:
+    result = _json(out)
+    assert result["detection"]["detected"] == result["detection"]["trials"] >= 2
+    assert result["null_totals"]["trials"] >= 200 and result["null_totals"]["p<=0.001"] == 0
+
+
+def _check_chain_oracle(out: Path) -> None:
+    rows = _json(out)["spot"]
+    assert rows[0]["attack"] == "unattacked" and _finite(rows[0]["z_own"], 5.0)
+    assert _finite(rows[1]["z_oracle"]) and _finite(rows[1]["axis_turn_deg"], 0.0, 1.0)
+
+
 def _check_local_carrier(out: Path) -> None:
     entry = _json(out)["meshes"]["spot.obj"]
     assert _finite(entry["tpr"][0]["z_global"]) and _finite(entry["tpr"][0]["z_local"])
@@ -171,6 +183,8 @@ SMOKE = {
     "surface_carrier_session7": ("s7.json", ["tpr"], _check_surface_session7),
     "scene_submesh_timing": ("scene_submesh_timing.json", [], _check_submesh),
     "scene_detect_timing": ("scene_detect_timing.json", [], _check_scene_timing),
+    "scene_check_s8": ("scene_check_s8.json", [], _check_scene_check),
+    "chain_frame_oracle": ("chain_frame_oracle.json", [], _check_chain_oracle),
     "local_carrier_study": ("local_carrier_study.json", [], _check_local_carrier),
 }
 
