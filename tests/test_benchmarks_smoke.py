@@ -192,6 +192,7 @@ SMOKE = {
 HELP_ONLY = {
     "bench_sha256_jax": "its SHA-256 kernel compiles for ~20 s of CPU whatever the input",
     "optimized_experiment": "the optimiser compiles for over a minute of CPU",
+    "affine_optimized_chain": "the optimiser compiles for over a minute of CPU",
     "run_experiment": "its smallest study simplifies at five levels a key (not timed here)",
     "bench_cli": "each round is seven fresh CLI processes, two of them compiling everything",
 }
