@@ -147,6 +147,12 @@ def _check_chain_oracle(out: Path) -> None:
     assert _finite(rows[1]["z_oracle"]) and _finite(rows[1]["axis_turn_deg"], 0.0, 1.0)
 
 
+def _check_axial(out: Path) -> None:
+    rows = _json(out)["rows"]
+    assert [r["s"] for r in rows] == [1.0, 2.0]
+    assert all(_finite(r["z_unattacked"], 3.0) and r["n_intervals"] > 0 for r in rows)
+
+
 def _check_local_carrier(out: Path) -> None:
     entry = _json(out)["meshes"]["spot.obj"]
     assert _finite(entry["tpr"][0]["z_global"]) and _finite(entry["tpr"][0]["z_local"])
@@ -185,6 +191,7 @@ SMOKE = {
     "scene_detect_timing": ("scene_detect_timing.json", [], _check_scene_timing),
     "scene_check_s8": ("scene_check_s8.json", [], _check_scene_check),
     "chain_frame_oracle": ("chain_frame_oracle.json", [], _check_chain_oracle),
+    "affine_axial_prototype": ("affine_axial_prototype.json", [], _check_axial),
     "local_carrier_study": ("local_carrier_study.json", [], _check_local_carrier),
 }
 
