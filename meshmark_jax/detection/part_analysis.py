@@ -9,7 +9,10 @@ together then cost about one more analysis of the scene. For the ``"umbrella"`` 
 ``"area"`` operators this changes no number beyond float32 rounding: H of a vertex reads its
 own 1-ring, which lies in its component, and the frame reads the candidate's faces only.
 (The ``"ball"`` operator searches neighbours in a ball scaled to the whole surface, which can
-reach into other components, so its candidates stay at the scene's size.)
+reach into other components, so its candidates stay at the scene's size.) The sub-mesh's H is
+the scene's rows over its vertices (``slice_operator``), not a fresh build: with the scene's
+validation and operator reused, a part costs its normalisation, one transfer and one compiled
+call (session 8; ``benchmarks/RESULTS-scenes.md``).
 """
 
 from __future__ import annotations
