@@ -129,6 +129,30 @@ def _check_submesh(out: Path) -> None:
     assert _finite(row["new_z"], 3.0) and _finite(row["new"], 0.0) and row["new_frames"] >= 2
 
 
+def _check_scene_timing(out: Path) -> None:
+    row = _json(out)["2 models (spot.obj)"]
+    assert _finite(row["after"]["z"], 3.0) and row["after"]["frames"] > row["before"]["frames"]
+    assert _finite(row["ratio_cpu"], 0.0)
+
+
+def _check_scene_check(out: Path) -> None:
+    result = _json(out)
+    assert result["detection"]["detected"] == result["detection"]["trials"] >= 2
+    assert result["null_totals"]["trials"] >= 200 and result["null_totals"]["p<=0.001"] == 0
+
+
+def _check_chain_oracle(out: Path) -> None:
+    rows = _json(out)["spot"]
+    assert rows[0]["attack"] == "unattacked" and _finite(rows[0]["z_own"], 5.0)
+    assert _finite(rows[1]["z_oracle"]) and _finite(rows[1]["axis_turn_deg"], 0.0, 1.0)
+
+
+def _check_axial(out: Path) -> None:
+    rows = _json(out)["rows"]
+    assert [r["s"] for r in rows] == [1.0, 2.0]
+    assert all(_finite(r["z_unattacked"], 3.0) and r["n_intervals"] > 0 for r in rows)
+
+
 def _check_local_carrier(out: Path) -> None:
     entry = _json(out)["meshes"]["spot.obj"]
     assert _finite(entry["tpr"][0]["z_global"]) and _finite(entry["tpr"][0]["z_local"])
@@ -164,6 +188,10 @@ SMOKE = {
     "affine_frame_study": ("affine_frame_study.json", [], _check_affine),
     "surface_carrier_session7": ("s7.json", ["tpr"], _check_surface_session7),
     "scene_submesh_timing": ("scene_submesh_timing.json", [], _check_submesh),
+    "scene_detect_timing": ("scene_detect_timing.json", [], _check_scene_timing),
+    "scene_check_s8": ("scene_check_s8.json", [], _check_scene_check),
+    "chain_frame_oracle": ("chain_frame_oracle.json", [], _check_chain_oracle),
+    "affine_axial_prototype": ("affine_axial_prototype.json", [], _check_axial),
     "local_carrier_study": ("local_carrier_study.json", [], _check_local_carrier),
 }
 
@@ -171,6 +199,7 @@ SMOKE = {
 HELP_ONLY = {
     "bench_sha256_jax": "its SHA-256 kernel compiles for ~20 s of CPU whatever the input",
     "optimized_experiment": "the optimiser compiles for over a minute of CPU",
+    "affine_optimized_chain": "the optimiser compiles for over a minute of CPU",
     "run_experiment": "its smallest study simplifies at five levels a key (not timed here)",
     "bench_cli": "each round is seven fresh CLI processes, two of them compiling everything",
 }
