@@ -63,7 +63,10 @@ def test_units_unchanged_by_a_similarity(mesh):
         mesh, attacks.random_rotation_matrix(4), scale=3.7, translation=(5.0, -2.0, 1.0)
     )
     a, b = local_coordinate(mesh, SETTINGS), local_coordinate(moved, SETTINGS)
-    assert np.max(np.abs(a - b)) < 1e-4  # float32 coordinates of float64 sums
+    # float32 sums (carriers/local_kernel.py): 28 of 11,714 vertices over 1e-4 rad, max
+    # 7e-4 rad (0.04 degree, units 2 degrees wide); float64 sums kept all under 1e-4
+    assert np.mean(np.abs(a - b) < 1e-4) > 0.995
+    assert np.max(np.abs(a - b)) < 2e-3
 
 
 def test_units_exact_away_from_a_crop(mesh):

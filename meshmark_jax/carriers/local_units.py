@@ -173,49 +173,22 @@ def _kernel(i, j, d2, weight, sigma: float, radius: float, n: int):
     return sp.csr_matrix((values, (i[keep], j[keep])), shape=(n, n))
 
 
-def _mean(kernel, v: np.ndarray) -> np.ndarray:
-    return (kernel @ v) / np.asarray(kernel.sum(axis=1)).ravel()[:, None]
-
-
-def _normals(kernel, v: np.ndarray, f: np.ndarray) -> np.ndarray:
-    """Least-variance axis of the kernel-weighted covariance, along the vertex normal."""
-    n = len(v)
-    total = np.asarray(kernel.sum(axis=1)).ravel()
-    m = (kernel @ v) / total[:, None]
-    cov = np.empty((n, 3, 3))
-    for a in range(3):
-        for b in range(a, 3):
-            cov[:, a, b] = cov[:, b, a] = (kernel @ (v[:, a] * v[:, b])) / total - m[:, a] * m[:, b]
-    normal = np.linalg.eigh(cov)[1][:, :, 0]
-    side = np.sign(np.sum(normal * _oriented_normals(v, f), axis=1))
-    return normal * np.where(side == 0, 1.0, side)[:, None]
-
-
 def shape_descriptors(mesh: Mesh, radii) -> np.ndarray:
     """h_i of every vertex at each rho of ``radii`` (module docstring), ``(S, n) float64``.
 
-    The neighbour pairs are found once, at the largest radius; the normal n_i is that of
-    the first radius (a least-variance axis hardly moves with the scale).
+    All radii come from one pass over the pairs within the largest (``local_kernel``: a
+    cell grid, dense compiled blocks, the kernel piecewise linear in d^2); the normal n_i
+    is that of the first radius (a least-variance axis hardly moves with the scale).
 
     Args:
         mesh: a valid mesh (not validated here).
         radii: S values of rho, in the mesh's units.
     """
+    from .local_kernel import descriptor_sums
+
     v = np.asarray(mesh.vertices, np.float64)
     f = np.asarray(mesh.faces, np.int64)
-    n = len(v)
-    radii = [float(r) for r in radii]
-    i, j, d2 = _neighbour_pairs(v, max(radii))
-    weight = vertex_areas(mesh)
-    normal = None
-    out = np.empty((len(radii), n))
-    for k, rho in enumerate(radii):
-        coarse = _kernel(i, j, d2, weight, rho / 2.0, rho, n)
-        if normal is None:
-            normal = _normals(coarse, v, f)
-        fine = _mean(_kernel(i, j, d2, weight, rho / 4.0, rho, n), v)
-        out[k] = np.sum(normal * (fine - _mean(coarse, v)), axis=1) / rho
-    return out
+    return descriptor_sums(v, vertex_areas(mesh), _oriented_normals(v, f), radii)
 
 
 def residual_smoother(mesh: Mesh, radius: float):
