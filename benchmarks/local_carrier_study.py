@@ -55,13 +55,15 @@ def load(name: str) -> mm.Mesh:
     return mm.load_mesh(MESHES / name)
 
 
-def crops(fractions, only=None):
+def crops(fractions, only=None, sides=None):
     """The crops of each fraction from either end of each axis (``only``: a subset of
-    names such as ``crop10-x-low``)."""
+    names such as ``crop10-x-low``; ``sides``: a subset of the six (axis, side) indices)."""
     for f in fractions:
         for axis in range(3):
-            for side in ("low", "high"):
+            for k, side in enumerate(("low", "high")):
                 name = f"crop{int(round(f * 100))}-{'xyz'[axis]}-{side}"
+                if sides is not None and 2 * axis + k not in sides:
+                    continue
                 if only is None or name in only:
                     yield name, (lambda m, f=f, a=axis, s=side: attacks.crop(m, f, axis=a, side=s))
 
@@ -112,12 +114,20 @@ def part_repeat(mesh, settings, fractions, only=None):
     return rows
 
 
-def part_tpr(mesh, settings, keys, fractions, only=None, chained=True):
+def part_tpr(
+    mesh, settings, keys, fractions, only=None, chained=True, per_key=6, save=None, simplify=True
+):
+    """Each key: embed, then every attack; ``per_key`` < 6 takes that many of the six crop
+    directions for each key, in turn (key k: directions per_key k, ..., mod 6), so that
+    the keys share out the directions. ``save(rows)`` is called after every attack."""
     rows = []
-    named = [("none", lambda m: m)] + list(crops(fractions, only))
-    if chained:
-        named += [("simplify50", lambda m: attacks.simplify(m, 0.5)), ("crop30+simp50+sim", chain)]
-    for key in keys:
+    for index, key in enumerate(keys):
+        sides = None if per_key >= 6 else {(per_key * index + i) % 6 for i in range(per_key)}
+        named = [("none", lambda m: m)] + list(crops(fractions, only, sides))
+        if chained:
+            named += [("crop30+simp50+sim", chain)]
+        if chained and simplify:
+            named += [("simplify50", lambda m: attacks.simplify(m, 0.5))]
         t0 = time.perf_counter()
         marked = embed_with_local(mesh, key, settings)
         embed_s = time.perf_counter() - t0
@@ -126,7 +136,9 @@ def part_tpr(mesh, settings, keys, fractions, only=None, chained=True):
             attacked = fn(marked)
             t0 = time.perf_counter()
             glob = mm.detect(attacked, key)
+            global_s = time.perf_counter() - t0
             loc = detect_local_many(attacked, [key], settings)
+            local_s = time.perf_counter() - t0 - global_s
             p = float(combine_p_values(glob.p_value, loc.p_value[0]))
             rows.append(
                 {
@@ -141,8 +153,12 @@ def part_tpr(mesh, settings, keys, fractions, only=None, chained=True):
                     "mrms_pct": mrms,
                     "embed_s": embed_s,
                     "detect_s": time.perf_counter() - t0,
+                    "global_s": global_s,
+                    "local_s": local_s,
                 }
             )
+            if save is not None:
+                save(rows)
             print(
                 f"  key {key} {name}: z_global {glob.z:.2f} z_local {loc.z[0]:.2f} "
                 f"p_comb {p:.2e} (g {loc.factor[0]:.2f})",
@@ -179,6 +195,34 @@ def part_null(mesh, settings, n_keys, which=("unmarked", "marked")):
     return out
 
 
+def group(attack: str) -> str:
+    """crop10-x-low -> crop10; other attacks as they are."""
+    return attack.split("-")[0] if attack.startswith("crop") and "+" not in attack else attack
+
+
+def summarize(result) -> str:
+    """Markdown rows per mesh and attack group: trials, TPR of the local and combined
+    p-values at 1e-6 / 1e-3 / 1e-2, median z, mean detection times (seconds)."""
+    lines = []
+    for name, entry in result["meshes"].items():
+        rows = entry.get("tpr", [])
+        for g in dict.fromkeys(group(r["attack"]) for r in rows):
+            sel = [r for r in rows if group(r["attack"]) == g]
+            pl = np.array([r["p_local"] for r in sel])
+            pc = np.array([r["p_combined"] for r in sel])
+            rates = " | ".join(
+                f"{np.mean(pl <= a):.2f} / {np.mean(pc <= a):.2f}" for a in (1e-6, 1e-3, 1e-2)
+            )
+            zl = np.median([r["z_local"] for r in sel])
+            zg = np.median([r["z_global"] for r in sel])
+            ts = np.mean([r["local_s"] for r in sel]), np.mean([r["global_s"] for r in sel])
+            lines.append(
+                f"| {name} | {g} | {len(sel)} | {rates} | {zl:.2f} | {zg:.2f} "
+                f"| {ts[0]:.0f} / {ts[1]:.0f} |"
+            )
+    return "\n".join(lines)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--meshes", default="dilo.off")
@@ -191,8 +235,17 @@ def main(argv=None) -> int:
     ap.add_argument("--largest", type=float, default=1.5, help="largest factor of rho")
     ap.add_argument("--out", type=Path, default=OUT)
     ap.add_argument("--null-of", default="unmarked,marked")
+    ap.add_argument("--first-key", type=int, default=7)
+    ap.add_argument("--no-simplify", action="store_true", help="skip simplify50 alone")
+    ap.add_argument("--summarize", action="store_true", help="print --out's TPR tables")
+    ap.add_argument(
+        "--per-key", type=int, default=6, help="crop directions per key (6: all, each key)"
+    )
     ap.add_argument("--smoke", action="store_true", help="spot, one key, one crop, 100 nulls")
     args = ap.parse_args(argv)
+    if args.summarize:
+        print(summarize(json.loads(args.out.read_text())))
+        return 0
     settings = LocalUnits.study(step=args.step, largest=args.largest)
     only = None if args.crops is None else set(args.crops.split(","))
     null_of = args.null_of.split(",")
@@ -213,8 +266,25 @@ def main(argv=None) -> int:
         if "repeat" in parts:
             entry["repeat"] = part_repeat(mesh, settings, fractions, only)
         if "tpr" in parts:
-            keys = [7 + k for k in range(n_keys)]
-            entry["tpr"] = part_tpr(mesh, settings, keys, fractions, only, not args.smoke)
+            keys = [args.first_key + k for k in range(n_keys)]
+
+            def save(rows, entry=entry, name=name):
+                entry["tpr"] = rows
+                result["meshes"][name] = entry
+                args.out.parent.mkdir(parents=True, exist_ok=True)
+                args.out.write_text(json.dumps(result, indent=1))
+
+            entry["tpr"] = part_tpr(
+                mesh,
+                settings,
+                keys,
+                fractions,
+                only,
+                not args.smoke,
+                args.per_key,
+                save,
+                not args.no_simplify,
+            )
         if "null" in parts:
             entry["null"] = part_null(mesh, settings, n_null, null_of)
         result["meshes"][name] = entry
