@@ -21,9 +21,12 @@ the descriptor of vertex i is
     h_i = n_i \\cdot (m_{\\rho/4}(x_i) - m_{\\rho/2}(x_i)) / \\rho,
 
 n_i the least-variance axis of the rho/2-weighted covariance, oriented along the area-
-weighted vertex normal. h is dimensionless (about a mean curvature times rho), unchanged by
-a similarity, and depends only on the surface within rho of the vertex: a crop leaves it
-exactly as it was for every vertex farther than rho from the cut, once rho is the same.
+weighted vertex normal. In the means, k_s is taken piecewise linear in d^2 between 257
+knots up to the largest radius of the search, so that one pass over the pairs serves every
+radius (``local_kernel``; theta moves by at most 0.01 degree against the exact kernel).
+h is dimensionless (about a mean curvature times rho), unchanged by a similarity, and
+depends only on the surface within rho of the vertex: a crop leaves it as it was (up to
+float32 rounding) for every vertex farther than rho from the cut, once rho is the same.
 Both means are smooth, so the embedding's own small moves hardly change h (h of the vertex's
 own position, ``n . (x_i - m)``, would move by the embedding's step over rho).
 
