@@ -68,8 +68,8 @@ def crops(fractions, only=None, sides=None):
                     yield name, (lambda m, f=f, a=axis, s=side: attacks.crop(m, f, axis=a, side=s))
 
 
-def chain(m: mm.Mesh) -> mm.Mesh:
-    m = attacks.crop(m, 0.3, axis=1, side="high")
+def chain(m: mm.Mesh, fraction: float = 0.3) -> mm.Mesh:
+    m = attacks.crop(m, fraction, axis=1, side="high")
     m = attacks.simplify(m, 0.5)
     return attacks.similarity(m, ROTATION, scale=0.37, translation=(3.0, -1.0, 2.0))
 
@@ -115,7 +115,16 @@ def part_repeat(mesh, settings, fractions, only=None):
 
 
 def part_tpr(
-    mesh, settings, keys, fractions, only=None, chained=True, per_key=6, save=None, simplify=True
+    mesh,
+    settings,
+    keys,
+    fractions,
+    only=None,
+    chained=True,
+    per_key=6,
+    save=None,
+    simplify=True,
+    chain_crop=0.3,
 ):
     """Each key: embed, then every attack; ``per_key`` < 6 takes that many of the six crop
     directions for each key, in turn (key k: directions per_key k, ..., mod 6), so that
@@ -125,7 +134,12 @@ def part_tpr(
         sides = None if per_key >= 6 else {(per_key * index + i) % 6 for i in range(per_key)}
         named = [("none", lambda m: m)] + list(crops(fractions, only, sides))
         if chained:
-            named += [("crop30+simp50+sim", chain)]
+            named += [
+                (
+                    f"crop{int(round(chain_crop * 100))}+simp50+sim",
+                    lambda m: chain(m, chain_crop),
+                )
+            ]
         if chained and simplify:
             named += [("simplify50", lambda m: attacks.simplify(m, 0.5))]
         t0 = time.perf_counter()
@@ -238,6 +252,7 @@ def main(argv=None) -> int:
     ap.add_argument("--first-key", type=int, default=7)
     ap.add_argument("--no-simplify", action="store_true", help="skip simplify50 alone")
     ap.add_argument("--summarize", action="store_true", help="print --out's TPR tables")
+    ap.add_argument("--chain-crop", type=float, default=0.3, help="the chain's crop fraction")
     ap.add_argument(
         "--per-key", type=int, default=6, help="crop directions per key (6: all, each key)"
     )
@@ -284,6 +299,7 @@ def main(argv=None) -> int:
                 args.per_key,
                 save,
                 not args.no_simplify,
+                args.chain_crop,
             )
         if "null" in parts:
             entry["null"] = part_null(mesh, settings, n_null, null_of)
