@@ -1,6 +1,6 @@
 """Issue 22: the experimental local carrier (meshmark_jax/carriers/local*.py) against crops.
 
-Three parts, each a function of (mesh, keys):
+Four parts, each a function of (mesh, keys):
 
 * ``repeat``: unit repeatability. For each attack, the share of the attacked mesh's vertices
   whose local coordinate (``local_units.local_coordinates``, best factor of rho) lies within
@@ -10,6 +10,8 @@ Three parts, each a function of (mesh, keys):
   each key cropped 10/30/50 % from either end of each axis (6 crops a fraction), and the
   chain crop 30 % + simplification 50 % + similarity; global z (``detect``, its robust frame
   search), local z and p (the factor search), and the combined p (weights 1/2, 1/2).
+* ``time``: wall and CPU seconds of one local detection (the 11-factor evidence and one
+  key) and of the default detector, twice (the first includes compilation).
 * ``null``: wrong keys on the unmarked and on the marked mesh, uncropped and cropped 30 %,
   through ``detect_local_many`` (the many-key path): the rate of p <= 1e-2, 1e-3, 1e-4.
 
@@ -209,6 +211,28 @@ def part_null(mesh, settings, n_keys, which=("unmarked", "marked")):
     return out
 
 
+def part_time(mesh, settings, reps=2):
+    """Wall and CPU (user + system) seconds of the local detection (``local_evidence`` and
+    one key) and of ``mm.detect`` on the unmarked mesh; the first rep includes compilation."""
+    import os
+
+    def timed(fn):
+        t, c = time.perf_counter(), os.times()
+        fn()
+        c2 = os.times()
+        return time.perf_counter() - t, c2.user + c2.system - c.user - c.system
+
+    rows = []
+    for rep in range(reps):
+        lw, lc = timed(lambda: detect_local_many(mesh, [7], settings))
+        gw, gc = timed(lambda: mm.detect(mm.Mesh(mesh.vertices.copy(), mesh.faces), 7))
+        rows.append(
+            {"rep": rep, "local_wall": lw, "local_cpu": lc, "global_wall": gw, "global_cpu": gc}
+        )
+        print(f"  time rep {rep}: local {lw:.1f} s ({lc:.1f} CPU), global {gw:.1f} s", flush=True)
+    return rows
+
+
 def group(attack: str) -> str:
     """crop10-x-low -> crop10; other attacks as they are."""
     return attack.split("-")[0] if attack.startswith("crop") and "+" not in attack else attack
@@ -301,6 +325,8 @@ def main(argv=None) -> int:
                 not args.no_simplify,
                 args.chain_crop,
             )
+        if "time" in parts:
+            entry["time"] = part_time(mesh, settings)
         if "null" in parts:
             entry["null"] = part_null(mesh, settings, n_null, null_of)
         result["meshes"][name] = entry
