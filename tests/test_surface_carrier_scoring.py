@@ -74,7 +74,7 @@ def test_sampler_gives_the_reference_points_exactly(unit_sphere):
 
 def test_flipped_frame_is_phi_plus_pi(unit_sphere):
     unit, frame = unit_sphere
-    settings = SurfaceCells(samples=40_000)
+    settings = SurfaceCells.monte_carlo(samples=40_000)  # the random points: this test's sampler
     grid = cell_grid(settings)
     pts, nrm, area = surface_samples(unit, frame, settings.samples, settings.seed)
     r, theta, phi, weight = sample_geometry(pts, nrm, area, frame)

@@ -44,6 +44,7 @@ from ..core.errors import MeshmarkError
 from ..core.keys import Key
 
 __all__ = [
+    "SAMPLINGS",
     "SURFACE_LABEL_DOMAIN",
     "CellGrid",
     "SurfaceCells",
@@ -57,6 +58,8 @@ __all__ = [
 #: Domain string of the surface carrier's label stream (version 1: one bit per cell, the
 #: bits of SHAKE-256(domain || key material) most significant first).
 SURFACE_LABEL_DOMAIN = b"meshmark-jax/surface-cells/v1"
+#: How the detector evaluates its per-cell integrals (``SurfaceCells.sampling``).
+SAMPLINGS = ("quadrature", "random")
 #: Bands with fewer cells than this (the polar caps) carry none.
 MIN_CELLS_PER_BAND = 4
 
@@ -73,8 +76,13 @@ class SurfaceCells:
         amplitude: coefficient a of each cell's bump, as a fraction of the bounding-box
             diagonal. Since rms(psi) = 1 the rms radial displacement is about a; the MRMS
             distortion is 0.5-0.7 x a (2.2e-4: about 0.015 % of the diagonal).
-        samples: area-uniform surface points of the detector's statistic (about 600 a cell).
-        seed: seed of those points (NumPy's PCG64, the same stream on every platform).
+        samples: the detector's point budget. With ``sampling="quadrature"`` (the default)
+            it sets the area scale h = A / samples of the fixed quadrature rule
+            (``surface_quadrature``: a face no larger than h gets its centroid, a larger one
+            three points on each sub-triangle of area <= 3 h); with ``sampling="random"`` it
+            is the number of seeded area-uniform random points.
+        seed: seed of the random points (NumPy's PCG64, the same stream on every platform);
+            unused by the quadrature.
         min_samples: a cell with fewer points is not used (the regression has 7 unknowns).
         min_cover: a cell is used only if its points' solid angles cover at least this
             fraction of the cell's solid angle.
@@ -83,16 +91,28 @@ class SurfaceCells:
         mirrors: the detector also tests the two mirrored frames (u3 negated: phi -> -phi and
             pi - phi), so a reflected copy of a marked mesh is found; four frames instead of
             two, so the p-value's Bonferroni factor is 4 (the embedding is unchanged).
+        sampling: how the per-cell integrals are evaluated: ``"quadrature"`` (session 8's
+            default: deterministic, no Monte-Carlo noise, benchmarks/RESULTS-resampling.md)
+            or ``"random"`` (sessions 5-7: ``samples`` random points; ``monte_carlo()``
+            gives those settings, whose z the session-7 tables report). The embedding does
+            not depend on it: a mark made under either is read by either.
     """
 
     cell_deg: float = 10.0
     amplitude: float = 2.2e-4
-    samples: int = 250_000
+    samples: int = 30_000
     seed: int = 0
     min_samples: int = 12
     min_cover: float = 0.5
     sigma_floor: float = 0.1
     mirrors: bool = False
+    sampling: str = "quadrature"
+
+    @classmethod
+    def monte_carlo(cls, **changes) -> SurfaceCells:
+        """The session-7 detector: 250,000 seeded random surface points (``changes`` as in
+        the constructor)."""
+        return cls(**{"sampling": "random", "samples": 250_000, **changes})
 
     def __post_init__(self):
         checks = (
@@ -108,6 +128,7 @@ class SurfaceCells:
             ("min_cover", 0.0 < self.min_cover <= 1.0, "lie in (0, 1]"),
             ("sigma_floor", 0.0 < self.sigma_floor < 1.0, "lie in (0, 1)"),
             ("mirrors", isinstance(self.mirrors, bool), "be a bool"),
+            ("sampling", self.sampling in SAMPLINGS, f"be one of {SAMPLINGS}"),
         )
         for name, ok, rule in checks:
             if not ok:

@@ -52,6 +52,7 @@ import numpy as np
 from ..core.frame import Normalisation, _cubic_sum, normalise
 from ..core.mesh import Mesh, triangle_areas
 from .surface_cells import CellGrid, SurfaceCells, bump, cell_grid, locate
+from .surface_quadrature import surface_quadrature
 
 __all__ = [
     "CellStatistics",
@@ -90,12 +91,6 @@ class SurfaceFrame(NamedTuple):
     eigenvalues: np.ndarray
 
 
-def _third_moment(tri: np.ndarray, area: np.ndarray, centre, axis) -> float:
-    """int ((x - c) . a)^3 dA / A over triangles ``tri (f, 3, 3)`` (= A h3 / 10 each)."""
-    f = (tri - centre) @ axis
-    return float(np.sum(area * _cubic_sum(f)) / (10.0 * np.sum(area)))
-
-
 def _surface_covariance(tri: np.ndarray, area: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Centroid ``(3,)`` and covariance ``(3, 3)`` of a uniform density on triangles ``tri
     (f, 3, 3)`` of areas ``area (f,)``: ``frame.surface_moments``'s formulas, in float64."""
@@ -117,8 +112,9 @@ def _normalised_frame(unit: np.ndarray, faces: np.ndarray) -> SurfaceFrame:
     evals, evecs = np.linalg.eigh(cov)
     evals, evecs = evals[::-1], evecs[:, ::-1]
     axes, skew = [], []
+    heights = (tri - centre) @ evecs[:, :2]  # (f, 3, 2): both axes in one product
     for k in range(2):
-        m3 = _third_moment(tri, area, centre, evecs[:, k])
+        m3 = float(np.sum(area * _cubic_sum(heights[..., k])) / (10.0 * np.sum(area)))
         axes.append(evecs[:, k] if m3 >= 0 else -evecs[:, k])
         skew.append(abs(m3) / max(evals[k], 1e-300) ** 1.5)
     axes.append(np.cross(axes[0], axes[1]))
@@ -246,16 +242,28 @@ def _design(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     return np.stack([np.ones_like(u), u, v, u * u, u * v, v * v, bump(u, v)], axis=0)
 
 
-def sample_geometry(points, normals, area: float, frame: SurfaceFrame):
-    """Radius, polar angle, azimuth and solid-angle weight of every sample in ``frame``.
+def sample_geometry(points, normals, area, frame: SurfaceFrame):
+    """Radius, polar angle, azimuth and solid-angle weight of every point in ``frame``.
+
+    Args:
+        points: ``(N, 3)``; normals: ``(N, 3)`` their faces' unit normals.
+        area: the total area of N equal-area random points (a float), or the area each
+            point stands for (``(N,)``, the quadrature's).
+        frame: ``SurfaceFrame``.
 
     Returns:
         ``r, theta, phi, weight``, ``(N,)`` each. Negating u2 (``flip_u2``) changes phi
         only, to phi + pi (mod 2 pi), so the two frames share r, theta and the weights.
     """
-    r, theta, phi, direction = spherical_coordinates(points, frame)
-    weight = (area / len(r)) * np.abs(np.einsum("ij,ij->i", normals, direction))
-    weight = weight / np.where(r > 0, r * r, np.inf)
+    p = np.asarray(points, np.float64) - frame.centre
+    q = p @ frame.axes.T  # an orthonormal turn: |q| = |p|
+    r = np.sqrt(np.einsum("ij,ij->i", q, q))
+    safe = np.where(r > 0, r, 1.0)
+    theta = np.arccos(np.clip(q[:, 0] / safe, -1.0, 1.0))
+    phi = np.mod(np.arctan2(q[:, 2], q[:, 1]), 2.0 * np.pi)
+    point_area = area / len(r) if np.ndim(area) == 0 else np.asarray(area, np.float64)
+    cosine = np.abs(np.einsum("ij,ij->i", normals, p))  # |n . r_hat| r
+    weight = point_area * cosine / np.where(r > 0, r * r * safe, np.inf)
     return r, theta, phi, weight
 
 
@@ -276,17 +284,38 @@ def cell_statistics(
     return regress_cells(r, theta, phi, weight, grid, settings)
 
 
+#: Degrees (i, j) of the monomial columns u^i v^j (the first six columns of ``_design``).
+_DEGREES = ((0, 0), (1, 0), (0, 1), (2, 0), (1, 1), (0, 2))
+
+
 def _gram_and_moment(cell, weight, x, r, m: int) -> tuple[np.ndarray, np.ndarray]:
     """Per-cell weighted Gram matrices ``(m, 7, 7)`` and moments ``(m, 7)`` of the columns
-    ``x (7, N)`` (rows contiguous: each ``bincount`` reads two rows, no strided copies)."""
-    weighted = weight * x
+    ``x (7, N)``. The 28 distinct entries are 22 distinct products (w u^i v^j, i + j <= 4;
+    w psi u^i v^j, i + j <= 2; w psi^2), each summed by one ``bincount``."""
+    u, v, psi = x[1], x[2], x[6]
+    wu = [weight]
+    for _ in range(4):
+        wu.append(wu[-1] * u)  # w u^i
+    v_power = [None, v, v * v]
+    v_power += [v_power[2] * v, v_power[2] * v_power[2]]
+    binned = {}  # sum over the cell of w u^i v^j, i + j <= 4
+    for i in range(5):
+        for j in range(5 - i):
+            term = wu[i] if j == 0 else wu[i] * v_power[j]
+            binned[i, j] = np.bincount(cell, weights=term, minlength=m)
+    wp = weight * psi
     gram = np.zeros((m, N_COLUMNS, N_COLUMNS))
-    moment = np.stack([np.bincount(cell, weights=wa * r, minlength=m) for wa in weighted], 1)
-    for a in range(N_COLUMNS):
-        for b in range(a, N_COLUMNS):
-            gram[:, a, b] = gram[:, b, a] = np.bincount(
-                cell, weights=weighted[a] * x[b], minlength=m
-            )
+    moment = np.zeros((m, N_COLUMNS))
+    for a, (ia, ja) in enumerate(_DEGREES):
+        term = wu[ia] if ja == 0 else wu[ia] * v_power[ja]
+        moment[:, a] = np.bincount(cell, weights=term * r, minlength=m)
+        for b in range(a, len(_DEGREES)):
+            gram[:, a, b] = binned[ia + _DEGREES[b][0], ja + _DEGREES[b][1]]
+        gram[:, a, 6] = np.bincount(cell, weights=wp if a == 0 else wp * x[a], minlength=m)
+    gram[:, 6, 6] = np.bincount(cell, weights=wp * psi, minlength=m)
+    moment[:, 6] = np.bincount(cell, weights=wp * r, minlength=m)
+    upper = np.triu_indices(N_COLUMNS, 1)
+    gram[:, upper[1], upper[0]] = gram[:, upper[0], upper[1]]
     return gram, moment
 
 
@@ -348,7 +377,10 @@ def surface_evidence(mesh: Mesh, settings: SurfaceCells) -> SurfaceEvidence:
     unit, norm = unit_mesh(mesh)
     frame = _normalised_frame(unit.vertices, unit.faces)
     grid = cell_grid(settings)
-    points, normals, area = surface_samples(unit, frame, settings.samples, settings.seed)
+    if settings.sampling == "quadrature":
+        points, normals, area = surface_quadrature(unit, settings.samples, frame.centre)
+    else:  # "random": the session-7 statistic
+        points, normals, area = surface_samples(unit, frame, settings.samples, settings.seed)
     r, theta, phi, weight = sample_geometry(points, normals, area, frame)
     azimuths = [phi, np.mod(phi + np.pi, 2.0 * np.pi)]  # the frame, and flip_u2(frame)
     if settings.mirrors:  # u3 negated (a reflection keeps u1, u2 and turns phi the other way)

@@ -1,0 +1,151 @@
+"""A deterministic quadrature of the surface: the surface carrier's default points (host NumPy).
+
+The surface carrier's statistic (``surface_stats``) is a set of per-cell surface integrals,
+weighted least squares of the radius on the cell's columns under the solid-angle measure. Up to
+session 7 the integrals were estimated from ``samples`` seeded area-uniform random points
+(``surface_stats.surface_samples``, ``SurfaceCells(sampling="random")``): the estimate carries
+Monte-Carlo noise that only many points (250,000) made small next to the host surface's own
+projection on the bump, and those points were most of the detector's time.
+
+This module replaces the random points by a fixed quadrature rule on every triangle (the
+default, ``SurfaceCells(sampling="quadrature")``):
+
+* a triangle of area ``A_f`` is cut into ``s_f^2`` congruent sub-triangles (the regular
+  ``s_f``-subdivision), ``s_f = max(1, ceil(sqrt(A_f / h)))`` with ``h = A / samples``
+  (``A`` the total area), so that no sub-triangle is larger than about ``h``;
+* each sub-triangle carries the three-point rule of degree 2 (Strang and Fix, "An Analysis of
+  the Finite Element Method", 1973, table 4.1: barycentric coordinates (2/3, 1/6, 1/6) and
+  its permutations, weight 1/3 each), so a point stands for a third of its sub-triangle's
+  area.
+
+The points are then a function of the surface's triangles alone: no seed, no face order
+(a sum over faces does not depend on their order, up to rounding), and two copies of one
+surface differ only where their triangles differ. The number of points is ``3 sum_f s_f^2``:
+at least three per face, and about ``3 samples`` on a mesh whose faces are all larger
+than ``h``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..core.mesh import Mesh
+
+__all__ = [
+    "CENTROID",
+    "CORNERS",
+    "TINY",
+    "subdivision_levels",
+    "surface_quadrature",
+    "triangle_rule",
+]
+
+#: Rule codes of ``subdivision_levels`` below 1: the vertex rule (a third of the face's area
+#: at each corner, degree 1) and the centroid rule (3/4 at the centroid, 1/12 at each corner:
+#: exact for polynomials of degree 2 on the triangle).
+CORNERS, CENTROID = -1, 0
+#: Faces of angular size at most this fraction of h get the vertex rule (chosen on fish and
+#: dilo, benchmarks/RESULTS-resampling.md, session 8).
+TINY = 0.25
+_STRANG_FIX = np.array([[4.0, 1.0, 1.0], [1.0, 4.0, 1.0], [1.0, 1.0, 4.0]]) / 6.0
+
+
+def triangle_rule(level: int) -> np.ndarray:
+    """Barycentric coordinates ``(3 level^2, 3)`` of the rule of a face of ``level``, equal
+    weights.
+
+    Level ``s >= 1`` is the three-point rule on each of the ``s^2`` sub-triangles of the
+    reference triangle's regular ``s``-subdivision (``s (s + 1) / 2`` upward,
+    ``s (s - 1) / 2`` downward, all of one area): ``3 s^2`` points. Every row sums to 1.
+    """
+    corners = []
+    for i in range(level):
+        for j in range(level - i):
+            corners.append(np.array([[i, j], [i + 1, j], [i, j + 1]], np.float64))
+            if i + j < level - 1:
+                corners.append(np.array([[i + 1, j], [i + 1, j + 1], [i, j + 1]], np.float64))
+    sub = np.stack(corners) / level  # (level^2, 3 corners, 2) coordinates along edges 1, 2
+    inner = np.einsum("pk,tkc->tpc", _STRANG_FIX, sub).reshape(-1, 2)
+    return np.column_stack([1.0 - inner.sum(axis=1), inner])
+
+
+def subdivision_levels(double_area, distance2, samples: int) -> np.ndarray:
+    """The rule of every face (module docstring), ``(F,) int64``, from its angular size
+    ``g_f = A_f / d_f^2`` and ``h = sum_f g_f / samples``: ``CORNERS`` (-1) where
+    ``g_f <= TINY h``, ``CENTROID`` (0) where ``g_f <= h``, else the least ``s >= 1`` with
+    ``g_f / (3 s^2) <= h``.
+
+    Args:
+        double_area: ``(F,)`` twice the faces' areas.
+        distance2: ``(F,)`` squared distances of their centroids from the frame's centre.
+        samples: the point budget (``SurfaceCells.samples``).
+    """
+    size = double_area / np.maximum(distance2, 1e-300)
+    h = max(float(np.sum(size)) / samples, 1e-300)
+    level = np.maximum(np.ceil(np.sqrt(size / (3.0 * h))), 1).astype(np.int64)
+    return np.where(size <= TINY * h, CORNERS, np.where(size <= h, CENTROID, level))
+
+
+def _corner_points(v, f, corner_area, normal, centre):
+    """The corners' part of the rules ``CORNERS`` and ``CENTROID`` on faces ``f``: each face
+    puts ``corner_area`` at each of its corners, one point a used vertex. A vertex's faces may
+    face the centre on either side (a thin part seen edge-on), so the point carries the exact
+    sum of their projected shares ``sum_f corner_area_f |n_f . r_hat|`` with the direction
+    ``r_hat`` from the centre as its normal (``sample_geometry``'s weight is then that sum
+    over r^2)."""
+    flat = f.ravel()
+    used = np.flatnonzero(np.bincount(flat, minlength=len(v)))
+    offset = v[used] - centre
+    direction = offset / np.maximum(np.linalg.norm(offset, axis=1), 1e-300)[:, None]
+    table = np.zeros((len(v), 3))
+    table[used] = direction
+    corner_cosine = np.abs(np.einsum("fj,fkj->fk", normal, table[f]))
+    weights = (corner_cosine * corner_area[:, None]).ravel()
+    projected = np.bincount(flat, weights=weights, minlength=len(v))[used]
+    return v[used], direction, projected
+
+
+def surface_quadrature(mesh: Mesh, samples: int, centre=None):
+    """The quadrature points of ``mesh`` (module docstring).
+
+    Args:
+        mesh: the mesh (float64 positions; not validated here).
+        samples: the point budget (``SurfaceCells.samples``): it sets the angular scale h.
+        centre: ``(3,)`` the frame's centre (the origin if omitted).
+
+    Returns:
+        ``points (P, 3)``, ``normals (P, 3)`` and ``areas (P,)``, for ``sample_geometry``:
+        a point inside a face has that face's unit normal and the area it stands for; a
+        vertex has the direction from the centre and its faces' projected corner shares
+        (``_corner_points``), so ``areas`` sums to the surface's area only where no face
+        is in ``CORNERS`` or ``CENTROID``.
+    """
+    v = np.asarray(mesh.vertices, np.float64)
+    f = np.asarray(mesh.faces, np.int64)
+    corner = v[f[:, 0]]
+    edges = np.stack([v[f[:, 1]] - corner, v[f[:, 2]] - corner], axis=1)  # (F, 2, 3)
+    cross = np.cross(edges[:, 0], edges[:, 1])
+    double_area = np.linalg.norm(cross, axis=1)
+    unit_normal = cross / np.maximum(double_area, 1e-300)[:, None]
+    origin = np.zeros(3) if centre is None else np.asarray(centre, np.float64)
+    centroid = corner + (edges[:, 0] + edges[:, 1]) / 3.0
+    middle = centroid - origin
+    levels = subdivision_levels(double_area, np.einsum("ij,ij->i", middle, middle), samples)
+    area = 0.5 * double_area
+    small = levels <= CENTROID
+    share = np.where(levels[small] == CORNERS, 1.0 / 3.0, 1.0 / 12.0) * area[small]
+    out = [_corner_points(v, f[small], share, unit_normal[small], origin)]
+    mid = levels == CENTROID
+    out.append((centroid[mid], unit_normal[mid], 0.75 * area[mid]))
+    for level in np.unique(levels[levels > 0]):
+        faces = np.flatnonzero(levels == level)
+        rule = triangle_rule(int(level))[:, 1:]  # (k, 2): along edge 1 and edge 2
+        at = corner[faces, None, :] + np.einsum("kc,fcd->fkd", rule, edges[faces])
+        out.append(
+            (
+                at.reshape(-1, 3),
+                np.repeat(unit_normal[faces], len(rule), axis=0),
+                np.repeat(area[faces] / len(rule), len(rule)),
+            )
+        )
+    return tuple(np.concatenate(part) for part in zip(*out, strict=True))
