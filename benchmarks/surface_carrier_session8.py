@@ -37,6 +37,7 @@ from pathlib import Path
 import numpy as np
 
 import meshmark_jax as mm
+from meshmark_jax import attacks as A
 from meshmark_jax.carriers import (
     SurfaceCells,
     analyse_surface,
@@ -144,6 +145,7 @@ COLD = """
 import sys, time
 t0 = time.perf_counter()
 import meshmark_jax as mm
+from meshmark_jax import attacks as A
 from meshmark_jax.carriers import SurfaceCells, detect_surface
 mesh = mm.load_mesh(sys.argv[1])
 which = sys.argv[2]
@@ -228,36 +230,43 @@ def part_small(args) -> dict:
 
 
 def part_both(args) -> dict:
-    """Both carriers at lowered amplitudes: the interval mark by ``mm.embed`` with
-    ``Params(target=...)`` is not a strength knob, so the interval carrier's strength is
-    left at the default and the surface amplitude is scanned (``--amplitude``)."""
+    """Both carriers at lowered strengths: the interval mark by ``mm.embed`` with
+    ``Params(reach=...)`` (only tail vertices within ``reach`` thresholds move: less
+    distortion) and the surface mark at ``--amplitude``; MRMS of the pair and
+    ``detect_either`` (w = 1/2) after ``--attacks``."""
     doc = {"part": "both", "args": vars(args), "rows": []}
     for name in args.meshes:
         mesh = load(name)
-        rule = mm.embed(mesh, OWNER)
-        for amplitude in args.amplitude:
-            settings = SurfaceCells(amplitude=amplitude)
-            both = embed_surface(rule, OWNER, settings)
-            row = {
-                "mesh": name,
-                "amplitude": amplitude,
-                "mrms_pct_rule": distortion_report(mesh, rule)["mrms_pct"],
-                "mrms_pct_both": distortion_report(mesh, both)["mrms_pct"],
-                "attacks": {},
-            }
-            for attack, run in attack_set(0, args.smoke):
-                if attack not in args.attacks:
-                    continue
-                hit = detect_either(run(both), OWNER, settings=settings)
-                row["attacks"][attack] = {
-                    "p": hit.p_value,
-                    "carrier": hit.carrier,
-                    "z_intervals": float(hit.intervals.z),
-                    "z_surface": float(hit.surface.z),
+        for reach in args.reach:
+            params = mm.Params(reach=reach)
+            rule = mm.embed(mesh, OWNER, params)
+            for amplitude in args.amplitude:
+                settings = SurfaceCells(amplitude=amplitude)
+                both = embed_surface(rule, OWNER, settings)
+                row = {
+                    "mesh": name,
+                    "reach": reach,
+                    "amplitude": amplitude,
+                    "mrms_pct_rule": distortion_report(mesh, rule)["mrms_pct"],
+                    "mrms_pct_both": distortion_report(mesh, both)["mrms_pct"],
+                    "attacks": {},
                 }
-                print(name, amplitude, attack, row["attacks"][attack], flush=True)
-            doc["rows"].append(row)
-            write(args, doc)
+                crop = ("crop-30", lambda m: A.crop(m, 0.3, seed=0))
+                for attack, run in [*attack_set(0, args.smoke), crop]:
+                    if attack not in args.attacks:
+                        continue
+                    hit = detect_either(run(both), OWNER, params, settings)
+                    row["attacks"][attack] = {
+                        "p": hit.p_value,
+                        "carrier": hit.carrier,
+                        "z_intervals": float(hit.intervals.z),
+                        "z_surface": float(hit.surface.z),
+                    }
+                print({k: v for k, v in row.items() if k != "attacks"}, flush=True)
+                for attack, hit in row["attacks"].items():
+                    print("   ", attack, hit, flush=True)
+                doc["rows"].append(row)
+                write(args, doc)
     return doc
 
 
@@ -288,6 +297,7 @@ def main(argv=None) -> None:
     parser.add_argument("--cell-deg", type=float, nargs="+", default=[10.0])
     parser.add_argument("--amplitude", type=float, nargs="+", default=[2.2e-4])
     parser.add_argument("--attacks", nargs="+", default=["none", "remesh-1x", "noise-0.3"])
+    parser.add_argument("--reach", type=float, nargs="+", default=[float("inf")])
     parser.add_argument("--tag", default="run")
     parser.add_argument("--out", default=None)
     parser.add_argument("--smoke", action="store_true", help="spot, 1 key, 3 attacks, 200 wrong")

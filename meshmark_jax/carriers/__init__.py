@@ -5,7 +5,8 @@ The default scheme's carrier (polar-angle intervals of one global frame) is
 name only (``mm.embed`` / ``mm.detect`` do not use them):
 
 * ``surface``: (theta, phi) cells of a frame with a smooth radial bump each, read back from
-  seeded surface samples, so that re-meshing, re-scanning and SDF extraction keep the mark
+  a quadrature of the surface (``surface_quadrature``), so that re-meshing, re-scanning and
+  SDF extraction keep the mark
   (``embed_surface``, ``detect_surface``, ``detect_surface_many``, ``score_surface``;
   settings ``SurfaceCells``);
 

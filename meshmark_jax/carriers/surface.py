@@ -22,8 +22,9 @@ direction (psi and its slope vanish on the cell edges), so a re-sampled copy of 
 surface inherits it.
 
 **Detection** (``detect_surface``). x_j, the cell's psi-coefficient over its residual spread,
-from seeded surface samples (``surface_stats``), in the frame and with u2 negated (the sign of
-u2 is the weakest part of the frame). For each of the two frames f,
+from a fixed quadrature of the surface (``surface_quadrature``; ``SurfaceCells.monte_carlo()``:
+the session-7 seeded random points) by ``surface_stats``, in the frame and with u2 negated
+(the sign of u2 is the weakest part of the frame). For each of the two frames f,
 
 .. math::
 

@@ -7,22 +7,28 @@ session 7 the integrals were estimated from ``samples`` seeded area-uniform rand
 Monte-Carlo noise that only many points (250,000) made small next to the host surface's own
 projection on the bump, and those points were most of the detector's time.
 
-This module replaces the random points by a fixed quadrature rule on every triangle (the
-default, ``SurfaceCells(sampling="quadrature")``):
+This module replaces the random points by fixed quadrature rules on the triangles (the
+default, ``SurfaceCells(sampling="quadrature")``). The integrals are over solid angle, so a
+face's need for points is set by its angular size ``g_f = A_f / d_f^2`` (``A_f`` its area,
+``d_f`` its centroid's distance from the frame's centre), against the scale
+``h = sum_f g_f / samples``:
 
-* a triangle of area ``A_f`` is cut into ``s_f^2`` congruent sub-triangles (the regular
-  ``s_f``-subdivision), ``s_f = max(1, ceil(sqrt(A_f / h)))`` with ``h = A / samples``
-  (``A`` the total area), so that no sub-triangle is larger than about ``h``;
-* each sub-triangle carries the three-point rule of degree 2 (Strang and Fix, "An Analysis of
-  the Finite Element Method", 1973, table 4.1: barycentric coordinates (2/3, 1/6, 1/6) and
-  its permutations, weight 1/3 each), so a point stands for a third of its sub-triangle's
-  area.
+* ``g_f <= TINY h`` (``CORNERS``): the vertex rule, a third of the area at each corner
+  (degree 1). Corners are shared, so a fine mesh costs one point a vertex.
+* ``g_f <= h`` (``CENTROID``): 3/4 of the area at the centroid and 1/12 at each corner
+  (exact for polynomials of degree 2 on the triangle; the centroid also sees the flat face
+  between the vertices, which the vertex rule alone does not: on the horse, the vertex rule
+  alone gave cells of ~30 vertices an almost exact fit of the bump and too much weight).
+* larger faces: cut into ``s^2`` congruent sub-triangles (the regular ``s``-subdivision, the
+  least ``s`` with ``g_f / (3 s^2) <= h``), each with the three-point rule of degree 2 (Strang
+  and Fix, "An Analysis of the Finite Element Method", 1973, table 4.1: barycentric
+  coordinates (2/3, 1/6, 1/6) and its permutations, weight 1/3 each).
 
-The points are then a function of the surface's triangles alone: no seed, no face order
-(a sum over faces does not depend on their order, up to rounding), and two copies of one
-surface differ only where their triangles differ. The number of points is ``3 sum_f s_f^2``:
-at least three per face, and about ``3 samples`` on a mesh whose faces are all larger
-than ``h``.
+The points are a function of the surface's triangles and the frame alone: no seed, and no
+dependence on the order of the faces or of their corners (sums over faces, up to rounding).
+At the default ``samples = 30_000`` the meshes of benchmarks/RESULTS-resampling.md get
+40-100 k points (250 k random points before) and z equal to or above the session-7 detector's
+(session 8 there).
 """
 
 from __future__ import annotations

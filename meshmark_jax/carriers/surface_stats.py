@@ -13,7 +13,10 @@ order of the faces (a different reduction order), enough to reorder faces whose 
 nearly tie and so change ~0.3 % of the surface points below; so the same formulas run here on
 the host in float64 (``_surface_covariance``), once per mesh.
 
-**Samples.** ``samples`` area-uniform points on the triangles: faces chosen by inverse CDF of
+**Points.** By default (``SurfaceCells.sampling = "quadrature"``) the fixed rules of
+``surface_quadrature``, each point with the area it stands for. With ``"random"`` (the
+session-7 detector, ``SurfaceCells.monte_carlo()``), ``samples`` area-uniform points on the
+triangles: faces chosen by inverse CDF of
 their areas, barycentric coordinates by the square-root-free fold (a + b > 1 -> 1 - a, 1 - b),
 from ``numpy.random.default_rng(seed)`` (PCG64, bit-identical on every platform). The faces
 are first put in a canonical order (their centroids' coordinate along u1) and each face's
