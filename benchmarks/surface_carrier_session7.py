@@ -421,10 +421,16 @@ def main(argv=None) -> None:
     parser.add_argument("--tag", default="run")
     parser.add_argument("--out", default=None)
     parser.add_argument("--smoke", action="store_true", help="spot, 2 keys, 3 attacks, 200 wrong")
+    parser.add_argument(
+        "--monte-carlo",
+        action="store_true",
+        help="the session-7 detector (250k random points), as in its tables; default: session 8's",
+    )
     args = parser.parse_args(argv)
     if args.smoke:
         args.meshes, args.keys, args.wrong, args.rounds, args.repeats = ["spot"], 2, 200, 1, 1
-    settings = SurfaceCells(cell_deg=args.cell_deg[0], amplitude=args.amplitude[0])
+    make = SurfaceCells.monte_carlo if args.monte_carlo else SurfaceCells
+    settings = make(cell_deg=args.cell_deg[0], amplitude=args.amplitude[0])
     {
         "tpr": part_tpr,
         "remark": part_remark,

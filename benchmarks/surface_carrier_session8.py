@@ -31,6 +31,7 @@ import os
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -52,13 +53,21 @@ from meshmark_jax.detection.detect import detect
 from meshmark_jax.metrics.report import distortion_report
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from surface_carrier_session7 import OWNER, attack_set, load, null_counts  # noqa: E402
+from surface_carrier_session7 import OWNER, attack_set, null_counts  # noqa: E402
+from surface_carrier_session7 import load as load_shared  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
 NEW = SurfaceCells()
 OLD = SurfaceCells.monte_carlo()
 UNMARKED_ATTACKS = ("none", "remesh-1x", "rescan-2N-d9", "sdf-256")
+
+
+def load(name: str) -> mm.Mesh:
+    """Session 7's meshes, and ``spot-raw``: the bundled spot as shipped (2.9k vertices)."""
+    if name == "spot-raw":
+        return mm.load_mesh(mm.bundled_mesh_path())
+    return load_shared(name)
 
 
 def score_pair(mesh, true_labels, wrong_labels) -> dict:
@@ -145,12 +154,12 @@ COLD = """
 import sys, time
 t0 = time.perf_counter()
 import meshmark_jax as mm
-from meshmark_jax import attacks as A
 from meshmark_jax.carriers import SurfaceCells, detect_surface
+from meshmark_jax.detection.detect import detect
 mesh = mm.load_mesh(sys.argv[1])
 which = sys.argv[2]
 if which == "detect":
-    mm.detection.detect(mesh, "issue-20 owner")
+    detect(mesh, "issue-20 owner")
 else:
     s = SurfaceCells() if which == "quadrature" else SurfaceCells.monte_carlo()
     detect_surface(mesh, "issue-20 owner", s)
@@ -168,8 +177,7 @@ def cold_seconds(path: Path, which: str) -> float:
 def part_timing(args) -> dict:
     doc = {"part": "timing", "settings": vars(NEW), "args": vars(args), "rows": []}
     key = Key.from_secret(OWNER)
-    tmp = RESULTS / "tmp-session8"
-    tmp.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix="session8-timing-"))
     for name in args.meshes:
         marked = embed_surface(load(name), key, NEW)
         warm = timed_rounds(
@@ -198,6 +206,7 @@ def part_timing(args) -> dict:
         print(row, flush=True)
         doc["rows"].append(row)
         write(args, doc)
+    tmp.rmdir()
     return doc
 
 

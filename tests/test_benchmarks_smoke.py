@@ -124,6 +124,13 @@ def _check_surface_session7(out: Path) -> None:
     assert first["none"]["null"]["n"] == 200 and _finite(first["none"]["null"]["max_z"], -5, 5)
 
 
+def _check_surface_session8(out: Path) -> None:
+    (row,) = _json(out)["rows"]
+    first = row["keys"][0]["attacks"]
+    assert _finite(first["none"]["z"], 8.0) and _finite(first["none"]["z_monte_carlo"], 8.0)
+    assert first["none"]["null"]["n"] == 200 and _finite(first["none"]["null"]["max_z"], -5, 5)
+
+
 def _check_submesh(out: Path) -> None:
     (row,) = _json(out).values()
     assert _finite(row["new_z"], 3.0) and _finite(row["new"], 0.0) and row["new_frames"] >= 2
@@ -163,6 +170,7 @@ SMOKE = {
     "mutation_check": ("mutation.json", [], _check_mutation),
     "affine_frame_study": ("affine_frame_study.json", [], _check_affine),
     "surface_carrier_session7": ("s7.json", ["tpr"], _check_surface_session7),
+    "surface_carrier_session8": ("s8.json", ["tpr"], _check_surface_session8),
     "scene_submesh_timing": ("scene_submesh_timing.json", [], _check_submesh),
     "local_carrier_study": ("local_carrier_study.json", [], _check_local_carrier),
 }
