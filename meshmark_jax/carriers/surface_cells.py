@@ -77,10 +77,10 @@ class SurfaceCells:
             diagonal. Since rms(psi) = 1 the rms radial displacement is about a; the MRMS
             distortion is 0.5-0.7 x a (2.2e-4: about 0.015 % of the diagonal).
         samples: the detector's point budget. With ``sampling="quadrature"`` (the default)
-            it sets the area scale h = A / samples of the fixed quadrature rule
-            (``surface_quadrature``: a face no larger than h gets its centroid, a larger one
-            three points on each sub-triangle of area <= 3 h); with ``sampling="random"`` it
-            is the number of seeded area-uniform random points.
+            it sets the angular scale h = sum_f (A_f / d_f^2) / samples of the fixed rules
+            (``surface_quadrature``: by a face's angular size, its corners, its centroid and
+            corners, or three points on each sub-triangle of a subdivision); with
+            ``sampling="random"`` it is the number of seeded area-uniform random points.
         seed: seed of the random points (NumPy's PCG64, the same stream on every platform);
             unused by the quadrature.
         min_samples: a cell with fewer points is not used (the regression has 7 unknowns).

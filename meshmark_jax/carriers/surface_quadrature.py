@@ -26,9 +26,10 @@ face's need for points is set by its angular size ``g_f = A_f / d_f^2`` (``A_f``
 
 The points are a function of the surface's triangles and the frame alone: no seed, and no
 dependence on the order of the faces or of their corners (sums over faces, up to rounding).
-At the default ``samples = 30_000`` the meshes of benchmarks/RESULTS-resampling.md get
-40-100 k points (250 k random points before) and z equal to or above the session-7 detector's
-(session 8 there).
+At the default ``samples = 30_000`` a fine mesh costs about one point a vertex, and the
+report meshes of benchmarks/RESULTS-resampling.md (session 8) 75-95 k points (250 k random
+points before), with z equal to or above the session-7 detector's on every attacked copy
+measured there.
 """
 
 from __future__ import annotations
