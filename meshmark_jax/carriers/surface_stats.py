@@ -115,9 +115,10 @@ def _normalised_frame(unit: np.ndarray, faces: np.ndarray) -> SurfaceFrame:
     evals, evecs = np.linalg.eigh(cov)
     evals, evecs = evals[::-1], evecs[:, ::-1]
     axes, skew = [], []
-    heights = (tri - centre) @ evecs[:, :2]  # (f, 3, 2): both axes in one product
+    along = np.ascontiguousarray(((unit - centre) @ evecs[:, :2]).T)  # (2, n): one product
     for k in range(2):
-        m3 = float(np.sum(area * _cubic_sum(heights[..., k])) / (10.0 * np.sum(area)))
+        corners = along[k][faces.T]  # (3, f): contiguous rows for _cubic_sum's columns
+        m3 = float(np.sum(area * _cubic_sum(corners.T)) / (10.0 * np.sum(area)))
         axes.append(evecs[:, k] if m3 >= 0 else -evecs[:, k])
         skew.append(abs(m3) / max(evals[k], 1e-300) ** 1.5)
     axes.append(np.cross(axes[0], axes[1]))
