@@ -226,7 +226,9 @@ def remark_chain(marked, settings, how: str, rounds: int, owner_labels) -> list[
 
 def part_remark(args, settings) -> dict:
     variants = [
-        SurfaceCells(cell_deg=c, amplitude=a) for c in args.cell_deg for a in args.amplitude
+        dataclasses.replace(settings, cell_deg=c, amplitude=a)  # keeps --monte-carlo
+        for c in args.cell_deg
+        for a in args.amplitude
     ]
     doc = {"part": "remark", "args": vars(args), "rows": []}
     for name in args.meshes:
