@@ -22,7 +22,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 import warnings
 from pathlib import Path
 
@@ -33,12 +32,11 @@ import scene_study as S  # noqa: E402
 
 OUT = Path(__file__).resolve().parent / "results" / "scene_check_s8.json"
 MULTI = ["spot.obj+1", "bob.obj+2", "rocker-arm.obj+1"]
-LEVELS = (1e-1, 1e-2, 1e-3, 1e-4, 1e-6)
+LEVELS = S.NULL_LEVELS
 
 
 def null_rows(models, names, sizes, keys: int, seed: int) -> list[dict]:
     """Wrong keys on unmarked scenes holding each of ``names`` (as ``null_trials`` builds)."""
-    import meshmark_jax as mm
 
     rows = []
     for a, name in enumerate(names):
@@ -48,21 +46,7 @@ def null_rows(models, names, sizes, keys: int, seed: int) -> list[dict]:
                 rng = np.random.default_rng([seed, 98, a, size, j])
                 scene, _ = S.build_scene(models[name], pool, size, layout, rng)
                 first = 5 * 10**7 + 10**6 * (3 * a + i) + 10**5 * j
-                t0 = time.perf_counter()
-                batch = mm.detect_many(scene, range(first, first + keys))
-                p = np.asarray(batch.p_value)
-                rows.append(
-                    dict(
-                        size=size,
-                        layout=layout,
-                        model=name,
-                        keys=keys,
-                        frames_tested=batch.frames_tested,
-                        min_p=float(p.min()),
-                        **{f"p<={x:g}": int(np.sum(p <= x)) for x in LEVELS},
-                        seconds=time.perf_counter() - t0,
-                    )
-                )
+                rows.append(S.null_row(scene, first, keys, size=size, layout=layout, model=name))
                 print(f"null {name} {size} {layout}: {rows[-1]}", flush=True)
     return rows
 

@@ -289,7 +289,6 @@ def trials(models: dict, marked_names, keys: int, seed: int, save: Path | None):
 
 def null_trials(models: dict, null_keys: int, seed: int) -> list[dict]:
     """Wrong keys on unmarked scenes: per size and layout, ``null_keys`` keys."""
-    import meshmark_jax as mm
 
     rows = []
     for i, size in enumerate(SIZES):
@@ -299,23 +298,31 @@ def null_trials(models: dict, null_keys: int, seed: int) -> list[dict]:
             rng = np.random.default_rng([seed, 99, size, j])
             scene, _ = build_scene(models[name], pool, size, layout, rng)
             first = 10**6 * (1 + i) + 10**5 * j
-            t0 = time.perf_counter()
-            batch = mm.detect_many(scene, range(first, first + null_keys))
-            p = np.asarray(batch.p_value)
-            rows.append(
-                dict(
-                    size=size,
-                    layout=layout,
-                    model=name,
-                    keys=null_keys,
-                    frames_tested=batch.frames_tested,
-                    min_p=float(p.min()),
-                    **{f"p<={a:g}": int(np.sum(p <= a)) for a in (1e-1, 1e-2, 1e-3, 1e-4, 1e-6)},
-                    seconds=time.perf_counter() - t0,
-                )
-            )
+            rows.append(null_row(scene, first, null_keys, size=size, layout=layout, model=name))
             print(f"null {size} {layout}: {rows[-1]}", flush=True)
     return rows
+
+
+#: The false-alarm levels counted in a null row.
+NULL_LEVELS = (1e-1, 1e-2, 1e-3, 1e-4, 1e-6)
+
+
+def null_row(scene, first: int, keys: int, **labels) -> dict:
+    """Wrong keys ``first .. first + keys - 1`` on one unmarked scene: the counts of p-values
+    at or below each of ``NULL_LEVELS``, the smallest p, the frames tested and the seconds."""
+    import meshmark_jax as mm
+
+    t0 = time.perf_counter()
+    batch = mm.detect_many(scene, range(first, first + keys))
+    p = np.asarray(batch.p_value)
+    return dict(
+        **labels,
+        keys=keys,
+        frames_tested=batch.frames_tested,
+        min_p=float(p.min()),
+        **{f"p<={a:g}": int(np.sum(p <= a)) for a in NULL_LEVELS},
+        seconds=time.perf_counter() - t0,
+    )
 
 
 def summary(rows: list[dict]) -> dict:
