@@ -410,6 +410,38 @@ MUTATIONS = [
         ("tests/test_part_analysis.py", "-k", "match"),
         "the search's centre shift compares a part's centre in other units",
     ),
+    # session 8: the schedule cache on the Key, the sliced part operator, the longest edges
+    _m(
+        "schedule cache: token ignored",
+        "core/keys.py",
+        [
+            (
+                "return None if rows is None else rows.get(token)",
+                "return None if rows is None else next(iter(rows.values()))",
+            )
+        ],
+        ("tests/test_keys.py", "-k", "built_once"),
+        "a key's rows of one schedule version are served for another",
+    ),
+    _m(
+        "parts: sliced operator keeps the scene's numbering",
+        "detection/part_analysis.py",
+        [("local[senders[rows]].astype(np.int32),", "senders[rows].astype(np.int32),")],
+        ("tests/test_scene_speed.py",),
+        "a part's operator rows point at scene vertex numbers, not the part's",
+    ),
+    _m(
+        "candidates: two edges of three",
+        "detection/candidates.py",
+        [
+            (
+                "    for k in range(3):\n        a, b = corner[k], corner[k - 1]",
+                "    for k in range(2):\n        a, b = corner[k], corner[k - 1]",
+            )
+        ],
+        ("tests/test_scene_speed.py",),
+        "a face's longest edge misses one of its edges",
+    ),
 ]
 
 
