@@ -19,14 +19,23 @@ whatever the dependence between the two statistics: the combined p-value is exac
 sense as each of its parts. The price is a stricter level for each carrier (at w = 1/2,
 alpha / 2 each: about 0.1 in z at 1e-6).
 
-A mesh marked by both (``mm.embed`` then ``embed_surface``, each with the key) is then
-detected when either mark survives: the interval carrier where vertices are kept
-(simplification subsets, cropping with the frame search), the surface carrier where the surface
-is re-sampled (re-meshing, re-scanning, SDF extraction).
+A mesh marked by both (``embed_pair``: ``mm.embed`` at ``Params(reach=PAIR_REACH)``, then
+``embed_surface``, each with the key) is then detected when either mark survives: the interval
+carrier where vertices are kept (simplification subsets, cropping with the frame search), the
+surface carrier where the surface is re-sampled (re-meshing, re-scanning, SDF extraction).
+Both detectors test the default detector's candidate frames against added geometry
+(``search``; ``surface_search`` for the surface carrier).
+
+**The pair's strength.** ``PAIR_REACH = 3``: the interval mark moves only tail vertices within
+3 thresholds (``Params.reach``), about half the default's MRMS, so that with the surface mark
+at its default amplitude (2.2e-4 of the diagonal) the pair stays within MRMS 0.02 % of the
+diagonal. Chosen on fish and dilo (benchmarks/RESULTS-resampling.md, session 8: bunny
+0.0177 %, horse 0.0147 %; session 9 over keys).
 """
 
 from __future__ import annotations
 
+import dataclasses
 from typing import NamedTuple
 
 import numpy as np
@@ -36,10 +45,21 @@ from ..core.mesh import Mesh
 from ..core.params import Params
 from ..detection.candidates import combine_p
 from ..detection.detect import Detection, detect
-from .surface import SurfaceDetection, detect_surface
+from ..embedding.embed import embed
+from .surface import SurfaceDetection, detect_surface, embed_surface
 from .surface_cells import SurfaceCells
 
-__all__ = ["EitherDetection", "combine_p_values", "detect_either"]
+__all__ = [
+    "PAIR_REACH",
+    "EitherDetection",
+    "combine_p_values",
+    "detect_either",
+    "embed_pair",
+    "pair_params",
+]
+
+#: ``Params.reach`` of the pair's interval mark (module docstring).
+PAIR_REACH = 3.0
 
 
 class EitherDetection(NamedTuple):
@@ -89,7 +109,8 @@ def detect_either(
         params: the default detector's settings (``Params()``); its ``alpha`` is the level.
         settings: the surface carrier's (``SurfaceCells()``).
         weight: the intervals' share w of alpha, in (0, 1).
-        search: the default detector's frame search (``detect``'s argument).
+        search: the frame search of both (``detect``'s argument; the surface carrier reads
+            ``"crop"`` as ``"robust"``: it has no crop search).
 
     Returns:
         ``EitherDetection``.
@@ -98,8 +119,34 @@ def detect_either(
     if not 0.0 < weight < 1.0:
         raise MeshmarkError(f"weight must lie in (0, 1), got {weight!r}")
     intervals = detect(mesh, key, params, search=search)
-    surface = detect_surface(mesh, key, settings, alpha=params.alpha)
+    surface = detect_surface(mesh, key, settings, alpha=params.alpha, search=search)
     p_value, carrier = combine_p_values(intervals.p_value, surface.p_value, weight)
     return EitherDetection(
         p_value, p_value <= params.alpha, carrier, float(weight), params.alpha, intervals, surface
     )
+
+
+def pair_params(params: Params | None = None) -> Params:
+    """The pair's interval settings: ``params`` (``Params()``) with ``reach = PAIR_REACH``."""
+    return dataclasses.replace(params or Params(), reach=PAIR_REACH)
+
+
+def embed_pair(mesh: Mesh, key, settings: SurfaceCells | None = None, **embed_options) -> Mesh:
+    """Mark ``mesh`` with both carriers for ``key`` (module docstring); detect with
+    ``detect_either(marked, key)``.
+
+    The interval mark first (``mm.embed`` with ``pair_params()``: ``Params(reach=3)``), then
+    the surface mark on the result (``embed_surface``, ``SurfaceCells()``). ``reach`` acts on
+    the embedding only, so ``detect_either`` reads the interval part with ``Params()``.
+
+    Args:
+        mesh: a valid mesh.
+        key: the key (``Key``, passphrase, 32 raw bytes or integer).
+        settings: the surface carrier's (``SurfaceCells()``).
+        **embed_options: passed to ``mm.embed`` (``method``, ``check``, ``progress``).
+
+    Returns:
+        ``Mesh``: the marked mesh, same faces.
+    """
+    intervals = embed(mesh, key, pair_params(), **embed_options)
+    return embed_surface(intervals, key, settings)

@@ -38,6 +38,13 @@ With ``SurfaceCells(mirrors=True)`` the two mirrored frames (u3 negated, for a r
 are tested too, and the factor is 4.
 z <= sqrt(M) by Cauchy-Schwarz.
 
+**Frame search** (``search="robust"``, the default; ``surface_search``). Added geometry and
+scenes move the frame: the candidate surfaces of the default detector
+(``detection.candidates.robust_candidates``) are each tested as above, and their p-values
+combined by the same weighted Bonferroni rule (``combine_p``, ``bonferroni_weights``). A mesh
+of one component without outsized triangles has the plain candidate alone (p unchanged);
+``search="off"`` tests the plain mesh alone always.
+
 **Many keys** (``detect_surface_many``). x does not depend on the key: it is computed once, and
 the z of K keys is one ``(K, M) @ (M, 2)`` product; ``score_surface`` is that product alone,
 for a caller that keeps the evidence (``analyse_surface``) of a mesh and scores keys later.
@@ -52,8 +59,14 @@ import numpy as np
 from ..core.errors import MeshmarkError
 from ..core.mesh import Mesh, validate_mesh
 from ..core.params import Params
-from ..core.score import decide, p_value_from_z
+from ..core.score import decide
 from .surface_cells import SurfaceCells, bump, cell_grid, locate, surface_labels_many
+from .surface_search import (
+    score_candidates,
+    score_evidence,
+    search_enabled,
+    surface_candidates,
+)
 from .surface_stats import (
     SurfaceEvidence,
     _normalised_frame,
@@ -89,7 +102,11 @@ class SurfaceDetection(NamedTuple):
         n_cells: cells used in the frame that gave ``z``.
         frames_tested: 2 (u2 and -u2; 4 with ``SurfaceCells.mirrors``).
         alpha: the decision level used.
-        z_frames: ``(2,)`` z in the frame and with u2 negated (``(4,)`` with mirrors).
+        z_frames: ``(2,)`` z in the frame and with u2 negated (``(4,)`` with mirrors), of
+            the candidate that gave ``p_value``.
+        candidate: that candidate surface (``surface_search``): ``"plain"``, or a name of
+            ``detection.candidates.robust_candidates`` (``"largest"``, ``"trimmed"``, ...).
+        candidates_tested: candidate surfaces behind ``p_value`` (1: the plain mesh alone).
     """
 
     z: float
@@ -99,6 +116,8 @@ class SurfaceDetection(NamedTuple):
     frames_tested: int
     alpha: float
     z_frames: np.ndarray
+    candidate: str = "plain"
+    candidates_tested: int = 1
 
 
 class SurfaceDetectionBatch(NamedTuple):
@@ -109,6 +128,9 @@ class SurfaceDetectionBatch(NamedTuple):
         frames_tested: 2 (4 with ``SurfaceCells.mirrors``).
         alpha: the decision level used.
         z_frames: ``(K, 2)`` (``(K, 4)`` with mirrors).
+        candidate: ``(K,)`` index into ``candidate_names`` of the candidate that gave each
+            p (``detect_surface_many``; ``None`` from ``score_surface``).
+        candidate_names: the candidates tested (``("plain",)`` without a search).
     """
 
     z: np.ndarray
@@ -118,6 +140,8 @@ class SurfaceDetectionBatch(NamedTuple):
     frames_tested: int
     alpha: float
     z_frames: np.ndarray
+    candidate: np.ndarray | None = None
+    candidate_names: tuple = ("plain",)
 
 
 def _settings(settings: SurfaceCells | None) -> SurfaceCells:
@@ -190,14 +214,13 @@ def analyse_surface(mesh: Mesh, settings: SurfaceCells | None = None) -> Surface
     return surface_evidence(mesh, settings)
 
 
-def _frame_norms(evidence: np.ndarray) -> np.ndarray:
-    """sqrt(sum_j x_{f,j}^2) of each frame, ``(2,)``; inf where a frame has no evidence (z 0)."""
-    norms = np.sqrt(np.sum(evidence * evidence, axis=1))
-    return np.where(norms > 0, norms, np.inf)
-
-
 def detect_surface(
-    mesh: Mesh, key, settings: SurfaceCells | None = None, alpha: float | None = None
+    mesh: Mesh,
+    key,
+    settings: SurfaceCells | None = None,
+    alpha: float | None = None,
+    *,
+    search: str | bool = "robust",
 ) -> SurfaceDetection:
     """Test ``mesh`` for ``key``'s surface mark (module docstring).
 
@@ -206,25 +229,35 @@ def detect_surface(
         key: the key.
         settings: those of the embedding (``SurfaceCells()`` if omitted).
         alpha: decision level (``Params().alpha``, 1e-6, if omitted).
+        search: ``"robust"`` (default): the default detector's candidate surfaces against
+            added geometry and of a scene's parts, combined by the weighted Bonferroni rule
+            (``surface_search``); ``"off"``: the plain mesh alone.
 
     Returns:
         ``SurfaceDetection``.
 
     Raises:
         MeshGeometryError, NotAMeshError: an unusable mesh. SecretError: an unusable key.
+        MeshmarkError: an unknown ``search``.
     """
     alpha = _alpha(alpha)
-    found = analyse_surface(mesh, settings)
-    labels = surface_labels_many([key], _settings(settings))[0].astype(np.float64)
-    norms = _frame_norms(found.evidence)
-    z_frames = np.array([float(np.dot(labels, x)) for x in found.evidence]) / norms
-    best = int(np.argmax(z_frames))
-    z = float(z_frames[best])
-    frames = len(found.evidence)
-    p_value = float(min(1.0, frames * float(p_value_from_z(z))))
-    n_cells = int(found.used[best].sum())
+    settings = _settings(settings)
+    search_enabled(search)
+    validate_mesh(mesh)
+    found = surface_candidates(mesh, settings, search)
+    labels = surface_labels_many([key], settings)[0].astype(np.float64)
+    hit = score_candidates(found, labels[None, :])
+    p_value, n_cells, best = float(hit.p_value[0]), int(hit.n_cells[0]), int(hit.best[0])
     return SurfaceDetection(
-        z, p_value, decide(p_value, n_cells, alpha), n_cells, frames, alpha, z_frames
+        float(hit.z[0]),
+        p_value,
+        bool(decide(p_value, n_cells, alpha)),
+        n_cells,
+        len(found.evidence[0].evidence),
+        alpha,
+        hit.z_frames[0],
+        found.names[best],
+        len(found.names),
     )
 
 
@@ -240,38 +273,53 @@ def score_surface(
 
     Returns:
         ``SurfaceDetectionBatch``; ``score_surface(analyse_surface(m), surface_labels_many(
-        keys))`` is ``detect_surface_many(m, keys)``.
+        keys))`` is ``detect_surface_many(m, keys, search="off")`` (the plain mesh's part of
+        the frame search; ``surface_search.score_candidates`` scores every candidate).
     """
     alpha = _alpha(alpha)
-    labels = np.asarray(labels, np.float64)
-    z_frames = (labels @ found.evidence.T) / _frame_norms(found.evidence)  # (K, 2)
-    best = np.argmax(z_frames, axis=1)
-    z = z_frames[np.arange(len(labels)), best]
+    z_frames, _, z, p_value, n_cells = score_evidence(found, labels)
     frames = len(found.evidence)
-    p_value = np.minimum(1.0, frames * p_value_from_z(z))
-    n_cells = found.used.sum(axis=1)[best]
     return SurfaceDetectionBatch(
         z, p_value, decide(p_value, n_cells, alpha), n_cells, frames, alpha, z_frames
     )
 
 
 def detect_surface_many(
-    mesh: Mesh, keys, settings: SurfaceCells | None = None, alpha: float | None = None
+    mesh: Mesh,
+    keys,
+    settings: SurfaceCells | None = None,
+    alpha: float | None = None,
+    *,
+    search: str | bool = "robust",
 ) -> SurfaceDetectionBatch:
-    """``detect_surface`` for K keys: the evidence once, then one matrix product.
+    """``detect_surface`` for K keys: the evidence once, then one matrix product a candidate.
 
     Args:
         mesh: a valid mesh.
         keys: a sequence of K keys.
-        settings, alpha: as in ``detect_surface``.
+        settings, alpha, search: as in ``detect_surface``.
 
     Returns:
         ``SurfaceDetectionBatch`` whose entry k equals ``detect_surface(mesh, keys[k])``
         (z to rounding, about 1e-15).
     """
     alpha = _alpha(alpha)
+    settings = _settings(settings)
+    search_enabled(search)
     keys = list(keys)
     if not keys:
         raise MeshmarkError("detect_surface_many needs at least one key")
-    found = analyse_surface(mesh, settings)
-    return score_surface(found, surface_labels_many(keys, _settings(settings)), alpha)
+    validate_mesh(mesh)
+    found = surface_candidates(mesh, settings, search)
+    hit = score_candidates(found, surface_labels_many(keys, settings))
+    return SurfaceDetectionBatch(
+        hit.z,
+        hit.p_value,
+        decide(hit.p_value, hit.n_cells, alpha),
+        hit.n_cells,
+        len(found.evidence[0].evidence),
+        alpha,
+        hit.z_frames,
+        hit.best,
+        found.names,
+    )

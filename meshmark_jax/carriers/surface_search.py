@@ -1,0 +1,161 @@
+"""The surface carrier's frame search: the default detector's candidate frames, re-read.
+
+Added geometry (one large triangle beside the model, a few dozen random ones, a second mesh)
+moves the surface moments, and so the carrier's centre and axes, as it moves the default
+detector's frame; a scene hides a marked model that is not its largest part the same way.
+``detection.candidates.robust_candidates`` names the surfaces the default detector tests
+instead of the whole one: the plain mesh, each sizeable component or group of components,
+the largest component, the components holding at least 1 % of the vertices, and the surface
+without outsized triangles (and their intersections). The surface carrier tests the same
+candidates, each as the sub-mesh of its faces (the candidate's own frame and quadrature),
+with the same weights (``bonferroni_weights``: 1/2 for the plain mesh, the rest shared) and
+the same combination (``combine_p``):
+
+.. math::
+
+    p = \\min\\Big(1,\\ \\min_k p_k / w_k\\Big), \\qquad
+    p_k = \\min(1,\\ F\\, p_1(z_k)),
+
+F the frames each candidate tests (2, or 4 with mirrors; ``surface``'s module docstring).
+Every candidate is decided by the mesh alone (never by the key), so each p_k is exact given
+the mesh and the weighted Bonferroni bound keeps p exact whatever their dependence. A mesh of
+one component without outsized triangles has one candidate (the duplicates of the plain one
+are dropped before the weights are set) and keeps its plain p exactly.
+
+``search="off"`` tests the plain mesh alone (the detector of sessions 7-8).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from ..core.analysis import distinct_faces
+from ..core.errors import MeshmarkError
+from ..core.mesh import Mesh
+from ..core.score import p_value_from_z
+from ..detection.candidates import bonferroni_weights, combine_p, robust_candidates
+from .surface_cells import SurfaceCells
+from .surface_stats import SurfaceEvidence, surface_evidence
+
+__all__ = [
+    "SURFACE_SEARCH_MODES",
+    "SurfaceCandidates",
+    "CandidateScores",
+    "candidate_submesh",
+    "frame_norms",
+    "score_evidence",
+    "search_enabled",
+    "surface_candidates",
+    "score_candidates",
+]
+
+#: ``search`` values: ``"robust"`` (default; ``"crop"`` and ``True``, the default detector's
+#: names for its wider search, read as ``"robust"`` here: the surface carrier has no crop
+#: search) and ``"off"`` (or ``False``).
+SURFACE_SEARCH_MODES = ("robust", "crop", "off", True, False)
+
+
+class SurfaceCandidates(NamedTuple):
+    """The key-independent evidence of every candidate surface of one mesh.
+
+    Attributes:
+        names: ``(k,)`` candidate names (``robust_candidates``'), ``"plain"`` first.
+        evidence: ``(k,)`` ``SurfaceEvidence`` of each candidate's sub-mesh.
+        weights: ``(k,)`` Bonferroni weights summing to 1 (``bonferroni_weights``).
+    """
+
+    names: tuple[str, ...]
+    evidence: tuple[SurfaceEvidence, ...]
+    weights: np.ndarray
+
+
+def search_enabled(search) -> bool:
+    """Whether ``search`` asks for the candidates (``SURFACE_SEARCH_MODES``)."""
+    if isinstance(search, bool):
+        return search
+    if search not in ("robust", "crop", "off"):
+        raise MeshmarkError(f"search must be one of {SURFACE_SEARCH_MODES!r}, got {search!r}")
+    return search != "off"
+
+
+def candidate_submesh(vertices: np.ndarray, faces: np.ndarray, mask: np.ndarray) -> Mesh:
+    """The mesh of the faces ``faces[mask]`` and the vertices they use (renumbered)."""
+    kept = np.asarray(faces, np.int64)[np.asarray(mask) > 0]
+    used, inverse = np.unique(kept.reshape(-1), return_inverse=True)
+    return Mesh(np.asarray(vertices, np.float64)[used], inverse.reshape(-1, 3))
+
+
+def surface_candidates(mesh: Mesh, settings: SurfaceCells, search="robust") -> SurfaceCandidates:
+    """The evidence of each candidate surface of ``mesh`` (module docstring).
+
+    Args:
+        mesh: a valid mesh (not validated here).
+        settings: the carrier's settings.
+        search: ``"robust"`` (default) or ``"off"`` (the plain mesh alone).
+
+    Returns:
+        ``SurfaceCandidates``; with ``search="off"`` or one candidate, ``names == ("plain",)``
+        and ``weights == [1]``.
+    """
+    plain = surface_evidence(mesh, settings)
+    if not search_enabled(search):
+        return SurfaceCandidates(("plain",), (plain,), np.ones(1))
+    faces = distinct_faces(np.asarray(mesh.faces, np.int64))
+    cands = robust_candidates(np.asarray(mesh.vertices, np.float64), faces)
+    evidence = [plain]
+    for cand in cands[1:]:
+        evidence.append(
+            surface_evidence(candidate_submesh(mesh.vertices, faces, cand.face_weights), settings)
+        )
+    names = tuple(c.name for c in cands)
+    return SurfaceCandidates(names, tuple(evidence), bonferroni_weights(len(cands)))
+
+
+def frame_norms(evidence: np.ndarray) -> np.ndarray:
+    """sqrt(sum_j x_{f,j}^2) of each frame, ``(F,)``; inf where a frame has no evidence (z 0)."""
+    norms = np.sqrt(np.sum(evidence * evidence, axis=1))
+    return np.where(norms > 0, norms, np.inf)
+
+
+def score_evidence(found: SurfaceEvidence, labels: np.ndarray):
+    """One surface's scores of ``(K, M)`` label rows: ``(z_frames (K, F), best frame (K,),
+    z (K,), p (K,) = min(1, F p_1(z)), n_cells (K,))`` (``surface``'s module docstring)."""
+    z_frames = (np.asarray(labels, np.float64) @ found.evidence.T) / frame_norms(found.evidence)
+    best = np.argmax(z_frames, axis=1)
+    z = z_frames[np.arange(len(z_frames)), best]
+    p = np.minimum(1.0, len(found.evidence) * p_value_from_z(z))
+    return z_frames, best, z, p, found.used.sum(axis=1)[best]
+
+
+class CandidateScores(NamedTuple):
+    """``score_candidates``' result for K label rows.
+
+    Attributes:
+        p_value: ``(K,)`` the combined bound.
+        best: ``(K,)`` the candidate that gave it.
+        z: ``(K,)`` the larger frame z of that candidate.
+        z_frames: ``(K, F)`` that candidate's frame z.
+        n_cells: ``(K,)`` cells used in the frame that gave ``z``.
+        p_candidates: ``(k, K)`` each candidate's own p (before the weights).
+    """
+
+    p_value: np.ndarray
+    best: np.ndarray
+    z: np.ndarray
+    z_frames: np.ndarray
+    n_cells: np.ndarray
+    p_candidates: np.ndarray
+
+
+def score_candidates(found: SurfaceCandidates, labels: np.ndarray) -> CandidateScores:
+    """Score ``(K, M)`` label rows against every candidate and combine (module docstring)."""
+    rows = np.arange(len(labels))
+    scored = [score_evidence(ev, labels) for ev in found.evidence]
+    p_cand = np.stack([one[3] for one in scored])  # (k, K)
+    p, best = combine_p(p_cand, found.weights)
+    z_frames = np.stack([one[0] for one in scored])[best, rows]  # (K, F)
+    z = np.stack([one[2] for one in scored])[best, rows]
+    n_cells = np.stack([one[4] for one in scored])[best, rows]
+    return CandidateScores(p, best, z, z_frames, n_cells, p_cand)
