@@ -1,0 +1,294 @@
+"""The surface carrier's frame search and the pair of carriers over keys (issue 20, session 9).
+
+Parts:
+
+* ``search``: the surface mark alone (``embed_surface``, keys 30000..), read with the plain
+  mesh (``search="off"``) and with the frame search (default), unattacked and after
+  ``added_geometry.py``'s four attacks (its ``attack_set``, imported), ``--seeds`` seeds each;
+  z, p, the candidate, and the z of one test whose bound equals p/F (F = 2 frames).
+* ``pair``: ``combined.embed_pair`` (interval mark at ``Params(reach=3)``, then the surface
+  mark) with keys 30000.., MRMS of each mark and of the pair, and ``detect_either`` (w = 1/2,
+  both parts with the default frame search) after ``--attacks`` (session 7's re-sampling
+  attacks and ``added_geometry``'s, imported; noise 0.1 %, similarity, crop 10 % here).
+* ``null``: ``--wrong`` wrong keys (10,000,000..) on the unmarked and the pair-marked mesh:
+  the interval part by ``mm.detect_many`` (the many-key path, frame search on), the surface
+  part by ``detect_surface_many`` (frame search on), combined per key by ``combine_p``.
+* ``timing``: warm, one process, alternating: ``detect_either`` and ``mm.detect`` on the
+  pair-marked mesh (session 8's ``timed_rounds``).
+
+Meshes: session 7's names (bunny, horse, fish, dilo, spot = the bundled spot subdivided once,
+11.7k vertices), ``spot-raw`` (2.9k), ``rocker``, ``foot``, and ``<name>-<k>k`` (the mesh
+quadric-simplified to about k thousand vertices).
+
+Run: ``nice -n 19 python benchmarks/surface_pair_session9.py pair --meshes bunny --keys 5``;
+writes ``benchmarks/results/surface_pair_session9-<part>-<tag>.json``. ``--smoke``: spot-raw,
+one key, a few attacks, 50 wrong keys, every part but timing, one file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+import meshmark_jax as mm
+from meshmark_jax import attacks as A
+from meshmark_jax.carriers import detect_surface, detect_surface_many, embed_surface
+from meshmark_jax.carriers.combined import detect_either, embed_pair, pair_params
+from meshmark_jax.core.keys import Key
+from meshmark_jax.core.score import z_from_p
+from meshmark_jax.detection.candidates import combine_p
+from meshmark_jax.detection.detect import IllConditionedAxisWarning
+from meshmark_jax.metrics.report import distortion_report
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import added_geometry  # noqa: E402
+from surface_carrier_session7 import SHARED  # noqa: E402
+from surface_carrier_session7 import attack_set as resampling_set  # noqa: E402
+from surface_carrier_session7 import load as load_s7  # noqa: E402
+from surface_carrier_session8 import timed_rounds  # noqa: E402
+
+RESULTS = Path(__file__).resolve().parent / "results"
+ALPHAS = (1e-2, 1e-3, 1e-4, 1e-6)
+ADDED = ("1 triangle", "50 triangles", "50 joined triangles", "second mesh 30 %")
+ALL_ATTACKS = (
+    "none",
+    "simplify-50",
+    "noise-0.1",
+    "smooth-10",
+    "quantize-8",
+    "remesh-1x",
+    "remesh-2x",
+    "rescan-2N-d9",
+    "sdf-256",
+    *ADDED,
+    "similarity",
+    "crop-10",
+)
+SMOKE_ATTACKS = ("none", "noise-0.1", "remesh-1x", "1 triangle", "crop-10")
+FILES = {"rocker": "rocker-arm.obj", "foot": "foot_vhacd.off", "cow": "cow.obj"}
+OTHER_FILE = {"bunny": "dilo.off", "horse": "fish.off", "fish": "horse.ply"}
+
+
+def load(name: str) -> mm.Mesh:
+    if name == "spot-raw":
+        return mm.load_mesh(mm.bundled_mesh_path())
+    if name in FILES:
+        return mm.load_mesh(SHARED / FILES[name])
+    base, _, size = name.rpartition("-")
+    if base and size.endswith("k"):
+        mesh = load(base)
+        keep = 1000 * float(size[:-1]) / mesh.n_vertices
+        return A.simplify(mesh, 1.0 - keep) if keep < 1 else mesh
+    return load_s7(name)
+
+
+def other_mesh(name: str, mesh: mm.Mesh) -> mm.Mesh:
+    """The second mesh of ``added_geometry``: another model at 30 % of the vertex count."""
+    base = name.split("-")[0]
+    source = mm.load_mesh(SHARED / OTHER_FILE.get(base, "stanford-bunny.obj"))
+    keep = 0.3 * mesh.n_vertices / source.n_vertices
+    return A.simplify(source, 1.0 - keep) if keep < 1 else source
+
+
+def attacked_copies(marked: mm.Mesh, other: mm.Mesh, key: int, names, seed: int = 0):
+    """``(name, mesh)`` for each attack in ``names``, made lazily (one in memory at a time)."""
+    resample = dict(resampling_set(key))
+    for name in names:
+        if name == "noise-0.1":
+            yield name, A.noise(marked, 0.1, seed=key)
+        elif name == "similarity":
+            yield name, A.similarity(marked, scale=1.7, translation=(0.3, -2.0, 5.0), seed=key)
+        elif name == "crop-10":
+            yield name, A.crop(marked, 0.1, seed=key)
+        elif name in ADDED:
+            yield name, added_geometry.attack_set(marked, other, seed)[name]
+        else:
+            yield name, resample[name](marked)
+
+
+def z_one(p: float, frames: int = 2) -> float:
+    """The z of one test whose bound equals p / frames (0 where p = 1)."""
+    return float(z_from_p(min(1.0, p / frames)))
+
+
+def part_search(args) -> dict:
+    doc = {"part": "search", "args": vars(args), "rows": []}
+    for name in args.meshes:
+        mesh = load(name)
+        other = other_mesh(name, mesh)
+        for k in range(args.keys):
+            key = 30_000 + k
+            marked = embed_surface(mesh, key)
+            cases = [("none", 0, marked)] + [
+                (label, seed, copy)
+                for seed in range(args.seeds)
+                for label, copy in added_geometry.attack_set(marked, other, seed).items()
+            ]
+            for label, seed, copy in cases:
+                t0 = time.perf_counter()
+                off = detect_surface(copy, key, search="off")
+                t1 = time.perf_counter()
+                on = detect_surface(copy, key)
+                t2 = time.perf_counter()
+                row = dict(mesh=name, n_vertices=mesh.n_vertices, key=key, attack=label)
+                row.update(seed=seed, z_off=off.z, p_off=off.p_value, z_on=on.z, p_on=on.p_value)
+                row.update(z1_off=z_one(off.p_value), z1_on=z_one(on.p_value))
+                row.update(candidate=on.candidate, candidates=on.candidates_tested)
+                row.update(t_off=t1 - t0, t_on=t2 - t1)
+                doc["rows"].append(row)
+                print(
+                    name, key, label, seed, f"{off.z:.2f} -> {on.z:.2f}", on.candidate, flush=True
+                )
+            write(args, doc)
+    return doc
+
+
+def part_pair(args) -> dict:
+    doc = {"part": "pair", "args": vars(args), "rows": []}
+    names = [a for a in ALL_ATTACKS if a in args.attacks] if args.attacks else ALL_ATTACKS
+    for name in args.meshes:
+        mesh = load(name)
+        other = other_mesh(name, mesh)
+        for k in range(args.keys):
+            key = 30_000 + k
+            t0 = time.perf_counter()
+            rule = mm.embed(mesh, key, pair_params(), check=False)  # small meshes: measured
+            pair = embed_surface(rule, key)
+            seconds = time.perf_counter() - t0
+            if args.smoke:  # the named API is these two steps
+                assert np.allclose(pair.vertices, embed_pair(mesh, key, check=False).vertices)
+            entry = dict(mesh=name, n_vertices=mesh.n_vertices, key=key, embed_s=seconds)
+            entry["mrms_pct_intervals"] = distortion_report(mesh, rule)["mrms_pct"]
+            entry["mrms_pct_surface"] = distortion_report(rule, pair)["mrms_pct"]
+            entry["mrms_pct_pair"] = distortion_report(mesh, pair)["mrms_pct"]
+            entry["attacks"] = {}
+            for label, copy in attacked_copies(pair, other, key, names):
+                t0 = time.perf_counter()
+                hit = detect_either(copy, key)
+                entry["attacks"][label] = dict(
+                    p=hit.p_value,
+                    carrier=hit.carrier,
+                    z_intervals=float(hit.intervals.z),
+                    p_intervals=float(hit.intervals.p_value),
+                    frame_intervals=str(hit.intervals.frame),
+                    z_surface=float(hit.surface.z),
+                    p_surface=float(hit.surface.p_value),
+                    candidate_surface=hit.surface.candidate,
+                    n_vertices=int(copy.n_vertices),
+                    seconds=time.perf_counter() - t0,
+                )
+                a = entry["attacks"][label]
+                print(name, key, label, f"I {a['z_intervals']:.2f} S {a['z_surface']:.2f}",
+                      f"p {a['p']:.1e}", flush=True)  # fmt: skip
+            doc["rows"].append(entry)
+            write(args, doc)
+    return doc
+
+
+def null_rates(p: np.ndarray) -> dict:
+    return {f"p<={a:g}": int((p <= a).sum()) for a in ALPHAS} | {"n": int(p.size)}
+
+
+def part_null(args) -> dict:
+    doc = {"part": "null", "args": vars(args), "rows": []}
+    keys = [10_000_000 + i for i in range(args.wrong)]
+    for name in args.meshes:
+        mesh = load(name)
+        for label, copy in (
+            ("unmarked", mesh),
+            ("pair-marked", embed_pair(mesh, "owner s9", check=False)),
+        ):
+            t0 = time.perf_counter()
+            iv = mm.detect_many(copy, keys)
+            t1 = time.perf_counter()
+            sf = detect_surface_many(copy, keys)
+            t2 = time.perf_counter()
+            p, best = combine_p(np.stack([iv.p_value, sf.p_value]), np.array([0.5, 0.5]))
+            row = dict(mesh=name, n_vertices=mesh.n_vertices, copy=label, keys=len(keys))
+            row.update(t_intervals=t1 - t0, t_surface=t2 - t1)
+            row["intervals"] = null_rates(np.asarray(iv.p_value)) | {"max_z": float(iv.z.max())}
+            row["surface"] = null_rates(sf.p_value) | {"max_z": float(sf.z.max())}
+            row["surface"]["candidates"] = list(sf.candidate_names)
+            row["combined"] = null_rates(p) | {"by_surface": int(best.sum())}
+            doc["rows"].append(row)
+            print(name, label, row["intervals"], row["surface"], row["combined"], flush=True)
+            write(args, doc)
+    return doc
+
+
+def part_timing(args) -> dict:
+    doc = {"part": "timing", "args": vars(args), "rows": []}
+    for name in args.meshes:
+        mesh = load(name)
+        pair = embed_pair(mesh, 30_000, check=False)
+        key = Key.from_secret(30_000)  # derived once: the timing is of the detection
+        calls = {
+            "detect_either": (detect_either, pair, key),
+            "detect_surface": (detect_surface, pair, key),
+            "mm.detect": (mm.detect, pair, key),
+        }
+        rounds = timed_rounds(
+            {n: (lambda c=c: c[0](*c[1:])) for n, c in calls.items()}, args.repeats
+        )
+        doc["rows"].append(dict(mesh=name, n_vertices=mesh.n_vertices, **rounds))
+        print(name, rounds, flush=True)
+        write(args, doc)
+    return doc
+
+
+def write(args, doc) -> None:
+    path = (
+        Path(args.out)
+        if args.out
+        else RESULTS / f"surface_pair_session9-{args.part}-{args.tag}.json"
+    )
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if args.smoke and path.exists():  # one file for the smoke's parts
+        doc = {**json.loads(path.read_text()), doc["part"]: doc}
+    elif args.smoke:
+        doc = {doc["part"]: doc}
+    path.write_text(json.dumps(doc, indent=1, default=_plain) + "\n")
+
+
+def _plain(value):
+    return value.tolist() if isinstance(value, np.ndarray | np.generic) else str(value)
+
+
+PARTS = {"search": part_search, "pair": part_pair, "null": part_null, "timing": part_timing}
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("part", nargs="?", default="pair", choices=list(PARTS))
+    parser.add_argument("--meshes", nargs="+", default=["bunny"])
+    parser.add_argument("--keys", type=int, default=5)
+    parser.add_argument("--seeds", type=int, default=2)
+    parser.add_argument("--wrong", type=int, default=10_000)
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--attacks", nargs="+", default=None, help="a subset of ALL_ATTACKS")
+    parser.add_argument("--tag", default="run")
+    parser.add_argument("--out", default=None)
+    parser.add_argument("--smoke", action="store_true", help="spot-raw, 1 key, every part")
+    args = parser.parse_args(argv)
+    warnings.simplefilter("ignore", IllConditionedAxisWarning)
+    if not args.smoke:
+        PARTS[args.part](args)
+        return
+    if not args.out:
+        parser.error("--smoke needs --out (a scratch path, never the committed results)")
+    Path(args.out).unlink(missing_ok=True)
+    args.meshes, args.keys, args.seeds, args.wrong = ["spot-raw"], 1, 1, 50
+    args.attacks = list(SMOKE_ATTACKS)
+    for part in ("search", "pair", "null"):
+        args.part = part
+        PARTS[part](args)
+
+
+if __name__ == "__main__":
+    main()
