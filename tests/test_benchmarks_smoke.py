@@ -131,6 +131,16 @@ def _check_surface_session8(out: Path) -> None:
     assert first["none"]["null"]["n"] == 200 and _finite(first["none"]["null"]["max_z"], -5, 5)
 
 
+def _check_surface_pair_s9(out: Path) -> None:
+    doc = _json(out)
+    unattacked = [r for r in doc["search"]["rows"] if r["attack"] == "none"][0]
+    added = [r for r in doc["search"]["rows"] if r["attack"] == "1 triangle"][0]
+    assert _finite(unattacked["z_on"], 2.0) and added["z_on"] > added["z_off"]
+    (pair,) = doc["pair"]["rows"]
+    assert _finite(pair["mrms_pct_pair"], 0.0, 0.1) and "none" in pair["attacks"]
+    assert all(r["combined"]["n"] == 50 for r in doc["null"]["rows"])
+
+
 def _check_submesh(out: Path) -> None:
     (row,) = _json(out).values()
     assert _finite(row["new_z"], 3.0) and _finite(row["new"], 0.0) and row["new_frames"] >= 2
@@ -195,6 +205,7 @@ SMOKE = {
     "affine_frame_study": ("affine_frame_study.json", [], _check_affine),
     "surface_carrier_session7": ("s7.json", ["tpr"], _check_surface_session7),
     "surface_carrier_session8": ("s8.json", ["tpr"], _check_surface_session8),
+    "surface_pair_session9": ("s9.json", [], _check_surface_pair_s9),
     "scene_submesh_timing": ("scene_submesh_timing.json", [], _check_submesh),
     "scene_detect_timing": ("scene_detect_timing.json", [], _check_scene_timing),
     "scene_check_s8": ("scene_check_s8.json", [], _check_scene_check),
