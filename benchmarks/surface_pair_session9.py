@@ -242,6 +242,55 @@ def part_timing(args) -> dict:
     return doc
 
 
+def _mean_min(values) -> str:
+    return f"{np.mean(values):.2f} / {np.min(values):.2f}"
+
+
+def search_table(rows) -> list[str]:
+    out = ["| mesh | attack | cases | z plain (mean / min) | z search (mean / min) "
+           "| detected plain / search | candidate |", "|---|---|---|---|---|---|---|"]  # fmt: skip
+    for mesh in dict.fromkeys(r["mesh"] for r in rows):
+        for attack in ("none", *ADDED):
+            sel = [r for r in rows if r["mesh"] == mesh and r["attack"] == attack]
+            hits = [sum(r[f"p_{s}"] <= 1e-6 for r in sel) for s in ("off", "on")]
+            names = sorted({r["candidate"].split(":")[0] for r in sel})
+            out.append(
+                f"| {mesh} | {attack} | {len(sel)} | {_mean_min([r['z_off'] for r in sel])} "
+                f"| {_mean_min([r['z_on'] for r in sel])} | {hits[0]} / {hits[1]} "
+                f"| {', '.join(names)} |"
+            )
+    return out
+
+
+def pair_table(rows) -> list[str]:
+    out = ["| mesh | attack | TPR pair | z intervals (mean / min) | TPR intervals "
+           "| z surface (mean / min) | TPR surface |", "|---|---|---|---|---|---|---|"]  # fmt: skip
+    for mesh in dict.fromkeys(r["mesh"] for r in rows):
+        sel = [r for r in rows if r["mesh"] == mesh]
+        for attack in [a for a in ALL_ATTACKS if a in sel[0]["attacks"]]:
+            hit = [r["attacks"][attack] for r in sel]
+            n = len(hit)
+            tpr = [sum(h[k] <= 1e-6 for h in hit) for k in ("p", "p_intervals", "p_surface")]
+            out.append(
+                f"| {mesh} | {attack} | {tpr[0]}/{n} | {_mean_min([h['z_intervals'] for h in hit])}"
+                f" | {tpr[1]}/{n} | {_mean_min([h['z_surface'] for h in hit])} | {tpr[2]}/{n} |"
+            )
+    return out
+
+
+def part_tables(args) -> dict:
+    """Markdown tables of the ``search`` and ``pair`` results named by ``--inputs``."""
+    for path in args.inputs:
+        doc = json.loads(Path(path).read_text())
+        table = {"search": search_table, "pair": pair_table}[doc["part"]](doc["rows"])
+        print(f"\n{path}\n" + "\n".join(table))
+        if doc["part"] == "pair":
+            for key in ("mrms_pct_intervals", "mrms_pct_surface", "mrms_pct_pair"):
+                values = [r[key] for r in doc["rows"]]
+                print(f"{key}: mean {np.mean(values):.4f} max {np.max(values):.4f}")
+    return {}
+
+
 def write(args, doc) -> None:
     path = (
         Path(args.out)
@@ -260,7 +309,13 @@ def _plain(value):
     return value.tolist() if isinstance(value, np.ndarray | np.generic) else str(value)
 
 
-PARTS = {"search": part_search, "pair": part_pair, "null": part_null, "timing": part_timing}
+PARTS = {
+    "search": part_search,
+    "pair": part_pair,
+    "null": part_null,
+    "timing": part_timing,
+    "tables": part_tables,
+}
 
 
 def main(argv=None) -> None:
@@ -272,6 +327,7 @@ def main(argv=None) -> None:
     parser.add_argument("--wrong", type=int, default=10_000)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--attacks", nargs="+", default=None, help="a subset of ALL_ATTACKS")
+    parser.add_argument("--inputs", nargs="+", default=[], help="result files (tables)")
     parser.add_argument("--tag", default="run")
     parser.add_argument("--out", default=None)
     parser.add_argument("--smoke", action="store_true", help="spot-raw, 1 key, every part")
@@ -288,6 +344,8 @@ def main(argv=None) -> None:
     for part in ("search", "pair", "null"):
         args.part = part
         PARTS[part](args)
+    doc = json.loads(Path(args.out).read_text())
+    print("\n".join(search_table(doc["search"]["rows"]) + pair_table(doc["pair"]["rows"])))
 
 
 if __name__ == "__main__":
