@@ -170,7 +170,7 @@ def part_pair(args) -> dict:
             entry["attacks"] = {}
             for label, copy in attacked_copies(pair, other, key, names):
                 t0 = time.perf_counter()
-                hit = detect_either(copy, key)
+                hit = detect_either(copy, key, search=args.search)
                 entry["attacks"][label] = dict(
                     p=hit.p_value,
                     carrier=hit.carrier,
@@ -327,6 +327,7 @@ def main(argv=None) -> None:
     parser.add_argument("--wrong", type=int, default=10_000)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--attacks", nargs="+", default=None, help="a subset of ALL_ATTACKS")
+    parser.add_argument("--search", default="robust", help="detect_either's (pair)")
     parser.add_argument("--inputs", nargs="+", default=[], help="result files (tables)")
     parser.add_argument("--tag", default="run")
     parser.add_argument("--out", default=None)
