@@ -200,10 +200,12 @@ def part_null(args) -> dict:
     keys = [10_000_000 + i for i in range(args.wrong)]
     for name in args.meshes:
         mesh = load(name)
-        for label, copy in (
-            ("unmarked", mesh),
-            ("pair-marked", embed_pair(mesh, "owner s9", check=False)),
-        ):
+        other = other_mesh(name, mesh)
+        pair = embed_pair(mesh, "owner s9", check=False)
+        copies = [("unmarked", mesh), ("pair-marked", pair)]
+        for label, base in list(copies) if args.added else []:  # a frame search with parts
+            copies.append((f"{label} + second mesh 30 %", A.add_mesh(base, other, (0.6, 0.2, 0))))
+        for label, copy in copies:
             t0 = time.perf_counter()
             iv = mm.detect_many(copy, keys)
             t1 = time.perf_counter()
@@ -327,6 +329,7 @@ def main(argv=None) -> None:
     parser.add_argument("--wrong", type=int, default=10_000)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--attacks", nargs="+", default=None, help="a subset of ALL_ATTACKS")
+    parser.add_argument("--added", action="store_true", help="null: with added meshes too")
     parser.add_argument("--search", default="robust", help="detect_either's (pair)")
     parser.add_argument("--inputs", nargs="+", default=[], help="result files (tables)")
     parser.add_argument("--tag", default="run")
