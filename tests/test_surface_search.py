@@ -107,3 +107,11 @@ def test_the_pair_stays_in_budget_and_either_detector_finds_it(spot11k):
     hit = detect_either(pair, KEY)
     assert hit.watermarked and hit.intervals.watermarked and hit.surface.watermarked
     assert not detect_either(pair, "not the key").watermarked
+
+
+def test_detect_either_passes_the_search_to_the_surface_part(with_box):
+    on = detect_either(with_box, KEY)
+    assert on.watermarked and on.carrier == "surface"
+    assert on.surface.candidate.startswith("component 1 of 2")
+    off = detect_either(with_box, KEY, search="off")
+    assert not off.watermarked and off.surface.candidate == "plain"
