@@ -97,19 +97,27 @@ def other_mesh(name: str, mesh: mm.Mesh) -> mm.Mesh:
 
 
 def attacked_copies(marked: mm.Mesh, other: mm.Mesh, key: int, names, seed: int = 0):
-    """``(name, mesh)`` for each attack in ``names``, made lazily (one in memory at a time)."""
+    """``(name, mesh)`` for each attack in ``names``, made lazily (one in memory at a time);
+    ``(name, None)`` where the attack refuses the mesh (re-meshing a non-manifold one)."""
     resample = dict(resampling_set(key))
     for name in names:
-        if name == "noise-0.1":
-            yield name, A.noise(marked, 0.1, seed=key)
-        elif name == "similarity":
-            yield name, A.similarity(marked, scale=1.7, translation=(0.3, -2.0, 5.0), seed=key)
-        elif name == "crop-10":
-            yield name, A.crop(marked, 0.1, seed=key)
-        elif name in ADDED:
-            yield name, added_geometry.attack_set(marked, other, seed)[name]
-        else:
-            yield name, resample[name](marked)
+        try:
+            yield name, one_attack(name, marked, other, key, seed, resample)
+        except ValueError as error:
+            print(name, "refused:", error, flush=True)
+            yield name, None
+
+
+def one_attack(name: str, marked: mm.Mesh, other: mm.Mesh, key: int, seed: int, resample):
+    if name == "noise-0.1":
+        return A.noise(marked, 0.1, seed=key)
+    if name == "similarity":
+        return A.similarity(marked, scale=1.7, translation=(0.3, -2.0, 5.0), seed=key)
+    if name == "crop-10":
+        return A.crop(marked, 0.1, seed=key)
+    if name in ADDED:
+        return added_geometry.attack_set(marked, other, seed)[name]
+    return resample[name](marked)
 
 
 def z_one(p: float, frames: int = 2) -> float:
@@ -169,6 +177,8 @@ def part_pair(args) -> dict:
             entry["mrms_pct_pair"] = distortion_report(mesh, pair)["mrms_pct"]
             entry["attacks"] = {}
             for label, copy in attacked_copies(pair, other, key, names):
+                if copy is None:
+                    continue
                 t0 = time.perf_counter()
                 hit = detect_either(copy, key, search=args.search)
                 entry["attacks"][label] = dict(
@@ -270,7 +280,7 @@ def pair_table(rows) -> list[str]:
     for mesh in dict.fromkeys(r["mesh"] for r in rows):
         sel = [r for r in rows if r["mesh"] == mesh]
         for attack in [a for a in ALL_ATTACKS if a in sel[0]["attacks"]]:
-            hit = [r["attacks"][attack] for r in sel]
+            hit = [r["attacks"][attack] for r in sel if attack in r["attacks"]]
             n = len(hit)
             tpr = [sum(h[k] <= 1e-6 for h in hit) for k in ("p", "p_intervals", "p_surface")]
             out.append(
