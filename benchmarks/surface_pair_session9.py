@@ -6,10 +6,12 @@ Parts:
   mesh (``search="off"``) and with the frame search (default), unattacked and after
   ``added_geometry.py``'s four attacks (its ``attack_set``, imported), ``--seeds`` seeds each;
   z, p, the candidate, and the z of one test whose bound equals p/F (F = 2 frames).
-* ``pair``: ``combined.embed_pair`` (interval mark at ``Params(reach=3)``, then the surface
-  mark) with keys 30000.., MRMS of each mark and of the pair, and ``detect_either`` (w = 1/2,
-  both parts with the default frame search) after ``--attacks`` (session 7's re-sampling
-  attacks and ``added_geometry``'s, imported; noise 0.1 %, similarity, crop 10 % here).
+* ``pair``: ``combined.embed_pair`` (``choose_pair``: the interval mark at the first reach
+  of 3, 2, 1.5 that keeps the pair within MRMS 0.02 %, then the surface mark; the bunny and
+  horse runs predate the ladder and used reach 3, which the ladder picks there), keys
+  30000..; MRMS of each mark and of the pair, and ``detect_either`` (w = 1/2, both parts
+  with the default frame search) after ``--attacks`` (session 7's re-sampling attacks and
+  ``added_geometry``'s, imported; noise 0.1 %, similarity, crop 10 % here).
 * ``null``: ``--wrong`` wrong keys (10,000,000..) on the unmarked and the pair-marked mesh:
   the interval part by ``mm.detect_many`` (the many-key path, frame search on), the surface
   part by ``detect_surface_many`` (frame search on), combined per key by ``combine_p``.
@@ -39,7 +41,7 @@ import numpy as np
 import meshmark_jax as mm
 from meshmark_jax import attacks as A
 from meshmark_jax.carriers import detect_surface, detect_surface_many, embed_surface
-from meshmark_jax.carriers.combined import detect_either, embed_pair, pair_params
+from meshmark_jax.carriers.combined import choose_pair, detect_either, embed_pair, pair_params
 from meshmark_jax.core.keys import Key
 from meshmark_jax.core.score import z_from_p
 from meshmark_jax.detection.candidates import combine_p
@@ -166,15 +168,17 @@ def part_pair(args) -> dict:
         for k in range(args.keys):
             key = 30_000 + k
             t0 = time.perf_counter()
-            rule = mm.embed(mesh, key, pair_params(), check=False)  # small meshes: measured
-            pair = embed_surface(rule, key)
+            chosen = choose_pair(mesh, key, check=False)  # small meshes: measured, not refused
             seconds = time.perf_counter() - t0
+            pair, reach = chosen.mesh, chosen.reach
+            rule = mm.embed(mesh, key, pair_params(reach=reach), check=False)  # its MRMS
             if args.smoke:  # the named API is these two steps
-                assert np.allclose(pair.vertices, embed_pair(mesh, key, check=False).vertices)
+                assert np.allclose(pair.vertices, embed_surface(rule, key).vertices)
             entry = dict(mesh=name, n_vertices=mesh.n_vertices, key=key, embed_s=seconds)
+            entry["reach"] = reach
             entry["mrms_pct_intervals"] = distortion_report(mesh, rule)["mrms_pct"]
             entry["mrms_pct_surface"] = distortion_report(rule, pair)["mrms_pct"]
-            entry["mrms_pct_pair"] = distortion_report(mesh, pair)["mrms_pct"]
+            entry["mrms_pct_pair"] = chosen.mrms_pct
             entry["attacks"] = {}
             for label, copy in attacked_copies(pair, other, key, names):
                 if copy is None:

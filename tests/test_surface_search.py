@@ -9,7 +9,14 @@ import trimesh
 import meshmark_jax as mm
 from meshmark_jax import attacks
 from meshmark_jax.carriers import detect_surface, detect_surface_many, embed_surface
-from meshmark_jax.carriers.combined import PAIR_REACH, detect_either, embed_pair
+from meshmark_jax.carriers.combined import (
+    PAIR_MAX_MRMS_PCT,
+    PAIR_REACH,
+    PAIR_REACHES,
+    choose_pair,
+    detect_either,
+    embed_pair,
+)
 from meshmark_jax.carriers.surface_cells import SurfaceCells
 from meshmark_jax.carriers.surface_search import surface_candidates
 from meshmark_jax.core.errors import MeshmarkError
@@ -95,18 +102,25 @@ def test_unknown_search_is_refused(marked):
 
 
 def test_the_pair_stays_in_budget_and_either_detector_finds_it(spot11k):
-    pair = embed_pair(spot11k, KEY)
-    full = mm.embed(spot11k, KEY)
-    # reach 3 moves fewer vertices than the default interval mark, then the surface mark
-    mrms_pair = distortion_report(spot11k, pair)["mrms_pct"]
-    mrms_rule = distortion_report(spot11k, full)["mrms_pct"]
-    assert PAIR_REACH == 3.0
-    assert (
-        mrms_pair < mrms_rule + distortion_report(spot11k, embed_surface(spot11k, KEY))["mrms_pct"]
+    chosen = choose_pair(spot11k, KEY)
+    assert chosen.reach == PAIR_REACH == 3.0  # 0.017 % measured at reach 3
+    assert chosen.mrms_pct <= PAIR_MAX_MRMS_PCT
+    assert chosen.mrms_pct == pytest.approx(
+        distortion_report(spot11k, chosen.mesh)["mrms_pct"], rel=1e-9
     )
+    pair = embed_pair(spot11k, KEY)
+    assert np.array_equal(pair.vertices, chosen.mesh.vertices)
     hit = detect_either(pair, KEY)
     assert hit.watermarked and hit.intervals.watermarked and hit.surface.watermarked
     assert not detect_either(pair, "not the key").watermarked
+
+
+def test_a_tighter_budget_lowers_the_reach(spot11k):
+    at_three = choose_pair(spot11k, KEY, max_mrms_pct=None)
+    tight = choose_pair(spot11k, KEY, max_mrms_pct=0.015, check=False)
+    assert at_three.reach == 3.0 and tight.reach in PAIR_REACHES[1:]
+    assert tight.mrms_pct <= 0.015 or tight.reach == PAIR_REACHES[-1]
+    assert tight.mrms_pct < distortion_report(spot11k, at_three.mesh)["mrms_pct"]
 
 
 def test_detect_either_passes_the_search_to_the_surface_part(with_box):

@@ -29,8 +29,10 @@ Both detectors test the default detector's candidate frames against added geomet
 **The pair's strength.** ``PAIR_REACH = 3``: the interval mark moves only tail vertices within
 3 thresholds (``Params.reach``), about half the default's MRMS, so that with the surface mark
 at its default amplitude (2.2e-4 of the diagonal) the pair stays within MRMS 0.02 % of the
-diagonal. Chosen on fish and dilo (benchmarks/RESULTS-resampling.md, session 8: bunny
-0.0177 %, horse 0.0147 %; session 9 over keys).
+diagonal on meshes of 35k+ vertices (benchmarks/RESULTS-resampling.md, session 9: bunny
+0.0179 %, horse 0.0149 %, 5 keys each). On coarser meshes the interval mark's residuals are
+larger (the bunny simplified to 15-20k vertices: 0.026-0.031 % at reach 3), so ``embed_pair``
+lowers the reach (``PAIR_REACHES``) until the pair fits ``PAIR_MAX_MRMS_PCT``.
 """
 
 from __future__ import annotations
@@ -46,12 +48,17 @@ from ..core.params import Params
 from ..detection.candidates import combine_p
 from ..detection.detect import Detection, detect
 from ..embedding.embed import embed
+from ..metrics.report import distortion_report
 from .surface import SurfaceDetection, detect_surface, embed_surface
 from .surface_cells import SurfaceCells
 
 __all__ = [
+    "PAIR_MAX_MRMS_PCT",
     "PAIR_REACH",
+    "PAIR_REACHES",
     "EitherDetection",
+    "PairEmbedding",
+    "choose_pair",
     "combine_p_values",
     "detect_either",
     "embed_pair",
@@ -60,6 +67,10 @@ __all__ = [
 
 #: ``Params.reach`` of the pair's interval mark (module docstring).
 PAIR_REACH = 3.0
+#: The reaches ``embed_pair`` tries, in order, until the pair fits ``PAIR_MAX_MRMS_PCT``.
+PAIR_REACHES = (PAIR_REACH, 2.0, 1.5)
+#: The pair's MRMS budget, % of the bounding-box diagonal (issue 20's 0.02 %).
+PAIR_MAX_MRMS_PCT = 0.02
 
 
 class EitherDetection(NamedTuple):
@@ -126,27 +137,72 @@ def detect_either(
     )
 
 
-def pair_params(params: Params | None = None) -> Params:
-    """The pair's interval settings: ``params`` (``Params()``) with ``reach = PAIR_REACH``."""
-    return dataclasses.replace(params or Params(), reach=PAIR_REACH)
+def pair_params(params: Params | None = None, reach: float = PAIR_REACH) -> Params:
+    """The pair's interval settings: ``params`` (``Params()``) with ``reach``."""
+    return dataclasses.replace(params or Params(), reach=reach)
 
 
-def embed_pair(mesh: Mesh, key, settings: SurfaceCells | None = None, **embed_options) -> Mesh:
+class PairEmbedding(NamedTuple):
+    """Result of ``choose_pair``: the marked ``mesh``, the interval mark's ``reach`` and the
+    pair's ``mrms_pct`` (``distortion_report``'s, % of the diagonal; None if not measured)."""
+
+    mesh: Mesh
+    reach: float
+    mrms_pct: float | None
+
+
+def choose_pair(
+    mesh: Mesh,
+    key,
+    settings: SurfaceCells | None = None,
+    *,
+    max_mrms_pct: float | None = PAIR_MAX_MRMS_PCT,
+    **embed_options,
+) -> PairEmbedding:
+    """``embed_pair`` with the reach it chose and the MRMS it measured (see there)."""
+    reaches = PAIR_REACHES if max_mrms_pct is not None else (PAIR_REACH,)
+    for reach in reaches:
+        intervals = embed(mesh, key, pair_params(reach=reach), **embed_options)
+        pair = embed_surface(intervals, key, settings)
+        if max_mrms_pct is None:
+            return PairEmbedding(pair, reach, None)
+        mrms_pct = float(distortion_report(mesh, pair)["mrms_pct"])
+        if mrms_pct <= max_mrms_pct:
+            break
+    return PairEmbedding(pair, reach, mrms_pct)
+
+
+def embed_pair(
+    mesh: Mesh,
+    key,
+    settings: SurfaceCells | None = None,
+    *,
+    max_mrms_pct: float | None = PAIR_MAX_MRMS_PCT,
+    **embed_options,
+) -> Mesh:
     """Mark ``mesh`` with both carriers for ``key`` (module docstring); detect with
     ``detect_either(marked, key)``.
 
-    The interval mark first (``mm.embed`` with ``pair_params()``: ``Params(reach=3)``), then
-    the surface mark on the result (``embed_surface``, ``SurfaceCells()``). ``reach`` acts on
-    the embedding only, so ``detect_either`` reads the interval part with ``Params()``.
+    The interval mark first (``mm.embed`` with ``pair_params(reach=r)``), then the surface
+    mark on the result (``embed_surface``, ``SurfaceCells()``). ``r`` is the first of
+    ``PAIR_REACHES`` whose pair stays within ``max_mrms_pct`` (``distortion_report``'s MRMS
+    against ``mesh``, % of the diagonal); the last one's pair is returned if none does (a
+    coarse mesh, where the interval mark's residuals are large). ``reach`` acts on the
+    embedding only, so ``detect_either`` reads the interval part with ``Params()``.
+    ``choose_pair`` returns the reach and the MRMS too.
 
     Args:
         mesh: a valid mesh.
         key: the key (``Key``, passphrase, 32 raw bytes or integer).
         settings: the surface carrier's (``SurfaceCells()``).
+        max_mrms_pct: the pair's budget, or None for ``PAIR_REACH`` alone.
         **embed_options: passed to ``mm.embed`` (``method``, ``check``, ``progress``).
 
     Returns:
         ``Mesh``: the marked mesh, same faces.
+
+    Raises:
+        MarkNotTakenError: the interval mark did not take at a reach tried (``check=False``
+            returns the mesh anyway), as ``mm.embed``.
     """
-    intervals = embed(mesh, key, pair_params(), **embed_options)
-    return embed_surface(intervals, key, settings)
+    return choose_pair(mesh, key, settings, max_mrms_pct=max_mrms_pct, **embed_options).mesh
