@@ -15,8 +15,12 @@ name only (``mm.embed`` / ``mm.detect`` do not use them):
   instead of moving one global frame; ``embed_local``, ``detect_local``, ``detect_with_local``
   (imported from ``meshmark_jax.carriers.local``; benchmarks/RESULTS-crop-local.md).
 
+``surface_search``: the surface carrier's frame search (the default detector's candidate
+surfaces against added geometry and of a scene's parts; ``detect_surface(search=...)``).
+
 ``combined.detect_either`` tests one key with the default detector and the surface carrier's,
-their p-values joined by a weighted Bonferroni rule (exact whatever their dependence). The
+their p-values joined by a weighted Bonferroni rule (exact whatever their dependence);
+``combined.embed_pair`` marks with both (the interval mark weakened to fit MRMS 0.02 %). The
 carrier interface and the paper's carrier are in ``core.carrier``. The carriers sit above the
 detectors and the embedder (``tests/test_layout.py``): each builds its embedding and its
 detection on them.
