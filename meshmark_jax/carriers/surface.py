@@ -97,7 +97,9 @@ class SurfaceDetection(NamedTuple):
 
     Attributes:
         z: the larger of the two frames' z.
-        p_value: min(1, 2 p_1(z)), a bound on the false-alarm probability (two frames).
+        p_value: a bound on the false-alarm probability: min(1, 2 p_1(z)) (two frames) for
+            one candidate surface, divided by its Bonferroni weight with several
+            (``surface_search``).
         watermarked: ``p_value <= alpha``.
         n_cells: cells used in the frame that gave ``z``.
         frames_tested: 2 (u2 and -u2; 4 with ``SurfaceCells.mirrors``).
