@@ -116,6 +116,30 @@ def part_repeat(mesh, settings, fractions, only=None):
     return rows
 
 
+def part_scale(mesh, fractions):
+    """The two lengths rho can be taken from, after each attack over before: the median
+    edge length (``edge_scale`` > 0) and sqrt(area) (sessions 7-8)."""
+    from meshmark_jax.carriers.local_units import median_edge_length
+    from meshmark_jax.core.mesh import triangle_areas
+
+    def lengths(m):
+        area = triangle_areas(np.asarray(m.vertices, np.float64), m.faces).sum()
+        return median_edge_length(m), float(np.sqrt(area))
+
+    edge0, root0 = lengths(mesh)
+    named = list(crops(fractions)) + [
+        ("simplify50", lambda m: attacks.simplify(m, 0.5)),
+        ("similarity", lambda m: attacks.similarity(m, ROTATION, scale=2.7)),
+    ]
+    rows = []
+    for name, fn in named:
+        edge, root = lengths(fn(mesh))
+        s = 2.7 if name == "similarity" else 1.0
+        rows.append({"attack": name, "edge": edge / edge0 / s, "sqrt_area": root / root0 / s})
+        print(f"  scale {name}: edge {rows[-1]['edge']:.4f} sqrt(A) {rows[-1]['sqrt_area']:.4f}")
+    return rows
+
+
 def part_tpr(
     mesh,
     settings,
@@ -271,6 +295,13 @@ def main(argv=None) -> int:
     ap.add_argument("--crops", default=None, help="comma-separated crop names (default: all)")
     ap.add_argument("--step", type=float, default=1.04, help="factor grid step of rho")
     ap.add_argument("--largest", type=float, default=1.5, help="largest factor of rho")
+    ap.add_argument(
+        "--edge-scale",
+        type=float,
+        default=0.0,
+        help="rho in median edge lengths (0: rho = 0.1 sqrt(area), sessions 7-8)",
+    )
+    ap.add_argument("--rim", action="store_true", help="leave out boundary vertices (s9)")
     ap.add_argument("--out", type=Path, default=OUT)
     ap.add_argument("--null-of", default="unmarked,marked")
     ap.add_argument("--first-key", type=int, default=7)
@@ -285,7 +316,8 @@ def main(argv=None) -> int:
     if args.summarize:
         print(summarize(json.loads(args.out.read_text())))
         return 0
-    settings = LocalUnits.study(step=args.step, largest=args.largest)
+    scale = {"edge_scale": args.edge_scale, "rim": args.rim}
+    settings = LocalUnits.study(step=args.step, largest=args.largest, **scale)
     only = None if args.crops is None else set(args.crops.split(","))
     null_of = args.null_of.split(",")
     fractions = [float(f) for f in args.fractions.split(",")]
@@ -293,7 +325,7 @@ def main(argv=None) -> int:
     if args.smoke:
         meshes, n_keys, n_null, fractions = ["spot.obj"], 1, 100, [0.1]
         only, null_of = {"crop10-x-low"}, ["unmarked"]
-        settings = LocalUnits.study(step=1.1, largest=1.25)
+        settings = LocalUnits.study(step=1.1, largest=1.25, **scale)
     parts = ["tpr", "null"] if args.smoke else args.parts.split(",")
     result = {
         "settings": settings.__dict__ | {"search_factors": list(settings.search_factors)},
@@ -302,6 +334,8 @@ def main(argv=None) -> int:
     for name in meshes:
         print(name, flush=True)
         mesh, entry = load(name), {}
+        if "scale" in parts:
+            entry["scale"] = part_scale(mesh, fractions)
         if "repeat" in parts:
             entry["repeat"] = part_repeat(mesh, settings, fractions, only)
         if "tpr" in parts:

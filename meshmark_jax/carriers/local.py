@@ -53,6 +53,7 @@ from ..detection.candidates import combine_p
 from ..embedding.rule import radial_move, rule_offsets, usable_count
 from .local_units import (
     LocalUnits,
+    boundary_vertices,
     descriptor_radius,
     local_coordinate,
     local_coordinates,
@@ -136,21 +137,32 @@ def _smoother(mesh: Mesh, settings: LocalUnits):
     return residual_smoother(mesh, settings.highpass * descriptor_radius(mesh, settings))
 
 
-def _samples(an, theta: np.ndarray, smoother=None) -> Samples:
-    """The analysis's residual (d_r, or d_r - S d_r with ``smoother`` S) and validity, with
-    the local coordinate as theta (padding: 4 > pi)."""
+def _samples(an, theta: np.ndarray, smoother=None, rim=None) -> Samples:
+    """The analysis's residual (d_r, less its local mean S d_r with ``smoother`` S) and
+    validity, with the local coordinate as theta (padding:
+    4 > pi). ``rim`` (``(n,) bool``): vertices left out, of the statistics and of S d (whose
+    weights are then renormalised over the vertices kept)."""
     n = theta.shape[0]
     full = np.full(an.theta.shape[0], 4.0, np.float32)
     full[:n] = theta
     d = an.d
+    valid = np.asarray(an.valid)
+    if rim is not None:
+        valid = valid & ~np.pad(rim, (0, len(full) - n))
     if smoother is not None:
-        valid = np.asarray(an.valid)[:n]
-        dn = np.where(valid, np.asarray(an.d, np.float64)[:n], 0.0)
-        dn = dn - smoother @ dn
-        d = np.zeros(an.d.shape[0], np.float32)
-        d[:n] = np.where(valid, dn, 0.0)
-        d = jnp.asarray(d)
-    return Samples(jnp.asarray(full), d, an.valid)
+        keep = valid[:n]
+        dn = np.where(keep, np.asarray(d, np.float64)[:n], 0.0)
+        if rim is None:
+            dn = dn - smoother @ dn
+        else:  # the mean over the vertices kept: the rim's outliers do not leak into it
+            dn = dn - (smoother @ dn) / np.maximum(smoother @ keep.astype(np.float64), 1e-12)
+        d = np.zeros(len(full), np.float32)
+        d[:n] = np.where(keep, dn, 0.0)
+    return Samples(jnp.asarray(full), jnp.asarray(d), jnp.asarray(valid))
+
+
+def _rim(mesh: Mesh, settings: LocalUnits):
+    return boundary_vertices(mesh.faces, mesh.n_vertices) if settings.rim else None
 
 
 def embed_local(
@@ -176,13 +188,13 @@ def embed_local(
     lp = local_params(settings, params)
     iv = LabelledIntervals(*(a[0] for a in _intervals([key], lp)))
     theta = local_coordinate(mesh, settings) if coordinate is None else coordinate
-    smoother = _smoother(mesh, settings)
+    smoother, rim = _smoother(mesh, settings), _rim(mesh, settings)
     conn = connectivity(mesh, lp, for_moves=True)
     thresholds = Thresholds.of(lp)
     vertices = np.array(mesh.vertices, np.float64, copy=True)
     for i in range(settings.passes):
         an = analyse(Mesh(vertices, mesh.faces), lp, conn, pad=True)
-        samples = _samples(an, theta, smoother)
+        samples = _samples(an, theta, smoother, rim)
         if i == 0 and int(usable_count(samples, iv, thresholds)) == 0:
             raise MeshGeometryError("no usable local unit for this key: nothing to embed")
         delta = rule_offsets(samples, iv, thresholds, lp.target, lp.reach)
@@ -231,7 +243,7 @@ def local_evidence(mesh: Mesh, settings: LocalUnits | None = None, params: Param
     smoother = _smoother(mesh, settings)
     out = []
     for theta in local_coordinates(mesh, settings):
-        samples = _samples(an, theta, smoother)
+        samples = _samples(an, theta, smoother, _rim(mesh, settings))
         out.append(sorted_mesh(samples.theta, samples.d, samples.valid))
     return out
 

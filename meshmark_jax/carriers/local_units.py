@@ -32,7 +32,13 @@ own position, ``n . (x_i - m)``, would move by the embedding's step over rho).
 
 **Scale.** rho = ``scale`` x sqrt(total area): a similarity scales both. A crop removes area,
 so the detector also tries rho x g for the factors ``search_factors`` (one per crop size it
-expects) and pays for them with a Bonferroni factor (``local.detect_local``).
+expects) and pays for them with a Bonferroni factor (``local.detect_local``). With
+``edge_scale`` > 0 (session 9), rho = ``edge_scale`` x the median edge length instead: a
+length the surface sets and a crop keeps where the mesh is evenly sampled (bunny, horse:
+within 1.5 % after crops of 10-50 %; dilo, spot: not, up to 34 %), so one factor serves
+and the search's Bonferroni factor goes; the pairs within rho then grow as n, not n^2.
+A simplification lengthens the edges (by about 1.4 at 50 %), so this rho does not
+survive it (benchmarks/RESULTS-crop-local.md, session 9).
 
 **Coordinate.** theta_i = pi / 2 + atan(h_i / ``h0``) in (0, pi): the key's interval
 schedule (``keys.schedule`` with t = ``t_deg``, eps = ``eps_deg``) cuts it exactly as it
@@ -55,12 +61,14 @@ from ..core.params import Params
 __all__ = [
     "LOCAL_KEY_DOMAIN",
     "LocalUnits",
+    "boundary_vertices",
     "local_coordinate",
     "local_coordinates",
     "residual_smoother",
     "shape_descriptors",
     "local_key",
     "local_params",
+    "median_edge_length",
     "shape_descriptor",
 ]
 
@@ -84,6 +92,10 @@ class LocalUnits:
         target: where the rule puts a moved vertex, in thresholds b sigma (``Params.target``).
         highpass: the residual's local mean over a kernel of radius ``highpass`` x rho is
             subtracted (``residual_smoother``); 0: d_r as it is.
+        edge_scale: if > 0, rho is this many median edge lengths (``median_edge_length``)
+            and ``scale`` is not used; 0: rho from the area.
+        rim: leave out the vertices on the mesh's boundary (``boundary_vertices``) from the
+            statistics and from the residual's local mean (session 9); False: sessions 7-8.
     """
 
     scale: float = 0.1
@@ -94,6 +106,8 @@ class LocalUnits:
     passes: int = 4
     target: float = 0.5
     highpass: float = 0.25
+    edge_scale: float = 0.0
+    rim: bool = False
 
     @classmethod
     def study(cls, step: float = 1.02, largest: float = 1.6, **kwargs) -> LocalUnits:
@@ -117,6 +131,11 @@ class LocalUnits:
             ("passes", isinstance(self.passes, int) and self.passes >= 1, "be an integer >= 1"),
             ("target", 0.0 <= self.target < 1.0, "lie in [0, 1)"),
             ("highpass", 0.0 <= self.highpass <= 2.0, "lie in [0, 2]"),
+            (
+                "edge_scale",
+                self.edge_scale == 0 or 1.0 <= self.edge_scale <= 200.0,
+                "be 0 or lie in [1, 200]",
+            ),
         )
         for name, ok, rule in checks:
             if not ok:
@@ -150,6 +169,18 @@ def _oriented_normals(v: np.ndarray, f: np.ndarray) -> np.ndarray:
     for k in range(3):
         np.add.at(normal, f[:, k], face)
     return normal / np.maximum(np.linalg.norm(normal, axis=1), 1e-300)[:, None]
+
+
+def boundary_vertices(faces: np.ndarray, n: int) -> np.ndarray:
+    """``(n,) bool``: the vertices on an edge that only one triangle has (a hole's or a
+    cut's rim). Their residual averages one side only, so it is many times a usual one;
+    the local carrier can leave them out (``LocalUnits.rim``; a crop makes new ones)."""
+    f = np.asarray(faces, np.int64)
+    edges = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+    unique, count = np.unique(edges, axis=0, return_counts=True)
+    out = np.zeros(n, bool)
+    out[unique[count == 1].ravel()] = True
+    return out
 
 
 def _neighbour_pairs(v: np.ndarray, radius: float):
@@ -212,8 +243,20 @@ def shape_descriptor(mesh: Mesh, radius: float) -> np.ndarray:
     return shape_descriptors(mesh, [radius])[0]
 
 
+def median_edge_length(mesh: Mesh) -> float:
+    """The median length of the mesh's edges (each edge once), in the mesh's units."""
+    v = np.asarray(mesh.vertices, np.float64)
+    f = np.asarray(mesh.faces, np.int64)
+    edges = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+    edges = np.unique(edges, axis=0)
+    return float(np.median(np.linalg.norm(v[edges[:, 0]] - v[edges[:, 1]], axis=1)))
+
+
 def descriptor_radius(mesh: Mesh, settings: LocalUnits, factor: float = 1.0) -> float:
-    """rho = ``settings.scale`` x sqrt(total area) x ``factor``, in the mesh's units."""
+    """rho x ``factor``, in the mesh's units: rho = ``settings.scale`` x sqrt(total area),
+    or ``settings.edge_scale`` x ``median_edge_length`` where ``edge_scale`` > 0."""
+    if settings.edge_scale > 0:
+        return settings.edge_scale * median_edge_length(mesh) * float(factor)
     area = float(np.sum(triangle_areas(np.asarray(mesh.vertices, np.float64), mesh.faces)))
     return settings.scale * float(np.sqrt(area)) * float(factor)
 
