@@ -14,6 +14,12 @@ Four parts, each a function of (mesh, keys):
   key) and of the default detector, twice (the first includes compilation).
 * ``null``: wrong keys on the unmarked and on the marked mesh, uncropped and cropped 30 %,
   through ``detect_local_many`` (the many-key path): the rate of p <= 1e-2, 1e-3, 1e-4.
+* ``scale``: the median edge length and sqrt(area) after each attack over before (the two
+  lengths rho can be taken from; session 9).
+* ``amplitude``: combined MRMS and z for weaker local marks (session 9).
+
+Session 9's settings: ``--largest 1 --edge-scale 16 --rim`` (one factor of rho, rho = 16
+median edges, the rim left out); without them, sessions 7-8's.
 
 Usage: ``python benchmarks/local_carrier_study.py --meshes dilo.off --keys 2 --parts tpr``;
 ``--smoke`` runs spot with one key, one crop and 100 wrong keys.
@@ -207,6 +213,35 @@ def part_tpr(
     return rows
 
 
+def part_amplitude(mesh, settings, key=7):
+    """Combined MRMS and z for weaker local marks (the rule's target 0.8, 2 passes) beside
+    ``settings``: unattacked (both carriers) and after three crops (local)."""
+    from dataclasses import replace
+
+    from meshmark_jax.carriers.local import detect_local, embed_local
+
+    alone = mm.metrics.mrms(mesh, mm.embed(mesh, key))
+    rows = [{"variant": "default mark alone", "mrms_combined": alone}]
+    cut = {
+        "crop10-x-low": (0.1, 0, "low"),
+        "crop30-x-low": (0.3, 0, "low"),
+        "crop50-z-high": (0.5, 2, "high"),
+    }
+    for name, kw in (("as set", {}), ("target 0.8", {"target": 0.8}), ("passes 2", {"passes": 2})):
+        s = replace(settings, **kw)
+        marked = embed_with_local(mesh, key, s)
+        row = {"variant": name, "mrms_combined": mm.metrics.mrms(mesh, marked)}
+        row["mrms_local_alone"] = mm.metrics.mrms(mesh, embed_local(mesh, key, s))
+        row["z_global/none"] = float(mm.detect(marked, key).z)
+        row["z_local/none"] = float(detect_local(marked, key, s).z)
+        for label, (f, axis, side) in cut.items():
+            attacked = attacks.crop(marked, f, axis=axis, side=side)
+            row[f"z_local/{label}"] = float(detect_local(attacked, key, s).z)
+        rows.append(row)
+        print(f"  amplitude {row}", flush=True)
+    return rows
+
+
 def part_null(mesh, settings, n_keys, which=("unmarked", "marked")):
     """Wrong keys on the unmarked mesh and on the one marked with key 7 (``which``)."""
     wrong = list(range(10**7, 10**7 + n_keys))
@@ -359,6 +394,8 @@ def main(argv=None) -> int:
                 not args.no_simplify,
                 args.chain_crop,
             )
+        if "amplitude" in parts:
+            entry["amplitude"] = part_amplitude(mesh, settings)
         if "time" in parts:
             entry["time"] = part_time(mesh, settings)
         if "null" in parts:
