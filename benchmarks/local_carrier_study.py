@@ -337,6 +337,7 @@ def main(argv=None) -> int:
         help="rho in median edge lengths (0: rho = 0.1 sqrt(area), sessions 7-8)",
     )
     ap.add_argument("--rim", action="store_true", help="leave out boundary vertices (s9)")
+    ap.add_argument("--passes", type=int, default=4, help="alternations of the two rules")
     ap.add_argument("--out", type=Path, default=OUT)
     ap.add_argument("--null-of", default="unmarked,marked")
     ap.add_argument("--first-key", type=int, default=7)
@@ -351,7 +352,7 @@ def main(argv=None) -> int:
     if args.summarize:
         print(summarize(json.loads(args.out.read_text())))
         return 0
-    scale = {"edge_scale": args.edge_scale, "rim": args.rim}
+    scale = {"edge_scale": args.edge_scale, "rim": args.rim, "passes": args.passes}
     settings = LocalUnits.study(step=args.step, largest=args.largest, **scale)
     only = None if args.crops is None else set(args.crops.split(","))
     null_of = args.null_of.split(",")
