@@ -442,6 +442,40 @@ MUTATIONS = [
         ("tests/test_scene_speed.py",),
         "a face's longest edge misses one of its edges",
     ),
+    # session 9: the local carrier's edge scale and rim
+    _m(
+        "local: edge scale ignored",
+        "carriers/local_units.py",
+        [("    if settings.edge_scale > 0:", "    if False:")],
+        ("tests/test_local_scale.py", "-k", "edge_rho"),
+        "rho falls back to the area, which a crop changes",
+    ),
+    _m(
+        "local: rim from edges of two faces",
+        "carriers/local_units.py",
+        [("out[unique[count == 1].ravel()] = True", "out[unique[count <= 2].ravel()] = True")],
+        ("tests/test_local_scale.py", "-k", "boundary"),
+        "every vertex is called a boundary vertex",
+    ),
+    _m(
+        "local: rim leaks into the local mean",
+        "carriers/local.py",
+        [
+            (
+                "dn = np.where(keep, np.asarray(d, np.float64)[:n], 0.0)",
+                "dn = np.asarray(d, np.float64)[:n]",
+            )
+        ],
+        ("tests/test_local_scale.py", "-k", "rim_left"),
+        "the rim's outlying residuals reach the kept vertices through S d",
+    ),
+    _m(
+        "local: rim kept valid",
+        "carriers/local.py",
+        [("valid = valid & ~np.pad(rim, (0, len(full) - n))", "valid = valid")],
+        ("tests/test_local_scale.py", "-k", "rim_left"),
+        "the rim's vertices stay in the statistics",
+    ),
 ]
 
 
