@@ -14,6 +14,12 @@ Four parts, each a function of (mesh, keys):
   key) and of the default detector, twice (the first includes compilation).
 * ``null``: wrong keys on the unmarked and on the marked mesh, uncropped and cropped 30 %,
   through ``detect_local_many`` (the many-key path): the rate of p <= 1e-2, 1e-3, 1e-4.
+* ``scale``: the median edge length and sqrt(area) after each attack over before (the two
+  lengths rho can be taken from; session 9).
+* ``amplitude``: combined MRMS and z for weaker local marks (session 9).
+
+Session 9's settings: ``--largest 1 --edge-scale 16 --rim`` (one factor of rho, rho = 16
+median edges, the rim left out); without them, sessions 7-8's.
 
 Usage: ``python benchmarks/local_carrier_study.py --meshes dilo.off --keys 2 --parts tpr``;
 ``--smoke`` runs spot with one key, one crop and 100 wrong keys.
@@ -116,6 +122,30 @@ def part_repeat(mesh, settings, fractions, only=None):
     return rows
 
 
+def part_scale(mesh, fractions):
+    """The two lengths rho can be taken from, after each attack over before: the median
+    edge length (``edge_scale`` > 0) and sqrt(area) (sessions 7-8)."""
+    from meshmark_jax.carriers.local_units import median_edge_length
+    from meshmark_jax.core.mesh import triangle_areas
+
+    def lengths(m):
+        area = triangle_areas(np.asarray(m.vertices, np.float64), m.faces).sum()
+        return median_edge_length(m), float(np.sqrt(area))
+
+    edge0, root0 = lengths(mesh)
+    named = list(crops(fractions)) + [
+        ("simplify50", lambda m: attacks.simplify(m, 0.5)),
+        ("similarity", lambda m: attacks.similarity(m, ROTATION, scale=2.7)),
+    ]
+    rows = []
+    for name, fn in named:
+        edge, root = lengths(fn(mesh))
+        s = 2.7 if name == "similarity" else 1.0
+        rows.append({"attack": name, "edge": edge / edge0 / s, "sqrt_area": root / root0 / s})
+        print(f"  scale {name}: edge {rows[-1]['edge']:.4f} sqrt(A) {rows[-1]['sqrt_area']:.4f}")
+    return rows
+
+
 def part_tpr(
     mesh,
     settings,
@@ -180,6 +210,35 @@ def part_tpr(
                 f"p_comb {p:.2e} (g {loc.factor[0]:.2f})",
                 flush=True,
             )
+    return rows
+
+
+def part_amplitude(mesh, settings, key=7):
+    """Combined MRMS and z for weaker local marks (the rule's target 0.8, 2 passes) beside
+    ``settings``: unattacked (both carriers) and after three crops (local)."""
+    from dataclasses import replace
+
+    from meshmark_jax.carriers.local import detect_local, embed_local
+
+    alone = mm.metrics.mrms(mesh, mm.embed(mesh, key))
+    rows = [{"variant": "default mark alone", "mrms_combined": alone}]
+    cut = {
+        "crop10-x-low": (0.1, 0, "low"),
+        "crop30-x-low": (0.3, 0, "low"),
+        "crop50-z-high": (0.5, 2, "high"),
+    }
+    for name, kw in (("as set", {}), ("target 0.8", {"target": 0.8}), ("passes 2", {"passes": 2})):
+        s = replace(settings, **kw)
+        marked = embed_with_local(mesh, key, s)
+        row = {"variant": name, "mrms_combined": mm.metrics.mrms(mesh, marked)}
+        row["mrms_local_alone"] = mm.metrics.mrms(mesh, embed_local(mesh, key, s))
+        row["z_global/none"] = float(mm.detect(marked, key).z)
+        row["z_local/none"] = float(detect_local(marked, key, s).z)
+        for label, (f, axis, side) in cut.items():
+            attacked = attacks.crop(marked, f, axis=axis, side=side)
+            row[f"z_local/{label}"] = float(detect_local(attacked, key, s).z)
+        rows.append(row)
+        print(f"  amplitude {row}", flush=True)
     return rows
 
 
@@ -271,6 +330,14 @@ def main(argv=None) -> int:
     ap.add_argument("--crops", default=None, help="comma-separated crop names (default: all)")
     ap.add_argument("--step", type=float, default=1.04, help="factor grid step of rho")
     ap.add_argument("--largest", type=float, default=1.5, help="largest factor of rho")
+    ap.add_argument(
+        "--edge-scale",
+        type=float,
+        default=0.0,
+        help="rho in median edge lengths (0: rho = 0.1 sqrt(area), sessions 7-8)",
+    )
+    ap.add_argument("--rim", action="store_true", help="leave out boundary vertices (s9)")
+    ap.add_argument("--passes", type=int, default=4, help="alternations of the two rules")
     ap.add_argument("--out", type=Path, default=OUT)
     ap.add_argument("--null-of", default="unmarked,marked")
     ap.add_argument("--first-key", type=int, default=7)
@@ -285,7 +352,8 @@ def main(argv=None) -> int:
     if args.summarize:
         print(summarize(json.loads(args.out.read_text())))
         return 0
-    settings = LocalUnits.study(step=args.step, largest=args.largest)
+    scale = {"edge_scale": args.edge_scale, "rim": args.rim, "passes": args.passes}
+    settings = LocalUnits.study(step=args.step, largest=args.largest, **scale)
     only = None if args.crops is None else set(args.crops.split(","))
     null_of = args.null_of.split(",")
     fractions = [float(f) for f in args.fractions.split(",")]
@@ -293,7 +361,7 @@ def main(argv=None) -> int:
     if args.smoke:
         meshes, n_keys, n_null, fractions = ["spot.obj"], 1, 100, [0.1]
         only, null_of = {"crop10-x-low"}, ["unmarked"]
-        settings = LocalUnits.study(step=1.1, largest=1.25)
+        settings = LocalUnits.study(step=1.1, largest=1.25, **scale)
     parts = ["tpr", "null"] if args.smoke else args.parts.split(",")
     result = {
         "settings": settings.__dict__ | {"search_factors": list(settings.search_factors)},
@@ -302,6 +370,8 @@ def main(argv=None) -> int:
     for name in meshes:
         print(name, flush=True)
         mesh, entry = load(name), {}
+        if "scale" in parts:
+            entry["scale"] = part_scale(mesh, fractions)
         if "repeat" in parts:
             entry["repeat"] = part_repeat(mesh, settings, fractions, only)
         if "tpr" in parts:
@@ -325,6 +395,8 @@ def main(argv=None) -> int:
                 not args.no_simplify,
                 args.chain_crop,
             )
+        if "amplitude" in parts:
+            entry["amplitude"] = part_amplitude(mesh, settings)
         if "time" in parts:
             entry["time"] = part_time(mesh, settings)
         if "null" in parts:
