@@ -25,12 +25,12 @@ from meshmark_jax.carriers.local_units import (
 )
 from meshmark_jax.core.errors import MeshmarkError
 from meshmark_jax.core.keys import Key, stack_intervals
-from meshmark_jax.core.mesh import triangle_areas
 from meshmark_jax.core.score import p_value_from_z
 
 KEY = "local carrier test key"
 #: wider units than the default, so that the 11,700-vertex test mesh fills them
 SETTINGS = LocalUnits(t_deg=2.0, eps_deg=1.0)
+AREA = LocalUnits(t_deg=2.0, eps_deg=1.0, edge_scale=0.0, rim=False)  # sessions 7-8
 #: the factor search of a study (8 factors): the null test covers the Bonferroni step
 SEARCH = LocalUnits.study(step=1.04, largest=1.35, t_deg=2.0, eps_deg=1.0)
 
@@ -44,10 +44,6 @@ def mesh():
 @pytest.fixture(scope="module")
 def marked(mesh):
     return embed_local(mesh, KEY, SETTINGS)
-
-
-def _area(m) -> float:
-    return float(np.sum(triangle_areas(np.asarray(m.vertices, np.float64), m.faces)))
 
 
 def test_settings_checked():
@@ -69,23 +65,25 @@ def test_units_unchanged_by_a_similarity(mesh):
     assert np.max(np.abs(a - b)) < 2e-3
 
 
-def test_units_exact_away_from_a_crop(mesh):
+@pytest.mark.parametrize("settings", [SETTINGS, AREA], ids=["edge-rho", "area-rho"])
+def test_units_exact_away_from_a_crop(mesh, settings):
     """Vertices farther than rho from every removed vertex keep their coordinate exactly
-    once rho is the uncropped one (the factor sqrt(A / A_crop))."""
+    once rho is the uncropped one (the factor: uncropped rho over cropped rho, by the
+    default rho of 16 median edges; sqrt(A / A_crop) for the area-based rho)."""
     from scipy.spatial import cKDTree
 
     cropped = attacks.crop(mesh, 0.3, axis=1, side="high")
-    factor = math.sqrt(_area(mesh) / _area(cropped))
-    theta = local_coordinate(cropped, SETTINGS, factor)
+    factor = descriptor_radius(mesh, settings) / descriptor_radius(cropped, settings)
+    theta = local_coordinate(cropped, settings, factor)
     tree = cKDTree(np.asarray(mesh.vertices))
     _, idx = tree.query(np.asarray(cropped.vertices))
     kept = np.zeros(mesh.n_vertices, bool)
     kept[idx] = True
     gone = cKDTree(np.asarray(mesh.vertices)[~kept])
-    rho = descriptor_radius(mesh, SETTINGS)
+    rho = descriptor_radius(mesh, settings)
     far = gone.query(np.asarray(cropped.vertices))[0] > 1.1 * rho  # + an edge: vertex areas
     assert far.mean() > 0.3
-    base = local_coordinate(mesh, SETTINGS)[idx]
+    base = local_coordinate(mesh, settings)[idx]
     assert np.mean(np.abs(theta[far] - base[far]) < 1e-4) > 0.995
     # and most of the others differ: the test sees what a crop changes
     assert np.mean(np.abs(theta[~far] - base[~far]) > 1e-4) > 0.5

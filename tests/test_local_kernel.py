@@ -50,7 +50,7 @@ def spot():
 
 
 def test_fast_sums_match_the_direct_descriptor(spot):
-    settings = LocalUnits()
+    settings = LocalUnits(edge_scale=0.0)  # the radius the tolerances were measured at
     rho = descriptor_radius(spot, settings)
     radii = [rho * g for g in (1.0, 1.2, 1.5)]
     fast = shape_descriptors(spot, radii)
@@ -65,7 +65,7 @@ def test_fast_sums_match_the_direct_descriptor(spot):
 
 def test_blocks_do_not_change_a_sum(spot):
     """The same vertices in another order (other Z-order blocks, other source chunks)."""
-    rho = descriptor_radius(spot, LocalUnits())
+    rho = descriptor_radius(spot, LocalUnits(edge_scale=0.0))
     v = np.asarray(spot.vertices, np.float64)
     w = vertex_areas(spot)
     o = _oriented_normals(v, spot.faces)

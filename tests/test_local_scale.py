@@ -57,13 +57,13 @@ def sheet():
 def test_settings_checked():
     with pytest.raises(MeshmarkError, match="edge_scale"):
         LocalUnits(edge_scale=0.5)
-    assert LocalUnits().edge_scale == 0 and not LocalUnits().rim  # sessions 7-8 by default
+    assert LocalUnits().edge_scale == 16 and LocalUnits().rim  # session 9's by default
 
 
 def test_edge_rho_follows_a_similarity_and_not_a_crop(sheet):
     """rho = 16 median edges scales with a similarity, and a 30 % crop of an evenly sampled
     mesh keeps it within 1 % while it takes 16 % off sqrt(area) (the area-based rho)."""
-    by_area = LocalUnits()
+    by_area = LocalUnits(edge_scale=0.0, rim=False)
     moved = attacks.similarity(
         sheet, attacks.random_rotation_matrix(3), scale=3.7, translation=(1.0, 2.0, -4.0)
     )

@@ -33,7 +33,8 @@ own position, ``n . (x_i - m)``, would move by the embedding's step over rho).
 **Scale.** rho = ``scale`` x sqrt(total area): a similarity scales both. A crop removes area,
 so the detector also tries rho x g for the factors ``search_factors`` (one per crop size it
 expects) and pays for them with a Bonferroni factor (``local.detect_local``). With
-``edge_scale`` > 0 (session 9), rho = ``edge_scale`` x the median edge length instead: a
+``edge_scale`` > 0 (the default since session 9: 16), rho = ``edge_scale`` x the median edge
+length instead: a
 length the surface sets and a crop keeps where the mesh is evenly sampled (bunny, horse:
 within 1.5 % after crops of 10-50 %; dilo, spot: not, up to 34 %), so one factor serves
 and the search's Bonferroni factor goes; the pairs within rho then grow as n, not n^2.
@@ -92,10 +93,12 @@ class LocalUnits:
         target: where the rule puts a moved vertex, in thresholds b sigma (``Params.target``).
         highpass: the residual's local mean over a kernel of radius ``highpass`` x rho is
             subtracted (``residual_smoother``); 0: d_r as it is.
-        edge_scale: if > 0, rho is this many median edge lengths (``median_edge_length``)
-            and ``scale`` is not used; 0: rho from the area.
+        edge_scale: if > 0 (default 16, session 9), rho is this many median edge lengths
+            (``median_edge_length``) and ``scale`` is not used; 0: rho from the area
+            (sessions 7-8).
         rim: leave out the vertices on the mesh's boundary (``boundary_vertices``) from the
-            statistics and from the residual's local mean (session 9); False: sessions 7-8.
+            statistics and from the residual's local mean (default, session 9); False:
+            sessions 7-8.
     """
 
     scale: float = 0.1
@@ -106,8 +109,8 @@ class LocalUnits:
     passes: int = 4
     target: float = 0.5
     highpass: float = 0.25
-    edge_scale: float = 0.0
-    rim: bool = False
+    edge_scale: float = 16.0
+    rim: bool = True
 
     @classmethod
     def study(cls, step: float = 1.02, largest: float = 1.6, **kwargs) -> LocalUnits:
