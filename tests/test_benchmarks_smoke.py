@@ -160,6 +160,14 @@ def _check_axial(out: Path) -> None:
     assert all(_finite(r["z_unattacked"], 3.0) and r["n_intervals"] > 0 for r in rows)
 
 
+def _check_affine_layout(out: Path) -> None:
+    result = _json(out)
+    assert all(_finite(r["z"], 3.0) and r["n_intervals"] > 0 for r in result["zcost"])
+    edges = result["edges"][0]
+    assert edges["area"]["u_rms_deg"] < edges["count"]["u_rms_deg"]  # simplification 50 %
+    assert all(r["keys"] == 20 and r["p<=0.01"] <= 3 for r in result["null"])
+
+
 def _check_local_carrier(out: Path) -> None:
     entry = _json(out)["meshes"]["spot.obj"]
     assert _finite(entry["tpr"][0]["z_global"]) and _finite(entry["tpr"][0]["z_local"])
@@ -201,6 +209,7 @@ SMOKE = {
     "chain_frame_oracle": ("chain_frame_oracle.json", [], _check_chain_oracle),
     "affine_axial_prototype": ("affine_axial_prototype.json", [], _check_axial),
     "local_carrier_study": ("local_carrier_study.json", [], _check_local_carrier),
+    "affine_layout_study": ("affine_layout_study.json", [], _check_affine_layout),
 }
 
 #: Scripts with a ``--smoke`` mode too slow for this file: import and ``--help`` only.

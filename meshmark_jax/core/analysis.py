@@ -15,6 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .frame import Frame, Normalisation, normalise, principal_frame, spherical
+from .layout import interval_coordinate
 from .mesh import Mesh, validate_mesh
 from .operator import (
     BallCandidates,
@@ -47,7 +48,9 @@ class Analysis(NamedTuple):
 
     Attributes:
         frame: the canonical ``Frame``.
-        r: ``(n,)`` radii; theta: ``(n,)`` polar angles; d: ``(n,)`` residuals d_r (eq 3).
+        r: ``(n,)`` radii; theta: ``(n,)`` polar angles (with ``Params(layout="area")``
+            their area quantile, ``layout.py``: what the intervals are laid on);
+            d: ``(n,)`` residuals d_r (eq 3).
         valid: ``(n,) bool`` vertices with neighbours and r > 0.
         norm: the host ``Normalisation`` (not a jit argument).
     """
@@ -65,11 +68,18 @@ class Analysis(NamedTuple):
         return Samples(self.theta, self.d, self.valid)
 
 
-@partial(jax.jit, static_argnames=("moments",))
-def analyse_arrays(vertices: jax.Array, faces: jax.Array, op: Neighbourhood, moments: str):
-    """Frame, r, theta, d_r and validity for normalised ``vertices (n, 3) float32``."""
+@partial(jax.jit, static_argnames=("moments", "layout"))
+def analyse_arrays(
+    vertices: jax.Array, faces: jax.Array, op: Neighbourhood, moments: str, layout: str = "angle"
+):
+    """Frame, r, theta, d_r and validity for normalised ``vertices (n, 3) float32``.
+
+    With ``layout="area"`` the returned theta is the coordinate the intervals are laid on
+    (``layout.area_quantile``), not the polar angle.
+    """
     frame = principal_frame(vertices, faces, moments=moments)
     r, theta = spherical(vertices, frame)
+    theta = interval_coordinate(theta, vertices, faces, layout)
     d = residual(op, r)
     valid = op.valid & (r > 1e-9)
     return frame, r, theta, jnp.where(valid, d, 0.0), valid
@@ -175,7 +185,7 @@ def analyse(
         vertices, faces, op = padded_inputs(v32, np.asarray(conn.faces), op)
     else:
         vertices, faces = jax.device_put(v32), conn.faces
-    frame, r, theta, d, valid = analyse_arrays(vertices, faces, op, params.moments)
+    frame, r, theta, d, valid = analyse_arrays(vertices, faces, op, params.moments, params.layout)
     return Analysis(frame, r, theta, d, valid, norm)
 
 

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 from .errors import MeshmarkError
 
-__all__ = ["FRAMES", "MOMENTS", "OPERATORS", "SCHEDULES", "Params"]
+__all__ = ["FRAMES", "LAYOUTS", "MOMENTS", "OPERATORS", "SCHEDULES", "Params"]
 
 MOMENTS = ("surface", "vertex")
 OPERATORS = ("umbrella", "area", "ball")
@@ -21,6 +21,8 @@ OPERATORS = ("umbrella", "area", "ball")
 SCHEDULES = ("v1", "v2")
 #: The frame the intervals are drawn in (``affine.py``).
 FRAMES = ("similarity", "affine")
+#: Where the labelled intervals lie on the polar angle (``layout.py``).
+LAYOUTS = ("angle", "area")
 
 
 @dataclass(frozen=True)
@@ -59,6 +61,10 @@ class Params:
             ``"affine"`` (experimental: the mesh whitened by its volume covariance first,
             ``affine.py``, so that the mark survives non-uniform scale and shear; marks made
             in one frame are not found in the other).
+        layout: ``"angle"`` (intervals of ``t_deg`` on the polar angle, the default) or
+            ``"area"`` (experimental, for ``frame="affine"``: on the area-weighted quantile
+            of the polar angle, ``layout.py``, so that every interval covers the same share
+            of the surface; marks made in one layout are not found in the other).
     """
 
     t_deg: float = 0.7
@@ -74,6 +80,7 @@ class Params:
     alpha: float = 1e-6
     schedule: str = "v2"
     frame: str = "similarity"
+    layout: str = "angle"
 
     def __post_init__(self):
         if not (0.0 < self.t_deg < 180.0):
@@ -102,6 +109,8 @@ class Params:
             raise MeshmarkError(f"schedule must be one of {SCHEDULES}, got {self.schedule!r}")
         if self.frame not in FRAMES:
             raise MeshmarkError(f"frame must be one of {FRAMES}, got {self.frame!r}")
+        if self.layout not in LAYOUTS:
+            raise MeshmarkError(f"layout must be one of {LAYOUTS}, got {self.layout!r}")
 
     @classmethod
     def paper(cls) -> Params:

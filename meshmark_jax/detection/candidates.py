@@ -35,6 +35,7 @@ from ..core.analysis import (
     padded_inputs,
 )
 from ..core.frame import normalise, principal_frame, spherical
+from ..core.layout import interval_coordinate
 from ..core.mesh import Mesh, validate_mesh
 from ..core.operator import Neighbourhood, build_neighbourhood, residual
 from ..core.params import Params
@@ -329,13 +330,14 @@ def combine_p(p_values: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, np
     return np.minimum(1.0, np.take_along_axis(scaled, best[None], 0)[0]), best
 
 
-@partial(jax.jit, static_argnames=("moments",))
+@partial(jax.jit, static_argnames=("moments", "layout"))
 def candidate_arrays(
     vertices: jax.Array,
     faces: jax.Array,
     op: Neighbourhood,
     face_weights: jax.Array,
     moments: str,
+    layout: str = "angle",
 ):
     """``analysis.analyse_arrays`` with the frame of the weighted faces only.
 
@@ -346,6 +348,8 @@ def candidate_arrays(
         face_weights: ``(g,)`` 0/1 weights; vertices of no weighted face are not counted
             (padding faces have weight 0, so padding vertices are never counted).
         moments: ``"surface"`` or ``"vertex"`` (static).
+        layout: the interval layout (static; ``layout.py``): the area quantile counts the
+            weighted faces only.
 
     Returns:
         ``(frame, r, theta, d, valid)`` as ``analyse_arrays``.
@@ -362,6 +366,7 @@ def candidate_arrays(
         vertex_weights=counted.astype(jnp.float32),
     )
     r, theta = spherical(vertices, frame)
+    theta = interval_coordinate(theta, vertices, faces, layout, face_weights)
     d = residual(op, r)
     valid = op.valid & (r > 1e-9) & counted
     return frame, r, theta, jnp.where(valid, d, 0.0), valid
@@ -401,7 +406,9 @@ def robust_analyses(mesh: Mesh, params: Params | None = None) -> CandidateAnalys
     op = neighbourhood_operator(mesh, params, conn)
     faces = np.asarray(conn.faces)
     vertices, faces_pad, op_pad = padded_inputs(v32, faces, op)
-    plain = Analysis(*analyse_arrays(vertices, faces_pad, op_pad, params.moments), norm)
+    plain = Analysis(
+        *analyse_arrays(vertices, faces_pad, op_pad, params.moments, params.layout), norm
+    )
     cands = robust_candidates(mesh.vertices, faces)  # parts named in the file's coordinates
     analyses = [plain]
     edges = int(op.senders.shape[0])
@@ -426,7 +433,7 @@ def robust_analyses(mesh: Mesh, params: Params | None = None) -> CandidateAnalys
         weights = np.zeros(faces_pad.shape[0], np.float32)
         weights[: faces.shape[0]] = cand.face_weights
         arrays = candidate_arrays(
-            vertices, faces_pad, cand_op, jax.device_put(weights), params.moments
+            vertices, faces_pad, cand_op, jax.device_put(weights), params.moments, params.layout
         )
         analyses.append(Analysis(*arrays, norm))
     names = tuple(c.name for c in cands)

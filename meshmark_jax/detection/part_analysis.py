@@ -96,7 +96,7 @@ def submesh_analysis(
         else:
             v32, norm = normalise(sub.vertices)
             arrays = padded_inputs(v32, sub.faces, slice_operator(op, inside, local))
-            an = Analysis(*analyse_arrays(*arrays, params.moments), norm)
+            an = Analysis(*analyse_arrays(*arrays, params.moments, params.layout), norm)
     except MeshmarkError:
         return None
     center = np.asarray(an.frame.center, np.float64) * an.norm.scale + an.norm.offset

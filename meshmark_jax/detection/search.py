@@ -186,6 +186,8 @@ def search_frames(
     Every analysis is at the padded shapes (``robust_analyses``).
     """
     mode = search_mode(search)
+    if mode == "crop" and params.layout != "angle":
+        raise MeshmarkError("the crop search lays the intervals on the polar angle only")
     cands = robust_analyses(mesh, params)
     k = np.asarray(iv.labels).shape[0]
     outs = [(score_many or score_each(params))(an, iv) for an in cands.analyses]

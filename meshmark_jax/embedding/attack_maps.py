@@ -276,7 +276,7 @@ def build_map(
     conn = connectivity(attacked, params)
     op = neighbourhood_operator(attacked, params, conn)
     vp, fp, opp = _padded(v32, np.asarray(conn.faces), op)
-    frame, _, theta, d, valid = analyse_arrays(vp, fp, opp, params.moments)
+    frame, _, theta, d, valid = analyse_arrays(vp, fp, opp, params.moments, params.layout)
     hard = _hard_z(Samples(theta, d, valid), intervals, Thresholds.of(params))
     m, n = attacked.n_vertices, marked.n_vertices
     gain = norm_scale / norm.scale

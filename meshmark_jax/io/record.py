@@ -64,13 +64,14 @@ def sha256_file(path: str | Path) -> str:
 def params_to_dict(params: Params) -> dict:
     """Every ``Params`` field; infinite floats as the string ``"inf"`` (strict JSON).
 
-    ``frame`` is written only when it is not the default ``"similarity"``, so that records
-    of default marks stay readable by releases before the setting (which refuse fields they
-    do not know); a record without it means the similarity frame.
+    ``frame`` and ``layout`` are written only when they are not the defaults
+    (``"similarity"``, ``"angle"``), so that records of default marks stay readable by
+    releases before the setting (which refuse fields they do not know); a record without
+    them means the default.
     """
     out = {}
     for k, v in dataclasses.asdict(params).items():
-        if k == "frame" and v == "similarity":
+        if (k, v) in (("frame", "similarity"), ("layout", "angle")):
             continue
         out[k] = "inf" if isinstance(v, float) and math.isinf(v) else v
     return out

@@ -1,0 +1,262 @@
+"""Intervals laid on the area quantile of the polar angle in the affine frame (issue 21).
+
+    python benchmarks/affine_layout_study.py --part edges|zcost|chain|null|switch|time
+        [--meshes fish.off,spot.obj] [--keys 1,2,3] [--null-keys 10000]
+
+``Params(frame="affine")`` whitens the mesh, which makes it round: the equal-angle intervals
+near the poles hold fewer than ``min_vertices`` vertices and are not counted (session 8:
+187-193 intervals on horse against 202). ``Params(frame="affine", layout="area")`` lays the
+key's intervals on ``u = pi A(theta) / A`` instead (``core/layout.py``). Parts:
+
+- ``edges``: how far the quantile edges move under 50 % quadric simplification and 0.1 %
+  uniform noise, for area weights (the library's) and vertex-count weights (the
+  alternative), each suspect in its own whitened frame: the edges ``theta_k`` of the 256
+  quantiles (degrees of theta) and ``pi |F_suspect(theta_k) - F_original(theta_k)|``
+  (degrees of ``u``: the label shift a vertex at the edge sees; an interval is 0.7).
+- ``zcost``: unattacked z (search off), intervals counted and MRMS of rule marks for the
+  similarity frame, the affine frame, and the affine frame with the area layout.
+- ``chain``: stretch 1.05 / 1.10 along random axes and shear 0.05, each then rotation +
+  50 % simplification + 0.1 % noise (``affine_frame_study.chain``), rule marks, default
+  detector (search ``"robust"``); ``--method optimized`` for the optimised embedding
+  (``max_mrms`` = the rule mark's MRMS, as ``affine_optimized_chain.py``).
+- ``null``: ``--null-keys`` wrong keys (``detect_many``, default search) on a marked mesh
+  (key 1), on it after stretch 1.10 + chain, and on the unmarked original.
+- ``switch``: 50 % simplification, noise 0.1 %, quantisation 10 bits, no stretch:
+  default (similarity) marks against affine + area marks.
+- ``time``: ``detect`` (warm, median of 5) in each setting.
+
+Writes ``benchmarks/results/affine_layout_study-<part>.json``. ``--smoke``: spot, key 1,
+one attack, 20 wrong keys, every part in seconds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import affine_frame_study as A  # noqa: E402
+
+import meshmark_jax as mm  # noqa: E402
+from meshmark_jax import attacks  # noqa: E402
+from meshmark_jax.core.analysis import analyse  # noqa: E402
+from meshmark_jax.core.mesh import triangle_areas  # noqa: E402
+from meshmark_jax.detection.affine import whiten  # noqa: E402
+from meshmark_jax.embedding.optimize_config import OptimizeConfig  # noqa: E402
+
+RESULTS = Path(__file__).resolve().parent / "results"
+SETTINGS = {
+    "similarity": mm.Params(),
+    "affine": mm.Params(frame="affine"),
+    "affine+area": mm.Params(frame="affine", layout="area"),
+}
+QUANTILES = np.arange(1, 256) / 256
+
+
+def polar_weights(mesh):
+    """theta (rad), lumped vertex area and validity of a mesh in its whitened frame."""
+    w = whiten(mesh)[0]
+    an = analyse(w, mm.Params())
+    theta = np.asarray(an.theta, np.float64)
+    areas = triangle_areas(w.vertices, w.faces) / 3.0
+    lumped = np.bincount(np.asarray(w.faces).reshape(-1), np.repeat(areas, 3), w.n_vertices)
+    return theta, lumped
+
+
+def cdf(theta, weights):
+    order = np.argsort(theta)
+    c = np.cumsum(weights[order])
+    return theta[order], c / c[-1]
+
+
+def edge_shift(orig, suspect) -> dict:
+    out = {}
+    for name, pick in (("area", lambda t, a: a), ("count", lambda t, a: np.ones_like(t))):
+        to, co = cdf(orig[0], pick(*orig))
+        ts, cs = cdf(suspect[0], pick(*suspect))
+        e_o, e_s = np.interp(QUANTILES, co, to), np.interp(QUANTILES, cs, ts)
+        du = np.pi * np.abs(np.interp(e_o, ts, cs) - QUANTILES)
+        dth = np.degrees(np.abs(e_s - e_o))
+        out[name] = dict(
+            theta_rms_deg=round(float(np.sqrt(np.mean(dth**2))), 4),
+            theta_max_deg=round(float(dth.max()), 4),
+            u_rms_deg=round(float(np.degrees(np.sqrt(np.mean(du**2)))), 4),
+            u_max_deg=round(float(np.degrees(du.max())), 4),
+        )
+    return out
+
+
+def part_edges(m, name, args) -> list:
+    orig = polar_weights(m)
+    rows = []
+    for attack, fn in (
+        ("simplify 50 %", lambda x: attacks.simplify(x, 0.5)),
+        ("noise 0.1 %", lambda x: attacks.noise(x, 0.1, seed=3)),
+        ("simplify 50 % + noise 0.1 %", lambda x: attacks.noise(attacks.simplify(x, 0.5), 0.1)),
+    ):
+        rows.append(dict(mesh=name, attack=attack) | edge_shift(orig, polar_weights(fn(m))))
+        print(rows[-1], flush=True)
+    return rows
+
+
+def rule_marks(m, key, names=SETTINGS):
+    return {s: mm.embed(m, key, SETTINGS[s]) for s in names}
+
+
+def part_zcost(m, name, args) -> list:
+    rows = []
+    for key in args.keys:
+        for s, y in rule_marks(m, key).items():
+            d = mm.detect(y, key, SETTINGS[s], search="off")
+            rows.append(
+                dict(mesh=name, key=key, setting=s, z=round(d.z, 3), n_intervals=d.n_intervals)
+                | dict(mrms_pct=round(float(mm.metrics.mrms(m, y)), 5))
+            )
+            print(rows[-1], flush=True)
+    return rows
+
+
+def chain_grid(rng, smoke):
+    grid = [
+        ("scale 1.05", A.stretch_matrix(1.05, A.unit(rng))),
+        ("scale 1.10", A.stretch_matrix(1.10, A.unit(rng))),
+        ("shear 0.05", A.shear_matrix(0.05, A.unit(rng), A.unit(rng))),
+    ]
+    return grid[1:2] if smoke else grid
+
+
+def optimized_marks(m, key, names, steps):
+    out = {}
+    for s in names:
+        rule = mm.embed(m, key, SETTINGS[s])
+        cfg = OptimizeConfig(max_mrms=float(mm.metrics.mrms(m, rule)), steps=steps)
+        out[s] = mm.embed(m, key, SETTINGS[s], method="optimized", config=cfg, check=False)
+    return out
+
+
+def part_chain(m, name, args) -> list:
+    rows, names = [], ("affine", "affine+area")
+    for key in args.keys:
+        rng = np.random.default_rng(100 + key)
+        if args.method == "optimized":
+            made = optimized_marks(m, key, names, args.steps)
+        else:
+            made = rule_marks(m, key, names)
+        for i, (attack, L) in enumerate(chain_grid(rng, args.smoke)):
+            for s, y in made.items():
+                suspect = A.chain(A.linear(y, L), 1000 * key + 10 * i)
+                d = mm.detect(suspect, key, SETTINGS[s])
+                rows.append(
+                    dict(mesh=name, key=key, method=args.method, setting=s, attack=attack)
+                    | dict(z=round(d.z, 3), detected=bool(d.watermarked))
+                )
+                print(rows[-1], flush=True)
+    return rows
+
+
+def part_null(m, name, args) -> list:
+    p = SETTINGS[args.setting]
+    marked = mm.embed(m, 1, p)
+    rng = np.random.default_rng(7)
+    stretched = A.chain(A.linear(marked, A.stretch_matrix(1.10, A.unit(rng))), 11)
+    rows = []
+    for suspect_name, suspect in (
+        ("marked (key 1)", marked),
+        ("marked, scale 1.10 + chain", stretched),
+        ("unmarked original", m),
+    ):
+        wrong = range(10**6, 10**6 + args.null_keys)
+        batch = mm.detect_many(suspect, wrong, p)
+        pv, z = np.asarray(batch.p_value), np.asarray(batch.z)
+        rows.append(
+            dict(mesh=name, setting=args.setting, suspect=suspect_name, keys=args.null_keys)
+            | dict(frames_tested=batch.frames_tested, max_z=round(float(z.max()), 3))
+            | dict(mean_z=round(float(z.mean()), 3), sd_z=round(float(z.std()), 3))
+            | {f"p<={x:g}": int(np.sum(pv <= x)) for x in (1e-2, 1e-3, 1e-4)}
+        )
+        print(rows[-1], flush=True)
+    return rows
+
+
+SWITCH_ATTACKS = (
+    ("simplify 50 %", lambda x, s: attacks.simplify(x, 0.5)),
+    ("noise 0.1 %", lambda x, s: attacks.noise(x, 0.1, seed=s)),
+    ("quantize 10 bits", lambda x, s: attacks.quantize(x, 10)),
+)
+
+
+def part_switch(m, name, args) -> list:
+    rows = []
+    for key in args.keys:
+        for s, y in rule_marks(m, key, ("similarity", "affine+area")).items():
+            for attack, fn in SWITCH_ATTACKS[: 1 if args.smoke else None]:
+                d = mm.detect(fn(y, key), key, SETTINGS[s])
+                rows.append(dict(mesh=name, key=key, setting=s, attack=attack, z=round(d.z, 3)))
+                print(rows[-1], flush=True)
+    return rows
+
+
+def part_time(m, name, args) -> list:
+    rows = []
+    for s, p in SETTINGS.items():
+        y = mm.embed(m, 1, p)
+        mm.detect(y, 1, p)  # compile
+        secs = []
+        for _ in range(2 if args.smoke else 5):
+            t = time.perf_counter()
+            mm.detect(y, 1, p)
+            secs.append(time.perf_counter() - t)
+        rows.append(dict(mesh=name, setting=s, detect_s=round(float(np.median(secs)), 3)))
+        print(rows[-1], flush=True)
+    return rows
+
+
+PARTS = dict(
+    edges=part_edges,
+    zcost=part_zcost,
+    chain=part_chain,
+    null=part_null,
+    switch=part_switch,
+    time=part_time,
+)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--part", choices=sorted(PARTS), default="zcost")
+    ap.add_argument("--meshes", default="fish.off,spot.obj")
+    ap.add_argument("--keys", default="1,2,3")
+    ap.add_argument("--method", choices=("rule", "optimized"), default="rule")
+    ap.add_argument("--steps", type=int, default=40)
+    ap.add_argument("--setting", choices=sorted(SETTINGS), default="affine+area")
+    ap.add_argument("--null-keys", type=int, default=10000)
+    ap.add_argument("--tag", default="")
+    ap.add_argument("--smoke", action="store_true")
+    ap.add_argument("--out", type=Path, default=None, help="JSON path (default: per part)")
+    args = ap.parse_args(argv)
+    warnings.simplefilter("ignore")
+    args.keys = [int(k) for k in args.keys.split(",")]
+    if args.smoke:
+        meshes = [("spot (bundled)", mm.load_mesh(mm.bundled_mesh_path()))]
+        args.keys, args.null_keys, args.steps = args.keys[:1], 20, 4
+    else:
+        meshes = [(n, mm.load_mesh(A.MESHES / n)) for n in args.meshes.split(",")]
+    settings = {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()}
+    result = {"settings": settings}
+    for part in sorted(PARTS) if args.smoke else [args.part]:
+        result[part] = [r for name, m in meshes for r in PARTS[part](m, name, args)]
+    out = args.out or RESULTS / f"affine_layout_study-{args.part}{args.tag}.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(result, indent=1))
+    print("wrote", out)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
