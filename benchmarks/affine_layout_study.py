@@ -9,10 +9,13 @@ near the poles hold fewer than ``min_vertices`` vertices and are not counted (se
 key's intervals on ``u = pi A(theta) / A`` instead (``core/layout.py``). Parts:
 
 - ``edges``: how far the quantile edges move under 50 % quadric simplification and 0.1 %
-  uniform noise, for area weights (the library's) and vertex-count weights (the
-  alternative), each suspect in its own whitened frame: the edges ``theta_k`` of the 256
+  uniform noise, for the library's area quantile (each face's area spread over its polar
+  angles), the area lumped at the vertices, and the vertex count (the alternatives), each
+  suspect in its own whitened frame: the edges ``theta_k`` of the 256
   quantiles (degrees of theta) and ``pi |F_suspect(theta_k) - F_original(theta_k)|``
-  (degrees of ``u``: the label shift a vertex at the edge sees; an interval is 0.7).
+  (degrees of ``u``: the label shift a vertex at the edge sees; an interval is 0.7); and
+  the same with the suspect put in the original's whitening and frame ("fixed frame": the
+  quantile's own error, without the frame's noise).
 - ``zcost``: unattacked z (search off), intervals counted and MRMS of rule marks for the
   similarity frame, the affine frame, and the affine frame with the area layout.
 - ``chain``: stretch 1.05 / 1.10 along random axes and shear 0.05, each then rotation +
@@ -38,6 +41,7 @@ import time
 import warnings
 from pathlib import Path
 
+import jax.numpy as jnp
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -46,6 +50,7 @@ import affine_frame_study as A  # noqa: E402
 import meshmark_jax as mm  # noqa: E402
 from meshmark_jax import attacks  # noqa: E402
 from meshmark_jax.core.analysis import analyse  # noqa: E402
+from meshmark_jax.core.layout import area_quantile  # noqa: E402
 from meshmark_jax.core.mesh import triangle_areas  # noqa: E402
 from meshmark_jax.detection.affine import whiten  # noqa: E402
 from meshmark_jax.embedding.optimize_config import OptimizeConfig  # noqa: E402
@@ -59,31 +64,47 @@ SETTINGS = {
 QUANTILES = np.arange(1, 256) / 256
 
 
-def polar_weights(mesh):
-    """theta (rad), lumped vertex area and validity of a mesh in its whitened frame."""
-    w = whiten(mesh)[0]
-    an = analyse(w, mm.Params())
-    theta = np.asarray(an.theta, np.float64)
-    areas = triangle_areas(w.vertices, w.faces) / 3.0
-    lumped = np.bincount(np.asarray(w.faces).reshape(-1), np.repeat(areas, 3), w.n_vertices)
-    return theta, lumped
+def polar_weights(mesh, ref=None):
+    """theta (rad), ``u / pi`` (the library's ``area_quantile``) and lumped vertex area of a
+    mesh in its whitened frame, and that frame (``ref``: use another mesh's whitening and
+    frame instead, the same coordinates)."""
+    aff, center, axis = ref if ref is not None else (None, None, None)
+    if aff is None:
+        w, aff = whiten(mesh)
+        an = analyse(w, mm.Params())
+        center = np.asarray(an.frame.center, np.float64) * an.norm.scale + an.norm.offset
+        axis = np.asarray(an.frame.axis, np.float64)
+    x = aff.apply(mesh.vertices) - center
+    theta = np.arccos(np.clip(x @ axis / np.linalg.norm(x, axis=1), -1.0, 1.0))
+    f = np.asarray(mesh.faces)
+    u = area_quantile(jnp.asarray(theta, jnp.float32), jnp.asarray(x, jnp.float32), f)
+    areas = triangle_areas(x, f) / 3.0
+    lumped = np.bincount(f.reshape(-1), np.repeat(areas, 3), len(x))
+    return theta, np.asarray(u, np.float64) / np.pi, lumped, (aff, center, axis)
 
 
-def cdf(theta, weights):
+def vertex_cdf(theta, weights):
     order = np.argsort(theta)
     c = np.cumsum(weights[order])
-    return theta[order], c / c[-1]
+    return theta[order], (c - 0.5 * weights[order]) / c[-1]
 
 
-def edge_shift(orig, suspect) -> dict:
+CDFS = {
+    "area": lambda t, u, lumped: (np.sort(t), np.sort(u)),  # the library's
+    "lumped area": lambda t, u, lumped: vertex_cdf(t, lumped),
+    "count": lambda t, u, lumped: vertex_cdf(t, np.ones_like(t)),
+}
+
+
+def edge_shift(orig, suspect, prefix="") -> dict:
     out = {}
-    for name, pick in (("area", lambda t, a: a), ("count", lambda t, a: np.ones_like(t))):
-        to, co = cdf(orig[0], pick(*orig))
-        ts, cs = cdf(suspect[0], pick(*suspect))
+    for name, cdf in CDFS.items():
+        to, co = cdf(*orig[:3])
+        ts, cs = cdf(*suspect[:3])
         e_o, e_s = np.interp(QUANTILES, co, to), np.interp(QUANTILES, cs, ts)
         du = np.pi * np.abs(np.interp(e_o, ts, cs) - QUANTILES)
         dth = np.degrees(np.abs(e_s - e_o))
-        out[name] = dict(
+        out[prefix + name] = dict(
             theta_rms_deg=round(float(np.sqrt(np.mean(dth**2))), 4),
             theta_max_deg=round(float(dth.max()), 4),
             u_rms_deg=round(float(np.degrees(np.sqrt(np.mean(du**2)))), 4),
@@ -100,7 +121,10 @@ def part_edges(m, name, args) -> list:
         ("noise 0.1 %", lambda x: attacks.noise(x, 0.1, seed=3)),
         ("simplify 50 % + noise 0.1 %", lambda x: attacks.noise(attacks.simplify(x, 0.5), 0.1)),
     ):
-        rows.append(dict(mesh=name, attack=attack) | edge_shift(orig, polar_weights(fn(m))))
+        suspect = fn(m)
+        own = edge_shift(orig, polar_weights(suspect))
+        fixed = edge_shift(orig, polar_weights(suspect, orig[3]), "fixed frame, ")
+        rows.append(dict(mesh=name, attack=attack) | own | fixed)
         print(rows[-1], flush=True)
     return rows
 
@@ -141,7 +165,7 @@ def optimized_marks(m, key, names, steps):
 
 
 def part_chain(m, name, args) -> list:
-    rows, names = [], ("affine", "affine+area")
+    rows, names = [], tuple(args.compare.split(","))
     for key in args.keys:
         rng = np.random.default_rng(100 + key)
         if args.method == "optimized":
@@ -235,6 +259,7 @@ def main(argv=None) -> int:
     ap.add_argument("--method", choices=("rule", "optimized"), default="rule")
     ap.add_argument("--steps", type=int, default=40)
     ap.add_argument("--setting", choices=sorted(SETTINGS), default="affine+area")
+    ap.add_argument("--compare", default="affine,affine+area", help="settings of --part chain")
     ap.add_argument("--null-keys", type=int, default=10000)
     ap.add_argument("--tag", default="")
     ap.add_argument("--smoke", action="store_true")

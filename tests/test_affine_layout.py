@@ -29,7 +29,7 @@ def test_area_quantile_of_a_sphere_is_its_cap_area():
     a ring's share (the vertices of one ring share theta and split its area: 64 rings,
     pi * pi / 64 / 2 = 0.077 rad of u at the equator, half of it 0.039).
 
-    Seen to fail: with vertex-count weights (``w = 1``) the largest error is 0.34 rad."""
+    Seen to fail: with vertex-count weights (each vertex 1 / n) the largest error is 0.34 rad."""
     m = uv_sphere()
     v = jnp.asarray(m.vertices, jnp.float32)
     theta = jnp.arccos(jnp.clip(v[:, 2], -1.0, 1.0))
@@ -84,3 +84,24 @@ def test_layout_setting_checked_and_recorded():
 def test_crop_search_refuses_the_area_layout(spot):
     with pytest.raises(MeshmarkError, match="crop search"):
         mm.detect(spot, 1, AREA, search="crop")
+
+
+def test_area_quantile_does_not_follow_the_sampling(spot):
+    """Splitting every face in four (the same surface, four times the vertices) moves u of
+    spot's own vertices by at most 0.25 deg (measured 0.10; an interval is 0.7).
+
+    Seen to fail: with the area lumped at the vertices (a third of each face at each)
+    instead of spread over each face's polar angles, the largest move is 1.1 deg."""
+    v = np.asarray(spot.vertices, np.float64)
+    v = v - v.mean(axis=0)
+    fine = trimesh.Trimesh(v, spot.faces, process=False).subdivide()
+
+    def u_of(x, f):
+        x = np.asarray(x, np.float64)
+        theta = np.arccos(np.clip(x[:, 2] / np.linalg.norm(x, axis=1), -1.0, 1.0))
+        args = (jnp.asarray(theta, jnp.float32), jnp.asarray(x, jnp.float32))
+        return np.asarray(area_quantile(*args, jnp.asarray(f, jnp.int32)))
+
+    coarse_u = u_of(v, spot.faces)
+    fine_u = u_of(fine.vertices, fine.faces)[: v.shape[0]]
+    assert np.degrees(np.abs(fine_u - coarse_u).max()) < 0.25

@@ -24,11 +24,15 @@ them where it is curved, so a vertex-count quantile shifts with it; the area bel
 polar angle is a property of the surface, not of its sampling, and moves only as far as the
 surface does (measured in ``benchmarks/affine_layout_study.py --part edges``).
 
-The area is lumped at the vertices (a third of each incident face), and ``u`` of a vertex
-is the lumped area of the vertices of smaller theta plus half its own: a step function
-whose steps are one vertex's share, ``1 / n`` of pi on average. The quantile depends on the
-suspect mesh alone (never on the key), so for a wrong key the labels are still fair coins
-independent of the statistics, and the detector's null stays the one of ``score.py``.
+Each face's area is spread evenly over the polar angles its vertices span (a piecewise
+linear distribution function). Lumping it at the vertices instead (a third of each face at
+each vertex) moved the edges 0.46 deg RMS in ``u`` under 50 % simplification on dilo, whose
+triangle areas vary widely (coefficient of variation 3.3: large triangles are large point
+masses, and simplification reshapes them), against 0.08 deg when spread.
+
+The quantile depends on the suspect mesh alone (never on the key), so for a wrong key the
+labels are still fair coins independent of the statistics, and the detector's null stays
+the one of ``score.py``.
 """
 
 from __future__ import annotations
@@ -38,7 +42,11 @@ import jax.numpy as jnp
 
 from .params import LAYOUTS
 
-__all__ = ["LAYOUTS", "area_quantile", "interval_coordinate"]
+__all__ = ["LAYOUTS", "MIN_SPREAD", "area_quantile", "interval_coordinate"]
+
+#: Smallest range of polar angle a face's area is spread over (radians; 0.006 deg): keeps
+#: the density of a face whose vertices share one theta finite in float32.
+MIN_SPREAD = 1e-4
 
 
 def area_quantile(
@@ -47,26 +55,35 @@ def area_quantile(
     faces: jax.Array,
     face_weights: jax.Array | None = None,
 ) -> jax.Array:
-    """``u (n,)`` in [0, pi]: pi times the lumped surface area of smaller polar angle.
+    """``u (n,)`` in [0, pi]: pi times the share of the surface of smaller polar angle.
+
+    Each face's area is spread evenly over the polar angles between its vertices' smallest
+    and largest (at least ``MIN_SPREAD``), so the distribution function is piecewise
+    linear; it is evaluated at every vertex's theta.
 
     Args:
         theta: ``(n,)`` polar angles.
         vertices: ``(n, 3) float32`` positions (the scale does not matter).
         faces: ``(f, 3) int32``; the padding faces (i, i, i) have zero area.
         face_weights: optional ``(f,)`` weights of the faces (a candidate frame's 0/1
-            weights); vertices of no weighted face get no area.
+            weights); only weighted faces count.
     """
-    n = vertices.shape[0]
     tri = vertices[faces]
     area = 0.5 * jnp.linalg.norm(jnp.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
     if face_weights is not None:
         area = area * face_weights
-    lumped = jax.ops.segment_sum(jnp.repeat(area / 3.0, 3), faces.reshape(-1), num_segments=n)
-    order = jnp.argsort(theta)
-    w = lumped[order] / jnp.maximum(jnp.sum(lumped), 1e-30)
-    below = jnp.cumsum(w) - 0.5 * w
-    u_sorted = jnp.pi * jnp.clip(below, 0.0, 1.0)
-    return jnp.zeros_like(theta).at[order].set(u_sorted.astype(theta.dtype))
+    area = area / jnp.maximum(jnp.sum(area), 1e-30)
+    t = theta[faces]
+    lo, hi = jnp.min(t, axis=1), jnp.max(t, axis=1)
+    hi = jnp.maximum(hi, lo + MIN_SPREAD)
+    slope = area / (hi - lo)
+    events = jnp.concatenate([lo, hi])
+    order = jnp.argsort(events)
+    events = events[order]
+    slope = jnp.cumsum(jnp.concatenate([slope, -slope])[order])  # density right of each
+    cdf = jnp.concatenate([jnp.zeros(1, slope.dtype), jnp.cumsum(slope[:-1] * jnp.diff(events))])
+    cdf = cdf / jnp.maximum(cdf[-1], 1e-30)
+    return (jnp.pi * jnp.clip(jnp.interp(theta, events, cdf), 0.0, 1.0)).astype(theta.dtype)
 
 
 def interval_coordinate(
