@@ -24,6 +24,7 @@ key's intervals on ``u = pi A(theta) / A`` instead (``core/layout.py``). Parts:
   (``max_mrms`` = the rule mark's MRMS, as ``affine_optimized_chain.py``).
 - ``null``: ``--null-keys`` wrong keys (``detect_many``, default search) on a marked mesh
   (key 1), on it after stretch 1.10 + chain, and on the unmarked original.
+- ``alone``: the chain's simplification and noise one at a time (search off).
 - ``switch``: 50 % simplification, noise 0.1 %, quantisation 10 bits, no stretch:
   default (similarity) marks against affine + area marks.
 - ``time``: ``detect`` (warm, median of 5) in each setting.
@@ -226,6 +227,23 @@ def part_switch(m, name, args) -> list:
     return rows
 
 
+def part_alone(m, name, args) -> list:
+    """The chain's attacks one at a time (no stretch, no rotation, search off)."""
+    rows = []
+    attacks_alone = (
+        ("simplify 50 %", lambda x, k: attacks.simplify(x, 0.5)),
+        ("noise 0.1 %", lambda x, k: attacks.noise(x, 0.1, seed=k)),
+        ("both", lambda x, k: attacks.noise(attacks.simplify(x, 0.5), 0.1, seed=k)),
+    )
+    for key in args.keys:
+        for s, y in rule_marks(m, key).items():
+            for attack, fn in attacks_alone[: 1 if args.smoke else None]:
+                d = mm.detect(fn(y, key), key, SETTINGS[s], search="off")
+                rows.append(dict(mesh=name, key=key, setting=s, attack=attack, z=round(d.z, 3)))
+                print(rows[-1], flush=True)
+    return rows
+
+
 def part_time(m, name, args) -> list:
     rows = []
     for s, p in SETTINGS.items():
@@ -242,6 +260,7 @@ def part_time(m, name, args) -> list:
 
 
 PARTS = dict(
+    alone=part_alone,
     edges=part_edges,
     zcost=part_zcost,
     chain=part_chain,
