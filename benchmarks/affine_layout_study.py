@@ -27,7 +27,7 @@ key's intervals on ``u = pi A(theta) / A`` instead (``core/layout.py``). Parts:
 - ``alone``: the chain's simplification and noise one at a time (search off).
 - ``switch``: 50 % simplification, noise 0.1 %, quantisation 10 bits, no stretch:
   default (similarity) marks against affine + area marks.
-- ``time``: ``detect`` (warm, median of 5) in each setting.
+- ``time``: ``detect`` (warm, median of 9, the settings interleaved) in each setting.
 
 Writes ``benchmarks/results/affine_layout_study-<part>.json``. ``--smoke``: spot, key 1,
 one attack, 20 wrong keys, every part in seconds.
@@ -245,16 +245,21 @@ def part_alone(m, name, args) -> list:
 
 
 def part_time(m, name, args) -> list:
-    rows = []
-    for s, p in SETTINGS.items():
-        y = mm.embed(m, 1, p)
-        mm.detect(y, 1, p)  # compile
-        secs = []
-        for _ in range(2 if args.smoke else 5):
+    """``detect`` (default search) of each setting's mark, warm; the settings interleaved
+    round by round so that the box's load falls on all of them alike; median."""
+    marks = {s: mm.embed(m, 1, p) for s, p in SETTINGS.items()}
+    secs = {s: [] for s in SETTINGS}
+    for s, y in marks.items():
+        mm.detect(y, 1, SETTINGS[s])  # compile
+    for _ in range(2 if args.smoke else 9):
+        for s, y in marks.items():
             t = time.perf_counter()
-            mm.detect(y, 1, p)
-            secs.append(time.perf_counter() - t)
-        rows.append(dict(mesh=name, setting=s, detect_s=round(float(np.median(secs)), 3)))
+            mm.detect(y, 1, SETTINGS[s])
+            secs[s].append(time.perf_counter() - t)
+    rows = []
+    for s, v in secs.items():
+        rows.append(dict(mesh=name, setting=s, detect_s=round(float(np.median(v)), 3)))
+        rows[-1]["min_s"] = round(float(np.min(v)), 3)
         print(rows[-1], flush=True)
     return rows
 

@@ -42,7 +42,10 @@ import jax.numpy as jnp
 
 from .params import LAYOUTS
 
-__all__ = ["LAYOUTS", "MIN_SPREAD", "area_quantile", "interval_coordinate"]
+__all__ = ["GRID", "LAYOUTS", "MIN_SPREAD", "area_quantile", "interval_coordinate"]
+
+#: Cells of the distribution function's grid over [0, pi] (0.022 deg each).
+GRID = 8192
 
 #: Smallest range of polar angle a face's area is spread over (radians; 0.006 deg): keeps
 #: the density of a face whose vertices share one theta finite in float32.
@@ -57,9 +60,14 @@ def area_quantile(
 ) -> jax.Array:
     """``u (n,)`` in [0, pi]: pi times the share of the surface of smaller polar angle.
 
-    Each face's area is spread evenly over the polar angles between its vertices' smallest
-    and largest (at least ``MIN_SPREAD``), so the distribution function is piecewise
-    linear; it is evaluated at every vertex's theta.
+    Each face's area ``a`` is spread evenly over the polar angles between its vertices'
+    smallest and largest, ``lo`` and ``hi`` (at least ``MIN_SPREAD`` apart), so the
+    distribution function is ``A(x) = sum a [(x - lo)+ - (x - hi)+] / (hi - lo)``, piecewise
+    linear. It is evaluated exactly on ``GRID`` + 1 nodes over [0, pi] without a sort: the
+    second differences of ``(x - c)+`` on the nodes are ``(1 - f) h`` and ``f h`` at the two
+    nodes around ``c`` (``c = (i + f) h``), so every kink is put on two nodes and two
+    cumulative sums give ``A`` at every node; between nodes it is interpolated linearly
+    (exact where no kink falls in the cell).
 
     Args:
         theta: ``(n,)`` polar angles.
@@ -76,14 +84,21 @@ def area_quantile(
     t = theta[faces]
     lo, hi = jnp.min(t, axis=1), jnp.max(t, axis=1)
     hi = jnp.maximum(hi, lo + MIN_SPREAD)
-    slope = area / (hi - lo)
-    events = jnp.concatenate([lo, hi])
-    order = jnp.argsort(events)
-    events = events[order]
-    slope = jnp.cumsum(jnp.concatenate([slope, -slope])[order])  # density right of each
-    cdf = jnp.concatenate([jnp.zeros(1, slope.dtype), jnp.cumsum(slope[:-1] * jnp.diff(events))])
+    h = jnp.pi / GRID
+    slope = area / (hi - lo) * h  # in units of h: the nodes are 0, 1, ..., GRID + 2
+    kinks = jnp.concatenate([lo, hi]) / h
+    weight = jnp.concatenate([slope, -slope])
+    cell = jnp.clip(jnp.floor(kinks), 0, GRID + 1).astype(jnp.int32)
+    frac = kinks - cell
+    second = jnp.zeros(GRID + 3, jnp.float32)
+    second = second.at[cell].add(weight * (1.0 - frac)).at[cell + 1].add(weight * frac)
+    first = jnp.cumsum(second)
+    cdf = jnp.concatenate([jnp.zeros(1, jnp.float32), jnp.cumsum(first)])[: GRID + 3]
     cdf = cdf / jnp.maximum(cdf[-1], 1e-30)
-    return (jnp.pi * jnp.clip(jnp.interp(theta, events, cdf), 0.0, 1.0)).astype(theta.dtype)
+    x = jnp.clip(theta / h, 0.0, GRID)
+    j = jnp.minimum(jnp.floor(x).astype(jnp.int32), GRID - 1)
+    u = cdf[j] + (x - j) * (cdf[j + 1] - cdf[j])
+    return (jnp.pi * jnp.clip(u, 0.0, 1.0)).astype(theta.dtype)
 
 
 def interval_coordinate(
