@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -105,3 +107,18 @@ def test_area_quantile_does_not_follow_the_sampling(spot):
     coarse_u = u_of(v, spot.faces)
     fine_u = u_of(fine.vertices, fine.faces)[: v.shape[0]]
     assert np.degrees(np.abs(fine_u - coarse_u).max()) < 0.25
+
+
+def test_cli_records_the_layout_and_detect_uses_it(tmp_path, spot_path, capsys):
+    """Seen to fail: with ``--layout`` left out of ``cli.common._params`` the record says
+    the default layout and the check fails."""
+    from meshmark_jax.cli import main
+
+    out = tmp_path / "marked.obj"
+    flags = ["--key", "5", "--frame", "affine", "--layout", "area"]
+    assert main(["embed", str(spot_path), str(out), *flags]) == 0
+    record = json.loads((tmp_path / "marked.obj.mark.json").read_text())
+    assert record["params"]["layout"] == "area"
+    capsys.readouterr()
+    assert main(["detect", str(out), "--key", "5", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["watermarked"]

@@ -29,6 +29,7 @@ def _params(args, base=None):
             ("alpha", getattr(args, "alpha", None)),
             ("schedule", getattr(args, "schedule", None)),
             ("frame", getattr(args, "frame", None)),
+            ("layout", getattr(args, "layout", None)),
         )
         if v is not None
     }

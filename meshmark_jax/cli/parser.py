@@ -60,6 +60,13 @@ def _add_param_args(p: argparse.ArgumentParser) -> None:
         help="frame of the intervals: similarity (default) or affine "
         "(experimental: survives stretch and shear; a record says which)",
     )
+    p.add_argument(
+        "--layout",
+        choices=["angle", "area"],
+        default=None,
+        help="where the intervals lie: angle (default) or area (experimental, for "
+        "--frame affine: on the area quantile of the polar angle; a record says which)",
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
