@@ -50,6 +50,7 @@ SORTED = ("tests/test_detect.py", "tests/test_properties.py", "-k", "sorted")
 VMAP = ("tests/test_detect.py", "tests/test_properties.py", "-k", "vmap")
 LAYOUT = ("tests/test_layout.py",)
 AFFINE = ("tests/test_affine_frame.py",)
+AREA_LAYOUT = ("tests/test_affine_layout.py",)
 
 MUTATIONS = [
     # statistics.py: the usable rule and eqs 6-7, 9-10
@@ -385,6 +386,27 @@ MUTATIONS = [
         [("/ (stretch * _diagonal(white.vertices))", "/ _diagonal(white.vertices)")],
         AFFINE + ("-k", "budget"),
         "the optimiser's converted budget can exceed the original's",
+    ),
+    _m(
+        "area layout: no spread (each face's area at its smallest theta)",
+        "core/layout.py",
+        [("hi = jnp.maximum(hi, lo + MIN_SPREAD)", "hi = lo + MIN_SPREAD")],
+        AREA_LAYOUT + ("-k", "sampling or sphere"),
+        "the area quantile follows the sampling",
+    ),
+    _m(
+        "area layout: the analysis ignores the layout",
+        "core/analysis.py",
+        [("params.moments, params.layout)", 'params.moments, "angle")')],
+        AREA_LAYOUT + ("-k", "padded or found"),
+        "layout='area' analyses on the polar angle",
+    ),
+    _m(
+        "area layout: the record writes the default layout",
+        "io/record.py",
+        [('("layout", "angle")', '("layout", "")')],
+        AREA_LAYOUT + ("-k", "recorded"),
+        "default records gain a field older releases refuse",
     ),
     _m(
         "parts: sub-mesh of every face",
