@@ -498,6 +498,14 @@ MUTATIONS = [
         ("tests/test_local_scale.py", "-k", "rim_left"),
         "the rim's vertices stay in the statistics",
     ),
+    # session 9: the pair's self-check
+    _m(
+        "pair: surface self-check ignored",
+        "carriers/combined.py",
+        [("    if surface_z >= min_surface_z:", "    if True:")],
+        ("tests/test_surface_search.py", "-k", "self_check"),
+        "a mesh that does not take the surface mark keeps the weakened interval mark",
+    ),
 ]
 
 

@@ -11,6 +11,7 @@ from meshmark_jax import attacks
 from meshmark_jax.carriers import detect_surface, detect_surface_many, embed_surface
 from meshmark_jax.carriers.combined import (
     PAIR_MAX_MRMS_PCT,
+    PAIR_MIN_SURFACE_Z,
     PAIR_REACH,
     PAIR_REACHES,
     choose_pair,
@@ -129,3 +130,18 @@ def test_detect_either_passes_the_search_to_the_surface_part(with_box):
     assert on.surface.candidate.startswith("component 1 of 2")
     off = detect_either(with_box, KEY, search="off")
     assert not off.watermarked and off.surface.candidate == "plain"
+
+
+def test_the_self_check_keeps_the_default_mark_where_the_surface_mark_does_not_take(spot11k):
+    """The bundled spot (2.9k vertices, 7 a cell) keeps about 9 % of the bump (surface z
+    about 4): ``embed_pair`` gives the default mark at full strength instead; the subdivided
+    spot takes the surface mark (z about 13) and keeps the pair."""
+    spot = mm.load_mesh(mm.bundled_mesh_path())
+    small = choose_pair(spot, KEY)
+    assert small.carriers == ("intervals",) and small.surface_z < PAIR_MIN_SURFACE_Z
+    assert small.reach == mm.Params().reach
+    assert np.array_equal(small.mesh.vertices, mm.embed(spot, KEY).vertices)
+    assert mm.detect(small.mesh, KEY).watermarked
+    kept = choose_pair(spot11k, KEY)
+    assert kept.carriers == ("intervals", "surface") and kept.surface_z >= PAIR_MIN_SURFACE_Z
+    assert choose_pair(spot, KEY, min_surface_z=None).carriers == ("intervals", "surface")

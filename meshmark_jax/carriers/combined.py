@@ -54,6 +54,7 @@ from .surface_cells import SurfaceCells
 
 __all__ = [
     "PAIR_MAX_MRMS_PCT",
+    "PAIR_MIN_SURFACE_Z",
     "PAIR_REACH",
     "PAIR_REACHES",
     "EitherDetection",
@@ -71,6 +72,11 @@ PAIR_REACH = 3.0
 PAIR_REACHES = (PAIR_REACH, 2.0, 1.5)
 #: The pair's MRMS budget, % of the bounding-box diagonal (issue 20's 0.02 %).
 PAIR_MAX_MRMS_PCT = 0.02
+#: The surface part's self-check: below this z on the unattacked pair (plain mesh), the
+#: surface mark did not take (small or holed meshes: the bundled spot reads about 4, the
+#: rocker arm 0.6-1.7; meshes that take it read 13-16, and re-sampling costs up to 45 % of
+#: z), so ``embed_pair`` returns the default interval mark at full strength instead.
+PAIR_MIN_SURFACE_Z = 10.0
 
 
 class EitherDetection(NamedTuple):
@@ -143,12 +149,23 @@ def pair_params(params: Params | None = None, reach: float = PAIR_REACH) -> Para
 
 
 class PairEmbedding(NamedTuple):
-    """Result of ``choose_pair``: the marked ``mesh``, the interval mark's ``reach`` and the
-    pair's ``mrms_pct`` (``distortion_report``'s, % of the diagonal; None if not measured)."""
+    """Result of ``choose_pair``.
+
+    Attributes:
+        mesh: the marked mesh.
+        reach: the interval mark's ``Params.reach`` (``inf``: the default mark alone).
+        mrms_pct: the result's MRMS (``distortion_report``'s, % of the diagonal; None if not
+            measured).
+        surface_z: the surface part's z on the pair, plain mesh (None if not checked).
+        carriers: the marks the result carries: ``("intervals", "surface")``, or
+            ``("intervals",)`` where the surface mark did not take (``PAIR_MIN_SURFACE_Z``).
+    """
 
     mesh: Mesh
     reach: float
     mrms_pct: float | None
+    surface_z: float | None = None
+    carriers: tuple = ("intervals", "surface")
 
 
 def choose_pair(
@@ -157,19 +174,30 @@ def choose_pair(
     settings: SurfaceCells | None = None,
     *,
     max_mrms_pct: float | None = PAIR_MAX_MRMS_PCT,
+    min_surface_z: float | None = PAIR_MIN_SURFACE_Z,
     **embed_options,
 ) -> PairEmbedding:
-    """``embed_pair`` with the reach it chose and the MRMS it measured (see there)."""
+    """``embed_pair`` with the reach it chose, the MRMS it measured and the surface part's
+    self-check (see there)."""
     reaches = PAIR_REACHES if max_mrms_pct is not None else (PAIR_REACH,)
     for reach in reaches:
-        intervals = embed(mesh, key, pair_params(reach=reach), **embed_options)
+        # the pair is checked as a whole below: its interval part alone may read low
+        intervals = embed(mesh, key, pair_params(reach=reach), **{**embed_options, "check": False})
         pair = embed_surface(intervals, key, settings)
         if max_mrms_pct is None:
-            return PairEmbedding(pair, reach, None)
+            mrms_pct = None
+            break
         mrms_pct = float(distortion_report(mesh, pair)["mrms_pct"])
         if mrms_pct <= max_mrms_pct:
             break
-    return PairEmbedding(pair, reach, mrms_pct)
+    if min_surface_z is None:
+        return PairEmbedding(pair, reach, mrms_pct)
+    surface_z = float(detect_surface(pair, key, settings, search="off").z)
+    if surface_z >= min_surface_z:
+        return PairEmbedding(pair, reach, mrms_pct, surface_z)
+    alone = embed(mesh, key, **embed_options)  # the default mark at full strength instead
+    mrms_alone = None if max_mrms_pct is None else float(distortion_report(mesh, alone)["mrms_pct"])
+    return PairEmbedding(alone, Params().reach, mrms_alone, surface_z, ("intervals",))
 
 
 def embed_pair(
@@ -178,6 +206,7 @@ def embed_pair(
     settings: SurfaceCells | None = None,
     *,
     max_mrms_pct: float | None = PAIR_MAX_MRMS_PCT,
+    min_surface_z: float | None = PAIR_MIN_SURFACE_Z,
     **embed_options,
 ) -> Mesh:
     """Mark ``mesh`` with both carriers for ``key`` (module docstring); detect with
@@ -189,20 +218,27 @@ def embed_pair(
     against ``mesh``, % of the diagonal); the last one's pair is returned if none does (a
     coarse mesh, where the interval mark's residuals are large). ``reach`` acts on the
     embedding only, so ``detect_either`` reads the interval part with ``Params()``.
-    ``choose_pair`` returns the reach and the MRMS too.
+    Then the self-check: where the surface part reads z below ``min_surface_z`` on the pair
+    (``PAIR_MIN_SURFACE_Z``; the surface mark did not take, as on small or holed meshes),
+    the default interval mark at full strength (``mm.embed(mesh, key)``) is returned
+    instead, so such a mesh loses nothing against the default. ``choose_pair`` returns the
+    reach, the MRMS, the surface z and the marks carried too.
 
     Args:
         mesh: a valid mesh.
         key: the key (``Key``, passphrase, 32 raw bytes or integer).
         settings: the surface carrier's (``SurfaceCells()``).
         max_mrms_pct: the pair's budget, or None for ``PAIR_REACH`` alone.
+        min_surface_z: the self-check's level, or None to keep the pair always.
         **embed_options: passed to ``mm.embed`` (``method``, ``check``, ``progress``).
 
     Returns:
         ``Mesh``: the marked mesh, same faces.
 
     Raises:
-        MarkNotTakenError: the interval mark did not take at a reach tried (``check=False``
-            returns the mesh anyway), as ``mm.embed``.
+        MarkNotTakenError: the surface mark did not take and the default mark's own
+            self-check failed too (``check=False`` returns the mesh anyway), as ``mm.embed``.
     """
-    return choose_pair(mesh, key, settings, max_mrms_pct=max_mrms_pct, **embed_options).mesh
+    return choose_pair(
+        mesh, key, settings, max_mrms_pct=max_mrms_pct, min_surface_z=min_surface_z, **embed_options
+    ).mesh
