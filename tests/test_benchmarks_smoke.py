@@ -184,6 +184,13 @@ def _check_local_carrier(out: Path) -> None:
     assert _finite(entry["null"]["unmarked/none"]["rates"]["0.01"], 0.0, 0.1)
 
 
+def _check_pair_selfcheck(out: Path) -> None:
+    row = _json(out)["rows"][0]
+    # the bundled spot does not take the surface mark: the default mark alone, detected
+    assert row["carriers"] == ["intervals"] and row["surface_z_embed"] < 10.0
+    assert row["detected"] and row["mrms_pct"] == row["default_mrms_pct"]
+
+
 def _check_mutation(out: Path) -> None:
     result = _json(out)
     assert result["mutations"] and result["missing_test_files"] == []
@@ -221,6 +228,7 @@ SMOKE = {
     "affine_axial_prototype": ("affine_axial_prototype.json", [], _check_axial),
     "local_carrier_study": ("local_carrier_study.json", [], _check_local_carrier),
     "affine_layout_study": ("affine_layout_study.json", [], _check_affine_layout),
+    "pair_selfcheck": ("pair_selfcheck.json", [], _check_pair_selfcheck),
 }
 
 #: Scripts with a ``--smoke`` mode too slow for this file: import and ``--help`` only.
