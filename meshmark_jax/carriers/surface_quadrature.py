@@ -34,6 +34,8 @@ measured there.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from ..core.mesh import Mesh
@@ -41,6 +43,8 @@ from ..core.mesh import Mesh
 __all__ = [
     "CENTROID",
     "CORNERS",
+    "FaceTable",
+    "face_table",
     "TINY",
     "subdivision_levels",
     "surface_quadrature",
@@ -93,32 +97,78 @@ def subdivision_levels(double_area, distance2, samples: int) -> np.ndarray:
     return np.where(size <= TINY * h, CORNERS, np.where(size <= h, CENTROID, level))
 
 
+class FaceTable(NamedTuple):
+    """Per-face geometry of a mesh, in rows (one gather of the corners for the frame and the
+    quadrature; ``face_table``).
+
+    Attributes:
+        corners: ``(3, 3, f)`` corner k's coordinates as rows ``corners[k] (3, f)``.
+        edges: ``(2, 3, f)`` corner 1 and corner 2 minus corner 0.
+        double_area: ``(f,)`` twice the areas, ``|e1 x e2|``.
+        unit_normal: ``(3, f)`` the unit normals ``e1 x e2 / |e1 x e2|``.
+        centroid: ``(3, f)`` corner 0 plus a third of the two edges.
+    """
+
+    corners: np.ndarray
+    edges: np.ndarray
+    double_area: np.ndarray
+    unit_normal: np.ndarray
+    centroid: np.ndarray
+
+
+def face_table(vertices: np.ndarray, faces: np.ndarray) -> FaceTable:
+    """The ``FaceTable`` of ``faces (f, 3)`` on ``vertices (n, 3)`` (float64): every product
+    on contiguous ``(f,)`` rows, the cross product written out per component."""
+    rows = np.ascontiguousarray(np.asarray(vertices, np.float64).T)  # (3, n)
+    f = np.ascontiguousarray(np.asarray(faces, np.int64).T)  # (3, f)
+    corners = np.empty((3, 3, f.shape[1]))  # (corner, coordinate, face): 1-D gathers
+    for k in range(3):
+        for d in range(3):
+            np.take(rows[d], f[k], out=corners[k, d])
+    e1, e2 = corners[1] - corners[0], corners[2] - corners[0]
+    cross = np.stack(
+        [
+            e1[1] * e2[2] - e1[2] * e2[1],
+            e1[2] * e2[0] - e1[0] * e2[2],
+            e1[0] * e2[1] - e1[1] * e2[0],
+        ]
+    )
+    double_area = np.sqrt(cross[0] * cross[0] + cross[1] * cross[1] + cross[2] * cross[2])
+    unit_normal = cross / np.maximum(double_area, 1e-300)
+    centroid = corners[0] + (e1 + e2) / 3.0
+    return FaceTable(corners, np.stack([e1, e2]), double_area, unit_normal, centroid)
+
+
 def _corner_points(v, f, corner_area, normal, centre):
     """The corners' part of the rules ``CORNERS`` and ``CENTROID`` on faces ``f``: each face
     puts ``corner_area`` at each of its corners, one point a used vertex. A vertex's faces may
     face the centre on either side (a thin part seen edge-on), so the point carries the exact
     sum of their projected shares ``sum_f corner_area_f |n_f . r_hat|`` with the direction
     ``r_hat`` from the centre as its normal (``sample_geometry``'s weight is then that sum
-    over r^2)."""
+    over r^2). ``normal``: ``(3, f)`` rows."""
     flat = f.ravel()
     used = np.flatnonzero(np.bincount(flat, minlength=len(v)))
     offset = v[used] - centre
     direction = offset / np.maximum(np.linalg.norm(offset, axis=1), 1e-300)[:, None]
-    table = np.zeros((len(v), 3))
-    table[used] = direction
-    corner_cosine = np.abs(np.einsum("fj,fkj->fk", normal, table[f]))
+    rows = np.zeros((3, len(v)))
+    rows[:, used] = direction.T
+    corner_cosine = np.stack(
+        [np.abs(sum(normal[j] * rows[j][f[:, k]] for j in range(3))) for k in range(3)], axis=1
+    )
     weights = (corner_cosine * corner_area[:, None]).ravel()
     projected = np.bincount(flat, weights=weights, minlength=len(v))[used]
     return v[used], direction, projected
 
 
-def surface_quadrature(mesh: Mesh, samples: int, centre=None):
+def surface_quadrature(mesh: Mesh, samples: int, centre=None, table: FaceTable | None = None):
     """The quadrature points of ``mesh`` (module docstring).
 
     Args:
-        mesh: the mesh (float64 positions; not validated here).
+        mesh: the mesh (float64 positions; not validated here); its faces may use only some
+            of its vertices.
         samples: the point budget (``SurfaceCells.samples``): it sets the angular scale h.
         centre: ``(3,)`` the frame's centre (the origin if omitted).
+        table: ``face_table(mesh.vertices, mesh.faces)`` (computed if omitted).
 
     Returns:
         ``points (P, 3)``, ``normals (P, 3)`` and ``areas (P,)``, for ``sample_geometry``:
@@ -129,29 +179,28 @@ def surface_quadrature(mesh: Mesh, samples: int, centre=None):
     """
     v = np.asarray(mesh.vertices, np.float64)
     f = np.asarray(mesh.faces, np.int64)
-    corner = v[f[:, 0]]
-    edges = np.stack([v[f[:, 1]] - corner, v[f[:, 2]] - corner], axis=1)  # (F, 2, 3)
-    cross = np.cross(edges[:, 0], edges[:, 1])
-    double_area = np.linalg.norm(cross, axis=1)
-    unit_normal = cross / np.maximum(double_area, 1e-300)[:, None]
+    table = face_table(v, f) if table is None else table
     origin = np.zeros(3) if centre is None else np.asarray(centre, np.float64)
-    centroid = corner + (edges[:, 0] + edges[:, 1]) / 3.0
-    middle = centroid - origin
-    levels = subdivision_levels(double_area, np.einsum("ij,ij->i", middle, middle), samples)
-    area = 0.5 * double_area
+    middle = table.centroid - origin[:, None]
+    distance2 = middle[0] * middle[0] + middle[1] * middle[1] + middle[2] * middle[2]
+    levels = subdivision_levels(table.double_area, distance2, samples)
+    area = 0.5 * table.double_area
     small = levels <= CENTROID
     share = np.where(levels[small] == CORNERS, 1.0 / 3.0, 1.0 / 12.0) * area[small]
-    out = [_corner_points(v, f[small], share, unit_normal[small], origin)]
+    out = [_corner_points(v, f[small], share, table.unit_normal[:, small], origin)]
     mid = levels == CENTROID
-    out.append((centroid[mid], unit_normal[mid], 0.75 * area[mid]))
+    out.append((table.centroid[:, mid].T, table.unit_normal[:, mid].T, 0.75 * area[mid]))
     for level in np.unique(levels[levels > 0]):
         faces = np.flatnonzero(levels == level)
         rule = triangle_rule(int(level))[:, 1:]  # (k, 2): along edge 1 and edge 2
-        at = corner[faces, None, :] + np.einsum("kc,fcd->fkd", rule, edges[faces])
+        e1, e2 = table.edges[0][:, faces], table.edges[1][:, faces]  # (3, g)
+        at = table.corners[0][:, faces, None] + (
+            rule[:, 0] * e1[:, :, None] + rule[:, 1] * e2[:, :, None]
+        )  # (3, g, k)
         out.append(
             (
-                at.reshape(-1, 3),
-                np.repeat(unit_normal[faces], len(rule), axis=0),
+                at.reshape(3, -1).T,
+                np.repeat(table.unit_normal[:, faces].T, len(rule), axis=0),
                 np.repeat(area[faces] / len(rule), len(rule)),
             )
         )

@@ -37,7 +37,7 @@ from ..core.mesh import Mesh
 from ..core.score import p_value_from_z
 from ..detection.candidates import bonferroni_weights, combine_p, robust_candidates
 from .surface_cells import SurfaceCells
-from .surface_stats import SurfaceEvidence, surface_evidence
+from .surface_stats import SurfaceEvidence, unit_evidence, unit_mesh
 
 __all__ = [
     "SURFACE_SEARCH_MODES",
@@ -99,16 +99,16 @@ def surface_candidates(mesh: Mesh, settings: SurfaceCells, search="robust") -> S
         ``SurfaceCandidates``; with ``search="off"`` or one candidate, ``names == ("plain",)``
         and ``weights == [1]``.
     """
-    plain = surface_evidence(mesh, settings)
+    unit, norm = unit_mesh(mesh)
+    plain = unit_evidence(unit.vertices, unit.faces, norm, settings)
     if not search_enabled(search):
         return SurfaceCandidates(("plain",), (plain,), np.ones(1))
-    faces = distinct_faces(np.asarray(mesh.faces, np.int64))
+    faces = distinct_faces(unit.faces)
     cands = robust_candidates(np.asarray(mesh.vertices, np.float64), faces)
     evidence = [plain]
-    for cand in cands[1:]:
-        evidence.append(
-            surface_evidence(candidate_submesh(mesh.vertices, faces, cand.face_weights), settings)
-        )
+    for cand in cands[1:]:  # each candidate's faces on the plain mesh's normalisation
+        kept = faces[np.asarray(cand.face_weights) > 0]
+        evidence.append(unit_evidence(unit.vertices, kept, norm, settings))
     names = tuple(c.name for c in cands)
     return SurfaceCandidates(names, tuple(evidence), bonferroni_weights(len(cands)))
 

@@ -53,9 +53,9 @@ from typing import NamedTuple
 import numpy as np
 
 from ..core.frame import Normalisation, _cubic_sum, normalise
-from ..core.mesh import Mesh, triangle_areas
+from ..core.mesh import Mesh
 from .surface_cells import CellGrid, SurfaceCells, bump, cell_grid, locate
-from .surface_quadrature import surface_quadrature
+from .surface_quadrature import face_table, surface_quadrature
 
 __all__ = [
     "CellStatistics",
@@ -69,6 +69,7 @@ __all__ = [
     "surface_evidence",
     "surface_frame",
     "surface_samples",
+    "unit_evidence",
     "unit_mesh",
 ]
 
@@ -94,28 +95,38 @@ class SurfaceFrame(NamedTuple):
     eigenvalues: np.ndarray
 
 
-def _surface_covariance(tri: np.ndarray, area: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Centroid ``(3,)`` and covariance ``(3, 3)`` of a uniform density on triangles ``tri
-    (f, 3, 3)`` of areas ``area (f,)``: ``frame.surface_moments``'s formulas, in float64."""
+def _table_covariance(table, area: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Centroid ``(3,)`` and covariance ``(3, 3)`` of a uniform density on the triangles of a
+    ``face_table`` of areas ``area (f,)``: ``frame.surface_moments``'s formulas, in float64
+    (corner rows ``(3, f)``: every product a (3, f) by (f, 3) one)."""
     total = float(np.sum(area))
-    s = tri.sum(axis=1)
-    centre = (area @ s) / (3.0 * total)
-    corners = tri.reshape(-1, 3)
-    weighted = np.repeat(area, 3)[:, None] * corners
-    second = (weighted.T @ corners + (area[:, None] * s).T @ s) / (12.0 * total)
-    cov = second - np.outer(centre, centre)
+    s = 3.0 * table.centroid  # (3, f): the sum of the corners
+    centre = (s @ area) / (3.0 * total)
+    second = (s * area) @ s.T
+    for c in table.corners:
+        second += (c * area) @ c.T
+    cov = second / (12.0 * total) - np.outer(centre, centre)
     return centre, 0.5 * (cov + cov.T)
 
 
-def _normalised_frame(unit: np.ndarray, faces: np.ndarray) -> SurfaceFrame:
-    """``surface_frame`` on box-normalised float64 positions ``unit (n, 3)``."""
-    tri = unit[faces]
-    area = triangle_areas(unit, faces)
-    centre, cov = _surface_covariance(tri, area)
+def _turn_rows(p: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """``(p @ rows.T).T``, ``(k, N)`` contiguous, for ``p (N, 3)`` and ``rows (k, 3)``, written
+    out per component: OpenBLAS's threaded product of an (N, 3) by a (3, k) matrix took 20 ms
+    for N = 94k on a loaded 2-core machine, the three multiply-adds 0.5 ms."""
+    pt = np.ascontiguousarray(np.asarray(p, np.float64).T)
+    return np.stack([row[0] * pt[0] + row[1] * pt[1] + row[2] * pt[2] for row in rows])
+
+
+def _normalised_frame(unit: np.ndarray, faces: np.ndarray, table=None) -> SurfaceFrame:
+    """``surface_frame`` on box-normalised float64 positions ``unit (n, 3)`` (``table``:
+    ``face_table(unit, faces)``, computed if omitted)."""
+    table = face_table(unit, faces) if table is None else table
+    area = 0.5 * table.double_area
+    centre, cov = _table_covariance(table, area)
     evals, evecs = np.linalg.eigh(cov)
     evals, evecs = evals[::-1], evecs[:, ::-1]
     axes, skew = [], []
-    along = np.ascontiguousarray(((unit - centre) @ evecs[:, :2]).T)  # (2, n): one product
+    along = _turn_rows(unit - centre, evecs[:, :2].T)  # (2, n)
     for k in range(2):
         corners = along[k][faces.T]  # (3, f): contiguous rows for _cubic_sum's columns
         m3 = float(np.sum(area * _cubic_sum(corners.T)) / (10.0 * np.sum(area)))
@@ -260,11 +271,11 @@ def sample_geometry(points, normals, area, frame: SurfaceFrame):
         only, to phi + pi (mod 2 pi), so the two frames share r, theta and the weights.
     """
     p = np.asarray(points, np.float64) - frame.centre
-    q = p @ frame.axes.T  # an orthonormal turn: |q| = |p|
-    r = np.sqrt(np.einsum("ij,ij->i", q, q))
+    q = _turn_rows(p, frame.axes)  # (3, N): an orthonormal turn, |q| = |p|
+    r = np.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2])
     safe = np.where(r > 0, r, 1.0)
-    theta = np.arccos(np.clip(q[:, 0] / safe, -1.0, 1.0))
-    phi = np.mod(np.arctan2(q[:, 2], q[:, 1]), 2.0 * np.pi)
+    theta = np.arccos(np.clip(q[0] / safe, -1.0, 1.0))
+    phi = np.mod(np.arctan2(q[2], q[1]), 2.0 * np.pi)
     point_area = area / len(r) if np.ndim(area) == 0 else np.asarray(area, np.float64)
     cosine = np.abs(np.einsum("ij,ij->i", normals, p))  # |n . r_hat| r
     weight = point_area * cosine / np.where(r > 0, r * r * safe, np.inf)
@@ -379,12 +390,27 @@ def surface_evidence(mesh: Mesh, settings: SurfaceCells) -> SurfaceEvidence:
         settings: the carrier's settings.
     """
     unit, norm = unit_mesh(mesh)
-    frame = _normalised_frame(unit.vertices, unit.faces)
+    return unit_evidence(unit.vertices, unit.faces, norm, settings)
+
+
+def unit_evidence(unit, faces, norm: Normalisation, settings: SurfaceCells) -> SurfaceEvidence:
+    """``surface_evidence`` of the surface of ``faces`` on normalised positions ``unit (n, 3)``.
+
+    The faces may use only some of the vertices: the frame search (``surface_search``) reads
+    each candidate, a subset of the faces, on the whole mesh's normalisation ``norm`` (x_j is
+    invariant under a similarity, so only rounding differs from the candidate's own).
+    """
+    table = face_table(unit, faces)
+    frame = _normalised_frame(unit, faces, table)
     grid = cell_grid(settings)
     if settings.sampling == "quadrature":
-        points, normals, area = surface_quadrature(unit, settings.samples, frame.centre)
+        points, normals, area = surface_quadrature(
+            Mesh(unit, faces), settings.samples, frame.centre, table
+        )
     else:  # "random": the session-7 statistic
-        points, normals, area = surface_samples(unit, frame, settings.samples, settings.seed)
+        points, normals, area = surface_samples(
+            Mesh(unit, faces), frame, settings.samples, settings.seed
+        )
     r, theta, phi, weight = sample_geometry(points, normals, area, frame)
     azimuths = [phi, np.mod(phi + np.pi, 2.0 * np.pi)]  # the frame, and flip_u2(frame)
     if settings.mirrors:  # u3 negated (a reflection keeps u1, u2 and turns phi the other way)

@@ -98,7 +98,15 @@ def normalise(vertices: np.ndarray) -> tuple[np.ndarray, Normalisation]:
 def _cubic_sum(f):
     """Complete homogeneous symmetric polynomial h3 of the three columns of ``f (m, 3)``."""
     a, b, c = f[:, 0], f[:, 1], f[:, 2]
-    return a**3 + b**3 + c**3 + a * a * (b + c) + b * b * (a + c) + c * c * (a + b) + a * b * c
+    return (
+        a * a * a
+        + b * b * b
+        + c * c * c
+        + a * a * (b + c)
+        + b * b * (a + c)
+        + c * c * (a + b)
+        + a * b * c
+    )
 
 
 def face_areas(tri: jax.Array, floor: float | None = None) -> jax.Array:

@@ -1,0 +1,142 @@
+"""Session 9: the surface detector's speed (``detect_surface``, search="robust"), and its z.
+
+Two modes:
+
+* ``--zdump OUT.npz``: z (and every frame's z, every candidate's p) of a few keys on marked
+  and attacked copies of each mesh, so that the z of two versions of the code can be compared
+  (``--compare A.npz B.npz``: the largest |dz|).
+* default: warm timings, ``mm.detect`` and ``detect_surface`` alternating in one process
+  (``--rounds`` rounds), on each mesh, written as JSON to ``--out``.
+
+``--smoke``: one small mesh (spot), one round. Run from the repository root with ``nice``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+
+import meshmark_jax as mm
+from meshmark_jax.attacks.cut import add_triangles
+from meshmark_jax.attacks.geometry import noise
+from meshmark_jax.attacks.remesh import simplify
+from meshmark_jax.carriers.surface import detect_surface_many, embed_surface
+from meshmark_jax.carriers.surface import detect_surface
+from meshmark_jax.core.keys import Key
+from meshmark_jax.io.read import load_mesh
+
+MESHES = Path(__file__).resolve().parents[1] / ".." / "shared" / "meshes"
+
+
+def _mesh(name: str):
+    path = Path(name)
+    return load_mesh(path if path.exists() else MESHES / name)
+
+
+def _copies(mesh, key):
+    """The marked mesh and attacked copies (noise, simplification, added triangles)."""
+    marked = embed_surface(mesh, key)
+    return {
+        "marked": marked,
+        "noise": noise(marked, 0.1, seed=1),
+        "simplify50": simplify(marked, 0.5),
+        "add3": add_triangles(marked, 3, seed=2),
+        "add30small": add_triangles(marked, 30, edge_fraction=0.05, seed=3),
+        "unmarked": mesh,
+    }
+
+
+def zdump(names, out: str) -> None:
+    keys = [Key.from_passphrase(f"speed-{i}".encode()) for i in range(3)]
+    table = {}
+    for name in names:
+        mesh = _mesh(name)
+        for what, copy in _copies(mesh, keys[0]).items():
+            hit = detect_surface_many(copy, keys)
+            table[f"{name}/{what}/z"] = hit.z
+            table[f"{name}/{what}/z_frames"] = hit.z_frames
+            table[f"{name}/{what}/p"] = hit.p_value
+            print(name, what, np.round(hit.z, 4), hit.candidate_names, flush=True)
+    np.savez(out, **table)
+
+
+def compare(a: str, b: str) -> float:
+    one, two = np.load(a), np.load(b)
+    worst = 0.0
+    for k in one.files:
+        if k.endswith("/p"):
+            continue
+        d = float(np.max(np.abs(one[k] - two[k])))
+        worst = max(worst, d)
+        print(k, f"max |dz| {d:.2e}")
+    print(f"largest |dz| {worst:.2e}")
+    return worst
+
+
+def timings(names, rounds: int) -> dict:
+    key = Key.from_passphrase(b"time-key")
+    rows = {}
+    for name in names:
+        marked = embed_surface(_mesh(name), key)
+        times = {"mm": [], "surf": []}
+        for _ in range(rounds):
+            for f in ("mm", "surf"):
+                t = time.perf_counter()
+                mm.detect(marked, key) if f == "mm" else detect_surface(marked, key)
+                times[f].append(time.perf_counter() - t)
+        mm_t, surf_t = (
+            np.median(times["mm"][1:] or times["mm"]),
+            np.median(times["surf"][1:] or times["surf"]),
+        )
+        rows[name] = {
+            "n_vertices": marked.n_vertices,
+            "mm_detect_s": times["mm"],
+            "detect_surface_s": times["surf"],
+            "median_mm_s": float(mm_t),
+            "median_surface_s": float(surf_t),
+            "ratio": float(surf_t / mm_t),
+        }
+        print(
+            name,
+            {k: np.round(v, 3) for k, v in times.items()},
+            f"ratio {surf_t / mm_t:.2f}",
+            flush=True,
+        )
+    return rows
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--smoke", action="store_true", help="spot, one round")
+    parser.add_argument(
+        "--meshes", nargs="*", default=["stanford-bunny.obj", "horse.ply", "igea.ply"]
+    )
+    parser.add_argument("--rounds", type=int, default=4)
+    parser.add_argument("--zdump", help="write the z table to this .npz")
+    parser.add_argument("--compare", nargs=2, help="two z tables: print the largest |dz|")
+    parser.add_argument("--out", help="timings JSON")
+    args = parser.parse_args(argv)
+    if args.compare:
+        compare(*args.compare)
+        return
+    names = ["spot.obj"] if args.smoke else args.meshes
+    if args.zdump:
+        zdump(names, args.zdump)
+        return
+    rows = timings(names, 1 if args.smoke else args.rounds)
+    if args.out:
+        record = {
+            "machine": platform.processor() or platform.machine(),
+            "load": list(__import__("os").getloadavg()),
+            "rows": rows,
+        }
+        Path(args.out).write_text(json.dumps(record, indent=1))
+
+
+if __name__ == "__main__":
+    main()
