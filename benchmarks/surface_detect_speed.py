@@ -25,8 +25,7 @@ import meshmark_jax as mm
 from meshmark_jax.attacks.cut import add_triangles
 from meshmark_jax.attacks.geometry import noise
 from meshmark_jax.attacks.remesh import simplify
-from meshmark_jax.carriers.surface import detect_surface_many, embed_surface
-from meshmark_jax.carriers.surface import detect_surface
+from meshmark_jax.carriers.surface import detect_surface, detect_surface_many, embed_surface
 from meshmark_jax.core.keys import Key
 from meshmark_jax.io.read import load_mesh
 

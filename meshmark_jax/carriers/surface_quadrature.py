@@ -45,6 +45,7 @@ __all__ = [
     "CORNERS",
     "FaceTable",
     "face_table",
+    "table_rows",
     "TINY",
     "subdivision_levels",
     "surface_quadrature",
@@ -137,6 +138,11 @@ def face_table(vertices: np.ndarray, faces: np.ndarray) -> FaceTable:
     unit_normal = cross / np.maximum(double_area, 1e-300)
     centroid = corners[0] + (e1 + e2) / 3.0
     return FaceTable(corners, np.stack([e1, e2]), double_area, unit_normal, centroid)
+
+
+def table_rows(table: FaceTable, index: np.ndarray) -> FaceTable:
+    """The ``FaceTable`` of the faces ``index`` of ``table`` (that of ``faces[index]``)."""
+    return FaceTable(*(part[..., index] for part in table))
 
 
 def _corner_points(v, f, corner_area, normal, centre):

@@ -37,6 +37,7 @@ from ..core.mesh import Mesh
 from ..core.score import p_value_from_z
 from ..detection.candidates import bonferroni_weights, combine_p, robust_candidates
 from .surface_cells import SurfaceCells
+from .surface_quadrature import face_table, table_rows
 from .surface_stats import SurfaceEvidence, unit_evidence, unit_mesh
 
 __all__ = [
@@ -100,15 +101,18 @@ def surface_candidates(mesh: Mesh, settings: SurfaceCells, search="robust") -> S
         and ``weights == [1]``.
     """
     unit, norm = unit_mesh(mesh)
-    plain = unit_evidence(unit.vertices, unit.faces, norm, settings)
+    table = face_table(unit.vertices, unit.faces)
+    plain = unit_evidence(unit.vertices, unit.faces, norm, settings, table)
     if not search_enabled(search):
         return SurfaceCandidates(("plain",), (plain,), np.ones(1))
     faces = distinct_faces(unit.faces)
+    same = len(faces) == len(unit.faces)  # no repeated face: ``faces`` is ``unit.faces``
     cands = robust_candidates(np.asarray(mesh.vertices, np.float64), faces)
     evidence = [plain]
     for cand in cands[1:]:  # each candidate's faces on the plain mesh's normalisation
-        kept = faces[np.asarray(cand.face_weights) > 0]
-        evidence.append(unit_evidence(unit.vertices, kept, norm, settings))
+        index = np.flatnonzero(np.asarray(cand.face_weights) > 0)
+        rows = table_rows(table, index) if same else None
+        evidence.append(unit_evidence(unit.vertices, faces[index], norm, settings, rows))
     names = tuple(c.name for c in cands)
     return SurfaceCandidates(names, tuple(evidence), bonferroni_weights(len(cands)))
 

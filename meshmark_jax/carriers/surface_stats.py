@@ -11,7 +11,7 @@ one), each signed so that the third central moment along it is >= 0 (the sign ru
 u1 only, and its moments run in float32 under ``jit``, where the axes move by ~1e-6 with the
 order of the faces (a different reduction order), enough to reorder faces whose centroids
 nearly tie and so change ~0.3 % of the surface points below; so the same formulas run here on
-the host in float64 (``_surface_covariance``), once per mesh.
+the host in float64 (``_table_covariance``), once per mesh.
 
 **Points.** By default (``SurfaceCells.sampling = "quadrature"``) the fixed rules of
 ``surface_quadrature``, each point with the area it stands for. With ``"random"`` (the
@@ -54,8 +54,9 @@ import numpy as np
 
 from ..core.frame import Normalisation, _cubic_sum, normalise
 from ..core.mesh import Mesh
-from .surface_cells import CellGrid, SurfaceCells, bump, cell_grid, locate
+from .surface_cells import CellGrid, SurfaceCells, cell_grid
 from .surface_quadrature import face_table, surface_quadrature
+from .surface_regression import CellStatistics, regress_cells, regress_frames
 
 __all__ = [
     "CellStatistics",
@@ -72,9 +73,6 @@ __all__ = [
     "unit_evidence",
     "unit_mesh",
 ]
-
-#: Columns of the per-cell regression: 1, u, v, u^2, uv, v^2 and psi.
-N_COLUMNS = 7
 
 
 class SurfaceFrame(NamedTuple):
@@ -232,31 +230,6 @@ def surface_samples(mesh: Mesh, frame: SurfaceFrame, n: int, seed: int):
     return points, normals, 0.5 * total
 
 
-class CellStatistics(NamedTuple):
-    """Per-cell statistics of one frame, ``(M,)`` arrays.
-
-    Attributes:
-        coefficient: s_j, the weighted least-squares coefficient of psi_j (mesh units).
-        spread: sigma_j, the weighted residual rms (mesh units).
-        used: whether the cell counts (enough points, enough solid angle covered).
-        count: points in the cell.
-        cover: the points' solid angle over the cell's.
-        evidence: x_j (module docstring); 0 where not used.
-    """
-
-    coefficient: np.ndarray
-    spread: np.ndarray
-    used: np.ndarray
-    count: np.ndarray
-    cover: np.ndarray
-    evidence: np.ndarray
-
-
-def _design(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """The regression's columns as rows ``(7, n)``: 1, u, v, u^2, uv, v^2, psi(u, v)."""
-    return np.stack([np.ones_like(u), u, v, u * u, u * v, v * v, bump(u, v)], axis=0)
-
-
 def sample_geometry(points, normals, area, frame: SurfaceFrame):
     """Radius, polar angle, azimuth and solid-angle weight of every point in ``frame``.
 
@@ -299,71 +272,6 @@ def cell_statistics(
     return regress_cells(r, theta, phi, weight, grid, settings)
 
 
-#: Degrees (i, j) of the monomial columns u^i v^j (the first six columns of ``_design``).
-_DEGREES = ((0, 0), (1, 0), (0, 1), (2, 0), (1, 1), (0, 2))
-
-
-def _gram_and_moment(cell, weight, x, r, m: int) -> tuple[np.ndarray, np.ndarray]:
-    """Per-cell weighted Gram matrices ``(m, 7, 7)`` and moments ``(m, 7)`` of the columns
-    ``x (7, N)``. The 28 distinct entries are 22 distinct products (w u^i v^j, i + j <= 4;
-    w psi u^i v^j, i + j <= 2; w psi^2), each summed by one ``bincount``."""
-    u, v, psi = x[1], x[2], x[6]
-    wu = [weight]
-    for _ in range(4):
-        wu.append(wu[-1] * u)  # w u^i
-    v_power = [None, v, v * v]
-    v_power += [v_power[2] * v, v_power[2] * v_power[2]]
-    binned = {}  # sum over the cell of w u^i v^j, i + j <= 4
-    for i in range(5):
-        for j in range(5 - i):
-            term = wu[i] if j == 0 else wu[i] * v_power[j]
-            binned[i, j] = np.bincount(cell, weights=term, minlength=m)
-    wp = weight * psi
-    gram = np.zeros((m, N_COLUMNS, N_COLUMNS))
-    moment = np.zeros((m, N_COLUMNS))
-    for a, (ia, ja) in enumerate(_DEGREES):
-        term = wu[ia] if ja == 0 else wu[ia] * v_power[ja]
-        moment[:, a] = np.bincount(cell, weights=term * r, minlength=m)
-        for b in range(a, len(_DEGREES)):
-            gram[:, a, b] = binned[ia + _DEGREES[b][0], ja + _DEGREES[b][1]]
-        gram[:, a, 6] = np.bincount(cell, weights=wp if a == 0 else wp * x[a], minlength=m)
-    gram[:, 6, 6] = np.bincount(cell, weights=wp * psi, minlength=m)
-    moment[:, 6] = np.bincount(cell, weights=wp * r, minlength=m)
-    upper = np.triu_indices(N_COLUMNS, 1)
-    gram[:, upper[1], upper[0]] = gram[:, upper[0], upper[1]]
-    return gram, moment
-
-
-def regress_cells(r, theta, phi, weight, grid: CellGrid, settings: SurfaceCells) -> CellStatistics:
-    """``cell_statistics`` from the samples' ``sample_geometry`` (``(N,)`` arrays)."""
-    cell, u, v = locate(grid, theta, phi)
-    m = grid.n_cells
-    keep = cell < m
-    cell, r, weight = cell[keep], r[keep], weight[keep]
-    x = _design(u[keep], v[keep])
-    gram, moment = _gram_and_moment(cell, weight, x, r, m)
-    count = np.bincount(cell, minlength=m)
-    covered = gram[:, 0, 0]
-    cover = covered / grid.solid_angle
-    used = (count >= settings.min_samples) & (cover >= settings.min_cover)
-    ridge = 1e-12 * covered[used, None, None] * np.eye(N_COLUMNS)
-    beta = np.zeros((m, N_COLUMNS))
-    beta[used] = np.linalg.solve(gram[used] + ridge, moment[used][..., None])[..., 0]
-    residual = r - np.einsum("ji,ij->i", x, beta[cell])
-    rss = np.bincount(cell, weights=weight * residual * residual, minlength=m)
-    spread = np.sqrt(rss / np.maximum(covered, 1e-300))
-    evidence = _evidence(beta[:, -1], spread, used, settings.sigma_floor)
-    return CellStatistics(beta[:, -1], spread, used, count, cover, evidence)
-
-
-def _evidence(coefficient, spread, used, sigma_floor: float) -> np.ndarray:
-    """x_j = s_j / max(sigma_j, floor), 0 on unused cells (a function of the mesh only)."""
-    if not used.any():
-        return np.zeros_like(coefficient)
-    floor = max(sigma_floor * float(np.median(spread[used])), 1e-300)
-    return np.where(used, coefficient / np.maximum(spread, floor), 0.0)
-
-
 class SurfaceEvidence(NamedTuple):
     """What the detector needs of a mesh, for every key: the evidence of both frames.
 
@@ -393,14 +301,18 @@ def surface_evidence(mesh: Mesh, settings: SurfaceCells) -> SurfaceEvidence:
     return unit_evidence(unit.vertices, unit.faces, norm, settings)
 
 
-def unit_evidence(unit, faces, norm: Normalisation, settings: SurfaceCells) -> SurfaceEvidence:
+def unit_evidence(
+    unit, faces, norm: Normalisation, settings: SurfaceCells, table=None
+) -> SurfaceEvidence:
     """``surface_evidence`` of the surface of ``faces`` on normalised positions ``unit (n, 3)``.
 
     The faces may use only some of the vertices: the frame search (``surface_search``) reads
     each candidate, a subset of the faces, on the whole mesh's normalisation ``norm`` (x_j is
     invariant under a similarity, so only rounding differs from the candidate's own).
+    ``table``: ``face_table(unit, faces)`` (or a slice of the whole mesh's; computed if
+    omitted).
     """
-    table = face_table(unit, faces)
+    table = face_table(unit, faces) if table is None else table
     frame = _normalised_frame(unit, faces, table)
     grid = cell_grid(settings)
     if settings.sampling == "quadrature":
@@ -415,7 +327,7 @@ def unit_evidence(unit, faces, norm: Normalisation, settings: SurfaceCells) -> S
     azimuths = [phi, np.mod(phi + np.pi, 2.0 * np.pi)]  # the frame, and flip_u2(frame)
     if settings.mirrors:  # u3 negated (a reflection keeps u1, u2 and turns phi the other way)
         azimuths += [np.mod(-phi, 2.0 * np.pi), np.mod(np.pi - phi, 2.0 * np.pi)]
-    stats = [regress_cells(r, theta, az, weight, grid, settings) for az in azimuths]
+    stats = regress_frames(r, theta, azimuths, weight, grid, settings)
     return SurfaceEvidence(
         np.stack([s.evidence for s in stats]),
         np.stack([s.used for s in stats]),
