@@ -181,6 +181,12 @@ def _check_mutation(out: Path) -> None:
     assert result["mutations"] and result["missing_test_files"] == []
 
 
+def _check_surface_speed(out: Path) -> None:
+    row = _json(out)["rows"]["spot.obj"]
+    assert row["median_surface_s"] > 0 and row["median_mm_s"] > 0
+    assert row["ratio"] == row["median_surface_s"] / row["median_mm_s"]
+
+
 #: script -> (its output under the scratch folder, extra arguments, the check of that output)
 SMOKE = {
     "core_check": ("core_check.json", [], _check_core),
@@ -212,6 +218,7 @@ SMOKE = {
     "chain_frame_oracle": ("chain_frame_oracle.json", [], _check_chain_oracle),
     "affine_axial_prototype": ("affine_axial_prototype.json", [], _check_axial),
     "local_carrier_study": ("local_carrier_study.json", [], _check_local_carrier),
+    "surface_detect_speed": ("surface_detect_speed.json", [], _check_surface_speed),
 }
 
 #: Scripts with a ``--smoke`` mode too slow for this file: import and ``--help`` only.

@@ -1,0 +1,92 @@
+"""The surface detector's shared work (session 9, detector speed): the frame search reads each
+candidate from slices of the whole mesh's face table and normalisation, and the two frames'
+regressions share the polar angle's part. Each shared quantity is checked against the same
+quantity computed on its own (the candidate's sub-mesh, a frame alone)."""
+
+import numpy as np
+import pytest
+
+import meshmark_jax as mm
+from meshmark_jax import attacks
+from meshmark_jax.carriers.surface_cells import SurfaceCells, cell_grid
+from meshmark_jax.carriers.surface_quadrature import face_table, surface_quadrature, table_rows
+from meshmark_jax.carriers.surface_regression import regress_cells, regress_frames
+from meshmark_jax.carriers.surface_search import candidate_submesh, surface_candidates
+from meshmark_jax.carriers.surface_stats import (
+    _normalised_frame,
+    sample_geometry,
+    surface_evidence,
+    unit_mesh,
+)
+from meshmark_jax.core.analysis import distinct_faces
+from meshmark_jax.detection.candidates import robust_candidates
+
+SETTINGS = SurfaceCells()
+
+
+@pytest.fixture(scope="module")
+def scene() -> mm.Mesh:
+    """Spot with 3 large triangles added: the plain mesh, the largest part and more."""
+    spot = mm.load_mesh(mm.bundled_mesh_path())
+    return attacks.add_triangles(spot, 3, seed=2)
+
+
+def test_each_candidate_read_from_the_plain_table_equals_its_own_submesh(scene):
+    found = surface_candidates(scene, SETTINGS)
+    assert len(found.names) >= 2, found.names  # the test needs a candidate besides plain
+    faces = distinct_faces(scene.faces)
+    cands = robust_candidates(np.asarray(scene.vertices, np.float64), faces)
+    for cand, evidence in zip(cands, found.evidence, strict=True):
+        own = surface_evidence(
+            candidate_submesh(scene.vertices, faces, cand.face_weights), SETTINGS
+        )
+        # only rounding differs (the whole mesh's normalisation instead of the candidate's)
+        np.testing.assert_allclose(evidence.evidence, own.evidence, rtol=0, atol=1e-7)
+        np.testing.assert_array_equal(evidence.used, own.used)
+        np.testing.assert_allclose(evidence.frame.axes, own.frame.axes, atol=1e-10)
+        np.testing.assert_allclose(evidence.frame.centre, own.frame.centre, atol=1e-10)
+
+
+def test_a_sliced_face_table_equals_the_table_of_the_sliced_faces(scene):
+    unit, _ = unit_mesh(scene)
+    index = np.flatnonzero(np.arange(scene.n_faces) % 3 != 1)
+    sliced = table_rows(face_table(unit.vertices, unit.faces), index)
+    own = face_table(unit.vertices, unit.faces[index])
+    for name, a, b in zip(own._fields, sliced, own, strict=True):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-15, err_msg=name)
+
+
+def test_the_face_table_frame_and_quadrature_keep_the_surface_moments(scene):
+    """The covariance from the table against the exact moments written out per face."""
+    unit, _ = unit_mesh(scene)
+    tri = unit.vertices[unit.faces]
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    s = tri.sum(axis=1)
+    centre = (area @ s) / (3 * area.sum())
+    second = np.einsum("f,fki,fkj->ij", area, tri, tri) + np.einsum("f,fi,fj->ij", area, s, s)
+    cov = second / (12 * area.sum()) - np.outer(centre, centre)
+    frame = _normalised_frame(unit.vertices, unit.faces)
+    np.testing.assert_allclose(frame.centre, centre, atol=1e-13)
+    evals = np.linalg.eigvalsh(cov)[::-1]
+    np.testing.assert_allclose(frame.eigenvalues, evals, rtol=1e-10)
+    points, _, areas = surface_quadrature(unit, SETTINGS.samples, frame.centre)
+    assert np.all(areas > 0) and len(points) == len(areas)
+    # the interior points (of faces above the centroid rule) carry exactly their faces' area
+    assert areas.sum() <= area.sum() * (1 + 1e-12)
+
+
+def test_the_frames_regressed_together_equal_each_frame_alone(scene):
+    unit, _ = unit_mesh(scene)
+    frame = _normalised_frame(unit.vertices, unit.faces)
+    points, normals, areas = surface_quadrature(unit, SETTINGS.samples, frame.centre)
+    r, theta, phi, weight = sample_geometry(points, normals, areas, frame)
+    grid = cell_grid(SETTINGS)
+    azimuths = [phi, np.mod(phi + np.pi, 2 * np.pi), np.mod(-phi, 2 * np.pi)]
+    together = regress_frames(r, theta, azimuths, weight, grid, SETTINGS)
+    for az, shared in zip(azimuths, together, strict=True):
+        alone = regress_cells(r, theta, az, weight, grid, SETTINGS)
+        np.testing.assert_array_equal(shared.used, alone.used)
+        np.testing.assert_allclose(shared.evidence, alone.evidence, rtol=0, atol=1e-12)
+    # the frames differ: a regression that reused one azimuth for all would pass the above
+    # only if the frames' evidence were equal
+    assert np.max(np.abs(together[0].evidence - together[1].evidence)) > 0.1
