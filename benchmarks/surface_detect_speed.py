@@ -16,10 +16,14 @@ from __future__ import annotations
 import argparse
 import json
 import platform
+import subprocess
+import sys
+import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
+import trimesh
 
 import meshmark_jax as mm
 from meshmark_jax.attacks.cut import add_triangles
@@ -109,6 +113,47 @@ def timings(names, rounds: int) -> dict:
     return rows
 
 
+_COLD = """
+import sys, time
+t0 = time.perf_counter()
+import meshmark_jax as mm
+from meshmark_jax.carriers.combined import embed_pair  # noqa: F401 (the package's imports)
+from meshmark_jax.carriers.surface import detect_surface
+from meshmark_jax.core.keys import Key
+from meshmark_jax.io.read import load_mesh
+marked = load_mesh(sys.argv[1])
+key = Key.from_secret(bytes.fromhex(sys.argv[3]))
+t1 = time.perf_counter()
+(mm.detect(marked, key) if sys.argv[2] == "mm" else detect_surface(marked, key))
+t2 = time.perf_counter()
+print(t2 - t1, t2 - t0)
+"""
+
+
+def cold(names) -> dict:
+    """The first call of ``mm.detect`` and of ``detect_surface`` in a fresh process each
+    (the marked mesh written once, so that the child only loads it)."""
+    key = Key.from_passphrase(b"time-key")
+    rows = {}
+    with tempfile.TemporaryDirectory() as folder:
+        for name in names:
+            path = Path(folder) / "marked.ply"
+            trimesh.Trimesh(*embed_surface(_mesh(name), key), process=False).export(path)
+            row = {}
+            for f in ("mm", "surf"):
+                out = subprocess.run(
+                    [sys.executable, "-c", _COLD, str(path), f, key.material.hex()],
+                    capture_output=True,
+                    text=True,
+                    check=True,
+                )
+                first, total = map(float, out.stdout.split())
+                row[f"{f}_first_call_s"], row[f"{f}_process_s"] = first, total
+            rows[name] = row
+            print(name, {k: round(v, 3) for k, v in row.items()}, flush=True)
+    return rows
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--smoke", action="store_true", help="spot, one round")
@@ -119,6 +164,7 @@ def main(argv=None) -> None:
     parser.add_argument("--zdump", help="write the z table to this .npz")
     parser.add_argument("--compare", nargs=2, help="two z tables: print the largest |dz|")
     parser.add_argument("--out", help="timings JSON")
+    parser.add_argument("--cold", action="store_true", help="also a fresh process per call")
     args = parser.parse_args(argv)
     if args.compare:
         compare(*args.compare)
@@ -128,6 +174,9 @@ def main(argv=None) -> None:
         zdump(names, args.zdump)
         return
     rows = timings(names, 1 if args.smoke else args.rounds)
+    if args.cold:
+        for name, row in cold(names).items():
+            rows[name]["cold"] = row
     if args.out:
         record = {
             "machine": platform.processor() or platform.machine(),

@@ -7,9 +7,10 @@ detector's frame; a scene hides a marked model that is not its largest part the 
 instead of the whole one: the plain mesh, each sizeable component or group of components,
 the largest component, the components holding at least 1 % of the vertices, and the surface
 without outsized triangles (and their intersections). The surface carrier tests the same
-candidates, each as the sub-mesh of its faces (the candidate's own frame and quadrature),
-with the same weights (``bonferroni_weights``: 1/2 for the plain mesh, the rest shared) and
-the same combination (``combine_p``):
+candidates, each as the surface of its faces (the candidate's own frame and quadrature; read
+on the whole mesh's normalisation and from slices of its face table, ``unit_evidence``, which
+changes x_j by rounding only), with the same weights (``bonferroni_weights``: 1/2 for the
+plain mesh, the rest shared) and the same combination (``combine_p``):
 
 .. math::
 
