@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import subprocess
 import sys
@@ -154,6 +155,23 @@ def cold(names) -> dict:
     return rows
 
 
+def alone(names, repeats: int = 6) -> dict:
+    """``detect_surface`` alone, ``repeats`` calls a mesh (best and median): for an A/B of two
+    versions of the package run one after the other (``PYTHONPATH``) under the same load."""
+    key = Key.from_passphrase(b"time-key")
+    rows = {}
+    for name in names:
+        marked = embed_surface(_mesh(name), key)
+        times = []
+        for _ in range(repeats):
+            t = time.perf_counter()
+            detect_surface(marked, key)
+            times.append(time.perf_counter() - t)
+        rows[name] = {"best_s": min(times), "median_s": float(np.median(times)), "times": times}
+        print(name, f"best {min(times):.3f} median {np.median(times):.3f}", flush=True)
+    return rows
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--smoke", action="store_true", help="spot, one round")
@@ -165,6 +183,7 @@ def main(argv=None) -> None:
     parser.add_argument("--compare", nargs=2, help="two z tables: print the largest |dz|")
     parser.add_argument("--out", help="timings JSON")
     parser.add_argument("--cold", action="store_true", help="also a fresh process per call")
+    parser.add_argument("--alone", action="store_true", help="detect_surface alone (an A/B)")
     args = parser.parse_args(argv)
     if args.compare:
         compare(*args.compare)
@@ -173,6 +192,11 @@ def main(argv=None) -> None:
     if args.zdump:
         zdump(names, args.zdump)
         return
+    if args.alone:
+        rows = alone(names, 2 if args.smoke else 6)
+        if args.out:
+            Path(args.out).write_text(json.dumps({"load": list(os.getloadavg()), "rows": rows}))
+        return
     rows = timings(names, 1 if args.smoke else args.rounds)
     if args.cold:
         for name, row in cold(names).items():
@@ -180,7 +204,7 @@ def main(argv=None) -> None:
     if args.out:
         record = {
             "machine": platform.processor() or platform.machine(),
-            "load": list(__import__("os").getloadavg()),
+            "load": list(os.getloadavg()),
             "rows": rows,
         }
         Path(args.out).write_text(json.dumps(record, indent=1))
