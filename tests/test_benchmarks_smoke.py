@@ -196,6 +196,12 @@ def _check_mutation(out: Path) -> None:
     assert result["mutations"] and result["missing_test_files"] == []
 
 
+def _check_surface_speed(out: Path) -> None:
+    row = _json(out)["rows"]["spot.obj"]
+    assert row["median_surface_s"] > 0 and row["median_mm_s"] > 0
+    assert row["ratio"] == row["median_surface_s"] / row["median_mm_s"]
+
+
 #: script -> (its output under the scratch folder, extra arguments, the check of that output)
 SMOKE = {
     "core_check": ("core_check.json", [], _check_core),
@@ -229,6 +235,7 @@ SMOKE = {
     "local_carrier_study": ("local_carrier_study.json", [], _check_local_carrier),
     "affine_layout_study": ("affine_layout_study.json", [], _check_affine_layout),
     "pair_selfcheck": ("pair_selfcheck.json", [], _check_pair_selfcheck),
+    "surface_detect_speed": ("surface_detect_speed.json", [], _check_surface_speed),
 }
 
 #: Scripts with a ``--smoke`` mode too slow for this file: import and ``--help`` only.

@@ -7,9 +7,10 @@ detector's frame; a scene hides a marked model that is not its largest part the 
 instead of the whole one: the plain mesh, each sizeable component or group of components,
 the largest component, the components holding at least 1 % of the vertices, and the surface
 without outsized triangles (and their intersections). The surface carrier tests the same
-candidates, each as the sub-mesh of its faces (the candidate's own frame and quadrature),
-with the same weights (``bonferroni_weights``: 1/2 for the plain mesh, the rest shared) and
-the same combination (``combine_p``):
+candidates, each as the surface of its faces (the candidate's own frame and quadrature; read
+on the whole mesh's normalisation and from slices of its face table, ``unit_evidence``, which
+changes x_j by rounding only), with the same weights (``bonferroni_weights``: 1/2 for the
+plain mesh, the rest shared) and the same combination (``combine_p``):
 
 .. math::
 
@@ -37,7 +38,8 @@ from ..core.mesh import Mesh
 from ..core.score import p_value_from_z
 from ..detection.candidates import bonferroni_weights, combine_p, robust_candidates
 from .surface_cells import SurfaceCells
-from .surface_stats import SurfaceEvidence, surface_evidence
+from .surface_quadrature import face_table, table_rows
+from .surface_stats import SurfaceEvidence, unit_evidence, unit_mesh
 
 __all__ = [
     "SURFACE_SEARCH_MODES",
@@ -99,16 +101,19 @@ def surface_candidates(mesh: Mesh, settings: SurfaceCells, search="robust") -> S
         ``SurfaceCandidates``; with ``search="off"`` or one candidate, ``names == ("plain",)``
         and ``weights == [1]``.
     """
-    plain = surface_evidence(mesh, settings)
+    unit, norm = unit_mesh(mesh)
+    table = face_table(unit.vertices, unit.faces)
+    plain = unit_evidence(unit.vertices, unit.faces, norm, settings, table)
     if not search_enabled(search):
         return SurfaceCandidates(("plain",), (plain,), np.ones(1))
-    faces = distinct_faces(np.asarray(mesh.faces, np.int64))
+    faces = distinct_faces(unit.faces)
+    same = len(faces) == len(unit.faces)  # no repeated face: ``faces`` is ``unit.faces``
     cands = robust_candidates(np.asarray(mesh.vertices, np.float64), faces)
     evidence = [plain]
-    for cand in cands[1:]:
-        evidence.append(
-            surface_evidence(candidate_submesh(mesh.vertices, faces, cand.face_weights), settings)
-        )
+    for cand in cands[1:]:  # each candidate's faces on the plain mesh's normalisation
+        index = np.flatnonzero(np.asarray(cand.face_weights) > 0)
+        rows = table_rows(table, index) if same else None
+        evidence.append(unit_evidence(unit.vertices, faces[index], norm, settings, rows))
     names = tuple(c.name for c in cands)
     return SurfaceCandidates(names, tuple(evidence), bonferroni_weights(len(cands)))
 

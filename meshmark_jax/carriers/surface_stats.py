@@ -11,7 +11,7 @@ one), each signed so that the third central moment along it is >= 0 (the sign ru
 u1 only, and its moments run in float32 under ``jit``, where the axes move by ~1e-6 with the
 order of the faces (a different reduction order), enough to reorder faces whose centroids
 nearly tie and so change ~0.3 % of the surface points below; so the same formulas run here on
-the host in float64 (``_surface_covariance``), once per mesh.
+the host in float64 (``_table_covariance``), once per mesh.
 
 **Points.** By default (``SurfaceCells.sampling = "quadrature"``) the fixed rules of
 ``surface_quadrature``, each point with the area it stands for. With ``"random"`` (the
@@ -53,9 +53,10 @@ from typing import NamedTuple
 import numpy as np
 
 from ..core.frame import Normalisation, _cubic_sum, normalise
-from ..core.mesh import Mesh, triangle_areas
-from .surface_cells import CellGrid, SurfaceCells, bump, cell_grid, locate
-from .surface_quadrature import surface_quadrature
+from ..core.mesh import Mesh
+from .surface_cells import CellGrid, SurfaceCells, cell_grid
+from .surface_quadrature import face_table, surface_quadrature
+from .surface_regression import CellStatistics, regress_cells, regress_frames
 
 __all__ = [
     "CellStatistics",
@@ -69,11 +70,9 @@ __all__ = [
     "surface_evidence",
     "surface_frame",
     "surface_samples",
+    "unit_evidence",
     "unit_mesh",
 ]
-
-#: Columns of the per-cell regression: 1, u, v, u^2, uv, v^2 and psi.
-N_COLUMNS = 7
 
 
 class SurfaceFrame(NamedTuple):
@@ -94,28 +93,38 @@ class SurfaceFrame(NamedTuple):
     eigenvalues: np.ndarray
 
 
-def _surface_covariance(tri: np.ndarray, area: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Centroid ``(3,)`` and covariance ``(3, 3)`` of a uniform density on triangles ``tri
-    (f, 3, 3)`` of areas ``area (f,)``: ``frame.surface_moments``'s formulas, in float64."""
+def _table_covariance(table, area: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Centroid ``(3,)`` and covariance ``(3, 3)`` of a uniform density on the triangles of a
+    ``face_table`` of areas ``area (f,)``: ``frame.surface_moments``'s formulas, in float64
+    (corner rows ``(3, f)``: every product a (3, f) by (f, 3) one)."""
     total = float(np.sum(area))
-    s = tri.sum(axis=1)
-    centre = (area @ s) / (3.0 * total)
-    corners = tri.reshape(-1, 3)
-    weighted = np.repeat(area, 3)[:, None] * corners
-    second = (weighted.T @ corners + (area[:, None] * s).T @ s) / (12.0 * total)
-    cov = second - np.outer(centre, centre)
+    s = 3.0 * table.centroid  # (3, f): the sum of the corners
+    centre = (s @ area) / (3.0 * total)
+    second = (s * area) @ s.T
+    for c in table.corners:
+        second += (c * area) @ c.T
+    cov = second / (12.0 * total) - np.outer(centre, centre)
     return centre, 0.5 * (cov + cov.T)
 
 
-def _normalised_frame(unit: np.ndarray, faces: np.ndarray) -> SurfaceFrame:
-    """``surface_frame`` on box-normalised float64 positions ``unit (n, 3)``."""
-    tri = unit[faces]
-    area = triangle_areas(unit, faces)
-    centre, cov = _surface_covariance(tri, area)
+def _turn_rows(p: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """``(p @ rows.T).T``, ``(k, N)`` contiguous, for ``p (N, 3)`` and ``rows (k, 3)``, written
+    out per component: OpenBLAS's threaded product of an (N, 3) by a (3, k) matrix took 20 ms
+    for N = 94k on a loaded 2-core machine, the three multiply-adds 0.5 ms."""
+    pt = np.ascontiguousarray(np.asarray(p, np.float64).T)
+    return np.stack([row[0] * pt[0] + row[1] * pt[1] + row[2] * pt[2] for row in rows])
+
+
+def _normalised_frame(unit: np.ndarray, faces: np.ndarray, table=None) -> SurfaceFrame:
+    """``surface_frame`` on box-normalised float64 positions ``unit (n, 3)`` (``table``:
+    ``face_table(unit, faces)``, computed if omitted)."""
+    table = face_table(unit, faces) if table is None else table
+    area = 0.5 * table.double_area
+    centre, cov = _table_covariance(table, area)
     evals, evecs = np.linalg.eigh(cov)
     evals, evecs = evals[::-1], evecs[:, ::-1]
     axes, skew = [], []
-    along = np.ascontiguousarray(((unit - centre) @ evecs[:, :2]).T)  # (2, n): one product
+    along = _turn_rows(unit - centre, evecs[:, :2].T)  # (2, n)
     for k in range(2):
         corners = along[k][faces.T]  # (3, f): contiguous rows for _cubic_sum's columns
         m3 = float(np.sum(area * _cubic_sum(corners.T)) / (10.0 * np.sum(area)))
@@ -221,31 +230,6 @@ def surface_samples(mesh: Mesh, frame: SurfaceFrame, n: int, seed: int):
     return points, normals, 0.5 * total
 
 
-class CellStatistics(NamedTuple):
-    """Per-cell statistics of one frame, ``(M,)`` arrays.
-
-    Attributes:
-        coefficient: s_j, the weighted least-squares coefficient of psi_j (mesh units).
-        spread: sigma_j, the weighted residual rms (mesh units).
-        used: whether the cell counts (enough points, enough solid angle covered).
-        count: points in the cell.
-        cover: the points' solid angle over the cell's.
-        evidence: x_j (module docstring); 0 where not used.
-    """
-
-    coefficient: np.ndarray
-    spread: np.ndarray
-    used: np.ndarray
-    count: np.ndarray
-    cover: np.ndarray
-    evidence: np.ndarray
-
-
-def _design(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """The regression's columns as rows ``(7, n)``: 1, u, v, u^2, uv, v^2, psi(u, v)."""
-    return np.stack([np.ones_like(u), u, v, u * u, u * v, v * v, bump(u, v)], axis=0)
-
-
 def sample_geometry(points, normals, area, frame: SurfaceFrame):
     """Radius, polar angle, azimuth and solid-angle weight of every point in ``frame``.
 
@@ -260,11 +244,11 @@ def sample_geometry(points, normals, area, frame: SurfaceFrame):
         only, to phi + pi (mod 2 pi), so the two frames share r, theta and the weights.
     """
     p = np.asarray(points, np.float64) - frame.centre
-    q = p @ frame.axes.T  # an orthonormal turn: |q| = |p|
-    r = np.sqrt(np.einsum("ij,ij->i", q, q))
+    q = _turn_rows(p, frame.axes)  # (3, N): an orthonormal turn, |q| = |p|
+    r = np.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2])
     safe = np.where(r > 0, r, 1.0)
-    theta = np.arccos(np.clip(q[:, 0] / safe, -1.0, 1.0))
-    phi = np.mod(np.arctan2(q[:, 2], q[:, 1]), 2.0 * np.pi)
+    theta = np.arccos(np.clip(q[0] / safe, -1.0, 1.0))
+    phi = np.mod(np.arctan2(q[2], q[1]), 2.0 * np.pi)
     point_area = area / len(r) if np.ndim(area) == 0 else np.asarray(area, np.float64)
     cosine = np.abs(np.einsum("ij,ij->i", normals, p))  # |n . r_hat| r
     weight = point_area * cosine / np.where(r > 0, r * r * safe, np.inf)
@@ -286,71 +270,6 @@ def cell_statistics(
     """
     r, theta, phi, weight = sample_geometry(points, normals, area, frame)
     return regress_cells(r, theta, phi, weight, grid, settings)
-
-
-#: Degrees (i, j) of the monomial columns u^i v^j (the first six columns of ``_design``).
-_DEGREES = ((0, 0), (1, 0), (0, 1), (2, 0), (1, 1), (0, 2))
-
-
-def _gram_and_moment(cell, weight, x, r, m: int) -> tuple[np.ndarray, np.ndarray]:
-    """Per-cell weighted Gram matrices ``(m, 7, 7)`` and moments ``(m, 7)`` of the columns
-    ``x (7, N)``. The 28 distinct entries are 22 distinct products (w u^i v^j, i + j <= 4;
-    w psi u^i v^j, i + j <= 2; w psi^2), each summed by one ``bincount``."""
-    u, v, psi = x[1], x[2], x[6]
-    wu = [weight]
-    for _ in range(4):
-        wu.append(wu[-1] * u)  # w u^i
-    v_power = [None, v, v * v]
-    v_power += [v_power[2] * v, v_power[2] * v_power[2]]
-    binned = {}  # sum over the cell of w u^i v^j, i + j <= 4
-    for i in range(5):
-        for j in range(5 - i):
-            term = wu[i] if j == 0 else wu[i] * v_power[j]
-            binned[i, j] = np.bincount(cell, weights=term, minlength=m)
-    wp = weight * psi
-    gram = np.zeros((m, N_COLUMNS, N_COLUMNS))
-    moment = np.zeros((m, N_COLUMNS))
-    for a, (ia, ja) in enumerate(_DEGREES):
-        term = wu[ia] if ja == 0 else wu[ia] * v_power[ja]
-        moment[:, a] = np.bincount(cell, weights=term * r, minlength=m)
-        for b in range(a, len(_DEGREES)):
-            gram[:, a, b] = binned[ia + _DEGREES[b][0], ja + _DEGREES[b][1]]
-        gram[:, a, 6] = np.bincount(cell, weights=wp if a == 0 else wp * x[a], minlength=m)
-    gram[:, 6, 6] = np.bincount(cell, weights=wp * psi, minlength=m)
-    moment[:, 6] = np.bincount(cell, weights=wp * r, minlength=m)
-    upper = np.triu_indices(N_COLUMNS, 1)
-    gram[:, upper[1], upper[0]] = gram[:, upper[0], upper[1]]
-    return gram, moment
-
-
-def regress_cells(r, theta, phi, weight, grid: CellGrid, settings: SurfaceCells) -> CellStatistics:
-    """``cell_statistics`` from the samples' ``sample_geometry`` (``(N,)`` arrays)."""
-    cell, u, v = locate(grid, theta, phi)
-    m = grid.n_cells
-    keep = cell < m
-    cell, r, weight = cell[keep], r[keep], weight[keep]
-    x = _design(u[keep], v[keep])
-    gram, moment = _gram_and_moment(cell, weight, x, r, m)
-    count = np.bincount(cell, minlength=m)
-    covered = gram[:, 0, 0]
-    cover = covered / grid.solid_angle
-    used = (count >= settings.min_samples) & (cover >= settings.min_cover)
-    ridge = 1e-12 * covered[used, None, None] * np.eye(N_COLUMNS)
-    beta = np.zeros((m, N_COLUMNS))
-    beta[used] = np.linalg.solve(gram[used] + ridge, moment[used][..., None])[..., 0]
-    residual = r - np.einsum("ji,ij->i", x, beta[cell])
-    rss = np.bincount(cell, weights=weight * residual * residual, minlength=m)
-    spread = np.sqrt(rss / np.maximum(covered, 1e-300))
-    evidence = _evidence(beta[:, -1], spread, used, settings.sigma_floor)
-    return CellStatistics(beta[:, -1], spread, used, count, cover, evidence)
-
-
-def _evidence(coefficient, spread, used, sigma_floor: float) -> np.ndarray:
-    """x_j = s_j / max(sigma_j, floor), 0 on unused cells (a function of the mesh only)."""
-    if not used.any():
-        return np.zeros_like(coefficient)
-    floor = max(sigma_floor * float(np.median(spread[used])), 1e-300)
-    return np.where(used, coefficient / np.maximum(spread, floor), 0.0)
 
 
 class SurfaceEvidence(NamedTuple):
@@ -379,17 +298,36 @@ def surface_evidence(mesh: Mesh, settings: SurfaceCells) -> SurfaceEvidence:
         settings: the carrier's settings.
     """
     unit, norm = unit_mesh(mesh)
-    frame = _normalised_frame(unit.vertices, unit.faces)
+    return unit_evidence(unit.vertices, unit.faces, norm, settings)
+
+
+def unit_evidence(
+    unit, faces, norm: Normalisation, settings: SurfaceCells, table=None
+) -> SurfaceEvidence:
+    """``surface_evidence`` of the surface of ``faces`` on normalised positions ``unit (n, 3)``.
+
+    The faces may use only some of the vertices: the frame search (``surface_search``) reads
+    each candidate, a subset of the faces, on the whole mesh's normalisation ``norm`` (x_j is
+    invariant under a similarity, so only rounding differs from the candidate's own).
+    ``table``: ``face_table(unit, faces)`` (or a slice of the whole mesh's; computed if
+    omitted).
+    """
+    table = face_table(unit, faces) if table is None else table
+    frame = _normalised_frame(unit, faces, table)
     grid = cell_grid(settings)
     if settings.sampling == "quadrature":
-        points, normals, area = surface_quadrature(unit, settings.samples, frame.centre)
+        points, normals, area = surface_quadrature(
+            Mesh(unit, faces), settings.samples, frame.centre, table
+        )
     else:  # "random": the session-7 statistic
-        points, normals, area = surface_samples(unit, frame, settings.samples, settings.seed)
+        points, normals, area = surface_samples(
+            Mesh(unit, faces), frame, settings.samples, settings.seed
+        )
     r, theta, phi, weight = sample_geometry(points, normals, area, frame)
     azimuths = [phi, np.mod(phi + np.pi, 2.0 * np.pi)]  # the frame, and flip_u2(frame)
     if settings.mirrors:  # u3 negated (a reflection keeps u1, u2 and turns phi the other way)
         azimuths += [np.mod(-phi, 2.0 * np.pi), np.mod(np.pi - phi, 2.0 * np.pi)]
-    stats = [regress_cells(r, theta, az, weight, grid, settings) for az in azimuths]
+    stats = regress_frames(r, theta, azimuths, weight, grid, settings)
     return SurfaceEvidence(
         np.stack([s.evidence for s in stats]),
         np.stack([s.used for s in stats]),
