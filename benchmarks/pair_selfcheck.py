@@ -9,8 +9,14 @@ both, or the default interval mark alone where the surface part reads z below
 arm 0.6-1.7; bunny, horse, igea, the subdivided spot 13-16), so every other mesh here is
 reported, not tuned on.
 
+``--remark``: re-marking instead. The owner marks with ``embed_pair`` (keys 40000..), a pirate
+marks the result again 1, 2, 3 times with another key (``pirate 1..3``), by the default
+``mm.embed`` or by ``embed_pair``; the owner's ``detect_either`` after each round (both parts'
+z and the combined p) and the pirate's own.
+
 Run: ``nice -n 19 python benchmarks/pair_selfcheck.py --keys 2``; writes
-``benchmarks/results/pair_selfcheck.json``. ``--smoke``: the bundled spot, one key.
+``benchmarks/results/pair_selfcheck.json`` (``--remark --meshes stanford-bunny.obj horse.ply``:
+``pair_selfcheck-remark.json``). ``--smoke``: the bundled spot, one key.
 """
 
 from __future__ import annotations
@@ -54,18 +60,62 @@ def one(mesh: mm.Mesh, key: Key) -> dict:
     }
 
 
+def remark(mesh: mm.Mesh, owner: Key, how: str, rounds: int = 3) -> list[dict]:
+    """The owner's and the pirate's detection after each of ``rounds`` re-markings."""
+    marked = choose_pair(mesh, owner, check=False)
+    rows, current = [], marked.mesh
+    for i in range(1, rounds + 1):
+        pirate = Key.from_secret(f"pirate {i}")
+        if how == "default":
+            current = mm.embed(current, pirate, check=False)
+        else:
+            current = choose_pair(current, pirate, check=False).mesh
+        hit = detect_either(current, owner)
+        theirs = detect_either(current, pirate)
+        rows.append(
+            {
+                "how": how,
+                "round": i,
+                "owner_carriers": list(marked.carriers),
+                "owner_z_intervals": float(hit.intervals.z),
+                "owner_z_surface": float(hit.surface.z),
+                "owner_p": float(hit.p_value),
+                "owner_detected": bool(hit.watermarked),
+                "pirate_p": float(theirs.p_value),
+                "mrms_pct": float(distortion_report(mesh, current)["mrms_pct"]),
+            }
+        )
+        print(json.dumps(rows[-1]), flush=True)
+    return rows
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--keys", type=int, default=2)
     ap.add_argument("--out", default=str(ROOT / "results" / "pair_selfcheck.json"))
     ap.add_argument("--smoke", action="store_true")
+    ap.add_argument("--remark", action="store_true", help="re-marking (module docstring)")
+    ap.add_argument("--meshes", nargs="+", default=None, help="file names in shared/meshes")
     args = ap.parse_args(argv)
     if args.smoke:
         paths = [Path(mm.bundled_mesh_path())]
         args.keys = 1
+    elif args.meshes:
+        paths = [SHARED / name for name in args.meshes]
     else:
         paths = sorted(p for p in SHARED.iterdir() if p.suffix.lower() in SUFFIXES)
     warnings.simplefilter("ignore")
+    if args.remark:
+        rows = [
+            {"mesh": path.name, "key": 40000 + k, **row}
+            for path in paths
+            for k in range(args.keys)
+            for how in ("default", "pair")
+            for row in remark(mm.load_mesh(path), Key.from_secret(40000 + k), how)
+        ]
+        out = args.out.replace("pair_selfcheck.json", "pair_selfcheck-remark.json")
+        Path(out).write_text(json.dumps({"part": "remark", "rows": rows}, indent=1))
+        return
     rows = []
     for path in paths:
         try:

@@ -7,7 +7,8 @@ Parts:
   ``added_geometry.py``'s four attacks (its ``attack_set``, imported), ``--seeds`` seeds each;
   z, p, the candidate, and the z of one test whose bound equals p/F (F = 2 frames).
 * ``pair``: ``combined.embed_pair`` (``choose_pair``: the interval mark at the first reach
-  of 3, 2, 1.5 that keeps the pair within MRMS 0.02 %, then the surface mark; the bunny and
+  of 3, 2, 1.5 that keeps the pair within MRMS 0.02 %, then the surface mark; the pair
+  always, ``min_surface_z=None``, as measured before the self-check; the bunny and
   horse runs predate the ladder and used reach 3, which the ladder picks there), keys
   30000..; MRMS of each mark and of the pair, and ``detect_either`` (w = 1/2, both parts
   with the default frame search) after ``--attacks`` (session 7's re-sampling attacks and
@@ -168,7 +169,8 @@ def part_pair(args) -> dict:
         for k in range(args.keys):
             key = 30_000 + k
             t0 = time.perf_counter()
-            chosen = choose_pair(mesh, key, check=False)  # small meshes: measured, not refused
+            # the pair itself, as measured before the self-check (pair_selfcheck.py has it)
+            chosen = choose_pair(mesh, key, check=False, min_surface_z=None)
             seconds = time.perf_counter() - t0
             pair, reach = chosen.mesh, chosen.reach
             rule = mm.embed(mesh, key, pair_params(reach=reach), check=False)  # its MRMS
@@ -215,7 +217,7 @@ def part_null(args) -> dict:
     for name in args.meshes:
         mesh = load(name)
         other = other_mesh(name, mesh)
-        pair = embed_pair(mesh, "owner s9", check=False)
+        pair = embed_pair(mesh, "owner s9", check=False, min_surface_z=None)
         copies = [("unmarked", mesh), ("pair-marked", pair)]
         for label, base in list(copies) if args.added else []:  # a frame search with parts
             copies.append((f"{label} + second mesh 30 %", A.add_mesh(base, other, (0.6, 0.2, 0))))
@@ -242,7 +244,7 @@ def part_timing(args) -> dict:
     doc = {"part": "timing", "args": vars(args), "rows": []}
     for name in args.meshes:
         mesh = load(name)
-        pair = embed_pair(mesh, 30_000, check=False)
+        pair = embed_pair(mesh, 30_000, check=False, min_surface_z=None)
         key = Key.from_secret(30_000)  # derived once: the timing is of the detection
         calls = {
             "detect_either": (detect_either, pair, key),
