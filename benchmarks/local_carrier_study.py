@@ -213,9 +213,22 @@ def part_tpr(
     return rows
 
 
-def part_amplitude(mesh, settings, key=7):
-    """Combined MRMS and z for weaker local marks (the rule's target 0.8, 2 passes) beside
-    ``settings``: unattacked (both carriers) and after three crops (local)."""
+def parse_variants(text):
+    """``"passes=1;passes=2,target=0.8"`` -> [("passes=1", {"passes": 1}), ...]."""
+    out = []
+    for item in filter(None, text.split(";")):
+        kw = {
+            k: (int(v) if k == "passes" else float(v))
+            for k, v in (pair.split("=") for pair in item.split(","))
+        }
+        out.append((item, kw))
+    return out
+
+
+def part_amplitude(mesh, settings, key=7, variants=None):
+    """Combined MRMS and z for weaker local marks (the rule's target 0.8, 2 passes, or
+    ``variants`` from ``parse_variants``) beside ``settings``: unattacked (both carriers)
+    and after three crops (local)."""
     from dataclasses import replace
 
     from meshmark_jax.carriers.local import detect_local, embed_local
@@ -227,7 +240,9 @@ def part_amplitude(mesh, settings, key=7):
         "crop30-x-low": (0.3, 0, "low"),
         "crop50-z-high": (0.5, 2, "high"),
     }
-    for name, kw in (("as set", {}), ("target 0.8", {"target": 0.8}), ("passes 2", {"passes": 2})):
+    if variants is None:
+        variants = [("target 0.8", {"target": 0.8}), ("passes 2", {"passes": 2})]
+    for name, kw in [("as set", {})] + list(variants):
         s = replace(settings, **kw)
         marked = embed_with_local(mesh, key, s)
         row = {"variant": name, "mrms_combined": mm.metrics.mrms(mesh, marked)}
@@ -239,6 +254,60 @@ def part_amplitude(mesh, settings, key=7):
             row[f"z_local/{label}"] = float(detect_local(attacked, key, s).z)
         rows.append(row)
         print(f"  amplitude {row}", flush=True)
+    return rows
+
+
+def part_band(mesh, settings, keys, fractions, widths=(0.0, 0.25, 0.5, 1.0), oracle=False):
+    """Local z of each key's mark after each crop, with the vertices within w x rho of the
+    boundary left out at detection (``LocalUnits.band``) for each w of ``widths``; the
+    descriptor is computed once per attacked mesh, at the unattacked mesh's rho (an oracle
+    scale, so that the tuning meshes' uneven edges, up to 35 % off after a crop, do not
+    hide the band's effect). The marks are embedded with ``settings``: on a closed mesh
+    the band changes nothing in the embedding. ``oracle``: also the z with the unmarked
+    crop's residual replaced by the uncropped mesh's d_r (about the uncropped global centre,
+    nearest vertex), the most that a residual a crop does not move could give (lever 1)."""
+    from dataclasses import replace
+
+    from meshmark_jax.carriers.local import _intervals, _rim, _samples, _smoother
+    from meshmark_jax.carriers.local_units import (
+        descriptor_radius,
+        local_coordinate,
+        local_params,
+    )
+    from meshmark_jax.core.analysis import analyse
+    from meshmark_jax.core.statistics import Thresholds
+    from meshmark_jax.detection.batched import detect_sorted, sorted_mesh
+
+    lp = local_params(settings)
+    rows = []
+    for key in keys:
+        marked = embed_with_local(mesh, key, settings)
+        iv = _intervals([key], lp)
+        an0 = analyse(marked, lp, pad=True)
+        d0 = np.asarray(an0.d, np.float64)[: mesh.n_vertices] * an0.norm.scale
+        for name, fn in [("none", lambda m: m)] + list(crops(fractions)):
+            attacked = fn(marked)
+            an = analyse(attacked, lp, pad=True)
+            ans = {"": an}
+            if oracle:
+                from scipy.spatial import cKDTree
+
+                _, idx = cKDTree(np.asarray(marked.vertices)).query(attacked.vertices)
+                d = np.zeros(an.d.shape[0], np.float32)
+                d[: attacked.n_vertices] = d0[idx] / an.norm.scale
+                ans["_truecentre"] = an._replace(d=d)
+            g = descriptor_radius(mesh, settings) / descriptor_radius(attacked, settings)
+            theta = local_coordinate(attacked, settings, g)
+            row = {"key": key, "attack": name}
+            for w in widths:
+                s = replace(settings, band=float(w))
+                for tag, a in ans.items():
+                    sm = _samples(a, theta, _smoother(attacked, s), _rim(attacked, s))
+                    sorted_ = sorted_mesh(sm.theta, sm.d, sm.valid)
+                    out = detect_sorted(sorted_, iv, Thresholds.of(lp))
+                    row[f"z_w{w:g}{tag}"] = float(np.asarray(out.z)[0])
+            rows.append(row)
+            print(f"  band key {key} {name}: {row}", flush=True)
     return rows
 
 
@@ -337,6 +406,9 @@ def main(argv=None) -> int:
         help="rho in median edge lengths (0: rho = 0.1 sqrt(area), sessions 7-8)",
     )
     ap.add_argument("--rim", action="store_true", help="leave out boundary vertices (s9)")
+    ap.add_argument("--variants", default=None, help='--parts amplitude: "passes=1;..."')
+    ap.add_argument("--oracle", action="store_true", help="--parts band: true-centre d_r too")
+    ap.add_argument("--band", type=float, default=0.0, help="with --rim: w x rho band too")
     ap.add_argument("--passes", type=int, default=4, help="alternations of the two rules")
     ap.add_argument("--out", type=Path, default=OUT)
     ap.add_argument("--null-of", default="unmarked,marked")
@@ -353,6 +425,7 @@ def main(argv=None) -> int:
         print(summarize(json.loads(args.out.read_text())))
         return 0
     scale = {"edge_scale": args.edge_scale, "rim": args.rim, "passes": args.passes}
+    scale["band"] = args.band
     settings = LocalUnits.study(step=args.step, largest=args.largest, **scale)
     only = None if args.crops is None else set(args.crops.split(","))
     null_of = args.null_of.split(",")
@@ -395,8 +468,12 @@ def main(argv=None) -> int:
                 not args.no_simplify,
                 args.chain_crop,
             )
+        if "band" in parts:
+            keys = [args.first_key + k for k in range(n_keys)]
+            entry["band"] = part_band(mesh, settings, keys, fractions, oracle=args.oracle)
         if "amplitude" in parts:
-            entry["amplitude"] = part_amplitude(mesh, settings)
+            variants = parse_variants(args.variants) if args.variants else None
+            entry["amplitude"] = part_amplitude(mesh, settings, variants=variants)
         if "time" in parts:
             entry["time"] = part_time(mesh, settings)
         if "null" in parts:

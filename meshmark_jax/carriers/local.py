@@ -60,6 +60,7 @@ from .local_units import (
     local_key,
     local_params,
     residual_smoother,
+    rim_band,
 )
 
 __all__ = [
@@ -162,7 +163,11 @@ def _samples(an, theta: np.ndarray, smoother=None, rim=None) -> Samples:
 
 
 def _rim(mesh: Mesh, settings: LocalUnits):
-    return boundary_vertices(mesh.faces, mesh.n_vertices) if settings.rim else None
+    if not settings.rim:
+        return None
+    if settings.band > 0:
+        return rim_band(mesh, settings.band * descriptor_radius(mesh, settings))
+    return boundary_vertices(mesh.faces, mesh.n_vertices)
 
 
 def embed_local(

@@ -66,6 +66,7 @@ __all__ = [
     "local_coordinate",
     "local_coordinates",
     "residual_smoother",
+    "rim_band",
     "shape_descriptors",
     "local_key",
     "local_params",
@@ -99,6 +100,9 @@ class LocalUnits:
         rim: leave out the vertices on the mesh's boundary (``boundary_vertices``) from the
             statistics and from the residual's local mean (default, session 9); False:
             sessions 7-8.
+        band: with ``rim``, also leave out the vertices within ``band`` x rho of a boundary
+            vertex (``rim_band``; session 9 part 2): a cut halves their descriptor's ball.
+            0: the rim alone.
     """
 
     scale: float = 0.1
@@ -111,6 +115,7 @@ class LocalUnits:
     highpass: float = 0.25
     edge_scale: float = 16.0
     rim: bool = True
+    band: float = 0.0
 
     @classmethod
     def study(cls, step: float = 1.02, largest: float = 1.6, **kwargs) -> LocalUnits:
@@ -139,6 +144,7 @@ class LocalUnits:
                 self.edge_scale == 0 or 1.0 <= self.edge_scale <= 200.0,
                 "be 0 or lie in [1, 200]",
             ),
+            ("band", 0.0 <= self.band <= 3.0, "lie in [0, 3]"),
         )
         for name, ok, rule in checks:
             if not ok:
@@ -184,6 +190,19 @@ def boundary_vertices(faces: np.ndarray, n: int) -> np.ndarray:
     out = np.zeros(n, bool)
     out[unique[count == 1].ravel()] = True
     return out
+
+
+def rim_band(mesh: Mesh, width: float) -> np.ndarray:
+    """``(n,) bool``: the boundary vertices (``boundary_vertices``) and every vertex within
+    Euclidean distance ``width`` of one; key-independent, so the null is untouched."""
+    from scipy.spatial import cKDTree
+
+    rim = boundary_vertices(mesh.faces, mesh.n_vertices)
+    if width <= 0 or not rim.any():
+        return rim
+    v = np.asarray(mesh.vertices, np.float64)
+    distance, _ = cKDTree(v[rim]).query(v, distance_upper_bound=width)
+    return rim | np.isfinite(distance)
 
 
 def _neighbour_pairs(v: np.ndarray, radius: float):
