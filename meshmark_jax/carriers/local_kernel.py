@@ -84,6 +84,35 @@ def _knot_sums(total, x, y, w, normal, big2, *, bins):
     return total.at[index].add(values.reshape(-1, 4), mode="promise_in_bounds")
 
 
+@jax.jit
+def _single_sums(total, x, y, w, r):
+    """One radius (session 9 part 2): ``total`` ``(T, 14)`` plus, per target, the rho/4
+    kernel's sums of 1 and y (4 columns) and the rho/2 kernel's sums of 1, y and y y^T
+    (10 columns), the exact windowed Gaussians evaluated densely: two matrix products,
+    no scatter."""
+    d2 = _d2(x, y)
+    window = jnp.maximum(1.0 - d2 / (r * r), 0.0) ** 2
+    fine = window * jnp.exp(-8.0 * d2 / (r * r))  # sigma = rho / 4
+    coarse = window * jnp.exp(-2.0 * d2 / (r * r))  # sigma = rho / 2
+    cols = [w] + [w * y[:, a] for a in range(3)]
+    cols += [w * y[:, a] * y[:, b] for a in range(3) for b in range(a, 3)]
+    cols = jnp.stack(cols, axis=1)
+    return total + jnp.concatenate([fine @ cols[:, :4], coarse @ cols], axis=1)
+
+
+def _single_block(x, chunks, oriented, r: float):
+    """h of one block of targets at one radius, ``(T, 1)``: n . (m_{rho/4} - m_{rho/2}) / rho
+    from ``_single_sums`` (n from the same rho/2 sums as in ``_block``)."""
+    acc = jnp.zeros((TARGETS, 14), jnp.float32)
+    for y, w in zip(*chunks, strict=True):
+        acc = _single_sums(acc, x, y, w, np.float32(r))
+    acc = np.asarray(acc, np.float64)
+    normal = _normals(acc[:, 4:], oriented)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        diff = acc[:, 1:4] / acc[:, :1] - acc[:, 5:8] / acc[:, 4:5]
+    return (np.sum(normal * diff, axis=1) / r)[:, None]
+
+
 def _cells(v: np.ndarray, side: float):
     """Vertices sorted by cell; a dict cell -> (start, stop) into the sorted order."""
     key = np.floor(v / side).astype(np.int64)
@@ -189,7 +218,9 @@ def descriptor_sums(v: np.ndarray, weight: np.ndarray, oriented: np.ndarray, rad
         v: ``(n, 3)`` positions.
         weight: ``(n,)`` vertex areas.
         oriented: ``(n, 3)`` unit vertex normals that orient the least-variance axis.
-        radii: S values of rho; the normal is that of the first (rho/2 kernel).
+        radii: S values of rho; the normal is that of the first (rho/2 kernel). With one
+            radius the kernels are evaluated exactly and densely (``_single_sums``, two
+            matrix products a chunk); with several, through the knots.
     """
     v = np.asarray(v, np.float64)
     radii = np.asarray([float(r) for r in radii])
@@ -210,8 +241,11 @@ def descriptor_sums(v: np.ndarray, weight: np.ndarray, oriented: np.ndarray, rad
         src, gap2 = _sources(v, order, table, box, side, big)
         centre = 0.5 * (box[0] + box[1])
         chunks = _chunks(v, weight, src, centre)
-        near = _chunks(v, weight, src[gap2 < radii[0] ** 2], centre)
         x = _pad(v[tgt] - centre, TARGETS)
         o = _pad(oriented[tgt], TARGETS)
+        if len(radii) == 1:  # dense exact kernels: no knots, no scatter (part 2)
+            out[:, tgt] = _single_block(x, chunks, o, big)[: len(tgt)].T
+            continue
+        near = _chunks(v, weight, src[gap2 < radii[0] ** 2], centre)
         out[:, tgt] = _block(x, near, chunks, o, radii[0], big2, kernels)[: len(tgt)].T
     return out

@@ -184,12 +184,20 @@ def boundary_vertices(faces: np.ndarray, n: int) -> np.ndarray:
     """``(n,) bool``: the vertices on an edge that only one triangle has (a hole's or a
     cut's rim). Their residual averages one side only, so it is many times a usual one;
     the local carrier can leave them out (``LocalUnits.rim``; a crop makes new ones)."""
+    code, count = np.unique(_edge_codes(faces, n), return_counts=True)
+    out = np.zeros(n, bool)
+    once = code[count == 1]
+    out[once // n] = True
+    out[once % n] = True
+    return out
+
+
+def _edge_codes(faces, n: int) -> np.ndarray:
+    """Each triangle side as one int64, low index x n + high index (a 1-D key: ``np.unique``
+    on it is several times faster than on ``(m, 2)`` rows)."""
     f = np.asarray(faces, np.int64)
     edges = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
-    unique, count = np.unique(edges, axis=0, return_counts=True)
-    out = np.zeros(n, bool)
-    out[unique[count == 1].ravel()] = True
-    return out
+    return edges[:, 0] * np.int64(n) + edges[:, 1]
 
 
 def rim_band(mesh: Mesh, width: float) -> np.ndarray:
@@ -268,10 +276,9 @@ def shape_descriptor(mesh: Mesh, radius: float) -> np.ndarray:
 def median_edge_length(mesh: Mesh) -> float:
     """The median length of the mesh's edges (each edge once), in the mesh's units."""
     v = np.asarray(mesh.vertices, np.float64)
-    f = np.asarray(mesh.faces, np.int64)
-    edges = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
-    edges = np.unique(edges, axis=0)
-    return float(np.median(np.linalg.norm(v[edges[:, 0]] - v[edges[:, 1]], axis=1)))
+    n = len(v)
+    code = np.unique(_edge_codes(mesh.faces, n))
+    return float(np.median(np.linalg.norm(v[code // n] - v[code % n], axis=1)))
 
 
 def descriptor_radius(mesh: Mesh, settings: LocalUnits, factor: float = 1.0) -> float:
