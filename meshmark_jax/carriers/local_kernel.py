@@ -26,6 +26,13 @@ spot subdivided (p99 0.0025 degrees; the units are 1.5 degrees wide). The cost i
 25 ns per candidate pair (about twice as many as the pairs within R), mostly the scatter
 of the knot sums (XLA's scatter on the CPU; evaluating the 2 x 11 kernels densely measured
 twice that, 54 ns), so it grows as n^2 at a fixed ``scale``.
+
+**One radius** (the default since session 9: rho from the median edge, no factor search):
+the knots serve no purpose, and the two exact kernels are evaluated densely instead
+(``_single_sums``: per chunk, two matrix products with the sources' 1, y and y y^T, no
+scatter). The means and the normal come from the same sums, so one pass replaces two.
+Horse, one local detection: 12.3 s to 3.6 s (benchmarks/RESULTS-crop-local.md, session 9
+part 2); theta within p99 0.001 degree of the knot path.
 """
 
 from __future__ import annotations
