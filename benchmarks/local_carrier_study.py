@@ -157,6 +157,7 @@ def part_tpr(
     save=None,
     simplify=True,
     chain_crop=0.3,
+    method="rule",
 ):
     """Each key: embed, then every attack; ``per_key`` < 6 takes that many of the six crop
     directions for each key, in turn (key k: directions per_key k, ..., mod 6), so that
@@ -175,7 +176,7 @@ def part_tpr(
         if chained and simplify:
             named += [("simplify50", lambda m: attacks.simplify(m, 0.5))]
         t0 = time.perf_counter()
-        marked = embed_with_local(mesh, key, settings)
+        marked = embed_with_local(mesh, key, settings, method=method)
         embed_s = time.perf_counter() - t0
         mrms = mm.metrics.mrms(mesh, marked)
         for name, fn in named:
@@ -407,6 +408,7 @@ def main(argv=None) -> int:
     )
     ap.add_argument("--rim", action="store_true", help="leave out boundary vertices (s9)")
     ap.add_argument("--variants", default=None, help='--parts amplitude: "passes=1;..."')
+    ap.add_argument("--global-method", default="rule", help="the default mark: rule or optimized")
     ap.add_argument("--oracle", action="store_true", help="--parts band: true-centre d_r too")
     ap.add_argument("--band", type=float, default=0.0, help="with --rim: w x rho band too")
     ap.add_argument("--passes", type=int, default=4, help="alternations of the two rules")
@@ -467,6 +469,7 @@ def main(argv=None) -> int:
                 save,
                 not args.no_simplify,
                 args.chain_crop,
+                args.global_method,
             )
         if "band" in parts:
             keys = [args.first_key + k for k in range(n_keys)]

@@ -7,7 +7,7 @@ import pytest
 
 import meshmark_jax as mm
 from meshmark_jax import attacks
-from meshmark_jax.carriers.local import _rim, _samples, _smoother
+from meshmark_jax.carriers.local import _rim, _samples, _smoother, embed_with_local
 from meshmark_jax.carriers.local_units import (
     LocalUnits,
     boundary_vertices,
@@ -69,3 +69,9 @@ def test_band_left_out_of_the_statistics_and_the_mean(cropped):
     a = np.asarray(_samples(an, theta, smoother, band).d)[:n]
     b = np.asarray(_samples(an._replace(d=loud), theta, smoother, band).d)[:n]
     assert np.array_equal(a[~band], b[~band])
+
+
+def test_embed_with_local_checks_its_method():
+    mesh = mm.load_mesh(mm.bundled_mesh_path())
+    with pytest.raises(MeshmarkError, match="method"):
+        embed_with_local(mesh, "k", LocalUnits(), method="optimised")

@@ -210,10 +210,17 @@ def embed_local(
 
 
 def embed_with_local(
-    mesh: Mesh, key, settings: LocalUnits | None = None, params: Params | None = None
+    mesh: Mesh,
+    key,
+    settings: LocalUnits | None = None,
+    params: Params | None = None,
+    method: str = "rule",
 ) -> Mesh:
     """Both marks with one key: passes of the default rule (``embed.embed``, one pass each)
-    and of the local rule, alternated, ``settings.passes`` of each.
+    and of the local rule, alternated, ``settings.passes`` of each. With
+    ``method="optimized"`` (session 9 part 2) the default mark is the optimiser's
+    (``embed.embed(..., method="optimized")``, its MRMS budget), then ``settings.passes``
+    local passes follow it.
 
     The two carriers move the same residuals' tails with independent labels (the local
     labels come from ``local_units.local_key``), so a vertex one carrier pulls out of a tail
@@ -225,7 +232,12 @@ def embed_with_local(
 
     settings = _settings(settings)
     params = params or Params()
+    if method not in ("rule", "optimized"):
+        raise MeshmarkError(f"method must be 'rule' or 'optimized', got {method!r}")
     theta = local_coordinate(mesh, settings)
+    if method == "optimized":
+        marked = embed(mesh, key, params, method="optimized")
+        return embed_local(marked, key, settings, params, coordinate=theta)
     one_global = params.__class__(**{**params.__dict__, "passes": 1})
     one_local = LocalUnits(**{**settings.__dict__, "passes": 1})
     out = mesh
