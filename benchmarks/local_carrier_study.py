@@ -312,14 +312,15 @@ def part_band(mesh, settings, keys, fractions, widths=(0.0, 0.25, 0.5, 1.0), ora
     return rows
 
 
-def part_null(mesh, settings, n_keys, which=("unmarked", "marked")):
-    """Wrong keys on the unmarked mesh and on the one marked with key 7 (``which``)."""
+def part_null(mesh, settings, n_keys, which=("unmarked", "marked"), method="rule"):
+    """Wrong keys on the unmarked mesh and on the one marked with key 7 (``which``; the
+    default mark by ``method``)."""
     wrong = list(range(10**7, 10**7 + n_keys))
     suspects = {}
     if "unmarked" in which:
         suspects["unmarked"] = mesh
     if "marked" in which:
-        suspects["marked"] = embed_with_local(mesh, 7, settings)
+        suspects["marked"] = embed_with_local(mesh, 7, settings, method=method)
     out = {}
     for label, m in list(suspects.items()):
         for crop_name, fn in (
@@ -480,7 +481,7 @@ def main(argv=None) -> int:
         if "time" in parts:
             entry["time"] = part_time(mesh, settings)
         if "null" in parts:
-            entry["null"] = part_null(mesh, settings, n_null, null_of)
+            entry["null"] = part_null(mesh, settings, n_null, null_of, args.global_method)
         result["meshes"][name] = entry
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps(result, indent=1))
