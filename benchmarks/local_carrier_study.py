@@ -226,7 +226,7 @@ def parse_variants(text):
     return out
 
 
-def part_amplitude(mesh, settings, key=7, variants=None):
+def part_amplitude(mesh, settings, key=7, variants=None, method="rule"):
     """Combined MRMS and z for weaker local marks (the rule's target 0.8, 2 passes, or
     ``variants`` from ``parse_variants``) beside ``settings``: unattacked (both carriers)
     and after three crops (local)."""
@@ -245,7 +245,7 @@ def part_amplitude(mesh, settings, key=7, variants=None):
         variants = [("target 0.8", {"target": 0.8}), ("passes 2", {"passes": 2})]
     for name, kw in [("as set", {})] + list(variants):
         s = replace(settings, **kw)
-        marked = embed_with_local(mesh, key, s)
+        marked = embed_with_local(mesh, key, s, method=method)
         row = {"variant": name, "mrms_combined": mm.metrics.mrms(mesh, marked)}
         row["mrms_local_alone"] = mm.metrics.mrms(mesh, embed_local(mesh, key, s))
         row["z_global/none"] = float(mm.detect(marked, key).z)
@@ -282,7 +282,7 @@ def part_band(mesh, settings, keys, fractions, widths=(0.0, 0.25, 0.5, 1.0), ora
     lp = local_params(settings)
     rows = []
     for key in keys:
-        marked = embed_with_local(mesh, key, settings)
+        marked = embed_with_local(mesh, key, settings, method="rule")
         iv = _intervals([key], lp)
         an0 = analyse(marked, lp, pad=True)
         d0 = np.asarray(an0.d, np.float64)[: mesh.n_vertices] * an0.norm.scale
@@ -477,7 +477,9 @@ def main(argv=None) -> int:
             entry["band"] = part_band(mesh, settings, keys, fractions, oracle=args.oracle)
         if "amplitude" in parts:
             variants = parse_variants(args.variants) if args.variants else None
-            entry["amplitude"] = part_amplitude(mesh, settings, variants=variants)
+            entry["amplitude"] = part_amplitude(
+                mesh, settings, variants=variants, method=args.global_method
+            )
         if "time" in parts:
             entry["time"] = part_time(mesh, settings)
         if "null" in parts:

@@ -214,13 +214,15 @@ def embed_with_local(
     key,
     settings: LocalUnits | None = None,
     params: Params | None = None,
-    method: str = "rule",
+    method: str = "optimized",
 ) -> Mesh:
-    """Both marks with one key: passes of the default rule (``embed.embed``, one pass each)
-    and of the local rule, alternated, ``settings.passes`` of each. With
-    ``method="optimized"`` (session 9 part 2) the default mark is the optimiser's
-    (``embed.embed(..., method="optimized")``, its MRMS budget), then ``settings.passes``
-    local passes follow it.
+    """Both marks with one key. ``method="optimized"`` (the default since session 9 part 2):
+    the optimiser's default mark (``embed.embed(..., method="optimized")``, its MRMS
+    budget), then ``settings.passes`` local rule passes. Over 5 keys on the bunny and the
+    horse this beat the rule's alternation at every crop fraction and in MRMS
+    (benchmarks/RESULTS-crop-local.md, session 9 part 2). ``method="rule"``: passes of the
+    default rule (``embed.embed``, one pass each) and of the local rule, alternated,
+    ``settings.passes`` of each (sessions 7-9).
 
     The two carriers move the same residuals' tails with independent labels (the local
     labels come from ``local_units.local_key``), so a vertex one carrier pulls out of a tail

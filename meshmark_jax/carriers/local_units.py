@@ -90,7 +90,8 @@ class LocalUnits:
         eps_deg: gaps between intervals are U(0, eps_deg) degrees.
         search_factors: the factors g of rho the detector tries (1 first); a crop that keeps
             a fraction q of the area is matched by g near 1 / sqrt(q).
-        passes: rule passes of the embedding.
+        passes: rule passes of the embedding (default 2 since session 9 part 2: after the
+            optimiser's default mark, ``local.embed_with_local``'s default; 4 before).
         target: where the rule puts a moved vertex, in thresholds b sigma (``Params.target``).
         highpass: the residual's local mean over a kernel of radius ``highpass`` x rho is
             subtracted (``residual_smoother``); 0: d_r as it is.
@@ -110,7 +111,7 @@ class LocalUnits:
     t_deg: float = 1.5
     eps_deg: float = 0.75
     search_factors: tuple = (1.0,)
-    passes: int = 4
+    passes: int = 2
     target: float = 0.5
     highpass: float = 0.25
     edge_scale: float = 16.0
