@@ -132,10 +132,11 @@ def _intervals(keys, params: Params) -> LabelledIntervals:
     return stack_intervals([local_key(k) for k in keys], params)
 
 
-def _smoother(mesh: Mesh, settings: LocalUnits):
+def _smoother(mesh: Mesh, settings: LocalUnits, rho=None):
     if settings.highpass == 0:
         return None
-    return residual_smoother(mesh, settings.highpass * descriptor_radius(mesh, settings))
+    rho = descriptor_radius(mesh, settings) if rho is None else rho
+    return residual_smoother(mesh, settings.highpass * rho)
 
 
 def _samples(an, theta: np.ndarray, smoother=None, rim=None) -> Samples:
@@ -162,11 +163,12 @@ def _samples(an, theta: np.ndarray, smoother=None, rim=None) -> Samples:
     return Samples(jnp.asarray(full), jnp.asarray(d), jnp.asarray(valid))
 
 
-def _rim(mesh: Mesh, settings: LocalUnits):
+def _rim(mesh: Mesh, settings: LocalUnits, rho=None):
     if not settings.rim:
         return None
     if settings.band > 0:
-        return rim_band(mesh, settings.band * descriptor_radius(mesh, settings))
+        rho = descriptor_radius(mesh, settings) if rho is None else rho
+        return rim_band(mesh, settings.band * rho)
     return boundary_vertices(mesh.faces, mesh.n_vertices)
 
 
@@ -259,10 +261,11 @@ def local_evidence(mesh: Mesh, settings: LocalUnits | None = None, params: Param
     validate_mesh(mesh)
     lp = local_params(settings, params)
     an = analyse(mesh, lp, pad=True)
-    smoother = _smoother(mesh, settings)
+    rho = descriptor_radius(mesh, settings)  # once: the median edge costs 0.4 s on igea
+    smoother, rim = _smoother(mesh, settings, rho), _rim(mesh, settings, rho)
     out = []
-    for theta in local_coordinates(mesh, settings):
-        samples = _samples(an, theta, smoother, _rim(mesh, settings))
+    for theta in local_coordinates(mesh, settings, rho=rho):
+        samples = _samples(an, theta, smoother, rim)
         out.append(sorted_mesh(samples.theta, samples.d, samples.valid))
     return out
 

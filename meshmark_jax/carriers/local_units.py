@@ -291,12 +291,12 @@ def descriptor_radius(mesh: Mesh, settings: LocalUnits, factor: float = 1.0) -> 
     return settings.scale * float(np.sqrt(area)) * float(factor)
 
 
-def local_coordinates(mesh: Mesh, settings: LocalUnits, factors=None) -> np.ndarray:
+def local_coordinates(mesh: Mesh, settings: LocalUnits, factors=None, rho=None) -> np.ndarray:
     """theta_i = pi/2 + atan(h_i / h0) at rho x g for each factor g (default
     ``settings.search_factors``), ``(S, n) float32`` in (0, pi); 4 (> pi, in no interval)
     where h is not finite."""
     factors = settings.search_factors if factors is None else factors
-    base = descriptor_radius(mesh, settings)
+    base = descriptor_radius(mesh, settings) if rho is None else float(rho)
     h = shape_descriptors(mesh, [base * float(g) for g in factors])
     theta = np.pi / 2 + np.arctan(h / settings.h0)
     return np.where(np.isfinite(theta), theta, 4.0).astype(np.float32)
