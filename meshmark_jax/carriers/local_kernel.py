@@ -31,7 +31,7 @@ twice that, 54 ns), so it grows as n^2 at a fixed ``scale``.
 the knots serve no purpose, and the two exact kernels are evaluated densely instead
 (``_single_sums``: per chunk, two matrix products with the sources' 1, y and y y^T, no
 scatter). The means and the normal come from the same sums, so one pass replaces two.
-Horse, one local detection: 12.3 s to 3.6 s (benchmarks/RESULTS-crop-local.md, session 9
+Horse, a warm local detection: 7.9 s to 3.3 s (benchmarks/RESULTS-crop-local.md, session 9
 part 2); theta within p99 0.001 degree of the knot path.
 """
 
