@@ -157,6 +157,7 @@ def part_tpr(
     save=None,
     simplify=True,
     chain_crop=0.3,
+    method="rule",
 ):
     """Each key: embed, then every attack; ``per_key`` < 6 takes that many of the six crop
     directions for each key, in turn (key k: directions per_key k, ..., mod 6), so that
@@ -175,7 +176,7 @@ def part_tpr(
         if chained and simplify:
             named += [("simplify50", lambda m: attacks.simplify(m, 0.5))]
         t0 = time.perf_counter()
-        marked = embed_with_local(mesh, key, settings)
+        marked = embed_with_local(mesh, key, settings, method=method)
         embed_s = time.perf_counter() - t0
         mrms = mm.metrics.mrms(mesh, marked)
         for name, fn in named:
@@ -213,9 +214,22 @@ def part_tpr(
     return rows
 
 
-def part_amplitude(mesh, settings, key=7):
-    """Combined MRMS and z for weaker local marks (the rule's target 0.8, 2 passes) beside
-    ``settings``: unattacked (both carriers) and after three crops (local)."""
+def parse_variants(text):
+    """``"passes=1;passes=2,target=0.8"`` -> [("passes=1", {"passes": 1}), ...]."""
+    out = []
+    for item in filter(None, text.split(";")):
+        kw = {
+            k: (int(v) if k == "passes" else float(v))
+            for k, v in (pair.split("=") for pair in item.split(","))
+        }
+        out.append((item, kw))
+    return out
+
+
+def part_amplitude(mesh, settings, key=7, variants=None, method="rule"):
+    """Combined MRMS and z for weaker local marks (the rule's target 0.8, 2 passes, or
+    ``variants`` from ``parse_variants``) beside ``settings``: unattacked (both carriers)
+    and after three crops (local)."""
     from dataclasses import replace
 
     from meshmark_jax.carriers.local import detect_local, embed_local
@@ -227,9 +241,11 @@ def part_amplitude(mesh, settings, key=7):
         "crop30-x-low": (0.3, 0, "low"),
         "crop50-z-high": (0.5, 2, "high"),
     }
-    for name, kw in (("as set", {}), ("target 0.8", {"target": 0.8}), ("passes 2", {"passes": 2})):
+    if variants is None:
+        variants = [("target 0.8", {"target": 0.8}), ("passes 2", {"passes": 2})]
+    for name, kw in [("as set", {})] + list(variants):
         s = replace(settings, **kw)
-        marked = embed_with_local(mesh, key, s)
+        marked = embed_with_local(mesh, key, s, method=method)
         row = {"variant": name, "mrms_combined": mm.metrics.mrms(mesh, marked)}
         row["mrms_local_alone"] = mm.metrics.mrms(mesh, embed_local(mesh, key, s))
         row["z_global/none"] = float(mm.detect(marked, key).z)
@@ -242,14 +258,69 @@ def part_amplitude(mesh, settings, key=7):
     return rows
 
 
-def part_null(mesh, settings, n_keys, which=("unmarked", "marked")):
-    """Wrong keys on the unmarked mesh and on the one marked with key 7 (``which``)."""
+def part_band(mesh, settings, keys, fractions, widths=(0.0, 0.25, 0.5, 1.0), oracle=False):
+    """Local z of each key's mark after each crop, with the vertices within w x rho of the
+    boundary left out at detection (``LocalUnits.band``) for each w of ``widths``; the
+    descriptor is computed once per attacked mesh, at the unattacked mesh's rho (an oracle
+    scale, so that the tuning meshes' uneven edges, up to 35 % off after a crop, do not
+    hide the band's effect). The marks are embedded with ``settings``: on a closed mesh
+    the band changes nothing in the embedding. ``oracle``: also the z with the unmarked
+    crop's residual replaced by the uncropped mesh's d_r (about the uncropped global centre,
+    nearest vertex), the most that a residual a crop does not move could give (lever 1)."""
+    from dataclasses import replace
+
+    from meshmark_jax.carriers.local import _intervals, _rim, _samples, _smoother
+    from meshmark_jax.carriers.local_units import (
+        descriptor_radius,
+        local_coordinate,
+        local_params,
+    )
+    from meshmark_jax.core.analysis import analyse
+    from meshmark_jax.core.statistics import Thresholds
+    from meshmark_jax.detection.batched import detect_sorted, sorted_mesh
+
+    lp = local_params(settings)
+    rows = []
+    for key in keys:
+        marked = embed_with_local(mesh, key, settings, method="rule")
+        iv = _intervals([key], lp)
+        an0 = analyse(marked, lp, pad=True)
+        d0 = np.asarray(an0.d, np.float64)[: mesh.n_vertices] * an0.norm.scale
+        for name, fn in [("none", lambda m: m)] + list(crops(fractions)):
+            attacked = fn(marked)
+            an = analyse(attacked, lp, pad=True)
+            ans = {"": an}
+            if oracle:
+                from scipy.spatial import cKDTree
+
+                _, idx = cKDTree(np.asarray(marked.vertices)).query(attacked.vertices)
+                d = np.zeros(an.d.shape[0], np.float32)
+                d[: attacked.n_vertices] = d0[idx] / an.norm.scale
+                ans["_truecentre"] = an._replace(d=d)
+            g = descriptor_radius(mesh, settings) / descriptor_radius(attacked, settings)
+            theta = local_coordinate(attacked, settings, g)
+            row = {"key": key, "attack": name}
+            for w in widths:
+                s = replace(settings, band=float(w))
+                for tag, a in ans.items():
+                    sm = _samples(a, theta, _smoother(attacked, s), _rim(attacked, s))
+                    sorted_ = sorted_mesh(sm.theta, sm.d, sm.valid)
+                    out = detect_sorted(sorted_, iv, Thresholds.of(lp))
+                    row[f"z_w{w:g}{tag}"] = float(np.asarray(out.z)[0])
+            rows.append(row)
+            print(f"  band key {key} {name}: {row}", flush=True)
+    return rows
+
+
+def part_null(mesh, settings, n_keys, which=("unmarked", "marked"), method="rule"):
+    """Wrong keys on the unmarked mesh and on the one marked with key 7 (``which``; the
+    default mark by ``method``)."""
     wrong = list(range(10**7, 10**7 + n_keys))
     suspects = {}
     if "unmarked" in which:
         suspects["unmarked"] = mesh
     if "marked" in which:
-        suspects["marked"] = embed_with_local(mesh, 7, settings)
+        suspects["marked"] = embed_with_local(mesh, 7, settings, method=method)
     out = {}
     for label, m in list(suspects.items()):
         for crop_name, fn in (
@@ -337,6 +408,10 @@ def main(argv=None) -> int:
         help="rho in median edge lengths (0: rho = 0.1 sqrt(area), sessions 7-8)",
     )
     ap.add_argument("--rim", action="store_true", help="leave out boundary vertices (s9)")
+    ap.add_argument("--variants", default=None, help='--parts amplitude: "passes=1;..."')
+    ap.add_argument("--global-method", default="rule", help="the default mark: rule or optimized")
+    ap.add_argument("--oracle", action="store_true", help="--parts band: true-centre d_r too")
+    ap.add_argument("--band", type=float, default=0.0, help="with --rim: w x rho band too")
     ap.add_argument("--passes", type=int, default=4, help="alternations of the two rules")
     ap.add_argument("--out", type=Path, default=OUT)
     ap.add_argument("--null-of", default="unmarked,marked")
@@ -353,6 +428,7 @@ def main(argv=None) -> int:
         print(summarize(json.loads(args.out.read_text())))
         return 0
     scale = {"edge_scale": args.edge_scale, "rim": args.rim, "passes": args.passes}
+    scale["band"] = args.band
     settings = LocalUnits.study(step=args.step, largest=args.largest, **scale)
     only = None if args.crops is None else set(args.crops.split(","))
     null_of = args.null_of.split(",")
@@ -394,13 +470,20 @@ def main(argv=None) -> int:
                 save,
                 not args.no_simplify,
                 args.chain_crop,
+                args.global_method,
             )
+        if "band" in parts:
+            keys = [args.first_key + k for k in range(n_keys)]
+            entry["band"] = part_band(mesh, settings, keys, fractions, oracle=args.oracle)
         if "amplitude" in parts:
-            entry["amplitude"] = part_amplitude(mesh, settings)
+            variants = parse_variants(args.variants) if args.variants else None
+            entry["amplitude"] = part_amplitude(
+                mesh, settings, variants=variants, method=args.global_method
+            )
         if "time" in parts:
             entry["time"] = part_time(mesh, settings)
         if "null" in parts:
-            entry["null"] = part_null(mesh, settings, n_null, null_of)
+            entry["null"] = part_null(mesh, settings, n_null, null_of, args.global_method)
         result["meshes"][name] = entry
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps(result, indent=1))

@@ -60,6 +60,7 @@ from .local_units import (
     local_key,
     local_params,
     residual_smoother,
+    rim_band,
 )
 
 __all__ = [
@@ -131,10 +132,11 @@ def _intervals(keys, params: Params) -> LabelledIntervals:
     return stack_intervals([local_key(k) for k in keys], params)
 
 
-def _smoother(mesh: Mesh, settings: LocalUnits):
+def _smoother(mesh: Mesh, settings: LocalUnits, rho=None):
     if settings.highpass == 0:
         return None
-    return residual_smoother(mesh, settings.highpass * descriptor_radius(mesh, settings))
+    rho = descriptor_radius(mesh, settings) if rho is None else rho
+    return residual_smoother(mesh, settings.highpass * rho)
 
 
 def _samples(an, theta: np.ndarray, smoother=None, rim=None) -> Samples:
@@ -161,8 +163,13 @@ def _samples(an, theta: np.ndarray, smoother=None, rim=None) -> Samples:
     return Samples(jnp.asarray(full), jnp.asarray(d), jnp.asarray(valid))
 
 
-def _rim(mesh: Mesh, settings: LocalUnits):
-    return boundary_vertices(mesh.faces, mesh.n_vertices) if settings.rim else None
+def _rim(mesh: Mesh, settings: LocalUnits, rho=None):
+    if not settings.rim:
+        return None
+    if settings.band > 0:
+        rho = descriptor_radius(mesh, settings) if rho is None else rho
+        return rim_band(mesh, settings.band * rho)
+    return boundary_vertices(mesh.faces, mesh.n_vertices)
 
 
 def embed_local(
@@ -205,10 +212,19 @@ def embed_local(
 
 
 def embed_with_local(
-    mesh: Mesh, key, settings: LocalUnits | None = None, params: Params | None = None
+    mesh: Mesh,
+    key,
+    settings: LocalUnits | None = None,
+    params: Params | None = None,
+    method: str = "optimized",
 ) -> Mesh:
-    """Both marks with one key: passes of the default rule (``embed.embed``, one pass each)
-    and of the local rule, alternated, ``settings.passes`` of each.
+    """Both marks with one key. ``method="optimized"`` (the default since session 9 part 2):
+    the optimiser's default mark (``embed.embed(..., method="optimized")``, its MRMS
+    budget), then ``settings.passes`` local rule passes. Over 5 keys on the bunny and the
+    horse this beat the rule's alternation at every crop fraction and in MRMS
+    (benchmarks/RESULTS-crop-local.md, session 9 part 2). ``method="rule"``: passes of the
+    default rule (``embed.embed``, one pass each) and of the local rule, alternated,
+    ``settings.passes`` of each (sessions 7-9).
 
     The two carriers move the same residuals' tails with independent labels (the local
     labels come from ``local_units.local_key``), so a vertex one carrier pulls out of a tail
@@ -220,7 +236,12 @@ def embed_with_local(
 
     settings = _settings(settings)
     params = params or Params()
+    if method not in ("rule", "optimized"):
+        raise MeshmarkError(f"method must be 'rule' or 'optimized', got {method!r}")
     theta = local_coordinate(mesh, settings)
+    if method == "optimized":
+        marked = embed(mesh, key, params, method="optimized")
+        return embed_local(marked, key, settings, params, coordinate=theta)
     one_global = params.__class__(**{**params.__dict__, "passes": 1})
     one_local = LocalUnits(**{**settings.__dict__, "passes": 1})
     out = mesh
@@ -240,10 +261,11 @@ def local_evidence(mesh: Mesh, settings: LocalUnits | None = None, params: Param
     validate_mesh(mesh)
     lp = local_params(settings, params)
     an = analyse(mesh, lp, pad=True)
-    smoother = _smoother(mesh, settings)
+    rho = descriptor_radius(mesh, settings)  # once: the median edge costs 0.4 s on igea
+    smoother, rim = _smoother(mesh, settings, rho), _rim(mesh, settings, rho)
     out = []
-    for theta in local_coordinates(mesh, settings):
-        samples = _samples(an, theta, smoother, _rim(mesh, settings))
+    for theta in local_coordinates(mesh, settings, rho=rho):
+        samples = _samples(an, theta, smoother, rim)
         out.append(sorted_mesh(samples.theta, samples.d, samples.valid))
     return out
 

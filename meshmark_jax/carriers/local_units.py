@@ -66,6 +66,7 @@ __all__ = [
     "local_coordinate",
     "local_coordinates",
     "residual_smoother",
+    "rim_band",
     "shape_descriptors",
     "local_key",
     "local_params",
@@ -89,7 +90,8 @@ class LocalUnits:
         eps_deg: gaps between intervals are U(0, eps_deg) degrees.
         search_factors: the factors g of rho the detector tries (1 first); a crop that keeps
             a fraction q of the area is matched by g near 1 / sqrt(q).
-        passes: rule passes of the embedding.
+        passes: rule passes of the embedding (default 2 since session 9 part 2: after the
+            optimiser's default mark, ``local.embed_with_local``'s default; 4 before).
         target: where the rule puts a moved vertex, in thresholds b sigma (``Params.target``).
         highpass: the residual's local mean over a kernel of radius ``highpass`` x rho is
             subtracted (``residual_smoother``); 0: d_r as it is.
@@ -99,6 +101,9 @@ class LocalUnits:
         rim: leave out the vertices on the mesh's boundary (``boundary_vertices``) from the
             statistics and from the residual's local mean (default, session 9); False:
             sessions 7-8.
+        band: with ``rim``, also leave out the vertices within ``band`` x rho of a boundary
+            vertex (``rim_band``; session 9 part 2): a cut halves their descriptor's ball.
+            0: the rim alone.
     """
 
     scale: float = 0.1
@@ -106,11 +111,12 @@ class LocalUnits:
     t_deg: float = 1.5
     eps_deg: float = 0.75
     search_factors: tuple = (1.0,)
-    passes: int = 4
+    passes: int = 2
     target: float = 0.5
     highpass: float = 0.25
     edge_scale: float = 16.0
     rim: bool = True
+    band: float = 0.0
 
     @classmethod
     def study(cls, step: float = 1.02, largest: float = 1.6, **kwargs) -> LocalUnits:
@@ -139,6 +145,7 @@ class LocalUnits:
                 self.edge_scale == 0 or 1.0 <= self.edge_scale <= 200.0,
                 "be 0 or lie in [1, 200]",
             ),
+            ("band", 0.0 <= self.band <= 3.0, "lie in [0, 3]"),
         )
         for name, ok, rule in checks:
             if not ok:
@@ -178,12 +185,33 @@ def boundary_vertices(faces: np.ndarray, n: int) -> np.ndarray:
     """``(n,) bool``: the vertices on an edge that only one triangle has (a hole's or a
     cut's rim). Their residual averages one side only, so it is many times a usual one;
     the local carrier can leave them out (``LocalUnits.rim``; a crop makes new ones)."""
+    code, count = np.unique(_edge_codes(faces, n), return_counts=True)
+    out = np.zeros(n, bool)
+    once = code[count == 1]
+    out[once // n] = True
+    out[once % n] = True
+    return out
+
+
+def _edge_codes(faces, n: int) -> np.ndarray:
+    """Each triangle side as one int64, low index x n + high index (a 1-D key: ``np.unique``
+    on it is several times faster than on ``(m, 2)`` rows)."""
     f = np.asarray(faces, np.int64)
     edges = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
-    unique, count = np.unique(edges, axis=0, return_counts=True)
-    out = np.zeros(n, bool)
-    out[unique[count == 1].ravel()] = True
-    return out
+    return edges[:, 0] * np.int64(n) + edges[:, 1]
+
+
+def rim_band(mesh: Mesh, width: float) -> np.ndarray:
+    """``(n,) bool``: the boundary vertices (``boundary_vertices``) and every vertex within
+    Euclidean distance ``width`` of one; key-independent, so the null is untouched."""
+    from scipy.spatial import cKDTree
+
+    rim = boundary_vertices(mesh.faces, mesh.n_vertices)
+    if width <= 0 or not rim.any():
+        return rim
+    v = np.asarray(mesh.vertices, np.float64)
+    distance, _ = cKDTree(v[rim]).query(v, distance_upper_bound=width)
+    return rim | np.isfinite(distance)
 
 
 def _neighbour_pairs(v: np.ndarray, radius: float):
@@ -249,10 +277,9 @@ def shape_descriptor(mesh: Mesh, radius: float) -> np.ndarray:
 def median_edge_length(mesh: Mesh) -> float:
     """The median length of the mesh's edges (each edge once), in the mesh's units."""
     v = np.asarray(mesh.vertices, np.float64)
-    f = np.asarray(mesh.faces, np.int64)
-    edges = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
-    edges = np.unique(edges, axis=0)
-    return float(np.median(np.linalg.norm(v[edges[:, 0]] - v[edges[:, 1]], axis=1)))
+    n = len(v)
+    code = np.unique(_edge_codes(mesh.faces, n))
+    return float(np.median(np.linalg.norm(v[code // n] - v[code % n], axis=1)))
 
 
 def descriptor_radius(mesh: Mesh, settings: LocalUnits, factor: float = 1.0) -> float:
@@ -264,12 +291,12 @@ def descriptor_radius(mesh: Mesh, settings: LocalUnits, factor: float = 1.0) -> 
     return settings.scale * float(np.sqrt(area)) * float(factor)
 
 
-def local_coordinates(mesh: Mesh, settings: LocalUnits, factors=None) -> np.ndarray:
+def local_coordinates(mesh: Mesh, settings: LocalUnits, factors=None, rho=None) -> np.ndarray:
     """theta_i = pi/2 + atan(h_i / h0) at rho x g for each factor g (default
     ``settings.search_factors``), ``(S, n) float32`` in (0, pi); 4 (> pi, in no interval)
     where h is not finite."""
     factors = settings.search_factors if factors is None else factors
-    base = descriptor_radius(mesh, settings)
+    base = descriptor_radius(mesh, settings) if rho is None else float(rho)
     h = shape_descriptors(mesh, [base * float(g) for g in factors])
     theta = np.pi / 2 + np.arctan(h / settings.h0)
     return np.where(np.isfinite(theta), theta, 4.0).astype(np.float32)
