@@ -475,7 +475,7 @@ MUTATIONS = [
     _m(
         "local: rim from edges of two faces",
         "carriers/local_units.py",
-        [("out[unique[count == 1].ravel()] = True", "out[unique[count <= 2].ravel()] = True")],
+        [("once = code[count == 1]", "once = code[count <= 2]")],
         ("tests/test_local_scale.py", "-k", "boundary"),
         "every vertex is called a boundary vertex",
     ),
