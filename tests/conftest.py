@@ -34,6 +34,18 @@ def spot_marked(spot) -> mm.Mesh:
     return mm.embed(spot, 1234)
 
 
+@pytest.fixture(scope="session")
+def spot11k(spot_path) -> mm.Mesh:
+    """The bundled spot, midpoint-subdivided once (same surface, 11.7k vertices): at 2.9k
+    vertices (~7 a surface cell) the vertices under-sample the surface carrier's bump (z
+    about 4.5), at 11.7k it takes the mark (z about 13)."""
+    import trimesh
+
+    spot = mm.load_mesh(spot_path)
+    v, f = trimesh.remesh.subdivide(spot.vertices, spot.faces)
+    return mm.make_mesh(v, f)
+
+
 def rotation(axis, angle_deg: float) -> np.ndarray:
     axis = np.asarray(axis, float) / np.linalg.norm(axis)
     a = np.radians(angle_deg)

@@ -50,12 +50,9 @@ def bumpy_sphere(level: int = 5) -> mm.Mesh:
 
 
 @pytest.fixture(scope="module")
-def spot() -> mm.Mesh:
-    """The bundled spot, midpoint-subdivided once (same surface, 11.7k vertices): at 2.9k
-    vertices (~7 a cell) the vertices under-sample the bump and z is only ~4.5."""
-    mesh = mm.load_mesh(mm.bundled_mesh_path())
-    v, f = trimesh.remesh.subdivide(mesh.vertices, mesh.faces)
-    return mm.make_mesh(v, f)
+def spot(spot11k) -> mm.Mesh:
+    """Here "spot" is the subdivided spot of conftest (``spot11k``)."""
+    return spot11k
 
 
 @pytest.fixture(scope="module")

@@ -28,13 +28,6 @@ KEY = "surface search test key"
 
 
 @pytest.fixture(scope="module")
-def spot11k() -> mm.Mesh:
-    mesh = mm.load_mesh(mm.bundled_mesh_path())
-    v, f = trimesh.remesh.subdivide(mesh.vertices, mesh.faces)
-    return mm.make_mesh(v, f)
-
-
-@pytest.fixture(scope="module")
 def marked(spot11k) -> mm.Mesh:
     return embed_surface(spot11k, KEY)
 

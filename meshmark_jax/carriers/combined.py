@@ -180,22 +180,28 @@ def choose_pair(
     """``embed_pair`` with the reach it chose, the MRMS it measured and the surface part's
     self-check (see there)."""
     reaches = PAIR_REACHES if max_mrms_pct is not None else (PAIR_REACH,)
+    mrms_pct = surface_z = None
     for reach in reaches:
         # the pair is checked as a whole below: its interval part alone may read low
         intervals = embed(mesh, key, pair_params(reach=reach), **{**embed_options, "check": False})
         pair = embed_surface(intervals, key, settings)
+        if min_surface_z is not None:
+            # checked on every pair tried, so a mesh that does not take the surface mark
+            # falls back at the first reach instead of after the whole ladder
+            surface_z = float(detect_surface(pair, key, settings, search="off").z)
+            if surface_z < min_surface_z:
+                return _alone(mesh, key, max_mrms_pct, surface_z, embed_options)
         if max_mrms_pct is None:
-            mrms_pct = None
             break
         mrms_pct = float(distortion_report(mesh, pair)["mrms_pct"])
         if mrms_pct <= max_mrms_pct:
             break
-    if min_surface_z is None:
-        return PairEmbedding(pair, reach, mrms_pct)
-    surface_z = float(detect_surface(pair, key, settings, search="off").z)
-    if surface_z >= min_surface_z:
-        return PairEmbedding(pair, reach, mrms_pct, surface_z)
-    alone = embed(mesh, key, **embed_options)  # the default mark at full strength instead
+    return PairEmbedding(pair, reach, mrms_pct, surface_z)
+
+
+def _alone(mesh, key, max_mrms_pct, surface_z, embed_options) -> PairEmbedding:
+    """The self-check's fallback: the default mark at full strength (``embed_pair``)."""
+    alone = embed(mesh, key, **embed_options)
     mrms_alone = None if max_mrms_pct is None else float(distortion_report(mesh, alone)["mrms_pct"])
     return PairEmbedding(alone, Params().reach, mrms_alone, surface_z, ("intervals",))
 
