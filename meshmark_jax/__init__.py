@@ -34,9 +34,9 @@ _LAZY = {
     "analyse": "core.analysis",
     "Detection": "detection.detect",
     "DetectionBatch": "detection.detect",
-    "detect": "detection.detect",
-    "detect_many": "detection.detect",
-    "embed": "embedding.embed",
+    "detect": "carriers.default",
+    "detect_many": "carriers.default",
+    "embed": "carriers.default",
     "ExperimentResult": "evaluation",
     "run_experiment": "evaluation",
     "Frame": "core.frame",
@@ -78,11 +78,12 @@ _SUBMODULES = frozenset(
 class _Package(types.ModuleType):
     """The package's module type: importing the 0.2.0 path ``meshmark_jax.detect`` (or
     ``meshmark_jax.embed``, see ``_compat``) binds that module on the package, where the
-    function of the same name must stay."""
+    public function of the same name (``_LAZY``) must stay."""
 
     def __setattr__(self, name: str, value) -> None:
-        if isinstance(value, types.ModuleType) and _LAZY.get(name, "").endswith(f".{name}"):
-            value = getattr(value, name)
+        if isinstance(value, types.ModuleType) and name in _LAZY:
+            home = importlib.import_module(f".{_LAZY[name]}", __name__)
+            value = getattr(home, name)
         super().__setattr__(name, value)
 
 

@@ -69,7 +69,8 @@ def test_names_stay_functions_after_their_submodules_are_imported():
     import meshmark_jax.embedding.embed  # noqa: F401
 
     assert callable(mm.detect) and callable(mm.embed)
-    assert mm.detect.__module__ == "meshmark_jax.detection.detect"
+    assert mm.detect.__module__ == "meshmark_jax.carriers.default"
+    assert mm.embed.__module__ == mm.detect_many.__module__ == "meshmark_jax.carriers.default"
     assert mm.attacks.__name__.endswith("attacks")
 
 

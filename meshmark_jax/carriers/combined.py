@@ -48,7 +48,6 @@ from ..core.params import Params
 from ..detection.candidates import combine_p
 from ..detection.detect import Detection, detect
 from ..embedding.embed import embed
-from ..metrics.report import distortion_report
 from .surface import SurfaceDetection, detect_surface, embed_surface
 from .surface_cells import SurfaceCells
 
@@ -173,24 +172,28 @@ def choose_pair(
     key,
     settings: SurfaceCells | None = None,
     *,
+    params: Params | None = None,
     max_mrms_pct: float | None = PAIR_MAX_MRMS_PCT,
     min_surface_z: float | None = PAIR_MIN_SURFACE_Z,
     **embed_options,
 ) -> PairEmbedding:
     """``embed_pair`` with the reach it chose, the MRMS it measured and the surface part's
     self-check (see there)."""
+    from ..metrics.report import distortion_report  # not on the detection path
+
     reaches = PAIR_REACHES if max_mrms_pct is not None else (PAIR_REACH,)
     mrms_pct = surface_z = None
     for reach in reaches:
         # the pair is checked as a whole below: its interval part alone may read low
-        intervals = embed(mesh, key, pair_params(reach=reach), **{**embed_options, "check": False})
+        inner = pair_params(params, reach=min(reach, (params or Params()).reach))
+        intervals = embed(mesh, key, inner, **{**embed_options, "check": False})
         pair = embed_surface(intervals, key, settings)
         if min_surface_z is not None:
             # checked on every pair tried, so a mesh that does not take the surface mark
             # falls back at the first reach instead of after the whole ladder
             surface_z = float(detect_surface(pair, key, settings, search="off").z)
             if surface_z < min_surface_z:
-                return _alone(mesh, key, max_mrms_pct, surface_z, embed_options)
+                return _alone(mesh, key, params, max_mrms_pct, surface_z, embed_options)
         if max_mrms_pct is None:
             break
         mrms_pct = float(distortion_report(mesh, pair)["mrms_pct"])
@@ -199,11 +202,13 @@ def choose_pair(
     return PairEmbedding(pair, reach, mrms_pct, surface_z)
 
 
-def _alone(mesh, key, max_mrms_pct, surface_z, embed_options) -> PairEmbedding:
-    """The self-check's fallback: the default mark at full strength (``embed_pair``)."""
-    alone = embed(mesh, key, **embed_options)
+def _alone(mesh, key, params, max_mrms_pct, surface_z, embed_options) -> PairEmbedding:
+    """The self-check's fallback: the interval mark at full strength (``embed_pair``)."""
+    from ..metrics.report import distortion_report
+
+    alone = embed(mesh, key, params, **embed_options)
     mrms_alone = None if max_mrms_pct is None else float(distortion_report(mesh, alone)["mrms_pct"])
-    return PairEmbedding(alone, Params().reach, mrms_alone, surface_z, ("intervals",))
+    return PairEmbedding(alone, (params or Params()).reach, mrms_alone, surface_z, ("intervals",))
 
 
 def embed_pair(
@@ -211,6 +216,7 @@ def embed_pair(
     key,
     settings: SurfaceCells | None = None,
     *,
+    params: Params | None = None,
     max_mrms_pct: float | None = PAIR_MAX_MRMS_PCT,
     min_surface_z: float | None = PAIR_MIN_SURFACE_Z,
     **embed_options,
@@ -234,6 +240,8 @@ def embed_pair(
         mesh: a valid mesh.
         key: the key (``Key``, passphrase, 32 raw bytes or integer).
         settings: the surface carrier's (``SurfaceCells()``).
+        params: the interval mark's settings (``Params()``), its ``reach`` lowered to the
+            ladder's (``pair_params``).
         max_mrms_pct: the pair's budget, or None for ``PAIR_REACH`` alone.
         min_surface_z: the self-check's level, or None to keep the pair always.
         **embed_options: passed to ``mm.embed`` (``method``, ``check``, ``progress``).
@@ -246,5 +254,11 @@ def embed_pair(
             self-check failed too (``check=False`` returns the mesh anyway), as ``mm.embed``.
     """
     return choose_pair(
-        mesh, key, settings, max_mrms_pct=max_mrms_pct, min_surface_z=min_surface_z, **embed_options
+        mesh,
+        key,
+        settings,
+        params=params,
+        max_mrms_pct=max_mrms_pct,
+        min_surface_z=min_surface_z,
+        **embed_options,
     ).mesh

@@ -74,6 +74,12 @@ class Detection(NamedTuple):
             equals it.
         axis_turn_deg, center_shift: how far ``frame`` lies from the plain frame (degrees;
             fraction of the largest extent).
+        carrier: the carrier that gave ``p_value``: ``"intervals"`` (this module's), or
+            ``"surface"`` where the default detector (``carriers.default.detect``) tests both.
+        carriers_tested: carriers behind ``p_value`` (2 for the default detector: then
+            ``p_value`` is their weighted Bonferroni bound and ``z`` the z whose one-test
+            bound equals it, as for a frame search).
+        surface_z: the surface carrier's own z (None where it was not tested).
     """
 
     ratio: float
@@ -89,6 +95,9 @@ class Detection(NamedTuple):
     frames_tested: int = 1
     axis_turn_deg: float = 0.0
     center_shift: float = 0.0
+    carrier: str = "intervals"
+    carriers_tested: int = 1
+    surface_z: float | None = None
 
     def to_dict(self) -> dict:
         out = self._asdict()
@@ -190,7 +199,8 @@ SORTED_MIN_KEYS = 32
 
 
 class DetectionBatch(NamedTuple):
-    """Result of ``detect_many``: one entry per key, NumPy arrays ``(K,)``."""
+    """Result of ``detect_many``: one entry per key, NumPy arrays ``(K,)``; ``carrier``,
+    ``carriers_tested`` and ``surface_z`` as in ``Detection`` (per key)."""
 
     ratio: np.ndarray
     z: np.ndarray
@@ -201,6 +211,9 @@ class DetectionBatch(NamedTuple):
     null_sd: np.ndarray
     frame: np.ndarray | None = None  # (K,) str, with a frame search (see ``Detection``)
     frames_tested: int = 1
+    carrier: np.ndarray | None = None  # (K,) str, from the default detector
+    carriers_tested: int = 1
+    surface_z: np.ndarray | None = None
 
 
 def detect_many(

@@ -1,0 +1,250 @@
+"""The default mark: the interval carrier and the surface carrier of one key, as ``mm.embed``
+and ``mm.detect`` call them (release 0.4.0).
+
+**Why two carriers.** The paper's interval mark (``embedding.embed`` / ``detection.detect``)
+lives in the vertex list: it survives whatever keeps most of the vertices (simplification,
+noise, smoothing, quantisation, the frame search's crops and added geometry) and dies when the
+surface is sampled anew (re-meshing, re-scanning, SDF extraction). The surface mark
+(``carriers.surface``) is a smooth field of the direction that any re-sampling inherits, but it
+needs a mesh dense enough to carry its cells. So the default embeds both where the surface mark
+takes, and the default detector tests both (benchmarks/RESULTS-resampling.md, sessions 9-10).
+
+**Embedding** (``embed``, ``carriers="auto"``, the default): ``combined.choose_pair``. The
+interval mark goes in at a reach (``Params.reach``) of 3, 2 or 1.5, the first that keeps the
+pair within MRMS 0.02 % of the diagonal, then the surface mark; where the surface part reads
+z < ``combined.PAIR_MIN_SURFACE_Z`` on the result (a mesh too small or holed for its cells),
+the result is the interval mark alone at full strength, bit-identical to
+``embed(..., carriers="intervals")``. ``carriers="intervals"`` is the interval mark alone (the
+0.3 default); ``"pair"`` keeps the pair even where the self-check fails.
+
+**Detection** (``detect`` / ``detect_many``, ``carriers="auto"``, the default): both carriers,
+combined by the weighted Bonferroni rule of ``combined.detect_either`` (w = 1/2): the p-value
+stays a bound on the false-alarm probability whatever the two statistics' dependence. The
+price on a mark of one carrier is a factor 2 in p (about 0.05-0.1 in z at the decision level).
+The result is the interval detector's ``Detection`` with ``p_value`` the combined bound,
+``z`` the z whose one-test bound equals it (as for a frame search), ``watermarked`` the
+decision, ``carrier`` the part that gave p, ``carriers_tested = 2`` and ``surface_z`` the
+surface part's own z; every other field is the interval part's. ``carriers="intervals"``
+tests the interval carrier alone, as 0.3 did (a mark record says which marks the embedding
+wrote: ``carriers_of_record``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from ..core.analysis import Analysis
+from ..core.errors import MarkNotTakenError, MeshmarkError
+from ..core.keys import Key, LabelledIntervals
+from ..core.mesh import Mesh
+from ..core.params import Params
+from ..core.score import decide, z_from_p
+from ..detection.detect import Detection, DetectionBatch
+from ..detection.detect import detect as detect_intervals
+from ..detection.detect import detect_many as detect_many_intervals
+from ..embedding.embed import embed as embed_intervals
+from .combined import (
+    PAIR_MIN_SURFACE_Z,
+    PairEmbedding,
+    choose_pair,
+    combine_p_values,
+    detect_either,
+)
+from .surface import detect_surface_many
+
+__all__ = [
+    "DETECT_CARRIERS",
+    "EMBED_CARRIERS",
+    "carriers_of_record",
+    "detect",
+    "detect_many",
+    "embed",
+    "embed_report",
+]
+
+#: ``embed``'s ``carriers``: the pair where the surface mark takes (default), the interval
+#: mark alone, or the pair always.
+EMBED_CARRIERS = ("auto", "intervals", "pair")
+#: ``detect``'s ``carriers``: both (default), or the interval carrier alone.
+DETECT_CARRIERS = ("auto", "intervals")
+#: the intervals' share w of alpha in the combined test (``combined.combine_p_values``).
+WEIGHT = 0.5
+
+
+def _check_choice(carriers: str, allowed: tuple) -> None:
+    if carriers not in allowed:
+        raise MeshmarkError(f"unknown carriers {carriers!r} (one of {', '.join(allowed)})")
+
+
+def embed_report(
+    mesh: Mesh,
+    key: Key | str | bytes | int,
+    params: Params | None = None,
+    *,
+    method: str = "rule",
+    carriers: str = "auto",
+    config=None,
+    progress: Callable | None = None,
+    check: bool = True,
+) -> PairEmbedding:
+    """``embed`` with what it did: the marked mesh, the interval part's reach, the MRMS
+    (``None`` for the interval mark alone), the surface part's z and the marks carried
+    (``PairEmbedding``; the CLI writes ``carriers`` into the mark record)."""
+    _check_choice(carriers, EMBED_CARRIERS)
+    key = Key.from_secret(key)
+    options = {"method": method, "config": config, "progress": progress}
+    if carriers == "intervals":
+        marked = embed_intervals(mesh, key, params, check=check, **options)
+        return PairEmbedding(marked, (params or Params()).reach, None, None, ("intervals",))
+    forced = carriers == "pair"
+    chosen = choose_pair(
+        mesh,
+        key,
+        params=params,
+        min_surface_z=None if forced else PAIR_MIN_SURFACE_Z,
+        check=check,
+        **options,
+    )
+    # a pair kept by the self-check reads surface z >= PAIR_MIN_SURFACE_Z (p far below any
+    # alpha), so only a forced pair needs the detector's word
+    if check and forced and not detect(chosen.mesh, key, params).watermarked:
+        raise MarkNotTakenError("the default detector does not find the pair just embedded")
+    return chosen
+
+
+def embed(
+    mesh: Mesh,
+    key: Key | str | bytes | int,
+    params: Params | None = None,
+    *,
+    method: str = "rule",
+    carriers: str = "auto",
+    config=None,
+    progress: Callable | None = None,
+    check: bool = True,
+) -> Mesh:
+    """Embed the key's watermark; returns a new ``Mesh`` (same vertex order and faces).
+
+    Args:
+        mesh: the mesh to protect (not modified).
+        key: the owner's key or secret.
+        params: the interval mark's settings (``Params()``); the pair lowers its ``reach``.
+        method: the interval mark's ``"rule"`` (G1/G2, default) or ``"optimized"``.
+        carriers: ``"auto"`` (default: both marks where the surface mark takes, module
+            docstring), ``"intervals"`` (the interval mark alone, as 0.3) or ``"pair"``.
+        config, progress, check: as for ``embedding.embed.embed``; ``check`` also runs the
+            default detector on a pair.
+
+    Raises:
+        MeshGeometryError: the mesh cannot carry the interval mark.
+        MarkNotTakenError: ``check`` and the detector does not find the mark.
+    """
+    return embed_report(
+        mesh,
+        key,
+        params,
+        method=method,
+        carriers=carriers,
+        config=config,
+        progress=progress,
+        check=check,
+    ).mesh
+
+
+def _combined(det: Detection, p_surface: float, z_surface: float, alpha: float) -> Detection:
+    """The interval part's ``Detection`` with the combined p-value (module docstring)."""
+    p, carrier = combine_p_values(det.p_value, p_surface, WEIGHT)
+    return det._replace(
+        z=float(z_from_p(p)),
+        p_value=p,
+        watermarked=bool(p <= alpha),
+        carrier=carrier,
+        carriers_tested=2,
+        surface_z=float(z_surface),
+    )
+
+
+def detect(
+    mesh: Mesh | Analysis,
+    key: Key | str | bytes | int,
+    params: Params | None = None,
+    *,
+    search: str | bool = "robust",
+    carriers: str = "auto",
+) -> Detection:
+    """Detect one key's watermark in a suspect mesh (blind: no original needed).
+
+    Args:
+        mesh: the suspect mesh (an ``Analysis`` is the interval carrier's alone).
+        key: the owner's key (or a secret for ``Key.from_secret``).
+        params: the interval carrier's settings (``detection.detect.detect``).
+        search: which frames and candidate surfaces both carriers test (``"robust"``).
+        carriers: ``"auto"`` (default: both, combined exactly) or ``"intervals"`` (module
+            docstring).
+
+    Returns:
+        ``Detection`` (module docstring for the fields of the combined test).
+    """
+    _check_choice(carriers, DETECT_CARRIERS)
+    params = params or Params()
+    if carriers == "intervals" or isinstance(mesh, Analysis):
+        return detect_intervals(mesh, key, params, search=search)
+    both = detect_either(mesh, key, params, weight=WEIGHT, search=search)
+    return _combined(both.intervals, both.surface.p_value, both.surface.z, params.alpha)
+
+
+def detect_many(
+    mesh: Mesh | Analysis,
+    keys,
+    params: Params | None = None,
+    *,
+    chunk: int | None = None,
+    method: str = "auto",
+    search: str | bool = "robust",
+    pad: bool = True,
+    carriers: str = "auto",
+) -> DetectionBatch:
+    """``detect`` for many keys at once: the interval carrier's ``detect_many`` and the
+    surface carrier's ``detect_surface_many`` (evidence once, one product for all keys),
+    combined per key as in ``detect``. ``keys`` as stacked ``LabelledIntervals``, or an
+    ``Analysis``, test the interval carrier alone (the surface carrier needs the keys and
+    the mesh)."""
+    _check_choice(carriers, DETECT_CARRIERS)
+    params = params or Params()
+    options = {"chunk": chunk, "method": method, "search": search, "pad": pad}
+    alone = isinstance(keys, LabelledIntervals) or isinstance(mesh, Analysis)
+    if carriers == "intervals" or alone:
+        return detect_many_intervals(mesh, keys, params, **options)
+    keys = [Key.from_secret(k) for k in keys]
+    if not keys:
+        raise MeshmarkError("detect_many needs at least one key")
+    base = detect_many_intervals(mesh, keys, params, **options)
+    hit = detect_surface_many(mesh, keys, alpha=params.alpha, search=search)
+    pairs = [
+        combine_p_values(pi, ps, WEIGHT) for pi, ps in zip(base.p_value, hit.p_value, strict=True)
+    ]
+    p = np.array([q for q, _ in pairs], np.float64)
+    return base._replace(
+        z=z_from_p(p),
+        p_value=p,
+        watermarked=decide(p, np.maximum(base.n_intervals, hit.n_cells), params.alpha),
+        carrier=np.array([c for _, c in pairs]),
+        carriers_tested=2,
+        surface_z=np.asarray(hit.z, np.float64),
+    )
+
+
+def carriers_of_record(record: dict | None) -> str:
+    """Which carriers to test for a mark record: ``"auto"`` where it names both, else
+    ``"intervals"`` (records of 0.3 and earlier, and of meshes that took the interval mark
+    alone, carry no ``carriers`` field). No record: ``"auto"``."""
+    if record is None:
+        return "auto"
+    named = tuple(record.get("carriers", ("intervals",)))
+    if named == ("intervals",):
+        return "intervals"
+    if sorted(named) == ["intervals", "surface"]:
+        return "auto"
+    raise MeshmarkError(f"the record names unknown carriers {list(named)!r}")
