@@ -219,12 +219,13 @@ def embed_scene(
         scene: ``load_scene``'s result.
         key, params: as for ``embed``.
         check: raise ``MarkNotTakenError`` when no object carries the mark.
-        options: ``embed``'s keyword options (``method``, ``config``, ``progress``).
+        options: ``embed``'s keyword options (``method``, ``carriers``, ``config``,
+            ``progress``).
 
     Raises:
         MarkNotTakenError: ``check`` and no object took the mark.
     """
-    from .embedding.embed import embed
+    from .carriers.default import embed
 
     params = params or Params()
     key = Key.from_secret(key)
@@ -300,23 +301,32 @@ class SceneDetection(NamedTuple):
 
 
 def detect_scene(
-    scene: Scene, key, params: Params | None = None, *, search: str | bool = "robust"
+    scene: Scene,
+    key,
+    params: Params | None = None,
+    *,
+    search: str | bool = "robust",
+    carriers: str = "auto",
 ) -> SceneDetection:
     """Test a file's whole mesh and each of its objects, combined exactly (module docstring).
 
     The whole is tested with ``detect(..., search=search)``; each object of
     ``MIN_OBJECT_VERTICES`` or more in its own frame (``search="off"``: an object pulled out,
     or moved with its node, keeps that frame). A scene without parts is ``detect``'s result.
+    ``carriers``: ``detect``'s (``carriers.default``: both carriers, or the intervals alone).
     """
-    from .detection.detect import detect
+    from .carriers.default import detect
 
     params = params or Params()
     key = Key.from_secret(key)
-    whole = detect(scene.mesh, key, params, search=search)
+    whole = detect(scene.mesh, key, params, search=search, carriers=carriers)
     if not scene.parts:
         return SceneDetection(whole, ())
     tested = [p for p in scene.parts if p.vertices.size >= MIN_OBJECT_VERTICES]
-    alone = {p.name: detect(part_mesh(scene.mesh, p), key, params, search="off") for p in tested}
+    alone = {
+        p.name: detect(part_mesh(scene.mesh, p), key, params, search="off", carriers=carriers)
+        for p in tested
+    }
     dets = [whole, *alone.values()]
     k = len(dets)
     p, best = combine_p(np.array([d.p_value for d in dets]), np.full(k, 1.0 / k))
@@ -361,6 +371,7 @@ def check_scene(
     params: Params | None = None,
     *,
     raise_if_none: bool = True,
+    carriers: str = "auto",
 ):
     """The self-check of a marked scene: ``detect_scene`` without the frame search.
 
@@ -371,13 +382,14 @@ def check_scene(
             others keep their note.
         key, params: as for ``embed``.
         raise_if_none: raise ``MarkNotTakenError`` when the file is not detected.
+        carriers: the carriers to test (``detect_scene``'s).
 
     Returns:
         ``(Detection of the file, ObjectResult per part)``; a marked object ``carries_mark``
         when detected alone (its own p-value at most alpha).
     """
     params = params or Params()
-    found = detect_scene(Scene(marked, parts), key, params, search="off")
+    found = detect_scene(Scene(marked, parts), key, params, search="off", carriers=carriers)
     tests = {o.name: o for o in found.objects}
     out = []
     for kept in objects:

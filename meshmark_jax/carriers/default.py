@@ -62,6 +62,7 @@ __all__ = [
     "detect_many",
     "embed",
     "embed_report",
+    "self_check",
 ]
 
 #: ``embed``'s ``carriers``: the pair where the surface mark takes (default), the interval
@@ -234,6 +235,31 @@ def detect_many(
         carriers_tested=2,
         surface_z=np.asarray(hit.z, np.float64),
     )
+
+
+def self_check(
+    marked: Mesh, key: Key | str | bytes | int, params: Params | None = None, *, carriers="auto"
+) -> Detection:
+    """``embedding.embed.self_check`` for the marks ``carriers`` names (``embed_report``'s
+    ``carriers`` tuple, or ``detect``'s ``"auto"`` / ``"intervals"``): the interval mark
+    alone is checked as 0.3 checked it, a pair with the default detector, in the frame it
+    was made in (``search="off"``).
+
+    Raises:
+        MarkNotTakenError: not detected (the exception carries the ``Detection``).
+    """
+    from ..embedding.embed import self_check as check_intervals
+
+    if carriers in ("intervals", ("intervals",)):
+        return check_intervals(marked, key, params)
+    det = detect(marked, key, params, search="off")
+    if not det.watermarked:
+        raise MarkNotTakenError(
+            f"the pair of marks did not take (self-check z = {det.z:.2f}, interval part, "
+            f"surface part z = {det.surface_z:.2f})",
+            det,
+        )
+    return det
 
 
 def carriers_of_record(record: dict | None) -> str:

@@ -100,6 +100,7 @@ def _record_settings(
         "key_matches": record.get("key_fingerprint") == key.fingerprint,
         "used": False,
         "settings_mismatch": [],
+        "carriers": list(record.get("carriers", ["intervals"])),
     }
     usable = check.trusted or (named and check.status in ("verified", "unsigned"))
     if named and not usable:
@@ -125,6 +126,18 @@ def _record_settings(
     return recorded, info, record_file
 
 
+def _carriers(args, info: dict | None) -> str:
+    """``--carriers``, else the marks a used record names (``carriers_of_record``; a record
+    of 0.3 or earlier: the intervals alone), else ``"auto"`` (both)."""
+    from ..carriers.default import carriers_of_record
+
+    if getattr(args, "carriers", None) is not None:
+        return args.carriers
+    if info is not None and info["used"]:
+        return carriers_of_record(info)
+    return "auto"
+
+
 def _run_detection(
     args,
     scene,
@@ -145,13 +158,18 @@ def _run_detection(
     # the decision level is the tester's (--alpha, else the default), never the record's
     base = recorded.replace(alpha=Params().alpha) if recorded is not None else None
     params = _params(args, base=base)
-    det = detect_scene(scene, key, params, search=args.search)
+    carriers = _carriers(args, info)
+    det = detect_scene(scene, key, params, search=args.search, carriers=carriers)
     if recorded is not None:
         mismatch = settings_mismatch(recorded, params)
         info["settings_mismatch"] = mismatch
         if mismatch:
             alt = detect_scene(
-                scene, key, recorded.replace(alpha=params.alpha), search=args.search
+                scene,
+                key,
+                recorded.replace(alpha=params.alpha),
+                search=args.search,
+                carriers=carriers,
             ).detection
             info["with_recorded_settings"] = alt.to_dict()
             notes.append(
@@ -183,6 +201,11 @@ def _print_text(
         f"p <= {det.p_value:.3g} (level {det.alpha:g}), D_w = {det.ratio:.4f} "
         f"vs null {det.null_mean:.4f} +- {det.null_sd:.4f}, {det.n_intervals} intervals"
     )
+    if getattr(det, "carriers_tested", 1) == 2:
+        print(
+            f"  marks tested: the interval mark and the surface mark (surface z = "
+            f"{det.surface_z:.2f}); p from the {det.carrier.rstrip('s')} mark, corrected for both"
+        )
     if det.frame.startswith("object "):  # a scene's object (parts.detect_scene)
         print(f"  frame: {det.frame}'s own, p corrected for {det.frames_tested} frames tested")
     elif det.frame != "plain":

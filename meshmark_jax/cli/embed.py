@@ -141,12 +141,12 @@ def _embed(args) -> int:
         record_file = _check_outputs(args, src, out, staging)  # fail before the work
         mesh = (scene := load_scene(src)).mesh
         t0 = time.perf_counter()
-        marked, objects = _mark(scene, key, params, method, options, args)
+        marked, objects, carried = _mark(scene, key, params, method, options, args)
         kept = options.get("progress") if method == "optimized" else None
         if kept is not None and kept.draw:
             sys.stderr.write("\n")
         seconds = time.perf_counter() - t0
-        check, objects = _stage_checked(staging, args, scene, marked, objects, key, params)
+        check, objects = _stage_checked(staging, args, scene, marked, objects, key, params, carried)
         # the summary's figures: Metro's exact report up to 100,000 vertices, beyond it the
         # first-order estimate, and never longer than the embedding took (or than
         # EMBED_REPORT_FLOOR_S, so a small mesh keeps its exact figures on a busy machine):
@@ -170,6 +170,7 @@ def _embed(args) -> int:
             "z": check.z,
             "p_value": check.p_value,
             "watermarked": check.watermarked,
+            "carriers": list(carried),
             **{f"distortion_{k}": v for k, v in distortion.items()},
             **({"objects": [o.to_dict() for o in objects]} if objects else {}),
         }
@@ -177,7 +178,9 @@ def _embed(args) -> int:
             result["attacked_z"] = kept.attacked()
         if record_file is not None or args.json:
             rec = sign_record(
-                _make_record(result, staging.staged(out), params, key, method, check, distortion),
+                _make_record(
+                    result, staging.staged(out), params, key, method, check, distortion, carried
+                ),
                 key,
             )
             result["record"] = rec
@@ -290,14 +293,21 @@ def _embed_options(args, method: str, bar) -> dict:
 
 
 def _mark(scene, key, params, method: str, options: dict, args):
-    """``(marked mesh, ObjectResult per object)``: a file of several objects has each marked
-    in its own frame (``parts.embed_scene``), unless ``--whole-scene``; () for one object."""
-    from ..embedding.embed import embed
+    """``(marked mesh, ObjectResult per object, carriers)``: a file of several objects has
+    each marked in its own frame (``parts.embed_scene``), unless ``--whole-scene``; () for
+    one object. ``carriers``: the marks written (``carriers.default.embed_report``; for a
+    scene, both unless ``--carriers intervals``, as any object may carry the pair)."""
+    from ..carriers.default import embed_report
     from ..parts import embed_scene
 
+    choice = getattr(args, "carriers", "auto")
     if not scene.parts or getattr(args, "whole_scene", False):
-        return embed(scene.mesh, key, params, method=method, check=False, **options), ()
-    found = embed_scene(scene, key, params, method=method, check=False, **options)
+        chosen = embed_report(
+            scene.mesh, key, params, method=method, carriers=choice, check=False, **options
+        )
+        return chosen.mesh, (), chosen.carriers
+    carried = ("intervals",) if choice == "intervals" else ("intervals", "surface")
+    found = embed_scene(scene, key, params, method=method, carriers=choice, check=False, **options)
     if found.as_one:
         print(
             f"meshmark: note: none of the {len(found.objects)} objects can carry the mark "
@@ -305,15 +315,16 @@ def _mark(scene, key, params, method: str, options: dict, args):
             "file is marked as one mesh",
             file=sys.stderr,
         )
-        return found.mesh, ()
-    return found.mesh, found.objects
+        return found.mesh, (), carried
+    return found.mesh, found.objects, carried
 
 
-def _stage_checked(staging, args, scene, marked, objects, key, params):
+def _stage_checked(staging, args, scene, marked, objects, key, params, carried):
     """Stage ``marked`` as the output, self-checking the file read back (each object's, with
-    ``objects``: ``parts.check_scene``); returns ``(check, objects re-tested)``."""
+    ``objects``: ``parts.check_scene``) for the marks ``carried``; returns ``(check, objects
+    re-tested)``."""
+    from ..carriers.default import self_check
     from ..core.errors import MarkNotTakenError
-    from ..embedding.embed import self_check
     from ..io.write import stage_verified
     from ..parts import check_scene
 
@@ -323,9 +334,12 @@ def _stage_checked(staging, args, scene, marked, objects, key, params):
         nonlocal check, objects
         try:
             if objects:
-                check, objects = check_scene(written, scene.parts, objects, key, params)
+                both = "auto" if len(carried) == 2 else "intervals"
+                check, objects = check_scene(
+                    written, scene.parts, objects, key, params, carriers=both
+                )
             else:
-                check = self_check(written, key, params)
+                check = self_check(written, key, params, carriers=carried)
         except MarkNotTakenError as exc:
             raise MarkNotTakenError(f"{src}: {exc}; nothing written", exc.detection) from None
 
@@ -336,7 +350,7 @@ def _stage_checked(staging, args, scene, marked, objects, key, params):
 
 
 def _make_record(
-    result: dict, staged_output: Path, params, key, method: str, check, distortion: dict
+    result: dict, staged_output: Path, params, key, method: str, check, distortion: dict, carried
 ) -> dict:
     """The mark record (unsigned) of this embedding; the output hashed from its staged copy."""
     from .. import __version__
@@ -355,6 +369,7 @@ def _make_record(
         distortion=distortion,
         output_file=staged_output,
         objects=result.get("objects"),
+        carriers=carried,
     )
 
 
@@ -383,6 +398,13 @@ def _print_summary(
         f"MRMS = {report['mrms_pct']:.4f} % of bbox diagonal{estimate}, "
         f"SNR = {report['snr_db']:.1f} dB"
     )
+    if len(result["carriers"]) == 2:
+        print("  marks: the interval mark and the surface mark (which survives re-meshing)")
+    elif getattr(args, "carriers", "auto") == "auto":
+        print(
+            "  marks: the interval mark alone (the surface mark does not take on this mesh: "
+            "too few vertices, or holes)"
+        )
     if "objects" in result:
         _print_objects(result["objects"])
     if "attacked_z" in result:

@@ -146,6 +146,15 @@ def _add_embed(sub) -> None:
         help="also draw the mesh coloured by how far each vertex moved (needs the 'plots' extra)",
     )
     p.add_argument(
+        "--carriers",
+        choices=["auto", "intervals", "pair"],
+        default="auto",
+        help="'auto' (default): the interval mark and the surface mark (which survives "
+        "re-meshing and re-scanning) where the mesh takes the surface mark, else the "
+        "interval mark alone; 'intervals': the interval mark alone (0.3's default); "
+        "'pair': both always",
+    )
+    p.add_argument(
         "--whole-scene",
         action="store_true",
         help="mark a multi-object file (glTF nodes, OBJ objects or groups) as one "
@@ -175,6 +184,14 @@ def _add_detect(sub) -> None:
         "and refused when it fails the MAC",
     )
     p.add_argument("--no-record", action="store_true", help="ignore a FILE.mark.json beside FILE")
+    p.add_argument(
+        "--carriers",
+        choices=["auto", "intervals"],
+        default=None,
+        help="'auto': test the interval mark and the surface mark, combined exactly; "
+        "'intervals': the interval mark alone. Default: the marks a used record names "
+        "(a record of 0.3 or earlier: the intervals), else auto",
+    )
     p.set_defaults(func=cmd_detect)
 
 

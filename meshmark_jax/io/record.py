@@ -138,6 +138,7 @@ def make_record(
     distortion: dict | None = None,
     output_file: str | Path | None = None,
     objects: list[dict] | None = None,
+    carriers: tuple | None = None,
 ) -> dict:
     """The record of one embedding (a JSON-ready dict, without its MAC: ``sign_record``).
 
@@ -145,6 +146,9 @@ def make_record(
     ``output_path``): the staged copy, before it is published under ``output_path``.
     ``objects``: a scene's per-object results (``parts.ObjectResult.to_dict``: name,
     vertices, whether marked, its own z and p-value, why not), listed under ``"objects"``.
+    ``carriers``: the marks the embedding wrote (``carriers.default.embed_report``), listed
+    under ``"carriers"``; a record without them (0.3 and earlier) holds the interval mark
+    alone.
     """
     output_file = output_path if output_file is None else output_file
     return {
@@ -160,6 +164,7 @@ def make_record(
         "self_check": {"z": float(z), "p_value": float(p_value), "n_intervals": int(n_intervals)},
         **({"distortion": distortion} if distortion is not None else {}),
         **({"objects": list(objects)} if objects else {}),
+        **({"carriers": list(carriers)} if carriers else {}),
     }
 
 
