@@ -38,7 +38,7 @@ import numpy as np
 from ..core.analysis import Analysis
 from ..core.errors import MarkNotTakenError, MeshmarkError
 from ..core.keys import Key, LabelledIntervals
-from ..core.mesh import Mesh
+from ..core.mesh import Mesh, validate_mesh
 from ..core.params import Params
 from ..core.score import decide, z_from_p
 from ..detection.detect import Detection, DetectionBatch
@@ -52,16 +52,19 @@ from .combined import (
     combine_p_values,
     detect_either,
 )
-from .surface import detect_surface_many
+from .surface_cells import SurfaceCells, surface_labels_many
+from .surface_search import score_candidates, surface_candidates
 
 __all__ = [
     "DETECT_CARRIERS",
     "EMBED_CARRIERS",
+    "SurfacePart",
     "carriers_of_record",
     "detect",
     "detect_many",
     "embed",
     "embed_report",
+    "scan",
     "self_check",
 ]
 
@@ -222,19 +225,55 @@ def detect_many(
     if not keys:
         raise MeshmarkError("detect_many needs at least one key")
     base = detect_many_intervals(mesh, keys, params, **options)
-    hit = detect_surface_many(mesh, keys, alpha=params.alpha, search=search)
-    pairs = [
-        combine_p_values(pi, ps, WEIGHT) for pi, ps in zip(base.p_value, hit.p_value, strict=True)
-    ]
-    p = np.array([q for q, _ in pairs], np.float64)
-    return base._replace(
-        z=z_from_p(p),
-        p_value=p,
-        watermarked=decide(p, np.maximum(base.n_intervals, hit.n_cells), params.alpha),
-        carrier=np.array([c for _, c in pairs]),
-        carriers_tested=2,
-        surface_z=np.asarray(hit.z, np.float64),
-    )
+    return SurfacePart(keys, params.alpha)(mesh, base, search)
+
+
+class SurfacePart:
+    """The surface carrier's half of ``detect_many`` for fixed keys: ``part(mesh, batch,
+    search)`` turns the interval carrier's ``DetectionBatch`` of those keys into the
+    combined one (module docstring). The keys' labels are drawn once, so a scan
+    (``detection.scan``, its ``finish``) sends them to its workers with the intervals;
+    picklable.
+    """
+
+    def __init__(self, keys, alpha: float, settings: SurfaceCells | None = None):
+        self.settings = settings or SurfaceCells()
+        self.labels = surface_labels_many([Key.from_secret(k) for k in keys], self.settings)
+        self.alpha = float(alpha)
+
+    def __call__(self, mesh: Mesh, base: DetectionBatch, search="robust") -> DetectionBatch:
+        validate_mesh(mesh)
+        hit = score_candidates(surface_candidates(mesh, self.settings, search), self.labels)
+        pairs = [
+            combine_p_values(pi, ps, WEIGHT)
+            for pi, ps in zip(base.p_value, hit.p_value, strict=True)
+        ]
+        p = np.array([q for q, _ in pairs], np.float64)
+        return base._replace(
+            z=z_from_p(p),
+            p_value=p,
+            watermarked=decide(p, np.maximum(base.n_intervals, hit.n_cells), self.alpha),
+            carrier=np.array([c for _, c in pairs]),
+            carriers_tested=2,
+            surface_z=np.asarray(hit.z, np.float64),
+        )
+
+
+def scan(paths, keys, params: Params | None = None, *, carriers: str = "auto", **options):
+    """``detection.scan.scan`` with the default detector: both carriers for every key
+    (``carriers="auto"``, default; ``SurfacePart``) or the intervals alone. ``options``:
+    ``scan``'s (``workers``, ``scheduler``, ``progress``, ``search``)."""
+    from ..detection.scan import NamedKey
+    from ..detection.scan import scan as scan_intervals
+
+    _check_choice(carriers, DETECT_CARRIERS)
+    params = params or Params()
+    keys = list(keys)
+    finish = None
+    if carriers == "auto" and keys:
+        bare = [k.key if isinstance(k, NamedKey) else k for k in keys]
+        finish = SurfacePart(bare, params.alpha)
+    return scan_intervals(paths, keys, params, finish=finish, **options)
 
 
 def self_check(

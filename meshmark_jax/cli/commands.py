@@ -30,10 +30,9 @@ def cmd_keygen(args) -> int:
 def cmd_demo(args) -> int:
 
     from .. import attacks
+    from ..carriers.default import detect, detect_many, embed
     from ..core.keys import Key
     from ..core.params import Params
-    from ..detection.detect import detect, detect_many
-    from ..embedding.embed import embed
     from ..io import bundled_mesh_path, load_mesh
     from ..metrics.report import distortion_report
 
@@ -159,7 +158,8 @@ def cmd_scan(args) -> int:
     when no file was scanned successfully (none found, or every one failed)."""
     import os
 
-    from ..detection.scan import RowWriter, format_for, read_keyfile, scan
+    from ..carriers.default import scan
+    from ..detection.scan import RowWriter, format_for, read_keyfile
 
     params = _params(args)
     keys = read_keyfile(args.keys)
@@ -183,6 +183,7 @@ def cmd_scan(args) -> int:
             scheduler=args.scheduler,
             progress=None if args.quiet else sys.stderr,
             search=args.search,
+            carriers=args.carriers,
         ):
             writer.write([row])
             if row["file"] != current:

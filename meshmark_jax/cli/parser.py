@@ -269,6 +269,13 @@ def _add_scan(sub) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     _add_param_args(p)
     _add_search_arg(p)
+    p.add_argument(
+        "--carriers",
+        choices=["auto", "intervals"],
+        default="auto",
+        help="'auto' (default): every key's interval mark and surface mark, combined "
+        "exactly; 'intervals': the interval mark alone (faster)",
+    )
     p.set_defaults(func=cmd_scan)
 
 

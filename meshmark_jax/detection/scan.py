@@ -68,6 +68,7 @@ COLUMNS = (
     "z",
     "p_value",
     "watermarked",
+    "carrier",
     "n_intervals",
     "ratio",
     "seconds",
@@ -177,12 +178,15 @@ def scan_file(
     fingerprints: Sequence[str],
     params: Params,
     search: str | bool = "robust",
+    finish=None,
 ) -> list[dict]:
     """Rows of one file against every key (``intervals`` stacked ``(K, M)``, pure NumPy).
 
     Never raises for a bad file: a ``MeshmarkError``, ``OSError`` or other failure of
     loading or analysis gives a single row whose ``error`` says what went wrong.
-    ``search`` is ``detect``'s (the frames tested; ``search.py``).
+    ``search`` is ``detect``'s (the frames tested; ``search.py``). ``finish``: a picklable
+    ``finish(mesh, batch, search) -> DetectionBatch`` that adds another carrier's evidence
+    to the interval carrier's (``carriers.default.SurfacePart``; None: the intervals alone).
     """
     from ..core.analysis import analyse
     from ..io import load_mesh
@@ -199,6 +203,8 @@ def scan_file(
                 batch = detect_many(analyse(mesh, params, pad=True), intervals, params)
             else:
                 batch = detect_many(mesh, intervals, params, search=search, pad=True)
+            if finish is not None:
+                batch = finish(mesh, batch, search)
     except (MeshmarkError, OSError) as exc:
         return [_error_row(path, str(exc), time.perf_counter() - t0)]
     except Exception as exc:  # noqa: BLE001 - a scan reports any failure and goes on
@@ -218,6 +224,7 @@ def scan_file(
             "z": float(batch.z[i]),
             "p_value": float(batch.p_value[i]),
             "watermarked": bool(batch.watermarked[i]),
+            "carrier": "intervals" if batch.carrier is None else str(batch.carrier[i]),
             "n_intervals": int(batch.n_intervals[i]),
             "ratio": float(batch.ratio[i]),
             "seconds": seconds,
@@ -232,12 +239,12 @@ def scan_file(
 _WORKER_STATE: tuple | None = None
 
 
-def _init_worker(intervals, names, fingerprints, params, search="robust") -> None:
+def _init_worker(intervals, names, fingerprints, params, search="robust", finish=None) -> None:
     global _WORKER_STATE
     from ..core.compile_cache import enable_from_environment
 
     enable_from_environment()  # the command line's cache choice, passed on by environment
-    _WORKER_STATE = (intervals, names, fingerprints, params, search)
+    _WORKER_STATE = (intervals, names, fingerprints, params, search, finish)
 
 
 def _scan_in_worker(path: str) -> list[dict]:
@@ -253,6 +260,7 @@ def scan(
     scheduler: str | None = None,
     progress: TextIO | None = None,
     search: str | bool = "robust",
+    finish=None,
 ) -> Iterator[dict]:
     """Scan mesh files (folders walked) for every key; yields rows as files finish.
 
@@ -264,6 +272,7 @@ def scan(
         scheduler: address of a Dask distributed scheduler; overrides ``workers``.
         progress: a stream for a plain-text progress bar (e.g. ``sys.stderr``), or None.
         search: the frames tested, as for ``detect`` (default ``"robust"``).
+        finish: ``scan_file``'s (``carriers.default.scan`` passes the surface carrier's).
 
     Yields:
         dicts with the fields of ``COLUMNS``: one per (file, key), or one with ``error`` per
@@ -282,12 +291,13 @@ def scan(
     names = [k.name for k in named]
     fps = [k.key.fingerprint for k in named]
     bar = _FileBar(len(files), progress)
+    shared = (intervals, names, fps, params, search, finish)
     if scheduler is not None:
-        results = _dask_results(scheduler, files, intervals, names, fps, params, search)
+        results = _dask_results(scheduler, files, shared)
     elif workers > 1 and len(files) > 1:
-        results = _pool_results(workers, files, intervals, names, fps, params, search)
+        results = _pool_results(workers, files, shared)
     else:
-        results = (scan_file(f, intervals, names, fps, params, search) for f in files)
+        results = (scan_file(f, *shared) for f in files)
     try:
         for rows in results:
             bar.update(error=rows[0]["error"] is not None)
@@ -313,7 +323,7 @@ def _named(key: Key) -> NamedKey:
     return NamedKey(key.fingerprint, key)
 
 
-def _pool_results(workers, files, intervals, names, fps, params, search) -> Iterator[list[dict]]:
+def _pool_results(workers, files, shared: tuple) -> Iterator[list[dict]]:
     import multiprocessing
 
     ctx = multiprocessing.get_context("spawn")  # JAX is multithreaded: never fork it
@@ -321,14 +331,14 @@ def _pool_results(workers, files, intervals, names, fps, params, search) -> Iter
         max_workers=min(workers, len(files)),
         mp_context=ctx,
         initializer=_init_worker,
-        initargs=(intervals, names, fps, params, search),
+        initargs=shared,
     ) as pool:
         futures = [pool.submit(_scan_in_worker, f) for f in files]
         for fut in as_completed(futures):
             yield fut.result()
 
 
-def _dask_results(address, files, intervals, names, fps, params, search) -> Iterator[list[dict]]:
+def _dask_results(address, files, shared: tuple) -> Iterator[list[dict]]:
     try:
         from dask.distributed import Client
         from dask.distributed import as_completed as dask_completed
@@ -338,8 +348,8 @@ def _dask_results(address, files, intervals, names, fps, params, search) -> Iter
         ) from None
     with Client(address) as client:
         # a list of one item: scatter sends the tuple whole, once to every worker
-        [shared] = client.scatter([(intervals, names, fps, params, search)], broadcast=True)
-        futures = [client.submit(_scan_with, f, shared, pure=False) for f in files]
+        [sent] = client.scatter([shared], broadcast=True)
+        futures = [client.submit(_scan_with, f, sent, pure=False) for f in files]
         for fut in dask_completed(futures):
             yield fut.result()
 
