@@ -4,7 +4,8 @@ self-check on every mesh of ``../shared/meshes``.
 For each mesh and key: the reach ``choose_pair`` chose, the marks it kept (``carriers``:
 both, or the default interval mark alone where the surface part reads z below
 ``PAIR_MIN_SURFACE_Z`` on the unattacked pair), the surface part's z, the result's MRMS, and
-``detect_either``'s z of each part; beside it the default ``mm.embed``'s MRMS. The threshold
+``detect_either``'s z of each part; beside it the interval mark's MRMS (``mm.embed(...,
+carriers="intervals")``, the default of 0.3). The threshold
 (10) was set from the meshes of session 8 and 9's studies (the bundled spot about 4, the rocker
 arm 0.6-1.7; bunny, horse, igea, the subdivided spot 13-16), so every other mesh here is
 reported, not tuned on.
@@ -45,7 +46,7 @@ def one(mesh: mm.Mesh, key: Key) -> dict:
     chosen = choose_pair(mesh, key, check=False)
     seconds = time.perf_counter() - t0
     hit = detect_either(chosen.mesh, key)
-    default = mm.embed(mesh, key, check=False)
+    default = mm.embed(mesh, key, carriers="intervals", check=False)
     return {
         "carriers": list(chosen.carriers),
         "reach": chosen.reach if math.isfinite(chosen.reach) else "inf",
@@ -67,7 +68,7 @@ def remark(mesh: mm.Mesh, owner: Key, how: str, rounds: int = 3) -> list[dict]:
     for i in range(1, rounds + 1):
         pirate = Key.from_secret(f"pirate {i}")
         if how == "default":
-            current = mm.embed(current, pirate, check=False)
+            current = mm.embed(current, pirate, carriers="intervals", check=False)
         else:
             current = choose_pair(current, pirate, check=False).mesh
         hit = detect_either(current, owner)

@@ -35,6 +35,7 @@ import json
 import sys
 import time
 import warnings
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -173,7 +174,9 @@ def part_pair(args) -> dict:
             chosen = choose_pair(mesh, key, check=False, min_surface_z=None)
             seconds = time.perf_counter() - t0
             pair, reach = chosen.mesh, chosen.reach
-            rule = mm.embed(mesh, key, pair_params(reach=reach), check=False)  # its MRMS
+            rule = mm.embed(
+                mesh, key, pair_params(reach=reach), carriers="intervals", check=False
+            )  # its MRMS
             if args.smoke:  # the named API is these two steps
                 assert np.allclose(pair.vertices, embed_surface(rule, key).vertices)
             entry = dict(mesh=name, n_vertices=mesh.n_vertices, key=key, embed_s=seconds)
@@ -223,7 +226,7 @@ def part_null(args) -> dict:
             copies.append((f"{label} + second mesh 30 %", A.add_mesh(base, other, (0.6, 0.2, 0))))
         for label, copy in copies:
             t0 = time.perf_counter()
-            iv = mm.detect_many(copy, keys)
+            iv = mm.detect_many(copy, keys, carriers="intervals")
             t1 = time.perf_counter()
             sf = detect_surface_many(copy, keys)
             t2 = time.perf_counter()
@@ -249,7 +252,7 @@ def part_timing(args) -> dict:
         calls = {
             "detect_either": (detect_either, pair, key),
             "detect_surface": (detect_surface, pair, key),
-            "mm.detect": (mm.detect, pair, key),
+            "mm.detect": (partial(mm.detect, carriers="intervals"), pair, key),
         }
         rounds = timed_rounds(
             {n: (lambda c=c: c[0](*c[1:])) for n, c in calls.items()}, args.repeats

@@ -331,7 +331,11 @@ def test_carriers_stay_off_attacks_metrics_evaluation_and_cli():
     # nor ``carriers.combined``, whose ``embed_pair``, runs the default embedding (and so
     # reaches the optimiser's attacks)
     graph = import_graph()
-    embedders = ("meshmark_jax.carriers.local", "meshmark_jax.carriers.combined")
+    embedders = (
+        "meshmark_jax.carriers.local",
+        "meshmark_jax.carriers.combined",
+        "meshmark_jax.carriers.default",
+    )
     carriers = [m for m in graph if m.startswith("meshmark_jax.carriers") and m not in embedders]
     assert "meshmark_jax.carriers.surface" in carriers
     for name in carriers:

@@ -183,6 +183,14 @@ def choose_pair(
 
     reaches = PAIR_REACHES if max_mrms_pct is not None else (PAIR_REACH,)
     mrms_pct = surface_z = None
+    if min_surface_z is not None:
+        # a first look, the surface mark alone on the input (no interval embedding): a mesh
+        # that cannot take it goes straight to the interval mark
+        alone_z = float(
+            detect_surface(embed_surface(mesh, key, settings), key, settings, search="off").z
+        )
+        if alone_z < min_surface_z:
+            return _alone(mesh, key, params, alone_z, embed_options)
     for reach in reaches:
         # the pair is checked as a whole below: its interval part alone may read low
         inner = pair_params(params, reach=min(reach, (params or Params()).reach))
@@ -193,7 +201,7 @@ def choose_pair(
             # falls back at the first reach instead of after the whole ladder
             surface_z = float(detect_surface(pair, key, settings, search="off").z)
             if surface_z < min_surface_z:
-                return _alone(mesh, key, params, max_mrms_pct, surface_z, embed_options)
+                return _alone(mesh, key, params, surface_z, embed_options)
         if max_mrms_pct is None:
             break
         mrms_pct = float(distortion_report(mesh, pair)["mrms_pct"])
@@ -202,13 +210,11 @@ def choose_pair(
     return PairEmbedding(pair, reach, mrms_pct, surface_z)
 
 
-def _alone(mesh, key, params, max_mrms_pct, surface_z, embed_options) -> PairEmbedding:
-    """The self-check's fallback: the interval mark at full strength (``embed_pair``)."""
-    from ..metrics.report import distortion_report
-
+def _alone(mesh, key, params, surface_z, embed_options) -> PairEmbedding:
+    """The self-check's fallback: the interval mark at full strength (``embed_pair``; its
+    MRMS is not measured)."""
     alone = embed(mesh, key, params, **embed_options)
-    mrms_alone = None if max_mrms_pct is None else float(distortion_report(mesh, alone)["mrms_pct"])
-    return PairEmbedding(alone, (params or Params()).reach, mrms_alone, surface_z, ("intervals",))
+    return PairEmbedding(alone, (params or Params()).reach, None, surface_z, ("intervals",))
 
 
 def embed_pair(
