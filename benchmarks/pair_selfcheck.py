@@ -51,7 +51,11 @@ def one(mesh: mm.Mesh, key: Key) -> dict:
         "carriers": list(chosen.carriers),
         "reach": chosen.reach if math.isfinite(chosen.reach) else "inf",
         "surface_z_embed": chosen.surface_z,
-        "mrms_pct": chosen.mrms_pct,
+        "mrms_pct": (
+            chosen.mrms_pct
+            if chosen.mrms_pct is not None  # a fallback's is not measured by choose_pair
+            else float(distortion_report(mesh, chosen.mesh)["mrms_pct"])
+        ),
         "default_mrms_pct": float(distortion_report(mesh, default)["mrms_pct"]),
         "z_intervals": float(hit.intervals.z),
         "z_surface": float(hit.surface.z),

@@ -96,8 +96,10 @@ def __getattr__(name: str):
         value = getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
         globals()[name] = value  # later lookups skip this function
         return value
-    if name in _SUBMODULES or name in _compat.OLD_PATHS:  # the old names warn (``_compat``)
+    if name in _SUBMODULES:
         return importlib.import_module(f".{name}", __name__)
+    if name in _compat.OLD_PATHS:  # 0.2.0's flat modules: refused with their home named
+        raise AttributeError(_compat.moved(__name__, name))
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 

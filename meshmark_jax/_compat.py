@@ -1,11 +1,12 @@
-"""The import paths of 0.2.0, kept working for one release.
+"""The import paths of 0.2.0: refused since 0.4.0, with the new path named.
 
 In 0.2.0 the package was flat (``meshmark_jax.frame``, ``meshmark_jax.detect``, ...). The
-modules now live in layer subpackages (``core``, ``detection``, ``embedding``, ``metrics``,
-``io``). A meta-path finder answers an old dotted path with the module at its new home (the
-same module object, so private names and monkeypatching behave as before) and warns once per
-path with a ``DeprecationWarning`` that names the new path. ``lazy_submodules`` gives the
-subpackages their attribute access to modules not yet imported.
+modules live in layer subpackages (``core``, ``detection``, ``embedding``, ``metrics``,
+``io``) since 0.3.0, which answered the old paths for one release with a
+``DeprecationWarning``. Since 0.4.0 a meta-path finder answers an old dotted path with a
+``ModuleNotFoundError`` that names the module's home, so an old script fails with the fix in
+its message. ``lazy_submodules`` gives the subpackages their attribute access to modules not
+yet imported.
 """
 
 from __future__ import annotations
@@ -14,7 +15,6 @@ import importlib
 import importlib.abc
 import importlib.util
 import sys
-import warnings
 
 LAYERS = {
     "core": (
@@ -55,18 +55,19 @@ class _Alias(importlib.abc.MetaPathFinder, importlib.abc.Loader):
         return importlib.util.spec_from_loader(fullname, self)
 
     def create_module(self, spec):
-        new = f"{self.package}.{OLD_PATHS[spec.name.rpartition('.')[2]]}"
-        warnings.warn(
-            f"{spec.name} moved to {new} in 0.3.0; the old path will be removed in 0.4.0",
-            DeprecationWarning,
-            stacklevel=2,
-        )
-        module = importlib.import_module(new)
-        self._spec = module.__spec__  # importlib overwrites it with the alias's spec
-        return module
+        raise ModuleNotFoundError(moved(self.package, spec.name.rpartition(".")[2]), name=spec.name)
 
-    def exec_module(self, module) -> None:
-        module.__spec__ = self._spec
+    def exec_module(self, module) -> None:  # never reached: create_module refuses
+        raise ModuleNotFoundError(module.__name__)
+
+
+def moved(package: str, name: str) -> str:
+    """The message for the old path ``package.name``."""
+    new = f"{package}.{OLD_PATHS[name]}"
+    return (
+        f"{package}.{name} moved to {new} in 0.3.0, and the old path was removed in 0.4.0: "
+        f"import {new}"
+    )
 
 
 def install(package: str) -> None:

@@ -202,6 +202,14 @@ def _check_surface_speed(out: Path) -> None:
     assert row["ratio"] == row["median_surface_s"] / row["median_mm_s"]
 
 
+def _check_default_switch(out: Path) -> None:
+    row = _json(out)["rows"][0]
+    # the bundled spot does not take the surface mark: mm.embed is the interval mark alone,
+    # which is also what embed_pair returns; the default detector finds it
+    assert row["same_as_intervals"] and row["same_as_embed_pair"] and row["carrier"] == "intervals"
+    assert row["z_intervals_only"] - 0.2 < row["z"] < row["z_intervals_only"]
+
+
 #: script -> (its output under the scratch folder, extra arguments, the check of that output)
 SMOKE = {
     "core_check": ("core_check.json", [], _check_core),
@@ -236,6 +244,7 @@ SMOKE = {
     "affine_layout_study": ("affine_layout_study.json", [], _check_affine_layout),
     "pair_selfcheck": ("pair_selfcheck.json", [], _check_pair_selfcheck),
     "surface_detect_speed": ("surface_detect_speed.json", [], _check_surface_speed),
+    "default_switch": ("default_switch.json", [], _check_default_switch),
 }
 
 #: Scripts with a ``--smoke`` mode too slow for this file: import and ``--help`` only.

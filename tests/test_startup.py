@@ -74,25 +74,24 @@ def test_names_stay_functions_after_their_submodules_are_imported():
     assert mm.attacks.__name__.endswith("attacks")
 
 
-def test_the_old_import_paths_still_work_and_warn():
-    # 0.2.0's flat paths answer with the module at its new home (the same object), and say so
-    code = """import warnings
-warnings.simplefilter("always")
-with warnings.catch_warnings(record=True) as caught:
-    import meshmark_jax.detect
-    import meshmark_jax.frame as old_frame
-    from meshmark_jax.score import z_from_p
-    from meshmark_jax import statistics
-import meshmark_jax as mm
-from meshmark_jax.core import frame, score
-print(callable(mm.detect), old_frame is frame, z_from_p is score.z_from_p,
-      statistics.__name__, old_frame.__spec__.name,
-      sorted({str(w.message).split()[0] for w in caught if w.category is DeprecationWarning}))
+def test_the_old_import_paths_are_refused_with_their_new_home():
+    # 0.2.0's flat paths answered with a warning in 0.3; since 0.4.0 they fail, naming the fix
+    code = """import meshmark_jax as mm
+out = []
+for stmt in ("import meshmark_jax.frame", "from meshmark_jax.score import z_from_p"):
+    try:
+        exec(stmt)
+    except ModuleNotFoundError as exc:
+        out.append(str(exc).split(": import ")[1])
+try:
+    mm.statistics
+except AttributeError as exc:
+    out.append(str(exc).split(": import ")[1])
+print(callable(mm.detect), out)
 """
     assert _python(code) == (
-        "True True True meshmark_jax.core.statistics meshmark_jax.core.frame "
-        "['meshmark_jax.detect', 'meshmark_jax.frame', 'meshmark_jax.score', "
-        "'meshmark_jax.statistics']"
+        "True ['meshmark_jax.core.frame', 'meshmark_jax.core.score', "
+        "'meshmark_jax.core.statistics']"
     )
 
 
