@@ -32,10 +32,10 @@ EQUAL_BANDS = Carrier("equal-bands", band_plan, band_units)
 
 def test_the_papers_carrier_through_the_shared_path_matches_detect(spot):
     params = mm.Params()
-    marked = mm.embed(spot, "carrier", params)
+    marked = mm.embed(spot, "carrier", params, carriers="intervals")
     keys = ["carrier", *range(20)]
     batch = detect_units_many(marked, keys, INTERVALS, params)
-    plain = mm.detect_many(marked, keys, params, method="vmap")
+    plain = mm.detect_many(marked, keys, params, method="vmap", carriers="intervals")
     assert np.allclose(batch.z, plain.z, atol=1e-4)
     assert np.array_equal(batch.n_intervals, plain.n_intervals)
     one = detect_units(marked, "carrier", INTERVALS, params)

@@ -60,7 +60,8 @@ def test_detect_many_equals_loop(spot_marked, method):
 
 
 def test_wrong_keys_follow_the_null(spot_marked):
-    batch = mm.detect_many(spot_marked, range(5000, 5300))
+    # the interval statistic's z (the default detector reports the z of a combined p)
+    batch = mm.detect_many(spot_marked, range(5000, 5300), carriers="intervals")
     assert abs(float(np.mean(batch.z))) < 0.25
     assert 0.75 < float(np.std(batch.z)) < 1.25
     assert not batch.watermarked.any()

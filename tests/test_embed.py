@@ -116,13 +116,13 @@ def test_embedding_passes_share_one_compilation():
     params = mm.Params(passes=4, t_deg=2.0, eps_deg=1.0)
     stages = (analyse_arrays, carrier_offsets, carrier_usable)
     before = [f._cache_size() for f in stages]
-    marked = mm.embed(mesh, 1, params)
+    marked = mm.embed(mesh, 1, params, carriers="intervals")
     assert np.any(marked.vertices != mesh.vertices)
     first = [f._cache_size() - b for f, b in zip(stages, before, strict=True)]
     # at most one each (the analysis's bucket may be compiled already: a scene's part
     # candidates analyse their own sub-meshes through the same function)
     assert first[1:] == [1, 1] and first[0] in (0, 1)
-    mm.embed(mesh, 2, params)  # another key: nothing new to compile
+    mm.embed(mesh, 2, params, carriers="intervals")  # another key: nothing new to compile
     assert [f._cache_size() - b for f, b in zip(stages, before, strict=True)] == first
 
 

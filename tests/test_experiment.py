@@ -158,7 +158,9 @@ def test_result_structure(small_result):
     assert none["tpr_at_1e-3_empirical"] is None  # 8 wrong keys cannot resolve 1e-3
     # the marked mesh is what gets attacked: the unattacked z equals a direct detection
     key = ex.experiment_keys(3, N_KEYS)[0][1]
-    direct = mm.detect(mm.embed(mm.load_mesh(mm.bundled_mesh_path()), key), key)
+    # the experiments study the interval mark (evaluation.runner)
+    spot = mm.load_mesh(mm.bundled_mesh_path())
+    direct = mm.detect(mm.embed(spot, key, carriers="intervals"), key, carriers="intervals")
     assert r.per_key["z_right"][1, 0] == pytest.approx(direct.z, abs=0.05)
     assert "quadric 30" in r.table()
 

@@ -35,7 +35,8 @@ LAYERS = (
     ("metrics",),
     ("detection",),
     ("embedding",),
-    ("parts", "carriers"),
+    ("carriers",),
+    ("parts",),
     ("evaluation",),
     ("cli",),
 )

@@ -139,7 +139,9 @@ def test_combination_is_weighted_bonferroni():
 
 
 def test_combined_costs_an_unattacked_mark_at_most_two(mesh):
-    globally = mm.embed(mesh, KEY)
+    globally = mm.embed(
+        mesh, KEY, carriers="intervals"
+    )  # the local carrier joins the interval mark
     both = detect_with_local(globally, KEY, SETTINGS)
     assert both.p_value <= 2 * both.global_detection.p_value * (1 + 1e-9)
     assert both.watermarked and both.global_detection.watermarked

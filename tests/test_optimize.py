@@ -159,7 +159,9 @@ def test_map_reproduces_the_real_attack_at_the_refresh(spot):
             attacks.simplify(spot, level, name) if name != "quantize" else attacks.quantize(spot, 8)
         )
         assert ref.n_vertices == real.n_vertices
-        assert ref.hard_z == pytest.approx(mm.detect(real, KEY, params).z, abs=1e-3)
+        assert ref.hard_z == pytest.approx(
+            mm.detect(real, KEY, params, carriers="intervals").z, abs=1e-3
+        )
 
 
 def test_noise_map_draws_the_attacks_law_afresh(spot):

@@ -56,8 +56,8 @@ def apply(mesh: mm.Mesh, rot, scale, shift, seed) -> mm.Mesh:
 @settings(max_examples=25, **SETTINGS)
 @given(mesh=ellipsoids(), sim=similarities(), key=st.integers(0, 2**64))
 def test_detection_statistics_are_similarity_and_order_invariant(mesh, sim, key):
-    a = mm.detect(mesh, key)
-    b = mm.detect(apply(mesh, *sim), key)
+    a = mm.detect(mesh, key, carriers="intervals")  # the interval statistic (sim may reflect)
+    b = mm.detect(apply(mesh, *sim), key, carriers="intervals")
     assert a.eigen_gap > 0.1  # the strategy's promise: a well-defined principal axis
     # float32 kernels: a vertex on an interval boundary or a tail threshold may flip.
     assert abs(a.n_intervals - b.n_intervals) <= 1
@@ -104,7 +104,7 @@ def test_false_alarms_of_300_random_keys_on_spot(spot, spot_marked):
     keys = [10**12 + i for i in range(300)]  # the study's trial keys; 1234 is not among them
     zs, alarms = [], {1e-2: 0, 1e-3: 0}
     for mesh in (spot, spot_marked):
-        batch = mm.detect_many(mesh, keys)
+        batch = mm.detect_many(mesh, keys, carriers="intervals")
         zs.append(batch.z)
         for a in alarms:
             alarms[a] += int(np.sum(batch.p_value <= a))

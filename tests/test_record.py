@@ -38,7 +38,10 @@ def test_embed_writes_the_record(paper_marked, spot_path, capsys):
     assert rec["output"]["sha256"] == sha(paper_marked)
     assert rec["method"] == "rule" and rec["meshmark_version"] == mm.__version__
     assert rec["created_utc"].endswith("+00:00")
-    det = mm.detect(mm.load_mesh(paper_marked), SECRET, mm.Params.paper())
+    # the paper's preset is the paper's interval mark alone, and the record says so
+    assert rec["carriers"] == ["intervals"]
+    suspect = mm.load_mesh(paper_marked)
+    det = mm.detect(suspect, SECRET, mm.Params.paper(), carriers="intervals")
     assert rec["self_check"]["z"] == pytest.approx(det.z, abs=1e-9)
     assert isinstance(rec["distortion"]["n_samples"], int)
     assert "mrms" not in rec["distortion"] and "mrms_pct" in rec["distortion"]

@@ -118,7 +118,8 @@ def test_scan_in_process_and_in_local_processes_agree(tree):
         assert pooled[k]["watermarked"] == r["watermarked"]
         if r["z"] is not None:
             assert pooled[k]["z"] == pytest.approx(r["z"], abs=1e-9)
-    one = mm.detect(mm.load_mesh(root / "shop" / "uploads" / "cow-copy.ply"), MARK)
+    cow = mm.load_mesh(root / "shop" / "uploads" / "cow-copy.ply")
+    one = mm.detect(cow, MARK, carriers="intervals")  # detection.scan alone: the intervals
     assert got[("cow-copy.ply", "alice")]["z"] == pytest.approx(one.z, rel=1e-4)
 
 

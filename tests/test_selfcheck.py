@@ -30,7 +30,7 @@ def test_embed_raises_when_the_mark_does_not_take(flat_mesh):
     det = info.value.detection
     unchecked = mm.embed(flat_mesh, KEY, check=False)
     # the self-check tests the frame the mark was made in (search="off"), not the candidates
-    plain = mm.detect(unchecked, KEY, search="off")
+    plain = mm.detect(unchecked, KEY, search="off", carriers="intervals")
     assert det.z == pytest.approx(plain.z, abs=1e-6) and det.frames_tested == 1
     assert not det.watermarked and det.n_intervals > 0
 

@@ -128,7 +128,7 @@ def test_either_carrier_finds_its_own_mark(spot11k):
     assert by_surface.watermarked and by_surface.carrier == "surface"
     assert by_surface.p_value == pytest.approx(2 * by_surface.surface.p_value, rel=1e-12)
     assert by_surface.p_value <= 2e-6 and by_surface.surface.z > 8.0
-    by_intervals = detect_either(mm.embed(spot11k, KEY), KEY)
+    by_intervals = detect_either(mm.embed(spot11k, KEY, carriers="intervals"), KEY)
     assert by_intervals.watermarked and by_intervals.carrier == "intervals"
     assert by_intervals.p_value == pytest.approx(2 * by_intervals.intervals.p_value, rel=1e-12)
     clean = detect_either(spot11k, KEY)

@@ -22,7 +22,8 @@ combined by the weighted Bonferroni rule of ``combined.detect_either`` (w = 1/2)
 stays a bound on the false-alarm probability whatever the two statistics' dependence. The
 price on a mark of one carrier is a factor 2 in p (about 0.05-0.1 in z at the decision level).
 The result is the interval detector's ``Detection`` with ``p_value`` the combined bound,
-``z`` the z whose one-test bound equals it (as for a frame search), ``watermarked`` the
+``z`` the z whose one-test bound equals it (as for a frame search; where p = 1, the winning
+part's own z if negative, else 0: ``one_test_z``), ``watermarked`` the
 decision, ``carrier`` the part that gave p, ``carriers_tested = 2`` and ``surface_z`` the
 surface part's own z; every other field is the interval part's. ``carriers="intervals"``
 tests the interval carrier alone, as 0.3 did (a mark record says which marks the embedding
@@ -64,6 +65,7 @@ __all__ = [
     "detect_many",
     "embed",
     "embed_report",
+    "one_test_z",
     "scan",
     "self_check",
 ]
@@ -157,11 +159,19 @@ def embed(
     ).mesh
 
 
+def one_test_z(p, z_intervals, z_surface, carrier):
+    """The z reported for a combined p (elementwise): the z whose one-test bound is p, or,
+    where p = 1 (no evidence for either part), the winning part's own z if negative (0
+    otherwise), as for a scene (``parts.detect_scene``)."""
+    own = np.where(np.asarray(carrier) == "surface", z_surface, z_intervals)
+    return np.where(np.asarray(p) < 1.0, z_from_p(p), np.minimum(own, 0.0))
+
+
 def _combined(det: Detection, p_surface: float, z_surface: float, alpha: float) -> Detection:
     """The interval part's ``Detection`` with the combined p-value (module docstring)."""
     p, carrier = combine_p_values(det.p_value, p_surface, WEIGHT)
     return det._replace(
-        z=float(z_from_p(p)),
+        z=float(one_test_z(p, det.z, z_surface, carrier)),
         p_value=p,
         watermarked=bool(p <= alpha),
         carrier=carrier,
@@ -249,11 +259,12 @@ class SurfacePart:
             for pi, ps in zip(base.p_value, hit.p_value, strict=True)
         ]
         p = np.array([q for q, _ in pairs], np.float64)
+        carrier = np.array([c for _, c in pairs])
         return base._replace(
-            z=z_from_p(p),
+            z=one_test_z(p, base.z, hit.z, carrier),
             p_value=p,
             watermarked=decide(p, np.maximum(base.n_intervals, hit.n_cells), self.alpha),
-            carrier=np.array([c for _, c in pairs]),
+            carrier=carrier,
             carriers_tested=2,
             surface_z=np.asarray(hit.z, np.float64),
         )

@@ -300,7 +300,9 @@ def _mark(scene, key, params, method: str, options: dict, args):
     from ..carriers.default import embed_report
     from ..parts import embed_scene
 
-    choice = getattr(args, "carriers", "auto")
+    choice = getattr(args, "carriers", None)
+    if choice is None:  # the paper's preset is the paper's interval mark alone
+        choice = "intervals" if getattr(args, "preset", None) == "paper" else "auto"
     if not scene.parts or getattr(args, "whole_scene", False):
         chosen = embed_report(
             scene.mesh, key, params, method=method, carriers=choice, check=False, **options
@@ -400,7 +402,7 @@ def _print_summary(
     )
     if len(result["carriers"]) == 2:
         print("  marks: the interval mark and the surface mark (which survives re-meshing)")
-    elif getattr(args, "carriers", "auto") == "auto":
+    elif getattr(args, "carriers", None) in (None, "auto") and args.preset != "paper":
         print(
             "  marks: the interval mark alone (the surface mark does not take on this mesh: "
             "too few vertices, or holes)"

@@ -148,11 +148,11 @@ def _add_embed(sub) -> None:
     p.add_argument(
         "--carriers",
         choices=["auto", "intervals", "pair"],
-        default="auto",
-        help="'auto' (default): the interval mark and the surface mark (which survives "
-        "re-meshing and re-scanning) where the mesh takes the surface mark, else the "
-        "interval mark alone; 'intervals': the interval mark alone (0.3's default); "
-        "'pair': both always",
+        default=None,
+        help="'auto' (the default, except with --preset paper): the interval mark and the "
+        "surface mark (which survives re-meshing and re-scanning) where the mesh takes the "
+        "surface mark, else the interval mark alone; 'intervals': the interval mark alone "
+        "(0.3's default, and --preset paper's); 'pair': both always",
     )
     p.add_argument(
         "--whole-scene",
