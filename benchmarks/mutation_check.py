@@ -502,9 +502,39 @@ MUTATIONS = [
     _m(
         "pair: surface self-check ignored",
         "carriers/combined.py",
-        [("    if surface_z >= min_surface_z:", "    if True:")],
+        [
+            ("        if alone_z < min_surface_z:", "        if False:"),
+            ("            if surface_z < min_surface_z:", "            if False:"),
+        ],
         ("tests/test_surface_search.py", "-k", "self_check"),
         "a mesh that does not take the surface mark keeps the weakened interval mark",
+    ),
+    # session 10: the pair as the default
+    _m(
+        "default: the surface part's evidence dropped",
+        "carriers/default.py",
+        [
+            (
+                "return _combined(both.intervals, both.surface.p_value, both.surface.z,",
+                "return _combined(both.intervals, 1.0, both.surface.z,",
+            )
+        ],
+        ("tests/test_default_carriers.py", "-k", "remeshing"),
+        "a re-meshed copy of a pair-marked mesh is not detected by the default",
+    ),
+    _m(
+        "default: a record's carriers ignored",
+        "carriers/default.py",
+        [('    if named == ("intervals",):', "    if True:")],
+        ("tests/test_default_carriers.py", "-k", "record"),
+        "a record naming both marks is tested for the intervals alone",
+    ),
+    _m(
+        "default: the combined p not halved for the winner",
+        "carriers/default.py",
+        [("WEIGHT = 0.5", "WEIGHT = 0.999")],
+        ("tests/test_default_carriers.py", "-k", "twice"),
+        "the combined p-value no longer splits alpha between the carriers",
     ),
 ]
 
