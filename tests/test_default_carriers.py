@@ -133,3 +133,16 @@ def test_the_command_line_records_the_pair_and_finds_it_after_remeshing(tmp_path
     assert main(argv) == 0
     assert not json.loads(capsys.readouterr().out)["watermarked"]
     assert mm.detect(mm.load_mesh(out), key).watermarked
+
+
+def test_the_default_scan_finds_the_remeshed_copy_by_its_surface_mark(tmp_path, remeshed):
+    mm.save_mesh(remeshed, tmp_path / "copy.ply")
+    keys = [mm.Key.from_secret(KEY), mm.Key.from_secret(99)]
+    rows = {row["fingerprint"]: row for row in default.scan([tmp_path], keys)}
+    owner, other = rows[keys[0].fingerprint], rows[keys[1].fingerprint]
+    assert owner["watermarked"] and owner["carrier"] == "surface" and not other["watermarked"]
+    found = mm.detect(mm.load_mesh(tmp_path / "copy.ply"), KEY)
+    assert owner["z"] == pytest.approx(found.z, abs=1e-6)
+    alone = {r["fingerprint"]: r for r in default.scan([tmp_path], keys, carriers="intervals")}
+    assert not alone[keys[0].fingerprint]["watermarked"]
+    assert alone[keys[0].fingerprint]["carrier"] == "intervals"
