@@ -39,7 +39,7 @@ def test_the_papers_carrier_through_the_shared_path_matches_detect(spot):
     assert np.allclose(batch.z, plain.z, atol=1e-4)
     assert np.array_equal(batch.n_intervals, plain.n_intervals)
     one = detect_units(marked, "carrier", INTERVALS, params)
-    plain_one = mm.detect(marked, "carrier", params, search="off")
+    plain_one = mm.detect(marked, "carrier", params, search="off", carriers="intervals")
     assert one.watermarked and abs(one.z - plain_one.z) < 1e-4
     # one key's plan is its labelled intervals
     plan = one_plan(INTERVALS, "carrier", params)
