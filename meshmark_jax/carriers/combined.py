@@ -42,15 +42,19 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ..core.analysis import connectivity
 from ..core.errors import MeshmarkError
-from ..core.mesh import Mesh
+from ..core.keys import Key, stack_intervals
+from ..core.mesh import Mesh, validate_mesh
 from ..core.params import Params
-from ..detection.candidates import combine_p
+from ..detection.candidates import combine_p, robust_analyses, robust_candidates
 from ..detection.detect import Detection, detect
+from ..detection.search import search_detection, search_frames, search_mode
 from ..embedding.embed import embed
 from ..metrics.report import distortion_report
-from .surface import SurfaceDetection, detect_surface, embed_surface
+from .surface import SurfaceDetection, detect_surface, embed_surface, surface_detection
 from .surface_cells import SurfaceCells
+from .surface_search import surface_candidates
 
 __all__ = [
     "PAIR_MAX_MRMS_PCT",
@@ -117,6 +121,7 @@ def detect_either(
     *,
     weight: float = 0.5,
     search: str | bool = "robust",
+    shared: bool = True,
 ) -> EitherDetection:
     """Test ``mesh`` for ``key``'s mark on either carrier (module docstring).
 
@@ -128,6 +133,10 @@ def detect_either(
         weight: the intervals' share w of alpha, in (0, 1).
         search: the frame search of both (``detect``'s argument; the surface carrier reads
             ``"crop"`` as ``"robust"``: it has no crop search).
+        shared: with a frame search, build what the two detectors both need once (the
+            mesh's validation, its distinct faces, the candidate surfaces
+            ``robust_candidates``: ``_shared_search``); False runs ``detect`` and
+            ``detect_surface`` as they are (the same result to rounding; a check).
 
     Returns:
         ``EitherDetection``.
@@ -135,12 +144,32 @@ def detect_either(
     params = params or Params()
     if not 0.0 < weight < 1.0:
         raise MeshmarkError(f"weight must lie in (0, 1), got {weight!r}")
-    intervals = detect(mesh, key, params, search=search)
-    surface = detect_surface(mesh, key, settings, alpha=params.alpha, search=search)
+    key = Key.from_secret(key)  # a passphrase is stretched once, not once a carrier
+    if shared and search_mode(search) != "off" and params.frame != "affine":
+        intervals, surface = _shared_search(mesh, key, params, settings, search)
+    else:
+        intervals = detect(mesh, key, params, search=search)
+        surface = detect_surface(mesh, key, settings, alpha=params.alpha, search=search)
     p_value, carrier = combine_p_values(intervals.p_value, surface.p_value, weight)
     return EitherDetection(
         p_value, p_value <= params.alpha, carrier, float(weight), params.alpha, intervals, surface
     )
+
+
+def _shared_search(mesh: Mesh, key: Key, params: Params, settings, search):
+    """``detect(mesh, key, params, search=search)`` and ``detect_surface(mesh, key, settings,
+    params.alpha, search=search)``, with the mesh validated once and the candidate surfaces
+    (``robust_candidates`` on the distinct faces) found once for both."""
+    validate_mesh(mesh)
+    settings = settings or SurfaceCells()
+    conn = connectivity(mesh, params)
+    faces = np.asarray(conn.faces, np.int64)
+    cands = robust_candidates(mesh.vertices, faces)
+    analyses = robust_analyses(mesh, params, conn=conn, candidates=cands)
+    found = search_frames(mesh, stack_intervals([key], params), params, search, None, analyses)
+    evidence = surface_candidates(mesh, settings, search, shared=(faces, cands))
+    surface = surface_detection(evidence, key, settings, params.alpha)
+    return search_detection(found, params), surface
 
 
 def pair_params(params: Params | None = None, reach: float = PAIR_REACH) -> Params:

@@ -62,6 +62,7 @@ from ..core.params import Params
 from ..core.score import decide
 from .surface_cells import SurfaceCells, bump, cell_grid, locate, surface_labels_many
 from .surface_search import (
+    SurfaceCandidates,
     score_candidates,
     score_evidence,
     search_enabled,
@@ -84,6 +85,7 @@ __all__ = [
     "detect_surface_many",
     "embed_surface",
     "score_surface",
+    "surface_detection",
     "surface_displacement",
 ]
 
@@ -246,7 +248,13 @@ def detect_surface(
     settings = _settings(settings)
     search_enabled(search)
     validate_mesh(mesh)
-    found = surface_candidates(mesh, settings, search)
+    return surface_detection(surface_candidates(mesh, settings, search), key, settings, alpha)
+
+
+def surface_detection(
+    found: SurfaceCandidates, key, settings: SurfaceCells, alpha: float
+) -> SurfaceDetection:
+    """``detect_surface``'s result from the candidates' evidence (``surface_candidates``)."""
     labels = surface_labels_many([key], settings)[0].astype(np.float64)
     hit = score_candidates(found, labels[None, :])
     p_value, n_cells, best = float(hit.p_value[0]), int(hit.n_cells[0]), int(hit.best[0])

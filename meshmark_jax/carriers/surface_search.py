@@ -89,13 +89,18 @@ def candidate_submesh(vertices: np.ndarray, faces: np.ndarray, mask: np.ndarray)
     return Mesh(np.asarray(vertices, np.float64)[used], inverse.reshape(-1, 3))
 
 
-def surface_candidates(mesh: Mesh, settings: SurfaceCells, search="robust") -> SurfaceCandidates:
+def surface_candidates(
+    mesh: Mesh, settings: SurfaceCells, search="robust", shared=None
+) -> SurfaceCandidates:
     """The evidence of each candidate surface of ``mesh`` (module docstring).
 
     Args:
         mesh: a valid mesh (not validated here).
         settings: the carrier's settings.
         search: ``"robust"`` (default) or ``"off"`` (the plain mesh alone).
+        shared: ``(faces, candidates)``: the distinct faces (``distinct_faces(mesh.faces)``)
+            and ``robust_candidates(mesh.vertices, faces)``, computed here if omitted (the
+            default detector's, when ``carriers.combined`` runs both).
 
     Returns:
         ``SurfaceCandidates``; with ``search="off"`` or one candidate, ``names == ("plain",)``
@@ -106,9 +111,12 @@ def surface_candidates(mesh: Mesh, settings: SurfaceCells, search="robust") -> S
     plain = unit_evidence(unit.vertices, unit.faces, norm, settings, table)
     if not search_enabled(search):
         return SurfaceCandidates(("plain",), (plain,), np.ones(1))
-    faces = distinct_faces(unit.faces)
+    if shared is None:
+        faces = distinct_faces(unit.faces)
+        cands = robust_candidates(np.asarray(mesh.vertices, np.float64), faces)
+    else:
+        faces, cands = np.asarray(shared[0], np.int64), shared[1]
     same = len(faces) == len(unit.faces)  # no repeated face: ``faces`` is ``unit.faces``
-    cands = robust_candidates(np.asarray(mesh.vertices, np.float64), faces)
     evidence = [plain]
     for cand in cands[1:]:  # each candidate's faces on the plain mesh's normalisation
         index = np.flatnonzero(np.asarray(cand.face_weights) > 0)

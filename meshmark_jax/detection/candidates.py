@@ -29,6 +29,7 @@ import numpy as np
 
 from ..core.analysis import (
     Analysis,
+    Connectivity,
     analyse_arrays,
     connectivity,
     neighbourhood_operator,
@@ -391,17 +392,24 @@ class CandidateAnalyses(NamedTuple):
     faces: jax.Array | None = None
 
 
-def robust_analyses(mesh: Mesh, params: Params | None = None) -> CandidateAnalyses:
+def robust_analyses(
+    mesh: Mesh, params: Params | None = None, *, conn: Connectivity | None = None, candidates=None
+) -> CandidateAnalyses:
     """Analyse a mesh in its plain frame and in each robust candidate frame.
 
     The host build (normalisation, operator H) is done once, and every analysis runs at the
     padded shapes of ``analyse(pad=True)``: the plain entry is exactly its result, and the
     candidates (their face weights padded with zeros, a trimmed candidate's operator padded
     to the full operator's edge bucket) share one compiled ``candidate_arrays`` per bucket.
+
+    ``conn`` (``connectivity``, of a mesh the caller validated) and ``candidates``
+    (``robust_candidates(mesh.vertices, conn.faces)``) are built here if omitted (a caller
+    that tests the mesh in another way too, ``carriers.combined``, passes its own).
     """
     params = params or Params()
-    validate_mesh(mesh)
-    conn = connectivity(mesh, params)
+    if conn is None:
+        validate_mesh(mesh)
+        conn = connectivity(mesh, params)
     v32, norm = normalise(mesh.vertices)
     op = neighbourhood_operator(mesh, params, conn)
     faces = np.asarray(conn.faces)
@@ -409,7 +417,7 @@ def robust_analyses(mesh: Mesh, params: Params | None = None) -> CandidateAnalys
     plain = Analysis(
         *analyse_arrays(vertices, faces_pad, op_pad, params.moments, params.layout), norm
     )
-    cands = robust_candidates(mesh.vertices, faces)  # parts named in the file's coordinates
+    cands = robust_candidates(mesh.vertices, faces) if candidates is None else candidates
     analyses = [plain]
     edges = int(op.senders.shape[0])
     trimmed_ops: dict[bytes, Neighbourhood] = {}
