@@ -1,4 +1,5 @@
-"""Session 9: the surface detector's speed (``detect_surface``, search="robust"), and its z.
+"""Sessions 9-10: the surface detector's speed (``detect_surface``, search="robust"), and its z;
+session 10: the pair's detector ``detect_either`` against ``mm.detect``.
 
 Two modes:
 
@@ -7,6 +8,17 @@ Two modes:
   (``--compare A.npz B.npz``: the largest |dz|).
 * default: warm timings, ``mm.detect`` and ``detect_surface`` alternating in one process
   (``--rounds`` rounds), on each mesh, written as JSON to ``--out``.
+
+Session 10:
+
+* ``--either``: warm timings of ``mm.detect``, ``detect_either`` (shared, the default),
+  ``detect_either(shared=False)`` (the two detectors run as they are) and
+  ``detect_either(early=True)``, interleaved, on the ``embed_pair`` mark and the unmarked
+  mesh, a ``Key`` object and a passphrase; ``--cold`` adds fresh processes (import + first
+  call), the two functions' order alternated.
+* ``--either-zdump OUT.npz``: z and p of both parts and the combined p, per key, on marked,
+  attacked and unmarked copies (``--cache DIR`` keeps the copies, so that another version
+  of the package reads the same meshes); ``--compare`` as above.
 
 ``--smoke``: one small mesh (spot), one round. Run from the repository root with ``nice``.
 """
@@ -27,7 +39,7 @@ import numpy as np
 import trimesh
 
 import meshmark_jax as mm
-from meshmark_jax.attacks.cut import add_triangles
+from meshmark_jax.attacks.cut import add_mesh, add_triangles
 from meshmark_jax.attacks.geometry import noise
 from meshmark_jax.attacks.remesh import simplify
 from meshmark_jax.carriers.surface import detect_surface, detect_surface_many, embed_surface
@@ -172,6 +184,154 @@ def alone(names, repeats: int = 6) -> dict:
     return rows
 
 
+def _cached(cache, name: str, what: str, make):
+    """``make()``, kept as ``cache/name-what.npz`` when ``cache`` is a folder."""
+    if cache is None:
+        return make()
+    path = Path(cache) / f"{Path(name).stem}-{what}.npz"
+    if path.exists():
+        with np.load(path) as data:
+            return mm.Mesh(data["vertices"], data["faces"])
+    out = make()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savez(path, vertices=out.vertices, faces=out.faces)
+    return out
+
+
+def _either_copies(name: str, key, cache, attacks: bool = True) -> dict:
+    """The pair's mark on ``name`` and attacked copies, and the unmarked mesh."""
+    from meshmark_jax.attacks.resample import remesh_isotropic
+    from meshmark_jax.carriers.combined import embed_pair
+
+    mesh = _mesh(name)
+    marked = _cached(cache, name, "pair", lambda: embed_pair(mesh, key))
+    copies = {"marked": marked, "unmarked": mesh}
+    if attacks:
+        other = _mesh("spot.obj")
+        makers = {
+            "remesh": lambda: remesh_isotropic(marked, 1.0),
+            "simplify50": lambda: simplify(marked, 0.5),
+            "add3": lambda: add_triangles(marked, 3, seed=2),
+            "addmesh": lambda: add_mesh(marked, other),
+            "unmarked-add3": lambda: add_triangles(mesh, 3, seed=2),
+        }
+        copies.update({what: _cached(cache, name, what, make) for what, make in makers.items()})
+    return copies
+
+
+def either_zdump(names, out: str, cache) -> None:
+    """z and p of both parts and the combined p of 3 keys (the first the owner's)."""
+    from meshmark_jax.carriers.combined import detect_either
+
+    keys = [Key.from_passphrase(f"either-{i}".encode()) for i in range(3)]
+    table = {}
+    for name in names:
+        for what, copy in _either_copies(name, keys[0], cache).items():
+            hits = [detect_either(copy, k) for k in keys]
+            tag = f"{name}/{what}"
+            table[f"{tag}/z"] = np.array([[h.intervals.z, h.surface.z] for h in hits])
+            table[f"{tag}/p"] = np.array(
+                [[h.intervals.p_value, h.surface.p_value, h.p_value] for h in hits]
+            )
+            print(tag, np.round(table[f"{tag}/z"], 4).tolist(), flush=True)
+    np.savez(out, **table)
+
+
+def _either_call(f: str, mesh, key):
+    from meshmark_jax.carriers.combined import detect_either
+
+    if f == "mm":
+        return mm.detect(mesh, key)
+    if f == "either":
+        return detect_either(mesh, key)
+    if f == "unshared":
+        return detect_either(mesh, key, shared=False)
+    return detect_either(mesh, key, early=True)
+
+
+def either_timings(names, rounds: int, cache) -> dict:
+    """Warm: each function once a round, interleaved; medians over the rounds after the
+    first (which compiles). A ``Key`` object, then its passphrase (scrypt every call)."""
+    passphrase = "time-key"
+    key = Key.from_passphrase(passphrase.encode())
+    rows = {}
+    for name in names:
+        row = {}
+        for what, mesh in _either_copies(name, key, cache, attacks=False).items():
+            for label, k, funcs in (
+                ("key", key, ("mm", "either", "unshared", "early")),
+                ("passphrase", passphrase, ("mm", "either", "unshared")),
+            ):
+                times, hits = {f: [] for f in funcs}, {}
+                for _ in range(rounds + 1):
+                    for f in funcs:
+                        t = time.perf_counter()
+                        hits[f] = _either_call(f, mesh, k)
+                        times[f].append(time.perf_counter() - t)
+                med = {f: float(np.median(v[1:])) for f, v in times.items()}
+                ratio = {f: med[f] / med["mm"] for f in funcs if f != "mm"}
+                row[f"{what}/{label}"] = {"times_s": times, "median_s": med, "ratio": ratio}
+                if "early" in funcs:  # the early bound is never below the full p
+                    row[f"{what}/{label}"]["p"] = {f: hits[f].p_value for f in funcs[1:]}
+                    row[f"{what}/{label}"]["early_stopped"] = hits["early"].surface is None
+                print(name, what, label, {f: round(v, 3) for f, v in med.items()},
+                      {f: round(v, 2) for f, v in ratio.items()}, flush=True)  # fmt: skip
+        rows[name] = {"n_vertices": int(_mesh(name).n_vertices), **row}
+    return rows
+
+
+_EITHER_COLD = """
+import sys, time
+t0 = time.perf_counter()
+import meshmark_jax as mm
+from meshmark_jax.carriers.combined import detect_either
+from meshmark_jax.core.keys import Key
+from meshmark_jax.io.read import load_mesh
+marked = load_mesh(sys.argv[1])
+key = Key.from_secret(bytes.fromhex(sys.argv[3]))
+t1 = time.perf_counter()
+(mm.detect(marked, key) if sys.argv[2] == "mm" else detect_either(marked, key))
+t2 = time.perf_counter()
+print(t2 - t1, t2 - t0)
+"""
+
+
+def either_cold(names, repeats: int, cache) -> dict:
+    """Fresh processes (import + first call), ``mm`` and ``either`` alternating which runs
+    first; the end-to-end time of each (``process_s``) and of its call alone."""
+    key = Key.from_passphrase(b"time-key")
+    rows = {}
+    with tempfile.TemporaryDirectory() as folder:
+        for name in names:
+            path = Path(folder) / "marked.ply"
+            marked = _either_copies(name, key, cache, attacks=False)["marked"]
+            trimesh.Trimesh(*marked, process=False).export(path)
+            row = {"mm": [], "either": []}
+            for rep in range(repeats):
+                for f in ("mm", "either") if rep % 2 == 0 else ("either", "mm"):
+                    out = subprocess.run(
+                        [sys.executable, "-c", _EITHER_COLD, str(path), f, key.material.hex()],
+                        capture_output=True,
+                        text=True,
+                        check=True,
+                    )
+                    row[f].append(list(map(float, out.stdout.split())))
+            med = {f: float(np.median([t[1] for t in v])) for f, v in row.items()}
+            rows[name] = {"runs": row, "median_process_s": med, "ratio": med["either"] / med["mm"]}
+            print(name, "cold", med, round(med["either"] / med["mm"], 2), flush=True)
+    return rows
+
+
+def _write(out, rows) -> None:
+    if out:
+        record = {
+            "machine": platform.processor() or platform.machine(),
+            "load": list(os.getloadavg()),
+            "rows": rows,
+        }
+        Path(out).write_text(json.dumps(record, indent=1))
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--smoke", action="store_true", help="spot, one round")
@@ -184,11 +344,24 @@ def main(argv=None) -> None:
     parser.add_argument("--out", help="timings JSON")
     parser.add_argument("--cold", action="store_true", help="also a fresh process per call")
     parser.add_argument("--alone", action="store_true", help="detect_surface alone (an A/B)")
+    parser.add_argument("--either", action="store_true", help="detect_either vs mm.detect")
+    parser.add_argument("--either-zdump", help="write detect_either's z table to this .npz")
+    parser.add_argument("--cache", help="folder keeping the marked and attacked copies")
     args = parser.parse_args(argv)
     if args.compare:
         compare(*args.compare)
         return
     names = ["spot.obj"] if args.smoke else args.meshes
+    if args.either_zdump:
+        either_zdump(names, args.either_zdump, args.cache)
+        return
+    if args.either:
+        rows = either_timings(names, 1 if args.smoke else args.rounds, args.cache)
+        if args.cold:
+            for name, row in either_cold(names, 1 if args.smoke else 2, args.cache).items():
+                rows[name]["cold"] = row
+        _write(args.out, rows)
+        return
     if args.zdump:
         zdump(names, args.zdump)
         return

@@ -90,3 +90,80 @@ def test_the_frames_regressed_together_equal_each_frame_alone(scene):
     # the frames differ: a regression that reused one azimuth for all would pass the above
     # only if the frames' evidence were equal
     assert np.max(np.abs(together[0].evidence - together[1].evidence)) > 0.1
+
+
+# Session 10: ``detect_either`` builds what its two detectors share once (``shared=True``) and
+# can stop after the intervals (``early=True``).
+
+
+@pytest.fixture(scope="module")
+def pair_scene(spot_marked) -> mm.Mesh:
+    """Both marks on spot (the interval mark of conftest's ``spot_marked``, the surface mark
+    on it) and 3 large triangles added: several candidate surfaces for both carriers."""
+    from meshmark_jax.carriers.surface import embed_surface
+
+    return attacks.add_triangles(embed_surface(spot_marked, 1234), 3, seed=2)
+
+
+def _parts(hit):
+    return (
+        hit.intervals.z,
+        hit.intervals.p_value,
+        hit.surface.z,
+        hit.surface.p_value,
+        hit.p_value,
+    )
+
+
+@pytest.mark.parametrize("which", ["marked", "null"])
+def test_the_shared_path_gives_the_unshared_z_and_p(pair_scene, spot, which):
+    from meshmark_jax.carriers.combined import detect_either
+
+    mesh = pair_scene if which == "marked" else attacks.add_triangles(spot, 3, seed=2)
+    shared = detect_either(mesh, 1234)
+    alone = detect_either(mesh, 1234, shared=False)
+    assert shared.surface.candidates_tested >= 2 and shared.intervals.frames_tested >= 2
+    assert shared.surface.candidates_tested == alone.surface.candidates_tested
+    assert shared.intervals.frames_tested == alone.intervals.frames_tested
+    assert (shared.surface.candidate, shared.intervals.frame) == (
+        alone.surface.candidate,
+        alone.intervals.frame,
+    )
+    # the same arrays in the same order: equal to rounding (stated tolerance 1e-9 in z)
+    np.testing.assert_allclose(_parts(shared), _parts(alone), rtol=1e-9, atol=1e-9)
+    if which == "marked":
+        # spot (2.9k vertices) under-samples the bump: surface z about 3 (conftest)
+        assert shared.watermarked and shared.surface.z > 2.5 and shared.intervals.z > 5.0
+    else:
+        assert not shared.watermarked
+
+
+def test_the_early_exit_reports_a_bound_no_smaller_than_the_full_p(spot_marked, spot):
+    from meshmark_jax.carriers.combined import detect_either
+
+    full = detect_either(spot_marked, 1234)
+    early = detect_either(spot_marked, 1234, early=True)
+    assert full.intervals.p_value <= 0.5 * full.alpha  # the intervals decide alone here
+    assert early.surface is None and early.watermarked and early.carrier == "intervals"
+    assert early.p_value >= full.p_value
+    assert early.p_value == pytest.approx(min(1.0, 2.0 * full.intervals.p_value), rel=1e-12)
+    # an unmarked mesh never stops early: the full test, the same p
+    null_full, null_early = detect_either(spot, 1234), detect_either(spot, 1234, early=True)
+    assert null_early.surface is not None and not null_early.watermarked
+    assert null_early.p_value == pytest.approx(null_full.p_value, rel=1e-12)
+
+
+def test_a_passphrase_is_stretched_once(spot, monkeypatch):
+    from meshmark_jax.carriers.combined import detect_either
+    from meshmark_jax.core import keys
+
+    calls = []
+    original = keys.Key.from_passphrase.__func__
+
+    def counting(cls, passphrase):
+        calls.append(passphrase)
+        return original(cls, passphrase)
+
+    monkeypatch.setattr(keys.Key, "from_passphrase", classmethod(counting))
+    detect_either(spot, "a passphrase")
+    assert len(calls) == 1

@@ -52,7 +52,13 @@ from ..detection.detect import Detection, detect
 from ..detection.search import search_detection, search_frames, search_mode
 from ..embedding.embed import embed
 from ..metrics.report import distortion_report
-from .surface import SurfaceDetection, detect_surface, embed_surface, surface_detection
+from .surface import (
+    SurfaceDetection,
+    _settings,
+    detect_surface,
+    embed_surface,
+    surface_detection,
+)
 from .surface_cells import SurfaceCells
 from .surface_search import surface_candidates
 
@@ -93,7 +99,8 @@ class EitherDetection(NamedTuple):
         weight: w, the intervals' share of alpha.
         alpha: the decision level.
         intervals: the default detector's ``Detection``.
-        surface: the surface carrier's ``SurfaceDetection``.
+        surface: the surface carrier's ``SurfaceDetection`` (None where ``early`` stopped
+            before it).
     """
 
     p_value: float
@@ -102,7 +109,7 @@ class EitherDetection(NamedTuple):
     weight: float
     alpha: float
     intervals: Detection
-    surface: SurfaceDetection
+    surface: SurfaceDetection | None
 
 
 def combine_p_values(p_intervals: float, p_surface: float, weight: float = 0.5) -> tuple:
@@ -122,6 +129,7 @@ def detect_either(
     weight: float = 0.5,
     search: str | bool = "robust",
     shared: bool = True,
+    early: bool = False,
 ) -> EitherDetection:
     """Test ``mesh`` for ``key``'s mark on either carrier (module docstring).
 
@@ -135,8 +143,12 @@ def detect_either(
             ``"crop"`` as ``"robust"``: it has no crop search).
         shared: with a frame search, build what the two detectors both need once (the
             mesh's validation, its distinct faces, the candidate surfaces
-            ``robust_candidates``: ``_shared_search``); False runs ``detect`` and
+            ``robust_candidates``: ``_shared_parts``); False runs ``detect`` and
             ``detect_surface`` as they are (the same result to rounding; a check).
+        early: a sequential test: the intervals first, and where they decide alone
+            (p_I <= w alpha) the surface carrier is not run, ``surface`` is None and
+            ``p_value`` is the bound min(1, p_I / w), never below the full combination's
+            p (a valid p-value, coarser; an unmarked mesh never stops early).
 
     Returns:
         ``EitherDetection``.
@@ -146,30 +158,57 @@ def detect_either(
         raise MeshmarkError(f"weight must lie in (0, 1), got {weight!r}")
     key = Key.from_secret(key)  # a passphrase is stretched once, not once a carrier
     if shared and search_mode(search) != "off" and params.frame != "affine":
-        intervals, surface = _shared_search(mesh, key, params, settings, search)
+        interval_part, surface_part = _shared_parts(mesh, key, params, settings, search)
     else:
-        intervals = detect(mesh, key, params, search=search)
-        surface = detect_surface(mesh, key, settings, alpha=params.alpha, search=search)
+
+        def interval_part():
+            return detect(mesh, key, params, search=search)
+
+        def surface_part():
+            return detect_surface(mesh, key, settings, alpha=params.alpha, search=search)
+
+    if early:
+        intervals = interval_part()
+        if intervals.p_value <= weight * params.alpha:
+            p_value = min(1.0, intervals.p_value / weight)
+            return EitherDetection(
+                p_value, True, "intervals", float(weight), params.alpha, intervals, None
+            )
+        surface = surface_part()
+    else:  # the surface first: its host work overlaps the analyses JAX computes
+        surface = surface_part()
+        intervals = interval_part()
     p_value, carrier = combine_p_values(intervals.p_value, surface.p_value, weight)
     return EitherDetection(
         p_value, p_value <= params.alpha, carrier, float(weight), params.alpha, intervals, surface
     )
 
 
-def _shared_search(mesh: Mesh, key: Key, params: Params, settings, search):
-    """``detect(mesh, key, params, search=search)`` and ``detect_surface(mesh, key, settings,
-    params.alpha, search=search)``, with the mesh validated once and the candidate surfaces
-    (``robust_candidates`` on the distinct faces) found once for both."""
+def _shared_parts(mesh: Mesh, key: Key, params: Params, settings, search):
+    """Two calls: ``detect(mesh, key, params, search=search)`` and ``detect_surface(mesh,
+    key, settings, params.alpha, search=search)``, the mesh validated once and the candidate
+    surfaces (``robust_candidates`` on the distinct faces) found once for both.
+
+    The candidates' analyses are dispatched here: JAX computes them asynchronously, so the
+    surface carrier's host work (NumPy), called before the interval scores, overlaps them.
+    """
+    settings = _settings(settings)
     validate_mesh(mesh)
-    settings = settings or SurfaceCells()
     conn = connectivity(mesh, params)
     faces = np.asarray(conn.faces, np.int64)
     cands = robust_candidates(mesh.vertices, faces)
     analyses = robust_analyses(mesh, params, conn=conn, candidates=cands)
-    found = search_frames(mesh, stack_intervals([key], params), params, search, None, analyses)
-    evidence = surface_candidates(mesh, settings, search, shared=(faces, cands))
-    surface = surface_detection(evidence, key, settings, params.alpha)
-    return search_detection(found, params), surface
+
+    def interval_part():
+        iv = stack_intervals([key], params)
+        return search_detection(search_frames(mesh, iv, params, search, None, analyses), params)
+
+    def surface_part():
+        norm = analyses.analyses[0].norm  # ``frame.normalise``'s, as ``unit_mesh``'s
+        evidence = surface_candidates(mesh, settings, search, shared=(faces, cands, norm))
+        return surface_detection(evidence, key, settings, params.alpha)
+
+    return interval_part, surface_part
 
 
 def pair_params(params: Params | None = None, reach: float = PAIR_REACH) -> Params:

@@ -49,6 +49,7 @@ __all__ = [
     "CellGrid",
     "SurfaceCells",
     "bump",
+    "bump_factor",
     "cell_grid",
     "locate",
     "surface_labels",
@@ -196,14 +197,16 @@ def locate(grid: CellGrid, theta: np.ndarray, phi: np.ndarray):
     return cell, np.clip(u, -0.5, 0.5), np.clip(v, -0.5, 0.5)
 
 
+def bump_factor(t: np.ndarray) -> np.ndarray:
+    """g(t) = cos 2 pi t + cos 4 pi t, elementwise (cos 4 pi t = 2 cos^2 2 pi t - 1: one
+    cosine)."""
+    c = np.cos(2.0 * np.pi * t)
+    return c + (2.0 * c * c - 1.0)
+
+
 def bump(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """psi(u, v) = g(u) g(v), g(u) = cos 2 pi u + cos 4 pi u, elementwise."""
-
-    def g(t):  # cos 2 pi t + cos 4 pi t, with cos 4 pi t = 2 cos^2 2 pi t - 1: one cosine
-        c = np.cos(2.0 * np.pi * t)
-        return c + (2.0 * c * c - 1.0)
-
-    return g(u) * g(v)
+    """psi(u, v) = g(u) g(v), g = ``bump_factor``, elementwise."""
+    return bump_factor(u) * bump_factor(v)
 
 
 def surface_labels_many(keys, settings: SurfaceCells | None = None) -> np.ndarray:

@@ -18,7 +18,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .surface_cells import CellGrid, SurfaceCells, bump, locate
+from .surface_cells import CellGrid, SurfaceCells, bump_factor, locate
 
 __all__ = ["N_COLUMNS", "CellStatistics", "regress_cells", "regress_frames"]
 
@@ -91,13 +91,14 @@ def regress_frames(r, theta, azimuths, weight, grid: CellGrid, settings: Surface
     wu = [weight]
     for _ in range(4):
         wu.append(wu[-1] * u)  # w u^i
-    return [_one_frame(cell[keep], u, v[keep], r, wu, grid, settings) for cell, _, v in located]
+    gu = bump_factor(u)  # psi = g(u) g(v): the polar factor is the same in every frame
+    return [_one_frame(cell[keep], u, v[keep], r, wu, gu, grid, settings) for cell, _, v in located]
 
 
-def _one_frame(cell, u, v, r, wu, grid: CellGrid, settings: SurfaceCells) -> CellStatistics:
+def _one_frame(cell, u, v, r, wu, gu, grid: CellGrid, settings: SurfaceCells) -> CellStatistics:
     """One azimuth's regression (``regress_frames``), on the points off the polar caps."""
     m = grid.n_cells
-    psi = bump(u, v)
+    psi = gu * bump_factor(v)
     gram, moment = _gram_and_moment(cell, wu, v, psi, r, m)
     count = np.bincount(cell, minlength=m)
     covered = gram[:, 0, 0]

@@ -98,15 +98,16 @@ def surface_candidates(
         mesh: a valid mesh (not validated here).
         settings: the carrier's settings.
         search: ``"robust"`` (default) or ``"off"`` (the plain mesh alone).
-        shared: ``(faces, candidates)``: the distinct faces (``distinct_faces(mesh.faces)``)
-            and ``robust_candidates(mesh.vertices, faces)``, computed here if omitted (the
-            default detector's, when ``carriers.combined`` runs both).
+        shared: ``(faces, candidates, norm)``: the distinct faces (``distinct_faces(
+            mesh.faces)``), ``robust_candidates(mesh.vertices, faces)`` and the
+            ``frame.normalise`` of the vertices, computed here if omitted (the default
+            detector's, when ``carriers.combined`` runs both).
 
     Returns:
         ``SurfaceCandidates``; with ``search="off"`` or one candidate, ``names == ("plain",)``
         and ``weights == [1]``.
     """
-    unit, norm = unit_mesh(mesh)
+    unit, norm = unit_mesh(mesh, None if shared is None else shared[2])
     table = face_table(unit.vertices, unit.faces)
     plain = unit_evidence(unit.vertices, unit.faces, norm, settings, table)
     if not search_enabled(search):

@@ -147,10 +147,12 @@ def surface_frame(mesh: Mesh) -> SurfaceFrame:
     return _to_mesh_units(_normalised_frame(unit.vertices, unit.faces), norm)
 
 
-def unit_mesh(mesh: Mesh) -> tuple[Mesh, Normalisation]:
+def unit_mesh(mesh: Mesh, norm: Normalisation | None = None) -> tuple[Mesh, Normalisation]:
     """The mesh in float64 box-normalised coordinates (``frame.normalise``'s similarity), so
-    that squares of radii neither overflow nor underflow whatever the mesh's units."""
-    _, norm = normalise(mesh.vertices)
+    that squares of radii neither overflow nor underflow whatever the mesh's units
+    (``norm``: ``normalise(mesh.vertices)``'s, computed if omitted)."""
+    if norm is None:
+        _, norm = normalise(mesh.vertices)
     unit = Mesh(
         (np.asarray(mesh.vertices, np.float64) - norm.offset) / norm.scale,
         np.asarray(mesh.faces, np.int64),
