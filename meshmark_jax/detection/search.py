@@ -42,7 +42,7 @@ from ..core.errors import MeshmarkError
 from ..core.keys import LabelledIntervals
 from ..core.mesh import Mesh
 from ..core.params import Params
-from ..core.score import DetectionArrays, decide, p_value_from_z, score_one, z_from_p
+from ..core.score import DetectionArrays, p_value_from_z, score_one, z_from_p
 from ..core.statistics import Thresholds
 from . import candidates as _candidates
 from . import crop as _crop
@@ -65,7 +65,6 @@ __all__ = [
     "FrameSearch",
     "frame_change",
     "score_each",
-    "search_detection",
     "search_frames",
     "search_mode",
     "z_equivalent",
@@ -226,26 +225,4 @@ def search_frames(
         turn_shift[:, 0],
         turn_shift[:, 1],
         cands.analyses[0],
-    )
-
-
-def search_detection(found: FrameSearch, params: Params):
-    """The ``Detection`` of one key (K = 1) from its ``search_frames`` (``detect``'s result
-    with a frame search; ``found.frames_tested == 1``: the plain frame's alone)."""
-    from .detect import check_axis, finish_detection  # detect imports this module lazily
-
-    det = finish_detection(
-        DetectionArrays(*(a[0] for a in found.arrays)), params, check_axis(found.plain)
-    )
-    if found.frames_tested == 1:
-        return det
-    p = float(found.p_value[0])
-    return det._replace(
-        z=float(found.z[0]),
-        p_value=p,
-        frame=str(found.frame[0]),
-        watermarked=decide(p, det.n_intervals, params.alpha),
-        frames_tested=found.frames_tested,
-        axis_turn_deg=float(found.turn_deg[0]),
-        center_shift=float(found.shift[0]),
     )
