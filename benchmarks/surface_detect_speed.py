@@ -262,20 +262,30 @@ def either_timings(names, rounds: int, cache) -> dict:
                 ("key", key, ("mm", "either", "unshared", "early")),
                 ("passphrase", passphrase, ("mm", "either", "unshared")),
             ):
-                times, hits = {f: [] for f in funcs}, {}
+                times, cpu, hits = {f: [] for f in funcs}, {f: [] for f in funcs}, {}
                 for _ in range(rounds + 1):
                     for f in funcs:
-                        t = time.perf_counter()
+                        t, c = time.perf_counter(), time.process_time()
                         hits[f] = _either_call(f, mesh, k)
                         times[f].append(time.perf_counter() - t)
+                        cpu[f].append(time.process_time() - c)
                 med = {f: float(np.median(v[1:])) for f, v in times.items()}
                 ratio = {f: med[f] / med["mm"] for f in funcs if f != "mm"}
-                row[f"{what}/{label}"] = {"times_s": times, "median_s": med, "ratio": ratio}
+                cpu_med = {f: float(np.median(v[1:])) for f, v in cpu.items()}
+                row[f"{what}/{label}"] = {
+                    "times_s": times,
+                    "median_s": med,
+                    "ratio": ratio,
+                    "cpu_s": cpu,  # process CPU time (every thread): less moved by the load
+                    "cpu_ratio": {f: cpu_med[f] / cpu_med["mm"] for f in funcs if f != "mm"},
+                }
                 if "early" in funcs:  # the early bound is never below the full p
                     row[f"{what}/{label}"]["p"] = {f: hits[f].p_value for f in funcs[1:]}
                     row[f"{what}/{label}"]["early_stopped"] = hits["early"].surface is None
                 print(name, what, label, {f: round(v, 3) for f, v in med.items()},
-                      {f: round(v, 2) for f, v in ratio.items()}, flush=True)  # fmt: skip
+                      {f: round(v, 2) for f, v in ratio.items()}, "cpu",
+                      {f: round(v, 2) for f, v in row[f"{what}/{label}"]["cpu_ratio"].items()},
+                      os.getloadavg()[0], flush=True)  # fmt: skip
         rows[name] = {"n_vertices": int(_mesh(name).n_vertices), **row}
     return rows
 

@@ -24,7 +24,10 @@ A mesh marked by both (``embed_pair``: ``mm.embed`` at ``Params(reach=PAIR_REACH
 carrier where vertices are kept (simplification subsets, cropping with the frame search), the
 surface carrier where the surface is re-sampled (re-meshing, re-scanning, SDF extraction).
 Both detectors test the default detector's candidate frames against added geometry
-(``search``; ``surface_search`` for the surface carrier).
+(``search``; ``surface_search`` for the surface carrier); ``detect_either`` resolves the key,
+validates the mesh and finds those candidate surfaces once for both (``shared``), and with
+``early=True`` stops after the intervals where they decide alone (benchmarks/
+RESULTS-resampling.md, session 10, detection speed).
 
 **The pair's strength.** ``PAIR_REACH = 3``: the interval mark moves only tail vertices within
 3 thresholds (``Params.reach``), about half the default's MRMS, so that with the surface mark
