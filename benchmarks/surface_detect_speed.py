@@ -184,6 +184,10 @@ def alone(names, repeats: int = 6) -> dict:
     return rows
 
 
+#: The passphrase of the session-10 copies' mark (the cache holds them under this key only).
+OWNER = "either-0"
+
+
 def _cached(cache, name: str, what: str, make):
     """``make()``, kept as ``cache/name-what.npz`` when ``cache`` is a folder."""
     if cache is None:
@@ -207,7 +211,7 @@ def _either_copies(name: str, key, cache, attacks: bool = True) -> dict:
     marked = _cached(cache, name, "pair", lambda: embed_pair(mesh, key))
     copies = {"marked": marked, "unmarked": mesh}
     if attacks:
-        other = _mesh("spot.obj")
+        other = mm.load_mesh(mm.bundled_mesh_path())
         makers = {
             "remesh": lambda: remesh_isotropic(marked, 1.0),
             "simplify50": lambda: simplify(marked, 0.5),
@@ -223,7 +227,7 @@ def either_zdump(names, out: str, cache) -> None:
     """z and p of both parts and the combined p of 3 keys (the first the owner's)."""
     from meshmark_jax.carriers.combined import detect_either
 
-    keys = [Key.from_passphrase(f"either-{i}".encode()) for i in range(3)]
+    keys = [Key.from_passphrase(f"either-{i}".encode()) for i in range(3)]  # keys[0]: OWNER
     table = {}
     for name in names:
         for what, copy in _either_copies(name, keys[0], cache).items():
@@ -252,7 +256,7 @@ def _either_call(f: str, mesh, key):
 def either_timings(names, rounds: int, cache) -> dict:
     """Warm: each function once a round, interleaved; medians over the rounds after the
     first (which compiles). A ``Key`` object, then its passphrase (scrypt every call)."""
-    passphrase = "time-key"
+    passphrase = OWNER  # the copies' mark (``_either_copies``, cached under its key)
     key = Key.from_passphrase(passphrase.encode())
     rows = {}
     for name in names:
@@ -309,7 +313,7 @@ print(t2 - t1, t2 - t0)
 def either_cold(names, repeats: int, cache) -> dict:
     """Fresh processes (import + first call), ``mm`` and ``either`` alternating which runs
     first; the end-to-end time of each (``process_s``) and of its call alone."""
-    key = Key.from_passphrase(b"time-key")
+    key = Key.from_passphrase(OWNER.encode())
     rows = {}
     with tempfile.TemporaryDirectory() as folder:
         for name in names:
