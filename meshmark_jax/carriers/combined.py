@@ -24,7 +24,10 @@ A mesh marked by both (``embed_pair``: ``mm.embed`` at ``Params(reach=PAIR_REACH
 carrier where vertices are kept (simplification subsets, cropping with the frame search), the
 surface carrier where the surface is re-sampled (re-meshing, re-scanning, SDF extraction).
 Both detectors test the default detector's candidate frames against added geometry
-(``search``; ``surface_search`` for the surface carrier).
+(``search``; ``surface_search`` for the surface carrier); ``detect_either`` resolves the key,
+validates the mesh and finds those candidate surfaces once for both (``shared``), and with
+``early=True`` stops after the intervals where they decide alone (benchmarks/
+RESULTS-resampling.md, session 10, detection speed).
 
 **The pair's strength.** ``PAIR_REACH = 3``: the interval mark moves only tail vertices within
 3 thresholds (``Params.reach``), about half the default's MRMS, so that with the surface mark
@@ -42,14 +45,25 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ..core.analysis import connectivity
 from ..core.errors import MeshmarkError
-from ..core.mesh import Mesh
+from ..core.keys import Key, stack_intervals
+from ..core.mesh import Mesh, validate_mesh
 from ..core.params import Params
-from ..detection.candidates import combine_p
-from ..detection.detect import Detection, detect
+from ..core.score import DetectionArrays, decide
+from ..detection.candidates import combine_p, robust_analyses, robust_candidates
+from ..detection.detect import Detection, check_axis, detect, finish_detection
+from ..detection.search import FrameSearch, search_frames, search_mode
 from ..embedding.embed import embed
-from .surface import SurfaceDetection, detect_surface, embed_surface
+from .surface import (
+    SurfaceDetection,
+    _settings,
+    detect_surface,
+    embed_surface,
+    surface_detection,
+)
 from .surface_cells import SurfaceCells
+from .surface_search import surface_candidates
 
 __all__ = [
     "PAIR_MAX_MRMS_PCT",
@@ -88,7 +102,8 @@ class EitherDetection(NamedTuple):
         weight: w, the intervals' share of alpha.
         alpha: the decision level.
         intervals: the default detector's ``Detection``.
-        surface: the surface carrier's ``SurfaceDetection``.
+        surface: the surface carrier's ``SurfaceDetection`` (None where ``early`` stopped
+            before it).
     """
 
     p_value: float
@@ -97,7 +112,7 @@ class EitherDetection(NamedTuple):
     weight: float
     alpha: float
     intervals: Detection
-    surface: SurfaceDetection
+    surface: SurfaceDetection | None
 
 
 def combine_p_values(p_intervals: float, p_surface: float, weight: float = 0.5) -> tuple:
@@ -116,6 +131,8 @@ def detect_either(
     *,
     weight: float = 0.5,
     search: str | bool = "robust",
+    shared: bool = True,
+    early: bool = False,
 ) -> EitherDetection:
     """Test ``mesh`` for ``key``'s mark on either carrier (module docstring).
 
@@ -127,6 +144,14 @@ def detect_either(
         weight: the intervals' share w of alpha, in (0, 1).
         search: the frame search of both (``detect``'s argument; the surface carrier reads
             ``"crop"`` as ``"robust"``: it has no crop search).
+        shared: with a frame search, build what the two detectors both need once (the
+            mesh's validation, its distinct faces, the candidate surfaces
+            ``robust_candidates``: ``_shared_parts``); False runs ``detect`` and
+            ``detect_surface`` as they are (the same result to rounding; a check).
+        early: a sequential test: the intervals first, and where they decide alone
+            (p_I <= w alpha) the surface carrier is not run, ``surface`` is None and
+            ``p_value`` is the bound min(1, p_I / w), never below the full combination's
+            p (a valid p-value, coarser; an unmarked mesh never stops early).
 
     Returns:
         ``EitherDetection``.
@@ -134,11 +159,78 @@ def detect_either(
     params = params or Params()
     if not 0.0 < weight < 1.0:
         raise MeshmarkError(f"weight must lie in (0, 1), got {weight!r}")
-    intervals = detect(mesh, key, params, search=search)
-    surface = detect_surface(mesh, key, settings, alpha=params.alpha, search=search)
+    key = Key.from_secret(key)  # a passphrase is stretched once, not once a carrier
+    if shared and search_mode(search) != "off" and params.frame != "affine":
+        interval_part, surface_part = _shared_parts(mesh, key, params, settings, search)
+    else:
+
+        def interval_part():
+            return detect(mesh, key, params, search=search)
+
+        def surface_part():
+            return detect_surface(mesh, key, settings, alpha=params.alpha, search=search)
+
+    if early:
+        intervals = interval_part()
+        if intervals.p_value <= weight * params.alpha:
+            p_value = min(1.0, intervals.p_value / weight)
+            return EitherDetection(
+                p_value, True, "intervals", float(weight), params.alpha, intervals, None
+            )
+        surface = surface_part()
+    else:  # the surface first: its host work overlaps the analyses JAX computes
+        surface = surface_part()
+        intervals = interval_part()
     p_value, carrier = combine_p_values(intervals.p_value, surface.p_value, weight)
     return EitherDetection(
         p_value, p_value <= params.alpha, carrier, float(weight), params.alpha, intervals, surface
+    )
+
+
+def _shared_parts(mesh: Mesh, key: Key, params: Params, settings, search):
+    """Two calls: ``detect(mesh, key, params, search=search)`` and ``detect_surface(mesh,
+    key, settings, params.alpha, search=search)``, the mesh validated once and the candidate
+    surfaces (``robust_candidates`` on the distinct faces) found once for both.
+
+    The candidates' analyses are dispatched here: JAX computes them asynchronously, so the
+    surface carrier's host work (NumPy), called before the interval scores, overlaps them.
+    """
+    settings = _settings(settings)
+    validate_mesh(mesh)
+    conn = connectivity(mesh, params)
+    faces = np.asarray(conn.faces, np.int64)
+    cands = robust_candidates(mesh.vertices, faces)
+    analyses = robust_analyses(mesh, params, conn=conn, candidates=cands)
+
+    def interval_part():
+        iv = stack_intervals([key], params)
+        return _searched(search_frames(mesh, iv, params, search, None, analyses), params)
+
+    def surface_part():
+        norm = analyses.analyses[0].norm  # ``frame.normalise``'s, as ``unit_mesh``'s
+        evidence = surface_candidates(mesh, settings, search, shared=(faces, cands, norm))
+        return surface_detection(evidence, key, settings, params.alpha)
+
+    return interval_part, surface_part
+
+
+def _searched(found: FrameSearch, params: Params) -> Detection:
+    """``detect``'s result of one key from its ``search_frames`` (the lines of ``detect``'s
+    searched branch: the winner's ``Detection``, with the search's p, z and frame)."""
+    det = finish_detection(
+        DetectionArrays(*(a[0] for a in found.arrays)), params, check_axis(found.plain)
+    )
+    if found.frames_tested == 1:
+        return det
+    p = float(found.p_value[0])
+    return det._replace(
+        z=float(found.z[0]),
+        p_value=p,
+        frame=str(found.frame[0]),
+        watermarked=decide(p, det.n_intervals, params.alpha),
+        frames_tested=found.frames_tested,
+        axis_turn_deg=float(found.turn_deg[0]),
+        center_shift=float(found.shift[0]),
     )
 
 

@@ -170,6 +170,7 @@ def search_frames(
     params: Params,
     search: str | bool = "robust",
     score_many=None,
+    analyses=None,
 ) -> FrameSearch:
     """Test ``(K, M)`` stacked intervals in every candidate frame of ``search``.
 
@@ -183,12 +184,13 @@ def search_frames(
         score_many: ``(Analysis, LabelledIntervals) -> DetectionArrays`` of ``(K,)`` NumPy
             arrays (default ``score_each``; ``detect_many`` passes its many-key detector).
 
-    Every analysis is at the padded shapes (``robust_analyses``).
+    Every analysis is at the padded shapes (``robust_analyses``); ``analyses``: its result
+    for ``mesh`` and ``params``, computed here if omitted (``carriers.combined`` shares it).
     """
     mode = search_mode(search)
     if mode == "crop" and params.layout != "angle":
         raise MeshmarkError("the crop search lays the intervals on the polar angle only")
-    cands = robust_analyses(mesh, params)
+    cands = robust_analyses(mesh, params) if analyses is None else analyses
     k = np.asarray(iv.labels).shape[0]
     outs = [(score_many or score_each(params))(an, iv) for an in cands.analyses]
     frames = [(np.asarray(an.frame.axis), np.asarray(an.frame.center)) for an in cands.analyses]
