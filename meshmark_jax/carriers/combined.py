@@ -50,10 +50,9 @@ from ..core.errors import MeshmarkError
 from ..core.keys import Key, stack_intervals
 from ..core.mesh import Mesh, validate_mesh
 from ..core.params import Params
-from ..core.score import DetectionArrays, decide
 from ..detection.candidates import combine_p, robust_analyses, robust_candidates
-from ..detection.detect import Detection, check_axis, detect, finish_detection
-from ..detection.search import FrameSearch, search_frames, search_mode
+from ..detection.detect import Detection, detect, searched_detection
+from ..detection.search import search_frames, search_mode
 from ..embedding.embed import embed
 from .surface import (
     SurfaceDetection,
@@ -204,7 +203,7 @@ def _shared_parts(mesh: Mesh, key: Key, params: Params, settings, search):
 
     def interval_part():
         iv = stack_intervals([key], params)
-        return _searched(search_frames(mesh, iv, params, search, None, analyses), params)
+        return searched_detection(search_frames(mesh, iv, params, search, None, analyses), params)
 
     def surface_part():
         norm = analyses.analyses[0].norm  # ``frame.normalise``'s, as ``unit_mesh``'s
@@ -212,26 +211,6 @@ def _shared_parts(mesh: Mesh, key: Key, params: Params, settings, search):
         return surface_detection(evidence, key, settings, params.alpha)
 
     return interval_part, surface_part
-
-
-def _searched(found: FrameSearch, params: Params) -> Detection:
-    """``detect``'s result of one key from its ``search_frames`` (the lines of ``detect``'s
-    searched branch: the winner's ``Detection``, with the search's p, z and frame)."""
-    det = finish_detection(
-        DetectionArrays(*(a[0] for a in found.arrays)), params, check_axis(found.plain)
-    )
-    if found.frames_tested == 1:
-        return det
-    p = float(found.p_value[0])
-    return det._replace(
-        z=float(found.z[0]),
-        p_value=p,
-        frame=str(found.frame[0]),
-        watermarked=decide(p, det.n_intervals, params.alpha),
-        frames_tested=found.frames_tested,
-        axis_turn_deg=float(found.turn_deg[0]),
-        center_shift=float(found.shift[0]),
-    )
 
 
 def pair_params(params: Params | None = None, reach: float = PAIR_REACH) -> Params:

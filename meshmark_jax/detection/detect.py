@@ -172,26 +172,33 @@ def detect(
         from .search import search_frames
 
         found = search_frames(mesh, stack_intervals([key], params), params, search)
-        det = finish_detection(
-            DetectionArrays(*(a[0] for a in found.arrays)), params, check_axis(found.plain)
-        )
-        if found.frames_tested == 1:
-            return det
-        p = float(found.p_value[0])
-        return det._replace(
-            z=float(found.z[0]),
-            p_value=p,
-            frame=str(found.frame[0]),
-            watermarked=decide(p, det.n_intervals, params.alpha),
-            frames_tested=found.frames_tested,
-            axis_turn_deg=float(found.turn_deg[0]),
-            center_shift=float(found.shift[0]),
-        )
+        return searched_detection(found, params)
     an = mesh if isinstance(mesh, Analysis) else analyse(mesh, params, pad=True)
     gap = check_axis(an)
     iv = labelled_intervals(Key.from_secret(key), params)
     arr = detect_one_arrays(an.samples, iv, Thresholds.of(params))
     return finish_detection(arr, params, gap)
+
+
+def searched_detection(found, params: Params) -> Detection:
+    """One key's ``Detection`` from its ``search.search_frames`` result: the winning frame's
+    numbers with the search's p-value, z and frame (``detect``'s searched branch; the pair's
+    detector, ``carriers.combined.detect_either``, runs the search itself)."""
+    det = finish_detection(
+        DetectionArrays(*(a[0] for a in found.arrays)), params, check_axis(found.plain)
+    )
+    if found.frames_tested == 1:
+        return det
+    p = float(found.p_value[0])
+    return det._replace(
+        z=float(found.z[0]),
+        p_value=p,
+        frame=str(found.frame[0]),
+        watermarked=decide(p, det.n_intervals, params.alpha),
+        frames_tested=found.frames_tested,
+        axis_turn_deg=float(found.turn_deg[0]),
+        center_shift=float(found.shift[0]),
+    )
 
 
 #: ``detect_many(method="auto")`` uses the sorted detector from this many keys up.
