@@ -178,6 +178,15 @@ def _check_affine_layout(out: Path) -> None:
     assert all(r["keys"] == 20 and r["p<=0.01"] <= 3 for r in result["null"])
 
 
+def _check_affine_switch(out: Path) -> None:
+    result = _json(out)
+    assert all(_finite(r["z"], 3.0) and r["n_intervals"] > 0 for r in result["size"])
+    either = [r for r in result["either"] if "z_either" in r]
+    assert all(r["frame_either"].startswith(r["made"] + ": ") for r in either)
+    assert all(r["keys"] == 20 and r["p<=0.01"] <= 3 for r in result["either"] if "keys" in r)
+    assert all(r["max_abs_dz"] < 1e-3 for r in result["many"])
+
+
 def _check_local_carrier(out: Path) -> None:
     entry = _json(out)["meshes"]["spot.obj"]
     assert _finite(entry["tpr"][0]["z_global"]) and _finite(entry["tpr"][0]["z_local"])
@@ -235,6 +244,7 @@ SMOKE = {
     "local_carrier_study": ("local_carrier_study.json", [], _check_local_carrier),
     "affine_layout_study": ("affine_layout_study.json", [], _check_affine_layout),
     "pair_selfcheck": ("pair_selfcheck.json", [], _check_pair_selfcheck),
+    "affine_switch_study": ("affine_switch_study.json", [], _check_affine_switch),
     "surface_detect_speed": ("surface_detect_speed.json", [], _check_surface_speed),
 }
 
