@@ -1,6 +1,6 @@
 """Can the affine frame become the default? Session 10's measurements (issue 21).
 
-    python benchmarks/affine_switch_study.py --part size|levers|either|many|readme
+    python benchmarks/affine_switch_study.py --part size|gap|levers|either|many|readme|why
         [--meshes fish.off,spot.obj] [--keys 1,2,3] [--null-keys 10000] [--smoke]
 
 The candidate default is ``Params(frame="affine", layout="area")`` ("affine+area"); today's
@@ -10,6 +10,7 @@ default is ``Params()`` ("similarity"). Parts:
   default, the affine frame (angle layout) and the affine frame with the area layout, with
   the mesh's vertex count and triangle-area spread, so that a size rule can be read off
   (a mesh the affine frame refuses is recorded with its error).
+- ``gap``: the surface frame's eigen gap, plain and in the whitened mesh.
 - ``levers``: the chain (stretch 1.05 / 1.10 along random axes, shear 0.05, each then
   rotation + 50 % simplification + 0.1 % noise; the draws of ``affine_layout_study.py``)
   on rule marks made with ``affine+area`` and the ``Params`` overrides of ``--levers``
@@ -20,6 +21,8 @@ default is ``Params()`` ("similarity"). Parts:
   ``detect_many_either`` over ``--null-keys`` wrong keys.
 - ``many``: ``detect_many`` of 100 keys (the mark's key among them) in the affine+area
   setting against ``detect`` key by key (equality of z), and its time against the default's.
+- ``why``: what 50 % simplification does to the d_r of the vertices it keeps in place,
+  against the rule mark's change of d_r (``part_why``).
 - ``readme``: the README robustness table's attacks (``one_key_attacks.ATTACKS``) on default
   and affine+area marks.
 
@@ -78,6 +81,27 @@ def part_size(m, name, args) -> list:
             rows.append(row)
             print(row, flush=True)
     return rows
+
+
+def part_gap(m, name, args) -> list:
+    """The eigen gap (l1 - l2) / l1 of the surface frame, plain and whitened (a measure of
+    the mesh alone: a small whitened gap leaves the affine frame's axis ill-conditioned)."""
+    from meshmark_jax.core.analysis import analyse
+    from meshmark_jax.core.frame import eigen_gap
+    from meshmark_jax.detection.affine import whiten
+
+    row = dict(mesh=name, n_vertices=m.n_vertices)
+    row["gap_plain"] = round(float(eigen_gap(analyse(m, mm.Params()).frame)), 4)
+    try:
+        white, frame = whiten(m)
+        row["gap_whitened"] = round(float(eigen_gap(analyse(white, mm.Params()).frame)), 4)
+        row["volume_eigs"] = [
+            round(float(e), 4) for e in frame.eigenvalues / frame.eigenvalues.max()
+        ]
+    except Exception as e:  # noqa: BLE001
+        row["error"] = f"{type(e).__name__}: {e}"[:200]
+    print(row, flush=True)
+    return [row]
 
 
 def parse_levers(text: str) -> dict:
@@ -173,16 +197,61 @@ def part_many(m, name, args) -> list:
         batch = mm.detect_many(y, keys, p)
         many_s = time.perf_counter() - t
         t = time.perf_counter()
-        one = np.array([mm.detect(y, k, p).z for k in keys])
+        ones = [mm.detect(y, k, p) for k in keys]
         one_s = time.perf_counter() - t
-        diff = np.abs(np.asarray(batch.z) - one)
+        diff = np.abs(np.asarray(batch.z) - np.array([d.z for d in ones]))
+        same = [bool(a) == d.watermarked for a, d in zip(batch.watermarked, ones, strict=True)]
         rows.append(
             dict(mesh=name, setting=s, keys=len(keys), detect_many_s=round(many_s, 3))
             | dict(detect_loop_s=round(one_s, 3), max_abs_dz=float(diff.max()))
-            | dict(mark_z=round(float(batch.z[args.keys[0] - 1]), 3))
-            | dict(same_decisions=bool(np.all(batch.watermarked == (one > 0) & batch.watermarked)))
+            | dict(mark_z=round(float(batch.z[args.keys[0] - 1]), 3), same_decisions=all(same))
+            | dict(frames_tested=batch.frames_tested, called_marked=int(np.sum(batch.watermarked)))
         )
         print(rows[-1], flush=True)
+    return rows
+
+
+def part_why(m, name, args) -> list:
+    """Why 50 % simplification erases a rule mark: for the vertices the simplification keeps
+    in place, the mark's change of d_r (marked minus original, analysed with the original's
+    connectivity) against the change the new connectivity makes (simplified minus marked),
+    both in units of the marked mesh's RMS d_r; the shares kept in place, of all vertices
+    and of those the rule moved."""
+    from scipy.spatial import cKDTree
+
+    from meshmark_jax.core.analysis import analyse
+    from meshmark_jax.detection.affine import whiten
+
+    rows = []
+    for key in args.keys:
+        for s in ("similarity", "affine+area"):
+            p = SETTINGS[s]
+            y = mm.embed(m, key, p)
+            simp = attacks.simplify(y, 0.5)
+            diag = float(np.linalg.norm(np.ptp(np.asarray(y.vertices), axis=0)))
+            dist, idx = cKDTree(np.asarray(y.vertices)).query(np.asarray(simp.vertices))
+            kept = dist < 1e-7 * diag
+            white = {"similarity": lambda x: x}.get(s, lambda x: whiten(x)[0])
+            da, dy, ds = (
+                np.asarray(analyse(white(x), mm.Params()).d, np.float64) for x in (m, y, simp)
+            )
+            shift = np.linalg.norm(np.asarray(y.vertices) - np.asarray(m.vertices), axis=1)
+            moved = shift > 1e-9 * diag
+            rms = float(np.sqrt(np.mean(dy**2)))
+            mark = dy[idx[kept]] - da[idx[kept]]
+            change = ds[kept] - dy[idx[kept]]
+            mk = moved[idx[kept]]
+            d = mm.detect(simp, key, p, search="off")
+            rows.append(
+                dict(mesh=name, key=key, setting=s, z_simplified=round(d.z, 3))
+                | dict(kept_share=round(float(kept.mean()), 3))
+                | dict(moved_share=round(float(moved.mean()), 3))
+                | dict(moved_kept_share=round(float(mk.sum() / max(moved.sum(), 1)), 3))
+                | dict(mark_rms=round(float(np.sqrt(np.mean(mark[mk] ** 2))) / rms, 3))
+                | dict(change_rms=round(float(np.sqrt(np.mean(change**2))) / rms, 3))
+                | dict(corr_d=round(float(np.corrcoef(dy[idx[kept]], ds[kept])[0, 1]), 3))
+            )
+            print(rows[-1], flush=True)
     return rows
 
 
@@ -216,8 +285,25 @@ def part_readme(m, name, args) -> list:
     return rows
 
 
+def load(name: str):
+    """A shared mesh by file name; ``spot-subdivided``: spot midpoint-subdivided once
+    (11.7k vertices, the tests' ``spot11k``)."""
+    if name != "spot-subdivided":
+        return mm.load_mesh(A.MESHES / name)
+    import trimesh
+
+    spot = mm.load_mesh(A.MESHES / "spot.obj")
+    return mm.make_mesh(*trimesh.remesh.subdivide(spot.vertices, spot.faces))
+
+
 PARTS = dict(
-    size=part_size, levers=part_levers, either=part_either, many=part_many, readme=part_readme
+    gap=part_gap,
+    why=part_why,
+    size=part_size,
+    levers=part_levers,
+    either=part_either,
+    many=part_many,
+    readme=part_readme,
 )
 
 
@@ -238,7 +324,7 @@ def main(argv=None) -> int:
         meshes = [("spot (bundled)", mm.load_mesh(mm.bundled_mesh_path()))]
         args.keys, args.null_keys = args.keys[:1], 20
     else:
-        meshes = [(n, mm.load_mesh(A.MESHES / n)) for n in args.meshes.split(",")]
+        meshes = [(n, load(n)) for n in args.meshes.split(",")]
     result = {"settings": {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()}}
     for part in sorted(PARTS) if args.smoke else [args.part]:
         result[part] = [r for name, m in meshes for r in PARTS[part](m, name, args)]

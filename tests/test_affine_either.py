@@ -12,6 +12,7 @@ from meshmark_jax.core.score import z_from_p
 from meshmark_jax.detection.either_frame import (
     NEW,
     OLD,
+    affine_fit,
     detect_either,
     detect_many_either,
 )
@@ -84,3 +85,34 @@ def test_a_mesh_the_affine_frame_refuses_is_tested_in_the_similarity_frame_alone
 def test_weights_are_checked(spot_marked):
     with pytest.raises(MeshmarkError, match="weights"):
         detect_either(spot_marked, KEY, weights=(0.7, 0.7))
+
+
+def test_affine_fit_follows_the_size_rule_and_the_whitened_gap(spot, spot11k):
+    """spot (2.9k vertices) is too small, its subdivided copy (11.7k, the same surface) is
+    suited; both have the whitened gap 0.122 of session 10 (to 0.01).
+
+    Seen to fail: with the plain (unwhitened) gap the figure is 0.71."""
+    small, big = affine_fit(spot), affine_fit(spot11k)
+    assert not small.suited and "vertices" in small.reason
+    assert big.suited and big.reason == ""
+    assert small.whitened_gap == pytest.approx(0.122, abs=0.01)
+    assert big.whitened_gap == pytest.approx(small.whitened_gap, abs=0.01)
+
+
+def test_affine_fit_is_invariant_to_stretch_and_refuses_a_round_solid(spot11k):
+    """A stretch 1.3 and a shear 0.2 leave the whitened gap within 0.002; a sphere has no
+    whitened axis (gap under 0.02) and is refused for it.
+
+    Seen to fail: with the gap taken before the whitening, the stretched copy's is 0.54
+    against 0.71; with the gap check dropped the sphere (10k vertices) is called suited."""
+    import trimesh
+
+    a = np.array([0.48, 0.6, 0.64])
+    lin = (np.eye(3) + 0.3 * np.outer(a, a)) @ (np.eye(3) + 0.2 * np.outer([1, 0, 0], [0, 0, 1]))
+    stretched = Mesh(np.asarray(spot11k.vertices) @ lin.T, np.asarray(spot11k.faces))
+    assert affine_fit(stretched).whitened_gap == pytest.approx(
+        affine_fit(spot11k).whitened_gap, abs=0.002
+    )
+    s = trimesh.creation.icosphere(subdivisions=5)
+    fit = affine_fit(Mesh(np.asarray(s.vertices), np.asarray(s.faces)))
+    assert not fit.suited and fit.whitened_gap < 0.02 and "ill-conditioned" in fit.reason

@@ -23,22 +23,90 @@ second analysis (time about the sum of the two detections).
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from ..core.errors import MeshGeometryError, MeshmarkError
+from ..core.frame import canonical_frame, eigen_gap
 from ..core.mesh import Mesh
 from ..core.params import Params
 from ..core.score import decide, z_from_p
+from .affine import whiten
 from .candidates import combine_p
 from .detect import Detection, DetectionBatch, detect, detect_many
 
-__all__ = ["NEW", "OLD", "WEIGHTS", "detect_either", "detect_many_either", "either_settings"]
+__all__ = [
+    "MIN_AFFINE_VERTICES",
+    "MIN_WHITENED_GAP",
+    "NEW",
+    "OLD",
+    "WEIGHTS",
+    "AffineFit",
+    "affine_fit",
+    "detect_either",
+    "detect_many_either",
+    "either_settings",
+]
 
 #: Today's default setting (old marks) and the candidate default (new marks).
 OLD = Params()
 NEW = Params(frame="affine", layout="area")
 #: Bonferroni weights of (similarity frame, affine frame); they sum to 1.
 WEIGHTS = (0.5, 0.5)
+
+
+#: Below this eigen gap of the *whitened* mesh's surface frame the affine frame's axis is
+#: ill-conditioned: rule marks did not take on fandisk (gap 0.073) and foot_vhacd (0.060) and
+#: lost up to 1.6 of z on igea (0.017); every mesh from spot's 0.122 up took them
+#: (benchmarks/RESULTS-stretch.md, session 10).
+MIN_WHITENED_GAP = 0.1
+#: Below this vertex count the area layout was under the affine frame's angle layout in
+#: unattacked z (cow, spot: 2.9k vertices, 0.3-0.9 below); from bob's 5.3k up it was above.
+MIN_AFFINE_VERTICES = 5000
+
+
+class AffineFit(NamedTuple):
+    """Whether a mesh suits ``Params(frame="affine", layout="area")`` (``affine_fit``).
+
+    Attributes:
+        suited: every condition below holds.
+        n_vertices: the mesh's vertex count.
+        whitened_gap: ``(l1 - l2) / l1`` of the whitened mesh's surface frame (0 when the
+            affine frame refuses the mesh).
+        reason: why not (empty when suited).
+    """
+
+    suited: bool
+    n_vertices: int
+    whitened_gap: float
+    reason: str = ""
+
+
+def affine_fit(mesh: Mesh) -> AffineFit:
+    """The size rule and the whitened eigen gap: a measure of the mesh alone.
+
+    The whitened gap is invariant to affine maps of the mesh (the whitened mesh of ``A X``
+    is a rotation of that of ``X``), so a stretched copy gets the verdict of its original.
+    """
+    n = mesh.n_vertices
+    try:
+        gap = eigen_gap(canonical_frame(whiten(mesh)[0]))
+    except MeshGeometryError as e:
+        return AffineFit(False, n, 0.0, f"the affine frame refuses the mesh: {e}")
+    if gap < MIN_WHITENED_GAP:
+        return AffineFit(
+            False,
+            n,
+            gap,
+            f"the whitened mesh's eigen gap {gap:.3f} < {MIN_WHITENED_GAP}: its axis is "
+            "ill-conditioned",
+        )
+    if n < MIN_AFFINE_VERTICES:
+        return AffineFit(
+            False, n, gap, f"{n} vertices < {MIN_AFFINE_VERTICES}: the area layout is weak"
+        )
+    return AffineFit(True, n, gap)
 
 
 def either_settings(params: Params | None = None) -> tuple[Params, Params]:
