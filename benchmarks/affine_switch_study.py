@@ -20,7 +20,8 @@ default is ``Params()`` ("similarity"). Parts:
   time against ``mm.detect`` (warm, median, interleaved); false alarms of
   ``detect_many_either`` over ``--null-keys`` wrong keys.
 - ``many``: ``detect_many`` of 100 keys (the mark's key among them) in the affine+area
-  setting against ``detect`` key by key (equality of z), and its time against the default's.
+  setting against ``detect`` key by key (equality of z), and its time (warm, median of 7)
+  against the default's.
 - ``why``: what 50 % simplification does to the d_r of the vertices it keeps in place,
   against the rule mark's change of d_r (``part_why``).
 - ``readme``: the README robustness table's attacks (``one_key_attacks.ATTACKS``) on default
@@ -192,10 +193,13 @@ def part_many(m, name, args) -> list:
     for s in ("similarity", "affine+area"):
         p = SETTINGS[s]
         y = mm.embed(m, args.keys[0], p)
-        mm.detect_many(y, keys, p)  # compile
-        t = time.perf_counter()
-        batch = mm.detect_many(y, keys, p)
-        many_s = time.perf_counter() - t
+        batch = mm.detect_many(y, keys, p)  # compile
+        secs = []
+        for _ in range(2 if args.smoke else 7):
+            t = time.perf_counter()
+            mm.detect_many(y, keys, p)
+            secs.append(time.perf_counter() - t)
+        many_s = float(np.median(secs))
         t = time.perf_counter()
         ones = [mm.detect(y, k, p) for k in keys]
         one_s = time.perf_counter() - t

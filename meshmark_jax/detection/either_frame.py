@@ -133,8 +133,9 @@ def detect_either(
         key: the owner's key (or a secret for ``Key.from_secret``).
         params: the scheme's settings apart from ``frame`` and ``layout`` (``Params()``
             if omitted); ``alpha`` is the decision's level.
-        search: each frame's search (as ``detect``).
-        weights: ``(w_similarity, w_affine)``, non-negative, summing to at most 1.
+        search: each frame's search (as ``detect``; ``"crop"`` is refused by the area
+            layout, ``search.py``).
+        weights: ``(w_similarity, w_affine)``, positive, summing to at most 1.
 
     Returns:
         The ``Detection`` of the frame attaining the combined bound, with ``p_value`` the
