@@ -50,6 +50,7 @@ SORTED = ("tests/test_detect.py", "tests/test_properties.py", "-k", "sorted")
 VMAP = ("tests/test_detect.py", "tests/test_properties.py", "-k", "vmap")
 LAYOUT = ("tests/test_layout.py",)
 AFFINE = ("tests/test_affine_frame.py",)
+EITHER = ("tests/test_affine_either.py",)
 AREA_LAYOUT = ("tests/test_affine_layout.py",)
 
 MUTATIONS = [
@@ -407,6 +408,27 @@ MUTATIONS = [
         [('("layout", "angle")', '("layout", "")')],
         AREA_LAYOUT + ("-k", "recorded"),
         "default records gain a field older releases refuse",
+    ),
+    _m(
+        "either frame: no Bonferroni weight",
+        "detection/either_frame.py",
+        [("for d in dets]), w)", "for d in dets]), np.ones(2))")],
+        EITHER + ("-k", "bonferroni"),
+        "testing two frames at the one-frame price",
+    ),
+    _m(
+        "either frame: the many-key choice inverted",
+        "detection/either_frame.py",
+        [("for b in batches]), w)", "for b in batches]), w)\n    best = 1 - best")],
+        EITHER + ("-k", "many"),
+        "detect_many_either reports the other frame's figures",
+    ),
+    _m(
+        "either frame: the gap before the whitening",
+        "detection/either_frame.py",
+        [("canonical_frame(whiten(mesh)[0])", "canonical_frame(mesh)")],
+        EITHER + ("-k", "fit"),
+        "affine_fit misses ill-conditioned whitened axes",
     ),
     _m(
         "parts: sub-mesh of every face",
