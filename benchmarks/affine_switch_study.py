@@ -57,7 +57,11 @@ from meshmark_jax.detection.either_frame import (  # noqa: E402
 )
 
 RESULTS = Path(__file__).resolve().parent / "results"
-SETTINGS = L.SETTINGS
+SETTINGS = L.SETTINGS | {
+    # the chain's levers (part levers): embedding fields only, the detector is affine+area's
+    "affine+area target=0": mm.Params(frame="affine", layout="area", target=0.0),
+    "affine+area target=0 passes=2": mm.Params(frame="affine", layout="area", target=0.0, passes=2),
+}
 
 
 def _mrms(m, y) -> float:
@@ -69,7 +73,7 @@ def part_size(m, name, args) -> list:
     base = dict(mesh=name, n_vertices=m.n_vertices, n_faces=int(m.faces.shape[0]))
     base["area_cv"] = round(float(area.std() / area.mean()), 3)
     rows = []
-    names = ["affine+area"] if args.smoke else list(SETTINGS)
+    names = ["affine+area"] if args.smoke else list(L.SETTINGS)
     for key in args.keys:
         for s in names:
             row = base | dict(key=key, setting=s)
@@ -279,7 +283,7 @@ README_ATTACKS = (
 def part_readme(m, name, args) -> list:
     rows = []
     for key in args.keys:
-        for s in ("similarity", "affine+area"):
+        for s in args.compare.split(","):
             y = mm.embed(m, key, SETTINGS[s])
             for label, fn in README_ATTACKS[: 1 if args.smoke else None]:
                 d = mm.detect(fn(y, key), key, SETTINGS[s])
@@ -317,6 +321,7 @@ def main(argv=None) -> int:
     ap.add_argument("--meshes", default="fish.off,spot.obj")
     ap.add_argument("--keys", default="1,2,3")
     ap.add_argument("--levers", default="base:", help="part levers: name:field=value,...;...")
+    ap.add_argument("--compare", default="similarity,affine+area", help="settings of readme")
     ap.add_argument("--null-keys", type=int, default=10000)
     ap.add_argument("--tag", default="")
     ap.add_argument("--smoke", action="store_true")
