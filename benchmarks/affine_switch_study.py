@@ -24,8 +24,8 @@ default is ``Params()`` ("similarity"). Parts:
   against the default's.
 - ``why``: what 50 % simplification does to the d_r of the vertices it keeps in place,
   against the rule mark's change of d_r (``part_why``).
-- ``readme``: the README robustness table's attacks (``one_key_attacks.ATTACKS``) on default
-  and affine+area marks.
+- ``readme``: the README robustness table's attacks (``README_ATTACKS``) on the marks of
+  the ``--compare`` settings (default: the default and affine+area).
 
 Writes ``benchmarks/results/affine_switch_study-<part><tag>.json``. ``--smoke``: spot, key 1,
 one setting or attack each, 20 wrong keys, every part in seconds.
