@@ -1,6 +1,6 @@
 """Can the affine frame become the default? Session 10's measurements (issue 21).
 
-    python benchmarks/affine_switch_study.py --part size|gap|levers|either|many|readme|why
+    python benchmarks/affine_switch_study.py --part size|gap|levers|either|many|manytime|readme|why
         [--meshes fish.off,spot.obj] [--keys 1,2,3] [--null-keys 10000] [--smoke]
 
 The candidate default is ``Params(frame="affine", layout="area")`` ("affine+area"); today's
@@ -24,6 +24,7 @@ default is ``Params()`` ("similarity"). Parts:
   against the default's.
 - ``why``: what 50 % simplification does to the d_r of the vertices it keeps in place,
   against the rule mark's change of d_r (``part_why``).
+- ``manytime``: the same ``detect_many`` timing with the settings interleaved (median of 9).
 - ``readme``: the README robustness table's attacks (``README_ATTACKS``) on the marks of
   the ``--compare`` settings (default: the default and affine+area).
 
@@ -263,6 +264,26 @@ def part_why(m, name, args) -> list:
     return rows
 
 
+def part_manytime(m, name, args) -> list:
+    """``detect_many`` of 100 keys in both settings, warm, the settings interleaved round by
+    round (median of 9), so that the box's load falls on both alike."""
+    keys = list(range(1, 101 if not args.smoke else 5))
+    names = ("similarity", "affine+area")
+    marks = {s: mm.embed(m, args.keys[0], SETTINGS[s]) for s in names}
+    secs = {s: [] for s in names}
+    for s in names:
+        mm.detect_many(marks[s], keys, SETTINGS[s])  # compile
+    for _ in range(2 if args.smoke else 9):
+        for s in names:
+            t = time.perf_counter()
+            mm.detect_many(marks[s], keys, SETTINGS[s])
+            secs[s].append(time.perf_counter() - t)
+    row = dict(mesh=name, keys=len(keys))
+    row |= {f"{s}_s": round(float(np.median(v)), 3) for s, v in secs.items()}
+    print(row, flush=True)
+    return [row]
+
+
 #: The README robustness table's attacks (its rows; one level or two of each).
 README_ATTACKS = (
     ("similarity", lambda m, k: attacks.similarity(m, seed=k)),
@@ -311,6 +332,7 @@ PARTS = dict(
     levers=part_levers,
     either=part_either,
     many=part_many,
+    manytime=part_manytime,
     readme=part_readme,
 )
 
