@@ -79,8 +79,8 @@ def part_size(m, name, args) -> list:
         for s in names:
             row = base | dict(key=key, setting=s)
             try:
-                y = mm.embed(m, key, SETTINGS[s])
-                d = mm.detect(y, key, SETTINGS[s], search="off")
+                y = mm.embed(m, key, SETTINGS[s], carriers="intervals")
+                d = mm.detect(y, key, SETTINGS[s], search="off", carriers="intervals")
                 row |= dict(z=round(d.z, 3), n_intervals=d.n_intervals, mrms_pct=_mrms(m, y))
             except Exception as e:  # noqa: BLE001  (a refusal is a result here)
                 row |= dict(error=f"{type(e).__name__}: {e}"[:200])
@@ -129,12 +129,12 @@ def part_levers(m, name, args) -> list:
     for label, changes in parse_levers(args.levers).items():
         p = base.replace(**changes)
         for key in args.keys:
-            y = mm.embed(m, key, p)
-            d0 = mm.detect(y, key, base, search="off")
+            y = mm.embed(m, key, p, carriers="intervals")
+            d0 = mm.detect(y, key, base, search="off", carriers="intervals")
             rng = np.random.default_rng(100 + key)
             for i, (attack, lin) in enumerate(L.chain_grid(rng, args.smoke)):
                 suspect = A.chain(A.linear(y, lin), 1000 * key + 10 * i)
-                d = mm.detect(suspect, key, base)
+                d = mm.detect(suspect, key, base, carriers="intervals")
                 rows.append(
                     dict(mesh=name, lever=label, changes=changes, key=key, attack=attack)
                     | dict(z=round(d.z, 3), detected=bool(d.watermarked), z0=round(d0.z, 3))
@@ -149,7 +149,7 @@ def _either_row(name, key, made, attack, suspect) -> dict:
     row = dict(mesh=name, key=key, made=made, attack=attack, z_either=round(e.z, 3))
     row |= dict(frame_either=e.frame, frames_tested=e.frames_tested)
     for s, p in (("similarity", OLD), ("affine+area", NEW)):
-        row[f"z_{s}"] = round(mm.detect(suspect, key, p).z, 3)
+        row[f"z_{s}"] = round(mm.detect(suspect, key, p, carriers="intervals").z, 3)
     return row
 
 
@@ -157,18 +157,18 @@ def part_either(m, name, args) -> list:
     rows = []
     for key in args.keys:
         for s in ("similarity", "affine+area"):
-            y = mm.embed(m, key, SETTINGS[s])
+            y = mm.embed(m, key, SETTINGS[s], carriers="intervals")
             rows.append(_either_row(name, key, s, "none", y))
             print(rows[-1], flush=True)
             if not args.smoke:
                 rows.append(_either_row(name, key, s, "chain", A.chain(y, 1000 * key)))
                 print(rows[-1], flush=True)
-    y = mm.embed(m, args.keys[0], OLD)
+    y = mm.embed(m, args.keys[0], OLD, carriers="intervals")
     secs = {"detect": [], "detect_either": []}
-    mm.detect(y, 1, OLD), detect_either(y, 1)  # compile
+    mm.detect(y, 1, OLD, carriers="intervals"), detect_either(y, 1)  # compile
     for _ in range(2 if args.smoke else 9):
         for label, fn in (
-            ("detect", lambda: mm.detect(y, 1)),
+            ("detect", lambda: mm.detect(y, 1, carriers="intervals")),
             ("detect_either", lambda: detect_either(y, 1)),
         ):
             t = time.perf_counter()
@@ -176,7 +176,7 @@ def part_either(m, name, args) -> list:
             secs[label].append(time.perf_counter() - t)
     rows.append(dict(mesh=name, timing={k: round(float(np.median(v)), 3) for k, v in secs.items()}))
     print(rows[-1], flush=True)
-    new = mm.embed(m, args.keys[0], NEW)
+    new = mm.embed(m, args.keys[0], NEW, carriers="intervals")
     for suspect_name, suspect in (("default mark", y), ("affine+area mark", new), ("original", m)):
         batch = detect_many_either(suspect, range(10**6, 10**6 + args.null_keys))
         pv, z = np.asarray(batch.p_value), np.asarray(batch.z)
@@ -197,16 +197,16 @@ def part_many(m, name, args) -> list:
     keys = list(range(1, 101 if not args.smoke else 5))
     for s in ("similarity", "affine+area"):
         p = SETTINGS[s]
-        y = mm.embed(m, args.keys[0], p)
-        batch = mm.detect_many(y, keys, p)  # compile
+        y = mm.embed(m, args.keys[0], p, carriers="intervals")
+        batch = mm.detect_many(y, keys, p, carriers="intervals")  # compile
         secs = []
         for _ in range(2 if args.smoke else 7):
             t = time.perf_counter()
-            mm.detect_many(y, keys, p)
+            mm.detect_many(y, keys, p, carriers="intervals")
             secs.append(time.perf_counter() - t)
         many_s = float(np.median(secs))
         t = time.perf_counter()
-        ones = [mm.detect(y, k, p) for k in keys]
+        ones = [mm.detect(y, k, p, carriers="intervals") for k in keys]
         one_s = time.perf_counter() - t
         diff = np.abs(np.asarray(batch.z) - np.array([d.z for d in ones]))
         same = [bool(a) == d.watermarked for a, d in zip(batch.watermarked, ones, strict=True)]
@@ -235,7 +235,7 @@ def part_why(m, name, args) -> list:
     for key in args.keys:
         for s in ("similarity", "affine+area"):
             p = SETTINGS[s]
-            y = mm.embed(m, key, p)
+            y = mm.embed(m, key, p, carriers="intervals")
             simp = attacks.simplify(y, 0.5)
             diag = float(np.linalg.norm(np.ptp(np.asarray(y.vertices), axis=0)))
             dist, idx = cKDTree(np.asarray(y.vertices)).query(np.asarray(simp.vertices))
@@ -250,7 +250,7 @@ def part_why(m, name, args) -> list:
             mark = dy[idx[kept]] - da[idx[kept]]
             change = ds[kept] - dy[idx[kept]]
             mk = moved[idx[kept]]
-            d = mm.detect(simp, key, p, search="off")
+            d = mm.detect(simp, key, p, search="off", carriers="intervals")
             rows.append(
                 dict(mesh=name, key=key, setting=s, z_simplified=round(d.z, 3))
                 | dict(kept_share=round(float(kept.mean()), 3))
@@ -269,14 +269,14 @@ def part_manytime(m, name, args) -> list:
     round (median of 9), so that the box's load falls on both alike."""
     keys = list(range(1, 101 if not args.smoke else 5))
     names = ("similarity", "affine+area")
-    marks = {s: mm.embed(m, args.keys[0], SETTINGS[s]) for s in names}
+    marks = {s: mm.embed(m, args.keys[0], SETTINGS[s], carriers="intervals") for s in names}
     secs = {s: [] for s in names}
     for s in names:
-        mm.detect_many(marks[s], keys, SETTINGS[s])  # compile
+        mm.detect_many(marks[s], keys, SETTINGS[s], carriers="intervals")  # compile
     for _ in range(2 if args.smoke else 9):
         for s in names:
             t = time.perf_counter()
-            mm.detect_many(marks[s], keys, SETTINGS[s])
+            mm.detect_many(marks[s], keys, SETTINGS[s], carriers="intervals")
             secs[s].append(time.perf_counter() - t)
     row = dict(mesh=name, keys=len(keys))
     row |= {f"{s}_s": round(float(np.median(v)), 3) for s, v in secs.items()}
@@ -305,9 +305,9 @@ def part_readme(m, name, args) -> list:
     rows = []
     for key in args.keys:
         for s in args.compare.split(","):
-            y = mm.embed(m, key, SETTINGS[s])
+            y = mm.embed(m, key, SETTINGS[s], carriers="intervals")
             for label, fn in README_ATTACKS[: 1 if args.smoke else None]:
-                d = mm.detect(fn(y, key), key, SETTINGS[s])
+                d = mm.detect(fn(y, key), key, SETTINGS[s], carriers="intervals")
                 rows.append(dict(mesh=name, key=key, setting=s, attack=label, z=round(d.z, 3)))
                 rows[-1]["detected"] = bool(d.watermarked)
                 print(rows[-1], flush=True)

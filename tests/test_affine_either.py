@@ -22,7 +22,7 @@ KEY = 1234
 
 @pytest.fixture(scope="module")
 def spot_affine(spot) -> Mesh:
-    return mm.embed(spot, KEY, NEW)
+    return mm.embed(spot, KEY, NEW, carriers="intervals")
 
 
 @pytest.mark.parametrize("made", ["similarity", "affine+area"])
@@ -34,12 +34,12 @@ def test_either_finds_both_kinds_of_mark_at_the_bonferroni_price(made, spot_mark
     the affine frame's test dropped an affine mark is not found (z -0.5)."""
     suspect = spot_marked if made == "similarity" else spot_affine
     det = detect_either(suspect, KEY)
-    p_sim, p_aff = (mm.detect(suspect, KEY, p).p_value for p in (OLD, NEW))
+    p_sim, p_aff = (mm.detect(suspect, KEY, p, carriers="intervals").p_value for p in (OLD, NEW))
     expected = min(1.0, 2.0 * min(p_sim, p_aff))
     assert det.p_value == pytest.approx(expected, rel=1e-6)
     assert det.frame.startswith(made + ": ")
     assert det.watermarked
-    one = mm.detect(suspect, KEY, OLD if made == "similarity" else NEW)
+    one = mm.detect(suspect, KEY, OLD if made == "similarity" else NEW, carriers="intervals")
     assert 0.0 < one.z - det.z < 0.4
     assert det.z == pytest.approx(float(z_from_p(expected)), abs=1e-6)
 
@@ -73,9 +73,9 @@ def test_a_mesh_the_affine_frame_refuses_is_tested_in_the_similarity_frame_alone
         np.c_[g, 0.05 * np.sin(6 * g[:, 0]) * np.cos(5 * g[:, 1])],
         np.concatenate([q[:, [0, 1, 2]], q[:, [0, 2, 3]]]),
     )
-    marked = mm.embed(sheet, 5, OLD, check=False)
+    marked = mm.embed(sheet, 5, OLD, check=False, carriers="intervals")
     det = detect_either(marked, 5)
-    one = mm.detect(marked, 5, OLD)
+    one = mm.detect(marked, 5, OLD, carriers="intervals")
     assert det.p_value == pytest.approx(one.p_value, rel=1e-9)
     assert det.frame.startswith("similarity: ")
     batch = detect_many_either(marked, [5, 6])
