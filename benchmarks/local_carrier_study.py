@@ -413,6 +413,7 @@ def main(argv=None) -> int:
     ap.add_argument("--oracle", action="store_true", help="--parts band: true-centre d_r too")
     ap.add_argument("--band", type=float, default=0.0, help="with --rim: w x rho band too")
     ap.add_argument("--passes", type=int, default=4, help="alternations of the two rules")
+    ap.add_argument("--depth", type=float, default=0.0, help="local centres, x rho deep (s10)")
     ap.add_argument("--out", type=Path, default=OUT)
     ap.add_argument("--null-of", default="unmarked,marked")
     ap.add_argument("--first-key", type=int, default=7)
@@ -428,7 +429,7 @@ def main(argv=None) -> int:
         print(summarize(json.loads(args.out.read_text())))
         return 0
     scale = {"edge_scale": args.edge_scale, "rim": args.rim, "passes": args.passes}
-    scale["band"] = args.band
+    scale["band"], scale["depth"] = args.band, args.depth
     settings = LocalUnits.study(step=args.step, largest=args.largest, **scale)
     only = None if args.crops is None else set(args.crops.split(","))
     null_of = args.null_of.split(",")

@@ -184,6 +184,12 @@ def _check_local_carrier(out: Path) -> None:
     assert _finite(entry["null"]["unmarked/none"]["rates"]["0.01"], 0.0, 0.1)
 
 
+def _check_local_centre(out: Path) -> None:
+    summary = _json(out)["meshes"]["spot.obj"]["summary"]
+    assert set(summary) == {"0.0", "2.0"}
+    assert all(_finite(cell["0.0"]["median"], 1.0) for cell in summary.values())
+
+
 def _check_pair_selfcheck(out: Path) -> None:
     row = _json(out)["rows"][0]
     # the bundled spot does not take the surface mark: the default mark alone, detected
@@ -233,6 +239,7 @@ SMOKE = {
     "chain_frame_oracle": ("chain_frame_oracle.json", [], _check_chain_oracle),
     "affine_axial_prototype": ("affine_axial_prototype.json", [], _check_axial),
     "local_carrier_study": ("local_carrier_study.json", [], _check_local_carrier),
+    "local_centre_study": ("local_centre_study.json", [], _check_local_centre),
     "affine_layout_study": ("affine_layout_study.json", [], _check_affine_layout),
     "pair_selfcheck": ("pair_selfcheck.json", [], _check_pair_selfcheck),
     "surface_detect_speed": ("surface_detect_speed.json", [], _check_surface_speed),

@@ -41,7 +41,7 @@ from typing import NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
-from ..core.analysis import analyse, connectivity
+from ..core.analysis import analyse, connectivity, neighbourhood_operator
 from ..core.errors import MeshGeometryError, MeshmarkError
 from ..core.keys import LabelledIntervals, stack_intervals
 from ..core.mesh import Mesh, validate_mesh
@@ -51,11 +51,12 @@ from ..core.statistics import Samples, Thresholds
 from ..detection.batched import detect_sorted, sorted_mesh
 from ..detection.candidates import combine_p
 from ..embedding.rule import radial_move, rule_offsets, usable_count
+from .local_centre import centre_move, local_residual, patch_centres, patches
 from .local_units import (
     LocalUnits,
     boundary_vertices,
+    coordinate_of,
     descriptor_radius,
-    local_coordinate,
     local_coordinates,
     local_key,
     local_params,
@@ -163,6 +164,26 @@ def _samples(an, theta: np.ndarray, smoother=None, rim=None) -> Samples:
     return Samples(jnp.asarray(full), jnp.asarray(d), jnp.asarray(valid))
 
 
+def _coordinate_and_centres(mesh: Mesh, settings: LocalUnits, rho=None):
+    """theta at rho ``(n,)`` and, with ``settings.depth`` > 0, the residual's centres
+    ``(n, 3)`` (``local_centre``) from the same pass of the kernel; else centres None."""
+    rho = descriptor_radius(mesh, settings) if rho is None else rho
+    if settings.depth == 0:
+        return local_coordinates(mesh, settings, [1.0], rho=rho)[0], None
+    h, mean, normal = patches(mesh, rho)
+    return coordinate_of(h, settings), patch_centres(mean, normal, settings.depth, rho)
+
+
+def _centred(an, vertices, op, centres):
+    """``an`` with d replaced by the residual about the local ``centres`` (normalised units,
+    padded as ``an.d``); ``an`` itself where ``centres`` is None."""
+    if centres is None:
+        return an
+    d = np.zeros(an.d.shape[0], np.float32)
+    d[: len(vertices)] = local_residual(vertices, op, centres) / an.norm.scale
+    return an._replace(d=jnp.asarray(d))
+
+
 def _rim(mesh: Mesh, settings: LocalUnits, rho=None):
     if not settings.rim:
         return None
@@ -179,12 +200,15 @@ def embed_local(
     params: Params | None = None,
     *,
     coordinate=None,
+    centres=None,
 ) -> Mesh:
     """Mark ``mesh`` with the local carrier: ``settings.passes`` G1/G2 passes (eq 5) on the
     local units, each on the previous pass's output; a new mesh, same faces.
 
     The coordinate is computed once, on the input (the passes move vertices by far less
-    than rho), unless ``coordinate`` (``(n,)``, from ``local_coordinate``) is given.
+    than rho), unless ``coordinate`` (``(n,)``, from ``local_coordinate``) is given; so are
+    the residual's centres with ``settings.depth`` > 0 (``centres``, ``(n, 3)``), and the
+    vertices then move along their rays from them (``local_centre.centre_move``).
     ``params`` gives b, min_vertices and the operator H (``Params()``).
 
     Raises:
@@ -194,20 +218,30 @@ def embed_local(
     validate_mesh(mesh)
     lp = local_params(settings, params)
     iv = LabelledIntervals(*(a[0] for a in _intervals([key], lp)))
-    theta = local_coordinate(mesh, settings) if coordinate is None else coordinate
+    if coordinate is None or (settings.depth > 0 and centres is None):
+        theta, centres = _coordinate_and_centres(mesh, settings)
+        theta = theta if coordinate is None else coordinate
+    else:
+        theta = coordinate
     smoother, rim = _smoother(mesh, settings), _rim(mesh, settings)
     conn = connectivity(mesh, lp, for_moves=True)
     thresholds = Thresholds.of(lp)
     vertices = np.array(mesh.vertices, np.float64, copy=True)
     for i in range(settings.passes):
-        an = analyse(Mesh(vertices, mesh.faces), lp, conn, pad=True)
+        moved = Mesh(vertices, mesh.faces)
+        an = analyse(moved, lp, conn, pad=True)
+        if centres is not None:
+            an = _centred(an, vertices, neighbourhood_operator(moved, lp, conn), centres)
         samples = _samples(an, theta, smoother, rim)
         if i == 0 and int(usable_count(samples, iv, thresholds)) == 0:
             raise MeshGeometryError("no usable local unit for this key: nothing to embed")
         delta = rule_offsets(samples, iv, thresholds, lp.target, lp.reach)
-        delta = np.asarray(delta, np.float64)[: mesh.n_vertices]
+        delta = np.asarray(delta, np.float64)[: mesh.n_vertices] * an.norm.scale
+        if centres is not None:
+            vertices = centre_move(vertices, centres, delta)
+            continue
         centre = np.asarray(an.frame.center, np.float64) * an.norm.scale + an.norm.offset
-        vertices = radial_move(vertices, centre, delta * an.norm.scale)
+        vertices = radial_move(vertices, centre, delta)
     return Mesh(vertices, np.array(mesh.faces, copy=True))
 
 
@@ -238,16 +272,16 @@ def embed_with_local(
     params = params or Params()
     if method not in ("rule", "optimized"):
         raise MeshmarkError(f"method must be 'rule' or 'optimized', got {method!r}")
-    theta = local_coordinate(mesh, settings)
+    theta, centres = _coordinate_and_centres(mesh, settings)
     if method == "optimized":
         marked = embed(mesh, key, params, method="optimized")
-        return embed_local(marked, key, settings, params, coordinate=theta)
+        return embed_local(marked, key, settings, params, coordinate=theta, centres=centres)
     one_global = params.__class__(**{**params.__dict__, "passes": 1})
     one_local = LocalUnits(**{**settings.__dict__, "passes": 1})
     out = mesh
     for _ in range(settings.passes):
         out = embed(out, key, one_global, check=False)
-        out = embed_local(out, key, one_local, params, coordinate=theta)
+        out = embed_local(out, key, one_local, params, coordinate=theta, centres=centres)
     return out
 
 
@@ -263,6 +297,13 @@ def local_evidence(mesh: Mesh, settings: LocalUnits | None = None, params: Param
     an = analyse(mesh, lp, pad=True)
     rho = descriptor_radius(mesh, settings)  # once: the median edge costs 0.4 s on igea
     smoother, rim = _smoother(mesh, settings, rho), _rim(mesh, settings, rho)
+    if settings.depth > 0:  # the residual about the local centres (local_centre)
+        first = rho * float(settings.search_factors[0])
+        theta, centres = _coordinate_and_centres(mesh, settings, first)
+        op = neighbourhood_operator(mesh, lp)
+        an = _centred(an, np.asarray(mesh.vertices, np.float64), op, centres)
+        if len(settings.search_factors) == 1:
+            return [sorted_mesh(*_samples(an, theta, smoother, rim))]
     out = []
     for theta in local_coordinates(mesh, settings, rho=rho):
         samples = _samples(an, theta, smoother, rim)

@@ -108,16 +108,18 @@ def _single_sums(total, x, y, w, r):
 
 
 def _single_block(x, chunks, oriented, r: float):
-    """h of one block of targets at one radius, ``(T, 1)``: n . (m_{rho/4} - m_{rho/2}) / rho
-    from ``_single_sums`` (n from the same rho/2 sums as in ``_block``)."""
+    """One block of targets at one radius: h ``(T, 1)``, n . (m_{rho/4} - m_{rho/2}) / rho
+    from ``_single_sums`` (n from the same rho/2 sums as in ``_block``), and the patch's
+    mean m_{rho/2} ``(T, 3)`` (about the block's centre) and normal n ``(T, 3)``."""
     acc = jnp.zeros((TARGETS, 14), jnp.float32)
     for y, w in zip(*chunks, strict=True):
         acc = _single_sums(acc, x, y, w, np.float32(r))
     acc = np.asarray(acc, np.float64)
     normal = _normals(acc[:, 4:], oriented)
     with np.errstate(invalid="ignore", divide="ignore"):
-        diff = acc[:, 1:4] / acc[:, :1] - acc[:, 5:8] / acc[:, 4:5]
-    return (np.sum(normal * diff, axis=1) / r)[:, None]
+        coarse = acc[:, 5:8] / acc[:, 4:5]
+        diff = acc[:, 1:4] / acc[:, :1] - coarse
+    return (np.sum(normal * diff, axis=1) / r)[:, None], coarse, normal
 
 
 def _cells(v: np.ndarray, side: float):
@@ -218,7 +220,9 @@ def _block(x, near, chunks, oriented, r0: float, big2: float, kernels):
         return ((moved @ fine) / (area @ fine) - (moved @ coarse) / (area @ coarse)) / radii
 
 
-def descriptor_sums(v: np.ndarray, weight: np.ndarray, oriented: np.ndarray, radii) -> np.ndarray:
+def descriptor_sums(
+    v: np.ndarray, weight: np.ndarray, oriented: np.ndarray, radii, *, patches: bool = False
+):
     """h_i at each radius rho of ``radii`` (``local_units`` module docstring), ``(S, n)``.
 
     Args:
@@ -228,6 +232,8 @@ def descriptor_sums(v: np.ndarray, weight: np.ndarray, oriented: np.ndarray, rad
         radii: S values of rho; the normal is that of the first (rho/2 kernel). With one
             radius the kernels are evaluated exactly and densely (``_single_sums``, two
             matrix products a chunk); with several, through the knots.
+        patches: one radius only: also return each vertex's patch mean m_{rho/2} and
+            normal n, ``(n, 3)`` each (``local_centre``: the residual's local centre).
     """
     v = np.asarray(v, np.float64)
     radii = np.asarray([float(r) for r in radii])
@@ -240,7 +246,10 @@ def descriptor_sums(v: np.ndarray, weight: np.ndarray, oriented: np.ndarray, rad
         np.stack([kernel_values(knots, r / 2.0, r) for r in radii], axis=1),
         radii,
     )
+    if patches and len(radii) != 1:
+        raise ValueError("patches need exactly one radius")
     out = np.empty((len(radii), len(v)))
+    means, normals = np.full((len(v), 3), np.nan), np.full((len(v), 3), np.nan)
     blocks = _morton(v, big / 8.0)
     for lo in range(0, len(v), TARGETS):
         tgt = blocks[lo : lo + TARGETS]
@@ -251,8 +260,10 @@ def descriptor_sums(v: np.ndarray, weight: np.ndarray, oriented: np.ndarray, rad
         x = _pad(v[tgt] - centre, TARGETS)
         o = _pad(oriented[tgt], TARGETS)
         if len(radii) == 1:  # dense exact kernels: no knots, no scatter (part 2)
-            out[:, tgt] = _single_block(x, chunks, o, big)[: len(tgt)].T
+            h, mean, normal = _single_block(x, chunks, o, big)
+            out[:, tgt] = h[: len(tgt)].T
+            means[tgt], normals[tgt] = mean[: len(tgt)] + centre, normal[: len(tgt)]
             continue
         near = _chunks(v, weight, src[gap2 < radii[0] ** 2], centre)
         out[:, tgt] = _block(x, near, chunks, o, radii[0], big2, kernels)[: len(tgt)].T
-    return out
+    return (out, means, normals) if patches else out

@@ -63,6 +63,7 @@ __all__ = [
     "LOCAL_KEY_DOMAIN",
     "LocalUnits",
     "boundary_vertices",
+    "coordinate_of",
     "local_coordinate",
     "local_coordinates",
     "residual_smoother",
@@ -104,6 +105,10 @@ class LocalUnits:
         band: with ``rim``, also leave out the vertices within ``band`` x rho of a boundary
             vertex (``rim_band``; session 9 part 2): a cut halves their descriptor's ball.
             0: the rim alone.
+        depth: if > 0 (session 10, experimental), the residual is taken about each vertex's
+            own centre, ``depth`` x rho inside the surface from its patch mean
+            (``local_centre``), which a crop does not move; 0: d_r about the global centre
+            (sessions 7-9).
     """
 
     scale: float = 0.1
@@ -117,6 +122,7 @@ class LocalUnits:
     edge_scale: float = 16.0
     rim: bool = True
     band: float = 0.0
+    depth: float = 0.0
 
     @classmethod
     def study(cls, step: float = 1.02, largest: float = 1.6, **kwargs) -> LocalUnits:
@@ -146,6 +152,7 @@ class LocalUnits:
                 "be 0 or lie in [1, 200]",
             ),
             ("band", 0.0 <= self.band <= 3.0, "lie in [0, 3]"),
+            ("depth", self.depth == 0 or 0.25 <= self.depth <= 100.0, "be 0 or in [0.25, 100]"),
         )
         for name, ok, rule in checks:
             if not ok:
@@ -298,7 +305,12 @@ def local_coordinates(mesh: Mesh, settings: LocalUnits, factors=None, rho=None) 
     factors = settings.search_factors if factors is None else factors
     base = descriptor_radius(mesh, settings) if rho is None else float(rho)
     h = shape_descriptors(mesh, [base * float(g) for g in factors])
-    theta = np.pi / 2 + np.arctan(h / settings.h0)
+    return coordinate_of(h, settings)
+
+
+def coordinate_of(h: np.ndarray, settings: LocalUnits) -> np.ndarray:
+    """theta = pi/2 + atan(h / h0), float32; 4 (> pi, in no interval) where not finite."""
+    theta = np.pi / 2 + np.arctan(np.asarray(h) / settings.h0)
     return np.where(np.isfinite(theta), theta, 4.0).astype(np.float32)
 
 

@@ -1,0 +1,96 @@
+"""The local carrier's residual about a centre the surface sets (session 10, lever 1).
+
+The default residual d_r = r - H r (eq 3) takes r about the mesh's global centre, and a crop
+moves that centre: session 9's oracle (the cropped mesh given the uncropped d_r) put half of
+the loss at 30-50 % crops there (benchmarks/RESULTS-crop-local.md). Here each vertex i has
+its own centre, fixed by the surface within rho of it,
+
+.. math::
+
+    c_i = m_{\\rho/2}(x_i) - \\delta\\, \\rho\\, n_i,
+
+the windowed-Gaussian mean of the surface around i and its least-variance axis (the same
+sums as the descriptor h_i, ``local_kernel.descriptor_sums(..., patches=True)``), a point
+``depth`` x rho inside the surface. The residual is the radial one about that centre,
+
+.. math::
+
+    d_i = |x_i - c_i| - \\sum_j H_{ij}\\, |x_j - c_i|,
+
+with H the default scheme's operator (its rows: the 1-ring means). So d_i depends only on
+the surface within rho of i and its 1-ring: after a crop it is the same for every vertex
+farther than rho from the cut (up to rounding), as the descriptor is. The embedding moves
+x_i along (x_i - c_i) / |x_i - c_i| (``centre_move``), which changes d_i by the offset to
+first order, as ``rule.radial_move`` does for the global centre. The centres are computed
+once on the mesh to be marked; the mark moves a patch's mean by far less than its
+residuals, so the detector's centres, taken on the suspect, agree with them.
+
+This is the single home of the formula: ``local.embed_local`` and ``local.local_evidence``
+both call ``local_residual`` when ``LocalUnits.depth`` > 0.
+
+With ``depth`` large the residual tends to the normal residual n_i . (x_i - H x)_i (session
+9, weaker); ``depth`` near 1 keeps the curvature term of a nearby centre, as the global
+residual keeps that of a far one.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..core.mesh import Mesh, vertex_areas
+
+__all__ = ["centre_move", "local_residual", "patch_centres", "patches"]
+
+
+def patches(mesh: Mesh, rho: float):
+    """One pass of the descriptor's kernel at ``rho``: h ``(n,)``, the patch means
+    m_{rho/2} ``(n, 3)`` and the oriented least-variance axes n ``(n, 3)``."""
+    from .local_kernel import descriptor_sums
+    from .local_units import _oriented_normals
+
+    v = np.asarray(mesh.vertices, np.float64)
+    f = np.asarray(mesh.faces, np.int64)
+    h, mean, normal = descriptor_sums(
+        v, vertex_areas(mesh), _oriented_normals(v, f), [float(rho)], patches=True
+    )
+    return h[0], mean, normal
+
+
+def patch_centres(mean: np.ndarray, normal: np.ndarray, depth: float, rho: float) -> np.ndarray:
+    """c_i = m_i - ``depth`` rho n_i, ``(n, 3)`` (module docstring)."""
+    return np.asarray(mean, np.float64) - (float(depth) * float(rho)) * np.asarray(normal)
+
+
+def local_residual(vertices: np.ndarray, op, centres: np.ndarray) -> np.ndarray:
+    """d_i = |x_i - c_i| - sum_j H_ij |x_j - c_i|, ``(n,) float64``, in the mesh's units; 0
+    where H has no row (``op.valid`` false) or the centre is not finite.
+
+    Args:
+        vertices: ``(n, 3)`` positions; op: the ``Neighbourhood`` H (unpadded: n rows);
+        centres: ``(n, 3)`` from ``patch_centres``.
+    """
+    v = np.asarray(vertices, np.float64)
+    c = np.asarray(centres, np.float64)
+    n = len(v)
+    i = np.asarray(op.receivers, np.int64)
+    j = np.asarray(op.senders, np.int64)
+    w = np.asarray(op.weights, np.float64)
+    keep = (i < n) & (j < n) & (w != 0)
+    i, j, w = i[keep], j[keep], w[keep]
+    w = w / np.bincount(i, w, minlength=n)[i]  # rows sum to 1 in float64 (H is float32)
+    own = np.linalg.norm(v - c, axis=1)
+    mean = np.bincount(i, w * np.linalg.norm(v[j] - c[i], axis=1), minlength=n)
+    d = own - mean
+    ok = np.asarray(op.valid, bool)[:n] & np.isfinite(d)
+    return np.where(ok, d, 0.0)
+
+
+def centre_move(vertices: np.ndarray, centres: np.ndarray, delta: np.ndarray) -> np.ndarray:
+    """Each vertex moved by ``delta`` along its ray from its own centre (float64, new array);
+    rows with no offset (or no finite centre) stay bit-identical."""
+    v = np.asarray(vertices, np.float64)
+    x = v - np.asarray(centres, np.float64)
+    r = np.linalg.norm(x, axis=1)
+    ok = np.isfinite(r) & (r > 0) & (np.asarray(delta) != 0)
+    step = np.where(ok, np.asarray(delta, np.float64) / np.where(ok, r, 1.0), 0.0)
+    return v + np.where(ok[:, None], x, 0.0) * step[:, None]
