@@ -6,7 +6,10 @@ d_r = r - H r (``analysis``), whose value a crop changes only through the small 
 centre, less its local mean, d = d_r - S d_r (``local_units.residual_smoother``, radius
 ``highpass`` x rho): the descriptor is a curvature, and so is the mean of d_r, so without
 this every unit's residuals lean to one side and its tails cannot be emptied (on spot
-subdivided, t = 3 degrees: z 2.6 without, 4.7 with, at a sixth of the MRMS).
+subdivided, t = 3 degrees: z 2.6 without, 4.7 with, at a sixth of the MRMS). With
+``LocalUnits.depth`` > 0 (session 10, experimental) d_r is taken about each vertex's own
+centre instead (``local_centre``), which a crop does not move, and the rule moves vertices
+along their rays from those centres.
 
 Everything after the units and the residual is the default scheme's: the statistics of
 eqs 6-7 and 9-10 (``statistics``), D_w, its conditional null and the p-value bound
@@ -294,13 +297,14 @@ def local_evidence(mesh: Mesh, settings: LocalUnits | None = None, params: Param
     settings = _settings(settings)
     validate_mesh(mesh)
     lp = local_params(settings, params)
-    an = analyse(mesh, lp, pad=True)
+    conn = connectivity(mesh, lp)  # its operator serves the analysis and the local residual
+    an = analyse(mesh, lp, conn, pad=True)
     rho = descriptor_radius(mesh, settings)  # once: the median edge costs 0.4 s on igea
     smoother, rim = _smoother(mesh, settings, rho), _rim(mesh, settings, rho)
     if settings.depth > 0:  # the residual about the local centres (local_centre)
         first = rho * float(settings.search_factors[0])
         theta, centres = _coordinate_and_centres(mesh, settings, first)
-        op = neighbourhood_operator(mesh, lp)
+        op = neighbourhood_operator(mesh, lp, conn)
         an = _centred(an, np.asarray(mesh.vertices, np.float64), op, centres)
         if len(settings.search_factors) == 1:
             return [sorted_mesh(*_samples(an, theta, smoother, rim))]
