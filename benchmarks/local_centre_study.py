@@ -134,6 +134,42 @@ def summarize(rows):
     return out
 
 
+def compare(new_path: Path, old_path: Path) -> str:
+    """Rates at 1e-6 / 1e-3 (combined p) and the median paired change of the local z, per
+    mesh and crop fraction, of two ``local_carrier_study.py --parts tpr`` results."""
+    new, old = (json.loads(Path(p).read_text())["meshes"] for p in (new_path, old_path))
+    lines = [
+        "| mesh | attack | trials | at 1e-6 new / old | at 1e-3 new / old | median z local "
+        "new / old | paired change (higher in) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for mesh in new:
+        a = {(r["key"], r["attack"]): r for r in new[mesh]["tpr"]}
+        b = {(r["key"], r["attack"]): r for r in old.get(mesh, {}).get("tpr", [])}
+        groups = sorted({k[1].split("-")[0] for k in a})
+        for g in groups:
+            keys = [k for k in a if k[1].split("-")[0] == g]
+            pair = [k for k in keys if k in b]
+            rate = [
+                np.mean([d[k]["p_combined"] <= t for k in keys if k in d]) if d else np.nan
+                for t in (1e-6, 1e-3)
+                for d in (a, b if pair else {})
+            ]
+            zn = np.median([a[k]["z_local"] for k in keys])
+            zo = np.median([b[k]["z_local"] for k in pair]) if pair else np.nan
+            diff = [a[k]["z_local"] - b[k]["z_local"] for k in pair]
+            change = (
+                f"{np.median(diff):+.2f} ({sum(x > 0 for x in diff)} of {len(diff)})"
+                if diff
+                else "-"
+            )
+            lines.append(
+                f"| {mesh} | {g} | {len(keys)} | {rate[0]:.2f} / {rate[1]:.2f} | "
+                f"{rate[2]:.2f} / {rate[3]:.2f} | {zn:.2f} / {zo:.2f} | {change} |"
+            )
+    return "\n".join(lines)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--meshes", default="dilo.off,spot-loop")
@@ -145,7 +181,11 @@ def main(argv=None) -> int:
     ap.add_argument("--both", action="store_true", help="both marks (embed_with_local, rule)")
     ap.add_argument("--out", type=Path, default=OUT)
     ap.add_argument("--smoke", action="store_true", help="spot, one key, depths 0 and 2")
+    ap.add_argument("--compare", nargs=2, type=Path, help="NEW OLD tpr results: a table")
     args = ap.parse_args(argv)
+    if args.compare:
+        print(compare(*args.compare))
+        return 0
     meshes, depths = args.meshes.split(","), [float(d) for d in args.depths.split(",")]
     keys = [args.first_key + k for k in range(args.keys)]
     fractions = [float(f) for f in args.fractions.split(",")]
