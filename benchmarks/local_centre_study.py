@@ -10,6 +10,8 @@ the local one by ``embed_with_local``) and its own detector (``detect_local``):
 * ``chain``: crop 10 % (y high) + simplification 50 % + similarity, and simplification 50 %
   alone: local z with the attacked mesh's own rho and with the unattacked mesh's (the most a
   scale that simplification does not move could give, lever 2).
+* ``repeat``: on the unmarked mesh, the share of vertices whose statistic residual (high-pass,
+  rim) is unchanged, within 0.1 of its spread, after each attack.
 
 Usage: ``python benchmarks/local_centre_study.py --meshes dilo.off,spot-loop --depths 0,2,8
 --keys 2 --parts tune``; ``--smoke``: spot, one key, depths 0 and 2, one crop.
@@ -120,6 +122,64 @@ def part_chain(mesh, depths, keys, both=False, base=None):
     return rows
 
 
+def _statistic_residual(mesh, settings):
+    """The residual the statistics read (high-pass, rim), in the mesh's units, and validity."""
+    from meshmark_jax.carriers.local import (
+        _centred,
+        _coordinate_and_centres,
+        _rim,
+        _samples,
+        _smoother,
+    )
+    from meshmark_jax.carriers.local_units import local_params
+    from meshmark_jax.core.analysis import analyse, connectivity, neighbourhood_operator
+
+    lp = local_params(settings)
+    conn = connectivity(mesh, lp)
+    an = analyse(mesh, lp, conn, pad=True)
+    rho = descriptor_radius(mesh, settings)
+    theta, centres = _coordinate_and_centres(mesh, settings, rho)
+    if centres is not None:
+        op = neighbourhood_operator(mesh, lp, conn)
+        an = _centred(an, np.asarray(mesh.vertices, np.float64), op, centres)
+    sm = _samples(an, theta, _smoother(mesh, settings, rho), _rim(mesh, settings, rho))
+    n = mesh.n_vertices
+    return np.asarray(sm.d, np.float64)[:n] * an.norm.scale, np.asarray(sm.valid)[:n]
+
+
+def part_repeat(mesh, depths, tolerance=0.1):
+    """Residual repeatability: the share of vertices valid before and after an attack whose
+    statistic residual (``_statistic_residual``, each mesh at its own rho) lies within
+    ``tolerance`` x its standard deviation of the original's at the nearest original
+    vertex (positions carried back through the similarity). No mark: the mesh as it is."""
+    from scipy.spatial import cKDTree
+
+    named = [(n, fn) for n, _, fn in _crops([0.1, 0.3, 0.5]) if n.endswith(("x-low", "y-low"))]
+    named += [
+        ("simplify50", lambda m: attacks.simplify(m, 0.5)),
+        ("noise0.1", lambda m: attacks.noise(m, 0.1, seed=1)),
+        ("similarity", lambda m: attacks.similarity(m, ROTATION, scale=2.7, translation=(1, 2, 3))),
+    ]
+    tree = cKDTree(np.asarray(mesh.vertices))
+    rows = []
+    for depth in depths:
+        settings = LocalUnits(depth=float(depth))
+        d0, ok0 = _statistic_residual(mesh, settings)
+        sd = np.std(d0[ok0])
+        for name, fn in named:
+            attacked = fn(mesh)
+            d1, ok1 = _statistic_residual(attacked, settings)
+            v = np.asarray(attacked.vertices, np.float64)
+            if name == "similarity":
+                v, d1 = ((v - np.array([1.0, 2.0, 3.0])) / 2.7) @ ROTATION, d1 / 2.7
+            idx = tree.query(v)[1]
+            both = ok1 & ok0[idx]
+            share = float(np.mean(np.abs(d1 - d0[idx])[both] < tolerance * sd))
+            rows.append({"depth": depth, "attack": name, "share": share, "n": int(both.sum())})
+            print(f"  repeat depth {depth} {name}: {share:.3f} of {both.sum()}", flush=True)
+    return rows
+
+
 def summarize(rows):
     """Median / min z per depth and crop fraction."""
     out = {}
@@ -200,6 +260,8 @@ def main(argv=None) -> int:
             only = {"crop30-x-low"} if args.smoke else None
             rows = part_tune(mesh, depths, keys, fractions, args.both, only=only)
             entry["tune"], entry["summary"] = rows, summarize(rows)
+        if "repeat" in parts:
+            entry["repeat"] = part_repeat(mesh, depths)
         if "chain" in parts:
             entry["chain"] = part_chain(mesh, depths, keys, args.both)
         result["meshes"][name] = entry
