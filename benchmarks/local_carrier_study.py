@@ -182,7 +182,7 @@ def part_tpr(
         for name, fn in named:
             attacked = fn(marked)
             t0 = time.perf_counter()
-            glob = mm.detect(attacked, key)
+            glob = mm.detect(attacked, key, carriers="intervals")
             global_s = time.perf_counter() - t0
             loc = detect_local_many(attacked, [key], settings)
             local_s = time.perf_counter() - t0 - global_s
@@ -234,7 +234,7 @@ def part_amplitude(mesh, settings, key=7, variants=None, method="rule"):
 
     from meshmark_jax.carriers.local import detect_local, embed_local
 
-    alone = mm.metrics.mrms(mesh, mm.embed(mesh, key))
+    alone = mm.metrics.mrms(mesh, mm.embed(mesh, key, carriers="intervals"))
     rows = [{"variant": "default mark alone", "mrms_combined": alone}]
     cut = {
         "crop10-x-low": (0.1, 0, "low"),
@@ -248,7 +248,7 @@ def part_amplitude(mesh, settings, key=7, variants=None, method="rule"):
         marked = embed_with_local(mesh, key, s, method=method)
         row = {"variant": name, "mrms_combined": mm.metrics.mrms(mesh, marked)}
         row["mrms_local_alone"] = mm.metrics.mrms(mesh, embed_local(mesh, key, s))
-        row["z_global/none"] = float(mm.detect(marked, key).z)
+        row["z_global/none"] = float(mm.detect(marked, key, carriers="intervals").z)
         row["z_local/none"] = float(detect_local(marked, key, s).z)
         for label, (f, axis, side) in cut.items():
             attacked = attacks.crop(marked, f, axis=axis, side=side)
@@ -355,7 +355,9 @@ def part_time(mesh, settings, reps=2):
     rows = []
     for rep in range(reps):
         lw, lc = timed(lambda: detect_local_many(mesh, [7], settings))
-        gw, gc = timed(lambda: mm.detect(mm.Mesh(mesh.vertices.copy(), mesh.faces), 7))
+        gw, gc = timed(
+            lambda: mm.detect(mm.Mesh(mesh.vertices.copy(), mesh.faces), 7, carriers="intervals")
+        )
         rows.append(
             {"rep": rep, "local_wall": lw, "local_cpu": lc, "global_wall": gw, "global_cpu": gc}
         )
