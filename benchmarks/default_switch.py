@@ -13,8 +13,9 @@ the surface mark takes) and ``mm.detect`` tests both carriers. Three parts, each
   (both carriers) and ``mm.detect(carriers="intervals")`` with a ``Key`` object, on the
   marked mesh and on the unmarked one (a null mesh is what a scan mostly sees), and
   ``mm.detect_many`` for 100 keys both ways.
-* ``cli``: cold processes, ``meshmark detect FILE --key-file K`` with ``--carriers auto`` and
-  ``--carriers intervals``, alternating, the JAX cache off (the end-to-end call a user makes).
+* ``cli``: fresh processes, ``meshmark detect FILE --key-file K`` with ``--carriers auto``
+  and ``--carriers intervals``, alternating (the end-to-end call a user makes), with the JAX
+  cache off and with a warm cache (the command line's default).
 
 Run: ``nice -n 19 python benchmarks/default_switch.py --part same --keys 2`` (and
 ``--part timing``, ``--part cli``); ``--smoke``: the bundled spot, one key, one repeat.
@@ -111,23 +112,30 @@ def timing(mesh: mm.Mesh, key: Key, repeats: int, n_keys: int) -> dict:
 
 
 def cli(name: str, repeats: int) -> dict:
-    """Cold ``meshmark detect`` of a marked copy, both ways, alternating."""
+    """Fresh ``meshmark detect`` processes on a marked copy, both ways, alternating: with the
+    JAX cache off (everything compiled in each process) and with a warm cache (the command
+    line's default: a first call of each fills it)."""
+    out = {}
     with tempfile.TemporaryDirectory() as tmp:
         key_file, marked = Path(tmp) / "k.key", Path(tmp) / f"marked{Path(name).suffix or '.obj'}"
         key = Key.from_secret(b"default-switch cli".ljust(32, b"\0"))
         key.save(key_file)
         mm.save_mesh(mm.embed(load(name), key, check=False), marked)
-        env = {**os.environ, "MESHMARK_JAX_CACHE": "off"}
         base = [sys.executable, "-m", "meshmark_jax.cli", "detect", str(marked)]
         base += ["--key-file", str(key_file), "--no-record"]
-        times = {"auto": [], "intervals": []}
-        for _ in range(repeats):
-            for how in times:
-                t0 = time.perf_counter()
-                subprocess.run([*base, "--carriers", how], check=True, env=env, capture_output=True)
-                times[how].append(time.perf_counter() - t0)
-    out = {f"cold_{k}_s": statistics.median(v) for k, v in times.items()}
-    out["cold_ratio"] = out["cold_auto_s"] / out["cold_intervals_s"]
+        for cache in ("off", str(Path(tmp) / "cache")):
+            env = {**os.environ, "MESHMARK_JAX_CACHE": cache}
+            times = {"auto": [], "intervals": []}
+            for rep in range(repeats + (cache != "off")):
+                for how in times:
+                    t0 = time.perf_counter()
+                    cmd = [*base, "--carriers", how]
+                    subprocess.run(cmd, check=True, env=env, capture_output=True)
+                    if cache == "off" or rep > 0:  # the warm cache's first round fills it
+                        times[how].append(time.perf_counter() - t0)
+            tag = "cold" if cache == "off" else "warm_cache"
+            out.update({f"{tag}_{k}_s": statistics.median(v) for k, v in times.items()})
+            out[f"{tag}_ratio"] = out[f"{tag}_auto_s"] / out[f"{tag}_intervals_s"]
     return out
 
 
