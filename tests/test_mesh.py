@@ -30,7 +30,7 @@ def ellipsoid(subdivisions: int = 3, seed: int = 0) -> trimesh.Trimesh:
 
 
 def embed_moved(mesh: mm.Mesh, key: int = 11) -> tuple[mm.Mesh, np.ndarray]:
-    marked = mm.embed(mesh, key, FAST, check=False)
+    marked = mm.embed(mesh, key, FAST, carriers="intervals", check=False)
     moved = np.any(marked.vertices != mesh.vertices, axis=1)
     assert moved.sum() > 10  # the round trip must have something to carry
     return marked, moved
