@@ -301,8 +301,8 @@ def embed_pair(
     """Mark ``mesh`` with both carriers for ``key`` (module docstring); detect with
     ``detect_either(marked, key)``.
 
-    The interval mark first (``mm.embed`` with ``pair_params(reach=r)``), then the surface
-    mark on the result (``embed_surface``, ``SurfaceCells()``). ``r`` is the first of
+    The interval mark first (``embedding.embed.embed`` with ``pair_params(reach=r)``), then
+    the surface mark on the result (``embed_surface``, ``SurfaceCells()``). ``r`` is the first of
     ``PAIR_REACHES`` whose pair stays within ``max_mrms_pct`` (``distortion_report``'s MRMS
     against ``mesh``, % of the diagonal); the last one's pair is returned if none does (a
     coarse mesh, where the interval mark's residuals are large). ``reach`` acts on the
