@@ -146,3 +146,19 @@ def test_the_default_scan_finds_the_remeshed_copy_by_its_surface_mark(tmp_path, 
     alone = {r["fingerprint"]: r for r in default.scan([tmp_path], keys, carriers="intervals")}
     assert not alone[keys[0].fingerprint]["watermarked"]
     assert alone[keys[0].fingerprint]["carrier"] == "intervals"
+
+
+def test_a_forced_pair_is_checked_by_the_default_detector(spot):
+    """``carriers="pair"`` keeps both marks even where the surface mark is weak (the bundled
+    spot reads about 3.4); its self-check is the combined detector's, in the frame it was
+    made in."""
+    forced = default.embed_report(spot, KEY, carriers="pair", check=False)
+    assert forced.carriers == ("intervals", "surface")
+    assert not np.array_equal(forced.mesh.vertices, mm.embed(spot, KEY).vertices)
+    try:
+        det = default.self_check(forced.mesh, KEY, carriers=forced.carriers)
+    except mm.MarkNotTakenError as exc:
+        det = exc.detection
+        assert not det.watermarked
+    assert det.carriers_tested == 2 and det.frames_tested == 1
+    assert det.p_value == pytest.approx(float(p_value_from_z(det.z)), rel=1e-6)

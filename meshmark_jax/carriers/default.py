@@ -115,8 +115,8 @@ def embed_report(
     )
     # a pair kept by the self-check reads surface z >= PAIR_MIN_SURFACE_Z (p far below any
     # alpha), so only a forced pair needs the detector's word
-    if check and forced and not detect(chosen.mesh, key, params).watermarked:
-        raise MarkNotTakenError("the default detector does not find the pair just embedded")
+    if check and forced:
+        self_check(chosen.mesh, key, params, carriers=chosen.carriers)
     return chosen
 
 
@@ -305,8 +305,8 @@ def self_check(
     det = detect(marked, key, params, search="off")
     if not det.watermarked:
         raise MarkNotTakenError(
-            f"the pair of marks did not take (self-check z = {det.z:.2f}, interval part, "
-            f"surface part z = {det.surface_z:.2f})",
+            f"the pair of marks did not take (self-check: combined z = {det.z:.2f}, the "
+            f"surface part's z = {det.surface_z:.2f})",
             det,
         )
     return det
