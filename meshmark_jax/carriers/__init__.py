@@ -1,8 +1,9 @@
 """Carriers: ways of turning an analysed mesh and a key into labelled units.
 
-The default scheme's carrier (polar-angle intervals of one global frame) is
-``core.carrier.INTERVALS``. This package holds the others, experimental and asked for by
-name only (``mm.embed`` / ``mm.detect`` do not use them):
+The paper's carrier (polar-angle intervals of one global frame) is
+``core.carrier.INTERVALS``. This package holds the others and, in ``default``, the default
+mark of 0.4.0 (``mm.embed``, ``mm.detect``, ``mm.detect_many``): the interval mark and the
+surface mark below where the mesh takes it, both tested, combined exactly:
 
 * ``surface``: (theta, phi) cells of a frame with a smooth radial bump each, read back from
   a quadrature of the surface (``surface_quadrature``), so that re-meshing, re-scanning and
@@ -10,15 +11,17 @@ name only (``mm.embed`` / ``mm.detect`` do not use them):
   (``embed_surface``, ``detect_surface``, ``detect_surface_many``, ``score_surface``;
   settings ``SurfaceCells``);
 
-* ``local`` (``local_units``): units cut from a local shape value (a difference of two Gaussian
-  averages of nearby positions at a radius the surface sets), so that a crop thins every unit
-  instead of moving one global frame; ``embed_local``, ``detect_local``, ``detect_with_local``
-  (imported from ``meshmark_jax.carriers.local``; benchmarks/RESULTS-crop-local.md).
+* ``local`` (``local_units``; experimental, by name): units cut from a local shape value (a
+  difference of two Gaussian averages of nearby positions at a radius the surface sets), so
+  that a crop thins every unit instead of moving one global frame; ``embed_local``,
+  ``detect_local``, ``detect_with_local`` (imported from ``meshmark_jax.carriers.local``;
+  benchmarks/RESULTS-crop-local.md); with ``LocalUnits(depth=...)`` the residual is taken
+  about centres set by the surface (``local_centre``);
 
 ``surface_search``: the surface carrier's frame search (the default detector's candidate
 surfaces against added geometry and of a scene's parts; ``detect_surface(search=...)``).
 
-``combined.detect_either`` tests one key with the default detector and the surface carrier's,
+``combined.detect_either`` tests one key with the interval detector and the surface carrier's,
 their p-values joined by a weighted Bonferroni rule (exact whatever their dependence);
 ``combined.embed_pair`` marks with both (the interval mark weakened to fit MRMS 0.02 %). The
 carrier interface and the paper's carrier are in ``core.carrier``. The carriers sit above the

@@ -1,10 +1,12 @@
-"""A surface-bound carrier (experimental, opt-in): a mark that re-sampling the surface keeps.
+"""A surface-bound carrier: a mark that re-sampling the surface keeps (part of the default
+mark since 0.4.0, ``carriers.default``; these functions test it alone).
 
-The default scheme (``meshmark_jax.embed`` / ``detect``) moves single vertices against their
-neighbours' mean, so re-meshing, re-scanning and SDF extraction (``attacks.resample``) average
-it away. This carrier writes a smooth function of the *direction* into the surface instead, and
-reads it back from the surface, not from the vertex list (prototype and measurements:
-benchmarks/surface_carrier_study.py and benchmarks/RESULTS-resampling.md).
+The paper's interval mark (``embedding.embed`` / ``detection.detect``) moves single vertices
+against their neighbours' mean, so re-meshing, re-scanning and SDF extraction
+(``attacks.resample``) average it away. This carrier writes a smooth function of the
+*direction* into the surface instead, and reads it back from the surface, not from the vertex
+list (prototype and measurements: benchmarks/surface_carrier_study.py and
+benchmarks/RESULTS-resampling.md).
 
 **Units.** The (theta, phi) cells of the frame ``surface_frame`` (``surface_cells``: about
 ``cell_deg`` square, polar caps unused; M = 398 at 10 degrees), one label l_j in {-1, +1} per
