@@ -1,4 +1,5 @@
-"""Both carriers of one key tested together (experimental, asked for by name only).
+"""Both carriers of one key, marked and tested together (the default mark of 0.4.0 is built on
+this module: ``carriers.default``).
 
 ``detect_either`` runs the default detector (``meshmark_jax.detect``: the polar-angle
 intervals) and the surface carrier's (``detect_surface``) on the same mesh for the same key,
