@@ -1,7 +1,7 @@
 """Both carriers of one key, marked and tested together (the default mark of 0.4.0 is built on
 this module: ``carriers.default``).
 
-``detect_either`` runs the default detector (``meshmark_jax.detect``: the polar-angle
+``detect_either`` runs the interval detector (``detection.detect.detect``: the polar-angle
 intervals) and the surface carrier's (``detect_surface``) on the same mesh for the same key,
 and combines their p-values by the weighted Bonferroni rule
 
@@ -20,7 +20,7 @@ whatever the dependence between the two statistics: the combined p-value is exac
 sense as each of its parts. The price is a stricter level for each carrier (at w = 1/2,
 alpha / 2 each: about 0.1 in z at 1e-6).
 
-A mesh marked by both (``embed_pair``: ``mm.embed`` at ``Params(reach=PAIR_REACH)``, then
+A mesh marked by both (``embed_pair``: the interval mark at ``Params(reach=PAIR_REACH)``, then
 ``embed_surface``, each with the key) is then detected when either mark survives: the interval
 carrier where vertices are kept (simplification subsets, cropping with the frame search), the
 surface carrier where the surface is re-sampled (re-meshing, re-scanning, SDF extraction).
@@ -101,7 +101,7 @@ class EitherDetection(NamedTuple):
         carrier: which part gave ``p_value``: ``"intervals"`` or ``"surface"``.
         weight: w, the intervals' share of alpha.
         alpha: the decision level.
-        intervals: the default detector's ``Detection``.
+        intervals: the interval detector's ``Detection``.
         surface: the surface carrier's ``SurfaceDetection`` (None where ``early`` stopped
             before it).
     """
@@ -139,7 +139,7 @@ def detect_either(
     Args:
         mesh: the suspect mesh.
         key: the key.
-        params: the default detector's settings (``Params()``); its ``alpha`` is the level.
+        params: the interval detector's settings (``Params()``); its ``alpha`` is the level.
         settings: the surface carrier's (``SurfaceCells()``).
         weight: the intervals' share w of alpha, in (0, 1).
         search: the frame search of both (``detect``'s argument; the surface carrier reads
@@ -224,7 +224,7 @@ class PairEmbedding(NamedTuple):
 
     Attributes:
         mesh: the marked mesh.
-        reach: the interval mark's ``Params.reach`` (``inf``: the default mark alone).
+        reach: the interval mark's ``Params.reach`` (``inf``: the interval mark alone).
         mrms_pct: the result's MRMS (``distortion_report``'s, % of the diagonal; None if not
             measured).
         surface_z: the surface part's z on the pair, plain mesh (None if not checked).
@@ -310,7 +310,7 @@ def embed_pair(
     embedding only, so ``detect_either`` reads the interval part with ``Params()``.
     Then the self-check: where the surface part reads z below ``min_surface_z`` on the pair
     (``PAIR_MIN_SURFACE_Z``; the surface mark did not take, as on small or holed meshes),
-    the default interval mark at full strength (``mm.embed(mesh, key)``) is returned
+    the interval mark at full strength (``embedding.embed.embed(mesh, key)``) is returned
     instead, so such a mesh loses nothing against the default. ``choose_pair`` returns the
     reach, the MRMS, the surface z and the marks carried too.
 
@@ -322,14 +322,15 @@ def embed_pair(
             ladder's (``pair_params``).
         max_mrms_pct: the pair's budget, or None for ``PAIR_REACH`` alone.
         min_surface_z: the self-check's level, or None to keep the pair always.
-        **embed_options: passed to ``mm.embed`` (``method``, ``check``, ``progress``).
+        **embed_options: passed to ``embedding.embed.embed`` (``method``, ``check``,
+            ``progress``).
 
     Returns:
         ``Mesh``: the marked mesh, same faces.
 
     Raises:
-        MarkNotTakenError: the surface mark did not take and the default mark's own
-            self-check failed too (``check=False`` returns the mesh anyway), as ``mm.embed``.
+        MarkNotTakenError: the surface mark did not take and the interval mark's own
+            self-check failed too (``check=False`` returns the mesh anyway).
     """
     return choose_pair(
         mesh,
