@@ -3,6 +3,10 @@
 The score (D_w of eqs 14-15, its conditional null, z and the p-value bound) is ``score``'s;
 this module analyses the suspect mesh, picks the one-key or the many-key path (``batched``)
 and turns the arrays into ``Detection`` records. The decision is p_value <= alpha.
+
+These are the interval carrier's detectors. Since 0.4.0 the package's ``mm.detect`` and
+``mm.detect_many`` are ``carriers.default``'s, which run these and the surface carrier's and
+combine them (``carriers="intervals"`` there is this module alone).
 """
 
 from __future__ import annotations

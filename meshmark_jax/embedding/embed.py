@@ -4,6 +4,10 @@ Moving r_i changes the residual of its neighbours (d_j = r_j - H r_j), and movin
 shifts the frame slightly, so the rule runs ``params.passes`` times, each pass recomputing the
 frame, d_r and the statistics on the current output: the detector's statistics on the output
 mesh are what count.
+
+This is the interval mark's embedding. Since 0.4.0 the package's ``mm.embed`` is
+``carriers.default.embed``, which adds the surface mark where the mesh takes it
+(``carriers="intervals"`` there is this function alone).
 """
 
 from __future__ import annotations
