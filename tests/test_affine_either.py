@@ -36,7 +36,7 @@ def test_either_finds_both_kinds_of_mark_at_the_bonferroni_price(made, spot_mark
     det = detect_either(suspect, KEY)
     p_sim, p_aff = (mm.detect(suspect, KEY, p, carriers="intervals").p_value for p in (OLD, NEW))
     expected = min(1.0, 2.0 * min(p_sim, p_aff))
-    assert det.p_value == pytest.approx(expected, rel=1e-6)
+    assert det.p_value == pytest.approx(expected, rel=1e-6, abs=0)
     assert det.frame.startswith(made + ": ")
     assert det.watermarked
     one = mm.detect(suspect, KEY, OLD if made == "similarity" else NEW, carriers="intervals")
@@ -76,10 +76,10 @@ def test_a_mesh_the_affine_frame_refuses_is_tested_in_the_similarity_frame_alone
     marked = mm.embed(sheet, 5, OLD, check=False, carriers="intervals")
     det = detect_either(marked, 5)
     one = mm.detect(marked, 5, OLD, carriers="intervals")
-    assert det.p_value == pytest.approx(one.p_value, rel=1e-9)
+    assert det.p_value == pytest.approx(one.p_value, rel=1e-9, abs=0)
     assert det.frame.startswith("similarity: ")
     batch = detect_many_either(marked, [5, 6])
-    assert batch.p_value[0] == pytest.approx(one.p_value, rel=1e-4)
+    assert batch.p_value[0] == pytest.approx(one.p_value, rel=1e-4, abs=0)
 
 
 def test_weights_are_checked(spot_marked):

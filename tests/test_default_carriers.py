@@ -62,8 +62,8 @@ def test_the_combined_p_is_twice_the_winners_and_z_its_one_test_z(spot_marked):
     both = mm.detect(spot_marked, 1234)
     alone = mm.detect(spot_marked, 1234, carriers="intervals")
     assert both.carrier == "intervals" and alone.carriers_tested == 1
-    assert both.p_value == pytest.approx(min(1.0, 2.0 * alone.p_value), rel=1e-9)
-    assert float(p_value_from_z(both.z)) == pytest.approx(both.p_value, rel=1e-6)
+    assert both.p_value == pytest.approx(min(1.0, 2.0 * alone.p_value), rel=1e-9, abs=0)
+    assert float(p_value_from_z(both.z)) == pytest.approx(both.p_value, rel=1e-6, abs=0)
     assert alone.z - 0.2 < both.z < alone.z  # a factor 2 in p costs little z
     assert both.ratio == alone.ratio and both.n_intervals == alone.n_intervals
 
@@ -161,4 +161,4 @@ def test_a_forced_pair_is_checked_by_the_default_detector(spot):
         det = exc.detection
         assert not det.watermarked
     assert det.carriers_tested == 2 and det.frames_tested == 1
-    assert det.p_value == pytest.approx(float(p_value_from_z(det.z)), rel=1e-6)
+    assert det.p_value == pytest.approx(float(p_value_from_z(det.z)), rel=1e-6, abs=0)

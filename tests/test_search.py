@@ -94,8 +94,8 @@ def test_candidates_leave_out_added_triangles(spot):
 
 
 def test_unattacked_detection_unchanged_by_the_default_search(spot_marked):
-    plain = mm.detect(spot_marked, 1234, search="off")
-    robust = mm.detect(spot_marked, 1234)
+    plain = mm.detect(spot_marked, 1234, search="off", carriers="intervals")
+    robust = mm.detect(spot_marked, 1234, carriers="intervals")
     assert robust.frames_tested == 1 and robust.frame == "plain"
     assert robust.z == plain.z and robust.p_value == plain.p_value
 
@@ -112,13 +112,14 @@ def test_unattacked_detection_unchanged_by_the_default_search(spot_marked):
 )
 def test_added_geometry_no_longer_hides_the_mark(spot_marked, attack):
     attacked = attack(spot_marked)
-    plain = mm.detect(attacked, 1234, search="off")
-    found = mm.detect(attacked, 1234)
+    plain = mm.detect(attacked, 1234, search="off", carriers="intervals")
+    found = mm.detect(attacked, 1234, carriers="intervals")
     assert not plain.watermarked  # the attack works on the plain frame
     assert found.watermarked and found.frame != "plain" and found.frames_tested >= 2
     # the combined bound pays the Bonferroni weight of the winning candidate, no more
     w = 0.5 / (found.frames_tested - 1)
-    assert found.p_value == pytest.approx(min(1.0, p_value_from_z(_raw_z(attacked, found)) / w))
+    expected = min(1.0, p_value_from_z(_raw_z(attacked, found)) / w)
+    assert found.p_value == pytest.approx(expected, abs=0)
     assert found.z >= z_threshold(1e-6)
 
 
@@ -134,8 +135,8 @@ def _raw_z(mesh, found):
 def test_detect_many_with_search_equals_the_loop(spot_marked):
     attacked = attacks.add_triangles(spot_marked, 2, 0.3, seed=9)
     keys = [1234, 1, 2, 3, 77]
-    batch = mm.detect_many(attacked, keys, method="vmap", chunk=2)
-    loop = [mm.detect(attacked, k) for k in keys]
+    batch = mm.detect_many(attacked, keys, method="vmap", chunk=2, carriers="intervals")
+    loop = [mm.detect(attacked, k, carriers="intervals") for k in keys]
     np.testing.assert_allclose(batch.p_value, [d.p_value for d in loop], rtol=1e-4)
     np.testing.assert_allclose(batch.z, [d.z for d in loop], rtol=1e-5, atol=1e-5)
     assert batch.frame.tolist() == [d.frame for d in loop]
@@ -144,7 +145,7 @@ def test_detect_many_with_search_equals_the_loop(spot_marked):
 
 def test_wrong_keys_stay_null_with_the_search(spot_marked):
     attacked = attacks.add_triangles(spot_marked, 1, 0.3, seed=3)
-    batch = mm.detect_many(attacked, range(5000, 5400))
+    batch = mm.detect_many(attacked, range(5000, 5400), carriers="intervals")
     assert batch.frames_tested >= 2
     # each p is a valid bound, so at most ~alpha of 400 wrong keys fall below it
     assert np.mean(batch.p_value <= 0.05) <= 0.05 + 3 * np.sqrt(0.05 * 0.95 / 400)
@@ -180,16 +181,16 @@ def test_crop_search_recovers_a_displaced_centre_and_tests_on_the_other_half(spo
 
 
 def test_crop_mode_costs_an_unattacked_mesh_at_most_a_factor_two(spot_marked):
-    plain = mm.detect(spot_marked, 1234, search="off")
-    full = mm.detect(spot_marked, 1234, search=True)
+    plain = mm.detect(spot_marked, 1234, search="off", carriers="intervals")
+    full = mm.detect(spot_marked, 1234, search=True, carriers="intervals")
     assert full.frames_tested == 2 and full.frame == "plain"
-    assert full.p_value == pytest.approx(2 * plain.p_value, rel=1e-6)
+    assert full.p_value == pytest.approx(2 * plain.p_value, rel=1e-6, abs=0)
     assert plain.z - 0.5 < full.z < plain.z
 
 
 def test_unknown_search_mode_is_refused(spot):
     with pytest.raises(mm.MeshmarkError, match="search must be one of"):
-        mm.detect(spot, 1, search="everything")
+        mm.detect(spot, 1, search="everything", carriers="intervals")
 
 
 def test_cli_detect_finds_the_mark_beside_an_added_triangle(tmp_path, spot, capsys):

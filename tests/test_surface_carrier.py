@@ -214,7 +214,7 @@ def test_many_keys_give_the_one_key_numbers(marked_spot):
         one = detect_surface(marked_spot, key, settings, alpha=1e-3)
         assert abs(many.z[k] - one.z) < 1e-9
         assert np.allclose(many.z_frames[k], one.z_frames, atol=1e-9, rtol=0)
-        assert many.p_value[k] == pytest.approx(one.p_value, rel=1e-9)
+        assert many.p_value[k] == pytest.approx(one.p_value, rel=1e-9, abs=0)
         assert bool(many.watermarked[k]) == one.watermarked
         assert many.n_cells[k] == one.n_cells
 

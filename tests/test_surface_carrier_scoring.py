@@ -126,11 +126,12 @@ def spot11k() -> mm.Mesh:
 def test_either_carrier_finds_its_own_mark(spot11k):
     by_surface = detect_either(embed_surface(spot11k, KEY), KEY)
     assert by_surface.watermarked and by_surface.carrier == "surface"
-    assert by_surface.p_value == pytest.approx(2 * by_surface.surface.p_value, rel=1e-12)
+    assert by_surface.p_value == pytest.approx(2 * by_surface.surface.p_value, rel=1e-12, abs=0)
     assert by_surface.p_value <= 2e-6 and by_surface.surface.z > 8.0
     by_intervals = detect_either(mm.embed(spot11k, KEY, carriers="intervals"), KEY)
     assert by_intervals.watermarked and by_intervals.carrier == "intervals"
-    assert by_intervals.p_value == pytest.approx(2 * by_intervals.intervals.p_value, rel=1e-12)
+    expected = 2 * by_intervals.intervals.p_value
+    assert by_intervals.p_value == pytest.approx(expected, rel=1e-12, abs=0)
     clean = detect_either(spot11k, KEY)
     assert not clean.watermarked and clean.p_value > 1e-4
     with pytest.raises(MeshmarkError, match="weight"):
@@ -150,7 +151,7 @@ def test_mirrored_copy_is_found_only_with_mirror_frames(spot11k):
     unmirrored = detect_surface(marked, KEY)
     assert abs(found.z - unmirrored.z) < 0.5  # the same surface, read the other way round
     assert found.p_value == pytest.approx(
-        min(1.0, 4 * mm.core.score.p_value_from_z(found.z)), rel=1e-9
+        min(1.0, 4 * mm.core.score.p_value_from_z(found.z)), rel=1e-9, abs=0
     )
     again = detect_surface(marked, KEY, settings)  # unmirrored: rows 0, 1 are the 2-frame z
     assert np.allclose(again.z_frames[:2], unmirrored.z_frames, atol=1e-9)

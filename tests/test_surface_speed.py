@@ -146,11 +146,11 @@ def test_the_early_exit_reports_a_bound_no_smaller_than_the_full_p(spot_marked, 
     assert full.intervals.p_value <= 0.5 * full.alpha  # the intervals decide alone here
     assert early.surface is None and early.watermarked and early.carrier == "intervals"
     assert early.p_value >= full.p_value
-    assert early.p_value == pytest.approx(min(1.0, 2.0 * full.intervals.p_value), rel=1e-12)
+    assert early.p_value == pytest.approx(min(1.0, 2.0 * full.intervals.p_value), rel=1e-12, abs=0)
     # an unmarked mesh never stops early: the full test, the same p
     null_full, null_early = detect_either(spot, 1234), detect_either(spot, 1234, early=True)
     assert null_early.surface is not None and not null_early.watermarked
-    assert null_early.p_value == pytest.approx(null_full.p_value, rel=1e-12)
+    assert null_early.p_value == pytest.approx(null_full.p_value, rel=1e-12, abs=0)
 
 
 def test_a_passphrase_is_stretched_once(spot, monkeypatch):
