@@ -537,8 +537,8 @@ MUTATIONS = [
         "carriers/default.py",
         [
             (
-                "return _combined(both.intervals, both.surface.p_value, both.surface.z,",
-                "return _combined(both.intervals, 1.0, both.surface.z,",
+                "return _combined(both.intervals, both.p_value, both.carrier,",
+                "return _combined(both.intervals, *combine_p_values(both.intervals.p_value, 1.0),",
             )
         ],
         ("tests/test_default_carriers.py", "-k", "remeshing"),

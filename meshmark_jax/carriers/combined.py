@@ -115,12 +115,17 @@ class EitherDetection(NamedTuple):
     surface: SurfaceDetection | None
 
 
-def combine_p_values(p_intervals: float, p_surface: float, weight: float = 0.5) -> tuple:
-    """``(p, carrier)``: min(1, min(p_I / w, p_S / (1 - w))) and the part that gave it."""
+def combine_p_values(p_intervals, p_surface, weight: float = 0.5) -> tuple:
+    """``(p, carrier)``: min(1, min(p_I / w, p_S / (1 - w))) and the part that gave it;
+    elementwise for arrays of K keys (``(K,)`` p-values and carrier names), a float and a
+    name for scalars."""
     if not 0.0 < weight < 1.0:
         raise MeshmarkError(f"weight must lie in (0, 1), got {weight!r}")
     p, best = combine_p(np.array([p_intervals, p_surface], np.float64), [weight, 1.0 - weight])
-    return float(p), ("intervals", "surface")[int(best)]
+    carrier = np.array(("intervals", "surface"))[best]
+    if np.ndim(p) == 0:
+        return float(p), str(carrier)
+    return p, carrier
 
 
 def detect_either(

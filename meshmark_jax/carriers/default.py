@@ -167,9 +167,9 @@ def one_test_z(p, z_intervals, z_surface, carrier):
     return np.where(np.asarray(p) < 1.0, z_from_p(p), np.minimum(own, 0.0))
 
 
-def _combined(det: Detection, p_surface: float, z_surface: float, alpha: float) -> Detection:
-    """The interval part's ``Detection`` with the combined p-value (module docstring)."""
-    p, carrier = combine_p_values(det.p_value, p_surface, WEIGHT)
+def _combined(det: Detection, p: float, carrier: str, z_surface: float, alpha: float):
+    """The interval part's ``Detection`` with the combined p-value ``p`` and the part that
+    gave it (``detect_either``'s; module docstring)."""
     return det._replace(
         z=float(one_test_z(p, det.z, z_surface, carrier)),
         p_value=p,
@@ -206,7 +206,7 @@ def detect(
     if carriers == "intervals" or isinstance(mesh, Analysis):
         return detect_intervals(mesh, key, params, search=search)
     both = detect_either(mesh, key, params, weight=WEIGHT, search=search)
-    return _combined(both.intervals, both.surface.p_value, both.surface.z, params.alpha)
+    return _combined(both.intervals, both.p_value, both.carrier, both.surface.z, params.alpha)
 
 
 def detect_many(
@@ -254,12 +254,7 @@ class SurfacePart:
     def __call__(self, mesh: Mesh, base: DetectionBatch, search="robust") -> DetectionBatch:
         validate_mesh(mesh)
         hit = score_candidates(surface_candidates(mesh, self.settings, search), self.labels)
-        pairs = [
-            combine_p_values(pi, ps, WEIGHT)
-            for pi, ps in zip(base.p_value, hit.p_value, strict=True)
-        ]
-        p = np.array([q for q, _ in pairs], np.float64)
-        carrier = np.array([c for _, c in pairs])
+        p, carrier = combine_p_values(base.p_value, hit.p_value, WEIGHT)  # all keys at once
         return base._replace(
             z=one_test_z(p, base.z, hit.z, carrier),
             p_value=p,
