@@ -15,10 +15,10 @@ default is ``Params()`` ("similarity"). Parts:
   rotation + 50 % simplification + 0.1 % noise; the draws of ``affine_layout_study.py``)
   on rule marks made with ``affine+area`` and the ``Params`` overrides of ``--levers``
   (``name:field=value,...;...``), default detector; MRMS of each mark.
-- ``either``: ``detection.either_frame.detect_either`` against the one-frame detectors, on
+- ``either``: ``detection.either_frame.detect_either_frame`` against the one-frame detectors, on
   default marks and on affine+area marks, unattacked and after the unstretched chain; its
   time against ``mm.detect`` (warm, median, interleaved); false alarms of
-  ``detect_many_either`` over ``--null-keys`` wrong keys.
+  ``detect_many_either_frame`` over ``--null-keys`` wrong keys.
 - ``many``: ``detect_many`` of 100 keys (the mark's key among them) in the affine+area
   setting against ``detect`` key by key (equality of z), and its time (warm, median of 7)
   against the default's.
@@ -53,8 +53,8 @@ from meshmark_jax.core.mesh import triangle_areas  # noqa: E402
 from meshmark_jax.detection.either_frame import (  # noqa: E402
     NEW,
     OLD,
-    detect_either,
-    detect_many_either,
+    detect_either_frame,
+    detect_many_either_frame,
 )
 
 RESULTS = Path(__file__).resolve().parent / "results"
@@ -145,7 +145,7 @@ def part_levers(m, name, args) -> list:
 
 
 def _either_row(name, key, made, attack, suspect) -> dict:
-    e = detect_either(suspect, key)
+    e = detect_either_frame(suspect, key)
     row = dict(mesh=name, key=key, made=made, attack=attack, z_either=round(e.z, 3))
     row |= dict(frame_either=e.frame, frames_tested=e.frames_tested)
     for s, p in (("similarity", OLD), ("affine+area", NEW)):
@@ -164,12 +164,12 @@ def part_either(m, name, args) -> list:
                 rows.append(_either_row(name, key, s, "chain", A.chain(y, 1000 * key)))
                 print(rows[-1], flush=True)
     y = mm.embed(m, args.keys[0], OLD, carriers="intervals")
-    secs = {"detect": [], "detect_either": []}
-    mm.detect(y, 1, OLD, carriers="intervals"), detect_either(y, 1)  # compile
+    secs = {"detect": [], "detect_either_frame": []}
+    mm.detect(y, 1, OLD, carriers="intervals"), detect_either_frame(y, 1)  # compile
     for _ in range(2 if args.smoke else 9):
         for label, fn in (
             ("detect", lambda: mm.detect(y, 1, carriers="intervals")),
-            ("detect_either", lambda: detect_either(y, 1)),
+            ("detect_either_frame", lambda: detect_either_frame(y, 1)),
         ):
             t = time.perf_counter()
             fn()
@@ -178,7 +178,7 @@ def part_either(m, name, args) -> list:
     print(rows[-1], flush=True)
     new = mm.embed(m, args.keys[0], NEW, carriers="intervals")
     for suspect_name, suspect in (("default mark", y), ("affine+area mark", new), ("original", m)):
-        batch = detect_many_either(suspect, range(10**6, 10**6 + args.null_keys))
+        batch = detect_many_either_frame(suspect, range(10**6, 10**6 + args.null_keys))
         pv, z = np.asarray(batch.p_value), np.asarray(batch.z)
         rows.append(
             dict(

@@ -421,7 +421,7 @@ MUTATIONS = [
         "detection/either_frame.py",
         [("for b in batches]), w)", "for b in batches]), w)\n    best = 1 - best")],
         EITHER + ("-k", "many"),
-        "detect_many_either reports the other frame's figures",
+        "detect_many_either_frame reports the other frame's figures",
     ),
     _m(
         "either frame: the gap before the whitening",

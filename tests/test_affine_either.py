@@ -13,8 +13,8 @@ from meshmark_jax.detection.either_frame import (
     NEW,
     OLD,
     affine_fit,
-    detect_either,
-    detect_many_either,
+    detect_either_frame,
+    detect_many_either_frame,
 )
 
 KEY = 1234
@@ -33,7 +33,7 @@ def test_either_finds_both_kinds_of_mark_at_the_bonferroni_price(made, spot_mark
     Seen to fail: with the weights left out (p = min p) the bound is half of 2 min p; with
     the affine frame's test dropped an affine mark is not found (z -0.5)."""
     suspect = spot_marked if made == "similarity" else spot_affine
-    det = detect_either(suspect, KEY)
+    det = detect_either_frame(suspect, KEY)
     p_sim, p_aff = (mm.detect(suspect, KEY, p, carriers="intervals").p_value for p in (OLD, NEW))
     expected = min(1.0, 2.0 * min(p_sim, p_aff))
     assert det.p_value == pytest.approx(expected, rel=1e-6, abs=0)
@@ -45,15 +45,15 @@ def test_either_finds_both_kinds_of_mark_at_the_bonferroni_price(made, spot_mark
 
 
 def test_many_either_equals_either_key_by_key(spot_affine):
-    """``detect_many_either`` gives ``detect_either``'s p and z for each key (the mark's key
-    among wrong ones), and wrong keys are not called marked.
+    """``detect_many_either_frame`` gives ``detect_either_frame``'s p and z for each key (the
+    mark's key among wrong ones), and wrong keys are not called marked.
 
     Seen to fail: with the two batches' choice inverted (``best == 1`` for the similarity
     frame) the mark's key reports the wrong frame's z."""
     keys = [KEY, 7, 8, 9]
-    batch = detect_many_either(spot_affine, keys)
+    batch = detect_many_either_frame(spot_affine, keys)
     for i, k in enumerate(keys):
-        one = detect_either(spot_affine, k)
+        one = detect_either_frame(spot_affine, k)
         assert batch.p_value[i] == pytest.approx(one.p_value, rel=1e-4, abs=1e-12)
         assert batch.z[i] == pytest.approx(one.z, abs=1e-3)
         assert str(batch.frame[i]) == one.frame
@@ -74,17 +74,17 @@ def test_a_mesh_the_affine_frame_refuses_is_tested_in_the_similarity_frame_alone
         np.concatenate([q[:, [0, 1, 2]], q[:, [0, 2, 3]]]),
     )
     marked = mm.embed(sheet, 5, OLD, check=False, carriers="intervals")
-    det = detect_either(marked, 5)
+    det = detect_either_frame(marked, 5)
     one = mm.detect(marked, 5, OLD, carriers="intervals")
     assert det.p_value == pytest.approx(one.p_value, rel=1e-9, abs=0)
     assert det.frame.startswith("similarity: ")
-    batch = detect_many_either(marked, [5, 6])
+    batch = detect_many_either_frame(marked, [5, 6])
     assert batch.p_value[0] == pytest.approx(one.p_value, rel=1e-4, abs=0)
 
 
 def test_weights_are_checked(spot_marked):
     with pytest.raises(MeshmarkError, match="weights"):
-        detect_either(spot_marked, KEY, weights=(0.7, 0.7))
+        detect_either_frame(spot_marked, KEY, weights=(0.7, 0.7))
 
 
 def test_affine_fit_follows_the_size_rule_and_the_whitened_gap(spot, spot11k):

@@ -2,7 +2,7 @@
 
 Experimental, reached by name only (``detection.either_frame``); ``mm.detect`` is unchanged.
 If ``Params(frame="affine", layout="area")`` became the default for new marks, a suspect
-without its mark record could carry either kind of mark. ``detect_either`` tests the key in
+without its mark record could carry either kind of mark. ``detect_either_frame`` tests the key in
 both settings, each with its own frame search (``detect``), and combines the two p-value
 bounds by the weighted Bonferroni rule (``candidates.combine_p``):
 
@@ -44,8 +44,8 @@ __all__ = [
     "WEIGHTS",
     "AffineFit",
     "affine_fit",
-    "detect_either",
-    "detect_many_either",
+    "detect_either_frame",
+    "detect_many_either_frame",
     "either_settings",
 ]
 
@@ -118,7 +118,7 @@ def either_settings(params: Params | None = None) -> tuple[Params, Params]:
     )
 
 
-def detect_either(
+def detect_either_frame(
     mesh: Mesh,
     key,
     params: Params | None = None,
@@ -162,7 +162,7 @@ def detect_either(
     )
 
 
-def detect_many_either(
+def detect_many_either_frame(
     mesh: Mesh,
     keys,
     params: Params | None = None,
@@ -170,7 +170,7 @@ def detect_many_either(
     search: str | bool = "robust",
     weights: tuple[float, float] = WEIGHTS,
 ) -> DetectionBatch:
-    """``detect_many`` in both frames, each key's bounds combined as ``detect_either``.
+    """``detect_many`` in both frames, each key's bounds combined as ``detect_either_frame``.
 
     Returns:
         A ``DetectionBatch`` whose entries are those of the frame attaining each key's
