@@ -17,7 +17,8 @@ False alarms: ``--null-keys`` keys (``mm.detect_many``) on each unmarked scene (
 model replaced by its original), two layouts per size. The baseline (``--baseline-ref``, the
 detector before the scene candidates) runs in a subprocess on the same saved meshes, for the
 unattacked z and the detection times (warm median of 5, the first call apart). Writes
-benchmarks/results/scene_study.json.
+benchmarks/results/scene_study.json (or ``--out``). Since 0.4.0 ``mm.embed`` / ``mm.detect`` are
+the two-mark default: models that take the surface mark carry both.
 """
 
 from __future__ import annotations
@@ -351,6 +352,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=21)
     ap.add_argument("--baseline-ref", default=None, help="git ref of the detector before")
     ap.add_argument("--detect-saved", type=Path, default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--out", type=Path, default=OUT, help="where the JSON goes")
     args = ap.parse_args()
     import meshmark_jax as mm
     from meshmark_jax.detection.detect import IllConditionedAxisWarning
@@ -369,7 +371,11 @@ def main() -> None:
         rows, alone = trials(models, DEV + REPORT, args.keys, args.seed, saved)
         timing = timed_versions(args.baseline_ref, saved)
     nulls = null_trials(models, args.null_keys, args.seed)
-    settings = vars(args) | {"detect_saved": None, "package": str(Path(mm.__file__).parent)}
+    settings = vars(args) | {
+        "detect_saved": None,
+        "out": str(args.out),
+        "package": str(Path(mm.__file__).parent),
+    }
     result = dict(
         settings=settings,
         summary=summary(rows),
@@ -378,7 +384,7 @@ def main() -> None:
         null=nulls,
         timing=timing,
     )
-    OUT.write_text(json.dumps(result, indent=1, default=str))
+    args.out.write_text(json.dumps(result, indent=1, default=str))
     print(json.dumps(result["summary"], indent=1))
 
 
