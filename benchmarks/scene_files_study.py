@@ -21,7 +21,8 @@ are shared), then
   its own z in the marked file (the CLI's per-object self-check).
 
 False alarms: the same tests with another key on the marked files (``--null-keys`` per key).
-Writes benchmarks/results/scene_files_study.json.
+Writes benchmarks/results/scene_files_study.json (or ``--out``). Since 0.4.0 the CLI default
+is the two-mark default: objects that take the surface mark carry both.
 """
 
 from __future__ import annotations
@@ -265,6 +266,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--keys", type=int, default=4)
     parser.add_argument("--null-keys", type=int, default=2)
+    parser.add_argument("--out", type=Path, default=OUT, help="where the JSON goes")
     args = parser.parse_args()
     import meshmark_jax as mm
 
@@ -295,8 +297,8 @@ def main() -> None:
     summary = summarise(trials)
     n_null = sum(len(t["objects"]) + 1 for t in trials) * args.null_keys
     summary["null_tests"] = n_null
-    OUT.parent.mkdir(exist_ok=True)
-    OUT.write_text(
+    args.out.parent.mkdir(exist_ok=True)
+    args.out.write_text(
         json.dumps(
             {
                 "keys": args.keys,
