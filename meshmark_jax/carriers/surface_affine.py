@@ -1,0 +1,177 @@
+"""The surface mark in the whitened frame: a surface mark that a stretch or shear keeps
+(experimental, by name only; issue 21, benchmarks/RESULTS-stretch.md, session 11).
+
+The surface carrier (``carriers.surface``) reads its cells in a frame that is invariant to
+similarities only: a stretch of 1.10 along an oblique axis turns the directions by up to
+``(s - 1) sin(t) cos(t)``, 2.7 degrees, and moves the frame's axes, so the cells are read
+in the wrong places. This carrier puts the volume whitening of ``detection.affine`` in front
+of it: with ``w(x) = W (x - c)`` (``affine.whiten``, ``W`` from the solid's volume moments),
+the whitened mesh of any affine image ``A X + t`` is a rotation of the whitened mesh of ``X``,
+and the surface carrier's own frame (``surface_stats``: the whitened surface's centroid and
+principal axes, u2 tested with both signs) fixes that rotation.
+
+**Embedding** (``embed_surface_affine``). The surface carrier's displacement is computed on
+the whitened mesh, ``d_w = a D_w l_j psi(u, v) r_hat_w`` (``surface.surface_displacement``
+of ``w(X)``: cells, bump, amplitude and labels unchanged), and mapped back to the original
+by the *least move*: the smallest displacement ``d`` whose whitened image has the same
+radial part, ``r_hat_w . (W d) = |d_w|``, which is
+
+.. math::
+
+    d = \\frac{|d_w|^2}{|W d_w|^2}\\, W d_w
+
+(``W`` symmetric; ``move="ray"``: ``d = W^{-1} d_w``, the whitened ray mapped back, longer
+by ``|W^{-1} r_hat_w| |W r_hat_w| >= 1``). Both are smooth functions of the direction, as
+``d_w`` is, so a re-sampled copy inherits them.
+
+**Detection** (``detect_surface_affine``). The suspect is whitened by its own volume moments
+(no key, no record) and the surface carrier's detector runs on the whitened mesh, search
+included (``surface.detect_surface``). The labels are fair coins independent of the whitened
+mesh, so each frame's z is a Rademacher sum and its bound exact; the Bonferroni factor is
+that of the surface detector (2: u2 and -u2; over the candidate surfaces, their weights).
+
+**Where it cannot be used.** The whitening needs a solid (``affine.affine_frame`` refuses
+sheets, largely open surfaces and inconsistently oriented faces: ``MeshGeometryError``), and
+the whitened surface's frame needs a gap between its eigenvalues; ``whitened_gaps`` reports
+them, and ``embed_surface_affine`` refuses a mesh whose whitened gap ``(l1 - l2) / l1`` is
+under ``min_gap`` (``MIN_WHITENED_GAP``; a decision from the mesh alone).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..core.errors import MeshGeometryError
+from ..core.mesh import Mesh, validate_mesh
+from ..detection.affine import AffineFrame, whiten
+from .surface import SurfaceDetection, SurfaceDetectionBatch, detect_surface
+from .surface import detect_surface_many, surface_displacement
+from .surface_cells import SurfaceCells
+from .surface_stats import surface_frame
+
+__all__ = [
+    "MIN_WHITENED_GAP",
+    "MOVES",
+    "detect_surface_affine",
+    "detect_surface_affine_many",
+    "embed_surface_affine",
+    "surface_affine_displacement",
+    "whitened_gaps",
+]
+
+#: The embedding's refusal: below this (l1 - l2) / l1 of the whitened surface covariance the
+#: whitened frame's first axis is ill-determined (benchmarks/RESULTS-stretch.md, session 11).
+MIN_WHITENED_GAP = 0.1
+#: How a whitened displacement is mapped back (module docstring).
+MOVES = ("least", "ray")
+
+
+def whitened_gaps(mesh: Mesh) -> np.ndarray:
+    """``(2,)`` the relative eigen gaps ``(l1 - l2) / l1`` and ``(l2 - l3) / l2`` of the
+    whitened mesh's surface covariance (``surface_stats.surface_frame``).
+
+    Raises:
+        MeshGeometryError: the mesh cannot be whitened (``affine.affine_frame``).
+    """
+    validate_mesh(mesh)
+    l1, l2, l3 = surface_frame(whiten(mesh)[0]).eigenvalues
+    return np.array([(l1 - l2) / l1, (l2 - l3) / l2])
+
+
+def _map_back(d_w: np.ndarray, frame: AffineFrame, move: str) -> np.ndarray:
+    """The original displacement of whitened displacements ``d_w (n, 3)``."""
+    if move == "ray":
+        return d_w @ np.linalg.inv(frame.matrix).T
+    g = d_w @ frame.matrix.T  # W d_w per row
+    g2 = np.einsum("ij,ij->i", g, g)
+    d2 = np.einsum("ij,ij->i", d_w, d_w)
+    return g * np.where(g2 > 0, d2 / np.where(g2 > 0, g2, 1.0), 0.0)[:, None]
+
+
+def surface_affine_displacement(
+    mesh: Mesh,
+    key,
+    settings: SurfaceCells | None = None,
+    *,
+    move: str = "least",
+    min_gap: float | None = MIN_WHITENED_GAP,
+) -> np.ndarray:
+    """The embedding's displacement of every vertex, ``(n, 3) float64`` in mesh units.
+
+    Args:
+        mesh: a valid mesh (validated).
+        key: the key.
+        settings: ``SurfaceCells()`` if omitted (cells, amplitude: of the whitened mesh).
+        move: ``"least"`` (default) or ``"ray"`` (module docstring).
+        min_gap: refuse a mesh whose whitened gap (l1 - l2) / l1 is under it (``None``: no
+            check).
+
+    Raises:
+        MeshGeometryError: no solid to whiten, or a whitened gap under ``min_gap``.
+        MeshmarkError: an unknown ``move``.
+    """
+    from ..core.errors import MeshmarkError
+
+    if move not in MOVES:
+        raise MeshmarkError(f"move must be one of {MOVES}, got {move!r}")
+    validate_mesh(mesh)
+    white, frame = whiten(mesh)
+    if min_gap is not None:
+        l1, l2, _ = surface_frame(white).eigenvalues
+        if (l1 - l2) / l1 < min_gap:
+            raise MeshGeometryError(
+                f"the whitened surface's frame is ill-determined here (eigen gap "
+                f"{(l1 - l2) / l1:.3f} < {min_gap:g}); use the surface carrier's own frame"
+            )
+    return _map_back(surface_displacement(white, key, settings), frame, move)
+
+
+def embed_surface_affine(
+    mesh: Mesh,
+    key,
+    settings: SurfaceCells | None = None,
+    *,
+    move: str = "least",
+    min_gap: float | None = MIN_WHITENED_GAP,
+) -> Mesh:
+    """Mark ``mesh`` with the surface mark in its whitened frame; a new mesh, same faces.
+
+    Args and raises: as ``surface_affine_displacement``.
+    """
+    d = surface_affine_displacement(mesh, key, settings, move=move, min_gap=min_gap)
+    vertices = np.asarray(mesh.vertices, np.float64) + d
+    return Mesh(vertices, np.array(mesh.faces, np.int64, copy=True))
+
+
+def detect_surface_affine(
+    mesh: Mesh,
+    key,
+    settings: SurfaceCells | None = None,
+    alpha: float | None = None,
+    *,
+    search: str | bool = "robust",
+) -> SurfaceDetection:
+    """Test ``mesh`` for ``key``'s whitened surface mark (module docstring).
+
+    Args: as ``surface.detect_surface``; the mesh is whitened by its own volume moments first.
+
+    Raises:
+        MeshGeometryError: the mesh cannot be whitened (a sheet, a largely open surface,
+            inconsistent orientation), or is unusable.
+    """
+    validate_mesh(mesh)
+    return detect_surface(whiten(mesh)[0], key, settings, alpha, search=search)
+
+
+def detect_surface_affine_many(
+    mesh: Mesh,
+    keys,
+    settings: SurfaceCells | None = None,
+    alpha: float | None = None,
+    *,
+    search: str | bool = "robust",
+) -> SurfaceDetectionBatch:
+    """``detect_surface_affine`` for K keys (``surface.detect_surface_many`` on the whitened
+    mesh: the evidence once, one matrix product a candidate)."""
+    validate_mesh(mesh)
+    return detect_surface_many(whiten(mesh)[0], keys, settings, alpha, search=search)

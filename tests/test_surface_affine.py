@@ -1,0 +1,124 @@
+"""The surface mark in the whitened frame (``carriers/surface_affine.py``): a stretch and a
+shear keep it, the least move, its null over wrong keys, the many-key path, the gap refusal."""
+
+import numpy as np
+import pytest
+import trimesh
+
+import meshmark_jax as mm
+from meshmark_jax.carriers.surface import detect_surface, embed_surface
+from meshmark_jax.carriers.surface_affine import (
+    MIN_WHITENED_GAP,
+    detect_surface_affine,
+    detect_surface_affine_many,
+    embed_surface_affine,
+    surface_affine_displacement,
+    whitened_gaps,
+)
+from meshmark_jax.carriers.surface_cells import SurfaceCells
+from meshmark_jax.core.errors import MeshGeometryError, MeshmarkError
+from meshmark_jax.core.keys import Key
+from meshmark_jax.core.score import z_threshold
+from meshmark_jax.detection.affine import whiten
+
+KEY = "surface affine test key"
+#: the two-frame test's decision level at alpha 1e-6 (Bonferroni over u2 and -u2)
+Z_DECIDE = z_threshold(0.5e-6)
+
+
+def linear(mesh: mm.Mesh, matrix) -> mm.Mesh:
+    c = mesh.vertices.mean(axis=0)
+    return mm.make_mesh((mesh.vertices - c) @ np.asarray(matrix).T + c, mesh.faces)
+
+
+def stretch(s: float, axis) -> np.ndarray:
+    a = np.asarray(axis, float) / np.linalg.norm(axis)
+    return np.eye(3) + (s - 1.0) * np.outer(a, a)
+
+
+@pytest.fixture(scope="module")
+def marked(spot11k) -> mm.Mesh:
+    return embed_surface_affine(spot11k, KEY)
+
+
+@pytest.fixture(scope="module")
+def marked_z(marked) -> float:
+    return detect_surface_affine(marked, KEY, search="off").z
+
+
+def test_mark_is_read_unattacked(marked_z):
+    assert marked_z > Z_DECIDE + 4.0  # spot11k: about 12
+
+
+@pytest.mark.parametrize(
+    "matrix",
+    [stretch(1.10, [1.0, 0.7, -0.4]), np.eye(3) + 0.05 * np.outer([0, 0.6, 0.8], [1, 0, 0])],
+    ids=["scale-1.10", "shear-0.05"],
+)
+def test_stretch_and_shear_keep_the_mark(spot11k, marked, marked_z, matrix):
+    """The whitened mark reads the same z after the affine map (to 0.2); the plain frame's
+    mark on the same mesh is lost under the same map (why this carrier exists)."""
+    attacked = linear(marked, matrix)
+    z = detect_surface_affine(attacked, KEY, search="off").z
+    assert z == pytest.approx(marked_z, abs=0.2)
+    plain = embed_surface(spot11k, KEY)
+    plain_z = detect_surface(plain, KEY, search="off").z
+    assert detect_surface(linear(plain, matrix), KEY, search="off").z < plain_z - 3.0
+
+
+def test_least_move(spot11k):
+    """The least move's whitened radial part is the whitened displacement's magnitude, and it
+    is never longer than the ray move (by 10 % at least on average on this mesh)."""
+    _, frame = whiten(spot11k)
+    least = surface_affine_displacement(spot11k, KEY)
+    ray = surface_affine_displacement(spot11k, KEY, move="ray")
+    d_w = ray @ frame.matrix.T  # the whitened displacement, delta r_hat
+    moved = least @ frame.matrix.T
+    delta = np.linalg.norm(d_w, axis=1)
+    on = delta > 1e-12 * delta.max()
+    radial = np.einsum("ij,ij->i", moved[on], d_w[on]) / delta[on]
+    np.testing.assert_allclose(radial, delta[on], rtol=1e-9)
+    n_least, n_ray = np.linalg.norm(least, axis=1), np.linalg.norm(ray, axis=1)
+    assert np.all(n_least <= n_ray * (1 + 1e-12))
+    assert np.mean(n_least[on]) < 0.95 * np.mean(n_ray[on])
+
+
+def test_wrong_keys_are_null(marked):
+    """200 wrong keys on the marked mesh: each frame's z about N(0, 1), p never under 1e-3."""
+    batch = detect_surface_affine_many(marked, [Key.from_secret(70_000 + i) for i in range(200)])
+    for frame_z in batch.z_frames.T:  # u2 and -u2
+        assert abs(float(np.mean(frame_z))) < 0.3
+        assert 0.7 < float(np.std(frame_z)) < 1.3
+    assert float(np.min(batch.p_value)) > 1e-3
+    assert not batch.watermarked.any()
+
+
+def test_many_keys_match_one(marked):
+    keys = [KEY, "another key", 17]
+    batch = detect_surface_affine_many(marked, keys)
+    for k, key in enumerate(keys):
+        one = detect_surface_affine(marked, key)
+        assert batch.z[k] == pytest.approx(one.z, abs=1e-9)
+        assert batch.p_value[k] == pytest.approx(one.p_value, rel=1e-9, abs=0)
+    assert batch.watermarked[0] and not batch.watermarked[1:].any()
+
+
+def test_ellipsoid_is_refused():
+    """An ellipsoid whitens to a sphere: no gap, the embedding refuses it from the mesh
+    alone (``min_gap=None`` lets it through)."""
+    ico = trimesh.creation.icosphere(4)
+    ellipsoid = mm.make_mesh(np.asarray(ico.vertices) * [2.0, 1.0, 0.5], ico.faces)
+    assert whitened_gaps(ellipsoid)[0] < MIN_WHITENED_GAP / 10
+    with pytest.raises(MeshGeometryError, match="eigen gap"):
+        embed_surface_affine(ellipsoid, KEY)
+    assert embed_surface_affine(ellipsoid, KEY, min_gap=None).n_vertices == ellipsoid.n_vertices
+    with pytest.raises(MeshmarkError, match="move"):
+        embed_surface_affine(ellipsoid, KEY, move="sideways", min_gap=None)
+
+
+def test_settings_travel(spot11k):
+    """Larger cells are a different mark: read with the embedding's settings only."""
+    wide = SurfaceCells(cell_deg=15.0)
+    m = embed_surface_affine(spot11k, KEY, wide)
+    assert detect_surface_affine(m, KEY, wide, search="off").z > Z_DECIDE
+    assert detect_surface_affine(m, KEY, search="off").z < Z_DECIDE
