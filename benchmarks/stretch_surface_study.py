@@ -56,6 +56,7 @@ from meshmark_jax.metrics.distortion import mrms  # noqa: E402
 
 MESHES = Path(__file__).resolve().parents[1] / ".." / "shared" / "meshes"
 OUT = Path(__file__).resolve().parent / "results"
+DEFAULT_CELLS = SurfaceCells()
 
 
 def load(name: str) -> Mesh:
@@ -113,7 +114,7 @@ def mapped_frame(frame, L, centre):
     return frame._replace(centre=L @ (frame.centre - centre) + centre, axes=axes)
 
 
-def part_diagnose(name, keys, smoke, settings=SurfaceCells()) -> list:
+def part_diagnose(name, keys, smoke, settings=DEFAULT_CELLS) -> list:
     m, rows = load(name), []
     for key in keys:
         marked = embed_surface(m, key, settings)
@@ -152,7 +153,7 @@ def part_diagnose(name, keys, smoke, settings=SurfaceCells()) -> list:
 # ----------------------------------------------------------------------------- marks
 
 
-def pair_marks(m: Mesh, key, settings=SurfaceCells(), move="least") -> dict:
+def pair_marks(m: Mesh, key, settings=DEFAULT_CELLS, move="least") -> dict:
     """The default pair's interval part (its reach: the first of ``PAIR_REACHES`` that keeps
     the default pair within its MRMS budget), with the plain surface mark (= ``mm.embed``'s
     pair) and with the whitened surface mark; MRMS of each (% of the diagonal)."""
@@ -173,7 +174,7 @@ def pair_marks(m: Mesh, key, settings=SurfaceCells(), move="least") -> dict:
     )
 
 
-def pair_z(mesh: Mesh, key, settings=SurfaceCells()) -> dict:
+def pair_z(mesh: Mesh, key, settings=DEFAULT_CELLS) -> dict:
     """The interval part's, the plain surface part's and the whitened surface part's z and p
     on one suspect, and the combined z of the default pair (w = 1/2 each) and of a
     three-part pair (w = 1/3 each: intervals, plain surface, whitened surface)."""
@@ -195,7 +196,7 @@ def pair_z(mesh: Mesh, key, settings=SurfaceCells()) -> dict:
     )
 
 
-def part_chain(name, keys, smoke, settings=SurfaceCells(), move="least") -> list:
+def part_chain(name, keys, smoke, settings=DEFAULT_CELLS, move="least") -> list:
     m, rows = load(name), []
     gaps = whitened_gaps(m)
     for key in keys:
@@ -234,7 +235,7 @@ def resamplings(smoke):
     ]
 
 
-def part_resample(name, keys, smoke, settings=SurfaceCells(), move="least") -> list:
+def part_resample(name, keys, smoke, settings=DEFAULT_CELLS, move="least") -> list:
     m, rows = load(name), []
     for key in keys:
         made = pair_marks(m, key, settings, move)
@@ -259,7 +260,7 @@ def part_resample(name, keys, smoke, settings=SurfaceCells(), move="least") -> l
 # ----------------------------------------------------------------------------- null, time
 
 
-def part_null(name, keys, smoke, settings=SurfaceCells(), n_wrong=10_000) -> list:
+def part_null(name, keys, smoke, settings=DEFAULT_CELLS, n_wrong=10_000) -> list:
     m = load(name)
     n_wrong = 200 if smoke else n_wrong
     made = pair_marks(m, keys[0], settings)
@@ -295,7 +296,7 @@ def part_null(name, keys, smoke, settings=SurfaceCells(), n_wrong=10_000) -> lis
     return rows
 
 
-def part_time(name, keys, smoke, settings=SurfaceCells(), repeats=7) -> list:
+def part_time(name, keys, smoke, settings=DEFAULT_CELLS, repeats=7) -> list:
     m = load(name)
     made = pair_marks(m, keys[0], settings)
     key, s = keys[0], made["affine"]

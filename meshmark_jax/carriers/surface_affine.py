@@ -41,11 +41,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..core.errors import MeshGeometryError
+from ..core.errors import MeshGeometryError, MeshmarkError
 from ..core.mesh import Mesh, validate_mesh
 from ..detection.affine import AffineFrame, whiten
-from .surface import SurfaceDetection, SurfaceDetectionBatch, detect_surface
-from .surface import detect_surface_many, surface_displacement
+from .surface import (
+    SurfaceDetection,
+    SurfaceDetectionBatch,
+    detect_surface,
+    detect_surface_many,
+    surface_displacement,
+)
 from .surface_cells import SurfaceCells
 from .surface_stats import surface_frame
 
@@ -110,8 +115,6 @@ def surface_affine_displacement(
         MeshGeometryError: no solid to whiten, or a whitened gap under ``min_gap``.
         MeshmarkError: an unknown ``move``.
     """
-    from ..core.errors import MeshmarkError
-
     if move not in MOVES:
         raise MeshmarkError(f"move must be one of {MOVES}, got {move!r}")
     validate_mesh(mesh)
