@@ -150,10 +150,45 @@ def part_diagnose(name, keys, smoke, settings=DEFAULT_CELLS) -> list:
     return rows
 
 
+def part_frame(name, keys, smoke, settings=DEFAULT_CELLS) -> list:
+    """The whitened surface frame's stability: axes u1, u2 of the suspect's whitened mesh
+    against the marked mesh's mapped by ``Q = W_s L W_x^-1`` (no rotation in the chain, so
+    the suspect stays in the marked mesh's coordinates), degrees."""
+    from meshmark_jax.detection.affine import whiten
+
+    m, rows = load(name), []
+    for key in keys:
+        marked = Mesh(
+            m.vertices + surface_affine_displacement(m, key, settings, min_gap=None), m.faces
+        )
+        wx, fx = whiten(marked)
+        ax = surface_stats.surface_frame(wx).axes
+        rng = np.random.default_rng(100 + key)
+        for label, L in [("none", np.eye(3))] + attack_grid(rng, smoke):
+            s = no_rotation_chain(A.linear(marked, L), 10 + key)
+            ws, fs = whiten(s)
+            q = fs.matrix @ L @ np.linalg.inv(fx.matrix)
+            u, _, vt = np.linalg.svd(q)
+            q = u @ vt  # the nearest rotation
+            a_s = surface_stats.surface_frame(ws).axes
+            turns = [A.turn_deg(a_s[k], q @ ax[k]) for k in range(2)]
+            rows.append(
+                dict(
+                    mesh=name,
+                    key=key,
+                    attack=label + " + simplify + noise",
+                    u1_turn_deg=turns[0],
+                    u2_turn_deg=turns[1],
+                )
+            )
+            print(rows[-1], flush=True)
+    return rows
+
+
 # ----------------------------------------------------------------------------- marks
 
 
-def pair_marks(m: Mesh, key, settings=DEFAULT_CELLS, move="least") -> dict:
+def pair_marks(m: Mesh, key, settings=DEFAULT_CELLS, move="least", scale="plain") -> dict:
     """The default pair's interval part (its reach: the first of ``PAIR_REACHES`` that keeps
     the default pair within its MRMS budget), with the plain surface mark (= ``mm.embed``'s
     pair) and with the whitened surface mark; MRMS of each (% of the diagonal)."""
@@ -162,7 +197,7 @@ def pair_marks(m: Mesh, key, settings=DEFAULT_CELLS, move="least") -> dict:
         plain = Mesh(inter.vertices + surface_displacement(inter, key, settings), inter.faces)
         if mrms(m, plain) <= PAIR_MAX_MRMS_PCT:
             break
-    white = surface_affine_displacement(inter, key, settings, move=move, min_gap=None)
+    white = surface_affine_displacement(inter, key, settings, move=move, scale=scale, min_gap=None)
     affine = Mesh(inter.vertices + white, inter.faces)
     return dict(
         reach=reach,
@@ -196,11 +231,11 @@ def pair_z(mesh: Mesh, key, settings=DEFAULT_CELLS) -> dict:
     )
 
 
-def part_chain(name, keys, smoke, settings=DEFAULT_CELLS, move="least") -> list:
+def part_chain(name, keys, smoke, settings=DEFAULT_CELLS, move="least", scale="plain") -> list:
     m, rows = load(name), []
     gaps = whitened_gaps(m)
     for key in keys:
-        made = pair_marks(m, key, settings, move)
+        made = pair_marks(m, key, settings, move, scale)
         base = dict(
             mesh=name,
             key=key,
@@ -235,10 +270,10 @@ def resamplings(smoke):
     ]
 
 
-def part_resample(name, keys, smoke, settings=DEFAULT_CELLS, move="least") -> list:
+def part_resample(name, keys, smoke, settings=DEFAULT_CELLS, move="least", scale="plain") -> list:
     m, rows = load(name), []
     for key in keys:
-        made = pair_marks(m, key, settings, move)
+        made = pair_marks(m, key, settings, move, scale)
         for label, fn in resamplings(smoke):
             for mark in ("plain", "affine"):
                 t = time.perf_counter()
@@ -340,6 +375,7 @@ def main(argv=None) -> int:
     ap.add_argument("--keys", default="1,2,3,4,5")
     ap.add_argument("--cell-deg", type=float, default=10.0)
     ap.add_argument("--move", choices=("least", "ray"), default="least")
+    ap.add_argument("--scale", choices=("plain", "whitened"), default="plain")
     ap.add_argument("--smoke", action="store_true", help="spot, one key, one attack (seconds)")
     ap.add_argument("--out", default=None, help="JSON path (default under benchmarks/results)")
     args = ap.parse_args(argv)
@@ -350,9 +386,9 @@ def main(argv=None) -> int:
     part = "diagnose" if args.part == "cells" else args.part
     kw = dict(settings=settings)
     if part in ("chain", "resample"):
-        kw["move"] = args.move
+        kw["move"], kw["scale"] = args.move, args.scale
     rows = PARTS[part](mesh, keys, args.smoke, **kw)
-    tag = f"{args.part}-{Path(mesh).stem}-c{args.cell_deg:g}-{args.move}"
+    tag = f"{args.part}-{Path(mesh).stem}-c{args.cell_deg:g}-{args.move}-{args.scale}"
     out = Path(args.out) if args.out else OUT / f"stretch_surface_study-{tag}.json"
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(dict(part=args.part, mesh=mesh, rows=rows), indent=1, default=float))

@@ -70,8 +70,8 @@ def test_least_move(spot11k):
     """The least move's whitened radial part is the whitened displacement's magnitude, and it
     is never longer than the ray move (by 10 % at least on average on this mesh)."""
     _, frame = whiten(spot11k)
-    least = surface_affine_displacement(spot11k, KEY)
-    ray = surface_affine_displacement(spot11k, KEY, move="ray")
+    least = surface_affine_displacement(spot11k, KEY, scale="whitened")
+    ray = surface_affine_displacement(spot11k, KEY, move="ray", scale="whitened")
     d_w = ray @ frame.matrix.T  # the whitened displacement, delta r_hat
     moved = least @ frame.matrix.T
     delta = np.linalg.norm(d_w, axis=1)
@@ -81,6 +81,20 @@ def test_least_move(spot11k):
     n_least, n_ray = np.linalg.norm(least, axis=1), np.linalg.norm(ray, axis=1)
     assert np.all(n_least <= n_ray * (1 + 1e-12))
     assert np.mean(n_least[on]) < 0.95 * np.mean(n_ray[on])
+
+
+def test_scale_matches_the_plain_mark(spot11k):
+    """``scale="plain"``: the RMS over the vertices is the plain surface mark's (to 1e-9);
+    the whitened amplitude alone differs from it by over 5 % on spot."""
+    from meshmark_jax.carriers.surface import surface_displacement
+
+    def rms(d):
+        return float(np.sqrt(np.mean(np.sum(d * d, axis=1))))
+
+    target = rms(surface_displacement(spot11k, KEY))
+    assert rms(surface_affine_displacement(spot11k, KEY)) == pytest.approx(target, rel=1e-9)
+    whitened = rms(surface_affine_displacement(spot11k, KEY, scale="whitened"))
+    assert abs(whitened / target - 1.0) > 0.05
 
 
 def test_wrong_keys_are_null(marked):
@@ -114,6 +128,8 @@ def test_ellipsoid_is_refused():
     assert embed_surface_affine(ellipsoid, KEY, min_gap=None).n_vertices == ellipsoid.n_vertices
     with pytest.raises(MeshmarkError, match="move"):
         embed_surface_affine(ellipsoid, KEY, move="sideways", min_gap=None)
+    with pytest.raises(MeshmarkError, match="scale"):
+        embed_surface_affine(ellipsoid, KEY, scale="huge", min_gap=None)
 
 
 def test_settings_travel(spot11k):

@@ -22,7 +22,10 @@ radial part, ``r_hat_w . (W d) = |d_w|``, which is
 
 (``W`` symmetric; ``move="ray"``: ``d = W^{-1} d_w``, the whitened ray mapped back, longer
 by ``|W^{-1} r_hat_w| |W r_hat_w| >= 1``). Both are smooth functions of the direction, as
-``d_w`` is, so a re-sampled copy inherits them.
+``d_w`` is, so a re-sampled copy inherits them. By default (``scale="plain"``) the result
+is scaled to the RMS of the plain surface mark's displacement on the same mesh: the whitened
+mesh of an elongated model is smaller along its long axis, so its amplitude alone would give
+less distortion and less z (horse: MRMS 0.0126 % against 0.0148 %).
 
 **Detection** (``detect_surface_affine``). The suspect is whitened by its own volume moments
 (no key, no record) and the surface carrier's detector runs on the whitened mesh, search
@@ -57,6 +60,7 @@ from .surface_stats import surface_frame
 __all__ = [
     "MIN_WHITENED_GAP",
     "MOVES",
+    "SCALES",
     "detect_surface_affine",
     "detect_surface_affine_many",
     "embed_surface_affine",
@@ -69,6 +73,9 @@ __all__ = [
 MIN_WHITENED_GAP = 0.1
 #: How a whitened displacement is mapped back (module docstring).
 MOVES = ("least", "ray")
+#: How its size is set (module docstring): the plain surface mark's RMS, or the whitened
+#: mesh's amplitude as it is.
+SCALES = ("plain", "whitened")
 
 
 def whitened_gaps(mesh: Mesh) -> np.ndarray:
@@ -99,6 +106,7 @@ def surface_affine_displacement(
     settings: SurfaceCells | None = None,
     *,
     move: str = "least",
+    scale: str = "plain",
     min_gap: float | None = MIN_WHITENED_GAP,
 ) -> np.ndarray:
     """The embedding's displacement of every vertex, ``(n, 3) float64`` in mesh units.
@@ -108,15 +116,21 @@ def surface_affine_displacement(
         key: the key.
         settings: ``SurfaceCells()`` if omitted (cells, amplitude: of the whitened mesh).
         move: ``"least"`` (default) or ``"ray"`` (module docstring).
+        scale: ``"plain"`` (default): scaled to the RMS over the vertices of the plain
+            surface mark's displacement (``surface.surface_displacement`` of ``mesh``, same
+            settings), so both marks cost about the same distortion; ``"whitened"``: the
+            amplitude of the whitened mesh's diagonal as it is (smaller on an elongated mesh).
         min_gap: refuse a mesh whose whitened gap (l1 - l2) / l1 is under it (``None``: no
             check).
 
     Raises:
         MeshGeometryError: no solid to whiten, or a whitened gap under ``min_gap``.
-        MeshmarkError: an unknown ``move``.
+        MeshmarkError: an unknown ``move`` or ``scale``.
     """
     if move not in MOVES:
         raise MeshmarkError(f"move must be one of {MOVES}, got {move!r}")
+    if scale not in SCALES:
+        raise MeshmarkError(f"scale must be one of {SCALES}, got {scale!r}")
     validate_mesh(mesh)
     white, frame = whiten(mesh)
     if min_gap is not None:
@@ -126,7 +140,11 @@ def surface_affine_displacement(
                 f"the whitened surface's frame is ill-determined here (eigen gap "
                 f"{(l1 - l2) / l1:.3f} < {min_gap:g}); use the surface carrier's own frame"
             )
-    return _map_back(surface_displacement(white, key, settings), frame, move)
+    d = _map_back(surface_displacement(white, key, settings), frame, move)
+    if scale == "plain":
+        target = np.sqrt(np.mean(np.sum(surface_displacement(mesh, key, settings) ** 2, 1)))
+        d = d * (target / max(np.sqrt(np.mean(np.sum(d * d, 1))), 1e-300))
+    return d
 
 
 def embed_surface_affine(
@@ -135,13 +153,14 @@ def embed_surface_affine(
     settings: SurfaceCells | None = None,
     *,
     move: str = "least",
+    scale: str = "plain",
     min_gap: float | None = MIN_WHITENED_GAP,
 ) -> Mesh:
     """Mark ``mesh`` with the surface mark in its whitened frame; a new mesh, same faces.
 
     Args and raises: as ``surface_affine_displacement``.
     """
-    d = surface_affine_displacement(mesh, key, settings, move=move, min_gap=min_gap)
+    d = surface_affine_displacement(mesh, key, settings, move=move, scale=scale, min_gap=min_gap)
     vertices = np.asarray(mesh.vertices, np.float64) + d
     return Mesh(vertices, np.array(mesh.faces, np.int64, copy=True))
 
