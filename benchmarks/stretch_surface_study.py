@@ -361,6 +361,7 @@ def part_time(name, keys, smoke, settings=DEFAULT_CELLS, repeats=7) -> list:
 
 PARTS = dict(
     diagnose=part_diagnose,
+    frame=part_frame,
     chain=part_chain,
     resample=part_resample,
     null=part_null,

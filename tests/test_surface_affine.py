@@ -138,3 +138,22 @@ def test_settings_travel(spot11k):
     m = embed_surface_affine(spot11k, KEY, wide)
     assert detect_surface_affine(m, KEY, wide, search="off").z > Z_DECIDE
     assert detect_surface_affine(m, KEY, search="off").z < Z_DECIDE
+
+
+def test_scene_part_whitened_on_its_own(spot11k, marked, marked_z):
+    """The marked model beside a larger unmarked one, the scene stretched: the candidate of
+    the marked part, whitened by its own moments, reads it; the whole scene's whitening
+    does not (``search="off"``)."""
+    ico = trimesh.creation.icosphere(4)
+    size = float(np.ptp(spot11k.vertices, axis=0).max())
+    blob = np.asarray(ico.vertices) * [1.0, 0.8, 0.6] * size + [3.0 * size, 0.0, 0.0]
+    scene = mm.make_mesh(
+        np.concatenate([marked.vertices, blob]),
+        np.concatenate([marked.faces, np.asarray(ico.faces) + marked.n_vertices]),
+    )
+    stretched = linear(scene, stretch(1.10, [0.3, 1.0, 0.5]))
+    found = detect_surface_affine(stretched, KEY)
+    assert found.candidates_tested > 1 and found.candidate != "plain"
+    assert found.z == pytest.approx(marked_z, abs=0.5)
+    assert found.watermarked
+    assert detect_surface_affine(stretched, KEY, search="off").z < Z_DECIDE

@@ -28,10 +28,13 @@ mesh of an elongated model is smaller along its long axis, so its amplitude alon
 less distortion and less z (horse: MRMS 0.0126 % against 0.0148 %).
 
 **Detection** (``detect_surface_affine``). The suspect is whitened by its own volume moments
-(no key, no record) and the surface carrier's detector runs on the whitened mesh, search
-included (``surface.detect_surface``). The labels are fair coins independent of the whitened
-mesh, so each frame's z is a Rademacher sum and its bound exact; the Bonferroni factor is
-that of the surface detector (2: u2 and -u2; over the candidate surfaces, their weights).
+(no key, no record) and the surface carrier's statistic is read on the whitened mesh. The
+frame search is the surface carrier's (``surface_search``: the default detector's candidate
+surfaces, weighted Bonferroni), with each candidate whitened by its own moments
+(``affine_candidates``: a scene's whitening is not its part's). The labels are fair coins
+independent of the whitened mesh, so each frame's z is a Rademacher sum and its bound exact;
+the Bonferroni factor is that of the surface detector (2: u2 and -u2; over the candidate
+surfaces, their weights).
 
 **Where it cannot be used.** The whitening needs a solid (``affine.affine_frame`` refuses
 sheets, largely open surfaces and inconsistently oriented faces: ``MeshGeometryError``), and
@@ -44,21 +47,32 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..core.analysis import distinct_faces
 from ..core.errors import MeshGeometryError, MeshmarkError
 from ..core.mesh import Mesh, validate_mesh
+from ..core.score import decide
 from ..detection.affine import AffineFrame, whiten
+from ..detection.candidates import bonferroni_weights, robust_candidates
 from .surface import (
     SurfaceDetection,
     SurfaceDetectionBatch,
-    detect_surface,
-    detect_surface_many,
+    _alpha,
+    _settings,
+    surface_detection,
     surface_displacement,
 )
-from .surface_cells import SurfaceCells
-from .surface_stats import surface_frame
+from .surface_cells import SurfaceCells, cell_grid, surface_labels_many
+from .surface_search import (
+    SurfaceCandidates,
+    candidate_submesh,
+    score_candidates,
+    search_enabled,
+)
+from .surface_stats import SurfaceEvidence, SurfaceFrame, surface_evidence, surface_frame
 
 __all__ = [
     "MIN_WHITENED_GAP",
+    "affine_candidates",
     "MOVES",
     "SCALES",
     "detect_surface_affine",
@@ -165,6 +179,41 @@ def embed_surface_affine(
     return Mesh(vertices, np.array(mesh.faces, np.int64, copy=True))
 
 
+def affine_candidates(mesh: Mesh, settings: SurfaceCells, search="robust") -> SurfaceCandidates:
+    """The key-independent evidence of every candidate surface, each whitened by its *own*
+    volume moments (``surface_search``'s candidates, weights and combination otherwise).
+
+    The candidates are those of the default detector (``robust_candidates``, decided on the
+    suspect's own coordinates: an affine map keeps components and, to first order, which
+    triangles are outsized). A scene's whole-mesh whitening is not the part's, so each
+    candidate's sub-mesh is whitened on its own; one that cannot be whitened (a sheet, a
+    flat part) has no evidence (z 0, p 1) and keeps its weight, so the bound stays exact.
+    """
+    vertices = np.asarray(mesh.vertices, np.float64)
+    plain = _whitened_evidence(mesh, settings)
+    if not search_enabled(search):
+        return SurfaceCandidates(("plain",), (plain,), np.ones(1))
+    faces = distinct_faces(np.asarray(mesh.faces, np.int64))
+    cands = robust_candidates(vertices, faces)
+    evidence = [plain] + [
+        _whitened_evidence(candidate_submesh(vertices, faces, c.face_weights), settings)
+        for c in cands[1:]
+    ]
+    names = tuple(c.name for c in cands)
+    return SurfaceCandidates(names, tuple(evidence), bonferroni_weights(len(cands)))
+
+
+def _whitened_evidence(part: Mesh, settings: SurfaceCells) -> SurfaceEvidence:
+    try:
+        white = whiten(part)[0]
+    except MeshGeometryError:  # decided by the mesh alone: no evidence, p = 1
+        m = cell_grid(settings).n_cells
+        frames = 4 if settings.mirrors else 2
+        frame = SurfaceFrame(np.zeros(3), np.eye(3), np.zeros(2), np.ones(3))
+        return SurfaceEvidence(np.zeros((frames, m)), np.zeros((frames, m), bool), frame)
+    return surface_evidence(white, settings)
+
+
 def detect_surface_affine(
     mesh: Mesh,
     key,
@@ -175,14 +224,16 @@ def detect_surface_affine(
 ) -> SurfaceDetection:
     """Test ``mesh`` for ``key``'s whitened surface mark (module docstring).
 
-    Args: as ``surface.detect_surface``; the mesh is whitened by its own volume moments first.
+    Args: as ``surface.detect_surface``; each candidate surface (``affine_candidates``) is
+    whitened by its own volume moments first.
 
     Raises:
-        MeshGeometryError: the mesh cannot be whitened (a sheet, a largely open surface,
-            inconsistent orientation), or is unusable.
+        MeshGeometryError, NotAMeshError: an unusable mesh. SecretError: an unusable key.
     """
+    alpha, settings = _alpha(alpha), _settings(settings)
+    search_enabled(search)
     validate_mesh(mesh)
-    return detect_surface(whiten(mesh)[0], key, settings, alpha, search=search)
+    return surface_detection(affine_candidates(mesh, settings, search), key, settings, alpha)
 
 
 def detect_surface_affine_many(
@@ -193,7 +244,24 @@ def detect_surface_affine_many(
     *,
     search: str | bool = "robust",
 ) -> SurfaceDetectionBatch:
-    """``detect_surface_affine`` for K keys (``surface.detect_surface_many`` on the whitened
-    mesh: the evidence once, one matrix product a candidate)."""
+    """``detect_surface_affine`` for K keys: the evidence once, one matrix product a
+    candidate (as ``surface.detect_surface_many``)."""
+    alpha, settings = _alpha(alpha), _settings(settings)
+    search_enabled(search)
+    keys = list(keys)
+    if not keys:
+        raise MeshmarkError("detect_surface_affine_many needs at least one key")
     validate_mesh(mesh)
-    return detect_surface_many(whiten(mesh)[0], keys, settings, alpha, search=search)
+    found = affine_candidates(mesh, settings, search)
+    hit = score_candidates(found, surface_labels_many(keys, settings))
+    return SurfaceDetectionBatch(
+        hit.z,
+        hit.p_value,
+        decide(hit.p_value, hit.n_cells, alpha),
+        hit.n_cells,
+        len(found.evidence[0].evidence),
+        alpha,
+        hit.z_frames,
+        hit.best,
+        found.names,
+    )
