@@ -299,7 +299,7 @@ def part_null(name, keys, smoke, settings=DEFAULT_CELLS, n_wrong=10_000) -> list
     m = load(name)
     n_wrong = 200 if smoke else n_wrong
     made = pair_marks(m, keys[0], settings)
-    wrong = [f"wrong-{i}" for i in range(n_wrong)]
+    wrong = [1_000_000 + i for i in range(n_wrong)]  # integer keys: no KDF
     rows = []
     suspects = [("affine mark", made["affine"]), ("unmarked", m)]
     if not smoke:

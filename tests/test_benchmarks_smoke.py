@@ -225,6 +225,14 @@ def _check_default_switch(out: Path) -> None:
     assert row["z_intervals_only"] - 0.2 < row["z"] < row["z_intervals_only"]
 
 
+def _check_stretch_surface(out: Path) -> None:
+    rows = {(r["mark"], r["attack"]): r for r in _json(out)["rows"]}
+    # each surface mark reads best in its own frame, unattacked (spot: about 4.6 and 5.5)
+    assert rows[("affine", "none")]["z_affine"] > rows[("plain", "none")]["z_affine"] + 2.0
+    assert rows[("plain", "none")]["z_plain"] > rows[("affine", "none")]["z_plain"] + 2.0
+    assert all(_finite(r["mrms_affine"], 0.0, 0.05) for r in rows.values())
+
+
 #: script -> (its output under the scratch folder, extra arguments, the check of that output)
 SMOKE = {
     "core_check": ("core_check.json", [], _check_core),
@@ -258,6 +266,11 @@ SMOKE = {
     "local_carrier_study": ("local_carrier_study.json", [], _check_local_carrier),
     "local_centre_study": ("local_centre_study.json", [], _check_local_centre),
     "affine_layout_study": ("affine_layout_study.json", [], _check_affine_layout),
+    "stretch_surface_study": (
+        "stretch_surface_study.json",
+        ["--part", "chain"],
+        _check_stretch_surface,
+    ),
     "pair_selfcheck": ("pair_selfcheck.json", [], _check_pair_selfcheck),
     "affine_switch_study": ("affine_switch_study.json", [], _check_affine_switch),
     "surface_detect_speed": ("surface_detect_speed.json", [], _check_surface_speed),
