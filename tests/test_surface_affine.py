@@ -157,3 +157,31 @@ def test_scene_part_whitened_on_its_own(spot11k, marked, marked_z):
     assert found.z == pytest.approx(marked_z, abs=0.5)
     assert found.watermarked
     assert detect_surface_affine(stretched, KEY, search="off").z < Z_DECIDE
+
+
+def test_hole_filled_by_the_attack(spot11k):
+    """An open mesh (a hole cut under spot) marked, then its hole filled by a bulging fan (as
+    re-scanning or SDF extraction close holes): read with the holes closed by cone caps
+    (default) the mark keeps its z to 0.5; read on the open surface alone it is lost."""
+    from meshmark_jax.detection.affine import boundary_caps
+
+    v, f = spot11k.vertices, spot11k.faces
+    size = float(np.ptp(v, axis=0).max())
+    low = v[np.argmin(v[:, 1])]
+    keep = np.linalg.norm(v[f].mean(axis=1) - low, axis=1) > 0.08 * size
+    used, inverse = np.unique(f[keep], return_inverse=True)
+    holed = mm.make_mesh(v[used], inverse.reshape(-1, 3))
+
+    def filled(m):
+        caps, _ = boundary_caps(m.faces, m.n_vertices)
+        ring = m.vertices[np.unique(caps[:, :2])]
+        apex = ring.mean(axis=0) + [0.0, -0.05 * size, 0.0]
+        fan = np.c_[caps[:, :2], np.full(len(caps), m.n_vertices)]
+        return mm.make_mesh(np.vstack([m.vertices, apex]), np.vstack([m.faces, fan]))
+
+    for close, lost in ((True, False), (False, True)):
+        marked = embed_surface_affine(holed, KEY, close_holes=close)
+        z0 = detect_surface_affine(marked, KEY, close_holes=close).z
+        z1 = detect_surface_affine(filled(marked), KEY, close_holes=close).z
+        assert z0 > Z_DECIDE + 4.0
+        assert (z1 < z0 - 5.0) if lost else (z1 == pytest.approx(z0, abs=0.5))

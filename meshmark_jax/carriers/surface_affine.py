@@ -36,6 +36,13 @@ independent of the whitened mesh, so each frame's z is a Rademacher sum and its 
 the Bonferroni factor is that of the surface detector (2: u2 and -u2; over the candidate
 surfaces, their weights).
 
+**Holes.** An open mesh (the bunny's base) is read with its boundary loops closed by the
+whitening's own cone caps (``closed_whitened``: each loop to the mean of its vertices), in the
+embedding and the detection: re-scanning and SDF extraction close such holes, and without the
+caps the added surface turns the whitened frame's axes by 2 degrees (the whitened gap is half
+the plain one) and the mark is lost (benchmarks/RESULTS-stretch.md, session 11). The caps are
+read, never moved; a closed mesh has none.
+
 **Where it cannot be used.** The whitening needs a solid (``affine.affine_frame`` refuses
 sheets, largely open surfaces and inconsistently oriented faces: ``MeshGeometryError``), and
 the whitened surface's frame needs a gap between its eigenvalues; ``whitened_gaps`` reports
@@ -51,7 +58,7 @@ from ..core.analysis import distinct_faces
 from ..core.errors import MeshGeometryError, MeshmarkError
 from ..core.mesh import Mesh, validate_mesh
 from ..core.score import decide
-from ..detection.affine import AffineFrame, whiten
+from ..detection.affine import AffineFrame, _closed_solid, whiten
 from ..detection.candidates import bonferroni_weights, robust_candidates
 from .surface import (
     SurfaceDetection,
@@ -73,6 +80,7 @@ from .surface_stats import SurfaceEvidence, SurfaceFrame, surface_evidence, surf
 __all__ = [
     "MIN_WHITENED_GAP",
     "affine_candidates",
+    "closed_whitened",
     "MOVES",
     "SCALES",
     "detect_surface_affine",
@@ -100,8 +108,20 @@ def whitened_gaps(mesh: Mesh) -> np.ndarray:
         MeshGeometryError: the mesh cannot be whitened (``affine.affine_frame``).
     """
     validate_mesh(mesh)
-    l1, l2, l3 = surface_frame(whiten(mesh)[0]).eigenvalues
+    l1, l2, l3 = surface_frame(closed_whitened(mesh)[0]).eigenvalues
     return np.array([(l1 - l2) / l1, (l2 - l3) / l2])
+
+
+def closed_whitened(mesh: Mesh, close_holes: bool = True) -> tuple[Mesh, AffineFrame]:
+    """The whitened mesh, its boundary loops closed by the whitening's own cone caps (each
+    loop to the mean of its vertices, ``affine.boundary_caps``) unless ``close_holes`` is
+    False, and the ``AffineFrame``. The first ``mesh.n_vertices`` rows are the mesh's own; a
+    closed mesh is returned as ``whiten`` gives it."""
+    white, frame = whiten(mesh)
+    if not close_holes:
+        return white, frame
+    vertices, faces = _closed_solid(white)
+    return Mesh(vertices, faces), frame
 
 
 def _map_back(d_w: np.ndarray, frame: AffineFrame, move: str) -> np.ndarray:
@@ -122,6 +142,7 @@ def surface_affine_displacement(
     move: str = "least",
     scale: str = "plain",
     min_gap: float | None = MIN_WHITENED_GAP,
+    close_holes: bool = True,
 ) -> np.ndarray:
     """The embedding's displacement of every vertex, ``(n, 3) float64`` in mesh units.
 
@@ -136,6 +157,8 @@ def surface_affine_displacement(
             amplitude of the whitened mesh's diagonal as it is (smaller on an elongated mesh).
         min_gap: refuse a mesh whose whitened gap (l1 - l2) / l1 is under it (``None``: no
             check).
+        close_holes: read the frame and cells on the whitened mesh with its holes closed by
+            cone caps (``closed_whitened``; default), as the detector does.
 
     Raises:
         MeshGeometryError: no solid to whiten, or a whitened gap under ``min_gap``.
@@ -146,7 +169,7 @@ def surface_affine_displacement(
     if scale not in SCALES:
         raise MeshmarkError(f"scale must be one of {SCALES}, got {scale!r}")
     validate_mesh(mesh)
-    white, frame = whiten(mesh)
+    white, frame = closed_whitened(mesh, close_holes)
     if min_gap is not None:
         l1, l2, _ = surface_frame(white).eigenvalues
         if (l1 - l2) / l1 < min_gap:
@@ -154,7 +177,8 @@ def surface_affine_displacement(
                 f"the whitened surface's frame is ill-determined here (eigen gap "
                 f"{(l1 - l2) / l1:.3f} < {min_gap:g}); use the surface carrier's own frame"
             )
-    d = _map_back(surface_displacement(white, key, settings), frame, move)
+    d_w = surface_displacement(white, key, settings)[: mesh.n_vertices]  # no cap apexes
+    d = _map_back(d_w, frame, move)
     if scale == "plain":
         target = np.sqrt(np.mean(np.sum(surface_displacement(mesh, key, settings) ** 2, 1)))
         d = d * (target / max(np.sqrt(np.mean(np.sum(d * d, 1))), 1e-300))
@@ -169,17 +193,22 @@ def embed_surface_affine(
     move: str = "least",
     scale: str = "plain",
     min_gap: float | None = MIN_WHITENED_GAP,
+    close_holes: bool = True,
 ) -> Mesh:
     """Mark ``mesh`` with the surface mark in its whitened frame; a new mesh, same faces.
 
     Args and raises: as ``surface_affine_displacement``.
     """
-    d = surface_affine_displacement(mesh, key, settings, move=move, scale=scale, min_gap=min_gap)
+    d = surface_affine_displacement(
+        mesh, key, settings, move=move, scale=scale, min_gap=min_gap, close_holes=close_holes
+    )
     vertices = np.asarray(mesh.vertices, np.float64) + d
     return Mesh(vertices, np.array(mesh.faces, np.int64, copy=True))
 
 
-def affine_candidates(mesh: Mesh, settings: SurfaceCells, search="robust") -> SurfaceCandidates:
+def affine_candidates(
+    mesh: Mesh, settings: SurfaceCells, search="robust", close_holes: bool = True
+) -> SurfaceCandidates:
     """The key-independent evidence of every candidate surface, each whitened by its *own*
     volume moments (``surface_search``'s candidates, weights and combination otherwise).
 
@@ -190,22 +219,24 @@ def affine_candidates(mesh: Mesh, settings: SurfaceCells, search="robust") -> Su
     flat part) has no evidence (z 0, p 1) and keeps its weight, so the bound stays exact.
     """
     vertices = np.asarray(mesh.vertices, np.float64)
-    plain = _whitened_evidence(mesh, settings)
+    plain = _whitened_evidence(mesh, settings, close_holes)
     if not search_enabled(search):
         return SurfaceCandidates(("plain",), (plain,), np.ones(1))
     faces = distinct_faces(np.asarray(mesh.faces, np.int64))
     cands = robust_candidates(vertices, faces)
     evidence = [plain] + [
-        _whitened_evidence(candidate_submesh(vertices, faces, c.face_weights), settings)
+        _whitened_evidence(
+            candidate_submesh(vertices, faces, c.face_weights), settings, close_holes
+        )
         for c in cands[1:]
     ]
     names = tuple(c.name for c in cands)
     return SurfaceCandidates(names, tuple(evidence), bonferroni_weights(len(cands)))
 
 
-def _whitened_evidence(part: Mesh, settings: SurfaceCells) -> SurfaceEvidence:
+def _whitened_evidence(part: Mesh, settings: SurfaceCells, close_holes) -> SurfaceEvidence:
     try:
-        white = whiten(part)[0]
+        white = closed_whitened(part, close_holes)[0]
     except MeshGeometryError:  # decided by the mesh alone: no evidence, p = 1
         m = cell_grid(settings).n_cells
         frames = 4 if settings.mirrors else 2
@@ -221,11 +252,13 @@ def detect_surface_affine(
     alpha: float | None = None,
     *,
     search: str | bool = "robust",
+    close_holes: bool = True,
 ) -> SurfaceDetection:
     """Test ``mesh`` for ``key``'s whitened surface mark (module docstring).
 
     Args: as ``surface.detect_surface``; each candidate surface (``affine_candidates``) is
-    whitened by its own volume moments first.
+    whitened by its own volume moments first (and, with ``close_holes``, the default, its
+    holes closed by cone caps, as the embedding did).
 
     Raises:
         MeshGeometryError, NotAMeshError: an unusable mesh. SecretError: an unusable key.
@@ -233,7 +266,8 @@ def detect_surface_affine(
     alpha, settings = _alpha(alpha), _settings(settings)
     search_enabled(search)
     validate_mesh(mesh)
-    return surface_detection(affine_candidates(mesh, settings, search), key, settings, alpha)
+    found = affine_candidates(mesh, settings, search, close_holes)
+    return surface_detection(found, key, settings, alpha)
 
 
 def detect_surface_affine_many(
@@ -243,6 +277,7 @@ def detect_surface_affine_many(
     alpha: float | None = None,
     *,
     search: str | bool = "robust",
+    close_holes: bool = True,
 ) -> SurfaceDetectionBatch:
     """``detect_surface_affine`` for K keys: the evidence once, one matrix product a
     candidate (as ``surface.detect_surface_many``)."""
@@ -252,7 +287,7 @@ def detect_surface_affine_many(
     if not keys:
         raise MeshmarkError("detect_surface_affine_many needs at least one key")
     validate_mesh(mesh)
-    found = affine_candidates(mesh, settings, search)
+    found = affine_candidates(mesh, settings, search, close_holes)
     hit = score_candidates(found, surface_labels_many(keys, settings))
     return SurfaceDetectionBatch(
         hit.z,
