@@ -1,0 +1,302 @@
+"""The surface mark in the whitened frame: a surface mark that a stretch or shear keeps
+(experimental, by name only; issue 21, benchmarks/RESULTS-stretch.md, session 11).
+
+The surface carrier (``carriers.surface``) reads its cells in a frame that is invariant to
+similarities only: a stretch of 1.10 along an oblique axis turns the directions by up to
+``(s - 1) sin(t) cos(t)``, 2.7 degrees, and moves the frame's axes, so the cells are read
+in the wrong places. This carrier puts the volume whitening of ``detection.affine`` in front
+of it: with ``w(x) = W (x - c)`` (``affine.whiten``, ``W`` from the solid's volume moments),
+the whitened mesh of any affine image ``A X + t`` is a rotation of the whitened mesh of ``X``,
+and the surface carrier's own frame (``surface_stats``: the whitened surface's centroid and
+principal axes, u2 tested with both signs) fixes that rotation.
+
+**Embedding** (``embed_surface_affine``). The surface carrier's displacement is computed on
+the whitened mesh, ``d_w = a D_w l_j psi(u, v) r_hat_w`` (``surface.surface_displacement``
+of ``w(X)``: cells, bump, amplitude and labels unchanged), and mapped back to the original
+by the *least move*: the smallest displacement ``d`` whose whitened image has the same
+radial part, ``r_hat_w . (W d) = |d_w|``, which is
+
+.. math::
+
+    d = \\frac{|d_w|^2}{|W d_w|^2}\\, W d_w
+
+(``W`` symmetric; ``move="ray"``: ``d = W^{-1} d_w``, the whitened ray mapped back, longer
+by ``|W^{-1} r_hat_w| |W r_hat_w| >= 1``). Both are smooth functions of the direction, as
+``d_w`` is, so a re-sampled copy inherits them. By default (``scale="plain"``) the result
+is scaled to the RMS of the plain surface mark's displacement on the same mesh: the whitened
+mesh of an elongated model is smaller along its long axis, so its amplitude alone would give
+less distortion and less z (horse: MRMS 0.0126 % against 0.0148 %).
+
+**Detection** (``detect_surface_affine``). The suspect is whitened by its own volume moments
+(no key, no record) and the surface carrier's statistic is read on the whitened mesh. The
+frame search is the surface carrier's (``surface_search``: the default detector's candidate
+surfaces, weighted Bonferroni), with each candidate whitened by its own moments
+(``affine_candidates``: a scene's whitening is not its part's). The labels are fair coins
+independent of the whitened mesh, so each frame's z is a Rademacher sum and its bound exact;
+the Bonferroni factor is that of the surface detector (2: u2 and -u2; over the candidate
+surfaces, their weights).
+
+**Holes.** An open mesh (the bunny's base) is read with its boundary loops closed by the
+whitening's own cone caps (``closed_whitened``: each loop to the mean of its vertices), in the
+embedding and the detection: re-scanning and SDF extraction close such holes, and without the
+caps the added surface turns the whitened frame's axes by 2 degrees (the whitened gap is half
+the plain one) and the mark is lost (benchmarks/RESULTS-stretch.md, session 11). The caps are
+read, never moved; a closed mesh has none.
+
+**Where it cannot be used.** The whitening needs a solid (``affine.affine_frame`` refuses
+sheets, largely open surfaces and inconsistently oriented faces: ``MeshGeometryError``), and
+the whitened surface's frame needs a gap between its eigenvalues; ``whitened_gaps`` reports
+them, and ``embed_surface_affine`` refuses a mesh whose whitened gap ``(l1 - l2) / l1`` is
+under ``min_gap`` (``MIN_WHITENED_GAP``; a decision from the mesh alone).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..core.analysis import distinct_faces
+from ..core.errors import MeshGeometryError, MeshmarkError
+from ..core.mesh import Mesh, validate_mesh
+from ..core.score import decide
+from ..detection.affine import AffineFrame, _closed_solid, whiten
+from ..detection.candidates import bonferroni_weights, robust_candidates
+from .surface import (
+    SurfaceDetection,
+    SurfaceDetectionBatch,
+    _alpha,
+    _settings,
+    surface_detection,
+    surface_displacement,
+)
+from .surface_cells import SurfaceCells, cell_grid, surface_labels_many
+from .surface_search import (
+    SurfaceCandidates,
+    candidate_submesh,
+    score_candidates,
+    search_enabled,
+)
+from .surface_stats import SurfaceEvidence, SurfaceFrame, surface_evidence, surface_frame
+
+__all__ = [
+    "MIN_WHITENED_GAP",
+    "affine_candidates",
+    "closed_whitened",
+    "MOVES",
+    "SCALES",
+    "detect_surface_affine",
+    "detect_surface_affine_many",
+    "embed_surface_affine",
+    "surface_affine_displacement",
+    "whitened_gaps",
+]
+
+#: The embedding's refusal: below this (l1 - l2) / l1 of the whitened surface covariance the
+#: whitened frame's first axis is ill-determined (benchmarks/RESULTS-stretch.md, session 11).
+MIN_WHITENED_GAP = 0.1
+#: How a whitened displacement is mapped back (module docstring).
+MOVES = ("least", "ray")
+#: How its size is set (module docstring): the plain surface mark's RMS, or the whitened
+#: mesh's amplitude as it is.
+SCALES = ("plain", "whitened")
+
+
+def whitened_gaps(mesh: Mesh) -> np.ndarray:
+    """``(2,)`` the relative eigen gaps ``(l1 - l2) / l1`` and ``(l2 - l3) / l2`` of the
+    whitened mesh's surface covariance (``surface_stats.surface_frame``).
+
+    Raises:
+        MeshGeometryError: the mesh cannot be whitened (``affine.affine_frame``).
+    """
+    validate_mesh(mesh)
+    l1, l2, l3 = surface_frame(closed_whitened(mesh)[0]).eigenvalues
+    return np.array([(l1 - l2) / l1, (l2 - l3) / l2])
+
+
+def closed_whitened(mesh: Mesh, close_holes: bool = True) -> tuple[Mesh, AffineFrame]:
+    """The whitened mesh, its boundary loops closed by the whitening's own cone caps (each
+    loop to the mean of its vertices, ``affine.boundary_caps``) unless ``close_holes`` is
+    False, and the ``AffineFrame``. The first ``mesh.n_vertices`` rows are the mesh's own; a
+    closed mesh is returned as ``whiten`` gives it."""
+    white, frame = whiten(mesh)
+    if not close_holes:
+        return white, frame
+    vertices, faces = _closed_solid(white)
+    return Mesh(vertices, faces), frame
+
+
+def _map_back(d_w: np.ndarray, frame: AffineFrame, move: str) -> np.ndarray:
+    """The original displacement of whitened displacements ``d_w (n, 3)``."""
+    if move == "ray":
+        return d_w @ np.linalg.inv(frame.matrix).T
+    g = d_w @ frame.matrix.T  # W d_w per row
+    g2 = np.einsum("ij,ij->i", g, g)
+    d2 = np.einsum("ij,ij->i", d_w, d_w)
+    return g * np.where(g2 > 0, d2 / np.where(g2 > 0, g2, 1.0), 0.0)[:, None]
+
+
+def surface_affine_displacement(
+    mesh: Mesh,
+    key,
+    settings: SurfaceCells | None = None,
+    *,
+    move: str = "least",
+    scale: str = "plain",
+    min_gap: float | None = MIN_WHITENED_GAP,
+    close_holes: bool = True,
+) -> np.ndarray:
+    """The embedding's displacement of every vertex, ``(n, 3) float64`` in mesh units.
+
+    Args:
+        mesh: a valid mesh (validated).
+        key: the key.
+        settings: ``SurfaceCells()`` if omitted (cells, amplitude: of the whitened mesh).
+        move: ``"least"`` (default) or ``"ray"`` (module docstring).
+        scale: ``"plain"`` (default): scaled to the RMS over the vertices of the plain
+            surface mark's displacement (``surface.surface_displacement`` of ``mesh``, same
+            settings), so both marks cost about the same distortion; ``"whitened"``: the
+            amplitude of the whitened mesh's diagonal as it is (smaller on an elongated mesh).
+        min_gap: refuse a mesh whose whitened gap (l1 - l2) / l1 is under it (``None``: no
+            check).
+        close_holes: read the frame and cells on the whitened mesh with its holes closed by
+            cone caps (``closed_whitened``; default), as the detector does.
+
+    Raises:
+        MeshGeometryError: no solid to whiten, or a whitened gap under ``min_gap``.
+        MeshmarkError: an unknown ``move`` or ``scale``.
+    """
+    if move not in MOVES:
+        raise MeshmarkError(f"move must be one of {MOVES}, got {move!r}")
+    if scale not in SCALES:
+        raise MeshmarkError(f"scale must be one of {SCALES}, got {scale!r}")
+    validate_mesh(mesh)
+    white, frame = closed_whitened(mesh, close_holes)
+    if min_gap is not None:
+        l1, l2, _ = surface_frame(white).eigenvalues
+        if (l1 - l2) / l1 < min_gap:
+            raise MeshGeometryError(
+                f"the whitened surface's frame is ill-determined here (eigen gap "
+                f"{(l1 - l2) / l1:.3f} < {min_gap:g}); use the surface carrier's own frame"
+            )
+    d_w = surface_displacement(white, key, settings)[: mesh.n_vertices]  # no cap apexes
+    d = _map_back(d_w, frame, move)
+    if scale == "plain":
+        target = np.sqrt(np.mean(np.sum(surface_displacement(mesh, key, settings) ** 2, 1)))
+        d = d * (target / max(np.sqrt(np.mean(np.sum(d * d, 1))), 1e-300))
+    return d
+
+
+def embed_surface_affine(
+    mesh: Mesh,
+    key,
+    settings: SurfaceCells | None = None,
+    *,
+    move: str = "least",
+    scale: str = "plain",
+    min_gap: float | None = MIN_WHITENED_GAP,
+    close_holes: bool = True,
+) -> Mesh:
+    """Mark ``mesh`` with the surface mark in its whitened frame; a new mesh, same faces.
+
+    Args and raises: as ``surface_affine_displacement``.
+    """
+    d = surface_affine_displacement(
+        mesh, key, settings, move=move, scale=scale, min_gap=min_gap, close_holes=close_holes
+    )
+    vertices = np.asarray(mesh.vertices, np.float64) + d
+    return Mesh(vertices, np.array(mesh.faces, np.int64, copy=True))
+
+
+def affine_candidates(
+    mesh: Mesh, settings: SurfaceCells, search="robust", close_holes: bool = True
+) -> SurfaceCandidates:
+    """The key-independent evidence of every candidate surface, each whitened by its *own*
+    volume moments (``surface_search``'s candidates, weights and combination otherwise).
+
+    The candidates are those of the default detector (``robust_candidates``, decided on the
+    suspect's own coordinates: an affine map keeps components and, to first order, which
+    triangles are outsized). A scene's whole-mesh whitening is not the part's, so each
+    candidate's sub-mesh is whitened on its own; one that cannot be whitened (a sheet, a
+    flat part) has no evidence (z 0, p 1) and keeps its weight, so the bound stays exact.
+    """
+    vertices = np.asarray(mesh.vertices, np.float64)
+    plain = _whitened_evidence(mesh, settings, close_holes)
+    if not search_enabled(search):
+        return SurfaceCandidates(("plain",), (plain,), np.ones(1))
+    faces = distinct_faces(np.asarray(mesh.faces, np.int64))
+    cands = robust_candidates(vertices, faces)
+    evidence = [plain] + [
+        _whitened_evidence(
+            candidate_submesh(vertices, faces, c.face_weights), settings, close_holes
+        )
+        for c in cands[1:]
+    ]
+    names = tuple(c.name for c in cands)
+    return SurfaceCandidates(names, tuple(evidence), bonferroni_weights(len(cands)))
+
+
+def _whitened_evidence(part: Mesh, settings: SurfaceCells, close_holes) -> SurfaceEvidence:
+    try:
+        white = closed_whitened(part, close_holes)[0]
+    except MeshGeometryError:  # decided by the mesh alone: no evidence, p = 1
+        m = cell_grid(settings).n_cells
+        frames = 4 if settings.mirrors else 2
+        frame = SurfaceFrame(np.zeros(3), np.eye(3), np.zeros(2), np.ones(3))
+        return SurfaceEvidence(np.zeros((frames, m)), np.zeros((frames, m), bool), frame)
+    return surface_evidence(white, settings)
+
+
+def detect_surface_affine(
+    mesh: Mesh,
+    key,
+    settings: SurfaceCells | None = None,
+    alpha: float | None = None,
+    *,
+    search: str | bool = "robust",
+    close_holes: bool = True,
+) -> SurfaceDetection:
+    """Test ``mesh`` for ``key``'s whitened surface mark (module docstring).
+
+    Args: as ``surface.detect_surface``; each candidate surface (``affine_candidates``) is
+    whitened by its own volume moments first (and, with ``close_holes``, the default, its
+    holes closed by cone caps, as the embedding did).
+
+    Raises:
+        MeshGeometryError, NotAMeshError: an unusable mesh. SecretError: an unusable key.
+    """
+    alpha, settings = _alpha(alpha), _settings(settings)
+    search_enabled(search)
+    validate_mesh(mesh)
+    found = affine_candidates(mesh, settings, search, close_holes)
+    return surface_detection(found, key, settings, alpha)
+
+
+def detect_surface_affine_many(
+    mesh: Mesh,
+    keys,
+    settings: SurfaceCells | None = None,
+    alpha: float | None = None,
+    *,
+    search: str | bool = "robust",
+    close_holes: bool = True,
+) -> SurfaceDetectionBatch:
+    """``detect_surface_affine`` for K keys: the evidence once, one matrix product a
+    candidate (as ``surface.detect_surface_many``)."""
+    alpha, settings = _alpha(alpha), _settings(settings)
+    search_enabled(search)
+    keys = list(keys)
+    if not keys:
+        raise MeshmarkError("detect_surface_affine_many needs at least one key")
+    validate_mesh(mesh)
+    found = affine_candidates(mesh, settings, search, close_holes)
+    hit = score_candidates(found, surface_labels_many(keys, settings))
+    return SurfaceDetectionBatch(
+        hit.z,
+        hit.p_value,
+        decide(hit.p_value, hit.n_cells, alpha),
+        hit.n_cells,
+        len(found.evidence[0].evidence),
+        alpha,
+        hit.z_frames,
+        hit.best,
+        found.names,
+    )
