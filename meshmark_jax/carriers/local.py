@@ -55,6 +55,7 @@ from ..detection.batched import detect_sorted, sorted_mesh
 from ..detection.candidates import combine_p
 from ..embedding.rule import radial_move, rule_offsets, usable_count
 from .local_centre import centre_move, local_residual, patch_centres, patches
+from .local_smooth import smooth_analysis, smooth_move, smooth_operators
 from .local_units import (
     LocalUnits,
     boundary_vertices,
@@ -187,6 +188,11 @@ def _centred(an, vertices, op, centres):
     return an._replace(d=jnp.asarray(d))
 
 
+def _smooth_ops(mesh: Mesh, settings: LocalUnits, rho: float):
+    """``local_smooth.smooth_operators`` at ``rho`` with ``settings.smooth``; None if unset."""
+    return smooth_operators(mesh, rho, *settings.smooth) if settings.smooth else None
+
+
 def _rim(mesh: Mesh, settings: LocalUnits, rho=None):
     if not settings.rim:
         return None
@@ -227,21 +233,25 @@ def embed_local(
     else:
         theta = coordinate
     smoother, rim = _smoother(mesh, settings), _rim(mesh, settings)
+    ops = _smooth_ops(mesh, settings, descriptor_radius(mesh, settings))
     conn = connectivity(mesh, lp, for_moves=True)
     thresholds = Thresholds.of(lp)
     vertices = np.array(mesh.vertices, np.float64, copy=True)
     for i in range(settings.passes):
         moved = Mesh(vertices, mesh.faces)
         an = analyse(moved, lp, conn, pad=True)
-        if centres is not None:
+        if ops is not None:
+            an = smooth_analysis(an, vertices, ops)
+        elif centres is not None:
             an = _centred(an, vertices, neighbourhood_operator(moved, lp, conn), centres)
         samples = _samples(an, theta, smoother, rim)
         if i == 0 and int(usable_count(samples, iv, thresholds)) == 0:
             raise MeshGeometryError("no usable local unit for this key: nothing to embed")
         delta = rule_offsets(samples, iv, thresholds, lp.target, lp.reach)
         delta = np.asarray(delta, np.float64)[: mesh.n_vertices] * an.norm.scale
-        if centres is not None:
-            vertices = centre_move(vertices, centres, delta)
+        if ops is not None or centres is not None:
+            move = smooth_move if ops is not None else centre_move
+            vertices = move(vertices, ops if ops is not None else centres, delta)
             continue
         centre = np.asarray(an.frame.center, np.float64) * an.norm.scale + an.norm.offset
         vertices = radial_move(vertices, centre, delta)
@@ -301,7 +311,10 @@ def local_evidence(mesh: Mesh, settings: LocalUnits | None = None, params: Param
     an = analyse(mesh, lp, conn, pad=True)
     rho = descriptor_radius(mesh, settings)  # once: the median edge costs 0.4 s on igea
     smoother, rim = _smoother(mesh, settings, rho), _rim(mesh, settings, rho)
-    if settings.depth > 0:  # the residual about the local centres (local_centre)
+    if settings.smooth:  # the band of the surface's smoothings (local_smooth)
+        ops = _smooth_ops(mesh, settings, rho * float(settings.search_factors[0]))
+        an = smooth_analysis(an, np.asarray(mesh.vertices, np.float64), ops)
+    elif settings.depth > 0:  # the residual about the local centres (local_centre)
         first = rho * float(settings.search_factors[0])
         theta, centres = _coordinate_and_centres(mesh, settings, first)
         op = neighbourhood_operator(mesh, lp, conn)

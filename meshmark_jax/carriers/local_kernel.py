@@ -107,13 +107,20 @@ def _single_sums(total, x, y, w, r):
     return total + jnp.concatenate([fine @ cols[:, :4], coarse @ cols], axis=1)
 
 
-def _single_block(x, chunks, oriented, r: float):
-    """One block of targets at one radius: h ``(T, 1)``, n . (m_{rho/4} - m_{rho/2}) / rho
-    from ``_single_sums`` (n from the same rho/2 sums as in ``_block``), and the patch's
-    mean m_{rho/2} ``(T, 3)`` (about the block's centre) and normal n ``(T, 3)``."""
-    acc = jnp.zeros((TARGETS, 14), jnp.float32)
+def _single_dispatch(zero, x, chunks, r: float):
+    """One block of targets at one radius: its ``(T, 14)`` sums of ``_single_sums``, left on
+    the device (not waited for, so that the host prepares the next block meanwhile);
+    ``zero`` is one shared ``(T, 14)`` array of zeros."""
+    acc = zero
     for y, w in zip(*chunks, strict=True):
         acc = _single_sums(acc, x, y, w, np.float32(r))
+    return acc
+
+
+def _single_finish(acc, oriented, r: float):
+    """From the ``(m, 14)`` sums of ``_single_dispatch`` (any number of rows): h ``(m, 1)``,
+    n . (m_{rho/4} - m_{rho/2}) / rho (n from the same rho/2 sums as in ``_block``), and the
+    patch mean m_{rho/2} ``(m, 3)`` (about each block's centre) and normal n ``(m, 3)``."""
     acc = np.asarray(acc, np.float64)
     normal = _normals(acc[:, 4:], oriented)
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -249,8 +256,9 @@ def descriptor_sums(
     if patches and len(radii) != 1:
         raise ValueError("patches need exactly one radius")
     out = np.empty((len(radii), len(v)))
-    means, normals = np.full((len(v), 3), np.nan), np.full((len(v), 3), np.nan)
     blocks = _morton(v, big / 8.0)
+    if len(radii) == 1:  # dense exact kernels: no knots, no scatter (part 2)
+        return _single_pass(v, weight, oriented, big, order, table, blocks, patches)
     for lo in range(0, len(v), TARGETS):
         tgt = blocks[lo : lo + TARGETS]
         box = (v[tgt].min(axis=0), v[tgt].max(axis=0))
@@ -259,11 +267,35 @@ def descriptor_sums(
         chunks = _chunks(v, weight, src, centre)
         x = _pad(v[tgt] - centre, TARGETS)
         o = _pad(oriented[tgt], TARGETS)
-        if len(radii) == 1:  # dense exact kernels: no knots, no scatter (part 2)
-            h, mean, normal = _single_block(x, chunks, o, big)
-            out[:, tgt] = h[: len(tgt)].T
-            means[tgt], normals[tgt] = mean[: len(tgt)] + centre, normal[: len(tgt)]
-            continue
         near = _chunks(v, weight, src[gap2 < radii[0] ** 2], centre)
         out[:, tgt] = _block(x, near, chunks, o, radii[0], big2, kernels)[: len(tgt)].T
-    return (out, means, normals) if patches else out
+    return out
+
+
+def _single_pass(v, weight, oriented, big, order, table, blocks, patches):
+    """``descriptor_sums`` at one radius ``big``: every block's sums dispatched first, then
+    all finished at once (session 11: igea's per-block host waits and small host steps
+    were a third of its time)."""
+    n = len(v)
+    zero = jnp.zeros((TARGETS, 14), jnp.float32)
+    pending, rows, centres, tails = [], [], [], []
+    for lo in range(0, n, TARGETS):
+        tgt = blocks[lo : lo + TARGETS]
+        box = (v[tgt].min(axis=0), v[tgt].max(axis=0))
+        src, _ = _sources(v, order, table, box, big / SPLIT, big)
+        centre = 0.5 * (box[0] + box[1])
+        x = _pad(v[tgt] - centre, TARGETS)
+        pending.append(_single_dispatch(zero, x, _chunks(v, weight, src, centre), big))
+        rows.append(tgt)
+        centres.append(np.broadcast_to(centre, (len(tgt), 3)))
+        tails.append(len(tgt))
+    acc = np.concatenate([np.asarray(a)[:k] for a, k in zip(pending, tails, strict=True)])
+    tgt = np.concatenate(rows)
+    h, mean, normal = _single_finish(acc, oriented[tgt], big)
+    out = np.empty((1, n))
+    out[0, tgt] = h[:, 0]
+    if not patches:
+        return out
+    means, normals = np.empty((n, 3)), np.empty((n, 3))
+    means[tgt], normals[tgt] = mean + np.concatenate(centres), normal
+    return out, means, normals

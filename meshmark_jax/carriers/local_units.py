@@ -109,6 +109,10 @@ class LocalUnits:
             own centre, ``depth`` x rho inside the surface from its patch mean
             (``local_centre``), which a crop does not move; 0: d_r about the global centre
             (sessions 7-9).
+        smooth: () (default) or (inner, outer, spread), fractions of rho: the residual is
+            then the band of the surface's smoothings of ``local_smooth`` (session 11,
+            experimental; set ``highpass`` = 0 with it) and the rule's moves are bumps of
+            radius spread x rho; ``depth`` is then not used.
     """
 
     scale: float = 0.1
@@ -123,6 +127,7 @@ class LocalUnits:
     rim: bool = True
     band: float = 0.0
     depth: float = 0.0
+    smooth: tuple = ()
 
     @classmethod
     def study(cls, step: float = 1.02, largest: float = 1.6, **kwargs) -> LocalUnits:
@@ -153,6 +158,16 @@ class LocalUnits:
             ),
             ("band", 0.0 <= self.band <= 3.0, "lie in [0, 3]"),
             ("depth", self.depth == 0 or 0.25 <= self.depth <= 100.0, "be 0 or in [0.25, 100]"),
+            (
+                "smooth",
+                self.smooth == ()
+                or (
+                    len(self.smooth) == 3
+                    and 0.0 <= float(self.smooth[0]) < float(self.smooth[1]) <= 2.0
+                    and 0.0 <= float(self.smooth[2]) <= 1.0
+                ),
+                "be () or (inner, outer, spread) with 0 <= inner < outer <= 2, spread in [0, 1]",
+            ),
         )
         for name, ok, rule in checks:
             if not ok:
