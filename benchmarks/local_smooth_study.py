@@ -77,8 +77,13 @@ def residual(mesh, setting, rho):
 
 
 def _statistic_residual_at(mesh, settings, rho):
-    from meshmark_jax.carriers.local import _centred, _coordinate_and_centres, _rim, _samples
-    from meshmark_jax.carriers.local import _smoother
+    from meshmark_jax.carriers.local import (
+        _centred,
+        _coordinate_and_centres,
+        _rim,
+        _samples,
+        _smoother,
+    )
     from meshmark_jax.carriers.local_units import local_params
     from meshmark_jax.core.analysis import analyse, connectivity, neighbourhood_operator
 
@@ -119,8 +124,14 @@ def part_repeat(mesh, settings_list, smoke=False):
 def _z(attacked, key, settings, rho, theta=None):
     """Local z of ``attacked`` with the units and residual at ``rho``; with ``theta`` (the
     unattacked mesh's coordinate carried to these vertices), those units instead."""
-    from meshmark_jax.carriers.local import _intervals, _rim, _samples, _smooth_ops, _smoother
-    from meshmark_jax.carriers.local import detect_local
+    from meshmark_jax.carriers.local import (
+        _intervals,
+        _rim,
+        _samples,
+        _smooth_ops,
+        _smoother,
+        detect_local,
+    )
     from meshmark_jax.carriers.local_smooth import smooth_analysis
     from meshmark_jax.carriers.local_units import local_params
     from meshmark_jax.core.analysis import analyse, connectivity
@@ -133,25 +144,27 @@ def _z(attacked, key, settings, rho, theta=None):
         return float(detect_local(attacked, key, s).z)
     lp = local_params(settings)
     an = analyse(attacked, lp, connectivity(attacked, lp), pad=True)
-    an = smooth_analysis(an, np.asarray(attacked.vertices, np.float64), _smooth_ops(attacked, settings, rho))
+    an = smooth_analysis(
+        an, np.asarray(attacked.vertices, np.float64), _smooth_ops(attacked, settings, rho)
+    )
     smoother = _smoother(attacked, settings, rho)
     sm = _samples(an, theta, smoother, _rim(attacked, settings, rho))
     out = detect_sorted(sorted_mesh(*sm), _intervals([key], lp), Thresholds.of(lp), params=lp)
     return float(np.asarray(out.z)[0])
 
 
-def part_mark(mesh, smooths, keys, smoke=False):
+def part_mark(mesh, smooths, keys, smoke=False, base=None):
     """Rows of (setting, key, attack, z at the true rho, z with the true units)."""
-    import meshmark_jax as mm
     from scipy.spatial import cKDTree
 
+    import meshmark_jax as mm
     from meshmark_jax.carriers.local import embed_local
     from meshmark_jax.carriers.local_units import local_coordinate
 
     named = [("none", lambda m: m, 1.0)] + attack_set(smoke)
     rows = []
     for sm in smooths:
-        settings = LocalUnits(highpass=sm[3], smooth=tuple(sm[:3]))
+        settings = LocalUnits(**(base or {}), highpass=sm[3], smooth=tuple(sm[:3]))
         rho = descriptor_radius(mesh, settings)
         for key in keys:
             t0 = time.perf_counter()
@@ -187,6 +200,9 @@ def main(argv=None) -> int:
         help="inner/outer/spread/highpass settings of part mark",
     )
     ap.add_argument("--keys", default="7,8")
+    ap.add_argument("--edge-scale", type=float, default=16.0)
+    ap.add_argument("--h0", type=float, default=0.05)
+    ap.add_argument("--t-deg", type=float, default=1.5, help="interval width (eps: half)")
     ap.add_argument("--smoke", action="store_true")
     ap.add_argument("--out", type=Path, default=OUT)
     args = ap.parse_args(argv)
@@ -197,7 +213,7 @@ def main(argv=None) -> int:
         s if s == "ring" else tuple(float(x) for x in s.split("/"))
         for s in args.settings.split(",")
     ]
-    result = {"settings": args.settings, "meshes": {}}
+    result = {"args": {k: str(v) for k, v in vars(args).items()}, "meshes": {}}
     for name in args.meshes.split(","):
         mesh = load(name)
         print(f"{name}: {mesh.n_vertices} vertices", flush=True)
@@ -208,7 +224,10 @@ def main(argv=None) -> int:
         if "mark" in args.parts:
             smooths = [tuple(float(x) for x in t.split("/")) for t in args.smooths.split(",")]
             keys = [int(k) for k in args.keys.split(",")]
-            entry["mark"] = part_mark(mesh, smooths, keys[:1] if args.smoke else keys, args.smoke)
+            base = {"edge_scale": args.edge_scale, "h0": args.h0, "t_deg": args.t_deg}
+            base["eps_deg"] = args.t_deg / 2
+            ks = keys[:1] if args.smoke else keys
+            entry["mark"] = part_mark(mesh, smooths, ks, args.smoke, base)
         entry["seconds"] = time.perf_counter() - t0
         result["meshes"][name] = entry
     args.out.parent.mkdir(parents=True, exist_ok=True)

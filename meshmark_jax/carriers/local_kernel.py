@@ -130,14 +130,15 @@ def _single_finish(acc, oriented, r: float):
 
 
 def _cells(v: np.ndarray, side: float):
-    """Vertices sorted by cell; a dict cell -> (start, stop) into the sorted order."""
+    """Vertices sorted by cell (x, then y, then z), and the table ``_sources`` reads: the
+    sorted cells' linear codes, the lowest cell and the grid's size."""
     key = np.floor(v / side).astype(np.int64)
-    order = np.lexsort((key[:, 2], key[:, 1], key[:, 0]))
-    k = key[order]
-    change = np.any(np.diff(k, axis=0) != 0, axis=1)
-    starts = np.concatenate([[0], np.nonzero(change)[0] + 1])
-    stops = np.concatenate([starts[1:], [len(v)]])
-    return order, {tuple(k[s]): (s, e) for s, e in zip(starts, stops, strict=True)}
+    low = key.min(axis=0)
+    key -= low
+    dims = key.max(axis=0) + 1
+    code = (key[:, 0] * dims[1] + key[:, 1]) * dims[2] + key[:, 2]
+    order = np.argsort(code, kind="stable")
+    return order, (code[order], low, dims)
 
 
 def _morton(v: np.ndarray, side: float) -> np.ndarray:
@@ -152,21 +153,22 @@ def _morton(v: np.ndarray, side: float) -> np.ndarray:
 
 
 def _sources(v, order, table, box, side: float, big: float) -> np.ndarray:
-    """The vertices within ``big`` of the box ``(low, high)``."""
+    """The vertices within ``big`` of the box ``(low, high)``, in the order of the cells
+    (x, y, z; session 11: one ``searchsorted`` per row of cells along z, not a dict look-up
+    per cell, the same sources in the same order)."""
+    codes, grid_low, dims = table
     low, high = box
-    first = np.floor((low - big) / side).astype(np.int64)
-    last = np.floor((high + big) / side).astype(np.int64)
-    spans = [
-        table[c]
-        for c in (
-            (i, j, k)
-            for i in range(first[0], last[0] + 1)
-            for j in range(first[1], last[1] + 1)
-            for k in range(first[2], last[2] + 1)
-        )
-        if c in table
-    ]
-    src = order[np.concatenate([np.arange(s, e) for s, e in spans])]
+    first = np.maximum(np.floor((low - big) / side).astype(np.int64) - grid_low, 0)
+    last = np.minimum(np.floor((high + big) / side).astype(np.int64) - grid_low, dims - 1)
+    i, j = np.meshgrid(
+        np.arange(first[0], last[0] + 1), np.arange(first[1], last[1] + 1), indexing="ij"
+    )
+    row = (i.ravel() * dims[1] + j.ravel()) * dims[2]
+    starts = np.searchsorted(codes, row + first[2], side="left")
+    stops = np.searchsorted(codes, row + last[2], side="right")
+    lengths = stops - starts
+    offsets = np.cumsum(lengths) - lengths
+    src = order[np.repeat(starts - offsets, lengths) + np.arange(int(lengths.sum()))]
     gap = np.maximum(np.maximum(low - v[src], v[src] - high), 0.0)
     gap2 = np.sum(gap * gap, axis=1)
     keep = gap2 < big * big

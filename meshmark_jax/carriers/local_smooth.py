@@ -17,12 +17,14 @@ of the vertex above the smoothing. Area weights make the means a surface quadrat
 is nearly the same function of the surface before and after a re-sampling whose edges are
 shorter than a (measured in benchmarks/local_smooth_study.py, ``--parts repeat``).
 
-**Embedding** (``smooth_move``): the rule's offsets delta (``rule.unit_offsets``) are spread
-over the surface by bumps k_b(|x_j - x_i|) of peak 1 and radius ``spread`` x rho around
-each moved vertex (where bumps overlap, their weighted mean), so the mark is itself a smooth height field
-(wider than the simplified mesh's edges) that d reads back. This is the one home of the
-formula: ``local.embed_local`` and ``local.local_evidence`` call ``smooth_operators`` and
-``smooth_residual`` when ``LocalUnits.smooth`` is set.
+**Embedding** (``smooth_move``): each vertex moves along n_i by the rule's offset delta_i
+(``rule.unit_offsets``), which changes d_i by delta_i (1 - the vertex's own weight in m_A).
+With ``spread`` > 0 the offsets are spread over the surface instead, by bumps
+k_b(|x_j - x_i|) of peak 1 and radius ``spread`` x rho around each moved vertex (where bumps
+overlap, their weighted mean), a smooth height field wider than a simplified mesh's edges;
+measured, it marks less well than the vertex moves (RESULTS-crop-local.md, session 11).
+This is the one home of the formula: ``local.embed_local`` and ``local.local_evidence``
+call ``smooth_operators`` and ``smooth_residual`` when ``LocalUnits.smooth`` is set.
 """
 
 from __future__ import annotations

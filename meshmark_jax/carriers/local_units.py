@@ -62,6 +62,7 @@ from ..core.params import Params
 __all__ = [
     "LOCAL_KEY_DOMAIN",
     "LocalUnits",
+    "PairSmoother",
     "boundary_vertices",
     "coordinate_of",
     "local_coordinate",
@@ -207,7 +208,7 @@ def boundary_vertices(faces: np.ndarray, n: int) -> np.ndarray:
     """``(n,) bool``: the vertices on an edge that only one triangle has (a hole's or a
     cut's rim). Their residual averages one side only, so it is many times a usual one;
     the local carrier can leave them out (``LocalUnits.rim``; a crop makes new ones)."""
-    code, count = np.unique(_edge_codes(faces, n), return_counts=True)
+    code, count = _unique_counts(_edge_codes(faces, n))
     out = np.zeros(n, bool)
     once = code[count == 1]
     out[once // n] = True
@@ -221,6 +222,14 @@ def _edge_codes(faces, n: int) -> np.ndarray:
     f = np.asarray(faces, np.int64)
     edges = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
     return edges[:, 0] * np.int64(n) + edges[:, 1]
+
+
+def _unique_counts(code: np.ndarray):
+    """``np.unique(code, return_counts=True)`` by one sort (session 11: numpy's hashed
+    unique took 0.9 s of igea's detection)."""
+    c = np.sort(code)
+    first = np.flatnonzero(np.concatenate([[True], c[1:] != c[:-1]]))
+    return c[first], np.diff(np.append(first, len(c)))
 
 
 def rim_band(mesh: Mesh, width: float) -> np.ndarray:
@@ -278,17 +287,46 @@ def shape_descriptors(mesh: Mesh, radii) -> np.ndarray:
     return descriptor_sums(v, vertex_areas(mesh), _oriented_normals(v, f), radii)
 
 
-def residual_smoother(mesh: Mesh, radius: float):
-    """The row-normalised kernel ``S`` (CSR ``(n, n)``, sigma = ``radius`` / 2) whose
-    ``d - S d`` removes from a residual its local mean: the part that the shape (and so
-    the descriptor) explains, leaving each unit's residuals centred on 0."""
-    import scipy.sparse as sp
+class PairSmoother:
+    """The row-normalised kernel S of ``residual_smoother``, held as its unordered pairs:
+    ``S @ x`` for ``(n,)`` or ``(n, c)`` x, by ``np.bincount`` over the pairs (session 11:
+    no sparse matrix to sort; on igea that was 1.8 of the smoother's 4.5 s)."""
+
+    def __init__(self, i, j, k, area):
+        self.i, self.j, self.k, self.area = i, j, k, np.asarray(area, np.float64)
+        total = self._sum(self.area)
+        self.scale = 1.0 / np.where(total > 0, total, 1.0)
+
+    def _sum(self, ax):  # K x with K_ij = k_ij a_j, K_ii = a_i (the kernel is 1 at d = 0)
+        n = len(ax)
+        return (
+            ax
+            + np.bincount(self.i, self.k * ax[self.j], minlength=n)
+            + np.bincount(self.j, self.k * ax[self.i], minlength=n)
+        )
+
+    def __matmul__(self, x):
+        x = np.asarray(x, np.float64)
+        if x.ndim == 2:
+            return np.stack([self @ x[:, c] for c in range(x.shape[1])], axis=1)
+        return self._sum(self.area * x) * self.scale
+
+
+def residual_smoother(mesh: Mesh, radius: float) -> PairSmoother:
+    """The row-normalised kernel ``S`` (``(n, n)``, sigma = ``radius`` / 2, ``PairSmoother``)
+    whose ``d - S d`` removes from a residual its local mean: the part that the shape (and
+    so the descriptor) explains, leaving each unit's residuals centred on 0."""
+    from scipy.spatial import cKDTree
 
     v = np.asarray(mesh.vertices, np.float64)
-    i, j, d2 = _neighbour_pairs(v, radius)
-    kernel = _kernel(i, j, d2, vertex_areas(mesh), radius / 2.0, radius, len(v))
-    total = np.asarray(kernel.sum(axis=1)).ravel()
-    return sp.diags(1.0 / np.where(total > 0, total, 1.0)) @ kernel
+    pairs = cKDTree(v).query_pairs(radius, output_type="ndarray")
+    i, j = pairs[:, 0], pairs[:, 1]
+    d2 = np.sum((v[i] - v[j]) ** 2, axis=1)
+    keep = d2 < radius * radius
+    i, j, d2 = i[keep], j[keep], d2[keep]
+    window = (1.0 - d2 / (radius * radius)) ** 2  # C1 at the radius: no jump in h
+    k = window * np.exp(-d2 / (2.0 * (radius / 2.0) ** 2))
+    return PairSmoother(i, j, k, vertex_areas(mesh))
 
 
 def shape_descriptor(mesh: Mesh, radius: float) -> np.ndarray:
@@ -300,7 +338,7 @@ def median_edge_length(mesh: Mesh) -> float:
     """The median length of the mesh's edges (each edge once), in the mesh's units."""
     v = np.asarray(mesh.vertices, np.float64)
     n = len(v)
-    code = np.unique(_edge_codes(mesh.faces, n))
+    code = _unique_counts(_edge_codes(mesh.faces, n))[0]
     return float(np.median(np.linalg.norm(v[code // n] - v[code % n], axis=1)))
 
 
