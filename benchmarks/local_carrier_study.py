@@ -416,6 +416,10 @@ def main(argv=None) -> int:
     ap.add_argument("--band", type=float, default=0.0, help="with --rim: w x rho band too")
     ap.add_argument("--passes", type=int, default=4, help="alternations of the two rules")
     ap.add_argument("--depth", type=float, default=0.0, help="local centres, x rho deep (s10)")
+    ap.add_argument("--smooth", default=None, help="inner/outer/spread: the smooth residual (s11)")
+    ap.add_argument("--highpass", type=float, default=0.25, help="the residual's high-pass")
+    ap.add_argument("--scale", type=float, default=0.1, help="rho / sqrt(area), edge-scale 0")
+    ap.add_argument("--h0", type=float, default=0.05, help="the coordinate's h0")
     ap.add_argument("--out", type=Path, default=OUT)
     ap.add_argument("--null-of", default="unmarked,marked")
     ap.add_argument("--first-key", type=int, default=7)
@@ -432,6 +436,9 @@ def main(argv=None) -> int:
         return 0
     scale = {"edge_scale": args.edge_scale, "rim": args.rim, "passes": args.passes}
     scale["band"], scale["depth"] = args.band, args.depth
+    scale["highpass"], scale["scale"], scale["h0"] = args.highpass, args.scale, args.h0
+    if args.smooth:
+        scale["smooth"] = tuple(float(x) for x in args.smooth.split("/"))
     settings = LocalUnits.study(step=args.step, largest=args.largest, **scale)
     only = None if args.crops is None else set(args.crops.split(","))
     null_of = args.null_of.split(",")

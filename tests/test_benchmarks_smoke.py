@@ -199,6 +199,13 @@ def _check_local_centre(out: Path) -> None:
     assert all(_finite(cell["0.0"]["median"], 1.0) for cell in summary.values())
 
 
+def _check_local_smooth(out: Path) -> None:
+    entry = _json(out)["meshes"]["spot.obj"]
+    # the smooth residual after a 50 % simplification: measured 0.995 on spot
+    assert _finite(entry["repeat"][0]["corr"], 0.9, 1.0)
+    assert all(_finite(r["z"]) and _finite(r["z_true_units"]) for r in entry["mark"])
+
+
 def _check_pair_selfcheck(out: Path) -> None:
     row = _json(out)["rows"][0]
     # the bundled spot does not take the surface mark: the default mark alone, detected
@@ -257,6 +264,7 @@ SMOKE = {
     "affine_axial_prototype": ("affine_axial_prototype.json", [], _check_axial),
     "local_carrier_study": ("local_carrier_study.json", [], _check_local_carrier),
     "local_centre_study": ("local_centre_study.json", [], _check_local_centre),
+    "local_smooth_study": ("local_smooth_study.json", [], _check_local_smooth),
     "affine_layout_study": ("affine_layout_study.json", [], _check_affine_layout),
     "pair_selfcheck": ("pair_selfcheck.json", [], _check_pair_selfcheck),
     "affine_switch_study": ("affine_switch_study.json", [], _check_affine_switch),
