@@ -15,10 +15,14 @@ and A fractions (``inner``, ``outer``) of the descriptor's rho, and n_i the unit
 normal averaged by the same inner kernel; ``inner`` = 0 takes m_a(x_i) = x_i, the height
 of the vertex above the smoothing. Area weights make the means a surface quadrature, so d
 is nearly the same function of the surface before and after a re-sampling whose edges are
-shorter than a (measured in benchmarks/local_smooth_study.py, ``--parts repeat``).
+well under A. Measured (benchmarks/local_smooth_study.py, RESULTS-crop-local.md session 11):
+given the true units, the local mark at (0, 0.25) keeps 3.6 of its z 4.2 through a 50 %
+simplification of spot-loop, where the 1-ring residual kept none; with the units the
+attacked mesh gives itself, the coordinate's own error costs more (bunny: 4.9-5.0 of 7.1).
 
 **Embedding** (``smooth_move``): each vertex moves along n_i by the rule's offset delta_i
-(``rule.unit_offsets``), which changes d_i by delta_i (1 - the vertex's own weight in m_A).
+(``rule.unit_offsets``), which changes d_i by delta_i less the moves' pull on its mean
+(``n_i . (S (n delta))_i``, a few per cent).
 With ``spread`` > 0 the offsets are spread over the surface instead, by bumps
 k_b(|x_j - x_i|) of peak 1 and radius ``spread`` x rho around each moved vertex (where bumps
 overlap, their weighted mean), a smooth height field wider than a simplified mesh's edges;
