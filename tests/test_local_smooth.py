@@ -83,7 +83,7 @@ def test_move_changes_the_residual_by_the_offset(mesh):
     pull = np.sum(ops.normals * (ops.outer @ (ops.normals * delta[:, None])), axis=1)
     np.testing.assert_allclose(change[picked], (delta - pull)[picked], rtol=1e-6)
     # the pull is small: each moved vertex keeps most of its offset
-    assert np.all(change[picked] > 0.8 * delta[picked])
+    assert np.all(change[picked] > 0.7 * delta[picked])
 
 
 def test_residual_survives_simplification_where_the_ring_does_not(mesh):

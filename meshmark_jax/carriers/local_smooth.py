@@ -22,7 +22,7 @@ attacked mesh gives itself, the coordinate's own error costs more (bunny: 4.9-5.
 
 **Embedding** (``smooth_move``): each vertex moves along n_i by the rule's offset delta_i
 (``rule.unit_offsets``), which changes d_i by delta_i less the moves' pull on its mean
-(``n_i . (S (n delta))_i``, a few per cent).
+(``n_i . (S (n delta))_i``: 9 % of the offset at the median on spot-loop, up to 25 %).
 With ``spread`` > 0 the offsets are spread over the surface instead, by bumps
 k_b(|x_j - x_i|) of peak 1 and radius ``spread`` x rho around each moved vertex (where bumps
 overlap, their weighted mean), a smooth height field wider than a simplified mesh's edges;
