@@ -107,13 +107,20 @@ def _single_sums(total, x, y, w, r):
     return total + jnp.concatenate([fine @ cols[:, :4], coarse @ cols], axis=1)
 
 
-def _single_block(x, chunks, oriented, r: float):
-    """One block of targets at one radius: h ``(T, 1)``, n . (m_{rho/4} - m_{rho/2}) / rho
-    from ``_single_sums`` (n from the same rho/2 sums as in ``_block``), and the patch's
-    mean m_{rho/2} ``(T, 3)`` (about the block's centre) and normal n ``(T, 3)``."""
-    acc = jnp.zeros((TARGETS, 14), jnp.float32)
+def _single_dispatch(zero, x, chunks, r: float):
+    """One block of targets at one radius: its ``(T, 14)`` sums of ``_single_sums``, left on
+    the device (not waited for, so that the host prepares the next block meanwhile);
+    ``zero`` is one shared ``(T, 14)`` array of zeros."""
+    acc = zero
     for y, w in zip(*chunks, strict=True):
         acc = _single_sums(acc, x, y, w, np.float32(r))
+    return acc
+
+
+def _single_finish(acc, oriented, r: float):
+    """From the ``(m, 14)`` sums of ``_single_dispatch`` (any number of rows): h ``(m, 1)``,
+    n . (m_{rho/4} - m_{rho/2}) / rho (n from the same rho/2 sums as in ``_block``), and the
+    patch mean m_{rho/2} ``(m, 3)`` (about each block's centre) and normal n ``(m, 3)``."""
     acc = np.asarray(acc, np.float64)
     normal = _normals(acc[:, 4:], oriented)
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -123,14 +130,15 @@ def _single_block(x, chunks, oriented, r: float):
 
 
 def _cells(v: np.ndarray, side: float):
-    """Vertices sorted by cell; a dict cell -> (start, stop) into the sorted order."""
+    """Vertices sorted by cell (x, then y, then z), and the table ``_sources`` reads: the
+    sorted cells' linear codes, the lowest cell and the grid's size."""
     key = np.floor(v / side).astype(np.int64)
-    order = np.lexsort((key[:, 2], key[:, 1], key[:, 0]))
-    k = key[order]
-    change = np.any(np.diff(k, axis=0) != 0, axis=1)
-    starts = np.concatenate([[0], np.nonzero(change)[0] + 1])
-    stops = np.concatenate([starts[1:], [len(v)]])
-    return order, {tuple(k[s]): (s, e) for s, e in zip(starts, stops, strict=True)}
+    low = key.min(axis=0)
+    key -= low
+    dims = key.max(axis=0) + 1
+    code = (key[:, 0] * dims[1] + key[:, 1]) * dims[2] + key[:, 2]
+    order = np.argsort(code, kind="stable")
+    return order, (code[order], low, dims)
 
 
 def _morton(v: np.ndarray, side: float) -> np.ndarray:
@@ -145,21 +153,22 @@ def _morton(v: np.ndarray, side: float) -> np.ndarray:
 
 
 def _sources(v, order, table, box, side: float, big: float) -> np.ndarray:
-    """The vertices within ``big`` of the box ``(low, high)``."""
+    """The vertices within ``big`` of the box ``(low, high)``, in the order of the cells
+    (x, y, z; session 11: one ``searchsorted`` per row of cells along z, not a dict look-up
+    per cell, the same sources in the same order)."""
+    codes, grid_low, dims = table
     low, high = box
-    first = np.floor((low - big) / side).astype(np.int64)
-    last = np.floor((high + big) / side).astype(np.int64)
-    spans = [
-        table[c]
-        for c in (
-            (i, j, k)
-            for i in range(first[0], last[0] + 1)
-            for j in range(first[1], last[1] + 1)
-            for k in range(first[2], last[2] + 1)
-        )
-        if c in table
-    ]
-    src = order[np.concatenate([np.arange(s, e) for s, e in spans])]
+    first = np.maximum(np.floor((low - big) / side).astype(np.int64) - grid_low, 0)
+    last = np.minimum(np.floor((high + big) / side).astype(np.int64) - grid_low, dims - 1)
+    i, j = np.meshgrid(
+        np.arange(first[0], last[0] + 1), np.arange(first[1], last[1] + 1), indexing="ij"
+    )
+    row = (i.ravel() * dims[1] + j.ravel()) * dims[2]
+    starts = np.searchsorted(codes, row + first[2], side="left")
+    stops = np.searchsorted(codes, row + last[2], side="right")
+    lengths = stops - starts
+    offsets = np.cumsum(lengths) - lengths
+    src = order[np.repeat(starts - offsets, lengths) + np.arange(int(lengths.sum()))]
     gap = np.maximum(np.maximum(low - v[src], v[src] - high), 0.0)
     gap2 = np.sum(gap * gap, axis=1)
     keep = gap2 < big * big
@@ -249,8 +258,9 @@ def descriptor_sums(
     if patches and len(radii) != 1:
         raise ValueError("patches need exactly one radius")
     out = np.empty((len(radii), len(v)))
-    means, normals = np.full((len(v), 3), np.nan), np.full((len(v), 3), np.nan)
     blocks = _morton(v, big / 8.0)
+    if len(radii) == 1:  # dense exact kernels: no knots, no scatter (part 2)
+        return _single_pass(v, weight, oriented, big, order, table, blocks, patches)
     for lo in range(0, len(v), TARGETS):
         tgt = blocks[lo : lo + TARGETS]
         box = (v[tgt].min(axis=0), v[tgt].max(axis=0))
@@ -259,11 +269,35 @@ def descriptor_sums(
         chunks = _chunks(v, weight, src, centre)
         x = _pad(v[tgt] - centre, TARGETS)
         o = _pad(oriented[tgt], TARGETS)
-        if len(radii) == 1:  # dense exact kernels: no knots, no scatter (part 2)
-            h, mean, normal = _single_block(x, chunks, o, big)
-            out[:, tgt] = h[: len(tgt)].T
-            means[tgt], normals[tgt] = mean[: len(tgt)] + centre, normal[: len(tgt)]
-            continue
         near = _chunks(v, weight, src[gap2 < radii[0] ** 2], centre)
         out[:, tgt] = _block(x, near, chunks, o, radii[0], big2, kernels)[: len(tgt)].T
-    return (out, means, normals) if patches else out
+    return out
+
+
+def _single_pass(v, weight, oriented, big, order, table, blocks, patches):
+    """``descriptor_sums`` at one radius ``big``: every block's sums dispatched first, then
+    all finished at once (session 11: igea's per-block host waits and small host steps
+    were a third of its time)."""
+    n = len(v)
+    zero = jnp.zeros((TARGETS, 14), jnp.float32)
+    pending, rows, centres, tails = [], [], [], []
+    for lo in range(0, n, TARGETS):
+        tgt = blocks[lo : lo + TARGETS]
+        box = (v[tgt].min(axis=0), v[tgt].max(axis=0))
+        src, _ = _sources(v, order, table, box, big / SPLIT, big)
+        centre = 0.5 * (box[0] + box[1])
+        x = _pad(v[tgt] - centre, TARGETS)
+        pending.append(_single_dispatch(zero, x, _chunks(v, weight, src, centre), big))
+        rows.append(tgt)
+        centres.append(np.broadcast_to(centre, (len(tgt), 3)))
+        tails.append(len(tgt))
+    acc = np.concatenate([np.asarray(a)[:k] for a, k in zip(pending, tails, strict=True)])
+    tgt = np.concatenate(rows)
+    h, mean, normal = _single_finish(acc, oriented[tgt], big)
+    out = np.empty((1, n))
+    out[0, tgt] = h[:, 0]
+    if not patches:
+        return out
+    means, normals = np.empty((n, 3)), np.empty((n, 3))
+    means[tgt], normals[tgt] = mean + np.concatenate(centres), normal
+    return out, means, normals
