@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 
 import meshmark_jax as mm
-from meshmark_jax.carriers.combined import embed_pair
+from meshmark_jax.carriers.pair_embed import embed_pair
 from meshmark_jax.core.keys import Key
 from meshmark_jax.metrics.report import distortion_report
 

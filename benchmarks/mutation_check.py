@@ -523,7 +523,7 @@ MUTATIONS = [
     # session 9: the pair's self-check
     _m(
         "pair: surface self-check ignored",
-        "carriers/combined.py",
+        "carriers/pair_embed.py",
         [
             ("        if alone_z < min_surface_z:", "        if False:"),
             ("            if surface_z < min_surface_z:", "            if False:"),

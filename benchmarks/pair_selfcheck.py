@@ -30,7 +30,8 @@ import warnings
 from pathlib import Path
 
 import meshmark_jax as mm
-from meshmark_jax.carriers.combined import PAIR_MIN_SURFACE_Z, choose_pair, detect_either
+from meshmark_jax.carriers.combined import detect_either
+from meshmark_jax.carriers.pair_embed import PAIR_MIN_SURFACE_Z, choose_pair
 from meshmark_jax.core.errors import MeshmarkError
 from meshmark_jax.core.keys import Key
 from meshmark_jax.metrics.report import distortion_report

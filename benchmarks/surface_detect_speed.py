@@ -130,7 +130,7 @@ _COLD = """
 import sys, time
 t0 = time.perf_counter()
 import meshmark_jax as mm
-from meshmark_jax.carriers.combined import embed_pair  # noqa: F401 (the package's imports)
+from meshmark_jax.carriers.pair_embed import embed_pair  # noqa: F401 (the package's imports)
 from meshmark_jax.carriers.surface import detect_surface
 from meshmark_jax.core.keys import Key
 from meshmark_jax.io.read import load_mesh
@@ -205,7 +205,7 @@ def _cached(cache, name: str, what: str, make):
 def _either_copies(name: str, key, cache, attacks: bool = True) -> dict:
     """The pair's mark on ``name`` and attacked copies, and the unmarked mesh."""
     from meshmark_jax.attacks.resample import remesh_isotropic
-    from meshmark_jax.carriers.combined import embed_pair
+    from meshmark_jax.carriers.pair_embed import embed_pair
 
     mesh = _mesh(name)
     marked = _cached(cache, name, "pair", lambda: embed_pair(mesh, key))

@@ -43,7 +43,8 @@ import numpy as np
 import meshmark_jax as mm
 from meshmark_jax import attacks as A
 from meshmark_jax.carriers import detect_surface, detect_surface_many, embed_surface
-from meshmark_jax.carriers.combined import choose_pair, detect_either, embed_pair, pair_params
+from meshmark_jax.carriers.combined import detect_either
+from meshmark_jax.carriers.pair_embed import choose_pair, embed_pair, pair_params
 from meshmark_jax.core.keys import Key
 from meshmark_jax.core.score import z_from_p
 from meshmark_jax.detection.candidates import combine_p

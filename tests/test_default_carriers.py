@@ -9,7 +9,7 @@ import pytest
 
 import meshmark_jax as mm
 from meshmark_jax.carriers import default
-from meshmark_jax.carriers.combined import PAIR_MAX_MRMS_PCT
+from meshmark_jax.carriers.pair_embed import PAIR_MAX_MRMS_PCT
 from meshmark_jax.core.errors import MeshmarkError
 from meshmark_jax.core.score import p_value_from_z
 from meshmark_jax.metrics.report import distortion_report

@@ -327,17 +327,17 @@ def test_bad_input_raises_the_projects_errors(spot):
 
 
 def test_carriers_stay_off_attacks_metrics_evaluation_and_cli():
-    # the surface carrier and its units; not ``carriers.local``, whose ``embed_with_local``,
-    # nor ``carriers.combined``, whose ``embed_pair``, runs the default embedding (and so
-    # reaches the optimiser's attacks)
+    # the surface carrier, its units and the pair's detector (``carriers.combined``); not
+    # ``carriers.local``, whose ``embed_with_local``, nor ``carriers.pair_embed``, whose
+    # ``embed_pair``, runs the default embedding (and so reaches the optimiser's attacks)
     graph = import_graph()
     embedders = (
         "meshmark_jax.carriers.local",
-        "meshmark_jax.carriers.combined",
+        "meshmark_jax.carriers.pair_embed",
         "meshmark_jax.carriers.default",
     )
     carriers = [m for m in graph if m.startswith("meshmark_jax.carriers") and m not in embedders]
-    assert "meshmark_jax.carriers.surface" in carriers
+    assert {"meshmark_jax.carriers.surface", "meshmark_jax.carriers.combined"} <= set(carriers)
     for name in carriers:
         bad = sorted(m for m in reachable(graph, name) if m.split(".")[1] in FORBIDDEN)
         assert not bad, f"{name} reaches {bad}"

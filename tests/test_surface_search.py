@@ -9,13 +9,13 @@ import trimesh
 import meshmark_jax as mm
 from meshmark_jax import attacks
 from meshmark_jax.carriers import detect_surface, detect_surface_many, embed_surface
-from meshmark_jax.carriers.combined import (
+from meshmark_jax.carriers.combined import detect_either
+from meshmark_jax.carriers.pair_embed import (
     PAIR_MAX_MRMS_PCT,
     PAIR_MIN_SURFACE_Z,
     PAIR_REACH,
     PAIR_REACHES,
     choose_pair,
-    detect_either,
     embed_pair,
 )
 from meshmark_jax.carriers.surface_cells import SurfaceCells

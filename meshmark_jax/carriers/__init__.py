@@ -23,7 +23,7 @@ surfaces against added geometry and of a scene's parts; ``detect_surface(search=
 
 ``combined.detect_either`` tests one key with the interval detector and the surface carrier's,
 their p-values joined by a weighted Bonferroni rule (exact whatever their dependence);
-``combined.embed_pair`` marks with both (the interval mark weakened to fit MRMS 0.02 %). The
+``pair_embed.embed_pair`` marks with both (the interval mark weakened to fit MRMS 0.02 %). The
 carrier interface and the paper's carrier are in ``core.carrier``. The carriers sit above the
 detectors and the embedder (``tests/test_layout.py``): each builds its embedding and its
 detection on them.

@@ -9,10 +9,10 @@ surface is sampled anew (re-meshing, re-scanning, SDF extraction). The surface m
 needs a mesh dense enough to carry its cells. So the default embeds both where the surface mark
 takes, and the default detector tests both (benchmarks/RESULTS-resampling.md, sessions 9-10).
 
-**Embedding** (``embed``, ``carriers="auto"``, the default): ``combined.choose_pair``. The
+**Embedding** (``embed``, ``carriers="auto"``, the default): ``pair_embed.choose_pair``. The
 interval mark goes in at a reach (``Params.reach``) of 3, 2 or 1.5, the first that keeps the
 pair within MRMS 0.02 % of the diagonal, then the surface mark; where the surface part reads
-z < ``combined.PAIR_MIN_SURFACE_Z`` on the result (a mesh too small or holed for its cells),
+z < ``pair_embed.PAIR_MIN_SURFACE_Z`` on the result (a mesh too small or holed for its cells),
 the result is the interval mark alone at full strength, bit-identical to
 ``embed(..., carriers="intervals")``. ``carriers="intervals"`` is the interval mark alone (the
 0.3 default); ``"pair"`` keeps the pair even where the self-check fails.
@@ -33,6 +33,7 @@ wrote: ``carriers_of_record``).
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -45,16 +46,12 @@ from ..core.score import decide, z_from_p
 from ..detection.detect import Detection, DetectionBatch
 from ..detection.detect import detect as detect_intervals
 from ..detection.detect import detect_many as detect_many_intervals
-from ..embedding.embed import embed as embed_intervals
-from .combined import (
-    PAIR_MIN_SURFACE_Z,
-    PairEmbedding,
-    choose_pair,
-    combine_p_values,
-    detect_either,
-)
+from .combined import combine_p_values, detect_either
 from .surface_cells import SurfaceCells, surface_labels_many
 from .surface_search import score_candidates, surface_candidates
+
+if TYPE_CHECKING:
+    from .pair_embed import PairEmbedding
 
 __all__ = [
     "DETECT_CARRIERS",
@@ -98,6 +95,9 @@ def embed_report(
     """``embed`` with what it did: the marked mesh, the interval part's reach, the MRMS
     (``None`` for the interval mark alone), the surface part's z and the marks carried
     (``PairEmbedding``; the CLI writes ``carriers`` into the mark record)."""
+    from ..embedding.embed import embed as embed_intervals  # not on the detection path
+    from .pair_embed import PAIR_MIN_SURFACE_Z, PairEmbedding, choose_pair
+
     _check_choice(carriers, EMBED_CARRIERS)
     key = Key.from_secret(key)
     options = {"method": method, "config": config, "progress": progress}

@@ -20,7 +20,16 @@ import numpy as np
 
 from .surface_cells import CellGrid, SurfaceCells, bump_factor, locate
 
-__all__ = ["N_COLUMNS", "CellStatistics", "regress_cells", "regress_frames"]
+__all__ = [
+    "N_COLUMNS",
+    "CellStatistics",
+    "CellSums",
+    "cell_sums",
+    "regress_cells",
+    "regress_flipped",
+    "regress_frames",
+    "solve_cells",
+]
 
 #: Columns of the per-cell regression: 1, u, v, u^2, uv, v^2 and psi.
 N_COLUMNS = 7
@@ -48,9 +57,25 @@ class CellStatistics(NamedTuple):
     evidence: np.ndarray
 
 
-def _gram_and_moment(cell, wu, v, psi, r, m: int) -> tuple[np.ndarray, np.ndarray]:
-    """Per-cell weighted Gram matrices ``(m, 7, 7)`` and moments ``(m, 7)`` of the columns,
-    from ``wu`` (w u^i, i <= 4), ``v``, ``psi`` and ``r`` (module docstring)."""
+class CellSums(NamedTuple):
+    """The per-cell sums one frame's regression is solved from (``cell_sums``).
+
+    Attributes:
+        gram: ``(m, 7, 7)`` the weighted Gram matrices of the columns.
+        moment: ``(m, 7)`` the weighted moments of r on the columns.
+        square: ``(m,)`` sum of w r^2.
+        count: ``(m,)`` points in the cell.
+    """
+
+    gram: np.ndarray
+    moment: np.ndarray
+    square: np.ndarray
+    count: np.ndarray
+
+
+def cell_sums(cell, wu, v, psi, r, m: int) -> CellSums:
+    """The ``CellSums`` of points in cells ``cell (N,)`` (``m`` cells), from ``wu`` (w u^i,
+    i <= 4), ``v``, ``psi`` and ``r`` (module docstring: 22 distinct products)."""
     v_power = [None, v, v * v]
     v_power += [v_power[2] * v, v_power[2] * v_power[2]]
     binned, terms = {}, {}  # sum over the cell of w u^i v^j, i + j <= 4; the terms, i + j <= 2
@@ -63,6 +88,10 @@ def _gram_and_moment(cell, wu, v, psi, r, m: int) -> tuple[np.ndarray, np.ndarra
     gram = np.empty((m, N_COLUMNS, N_COLUMNS))
     moment = np.empty((m, N_COLUMNS))
     wp = terms[0, 0] * psi
+    # r about its cell's weighted mean: the same fit but the intercept, and the residual sum
+    # of squares below loses to rounding only a part of the cell's spread of r, not of r^2
+    mean = np.bincount(cell, weights=terms[0, 0] * r, minlength=m)
+    r = r - (mean / np.maximum(binned[0, 0], 1e-300))[cell]
     for a, (ia, ja) in enumerate(_DEGREES):
         moment[:, a] = np.bincount(cell, weights=terms[ia, ja] * r, minlength=m)
         for b in range(a, len(_DEGREES)):
@@ -74,7 +103,31 @@ def _gram_and_moment(cell, wu, v, psi, r, m: int) -> tuple[np.ndarray, np.ndarra
     moment[:, 6] = np.bincount(cell, weights=wp * r, minlength=m)
     upper = np.triu_indices(N_COLUMNS, 1)
     gram[:, upper[1], upper[0]] = gram[:, upper[0], upper[1]]
-    return gram, moment
+    square = np.bincount(cell, weights=terms[0, 0] * r * r, minlength=m)
+    return CellSums(gram, moment, square, np.bincount(cell, minlength=m))
+
+
+def solve_cells(sums: CellSums, grid: CellGrid, settings: SurfaceCells) -> CellStatistics:
+    """One frame's ``CellStatistics`` from its ``CellSums``.
+
+    The residual sum of squares is the quadratic form of the sums,
+    rss = sum w r^2 - 2 beta . moment + beta^T gram beta, so no second pass over the points
+    is needed (its rounding is about 1e-16 of sum w r^2, far below the residuals of a
+    scanned or modelled surface; ``sigma_floor`` bounds the cells that fit almost exactly).
+    """
+    m = grid.n_cells
+    gram, moment = sums.gram, sums.moment
+    covered = gram[:, 0, 0]
+    cover = covered / grid.solid_angle
+    used = (sums.count >= settings.min_samples) & (cover >= settings.min_cover)
+    ridge = 1e-12 * covered[used, None, None] * np.eye(N_COLUMNS)
+    beta = np.zeros((m, N_COLUMNS))
+    beta[used] = np.linalg.solve(gram[used] + ridge, moment[used][..., None])[..., 0]
+    quadratic = np.einsum("ma,mab,mb->m", beta, gram, beta)
+    rss = np.maximum(sums.square - 2.0 * np.einsum("ma,ma->m", beta, moment) + quadratic, 0.0)
+    spread = np.sqrt(rss / np.maximum(covered, 1e-300))
+    evidence = _evidence(beta[:, -1], spread, used, settings.sigma_floor)
+    return CellStatistics(beta[:, -1], spread, used, sums.count, cover, evidence)
 
 
 def regress_cells(r, theta, phi, weight, grid: CellGrid, settings: SurfaceCells) -> CellStatistics:
@@ -82,41 +135,62 @@ def regress_cells(r, theta, phi, weight, grid: CellGrid, settings: SurfaceCells)
     return regress_frames(r, theta, [phi], weight, grid, settings)[0]
 
 
+def _polar_part(r, theta, phi, weight, grid: CellGrid):
+    """The points off the polar caps and what every azimuth shares: ``keep (N,)``, the
+    located ``(cell, u, v)`` of ``phi`` there, r, w u^i (i <= 4) and g(u)."""
+    cell, u, v = locate(grid, theta, phi)
+    keep = cell < grid.n_cells  # off the polar caps: a function of theta alone
+    u = u[keep]
+    wu = [weight[keep]]
+    for _ in range(4):
+        wu.append(wu[-1] * u)  # w u^i
+    return keep, (cell[keep], u, v[keep]), r[keep], wu, bump_factor(u)
+
+
 def regress_frames(r, theta, azimuths, weight, grid: CellGrid, settings: SurfaceCells):
     """``regress_cells`` of each azimuth in ``azimuths`` (a list of ``(N,)`` arrays) with the
     same ``r``, ``theta`` and ``weight``; a list of ``CellStatistics``."""
-    located = [locate(grid, theta, phi) for phi in azimuths]
-    keep = located[0][0] < grid.n_cells  # off the polar caps: a function of theta alone
-    r, weight, u = r[keep], weight[keep], located[0][1][keep]
-    wu = [weight]
-    for _ in range(4):
-        wu.append(wu[-1] * u)  # w u^i
-    gu = bump_factor(u)  # psi = g(u) g(v): the polar factor is the same in every frame
-    return [_one_frame(cell[keep], u, v[keep], r, wu, gu, grid, settings) for cell, _, v in located]
-
-
-def _one_frame(cell, u, v, r, wu, gu, grid: CellGrid, settings: SurfaceCells) -> CellStatistics:
-    """One azimuth's regression (``regress_frames``), on the points off the polar caps."""
+    keep, first, r, wu, gu = _polar_part(r, theta, azimuths[0], weight, grid)
+    located = [first] + [[part[keep] for part in locate(grid, theta, phi)] for phi in azimuths[1:]]
     m = grid.n_cells
-    psi = gu * bump_factor(v)
-    gram, moment = _gram_and_moment(cell, wu, v, psi, r, m)
-    count = np.bincount(cell, minlength=m)
-    covered = gram[:, 0, 0]
-    cover = covered / grid.solid_angle
-    used = (count >= settings.min_samples) & (cover >= settings.min_cover)
-    ridge = 1e-12 * covered[used, None, None] * np.eye(N_COLUMNS)
-    beta = np.zeros((m, N_COLUMNS))
-    beta[used] = np.linalg.solve(gram[used] + ridge, moment[used][..., None])[..., 0]
-    b = np.ascontiguousarray(beta.T)  # (7, m): one gather a column
-    columns = (u, v, u * u, u * v, v * v, psi)
-    fit = b[0][cell]
-    for a, column in enumerate(columns, start=1):
-        fit += b[a][cell] * column
-    residual = r - fit
-    rss = np.bincount(cell, weights=wu[0] * residual * residual, minlength=m)
-    spread = np.sqrt(rss / np.maximum(covered, 1e-300))
-    evidence = _evidence(beta[:, -1], spread, used, settings.sigma_floor)
-    return CellStatistics(beta[:, -1], spread, used, count, cover, evidence)
+    return [
+        solve_cells(cell_sums(cell, wu, v, gu * bump_factor(v), r, m), grid, settings)
+        for cell, _, v in located
+    ]
+
+
+def flip_targets(grid: CellGrid) -> np.ndarray:
+    """``(m,) int64``: the cell that each cell of a band with an even number of cells becomes
+    when u2 is negated (phi -> phi + pi: half the band's cells on), -1 in the bands with an
+    odd number (there the flip moves the cell edges by half a cell)."""
+    target = np.full(grid.n_cells, -1, np.int64)
+    for band, n in enumerate(grid.n_phi):
+        if n > 0 and n % 2 == 0:
+            column = np.arange(n)
+            target[grid.offset[band] + column] = grid.offset[band] + (column + n // 2) % n
+    return target
+
+
+def regress_flipped(r, theta, phi, weight, grid: CellGrid, settings: SurfaceCells):
+    """``regress_frames(r, theta, [phi, mod(phi + pi, 2 pi)], weight, grid, settings)``, the
+    second frame (u2 negated) summed anew only in the bands of an odd number of cells: in a
+    band of an even number its cells are the first frame's, half a turn on, with the same
+    points and the same (u, v), so their sums are the first frame's, permuted
+    (``flip_targets``; equal to rounding, about 1e-16 in v)."""
+    keep, (cell, u, v), r, wu, gu = _polar_part(r, theta, phi, weight, grid)
+    m = grid.n_cells
+    sums = cell_sums(cell, wu, v, gu * bump_factor(v), r, m)
+    target = flip_targets(grid)
+    odd = np.flatnonzero(target[cell] < 0)  # the points in bands of an odd number of cells
+    turned = np.mod(phi[keep][odd] + np.pi, 2.0 * np.pi)
+    cell_odd, _, v_odd = locate(grid, theta[keep][odd], turned)
+    flipped = cell_sums(
+        cell_odd, [w[odd] for w in wu], v_odd, gu[odd] * bump_factor(v_odd), r[odd], m
+    )
+    even = np.flatnonzero(target >= 0)
+    for mine, first in zip(flipped, sums, strict=True):
+        mine[target[even]] = first[even]  # those cells hold no odd-band point: zeros before
+    return [solve_cells(sums, grid, settings), solve_cells(flipped, grid, settings)]
 
 
 def _evidence(coefficient, spread, used, sigma_floor: float) -> np.ndarray:

@@ -56,7 +56,7 @@ from ..core.frame import Normalisation, _cubic_sum, normalise
 from ..core.mesh import Mesh
 from .surface_cells import CellGrid, SurfaceCells, cell_grid
 from .surface_quadrature import face_table, surface_quadrature
-from .surface_regression import CellStatistics, regress_cells, regress_frames
+from .surface_regression import CellStatistics, regress_cells, regress_flipped
 
 __all__ = [
     "CellStatistics",
@@ -326,10 +326,10 @@ def unit_evidence(
             Mesh(unit, faces), frame, settings.samples, settings.seed
         )
     r, theta, phi, weight = sample_geometry(points, normals, area, frame)
-    azimuths = [phi, np.mod(phi + np.pi, 2.0 * np.pi)]  # the frame, and flip_u2(frame)
+    stats = regress_flipped(r, theta, phi, weight, grid, settings)  # frame, flip_u2(frame)
     if settings.mirrors:  # u3 negated (a reflection keeps u1, u2 and turns phi the other way)
-        azimuths += [np.mod(-phi, 2.0 * np.pi), np.mod(np.pi - phi, 2.0 * np.pi)]
-    stats = regress_frames(r, theta, azimuths, weight, grid, settings)
+        mirrored = np.mod(-phi, 2.0 * np.pi)  # and pi - phi, its flip
+        stats += regress_flipped(r, theta, mirrored, weight, grid, settings)
     return SurfaceEvidence(
         np.stack([s.evidence for s in stats]),
         np.stack([s.used for s in stats]),

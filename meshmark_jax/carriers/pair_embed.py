@@ -1,0 +1,180 @@
+"""The pair of carriers' embedding: the interval mark weakened, then the surface mark, for one
+key (the default embedding of 0.4.0 is built on it: ``carriers.default``; its detector is
+``combined.detect_either``, which imports nothing of this module).
+
+``embed_pair`` marks with the interval mark at ``Params(reach=PAIR_REACH)``
+(``embedding.embed.embed``), then with ``surface.embed_surface``, each with the key; the
+self-check keeps the interval mark alone at full strength where the surface mark does not
+take (``PAIR_MIN_SURFACE_Z``).
+
+**The pair's strength.** ``PAIR_REACH = 3``: the interval mark moves only tail vertices within
+3 thresholds (``Params.reach``), about half the default's MRMS, so that with the surface mark
+at its default amplitude (2.2e-4 of the diagonal) the pair stays within MRMS 0.02 % of the
+diagonal on meshes of 35k+ vertices (benchmarks/RESULTS-resampling.md, session 9: bunny
+0.0179 %, horse 0.0149 %, 5 keys each). On coarser meshes the interval mark's residuals are
+larger (the bunny simplified to 15-20k vertices: 0.026-0.031 % at reach 3), so ``embed_pair``
+lowers the reach (``PAIR_REACHES``) until the pair fits ``PAIR_MAX_MRMS_PCT``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+from ..core.mesh import Mesh
+from ..core.params import Params
+from ..embedding.embed import embed
+from .surface import detect_surface, embed_surface
+from .surface_cells import SurfaceCells
+
+__all__ = [
+    "PAIR_MAX_MRMS_PCT",
+    "PAIR_MIN_SURFACE_Z",
+    "PAIR_REACH",
+    "PAIR_REACHES",
+    "PairEmbedding",
+    "choose_pair",
+    "embed_pair",
+    "pair_params",
+]
+
+#: ``Params.reach`` of the pair's interval mark (module docstring).
+PAIR_REACH = 3.0
+#: The reaches ``embed_pair`` tries, in order, until the pair fits ``PAIR_MAX_MRMS_PCT``.
+PAIR_REACHES = (PAIR_REACH, 2.0, 1.5)
+#: The pair's MRMS budget, % of the bounding-box diagonal (issue 20's 0.02 %).
+PAIR_MAX_MRMS_PCT = 0.02
+#: The surface part's self-check: below this z on the unattacked pair (plain mesh), the
+#: surface mark did not take (small or holed meshes: the bundled spot reads about 4, the
+#: rocker arm 0.6-1.7; meshes that take it read 13-16, and re-sampling costs up to 45 % of
+#: z), so ``embed_pair`` returns the default interval mark at full strength instead.
+PAIR_MIN_SURFACE_Z = 10.0
+
+
+def pair_params(params: Params | None = None, reach: float = PAIR_REACH) -> Params:
+    """The pair's interval settings: ``params`` (``Params()``) with ``reach``."""
+    return dataclasses.replace(params or Params(), reach=reach)
+
+
+class PairEmbedding(NamedTuple):
+    """Result of ``choose_pair``.
+
+    Attributes:
+        mesh: the marked mesh.
+        reach: the interval mark's ``Params.reach`` (``inf``: the interval mark alone).
+        mrms_pct: the result's MRMS (``distortion_report``'s, % of the diagonal; None if not
+            measured).
+        surface_z: the surface part's z on the pair, plain mesh (None if not checked).
+        carriers: the marks the result carries: ``("intervals", "surface")``, or
+            ``("intervals",)`` where the surface mark did not take (``PAIR_MIN_SURFACE_Z``).
+    """
+
+    mesh: Mesh
+    reach: float
+    mrms_pct: float | None
+    surface_z: float | None = None
+    carriers: tuple = ("intervals", "surface")
+
+
+def choose_pair(
+    mesh: Mesh,
+    key,
+    settings: SurfaceCells | None = None,
+    *,
+    params: Params | None = None,
+    max_mrms_pct: float | None = PAIR_MAX_MRMS_PCT,
+    min_surface_z: float | None = PAIR_MIN_SURFACE_Z,
+    **embed_options,
+) -> PairEmbedding:
+    """``embed_pair`` with the reach it chose, the MRMS it measured and the surface part's
+    self-check (see there)."""
+    from ..metrics.report import distortion_report  # not on the detection path
+
+    reaches = PAIR_REACHES if max_mrms_pct is not None else (PAIR_REACH,)
+    mrms_pct = surface_z = None
+    if min_surface_z is not None:
+        # a first look, the surface mark alone on the input (no interval embedding): a mesh
+        # that cannot take it goes straight to the interval mark
+        alone_z = float(
+            detect_surface(embed_surface(mesh, key, settings), key, settings, search="off").z
+        )
+        if alone_z < min_surface_z:
+            return _alone(mesh, key, params, alone_z, embed_options)
+    for reach in reaches:
+        # the pair is checked as a whole below: its interval part alone may read low
+        inner = pair_params(params, reach=min(reach, (params or Params()).reach))
+        intervals = embed(mesh, key, inner, **{**embed_options, "check": False})
+        pair = embed_surface(intervals, key, settings)
+        if min_surface_z is not None:
+            # checked on every pair tried, so a mesh that does not take the surface mark
+            # falls back at the first reach instead of after the whole ladder
+            surface_z = float(detect_surface(pair, key, settings, search="off").z)
+            if surface_z < min_surface_z:
+                return _alone(mesh, key, params, surface_z, embed_options)
+        if max_mrms_pct is None:
+            break
+        mrms_pct = float(distortion_report(mesh, pair)["mrms_pct"])
+        if mrms_pct <= max_mrms_pct:
+            break
+    return PairEmbedding(pair, reach, mrms_pct, surface_z)
+
+
+def _alone(mesh, key, params, surface_z, embed_options) -> PairEmbedding:
+    """The self-check's fallback: the interval mark at full strength (``embed_pair``; its
+    MRMS is not measured)."""
+    alone = embed(mesh, key, params, **embed_options)
+    return PairEmbedding(alone, (params or Params()).reach, None, surface_z, ("intervals",))
+
+
+def embed_pair(
+    mesh: Mesh,
+    key,
+    settings: SurfaceCells | None = None,
+    *,
+    params: Params | None = None,
+    max_mrms_pct: float | None = PAIR_MAX_MRMS_PCT,
+    min_surface_z: float | None = PAIR_MIN_SURFACE_Z,
+    **embed_options,
+) -> Mesh:
+    """Mark ``mesh`` with both carriers for ``key`` (module docstring); detect with
+    ``combined.detect_either(marked, key)``.
+
+    The interval mark first (``embedding.embed.embed`` with ``pair_params(reach=r)``), then
+    the surface mark on the result (``embed_surface``, ``SurfaceCells()``). ``r`` is the first of
+    ``PAIR_REACHES`` whose pair stays within ``max_mrms_pct`` (``distortion_report``'s MRMS
+    against ``mesh``, % of the diagonal); the last one's pair is returned if none does (a
+    coarse mesh, where the interval mark's residuals are large). ``reach`` acts on the
+    embedding only, so ``detect_either`` reads the interval part with ``Params()``.
+    Then the self-check: where the surface part reads z below ``min_surface_z`` on the pair
+    (``PAIR_MIN_SURFACE_Z``; the surface mark did not take, as on small or holed meshes),
+    the interval mark at full strength (``embedding.embed.embed(mesh, key)``) is returned
+    instead, so such a mesh loses nothing against the default. ``choose_pair`` returns the
+    reach, the MRMS, the surface z and the marks carried too.
+
+    Args:
+        mesh: a valid mesh.
+        key: the key (``Key``, passphrase, 32 raw bytes or integer).
+        settings: the surface carrier's (``SurfaceCells()``).
+        params: the interval mark's settings (``Params()``), its ``reach`` lowered to the
+            ladder's (``pair_params``).
+        max_mrms_pct: the pair's budget, or None for ``PAIR_REACH`` alone.
+        min_surface_z: the self-check's level, or None to keep the pair always.
+        **embed_options: passed to ``embedding.embed.embed`` (``method``, ``check``,
+            ``progress``).
+
+    Returns:
+        ``Mesh``: the marked mesh, same faces.
+
+    Raises:
+        MarkNotTakenError: the surface mark did not take and the interval mark's own
+            self-check failed too (``check=False`` returns the mesh anyway).
+    """
+    return choose_pair(
+        mesh,
+        key,
+        settings,
+        params=params,
+        max_mrms_pct=max_mrms_pct,
+        min_surface_z=min_surface_z,
+        **embed_options,
+    ).mesh
