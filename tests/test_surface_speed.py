@@ -167,3 +167,73 @@ def test_a_passphrase_is_stretched_once(spot, monkeypatch):
     monkeypatch.setattr(keys.Key, "from_passphrase", classmethod(counting))
     detect_either(spot, "a passphrase")
     assert len(calls) == 1
+
+
+# Session 11: the default detector within 2x of the interval detector. The flipped frame's
+# sums come from the first frame's in the bands of an even number of cells, the residual sum
+# of squares from the sums (no second pass over the points), and ``mm.detect`` imports no
+# embedder.
+
+
+def _reference_cells(r, theta, phi, weight, grid, settings):
+    """Each cell's weighted least squares by ``numpy.linalg.lstsq`` on the sqrt(w)-scaled
+    columns, its residual rms from the residuals themselves: (evidence (M,), used (M,))."""
+    from meshmark_jax.carriers.surface_cells import bump, locate
+
+    cell, u, v = locate(grid, theta, phi)
+    m = grid.n_cells
+    coefficient, spread = np.zeros(m), np.zeros(m)
+    used = np.zeros(m, bool)
+    for j in range(m):
+        at = cell == j
+        w = weight[at]
+        if at.sum() < settings.min_samples or w.sum() / grid.solid_angle[j] < settings.min_cover:
+            continue
+        uj, vj = u[at], v[at]
+        columns = np.stack([np.ones_like(uj), uj, vj, uj**2, uj * vj, vj**2, bump(uj, vj)], 1)
+        root = np.sqrt(w)[:, None]
+        beta = np.linalg.lstsq(columns * root, r[at] * root[:, 0], rcond=None)[0]
+        residual = r[at] - columns @ beta
+        used[j], coefficient[j] = True, beta[-1]
+        spread[j] = np.sqrt(np.sum(w * residual**2) / w.sum())
+    floor = settings.sigma_floor * np.median(spread[used])
+    return np.where(used, coefficient / np.maximum(spread, floor), 0.0), used
+
+
+def test_the_flipped_frame_from_the_first_frames_sums_equals_a_reference_fit(scene):
+    from meshmark_jax.carriers.surface_regression import flip_targets, regress_flipped
+
+    unit, _ = unit_mesh(scene)
+    frame = _normalised_frame(unit.vertices, unit.faces)
+    points, normals, areas = surface_quadrature(unit, SETTINGS.samples, frame.centre)
+    r, theta, phi, weight = sample_geometry(points, normals, areas, frame)
+    grid = cell_grid(SETTINGS)
+    target = flip_targets(grid)
+    assert 0 < np.sum(target >= 0) < grid.n_cells  # both kinds of band are exercised
+    flipped = np.mod(phi + np.pi, 2 * np.pi)
+    stats = regress_flipped(r, theta, phi, weight, grid, SETTINGS)
+    for shared, az in zip(stats, [phi, flipped], strict=True):
+        evidence, used = _reference_cells(r, theta, az, weight, grid, SETTINGS)
+        assert used.sum() > 100
+        np.testing.assert_array_equal(shared.used, used)
+        # the quadratic form of the sums against residuals summed point by point
+        np.testing.assert_allclose(shared.evidence, evidence, rtol=0, atol=1e-8)
+
+
+def test_the_detector_imports_no_embedder():
+    """``mm.detect`` and ``mm.detect_many`` (both carriers) load neither the embedder nor the
+    attacks, the metrics, the studies or the command line (a fresh process)."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, meshmark_jax as mm\n"
+        "m = mm.load_mesh(mm.bundled_mesh_path())\n"
+        "d = mm.detect(m, 'a'); b = mm.detect_many(m, ['a', 'b'])\n"
+        "assert d.carriers_tested == 2 and b.carriers_tested == 2\n"
+        "bad = ('embedding', 'attacks', 'metrics', 'evaluation', 'cli')\n"
+        "print(sorted(n for n in sys.modules if n.split('.')[:2][-1] in bad"
+        " and n.startswith('meshmark_jax.')))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]", out.stdout

@@ -145,25 +145,27 @@ def table_rows(table: FaceTable, index: np.ndarray) -> FaceTable:
     return FaceTable(*(part[..., index] for part in table))
 
 
-def _corner_points(v, f, corner_area, normal, centre):
-    """The corners' part of the rules ``CORNERS`` and ``CENTROID`` on faces ``f``: each face
-    puts ``corner_area`` at each of its corners, one point a used vertex. A vertex's faces may
-    face the centre on either side (a thin part seen edge-on), so the point carries the exact
-    sum of their projected shares ``sum_f corner_area_f |n_f . r_hat|`` with the direction
-    ``r_hat`` from the centre as its normal (``sample_geometry``'s weight is then that sum
-    over r^2). ``normal``: ``(3, f)`` rows."""
-    flat = f.ravel()
+def _corner_points(v, corners, corner_area, normal, centre):
+    """The corners' part of the rules ``CORNERS`` and ``CENTROID`` on the faces of
+    ``corners`` (``(3, f)``: corner k's vertex as row k): each face puts ``corner_area`` at
+    each of its corners, one point a used vertex. A vertex's faces may face the centre on
+    either side (a thin part seen edge-on), so the point carries the exact sum of their
+    projected shares ``sum_f corner_area_f |n_f . r_hat|`` with the direction ``r_hat`` from
+    the centre as its normal (``sample_geometry``'s weight is then that sum over r^2).
+    ``normal``: ``(3, f)`` rows. Every product runs on contiguous rows: the directions of
+    all vertices as ``(3, n)``, then one 1-D gather a corner and coordinate."""
+    flat = corners.ravel()
     used = np.flatnonzero(np.bincount(flat, minlength=len(v)))
-    offset = v[used] - centre
-    direction = offset / np.maximum(np.linalg.norm(offset, axis=1), 1e-300)[:, None]
-    rows = np.zeros((3, len(v)))
-    rows[:, used] = direction.T
-    corner_cosine = np.stack(
-        [np.abs(sum(normal[j] * rows[j][f[:, k]] for j in range(3))) for k in range(3)], axis=1
-    )
-    weights = (corner_cosine * corner_area[:, None]).ravel()
-    projected = np.bincount(flat, weights=weights, minlength=len(v))[used]
-    return v[used], direction, projected
+    rows = np.ascontiguousarray((v - centre).T)  # (3, n)
+    length = np.sqrt(rows[0] * rows[0] + rows[1] * rows[1] + rows[2] * rows[2])
+    rows /= np.maximum(length, 1e-300)
+    weights = np.empty(corners.shape)
+    for k, corner in enumerate(corners):
+        along = normal[0] * rows[0][corner] + normal[1] * rows[1][corner]
+        along += normal[2] * rows[2][corner]
+        np.multiply(np.abs(along), corner_area, out=weights[k])
+    projected = np.bincount(flat, weights=weights.ravel(), minlength=len(v))[used]
+    return v[used], np.ascontiguousarray(rows[:, used].T), projected
 
 
 def surface_quadrature(mesh: Mesh, samples: int, centre=None, table: FaceTable | None = None):
@@ -193,7 +195,8 @@ def surface_quadrature(mesh: Mesh, samples: int, centre=None, table: FaceTable |
     area = 0.5 * table.double_area
     small = levels <= CENTROID
     share = np.where(levels[small] == CORNERS, 1.0 / 3.0, 1.0 / 12.0) * area[small]
-    out = [_corner_points(v, f[small], share, table.unit_normal[:, small], origin)]
+    corners = np.ascontiguousarray(f.T)[:, small]  # (3, g) rows
+    out = [_corner_points(v, corners, share, table.unit_normal[:, small], origin)]
     mid = levels == CENTROID
     out.append((table.centroid[:, mid].T, table.unit_normal[:, mid].T, 0.75 * area[mid]))
     for level in np.unique(levels[levels > 0]):
