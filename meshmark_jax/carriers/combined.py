@@ -99,6 +99,7 @@ def detect_either(
     search: str | bool = "robust",
     shared: bool = True,
     early: bool = False,
+    concurrent: bool = False,
 ) -> EitherDetection:
     """Test ``mesh`` for ``key``'s mark on either carrier (module docstring).
 
@@ -144,6 +145,13 @@ def detect_either(
                 p_value, True, "intervals", float(weight), params.alpha, intervals, None
             )
         surface = surface_part()
+    elif concurrent:
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(1) as pool:
+            pending = pool.submit(surface_part)
+            intervals = interval_part()
+            surface = pending.result()
     else:  # the surface first: its host work overlaps the analyses JAX computes
         surface = surface_part()
         intervals = interval_part()

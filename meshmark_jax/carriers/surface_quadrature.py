@@ -45,6 +45,7 @@ __all__ = [
     "CORNERS",
     "FaceTable",
     "face_table",
+    "quadrature_rows",
     "table_rows",
     "TINY",
     "subdivision_levels",
@@ -145,6 +146,12 @@ def table_rows(table: FaceTable, index: np.ndarray) -> FaceTable:
     return FaceTable(*(part[..., index] for part in table))
 
 
+def _columns(rows: np.ndarray, index: np.ndarray) -> np.ndarray:
+    """``rows[:, index]`` for ``rows (k, f)``, one 1-D gather a row (faster than a 2-D
+    fancy or boolean index)."""
+    return np.stack([row[index] for row in rows])
+
+
 def _corner_points(v, corners, corner_area, normal, centre):
     """The corners' part of the rules ``CORNERS`` and ``CENTROID`` on the faces of
     ``corners`` (``(3, f)``: corner k's vertex as row k): each face puts ``corner_area`` at
@@ -152,11 +159,12 @@ def _corner_points(v, corners, corner_area, normal, centre):
     either side (a thin part seen edge-on), so the point carries the exact sum of their
     projected shares ``sum_f corner_area_f |n_f . r_hat|`` with the direction ``r_hat`` from
     the centre as its normal (``sample_geometry``'s weight is then that sum over r^2).
-    ``normal``: ``(3, f)`` rows. Every product runs on contiguous rows: the directions of
-    all vertices as ``(3, n)``, then one 1-D gather a corner and coordinate."""
+    ``v``: ``(3, n)`` the positions as rows; ``normal``: ``(3, f)`` rows. Returns rows:
+    ``points (3, P)``, ``normals (3, P)``, ``areas (P,)``. Every product runs on contiguous
+    rows, one 1-D gather a corner and coordinate."""
     flat = corners.ravel()
-    used = np.flatnonzero(np.bincount(flat, minlength=len(v)))
-    rows = np.ascontiguousarray((v - centre).T)  # (3, n)
+    used = np.flatnonzero(np.bincount(flat, minlength=v.shape[1]))
+    rows = v - np.asarray(centre, np.float64)[:, None]  # (3, n)
     length = np.sqrt(rows[0] * rows[0] + rows[1] * rows[1] + rows[2] * rows[2])
     rows /= np.maximum(length, 1e-300)
     weights = np.empty(corners.shape)
@@ -164,8 +172,8 @@ def _corner_points(v, corners, corner_area, normal, centre):
         along = normal[0] * rows[0][corner] + normal[1] * rows[1][corner]
         along += normal[2] * rows[2][corner]
         np.multiply(np.abs(along), corner_area, out=weights[k])
-    projected = np.bincount(flat, weights=weights.ravel(), minlength=len(v))[used]
-    return v[used], np.ascontiguousarray(rows[:, used].T), projected
+    projected = np.bincount(flat, weights=weights.ravel(), minlength=v.shape[1])[used]
+    return _columns(v, used), _columns(rows, used), projected
 
 
 def surface_quadrature(mesh: Mesh, samples: int, centre=None, table: FaceTable | None = None):
@@ -183,34 +191,42 @@ def surface_quadrature(mesh: Mesh, samples: int, centre=None, table: FaceTable |
         a point inside a face has that face's unit normal and the area it stands for; a
         vertex has the direction from the centre and its faces' projected corner shares
         (``_corner_points``), so ``areas`` sums to the surface's area only where no face
-        is in ``CORNERS`` or ``CENTROID``.
+        is in ``CORNERS`` or ``CENTROID``. ``quadrature_rows`` gives the same as rows.
     """
-    v = np.asarray(mesh.vertices, np.float64)
-    f = np.asarray(mesh.faces, np.int64)
-    table = face_table(v, f) if table is None else table
+    points, normals, areas = quadrature_rows(mesh, samples, centre, table)
+    return np.ascontiguousarray(points.T), np.ascontiguousarray(normals.T), areas
+
+
+def quadrature_rows(mesh: Mesh, samples: int, centre=None, table: FaceTable | None = None):
+    """``surface_quadrature`` with the points and normals as rows, ``(3, P)`` each (what
+    ``surface_stats`` computes on: every coordinate contiguous)."""
+    v = np.ascontiguousarray(np.asarray(mesh.vertices, np.float64).T)  # (3, n)
+    f = np.ascontiguousarray(np.asarray(mesh.faces, np.int64).T)  # (3, f)
+    table = face_table(v.T, f.T) if table is None else table
     origin = np.zeros(3) if centre is None else np.asarray(centre, np.float64)
     middle = table.centroid - origin[:, None]
     distance2 = middle[0] * middle[0] + middle[1] * middle[1] + middle[2] * middle[2]
     levels = subdivision_levels(table.double_area, distance2, samples)
     area = 0.5 * table.double_area
-    small = levels <= CENTROID
+    small = np.flatnonzero(levels <= CENTROID)
     share = np.where(levels[small] == CORNERS, 1.0 / 3.0, 1.0 / 12.0) * area[small]
-    corners = np.ascontiguousarray(f.T)[:, small]  # (3, g) rows
-    out = [_corner_points(v, corners, share, table.unit_normal[:, small], origin)]
-    mid = levels == CENTROID
-    out.append((table.centroid[:, mid].T, table.unit_normal[:, mid].T, 0.75 * area[mid]))
+    normal = table.unit_normal
+    out = [_corner_points(v, _columns(f, small), share, _columns(normal, small), origin)]
+    mid = np.flatnonzero(levels == CENTROID)
+    out.append((_columns(table.centroid, mid), _columns(normal, mid), 0.75 * area[mid]))
     for level in np.unique(levels[levels > 0]):
         faces = np.flatnonzero(levels == level)
         rule = triangle_rule(int(level))[:, 1:]  # (k, 2): along edge 1 and edge 2
-        e1, e2 = table.edges[0][:, faces], table.edges[1][:, faces]  # (3, g)
-        at = table.corners[0][:, faces, None] + (
+        e1, e2 = _columns(table.edges[0], faces), _columns(table.edges[1], faces)  # (3, g)
+        at = _columns(table.corners[0], faces)[:, :, None] + (
             rule[:, 0] * e1[:, :, None] + rule[:, 1] * e2[:, :, None]
         )  # (3, g, k)
         out.append(
             (
-                at.reshape(3, -1).T,
-                np.repeat(table.unit_normal[:, faces].T, len(rule), axis=0),
+                at.reshape(3, -1),
+                np.repeat(_columns(normal, faces), len(rule), axis=1),
                 np.repeat(area[faces] / len(rule), len(rule)),
             )
         )
-    return tuple(np.concatenate(part) for part in zip(*out, strict=True))
+    points, normals, areas = zip(*out, strict=True)
+    return np.concatenate(points, axis=1), np.concatenate(normals, axis=1), np.concatenate(areas)

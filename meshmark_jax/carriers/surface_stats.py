@@ -55,7 +55,7 @@ import numpy as np
 from ..core.frame import Normalisation, _cubic_sum, normalise
 from ..core.mesh import Mesh
 from .surface_cells import CellGrid, SurfaceCells, cell_grid
-from .surface_quadrature import face_table, surface_quadrature
+from .surface_quadrature import face_table, quadrature_rows
 from .surface_regression import CellStatistics, regress_cells, regress_flipped
 
 __all__ = [
@@ -65,6 +65,7 @@ __all__ = [
     "cell_statistics",
     "flip_u2",
     "regress_cells",
+    "row_geometry",
     "sample_geometry",
     "spherical_coordinates",
     "surface_evidence",
@@ -245,14 +246,21 @@ def sample_geometry(points, normals, area, frame: SurfaceFrame):
         ``r, theta, phi, weight``, ``(N,)`` each. Negating u2 (``flip_u2``) changes phi
         only, to phi + pi (mod 2 pi), so the two frames share r, theta and the weights.
     """
-    p = np.asarray(points, np.float64) - frame.centre
-    q = _turn_rows(p, frame.axes)  # (3, N): an orthonormal turn, |q| = |p|
+    p = np.ascontiguousarray(np.asarray(points, np.float64).T)
+    return row_geometry(p, np.ascontiguousarray(np.asarray(normals, np.float64).T), area, frame)
+
+
+def row_geometry(points, normals, area, frame: SurfaceFrame):
+    """``sample_geometry`` of points and normals given as rows, ``(3, N)`` each (every
+    product on contiguous rows)."""
+    p = points - frame.centre[:, None]
+    q = [a[0] * p[0] + a[1] * p[1] + a[2] * p[2] for a in frame.axes]  # |q| = |p|
     r = np.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2])
     safe = np.where(r > 0, r, 1.0)
     theta = np.arccos(np.clip(q[0] / safe, -1.0, 1.0))
     phi = np.mod(np.arctan2(q[2], q[1]), 2.0 * np.pi)
     point_area = area / len(r) if np.ndim(area) == 0 else np.asarray(area, np.float64)
-    cosine = np.abs(np.einsum("ij,ij->i", normals, p))  # |n . r_hat| r
+    cosine = np.abs(normals[0] * p[0] + normals[1] * p[1] + normals[2] * p[2])  # |n . r_hat| r
     weight = point_area * cosine / np.where(r > 0, r * r * safe, np.inf)
     return r, theta, phi, weight
 
@@ -318,14 +326,15 @@ def unit_evidence(
     frame = _normalised_frame(unit, faces, table)
     grid = cell_grid(settings)
     if settings.sampling == "quadrature":
-        points, normals, area = surface_quadrature(
+        points, normals, area = quadrature_rows(
             Mesh(unit, faces), settings.samples, frame.centre, table
         )
+        r, theta, phi, weight = row_geometry(points, normals, area, frame)
     else:  # "random": the session-7 statistic
         points, normals, area = surface_samples(
             Mesh(unit, faces), frame, settings.samples, settings.seed
         )
-    r, theta, phi, weight = sample_geometry(points, normals, area, frame)
+        r, theta, phi, weight = sample_geometry(points, normals, area, frame)
     stats = regress_flipped(r, theta, phi, weight, grid, settings)  # frame, flip_u2(frame)
     if settings.mirrors:  # u3 negated (a reflection keeps u1, u2 and turns phi the other way)
         mirrored = np.mod(-phi, 2.0 * np.pi)  # and pi - phi, its flip
