@@ -20,6 +20,14 @@ Session 10:
   attacked and unmarked copies (``--cache DIR`` keeps the copies, so that another version
   of the package reads the same meshes); ``--compare`` as above.
 
+Session 11 (``--s11``): the default detector against the interval detector alone, the goal
+within 2x: ``mm.detect(mesh, key)`` and ``mm.detect(mesh, key, carriers="intervals")``, a
+``Key`` object, interleaved, on the pair's mark (``embed_pair``, which is ``mm.embed``'s
+output where the pair takes: benchmarks/default_switch.py) and the unmarked mesh, wall and
+process CPU time; ``mm.detect_many`` with ``--keys`` keys against its intervals-only call;
+``detect_either(concurrent=True)`` beside them; with ``--cold``, fresh processes (import +
+first call), the two calls' order alternated.
+
 ``--smoke``: one small mesh (spot), one round. Run from the repository root with ``nice``.
 """
 
@@ -336,6 +344,110 @@ def either_cold(names, repeats: int, cache) -> dict:
     return rows
 
 
+def _timed(funcs: dict, rounds: int) -> dict:
+    """Each function once a round, interleaved (the first round dropped): medians of wall and
+    process CPU time (every thread) and their ratios to ``"intervals"``."""
+    wall, cpu = {f: [] for f in funcs}, {f: [] for f in funcs}
+    for _ in range(rounds + 1):
+        for f, call in funcs.items():
+            t, c = time.perf_counter(), time.process_time()
+            call()
+            wall[f].append(time.perf_counter() - t)
+            cpu[f].append(time.process_time() - c)
+    med = {f: float(np.median(v[1:])) for f, v in wall.items()}
+    cpu_med = {f: float(np.median(v[1:])) for f, v in cpu.items()}
+    return {
+        "wall_s": wall,
+        "cpu_s": cpu,
+        "median_s": med,
+        "median_cpu_s": cpu_med,
+        "ratio": {f: med[f] / med["intervals"] for f in funcs if f != "intervals"},
+        "cpu_ratio": {f: cpu_med[f] / cpu_med["intervals"] for f in funcs if f != "intervals"},
+        "load": os.getloadavg()[0],
+    }
+
+
+def s11_timings(names, rounds: int, n_keys: int, cache) -> dict:
+    """Session 11's warm table: ``mm.detect`` and ``mm.detect_many`` against their
+    intervals-only calls, marked and unmarked (module docstring)."""
+    from meshmark_jax.carriers.combined import detect_either
+
+    key = Key.from_passphrase(OWNER.encode())  # the cached copies' mark
+    many = [key] + [Key.from_passphrase(f"s11-{i}".encode()) for i in range(n_keys - 1)]
+    rows = {}
+    for name in names:
+        row = {}
+        for what, mesh in _either_copies(name, key, cache, attacks=False).items():
+            one = {
+                "intervals": lambda m=mesh: mm.detect(m, key, carriers="intervals"),
+                "default": lambda m=mesh: mm.detect(m, key),
+                "concurrent": lambda m=mesh: detect_either(m, key, concurrent=True),
+            }
+            batch = {
+                "intervals": lambda m=mesh: mm.detect_many(m, many, carriers="intervals"),
+                "default": lambda m=mesh: mm.detect_many(m, many),
+            }
+            for label, funcs in (("detect", one), (f"detect_many{n_keys}", batch)):
+                row[f"{what}/{label}"] = out = _timed(funcs, rounds)
+                print(name, what, label, {f: round(v, 3) for f, v in out["median_s"].items()},
+                      "wall", {f: round(v, 2) for f, v in out["ratio"].items()},
+                      "cpu", {f: round(v, 2) for f, v in out["cpu_ratio"].items()},
+                      f"load {out['load']:.1f}", flush=True)  # fmt: skip
+        rows[name] = {"n_vertices": int(_mesh(name).n_vertices), **row}
+    return rows
+
+
+_S11_COLD = """
+import sys, time
+t0 = time.perf_counter()
+import meshmark_jax as mm
+from meshmark_jax.core.keys import Key
+from meshmark_jax.io.read import load_mesh
+marked = load_mesh(sys.argv[1])
+key = Key.from_secret(bytes.fromhex(sys.argv[3]))
+t1 = time.perf_counter()
+mm.detect(marked, key, **({"carriers": "intervals"} if sys.argv[2] == "intervals" else {}))
+t2 = time.perf_counter()
+print(t2 - t1, t2 - t0)
+"""
+
+
+def s11_cold(names, repeats: int, cache) -> dict:
+    """Fresh processes: ``mm.detect`` (both carriers) and its intervals-only call, the order
+    alternated; the process time (import, load, first call) and the first call alone."""
+    key = Key.from_passphrase(OWNER.encode())
+    rows = {}
+    with tempfile.TemporaryDirectory() as folder:
+        for name in names:
+            path = Path(folder) / "marked.ply"
+            marked = _either_copies(name, key, cache, attacks=False)["marked"]
+            trimesh.Trimesh(*marked, process=False).export(path)
+            runs = {"default": [], "intervals": []}
+            for rep in range(repeats):
+                order = ("default", "intervals") if rep % 2 == 0 else ("intervals", "default")
+                for f in order:
+                    out = subprocess.run(
+                        [sys.executable, "-c", _S11_COLD, str(path), f, key.material.hex()],
+                        capture_output=True,
+                        text=True,
+                        check=True,
+                    )
+                    runs[f].append(list(map(float, out.stdout.split())))
+            process = {f: float(np.median([t[1] for t in v])) for f, v in runs.items()}
+            call = {f: float(np.median([t[0] for t in v])) for f, v in runs.items()}
+            rows[name] = {
+                "runs": runs,
+                "median_process_s": process,
+                "median_first_call_s": call,
+                "ratio": process["default"] / process["intervals"],
+                "first_call_ratio": call["default"] / call["intervals"],
+                "load": os.getloadavg()[0],
+            }
+            print(name, "cold", process, round(rows[name]["ratio"], 2),
+                  "first call", round(rows[name]["first_call_ratio"], 2), flush=True)  # fmt: skip
+    return rows
+
+
 def _write(out, rows) -> None:
     if out:
         record = {
@@ -361,6 +473,8 @@ def main(argv=None) -> None:
     parser.add_argument("--either", action="store_true", help="detect_either vs mm.detect")
     parser.add_argument("--either-zdump", help="write detect_either's z table to this .npz")
     parser.add_argument("--cache", help="folder keeping the marked and attacked copies")
+    parser.add_argument("--s11", action="store_true", help="session 11: vs intervals alone")
+    parser.add_argument("--keys", type=int, default=100, help="--s11: detect_many's keys")
     args = parser.parse_args(argv)
     if args.compare:
         compare(*args.compare)
@@ -368,6 +482,13 @@ def main(argv=None) -> None:
     names = ["spot.obj"] if args.smoke else args.meshes
     if args.either_zdump:
         either_zdump(names, args.either_zdump, args.cache)
+        return
+    if args.s11:
+        rows = s11_timings(names, 1 if args.smoke else args.rounds, args.keys, args.cache)
+        if args.cold:
+            for name, row in s11_cold(names, 1 if args.smoke else 4, args.cache).items():
+                rows[name]["cold"] = row
+        _write(args.out, rows)
         return
     if args.either:
         rows = either_timings(names, 1 if args.smoke else args.rounds, args.cache)
