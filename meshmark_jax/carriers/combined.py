@@ -119,6 +119,10 @@ def detect_either(
             (p_I <= w alpha) the surface carrier is not run, ``surface`` is None and
             ``p_value`` is the bound min(1, p_I / w), never below the full combination's
             p (a valid p-value, coarser; an unmarked mesh never stops early).
+        concurrent: run the surface carrier in a second thread while the intervals run
+            (NumPy and XLA release the GIL in their loops); the same result. Not the
+            default: on the loaded 2-core machine of benchmarks/RESULTS-resampling.md
+            (session 11) it was no faster in wall time and cost more CPU time.
 
     Returns:
         ``EitherDetection``.

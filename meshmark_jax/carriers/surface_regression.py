@@ -9,7 +9,15 @@ w psi^2), each summed over the cells by one ``bincount``.
 
 ``regress_frames`` does this for several azimuths of the same points (the frame and the frame
 with u2 negated share r, theta and the weights): the polar-angle part (the band, u, the polar
-caps, w u^i) is computed once for all of them.
+caps, w u^i) is computed once for all of them. ``regress_flipped`` (the detector's: the frame
+and u2 negated) sums the second frame anew only in the bands of an odd number of cells; in the
+others its cells are the first frame's, half a turn on.
+
+Each frame is solved from its per-cell sums alone (``cell_sums``, ``solve_cells``): with r
+taken about its cell's weighted mean, the residual sum of squares is the quadratic form
+sum w r^2 - 2 beta . moment + beta^T G beta, so there is no second pass over the points
+(against the residuals summed point by point: 1e-9 of |x| on the shared meshes,
+benchmarks/RESULTS-resampling.md, session 11).
 """
 
 from __future__ import annotations
