@@ -344,9 +344,27 @@ def either_cold(names, repeats: int, cache) -> dict:
     return rows
 
 
+def _baseline(root: str):
+    """Another checkout's package (``root/meshmark_jax``, e.g. main's), copied to a temporary
+    folder as ``meshmark_base`` and imported, so that its detector runs in this process
+    beside this one's, interleaved under the same load (its imports are all relative)."""
+    import importlib
+    import shutil
+
+    folder = Path(tempfile.mkdtemp(prefix="s11-baseline-"))
+    shutil.copytree(Path(root) / "meshmark_jax", folder / "meshmark_base")
+    sys.path.insert(0, str(folder))
+    return importlib.import_module("meshmark_base")
+
+
+def _ratio(med: dict, over: str) -> dict:
+    return {f: med[f] / med[over] for f in med if f != over and not f.startswith("base")}
+
+
 def _timed(funcs: dict, rounds: int) -> dict:
     """Each function once a round, interleaved (the first round dropped): medians of wall and
-    process CPU time (every thread) and their ratios to ``"intervals"``."""
+    process CPU time (every thread) and their ratios to ``"intervals"`` (a baseline's
+    ``"base_default"`` to its ``"base_intervals"``)."""
     wall, cpu = {f: [] for f in funcs}, {f: [] for f in funcs}
     for _ in range(rounds + 1):
         for f, call in funcs.items():
@@ -356,24 +374,33 @@ def _timed(funcs: dict, rounds: int) -> dict:
             cpu[f].append(time.process_time() - c)
     med = {f: float(np.median(v[1:])) for f, v in wall.items()}
     cpu_med = {f: float(np.median(v[1:])) for f, v in cpu.items()}
-    return {
+    out = {
         "wall_s": wall,
         "cpu_s": cpu,
         "median_s": med,
         "median_cpu_s": cpu_med,
-        "ratio": {f: med[f] / med["intervals"] for f in funcs if f != "intervals"},
-        "cpu_ratio": {f: cpu_med[f] / cpu_med["intervals"] for f in funcs if f != "intervals"},
+        "ratio": _ratio(med, "intervals"),
+        "cpu_ratio": _ratio(cpu_med, "intervals"),
         "load": os.getloadavg()[0],
     }
+    if "base_default" in funcs:
+        out["ratio"]["base"] = med["base_default"] / med["base_intervals"]
+        out["cpu_ratio"]["base"] = cpu_med["base_default"] / cpu_med["base_intervals"]
+        out["ratio"]["default_over_base"] = med["default"] / med["base_default"]
+    return out
 
 
-def s11_timings(names, rounds: int, n_keys: int, cache) -> dict:
+def s11_timings(names, rounds: int, n_keys: int, cache, base=None) -> dict:
     """Session 11's warm table: ``mm.detect`` and ``mm.detect_many`` against their
-    intervals-only calls, marked and unmarked (module docstring)."""
+    intervals-only calls, marked and unmarked (module docstring); ``base``: a baseline
+    package (``_baseline``) timed beside them."""
     from meshmark_jax.carriers.combined import detect_either
 
     key = Key.from_passphrase(OWNER.encode())  # the cached copies' mark
     many = [key] + [Key.from_passphrase(f"s11-{i}".encode()) for i in range(n_keys - 1)]
+    if base is not None:  # the baseline's own Key objects, of the same secrets
+        bkey = base.Key.from_secret(key.material)
+        bmany = [base.Key.from_secret(k.material) for k in many]
     rows = {}
     for name in names:
         row = {}
@@ -387,6 +414,14 @@ def s11_timings(names, rounds: int, n_keys: int, cache) -> dict:
                 "intervals": lambda m=mesh: mm.detect_many(m, many, carriers="intervals"),
                 "default": lambda m=mesh: mm.detect_many(m, many),
             }
+            if base is not None:
+                other = base.Mesh(mesh.vertices, mesh.faces)  # the baseline's own Mesh
+                one["base_intervals"] = lambda m=other: base.detect(m, bkey, carriers="intervals")
+                one["base_default"] = lambda m=other: base.detect(m, bkey)
+                batch["base_intervals"] = lambda m=other: base.detect_many(
+                    m, bmany, carriers="intervals"
+                )
+                batch["base_default"] = lambda m=other: base.detect_many(m, bmany)
             for label, funcs in (("detect", one), (f"detect_many{n_keys}", batch)):
                 row[f"{what}/{label}"] = out = _timed(funcs, rounds)
                 print(name, what, label, {f: round(v, 3) for f, v in out["median_s"].items()},
@@ -475,6 +510,7 @@ def main(argv=None) -> None:
     parser.add_argument("--cache", help="folder keeping the marked and attacked copies")
     parser.add_argument("--s11", action="store_true", help="session 11: vs intervals alone")
     parser.add_argument("--keys", type=int, default=100, help="--s11: detect_many's keys")
+    parser.add_argument("--baseline", help="--s11: another checkout's root, timed beside")
     args = parser.parse_args(argv)
     if args.compare:
         compare(*args.compare)
@@ -484,7 +520,9 @@ def main(argv=None) -> None:
         either_zdump(names, args.either_zdump, args.cache)
         return
     if args.s11:
-        rows = s11_timings(names, 1 if args.smoke else args.rounds, args.keys, args.cache)
+        base = _baseline(args.baseline) if args.baseline else None
+        rounds = 1 if args.smoke else args.rounds
+        rows = s11_timings(names, rounds, args.keys, args.cache, base)
         if args.cold:
             for name, row in s11_cold(names, 1 if args.smoke else 4, args.cache).items():
                 rows[name]["cold"] = row
