@@ -208,8 +208,8 @@ def test_the_flipped_frame_from_the_first_frames_sums_equals_a_reference_fit(sce
     points, normals, areas = surface_quadrature(unit, SETTINGS.samples, frame.centre)
     r, theta, phi, weight = sample_geometry(points, normals, areas, frame)
     grid = cell_grid(SETTINGS)
-    target = flip_targets(grid)
-    assert 0 < np.sum(target >= 0) < grid.n_cells  # both kinds of band are exercised
+    below, above = flip_targets(grid)
+    assert 0 < np.sum(below == above) < grid.n_cells  # both kinds of band are exercised
     flipped = np.mod(phi + np.pi, 2 * np.pi)
     stats = regress_flipped(r, theta, phi, weight, grid, SETTINGS)
     for shared, az in zip(stats, [phi, flipped], strict=True):

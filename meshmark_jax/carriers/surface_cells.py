@@ -50,6 +50,7 @@ __all__ = [
     "SurfaceCells",
     "bump",
     "bump_factor",
+    "bump_parts",
     "cell_grid",
     "locate",
     "surface_labels",
@@ -200,8 +201,14 @@ def locate(grid: CellGrid, theta: np.ndarray, phi: np.ndarray):
 def bump_factor(t: np.ndarray) -> np.ndarray:
     """g(t) = cos 2 pi t + cos 4 pi t, elementwise (cos 4 pi t = 2 cos^2 2 pi t - 1: one
     cosine)."""
+    return bump_parts(t)[0]
+
+
+def bump_parts(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(g(t), cos 2 pi t)`` (``bump_factor``): the cosine gives g half a cell on,
+    g(t +- 1/2) = g(t) - 2 cos 2 pi t, without another cosine."""
     c = np.cos(2.0 * np.pi * t)
-    return c + (2.0 * c * c - 1.0)
+    return c + (2.0 * c * c - 1.0), c
 
 
 def bump(u: np.ndarray, v: np.ndarray) -> np.ndarray:

@@ -26,7 +26,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .surface_cells import CellGrid, SurfaceCells, bump_factor, locate
+from .surface_cells import CellGrid, SurfaceCells, bump_factor, bump_parts, locate
 
 __all__ = [
     "N_COLUMNS",
@@ -167,37 +167,46 @@ def regress_frames(r, theta, azimuths, weight, grid: CellGrid, settings: Surface
     ]
 
 
-def flip_targets(grid: CellGrid) -> np.ndarray:
-    """``(m,) int64``: the cell that each cell of a band with an even number of cells becomes
-    when u2 is negated (phi -> phi + pi: half the band's cells on), -1 in the bands with an
-    odd number (there the flip moves the cell edges by half a cell)."""
-    target = np.full(grid.n_cells, -1, np.int64)
+def flip_targets(grid: CellGrid) -> tuple[np.ndarray, np.ndarray]:
+    """Where each cell's points go when u2 is negated (phi -> phi + pi: half a band on),
+    ``(m,) int64`` each: ``(below, above)``, the cell of a point of local v < 0 and of
+    v >= 0. In a band of an even number n of cells both are the cell n / 2 on, with the same
+    v; in a band of an odd number the flip moves the cell edges by half a cell, and the points
+    of v < 0 go (n - 1) / 2 cells on with v + 1/2, those of v >= 0 (n + 1) / 2 on with v - 1/2.
+    """
+    below = np.zeros(grid.n_cells, np.int64)
+    above = np.zeros(grid.n_cells, np.int64)
     for band, n in enumerate(grid.n_phi):
-        if n > 0 and n % 2 == 0:
-            column = np.arange(n)
-            target[grid.offset[band] + column] = grid.offset[band] + (column + n // 2) % n
-    return target
+        column, first = np.arange(n), grid.offset[band]
+        below[first + column] = first + (column + n // 2) % n
+        above[first + column] = first + (column + (n + 1) // 2) % n
+    return below, above
 
 
 def regress_flipped(r, theta, phi, weight, grid: CellGrid, settings: SurfaceCells):
     """``regress_frames(r, theta, [phi, mod(phi + pi, 2 pi)], weight, grid, settings)``, the
-    second frame (u2 negated) summed anew only in the bands of an odd number of cells: in a
-    band of an even number its cells are the first frame's, half a turn on, with the same
-    points and the same (u, v), so their sums are the first frame's, permuted
-    (``flip_targets``; equal to rounding, about 1e-16 in v)."""
+    second frame (u2 negated) from the first one's cells (``flip_targets``): in a band of an
+    even number of cells its cells are the first frame's, half a turn on, with the same points
+    and the same (u, v), so their sums are the first frame's, permuted; only the bands of an
+    odd number are summed anew, their points' v moved by half a cell and
+    g(v +- 1/2) = g(v) - 2 cos(2 pi v) (equal to ``locate`` of the turned azimuth up to
+    rounding, about 1e-16 in v)."""
     keep, (cell, u, v), r, wu, gu = _polar_part(r, theta, phi, weight, grid)
     m = grid.n_cells
-    sums = cell_sums(cell, wu, v, gu * bump_factor(v), r, m)
-    target = flip_targets(grid)
-    odd = np.flatnonzero(target[cell] < 0)  # the points in bands of an odd number of cells
-    turned = np.mod(phi[keep][odd] + np.pi, 2.0 * np.pi)
-    cell_odd, _, v_odd = locate(grid, theta[keep][odd], turned)
-    flipped = cell_sums(
-        cell_odd, [w[odd] for w in wu], v_odd, gu[odd] * bump_factor(v_odd), r[odd], m
-    )
-    even = np.flatnonzero(target >= 0)
+    gv, cosine = bump_parts(v)
+    sums = cell_sums(cell, wu, v, gu * gv, r, m)
+    below, above = flip_targets(grid)
+    even = below == above
+    odd = np.flatnonzero(~even[cell])  # the points in bands of an odd number of cells
+    v_odd = v[odd]
+    up = v_odd >= 0.0
+    cell_odd = np.where(up, above[cell[odd]], below[cell[odd]])
+    v_odd = np.where(up, v_odd - 0.5, v_odd + 0.5)
+    psi_odd = gu[odd] * (gv[odd] - 2.0 * cosine[odd])
+    flipped = cell_sums(cell_odd, [w[odd] for w in wu], v_odd, psi_odd, r[odd], m)
+    same = np.flatnonzero(even)
     for mine, first in zip(flipped, sums, strict=True):
-        mine[target[even]] = first[even]  # those cells hold no odd-band point: zeros before
+        mine[below[same]] = first[same]  # those cells hold no odd-band point: zeros before
     return [solve_cells(sums, grid, settings), solve_cells(flipped, grid, settings)]
 
 
