@@ -89,16 +89,24 @@ def zdump(names, out: str) -> None:
     np.savez(out, **table)
 
 
-def compare(a: str, b: str) -> float:
+def compare(a: str, b: str, out: str | None = None) -> float:
+    """The largest |dz| of each table entry of two ``--zdump`` / ``--either-zdump`` files (and
+    the largest relative change of p); written as JSON to ``out`` if given."""
     one, two = np.load(a), np.load(b)
-    worst = 0.0
+    worst, rows = 0.0, {}
     for k in one.files:
         if k.endswith("/p"):
+            change = np.abs(one[k] - two[k]) / np.maximum(np.abs(one[k]), 1e-300)
+            rows[k] = {"max_rel_dp": float(np.max(change))}
             continue
         d = float(np.max(np.abs(one[k] - two[k])))
         worst = max(worst, d)
+        rows[k] = {"max_abs_dz": d}
         print(k, f"max |dz| {d:.2e}")
     print(f"largest |dz| {worst:.2e}")
+    if out:
+        record = {"a": a, "b": b, "max_abs_dz": worst, "rows": rows}
+        Path(out).write_text(json.dumps(record, indent=1))
     return worst
 
 
@@ -513,7 +521,7 @@ def main(argv=None) -> None:
     parser.add_argument("--baseline", help="--s11: another checkout's root, timed beside")
     args = parser.parse_args(argv)
     if args.compare:
-        compare(*args.compare)
+        compare(*args.compare, out=args.out)
         return
     names = ["spot.obj"] if args.smoke else args.meshes
     if args.either_zdump:
