@@ -247,3 +247,13 @@ def test_the_concurrent_carriers_give_the_sequential_z_and_p(pair_scene):
     assert together.surface.candidates_tested >= 2
     np.testing.assert_allclose(_parts(together), _parts(alone), rtol=1e-12, atol=0)
     assert together.carrier == alone.carrier and together.watermarked
+
+
+def test_the_pairs_embedding_moved_out_of_the_detector_with_a_message():
+    from meshmark_jax.carriers import combined, pair_embed
+
+    assert callable(pair_embed.embed_pair) and pair_embed.PAIR_REACH == 3.0
+    with pytest.raises(AttributeError, match="moved to meshmark_jax.carriers.pair_embed"):
+        combined.embed_pair  # noqa: B018
+    with pytest.raises(ImportError):  # Python's own message for ``from ... import``
+        from meshmark_jax.carriers.combined import choose_pair  # noqa: F401

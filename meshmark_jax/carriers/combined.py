@@ -190,3 +190,29 @@ def _shared_parts(mesh: Mesh, key: Key, params: Params, settings, search):
         return surface_detection(evidence, key, settings, params.alpha)
 
     return interval_part, surface_part
+
+
+#: The pair's embedding, moved to ``carriers.pair_embed`` in session 11 so that detection
+#: imports no embedder; reading one of these names here fails with a message naming the new
+#: home (as ``_compat`` does for the 0.2 module paths).
+_MOVED = frozenset(
+    (
+        "PAIR_MAX_MRMS_PCT",
+        "PAIR_MIN_SURFACE_Z",
+        "PAIR_REACH",
+        "PAIR_REACHES",
+        "PairEmbedding",
+        "choose_pair",
+        "embed_pair",
+        "pair_params",
+    )
+)
+
+
+def __getattr__(name: str):
+    if name in _MOVED:
+        raise AttributeError(
+            f"{__name__}.{name} moved to meshmark_jax.carriers.pair_embed.{name} (the "
+            "detection half, this module, imports no embedder)"
+        )
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
