@@ -20,6 +20,14 @@ Session 10:
   attacked and unmarked copies (``--cache DIR`` keeps the copies, so that another version
   of the package reads the same meshes); ``--compare`` as above.
 
+Session 11 (``--s11``): the default detector against the interval detector alone, the goal
+within 2x: ``mm.detect(mesh, key)`` and ``mm.detect(mesh, key, carriers="intervals")``, a
+``Key`` object, interleaved, on the pair's mark (``embed_pair``, which is ``mm.embed``'s
+output where the pair takes: benchmarks/default_switch.py) and the unmarked mesh, wall and
+process CPU time; ``mm.detect_many`` with ``--keys`` keys against its intervals-only call;
+``detect_either(concurrent=True)`` beside them; with ``--cold``, fresh processes (import +
+first call), the two calls' order alternated.
+
 ``--smoke``: one small mesh (spot), one round. Run from the repository root with ``nice``.
 """
 
@@ -81,16 +89,24 @@ def zdump(names, out: str) -> None:
     np.savez(out, **table)
 
 
-def compare(a: str, b: str) -> float:
+def compare(a: str, b: str, out: str | None = None) -> float:
+    """The largest |dz| of each table entry of two ``--zdump`` / ``--either-zdump`` files (and
+    the largest relative change of p); written as JSON to ``out`` if given."""
     one, two = np.load(a), np.load(b)
-    worst = 0.0
+    worst, rows = 0.0, {}
     for k in one.files:
         if k.endswith("/p"):
+            change = np.abs(one[k] - two[k]) / np.maximum(np.abs(one[k]), 1e-300)
+            rows[k] = {"max_rel_dp": float(np.max(change))}
             continue
         d = float(np.max(np.abs(one[k] - two[k])))
         worst = max(worst, d)
+        rows[k] = {"max_abs_dz": d}
         print(k, f"max |dz| {d:.2e}")
     print(f"largest |dz| {worst:.2e}")
+    if out:
+        record = {"a": a, "b": b, "max_abs_dz": worst, "rows": rows}
+        Path(out).write_text(json.dumps(record, indent=1))
     return worst
 
 
@@ -130,7 +146,7 @@ _COLD = """
 import sys, time
 t0 = time.perf_counter()
 import meshmark_jax as mm
-from meshmark_jax.carriers.combined import embed_pair  # noqa: F401 (the package's imports)
+from meshmark_jax.carriers.pair_embed import embed_pair  # noqa: F401 (the package's imports)
 from meshmark_jax.carriers.surface import detect_surface
 from meshmark_jax.core.keys import Key
 from meshmark_jax.io.read import load_mesh
@@ -205,7 +221,7 @@ def _cached(cache, name: str, what: str, make):
 def _either_copies(name: str, key, cache, attacks: bool = True) -> dict:
     """The pair's mark on ``name`` and attacked copies, and the unmarked mesh."""
     from meshmark_jax.attacks.resample import remesh_isotropic
-    from meshmark_jax.carriers.combined import embed_pair
+    from meshmark_jax.carriers.pair_embed import embed_pair
 
     mesh = _mesh(name)
     marked = _cached(cache, name, "pair", lambda: embed_pair(mesh, key))
@@ -336,6 +352,145 @@ def either_cold(names, repeats: int, cache) -> dict:
     return rows
 
 
+def _baseline(root: str):
+    """Another checkout's package (``root/meshmark_jax``, e.g. main's), copied to a temporary
+    folder as ``meshmark_base`` and imported, so that its detector runs in this process
+    beside this one's, interleaved under the same load (its imports are all relative)."""
+    import importlib
+    import shutil
+
+    folder = Path(tempfile.mkdtemp(prefix="s11-baseline-"))
+    shutil.copytree(Path(root) / "meshmark_jax", folder / "meshmark_base")
+    sys.path.insert(0, str(folder))
+    return importlib.import_module("meshmark_base")
+
+
+def _ratio(med: dict, over: str) -> dict:
+    return {f: med[f] / med[over] for f in med if f != over and not f.startswith("base")}
+
+
+def _timed(funcs: dict, rounds: int) -> dict:
+    """Each function once a round, interleaved (the first round dropped): medians of wall and
+    process CPU time (every thread) and their ratios to ``"intervals"`` (a baseline's
+    ``"base_default"`` to its ``"base_intervals"``)."""
+    wall, cpu = {f: [] for f in funcs}, {f: [] for f in funcs}
+    for _ in range(rounds + 1):
+        for f, call in funcs.items():
+            t, c = time.perf_counter(), time.process_time()
+            call()
+            wall[f].append(time.perf_counter() - t)
+            cpu[f].append(time.process_time() - c)
+    med = {f: float(np.median(v[1:])) for f, v in wall.items()}
+    cpu_med = {f: float(np.median(v[1:])) for f, v in cpu.items()}
+    out = {
+        "wall_s": wall,
+        "cpu_s": cpu,
+        "median_s": med,
+        "median_cpu_s": cpu_med,
+        "ratio": _ratio(med, "intervals"),
+        "cpu_ratio": _ratio(cpu_med, "intervals"),
+        "load": os.getloadavg()[0],
+    }
+    if "base_default" in funcs:
+        out["ratio"]["base"] = med["base_default"] / med["base_intervals"]
+        out["cpu_ratio"]["base"] = cpu_med["base_default"] / cpu_med["base_intervals"]
+        out["ratio"]["default_over_base"] = med["default"] / med["base_default"]
+    return out
+
+
+def s11_timings(names, rounds: int, n_keys: int, cache, base=None) -> dict:
+    """Session 11's warm table: ``mm.detect`` and ``mm.detect_many`` against their
+    intervals-only calls, marked and unmarked (module docstring); ``base``: a baseline
+    package (``_baseline``) timed beside them."""
+    from meshmark_jax.carriers.combined import detect_either
+
+    key = Key.from_passphrase(OWNER.encode())  # the cached copies' mark
+    many = [key] + [Key.from_passphrase(f"s11-{i}".encode()) for i in range(n_keys - 1)]
+    if base is not None:  # the baseline's own Key objects, of the same secrets
+        bkey = base.Key.from_secret(key.material)
+        bmany = [base.Key.from_secret(k.material) for k in many]
+    rows = {}
+    for name in names:
+        row = {}
+        for what, mesh in _either_copies(name, key, cache, attacks=False).items():
+            one = {
+                "intervals": lambda m=mesh: mm.detect(m, key, carriers="intervals"),
+                "default": lambda m=mesh: mm.detect(m, key),
+                "concurrent": lambda m=mesh: detect_either(m, key, concurrent=True),
+            }
+            batch = {
+                "intervals": lambda m=mesh: mm.detect_many(m, many, carriers="intervals"),
+                "default": lambda m=mesh: mm.detect_many(m, many),
+            }
+            if base is not None:
+                other = base.Mesh(mesh.vertices, mesh.faces)  # the baseline's own Mesh
+                one["base_intervals"] = lambda m=other: base.detect(m, bkey, carriers="intervals")
+                one["base_default"] = lambda m=other: base.detect(m, bkey)
+                batch["base_intervals"] = lambda m=other: base.detect_many(
+                    m, bmany, carriers="intervals"
+                )
+                batch["base_default"] = lambda m=other: base.detect_many(m, bmany)
+            for label, funcs in (("detect", one), (f"detect_many{n_keys}", batch)):
+                row[f"{what}/{label}"] = out = _timed(funcs, rounds)
+                print(name, what, label, {f: round(v, 3) for f, v in out["median_s"].items()},
+                      "wall", {f: round(v, 2) for f, v in out["ratio"].items()},
+                      "cpu", {f: round(v, 2) for f, v in out["cpu_ratio"].items()},
+                      f"load {out['load']:.1f}", flush=True)  # fmt: skip
+        rows[name] = {"n_vertices": int(_mesh(name).n_vertices), **row}
+    return rows
+
+
+_S11_COLD = """
+import sys, time
+t0 = time.perf_counter()
+import meshmark_jax as mm
+from meshmark_jax.core.keys import Key
+from meshmark_jax.io.read import load_mesh
+marked = load_mesh(sys.argv[1])
+key = Key.from_secret(bytes.fromhex(sys.argv[3]))
+t1 = time.perf_counter()
+mm.detect(marked, key, **({"carriers": "intervals"} if sys.argv[2] == "intervals" else {}))
+t2 = time.perf_counter()
+print(t2 - t1, t2 - t0)
+"""
+
+
+def s11_cold(names, repeats: int, cache) -> dict:
+    """Fresh processes: ``mm.detect`` (both carriers) and its intervals-only call, the order
+    alternated; the process time (import, load, first call) and the first call alone."""
+    key = Key.from_passphrase(OWNER.encode())
+    rows = {}
+    with tempfile.TemporaryDirectory() as folder:
+        for name in names:
+            path = Path(folder) / "marked.ply"
+            marked = _either_copies(name, key, cache, attacks=False)["marked"]
+            trimesh.Trimesh(*marked, process=False).export(path)
+            runs = {"default": [], "intervals": []}
+            for rep in range(repeats):
+                order = ("default", "intervals") if rep % 2 == 0 else ("intervals", "default")
+                for f in order:
+                    out = subprocess.run(
+                        [sys.executable, "-c", _S11_COLD, str(path), f, key.material.hex()],
+                        capture_output=True,
+                        text=True,
+                        check=True,
+                    )
+                    runs[f].append(list(map(float, out.stdout.split())))
+            process = {f: float(np.median([t[1] for t in v])) for f, v in runs.items()}
+            call = {f: float(np.median([t[0] for t in v])) for f, v in runs.items()}
+            rows[name] = {
+                "runs": runs,
+                "median_process_s": process,
+                "median_first_call_s": call,
+                "ratio": process["default"] / process["intervals"],
+                "first_call_ratio": call["default"] / call["intervals"],
+                "load": os.getloadavg()[0],
+            }
+            print(name, "cold", process, round(rows[name]["ratio"], 2),
+                  "first call", round(rows[name]["first_call_ratio"], 2), flush=True)  # fmt: skip
+    return rows
+
+
 def _write(out, rows) -> None:
     if out:
         record = {
@@ -361,13 +516,25 @@ def main(argv=None) -> None:
     parser.add_argument("--either", action="store_true", help="detect_either vs mm.detect")
     parser.add_argument("--either-zdump", help="write detect_either's z table to this .npz")
     parser.add_argument("--cache", help="folder keeping the marked and attacked copies")
+    parser.add_argument("--s11", action="store_true", help="session 11: vs intervals alone")
+    parser.add_argument("--keys", type=int, default=100, help="--s11: detect_many's keys")
+    parser.add_argument("--baseline", help="--s11: another checkout's root, timed beside")
     args = parser.parse_args(argv)
     if args.compare:
-        compare(*args.compare)
+        compare(*args.compare, out=args.out)
         return
     names = ["spot.obj"] if args.smoke else args.meshes
     if args.either_zdump:
         either_zdump(names, args.either_zdump, args.cache)
+        return
+    if args.s11:
+        base = _baseline(args.baseline) if args.baseline else None
+        rounds = 1 if args.smoke else args.rounds
+        rows = s11_timings(names, rounds, args.keys, args.cache, base)
+        if args.cold:
+            for name, row in s11_cold(names, 1 if args.smoke else 4, args.cache).items():
+                rows[name]["cold"] = row
+        _write(args.out, rows)
         return
     if args.either:
         rows = either_timings(names, 1 if args.smoke else args.rounds, args.cache)
