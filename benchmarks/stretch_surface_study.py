@@ -35,7 +35,7 @@ import affine_frame_study as A  # noqa: E402  (stretch_matrix, shear_matrix, uni
 import meshmark_jax as mm  # noqa: E402
 from meshmark_jax import attacks  # noqa: E402
 from meshmark_jax.carriers import surface_stats  # noqa: E402
-from meshmark_jax.carriers.combined import PAIR_MAX_MRMS_PCT, PAIR_REACHES, pair_params  # noqa: E402
+from meshmark_jax.carriers.pair_embed import PAIR_MAX_MRMS_PCT, PAIR_REACHES, pair_params  # noqa: E402
 from meshmark_jax.carriers.surface import (  # noqa: E402
     detect_surface,
     embed_surface,

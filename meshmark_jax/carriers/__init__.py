@@ -16,7 +16,13 @@ surface mark below where the mesh takes it, both tested, combined exactly:
   that a crop thins every unit instead of moving one global frame; ``embed_local``,
   ``detect_local``, ``detect_with_local`` (imported from ``meshmark_jax.carriers.local``;
   benchmarks/RESULTS-crop-local.md); with ``LocalUnits(depth=...)`` the residual is taken
-  about centres set by the surface (``local_centre``);
+  about centres set by the surface (``local_centre``); with ``LocalUnits(smooth=...)`` it is
+  the height above the surface's own smoothing, which simplification keeps (``local_smooth``);
+
+* ``surface_affine`` (experimental, by name): the surface mark written and read on the
+  volume-whitened mesh, so that a stretch or a shear is undone before the cells are read
+  (``embed_surface_affine``, ``detect_surface_affine``, ``detect_surface_affine_many``;
+  benchmarks/RESULTS-stretch.md, session 11);
 
 ``surface_search``: the surface carrier's frame search (the default detector's candidate
 surfaces against added geometry and of a scene's parts; ``detect_surface(search=...)``).
