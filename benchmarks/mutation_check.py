@@ -558,6 +558,39 @@ MUTATIONS = [
         ("tests/test_default_carriers.py", "-k", "twice"),
         "the combined p-value no longer splits alpha between the carriers",
     ),
+    # session 11: the flipped frame from the first frame's sums, the whitened surface mark,
+    # the local carrier's smooth residual
+    _m(
+        "surface speed: the odd bands' half-cell shift dropped",
+        "carriers/surface_regression.py",
+        [("psi_odd = gu[odd] * (gv[odd] - 2.0 * cosine[odd])", "psi_odd = gu[odd] * gv[odd]")],
+        ("tests/test_surface_speed.py", "-k", "flipped"),
+        "the frame with u2 negated reads the bump out of phase in odd bands",
+    ),
+    _m(
+        "surface affine: the whitened ray in place of the least move",
+        "carriers/surface_affine.py",
+        [
+            (
+                "    g = d_w @ frame.matrix.T  # W d_w per row",
+                "    return d_w @ np.linalg.inv(frame.matrix).T",
+            )
+        ],
+        ("tests/test_surface_affine.py", "-k", "least"),
+        "the whitened displacement mapped back by the longer ray move",
+    ),
+    _m(
+        "local smooth: the move against the normal",
+        "carriers/local_smooth.py",
+        [
+            (
+                "return np.asarray(vertices, np.float64) + ops.normals * field[:, None]",
+                "return np.asarray(vertices, np.float64) - ops.normals * field[:, None]",
+            )
+        ],
+        ("tests/test_local_smooth.py", "-k", "move"),
+        "the smooth residual's embedding moves vertices the wrong way",
+    ),
 ]
 
 
