@@ -257,3 +257,23 @@ def test_the_pairs_embedding_moved_out_of_the_detector_with_a_message():
         combined.embed_pair  # noqa: B018
     with pytest.raises(ImportError):  # Python's own message for ``from ... import``
         from meshmark_jax.carriers.combined import choose_pair  # noqa: F401
+
+
+def test_the_many_key_default_shares_the_candidates_and_gives_the_unshared_figures(pair_scene):
+    """``mm.detect_many`` finds the candidate surfaces once for both carriers
+    (``combined.shared_inputs``); each key's z, p and surface z equal the interval carrier's
+    own ``detect_many`` finished by a ``SurfacePart`` that finds them again (to 1e-9)."""
+    from meshmark_jax.carriers.default import SurfacePart, detect_many
+    from meshmark_jax.detection.detect import detect_many as detect_many_intervals
+
+    keys = [mm.Key.from_secret(k) for k in (1234, 77, 78)]
+    shared = detect_many(pair_scene, keys)
+    base = detect_many_intervals(pair_scene, keys, mm.Params())
+    alone = SurfacePart(keys, mm.Params().alpha)(pair_scene, base, "robust")
+    assert shared.frames_tested == alone.frames_tested >= 2
+    for field in ("z", "p_value", "surface_z"):
+        np.testing.assert_allclose(
+            getattr(shared, field), getattr(alone, field), rtol=1e-9, atol=1e-9
+        )
+    assert list(shared.carrier) == list(alone.carrier)
+    assert shared.watermarked.tolist() == [True, False, False]

@@ -165,28 +165,37 @@ def detect_either(
     )
 
 
-def _shared_parts(mesh: Mesh, key: Key, params: Params, settings, search):
-    """Two calls: ``detect(mesh, key, params, search=search)`` and ``detect_surface(mesh,
-    key, settings, params.alpha, search=search)``, the mesh validated once and the candidate
-    surfaces (``robust_candidates`` on the distinct faces) found once for both.
+def shared_inputs(mesh: Mesh, params: Params):
+    """What both carriers' frame searches need of ``mesh``, built once: the mesh validated,
+    the candidate surfaces (``robust_candidates`` on the distinct faces of ``connectivity``)
+    and the interval carrier's analyses of them (``robust_analyses``). Returns
+    ``(analyses, surface)``: ``analyses`` for ``search_frames(..., analyses=)`` and
+    ``surface = (faces, candidates, norm)`` for ``surface_candidates(..., shared=)``.
 
-    The candidates' analyses are dispatched here: JAX computes them asynchronously, so the
-    surface carrier's host work (NumPy), called before the interval scores, overlaps them.
+    The analyses are dispatched here: JAX computes them asynchronously, so the surface
+    carrier's host work (NumPy), called next, overlaps them.
     """
-    settings = _settings(settings)
     validate_mesh(mesh)
     conn = connectivity(mesh, params)
     faces = np.asarray(conn.faces, np.int64)
     cands = robust_candidates(mesh.vertices, faces)
     analyses = robust_analyses(mesh, params, conn=conn, candidates=cands)
+    norm = analyses.analyses[0].norm  # ``frame.normalise``'s, as ``unit_mesh``'s
+    return analyses, (faces, cands, norm)
+
+
+def _shared_parts(mesh: Mesh, key: Key, params: Params, settings, search):
+    """Two calls: ``detect(mesh, key, params, search=search)`` and ``detect_surface(mesh,
+    key, settings, params.alpha, search=search)`` on one ``shared_inputs``."""
+    settings = _settings(settings)
+    analyses, surface = shared_inputs(mesh, params)
 
     def interval_part():
         iv = stack_intervals([key], params)
         return searched_detection(search_frames(mesh, iv, params, search, None, analyses), params)
 
     def surface_part():
-        norm = analyses.analyses[0].norm  # ``frame.normalise``'s, as ``unit_mesh``'s
-        evidence = surface_candidates(mesh, settings, search, shared=(faces, cands, norm))
+        evidence = surface_candidates(mesh, settings, search, shared=surface)
         return surface_detection(evidence, key, settings, params.alpha)
 
     return interval_part, surface_part

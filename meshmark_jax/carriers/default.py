@@ -46,7 +46,8 @@ from ..core.score import decide, z_from_p
 from ..detection.detect import Detection, DetectionBatch
 from ..detection.detect import detect as detect_intervals
 from ..detection.detect import detect_many as detect_many_intervals
-from .combined import combine_p_values, detect_either
+from ..detection.search import search_mode
+from .combined import combine_p_values, detect_either, shared_inputs
 from .surface_cells import SurfaceCells, surface_labels_many
 from .surface_search import score_candidates, surface_candidates
 
@@ -234,8 +235,12 @@ def detect_many(
     keys = [Key.from_secret(k) for k in keys]
     if not keys:
         raise MeshmarkError("detect_many needs at least one key")
+    shared = None
+    if search_mode(search) != "off" and params.frame != "affine":  # candidates found once
+        analyses, shared = shared_inputs(mesh, params)
+        options["analyses"] = analyses
     base = detect_many_intervals(mesh, keys, params, **options)
-    return SurfacePart(keys, params.alpha)(mesh, base, search)
+    return SurfacePart(keys, params.alpha)(mesh, base, search, shared)
 
 
 class SurfacePart:
@@ -251,9 +256,15 @@ class SurfacePart:
         self.labels = surface_labels_many([Key.from_secret(k) for k in keys], self.settings)
         self.alpha = float(alpha)
 
-    def __call__(self, mesh: Mesh, base: DetectionBatch, search="robust") -> DetectionBatch:
-        validate_mesh(mesh)
-        hit = score_candidates(surface_candidates(mesh, self.settings, search), self.labels)
+    def __call__(
+        self, mesh: Mesh, base: DetectionBatch, search="robust", shared=None
+    ) -> DetectionBatch:
+        """``shared``: ``combined.shared_inputs``'s surface part for ``mesh`` (the mesh
+        validated and its candidates found there), or None."""
+        if shared is None:
+            validate_mesh(mesh)
+        found = surface_candidates(mesh, self.settings, search, shared=shared)
+        hit = score_candidates(found, self.labels)
         p, carrier = combine_p_values(base.p_value, hit.p_value, WEIGHT)  # all keys at once
         return base._replace(
             z=one_test_z(p, base.z, hit.z, carrier),

@@ -236,6 +236,7 @@ def detect_many(
     method: str = "auto",
     search: str | bool = "robust",
     pad: bool = True,
+    analyses=None,
 ) -> DetectionBatch:
     """``detect`` for many keys at once.
 
@@ -256,25 +257,30 @@ def detect_many(
         search: as for ``detect``; every key is tested in every candidate frame.
         pad: analyse a ``Mesh`` padded to bucketed sizes (``analyse(pad=True)``, default),
             so meshes of similar size share one compilation; the frame search always pads.
+        analyses: with a frame search, ``candidates.robust_analyses(mesh, params)`` computed
+            by the caller (``carriers.combined.shared_inputs``: the default detector shares
+            it with the surface carrier); computed here if omitted.
     """
     params = params or Params()
     iv = keys if isinstance(keys, LabelledIntervals) else stack_intervals(keys, params)
     if not isinstance(mesh, Analysis):  # frame="affine": the whitened mesh, from here on
         mesh, params = to_similarity(mesh, params)
     if not isinstance(mesh, Analysis) and search not in (False, "off"):
-        return _many_searched(mesh, iv, params, search, chunk=chunk, method=method)
+        return _many_searched(
+            mesh, iv, params, search, chunk=chunk, method=method, analyses=analyses
+        )
     an = mesh if isinstance(mesh, Analysis) else analyse(mesh, params, pad=pad)
     check_axis(an)
     return finish_batch(many_arrays(an, iv, params, chunk=chunk, method=method), params)
 
 
-def _many_searched(mesh, iv, params, search, *, chunk=None, method="auto"):
+def _many_searched(mesh, iv, params, search, *, chunk=None, method="auto", analyses=None):
     from .search import search_frames
 
     def score(an, intervals):
         return many_arrays(an, intervals, params, chunk=chunk, method=method)
 
-    found = search_frames(mesh, iv, params, search, score)
+    found = search_frames(mesh, iv, params, search, score, analyses)
     check_axis(found.plain)
     base = finish_batch(found.arrays, params)
     if found.frames_tested == 1:
