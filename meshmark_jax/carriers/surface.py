@@ -322,7 +322,13 @@ def detect_surface_many(
     if not keys:
         raise MeshmarkError("detect_surface_many needs at least one key")
     validate_mesh(mesh)
-    found = surface_candidates(mesh, settings, search)
+    return many_detection(surface_candidates(mesh, settings, search), keys, settings, alpha)
+
+
+def many_detection(found: SurfaceCandidates, keys, settings: SurfaceCells, alpha: float):
+    """The ``SurfaceDetectionBatch`` of ``keys`` (a non-empty list) on the evidence ``found``
+    of a mesh's candidate surfaces (``surface_candidates``, or another frame's, as
+    ``surface_affine``'s): one matrix product a candidate (``score_candidates``)."""
     hit = score_candidates(found, surface_labels_many(keys, settings))
     return SurfaceDetectionBatch(
         hit.z,

@@ -57,7 +57,6 @@ import numpy as np
 from ..core.analysis import distinct_faces
 from ..core.errors import MeshGeometryError, MeshmarkError
 from ..core.mesh import Mesh, validate_mesh
-from ..core.score import decide
 from ..detection.affine import AffineFrame, _closed_solid, whiten
 from ..detection.candidates import bonferroni_weights, robust_candidates
 from .surface import (
@@ -65,14 +64,14 @@ from .surface import (
     SurfaceDetectionBatch,
     _alpha,
     _settings,
+    many_detection,
     surface_detection,
     surface_displacement,
 )
-from .surface_cells import SurfaceCells, cell_grid, surface_labels_many
+from .surface_cells import SurfaceCells, cell_grid
 from .surface_search import (
     SurfaceCandidates,
     candidate_submesh,
-    score_candidates,
     search_enabled,
 )
 from .surface_stats import SurfaceEvidence, SurfaceFrame, surface_evidence, surface_frame
@@ -287,16 +286,6 @@ def detect_surface_affine_many(
     if not keys:
         raise MeshmarkError("detect_surface_affine_many needs at least one key")
     validate_mesh(mesh)
-    found = affine_candidates(mesh, settings, search, close_holes)
-    hit = score_candidates(found, surface_labels_many(keys, settings))
-    return SurfaceDetectionBatch(
-        hit.z,
-        hit.p_value,
-        decide(hit.p_value, hit.n_cells, alpha),
-        hit.n_cells,
-        len(found.evidence[0].evidence),
-        alpha,
-        hit.z_frames,
-        hit.best,
-        found.names,
+    return many_detection(
+        affine_candidates(mesh, settings, search, close_holes), keys, settings, alpha
     )
