@@ -25,8 +25,9 @@ within 2x: ``mm.detect(mesh, key)`` and ``mm.detect(mesh, key, carriers="interva
 ``Key`` object, interleaved, on the pair's mark (``embed_pair``, which is ``mm.embed``'s
 output where the pair takes: benchmarks/default_switch.py) and the unmarked mesh, wall and
 process CPU time; ``mm.detect_many`` with ``--keys`` keys against its intervals-only call;
-``detect_either(concurrent=True)`` beside them; with ``--cold``, fresh processes (import +
-first call), the two calls' order alternated.
+with ``--cold``, fresh processes (import + first call), the two calls' order alternated.
+(The session-11 runs also timed ``detect_either(concurrent=True)``, the surface part in a
+second thread; it was never faster here and was removed.)
 
 ``--smoke``: one small mesh (spot), one round. Run from the repository root with ``nice``.
 """
@@ -402,7 +403,6 @@ def s11_timings(names, rounds: int, n_keys: int, cache, base=None) -> dict:
     """Session 11's warm table: ``mm.detect`` and ``mm.detect_many`` against their
     intervals-only calls, marked and unmarked (module docstring); ``base``: a baseline
     package (``_baseline``) timed beside them."""
-    from meshmark_jax.carriers.combined import detect_either
 
     key = Key.from_passphrase(OWNER.encode())  # the cached copies' mark
     many = [key] + [Key.from_passphrase(f"s11-{i}".encode()) for i in range(n_keys - 1)]
@@ -416,7 +416,6 @@ def s11_timings(names, rounds: int, n_keys: int, cache, base=None) -> dict:
             one = {
                 "intervals": lambda m=mesh: mm.detect(m, key, carriers="intervals"),
                 "default": lambda m=mesh: mm.detect(m, key),
-                "concurrent": lambda m=mesh: detect_either(m, key, concurrent=True),
             }
             batch = {
                 "intervals": lambda m=mesh: mm.detect_many(m, many, carriers="intervals"),

@@ -239,16 +239,6 @@ def test_the_detector_imports_no_embedder():
     assert out.stdout.strip() == "[]", out.stdout
 
 
-def test_the_concurrent_carriers_give_the_sequential_z_and_p(pair_scene):
-    from meshmark_jax.carriers.combined import detect_either
-
-    together = detect_either(pair_scene, 1234, concurrent=True)
-    alone = detect_either(pair_scene, 1234)
-    assert together.surface.candidates_tested >= 2
-    np.testing.assert_allclose(_parts(together), _parts(alone), rtol=1e-12, atol=0)
-    assert together.carrier == alone.carrier and together.watermarked
-
-
 def test_the_pairs_embedding_moved_out_of_the_detector_with_a_message():
     from meshmark_jax.carriers import combined, pair_embed
 

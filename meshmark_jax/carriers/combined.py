@@ -99,7 +99,6 @@ def detect_either(
     search: str | bool = "robust",
     shared: bool = True,
     early: bool = False,
-    concurrent: bool = False,
 ) -> EitherDetection:
     """Test ``mesh`` for ``key``'s mark on either carrier (module docstring).
 
@@ -119,10 +118,6 @@ def detect_either(
             (p_I <= w alpha) the surface carrier is not run, ``surface`` is None and
             ``p_value`` is the bound min(1, p_I / w), never below the full combination's
             p (a valid p-value, coarser; an unmarked mesh never stops early).
-        concurrent: run the surface carrier in a second thread while the intervals run
-            (NumPy and XLA release the GIL in their loops); the same result. Not the
-            default: on the loaded 2-core machine of benchmarks/RESULTS-resampling.md
-            (session 11) it was no faster in wall time and cost more CPU time.
 
     Returns:
         ``EitherDetection``.
@@ -149,13 +144,6 @@ def detect_either(
                 p_value, True, "intervals", float(weight), params.alpha, intervals, None
             )
         surface = surface_part()
-    elif concurrent:
-        from concurrent.futures import ThreadPoolExecutor
-
-        with ThreadPoolExecutor(1) as pool:
-            pending = pool.submit(surface_part)
-            intervals = interval_part()
-            surface = pending.result()
     else:  # the surface first: its host work overlaps the analyses JAX computes
         surface = surface_part()
         intervals = interval_part()
