@@ -122,8 +122,9 @@ def part_chain(mesh, depths, keys, both=False, base=None):
     return rows
 
 
-def _statistic_residual(mesh, settings):
-    """The residual the statistics read (high-pass, rim), in the mesh's units, and validity."""
+def _statistic_residual(mesh, settings, rho=None):
+    """The residual the statistics read (high-pass, rim), in the mesh's units, and validity,
+    at the radius ``rho`` (the mesh's own ``descriptor_radius`` if omitted)."""
     from meshmark_jax.carriers.local import (
         _centred,
         _coordinate_and_centres,
@@ -137,7 +138,7 @@ def _statistic_residual(mesh, settings):
     lp = local_params(settings)
     conn = connectivity(mesh, lp)
     an = analyse(mesh, lp, conn, pad=True)
-    rho = descriptor_radius(mesh, settings)
+    rho = descriptor_radius(mesh, settings) if rho is None else rho
     theta, centres = _coordinate_and_centres(mesh, settings, rho)
     if centres is not None:
         op = neighbourhood_operator(mesh, lp, conn)

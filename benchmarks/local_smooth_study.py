@@ -31,6 +31,7 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from local_carrier_study import ROTATION, load  # noqa: E402
+from local_centre_study import _statistic_residual  # noqa: E402
 
 from meshmark_jax import attacks  # noqa: E402
 from meshmark_jax.carriers.local_smooth import smooth_operators, smooth_residual  # noqa: E402
@@ -70,32 +71,10 @@ def back(attacked, name):
 def residual(mesh, setting, rho):
     """(d, valid) of ``setting`` ("ring" or (inner, outer)) at ``rho``, in the mesh's units."""
     if setting == "ring":
-        return _statistic_residual_at(mesh, LocalUnits(depth=8.0), rho)
+        return _statistic_residual(mesh, LocalUnits(depth=8.0), rho)
     inner, outer = setting
     ops = smooth_operators(mesh, rho, inner, outer)
     return smooth_residual(mesh.vertices, ops), np.ones(mesh.n_vertices, bool)
-
-
-def _statistic_residual_at(mesh, settings, rho):
-    from meshmark_jax.carriers.local import (
-        _centred,
-        _coordinate_and_centres,
-        _rim,
-        _samples,
-        _smoother,
-    )
-    from meshmark_jax.carriers.local_units import local_params
-    from meshmark_jax.core.analysis import analyse, connectivity, neighbourhood_operator
-
-    lp = local_params(settings)
-    conn = connectivity(mesh, lp)
-    an = analyse(mesh, lp, conn, pad=True)
-    theta, centres = _coordinate_and_centres(mesh, settings, rho)
-    op = neighbourhood_operator(mesh, lp, conn)
-    an = _centred(an, np.asarray(mesh.vertices, np.float64), op, centres)
-    sm = _samples(an, theta, _smoother(mesh, settings, rho), _rim(mesh, settings, rho))
-    n = mesh.n_vertices
-    return np.asarray(sm.d, np.float64)[:n] * an.norm.scale, np.asarray(sm.valid)[:n]
 
 
 def part_repeat(mesh, settings_list, smoke=False):
