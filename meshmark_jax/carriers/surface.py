@@ -81,6 +81,7 @@ from .surface_stats import (
 __all__ = [
     "FRAMES_TESTED",
     "analyse_surface",
+    "decision_level",
     "SurfaceDetection",
     "SurfaceDetectionBatch",
     "detect_surface",
@@ -89,6 +90,7 @@ __all__ = [
     "score_surface",
     "surface_detection",
     "surface_displacement",
+    "surface_settings",
 ]
 
 #: Frames the detector tests by default (u2 and -u2): the Bonferroni factor of the p-value
@@ -150,7 +152,9 @@ class SurfaceDetectionBatch(NamedTuple):
     candidate_names: tuple = ("plain",)
 
 
-def _settings(settings: SurfaceCells | None) -> SurfaceCells:
+def surface_settings(settings: SurfaceCells | None) -> SurfaceCells:
+    """``settings``, or ``SurfaceCells()`` if None (raises ``MeshmarkError`` for any other
+    type): how every surface-carrier entry point reads its ``settings`` argument."""
     if settings is None:
         return SurfaceCells()
     if not isinstance(settings, SurfaceCells):
@@ -158,11 +162,18 @@ def _settings(settings: SurfaceCells | None) -> SurfaceCells:
     return settings
 
 
-def _alpha(alpha: float | None) -> float:
+def decision_level(alpha: float | None) -> float:
+    """``alpha``, or ``Params().alpha`` (1e-6) if None; raises ``MeshmarkError`` outside
+    (0, 1)."""
     alpha = Params().alpha if alpha is None else float(alpha)
     if not 0.0 < alpha < 1.0:
         raise MeshmarkError(f"alpha must lie in (0, 1), got {alpha}")
     return alpha
+
+
+#: The names of session 11 and before (private; kept for the modules that import them).
+_settings = surface_settings
+_alpha = decision_level
 
 
 def surface_displacement(mesh: Mesh, key, settings: SurfaceCells | None = None) -> np.ndarray:

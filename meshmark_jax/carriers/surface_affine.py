@@ -57,16 +57,16 @@ import numpy as np
 from ..core.analysis import distinct_faces
 from ..core.errors import MeshGeometryError, MeshmarkError
 from ..core.mesh import Mesh, validate_mesh
-from ..detection.affine import AffineFrame, _closed_solid, whiten
+from ..detection.affine import AffineFrame, closed_solid, whiten
 from ..detection.candidates import bonferroni_weights, robust_candidates
 from .surface import (
     SurfaceDetection,
     SurfaceDetectionBatch,
-    _alpha,
-    _settings,
+    decision_level,
     many_detection,
     surface_detection,
     surface_displacement,
+    surface_settings,
 )
 from .surface_cells import SurfaceCells, cell_grid
 from .surface_search import (
@@ -119,7 +119,7 @@ def closed_whitened(mesh: Mesh, close_holes: bool = True) -> tuple[Mesh, AffineF
     white, frame = whiten(mesh)
     if not close_holes:
         return white, frame
-    vertices, faces = _closed_solid(white)
+    vertices, faces = closed_solid(white)
     return Mesh(vertices, faces), frame
 
 
@@ -262,7 +262,7 @@ def detect_surface_affine(
     Raises:
         MeshGeometryError, NotAMeshError: an unusable mesh. SecretError: an unusable key.
     """
-    alpha, settings = _alpha(alpha), _settings(settings)
+    alpha, settings = decision_level(alpha), surface_settings(settings)
     search_enabled(search)
     validate_mesh(mesh)
     found = affine_candidates(mesh, settings, search, close_holes)
@@ -280,7 +280,7 @@ def detect_surface_affine_many(
 ) -> SurfaceDetectionBatch:
     """``detect_surface_affine`` for K keys: the evidence once, one matrix product a
     candidate (as ``surface.detect_surface_many``)."""
-    alpha, settings = _alpha(alpha), _settings(settings)
+    alpha, settings = decision_level(alpha), surface_settings(settings)
     search_enabled(search)
     keys = list(keys)
     if not keys:

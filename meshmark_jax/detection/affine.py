@@ -46,6 +46,7 @@ __all__ = [
     "AffineFrame",
     "affine_frame",
     "boundary_caps",
+    "closed_solid",
     "to_similarity",
     "volume_moments",
     "whiten",
@@ -156,8 +157,10 @@ def _misoriented_share(faces: np.ndarray, n_vertices: int) -> float:
     return float(np.count_nonzero(s[1:] == s[:-1])) / max(s.size, 1)
 
 
-def _closed_solid(mesh: Mesh) -> tuple[np.ndarray, np.ndarray]:
-    """Vertices (with the loop apexes appended, float64) and faces (with the caps)."""
+def closed_solid(mesh: Mesh) -> tuple[np.ndarray, np.ndarray]:
+    """The mesh with every boundary loop closed by its cone cap (``boundary_caps``): vertices
+    ``(n + loops, 3) float64`` (the loops' apexes, each the mean of its loop's vertices,
+    appended after the mesh's own) and faces with the caps appended (a closed mesh as it is)."""
     v = np.asarray(mesh.vertices, np.float64)
     f = np.asarray(mesh.faces, np.int64)
     caps, loop = boundary_caps(f, v.shape[0])
@@ -169,6 +172,10 @@ def _closed_solid(mesh: Mesh) -> tuple[np.ndarray, np.ndarray]:
         v = np.concatenate([v, sums / counts])
         f = np.concatenate([f, caps])
     return v, f
+
+
+#: The name of session 11 and before (private; kept for its importers).
+_closed_solid = closed_solid
 
 
 def affine_frame(mesh: Mesh) -> AffineFrame:
@@ -185,7 +192,7 @@ def affine_frame(mesh: Mesh) -> AffineFrame:
             "the affine frame needs consistently oriented faces (over 1 % of the edges run "
             "the same way in two faces); re-orient the mesh or use frame='similarity'"
         )
-    v, f = _closed_solid(mesh)
+    v, f = closed_solid(mesh)
     mid = v[:n].mean(axis=0)
     scale = float(np.max(np.ptp(v, axis=0)))
     x = np.zeros((padded_size(v.shape[0]), 3), np.float32)
