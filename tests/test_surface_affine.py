@@ -70,8 +70,9 @@ def test_least_move(spot11k):
     """The least move's whitened radial part is the whitened displacement's magnitude, and it
     is never longer than the ray move (by 10 % at least on average on this mesh)."""
     _, frame = whiten(spot11k)
-    least = surface_affine_displacement(spot11k, KEY, scale="whitened")
-    ray = surface_affine_displacement(spot11k, KEY, move="ray", scale="whitened")
+    same = dict(scale="whitened", gain="uniform")  # the same whitened displacement
+    least = surface_affine_displacement(spot11k, KEY, **same)
+    ray = surface_affine_displacement(spot11k, KEY, move="ray", **same)
     d_w = ray @ frame.matrix.T  # the whitened displacement, delta r_hat
     moved = least @ frame.matrix.T
     delta = np.linalg.norm(d_w, axis=1)
@@ -84,17 +85,25 @@ def test_least_move(spot11k):
 
 
 def test_scale_matches_the_plain_mark(spot11k):
-    """``scale="plain"``: the RMS over the vertices is the plain surface mark's (to 1e-9);
-    the whitened amplitude alone differs from it by over 5 % on spot."""
+    """``scale="plain"`` (default): the area-weighted normal rms is the plain surface mark's
+    (to 1e-9), with or without the gains; ``"vertex"``: the rms over the vertices is; the
+    whitened amplitude alone differs from both by over 5 % on spot."""
     from meshmark_jax.carriers.surface import surface_displacement
+    from meshmark_jax.carriers.surface_gain import normal_rms, normal_weights
 
     def rms(d):
         return float(np.sqrt(np.mean(np.sum(d * d, axis=1))))
 
-    target = rms(surface_displacement(spot11k, KEY))
-    assert rms(surface_affine_displacement(spot11k, KEY)) == pytest.approx(target, rel=1e-9)
-    whitened = rms(surface_affine_displacement(spot11k, KEY, scale="whitened"))
-    assert abs(whitened / target - 1.0) > 0.05
+    weights = normal_weights(spot11k)
+    plain = surface_displacement(spot11k, KEY)
+    for gain in ("evidence", "uniform"):
+        d = surface_affine_displacement(spot11k, KEY, gain=gain)
+        assert normal_rms(d, weights) == pytest.approx(normal_rms(plain, weights), rel=1e-9)
+    vertex = surface_affine_displacement(spot11k, KEY, scale="vertex", gain="uniform")
+    assert rms(vertex) == pytest.approx(rms(plain), rel=1e-9)
+    whitened = surface_affine_displacement(spot11k, KEY, scale="whitened", gain="uniform")
+    assert abs(rms(whitened) / rms(plain) - 1.0) > 0.05
+    assert abs(normal_rms(whitened, weights) / normal_rms(plain, weights) - 1.0) > 0.05
 
 
 def test_wrong_keys_are_null(marked):
@@ -162,7 +171,8 @@ def test_scene_part_whitened_on_its_own(spot11k, marked, marked_z):
 def test_hole_filled_by_the_attack(spot11k):
     """An open mesh (a hole cut under spot) marked, then its hole filled by a bulging fan (as
     re-scanning or SDF extraction close holes): read with the holes closed by cone caps
-    (default) the mark keeps its z to 0.5; read on the open surface alone it is lost."""
+    (default) the mark keeps its z to 1 (the per-cell gains read 14.3 before and 13.4 after,
+    the uniform mark 13.1 and 12.9); read on the open surface alone it is lost (2.0)."""
     from meshmark_jax.detection.affine import boundary_caps
 
     v, f = spot11k.vertices, spot11k.faces
@@ -184,4 +194,36 @@ def test_hole_filled_by_the_attack(spot11k):
         z0 = detect_surface_affine(marked, KEY, close_holes=close).z
         z1 = detect_surface_affine(filled(marked), KEY, close_holes=close).z
         assert z0 > Z_DECIDE + 4.0
-        assert (z1 < z0 - 5.0) if lost else (z1 == pytest.approx(z0, abs=0.5))
+        assert (z1 < z0 - 5.0) if lost else (z1 == pytest.approx(z0, abs=1.0))
+
+
+def test_evidence_gains_raise_z_at_the_same_cost(spot11k):
+    """``gain="evidence"`` (default): the cells' contributions evened out at the same normal
+    rms read a higher z than one amplitude for every cell (spot11k: 14.1 against 12.9 with
+    this key), and the weakest cells carry no mark."""
+    z = {}
+    for gain in ("evidence", "uniform"):
+        d = surface_affine_displacement(spot11k, KEY, gain=gain)
+        z[gain] = detect_surface_affine(mm.make_mesh(spot11k.vertices + d, spot11k.faces), KEY).z
+        if gain == "evidence":
+            still = np.linalg.norm(d, axis=1) == 0.0
+    assert z["evidence"] > z["uniform"] + 0.5
+    assert 0.05 < still.mean() < 0.6  # dropped cells (and the polar caps)
+    with pytest.raises(MeshmarkError):
+        surface_affine_displacement(spot11k, KEY, gain="equal")
+
+
+def test_choose_gains_by_hand():
+    """Step 2 of ``surface_gain`` on a hand-made case: the weakest cells dropped, the strong
+    ones turned down to the median kept one, the budget sum g^2 C kept."""
+    from meshmark_jax.carriers.surface_gain import choose_gains, refine_gains
+
+    c = np.array([-0.3, 0.5, 0.5, 0.5, 1.0, 2.0, 0.5, 0.5, 0.5, 0.5])
+    cost = np.ones_like(c)
+    g = choose_gains(c, cost, background=0.1)
+    assert g[0] == 0.0  # a cell the mark does not reach: no mark
+    kept = g > 0
+    assert np.sum(g**2 * cost) == pytest.approx(np.sum(cost), rel=1e-12)
+    np.testing.assert_allclose((g * c)[kept], (g * c)[kept].min(), rtol=1e-12)  # equal c
+    again = refine_gains(g, np.where(kept, g * c, 0.0))
+    np.testing.assert_allclose(again[kept], g[kept], rtol=1e-12)  # nothing left to even out

@@ -68,10 +68,20 @@ from .surface import (
     surface_displacement,
     surface_settings,
 )
-from .surface_cells import SurfaceCells, cell_grid
+from .surface_cells import SurfaceCells, cell_grid, surface_labels_many
+from .surface_gain import (
+    GAIN_STEPS,
+    cell_costs,
+    choose_gains,
+    normal_rms,
+    normal_weights,
+    refine_gains,
+    vertex_cells,
+)
 from .surface_search import (
     SurfaceCandidates,
     candidate_submesh,
+    frame_norms,
     search_enabled,
 )
 from .surface_stats import SurfaceEvidence, SurfaceFrame, surface_evidence, surface_frame
@@ -80,6 +90,7 @@ __all__ = [
     "MIN_WHITENED_GAP",
     "affine_candidates",
     "closed_whitened",
+    "GAINS",
     "MOVES",
     "SCALES",
     "detect_surface_affine",
@@ -94,9 +105,11 @@ __all__ = [
 MIN_WHITENED_GAP = 0.1
 #: How a whitened displacement is mapped back (module docstring).
 MOVES = ("least", "ray")
-#: How its size is set (module docstring): the plain surface mark's RMS, or the whitened
-#: mesh's amplitude as it is.
-SCALES = ("plain", "whitened")
+#: How its size is set (``surface_affine_displacement``): the plain surface mark's normal
+#: rms (default), its vertex rms (session 11), or the whitened mesh's amplitude as it is.
+SCALES = ("plain", "vertex", "whitened")
+#: Per-cell gains (``surface_gain``): equal contributions to z (default), or none.
+GAINS = ("evidence", "uniform")
 
 
 def whitened_gaps(mesh: Mesh) -> np.ndarray:
@@ -140,6 +153,7 @@ def surface_affine_displacement(
     *,
     move: str = "least",
     scale: str = "plain",
+    gain: str = "evidence",
     min_gap: float | None = MIN_WHITENED_GAP,
     close_holes: bool = True,
 ) -> np.ndarray:
@@ -150,10 +164,15 @@ def surface_affine_displacement(
         key: the key.
         settings: ``SurfaceCells()`` if omitted (cells, amplitude: of the whitened mesh).
         move: ``"least"`` (default) or ``"ray"`` (module docstring).
-        scale: ``"plain"`` (default): scaled to the RMS over the vertices of the plain
-            surface mark's displacement (``surface.surface_displacement`` of ``mesh``, same
-            settings), so both marks cost about the same distortion; ``"whitened"``: the
-            amplitude of the whitened mesh's diagonal as it is (smaller on an elongated mesh).
+        scale: ``"plain"`` (default): scaled to the area-weighted rms of the normal
+            component of the plain surface mark's displacement (``surface.
+            surface_displacement`` of ``mesh``, same settings; ``surface_gain.normal_rms``),
+            what a surface distance such as MRMS measures, so both marks cost about the same
+            distortion; ``"vertex"``: to its rms over the vertices (session 11's rule);
+            ``"whitened"``: the amplitude of the whitened mesh's diagonal as it is.
+        gain: ``"evidence"`` (default): per-cell gains that equalise the cells'
+            contributions to z at the same distortion (``surface_gain``; three more evidence
+            passes); ``"uniform"``: one amplitude for every cell (session 11's mark).
         min_gap: refuse a mesh whose whitened gap (l1 - l2) / l1 is under it (``None``: no
             check).
         close_holes: read the frame and cells on the whitened mesh with its holes closed by
@@ -161,13 +180,15 @@ def surface_affine_displacement(
 
     Raises:
         MeshGeometryError: no solid to whiten, or a whitened gap under ``min_gap``.
-        MeshmarkError: an unknown ``move`` or ``scale``.
+        MeshmarkError: an unknown ``move``, ``scale`` or ``gain``.
     """
-    if move not in MOVES:
-        raise MeshmarkError(f"move must be one of {MOVES}, got {move!r}")
-    if scale not in SCALES:
-        raise MeshmarkError(f"scale must be one of {SCALES}, got {scale!r}")
+    for name, value, allowed in (("move", move, MOVES), ("scale", scale, SCALES)):
+        if value not in allowed:
+            raise MeshmarkError(f"{name} must be one of {allowed}, got {value!r}")
+    if gain not in GAINS:
+        raise MeshmarkError(f"gain must be one of {GAINS}, got {gain!r}")
     validate_mesh(mesh)
+    settings = surface_settings(settings)
     white, frame = closed_whitened(mesh, close_holes)
     if min_gap is not None:
         l1, l2, _ = surface_frame(white).eigenvalues
@@ -176,12 +197,55 @@ def surface_affine_displacement(
                 f"the whitened surface's frame is ill-determined here (eigen gap "
                 f"{(l1 - l2) / l1:.3f} < {min_gap:g}); use the surface carrier's own frame"
             )
-    d_w = surface_displacement(white, key, settings)[: mesh.n_vertices]  # no cap apexes
-    d = _map_back(d_w, frame, move)
-    if scale == "plain":
-        target = np.sqrt(np.mean(np.sum(surface_displacement(mesh, key, settings) ** 2, 1)))
-        d = d * (target / max(np.sqrt(np.mean(np.sum(d * d, 1))), 1e-300))
-    return d
+    n = mesh.n_vertices
+    d_w = surface_displacement(white, key, settings)[:n]  # no cap apexes
+    mark = _Mark(mesh, key, settings, frame, d_w, move, scale, close_holes)
+    if gain == "uniform":
+        return mark.displacement(None)
+    grid = cell_grid(settings)
+    cell = vertex_cells(white.vertices[:n], surface_frame(white), grid)
+    first = mark.displacement(None)
+    costs = cell_costs(first, mark.weights, cell, grid.n_cells)
+    background = float(np.sum(surface_evidence(white, settings).evidence[0] ** 2))
+    gains = choose_gains(mark.contribution(first), costs, background)
+    for _ in range(GAIN_STEPS):
+        step = mark.displacement(np.append(gains, 0.0)[cell])  # index M: the polar caps
+        gains = refine_gains(gains, mark.contribution(step))
+    return mark.displacement(np.append(gains, 0.0)[cell])
+
+
+class _Mark:
+    """One mesh's whitened mark for one key: its displacement for given per-vertex gains,
+    scaled as ``scale`` says, and the cells' contributions l_j x_j it is read with."""
+
+    def __init__(self, mesh, key, settings, frame, d_w, move, scale, close_holes):
+        self.mesh, self.settings, self.frame = mesh, settings, frame
+        self.d_w, self.move, self.scale, self.close_holes = d_w, move, scale, close_holes
+        self.labels = surface_labels_many([key], settings)[0].astype(np.float64)
+        self.weights = normal_weights(mesh)  # the scale's and the gains' costs
+        self.target = None
+        if scale != "whitened":
+            plain = surface_displacement(mesh, key, settings)
+            self.target = self._size(plain)
+
+    def _size(self, d: np.ndarray) -> float:
+        if self.scale == "plain":
+            return normal_rms(d, self.weights)
+        return float(np.sqrt(np.mean(np.sum(d * d, 1))))
+
+    def displacement(self, vertex_gains) -> np.ndarray:
+        d_w = self.d_w if vertex_gains is None else self.d_w * vertex_gains[:, None]
+        d = _map_back(d_w, self.frame, self.move)
+        if self.target is None:
+            return d
+        return d * (self.target / max(self._size(d), 1e-300))
+
+    def contribution(self, d: np.ndarray) -> np.ndarray:
+        """``(M,)`` l_j x_j of the mesh displaced by ``d``, in its best frame."""
+        marked = Mesh(np.asarray(self.mesh.vertices, np.float64) + d, self.mesh.faces)
+        x = surface_evidence(closed_whitened(marked, self.close_holes)[0], self.settings)
+        scores = (x.evidence @ self.labels) / frame_norms(x.evidence)
+        return self.labels * x.evidence[int(np.argmax(scores))]
 
 
 def embed_surface_affine(
@@ -191,6 +255,7 @@ def embed_surface_affine(
     *,
     move: str = "least",
     scale: str = "plain",
+    gain: str = "evidence",
     min_gap: float | None = MIN_WHITENED_GAP,
     close_holes: bool = True,
 ) -> Mesh:
@@ -199,7 +264,14 @@ def embed_surface_affine(
     Args and raises: as ``surface_affine_displacement``.
     """
     d = surface_affine_displacement(
-        mesh, key, settings, move=move, scale=scale, min_gap=min_gap, close_holes=close_holes
+        mesh,
+        key,
+        settings,
+        move=move,
+        scale=scale,
+        gain=gain,
+        min_gap=min_gap,
+        close_holes=close_holes,
     )
     vertices = np.asarray(mesh.vertices, np.float64) + d
     return Mesh(vertices, np.array(mesh.faces, np.int64, copy=True))
