@@ -278,7 +278,11 @@ def embed_surface_affine(
 
 
 def affine_candidates(
-    mesh: Mesh, settings: SurfaceCells, search="robust", close_holes: bool = True
+    mesh: Mesh,
+    settings: SurfaceCells,
+    search="robust",
+    close_holes: bool = True,
+    shared=None,
 ) -> SurfaceCandidates:
     """The key-independent evidence of every candidate surface, each whitened by its *own*
     volume moments (``surface_search``'s candidates, weights and combination otherwise).
@@ -288,13 +292,20 @@ def affine_candidates(
     triangles are outsized). A scene's whole-mesh whitening is not the part's, so each
     candidate's sub-mesh is whitened on its own; one that cannot be whitened (a sheet, a
     flat part) has no evidence (z 0, p 1) and keeps its weight, so the bound stays exact.
+    ``shared``: ``(faces, candidates, ...)``, the distinct faces and ``robust_candidates`` of
+    them (``combined.shared_inputs``' surface part), computed here if omitted. The plain
+    candidate's ``evidence.frame.eigenvalues`` give the suspect's whitened gaps
+    (``whitened_gaps``; all 1 where it cannot be whitened).
     """
     vertices = np.asarray(mesh.vertices, np.float64)
     plain = _whitened_evidence(mesh, settings, close_holes)
     if not search_enabled(search):
         return SurfaceCandidates(("plain",), (plain,), np.ones(1))
-    faces = distinct_faces(np.asarray(mesh.faces, np.int64))
-    cands = robust_candidates(vertices, faces)
+    if shared is None:
+        faces = distinct_faces(np.asarray(mesh.faces, np.int64))
+        cands = robust_candidates(vertices, faces)
+    else:
+        faces, cands = np.asarray(shared[0], np.int64), shared[1]
     evidence = [plain] + [
         _whitened_evidence(
             candidate_submesh(vertices, faces, c.face_weights), settings, close_holes

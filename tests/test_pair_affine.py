@@ -1,0 +1,99 @@
+"""The pair with the whitened surface mark (``carriers/pair_affine.py``): the variant written
+by the whitened gap, the parts tested by the suspect's gap, a stretch kept, the many-key
+path, the null over wrong keys."""
+
+import numpy as np
+import pytest
+import trimesh
+
+import meshmark_jax as mm
+from meshmark_jax.carriers.pair_affine import (
+    GAP_AFFINE_ONLY,
+    GAP_PLAIN_ONLY,
+    choose_pair_affine,
+    detect_pair_affine,
+    detect_pair_affine_many,
+    surface_variant,
+)
+from meshmark_jax.core.errors import MeshmarkError
+
+KEY = "pair affine test key"
+
+
+def stretched(mesh: mm.Mesh, s: float, axis) -> mm.Mesh:
+    a = np.asarray(axis, float) / np.linalg.norm(axis)
+    c = mesh.vertices.mean(axis=0)
+    return mm.make_mesh(
+        (mesh.vertices - c) @ (np.eye(3) + (s - 1.0) * np.outer(a, a)) + c, mesh.faces
+    )
+
+
+@pytest.fixture(scope="module")
+def pair(spot11k):
+    return choose_pair_affine(spot11k, KEY)
+
+
+def test_the_whitened_variant_is_written_where_the_gap_allows(pair):
+    """spot11k: whitened gap 0.12 >= 0.1, so the pair carries the whitened surface mark,
+    within the pair's MRMS budget; its gap lies in the detector's band, so three parts."""
+    assert pair.carriers == ("intervals", "surface-affine")
+    assert 0.1 <= pair.gap < GAP_AFFINE_ONLY
+    assert pair.mrms_pct <= 0.02 and pair.surface_z > 10.0
+    found = detect_pair_affine(pair.mesh, KEY)
+    assert found.watermarked and found.carriers_tested == 3
+    assert found.carrier == "surface-affine"
+    assert found.surface_z == pytest.approx(pair.surface_z, abs=0.5)
+
+
+def test_a_stretch_keeps_the_pair(pair):
+    """Scale 1.10 along an oblique axis: the pair's whitened part reads within 0.5 of its
+    unattacked z; the 0.4.0 detector (plain surface part) loses it on the same suspect."""
+    z0 = detect_pair_affine(pair.mesh, KEY).z
+    suspect = stretched(pair.mesh, 1.10, [1.0, 0.7, -0.4])
+    found = detect_pair_affine(suspect, KEY)
+    assert found.watermarked and found.carrier == "surface-affine"
+    assert found.z == pytest.approx(z0, abs=0.5)
+    assert not mm.detect(suspect, KEY).watermarked
+
+
+def test_refused_mesh_gets_the_plain_surface_mark():
+    """A bumpy ellipsoid (axes 2, 1.4, 1: the plain frame well determined; whitened, a
+    bumpy sphere, gap 0.013): the plain surface mark is written (z 18 alone) and the
+    detector tests the intervals and the plain surface part only, as ``mm.detect`` does."""
+    sphere = trimesh.creation.icosphere(subdivisions=5)
+    v = np.asarray(sphere.vertices)
+    theta, phi = np.arccos(v[:, 2]), np.arctan2(v[:, 1], v[:, 0])
+    r = 1.0 + 0.08 * np.sin(3 * theta) * np.cos(2 * phi) + 0.05 * np.cos(5 * phi) * np.sin(theta)
+    mesh = mm.make_mesh(v * r[:, None] * [2.0, 1.4, 1.0], np.asarray(sphere.faces))
+    variant, gap = surface_variant(mesh)
+    assert variant == "surface" and gap < GAP_PLAIN_ONLY
+    made = choose_pair_affine(mesh, KEY)
+    assert made.carriers == ("intervals", "surface")
+    found = detect_pair_affine(made.mesh, KEY)
+    assert found.watermarked and found.carriers_tested == 2
+    assert found.surface_z == pytest.approx(mm.detect(made.mesh, KEY).surface_z, abs=1e-6)
+
+
+def test_many_keys_match_one_key_and_the_null(pair, spot11k):
+    """``detect_pair_affine_many``: entry k is ``detect_pair_affine`` of key k (p to 1e-9);
+    400 wrong keys on the marked and on the unmarked mesh: p <= 0.01 at most 12 times each
+    (nominal 4 at most: the weighted Bonferroni bound is conservative), none detected."""
+    keys = [KEY, 11, 12]
+    batch = detect_pair_affine_many(pair.mesh, keys, surface="both")
+    for k, key in enumerate(keys):
+        one = detect_pair_affine(pair.mesh, key, surface="both")
+        assert batch.p_value[k] == pytest.approx(one.p_value, rel=1e-9, abs=1e-300)
+        assert batch.carrier[k] == one.carrier and batch.carriers_tested == 3
+    assert batch.watermarked.tolist() == [True, False, False]
+    wrong = list(range(5000, 5400))
+    for suspect in (pair.mesh, spot11k):
+        b = detect_pair_affine_many(suspect, wrong)
+        assert not b.watermarked.any()
+        assert np.sum(b.p_value <= 0.01) <= 12
+
+
+def test_bad_arguments(pair):
+    with pytest.raises(MeshmarkError):
+        detect_pair_affine(pair.mesh, KEY, surface="plain")
+    with pytest.raises(MeshmarkError):
+        detect_pair_affine_many(pair.mesh, [])
