@@ -97,3 +97,21 @@ def test_bad_arguments(pair):
         detect_pair_affine(pair.mesh, KEY, surface="plain")
     with pytest.raises(MeshmarkError):
         detect_pair_affine_many(pair.mesh, [])
+
+
+def test_the_combination_is_the_weighted_bonferroni_of_the_parts(pair):
+    """The pair's p is min(1, k min_k p_k) over the k parts, each part's p that of its own
+    detector run alone (intervals: ``mm.detect(carriers="intervals")``; the surface parts:
+    ``detect_surface_affine`` and ``detect_surface``, same frame search)."""
+    from meshmark_jax.carriers.surface import detect_surface
+    from meshmark_jax.carriers.surface_affine import detect_surface_affine
+
+    suspect = stretched(pair.mesh, 1.05, [0.2, 1.0, 0.3])  # every part's p well above 0
+    found = detect_pair_affine(suspect, KEY, surface="both")
+    parts = [
+        mm.detect(suspect, KEY, carriers="intervals").p_value,
+        detect_surface_affine(suspect, KEY).p_value,
+        detect_surface(suspect, KEY).p_value,
+    ]
+    assert found.carriers_tested == 3
+    assert found.p_value == pytest.approx(min(1.0, 3.0 * min(parts)), rel=1e-6, abs=0.0)
