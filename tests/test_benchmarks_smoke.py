@@ -240,6 +240,24 @@ def _check_stretch_surface(out: Path) -> None:
     assert all(_finite(r["mrms_affine"], 0.0, 0.05) for r in rows.values())
 
 
+def _check_pair_affine(out: Path) -> None:
+    rows = {(r["mark"], r["attack"]): r for r in _json(out)["rows"]}
+    # the bundled spot takes neither surface mark: both pairs are the interval mark alone,
+    # read by both detectors; spot's whitened gap (0.12) puts three parts in the new one
+    row = rows[("affine", "none")]
+    assert row["carriers_affine"] == ["intervals"] == row["carriers_default"]
+    assert row["det_affine"] and row["parts_affine"] == 3
+    assert row["z_default"] - 0.3 < row["z_affine"] <= row["z_default"] + 1e-9
+
+
+def _check_surface_gain(out: Path) -> None:
+    rows = {r["mark"]: r for r in _json(out)["rows"]}
+    assert set(rows) == {"plain", "evidence"}
+    for r in rows.values():  # the decomposition re-reads the detector's own z
+        assert abs(r["z_cells"] - r["z"]) < 1e-6 and _finite(r["mrms_pct"], 0.0, 0.05)
+        assert _finite(r["cv_c"]) and _finite(r["median_sigma_over_a"], 0.0)
+
+
 #: script -> (its output under the scratch folder, extra arguments, the check of that output)
 SMOKE = {
     "core_check": ("core_check.json", [], _check_core),
@@ -280,6 +298,8 @@ SMOKE = {
         _check_stretch_surface,
     ),
     "pair_selfcheck": ("pair_selfcheck.json", [], _check_pair_selfcheck),
+    "pair_affine_study": ("pair_affine_study.json", [], _check_pair_affine),
+    "surface_gain_study": ("surface_gain_study.json", [], _check_surface_gain),
     "affine_switch_study": ("affine_switch_study.json", [], _check_affine_switch),
     "surface_detect_speed": ("surface_detect_speed.json", [], _check_surface_speed),
     "default_switch": ("default_switch.json", [], _check_default_switch),
