@@ -23,9 +23,19 @@ radial part, ``r_hat_w . (W d) = |d_w|``, which is
 (``W`` symmetric; ``move="ray"``: ``d = W^{-1} d_w``, the whitened ray mapped back, longer
 by ``|W^{-1} r_hat_w| |W r_hat_w| >= 1``). Both are smooth functions of the direction, as
 ``d_w`` is, so a re-sampled copy inherits them. By default (``scale="plain"``) the result
-is scaled to the RMS of the plain surface mark's displacement on the same mesh: the whitened
-mesh of an elongated model is smaller along its long axis, so its amplitude alone would give
-less distortion and less z (horse: MRMS 0.0126 % against 0.0148 %).
+is scaled to the area-weighted rms of the normal component of the plain surface mark's
+displacement on the same mesh (what a surface distance such as MRMS measures; session 11
+matched the rms over the vertices, ``scale="vertex"``): the whitened mesh of an elongated
+model is smaller along its long axis, so its amplitude alone would give less distortion and
+less z (horse: MRMS 0.0126 % against 0.0148 %).
+
+**Per-cell gains** (``gain="evidence"``, the default since session 12; ``surface_gain``).
+In the whitened frame the cells' residual spreads are larger and more unequal than in the
+plain frame (horse: median 1.35 against 0.39 amplitudes), so one amplitude for every cell
+gives unequal contributions to the self-normalised z and read 1.9 lower on the horse. The
+embedder reads its own mark and evens the contributions out at the same normal rms (the
+weakest cells left unmarked), which took the horse from 1.9 below the plain mark to 0.1
+above it (benchmarks/RESULTS-stretch.md, session 12). The detector is unchanged.
 
 **Detection** (``detect_surface_affine``). The suspect is whitened by its own volume moments
 (no key, no record) and the surface carrier's statistic is read on the whitened mesh. The
