@@ -171,8 +171,8 @@ def test_scene_part_whitened_on_its_own(spot11k, marked, marked_z):
 def test_hole_filled_by_the_attack(spot11k):
     """An open mesh (a hole cut under spot) marked, then its hole filled by a bulging fan (as
     re-scanning or SDF extraction close holes): read with the holes closed by cone caps
-    (default) the mark keeps its z to 1 (the per-cell gains read 14.3 before and 13.4 after,
-    the uniform mark 13.1 and 12.9); read on the open surface alone it is lost (2.0)."""
+    (default) the mark keeps its z to 1 (the per-cell gains read 14.8 before and 14.2 after,
+    the uniform mark 13.1 and 12.9); read on the open surface alone it is lost (1.6)."""
     from meshmark_jax.detection.affine import boundary_caps
 
     v, f = spot11k.vertices, spot11k.faces
@@ -199,8 +199,8 @@ def test_hole_filled_by_the_attack(spot11k):
 
 def test_evidence_gains_raise_z_at_the_same_cost(spot11k):
     """``gain="evidence"`` (default): the cells' contributions evened out at the same normal
-    rms read a higher z than one amplitude for every cell (spot11k: 14.1 against 12.9 with
-    this key), and the weakest cells carry no mark."""
+    rms read a higher z than one amplitude for every cell (spot11k: 14.6 against 12.3 with
+    this key), and the weakest cells carry no mark (42 % of the vertices unmoved)."""
     z = {}
     for gain in ("evidence", "uniform"):
         d = surface_affine_displacement(spot11k, KEY, gain=gain)

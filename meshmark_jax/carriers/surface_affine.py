@@ -216,11 +216,12 @@ def surface_affine_displacement(
     cell = vertex_cells(white.vertices[:n], surface_frame(white), grid)
     first = mark.displacement(None)
     costs = cell_costs(first, mark.weights, cell, grid.n_cells)
-    background = float(np.sum(surface_evidence(white, settings).evidence[0] ** 2))
+    mark.unmarked = surface_evidence(white, settings)
+    background = float(np.sum(mark.unmarked.evidence[0] ** 2))
     gains = choose_gains(mark.contribution(first), costs, background)
     for _ in range(GAIN_STEPS):
         step = mark.displacement(np.append(gains, 0.0)[cell])  # index M: the polar caps
-        gains = refine_gains(gains, mark.contribution(step))
+        gains = refine_gains(gains, mark.contribution(step, own=False))
     return mark.displacement(np.append(gains, 0.0)[cell])
 
 
@@ -233,7 +234,7 @@ class _Mark:
         self.d_w, self.move, self.scale, self.close_holes = d_w, move, scale, close_holes
         self.labels = surface_labels_many([key], settings)[0].astype(np.float64)
         self.weights = normal_weights(mesh)  # the scale's and the gains' costs
-        self.target = None
+        self.target, self.unmarked = None, None
         if scale != "whitened":
             plain = surface_displacement(mesh, key, settings)
             self.target = self._size(plain)
@@ -250,12 +251,20 @@ class _Mark:
             return d
         return d * (self.target / max(self._size(d), 1e-300))
 
-    def contribution(self, d: np.ndarray) -> np.ndarray:
-        """``(M,)`` l_j x_j of the mesh displaced by ``d``, in its best frame."""
+    def contribution(self, d: np.ndarray, own=True) -> np.ndarray:
+        """``(M,)`` l_j x_j of the mesh displaced by ``d``, in its best frame; with ``own``
+        less the unmarked mesh's l_j x_j (the mark's own part, ``surface_gain`` step 1)."""
         marked = Mesh(np.asarray(self.mesh.vertices, np.float64) + d, self.mesh.faces)
         x = surface_evidence(closed_whitened(marked, self.close_holes)[0], self.settings)
         scores = (x.evidence @ self.labels) / frame_norms(x.evidence)
-        return self.labels * x.evidence[int(np.argmax(scores))]
+        best = int(np.argmax(scores))
+        total = self.labels * x.evidence[best]
+        if not own or self.unmarked is None:
+            return total
+        # the mark's own part: less the unmarked mesh's evidence in the same frame (the
+        # mark may turn u2 over: then row 0 of one is row 1 of the other)
+        flipped = int(np.dot(x.frame.axes[1], self.unmarked.frame.axes[1]) < 0)
+        return total - self.labels * self.unmarked.evidence[best ^ flipped]
 
 
 def embed_surface_affine(

@@ -23,15 +23,21 @@ diagnosis).
 detector's own statistic, the best of its frames) and sets each cell's gain g_j so that the
 contributions come out equal, at the same distortion:
 
-1. at g = 1, the contributions ``c_j`` and each cell's cost ``C_j`` (the area-weighted sum of
-   the squared normal component of the displacement over the cell's vertices: what a surface
-   distance such as MRMS measures);
+1. at g = 1, the mark's own contributions ``c_j`` (l_j x_j of the marked mesh less that of
+   the unmarked one, in the same frame: what the mark adds) and each cell's cost ``C_j`` (the
+   area-weighted sum of the squared normal component of the displacement over the cell's
+   vertices: what a surface distance such as MRMS measures);
 2. over thresholds t (``GAIN_QUANTILES`` of c), the cells with ``c_j > t`` get ``g_j
    proportional to 1 / c_j`` (capped at ``GAIN_CAP`` times the median), the others 0; the
    budget ``sum g^2 C = sum C`` (the same normal RMS) fixes the scale; t is the one whose
    predicted ``z = sum g c / sqrt(sum (g c)^2 + B)`` is largest, B the unmarked mesh's
    ``sum x^2``;
-3. ``GAIN_STEPS`` corrections: read the mark again, ``g_j *= clip(median(c) / c_j, 1/2, 2)``.
+3. ``GAIN_STEPS`` corrections: read the marked mesh again and even out its *total*
+   contributions ``c_j = l_j x_j`` (the mesh's own evidence included, so a cell whose own
+   surface already leans the label's way needs less): ``g_j *= clip(median(c) / c_j, 1/2,
+   2)``. On the pair (the interval mark underneath, whose own part in x is fixed) choosing on
+   the mark's own part and correcting on the total read 0.4-1.8 higher than either alone
+   (fish and spot-subdivided, session 12).
 
 A cell with too little evidence per unit of distortion (a rough cell: several sheets of the
 surface in one direction) gets no mark at all; its x_j is the surface's own, as on an
@@ -66,8 +72,9 @@ __all__ = [
 GAIN_CAP = 1.0
 #: Thresholds tried, as quantiles of the contributions at g = 1.
 GAIN_QUANTILES = (0.0, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5)
-#: Corrections after the first choice (each one whitening and one evidence pass).
-GAIN_STEPS = 1
+#: Corrections after the first choice (each one whitening and one evidence pass; 2 read
+#: 0.1-0.2 higher than 1 on fish and spot-subdivided).
+GAIN_STEPS = 2
 
 
 def vertex_cells(vertices: np.ndarray, frame: SurfaceFrame, grid: CellGrid) -> np.ndarray:
