@@ -133,28 +133,33 @@ def _surface_z(variant: str, mesh: Mesh, key, settings) -> float:
     return float(detect_surface(mesh, key, settings, search="off").z)
 
 
+#: ``choose_pair_affine``'s defaults: ``pair_embed``'s constants (read there lazily: this
+#: module's detection half imports no embedder).
+_PAIR_DEFAULT = object()
+
+
 def choose_pair_affine(
     mesh: Mesh,
     key,
     settings: SurfaceCells | None = None,
     *,
     params: Params | None = None,
-    max_mrms_pct: float | None = None,
-    min_surface_z: float | None = None,
+    max_mrms_pct=_PAIR_DEFAULT,
+    min_surface_z=_PAIR_DEFAULT,
     **embed_options,
 ) -> PairAffineEmbedding:
     """The pair with the surface variant ``surface_variant`` picks (module docstring).
 
-    Args and the ladder: as ``pair_embed.choose_pair`` (``max_mrms_pct`` and
-    ``min_surface_z`` default to its ``PAIR_MAX_MRMS_PCT`` and ``PAIR_MIN_SURFACE_Z``; pass
-    ``float("inf")`` / ``-inf`` to switch one off).
+    Args and the ladder: as ``pair_embed.choose_pair``: ``max_mrms_pct``
+    (``PAIR_MAX_MRMS_PCT`` if omitted; None: ``PAIR_REACH`` alone, MRMS not measured) and
+    ``min_surface_z`` (``PAIR_MIN_SURFACE_Z`` if omitted; None: no self-check).
     """
     from ..embedding.embed import embed  # not on the detection path
     from ..metrics.report import distortion_report
     from .pair_embed import PAIR_MAX_MRMS_PCT, PAIR_MIN_SURFACE_Z, PAIR_REACHES, pair_params
 
-    budget = PAIR_MAX_MRMS_PCT if max_mrms_pct is None else max_mrms_pct
-    floor = PAIR_MIN_SURFACE_Z if min_surface_z is None else min_surface_z
+    budget = PAIR_MAX_MRMS_PCT if max_mrms_pct is _PAIR_DEFAULT else max_mrms_pct
+    floor = PAIR_MIN_SURFACE_Z if min_surface_z is _PAIR_DEFAULT else min_surface_z
     variant, gap = surface_variant(mesh)
     base = params or Params()
 
@@ -162,15 +167,21 @@ def choose_pair_affine(
         marked = embed(mesh, key, params, **embed_options)
         return PairAffineEmbedding(marked, base.reach, None, z, ("intervals",), gap)
 
-    if _surface_z(variant, _surface_mark(variant, mesh, key, settings), key, settings) < floor:
-        return alone(None)  # a first look, the surface mark alone: it does not take here
-    for reach in PAIR_REACHES if np.isfinite(budget) else PAIR_REACHES[:1]:
+    if floor is not None:  # a first look, the surface mark alone: does it take here?
+        first = _surface_z(variant, _surface_mark(variant, mesh, key, settings), key, settings)
+        if first < floor:
+            return alone(first)
+    mrms_pct = surface_z = None
+    for reach in PAIR_REACHES if budget is not None else PAIR_REACHES[:1]:
         inner = pair_params(params, reach=min(reach, base.reach))
         intervals = embed(mesh, key, inner, **{**embed_options, "check": False})
         pair = _surface_mark(variant, intervals, key, settings)
-        surface_z = _surface_z(variant, pair, key, settings)
-        if surface_z < floor:
-            return alone(surface_z)
+        if floor is not None:
+            surface_z = _surface_z(variant, pair, key, settings)
+            if surface_z < floor:
+                return alone(surface_z)
+        if budget is None:
+            break
         mrms_pct = float(distortion_report(mesh, pair)["mrms_pct"])
         if mrms_pct <= budget:
             break
