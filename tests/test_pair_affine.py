@@ -115,3 +115,24 @@ def test_the_combination_is_the_weighted_bonferroni_of_the_parts(pair):
     ]
     assert found.carriers_tested == 3
     assert found.p_value == pytest.approx(min(1.0, 3.0 * min(parts)), rel=1e-6, abs=0.0)
+
+
+def test_a_stretched_scene_is_read_through_the_shared_candidates(pair, spot11k):
+    """The pair beside a larger unmarked model, the scene stretched by 1.10: the whitened
+    part's candidates (found once for all parts, each whitened on its own) read the marked
+    part, single-key and many-key alike; with the frame search off the scene is not."""
+    ico = trimesh.creation.icosphere(4)
+    size = float(np.ptp(spot11k.vertices, axis=0).max())
+    blob = np.asarray(ico.vertices) * [1.0, 0.8, 0.6] * size + [3.0 * size, 0.0, 0.0]
+    scene = mm.make_mesh(
+        np.concatenate([pair.mesh.vertices, blob]),
+        np.concatenate([pair.mesh.faces, np.asarray(ico.faces) + pair.mesh.n_vertices]),
+    )
+    suspect = stretched(scene, 1.10, [0.3, 1.0, 0.5])
+    found = detect_pair_affine(suspect, KEY)
+    assert found.watermarked and found.carrier == "surface-affine"
+    assert found.surface_z > 10.0
+    many = detect_pair_affine_many(suspect, [KEY, 21])
+    assert many.watermarked.tolist() == [True, False]
+    assert many.surface_z[0] == pytest.approx(found.surface_z, abs=1e-9)
+    assert not detect_pair_affine(suspect, KEY, search="off").watermarked
