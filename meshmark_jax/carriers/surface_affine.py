@@ -23,9 +23,19 @@ radial part, ``r_hat_w . (W d) = |d_w|``, which is
 (``W`` symmetric; ``move="ray"``: ``d = W^{-1} d_w``, the whitened ray mapped back, longer
 by ``|W^{-1} r_hat_w| |W r_hat_w| >= 1``). Both are smooth functions of the direction, as
 ``d_w`` is, so a re-sampled copy inherits them. By default (``scale="plain"``) the result
-is scaled to the RMS of the plain surface mark's displacement on the same mesh: the whitened
-mesh of an elongated model is smaller along its long axis, so its amplitude alone would give
-less distortion and less z (horse: MRMS 0.0126 % against 0.0148 %).
+is scaled to the area-weighted rms of the normal component of the plain surface mark's
+displacement on the same mesh (what a surface distance such as MRMS measures; session 11
+matched the rms over the vertices, ``scale="vertex"``): the whitened mesh of an elongated
+model is smaller along its long axis, so its amplitude alone would give less distortion and
+less z (horse: MRMS 0.0126 % against 0.0148 %).
+
+**Per-cell gains** (``gain="evidence"``, the default since session 12; ``surface_gain``).
+In the whitened frame the cells' residual spreads are larger and more unequal than in the
+plain frame (horse: median 1.35 against 0.39 amplitudes), so one amplitude for every cell
+gives unequal contributions to the self-normalised z and read 1.9 lower on the horse. The
+embedder reads its own mark and evens the contributions out at the same normal rms (the
+weakest cells left unmarked), which took the horse from 1.9 below the plain mark to 0.1
+above it (benchmarks/RESULTS-stretch.md, session 12). The detector is unchanged.
 
 **Detection** (``detect_surface_affine``). The suspect is whitened by its own volume moments
 (no key, no record) and the surface carrier's statistic is read on the whitened mesh. The
@@ -57,21 +67,31 @@ import numpy as np
 from ..core.analysis import distinct_faces
 from ..core.errors import MeshGeometryError, MeshmarkError
 from ..core.mesh import Mesh, validate_mesh
-from ..detection.affine import AffineFrame, _closed_solid, whiten
+from ..detection.affine import AffineFrame, closed_solid, whiten
 from ..detection.candidates import bonferroni_weights, robust_candidates
 from .surface import (
     SurfaceDetection,
     SurfaceDetectionBatch,
-    _alpha,
-    _settings,
+    decision_level,
     many_detection,
     surface_detection,
     surface_displacement,
+    surface_settings,
 )
-from .surface_cells import SurfaceCells, cell_grid
+from .surface_cells import SurfaceCells, cell_grid, surface_labels_many
+from .surface_gain import (
+    GAIN_STEPS,
+    cell_costs,
+    choose_gains,
+    normal_rms,
+    normal_weights,
+    refine_gains,
+    vertex_cells,
+)
 from .surface_search import (
     SurfaceCandidates,
     candidate_submesh,
+    frame_norms,
     search_enabled,
 )
 from .surface_stats import SurfaceEvidence, SurfaceFrame, surface_evidence, surface_frame
@@ -80,6 +100,7 @@ __all__ = [
     "MIN_WHITENED_GAP",
     "affine_candidates",
     "closed_whitened",
+    "GAINS",
     "MOVES",
     "SCALES",
     "detect_surface_affine",
@@ -94,9 +115,11 @@ __all__ = [
 MIN_WHITENED_GAP = 0.1
 #: How a whitened displacement is mapped back (module docstring).
 MOVES = ("least", "ray")
-#: How its size is set (module docstring): the plain surface mark's RMS, or the whitened
-#: mesh's amplitude as it is.
-SCALES = ("plain", "whitened")
+#: How its size is set (``surface_affine_displacement``): the plain surface mark's normal
+#: rms (default), its vertex rms (session 11), or the whitened mesh's amplitude as it is.
+SCALES = ("plain", "vertex", "whitened")
+#: Per-cell gains (``surface_gain``): equal contributions to z (default), or none.
+GAINS = ("evidence", "uniform")
 
 
 def whitened_gaps(mesh: Mesh) -> np.ndarray:
@@ -119,7 +142,7 @@ def closed_whitened(mesh: Mesh, close_holes: bool = True) -> tuple[Mesh, AffineF
     white, frame = whiten(mesh)
     if not close_holes:
         return white, frame
-    vertices, faces = _closed_solid(white)
+    vertices, faces = closed_solid(white)
     return Mesh(vertices, faces), frame
 
 
@@ -140,6 +163,7 @@ def surface_affine_displacement(
     *,
     move: str = "least",
     scale: str = "plain",
+    gain: str = "evidence",
     min_gap: float | None = MIN_WHITENED_GAP,
     close_holes: bool = True,
 ) -> np.ndarray:
@@ -150,10 +174,15 @@ def surface_affine_displacement(
         key: the key.
         settings: ``SurfaceCells()`` if omitted (cells, amplitude: of the whitened mesh).
         move: ``"least"`` (default) or ``"ray"`` (module docstring).
-        scale: ``"plain"`` (default): scaled to the RMS over the vertices of the plain
-            surface mark's displacement (``surface.surface_displacement`` of ``mesh``, same
-            settings), so both marks cost about the same distortion; ``"whitened"``: the
-            amplitude of the whitened mesh's diagonal as it is (smaller on an elongated mesh).
+        scale: ``"plain"`` (default): scaled to the area-weighted rms of the normal
+            component of the plain surface mark's displacement (``surface.
+            surface_displacement`` of ``mesh``, same settings; ``surface_gain.normal_rms``),
+            what a surface distance such as MRMS measures, so both marks cost about the same
+            distortion; ``"vertex"``: to its rms over the vertices (session 11's rule);
+            ``"whitened"``: the amplitude of the whitened mesh's diagonal as it is.
+        gain: ``"evidence"`` (default): per-cell gains that equalise the cells'
+            contributions to z at the same distortion (``surface_gain``; three more evidence
+            passes); ``"uniform"``: one amplitude for every cell (session 11's mark).
         min_gap: refuse a mesh whose whitened gap (l1 - l2) / l1 is under it (``None``: no
             check).
         close_holes: read the frame and cells on the whitened mesh with its holes closed by
@@ -161,13 +190,15 @@ def surface_affine_displacement(
 
     Raises:
         MeshGeometryError: no solid to whiten, or a whitened gap under ``min_gap``.
-        MeshmarkError: an unknown ``move`` or ``scale``.
+        MeshmarkError: an unknown ``move``, ``scale`` or ``gain``.
     """
-    if move not in MOVES:
-        raise MeshmarkError(f"move must be one of {MOVES}, got {move!r}")
-    if scale not in SCALES:
-        raise MeshmarkError(f"scale must be one of {SCALES}, got {scale!r}")
+    for name, value, allowed in (("move", move, MOVES), ("scale", scale, SCALES)):
+        if value not in allowed:
+            raise MeshmarkError(f"{name} must be one of {allowed}, got {value!r}")
+    if gain not in GAINS:
+        raise MeshmarkError(f"gain must be one of {GAINS}, got {gain!r}")
     validate_mesh(mesh)
+    settings = surface_settings(settings)
     white, frame = closed_whitened(mesh, close_holes)
     if min_gap is not None:
         l1, l2, _ = surface_frame(white).eigenvalues
@@ -176,12 +207,64 @@ def surface_affine_displacement(
                 f"the whitened surface's frame is ill-determined here (eigen gap "
                 f"{(l1 - l2) / l1:.3f} < {min_gap:g}); use the surface carrier's own frame"
             )
-    d_w = surface_displacement(white, key, settings)[: mesh.n_vertices]  # no cap apexes
-    d = _map_back(d_w, frame, move)
-    if scale == "plain":
-        target = np.sqrt(np.mean(np.sum(surface_displacement(mesh, key, settings) ** 2, 1)))
-        d = d * (target / max(np.sqrt(np.mean(np.sum(d * d, 1))), 1e-300))
-    return d
+    n = mesh.n_vertices
+    d_w = surface_displacement(white, key, settings)[:n]  # no cap apexes
+    mark = _Mark(mesh, key, settings, frame, d_w, move, scale, close_holes)
+    if gain == "uniform":
+        return mark.displacement(None)
+    grid = cell_grid(settings)
+    cell = vertex_cells(white.vertices[:n], surface_frame(white), grid)
+    first = mark.displacement(None)
+    costs = cell_costs(first, mark.weights, cell, grid.n_cells)
+    mark.unmarked = surface_evidence(white, settings)
+    background = float(np.sum(mark.unmarked.evidence[0] ** 2))
+    gains = choose_gains(mark.contribution(first), costs, background)
+    for _ in range(GAIN_STEPS):
+        step = mark.displacement(np.append(gains, 0.0)[cell])  # index M: the polar caps
+        gains = refine_gains(gains, mark.contribution(step, own=False))
+    return mark.displacement(np.append(gains, 0.0)[cell])
+
+
+class _Mark:
+    """One mesh's whitened mark for one key: its displacement for given per-vertex gains,
+    scaled as ``scale`` says, and the cells' contributions l_j x_j it is read with."""
+
+    def __init__(self, mesh, key, settings, frame, d_w, move, scale, close_holes):
+        self.mesh, self.settings, self.frame = mesh, settings, frame
+        self.d_w, self.move, self.scale, self.close_holes = d_w, move, scale, close_holes
+        self.labels = surface_labels_many([key], settings)[0].astype(np.float64)
+        self.weights = normal_weights(mesh)  # the scale's and the gains' costs
+        self.target, self.unmarked = None, None
+        if scale != "whitened":
+            plain = surface_displacement(mesh, key, settings)
+            self.target = self._size(plain)
+
+    def _size(self, d: np.ndarray) -> float:
+        if self.scale == "plain":
+            return normal_rms(d, self.weights)
+        return float(np.sqrt(np.mean(np.sum(d * d, 1))))
+
+    def displacement(self, vertex_gains) -> np.ndarray:
+        d_w = self.d_w if vertex_gains is None else self.d_w * vertex_gains[:, None]
+        d = _map_back(d_w, self.frame, self.move)
+        if self.target is None:
+            return d
+        return d * (self.target / max(self._size(d), 1e-300))
+
+    def contribution(self, d: np.ndarray, own=True) -> np.ndarray:
+        """``(M,)`` l_j x_j of the mesh displaced by ``d``, in its best frame; with ``own``
+        less the unmarked mesh's l_j x_j (the mark's own part, ``surface_gain`` step 1)."""
+        marked = Mesh(np.asarray(self.mesh.vertices, np.float64) + d, self.mesh.faces)
+        x = surface_evidence(closed_whitened(marked, self.close_holes)[0], self.settings)
+        scores = (x.evidence @ self.labels) / frame_norms(x.evidence)
+        best = int(np.argmax(scores))
+        total = self.labels * x.evidence[best]
+        if not own or self.unmarked is None:
+            return total
+        # the mark's own part: less the unmarked mesh's evidence in the same frame (the
+        # mark may turn u2 over: then row 0 of one is row 1 of the other)
+        flipped = int(np.dot(x.frame.axes[1], self.unmarked.frame.axes[1]) < 0)
+        return total - self.labels * self.unmarked.evidence[best ^ flipped]
 
 
 def embed_surface_affine(
@@ -191,6 +274,7 @@ def embed_surface_affine(
     *,
     move: str = "least",
     scale: str = "plain",
+    gain: str = "evidence",
     min_gap: float | None = MIN_WHITENED_GAP,
     close_holes: bool = True,
 ) -> Mesh:
@@ -199,14 +283,25 @@ def embed_surface_affine(
     Args and raises: as ``surface_affine_displacement``.
     """
     d = surface_affine_displacement(
-        mesh, key, settings, move=move, scale=scale, min_gap=min_gap, close_holes=close_holes
+        mesh,
+        key,
+        settings,
+        move=move,
+        scale=scale,
+        gain=gain,
+        min_gap=min_gap,
+        close_holes=close_holes,
     )
     vertices = np.asarray(mesh.vertices, np.float64) + d
     return Mesh(vertices, np.array(mesh.faces, np.int64, copy=True))
 
 
 def affine_candidates(
-    mesh: Mesh, settings: SurfaceCells, search="robust", close_holes: bool = True
+    mesh: Mesh,
+    settings: SurfaceCells,
+    search="robust",
+    close_holes: bool = True,
+    shared=None,
 ) -> SurfaceCandidates:
     """The key-independent evidence of every candidate surface, each whitened by its *own*
     volume moments (``surface_search``'s candidates, weights and combination otherwise).
@@ -216,13 +311,20 @@ def affine_candidates(
     triangles are outsized). A scene's whole-mesh whitening is not the part's, so each
     candidate's sub-mesh is whitened on its own; one that cannot be whitened (a sheet, a
     flat part) has no evidence (z 0, p 1) and keeps its weight, so the bound stays exact.
+    ``shared``: ``(faces, candidates, ...)``, the distinct faces and ``robust_candidates`` of
+    them (``combined.shared_inputs``' surface part), computed here if omitted. The plain
+    candidate's ``evidence.frame.eigenvalues`` give the suspect's whitened gaps
+    (``whitened_gaps``; all 1 where it cannot be whitened).
     """
     vertices = np.asarray(mesh.vertices, np.float64)
     plain = _whitened_evidence(mesh, settings, close_holes)
     if not search_enabled(search):
         return SurfaceCandidates(("plain",), (plain,), np.ones(1))
-    faces = distinct_faces(np.asarray(mesh.faces, np.int64))
-    cands = robust_candidates(vertices, faces)
+    if shared is None:
+        faces = distinct_faces(np.asarray(mesh.faces, np.int64))
+        cands = robust_candidates(vertices, faces)
+    else:
+        faces, cands = np.asarray(shared[0], np.int64), shared[1]
     evidence = [plain] + [
         _whitened_evidence(
             candidate_submesh(vertices, faces, c.face_weights), settings, close_holes
@@ -262,7 +364,7 @@ def detect_surface_affine(
     Raises:
         MeshGeometryError, NotAMeshError: an unusable mesh. SecretError: an unusable key.
     """
-    alpha, settings = _alpha(alpha), _settings(settings)
+    alpha, settings = decision_level(alpha), surface_settings(settings)
     search_enabled(search)
     validate_mesh(mesh)
     found = affine_candidates(mesh, settings, search, close_holes)
@@ -280,7 +382,7 @@ def detect_surface_affine_many(
 ) -> SurfaceDetectionBatch:
     """``detect_surface_affine`` for K keys: the evidence once, one matrix product a
     candidate (as ``surface.detect_surface_many``)."""
-    alpha, settings = _alpha(alpha), _settings(settings)
+    alpha, settings = decision_level(alpha), surface_settings(settings)
     search_enabled(search)
     keys = list(keys)
     if not keys:
