@@ -48,8 +48,13 @@ import meshmark_jax as mm
 from meshmark_jax import attacks as A
 from meshmark_jax.attacks.resample import mean_edge_length
 from meshmark_jax.carriers.surface import detect_surface, detect_surface_many, embed_surface
-from meshmark_jax.carriers.surface_cells import SurfaceCells, bump, cell_grid, locate
-from meshmark_jax.carriers.surface_cells import surface_labels
+from meshmark_jax.carriers.surface_cells import (
+    SurfaceCells,
+    bump,
+    cell_grid,
+    locate,
+    surface_labels,
+)
 from meshmark_jax.carriers.surface_quadrature import quadrature_rows
 from meshmark_jax.carriers.surface_refine import DEFAULT_MAX_EDGE_DEG, refine_for_surface
 from meshmark_jax.carriers.surface_regression import regress_cells
@@ -179,7 +184,9 @@ def diagnose(name: str, mesh: mm.Mesh, settings: SurfaceCells, key: int = 30000)
         "cells_used": int(used.sum()),
         "ds_median": float(np.median(ds[used])),
         "ds_quartiles": [float(q) for q in np.quantile(ds[used], [0.25, 0.75])],
-        "ds_ideal_median": float(np.median(((ideal.coefficient - before.coefficient) * labels)[used] / a_d)),
+        "ds_ideal_median": float(
+            np.median(((ideal.coefficient - before.coefficient) * labels)[used] / a_d)
+        ),
         "dx_median": float(np.median(dx[used])),
         "x_unmarked_median_abs": float(np.median(np.abs(before.evidence[used]))),
         "cells_with_le10_vertices": float(np.mean(few)),
@@ -272,7 +279,10 @@ def null(name, mesh, settings, bound, wrong: int) -> list:
     refined = refine_for_surface(mesh, bound)
     wrong_keys = range(10_000_000, 10_000_000 + wrong)
     rows = []
-    for label, target in (("unmarked", refined), ("marked", embed_surface(refined, 30000, settings))):
+    for label, target in (
+        ("unmarked", refined),
+        ("marked", embed_surface(refined, 30000, settings)),
+    ):
         batch = detect_surface_many(target, wrong_keys, settings)
         z, p = batch.z, batch.p_value
         row = {
@@ -306,7 +316,9 @@ def timing(name, mesh, settings, bound, repeats: int) -> dict:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument(
-        "part", nargs="?", default="all",
+        "part",
+        nargs="?",
+        default="all",
         choices=("diagnose", "sweep", "attacks", "null", "timing", "all"),
     )
     parser.add_argument("--meshes", nargs="+", default=["dilo"])
@@ -325,7 +337,9 @@ def main(argv=None) -> int:
     if args.smoke:
         args.part, args.meshes, args.keys, args.wrong, args.repeats = "all", ["spot"], 1, 50, 1
         args.bounds, args.attacks = [0, 4], list(SMOKE_ATTACKS)
-    parts = ("diagnose", "sweep", "attacks", "null", "timing") if args.part == "all" else (args.part,)
+    parts = (
+        ("diagnose", "sweep", "attacks", "null", "timing") if args.part == "all" else (args.part,)
+    )
     keys = [30000 + k for k in range(args.keys)]
     doc = {"settings": {k: v for k, v in vars(args).items() if k != "out"}}
     doc["settings"]["out"] = None

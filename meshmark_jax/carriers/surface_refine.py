@@ -30,12 +30,23 @@ import numpy as np
 
 from ..core.errors import MeshmarkError
 from ..core.mesh import Mesh, validate_mesh
+from .surface import embed_surface
+from .surface_cells import SurfaceCells
 from .surface_stats import _normalised_frame, unit_mesh
 
-__all__ = ["DEFAULT_MAX_EDGE_DEG", "MAX_ROUNDS", "edge_angles", "refine_for_surface", "split_edges"]
+__all__ = [
+    "DEFAULT_MAX_EDGE_DEG",
+    "MAX_ROUNDS",
+    "edge_angles",
+    "embed_surface_refined",
+    "refine_for_surface",
+    "split_edges",
+]
 
-#: Default angular edge bound, degrees: a fifth of the default 10-degree cell, so that a half
-#: period of ``cos 4 pi u`` (2.5 degrees) spans at least one edge (chosen on dilo and fish).
+#: Default angular edge bound, degrees: half the default 10-degree cell. Chosen on dilo and
+#: fish (benchmarks/dilo_surface_study.py sweep): dilo reads z 8.7 / 12.9 / 15.1 / 16.2 / 16.5
+#: unmarked-to-marked with no bound / 8 / 6 / 5 / 4 degrees (+0 / 4 / 9 / 15 / 26 % vertices),
+#: and finer bounds read less (3: 16.4, 2: 15.6, at MRMS up to 0.0134 %); fish 16.1 -> 16.6.
 DEFAULT_MAX_EDGE_DEG = 5.0
 #: At most this many rounds of splitting (each halves the longest edges; 23 degrees to 2 takes 4).
 MAX_ROUNDS = 12
@@ -119,3 +130,19 @@ def refine_for_surface(mesh: Mesh, max_edge_deg: float = DEFAULT_MAX_EDGE_DEG) -
     out = vertices * norm.scale + norm.offset
     out[: len(original)] = original  # the input's own positions, exactly
     return Mesh(out, faces)
+
+
+def embed_surface_refined(
+    mesh: Mesh,
+    key,
+    settings: SurfaceCells | None = None,
+    max_edge_deg: float = DEFAULT_MAX_EDGE_DEG,
+) -> Mesh:
+    """The surface mark on ``refine_for_surface(mesh, max_edge_deg)`` (``surface.embed_surface``
+    with ``settings``); read it with ``surface.detect_surface``, unchanged.
+
+    Returns:
+        ``Mesh``: the refined, marked mesh (more vertices and faces than ``mesh`` where an edge
+        exceeded the bound).
+    """
+    return embed_surface(refine_for_surface(mesh, max_edge_deg), key, settings)
