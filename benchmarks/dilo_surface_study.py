@@ -20,8 +20,8 @@ Parts:
   search on) unattacked and after re-mesh 1x / 2x (gpytoolbox's Botsch-Kobbelt, edge length
   the larger of the input's and the marked mesh's mean edge, times 1 or 2), re-scan (2 N
   samples of the *input's* N, Poisson depth 9) and SDF extraction at 256^3
-  (``attacks.resample``); MRMS against the input (``metrics.mrms``). ``--pair``: also the
-  default pair (``pair_embed.choose_pair`` with its MRMS ladder and self-check) on the
+  (``attacks.resample``); MRMS against the input (``metrics.mrms``). ``--variants pair-refined``:
+  the default pair (``pair_embed.choose_pair`` with its MRMS ladder and self-check) on the
   refined mesh, read by ``combined.detect_either``.
 * ``null``: ``--wrong`` wrong keys (10,000,000..) by ``detect_surface_many`` (the many-key
   path: x does not depend on the key) on the refined unmarked and refined marked mesh.
@@ -64,6 +64,7 @@ from meshmark_jax.carriers.surface_stats import (
     spherical_coordinates,
     unit_mesh,
 )
+from meshmark_jax.core.score import z_from_p
 from meshmark_jax.metrics.distortion import mrms
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -238,22 +239,26 @@ def attacked(name: str, marked: mm.Mesh, mesh: mm.Mesh, key: int) -> mm.Mesh:
     return A.sdf_extract(marked, 256)
 
 
-def attacks(name, mesh, settings, keys, bound, names, pair: bool) -> list:
+def attacks(name, mesh, settings, keys, bound, names, variants) -> list:
     refined = refine_for_surface(mesh, bound)
     rows = []
     for key in keys:
-        marks = {
-            "plain": embed_surface(mesh, key, settings),
-            "refined": embed_surface(refined, key, settings),
-        }
-        if pair:
+        marks = {}
+        if "plain" in variants:
+            marks["plain"] = embed_surface(mesh, key, settings)
+        if "refined" in variants:
+            marks["refined"] = embed_surface(refined, key, settings)
+        if "pair-refined" in variants:
             from meshmark_jax.carriers.pair_embed import choose_pair
 
             chosen = choose_pair(refined, key, settings)
             marks["pair-refined"] = chosen.mesh
+            choice = {"reach": chosen.reach, "carriers": list(chosen.carriers)}
         for variant, marked in marks.items():
             row = {"mesh": name, "key": key, "variant": variant, "n_vertices": marked.n_vertices}
             row["mrms_pct"] = float(mrms(mesh, marked))
+            if variant.startswith("pair"):
+                row.update(choice)
             for attack in names:
                 t0 = time.perf_counter()
                 try:
@@ -265,7 +270,13 @@ def attacks(name, mesh, settings, keys, bound, names, pair: bool) -> list:
                     from meshmark_jax.carriers.combined import detect_either
 
                     hit = detect_either(copy, key)
-                    row[attack] = {"z": float(hit.z), "detected": bool(hit.watermarked)}
+                    row[attack] = {
+                        "z": float(z_from_p(min(1.0, hit.p_value))),
+                        "p": float(hit.p_value),
+                        "z_intervals": float(hit.intervals.z),
+                        "z_surface": float(hit.surface.z),
+                        "detected": bool(hit.watermarked),
+                    }
                 else:
                     hit = detect_surface(copy, key, settings)
                     row[attack] = {"z": float(hit.z), "detected": bool(hit.watermarked)}
@@ -326,7 +337,13 @@ def main(argv=None) -> int:
     parser.add_argument("--max-edge-deg", type=float, default=DEFAULT_MAX_EDGE_DEG)
     parser.add_argument("--bounds", type=float, nargs="+", default=[0, 8, 6, 5, 4, 3, 2])
     parser.add_argument("--attacks", nargs="+", default=list(ATTACKS))
-    parser.add_argument("--pair", action="store_true", help="also the pair on the refined mesh")
+    parser.add_argument(
+        "--variants",
+        nargs="+",
+        default=["plain", "refined"],
+        choices=("plain", "refined", "pair-refined"),
+        help="pair-refined: choose_pair on the refined mesh, read by detect_either",
+    )
     parser.add_argument("--wrong", type=int, default=10_000)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--tag", default="s12")
@@ -353,7 +370,7 @@ def main(argv=None) -> int:
                 doc[part] += sweep(name, mesh, settings, args.bounds, min(args.wrong, 200))
             elif part == "attacks":
                 doc[part] += attacks(
-                    name, mesh, settings, keys, args.max_edge_deg, args.attacks, args.pair
+                    name, mesh, settings, keys, args.max_edge_deg, args.attacks, args.variants
                 )
             elif part == "null":
                 doc[part] += null(name, mesh, settings, args.max_edge_deg, args.wrong)

@@ -240,6 +240,16 @@ def _check_stretch_surface(out: Path) -> None:
     assert all(_finite(r["mrms_affine"], 0.0, 0.05) for r in rows.values())
 
 
+def _check_dilo_surface(out: Path) -> None:
+    doc = _json(out)
+    # the oracle's ideal mark moves the coefficient by exactly a D; the refined spot takes the
+    # mark (z about 15) where the plain one does not (about 4)
+    assert abs(doc["diagnose"][0]["ds_ideal_median"] - 1.0) < 1e-6
+    rows = {r["variant"]: r for r in doc["attacks"]}
+    assert rows["refined"]["none"]["z"] > rows["plain"]["none"]["z"] + 5.0
+    assert all(r["n"] == 50 for r in doc["null"])
+
+
 #: script -> (its output under the scratch folder, extra arguments, the check of that output)
 SMOKE = {
     "core_check": ("core_check.json", [], _check_core),
@@ -283,6 +293,7 @@ SMOKE = {
     "affine_switch_study": ("affine_switch_study.json", [], _check_affine_switch),
     "surface_detect_speed": ("surface_detect_speed.json", [], _check_surface_speed),
     "default_switch": ("default_switch.json", [], _check_default_switch),
+    "dilo_surface_study": ("dilo_surface_study.json", [], _check_dilo_surface),
 }
 
 #: Scripts with a ``--smoke`` mode too slow for this file: import and ``--help`` only.
