@@ -346,11 +346,14 @@ def main(argv=None) -> int:
     )
     parser.add_argument("--wrong", type=int, default=10_000)
     parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument(
+        "--amplitude", type=float, default=None, help="SurfaceCells.amplitude (2.2e-4)"
+    )
     parser.add_argument("--tag", default="s12")
     parser.add_argument("--out", type=Path, default=None)
     parser.add_argument("--smoke", action="store_true", help="spot, tiny, seconds")
     args = parser.parse_args(argv)
-    settings = SurfaceCells()
+    settings = SurfaceCells() if args.amplitude is None else SurfaceCells(amplitude=args.amplitude)
     if args.smoke:
         args.part, args.meshes, args.keys, args.wrong, args.repeats = "all", ["spot"], 1, 50, 1
         args.bounds, args.attacks = [0, 4], list(SMOKE_ATTACKS)
