@@ -128,3 +128,21 @@ def test_the_mark_takes_on_a_coarse_mesh(spot, refined):
     assert plain < 6.0 and z > 12.0
     wrong = detect_surface_many(marked, range(10_000_000, 10_000_200), settings, search="off")
     assert wrong.z.max() < 4.5 and abs(float(np.mean(wrong.z)) - 0.56) < 0.35
+
+
+def test_dilo_takes_the_mark_refined():
+    """Dilo (27k vertices, half its 10-degree cells hold 4 vertices or fewer): the surface mark
+    reads about 8 on the input and about 16 on the refined mesh (5 keys: 16.1-16.3,
+    benchmarks/RESULTS-resampling.md, session 12), at an MRMS within 0.02 % of the diagonal."""
+    from meshmark_jax.metrics.distortion import mrms
+
+    from .conftest import shared_mesh_path
+
+    dilo = mm.load_mesh(shared_mesh_path("dilo.off"))
+    settings = SurfaceCells()
+    plain = detect_surface(embed_surface(dilo, KEY, settings), KEY, settings, search="off").z
+    marked = embed_surface_refined(dilo, KEY, settings)
+    z = detect_surface(marked, KEY, settings, search="off").z
+    assert plain < 10.0 and z > 14.0
+    assert 1.1 < marked.n_vertices / dilo.n_vertices < 1.2  # 27,174 -> 31,209
+    assert mrms(dilo, marked) < 0.02
