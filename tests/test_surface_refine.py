@@ -11,6 +11,7 @@ from meshmark_jax.carriers.surface_cells import SurfaceCells
 from meshmark_jax.carriers.surface_refine import (
     edge_angles,
     embed_surface_refined,
+    mean_edge_deg,
     refine_for_surface,
     split_edges,
 )
@@ -63,7 +64,7 @@ def test_same_surface_more_vertices(spot, refined):
     """The input's vertices first and exact, the new ones on the input surface, the area and the
     enclosed volume kept (to rounding), every edge within the bound seen from the frame's centre."""
     n = spot.n_vertices
-    assert refined.n_vertices > 2 * n  # spot: 2.9k -> about 10k at 5 degrees
+    assert refined.n_vertices > 2 * n  # spot: 2,930 -> 6,561 at 5 degrees
     np.testing.assert_array_equal(np.asarray(refined.vertices)[:n], np.asarray(spot.vertices))
     diagonal = float(np.linalg.norm(np.ptp(np.asarray(spot.vertices), axis=0)))
     distance = point_to_mesh_distance(np.asarray(refined.vertices)[n:], spot)
@@ -116,9 +117,9 @@ def test_no_change_when_fine_and_bad_bound(spot):
 
 def test_the_mark_takes_on_a_coarse_mesh(spot, refined):
     """The bundled spot (2.9k vertices, about 7 a cell) cannot carry the bump: z about 4 on the
-    plain mesh; refined, the same mark reads above 12 (measured 15.7), at the same detector, and
-    wrong keys stay null on the refined mesh (the detector is unchanged: x is a function of the
-    mesh)."""
+    plain mesh; refined (6.6k vertices), the same mark reads above 12 (measured 14.1) by the
+    same detector, and wrong keys stay null on the refined mesh (the detector is unchanged: x
+    is a function of the mesh)."""
     settings = SurfaceCells()
     plain = detect_surface(embed_surface(spot, KEY, settings), KEY, settings, search="off").z
     marked = embed_surface_refined(spot, KEY, settings, 5.0)
@@ -146,3 +147,11 @@ def test_dilo_takes_the_mark_refined():
     assert plain < 10.0 and z > 14.0
     assert 1.1 < marked.n_vertices / dilo.n_vertices < 1.2  # 27,174 -> 31,209
     assert mrms(dilo, marked) < 0.02
+    # the gate the lead may use: dilo's re-meshing at 2x its mean edge still carries the bump,
+    # the bundled spot's does not
+    assert mean_edge_deg(dilo) < 1.2
+
+
+def test_mean_edge_deg_of_spot(spot):
+    """The bundled spot: mean edge about 3.8 degrees at its median radius (2.9k vertices)."""
+    assert 3.3 < mean_edge_deg(spot) < 4.3

@@ -39,6 +39,7 @@ __all__ = [
     "MAX_ROUNDS",
     "edge_angles",
     "embed_surface_refined",
+    "mean_edge_deg",
     "refine_for_surface",
     "split_edges",
 ]
@@ -146,3 +147,19 @@ def embed_surface_refined(
         exceeded the bound).
     """
     return embed_surface(refine_for_surface(mesh, max_edge_deg), key, settings)
+
+
+def mean_edge_deg(mesh: Mesh) -> float:
+    """The input's mean edge length over its median vertex radius from the surface frame's
+    centre, degrees: the angular scale of a re-meshing at the input's own mean edge. The bump
+    needs edges within ``DEFAULT_MAX_EDGE_DEG``, so refinement can only pay after a re-mesh at
+    2x where this is at most half of that (dilo 0.89, fish 1.55, horse 1.02, bunny 1.35; the
+    bundled spot 3.78, whose refined mark does not survive a re-mesh at its own density:
+    benchmarks/RESULTS-resampling.md, session 12)."""
+    validate_mesh(mesh)
+    unit, _ = unit_mesh(mesh)
+    centre = _normalised_frame(unit.vertices, unit.faces).centre
+    edges, _ = _unique_edges(unit.faces)
+    length = np.linalg.norm(unit.vertices[edges[:, 0]] - unit.vertices[edges[:, 1]], axis=1)
+    radius = np.linalg.norm(unit.vertices - centre, axis=1)
+    return float(np.degrees(np.mean(length) / np.median(radius)))
