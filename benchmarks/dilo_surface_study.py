@@ -24,7 +24,9 @@ Parts:
   the default pair (``pair_embed.choose_pair`` with its MRMS ladder and self-check) on the
   refined mesh, read by ``combined.detect_either``.
 * ``null``: ``--wrong`` wrong keys (10,000,000..) by ``detect_surface_many`` (the many-key
-  path: x does not depend on the key) on the refined unmarked and refined marked mesh.
+  path: x does not depend on the key) on the refined unmarked and refined marked mesh; with
+  ``--variants pair-refined`` also the default detector's many-key path (``mm.detect_many``,
+  both parts) on the refined unmarked mesh and the refined pair.
 * ``timing``: warm, one process, alternating (session 8's ``timed_rounds``):
   ``detect_surface`` and ``mm.detect`` on the refined marked mesh and on the input.
 
@@ -286,16 +288,23 @@ def attacks(name, mesh, settings, keys, bound, names, variants) -> list:
     return rows
 
 
-def null(name, mesh, settings, bound, wrong: int) -> list:
+def null(name, mesh, settings, bound, wrong: int, pair: bool) -> list:
     refined = refine_for_surface(mesh, bound)
     wrong_keys = range(10_000_000, 10_000_000 + wrong)
     rows = []
-    for label, target in (
-        ("unmarked", refined),
-        ("marked", embed_surface(refined, 30000, settings)),
-    ):
-        batch = detect_surface_many(target, wrong_keys, settings)
-        z, p = batch.z, batch.p_value
+    targets = [("unmarked", refined), ("marked", embed_surface(refined, 30000, settings))]
+    if pair:  # the default detector (both parts, many-key path) on the refined pair
+        from meshmark_jax.carriers.pair_embed import choose_pair
+
+        targets += [("unmarked, mm.detect_many", refined)]
+        targets += [("pair-marked, mm.detect_many", choose_pair(refined, 30000, settings).mesh)]
+    for label, target in targets:
+        if label.endswith("mm.detect_many"):
+            batch = mm.detect_many(target, wrong_keys)
+            z, p = np.asarray(batch.z), np.asarray(batch.p_value)
+        else:
+            batch = detect_surface_many(target, wrong_keys, settings)
+            z, p = batch.z, batch.p_value
         row = {
             "mesh": name,
             "target": label,
@@ -376,7 +385,8 @@ def main(argv=None) -> int:
                     name, mesh, settings, keys, args.max_edge_deg, args.attacks, args.variants
                 )
             elif part == "null":
-                doc[part] += null(name, mesh, settings, args.max_edge_deg, args.wrong)
+                pair = "pair-refined" in args.variants
+                doc[part] += null(name, mesh, settings, args.max_edge_deg, args.wrong, pair)
             else:
                 doc[part].append(timing(name, mesh, settings, args.max_edge_deg, args.repeats))
     tag = "smoke" if args.smoke else f"{args.part}-{args.tag}"
