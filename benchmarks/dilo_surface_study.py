@@ -20,9 +20,10 @@ Parts:
   search on) unattacked and after re-mesh 1x / 2x (gpytoolbox's Botsch-Kobbelt, edge length
   the larger of the input's and the marked mesh's mean edge, times 1 or 2), re-scan (2 N
   samples of the *input's* N, Poisson depth 9) and SDF extraction at 256^3
-  (``attacks.resample``); MRMS against the input (``metrics.mrms``). ``--variants pair-refined``:
-  the default pair (``pair_embed.choose_pair`` with its MRMS ladder and self-check) on the
-  refined mesh, read by ``combined.detect_either``.
+  (``attacks.resample``), or ``OTHER_ATTACKS``; ``--caps c ...``: each copy also read with
+  ``SurfaceCells(evidence_cap=c)``; MRMS against the input (``metrics.mrms``).
+  ``--variants pair-refined``: the default pair (``pair_embed.choose_pair`` with its MRMS
+  ladder and self-check) on the refined mesh, read by ``combined.detect_either``.
 * ``null``: ``--wrong`` wrong keys (10,000,000..) by ``detect_surface_many`` (the many-key
   path: x does not depend on the key) on the refined unmarked and refined marked mesh; with
   ``--variants pair-refined`` also the default detector's many-key path (``mm.detect_many``,
@@ -38,6 +39,7 @@ spot, one key, every part (no SDF, no re-scan), 50 wrong keys, one file.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
@@ -81,6 +83,8 @@ MESHES = {
     "bunny": "stanford-bunny.obj",
 }
 ATTACKS = ("none", "remesh-1x", "remesh-2x", "rescan-2N-d9", "sdf-256")
+#: also accepted by ``--attacks``: quadric simplification to 50 %, noise 0.1 % (seeded by the key)
+OTHER_ATTACKS = ("simplify-50", "noise-0.1")
 SMOKE_ATTACKS = ("none", "remesh-1x")
 
 
@@ -238,10 +242,14 @@ def attacked(name: str, marked: mm.Mesh, mesh: mm.Mesh, key: int) -> mm.Mesh:
         return A.remesh_isotropic(marked, edge_length=float(name[7]) * edge)
     if name == "rescan-2N-d9":
         return A.rescan(marked, n_samples=2 * mesh.n_vertices, depth=9, seed=key)
+    if name == "simplify-50":
+        return A.simplify(marked, 0.5)
+    if name == "noise-0.1":
+        return A.noise(marked, 0.1, seed=key)
     return A.sdf_extract(marked, 256)
 
 
-def attacks(name, mesh, settings, keys, bound, names, variants) -> list:
+def attacks(name, mesh, settings, keys, bound, names, variants, caps=()) -> list:
     refined = refine_for_surface(mesh, bound)
     rows = []
     for key in keys:
@@ -282,6 +290,9 @@ def attacks(name, mesh, settings, keys, bound, names, variants) -> list:
                 else:
                     hit = detect_surface(copy, key, settings)
                     row[attack] = {"z": float(hit.z), "detected": bool(hit.watermarked)}
+                    for cap in caps:  # the same copy read with SurfaceCells.evidence_cap
+                        capped = dataclasses.replace(settings, evidence_cap=cap)
+                        row[attack][f"z_cap{cap:g}"] = float(detect_surface(copy, key, capped).z)
                 row[attack]["seconds"] = time.perf_counter() - t0
             print(json.dumps(row), flush=True)
             rows.append(row)
@@ -358,6 +369,9 @@ def main(argv=None) -> int:
     parser.add_argument(
         "--amplitude", type=float, default=None, help="SurfaceCells.amplitude (2.2e-4)"
     )
+    parser.add_argument(
+        "--caps", type=float, nargs="*", default=[], help="also read with these evidence caps"
+    )
     parser.add_argument("--tag", default="s12")
     parser.add_argument("--out", type=Path, default=None)
     parser.add_argument("--smoke", action="store_true", help="spot, tiny, seconds")
@@ -382,7 +396,14 @@ def main(argv=None) -> int:
                 doc[part] += sweep(name, mesh, settings, args.bounds, min(args.wrong, 200))
             elif part == "attacks":
                 doc[part] += attacks(
-                    name, mesh, settings, keys, args.max_edge_deg, args.attacks, args.variants
+                    name,
+                    mesh,
+                    settings,
+                    keys,
+                    args.max_edge_deg,
+                    args.attacks,
+                    args.variants,
+                    args.caps,
                 )
             elif part == "null":
                 pair = "pair-refined" in args.variants

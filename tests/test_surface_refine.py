@@ -155,3 +155,32 @@ def test_dilo_takes_the_mark_refined():
 def test_mean_edge_deg_of_spot(spot):
     """The bundled spot: mean edge about 3.8 degrees at its median radius (2.9k vertices)."""
     assert 3.3 < mean_edge_deg(spot) < 4.3
+
+
+def test_evidence_cap_clips_the_same_evidence(refined):
+    """``SurfaceCells(evidence_cap=c)`` is the default evidence clipped to [-c, c] in every
+    frame (the same regression; the null stays a Rademacher sum given the mesh)."""
+    from meshmark_jax.carriers.surface import analyse_surface
+
+    marked = embed_surface(refined, KEY, SurfaceCells())
+    plain = analyse_surface(marked, SurfaceCells()).evidence
+    capped = analyse_surface(marked, SurfaceCells(evidence_cap=0.25)).evidence
+    assert np.abs(plain).max() > 0.5  # the cap acts on this mesh
+    np.testing.assert_allclose(capped, np.clip(plain, -0.25, 0.25), rtol=0, atol=1e-12)
+
+
+def test_evidence_cap_reads_the_refined_spot_higher(refined):
+    """On the refined spot the cap at 0.25 reads key 30000's mark higher (measured 14.1 ->
+    15.3), and wrong keys stay null."""
+    settings = SurfaceCells(evidence_cap=0.25)
+    marked = embed_surface(refined, KEY, SurfaceCells())
+    plain = detect_surface(marked, KEY, SurfaceCells(), search="off").z
+    assert detect_surface(marked, KEY, settings, search="off").z > plain + 0.6
+    wrong = detect_surface_many(marked, range(10_000_000, 10_000_200), settings, search="off")
+    assert wrong.z.max() < 4.5 and abs(float(np.mean(wrong.z)) - 0.56) < 0.35
+
+
+@pytest.mark.parametrize("bad", [0.0, -1.0, True, "0.25"])
+def test_evidence_cap_checked(bad):
+    with pytest.raises(MeshmarkError, match="evidence_cap"):
+        SurfaceCells(evidence_cap=bad)

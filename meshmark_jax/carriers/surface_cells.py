@@ -98,6 +98,11 @@ class SurfaceCells:
             or ``"random"`` (sessions 5-7: ``samples`` random points; ``monte_carlo()``
             gives those settings, whose z the session-7 tables report). The embedding does
             not depend on it: a mark made under either is read by either.
+        evidence_cap: ``None`` (the default) or c > 0: each cell's evidence is clipped to
+            [-c, c] before scoring (session 12, experimental), so that cells the mark
+            dominates count about equally instead of the few with the smallest residual
+            spread filling the norm sqrt(sum_j x_j^2). A function of the mesh alone, so the
+            null stays an exact Rademacher sum. The embedding does not depend on it.
     """
 
     cell_deg: float = 10.0
@@ -109,6 +114,7 @@ class SurfaceCells:
     sigma_floor: float = 0.1
     mirrors: bool = False
     sampling: str = "quadrature"
+    evidence_cap: float | None = None
 
     @classmethod
     def monte_carlo(cls, **changes) -> SurfaceCells:
@@ -131,10 +137,20 @@ class SurfaceCells:
             ("sigma_floor", 0.0 < self.sigma_floor < 1.0, "lie in (0, 1)"),
             ("mirrors", isinstance(self.mirrors, bool), "be a bool"),
             ("sampling", self.sampling in SAMPLINGS, f"be one of {SAMPLINGS}"),
+            (
+                "evidence_cap",
+                self.evidence_cap is None
+                or (_is_number(self.evidence_cap) and self.evidence_cap > 0.0),
+                "be None or a number > 0",
+            ),
         )
         for name, ok, rule in checks:
             if not ok:
                 raise MeshmarkError(f"SurfaceCells.{name} must {rule}, got {getattr(self, name)!r}")
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, int | float | np.integer | np.floating) and not isinstance(value, bool)
 
 
 def _is_int(value) -> bool:

@@ -134,7 +134,7 @@ def solve_cells(sums: CellSums, grid: CellGrid, settings: SurfaceCells) -> CellS
     quadratic = np.einsum("ma,mab,mb->m", beta, gram, beta)
     rss = np.maximum(sums.square - 2.0 * np.einsum("ma,ma->m", beta, moment) + quadratic, 0.0)
     spread = np.sqrt(rss / np.maximum(covered, 1e-300))
-    evidence = _evidence(beta[:, -1], spread, used, settings.sigma_floor)
+    evidence = _evidence(beta[:, -1], spread, used, settings.sigma_floor, settings.evidence_cap)
     return CellStatistics(beta[:, -1], spread, used, sums.count, cover, evidence)
 
 
@@ -210,9 +210,11 @@ def regress_flipped(r, theta, phi, weight, grid: CellGrid, settings: SurfaceCell
     return [solve_cells(sums, grid, settings), solve_cells(flipped, grid, settings)]
 
 
-def _evidence(coefficient, spread, used, sigma_floor: float) -> np.ndarray:
-    """x_j = s_j / max(sigma_j, floor), 0 on unused cells (a function of the mesh only)."""
+def _evidence(coefficient, spread, used, sigma_floor: float, cap=None) -> np.ndarray:
+    """x_j = s_j / max(sigma_j, floor), 0 on unused cells (a function of the mesh only);
+    clipped to [-cap, cap] with ``SurfaceCells.evidence_cap`` (session 12, opt-in)."""
     if not used.any():
         return np.zeros_like(coefficient)
     floor = max(sigma_floor * float(np.median(spread[used])), 1e-300)
-    return np.where(used, coefficient / np.maximum(spread, floor), 0.0)
+    x = np.where(used, coefficient / np.maximum(spread, floor), 0.0)
+    return x if cap is None else np.clip(x, -cap, cap)
