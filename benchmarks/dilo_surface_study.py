@@ -370,13 +370,18 @@ def main(argv=None) -> int:
         "--amplitude", type=float, default=None, help="SurfaceCells.amplitude (2.2e-4)"
     )
     parser.add_argument(
+        "--evidence-cap", type=float, default=None, help="SurfaceCells.evidence_cap (None)"
+    )
+    parser.add_argument(
         "--caps", type=float, nargs="*", default=[], help="also read with these evidence caps"
     )
     parser.add_argument("--tag", default="s12")
     parser.add_argument("--out", type=Path, default=None)
     parser.add_argument("--smoke", action="store_true", help="spot, tiny, seconds")
     args = parser.parse_args(argv)
-    settings = SurfaceCells() if args.amplitude is None else SurfaceCells(amplitude=args.amplitude)
+    settings = SurfaceCells(evidence_cap=args.evidence_cap)
+    if args.amplitude is not None:
+        settings = dataclasses.replace(settings, amplitude=args.amplitude)
     if args.smoke:
         args.part, args.meshes, args.keys, args.wrong, args.repeats = "all", ["spot"], 1, 50, 1
         args.bounds, args.attacks = [0, 4], list(SMOKE_ATTACKS)
