@@ -5,10 +5,11 @@ The surface mark (``surface.embed_surface``) moves *vertices*; between them the 
 is the flat triangles' linear interpolation of those moves. The bump psi has structure at a
 quarter of a cell (``cos 4 pi u``: a period of half a cell), so a cell rendered by a handful
 of vertices cannot carry it: the linear interpolant of psi at 1-4 points is nearly a plane,
-which the cell's quadratic background absorbs. On an adaptive mesh (dilo: 27k vertices, most
-of them on the head and the feet, the body of triangles spanning 7-23 degrees as seen from the
-centre) half the 10-degree cells hold 4 vertices or fewer, and the mark changes the median
-cell's psi-coefficient by 3 % of its amplitude (horse, 48k vertices, 40 a cell: 100 %).
+which the cell's quadratic background absorbs. On an adaptive mesh (dilo: 27k vertices
+crowded into a few regions, 1 % of its edges spanning 7.6-23 degrees as seen from the centre)
+half the 10-degree cells hold 4 vertices or fewer, and the mark changes the median cell's
+psi-coefficient by 3 % of its amplitude (horse, 48k vertices, 40 a cell: 62 %; moving the
+quadrature points themselves: 100 % on every mesh).
 
 Here the faces that are large *as seen from the frame's centre* are split before the mark:
 every edge whose two ends' directions differ by more than ``max_edge_deg`` is cut at its
@@ -19,9 +20,16 @@ surface (only rounding differs) and the mark's distortion is the bump's alone. E
 function of the mesh (the frame of ``surface_stats``, the edges' angles), so the detector needs
 no change: it reads the surface, whatever its vertices (``surface_quadrature``).
 
-The price: the output has more vertices and faces than the input (dilo: see the results), so a
-marked file can no longer be written by rewriting the input's own rows; and the faces keep
-their orientation (each new triangle's corners turn as its parent's do).
+Measured (5 keys, ``DEFAULT_MAX_EDGE_DEG``): dilo's surface mark reads z 16.2 instead of 8.1,
+and after re-mesh 1x / 2x, re-scan and SDF 256^3 15.6 / 10.3 / 7.1 / 15.1 instead of
+7.0 / 3.6 / 3.3 / 7.0, at MRMS 0.0107 % (27,174 -> 31,209 vertices); fish gains 0.4-0.8, the
+horse (20 vertices added) and the bunny (none) are unchanged.
+
+The price: the output has more vertices and faces than the input, so a marked file can no
+longer be written by rewriting the input's own rows. The faces keep their orientation (each new
+triangle's corners turn as its parent's do). A mesh that is coarse everywhere (the bundled
+spot) takes the mark once refined but loses it to a re-meshing at its own density
+(``mean_edge_deg``).
 """
 
 from __future__ import annotations
