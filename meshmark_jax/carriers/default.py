@@ -92,6 +92,7 @@ def embed_report(
     config=None,
     progress: Callable | None = None,
     check: bool = True,
+    refine: bool = False,
 ) -> PairEmbedding:
     """``embed`` with what it did: the marked mesh, the interval part's reach, the MRMS
     (``None`` for the interval mark alone), the surface part's z and the marks carried
@@ -103,6 +104,8 @@ def embed_report(
     key = Key.from_secret(key)
     options = {"method": method, "config": config, "progress": progress}
     if carriers == "intervals":
+        if refine:
+            raise MeshmarkError("refine applies to the surface mark: not with carriers='intervals'")
         marked = embed_intervals(mesh, key, params, check=check, **options)
         return PairEmbedding(marked, (params or Params()).reach, None, None, ("intervals",))
     forced = carriers == "pair"
@@ -111,6 +114,7 @@ def embed_report(
         key,
         params=params,
         min_surface_z=None if forced else PAIR_MIN_SURFACE_Z,
+        refine=refine,
         check=check,
         **options,
     )
@@ -131,8 +135,10 @@ def embed(
     config=None,
     progress: Callable | None = None,
     check: bool = True,
+    refine: bool = False,
 ) -> Mesh:
-    """Embed the key's watermark; returns a new ``Mesh`` (same vertex order and faces).
+    """Embed the key's watermark; returns a new ``Mesh`` (same vertex order and faces, unless
+    ``refine`` refined it).
 
     Args:
         mesh: the mesh to protect (not modified).
@@ -143,6 +149,12 @@ def embed(
             docstring), ``"intervals"`` (the interval mark alone, as 0.3) or ``"pair"``.
         config, progress, check: as for ``embedding.embed.embed``; ``check`` also runs the
             default detector on a pair.
+        refine: where the surface mark does not take on the mesh as given and its faces are
+            uneven (an adaptive mesh whose mean edge is fine: ``pair_embed.refinable``),
+            split its faces that are large as seen from the centre and mark that
+            (``pair_embed.choose_pair``): the same surface, more vertices (dilo: +15 %), and
+            then the surface mark survives re-meshing and re-scanning there too. Off by
+            default, since the result then has other vertices and faces than the input.
 
     Raises:
         MeshGeometryError: the mesh cannot carry the interval mark.
@@ -157,6 +169,7 @@ def embed(
         config=config,
         progress=progress,
         check=check,
+        refine=refine,
     ).mesh
 
 

@@ -26,6 +26,7 @@ from ..core.params import Params
 from ..embedding.embed import embed
 from .surface import detect_surface, embed_surface
 from .surface_cells import SurfaceCells
+from .surface_refine import DEFAULT_MAX_EDGE_DEG, mean_edge_deg, refine_for_surface
 
 __all__ = [
     "PAIR_MAX_MRMS_PCT",
@@ -36,6 +37,7 @@ __all__ = [
     "choose_pair",
     "embed_pair",
     "pair_params",
+    "refinable",
 ]
 
 #: ``Params.reach`` of the pair's interval mark (module docstring).
@@ -67,6 +69,8 @@ class PairEmbedding(NamedTuple):
         surface_z: the surface part's z on the pair, plain mesh (None if not checked).
         carriers: the marks the result carries: ``("intervals", "surface")``, or
             ``("intervals",)`` where the surface mark did not take (``PAIR_MIN_SURFACE_Z``).
+        refined: the input was refined before marking (``choose_pair(refine=True)``): the
+            result has more vertices and other faces than the input, on the same surface.
     """
 
     mesh: Mesh
@@ -74,6 +78,7 @@ class PairEmbedding(NamedTuple):
     mrms_pct: float | None
     surface_z: float | None = None
     carriers: tuple = ("intervals", "surface")
+    refined: bool = False
 
 
 def choose_pair(
@@ -84,22 +89,39 @@ def choose_pair(
     params: Params | None = None,
     max_mrms_pct: float | None = PAIR_MAX_MRMS_PCT,
     min_surface_z: float | None = PAIR_MIN_SURFACE_Z,
+    refine: bool = False,
     **embed_options,
 ) -> PairEmbedding:
     """``embed_pair`` with the reach it chose, the MRMS it measured and the surface part's
-    self-check (see there)."""
+    self-check (see there).
+
+    With ``refine``, a mesh on which the surface mark does not take at first look, and whose
+    mean edge is fine enough (``refinable``), is refined first (``surface_refine``: its
+    faces large as seen from the centre split, the same surface with more vertices) and
+    marked so where the refined first look passes; the result then says ``refined`` and no
+    longer has the input's vertices and faces. A forced pair (``min_surface_z=None``) is
+    refined wherever ``refinable`` admits the mesh. The MRMS is measured against the refined
+    input, the same surface."""
     from ..metrics.report import distortion_report  # not on the detection path
 
     reaches = PAIR_REACHES if max_mrms_pct is not None else (PAIR_REACH,)
     mrms_pct = surface_z = None
+    refined, source = False, mesh
+    if refine and min_surface_z is None and refinable(mesh):
+        finer = refine_for_surface(mesh)
+        mesh, refined = finer, finer.n_vertices > source.n_vertices
     if min_surface_z is not None:
         # a first look, the surface mark alone on the input (no interval embedding): a mesh
         # that cannot take it goes straight to the interval mark
-        alone_z = float(
-            detect_surface(embed_surface(mesh, key, settings), key, settings, search="off").z
-        )
+        alone_z = _first_look(mesh, key, settings)
+        if alone_z < min_surface_z and refine and refinable(mesh):
+            finer = refine_for_surface(mesh)
+            more = finer.n_vertices > mesh.n_vertices  # else the same mesh: no second look
+            finer_z = _first_look(finer, key, settings) if more else alone_z
+            if finer_z >= min_surface_z:
+                mesh, alone_z, refined = finer, finer_z, True
         if alone_z < min_surface_z:
-            return _alone(mesh, key, params, alone_z, embed_options)
+            return _alone(source, key, params, alone_z, embed_options)
     for reach in reaches:
         # the pair is checked as a whole below: its interval part alone may read low
         inner = pair_params(params, reach=min(reach, (params or Params()).reach))
@@ -110,13 +132,28 @@ def choose_pair(
             # falls back at the first reach instead of after the whole ladder
             surface_z = float(detect_surface(pair, key, settings, search="off").z)
             if surface_z < min_surface_z:
-                return _alone(mesh, key, params, surface_z, embed_options)
+                return _alone(source, key, params, surface_z, embed_options)
         if max_mrms_pct is None:
             break
         mrms_pct = float(distortion_report(mesh, pair)["mrms_pct"])
         if mrms_pct <= max_mrms_pct:
             break
-    return PairEmbedding(pair, reach, mrms_pct, surface_z)
+    return PairEmbedding(pair, reach, mrms_pct, surface_z, refined=refined)
+
+
+def _first_look(mesh: Mesh, key, settings) -> float:
+    """The surface part's z on the surface mark alone (no interval embedding), plain mesh."""
+    return float(detect_surface(embed_surface(mesh, key, settings), key, settings, search="off").z)
+
+
+def refinable(mesh: Mesh) -> bool:
+    """Whether ``choose_pair(refine=True)`` may refine ``mesh``: its mean edge, seen from the
+    centre (``surface_refine.mean_edge_deg``), is at most half the refinement's bound, so that
+    a re-meshing at the input's own density can still carry the bump. A mesh coarse
+    everywhere is not rescued by refinement (the bundled spot, 3.8 degrees, refined reads
+    z 14 but 2.4 after a re-mesh at its own density), an adaptive one is (dilo, 0.9 degrees:
+    benchmarks/RESULTS-resampling.md, session 12)."""
+    return mean_edge_deg(mesh) <= DEFAULT_MAX_EDGE_DEG / 2
 
 
 def _alone(mesh, key, params, surface_z, embed_options) -> PairEmbedding:
