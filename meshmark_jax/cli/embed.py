@@ -405,7 +405,8 @@ def _print_summary(
     elif getattr(args, "carriers", None) in (None, "auto") and args.preset != "paper":
         print(
             "  marks: the interval mark alone (the surface mark does not take on this mesh: "
-            "too few vertices, or holes)"
+            "too few vertices, faces too large for its bumps, or holes; an adaptive mesh takes "
+            "it refined: the library's embed(..., refine=True))"
         )
     if "objects" in result:
         _print_objects(result["objects"])
