@@ -39,14 +39,24 @@ from ..core.score import p_value_from_z
 from ..detection.candidates import bonferroni_weights, combine_p, robust_candidates
 from .surface_cells import SurfaceCells
 from .surface_quadrature import face_table, table_rows
-from .surface_stats import SurfaceEvidence, unit_evidence, unit_mesh
+from .surface_stats import (
+    SurfaceEvidence,
+    SurfaceFrame,
+    _normalised_frame,
+    unit_evidence,
+    unit_mesh,
+)
 
 __all__ = [
     "SURFACE_SEARCH_MODES",
     "SurfaceCandidates",
     "CandidateScores",
+    "MERGE_AREA",
+    "MERGE_FRAME",
     "candidate_submesh",
+    "frame_distance",
     "frame_norms",
+    "merged_candidates",
     "score_evidence",
     "search_enabled",
     "surface_candidates",
@@ -57,6 +67,11 @@ __all__ = [
 #: names for its wider search, read as ``"robust"`` here: the surface carrier has no crop
 #: search) and ``"off"`` (or ``False``).
 SURFACE_SEARCH_MODES = ("robust", "crop", "off", True, False)
+#: ``merged_candidates``: a candidate is left out when a strict subset of it leaves out at most
+#: this share of its area ...
+MERGE_AREA = 0.01
+#: ... and has a frame within this fraction of the cell width of its own (session 12).
+MERGE_FRAME = 0.05
 
 
 class SurfaceCandidates(NamedTuple):
@@ -90,7 +105,12 @@ def candidate_submesh(vertices: np.ndarray, faces: np.ndarray, mask: np.ndarray)
 
 
 def surface_candidates(
-    mesh: Mesh, settings: SurfaceCells, search="robust", shared=None
+    mesh: Mesh,
+    settings: SurfaceCells,
+    search="robust",
+    shared=None,
+    *,
+    merge: tuple[float, float] = (MERGE_AREA, MERGE_FRAME),
 ) -> SurfaceCandidates:
     """The evidence of each candidate surface of ``mesh`` (module docstring).
 
@@ -102,6 +122,8 @@ def surface_candidates(
             mesh.faces)``), ``robust_candidates(mesh.vertices, faces)`` and the
             ``frame.normalise`` of the vertices, computed here if omitted (the default
             detector's, when ``carriers.combined`` runs both).
+        merge: ``(area, frame)`` tolerances of ``merged_candidates`` (``(0, 0)``: every
+            candidate tested, the detector of sessions 9-11).
 
     Returns:
         ``SurfaceCandidates``; with ``search="off"`` or one candidate, ``names == ("plain",)``
@@ -109,8 +131,8 @@ def surface_candidates(
     """
     unit, norm = unit_mesh(mesh, None if shared is None else shared[2])
     table = face_table(unit.vertices, unit.faces)
-    plain = unit_evidence(unit.vertices, unit.faces, norm, settings, table)
     if not search_enabled(search):
+        plain = unit_evidence(unit.vertices, unit.faces, norm, settings, table)
         return SurfaceCandidates(("plain",), (plain,), np.ones(1))
     if shared is None:
         faces = distinct_faces(unit.faces)
@@ -118,13 +140,55 @@ def surface_candidates(
     else:
         faces, cands = np.asarray(shared[0], np.int64), shared[1]
     same = len(faces) == len(unit.faces)  # no repeated face: ``faces`` is ``unit.faces``
-    evidence = [plain]
-    for cand in cands[1:]:  # each candidate's faces on the plain mesh's normalisation
-        index = np.flatnonzero(np.asarray(cand.face_weights) > 0)
-        rows = table_rows(table, index) if same else None
-        evidence.append(unit_evidence(unit.vertices, faces[index], norm, settings, rows))
-    names = tuple(c.name for c in cands)
-    return SurfaceCandidates(names, tuple(evidence), bonferroni_weights(len(cands)))
+    masks = [np.asarray(c.face_weights) > 0 for c in cands]
+    parts = [(unit.faces, table)]  # each candidate's faces on the plain mesh's normalisation
+    for mask in masks[1:]:
+        index = np.flatnonzero(mask)
+        parts.append((faces[index], table_rows(table, index) if same else None))
+    parts = [(f, face_table(unit.vertices, f) if t is None else t) for f, t in parts]
+    frames = [_normalised_frame(unit.vertices, f, t) for f, t in parts]
+    area = table.double_area if same else face_table(unit.vertices, faces).double_area
+    kept = merged_candidates(masks, area, frames, settings, *merge)
+    evidence = tuple(
+        unit_evidence(unit.vertices, parts[k][0], norm, settings, parts[k][1], frames[k])
+        for k in kept
+    )
+    names = tuple(cands[k].name for k in kept)
+    return SurfaceCandidates(names, evidence, bonferroni_weights(len(kept)))
+
+
+def frame_distance(a: SurfaceFrame, b: SurfaceFrame) -> float:
+    """How far apart two frames of one mesh's normalised coordinates are, in radians: the
+    largest of the centres' distance over ``a``'s rms radius, ``|u1_a - u1_b|`` and
+    ``min |u2_a -+ u2_b|`` (the detector tests both signs of u2)."""
+    rms = max(float(np.sqrt(np.sum(a.eigenvalues))), 1e-300)
+    u2 = min(np.linalg.norm(a.axes[1] - b.axes[1]), np.linalg.norm(a.axes[1] + b.axes[1]))
+    centre = np.linalg.norm(a.centre - b.centre) / rms
+    return float(max(centre, np.linalg.norm(a.axes[0] - b.axes[0]), u2))
+
+
+def merged_candidates(masks, double_area, frames, settings: SurfaceCells, area_tol, frame_tol):
+    """The candidates to test, indices in order (module docstring, "Near-duplicate
+    candidates"): candidate i is left out when some candidate j is a strict subset of its
+    faces (``masks``: ``(g,)`` bools over the distinct faces) that leaves out at most
+    ``area_tol`` of i's area (``double_area``: ``(g,)``) and whose frame is within
+    ``frame_tol`` cell widths of i's (``frame_distance``). A function of the mesh alone."""
+    width = np.deg2rad(settings.cell_deg)
+    sizes = [int(m.sum()) for m in masks]
+    kept = []
+    for i, mask in enumerate(masks):
+        total = float(double_area[mask].sum())
+        for j, other in enumerate(masks):
+            if sizes[j] >= sizes[i] or np.any(other & ~mask):
+                continue  # not a strict subset of candidate i
+            left_out = total - float(double_area[other].sum())
+            if left_out <= area_tol * total and (
+                frame_distance(frames[i], frames[j]) <= frame_tol * width
+            ):
+                break
+        else:
+            kept.append(i)
+    return kept
 
 
 def frame_norms(evidence: np.ndarray) -> np.ndarray:

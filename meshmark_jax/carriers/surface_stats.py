@@ -324,7 +324,7 @@ def surface_evidence(mesh: Mesh, settings: SurfaceCells) -> SurfaceEvidence:
 
 
 def unit_evidence(
-    unit, faces, norm: Normalisation, settings: SurfaceCells, table=None
+    unit, faces, norm: Normalisation, settings: SurfaceCells, table=None, frame=None
 ) -> SurfaceEvidence:
     """``surface_evidence`` of the surface of ``faces`` on normalised positions ``unit (n, 3)``.
 
@@ -332,10 +332,10 @@ def unit_evidence(
     each candidate, a subset of the faces, on the whole mesh's normalisation ``norm`` (x_j is
     invariant under a similarity, so only rounding differs from the candidate's own).
     ``table``: ``face_table(unit, faces)`` (or a slice of the whole mesh's; computed if
-    omitted).
+    omitted); ``frame``: ``_normalised_frame(unit, faces, table)`` (computed if omitted).
     """
     table = face_table(unit, faces) if table is None else table
-    frame = _normalised_frame(unit, faces, table)
+    frame = _normalised_frame(unit, faces, table) if frame is None else frame
     grid = cell_grid(settings)
     if settings.sampling == "quadrature":
         points, normals, area = quadrature_rows(
