@@ -267,3 +267,98 @@ def test_the_many_key_default_shares_the_candidates_and_gives_the_unshared_figur
         )
     assert list(shared.carrier) == list(alone.carrier)
     assert shared.watermarked.tolist() == [True, False, False]
+
+
+# Session 12: near-duplicate candidates are merged (``surface_search.merged_candidates``): a
+# strict subset that leaves out a sliver of a candidate's area, with nearly its frame, stands
+# for it.
+
+
+@pytest.fixture(scope="module")
+def sliver() -> mm.Mesh:
+    """Spot with one long thin triangle joining a vertex, its neighbour and the vertex
+    farthest from it: an outsized triangle of the same component (the "trimmed" candidate
+    leaves it out), of a tiny share of the area (as the horse's 26 long faces)."""
+    spot = mm.load_mesh(mm.bundled_mesh_path())
+    v, f = np.asarray(spot.vertices), np.asarray(spot.faces)
+    a, c = int(f[0, 0]), int(f[0, 1])
+    b = int(np.argmax(np.linalg.norm(v - v[a], axis=1)))
+    return mm.Mesh(v, np.concatenate([f, [[a, b, c]]]))
+
+
+def _area_share_and_distance(mesh):
+    from meshmark_jax.carriers.surface_search import frame_distance
+
+    unit, _ = unit_mesh(mesh)
+    table = face_table(unit.vertices, unit.faces)
+    faces = distinct_faces(unit.faces)
+    cands = robust_candidates(np.asarray(mesh.vertices, np.float64), faces)
+    mask = cands[-1].face_weights > 0
+    share = 1.0 - table.double_area[mask].sum() / table.double_area.sum()
+    frames = [_normalised_frame(unit.vertices, faces[c.face_weights > 0]) for c in cands]
+    return [c.name for c in cands], share, frame_distance(frames[0], frames[-1])
+
+
+def test_a_sliver_candidate_stands_for_the_plain_mesh_with_the_whole_weight(sliver):
+    from meshmark_jax.carriers.surface_cells import surface_labels_many
+    from meshmark_jax.carriers.surface_search import score_candidates
+
+    names, share, distance = _area_share_and_distance(sliver)
+    assert names == ["plain", "trimmed"]
+    # the case the rule is for: a sliver of the area, the frame well within the tolerance
+    assert 0 < share < 0.01 and distance < 0.05 * np.deg2rad(SETTINGS.cell_deg)
+    every = surface_candidates(sliver, SETTINGS, merge=(0.0, 0.0))
+    merged = surface_candidates(sliver, SETTINGS)
+    assert every.names == ("plain", "trimmed") and every.weights.tolist() == [0.5, 0.5]
+    assert merged.names == ("trimmed",) and merged.weights.tolist() == [1.0]
+    # the kept candidate's evidence is the one computed without the merge
+    np.testing.assert_array_equal(merged.evidence[0].evidence, every.evidence[1].evidence)
+    labels = surface_labels_many([1234, 77], SETTINGS)
+    before, after = score_candidates(every, labels), score_candidates(merged, labels)
+    p_trimmed = before.p_candidates[1]
+    np.testing.assert_allclose(after.p_value, np.minimum(1.0, p_trimmed), rtol=1e-12)
+
+
+def test_the_merge_leaves_candidates_apart_when_the_area_or_the_frame_differs(sliver, scene):
+    # 3 large added triangles: far more than 1 % of the area, the frames far apart
+    every, merged = (
+        surface_candidates(scene, SETTINGS, merge=(0.0, 0.0)),
+        surface_candidates(scene, SETTINGS),
+    )
+    assert len(every.names) >= 2 and merged.names == every.names
+    np.testing.assert_array_equal(merged.weights, every.weights)
+    # the sliver's share is below 1 % but above 1e-4: a tighter area tolerance keeps both
+    _, share, distance = _area_share_and_distance(sliver)
+    assert share > 1e-4
+    tight = surface_candidates(sliver, SETTINGS, merge=(1e-4, 0.05))
+    assert tight.names == ("plain", "trimmed")
+    # and a frame tolerance below the frames' distance keeps both too
+    width = np.deg2rad(SETTINGS.cell_deg)
+    apart = surface_candidates(sliver, SETTINGS, merge=(0.01, 0.5 * distance / width))
+    assert apart.names == ("plain", "trimmed")
+
+
+def test_merged_candidates_needs_a_strict_subset():
+    from meshmark_jax.carriers.surface_search import merged_candidates
+    from meshmark_jax.carriers.surface_stats import SurfaceFrame
+
+    frame = SurfaceFrame(np.zeros(3), np.eye(3), np.ones(2), np.array([3.0, 2.0, 1.0]))
+    area = np.ones(1000)
+    whole = np.ones(1000, bool)
+    most = whole.copy()
+    most[:5] = False  # 0.5 % of the area left out
+    other = whole.copy()
+    other[5:9] = False  # larger than ``most``, not a superset of it
+    frames = [frame] * 3
+    assert merged_candidates([whole, most], area, frames[:2], SETTINGS, 0.01, 0.05) == [1]
+    # neither of two overlapping candidates is a subset of the other: both kept
+    assert merged_candidates([most, other], area, frames[:2], SETTINGS, 0.01, 0.05) == [0, 1]
+    # a chain: the whole mesh and ``most`` both stand on their common subset
+    common = most & other
+    kept = merged_candidates([whole, most, common], area, frames, SETTINGS, 0.01, 0.05)
+    assert kept == [2]
+    # u2 up to its sign (the detector tests both), u1 with it
+    flipped = frame._replace(axes=np.diag([1.0, -1.0, -1.0]))
+    assert merged_candidates([whole, most], area, [frame, flipped], SETTINGS, 0.01, 0.05) == [1]
+    turned = frame._replace(axes=np.diag([-1.0, -1.0, 1.0]))
+    assert merged_candidates([whole, most], area, [frame, turned], SETTINGS, 0.01, 0.05) == [0, 1]

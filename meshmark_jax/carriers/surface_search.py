@@ -23,6 +23,17 @@ the mesh and the weighted Bonferroni bound keeps p exact whatever their dependen
 one component without outsized triangles has one candidate (the duplicates of the plain one
 are dropped before the weights are set) and keeps its plain p exactly.
 
+**Near-duplicate candidates** (``merged_candidates``, session 12). Where a candidate differs
+from a strict subset of it by a sliver (at most ``MERGE_AREA`` of its area left out, and the
+subset's frame within ``MERGE_FRAME`` of a cell width of its own: centre over the rms radius,
+u1, and u2 up to its sign), the two read nearly the same x_j and the larger is not tested:
+the subset stands for both. On the horse the "trimmed" candidate leaves out 26 of its 96,966
+faces (0.48 % of the area; frame 0.02 cell widths away), so the plain mesh is not tested and
+"trimmed" gets the whole weight (1 instead of 1/2). The candidates kept are a function of the
+mesh alone, so the weights (``bonferroni_weights`` of the kept ones) and p stay exact;
+``merge=(0, 0)`` tests every candidate (sessions 9-11). benchmarks/RESULTS-resampling.md,
+session 12, measures what it changes.
+
 ``search="off"`` tests the plain mesh alone (the detector of sessions 7-8).
 """
 
