@@ -10,8 +10,9 @@ w psi^2), each summed over the cells by one ``bincount``.
 ``regress_frames`` does this for several azimuths of the same points (the frame and the frame
 with u2 negated share r, theta and the weights): the polar-angle part (the band, u, the polar
 caps, w u^i) is computed once for all of them. ``regress_flipped`` (the detector's: the frame
-and u2 negated) sums the second frame anew only in the bands of an odd number of cells; in the
-others its cells are the first frame's, half a turn on.
+and u2 negated) builds both frames' sums from sums over half cells (``surface_halves``): in
+the bands of an even number of cells the second frame's cells are the first frame's, half a
+turn on; in the others each is two half cells of the first frame.
 
 Each frame is solved from its per-cell sums alone (``cell_sums``, ``solve_cells``): with r
 taken about its cell's weighted mean, the residual sum of squares is the quadratic form
@@ -187,27 +188,17 @@ def regress_flipped(r, theta, phi, weight, grid: CellGrid, settings: SurfaceCell
     """``regress_frames(r, theta, [phi, mod(phi + pi, 2 pi)], weight, grid, settings)``, the
     second frame (u2 negated) from the first one's cells (``flip_targets``): in a band of an
     even number of cells its cells are the first frame's, half a turn on, with the same points
-    and the same (u, v), so their sums are the first frame's, permuted; only the bands of an
-    odd number are summed anew, their points' v moved by half a cell and
-    g(v +- 1/2) = g(v) - 2 cos(2 pi v) (equal to ``locate`` of the turned azimuth up to
-    rounding, about 1e-16 in v)."""
+    and the same (u, v); in a band of an odd number each is made of two half cells of the
+    first frame, v moved by half a cell and g(v +- 1/2) = g(v) - 2 cos(2 pi v). Both frames'
+    sums come from one pass of sums over the half cells (``surface_halves``, session 12;
+    equal to ``locate`` of the turned azimuth and ``cell_sums`` up to rounding, about 1e-11
+    of |x| on the shared meshes)."""
+    from .surface_halves import both_frames, half_sums  # it builds on this module
+
     keep, (cell, u, v), r, wu, gu = _polar_part(r, theta, phi, weight, grid)
-    m = grid.n_cells
     gv, cosine = bump_parts(v)
-    sums = cell_sums(cell, wu, v, gu * gv, r, m)
-    below, above = flip_targets(grid)
-    even = below == above
-    odd = np.flatnonzero(~even[cell])  # the points in bands of an odd number of cells
-    v_odd = v[odd]
-    up = v_odd >= 0.0
-    cell_odd = np.where(up, above[cell[odd]], below[cell[odd]])
-    v_odd = np.where(up, v_odd - 0.5, v_odd + 0.5)
-    psi_odd = gu[odd] * (gv[odd] - 2.0 * cosine[odd])
-    flipped = cell_sums(cell_odd, [w[odd] for w in wu], v_odd, psi_odd, r[odd], m)
-    same = np.flatnonzero(even)
-    for mine, first in zip(flipped, sums, strict=True):
-        mine[below[same]] = first[same]  # those cells hold no odd-band point: zeros before
-    return [solve_cells(sums, grid, settings), solve_cells(flipped, grid, settings)]
+    sums = half_sums(cell, wu, v, gu, gv, cosine, r, grid.n_cells)
+    return [solve_cells(one, grid, settings) for one in both_frames(sums, grid)]
 
 
 def _evidence(coefficient, spread, used, sigma_floor: float) -> np.ndarray:
