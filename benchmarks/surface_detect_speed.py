@@ -490,6 +490,58 @@ def s11_cold(names, repeats: int, cache) -> dict:
     return rows
 
 
+def merge_study(names, keys: int, seeds: int, out: str | None) -> dict:
+    """Session 12: what merging near-duplicate candidates (``surface_search.merged_candidates``)
+    changes. ``mm.embed`` marks (keys 7, 8, ...), ``added_geometry.py``'s attacks (``seeds``
+    seeds), and the unmarked mesh: the surface part's z, p and candidates, and the combined
+    p, with every candidate tested (``merge=(0, 0)``) and with the default merge."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from added_geometry import OTHER, attack_set
+
+    from meshmark_jax import attacks
+    from meshmark_jax.carriers import surface_search
+    from meshmark_jax.carriers.combined import detect_either
+
+    defaults = surface_search.surface_candidates.__kwdefaults__
+    rows = []
+    for name in names:
+        mesh = _mesh(name)
+        source = _mesh(OTHER.get(name, "fish.off"))
+        keep = 0.3 * mesh.n_vertices / source.n_vertices
+        other = attacks.simplify(source, 1.0 - keep) if keep < 1 else source
+        for k in range(keys):
+            key = Key.from_secret(7 + k)
+            marked = mm.embed(mesh, key)
+            cases = {("none", 0): marked, ("unmarked", 0): mesh}
+            for seed in range(seeds):
+                for label, copy in attack_set(marked, other, seed).items():
+                    cases[label, seed] = copy
+            for (label, seed), copy in cases.items():
+                row = {"mesh": name, "key": 7 + k, "attack": label, "seed": seed}
+                for tag, merge in (("every", (0.0, 0.0)), ("merged", None)):
+                    defaults["merge"] = merge or (
+                        surface_search.MERGE_AREA,
+                        surface_search.MERGE_FRAME,
+                    )
+                    hit = detect_either(copy, key)
+                    row[tag] = {
+                        "surface_z": float(hit.surface.z),
+                        "surface_p": float(hit.surface.p_value),
+                        "p": float(hit.p_value),
+                        "candidate": hit.surface.candidate,
+                        "candidates": int(hit.surface.candidates_tested),
+                    }
+                rows.append(row)
+                a, b = row["every"], row["merged"]
+                print(name, 7 + k, label, seed, f"surface z {a['surface_z']:.3f} -> "
+                      f"{b['surface_z']:.3f} ({a['candidates']} -> {b['candidates']} "
+                      f"candidates, {b['candidate'][:20]}), p {a['p']:.3g} -> {b['p']:.3g}",
+                      flush=True)  # fmt: skip
+    defaults["merge"] = (surface_search.MERGE_AREA, surface_search.MERGE_FRAME)
+    _write(out, rows)
+    return rows
+
+
 def _write(out, rows) -> None:
     if out:
         record = {
@@ -498,6 +550,10 @@ def _write(out, rows) -> None:
             "rows": rows,
         }
         Path(out).write_text(json.dumps(record, indent=1))
+
+
+def names_of(args) -> list:
+    return ["spot.obj"] if args.smoke else args.meshes
 
 
 def main(argv=None) -> None:
@@ -518,11 +574,30 @@ def main(argv=None) -> None:
     parser.add_argument("--s11", action="store_true", help="session 11: vs intervals alone")
     parser.add_argument("--keys", type=int, default=100, help="--s11: detect_many's keys")
     parser.add_argument("--baseline", help="--s11: another checkout's root, timed beside")
+    parser.add_argument(
+        "--merge",
+        nargs=2,
+        type=float,
+        help="session 12: surface_candidates' merge tolerances (area, frame); 0 0 tests "
+        "every candidate (sessions 9-11)",
+    )
+    parser.add_argument(
+        "--merge-study", help="session 12: z and p with and without the merge, to this JSON"
+    )
+    parser.add_argument("--seeds", type=int, default=2, help="--merge-study: attack seeds")
     args = parser.parse_args(argv)
+    if args.merge_study:
+        keys, seeds = (1, 1) if args.smoke else (2, args.seeds)
+        merge_study(names_of(args), keys, seeds, args.merge_study)
+        return
+    if args.merge is not None:  # the default of every caller (mm.detect, detect_many, ...)
+        from meshmark_jax.carriers import surface_search
+
+        surface_search.surface_candidates.__kwdefaults__["merge"] = tuple(args.merge)
     if args.compare:
         compare(*args.compare, out=args.out)
         return
-    names = ["spot.obj"] if args.smoke else args.meshes
+    names = names_of(args)
     if args.either_zdump:
         either_zdump(names, args.either_zdump, args.cache)
         return
