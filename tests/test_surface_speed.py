@@ -369,7 +369,12 @@ def test_both_frames_sums_from_half_cells_equal_each_frames_own_sums(scene):
     ``cell_sums`` of each frame's own located points (the turned azimuth through ``locate``)."""
     from meshmark_jax.carriers.surface_cells import bump_factor, bump_parts, locate
     from meshmark_jax.carriers.surface_halves import both_frames, half_sums
-    from meshmark_jax.carriers.surface_regression import _polar_part, cell_sums
+    from meshmark_jax.carriers.surface_regression import (
+        _DEGREES,
+        _polar_part,
+        cell_sums,
+        flip_targets,
+    )
 
     unit, _ = unit_mesh(scene)
     frame = _normalised_frame(unit.vertices, unit.faces)
@@ -378,18 +383,21 @@ def test_both_frames_sums_from_half_cells_equal_each_frames_own_sums(scene):
     grid = cell_grid(SETTINGS)
     keep, (cell, u, v), rk, wu, gu = _polar_part(r, theta, phi, weight, grid)
     gv, cosine = bump_parts(v)
-    halves = both_frames(half_sums(cell, wu, v, gu, gv, cosine, rk, grid.n_cells), grid)
-    for sums, az in zip(halves, [phi, np.mod(phi + np.pi, 2 * np.pi)], strict=True):
+    sums = half_sums(cell, wu, v, gu, gv, cosine, rk, grid.n_cells)
+    halves = both_frames(sums, *flip_targets(grid), _DEGREES)
+    for (gram, moment, square, count), az in zip(
+        halves, [phi, np.mod(phi + np.pi, 2 * np.pi)], strict=True
+    ):
         c, _, vv = (part[keep] for part in locate(grid, theta, az))
         own = cell_sums(c, wu, vv, gu * bump_factor(vv), rk, grid.n_cells)
-        np.testing.assert_array_equal(sums.count, own.count)
+        np.testing.assert_array_equal(count, own.count)
         scale = np.max(np.abs(own.gram), axis=(1, 2))[:, None, None]
         np.testing.assert_allclose(
-            sums.gram / np.maximum(scale, 1e-300),
+            gram / np.maximum(scale, 1e-300),
             own.gram / np.maximum(scale, 1e-300),
             rtol=0,
             atol=1e-12,
         )
-        for name in ("moment", "square"):
-            a, b = getattr(sums, name), getattr(own, name)
+        for name, a in (("moment", moment), ("square", square)):
+            b = getattr(own, name)
             np.testing.assert_allclose(a, b, rtol=0, atol=1e-12 * np.max(np.abs(b)), err_msg=name)

@@ -31,9 +31,6 @@ from math import comb
 
 import numpy as np
 
-from .surface_cells import CellGrid
-from .surface_regression import _DEGREES, N_COLUMNS, CellSums, flip_targets
-
 __all__ = ["HalfSums", "both_frames", "half_sums"]
 
 
@@ -125,11 +122,13 @@ def _stacked(sums: HalfSums) -> np.ndarray:
     return np.stack([np.asarray(sums[name], np.float64) for name in _NAMES])
 
 
-def _combined(lo: np.ndarray, hi: np.ndarray, mean_lo, mean_hi) -> CellSums:
-    """The ``CellSums`` of cells each made of two half cells whose (moved) sums are the
-    columns of ``lo`` and ``hi`` (``(Q, m)``, rows ``_NAMES``) and whose radii were taken
-    about ``mean_lo`` and ``mean_hi`` (``(m,)``): r about the cell's mean is rho + delta on
-    each half, delta = the half's mean - the cell's."""
+def _combined(lo: np.ndarray, hi: np.ndarray, mean_lo, mean_hi, degrees) -> tuple:
+    """The sums of cells each made of two half cells whose (moved) sums are the columns of
+    ``lo`` and ``hi`` (``(Q, m)``, rows ``_NAMES``) and whose radii were taken about
+    ``mean_lo`` and ``mean_hi`` (``(m,)``): r about the cell's mean is rho + delta on each
+    half, delta = the half's mean - the cell's. Returns ``(gram (m, c, c), moment (m, c),
+    square (m,), count (m,))``, the columns the monomials u^i v^j of ``degrees`` and psi
+    last (``surface_regression.CellSums``'s fields)."""
     row = _ROW
     weight = lo[row["t", 0, 0]] + hi[row["t", 0, 0]]
     first = lo[row["t", 0, 0]] * mean_lo + lo[row["m", 0, 0]]  # sum w r of each half
@@ -138,38 +137,40 @@ def _combined(lo: np.ndarray, hi: np.ndarray, mean_lo, mean_hi) -> CellSums:
     d_lo, d_hi = mean_lo - mean, mean_hi - mean
     both = lo + hi
     m = lo.shape[1]
-    gram = np.empty((m, N_COLUMNS, N_COLUMNS))
-    moment = np.empty((m, N_COLUMNS))
-    for a, (ia, ja) in enumerate(_DEGREES):
+    c = len(degrees)  # psi's column
+    gram = np.empty((m, c + 1, c + 1))
+    moment = np.empty((m, c + 1))
+    for a, (ia, ja) in enumerate(degrees):
         t = row["t", ia, ja]
         moment[:, a] = both[row["m", ia, ja]] + d_lo * lo[t] + d_hi * hi[t]
-        for b in range(a, len(_DEGREES)):
-            gram[:, a, b] = both[row["t", ia + _DEGREES[b][0], ja + _DEGREES[b][1]]]
-        gram[:, a, 6] = both[row["p", ia, ja]]
+        for b in range(a, c):
+            gram[:, a, b] = both[row["t", ia + degrees[b][0], ja + degrees[b][1]]]
+        gram[:, a, c] = both[row["p", ia, ja]]
     p0 = row["p", 0, 0]
-    moment[:, 6] = both[row["mp"]] + d_lo * lo[p0] + d_hi * hi[p0]
-    gram[:, 6, 6] = both[row["pp"]]
-    upper = np.triu_indices(N_COLUMNS, 1)
+    moment[:, c] = both[row["mp"]] + d_lo * lo[p0] + d_hi * hi[p0]
+    gram[:, c, c] = both[row["pp"]]
+    upper = np.triu_indices(c + 1, 1)
     gram[:, upper[1], upper[0]] = gram[:, upper[0], upper[1]]
     m0 = row["m", 0, 0]
     square = both[row["mm"]] + 2.0 * (d_lo * lo[m0] + d_hi * hi[m0])
     square += d_lo * d_lo * lo[row["t", 0, 0]] + d_hi * d_hi * hi[row["t", 0, 0]]
-    return CellSums(gram, moment, square, both[row["count"]].astype(np.int64))
+    return gram, moment, square, both[row["count"]].astype(np.int64)
 
 
-def both_frames(sums: HalfSums, grid: CellGrid) -> tuple[CellSums, CellSums]:
-    """The ``CellSums`` of the frame and of the frame with u2 negated, from ``sums``."""
-    m = grid.n_cells
+def both_frames(sums: HalfSums, below, above, degrees) -> tuple[tuple, tuple]:
+    """The sums (``_combined``'s) of the frame and of the frame with u2 negated, from
+    ``sums``; ``below``, ``above``: where each cell's halves go when u2 is negated
+    (``surface_regression.flip_targets``); ``degrees``: the (i, j) of the monomial columns."""
+    m = len(below)
     cells = np.arange(m)
     x = _stacked(sums)
     mean = sums["mean"]
-    first = _combined(x[:, 0::2], x[:, 1::2], mean[0::2], mean[1::2])
-    below, above = flip_targets(grid)  # where each cell's halves go
+    first = _combined(x[:, 0::2], x[:, 1::2], mean[0::2], mean[1::2], degrees)
     source_lo, source_hi = np.empty(m, np.int64), np.empty(m, np.int64)
     source_lo[below], source_hi[above] = cells, cells
     lo, hi = x[:, 2 * source_lo], x[:, 2 * source_hi + 1]
     odd = below[source_lo] != above[source_lo]  # the target cells in bands of an odd number
     lo[:, odd] = _transform(0.5, 1.0) @ lo[:, odd]
     hi[:, odd] = _transform(-0.5, 1.0) @ hi[:, odd]
-    flipped = _combined(lo, hi, mean[2 * source_lo], mean[2 * source_hi + 1])
+    flipped = _combined(lo, hi, mean[2 * source_lo], mean[2 * source_hi + 1], degrees)
     return first, flipped

@@ -125,8 +125,8 @@ def face_table(vertices: np.ndarray, faces: np.ndarray) -> FaceTable:
     f = np.ascontiguousarray(np.asarray(faces, np.int64).T)  # (3, f)
     corners = np.empty((3, 3, f.shape[1]))  # (corner, coordinate, face): 1-D gathers
     for k in range(3):
-        for d in range(3):
-            np.take(rows[d], f[k], out=corners[k, d])
+        for d in range(3):  # "clip": no buffered copy (the faces index the vertices)
+            np.take(rows[d], f[k], out=corners[k, d], mode="clip")
     e1, e2 = corners[1] - corners[0], corners[2] - corners[0]
     cross = np.stack(
         [
@@ -149,9 +149,9 @@ def table_rows(table: FaceTable, index: np.ndarray) -> FaceTable:
 
 
 def _columns(rows: np.ndarray, index: np.ndarray) -> np.ndarray:
-    """``rows[:, index]`` for ``rows (k, f)``, one 1-D gather a row (faster than a 2-D
-    fancy or boolean index)."""
-    return np.stack([row[index] for row in rows])
+    """``rows[:, index]`` for ``rows (k, f)``: one ``take`` along the last axis (2-3x faster
+    here than a 2-D fancy index or than stacking the rows' 1-D gathers; the same values)."""
+    return np.take(rows, index, axis=1)
 
 
 def _corner_points(v, corners, corner_area, normal, centre):

@@ -28,6 +28,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .surface_cells import CellGrid, SurfaceCells, bump_factor, bump_parts, locate
+from .surface_halves import both_frames, half_sums
 
 __all__ = [
     "N_COLUMNS",
@@ -193,12 +194,11 @@ def regress_flipped(r, theta, phi, weight, grid: CellGrid, settings: SurfaceCell
     sums come from one pass of sums over the half cells (``surface_halves``, session 12;
     equal to ``locate`` of the turned azimuth and ``cell_sums`` up to rounding, about 1e-11
     of |x| on the shared meshes)."""
-    from .surface_halves import both_frames, half_sums  # it builds on this module
-
     keep, (cell, u, v), r, wu, gu = _polar_part(r, theta, phi, weight, grid)
     gv, cosine = bump_parts(v)
     sums = half_sums(cell, wu, v, gu, gv, cosine, r, grid.n_cells)
-    return [solve_cells(one, grid, settings) for one in both_frames(sums, grid)]
+    frames = both_frames(sums, *flip_targets(grid), _DEGREES)
+    return [solve_cells(CellSums(*one), grid, settings) for one in frames]
 
 
 def _evidence(coefficient, spread, used, sigma_floor: float) -> np.ndarray:
