@@ -127,18 +127,15 @@ def face_table(vertices: np.ndarray, faces: np.ndarray) -> FaceTable:
     for k in range(3):
         for d in range(3):  # "clip": no buffered copy (the faces index the vertices)
             np.take(rows[d], f[k], out=corners[k, d], mode="clip")
-    e1, e2 = corners[1] - corners[0], corners[2] - corners[0]
-    cross = np.stack(
-        [
-            e1[1] * e2[2] - e1[2] * e2[1],
-            e1[2] * e2[0] - e1[0] * e2[2],
-            e1[0] * e2[1] - e1[1] * e2[0],
-        ]
-    )
+    edges = np.subtract(corners[1:], corners[0], out=np.empty((2, 3, f.shape[1])))
+    e1, e2 = edges
+    cross = np.empty((3, f.shape[1]))  # written in place: no stacked copies
+    for d, (a, b) in enumerate(((1, 2), (2, 0), (0, 1))):
+        np.subtract(e1[a] * e2[b], e1[b] * e2[a], out=cross[d])
     double_area = np.sqrt(cross[0] * cross[0] + cross[1] * cross[1] + cross[2] * cross[2])
     unit_normal = cross / np.maximum(double_area, 1e-300)
     centroid = corners[0] + (e1 + e2) / 3.0
-    return FaceTable(corners, np.stack([e1, e2]), double_area, unit_normal, centroid)
+    return FaceTable(corners, edges, double_area, unit_normal, centroid)
 
 
 def table_rows(table: FaceTable, index: np.ndarray) -> FaceTable:

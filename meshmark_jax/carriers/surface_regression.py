@@ -146,15 +146,15 @@ def regress_cells(r, theta, phi, weight, grid: CellGrid, settings: SurfaceCells)
 
 
 def _polar_part(r, theta, phi, weight, grid: CellGrid):
-    """The points off the polar caps and what every azimuth shares: ``keep (N,)``, the
+    """The points off the polar caps and what every azimuth shares: ``keep``, their indices, the
     located ``(cell, u, v)`` of ``phi`` there, r, w u^i (i <= 4) and g(u)."""
     cell, u, v = locate(grid, theta, phi)
-    keep = cell < grid.n_cells  # off the polar caps: a function of theta alone
-    u = u[keep]
-    wu = [weight[keep]]
+    keep = np.flatnonzero(cell < grid.n_cells)  # off the polar caps: a function of theta
+    cell, u, v, r, w = (np.take(a, keep) for a in (cell, u, v, r, weight))
+    wu = [w]
     for _ in range(4):
         wu.append(wu[-1] * u)  # w u^i
-    return keep, (cell[keep], u, v[keep]), r[keep], wu, bump_factor(u)
+    return keep, (cell, u, v), r, wu, bump_factor(u)
 
 
 def regress_frames(r, theta, azimuths, weight, grid: CellGrid, settings: SurfaceCells):
