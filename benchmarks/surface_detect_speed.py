@@ -29,7 +29,14 @@ with ``--cold``, fresh processes (import + first call), the two calls' order alt
 (The session-11 runs also timed ``detect_either(concurrent=True)``, the surface part in a
 second thread; it was never faster here and was removed.)
 
-``--smoke``: one small mesh (spot), one round. Run from the repository root with ``nice``.
+Session 12: ``--s11`` again (with ``--baseline``) for the timings; ``--merge AREA FRAME`` sets
+``surface_search.surface_candidates``' merge tolerances for every caller (``0 0``: every
+candidate tested, sessions 9-11; with ``--either-zdump``, the exact levers' |dz| against
+main); ``--merge-study OUT.json``: z and p with and without the merge on ``mm.embed`` marks
+under ``added_geometry.py``'s attacks (``--seeds``), and the unmarked mesh.
+
+``--smoke``: one small mesh (spot), one round. Run from the repository root with ``nice`` and
+``PYTHONPATH=.`` (else the editable install's package is imported, not the checkout's).
 """
 
 from __future__ import annotations
