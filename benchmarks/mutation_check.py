@@ -562,10 +562,44 @@ MUTATIONS = [
     # the local carrier's smooth residual
     _m(
         "surface speed: the odd bands' half-cell shift dropped",
-        "carriers/surface_regression.py",
-        [("psi_odd = gu[odd] * (gv[odd] - 2.0 * cosine[odd])", "psi_odd = gu[odd] * gv[odd]")],
+        "carriers/surface_halves.py",  # session 12: the half-cell sums (session 11's home
+        # was regress_flipped's psi_odd in surface_regression.py)
+        [
+            (
+                'out[row, _ROW["k", i, low]] -= 2.0 * kappa * c',
+                'out[row, _ROW["k", i, low]] -= 0.0 * kappa * c',
+            )
+        ],
         ("tests/test_surface_speed.py", "-k", "flipped"),
         "the frame with u2 negated reads the bump out of phase in odd bands",
+    ),
+    # session 12: the half cells' radii moved to the cell's mean, the merge of near-duplicate
+    # candidates
+    _m(
+        "surface speed: the half cells' means not moved to the cell's",
+        "carriers/surface_halves.py",
+        [
+            (
+                "    d_lo, d_hi = mean_lo - mean, mean_hi - mean",
+                "    d_lo, d_hi = 0 * mean, 0 * mean",
+            )
+        ],
+        ("tests/test_surface_speed.py", "-k", "half"),
+        "each half cell's radius about its own mean: the fit loses the step between halves",
+    ),
+    _m(
+        "surface merge: the larger candidate kept",
+        "carriers/surface_search.py",
+        [("if sizes[j] >= sizes[i] or", "if sizes[j] <= sizes[i] or")],
+        ("tests/test_surface_speed.py", "-k", "merge or sliver"),
+        "of two near-duplicate candidates the one with the sliver is tested",
+    ),
+    _m(
+        "surface merge: the area tolerance ignored",
+        "carriers/surface_search.py",
+        [("if left_out <= area_tol * total and (", "if True and (")],
+        ("tests/test_surface_speed.py", "-k", "merge or sliver"),
+        "candidates whose areas differ by more than the tolerance are merged",
     ),
     _m(
         "surface affine: the whitened ray in place of the least move",
