@@ -54,7 +54,9 @@ from .surface_stats import (
     SurfaceEvidence,
     SurfaceFrame,
     _normalised_frame,
+    geometry_evidence,
     unit_evidence,
+    unit_geometry,
     unit_mesh,
 )
 
@@ -160,12 +162,14 @@ def surface_candidates(
     frames = [_normalised_frame(unit.vertices, f, t) for f, t in parts]
     area = table.double_area if same else face_table(unit.vertices, faces).double_area
     kept = merged_candidates(masks, area, frames, settings, *merge)
-    evidence = tuple(
-        unit_evidence(unit.vertices, parts[k][0], norm, settings, parts[k][1], frames[k])
-        for k in kept
-    )
+    del table, area  # ``parts`` holds the tables, each let go once its points are taken
+    evidence = []
+    for k in kept:
+        geometry = unit_geometry(unit.vertices, parts[k][0], settings, parts[k][1], frames[k])
+        parts[k] = None  # the face table's memory is not held through the regression
+        evidence.append(geometry_evidence(geometry, frames[k], norm, settings))
     names = tuple(cands[k].name for k in kept)
-    return SurfaceCandidates(names, evidence, bonferroni_weights(len(kept)))
+    return SurfaceCandidates(names, tuple(evidence), bonferroni_weights(len(kept)))
 
 
 def frame_distance(a: SurfaceFrame, b: SurfaceFrame) -> float:

@@ -71,7 +71,9 @@ __all__ = [
     "surface_evidence",
     "surface_frame",
     "surface_samples",
+    "geometry_evidence",
     "unit_evidence",
+    "unit_geometry",
     "unit_mesh",
 ]
 
@@ -333,20 +335,40 @@ def unit_evidence(
     invariant under a similarity, so only rounding differs from the candidate's own).
     ``table``: ``face_table(unit, faces)`` (or a slice of the whole mesh's; computed if
     omitted); ``frame``: ``_normalised_frame(unit, faces, table)`` (computed if omitted).
+    It is ``unit_geometry`` then ``geometry_evidence``.
     """
     table = face_table(unit, faces) if table is None else table
     frame = _normalised_frame(unit, faces, table) if frame is None else frame
-    grid = cell_grid(settings)
+    geometry = unit_geometry(unit, faces, settings, table, frame)
+    return geometry_evidence(geometry, frame, norm, settings)
+
+
+def unit_geometry(unit, faces, settings: SurfaceCells, table, frame: SurfaceFrame):
+    """The samples' ``(r, theta, phi, weight)`` of ``unit_evidence`` (the quadrature's or the
+    random points'), in the normalised ``frame``. A caller that lets go of ``table`` before
+    ``geometry_evidence`` keeps the face table's and the points' memory out of the
+    regression's peak (session 12: the surface part's fresh memory is a large share of its
+    time on the bunny, benchmarks/RESULTS-resampling.md)."""
     if settings.sampling == "quadrature":
         points, normals, area = quadrature_rows(
             Mesh(unit, faces), settings.samples, frame.centre, table
         )
-        r, theta, phi, weight = row_geometry(points, normals, area, frame)
-    else:  # "random": the session-7 statistic
-        points, normals, area = surface_samples(
-            Mesh(unit, faces), frame, settings.samples, settings.seed
-        )
-        r, theta, phi, weight = sample_geometry(points, normals, area, frame)
+        return row_geometry(points, normals, area, frame)
+    # "random": the session-7 statistic
+    points, normals, area = surface_samples(
+        Mesh(unit, faces), frame, settings.samples, settings.seed
+    )
+    return sample_geometry(points, normals, area, frame)
+
+
+def geometry_evidence(
+    geometry, frame: SurfaceFrame, norm: Normalisation, settings: SurfaceCells
+) -> SurfaceEvidence:
+    """The ``SurfaceEvidence`` of the samples ``geometry = (r, theta, phi, weight)``
+    (``unit_geometry``) in the normalised ``frame``: both frames' regression, and the two
+    mirrored ones with ``settings.mirrors``."""
+    r, theta, phi, weight = geometry
+    grid = cell_grid(settings)
     stats = regress_flipped(r, theta, phi, weight, grid, settings)  # frame, flip_u2(frame)
     if settings.mirrors:  # u3 negated (a reflection keeps u1, u2 and turns phi the other way)
         mirrored = np.mod(-phi, 2.0 * np.pi)  # and pi - phi, its flip
