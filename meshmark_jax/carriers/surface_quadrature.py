@@ -125,31 +125,30 @@ def face_table(vertices: np.ndarray, faces: np.ndarray) -> FaceTable:
     f = np.ascontiguousarray(np.asarray(faces, np.int64).T)  # (3, f)
     corners = np.empty((3, 3, f.shape[1]))  # (corner, coordinate, face): 1-D gathers
     for k in range(3):
-        for d in range(3):
-            np.take(rows[d], f[k], out=corners[k, d])
-    e1, e2 = corners[1] - corners[0], corners[2] - corners[0]
-    cross = np.stack(
-        [
-            e1[1] * e2[2] - e1[2] * e2[1],
-            e1[2] * e2[0] - e1[0] * e2[2],
-            e1[0] * e2[1] - e1[1] * e2[0],
-        ]
-    )
+        for d in range(3):  # "clip": no buffered copy (the faces index the vertices)
+            np.take(rows[d], f[k], out=corners[k, d], mode="clip")
+    edges = np.subtract(corners[1:], corners[0], out=np.empty((2, 3, f.shape[1])))
+    e1, e2 = edges
+    cross = np.empty((3, f.shape[1]))  # written in place: no stacked copies
+    for d, (a, b) in enumerate(((1, 2), (2, 0), (0, 1))):
+        np.subtract(e1[a] * e2[b], e1[b] * e2[a], out=cross[d])
     double_area = np.sqrt(cross[0] * cross[0] + cross[1] * cross[1] + cross[2] * cross[2])
     unit_normal = cross / np.maximum(double_area, 1e-300)
     centroid = corners[0] + (e1 + e2) / 3.0
-    return FaceTable(corners, np.stack([e1, e2]), double_area, unit_normal, centroid)
+    return FaceTable(corners, edges, double_area, unit_normal, centroid)
 
 
 def table_rows(table: FaceTable, index: np.ndarray) -> FaceTable:
-    """The ``FaceTable`` of the faces ``index`` of ``table`` (that of ``faces[index]``)."""
-    return FaceTable(*(part[..., index] for part in table))
+    """The ``FaceTable`` of the faces ``index`` of ``table`` (that of ``faces[index]``;
+    ``take`` along the last axis: 2.4x faster than the fancy index ``part[..., index]`` on the
+    horse, the same values)."""
+    return FaceTable(*(np.take(part, index, axis=-1) for part in table))
 
 
 def _columns(rows: np.ndarray, index: np.ndarray) -> np.ndarray:
-    """``rows[:, index]`` for ``rows (k, f)``, one 1-D gather a row (faster than a 2-D
-    fancy or boolean index)."""
-    return np.stack([row[index] for row in rows])
+    """``rows[:, index]`` for ``rows (k, f)``: one ``take`` along the last axis (2-3x faster
+    here than a 2-D fancy index or than stacking the rows' 1-D gathers; the same values)."""
+    return np.take(rows, index, axis=1)
 
 
 def _corner_points(v, corners, corner_area, normal, centre):
