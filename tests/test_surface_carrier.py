@@ -329,11 +329,14 @@ def test_bad_input_raises_the_projects_errors(spot):
 def test_carriers_stay_off_attacks_metrics_evaluation_and_cli():
     # the surface carrier, its units and the pair's detector (``carriers.combined``); not
     # ``carriers.local``, whose ``embed_with_local``, nor ``carriers.pair_embed``, whose
-    # ``embed_pair``, runs the default embedding (and so reaches the optimiser's attacks)
+    # ``embed_pair``, runs the default embedding (and so reaches the optimiser's attacks), nor
+    # the experimental ``carriers.pair_affine``, which holds its pair's embedding beside its
+    # detector
     graph = import_graph()
     embedders = (
         "meshmark_jax.carriers.local",
         "meshmark_jax.carriers.pair_embed",
+        "meshmark_jax.carriers.pair_affine",
         "meshmark_jax.carriers.default",
     )
     carriers = [m for m in graph if m.startswith("meshmark_jax.carriers") and m not in embedders]
