@@ -32,7 +32,11 @@ surface mark below where the mesh takes it, both tested, combined exactly:
   alone (``detect_pair_affine``, ``detect_pair_affine_many``; RESULTS-stretch.md, session 12);
 
 ``surface_search``: the surface carrier's frame search (the default detector's candidate
-surfaces against added geometry and of a scene's parts; ``detect_surface(search=...)``).
+surfaces against added geometry and of a scene's parts; ``detect_surface(search=...)``), near
+duplicates merged (``merged_candidates``); ``surface_halves``: both frames' regression sums
+from one pass of half cells. ``surface_refine`` (opt-in, ``embed(..., refine=True)``): faces
+large as seen from the centre split before the surface mark, so that an adaptive mesh carries
+it.
 
 ``combined.detect_either`` tests one key with the interval detector and the surface carrier's,
 their p-values joined by a weighted Bonferroni rule (exact whatever their dependence);
