@@ -601,6 +601,38 @@ MUTATIONS = [
         ("tests/test_surface_speed.py", "-k", "merge or sliver"),
         "candidates whose areas differ by more than the tolerance are merged",
     ),
+    # session 12: the refinement before the surface mark, its gate, the evidence cap
+    _m(
+        "surface refine: the midpoint off the middle",
+        "carriers/surface_refine.py",
+        [
+            (
+                "midpoints = 0.5 * (vertices[edges[cut, 0]] + vertices[edges[cut, 1]])",
+                "midpoints = 0.4 * vertices[edges[cut, 0]] + 0.6 * vertices[edges[cut, 1]]",
+            )
+        ],
+        ("tests/test_surface_refine.py", "-k", "hand or function"),
+        "the new vertices leave the edge's middle: the pattern depends on the edge's direction",
+    ),
+    _m(
+        "pair refine: the gate admits meshes coarse everywhere",
+        "carriers/pair_embed.py",
+        [
+            (
+                "return mean_edge_deg(mesh) <= DEFAULT_MAX_EDGE_DEG / 2",
+                "return mean_edge_deg(mesh) <= DEFAULT_MAX_EDGE_DEG",
+            )
+        ],
+        ("tests/test_pair_refine.py", "-k", "spot"),
+        "the bundled spot is refined, though a re-mesh at its density cannot carry the bump",
+    ),
+    _m(
+        "surface evidence cap: one-sided",
+        "carriers/surface_regression.py",
+        [("np.clip(x, -cap, cap)", "np.clip(x, 0.0, cap)")],
+        ("tests/test_surface_refine.py", "-k", "evidence_cap"),
+        "negative evidence clipped to 0: the null is no longer symmetric",
+    ),
     _m(
         "surface affine: the whitened ray in place of the least move",
         "carriers/surface_affine.py",
