@@ -329,7 +329,8 @@ def test_cli_method_optimized(tmp_path, spot_path, capsys):
 
 
 def test_cli_reports_the_kept_iterate_and_warns_on_weak_attacks(capsys):
-    from meshmark_jax.cli.embed import _KeptCheck, _print_attacked
+    from meshmark_jax.cli.embed import _KeptCheck
+    from meshmark_jax.cli.embed_summary import print_attacked as _print_attacked
     from meshmark_jax.embedding.optimize import OptimizeCheck
 
     def event(hard, best):

@@ -159,7 +159,8 @@ def _embed(args) -> int:
             max_seconds=max(seconds, EMBED_REPORT_FLOOR_S),
             first_order_above=EMBED_REPORT_EXACT,
         )
-        distortion = {k: v for k, v in report.items() if k != "mrms"}  # mrms: one of the rms_*
+        # mrms: one of the rms_*; the SNR needs the input's vertices (None after --refine)
+        distortion = {k: _finite_or_none(v) for k, v in report.items() if k != "mrms"}
         result = {
             "input": str(src),
             "output": str(out),
@@ -171,6 +172,11 @@ def _embed(args) -> int:
             "p_value": check.p_value,
             "watermarked": check.watermarked,
             "carriers": list(carried),
+            **(
+                {"refined_vertices": marked.n_vertices}
+                if marked.n_vertices != mesh.n_vertices
+                else {}
+            ),
             **{f"distortion_{k}": v for k, v in distortion.items()},
             **({"objects": [o.to_dict() for o in objects]} if objects else {}),
         }
@@ -196,8 +202,15 @@ def _embed(args) -> int:
     if args.json:
         print(json.dumps(result, indent=2))
     else:
-        _print_summary(args, key, mesh, out, seconds, check, report, record_file, result, params)
+        from .embed_summary import print_summary
+
+        print_summary(args, key, mesh, out, seconds, check, report, record_file, result, params)
     return 0
+
+
+def _finite_or_none(value):
+    """``value``, or None for a float NaN (a figure the run could not measure: JSON has no NaN)."""
+    return None if isinstance(value, float) and value != value else value
 
 
 def _check_outputs(args, src: Path, out: Path, staging) -> Path | None:
@@ -209,6 +222,8 @@ def _check_outputs(args, src: Path, out: Path, staging) -> Path | None:
     from ..io.record import record_path
 
     check_output_path(out, src, args.force)
+    if getattr(args, "refine", False) and args.heatmap is not None:
+        raise MeshmarkError("--heatmap colours the input's vertices: not with --refine")
     record_file = None
     if not args.no_record:
         record_file = record_path(out)
@@ -303,11 +318,24 @@ def _mark(scene, key, params, method: str, options: dict, args):
     choice = getattr(args, "carriers", None)
     if choice is None:  # the paper's preset is the paper's interval mark alone
         choice = "intervals" if getattr(args, "preset", None) == "paper" else "auto"
+    refine = getattr(args, "refine", False)
     if not scene.parts or getattr(args, "whole_scene", False):
         chosen = embed_report(
-            scene.mesh, key, params, method=method, carriers=choice, check=False, **options
+            scene.mesh,
+            key,
+            params,
+            method=method,
+            carriers=choice,
+            check=False,
+            refine=refine,
+            **options,
         )
         return chosen.mesh, (), chosen.carriers
+    if refine:
+        raise MeshmarkError(
+            f"--refine marks one mesh: {args.input} holds {len(scene.parts)} objects "
+            "(add --whole-scene to mark it as one)"
+        )
     carried = ("intervals",) if choice == "intervals" else ("intervals", "surface")
     found = embed_scene(scene, key, params, method=method, carriers=choice, check=False, **options)
     if found.as_one:
@@ -345,8 +373,16 @@ def _stage_checked(staging, args, scene, marked, objects, key, params, carried):
         except MarkNotTakenError as exc:
             raise MarkNotTakenError(f"{src}: {exc}; nothing written", exc.detection) from None
 
+    # a refined mesh has other vertices and faces than the input: written as a new file
+    template = src if marked.n_vertices == mesh.n_vertices else None
     stage_verified(
-        staging, marked, out, template=src, original=mesh, force=args.force, accept=check_written
+        staging,
+        marked,
+        out,
+        template=template,
+        original=mesh,
+        force=args.force,
+        accept=check_written,
     )
     return check, objects
 
@@ -373,75 +409,3 @@ def _make_record(
         objects=result.get("objects"),
         carriers=carried,
     )
-
-
-def _print_summary(
-    args,
-    key,
-    mesh,
-    out: Path,
-    seconds: float,
-    check,
-    report: dict,
-    record_file: Path | None,
-    result: dict,
-    params,
-) -> None:
-    estimate = {
-        "metro": "",
-        "first-order": " (first-order estimate from the displacements)",
-        "metro-sampled": f" (estimate from {report['vertex_samples']:,} sampled vertices)",
-    }[report["method"]]
-    print(
-        f"embedded key {key.fingerprint} into {out} ({mesh.n_vertices} vertices, {seconds:.2f} s)"
-    )
-    print(
-        f"  check: z = {check.z:.2f}, p <= {check.p_value:.2g}, "
-        f"MRMS = {report['mrms_pct']:.4f} % of bbox diagonal{estimate}, "
-        f"SNR = {report['snr_db']:.1f} dB"
-    )
-    if len(result["carriers"]) == 2:
-        print("  marks: the interval mark and the surface mark (which survives re-meshing)")
-    elif getattr(args, "carriers", None) in (None, "auto") and args.preset != "paper":
-        print(
-            "  marks: the interval mark alone (the surface mark does not take on this mesh: "
-            "too few vertices, faces too large for its bumps, or holes; an adaptive mesh takes "
-            "it refined: the library's embed(..., refine=True))"
-        )
-    if "objects" in result:
-        _print_objects(result["objects"])
-    if "attacked_z" in result:
-        _print_attacked(result["attacked_z"], params)
-    if record_file is not None:
-        print(f"  record: {record_file}")
-    if args.heatmap is not None:
-        print(f"  heatmap: {args.heatmap}")
-
-
-def _print_objects(objects: list[dict]) -> None:
-    """One line per object of a scene: its own z, or why it carries no mark."""
-    marked = sum(o["carries_mark"] for o in objects)
-    print(f"  objects: {marked} of {len(objects)} marked, each in its own frame")
-    for o in objects:
-        state = f"z = {o['z']:.2f}" if o["carries_mark"] else o["note"]
-        print(f"    {o['name']} ({o['vertices']:,} vertices): {state}")
-
-
-def _print_attacked(attacked: dict, params) -> None:
-    """The optimiser's z after each real attack, and what to do about the weak ones."""
-    from ..core.score import z_threshold
-
-    if not attacked:
-        return
-    level = z_threshold(params.alpha)
-    print(
-        "  z after the real attacks (kept iterate): "
-        + ", ".join(f"{name} {z:.2f}" for name, z in attacked.items())
-    )
-    weak = [name for name, z in attacked.items() if z < level]
-    if weak:
-        print(
-            f"  note: below the detection level z {level:.2f} (p {params.alpha:g}) after "
-            f"{', '.join(weak)}: the mark may not survive them; a larger --max-mrms "
-            "makes it stronger (try twice the budget)"
-        )

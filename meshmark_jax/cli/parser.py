@@ -155,6 +155,14 @@ def _add_embed(sub) -> None:
         "(0.3's default, and --preset paper's); 'pair': both always",
     )
     p.add_argument(
+        "--refine",
+        action="store_true",
+        help="where the surface mark does not take because the mesh's faces are uneven (an "
+        "adaptive mesh), split the faces that are large as seen from its centre and mark that: "
+        "the same surface with more vertices, written as a new file (the input's own layout, "
+        "texture coordinates, normals and colours are not kept)",
+    )
+    p.add_argument(
         "--whole-scene",
         action="store_true",
         help="mark a multi-object file (glTF nodes, OBJ objects or groups) as one "
