@@ -27,7 +27,7 @@ def _sha(path) -> str:
 def test_refine_writes_a_refined_pair(tmp_path, keyfile, capsys):
     src = shared_mesh_path("dilo.off")
     before = _sha(src)
-    out = tmp_path / "dilo-marked.ply"
+    out = tmp_path / "dilo-marked.off"  # the input's format: not through its rows
     capsys.readouterr()
     assert (
         main(["embed", str(src), str(out), "--key-file", str(keyfile), "--refine", "--json"]) == 0
