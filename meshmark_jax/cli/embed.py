@@ -25,6 +25,7 @@ from pathlib import Path
 
 from ..core.errors import MeshmarkError, OutputExistsError
 from .common import _key, _params, _parse_attacks
+from .embed_summary import print_summary
 
 __all__ = ["cmd_embed"]
 
@@ -202,8 +203,6 @@ def _embed(args) -> int:
     if args.json:
         print(json.dumps(result, indent=2))
     else:
-        from .embed_summary import print_summary
-
         print_summary(args, key, mesh, out, seconds, check, report, record_file, result, params)
     return 0
 
