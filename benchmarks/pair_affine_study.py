@@ -35,10 +35,10 @@ from stretch_surface_study import attack_grid, load, resamplings  # noqa: E402
 
 import meshmark_jax as mm  # noqa: E402
 from meshmark_jax.carriers.pair_affine import (  # noqa: E402
-    choose_pair_affine,
     detect_pair_affine,
     detect_pair_affine_many,
 )
+from meshmark_jax.carriers.pair_affine_embed import choose_pair_affine  # noqa: E402
 from meshmark_jax.carriers.surface_affine import whitened_gaps  # noqa: E402
 
 OUT = Path(__file__).resolve().parent / "results"

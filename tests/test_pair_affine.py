@@ -1,6 +1,6 @@
-"""The pair with the whitened surface mark (``carriers/pair_affine.py``): the variant written
-by the whitened gap, the parts tested by the suspect's gap, a stretch kept, the many-key
-path, the null over wrong keys."""
+"""The pair with the whitened surface mark (``carriers/pair_affine_embed.py``,
+``carriers/pair_affine.py``): the variant written by the whitened gap, the parts tested by
+the suspect's gap, a stretch kept, the many-key path, the null over wrong keys."""
 
 import numpy as np
 import pytest
@@ -10,11 +10,10 @@ import meshmark_jax as mm
 from meshmark_jax.carriers.pair_affine import (
     GAP_AFFINE_ONLY,
     GAP_PLAIN_ONLY,
-    choose_pair_affine,
     detect_pair_affine,
     detect_pair_affine_many,
-    surface_variant,
 )
+from meshmark_jax.carriers.pair_affine_embed import choose_pair_affine, surface_variant
 from meshmark_jax.core.errors import MeshmarkError
 
 KEY = "pair affine test key"

@@ -330,17 +330,21 @@ def test_carriers_stay_off_attacks_metrics_evaluation_and_cli():
     # the surface carrier, its units and the pair's detector (``carriers.combined``); not
     # ``carriers.local``, whose ``embed_with_local``, nor ``carriers.pair_embed``, whose
     # ``embed_pair``, runs the default embedding (and so reaches the optimiser's attacks), nor
-    # the experimental ``carriers.pair_affine``, which holds its pair's embedding beside its
-    # detector
+    # the experimental ``carriers.pair_affine_embed``, the whitened pair's embedding (its
+    # detector, ``carriers.pair_affine``, is checked with the others)
     graph = import_graph()
     embedders = (
         "meshmark_jax.carriers.local",
         "meshmark_jax.carriers.pair_embed",
-        "meshmark_jax.carriers.pair_affine",
+        "meshmark_jax.carriers.pair_affine_embed",
         "meshmark_jax.carriers.default",
     )
     carriers = [m for m in graph if m.startswith("meshmark_jax.carriers") and m not in embedders]
-    assert {"meshmark_jax.carriers.surface", "meshmark_jax.carriers.combined"} <= set(carriers)
+    assert {
+        "meshmark_jax.carriers.surface",
+        "meshmark_jax.carriers.combined",
+        "meshmark_jax.carriers.pair_affine",
+    } <= set(carriers)
     for name in carriers:
         bad = sorted(m for m in reachable(graph, name) if m.split(".")[1] in FORBIDDEN)
         assert not bad, f"{name} reaches {bad}"

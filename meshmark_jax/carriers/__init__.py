@@ -26,10 +26,11 @@ surface mark below where the mesh takes it, both tested, combined exactly:
   cells' contributions by per-cell gains (``surface_gain``), so that the whitened mark reads
   as high as the plain one unattacked;
 
-* ``pair_affine`` (experimental, by name): the pair with the whitened surface mark where the
-  mesh's whitened eigen gap allows and the plain one where not (``choose_pair_affine``,
-  ``embed_pair_affine``), and its detector, whose parts are chosen from the suspect's gap
-  alone (``detect_pair_affine``, ``detect_pair_affine_many``; RESULTS-stretch.md, session 12);
+* ``pair_affine_embed`` / ``pair_affine`` (experimental, by name): the pair with the whitened
+  surface mark where the mesh's whitened eigen gap allows and the plain one where not
+  (``choose_pair_affine``, ``embed_pair_affine``), and its detector, whose parts are chosen
+  from the suspect's gap alone (``detect_pair_affine``, ``detect_pair_affine_many``;
+  RESULTS-stretch.md, session 12);
 
 ``surface_search``: the surface carrier's frame search (the default detector's candidate
 surfaces against added geometry and of a scene's parts; ``detect_surface(search=...)``), near

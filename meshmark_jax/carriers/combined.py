@@ -43,6 +43,7 @@ from ..core.errors import MeshmarkError
 from ..core.keys import Key, stack_intervals
 from ..core.mesh import Mesh, validate_mesh
 from ..core.params import Params
+from ..core.score import z_from_p
 from ..detection.candidates import combine_p, robust_analyses, robust_candidates
 from ..detection.detect import Detection, detect, searched_detection
 from ..detection.search import search_frames, search_mode
@@ -50,7 +51,7 @@ from .surface import SurfaceDetection, _settings, detect_surface, surface_detect
 from .surface_cells import SurfaceCells
 from .surface_search import surface_candidates
 
-__all__ = ["EitherDetection", "combine_p_values", "detect_either"]
+__all__ = ["EitherDetection", "combine_p_values", "detect_either", "one_test_z"]
 
 
 class EitherDetection(NamedTuple):
@@ -213,3 +214,12 @@ def __getattr__(name: str):
             "detection half, this module, imports no embedder)"
         )
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def one_test_z(p, z_intervals, z_surface, carrier):
+    """The z reported for a combined p (elementwise): the z whose one-test bound is p, or,
+    where p = 1 (no evidence for either part), the winning part's own z if negative (0
+    otherwise), as for a scene (``parts.detect_scene``). ``default.detect`` and
+    ``pair_affine.detect_pair_affine`` report it."""
+    own = np.where(np.asarray(carrier) == "surface", z_surface, z_intervals)
+    return np.where(np.asarray(p) < 1.0, z_from_p(p), np.minimum(own, 0.0))

@@ -42,12 +42,12 @@ from ..core.errors import MarkNotTakenError, MeshmarkError
 from ..core.keys import Key, LabelledIntervals
 from ..core.mesh import Mesh, validate_mesh
 from ..core.params import Params
-from ..core.score import decide, z_from_p
+from ..core.score import decide
 from ..detection.detect import Detection, DetectionBatch
 from ..detection.detect import detect as detect_intervals
 from ..detection.detect import detect_many as detect_many_intervals
 from ..detection.search import search_mode
-from .combined import combine_p_values, detect_either, shared_inputs
+from .combined import combine_p_values, detect_either, one_test_z, shared_inputs
 from .surface_cells import SurfaceCells, surface_labels_many
 from .surface_search import score_candidates, surface_candidates
 
@@ -171,14 +171,6 @@ def embed(
         check=check,
         refine=refine,
     ).mesh
-
-
-def one_test_z(p, z_intervals, z_surface, carrier):
-    """The z reported for a combined p (elementwise): the z whose one-test bound is p, or,
-    where p = 1 (no evidence for either part), the winning part's own z if negative (0
-    otherwise), as for a scene (``parts.detect_scene``)."""
-    own = np.where(np.asarray(carrier) == "surface", z_surface, z_intervals)
-    return np.where(np.asarray(p) < 1.0, z_from_p(p), np.minimum(own, 0.0))
 
 
 def _combined(det: Detection, p: float, carrier: str, z_surface: float, alpha: float):
