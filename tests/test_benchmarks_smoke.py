@@ -250,6 +250,14 @@ def _check_pair_affine(out: Path) -> None:
     assert row["z_default"] - 0.3 < row["z_affine"] <= row["z_default"] + 1e-9
 
 
+def _check_default_affine(out: Path) -> None:
+    rows = {r["pair"]: r for r in _json(out)["rows"]}
+    assert set(rows) == {"affine"}  # the 0.4.0 pair only with --plain
+    none = rows["affine"]["attacks"]["none"]  # the bundled spot: the interval mark alone
+    assert rows["affine"]["carriers"] == ["intervals"] and none["p"] <= 1e-6
+    assert none["parts"] == 3 and _finite(none["z"], 5.0, 40.0)
+
+
 def _check_surface_gain(out: Path) -> None:
     rows = {r["mark"]: r for r in _json(out)["rows"]}
     assert set(rows) == {"plain", "evidence"}
@@ -309,6 +317,7 @@ SMOKE = {
     ),
     "pair_selfcheck": ("pair_selfcheck.json", [], _check_pair_selfcheck),
     "pair_affine_study": ("pair_affine_study.json", [], _check_pair_affine),
+    "default_affine_study": ("default_affine_study.json", [], _check_default_affine),
     "surface_gain_study": ("surface_gain_study.json", [], _check_surface_gain),
     "affine_switch_study": ("affine_switch_study.json", [], _check_affine_switch),
     "surface_detect_speed": ("surface_detect_speed.json", [], _check_surface_speed),
