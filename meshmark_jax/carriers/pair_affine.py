@@ -5,7 +5,8 @@ detector, with the same kind of result as ``default.detect``; the embedding is
 ``pair_affine_embed``.
 
 **Detection** (``detect_pair_affine``). Parts tested, decided from the suspect alone (its
-whitened gap g, ``surface_affine.affine_candidates``; never from the key):
+whitened gap g, ``surface_affine.suspect_gap``: the whole suspect's, or where added geometry
+leaves it no solid, its first candidate surface's that has one; never from the key):
 
 - g >= ``GAP_AFFINE_ONLY`` (0.14): intervals and the whitened surface part;
 - g < ``GAP_PLAIN_ONLY`` (0.07), or no solid to whiten: intervals and the plain surface part;
@@ -41,7 +42,7 @@ from ..detection.detect import detect_many as detect_many_intervals
 from ..detection.search import search_frames, search_mode
 from .combined import one_test_z, shared_inputs
 from .surface import decision_level, many_detection, surface_detection, surface_settings
-from .surface_affine import affine_candidates
+from .surface_affine import affine_candidates, suspect_gap
 from .surface_cells import SurfaceCells
 from .surface_search import surface_candidates
 
@@ -69,8 +70,7 @@ def _one_test_z(p, own):
 def _surface_parts(mesh: Mesh, settings, search, shared, surface: str) -> dict:
     """``{part name: SurfaceCandidates}`` of the surface parts to test (module docstring)."""
     affine = affine_candidates(mesh, settings, search, shared=shared)
-    l1, l2, _ = affine.evidence[0].frame.eigenvalues
-    gap = (l1 - l2) / l1
+    gap = suspect_gap(affine)
     parts = {}
     if surface == "both" or gap >= GAP_PLAIN_ONLY:
         parts["surface-affine"] = affine

@@ -62,6 +62,8 @@ under ``min_gap`` (``MIN_WHITENED_GAP``; a decision from the mesh alone).
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from ..core.analysis import distinct_faces
@@ -106,13 +108,21 @@ __all__ = [
     "detect_surface_affine",
     "detect_surface_affine_many",
     "embed_surface_affine",
+    "WHITENED_AXES",
     "surface_affine_displacement",
+    "suspect_gap",
     "whitened_gaps",
+    "whitened_settings",
 ]
 
-#: The embedding's refusal: below this (l1 - l2) / l1 of the whitened surface covariance the
+#: The embedding's refusal: below this (l1 - l2) / l1 of the whitened frame's tensor the
 #: whitened frame's first axis is ill-determined (benchmarks/RESULTS-stretch.md, session 11).
 MIN_WHITENED_GAP = 0.1
+#: The whitened carrier's axes where ``SurfaceCells.axes`` is None: the closed solid's fourth
+#: moments (``solid_axes``, session 13); sessions 11-12 used ``"surface"``, the whitened
+#: surface's covariance, whose u2 and u3 turn by 2.5 degrees under 8-bit quantisation on the
+#: horse (benchmarks/RESULTS-stretch.md, session 13).
+WHITENED_AXES = "volume"
 #: How a whitened displacement is mapped back (module docstring).
 MOVES = ("least", "ray")
 #: How its size is set (``surface_affine_displacement``): the plain surface mark's normal
@@ -122,15 +132,26 @@ SCALES = ("plain", "vertex", "whitened")
 GAINS = ("evidence", "uniform")
 
 
-def whitened_gaps(mesh: Mesh) -> np.ndarray:
+def whitened_settings(settings: SurfaceCells | None) -> SurfaceCells:
+    """``surface.surface_settings(settings)`` with ``axes`` set to ``WHITENED_AXES`` where it
+    is None: the settings the whitened carrier reads and writes its cells with."""
+    settings = surface_settings(settings)
+    if settings.axes is not None:
+        return settings
+    return dataclasses.replace(settings, axes=WHITENED_AXES)
+
+
+def whitened_gaps(mesh: Mesh, settings: SurfaceCells | None = None) -> np.ndarray:
     """``(2,)`` the relative eigen gaps ``(l1 - l2) / l1`` and ``(l2 - l3) / l2`` of the
-    whitened mesh's surface covariance (``surface_stats.surface_frame``).
+    tensor that gives the whitened mesh's axes (``whitened_settings(settings).axes``: the
+    closed solid's fourth moments by default; ``surface_stats.surface_frame``).
 
     Raises:
         MeshGeometryError: the mesh cannot be whitened (``affine.affine_frame``).
     """
     validate_mesh(mesh)
-    l1, l2, l3 = surface_frame(closed_whitened(mesh)[0]).eigenvalues
+    axes = whitened_settings(settings).axes
+    l1, l2, l3 = surface_frame(closed_whitened(mesh)[0], axes).eigenvalues
     return np.array([(l1 - l2) / l1, (l2 - l3) / l2])
 
 
@@ -198,10 +219,10 @@ def surface_affine_displacement(
     if gain not in GAINS:
         raise MeshmarkError(f"gain must be one of {GAINS}, got {gain!r}")
     validate_mesh(mesh)
-    settings = surface_settings(settings)
+    settings = whitened_settings(settings)
     white, frame = closed_whitened(mesh, close_holes)
     if min_gap is not None:
-        l1, l2, _ = surface_frame(white).eigenvalues
+        l1, l2, _ = surface_frame(white, settings.axes).eigenvalues
         if (l1 - l2) / l1 < min_gap:
             raise MeshGeometryError(
                 f"the whitened surface's frame is ill-determined here (eigen gap "
@@ -213,7 +234,7 @@ def surface_affine_displacement(
     if gain == "uniform":
         return mark.displacement(None)
     grid = cell_grid(settings)
-    cell = vertex_cells(white.vertices[:n], surface_frame(white), grid)
+    cell = vertex_cells(white.vertices[:n], surface_frame(white, settings.axes), grid)
     first = mark.displacement(None)
     costs = cell_costs(first, mark.weights, cell, grid.n_cells)
     mark.unmarked = surface_evidence(white, settings)
@@ -236,7 +257,8 @@ class _Mark:
         self.weights = normal_weights(mesh)  # the scale's and the gains' costs
         self.target, self.unmarked = None, None
         if scale != "whitened":
-            plain = surface_displacement(mesh, key, settings)
+            # the plain mark's size, read in the plain carrier's own frame
+            plain = surface_displacement(mesh, key, dataclasses.replace(settings, axes=None))
             self.target = self._size(plain)
 
     def _size(self, d: np.ndarray) -> float:
@@ -314,8 +336,10 @@ def affine_candidates(
     ``shared``: ``(faces, candidates, ...)``, the distinct faces and ``robust_candidates`` of
     them (``combined.shared_inputs``' surface part), computed here if omitted. The plain
     candidate's ``evidence.frame.eigenvalues`` give the suspect's whitened gaps
-    (``whitened_gaps``; all 1 where it cannot be whitened).
+    (``whitened_gaps``; all 1 where it cannot be whitened). ``settings`` are read as
+    ``whitened_settings`` does.
     """
+    settings = whitened_settings(settings)
     vertices = np.asarray(mesh.vertices, np.float64)
     plain = _whitened_evidence(mesh, settings, close_holes)
     if not search_enabled(search):
@@ -335,13 +359,29 @@ def affine_candidates(
     return SurfaceCandidates(names, tuple(evidence), bonferroni_weights(len(cands)))
 
 
+#: The eigenvalues of the frame of a candidate that cannot be whitened (no evidence).
+_NO_SOLID = np.ones(3)
+
+
+def suspect_gap(found: SurfaceCandidates) -> float:
+    """The whitened gap ``(l1 - l2) / l1`` of the first of ``affine_candidates``' surfaces
+    that could be whitened: the whole suspect's where it can be, else (added geometry or a
+    scene may leave the whole mesh no solid) the largest part's, and so on; 0 where none
+    can. A function of the suspect alone (``pair_affine`` chooses its parts by it)."""
+    for evidence in found.evidence:
+        l1, l2, _ = evidence.frame.eigenvalues
+        if not np.array_equal(evidence.frame.eigenvalues, _NO_SOLID):
+            return float((l1 - l2) / l1)
+    return 0.0
+
+
 def _whitened_evidence(part: Mesh, settings: SurfaceCells, close_holes) -> SurfaceEvidence:
     try:
         white = closed_whitened(part, close_holes)[0]
     except MeshGeometryError:  # decided by the mesh alone: no evidence, p = 1
         m = cell_grid(settings).n_cells
         frames = 4 if settings.mirrors else 2
-        frame = SurfaceFrame(np.zeros(3), np.eye(3), np.zeros(2), np.ones(3))
+        frame = SurfaceFrame(np.zeros(3), np.eye(3), np.zeros(2), _NO_SOLID)
         return SurfaceEvidence(np.zeros((frames, m)), np.zeros((frames, m), bool), frame)
     return surface_evidence(white, settings)
 
@@ -364,7 +404,7 @@ def detect_surface_affine(
     Raises:
         MeshGeometryError, NotAMeshError: an unusable mesh. SecretError: an unusable key.
     """
-    alpha, settings = decision_level(alpha), surface_settings(settings)
+    alpha, settings = decision_level(alpha), whitened_settings(settings)
     search_enabled(search)
     validate_mesh(mesh)
     found = affine_candidates(mesh, settings, search, close_holes)
@@ -382,7 +422,7 @@ def detect_surface_affine_many(
 ) -> SurfaceDetectionBatch:
     """``detect_surface_affine`` for K keys: the evidence once, one matrix product a
     candidate (as ``surface.detect_surface_many``)."""
-    alpha, settings = decision_level(alpha), surface_settings(settings)
+    alpha, settings = decision_level(alpha), whitened_settings(settings)
     search_enabled(search)
     keys = list(keys)
     if not keys:

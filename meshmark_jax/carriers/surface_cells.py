@@ -44,6 +44,7 @@ from ..core.errors import MeshmarkError
 from ..core.keys import Key
 
 __all__ = [
+    "AXES",
     "SAMPLINGS",
     "SURFACE_LABEL_DOMAIN",
     "CellGrid",
@@ -62,6 +63,8 @@ __all__ = [
 SURFACE_LABEL_DOMAIN = b"meshmark-jax/surface-cells/v1"
 #: How the detector evaluates its per-cell integrals (``SurfaceCells.sampling``).
 SAMPLINGS = ("quadrature", "random")
+#: Where the frame's axes come from (``SurfaceCells.axes``; None: the carrier's own choice).
+AXES = ("surface", "volume")
 #: Bands with fewer cells than this (the polar caps) carry none.
 MIN_CELLS_PER_BAND = 4
 
@@ -103,6 +106,12 @@ class SurfaceCells:
             dominates count about equally instead of the few with the smallest residual
             spread filling the norm sqrt(sum_j x_j^2). A function of the mesh alone, so the
             null stays an exact Rademacher sum. The embedding does not depend on it.
+        axes: where the frame's axes come from (``AXES``): ``None`` (the default: the
+            carrier's own choice: the plain carrier's are ``"surface"``, the whitened
+            carrier's ``"volume"``), ``"surface"`` (the eigenvectors of the surface's
+            covariance, ``surface_stats``) or ``"volume"`` (those of the closed solid's
+            fourth moments, ``solid_axes``; the mesh must be a closed solid: the whitened
+            carrier closes it first). The embedding and the detection must use the same.
     """
 
     cell_deg: float = 10.0
@@ -115,6 +124,7 @@ class SurfaceCells:
     mirrors: bool = False
     sampling: str = "quadrature"
     evidence_cap: float | None = None
+    axes: str | None = None
 
     @classmethod
     def monte_carlo(cls, **changes) -> SurfaceCells:
@@ -143,6 +153,7 @@ class SurfaceCells:
                 or (_is_number(self.evidence_cap) and self.evidence_cap > 0.0),
                 "be None or a number > 0",
             ),
+            ("axes", self.axes is None or self.axes in AXES, f"be None or one of {AXES}"),
         )
         for name, ok, rule in checks:
             if not ok:

@@ -159,7 +159,7 @@ def surface_candidates(
         index = np.flatnonzero(mask)
         parts.append((faces[index], table_rows(table, index) if same else None))
     parts = [(f, face_table(unit.vertices, f) if t is None else t) for f, t in parts]
-    frames = [_normalised_frame(unit.vertices, f, t) for f, t in parts]
+    frames = [_normalised_frame(unit.vertices, f, t, settings.axes) for f, t in parts]
     area = table.double_area if same else face_table(unit.vertices, faces).double_area
     kept = merged_candidates(masks, area, frames, settings, *merge)
     del table, area  # ``parts`` holds the tables, each let go once its points are taken

@@ -54,6 +54,7 @@ import numpy as np
 
 from ..core.frame import Normalisation, _cubic_sum, normalise
 from ..core.mesh import Mesh
+from .solid_axes import fourth_moment_axes
 from .surface_cells import CellGrid, SurfaceCells, cell_grid
 from .surface_quadrature import face_table, quadrature_rows
 from .surface_regression import CellStatistics, regress_cells, regress_flipped
@@ -118,14 +119,21 @@ def _turn_rows(p: np.ndarray, rows: np.ndarray) -> np.ndarray:
     return np.stack([row[0] * pt[0] + row[1] * pt[1] + row[2] * pt[2] for row in rows])
 
 
-def _normalised_frame(unit: np.ndarray, faces: np.ndarray, table=None) -> SurfaceFrame:
+def _normalised_frame(
+    unit: np.ndarray, faces: np.ndarray, table=None, axes: str | None = None
+) -> SurfaceFrame:
     """``surface_frame`` on box-normalised float64 positions ``unit (n, 3)`` (``table``:
-    ``face_table(unit, faces)``, computed if omitted)."""
+    ``face_table(unit, faces)``, computed if omitted). ``axes``: ``SurfaceCells.axes``;
+    ``"volume"`` takes the eigenvectors of the closed solid's fourth moments
+    (``solid_axes``) instead of the surface covariance's, and signs them as those."""
     table = face_table(unit, faces) if table is None else table
     area = 0.5 * table.double_area
     centre, cov = _table_covariance(table, area)
-    evals, evecs = np.linalg.eigh(cov)
-    evals, evecs = evals[::-1], evecs[:, ::-1]
+    if axes == "volume":
+        evals, evecs = fourth_moment_axes(unit, faces)
+    else:
+        evals, evecs = np.linalg.eigh(cov)
+        evals, evecs = evals[::-1], evecs[:, ::-1]
     axes, skew = [], []
     along = _turn_rows(unit - centre, evecs[:, :2].T)  # (2, n)
     for k in range(2):
@@ -137,17 +145,18 @@ def _normalised_frame(unit: np.ndarray, faces: np.ndarray, table=None) -> Surfac
     return SurfaceFrame(centre, np.stack(axes), np.asarray(skew), evals)
 
 
-def surface_frame(mesh: Mesh) -> SurfaceFrame:
+def surface_frame(mesh: Mesh, axes: str | None = None) -> SurfaceFrame:
     """The carrier's frame of ``mesh`` (see the module docstring), in the mesh's units.
 
     Args:
         mesh: a valid mesh (not validated here).
+        axes: ``SurfaceCells.axes`` (``"volume"``: the mesh must be a closed solid).
 
     Returns:
         ``SurfaceFrame``.
     """
     unit, norm = unit_mesh(mesh)
-    return _to_mesh_units(_normalised_frame(unit.vertices, unit.faces), norm)
+    return _to_mesh_units(_normalised_frame(unit.vertices, unit.faces, axes=axes), norm)
 
 
 def unit_mesh(mesh: Mesh, norm: Normalisation | None = None) -> tuple[Mesh, Normalisation]:
@@ -338,7 +347,8 @@ def unit_evidence(
     It is ``unit_geometry`` then ``geometry_evidence``.
     """
     table = face_table(unit, faces) if table is None else table
-    frame = _normalised_frame(unit, faces, table) if frame is None else frame
+    if frame is None:
+        frame = _normalised_frame(unit, faces, table, settings.axes)
     geometry = unit_geometry(unit, faces, settings, table, frame)
     return geometry_evidence(geometry, frame, norm, settings)
 
