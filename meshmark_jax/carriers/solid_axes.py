@@ -60,25 +60,40 @@ def _dirichlet_weights() -> np.ndarray:
 _WEIGHTS = _dirichlet_weights()
 
 
-def _solid_centroid(corners: np.ndarray) -> tuple[np.ndarray, float]:
-    """The centroid and the signed volume of the solid of ``corners (f, 3, 3)``."""
-    volume = np.linalg.det(corners) / 6.0  # tetrahedra from the origin
-    total = float(np.sum(volume))
-    if total == 0.0:
-        raise ValueError("the faces enclose no volume")
-    return (volume @ corners.sum(axis=1)) / (4.0 * total), total
+def _signed_volumes(c: np.ndarray) -> np.ndarray:
+    """``(f,)`` signed volumes ``det(v1, v2, v3) / 6`` of the tetrahedra from the origin, for
+    corners ``c (3 corners, 3 coordinates, f)``."""
+    a, b, d = c
+    cross = (b[1] * d[2] - b[2] * d[1], b[2] * d[0] - b[0] * d[2], b[0] * d[1] - b[1] * d[0])
+    return (a[0] * cross[0] + a[1] * cross[1] + a[2] * cross[2]) / 6.0
 
 
 def fourth_moment(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """``M (3, 3)`` of the module docstring for the closed solid of ``faces`` (float64)."""
+    """``M (3, 3)`` of the module docstring for the closed solid of ``faces`` (float64).
+
+    Written on rows of all faces, ``(3 corners, 3 coordinates, f)``: numpy's batched 3 x 3
+    products cost 5-10 times as much for the horse's 97k faces."""
     v = np.asarray(vertices, np.float64)
-    corners = v[np.asarray(faces, np.int64)]  # (f, 3 corners, 3)
-    centre, total = _solid_centroid(corners)
-    corners = corners - centre
-    volume = np.linalg.det(corners) / 6.0
-    gram = np.einsum("fpa,fqa->fpq", corners, corners)  # v_p . v_q
-    weight = np.einsum("pqrs,fpq->frs", _WEIGHTS, gram) * volume[:, None, None]
-    m = np.einsum("frs,fri,fsj->ij", weight, corners, corners) / total
+    c = np.ascontiguousarray(v[np.asarray(faces, np.int64)].transpose(1, 2, 0))
+    volume = _signed_volumes(c)
+    total = float(np.sum(volume))
+    if total == 0.0:
+        raise ValueError("the faces enclose no volume")
+    centre = (c.sum(axis=0) @ volume) / (4.0 * total)  # the tetrahedra's centroids
+    c = c - centre[None, :, None]
+    volume = _signed_volumes(c)
+    gram = [[None] * 3 for _ in range(3)]  # v_p . v_q, (f,) each
+    for p in range(3):
+        for q in range(p, 3):
+            gram[p][q] = gram[q][p] = c[p][0] * c[q][0] + c[p][1] * c[q][1] + c[p][2] * c[q][2]
+    m = np.zeros((3, 3))
+    for r in range(3):
+        y = np.zeros_like(c[0])  # sum_s volume * w_rs * v_s, (3, f)
+        for s in range(3):
+            w = sum(_WEIGHTS[p, q, r, s] * gram[p][q] for p in range(3) for q in range(3))
+            y += (volume * w) * c[s]
+        m += c[r] @ y.T
+    m /= total
     return 0.5 * (m + m.T)
 
 
