@@ -646,6 +646,18 @@ MUTATIONS = [
         "the whitened displacement mapped back by the longer ray move",
     ),
     _m(
+        "solid axes: the simplex's fourth moments without their multiplicities",
+        "carriers/solid_axes.py",
+        [
+            (
+                "w[index] = math.prod(math.factorial(index.count(k)) for k in range(3)) / 840.0",
+                "w[index] = 1.0 / 840.0",
+            )
+        ],
+        ("tests/test_solid_axes.py", "-k", "box"),
+        "every corner tuple weighted alike: not the integral, and other axes",
+    ),
+    _m(
         "local smooth: the move against the normal",
         "carriers/local_smooth.py",
         [

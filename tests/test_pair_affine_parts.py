@@ -1,0 +1,47 @@
+"""Which parts the whitened pair's detector tests (``carriers/pair_affine.py``), when the whole
+suspect has no solid to whiten but a part of it has (``surface_affine.suspect_gap``): added
+geometry must not hide the whitened part (benchmarks/RESULTS-stretch.md, session 13)."""
+
+import numpy as np
+import pytest
+
+import meshmark_jax as mm
+from meshmark_jax.carriers.pair_affine import detect_pair_affine
+from meshmark_jax.carriers.pair_affine_embed import choose_pair_affine
+from meshmark_jax.carriers.surface_affine import affine_candidates, suspect_gap, whitened_gaps
+from meshmark_jax.carriers.surface_cells import SurfaceCells
+from meshmark_jax.core.errors import MeshGeometryError
+
+KEY = "pair affine parts test key"
+
+
+def with_a_sheet(mesh: mm.Mesh) -> mm.Mesh:
+    """``mesh`` and, beside it, one flat square (two triangles) of 30 times its extent: the
+    whole closes to almost no volume for its area, so it cannot be whitened, while its
+    largest component is ``mesh`` itself."""
+    v = np.asarray(mesh.vertices, np.float64)
+    size = 30.0 * float(np.ptp(v, axis=0).max())
+    corner = v.max(axis=0) + [size, 0.0, 0.0]
+    square = corner + size * np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], float)
+    n = len(v)
+    faces = np.vstack([np.asarray(mesh.faces), [[n, n + 1, n + 2], [n, n + 2, n + 3]]])
+    return mm.make_mesh(np.vstack([v, square]), faces)
+
+
+@pytest.fixture(scope="module")
+def pair(spot11k):
+    return choose_pair_affine(spot11k, KEY)
+
+
+def test_added_geometry_does_not_hide_the_whitened_part(pair):
+    assert pair.carriers == ("intervals", "surface-affine")
+    alone = detect_pair_affine(pair.mesh, KEY)
+    suspect = with_a_sheet(pair.mesh)
+    with pytest.raises(MeshGeometryError):
+        whitened_gaps(suspect)  # the whole suspect has no solid
+    found = affine_candidates(suspect, SurfaceCells(), "robust")
+    assert len(found.names) > 1  # its largest component among the candidates
+    assert suspect_gap(found) == pytest.approx(pair.gap, abs=1e-3)  # the marked largest part
+    hit = detect_pair_affine(suspect, KEY)
+    assert hit.watermarked and hit.carrier == "surface-affine"
+    assert hit.surface_z == pytest.approx(alone.surface_z, abs=0.5)
