@@ -33,7 +33,6 @@ wrote: ``carriers_of_record``).
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -48,15 +47,14 @@ from ..detection.detect import detect as detect_intervals
 from ..detection.detect import detect_many as detect_many_intervals
 from ..detection.search import search_mode
 from .combined import combine_p_values, detect_either, one_test_z, shared_inputs
+from .pair_affine import detect_pair_affine, detect_pair_affine_many
 from .surface_cells import SurfaceCells, surface_labels_many
 from .surface_search import score_candidates, surface_candidates
-
-if TYPE_CHECKING:
-    from .pair_embed import PairEmbedding
 
 __all__ = [
     "DETECT_CARRIERS",
     "EMBED_CARRIERS",
+    "PairAffinePart",
     "SurfacePart",
     "carriers_of_record",
     "detect",
@@ -68,11 +66,12 @@ __all__ = [
     "self_check",
 ]
 
-#: ``embed``'s ``carriers``: the pair where the surface mark takes (default), the interval
-#: mark alone, or the pair always.
-EMBED_CARRIERS = ("auto", "intervals", "pair")
-#: ``detect``'s ``carriers``: both (default), or the interval carrier alone.
-DETECT_CARRIERS = ("auto", "intervals")
+#: ``embed``'s ``carriers``: the whitened pair where its surface mark takes (default), the
+#: interval mark alone, the whitened pair always, or 0.4.0's pair (by name).
+EMBED_CARRIERS = ("auto", "intervals", "pair", "pair-0.4")
+#: ``detect``'s ``carriers``: the whitened pair's parts by the suspect's gap (default), the
+#: interval carrier alone, 0.4.0's detector (by name), or every part (both surface variants).
+DETECT_CARRIERS = ("auto", "intervals", "pair-0.4", "all")
 #: the intervals' share w of alpha in the combined test (``combined.combine_p_values``).
 WEIGHT = 0.5
 
@@ -93,11 +92,14 @@ def embed_report(
     progress: Callable | None = None,
     check: bool = True,
     refine: bool = False,
-) -> PairEmbedding:
+):
     """``embed`` with what it did: the marked mesh, the interval part's reach, the MRMS
     (``None`` for the interval mark alone), the surface part's z and the marks carried
-    (``PairEmbedding``; the CLI writes ``carriers`` into the mark record)."""
+    (``pair_affine_embed.PairAffineEmbedding`` for ``"auto"`` / ``"pair"``, with the
+    whitened gap; ``pair_embed.PairEmbedding`` for ``"intervals"`` / ``"pair-0.4"``; the
+    CLI writes ``carriers`` into the mark record)."""
     from ..embedding.embed import embed as embed_intervals  # not on the detection path
+    from .pair_affine_embed import choose_pair_affine
     from .pair_embed import PAIR_MIN_SURFACE_Z, PairEmbedding, choose_pair
 
     _check_choice(carriers, EMBED_CARRIERS)
@@ -109,7 +111,8 @@ def embed_report(
         marked = embed_intervals(mesh, key, params, check=check, **options)
         return PairEmbedding(marked, (params or Params()).reach, None, None, ("intervals",))
     forced = carriers == "pair"
-    chosen = choose_pair(
+    choose = choose_pair if carriers == "pair-0.4" else choose_pair_affine
+    chosen = choose(
         mesh,
         key,
         params=params,
@@ -186,6 +189,18 @@ def _combined(det: Detection, p: float, carrier: str, z_surface: float, alpha: f
     )
 
 
+def _surface(carriers: str) -> str:
+    """``detect_pair_affine``'s ``surface`` for ``carriers``: all three parts for ``"all"``."""
+    return "both" if carriers == "all" else "auto"
+
+
+def _reads_0_4(carriers: str, params: Params) -> bool:
+    """Whether ``carriers`` is read by 0.4.0's detector (``combined.detect_either``): by name
+    (``"pair-0.4"``), or an interval mark in the affine frame (``Params(frame="affine")``),
+    which the whitened pair's detector does not read."""
+    return carriers == "pair-0.4" or params.frame == "affine"
+
+
 def detect(
     mesh: Mesh | Analysis,
     key: Key | str | bytes | int,
@@ -200,9 +215,11 @@ def detect(
         mesh: the suspect mesh (an ``Analysis`` is the interval carrier's alone).
         key: the owner's key (or a secret for ``Key.from_secret``).
         params: the interval carrier's settings (``detection.detect.detect``).
-        search: which frames and candidate surfaces both carriers test (``"robust"``).
-        carriers: ``"auto"`` (default: both, combined exactly) or ``"intervals"`` (module
-            docstring).
+        search: which frames and candidate surfaces every part tests (``"robust"``).
+        carriers: ``"auto"`` (default: the whitened pair's parts, chosen by the suspect's
+            whitened gap, combined exactly), ``"all"`` (the intervals and both surface
+            variants always), ``"pair-0.4"`` (0.4.0's detector: the intervals and the plain
+            surface part) or ``"intervals"`` (module docstring).
 
     Returns:
         ``Detection`` (module docstring for the fields of the combined test).
@@ -211,8 +228,10 @@ def detect(
     params = params or Params()
     if carriers == "intervals" or isinstance(mesh, Analysis):
         return detect_intervals(mesh, key, params, search=search)
-    both = detect_either(mesh, key, params, weight=WEIGHT, search=search)
-    return _combined(both.intervals, both.p_value, both.carrier, both.surface.z, params.alpha)
+    if _reads_0_4(carriers, params):
+        both = detect_either(mesh, key, params, weight=WEIGHT, search=search)
+        return _combined(both.intervals, both.p_value, both.carrier, both.surface.z, params.alpha)
+    return detect_pair_affine(mesh, key, params, search=search, surface=_surface(carriers))
 
 
 def detect_many(
@@ -226,11 +245,14 @@ def detect_many(
     pad: bool = True,
     carriers: str = "auto",
 ) -> DetectionBatch:
-    """``detect`` for many keys at once: the interval carrier's ``detect_many`` and the
-    surface carrier's ``detect_surface_many`` (evidence once, one product for all keys),
+    """``detect`` for many keys at once: the interval carrier's ``detect_many`` and each
+    surface part's evidence once, one product for all keys (``pair_affine.
+    detect_pair_affine_many``; ``"pair-0.4"``: the plain surface carrier's, ``SurfacePart``),
     combined per key as in ``detect``. ``keys`` as stacked ``LabelledIntervals``, or an
     ``Analysis``, test the interval carrier alone (the surface carrier needs the keys and
-    the mesh)."""
+    the mesh). ``method`` and ``pad`` choose the interval part's implementation for
+    ``"intervals"`` and ``"pair-0.4"``; the whitened pair's detector uses the defaults
+    (``"auto"``, padded: the same numbers to rounding)."""
     _check_choice(carriers, DETECT_CARRIERS)
     params = params or Params()
     options = {"chunk": chunk, "method": method, "search": search, "pad": pad}
@@ -240,6 +262,10 @@ def detect_many(
     keys = [Key.from_secret(k) for k in keys]
     if not keys:
         raise MeshmarkError("detect_many needs at least one key")
+    if not _reads_0_4(carriers, params):
+        return detect_pair_affine_many(
+            mesh, keys, params, search=search, surface=_surface(carriers), chunk=chunk
+        )
     shared = None
     if search_mode(search) != "off" and params.frame != "affine":  # candidates found once
         analyses, shared = shared_inputs(mesh, params)
@@ -281,10 +307,33 @@ class SurfacePart:
         )
 
 
+class PairAffinePart:
+    """The whitened pair's detector for fixed keys as ``detection.scan``'s ``finish``:
+    ``part(mesh, None, search)`` is ``detect_pair_affine_many(mesh, keys, params,
+    search=search, surface=surface)``. ``whole``: it computes the interval part itself (on
+    the candidates it shares with the surface parts), so ``scan_file`` does not run the
+    interval carrier's ``detect_many`` first; picklable (the keys, not their schedules, are
+    sent to the workers).
+    """
+
+    whole = True
+
+    def __init__(self, keys, params: Params | None = None, surface: str = "auto"):
+        self.keys = [Key.from_secret(k) for k in keys]
+        self.params = params or Params()
+        self.surface = surface
+
+    def __call__(self, mesh: Mesh, base=None, search="robust") -> DetectionBatch:
+        return detect_pair_affine_many(
+            mesh, self.keys, self.params, search=search, surface=self.surface
+        )
+
+
 def scan(paths, keys, params: Params | None = None, *, carriers: str = "auto", **options):
-    """``detection.scan.scan`` with the default detector: both carriers for every key
-    (``carriers="auto"``, default; ``SurfacePart``) or the intervals alone. ``options``:
-    ``scan``'s (``workers``, ``scheduler``, ``progress``, ``search``)."""
+    """``detection.scan.scan`` with the default detector for every key: the whitened pair's
+    (``carriers="auto"``, default, or ``"all"``: ``PairAffinePart``), 0.4.0's
+    (``"pair-0.4"``: ``SurfacePart``) or the intervals alone. ``options``: ``scan``'s
+    (``workers``, ``scheduler``, ``progress``, ``search``)."""
     from ..detection.scan import NamedKey
     from ..detection.scan import scan as scan_intervals
 
@@ -292,9 +341,12 @@ def scan(paths, keys, params: Params | None = None, *, carriers: str = "auto", *
     params = params or Params()
     keys = list(keys)
     finish = None
-    if carriers == "auto" and keys:
+    if carriers != "intervals" and keys:
         bare = [k.key if isinstance(k, NamedKey) else k for k in keys]
-        finish = SurfacePart(bare, params.alpha)
+        if _reads_0_4(carriers, params):
+            finish = SurfacePart(bare, params.alpha)
+        else:
+            finish = PairAffinePart(bare, params, _surface(carriers))
     return scan_intervals(paths, keys, params, finish=finish, **options)
 
 
@@ -302,18 +354,21 @@ def self_check(
     marked: Mesh, key: Key | str | bytes | int, params: Params | None = None, *, carriers="auto"
 ) -> Detection:
     """``embedding.embed.self_check`` for the marks ``carriers`` names (``embed_report``'s
-    ``carriers`` tuple, or ``detect``'s ``"auto"`` / ``"intervals"``): the interval mark
-    alone is checked as 0.3 checked it, a pair with the default detector, in the frame it
-    was made in (``search="off"``).
+    ``carriers`` tuple, or one of ``DETECT_CARRIERS``): the interval mark alone is checked as
+    0.3 checked it, a pair with the detector its record selects (``carriers_of_record``: the
+    whitened pair's for ``("intervals", "surface-affine")``, 0.4.0's for ``("intervals",
+    "surface")``), in the frame it was made in (``search="off"``).
 
     Raises:
         MarkNotTakenError: not detected (the exception carries the ``Detection``).
     """
     from ..embedding.embed import self_check as check_intervals
 
-    if carriers in ("intervals", ("intervals",)):
+    if not isinstance(carriers, str):
+        carriers = carriers_of_record({"carriers": carriers})
+    if carriers == "intervals":
         return check_intervals(marked, key, params)
-    det = detect(marked, key, params, search="off")
+    det = detect(marked, key, params, search="off", carriers=carriers)
     if not det.watermarked:
         raise MarkNotTakenError(
             f"the pair of marks did not take (self-check: combined z = {det.z:.2f}, the "
@@ -324,14 +379,18 @@ def self_check(
 
 
 def carriers_of_record(record: dict | None) -> str:
-    """Which carriers to test for a mark record: ``"auto"`` where it names both, else
-    ``"intervals"`` (records of 0.3 and earlier, and of meshes that took the interval mark
-    alone, carry no ``carriers`` field). No record: ``"auto"``."""
+    """Which carriers to test for a mark record: ``"auto"`` (the whitened pair's detector)
+    where it names the whitened surface mark (``"surface-affine"``), ``"pair-0.4"`` where it
+    names the plain one (0.4.0's records, and a 0.5.0 pair on a mesh the whitening refused),
+    ``"intervals"`` where it names the interval mark alone (records of 0.3 and earlier
+    carry no ``carriers`` field). No record: ``"auto"``."""
     if record is None:
         return "auto"
     named = tuple(record.get("carriers", ("intervals",)))
     if named == ("intervals",):
         return "intervals"
     if sorted(named) == ["intervals", "surface"]:
+        return "pair-0.4"
+    if sorted(named) == ["intervals", "surface-affine"]:
         return "auto"
     raise MeshmarkError(f"the record names unknown carriers {list(named)!r}")

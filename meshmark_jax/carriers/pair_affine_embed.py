@@ -1,8 +1,9 @@
-"""The embedding of the pair with the whitened surface mark (experimental, by name only;
-issue 21, benchmarks/RESULTS-stretch.md, session 12): the interval mark and, where the mesh's
-whitened frame is well determined, the surface mark in that frame. Its detector is
-``pair_affine.detect_pair_affine``. The same reach ladder, MRMS budget and self-check as
-``pair_embed``, so that ``carriers.default`` can be pointed at it.
+"""The embedding of the pair with the whitened surface mark, the default embedding of 0.5.0
+(``carriers.default.embed``; issue 21, benchmarks/RESULTS-stretch.md, sessions 12-13): the
+interval mark and, where the mesh's whitened frame is well determined, the surface mark in
+that frame. Its detector is ``pair_affine.detect_pair_affine``. The reach ladder, MRMS budget,
+first look, refinement and self-check are ``pair_embed.pair_ladder``'s, the one home shared
+with 0.4.0's pair (``pair_embed.choose_pair``).
 
 **Embedding** (``embed_pair_affine`` / ``choose_pair_affine``). The interval mark at the
 pair's reach (``pair_embed.pair_params``, ``PAIR_REACHES`` until the pair fits
@@ -11,7 +12,8 @@ pair's reach (``pair_embed.pair_params``, ``PAIR_REACHES`` until the pair fits
 ``MIN_WHITENED_GAP`` and the whitening accepts the mesh, else ``surface.embed_surface``
 (``"surface"``, the 0.4.0 pair's); ``carriers`` in the result names which, for the mark
 record. The self-check (``PAIR_MIN_SURFACE_Z``, the variant written, plain mesh) falls back to
-the interval mark alone at full strength, as ``pair_embed.choose_pair`` does.
+the interval mark alone at full strength, as ``pair_embed.choose_pair`` does. The embedding
+imports ``pair_embed`` (an embedder); the detector imports neither.
 """
 
 from __future__ import annotations
@@ -21,7 +23,13 @@ from typing import NamedTuple
 from ..core.errors import MeshGeometryError
 from ..core.mesh import Mesh
 from ..core.params import Params
-from .surface import detect_surface, embed_surface
+from .pair_embed import (
+    PAIR_MAX_MRMS_PCT,
+    PAIR_MIN_SURFACE_Z,
+    PLAIN_SURFACE,
+    SurfaceMark,
+    pair_ladder,
+)
 from .surface_affine import (
     MIN_WHITENED_GAP,
     detect_surface_affine,
@@ -31,6 +39,7 @@ from .surface_affine import (
 from .surface_cells import SurfaceCells
 
 __all__ = [
+    "AFFINE_SURFACE",
     "PairAffineEmbedding",
     "choose_pair_affine",
     "embed_pair_affine",
@@ -39,7 +48,7 @@ __all__ = [
 
 
 class PairAffineEmbedding(NamedTuple):
-    """Result of ``choose_pair_affine`` (``pair_embed.PairEmbedding``'s fields).
+    """Result of ``choose_pair_affine``: ``pair_embed.PairEmbedding``'s fields and ``gap``.
 
     Attributes:
         mesh: the marked mesh.
@@ -49,6 +58,8 @@ class PairAffineEmbedding(NamedTuple):
         carriers: ``("intervals", "surface-affine")``, ``("intervals", "surface")`` (the
             whitened frame refused the mesh) or ``("intervals",)`` (the self-check failed).
         gap: the input's whitened gap (l1 - l2) / l1 (0 where it cannot be whitened).
+        refined: the input was refined before marking (``refine=True``), as
+            ``PairEmbedding.refined``.
     """
 
     mesh: Mesh
@@ -57,6 +68,7 @@ class PairAffineEmbedding(NamedTuple):
     surface_z: float | None
     carriers: tuple
     gap: float
+    refined: bool = False
 
 
 def surface_variant(mesh: Mesh) -> tuple[str, float]:
@@ -70,21 +82,16 @@ def surface_variant(mesh: Mesh) -> tuple[str, float]:
     return ("surface-affine" if gap >= MIN_WHITENED_GAP else "surface"), gap
 
 
-def _surface_mark(variant: str, mesh: Mesh, key, settings) -> Mesh:
-    if variant == "surface-affine":
-        return embed_surface_affine(mesh, key, settings, min_gap=None)
-    return embed_surface(mesh, key, settings)
+def _mark_affine(mesh: Mesh, key, settings) -> Mesh:
+    return embed_surface_affine(mesh, key, settings, min_gap=None)
 
 
-def _surface_z(variant: str, mesh: Mesh, key, settings) -> float:
-    if variant == "surface-affine":
-        return float(detect_surface_affine(mesh, key, settings, search="off").z)
-    return float(detect_surface(mesh, key, settings, search="off").z)
+def _read_affine(mesh: Mesh, key, settings) -> float:
+    return float(detect_surface_affine(mesh, key, settings, search="off").z)
 
 
-#: ``choose_pair_affine``'s defaults: ``pair_embed``'s constants (read there lazily: this
-#: module's detection half imports no embedder).
-_PAIR_DEFAULT = object()
+#: The whitened surface mark, as ``pair_embed.pair_ladder`` writes and reads it.
+AFFINE_SURFACE = SurfaceMark("surface-affine", _mark_affine, _read_affine)
 
 
 def choose_pair_affine(
@@ -93,48 +100,35 @@ def choose_pair_affine(
     settings: SurfaceCells | None = None,
     *,
     params: Params | None = None,
-    max_mrms_pct=_PAIR_DEFAULT,
-    min_surface_z=_PAIR_DEFAULT,
+    max_mrms_pct: float | None = PAIR_MAX_MRMS_PCT,
+    min_surface_z: float | None = PAIR_MIN_SURFACE_Z,
+    refine: bool = False,
     **embed_options,
 ) -> PairAffineEmbedding:
-    """The pair with the surface variant ``surface_variant`` picks (module docstring).
+    """The pair with the surface variant ``surface_variant`` picks on the input (module
+    docstring; the default embedding of 0.5.0, ``carriers.default.embed``).
 
-    Args and the ladder: as ``pair_embed.choose_pair``: ``max_mrms_pct``
-    (``PAIR_MAX_MRMS_PCT`` if omitted; None: ``PAIR_REACH`` alone, MRMS not measured) and
-    ``min_surface_z`` (``PAIR_MIN_SURFACE_Z`` if omitted; None: no self-check).
+    Args and the ladder: ``pair_embed.choose_pair``'s (``pair_embed.pair_ladder`` is the one
+    home of both): ``max_mrms_pct`` (None: ``PAIR_REACH`` alone, MRMS not measured),
+    ``min_surface_z`` (None: no self-check, the pair always), ``refine`` (an adaptive mesh
+    on which the surface mark does not take is refined first: ``pair_embed.refinable``) and
+    ``embed_options`` (``embedding.embed.embed``'s: ``method``, ``config``, ``progress``,
+    ``check``).
     """
-    from ..embedding.embed import embed  # not on the detection path
-    from ..metrics.report import distortion_report
-    from .pair_embed import PAIR_MAX_MRMS_PCT, PAIR_MIN_SURFACE_Z, PAIR_REACHES, pair_params
-
-    budget = PAIR_MAX_MRMS_PCT if max_mrms_pct is _PAIR_DEFAULT else max_mrms_pct
-    floor = PAIR_MIN_SURFACE_Z if min_surface_z is _PAIR_DEFAULT else min_surface_z
     variant, gap = surface_variant(mesh)
-    base = params or Params()
-
-    def alone(z):
-        marked = embed(mesh, key, params, **embed_options)
-        return PairAffineEmbedding(marked, base.reach, None, z, ("intervals",), gap)
-
-    if floor is not None:  # a first look, the surface mark alone: does it take here?
-        first = _surface_z(variant, _surface_mark(variant, mesh, key, settings), key, settings)
-        if first < floor:
-            return alone(first)
-    mrms_pct = surface_z = None
-    for reach in PAIR_REACHES if budget is not None else PAIR_REACHES[:1]:
-        inner = pair_params(params, reach=min(reach, base.reach))
-        intervals = embed(mesh, key, inner, **{**embed_options, "check": False})
-        pair = _surface_mark(variant, intervals, key, settings)
-        if floor is not None:
-            surface_z = _surface_z(variant, pair, key, settings)
-            if surface_z < floor:
-                return alone(surface_z)
-        if budget is None:
-            break
-        mrms_pct = float(distortion_report(mesh, pair)["mrms_pct"])
-        if mrms_pct <= budget:
-            break
-    return PairAffineEmbedding(pair, reach, mrms_pct, surface_z, ("intervals", variant), gap)
+    surface = AFFINE_SURFACE if variant == "surface-affine" else PLAIN_SURFACE
+    chosen = pair_ladder(
+        mesh,
+        key,
+        surface,
+        settings,
+        params=params,
+        max_mrms_pct=max_mrms_pct,
+        min_surface_z=min_surface_z,
+        refine=refine,
+        **embed_options,
+    )
+    return PairAffineEmbedding(*chosen[:5], gap=gap, refined=chosen.refined)
 
 
 def embed_pair_affine(mesh: Mesh, key, settings: SurfaceCells | None = None, **options) -> Mesh:

@@ -19,6 +19,7 @@ lowers the reach (``PAIR_REACHES``) until the pair fits ``PAIR_MAX_MRMS_PCT``.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from typing import NamedTuple
 
 from ..core.mesh import Mesh
@@ -33,9 +34,12 @@ __all__ = [
     "PAIR_MIN_SURFACE_Z",
     "PAIR_REACH",
     "PAIR_REACHES",
+    "PLAIN_SURFACE",
     "PairEmbedding",
+    "SurfaceMark",
     "choose_pair",
     "embed_pair",
+    "pair_ladder",
     "pair_params",
     "refinable",
 ]
@@ -67,7 +71,8 @@ class PairEmbedding(NamedTuple):
         mrms_pct: the result's MRMS (``distortion_report``'s, % of the diagonal; None if not
             measured).
         surface_z: the surface part's z on the pair, plain mesh (None if not checked).
-        carriers: the marks the result carries: ``("intervals", "surface")``, or
+        carriers: the marks the result carries: ``("intervals", "surface")`` (``choose_pair``),
+            ``("intervals", "surface-affine")`` (``pair_affine_embed.choose_pair_affine``), or
             ``("intervals",)`` where the surface mark did not take (``PAIR_MIN_SURFACE_Z``).
         refined: the input was refined before marking (``choose_pair(refine=True)``): the
             result has more vertices and other faces than the input, on the same surface.
@@ -93,7 +98,8 @@ def choose_pair(
     **embed_options,
 ) -> PairEmbedding:
     """``embed_pair`` with the reach it chose, the MRMS it measured and the surface part's
-    self-check (see there).
+    self-check (see there): ``pair_ladder`` with the plain surface mark (``PLAIN_SURFACE``),
+    0.4.0's pair (``carriers.default.embed(..., carriers="pair-0.4")``).
 
     With ``refine``, a mesh on which the surface mark does not take at first look, and whose
     mean edge is fine enough (``refinable``), is refined first (``surface_refine``: its
@@ -102,6 +108,60 @@ def choose_pair(
     longer has the input's vertices and faces. A forced pair (``min_surface_z=None``) is
     refined wherever ``refinable`` admits the mesh. The MRMS is measured against the refined
     input, the same surface."""
+    return pair_ladder(
+        mesh,
+        key,
+        PLAIN_SURFACE,
+        settings,
+        params=params,
+        max_mrms_pct=max_mrms_pct,
+        min_surface_z=min_surface_z,
+        refine=refine,
+        **embed_options,
+    )
+
+
+class SurfaceMark(NamedTuple):
+    """The surface part of a pair, as ``pair_ladder`` writes and reads it.
+
+    Attributes:
+        name: its name in ``PairEmbedding.carriers`` (``"surface"``, ``"surface-affine"``).
+        mark: ``mark(mesh, key, settings) -> Mesh``, the surface mark written on ``mesh``.
+        read: ``read(mesh, key, settings) -> float``, its detector's z on ``mesh`` (plain
+            mesh, no frame search): the self-check's statistic.
+    """
+
+    name: str
+    mark: Callable
+    read: Callable
+
+
+def _read_plain(mesh: Mesh, key, settings) -> float:
+    return float(detect_surface(mesh, key, settings, search="off").z)
+
+
+#: The plain surface mark (``surface.embed_surface``), 0.4.0's pair's.
+PLAIN_SURFACE = SurfaceMark("surface", embed_surface, _read_plain)
+
+
+def pair_ladder(
+    mesh: Mesh,
+    key,
+    surface: SurfaceMark,
+    settings: SurfaceCells | None = None,
+    *,
+    params: Params | None = None,
+    max_mrms_pct: float | None = PAIR_MAX_MRMS_PCT,
+    min_surface_z: float | None = PAIR_MIN_SURFACE_Z,
+    refine: bool = False,
+    **embed_options,
+) -> PairEmbedding:
+    """The pair's embedding for any surface mark (``choose_pair``'s, which see; the one home
+    of the reach ladder, the MRMS budget, the first look, the refinement and the self-check,
+    shared with ``pair_affine_embed.choose_pair_affine``): the interval mark at each reach
+    of ``PAIR_REACHES`` in turn, then ``surface.mark``, until the pair fits
+    ``max_mrms_pct``; where ``surface.read`` is below ``min_surface_z`` (first look, or on a
+    pair), the interval mark alone at full strength."""
     from ..metrics.report import distortion_report  # not on the detection path
 
     reaches = PAIR_REACHES if max_mrms_pct is not None else (PAIR_REACH,)
@@ -110,14 +170,18 @@ def choose_pair(
     if refine and min_surface_z is None and refinable(mesh):
         finer = refine_for_surface(mesh)
         mesh, refined = finer, finer.n_vertices > source.n_vertices
+
+    def first_look(m: Mesh) -> float:  # the surface mark alone (no interval embedding)
+        return surface.read(surface.mark(m, key, settings), key, settings)
+
     if min_surface_z is not None:
-        # a first look, the surface mark alone on the input (no interval embedding): a mesh
-        # that cannot take it goes straight to the interval mark
-        alone_z = _first_look(mesh, key, settings)
+        # a first look: a mesh that cannot take the surface mark goes straight to the
+        # interval mark
+        alone_z = first_look(mesh)
         if alone_z < min_surface_z and refine and refinable(mesh):
             finer = refine_for_surface(mesh)
             more = finer.n_vertices > mesh.n_vertices  # else the same mesh: no second look
-            finer_z = _first_look(finer, key, settings) if more else alone_z
+            finer_z = first_look(finer) if more else alone_z
             if finer_z >= min_surface_z:
                 mesh, alone_z, refined = finer, finer_z, True
         if alone_z < min_surface_z:
@@ -126,11 +190,11 @@ def choose_pair(
         # the pair is checked as a whole below: its interval part alone may read low
         inner = pair_params(params, reach=min(reach, (params or Params()).reach))
         intervals = embed(mesh, key, inner, **{**embed_options, "check": False})
-        pair = embed_surface(intervals, key, settings)
+        pair = surface.mark(intervals, key, settings)
         if min_surface_z is not None:
             # checked on every pair tried, so a mesh that does not take the surface mark
             # falls back at the first reach instead of after the whole ladder
-            surface_z = float(detect_surface(pair, key, settings, search="off").z)
+            surface_z = surface.read(pair, key, settings)
             if surface_z < min_surface_z:
                 return _alone(source, key, params, surface_z, embed_options)
         if max_mrms_pct is None:
@@ -138,12 +202,8 @@ def choose_pair(
         mrms_pct = float(distortion_report(mesh, pair)["mrms_pct"])
         if mrms_pct <= max_mrms_pct:
             break
-    return PairEmbedding(pair, reach, mrms_pct, surface_z, refined=refined)
-
-
-def _first_look(mesh: Mesh, key, settings) -> float:
-    """The surface part's z on the surface mark alone (no interval embedding), plain mesh."""
-    return float(detect_surface(embed_surface(mesh, key, settings), key, settings, search="off").z)
+    carriers = ("intervals", surface.name)
+    return PairEmbedding(pair, reach, mrms_pct, surface_z, carriers, refined=refined)
 
 
 def refinable(mesh: Mesh) -> bool:

@@ -186,7 +186,9 @@ def scan_file(
     loading or analysis gives a single row whose ``error`` says what went wrong.
     ``search`` is ``detect``'s (the frames tested; ``search.py``). ``finish``: a picklable
     ``finish(mesh, batch, search) -> DetectionBatch`` that adds another carrier's evidence
-    to the interval carrier's (``carriers.default.SurfacePart``; None: the intervals alone).
+    to the interval carrier's (``carriers.default.SurfacePart``; None: the intervals alone),
+    or, where ``finish.whole`` is true, ``finish(mesh, None, search)`` alone, which tests
+    the interval carrier too (``carriers.default.PairAffinePart``).
     """
     from ..core.analysis import analyse
     from ..io import load_mesh
@@ -199,11 +201,13 @@ def scan_file(
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", IllConditionedAxisWarning)
             # padded to size buckets: files of similar size share one compilation
-            if search in (False, "off"):
+            if getattr(finish, "whole", False):  # the finish tests every part itself
+                batch = finish(mesh, None, search)
+            elif search in (False, "off"):
                 batch = detect_many(analyse(mesh, params, pad=True), intervals, params)
             else:
                 batch = detect_many(mesh, intervals, params, search=search, pad=True)
-            if finish is not None:
+            if finish is not None and not getattr(finish, "whole", False):
                 batch = finish(mesh, batch, search)
     except (MeshmarkError, OSError) as exc:
         return [_error_row(path, str(exc), time.perf_counter() - t0)]
@@ -272,7 +276,7 @@ def scan(
         scheduler: address of a Dask distributed scheduler; overrides ``workers``.
         progress: a stream for a plain-text progress bar (e.g. ``sys.stderr``), or None.
         search: the frames tested, as for ``detect`` (default ``"robust"``).
-        finish: ``scan_file``'s (``carriers.default.scan`` passes the surface carrier's).
+        finish: ``scan_file``'s (``carriers.default.scan`` passes the default detector's).
 
     Yields:
         dicts with the fields of ``COLUMNS``: one per (file, key), or one with ``error`` per
