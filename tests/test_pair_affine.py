@@ -52,7 +52,7 @@ def test_a_stretch_keeps_the_pair(pair):
     found = detect_pair_affine(suspect, KEY)
     assert found.watermarked and found.carrier == "surface-affine"
     assert found.z == pytest.approx(z0, abs=0.5)
-    assert not mm.detect(suspect, KEY).watermarked
+    assert not mm.detect(suspect, KEY, carriers="pair-0.4").watermarked
 
 
 def test_refused_mesh_gets_the_plain_surface_mark():

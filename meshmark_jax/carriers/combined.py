@@ -220,6 +220,7 @@ def one_test_z(p, z_intervals, z_surface, carrier):
     """The z reported for a combined p (elementwise): the z whose one-test bound is p, or,
     where p = 1 (no evidence for either part), the winning part's own z if negative (0
     otherwise), as for a scene (``parts.detect_scene``). ``default.detect`` and
-    ``pair_affine.detect_pair_affine`` report it."""
-    own = np.where(np.asarray(carrier) == "surface", z_surface, z_intervals)
+    ``pair_affine.detect_pair_affine`` report it. Any carrier but ``"intervals"``
+    (``"surface"``, ``"surface-affine"``) is a surface part: ``z_surface``."""
+    own = np.where(np.asarray(carrier) != "intervals", z_surface, z_intervals)
     return np.where(np.asarray(p) < 1.0, z_from_p(p), np.minimum(own, 0.0))

@@ -1,5 +1,6 @@
 """The default mark: the interval carrier and the surface carrier of one key, as ``mm.embed``
-and ``mm.detect`` call them (release 0.4.0).
+and ``mm.detect`` call them (release 0.5.0: the surface mark in the whitened frame, which
+survives non-uniform scale and shear; 0.4.0's pair by name, ``"pair-0.4"``).
 
 **Why two carriers.** The paper's interval mark (``embedding.embed`` / ``detection.detect``)
 lives in the vertex list: it survives whatever keeps most of the vertices (simplification,
@@ -9,25 +10,47 @@ surface is sampled anew (re-meshing, re-scanning, SDF extraction). The surface m
 needs a mesh dense enough to carry its cells. So the default embeds both where the surface mark
 takes, and the default detector tests both (benchmarks/RESULTS-resampling.md, sessions 9-10).
 
-**Embedding** (``embed``, ``carriers="auto"``, the default): ``pair_embed.choose_pair``. The
-interval mark goes in at a reach (``Params.reach``) of 3, 2 or 1.5, the first that keeps the
-pair within MRMS 0.02 % of the diagonal, then the surface mark; where the surface part reads
-z < ``pair_embed.PAIR_MIN_SURFACE_Z`` on the result (a mesh too small or holed for its cells),
-the result is the interval mark alone at full strength, bit-identical to
-``embed(..., carriers="intervals")``. ``carriers="intervals"`` is the interval mark alone (the
-0.3 default); ``"pair"`` keeps the pair even where the self-check fails.
+**Why whitened** (0.5.0; issue 21, benchmarks/RESULTS-stretch.md, sessions 12-13). Both
+carriers' frames are invariant to similarities only: a stretch of a few percent along any axis
+(a click in a slicer or a modelling tool) erases 0.4.0's pair. The surface mark written in the
+mesh's whitened frame (``surface_affine``: the surface covariance whitened, which undoes any
+affine map up to a rotation) is read back after non-uniform scale 1.05 / 1.10 and shear 0.05
+chained with rotation, 50 % simplification and noise (horse and bunny 15/15, 0.4.0's pair
+3/15 each).
 
-**Detection** (``detect`` / ``detect_many``, ``carriers="auto"``, the default): both carriers,
-combined by the weighted Bonferroni rule of ``combined.detect_either`` (w = 1/2): the p-value
-stays a bound on the false-alarm probability whatever the two statistics' dependence. The
-price on a mark of one carrier is a factor 2 in p (about 0.05-0.1 in z at the decision level).
-The result is the interval detector's ``Detection`` with ``p_value`` the combined bound,
-``z`` the z whose one-test bound equals it (as for a frame search; where p = 1, the winning
-part's own z if negative, else 0: ``one_test_z``), ``watermarked`` the
-decision, ``carrier`` the part that gave p, ``carriers_tested = 2`` and ``surface_z`` the
-surface part's own z; every other field is the interval part's. ``carriers="intervals"``
-tests the interval carrier alone, as 0.3 did (a mark record says which marks the embedding
-wrote: ``carriers_of_record``).
+**Embedding** (``embed``, ``carriers="auto"``, the default):
+``pair_affine_embed.choose_pair_affine``. The interval mark goes in at a reach
+(``Params.reach``) of 3, 2 or 1.5, the first that keeps the pair within MRMS 0.02 % of the
+diagonal, then the surface mark: the whitened one (``"surface-affine"``) where the input's
+whitened gap is at least ``surface_affine.MIN_WHITENED_GAP`` (0.1), else the plain one
+(``"surface"``). Where the surface part reads z < ``pair_embed.PAIR_MIN_SURFACE_Z`` on the
+result (a mesh too small or holed for its cells), the result is the interval mark alone at
+full strength, bit-identical to ``embed(..., carriers="intervals")``. The ladder, the
+self-check and ``refine`` are ``pair_embed.pair_ladder``'s, shared with 0.4.0's pair.
+``carriers="intervals"`` is the interval mark alone (the 0.3 default); ``"pair"`` keeps the
+whitened pair even where the self-check fails; ``"pair-0.4"`` writes 0.4.0's pair
+(``pair_embed.choose_pair``: the plain surface mark, with the self-check).
+
+**Detection** (``detect`` / ``detect_many`` / ``scan``, ``carriers="auto"``, the default):
+``pair_affine.detect_pair_affine``: the interval part and the surface parts the suspect's own
+whitened gap selects (the whitened one, the plain one, or both in the band around the
+embedding's threshold), combined by the weighted Bonferroni rule with weights 1/k over the k
+parts: the p-value stays a bound on the false-alarm probability whatever the parts'
+dependence, since which parts are tested is a function of the suspect alone. The result is
+the interval detector's ``Detection`` with ``p_value`` the combined bound, ``z`` the z whose
+one-test bound equals it (where p = 1, the winning part's own z if negative, else 0:
+``one_test_z``), ``watermarked`` the decision, ``carrier`` the part that gave p
+(``"intervals"``, ``"surface-affine"`` or ``"surface"``), ``carriers_tested`` k (2 or 3) and
+``surface_z`` the best surface part's own z; every other field is the interval part's.
+``carriers="all"`` tests the intervals and both surface variants always (``surface="both"``,
+k = 3: a blind test of either kind of mark). ``carriers="pair-0.4"`` is 0.4.0's detector
+(``combined.detect_either``, w = 1/2, ``carriers_tested = 2``): a 0.4.0 mark on a mesh of
+whitened gap >= 0.14 is read by its interval part alone under ``"auto"`` (its plain surface
+part is not tested there), so a 0.4.0 record selects ``"pair-0.4"``
+(``carriers_of_record``). ``carriers="intervals"`` tests the interval carrier alone, as 0.3
+did. An interval mark in the affine frame (``Params(frame="affine")``) is read by 0.4.0's
+detector under ``"auto"`` and ``"all"``, as before (the whitened pair's detector reads the
+interval part in its own frame).
 """
 
 from __future__ import annotations
@@ -148,14 +171,16 @@ def embed(
         key: the owner's key or secret.
         params: the interval mark's settings (``Params()``); the pair lowers its ``reach``.
         method: the interval mark's ``"rule"`` (G1/G2, default) or ``"optimized"``.
-        carriers: ``"auto"`` (default: both marks where the surface mark takes, module
-            docstring), ``"intervals"`` (the interval mark alone, as 0.3) or ``"pair"``.
+        carriers: ``"auto"`` (default: the interval mark and the whitened surface mark
+            where the surface mark takes, module docstring), ``"intervals"`` (the interval
+            mark alone, as 0.3), ``"pair"`` (the whitened pair always) or ``"pair-0.4"``
+            (0.4.0's pair: the plain surface mark).
         config, progress, check: as for ``embedding.embed.embed``; ``check`` also runs the
             default detector on a pair.
         refine: where the surface mark does not take on the mesh as given and its faces are
             uneven (an adaptive mesh whose mean edge is fine: ``pair_embed.refinable``),
             split its faces that are large as seen from the centre and mark that
-            (``pair_embed.choose_pair``): the same surface, more vertices (dilo: +15 %), and
+            (``pair_embed.pair_ladder``): the same surface, more vertices (dilo: +15 %), and
             then the surface mark survives re-meshing and re-scanning there too. Off by
             default, since the result then has other vertices and faces than the input.
 

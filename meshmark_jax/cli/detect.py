@@ -35,6 +35,9 @@ if TYPE_CHECKING:
 
 __all__ = ["cmd_detect"]
 
+#: How the text report names the part that gave p (``Detection.carrier``).
+_MARK_NAMES = {"intervals": "interval", "surface": "surface", "surface-affine": "whitened surface"}
+
 
 def _record_file(args) -> Path | None:
     """The record to consider: the one ``--record`` names, else FILE.mark.json when it is
@@ -201,10 +204,13 @@ def _print_text(
         f"p <= {det.p_value:.3g} (level {det.alpha:g}), D_w = {det.ratio:.4f} "
         f"vs null {det.null_mean:.4f} +- {det.null_sd:.4f}, {det.n_intervals} intervals"
     )
-    if getattr(det, "carriers_tested", 1) == 2:
+    tested = getattr(det, "carriers_tested", 1)
+    if tested >= 2:
+        surfaces = "the surface mark" if tested == 2 else f"{tested - 1} surface marks"
         print(
-            f"  marks tested: the interval mark and the surface mark (surface z = "
-            f"{det.surface_z:.2f}); p from the {det.carrier.rstrip('s')} mark, corrected for both"
+            f"  marks tested: the interval mark and {surfaces} (surface z = "
+            f"{det.surface_z:.2f}); p from the {_MARK_NAMES.get(det.carrier, det.carrier)} "
+            f"mark, corrected for {'both' if tested == 2 else f'all {tested}'}"
         )
     if det.frame.startswith("object "):  # a scene's object (parts.detect_scene)
         print(f"  frame: {det.frame}'s own, p corrected for {det.frames_tested} frames tested")

@@ -310,7 +310,9 @@ def _mark(scene, key, params, method: str, options: dict, args):
     """``(marked mesh, ObjectResult per object, carriers)``: a file of several objects has
     each marked in its own frame (``parts.embed_scene``), unless ``--whole-scene``; () for
     one object. ``carriers``: the marks written (``carriers.default.embed_report``; for a
-    scene, both unless ``--carriers intervals``, as any object may carry the pair)."""
+    scene, the pair ``--carriers`` names, as any object may carry it: an object the
+    whitening refused carries the plain surface mark, which the whitened pair's detector
+    also tests there)."""
     from ..carriers.default import embed_report
     from ..parts import embed_scene
 
@@ -335,7 +337,9 @@ def _mark(scene, key, params, method: str, options: dict, args):
             f"--refine marks one mesh: {args.input} holds {len(scene.parts)} objects "
             "(add --whole-scene to mark it as one)"
         )
-    carried = ("intervals",) if choice == "intervals" else ("intervals", "surface")
+    carried = {"intervals": ("intervals",), "pair-0.4": ("intervals", "surface")}.get(
+        choice, ("intervals", "surface-affine")
+    )
     found = embed_scene(scene, key, params, method=method, carriers=choice, check=False, **options)
     if found.as_one:
         print(
@@ -352,7 +356,7 @@ def _stage_checked(staging, args, scene, marked, objects, key, params, carried):
     """Stage ``marked`` as the output, self-checking the file read back (each object's, with
     ``objects``: ``parts.check_scene``) for the marks ``carried``; returns ``(check, objects
     re-tested)``."""
-    from ..carriers.default import self_check
+    from ..carriers.default import carriers_of_record, self_check
     from ..core.errors import MarkNotTakenError
     from ..io.write import stage_verified
     from ..parts import check_scene
@@ -363,7 +367,7 @@ def _stage_checked(staging, args, scene, marked, objects, key, params, carried):
         nonlocal check, objects
         try:
             if objects:
-                both = "auto" if len(carried) == 2 else "intervals"
+                both = carriers_of_record({"carriers": carried})
                 check, objects = check_scene(
                     written, scene.parts, objects, key, params, carriers=both
                 )

@@ -38,7 +38,12 @@ def print_summary(
             f"  refined: {mesh.n_vertices:,} -> {result['refined_vertices']:,} vertices on the "
             "same surface, written as a new file (the input's layout and attributes not kept)"
         )
-    if len(result["carriers"]) == 2:
+    if "surface-affine" in result["carriers"]:
+        print(
+            "  marks: the interval mark and the whitened surface mark (which survives "
+            "re-meshing and stretching)"
+        )
+    elif len(result["carriers"]) == 2:
         print("  marks: the interval mark and the surface mark (which survives re-meshing)")
     elif getattr(args, "carriers", None) in (None, "auto") and args.preset != "paper":
         print(
