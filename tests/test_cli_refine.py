@@ -33,7 +33,7 @@ def test_refine_writes_a_refined_pair(tmp_path, keyfile, capsys):
         main(["embed", str(src), str(out), "--key-file", str(keyfile), "--refine", "--json"]) == 0
     )
     report = json.loads(capsys.readouterr().out)
-    assert report["carriers"] == ["intervals", "surface"]
+    assert report["carriers"] == ["intervals", "surface-affine"]
     assert report["vertices"] == 27_174 and 1.1 < report["refined_vertices"] / 27_174 < 1.2
     assert report["distortion_snr_db"] is None  # no vertex correspondence after refinement
     assert report["distortion_mrms_pct"] < 0.02
@@ -42,7 +42,7 @@ def test_refine_writes_a_refined_pair(tmp_path, keyfile, capsys):
     assert _sha(src) == before
     assert main(["detect", str(out), "--key-file", str(keyfile), "--json"]) == 0
     found = json.loads(capsys.readouterr().out)
-    assert found["watermarked"] and found["carrier"] == "surface" and found["z"] > 12.0
+    assert found["watermarked"] and found["carrier"] == "surface-affine" and found["z"] > 12.0
 
 
 @pytest.mark.parametrize(

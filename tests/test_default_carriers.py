@@ -1,6 +1,7 @@
-"""The default mark of 0.4.0 (``carriers.default``, ``mm.embed`` / ``mm.detect``): the interval
-mark and the surface mark where the mesh takes the surface mark, both tested by the default
-detector, combined exactly."""
+"""The default mark (``carriers.default``, ``mm.embed`` / ``mm.detect``): the interval mark and
+the surface mark where the mesh takes the surface mark (0.5.0: the whitened one where the
+mesh's whitened gap allows, ``tests/test_default_affine.py``; 0.4.0's plain one by name,
+``carriers="pair-0.4"``), both tested by the default detector, combined exactly."""
 
 import json
 
@@ -36,7 +37,7 @@ def test_the_public_names_are_the_default_pair():
 
 
 def test_a_dense_mesh_gets_both_marks_within_the_budget(spot11k, pair):
-    assert pair.carriers == ("intervals", "surface") and pair.surface_z >= 10.0
+    assert pair.carriers == ("intervals", "surface-affine") and pair.surface_z >= 10.0
     assert distortion_report(spot11k, pair.mesh)["mrms_pct"] <= PAIR_MAX_MRMS_PCT
     assert np.array_equal(mm.embed(spot11k, KEY).vertices, pair.mesh.vertices)
     alone = mm.embed(spot11k, KEY, carriers="intervals")
@@ -51,20 +52,25 @@ def test_a_small_mesh_keeps_the_interval_mark_alone_bit_for_bit(spot):
 
 
 def test_the_default_detector_finds_the_pair_after_remeshing_and_the_intervals_do_not(remeshed):
-    """The point of the switch: re-meshing keeps the surface mark only."""
+    """The point of the pair: re-meshing keeps the surface mark only (spot11k's whitened gap
+    0.12 lies in the detector's band: three parts)."""
     found = mm.detect(remeshed, KEY)
-    assert found.watermarked and found.carrier == "surface" and found.carriers_tested == 2
+    assert found.watermarked and found.carrier == "surface-affine" and found.carriers_tested == 3
     assert found.surface_z > 8.0
     assert not mm.detect(remeshed, KEY, carriers="intervals").watermarked
 
 
-def test_the_combined_p_is_twice_the_winners_and_z_its_one_test_z(spot_marked):
-    both = mm.detect(spot_marked, 1234)
+@pytest.mark.parametrize(("carriers", "parts"), [("auto", 3), ("all", 3), ("pair-0.4", 2)])
+def test_the_combined_p_is_k_times_the_winners_and_z_its_one_test_z(spot_marked, carriers, parts):
+    """The bundled spot takes the interval mark alone; its whitened gap (0.12) lies in the
+    band, so the default tests three parts (p = 3 p_I), 0.4.0's detector two (p = 2 p_I)."""
+    both = mm.detect(spot_marked, 1234, carriers=carriers)
     alone = mm.detect(spot_marked, 1234, carriers="intervals")
     assert both.carrier == "intervals" and alone.carriers_tested == 1
-    assert both.p_value == pytest.approx(min(1.0, 2.0 * alone.p_value), rel=1e-9, abs=0)
+    assert both.carriers_tested == parts
+    assert both.p_value == pytest.approx(min(1.0, parts * alone.p_value), rel=1e-9, abs=0)
     assert float(p_value_from_z(both.z)) == pytest.approx(both.p_value, rel=1e-6, abs=0)
-    assert alone.z - 0.2 < both.z < alone.z  # a factor 2 in p costs little z
+    assert alone.z - 0.2 < both.z < alone.z  # a factor 2 or 3 in p costs little z
     assert both.ratio == alone.ratio and both.n_intervals == alone.n_intervals
 
 
@@ -90,6 +96,8 @@ def test_bad_choices_are_refused(spot):
         mm.embed(spot, KEY, carriers="surface")
     with pytest.raises(MeshmarkError, match="carriers"):
         mm.detect(spot, KEY, carriers="pair")
+    with pytest.raises(MeshmarkError, match="carriers"):
+        mm.detect_many(spot, [KEY], carriers="pair-0.5")
 
 
 @pytest.mark.parametrize(
@@ -98,7 +106,9 @@ def test_bad_choices_are_refused(spot):
         (None, "auto"),
         ({"params": {}}, "intervals"),
         ({"carriers": ["intervals"]}, "intervals"),
-        ({"carriers": ["intervals", "surface"]}, "auto"),
+        ({"carriers": ["intervals", "surface"]}, "pair-0.4"),
+        ({"carriers": ["intervals", "surface-affine"]}, "auto"),
+        ({"carriers": ["surface-affine", "intervals"]}, "auto"),
     ],
 )
 def test_a_record_says_which_marks_to_test(record, expected):
@@ -122,13 +132,13 @@ def test_the_command_line_records_the_pair_and_finds_it_after_remeshing(tmp_path
     assert main(["embed", str(src), str(out), "--key-file", str(key_file), "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
     record = json.loads((tmp_path / "marked.ply.mark.json").read_text())
-    assert report["carriers"] == record["carriers"] == ["intervals", "surface"]
+    assert report["carriers"] == record["carriers"] == ["intervals", "surface-affine"]
     key = mm.Key.from_file(key_file)
     moved = tmp_path / "remeshed.ply"
     mm.save_mesh(remesh_isotropic(mm.load_mesh(out), 1.0), moved)
     assert main(["detect", str(moved), "--key-file", str(key_file), "--json"]) == 0
     found = json.loads(capsys.readouterr().out)
-    assert found["watermarked"] and found["carrier"] == "surface"
+    assert found["watermarked"] and found["carrier"] == "surface-affine"
     argv = ["detect", str(moved), "--key-file", str(key_file), "--json", "--carriers", "intervals"]
     assert main(argv) == 0
     assert not json.loads(capsys.readouterr().out)["watermarked"]
@@ -140,7 +150,8 @@ def test_the_default_scan_finds_the_remeshed_copy_by_its_surface_mark(tmp_path, 
     keys = [mm.Key.from_secret(KEY), mm.Key.from_secret(99)]
     rows = {row["fingerprint"]: row for row in default.scan([tmp_path], keys)}
     owner, other = rows[keys[0].fingerprint], rows[keys[1].fingerprint]
-    assert owner["watermarked"] and owner["carrier"] == "surface" and not other["watermarked"]
+    assert owner["watermarked"] and owner["carrier"] == "surface-affine"
+    assert not other["watermarked"]
     found = mm.detect(mm.load_mesh(tmp_path / "copy.ply"), KEY)
     assert owner["z"] == pytest.approx(found.z, abs=1e-6)
     alone = {r["fingerprint"]: r for r in default.scan([tmp_path], keys, carriers="intervals")}
@@ -150,15 +161,15 @@ def test_the_default_scan_finds_the_remeshed_copy_by_its_surface_mark(tmp_path, 
 
 def test_a_forced_pair_is_checked_by_the_default_detector(spot):
     """``carriers="pair"`` keeps both marks even where the surface mark is weak (the bundled
-    spot reads about 3.4); its self-check is the combined detector's, in the frame it was
-    made in."""
+    spot reads about 4); its self-check is the combined detector's (three parts: the gap
+    0.12 lies in the band), in the frame it was made in."""
     forced = default.embed_report(spot, KEY, carriers="pair", check=False)
-    assert forced.carriers == ("intervals", "surface")
+    assert forced.carriers == ("intervals", "surface-affine")
     assert not np.array_equal(forced.mesh.vertices, mm.embed(spot, KEY).vertices)
     try:
         det = default.self_check(forced.mesh, KEY, carriers=forced.carriers)
     except mm.MarkNotTakenError as exc:
         det = exc.detection
         assert not det.watermarked
-    assert det.carriers_tested == 2 and det.frames_tested == 1
+    assert det.carriers_tested == 3 and det.frames_tested == 1
     assert det.p_value == pytest.approx(float(p_value_from_z(det.z)), rel=1e-6, abs=0)

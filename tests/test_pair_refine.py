@@ -1,4 +1,4 @@
-"""``mm.embed(..., refine=True)`` (``pair_embed.choose_pair(refine=True)``): an adaptive mesh
+"""``mm.embed(..., refine=True)`` (``pair_embed.pair_ladder(refine=True)``): an adaptive mesh
 on which the surface mark does not take (dilo) is refined and then carries both marks; a mesh
 coarse everywhere (the bundled spot) is not refined; the default keeps the input's vertices."""
 
@@ -21,17 +21,18 @@ def dilo():
 
 def test_dilo_refined_carries_both_marks(dilo):
     """Without ``refine`` dilo keeps the interval mark alone and its vertex count; with it,
-    the refined pair (27,174 -> 31,209 vertices) reads surface z about 16 (benchmarks/
+    the refined pair (27,174 -> 31,209 vertices; whitened gap 0.30, so the whitened surface
+    mark) reads surface z about 13.7 (0.4.0's plain pair about 16: benchmarks/
     RESULTS-resampling.md, session 12) at an MRMS within the pair's 0.02 %."""
     plain = embed_report(dilo, KEY, check=False)
     assert plain.carriers == ("intervals",) and not plain.refined
     assert plain.mesh.n_vertices == dilo.n_vertices
     chosen = embed_report(dilo, KEY, refine=True)
-    assert chosen.refined and chosen.carriers == ("intervals", "surface")
+    assert chosen.refined and chosen.carriers == ("intervals", "surface-affine")
     assert 1.1 < chosen.mesh.n_vertices / dilo.n_vertices < 1.2
-    assert chosen.surface_z > 14.0 and chosen.mrms_pct < 0.02
+    assert chosen.surface_z > 12.0 and chosen.mrms_pct < 0.02
     found = mm.detect(chosen.mesh, KEY)
-    assert found.watermarked and found.carrier == "surface" and found.z > 12.0
+    assert found.watermarked and found.carrier == "surface-affine" and found.z > 12.0
 
 
 def test_spot_is_not_refined(spot):

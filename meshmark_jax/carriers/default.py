@@ -180,9 +180,10 @@ def embed(
         refine: where the surface mark does not take on the mesh as given and its faces are
             uneven (an adaptive mesh whose mean edge is fine: ``pair_embed.refinable``),
             split its faces that are large as seen from the centre and mark that
-            (``pair_embed.pair_ladder``): the same surface, more vertices (dilo: +15 %), and
-            then the surface mark survives re-meshing and re-scanning there too. Off by
-            default, since the result then has other vertices and faces than the input.
+            (``pair_embed.pair_ladder``): the same surface, more vertices (dilo: +15 %,
+            whitened surface z 13.7, re-meshed 11.3; 0.4.0's plain pair about 16), and then
+            the surface mark survives re-meshing and re-scanning there too. Off by default,
+            since the result then has other vertices and faces than the input.
 
     Raises:
         MeshGeometryError: the mesh cannot carry the interval mark.
