@@ -220,7 +220,8 @@ def embed_scene(
         key, params: as for ``embed``.
         check: raise ``MarkNotTakenError`` when no object carries the mark.
         options: ``embed``'s keyword options (``method``, ``carriers``, ``config``,
-            ``progress``).
+            ``progress``): by default each object gets the whitened pair where its own
+            whitened gap allows, else the plain one (``carriers.default.embed``).
 
     Raises:
         MarkNotTakenError: ``check`` and no object took the mark.
@@ -313,7 +314,10 @@ def detect_scene(
     The whole is tested with ``detect(..., search=search)``; each object of
     ``MIN_OBJECT_VERTICES`` or more in its own frame (``search="off"``: an object pulled out,
     or moved with its node, keeps that frame). A scene without parts is ``detect``'s result.
-    ``carriers``: ``detect``'s (``carriers.default``: both carriers, or the intervals alone).
+    ``carriers``: ``detect``'s (``carriers.default``: the whitened pair's parts by default,
+    ``"all"``, ``"pair-0.4"`` or the intervals alone); each object's parts are chosen by its
+    own whitened gap. The winner's ``carrier`` (``"intervals"``, ``"surface-affine"`` or
+    ``"surface"``) names the part that carries the mark there.
     """
     from .carriers.default import detect
 
