@@ -268,6 +268,19 @@ def _check_dilo_surface(out: Path) -> None:
     assert all(r["n"] == 50 for r in doc["null"])
 
 
+def _check_default_affine_switch(out: Path) -> None:
+    rows = {(r["mark"], r["reader"], r["attack"]): r for r in _json(out)["rows"]}
+    # spot11k (whitened gap 0.12): mm.embed writes the whitened pair, read by mm.detect with
+    # three parts; 0.4.0's pair by name, read by its own detector with two; the stretch +
+    # chain keeps the new mark and loses the old one (smoke: z 12.8 against 0.4)
+    new, old = rows[("0.5", "auto", "none")], rows[("0.4", "pair-0.4", "none")]
+    assert new["carriers_0.5"] == ["intervals", "surface-affine"] and new["mrms_pct_0.5"] <= 0.02
+    assert new["detected"] and new["carrier"] == "surface-affine" and new["parts"] == 3
+    assert old["carriers_0.4"] == ["intervals", "surface"] and old["detected"] and old["parts"] == 2
+    assert rows[("0.5", "auto", "scale 1.10 + chain")]["detected"]
+    assert not rows[("0.4", "pair-0.4", "scale 1.10 + chain")]["detected"]
+
+
 #: script -> (its output under the scratch folder, extra arguments, the check of that output)
 SMOKE = {
     "core_check": ("core_check.json", [], _check_core),
@@ -313,6 +326,7 @@ SMOKE = {
     "affine_switch_study": ("affine_switch_study.json", [], _check_affine_switch),
     "surface_detect_speed": ("surface_detect_speed.json", [], _check_surface_speed),
     "default_switch": ("default_switch.json", [], _check_default_switch),
+    "default_affine_switch": ("default_affine_switch.json", [], _check_default_affine_switch),
     "dilo_surface_study": ("dilo_surface_study.json", [], _check_dilo_surface),
 }
 
