@@ -2,8 +2,10 @@
 
 The paper's carrier (polar-angle intervals of one global frame) is
 ``core.carrier.INTERVALS``. This package holds the others and, in ``default``, the default
-mark of 0.4.0 (``mm.embed``, ``mm.detect``, ``mm.detect_many``): the interval mark and the
-surface mark below where the mesh takes it, both tested, combined exactly:
+mark of 0.5.0 (``mm.embed``, ``mm.detect``, ``mm.detect_many``): the interval mark and the
+surface mark below where the mesh takes it (in the whitened frame where the mesh's whitened
+gap allows: ``pair_affine_embed``, ``pair_affine``; 0.4.0's plain pair by name,
+``carriers="pair-0.4"``), both tested, combined exactly:
 
 * ``surface``: (theta, phi) cells of a frame with a smooth radial bump each, read back from
   a quadrature of the surface (``surface_quadrature``), so that re-meshing, re-scanning and
@@ -26,10 +28,10 @@ surface mark below where the mesh takes it, both tested, combined exactly:
   cells' contributions by per-cell gains (``surface_gain``), so that the whitened mark reads
   as high as the plain one unattacked;
 
-* ``pair_affine_embed`` / ``pair_affine`` (experimental, by name): the pair with the whitened
-  surface mark where the mesh's whitened eigen gap allows and the plain one where not
-  (``choose_pair_affine``, ``embed_pair_affine``), and its detector, whose parts are chosen
-  from the suspect's gap alone (``detect_pair_affine``, ``detect_pair_affine_many``;
+* ``pair_affine_embed`` / ``pair_affine`` (the default since 0.5.0): the pair with the
+  whitened surface mark where the mesh's whitened eigen gap allows and the plain one where
+  not (``choose_pair_affine``, ``embed_pair_affine``), and its detector, whose parts are
+  chosen from the suspect's gap alone (``detect_pair_affine``, ``detect_pair_affine_many``;
   RESULTS-stretch.md, session 12);
 
 ``surface_search``: the surface carrier's frame search (the default detector's candidate
@@ -41,7 +43,8 @@ it.
 
 ``combined.detect_either`` tests one key with the interval detector and the surface carrier's,
 their p-values joined by a weighted Bonferroni rule (exact whatever their dependence);
-``pair_embed.embed_pair`` marks with both (the interval mark weakened to fit MRMS 0.02 %). The
+``pair_embed.embed_pair`` marks with both (the interval mark weakened to fit MRMS 0.02 %;
+``pair_embed.pair_ladder`` is the ladder both pairs share). The
 carrier interface and the paper's carrier are in ``core.carrier``. The carriers sit above the
 detectors and the embedder (``tests/test_layout.py``): each builds its embedding and its
 detection on them.
