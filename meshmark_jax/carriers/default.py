@@ -1,5 +1,6 @@
 """The default mark: the interval carrier and the surface carrier of one key, as ``mm.embed``
-and ``mm.detect`` call them (release 0.4.0).
+and ``mm.detect`` call them (release 0.5.0: the surface mark in the whitened frame, which
+survives non-uniform scale and shear; 0.4.0's pair by name, ``"pair-0.4"``).
 
 **Why two carriers.** The paper's interval mark (``embedding.embed`` / ``detection.detect``)
 lives in the vertex list: it survives whatever keeps most of the vertices (simplification,
@@ -9,31 +10,52 @@ surface is sampled anew (re-meshing, re-scanning, SDF extraction). The surface m
 needs a mesh dense enough to carry its cells. So the default embeds both where the surface mark
 takes, and the default detector tests both (benchmarks/RESULTS-resampling.md, sessions 9-10).
 
-**Embedding** (``embed``, ``carriers="auto"``, the default): ``pair_embed.choose_pair``. The
-interval mark goes in at a reach (``Params.reach``) of 3, 2 or 1.5, the first that keeps the
-pair within MRMS 0.02 % of the diagonal, then the surface mark; where the surface part reads
-z < ``pair_embed.PAIR_MIN_SURFACE_Z`` on the result (a mesh too small or holed for its cells),
-the result is the interval mark alone at full strength, bit-identical to
-``embed(..., carriers="intervals")``. ``carriers="intervals"`` is the interval mark alone (the
-0.3 default); ``"pair"`` keeps the pair even where the self-check fails.
+**Why whitened** (0.5.0; issue 21, benchmarks/RESULTS-stretch.md, sessions 12-13). Both
+carriers' frames are invariant to similarities only: a stretch of a few percent along any axis
+(a click in a slicer or a modelling tool) erases 0.4.0's pair. The surface mark written in the
+mesh's whitened frame (``surface_affine``: the surface covariance whitened, which undoes any
+affine map up to a rotation) is read back after non-uniform scale 1.05 / 1.10 and shear 0.05
+chained with rotation, 50 % simplification and noise (horse and bunny 15/15, 0.4.0's pair
+3/15 each).
 
-**Detection** (``detect`` / ``detect_many``, ``carriers="auto"``, the default): both carriers,
-combined by the weighted Bonferroni rule of ``combined.detect_either`` (w = 1/2): the p-value
-stays a bound on the false-alarm probability whatever the two statistics' dependence. The
-price on a mark of one carrier is a factor 2 in p (about 0.05-0.1 in z at the decision level).
-The result is the interval detector's ``Detection`` with ``p_value`` the combined bound,
-``z`` the z whose one-test bound equals it (as for a frame search; where p = 1, the winning
-part's own z if negative, else 0: ``one_test_z``), ``watermarked`` the
-decision, ``carrier`` the part that gave p, ``carriers_tested = 2`` and ``surface_z`` the
-surface part's own z; every other field is the interval part's. ``carriers="intervals"``
-tests the interval carrier alone, as 0.3 did (a mark record says which marks the embedding
-wrote: ``carriers_of_record``).
+**Embedding** (``embed``, ``carriers="auto"``, the default):
+``pair_affine_embed.choose_pair_affine``. The interval mark goes in at a reach
+(``Params.reach``) of 3, 2 or 1.5, the first that keeps the pair within MRMS 0.02 % of the
+diagonal, then the surface mark: the whitened one (``"surface-affine"``) where the input's
+whitened gap is at least ``surface_affine.MIN_WHITENED_GAP`` (0.1), else the plain one
+(``"surface"``). Where the surface part reads z < ``pair_embed.PAIR_MIN_SURFACE_Z`` on the
+result (a mesh too small or holed for its cells), the result is the interval mark alone at
+full strength, bit-identical to ``embed(..., carriers="intervals")``. The ladder, the
+self-check and ``refine`` are ``pair_embed.pair_ladder``'s, shared with 0.4.0's pair.
+``carriers="intervals"`` is the interval mark alone (the 0.3 default); ``"pair"`` keeps the
+whitened pair even where the self-check fails; ``"pair-0.4"`` writes 0.4.0's pair
+(``pair_embed.choose_pair``: the plain surface mark, with the self-check).
+
+**Detection** (``detect`` / ``detect_many`` / ``scan``, ``carriers="auto"``, the default):
+``pair_affine.detect_pair_affine``: the interval part and the surface parts the suspect's own
+whitened gap selects (the whitened one, the plain one, or both in the band around the
+embedding's threshold), combined by the weighted Bonferroni rule with weights 1/k over the k
+parts: the p-value stays a bound on the false-alarm probability whatever the parts'
+dependence, since which parts are tested is a function of the suspect alone. The result is
+the interval detector's ``Detection`` with ``p_value`` the combined bound, ``z`` the z whose
+one-test bound equals it (where p = 1, the winning part's own z if negative, else 0:
+``one_test_z``), ``watermarked`` the decision, ``carrier`` the part that gave p
+(``"intervals"``, ``"surface-affine"`` or ``"surface"``), ``carriers_tested`` k (2 or 3) and
+``surface_z`` the best surface part's own z; every other field is the interval part's.
+``carriers="all"`` tests the intervals and both surface variants always (``surface="both"``,
+k = 3: a blind test of either kind of mark). ``carriers="pair-0.4"`` is 0.4.0's detector
+(``combined.detect_either``, w = 1/2, ``carriers_tested = 2``): a 0.4.0 mark on a mesh of
+whitened gap >= 0.14 is read by its interval part alone under ``"auto"`` (its plain surface
+part is not tested there), so a 0.4.0 record selects ``"pair-0.4"``
+(``carriers_of_record``). ``carriers="intervals"`` tests the interval carrier alone, as 0.3
+did. An interval mark in the affine frame (``Params(frame="affine")``) is read by 0.4.0's
+detector under ``"auto"`` and ``"all"``, as before (the whitened pair's detector reads the
+interval part in its own frame).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -48,15 +70,14 @@ from ..detection.detect import detect as detect_intervals
 from ..detection.detect import detect_many as detect_many_intervals
 from ..detection.search import search_mode
 from .combined import combine_p_values, detect_either, one_test_z, shared_inputs
+from .pair_affine import detect_pair_affine, detect_pair_affine_many
 from .surface_cells import SurfaceCells, surface_labels_many
 from .surface_search import score_candidates, surface_candidates
-
-if TYPE_CHECKING:
-    from .pair_embed import PairEmbedding
 
 __all__ = [
     "DETECT_CARRIERS",
     "EMBED_CARRIERS",
+    "PairAffinePart",
     "SurfacePart",
     "carriers_of_record",
     "detect",
@@ -68,11 +89,12 @@ __all__ = [
     "self_check",
 ]
 
-#: ``embed``'s ``carriers``: the pair where the surface mark takes (default), the interval
-#: mark alone, or the pair always.
-EMBED_CARRIERS = ("auto", "intervals", "pair")
-#: ``detect``'s ``carriers``: both (default), or the interval carrier alone.
-DETECT_CARRIERS = ("auto", "intervals")
+#: ``embed``'s ``carriers``: the whitened pair where its surface mark takes (default), the
+#: interval mark alone, the whitened pair always, or 0.4.0's pair (by name).
+EMBED_CARRIERS = ("auto", "intervals", "pair", "pair-0.4")
+#: ``detect``'s ``carriers``: the whitened pair's parts by the suspect's gap (default), the
+#: interval carrier alone, 0.4.0's detector (by name), or every part (both surface variants).
+DETECT_CARRIERS = ("auto", "intervals", "pair-0.4", "all")
 #: the intervals' share w of alpha in the combined test (``combined.combine_p_values``).
 WEIGHT = 0.5
 
@@ -93,11 +115,14 @@ def embed_report(
     progress: Callable | None = None,
     check: bool = True,
     refine: bool = False,
-) -> PairEmbedding:
+):
     """``embed`` with what it did: the marked mesh, the interval part's reach, the MRMS
     (``None`` for the interval mark alone), the surface part's z and the marks carried
-    (``PairEmbedding``; the CLI writes ``carriers`` into the mark record)."""
+    (``pair_affine_embed.PairAffineEmbedding`` for ``"auto"`` / ``"pair"``, with the
+    whitened gap; ``pair_embed.PairEmbedding`` for ``"intervals"`` / ``"pair-0.4"``; the
+    CLI writes ``carriers`` into the mark record)."""
     from ..embedding.embed import embed as embed_intervals  # not on the detection path
+    from .pair_affine_embed import choose_pair_affine
     from .pair_embed import PAIR_MIN_SURFACE_Z, PairEmbedding, choose_pair
 
     _check_choice(carriers, EMBED_CARRIERS)
@@ -109,7 +134,8 @@ def embed_report(
         marked = embed_intervals(mesh, key, params, check=check, **options)
         return PairEmbedding(marked, (params or Params()).reach, None, None, ("intervals",))
     forced = carriers == "pair"
-    chosen = choose_pair(
+    choose = choose_pair if carriers == "pair-0.4" else choose_pair_affine
+    chosen = choose(
         mesh,
         key,
         params=params,
@@ -145,16 +171,19 @@ def embed(
         key: the owner's key or secret.
         params: the interval mark's settings (``Params()``); the pair lowers its ``reach``.
         method: the interval mark's ``"rule"`` (G1/G2, default) or ``"optimized"``.
-        carriers: ``"auto"`` (default: both marks where the surface mark takes, module
-            docstring), ``"intervals"`` (the interval mark alone, as 0.3) or ``"pair"``.
+        carriers: ``"auto"`` (default: the interval mark and the whitened surface mark
+            where the surface mark takes, module docstring), ``"intervals"`` (the interval
+            mark alone, as 0.3), ``"pair"`` (the whitened pair always) or ``"pair-0.4"``
+            (0.4.0's pair: the plain surface mark).
         config, progress, check: as for ``embedding.embed.embed``; ``check`` also runs the
             default detector on a pair.
         refine: where the surface mark does not take on the mesh as given and its faces are
             uneven (an adaptive mesh whose mean edge is fine: ``pair_embed.refinable``),
             split its faces that are large as seen from the centre and mark that
-            (``pair_embed.choose_pair``): the same surface, more vertices (dilo: +15 %), and
-            then the surface mark survives re-meshing and re-scanning there too. Off by
-            default, since the result then has other vertices and faces than the input.
+            (``pair_embed.pair_ladder``): the same surface, more vertices (dilo: +15 %,
+            whitened surface z 13.7, re-meshed 11.3; 0.4.0's plain pair about 16), and then
+            the surface mark survives re-meshing and re-scanning there too. Off by default,
+            since the result then has other vertices and faces than the input.
 
     Raises:
         MeshGeometryError: the mesh cannot carry the interval mark.
@@ -186,6 +215,18 @@ def _combined(det: Detection, p: float, carrier: str, z_surface: float, alpha: f
     )
 
 
+def _surface(carriers: str) -> str:
+    """``detect_pair_affine``'s ``surface`` for ``carriers``: all three parts for ``"all"``."""
+    return "both" if carriers == "all" else "auto"
+
+
+def _reads_0_4(carriers: str, params: Params) -> bool:
+    """Whether ``carriers`` is read by 0.4.0's detector (``combined.detect_either``): by name
+    (``"pair-0.4"``), or an interval mark in the affine frame (``Params(frame="affine")``),
+    which the whitened pair's detector does not read."""
+    return carriers == "pair-0.4" or params.frame == "affine"
+
+
 def detect(
     mesh: Mesh | Analysis,
     key: Key | str | bytes | int,
@@ -200,9 +241,11 @@ def detect(
         mesh: the suspect mesh (an ``Analysis`` is the interval carrier's alone).
         key: the owner's key (or a secret for ``Key.from_secret``).
         params: the interval carrier's settings (``detection.detect.detect``).
-        search: which frames and candidate surfaces both carriers test (``"robust"``).
-        carriers: ``"auto"`` (default: both, combined exactly) or ``"intervals"`` (module
-            docstring).
+        search: which frames and candidate surfaces every part tests (``"robust"``).
+        carriers: ``"auto"`` (default: the whitened pair's parts, chosen by the suspect's
+            whitened gap, combined exactly), ``"all"`` (the intervals and both surface
+            variants always), ``"pair-0.4"`` (0.4.0's detector: the intervals and the plain
+            surface part) or ``"intervals"`` (module docstring).
 
     Returns:
         ``Detection`` (module docstring for the fields of the combined test).
@@ -211,8 +254,10 @@ def detect(
     params = params or Params()
     if carriers == "intervals" or isinstance(mesh, Analysis):
         return detect_intervals(mesh, key, params, search=search)
-    both = detect_either(mesh, key, params, weight=WEIGHT, search=search)
-    return _combined(both.intervals, both.p_value, both.carrier, both.surface.z, params.alpha)
+    if _reads_0_4(carriers, params):
+        both = detect_either(mesh, key, params, weight=WEIGHT, search=search)
+        return _combined(both.intervals, both.p_value, both.carrier, both.surface.z, params.alpha)
+    return detect_pair_affine(mesh, key, params, search=search, surface=_surface(carriers))
 
 
 def detect_many(
@@ -226,11 +271,14 @@ def detect_many(
     pad: bool = True,
     carriers: str = "auto",
 ) -> DetectionBatch:
-    """``detect`` for many keys at once: the interval carrier's ``detect_many`` and the
-    surface carrier's ``detect_surface_many`` (evidence once, one product for all keys),
+    """``detect`` for many keys at once: the interval carrier's ``detect_many`` and each
+    surface part's evidence once, one product for all keys (``pair_affine.
+    detect_pair_affine_many``; ``"pair-0.4"``: the plain surface carrier's, ``SurfacePart``),
     combined per key as in ``detect``. ``keys`` as stacked ``LabelledIntervals``, or an
     ``Analysis``, test the interval carrier alone (the surface carrier needs the keys and
-    the mesh)."""
+    the mesh). ``method`` and ``pad`` choose the interval part's implementation for
+    ``"intervals"`` and ``"pair-0.4"``; the whitened pair's detector uses the defaults
+    (``"auto"``, padded: the same numbers to rounding)."""
     _check_choice(carriers, DETECT_CARRIERS)
     params = params or Params()
     options = {"chunk": chunk, "method": method, "search": search, "pad": pad}
@@ -240,6 +288,10 @@ def detect_many(
     keys = [Key.from_secret(k) for k in keys]
     if not keys:
         raise MeshmarkError("detect_many needs at least one key")
+    if not _reads_0_4(carriers, params):
+        return detect_pair_affine_many(
+            mesh, keys, params, search=search, surface=_surface(carriers), chunk=chunk
+        )
     shared = None
     if search_mode(search) != "off" and params.frame != "affine":  # candidates found once
         analyses, shared = shared_inputs(mesh, params)
@@ -281,10 +333,33 @@ class SurfacePart:
         )
 
 
+class PairAffinePart:
+    """The whitened pair's detector for fixed keys as ``detection.scan``'s ``finish``:
+    ``part(mesh, None, search)`` is ``detect_pair_affine_many(mesh, keys, params,
+    search=search, surface=surface)``. ``whole``: it computes the interval part itself (on
+    the candidates it shares with the surface parts), so ``scan_file`` does not run the
+    interval carrier's ``detect_many`` first; picklable (the keys, not their schedules, are
+    sent to the workers).
+    """
+
+    whole = True
+
+    def __init__(self, keys, params: Params | None = None, surface: str = "auto"):
+        self.keys = [Key.from_secret(k) for k in keys]
+        self.params = params or Params()
+        self.surface = surface
+
+    def __call__(self, mesh: Mesh, base=None, search="robust") -> DetectionBatch:
+        return detect_pair_affine_many(
+            mesh, self.keys, self.params, search=search, surface=self.surface
+        )
+
+
 def scan(paths, keys, params: Params | None = None, *, carriers: str = "auto", **options):
-    """``detection.scan.scan`` with the default detector: both carriers for every key
-    (``carriers="auto"``, default; ``SurfacePart``) or the intervals alone. ``options``:
-    ``scan``'s (``workers``, ``scheduler``, ``progress``, ``search``)."""
+    """``detection.scan.scan`` with the default detector for every key: the whitened pair's
+    (``carriers="auto"``, default, or ``"all"``: ``PairAffinePart``), 0.4.0's
+    (``"pair-0.4"``: ``SurfacePart``) or the intervals alone. ``options``: ``scan``'s
+    (``workers``, ``scheduler``, ``progress``, ``search``)."""
     from ..detection.scan import NamedKey
     from ..detection.scan import scan as scan_intervals
 
@@ -292,9 +367,12 @@ def scan(paths, keys, params: Params | None = None, *, carriers: str = "auto", *
     params = params or Params()
     keys = list(keys)
     finish = None
-    if carriers == "auto" and keys:
+    if carriers != "intervals" and keys:
         bare = [k.key if isinstance(k, NamedKey) else k for k in keys]
-        finish = SurfacePart(bare, params.alpha)
+        if _reads_0_4(carriers, params):
+            finish = SurfacePart(bare, params.alpha)
+        else:
+            finish = PairAffinePart(bare, params, _surface(carriers))
     return scan_intervals(paths, keys, params, finish=finish, **options)
 
 
@@ -302,18 +380,21 @@ def self_check(
     marked: Mesh, key: Key | str | bytes | int, params: Params | None = None, *, carriers="auto"
 ) -> Detection:
     """``embedding.embed.self_check`` for the marks ``carriers`` names (``embed_report``'s
-    ``carriers`` tuple, or ``detect``'s ``"auto"`` / ``"intervals"``): the interval mark
-    alone is checked as 0.3 checked it, a pair with the default detector, in the frame it
-    was made in (``search="off"``).
+    ``carriers`` tuple, or one of ``DETECT_CARRIERS``): the interval mark alone is checked as
+    0.3 checked it, a pair with the detector its record selects (``carriers_of_record``: the
+    whitened pair's for ``("intervals", "surface-affine")``, 0.4.0's for ``("intervals",
+    "surface")``), in the frame it was made in (``search="off"``).
 
     Raises:
         MarkNotTakenError: not detected (the exception carries the ``Detection``).
     """
     from ..embedding.embed import self_check as check_intervals
 
-    if carriers in ("intervals", ("intervals",)):
+    if not isinstance(carriers, str):
+        carriers = carriers_of_record({"carriers": carriers})
+    if carriers == "intervals":
         return check_intervals(marked, key, params)
-    det = detect(marked, key, params, search="off")
+    det = detect(marked, key, params, search="off", carriers=carriers)
     if not det.watermarked:
         raise MarkNotTakenError(
             f"the pair of marks did not take (self-check: combined z = {det.z:.2f}, the "
@@ -324,14 +405,18 @@ def self_check(
 
 
 def carriers_of_record(record: dict | None) -> str:
-    """Which carriers to test for a mark record: ``"auto"`` where it names both, else
-    ``"intervals"`` (records of 0.3 and earlier, and of meshes that took the interval mark
-    alone, carry no ``carriers`` field). No record: ``"auto"``."""
+    """Which carriers to test for a mark record: ``"auto"`` (the whitened pair's detector)
+    where it names the whitened surface mark (``"surface-affine"``), ``"pair-0.4"`` where it
+    names the plain one (0.4.0's records, and a 0.5.0 pair on a mesh the whitening refused),
+    ``"intervals"`` where it names the interval mark alone (records of 0.3 and earlier
+    carry no ``carriers`` field). No record: ``"auto"``."""
     if record is None:
         return "auto"
     named = tuple(record.get("carriers", ("intervals",)))
     if named == ("intervals",):
         return "intervals"
     if sorted(named) == ["intervals", "surface"]:
+        return "pair-0.4"
+    if sorted(named) == ["intervals", "surface-affine"]:
         return "auto"
     raise MeshmarkError(f"the record names unknown carriers {list(named)!r}")
