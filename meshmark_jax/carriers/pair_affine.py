@@ -39,6 +39,7 @@ from ..detection.candidates import combine_p
 from ..detection.detect import Detection, DetectionBatch, searched_detection
 from ..detection.detect import detect_many as detect_many_intervals
 from ..detection.search import search_frames, search_mode
+from .affine_evidence import whitened_surface
 from .combined import one_test_z, shared_inputs
 from .surface import decision_level, many_detection, surface_detection, surface_settings
 from .surface_affine import affine_candidates
@@ -67,13 +68,16 @@ def _one_test_z(p, own):
 
 
 def _surface_parts(mesh: Mesh, settings, search, shared, surface: str) -> dict:
-    """``{part name: SurfaceCandidates}`` of the surface parts to test (module docstring)."""
-    affine = affine_candidates(mesh, settings, search, shared=shared)
-    l1, l2, _ = affine.evidence[0].frame.eigenvalues
-    gap = (l1 - l2) / l1
+    """``{part name: SurfaceCandidates}`` of the surface parts to test (module docstring).
+    The gap is read off the plain mesh's whitened frame before any regression, so a suspect
+    below ``GAP_PLAIN_ONLY`` never computes the whitened evidence (session 13)."""
+    first = whitened_surface(mesh)
+    gap = 0.0 if first is None else first.gap  # no solid: no evidence, eigenvalues 1
     parts = {}
     if surface == "both" or gap >= GAP_PLAIN_ONLY:
-        parts["surface-affine"] = affine
+        parts["surface-affine"] = affine_candidates(
+            mesh, settings, search, shared=shared, first=first
+        )
     if surface == "both" or gap < GAP_AFFINE_ONLY:
         parts["surface"] = surface_candidates(mesh, settings, search, shared=shared)
     return parts

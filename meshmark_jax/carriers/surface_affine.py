@@ -67,8 +67,9 @@ import numpy as np
 from ..core.analysis import distinct_faces
 from ..core.errors import MeshGeometryError, MeshmarkError
 from ..core.mesh import Mesh, validate_mesh
-from ..detection.affine import AffineFrame, closed_solid, whiten
+from ..detection.affine import AffineFrame, closed_whitening, whiten
 from ..detection.candidates import bonferroni_weights, robust_candidates
+from .affine_evidence import no_evidence, whitened_surface
 from .surface import (
     SurfaceDetection,
     SurfaceDetectionBatch,
@@ -94,7 +95,7 @@ from .surface_search import (
     frame_norms,
     search_enabled,
 )
-from .surface_stats import SurfaceEvidence, SurfaceFrame, surface_evidence, surface_frame
+from .surface_stats import SurfaceEvidence, surface_evidence, surface_frame
 
 __all__ = [
     "MIN_WHITENED_GAP",
@@ -138,12 +139,11 @@ def closed_whitened(mesh: Mesh, close_holes: bool = True) -> tuple[Mesh, AffineF
     """The whitened mesh, its boundary loops closed by the whitening's own cone caps (each
     loop to the mean of its vertices, ``affine.boundary_caps``) unless ``close_holes`` is
     False, and the ``AffineFrame``. The first ``mesh.n_vertices`` rows are the mesh's own; a
-    closed mesh is returned as ``whiten`` gives it."""
-    white, frame = whiten(mesh)
+    closed mesh is returned as ``whiten`` gives it. (``affine.closed_whitening``: the loops
+    found once for the solid's moments and the whitened mesh's caps.)"""
     if not close_holes:
-        return white, frame
-    vertices, faces = closed_solid(white)
-    return Mesh(vertices, faces), frame
+        return whiten(mesh)
+    return closed_whitening(mesh)
 
 
 def _map_back(d_w: np.ndarray, frame: AffineFrame, move: str) -> np.ndarray:
@@ -302,6 +302,7 @@ def affine_candidates(
     search="robust",
     close_holes: bool = True,
     shared=None,
+    first=False,
 ) -> SurfaceCandidates:
     """The key-independent evidence of every candidate surface, each whitened by its *own*
     volume moments (``surface_search``'s candidates, weights and combination otherwise).
@@ -312,12 +313,16 @@ def affine_candidates(
     candidate's sub-mesh is whitened on its own; one that cannot be whitened (a sheet, a
     flat part) has no evidence (z 0, p 1) and keeps its weight, so the bound stays exact.
     ``shared``: ``(faces, candidates, ...)``, the distinct faces and ``robust_candidates`` of
-    them (``combined.shared_inputs``' surface part), computed here if omitted. The plain
-    candidate's ``evidence.frame.eigenvalues`` give the suspect's whitened gaps
-    (``whitened_gaps``; all 1 where it cannot be whitened).
+    them (``combined.shared_inputs``' surface part), computed here if omitted. ``first``:
+    the plain mesh's ``affine_evidence.whitened_surface`` (None: it cannot be whitened), where
+    the caller has it already (``pair_affine`` reads its gap first). The plain candidate's
+    ``evidence.frame.eigenvalues`` give the suspect's whitened gaps (``whitened_gaps``; all 1
+    where it cannot be whitened).
     """
     vertices = np.asarray(mesh.vertices, np.float64)
-    plain = _whitened_evidence(mesh, settings, close_holes)
+    if first is False:
+        first = whitened_surface(mesh, close_holes)
+    plain = no_evidence(settings) if first is None else first.evidence(settings)
     if not search_enabled(search):
         return SurfaceCandidates(("plain",), (plain,), np.ones(1))
     if shared is None:
@@ -336,14 +341,10 @@ def affine_candidates(
 
 
 def _whitened_evidence(part: Mesh, settings: SurfaceCells, close_holes) -> SurfaceEvidence:
-    try:
-        white = closed_whitened(part, close_holes)[0]
-    except MeshGeometryError:  # decided by the mesh alone: no evidence, p = 1
-        m = cell_grid(settings).n_cells
-        frames = 4 if settings.mirrors else 2
-        frame = SurfaceFrame(np.zeros(3), np.eye(3), np.zeros(2), np.ones(3))
-        return SurfaceEvidence(np.zeros((frames, m)), np.zeros((frames, m), bool), frame)
-    return surface_evidence(white, settings)
+    """``surface_evidence(closed_whitened(part, close_holes)[0], settings)``, or no evidence
+    (p = 1) where ``part`` cannot be whitened (decided by the mesh alone)."""
+    white = whitened_surface(part, close_holes)
+    return no_evidence(settings) if white is None else white.evidence(settings)
 
 
 def detect_surface_affine(

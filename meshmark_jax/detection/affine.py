@@ -37,7 +37,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..core.errors import MeshGeometryError
-from ..core.mesh import Mesh, triangle_areas
+from ..core.mesh import Mesh
 from ..core.padding import padded_size
 from ..core.params import Params
 
@@ -47,6 +47,7 @@ __all__ = [
     "affine_frame",
     "boundary_caps",
     "closed_solid",
+    "closed_whitening",
     "to_similarity",
     "volume_moments",
     "whiten",
@@ -123,38 +124,60 @@ def boundary_caps(faces: np.ndarray, n_vertices: int) -> tuple[np.ndarray, np.nd
         boundary vertices it is the mean of as ``loop_vertex`` rows: ``loop[j]`` is the loop
         of the j-th vertex of ``np.unique(boundary vertices)``.
     """
+    return _caps(_EdgeSort(faces, n_vertices))
+
+
+class _EdgeSort:
+    """The directed edges a -> b of ``faces`` (``(3f,)`` each, face by face), their undirected
+    codes ``lo n + hi`` and, sorted once (session 13: one unstable sort for the boundary and
+    the orientation checks, in place of a stable ``argsort`` and a second sort), the codes
+    ``2 (lo n + hi) + (a > b)``: a one-to-one code of the directed edge whose sorted order is
+    also that of the undirected codes."""
+
+    def __init__(self, faces: np.ndarray, n_vertices: int):
+        f = np.asarray(faces, np.int64).reshape(-1, 3)
+        self.n_vertices = n_vertices
+        self.a, self.b = f.reshape(-1), f[:, [1, 2, 0]].reshape(-1)
+        self.code = np.minimum(self.a, self.b) * n_vertices + np.maximum(self.a, self.b)
+        self.sorted = np.sort(2 * self.code + (self.a > self.b))
+
+    def misoriented_share(self) -> float:
+        """Share of directed edges that another face also runs in the same direction."""
+        s = self.sorted
+        return float(np.count_nonzero(s[1:] == s[:-1])) / max(s.size, 1)
+
+    def boundary(self) -> np.ndarray:
+        """``(3f,) bool``: the edges of one face only (a closed mesh: none, found at once)."""
+        u = self.sorted >> 1  # the undirected codes, sorted
+        single = np.ones(u.size, bool)
+        repeat = u[1:] == u[:-1]
+        single[1:] &= ~repeat
+        single[:-1] &= ~repeat
+        once = u[single]
+        if once.size == 0:
+            return np.zeros(u.size, bool)
+        at = np.minimum(np.searchsorted(once, self.code), once.size - 1)
+        return once[at] == self.code
+
+
+def _caps(edges: _EdgeSort) -> tuple[np.ndarray, np.ndarray]:
+    """``boundary_caps`` of the faces of ``edges``."""
     from .candidates import component_labels
 
-    f = np.asarray(faces, np.int64).reshape(-1, 3)
-    a = f.reshape(-1)
-    b = f[:, [1, 2, 0]].reshape(-1)
-    lo, hi = np.minimum(a, b), np.maximum(a, b)
-    edge = _multiplicity(lo * n_vertices + hi) == 1
+    edge = edges.boundary()
     if not edge.any():
         return np.zeros((0, 3), np.int64), np.zeros(0, np.int64)
-    ba, bb = a[edge], b[edge]
+    ba, bb = edges.a[edge], edges.b[edge]
     verts, local = np.unique(np.concatenate([ba, bb]), return_inverse=True)
     la, lb = local[: ba.size], local[ba.size :]
     loop = component_labels(verts.size, np.stack([la, lb, lb], axis=1))
-    apex = n_vertices + loop[la]
+    apex = edges.n_vertices + loop[la]
     return np.stack([bb, ba, apex], axis=1), loop
-
-
-def _multiplicity(code: np.ndarray) -> np.ndarray:
-    """How often each entry of ``code (m,) int64`` occurs in it (sort-based)."""
-    order = np.argsort(code, kind="stable")
-    s = code[order]
-    run = np.cumsum(np.concatenate([[True], s[1:] != s[:-1]])) - 1
-    out = np.empty(code.size, np.int64)
-    out[order] = np.bincount(run)[run]
-    return out
 
 
 def _misoriented_share(faces: np.ndarray, n_vertices: int) -> float:
     """Share of directed edges that another face also runs in the same direction."""
-    f = np.asarray(faces, np.int64).reshape(-1, 3)
-    s = np.sort(f.reshape(-1) * n_vertices + f[:, [1, 2, 0]].reshape(-1))
-    return float(np.count_nonzero(s[1:] == s[:-1])) / max(s.size, 1)
+    return _EdgeSort(faces, n_vertices).misoriented_share()
 
 
 def closed_solid(mesh: Mesh) -> tuple[np.ndarray, np.ndarray]:
@@ -163,7 +186,11 @@ def closed_solid(mesh: Mesh) -> tuple[np.ndarray, np.ndarray]:
     appended after the mesh's own) and faces with the caps appended (a closed mesh as it is)."""
     v = np.asarray(mesh.vertices, np.float64)
     f = np.asarray(mesh.faces, np.int64)
-    caps, loop = boundary_caps(f, v.shape[0])
+    return _capped(v, f, *boundary_caps(f, v.shape[0]))
+
+
+def _capped(v: np.ndarray, f: np.ndarray, caps: np.ndarray, loop: np.ndarray):
+    """``closed_solid`` of vertices ``v`` and faces ``f`` given their ``boundary_caps``."""
     if caps.size:
         boundary = np.unique(np.concatenate([caps[:, 0], caps[:, 1]]))
         n_loops = int(loop.max()) + 1
@@ -174,12 +201,26 @@ def closed_solid(mesh: Mesh) -> tuple[np.ndarray, np.ndarray]:
     return v, f
 
 
+def closed_whitening(mesh: Mesh) -> tuple[Mesh, AffineFrame]:
+    """``closed_solid`` of the whitened mesh, as a ``Mesh``, and the ``AffineFrame``:
+    ``Mesh(*closed_solid(whiten(mesh)[0]))`` bit for bit, with the boundary loops found once
+    (the whitened mesh has the same faces, so the same caps; session 13)."""
+    v = np.asarray(mesh.vertices, np.float64)
+    f = np.asarray(mesh.faces, np.int64)
+    edges = _EdgeSort(f, v.shape[0])
+    caps, loop = _caps(edges)
+    frame = affine_frame(mesh, _capped(v, f, caps, loop), edges.misoriented_share())
+    return Mesh(*_capped(frame.apply(v), f, caps, loop)), frame
+
+
 #: The name of session 11 and before (private; kept for its importers).
 _closed_solid = closed_solid
 
 
-def affine_frame(mesh: Mesh) -> AffineFrame:
-    """The whitening of a mesh (moments in ``jit`` float32 on centred, scaled coordinates).
+def affine_frame(mesh: Mesh, solid=None, misoriented: float | None = None) -> AffineFrame:
+    """The whitening of a mesh (moments in ``jit`` float32 on centred, scaled coordinates;
+    ``solid``: its ``closed_solid``, and ``misoriented``: its share of misoriented edges,
+    computed if omitted).
 
     Raises:
         MeshGeometryError: the mesh bounds no solid the frame can use: inconsistently
@@ -187,20 +228,23 @@ def affine_frame(mesh: Mesh) -> AffineFrame:
             (``MIN_SOLIDITY``).
     """
     n = mesh.n_vertices
-    if _misoriented_share(mesh.faces, n) > MAX_MISORIENTED:
+    if misoriented is None:
+        misoriented = _misoriented_share(mesh.faces, n)
+    if misoriented > MAX_MISORIENTED:
         raise MeshGeometryError(
             "the affine frame needs consistently oriented faces (over 1 % of the edges run "
             "the same way in two faces); re-orient the mesh or use frame='similarity'"
         )
-    v, f = closed_solid(mesh)
+    v, f = closed_solid(mesh) if solid is None else solid
     mid = v[:n].mean(axis=0)
     scale = float(np.max(np.ptp(v, axis=0)))
     x = np.zeros((padded_size(v.shape[0]), 3), np.float32)
     x[: v.shape[0]] = (v - mid) / scale
     faces = np.zeros((padded_size(f.shape[0]), 3), np.int32)  # padding: (0, 0, 0)
     faces[: f.shape[0]] = f
-    vol, centroid, cov = (np.asarray(a, np.float64) for a in volume_moments(x, faces))
-    area = float(triangle_areas(v, f).sum()) / scale**2
+    moments = volume_moments(x, faces)  # dispatched: the host's area overlaps it
+    area = _total_area(v, f) / scale**2
+    vol, centroid, cov = (np.asarray(a, np.float64) for a in moments)
     ev, basis = np.linalg.eigh(cov) if np.all(np.isfinite(cov)) else (np.zeros(3), None)
     if basis is None or abs(vol) < MIN_SOLIDITY * area**1.5 or ev[0] <= 1e-9 * ev[2]:
         raise MeshGeometryError(
@@ -210,6 +254,20 @@ def affine_frame(mesh: Mesh) -> AffineFrame:
         )
     matrix = basis @ np.diag(ev**-0.5) @ basis.T * np.sqrt(ev.mean())
     return AffineFrame(matrix, centroid * scale + mid, float(vol) * scale**3, ev * scale**2)
+
+
+def _total_area(v: np.ndarray, f: np.ndarray) -> float:
+    """``triangle_areas(v, f).sum()`` bit for bit (the same products, in the same order),
+    from 1-D gathers of the coordinate rows (a third of the fancy-indexed gathers' time)."""
+    rows = np.ascontiguousarray(v.T)
+    ft = np.ascontiguousarray(np.asarray(f, np.int64).T)
+    p0 = [np.take(rows[d], ft[0]) for d in range(3)]
+    a = [np.take(rows[d], ft[1]) - p0[d] for d in range(3)]
+    b = [np.take(rows[d], ft[2]) - p0[d] for d in range(3)]
+    cx = a[1] * b[2] - a[2] * b[1]
+    cy = a[2] * b[0] - a[0] * b[2]
+    cz = a[0] * b[1] - a[1] * b[0]
+    return float((0.5 * np.sqrt(cx * cx + cy * cy + cz * cz)).sum())
 
 
 def whiten(mesh: Mesh) -> tuple[Mesh, AffineFrame]:

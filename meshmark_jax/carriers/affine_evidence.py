@@ -1,0 +1,95 @@
+"""The whitened surface evidence of one candidate surface, in two stages (session 13; issue
+21, benchmarks/RESULTS-stretch.md, "Session 13").
+
+``surface_affine.affine_candidates`` reads each candidate surface whitened by its own volume
+moments and closed by the whitening's cone caps (``surface_affine.closed_whitened``), as
+``surface_stats.surface_evidence`` reads a mesh. The detector of the whitened pair
+(``pair_affine.detect_pair_affine``) decides which surface parts to test by the plain
+candidate's whitened gap ``(l1 - l2) / l1``, which needs the whitened frame only; the
+regression (the larger part of the time) is needed only where the whitened part is tested.
+So the work is split:
+
+1. ``whitened_surface``: the closed whitened mesh in the box-normalised coordinates
+   (``surface_stats.unit_mesh``'s), its face table and its frame (``_normalised_frame``);
+   ``gap`` is then known;
+2. ``WhitenedSurface.evidence``: the samples (``unit_geometry``), the face table let go
+   before the regression (``geometry_evidence``), as ``surface_search`` does since session 12.
+
+The two stages compute what ``surface_evidence(closed_whitened(part)[0], settings)`` computes,
+the same operations in the same order (bit for bit; ``tests/test_surface_affine.py``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..core.errors import MeshGeometryError
+from ..core.frame import Normalisation
+from ..core.mesh import Mesh
+from ..detection.affine import closed_whitening, whiten
+from .surface_cells import SurfaceCells, cell_grid
+from .surface_quadrature import face_table
+from .surface_stats import (
+    SurfaceEvidence,
+    SurfaceFrame,
+    _normalised_frame,
+    _to_mesh_units,
+    geometry_evidence,
+    unit_geometry,
+)
+
+__all__ = ["WhitenedSurface", "no_evidence", "whitened_surface"]
+
+
+def _unit(vertices: np.ndarray) -> tuple[np.ndarray, Normalisation]:
+    """``surface_stats.unit_mesh``'s positions and ``Normalisation`` (``frame.normalise``'s
+    offset and scale, without its float32 copy, which the evidence does not read)."""
+    v = np.asarray(vertices, np.float64)
+    lo, hi = v.min(axis=0), v.max(axis=0)
+    offset, scale = 0.5 * (lo + hi), float(np.max(hi - lo))
+    if not np.isfinite(scale) or scale <= 0.0 or scale < 1e-300:
+        raise MeshGeometryError("all vertices coincide: the mesh has no extent")
+    return (v - offset) / scale, Normalisation(offset, scale)
+
+
+class WhitenedSurface:
+    """One candidate's closed whitened surface up to its frame (module docstring, stage 1).
+
+    Attributes:
+        gap: ``(l1 - l2) / l1`` of the whitened surface's covariance (``whitened_gaps``'
+            first; the eigenvalues in mesh units, as ``SurfaceEvidence.frame`` holds them).
+    """
+
+    def __init__(self, white: Mesh):
+        self.unit, self.norm = _unit(white.vertices)
+        self.faces = np.asarray(white.faces, np.int64)
+        self.table = face_table(self.unit, self.faces)
+        self.frame = _normalised_frame(self.unit, self.faces, self.table)
+        l1, l2, _ = _to_mesh_units(self.frame, self.norm).eigenvalues
+        self.gap = float((l1 - l2) / l1)
+
+    def evidence(self, settings: SurfaceCells) -> SurfaceEvidence:
+        """The ``SurfaceEvidence`` (stage 2); the face table is let go, so call it once."""
+        table, self.table = self.table, None
+        geometry = unit_geometry(self.unit, self.faces, settings, table, self.frame)
+        del table  # the face table's memory is not held through the regression
+        return geometry_evidence(geometry, self.frame, self.norm, settings)
+
+
+def whitened_surface(part: Mesh, close_holes: bool = True) -> WhitenedSurface | None:
+    """Stage 1 of ``part`` (module docstring); None where it cannot be whitened (a sheet, a
+    flat part: ``affine.affine_frame``'s refusal, decided by the mesh alone)."""
+    try:
+        white = closed_whitening(part)[0] if close_holes else whiten(part)[0]
+    except MeshGeometryError:
+        return None
+    return WhitenedSurface(white)
+
+
+def no_evidence(settings: SurfaceCells) -> SurfaceEvidence:
+    """The evidence of a surface that cannot be whitened: none (z 0, p 1), eigenvalues 1
+    (gap 0)."""
+    m = cell_grid(settings).n_cells
+    frames = 4 if settings.mirrors else 2
+    frame = SurfaceFrame(np.zeros(3), np.eye(3), np.zeros(2), np.ones(3))
+    return SurfaceEvidence(np.zeros((frames, m)), np.zeros((frames, m), bool), frame)
