@@ -95,7 +95,7 @@ from .surface_search import (
     frame_norms,
     search_enabled,
 )
-from .surface_stats import SurfaceEvidence, surface_evidence, surface_frame
+from .surface_stats import surface_evidence, surface_frame
 
 __all__ = [
     "MIN_WHITENED_GAP",
@@ -320,31 +320,25 @@ def affine_candidates(
     where it cannot be whitened).
     """
     vertices = np.asarray(mesh.vertices, np.float64)
-    if first is False:
-        first = whitened_surface(mesh, close_holes)
-    plain = no_evidence(settings) if first is None else first.evidence(settings)
     if not search_enabled(search):
+        first = whitened_surface(mesh, close_holes) if first is False else first
+        plain = no_evidence(settings) if first is None else first.evidence(settings)
         return SurfaceCandidates(("plain",), (plain,), np.ones(1))
     if shared is None:
         faces = distinct_faces(np.asarray(mesh.faces, np.int64))
         cands = robust_candidates(vertices, faces)
     else:
         faces, cands = np.asarray(shared[0], np.int64), shared[1]
-    evidence = [plain] + [
-        _whitened_evidence(
-            candidate_submesh(vertices, faces, c.face_weights), settings, close_holes
-        )
-        for c in cands[1:]
-    ]
+    evidence = []
+    for k, cand in enumerate(cands):
+        if k == 0 and first is not False:
+            white = first
+        else:
+            part = mesh if k == 0 else candidate_submesh(vertices, faces, cand.face_weights)
+            white = whitened_surface(part, close_holes)
+        evidence.append(no_evidence(settings) if white is None else white.evidence(settings))
     names = tuple(c.name for c in cands)
     return SurfaceCandidates(names, tuple(evidence), bonferroni_weights(len(cands)))
-
-
-def _whitened_evidence(part: Mesh, settings: SurfaceCells, close_holes) -> SurfaceEvidence:
-    """``surface_evidence(closed_whitened(part, close_holes)[0], settings)``, or no evidence
-    (p = 1) where ``part`` cannot be whitened (decided by the mesh alone)."""
-    white = whitened_surface(part, close_holes)
-    return no_evidence(settings) if white is None else white.evidence(settings)
 
 
 def detect_surface_affine(

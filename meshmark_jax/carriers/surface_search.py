@@ -111,10 +111,14 @@ def search_enabled(search) -> bool:
 
 
 def candidate_submesh(vertices: np.ndarray, faces: np.ndarray, mask: np.ndarray) -> Mesh:
-    """The mesh of the faces ``faces[mask]`` and the vertices they use (renumbered)."""
+    """The mesh of the faces ``faces[mask]`` and the vertices they use (renumbered in their
+    order: ``np.unique``'s, by a mark and a running count instead of a sort; session 13)."""
     kept = np.asarray(faces, np.int64)[np.asarray(mask) > 0]
-    used, inverse = np.unique(kept.reshape(-1), return_inverse=True)
-    return Mesh(np.asarray(vertices, np.float64)[used], inverse.reshape(-1, 3))
+    v = np.asarray(vertices, np.float64)
+    used = np.zeros(len(v), bool)
+    used[kept.reshape(-1)] = True
+    number = np.cumsum(used) - 1
+    return Mesh(v[used], number[kept])
 
 
 def surface_candidates(
