@@ -135,3 +135,37 @@ def test_a_stretched_scene_is_read_through_the_shared_candidates(pair, spot11k):
     assert many.watermarked.tolist() == [True, False]
     assert many.surface_z[0] == pytest.approx(found.surface_z, abs=1e-9)
     assert not detect_pair_affine(suspect, KEY, search="off").watermarked
+
+
+def test_the_gap_is_read_before_the_whitened_evidence(pair, monkeypatch):
+    """Session 13: the parts are chosen from the plain candidate's whitened frame before any
+    regression, so a suspect whose gap is under ``GAP_PLAIN_ONLY`` (a bumpy sphere: gap
+    0.01) never computes the whitened evidence, and one in the band computes it once a
+    candidate; the result is the weighted Bonferroni of the parts run alone either way."""
+    from meshmark_jax.carriers import affine_evidence
+    from meshmark_jax.carriers.surface import detect_surface
+
+    calls = []
+    real = affine_evidence.WhitenedSurface.evidence
+
+    def counted(self, settings):
+        calls.append(self.gap)
+        return real(self, settings)
+
+    monkeypatch.setattr(affine_evidence.WhitenedSurface, "evidence", counted)
+    sphere = trimesh.creation.icosphere(subdivisions=4)
+    v = np.asarray(sphere.vertices)
+    r = 1.0 + 0.05 * np.sin(3 * np.arccos(v[:, 2])) * np.cos(2 * np.arctan2(v[:, 1], v[:, 0]))
+    bumpy = mm.make_mesh(v * r[:, None], np.asarray(sphere.faces))
+    found = detect_pair_affine(bumpy, KEY)
+    assert calls == [] and found.carriers_tested == 2
+    parts = [
+        mm.detect(bumpy, KEY, carriers="intervals").p_value,
+        detect_surface(bumpy, KEY).p_value,
+    ]
+    assert found.p_value == pytest.approx(min(1.0, 2.0 * min(parts)), rel=1e-9, abs=0.0)
+    many = detect_pair_affine_many(bumpy, [KEY, 3])
+    assert calls == [] and many.p_value[0] == pytest.approx(found.p_value, rel=1e-9, abs=0.0)
+    found = detect_pair_affine(pair.mesh, KEY)  # spot11k: gap 0.12, one candidate, 3 parts
+    assert found.carriers_tested == 3 and len(calls) == 1
+    assert GAP_PLAIN_ONLY <= calls[0] < GAP_AFFINE_ONLY

@@ -227,3 +227,82 @@ def test_choose_gains_by_hand():
     np.testing.assert_allclose((g * c)[kept], (g * c)[kept].min(), rtol=1e-12)  # equal c
     again = refine_gains(g, np.where(kept, g * c, 0.0))
     np.testing.assert_allclose(again[kept], g[kept], rtol=1e-12)  # nothing left to even out
+
+
+def _holed_spot(spot11k) -> mm.Mesh:
+    """spot11k with a hole cut under it (one boundary loop)."""
+    v, f = spot11k.vertices, spot11k.faces
+    size = float(np.ptp(v, axis=0).max())
+    keep = np.linalg.norm(v[f].mean(axis=1) - v[np.argmin(v[:, 1])], axis=1) > 0.08 * size
+    used, inverse = np.unique(f[keep], return_inverse=True)
+    return mm.make_mesh(v[used], inverse.reshape(-1, 3))
+
+
+def test_boundary_and_orientation_from_one_sort(spot11k):
+    """Session 13's one-sort edge checks (``affine._EdgeSort``) against the rules written out
+    with ``np.unique`` counts: the boundary edges (in face order: the cap triangles), none on
+    a closed mesh, and the share of misoriented edges after 40 faces are turned over."""
+    from meshmark_jax.detection.affine import _misoriented_share, boundary_caps
+
+    for mesh, n_loops in ((_holed_spot(spot11k), 1), (spot11k, 0)):
+        f, n = mesh.faces, mesh.n_vertices
+        a, b = f.reshape(-1), f[:, [1, 2, 0]].reshape(-1)
+        code = np.minimum(a, b) * n + np.maximum(a, b)
+        _, inverse, counts = np.unique(code, return_inverse=True, return_counts=True)
+        once = counts[inverse.reshape(-1)] == 1
+        caps, loop = boundary_caps(f, n)
+        assert np.array_equal(caps[:, :2], np.stack([b[once], a[once]], axis=1))
+        assert len(set(loop.tolist())) == n_loops and (len(caps) > 0) == (n_loops > 0)
+    flipped = spot11k.faces.copy()
+    flipped[:40] = flipped[:40, ::-1]
+    directed = flipped.reshape(-1) * spot11k.n_vertices + flipped[:, [1, 2, 0]].reshape(-1)
+    _, counts = np.unique(directed, return_counts=True)
+    share = np.sum(counts - 1) / directed.size
+    assert share > 0 and _misoriented_share(flipped, spot11k.n_vertices) == share
+
+
+def test_closed_whitening_is_the_whitened_closed_solid_bit_for_bit(spot11k):
+    """``affine.closed_whitening`` (the loops found once) gives exactly what sessions 11-12
+    built twice, ``closed_solid(whiten(mesh))``, on an open and on a closed mesh."""
+    from meshmark_jax.detection.affine import closed_solid, closed_whitening
+
+    for mesh in (_holed_spot(spot11k), spot11k):
+        white, frame = closed_whitening(mesh)
+        old_white, old_frame = whiten(mesh)
+        v, f = closed_solid(old_white)
+        assert np.array_equal(white.vertices, v) and np.array_equal(white.faces, f)
+        assert np.array_equal(frame.matrix, old_frame.matrix)
+    assert len(white.vertices) == spot11k.n_vertices  # closed: no apex added
+
+
+def test_staged_whitened_evidence_is_surface_evidence_bit_for_bit(spot11k):
+    """``affine_evidence.whitened_surface`` then ``.evidence``: the gap ``whitened_gaps``
+    reads and the evidence ``surface_evidence`` reads on the closed whitened mesh, exactly
+    (the detector's two stages compute the same thing as one call)."""
+    from meshmark_jax.carriers.affine_evidence import whitened_surface
+    from meshmark_jax.carriers.surface_affine import closed_whitened
+    from meshmark_jax.carriers.surface_stats import surface_evidence
+
+    settings = SurfaceCells()
+    for mesh in (_holed_spot(spot11k), spot11k):
+        staged = whitened_surface(mesh)
+        assert staged.gap == whitened_gaps(mesh)[0]
+        got = staged.evidence(settings)
+        want = surface_evidence(closed_whitened(mesh)[0], settings)
+        assert np.array_equal(got.evidence, want.evidence)
+        assert np.array_equal(got.used, want.used)
+        assert np.array_equal(got.frame.axes, want.frame.axes)
+    flat = mm.make_mesh([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]])
+    assert whitened_surface(flat) is None  # a sheet: no solid to whiten
+
+
+def test_candidate_submesh_renumbers_as_unique(spot11k):
+    """``surface_search.candidate_submesh`` without its sort: the vertices and faces of
+    ``np.unique``'s renumbering, on a random half of the faces."""
+    from meshmark_jax.carriers.surface_search import candidate_submesh
+
+    mask = np.random.default_rng(5).random(spot11k.n_faces) < 0.5
+    got = candidate_submesh(spot11k.vertices, spot11k.faces, mask)
+    used, inverse = np.unique(spot11k.faces[mask], return_inverse=True)
+    assert np.array_equal(got.vertices, spot11k.vertices[used])
+    assert np.array_equal(got.faces, inverse.reshape(-1, 3))
