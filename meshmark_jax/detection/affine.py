@@ -154,10 +154,16 @@ class _EdgeSort:
         single[1:] &= ~repeat
         single[:-1] &= ~repeat
         once = u[single]
+        out = np.zeros(u.size, bool)
         if once.size == 0:
-            return np.zeros(u.size, bool)
-        at = np.minimum(np.searchsorted(once, self.code), once.size - 1)
-        return once[at] == self.code
+            return out
+        # only edges with both ends on the boundary can be boundary edges: look those up
+        ends = np.zeros(self.n_vertices, bool)
+        ends[once // self.n_vertices] = ends[once % self.n_vertices] = True
+        maybe = np.flatnonzero(ends[self.a] & ends[self.b])
+        at = np.minimum(np.searchsorted(once, self.code[maybe]), once.size - 1)
+        out[maybe] = once[at] == self.code[maybe]
+        return out
 
 
 def _caps(edges: _EdgeSort) -> tuple[np.ndarray, np.ndarray]:
