@@ -268,6 +268,13 @@ def _check_dilo_surface(out: Path) -> None:
     assert all(r["n"] == 50 for r in doc["null"])
 
 
+def _check_pair_affine_speed(out: Path) -> None:
+    rows = {r["suspect"]: r for r in _json(out)["rows"]}
+    # the bundled spot: three parts (gap 0.12), every call timed and positive
+    assert set(rows) == {"marked", "unmarked"} and rows["marked"]["parts"] == 3
+    assert all(_finite(t, 0.0) and t > 0 for r in rows.values() for t in r["median_s"].values())
+
+
 #: script -> (its output under the scratch folder, extra arguments, the check of that output)
 SMOKE = {
     "core_check": ("core_check.json", [], _check_core),
@@ -309,6 +316,7 @@ SMOKE = {
     ),
     "pair_selfcheck": ("pair_selfcheck.json", [], _check_pair_selfcheck),
     "pair_affine_study": ("pair_affine_study.json", [], _check_pair_affine),
+    "pair_affine_speed": ("pair_affine_speed.json", [], _check_pair_affine_speed),
     "surface_gain_study": ("surface_gain_study.json", [], _check_surface_gain),
     "affine_switch_study": ("affine_switch_study.json", [], _check_affine_switch),
     "surface_detect_speed": ("surface_detect_speed.json", [], _check_surface_speed),

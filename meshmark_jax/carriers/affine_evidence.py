@@ -10,10 +10,12 @@ regression (the larger part of the time) is needed only where the whitened part 
 So the work is split:
 
 1. ``whitened_surface``: the closed whitened mesh in the box-normalised coordinates
-   (``surface_stats.unit_mesh``'s), its face table and its frame (``_normalised_frame``);
-   ``gap`` is then known;
-2. ``WhitenedSurface.evidence``: the samples (``unit_geometry``), the face table let go
-   before the regression (``geometry_evidence``), as ``surface_search`` does since session 12.
+   (``surface_stats.unit_mesh``'s), its face table and its surface covariance's eigen
+   decomposition (``_normalised_frame``'s first half, ``_table_eigen``); ``gap`` is then
+   known;
+2. ``WhitenedSurface.evidence``: the axes signed by their third moments (its second half,
+   ``_signed_frame``), the samples (``unit_geometry``), the face table let go before the
+   regression (``geometry_evidence``), as ``surface_search`` does since session 12.
 
 The two stages compute what ``surface_evidence(closed_whitened(part)[0], settings)`` computes,
 the same operations in the same order (bit for bit; ``tests/test_surface_affine.py``).
@@ -32,8 +34,8 @@ from .surface_quadrature import face_table
 from .surface_stats import (
     SurfaceEvidence,
     SurfaceFrame,
-    _normalised_frame,
-    _to_mesh_units,
+    _signed_frame,
+    _table_eigen,
     geometry_evidence,
     unit_geometry,
 )
@@ -64,16 +66,17 @@ class WhitenedSurface:
         self.unit, self.norm = _unit(white.vertices)
         self.faces = np.asarray(white.faces, np.int64)
         self.table = face_table(self.unit, self.faces)
-        self.frame = _normalised_frame(self.unit, self.faces, self.table)
-        l1, l2, _ = _to_mesh_units(self.frame, self.norm).eigenvalues
+        self._eigen = _table_eigen(self.table)  # the frame's axes wait for ``evidence``
+        l1, l2, _ = self._eigen[2] * self.norm.scale**2  # ``_to_mesh_units``' eigenvalues
         self.gap = float((l1 - l2) / l1)
 
     def evidence(self, settings: SurfaceCells) -> SurfaceEvidence:
         """The ``SurfaceEvidence`` (stage 2); the face table is let go, so call it once."""
         table, self.table = self.table, None
-        geometry = unit_geometry(self.unit, self.faces, settings, table, self.frame)
+        frame = _signed_frame(self.unit, self.faces, *self._eigen)
+        geometry = unit_geometry(self.unit, self.faces, settings, table, frame)
         del table  # the face table's memory is not held through the regression
-        return geometry_evidence(geometry, self.frame, self.norm, settings)
+        return geometry_evidence(geometry, frame, self.norm, settings)
 
 
 def whitened_surface(part: Mesh, close_holes: bool = True) -> WhitenedSurface | None:

@@ -78,6 +78,7 @@ def _surface_parts(mesh: Mesh, settings, search, shared, surface: str) -> dict:
         parts["surface-affine"] = affine_candidates(
             mesh, settings, search, shared=shared, first=first
         )
+    del first  # a face table not read (gap under GAP_PLAIN_ONLY) is not held through the rest
     if surface == "both" or gap < GAP_AFFINE_ONLY:
         parts["surface"] = surface_candidates(mesh, settings, search, shared=shared)
     return parts

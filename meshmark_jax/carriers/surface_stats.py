@@ -122,10 +122,21 @@ def _normalised_frame(unit: np.ndarray, faces: np.ndarray, table=None) -> Surfac
     """``surface_frame`` on box-normalised float64 positions ``unit (n, 3)`` (``table``:
     ``face_table(unit, faces)``, computed if omitted)."""
     table = face_table(unit, faces) if table is None else table
+    return _signed_frame(unit, faces, *_table_eigen(table))
+
+
+def _table_eigen(table):
+    """``(area (f,), centre (3,), eigenvalues (3,) descending, eigenvectors (3, 3) columns)``
+    of a ``face_table``'s surface covariance: ``_normalised_frame``'s first half (the whitened
+    pair's detector reads the eigen gap alone first; session 13)."""
     area = 0.5 * table.double_area
     centre, cov = _table_covariance(table, area)
     evals, evecs = np.linalg.eigh(cov)
-    evals, evecs = evals[::-1], evecs[:, ::-1]
+    return area, centre, evals[::-1], evecs[:, ::-1]
+
+
+def _signed_frame(unit, faces, area, centre, evals, evecs) -> SurfaceFrame:
+    """``_normalised_frame``'s second half: the axes signed by their third moments."""
     axes, skew = [], []
     along = _turn_rows(unit - centre, evecs[:, :2].T)  # (2, n)
     for k in range(2):
