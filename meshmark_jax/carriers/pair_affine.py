@@ -24,6 +24,13 @@ surface part's z, as ``default.detect`` reports.
 
 **Many keys** (``detect_pair_affine_many``): the interval carrier's ``detect_many`` and each
 surface part's evidence once, one product for all keys (``surface.many_detection``).
+
+**Speed** (session 13, benchmarks/RESULTS-stretch.md; the results unchanged bit for bit): the
+gap is read off the plain candidate's whitened covariance before any regression
+(``affine_evidence``), so a suspect under ``GAP_PLAIN_ONLY`` never computes the whitened
+evidence; each whitening finds its boundary loops once, from one edge sort shared with the
+orientation check (``affine.closed_whitening``), and lets its face table go before the
+regression.
 """
 
 from __future__ import annotations
