@@ -25,6 +25,13 @@ surface part's z, as ``default.detect`` reports.
 
 **Many keys** (``detect_pair_affine_many``): the interval carrier's ``detect_many`` and each
 surface part's evidence once, one product for all keys (``surface.many_detection``).
+
+**Speed** (session 13, benchmarks/RESULTS-stretch.md; the results unchanged bit for bit): the
+gap is read off the plain candidate's whitened covariance before any regression
+(``affine_evidence``), so a suspect under ``GAP_PLAIN_ONLY`` never computes the whitened
+evidence; each whitening finds its boundary loops once, from one edge sort shared with the
+orientation check (``affine.closed_whitening``), and lets its face table go before the
+regression.
 """
 
 from __future__ import annotations
@@ -40,9 +47,10 @@ from ..detection.candidates import combine_p
 from ..detection.detect import Detection, DetectionBatch, searched_detection
 from ..detection.detect import detect_many as detect_many_intervals
 from ..detection.search import search_frames, search_mode
+from .affine_evidence import whitened_surface
 from .combined import one_test_z, shared_inputs
 from .surface import decision_level, many_detection, surface_detection, surface_settings
-from .surface_affine import affine_candidates, suspect_gap
+from .surface_affine import affine_candidates, suspect_gap, whitened_settings
 from .surface_cells import SurfaceCells
 from .surface_search import surface_candidates
 
@@ -68,12 +76,23 @@ def _one_test_z(p, own):
 
 
 def _surface_parts(mesh: Mesh, settings, search, shared, surface: str) -> dict:
-    """``{part name: SurfaceCandidates}`` of the surface parts to test (module docstring)."""
-    affine = affine_candidates(mesh, settings, search, shared=shared)
-    gap = suspect_gap(affine)
-    parts = {}
+    """``{part name: SurfaceCandidates}`` of the surface parts to test (module docstring).
+    The gap is read off the plain mesh's whitened frame before any regression, so a suspect
+    below ``GAP_PLAIN_ONLY`` never computes the whitened evidence (session 13). Where the
+    whole suspect has no solid (added geometry, a scene), the gap is that of the first
+    candidate surface that has one (``surface_affine.suspect_gap``), which needs them all."""
+    first = whitened_surface(mesh, axes=whitened_settings(settings).axes)
+    parts, affine = {}, None
+    if first is None:
+        affine = affine_candidates(mesh, settings, search, shared=shared, first=None)
+        gap = suspect_gap(affine)
+    else:
+        gap = first.gap
     if surface == "both" or gap >= GAP_PLAIN_ONLY:
+        if affine is None:
+            affine = affine_candidates(mesh, settings, search, shared=shared, first=first)
         parts["surface-affine"] = affine
+    del first, affine  # a face table not read is not held through the rest
     if surface == "both" or gap < GAP_AFFINE_ONLY:
         parts["surface"] = surface_candidates(mesh, settings, search, shared=shared)
     return parts

@@ -69,8 +69,9 @@ import numpy as np
 from ..core.analysis import distinct_faces
 from ..core.errors import MeshGeometryError, MeshmarkError
 from ..core.mesh import Mesh, validate_mesh
-from ..detection.affine import AffineFrame, closed_solid, whiten
+from ..detection.affine import AffineFrame, closed_whitening, whiten
 from ..detection.candidates import bonferroni_weights, robust_candidates
+from .affine_evidence import WHITENED_AXES, no_evidence, whitened_surface
 from .surface import (
     SurfaceDetection,
     SurfaceDetectionBatch,
@@ -96,7 +97,7 @@ from .surface_search import (
     frame_norms,
     search_enabled,
 )
-from .surface_stats import SurfaceEvidence, SurfaceFrame, surface_evidence, surface_frame
+from .surface_stats import surface_evidence, surface_frame
 
 __all__ = [
     "MIN_WHITENED_GAP",
@@ -118,11 +119,6 @@ __all__ = [
 #: The embedding's refusal: below this (l1 - l2) / l1 of the whitened frame's tensor the
 #: whitened frame's first axis is ill-determined (benchmarks/RESULTS-stretch.md, session 11).
 MIN_WHITENED_GAP = 0.1
-#: The whitened carrier's axes where ``SurfaceCells.axes`` is None: the closed solid's fourth
-#: moments (``solid_axes``, session 13); sessions 11-12 used ``"surface"``, the whitened
-#: surface's covariance, whose u2 and u3 turn by 2.5 degrees under 8-bit quantisation on the
-#: horse (benchmarks/RESULTS-stretch.md, session 13).
-WHITENED_AXES = "volume"
 #: How a whitened displacement is mapped back (module docstring).
 MOVES = ("least", "ray")
 #: How its size is set (``surface_affine_displacement``): the plain surface mark's normal
@@ -159,12 +155,11 @@ def closed_whitened(mesh: Mesh, close_holes: bool = True) -> tuple[Mesh, AffineF
     """The whitened mesh, its boundary loops closed by the whitening's own cone caps (each
     loop to the mean of its vertices, ``affine.boundary_caps``) unless ``close_holes`` is
     False, and the ``AffineFrame``. The first ``mesh.n_vertices`` rows are the mesh's own; a
-    closed mesh is returned as ``whiten`` gives it."""
-    white, frame = whiten(mesh)
+    closed mesh is returned as ``whiten`` gives it. (``affine.closed_whitening``: the loops
+    found once for the solid's moments and the whitened mesh's caps.)"""
     if not close_holes:
-        return white, frame
-    vertices, faces = closed_solid(white)
-    return Mesh(vertices, faces), frame
+        return whiten(mesh)
+    return closed_whitening(mesh)
 
 
 def _map_back(d_w: np.ndarray, frame: AffineFrame, move: str) -> np.ndarray:
@@ -324,6 +319,7 @@ def affine_candidates(
     search="robust",
     close_holes: bool = True,
     shared=None,
+    first=False,
 ) -> SurfaceCandidates:
     """The key-independent evidence of every candidate surface, each whitened by its *own*
     volume moments (``surface_search``'s candidates, weights and combination otherwise).
@@ -334,32 +330,38 @@ def affine_candidates(
     candidate's sub-mesh is whitened on its own; one that cannot be whitened (a sheet, a
     flat part) has no evidence (z 0, p 1) and keeps its weight, so the bound stays exact.
     ``shared``: ``(faces, candidates, ...)``, the distinct faces and ``robust_candidates`` of
-    them (``combined.shared_inputs``' surface part), computed here if omitted. The plain
-    candidate's ``evidence.frame.eigenvalues`` give the suspect's whitened gaps
-    (``whitened_gaps``; all 1 where it cannot be whitened). ``settings`` are read as
+    them (``combined.shared_inputs``' surface part), computed here if omitted. ``first``:
+    the plain mesh's ``affine_evidence.whitened_surface`` (None: it cannot be whitened), where
+    the caller has it already (``pair_affine`` reads its gap first). The plain candidate's
+    ``evidence.frame.eigenvalues`` give the suspect's whitened gaps (``whitened_gaps``; all 1
+    where it cannot be whitened; ``suspect_gap``). ``settings`` are read as
     ``whitened_settings`` does.
     """
     settings = whitened_settings(settings)
     vertices = np.asarray(mesh.vertices, np.float64)
-    plain = _whitened_evidence(mesh, settings, close_holes)
     if not search_enabled(search):
+        first = whitened_surface(mesh, close_holes, settings.axes) if first is False else first
+        plain = no_evidence(settings) if first is None else first.evidence(settings)
         return SurfaceCandidates(("plain",), (plain,), np.ones(1))
     if shared is None:
         faces = distinct_faces(np.asarray(mesh.faces, np.int64))
         cands = robust_candidates(vertices, faces)
     else:
         faces, cands = np.asarray(shared[0], np.int64), shared[1]
-    evidence = [plain] + [
-        _whitened_evidence(
-            candidate_submesh(vertices, faces, c.face_weights), settings, close_holes
-        )
-        for c in cands[1:]
-    ]
+    evidence = []
+    for k, cand in enumerate(cands):
+        if k == 0 and first is not False:
+            white = first
+        else:
+            part = mesh if k == 0 else candidate_submesh(vertices, faces, cand.face_weights)
+            white = whitened_surface(part, close_holes, settings.axes)
+        evidence.append(no_evidence(settings) if white is None else white.evidence(settings))
     names = tuple(c.name for c in cands)
     return SurfaceCandidates(names, tuple(evidence), bonferroni_weights(len(cands)))
 
 
-#: The eigenvalues of the frame of a candidate that cannot be whitened (no evidence).
+#: The eigenvalues of the frame of a candidate that cannot be whitened (no evidence:
+#: ``affine_evidence.no_evidence``).
 _NO_SOLID = np.ones(3)
 
 
@@ -373,17 +375,6 @@ def suspect_gap(found: SurfaceCandidates) -> float:
         if not np.array_equal(evidence.frame.eigenvalues, _NO_SOLID):
             return float((l1 - l2) / l1)
     return 0.0
-
-
-def _whitened_evidence(part: Mesh, settings: SurfaceCells, close_holes) -> SurfaceEvidence:
-    try:
-        white = closed_whitened(part, close_holes)[0]
-    except MeshGeometryError:  # decided by the mesh alone: no evidence, p = 1
-        m = cell_grid(settings).n_cells
-        frames = 4 if settings.mirrors else 2
-        frame = SurfaceFrame(np.zeros(3), np.eye(3), np.zeros(2), _NO_SOLID)
-        return SurfaceEvidence(np.zeros((frames, m)), np.zeros((frames, m), bool), frame)
-    return surface_evidence(white, settings)
 
 
 def detect_surface_affine(

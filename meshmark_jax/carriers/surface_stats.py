@@ -127,13 +127,25 @@ def _normalised_frame(
     ``"volume"`` takes the eigenvectors of the closed solid's fourth moments
     (``solid_axes``) instead of the surface covariance's, and signs them as those."""
     table = face_table(unit, faces) if table is None else table
+    return _signed_frame(unit, faces, *_table_eigen(table, unit, faces, axes))
+
+
+def _table_eigen(table, unit=None, faces=None, axes: str | None = None):
+    """``(area (f,), centre (3,), eigenvalues (3,) descending, eigenvectors (3, 3) columns)``
+    of a ``face_table``'s surface covariance: ``_normalised_frame``'s first half (the whitened
+    pair's detector reads the eigen gap alone first; session 13). With ``axes="volume"`` the
+    eigen decomposition is that of the closed solid of ``unit`` and ``faces``
+    (``solid_axes.fourth_moment_axes``), the centre still the surface's."""
     area = 0.5 * table.double_area
     centre, cov = _table_covariance(table, area)
     if axes == "volume":
-        evals, evecs = fourth_moment_axes(unit, faces)
-    else:
-        evals, evecs = np.linalg.eigh(cov)
-        evals, evecs = evals[::-1], evecs[:, ::-1]
+        return (area, centre, *fourth_moment_axes(unit, faces))
+    evals, evecs = np.linalg.eigh(cov)
+    return area, centre, evals[::-1], evecs[:, ::-1]
+
+
+def _signed_frame(unit, faces, area, centre, evals, evecs) -> SurfaceFrame:
+    """``_normalised_frame``'s second half: the axes signed by their third moments."""
     axes, skew = [], []
     along = _turn_rows(unit - centre, evecs[:, :2].T)  # (2, n)
     for k in range(2):
