@@ -131,3 +131,21 @@ def test_many_keys_and_the_scan_follow_the_default(tmp_path, whitened):
     assert owner["z"] == pytest.approx(read.z, abs=1e-6)
     old = {r["fingerprint"]: r for r in default.scan([tmp_path], keys, carriers="pair-0.4")}
     assert not old[keys[0].fingerprint]["watermarked"]
+
+
+def test_search_off_tests_the_plain_frame_alone(spot):
+    """``search="off"`` (the self-check, ``--search off``): one frame, so the mark beside an
+    added triangle, found by the robust search in the largest component's frame, is not
+    found; on the clean mark (one candidate) it gives ``detect_pair_affine``'s p."""
+    from meshmark_jax import attacks
+
+    key = mm.Key.from_secret(KEY)
+    marked = mm.embed(spot, key)
+    suspect = attacks.add_triangles(marked, 1, 0.3, seed=3)
+    found, off = mm.detect(suspect, key), mm.detect(suspect, key, search="off")
+    assert found.watermarked and found.frames_tested == 2
+    assert not off.watermarked and off.frames_tested == 1 and off.frame == "plain"
+    clean, direct = mm.detect(marked, key, search="off"), detect_pair_affine(marked, key)
+    assert direct.frames_tested == 1 and clean.carriers_tested == direct.carriers_tested
+    assert clean.p_value == pytest.approx(direct.p_value, rel=1e-9, abs=0)
+    assert clean.watermarked and clean.carrier == direct.carrier

@@ -48,3 +48,14 @@ def test_spot_is_not_refined(spot):
 def test_refine_needs_the_surface_mark(spot):
     with pytest.raises(MeshmarkError, match="refine"):
         embed_report(spot, KEY, carriers="intervals", refine=True)
+
+
+def test_a_first_look_on_the_self_checks_edge_is_refined_too(dilo):
+    """Key 1: dilo's whitened surface mark alone reads z 10.15 (the first look passes), the
+    pair 9.0 (the self-check fails): without ``refine`` the interval mark alone; with it the
+    refined pair (surface z about 13.9), as where the first look fails (session 13)."""
+    plain = embed_report(dilo, 1, check=False)
+    assert plain.carriers == ("intervals",) and not plain.refined
+    chosen = embed_report(dilo, 1, refine=True)
+    assert chosen.refined and chosen.carriers == ("intervals", "surface-affine")
+    assert chosen.surface_z > 12.0 and chosen.mrms_pct < 0.02

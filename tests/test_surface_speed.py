@@ -230,7 +230,7 @@ def test_the_detector_imports_no_embedder():
         "import sys, meshmark_jax as mm\n"
         "m = mm.load_mesh(mm.bundled_mesh_path())\n"
         "d = mm.detect(m, 'a'); b = mm.detect_many(m, ['a', 'b'])\n"
-        "assert d.carriers_tested == 2 and b.carriers_tested == 2\n"
+        "assert d.carriers_tested == 3 and b.carriers_tested == 3\n"  # spot's gap: the band
         "bad = ('embedding', 'attacks', 'metrics', 'evaluation', 'cli')\n"
         "print(sorted(n for n in sys.modules if n.split('.')[:2][-1] in bad"
         " and n.startswith('meshmark_jax.')))\n"
@@ -250,14 +250,15 @@ def test_the_pairs_embedding_moved_out_of_the_detector_with_a_message():
 
 
 def test_the_many_key_default_shares_the_candidates_and_gives_the_unshared_figures(pair_scene):
-    """``mm.detect_many`` finds the candidate surfaces once for both carriers
-    (``combined.shared_inputs``); each key's z, p and surface z equal the interval carrier's
-    own ``detect_many`` finished by a ``SurfacePart`` that finds them again (to 1e-9)."""
+    """0.4.0's many-key detector (``mm.detect_many(carriers="pair-0.4")``) finds the
+    candidate surfaces once for both carriers (``combined.shared_inputs``); each key's z, p
+    and surface z equal the interval carrier's own ``detect_many`` finished by a
+    ``SurfacePart`` that finds them again (to 1e-9)."""
     from meshmark_jax.carriers.default import SurfacePart, detect_many
     from meshmark_jax.detection.detect import detect_many as detect_many_intervals
 
     keys = [mm.Key.from_secret(k) for k in (1234, 77, 78)]
-    shared = detect_many(pair_scene, keys)
+    shared = detect_many(pair_scene, keys, carriers="pair-0.4")
     base = detect_many_intervals(pair_scene, keys, mm.Params())
     alone = SurfacePart(keys, mm.Params().alpha)(pair_scene, base, "robust")
     assert shared.frames_tested == alone.frames_tested >= 2

@@ -95,6 +95,8 @@ EMBED_CARRIERS = ("auto", "intervals", "pair", "pair-0.4")
 #: ``detect``'s ``carriers``: the whitened pair's parts by the suspect's gap (default), the
 #: interval carrier alone, 0.4.0's detector (by name), or every part (both surface variants).
 DETECT_CARRIERS = ("auto", "intervals", "pair-0.4", "all")
+#: ``detect_many``'s ``method`` values (``detection.detect.detect_many``'s).
+DETECT_MANY_METHODS = ("auto", "sorted", "vmap")
 #: the intervals' share w of alpha in the combined test (``combined.combine_p_values``).
 WEIGHT = 0.5
 
@@ -257,7 +259,29 @@ def detect(
     if _reads_0_4(carriers, params):
         both = detect_either(mesh, key, params, weight=WEIGHT, search=search)
         return _combined(both.intervals, both.p_value, both.carrier, both.surface.z, params.alpha)
+    if search_mode(search) == "off":
+        return _detect_off(mesh, key, params, _surface(carriers))
     return detect_pair_affine(mesh, key, params, search=search, surface=_surface(carriers))
+
+
+def _detect_off(mesh: Mesh, key, params: Params, surface: str) -> Detection:
+    """The whitened pair's test in the plain frame alone (``search="off"``: the self-check,
+    ``meshmark detect --search off``). ``detect_pair_affine`` (session 12) searches the
+    interval part's candidate frames whatever its ``search``; its many-key twin honours
+    ``"off"`` and gives the one-key numbers, so the result is its row with the interval
+    detector's own plain-frame ``Detection`` for the other fields (as ``detect_pair_affine``
+    reports them). To be dropped once ``detect_pair_affine`` reads ``"off"`` itself."""
+    key = Key.from_secret(key)
+    base = detect_intervals(mesh, key, params, search="off")
+    row = detect_pair_affine_many(mesh, [key], params, search="off", surface=surface)
+    return base._replace(
+        z=float(row.z[0]),
+        p_value=float(row.p_value[0]),
+        watermarked=bool(row.watermarked[0]),
+        carrier=str(row.carrier[0]),
+        carriers_tested=int(row.carriers_tested),
+        surface_z=float(row.surface_z[0]),
+    )
 
 
 def detect_many(
@@ -289,6 +313,8 @@ def detect_many(
     if not keys:
         raise MeshmarkError("detect_many needs at least one key")
     if not _reads_0_4(carriers, params):
+        if method not in DETECT_MANY_METHODS:  # refused as the interval carrier refuses it
+            raise MeshmarkError(f"unknown detect_many method {method!r} (auto, sorted, vmap)")
         return detect_pair_affine_many(
             mesh, keys, params, search=search, surface=_surface(carriers), chunk=chunk
         )

@@ -161,11 +161,8 @@ def pair_ladder(
     shared with ``pair_affine_embed.choose_pair_affine``): the interval mark at each reach
     of ``PAIR_REACHES`` in turn, then ``surface.mark``, until the pair fits
     ``max_mrms_pct``; where ``surface.read`` is below ``min_surface_z`` (first look, or on a
-    pair), the interval mark alone at full strength."""
-    from ..metrics.report import distortion_report  # not on the detection path
-
-    reaches = PAIR_REACHES if max_mrms_pct is not None else (PAIR_REACH,)
-    mrms_pct = surface_z = None
+    pair), the interval mark alone at full strength. With ``refine``, a refinable mesh is
+    refined where the first look fails, or where it passes and a pair then fails."""
     refined, source = False, mesh
     if refine and min_surface_z is None and refinable(mesh):
         finer = refine_for_surface(mesh)
@@ -186,6 +183,33 @@ def pair_ladder(
                 mesh, alone_z, refined = finer, finer_z, True
         if alone_z < min_surface_z:
             return _alone(source, key, params, alone_z, embed_options)
+    climbed = _climb(
+        mesh, key, surface, settings, params, max_mrms_pct, min_surface_z, embed_options
+    )
+    if climbed[0] is None and refine and not refined and refinable(mesh):
+        # the first look passed and the pair did not (a mesh on the self-check's edge: dilo's
+        # whitened mark reads 8-10 alone): the refined mesh, as where the first look fails
+        finer = refine_for_surface(mesh)
+        if finer.n_vertices > mesh.n_vertices:
+            again = _climb(
+                finer, key, surface, settings, params, max_mrms_pct, min_surface_z, embed_options
+            )
+            if again[0] is not None:
+                mesh, climbed, refined = finer, again, True
+    pair, reach, mrms_pct, surface_z = climbed
+    if pair is None:
+        return _alone(source, key, params, surface_z, embed_options)
+    carriers = ("intervals", surface.name)
+    return PairEmbedding(pair, reach, mrms_pct, surface_z, carriers, refined=refined)
+
+
+def _climb(mesh, key, surface, settings, params, max_mrms_pct, min_surface_z, embed_options):
+    """``pair_ladder``'s reach ladder on ``mesh``: ``(pair, reach, mrms_pct, surface_z)``, with
+    ``pair`` None where the self-check failed on a pair (``surface_z`` its z)."""
+    from ..metrics.report import distortion_report  # not on the detection path
+
+    reaches = PAIR_REACHES if max_mrms_pct is not None else (PAIR_REACH,)
+    mrms_pct = surface_z = None
     for reach in reaches:
         # the pair is checked as a whole below: its interval part alone may read low
         inner = pair_params(params, reach=min(reach, (params or Params()).reach))
@@ -196,14 +220,13 @@ def pair_ladder(
             # falls back at the first reach instead of after the whole ladder
             surface_z = surface.read(pair, key, settings)
             if surface_z < min_surface_z:
-                return _alone(source, key, params, surface_z, embed_options)
+                return None, reach, None, surface_z
         if max_mrms_pct is None:
             break
         mrms_pct = float(distortion_report(mesh, pair)["mrms_pct"])
         if mrms_pct <= max_mrms_pct:
             break
-    carriers = ("intervals", surface.name)
-    return PairEmbedding(pair, reach, mrms_pct, surface_z, carriers, refined=refined)
+    return pair, reach, mrms_pct, surface_z
 
 
 def refinable(mesh: Mesh) -> bool:
