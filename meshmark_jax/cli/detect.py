@@ -206,7 +206,7 @@ def _print_text(
     )
     tested = getattr(det, "carriers_tested", 1)
     if tested >= 2:
-        surfaces = "the surface mark" if tested == 2 else f"{tested - 1} surface marks"
+        surfaces = "the surface mark" if tested == 2 else "both surface marks (plain, whitened)"
         print(
             f"  marks tested: the interval mark and {surfaces} (surface z = "
             f"{det.surface_z:.2f}); p from the {_MARK_NAMES.get(det.carrier, det.carrier)} "
