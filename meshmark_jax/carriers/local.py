@@ -78,6 +78,7 @@ __all__ = [
     "embed_local",
     "embed_with_local",
     "local_evidence",
+    "local_frame",
 ]
 
 
@@ -176,6 +177,12 @@ def _coordinate_and_centres(mesh: Mesh, settings: LocalUnits, rho=None):
         return local_coordinates(mesh, settings, [1.0], rho=rho)[0], None
     h, mean, normal = patches(mesh, rho)
     return coordinate_of(h, settings), patch_centres(mean, normal, settings.depth, rho)
+
+
+def local_frame(mesh: Mesh, settings: LocalUnits | None = None):
+    """``(theta (n,), centres (n, 3) or None)``: the units and residual centres that
+    ``embed_local`` takes as ``coordinate`` and ``centres`` (one kernel pass)."""
+    return _coordinate_and_centres(mesh, _settings(settings))
 
 
 def _centred(an, vertices, op, centres):

@@ -58,6 +58,7 @@ from ..core.errors import MeshmarkError
 from ..core.keys import Key
 from ..core.mesh import Mesh, triangle_areas, vertex_areas
 from ..core.params import Params
+from .local_interleave import interleaved
 
 __all__ = [
     "LOCAL_KEY_DOMAIN",
@@ -114,6 +115,9 @@ class LocalUnits:
             then the band of the surface's smoothings of ``local_smooth`` (session 11,
             experimental; set ``highpass`` = 0 with it) and the rule's moves are bumps of
             radius spread x rho; ``depth`` is then not used.
+        interleave: if > 0 (session 13, experimental), each interval of width t pools about
+            this many bins of theta from all over its range (``local_interleave``), so that
+            no crop that takes one shape empties a unit; 0: theta as it is.
     """
 
     scale: float = 0.1
@@ -129,6 +133,7 @@ class LocalUnits:
     band: float = 0.0
     depth: float = 0.0
     smooth: tuple = ()
+    interleave: int = 0
 
     @classmethod
     def study(cls, step: float = 1.02, largest: float = 1.6, **kwargs) -> LocalUnits:
@@ -158,6 +163,11 @@ class LocalUnits:
                 "be 0 or lie in [1, 200]",
             ),
             ("band", 0.0 <= self.band <= 3.0, "lie in [0, 3]"),
+            (
+                "interleave",
+                isinstance(self.interleave, int) and 0 <= self.interleave <= 32,
+                "be an integer in [0, 32]",
+            ),
             ("depth", self.depth == 0 or 0.25 <= self.depth <= 100.0, "be 0 or in [0.25, 100]"),
             (
                 "smooth",
@@ -362,9 +372,13 @@ def local_coordinates(mesh: Mesh, settings: LocalUnits, factors=None, rho=None) 
 
 
 def coordinate_of(h: np.ndarray, settings: LocalUnits) -> np.ndarray:
-    """theta = pi/2 + atan(h / h0), float32; 4 (> pi, in no interval) where not finite."""
+    """theta = pi/2 + atan(h / h0), float32; 4 (> pi, in no interval) where not finite;
+    interleaved (``local_interleave``) where ``settings.interleave`` > 0."""
     theta = np.pi / 2 + np.arctan(np.asarray(h) / settings.h0)
-    return np.where(np.isfinite(theta), theta, 4.0).astype(np.float32)
+    theta = np.where(np.isfinite(theta), theta, 4.0).astype(np.float32)
+    if settings.interleave > 0:
+        theta = interleaved(theta, settings.interleave, settings.t_deg)
+    return theta
 
 
 def local_coordinate(mesh: Mesh, settings: LocalUnits, factor: float = 1.0) -> np.ndarray:

@@ -1,0 +1,243 @@
+"""Issue 22, session 13: can a local mark join the default pair within MRMS 0.02 %?
+
+Parts:
+
+* ``mark``: for each mesh and key, three embeddings of the same key: the default pair
+  (``pair_embed.choose_pair``: interval mark at the ladder's reach, surface mark), the triple
+  (``triple_embed.choose_triple``: interval, local and surface marks on one ladder) and the
+  local pair (``parts=LOCAL_PAIR_PARTS``: local and surface marks, no interval mark). Each
+  is attacked (crops of 10/30/50 %, 50 % quadric simplification, 0.1 % noise, 10 smoothing
+  steps, 8-bit quantisation, isotropic re-meshing at 1x and 2x the mean edge) and tested
+  with its own detector: the pair by ``combined.detect_either`` (w = 1/2, today's
+  ``mm.detect``), the other two by ``triple.detect_triple``. Rows hold each part's p and z,
+  the combined p, the MRMS and the ladder's rung.
+* ``null``: wrong keys 10^7 + i through ``triple.detect_triple_many`` on the unmarked mesh
+  and on the triple-marked one (key 7), each whole and cropped 30 % (x low): the rate of
+  p <= 1e-2, 1e-3, 1e-4.
+
+Usage: ``python benchmarks/local_triple_study.py --meshes stanford-bunny.obj --keys 7,8``;
+``--smoke`` runs the bundled spot with one key, two attacks and 20 wrong keys.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import meshmark_jax as mm  # noqa: E402
+from meshmark_jax import attacks  # noqa: E402
+from meshmark_jax.carriers.combined import detect_either  # noqa: E402
+from meshmark_jax.carriers.local_units import LocalUnits  # noqa: E402
+from meshmark_jax.carriers.pair_embed import choose_pair  # noqa: E402
+from meshmark_jax.carriers.triple import (  # noqa: E402
+    LOCAL_PAIR_PARTS,
+    TRIPLE_PARTS,
+    detect_triple,
+    detect_triple_many,
+)
+from meshmark_jax.carriers.triple_embed import choose_triple  # noqa: E402
+
+MESHES = ROOT.parent / "shared" / "meshes"
+OUT = ROOT / "benchmarks" / "results" / "local_triple_study.json"
+LEVELS = (1e-2, 1e-3, 1e-4)
+
+
+def load(name: str) -> mm.Mesh:
+    """A shared mesh by file name; ``spot.obj`` is the bundled one, ``spot-loop`` that mesh
+    after one Loop subdivision."""
+    if name == "spot.obj":
+        return mm.load_mesh(mm.bundled_mesh_path())
+    if name == "spot-loop":
+        return attacks.subdivide(mm.load_mesh(mm.bundled_mesh_path()), "loop")
+    return mm.load_mesh(MESHES / name)
+
+
+def _crop(fraction, axis, side):
+    return lambda m: attacks.crop(m, fraction, axis=axis, side=side)
+
+
+ATTACKS = {
+    "none": lambda m: m,
+    "crop10-x-low": _crop(0.1, 0, "low"),
+    "crop10-y-high": _crop(0.1, 1, "high"),
+    "crop30-x-low": _crop(0.3, 0, "low"),
+    "crop30-y-low": _crop(0.3, 1, "low"),
+    "crop30-z-high": _crop(0.3, 2, "high"),
+    "crop50-x-low": _crop(0.5, 0, "low"),
+    "crop50-z-high": _crop(0.5, 2, "high"),
+    "simplify50": lambda m: attacks.simplify(m, 0.5),
+    "noise0.1": lambda m: attacks.noise(m, 0.1),
+    "smooth10": lambda m: attacks.smooth(m, 10),
+    "quant8": lambda m: attacks.quantize(m, 8),
+    "remesh1x": lambda m: attacks.remesh_isotropic(m, 1.0),
+    "remesh2x": lambda m: attacks.remesh_isotropic(m, 2.0),
+}
+
+
+def local_settings(args) -> LocalUnits:
+    return LocalUnits(depth=args.depth, interleave=args.interleave)
+
+
+def embeddings(mesh, key, local, configs):
+    """``{config: (marked, info)}`` for the configs asked for."""
+    out = {}
+    for config in configs:
+        t0 = time.perf_counter()
+        if config == "pair":
+            chosen = choose_pair(mesh, key, min_surface_z=None)
+            info = {"mrms_pct": chosen.mrms_pct, "reach_intervals": chosen.reach}
+        else:
+            parts = TRIPLE_PARTS if config == "triple" else LOCAL_PAIR_PARTS
+            chosen = choose_triple(mesh, key, local, parts=parts)
+            info = {
+                "mrms_pct": chosen.mrms_pct,
+                "reach_intervals": chosen.reach_intervals,
+                "reach_local": chosen.reach_local,
+                "rung": chosen.rung,
+                "fits": chosen.fits,
+            }
+        info["embed_s"] = time.perf_counter() - t0
+        print(f"  key {key} {config}: {info}", flush=True)
+        out[config] = (chosen.mesh, info)
+    return out
+
+
+def detect_row(config, attacked, key, local):
+    if config == "pair":
+        got = detect_either(attacked, key)
+        return {
+            "parts": ["intervals", "surface"],
+            "p": got.p_value,
+            "p_parts": [got.intervals.p_value, got.surface.p_value],
+            "z_parts": [got.intervals.z, got.surface.z],
+        }
+    parts = TRIPLE_PARTS if config == "triple" else LOCAL_PAIR_PARTS
+    got = detect_triple(attacked, key, local=local, parts=parts)
+    return {
+        "parts": list(parts),
+        "p": got.p_value,
+        "p_parts": [float(p) for p in got.p_parts],
+        "z_parts": [float(z) for z in got.z_parts],
+    }
+
+
+def part_mark(mesh_name, mesh, keys, local, configs, names, save):
+    rows = []
+    for key in keys:
+        marked = embeddings(mesh, key, local, configs)
+        for name in names:
+            for config, (m, info) in marked.items():
+                attacked = ATTACKS[name](m)
+                t0 = time.perf_counter()
+                row = detect_row(config, attacked, key, local)
+                row.update(info, mesh=mesh_name, key=key, attack=name, config=config)
+                row["detect_s"] = time.perf_counter() - t0
+                rows.append(_plain(row))
+                pairs = zip(row["parts"], row["z_parts"], strict=True)
+                zs = " ".join(f"{p[0]}={z:.2f}" for p, z in pairs)
+                print(f"  key {key} {name} {config}: p {row['p']:.2e} {zs}", flush=True)
+                save(rows)
+    return rows
+
+
+def part_null(mesh_name, mesh, n_keys, local, configs, save, chunk):
+    rows = []
+    keys = [10**7 + i for i in range(n_keys)]
+    marked = choose_triple(mesh, 7, local).mesh
+    suspects = {
+        "unmarked": mesh,
+        "unmarked-crop30": attacks.crop(mesh, 0.3, axis=0, side="low"),
+        "marked": marked,
+        "marked-crop30": attacks.crop(marked, 0.3, axis=0, side="low"),
+    }
+    for config in [c for c in configs if c != "pair"]:
+        parts = TRIPLE_PARTS if config == "triple" else LOCAL_PAIR_PARTS
+        for suspect, m in suspects.items():
+            t0 = time.perf_counter()
+            got = detect_triple_many(m, keys, local=local, parts=parts, chunk=chunk)
+            p = np.asarray(got.p_value)
+            row = {
+                "mesh": mesh_name,
+                "config": config,
+                "suspect": suspect,
+                "trials": len(keys),
+                "rates": {str(a): float(np.mean(p <= a)) for a in LEVELS},
+                "part_rates": {
+                    name: {str(a): float(np.mean(got.p_parts[:, i] <= a)) for a in LEVELS}
+                    for i, name in enumerate(parts)
+                },
+                "max_z_parts": [float(v) for v in np.max(got.z_parts, axis=0)],
+                "seconds": time.perf_counter() - t0,
+            }
+            rows.append(row)
+            print(f"  null {config} {suspect}: {row['rates']} max z {row['max_z_parts']}")
+            save(rows)
+    return rows
+
+
+def _plain(value):
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--meshes", default="stanford-bunny.obj")
+    ap.add_argument("--keys", default="7", help="comma-separated keys")
+    ap.add_argument("--parts", default="mark", help="mark, null or both")
+    ap.add_argument("--configs", default="pair,triple,local-pair")
+    ap.add_argument("--attacks", default=",".join(ATTACKS), help="comma-separated names")
+    ap.add_argument("--depth", type=float, default=8.0, help="LocalUnits.depth (session 10)")
+    ap.add_argument("--interleave", type=int, default=0, help="LocalUnits.interleave")
+    ap.add_argument("--null-keys", type=int, default=2500)
+    ap.add_argument("--chunk", type=int, default=500)
+    ap.add_argument("--smoke", action="store_true", help="spot, one key, two attacks, 20 nulls")
+    ap.add_argument("--out", default=str(OUT))
+    args = ap.parse_args(argv)
+    if args.smoke:
+        args.meshes, args.keys, args.attacks = "spot.obj", "7", "none,crop10-x-low"
+        args.null_keys, args.parts, args.chunk = 20, "mark,null", 10
+    local = local_settings(args)
+    configs = args.configs.split(",")
+    result = {"args": vars(args), "mark": [], "null": []}
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+
+    def save(section):
+        def write(rows):
+            result[section] = done[section] + rows
+            out.write_text(json.dumps(result, indent=1))
+
+        return write
+
+    done = {"mark": [], "null": []}
+    for name in args.meshes.split(","):
+        mesh = load(name)
+        print(f"{name}: {mesh.n_vertices} vertices", flush=True)
+        if "mark" in args.parts:
+            keys = [int(k) for k in args.keys.split(",")]
+            names = args.attacks.split(",")
+            done["mark"] += part_mark(name, mesh, keys, local, configs, names, save("mark"))
+        if "null" in args.parts:
+            done["null"] += part_null(
+                name, mesh, args.null_keys, local, configs, save("null"), args.chunk
+            )
+    out.write_text(json.dumps(result, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
