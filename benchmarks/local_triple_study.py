@@ -175,12 +175,20 @@ def part_null(mesh_name, mesh, n_keys, local, configs, save, chunk):
                     for i, name in enumerate(parts)
                 },
                 "max_z_parts": [float(v) for v in np.max(got.z_parts, axis=0)],
+                "local_pair_rates": _local_pair_rates(got) if config == "triple" else None,
                 "seconds": time.perf_counter() - t0,
             }
             rows.append(row)
             print(f"  null {config} {suspect}: {row['rates']} max z {row['max_z_parts']}")
             save(rows)
     return rows
+
+
+def _local_pair_rates(got):
+    """The local pair's rates read off the triple's parts: min(1, 2 min(p_L, p_S)) (the same
+    wrong keys on the same suspect)."""
+    p = np.minimum(1.0, 2.0 * np.min(got.p_parts[:, 1:], axis=1))
+    return {str(a): float(np.mean(p <= a)) for a in LEVELS}
 
 
 def _plain(value):
@@ -191,6 +199,38 @@ def _plain(value):
     if isinstance(value, np.generic):
         return value.item()
     return value
+
+
+def summarize(paths) -> str:
+    """Markdown rows: mesh, attack, then for each config the count detected at 1e-6 (and at
+    1e-3) over the keys, and the median z of each part."""
+    rows = [r for path in paths for r in json.loads(Path(path).read_text())["mark"]]
+    configs = list(dict.fromkeys(r["config"] for r in rows))
+    lines = []
+    for mesh in dict.fromkeys(r["mesh"] for r in rows):
+        for attack in dict.fromkeys(r["attack"] for r in rows if r["mesh"] == mesh):
+            cells = []
+            for config in configs:
+                got = [
+                    r
+                    for r in rows
+                    if (r["mesh"], r["attack"], r["config"]) == (mesh, attack, config)
+                ]
+                if not got:
+                    cells.append("-")
+                    continue
+                hits = sum(r["p"] <= 1e-6 for r in got), sum(r["p"] <= 1e-3 for r in got)
+                z = np.median([r["z_parts"] for r in got], axis=0)
+                zs = " / ".join(f"{v:.2f}" for v in z)
+                cells.append(f"{hits[0]}/{len(got)} ({hits[1]}), z {zs}")
+            lines.append(f"| {mesh.split('.')[0]} | {attack} | " + " | ".join(cells) + " |")
+    mrms = {}
+    for r in rows:
+        if r["attack"] == "none":
+            mrms.setdefault((r["mesh"].split(".")[0], r["config"]), []).append(r["mrms_pct"])
+    for (mesh, config), values in mrms.items():
+        lines.append(f"MRMS {mesh} {config}: {min(values):.4f}-{max(values):.4f} %")
+    return "\n".join(lines)
 
 
 def main(argv=None) -> int:
@@ -206,7 +246,11 @@ def main(argv=None) -> int:
     ap.add_argument("--chunk", type=int, default=500)
     ap.add_argument("--smoke", action="store_true", help="spot, one key, two attacks, 20 nulls")
     ap.add_argument("--out", default=str(OUT))
+    ap.add_argument("--summarize", nargs="+", help="print the tables of these results files")
     args = ap.parse_args(argv)
+    if args.summarize:
+        print(summarize(args.summarize))
+        return 0
     if args.smoke:
         args.meshes, args.keys, args.attacks = "spot.obj", "7", "none,crop10-x-low"
         args.null_keys, args.parts, args.chunk = 20, "mark,null", 10

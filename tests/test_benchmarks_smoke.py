@@ -268,6 +268,20 @@ def _check_dilo_surface(out: Path) -> None:
     assert all(r["n"] == 50 for r in doc["null"])
 
 
+def _check_local_triple(out: Path) -> None:
+    doc = _json(out)
+    rows = {(r["config"], r["attack"]): r for r in doc["mark"]}
+    assert set(rows) == {
+        (c, a) for c in ("pair", "triple", "local-pair") for a in ("none", "crop10-x-low")
+    }
+    for (config, _), r in rows.items():  # each combination is the weighted Bonferroni bound
+        share = {"pair": 2.0, "triple": 3.0, "local-pair": 2.0}[config]
+        assert abs(r["p"] - min(1.0, share * min(r["p_parts"]))) <= 1e-9 * max(r["p"], 1e-300)
+        assert _finite(r["mrms_pct"], 0.0, 0.03)
+    assert rows[("triple", "none")]["parts"] == ["intervals", "local", "surface"]
+    assert len(doc["null"]) == 8 and all(r["trials"] == 20 for r in doc["null"])
+
+
 #: script -> (its output under the scratch folder, extra arguments, the check of that output)
 SMOKE = {
     "core_check": ("core_check.json", [], _check_core),
@@ -301,6 +315,7 @@ SMOKE = {
     "local_carrier_study": ("local_carrier_study.json", [], _check_local_carrier),
     "local_centre_study": ("local_centre_study.json", [], _check_local_centre),
     "local_smooth_study": ("local_smooth_study.json", [], _check_local_smooth),
+    "local_triple_study": ("local_triple_study.json", [], _check_local_triple),
     "affine_layout_study": ("affine_layout_study.json", [], _check_affine_layout),
     "stretch_surface_study": (
         "stretch_surface_study.json",
