@@ -83,7 +83,8 @@ ATTACKS = {
 
 
 def local_settings(args) -> LocalUnits:
-    return LocalUnits(depth=args.depth, interleave=args.interleave)
+    factors = tuple(float(g) for g in args.factors.split(","))
+    return LocalUnits(depth=args.depth, interleave=args.interleave, search_factors=factors)
 
 
 def embeddings(mesh, key, local, configs):
@@ -242,6 +243,9 @@ def main(argv=None) -> int:
     ap.add_argument("--attacks", default=",".join(ATTACKS), help="comma-separated names")
     ap.add_argument("--depth", type=float, default=8.0, help="LocalUnits.depth (session 10)")
     ap.add_argument("--interleave", type=int, default=0, help="LocalUnits.interleave")
+    ap.add_argument(
+        "--factors", default="1", help="LocalUnits.search_factors, comma-separated, 1 first"
+    )
     ap.add_argument("--null-keys", type=int, default=2500)
     ap.add_argument("--chunk", type=int, default=500)
     ap.add_argument("--smoke", action="store_true", help="spot, one key, two attacks, 20 nulls")
