@@ -55,7 +55,9 @@ def test_triple_detected_and_combined_exactly(spot11k, triple):
     (the interval part, at the ladder's reach 1.5 here, reads about 2); unmarked: no."""
     found = detect_triple(triple.mesh, KEY, local=LOCAL)
     assert found.watermarked and found.p_value < 1e-6
-    assert found.p_value == pytest.approx(min(1.0, 3.0 * float(np.min(found.p_parts))), rel=1e-12)
+    assert found.p_value == pytest.approx(
+        min(1.0, 3.0 * float(np.min(found.p_parts))), rel=1e-12, abs=0
+    )
     assert found.carrier == TRIPLE_PARTS[int(np.argmin(found.p_parts))]
     assert found.z_parts[1] > 4.0 and found.z_parts[2] > 10.0, found.z_parts
     clean = detect_triple(spot11k, KEY, local=LOCAL)
