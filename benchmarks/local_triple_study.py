@@ -11,6 +11,11 @@ Parts:
   with its own detector: the pair by ``combined.detect_either`` (w = 1/2, today's
   ``mm.detect``), the other two by ``triple.detect_triple``. Rows hold each part's p and z,
   the combined p, the MRMS and the ladder's rung.
+* ``oracle``: where a crop's local z goes (local pair, one factor). For each crop, the local
+  z of the cropped mesh; with the uncropped mesh's rho; with the uncropped mesh's units
+  (nearest vertex) and the cropped residual; with both uncropped, over the kept vertices.
+  Also the share of kept vertices whose coordinate is unchanged (1e-4 rad) and the median
+  edge's ratio (rho = 16 median edges moves with it).
 * ``null``: wrong keys 10^7 + i through ``triple.detect_triple_many`` on the unmarked mesh
   and on the triple-marked one (key 7), each whole and cropped 30 % (x low): the rate of
   p <= 1e-2, 1e-3, 1e-4.
@@ -79,7 +84,11 @@ ATTACKS = {
     "quant8": lambda m: attacks.quantize(m, 8),
     "remesh1x": lambda m: attacks.remesh_isotropic(m, 1.0),
     "remesh2x": lambda m: attacks.remesh_isotropic(m, 2.0),
+    "rescan": lambda m: attacks.rescan(m),
+    "sdf256": lambda m: attacks.sdf_extract(m, 256),
 }
+#: the default attack list (re-scan and SDF by name: they take a minute each)
+DEFAULT_ATTACKS = [name for name in ATTACKS if name not in ("rescan", "sdf256")]
 
 
 def local_settings(args) -> LocalUnits:
@@ -152,15 +161,15 @@ def part_mark(mesh_name, mesh, keys, local, configs, names, save):
 def part_null(mesh_name, mesh, n_keys, local, configs, save, chunk):
     rows = []
     keys = [10**7 + i for i in range(n_keys)]
-    marked = choose_triple(mesh, 7, local).mesh
-    suspects = {
-        "unmarked": mesh,
-        "unmarked-crop30": attacks.crop(mesh, 0.3, axis=0, side="low"),
-        "marked": marked,
-        "marked-crop30": attacks.crop(marked, 0.3, axis=0, side="low"),
-    }
     for config in [c for c in configs if c != "pair"]:
         parts = TRIPLE_PARTS if config == "triple" else LOCAL_PAIR_PARTS
+        marked = choose_triple(mesh, 7, local, parts=parts).mesh  # key 7 is never tested
+        suspects = {
+            "unmarked": mesh,
+            "unmarked-crop30": attacks.crop(mesh, 0.3, axis=0, side="low"),
+            "marked": marked,
+            "marked-crop30": attacks.crop(marked, 0.3, axis=0, side="low"),
+        }
         for suspect, m in suspects.items():
             t0 = time.perf_counter()
             got = detect_triple_many(m, keys, local=local, parts=parts, chunk=chunk)
@@ -181,6 +190,80 @@ def part_null(mesh_name, mesh, n_keys, local, configs, save, chunk):
             }
             rows.append(row)
             print(f"  null {config} {suspect}: {row['rates']} max z {row['max_z_parts']}")
+            save(rows)
+    return rows
+
+
+def _oracle_samples(mesh, settings, rho=None):
+    """The local detector's samples (theta, d, valid), as ``local.local_evidence`` builds
+    them for ``depth`` > 0 and one factor, at ``rho`` (the mesh's own if None)."""
+    from meshmark_jax.carriers.local import (
+        _centred,
+        _coordinate_and_centres,
+        _rim,
+        _samples,
+        _smoother,
+    )
+    from meshmark_jax.carriers.local_units import descriptor_radius, local_params
+    from meshmark_jax.core.analysis import analyse, connectivity, neighbourhood_operator
+
+    lp = local_params(settings)
+    conn = connectivity(mesh, lp)
+    an = analyse(mesh, lp, conn, pad=True)
+    rho = descriptor_radius(mesh, settings) if rho is None else rho
+    theta, centres = _coordinate_and_centres(mesh, settings, rho)
+    op = neighbourhood_operator(mesh, lp, conn)
+    an = _centred(an, np.asarray(mesh.vertices, np.float64), op, centres)
+    got = _samples(an, theta, _smoother(mesh, settings, rho), _rim(mesh, settings, rho))
+    return [np.array(a) for a in got]
+
+
+def _oracle_z(samples, key, settings) -> float:
+    import jax.numpy as jnp
+
+    from meshmark_jax.carriers.local import _intervals
+    from meshmark_jax.carriers.local_units import local_params
+    from meshmark_jax.core.statistics import Thresholds
+    from meshmark_jax.detection.batched import detect_sorted, sorted_mesh
+
+    lp = local_params(settings)
+    sm = sorted_mesh(*[jnp.asarray(a) for a in samples])
+    out = detect_sorted(sm, _intervals([key], lp), Thresholds.of(lp), params=lp)
+    return float(np.asarray(out.z)[0])
+
+
+def part_oracle(mesh_name, mesh, keys, local, names, save):
+    from scipy.spatial import cKDTree
+
+    from meshmark_jax.carriers.local_units import descriptor_radius, median_edge_length
+
+    rows = []
+    for key in keys:
+        marked = choose_triple(mesh, key, local, parts=LOCAL_PAIR_PARTS).mesh
+        full = _oracle_samples(marked, local)
+        rho = descriptor_radius(marked, local)
+        for name in names:
+            cut = ATTACKS[name](marked)
+            n = cut.n_vertices
+            _, idx = cKDTree(np.asarray(marked.vertices)).query(np.asarray(cut.vertices))
+            own, fixed = _oracle_samples(cut, local), _oracle_samples(cut, local, rho)
+            units, both = [a.copy() for a in own], [a.copy() for a in own]
+            units[0][:n] = full[0][idx]
+            both[0][:n], both[1][:n] = full[0][idx], full[1][idx]
+            row = {
+                "mesh": mesh_name,
+                "key": key,
+                "attack": name,
+                "z_unattacked": _oracle_z(full, key, local),
+                "z_cropped": _oracle_z(own, key, local),
+                "z_uncropped_rho": _oracle_z(fixed, key, local),
+                "z_uncropped_units": _oracle_z(units, key, local),
+                "z_both_uncropped": _oracle_z(both, key, local),
+                "units_kept": float(np.mean(np.abs(own[0][:n] - full[0][idx]) < 1e-4)),
+                "edge_ratio": median_edge_length(cut) / median_edge_length(marked),
+            }
+            rows.append(row)
+            print(f"  oracle key {key} {name}: {row}", flush=True)
             save(rows)
     return rows
 
@@ -238,9 +321,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--meshes", default="stanford-bunny.obj")
     ap.add_argument("--keys", default="7", help="comma-separated keys")
-    ap.add_argument("--parts", default="mark", help="mark, null or both")
+    ap.add_argument("--parts", default="mark", help="mark, null, oracle (comma-separated)")
     ap.add_argument("--configs", default="pair,triple,local-pair")
-    ap.add_argument("--attacks", default=",".join(ATTACKS), help="comma-separated names")
+    ap.add_argument("--attacks", default=",".join(DEFAULT_ATTACKS), help="comma-separated names")
     ap.add_argument("--depth", type=float, default=8.0, help="LocalUnits.depth (session 10)")
     ap.add_argument("--interleave", type=int, default=0, help="LocalUnits.interleave")
     ap.add_argument(
@@ -260,7 +343,7 @@ def main(argv=None) -> int:
         args.null_keys, args.parts, args.chunk = 20, "mark,null", 10
     local = local_settings(args)
     configs = args.configs.split(",")
-    result = {"args": vars(args), "mark": [], "null": []}
+    result = {"args": vars(args), "mark": [], "null": [], "oracle": []}
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
 
@@ -271,7 +354,7 @@ def main(argv=None) -> int:
 
         return write
 
-    done = {"mark": [], "null": []}
+    done = {"mark": [], "null": [], "oracle": []}
     for name in args.meshes.split(","):
         mesh = load(name)
         print(f"{name}: {mesh.n_vertices} vertices", flush=True)
@@ -279,6 +362,10 @@ def main(argv=None) -> int:
             keys = [int(k) for k in args.keys.split(",")]
             names = args.attacks.split(",")
             done["mark"] += part_mark(name, mesh, keys, local, configs, names, save("mark"))
+        if "oracle" in args.parts:
+            keys = [int(k) for k in args.keys.split(",")]
+            names = args.attacks.split(",")
+            done["oracle"] += part_oracle(name, mesh, keys, local, names, save("oracle"))
         if "null" in args.parts:
             done["null"] += part_null(
                 name, mesh, args.null_keys, local, configs, save("null"), args.chunk
