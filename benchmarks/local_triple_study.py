@@ -96,8 +96,18 @@ def local_settings(args) -> LocalUnits:
     return LocalUnits(depth=args.depth, interleave=args.interleave, search_factors=factors)
 
 
-def embeddings(mesh, key, local, configs):
-    """``{config: (marked, info)}`` for the configs asked for."""
+def surface_settings(args):
+    """``SurfaceCells`` with ``--surface-amplitude`` (None: the default's)."""
+    if args.surface_amplitude is None:
+        return None
+    from meshmark_jax.carriers.surface_cells import SurfaceCells
+
+    return SurfaceCells(amplitude=args.surface_amplitude)
+
+
+def embeddings(mesh, key, local, configs, surface=None):
+    """``{config: (marked, info)}`` for the configs asked for (``surface``: the surface
+    carrier's settings of the triple and the local pair; the pair keeps the default's)."""
     out = {}
     for config in configs:
         t0 = time.perf_counter()
@@ -106,7 +116,7 @@ def embeddings(mesh, key, local, configs):
             info = {"mrms_pct": chosen.mrms_pct, "reach_intervals": chosen.reach}
         else:
             parts = TRIPLE_PARTS if config == "triple" else LOCAL_PAIR_PARTS
-            chosen = choose_triple(mesh, key, local, parts=parts)
+            chosen = choose_triple(mesh, key, local, surface, parts=parts)
             info = {
                 "mrms_pct": chosen.mrms_pct,
                 "reach_intervals": chosen.reach_intervals,
@@ -120,7 +130,7 @@ def embeddings(mesh, key, local, configs):
     return out
 
 
-def detect_row(config, attacked, key, local):
+def detect_row(config, attacked, key, local, surface=None):
     if config == "pair":
         got = detect_either(attacked, key)
         return {
@@ -130,7 +140,7 @@ def detect_row(config, attacked, key, local):
             "z_parts": [got.intervals.z, got.surface.z],
         }
     parts = TRIPLE_PARTS if config == "triple" else LOCAL_PAIR_PARTS
-    got = detect_triple(attacked, key, local=local, parts=parts)
+    got = detect_triple(attacked, key, local=local, settings=surface, parts=parts)
     return {
         "parts": list(parts),
         "p": got.p_value,
@@ -139,15 +149,15 @@ def detect_row(config, attacked, key, local):
     }
 
 
-def part_mark(mesh_name, mesh, keys, local, configs, names, save):
+def part_mark(mesh_name, mesh, keys, local, configs, names, save, surface=None):
     rows = []
     for key in keys:
-        marked = embeddings(mesh, key, local, configs)
+        marked = embeddings(mesh, key, local, configs, surface)
         for name in names:
             for config, (m, info) in marked.items():
                 attacked = ATTACKS[name](m)
                 t0 = time.perf_counter()
-                row = detect_row(config, attacked, key, local)
+                row = detect_row(config, attacked, key, local, surface)
                 row.update(info, mesh=mesh_name, key=key, attack=name, config=config)
                 row["detect_s"] = time.perf_counter() - t0
                 rows.append(_plain(row))
@@ -329,6 +339,12 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--factors", default="1", help="LocalUnits.search_factors, comma-separated, 1 first"
     )
+    ap.add_argument(
+        "--surface-amplitude",
+        type=float,
+        default=None,
+        help="SurfaceCells.amplitude of the triple and the local pair (default 2.2e-4)",
+    )
     ap.add_argument("--null-keys", type=int, default=2500)
     ap.add_argument("--chunk", type=int, default=500)
     ap.add_argument("--smoke", action="store_true", help="spot, one key, two attacks, 20 nulls")
@@ -361,7 +377,9 @@ def main(argv=None) -> int:
         if "mark" in args.parts:
             keys = [int(k) for k in args.keys.split(",")]
             names = args.attacks.split(",")
-            done["mark"] += part_mark(name, mesh, keys, local, configs, names, save("mark"))
+            done["mark"] += part_mark(
+                name, mesh, keys, local, configs, names, save("mark"), surface_settings(args)
+            )
         if "oracle" in args.parts:
             keys = [int(k) for k in args.keys.split(",")]
             names = args.attacks.split(",")
