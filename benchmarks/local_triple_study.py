@@ -168,12 +168,12 @@ def part_mark(mesh_name, mesh, keys, local, configs, names, save, surface=None):
     return rows
 
 
-def part_null(mesh_name, mesh, n_keys, local, configs, save, chunk):
+def part_null(mesh_name, mesh, n_keys, local, configs, save, chunk, surface=None):
     rows = []
     keys = [10**7 + i for i in range(n_keys)]
     for config in [c for c in configs if c != "pair"]:
         parts = TRIPLE_PARTS if config == "triple" else LOCAL_PAIR_PARTS
-        marked = choose_triple(mesh, 7, local, parts=parts).mesh  # key 7 is never tested
+        marked = choose_triple(mesh, 7, local, surface, parts=parts).mesh  # 7: never tested
         suspects = {
             "unmarked": mesh,
             "unmarked-crop30": attacks.crop(mesh, 0.3, axis=0, side="low"),
@@ -182,7 +182,9 @@ def part_null(mesh_name, mesh, n_keys, local, configs, save, chunk):
         }
         for suspect, m in suspects.items():
             t0 = time.perf_counter()
-            got = detect_triple_many(m, keys, local=local, parts=parts, chunk=chunk)
+            got = detect_triple_many(
+                m, keys, local=local, settings=surface, parts=parts, chunk=chunk
+            )
             p = np.asarray(got.p_value)
             row = {
                 "mesh": mesh_name,
@@ -386,7 +388,14 @@ def main(argv=None) -> int:
             done["oracle"] += part_oracle(name, mesh, keys, local, names, save("oracle"))
         if "null" in args.parts:
             done["null"] += part_null(
-                name, mesh, args.null_keys, local, configs, save("null"), args.chunk
+                name,
+                mesh,
+                args.null_keys,
+                local,
+                configs,
+                save("null"),
+                args.chunk,
+                surface_settings(args),
             )
     out.write_text(json.dumps(result, indent=1))
     return 0
