@@ -16,10 +16,10 @@ from .conftest import shared_mesh_path
 @pytest.fixture(scope="module")
 def keyfile(tmp_path_factory):
     """A fixed key (not ``keygen``'s random one): dilo's whitened surface mark alone reads z
-    8.0-10.9 over keys, so whether ``--refine`` refines depends on the key (key 30001: 8.7,
-    refined; session 13)."""
+    8.0-10.7 over keys, so whether ``--refine`` refines depends on the key (key 1: 8.0 with
+    the solid's fourth-moment axes, refined; session 13)."""
     path = tmp_path_factory.mktemp("key") / "owner.key"
-    mm.Key.from_secret(30001).save(path)
+    mm.Key.from_secret(1).save(path)
     return path
 
 

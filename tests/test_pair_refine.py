@@ -12,6 +12,8 @@ from meshmark_jax.core.errors import MeshmarkError
 from .conftest import shared_mesh_path
 
 KEY = 30001
+#: a key whose whitened first look fails on dilo as it is (z 8.0), so ``refine`` acts
+DILO_KEY = 1
 
 
 @pytest.fixture(scope="module")
@@ -20,18 +22,20 @@ def dilo():
 
 
 def test_dilo_refined_carries_both_marks(dilo):
-    """Without ``refine`` dilo keeps the interval mark alone and its vertex count; with it,
+    """Without ``refine`` dilo keeps the interval mark alone and its vertex count (for this
+    key: the whitened mark alone reads 8.0-10.7 on dilo by key since session 13's axes, and
+    some keys pass the self-check unrefined at about 10.5); with it,
     the refined pair (27,174 -> 31,209 vertices; whitened gap 0.30, so the whitened surface
     mark) reads surface z about 13.7 (0.4.0's plain pair about 16: benchmarks/
     RESULTS-resampling.md, session 12) at an MRMS within the pair's 0.02 %."""
-    plain = embed_report(dilo, KEY, check=False)
+    plain = embed_report(dilo, DILO_KEY, check=False)
     assert plain.carriers == ("intervals",) and not plain.refined
     assert plain.mesh.n_vertices == dilo.n_vertices
-    chosen = embed_report(dilo, KEY, refine=True)
+    chosen = embed_report(dilo, DILO_KEY, refine=True)
     assert chosen.refined and chosen.carriers == ("intervals", "surface-affine")
     assert 1.1 < chosen.mesh.n_vertices / dilo.n_vertices < 1.2
     assert chosen.surface_z > 12.0 and chosen.mrms_pct < 0.02
-    found = mm.detect(chosen.mesh, KEY)
+    found = mm.detect(chosen.mesh, DILO_KEY)
     assert found.watermarked and found.carrier == "surface-affine" and found.z > 12.0
 
 

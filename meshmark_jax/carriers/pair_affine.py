@@ -49,6 +49,7 @@ from ..core.params import Params
 from ..core.score import decide
 from ..detection.candidates import combine_p
 from ..detection.detect import Detection, DetectionBatch, searched_detection
+from ..detection.detect import detect as detect_intervals
 from ..detection.detect import detect_many as detect_many_intervals
 from ..detection.search import search_frames, search_mode
 from .affine_evidence import whitened_surface
@@ -156,7 +157,10 @@ def detect_pair_affine(
     found = _surface_parts(mesh, settings, search, shared, surface)
     hits = {name: surface_detection(c, key, settings, alpha) for name, c in found.items()}
     iv = stack_intervals([key], params)
-    det = searched_detection(search_frames(mesh, iv, params, search, None, analyses), params)
+    if search_mode(search) == "off":  # the plain frame alone, as ``detect(search="off")``
+        det = detect_intervals(mesh, key, params, search="off")
+    else:
+        det = searched_detection(search_frames(mesh, iv, params, search, None, analyses), params)
     names = ["intervals", *hits]
     p_parts = np.array([det.p_value] + [h.p_value for h in hits.values()])
     p, best = combine_p(p_parts, np.full(len(names), 1.0 / len(names)))
