@@ -29,6 +29,7 @@ from ..core.errors import MeshGeometryError
 from ..core.frame import Normalisation
 from ..core.mesh import Mesh
 from ..detection.affine import closed_whitening, whiten
+from .solid_axes import fourth_moment_axes
 from .surface_cells import SurfaceCells, cell_grid
 from .surface_quadrature import face_table
 from .surface_stats import (
@@ -73,15 +74,22 @@ class WhitenedSurface:
     def __init__(self, white: Mesh, axes: str | None = None):
         self.unit, self.norm = _unit(white.vertices)
         self.faces = np.asarray(white.faces, np.int64)
-        self.table = face_table(self.unit, self.faces)
-        # the frame's signs wait for ``evidence``
-        self._eigen = _table_eigen(self.table, self.unit, self.faces, axes or WHITENED_AXES)
-        l1, l2, _ = self._eigen[2] * self.norm.scale**2  # ``_to_mesh_units``' eigenvalues
+        self.table, self._eigen, self._volume = None, None, None
+        if (axes or WHITENED_AXES) == "volume":  # the gap needs no face table
+            self._volume = fourth_moment_axes(self.unit, self.faces)
+            l1, l2, _ = self._volume[0]
+        else:  # the frame's signs wait for ``evidence``
+            self.table = face_table(self.unit, self.faces)
+            self._eigen = _table_eigen(self.table)
+            l1, l2, _ = self._eigen[2] * self.norm.scale**2  # ``_to_mesh_units``' eigenvalues
         self.gap = float((l1 - l2) / l1)
 
     def evidence(self, settings: SurfaceCells) -> SurfaceEvidence:
         """The ``SurfaceEvidence`` (stage 2); the face table is let go, so call it once."""
-        table, self.table = self.table, None
+        table = face_table(self.unit, self.faces) if self.table is None else self.table
+        self.table = None
+        if self._eigen is None:  # ``_table_eigen(table, unit, faces, "volume")``'s values
+            self._eigen = (*_table_eigen(table)[:2], *self._volume)
         frame = _signed_frame(self.unit, self.faces, *self._eigen)
         geometry = unit_geometry(self.unit, self.faces, settings, table, frame)
         del table  # the face table's memory is not held through the regression

@@ -82,16 +82,18 @@ def fourth_moment(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     centre = (c.sum(axis=0) @ volume) / (4.0 * total)  # the tetrahedra's centroids
     c = c - centre[None, :, None]
     volume = _signed_volumes(c)
-    gram = [[None] * 3 for _ in range(3)]  # v_p . v_q, (f,) each
+    gram = {}  # v_p . v_q for p <= q, (f,) each
     for p in range(3):
         for q in range(p, 3):
-            gram[p][q] = gram[q][p] = c[p][0] * c[q][0] + c[p][1] * c[q][1] + c[p][2] * c[q][2]
+            gram[p, q] = c[p][0] * c[q][0] + c[p][1] * c[q][1] + c[p][2] * c[q][2]
+    weight = {}  # volume * sum_pq w_pqrs (v_p . v_q) for r <= s (w is symmetric in all four)
+    for r in range(3):
+        for s in range(r, 3):
+            terms = ((2.0 - (p == q)) * _WEIGHTS[p, q, r, s] * gram[p, q] for p, q in gram)
+            weight[r, s] = volume * sum(terms)
     m = np.zeros((3, 3))
     for r in range(3):
-        y = np.zeros_like(c[0])  # sum_s volume * w_rs * v_s, (3, f)
-        for s in range(3):
-            w = sum(_WEIGHTS[p, q, r, s] * gram[p][q] for p in range(3) for q in range(3))
-            y += (volume * w) * c[s]
+        y = sum(weight[min(r, s), max(r, s)] * c[s] for s in range(3))  # (3, f)
         m += c[r] @ y.T
     m /= total
     return 0.5 * (m + m.T)
