@@ -77,7 +77,7 @@ class WhitenedSurface:
         self.table, self._eigen, self._volume = None, None, None
         if (axes or WHITENED_AXES) == "volume":  # the gap needs no face table
             self._volume = fourth_moment_axes(self.unit, self.faces)
-            l1, l2, _ = self._volume[0]
+            l1, l2, _ = self._volume[0] * self.norm.scale**2  # as ``_to_mesh_units`` scales
         else:  # the frame's signs wait for ``evidence``
             self.table = face_table(self.unit, self.faces)
             self._eigen = _table_eigen(self.table)
