@@ -658,6 +658,25 @@ MUTATIONS = [
         "every corner tuple weighted alike: not the integral, and other axes",
     ),
     _m(
+        "whitened pair: the part choice from the whole suspect's gap alone",
+        "carriers/pair_affine.py",
+        [("        gap = suspect_gap(affine)", "        gap = 0.0")],
+        ("tests/test_pair_affine_parts.py", "-k", "hide"),
+        "added geometry that leaves the suspect no solid hides the whitened part",
+    ),
+    _m(
+        "whitened pair: a suspect with other geometry tested by the whole suspect's gap",
+        "carriers/pair_affine.py",
+        [
+            (
+                '    return any(c.name not in ("plain", "trimmed") for c in shared[1])',
+                "    return False",
+            )
+        ],
+        ("tests/test_pair_affine_parts.py", "-k", "beside"),
+        "a plain-marked model beside other geometry read by the whitened part alone",
+    ),
+    _m(
         "local smooth: the move against the normal",
         "carriers/local_smooth.py",
         [

@@ -11,10 +11,11 @@ leaves it no solid, its first candidate surface's that has one; never from the k
 - g >= ``GAP_AFFINE_ONLY`` (0.14): intervals and the whitened surface part;
 - g < ``GAP_PLAIN_ONLY`` (0.07), or no solid to whiten: intervals and the plain surface part;
 - in between (the embedding's threshold 0.1 +- the gap's own noise): all three;
-- a suspect whose candidate surfaces include its components (a scene, a second model beside
-  the first: ``detection.candidates``' part candidates): all three, since each model was
-  marked by its own gap, not the scene's (session 13: a foot scan, which takes the plain
-  variant, read z 6.4 instead of 13.1 inside scenes of 5 and 10 models without this);
+- a suspect whose candidate surfaces include a part of it (its largest component, its main
+  part, a component or a group of them: added geometry, a second model, a scene;
+  ``detection.candidates``): all three, since the model was marked by its own gap, not the
+  whole suspect's (session 13: a foot scan, which takes the plain variant, read z 6.4
+  instead of 13.1 inside scenes of 5 and 10 models without this);
 - ``surface="both"``: all three always (a blind test of either variant, e.g. 0.4.0's marks).
 
 The p-values of the k parts are combined by the weighted Bonferroni rule with weights 1/k
@@ -82,11 +83,12 @@ def _one_test_z(p, own):
 
 def _holds_parts(shared) -> bool:
     """Whether the suspect's candidate surfaces (``combined.shared_inputs``' surface part)
-    include its sizeable components or groups of them (``detection.candidates``'
-    ``part_candidates``): a scene, or a model with other geometry beside it."""
+    hold more than the whole mesh and its trimmed surface: its largest component, its main
+    part, its sizeable components or groups of them (``detection.candidates``), that is a
+    model with other geometry beside it, or a scene."""
     if shared is None:
         return False
-    return any(c.name.startswith(("component ", "group of ")) for c in shared[1])
+    return any(c.name not in ("plain", "trimmed") for c in shared[1])
 
 
 def _surface_parts(mesh: Mesh, settings, search, shared, surface: str) -> dict:
@@ -95,9 +97,9 @@ def _surface_parts(mesh: Mesh, settings, search, shared, surface: str) -> dict:
     below ``GAP_PLAIN_ONLY`` never computes the whitened evidence (session 13). Where the
     whole suspect has no solid (added geometry, a scene), the gap is that of the first
     candidate surface that has one (``surface_affine.suspect_gap``), which needs them all.
-    A suspect whose candidates include its components (a scene) is tested for both variants:
-    its models' own gaps, not the scene's, decided how each was marked."""
-    if _holds_parts(shared):  # a scene: each model may carry either variant
+    A suspect whose candidates include a part of it (added geometry, a scene) is tested for
+    both variants: its model's own gap, not the whole suspect's, decided how it was marked."""
+    if _holds_parts(shared):  # other geometry beside the model: either variant may be there
         surface = "both"
     first = whitened_surface(mesh, axes=whitened_settings(settings).axes)
     parts, affine = {}, None
