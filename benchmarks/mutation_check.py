@@ -658,13 +658,6 @@ MUTATIONS = [
         "every corner tuple weighted alike: not the integral, and other axes",
     ),
     _m(
-        "whitened pair: the part choice from the whole suspect's gap alone",
-        "carriers/pair_affine.py",
-        [("        gap = suspect_gap(affine)", "        gap = 0.0")],
-        ("tests/test_pair_affine_parts.py", "-k", "hide"),
-        "added geometry that leaves the suspect no solid hides the whitened part",
-    ),
-    _m(
         "whitened pair: a suspect with other geometry tested by the whole suspect's gap",
         "carriers/pair_affine.py",
         [
@@ -673,7 +666,7 @@ MUTATIONS = [
                 "    return False",
             )
         ],
-        ("tests/test_pair_affine_parts.py", "-k", "beside"),
+        ("tests/test_pair_affine_parts.py",),
         "a plain-marked model beside other geometry read by the whitened part alone",
     ),
     _m(

@@ -1,6 +1,6 @@
-"""Which parts the whitened pair's detector tests (``carriers/pair_affine.py``), when the whole
-suspect has no solid to whiten but a part of it has (``surface_affine.suspect_gap``): added
-geometry must not hide the whitened part (benchmarks/RESULTS-stretch.md, session 13)."""
+"""Which parts the whitened pair's detector tests (``carriers/pair_affine.py``) when there is
+other geometry beside the marked model: the whole suspect's whitened gap must not hide the
+variant the model was marked with (benchmarks/RESULTS-stretch.md, session 13)."""
 
 import numpy as np
 import pytest
@@ -9,7 +9,7 @@ import trimesh
 import meshmark_jax as mm
 from meshmark_jax.carriers.pair_affine import detect_pair_affine
 from meshmark_jax.carriers.pair_affine_embed import choose_pair_affine
-from meshmark_jax.carriers.surface_affine import affine_candidates, suspect_gap, whitened_gaps
+from meshmark_jax.carriers.surface_affine import affine_candidates, whitened_gaps
 from meshmark_jax.carriers.surface_cells import SurfaceCells
 from meshmark_jax.core.errors import MeshGeometryError
 
@@ -42,9 +42,8 @@ def test_added_geometry_does_not_hide_the_whitened_part(pair):
         whitened_gaps(suspect)  # the whole suspect has no solid
     found = affine_candidates(suspect, SurfaceCells(), "robust")
     assert len(found.names) > 1  # its largest component among the candidates
-    assert suspect_gap(found) == pytest.approx(pair.gap, abs=1e-3)  # the marked largest part
     hit = detect_pair_affine(suspect, KEY)
-    assert hit.watermarked and hit.carrier == "surface-affine"
+    assert hit.watermarked and hit.carrier == "surface-affine" and hit.carriers_tested == 3
     assert hit.surface_z == pytest.approx(alone.surface_z, abs=0.5)
 
 

@@ -5,8 +5,7 @@ detector, with the same kind of result as ``default.detect``; the embedding is
 ``pair_affine_embed``.
 
 **Detection** (``detect_pair_affine``). Parts tested, decided from the suspect alone (its
-whitened gap g, ``surface_affine.suspect_gap``: the whole suspect's, or where added geometry
-leaves it no solid, its first candidate surface's that has one; never from the key):
+whitened gap g, 0 where it has no solid; never from the key):
 
 - g >= ``GAP_AFFINE_ONLY`` (0.14): intervals and the whitened surface part;
 - g < ``GAP_PLAIN_ONLY`` (0.07), or no solid to whiten: intervals and the plain surface part;
@@ -56,7 +55,7 @@ from ..detection.search import search_frames, search_mode
 from .affine_evidence import whitened_surface
 from .combined import one_test_z, shared_inputs
 from .surface import decision_level, many_detection, surface_detection, surface_settings
-from .surface_affine import affine_candidates, suspect_gap, whitened_settings
+from .surface_affine import affine_candidates, whitened_settings
 from .surface_cells import SurfaceCells
 from .surface_search import surface_candidates
 
@@ -94,25 +93,19 @@ def _holds_parts(shared) -> bool:
 def _surface_parts(mesh: Mesh, settings, search, shared, surface: str) -> dict:
     """``{part name: SurfaceCandidates}`` of the surface parts to test (module docstring).
     The gap is read off the plain mesh's whitened frame before any regression, so a suspect
-    below ``GAP_PLAIN_ONLY`` never computes the whitened evidence (session 13). Where the
-    whole suspect has no solid (added geometry, a scene), the gap is that of the first
-    candidate surface that has one (``surface_affine.suspect_gap``), which needs them all.
-    A suspect whose candidates include a part of it (added geometry, a scene) is tested for
+    below ``GAP_PLAIN_ONLY`` never computes the whitened evidence (session 13). A suspect
+    whose candidates include a part of it (added geometry, a scene) is tested for
     both variants: its model's own gap, not the whole suspect's, decided how it was marked."""
     if _holds_parts(shared):  # other geometry beside the model: either variant may be there
         surface = "both"
     first = whitened_surface(mesh, axes=whitened_settings(settings).axes)
-    parts, affine = {}, None
-    if first is None:
-        affine = affine_candidates(mesh, settings, search, shared=shared, first=None)
-        gap = suspect_gap(affine)
-    else:
-        gap = first.gap
+    gap = 0.0 if first is None else first.gap  # no solid: no evidence, eigenvalues 1
+    parts = {}
     if surface == "both" or gap >= GAP_PLAIN_ONLY:
-        if affine is None:
-            affine = affine_candidates(mesh, settings, search, shared=shared, first=first)
-        parts["surface-affine"] = affine
-    del first, affine  # a face table not read is not held through the rest
+        parts["surface-affine"] = affine_candidates(
+            mesh, settings, search, shared=shared, first=first
+        )
+    del first  # a face table not read is not held through the rest
     if surface == "both" or gap < GAP_AFFINE_ONLY:
         parts["surface"] = surface_candidates(mesh, settings, search, shared=shared)
     return parts

@@ -111,7 +111,6 @@ __all__ = [
     "embed_surface_affine",
     "WHITENED_AXES",
     "surface_affine_displacement",
-    "suspect_gap",
     "whitened_gaps",
     "whitened_settings",
 ]
@@ -334,7 +333,7 @@ def affine_candidates(
     the plain mesh's ``affine_evidence.whitened_surface`` (None: it cannot be whitened), where
     the caller has it already (``pair_affine`` reads its gap first). The plain candidate's
     ``evidence.frame.eigenvalues`` give the suspect's whitened gaps (``whitened_gaps``; all 1
-    where it cannot be whitened; ``suspect_gap``). ``settings`` are read as
+    where it cannot be whitened). ``settings`` are read as
     ``whitened_settings`` does.
     """
     settings = whitened_settings(settings)
@@ -358,23 +357,6 @@ def affine_candidates(
         evidence.append(no_evidence(settings) if white is None else white.evidence(settings))
     names = tuple(c.name for c in cands)
     return SurfaceCandidates(names, tuple(evidence), bonferroni_weights(len(cands)))
-
-
-#: The eigenvalues of the frame of a candidate that cannot be whitened (no evidence:
-#: ``affine_evidence.no_evidence``).
-_NO_SOLID = np.ones(3)
-
-
-def suspect_gap(found: SurfaceCandidates) -> float:
-    """The whitened gap ``(l1 - l2) / l1`` of the first of ``affine_candidates``' surfaces
-    that could be whitened: the whole suspect's where it can be, else (added geometry or a
-    scene may leave the whole mesh no solid) the largest part's, and so on; 0 where none
-    can. A function of the suspect alone (``pair_affine`` chooses its parts by it)."""
-    for evidence in found.evidence:
-        l1, l2, _ = evidence.frame.eigenvalues
-        if not np.array_equal(evidence.frame.eigenvalues, _NO_SOLID):
-            return float((l1 - l2) / l1)
-    return 0.0
 
 
 def detect_surface_affine(
