@@ -53,7 +53,10 @@ from meshmark_jax.core.mesh import Mesh  # noqa: E402
 from meshmark_jax.metrics.distortion import mrms  # noqa: E402
 
 OUT = Path(__file__).resolve().parent / "results"
-CELLS = SurfaceCells()
+#: session 12's settings: the whitened frame's axes from the surface covariance, as the study
+#: decomposes them (``cell_stats``); since session 13 the whitened carrier's default axes are
+#: the solid's fourth moments (``surface_affine.WHITENED_AXES``)
+CELLS = SurfaceCells(axes="surface")
 MARKS = ("plain", "s11", "ray-normal", "sigma-0.5", "evidence")
 
 

@@ -330,13 +330,16 @@ def test_carriers_stay_off_attacks_metrics_evaluation_and_cli():
     # the surface carrier, its units and the pair's detector (``carriers.combined``); not
     # ``carriers.local``, whose ``embed_with_local``, nor ``carriers.pair_embed``, whose
     # ``embed_pair``, runs the default embedding (and so reaches the optimiser's attacks), nor
-    # the experimental ``carriers.pair_affine_embed``, the whitened pair's embedding (its
-    # detector, ``carriers.pair_affine``, is checked with the others)
+    # the whitened pair's embedding ``carriers.pair_affine_embed`` (its detector,
+    # ``carriers.pair_affine``, is checked with the others), nor the experimental triple
+    # (``carriers.triple`` reads the local carrier, which holds ``embed_with_local``)
     graph = import_graph()
     embedders = (
         "meshmark_jax.carriers.local",
         "meshmark_jax.carriers.pair_embed",
         "meshmark_jax.carriers.pair_affine_embed",
+        "meshmark_jax.carriers.triple",
+        "meshmark_jax.carriers.triple_embed",
         "meshmark_jax.carriers.default",
     )
     carriers = [m for m in graph if m.startswith("meshmark_jax.carriers") and m not in embedders]
