@@ -13,10 +13,11 @@ takes, and the default detector tests both (benchmarks/RESULTS-resampling.md, se
 **Why whitened** (0.5.0; issue 21, benchmarks/RESULTS-stretch.md, sessions 12-13). Both
 carriers' frames are invariant to similarities only: a stretch of a few percent along any axis
 (a click in a slicer or a modelling tool) erases 0.4.0's pair. The surface mark written in the
-mesh's whitened frame (``surface_affine``: the surface covariance whitened, which undoes any
-affine map up to a rotation) is read back after non-uniform scale 1.05 / 1.10 and shear 0.05
-chained with rotation, 50 % simplification and noise (horse and bunny 15/15, 0.4.0's pair
-3/15 each).
+mesh's whitened frame (``surface_affine``: the mesh whitened by its solid's volume
+covariance, which undoes any affine map up to a rotation, and that rotation fixed by the
+solid's fourth moments, ``solid_axes``) is read back after non-uniform scale 1.05 / 1.10 and
+shear 0.05 chained with rotation, 50 % simplification and noise (horse and bunny 15/15, 0.4.0's
+pair 3/15 each).
 
 **Embedding** (``embed``, ``carriers="auto"``, the default):
 ``pair_affine_embed.choose_pair_affine``. The interval mark goes in at a reach
