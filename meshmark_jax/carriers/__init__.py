@@ -32,7 +32,15 @@ gap allows: ``pair_affine_embed``, ``pair_affine``; 0.4.0's plain pair by name,
   whitened surface mark where the mesh's whitened eigen gap allows and the plain one where
   not (``choose_pair_affine``, ``embed_pair_affine``), and its detector, whose parts are
   chosen from the suspect's gap alone (``detect_pair_affine``, ``detect_pair_affine_many``;
-  RESULTS-stretch.md, session 12);
+  RESULTS-stretch.md, session 12); since session 13 the whitened frame's axes come from the
+  closed solid's fourth moments (``solid_axes``, ``SurfaceCells.axes``), its evidence is read
+  in two stages so that the gap is known before the regression (``affine_evidence``), and a
+  suspect with other geometry beside the model is tested for both surface variants;
+
+* ``triple_embed`` / ``triple`` (experimental, by name; session 13): the local mark beside
+  the interval and surface marks on one MRMS ladder, or in place of the interval mark, and
+  their weighted-Bonferroni detector (``choose_triple``, ``detect_triple``; interleaved local
+  units, ``local_interleave``; RESULTS-crop-local.md, session 13);
 
 ``surface_search``: the surface carrier's frame search (the default detector's candidate
 surfaces against added geometry and of a scene's parts; ``detect_surface(search=...)``), near
