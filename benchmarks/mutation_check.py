@@ -533,12 +533,12 @@ MUTATIONS = [
     ),
     # session 10: the pair as the default
     _m(
-        "default: the surface part's evidence dropped",
-        "carriers/default.py",
+        "default: the surface parts' evidence dropped",
+        "carriers/pair_affine.py",  # session 13: the default's detector (0.4.0's: default.py)
         [
             (
-                "return _combined(both.intervals, both.p_value, both.carrier,",
-                "return _combined(both.intervals, *combine_p_values(both.intervals.p_value, 1.0),",
+                "p_parts = np.array([det.p_value] + [h.p_value for h in hits.values()])",
+                "p_parts = np.array([det.p_value] + [1.0 for h in hits.values()])",
             )
         ],
         ("tests/test_default_carriers.py", "-k", "remeshing"),
@@ -555,7 +555,7 @@ MUTATIONS = [
         "default: the combined p not halved for the winner",
         "carriers/default.py",
         [("WEIGHT = 0.5", "WEIGHT = 0.999")],
-        ("tests/test_default_carriers.py", "-k", "twice"),
+        ("tests/test_default_carriers.py", "-k", "k_times"),
         "the combined p-value no longer splits alpha between the carriers",
     ),
     # session 11: the flipped frame from the first frame's sums, the whitened surface mark,

@@ -260,29 +260,7 @@ def detect(
     if _reads_0_4(carriers, params):
         both = detect_either(mesh, key, params, weight=WEIGHT, search=search)
         return _combined(both.intervals, both.p_value, both.carrier, both.surface.z, params.alpha)
-    if search_mode(search) == "off":
-        return _detect_off(mesh, key, params, _surface(carriers))
     return detect_pair_affine(mesh, key, params, search=search, surface=_surface(carriers))
-
-
-def _detect_off(mesh: Mesh, key, params: Params, surface: str) -> Detection:
-    """The whitened pair's test in the plain frame alone (``search="off"``: the self-check,
-    ``meshmark detect --search off``). ``detect_pair_affine`` (session 12) searches the
-    interval part's candidate frames whatever its ``search``; its many-key twin honours
-    ``"off"`` and gives the one-key numbers, so the result is its row with the interval
-    detector's own plain-frame ``Detection`` for the other fields (as ``detect_pair_affine``
-    reports them). To be dropped once ``detect_pair_affine`` reads ``"off"`` itself."""
-    key = Key.from_secret(key)
-    base = detect_intervals(mesh, key, params, search="off")
-    row = detect_pair_affine_many(mesh, [key], params, search="off", surface=surface)
-    return base._replace(
-        z=float(row.z[0]),
-        p_value=float(row.p_value[0]),
-        watermarked=bool(row.watermarked[0]),
-        carrier=str(row.carrier[0]),
-        carriers_tested=int(row.carriers_tested),
-        surface_z=float(row.surface_z[0]),
-    )
 
 
 def detect_many(
@@ -301,9 +279,7 @@ def detect_many(
     detect_pair_affine_many``; ``"pair-0.4"``: the plain surface carrier's, ``SurfacePart``),
     combined per key as in ``detect``. ``keys`` as stacked ``LabelledIntervals``, or an
     ``Analysis``, test the interval carrier alone (the surface carrier needs the keys and
-    the mesh). ``method`` and ``pad`` choose the interval part's implementation for
-    ``"intervals"`` and ``"pair-0.4"``; the whitened pair's detector uses the defaults
-    (``"auto"``, padded: the same numbers to rounding)."""
+    the mesh). ``method`` and ``pad`` choose the interval part's implementation."""
     _check_choice(carriers, DETECT_CARRIERS)
     params = params or Params()
     options = {"chunk": chunk, "method": method, "search": search, "pad": pad}
@@ -316,9 +292,8 @@ def detect_many(
     if not _reads_0_4(carriers, params):
         if method not in DETECT_MANY_METHODS:  # refused as the interval carrier refuses it
             raise MeshmarkError(f"unknown detect_many method {method!r} (auto, sorted, vmap)")
-        return detect_pair_affine_many(
-            mesh, keys, params, search=search, surface=_surface(carriers), chunk=chunk
-        )
+        surface = _surface(carriers)
+        return detect_pair_affine_many(mesh, keys, params, surface=surface, **options)
     shared = None
     if search_mode(search) != "off" and params.frame != "affine":  # candidates found once
         analyses, shared = shared_inputs(mesh, params)

@@ -183,9 +183,12 @@ def detect_pair_affine_many(
     search: str | bool = "robust",
     surface: str = "auto",
     chunk: int | None = None,
+    method: str = "auto",
+    pad: bool = True,
 ) -> DetectionBatch:
     """``detect_pair_affine`` for K keys: the interval carrier's ``detect_many`` (on the shared
-    candidates' analyses) and one product a surface part (``surface.many_detection``)."""
+    candidates' analyses; ``chunk``, ``method`` and ``pad`` are its) and one product a surface
+    part (``surface.many_detection``)."""
     params, settings, analyses, shared = _inputs(mesh, params, settings, search, surface)
     keys = [Key.from_secret(k) for k in keys]
     if not keys:
@@ -193,7 +196,7 @@ def detect_pair_affine_many(
     alpha = decision_level(params.alpha)
     found = _surface_parts(mesh, settings, search, shared, surface)
     hits = {name: many_detection(c, keys, settings, alpha) for name, c in found.items()}
-    options = {"chunk": chunk, "search": search}
+    options = {"chunk": chunk, "search": search, "method": method, "pad": pad}
     if analyses is not None:
         options["analyses"] = analyses
     base = detect_many_intervals(mesh, keys, params, **options)
