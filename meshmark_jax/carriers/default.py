@@ -71,6 +71,7 @@ from ..detection.detect import detect as detect_intervals
 from ..detection.detect import detect_many as detect_many_intervals
 from ..detection.search import search_mode
 from .combined import combine_p_values, detect_either, one_test_z, shared_inputs
+from .crop import CropPart, detect_crop, detect_crop_many
 from .pair_affine import detect_pair_affine, detect_pair_affine_many
 from .surface_cells import SurfaceCells, surface_labels_many
 from .surface_search import score_candidates, surface_candidates
@@ -91,11 +92,12 @@ __all__ = [
 ]
 
 #: ``embed``'s ``carriers``: the whitened pair where its surface mark takes (default), the
-#: interval mark alone, the whitened pair always, or 0.4.0's pair (by name).
-EMBED_CARRIERS = ("auto", "intervals", "pair", "pair-0.4")
+#: interval mark alone, the whitened pair always, 0.4.0's pair or the crop mode (by name).
+EMBED_CARRIERS = ("auto", "intervals", "pair", "pair-0.4", "crop")
 #: ``detect``'s ``carriers``: the whitened pair's parts by the suspect's gap (default), the
-#: interval carrier alone, 0.4.0's detector (by name), or every part (both surface variants).
-DETECT_CARRIERS = ("auto", "intervals", "pair-0.4", "all")
+#: interval carrier alone, 0.4.0's detector (by name), every part (both surface variants), or
+#: the crop mode's (the whitened pair's parts and the local part, ``crop``).
+DETECT_CARRIERS = ("auto", "intervals", "pair-0.4", "all", "crop")
 #: ``detect_many``'s ``method`` values (``detection.detect.detect_many``'s).
 DETECT_MANY_METHODS = ("auto", "sorted", "vmap")
 #: the intervals' share w of alpha in the combined test (``combined.combine_p_values``).
@@ -136,6 +138,12 @@ def embed_report(
             raise MeshmarkError("refine applies to the surface mark: not with carriers='intervals'")
         marked = embed_intervals(mesh, key, params, check=check, **options)
         return PairEmbedding(marked, (params or Params()).reach, None, None, ("intervals",))
+    if carriers == "crop":
+        from .crop_embed import choose_crop
+
+        if refine:
+            raise MeshmarkError("refine is not offered with carriers='crop'")
+        return choose_crop(mesh, key, params=params, check=check, **options)
     forced = carriers == "pair"
     choose = choose_pair if carriers == "pair-0.4" else choose_pair_affine
     chosen = choose(
@@ -260,6 +268,8 @@ def detect(
     if _reads_0_4(carriers, params):
         both = detect_either(mesh, key, params, weight=WEIGHT, search=search)
         return _combined(both.intervals, both.p_value, both.carrier, both.surface.z, params.alpha)
+    if carriers == "crop":
+        return detect_crop(mesh, key, params, search=search).detection
     return detect_pair_affine(mesh, key, params, search=search, surface=_surface(carriers))
 
 
@@ -292,6 +302,8 @@ def detect_many(
     if not _reads_0_4(carriers, params):
         if method not in DETECT_MANY_METHODS:  # refused as the interval carrier refuses it
             raise MeshmarkError(f"unknown detect_many method {method!r} (auto, sorted, vmap)")
+        if carriers == "crop":
+            return detect_crop_many(mesh, keys, params, **options)
         surface = _surface(carriers)
         return detect_pair_affine_many(mesh, keys, params, surface=surface, **options)
     shared = None
@@ -373,6 +385,8 @@ def scan(paths, keys, params: Params | None = None, *, carriers: str = "auto", *
         bare = [k.key if isinstance(k, NamedKey) else k for k in keys]
         if _reads_0_4(carriers, params):
             finish = SurfacePart(bare, params.alpha)
+        elif carriers == "crop":
+            finish = CropPart(bare, params)
         else:
             finish = PairAffinePart(bare, params, _surface(carriers))
     return scan_intervals(paths, keys, params, finish=finish, **options)
@@ -421,4 +435,6 @@ def carriers_of_record(record: dict | None) -> str:
         return "pair-0.4"
     if sorted(named) == ["intervals", "surface-affine"]:
         return "auto"
+    if "local" in named:  # the crop mode's marks (``crop_embed.CropEmbedding.carriers``)
+        return "crop"
     raise MeshmarkError(f"the record names unknown carriers {list(named)!r}")

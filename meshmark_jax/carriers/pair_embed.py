@@ -34,7 +34,9 @@ __all__ = [
     "PAIR_MIN_SURFACE_Z",
     "PAIR_REACH",
     "PAIR_REACHES",
+    "INTERVAL_BASE",
     "PLAIN_SURFACE",
+    "BaseMark",
     "PairEmbedding",
     "SurfaceMark",
     "choose_pair",
@@ -144,6 +146,30 @@ def _read_plain(mesh: Mesh, key, settings) -> float:
 PLAIN_SURFACE = SurfaceMark("surface", embed_surface, _read_plain)
 
 
+class BaseMark(NamedTuple):
+    """The mark a pair writes before its surface mark, as ``pair_ladder`` climbs it.
+
+    Attributes:
+        name: its name in ``PairEmbedding.carriers`` (``"intervals"``, ``"local"``).
+        reaches: the reaches the ladder tries, in order, until the pair fits the budget
+            (the first alone where the budget is not measured).
+        mark: ``mark(mesh, key, params, reach, embed_options) -> Mesh``, the mark at one reach.
+        alone: ``alone(mesh, key, params, surface_z, embed_options) -> PairEmbedding``, the
+            self-check's fallback where the surface mark does not take.
+    """
+
+    name: str
+    reaches: tuple
+    mark: Callable
+    alone: Callable
+
+
+def _mark_intervals(mesh: Mesh, key, params, reach: float, embed_options) -> Mesh:
+    # the pair is checked as a whole: its interval part alone may read low
+    inner = pair_params(params, reach=min(reach, (params or Params()).reach))
+    return embed(mesh, key, inner, **{**embed_options, "check": False})
+
+
 def pair_ladder(
     mesh: Mesh,
     key,
@@ -154,6 +180,7 @@ def pair_ladder(
     max_mrms_pct: float | None = PAIR_MAX_MRMS_PCT,
     min_surface_z: float | None = PAIR_MIN_SURFACE_Z,
     refine: bool = False,
+    base: BaseMark | None = None,
     **embed_options,
 ) -> PairEmbedding:
     """The pair's embedding for any surface mark (``choose_pair``'s, which see; the one home
@@ -162,7 +189,10 @@ def pair_ladder(
     of ``PAIR_REACHES`` in turn, then ``surface.mark``, until the pair fits
     ``max_mrms_pct``; where ``surface.read`` is below ``min_surface_z`` (first look, or on a
     pair), the interval mark alone at full strength. With ``refine``, a refinable mesh is
-    refined where the first look fails, or where it passes and a pair then fails."""
+    refined where the first look fails, or where it passes and a pair then fails. ``base`` is
+    the mark written before the surface mark (``INTERVAL_BASE``, the interval mark, if
+    omitted; ``crop_embed``'s local mark), with its reaches and its fallback."""
+    base = base or INTERVAL_BASE
     refined, source = False, mesh
     if refine and min_surface_z is None and refinable(mesh):
         finer = refine_for_surface(mesh)
@@ -182,39 +212,34 @@ def pair_ladder(
             if finer_z >= min_surface_z:
                 mesh, alone_z, refined = finer, finer_z, True
         if alone_z < min_surface_z:
-            return _alone(source, key, params, alone_z, embed_options)
-    climbed = _climb(
-        mesh, key, surface, settings, params, max_mrms_pct, min_surface_z, embed_options
-    )
+            return base.alone(source, key, params, alone_z, embed_options)
+    options = (settings, params, max_mrms_pct, min_surface_z, base, embed_options)
+    climbed = _climb(mesh, key, surface, *options)
     if climbed[0] is None and refine and not refined and refinable(mesh):
         # the first look passed and the pair did not (a mesh on the self-check's edge: dilo's
         # whitened mark reads 8-10 alone): the refined mesh, as where the first look fails
         finer = refine_for_surface(mesh)
         if finer.n_vertices > mesh.n_vertices:
-            again = _climb(
-                finer, key, surface, settings, params, max_mrms_pct, min_surface_z, embed_options
-            )
+            again = _climb(finer, key, surface, *options)
             if again[0] is not None:
                 mesh, climbed, refined = finer, again, True
     pair, reach, mrms_pct, surface_z = climbed
     if pair is None:
-        return _alone(source, key, params, surface_z, embed_options)
-    carriers = ("intervals", surface.name)
+        return base.alone(source, key, params, surface_z, embed_options)
+    carriers = (base.name, surface.name)
     return PairEmbedding(pair, reach, mrms_pct, surface_z, carriers, refined=refined)
 
 
-def _climb(mesh, key, surface, settings, params, max_mrms_pct, min_surface_z, embed_options):
+def _climb(mesh, key, surface, settings, params, max_mrms_pct, min_surface_z, base, options):
     """``pair_ladder``'s reach ladder on ``mesh``: ``(pair, reach, mrms_pct, surface_z)``, with
     ``pair`` None where the self-check failed on a pair (``surface_z`` its z)."""
     from ..metrics.report import distortion_report  # not on the detection path
 
-    reaches = PAIR_REACHES if max_mrms_pct is not None else (PAIR_REACH,)
+    reaches = base.reaches if max_mrms_pct is not None else base.reaches[:1]
     mrms_pct = surface_z = None
     for reach in reaches:
-        # the pair is checked as a whole below: its interval part alone may read low
-        inner = pair_params(params, reach=min(reach, (params or Params()).reach))
-        intervals = embed(mesh, key, inner, **{**embed_options, "check": False})
-        pair = surface.mark(intervals, key, settings)
+        first = base.mark(mesh, key, params, reach, options)
+        pair = surface.mark(first, key, settings)
         if min_surface_z is not None:
             # checked on every pair tried, so a mesh that does not take the surface mark
             # falls back at the first reach instead of after the whole ladder
@@ -244,6 +269,10 @@ def _alone(mesh, key, params, surface_z, embed_options) -> PairEmbedding:
     MRMS is not measured)."""
     alone = embed(mesh, key, params, **embed_options)
     return PairEmbedding(alone, (params or Params()).reach, None, surface_z, ("intervals",))
+
+
+#: The interval mark (``embedding.embed.embed`` at ``pair_params``' reach), the pair's own.
+INTERVAL_BASE = BaseMark("intervals", PAIR_REACHES, _mark_intervals, _alone)
 
 
 def embed_pair(

@@ -36,7 +36,12 @@ if TYPE_CHECKING:
 __all__ = ["cmd_detect"]
 
 #: How the text report names the part that gave p (``Detection.carrier``).
-_MARK_NAMES = {"intervals": "interval", "surface": "surface", "surface-affine": "whitened surface"}
+_MARK_NAMES = {
+    "intervals": "interval",
+    "surface": "surface",
+    "surface-affine": "whitened surface",
+    "local": "local",
+}
 
 
 def _record_file(args) -> Path | None:
@@ -205,10 +210,13 @@ def _print_text(
         f"vs null {det.null_mean:.4f} +- {det.null_sd:.4f}, {det.n_intervals} intervals"
     )
     tested = getattr(det, "carriers_tested", 1)
+    crop = _carriers(args, info) == "crop"  # the crop mode's local part beside the pair's
     if tested >= 2:
-        surfaces = "the surface mark" if tested == 2 else "both surface marks (plain, whitened)"
+        one = tested - crop == 2
+        surfaces = "the surface mark" if one else "both surface marks (plain, whitened)"
+        local = ", the local mark" if crop else ""
         print(
-            f"  marks tested: the interval mark and {surfaces} (surface z = "
+            f"  marks tested: the interval mark{local} and {surfaces} (surface z = "
             f"{det.surface_z:.2f}); p from the {_MARK_NAMES.get(det.carrier, det.carrier)} "
             f"mark, corrected for {'both' if tested == 2 else f'all {tested}'}"
         )
@@ -223,7 +231,8 @@ def _print_text(
     elif not det.watermarked and args.search != "crop":
         print(
             "  not detected in the plain frame or the robust candidates; if the mesh was "
-            "cropped, try --search crop"
+            "cropped, try --search crop (or --carriers crop, for a mark embedded with "
+            "--carriers crop)"
         )
     if info is not None and info["used"]:
         print(f"  settings from the record {record_file}")

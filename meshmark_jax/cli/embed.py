@@ -337,9 +337,11 @@ def _mark(scene, key, params, method: str, options: dict, args):
             f"--refine marks one mesh: {args.input} holds {len(scene.parts)} objects "
             "(add --whole-scene to mark it as one)"
         )
-    carried = {"intervals": ("intervals",), "pair-0.4": ("intervals", "surface")}.get(
-        choice, ("intervals", "surface-affine")
-    )
+    carried = {
+        "intervals": ("intervals",),
+        "pair-0.4": ("intervals", "surface"),
+        "crop": ("local", "surface-affine"),
+    }.get(choice, ("intervals", "surface-affine"))
     found = embed_scene(scene, key, params, method=method, carriers=choice, check=False, **options)
     if found.as_one:
         print(

@@ -38,7 +38,15 @@ def print_summary(
             f"  refined: {mesh.n_vertices:,} -> {result['refined_vertices']:,} vertices on the "
             "same surface, written as a new file (the input's layout and attributes not kept)"
         )
-    if "surface-affine" in result["carriers"]:
+    if "local" in result["carriers"]:  # the crop mode (``carriers.crop_embed``)
+        other = {
+            "surface-affine": "the whitened surface mark",
+            "surface": "the surface mark",
+            "intervals": "the interval mark (the surface mark does not take on this mesh)",
+        }
+        rest = [other[c] for c in result["carriers"] if c != "local"]
+        print(f"  marks: the local mark (which survives cropping) and {', '.join(rest)}")
+    elif "surface-affine" in result["carriers"]:
         print(
             "  marks: the interval mark and the whitened surface mark (which survives "
             "re-meshing and stretching)"

@@ -1,0 +1,175 @@
+"""The crop mode's detector (opt-in, by name: ``mm.detect(..., carriers="crop")``; issue 22,
+benchmarks/RESULTS-crop-local.md, sessions 13-14). Its embedding is ``crop_embed``.
+
+**Why a third part.** The default's two marks (``pair_affine``) hang on one global frame of
+the whole model: a crop of 10 % moves that frame by up to 40 degrees and erases both
+(README, the crop rows). The local carrier (``local``) cuts its units from a shape value of
+the surface within a radius rho of each vertex, so a crop leaves every unit away from the
+cut as it was; ``CROP_LOCAL`` is session 13's best layout of it (``LocalUnits(depth=8)``: the
+residual about a centre the surface around the vertex sets; ``interleave=4``: each unit
+pools bins from the whole range of the coordinate, so no crop empties a unit; five factors
+of rho, 0.98-1.02, since a crop moves the median edge and so rho by up to 1.5 %).
+
+**Detection** (``detect_crop``). The default's detection of the whitened pair
+(``pair_affine.detect_pair_affine``: the interval part and the surface parts, its own exact
+combination, p_pair) and the local part (``local.detect_local``: the best factor of rho,
+Bonferroni over the factors, p_local) are combined by the weighted Bonferroni rule
+
+.. math::
+
+    p = \\min\\big(1,\\ p_{pair} / w,\\ p_{local} / (1 - w)\\big), \\qquad w = 1/2,
+
+(``detection.candidates.combine_p``). Each term bounds its own false-alarm probability
+given the suspect, so by the union bound P(p <= alpha) <= alpha whatever the parts'
+dependence, as for the pair. An unmarked-for-crops mesh (the default's mark) pays a factor 2
+in p against ``mm.detect``; the crop mode's own marks are the local mark and the surface mark
+(``crop_embed``), or the interval mark and the local mark where the surface mark does not
+take, and the pair's detector reads either of the latter. The result is the pair's
+``Detection`` with the combined p, its one-test z, ``carrier`` ``"local"`` where the local
+part gave p (else the pair's winning part), ``carriers_tested`` the pair's parts plus one;
+``detect_crop`` also returns both parts' own results.
+
+**Many keys** (``detect_crop_many``): ``pair_affine.detect_pair_affine_many`` and
+``local.detect_local_many`` (the local evidence once, ``batched.detect_sorted`` for all keys
+at each factor), combined per key.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from ..core.errors import MeshmarkError
+from ..core.keys import Key
+from ..core.mesh import Mesh, validate_mesh
+from ..core.params import Params
+from ..core.score import decide
+from ..detection.candidates import combine_p
+from ..detection.detect import Detection, DetectionBatch
+from .combined import one_test_z
+from .local import LocalDetection, detect_local_many
+from .local_units import LocalUnits
+from .pair_affine import detect_pair_affine, detect_pair_affine_many
+
+__all__ = [
+    "CROP_LOCAL",
+    "CROP_WEIGHT",
+    "CropDetection",
+    "CropPart",
+    "detect_crop",
+    "detect_crop_many",
+]
+
+#: The local carrier's settings in the crop mode (module docstring; session 13, section 5).
+CROP_LOCAL = LocalUnits(depth=8.0, interleave=4, search_factors=(1.0, 0.99, 1.01, 0.98, 1.02))
+#: The whitened pair's share w of alpha; the local part has 1 - w.
+CROP_WEIGHT = 0.5
+
+
+class CropDetection(NamedTuple):
+    """Result of ``detect_crop``.
+
+    Attributes:
+        detection: the combined ``Detection`` (module docstring), what ``mm.detect`` returns.
+        pair: the whitened pair's own ``Detection`` (``pair_affine.detect_pair_affine``).
+        local: the local part's own ``local.LocalDetection`` (scalar fields).
+    """
+
+    detection: Detection
+    pair: Detection
+    local: LocalDetection
+
+
+def _combine(pair, local, alpha):
+    """``(p, carrier, z, watermarked)`` of the pair's and the local part's results, scalar or
+    ``(K,)`` fields alike (module docstring)."""
+    p_parts = np.stack([np.asarray(pair.p_value, np.float64), np.asarray(local.p_value)])
+    p, best = combine_p(p_parts, np.array([CROP_WEIGHT, 1.0 - CROP_WEIGHT]))
+    won = np.asarray(best) == 1
+    carrier = np.where(won, "local", np.asarray(pair.carrier))
+    own = np.where(won, local.z, pair.z)  # the winning part's own z
+    # a pair's p below 1 has a usable unit in its winning part (the pair's own decision)
+    units = np.where(won, local.n_intervals, 1)
+    z = one_test_z(p, own, own, "intervals")
+    return p, carrier, z, decide(p, units, alpha)
+
+
+def detect_crop(
+    mesh: Mesh,
+    key,
+    params: Params | None = None,
+    local: LocalUnits | None = None,
+    *,
+    search: str | bool = "robust",
+) -> CropDetection:
+    """Test ``mesh`` for ``key``'s crop-mode marks (module docstring).
+
+    Args:
+        mesh: the suspect mesh.
+        key: the key.
+        params: the interval detector's settings (``Params()``); its ``alpha`` is the level.
+        local: the local carrier's settings (``CROP_LOCAL``: those ``crop_embed`` writes).
+        search: the pair's frame search (``detect``'s argument); the local part needs none.
+
+    Returns:
+        ``CropDetection``.
+    """
+    params = params or Params()
+    key = Key.from_secret(key)
+    pair = detect_pair_affine(mesh, key, params, search=search)
+    many = detect_local_many(mesh, [key], local or CROP_LOCAL, params, params.alpha)
+    found = LocalDetection(*(a[0] for a in many[:6]), many.alpha)
+    p, carrier, z, watermarked = _combine(pair, found, params.alpha)
+    det = pair._replace(
+        z=float(z),
+        p_value=float(p),
+        watermarked=bool(watermarked),
+        carrier=str(carrier),
+        carriers_tested=pair.carriers_tested + 1,
+    )
+    return CropDetection(det, pair, found)
+
+
+def detect_crop_many(
+    mesh: Mesh,
+    keys,
+    params: Params | None = None,
+    local: LocalUnits | None = None,
+    *,
+    search: str | bool = "robust",
+    **options,
+) -> DetectionBatch:
+    """``detect_crop`` for K keys, ``(K,)`` fields: the pair's many-key detector (``options``:
+    its ``chunk``, ``method``, ``pad``) and the local part's, combined per key."""
+    params = params or Params()
+    keys = [Key.from_secret(k) for k in keys]
+    if not keys:
+        raise MeshmarkError("detect_crop_many needs at least one key")
+    validate_mesh(mesh)
+    pair = detect_pair_affine_many(mesh, keys, params, search=search, **options)
+    found = detect_local_many(mesh, keys, local or CROP_LOCAL, params, params.alpha)
+    p, carrier, z, watermarked = _combine(pair, found, params.alpha)
+    return pair._replace(
+        z=z,
+        p_value=p,
+        watermarked=watermarked,
+        carrier=carrier,
+        carriers_tested=pair.carriers_tested + 1,
+    )
+
+
+class CropPart:
+    """The crop mode's detector for fixed keys as ``detection.scan``'s ``finish`` (as
+    ``default.PairAffinePart``): ``part(mesh, None, search)`` is ``detect_crop_many(mesh,
+    keys, params, search=search)``; ``whole`` (it computes the interval part itself);
+    picklable."""
+
+    whole = True
+
+    def __init__(self, keys, params: Params | None = None):
+        self.keys = [Key.from_secret(k) for k in keys]
+        self.params = params or Params()
+
+    def __call__(self, mesh: Mesh, base=None, search="robust") -> DetectionBatch:
+        return detect_crop_many(mesh, self.keys, self.params, search=search)
