@@ -670,6 +670,46 @@ MUTATIONS = [
         "a plain-marked model beside other geometry read by the whitened part alone",
     ),
     _m(
+        "crop mode: the two parts combined without their weights",
+        "carriers/crop.py",
+        [
+            (
+                "combine_p(p_parts, np.array([CROP_WEIGHT, 1.0 - CROP_WEIGHT]))",
+                "combine_p(p_parts, np.array([1.0, 1.0]))",
+            )
+        ],
+        ("tests/test_crop_mode.py", "-k", "combined"),
+        "the crop mode's p not corrected for its two parts: not a bound",
+    ),
+    _m(
+        "crop mode: the many-key path without the local part",
+        "carriers/crop.py",
+        [
+            (
+                "    found = detect_local_many(mesh, keys, local or CROP_LOCAL, params, params.alpha)\n"
+                "    p, carrier, z, watermarked = _combine(pair, found, params.alpha)\n"
+                "    return pair._replace(",
+                "    return pair._replace(",
+            ),
+            ("        z=z,\n        p_value=p,\n", ""),
+            ("        watermarked=watermarked,\n        carrier=carrier,\n", ""),
+        ],
+        ("tests/test_crop_mode.py", "-k", "many or scan"),
+        "detect_many(carriers='crop') and the scan read the pair alone: a crop is lost",
+    ),
+    _m(
+        "crop mode: the fallback without the local mark",
+        "carriers/crop_embed.py",
+        [
+            (
+                "            marked = mark(intervals, key, params, reach, options)",
+                "            marked = intervals",
+            )
+        ],
+        ("tests/test_crop_mode.py", "-k", "fallback"),
+        "a mesh that does not take the surface mark gets no local mark, though its record says so",
+    ),
+    _m(
         "local smooth: the move against the normal",
         "carriers/local_smooth.py",
         [

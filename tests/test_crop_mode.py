@@ -1,0 +1,112 @@
+"""The crop mode (``carriers="crop"``, opt-in; issue 22, session 14): the local mark and the
+surface mark on the pair's ladder (``carriers/crop_embed.py``), and its detector, the whitened
+pair and the local part combined by the weighted Bonferroni rule (``carriers/crop.py``)."""
+
+import math
+
+import numpy as np
+import pytest
+
+import meshmark_jax as mm
+from meshmark_jax import attacks
+from meshmark_jax.carriers.crop import CROP_WEIGHT, detect_crop
+from meshmark_jax.carriers.crop_embed import CROP_REACHES, choose_crop
+from meshmark_jax.carriers.default import carriers_of_record, embed_report
+from meshmark_jax.core.errors import MeshmarkError
+from meshmark_jax.metrics.report import distortion_report
+
+from .conftest import shared_mesh_path
+
+KEY = 20
+
+
+@pytest.fixture(scope="module")
+def fish():
+    """fish.off (24,980 vertices): takes the whitened surface mark and a local mark."""
+    return mm.load_mesh(shared_mesh_path("fish.off"))
+
+
+@pytest.fixture(scope="module")
+def marked(fish):
+    return embed_report(fish, KEY, carriers="crop")
+
+
+def test_layout_within_budget(fish, marked):
+    """The local mark and the whitened surface mark, no interval mark, within MRMS 0.02 %
+    at the first reach of the ladder that fits (fish: the second, reach 3)."""
+    assert marked.carriers == ("local", "surface-affine")
+    assert marked.reach in CROP_REACHES
+    assert marked.mrms_pct <= 0.02
+    measured = float(distortion_report(fish, marked.mesh)["mrms_pct"])
+    assert measured == pytest.approx(marked.mrms_pct, rel=1e-9)
+    if marked.reach != CROP_REACHES[0]:  # the rungs before it did not fit
+        loose = choose_crop(fish, KEY, max_mrms_pct=1.0)
+        assert loose.reach == math.inf and loose.mrms_pct > 0.02
+    assert carriers_of_record({"carriers": list(marked.carriers)}) == "crop"
+    assert carriers_of_record({"carriers": ["intervals", "local"]}) == "crop"
+
+
+def test_combined_exactly_and_not_the_interval_mark(marked):
+    """p = min(1, p_pair / w, p_local / (1 - w)); the pair reads the surface mark (its
+    interval part finds nothing: the crop mode does not write it), the local part its own."""
+    found = detect_crop(marked.mesh, KEY)
+    p_pair, p_local = found.pair.p_value, found.local.p_value
+    want = min(1.0, p_pair / CROP_WEIGHT, p_local / (1.0 - CROP_WEIGHT))
+    assert found.detection.p_value == pytest.approx(want, rel=1e-12, abs=0)
+    assert found.detection.watermarked and found.pair.carrier == "surface-affine"
+    assert found.local.z > 5.5 and found.local.p_value < 1e-6
+    assert found.detection.carriers_tested == found.pair.carriers_tested + 1
+    assert abs(mm.detect(marked.mesh, KEY, carriers="intervals").z) < 4.0
+
+
+def test_crop_lost_by_default_found_by_the_local_part(marked):
+    """A 10 % crop moves the global frames: the default misses it, the crop mode's local part
+    finds it at 1e-6 (fish, key 20: local z about 6)."""
+    cropped = attacks.crop(marked.mesh, 0.1, axis=0, side="low")
+    assert not mm.detect(cropped, KEY).watermarked
+    det = mm.detect(cropped, KEY, carriers="crop")
+    assert det.watermarked and det.carrier == "local"
+    assert not mm.detect(cropped, KEY + 1, carriers="crop").watermarked
+
+
+def test_many_keys_agree_with_one(marked):
+    """``detect_many(carriers="crop")``: the marked key found, wrong keys not, and each key's
+    p as ``detect`` gives it (the local part's sorted path: z within 1e-3)."""
+    keys = [KEY, 1001, 1002]
+    batch = mm.detect_many(marked.mesh, keys, carriers="crop")
+    assert list(batch.watermarked) == [True, False, False]
+    for i, k in enumerate(keys):
+        one = mm.detect(marked.mesh, k, carriers="crop")
+        assert float(batch.z[i]) == pytest.approx(one.z, abs=1e-3)
+        assert str(batch.carrier[i]) == one.carrier
+
+
+def test_fallback_where_the_surface_mark_does_not_take(spot):
+    """The bundled spot (2.9k vertices, surface z about 4.6): the interval mark at full
+    strength, then the local mark; detected, by the interval part."""
+    chosen = embed_report(spot, KEY, carriers="crop")
+    assert chosen.carriers == ("intervals", "local") and chosen.surface_z < 10
+    det = mm.detect(chosen.mesh, KEY, carriers="crop")
+    assert det.watermarked and det.carrier == "intervals"
+    # the local mark went in over the interval mark (at full reach: spot is too small for
+    # it to count within the budget, local z 3.8 against 2.9 without it)
+    alone = mm.embed(spot, KEY, carriers="intervals")
+    strong = choose_crop(spot, KEY, max_mrms_pct=None)
+    assert strong.reach == math.inf and strong.mrms_pct is None
+    assert np.abs(strong.mesh.vertices - alone.vertices).max() > 0
+    assert detect_crop(strong.mesh, KEY).local.z > detect_crop(alone, KEY).local.z + 0.5
+    with pytest.raises(MeshmarkError, match="refine"):
+        embed_report(spot, KEY, carriers="crop", refine=True)
+
+
+def test_scan_finish_is_the_crop_detector(marked, tmp_path):
+    """``default.scan(carriers="crop")`` reads the file with ``detect_crop_many``."""
+    from meshmark_jax.carriers.default import scan
+
+    path = tmp_path / "cropped.ply"
+    mm.save_mesh(attacks.crop(marked.mesh, 0.1, axis=0, side="low"), path)
+    rows = list(scan([path], [KEY, 1001], carriers="crop"))
+    assert [r["error"] for r in rows] == [None, None]
+    assert [bool(r["watermarked"]) for r in rows] == [True, False]
+    one = mm.detect(mm.load_mesh(path), KEY, carriers="crop")
+    assert float(rows[0]["z"]) == pytest.approx(one.z, abs=1e-3)
