@@ -42,6 +42,12 @@ gap allows: ``pair_affine_embed``, ``pair_affine``; 0.4.0's plain pair by name,
   their weighted-Bonferroni detector (``choose_triple``, ``detect_triple``; interleaved local
   units, ``local_interleave``; RESULTS-crop-local.md, session 13);
 
+* ``crop_embed`` / ``crop`` (experimental, by name: ``carriers="crop"``; session 14): the
+  local pair made usable, the local mark and the default's surface mark (whitened where it
+  can be) on the pair's ladder (``pair_embed.BaseMark``), and its detector, the whitened
+  pair's detection and the local part combined exactly (``choose_crop``, ``detect_crop``,
+  ``detect_crop_many``);
+
 ``surface_search``: the surface carrier's frame search (the default detector's candidate
 surfaces against added geometry and of a scene's parts; ``detect_surface(search=...)``), near
 duplicates merged (``merged_candidates``); ``surface_halves``: both frames' regression sums
