@@ -698,6 +698,25 @@ MUTATIONS = [
         "detect_many(carriers='crop') and the scan read the pair alone: a crop is lost",
     ),
     _m(
+        "crop mode: the staged test's p not corrected for the local part",
+        "carriers/crop.py",
+        [("        p = pair.p_value / CROP_WEIGHT\n", "        p = pair.p_value\n")],
+        ("tests/test_crop_mode.py", "-k", "combined"),
+        "the pair's own p reported for the two-part test: not a bound",
+    ),
+    _m(
+        "crop mode: the staged test skips the local part always",
+        "carriers/crop.py",
+        [
+            (
+                "if not full and pair.p_value / CROP_WEIGHT <= params.alpha:",
+                "if not full and pair.p_value / CROP_WEIGHT <= 1.0:",
+            )
+        ],
+        ("tests/test_crop_mode.py", "-k", "staged"),
+        "a cropped copy never reaches the local part",
+    ),
+    _m(
         "crop mode: the fallback without the local mark",
         "carriers/crop_embed.py",
         [

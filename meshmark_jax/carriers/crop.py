@@ -29,6 +29,15 @@ take, and the pair's detector reads either of the latter. The result is the pair
 part gave p (else the pair's winning part), ``carriers_tested`` the pair's parts plus one;
 ``detect_crop`` also returns both parts' own results.
 
+**The local part only where the pair does not decide** (``detect_crop(full=False)``, the
+default). Where p_pair / w <= alpha the combined test is decided (p <= p_pair / w <= alpha),
+whatever p_local, so the local part (a few seconds; the pair takes a fraction of a second) is
+not read: the decision is the one the full test gives, and the p reported, p_pair / w, is at
+least the full test's p, so still a bound on the false-alarm probability. A marked copy that
+kept its frame is decided by the pair alone; a cropped or unmarked one reads both.
+``full=True`` reads both always (``detect_crop_many`` always does: its local evidence is
+shared by every key).
+
 **Many keys** (``detect_crop_many``): ``pair_affine.detect_pair_affine_many`` and
 ``local.detect_local_many`` (the local evidence once, ``batched.detect_sorted`` for all keys
 at each factor), combined per key.
@@ -73,12 +82,13 @@ class CropDetection(NamedTuple):
     Attributes:
         detection: the combined ``Detection`` (module docstring), what ``mm.detect`` returns.
         pair: the whitened pair's own ``Detection`` (``pair_affine.detect_pair_affine``).
-        local: the local part's own ``local.LocalDetection`` (scalar fields).
+        local: the local part's own ``local.LocalDetection`` (scalar fields), None where the
+            pair decided alone (``detect_crop(full=False)``, module docstring).
     """
 
     detection: Detection
     pair: Detection
-    local: LocalDetection
+    local: LocalDetection | None
 
 
 def _combine(pair, local, alpha):
@@ -102,6 +112,7 @@ def detect_crop(
     local: LocalUnits | None = None,
     *,
     search: str | bool = "robust",
+    full: bool = False,
 ) -> CropDetection:
     """Test ``mesh`` for ``key``'s crop-mode marks (module docstring).
 
@@ -111,6 +122,7 @@ def detect_crop(
         params: the interval detector's settings (``Params()``); its ``alpha`` is the level.
         local: the local carrier's settings (``CROP_LOCAL``: those ``crop_embed`` writes).
         search: the pair's frame search (``detect``'s argument); the local part needs none.
+        full: read the local part also where the pair decides alone (module docstring).
 
     Returns:
         ``CropDetection``.
@@ -118,6 +130,15 @@ def detect_crop(
     params = params or Params()
     key = Key.from_secret(key)
     pair = detect_pair_affine(mesh, key, params, search=search)
+    if not full and pair.p_value / CROP_WEIGHT <= params.alpha:  # decided by the pair
+        p = pair.p_value / CROP_WEIGHT
+        det = pair._replace(
+            z=float(one_test_z(p, pair.z, pair.z, "intervals")),
+            p_value=float(p),
+            watermarked=True,
+            carriers_tested=pair.carriers_tested + 1,
+        )
+        return CropDetection(det, pair, None)
     many = detect_local_many(mesh, [key], local or CROP_LOCAL, params, params.alpha)
     found = LocalDetection(*(a[0] for a in many[:6]), many.alpha)
     p, carrier, z, watermarked = _combine(pair, found, params.alpha)
