@@ -49,7 +49,7 @@ def test_layout_within_budget(fish, marked):
 def test_combined_exactly_and_not_the_interval_mark(marked):
     """p = min(1, p_pair / w, p_local / (1 - w)); the pair reads the surface mark (its
     interval part finds nothing: the crop mode does not write it), the local part its own."""
-    found = detect_crop(marked.mesh, KEY, full=True)
+    found = detect_crop(marked.mesh, KEY)
     p_pair, p_local = found.pair.p_value, found.local.p_value
     want = min(1.0, p_pair / CROP_WEIGHT, p_local / (1.0 - CROP_WEIGHT))
     assert found.detection.p_value == pytest.approx(want, rel=1e-12, abs=0)
@@ -57,18 +57,19 @@ def test_combined_exactly_and_not_the_interval_mark(marked):
     assert found.local.z > 5.5 and found.local.p_value < 1e-6
     assert found.detection.carriers_tested == found.pair.carriers_tested + 1
     assert abs(mm.detect(marked.mesh, KEY, carriers="intervals").z) < 4.0
-    # staged (the default): the pair decides alone, the same decision, p no smaller
-    staged = detect_crop(marked.mesh, KEY)
+    # staged (``mm.detect``'s): the pair decides alone, the same decision, p no smaller
+    staged = detect_crop(marked.mesh, KEY, full=False)
     assert staged.local is None and staged.detection.watermarked
     assert staged.detection.p_value == pytest.approx(p_pair / CROP_WEIGHT, rel=1e-12, abs=0)
     assert staged.detection.p_value >= found.detection.p_value
+    assert mm.detect(marked.mesh, KEY, carriers="crop").p_value == staged.detection.p_value
 
 
 def test_staged_reads_the_local_part_where_the_pair_does_not_decide(marked):
     """A cropped copy: the pair alone does not decide, so the staged test reads the local part
     and gives the full test's result."""
     cropped = attacks.crop(marked.mesh, 0.1, axis=0, side="low")
-    staged, full = detect_crop(cropped, KEY), detect_crop(cropped, KEY, full=True)
+    staged, full = detect_crop(cropped, KEY, full=False), detect_crop(cropped, KEY)
     assert staged.local is not None
     assert staged.detection.p_value == pytest.approx(full.detection.p_value, rel=1e-9, abs=0)
     assert staged.detection.watermarked == full.detection.watermarked
@@ -91,7 +92,7 @@ def test_many_keys_agree_with_one(marked):
     batch = mm.detect_many(marked.mesh, keys, carriers="crop")
     assert list(batch.watermarked) == [True, False, False]
     for i, k in enumerate(keys):
-        one = detect_crop(marked.mesh, k, full=True).detection
+        one = detect_crop(marked.mesh, k).detection
         assert float(batch.z[i]) == pytest.approx(one.z, abs=1e-3)
         assert str(batch.carrier[i]) == one.carrier
 
@@ -109,7 +110,7 @@ def test_fallback_where_the_surface_mark_does_not_take(spot):
     strong = choose_crop(spot, KEY, max_mrms_pct=None)
     assert strong.reach == math.inf and strong.mrms_pct is None
     assert np.abs(strong.mesh.vertices - alone.vertices).max() > 0
-    local_z = [detect_crop(m, KEY, full=True).local.z for m in (strong.mesh, alone)]
+    local_z = [detect_crop(m, KEY).local.z for m in (strong.mesh, alone)]
     assert local_z[0] > local_z[1] + 0.5
     with pytest.raises(MeshmarkError, match="refine"):
         embed_report(spot, KEY, carriers="crop", refine=True)

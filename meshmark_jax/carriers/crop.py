@@ -29,14 +29,14 @@ take, and the pair's detector reads either of the latter. The result is the pair
 part gave p (else the pair's winning part), ``carriers_tested`` the pair's parts plus one;
 ``detect_crop`` also returns both parts' own results.
 
-**The local part only where the pair does not decide** (``detect_crop(full=False)``, the
-default). Where p_pair / w <= alpha the combined test is decided (p <= p_pair / w <= alpha),
+**The local part only where the pair does not decide** (``detect_crop(full=False)``, as
+``mm.detect(..., carriers="crop")`` calls it). Where p_pair / w <= alpha the combined test is decided (p <= p_pair / w <= alpha),
 whatever p_local, so the local part (a few seconds; the pair takes a fraction of a second) is
 not read: the decision is the one the full test gives, and the p reported, p_pair / w, is at
 least the full test's p, so still a bound on the false-alarm probability. A marked copy that
 kept its frame is decided by the pair alone; a cropped or unmarked one reads both.
-``full=True`` reads both always (``detect_crop_many`` always does: its local evidence is
-shared by every key).
+``full=True`` (``detect_crop``'s default, for studies of both parts) reads both always;
+``detect_crop_many`` always does (its local evidence is shared by every key).
 
 **Many keys** (``detect_crop_many``): ``pair_affine.detect_pair_affine_many`` and
 ``local.detect_local_many`` (the local evidence once, ``batched.detect_sorted`` for all keys
@@ -112,7 +112,7 @@ def detect_crop(
     local: LocalUnits | None = None,
     *,
     search: str | bool = "robust",
-    full: bool = False,
+    full: bool = True,
 ) -> CropDetection:
     """Test ``mesh`` for ``key``'s crop-mode marks (module docstring).
 
@@ -122,7 +122,8 @@ def detect_crop(
         params: the interval detector's settings (``Params()``); its ``alpha`` is the level.
         local: the local carrier's settings (``CROP_LOCAL``: those ``crop_embed`` writes).
         search: the pair's frame search (``detect``'s argument); the local part needs none.
-        full: read the local part also where the pair decides alone (module docstring).
+        full: read the local part also where the pair decides alone (module docstring;
+            False: only where it does not, as ``mm.detect`` calls it).
 
     Returns:
         ``CropDetection``.

@@ -269,7 +269,7 @@ def detect(
         both = detect_either(mesh, key, params, weight=WEIGHT, search=search)
         return _combined(both.intervals, both.p_value, both.carrier, both.surface.z, params.alpha)
     if carriers == "crop":
-        return detect_crop(mesh, key, params, search=search).detection
+        return detect_crop(mesh, key, params, search=search, full=False).detection
     return detect_pair_affine(mesh, key, params, search=search, surface=_surface(carriers))
 
 
