@@ -4,7 +4,7 @@ benchmarks/RESULTS-crop-local.md, sessions 13-14). Its detector is ``crop.detect
 **The layout** (session 13's "local pair", section 5; the surface mark now the default's,
 whitened where the mesh fixes a whitened frame). ``choose_crop`` writes the local mark
 (``local.embed_local`` with ``crop.CROP_LOCAL``) and then the surface mark, the variant
-``pair_affine_embed.surface_variant`` picks on the input (``"surface-affine"`` or
+``pair_affine_embed.surface_mark`` picks on the input (``"surface-affine"`` or
 ``"surface"``), at ``CROP_SURFACE``'s amplitude 1.8e-4 of the diagonal (the default's 2.2e-4
 less a fifth, so that the local mark goes in at full strength within MRMS 0.02 % on the
 bunny; the surface mark reads z 13-16 unattacked, far over the 5.2 a decision at 1e-6
@@ -38,11 +38,10 @@ from ..embedding.embed import embed
 from .crop import CROP_LOCAL
 from .local import embed_local, local_frame
 from .local_units import LocalUnits
-from .pair_affine_embed import AFFINE_SURFACE, surface_variant
+from .pair_affine_embed import surface_mark
 from .pair_embed import (
     PAIR_MAX_MRMS_PCT,
     PAIR_MIN_SURFACE_Z,
-    PLAIN_SURFACE,
     BaseMark,
     PairEmbedding,
     pair_ladder,
@@ -143,8 +142,7 @@ def choose_crop(
         MeshGeometryError: the mesh has no usable local unit for this key.
     """
     validate_mesh(mesh)
-    variant, gap = surface_variant(mesh)
-    surface = AFFINE_SURFACE if variant == "surface-affine" else PLAIN_SURFACE
+    surface, gap = surface_mark(mesh)
     chosen = pair_ladder(
         mesh,
         key,

@@ -43,6 +43,7 @@ __all__ = [
     "PairAffineEmbedding",
     "choose_pair_affine",
     "embed_pair_affine",
+    "surface_mark",
     "surface_variant",
 ]
 
@@ -94,6 +95,14 @@ def _read_affine(mesh: Mesh, key, settings) -> float:
 AFFINE_SURFACE = SurfaceMark("surface-affine", _mark_affine, _read_affine)
 
 
+def surface_mark(mesh: Mesh) -> tuple[SurfaceMark, float]:
+    """``(mark, gap)``: the surface mark ``surface_variant`` picks on ``mesh`` (``AFFINE_SURFACE``
+    or ``pair_embed.PLAIN_SURFACE``) and the gap it read; the choice of every pair that writes
+    the default's surface mark (``choose_pair_affine``, ``crop_embed.choose_crop``)."""
+    variant, gap = surface_variant(mesh)
+    return (AFFINE_SURFACE if variant == "surface-affine" else PLAIN_SURFACE), gap
+
+
 def choose_pair_affine(
     mesh: Mesh,
     key,
@@ -115,8 +124,7 @@ def choose_pair_affine(
     ``embed_options`` (``embedding.embed.embed``'s: ``method``, ``config``, ``progress``,
     ``check``).
     """
-    variant, gap = surface_variant(mesh)
-    surface = AFFINE_SURFACE if variant == "surface-affine" else PLAIN_SURFACE
+    surface, gap = surface_mark(mesh)
     chosen = pair_ladder(
         mesh,
         key,
