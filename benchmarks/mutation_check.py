@@ -686,7 +686,8 @@ MUTATIONS = [
         "carriers/crop.py",
         [
             (
-                "    found = detect_local_many(mesh, keys, local or CROP_LOCAL, params, params.alpha)\n"
+                "    found = detect_local_many(mesh, keys, local or CROP_LOCAL, params, "
+                "params.alpha)\n"
                 "    p, carrier, z, watermarked = _combine(pair, found, params.alpha)\n"
                 "    return pair._replace(",
                 "    return pair._replace(",

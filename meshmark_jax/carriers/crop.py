@@ -32,11 +32,12 @@ part gave p (else the pair's winning part), ``carriers_tested`` the pair's parts
 **The local part only where the pair does not decide** (``detect_crop(full=False)``, as
 ``mm.detect(..., carriers="crop")`` calls it). Where p_pair / w <= alpha the combined test
 is decided (p <= p_pair / w <= alpha), whatever p_local, so the local part (a few seconds;
-the pair takes a fraction of a second) is not read: the decision is the one the full test gives, and the p reported, p_pair / w, is at
-least the full test's p, so still a bound on the false-alarm probability. A marked copy that
-kept its frame is decided by the pair alone; a cropped or unmarked one reads both.
-``full=True`` (``detect_crop``'s default, for studies of both parts) reads both always;
-``detect_crop_many`` always does (its local evidence is shared by every key).
+the pair takes a fraction of a second) is not read: the decision is the one the full test
+gives, and the p reported, p_pair / w, is at least the full test's p, so still a bound on
+the false-alarm probability. A marked copy that kept its frame is decided by the pair alone;
+a cropped or unmarked one reads both. ``full=True`` (``detect_crop``'s default, for studies
+of both parts) reads both always; ``detect_crop_many`` always does (its local evidence is
+shared by every key).
 
 **Many keys** (``detect_crop_many``): ``pair_affine.detect_pair_affine_many`` and
 ``local.detect_local_many`` (the local evidence once, ``batched.detect_sorted`` for all keys
