@@ -711,11 +711,18 @@ MUTATIONS = [
         [
             (
                 "if not full and pair.p_value / CROP_WEIGHT <= params.alpha:",
-                "if not full and pair.p_value / CROP_WEIGHT <= 1.0:",
+                "if not full:",
             )
         ],
         ("tests/test_crop_mode.py", "-k", "staged"),
         "a cropped copy never reaches the local part",
+    ),
+    _m(
+        "crop mode: the fallback without its self-check",
+        "carriers/crop_embed.py",
+        [("        if not _detected(marked, key, params, local):", "        if False:")],
+        ("tests/test_crop_mode.py", "-k", "fallback"),
+        "a local mark that costs the interval mark its detection is kept",
     ),
     _m(
         "crop mode: the fallback without the local mark",

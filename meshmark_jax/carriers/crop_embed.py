@@ -12,14 +12,15 @@ needs). The interval mark is not written: in session 13's measurements every att
 pair's table was carried by the surface part, and the budget cannot hold three marks at
 strength.
 
-**The ladder and the self-check** are ``pair_embed.pair_ladder``'s, with the local mark as its
-first mark (``pair_embed.BaseMark``): the local reach (``Params.reach`` of the local rule)
-steps down ``CROP_REACHES`` (inf, 3, 2, 1.5) until the pair fits MRMS 0.02 %, and where the
-surface mark does not take (z below ``pair_embed.PAIR_MIN_SURFACE_Z`` at first look or on a
-pair: small or holed meshes), the fallback is the interval mark at full strength (as the
-default's) followed by the local mark on the same reach ladder. ``CropEmbedding.carriers``
-names the marks written, for the mark record: ``("local", "surface-affine")``, ``("local",
-"surface")`` or ``("intervals", "local")``.
+**The ladder and the self-check** are ``pair_embed.pair_ladder``'s, with the local mark as
+its first mark (``pair_embed.BaseMark``): the local reach (``Params.reach`` of the local
+rule) steps down ``CROP_REACHES`` (inf, 3, 2, 1.5) until the pair fits MRMS 0.02 %, and
+where the surface mark does not take (z below ``pair_embed.PAIR_MIN_SURFACE_Z`` at first
+look or on a pair: small or holed meshes), the fallback is the interval mark at full
+strength (as the default's) followed by the local mark on the same reach ladder, on the
+marked mesh's own units (``_fallback``). ``CropEmbedding.carriers`` names the marks written,
+for the mark record: ``("local", "surface-affine")``, ``("local", "surface")`` or
+``("intervals", "local")``.
 
 The local units are computed once, on the input, and every rung marks the same units (the
 rule's moves are far below rho: ``local.embed_local``). Refinement is not offered: the units
@@ -35,7 +36,7 @@ from typing import NamedTuple
 from ..core.mesh import Mesh, validate_mesh
 from ..core.params import Params
 from ..embedding.embed import embed
-from .crop import CROP_LOCAL
+from .crop import CROP_LOCAL, detect_crop
 from .local import embed_local, local_frame
 from .local_units import LocalUnits
 from .pair_affine_embed import surface_mark
@@ -81,32 +82,69 @@ class CropEmbedding(NamedTuple):
     gap: float
 
 
+def _local_mark(mesh: Mesh, key, local: LocalUnits, params, reach: float, frame) -> Mesh:
+    """The local mark at ``reach`` on ``mesh``, its units ``frame`` (``local.local_frame``)."""
+    inner = dataclasses.replace(params or Params(), reach=reach)
+    return embed_local(mesh, key, local, inner, coordinate=frame[0], centres=frame[1])
+
+
 def _local_base(source: Mesh, local: LocalUnits, max_mrms_pct) -> BaseMark:
     """The local mark as ``pair_ladder``'s first mark, on the input's units (computed once),
-    and its fallback: the interval mark at full strength, then the local mark climbing
-    ``CROP_REACHES`` until the result fits ``max_mrms_pct`` against ``source``."""
-    from ..metrics.report import distortion_report  # not on the detection path
-
-    theta, centres = local_frame(source, local)
+    and its fallback (``_fallback``)."""
+    frame = local_frame(source, local)
 
     def mark(mesh, key, params, reach, options):
-        inner = dataclasses.replace(params or Params(), reach=reach)
-        return embed_local(mesh, key, local, inner, coordinate=theta, centres=centres)
+        return _local_mark(mesh, key, local, params, reach, frame)
 
     def alone(mesh, key, params, surface_z, options):
-        intervals = embed(mesh, key, params, **options)  # its own self-check, as the default's
-        reaches = CROP_REACHES if max_mrms_pct is not None else CROP_REACHES[:1]
-        mrms = None
-        for reach in reaches:
-            marked = mark(intervals, key, params, reach, options)
-            if max_mrms_pct is None:
-                break
-            mrms = float(distortion_report(source, marked)["mrms_pct"])
-            if mrms <= max_mrms_pct:
-                break
-        return PairEmbedding(marked, reach, mrms, surface_z, ("intervals", "local"))
+        return _fallback(mesh, key, local, params, surface_z, max_mrms_pct, options)
 
     return BaseMark("local", CROP_REACHES, mark, alone)
+
+
+def _fallback(source, key, local, params, surface_z, max_mrms_pct, options) -> PairEmbedding:
+    """Where the surface mark does not take: the interval mark at full strength (with its own
+    self-check, as the default's fallback), then the local mark on the marked mesh's own
+    units, climbing ``CROP_REACHES`` until the result fits the budget and the crop mode's
+    detector still finds it (on a small mesh the local mark at full reach can cost the
+    interval mark its detection: the bundled spot, key 20, interval z 7.0 to 5.0; where no
+    reach keeps it, the interval mark alone, ``("intervals",)``). Where the interval
+    mark alone is already over the budget (the default's fallback does not fit it on every
+    mesh: dilo 0.0433 %), the local mark goes in at full reach: stepping it down cannot bring
+    the result within the budget, and at full reach it adds almost nothing (dilo, key 20:
+    0.04333 % to 0.04335 %, local z 8.4; at reach 1.5, 0.04346 % and z 5.4).
+
+    The units are the interval-marked mesh's: the interval mark moves vertices by far more
+    than the local rule, and the local coordinate with them (dilo, key 20: local z 5.1 on the
+    input's units, 8.4 on the marked mesh's; benchmarks/RESULTS-crop-local.md, session 14)."""
+    from ..metrics.report import distortion_report  # not on the detection path
+
+    intervals = embed(source, key, params, **options)
+    frame = local_frame(intervals, local)
+    over = max_mrms_pct is None  # no budget, or one the interval mark alone breaks
+    if not over:
+        over = float(distortion_report(source, intervals)["mrms_pct"]) > max_mrms_pct
+    kept = None
+    for reach in CROP_REACHES:
+        marked = _local_mark(intervals, key, local, params, reach, frame)
+        if not _detected(marked, key, params, local):
+            continue  # the local mark cost the interval mark its detection: a lower reach
+        mrms = (
+            None if max_mrms_pct is None else float(distortion_report(source, marked)["mrms_pct"])
+        )
+        kept = PairEmbedding(marked, reach, mrms, surface_z, ("intervals", "local"))
+        if over or mrms <= max_mrms_pct:
+            break
+    if kept is None:  # no reach keeps the mark detected: the interval mark alone
+        return PairEmbedding(intervals, (params or Params()).reach, None, surface_z, ("intervals",))
+    return kept
+
+
+def _detected(marked: Mesh, key, params, local: LocalUnits) -> bool:
+    """The fallback's self-check: the crop mode's detector finds ``marked`` (plain frame)."""
+    return bool(
+        detect_crop(marked, key, params, local, search="off", full=False).detection.watermarked
+    )
 
 
 def choose_crop(
