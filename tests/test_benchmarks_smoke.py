@@ -310,8 +310,21 @@ def _check_local_triple(out: Path) -> None:
     assert len(doc["null"]) == 8 and all(r["trials"] == 20 for r in doc["null"])
 
 
+def _check_crop_order(path: Path) -> None:
+    rows = _json(path)["rows"]
+    assert [r["layout"] for r in rows] == [
+        "local alone",
+        "local then surface",
+        "surface then local",
+    ]
+    for r in rows:
+        assert _finite(r["mrms_pct"], 0.0, 0.05) and _finite(r["local_z"])
+    assert rows[0]["surface_z"] < 4.0 < rows[2]["surface_z"]  # the surface mark written or not
+
+
 #: script -> (its output under the scratch folder, extra arguments, the check of that output)
 SMOKE = {
+    "crop_mark_order": ("crop_mark_order.json", [], _check_crop_order),
     "core_check": ("core_check.json", [], _check_core),
     "sync_feasibility": ("sync_feasibility.json", [], _check_sync),
     "added_geometry": ("added_geometry.json", [], _check_added),

@@ -2,29 +2,38 @@
 benchmarks/RESULTS-crop-local.md, sessions 13-14). Its detector is ``crop.detect_crop``.
 
 **The layout** (session 13's "local pair", section 5; the surface mark now the default's,
-whitened where the mesh fixes a whitened frame). ``choose_crop`` writes the local mark
-(``local.embed_local`` with ``crop.CROP_LOCAL``) and then the surface mark, the variant
-``pair_affine_embed.surface_mark`` picks on the input (``"surface-affine"`` or
+whitened where the mesh fixes a whitened frame). ``choose_crop`` writes the surface mark, the
+variant ``pair_affine_embed.surface_mark`` picks on the input (``"surface-affine"`` or
 ``"surface"``), at ``CROP_SURFACE``'s amplitude 1.8e-4 of the diagonal (the default's 2.2e-4
 less a fifth, so that the local mark goes in at full strength within MRMS 0.02 % on the
 bunny; the surface mark reads z 13-16 unattacked, far over the 5.2 a decision at 1e-6
-needs). The interval mark is not written: in session 13's measurements every attack of the
-pair's table was carried by the surface part, and the budget cannot hold three marks at
-strength.
+needs), and then the local mark (``local.embed_local`` with ``crop.CROP_LOCAL``) on the
+surface-marked mesh's own units. The interval mark is not written: in session 13's
+measurements every attack of the pair's table was carried by the surface part, and the
+budget cannot hold three marks at strength.
+
+**The order** (session 14). Session 13 wrote the local mark first, on the input's units; the
+surface mark's bumps then move the local coordinate, so the units the detector reads are not
+those the rule marked. Written last, on the units of the mesh it marks, the local mark reads
+higher and keeps more through a crop, for less MRMS, and the surface mark (with z to spare)
+pays a little: bunny key 7 at full reach, local z 8.74 -> 9.31, a 30 % crop's local z 7.20
+-> 8.22, MRMS 0.0184 -> 0.0175 %, surface z 15.66 -> 14.81 (seen first on fish, key 20, and
+then checked on the bunny and the horse, the layout's tuning meshes;
+benchmarks/RESULTS-crop-local.md, session 14).
 
 **The ladder and the self-check** are ``pair_embed.pair_ladder``'s, with the local mark as
-its first mark (``pair_embed.BaseMark``): the local reach (``Params.reach`` of the local
-rule) steps down ``CROP_REACHES`` (inf, 3, 2, 1.5) until the pair fits MRMS 0.02 %, and
-where the surface mark does not take (z below ``pair_embed.PAIR_MIN_SURFACE_Z`` at first
-look or on a pair: small or holed meshes), the fallback is the interval mark at full
-strength (as the default's) followed by the local mark on the same reach ladder, on the
-marked mesh's own units (``_fallback``). ``CropEmbedding.carriers`` names the marks written,
-for the mark record: ``("local", "surface-affine")``, ``("local", "surface")`` or
-``("intervals", "local")``.
+its mark beside the surface mark (``pair_embed.BaseMark``, ``after=True``): the local reach
+(``Params.reach`` of the local rule) steps down ``CROP_REACHES`` (inf, 3, 2, 1.5) until the
+pair fits MRMS 0.02 %, and where the surface mark does not take (z below
+``pair_embed.PAIR_MIN_SURFACE_Z`` at first look or on a pair: small or holed meshes), the
+fallback is the interval mark at full strength (as the default's) followed by the local mark
+on the same reach ladder, on the marked mesh's own units (``_fallback``).
+``CropEmbedding.carriers`` names the marks written, for the mark record: ``("local",
+"surface-affine")``, ``("local", "surface")`` or ``("intervals", "local")``; the marks are
+named in that order whichever is written first.
 
-The local units are computed once, on the input, and every rung marks the same units (the
-rule's moves are far below rho: ``local.embed_local``). Refinement is not offered: the units
-belong to the input's vertices.
+The local units are computed once a mesh marked (the rule's moves are far below rho:
+``local.embed_local``). Refinement is not offered: the units belong to the vertices marked.
 """
 
 from __future__ import annotations
@@ -88,18 +97,21 @@ def _local_mark(mesh: Mesh, key, local: LocalUnits, params, reach: float, frame)
     return embed_local(mesh, key, local, inner, coordinate=frame[0], centres=frame[1])
 
 
-def _local_base(source: Mesh, local: LocalUnits, max_mrms_pct) -> BaseMark:
-    """The local mark as ``pair_ladder``'s first mark, on the input's units (computed once),
-    and its fallback (``_fallback``)."""
-    frame = local_frame(source, local)
+def _local_base(local: LocalUnits, max_mrms_pct) -> BaseMark:
+    """The local mark as ``pair_ladder``'s mark beside the surface mark, written after it
+    (``BaseMark.after``) on the surface-marked mesh's own units (computed once for every
+    reach), and its fallback (``_fallback``)."""
+    frames = {}  # id of the surface-marked mesh -> (that mesh, its units)
 
     def mark(mesh, key, params, reach, options):
-        return _local_mark(mesh, key, local, params, reach, frame)
+        if id(mesh) not in frames:
+            frames[id(mesh)] = (mesh, local_frame(mesh, local))
+        return _local_mark(mesh, key, local, params, reach, frames[id(mesh)][1])
 
     def alone(mesh, key, params, surface_z, options):
         return _fallback(mesh, key, local, params, surface_z, max_mrms_pct, options)
 
-    return BaseMark("local", CROP_REACHES, mark, alone)
+    return BaseMark("local", CROP_REACHES, mark, alone, after=True)
 
 
 def _fallback(source, key, local, params, surface_z, max_mrms_pct, options) -> PairEmbedding:
@@ -189,7 +201,7 @@ def choose_crop(
         params=params,
         max_mrms_pct=max_mrms_pct,
         min_surface_z=min_surface_z,
-        base=_local_base(mesh, local or CROP_LOCAL, max_mrms_pct),
+        base=_local_base(local or CROP_LOCAL, max_mrms_pct),
         **embed_options,
     )
     return CropEmbedding(*chosen[:5], gap=gap)

@@ -147,7 +147,7 @@ PLAIN_SURFACE = SurfaceMark("surface", embed_surface, _read_plain)
 
 
 class BaseMark(NamedTuple):
-    """The mark a pair writes before its surface mark, as ``pair_ladder`` climbs it.
+    """The mark a pair writes beside its surface mark, as ``pair_ladder`` climbs it.
 
     Attributes:
         name: its name in ``PairEmbedding.carriers`` (``"intervals"``, ``"local"``).
@@ -156,12 +156,15 @@ class BaseMark(NamedTuple):
         mark: ``mark(mesh, key, params, reach, embed_options) -> Mesh``, the mark at one reach.
         alone: ``alone(mesh, key, params, surface_z, embed_options) -> PairEmbedding``, the
             self-check's fallback where the surface mark does not take.
+        after: written after the surface mark, on the surface-marked mesh (written once for
+            every reach), instead of before it.
     """
 
     name: str
     reaches: tuple
     mark: Callable
     alone: Callable
+    after: bool = False
 
 
 def _mark_intervals(mesh: Mesh, key, params, reach: float, embed_options) -> Mesh:
@@ -190,8 +193,9 @@ def pair_ladder(
     ``max_mrms_pct``; where ``surface.read`` is below ``min_surface_z`` (first look, or on a
     pair), the interval mark alone at full strength. With ``refine``, a refinable mesh is
     refined where the first look fails, or where it passes and a pair then fails. ``base`` is
-    the mark written before the surface mark (``INTERVAL_BASE``, the interval mark, if
-    omitted; ``crop_embed``'s local mark), with its reaches and its fallback."""
+    the mark written beside the surface mark (before it, or after it: ``BaseMark.after``),
+    with its reaches and its fallback: ``INTERVAL_BASE``, the interval mark, if omitted;
+    ``crop_embed``'s local mark."""
     base = base or INTERVAL_BASE
     refined, source = False, mesh
     if refine and min_surface_z is None and refinable(mesh):
@@ -237,9 +241,12 @@ def _climb(mesh, key, surface, settings, params, max_mrms_pct, min_surface_z, ba
 
     reaches = base.reaches if max_mrms_pct is not None else base.reaches[:1]
     mrms_pct = surface_z = None
+    surfaced = surface.mark(mesh, key, settings) if base.after else None
     for reach in reaches:
-        first = base.mark(mesh, key, params, reach, options)
-        pair = surface.mark(first, key, settings)
+        if base.after:
+            pair = base.mark(surfaced, key, params, reach, options)
+        else:
+            pair = surface.mark(base.mark(mesh, key, params, reach, options), key, settings)
         if min_surface_z is not None:
             # checked on every pair tried, so a mesh that does not take the surface mark
             # falls back at the first reach instead of after the whole ladder
