@@ -5,10 +5,15 @@ benchmarks/RESULTS-crop-local.md, sessions 13-14). Its embedding is ``crop_embed
 the whole model: a crop of 10 % moves that frame by up to 40 degrees and erases both
 (README, the crop rows). The local carrier (``local``) cuts its units from a shape value of
 the surface within a radius rho of each vertex, so a crop leaves every unit away from the
-cut as it was; ``CROP_LOCAL`` is session 13's best layout of it (``LocalUnits(depth=8)``: the
-residual about a centre the surface around the vertex sets; ``interleave=4``: each unit
-pools bins from the whole range of the coordinate, so no crop empties a unit; five factors
-of rho, 0.98-1.02, since a crop moves the median edge and so rho by up to 1.5 %).
+cut as it was. ``CROP_LOCAL`` is session 13's best layout of it with session 14's schedule:
+``depth=8``, the residual about a centre the surface around the vertex sets; intervals of
+0.75 degree with gaps of 0.375 (the local schedule's default is 1.5 and 0.75), each pooling
+``interleave=2`` bins from the whole range of the coordinate, so that no crop empties a unit
+and the bins stay 0.375 degree wide, as wide as session 13's (a crop moves the coordinate by
+up to 0.45 degree), with about 1.7 times the units (bunny 152-157 usable, against 95); the
+coordinate's spread ``h0=0.08`` (theta = pi/2 + atan(h / h0); 0.05 by default); and five
+factors of rho, 0.98-1.02, since a crop moves the median edge and so rho by up to 1.5 %. The
+schedule was chosen on the bunny and the horse (benchmarks/RESULTS-crop-tune.md).
 
 **Detection** (``detect_crop``). The default's detection of the whitened pair
 (``pair_affine.detect_pair_affine``: the interval part and the surface parts, its own exact
@@ -71,8 +76,16 @@ __all__ = [
     "detect_crop_many",
 ]
 
-#: The local carrier's settings in the crop mode (module docstring; session 13, section 5).
-CROP_LOCAL = LocalUnits(depth=8.0, interleave=4, search_factors=(1.0, 0.99, 1.01, 0.98, 1.02))
+#: The local carrier's settings in the crop mode (module docstring; session 13, section 5, and
+#: session 14's schedule, benchmarks/RESULTS-crop-tune.md).
+CROP_LOCAL = LocalUnits(
+    depth=8.0,
+    interleave=2,
+    t_deg=0.75,
+    eps_deg=0.375,
+    h0=0.08,
+    search_factors=(1.0, 0.99, 1.01, 0.98, 1.02),
+)
 #: The whitened pair's share w of alpha; the local part has 1 - w.
 CROP_WEIGHT = 0.5
 
