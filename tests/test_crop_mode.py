@@ -18,6 +18,8 @@ from meshmark_jax.metrics.report import distortion_report
 from .conftest import shared_mesh_path
 
 KEY = 20
+#: a key whose local mark at full reach costs the bundled spot its detection (the self-check)
+FALLBACK_KEY = 22
 
 
 @pytest.fixture(scope="module")
@@ -101,18 +103,18 @@ def test_fallback_where_the_surface_mark_does_not_take(spot):
     """The bundled spot (2.9k vertices, surface z about 4.6): the interval mark at full
     strength, then the local mark on the marked mesh's units; detected, by the interval part.
     The interval mark alone is over the budget there (MRMS about 0.06 %), so the budget does
-    not lower the local reach; the self-check does (key 20: at full reach the interval part
-    reads under the level, at reach 3 z 6.9)."""
-    chosen = embed_report(spot, KEY, carriers="crop")
+    not lower the local reach; the self-check does (key 22: at full reach the mark reads
+    under the level, so reach 3 is kept)."""
+    chosen = embed_report(spot, FALLBACK_KEY, carriers="crop")
     assert chosen.carriers == ("intervals", "local") and chosen.surface_z < 10
     assert chosen.reach == 3.0 and chosen.mrms_pct > 0.02
-    det = mm.detect(chosen.mesh, KEY, carriers="crop")
+    det = mm.detect(chosen.mesh, FALLBACK_KEY, carriers="crop")
     assert det.watermarked and det.carrier == "intervals"
     # the local mark went in over the interval mark
-    alone = mm.embed(spot, KEY, carriers="intervals")
+    alone = mm.embed(spot, FALLBACK_KEY, carriers="intervals")
     assert float(distortion_report(spot, alone)["mrms_pct"]) > 0.02
     assert np.abs(chosen.mesh.vertices - alone.vertices).max() > 0
-    local_z = [detect_crop(m, KEY).local.z for m in (chosen.mesh, alone)]
+    local_z = [detect_crop(m, FALLBACK_KEY).local.z for m in (chosen.mesh, alone)]
     assert local_z[0] > local_z[1] + 0.5
     with pytest.raises(MeshmarkError, match="refine"):
         embed_report(spot, KEY, carriers="crop", refine=True)
