@@ -82,7 +82,9 @@ def chain(m: mm.Mesh, fraction: float = 0.3) -> mm.Mesh:
     return attacks.similarity(m, ROTATION, scale=0.37, translation=(3.0, -1.0, 2.0))
 
 
-def part_repeat(mesh, settings, fractions, only=None):
+def part_repeat(mesh, settings, fractions, only=None, extra=()):
+    """Unit repeatability (module docstring); ``extra``: more (name, attack) pairs, run
+    after the built-in ones (no similarity to undo)."""
     from scipy.spatial import cKDTree
 
     base = local_coordinates(mesh, settings, [1.0])[0]
@@ -95,6 +97,7 @@ def part_repeat(mesh, settings, fractions, only=None):
             "similarity",
             lambda m: attacks.similarity(m, ROTATION, scale=2.7, translation=(1.0, 2.0, 3.0)),
         ),
+        *extra,
     ]
     rows = []
     for name, fn in named:

@@ -1,0 +1,358 @@
+"""Issue 22, session 14: the opt-in crop mode (``carriers="crop"``) measured as shipped.
+
+The mode is session 13's best layout (benchmarks/RESULTS-crop-local.md, section 5) behind
+``mm.embed_report(..., carriers="crop")`` / ``mm.detect(..., carriers="crop")``, with the
+0.5.0 default's whitened surface mark. Parts (``--parts``, comma-separated):
+
+* ``mark``: each mesh and key, marked by the crop mode; then the unattacked mesh, crops of
+  10, 30 and 50 % (``--per-key`` a fraction and key, at the six ends of the axes shared out
+  over keys: slot s of key index i at fraction index j takes end (per_key i + s + 2 j) mod 6),
+  the chain (crop 10 % at key i's first end + 50 % quadric simplification + a similarity),
+  and on the first ``--table-keys`` keys the default table's rows (50 % quadric, noise 0.1 %,
+  10 smoothing steps, 8 bits, re-mesh 1x). Each row: the combined p and z, each part's p and
+  z (the whitened pair's, with its surface z, and the local part's), the MRMS, the ladder's
+  reach, the carriers written. The same key is also marked by the default (``mm.embed``)
+  and read unattacked (``mm.detect``), for the "unattacked loses at most a factor 2 in p"
+  target.
+* ``default``: the default's unattacked rows alone (``mark`` without the crop mode).
+* ``null``: wrong keys 10^7 + i through ``mm.detect_many(..., carriers="crop")`` on the
+  unmarked mesh and on the crop-marked one (key 20), each whole and cropped 30 % (x low):
+  the rate of p <= 1e-2, 1e-3, 1e-4.
+* ``time``: warm ``mm.detect(carriers="crop")`` beside warm ``mm.detect`` (the default) in
+  one process, alternating, median of ``--reps``; ``detect_many`` of 100 keys; one cold
+  ``meshmark detect --carriers crop`` (a fresh process) per mesh.
+* ``repeat``: unit repeatability of ``crop.CROP_LOCAL`` on the unmarked mesh
+  (``local_carrier_study.part_repeat``: the share of vertices whose coordinate lies within
+  t/4 of the nearest original vertex's, at the best factor), crops at every end, 50 %
+  simplification, noise, similarity, and here re-mesh 1x.
+
+The attack table and the loader are ``local_triple_study``'s, the crops and the similarity's
+rotation ``local_carrier_study``'s. Usage: ``python benchmarks/crop_mode_study.py --meshes
+fish.off --keys 20,21``; ``--smoke``: the bundled spot, one key, three attacks, 20 wrong keys.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from local_carrier_study import ROTATION, crops, part_repeat  # noqa: E402
+from local_triple_study import ATTACKS, _plain, load  # noqa: E402
+
+import meshmark_jax as mm  # noqa: E402
+from meshmark_jax import attacks  # noqa: E402
+
+OUT = ROOT / "benchmarks" / "results" / "crop_mode_study.json"
+LEVELS = (1e-2, 1e-3, 1e-4)
+FRACTIONS = (0.1, 0.3, 0.5)
+TABLE = ("simplify50", "noise0.1", "smooth10", "quant8", "remesh1x")
+SIM = dict(scale=0.37, translation=(3.0, -1.0, 2.0))
+NULL_BASE = 10**7
+
+
+def crop_local():
+    """``crop.CROP_LOCAL``, the mode's local units (before the mode lands on this branch:
+    the settings its brief names)."""
+    try:
+        from meshmark_jax.carriers.crop import CROP_LOCAL
+    except ImportError:
+        from meshmark_jax.carriers.local_units import LocalUnits
+
+        print("  (no carriers.crop here: the brief's LocalUnits)", flush=True)
+        return LocalUnits(depth=8, interleave=4, search_factors=(1, 0.99, 1.01, 0.98, 1.02))
+    return CROP_LOCAL
+
+
+def end_crop(fraction: float, end: int):
+    """(name, attack) of the crop of ``fraction`` at end ``end`` (0-5: x low, x high, ...)."""
+    return next(crops([fraction], sides={end % 6}))
+
+
+def chain_attack(end: int):
+    """Crop 10 % at ``end``, then 50 % quadric simplification, then a similarity."""
+    name, cut = end_crop(0.1, end)
+
+    def chained(m):
+        return attacks.similarity(attacks.simplify(cut(m), 0.5), ROTATION, **SIM)
+
+    return f"chain-{name}", chained
+
+
+def key_attacks(index: int, per_key: int, table: bool, smoke: bool = False):
+    """The (name, attack) list of the key with this index (module docstring)."""
+    out = [("none", ATTACKS["none"])]
+    for j, fraction in enumerate(FRACTIONS[:1] if smoke else FRACTIONS):
+        out += [end_crop(fraction, per_key * index + s + 2 * j) for s in range(per_key)]
+    if smoke:
+        return out + [("simplify50", ATTACKS["simplify50"])]
+    out.append(chain_attack(per_key * index))
+    return out + ([(name, ATTACKS[name]) for name in TABLE] if table else [])
+
+
+def crop_row(attacked, key) -> dict:
+    """The crop mode's detection and each part's own p and z."""
+    from meshmark_jax.carriers.crop import detect_crop
+
+    got = detect_crop(attacked, key)
+    det, pair, local = got.detection, got.pair, got.local
+    return {
+        "p": float(det.p_value),
+        "z": float(det.z),
+        "carrier": str(det.carrier),
+        "watermarked": bool(det.watermarked),
+        "pair_p": float(pair.p_value),
+        "pair_z": float(pair.z),
+        "pair_carrier": str(pair.carrier),
+        "surface_z": None if pair.surface_z is None else float(pair.surface_z),
+        "local_p": float(np.asarray(local.p_value)),
+        "local_z": float(np.asarray(local.z)),
+        "local_factor": float(np.asarray(getattr(local, "factor", np.nan))),
+    }
+
+
+def embed_info(chosen, seconds: float) -> dict:
+    info = {"embed_s": seconds}
+    for field in ("reach", "mrms_pct", "surface_z", "carriers", "gap"):
+        value = getattr(chosen, field, None)
+        info[field] = list(value) if isinstance(value, tuple) else value
+    return _plain(info)
+
+
+def default_unattacked(mesh, key) -> dict:
+    """The default (``mm.embed_report``, ``mm.detect``) at this key, unattacked."""
+    t0 = time.perf_counter()
+    chosen = mm.embed_report(mesh, key)
+    info = embed_info(chosen, time.perf_counter() - t0)
+    det = mm.detect(chosen.mesh, key)
+    z_s = det.surface_z
+    info.update(p=float(det.p_value), z=float(det.z), carrier=str(det.carrier))
+    info["surface_z_detect"] = None if z_s is None else float(z_s)
+    return info
+
+
+def part_default(name, mesh, keys, save):
+    rows = []
+    for key in keys:
+        base = default_unattacked(mesh, key)
+        print(f"  key {key} default: {base}", flush=True)
+        rows.append(dict(mesh=name, key=key, attack="none", config="default", **base))
+        save(rows)
+    return rows
+
+
+def part_mark(name, mesh, keys, args, save, marked_dir=None):
+    rows = []
+    for index, key in enumerate(keys):
+        t0 = time.perf_counter()
+        chosen = mm.embed_report(mesh, key, carriers="crop")
+        info = embed_info(chosen, time.perf_counter() - t0)
+        print(f"  key {key} crop embed: {info}", flush=True)
+        if marked_dir is not None:
+            np.savez(
+                Path(marked_dir) / f"{Path(name).stem}-{key}.npz",
+                v=np.asarray(chosen.mesh.vertices),
+                f=np.asarray(chosen.mesh.faces),
+            )
+        if not args.no_default:
+            base = default_unattacked(mesh, key)
+            print(f"  key {key} default: {base}", flush=True)
+            rows.append(dict(mesh=name, key=key, attack="none", config="default", **base))
+            save(rows)
+        table = index < args.table_keys
+        for attack, fn in key_attacks(index, args.per_key, table, args.smoke):
+            t0 = time.perf_counter()
+            row = crop_row(fn(chosen.mesh), key)
+            row.update(info, mesh=name, key=key, attack=attack, config="crop")
+            row["detect_s"] = time.perf_counter() - t0
+            rows.append(_plain(row))
+            print(
+                f"  key {key} {attack}: p {row['p']:.2e} pair z {row['pair_z']:.2f} "
+                f"(surface {row['surface_z']}) local z {row['local_z']:.2f} "
+                f"[{row['detect_s']:.1f} s]",
+                flush=True,
+            )
+            save(rows)
+    return rows
+
+
+def marked_mesh(name, mesh, key, marked_dir):
+    """The crop-marked mesh of ``key``: saved by ``part_mark`` if there, else embedded."""
+    path = Path(marked_dir) / f"{Path(name).stem}-{key}.npz" if marked_dir else None
+    if path is not None and path.exists():
+        got = np.load(path)
+        return mm.Mesh(got["v"], got["f"])
+    return mm.embed_report(mesh, key, carriers="crop").mesh
+
+
+def part_null(name, mesh, args, save):
+    rows = []
+    marked = marked_mesh(name, mesh, args.null_mark_key, args.marked_dir)
+    suspects = {"unmarked": mesh, "marked": marked}
+    for crop in (False, True):
+        for suspect, m in suspects.items():
+            m = attacks.crop(m, 0.3, axis=0, side="low") if crop else m
+            label = suspect + ("-crop30-x-low" if crop else "")
+            for start in range(0, args.null_keys, args.null_block):
+                count = min(args.null_block, args.null_keys - start)
+                keys = [NULL_BASE + start + i for i in range(count)]
+                t0 = time.perf_counter()
+                got = mm.detect_many(m, keys, carriers="crop", chunk=args.chunk)
+                p, z = np.asarray(got.p_value), np.asarray(got.z)
+                row = {
+                    "mesh": name,
+                    "suspect": label,
+                    "first_key": keys[0],
+                    "trials": count,
+                    "hits": {str(a): int(np.sum(p <= a)) for a in LEVELS},
+                    "min_p": float(p.min()),
+                    "max_z": float(z.max()),
+                    "carriers": _counts(got.carrier),
+                    "seconds": time.perf_counter() - t0,
+                }
+                rows.append(row)
+                print(f"  null {label} from {keys[0]}: {row}", flush=True)
+                save(rows)
+    return rows
+
+
+def _counts(values) -> dict:
+    """How often each value occurs (``{}`` for None)."""
+    if values is None:
+        return {}
+    names, counts = np.unique(np.asarray(values).astype(str), return_counts=True)
+    return {str(n): int(c) for n, c in zip(names, counts, strict=True)}
+
+
+def _timed(fn):
+    t0 = time.perf_counter()
+    fn()
+    return time.perf_counter() - t0
+
+
+def cold_cli(mesh, secret: str) -> dict:
+    """One fresh ``meshmark detect --carriers crop`` on ``mesh`` marked with ``secret``."""
+    marked = mm.embed_report(mesh, secret, carriers="crop").mesh
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "marked.ply"
+        mm.save_mesh(marked, path)
+        cmd = [sys.executable, "-m", "meshmark_jax.cli", "detect", str(path)]
+        cmd += ["--key", secret, "--carriers", "crop"]
+        env = dict(os.environ, PYTHONPATH=str(ROOT))
+        t0 = time.perf_counter()
+        proc = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=ROOT)
+        seconds = time.perf_counter() - t0
+    tail = (proc.stdout + proc.stderr).strip().splitlines()[-3:]
+    return {"cold_cli_s": seconds, "cli_rc": proc.returncode, "cli_tail": tail}
+
+
+def part_time(name, mesh, key, args):
+    marked = marked_mesh(name, mesh, key, args.marked_dir)
+    crop = lambda: mm.detect(marked, key, carriers="crop")  # noqa: E731
+    default = lambda: mm.detect(marked, key)  # noqa: E731
+    warm = {"crop": _timed(crop), "default": _timed(default)}  # compilation, first reads
+    times = {"crop": [], "default": []}
+    for _ in range(args.reps):
+        for label, fn in (("crop", crop), ("default", default)):
+            times[label].append(_timed(fn))
+    keys = [NULL_BASE + i for i in range(100)]
+    many = lambda: mm.detect_many(marked, keys, carriers="crop", chunk=args.chunk)  # noqa: E731
+    many_first = _timed(many)
+    row = {
+        "mesh": name,
+        "key": key,
+        "vertices": mesh.n_vertices,
+        "first_s": warm,
+        "times_s": times,
+        "median_s": {k: float(np.median(v)) for k, v in times.items()},
+        "many100_first_s": many_first,
+        "many100_s": _timed(many),
+    }
+    if not args.no_cli:
+        row.update(cold_cli(mesh, f"crop-mode-study-{key}"))
+    print(f"  time {row}", flush=True)
+    return row
+
+
+def part_repeat_crop(name, mesh, smoke=False):
+    extra = [] if smoke else [("remesh1x", ATTACKS["remesh1x"])]
+    fractions = (0.1,) if smoke else FRACTIONS
+    rows = part_repeat(mesh, crop_local(), fractions, extra=extra)
+    return [dict(row, mesh=name) for row in rows]
+
+
+def _parser():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--meshes", default="fish.off", help="comma-separated shared mesh names")
+    ap.add_argument("--keys", default="20,21,22", help="comma-separated keys")
+    ap.add_argument("--parts", default="mark", help="mark, default, null, time, repeat")
+    ap.add_argument("--per-key", type=int, default=2, help="crops a fraction and key")
+    ap.add_argument("--table-keys", type=int, default=2, help="keys with the default table's rows")
+    ap.add_argument("--no-default", action="store_true", help="mark: skip the default's z")
+    ap.add_argument("--null-keys", type=int, default=5000, help="wrong keys a suspect")
+    ap.add_argument("--null-block", type=int, default=2500, help="wrong keys a checkpoint")
+    ap.add_argument("--null-mark-key", type=int, default=20)
+    ap.add_argument("--chunk", type=int, default=500)
+    ap.add_argument("--reps", type=int, default=3, help="time: alternating repetitions")
+    ap.add_argument("--no-cli", action="store_true", help="time: skip the cold CLI run")
+    ap.add_argument("--marked-dir", default=None, help="mark saves, null/time reuse, meshes")
+    ap.add_argument("--smoke", action="store_true", help="spot, one key, three attacks, 20 nulls")
+    ap.add_argument("--out", default=str(OUT))
+    return ap
+
+
+def main(argv=None) -> int:
+    args = _parser().parse_args(argv)
+    if args.smoke:
+        args.meshes, args.keys, args.parts = "spot.obj", "20", "mark,null,repeat"
+        args.null_keys, args.null_block, args.chunk, args.table_keys = 20, 10, 10, 0
+        args.per_key = 1
+    if args.marked_dir:
+        Path(args.marked_dir).mkdir(parents=True, exist_ok=True)
+    parts = args.parts.split(",")
+    sections = ("mark", "null", "time", "repeat")
+    result = {"args": vars(args), **{s: [] for s in sections}}
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    done = {s: [] for s in sections}
+
+    def save(section):
+        def write(rows):
+            result[section] = done[section] + rows
+            out.write_text(json.dumps(result, indent=1))
+
+        return write
+
+    keys = [int(k) for k in args.keys.split(",")]
+    for name in args.meshes.split(","):
+        mesh = load(name)
+        print(f"{name}: {mesh.n_vertices} vertices", flush=True)
+        if "repeat" in parts:
+            done["repeat"] += part_repeat_crop(name, mesh, args.smoke)
+            save("repeat")([])
+        if "default" in parts:
+            done["mark"] += part_default(name, mesh, keys, save("mark"))
+        if "mark" in parts:
+            done["mark"] += part_mark(name, mesh, keys, args, save("mark"), args.marked_dir)
+        if "null" in parts:
+            done["null"] += part_null(name, mesh, args, save("null"))
+        if "time" in parts:
+            done["time"].append(part_time(name, mesh, keys[0], args))
+            save("time")([])
+    out.write_text(json.dumps(result, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
