@@ -1,7 +1,7 @@
 """Issue 22, session 14: the opt-in crop mode (``carriers="crop"``) measured as shipped.
 
 The mode is session 13's best layout (benchmarks/RESULTS-crop-local.md, section 5) behind
-``mm.embed_report(..., carriers="crop")`` / ``mm.detect(..., carriers="crop")``, with the
+``embed_report(..., carriers="crop")`` / ``mm.detect(..., carriers="crop")``, with the
 0.5.0 default's whitened surface mark. Parts (``--parts``, comma-separated):
 
 * ``mark``: each mesh and key, marked by the crop mode; then the unattacked mesh, crops of
@@ -53,6 +53,7 @@ from local_triple_study import ATTACKS, _plain, load  # noqa: E402
 
 import meshmark_jax as mm  # noqa: E402
 from meshmark_jax import attacks  # noqa: E402
+from meshmark_jax.carriers.default import embed_report  # noqa: E402
 
 OUT = ROOT / "benchmarks" / "results" / "crop_mode_study.json"
 LEVELS = (1e-2, 1e-3, 1e-4)
@@ -63,15 +64,9 @@ NULL_BASE = 10**7
 
 
 def crop_local():
-    """``crop.CROP_LOCAL``, the mode's local units (before the mode lands on this branch:
-    the settings its brief names)."""
-    try:
-        from meshmark_jax.carriers.crop import CROP_LOCAL
-    except ImportError:
-        from meshmark_jax.carriers.local_units import LocalUnits
+    """``crop.CROP_LOCAL``, the mode's local units."""
+    from meshmark_jax.carriers.crop import CROP_LOCAL
 
-        print("  (no carriers.crop here: the brief's LocalUnits)", flush=True)
-        return LocalUnits(depth=8, interleave=4, search_factors=(1, 0.99, 1.01, 0.98, 1.02))
     return CROP_LOCAL
 
 
@@ -123,17 +118,19 @@ def crop_row(attacked, key) -> dict:
 
 
 def embed_info(chosen, seconds: float) -> dict:
+    """The embedding's fields, ``embed_`` before each name (a detection row has its own
+    ``surface_z``)."""
     info = {"embed_s": seconds}
     for field in ("reach", "mrms_pct", "surface_z", "carriers", "gap"):
         value = getattr(chosen, field, None)
-        info[field] = list(value) if isinstance(value, tuple) else value
+        info[f"embed_{field}"] = list(value) if isinstance(value, tuple) else value
     return _plain(info)
 
 
 def default_unattacked(mesh, key) -> dict:
     """The default (``mm.embed_report``, ``mm.detect``) at this key, unattacked."""
     t0 = time.perf_counter()
-    chosen = mm.embed_report(mesh, key)
+    chosen = embed_report(mesh, key)
     info = embed_info(chosen, time.perf_counter() - t0)
     det = mm.detect(chosen.mesh, key)
     z_s = det.surface_z
@@ -156,7 +153,7 @@ def part_mark(name, mesh, keys, args, save, marked_dir=None):
     rows = []
     for index, key in enumerate(keys):
         t0 = time.perf_counter()
-        chosen = mm.embed_report(mesh, key, carriers="crop")
+        chosen = embed_report(mesh, key, carriers="crop")
         info = embed_info(chosen, time.perf_counter() - t0)
         print(f"  key {key} crop embed: {info}", flush=True)
         if marked_dir is not None:
@@ -193,7 +190,7 @@ def marked_mesh(name, mesh, key, marked_dir):
     if path is not None and path.exists():
         got = np.load(path)
         return mm.Mesh(got["v"], got["f"])
-    return mm.embed_report(mesh, key, carriers="crop").mesh
+    return embed_report(mesh, key, carriers="crop").mesh
 
 
 def part_null(name, mesh, args, save):
@@ -243,7 +240,7 @@ def _timed(fn):
 
 def cold_cli(mesh, secret: str) -> dict:
     """One fresh ``meshmark detect --carriers crop`` on ``mesh`` marked with ``secret``."""
-    marked = mm.embed_report(mesh, secret, carriers="crop").mesh
+    marked = embed_report(mesh, secret, carriers="crop").mesh
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "marked.ply"
         mm.save_mesh(marked, path)

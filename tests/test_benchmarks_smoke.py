@@ -310,6 +310,19 @@ def _check_local_triple(out: Path) -> None:
     assert len(doc["null"]) == 8 and all(r["trials"] == 20 for r in doc["null"])
 
 
+def _check_crop_mode(out: Path) -> None:
+    doc = _json(out)
+    crop = {r["attack"]: r for r in doc["mark"] if r["config"] == "crop"}
+    assert set(crop) == {"none", "crop10-x-low", "simplify50"}
+    for r in crop.values():  # the combined p is the weighted Bonferroni bound of the two parts
+        bound = min(1.0, 2.0 * min(r["pair_p"], r["local_p"]))
+        assert abs(r["p"] - bound) <= 1e-9 * max(r["p"], 1e-300)
+    assert crop["none"]["p"] < 1e-6 and crop["none"]["embed_carriers"]
+    assert any(r["config"] == "default" for r in doc["mark"])
+    assert len(doc["null"]) == 8 and sum(r["trials"] for r in doc["null"]) == 80
+    assert all(_finite(r["share_within_t4"], 0.0, 1.0) for r in doc["repeat"])
+
+
 #: script -> (its output under the scratch folder, extra arguments, the check of that output)
 SMOKE = {
     "core_check": ("core_check.json", [], _check_core),
@@ -344,6 +357,7 @@ SMOKE = {
     "local_centre_study": ("local_centre_study.json", [], _check_local_centre),
     "local_smooth_study": ("local_smooth_study.json", [], _check_local_smooth),
     "local_triple_study": ("local_triple_study.json", [], _check_local_triple),
+    "crop_mode_study": ("crop_mode_study.json", [], _check_crop_mode),
     "affine_layout_study": ("affine_layout_study.json", [], _check_affine_layout),
     "stretch_surface_study": (
         "stretch_surface_study.json",
