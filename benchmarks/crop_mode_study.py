@@ -289,6 +289,82 @@ def part_repeat_crop(name, mesh, smoke=False):
     return [dict(row, mesh=name) for row in rows]
 
 
+def wilson(hits: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """The Wilson score interval of a binomial rate (95 % by default)."""
+    if n == 0:
+        return (0.0, 1.0)
+    rate, z2 = hits / n, z * z
+    centre = (rate + z2 / (2 * n)) / (1 + z2 / n)
+    half = z * np.sqrt(rate * (1 - rate) / n + z2 / (4 * n * n)) / (1 + z2 / n)
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+def attack_class(attack: str) -> str:
+    """``crop10`` for ``crop10-x-low``, ``chain`` for the chain, else the attack's name."""
+    return attack.split("-")[0]
+
+
+def _rows(paths, section):
+    return [r for path in paths for r in json.loads(Path(path).read_text())[section]]
+
+
+def summarize_mark(paths, level: float = 1e-6) -> str:
+    """Markdown: per mesh and attack class, detected at ``level`` (and at 1e-3) over the
+    trials, the median (lowest) local z and surface z; then the pooled TPR with Wilson
+    intervals; then the unattacked p against the default's at the same keys."""
+    rows = _rows(paths, "mark")
+    crop = [r for r in rows if r["config"] == "crop"]
+    head = "| mesh | attack | at 1e-6 | at 1e-3 | local z: median (lowest) | surface z: median"
+    lines = [head + " (lowest) |", "|---|---|---|---|---|---|"]
+    for mesh in dict.fromkeys(r["mesh"] for r in crop):
+        mine = [r for r in crop if r["mesh"] == mesh]
+        for cls in dict.fromkeys(attack_class(r["attack"]) for r in mine):
+            got = [r for r in mine if attack_class(r["attack"]) == cls]
+            hit = sum(r["p"] <= level for r in got), sum(r["p"] <= 1e-3 for r in got)
+            lz, sz = [r["local_z"] for r in got], [r["surface_z"] or 0.0 for r in got]
+            lines.append(
+                f"| {mesh.split('.')[0]} | {cls} | {hit[0]}/{len(got)} | {hit[1]}/{len(got)} | "
+                f"{np.median(lz):.2f} ({min(lz):.2f}) | {np.median(sz):.2f} ({min(sz):.2f}) |"
+            )
+    lines.append("")
+    for cls in dict.fromkeys(attack_class(r["attack"]) for r in crop):
+        got = [r for r in crop if attack_class(r["attack"]) == cls]
+        hit = sum(r["p"] <= level for r in got)
+        lo, hi = wilson(hit, len(got))
+        lines.append(f"pooled {cls}: {hit}/{len(got)} = {hit / len(got):.2f} [{lo:.2f}, {hi:.2f}]")
+    lines.append("")
+    default = {(r["mesh"], r["key"]): r for r in rows if r["config"] == "default"}
+    for r in crop:
+        if r["attack"] != "none":
+            continue
+        d = default.get((r["mesh"], r["key"]))
+        ratio = "-" if d is None else f"{np.log10(max(r['p'], 1e-300) / max(d['p'], 1e-300)):+.1f}"
+        dz = "-" if d is None else f"{d['z']:.2f} (p {d['p']:.1e}, {'+'.join(d['embed_carriers'])})"
+        lines.append(
+            f"{r['mesh'].split('.')[0]} key {r['key']}: {'+'.join(r['embed_carriers'])}, "
+            f"reach {r['embed_reach']}, MRMS {r['embed_mrms_pct']}, z {r['z']:.2f} "
+            f"(p {r['p']:.1e}; pair z {r['pair_z']:.2f}, local z {r['local_z']:.2f}); "
+            f"default z {dz}; log10 p ratio {ratio}"
+        )
+    return "\n".join(lines)
+
+
+def summarize_null(paths) -> str:
+    rows = _rows(paths, "null")
+    lines = []
+    for mesh in dict.fromkeys(r["mesh"] for r in rows):
+        for suspect in dict.fromkeys(r["suspect"] for r in rows if r["mesh"] == mesh):
+            got = [r for r in rows if (r["mesh"], r["suspect"]) == (mesh, suspect)]
+            n = sum(r["trials"] for r in got)
+            hits = {a: sum(r["hits"][a] for r in got) for a in got[0]["hits"]}
+            rates = ", ".join(f"{h / n:.4f} ({h})" for h in hits.values())
+            lines.append(
+                f"| {mesh.split('.')[0]} | {suspect} | {n} | {rates} | "
+                f"{max(r['max_z'] for r in got):.2f} | {sum(r['seconds'] for r in got):.0f} |"
+            )
+    return "\n".join(lines)
+
+
 def _parser():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--meshes", default="fish.off", help="comma-separated shared mesh names")
@@ -306,11 +382,16 @@ def _parser():
     ap.add_argument("--marked-dir", default=None, help="mark saves, null/time reuse, meshes")
     ap.add_argument("--smoke", action="store_true", help="spot, one key, three attacks, 20 nulls")
     ap.add_argument("--out", default=str(OUT))
+    ap.add_argument("--summarize", nargs="+", help="print the tables of these results files")
     return ap
 
 
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
+    if args.summarize:
+        print(summarize_mark(args.summarize))
+        print(summarize_null(args.summarize))
+        return 0
     if args.smoke:
         args.meshes, args.keys, args.parts = "spot.obj", "20", "mark,null,repeat"
         args.null_keys, args.null_block, args.chunk, args.table_keys = 20, 10, 10, 0
