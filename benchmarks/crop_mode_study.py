@@ -314,6 +314,8 @@ def summarize_mark(paths, level: float = 1e-6) -> str:
     intervals; then the unattacked p against the default's at the same keys."""
     rows = _rows(paths, "mark")
     crop = [r for r in rows if r["config"] == "crop"]
+    if not crop:
+        return ""
     head = "| mesh | attack | at 1e-6 | at 1e-3 | local z: median (lowest) | surface z: median"
     lines = [head + " (lowest) |", "|---|---|---|---|---|---|"]
     for mesh in dict.fromkeys(r["mesh"] for r in crop):
@@ -365,6 +367,30 @@ def summarize_null(paths) -> str:
     return "\n".join(lines)
 
 
+def summarize_repeat(paths) -> str:
+    """Markdown: per attack (crops: the six ends of each fraction pooled, median and lowest)
+    and mesh, the share within t/4 at the best factor (at g = 1 in brackets)."""
+    rows = _rows(paths, "repeat")
+    if not rows:
+        return ""
+    meshes = list(dict.fromkeys(r["mesh"] for r in rows))
+    lines = ["| attack | " + " | ".join(m.split(".")[0] for m in meshes) + " |"]
+    lines.append("|---|" + "---|" * len(meshes))
+    for cls in dict.fromkeys(attack_class(r["attack"]) for r in rows):
+        cells = []
+        for mesh in meshes:
+            got = [r for r in rows if r["mesh"] == mesh and attack_class(r["attack"]) == cls]
+            best, one = [r["share_within_t4"] for r in got], [r["share_g1"] for r in got]
+            if len(got) == 1:
+                cells.append(f"{best[0]:.3f} ({one[0]:.3f})")
+            else:
+                cells.append(
+                    f"{np.median(best):.3f}, lowest {min(best):.3f} ({np.median(one):.3f})"
+                )
+        lines.append(f"| {cls} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def _parser():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--meshes", default="fish.off", help="comma-separated shared mesh names")
@@ -391,6 +417,7 @@ def main(argv=None) -> int:
     if args.summarize:
         print(summarize_mark(args.summarize))
         print(summarize_null(args.summarize))
+        print(summarize_repeat(args.summarize))
         return 0
     if args.smoke:
         args.meshes, args.keys, args.parts = "spot.obj", "20", "mark,null,repeat"
