@@ -139,13 +139,21 @@ def default_unattacked(mesh, key) -> dict:
     return info
 
 
-def part_default(name, mesh, keys, save):
+def part_default(name, mesh, keys, save, names=()):
+    """The default's unattacked row at each key and, for ``names`` (``ATTACKS``' keys), its
+    detection (``mm.detect``) after each of those attacks."""
     rows = []
     for key in keys:
-        base = default_unattacked(mesh, key)
-        print(f"  key {key} default: {base}", flush=True)
-        rows.append(dict(mesh=name, key=key, attack="none", config="default", **base))
-        save(rows)
+        t0 = time.perf_counter()
+        chosen = embed_report(mesh, key)
+        info = embed_info(chosen, time.perf_counter() - t0)
+        for attack in ("none", *names):
+            det = mm.detect(ATTACKS[attack](chosen.mesh), key)
+            row = dict(info, p=float(det.p_value), z=float(det.z), carrier=str(det.carrier))
+            row["surface_z_detect"] = None if det.surface_z is None else float(det.surface_z)
+            print(f"  key {key} default {attack}: {row}", flush=True)
+            rows.append(dict(mesh=name, key=key, attack=attack, config="default", **row))
+            save(rows)
     return rows
 
 
@@ -399,6 +407,7 @@ def _parser():
     ap.add_argument("--per-key", type=int, default=2, help="crops a fraction and key")
     ap.add_argument("--table-keys", type=int, default=2, help="keys with the default table's rows")
     ap.add_argument("--no-default", action="store_true", help="mark: skip the default's z")
+    ap.add_argument("--default-attacks", default="", help="default: attacks (ATTACKS' names)")
     ap.add_argument("--null-keys", type=int, default=5000, help="wrong keys a suspect")
     ap.add_argument("--null-block", type=int, default=2500, help="wrong keys a checkpoint")
     ap.add_argument("--null-mark-key", type=int, default=20)
@@ -447,7 +456,8 @@ def main(argv=None) -> int:
             done["repeat"] += part_repeat_crop(name, mesh, args.smoke)
             save("repeat")([])
         if "default" in parts:
-            done["mark"] += part_default(name, mesh, keys, save("mark"))
+            names = [n for n in args.default_attacks.split(",") if n]
+            done["mark"] += part_default(name, mesh, keys, save("mark"), names)
         if "mark" in parts:
             done["mark"] += part_mark(name, mesh, keys, args, save("mark"), args.marked_dir)
         if "null" in parts:
