@@ -2,28 +2,38 @@
 benchmarks/RESULTS-crop-local.md, sessions 13-14). Its detector is ``crop.detect_crop``.
 
 **The layout** (session 13's "local pair", section 5; the surface mark now the default's,
-whitened where the mesh fixes a whitened frame). ``choose_crop`` writes the local mark
-(``local.embed_local`` with ``crop.CROP_LOCAL``) and then the surface mark, the variant
-``pair_affine_embed.surface_variant`` picks on the input (``"surface-affine"`` or
+whitened where the mesh fixes a whitened frame). ``choose_crop`` writes the surface mark, the
+variant ``pair_affine_embed.surface_mark`` picks on the input (``"surface-affine"`` or
 ``"surface"``), at ``CROP_SURFACE``'s amplitude 1.8e-4 of the diagonal (the default's 2.2e-4
 less a fifth, so that the local mark goes in at full strength within MRMS 0.02 % on the
 bunny; the surface mark reads z 13-16 unattacked, far over the 5.2 a decision at 1e-6
-needs). The interval mark is not written: in session 13's measurements every attack of the
-pair's table was carried by the surface part, and the budget cannot hold three marks at
-strength.
+needs), and then the local mark (``local.embed_local`` with ``crop.CROP_LOCAL``) on the
+surface-marked mesh's own units. The interval mark is not written: in session 13's
+measurements every attack of the pair's table was carried by the surface part, and the
+budget cannot hold three marks at strength.
 
-**The ladder and the self-check** are ``pair_embed.pair_ladder``'s, with the local mark as its
-first mark (``pair_embed.BaseMark``): the local reach (``Params.reach`` of the local rule)
-steps down ``CROP_REACHES`` (inf, 3, 2, 1.5) until the pair fits MRMS 0.02 %, and where the
-surface mark does not take (z below ``pair_embed.PAIR_MIN_SURFACE_Z`` at first look or on a
-pair: small or holed meshes), the fallback is the interval mark at full strength (as the
-default's) followed by the local mark on the same reach ladder. ``CropEmbedding.carriers``
-names the marks written, for the mark record: ``("local", "surface-affine")``, ``("local",
-"surface")`` or ``("intervals", "local")``.
+**The order** (session 14). Session 13 wrote the local mark first, on the input's units; the
+surface mark's bumps then move the local coordinate, so the units the detector reads are not
+those the rule marked. Written last, on the units of the mesh it marks, the local mark reads
+higher and keeps more through a crop, for less MRMS, and the surface mark (with z to spare)
+pays a little: bunny key 7 at full reach, local z 8.74 -> 9.31, a 30 % crop's local z 7.20
+-> 8.22, MRMS 0.0184 -> 0.0175 %, surface z 15.66 -> 14.81 (seen first on fish, key 20, and
+then checked on the bunny and the horse, the layout's tuning meshes;
+benchmarks/RESULTS-crop-local.md, session 14).
 
-The local units are computed once, on the input, and every rung marks the same units (the
-rule's moves are far below rho: ``local.embed_local``). Refinement is not offered: the units
-belong to the input's vertices.
+**The ladder and the self-check** are ``pair_embed.pair_ladder``'s, with the local mark as
+its mark beside the surface mark (``pair_embed.BaseMark``, ``after=True``): the local reach
+(``Params.reach`` of the local rule) steps down ``CROP_REACHES`` (inf, 3, 2, 1.5) until the
+pair fits MRMS 0.02 %, and where the surface mark does not take (z below
+``pair_embed.PAIR_MIN_SURFACE_Z`` at first look or on a pair: small or holed meshes), the
+fallback is the interval mark at full strength (as the default's) followed by the local mark
+on the same reach ladder, on the marked mesh's own units (``_fallback``).
+``CropEmbedding.carriers`` names the marks written, for the mark record: ``("local",
+"surface-affine")``, ``("local", "surface")`` or ``("intervals", "local")``; the marks are
+named in that order whichever is written first.
+
+The local units are computed once a mesh marked (the rule's moves are far below rho:
+``local.embed_local``). Refinement is not offered: the units belong to the vertices marked.
 """
 
 from __future__ import annotations
@@ -35,14 +45,13 @@ from typing import NamedTuple
 from ..core.mesh import Mesh, validate_mesh
 from ..core.params import Params
 from ..embedding.embed import embed
-from .crop import CROP_LOCAL
+from .crop import CROP_LOCAL, detect_crop
 from .local import embed_local, local_frame
 from .local_units import LocalUnits
-from .pair_affine_embed import AFFINE_SURFACE, surface_variant
+from .pair_affine_embed import surface_mark
 from .pair_embed import (
     PAIR_MAX_MRMS_PCT,
     PAIR_MIN_SURFACE_Z,
-    PLAIN_SURFACE,
     BaseMark,
     PairEmbedding,
     pair_ladder,
@@ -82,32 +91,72 @@ class CropEmbedding(NamedTuple):
     gap: float
 
 
-def _local_base(source: Mesh, local: LocalUnits, max_mrms_pct) -> BaseMark:
-    """The local mark as ``pair_ladder``'s first mark, on the input's units (computed once),
-    and its fallback: the interval mark at full strength, then the local mark climbing
-    ``CROP_REACHES`` until the result fits ``max_mrms_pct`` against ``source``."""
-    from ..metrics.report import distortion_report  # not on the detection path
+def _local_mark(mesh: Mesh, key, local: LocalUnits, params, reach: float, frame) -> Mesh:
+    """The local mark at ``reach`` on ``mesh``, its units ``frame`` (``local.local_frame``)."""
+    inner = dataclasses.replace(params or Params(), reach=reach)
+    return embed_local(mesh, key, local, inner, coordinate=frame[0], centres=frame[1])
 
-    theta, centres = local_frame(source, local)
+
+def _local_base(local: LocalUnits, max_mrms_pct) -> BaseMark:
+    """The local mark as ``pair_ladder``'s mark beside the surface mark, written after it
+    (``BaseMark.after``) on the surface-marked mesh's own units (computed once for every
+    reach), and its fallback (``_fallback``)."""
+    frames = {}  # id of the surface-marked mesh -> (that mesh, its units)
 
     def mark(mesh, key, params, reach, options):
-        inner = dataclasses.replace(params or Params(), reach=reach)
-        return embed_local(mesh, key, local, inner, coordinate=theta, centres=centres)
+        if id(mesh) not in frames:
+            frames[id(mesh)] = (mesh, local_frame(mesh, local))
+        return _local_mark(mesh, key, local, params, reach, frames[id(mesh)][1])
 
     def alone(mesh, key, params, surface_z, options):
-        intervals = embed(mesh, key, params, **options)  # its own self-check, as the default's
-        reaches = CROP_REACHES if max_mrms_pct is not None else CROP_REACHES[:1]
-        mrms = None
-        for reach in reaches:
-            marked = mark(intervals, key, params, reach, options)
-            if max_mrms_pct is None:
-                break
-            mrms = float(distortion_report(source, marked)["mrms_pct"])
-            if mrms <= max_mrms_pct:
-                break
-        return PairEmbedding(marked, reach, mrms, surface_z, ("intervals", "local"))
+        return _fallback(mesh, key, local, params, surface_z, max_mrms_pct, options)
 
-    return BaseMark("local", CROP_REACHES, mark, alone)
+    return BaseMark("local", CROP_REACHES, mark, alone, after=True)
+
+
+def _fallback(source, key, local, params, surface_z, max_mrms_pct, options) -> PairEmbedding:
+    """Where the surface mark does not take: the interval mark at full strength (with its own
+    self-check, as the default's fallback), then the local mark on the marked mesh's own
+    units, climbing ``CROP_REACHES`` until the result fits the budget and the crop mode's
+    detector still finds it (on a small mesh the local mark at full reach can cost the
+    interval mark its detection: the bundled spot, key 20, interval z 7.0 to 5.0; where no
+    reach keeps it, the interval mark alone, ``("intervals",)``). Where the interval
+    mark alone is already over the budget (the default's fallback does not fit it on every
+    mesh: dilo 0.0433 %), the local mark goes in at full reach: stepping it down cannot bring
+    the result within the budget, and at full reach it adds almost nothing (dilo, key 20:
+    0.04333 % to 0.04335 %, local z 8.4; at reach 1.5, 0.04346 % and z 5.4).
+
+    The units are the interval-marked mesh's: the interval mark moves vertices by far more
+    than the local rule, and the local coordinate with them (dilo, key 20: local z 5.1 on the
+    input's units, 8.4 on the marked mesh's; benchmarks/RESULTS-crop-local.md, session 14)."""
+    from ..metrics.report import distortion_report  # not on the detection path
+
+    intervals = embed(source, key, params, **options)
+    frame = local_frame(intervals, local)
+    over = max_mrms_pct is None  # no budget, or one the interval mark alone breaks
+    if not over:
+        over = float(distortion_report(source, intervals)["mrms_pct"]) > max_mrms_pct
+    kept = None
+    for reach in CROP_REACHES:
+        marked = _local_mark(intervals, key, local, params, reach, frame)
+        if not _detected(marked, key, params, local):
+            continue  # the local mark cost the interval mark its detection: a lower reach
+        mrms = (
+            None if max_mrms_pct is None else float(distortion_report(source, marked)["mrms_pct"])
+        )
+        kept = PairEmbedding(marked, reach, mrms, surface_z, ("intervals", "local"))
+        if over or mrms <= max_mrms_pct:
+            break
+    if kept is None:  # no reach keeps the mark detected: the interval mark alone
+        return PairEmbedding(intervals, (params or Params()).reach, None, surface_z, ("intervals",))
+    return kept
+
+
+def _detected(marked: Mesh, key, params, local: LocalUnits) -> bool:
+    """The fallback's self-check: the crop mode's detector finds ``marked`` (plain frame)."""
+    return bool(
+        detect_crop(marked, key, params, local, search="off", full=False).detection.watermarked
+    )
 
 
 def choose_crop(
@@ -143,8 +192,7 @@ def choose_crop(
         MeshGeometryError: the mesh has no usable local unit for this key.
     """
     validate_mesh(mesh)
-    variant, gap = surface_variant(mesh)
-    surface = AFFINE_SURFACE if variant == "surface-affine" else PLAIN_SURFACE
+    surface, gap = surface_mark(mesh)
     chosen = pair_ladder(
         mesh,
         key,
@@ -153,7 +201,7 @@ def choose_crop(
         params=params,
         max_mrms_pct=max_mrms_pct,
         min_surface_z=min_surface_z,
-        base=_local_base(mesh, local or CROP_LOCAL, max_mrms_pct),
+        base=_local_base(local or CROP_LOCAL, max_mrms_pct),
         **embed_options,
     )
     return CropEmbedding(*chosen[:5], gap=gap)
