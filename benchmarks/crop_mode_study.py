@@ -18,8 +18,9 @@ The mode is session 13's best layout (benchmarks/RESULTS-crop-local.md, section 
 * ``null``: wrong keys 10^7 + i through ``mm.detect_many(..., carriers="crop")`` on the
   unmarked mesh and on the crop-marked one (key 20), each whole and cropped 30 % (x low):
   the rate of p <= 1e-2, 1e-3, 1e-4.
-* ``time``: warm ``mm.detect(carriers="crop")`` beside warm ``mm.detect`` (the default) in
-  one process, alternating, median of ``--reps``; ``detect_many`` of 100 keys; one cold
+* ``time``: warm ``mm.detect(carriers="crop")`` on the marked mesh and on it cropped 30 %
+  (x low), beside warm ``mm.detect`` (the default) in one process, alternating, median of
+  ``--reps``; ``detect_many`` of 100 keys; one cold
   ``meshmark detect --carriers crop`` (a fresh process) per mesh.
 * ``repeat``: unit repeatability of ``crop.CROP_LOCAL`` on the unmarked mesh
   (``local_carrier_study.part_repeat``: the share of vertices whose coordinate lies within
@@ -264,12 +265,16 @@ def cold_cli(mesh, secret: str) -> dict:
 
 def part_time(name, mesh, key, args):
     marked = marked_mesh(name, mesh, key, args.marked_dir)
-    crop = lambda: mm.detect(marked, key, carriers="crop")  # noqa: E731
-    default = lambda: mm.detect(marked, key)  # noqa: E731
-    warm = {"crop": _timed(crop), "default": _timed(default)}  # compilation, first reads
-    times = {"crop": [], "default": []}
+    cut = attacks.crop(marked, 0.3, axis=0, side="low")
+    fns = {
+        "crop": lambda: mm.detect(marked, key, carriers="crop"),
+        "crop-on-crop30": lambda: mm.detect(cut, key, carriers="crop"),  # both parts read
+        "default": lambda: mm.detect(marked, key),
+    }
+    warm = {label: _timed(fn) for label, fn in fns.items()}  # compilation, first reads
+    times = {label: [] for label in fns}
     for _ in range(args.reps):
-        for label, fn in (("crop", crop), ("default", default)):
+        for label, fn in fns.items():
             times[label].append(_timed(fn))
     keys = [NULL_BASE + i for i in range(100)]
     many = lambda: mm.detect_many(marked, keys, carriers="crop", chunk=args.chunk)  # noqa: E731
