@@ -310,6 +310,19 @@ def _check_local_triple(out: Path) -> None:
     assert len(doc["null"]) == 8 and all(r["trials"] == 20 for r in doc["null"])
 
 
+def _check_crop_tune(out: Path) -> None:
+    doc = _json(out)
+    rows = {(r["config"], r["attack"]): r for r in doc["mark"]}
+    configs = ("today", "t0.75-e0.375-k2")
+    assert set(rows) == {(c, a) for c in configs for a in ("none", "crop30-x-low")}
+    for r in rows.values():  # the crop mode's combination: min(1, 2 min(p_pair, p_local))
+        bound = min(1.0, 2.0 * min(r["p_pair"], r["p_local"]))
+        assert abs(r["p"] - bound) <= 1e-9 * max(bound, 1e-300)
+    # half the interval width: more usable local units on the same mesh (spot: 52 against 41)
+    assert rows[(configs[1], "none")]["units_local"] > rows[(configs[0], "none")]["units_local"]
+    assert len(doc["null"]) == 2 and all(r["trials"] == 20 for r in doc["null"])
+
+
 #: script -> (its output under the scratch folder, extra arguments, the check of that output)
 SMOKE = {
     "core_check": ("core_check.json", [], _check_core),
@@ -360,6 +373,7 @@ SMOKE = {
     "default_switch": ("default_switch.json", [], _check_default_switch),
     "default_affine_switch": ("default_affine_switch.json", [], _check_default_affine_switch),
     "dilo_surface_study": ("dilo_surface_study.json", [], _check_dilo_surface),
+    "crop_tune_study": ("crop_tune_study.json", [], _check_crop_tune),
 }
 
 #: Scripts with a ``--smoke`` mode too slow for this file: import and ``--help`` only.
