@@ -13,9 +13,10 @@ embedding and detector:
   then ``crop.detect_crop(attacked, key, local=...)`` after each attack (crops of
   ``local_triple_study.ATTACKS``, 0.1 % noise, 50 % quadric simplification): the local part's
   z, p and usable units, the pair's p and surface z, and the combined p.
-* ``null``: wrong keys 10^7 + i on the unmarked mesh: ``crop.detect_crop_many`` (the
-  combined p) and ``local.detect_local_many`` (the local part alone, the one part a config
-  changes), the rates of p <= 1e-2, 1e-3, 1e-4 and the largest local z.
+* ``null``: wrong keys 10^7 + i on the unmarked mesh (``--null-suspects``: also cropped
+  30 %, x low): ``crop.detect_crop_many`` (the combined p) and ``local.detect_local_many``
+  (the local part alone, the one part a config changes), the rates of p <= 1e-2, 1e-3,
+  1e-4 and the largest local z.
 
 A config is named by its settings, ``t0.75-e0.375-k2`` (t_deg, eps_deg, interleave), with
 optional ``-h0.03`` (h0), ``-p3`` (passes), ``-g0.6`` (target); every other setting is
@@ -136,18 +137,23 @@ def part_mark(mesh_name, mesh, keys, configs, names, save) -> list:
     return rows
 
 
-def part_null(mesh_name, mesh, n_keys, configs, chunk, save) -> list:
+#: the null's suspects: the unmarked mesh, whole or cropped (``ATTACKS``' names)
+NULL_SUSPECTS = ("none", "crop30-x-low")
+
+
+def part_null(mesh_name, mesh, n_keys, configs, chunk, save, suspects=("none",)) -> list:
     rows = []
     keys = [10**7 + i for i in range(n_keys)]
-    for config in configs:
+    for config, suspect in [(c, s) for c in configs for s in suspects]:
         local = settings_of(config)
         t0 = time.perf_counter()
-        combined = np.asarray(detect_crop_many(mesh, keys, local=local, chunk=chunk).p_value)
-        alone = detect_local_many(mesh, keys, local)
+        unmarked = ATTACKS[suspect](mesh)
+        combined = np.asarray(detect_crop_many(unmarked, keys, local=local, chunk=chunk).p_value)
+        alone = detect_local_many(unmarked, keys, local)
         row = {
             "mesh": mesh_name,
             "config": config,
-            "suspect": "unmarked",
+            "suspect": "unmarked" if suspect == "none" else f"unmarked-{suspect}",
             "trials": n_keys,
             "rates": {str(a): float(np.mean(combined <= a)) for a in LEVELS},
             "local_rates": {str(a): float(np.mean(alone.p_value <= a)) for a in LEVELS},
@@ -242,6 +248,9 @@ def main(argv=None) -> int:
     ap.add_argument("--configs", default="today", help="config names (module docstring)")
     ap.add_argument("--attacks", default=",".join(DEFAULT_ATTACKS), help="local_triple_study's")
     ap.add_argument("--null-keys", type=int, default=2000)
+    ap.add_argument(
+        "--null-suspects", default="none", help=f"unmarked mesh after these ({NULL_SUSPECTS})"
+    )
     ap.add_argument("--chunk", type=int, default=500)
     ap.add_argument("--baseline", default="today", help="the config --summarize pairs against")
     ap.add_argument("--smoke", action="store_true", help="spot, one key, two configs, 20 nulls")
@@ -282,7 +291,10 @@ def main(argv=None) -> int:
             names = args.attacks.split(",")
             done["mark"] += part_mark(name, mesh, keys, configs, names, save("mark"))
         if "null" in args.parts:
-            done["null"] += part_null(name, mesh, args.null_keys, configs, args.chunk, save("null"))
+            suspects = args.null_suspects.split(",")
+            done["null"] += part_null(
+                name, mesh, args.null_keys, configs, args.chunk, save("null"), suspects
+            )
     out.write_text(json.dumps(result, indent=1))
     if done["mark"]:
         print(summarize([out], configs[0]))
