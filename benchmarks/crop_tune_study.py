@@ -62,6 +62,8 @@ DEFAULT_ATTACKS = (
     "noise0.1",
     "simplify50",
 )
+#: the smoke run's two schedules, by name, so that it reads the same whatever ``CROP_LOCAL`` is
+SMOKE_CONFIGS = ("t1.5-e0.75-k4-h0.05", "t0.75-e0.375-k2-h0.05")
 #: the config's name field -> the LocalUnits field it sets
 FIELDS = {"t": "t_deg", "e": "eps_deg", "k": "interleave", "h": "h0", "p": "passes", "g": "target"}
 
@@ -261,7 +263,7 @@ def main(argv=None) -> int:
         print(summarize(args.summarize, args.baseline))
         return 0
     if args.smoke:
-        args.meshes, args.keys, args.configs = "spot.obj", "7", "today,t0.75-e0.375-k2"
+        args.meshes, args.keys, args.configs = "spot.obj", "7", ",".join(SMOKE_CONFIGS)
         args.attacks, args.parts, args.null_keys, args.chunk = (
             "none,crop30-x-low",
             "mark,null",

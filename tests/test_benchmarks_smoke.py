@@ -313,7 +313,7 @@ def _check_local_triple(out: Path) -> None:
 def _check_crop_tune(out: Path) -> None:
     doc = _json(out)
     rows = {(r["config"], r["attack"]): r for r in doc["mark"]}
-    configs = ("today", "t0.75-e0.375-k2")
+    configs = ("t1.5-e0.75-k4-h0.05", "t0.75-e0.375-k2-h0.05")  # the script's SMOKE_CONFIGS
     assert set(rows) == {(c, a) for c in configs for a in ("none", "crop30-x-low")}
     for r in rows.values():  # the crop mode's combination: min(1, 2 min(p_pair, p_local))
         bound = min(1.0, 2.0 * min(r["p_pair"], r["p_local"]))
