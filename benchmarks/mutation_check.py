@@ -729,8 +729,8 @@ MUTATIONS = [
         "carriers/crop_embed.py",
         [
             (
-                "            marked = mark(intervals, key, params, reach, options)",
-                "            marked = intervals",
+                "        marked = _local_mark(intervals, key, local, params, reach, frame)",
+                "        marked = intervals",
             )
         ],
         ("tests/test_crop_mode.py", "-k", "fallback"),
