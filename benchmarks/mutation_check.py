@@ -725,6 +725,31 @@ MUTATIONS = [
         "a local mark that costs the interval mark its detection is kept",
     ),
     _m(
+        "crop mode: mm.detect reads the pair alone",
+        "carriers/default.py",
+        [
+            (
+                "        return detect_crop(mesh, key, params, search=search, full=False)"
+                ".detection",
+                "        return detect_pair_affine(mesh, key, params, search=search)",
+            )
+        ],
+        ("tests/test_crop_mode.py", "-k", "lost"),
+        "carriers='crop' in mm.detect without the local part: a crop is lost",
+    ),
+    _m(
+        "crop mode: the record names the interval mark for the local one",
+        "carriers/crop_embed.py",
+        [
+            (
+                '    return BaseMark("local", CROP_REACHES, mark, alone, after=True)',
+                '    return BaseMark("intervals", CROP_REACHES, mark, alone, after=True)',
+            )
+        ],
+        ("tests/test_crop_mode.py", "-k", "layout"),
+        "the mark record says intervals, so a detector chosen by it skips the local part",
+    ),
+    _m(
         "crop mode: the fallback without the local mark",
         "carriers/crop_embed.py",
         [
