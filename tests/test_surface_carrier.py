@@ -332,7 +332,8 @@ def test_carriers_stay_off_attacks_metrics_evaluation_and_cli():
     # ``embed_pair``, runs the default embedding (and so reaches the optimiser's attacks), nor
     # the whitened pair's embedding ``carriers.pair_affine_embed`` (its detector,
     # ``carriers.pair_affine``, is checked with the others), nor the experimental triple
-    # (``carriers.triple`` reads the local carrier, which holds ``embed_with_local``)
+    # (``carriers.triple`` reads the local carrier, which holds ``embed_with_local``), nor the
+    # crop mode (``carriers.crop`` reads the local carrier too; ``carriers.crop_embed``)
     graph = import_graph()
     embedders = (
         "meshmark_jax.carriers.local",
@@ -340,6 +341,8 @@ def test_carriers_stay_off_attacks_metrics_evaluation_and_cli():
         "meshmark_jax.carriers.pair_affine_embed",
         "meshmark_jax.carriers.triple",
         "meshmark_jax.carriers.triple_embed",
+        "meshmark_jax.carriers.crop",
+        "meshmark_jax.carriers.crop_embed",
         "meshmark_jax.carriers.default",
     )
     carriers = [m for m in graph if m.startswith("meshmark_jax.carriers") and m not in embedders]

@@ -71,7 +71,6 @@ from ..detection.detect import detect as detect_intervals
 from ..detection.detect import detect_many as detect_many_intervals
 from ..detection.search import search_mode
 from .combined import combine_p_values, detect_either, one_test_z, shared_inputs
-from .crop import CropPart, detect_crop, detect_crop_many
 from .pair_affine import detect_pair_affine, detect_pair_affine_many
 from .surface_cells import SurfaceCells, surface_labels_many
 from .surface_search import score_candidates, surface_candidates
@@ -268,7 +267,9 @@ def detect(
     if _reads_0_4(carriers, params):
         both = detect_either(mesh, key, params, weight=WEIGHT, search=search)
         return _combined(both.intervals, both.p_value, both.carrier, both.surface.z, params.alpha)
-    if carriers == "crop":
+    if carriers == "crop":  # the local carrier holds its embedder: not imported by default
+        from .crop import detect_crop
+
         return detect_crop(mesh, key, params, search=search, full=False).detection
     return detect_pair_affine(mesh, key, params, search=search, surface=_surface(carriers))
 
@@ -303,6 +304,8 @@ def detect_many(
         if method not in DETECT_MANY_METHODS:  # refused as the interval carrier refuses it
             raise MeshmarkError(f"unknown detect_many method {method!r} (auto, sorted, vmap)")
         if carriers == "crop":
+            from .crop import detect_crop_many
+
             return detect_crop_many(mesh, keys, params, **options)
         surface = _surface(carriers)
         return detect_pair_affine_many(mesh, keys, params, surface=surface, **options)
@@ -386,6 +389,8 @@ def scan(paths, keys, params: Params | None = None, *, carriers: str = "auto", *
         if _reads_0_4(carriers, params):
             finish = SurfacePart(bare, params.alpha)
         elif carriers == "crop":
+            from .crop import CropPart
+
             finish = CropPart(bare, params)
         else:
             finish = PairAffinePart(bare, params, _surface(carriers))
