@@ -710,8 +710,8 @@ MUTATIONS = [
         "carriers/crop.py",
         [
             (
-                "if not full and pair.p_value / CROP_WEIGHT <= params.alpha:",
-                "if not full:",
+                "if early and pair.p_value / CROP_WEIGHT <= params.alpha:",
+                "if early:",
             )
         ],
         ("tests/test_crop_mode.py", "-k", "staged"),
@@ -729,7 +729,7 @@ MUTATIONS = [
         "carriers/default.py",
         [
             (
-                "        return detect_crop(mesh, key, params, search=search, full=False)"
+                "        return detect_crop(mesh, key, params, search=search, early=True)"
                 ".detection",
                 "        return detect_pair_affine(mesh, key, params, search=search)",
             )

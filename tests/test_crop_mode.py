@@ -60,7 +60,7 @@ def test_combined_exactly_and_not_the_interval_mark(marked):
     assert found.detection.carriers_tested == found.pair.carriers_tested + 1
     assert abs(mm.detect(marked.mesh, KEY, carriers="intervals").z) < 4.0
     # staged (``mm.detect``'s): the pair decides alone, the same decision, p no smaller
-    staged = detect_crop(marked.mesh, KEY, full=False)
+    staged = detect_crop(marked.mesh, KEY, early=True)
     assert staged.local is None and staged.detection.watermarked
     assert staged.detection.p_value == pytest.approx(p_pair / CROP_WEIGHT, rel=1e-12, abs=0)
     assert staged.detection.p_value >= found.detection.p_value
@@ -71,7 +71,7 @@ def test_staged_reads_the_local_part_where_the_pair_does_not_decide(marked):
     """A cropped copy: the pair alone does not decide, so the staged test reads the local part
     and gives the full test's result."""
     cropped = attacks.crop(marked.mesh, 0.1, axis=0, side="low")
-    staged, full = detect_crop(cropped, KEY, full=False), detect_crop(cropped, KEY)
+    staged, full = detect_crop(cropped, KEY, early=True), detect_crop(cropped, KEY)
     assert staged.local is not None
     assert staged.detection.p_value == pytest.approx(full.detection.p_value, rel=1e-9, abs=0)
     assert staged.detection.watermarked == full.detection.watermarked

@@ -34,13 +34,14 @@ take, and the pair's detector reads either of the latter. The result is the pair
 part gave p (else the pair's winning part), ``carriers_tested`` the pair's parts plus one;
 ``detect_crop`` also returns both parts' own results.
 
-**The local part only where the pair does not decide** (``detect_crop(full=False)``, as
+**The local part only where the pair does not decide** (``detect_crop(early=True)``, as
 ``mm.detect(..., carriers="crop")`` calls it). Where p_pair / w <= alpha the combined test
 is decided (p <= p_pair / w <= alpha), whatever p_local, so the local part (a few seconds;
 the pair takes a fraction of a second) is not read: the decision is the one the full test
 gives, and the p reported, p_pair / w, is at least the full test's p, so still a bound on
 the false-alarm probability. A marked copy that kept its frame is decided by the pair alone;
-a cropped or unmarked one reads both. ``full=True`` (``detect_crop``'s default, for studies
+a cropped or unmarked one reads both: a sequential test, as ``combined.detect_either(early=True)``
+is for the interval and surface parts. ``early=False`` (``detect_crop``'s default, for studies
 of both parts) reads both always; ``detect_crop_many`` always does (its local evidence is
 shared by every key).
 
@@ -63,7 +64,7 @@ from ..core.score import decide
 from ..detection.candidates import combine_p
 from ..detection.detect import Detection, DetectionBatch
 from .combined import one_test_z
-from .local import LocalDetection, detect_local_many
+from .local import LocalDetection, detect_local, detect_local_many
 from .local_units import LocalUnits
 from .pair_affine import detect_pair_affine, detect_pair_affine_many
 
@@ -97,7 +98,7 @@ class CropDetection(NamedTuple):
         detection: the combined ``Detection`` (module docstring), what ``mm.detect`` returns.
         pair: the whitened pair's own ``Detection`` (``pair_affine.detect_pair_affine``).
         local: the local part's own ``local.LocalDetection`` (scalar fields), None where the
-            pair decided alone (``detect_crop(full=False)``, module docstring).
+            pair decided alone (``detect_crop(early=True)``, module docstring).
     """
 
     detection: Detection
@@ -126,7 +127,7 @@ def detect_crop(
     local: LocalUnits | None = None,
     *,
     search: str | bool = "robust",
-    full: bool = True,
+    early: bool = False,
 ) -> CropDetection:
     """Test ``mesh`` for ``key``'s crop-mode marks (module docstring).
 
@@ -136,8 +137,8 @@ def detect_crop(
         params: the interval detector's settings (``Params()``); its ``alpha`` is the level.
         local: the local carrier's settings (``CROP_LOCAL``: those ``crop_embed`` writes).
         search: the pair's frame search (``detect``'s argument); the local part needs none.
-        full: read the local part also where the pair decides alone (module docstring;
-            False: only where it does not, as ``mm.detect`` calls it).
+        early: stop after the pair where it decides alone (module docstring), as
+            ``mm.detect`` calls it; False reads both parts always.
 
     Returns:
         ``CropDetection``.
@@ -145,7 +146,7 @@ def detect_crop(
     params = params or Params()
     key = Key.from_secret(key)
     pair = detect_pair_affine(mesh, key, params, search=search)
-    if not full and pair.p_value / CROP_WEIGHT <= params.alpha:  # decided by the pair
+    if early and pair.p_value / CROP_WEIGHT <= params.alpha:  # decided by the pair
         p = pair.p_value / CROP_WEIGHT
         det = pair._replace(
             z=float(one_test_z(p, pair.z, pair.z, "intervals")),
@@ -154,8 +155,7 @@ def detect_crop(
             carriers_tested=pair.carriers_tested + 1,
         )
         return CropDetection(det, pair, None)
-    many = detect_local_many(mesh, [key], local or CROP_LOCAL, params, params.alpha)
-    found = LocalDetection(*(a[0] for a in many[:6]), many.alpha)
+    found = detect_local(mesh, key, local or CROP_LOCAL, params, params.alpha)
     p, carrier, z, watermarked = _combine(pair, found, params.alpha)
     det = pair._replace(
         z=float(z),

@@ -156,7 +156,7 @@ def _fallback(source, key, local, params, surface_z, max_mrms_pct, options) -> P
 def _detected(marked: Mesh, key, params, local: LocalUnits) -> bool:
     """The fallback's self-check: the crop mode's detector finds ``marked`` (plain frame)."""
     return bool(
-        detect_crop(marked, key, params, local, search="off", full=False).detection.watermarked
+        detect_crop(marked, key, params, local, search="off", early=True).detection.watermarked
     )
 
 

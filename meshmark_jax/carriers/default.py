@@ -270,7 +270,7 @@ def detect(
     if carriers == "crop":  # the local carrier holds its embedder: not imported by default
         from .crop import detect_crop
 
-        return detect_crop(mesh, key, params, search=search, full=False).detection
+        return detect_crop(mesh, key, params, search=search, early=True).detection
     return detect_pair_affine(mesh, key, params, search=search, surface=_surface(carriers))
 
 
