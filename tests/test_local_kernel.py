@@ -12,7 +12,6 @@ from meshmark_jax.carriers.local_units import (
     LocalUnits,
     _oriented_normals,
     descriptor_radius,
-    shape_descriptors,
 )
 from meshmark_jax.core.mesh import vertex_areas
 
@@ -53,7 +52,10 @@ def test_fast_sums_match_the_direct_descriptor(spot):
     settings = LocalUnits(edge_scale=0.0)  # the radius the tolerances were measured at
     rho = descriptor_radius(spot, settings)
     radii = [rho * g for g in (1.0, 1.2, 1.5)]
-    fast = shape_descriptors(spot, radii)
+    v = np.asarray(spot.vertices, np.float64)
+    fast = descriptor_sums(
+        v, vertex_areas(spot), _oriented_normals(v, spot.faces), radii, method="knots"
+    )
     exact = _reference(spot, radii)
     theta = np.arctan(fast / settings.h0)
     theta_exact = np.arctan(exact / settings.h0)
@@ -70,6 +72,7 @@ def test_blocks_do_not_change_a_sum(spot):
     w = vertex_areas(spot)
     o = _oriented_normals(v, spot.faces)
     perm = np.random.default_rng(3).permutation(len(v))
-    a = descriptor_sums(v, w, o, [rho, 1.3 * rho])
-    b = descriptor_sums(v[perm], w[perm], o[perm], [rho, 1.3 * rho])[:, np.argsort(perm)]
+    a = descriptor_sums(v, w, o, [rho, 1.3 * rho], method="knots")
+    b = descriptor_sums(v[perm], w[perm], o[perm], [rho, 1.3 * rho], method="knots")
+    b = b[:, np.argsort(perm)]
     assert np.quantile(np.abs(a - b), 0.999) < 1e-5

@@ -40,7 +40,7 @@ def test_one_radius_agrees_with_the_knots_and_ignores_block_order(spot):
     w = vertex_areas(spot)
     o = _oriented_normals(v, spot.faces)
     one = descriptor_sums(v, w, o, [rho])[0]
-    knots = descriptor_sums(v, w, o, [rho, rho])[0]  # two radii: the knot path
+    knots = descriptor_sums(v, w, o, [rho, rho], method="knots")[0]
     assert np.quantile(np.abs(one - knots), 0.99) < 2e-4
     perm = np.random.default_rng(5).permutation(len(v))
     moved = descriptor_sums(v[perm], w[perm], o[perm], [rho])[0][np.argsort(perm)]

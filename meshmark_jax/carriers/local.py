@@ -54,7 +54,7 @@ from ..core.statistics import Samples, Thresholds
 from ..detection.batched import detect_sorted, sorted_mesh
 from ..detection.candidates import combine_p
 from ..embedding.rule import radial_move, rule_offsets, usable_count
-from .local_centre import centre_move, local_residual, patch_centres, patches
+from .local_centre import centre_move, local_residual, patch_centres, patches, patches_at
 from .local_smooth import smooth_analysis, smooth_move, smooth_operators
 from .local_units import (
     LocalUnits,
@@ -305,31 +305,41 @@ def embed_with_local(
     return out
 
 
-def local_evidence(mesh: Mesh, settings: LocalUnits | None = None, params: Params | None = None):
+def local_evidence(
+    mesh: Mesh, settings: LocalUnits | None = None, params: Params | None = None, *, method="dense"
+):
     """The key-independent part of the detection: one ``SortedMesh`` per factor of rho.
+
+    ``method``: with ``settings.depth`` > 0 (the crop mode), how theta at the factors of rho
+    and the residual's centres are computed (``local_centre.patches_at``: ``"dense"``, one
+    exact pass, session 15; ``"knots"``, sessions 10-14's two passes).
 
     Returns:
         a list of S ``batched.SortedMesh``, in the order of ``settings.search_factors``.
     """
     settings = _settings(settings)
+    if method not in ("dense", "knots"):
+        raise MeshmarkError(f"method must be 'dense' or 'knots', got {method!r}")
     validate_mesh(mesh)
     lp = local_params(settings, params)
     conn = connectivity(mesh, lp)  # its operator serves the analysis and the local residual
     an = analyse(mesh, lp, conn, pad=True)
     rho = descriptor_radius(mesh, settings)  # once: the median edge costs 0.4 s on igea
     smoother, rim = _smoother(mesh, settings, rho), _rim(mesh, settings, rho)
+    radii = [rho * float(g) for g in settings.search_factors]
+    plain = settings.smooth or settings.depth == 0  # theta from local_coordinates
+    thetas = local_coordinates(mesh, settings, rho=rho) if plain else None
     if settings.smooth:  # the band of the surface's smoothings (local_smooth)
-        ops = _smooth_ops(mesh, settings, rho * float(settings.search_factors[0]))
+        ops = _smooth_ops(mesh, settings, radii[0])
         an = smooth_analysis(an, np.asarray(mesh.vertices, np.float64), ops)
-    elif settings.depth > 0:  # the residual about the local centres (local_centre)
-        first = rho * float(settings.search_factors[0])
-        theta, centres = _coordinate_and_centres(mesh, settings, first)
+    elif settings.depth > 0:  # the residual about local centres, theta: one pass (session 15)
+        h, mean, normal = patches_at(mesh, radii, method=method)
+        thetas = coordinate_of(h, settings)
+        centres = patch_centres(mean, normal, settings.depth, radii[0])
         op = neighbourhood_operator(mesh, lp, conn)
         an = _centred(an, np.asarray(mesh.vertices, np.float64), op, centres)
-        if len(settings.search_factors) == 1:
-            return [sorted_mesh(*_samples(an, theta, smoother, rim))]
     out = []
-    for theta in local_coordinates(mesh, settings, rho=rho):
+    for theta in thetas:
         samples = _samples(an, theta, smoother, rim)
         out.append(sorted_mesh(samples.theta, samples.d, samples.valid))
     return out

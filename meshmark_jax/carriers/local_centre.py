@@ -35,25 +35,45 @@ residual keeps that of a far one.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from ..core.mesh import Mesh, vertex_areas
 
-__all__ = ["centre_move", "local_residual", "patch_centres", "patches"]
+__all__ = ["centre_move", "local_residual", "patch_centres", "patches", "patches_at"]
 
 
 def patches(mesh: Mesh, rho: float):
     """One pass of the descriptor's kernel at ``rho``: h ``(n,)``, the patch means
     m_{rho/2} ``(n, 3)`` and the oriented least-variance axes n ``(n, 3)``."""
+    h, mean, normal = patches_at(mesh, [float(rho)])
+    return h[0], mean, normal
+
+
+def patches_at(mesh: Mesh, radii, method: str = "dense"):
+    """``patches`` at several radii (session 15: the crop mode's detector reads its factors
+    of rho and its centres together, ``local.local_evidence``): h ``(S, n)``, and the
+    patch means and axes at ``radii[0]``, ``(n, 3)`` each.
+
+    ``method="dense"``: one pass of the exact kernels (``local_kernel.descriptor_sums``),
+    so at ``radii[0]`` this is ``patches`` up to the order of float32 additions.
+    ``"knots"``: sessions 10-14's detector, bit for bit: ``patches`` at ``radii[0]``, then
+    (with several radii) h at all of them from a second pass, through the knots.
+    """
     from .local_kernel import descriptor_sums
     from .local_units import _oriented_normals
 
+    if method not in ("dense", "knots"):
+        raise ValueError(f"method must be 'dense' or 'knots', got {method!r}")
     v = np.asarray(mesh.vertices, np.float64)
-    f = np.asarray(mesh.faces, np.int64)
-    h, mean, normal = descriptor_sums(
-        v, vertex_areas(mesh), _oriented_normals(v, f), [float(rho)], patches=True
-    )
-    return h[0], mean, normal
+    normals = _oriented_normals(v, np.asarray(mesh.faces, np.int64))
+    sums = functools.partial(descriptor_sums, v, vertex_areas(mesh), normals)
+    radii = [float(r) for r in radii]
+    if method == "dense":
+        return sums(radii, patches=True, method="dense")
+    h, mean, normal = sums(radii[:1], patches=True)
+    return (h if len(radii) == 1 else sums(radii, method="knots")), mean, normal
 
 
 def patch_centres(mean: np.ndarray, normal: np.ndarray, depth: float, rho: float) -> np.ndarray:

@@ -49,6 +49,9 @@ __all__ = ["BINS", "descriptor_sums", "kernel_values"]
 BINS = 256
 #: cells of side R / SPLIT; targets per block; sources per chunk (fixed: two compilations)
 SPLIT, TARGETS, SOURCES = 2, 64, 2048
+#: the dense kernels serve up to this many radii (``descriptor_sums``' "auto"); their
+#: chunks of sources are this long with several radii (session 15)
+DENSE_RADII, DENSE_SOURCES = 8, 1024
 
 
 def kernel_values(d2, sigma: float, radius: float):
@@ -98,35 +101,79 @@ def _single_sums(total, x, y, w, r):
     (10 columns), the exact windowed Gaussians evaluated densely: two matrix products,
     no scatter."""
     d2 = _d2(x, y)
-    window = jnp.maximum(1.0 - d2 / (r * r), 0.0) ** 2
-    fine = window * jnp.exp(-8.0 * d2 / (r * r))  # sigma = rho / 4
-    coarse = window * jnp.exp(-2.0 * d2 / (r * r))  # sigma = rho / 2
-    cols = [w] + [w * y[:, a] for a in range(3)]
-    cols += [w * y[:, a] * y[:, b] for a in range(3) for b in range(a, 3)]
-    cols = jnp.stack(cols, axis=1)
+    fine, coarse = _kernels(d2, r)
+    cols = _columns(y, w)
     return total + jnp.concatenate([fine @ cols[:, :4], coarse @ cols], axis=1)
 
 
-def _single_dispatch(zero, x, chunks, r: float):
-    """One block of targets at one radius: its ``(T, 14)`` sums of ``_single_sums``, left on
-    the device (not waited for, so that the host prepares the next block meanwhile);
-    ``zero`` is one shared ``(T, 14)`` array of zeros."""
+def _kernels(d2, r):
+    """The descriptor's two windowed Gaussians at radius ``r``, elementwise in d^2 (the
+    formula of ``kernel_values``, in JAX): sigma = rho / 4 (fine) and rho / 2 (coarse)."""
+    window = jnp.maximum(1.0 - d2 / (r * r), 0.0) ** 2
+    fine = window * jnp.exp(-8.0 * d2 / (r * r))  # sigma = rho / 4
+    coarse = window * jnp.exp(-2.0 * d2 / (r * r))  # sigma = rho / 2
+    return fine, coarse
+
+
+def _columns(y, w):
+    """The sources' area-weighted 1, y and y y^T, ``(SOURCES, 10)``."""
+    cols = [w] + [w * y[:, a] for a in range(3)]
+    cols += [w * y[:, a] * y[:, b] for a in range(3) for b in range(a, 3)]
+    return jnp.stack(cols, axis=1)
+
+
+@jax.jit
+def _dense_sums(total, x, y, w, radii):
+    """Several radii, exactly (session 15): ``total`` ``(T, 8 S + 6)`` plus, per target and
+    radius s, the fine and the coarse kernel's sums of 1 and y (columns 8 s to 8 s + 7),
+    then the coarse kernel's sums of y y^T at ``radii[0]`` (the normal's; last 6): one d^2
+    a chunk and two matrix products a radius, no knots and no scatter."""
+    d2 = _d2(x, y)
+    cols = _columns(y, w)
+    out, second = [], None
+    for s in range(radii.shape[0]):
+        fine, coarse = _kernels(d2, radii[s])
+        out += [fine @ cols[:, :4], coarse @ cols[:, :4]]
+        second = coarse @ cols[:, 4:] if s == 0 else second
+    return total + jnp.concatenate(out + [second], axis=1)
+
+
+def _single_dispatch(zero, x, chunks, r):
+    """One block of targets: its sums over its ``chunks`` (``_single_sums`` at one radius
+    ``r``, a float; ``_dense_sums`` at several, ``r`` a float32 array), left on the device
+    (not waited for, so that the host prepares the next block meanwhile); ``zero`` is one
+    shared array of zeros of the sums' shape."""
     acc = zero
     for y, w in zip(*chunks, strict=True):
-        acc = _single_sums(acc, x, y, w, np.float32(r))
+        if np.ndim(r) == 0:
+            acc = _single_sums(acc, x, y, w, np.float32(r))
+        else:
+            acc = _dense_sums(acc, x, y, w, r)
     return acc
 
 
-def _single_finish(acc, oriented, r: float):
-    """From the ``(m, 14)`` sums of ``_single_dispatch`` (any number of rows): h ``(m, 1)``,
-    n . (m_{rho/4} - m_{rho/2}) / rho (n from the same rho/2 sums as in ``_block``), and the
-    patch mean m_{rho/2} ``(m, 3)`` (about each block's centre) and normal n ``(m, 3)``."""
+def _single_finish(acc, oriented, radii):
+    """From the sums of ``_single_dispatch`` (any number m of rows, one radius: ``(m, 14)``;
+    S > 1: ``(m, 8 S + 6)``): h ``(m, S)``, n . (m_{rho/4} - m_{rho/2}) / rho (n from the
+    rho/2 sums at ``radii[0]``, as in ``_block``), and the patch mean m_{rho/2} ``(m, 3)``
+    (about each block's centre) and normal n ``(m, 3)`` at ``radii[0]``."""
     acc = np.asarray(acc, np.float64)
-    normal = _normals(acc[:, 4:], oriented)
+    radii = np.atleast_1d(np.asarray(radii, np.float64))
+    if len(radii) == 1:
+        fine, coarse, second = [acc[:, :4]], [acc[:, 4:8]], acc[:, 8:]
+    else:
+        fine = [acc[:, 8 * s : 8 * s + 4] for s in range(len(radii))]
+        coarse = [acc[:, 8 * s + 4 : 8 * s + 8] for s in range(len(radii))]
+        second = acc[:, 8 * len(radii) :]
+    normal = _normals(np.concatenate([coarse[0], second], axis=1), oriented)
+    h = np.empty((len(acc), len(radii)))
     with np.errstate(invalid="ignore", divide="ignore"):
-        coarse = acc[:, 5:8] / acc[:, 4:5]
-        diff = acc[:, 1:4] / acc[:, :1] - coarse
-    return (np.sum(normal * diff, axis=1) / r)[:, None], coarse, normal
+        for s, r in enumerate(radii):
+            mean = coarse[s][:, 1:4] / coarse[s][:, :1]
+            diff = fine[s][:, 1:4] / fine[s][:, :1] - mean
+            h[:, s] = np.sum(normal * diff, axis=1) / r
+        mean = coarse[0][:, 1:4] / coarse[0][:, :1]
+    return h, mean, normal
 
 
 def _cells(v: np.ndarray, side: float):
@@ -198,15 +245,15 @@ def _normals(moments: np.ndarray, oriented: np.ndarray) -> np.ndarray:
     return normal * np.where(side == 0, 1.0, side)[:, None]
 
 
-def _chunks(v, weight, src, centre):
-    """The sources in chunks of ``SOURCES`` (positions less ``centre``, areas; zero areas
-    pad the last): ``(C, SOURCES, 3)``, ``(C, SOURCES)``."""
-    count = max(1, -(-len(src) // SOURCES))
-    y = np.zeros((count * SOURCES, 3), np.float32)
-    w = np.zeros(count * SOURCES, np.float32)
+def _chunks(v, weight, src, centre, size: int = SOURCES):
+    """The sources in chunks of ``size`` (positions less ``centre``, areas; zero areas
+    pad the last): ``(C, size, 3)``, ``(C, size)``."""
+    count = max(1, -(-len(src) // size))
+    y = np.zeros((count * size, 3), np.float32)
+    w = np.zeros(count * size, np.float32)
     y[: len(src)] = v[src] - centre
     w[: len(src)] = weight[src]
-    return y.reshape(count, SOURCES, 3), w.reshape(count, SOURCES)
+    return y.reshape(count, size, 3), w.reshape(count, size)
 
 
 def _block(x, near, chunks, oriented, r0: float, big2: float, kernels):
@@ -230,7 +277,13 @@ def _block(x, near, chunks, oriented, r0: float, big2: float, kernels):
 
 
 def descriptor_sums(
-    v: np.ndarray, weight: np.ndarray, oriented: np.ndarray, radii, *, patches: bool = False
+    v: np.ndarray,
+    weight: np.ndarray,
+    oriented: np.ndarray,
+    radii,
+    *,
+    patches: bool = False,
+    method: str = "auto",
 ):
     """h_i at each radius rho of ``radii`` (``local_units`` module docstring), ``(S, n)``.
 
@@ -238,29 +291,43 @@ def descriptor_sums(
         v: ``(n, 3)`` positions.
         weight: ``(n,)`` vertex areas.
         oriented: ``(n, 3)`` unit vertex normals that orient the least-variance axis.
-        radii: S values of rho; the normal is that of the first (rho/2 kernel). With one
-            radius the kernels are evaluated exactly and densely (``_single_sums``, two
-            matrix products a chunk); with several, through the knots.
-        patches: one radius only: also return each vertex's patch mean m_{rho/2} and
-            normal n, ``(n, 3)`` each (``local_centre``: the residual's local centre).
+        radii: S values of rho; the normal is that of the first (rho/2 kernel).
+        patches: also return each vertex's patch mean m_{rho/2} and normal n at
+            ``radii[0]``, ``(n, 3)`` each (``local_centre``: the residual's local centre);
+            not with the knots.
+        method: ``"dense"``: the kernels evaluated exactly (``_single_sums`` at one radius,
+            ``_dense_sums`` at several: two matrix products a radius and chunk);
+            ``"knots"``: one pass through the knots for all radii (sessions 8-14's path for
+            several radii); ``"auto"`` (default): dense up to ``DENSE_RADII`` radii (the
+            crop mode's five factors, session 15), else the knots.
     """
     v = np.asarray(v, np.float64)
     radii = np.asarray([float(r) for r in radii])
+    if method not in ("auto", "dense", "knots"):
+        raise ValueError(f"method must be 'auto', 'dense' or 'knots', got {method!r}")
+    dense = method == "dense" or (method == "auto" and len(radii) <= DENSE_RADII)
+    dense = dense or (method == "auto" and len(radii) == 1)
+    if patches and not dense:
+        raise ValueError("patches need the dense kernels")
+    big = float(radii.max())
+    order, table = _cells(v, big / SPLIT)
+    blocks = _morton(v, big / 8.0)
+    if dense:  # exact kernels: no knots, no scatter (session 9 part 2, session 15)
+        return _single_pass(v, weight, oriented, radii, order, table, blocks, patches)
+    return _knot_pass(v, weight, oriented, radii, order, table, blocks)
+
+
+def _knot_pass(v, weight, oriented, radii, order, table, blocks):
+    """``descriptor_sums`` through the knots (module docstring), block by block."""
     big = float(radii.max())
     big2, side = big * big, big / SPLIT
-    order, table = _cells(v, side)
     knots = np.arange(BINS + 1) * (big2 / BINS)
     kernels = (
         np.stack([kernel_values(knots, r / 4.0, r) for r in radii], axis=1),
         np.stack([kernel_values(knots, r / 2.0, r) for r in radii], axis=1),
         radii,
     )
-    if patches and len(radii) != 1:
-        raise ValueError("patches need exactly one radius")
     out = np.empty((len(radii), len(v)))
-    blocks = _morton(v, big / 8.0)
-    if len(radii) == 1:  # dense exact kernels: no knots, no scatter (part 2)
-        return _single_pass(v, weight, oriented, big, order, table, blocks, patches)
     for lo in range(0, len(v), TARGETS):
         tgt = blocks[lo : lo + TARGETS]
         box = (v[tgt].min(axis=0), v[tgt].max(axis=0))
@@ -274,12 +341,15 @@ def descriptor_sums(
     return out
 
 
-def _single_pass(v, weight, oriented, big, order, table, blocks, patches):
-    """``descriptor_sums`` at one radius ``big``: every block's sums dispatched first, then
-    all finished at once (session 11: igea's per-block host waits and small host steps
-    were a third of its time)."""
-    n = len(v)
-    zero = jnp.zeros((TARGETS, 14), jnp.float32)
+def _single_pass(v, weight, oriented, radii, order, table, blocks, patches):
+    """``descriptor_sums`` with the dense kernels: every block's sums dispatched first,
+    then all finished at once (session 11: igea's per-block host waits and small host
+    steps were a third of its time)."""
+    n, big = len(v), float(radii.max())
+    one = len(radii) == 1
+    zero = jnp.zeros((TARGETS, 14 if one else 8 * len(radii) + 6), jnp.float32)
+    r = big if one else radii.astype(np.float32)
+    size = SOURCES if one else DENSE_SOURCES
     pending, rows, centres, tails = [], [], [], []
     for lo in range(0, n, TARGETS):
         tgt = blocks[lo : lo + TARGETS]
@@ -287,15 +357,15 @@ def _single_pass(v, weight, oriented, big, order, table, blocks, patches):
         src, _ = _sources(v, order, table, box, big / SPLIT, big)
         centre = 0.5 * (box[0] + box[1])
         x = _pad(v[tgt] - centre, TARGETS)
-        pending.append(_single_dispatch(zero, x, _chunks(v, weight, src, centre), big))
+        pending.append(_single_dispatch(zero, x, _chunks(v, weight, src, centre, size), r))
         rows.append(tgt)
         centres.append(np.broadcast_to(centre, (len(tgt), 3)))
         tails.append(len(tgt))
     acc = np.concatenate([np.asarray(a)[:k] for a, k in zip(pending, tails, strict=True)])
     tgt = np.concatenate(rows)
-    h, mean, normal = _single_finish(acc, oriented[tgt], big)
-    out = np.empty((1, n))
-    out[0, tgt] = h[:, 0]
+    h, mean, normal = _single_finish(acc, oriented[tgt], radii)
+    out = np.empty((len(radii), n))
+    out[:, tgt] = h.T
     if not patches:
         return out
     means, normals = np.empty((n, 3)), np.empty((n, 3))
