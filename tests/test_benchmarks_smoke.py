@@ -335,6 +335,16 @@ def _check_crop_order(path: Path) -> None:
     assert rows[0]["surface_z"] < 4.0 < rows[2]["surface_z"]  # the surface mark written or not
 
 
+def _check_crop_speed(out: Path) -> None:
+    doc = _json(out)
+    assert {r["method"] for r in doc["profile"]} == {"dense", "knots"}
+    assert all(r["stages"]["local_evidence"]["s"] > 0 for r in doc["profile"])
+    assert all(_finite(s, 0.0) for s in doc["time"][0]["median_s"].values())
+    for row in doc["equiv"]:  # the two kernels read the same mark
+        assert abs(row["dense"]["local_z"] - row["knots"]["local_z"]) < 0.5
+    assert [r["trials"] for r in doc["null"]] == [20] * 4
+
+
 def _check_crop_tune(out: Path) -> None:
     doc = _json(out)
     rows = {(r["config"], r["attack"]): r for r in doc["mark"]}
@@ -401,6 +411,7 @@ SMOKE = {
     "default_affine_switch": ("default_affine_switch.json", [], _check_default_affine_switch),
     "dilo_surface_study": ("dilo_surface_study.json", [], _check_dilo_surface),
     "crop_tune_study": ("crop_tune_study.json", [], _check_crop_tune),
+    "crop_speed_study": ("crop_speed_study.json", [], _check_crop_speed),
 }
 
 #: Scripts with a ``--smoke`` mode too slow for this file: import and ``--help`` only.
