@@ -18,7 +18,9 @@ bit for bit). Parts (``--parts``, comma-separated):
   each. The load (``os.getloadavg``) before and after each mesh.
 * ``equiv``: per tuning mesh and key (the crop mode's mark), the unattacked copy and crops
   of 10, 30 and 50 % (``--per-key`` ends a fraction and key, as ``crop_mode_study``):
-  ``crop.detect_crop`` with each method, the local z and p and the combined p.
+  ``crop.detect_crop`` with each method, the local z and p and the combined p; and the
+  knots' local z with the vertices renumbered (``_permuted_local_z``: the kernel's own
+  rounding, the scale of a change "within noise").
 * ``null``: wrong keys 10^7 + i on the unmarked mesh cropped 30 % (x low) and whole: the
   local part's p with each method (``local.detect_local_many``, the evidence once a
   method), the rate of p <= 1e-2, 1e-3, 1e-4, and the largest z.
@@ -191,6 +193,17 @@ def crop_attacks(index: int, per_key: int, fractions):
     return out
 
 
+def _permuted_local_z(mesh, key) -> float:
+    """The knots' local z on the same mesh with its vertices renumbered (a fixed
+    permutation): other blocks and chunks, so other float32 rounding; the size of a change
+    the kernel's own rounding makes (the scale ``equiv`` compares the methods' change to)."""
+    perm = np.random.default_rng(0).permutation(mesh.n_vertices)
+    inverse = np.argsort(perm)
+    moved = mm.Mesh(np.asarray(mesh.vertices)[perm], inverse[np.asarray(mesh.faces)])
+    evidence = _EVIDENCE(moved, CROP_LOCAL, method="knots")
+    return float(local.detect_local_many(moved, [key], CROP_LOCAL, evidence=evidence).z[0])
+
+
 def part_equiv(name, mesh, keys, args, fractions) -> list:
     rows = []
     for index, key in enumerate(keys):
@@ -208,6 +221,7 @@ def part_equiv(name, mesh, keys, args, fractions) -> list:
                     "factor": float(got.local.factor),
                     "z_factors": [float(z) for z in got.local.z_factors],
                 }
+            row["knots_permuted_z"] = float(_permuted_local_z(attacked, key))
             use("dense")
             dz = row["dense"]["local_z"] - row["knots"]["local_z"]
             print(f"  {name} key {key} {attack}: dz {dz:+.3f} {row['dense']}", flush=True)
