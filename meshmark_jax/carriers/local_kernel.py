@@ -127,15 +127,15 @@ def _dense_sums(total, x, y, w, radii):
     """Several radii, exactly (session 15): ``total`` ``(T, 8 S + 6)`` plus, per target and
     radius s, the fine and the coarse kernel's sums of 1 and y (columns 8 s to 8 s + 7),
     then the coarse kernel's sums of y y^T at ``radii[0]`` (the normal's; last 6): one d^2
-    a chunk and two matrix products a radius, no knots and no scatter."""
+    a chunk, the 2 S kernels stacked into one matrix product with the sources' 1 and y
+    (a fifth faster than a product each), no knots and no scatter."""
     d2 = _d2(x, y)
     cols = _columns(y, w)
-    out, second = [], None
-    for s in range(radii.shape[0]):
-        fine, coarse = _kernels(d2, radii[s])
-        out += [fine @ cols[:, :4], coarse @ cols[:, :4]]
-        second = coarse @ cols[:, 4:] if s == 0 else second
-    return total + jnp.concatenate(out + [second], axis=1)
+    kernels = [k for s in range(radii.shape[0]) for k in _kernels(d2, radii[s])]
+    t = x.shape[0]
+    first = jnp.concatenate(kernels, axis=0) @ cols[:, :4]  # (2 S T, 4)
+    first = first.reshape(len(kernels), t, 4).transpose(1, 0, 2).reshape(t, -1)
+    return total + jnp.concatenate([first, kernels[1] @ cols[:, 4:]], axis=1)
 
 
 def _single_dispatch(zero, x, chunks, r):
