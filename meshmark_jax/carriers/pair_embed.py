@@ -202,8 +202,11 @@ def pair_ladder(
         finer = refine_for_surface(mesh)
         mesh, refined = finer, finer.n_vertices > source.n_vertices
 
+    looks = []  # (mesh, its surface mark) of the last first look: a later mark reuses it
+
     def first_look(m: Mesh) -> float:  # the surface mark alone (no interval embedding)
-        return surface.read(surface.mark(m, key, settings), key, settings)
+        looks[:] = [(m, surface.mark(m, key, settings))]
+        return surface.read(looks[0][1], key, settings)
 
     if min_surface_z is not None:
         # a first look: a mesh that cannot take the surface mark goes straight to the
@@ -218,7 +221,8 @@ def pair_ladder(
         if alone_z < min_surface_z:
             return base.alone(source, key, params, alone_z, embed_options)
     options = (settings, params, max_mrms_pct, min_surface_z, base, embed_options)
-    climbed = _climb(mesh, key, surface, *options)
+    looked = looks[0][1] if looks and looks[0][0] is mesh else None
+    climbed = _climb(mesh, key, surface, *options, surfaced=looked)
     if climbed[0] is None and refine and not refined and refinable(mesh):
         # the first look passed and the pair did not (a mesh on the self-check's edge: dilo's
         # whitened mark reads 8-10 alone): the refined mesh, as where the first look fails
@@ -234,14 +238,20 @@ def pair_ladder(
     return PairEmbedding(pair, reach, mrms_pct, surface_z, carriers, refined=refined)
 
 
-def _climb(mesh, key, surface, settings, params, max_mrms_pct, min_surface_z, base, options):
+def _climb(
+    mesh, key, surface, settings, params, max_mrms_pct, min_surface_z, base, options, surfaced=None
+):
     """``pair_ladder``'s reach ladder on ``mesh``: ``(pair, reach, mrms_pct, surface_z)``, with
-    ``pair`` None where the self-check failed on a pair (``surface_z`` its z)."""
+    ``pair`` None where the self-check failed on a pair (``surface_z`` its z). ``surfaced``:
+    ``mesh`` with the surface mark, where the first look already wrote it (a mark written
+    after it, ``BaseMark.after``, then goes on that mesh: the same result, one surface
+    embedding fewer)."""
     from ..metrics.report import distortion_report  # not on the detection path
 
     reaches = base.reaches if max_mrms_pct is not None else base.reaches[:1]
     mrms_pct = surface_z = None
-    surfaced = surface.mark(mesh, key, settings) if base.after else None
+    if base.after and surfaced is None:
+        surfaced = surface.mark(mesh, key, settings)
     for reach in reaches:
         if base.after:
             pair = base.mark(surfaced, key, params, reach, options)
