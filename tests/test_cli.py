@@ -76,6 +76,16 @@ def test_missing_file_and_missing_env(tmp_path, capsys, monkeypatch):
     assert "MESHMARK_TEST_SECRET" in capsys.readouterr().err
 
 
+def test_key_file_given_as_passphrase_is_refused(tmp_path, spot_path, keyfile, capsys):
+    # `--key owner.key` would otherwise mark with the text "owner.key" as the passphrase
+    out = tmp_path / "m.obj"
+    assert main(["embed", str(spot_path), str(out), "--key", str(keyfile)]) == 2
+    err = capsys.readouterr().err
+    assert "--key-file" in err and str(keyfile) not in err
+    assert not out.exists()
+    assert main(["detect", str(spot_path), "--key", str(keyfile)]) == 2
+
+
 def test_secret_never_printed(tmp_path, spot_path, capsys, monkeypatch):
     secret = "zebra-quartz-1729-passphrase"
     monkeypatch.setenv("MESHMARK_TEST_SECRET", secret)

@@ -46,6 +46,13 @@ def _key(args):
         if not value:
             raise SecretError(f"environment variable {args.key_env} is not set or empty")
         return Key.from_secret(value)
+    if os.path.isfile(args.key):
+        # a key file passed where a passphrase goes would mark with the file's name as the
+        # secret, and the key file would then not find that mark (the value is not echoed)
+        raise SecretError(
+            "--key takes a passphrase, and this one names an existing file: pass a key file "
+            "with --key-file (a passphrase that is also a file name: --key-env)"
+        )
     return Key.from_secret(args.key)
 
 
