@@ -118,6 +118,10 @@ class LocalUnits:
         interleave: if > 0 (session 13, experimental), each interval of width t pools about
             this many bins of theta from all over its range (``local_interleave``), so that
             no crop that takes one shape empties a unit; 0: theta as it is.
+        local_rho: if > 0 (session 15, experimental), rho is set per vertex: ``edge_scale``
+            x the geometric mean of the edge lengths around the vertex, averaged over this
+            many rings (``local_adaptive``), which a crop keeps away from the cut on an
+            adaptive mesh too; 0: one rho for the mesh (``edge_scale`` x the median edge).
     """
 
     scale: float = 0.1
@@ -134,6 +138,7 @@ class LocalUnits:
     depth: float = 0.0
     smooth: tuple = ()
     interleave: int = 0
+    local_rho: int = 0
 
     @classmethod
     def study(cls, step: float = 1.02, largest: float = 1.6, **kwargs) -> LocalUnits:
@@ -167,6 +172,13 @@ class LocalUnits:
                 "interleave",
                 isinstance(self.interleave, int) and 0 <= self.interleave <= 32,
                 "be an integer in [0, 32]",
+            ),
+            (
+                "local_rho",
+                isinstance(self.local_rho, int)
+                and 0 <= self.local_rho <= 64
+                and (self.local_rho == 0 or (self.edge_scale > 0 and self.smooth == ())),
+                "be an integer in [0, 64], and > 0 only with edge_scale > 0 and no smooth",
             ),
             ("depth", self.depth == 0 or 0.25 <= self.depth <= 100.0, "be 0 or in [0.25, 100]"),
             (
@@ -248,9 +260,12 @@ def rim_band(mesh: Mesh, width: float) -> np.ndarray:
     from scipy.spatial import cKDTree
 
     rim = boundary_vertices(mesh.faces, mesh.n_vertices)
-    if width <= 0 or not rim.any():
+    if np.all(np.asarray(width) <= 0) or not rim.any():
         return rim
     v = np.asarray(mesh.vertices, np.float64)
+    if np.ndim(width):  # a width per vertex (``LocalUnits.local_rho``)
+        distance, _ = cKDTree(v[rim]).query(v, distance_upper_bound=float(np.max(width)))
+        return rim | (distance < np.asarray(width))
     distance, _ = cKDTree(v[rim]).query(v, distance_upper_bound=width)
     return rim | np.isfinite(distance)
 
@@ -292,6 +307,10 @@ def shape_descriptors(mesh: Mesh, radii) -> np.ndarray:
     """
     from .local_kernel import descriptor_sums
 
+    if np.ndim(radii[0]):  # a radius per vertex (``LocalUnits.local_rho``)
+        from .local_adaptive import adaptive_descriptors
+
+        return adaptive_descriptors(mesh, radii)
     v = np.asarray(mesh.vertices, np.float64)
     f = np.asarray(mesh.faces, np.int64)
     return descriptor_sums(v, vertex_areas(mesh), _oriented_normals(v, f), radii)
@@ -328,6 +347,10 @@ def residual_smoother(mesh: Mesh, radius: float) -> PairSmoother:
     so the descriptor) explains, leaving each unit's residuals centred on 0."""
     from scipy.spatial import cKDTree
 
+    if np.ndim(radius):  # a radius per vertex (``LocalUnits.local_rho``)
+        from .local_adaptive import adaptive_smoother
+
+        return adaptive_smoother(mesh, radius)
     v = np.asarray(mesh.vertices, np.float64)
     pairs = cKDTree(v).query_pairs(radius, output_type="ndarray")
     i, j = pairs[:, 0], pairs[:, 1]
@@ -354,7 +377,13 @@ def median_edge_length(mesh: Mesh) -> float:
 
 def descriptor_radius(mesh: Mesh, settings: LocalUnits, factor: float = 1.0) -> float:
     """rho x ``factor``, in the mesh's units: rho = ``settings.scale`` x sqrt(total area),
-    or ``settings.edge_scale`` x ``median_edge_length`` where ``edge_scale`` > 0."""
+    or ``settings.edge_scale`` x ``median_edge_length`` where ``edge_scale`` > 0; with
+    ``settings.local_rho`` > 0 a radius per vertex, ``(n,) float64`` (``local_adaptive``)."""
+    if settings.local_rho > 0:
+        from .local_adaptive import local_edge_length
+
+        scale = settings.edge_scale * float(factor)
+        return scale * local_edge_length(mesh, settings.local_rho)
     if settings.edge_scale > 0:
         return settings.edge_scale * median_edge_length(mesh) * float(factor)
     area = float(np.sum(triangle_areas(np.asarray(mesh.vertices, np.float64), mesh.faces)))
@@ -366,7 +395,8 @@ def local_coordinates(mesh: Mesh, settings: LocalUnits, factors=None, rho=None) 
     ``settings.search_factors``), ``(S, n) float32`` in (0, pi); 4 (> pi, in no interval)
     where h is not finite."""
     factors = settings.search_factors if factors is None else factors
-    base = descriptor_radius(mesh, settings) if rho is None else float(rho)
+    base = descriptor_radius(mesh, settings) if rho is None else rho
+    base = base if np.ndim(base) else float(base)
     h = shape_descriptors(mesh, [base * float(g) for g in factors])
     return coordinate_of(h, settings)
 

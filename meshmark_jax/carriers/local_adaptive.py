@@ -1,0 +1,166 @@
+"""A per-vertex rho for the local carrier (session 15, experimental: ``LocalUnits.local_rho``).
+
+With ``LocalUnits.edge_scale`` > 0 the descriptor's radius is one number for the whole
+mesh, rho = ``edge_scale`` x the median edge length (``local_units.descriptor_radius``).
+Where the mesh is sampled evenly a crop keeps that median within 1.5 %; on an adaptive mesh
+(dilo: edges from 0.44 to 5.6 times the median, 5 % to 95 %) a crop moves it by -22 % to
++35 %, and with it every vertex's descriptor, so the units are lost even far from the cut
+(benchmarks/RESULTS-crop-local.md, sessions 9 and 14). Here each vertex has its own radius,
+set by the edges around it:
+
+.. math::
+
+    g^{(0)}_i = \\frac{1}{|E_i|} \\sum_{e \\in E_i} \\log |e|, \\qquad
+    g^{(k+1)}_i = \\frac{g^{(k)}_i + \\sum_{j \\in N(i)} g^{(k)}_j}{1 + |N(i)|}, \\qquad
+    \\rho_i = s\\, e^{g^{(K)}_i},
+
+E_i the edges at vertex i, N(i) its 1-ring, K = ``local_rho`` (rings) and s =
+``edge_scale``: a geometric mean of the edge lengths, smoothed over K rings (a log-mean,
+so one long or short edge moves it little; K rounds of 1-ring averaging make it smooth
+over the surface). rho_i depends only on the K-ring of i, so a crop leaves it as it was
+(to float64 rounding) for every vertex more than K rings from the cut, and a similarity
+scales it with the mesh.
+
+**The kernel at a per-target radius.** The one-radius dense kernel of ``local_kernel``
+(``_single_sums``: the windowed Gaussians of widths rho / 4 and rho / 2, exact, two matrix
+products a chunk) takes rho as a value that broadcasts against the ``(T, S)`` squared
+distances, so a ``(T, 1)`` column of the targets' own radii gives each target its own
+kernels: h_i = n_i . (m_{rho_i/4}(x_i) - m_{rho_i/2}(x_i)) / rho_i, the descriptor of the
+``local_units`` module docstring at rho_i. Each block of targets (Z order, as there) reads
+the sources within its largest radius; the window zeroes the rest of each row.
+
+**The other radii.** The residual's centres are c_i = m_i - depth rho_i n_i
+(``local_centre``); the residual's local mean (``residual_smoother``) takes a pair (i, j)
+at the mean radius (r_i + r_j) / 2, so that its kernel stays symmetric; the rim band is
+the vertices within ``band`` x rho_i of a boundary vertex. The search factors g multiply
+every rho_i alike.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+
+from ..core.mesh import Mesh, vertex_areas
+from .local_kernel import (
+    SPLIT,
+    TARGETS,
+    _cells,
+    _chunks,
+    _morton,
+    _pad,
+    _single_finish,
+    _single_sums,
+    _sources,
+)
+
+__all__ = [
+    "adaptive_descriptors",
+    "adaptive_patches",
+    "adaptive_smoother",
+    "local_edge_length",
+]
+
+
+def local_edge_length(mesh: Mesh, rings: int) -> np.ndarray:
+    """exp(g^(K)_i), ``(n,) float64``: the geometric mean of the edge lengths at vertex i,
+    averaged over ``rings`` rounds of 1-ring means (module docstring); a vertex on no edge
+    takes the geometric mean of all edges."""
+    from .local_units import _edge_codes, _unique_counts
+
+    v = np.asarray(mesh.vertices, np.float64)
+    n = len(v)
+    code = _unique_counts(_edge_codes(mesh.faces, n))[0]
+    a, b = code // n, code % n
+    log_length = np.log(np.maximum(np.linalg.norm(v[a] - v[b], axis=1), 1e-300))
+    degree = np.bincount(a, minlength=n) + np.bincount(b, minlength=n)
+    total = np.bincount(a, log_length, minlength=n) + np.bincount(b, log_length, minlength=n)
+    g = np.where(degree > 0, total / np.maximum(degree, 1), np.mean(log_length))
+    for _ in range(int(rings)):
+        g = (g + np.bincount(a, g[b], minlength=n) + np.bincount(b, g[a], minlength=n)) / (
+            1.0 + degree
+        )
+    return np.exp(g)
+
+
+def _adaptive_pass(v, weight, oriented, rho):
+    """The ``(n, 14)`` sums of ``local_kernel._single_sums`` with each target at its own
+    radius ``rho`` ``(n,)``, in the vertices' order; every block dispatched first, then all
+    read back (as ``local_kernel._single_pass``)."""
+    n = len(v)
+    typical = float(np.median(rho))
+    side = typical / SPLIT
+    order, table = _cells(v, side)
+    blocks = _morton(v, typical / 8.0)
+    zero = jnp.zeros((TARGETS, 14), jnp.float32)
+    pending, rows, centres = [], [], []
+    for lo in range(0, n, TARGETS):
+        tgt = blocks[lo : lo + TARGETS]
+        big = float(rho[tgt].max())
+        box = (v[tgt].min(axis=0), v[tgt].max(axis=0))
+        src, _ = _sources(v, order, table, box, side, big)
+        centre = 0.5 * (box[0] + box[1])
+        x = _pad(v[tgt] - centre, TARGETS)
+        r = np.full((TARGETS, 1), big, np.float32)  # padding rows: any finite radius
+        r[: len(tgt), 0] = rho[tgt]
+        acc = zero
+        for y, w in zip(*_chunks(v, weight, src, centre), strict=True):
+            acc = _single_sums(acc, x, y, w, r)
+        pending.append((acc, len(tgt)))
+        rows.append(tgt)
+        centres.append(np.broadcast_to(centre, (len(tgt), 3)))
+    acc = np.concatenate([np.asarray(a)[:k] for a, k in pending])
+    return acc, np.concatenate(rows), np.concatenate(centres)
+
+
+def _inputs(mesh: Mesh):
+    from .local_units import _oriented_normals
+
+    v = np.asarray(mesh.vertices, np.float64)
+    return v, vertex_areas(mesh), _oriented_normals(v, np.asarray(mesh.faces, np.int64))
+
+
+def adaptive_patches(mesh: Mesh, rho: np.ndarray):
+    """One pass at the per-vertex radii ``rho`` ``(n,)``: h ``(n,)``, the patch means
+    m_{rho_i/2} ``(n, 3)`` and the oriented least-variance axes n_i ``(n, 3)`` (as
+    ``local_centre.patches`` at one radius)."""
+    v, weight, oriented = _inputs(mesh)
+    rho = np.asarray(rho, np.float64)
+    acc, tgt, centre = _adaptive_pass(v, weight, oriented, rho)
+    h, mean, normal = _single_finish(acc, oriented[tgt], rho[tgt])
+    n = len(v)
+    out_h, out_mean, out_normal = np.empty(n), np.empty((n, 3)), np.empty((n, 3))
+    out_h[tgt], out_mean[tgt], out_normal[tgt] = h[:, 0], mean + centre, normal
+    return out_h, out_mean, out_normal
+
+
+def adaptive_descriptors(mesh: Mesh, radii) -> np.ndarray:
+    """h_i at each per-vertex radius vector of ``radii`` (S arrays ``(n,)``), ``(S, n)``:
+    one pass each (module docstring)."""
+    return np.stack([adaptive_patches(mesh, r)[0] for r in radii])
+
+
+def adaptive_smoother(mesh: Mesh, radius: np.ndarray):
+    """``local_units.residual_smoother`` with a radius per vertex ``radius`` ``(n,)``: the
+    pair (i, j) weighs (1 - d^2 / r^2)_+^2 exp(-d^2 / 2 (r / 2)^2), r = (r_i + r_j) / 2
+    (symmetric, so ``PairSmoother`` holds it as its unordered pairs)."""
+    from scipy.spatial import cKDTree
+
+    from .local_units import PairSmoother
+
+    v = np.asarray(mesh.vertices, np.float64)
+    radius = np.asarray(radius, np.float64)
+    # every pair with d < (r_i + r_j) / 2 <= max(r_i, r_j) lies in one of the two balls
+    balls = cKDTree(v).query_ball_point(v, radius, return_sorted=False)
+    count = np.fromiter((len(b) for b in balls), np.int64, len(balls))
+    i = np.repeat(np.arange(len(v)), count)
+    j = np.fromiter((k for b in balls for k in b), np.int64, int(count.sum()))
+    i, j = np.minimum(i, j), np.maximum(i, j)
+    code = np.unique(i[i < j] * np.int64(len(v)) + j[i < j])
+    i, j = code // len(v), code % len(v)
+    d2 = np.sum((v[i] - v[j]) ** 2, axis=1)
+    r2 = (0.5 * (radius[i] + radius[j])) ** 2
+    keep = d2 < r2
+    i, j, d2, r2 = i[keep], j[keep], d2[keep], r2[keep]
+    k = (1.0 - d2 / r2) ** 2 * np.exp(-2.0 * d2 / r2)  # sigma = r / 2
+    return PairSmoother(i, j, k, vertex_areas(mesh))

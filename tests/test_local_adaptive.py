@@ -1,0 +1,136 @@
+"""Session 15 of the local carrier: a rho per vertex (``LocalUnits.local_rho``,
+meshmark_jax/carriers/local_adaptive.py), set by the edges around the vertex, so that a crop
+keeps it away from the cut on an adaptive mesh (the bundled spot: its edges range from 0.34
+to 1.7 times the median, 5 % to 95 %, and a crop of 10 % moves the median by up to 5 %)."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+import meshmark_jax as mm
+from meshmark_jax import attacks
+from meshmark_jax.carriers.crop import CROP_LOCAL
+from meshmark_jax.carriers.local import detect_local, embed_local, local_frame
+from meshmark_jax.carriers.local_adaptive import adaptive_patches, local_edge_length
+from meshmark_jax.carriers.local_centre import patches
+from meshmark_jax.carriers.local_units import (
+    LocalUnits,
+    boundary_vertices,
+    descriptor_radius,
+    local_coordinate,
+    median_edge_length,
+    residual_smoother,
+)
+from meshmark_jax.core.errors import MeshmarkError
+
+KEY = "local rho test key"
+LOCAL = dataclasses.replace(CROP_LOCAL, local_rho=8, search_factors=(1.0,))
+
+
+@pytest.fixture(scope="module")
+def spot():
+    return mm.load_mesh(mm.bundled_mesh_path())
+
+
+def _far_from_cut(original, cropped, rho):
+    """Indices into ``original`` of the cropped mesh's vertices farther than their own rho
+    from its boundary, and those vertices' indices in ``cropped``."""
+    v = np.asarray(cropped.vertices, np.float64)
+    distance, index = cKDTree(np.asarray(original.vertices)).query(v)
+    assert distance.max() == 0.0  # a crop keeps the positions it keeps
+    rim = boundary_vertices(cropped.faces, cropped.n_vertices)
+    gap, _ = cKDTree(v[rim]).query(v)
+    far = np.flatnonzero(gap > rho)
+    return index[far], far
+
+
+def test_settings_checked(spot):
+    assert LocalUnits().local_rho == 0 and np.ndim(descriptor_radius(spot, LocalUnits())) == 0
+    with pytest.raises(MeshmarkError, match="local_rho"):
+        LocalUnits(local_rho=-1)
+    with pytest.raises(MeshmarkError, match="local_rho"):
+        LocalUnits(local_rho=8, edge_scale=0.0)
+    with pytest.raises(MeshmarkError, match="local_rho"):
+        LocalUnits(local_rho=8, smooth=(0.0, 0.5, 0.25), highpass=0.0)
+
+
+def test_rho_per_vertex_survives_a_crop_where_the_median_moves(spot):
+    """Crop 10 % at y low: the median edge moves by 5.3 %, rho_i of every vertex farther
+    than rho_i from the cut not at all (float64: measured 0; tolerance 1e-9). Break tried:
+    rho_i normalised by the mesh's median (exp(g) x median / geometric mean): the far
+    vertices' rho then moves by 5 % and the test fails."""
+    cropped = attacks.crop(spot, 0.1, axis=1, side="low")
+    assert abs(median_edge_length(cropped) / median_edge_length(spot) - 1.0) > 0.03
+    rho, rho_cut = descriptor_radius(spot, LOCAL), descriptor_radius(cropped, LOCAL)
+    assert rho.shape == (spot.n_vertices,) and rho_cut.shape == (cropped.n_vertices,)
+    before, after = _far_from_cut(spot, cropped, rho_cut)
+    assert len(after) > 0.25 * cropped.n_vertices
+    assert np.max(np.abs(rho_cut[after] / rho[before] - 1.0)) < 1e-9
+    # it is the local edge: 16 x a geometric mean of the edges near the vertex
+    assert np.allclose(rho, 16.0 * local_edge_length(spot, 8))
+    ratio = rho / (16.0 * median_edge_length(spot))
+    assert ratio.min() < 0.6 and ratio.max() > 1.3  # spot is adaptive: rho varies
+
+
+def test_units_far_from_the_cut_keep_their_coordinate(spot):
+    """theta (not interleaved) of the vertices farther than rho_i from a 10 % crop's cut:
+    p99 within 0.01 degree and max within 0.1 (t / 4 is 0.19) with a rho per vertex
+    (measured p99 0.0022, max 0.048: float32 sums in blocks of other vertices tilt spot's
+    large patches' least-variance axes by up to 1e-3, as at the one rho held fixed); with
+    the mesh's one rho, which the crop moves by 5 %, most of them move by more than t / 4.
+    Break tried: the kernel's per-target radius replaced by the block's largest (``r`` of
+    ``_adaptive_pass`` filled with ``big``): p99 grows to degrees and this fails."""
+    settings = dataclasses.replace(LOCAL, interleave=0)
+    cropped = attacks.crop(spot, 0.1, axis=1, side="low")
+    rho_cut = descriptor_radius(cropped, settings)
+    before, after = _far_from_cut(spot, cropped, rho_cut)
+    theta, theta_cut = local_coordinate(spot, settings), local_coordinate(cropped, settings)
+    move = np.degrees(np.abs(theta_cut[after] - theta[before]))
+    assert np.quantile(move, 0.99) < 0.01 and move.max() < 0.1
+    one = dataclasses.replace(settings, local_rho=0)
+    g_theta, g_cut = local_coordinate(spot, one), local_coordinate(cropped, one)
+    g_move = np.degrees(np.abs(g_cut[after] - g_theta[before]))
+    assert np.mean(g_move > settings.t_deg / 4) > 0.5
+
+
+def test_per_target_kernel_matches_the_one_radius_pass(spot):
+    """The adaptive pass at a constant rho is the one-radius pass (measured: identical; tol
+    1e-6), and at spot's varying rho each sampled vertex's h, patch mean and normal are the
+    one-radius pass's at that vertex's own rho (tol 1e-4 relative to rho: float32 sums in
+    other blocks). Break tried: the targets' radii not reordered into the Z-order blocks
+    (``rho`` instead of ``rho[tgt]``): the sampled h differ by up to 0.05 and this fails."""
+    rho0 = descriptor_radius(spot, LocalUnits())
+    h_one, mean_one, _ = patches(spot, rho0)
+    h_ad, mean_ad, _ = adaptive_patches(spot, np.full(spot.n_vertices, rho0))
+    assert np.max(np.abs(h_one - h_ad)) < 1e-6
+    assert np.max(np.abs(mean_one - mean_ad)) < 1e-6 * rho0
+    rho = descriptor_radius(spot, LOCAL)
+    h, mean, normal = adaptive_patches(spot, rho)
+    for i in np.argsort(rho)[:: len(rho) // 6]:
+        h_i, mean_i, normal_i = patches(spot, float(rho[i]))
+        assert abs(h[i] - h_i[i]) < 1e-4
+        assert np.max(np.abs(mean[i] - mean_i[i])) < 1e-4 * rho[i]
+        assert abs(abs(np.dot(normal[i], normal_i[i])) - 1.0) < 1e-4
+
+
+def test_smoother_per_vertex_radius(spot):
+    """A constant radius gives the scalar smoother (tol 1e-12); its rows still sum to 1."""
+    r = 0.25 * descriptor_radius(spot, LocalUnits())
+    x = np.random.default_rng(3).normal(size=spot.n_vertices)
+    one, many = residual_smoother(spot, r), residual_smoother(spot, np.full(spot.n_vertices, r))
+    assert np.max(np.abs(one @ x - many @ x)) < 1e-12
+    varied = residual_smoother(spot, 0.25 * descriptor_radius(spot, LOCAL))
+    assert np.max(np.abs(varied @ np.ones(spot.n_vertices) - 1.0)) < 1e-12
+
+
+def test_mark_detected_with_rho_per_vertex(spot):
+    """The local mark with a rho per vertex reads z > 4 for its key, |z| < 3.5 for others,
+    whole and after a 10 % crop (measured on spot: 6.3 / 5.3 for the key)."""
+    marked = embed_local(spot, KEY, LOCAL, coordinate=None, centres=None)
+    assert local_frame(marked, LOCAL)[1].shape == (spot.n_vertices, 3)
+    cropped = attacks.crop(marked, 0.1, axis=1, side="low")
+    for suspect in (marked, cropped):
+        assert detect_local(suspect, KEY, LOCAL).z > 4.0
+        assert abs(detect_local(suspect, "another key", LOCAL).z) < 3.5
