@@ -16,6 +16,9 @@ Parts (``--parts``, comma-separated):
   share of vertices whose coordinate lies within t/4 of the nearest original vertex's, at
   the best factor and at factor 1), crops 10/30/50 % at every end, 50 % simplification,
   noise 0.1 %, similarity.
+* ``time``: warm ``local.detect_local`` (the key-independent evidence and one key) on the
+  mesh cropped 30 % (x low), each configuration in turn, ``--reps`` rounds (median), all in
+  one process; with it the time of ``descriptor_radius`` (rho) alone.
 * ``mark`` / ``null``: ``crop_mode_study``'s parts with the crop mode's local settings
   replaced by the one configuration of ``--configs`` (``crop.CROP_LOCAL`` and
   ``crop_embed.CROP_LOCAL`` rebound in this process before anything runs), its other
@@ -32,6 +35,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import shlex
 import sys
 from pathlib import Path
@@ -127,6 +131,37 @@ def part_repeat_configs(name, mesh, names, fractions):
     return rows
 
 
+def part_time(name, mesh, names, reps: int):
+    """Seconds of a warm local detection per configuration, interleaved (module docstring)."""
+    import time
+
+    from meshmark_jax.carriers.local import detect_local
+
+    cut = attacks.crop(mesh, 0.3, axis=0, side="low")
+    times = {label: [] for label in names}
+    rho_s = {label: [] for label in names}
+    for label in names:  # compilation and first reads
+        detect_local(cut, "time key", config(label))
+    for _ in range(reps):
+        for label in names:
+            t0 = time.perf_counter()
+            detect_local(cut, "time key", config(label))
+            times[label].append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            descriptor_radius(cut, config(label))
+            rho_s[label].append(time.perf_counter() - t0)
+    row = {
+        "mesh": name,
+        "vertices": cut.n_vertices,
+        "times_s": times,
+        "median_s": {k: float(np.median(v)) for k, v in times.items()},
+        "rho_median_s": {k: float(np.median(v)) for k, v in rho_s.items()},
+        "load": os.getloadavg(),
+    }
+    print(f"  time {row}", flush=True)
+    return row
+
+
 def run_crop_mode(label: str, study: str, smoke: bool) -> int:
     """``crop_mode_study.main`` with the crop mode's local settings rebound to ``label``'s."""
     import crop_mode_study
@@ -136,7 +171,12 @@ def run_crop_mode(label: str, study: str, smoke: bool) -> int:
     crop_mode_study.crop_local = lambda: crop_mode_study_local
     argv = shlex.split(study) + (["--smoke"] if smoke else [])
     print(f"crop mode with {label}: {chosen}", flush=True)
-    return crop_mode_study.main(argv)
+    code = crop_mode_study.main(argv)
+    out = Path(crop_mode_study._parser().parse_args(argv).out)
+    doc = json.loads(out.read_text())  # the settings the crop mode ran with, for the record
+    doc["local_settings"] = dict(dataclasses.asdict(chosen), config=label)
+    out.write_text(json.dumps(doc, indent=1))
+    return code
 
 
 def summarize(path) -> str:
@@ -168,9 +208,10 @@ def summarize(path) -> str:
 def _parser():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--meshes", default="stanford-bunny.obj", help="comma-separated meshes")
-    ap.add_argument("--parts", default="scale,repeat", help="scale, repeat, mark (or null)")
+    ap.add_argument("--parts", default="scale,repeat", help="scale, repeat, time, mark, null")
     ap.add_argument("--configs", default="global,local8,local8-g1", help="configurations")
     ap.add_argument("--rings", default="2,4,8,16", help="scale: ring counts K")
+    ap.add_argument("--reps", type=int, default=3, help="time: rounds")
     ap.add_argument("--study", default="", help="mark/null: crop_mode_study's arguments")
     ap.add_argument("--smoke", action="store_true", help="spot, crops of 10 %%, two configs")
     ap.add_argument("--out", default=str(OUT))
@@ -186,15 +227,11 @@ def main(argv=None) -> int:
         return 0
     fractions = FRACTIONS
     if args.smoke:
-        args.meshes, args.configs, args.rings, fractions = (
-            "spot.obj",
-            "global,local8-g1",
-            "8",
-            (0.1,),
-        )
+        args.meshes, args.configs, args.rings = "spot.obj", "global,local8-g1", "8"
+        args.parts, args.reps, fractions = "scale,repeat,time,mark", 1, (0.1,)
     parts = args.parts.split(",")
     names = args.configs.split(",")
-    result = {"args": vars(args), "scale": [], "repeat": []}
+    result = {"args": vars(args), "scale": [], "repeat": [], "time": []}
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     for name in args.meshes.split(","):
@@ -205,6 +242,8 @@ def main(argv=None) -> int:
             result["scale"] += part_scale(name, mesh, rings, fractions)
         if "repeat" in parts:
             result["repeat"] += part_repeat_configs(name, mesh, names, fractions)
+        if "time" in parts:
+            result["time"].append(part_time(name, mesh, names, args.reps))
         out.write_text(json.dumps(result, indent=1))
     if "mark" in parts or "null" in parts:
         study = args.study

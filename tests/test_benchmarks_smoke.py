@@ -17,6 +17,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import statistics
 import subprocess
 import sys
 from concurrent.futures import ThreadPoolExecutor
@@ -323,6 +324,30 @@ def _check_crop_mode(out: Path) -> None:
     assert all(_finite(r["share_within_t4"], 0.0, 1.0) for r in doc["repeat"])
 
 
+def _check_local_rho(out: Path) -> None:
+    doc = _json(out)
+    crops = [r for r in doc["scale"] if r["attack"].startswith("crop")]
+    assert len(crops) == 6 and all(_finite(r["median_ratio"], 0.8, 1.2) for r in crops)
+    # rho per vertex: unchanged away from the cut where the median moves (spot, y low: 5 %)
+    assert all(r["local8"]["p99"] < 1e-9 for r in crops if r["local8"]["far_share"] > 0)
+    assert max(abs(r["median_ratio"] - 1.0) for r in crops) > 0.03
+    share = {}
+    for r in doc["repeat"]:
+        assert _finite(r["share_within_t4"], 0.0, 1.0)
+        if r["attack"].startswith("crop10"):
+            share.setdefault(r["config"], []).append(r["share_within_t4"])
+    assert statistics.median(share["local8-g1"]) > 2 * statistics.median(share["global"])
+    assert set(doc["time"][0]["median_s"]) == {"global", "local8-g1"}
+    mark = _json(out.with_name(out.stem + "-mark.json"))
+    assert mark["local_settings"]["local_rho"] == 8
+    assert mark["local_settings"]["search_factors"] == [1.0]
+    rows = [r for r in mark["mark"] if r["config"] == "crop"]
+    assert {r["local_factor"] for r in rows} == {1.0} and rows[0]["p"] < 1e-6
+    for r in rows:  # the crop mode's combination: min(1, 2 min(p_pair, p_local))
+        bound = min(1.0, 2.0 * min(r["pair_p"], r["local_p"]))
+        assert abs(r["p"] - bound) <= 1e-9 * max(r["p"], 1e-300)
+
+
 def _check_crop_order(path: Path) -> None:
     rows = _json(path)["rows"]
     assert [r["layout"] for r in rows] == [
@@ -401,6 +426,7 @@ SMOKE = {
     "default_affine_switch": ("default_affine_switch.json", [], _check_default_affine_switch),
     "dilo_surface_study": ("dilo_surface_study.json", [], _check_dilo_surface),
     "crop_tune_study": ("crop_tune_study.json", [], _check_crop_tune),
+    "local_rho_study": ("local_rho_study.json", [], _check_local_rho),
 }
 
 #: Scripts with a ``--smoke`` mode too slow for this file: import and ``--help`` only.

@@ -116,13 +116,25 @@ def test_per_target_kernel_matches_the_one_radius_pass(spot):
 
 
 def test_smoother_per_vertex_radius(spot):
-    """A constant radius gives the scalar smoother (tol 1e-12); its rows still sum to 1."""
+    """A constant radius gives the scalar smoother (tol 1e-12); with spot's varying radii a
+    row is the direct sum over all vertices of a_j k(d_ij; (r_i + r_j) / 2), normalised
+    (tol 1e-12). Break tried: every pair at the largest radius: the rows still sum to 1,
+    the direct sum differs by 0.2 and this fails."""
+    from meshmark_jax.core.mesh import vertex_areas
+
     r = 0.25 * descriptor_radius(spot, LocalUnits())
     x = np.random.default_rng(3).normal(size=spot.n_vertices)
     one, many = residual_smoother(spot, r), residual_smoother(spot, np.full(spot.n_vertices, r))
     assert np.max(np.abs(one @ x - many @ x)) < 1e-12
-    varied = residual_smoother(spot, 0.25 * descriptor_radius(spot, LOCAL))
-    assert np.max(np.abs(varied @ np.ones(spot.n_vertices) - 1.0)) < 1e-12
+    radius = 0.25 * descriptor_radius(spot, LOCAL)
+    varied = residual_smoother(spot, radius)
+    got = varied @ x
+    v, area = np.asarray(spot.vertices, np.float64), vertex_areas(spot)
+    for i in np.argsort(radius)[:: len(radius) // 6]:
+        d2 = np.sum((v - v[i]) ** 2, axis=1)
+        r2 = (0.5 * (radius + radius[i])) ** 2
+        k = area * np.maximum(1.0 - d2 / r2, 0.0) ** 2 * np.exp(-2.0 * d2 / r2)
+        assert abs(got[i] - np.sum(k * x) / np.sum(k)) < 1e-12
 
 
 def test_mark_detected_with_rho_per_vertex(spot):
