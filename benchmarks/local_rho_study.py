@@ -205,6 +205,36 @@ def summarize(path) -> str:
     return "\n".join(lines)
 
 
+def compare(new_path, old_path, level: float = 1e-6) -> str:
+    """Markdown: per mesh and attack class, the crop mode's detections at ``level`` and local
+    z (median) in ``old_path`` -> ``new_path`` over the (key, attack) rows both hold, and the
+    paired median of the local z's change (rows up / rows)."""
+    new = [r for r in json.loads(Path(new_path).read_text())["mark"] if r["config"] == "crop"]
+    old = {
+        (r["mesh"], r["key"], r["attack"]): r
+        for r in json.loads(Path(old_path).read_text())["mark"]
+        if r["config"] == "crop"
+    }
+    lines = ["| mesh | attack | at 1e-6: old -> new | local z median: old -> new | paired |"]
+    lines.append("|---|---|---|---|---|")
+    pairs = [(old[k], r) for r in new if (k := (r["mesh"], r["key"], r["attack"])) in old]
+    for mesh in dict.fromkeys(r["mesh"] for _, r in pairs):
+        mine = [(a, b) for a, b in pairs if b["mesh"] == mesh]
+        for cls in dict.fromkeys(b["attack"].split("-")[0] for _, b in mine):
+            got = [(a, b) for a, b in mine if b["attack"].split("-")[0] == cls]
+            hit_a = sum(a["p"] <= level for a, _ in got)
+            hit_b = sum(b["p"] <= level for _, b in got)
+            za = np.median([a["local_z"] for a, _ in got])
+            zb = np.median([b["local_z"] for _, b in got])
+            diff = [b["local_z"] - a["local_z"] for a, b in got]
+            up = sum(d > 0 for d in diff)
+            lines.append(
+                f"| {mesh.split('.')[0]} | {cls} | {hit_a}/{len(got)} -> {hit_b}/{len(got)} | "
+                f"{za:.2f} -> {zb:.2f} | {np.median(diff):+.2f} ({up}/{len(got)} up) |"
+            )
+    return "\n".join(lines)
+
+
 def _parser():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--meshes", default="stanford-bunny.obj", help="comma-separated meshes")
@@ -216,11 +246,15 @@ def _parser():
     ap.add_argument("--smoke", action="store_true", help="spot, crops of 10 %%, two configs")
     ap.add_argument("--out", default=str(OUT))
     ap.add_argument("--summarize", nargs="+", help="print the tables of these results files")
+    ap.add_argument("--compare", nargs=2, help="mark: NEW OLD results files, paired")
     return ap
 
 
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
+    if args.compare:
+        print(compare(*args.compare))
+        return 0
     if args.summarize:
         for path in args.summarize:
             print(summarize(path))

@@ -146,3 +146,14 @@ def test_mark_detected_with_rho_per_vertex(spot):
     for suspect in (marked, cropped):
         assert detect_local(suspect, KEY, LOCAL).z > 4.0
         assert abs(detect_local(suspect, "another key", LOCAL).z) < 3.5
+
+
+def test_collapsed_edges_are_left_out(spot):
+    """Quantised to 6 bits, spot has edges of length 0; rho stays within the range of the
+    other edges (0.2-3 x the median here) and finite. Break tried: log(max(length, 1e-300))
+    with the collapsed edges counted: rho falls to 1e-100 at their vertices and the kernel's
+    cell grid asks for petabytes (dilo after 8 bits, session 15)."""
+    quantised = attacks.quantize(spot, 6)
+    rho = descriptor_radius(quantised, LOCAL)
+    typical = 16.0 * median_edge_length(quantised)
+    assert np.all(np.isfinite(rho)) and 0.2 * typical < rho.min() and rho.max() < 3 * typical

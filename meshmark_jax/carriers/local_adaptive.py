@@ -64,18 +64,23 @@ __all__ = [
 
 def local_edge_length(mesh: Mesh, rings: int) -> np.ndarray:
     """exp(g^(K)_i), ``(n,) float64``: the geometric mean of the edge lengths at vertex i,
-    averaged over ``rings`` rounds of 1-ring means (module docstring); a vertex on no edge
-    takes the geometric mean of all edges."""
+    averaged over ``rings`` rounds of 1-ring means (module docstring). Edges of length 0
+    (vertices merged by a quantisation) are left out of the first mean; a vertex with no
+    other edge starts from the geometric mean of all edges."""
     from .local_units import _edge_codes, _unique_counts
 
     v = np.asarray(mesh.vertices, np.float64)
     n = len(v)
     code = _unique_counts(_edge_codes(mesh.faces, n))[0]
     a, b = code // n, code % n
-    log_length = np.log(np.maximum(np.linalg.norm(v[a] - v[b], axis=1), 1e-300))
+    length = np.linalg.norm(v[a] - v[b], axis=1)
+    counted = length > 0  # a collapsed edge (8-bit quantisation) has no length to average
+    log_length = np.log(np.where(counted, length, 1.0))
     degree = np.bincount(a, minlength=n) + np.bincount(b, minlength=n)
+    own = np.bincount(a, counted, minlength=n) + np.bincount(b, counted, minlength=n)
     total = np.bincount(a, log_length, minlength=n) + np.bincount(b, log_length, minlength=n)
-    g = np.where(degree > 0, total / np.maximum(degree, 1), np.mean(log_length))
+    fill = np.mean(log_length[counted]) if counted.any() else 0.0
+    g = np.where(own > 0, total / np.maximum(own, 1), fill)
     for _ in range(int(rings)):
         g = (g + np.bincount(a, g[b], minlength=n) + np.bincount(b, g[a], minlength=n)) / (
             1.0 + degree
