@@ -100,7 +100,8 @@ def test_per_target_kernel_matches_the_one_radius_pass(spot):
     1e-6), and at spot's varying rho each sampled vertex's h, patch mean and normal are the
     one-radius pass's at that vertex's own rho (tol 1e-4 relative to rho: float32 sums in
     other blocks). Break tried: the targets' radii not reordered into the Z-order blocks
-    (``rho`` instead of ``rho[tgt]``): the sampled h differ by up to 0.05 and this fails."""
+    (``rho[lo : lo + len(tgt)]`` for ``rho[tgt]``): the sampled h differ by up to 0.11 and
+    this fails."""
     rho0 = descriptor_radius(spot, LocalUnits())
     h_one, mean_one, _ = patches(spot, rho0)
     h_ad, mean_ad, _ = adaptive_patches(spot, np.full(spot.n_vertices, rho0))
