@@ -13,7 +13,7 @@ import meshmark_jax as mm
 from meshmark_jax import attacks
 from meshmark_jax.carriers.crop import CROP_LOCAL
 from meshmark_jax.carriers.local import detect_local, embed_local, local_frame
-from meshmark_jax.carriers.local_adaptive import adaptive_patches, local_edge_length
+from meshmark_jax.carriers.local_adaptive import local_edge_length
 from meshmark_jax.carriers.local_centre import patches
 from meshmark_jax.carriers.local_units import (
     LocalUnits,
@@ -22,6 +22,7 @@ from meshmark_jax.carriers.local_units import (
     local_coordinate,
     median_edge_length,
     residual_smoother,
+    shape_patches,
 )
 from meshmark_jax.core.errors import MeshmarkError
 
@@ -68,8 +69,16 @@ def test_rho_per_vertex_survives_a_crop_where_the_median_moves(spot):
     before, after = _far_from_cut(spot, cropped, rho_cut)
     assert len(after) > 0.25 * cropped.n_vertices
     assert np.max(np.abs(rho_cut[after] / rho[before] - 1.0)) < 1e-9
-    # it is the local edge: 16 x a geometric mean of the edges near the vertex
-    assert np.allclose(rho, 16.0 * local_edge_length(spot, 8))
+    # with no rings, exp(g^(0)_i) is the geometric mean of vertex i's own edges
+    f = np.asarray(spot.faces)
+    sides = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    edges = np.unique(np.sort(sides, axis=1), axis=0)
+    v = np.asarray(spot.vertices, np.float64)
+    own = local_edge_length(v, edges, 0)
+    for i in (0, 100, 2000):
+        mine = edges[(edges == i).any(axis=1)]
+        lengths = np.linalg.norm(v[mine[:, 0]] - v[mine[:, 1]], axis=1)
+        assert abs(own[i] / np.exp(np.mean(np.log(lengths))) - 1.0) < 1e-12
     ratio = rho / (16.0 * median_edge_length(spot))
     assert ratio.min() < 0.6 and ratio.max() > 1.3  # spot is adaptive: rho varies
 
@@ -104,11 +113,11 @@ def test_per_target_kernel_matches_the_one_radius_pass(spot):
     this fails."""
     rho0 = descriptor_radius(spot, LocalUnits())
     h_one, mean_one, _ = patches(spot, rho0)
-    h_ad, mean_ad, _ = adaptive_patches(spot, np.full(spot.n_vertices, rho0))
+    h_ad, mean_ad, _ = shape_patches(spot, np.full(spot.n_vertices, rho0))
     assert np.max(np.abs(h_one - h_ad)) < 1e-6
     assert np.max(np.abs(mean_one - mean_ad)) < 1e-6 * rho0
     rho = descriptor_radius(spot, LOCAL)
-    h, mean, normal = adaptive_patches(spot, rho)
+    h, mean, normal = shape_patches(spot, rho)
     for i in np.argsort(rho)[:: len(rho) // 6]:
         h_i, mean_i, normal_i = patches(spot, float(rho[i]))
         assert abs(h[i] - h_i[i]) < 1e-4

@@ -54,7 +54,6 @@ from ..core.statistics import Samples, Thresholds
 from ..detection.batched import detect_sorted, sorted_mesh
 from ..detection.candidates import combine_p
 from ..embedding.rule import radial_move, rule_offsets, usable_count
-from .local_adaptive import adaptive_patches
 from .local_centre import centre_move, local_residual, patch_centres, patches
 from .local_smooth import smooth_analysis, smooth_move, smooth_operators
 from .local_units import (
@@ -67,6 +66,7 @@ from .local_units import (
     local_params,
     residual_smoother,
     rim_band,
+    shape_patches,
 )
 
 __all__ = [
@@ -177,7 +177,7 @@ def _coordinate_and_centres(mesh: Mesh, settings: LocalUnits, rho=None):
     if settings.depth == 0:
         return local_coordinates(mesh, settings, [1.0], rho=rho)[0], None
     if np.ndim(rho):  # a rho per vertex (local_adaptive): c_i = m_i - depth rho_i n_i
-        h, mean, normal = adaptive_patches(mesh, rho)
+        h, mean, normal = shape_patches(mesh, rho)
         return coordinate_of(h, settings), patch_centres(
             mean, rho[:, None] * normal, settings.depth, 1.0
         )

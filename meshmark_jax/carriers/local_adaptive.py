@@ -21,6 +21,10 @@ over the surface). rho_i depends only on the K-ring of i, so a crop leaves it as
 (to float64 rounding) for every vertex more than K rings from the cut, and a similarity
 scales it with the mesh.
 
+This module works on arrays and imports nothing of ``local_units`` (which calls it where a
+radius is an ``(n,)`` array: ``descriptor_radius``, ``shape_descriptors``, ``shape_patches``,
+``residual_smoother``).
+
 **The kernel at a per-target radius.** The one-radius dense kernel of ``local_kernel``
 (``_single_sums``: the windowed Gaussians of widths rho / 4 and rho / 2, exact, two matrix
 products a chunk) takes rho as a value that broadcasts against the ``(T, S)`` squared
@@ -41,7 +45,6 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
-from ..core.mesh import Mesh, vertex_areas
 from .local_kernel import (
     SPLIT,
     TARGETS,
@@ -54,25 +57,23 @@ from .local_kernel import (
     _sources,
 )
 
-__all__ = [
-    "adaptive_descriptors",
-    "adaptive_patches",
-    "adaptive_smoother",
-    "local_edge_length",
-]
+__all__ = ["adaptive_pairs", "adaptive_sums", "local_edge_length"]
 
 
-def local_edge_length(mesh: Mesh, rings: int) -> np.ndarray:
+def local_edge_length(vertices: np.ndarray, edges: np.ndarray, rings: int) -> np.ndarray:
     """exp(g^(K)_i), ``(n,) float64``: the geometric mean of the edge lengths at vertex i,
     averaged over ``rings`` rounds of 1-ring means (module docstring). Edges of length 0
     (vertices merged by a quantisation) are left out of the first mean; a vertex with no
-    other edge starts from the geometric mean of all edges."""
-    from .local_units import _edge_codes, _unique_counts
+    other edge starts from the geometric mean of all edges.
 
-    v = np.asarray(mesh.vertices, np.float64)
+    Args:
+        vertices: ``(n, 3)`` positions.
+        edges: ``(m, 2)`` int, each edge of the mesh once.
+        rings: K >= 0.
+    """
+    v = np.asarray(vertices, np.float64)
     n = len(v)
-    code = _unique_counts(_edge_codes(mesh.faces, n))[0]
-    a, b = code // n, code % n
+    a, b = np.asarray(edges, np.int64).T
     length = np.linalg.norm(v[a] - v[b], axis=1)
     counted = length > 0  # a collapsed edge (8-bit quantisation) has no length to average
     log_length = np.log(np.where(counted, length, 1.0))
@@ -118,18 +119,16 @@ def _adaptive_pass(v, weight, oriented, rho):
     return acc, np.concatenate(rows), np.concatenate(centres)
 
 
-def _inputs(mesh: Mesh):
-    from .local_units import _oriented_normals
-
-    v = np.asarray(mesh.vertices, np.float64)
-    return v, vertex_areas(mesh), _oriented_normals(v, np.asarray(mesh.faces, np.int64))
-
-
-def adaptive_patches(mesh: Mesh, rho: np.ndarray):
+def adaptive_sums(v, weight, oriented, rho):
     """One pass at the per-vertex radii ``rho`` ``(n,)``: h ``(n,)``, the patch means
-    m_{rho_i/2} ``(n, 3)`` and the oriented least-variance axes n_i ``(n, 3)`` (as
-    ``local_centre.patches`` at one radius)."""
-    v, weight, oriented = _inputs(mesh)
+    m_{rho_i/2} ``(n, 3)`` and the oriented least-variance axes n_i ``(n, 3)``, as
+    ``local_kernel.descriptor_sums(..., patches=True)`` gives them at one radius.
+
+    Args:
+        v: ``(n, 3)`` positions; weight: ``(n,)`` vertex areas; oriented: ``(n, 3)`` unit
+            vertex normals that orient the least-variance axes; rho: ``(n,)`` radii.
+    """
+    v = np.asarray(v, np.float64)
     rho = np.asarray(rho, np.float64)
     acc, tgt, centre = _adaptive_pass(v, weight, oriented, rho)
     h, mean, normal = _single_finish(acc, oriented[tgt], rho[tgt])
@@ -139,33 +138,25 @@ def adaptive_patches(mesh: Mesh, rho: np.ndarray):
     return out_h, out_mean, out_normal
 
 
-def adaptive_descriptors(mesh: Mesh, radii) -> np.ndarray:
-    """h_i at each per-vertex radius vector of ``radii`` (S arrays ``(n,)``), ``(S, n)``:
-    one pass each (module docstring)."""
-    return np.stack([adaptive_patches(mesh, r)[0] for r in radii])
-
-
-def adaptive_smoother(mesh: Mesh, radius: np.ndarray):
-    """``local_units.residual_smoother`` with a radius per vertex ``radius`` ``(n,)``: the
-    pair (i, j) weighs (1 - d^2 / r^2)_+^2 exp(-d^2 / 2 (r / 2)^2), r = (r_i + r_j) / 2
-    (symmetric, so ``PairSmoother`` holds it as its unordered pairs)."""
+def adaptive_pairs(v, radius):
+    """The residual smoother's pairs with a radius per vertex ``radius`` ``(n,)``: unordered
+    (i, j) with d < r = (r_i + r_j) / 2 and their kernel (1 - d^2 / r^2)^2 exp(-d^2 / 2
+    (r / 2)^2), for ``local_units.PairSmoother`` (symmetric, as it needs)."""
     from scipy.spatial import cKDTree
 
-    from .local_units import PairSmoother
-
-    v = np.asarray(mesh.vertices, np.float64)
+    v = np.asarray(v, np.float64)
     radius = np.asarray(radius, np.float64)
+    n = len(v)
     # every pair with d < (r_i + r_j) / 2 <= max(r_i, r_j) lies in one of the two balls
     balls = cKDTree(v).query_ball_point(v, radius, return_sorted=False)
-    count = np.fromiter((len(b) for b in balls), np.int64, len(balls))
-    i = np.repeat(np.arange(len(v)), count)
+    count = np.fromiter((len(b) for b in balls), np.int64, n)
+    i = np.repeat(np.arange(n), count)
     j = np.fromiter((k for b in balls for k in b), np.int64, int(count.sum()))
     i, j = np.minimum(i, j), np.maximum(i, j)
-    code = np.unique(i[i < j] * np.int64(len(v)) + j[i < j])
-    i, j = code // len(v), code % len(v)
+    code = np.unique(i[i < j] * np.int64(n) + j[i < j])
+    i, j = code // n, code % n
     d2 = np.sum((v[i] - v[j]) ** 2, axis=1)
     r2 = (0.5 * (radius[i] + radius[j])) ** 2
     keep = d2 < r2
     i, j, d2, r2 = i[keep], j[keep], d2[keep], r2[keep]
-    k = (1.0 - d2 / r2) ** 2 * np.exp(-2.0 * d2 / r2)  # sigma = r / 2
-    return PairSmoother(i, j, k, vertex_areas(mesh))
+    return i, j, (1.0 - d2 / r2) ** 2 * np.exp(-2.0 * d2 / r2)  # sigma = r / 2

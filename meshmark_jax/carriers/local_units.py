@@ -71,6 +71,7 @@ __all__ = [
     "residual_smoother",
     "rim_band",
     "shape_descriptors",
+    "shape_patches",
     "local_key",
     "local_params",
     "median_edge_length",
@@ -308,12 +309,20 @@ def shape_descriptors(mesh: Mesh, radii) -> np.ndarray:
     from .local_kernel import descriptor_sums
 
     if np.ndim(radii[0]):  # a radius per vertex (``LocalUnits.local_rho``)
-        from .local_adaptive import adaptive_descriptors
-
-        return adaptive_descriptors(mesh, radii)
+        return np.stack([shape_patches(mesh, r)[0] for r in radii])
     v = np.asarray(mesh.vertices, np.float64)
     f = np.asarray(mesh.faces, np.int64)
     return descriptor_sums(v, vertex_areas(mesh), _oriented_normals(v, f), radii)
+
+
+def shape_patches(mesh: Mesh, rho: np.ndarray):
+    """At a radius per vertex ``rho`` ``(n,)``: h ``(n,)``, the patch means m_{rho_i/2}
+    ``(n, 3)`` and the oriented least-variance axes ``(n, 3)`` (``local_adaptive``)."""
+    from .local_adaptive import adaptive_sums
+
+    v = np.asarray(mesh.vertices, np.float64)
+    normals = _oriented_normals(v, np.asarray(mesh.faces, np.int64))
+    return adaptive_sums(v, vertex_areas(mesh), normals, rho)
 
 
 class PairSmoother:
@@ -348,9 +357,10 @@ def residual_smoother(mesh: Mesh, radius: float) -> PairSmoother:
     from scipy.spatial import cKDTree
 
     if np.ndim(radius):  # a radius per vertex (``LocalUnits.local_rho``)
-        from .local_adaptive import adaptive_smoother
+        from .local_adaptive import adaptive_pairs
 
-        return adaptive_smoother(mesh, radius)
+        v = np.asarray(mesh.vertices, np.float64)
+        return PairSmoother(*adaptive_pairs(v, radius), vertex_areas(mesh))
     v = np.asarray(mesh.vertices, np.float64)
     pairs = cKDTree(v).query_pairs(radius, output_type="ndarray")
     i, j = pairs[:, 0], pairs[:, 1]
@@ -382,8 +392,11 @@ def descriptor_radius(mesh: Mesh, settings: LocalUnits, factor: float = 1.0) -> 
     if settings.local_rho > 0:
         from .local_adaptive import local_edge_length
 
-        scale = settings.edge_scale * float(factor)
-        return scale * local_edge_length(mesh, settings.local_rho)
+        n = mesh.n_vertices
+        code = _unique_counts(_edge_codes(mesh.faces, n))[0]
+        edges = np.stack([code // n, code % n], axis=1)
+        length = local_edge_length(mesh.vertices, edges, settings.local_rho)
+        return settings.edge_scale * float(factor) * length
     if settings.edge_scale > 0:
         return settings.edge_scale * median_edge_length(mesh) * float(factor)
     area = float(np.sum(triangle_areas(np.asarray(mesh.vertices, np.float64), mesh.faces)))
