@@ -343,6 +343,10 @@ def _check_local_rho(out: Path) -> None:
     assert mark["local_settings"]["search_factors"] == [1.0]
     rows = [r for r in mark["mark"] if r["config"] == "crop"]
     assert {r["local_factor"] for r in rows} == {1.0} and rows[0]["p"] < 1e-6
+    from meshmark_jax.core.score import p_value_from_z
+
+    one = float(p_value_from_z(rows[0]["local_z"]))  # one factor: no Bonferroni factor 5
+    assert abs(rows[0]["local_p"] - one) <= 1e-6 * one
     for r in rows:  # the crop mode's combination: min(1, 2 min(p_pair, p_local))
         bound = min(1.0, 2.0 * min(r["pair_p"], r["local_p"]))
         assert abs(r["p"] - bound) <= 1e-9 * max(r["p"], 1e-300)
