@@ -61,7 +61,7 @@ def test_rho_per_vertex_survives_a_crop_where_the_median_moves(spot):
     """Crop 10 % at y low: the median edge moves by 5.3 %, rho_i of every vertex farther
     than rho_i from the cut not at all (float64: measured 0; tolerance 1e-9). Break tried:
     rho_i normalised by the mesh's median (exp(g) x median / geometric mean): the far
-    vertices' rho then moves by 5 % and the test fails."""
+    vertices' rho then moves by 1.0 % and the test fails."""
     cropped = attacks.crop(spot, 0.1, axis=1, side="low")
     assert abs(median_edge_length(cropped) / median_edge_length(spot) - 1.0) > 0.03
     rho, rho_cut = descriptor_radius(spot, LOCAL), descriptor_radius(cropped, LOCAL)
