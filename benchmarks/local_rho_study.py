@@ -268,7 +268,8 @@ def main(argv=None) -> int:
     result = {"args": vars(args), "scale": [], "repeat": [], "time": []}
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    for name in args.meshes.split(","):
+    own = [p for p in parts if p in ("scale", "repeat", "time")]
+    for name in args.meshes.split(",") if own else []:
         mesh = load(name)
         print(f"{name}: {mesh.n_vertices} vertices", flush=True)
         if "scale" in parts:
