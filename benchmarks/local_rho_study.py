@@ -1,7 +1,8 @@
 """Issue 22, session 15: a per-vertex rho for the local carrier (``LocalUnits.local_rho``).
 
-Configurations (``--configs``, comma-separated): ``global`` is ``crop.CROP_LOCAL`` as it
-ships (rho = 16 median edges of the whole mesh, factors 1, .99, 1.01, .98, 1.02);
+Configurations (``--configs``, comma-separated): ``global`` is session 14's
+``crop.CROP_LOCAL`` (rho = 16 median edges of the whole mesh, factors 1, .99, 1.01, .98,
+1.02);
 ``localK`` is the same with ``local_rho=K`` (rho_i from the edges within K rings,
 ``carriers/local_adaptive.py``), same factors; ``localK-g1`` with the one factor 1.
 
@@ -60,7 +61,10 @@ from meshmark_jax.carriers.local_units import (  # noqa: E402
 
 OUT = ROOT / "benchmarks" / "results" / "local_rho_study.json"
 FRACTIONS = (0.1, 0.3, 0.5)
-SHIPPED = crop.CROP_LOCAL
+#: session 14's crop-mode local settings (``global``): one rho for the mesh, five factors
+SHIPPED = dataclasses.replace(
+    crop.CROP_LOCAL, local_rho=0, search_factors=(1.0, 0.99, 1.01, 0.98, 1.02)
+)
 
 
 def config(name: str) -> LocalUnits:
