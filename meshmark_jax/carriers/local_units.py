@@ -385,7 +385,7 @@ def median_edge_length(mesh: Mesh) -> float:
     return float(np.median(np.linalg.norm(v[code // n] - v[code % n], axis=1)))
 
 
-def descriptor_radius(mesh: Mesh, settings: LocalUnits, factor: float = 1.0) -> float:
+def descriptor_radius(mesh: Mesh, settings: LocalUnits, factor: float = 1.0):
     """rho x ``factor``, in the mesh's units: rho = ``settings.scale`` x sqrt(total area),
     or ``settings.edge_scale`` x ``median_edge_length`` where ``edge_scale`` > 0; with
     ``settings.local_rho`` > 0 a radius per vertex, ``(n,) float64`` (``local_adaptive``)."""
