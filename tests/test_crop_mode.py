@@ -18,8 +18,9 @@ from meshmark_jax.metrics.report import distortion_report
 from .conftest import shared_mesh_path
 
 KEY = 20
-#: a key whose local mark at full reach costs the bundled spot its detection (the self-check)
-FALLBACK_KEY = 22
+#: a key whose local mark at full reach costs the bundled spot its detection (the self-check;
+#: key 22 until session 15's rho per vertex, with which key 22 keeps full reach)
+FALLBACK_KEY = 3
 
 
 @pytest.fixture(scope="module")
@@ -103,7 +104,7 @@ def test_fallback_where_the_surface_mark_does_not_take(spot):
     """The bundled spot (2.9k vertices, surface z about 4.6): the interval mark at full
     strength, then the local mark on the marked mesh's units; detected, by the interval part.
     The interval mark alone is over the budget there (MRMS about 0.06 %), so the budget does
-    not lower the local reach; the self-check does (key 22: at full reach the mark reads
+    not lower the local reach; the self-check does (key 3: at full reach the mark reads
     under the level, so reach 3 is kept)."""
     chosen = embed_report(spot, FALLBACK_KEY, carriers="crop")
     assert chosen.carriers == ("intervals", "local") and chosen.surface_z < 10

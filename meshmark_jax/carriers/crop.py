@@ -11,9 +11,15 @@ cut as it was. ``CROP_LOCAL`` is session 13's best layout of it with session 14'
 ``interleave=2`` bins from the whole range of the coordinate, so that no crop empties a unit
 and the bins stay 0.375 degree wide, as wide as session 13's (a crop moves the coordinate by
 up to 0.45 degree), with about 1.7 times the units (bunny 152-157 usable, against 95); the
-coordinate's spread ``h0=0.08`` (theta = pi/2 + atan(h / h0); 0.05 by default); and five
-factors of rho, 0.98-1.02, since a crop moves the median edge and so rho by up to 1.5 %. The
-schedule was chosen on the bunny and the horse (benchmarks/RESULTS-crop-tune.md).
+coordinate's spread ``h0=0.08`` (theta = pi/2 + atan(h / h0); 0.05 by default). The
+schedule was chosen on the bunny and the horse (benchmarks/RESULTS-crop-tune.md). Since
+session 15, rho is set per vertex (``local_rho=16``: 16 x the geometric mean of the edges
+around the vertex, averaged over 16 rings, ``local_adaptive``), which a crop keeps away from
+the cut, so one factor of rho serves. Until then rho was 16 median edges of the whole mesh,
+with five factors 0.98-1.02 of it. On an adaptive mesh a crop moves that median by up to
+35 % (dilo): held out, crops of 10 / 30 / 50 % over fish, dilo and igea were then detected
+20 / 11 / 15 times of 24, and are now detected 24 / 21 / 17 times. The local part is read in
+half the time (chosen on spot, the bunny and the horse; benchmarks/RESULTS-local-rho.md).
 
 **Detection** (``detect_crop``). The default's detection of the whitened pair
 (``pair_affine.detect_pair_affine``: the interval part and the surface parts, its own exact
@@ -77,15 +83,16 @@ __all__ = [
     "detect_crop_many",
 ]
 
-#: The local carrier's settings in the crop mode (module docstring; session 13, section 5, and
-#: session 14's schedule, benchmarks/RESULTS-crop-tune.md).
+#: The local carrier's settings in the crop mode (module docstring; session 13, section 5,
+#: session 14's schedule, benchmarks/RESULTS-crop-tune.md, and session 15's rho per vertex,
+#: benchmarks/RESULTS-local-rho.md).
 CROP_LOCAL = LocalUnits(
     depth=8.0,
     interleave=2,
     t_deg=0.75,
     eps_deg=0.375,
     h0=0.08,
-    search_factors=(1.0, 0.99, 1.01, 0.98, 1.02),
+    local_rho=16,
 )
 #: The whitened pair's share w of alpha; the local part has 1 - w.
 CROP_WEIGHT = 0.5

@@ -119,13 +119,13 @@ def _fallback(source, key, local, params, surface_z, max_mrms_pct, options) -> P
     self-check, as the default's fallback), then the local mark on the marked mesh's own
     units, climbing ``CROP_REACHES`` until the result fits the budget and the crop mode's
     detector still finds it (on a small mesh the local mark at full reach can cost the
-    interval mark its detection: the bundled spot, key 22, where reach 3 is kept; where no
-    reach keeps it, the interval mark alone, ``("intervals",)``). Where the interval
-    mark alone is already over the budget (the default's fallback does not fit it on every
-    mesh: dilo 0.0433 %), the local mark goes in at full reach: stepping it down cannot bring
-    the result within the budget, and at full reach it adds almost nothing (dilo, key 20, with
-    session 13's schedule: 0.04333 % to 0.04335 %, local z 8.4; at reach 1.5, 0.04346 % and
-    z 5.4).
+    interval mark its detection: the bundled spot, key 3 (key 22 before session 15), where
+    reach 3 is kept; where no reach keeps it, the interval mark alone, ``("intervals",)``).
+    Where the interval mark alone is already over the budget (the default's fallback does not
+    fit it on every mesh: dilo 0.0433 %), the local mark goes in at full reach: stepping it
+    down cannot bring the result within the budget, and at full reach it adds almost nothing
+    (dilo, key 20, with session 13's schedule: 0.04333 % to 0.04335 %, local z 8.4; at reach
+    1.5, 0.04346 % and z 5.4).
 
     The units are the interval-marked mesh's: the interval mark moves vertices by far more
     than the local rule, and the local coordinate with them (dilo, key 20: local z 5.1 on the
