@@ -66,6 +66,7 @@ from .local_units import (
     local_params,
     residual_smoother,
     rim_band,
+    shape_patches,
 )
 
 __all__ = [
@@ -175,6 +176,11 @@ def _coordinate_and_centres(mesh: Mesh, settings: LocalUnits, rho=None):
     rho = descriptor_radius(mesh, settings) if rho is None else rho
     if settings.depth == 0:
         return local_coordinates(mesh, settings, [1.0], rho=rho)[0], None
+    if np.ndim(rho):  # a rho per vertex (local_adaptive): c_i = m_i - depth rho_i n_i
+        h, mean, normal = shape_patches(mesh, rho)
+        return coordinate_of(h, settings), patch_centres(
+            mean, rho[:, None] * normal, settings.depth, 1.0
+        )
     h, mean, normal = patches(mesh, rho)
     return coordinate_of(h, settings), patch_centres(mean, normal, settings.depth, rho)
 
