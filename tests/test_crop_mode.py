@@ -37,7 +37,7 @@ def marked(fish):
 def test_layout_within_budget(fish, marked):
     """The local mark and the whitened surface mark, no interval mark, within MRMS 0.02 %
     at the first reach of the ladder that fits (fish: the second, reach 3)."""
-    assert marked.carriers == ("local", "surface-affine")
+    assert marked.carriers == ("local-rho", "surface-affine")
     assert marked.reach in CROP_REACHES
     assert marked.mrms_pct <= 0.02
     measured = float(distortion_report(fish, marked.mesh)["mrms_pct"])
@@ -46,7 +46,8 @@ def test_layout_within_budget(fish, marked):
         loose = choose_crop(fish, KEY, max_mrms_pct=1.0)
         assert loose.reach == math.inf and loose.mrms_pct > 0.02
     assert carriers_of_record({"carriers": list(marked.carriers)}) == "crop"
-    assert carriers_of_record({"carriers": ["intervals", "local"]}) == "crop"
+    assert carriers_of_record({"carriers": ["intervals", "local-rho"]}) == "crop"
+    assert carriers_of_record({"carriers": ["local", "surface-affine"]}) == "crop-0.5"
 
 
 def test_combined_exactly_and_not_the_interval_mark(marked):
@@ -107,7 +108,7 @@ def test_fallback_where_the_surface_mark_does_not_take(spot):
     not lower the local reach; the self-check does (key 3: at full reach the mark reads
     under the level, so reach 3 is kept)."""
     chosen = embed_report(spot, FALLBACK_KEY, carriers="crop")
-    assert chosen.carriers == ("intervals", "local") and chosen.surface_z < 10
+    assert chosen.carriers == ("intervals", "local-rho") and chosen.surface_z < 10
     assert chosen.reach == 3.0 and chosen.mrms_pct > 0.02
     det = mm.detect(chosen.mesh, FALLBACK_KEY, carriers="crop")
     assert det.watermarked and det.carrier == "intervals"
@@ -132,3 +133,16 @@ def test_scan_finish_is_the_crop_detector(marked, tmp_path):
     assert [bool(r["watermarked"]) for r in rows] == [True, False]
     one = mm.detect(mm.load_mesh(path), KEY, carriers="crop")
     assert float(rows[0]["z"]) == pytest.approx(one.z, abs=1e-3)
+
+
+def test_marks_of_0_5_read_by_their_own_crop_mode(fish):
+    """0.5.0's crop mode (one rho for the mesh, ``carriers="crop-0.5"``) is still written and
+    read by name, and its record selects it: after a 10 % crop its mark is found by its own
+    detector and not by today's, whose units (rho per vertex) are not those it marked."""
+    old = embed_report(fish, KEY, carriers="crop-0.5")
+    assert old.carriers == ("local", "surface-affine") and old.mrms_pct <= 0.02
+    assert carriers_of_record({"carriers": list(old.carriers)}) == "crop-0.5"
+    cropped = attacks.crop(old.mesh, 0.1, axis=0, side="low")
+    own = mm.detect(cropped, KEY, carriers="crop-0.5")
+    assert own.watermarked and own.carrier == "local"
+    assert not mm.detect(cropped, KEY, carriers="crop").watermarked

@@ -76,6 +76,8 @@ from .pair_affine import detect_pair_affine, detect_pair_affine_many
 
 __all__ = [
     "CROP_LOCAL",
+    "CROP_LOCAL_05",
+    "CROP_MODES",
     "CROP_WEIGHT",
     "CropDetection",
     "CropPart",
@@ -94,6 +96,20 @@ CROP_LOCAL = LocalUnits(
     h0=0.08,
     local_rho=16,
 )
+#: 0.5.0's local settings: one rho for the whole mesh (16 median edges) and five factors of
+#: it, ``carriers="crop-0.5"``, which reads (and writes) the marks of 0.5.0's crop mode; a mark
+#: of one does not read under the other's units (fish key 20, a 30 % crop: p 2e-14 with its
+#: own settings, 1 with the other's; benchmarks/RESULTS-local-rho.md).
+CROP_LOCAL_05 = LocalUnits(
+    depth=8.0,
+    interleave=2,
+    t_deg=0.75,
+    eps_deg=0.375,
+    h0=0.08,
+    search_factors=(1.0, 0.99, 1.01, 0.98, 1.02),
+)
+#: The local settings of each crop mode, by its ``carriers`` name.
+CROP_MODES = {"crop": CROP_LOCAL, "crop-0.5": CROP_LOCAL_05}
 #: The whitened pair's share w of alpha; the local part has 1 - w.
 CROP_WEIGHT = 0.5
 
@@ -210,9 +226,10 @@ class CropPart:
 
     whole = True
 
-    def __init__(self, keys, params: Params | None = None):
+    def __init__(self, keys, params: Params | None = None, local: LocalUnits | None = None):
         self.keys = [Key.from_secret(k) for k in keys]
         self.params = params or Params()
+        self.local = local
 
     def __call__(self, mesh: Mesh, base=None, search="robust") -> DetectionBatch:
-        return detect_crop_many(mesh, self.keys, self.params, search=search)
+        return detect_crop_many(mesh, self.keys, self.params, self.local, search=search)

@@ -28,8 +28,10 @@ pair fits MRMS 0.02 %, and where the surface mark does not take (z below
 ``pair_embed.PAIR_MIN_SURFACE_Z`` at first look or on a pair: small or holed meshes), the
 fallback is the interval mark at full strength (as the default's) followed by the local mark
 on the same reach ladder, on the marked mesh's own units (``_fallback``).
-``CropEmbedding.carriers`` names the marks written, for the mark record: ``("local",
-"surface-affine")``, ``("local", "surface")`` or ``("intervals", "local")``; the marks are
+``CropEmbedding.carriers`` names the marks written, for the mark record: ``("local-rho",
+"surface-affine")``, ``("local-rho", "surface")`` or ``("intervals", "local-rho")``, with
+``"local"`` for a local mark of one rho for the mesh (0.5.0's, ``crop.CROP_LOCAL_05``:
+``local_mark_name``, ``records.carriers_of_record``); the marks are
 named in that order whichever is written first.
 
 The local units are computed once a mesh marked (the rule's moves are far below rho:
@@ -63,6 +65,7 @@ __all__ = [
     "CROP_SURFACE",
     "CropEmbedding",
     "choose_crop",
+    "local_mark_name",
 ]
 
 #: The surface mark's settings in the crop mode (module docstring).
@@ -111,7 +114,13 @@ def _local_base(local: LocalUnits, max_mrms_pct) -> BaseMark:
     def alone(mesh, key, params, surface_z, options):
         return _fallback(mesh, key, local, params, surface_z, max_mrms_pct, options)
 
-    return BaseMark("local", CROP_REACHES, mark, alone, after=True)
+    return BaseMark(local_mark_name(local), CROP_REACHES, mark, alone, after=True)
+
+
+def local_mark_name(local: LocalUnits) -> str:
+    """The local mark's name in the mark record: ``"local-rho"`` with rho set per vertex
+    (``LocalUnits.local_rho``), ``"local"`` with one rho for the mesh (0.5.0's crop mode)."""
+    return "local-rho" if local.local_rho > 0 else "local"
 
 
 def _fallback(source, key, local, params, surface_z, max_mrms_pct, options) -> PairEmbedding:
@@ -145,7 +154,8 @@ def _fallback(source, key, local, params, surface_z, max_mrms_pct, options) -> P
         mrms = (
             None if max_mrms_pct is None else float(distortion_report(source, marked)["mrms_pct"])
         )
-        kept = PairEmbedding(marked, reach, mrms, surface_z, ("intervals", "local"))
+        named = ("intervals", local_mark_name(local))
+        kept = PairEmbedding(marked, reach, mrms, surface_z, named)
         if over or mrms <= max_mrms_pct:
             break
     if kept is None:  # no reach keeps the mark detected: the interval mark alone

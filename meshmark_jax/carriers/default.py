@@ -72,6 +72,7 @@ from ..detection.detect import detect_many as detect_many_intervals
 from ..detection.search import search_mode
 from .combined import combine_p_values, detect_either, one_test_z, shared_inputs
 from .pair_affine import detect_pair_affine, detect_pair_affine_many
+from .records import carriers_of_record
 from .surface_cells import SurfaceCells, surface_labels_many
 from .surface_search import score_candidates, surface_candidates
 
@@ -91,12 +92,14 @@ __all__ = [
 ]
 
 #: ``embed``'s ``carriers``: the whitened pair where its surface mark takes (default), the
-#: interval mark alone, the whitened pair always, 0.4.0's pair or the crop mode (by name).
-EMBED_CARRIERS = ("auto", "intervals", "pair", "pair-0.4", "crop")
+#: interval mark alone, the whitened pair always, 0.4.0's pair or a crop mode (by name).
+EMBED_CARRIERS = ("auto", "intervals", "pair", "pair-0.4", "crop", "crop-0.5")
 #: ``detect``'s ``carriers``: the whitened pair's parts by the suspect's gap (default), the
 #: interval carrier alone, 0.4.0's detector (by name), every part (both surface variants), or
 #: the crop mode's (the whitened pair's parts and the local part, ``crop``).
-DETECT_CARRIERS = ("auto", "intervals", "pair-0.4", "all", "crop")
+DETECT_CARRIERS = ("auto", "intervals", "pair-0.4", "all", "crop", "crop-0.5")
+#: the crop modes (``crop.CROP_MODES``: today's local settings and 0.5.0's)
+CROP = ("crop", "crop-0.5")
 #: ``detect_many``'s ``method`` values (``detection.detect.detect_many``'s).
 DETECT_MANY_METHODS = ("auto", "sorted", "vmap")
 #: the intervals' share w of alpha in the combined test (``combined.combine_p_values``).
@@ -137,12 +140,13 @@ def embed_report(
             raise MeshmarkError("refine applies to the surface mark: not with carriers='intervals'")
         marked = embed_intervals(mesh, key, params, check=check, **options)
         return PairEmbedding(marked, (params or Params()).reach, None, None, ("intervals",))
-    if carriers == "crop":
+    if carriers in CROP:
+        from .crop import CROP_MODES
         from .crop_embed import choose_crop
 
         if refine:
-            raise MeshmarkError("refine is not offered with carriers='crop'")
-        return choose_crop(mesh, key, params=params, check=check, **options)
+            raise MeshmarkError(f"refine is not offered with carriers={carriers!r}")
+        return choose_crop(mesh, key, CROP_MODES[carriers], params=params, check=check, **options)
     forced = carriers == "pair"
     choose = choose_pair if carriers == "pair-0.4" else choose_pair_affine
     chosen = choose(
@@ -267,10 +271,11 @@ def detect(
     if _reads_0_4(carriers, params):
         both = detect_either(mesh, key, params, weight=WEIGHT, search=search)
         return _combined(both.intervals, both.p_value, both.carrier, both.surface.z, params.alpha)
-    if carriers == "crop":  # the local carrier holds its embedder: not imported by default
-        from .crop import detect_crop
+    if carriers in CROP:  # the local carrier holds its embedder: not imported by default
+        from .crop import CROP_MODES, detect_crop
 
-        return detect_crop(mesh, key, params, search=search, early=True).detection
+        local = CROP_MODES[carriers]
+        return detect_crop(mesh, key, params, local, search=search, early=True).detection
     return detect_pair_affine(mesh, key, params, search=search, surface=_surface(carriers))
 
 
@@ -303,10 +308,10 @@ def detect_many(
     if not _reads_0_4(carriers, params):
         if method not in DETECT_MANY_METHODS:  # refused as the interval carrier refuses it
             raise MeshmarkError(f"unknown detect_many method {method!r} (auto, sorted, vmap)")
-        if carriers == "crop":
-            from .crop import detect_crop_many
+        if carriers in CROP:
+            from .crop import CROP_MODES, detect_crop_many
 
-            return detect_crop_many(mesh, keys, params, **options)
+            return detect_crop_many(mesh, keys, params, CROP_MODES[carriers], **options)
         surface = _surface(carriers)
         return detect_pair_affine_many(mesh, keys, params, surface=surface, **options)
     shared = None
@@ -388,10 +393,10 @@ def scan(paths, keys, params: Params | None = None, *, carriers: str = "auto", *
         bare = [k.key if isinstance(k, NamedKey) else k for k in keys]
         if _reads_0_4(carriers, params):
             finish = SurfacePart(bare, params.alpha)
-        elif carriers == "crop":
-            from .crop import CropPart
+        elif carriers in CROP:
+            from .crop import CROP_MODES, CropPart
 
-            finish = CropPart(bare, params)
+            finish = CropPart(bare, params, CROP_MODES[carriers])
         else:
             finish = PairAffinePart(bare, params, _surface(carriers))
     return scan_intervals(paths, keys, params, finish=finish, **options)
@@ -423,23 +428,3 @@ def self_check(
             det,
         )
     return det
-
-
-def carriers_of_record(record: dict | None) -> str:
-    """Which carriers to test for a mark record: ``"auto"`` (the whitened pair's detector)
-    where it names the whitened surface mark (``"surface-affine"``), ``"pair-0.4"`` where it
-    names the plain one (0.4.0's records, and a 0.5.0 pair on a mesh the whitening refused),
-    ``"intervals"`` where it names the interval mark alone (records of 0.3 and earlier
-    carry no ``carriers`` field). No record: ``"auto"``."""
-    if record is None:
-        return "auto"
-    named = tuple(record.get("carriers", ("intervals",)))
-    if named == ("intervals",):
-        return "intervals"
-    if sorted(named) == ["intervals", "surface"]:
-        return "pair-0.4"
-    if sorted(named) == ["intervals", "surface-affine"]:
-        return "auto"
-    if "local" in named:  # the crop mode's marks (``crop_embed.CropEmbedding.carriers``)
-        return "crop"
-    raise MeshmarkError(f"the record names unknown carriers {list(named)!r}")

@@ -340,7 +340,8 @@ def _mark(scene, key, params, method: str, options: dict, args):
     carried = {
         "intervals": ("intervals",),
         "pair-0.4": ("intervals", "surface"),
-        "crop": ("local", "surface-affine"),
+        "crop": ("local-rho", "surface-affine"),
+        "crop-0.5": ("local", "surface-affine"),
     }.get(choice, ("intervals", "surface-affine"))
     found = embed_scene(scene, key, params, method=method, carriers=choice, check=False, **options)
     if found.as_one:

@@ -38,13 +38,13 @@ def print_summary(
             f"  refined: {mesh.n_vertices:,} -> {result['refined_vertices']:,} vertices on the "
             "same surface, written as a new file (the input's layout and attributes not kept)"
         )
-    if "local" in result["carriers"]:  # the crop mode (``carriers.crop_embed``)
+    if any(c.startswith("local") for c in result["carriers"]):  # a crop mode (crop_embed)
         other = {
             "surface-affine": "the whitened surface mark",
             "surface": "the surface mark",
             "intervals": "the interval mark (the surface mark does not take on this mesh)",
         }
-        rest = [other[c] for c in result["carriers"] if c != "local"]
+        rest = [other[c] for c in result["carriers"] if not c.startswith("local")]
         print(f"  marks: the local mark (which survives cropping) and {', '.join(rest)}")
     elif "surface-affine" in result["carriers"]:
         print(
