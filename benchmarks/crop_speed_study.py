@@ -1,7 +1,8 @@
 """Issue 22, session 15: the crop mode's detection time, and what the dense kernel changes.
 
 Session 14 measured ``mm.detect(..., carriers="crop")`` on igea cropped 30 % at 17.9 s (both
-parts read; benchmarks/RESULTS-crop-local.md, "Session 14, final"). Session 15 reads the
+parts read; benchmarks/RESULTS-crop-local.md, "Session 14, final"); that mode is now
+``carriers="crop-0.5"`` (``MODE``, ``crop.CROP_LOCAL_05``). Session 15 reads the
 local part's five factors of rho and its centres from one pass of the exact kernels
 (``local.local_evidence(method="dense")``, the default) instead of a pass at factor 1 for
 the centres and one through the knots for the factors (``method="knots"``, sessions 10-14,
@@ -11,7 +12,7 @@ bit for bit). Parts (``--parts``, comma-separated):
   ``crop.detect_crop(early=True)`` under cProfile with each method: the cumulative seconds
   of the detector's stages (``STAGES``).
 * ``time``: warm, in one process, interleaved, median of ``--reps``: ``mm.detect(carriers=
-  "crop")`` on the cropped copy with each method (the knots by swapping the default of
+  "crop-0.5")`` on the cropped copy with each method (the knots by swapping the default of
   ``local.local_evidence``) and on the marked copy (the pair decides alone); then cold:
   ``meshmark detect --carriers crop`` on the cropped copy in fresh processes, this tree and
   ``--baseline-tree`` (main's worktree, the session 14 code) interleaved, ``--cold-reps``
@@ -26,7 +27,7 @@ bit for bit). Parts (``--parts``, comma-separated):
   method), the rate of p <= 1e-2, 1e-3, 1e-4, and the largest z.
 
 Marked meshes come from ``--marked-dir`` (``{stem}-{key}.npz``, as ``crop_mode_study``
-saves them) or are embedded (``embed_report(..., carriers="crop")``). Usage:
+saves them) or are embedded (``embed_report(..., carriers="crop-0.5")``). Usage:
 ``nice -n 19 python benchmarks/crop_speed_study.py --parts time --meshes igea.ply``;
 ``--smoke``: the bundled spot, every part, one rep, 20 wrong keys, no cold runs.
 """
@@ -57,11 +58,15 @@ from local_triple_study import load  # noqa: E402
 import meshmark_jax as mm  # noqa: E402
 from meshmark_jax import attacks  # noqa: E402
 from meshmark_jax.carriers import local  # noqa: E402
-from meshmark_jax.carriers.crop import CROP_LOCAL, detect_crop  # noqa: E402
+from meshmark_jax.carriers.crop import CROP_LOCAL_05 as CROP_LOCAL  # noqa: E402
+from meshmark_jax.carriers.crop import detect_crop  # noqa: E402
 from meshmark_jax.carriers.default import embed_report  # noqa: E402
 
 OUT = ROOT / "benchmarks" / "results" / "crop_speed_study.json"
 METHODS = ("dense", "knots")
+#: the crop mode whose local part has five factors of rho (0.5.0's, ``crop.CROP_LOCAL_05``;
+#: ``"crop"`` has since the rho merge a rho per vertex and one factor, ``local_adaptive``)
+MODE = "crop-0.5"
 LEVELS = (1e-2, 1e-3, 1e-4)
 NULL_BASE = 10**7
 #: the detector's stages the profile reports (function names, cumulative seconds)
@@ -88,7 +93,7 @@ _EVIDENCE = local.local_evidence
 
 def use(method: str) -> None:
     """Make ``method`` the default of ``local.local_evidence`` (what ``detect_local`` and so
-    ``mm.detect(carriers="crop")`` call)."""
+    ``mm.detect(carriers="crop-0.5")`` call)."""
     local.local_evidence = functools.partial(_EVIDENCE, method=method)
 
 
@@ -103,7 +108,7 @@ def marked_mesh(name, mesh, key, marked_dir):
     if path is not None and path.exists():
         got = np.load(path)
         return mm.Mesh(got["v"], got["f"])
-    marked = embed_report(mesh, key, carriers="crop").mesh
+    marked = embed_report(mesh, key, carriers=MODE).mesh
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)
         np.savez(path, v=np.asarray(marked.vertices), f=np.asarray(marked.faces))
@@ -120,10 +125,10 @@ def part_profile(name, cut, key) -> list:
     rows = []
     for method in METHODS:
         use(method)
-        detect_crop(cut, key, early=True)  # warm: compilation, first reads
+        detect_crop(cut, key, local=CROP_LOCAL, early=True)  # warm: compilation, first reads
         prof = cProfile.Profile()
         prof.enable()
-        detect_crop(cut, key, early=True)
+        detect_crop(cut, key, local=CROP_LOCAL, early=True)
         prof.disable()
         stats = pstats.Stats(prof).stats  # {(file, line, fn): (cc, nc, tt, ct, callers)}
         stages = {}
@@ -141,7 +146,7 @@ def part_profile(name, cut, key) -> list:
 
 def _cli(tree: Path, path: Path, key) -> float:
     cmd = [sys.executable, "-m", "meshmark_jax.cli", "detect", str(path)]
-    cmd += ["--key", str(key), "--carriers", "crop"]
+    cmd += ["--key", str(key), "--carriers", MODE]
     env = dict(os.environ, PYTHONPATH=str(tree))
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=tree)
@@ -153,9 +158,12 @@ def _cli(tree: Path, path: Path, key) -> float:
 
 def part_time(name, marked, cut, key, args) -> dict:
     fns = {
-        "crop30-dense": ("dense", lambda: mm.detect(cut, key, carriers="crop")),
-        "crop30-knots": ("knots", lambda: mm.detect(cut, key, carriers="crop")),
-        "marked-dense": ("dense", lambda: mm.detect(marked, key, carriers="crop")),
+        "crop30-dense": ("dense", lambda: mm.detect(cut, key, carriers=MODE)),
+        "crop30-knots": ("knots", lambda: mm.detect(cut, key, carriers=MODE)),
+        "marked-dense": ("dense", lambda: mm.detect(marked, key, carriers=MODE)),
+        # the crop mode of main since the rho merge (a rho per vertex, one factor): its own
+        # path (local_adaptive), timed here on the same suspect, not a mark of its own
+        "crop30-rho": ("dense", lambda: mm.detect(cut, key, carriers="crop")),
     }
     row = {"mesh": name, "key": key, "vertices": cut.n_vertices, "load_before": load_avg()}
     first = {}
@@ -213,7 +221,7 @@ def part_equiv(name, mesh, keys, args, fractions) -> list:
             row = {"mesh": name, "key": key, "attack": attack}
             for method in METHODS:
                 use(method)
-                got = detect_crop(attacked, key)
+                got = detect_crop(attacked, key, local=CROP_LOCAL)
                 row[method] = {
                     "p": float(got.detection.p_value),
                     "local_z": float(got.local.z),
@@ -253,6 +261,43 @@ def part_null(name, mesh, args) -> list:
     return rows
 
 
+def summarize(paths) -> str:
+    """Markdown: per mesh and attack class the local z change (dense - knots) beside the
+    knots' change on renumbered vertices, and the detections at 1e-6; the null's rates."""
+    docs = [json.loads(Path(path).read_text()) for path in paths]
+    rows = [r for d in docs for r in d["equiv"]]
+    lines = []
+    if rows:
+        lines += [
+            "| mesh | attack | trials | dz median | dz max abs | renumbered: dz max abs | "
+            "detected at 1e-6 dense / knots |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        for mesh in dict.fromkeys(r["mesh"] for r in rows):
+            for cls in ("none", "crop10", "crop30", "crop50"):
+                got = [r for r in rows if r["mesh"] == mesh and r["attack"].split("-")[0] == cls]
+                if not got:
+                    continue
+                dz = np.array([r["dense"]["local_z"] - r["knots"]["local_z"] for r in got])
+                dp = np.array([r["knots_permuted_z"] - r["knots"]["local_z"] for r in got])
+                hits = [sum(r[m]["p"] <= 1e-6 for r in got) for m in METHODS]
+                lines.append(
+                    f"| {mesh.split('.')[0]} | {cls} | {len(got)} | {np.median(dz):+.3f} | "
+                    f"{np.abs(dz).max():.3f} | {np.abs(dp).max():.3f} | {hits[0]} / {hits[1]} |"
+                )
+    nulls = [r for d in docs for r in d["null"]]
+    if nulls:
+        lines += ["", "| mesh | suspect | method | trials | <= 1e-2 | <= 1e-3 | <= 1e-4 | max z |"]
+        lines.append("|---|---|---|---|---|---|---|---|")
+        for r in nulls:
+            rate = " | ".join(f"{r['rate'][str(a)]:.5f}" for a in LEVELS)
+            lines.append(
+                f"| {r['mesh'].split('.')[0]} | {r['suspect']} | {r['method']} | {r['trials']} | "
+                f"{rate} | {r['max_z']:.2f} |"
+            )
+    return "\n".join(lines)
+
+
 def _parser():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--meshes", default="stanford-bunny.obj,horse.ply,igea.ply")
@@ -267,11 +312,15 @@ def _parser():
     ap.add_argument("--null-block", type=int, default=500)
     ap.add_argument("--out", default=str(OUT))
     ap.add_argument("--smoke", action="store_true", help="spot, every part, tiny")
+    ap.add_argument("--summarize", nargs="+", default=None, help="result files: print tables")
     return ap
 
 
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
+    if args.summarize:
+        print(summarize(args.summarize))
+        return 0
     fractions = (0.1, 0.3, 0.5)
     if args.smoke:
         args.meshes, args.keys, args.parts = "spot.obj", "20", "profile,time,equiv,null"

@@ -7,7 +7,7 @@ import pytest
 
 import meshmark_jax as mm
 from meshmark_jax import attacks
-from meshmark_jax.carriers.crop import CROP_LOCAL
+from meshmark_jax.carriers.crop import CROP_LOCAL_05 as CROP_LOCAL
 from meshmark_jax.carriers.local import local_evidence, local_frame
 from meshmark_jax.carriers.local_centre import patches, patches_at
 from meshmark_jax.carriers.local_kernel import descriptor_sums
@@ -22,7 +22,7 @@ from meshmark_jax.core.mesh import vertex_areas
 
 from .test_local_kernel import _reference
 
-FACTORS = CROP_LOCAL.search_factors  # (1, .99, 1.01, .98, 1.02)
+FACTORS = CROP_LOCAL.search_factors  # 0.5.0's crop mode ("crop-0.5"): (1, .99, 1.01, .98, 1.02)
 
 
 @pytest.fixture(scope="module")

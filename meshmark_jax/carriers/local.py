@@ -54,7 +54,7 @@ from ..core.statistics import Samples, Thresholds
 from ..detection.batched import detect_sorted, sorted_mesh
 from ..detection.candidates import combine_p
 from ..embedding.rule import radial_move, rule_offsets, usable_count
-from .local_centre import centre_move, local_residual, patch_centres, patches, patches_at
+from .local_centre import centre_move, frames_at, local_residual, patch_centres, patches
 from .local_smooth import smooth_analysis, smooth_move, smooth_operators
 from .local_units import (
     LocalUnits,
@@ -66,6 +66,7 @@ from .local_units import (
     local_params,
     residual_smoother,
     rim_band,
+    shape_patches,
 )
 
 __all__ = [
@@ -175,6 +176,11 @@ def _coordinate_and_centres(mesh: Mesh, settings: LocalUnits, rho=None):
     rho = descriptor_radius(mesh, settings) if rho is None else rho
     if settings.depth == 0:
         return local_coordinates(mesh, settings, [1.0], rho=rho)[0], None
+    if np.ndim(rho):  # a rho per vertex (local_adaptive): c_i = m_i - depth rho_i n_i
+        h, mean, normal = shape_patches(mesh, rho)
+        return coordinate_of(h, settings), patch_centres(
+            mean, rho[:, None] * normal, settings.depth, 1.0
+        )
     h, mean, normal = patches(mesh, rho)
     return coordinate_of(h, settings), patch_centres(mean, normal, settings.depth, rho)
 
@@ -311,15 +317,13 @@ def local_evidence(
     """The key-independent part of the detection: one ``SortedMesh`` per factor of rho.
 
     ``method``: with ``settings.depth`` > 0 (the crop mode), how theta at the factors of rho
-    and the residual's centres are computed (``local_centre.patches_at``: ``"dense"``, one
-    exact pass, session 15; ``"knots"``, sessions 10-14's two passes).
+    and the residual's centres are computed (``local_centre.frames_at``: ``"dense"``, one
+    exact pass, session 15; ``"knots"``, sessions 10-14's two passes; checked there).
 
     Returns:
         a list of S ``batched.SortedMesh``, in the order of ``settings.search_factors``.
     """
     settings = _settings(settings)
-    if method not in ("dense", "knots"):
-        raise MeshmarkError(f"method must be 'dense' or 'knots', got {method!r}")
     validate_mesh(mesh)
     lp = local_params(settings, params)
     conn = connectivity(mesh, lp)  # its operator serves the analysis and the local residual
@@ -332,10 +336,9 @@ def local_evidence(
     if settings.smooth:  # the band of the surface's smoothings (local_smooth)
         ops = _smooth_ops(mesh, settings, radii[0])
         an = smooth_analysis(an, np.asarray(mesh.vertices, np.float64), ops)
-    elif settings.depth > 0:  # the residual about local centres, theta: one pass (session 15)
-        h, mean, normal = patches_at(mesh, radii, method=method)
-        thetas = coordinate_of(h, settings)
-        centres = patch_centres(mean, normal, settings.depth, radii[0])
+    elif settings.depth > 0:  # the residual about local centres: theta at every factor and
+        # the centres from one pass (local_centre.frames_at, session 15)
+        thetas, centres = frames_at(mesh, settings, radii, method)
         op = neighbourhood_operator(mesh, lp, conn)
         an = _centred(an, np.asarray(mesh.vertices, np.float64), op, centres)
     out = []

@@ -39,9 +39,10 @@ import functools
 
 import numpy as np
 
+from ..core.errors import MeshmarkError
 from ..core.mesh import Mesh, vertex_areas
 
-__all__ = ["centre_move", "local_residual", "patch_centres", "patches", "patches_at"]
+__all__ = ["centre_move", "frames_at", "local_residual", "patch_centres", "patches", "patches_at"]
 
 
 def patches(mesh: Mesh, rho: float):
@@ -74,6 +75,31 @@ def patches_at(mesh: Mesh, radii, method: str = "dense"):
         return sums(radii, patches=True, method="dense")
     h, mean, normal = sums(radii[:1], patches=True)
     return (h if len(radii) == 1 else sums(radii, method="knots")), mean, normal
+
+
+def frames_at(mesh: Mesh, settings, radii, method: str = "dense"):
+    """The crop mode detector's units and residual centres (``local.local_evidence`` with
+    ``settings.depth`` > 0): theta ``(S, n)`` at each radius of ``radii`` and the centres
+    ``(n, 3)`` at ``radii[0]``, from one pass (``patches_at``, with ``method``). With a
+    radius per vertex (``LocalUnits.local_rho``: ``(n,)`` arrays in ``radii``), the pass of
+    ``local_units.shape_patches`` at each, and c_i = m_i - depth rho_i n_i."""
+    from .local_units import coordinate_of, shape_descriptors, shape_patches
+
+    if method not in ("dense", "knots"):
+        raise MeshmarkError(f"method must be 'dense' or 'knots', got {method!r}")
+    if np.ndim(radii[0]):
+        rho = np.asarray(radii[0], np.float64)
+        h, mean, normal = shape_patches(mesh, rho)
+        h = (
+            np.concatenate([h[None], shape_descriptors(mesh, radii[1:])])
+            if len(radii) > 1
+            else h[None]
+        )
+        return coordinate_of(h, settings), patch_centres(
+            mean, rho[:, None] * normal, settings.depth, 1.0
+        )
+    h, mean, normal = patches_at(mesh, radii, method)
+    return coordinate_of(h, settings), patch_centres(mean, normal, settings.depth, radii[0])
 
 
 def patch_centres(mean: np.ndarray, normal: np.ndarray, depth: float, rho: float) -> np.ndarray:

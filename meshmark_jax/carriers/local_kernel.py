@@ -152,27 +152,33 @@ def _single_dispatch(zero, x, chunks, r):
     return acc
 
 
-def _single_finish(acc, oriented, radii):
-    """From the sums of ``_single_dispatch`` (any number m of rows, one radius: ``(m, 14)``;
-    S > 1: ``(m, 8 S + 6)``): h ``(m, S)``, n . (m_{rho/4} - m_{rho/2}) / rho (n from the
-    rho/2 sums at ``radii[0]``, as in ``_block``), and the patch mean m_{rho/2} ``(m, 3)``
-    (about each block's centre) and normal n ``(m, 3)`` at ``radii[0]``."""
+def _single_finish(acc, oriented, r):
+    """From the ``(m, 14)`` sums of ``_single_dispatch`` at one radius (any number of rows;
+    ``r`` a float, or ``(m,)``, a radius per row): h ``(m, 1)``, n . (m_{rho/4} -
+    m_{rho/2}) / rho (n from the same rho/2 sums as in ``_block``), and the patch mean
+    m_{rho/2} ``(m, 3)`` (about each block's centre) and normal n ``(m, 3)``."""
     acc = np.asarray(acc, np.float64)
-    radii = np.atleast_1d(np.asarray(radii, np.float64))
-    if len(radii) == 1:
-        fine, coarse, second = [acc[:, :4]], [acc[:, 4:8]], acc[:, 8:]
-    else:
-        fine = [acc[:, 8 * s : 8 * s + 4] for s in range(len(radii))]
-        coarse = [acc[:, 8 * s + 4 : 8 * s + 8] for s in range(len(radii))]
-        second = acc[:, 8 * len(radii) :]
-    normal = _normals(np.concatenate([coarse[0], second], axis=1), oriented)
-    h = np.empty((len(acc), len(radii)))
+    normal = _normals(acc[:, 4:], oriented)
     with np.errstate(invalid="ignore", divide="ignore"):
-        for s, r in enumerate(radii):
-            mean = coarse[s][:, 1:4] / coarse[s][:, :1]
-            diff = fine[s][:, 1:4] / fine[s][:, :1] - mean
-            h[:, s] = np.sum(normal * diff, axis=1) / r
-        mean = coarse[0][:, 1:4] / coarse[0][:, :1]
+        coarse = acc[:, 5:8] / acc[:, 4:5]
+        diff = acc[:, 1:4] / acc[:, :1] - coarse
+    return (np.sum(normal * diff, axis=1) / r)[:, None], coarse, normal
+
+
+def _dense_finish(acc, oriented, radii):
+    """``_single_finish`` for the ``(m, 8 S + 6)`` sums of ``_dense_sums`` at S radii: h
+    ``(m, S)`` (n from the rho/2 sums at ``radii[0]``), and the patch mean and normal at
+    ``radii[0]``."""
+    acc = np.asarray(acc, np.float64)
+    first = np.concatenate([acc[:, :8], acc[:, 8 * len(radii) :]], axis=1)  # (m, 14)
+    h0, mean, normal = _single_finish(first, oriented, radii[0])
+    h = np.empty((len(acc), len(radii)))
+    h[:, 0] = h0[:, 0]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        for s in range(1, len(radii)):
+            c = acc[:, 8 * s : 8 * s + 8]
+            diff = c[:, 1:4] / c[:, :1] - c[:, 5:8] / c[:, 4:5]
+            h[:, s] = np.sum(normal * diff, axis=1) / radii[s]
     return h, mean, normal
 
 
@@ -363,7 +369,8 @@ def _single_pass(v, weight, oriented, radii, order, table, blocks, patches):
         tails.append(len(tgt))
     acc = np.concatenate([np.asarray(a)[:k] for a, k in zip(pending, tails, strict=True)])
     tgt = np.concatenate(rows)
-    h, mean, normal = _single_finish(acc, oriented[tgt], radii)
+    finish = _single_finish if one else _dense_finish
+    h, mean, normal = finish(acc, oriented[tgt], big if one else radii)
     out = np.empty((len(radii), n))
     out[:, tgt] = h.T
     if not patches:

@@ -71,6 +71,7 @@ __all__ = [
     "residual_smoother",
     "rim_band",
     "shape_descriptors",
+    "shape_patches",
     "local_key",
     "local_params",
     "median_edge_length",
@@ -118,6 +119,10 @@ class LocalUnits:
         interleave: if > 0 (session 13, experimental), each interval of width t pools about
             this many bins of theta from all over its range (``local_interleave``), so that
             no crop that takes one shape empties a unit; 0: theta as it is.
+        local_rho: if > 0 (session 15, experimental), rho is set per vertex: ``edge_scale``
+            x the geometric mean of the edge lengths around the vertex, averaged over this
+            many rings (``local_adaptive``), which a crop keeps away from the cut on an
+            adaptive mesh too; 0: one rho for the mesh (``edge_scale`` x the median edge).
     """
 
     scale: float = 0.1
@@ -134,6 +139,7 @@ class LocalUnits:
     depth: float = 0.0
     smooth: tuple = ()
     interleave: int = 0
+    local_rho: int = 0
 
     @classmethod
     def study(cls, step: float = 1.02, largest: float = 1.6, **kwargs) -> LocalUnits:
@@ -167,6 +173,13 @@ class LocalUnits:
                 "interleave",
                 isinstance(self.interleave, int) and 0 <= self.interleave <= 32,
                 "be an integer in [0, 32]",
+            ),
+            (
+                "local_rho",
+                isinstance(self.local_rho, int)
+                and 0 <= self.local_rho <= 64
+                and (self.local_rho == 0 or (self.edge_scale > 0 and self.smooth == ())),
+                "be an integer in [0, 64], and > 0 only with edge_scale > 0 and no smooth",
             ),
             ("depth", self.depth == 0 or 0.25 <= self.depth <= 100.0, "be 0 or in [0.25, 100]"),
             (
@@ -248,9 +261,12 @@ def rim_band(mesh: Mesh, width: float) -> np.ndarray:
     from scipy.spatial import cKDTree
 
     rim = boundary_vertices(mesh.faces, mesh.n_vertices)
-    if width <= 0 or not rim.any():
+    if np.all(np.asarray(width) <= 0) or not rim.any():
         return rim
     v = np.asarray(mesh.vertices, np.float64)
+    if np.ndim(width):  # a width per vertex (``LocalUnits.local_rho``)
+        distance, _ = cKDTree(v[rim]).query(v, distance_upper_bound=float(np.max(width)))
+        return rim | (distance < np.asarray(width))
     distance, _ = cKDTree(v[rim]).query(v, distance_upper_bound=width)
     return rim | np.isfinite(distance)
 
@@ -292,9 +308,21 @@ def shape_descriptors(mesh: Mesh, radii) -> np.ndarray:
     """
     from .local_kernel import descriptor_sums
 
+    if np.ndim(radii[0]):  # a radius per vertex (``LocalUnits.local_rho``)
+        return np.stack([shape_patches(mesh, r)[0] for r in radii])
     v = np.asarray(mesh.vertices, np.float64)
     f = np.asarray(mesh.faces, np.int64)
     return descriptor_sums(v, vertex_areas(mesh), _oriented_normals(v, f), radii)
+
+
+def shape_patches(mesh: Mesh, rho: np.ndarray):
+    """At a radius per vertex ``rho`` ``(n,)``: h ``(n,)``, the patch means m_{rho_i/2}
+    ``(n, 3)`` and the oriented least-variance axes ``(n, 3)`` (``local_adaptive``)."""
+    from .local_adaptive import adaptive_sums
+
+    v = np.asarray(mesh.vertices, np.float64)
+    normals = _oriented_normals(v, np.asarray(mesh.faces, np.int64))
+    return adaptive_sums(v, vertex_areas(mesh), normals, rho)
 
 
 class PairSmoother:
@@ -328,6 +356,11 @@ def residual_smoother(mesh: Mesh, radius: float) -> PairSmoother:
     so the descriptor) explains, leaving each unit's residuals centred on 0."""
     from scipy.spatial import cKDTree
 
+    if np.ndim(radius):  # a radius per vertex (``LocalUnits.local_rho``)
+        from .local_adaptive import adaptive_pairs
+
+        v = np.asarray(mesh.vertices, np.float64)
+        return PairSmoother(*adaptive_pairs(v, radius), vertex_areas(mesh))
     v = np.asarray(mesh.vertices, np.float64)
     pairs = cKDTree(v).query_pairs(radius, output_type="ndarray")
     i, j = pairs[:, 0], pairs[:, 1]
@@ -352,9 +385,18 @@ def median_edge_length(mesh: Mesh) -> float:
     return float(np.median(np.linalg.norm(v[code // n] - v[code % n], axis=1)))
 
 
-def descriptor_radius(mesh: Mesh, settings: LocalUnits, factor: float = 1.0) -> float:
+def descriptor_radius(mesh: Mesh, settings: LocalUnits, factor: float = 1.0):
     """rho x ``factor``, in the mesh's units: rho = ``settings.scale`` x sqrt(total area),
-    or ``settings.edge_scale`` x ``median_edge_length`` where ``edge_scale`` > 0."""
+    or ``settings.edge_scale`` x ``median_edge_length`` where ``edge_scale`` > 0; with
+    ``settings.local_rho`` > 0 a radius per vertex, ``(n,) float64`` (``local_adaptive``)."""
+    if settings.local_rho > 0:
+        from .local_adaptive import local_edge_length
+
+        n = mesh.n_vertices
+        code = _unique_counts(_edge_codes(mesh.faces, n))[0]
+        edges = np.stack([code // n, code % n], axis=1)
+        length = local_edge_length(mesh.vertices, edges, settings.local_rho)
+        return settings.edge_scale * float(factor) * length
     if settings.edge_scale > 0:
         return settings.edge_scale * median_edge_length(mesh) * float(factor)
     area = float(np.sum(triangle_areas(np.asarray(mesh.vertices, np.float64), mesh.faces)))
@@ -366,7 +408,8 @@ def local_coordinates(mesh: Mesh, settings: LocalUnits, factors=None, rho=None) 
     ``settings.search_factors``), ``(S, n) float32`` in (0, pi); 4 (> pi, in no interval)
     where h is not finite."""
     factors = settings.search_factors if factors is None else factors
-    base = descriptor_radius(mesh, settings) if rho is None else float(rho)
+    base = descriptor_radius(mesh, settings) if rho is None else rho
+    base = base if np.ndim(base) else float(base)
     h = shape_descriptors(mesh, [base * float(g) for g in factors])
     return coordinate_of(h, settings)
 
