@@ -33,6 +33,14 @@ the knots serve no purpose, and the two exact kernels are evaluated densely inst
 scatter). The means and the normal come from the same sums, so one pass replaces two.
 Horse, a warm local detection: 7.9 s to 3.3 s (benchmarks/RESULTS-crop-local.md, session 9
 part 2); theta within p99 0.001 degree of the knot path.
+
+**A few radii, exactly** (session 15; ``descriptor_sums``' default up to ``DENSE_RADII``):
+``_dense_sums`` evaluates the two exact kernels at each of the S radii from one d^2 a chunk
+and sums all 2 S of them against the sources' 1 and y in one matrix product (and the y y^T
+of the first radius, for the normal): the crop mode's five factors of rho and its centres in
+one pass, every block dispatched first. Igea cropped 30 %, its local evidence 17.3 s to
+7.4 s (benchmarks/RESULTS-crop-local.md, session 15); at the first radius the sums are the
+one-radius path's but for the order of float32 additions.
 """
 
 from __future__ import annotations
