@@ -546,7 +546,7 @@ MUTATIONS = [
     ),
     _m(
         "default: a record's carriers ignored",
-        "carriers/default.py",
+        "carriers/records.py",
         [('    if named == ("intervals",):', "    if True:")],
         ("tests/test_default_carriers.py", "-k", "record"),
         "a record naming both marks is tested for the intervals alone",
@@ -729,7 +729,7 @@ MUTATIONS = [
         "carriers/default.py",
         [
             (
-                "        return detect_crop(mesh, key, params, search=search, early=True)"
+                "        return detect_crop(mesh, key, params, local, search=search, early=True)"
                 ".detection",
                 "        return detect_pair_affine(mesh, key, params, search=search)",
             )
@@ -742,7 +742,8 @@ MUTATIONS = [
         "carriers/crop_embed.py",
         [
             (
-                '    return BaseMark("local", CROP_REACHES, mark, alone, after=True)',
+                "    return BaseMark(local_mark_name(local), CROP_REACHES, mark, alone, "
+                "after=True)",
                 '    return BaseMark("intervals", CROP_REACHES, mark, alone, after=True)',
             )
         ],
@@ -760,6 +761,45 @@ MUTATIONS = [
         ],
         ("tests/test_crop_mode.py", "-k", "fallback"),
         "a mesh that does not take the surface mark gets no local mark, though its record says so",
+    ),
+    _m(
+        "crop mode: 0.5.0's marks read with today's local settings",
+        "carriers/default.py",
+        [("        local = CROP_MODES[carriers]", '        local = CROP_MODES["crop"]')],
+        ("tests/test_crop_mode.py", "-k", "0_5"),
+        "carriers='crop-0.5' reads a 0.5.0 crop mark on the wrong units: a crop is lost",
+    ),
+    _m(
+        "records: 0.5.0's local mark taken for today's",
+        "carriers/records.py",
+        [
+            (
+                '    if "local" in named:  # 0.5.0\'s crop mode\n        return "crop-0.5"',
+                '    if "local" in named:  # 0.5.0\'s crop mode\n        return "crop"',
+            )
+        ],
+        ("tests/test_crop_mode.py", "-k", "layout"),
+        "a 0.5.0 record selects today's crop detector, which does not read its mark",
+    ),
+    _m(
+        "local rho: the edge mean not smoothed over rings",
+        "carriers/local_adaptive.py",
+        [("    for _ in range(int(rings)):", "    for _ in range(0):")],
+        ("tests/test_local_adaptive.py",),
+        "rho per vertex from the 1-ring alone: rough over the surface",
+    ),
+    _m(
+        "local kernel: the dense radii's fine and coarse kernels swapped",
+        "carriers/local_kernel.py",
+        [
+            (
+                "    kernels = [k for s in range(radii.shape[0]) for k in _kernels(d2, radii[s])]",
+                "    kernels = [k for s in range(radii.shape[0]) "
+                "for k in _kernels(d2, radii[s])[::-1]]",
+            )
+        ],
+        ("tests/test_local_kernel_dense.py",),
+        "the five-factor descriptor's sign flipped: crop-0.5's units all wrong",
     ),
     _m(
         "local smooth: the move against the normal",

@@ -21,9 +21,11 @@ the descriptor of vertex i is
     h_i = n_i \\cdot (m_{\\rho/4}(x_i) - m_{\\rho/2}(x_i)) / \\rho,
 
 n_i the least-variance axis of the rho/2-weighted covariance, oriented along the area-
-weighted vertex normal. In the means, k_s is taken piecewise linear in d^2 between 257
-knots up to the largest radius of the search, so that one pass over the pairs serves every
-radius (``local_kernel``; theta moves by at most 0.01 degree against the exact kernel).
+weighted vertex normal. One pass over the pairs serves every radius of the search
+(``local_kernel``): up to 8 radii the kernels are evaluated exactly (session 15); beyond,
+k_s is taken piecewise linear in d^2 between 257 knots up to the largest radius (theta
+moves by at most 0.01 degree against the exact kernel). With ``local_rho``, each vertex
+has its own rho (``local_adaptive``).
 h is dimensionless (about a mean curvature times rho), unchanged by a similarity, and
 depends only on the surface within rho of the vertex: a crop leaves it as it was (up to
 float32 rounding) for every vertex farther than rho from the cut, once rho is the same.
@@ -299,8 +301,10 @@ def shape_descriptors(mesh: Mesh, radii) -> np.ndarray:
     """h_i of every vertex at each rho of ``radii`` (module docstring), ``(S, n) float64``.
 
     All radii come from one pass over the pairs within the largest (``local_kernel``: a
-    cell grid, dense compiled blocks, the kernel piecewise linear in d^2); the normal n_i
-    is that of the first radius (a least-variance axis hardly moves with the scale).
+    cell grid, dense compiled blocks; the exact kernels up to 8 radii, piecewise linear in
+    d^2 beyond); the normal n_i is that of the first radius (a least-variance axis hardly
+    moves with the scale). A radius per vertex (``(n,)`` arrays): one pass each
+    (``local_adaptive``).
 
     Args:
         mesh: a valid mesh (not validated here).
