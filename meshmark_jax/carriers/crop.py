@@ -58,6 +58,7 @@ at each factor), combined per key.
 
 from __future__ import annotations
 
+import dataclasses
 from typing import NamedTuple
 
 import numpy as np
@@ -85,21 +86,11 @@ __all__ = [
     "detect_crop_many",
 ]
 
-#: The local carrier's settings in the crop mode (module docstring; session 13, section 5,
-#: session 14's schedule, benchmarks/RESULTS-crop-tune.md, and session 15's rho per vertex,
-#: benchmarks/RESULTS-local-rho.md).
-CROP_LOCAL = LocalUnits(
-    depth=8.0,
-    interleave=2,
-    t_deg=0.75,
-    eps_deg=0.375,
-    h0=0.08,
-    local_rho=16,
-)
 #: 0.5.0's local settings: one rho for the whole mesh (16 median edges) and five factors of
 #: it, ``carriers="crop-0.5"``, which reads (and writes) the marks of 0.5.0's crop mode; a mark
 #: of one does not read under the other's units (fish key 20, a 30 % crop: p 2e-14 with its
-#: own settings, 1 with the other's; benchmarks/RESULTS-local-rho.md).
+#: own settings, 1 with the other's; benchmarks/RESULTS-local-rho.md). Spelt out, so that it
+#: stays 0.5.0's whatever ``CROP_LOCAL`` becomes.
 CROP_LOCAL_05 = LocalUnits(
     depth=8.0,
     interleave=2,
@@ -108,6 +99,11 @@ CROP_LOCAL_05 = LocalUnits(
     h0=0.08,
     search_factors=(1.0, 0.99, 1.01, 0.98, 1.02),
 )
+#: The local carrier's settings in the crop mode (module docstring; session 13, section 5,
+#: session 14's schedule, benchmarks/RESULTS-crop-tune.md): 0.5.0's, with session 15's rho
+#: per vertex (``LocalUnits.local_rho``, 16 rings) and so one factor of it
+#: (benchmarks/RESULTS-local-rho.md).
+CROP_LOCAL = dataclasses.replace(CROP_LOCAL_05, local_rho=16, search_factors=(1.0,))
 #: The local settings of each crop mode, by its ``carriers`` name.
 CROP_MODES = {"crop": CROP_LOCAL, "crop-0.5": CROP_LOCAL_05}
 #: The whitened pair's share w of alpha; the local part has 1 - w.
