@@ -54,19 +54,17 @@ from ..core.statistics import Samples, Thresholds
 from ..detection.batched import detect_sorted, sorted_mesh
 from ..detection.candidates import combine_p
 from ..embedding.rule import radial_move, rule_offsets, usable_count
-from .local_centre import centre_move, frames_at, local_residual, patch_centres, patches
+from .local_centre import centre_move, frames_at, local_residual
 from .local_smooth import smooth_analysis, smooth_move, smooth_operators
 from .local_units import (
     LocalUnits,
     boundary_vertices,
-    coordinate_of,
     descriptor_radius,
     local_coordinates,
     local_key,
     local_params,
     residual_smoother,
     rim_band,
-    shape_patches,
 )
 
 __all__ = [
@@ -176,13 +174,8 @@ def _coordinate_and_centres(mesh: Mesh, settings: LocalUnits, rho=None):
     rho = descriptor_radius(mesh, settings) if rho is None else rho
     if settings.depth == 0:
         return local_coordinates(mesh, settings, [1.0], rho=rho)[0], None
-    if np.ndim(rho):  # a rho per vertex (local_adaptive): c_i = m_i - depth rho_i n_i
-        h, mean, normal = shape_patches(mesh, rho)
-        return coordinate_of(h, settings), patch_centres(
-            mean, rho[:, None] * normal, settings.depth, 1.0
-        )
-    h, mean, normal = patches(mesh, rho)
-    return coordinate_of(h, settings), patch_centres(mean, normal, settings.depth, rho)
+    thetas, centres = frames_at(mesh, settings, [rho])  # one rho, or a rho per vertex
+    return thetas[0], centres
 
 
 def local_frame(mesh: Mesh, settings: LocalUnits | None = None):
