@@ -169,8 +169,16 @@ def _single_finish(acc, oriented, r):
     normal = _normals(acc[:, 4:], oriented)
     with np.errstate(invalid="ignore", divide="ignore"):
         coarse = acc[:, 5:8] / acc[:, 4:5]
-        diff = acc[:, 1:4] / acc[:, :1] - coarse
-    return (np.sum(normal * diff, axis=1) / r)[:, None], coarse, normal
+    return _h(acc[:, :8], normal, r)[:, None], coarse, normal
+
+
+def _h(sums, normal, r):
+    """h = n . (m_{rho/4} - m_{rho/2}) / rho from one radius's ``(m, 8)`` kernel sums (the
+    fine kernel's of 1 and y, then the coarse kernel's), ``(m,)``: the one home of the
+    descriptor's last step, at one radius and at several (``_dense_finish``)."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        diff = sums[:, 1:4] / sums[:, :1] - sums[:, 5:8] / sums[:, 4:5]
+    return np.sum(normal * diff, axis=1) / r
 
 
 def _dense_finish(acc, oriented, radii):
@@ -182,11 +190,8 @@ def _dense_finish(acc, oriented, radii):
     h0, mean, normal = _single_finish(first, oriented, radii[0])
     h = np.empty((len(acc), len(radii)))
     h[:, 0] = h0[:, 0]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        for s in range(1, len(radii)):
-            c = acc[:, 8 * s : 8 * s + 8]
-            diff = c[:, 1:4] / c[:, :1] - c[:, 5:8] / c[:, 4:5]
-            h[:, s] = np.sum(normal * diff, axis=1) / radii[s]
+    for s in range(1, len(radii)):
+        h[:, s] = _h(acc[:, 8 * s : 8 * s + 8], normal, radii[s])
     return h, mean, normal
 
 
@@ -320,7 +325,6 @@ def descriptor_sums(
     if method not in ("auto", "dense", "knots"):
         raise ValueError(f"method must be 'auto', 'dense' or 'knots', got {method!r}")
     dense = method == "dense" or (method == "auto" and len(radii) <= DENSE_RADII)
-    dense = dense or (method == "auto" and len(radii) == 1)
     if patches and not dense:
         raise ValueError("patches need the dense kernels")
     big = float(radii.max())
