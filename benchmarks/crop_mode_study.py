@@ -8,9 +8,12 @@ The mode is session 13's best layout (benchmarks/RESULTS-crop-local.md, section 
   10, 30 and 50 % (``--per-key`` a fraction and key, at the six ends of the axes shared out
   over keys: slot s of key index i at fraction index j takes end (per_key i + s + 2 j) mod 6),
   the chain (crop 10 % at key i's first end + 50 % quadric simplification + a similarity),
-  and on the first ``--table-keys`` keys the default table's rows (50 % quadric, noise 0.1 %,
+  with ``--chains`` C (session 16) C chains a key, the c-th cropped at end (per_key i + 3 c)
+  mod 6, and on the first ``--table-keys`` keys the default table's rows (50 % quadric, noise 0.1 %,
   10 smoothing steps, 8 bits, re-mesh 1x). Each row: the combined p and z, each part's p and
-  z (the whitened pair's, with its surface z, and the local part's), the MRMS, the ladder's
+  z (the whitened pair's, with its surface z, the local part's and, where read, the smooth
+  part's: ``--smooth-reaches`` and ``--weights`` rebind ``crop_embed.CROP_SMOOTH_REACHES`` and
+  ``crop.CROP_WEIGHTS`` in this process, for a study), the MRMS, the ladder's
   reach, the carriers written. The same key is also marked by the default (``mm.embed``)
   and read unattacked (``mm.detect``), for the "unattacked loses at most a factor 2 in p"
   target.
@@ -86,14 +89,14 @@ def chain_attack(end: int):
     return f"chain-{name}", chained
 
 
-def key_attacks(index: int, per_key: int, table: bool, smoke: bool = False):
+def key_attacks(index: int, per_key: int, table: bool, smoke: bool = False, chains: int = 1):
     """The (name, attack) list of the key with this index (module docstring)."""
     out = [("none", ATTACKS["none"])]
     for j, fraction in enumerate(FRACTIONS[:1] if smoke else FRACTIONS):
         out += [end_crop(fraction, per_key * index + s + 2 * j) for s in range(per_key)]
     if smoke:
         return out + [("simplify50", ATTACKS["simplify50"])]
-    out.append(chain_attack(per_key * index))
+    out += [chain_attack(per_key * index + 3 * c) for c in range(chains)]
     return out + ([(name, ATTACKS[name]) for name in TABLE] if table else [])
 
 
@@ -115,6 +118,9 @@ def crop_row(attacked, key) -> dict:
         "local_p": float(np.asarray(local.p_value)),
         "local_z": float(np.asarray(local.z)),
         "local_factor": float(np.asarray(getattr(local, "factor", np.nan))),
+        "smooth_p": None if got.smooth is None else float(got.smooth.p_value),
+        "smooth_z": None if got.smooth is None else float(got.smooth.z),
+        "smooth_factor": None if got.smooth is None else float(got.smooth.factor),
     }
 
 
@@ -122,7 +128,7 @@ def embed_info(chosen, seconds: float) -> dict:
     """The embedding's fields, ``embed_`` before each name (a detection row has its own
     ``surface_z``)."""
     info = {"embed_s": seconds}
-    for field in ("reach", "mrms_pct", "surface_z", "carriers", "gap"):
+    for field in ("reach", "mrms_pct", "surface_z", "carriers", "gap", "smooth_reach"):
         value = getattr(chosen, field, None)
         info[f"embed_{field}"] = list(value) if isinstance(value, tuple) else value
     return _plain(info)
@@ -177,7 +183,7 @@ def part_mark(name, mesh, keys, args, save, marked_dir=None):
             rows.append(dict(mesh=name, key=key, attack="none", config="default", **base))
             save(rows)
         table = index < args.table_keys
-        for attack, fn in key_attacks(index, args.per_key, table, args.smoke):
+        for attack, fn in key_attacks(index, args.per_key, table, args.smoke, args.chains):
             t0 = time.perf_counter()
             row = crop_row(fn(chosen.mesh), key)
             row.update(info, mesh=name, key=key, attack=attack, config="crop")
@@ -186,7 +192,7 @@ def part_mark(name, mesh, keys, args, save, marked_dir=None):
             print(
                 f"  key {key} {attack}: p {row['p']:.2e} pair z {row['pair_z']:.2f} "
                 f"(surface {row['surface_z']}) local z {row['local_z']:.2f} "
-                f"[{row['detect_s']:.1f} s]",
+                f"smooth z {row['smooth_z']} [{row['detect_s']:.1f} s]",
                 flush=True,
             )
             save(rows)
@@ -421,6 +427,9 @@ def _parser():
     ap.add_argument("--no-cli", action="store_true", help="time: skip the cold CLI run")
     ap.add_argument("--marked-dir", default=None, help="mark saves, null/time reuse, meshes")
     ap.add_argument("--smoke", action="store_true", help="spot, one key, three attacks, 20 nulls")
+    ap.add_argument("--chains", type=int, default=1, help="mark: chains a key (ends i, i + 3)")
+    ap.add_argument("--smooth-reaches", help="the smooth mark's reaches, e.g. 4,3 (a study)")
+    ap.add_argument("--weights", help="the three parts' shares of alpha, e.g. 0.4,0.4,0.2")
     ap.add_argument("--out", default=str(OUT))
     ap.add_argument("--summarize", nargs="+", help="print the tables of these results files")
     return ap
@@ -439,6 +448,13 @@ def main(argv=None) -> int:
         args.per_key = 1
     if args.marked_dir:
         Path(args.marked_dir).mkdir(parents=True, exist_ok=True)
+    if args.smooth_reaches or args.weights:  # settings under study, in this process
+        from meshmark_jax.carriers import crop, crop_embed
+
+        if args.smooth_reaches:
+            crop_embed.CROP_SMOOTH_REACHES = tuple(map(float, args.smooth_reaches.split(",")))
+        if args.weights:
+            crop.CROP_WEIGHTS = tuple(float(w) for w in args.weights.split(","))
     parts = args.parts.split(",")
     sections = ("mark", "null", "time", "repeat")
     result = {"args": vars(args), **{s: [] for s in sections}}

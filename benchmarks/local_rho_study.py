@@ -1,10 +1,11 @@
 """Issue 22, session 15: a per-vertex rho for the local carrier (``LocalUnits.local_rho``).
 
-Configurations (``--configs``, comma-separated): ``global`` is session 14's
-``crop.CROP_LOCAL`` (rho = 16 median edges of the whole mesh, factors 1, .99, 1.01, .98,
-1.02);
-``localK`` is the same with ``local_rho=K`` (rho_i from the edges within K rings,
-``carriers/local_adaptive.py``), same factors; ``localK-g1`` with the one factor 1.
+Configurations (``--configs``, comma-separated): ``global`` is session 14's ``crop.CROP_LOCAL``
+(rho = 16 median edges of the whole mesh, factors 1, .99, 1.01, .98, 1.02); ``localK`` is the
+same with ``local_rho=K`` (rho_i from the edges within K rings, ``carriers/local_adaptive.py``),
+same factors; ``localK-g1`` with the one factor 1. A further ``-esS`` sets ``edge_scale`` = S
+(rho_i = S times the edges' local geometric mean; 16 otherwise), e.g. ``local16-g1-es17``
+(session 16).
 
 Parts (``--parts``, comma-separated):
 
@@ -21,8 +22,10 @@ Parts (``--parts``, comma-separated):
   mesh cropped 30 % (x low), each configuration in turn, ``--reps`` rounds (median), all in
   one process; with it the time of ``descriptor_radius`` (rho) alone.
 * ``mark`` / ``null``: ``crop_mode_study``'s parts with the crop mode's local settings
-  replaced by the one configuration of ``--configs`` (``crop.CROP_LOCAL`` and
-  ``crop_embed.CROP_LOCAL`` rebound in this process before anything runs), its other
+  replaced by the one configuration of ``--configs`` (``crop.CROP_LOCAL``,
+  ``crop_embed.CROP_LOCAL`` and ``crop.CROP_MODES["crop"]`` rebound in this process before
+  anything runs; session 15's runs, made before ``CROP_MODES`` existed, used the shipped
+  settings only, so were not touched by it), its other
   arguments passed through ``--study``.
 
 Usage: ``python benchmarks/local_rho_study.py --meshes stanford-bunny.obj --parts
@@ -73,8 +76,15 @@ def config(name: str) -> LocalUnits:
         return SHIPPED
     if not name.startswith("local"):
         raise SystemExit(f"unknown configuration {name!r}")
-    rings, _, tail = name[len("local") :].partition("-")
-    extra = {"search_factors": (1.0,)} if tail == "g1" else {}
+    rings, *tails = name[len("local") :].split("-")
+    extra = {}
+    for tail in tails:
+        if tail == "g1":
+            extra["search_factors"] = (1.0,)
+        elif tail.startswith("es"):
+            extra["edge_scale"] = float(tail[2:])
+        else:
+            raise SystemExit(f"unknown configuration {name!r}")
     return dataclasses.replace(SHIPPED, local_rho=int(rings), **extra)
 
 
@@ -172,6 +182,7 @@ def run_crop_mode(label: str, study: str, smoke: bool) -> int:
 
     chosen = config(label)
     crop.CROP_LOCAL = crop_embed.CROP_LOCAL = crop_mode_study_local = chosen
+    crop.CROP_MODES["crop"] = chosen  # what mm.embed / mm.detect(carriers="crop") look up
     crop_mode_study.crop_local = lambda: crop_mode_study_local
     argv = shlex.split(study) + (["--smoke"] if smoke else [])
     print(f"crop mode with {label}: {chosen}", flush=True)

@@ -674,8 +674,8 @@ MUTATIONS = [
         "carriers/crop.py",
         [
             (
-                "combine_p(p_parts, np.array([CROP_WEIGHT, 1.0 - CROP_WEIGHT]))",
-                "combine_p(p_parts, np.array([1.0, 1.0]))",
+                "combine_p(p_parts, np.asarray(weights[: len(parts)]))",
+                "combine_p(p_parts, np.ones(len(parts)))",
             )
         ],
         ("tests/test_crop_mode.py", "-k", "combined"),
@@ -686,11 +686,14 @@ MUTATIONS = [
         "carriers/crop.py",
         [
             (
-                "    found = detect_local_many(mesh, keys, local or CROP_LOCAL, params, "
-                "params.alpha)\n"
-                "    p, carrier, z, watermarked = _combine(pair, found, params.alpha)\n"
-                "    return pair._replace(",
-                "    return pair._replace(",
+                "        detect_local_many(mesh, keys, local or CROP_LOCAL, params, "
+                "params.alpha),\n    ]\n    if smooth is not None:",
+                "    ]\n    if False:",
+            ),
+            (
+                "    p, carrier, z, watermarked = _combine(parts, weights, params.alpha)\n"
+                "    return parts[0]._replace(",
+                "    return parts[0]._replace(",
             ),
             ("        z=z,\n        p_value=p,\n", ""),
             ("        watermarked=watermarked,\n        carrier=carrier,\n", ""),
@@ -701,7 +704,7 @@ MUTATIONS = [
     _m(
         "crop mode: the staged test's p not corrected for the local part",
         "carriers/crop.py",
-        [("        p = pair.p_value / CROP_WEIGHT\n", "        p = pair.p_value\n")],
+        [("        p = pair.p_value / weights[0]\n", "        p = pair.p_value\n")],
         ("tests/test_crop_mode.py", "-k", "combined"),
         "the pair's own p reported for the two-part test: not a bound",
     ),
@@ -710,7 +713,7 @@ MUTATIONS = [
         "carriers/crop.py",
         [
             (
-                "if early and pair.p_value / CROP_WEIGHT <= params.alpha:",
+                "if early and _decided([pair], weights, params.alpha):",
                 "if early:",
             )
         ],
@@ -720,7 +723,7 @@ MUTATIONS = [
     _m(
         "crop mode: the fallback without its self-check",
         "carriers/crop_embed.py",
-        [("        if not _detected(marked, key, params, local):", "        if False:")],
+        [("        if not _detected(marked, key, params, marks):", "        if False:")],
         ("tests/test_crop_mode.py", "-k", "fallback"),
         "a local mark that costs the interval mark its detection is kept",
     ),
@@ -729,8 +732,8 @@ MUTATIONS = [
         "carriers/default.py",
         [
             (
-                "        return detect_crop(mesh, key, params, local, search=search, early=True)"
-                ".detection",
+                "        found = detect_crop(mesh, key, params, local, smooth=smooth, "
+                "search=search, early=True)\n        return found.detection",
                 "        return detect_pair_affine(mesh, key, params, search=search)",
             )
         ],
@@ -755,8 +758,8 @@ MUTATIONS = [
         "carriers/crop_embed.py",
         [
             (
-                "        marked = _local_mark(intervals, key, local, params, reach, frame)",
-                "        marked = intervals",
+                "        marked = _local_mark(under, key, local, params, reach, frame)",
+                "        marked = under",
             )
         ],
         ("tests/test_crop_mode.py", "-k", "fallback"),
@@ -764,8 +767,13 @@ MUTATIONS = [
     ),
     _m(
         "crop mode: 0.5.0's marks read with today's local settings",
-        "carriers/default.py",
-        [("        local = CROP_MODES[carriers]", '        local = CROP_MODES["crop"]')],
+        "carriers/crop.py",
+        [
+            (
+                "    return CROP_MODES[carriers], CROP_SMOOTH_MODES[carriers]",
+                '    return CROP_MODES["crop"], CROP_SMOOTH_MODES[carriers]',
+            )
+        ],
         ("tests/test_crop_mode.py", "-k", "0_5"),
         "carriers='crop-0.5' reads a 0.5.0 crop mark on the wrong units: a crop is lost",
     ),
@@ -780,6 +788,45 @@ MUTATIONS = [
         ],
         ("tests/test_crop_mode.py", "-k", "layout"),
         "a 0.5.0 record selects today's crop detector, which does not read its mark",
+    ),
+    _m(
+        "crop mode: the smooth part never read",
+        "carriers/crop.py",
+        [
+            (
+                "    if smooth is not None and not (early and _decided(parts, weights, "
+                "params.alpha)):",
+                "    if False:",
+            )
+        ],
+        ("tests/test_crop_smooth.py",),
+        "a crop chained with a simplification is lost: no part reads it",
+    ),
+    _m(
+        "crop mode: the smooth mark not written",
+        "carriers/crop_embed.py",
+        [
+            (
+                "        self.reaches = (*(CROP_SMOOTH_REACHES if smooth is not None else ()), "
+                "None)",
+                "        self.reaches = (None,)",
+            )
+        ],
+        ("tests/test_crop_smooth.py",),
+        "the crop mode writes no smooth mark: the chain is lost",
+    ),
+    _m(
+        "crop mode: the smooth part read with the key itself",
+        "carriers/crop.py",
+        [
+            (
+                "        parts.append(detect_local(mesh, smooth_key(key), smooth, params, "
+                "params.alpha))",
+                "        parts.append(detect_local(mesh, key, smooth, params, params.alpha))",
+            )
+        ],
+        ("tests/test_crop_smooth.py",),
+        "the smooth part reads labels its mark was not written with: the chain is lost",
     ),
     _m(
         "local rho: the edge mean not smoothed over rings",

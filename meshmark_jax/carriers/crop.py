@@ -1,5 +1,5 @@
 """The crop mode's detector (opt-in, by name: ``mm.detect(..., carriers="crop")``; issue 22,
-benchmarks/RESULTS-crop-local.md, sessions 13-14). Its embedding is ``crop_embed``.
+benchmarks/RESULTS-crop-local.md, sessions 13-16). Its embedding is ``crop_embed``.
 
 **Why a third part.** The default's two marks (``pair_affine``) hang on one global frame of
 the whole model: a crop of 10 % moves that frame by up to 40 degrees and erases both
@@ -21,44 +21,62 @@ with five factors 0.98-1.02 of it. On an adaptive mesh a crop moves that median 
 20 / 11 / 15 times of 24, and are now detected 24 / 21 / 17 times. The local part is read in
 half the time (chosen on spot, the bunny and the horse; benchmarks/RESULTS-local-rho.md).
 
+**The smooth part, for the chain** (session 16, ``CROP_SMOOTH``). A crop followed by a 50 %
+simplification and a similarity loses both parts above: the crop moves the pair's frames, and
+the simplification lengthens every edge by 1.4-1.5, so the local part's rho per vertex, and
+with it every unit, moves. Session 11's smooth local mode keeps what a simplification keeps:
+its residual is each vertex's height above the surface's own smoothing, and its rho is set
+by the area, with four factors that cover a 10 % crop; it loses crops of 30 % and more, which
+the local part reads. So the crop mode writes it too (``crop_embed``), weak, with its own key
+(``smooth_key``), and reads it third. 0.5.0's mode (``"crop-0.5"``) has no smooth part
+(``CROP_SMOOTH_MODES``).
+
 **Detection** (``detect_crop``). The default's detection of the whitened pair
 (``pair_affine.detect_pair_affine``: the interval part and the surface parts, its own exact
-combination, p_pair) and the local part (``local.detect_local``: the best factor of rho,
-Bonferroni over the factors, p_local) are combined by the weighted Bonferroni rule
+combination, p_pair), the local part (``local.detect_local``: the best factor of rho,
+Bonferroni over the factors, p_local) and the smooth part (the same detector with
+``CROP_SMOOTH`` and ``smooth_key``, p_smooth) are combined by the weighted Bonferroni rule
 
 .. math::
 
-    p = \\min\\big(1,\\ p_{pair} / w,\\ p_{local} / (1 - w)\\big), \\qquad w = 1/2,
+    p = \\min\\big(1,\\ p_{pair} / w_1,\\ p_{local} / w_2,\\ p_{smooth} / w_3\\big),
+    \\qquad (w_1, w_2, w_3) = (0.5, 0.3, 0.2) = ``CROP_WEIGHTS``,
 
-(``detection.candidates.combine_p``). Each term bounds its own false-alarm probability
-given the suspect, so by the union bound P(p <= alpha) <= alpha whatever the parts'
-dependence, as for the pair. An unmarked-for-crops mesh (the default's mark) pays a factor 2
-in p against ``mm.detect``; the crop mode's own marks are the local mark and the surface mark
-(``crop_embed``), or the interval mark and the local mark where the surface mark does not
-take, and the pair's detector reads either of the latter. The result is the pair's
-``Detection`` with the combined p, its one-test z, ``carrier`` ``"local"`` where the local
-part gave p (else the pair's winning part), ``carriers_tested`` the pair's parts plus one;
-``detect_crop`` also returns both parts' own results.
+(``detection.candidates.combine_p``), and without a smooth part by the same rule with
+(1/2, 1/2). The smooth part needs to decide only at the chain's level (10 %); its share was
+chosen on the bunny and the horse (benchmarks/RESULTS-crop-chain.md). Each term bounds its
+own false-alarm probability given the suspect, so by the union bound P(p <= alpha) <= alpha
+whatever the parts' dependence, as for the pair. An unmarked-for-crops mesh (the default's
+mark) pays a factor 2 in p against ``mm.detect``; the crop mode's own marks are the local
+mark, the smooth mark and the surface mark (``crop_embed``), or the interval mark and the two
+local marks where the surface mark does not take, and the pair's detector reads either of
+the latter. The result is the pair's ``Detection`` with the combined p, its one-test z,
+``carrier`` ``"local"`` or ``"smooth"`` where that part gave p (else the pair's winning
+part), ``carriers_tested`` the pair's parts plus one per local part; ``detect_crop`` also
+returns each part's own result.
 
-**The local part only where the pair does not decide** (``detect_crop(early=True)``, as
-``mm.detect(..., carriers="crop")`` calls it). Where p_pair / w <= alpha the combined test
-is decided (p <= p_pair / w <= alpha), whatever p_local, so the local part (a few seconds;
-the pair takes a fraction of a second) is not read: the decision is the one the full test
-gives, and the p reported, p_pair / w, is at least the full test's p, so still a bound on
-the false-alarm probability. A marked copy that kept its frame is decided by the pair alone;
-a cropped or unmarked one reads both: a sequential test, as ``combined.detect_either(early=True)``
-is for the interval and surface parts. ``early=False`` (``detect_crop``'s default, for studies
-of both parts) reads both always; ``detect_crop_many`` always does (its local evidence is
-shared by every key).
+**The local parts only where the parts before do not decide** (``detect_crop(early=True)``, as
+``mm.detect(..., carriers="crop")`` calls it). Where p_pair / w_1 <= alpha the combined test is
+decided (p <= p_pair / w_1 <= alpha), whatever the other parts, so the local part (a few
+seconds; the pair takes a fraction of a second) is not read, and likewise the smooth part where
+min(p_pair / w_1, p_local / w_2) <= alpha: the decision is the one the full test gives, and the
+p reported, p_pair / w, is at least the full test's p, so still a bound on the false-alarm
+probability. A marked copy that kept its frame is decided by the pair alone; a cropped one reads
+the first two, a chained or unmarked one all three: a sequential test, as
+``combined.detect_either(early=True)`` is for the interval and surface parts. ``early=False``
+(``detect_crop``'s default, for studies of every part) reads every part always;
+``detect_crop_many`` always does (its local evidence is shared by every key).
 
 **Many keys** (``detect_crop_many``): ``pair_affine.detect_pair_affine_many`` and
 ``local.detect_local_many`` (the local evidence once, ``batched.detect_sorted`` for all keys
-at each factor), combined per key.
+at each factor), for the local part and for the smooth part (with each key's ``smooth_key``),
+combined per key.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 from typing import NamedTuple
 
 import numpy as np
@@ -79,11 +97,16 @@ __all__ = [
     "CROP_LOCAL",
     "CROP_LOCAL_05",
     "CROP_MODES",
+    "CROP_SMOOTH",
+    "CROP_SMOOTH_MODES",
     "CROP_WEIGHT",
+    "CROP_WEIGHTS",
     "CropDetection",
     "CropPart",
     "detect_crop",
+    "crop_mode",
     "detect_crop_many",
+    "smooth_key",
 ]
 
 #: 0.5.0's local settings: one rho for the whole mesh (16 median edges) and five factors of
@@ -106,8 +129,54 @@ CROP_LOCAL_05 = LocalUnits(
 CROP_LOCAL = dataclasses.replace(CROP_LOCAL_05, local_rho=16, search_factors=(1.0,))
 #: The local settings of each crop mode, by its ``carriers`` name.
 CROP_MODES = {"crop": CROP_LOCAL, "crop-0.5": CROP_LOCAL_05}
-#: The whitened pair's share w of alpha; the local part has 1 - w.
+#: The crop mode's third part (session 16): session 11's smooth local mode, each vertex's
+#: height above the surface's own area-weighted smoothing at a quarter of rho, with rho set by
+#: the area (0.09 sqrt(A)) and four factors 1.02^k up to 1.07, which cover a 10 % crop. A
+#: simplification keeps that height and that rho, so this part reads the chain (crop 10 % +
+#: 50 % simplification + similarity) that the per-vertex rho of ``CROP_LOCAL`` loses: a 50 %
+#: simplification lengthens the edges by 1.4-1.5 (benchmarks/RESULTS-crop-local.md,
+#: session 11; benchmarks/RESULTS-crop-chain.md).
+CROP_SMOOTH = LocalUnits.study(
+    step=1.02,
+    largest=1.07,
+    edge_scale=0.0,
+    scale=0.09,
+    h0=0.05,
+    smooth=(0.0, 0.25, 0.0),
+    highpass=0.25,
+    rim=True,
+    passes=2,
+)
+#: The smooth part of each crop mode, by its ``carriers`` name (0.5.0's mode has none).
+CROP_SMOOTH_MODES = {"crop": CROP_SMOOTH, "crop-0.5": None}
+#: The whitened pair's share w of alpha where the mode has two parts; the local part has 1 - w.
 CROP_WEIGHT = 0.5
+#: The shares of alpha of the pair, the local part and the smooth part where the mode has
+#: three (module docstring): the smooth part needs to decide only at the chain's level (10 %),
+#: so it takes a fifth, from the local part's half: the pair keeps its half (an unmarked-for-
+#: crops mesh pays a factor 2 in p, as with two parts), the local part pays 1/0.3 where it paid 2.
+CROP_WEIGHTS = (0.5, 0.3, 0.2)
+#: The SHA-256 domain of the smooth part's key (``smooth_key``).
+SMOOTH_KEY_DOMAIN = b"meshmark-jax/crop-smooth/v1"
+
+
+def crop_mode(carriers: str) -> tuple:
+    """``(local, smooth)``: the settings of the crop mode named ``carriers`` (``"crop"`` or
+    ``"crop-0.5"``), for its embedder and its detectors."""
+    return CROP_MODES[carriers], CROP_SMOOTH_MODES[carriers]
+
+
+def smooth_key(key) -> Key:
+    """The key of the smooth part's mark, its own domain, so that its intervals and labels are
+    drawn independently of the local part's (which ``local_units.local_key`` draws from the
+    same key): its own SHA-256 of the key's material."""
+    material = Key.from_secret(key).material
+    return Key(hashlib.sha256(SMOOTH_KEY_DOMAIN + material).digest())
+
+
+def _weights(smooth) -> tuple:
+    """The parts' shares of alpha: ``CROP_WEIGHTS`` with a smooth part, else two halves."""
+    return CROP_WEIGHTS if smooth is not None else (CROP_WEIGHT, 1.0 - CROP_WEIGHT)
 
 
 class CropDetection(NamedTuple):
@@ -118,25 +187,42 @@ class CropDetection(NamedTuple):
         pair: the whitened pair's own ``Detection`` (``pair_affine.detect_pair_affine``).
         local: the local part's own ``local.LocalDetection`` (scalar fields), None where the
             pair decided alone (``detect_crop(early=True)``, module docstring).
+        smooth: the smooth part's own ``local.LocalDetection``, None where the mode has none
+            or an earlier part decided.
     """
 
     detection: Detection
     pair: Detection
     local: LocalDetection | None
+    smooth: LocalDetection | None = None
 
 
-def _combine(pair, local, alpha):
-    """``(p, carrier, z, watermarked)`` of the pair's and the local part's results, scalar or
-    ``(K,)`` fields alike (module docstring)."""
-    p_parts = np.stack([np.asarray(pair.p_value, np.float64), np.asarray(local.p_value)])
-    p, best = combine_p(p_parts, np.array([CROP_WEIGHT, 1.0 - CROP_WEIGHT]))
-    won = np.asarray(best) == 1
-    carrier = np.where(won, "local", np.asarray(pair.carrier))
-    own = np.where(won, local.z, pair.z)  # the winning part's own z
-    # a pair's p below 1 has a usable unit in its winning part (the pair's own decision)
-    units = np.where(won, local.n_intervals, 1)
+#: The ``carrier`` a winning local or smooth part reports.
+PART_NAMES = (None, "local", "smooth")
+
+
+def _combine(parts, weights, alpha):
+    """``(p, carrier, z, watermarked)`` of the parts' results (the pair first, then the local
+    part, then the smooth part where read), scalar or ``(K,)`` fields alike, by the weighted
+    Bonferroni rule over the parts read (module docstring)."""
+    pair = parts[0]
+    p_parts = np.stack([np.asarray(part.p_value, np.float64) for part in parts])
+    p, best = combine_p(p_parts, np.asarray(weights[: len(parts)]))
+    best = np.asarray(best)
+    carrier, own = np.asarray(pair.carrier), np.asarray(pair.z)
+    units = np.ones(best.shape, np.int64)  # a pair's p below 1 has a usable unit
+    for k, part in enumerate(parts[1:], start=1):
+        won = best == k
+        carrier = np.where(won, PART_NAMES[k], carrier)
+        own = np.where(won, part.z, own)  # the winning part's own z
+        units = np.where(won, part.n_intervals, units)
     z = one_test_z(p, own, own, "intervals")
     return p, carrier, z, decide(p, units, alpha)
+
+
+def _decided(parts, weights, alpha) -> bool:
+    """Whether the parts read so far decide the combined test alone (module docstring)."""
+    return min(float(part.p_value) / w for part, w in zip(parts, weights, strict=False)) <= alpha
 
 
 def detect_crop(
@@ -145,6 +231,7 @@ def detect_crop(
     params: Params | None = None,
     local: LocalUnits | None = None,
     *,
+    smooth: LocalUnits | None = CROP_SMOOTH,
     search: str | bool = "robust",
     early: bool = False,
 ) -> CropDetection:
@@ -155,35 +242,40 @@ def detect_crop(
         key: the key.
         params: the interval detector's settings (``Params()``); its ``alpha`` is the level.
         local: the local carrier's settings (``CROP_LOCAL``: those ``crop_embed`` writes).
-        search: the pair's frame search (``detect``'s argument); the local part needs none.
-        early: stop after the pair where it decides alone (module docstring), as
-            ``mm.detect`` calls it; False reads both parts always.
+        smooth: the smooth part's settings (``CROP_SMOOTH``; None: no smooth part, as
+            0.5.0's crop mode, ``CROP_SMOOTH_MODES``).
+        search: the pair's frame search (``detect``'s argument); the local parts need none.
+        early: stop after the pair, then after the local part, where the parts read decide
+            alone (module docstring), as ``mm.detect`` calls it; False reads every part.
 
     Returns:
         ``CropDetection``.
     """
     params = params or Params()
     key = Key.from_secret(key)
+    weights = _weights(smooth)
     pair = detect_pair_affine(mesh, key, params, search=search)
-    if early and pair.p_value / CROP_WEIGHT <= params.alpha:  # decided by the pair
-        p = pair.p_value / CROP_WEIGHT
+    if early and _decided([pair], weights, params.alpha):  # decided by the pair
+        p = pair.p_value / weights[0]
         det = pair._replace(
             z=float(one_test_z(p, pair.z, pair.z, "intervals")),
             p_value=float(p),
             watermarked=True,
-            carriers_tested=pair.carriers_tested + 1,
+            carriers_tested=pair.carriers_tested + len(weights) - 1,
         )
         return CropDetection(det, pair, None)
-    found = detect_local(mesh, key, local or CROP_LOCAL, params, params.alpha)
-    p, carrier, z, watermarked = _combine(pair, found, params.alpha)
+    parts = [pair, detect_local(mesh, key, local or CROP_LOCAL, params, params.alpha)]
+    if smooth is not None and not (early and _decided(parts, weights, params.alpha)):
+        parts.append(detect_local(mesh, smooth_key(key), smooth, params, params.alpha))
+    p, carrier, z, watermarked = _combine(parts, weights, params.alpha)
     det = pair._replace(
         z=float(z),
         p_value=float(p),
         watermarked=bool(watermarked),
         carrier=str(carrier),
-        carriers_tested=pair.carriers_tested + 1,
+        carriers_tested=pair.carriers_tested + len(weights) - 1,
     )
-    return CropDetection(det, pair, found)
+    return CropDetection(det, pair, parts[1], parts[2] if len(parts) > 2 else None)
 
 
 def detect_crop_many(
@@ -192,40 +284,57 @@ def detect_crop_many(
     params: Params | None = None,
     local: LocalUnits | None = None,
     *,
+    smooth: LocalUnits | None = CROP_SMOOTH,
     search: str | bool = "robust",
     **options,
 ) -> DetectionBatch:
     """``detect_crop`` for K keys, ``(K,)`` fields: the pair's many-key detector (``options``:
-    its ``chunk``, ``method``, ``pad``) and the local part's, combined per key."""
+    its ``chunk``, ``method``, ``pad``) and the local parts', every part read for every key,
+    combined per key."""
     params = params or Params()
     keys = [Key.from_secret(k) for k in keys]
     if not keys:
         raise MeshmarkError("detect_crop_many needs at least one key")
     validate_mesh(mesh)
-    pair = detect_pair_affine_many(mesh, keys, params, search=search, **options)
-    found = detect_local_many(mesh, keys, local or CROP_LOCAL, params, params.alpha)
-    p, carrier, z, watermarked = _combine(pair, found, params.alpha)
-    return pair._replace(
+    weights = _weights(smooth)
+    parts = [
+        detect_pair_affine_many(mesh, keys, params, search=search, **options),
+        detect_local_many(mesh, keys, local or CROP_LOCAL, params, params.alpha),
+    ]
+    if smooth is not None:
+        chained = [smooth_key(k) for k in keys]
+        parts.append(detect_local_many(mesh, chained, smooth, params, params.alpha))
+    p, carrier, z, watermarked = _combine(parts, weights, params.alpha)
+    return parts[0]._replace(
         z=z,
         p_value=p,
         watermarked=watermarked,
         carrier=carrier,
-        carriers_tested=pair.carriers_tested + 1,
+        carriers_tested=parts[0].carriers_tested + len(weights) - 1,
     )
 
 
 class CropPart:
     """The crop mode's detector for fixed keys as ``detection.scan``'s ``finish`` (as
     ``default.PairAffinePart``): ``part(mesh, None, search)`` is ``detect_crop_many(mesh,
-    keys, params, search=search)``; ``whole`` (it computes the interval part itself);
-    picklable."""
+    keys, params, local, smooth=smooth, search=search)``; ``whole`` (it computes the interval
+    part itself); picklable."""
 
     whole = True
 
-    def __init__(self, keys, params: Params | None = None, local: LocalUnits | None = None):
+    def __init__(
+        self,
+        keys,
+        params: Params | None = None,
+        local: LocalUnits | None = None,
+        smooth: LocalUnits | None = CROP_SMOOTH,
+    ):
         self.keys = [Key.from_secret(k) for k in keys]
         self.params = params or Params()
         self.local = local
+        self.smooth = smooth
 
     def __call__(self, mesh: Mesh, base=None, search="robust") -> DetectionBatch:
-        return detect_crop_many(mesh, self.keys, self.params, self.local, search=search)
+        return detect_crop_many(
+            mesh, self.keys, self.params, self.local, smooth=self.smooth, search=search
+        )

@@ -21,15 +21,30 @@ pays a little: bunny key 7 at full reach, local z 8.74 -> 9.31, a 30 % crop's lo
 then checked on the bunny and the horse, the layout's tuning meshes;
 benchmarks/RESULTS-crop-local.md, session 14).
 
+**The smooth mark** (session 16, ``crop.CROP_SMOOTH`` with the key ``crop.smooth_key``): the
+third mark, which the crop mode's detector reads after a crop chained with a simplification
+(``crop``'s module docstring). It goes in after the surface mark and before the local mark: the
+local mark, written last, reads on the units of the mesh it marks, as before. It takes only
+what the budget leaves the other two: at each rung of the local mark's ladder it is tried at
+each reach of ``CROP_SMOOTH_REACHES`` in turn, and where none fits, that rung goes on without
+it (``_fitting``), so the local mark, which carries the crops, keeps the reach it had without
+it. On the bunny (key 20) at reach 3 it reads z 5.8 unattacked and 3.2-3.5 after the chain,
+for MRMS 0.0176 -> 0.0196 %, the surface mark's z 14.5 -> 14.0 and the local mark's 11.1 ->
+10.8. Where the mesh has no usable unit of it for the key, the other marks go in without it.
+``CropEmbedding.carriers`` names it ``"smooth"`` where it went in, and
+``CropEmbedding.smooth_reach`` gives its reach.
+
 **The ladder and the self-check** are ``pair_embed.pair_ladder``'s, with the local mark as
 its mark beside the surface mark (``pair_embed.BaseMark``, ``after=True``): the local reach
 (``Params.reach`` of the local rule) steps down ``CROP_REACHES`` (inf, 3, 2, 1.5) until the
 pair fits MRMS 0.02 %, and where the surface mark does not take (z below
 ``pair_embed.PAIR_MIN_SURFACE_Z`` at first look or on a pair: small or holed meshes), the
-fallback is the interval mark at full strength (as the default's) followed by the local mark
-on the same reach ladder, on the marked mesh's own units (``_fallback``).
+fallback is the interval mark at full strength (as the default's) followed by the smooth
+mark and the local mark, the latter on the same reach ladder, on the marked mesh's own units
+(``_fallback``).
 ``CropEmbedding.carriers`` names the marks written, for the mark record: ``("local-rho",
-"surface-affine")``, ``("local-rho", "surface")`` or ``("intervals", "local-rho")``, with
+"smooth", "surface-affine")``, ``("local-rho", "smooth", "surface")`` or ``("intervals",
+"local-rho", "smooth")`` (``"smooth"`` left out where it did not go in; 0.6.0 wrote none), with
 ``"local"`` for a local mark of one rho for the mesh (0.5.0's, ``crop.CROP_LOCAL_05``:
 ``local_mark_name``, ``records.carriers_of_record``); the marks are
 named in that order whichever is written first.
@@ -44,10 +59,11 @@ import dataclasses
 import math
 from typing import NamedTuple
 
+from ..core.errors import MeshGeometryError
 from ..core.mesh import Mesh, validate_mesh
 from ..core.params import Params
 from ..embedding.embed import embed
-from .crop import CROP_LOCAL, detect_crop
+from .crop import CROP_LOCAL, CROP_SMOOTH, detect_crop, smooth_key
 from .local import embed_local, local_frame
 from .local_units import LocalUnits
 from .pair_affine_embed import surface_mark
@@ -62,6 +78,7 @@ from .surface_cells import SurfaceCells
 
 __all__ = [
     "CROP_REACHES",
+    "CROP_SMOOTH_REACHES",
     "CROP_SURFACE",
     "CropEmbedding",
     "choose_crop",
@@ -72,6 +89,11 @@ __all__ = [
 CROP_SURFACE = SurfaceCells(amplitude=1.8e-4)
 #: The local mark's reaches, tried in order until the result fits the budget.
 CROP_REACHES = (math.inf, 3.0, 2.0, 1.5)
+#: The smooth mark's reaches (``Params.reach`` of its rule), tried in order at each rung of
+#: the local mark's ladder until the marks fit the budget; where none fits, that rung goes on
+#: without the smooth mark, so the smooth mark takes only what the budget leaves (module
+#: docstring; chosen on the bunny and the horse, benchmarks/RESULTS-crop-chain.md).
+CROP_SMOOTH_REACHES = (4.0, 3.0)
 
 
 class CropEmbedding(NamedTuple):
@@ -84,6 +106,8 @@ class CropEmbedding(NamedTuple):
         surface_z: the surface part's z on the result, plain mesh (None where not checked).
         carriers: the marks written (module docstring).
         gap: the input's whitened gap (l1 - l2) / l1 (0 where it cannot be whitened).
+        smooth_reach: the smooth mark's reach (``CROP_SMOOTH_REACHES``), None where it did
+            not go in.
     """
 
     mesh: Mesh
@@ -92,6 +116,7 @@ class CropEmbedding(NamedTuple):
     surface_z: float | None
     carriers: tuple
     gap: float
+    smooth_reach: float | None = None
 
 
 def _local_mark(mesh: Mesh, key, local: LocalUnits, params, reach: float, frame) -> Mesh:
@@ -100,19 +125,77 @@ def _local_mark(mesh: Mesh, key, local: LocalUnits, params, reach: float, frame)
     return embed_local(mesh, key, local, inner, coordinate=frame[0], centres=frame[1])
 
 
-def _local_base(local: LocalUnits, max_mrms_pct) -> BaseMark:
+class _SmoothRungs:
+    """The smooth mark's rungs on one mesh: ``(reach, the mesh with the smooth mark at that
+    reach, its local units)`` for each of ``CROP_SMOOTH_REACHES``, then ``(None, the mesh
+    itself, its units)``, each computed when first asked for. Without a smooth part (0.5.0's
+    mode), or where the mesh has no usable unit of it for this key (a small mesh), only the
+    last."""
+
+    def __init__(self, mesh: Mesh, key, local: LocalUnits, smooth, params):
+        self.mesh, self.key, self.local, self.smooth, self.params = mesh, key, local, smooth, params
+        self.reaches = (*(CROP_SMOOTH_REACHES if smooth is not None else ()), None)
+        self.done = []
+
+    def _rung(self, reach):
+        under = self.mesh
+        if reach is not None:
+            inner = dataclasses.replace(self.params or Params(), reach=reach)
+            try:
+                under = embed_local(self.mesh, smooth_key(self.key), self.smooth, inner)
+            except MeshGeometryError:  # no usable unit: this rung is the last
+                reach = None
+        return reach, under, local_frame(under, self.local)
+
+    def __iter__(self):
+        for k, reach in enumerate(self.reaches):
+            if k == len(self.done):
+                self.done.append(self._rung(reach))
+            yield self.done[k]
+            if self.done[k][0] is None:
+                return
+
+
+def _fitting(rungs: _SmoothRungs, key, local, params, reach, fits):
+    """The local mark at ``reach`` on the first of ``rungs`` whose result ``fits`` (a
+    predicate on the marked mesh), else on the last (no smooth mark): ``(marked, the smooth
+    mark's reach or None)``."""
+    for smooth_reach, under, frame in rungs:
+        marked = _local_mark(under, key, local, params, reach, frame)
+        if smooth_reach is None or fits(marked):
+            return marked, smooth_reach
+    raise AssertionError("the last rung always fits")  # pragma: no cover
+
+
+def _budget(source: Mesh, max_mrms_pct):
+    """A predicate: the marked mesh's MRMS against ``source`` is within ``max_mrms_pct``
+    (always true without a budget)."""
+    from ..metrics.report import distortion_report  # not on the detection path
+
+    if max_mrms_pct is None:
+        return lambda marked: True
+    return lambda marked: float(distortion_report(source, marked)["mrms_pct"]) <= max_mrms_pct
+
+
+def _local_base(source, local: LocalUnits, smooth, max_mrms_pct, wrote: list) -> BaseMark:
     """The local mark as ``pair_ladder``'s mark beside the surface mark, written after it
-    (``BaseMark.after``) on the surface-marked mesh's own units (computed once for every
-    reach), and its fallback (``_fallback``)."""
-    frames = {}  # id of the surface-marked mesh -> (that mesh, its units)
+    (``BaseMark.after``) and after the smooth mark at the first of its reaches that fits the
+    budget (``_fitting``; ``source``: the unmarked mesh), on the mesh with both (the units of
+    each smooth rung computed once for every reach of the local mark), and its fallback
+    (``_fallback``). ``wrote`` collects the smooth mark's reach of each mesh so marked."""
+    rungs = {}  # id of the surface-marked mesh -> (that mesh, its smooth rungs)
+    fits = _budget(source, max_mrms_pct)
 
     def mark(mesh, key, params, reach, options):
-        if id(mesh) not in frames:
-            frames[id(mesh)] = (mesh, local_frame(mesh, local))
-        return _local_mark(mesh, key, local, params, reach, frames[id(mesh)][1])
+        if id(mesh) not in rungs:
+            rungs[id(mesh)] = (mesh, _SmoothRungs(mesh, key, local, smooth, params))
+        marked, smooth_reach = _fitting(rungs[id(mesh)][1], key, local, params, reach, fits)
+        wrote.append(smooth_reach)
+        return marked
 
     def alone(mesh, key, params, surface_z, options):
-        return _fallback(mesh, key, local, params, surface_z, max_mrms_pct, options)
+        marks = (local, smooth)
+        return _fallback(mesh, key, marks, params, surface_z, max_mrms_pct, options, wrote)
 
     return BaseMark(local_mark_name(local), CROP_REACHES, mark, alone, after=True)
 
@@ -123,10 +206,11 @@ def local_mark_name(local: LocalUnits) -> str:
     return "local-rho" if local.local_rho > 0 else "local"
 
 
-def _fallback(source, key, local, params, surface_z, max_mrms_pct, options) -> PairEmbedding:
+def _fallback(source, key, marks, params, surface_z, max_mrms_pct, options, wrote):
     """Where the surface mark does not take: the interval mark at full strength (with its own
-    self-check, as the default's fallback), then the local mark on the marked mesh's own
-    units, climbing ``CROP_REACHES`` until the result fits the budget and the crop mode's
+    self-check, as the default's fallback), the smooth mark (``marks``: the local and the
+    smooth settings; ``wrote`` as for ``_local_base``), then the local mark on the marked
+    mesh's own units, climbing ``CROP_REACHES`` until the result fits the budget and the crop mode's
     detector still finds it (on a small mesh the local mark at full reach can cost the
     interval mark its detection: the bundled spot, key 3 (key 22 before session 15), where
     reach 3 is kept; where no reach keeps it, the interval mark alone, ``("intervals",)``).
@@ -141,21 +225,24 @@ def _fallback(source, key, local, params, surface_z, max_mrms_pct, options) -> P
     input's units, 8.4 on the marked mesh's; benchmarks/RESULTS-crop-local.md, session 14)."""
     from ..metrics.report import distortion_report  # not on the detection path
 
+    local, smooth = marks
     intervals = embed(source, key, params, **options)
-    frame = local_frame(intervals, local)
+    rungs = _SmoothRungs(intervals, key, local, smooth, params)
     over = max_mrms_pct is None  # no budget, or one the interval mark alone breaks
     if not over:
         over = float(distortion_report(source, intervals)["mrms_pct"]) > max_mrms_pct
+    fits = _budget(source, None if over else max_mrms_pct)
     kept = None
     for reach in CROP_REACHES:
-        marked = _local_mark(intervals, key, local, params, reach, frame)
-        if not _detected(marked, key, params, local):
+        marked, smooth_reach = _fitting(rungs, key, local, params, reach, fits)
+        if not _detected(marked, key, params, marks):
             continue  # the local mark cost the interval mark its detection: a lower reach
         mrms = (
             None if max_mrms_pct is None else float(distortion_report(source, marked)["mrms_pct"])
         )
         named = ("intervals", local_mark_name(local))
         kept = PairEmbedding(marked, reach, mrms, surface_z, named)
+        wrote.append(smooth_reach)
         if over or mrms <= max_mrms_pct:
             break
     if kept is None:  # no reach keeps the mark detected: the interval mark alone
@@ -163,11 +250,11 @@ def _fallback(source, key, local, params, surface_z, max_mrms_pct, options) -> P
     return kept
 
 
-def _detected(marked: Mesh, key, params, local: LocalUnits) -> bool:
+def _detected(marked: Mesh, key, params, marks) -> bool:
     """The fallback's self-check: the crop mode's detector finds ``marked`` (plain frame)."""
-    return bool(
-        detect_crop(marked, key, params, local, search="off", early=True).detection.watermarked
-    )
+    local, smooth = marks
+    found = detect_crop(marked, key, params, local, smooth=smooth, search="off", early=True)
+    return bool(found.detection.watermarked)
 
 
 def choose_crop(
@@ -176,6 +263,7 @@ def choose_crop(
     local: LocalUnits | None = None,
     settings: SurfaceCells | None = None,
     *,
+    smooth: LocalUnits | None = CROP_SMOOTH,
     params: Params | None = None,
     max_mrms_pct: float | None = PAIR_MAX_MRMS_PCT,
     min_surface_z: float | None = PAIR_MIN_SURFACE_Z,
@@ -189,6 +277,8 @@ def choose_crop(
         local: the local carrier's settings (``crop.CROP_LOCAL``; the detector must use the
             same).
         settings: the surface carrier's (``CROP_SURFACE``).
+        smooth: the smooth mark's settings (``crop.CROP_SMOOTH``; None: no smooth mark, as
+            0.5.0's crop mode, ``crop.CROP_SMOOTH_MODES``).
         params: the interval mark's settings (``Params()``: the fallback's, and b,
             min_vertices and H of the local rule); each rung replaces the local rule's reach.
         max_mrms_pct: the budget (None: the first reach alone, MRMS not measured).
@@ -212,7 +302,12 @@ def choose_crop(
         params=params,
         max_mrms_pct=max_mrms_pct,
         min_surface_z=min_surface_z,
-        base=_local_base(local or CROP_LOCAL, max_mrms_pct),
+        base=_local_base(mesh, local or CROP_LOCAL, smooth, max_mrms_pct, wrote := []),
         **embed_options,
     )
-    return CropEmbedding(*chosen[:5], gap=gap)
+    named, smooth_reach = chosen.carriers, wrote[-1] if wrote else None
+    if smooth_reach is not None and local_mark_name(local or CROP_LOCAL) in named:
+        named = tuple(sorted((*named, "smooth")))  # the smooth mark named where it went in
+    else:
+        smooth_reach = None
+    return CropEmbedding(*chosen[:4], named, gap=gap, smooth_reach=smooth_reach)

@@ -141,12 +141,13 @@ def embed_report(
         marked = embed_intervals(mesh, key, params, check=check, **options)
         return PairEmbedding(marked, (params or Params()).reach, None, None, ("intervals",))
     if carriers in CROP:
-        from .crop import CROP_MODES
+        from .crop import crop_mode
         from .crop_embed import choose_crop
 
         if refine:
             raise MeshmarkError(f"refine is not offered with carriers={carriers!r}")
-        return choose_crop(mesh, key, CROP_MODES[carriers], params=params, check=check, **options)
+        local, smooth = crop_mode(carriers)
+        return choose_crop(mesh, key, local, smooth=smooth, params=params, check=check, **options)
     forced = carriers == "pair"
     choose = choose_pair if carriers == "pair-0.4" else choose_pair_affine
     chosen = choose(
@@ -272,10 +273,11 @@ def detect(
         both = detect_either(mesh, key, params, weight=WEIGHT, search=search)
         return _combined(both.intervals, both.p_value, both.carrier, both.surface.z, params.alpha)
     if carriers in CROP:  # the local carrier holds its embedder: not imported by default
-        from .crop import CROP_MODES, detect_crop
+        from .crop import crop_mode, detect_crop
 
-        local = CROP_MODES[carriers]
-        return detect_crop(mesh, key, params, local, search=search, early=True).detection
+        local, smooth = crop_mode(carriers)
+        found = detect_crop(mesh, key, params, local, smooth=smooth, search=search, early=True)
+        return found.detection
     return detect_pair_affine(mesh, key, params, search=search, surface=_surface(carriers))
 
 
@@ -309,9 +311,10 @@ def detect_many(
         if method not in DETECT_MANY_METHODS:  # refused as the interval carrier refuses it
             raise MeshmarkError(f"unknown detect_many method {method!r} (auto, sorted, vmap)")
         if carriers in CROP:
-            from .crop import CROP_MODES, detect_crop_many
+            from .crop import crop_mode, detect_crop_many
 
-            return detect_crop_many(mesh, keys, params, CROP_MODES[carriers], **options)
+            local, smooth = crop_mode(carriers)
+            return detect_crop_many(mesh, keys, params, local, smooth=smooth, **options)
         surface = _surface(carriers)
         return detect_pair_affine_many(mesh, keys, params, surface=surface, **options)
     shared = None
@@ -394,9 +397,9 @@ def scan(paths, keys, params: Params | None = None, *, carriers: str = "auto", *
         if _reads_0_4(carriers, params):
             finish = SurfacePart(bare, params.alpha)
         elif carriers in CROP:
-            from .crop import CROP_MODES, CropPart
+            from .crop import CropPart, crop_mode
 
-            finish = CropPart(bare, params, CROP_MODES[carriers])
+            finish = CropPart(bare, params, *crop_mode(carriers))
         else:
             finish = PairAffinePart(bare, params, _surface(carriers))
     return scan_intervals(paths, keys, params, finish=finish, **options)
