@@ -1,8 +1,12 @@
-"""The crop mode's detection time as a user meets it (issue 22, session 15): a marked copy
-cropped 30 % (x low), so that both parts are read, through ``mm.detect(carriers="crop")``
-warm (one process, median of ``--reps`` after a first call, the default ``mm.detect`` and
-``carriers="crop-0.5"`` interleaved beside it) and through a cold ``meshmark detect
---key-file K --carriers crop`` process on the copy saved as PLY.
+"""The crop mode's detection time as a user meets it (issue 22, sessions 15-16): a suspect
+through ``mm.detect(carriers="crop")`` warm (one process, median of ``--reps`` after a first
+call, the default ``mm.detect`` and ``carriers="crop-0.5"`` interleaved beside it) and
+through a cold ``meshmark detect --key-file K --carriers crop`` process on the suspect saved
+as PLY. Suspects (``--suspects``, comma-separated): ``crop30``, the marked copy cropped 30 %
+(x low), so that the pair and the local part are read; ``chain``, the marked copy cropped
+10 % (x low), simplified 50 % and moved by a similarity (``crop_mode_study.chain_attack``),
+so that every part is read (session 16's smooth part too); ``unmarked``, the unmarked mesh
+cropped 30 % (x low), every part read and none finds a mark.
 
     python benchmarks/crop_time_final.py --meshes igea.ply --marked-dir /tmp/rho/marked
 """
@@ -60,8 +64,22 @@ def cold(path: Path, keyfile: Path, carriers: str) -> dict:
     }
 
 
-def run_mesh(name: str, key: int, args) -> dict:
-    cut = attacks.crop(marked_copy(name, key, args.marked_dir), 0.3, axis=0, side="low")
+def suspect(name: str, key: int, kind: str, marked_dir) -> Mesh:
+    """The suspect ``kind`` (module docstring) of the shared mesh ``name``."""
+    if kind == "unmarked":
+        return attacks.crop(mm.load_mesh(MESHES / name), 0.3, axis=0, side="low")
+    marked = marked_copy(name, key, marked_dir)
+    if kind == "chain":
+        from crop_mode_study import chain_attack
+
+        return chain_attack(0)[1](marked)
+    if kind != "crop30":
+        raise SystemExit(f"unknown suspect {kind!r}")
+    return attacks.crop(marked, 0.3, axis=0, side="low")
+
+
+def run_mesh(name: str, key: int, args, kind: str = "crop30") -> dict:
+    cut = suspect(name, key, kind, args.marked_dir)
     fns = {
         "crop": lambda: mm.detect(cut, key, carriers="crop"),
         "crop-0.5": lambda: mm.detect(cut, key, carriers="crop-0.5"),
@@ -75,6 +93,7 @@ def run_mesh(name: str, key: int, args) -> dict:
     row = {
         "mesh": name,
         "key": key,
+        "suspect": kind,
         "vertices_after_crop": cut.n_vertices,
         "watermarked": found,
         "warm_s": times,
@@ -100,9 +119,11 @@ def main(argv=None) -> int:
     ap.add_argument("--marked-dir", default=None, help="crop_mode_study's saved marks")
     ap.add_argument("--reps", type=int, default=3)
     ap.add_argument("--cold-reps", type=int, default=2)
+    ap.add_argument("--suspects", default="crop30", help="crop30, chain, unmarked")
     ap.add_argument("--out", default=str(OUT))
     args = ap.parse_args(argv)
-    rows = [run_mesh(m, args.key, args) for m in args.meshes.split(",")]
+    kinds = args.suspects.split(",")
+    rows = [run_mesh(m, args.key, args, k) for m in args.meshes.split(",") for k in kinds]
     Path(args.out).write_text(json.dumps({"rows": rows}, indent=1))
     return 0
 

@@ -122,3 +122,22 @@ def test_embed_report_is_exact_below_the_size_and_first_order_beyond(
     result = json.loads(capsys.readouterr().out)
     assert result["distortion_method"] == "first-order"
     assert result["distortion_hausdorff"] == result["distortion_max_displacement"]
+
+
+def test_crop_mode_embed_names_its_marks_and_its_record_selects_it(
+    tmp_path, spot_path, keyfile, capsys
+):
+    """``--carriers crop`` on the bundled spot: the interval mark (the surface mark does not
+    take), the local mark and the smooth mark are written, the summary names all three, and
+    ``detect`` with the record beside the file reads it with the crop mode's detector."""
+    out = tmp_path / "crop.ply"
+    argv = ["embed", str(spot_path), str(out), "--key-file", str(keyfile), "--carriers", "crop"]
+    assert main(argv) == 0
+    printed = capsys.readouterr().out
+    assert "the local mark" in printed and "the smooth mark" in printed
+    assert "the interval mark" in printed
+    record = json.loads((tmp_path / "crop.ply.mark.json").read_text())
+    assert record["carriers"] == ["intervals", "local-rho", "smooth"]
+    assert main(["detect", str(out), "--key-file", str(keyfile), "--json"]) == 0
+    found = json.loads(capsys.readouterr().out)
+    assert found["watermarked"] and found["carriers_tested"] >= 3

@@ -40,12 +40,14 @@ def print_summary(
         )
     if any(c.startswith("local") for c in result["carriers"]):  # a crop mode (crop_embed)
         other = {
+            "smooth": "the smooth mark (which survives a crop chained with simplification)",
             "surface-affine": "the whitened surface mark",
             "surface": "the surface mark",
             "intervals": "the interval mark (the surface mark does not take on this mesh)",
         }
         rest = [other[c] for c in result["carriers"] if not c.startswith("local")]
-        print(f"  marks: the local mark (which survives cropping) and {', '.join(rest)}")
+        rest = ["the local mark (which survives cropping)", *sorted(rest, key=len, reverse=True)]
+        print(f"  marks: {', '.join(rest[:-1])} and {rest[-1]}")
     elif "surface-affine" in result["carriers"]:
         print(
             "  marks: the interval mark and the whitened surface mark (which survives "
