@@ -105,17 +105,19 @@ def test_units_far_from_the_cut_keep_their_coordinate(spot):
 
 
 def test_per_target_kernel_matches_the_one_radius_pass(spot):
-    """The adaptive pass at a constant rho is the one-radius pass (measured: identical; tol
-    1e-6), and at spot's varying rho each sampled vertex's h, patch mean and normal are the
-    one-radius pass's at that vertex's own rho (tol 1e-4 relative to rho: float32 sums in
-    other blocks). Break tried: the targets' radii not reordered into the Z-order blocks
-    (``rho[lo : lo + len(tgt)]`` for ``rho[tgt]``): the sampled h differ by up to 0.11 and
-    this fails."""
+    """The adaptive pass at a constant rho is the one-radius pass (session 15 measured:
+    identical, tol 1e-6; session 16's items of 512 sources, added in float64, sum in
+    another order than the one-radius pass's float32 chunks of 2048: measured 1.8e-5 in h
+    and 1.7e-6 rho in the means; tol 1e-4 and 1e-5 rho), and at spot's varying rho each
+    sampled vertex's h, patch mean and normal are the one-radius pass's at that vertex's own
+    rho (tol 1e-4 relative to rho: float32 sums in other blocks). Break tried: the targets'
+    radii not reordered into the Z-order blocks (``rho[lo : lo + len(tgt)]`` for
+    ``rho[tgt]``): the sampled h differ by up to 0.11 and this fails."""
     rho0 = descriptor_radius(spot, LocalUnits())
     h_one, mean_one, _ = patches(spot, rho0)
     h_ad, mean_ad, _ = shape_patches(spot, np.full(spot.n_vertices, rho0))
-    assert np.max(np.abs(h_one - h_ad)) < 1e-6
-    assert np.max(np.abs(mean_one - mean_ad)) < 1e-6 * rho0
+    assert np.max(np.abs(h_one - h_ad)) < 1e-4
+    assert np.max(np.abs(mean_one - mean_ad)) < 1e-5 * rho0
     rho = descriptor_radius(spot, LOCAL)
     h, mean, normal = shape_patches(spot, rho)
     for i in np.argsort(rho)[:: len(rho) // 6]:

@@ -42,6 +42,7 @@ every rho_i alike.
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -58,6 +59,12 @@ from .local_kernel import (
 )
 
 __all__ = ["adaptive_pairs", "adaptive_sums", "local_edge_length"]
+
+#: sources per item and items per dispatch of the per-vertex pass (session 16; one
+#: compiled shape)
+ITEM_SOURCES, ITEMS = 512, 64
+#: the residual smoother's pairs are found by levels of radii within this factor (session 16)
+PAIR_LEVEL = 1.5
 
 
 def local_edge_length(vertices: np.ndarray, edges: np.ndarray, rings: int) -> np.ndarray:
@@ -89,34 +96,72 @@ def local_edge_length(vertices: np.ndarray, edges: np.ndarray, rings: int) -> np
     return np.exp(g)
 
 
-def _adaptive_pass(v, weight, oriented, rho):
-    """The ``(n, 14)`` sums of ``local_kernel._single_sums`` with each target at its own
-    radius ``rho`` ``(n,)``, in the vertices' order; every block dispatched first, then all
-    read back (as ``local_kernel._single_pass``)."""
-    n = len(v)
-    typical = float(np.median(rho))
-    side = typical / SPLIT
-    order, table = _cells(v, side)
-    blocks = _morton(v, typical / 8.0)
-    zero = jnp.zeros((TARGETS, 14), jnp.float32)
-    pending, rows, centres = [], [], []
-    for lo in range(0, n, TARGETS):
+def _block_items(v, weight, rho, blocks, order, table, side):
+    """Every block of targets (Z order) cut into items of ``ITEM_SOURCES`` sources: the
+    block's targets ``(B, T, 3)`` about its box's centre and their radii ``(B, T, 1)``
+    (padding rows: the block's largest, any finite radius), each item's sources ``(N,
+    ITEM_SOURCES, 3)`` and areas ``(N, ITEM_SOURCES)`` (zero areas pad) and its block
+    ``(N,)``, and the targets' rows and centres in the blocks' order."""
+    x, r, ys, ws, owner, rows, centres = [], [], [], [], [], [], []
+    for lo in range(0, len(v), TARGETS):
         tgt = blocks[lo : lo + TARGETS]
         big = float(rho[tgt].max())
         box = (v[tgt].min(axis=0), v[tgt].max(axis=0))
         src, _ = _sources(v, order, table, box, side, big)
         centre = 0.5 * (box[0] + box[1])
-        x = _pad(v[tgt] - centre, TARGETS)
-        r = np.full((TARGETS, 1), big, np.float32)  # padding rows: any finite radius
-        r[: len(tgt), 0] = rho[tgt]
-        acc = zero
-        for y, w in zip(*_chunks(v, weight, src, centre), strict=True):
-            acc = _single_sums(acc, x, y, w, r)
-        pending.append((acc, len(tgt)))
+        y, w = _chunks(v, weight, src, centre, ITEM_SOURCES)
+        radii = np.full((TARGETS, 1), big, np.float32)
+        radii[: len(tgt), 0] = rho[tgt]
+        x.append(_pad(v[tgt] - centre, TARGETS))
+        r.append(radii)
+        ys.append(y)
+        ws.append(w)
+        owner.append(np.full(len(y), len(x) - 1))
         rows.append(tgt)
         centres.append(np.broadcast_to(centre, (len(tgt), 3)))
-    acc = np.concatenate([np.asarray(a)[:k] for a, k in pending])
-    return acc, np.concatenate(rows), np.concatenate(centres)
+    items = (np.concatenate(ys), np.concatenate(ws), np.concatenate(owner))
+    return np.stack(x), np.stack(r), items, np.concatenate(rows), np.concatenate(centres)
+
+
+@jax.jit
+def _item_sums(x, y, w, r):
+    """``local_kernel._single_sums`` of ``ITEMS`` items at once (``vmap``, from zero):
+    ``(ITEMS, T, 14)``, each item's targets ``x`` ``(ITEMS, T, 3)`` with their radii ``r``
+    ``(ITEMS, T, 1)`` against its sources ``y`` ``(ITEMS, ITEM_SOURCES, 3)``, areas ``w``."""
+    zero = jnp.zeros((x.shape[1], 14), jnp.float32)
+    return jax.vmap(_single_sums, in_axes=(None, 0, 0, 0, 0))(zero, x, y, w, r)
+
+
+def _adaptive_pass(v, weight, oriented, rho):
+    """The ``(n, 14)`` sums of ``local_kernel._single_sums`` with each target at its own
+    radius ``rho`` ``(n,)``, the targets' rows and their blocks' centres ``(n, 3)``.
+
+    Session 16: the blocks' sources are cut into items of ``ITEM_SOURCES`` and ``ITEMS``
+    items (of any blocks) go in one dispatch of one compiled shape, all dispatched before
+    any is read; each block's items are then added in float64. Session 15 dispatched each
+    block's chunks of ``SOURCES`` one by one: on igea cropped 30 % a sixth of the pairs were
+    the last chunk's padding, and a call's fixed cost (about 0.2 ms) was paid 2,400 times.
+    """
+    typical = float(np.median(rho))
+    side = typical / SPLIT
+    order, table = _cells(v, side)
+    blocks = _morton(v, typical / 8.0)
+    x, r, (y, w, owner), rows, centres = _block_items(v, weight, rho, blocks, order, table, side)
+    count = -(-len(y) // ITEMS) * ITEMS  # whole dispatches: zero-area items pad the last
+    y, w = _pad(y, count), _pad(w, count)
+    block = np.concatenate([owner, np.full(count - len(owner), owner[-1])])
+    pending = [
+        _item_sums(
+            x[block[s : s + ITEMS]], y[s : s + ITEMS], w[s : s + ITEMS], r[block[s : s + ITEMS]]
+        )
+        for s in range(0, count, ITEMS)
+    ]
+    parts = np.concatenate([np.asarray(p) for p in pending])[: len(owner)]
+    first = np.flatnonzero(np.concatenate([[True], owner[1:] != owner[:-1]]))
+    acc = np.add.reduceat(parts.astype(np.float64), first, axis=0)  # (B, T, 14)
+    tails = np.bincount(np.arange(len(rows)) // TARGETS)  # the last block may be short
+    acc = np.concatenate([a[:k] for a, k in zip(acc, tails, strict=True)])
+    return acc, rows, centres
 
 
 def adaptive_sums(v, weight, oriented, rho):
@@ -140,23 +185,53 @@ def adaptive_sums(v, weight, oriented, rho):
 
 def adaptive_pairs(v, radius):
     """The residual smoother's pairs with a radius per vertex ``radius`` ``(n,)``: unordered
-    (i, j) with d < r = (r_i + r_j) / 2 and their kernel (1 - d^2 / r^2)^2 exp(-d^2 / 2
-    (r / 2)^2), for ``local_units.PairSmoother`` (symmetric, as it needs)."""
-    from scipy.spatial import cKDTree
+    (i, j), i < j, with d < r = (r_i + r_j) / 2, in the order of i n + j, and their kernel
+    (1 - d^2 / r^2)^2 exp(-d^2 / 2 (r / 2)^2), for ``local_units.PairSmoother`` (symmetric,
+    as it needs).
 
+    Session 16: array-based (``_pair_candidates``: the k-d tree's pair queries by levels of
+    the radius), not a Python generator over each vertex's ball and a hashed ``np.unique``
+    (on igea cropped 30 %: 4.8 s to under 1 s, the same pairs in the same order)."""
     v = np.asarray(v, np.float64)
     radius = np.asarray(radius, np.float64)
     n = len(v)
-    # every pair with d < (r_i + r_j) / 2 <= max(r_i, r_j) lies in one of the two balls
-    balls = cKDTree(v).query_ball_point(v, radius, return_sorted=False)
-    count = np.fromiter((len(b) for b in balls), np.int64, n)
-    i = np.repeat(np.arange(n), count)
-    j = np.fromiter((k for b in balls for k in b), np.int64, int(count.sum()))
-    i, j = np.minimum(i, j), np.maximum(i, j)
-    code = np.unique(i[i < j] * np.int64(n) + j[i < j])
+    i, j = _pair_candidates(v, radius)
+    d2 = np.sum((v[i] - v[j]) ** 2, axis=1)
+    keep = d2 < (0.5 * (radius[i] + radius[j])) ** 2
+    code = np.sort(i[keep] * np.int64(n) + j[keep])  # the order of sessions 15's np.unique
     i, j = code // n, code % n
     d2 = np.sum((v[i] - v[j]) ** 2, axis=1)
     r2 = (0.5 * (radius[i] + radius[j])) ** 2
-    keep = d2 < r2
-    i, j, d2, r2 = i[keep], j[keep], d2[keep], r2[keep]
     return i, j, (1.0 - d2 / r2) ** 2 * np.exp(-2.0 * d2 / r2)  # sigma = r / 2
+
+
+def _pair_candidates(v, radius):
+    """Unordered pairs (i < j, ``(m,)`` int64 each, each pair once) that hold every pair
+    with d < (r_i + r_j) / 2, found by levels of the radius.
+
+    Such a pair lies within the larger radius of its two, max(r_i, r_j), so it is found
+    from its vertex of larger radius (its owner). The vertices are cut into levels of radii
+    within a factor ``PAIR_LEVEL`` of each other, from the largest down; level L's pairs are
+    those within its largest radius R_L among its own vertices (``query_pairs``) and between
+    its vertices and those of the smaller levels (``sparse_distance_matrix``): each pair
+    once, at its owner's level, and no vertex looks farther than ``PAIR_LEVEL`` x its own
+    radius (one query at the largest radius of the mesh would, on dilo, look at 9 x
+    the median's radius from every vertex)."""
+    from scipy.spatial import cKDTree
+
+    level = np.floor(np.log(radius.max() / radius) / np.log(PAIR_LEVEL)).astype(np.int64)
+    found_i, found_j = [], []
+    for lv in np.unique(level):
+        own = np.flatnonzero(level == lv)
+        below = np.flatnonzero(level > lv)
+        reach = float(radius[own].max())
+        tree = cKDTree(v[own])
+        pairs = tree.query_pairs(reach, output_type="ndarray")
+        found_i.append(own[pairs[:, 0]])
+        found_j.append(own[pairs[:, 1]])
+        if len(below):
+            cross = tree.sparse_distance_matrix(cKDTree(v[below]), reach, output_type="ndarray")
+            found_i.append(own[cross["i"]])
+            found_j.append(below[cross["j"]])
+    i, j = np.concatenate(found_i), np.concatenate(found_j)
+    return np.minimum(i, j), np.maximum(i, j)
