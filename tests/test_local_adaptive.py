@@ -149,6 +149,77 @@ def test_smoother_per_vertex_radius(spot):
         assert abs(got[i] - np.sum(k * x) / np.sum(k)) < 1e-12
 
 
+def _direct_patch(v, area, oriented, rho, i):
+    """h, m_{rho/2} and the oriented least-variance axis of vertex i at its own rho_i, from
+    every vertex, float64 (the ``local_units`` module docstring's sums, written out)."""
+    d2 = np.sum((v - v[i]) ** 2, axis=1)
+    window = np.maximum(1.0 - d2 / rho[i] ** 2, 0.0) ** 2
+    fine = area * window * np.exp(-8.0 * d2 / rho[i] ** 2)
+    coarse = area * window * np.exp(-2.0 * d2 / rho[i] ** 2)
+    m_fine, m_coarse = fine @ v / fine.sum(), coarse @ v / coarse.sum()
+    offset = v - m_coarse
+    normal = np.linalg.eigh((coarse[:, None] * offset).T @ offset / coarse.sum())[1][:, 0]
+    normal *= np.sign(normal @ oriented[i])
+    return normal @ (m_fine - m_coarse) / rho[i], m_coarse, normal
+
+
+def test_per_vertex_pass_matches_the_direct_sums(spot):
+    """Session 16's pass (``_adaptive_pass``: items of ``ITEM_SOURCES`` sources from any
+    blocks, ``ITEMS`` a dispatch, each block's items added in float64) against the float64
+    sums of every 7th vertex at its own rho: theta (h0 = 0.08, the crop mode's) p99 within
+    0.002 degree and max within 0.1 (measured p99 0.00027, max 0.046; session 15's pass:
+    0.00052, 0.049), means within 1e-5 rho (measured 9e-7), axes within 1e-5 (3e-7).
+    Spot has 2,930 vertices: 46 blocks, their items more than one dispatch with a padded
+    last. Break tried: the blocks' starts in the float64 sums shifted by one item
+    (``first + 1``): every block gets its neighbour's first item, theta moves by degrees and
+    this fails."""
+    from meshmark_jax.carriers.local_adaptive import adaptive_sums
+    from meshmark_jax.carriers.local_units import _oriented_normals
+    from meshmark_jax.core.mesh import vertex_areas
+
+    v, area = np.asarray(spot.vertices, np.float64), vertex_areas(spot)
+    oriented = _oriented_normals(v, np.asarray(spot.faces))
+    rho = descriptor_radius(spot, LOCAL)
+    h, mean, normal = adaptive_sums(v, area, oriented, rho)
+    rows = np.arange(0, spot.n_vertices, 7)
+    direct = [_direct_patch(v, area, oriented, rho, i) for i in rows]
+    theta = np.degrees(np.arctan(h[rows] / 0.08))
+    error = np.abs(theta - np.degrees(np.arctan(np.array([d[0] for d in direct]) / 0.08)))
+    assert np.quantile(error, 0.99) < 0.002 and error.max() < 0.1
+    moved = np.abs(mean[rows] - np.array([d[1] for d in direct])).max(axis=1) / rho[rows]
+    assert moved.max() < 1e-5
+    tilt = 1.0 - np.abs(np.sum(normal[rows] * np.array([d[2] for d in direct]), axis=1))
+    assert tilt.max() < 1e-5
+
+
+def test_smoother_pairs_by_levels_are_every_pair(spot):
+    """``adaptive_pairs`` finds exactly the pairs i < j with d < (r_i + r_j) / 2, in the
+    order of i n + j, with their kernel (tol 1e-12), at spot's radii (a factor 5.6 from the
+    smallest to the largest: 5 levels of ``PAIR_LEVEL``, 29 % of the pairs across levels)
+    and at those radii scattered by a further factor up to 25 (a factor 123 in all: 12
+    levels, 88 % of the pairs across levels), against the brute force over all n^2 / 2
+    pairs. Break tried: the pairs across levels left out (no ``sparse_distance_matrix``):
+    those 29 % and 88 % are missing and this fails; and each level's reach its smallest
+    radius instead of its largest: pairs missing, fails."""
+    from meshmark_jax.carriers.local_adaptive import PAIR_LEVEL, adaptive_pairs
+
+    v = np.asarray(spot.vertices, np.float64)
+    n = len(v)
+    smooth = 0.25 * descriptor_radius(spot, LOCAL)
+    scattered = smooth * np.exp(np.random.default_rng(5).uniform(-1.6, 1.6, n))
+    i_all, j_all = np.triu_indices(n, 1)
+    for radius, levels in ((smooth, 5), (scattered, 12)):
+        spread = np.log(radius.max() / radius.min()) / np.log(PAIR_LEVEL)
+        assert int(np.floor(spread)) + 1 >= levels
+        d2 = np.sum((v[i_all] - v[j_all]) ** 2, axis=1)
+        r2 = (0.5 * (radius[i_all] + radius[j_all])) ** 2
+        inside = d2 < r2
+        i, j, k = adaptive_pairs(v, radius)
+        assert np.array_equal(i, i_all[inside]) and np.array_equal(j, j_all[inside])
+        q = d2[inside] / r2[inside]
+        assert np.max(np.abs(k - (1.0 - q) ** 2 * np.exp(-2.0 * q))) < 1e-12
+
+
 def test_mark_detected_with_rho_per_vertex(spot):
     """The local mark with a rho per vertex reads z > 4 for its key, |z| < 3.5 for others,
     whole and after a 10 % crop (measured on spot: 6.3 / 5.3 for the key)."""

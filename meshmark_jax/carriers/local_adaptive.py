@@ -198,7 +198,7 @@ def adaptive_pairs(v, radius):
     i, j = _pair_candidates(v, radius)
     d2 = np.sum((v[i] - v[j]) ** 2, axis=1)
     keep = d2 < (0.5 * (radius[i] + radius[j])) ** 2
-    code = np.sort(i[keep] * np.int64(n) + j[keep])  # the order of sessions 15's np.unique
+    code = np.sort(i[keep] * np.int64(n) + j[keep])  # the order of session 15's np.unique
     i, j = code // n, code % n
     d2 = np.sum((v[i] - v[j]) ** 2, axis=1)
     r2 = (0.5 * (radius[i] + radius[j])) ** 2
