@@ -50,19 +50,17 @@ from .local_kernel import (
     SPLIT,
     TARGETS,
     _cells,
-    _chunks,
     _morton,
-    _pad,
     _single_finish,
     _single_sums,
-    _sources,
+    _sources_many,
 )
 
 __all__ = ["adaptive_pairs", "adaptive_sums", "local_edge_length"]
 
 #: sources per item and items per dispatch of the per-vertex pass (session 16; one
-#: compiled shape)
-ITEM_SOURCES, ITEMS = 512, 64
+#: compiled shape); blocks of ``TARGETS`` a group on the host
+ITEM_SOURCES, ITEMS, GROUP = 512, 64, 256
 #: the residual smoother's pairs are found by levels of radii within this factor (session 16)
 PAIR_LEVEL = 1.5
 
@@ -96,31 +94,32 @@ def local_edge_length(vertices: np.ndarray, edges: np.ndarray, rings: int) -> np
     return np.exp(g)
 
 
-def _block_items(v, weight, rho, blocks, order, table, side):
-    """Every block of targets (Z order) cut into items of ``ITEM_SOURCES`` sources: the
-    block's targets ``(B, T, 3)`` about its box's centre and their radii ``(B, T, 1)``
-    (padding rows: the block's largest, any finite radius), each item's sources ``(N,
-    ITEM_SOURCES, 3)`` and areas ``(N, ITEM_SOURCES)`` (zero areas pad) and its block
-    ``(N,)``, and the targets' rows and centres in the blocks' order."""
-    x, r, ys, ws, owner, rows, centres = [], [], [], [], [], [], []
-    for lo in range(0, len(v), TARGETS):
-        tgt = blocks[lo : lo + TARGETS]
-        big = float(rho[tgt].max())
-        box = (v[tgt].min(axis=0), v[tgt].max(axis=0))
-        src, _ = _sources(v, order, table, box, side, big)
-        centre = 0.5 * (box[0] + box[1])
-        y, w = _chunks(v, weight, src, centre, ITEM_SOURCES)
-        radii = np.full((TARGETS, 1), big, np.float32)
-        radii[: len(tgt), 0] = rho[tgt]
-        x.append(_pad(v[tgt] - centre, TARGETS))
-        r.append(radii)
-        ys.append(y)
-        ws.append(w)
-        owner.append(np.full(len(y), len(x) - 1))
-        rows.append(tgt)
-        centres.append(np.broadcast_to(centre, (len(tgt), 3)))
-    items = (np.concatenate(ys), np.concatenate(ws), np.concatenate(owner))
-    return np.stack(x), np.stack(r), items, np.concatenate(rows), np.concatenate(centres)
+def _group_items(v, weight, rho, tgt, order, table, side):
+    """One group of blocks of ``TARGETS`` targets ``tgt`` (consecutive in Z order; the last
+    block may be short), its sources cut into items of ``ITEM_SOURCES`` (the cell grid's
+    ``_sources_many``, all blocks at once): the blocks' targets ``(B, T, 3)`` about their
+    boxes' centres ``(B, 3)`` and their radii ``(B, T, 1)`` (a short block's padding rows
+    repeat its last target), each item's sources ``(N, ITEM_SOURCES, 3)`` and areas (zero
+    areas pad; N whole dispatches of ``ITEMS``), and the items of each block ``(B,)``."""
+    blocks = -(-len(tgt) // TARGETS)
+    full = np.concatenate([tgt, np.full(blocks * TARGETS - len(tgt), tgt[-1])])
+    pos = v[full].reshape(blocks, TARGETS, 3)
+    low, high = pos.min(axis=1), pos.max(axis=1)
+    big = rho[full].reshape(blocks, TARGETS).max(axis=1)
+    centre = 0.5 * (low + high)
+    src, _, box = _sources_many(v, order, table, (low, high), side, big)
+    per = np.bincount(box, minlength=blocks)  # sources a block
+    items = np.maximum(1, -(-per // ITEM_SOURCES))  # a block with no source: one empty item
+    rank = np.arange(len(src)) - np.repeat(np.cumsum(per) - per, per)
+    item = np.repeat(np.cumsum(items) - items, per) + rank // ITEM_SOURCES
+    count = -(-int(items.sum()) // ITEMS) * ITEMS
+    y = np.zeros((count, ITEM_SOURCES, 3), np.float32)
+    w = np.zeros((count, ITEM_SOURCES), np.float32)
+    y[item, rank % ITEM_SOURCES] = v[src] - centre[box]
+    w[item, rank % ITEM_SOURCES] = weight[src]
+    x = (pos - centre[:, None]).astype(np.float32)
+    r = rho[full].reshape(blocks, TARGETS, 1).astype(np.float32)
+    return x, r, y, w, items, centre
 
 
 @jax.jit
@@ -132,36 +131,52 @@ def _item_sums(x, y, w, r):
     return jax.vmap(_single_sums, in_axes=(None, 0, 0, 0, 0))(zero, x, y, w, r)
 
 
+def _group_dispatch(x, r, y, w, items):
+    """Every dispatch of one group's items (``_item_sums``), left on the device."""
+    owner = np.repeat(np.arange(len(items)), items)
+    owner = np.concatenate([owner, np.full(len(y) - len(owner), owner[-1])])
+    return [
+        _item_sums(
+            x[owner[s : s + ITEMS]], y[s : s + ITEMS], w[s : s + ITEMS], r[owner[s : s + ITEMS]]
+        )
+        for s in range(0, len(y), ITEMS)
+    ]
+
+
+def _group_finish(pending, items, size):
+    """One group's ``(size, 14)`` float64 sums: each block's items added in float64."""
+    parts = np.concatenate([np.asarray(p) for p in pending])[: int(items.sum())]
+    acc = np.add.reduceat(parts.astype(np.float64), np.cumsum(items) - items, axis=0)
+    return acc.reshape(-1, 14)[:size]
+
+
 def _adaptive_pass(v, weight, oriented, rho):
     """The ``(n, 14)`` sums of ``local_kernel._single_sums`` with each target at its own
     radius ``rho`` ``(n,)``, the targets' rows and their blocks' centres ``(n, 3)``.
 
-    Session 16: the blocks' sources are cut into items of ``ITEM_SOURCES`` and ``ITEMS``
-    items (of any blocks) go in one dispatch of one compiled shape, all dispatched before
-    any is read; each block's items are then added in float64. Session 15 dispatched each
-    block's chunks of ``SOURCES`` one by one: on igea cropped 30 % a sixth of the pairs were
-    the last chunk's padding, and a call's fixed cost (about 0.2 ms) was paid 2,400 times.
-    """
+    Session 16: groups of ``GROUP`` blocks at once on the host (``_group_items``), their
+    sources cut into items of ``ITEM_SOURCES``, ``ITEMS`` items (of any blocks) a dispatch of
+    one compiled shape; a group's sums are read back (each block's items added in float64)
+    once the next group is dispatched, so memory stays bounded. Session 15 took the blocks
+    one by one on the host and dispatched each block's chunks of ``SOURCES`` one by one: on
+    igea cropped 30 % a sixth of the pairs were the last chunks' padding and the host's
+    loop over 1,470 blocks cost 0.9 s."""
     typical = float(np.median(rho))
     side = typical / SPLIT
     order, table = _cells(v, side)
     blocks = _morton(v, typical / 8.0)
-    x, r, (y, w, owner), rows, centres = _block_items(v, weight, rho, blocks, order, table, side)
-    count = -(-len(y) // ITEMS) * ITEMS  # whole dispatches: zero-area items pad the last
-    y, w = _pad(y, count), _pad(w, count)
-    block = np.concatenate([owner, np.full(count - len(owner), owner[-1])])
-    pending = [
-        _item_sums(
-            x[block[s : s + ITEMS]], y[s : s + ITEMS], w[s : s + ITEMS], r[block[s : s + ITEMS]]
-        )
-        for s in range(0, count, ITEMS)
-    ]
-    parts = np.concatenate([np.asarray(p) for p in pending])[: len(owner)]
-    first = np.flatnonzero(np.concatenate([[True], owner[1:] != owner[:-1]]))
-    acc = np.add.reduceat(parts.astype(np.float64), first, axis=0)  # (B, T, 14)
-    tails = np.bincount(np.arange(len(rows)) // TARGETS)  # the last block may be short
-    acc = np.concatenate([a[:k] for a, k in zip(acc, tails, strict=True)])
-    return acc, rows, centres
+    step = GROUP * TARGETS
+    acc, centres, waiting = [], [], None
+    for lo in range(0, len(v), step):
+        tgt = blocks[lo : lo + step]
+        x, r, y, w, items, centre = _group_items(v, weight, rho, tgt, order, table, side)
+        pending = (_group_dispatch(x, r, y, w, items), items, len(tgt))
+        if waiting is not None:
+            acc.append(_group_finish(*waiting))
+        waiting = pending
+        centres.append(np.repeat(centre, TARGETS, axis=0)[: len(tgt)])
+    acc.append(_group_finish(*waiting))
+    return np.concatenate(acc), blocks, np.concatenate(centres)
 
 
 def adaptive_sums(v, weight, oriented, rho):
@@ -196,13 +211,22 @@ def adaptive_pairs(v, radius):
     radius = np.asarray(radius, np.float64)
     n = len(v)
     i, j = _pair_candidates(v, radius)
-    d2 = np.sum((v[i] - v[j]) ** 2, axis=1)
-    keep = d2 < (0.5 * (radius[i] + radius[j])) ** 2
+    keep = _squared_distances(v, i, j) < (0.5 * (radius[i] + radius[j])) ** 2
     code = np.sort(i[keep] * np.int64(n) + j[keep])  # the order of session 15's np.unique
     i, j = code // n, code % n
-    d2 = np.sum((v[i] - v[j]) ** 2, axis=1)
+    d2 = _squared_distances(v, i, j)
     r2 = (0.5 * (radius[i] + radius[j])) ** 2
     return i, j, (1.0 - d2 / r2) ** 2 * np.exp(-2.0 * d2 / r2)  # sigma = r / 2
+
+
+def _squared_distances(v, i, j):
+    """|x_i - x_j|^2 ``(m,)``, axis by axis (the same sums as ``np.sum(..., axis=1)`` of the
+    ``(m, 3)`` differences, bit for bit, at a third of the time)."""
+    d2 = np.zeros(len(i))
+    for a in range(3):
+        step = v[:, a][i] - v[:, a][j]
+        d2 += step * step
+    return d2
 
 
 def _pair_candidates(v, radius):

@@ -221,24 +221,44 @@ def _morton(v: np.ndarray, side: float) -> np.ndarray:
 def _sources(v, order, table, box, side: float, big: float) -> np.ndarray:
     """The vertices within ``big`` of the box ``(low, high)``, in the order of the cells
     (x, y, z; session 11: one ``searchsorted`` per row of cells along z, not a dict look-up
-    per cell, the same sources in the same order)."""
+    per cell, the same sources in the same order), and their squared gaps to the box:
+    ``_sources_many`` for one box."""
+    low, high = (np.asarray(b, np.float64)[None] for b in box)
+    src, gap2, _ = _sources_many(v, order, table, (low, high), side, np.array([big]))
+    return src, gap2
+
+
+def _sources_many(v, order, table, boxes, side: float, bigs: np.ndarray):
+    """``_sources`` for B boxes at once (session 16: the per-vertex pass's blocks in one
+    call, no Python loop): the boxes ``(low, high)``, ``(B, 3)`` each, and their reaches
+    ``bigs`` ``(B,)``. Returns the sources of every box, box after box, each box's in
+    ``_sources``' order, their squared gaps to their box and their box's index ``(m,)``."""
     codes, grid_low, dims = table
-    low, high = box
-    first = np.maximum(np.floor((low - big) / side).astype(np.int64) - grid_low, 0)
-    last = np.minimum(np.floor((high + big) / side).astype(np.int64) - grid_low, dims - 1)
-    i, j = np.meshgrid(
-        np.arange(first[0], last[0] + 1), np.arange(first[1], last[1] + 1), indexing="ij"
-    )
-    row = (i.ravel() * dims[1] + j.ravel()) * dims[2]
-    starts = np.searchsorted(codes, row + first[2], side="left")
-    stops = np.searchsorted(codes, row + last[2], side="right")
+    low, high = boxes
+    reach = np.asarray(bigs, np.float64)[:, None]
+    first = np.maximum(np.floor((low - reach) / side).astype(np.int64) - grid_low, 0)
+    last = np.minimum(np.floor((high + reach) / side).astype(np.int64) - grid_low, dims - 1)
+    across = last[:, 1] - first[:, 1] + 1
+    count = (last[:, 0] - first[:, 0] + 1) * across  # rows of cells along z, a box
+    box = np.repeat(np.arange(len(low)), count)
+    k = np.arange(int(count.sum())) - np.repeat(np.cumsum(count) - count, count)
+    i, j = first[box, 0] + k // across[box], first[box, 1] + k % across[box]
+    row = (i * dims[1] + j) * dims[2]
+    starts = np.searchsorted(codes, row + first[box, 2], side="left")
+    stops = np.searchsorted(codes, row + last[box, 2], side="right")
     lengths = stops - starts
     offsets = np.cumsum(lengths) - lengths
     src = order[np.repeat(starts - offsets, lengths) + np.arange(int(lengths.sum()))]
-    gap = np.maximum(np.maximum(low - v[src], v[src] - high), 0.0)
-    gap2 = np.sum(gap * gap, axis=1)
-    keep = gap2 < big * big
-    return src[keep], gap2[keep]
+    box = np.repeat(box, lengths)
+    gap2 = np.zeros(len(src))
+    for a in range(3):  # axis by axis, in place: a fifth of the time of (m, 3) temporaries
+        x = v[:, a][src]
+        gap = low[:, a][box] - x
+        np.maximum(gap, x - high[:, a][box], out=gap)
+        np.maximum(gap, 0.0, out=gap)
+        gap2 += gap * gap
+    keep = gap2 < reach[box, 0] ** 2
+    return src[keep], gap2[keep], box[keep]
 
 
 def _pad(a: np.ndarray, size: int) -> np.ndarray:
