@@ -15,7 +15,9 @@ revision's package). Parts
   cumulative seconds of the stages in ``STAGES``.
 * ``equiv``: per mesh, with each code: the radii's h, the patch means and axes, the
   residual's centres, the smoother applied to a fixed vector, the local z of the marked and
-  of the unmarked copy (``local.detect_local``) and ``mm.detect``'s p; the largest changes.
+  of the unmarked copy (``local.detect_local``; and of the marked copy with its vertices
+  renumbered, the scale of the kernel's own rounding) and ``mm.detect``'s p; the largest
+  changes.
 * ``time``: warm, in one process, interleaved, median of ``--reps``: ``mm.detect(carriers=
   "crop")`` with each code and ``carriers="crop-0.5"`` beside them; then ``meshmark detect
   --key-file K --carriers crop`` as a cold process on the copy saved as PLY, this tree and
@@ -166,6 +168,14 @@ def part_profile(cut, key, baseline) -> dict:
     return out
 
 
+def renumbered(mesh):
+    """``mesh`` with its vertices renumbered (a fixed permutation): other blocks and items,
+    so other float32 rounding; the size of a change the kernel's own rounding makes."""
+    perm = np.random.default_rng(0).permutation(mesh.n_vertices)
+    inverse = np.argsort(perm)
+    return mm.Mesh(np.asarray(mesh.vertices)[perm], inverse[np.asarray(mesh.faces)])
+
+
 def _read(cut, clean, key, baseline, which) -> dict:
     with code(which, baseline):
         rho = descriptor_radius(cut, CROP_LOCAL)
@@ -182,6 +192,7 @@ def _read(cut, clean, key, baseline, which) -> dict:
             "centres": centres,
             "smoothed": smoothed,
             "z_local": float(local.detect_local(cut, key, CROP_LOCAL).z),
+            "z_local_renumbered": float(local.detect_local(renumbered(cut), key, CROP_LOCAL).z),
             "z_local_unmarked": float(local.detect_local(clean, key, CROP_LOCAL).z),
             "p": float(found.p_value),
             "watermarked": bool(found.watermarked),
@@ -203,6 +214,7 @@ def part_equiv(cut, clean, key, baseline) -> dict:
         "centre_over_rho_max": float(np.max(np.abs(new["centres"] - old["centres"]).max(1) / rho)),
         "smoothed_max": float(np.max(np.abs(new["smoothed"] - old["smoothed"]))),
         "z_local": [old["z_local"], new["z_local"]],
+        "z_local_renumbered": [old["z_local_renumbered"], new["z_local_renumbered"]],
         "z_local_unmarked": [old["z_local_unmarked"], new["z_local_unmarked"]],
         "p": [old["p"], new["p"]],
         "watermarked": [old["watermarked"], new["watermarked"]],
@@ -221,7 +233,8 @@ def cold(tree: Path, path: Path, keyfile: Path) -> dict:
     env = dict(os.environ, PYTHONPATH=str(tree))
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=tree)
-    return {"s": time.perf_counter() - t0, "rc": proc.returncode, "out": proc.stdout[-200:]}
+    seconds = time.perf_counter() - t0
+    return {"s": seconds, "rc": proc.returncode, "watermarked": "WATERMARKED" in proc.stdout}
 
 
 def part_time(cut, key, baseline, base_tree: Path, args) -> dict:

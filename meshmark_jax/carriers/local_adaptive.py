@@ -38,6 +38,18 @@ the sources within its largest radius; the window zeroes the rest of each row.
 at the mean radius (r_i + r_j) / 2, so that its kernel stays symmetric; the rim band is
 the vertices within ``band`` x rho_i of a boundary vertex. The search factors g multiply
 every rho_i alike.
+
+**Speed** (session 16; benchmarks/RESULTS-local-rho.md, "Session 16"). On igea cropped
+30 % (94,040 vertices) the crop mode's detection took 8.4 s warm, 4.8 s of it in the
+smoother's pairs (a Python generator over each vertex's k-d tree ball, then a hashed
+``np.unique`` of 6 million pair codes) and 2.7 s in the per-vertex pass (a host loop over
+1,470 blocks, each block's chunks of 2,048 sources dispatched one by one, a sixth of them
+padding). The pairs now come from the k-d tree's own pair queries, by levels of the radius
+(``_pair_candidates``), the same pairs in the same order; the pass builds 256 blocks at a
+time with array operations (``local_kernel._sources_many``) and sends items of 512 sources,
+64 a dispatch, to one compiled ``vmap`` of ``_single_sums``, each block's items added in
+float64 (the sums agree with session 15's to float32 rounding, and with direct float64 sums
+at least as well).
 """
 
 from __future__ import annotations
