@@ -169,10 +169,10 @@ def test_per_vertex_pass_matches_the_direct_sums(spot):
     sums of every 7th vertex at its own rho: theta (h0 = 0.08, the crop mode's) p99 within
     0.002 degree and max within 0.1 (measured p99 0.00027, max 0.046; session 15's pass:
     0.00052, 0.049), means within 1e-5 rho (measured 9e-7), axes within 1e-5 (3e-7).
-    Spot has 2,930 vertices: 46 blocks, their items more than one dispatch with a padded
-    last. Break tried: the blocks' starts in the float64 sums shifted by one item
-    (``first + 1``): every block gets its neighbour's first item, theta moves by degrees and
-    this fails."""
+    Spot has 2,930 vertices: 46 blocks, 223 items in 4 dispatches, the last one padded.
+    Break tried: each block's start in the float64 sums shifted by one item
+    (``np.cumsum(items) - items + 1`` in ``_group_finish``): every block gets its
+    neighbour's first item, theta moves by 8 degrees (median) and this fails."""
     from meshmark_jax.carriers.local_adaptive import adaptive_sums
     from meshmark_jax.carriers.local_units import _oriented_normals
     from meshmark_jax.core.mesh import vertex_areas

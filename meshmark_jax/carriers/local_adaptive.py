@@ -40,11 +40,11 @@ the vertices within ``band`` x rho_i of a boundary vertex. The search factors g 
 every rho_i alike.
 
 **Speed** (session 16; benchmarks/RESULTS-local-rho.md, "Session 16"). On igea cropped
-30 % (94,040 vertices) the crop mode's detection took 8.4 s warm, 4.8 s of it in the
-smoother's pairs (a Python generator over each vertex's k-d tree ball, then a hashed
-``np.unique`` of 6 million pair codes) and 2.7 s in the per-vertex pass (a host loop over
-1,470 blocks, each block's chunks of 2,048 sources dispatched one by one, a sixth of them
-padding). The pairs now come from the k-d tree's own pair queries, by levels of the radius
+30 % (94,040 vertices) the crop mode's detection took 7.7 s warm at load 5, 5.1 s of it in
+the smoother's pairs (a Python generator over each vertex's k-d tree ball, then a hashed
+``np.unique`` of 6 million pair codes) and 2.5 s in the per-vertex pass (a host loop over
+1,470 blocks, each block's chunks of 2,048 sources dispatched one by one, 29 % of their
+slots padding); now 3.5 s, 0.7 s and 1.9 s of it. The pairs now come from the k-d tree's own pair queries, by levels of the radius
 (``_pair_candidates``), the same pairs in the same order; the pass builds 256 blocks at a
 time with array operations (``local_kernel._sources_many``) and sends items of 512 sources,
 64 a dispatch, to one compiled ``vmap`` of ``_single_sums``, each block's items added in
@@ -171,8 +171,8 @@ def _adaptive_pass(v, weight, oriented, rho):
     one compiled shape; a group's sums are read back (each block's items added in float64)
     once the next group is dispatched, so memory stays bounded. Session 15 took the blocks
     one by one on the host and dispatched each block's chunks of ``SOURCES`` one by one: on
-    igea cropped 30 % a sixth of the pairs were the last chunks' padding and the host's
-    loop over 1,470 blocks cost 0.9 s."""
+    igea cropped 30 % 29 % of the slots were the last chunks' padding and the host's loop
+    over 1,470 blocks (their sources and chunks) cost 0.8-0.9 s."""
     typical = float(np.median(rho))
     side = typical / SPLIT
     order, table = _cells(v, side)
