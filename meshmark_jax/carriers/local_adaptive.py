@@ -44,12 +44,12 @@ every rho_i alike.
 the smoother's pairs (a Python generator over each vertex's k-d tree ball, then a hashed
 ``np.unique`` of 6 million pair codes) and 2.5 s in the per-vertex pass (a host loop over
 1,470 blocks, each block's chunks of 2,048 sources dispatched one by one, 29 % of their
-slots padding); now 3.5 s, 0.7 s and 1.9 s of it. The pairs now come from the k-d tree's own pair queries, by levels of the radius
-(``_pair_candidates``), the same pairs in the same order; the pass builds 256 blocks at a
-time with array operations (``local_kernel._sources_many``) and sends items of 512 sources,
-64 a dispatch, to one compiled ``vmap`` of ``_single_sums``, each block's items added in
-float64 (the sums agree with session 15's to float32 rounding, and with direct float64 sums
-at least as well).
+slots padding); now 3.5 s, 0.7 s and 1.9 s of it. The pairs now come from the k-d tree's
+own pair queries, by levels of the radius (``_pair_candidates``), the same pairs in the same
+order; the pass builds 256 blocks at a time with array operations
+(``local_kernel._sources_many``) and sends items of 512 sources, 64 a dispatch, to one
+compiled ``vmap`` of ``_single_sums``, each block's items added in float64 (the sums agree
+with session 15's to float32 rounding, and with direct float64 sums at least as well).
 """
 
 from __future__ import annotations
