@@ -192,6 +192,32 @@ def test_per_vertex_pass_matches_the_direct_sums(spot):
     assert tilt.max() < 1e-5
 
 
+def test_sources_of_many_boxes_are_each_box_s(spot):
+    """``local_kernel._sources_many`` (session 16: the per-vertex pass's blocks at once) gives,
+    box after box, exactly the vertices within each box's own reach of it (brute force over
+    all vertices; reaches from 0.5 to 2 cells), in the order of the one-box ``_sources``, with
+    the gaps to the box (tol 1e-12). Break tried: the rows of cells walked with x and y
+    swapped (``k % across`` for x): sources missing and this fails."""
+    from meshmark_jax.carriers.local_kernel import _cells, _morton, _sources, _sources_many
+
+    v = np.asarray(spot.vertices, np.float64)
+    side = 0.5 * float(np.median(descriptor_radius(spot, LOCAL)))
+    order, table = _cells(v, side)
+    blocks = _morton(v, side / 4.0)[: 64 * 20].reshape(20, 64)
+    low, high = v[blocks].min(axis=1), v[blocks].max(axis=1)
+    reach = side * np.random.default_rng(2).uniform(0.5, 2.0, len(blocks))
+    src, gap2, box = _sources_many(v, order, table, (low, high), side, reach)
+    assert np.all(np.diff(box) >= 0)
+    for b in range(len(blocks)):
+        mine = box == b
+        gap = np.maximum(np.maximum(low[b] - v, v - high[b]), 0.0)
+        inside = np.flatnonzero(np.sum(gap * gap, axis=1) < reach[b] ** 2)
+        assert np.array_equal(np.sort(src[mine]), inside)
+        one, _ = _sources(v, order, table, (low[b], high[b]), side, float(reach[b]))
+        assert np.array_equal(src[mine], one)
+        assert np.max(np.abs(gap2[mine] - np.sum(gap[src[mine]] ** 2, axis=1))) < 1e-12
+
+
 def test_smoother_pairs_by_levels_are_every_pair(spot):
     """``adaptive_pairs`` finds exactly the pairs i < j with d < (r_i + r_j) / 2, in the
     order of i n + j, with their kernel (tol 1e-12), at spot's radii (a factor 5.6 from the
