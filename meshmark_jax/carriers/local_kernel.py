@@ -218,7 +218,7 @@ def _morton(v: np.ndarray, side: float) -> np.ndarray:
     return np.argsort(code, kind="stable")
 
 
-def _sources(v, order, table, box, side: float, big: float) -> np.ndarray:
+def _sources(v, order, table, box, side: float, big: float) -> tuple:
     """The vertices within ``big`` of the box ``(low, high)``, in the order of the cells
     (x, y, z; session 11: one ``searchsorted`` per row of cells along z, not a dict look-up
     per cell, the same sources in the same order), and their squared gaps to the box:
@@ -229,8 +229,8 @@ def _sources(v, order, table, box, side: float, big: float) -> np.ndarray:
 
 
 def _sources_many(v, order, table, boxes, side: float, bigs: np.ndarray):
-    """``_sources`` for B boxes at once (session 16: the per-vertex pass's blocks in one
-    call, no Python loop): the boxes ``(low, high)``, ``(B, 3)`` each, and their reaches
+    """``_sources`` for B boxes at once (session 16: the per-vertex pass's blocks, a group
+    of them a call, no Python loop): the boxes ``(low, high)``, ``(B, 3)`` each, and their reaches
     ``bigs`` ``(B,)``. Returns the sources of every box, box after box, each box's in
     ``_sources``' order, their squared gaps to their box and their box's index ``(m,)``."""
     codes, grid_low, dims = table
