@@ -38,10 +38,23 @@ the sources within its largest radius; the window zeroes the rest of each row.
 at the mean radius (r_i + r_j) / 2, so that its kernel stays symmetric; the rim band is
 the vertices within ``band`` x rho_i of a boundary vertex. The search factors g multiply
 every rho_i alike.
+
+**Speed** (session 16; benchmarks/RESULTS-local-rho.md, "Session 16"). On igea cropped
+30 % (94,040 vertices) the crop mode's detection took 7.7 s warm at load 5, 5.1 s of it in
+the smoother's pairs (a Python generator over each vertex's k-d tree ball, then a hashed
+``np.unique`` of 6 million pair codes) and 2.5 s in the per-vertex pass (a host loop over
+1,470 blocks, each block's chunks of 2,048 sources dispatched one by one, 29 % of their
+slots padding); now 3.5 s, 0.7 s and 1.9 s of it. The pairs now come from the k-d tree's
+own pair queries, by levels of the radius (``_pair_candidates``), the same pairs in the same
+order; the pass builds 256 blocks at a time with array operations
+(``local_kernel._sources_many``) and sends items of 512 sources, 64 a dispatch, to one
+compiled ``vmap`` of ``_single_sums``, each block's items added in float64 (the sums agree
+with session 15's to float32 rounding, and with direct float64 sums at least as well).
 """
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -49,15 +62,19 @@ from .local_kernel import (
     SPLIT,
     TARGETS,
     _cells,
-    _chunks,
     _morton,
-    _pad,
     _single_finish,
     _single_sums,
-    _sources,
+    _sources_many,
 )
 
 __all__ = ["adaptive_pairs", "adaptive_sums", "local_edge_length"]
+
+#: sources per item and items per dispatch of the per-vertex pass (session 16; one
+#: compiled shape); blocks of ``TARGETS`` a group on the host
+ITEM_SOURCES, ITEMS, GROUP = 512, 64, 256
+#: the residual smoother's pairs are found by levels of radii within this factor (session 16)
+PAIR_LEVEL = 1.5
 
 
 def local_edge_length(vertices: np.ndarray, edges: np.ndarray, rings: int) -> np.ndarray:
@@ -89,34 +106,89 @@ def local_edge_length(vertices: np.ndarray, edges: np.ndarray, rings: int) -> np
     return np.exp(g)
 
 
+def _group_items(v, weight, rho, tgt, order, table, side):
+    """One group of blocks of ``TARGETS`` targets ``tgt`` (consecutive in Z order; the last
+    block may be short), its sources cut into items of ``ITEM_SOURCES`` (the cell grid's
+    ``_sources_many``, all blocks at once): the blocks' targets ``(B, T, 3)`` about their
+    boxes' centres ``(B, 3)`` and their radii ``(B, T, 1)`` (a short block's padding rows
+    repeat its last target), each item's sources ``(N, ITEM_SOURCES, 3)`` and areas (zero
+    areas pad; N whole dispatches of ``ITEMS``), and the items of each block ``(B,)``."""
+    blocks = -(-len(tgt) // TARGETS)
+    full = np.concatenate([tgt, np.full(blocks * TARGETS - len(tgt), tgt[-1])])
+    pos = v[full].reshape(blocks, TARGETS, 3)
+    low, high = pos.min(axis=1), pos.max(axis=1)
+    big = rho[full].reshape(blocks, TARGETS).max(axis=1)
+    centre = 0.5 * (low + high)
+    src, _, box = _sources_many(v, order, table, (low, high), side, big)
+    per = np.bincount(box, minlength=blocks)  # sources a block
+    items = np.maximum(1, -(-per // ITEM_SOURCES))  # a block with no source: one empty item
+    rank = np.arange(len(src)) - np.repeat(np.cumsum(per) - per, per)
+    item = np.repeat(np.cumsum(items) - items, per) + rank // ITEM_SOURCES
+    count = -(-int(items.sum()) // ITEMS) * ITEMS
+    y = np.zeros((count, ITEM_SOURCES, 3), np.float32)
+    w = np.zeros((count, ITEM_SOURCES), np.float32)
+    y[item, rank % ITEM_SOURCES] = v[src] - centre[box]
+    w[item, rank % ITEM_SOURCES] = weight[src]
+    x = (pos - centre[:, None]).astype(np.float32)
+    r = rho[full].reshape(blocks, TARGETS, 1).astype(np.float32)
+    return x, r, y, w, items, centre
+
+
+@jax.jit
+def _item_sums(x, y, w, r):
+    """``local_kernel._single_sums`` of ``ITEMS`` items at once (``vmap``, from zero):
+    ``(ITEMS, T, 14)``, each item's targets ``x`` ``(ITEMS, T, 3)`` with their radii ``r``
+    ``(ITEMS, T, 1)`` against its sources ``y`` ``(ITEMS, ITEM_SOURCES, 3)``, areas ``w``."""
+    zero = jnp.zeros((x.shape[1], 14), jnp.float32)
+    return jax.vmap(_single_sums, in_axes=(None, 0, 0, 0, 0))(zero, x, y, w, r)
+
+
+def _group_dispatch(x, r, y, w, items):
+    """Every dispatch of one group's items (``_item_sums``), left on the device."""
+    owner = np.repeat(np.arange(len(items)), items)
+    owner = np.concatenate([owner, np.full(len(y) - len(owner), owner[-1])])
+    return [
+        _item_sums(
+            x[owner[s : s + ITEMS]], y[s : s + ITEMS], w[s : s + ITEMS], r[owner[s : s + ITEMS]]
+        )
+        for s in range(0, len(y), ITEMS)
+    ]
+
+
+def _group_finish(pending, items, size):
+    """One group's ``(size, 14)`` float64 sums: each block's items added in float64."""
+    parts = np.concatenate([np.asarray(p) for p in pending])[: int(items.sum())]
+    acc = np.add.reduceat(parts.astype(np.float64), np.cumsum(items) - items, axis=0)
+    return acc.reshape(-1, 14)[:size]
+
+
 def _adaptive_pass(v, weight, oriented, rho):
     """The ``(n, 14)`` sums of ``local_kernel._single_sums`` with each target at its own
-    radius ``rho`` ``(n,)``, in the vertices' order; every block dispatched first, then all
-    read back (as ``local_kernel._single_pass``)."""
-    n = len(v)
+    radius ``rho`` ``(n,)``, the targets' rows and their blocks' centres ``(n, 3)``.
+
+    Session 16: groups of ``GROUP`` blocks at once on the host (``_group_items``), their
+    sources cut into items of ``ITEM_SOURCES``, ``ITEMS`` items (of any blocks) a dispatch of
+    one compiled shape; a group's sums are read back (each block's items added in float64)
+    once the next group is dispatched, so memory stays bounded. Session 15 took the blocks
+    one by one on the host and dispatched each block's chunks of ``SOURCES`` one by one: on
+    igea cropped 30 % 29 % of the slots were the last chunks' padding and the host's loop
+    over 1,470 blocks (their sources and chunks) cost 0.8-0.9 s."""
     typical = float(np.median(rho))
     side = typical / SPLIT
     order, table = _cells(v, side)
     blocks = _morton(v, typical / 8.0)
-    zero = jnp.zeros((TARGETS, 14), jnp.float32)
-    pending, rows, centres = [], [], []
-    for lo in range(0, n, TARGETS):
-        tgt = blocks[lo : lo + TARGETS]
-        big = float(rho[tgt].max())
-        box = (v[tgt].min(axis=0), v[tgt].max(axis=0))
-        src, _ = _sources(v, order, table, box, side, big)
-        centre = 0.5 * (box[0] + box[1])
-        x = _pad(v[tgt] - centre, TARGETS)
-        r = np.full((TARGETS, 1), big, np.float32)  # padding rows: any finite radius
-        r[: len(tgt), 0] = rho[tgt]
-        acc = zero
-        for y, w in zip(*_chunks(v, weight, src, centre), strict=True):
-            acc = _single_sums(acc, x, y, w, r)
-        pending.append((acc, len(tgt)))
-        rows.append(tgt)
-        centres.append(np.broadcast_to(centre, (len(tgt), 3)))
-    acc = np.concatenate([np.asarray(a)[:k] for a, k in pending])
-    return acc, np.concatenate(rows), np.concatenate(centres)
+    step = GROUP * TARGETS
+    acc, centres, waiting = [], [], None
+    for lo in range(0, len(v), step):
+        tgt = blocks[lo : lo + step]
+        x, r, y, w, items, centre = _group_items(v, weight, rho, tgt, order, table, side)
+        pending = (_group_dispatch(x, r, y, w, items), items, len(tgt))
+        if waiting is not None:
+            acc.append(_group_finish(*waiting))
+        waiting = pending
+        centres.append(np.repeat(centre, TARGETS, axis=0)[: len(tgt)])
+    acc.append(_group_finish(*waiting))
+    return np.concatenate(acc), blocks, np.concatenate(centres)
 
 
 def adaptive_sums(v, weight, oriented, rho):
@@ -140,23 +212,63 @@ def adaptive_sums(v, weight, oriented, rho):
 
 def adaptive_pairs(v, radius):
     """The residual smoother's pairs with a radius per vertex ``radius`` ``(n,)``: unordered
-    (i, j) with d < r = (r_i + r_j) / 2 and their kernel (1 - d^2 / r^2)^2 exp(-d^2 / 2
-    (r / 2)^2), for ``local_units.PairSmoother`` (symmetric, as it needs)."""
-    from scipy.spatial import cKDTree
+    (i, j), i < j, with d < r = (r_i + r_j) / 2, in the order of i n + j, and their kernel
+    (1 - d^2 / r^2)^2 exp(-d^2 / 2 (r / 2)^2), for ``local_units.PairSmoother`` (symmetric,
+    as it needs).
 
+    Session 16: array-based (``_pair_candidates``: the k-d tree's pair queries by levels of
+    the radius), not a Python generator over each vertex's ball and a hashed ``np.unique``
+    (on igea cropped 30 %, at load 5: 5.1 s to 0.7 s, the same pairs in the same order)."""
     v = np.asarray(v, np.float64)
     radius = np.asarray(radius, np.float64)
     n = len(v)
-    # every pair with d < (r_i + r_j) / 2 <= max(r_i, r_j) lies in one of the two balls
-    balls = cKDTree(v).query_ball_point(v, radius, return_sorted=False)
-    count = np.fromiter((len(b) for b in balls), np.int64, n)
-    i = np.repeat(np.arange(n), count)
-    j = np.fromiter((k for b in balls for k in b), np.int64, int(count.sum()))
-    i, j = np.minimum(i, j), np.maximum(i, j)
-    code = np.unique(i[i < j] * np.int64(n) + j[i < j])
+    i, j = _pair_candidates(v, radius)
+    keep = _squared_distances(v, i, j) < (0.5 * (radius[i] + radius[j])) ** 2
+    code = np.sort(i[keep] * np.int64(n) + j[keep])  # the order of session 15's np.unique
     i, j = code // n, code % n
-    d2 = np.sum((v[i] - v[j]) ** 2, axis=1)
+    d2 = _squared_distances(v, i, j)
     r2 = (0.5 * (radius[i] + radius[j])) ** 2
-    keep = d2 < r2
-    i, j, d2, r2 = i[keep], j[keep], d2[keep], r2[keep]
     return i, j, (1.0 - d2 / r2) ** 2 * np.exp(-2.0 * d2 / r2)  # sigma = r / 2
+
+
+def _squared_distances(v, i, j):
+    """|x_i - x_j|^2 ``(m,)``, axis by axis (the same sums as ``np.sum(..., axis=1)`` of the
+    ``(m, 3)`` differences, bit for bit, at a third of the time: 4.4 million random pairs,
+    0.12-0.17 s against 0.31-0.48 s)."""
+    d2 = np.zeros(len(i))
+    for a in range(3):
+        step = v[:, a][i] - v[:, a][j]
+        d2 += step * step
+    return d2
+
+
+def _pair_candidates(v, radius):
+    """Unordered pairs (i < j, ``(m,)`` int64 each, each pair once) that hold every pair
+    with d < (r_i + r_j) / 2, found by levels of the radius.
+
+    Such a pair lies within the larger radius of its two, max(r_i, r_j), so it is found
+    from its vertex of larger radius (its owner). The vertices are cut into levels of radii
+    within a factor ``PAIR_LEVEL`` of each other, from the largest down; level L's pairs are
+    those within its largest radius R_L among its own vertices (``query_pairs``) and between
+    its vertices and those of the smaller levels (``sparse_distance_matrix``): each pair
+    once, at its owner's level, and no vertex looks farther than ``PAIR_LEVEL`` x its own
+    radius (one query at the largest radius of the mesh would, on dilo, look at 9 x
+    the median's radius from every vertex)."""
+    from scipy.spatial import cKDTree
+
+    level = np.floor(np.log(radius.max() / radius) / np.log(PAIR_LEVEL)).astype(np.int64)
+    found_i, found_j = [], []
+    for lv in np.unique(level):
+        own = np.flatnonzero(level == lv)
+        below = np.flatnonzero(level > lv)
+        reach = float(radius[own].max())
+        tree = cKDTree(v[own])
+        pairs = tree.query_pairs(reach, output_type="ndarray")
+        found_i.append(own[pairs[:, 0]])
+        found_j.append(own[pairs[:, 1]])
+        if len(below):
+            cross = tree.sparse_distance_matrix(cKDTree(v[below]), reach, output_type="ndarray")
+            found_i.append(own[cross["i"]])
+            found_j.append(below[cross["j"]])
+    i, j = np.concatenate(found_i), np.concatenate(found_j)
+    return np.minimum(i, j), np.maximum(i, j)
