@@ -1,4 +1,5 @@
-"""Issue 22, session 14: the opt-in crop mode (``carriers="crop"``) measured as shipped.
+"""Issue 22, session 14: the opt-in crop mode (``carriers="crop"``, or with ``--mode``
+session 16's ``"crop-chain"``) measured as shipped.
 
 The mode is session 13's best layout (benchmarks/RESULTS-crop-local.md, section 5) behind
 ``embed_report(..., carriers="crop")`` / ``mm.detect(..., carriers="crop")``, with the
@@ -65,6 +66,8 @@ FRACTIONS = (0.1, 0.3, 0.5)
 TABLE = ("simplify50", "noise0.1", "smooth10", "quant8", "remesh1x")
 SIM = dict(scale=0.37, translation=(3.0, -1.0, 2.0))
 NULL_BASE = 10**7
+#: the crop mode measured (``--mode``): ``"crop"`` or ``"crop-chain"`` (session 16)
+MODE = ["crop"]
 
 
 def crop_local():
@@ -102,9 +105,10 @@ def key_attacks(index: int, per_key: int, table: bool, smoke: bool = False, chai
 
 def crop_row(attacked, key) -> dict:
     """The crop mode's detection and each part's own p and z."""
-    from meshmark_jax.carriers.crop import detect_crop
+    from meshmark_jax.carriers.crop import crop_mode, detect_crop
 
-    got = detect_crop(attacked, key)
+    local, smooth = crop_mode(MODE[0])
+    got = detect_crop(attacked, key, local=local, smooth=smooth)
     det, pair, local = got.detection, got.pair, got.local
     return {
         "p": float(det.p_value),
@@ -168,7 +172,7 @@ def part_mark(name, mesh, keys, args, save, marked_dir=None):
     rows = []
     for index, key in enumerate(keys):
         t0 = time.perf_counter()
-        chosen = embed_report(mesh, key, carriers="crop")
+        chosen = embed_report(mesh, key, carriers=MODE[0])
         info = embed_info(chosen, time.perf_counter() - t0)
         print(f"  key {key} crop embed: {info}", flush=True)
         if marked_dir is not None:
@@ -205,7 +209,7 @@ def marked_mesh(name, mesh, key, marked_dir):
     if path is not None and path.exists():
         got = np.load(path)
         return mm.Mesh(got["v"], got["f"])
-    return embed_report(mesh, key, carriers="crop").mesh
+    return embed_report(mesh, key, carriers=MODE[0]).mesh
 
 
 def part_null(name, mesh, args, save):
@@ -220,7 +224,7 @@ def part_null(name, mesh, args, save):
                 count = min(args.null_block, args.null_keys - start)
                 keys = [NULL_BASE + start + i for i in range(count)]
                 t0 = time.perf_counter()
-                got = mm.detect_many(m, keys, carriers="crop", chunk=args.chunk)
+                got = mm.detect_many(m, keys, carriers=MODE[0], chunk=args.chunk)
                 p, z = np.asarray(got.p_value), np.asarray(got.z)
                 row = {
                     "mesh": name,
@@ -255,7 +259,7 @@ def _timed(fn):
 
 def cold_cli(mesh, secret: str) -> dict:
     """One fresh ``meshmark detect --carriers crop`` on ``mesh`` marked with ``secret``."""
-    marked = embed_report(mesh, secret, carriers="crop").mesh
+    marked = embed_report(mesh, secret, carriers=MODE[0]).mesh
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "marked.ply"
         mm.save_mesh(marked, path)
@@ -273,8 +277,8 @@ def part_time(name, mesh, key, args):
     marked = marked_mesh(name, mesh, key, args.marked_dir)
     cut = attacks.crop(marked, 0.3, axis=0, side="low")
     fns = {
-        "crop": lambda: mm.detect(marked, key, carriers="crop"),
-        "crop-on-crop30": lambda: mm.detect(cut, key, carriers="crop"),  # both parts read
+        "crop": lambda: mm.detect(marked, key, carriers=MODE[0]),
+        "crop-on-crop30": lambda: mm.detect(cut, key, carriers=MODE[0]),  # both parts read
         "default": lambda: mm.detect(marked, key),
     }
     warm = {label: _timed(fn) for label, fn in fns.items()}  # compilation, first reads
@@ -283,7 +287,7 @@ def part_time(name, mesh, key, args):
         for label, fn in fns.items():
             times[label].append(_timed(fn))
     keys = [NULL_BASE + i for i in range(100)]
-    many = lambda: mm.detect_many(marked, keys, carriers="crop", chunk=args.chunk)  # noqa: E731
+    many = lambda: mm.detect_many(marked, keys, carriers=MODE[0], chunk=args.chunk)  # noqa: E731
     many_first = _timed(many)
     row = {
         "mesh": name,
@@ -428,6 +432,7 @@ def _parser():
     ap.add_argument("--marked-dir", default=None, help="mark saves, null/time reuse, meshes")
     ap.add_argument("--smoke", action="store_true", help="spot, one key, three attacks, 20 nulls")
     ap.add_argument("--chains", type=int, default=1, help="mark: chains a key (ends i, i + 3)")
+    ap.add_argument("--mode", default="crop", help="the crop mode: crop or crop-chain")
     ap.add_argument("--smooth-reaches", help="the smooth mark's reaches, e.g. 4,3 (a study)")
     ap.add_argument("--weights", help="the three parts' shares of alpha, e.g. 0.4,0.4,0.2")
     ap.add_argument("--out", default=str(OUT))
@@ -448,6 +453,7 @@ def main(argv=None) -> int:
         args.per_key = 1
     if args.marked_dir:
         Path(args.marked_dir).mkdir(parents=True, exist_ok=True)
+    MODE[0] = args.mode
     if args.smooth_reaches or args.weights:  # settings under study, in this process
         from meshmark_jax.carriers import crop, crop_embed
 

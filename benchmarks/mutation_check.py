@@ -829,6 +829,13 @@ MUTATIONS = [
         "the smooth part reads labels its mark was not written with: the chain is lost",
     ),
     _m(
+        "records: the smooth mark's record taken for the crop mode's",
+        "carriers/records.py",
+        [('    if "smooth" in named:', "    if False:")],
+        ("tests/test_crop_smooth.py", "-k", "budget"),
+        "a crop-chain record selects the crop detector, which does not read the smooth mark",
+    ),
+    _m(
         "local rho: the edge mean not smoothed over rings",
         "carriers/local_adaptive.py",
         [("    for _ in range(int(rings)):", "    for _ in range(0):")],

@@ -124,14 +124,15 @@ def test_embed_report_is_exact_below_the_size_and_first_order_beyond(
     assert result["distortion_hausdorff"] == result["distortion_max_displacement"]
 
 
-def test_crop_mode_embed_names_its_marks_and_its_record_selects_it(
+def test_crop_chain_embed_names_its_marks_and_its_record_selects_it(
     tmp_path, spot_path, keyfile, capsys
 ):
-    """``--carriers crop`` on the bundled spot: the interval mark (the surface mark does not
-    take), the local mark and the smooth mark are written, the summary names all three, and
-    ``detect`` with the record beside the file reads it with the crop mode's detector."""
+    """``--carriers crop-chain`` on the bundled spot: the interval mark (the surface mark does
+    not take), the local mark and the smooth mark are written, the summary names all three, and
+    ``detect`` with the record beside the file reads it with that mode's detector."""
     out = tmp_path / "crop.ply"
-    argv = ["embed", str(spot_path), str(out), "--key-file", str(keyfile), "--carriers", "crop"]
+    argv = ["embed", str(spot_path), str(out), "--key-file", str(keyfile)]
+    argv += ["--carriers", "crop-chain"]
     assert main(argv) == 0
     printed = capsys.readouterr().out
     assert "the local mark" in printed and "the smooth mark" in printed

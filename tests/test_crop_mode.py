@@ -1,7 +1,6 @@
-"""The crop mode (``carriers="crop"``, opt-in; issue 22, sessions 14-16): the surface mark, the
-smooth mark and the local mark on the pair's ladder (``carriers/crop_embed.py``), and its
-detector, the whitened pair, the local part and the smooth part combined by the weighted
-Bonferroni rule (``carriers/crop.py``)."""
+"""The crop mode (``carriers="crop"``, opt-in; issue 22, session 14): the local mark and the
+surface mark on the pair's ladder (``carriers/crop_embed.py``), and its detector, the whitened
+pair and the local part combined by the weighted Bonferroni rule (``carriers/crop.py``)."""
 
 import math
 
@@ -10,7 +9,7 @@ import pytest
 
 import meshmark_jax as mm
 from meshmark_jax import attacks
-from meshmark_jax.carriers.crop import CROP_LOCAL_05, CROP_WEIGHT, CROP_WEIGHTS, detect_crop
+from meshmark_jax.carriers.crop import CROP_WEIGHT, detect_crop
 from meshmark_jax.carriers.crop_embed import CROP_REACHES, choose_crop
 from meshmark_jax.carriers.default import carriers_of_record, embed_report
 from meshmark_jax.core.errors import MeshmarkError
@@ -20,9 +19,8 @@ from .conftest import shared_mesh_path
 
 KEY = 20
 #: a key whose local mark at full reach costs the bundled spot its detection (the self-check;
-#: key 22 until session 15's rho per vertex, key 3 until session 16's smooth mark, with which
-#: each keeps full reach)
-FALLBACK_KEY = 7
+#: key 22 until session 15's rho per vertex, with which key 22 keeps full reach)
+FALLBACK_KEY = 3
 
 
 @pytest.fixture(scope="module")
@@ -36,19 +34,10 @@ def marked(fish):
     return embed_report(fish, KEY, carriers="crop")
 
 
-@pytest.fixture(scope="module")
-def old(fish):
-    """Fish marked by 0.5.0's crop mode (``carriers="crop-0.5"``: no smooth mark)."""
-    return embed_report(fish, KEY, carriers="crop-0.5")
-
-
 def test_layout_within_budget(fish, marked):
-    """The local mark and the whitened surface mark, no interval mark, within MRMS 0.02 % at
-    the first reach of the ladder that fits. Fish (key 20) leaves no room for the smooth mark
-    at any of its reaches, so it goes without it, and the local mark keeps the reach it has
-    without a smooth part (``tests/test_crop_smooth.py`` has a mesh that takes it)."""
+    """The local mark and the whitened surface mark, no interval mark, within MRMS 0.02 %
+    at the first reach of the ladder that fits (fish: the second, reach 3)."""
     assert marked.carriers == ("local-rho", "surface-affine") and marked.smooth_reach is None
-    assert marked.reach == choose_crop(fish, KEY, smooth=None).reach
     assert marked.reach in CROP_REACHES
     assert marked.mrms_pct <= 0.02
     measured = float(distortion_report(fish, marked.mesh)["mrms_pct"])
@@ -58,27 +47,28 @@ def test_layout_within_budget(fish, marked):
         assert loose.reach == math.inf and loose.mrms_pct > 0.02
     assert carriers_of_record({"carriers": list(marked.carriers)}) == "crop"
     assert carriers_of_record({"carriers": ["intervals", "local-rho"]}) == "crop"
-    assert carriers_of_record({"carriers": ["local-rho", "surface-affine"]}) == "crop"  # 0.6.0
+    assert carriers_of_record({"carriers": ["local-rho", "smooth", "surface-affine"]}) == (
+        "crop-chain"
+    )
     assert carriers_of_record({"carriers": ["local", "surface-affine"]}) == "crop-0.5"
 
 
 def test_combined_exactly_and_not_the_interval_mark(marked):
-    """p = min(1, p_pair / w_1, p_local / w_2, p_smooth / w_3); the pair reads the surface
-    mark (its interval part finds nothing: the crop mode does not write it), the local part its
-    own (the smooth part finds none here: fish has no room for it)."""
+    """p = min(1, p_pair / w, p_local / (1 - w)); the pair reads the surface mark (its
+    interval part finds nothing: the crop mode does not write it), the local part its own."""
     found = detect_crop(marked.mesh, KEY)
-    parts = (found.pair.p_value, found.local.p_value, found.smooth.p_value)
-    want = min(1.0, *(p / w for p, w in zip(parts, CROP_WEIGHTS, strict=True)))
-    assert sum(CROP_WEIGHTS) == pytest.approx(1.0, abs=1e-12)
+    p_pair, p_local = found.pair.p_value, found.local.p_value
+    want = min(1.0, p_pair / CROP_WEIGHT, p_local / (1.0 - CROP_WEIGHT))
     assert found.detection.p_value == pytest.approx(want, rel=1e-12, abs=0)
     assert found.detection.watermarked and found.pair.carrier == "surface-affine"
     assert found.local.z > 5.5 and found.local.p_value < 1e-6
-    assert found.detection.carriers_tested == found.pair.carriers_tested + 2
+    assert found.detection.carriers_tested == found.pair.carriers_tested + 1
+    assert found.smooth is None  # the smooth part is crop-chain's (tests/test_crop_smooth.py)
     assert abs(mm.detect(marked.mesh, KEY, carriers="intervals").z) < 4.0
     # staged (``mm.detect``'s): the pair decides alone, the same decision, p no smaller
     staged = detect_crop(marked.mesh, KEY, early=True)
-    assert staged.local is None and staged.smooth is None and staged.detection.watermarked
-    assert staged.detection.p_value == pytest.approx(parts[0] / CROP_WEIGHTS[0], rel=1e-12, abs=0)
+    assert staged.local is None and staged.detection.watermarked
+    assert staged.detection.p_value == pytest.approx(p_pair / CROP_WEIGHT, rel=1e-12, abs=0)
     assert staged.detection.p_value >= found.detection.p_value
     assert mm.detect(marked.mesh, KEY, carriers="crop").p_value == staged.detection.p_value
 
@@ -88,8 +78,7 @@ def test_staged_reads_the_local_part_where_the_pair_does_not_decide(marked):
     and gives the full test's result."""
     cropped = attacks.crop(marked.mesh, 0.1, axis=0, side="low")
     staged, full = detect_crop(cropped, KEY, early=True), detect_crop(cropped, KEY)
-    assert staged.local is not None and staged.smooth is None  # the local part decides
-    assert full.smooth is not None
+    assert staged.local is not None
     assert staged.detection.p_value == pytest.approx(full.detection.p_value, rel=1e-9, abs=0)
     assert staged.detection.watermarked == full.detection.watermarked
 
@@ -120,10 +109,10 @@ def test_fallback_where_the_surface_mark_does_not_take(spot):
     """The bundled spot (2.9k vertices, surface z about 4.6): the interval mark at full
     strength, then the local mark on the marked mesh's units; detected, by the interval part.
     The interval mark alone is over the budget there (MRMS about 0.06 %), so the budget does
-    not lower the local reach; the self-check does (key 7: at full reach the mark reads
+    not lower the local reach; the self-check does (key 3: at full reach the mark reads
     under the level, so reach 3 is kept)."""
     chosen = embed_report(spot, FALLBACK_KEY, carriers="crop")
-    assert chosen.carriers == ("intervals", "local-rho", "smooth") and chosen.surface_z < 10
+    assert chosen.carriers == ("intervals", "local-rho") and chosen.surface_z < 10
     assert chosen.reach == 3.0 and chosen.mrms_pct > 0.02
     det = mm.detect(chosen.mesh, FALLBACK_KEY, carriers="crop")
     assert det.watermarked and det.carrier == "intervals"
@@ -150,17 +139,14 @@ def test_scan_finish_is_the_crop_detector(marked, tmp_path):
     assert float(rows[0]["z"]) == pytest.approx(one.z, abs=1e-3)
 
 
-def test_marks_of_0_5_read_by_their_own_crop_mode(old):
+def test_marks_of_0_5_read_by_their_own_crop_mode(fish):
     """0.5.0's crop mode (one rho for the mesh, ``carriers="crop-0.5"``) is still written and
     read by name, and its record selects it: after a 10 % crop its mark is found by its own
-    detector and not by today's, whose units (rho per vertex) are not those it marked. It has
-    no smooth part, so its two parts keep their halves of alpha."""
+    detector and not by today's, whose units (rho per vertex) are not those it marked."""
+    old = embed_report(fish, KEY, carriers="crop-0.5")
     assert old.carriers == ("local", "surface-affine") and old.mrms_pct <= 0.02
     assert carriers_of_record({"carriers": list(old.carriers)}) == "crop-0.5"
     cropped = attacks.crop(old.mesh, 0.1, axis=0, side="low")
     own = mm.detect(cropped, KEY, carriers="crop-0.5")
     assert own.watermarked and own.carrier == "local"
-    parts = detect_crop(cropped, KEY, local=CROP_LOCAL_05, smooth=None)
-    assert parts.smooth is None
-    assert own.p_value == pytest.approx(parts.local.p_value / (1.0 - CROP_WEIGHT), rel=1e-9)
     assert not mm.detect(cropped, KEY, carriers="crop").watermarked

@@ -1,6 +1,7 @@
-"""The crop mode's smooth mark and part (issue 22, session 16; ``carriers/crop.py``,
-``carriers/crop_embed.py``): written where the budget leaves room, read after a crop chained
-with a 50 % simplification and a similarity, which the pair and the local part lose."""
+"""The crop mode with the smooth mark (``carriers="crop-chain"``, opt-in; issue 22, session 16;
+``carriers/crop.py``, ``carriers/crop_embed.py``): the smooth mark written where the budget
+leaves room, and read after a crop chained with a 50 % simplification and a similarity, which
+the pair and the local part lose."""
 
 import pytest
 
@@ -8,7 +9,7 @@ import meshmark_jax as mm
 from meshmark_jax import attacks
 from meshmark_jax.carriers.crop import CROP_SMOOTH, CROP_WEIGHTS, detect_crop, smooth_key
 from meshmark_jax.carriers.crop_embed import CROP_SMOOTH_REACHES
-from meshmark_jax.carriers.default import embed_report
+from meshmark_jax.carriers.default import carriers_of_record, embed_report
 from meshmark_jax.carriers.local import detect_local
 from meshmark_jax.core.params import Params
 
@@ -25,7 +26,7 @@ def bunny():
 
 @pytest.fixture(scope="module")
 def marked(bunny):
-    return embed_report(bunny, KEY, carriers="crop")
+    return embed_report(bunny, KEY, carriers="crop-chain")
 
 
 def chain(mesh):
@@ -36,8 +37,10 @@ def chain(mesh):
 
 def test_smooth_mark_where_the_budget_leaves_room(marked):
     """The bunny, key 20: the local mark at full reach, the smooth mark at one of its reaches,
-    all three within MRMS 0.02 %, and the smooth mark read with its own key only."""
+    all three within MRMS 0.02 %, and the smooth mark read with its own key only; the record
+    selects ``crop-chain``, and ``mm.detect`` with it reads every part."""
     assert marked.carriers == ("local-rho", "smooth", "surface-affine")
+    assert carriers_of_record({"carriers": list(marked.carriers)}) == "crop-chain"
     assert marked.smooth_reach in CROP_SMOOTH_REACHES and marked.reach == float("inf")
     assert marked.mrms_pct <= 0.02
     own = detect_local(marked.mesh, smooth_key(KEY), CROP_SMOOTH)
@@ -51,13 +54,15 @@ def test_chain_found_by_the_smooth_part(bunny, marked):
     chain's level, 10 % (the bunny, key 20: smooth z about 3.5), and does not read the unmarked
     mesh after the same chain."""
     chained = chain(marked.mesh)
-    lost = detect_crop(chained, KEY, smooth=None)  # the pair and the local part alone
-    assert lost.detection.p_value > 0.1
-    found = detect_crop(chained, KEY, Params(alpha=0.1), early=True)
+    lost = detect_crop(chained, KEY)  # the pair and the local part alone (``"crop"``)
+    assert lost.detection.p_value > 0.1 and lost.smooth is None
+    found = detect_crop(chained, KEY, Params(alpha=0.1), smooth=CROP_SMOOTH, early=True)
     assert found.smooth is not None and found.smooth.z > 2.5
     assert found.detection.p_value <= 0.1 and found.detection.watermarked
     assert found.detection.carrier == "smooth"
     assert found.detection.p_value == pytest.approx(
         found.smooth.p_value / CROP_WEIGHTS[2], rel=1e-12, abs=0
     )
-    assert detect_crop(chain(bunny), KEY).smooth.p_value > 0.1
+    chain_mode = mm.detect(chained, KEY, Params(alpha=0.1), carriers="crop-chain")
+    assert chain_mode.p_value == pytest.approx(found.detection.p_value, rel=1e-9)
+    assert detect_crop(chain(bunny), KEY, smooth=CROP_SMOOTH).smooth.p_value > 0.1

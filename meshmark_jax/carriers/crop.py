@@ -21,15 +21,18 @@ with five factors 0.98-1.02 of it. On an adaptive mesh a crop moves that median 
 20 / 11 / 15 times of 24, and are now detected 24 / 21 / 17 times. The local part is read in
 half the time (chosen on spot, the bunny and the horse; benchmarks/RESULTS-local-rho.md).
 
-**The smooth part, for the chain** (session 16, ``CROP_SMOOTH``). A crop followed by a 50 %
-simplification and a similarity loses both parts above: the crop moves the pair's frames, and
-the simplification lengthens every edge by 1.4-1.5, so the local part's rho per vertex, and
-with it every unit, moves. Session 11's smooth local mode keeps what a simplification keeps:
-its residual is each vertex's height above the surface's own smoothing, and its rho is set
-by the area, with four factors that cover a 10 % crop; it loses crops of 30 % and more, which
-the local part reads. So the crop mode writes it too (``crop_embed``), weak, with its own key
-(``smooth_key``), and reads it third. 0.5.0's mode (``"crop-0.5"``) has no smooth part
-(``CROP_SMOOTH_MODES``).
+**The smooth part, for the chain** (session 16, opt-in by name: ``carriers="crop-chain"``,
+``CROP_SMOOTH``). A crop followed by a 50 % simplification and a similarity loses both parts
+above: the crop moves the pair's frames, and the simplification lengthens every edge by
+1.4-1.5, so the local part's rho per vertex, and with it every unit, moves. Session 11's smooth
+local mode keeps what a simplification keeps: its residual is each vertex's height above the
+surface's own smoothing, and its rho is set by the area, with four factors that cover a 10 %
+crop; it loses crops of 30 % and more, which the local part reads. The ``"crop-chain"`` mode
+writes it too (``crop_embed``), weak, with its own key (``smooth_key``), and reads it third.
+It is not in ``"crop"``: within the MRMS budget it reads the chain at the 10 % level on about
+two thirds of the tuning meshes' trials, where it has room, and costs the local mark 0.3-1.3 z,
+so some crops of 30 % (a target at 1e-6) are lost (benchmarks/RESULTS-crop-chain.md).
+``CROP_SMOOTH_MODES`` gives each mode's smooth part (None for ``"crop"`` and ``"crop-0.5"``).
 
 **Detection** (``detect_crop``). The default's detection of the whitened pair
 (``pair_affine.detect_pair_affine``: the interval part and the surface parts, its own exact
@@ -44,16 +47,16 @@ Bonferroni over the factors, p_local) and the smooth part (the same detector wit
 
 (``detection.candidates.combine_p``), and without a smooth part by the same rule with
 (1/2, 1/2). The smooth part needs to decide only at the chain's level (10 %); its share was
-chosen on the bunny and the horse (benchmarks/RESULTS-crop-chain.md). Each term bounds its
-own false-alarm probability given the suspect, so by the union bound P(p <= alpha) <= alpha
-whatever the parts' dependence, as for the pair. An unmarked-for-crops mesh (the default's
-mark) pays a factor 2 in p against ``mm.detect``; the crop mode's own marks are the local
-mark, the smooth mark and the surface mark (``crop_embed``), or the interval mark and the two
-local marks where the surface mark does not take, and the pair's detector reads either of
-the latter. The result is the pair's ``Detection`` with the combined p, its one-test z,
-``carrier`` ``"local"`` or ``"smooth"`` where that part gave p (else the pair's winning
-part), ``carriers_tested`` the pair's parts plus one per local part; ``detect_crop`` also
-returns each part's own result.
+chosen on the bunny and the horse (benchmarks/RESULTS-crop-chain.md). Each term bounds its own
+false-alarm probability given the suspect, so by the union bound P(p <= alpha) <= alpha whatever
+the parts' dependence, as for the pair. An unmarked-for-crops mesh (the default's mark) pays a
+factor 2 in p against ``mm.detect``; the crop mode's own marks are the local mark and the
+surface mark (``crop_embed``; with ``"crop-chain"`` the smooth mark too), or the interval mark
+and the local marks where the surface mark does not take, and the pair's detector reads either
+of the latter. The result is the pair's ``Detection`` with the combined p, its one-test z,
+``carrier`` ``"local"`` or ``"smooth"`` where that part gave p (else the pair's winning part),
+``carriers_tested`` the pair's parts plus one per local part; ``detect_crop`` also returns each
+part's own result.
 
 **The local parts only where the parts before do not decide** (``detect_crop(early=True)``, as
 ``mm.detect(..., carriers="crop")`` calls it). Where p_pair / w_1 <= alpha the combined test is
@@ -128,14 +131,14 @@ CROP_LOCAL_05 = LocalUnits(
 #: (benchmarks/RESULTS-local-rho.md).
 CROP_LOCAL = dataclasses.replace(CROP_LOCAL_05, local_rho=16, search_factors=(1.0,))
 #: The local settings of each crop mode, by its ``carriers`` name.
-CROP_MODES = {"crop": CROP_LOCAL, "crop-0.5": CROP_LOCAL_05}
-#: The crop mode's third part (session 16): session 11's smooth local mode, each vertex's
-#: height above the surface's own area-weighted smoothing at a quarter of rho, with rho set by
-#: the area (0.09 sqrt(A)) and four factors 1.02^k up to 1.07, which cover a 10 % crop. A
-#: simplification keeps that height and that rho, so this part reads the chain (crop 10 % +
-#: 50 % simplification + similarity) that the per-vertex rho of ``CROP_LOCAL`` loses: a 50 %
-#: simplification lengthens the edges by 1.4-1.5 (benchmarks/RESULTS-crop-local.md,
-#: session 11; benchmarks/RESULTS-crop-chain.md).
+CROP_MODES = {"crop": CROP_LOCAL, "crop-0.5": CROP_LOCAL_05, "crop-chain": CROP_LOCAL}
+#: The third part of ``"crop-chain"`` (session 16): session 11's smooth local mode, each
+#: vertex's height above the surface's own area-weighted smoothing at a quarter of rho, with rho
+#: set by the area (0.09 sqrt(A)) and four factors 1.02^k up to 1.07, which cover a 10 % crop. A
+#: simplification keeps that height and that rho, so this part reads the chain (crop 10 % + 50 %
+#: simplification + similarity) that the per-vertex rho of ``CROP_LOCAL`` loses: a 50 %
+#: simplification lengthens the edges by 1.4-1.5 (benchmarks/RESULTS-crop-local.md, session 11;
+#: benchmarks/RESULTS-crop-chain.md).
 CROP_SMOOTH = LocalUnits.study(
     step=1.02,
     largest=1.07,
@@ -147,8 +150,8 @@ CROP_SMOOTH = LocalUnits.study(
     rim=True,
     passes=2,
 )
-#: The smooth part of each crop mode, by its ``carriers`` name (0.5.0's mode has none).
-CROP_SMOOTH_MODES = {"crop": CROP_SMOOTH, "crop-0.5": None}
+#: The smooth part of each crop mode, by its ``carriers`` name: only ``"crop-chain"`` has one.
+CROP_SMOOTH_MODES = {"crop": None, "crop-0.5": None, "crop-chain": CROP_SMOOTH}
 #: The whitened pair's share w of alpha where the mode has two parts; the local part has 1 - w.
 CROP_WEIGHT = 0.5
 #: The shares of alpha of the pair, the local part and the smooth part where the mode has
@@ -161,8 +164,8 @@ SMOOTH_KEY_DOMAIN = b"meshmark-jax/crop-smooth/v1"
 
 
 def crop_mode(carriers: str) -> tuple:
-    """``(local, smooth)``: the settings of the crop mode named ``carriers`` (``"crop"`` or
-    ``"crop-0.5"``), for its embedder and its detectors."""
+    """``(local, smooth)``: the settings of the crop mode named ``carriers`` (``"crop"``,
+    ``"crop-0.5"`` or ``"crop-chain"``), for its embedder and its detectors."""
     return CROP_MODES[carriers], CROP_SMOOTH_MODES[carriers]
 
 
@@ -231,7 +234,7 @@ def detect_crop(
     params: Params | None = None,
     local: LocalUnits | None = None,
     *,
-    smooth: LocalUnits | None = CROP_SMOOTH,
+    smooth: LocalUnits | None = None,
     search: str | bool = "robust",
     early: bool = False,
 ) -> CropDetection:
@@ -242,8 +245,8 @@ def detect_crop(
         key: the key.
         params: the interval detector's settings (``Params()``); its ``alpha`` is the level.
         local: the local carrier's settings (``CROP_LOCAL``: those ``crop_embed`` writes).
-        smooth: the smooth part's settings (``CROP_SMOOTH``; None: no smooth part, as
-            0.5.0's crop mode, ``CROP_SMOOTH_MODES``).
+        smooth: the smooth part's settings (``CROP_SMOOTH`` for ``"crop-chain"``; None, the
+            default: no smooth part, as ``"crop"`` and ``"crop-0.5"``, ``CROP_SMOOTH_MODES``).
         search: the pair's frame search (``detect``'s argument); the local parts need none.
         early: stop after the pair, then after the local part, where the parts read decide
             alone (module docstring), as ``mm.detect`` calls it; False reads every part.
@@ -284,7 +287,7 @@ def detect_crop_many(
     params: Params | None = None,
     local: LocalUnits | None = None,
     *,
-    smooth: LocalUnits | None = CROP_SMOOTH,
+    smooth: LocalUnits | None = None,
     search: str | bool = "robust",
     **options,
 ) -> DetectionBatch:
@@ -327,7 +330,7 @@ class CropPart:
         keys,
         params: Params | None = None,
         local: LocalUnits | None = None,
-        smooth: LocalUnits | None = CROP_SMOOTH,
+        smooth: LocalUnits | None = None,
     ):
         self.keys = [Key.from_secret(k) for k in keys]
         self.params = params or Params()

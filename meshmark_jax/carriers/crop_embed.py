@@ -21,18 +21,18 @@ pays a little: bunny key 7 at full reach, local z 8.74 -> 9.31, a 30 % crop's lo
 then checked on the bunny and the horse, the layout's tuning meshes;
 benchmarks/RESULTS-crop-local.md, session 14).
 
-**The smooth mark** (session 16, ``crop.CROP_SMOOTH`` with the key ``crop.smooth_key``): the
-third mark, which the crop mode's detector reads after a crop chained with a simplification
-(``crop``'s module docstring). It goes in after the surface mark and before the local mark: the
-local mark, written last, reads on the units of the mesh it marks, as before. It takes only
-what the budget leaves the other two: at each rung of the local mark's ladder it is tried at
-each reach of ``CROP_SMOOTH_REACHES`` in turn, and where none fits, that rung goes on without
-it (``_fitting``), so the local mark, which carries the crops, keeps the reach it had without
-it. On the bunny (key 20) at reach 3 it reads z 5.8 unattacked and 3.2-3.5 after the chain,
-for MRMS 0.0176 -> 0.0196 %, the surface mark's z 14.5 -> 14.0 and the local mark's 11.1 ->
-10.8. Where the mesh has no usable unit of it for the key, the other marks go in without it.
-``CropEmbedding.carriers`` names it ``"smooth"`` where it went in, and
-``CropEmbedding.smooth_reach`` gives its reach.
+**The smooth mark** (session 16, only with ``carriers="crop-chain"``: ``choose_crop(smooth=
+crop.CROP_SMOOTH)``, the key ``crop.smooth_key``): the third mark, which that mode's detector
+reads after a crop chained with a simplification (``crop``'s module docstring). It goes in after
+the surface mark and before the local mark: the local mark, written last, reads on the units of
+the mesh it marks, as before. It takes only what the budget leaves the other two: at each rung
+of the local mark's ladder it is tried at each reach of ``CROP_SMOOTH_REACHES`` in turn, and
+where none fits, that rung goes on without it (``_fitting``), so the local mark, which carries
+the crops, keeps the reach it had without it. On the bunny (key 20) at reach 3 it reads z 5.8
+unattacked and 3.2-3.5 after the chain, for MRMS 0.0176 -> 0.0196 %, the surface mark's z 14.5
+-> 14.0 and the local mark's 11.1 -> 10.8. Where the mesh has no usable unit of it for the key,
+the other marks go in without it. ``CropEmbedding.carriers`` names it ``"smooth"`` where it went
+in, and ``CropEmbedding.smooth_reach`` gives its reach.
 
 **The ladder and the self-check** are ``pair_embed.pair_ladder``'s, with the local mark as
 its mark beside the surface mark (``pair_embed.BaseMark``, ``after=True``): the local reach
@@ -63,7 +63,7 @@ from ..core.errors import MeshGeometryError
 from ..core.mesh import Mesh, validate_mesh
 from ..core.params import Params
 from ..embedding.embed import embed
-from .crop import CROP_LOCAL, CROP_SMOOTH, detect_crop, smooth_key
+from .crop import CROP_LOCAL, detect_crop, smooth_key
 from .local import embed_local, local_frame
 from .local_units import LocalUnits
 from .pair_affine_embed import surface_mark
@@ -263,7 +263,7 @@ def choose_crop(
     local: LocalUnits | None = None,
     settings: SurfaceCells | None = None,
     *,
-    smooth: LocalUnits | None = CROP_SMOOTH,
+    smooth: LocalUnits | None = None,
     params: Params | None = None,
     max_mrms_pct: float | None = PAIR_MAX_MRMS_PCT,
     min_surface_z: float | None = PAIR_MIN_SURFACE_Z,
@@ -277,8 +277,9 @@ def choose_crop(
         local: the local carrier's settings (``crop.CROP_LOCAL``; the detector must use the
             same).
         settings: the surface carrier's (``CROP_SURFACE``).
-        smooth: the smooth mark's settings (``crop.CROP_SMOOTH``; None: no smooth mark, as
-            0.5.0's crop mode, ``crop.CROP_SMOOTH_MODES``).
+        smooth: the smooth mark's settings (``crop.CROP_SMOOTH`` for ``"crop-chain"``; None,
+            the default: no smooth mark, as ``"crop"`` and ``"crop-0.5"``,
+            ``crop.CROP_SMOOTH_MODES``).
         params: the interval mark's settings (``Params()``: the fallback's, and b,
             min_vertices and H of the local rule); each rung replaces the local rule's reach.
         max_mrms_pct: the budget (None: the first reach alone, MRMS not measured).

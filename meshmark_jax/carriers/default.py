@@ -93,13 +93,14 @@ __all__ = [
 
 #: ``embed``'s ``carriers``: the whitened pair where its surface mark takes (default), the
 #: interval mark alone, the whitened pair always, 0.4.0's pair or a crop mode (by name).
-EMBED_CARRIERS = ("auto", "intervals", "pair", "pair-0.4", "crop", "crop-0.5")
+EMBED_CARRIERS = ("auto", "intervals", "pair", "pair-0.4", "crop", "crop-0.5", "crop-chain")
 #: ``detect``'s ``carriers``: the whitened pair's parts by the suspect's gap (default), the
 #: interval carrier alone, 0.4.0's detector (by name), every part (both surface variants), or
 #: the crop mode's (the whitened pair's parts and the local part, ``crop``).
-DETECT_CARRIERS = ("auto", "intervals", "pair-0.4", "all", "crop", "crop-0.5")
-#: the crop modes (``crop.CROP_MODES``: today's local settings and 0.5.0's)
-CROP = ("crop", "crop-0.5")
+DETECT_CARRIERS = ("auto", "intervals", "pair-0.4", "all", "crop", "crop-0.5", "crop-chain")
+#: the crop modes (``crop.CROP_MODES``: today's local settings, 0.5.0's, and today's with the
+#: smooth part, ``crop.CROP_SMOOTH_MODES``)
+CROP = ("crop", "crop-0.5", "crop-chain")
 #: ``detect_many``'s ``method`` values (``detection.detect.detect_many``'s).
 DETECT_MANY_METHODS = ("auto", "sorted", "vmap")
 #: the intervals' share w of alpha in the combined test (``combined.combine_p_values``).

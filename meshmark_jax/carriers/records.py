@@ -11,6 +11,8 @@ detector that reads those marks (``default.DETECT_CARRIERS``). The names, by rel
   (``crop.CROP_LOCAL_05``).
 * ``"local-rho"`` with any other: the crop mode since session 15, rho set per vertex
   (``crop.CROP_LOCAL``). The two local marks' units differ, so each needs its own detector.
+* ``"smooth"`` with ``"local-rho"``: the crop mode with the smooth mark (0.7.0,
+  ``"crop-chain"``), whose detector reads a third part.
 """
 
 from __future__ import annotations
@@ -22,8 +24,8 @@ __all__ = ["carriers_of_record"]
 
 def carriers_of_record(record: dict | None) -> str:
     """Which carriers to test for a mark record (module docstring): ``"auto"`` (the whitened
-    pair's detector), ``"pair-0.4"``, ``"intervals"``, ``"crop"`` or ``"crop-0.5"``. No
-    record: ``"auto"``."""
+    pair's detector), ``"pair-0.4"``, ``"intervals"``, ``"crop"``, ``"crop-0.5"`` or
+    ``"crop-chain"``. No record: ``"auto"``."""
     if record is None:
         return "auto"
     named = tuple(record.get("carriers", ("intervals",)))
@@ -33,6 +35,8 @@ def carriers_of_record(record: dict | None) -> str:
         return "pair-0.4"
     if sorted(named) == ["intervals", "surface-affine"]:
         return "auto"
+    if "smooth" in named:  # the crop mode with the smooth mark (``crop_embed``)
+        return "crop-chain"
     if "local-rho" in named:  # the crop mode's marks (``crop_embed.CropEmbedding.carriers``)
         return "crop"
     if "local" in named:  # 0.5.0's crop mode

@@ -342,6 +342,7 @@ def _mark(scene, key, params, method: str, options: dict, args):
         "pair-0.4": ("intervals", "surface"),
         "crop": ("local-rho", "surface-affine"),
         "crop-0.5": ("local", "surface-affine"),
+        "crop-chain": ("local-rho", "smooth", "surface-affine"),
     }.get(choice, ("intervals", "surface-affine"))
     found = embed_scene(scene, key, params, method=method, carriers=choice, check=False, **options)
     if found.as_one:

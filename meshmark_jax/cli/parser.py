@@ -147,7 +147,7 @@ def _add_embed(sub) -> None:
     )
     p.add_argument(
         "--carriers",
-        choices=["auto", "intervals", "pair", "pair-0.4", "crop", "crop-0.5"],
+        choices=["auto", "intervals", "pair", "pair-0.4", "crop", "crop-0.5", "crop-chain"],
         default=None,
         help="'auto' (the default, except with --preset paper): the interval mark and the "
         "whitened surface mark (which survives re-meshing, re-scanning and stretching) where "
@@ -155,7 +155,9 @@ def _add_embed(sub) -> None:
         "interval mark alone (0.3's default, and --preset paper's); 'pair': both always; "
         "'pair-0.4': 0.4's pair (the plain surface mark); 'crop' (experimental): a local "
         "mark that survives cropping and the surface mark, no interval mark; 'crop-0.5': "
-        "0.5's crop mode (one scale for the whole mesh)",
+        "0.5's crop mode (one scale for the whole mesh); 'crop-chain' (experimental): crop's "
+        "marks and a weak smooth mark that survives a crop chained with simplification, where "
+        "the budget has room",
     )
     p.add_argument(
         "--refine",
@@ -197,15 +199,16 @@ def _add_detect(sub) -> None:
     p.add_argument("--no-record", action="store_true", help="ignore a FILE.mark.json beside FILE")
     p.add_argument(
         "--carriers",
-        choices=["auto", "intervals", "pair-0.4", "all", "crop", "crop-0.5"],
+        choices=["auto", "intervals", "pair-0.4", "all", "crop", "crop-0.5", "crop-chain"],
         default=None,
         help="'auto': test the interval mark and the surface mark (whitened, plain or both, "
         "as the mesh's shape decides), combined exactly; 'intervals': the interval mark "
         "alone; 'pair-0.4': 0.4's test (the interval mark and the plain surface mark); "
         "'all': the interval mark and both surface marks; 'crop': auto's marks and the crop "
-        "mode's local mark; 'crop-0.5': the same for a mark of 0.5's crop mode. Default: the "
-        "marks a used record names (a record of 0.3 or earlier: the intervals; of 0.4: "
-        "pair-0.4; of --carriers crop: crop; of 0.5's crop mode: crop-0.5), else auto",
+        "mode's local mark; 'crop-0.5': the same for a mark of 0.5's crop mode; 'crop-chain': "
+        "crop's and the smooth mark. Default: the marks a used record names (a record of 0.3 "
+        "or earlier: the intervals; of 0.4: pair-0.4; of --carriers crop: crop; of 0.5's crop "
+        "mode: crop-0.5; of --carriers crop-chain: crop-chain), else auto",
     )
     p.set_defaults(func=cmd_detect)
 
@@ -286,12 +289,13 @@ def _add_scan(sub) -> None:
     _add_search_arg(p)
     p.add_argument(
         "--carriers",
-        choices=["auto", "intervals", "pair-0.4", "all", "crop", "crop-0.5"],
+        choices=["auto", "intervals", "pair-0.4", "all", "crop", "crop-0.5", "crop-chain"],
         default="auto",
         help="'auto' (default): every key's interval mark and surface mark (whitened, plain "
         "or both, as each mesh's shape decides), combined exactly; 'intervals': the interval "
         "mark alone (faster); 'pair-0.4': 0.4's test; 'all': both surface marks always; "
-        "'crop': auto's and the crop mode's local mark; 'crop-0.5': with 0.5's local mark",
+        "'crop': auto's and the crop mode's local mark; 'crop-0.5': with 0.5's local mark; "
+        "'crop-chain': crop's and the smooth mark",
     )
     p.set_defaults(func=cmd_scan)
 
