@@ -57,26 +57,17 @@ from local_triple_study import load  # noqa: E402
 import meshmark_jax as mm  # noqa: E402
 from meshmark_jax import attacks  # noqa: E402
 from meshmark_jax.carriers import crop_embed  # noqa: E402
-from meshmark_jax.carriers.crop import detect_crop  # noqa: E402
+from meshmark_jax.carriers.crop import CROP_SMOOTH, detect_crop  # noqa: E402
 from meshmark_jax.carriers.local import detect_local, embed_local  # noqa: E402
-from meshmark_jax.carriers.local_units import LocalUnits  # noqa: E402
 from meshmark_jax.carriers.surface_cells import SurfaceCells  # noqa: E402
 from meshmark_jax.core.params import Params  # noqa: E402
 from meshmark_jax.metrics.report import distortion_report  # noqa: E402
 
 OUT = ROOT / "benchmarks" / "results" / "crop_chain_study.json"
-#: session 11's smooth local mode as its study shipped it (RESULTS-crop-local.md, section 1)
-SMOOTH = LocalUnits.study(
-    step=1.02,
-    largest=1.07,
-    edge_scale=0,
-    scale=0.09,
-    h0=0.05,
-    smooth=(0, 0.25, 0),
-    highpass=0.25,
-    rim=True,
-    passes=2,
-)
+#: session 11's smooth local mode as its study shipped it (RESULTS-crop-local.md, section 1),
+#: the settings ``crop.CROP_SMOOTH`` now gives ``carriers="crop-chain"``
+SMOOTH = CROP_SMOOTH
+#: this study's smooth mark is written with key k + this offset (``crop.smooth_key`` came later)
 CHAIN_KEY_OFFSET = 1000
 
 

@@ -6,7 +6,8 @@ as PLY. Suspects (``--suspects``, comma-separated): ``crop30``, the marked copy 
 (x low), so that the pair and the local part are read; ``chain``, the marked copy cropped
 10 % (x low), simplified 50 % and moved by a similarity (``crop_mode_study.chain_attack``),
 so that every part is read (session 16's smooth part too); ``unmarked``, the unmarked mesh
-cropped 30 % (x low), every part read and none finds a mark.
+cropped 30 % (x low), every part read and none finds a mark. ``--mode crop-chain`` adds that
+mode warm beside the others and runs the cold process with it.
 
     python benchmarks/crop_time_final.py --meshes igea.ply --marked-dir /tmp/rho/marked
 """
@@ -82,6 +83,11 @@ def run_mesh(name: str, key: int, args, kind: str = "crop30") -> dict:
     cut = suspect(name, key, kind, args.marked_dir)
     fns = {
         "crop": lambda: mm.detect(cut, key, carriers="crop"),
+        **(
+            {args.mode: lambda: mm.detect(cut, key, carriers=args.mode)}
+            if args.mode != "crop"
+            else {}
+        ),
         "crop-0.5": lambda: mm.detect(cut, key, carriers="crop-0.5"),
         "default": lambda: mm.detect(cut, key),
     }
@@ -104,7 +110,7 @@ def run_mesh(name: str, key: int, args, kind: str = "crop30") -> dict:
         path, keyfile = Path(tmp) / "cut.ply", Path(tmp) / "owner.key"
         mm.save_mesh(cut, path)
         Key.from_secret(key).save(keyfile)
-        runs = [cold(path, keyfile, "crop") for _ in range(args.cold_reps)]
+        runs = [cold(path, keyfile, args.mode) for _ in range(args.cold_reps)]
     row["cold_cli"] = runs
     row["cold_cli_median_s"] = float(np.median([r["s"] for r in runs]))
     row["load_after"] = os.getloadavg()[0]
@@ -120,6 +126,7 @@ def main(argv=None) -> int:
     ap.add_argument("--reps", type=int, default=3)
     ap.add_argument("--cold-reps", type=int, default=2)
     ap.add_argument("--suspects", default="crop30", help="crop30, chain, unmarked")
+    ap.add_argument("--mode", default="crop", help="the cold run's mode (and a warm one beside)")
     ap.add_argument("--out", default=str(OUT))
     args = ap.parse_args(argv)
     kinds = args.suspects.split(",")
