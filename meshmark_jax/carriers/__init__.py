@@ -46,7 +46,9 @@ gap allows: ``pair_affine_embed``, ``pair_affine``; 0.4.0's plain pair by name,
   local pair made usable, the local mark and the default's surface mark (whitened where it
   can be) on the pair's ladder (``pair_embed.BaseMark``), and its detector, the whitened
   pair's detection and the local part combined exactly (``choose_crop``, ``detect_crop``,
-  ``detect_crop_many``);
+  ``detect_crop_many``); ``carriers="crop-chain"`` (session 16) adds session 11's smooth local
+  mark where the budget has room, and its part (``crop.CROP_SMOOTH``, ``crop.smooth_key``), for
+  a crop chained with a simplification;
 
 ``surface_search``: the surface carrier's frame search (the default detector's candidate
 surfaces against added geometry and of a scene's parts; ``detect_surface(search=...)``), near
