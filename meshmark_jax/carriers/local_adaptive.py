@@ -143,28 +143,30 @@ def _item_sums(x, y, w, r):
     return jax.vmap(_single_sums, in_axes=(None, 0, 0, 0, 0))(zero, x, y, w, r)
 
 
-def _group_dispatch(x, r, y, w, items):
-    """Every dispatch of one group's items (``_item_sums``), left on the device."""
+def _group_dispatch(x, r, y, w, items, sums=_item_sums):
+    """Every dispatch of one group's items (``sums``: ``_item_sums``, or any function of
+    the same arguments and layout, ``local_dense``'s), left on the device."""
     owner = np.repeat(np.arange(len(items)), items)
     owner = np.concatenate([owner, np.full(len(y) - len(owner), owner[-1])])
     return [
-        _item_sums(
-            x[owner[s : s + ITEMS]], y[s : s + ITEMS], w[s : s + ITEMS], r[owner[s : s + ITEMS]]
-        )
+        sums(x[owner[s : s + ITEMS]], y[s : s + ITEMS], w[s : s + ITEMS], r[owner[s : s + ITEMS]])
         for s in range(0, len(y), ITEMS)
     ]
 
 
 def _group_finish(pending, items, size):
-    """One group's ``(size, 14)`` float64 sums: each block's items added in float64."""
+    """One group's ``(size, 14)`` float64 sums (``(size, C)``, C the columns of the items'
+    sums): each block's items added in float64."""
     parts = np.concatenate([np.asarray(p) for p in pending])[: int(items.sum())]
     acc = np.add.reduceat(parts.astype(np.float64), np.cumsum(items) - items, axis=0)
-    return acc.reshape(-1, 14)[:size]
+    return acc.reshape(-1, parts.shape[-1])[:size]
 
 
-def _adaptive_pass(v, weight, oriented, rho):
+def _adaptive_pass(v, weight, oriented, rho, sums=_item_sums):
     """The ``(n, 14)`` sums of ``local_kernel._single_sums`` with each target at its own
-    radius ``rho`` ``(n,)``, the targets' rows and their blocks' centres ``(n, 3)``.
+    radius ``rho`` ``(n,)``, the targets' rows and their blocks' centres ``(n, 3)``; with
+    another ``sums`` (``_group_dispatch``), that function's sums (session 16 part 2:
+    ``local_dense``, the dense pass at a few radii, ``rho`` then the largest everywhere).
 
     Session 16: groups of ``GROUP`` blocks at once on the host (``_group_items``), their
     sources cut into items of ``ITEM_SOURCES``, ``ITEMS`` items (of any blocks) a dispatch of
@@ -182,7 +184,7 @@ def _adaptive_pass(v, weight, oriented, rho):
     for lo in range(0, len(v), step):
         tgt = blocks[lo : lo + step]
         x, r, y, w, items, centre = _group_items(v, weight, rho, tgt, order, table, side)
-        pending = (_group_dispatch(x, r, y, w, items), items, len(tgt))
+        pending = (_group_dispatch(x, r, y, w, items, sums), items, len(tgt))
         if waiting is not None:
             acc.append(_group_finish(*waiting))
         waiting = pending

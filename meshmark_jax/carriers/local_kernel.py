@@ -146,22 +146,8 @@ def _dense_sums(total, x, y, w, radii):
     return total + jnp.concatenate([first, kernels[1] @ cols[:, 4:]], axis=1)
 
 
-def _single_dispatch(zero, x, chunks, r):
-    """One block of targets: its sums over its ``chunks`` (``_single_sums`` at one radius
-    ``r``, a float; ``_dense_sums`` at several, ``r`` a float32 array), left on the device
-    (not waited for, so that the host prepares the next block meanwhile); ``zero`` is one
-    shared array of zeros of the sums' shape."""
-    acc = zero
-    for y, w in zip(*chunks, strict=True):
-        if np.ndim(r) == 0:
-            acc = _single_sums(acc, x, y, w, np.float32(r))
-        else:
-            acc = _dense_sums(acc, x, y, w, r)
-    return acc
-
-
 def _single_finish(acc, oriented, r):
-    """From the ``(m, 14)`` sums of ``_single_dispatch`` at one radius (any number of rows;
+    """From the ``(m, 14)`` sums of ``_single_sums`` at one radius (any number of rows;
     ``r`` a float, or ``(m,)``, a radius per row): h ``(m, 1)``, n . (m_{rho/4} -
     m_{rho/2}) / rho (n from the same rho/2 sums as in ``_block``), and the patch mean
     m_{rho/2} ``(m, 3)`` (about each block's centre) and normal n ``(m, 3)``."""
@@ -347,11 +333,13 @@ def descriptor_sums(
     dense = method == "dense" or (method == "auto" and len(radii) <= DENSE_RADII)
     if patches and not dense:
         raise ValueError("patches need the dense kernels")
+    if dense:  # exact kernels: no knots, no scatter (session 9 part 2, session 15)
+        from .local_dense import dense_pass  # (session 16 part 2; it imports this module)
+
+        return dense_pass(v, weight, oriented, radii, patches)
     big = float(radii.max())
     order, table = _cells(v, big / SPLIT)
     blocks = _morton(v, big / 8.0)
-    if dense:  # exact kernels: no knots, no scatter (session 9 part 2, session 15)
-        return _single_pass(v, weight, oriented, radii, order, table, blocks, patches)
     return _knot_pass(v, weight, oriented, radii, order, table, blocks)
 
 
@@ -377,36 +365,3 @@ def _knot_pass(v, weight, oriented, radii, order, table, blocks):
         near = _chunks(v, weight, src[gap2 < radii[0] ** 2], centre)
         out[:, tgt] = _block(x, near, chunks, o, radii[0], big2, kernels)[: len(tgt)].T
     return out
-
-
-def _single_pass(v, weight, oriented, radii, order, table, blocks, patches):
-    """``descriptor_sums`` with the dense kernels: every block's sums dispatched first,
-    then all finished at once (session 11: igea's per-block host waits and small host
-    steps were a third of its time)."""
-    n, big = len(v), float(radii.max())
-    one = len(radii) == 1
-    zero = jnp.zeros((TARGETS, 14 if one else 8 * len(radii) + 6), jnp.float32)
-    r = big if one else radii.astype(np.float32)
-    size = SOURCES if one else DENSE_SOURCES
-    pending, rows, centres, tails = [], [], [], []
-    for lo in range(0, n, TARGETS):
-        tgt = blocks[lo : lo + TARGETS]
-        box = (v[tgt].min(axis=0), v[tgt].max(axis=0))
-        src, _ = _sources(v, order, table, box, big / SPLIT, big)
-        centre = 0.5 * (box[0] + box[1])
-        x = _pad(v[tgt] - centre, TARGETS)
-        pending.append(_single_dispatch(zero, x, _chunks(v, weight, src, centre, size), r))
-        rows.append(tgt)
-        centres.append(np.broadcast_to(centre, (len(tgt), 3)))
-        tails.append(len(tgt))
-    acc = np.concatenate([np.asarray(a)[:k] for a, k in zip(pending, tails, strict=True)])
-    tgt = np.concatenate(rows)
-    finish = _single_finish if one else _dense_finish
-    h, mean, normal = finish(acc, oriented[tgt], big if one else radii)
-    out = np.empty((len(radii), n))
-    out[:, tgt] = h.T
-    if not patches:
-        return out
-    means, normals = np.empty((n, 3)), np.empty((n, 3))
-    means[tgt], normals[tgt] = mean + np.concatenate(centres), normal
-    return out, means, normals
