@@ -41,6 +41,11 @@ of the first radius, for the normal): the crop mode's five factors of rho and it
 one pass, every block dispatched first. Igea cropped 30 %, its local evidence 17.3 s to
 7.4 s (benchmarks/RESULTS-crop-local.md, session 15); at the first radius the sums are the
 one-radius path's but for the order of float32 additions.
+
+**Without the host loop** (session 16 part 2): the dense path, at one radius and at a
+few, runs ``local_dense.dense_pass``, the per-vertex pass's groups of blocks and items of
+sources (``local_adaptive._adaptive_pass``) with these kernels: no Python loop over the
+blocks, one compiled shape, each block's items added in float64.
 """
 
 from __future__ import annotations
