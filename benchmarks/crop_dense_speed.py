@@ -1,10 +1,11 @@
 """Session 16 part 2: the dense multi-radius descriptor pass without its host loop.
 
-``local_kernel.descriptor_sums(..., method="auto")`` at up to ``DENSE_RADII`` radii now runs
-``local_dense.dense_pass`` (the per-vertex pass's grouped loop, ``local_adaptive.
-_adaptive_pass``). The baseline is ``local_kernel.py`` as it was at ``--baseline-rev``,
-loaded from git into this process and swapped in for ``local_kernel.descriptor_sums`` (its
-callers import it at call time). Parts (``--parts``, comma-separated):
+``local_dense.descriptor_sums(..., method="auto")`` (was ``local_kernel``'s) at up to
+``DENSE_RADII`` radii now runs ``local_dense.dense_pass`` (the per-vertex pass's grouped
+loop, ``local_adaptive._adaptive_pass``). The baseline is ``local_kernel.py`` as it was at
+``--baseline-rev``, loaded from git into this process and swapped in for
+``local_dense.descriptor_sums`` (its callers import it at call time). Parts (``--parts``,
+comma-separated):
 
 * ``equiv``: on each mesh of ``--meshes`` and 1, 4 and 5 radii (the median-edge rho times
   ``crop.CROP_LOCAL_05``'s factors), h, the patch means (over rho) and the normals
@@ -38,7 +39,7 @@ sys.path.insert(0, str(ROOT))
 
 import meshmark_jax as mm  # noqa: E402
 from meshmark_jax import attacks  # noqa: E402
-from meshmark_jax.carriers import local_kernel  # noqa: E402
+from meshmark_jax.carriers import local_dense  # noqa: E402
 from meshmark_jax.carriers.crop import CROP_LOCAL_05, CROP_SMOOTH, smooth_key  # noqa: E402
 from meshmark_jax.carriers.local import detect_local  # noqa: E402
 from meshmark_jax.carriers.local_units import (  # noqa: E402
@@ -70,13 +71,13 @@ def baseline_kernel(rev: str) -> types.ModuleType:
 @contextlib.contextmanager
 def code(which: str, baseline: types.ModuleType):
     """Run the block with ``which`` (``"new"``: this tree; ``"baseline"``) in place."""
-    saved = local_kernel.descriptor_sums
+    saved = local_dense.descriptor_sums
     if which == "baseline":
-        local_kernel.descriptor_sums = baseline.descriptor_sums
+        local_dense.descriptor_sums = baseline.descriptor_sums
     try:
         yield
     finally:
-        local_kernel.descriptor_sums = saved
+        local_dense.descriptor_sums = saved
 
 
 def load_avg() -> float:
@@ -96,7 +97,7 @@ def part_equiv(names, baseline) -> dict:
             got = {}
             for which in ("baseline", "new"):
                 with code(which, baseline):
-                    got[which] = local_kernel.descriptor_sums(*arrays, radii, patches=True)
+                    got[which] = local_dense.descriptor_sums(*arrays, radii, patches=True)
             (h0, m0, n0), (h1, m1, n1) = got["baseline"], got["new"]
             row[f"radii_{count}"] = {
                 "h_max": float(np.nanmax(np.abs(h1 - h0))),

@@ -1,6 +1,6 @@
 """Session 16 part 2: the dense descriptor pass without its host loop (``local_dense.
 dense_pass``: ``local_adaptive._adaptive_pass``'s groups and items, ``local_kernel.
-_dense_sums`` in a ``vmap``) against direct float64 sums, at one radius and at several."""
+_dense_sums`` in a ``lax.map``) against direct float64 sums, at one radius and at several."""
 
 import numpy as np
 import pytest
@@ -8,7 +8,7 @@ import pytest
 import meshmark_jax as mm
 from meshmark_jax.carriers import local_adaptive
 from meshmark_jax.carriers.crop import CROP_LOCAL_05, CROP_SMOOTH
-from meshmark_jax.carriers.local_kernel import descriptor_sums
+from meshmark_jax.carriers.local_dense import descriptor_sums
 from meshmark_jax.carriers.local_units import LocalUnits, _oriented_normals, descriptor_radius
 from meshmark_jax.core.mesh import vertex_areas
 

@@ -7,7 +7,8 @@ import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
 import meshmark_jax as mm
-from meshmark_jax.carriers.local_kernel import descriptor_sums, kernel_values
+from meshmark_jax.carriers.local_dense import descriptor_sums
+from meshmark_jax.carriers.local_kernel import kernel_values
 from meshmark_jax.carriers.local_units import (
     LocalUnits,
     _oriented_normals,

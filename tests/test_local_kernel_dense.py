@@ -10,7 +10,7 @@ from meshmark_jax import attacks
 from meshmark_jax.carriers.crop import CROP_LOCAL_05 as CROP_LOCAL
 from meshmark_jax.carriers.local import local_evidence, local_frame
 from meshmark_jax.carriers.local_centre import patches, patches_at
-from meshmark_jax.carriers.local_kernel import descriptor_sums
+from meshmark_jax.carriers.local_dense import descriptor_sums
 from meshmark_jax.carriers.local_units import (
     LocalUnits,
     _oriented_normals,

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import meshmark_jax as mm
-from meshmark_jax.carriers.local_kernel import descriptor_sums
+from meshmark_jax.carriers.local_dense import descriptor_sums
 from meshmark_jax.carriers.local_units import (
     LocalUnits,
     _oriented_normals,

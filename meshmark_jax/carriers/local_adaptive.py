@@ -196,7 +196,7 @@ def _adaptive_pass(v, weight, oriented, rho, sums=_item_sums):
 def adaptive_sums(v, weight, oriented, rho):
     """One pass at the per-vertex radii ``rho`` ``(n,)``: h ``(n,)``, the patch means
     m_{rho_i/2} ``(n, 3)`` and the oriented least-variance axes n_i ``(n, 3)``, as
-    ``local_kernel.descriptor_sums(..., patches=True)`` gives them at one radius.
+    ``local_dense.descriptor_sums(..., patches=True)`` gives them at one radius.
 
     Args:
         v: ``(n, 3)`` positions; weight: ``(n,)`` vertex areas; oriented: ``(n, 3)`` unit

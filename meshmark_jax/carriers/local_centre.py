@@ -10,7 +10,7 @@ its own centre, fixed by the surface within rho of it,
     c_i = m_{\\rho/2}(x_i) - \\delta\\, \\rho\\, n_i,
 
 the windowed-Gaussian mean of the surface around i and its least-variance axis (the same
-sums as the descriptor h_i, ``local_kernel.descriptor_sums(..., patches=True)``), a point
+sums as the descriptor h_i, ``local_dense.descriptor_sums(..., patches=True)``), a point
 ``depth`` x rho inside the surface. The residual is the radial one about that centre,
 
 .. math::
@@ -57,12 +57,12 @@ def patches_at(mesh: Mesh, radii, method: str = "dense"):
     of rho and its centres together, ``local.local_evidence``): h ``(S, n)``, and the
     patch means and axes at ``radii[0]``, ``(n, 3)`` each.
 
-    ``method="dense"``: one pass of the exact kernels (``local_kernel.descriptor_sums``),
+    ``method="dense"``: one pass of the exact kernels (``local_dense.descriptor_sums``),
     so at ``radii[0]`` this is ``patches`` up to the order of float32 additions.
     ``"knots"``: sessions 10-14's detector, bit for bit: ``patches`` at ``radii[0]``, then
     (with several radii) h at all of them from a second pass, through the knots.
     """
-    from .local_kernel import descriptor_sums
+    from .local_dense import descriptor_sums
     from .local_units import _oriented_normals
 
     if method not in ("dense", "knots"):

@@ -45,7 +45,8 @@ one-radius path's but for the order of float32 additions.
 **Without the host loop** (session 16 part 2): the dense path, at one radius and at a
 few, runs ``local_dense.dense_pass``, the per-vertex pass's groups of blocks and items of
 sources (``local_adaptive._adaptive_pass``) with these kernels: no Python loop over the
-blocks, one compiled shape, each block's items added in float64.
+blocks, one compiled shape, each block's items added in float64. ``descriptor_sums``, the
+entry point of both paths, moved to ``local_dense`` with it (which imports this module).
 """
 
 from __future__ import annotations
@@ -56,7 +57,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["BINS", "descriptor_sums", "kernel_values"]
+__all__ = ["BINS", "kernel_values"]
 
 #: knots of the piecewise-linear kernel in d^2
 BINS = 256
@@ -304,48 +305,6 @@ def _block(x, near, chunks, oriented, r0: float, big2: float, kernels):
     fine, coarse, radii = kernels
     with np.errstate(invalid="ignore", divide="ignore"):
         return ((moved @ fine) / (area @ fine) - (moved @ coarse) / (area @ coarse)) / radii
-
-
-def descriptor_sums(
-    v: np.ndarray,
-    weight: np.ndarray,
-    oriented: np.ndarray,
-    radii,
-    *,
-    patches: bool = False,
-    method: str = "auto",
-):
-    """h_i at each radius rho of ``radii`` (``local_units`` module docstring), ``(S, n)``.
-
-    Args:
-        v: ``(n, 3)`` positions.
-        weight: ``(n,)`` vertex areas.
-        oriented: ``(n, 3)`` unit vertex normals that orient the least-variance axis.
-        radii: S values of rho; the normal is that of the first (rho/2 kernel).
-        patches: also return each vertex's patch mean m_{rho/2} and normal n at
-            ``radii[0]``, ``(n, 3)`` each (``local_centre``: the residual's local centre);
-            not with the knots.
-        method: ``"dense"``: the kernels evaluated exactly (``_single_sums`` at one radius,
-            ``_dense_sums`` at several: two matrix products a radius and chunk);
-            ``"knots"``: one pass through the knots for all radii (sessions 8-14's path for
-            several radii); ``"auto"`` (default): dense up to ``DENSE_RADII`` radii (the
-            crop mode's five factors, session 15), else the knots.
-    """
-    v = np.asarray(v, np.float64)
-    radii = np.asarray([float(r) for r in radii])
-    if method not in ("auto", "dense", "knots"):
-        raise ValueError(f"method must be 'auto', 'dense' or 'knots', got {method!r}")
-    dense = method == "dense" or (method == "auto" and len(radii) <= DENSE_RADII)
-    if patches and not dense:
-        raise ValueError("patches need the dense kernels")
-    if dense:  # exact kernels: no knots, no scatter (session 9 part 2, session 15)
-        from .local_dense import dense_pass  # (session 16 part 2; it imports this module)
-
-        return dense_pass(v, weight, oriented, radii, patches)
-    big = float(radii.max())
-    order, table = _cells(v, big / SPLIT)
-    blocks = _morton(v, big / 8.0)
-    return _knot_pass(v, weight, oriented, radii, order, table, blocks)
 
 
 def _knot_pass(v, weight, oriented, radii, order, table, blocks):

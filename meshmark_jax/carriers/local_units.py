@@ -310,7 +310,7 @@ def shape_descriptors(mesh: Mesh, radii) -> np.ndarray:
         mesh: a valid mesh (not validated here).
         radii: S values of rho, in the mesh's units.
     """
-    from .local_kernel import descriptor_sums
+    from .local_dense import descriptor_sums
 
     if np.ndim(radii[0]):  # a radius per vertex (``LocalUnits.local_rho``)
         return np.stack([shape_patches(mesh, r)[0] for r in radii])
