@@ -29,15 +29,17 @@ def _degrees(h, h0=0.05):
     "factors", [(1.0,), CROP_SMOOTH.search_factors, CROP_LOCAL_05.search_factors]
 )
 def test_dense_pass_matches_the_direct_sums(spot, factors, monkeypatch):
-    """h at every radius (theta at h0 = 0.05: p99 within 0.005 degree, max within 0.1;
-    measured at 1, 4 and 5 radii: p99 0.0003-0.0007, max 0.04-0.06), the patch means at
-    ``radii[0]`` within 1e-5 rho and the normals within 1e-5 (1 - |n . n'|) of every 7th
-    vertex's, against float64 sums over all vertices (``test_local_kernel._reference``,
-    ``test_local_adaptive._direct_patch``). ``GROUP`` is cut to 8 blocks so that spot's 46
-    blocks make 6 groups, each read back after the next is dispatched.
+    """h at every radius (theta at h0 = 0.05: p99 within 0.002 degree, max within 0.02;
+    measured at 1, 4 and 5 radii: p99 0.00012-0.00029, max 0.0009-0.0024), the patch means
+    at ``radii[0]`` within 1e-5 rho (measured 3e-7 to 8.5e-7) and the normals within 1e-5
+    (1 - |n . n'|; measured 1.7e-9 at most) of every 7th vertex's, against float64 sums
+    over all vertices (``test_local_kernel._reference``, ``test_local_adaptive.
+    _direct_patch``). ``GROUP`` is cut to 8 blocks so that spot's 46 blocks make 6 groups,
+    each read back after the next is dispatched.
     Breaks tried: the kernel's radii reversed in ``local_dense._dense_items`` (every h but
-    the middle one's at another radius: theta moves by up to 2 degrees, p99); the blocks'
-    centres left off the patch means (``means[tgt] = mean``): both fail this."""
+    the middle one's at another radius: theta's p99 over 0.005 degree at 4 and 5 radii);
+    the blocks' centres left off the patch means (``means[tgt] = mean``: 1.3 rho off at
+    every radius count): both fail this."""
     monkeypatch.setattr(local_adaptive, "GROUP", 8)
     v, area = np.asarray(spot.vertices, np.float64), vertex_areas(spot)
     oriented = _oriented_normals(v, spot.faces)
@@ -46,8 +48,8 @@ def test_dense_pass_matches_the_direct_sums(spot, factors, monkeypatch):
     h, mean, normal = descriptor_sums(v, area, oriented, radii, patches=True)
     assert h.shape == (len(radii), spot.n_vertices)
     error = np.abs(_degrees(h) - _degrees(_reference(spot, radii)))
-    assert np.all(np.quantile(error, 0.99, axis=1) < 0.005)
-    assert error.max() < 0.1
+    assert np.all(np.quantile(error, 0.99, axis=1) < 0.002)
+    assert error.max() < 0.02
     rows = np.arange(0, spot.n_vertices, 7)
     full = np.full(len(v), radii[0])
     direct = [_direct_patch(v, area, oriented, full, i) for i in rows]
