@@ -14,6 +14,8 @@ comma-separated):
 * ``time``: igea cropped 30 % (unmarked), warm, interleaved in one process, median of
   ``--reps``: the smooth part (``detect_local(m, smooth_key(20), CROP_SMOOTH)``) and
   ``mm.detect(m, 20, carriers="crop-0.5")``, each code; the load before and after.
+* ``pass``: the same igea, ``descriptor_sums`` alone at 1 and at 4 radii (the median-edge
+  rho times ``CROP_SMOOTH``'s factors), warm, interleaved, each code, ``--reps`` runs.
 
 Usage::
 
@@ -151,9 +153,33 @@ def part_time(reps: int, baseline) -> dict:
     }
 
 
+def part_pass(reps: int, baseline) -> dict:
+    mesh = attacks.crop(mm.load_mesh(MESHES / "igea.ply"), 0.3, axis=0, side="low")
+    v = np.asarray(mesh.vertices, np.float64)
+    arrays = (v, vertex_areas(mesh), _oriented_normals(v, mesh.faces))
+    rho = descriptor_radius(mesh, LocalUnits())
+    sets = {"1": [rho], "4": [rho * g for g in CROP_SMOOTH.search_factors]}
+    times = {f"{k}/{which}": [] for k in sets for which in ("baseline", "new")}
+    load_before = load_avg()
+    for rep in range(reps + 1):  # the first round warms (compilations), not kept
+        for label, radii in sets.items():
+            for which in ("baseline", "new"):
+                with code(which, baseline):
+                    start = time.perf_counter()
+                    local_dense.descriptor_sums(*arrays, radii, patches=True)
+                    if rep:
+                        times[f"{label}/{which}"].append(time.perf_counter() - start)
+    return {
+        "seconds": times,
+        "median": {k: float(np.median(t)) for k, t in times.items()},
+        "load_before": load_before,
+        "load_after": load_avg(),
+    }
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--parts", default="equiv,time", help="equiv,time")
+    parser.add_argument("--parts", default="equiv,time", help="equiv,time,pass")
     parser.add_argument("--meshes", default="fish.off,stanford-bunny.obj")
     parser.add_argument("--reps", type=int, default=3)
     parser.add_argument("--baseline-rev", default="6fb9732")
@@ -166,9 +192,12 @@ def main(argv=None) -> int:
         result["equiv"] = part_equiv(args.meshes.split(","), baseline)
     if "time" in parts:
         result["time"] = part_time(args.reps, baseline)
+    if "pass" in parts:
+        result["pass"] = part_pass(args.reps, baseline)
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(result, indent=1))
-    print(json.dumps(result.get("time", {}).get("median", {}), indent=1))
+    for part in ("time", "pass"):
+        print(part, json.dumps(result.get(part, {}).get("median", {}), indent=1))
     return 0
 
 
