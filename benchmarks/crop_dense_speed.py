@@ -14,6 +14,7 @@ comma-separated):
 * ``time``: igea cropped 30 % (unmarked), warm, interleaved in one process, median of
   ``--reps``: the smooth part (``detect_local(m, smooth_key(20), CROP_SMOOTH)``) and
   ``mm.detect(m, 20, carriers="crop-0.5")``, each code; the load before and after.
+* ``chain``: as ``time``, for ``mm.detect(m, 20, carriers="crop-chain")`` alone.
 * ``pass``: the same igea, ``descriptor_sums`` alone at 1 and at 4 radii (the median-edge
   rho times ``CROP_SMOOTH``'s factors), warm, interleaved, each code, ``--reps`` runs.
 
@@ -123,12 +124,14 @@ def part_equiv(names, baseline) -> dict:
     return out
 
 
-def part_time(reps: int, baseline) -> dict:
+def part_time(reps: int, baseline, chain: bool = False) -> dict:
     mesh = attacks.crop(mm.load_mesh(MESHES / "igea.ply"), 0.3, axis=0, side="low")
     runs = {
         "smooth": lambda: detect_local(mesh, smooth_key(20), CROP_SMOOTH),
         "crop-0.5": lambda: mm.detect(mesh, 20, carriers="crop-0.5"),
     }
+    if chain:  # ``--parts chain``: the whole crop-chain detection instead
+        runs = {"crop-chain": lambda: mm.detect(mesh, 20, carriers="crop-chain")}
     times = {f"{label}/{which}": [] for label in runs for which in ("baseline", "new")}
     load_before = load_avg()
     for which in ("baseline", "new"):  # warm: compilations, first reads
@@ -179,7 +182,7 @@ def part_pass(reps: int, baseline) -> dict:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--parts", default="equiv,time", help="equiv,time,pass")
+    parser.add_argument("--parts", default="equiv,time", help="equiv,time,chain,pass")
     parser.add_argument("--meshes", default="fish.off,stanford-bunny.obj")
     parser.add_argument("--reps", type=int, default=3)
     parser.add_argument("--baseline-rev", default="6fb9732")
@@ -192,6 +195,8 @@ def main(argv=None) -> int:
         result["equiv"] = part_equiv(args.meshes.split(","), baseline)
     if "time" in parts:
         result["time"] = part_time(args.reps, baseline)
+    if "chain" in parts:
+        result["time"] = part_time(args.reps, baseline, chain=True)
     if "pass" in parts:
         result["pass"] = part_pass(args.reps, baseline)
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
