@@ -41,6 +41,12 @@ of the first radius, for the normal): the crop mode's five factors of rho and it
 one pass, every block dispatched first. Igea cropped 30 %, its local evidence 17.3 s to
 7.4 s (benchmarks/RESULTS-crop-local.md, session 15); at the first radius the sums are the
 one-radius path's but for the order of float32 additions.
+
+**Without the host loop** (session 16 part 2): the dense path, at one radius and at a
+few, runs ``local_dense.dense_pass``, the per-vertex pass's groups of blocks and items of
+sources (``local_adaptive._adaptive_pass``) with these kernels: no Python loop over the
+blocks, one compiled shape, each block's items added in float64. ``descriptor_sums``, the
+entry point of both paths, moved to ``local_dense`` with it (which imports this module).
 """
 
 from __future__ import annotations
@@ -51,7 +57,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["BINS", "descriptor_sums", "kernel_values"]
+__all__ = ["BINS", "kernel_values"]
 
 #: knots of the piecewise-linear kernel in d^2
 BINS = 256
@@ -146,22 +152,8 @@ def _dense_sums(total, x, y, w, radii):
     return total + jnp.concatenate([first, kernels[1] @ cols[:, 4:]], axis=1)
 
 
-def _single_dispatch(zero, x, chunks, r):
-    """One block of targets: its sums over its ``chunks`` (``_single_sums`` at one radius
-    ``r``, a float; ``_dense_sums`` at several, ``r`` a float32 array), left on the device
-    (not waited for, so that the host prepares the next block meanwhile); ``zero`` is one
-    shared array of zeros of the sums' shape."""
-    acc = zero
-    for y, w in zip(*chunks, strict=True):
-        if np.ndim(r) == 0:
-            acc = _single_sums(acc, x, y, w, np.float32(r))
-        else:
-            acc = _dense_sums(acc, x, y, w, r)
-    return acc
-
-
 def _single_finish(acc, oriented, r):
-    """From the ``(m, 14)`` sums of ``_single_dispatch`` at one radius (any number of rows;
+    """From the ``(m, 14)`` sums of ``_single_sums`` at one radius (any number of rows;
     ``r`` a float, or ``(m,)``, a radius per row): h ``(m, 1)``, n . (m_{rho/4} -
     m_{rho/2}) / rho (n from the same rho/2 sums as in ``_block``), and the patch mean
     m_{rho/2} ``(m, 3)`` (about each block's centre) and normal n ``(m, 3)``."""
@@ -315,46 +307,6 @@ def _block(x, near, chunks, oriented, r0: float, big2: float, kernels):
         return ((moved @ fine) / (area @ fine) - (moved @ coarse) / (area @ coarse)) / radii
 
 
-def descriptor_sums(
-    v: np.ndarray,
-    weight: np.ndarray,
-    oriented: np.ndarray,
-    radii,
-    *,
-    patches: bool = False,
-    method: str = "auto",
-):
-    """h_i at each radius rho of ``radii`` (``local_units`` module docstring), ``(S, n)``.
-
-    Args:
-        v: ``(n, 3)`` positions.
-        weight: ``(n,)`` vertex areas.
-        oriented: ``(n, 3)`` unit vertex normals that orient the least-variance axis.
-        radii: S values of rho; the normal is that of the first (rho/2 kernel).
-        patches: also return each vertex's patch mean m_{rho/2} and normal n at
-            ``radii[0]``, ``(n, 3)`` each (``local_centre``: the residual's local centre);
-            not with the knots.
-        method: ``"dense"``: the kernels evaluated exactly (``_single_sums`` at one radius,
-            ``_dense_sums`` at several: two matrix products a radius and chunk);
-            ``"knots"``: one pass through the knots for all radii (sessions 8-14's path for
-            several radii); ``"auto"`` (default): dense up to ``DENSE_RADII`` radii (the
-            crop mode's five factors, session 15), else the knots.
-    """
-    v = np.asarray(v, np.float64)
-    radii = np.asarray([float(r) for r in radii])
-    if method not in ("auto", "dense", "knots"):
-        raise ValueError(f"method must be 'auto', 'dense' or 'knots', got {method!r}")
-    dense = method == "dense" or (method == "auto" and len(radii) <= DENSE_RADII)
-    if patches and not dense:
-        raise ValueError("patches need the dense kernels")
-    big = float(radii.max())
-    order, table = _cells(v, big / SPLIT)
-    blocks = _morton(v, big / 8.0)
-    if dense:  # exact kernels: no knots, no scatter (session 9 part 2, session 15)
-        return _single_pass(v, weight, oriented, radii, order, table, blocks, patches)
-    return _knot_pass(v, weight, oriented, radii, order, table, blocks)
-
-
 def _knot_pass(v, weight, oriented, radii, order, table, blocks):
     """``descriptor_sums`` through the knots (module docstring), block by block."""
     big = float(radii.max())
@@ -377,36 +329,3 @@ def _knot_pass(v, weight, oriented, radii, order, table, blocks):
         near = _chunks(v, weight, src[gap2 < radii[0] ** 2], centre)
         out[:, tgt] = _block(x, near, chunks, o, radii[0], big2, kernels)[: len(tgt)].T
     return out
-
-
-def _single_pass(v, weight, oriented, radii, order, table, blocks, patches):
-    """``descriptor_sums`` with the dense kernels: every block's sums dispatched first,
-    then all finished at once (session 11: igea's per-block host waits and small host
-    steps were a third of its time)."""
-    n, big = len(v), float(radii.max())
-    one = len(radii) == 1
-    zero = jnp.zeros((TARGETS, 14 if one else 8 * len(radii) + 6), jnp.float32)
-    r = big if one else radii.astype(np.float32)
-    size = SOURCES if one else DENSE_SOURCES
-    pending, rows, centres, tails = [], [], [], []
-    for lo in range(0, n, TARGETS):
-        tgt = blocks[lo : lo + TARGETS]
-        box = (v[tgt].min(axis=0), v[tgt].max(axis=0))
-        src, _ = _sources(v, order, table, box, big / SPLIT, big)
-        centre = 0.5 * (box[0] + box[1])
-        x = _pad(v[tgt] - centre, TARGETS)
-        pending.append(_single_dispatch(zero, x, _chunks(v, weight, src, centre, size), r))
-        rows.append(tgt)
-        centres.append(np.broadcast_to(centre, (len(tgt), 3)))
-        tails.append(len(tgt))
-    acc = np.concatenate([np.asarray(a)[:k] for a, k in zip(pending, tails, strict=True)])
-    tgt = np.concatenate(rows)
-    finish = _single_finish if one else _dense_finish
-    h, mean, normal = finish(acc, oriented[tgt], big if one else radii)
-    out = np.empty((len(radii), n))
-    out[:, tgt] = h.T
-    if not patches:
-        return out
-    means, normals = np.empty((n, 3)), np.empty((n, 3))
-    means[tgt], normals[tgt] = mean + np.concatenate(centres), normal
-    return out, means, normals
