@@ -160,11 +160,11 @@ def _fitting(rungs: _SmoothRungs, key, local, params, reach, fits):
     """The local mark at ``reach`` on the first of ``rungs`` whose result ``fits`` (a
     predicate on the marked mesh), else on the last (no smooth mark): ``(marked, the smooth
     mark's reach or None)``."""
-    for smooth_reach, under, frame in rungs:
+    for smooth_reach, under, frame in rungs:  # the last rung has no smooth mark: it is taken
         marked = _local_mark(under, key, local, params, reach, frame)
         if smooth_reach is None or fits(marked):
-            return marked, smooth_reach
-    raise AssertionError("the last rung always fits")  # pragma: no cover
+            break
+    return marked, smooth_reach
 
 
 def _budget(source: Mesh, max_mrms_pct):
