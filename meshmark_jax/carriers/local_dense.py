@@ -9,7 +9,7 @@ five factors of one rho (``carriers="crop-0.5"``: ``local_centre.patches_at`` /
 through ``local_units.shape_descriptors``).
 
 Session 15 took the blocks of ``local_kernel.TARGETS`` targets one by one on the host
-(each its sources by ``local_kernel._sources`` and its chunks of ``DENSE_SOURCES``) and
+(each its sources by ``local_kernel._sources`` and its chunks of 1,024 sources) and
 dispatched each block's chunks one call at a time: on igea cropped 30 %, 1,470 blocks and
 3.95 s of a 5.5 s pass in those dispatches. Here the pass is the per-vertex pass's loop
 (``local_adaptive._adaptive_pass``, session 16): groups of ``local_adaptive.GROUP`` blocks

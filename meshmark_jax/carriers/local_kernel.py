@@ -63,9 +63,9 @@ __all__ = ["BINS", "kernel_values"]
 BINS = 256
 #: cells of side R / SPLIT; targets per block; sources per chunk (fixed: two compilations)
 SPLIT, TARGETS, SOURCES = 2, 64, 2048
-#: the dense kernels serve up to this many radii (``descriptor_sums``' "auto"); their
-#: chunks of sources are this long with several radii (session 15)
-DENSE_RADII, DENSE_SOURCES = 8, 1024
+#: the dense kernels serve up to this many radii (``local_dense.descriptor_sums``' "auto";
+#: session 15; their sources go in ``local_adaptive.ITEM_SOURCES`` items since session 16)
+DENSE_RADII = 8
 
 
 def kernel_values(d2, sigma: float, radius: float):
