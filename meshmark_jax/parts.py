@@ -158,6 +158,9 @@ class ObjectResult(NamedTuple):
         carries_mark: embedding: the mark took on it; detection: its p-value times the
             Bonferroni factor is at most alpha.
         note: why it is not marked or not tested (empty otherwise).
+        carriers: embedding: the marks written on it (``embed_report``'s ``carriers``: a crop
+            mode's object may fall back to the interval mark, or go without the smooth
+            mark); empty where nothing was written, and in a detection.
     """
 
     name: str
@@ -168,10 +171,12 @@ class ObjectResult(NamedTuple):
     n_intervals: int
     carries_mark: bool
     note: str = ""
+    carriers: tuple = ()
 
     def to_dict(self) -> dict:
         out = self._asdict()
         out["tested"], out["carries_mark"] = bool(self.tested), bool(self.carries_mark)
+        out["carriers"] = list(self.carriers)
         return out
 
 
@@ -197,11 +202,21 @@ class SceneEmbedding(NamedTuple):
         objects: one ``ObjectResult`` per part, the largest first (empty for one object).
         as_one: no object could carry the mark alone, so the scene was marked as one mesh
             (``embed(scene.mesh)``); ``objects`` say why each could not.
+        carriers: the marks the file carries (what the mark record names): the scene's own
+            (``embed_report``'s) where it was marked as one mesh, else every mark written on
+            some object, in sorted order (``records.carriers_of_record`` maps it to the
+            detector; empty where no object took the mark).
     """
 
     mesh: Mesh
     objects: tuple[ObjectResult, ...]
     as_one: bool = False
+    carriers: tuple = ()
+
+
+def _union(results) -> tuple:
+    """The marks written on any of ``results``' objects, sorted (``SceneEmbedding.carriers``)."""
+    return tuple(sorted({c for r in results for c in r.carriers}))
 
 
 def embed_scene(
@@ -226,12 +241,13 @@ def embed_scene(
     Raises:
         MarkNotTakenError: ``check`` and no object took the mark.
     """
-    from .carriers.default import embed
+    from .carriers.default import carriers_of_record, embed_report
 
     params = params or Params()
     key = Key.from_secret(key)
     if not scene.parts:
-        return SceneEmbedding(embed(scene.mesh, key, params, check=check, **options), ())
+        whole = embed_report(scene.mesh, key, params, check=check, **options)
+        return SceneEmbedding(whole.mesh, (), carriers=tuple(whole.carriers))
     vertices = np.array(scene.mesh.vertices, np.float64, copy=True)
     moved = np.zeros(vertices.shape[0], bool)
     results = []
@@ -240,20 +256,27 @@ def embed_scene(
             results.append(_too_small(part))
             continue
         try:
-            marked = embed(part_mesh(scene.mesh, part), key, params, check=True, **options)
+            chosen = embed_report(part_mesh(scene.mesh, part), key, params, check=True, **options)
         except (MarkNotTakenError, MeshGeometryError) as exc:
             results.append(_not_taken(part, exc))
             continue
         free = ~moved[part.vertices]
-        vertices[part.vertices[free]] = marked.vertices[free]
+        vertices[part.vertices[free]] = chosen.mesh.vertices[free]
         moved[part.vertices] = True
-        results.append(ObjectResult(part.name, int(part.vertices.size), True, 0.0, 1.0, 0, True))
+        named = tuple(chosen.carriers)
+        results.append(
+            ObjectResult(part.name, int(part.vertices.size), True, 0.0, 1.0, 0, True, "", named)
+        )
     if not moved.any():  # small objects: the scene as one mesh may still carry it
-        whole = embed(scene.mesh, key, params, check=check, **options)
-        return SceneEmbedding(whole, tuple(results), as_one=True)
+        whole = embed_report(scene.mesh, key, params, check=check, **options)
+        return SceneEmbedding(whole.mesh, tuple(results), True, tuple(whole.carriers))
     out = Mesh(vertices, np.array(scene.mesh.faces, copy=True))
-    checked = check_scene(out, scene.parts, results, key, params, raise_if_none=check)
-    return SceneEmbedding(out, checked[1])
+    named = _union(results)
+    reader = carriers_of_record({"carriers": named})  # the detector the record will select
+    checked = check_scene(
+        out, scene.parts, results, key, params, raise_if_none=check, carriers=reader
+    )
+    return SceneEmbedding(out, checked[1], carriers=named)
 
 
 def _not_taken(part: Part, exc: Exception) -> ObjectResult:
@@ -403,7 +426,7 @@ def check_scene(
         t = tests[kept.name]
         carries = decide(t.p_value, t.n_intervals, params.alpha)
         note = "" if carries else "the mark did not survive the write"
-        out.append(t._replace(carries_mark=bool(carries), note=note))
+        out.append(t._replace(carries_mark=bool(carries), note=note, carriers=kept.carriers))
     det = found.detection
     if raise_if_none and not det.watermarked:
         names = ", ".join(f"{o.name} ({o.note or f'z = {o.z:.2f}'})" for o in out) or "none"

@@ -150,6 +150,12 @@ def test_embed_report_and_record_name_each_object(marked_scene):
     assert objects["spot"]["z"] > 5.0 and objects["ell"]["z"] > 5.0
     assert not objects["tiny"]["tested"] and not objects["tiny"]["carries_mark"]
     assert str(MIN_OBJECT_VERTICES) in objects["tiny"]["note"]
+    # the record names what the objects got, not what the mode writes where every mark takes:
+    # both objects here are too small for the surface mark, so the file carries intervals only
+    assert objects["tiny"]["carriers"] == []
+    assert all("intervals" in objects[n]["carriers"] for n in ("spot", "ell"))
+    union = sorted({c for o in record["objects"] for c in o["carriers"]})
+    assert record["carriers"] == union
 
 
 @pytest.mark.parametrize("node", ["spot", "ell"])

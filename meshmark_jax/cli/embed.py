@@ -306,6 +306,17 @@ def _embed_options(args, method: str, bar) -> dict:
     return {"progress": bar}
 
 
+#: The marks each ``--carriers`` choice writes where they all take (a scene's record where no
+#: object took the mark: its self-check then reports that).
+NOMINAL_CARRIERS = {
+    "intervals": ("intervals",),
+    "pair-0.4": ("intervals", "surface"),
+    "crop": ("local-rho", "surface-affine"),
+    "crop-0.5": ("local", "surface-affine"),
+    "crop-chain": ("local-rho", "smooth", "surface-affine"),
+}
+
+
 def _mark(scene, key, params, method: str, options: dict, args):
     """``(marked mesh, ObjectResult per object, carriers)``: a file of several objects has
     each marked in its own frame (``parts.embed_scene``), unless ``--whole-scene``; () for
@@ -337,14 +348,10 @@ def _mark(scene, key, params, method: str, options: dict, args):
             f"--refine marks one mesh: {args.input} holds {len(scene.parts)} objects "
             "(add --whole-scene to mark it as one)"
         )
-    carried = {
-        "intervals": ("intervals",),
-        "pair-0.4": ("intervals", "surface"),
-        "crop": ("local-rho", "surface-affine"),
-        "crop-0.5": ("local", "surface-affine"),
-        "crop-chain": ("local-rho", "smooth", "surface-affine"),
-    }.get(choice, ("intervals", "surface-affine"))
     found = embed_scene(scene, key, params, method=method, carriers=choice, check=False, **options)
+    # the marks the objects got (a crop mode's object may fall back to the interval mark or go
+    # without the smooth mark); where none took, the mode's own, so the self-check says so
+    carried = found.carriers or NOMINAL_CARRIERS.get(choice, ("intervals", "surface-affine"))
     if found.as_one:
         print(
             f"meshmark: note: none of the {len(found.objects)} objects can carry the mark "
