@@ -55,6 +55,7 @@ from ..detection.batched import detect_sorted, sorted_mesh
 from ..detection.candidates import combine_p
 from ..embedding.rule import radial_move, rule_offsets, usable_count
 from .local_centre import centre_move, frames_at, local_residual
+from .local_cut import detection_rim
 from .local_smooth import smooth_analysis, smooth_move, smooth_operators
 from .local_units import (
     LocalUnits,
@@ -322,7 +323,8 @@ def local_evidence(
     conn = connectivity(mesh, lp)  # its operator serves the analysis and the local residual
     an = analyse(mesh, lp, conn, pad=True)
     rho = descriptor_radius(mesh, settings)  # once: the median edge costs 0.4 s on igea
-    smoother, rim = _smoother(mesh, settings, rho), _rim(mesh, settings, rho)
+    smoother = _smoother(mesh, settings, rho)
+    rim = detection_rim(mesh, settings, rho, _rim(mesh, settings, rho))  # cut band: detection only
     radii = [rho * float(g) for g in settings.search_factors]
     plain = settings.smooth or settings.depth == 0  # theta from local_coordinates
     thetas = local_coordinates(mesh, settings, rho=rho) if plain else None

@@ -125,6 +125,11 @@ class LocalUnits:
             x the geometric mean of the edge lengths around the vertex, averaged over this
             many rings (``local_adaptive``), which a crop keeps away from the cut on an
             adaptive mesh too; 0: one rho for the mesh (``edge_scale`` x the median edge).
+        cut_band: if > 0 (session 17, experimental; detection only, so marks stay valid),
+            the detector also leaves out the vertices within ``cut_band`` x rho_i of a
+            boundary loop that is long enough to be a cut (``local_cut``); 0: not.
+        cut_loop: the shortest loop that ``cut_band`` counts as a cut, in median rho (a
+            mesh's own small holes are shorter and keep their vertices).
     """
 
     scale: float = 0.1
@@ -142,6 +147,8 @@ class LocalUnits:
     smooth: tuple = ()
     interleave: int = 0
     local_rho: int = 0
+    cut_band: float = 0.0
+    cut_loop: float = 4.0
 
     @classmethod
     def study(cls, step: float = 1.02, largest: float = 1.6, **kwargs) -> LocalUnits:
@@ -171,6 +178,8 @@ class LocalUnits:
                 "be 0 or lie in [1, 200]",
             ),
             ("band", 0.0 <= self.band <= 3.0, "lie in [0, 3]"),
+            ("cut_band", 0.0 <= self.cut_band <= 3.0, "lie in [0, 3]"),
+            ("cut_loop", 0.0 <= self.cut_loop <= 1000.0, "lie in [0, 1000]"),
             (
                 "interleave",
                 isinstance(self.interleave, int) and 0 <= self.interleave <= 32,
