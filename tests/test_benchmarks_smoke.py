@@ -387,6 +387,18 @@ def _check_crop_tune(out: Path) -> None:
     assert len(doc["null"]) == 2 and all(r["trials"] == 20 for r in doc["null"])
 
 
+def _check_cut_band(out: Path) -> None:
+    doc = _json(out)
+    rows = {r["attack"]: r for r in doc["mark"]}
+    base, band = (label for label, _ in doc["settings"])
+    # the closed spot has no boundary, so no band: the same local z unattacked
+    assert _finite(rows["none"][base]["local_z"], 3.0)
+    assert abs(rows["none"][band]["local_z"] - rows["none"][base]["local_z"]) < 1e-9
+    # at a crop, the band (every loop, one rho) takes vertices and so units out
+    crops = [r for a, r in rows.items() if a.startswith("crop")]
+    assert crops and all(r[band]["local_units"] < r[base]["local_units"] for r in crops)
+
+
 #: script -> (its output under the scratch folder, extra arguments, the check of that output)
 SMOKE = {
     "crop_mark_order": ("crop_mark_order.json", [], _check_crop_order),
@@ -442,6 +454,7 @@ SMOKE = {
     "crop_tune_study": ("crop_tune_study.json", [], _check_crop_tune),
     "crop_speed_study": ("crop_speed_study.json", [], _check_crop_speed),
     "local_rho_study": ("local_rho_study.json", [], _check_local_rho),
+    "cut_band_study": ("cut_band_study.json", ["--settings", "0:4,1:0"], _check_cut_band),
 }
 
 #: Scripts with a ``--smoke`` mode too slow for this file: import and ``--help`` only.
