@@ -8,10 +8,12 @@ within w x rho_i of a boundary loop at least L x median(rho) long. The embedding
 * ``mark``: each mesh and key marked by the crop mode (``embed_report(..., carriers="crop")``;
   cached under ``--marked-dir`` as ``crop_mode_study`` saves them, ``{stem}-{key}.npz``),
   then the unattacked copy and crops of 10/30/50 % at the six axis ends shared out over keys
-  (``crop_mode_study.key_attacks``, no chain), and with ``--table`` the 50 % quadric and
-  the 0.1 % noise rows. For each trial the pair is read once (``detect_pair_affine``) and
-  the local part once per setting of ``--settings`` (the first is the baseline), each
-  combined by the crop mode's own rule (``crop._combine``): the combined p and each local z.
+  (``crop_mode_study.key_attacks``), with ``--chains`` C the C chains a key of that function
+  (crop 10 % + 50 % quadric + a similarity; none by default), and with ``--table`` the 50 %
+  quadric and the 0.1 % noise rows. For each trial the pair is read once
+  (``detect_pair_affine``) and the local part once per setting of ``--settings`` (the first
+  is the baseline), each combined by the crop mode's own rule (``crop._combine``): the
+  combined p and each local z.
   The key-independent passes (analysis, descriptor, centres, smoother) are shared by the
   settings of one trial (``SharedPasses``); ``--check`` recomputes the first crop's local z
   without that sharing and stops if they differ by more than 1e-4.
@@ -19,6 +21,10 @@ within w x rho_i of a boundary loop at least L x median(rho) long. The embedding
   on the mesh unmarked and crop-marked (key 20), each cropped 30 % at x low: the rate of the
   local part's p <= 1e-2, 1e-3, 1e-4 (the band depends on the mesh alone, so the rates should
   sit at or under nominal).
+
+A mesh named ``NAME@CROP`` (e.g. ``horse.ply@crop10-x-high``) is that shared mesh cropped
+so before it is marked: a mesh with a long boundary of its own, as a scan's open rim, which
+the band then also takes, unattacked.
 
 Usage: ``python benchmarks/cut_band_study.py --meshes stanford-bunny.obj --keys 20,21,22
 --settings 0:4,1:6 --marked-dir /tmp/marked``; ``--smoke``: the bundled spot, one key, the
@@ -41,7 +47,9 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from crop_mode_study import key_attacks  # noqa: E402
-from local_triple_study import ATTACKS, _plain, load  # noqa: E402
+from local_carrier_study import crops  # noqa: E402
+from local_triple_study import ATTACKS, _plain  # noqa: E402
+from local_triple_study import load as load_shared  # noqa: E402
 
 import meshmark_jax as mm  # noqa: E402
 from meshmark_jax import attacks  # noqa: E402
@@ -97,9 +105,22 @@ def parse_settings(text: str):
     return out
 
 
+def load(name: str) -> mm.Mesh:
+    """A shared mesh by file name, or ``NAME@CROP`` cropped first (module docstring)."""
+    base, _, cut = name.partition("@")
+    mesh = load_shared(base)
+    return dict(crops([0.1, 0.3, 0.5]))[cut](mesh) if cut else mesh
+
+
+def stem(name: str) -> str:
+    """The cache's file stem of a mesh name: ``horse`` or ``horse@crop10-x-high``."""
+    base, at, cut = name.partition("@")
+    return Path(base).stem + at + cut
+
+
 def marked_mesh(name, mesh, key, marked_dir):
     """The crop-marked mesh of ``key`` (cached as ``{stem}-{key}.npz`` in ``marked_dir``)."""
-    path = Path(marked_dir) / f"{Path(name).stem}-{key}.npz" if marked_dir else None
+    path = Path(marked_dir) / f"{stem(name)}-{key}.npz" if marked_dir else None
     if path is not None and path.exists():
         data = np.load(path)
         return mm.Mesh(data["v"], data["f"]), None
@@ -149,7 +170,7 @@ def part_mark(name, mesh, keys, settings, args, save):
     rows, params, checked = [], Params(), not args.check
     for index, key in enumerate(keys):
         marked, seconds = marked_mesh(name, mesh, key, args.marked_dir)
-        trials = key_attacks(index, args.per_key, False, args.smoke, chains=0)
+        trials = key_attacks(index, args.per_key, False, args.smoke, args.chains)
         if args.smoke:
             trials = trials[:3]
         trials += [(t, ATTACKS[t]) for t in ("simplify50", "noise0.1")] if args.table else []
@@ -212,6 +233,7 @@ def _parser():
     ap.add_argument("--settings", default="0:4,0.5:6,1:6,1.5:6", help="w:L,... (first: baseline)")
     ap.add_argument("--per-key", type=int, default=2, help="crops a fraction and key")
     ap.add_argument("--table", action="store_true", help="mark: 50 %% quadric and noise rows")
+    ap.add_argument("--chains", type=int, default=0, help="mark: chains a key (crop_mode_study)")
     ap.add_argument("--check", action="store_true", help="mark: check the sharing once")
     ap.add_argument("--null-keys", type=int, default=2000, help="null: wrong keys a suspect")
     ap.add_argument("--marked-dir", default=None, help="the crop-marked meshes' cache")
