@@ -95,13 +95,15 @@ class SharedPasses:
 
 
 def parse_settings(text: str):
-    """``"w:L,..."`` -> [(label, LocalUnits)], each ``CROP_LOCAL`` with cut_band w, cut_loop L."""
+    """``"w:L[:e],..."`` -> [(label, LocalUnits)], each ``CROP_LOCAL`` with cut_band w,
+    cut_loop L, and ``cut_either`` where ``:e`` follows (else the band alone)."""
     out = []
     for item in text.split(","):
-        w, loop = (float(x) for x in item.split(":"))
-        out.append(
-            (f"w{w:g}-L{loop:g}", dataclasses.replace(crop.CROP_LOCAL, cut_band=w, cut_loop=loop))
-        )
+        w, loop, *either = item.split(":")
+        w, loop, both = float(w), float(loop), either == ["e"]
+        label = f"w{w:g}-L{loop:g}" + ("-either" if both else "")
+        units = dataclasses.replace(crop.CROP_LOCAL, cut_band=w, cut_loop=loop, cut_either=both)
+        out.append((label, units))
     return out
 
 
@@ -230,7 +232,11 @@ def _parser():
     ap.add_argument("--meshes", default="stanford-bunny.obj", help="comma-separated meshes")
     ap.add_argument("--keys", default="20,21,22", help="comma-separated keys")
     ap.add_argument("--parts", default="mark", help="mark, null")
-    ap.add_argument("--settings", default="0:4,0.5:6,1:6,1.5:6", help="w:L,... (first: baseline)")
+    ap.add_argument(
+        "--settings",
+        default="0:4,0.5:6,1:6,1.5:6",
+        help="w:L[:e],... (first: baseline; :e reads both masks, cut_either)",
+    )
     ap.add_argument("--per-key", type=int, default=2, help="crops a fraction and key")
     ap.add_argument("--table", action="store_true", help="mark: 50 %% quadric and noise rows")
     ap.add_argument("--chains", type=int, default=0, help="mark: chains a key (crop_mode_study)")

@@ -1,7 +1,8 @@
-"""Session 17: the detection-side band at a cut (``LocalUnits.cut_band``, ``cut_loop``;
-``carriers/local_cut.py``): the vertices near a long boundary loop are left out of the
-local part's statistics at detection, a mesh's own short holes are left alone, and the
-embedding does not change."""
+"""Session 17: the detection-side band at a cut (``LocalUnits.cut_band``, ``cut_loop``,
+``cut_either``; ``carriers/local_cut.py``): the vertices near a long boundary loop are left
+out of the local part's statistics at detection, a mesh's own short holes are left alone, the
+embedding does not change, and with ``cut_either`` (the crop mode's) both masks are read at
+twice the p."""
 
 import dataclasses
 
@@ -20,8 +21,12 @@ from meshmark_jax.carriers.local_units import (
     descriptor_radius,
 )
 from meshmark_jax.core.errors import MeshmarkError
+from meshmark_jax.core.score import p_value_from_z
 
-BANDED = dataclasses.replace(CROP_LOCAL, cut_band=0.5, cut_loop=2.0)
+#: The crop mode's local settings without any band (the rim alone), and with a band alone.
+PLAIN = dataclasses.replace(CROP_LOCAL, cut_band=0.0, cut_either=False)
+BANDED = dataclasses.replace(PLAIN, cut_band=0.5, cut_loop=2.0)
+EITHER = dataclasses.replace(BANDED, cut_either=True)
 
 
 def _punched(mesh: mm.Mesh, centre: int) -> mm.Mesh:
@@ -47,7 +52,7 @@ def cut_and_hole(spot_loop):
 
 
 def test_settings_checked():
-    for bad in ({"cut_band": -0.1}, {"cut_band": 3.5}, {"cut_loop": -1.0}):
+    for bad in ({"cut_band": -0.1}, {"cut_band": 3.5}, {"cut_loop": -1.0}, {"cut_either": 1}):
         with pytest.raises(MeshmarkError, match=next(iter(bad))):
             LocalUnits(**bad)
 
@@ -98,7 +103,7 @@ def test_detection_leaves_the_band_out(cut_and_hole, monkeypatch):
     band = cut_band(mesh, descriptor_radius(mesh, CROP_LOCAL), 0.5, 2.0)
     local.local_evidence(mesh, BANDED)
     np.testing.assert_array_equal(seen[-1], rim | band)
-    local.local_evidence(mesh, CROP_LOCAL)
+    local.local_evidence(mesh, PLAIN)
     np.testing.assert_array_equal(seen[-1], rim)
 
 
@@ -106,16 +111,39 @@ def test_embedding_ignores_the_band(cut_and_hole):
     """``embed_local`` writes the same mark with or without ``cut_band`` (detection only, so
     marks written before stay valid)."""
     mesh = cut_and_hole
-    plain = local.embed_local(mesh, 20, CROP_LOCAL)
-    banded = local.embed_local(mesh, 20, BANDED)
+    plain = local.embed_local(mesh, 20, PLAIN)
+    banded = local.embed_local(mesh, 20, EITHER)
     np.testing.assert_allclose(banded.vertices, plain.vertices, rtol=0, atol=1e-12)
 
 
-def test_marked_cropped_copy_still_detected(spot_loop):
-    """The crop mode's mark on spot_loop, cropped 30 % at x low: with the band the local
-    part still finds it (measured z 6.3 with the band, 4.3 without; threshold 5)."""
+@pytest.fixture(scope="module")
+def marked_cut(spot_loop):
+    """The crop mode's mark (key 20) on spot_loop, cropped 30 % at x low."""
     marked = embed_report(spot_loop, 20, carriers="crop").mesh
-    cut = attacks.crop(marked, 0.3, axis=0, side="low")
-    got = local.detect_local(cut, 20, BANDED)
+    return attacks.crop(marked, 0.3, axis=0, side="low")
+
+
+def test_marked_cropped_copy_still_detected(marked_cut):
+    """With the band the local part still finds the cropped mark (measured z 6.3 with the
+    band, 4.3 without; threshold 5)."""
+    got = local.detect_local(marked_cut, 20, BANDED)
     assert got.z > 5.0 and got.p_value < 1e-6
-    assert local.detect_local(cut, 21, BANDED).z < 4.0
+    assert local.detect_local(marked_cut, 21, BANDED).z < 4.0
+
+
+def test_either_reads_both_masks_at_twice_the_p(marked_cut, spot_loop):
+    """``cut_either``: on a cut mesh the local part is read with the rim alone and with the
+    band, and reports the better z at twice its p (Bonferroni over the two masks); on a
+    closed mesh the two masks are one, read once at no cost."""
+    plain = local.detect_local(marked_cut, 20, PLAIN)
+    banded = local.detect_local(marked_cut, 20, BANDED)
+    got = local.detect_local(marked_cut, 20, EITHER)
+    assert len(local.local_evidence(marked_cut, EITHER)) == 2
+    best = max(plain.z, banded.z)
+    np.testing.assert_allclose(got.z, best, rtol=0, atol=1e-4)
+    np.testing.assert_allclose(got.p_value, min(1.0, 2 * p_value_from_z(best)), rtol=1e-3)
+    assert got.z_factors.shape == (2,) and got.factor == 1.0
+    assert len(local.local_evidence(spot_loop, EITHER)) == 1
+    closed = local.detect_local(spot_loop, 20, EITHER)
+    alone = local.detect_local(spot_loop, 20, PLAIN)
+    np.testing.assert_allclose(closed.p_value, alone.p_value, rtol=1e-3)

@@ -55,7 +55,7 @@ from ..detection.batched import detect_sorted, sorted_mesh
 from ..detection.candidates import combine_p
 from ..embedding.rule import radial_move, rule_offsets, usable_count
 from .local_centre import centre_move, frames_at, local_residual
-from .local_cut import detection_rim
+from .local_cut import detection_masks
 from .local_smooth import smooth_analysis, smooth_move, smooth_operators
 from .local_units import (
     LocalUnits,
@@ -87,11 +87,11 @@ class LocalDetection(NamedTuple):
 
     Attributes:
         z: the best z over the factors of rho.
-        p_value: min(1, S p_1(z)), S = factors tried.
+        p_value: min(1, S M p_1(z)), S = factors tried, M masks each (``local_evidence``).
         watermarked: ``p_value <= alpha`` with a usable interval.
         n_intervals: usable intervals at the best factor.
         factor: the factor g of rho that gave ``z``.
-        z_factors: ``(..., S)`` z at every factor.
+        z_factors: ``(..., S M)`` z at every factor (and mask, factor-major).
         alpha: the decision level.
     """
 
@@ -315,7 +315,9 @@ def local_evidence(
     exact pass, session 15; ``"knots"``, sessions 10-14's two passes; checked there).
 
     Returns:
-        a list of S ``batched.SortedMesh``, in the order of ``settings.search_factors``.
+        a list of S x M ``batched.SortedMesh``, factor-major in the order of
+        ``settings.search_factors``, M masks each (``local_cut.detection_masks``: 1, or 2
+        with ``cut_either`` where the mesh has a cut).
     """
     settings = _settings(settings)
     validate_mesh(mesh)
@@ -324,7 +326,7 @@ def local_evidence(
     an = analyse(mesh, lp, conn, pad=True)
     rho = descriptor_radius(mesh, settings)  # once: the median edge costs 0.4 s on igea
     smoother = _smoother(mesh, settings, rho)
-    rim = detection_rim(mesh, settings, rho, _rim(mesh, settings, rho))  # cut band: detection only
+    masks = detection_masks(mesh, settings, rho, _rim(mesh, settings, rho))  # detection only
     radii = [rho * float(g) for g in settings.search_factors]
     plain = settings.smooth or settings.depth == 0  # theta from local_coordinates
     thetas = local_coordinates(mesh, settings, rho=rho) if plain else None
@@ -338,8 +340,9 @@ def local_evidence(
         an = _centred(an, np.asarray(mesh.vertices, np.float64), op, centres)
     out = []
     for theta in thetas:
-        samples = _samples(an, theta, smoother, rim)
-        out.append(sorted_mesh(samples.theta, samples.d, samples.valid))
+        for rim in masks:
+            samples = _samples(an, theta, smoother, rim)
+            out.append(sorted_mesh(samples.theta, samples.d, samples.valid))
     return out
 
 
@@ -375,9 +378,10 @@ def detect_local_many(
     best = np.argmax(z_factors, axis=1)
     rows = np.arange(len(keys))
     z = z_factors[rows, best]
-    p = np.minimum(1.0, len(evidence) * p_value_from_z(z))  # Bonferroni over the factors
+    p = np.minimum(1.0, len(evidence) * p_value_from_z(z))  # Bonferroni over factors x masks
     n = counts[rows, best]
-    factor = np.asarray(settings.search_factors, np.float64)[best]
+    masks = len(evidence) // len(settings.search_factors)  # factor-major (local_evidence)
+    factor = np.asarray(settings.search_factors, np.float64)[best // masks]
     return LocalDetection(z, p, decide(p, n, alpha), n, factor, z_factors, alpha)
 
 

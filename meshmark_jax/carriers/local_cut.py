@@ -13,6 +13,18 @@ bunny's 223 boundary vertices, session 9 part 2, where a band around every bound
 The band is decided by the mesh alone (its faces, its vertices and rho), never by the key,
 so under the null each unit's labels are still fair coins given the mesh: the bound of the
 score stays exact, as with ``rim`` (checked by wrong keys, benchmarks/cut_band_study.py).
+
+**Either mask** (``LocalUnits.cut_either``, the crop mode's choice). A blind detector cannot
+tell a cut from a rim the mesh had when it was marked (a scan's open edge), and there the
+band takes vertices that carry the mark: on the tuning meshes cropped 10 % before marking it
+cost 0.6-0.7 local z unattacked and up to 2.7 after a crop. With ``cut_either`` the detector
+reads the local part with the band and without it and takes the better, at twice the p
+(``detection_masks``: Bonferroni over the two masks, as over the factors of rho; both masks
+are the mesh's alone, so the bound stays exact). Where no loop is long enough the two masks
+are one, and the mesh is read once at no cost: which case applies is decided by the mesh
+alone too. On the tuning rows no trial then loses more than 0.13 z, against 2.7 for the band
+alone, and it keeps about half of the band's median gain at 10 % and 0.7-0.8 of it at 30 and
+50 % (benchmarks/RESULTS-cut-band.md).
 """
 
 from __future__ import annotations
@@ -22,7 +34,7 @@ import numpy as np
 from ..core.mesh import Mesh
 from .local_units import LocalUnits, _edge_codes, _unique_counts
 
-__all__ = ["boundary_loops", "cut_band", "detection_rim"]
+__all__ = ["boundary_loops", "cut_band", "detection_masks", "detection_rim"]
 
 
 def boundary_loops(mesh: Mesh):
@@ -81,3 +93,15 @@ def detection_rim(mesh: Mesh, settings: LocalUnits, rho, rim):
         return rim
     band = cut_band(mesh, rho, settings.cut_band, settings.cut_loop)
     return band if rim is None else rim | band
+
+
+def detection_masks(mesh: Mesh, settings: LocalUnits, rho, rim) -> list:
+    """The masks the detector reads the local part with (``local.local_evidence``; each a
+    ``(n,) bool`` of vertices left out, or None): ``[detection_rim]``; with
+    ``settings.cut_either`` and a cut on the mesh, ``[rim, detection_rim]`` (module
+    docstring), whose two tests ``local.detect_local_many`` pays for by Bonferroni."""
+    banded = detection_rim(mesh, settings, rho, rim)
+    if not settings.cut_either or banded is rim:
+        return [banded]
+    plain = np.zeros(mesh.n_vertices, bool) if rim is None else rim
+    return [banded] if np.array_equal(plain, banded) else [rim, banded]

@@ -130,6 +130,9 @@ class LocalUnits:
             boundary loop that is long enough to be a cut (``local_cut``); 0: not.
         cut_loop: the shortest loop that ``cut_band`` counts as a cut, in median rho (a
             mesh's own small holes are shorter and keep their vertices).
+        cut_either: with ``cut_band``, read the local part with the band and without it,
+            Bonferroni over the two where the mesh has a cut (``local_cut``); False: with
+            the band alone.
     """
 
     scale: float = 0.1
@@ -149,6 +152,7 @@ class LocalUnits:
     local_rho: int = 0
     cut_band: float = 0.0
     cut_loop: float = 4.0
+    cut_either: bool = False
 
     @classmethod
     def study(cls, step: float = 1.02, largest: float = 1.6, **kwargs) -> LocalUnits:
@@ -180,6 +184,7 @@ class LocalUnits:
             ("band", 0.0 <= self.band <= 3.0, "lie in [0, 3]"),
             ("cut_band", 0.0 <= self.cut_band <= 3.0, "lie in [0, 3]"),
             ("cut_loop", 0.0 <= self.cut_loop <= 1000.0, "lie in [0, 1000]"),
+            ("cut_either", isinstance(self.cut_either, bool), "be True or False"),
             (
                 "interleave",
                 isinstance(self.interleave, int) and 0 <= self.interleave <= 32,
