@@ -803,6 +803,30 @@ MUTATIONS = [
         "a crop chained with a simplification is lost: no part reads it",
     ),
     _m(
+        "cut band: the local part read with the band alone (cut_either ignored)",
+        "carriers/local_cut.py",
+        [
+            (
+                "    return [banded] if np.array_equal(plain, banded) else [rim, banded]",
+                "    return [banded]",
+            )
+        ],
+        ("tests/test_local_cut.py",),
+        "a rim the mesh had when marked is left out: up to 2.7 z lost after a crop",
+    ),
+    _m(
+        "cut band: the two masks not paid for",
+        "carriers/local.py",
+        [
+            (
+                "    p = np.minimum(1.0, len(evidence) * p_value_from_z(z))",
+                "    p = np.minimum(1.0, len(settings.search_factors) * p_value_from_z(z))",
+            )
+        ],
+        ("tests/test_local_cut.py",),
+        "the better of two readings reported without its Bonferroni factor: not a bound",
+    ),
+    _m(
         "crop mode: the smooth mark not written",
         "carriers/crop_embed.py",
         [

@@ -20,6 +20,12 @@ with five factors 0.98-1.02 of it. On an adaptive mesh a crop moves that median 
 35 % (dilo): held out, crops of 10 / 30 / 50 % over fish, dilo and igea were then detected
 20 / 11 / 15 times of 24, and are now detected 24 / 21 / 17 times. The local part is read in
 half the time (chosen on spot, the bunny and the horse; benchmarks/RESULTS-local-rho.md).
+Since session 17 the detector also reads the local part with a band of rho_i left out along
+each boundary loop at least 6 median rho long (a cut: a vertex there has a truncated ball,
+so it lands in a random unit), beside the reading without it, at twice the p where the mesh
+has such a loop (``local_cut``; a rim the mesh had when marked costs the band alone up to 2.7
+z). Chosen on the bunny and the horse; held out (fish, dilo, igea; keys 20-29) crops of 10 /
+30 / 50 % went from 44 / 39 / 26 of 44 to 44 / 43 / 38 (benchmarks/RESULTS-cut-band.md).
 
 **The smooth part, for the chain** (session 16, opt-in by name: ``carriers="crop-chain"``,
 ``CROP_SMOOTH``). A crop followed by a 50 % simplification and a similarity loses both parts
@@ -128,8 +134,17 @@ CROP_LOCAL_05 = LocalUnits(
 #: The local carrier's settings in the crop mode (module docstring; session 13, section 5,
 #: session 14's schedule, benchmarks/RESULTS-crop-tune.md): 0.5.0's, with session 15's rho
 #: per vertex (``LocalUnits.local_rho``, 16 rings) and so one factor of it
-#: (benchmarks/RESULTS-local-rho.md).
-CROP_LOCAL = dataclasses.replace(CROP_LOCAL_05, local_rho=16, search_factors=(1.0,))
+#: (benchmarks/RESULTS-local-rho.md), and session 17's band at a cut, read at detection
+#: only and beside the reading without it (``cut_band=1``, ``cut_loop=6``, ``cut_either``;
+#: ``local_cut``, benchmarks/RESULTS-cut-band.md).
+CROP_LOCAL = dataclasses.replace(
+    CROP_LOCAL_05,
+    local_rho=16,
+    search_factors=(1.0,),
+    cut_band=1.0,
+    cut_loop=6.0,
+    cut_either=True,
+)
 #: The local settings of each crop mode, by its ``carriers`` name.
 CROP_MODES = {"crop": CROP_LOCAL, "crop-0.5": CROP_LOCAL_05, "crop-chain": CROP_LOCAL}
 #: The third part of ``"crop-chain"`` (session 16): session 11's smooth local mode, each
