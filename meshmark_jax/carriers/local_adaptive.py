@@ -68,7 +68,7 @@ from .local_kernel import (
     _sources_many,
 )
 
-__all__ = ["adaptive_pairs", "adaptive_sums", "local_edge_length"]
+__all__ = ["adaptive_pairs", "adaptive_sums", "local_edge_length", "pairs_within"]
 
 #: sources per item and items per dispatch of the per-vertex pass (session 16; one
 #: compiled shape); blocks of ``TARGETS`` a group on the host
@@ -122,13 +122,16 @@ def _group_items(v, weight, rho, tgt, order, table, side):
     src, _, box = _sources_many(v, order, table, (low, high), side, big)
     per = np.bincount(box, minlength=blocks)  # sources a block
     items = np.maximum(1, -(-per // ITEM_SOURCES))  # a block with no source: one empty item
-    rank = np.arange(len(src)) - np.repeat(np.cumsum(per) - per, per)
-    item = np.repeat(np.cumsum(items) - items, per) + rank // ITEM_SOURCES
     count = -(-int(items.sum()) // ITEMS) * ITEMS
-    y = np.zeros((count, ITEM_SOURCES, 3), np.float32)
-    w = np.zeros((count, ITEM_SOURCES), np.float32)
-    y[item, rank % ITEM_SOURCES] = v[src] - centre[box]
-    w[item, rank % ITEM_SOURCES] = weight[src]
+    # each block's sources fill its items in order: slot = its first item's first slot + rank
+    slot = np.arange(len(src)) + np.repeat(
+        (np.cumsum(items) - items) * ITEM_SOURCES - (np.cumsum(per) - per), per
+    )
+    y = np.zeros((count * ITEM_SOURCES, 3), np.float32)
+    w = np.zeros(count * ITEM_SOURCES, np.float32)
+    y[slot] = v[src] - np.repeat(centre, per, axis=0)
+    w[slot] = weight[src]
+    y, w = y.reshape(count, ITEM_SOURCES, 3), w.reshape(count, ITEM_SOURCES)
     x = (pos - centre[:, None]).astype(np.float32)
     r = rho[full].reshape(blocks, TARGETS, 1).astype(np.float32)
     return x, r, y, w, items, centre
@@ -158,7 +161,8 @@ def _group_finish(pending, items, size):
     """One group's ``(size, 14)`` float64 sums (``(size, C)``, C the columns of the items'
     sums): each block's items added in float64."""
     parts = np.concatenate([np.asarray(p) for p in pending])[: int(items.sum())]
-    acc = np.add.reduceat(parts.astype(np.float64), np.cumsum(items) - items, axis=0)
+    # float64 sums of the float32 items without a float64 copy of them (a fifth faster)
+    acc = np.add.reduceat(parts, np.cumsum(items) - items, axis=0, dtype=np.float64)
     return acc.reshape(-1, parts.shape[-1])[:size]
 
 
@@ -229,8 +233,33 @@ def adaptive_pairs(v, radius):
     code = np.sort(i[keep] * np.int64(n) + j[keep])  # the order of session 15's np.unique
     i, j = code // n, code % n
     d2 = _squared_distances(v, i, j)
-    r2 = (0.5 * (radius[i] + radius[j])) ** 2
-    return i, j, (1.0 - d2 / r2) ** 2 * np.exp(-2.0 * d2 / r2)  # sigma = r / 2
+    return i, j, _pair_kernel(d2, (0.5 * (radius[i] + radius[j])) ** 2)
+
+
+def _pair_kernel(d2, r2):
+    """The residual smoother's kernel (1 - d^2 / r^2)^2 exp(-d^2 / 2 (r / 2)^2) of pairs at
+    squared distances ``d2`` within their squared radii ``r2`` (sigma = r / 2)."""
+    q = d2 / r2  # once: 2 (d2 / r2) is (2 d2) / r2 bit for bit
+    return (1.0 - q) ** 2 * np.exp(-2.0 * q)
+
+
+def pairs_within(v, radius: float):
+    """The residual smoother's pairs at one radius for the whole mesh: unordered (i, j),
+    i < j, with d < ``radius``, in the order of the k-d tree's ``query_pairs``, and their
+    kernel (``_pair_kernel``), for ``local_units.PairSmoother``: the pairs and the order of
+    ``local_units.residual_smoother``'s one-radius path, the kernel the same to float64
+    rounding, in half its time (session 17: its squared distances axis by axis,
+    ``_squared_distances``; igea cropped 30 %, the smooth part's 7.1 million pairs)."""
+    from scipy.spatial import cKDTree
+
+    v = np.asarray(v, np.float64)
+    radius = float(radius)
+    pairs = cKDTree(v).query_pairs(radius, output_type="ndarray")
+    i, j = np.ascontiguousarray(pairs[:, 0]), np.ascontiguousarray(pairs[:, 1])
+    d2 = _squared_distances(v, i, j)
+    keep = d2 < radius * radius
+    i, j, d2 = i[keep], j[keep], d2[keep]
+    return i, j, _pair_kernel(d2, radius * radius)
 
 
 def _squared_distances(v, i, j):

@@ -37,8 +37,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..core.mesh import Mesh
-from .local_units import _neighbour_pairs, _oriented_normals, residual_smoother
+from ..core.mesh import Mesh, vertex_areas
+from .local_adaptive import pairs_within
+from .local_units import PairSmoother, _neighbour_pairs, _oriented_normals
 
 __all__ = [
     "SmoothOperators",
@@ -75,6 +76,13 @@ def _bump(v: np.ndarray, radius: float):
     return sp.csr_matrix((values, (i[keep], j[keep])), shape=(len(v), len(v)))
 
 
+def _smoother(mesh: Mesh, v: np.ndarray, radius: float):
+    """``local_units.residual_smoother(mesh, radius)``: the same pairs in the same order, the
+    kernel to float64 rounding, from ``local_adaptive.pairs_within`` (session 17: igea
+    cropped 30 %, 0.97 s to 0.70 s for the smooth part's 7.1 million pairs)."""
+    return PairSmoother(*pairs_within(v, radius), vertex_areas(mesh))
+
+
 def smooth_operators(
     mesh: Mesh, rho: float, inner: float, outer: float, spread: float = 0.0
 ) -> SmoothOperators:
@@ -82,11 +90,11 @@ def smooth_operators(
     embedding's bumps) and the normals, on ``mesh`` (module docstring)."""
     v = np.asarray(mesh.vertices, np.float64)
     normals = _oriented_normals(v, np.asarray(mesh.faces, np.int64))
-    s_in = residual_smoother(mesh, inner * rho) if inner > 0 else None
+    s_in = _smoother(mesh, v, inner * rho) if inner > 0 else None
     if s_in is not None:
         normals = s_in @ normals
         normals /= np.maximum(np.linalg.norm(normals, axis=1), 1e-300)[:, None]
-    s_out = residual_smoother(mesh, outer * rho)
+    s_out = _smoother(mesh, v, outer * rho)
     bump = _bump(v, spread * rho) if spread > 0 else None
     return SmoothOperators(s_in, s_out, normals, bump)
 
