@@ -50,6 +50,12 @@ order; the pass builds 256 blocks at a time with array operations
 (``local_kernel._sources_many``) and sends items of 512 sources, 64 a dispatch, to one
 compiled ``vmap`` of ``_single_sums``, each block's items added in float64 (the sums agree
 with session 15's to float32 rounding, and with direct float64 sums at least as well).
+
+Session 17 (benchmarks/RESULTS-crop-chain.md, "Session 17"), for this pass and the dense
+pass that shares it (``local_dense``): the cell search reads only the cells within reach of
+each box (``local_kernel._row_span``), each block's sources go into their items by one slot
+index each, and the items' float64 sums need no float64 copy of them, the same sums bit for
+bit; ``pairs_within`` gives the smooth part's kernel pairs (``local_smooth``) at one radius.
 """
 
 from __future__ import annotations
