@@ -10,7 +10,9 @@ versions of those four functions, read with ``git show BASE:path`` and swapped i
 "after" (this tree) interleaved, median of ``--reps`` after a first call each (wall and CPU
 seconds); with ``--proposal`` a third, "proposal": "after" with two changes to
 ``local.local_evidence`` left to its owner (``Proposal``). Every version's parts are kept,
-so that the smooth part's z per factor and the decisions can be compared. Cold: ``meshmark
+so that the smooth part's z per factor and the decisions can be compared; ``--stages`` first
+clocks each stage (``STAGES``) in one warm call of each version, ``--cprofile`` lists the
+functions with the most own time in one more (cProfile). Cold: ``meshmark
 detect --key-file K --carriers crop-chain`` in a fresh process, on the suspect saved as PLY,
 the base commit's tree (``git archive BASE``) and this one interleaved, median of
 ``--cold-reps``. Suspects (``--suspects``): ``unmarked`` (the mesh cropped 30 %, x low:
@@ -105,8 +107,15 @@ class Proposal:
     rho (it does not depend on theta)."""
 
     def __init__(self):
-        self.original = (local.residual_smoother, local._samples)
+        self.original = (local.residual_smoother, local._samples, local.local_evidence)
         self.smoothers, self.samples = {}, {}
+
+    def evidence(self, *args, **kwargs):
+        """``local.local_evidence`` with both memos emptied first: nothing is kept from one
+        evidence (a part, a call) to the next."""
+        self.smoothers.clear()
+        self.samples.clear()
+        return self.original[2](*args, **kwargs)
 
     def smoother(self, mesh, radius):
         if np.ndim(radius):  # a radius per vertex: the library's own path
@@ -129,8 +138,8 @@ class Proposal:
     def use(self, on: bool) -> None:
         self.smoothers.clear()
         self.samples.clear()
-        local.residual_smoother, local._samples = (
-            (self.smoother, self.samples_of) if on else self.original
+        local.residual_smoother, local._samples, local.local_evidence = (
+            (self.smoother, self.samples_of, self.evidence) if on else self.original
         )
         if on:
             local_smooth._smoother = lambda mesh, v, radius: self.smoother(mesh, radius)
@@ -213,6 +222,83 @@ def warm(cut, key: int, versions: Versions, reps: int, labels) -> dict:
     }
 
 
+#: the stages ``--stages`` clocks: (module, name, label); the local part and the smooth part
+#: each call ``local.local_evidence``, whose steps these are
+STAGES = (
+    (crop, "detect_pair_affine", "pair"),
+    (crop, "detect_local", "local part, smooth part"),
+    (local, "residual_smoother", "smoother (highpass)"),
+    (local, "frames_at", "local part's pass"),
+    (local, "local_coordinates", "smooth part's dense pass"),
+    (local, "_smooth_ops", "smooth_operators"),
+    (local, "smooth_analysis", "smooth_analysis"),
+    (local, "_samples", "_samples (each factor)"),
+    (local, "detect_sorted", "statistics (each factor)"),
+)
+
+
+def _clocked(clock: dict) -> list:
+    """Puts a wall clock on each of ``STAGES`` (as they are now); returns what to put back."""
+    originals = []
+    for module, name, label in STAGES:
+        function = getattr(module, name)
+        originals.append((module, name, function))
+
+        def timed(*a, _f=function, _label=label, **k):
+            t0 = time.perf_counter()
+            out = _f(*a, **k)
+            clock.setdefault(_label, []).append(round(time.perf_counter() - t0, 3))
+            return out
+
+        setattr(module, name, timed)
+    return originals
+
+
+def stages(cut, key: int, versions: Versions, labels) -> dict:
+    """Each stage's wall seconds in one warm call of each version (after a first call)."""
+    settings, smooth = crop.crop_mode("crop-chain")
+    out = {}
+    for label in labels:
+        versions.use(label)  # first: the version's functions, then the clocks on them
+        clock = {}
+        originals = _clocked(clock)
+        try:
+            crop.detect_crop(cut, key, Params(), settings, smooth=smooth, early=True)
+            clock.clear()
+            t0 = time.perf_counter()
+            crop.detect_crop(cut, key, Params(), settings, smooth=smooth, early=True)
+            out[label] = {"total": round(time.perf_counter() - t0, 3), **clock}
+        finally:
+            for module, name, function in originals:
+                setattr(module, name, function)
+    versions.use("after")
+    return out
+
+
+def profiled(cut, key: int, versions: Versions, labels, top: int = 15) -> dict:
+    """The ``top`` functions by own time (cProfile) of one warm call of each version."""
+    import cProfile
+    import pstats
+
+    settings, smooth = crop.crop_mode("crop-chain")
+    out = {}
+    for label in labels:
+        versions.use(label)
+        crop.detect_crop(cut, key, Params(), settings, smooth=smooth, early=True)
+        profile = cProfile.Profile()
+        profile.enable()
+        crop.detect_crop(cut, key, Params(), settings, smooth=smooth, early=True)
+        profile.disable()
+        stats = pstats.Stats(profile).stats  # (file, line, name) -> (calls, _, own, cumulative, _)
+        rows = sorted(stats.items(), key=lambda item: -item[1][2])[:top]
+        out[label] = [
+            {"function": f"{Path(f).name}:{line}({name})", "calls": c[0], "own_s": round(c[2], 3)}
+            for (f, line, name), c in rows
+        ]
+    versions.use("after")
+    return out
+
+
 def _tree(base: str, into: Path) -> Path:
     """The base commit's tree in ``into`` (``git archive``), for the cold runs."""
     data = subprocess.run(["git", "archive", base], capture_output=True, cwd=ROOT, check=True)
@@ -239,6 +325,10 @@ def run_suspect(name: str, kind: str, args, versions: Versions, base_tree: Path)
     row = {"mesh": name, "key": args.key, "suspect": kind, "vertices": cut.n_vertices}
     row["load_before"] = os.getloadavg()[0]
     labels = ("before", "after", "proposal") if args.proposal else ("before", "after")
+    if args.stages:
+        row["stages_s"] = stages(cut, args.key, versions, labels)
+    if args.cprofile:
+        row["cprofile"] = profiled(cut, args.key, versions, labels)
     row.update(warm(cut, args.key, versions, args.reps, labels))
     with tempfile.TemporaryDirectory() as tmp:
         path, keyfile = Path(tmp) / "cut.ply", Path(tmp) / "owner.key"
@@ -265,6 +355,8 @@ def main(argv=None) -> int:
     ap.add_argument("--cold-reps", type=int, default=2)
     ap.add_argument("--base", default=BASE, help="the commit to compare against")
     ap.add_argument("--proposal", action="store_true", help="also time Proposal, warm")
+    ap.add_argument("--stages", action="store_true", help="first clock each stage once")
+    ap.add_argument("--cprofile", action="store_true", help="and profile one call (cProfile)")
     ap.add_argument("--out", default=str(OUT))
     args = ap.parse_args(argv)
     versions = Versions(args.base)

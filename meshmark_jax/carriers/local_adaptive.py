@@ -254,7 +254,7 @@ def pairs_within(v, radius: float):
     i < j, with d < ``radius``, in the order of the k-d tree's ``query_pairs``, and their
     kernel (``_pair_kernel``), for ``local_units.PairSmoother``: the pairs and the order of
     ``local_units.residual_smoother``'s one-radius path, the kernel the same to float64
-    rounding, in half its time (session 17: its squared distances axis by axis,
+    rounding, in 0.7 of its time (session 17: its squared distances axis by axis,
     ``_squared_distances``; igea cropped 30 %, the smooth part's 7.1 million pairs)."""
     from scipy.spatial import cKDTree
 
