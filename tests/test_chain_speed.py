@@ -84,19 +84,70 @@ def test_rows_beyond_the_reach_are_left_out(spot):
     assert kept < 0.85 * whole
 
 
+def _reference_pairs(v, radius):
+    """The smoother's pairs and kernel written out directly (sessions 9-16's code): every
+    pair nearer than ``radius`` (the k-d tree's order), window (1 - d^2/r^2)^2 times a
+    Gaussian of sigma r / 2."""
+    from scipy.spatial import cKDTree
+
+    pairs = cKDTree(v).query_pairs(radius, output_type="ndarray")
+    i, j = pairs[:, 0], pairs[:, 1]
+    d2 = np.sum((v[i] - v[j]) ** 2, axis=1)
+    keep = d2 < radius * radius
+    i, j, d2 = i[keep], j[keep], d2[keep]
+    return i, j, (1.0 - d2 / radius**2) ** 2 * np.exp(-d2 / (2.0 * (radius / 2.0) ** 2))
+
+
 def test_pairs_within_are_the_smoothers(spot):
-    """``pairs_within`` gives ``residual_smoother``'s pairs at one radius, in its order, with
-    its kernel to float64 rounding (tol 1e-12), and the smooth part's operators
-    (``smooth_operators``, which now take them) smooth as ``residual_smoother`` does (tol
-    1e-12 of the coordinates' range). Break tried: the kernel's sigma r instead of r / 2
-    (``-0.5 * q`` in ``_pair_kernel``): the kernels differ by up to 0.15 and this fails."""
+    """``pairs_within`` (the one-radius path of ``residual_smoother`` since session 17, and
+    so of the smooth part's operators) gives every pair within the radius, in the k-d tree's
+    order, with the kernel written out (tol 1e-12); ``smooth_operators`` smooths with it, and
+    takes a ``known`` kernel of its outer radius as it is. Break tried: the kernel's sigma r
+    instead of r / 2 (``-0.5 * q`` in ``_pair_kernel``): the kernels differ by up to 0.15 and
+    this fails."""
     v = np.asarray(spot.vertices, np.float64)
     rho = float(descriptor_radius(spot, CROP_SMOOTH))
     for radius in (0.25 * rho, 0.5 * rho):
-        old = residual_smoother(spot, radius)
+        i0, j0, k0 = _reference_pairs(v, radius)
         i, j, k = pairs_within(v, radius)
-        assert np.array_equal(i, old.i) and np.array_equal(j, old.j)
-        assert np.max(np.abs(k - old.k)) < 1e-12
+        assert np.array_equal(i, i0) and np.array_equal(j, j0)
+        assert np.max(np.abs(k - k0)) < 1e-12
+        old = residual_smoother(spot, radius)
+        assert np.array_equal(old.i, i0) and np.max(np.abs(old.k - k0)) < 1e-12
     ops = smooth_operators(spot, rho, *CROP_SMOOTH.smooth)
-    old = residual_smoother(spot, CROP_SMOOTH.smooth[1] * rho)
-    assert np.max(np.abs(ops.outer @ v - old @ v)) < 1e-12 * np.ptp(v)
+    outer = CROP_SMOOTH.smooth[1] * rho
+    i0, j0, k0 = _reference_pairs(v, outer)
+    assert np.array_equal(ops.outer.i, i0) and np.max(np.abs(ops.outer.k - k0)) < 1e-12
+    shared = residual_smoother(spot, outer)
+    assert smooth_operators(spot, rho, *CROP_SMOOTH.smooth, known=(outer, shared)).outer is shared
+    assert (
+        smooth_operators(spot, rho, *CROP_SMOOTH.smooth, known=(0.9 * outer, shared)).outer
+        is not shared
+    )
+
+
+def test_smooth_evidence_builds_its_kernel_and_residual_once(spot, monkeypatch):
+    """``local_evidence`` with ``CROP_SMOOTH`` (highpass 0.25 and an outer kernel at 0.25 rho)
+    builds the one kernel once, not twice, and takes the residual once per mask, not once per
+    factor of rho (four here); the results themselves are checked by the smooth part's tests
+    (tests/test_crop_smooth.py, tests/test_local_smooth.py). Breaks tried: ``known`` not passed
+    (two kernels), the residual taken inside the loop over factors (four)."""
+    from meshmark_jax.carriers import local, local_samples, local_smooth
+
+    built, taken = [], []
+    real_smoother, real_residual = local_samples.residual_smoother, local._residual
+
+    def smoother(mesh, radius):
+        built.append(radius)
+        return real_smoother(mesh, radius)
+
+    def residual(*args):
+        taken.append(1)
+        return real_residual(*args)
+
+    monkeypatch.setattr(local_samples, "residual_smoother", smoother)
+    monkeypatch.setattr(local_smooth, "residual_smoother", smoother)
+    monkeypatch.setattr(local, "_residual", residual)
+    evidence = local.local_evidence(spot, CROP_SMOOTH)
+    assert len(evidence) == len(CROP_SMOOTH.search_factors) == 4
+    assert len(built) == 1 and len(taken) == 1

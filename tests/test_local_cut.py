@@ -96,7 +96,9 @@ def test_detection_leaves_the_band_out(cut_and_hole, monkeypatch):
     seen = []
     real = local._samples
     monkeypatch.setattr(
-        local, "_samples", lambda an, th, sm, rim: seen.append(rim) or real(an, th, sm, rim)
+        local,
+        "_samples",
+        lambda an, th, sm, rim, *res: seen.append(rim) or real(an, th, sm, rim, *res),
     )
     mesh = cut_and_hole
     rim = boundary_vertices(mesh.faces, mesh.n_vertices)

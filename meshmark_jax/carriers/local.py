@@ -41,7 +41,6 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-import jax.numpy as jnp
 import numpy as np
 
 from ..core.analysis import analyse, connectivity, neighbourhood_operator
@@ -50,22 +49,20 @@ from ..core.keys import LabelledIntervals, stack_intervals
 from ..core.mesh import Mesh, validate_mesh
 from ..core.params import Params
 from ..core.score import decide, p_value_from_z, z_from_p
-from ..core.statistics import Samples, Thresholds
+from ..core.statistics import Thresholds
 from ..detection.batched import detect_sorted, sorted_mesh
 from ..detection.candidates import combine_p
 from ..embedding.rule import radial_move, rule_offsets, usable_count
-from .local_centre import centre_move, frames_at, local_residual
+from .local_centre import centre_move, frames_at
 from .local_cut import detection_masks
-from .local_smooth import smooth_analysis, smooth_move, smooth_operators
+from .local_samples import _centred, _residual, _rim, _samples, _smooth_ops, _smoother
+from .local_smooth import smooth_analysis, smooth_move
 from .local_units import (
     LocalUnits,
-    boundary_vertices,
     descriptor_radius,
     local_coordinates,
     local_key,
     local_params,
-    residual_smoother,
-    rim_band,
 )
 
 __all__ = [
@@ -138,37 +135,6 @@ def _intervals(keys, params: Params) -> LabelledIntervals:
     return stack_intervals([local_key(k) for k in keys], params)
 
 
-def _smoother(mesh: Mesh, settings: LocalUnits, rho=None):
-    if settings.highpass == 0:
-        return None
-    rho = descriptor_radius(mesh, settings) if rho is None else rho
-    return residual_smoother(mesh, settings.highpass * rho)
-
-
-def _samples(an, theta: np.ndarray, smoother=None, rim=None) -> Samples:
-    """The analysis's residual (d_r, less its local mean S d_r with ``smoother`` S) and
-    validity, with the local coordinate as theta (padding:
-    4 > pi). ``rim`` (``(n,) bool``): vertices left out, of the statistics and of S d (whose
-    weights are then renormalised over the vertices kept)."""
-    n = theta.shape[0]
-    full = np.full(an.theta.shape[0], 4.0, np.float32)
-    full[:n] = theta
-    d = an.d
-    valid = np.asarray(an.valid)
-    if rim is not None:
-        valid = valid & ~np.pad(rim, (0, len(full) - n))
-    if smoother is not None:
-        keep = valid[:n]
-        dn = np.where(keep, np.asarray(d, np.float64)[:n], 0.0)
-        if rim is None:
-            dn = dn - smoother @ dn
-        else:  # the mean over the vertices kept: the rim's outliers do not leak into it
-            dn = dn - (smoother @ dn) / np.maximum(smoother @ keep.astype(np.float64), 1e-12)
-        d = np.zeros(len(full), np.float32)
-        d[:n] = np.where(keep, dn, 0.0)
-    return Samples(jnp.asarray(full), jnp.asarray(d), jnp.asarray(valid))
-
-
 def _coordinate_and_centres(mesh: Mesh, settings: LocalUnits, rho=None):
     """theta at rho ``(n,)`` and, with ``settings.depth`` > 0, the residual's centres
     ``(n, 3)`` (``local_centre``) from the same pass of the kernel; else centres None."""
@@ -183,30 +149,6 @@ def local_frame(mesh: Mesh, settings: LocalUnits | None = None):
     """``(theta (n,), centres (n, 3) or None)``: the units and residual centres that
     ``embed_local`` takes as ``coordinate`` and ``centres`` (one kernel pass)."""
     return _coordinate_and_centres(mesh, _settings(settings))
-
-
-def _centred(an, vertices, op, centres):
-    """``an`` with d replaced by the residual about the local ``centres`` (normalised units,
-    padded as ``an.d``); ``an`` itself where ``centres`` is None."""
-    if centres is None:
-        return an
-    d = np.zeros(an.d.shape[0], np.float32)
-    d[: len(vertices)] = local_residual(vertices, op, centres) / an.norm.scale
-    return an._replace(d=jnp.asarray(d))
-
-
-def _smooth_ops(mesh: Mesh, settings: LocalUnits, rho: float):
-    """``local_smooth.smooth_operators`` at ``rho`` with ``settings.smooth``; None if unset."""
-    return smooth_operators(mesh, rho, *settings.smooth) if settings.smooth else None
-
-
-def _rim(mesh: Mesh, settings: LocalUnits, rho=None):
-    if not settings.rim:
-        return None
-    if settings.band > 0:
-        rho = descriptor_radius(mesh, settings) if rho is None else rho
-        return rim_band(mesh, settings.band * rho)
-    return boundary_vertices(mesh.faces, mesh.n_vertices)
 
 
 def embed_local(
@@ -330,8 +272,10 @@ def local_evidence(
     radii = [rho * float(g) for g in settings.search_factors]
     plain = settings.smooth or settings.depth == 0  # theta from local_coordinates
     thetas = local_coordinates(mesh, settings, rho=rho) if plain else None
-    if settings.smooth:  # the band of the surface's smoothings (local_smooth)
-        ops = _smooth_ops(mesh, settings, radii[0])
+    if settings.smooth:  # the band of the surface's smoothings (local_smooth), its kernel at
+        # highpass x rho built once (the smoother's)
+        known = None if smoother is None else (settings.highpass * rho, smoother)
+        ops = _smooth_ops(mesh, settings, radii[0], known)
         an = smooth_analysis(an, np.asarray(mesh.vertices, np.float64), ops)
     elif settings.depth > 0:  # the residual about local centres: theta at every factor and
         # the centres from one pass (local_centre.frames_at, session 15)
@@ -339,9 +283,11 @@ def local_evidence(
         op = neighbourhood_operator(mesh, lp, conn)
         an = _centred(an, np.asarray(mesh.vertices, np.float64), op, centres)
     out = []
+    n = mesh.n_vertices  # the residual once per mask: it does not depend on theta
+    residuals = [_residual(an, n, smoother, rim) for rim in masks]
     for theta in thetas:
-        for rim in masks:
-            samples = _samples(an, theta, smoother, rim)
+        for rim, residual in zip(masks, residuals, strict=True):
+            samples = _samples(an, theta, smoother, rim, residual)
             out.append(sorted_mesh(samples.theta, samples.d, samples.valid))
     return out
 

@@ -252,10 +252,11 @@ def _pair_kernel(d2, r2):
 def pairs_within(v, radius: float):
     """The residual smoother's pairs at one radius for the whole mesh: unordered (i, j),
     i < j, with d < ``radius``, in the order of the k-d tree's ``query_pairs``, and their
-    kernel (``_pair_kernel``), for ``local_units.PairSmoother``: the pairs and the order of
-    ``local_units.residual_smoother``'s one-radius path, the kernel the same to float64
-    rounding, in 0.7 of its time (session 17: its squared distances axis by axis,
-    ``_squared_distances``; igea cropped 30 %, the smooth part's 7.1 million pairs)."""
+    kernel (``_pair_kernel``), for ``local_units.PairSmoother``: since session 17 the one-radius
+    path of ``local_units.residual_smoother`` itself (the pairs and the order of its earlier
+    code, the kernel the same to float64 rounding, in 0.7 of its time: its squared distances
+    axis by axis, ``_squared_distances``; igea cropped 30 %, the smooth part's 7.1 million
+    pairs)."""
     from scipy.spatial import cKDTree
 
     v = np.asarray(v, np.float64)

@@ -37,9 +37,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..core.mesh import Mesh, vertex_areas
-from .local_adaptive import pairs_within
-from .local_units import PairSmoother, _neighbour_pairs, _oriented_normals
+from ..core.mesh import Mesh
+from .local_units import _neighbour_pairs, _oriented_normals, residual_smoother
 
 __all__ = [
     "SmoothOperators",
@@ -77,24 +76,27 @@ def _bump(v: np.ndarray, radius: float):
 
 
 def _smoother(mesh: Mesh, v: np.ndarray, radius: float):
-    """``local_units.residual_smoother(mesh, radius)``: the same pairs in the same order, the
-    kernel to float64 rounding, from ``local_adaptive.pairs_within`` (session 17: igea
-    cropped 30 %, 0.97 s to 0.70 s for the smooth part's 7.1 million pairs)."""
-    return PairSmoother(*pairs_within(v, radius), vertex_areas(mesh))
+    """``local_units.residual_smoother(mesh, radius)`` (its one-radius path is
+    ``local_adaptive.pairs_within``'s pairs and kernel since session 17; ``v``: unused, the
+    call sites' positions)."""
+    return residual_smoother(mesh, radius)
 
 
 def smooth_operators(
-    mesh: Mesh, rho: float, inner: float, outer: float, spread: float = 0.0
+    mesh: Mesh, rho: float, inner: float, outer: float, spread: float = 0.0, known=None
 ) -> SmoothOperators:
     """The kernels of radii ``inner`` x rho, ``outer`` x rho (and ``spread`` x rho for the
-    embedding's bumps) and the normals, on ``mesh`` (module docstring)."""
+    embedding's bumps) and the normals, on ``mesh`` (module docstring). ``known``: a
+    ``(radius, smoother)`` already built on ``mesh`` (``_smoother``'s kernel), used for a
+    kernel of exactly that radius instead of building it again (``local.local_evidence``)."""
     v = np.asarray(mesh.vertices, np.float64)
     normals = _oriented_normals(v, np.asarray(mesh.faces, np.int64))
     s_in = _smoother(mesh, v, inner * rho) if inner > 0 else None
     if s_in is not None:
         normals = s_in @ normals
         normals /= np.maximum(np.linalg.norm(normals, axis=1), 1e-300)[:, None]
-    s_out = _smoother(mesh, v, outer * rho)
+    radius = outer * rho
+    s_out = known[1] if known is not None and known[0] == radius else _smoother(mesh, v, radius)
     bump = _bump(v, spread * rho) if spread > 0 else None
     return SmoothOperators(s_in, s_out, normals, bump)
 

@@ -372,22 +372,14 @@ def residual_smoother(mesh: Mesh, radius: float) -> PairSmoother:
     """The row-normalised kernel ``S`` (``(n, n)``, sigma = ``radius`` / 2, ``PairSmoother``)
     whose ``d - S d`` removes from a residual its local mean: the part that the shape (and
     so the descriptor) explains, leaving each unit's residuals centred on 0."""
-    from scipy.spatial import cKDTree
-
+    v = np.asarray(mesh.vertices, np.float64)
     if np.ndim(radius):  # a radius per vertex (``LocalUnits.local_rho``)
         from .local_adaptive import adaptive_pairs
 
-        v = np.asarray(mesh.vertices, np.float64)
         return PairSmoother(*adaptive_pairs(v, radius), vertex_areas(mesh))
-    v = np.asarray(mesh.vertices, np.float64)
-    pairs = cKDTree(v).query_pairs(radius, output_type="ndarray")
-    i, j = pairs[:, 0], pairs[:, 1]
-    d2 = np.sum((v[i] - v[j]) ** 2, axis=1)
-    keep = d2 < radius * radius
-    i, j, d2 = i[keep], j[keep], d2[keep]
-    window = (1.0 - d2 / (radius * radius)) ** 2  # C1 at the radius: no jump in h
-    k = window * np.exp(-d2 / (2.0 * (radius / 2.0) ** 2))
-    return PairSmoother(i, j, k, vertex_areas(mesh))
+    from .local_adaptive import pairs_within  # the kernel's one home (session 17)
+
+    return PairSmoother(*pairs_within(v, radius), vertex_areas(mesh))
 
 
 def shape_descriptor(mesh: Mesh, radius: float) -> np.ndarray:
