@@ -153,7 +153,11 @@ CROP_MODES = {"crop": CROP_LOCAL, "crop-0.5": CROP_LOCAL_05, "crop-chain": CROP_
 #: simplification keeps that height and that rho, so this part reads the chain (crop 10 % + 50 %
 #: simplification + similarity) that the per-vertex rho of ``CROP_LOCAL`` loses: a 50 %
 #: simplification lengthens the edges by 1.4-1.5 (benchmarks/RESULTS-crop-local.md, session 11;
-#: benchmarks/RESULTS-crop-chain.md).
+#: benchmarks/RESULTS-crop-chain.md). Since session 17 it is also read with a band of rho left
+#: out along each boundary loop at least 2 of its (area-set) rho long, beside the reading
+#: without it, as the local part is (``cut_either``): on the tuning meshes' chains (bunny,
+#: horse, keys 20-22) 10 of 12 found at 10 % against 8; held out (fish, dilo, igea, keys
+#: 20-24) 11 of 30 both ways, the smooth z up by a median 0.05 (benchmarks/RESULTS-cut-band.md).
 CROP_SMOOTH = LocalUnits.study(
     step=1.02,
     largest=1.07,
@@ -164,6 +168,9 @@ CROP_SMOOTH = LocalUnits.study(
     highpass=0.25,
     rim=True,
     passes=2,
+    cut_band=1.0,
+    cut_loop=2.0,
+    cut_either=True,
 )
 #: The smooth part of each crop mode, by its ``carriers`` name: only ``"crop-chain"`` has one.
 CROP_SMOOTH_MODES = {"crop": None, "crop-0.5": None, "crop-chain": CROP_SMOOTH}
