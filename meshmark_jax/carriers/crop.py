@@ -24,8 +24,8 @@ Since session 17 the detector also reads the local part with a band of rho_i lef
 each boundary loop at least 6 median rho long (a cut: a vertex there has a truncated ball,
 so it lands in a random unit), beside the reading without it, at twice the p where the mesh
 has such a loop (``local_cut``; a rim the mesh had when marked costs the band alone up to 2.7
-z). Chosen on the bunny and the horse; held out (fish, dilo, igea; keys 20-29) crops of 10 /
-30 / 50 % went from 44 / 39 / 26 of 44 to 44 / 43 / 38 (benchmarks/RESULTS-cut-band.md).
+z). Chosen on the bunny and the horse; held out (fish and dilo keys 20-39, igea 20-21) crops
+of 10 / 30 / 50 % went from 84 / 76 / 47 of 84 to 84 / 83 / 71 (benchmarks/RESULTS-cut-band.md).
 
 **The smooth part, for the chain** (session 16, opt-in by name: ``carriers="crop-chain"``,
 ``CROP_SMOOTH``). A crop followed by a 50 % simplification and a similarity loses both parts
