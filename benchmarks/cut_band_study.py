@@ -94,15 +94,17 @@ class SharedPasses:
             setattr(local, name, fn)
 
 
-def parse_settings(text: str):
-    """``"w:L[:e],..."`` -> [(label, LocalUnits)], each ``CROP_LOCAL`` with cut_band w,
-    cut_loop L, and ``cut_either`` where ``:e`` follows (else the band alone)."""
+def parse_settings(text: str, base=None):
+    """``"w:L[:e],..."`` -> [(label, LocalUnits)], each ``base`` (``crop.CROP_LOCAL`` if None)
+    with cut_band w, cut_loop L, and ``cut_either`` where ``:e`` follows (else the band
+    alone)."""
+    base = crop.CROP_LOCAL if base is None else base
     out = []
     for item in text.split(","):
         w, loop, *either = item.split(":")
         w, loop, both = float(w), float(loop), either == ["e"]
         label = f"w{w:g}-L{loop:g}" + ("-either" if both else "")
-        units = dataclasses.replace(crop.CROP_LOCAL, cut_band=w, cut_loop=loop, cut_either=both)
+        units = dataclasses.replace(base, cut_band=w, cut_loop=loop, cut_either=both)
         out.append((label, units))
     return out
 

@@ -20,7 +20,6 @@ spot, one key, one chain.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -32,6 +31,7 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
 import crop_mode_study as cms  # noqa: E402
+from cut_band_study import parse_settings  # noqa: E402
 from local_triple_study import load  # noqa: E402
 
 import meshmark_jax as mm  # noqa: E402
@@ -39,19 +39,6 @@ from meshmark_jax.carriers import crop  # noqa: E402
 from meshmark_jax.carriers.local import detect_local  # noqa: E402
 
 OUT = ROOT / "benchmarks" / "results" / "smooth_band_study.json"
-
-
-def parse_settings(text: str):
-    """``"w:L[:e],..."`` -> [(label, LocalUnits)]: ``CROP_SMOOTH`` with cut_band w, cut_loop
-    L and, with ``:e``, ``cut_either``."""
-    out = []
-    for item in text.split(","):
-        w, loop, *either = item.split(":")
-        w, loop, both = float(w), float(loop), either == ["e"]
-        label = f"w{w:g}-L{loop:g}" + ("-either" if both else "")
-        units = dataclasses.replace(crop.CROP_SMOOTH, cut_band=w, cut_loop=loop, cut_either=both)
-        out.append((label, units))
-    return out
 
 
 def trial(attacked, key, settings) -> dict:
@@ -110,7 +97,7 @@ def main(argv=None) -> int:
     ap.add_argument("--smoke", action="store_true", help="spot, one key, one chain")
     ap.add_argument("--out", default=str(OUT))
     args = ap.parse_args(argv)
-    settings = parse_settings(args.settings)
+    settings = parse_settings(args.settings, crop.CROP_SMOOTH)
     if args.smoke:
         meshes, keys, chains, marked_dir = ["spot.obj"], [20], 1, None
     else:
