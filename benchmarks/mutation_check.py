@@ -503,7 +503,7 @@ MUTATIONS = [
     ),
     _m(
         "local: rim leaks into the local mean",
-        "carriers/local.py",
+        "carriers/local_samples.py",
         [
             (
                 "dn = np.where(keep, np.asarray(d, np.float64)[:n], 0.0)",
@@ -515,8 +515,8 @@ MUTATIONS = [
     ),
     _m(
         "local: rim kept valid",
-        "carriers/local.py",
-        [("valid = valid & ~np.pad(rim, (0, len(full) - n))", "valid = valid")],
+        "carriers/local_samples.py",
+        [("valid = valid & ~np.pad(rim, (0, len(valid) - n))", "valid = valid")],
         ("tests/test_local_scale.py", "-k", "rim_left"),
         "the rim's vertices stay in the statistics",
     ),
