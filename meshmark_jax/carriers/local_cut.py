@@ -86,7 +86,7 @@ def cut_band(mesh: Mesh, rho, width: float, loop: float) -> np.ndarray:
 
 
 def detection_rim(mesh: Mesh, settings: LocalUnits, rho, rim):
-    """The vertices the detector leaves out: ``rim`` (``local._rim``'s mask or None) and,
+    """The vertices the detector leaves out: ``rim`` (``local_samples._rim``'s mask or None) and,
     with ``settings.cut_band`` > 0, the band at the cuts (``cut_band``); ``rim`` itself
     where ``cut_band`` is 0."""
     if settings.cut_band <= 0:
