@@ -135,7 +135,7 @@ class Proposal:
         full[: theta.shape[0]] = theta
         return self.samples[key]._replace(theta=jnp.asarray(full))
 
-    def use(self, on: bool) -> None:
+    def use(self, on: bool) -> None:  # since the lead built it (session 17), "after" has it too
         self.smoothers.clear()
         self.samples.clear()
         local.residual_smoother, local._samples, local.local_evidence = (

@@ -75,13 +75,6 @@ def _bump(v: np.ndarray, radius: float):
     return sp.csr_matrix((values, (i[keep], j[keep])), shape=(len(v), len(v)))
 
 
-def _smoother(mesh: Mesh, v: np.ndarray, radius: float):
-    """``local_units.residual_smoother(mesh, radius)`` (its one-radius path is
-    ``local_adaptive.pairs_within``'s pairs and kernel since session 17; ``v``: unused, the
-    call sites' positions)."""
-    return residual_smoother(mesh, radius)
-
-
 def smooth_operators(
     mesh: Mesh, rho: float, inner: float, outer: float, spread: float = 0.0, known=None
 ) -> SmoothOperators:
@@ -91,12 +84,14 @@ def smooth_operators(
     kernel of exactly that radius instead of building it again (``local.local_evidence``)."""
     v = np.asarray(mesh.vertices, np.float64)
     normals = _oriented_normals(v, np.asarray(mesh.faces, np.int64))
-    s_in = _smoother(mesh, v, inner * rho) if inner > 0 else None
+    s_in = residual_smoother(mesh, inner * rho) if inner > 0 else None
     if s_in is not None:
         normals = s_in @ normals
         normals /= np.maximum(np.linalg.norm(normals, axis=1), 1e-300)[:, None]
     radius = outer * rho
-    s_out = known[1] if known is not None and known[0] == radius else _smoother(mesh, v, radius)
+    s_out = (
+        known[1] if known is not None and known[0] == radius else residual_smoother(mesh, radius)
+    )
     bump = _bump(v, spread * rho) if spread > 0 else None
     return SmoothOperators(s_in, s_out, normals, bump)
 
