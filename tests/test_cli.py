@@ -142,3 +142,20 @@ def test_crop_chain_embed_names_its_marks_and_its_record_selects_it(
     assert main(["detect", str(out), "--key-file", str(keyfile), "--json"]) == 0
     found = json.loads(capsys.readouterr().out)
     assert found["watermarked"] and found["carriers_tested"] >= 3
+
+
+def test_embed_output_as_o_flag(tmp_path, spot_path, keyfile, capsys):
+    """``embed IN -o OUT`` writes OUT as ``embed IN OUT`` does; an output given twice or not at
+    all is a usage error (status 2) that writes nothing."""
+    out = tmp_path / "o.obj"
+    assert main(["embed", str(spot_path), "-o", str(out), "--key-file", str(keyfile)]) == 0
+    assert out.exists() and (tmp_path / "o.obj.mark.json").exists()
+    assert main(["detect", str(out), "--key-file", str(keyfile), "--exit-code"]) == 0
+    capsys.readouterr()
+    other = tmp_path / "p.obj"
+    for argv in (["-o", str(other), str(tmp_path / "q.obj")], []):
+        with pytest.raises(SystemExit) as exc:
+            main(["embed", str(spot_path), *argv, "--key-file", str(keyfile)])
+        assert exc.value.code == 2
+        assert "output" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir() if p.suffix == ".obj") == ["o.obj"]

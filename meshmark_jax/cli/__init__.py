@@ -23,7 +23,7 @@ from .commands import cmd_demo, cmd_experiment, cmd_keygen, cmd_keys_add, cmd_sc
 from .common import EXIT_USAGE
 from .detect import cmd_detect
 from .embed import cmd_embed
-from .parser import build_parser
+from .parser import build_parser, finish
 
 __all__ = [
     "EXIT_USAGE",
@@ -73,7 +73,7 @@ def _one_line_warning(message, category, filename, lineno, file=None, line=None)
 
 def main(argv=None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = finish(parser.parse_args(argv))
     try:
         with warnings.catch_warnings():
             warnings.showwarning = _one_line_warning

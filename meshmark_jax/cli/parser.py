@@ -87,6 +87,17 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def finish(args: argparse.Namespace) -> argparse.Namespace:
+    """What argparse cannot check alone: ``embed``'s output file, given second (``embed IN
+    OUT``) or as ``-o OUT``, exactly once (else the subcommand's usage error, status 2)."""
+    if args.command == "embed":
+        if (args.output is None) == (args.output_flag is None):
+            how = "two output files" if args.output is not None else "no output file"
+            args.usage_error(f"{how}: give the new file as OUTPUT or as -o OUTPUT, once")
+        args.output = args.output if args.output is not None else args.output_flag
+    return args
+
+
 def _add_keygen(sub) -> None:
     p = sub.add_parser("keygen", help="write a new random key file (owner-only permissions)")
     p.add_argument("keyfile", type=Path)
@@ -94,10 +105,19 @@ def _add_keygen(sub) -> None:
     p.set_defaults(func=cmd_keygen)
 
 
+def _add_embed_files(p: argparse.ArgumentParser) -> None:
+    """``embed``'s input and its output, given second or as ``-o`` (``finish`` checks that it
+    is given once)."""
+    p.add_argument("input", type=Path)
+    p.add_argument("output", type=Path, nargs="?", help="the new file (or -o OUTPUT)")
+    p.add_argument(
+        "-o", "--output", dest="output_flag", type=Path, metavar="OUTPUT", help="the new file"
+    )
+
+
 def _add_embed(sub) -> None:
     p = sub.add_parser("embed", help="watermark a mesh file into a new file")
-    p.add_argument("input", type=Path)
-    p.add_argument("output", type=Path)
+    _add_embed_files(p)
     _add_key_args(p)
     _add_param_args(p)
     p.add_argument("--force", action="store_true", help="replace an existing output file")
@@ -173,7 +193,7 @@ def _add_embed(sub) -> None:
         help="mark a multi-object file (glTF nodes, OBJ objects or groups) as one "
         "mesh in one frame, not object by object (the default)",
     )
-    p.set_defaults(func=cmd_embed)
+    p.set_defaults(func=cmd_embed, usage_error=p.error)  # ``finish``'s errors
 
 
 def _add_detect(sub) -> None:
