@@ -142,6 +142,21 @@ def test_crop_chain_embed_names_its_marks_and_its_record_selects_it(
     assert main(["detect", str(out), "--key-file", str(keyfile), "--json"]) == 0
     found = json.loads(capsys.readouterr().out)
     assert found["watermarked"] and found["carriers_tested"] >= 3
+    assert main(["detect", str(out), "--key-file", str(keyfile)]) == 0
+    tested = next(ln for ln in capsys.readouterr().out.splitlines() if "marks tested" in ln)
+    assert "the local mark, the smooth mark" in tested  # this mode's parts, named
+
+
+def test_detect_hints_the_crop_mode_where_nothing_is_found(tmp_path, spot_path, keyfile, capsys):
+    """Outside a crop mode, a suspect where nothing is found gets a hint for a cropped copy of
+    a crop-mode mark (``--carriers crop``, ``--record``); in a crop mode it does not."""
+    argv = ["detect", str(spot_path), "--key-file", str(keyfile)]
+    assert main(argv) == 0
+    printed = capsys.readouterr().out
+    assert "not detected" in printed and "--carriers crop" in printed and "--record" in printed
+    assert main([*argv, "--carriers", "crop"]) == 0
+    printed = capsys.readouterr().out
+    assert "not detected" in printed and "if the mesh was cropped" not in printed
 
 
 def test_embed_output_as_o_flag(tmp_path, spot_path, keyfile, capsys):

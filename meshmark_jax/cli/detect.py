@@ -41,7 +41,18 @@ _MARK_NAMES = {
     "surface": "surface",
     "surface-affine": "whitened surface",
     "local": "local",
+    "smooth": "smooth",
 }
+
+
+def _local_parts(carriers: str) -> tuple:
+    """The names of the parts a crop mode reads beside the pair's (``crop.crop_mode``): the
+    local mark, and ``"crop-chain"``'s smooth mark; none for the other modes."""
+    from ..carriers.crop import CROP_MODES, crop_mode
+
+    if carriers not in CROP_MODES:
+        return ()
+    return ("local", "smooth") if crop_mode(carriers)[1] is not None else ("local",)
 
 
 def _record_file(args) -> Path | None:
@@ -201,8 +212,10 @@ def _print_json(args, key: Key, det: Detection | SceneDetection, info: dict | No
 def _print_text(
     args, key: Key, det: Detection, info: dict | None, record_file: Path | None
 ) -> None:
-    """The verdict for a person: the decision and its numbers, the frame it was found in (or a
-    hint to try ``--search crop``) and whether the record's settings were used."""
+    """The verdict for a person: the decision and its numbers, the marks tested (a crop mode's
+    local parts named), the frame it was found in, where nothing was found outside a crop mode
+    a hint for a cropped copy (``--carriers crop``, ``--record``, ``--search crop``), and
+    whether the record's settings were used."""
     verdict = "WATERMARKED" if det.watermarked else "not detected"
     print(
         f"{args.file}: {verdict} (key {key.fingerprint}): z = {det.z:.2f}, "
@@ -210,11 +223,11 @@ def _print_text(
         f"vs null {det.null_mean:.4f} +- {det.null_sd:.4f}, {det.n_intervals} intervals"
     )
     tested = getattr(det, "carriers_tested", 1)
-    crop = _carriers(args, info) == "crop"  # the crop mode's local part beside the pair's
+    parts = _local_parts(_carriers(args, info))  # a crop mode's parts beside the pair's
     if tested >= 2:
-        one = tested - crop == 2
+        one = tested - len(parts) == 2
         surfaces = "the surface mark" if one else "both surface marks (plain, whitened)"
-        local = ", the local mark" if crop else ""
+        local = "".join(f", the {name} mark" for name in parts)
         print(
             f"  marks tested: the interval mark{local} and {surfaces} (surface z = "
             f"{det.surface_z:.2f}); p from the {_MARK_NAMES.get(det.carrier, det.carrier)} "
@@ -228,11 +241,11 @@ def _print_text(
             f"{det.center_shift:.4f} of the extent), p corrected for "
             f"{det.frames_tested} frames tested"
         )
-    elif not det.watermarked and args.search != "crop":
+    if not det.watermarked and not parts:
+        search = "" if args.search == "crop" else "; another mark: --search crop (seconds)"
         print(
-            "  not detected in the plain frame or the robust candidates; if the mesh was "
-            "cropped, try --search crop (or --carriers crop, for a mark embedded with "
-            "--carriers crop)"
+            "  if the mesh was cropped: a mark embedded with --carriers crop is read with "
+            f"--carriers crop (or --record ORIGINAL.mark.json){search}"
         )
     if info is not None and info["used"]:
         print(f"  settings from the record {record_file}")
