@@ -32,7 +32,10 @@ the crops, keeps the reach it had without it. On the bunny (key 20) at reach 3 i
 unattacked and 3.2-3.5 after the chain, for MRMS 0.0176 -> 0.0196 %, the surface mark's z 14.5
 -> 14.0 and the local mark's 11.1 -> 10.8. Where the mesh has no usable unit of it for the key,
 the other marks go in without it. ``CropEmbedding.carriers`` names it ``"smooth"`` where it went
-in, and ``CropEmbedding.smooth_reach`` gives its reach.
+in, and ``CropEmbedding.smooth_reach`` gives its reach. Since session 18 its offsets are the
+rule's moved by optax against a 50 % simplification, at the rule's MRMS
+(``smooth_optimize``; ``choose_crop(smooth_method="rule")`` for 0.8.0's): the same detector
+reads it, higher after the chain.
 
 **The ladder and the self-check** are ``pair_embed.pair_ladder``'s, with the local mark as
 its mark beside the surface mark (``pair_embed.BaseMark``, ``after=True``): the local reach
@@ -74,10 +77,12 @@ from .pair_embed import (
     PairEmbedding,
     pair_ladder,
 )
+from .smooth_optimize import optimised_smooth_mark
 from .surface_cells import SurfaceCells
 
 __all__ = [
     "CROP_REACHES",
+    "CROP_SMOOTH_METHOD",
     "CROP_SMOOTH_REACHES",
     "CROP_SURFACE",
     "CropEmbedding",
@@ -94,6 +99,9 @@ CROP_REACHES = (math.inf, 3.0, 2.0, 1.5)
 #: without the smooth mark, so the smooth mark takes only what the budget leaves (module
 #: docstring; chosen on the bunny and the horse, benchmarks/RESULTS-crop-chain.md).
 CROP_SMOOTH_REACHES = (4.0, 3.0)
+#: How the smooth mark's offsets are chosen (module docstring): ``"optimized"`` (session 18,
+#: ``smooth_optimize``) or ``"rule"`` (0.8.0's).
+CROP_SMOOTH_METHOD = "optimized"
 
 
 class CropEmbedding(NamedTuple):
@@ -126,16 +134,17 @@ def _local_mark(mesh: Mesh, key, local: LocalUnits, params, reach: float, frame)
 
 
 class _SmoothRungs:
-    """The smooth mark's rungs on one mesh: ``(reach, the mesh with the smooth mark at that
-    reach, its local units)`` for each of ``CROP_SMOOTH_REACHES``, then ``(None, the mesh
+    """The smooth mark's rungs on one mesh: ``(reach, the mesh with the rule's smooth mark at
+    that reach, its local units)`` for each of ``CROP_SMOOTH_REACHES``, then ``(None, the mesh
     itself, its units)``, each computed when first asked for. Without a smooth part (0.5.0's
     mode), or where the mesh has no usable unit of it for this key (a small mesh), only the
-    last."""
+    last. ``optimised(k)``: rung k's mesh and units with the optimiser's offsets instead
+    (``method`` ``"optimized"``, ``smooth_optimize``), computed once."""
 
-    def __init__(self, mesh: Mesh, key, local: LocalUnits, smooth, params):
+    def __init__(self, mesh: Mesh, key, local: LocalUnits, smooth, params, method):
         self.mesh, self.key, self.local, self.smooth, self.params = mesh, key, local, smooth, params
         self.reaches = (*(CROP_SMOOTH_REACHES if smooth is not None else ()), None)
-        self.done = []
+        self.method, self.done, self.better = method, [], {}
 
     def _rung(self, reach):
         under = self.mesh
@@ -146,6 +155,14 @@ class _SmoothRungs:
             except MeshGeometryError:  # no usable unit: this rung is the last
                 reach = None
         return reach, under, local_frame(under, self.local)
+
+    def optimised(self, k: int):
+        """``(mesh, units)`` of rung k (already computed) with the optimised smooth mark."""
+        if k not in self.better:
+            rule = self.done[k][1]
+            under = optimised_smooth_mark(self.mesh, rule, smooth_key(self.key), self.smooth)
+            self.better[k] = (under, local_frame(under, self.local))
+        return self.better[k]
 
     def __iter__(self):
         for k, reach in enumerate(self.reaches):
@@ -159,10 +176,22 @@ class _SmoothRungs:
 def _fitting(rungs: _SmoothRungs, key, local, params, reach, fits):
     """The local mark at ``reach`` on the first of ``rungs`` whose result ``fits`` (a
     predicate on the marked mesh), else on the last (no smooth mark): ``(marked, the smooth
-    mark's reach or None)``."""
-    for smooth_reach, under, frame in rungs:  # the last rung has no smooth mark: it is taken
+    mark's reach or None)``. With the optimised smooth mark (``rungs.method``), a rung is
+    first tried with the rule's and optimised only where that fits: the optimiser keeps the
+    rule's MRMS for the smooth mark, so a rung whose rule mark is over the budget is passed
+    over without the optimiser's minutes (the three marks' MRMS moves little with it: the
+    bunny, key 20, 0.0196 % both ways); the optimised rung must fit too."""
+    for k, (smooth_reach, under, frame) in enumerate(rungs):  # the last rung is taken
         marked = _local_mark(under, key, local, params, reach, frame)
-        if smooth_reach is None or fits(marked):
+        if smooth_reach is None:
+            break
+        if not fits(marked):
+            continue
+        if rungs.method != "optimized":
+            break
+        better, units = rungs.optimised(k)
+        marked = _local_mark(better, key, local, params, reach, units)
+        if fits(marked):
             break
     return marked, smooth_reach
 
@@ -177,25 +206,27 @@ def _budget(source: Mesh, max_mrms_pct):
     return lambda marked: float(distortion_report(source, marked)["mrms_pct"]) <= max_mrms_pct
 
 
-def _local_base(source, local: LocalUnits, smooth, max_mrms_pct, wrote: list) -> BaseMark:
+def _local_base(source, local: LocalUnits, smooth, max_mrms_pct, wrote: list, method) -> BaseMark:
     """The local mark as ``pair_ladder``'s mark beside the surface mark, written after it
     (``BaseMark.after``) and after the smooth mark at the first of its reaches that fits the
     budget (``_fitting``; ``source``: the unmarked mesh), on the mesh with both (the units of
     each smooth rung computed once for every reach of the local mark), and its fallback
-    (``_fallback``). ``wrote`` collects the smooth mark's reach of each mesh so marked."""
+    (``_fallback``). ``wrote`` collects the smooth mark's reach of each mesh so marked;
+    ``method``: how the smooth mark's offsets are chosen (``CROP_SMOOTH_METHOD``)."""
     rungs = {}  # id of the surface-marked mesh -> (that mesh, its smooth rungs)
     fits = _budget(source, max_mrms_pct)
 
     def mark(mesh, key, params, reach, options):
         if id(mesh) not in rungs:
-            rungs[id(mesh)] = (mesh, _SmoothRungs(mesh, key, local, smooth, params))
+            rungs[id(mesh)] = (mesh, _SmoothRungs(mesh, key, local, smooth, params, method))
         marked, smooth_reach = _fitting(rungs[id(mesh)][1], key, local, params, reach, fits)
         wrote.append(smooth_reach)
         return marked
 
     def alone(mesh, key, params, surface_z, options):
         marks = (local, smooth)
-        return _fallback(mesh, key, marks, params, surface_z, max_mrms_pct, options, wrote)
+        budget = (max_mrms_pct, method)
+        return _fallback(mesh, key, marks, params, surface_z, budget, options, wrote)
 
     return BaseMark(local_mark_name(local), CROP_REACHES, mark, alone, after=True)
 
@@ -206,10 +237,11 @@ def local_mark_name(local: LocalUnits) -> str:
     return "local-rho" if local.local_rho > 0 else "local"
 
 
-def _fallback(source, key, marks, params, surface_z, max_mrms_pct, options, wrote):
+def _fallback(source, key, marks, params, surface_z, budget, options, wrote):
     """Where the surface mark does not take: the interval mark at full strength (with its own
     self-check, as the default's fallback), the smooth mark (``marks``: the local and the
-    smooth settings; ``wrote`` as for ``_local_base``), then the local mark on the marked
+    smooth settings; ``budget``: the MRMS budget and the smooth mark's method; ``wrote`` as for
+    ``_local_base``), then the local mark on the marked
     mesh's own units, climbing ``CROP_REACHES`` until the result fits the budget and the crop mode's
     detector still finds it (on a small mesh the local mark at full reach can cost the
     interval mark its detection: the bundled spot, key 3 (key 22 before session 15), where
@@ -226,8 +258,9 @@ def _fallback(source, key, marks, params, surface_z, max_mrms_pct, options, wrot
     from ..metrics.report import distortion_report  # not on the detection path
 
     local, smooth = marks
+    max_mrms_pct, method = budget
     intervals = embed(source, key, params, **options)
-    rungs = _SmoothRungs(intervals, key, local, smooth, params)
+    rungs = _SmoothRungs(intervals, key, local, smooth, params, method)
     over = max_mrms_pct is None  # no budget, or one the interval mark alone breaks
     if not over:
         over = float(distortion_report(source, intervals)["mrms_pct"]) > max_mrms_pct
@@ -264,6 +297,7 @@ def choose_crop(
     settings: SurfaceCells | None = None,
     *,
     smooth: LocalUnits | None = None,
+    smooth_method: str = CROP_SMOOTH_METHOD,
     params: Params | None = None,
     max_mrms_pct: float | None = PAIR_MAX_MRMS_PCT,
     min_surface_z: float | None = PAIR_MIN_SURFACE_Z,
@@ -280,6 +314,9 @@ def choose_crop(
         smooth: the smooth mark's settings (``crop.CROP_SMOOTH`` for ``"crop-chain"``; None,
             the default: no smooth mark, as ``"crop"`` and ``"crop-0.5"``,
             ``crop.CROP_SMOOTH_MODES``).
+        smooth_method: how the smooth mark's offsets are chosen: ``"optimized"`` (the
+            default since session 18: the rule's, then optax, ``smooth_optimize``) or
+            ``"rule"`` (0.8.0's: the G1/G2 rule alone); both at the rule's MRMS.
         params: the interval mark's settings (``Params()``: the fallback's, and b,
             min_vertices and H of the local rule); each rung replaces the local rule's reach.
         max_mrms_pct: the budget (None: the first reach alone, MRMS not measured).
@@ -303,7 +340,9 @@ def choose_crop(
         params=params,
         max_mrms_pct=max_mrms_pct,
         min_surface_z=min_surface_z,
-        base=_local_base(mesh, local or CROP_LOCAL, smooth, max_mrms_pct, wrote := []),
+        base=_local_base(
+            mesh, local or CROP_LOCAL, smooth, max_mrms_pct, wrote := [], smooth_method
+        ),
         **embed_options,
     )
     named, smooth_reach = chosen.carriers, wrote[-1] if wrote else None
