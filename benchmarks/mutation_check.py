@@ -827,6 +827,25 @@ MUTATIONS = [
         "the better of two readings reported without its Bonferroni factor: not a bound",
     ),
     _m(
+        "smooth optimiser: no steps taken",
+        "carriers/smooth_optimize.py",
+        [("        for _ in range(REFRESH):\n", "        for _ in range(0):\n")],
+        ("tests/test_smooth_optimize.py",),
+        "the crop-chain smooth mark is the rule's again: the chain reads 2-3 z lower",
+    ),
+    _m(
+        "smooth optimiser: the high-pass left out of the matrix form",
+        "carriers/smooth_linear.py",
+        [
+            (
+                "    return ev.d_ref[k] + spmv(ev.h_maps[k], spmv(ev.r_map, delta - ev.delta_ref))",
+                "    return ev.d_ref[k] + spmv(ev.r_map, delta - ev.delta_ref)",
+            )
+        ],
+        ("tests/test_smooth_optimize.py",),
+        "the optimiser's gradient is not the detector's residual's",
+    ),
+    _m(
         "crop mode: the smooth mark not written",
         "carriers/crop_embed.py",
         [

@@ -38,7 +38,11 @@ writes it too (``crop_embed``), weak, with its own key (``smooth_key``), and rea
 It is not in ``"crop"``: within the MRMS budget it reads the chain at the 10 % level on about
 two thirds of the tuning meshes' trials, where it has room, and costs the local mark 0.3-1.3 z,
 so some crops of 30 % (a target at 1e-6) are lost (benchmarks/RESULTS-crop-chain.md).
-``CROP_SMOOTH_MODES`` gives each mode's smooth part (None for ``"crop"`` and ``"crop-0.5"``).
+Since session 18 ``crop_embed`` writes it with offsets chosen by optax against a 50 %
+simplification at the rule's MRMS (``smooth_optimize``); this detector reads both (the bunny,
+key 20, in the mode's layout: smooth z after a crop of 10 % and the simplification 3.7-3.9 ->
+5.5-5.6). ``CROP_SMOOTH_MODES`` gives each mode's smooth part (None for ``"crop"`` and
+``"crop-0.5"``).
 
 **Detection** (``detect_crop``). The default's detection of the whitened pair
 (``pair_affine.detect_pair_affine``: the interval part and the surface parts, its own exact

@@ -180,17 +180,28 @@ def _fitting(rungs: _SmoothRungs, key, local, params, reach, fits):
     first tried with the rule's and optimised only where that fits: the optimiser keeps the
     rule's MRMS for the smooth mark, so a rung whose rule mark is over the budget is passed
     over without the optimiser's minutes (the three marks' MRMS moves little with it: the
-    bunny, key 20, 0.0196 % both ways); the optimised rung must fit too."""
+    bunny, key 20, 0.0196 % both ways); the optimised rung must fit too.
+
+    With the optimised smooth mark the smooth mark also comes first (session 18): where no
+    smooth rung fits beside the local mark at ``reach`` and ``reach`` is not the last of
+    ``CROP_REACHES``, the result returned is the last smooth rung's, over the budget, so that
+    the ladder steps the local mark down to make room, and only the ladder's last rung goes on
+    without the smooth mark (fish, whose other two marks take 0.0192-0.0199 %, gets the
+    smooth mark beside the local mark at reach 3; benchmarks/RESULTS-crop-chain.md)."""
+    first = rungs.method == "optimized" and reach != CROP_REACHES[-1]
+    tried = None
     for k, (smooth_reach, under, frame) in enumerate(rungs):  # the last rung is taken
         marked = _local_mark(under, key, local, params, reach, frame)
         if smooth_reach is None:
-            break
+            return tried if first and tried is not None else (marked, None)
+        tried = (marked, smooth_reach)
         if not fits(marked):
             continue
         if rungs.method != "optimized":
             break
         better, units = rungs.optimised(k)
         marked = _local_mark(better, key, local, params, reach, units)
+        tried = (marked, smooth_reach)
         if fits(marked):
             break
     return marked, smooth_reach
