@@ -139,12 +139,13 @@ class _SmoothRungs:
     itself, its units)``, each computed when first asked for. Without a smooth part (0.5.0's
     mode), or where the mesh has no usable unit of it for this key (a small mesh), only the
     last. ``optimised(k)``: rung k's mesh and units with the optimiser's offsets instead
-    (``method`` ``"optimized"``, ``smooth_optimize``), computed once."""
+    (``method`` ``"optimized"``, ``smooth_optimize``; ``progress``: its ``Progress`` events'
+    callable, or None), computed once."""
 
-    def __init__(self, mesh: Mesh, key, local: LocalUnits, smooth, params, method):
+    def __init__(self, mesh: Mesh, key, local: LocalUnits, smooth, params, method, progress):
         self.mesh, self.key, self.local, self.smooth, self.params = mesh, key, local, smooth, params
         self.reaches = (*(CROP_SMOOTH_REACHES if smooth is not None else ()), None)
-        self.method, self.done, self.better = method, [], {}
+        self.method, self.progress, self.done, self.better = method, progress, [], {}
 
     def _rung(self, reach):
         under = self.mesh
@@ -160,7 +161,8 @@ class _SmoothRungs:
         """``(mesh, units)`` of rung k (already computed) with the optimised smooth mark."""
         if k not in self.better:
             rule = self.done[k][1]
-            under = optimised_smooth_mark(self.mesh, rule, smooth_key(self.key), self.smooth)
+            skey, settings = smooth_key(self.key), self.smooth
+            under = optimised_smooth_mark(self.mesh, rule, skey, settings, progress=self.progress)
             self.better[k] = (under, local_frame(under, self.local))
         return self.better[k]
 
@@ -229,7 +231,8 @@ def _local_base(source, local: LocalUnits, smooth, max_mrms_pct, wrote: list, me
 
     def mark(mesh, key, params, reach, options):
         if id(mesh) not in rungs:
-            rungs[id(mesh)] = (mesh, _SmoothRungs(mesh, key, local, smooth, params, method))
+            made = _SmoothRungs(mesh, key, local, smooth, params, method, options.get("progress"))
+            rungs[id(mesh)] = (mesh, made)
         marked, smooth_reach = _fitting(rungs[id(mesh)][1], key, local, params, reach, fits)
         wrote.append(smooth_reach)
         return marked
@@ -271,7 +274,7 @@ def _fallback(source, key, marks, params, surface_z, budget, options, wrote):
     local, smooth = marks
     max_mrms_pct, method = budget
     intervals = embed(source, key, params, **options)
-    rungs = _SmoothRungs(intervals, key, local, smooth, params, method)
+    rungs = _SmoothRungs(intervals, key, local, smooth, params, method, options.get("progress"))
     over = max_mrms_pct is None  # no budget, or one the interval mark alone breaks
     if not over:
         over = float(distortion_report(source, intervals)["mrms_pct"]) > max_mrms_pct

@@ -37,6 +37,7 @@ import optax
 from ..core.keys import LabelledIntervals
 from ..core.mesh import Mesh, vertex_areas
 from ..core.params import Params
+from ..core.progress import Progress
 from ..core.score import detection_arrays
 from ..core.statistics import Thresholds
 from ..detection.soft import soft_ratio
@@ -111,9 +112,12 @@ def _refresh(mesh, delta, normals, attacked, settings, intervals, thresholds):
     return tuple(evs), tuple(picks)
 
 
-def optimise_offsets(mesh: Mesh, skey, settings: LocalUnits, delta0, normals, steps=STEPS):
+def optimise_offsets(
+    mesh: Mesh, skey, settings: LocalUnits, delta0, normals, steps=STEPS, progress=None
+):
     """Adam from the rule's offsets ``delta0`` (``(n,)`` along ``normals``) for the smooth
-    key ``skey`` (module docstring): the optimised offsets, at the rule's RMS offset."""
+    key ``skey`` (module docstring): the optimised offsets, at the rule's RMS offset.
+    ``progress``: a callable given ``Progress("smooth mark", refreshes done, refreshes)``."""
     from .local import _intervals
 
     lp = local_params(settings, Params())
@@ -134,6 +138,8 @@ def optimise_offsets(mesh: Mesh, skey, settings: LocalUnits, delta0, normals, st
             x, state = _step(
                 x, state, evs, intervals, picks, thresholds, optimizer, tau, scale, budget, areas
             )
+        if progress is not None:
+            progress(Progress("smooth mark", c + 1, chunks))
     return np.asarray(x, np.float64) * scale
 
 
@@ -152,11 +158,12 @@ def _at_mrms(mesh: Mesh, normals, delta, target: float) -> Mesh:
 
 
 def optimised_smooth_mark(
-    mesh: Mesh, rule_marked: Mesh, skey, settings: LocalUnits, steps: int = STEPS
+    mesh: Mesh, rule_marked: Mesh, skey, settings: LocalUnits, steps: int = STEPS, progress=None
 ) -> Mesh:
     """The smooth mark of ``skey`` on ``mesh`` with the optimiser's offsets (``steps`` Adam
     steps), at the MRMS of ``rule_marked`` (the rule's mark of the same key on ``mesh``,
-    ``local.embed_local``), whose normal offsets it starts from (module docstring)."""
+    ``local.embed_local``), whose normal offsets it starts from (module docstring);
+    ``progress`` as for ``optimise_offsets``."""
     from ..metrics.report import distortion_report  # not on the detection path
     from .local_samples import _smooth_ops
     from .local_units import descriptor_radius
@@ -164,6 +171,6 @@ def optimised_smooth_mark(
     normals = _smooth_ops(mesh, settings, descriptor_radius(mesh, settings)).normals
     moved = np.asarray(rule_marked.vertices, np.float64) - np.asarray(mesh.vertices, np.float64)
     delta0 = np.sum(moved * normals, axis=1)
-    delta = optimise_offsets(mesh, skey, settings, delta0, normals, steps)
+    delta = optimise_offsets(mesh, skey, settings, delta0, normals, steps, progress)
     target = float(distortion_report(mesh, rule_marked)["mrms_pct"])
     return _at_mrms(mesh, normals, delta, target)
