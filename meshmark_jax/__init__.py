@@ -26,7 +26,7 @@ from .core.errors import (
     SecretError,
 )
 
-__version__ = "0.8.0"
+__version__ = "0.9.0"
 
 #: public name -> the submodule defining it (imported when the name is first used)
 _LAZY = {
