@@ -129,18 +129,32 @@ def _group_items(v, weight, rho, tgt, order, table, side):
     per = np.bincount(box, minlength=blocks)  # sources a block
     items = np.maximum(1, -(-per // ITEM_SOURCES))  # a block with no source: one empty item
     count = -(-int(items.sum()) // ITEMS) * ITEMS
-    # each block's sources fill its items in order: slot = its first item's first slot + rank
-    slot = np.arange(len(src)) + np.repeat(
-        (np.cumsum(items) - items) * ITEM_SOURCES - (np.cumsum(per) - per), per
-    )
-    y = np.zeros((count * ITEM_SOURCES, 3), np.float32)
-    w = np.zeros(count * ITEM_SOURCES, np.float32)
-    y[slot] = v[src] - np.repeat(centre, per, axis=0)
-    w[slot] = weight[src]
-    y, w = y.reshape(count, ITEM_SOURCES, 3), w.reshape(count, ITEM_SOURCES)
+    y, w = _fill_items(v, weight, src, per, items, centre, count)
     x = (pos - centre[:, None]).astype(np.float32)
     r = rho[full].reshape(blocks, TARGETS, 1).astype(np.float32)
     return x, r, y, w, items, centre
+
+
+def _fill_items(v, weight, src, per, items, centre, count):
+    """The items' sources ``(count, ITEM_SOURCES, 3)`` about their blocks' centres and their
+    areas ``(count, ITEM_SOURCES)`` (zeros pad): each block's ``per`` sources (``src``,
+    block after block) fill its ``items`` in order. The positions are taken and moved in
+    float64 for all blocks at once and rounded to float32, then copied block by block into
+    their items (session 18: the same arrays bit for bit as session 17's scatter through one
+    slot index a source, in about half its time: igea cropped 30 %, a group of 256 blocks,
+    1.2 million sources, 65 to 30 ms)."""
+    moved = np.take(v, src, axis=0)
+    moved -= np.repeat(centre, per, axis=0)
+    moved = moved.astype(np.float32)
+    area = weight[src].astype(np.float32)
+    y = np.zeros((count * ITEM_SOURCES, 3), np.float32)
+    w = np.zeros(count * ITEM_SOURCES, np.float32)
+    into = (np.cumsum(items) - items) * ITEM_SOURCES  # each block's first slot
+    stop = np.cumsum(per)
+    for at, end, size in zip(into.tolist(), stop.tolist(), per.tolist(), strict=True):
+        y[at : at + size] = moved[end - size : end]
+        w[at : at + size] = area[end - size : end]
+    return y.reshape(count, ITEM_SOURCES, 3), w.reshape(count, ITEM_SOURCES)
 
 
 @jax.jit
@@ -167,9 +181,25 @@ def _group_finish(pending, items, size):
     """One group's ``(size, 14)`` float64 sums (``(size, C)``, C the columns of the items'
     sums): each block's items added in float64."""
     parts = np.concatenate([np.asarray(p) for p in pending])[: int(items.sum())]
-    # float64 sums of the float32 items without a float64 copy of them (a fifth faster)
-    acc = np.add.reduceat(parts, np.cumsum(items) - items, axis=0, dtype=np.float64)
-    return acc.reshape(-1, parts.shape[-1])[:size]
+    return _block_sums(parts, items).reshape(-1, parts.shape[-1])[:size]
+
+
+def _block_sums(parts, items):
+    """Each block's items of ``parts`` (``(m, ...)`` float32, block after block, ``items`` a
+    block) added in float64, in their order: ``(B, ...)``, the sums of
+    ``np.add.reduceat(parts, starts, axis=0, dtype=np.float64)`` bit for bit (each element
+    the same float64 additions, item after item), by rank: the blocks' first items, then
+    their second items added where they have one, and so on (session 18: a block has at
+    most a few tens of items, and reduceat's segments of a few items each were its slow
+    case: igea cropped 30 %, the smooth pass's 14,095 items of 64 x 38 sums, 0.7 s to about
+    0.2 s)."""
+    first = np.cumsum(items) - items
+    acc = parts[first].astype(np.float64)
+    deep = np.argsort(-items, kind="stable")  # the blocks with the most items first
+    for rank in range(1, int(items.max())):
+        has = deep[: int(np.count_nonzero(items > rank))]
+        acc[has] += parts[first[has] + rank]
+    return acc
 
 
 def _adaptive_pass(v, weight, oriented, rho, sums=_item_sums):

@@ -243,16 +243,31 @@ def _sources_many(v, order, table, boxes, side: float, bigs: np.ndarray):
     lengths = stops - starts
     offsets = np.cumsum(lengths) - lengths
     src = order[np.repeat(starts - offsets, lengths) + np.arange(int(lengths.sum()))]
+    runs = np.bincount(box, lengths, minlength=len(low)).astype(np.int64)  # candidates a box
     box = np.repeat(box, lengths)
-    gap2 = np.zeros(len(src))
-    for a in range(3):  # axis by axis, in place: a fifth of the time of (m, 3) temporaries
-        x = v[:, a][src]
-        gap = low[:, a][box] - x
-        np.maximum(gap, x - high[:, a][box], out=gap)
-        np.maximum(gap, 0.0, out=gap)
-        gap2 += gap * gap
-    keep = gap2 < reach[box, 0] ** 2
+    gap2 = _gap2(v, src, boxes, runs)
+    keep = np.flatnonzero(gap2 < np.repeat(reach[:, 0] ** 2, runs))
     return src[keep], gap2[keep], box[keep]
+
+
+def _gap2(v, src, boxes, runs):
+    """The squared gaps of the vertices ``src`` to their boxes ``(low, high)``, the boxes'
+    candidates one run after another (``runs`` a box): axis by axis, in place (a fifth of
+    the time of ``(m, 3)`` temporaries), each coordinate gathered from a contiguous copy of
+    its axis and each box's bound repeated over its run, not gathered for every candidate
+    (session 18: the same gaps bit for bit in about 0.7 of the time)."""
+    low, high = boxes
+    axes = np.ascontiguousarray(np.asarray(v, np.float64).T)
+    gap2 = np.zeros(len(src))
+    for a in range(3):
+        x = axes[a][src]
+        gap = np.repeat(low[:, a], runs)
+        np.subtract(gap, x, out=gap)
+        np.maximum(gap, x - np.repeat(high[:, a], runs), out=gap)
+        np.maximum(gap, 0.0, out=gap)
+        gap *= gap
+        gap2 += gap
+    return gap2
 
 
 #: the cells' bounds in ``_row_span`` are widened by this fraction of a cell, so that the
