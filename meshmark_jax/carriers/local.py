@@ -47,10 +47,11 @@ from ..core.analysis import analyse, connectivity, neighbourhood_operator
 from ..core.errors import MeshGeometryError, MeshmarkError
 from ..core.keys import LabelledIntervals, stack_intervals
 from ..core.mesh import Mesh, validate_mesh
+from ..core.padding import padded_size
 from ..core.params import Params
 from ..core.score import decide, p_value_from_z, z_from_p
 from ..core.statistics import Thresholds
-from ..detection.batched import detect_sorted, sorted_mesh
+from ..detection.batched import MIN_BUCKET, detect_sorted, sorted_mesh
 from ..detection.candidates import combine_p
 from ..embedding.rule import radial_move, rule_offsets, usable_count
 from .local_centre import centre_move, frames_at
@@ -282,14 +283,19 @@ def local_evidence(
         thetas, centres = frames_at(mesh, settings, radii, method)
         op = neighbourhood_operator(mesh, lp, conn)
         an = _centred(an, np.asarray(mesh.vertices, np.float64), op, centres)
-    out = []
     n = mesh.n_vertices  # the residual once per mask: it does not depend on theta
     residuals = [_residual(an, n, smoother, rim) for rim in masks]
-    for theta in thetas:
-        for rim, residual in zip(masks, residuals, strict=True):
-            samples = _samples(an, theta, smoother, rim, residual)
-            out.append(sorted_mesh(samples.theta, samples.d, samples.valid))
-    return out
+    samples = [
+        _samples(an, theta, smoother, rim, residual)
+        for theta in thetas
+        for rim, residual in zip(masks, residuals, strict=True)
+    ]
+    # one padded size for every mask (session 18): the band's readings take the plain
+    # reading's bucket, so they share its compiled statistics (igea cropped 30 %: two
+    # programs fewer to trace and load a part in a cold process; the counts are the same,
+    # the padding ranking above every vertex)
+    size = max(padded_size(int(np.count_nonzero(s.valid)), MIN_BUCKET) for s in samples)
+    return [sorted_mesh(s.theta, s.d, s.valid, size=size) for s in samples]
 
 
 def detect_local_many(
