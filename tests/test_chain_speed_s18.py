@@ -81,3 +81,29 @@ def test_block_sums_by_rank_are_each_blocks_items_added_in_order():
     old = np.add.reduceat(parts, start, axis=0, dtype=np.float64)
     scale = np.add.reduceat(np.abs(parts), start, axis=0, dtype=np.float64)
     assert np.max(np.abs(got - old) / scale) < 1e-12
+
+
+def test_every_mask_reads_at_one_padded_size(spot, monkeypatch):
+    """``local.local_evidence`` pads every mask's sorted structures to one size, the bucket of
+    the most valid vertices (the plain reading's), so the band's readings share its compiled
+    statistics: on spot cropped 30 % the smooth part's band leaves fewer vertices, in a
+    smaller bucket where each mask took its own, and the z of every factor and mask for three
+    keys is as with each mask's own bucket (tol 1e-5: float32 statistics of the same counts).
+    Break tried: the size left out (each mask's own bucket): the sizes differ, fails."""
+    from meshmark_jax import attacks
+    from meshmark_jax.carriers import local
+
+    cut = attacks.crop(spot, 0.3, axis=0, side="low")
+    keys = [20, 21, 22]
+    shared = local.local_evidence(cut, CROP_SMOOTH)
+    sizes = {int(sm.theta.values.shape[0]) for sm in shared}
+    built = local.sorted_mesh
+    monkeypatch.setattr(local, "sorted_mesh", lambda t, d, ok, size=None: built(t, d, ok))
+    own = local.local_evidence(cut, CROP_SMOOTH)
+    monkeypatch.undo()
+    assert len({int(sm.theta.values.shape[0]) for sm in own}) == 2  # two buckets before
+    assert len(sizes) == 1 and sizes == {max(int(sm.theta.values.shape[0]) for sm in own)}
+    a = local.detect_local_many(cut, keys, CROP_SMOOTH, evidence=shared)
+    b = local.detect_local_many(cut, keys, CROP_SMOOTH, evidence=own)
+    assert a.z_factors.shape == (3, 8)  # four factors x two masks
+    assert np.max(np.abs(np.asarray(a.z_factors) - np.asarray(b.z_factors))) < 1e-5
