@@ -302,10 +302,12 @@ def pairs_within(v, radius: float):
 def _squared_distances(v, i, j):
     """|x_i - x_j|^2 ``(m,)``, axis by axis (the same sums as ``np.sum(..., axis=1)`` of the
     ``(m, 3)`` differences, bit for bit, at a third of the time: 4.4 million random pairs,
-    0.12-0.17 s against 0.31-0.48 s)."""
+    0.12-0.17 s against 0.31-0.48 s), each coordinate gathered from a contiguous copy of its
+    axis (session 18: the same sums, about 0.75 of the time on igea's 7.1 million pairs)."""
+    axes = np.ascontiguousarray(np.asarray(v, np.float64).T)
     d2 = np.zeros(len(i))
     for a in range(3):
-        step = v[:, a][i] - v[:, a][j]
+        step = axes[a][i] - axes[a][j]
         d2 += step * step
     return d2
 
