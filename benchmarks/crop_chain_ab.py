@@ -2,7 +2,8 @@
 suspect, a cold ``meshmark detect --key-file K --carriers crop-chain`` process of each tree in
 turn (``--cold-reps`` rounds), then a warm process of each tree in turn that times
 ``mm.detect(suspect, key, carriers="crop-chain")`` ``--reps`` times after a first call (its
-median, and the process's CPU seconds for the timed calls). The trees are folders holding a
+median, and the process's CPU seconds for the timed calls), with each of ``--warm-devices``
+CPU devices (``core.host_devices``, where the tree has it; the command asks for two). The trees are folders holding a
 ``meshmark_jax`` (``--trees OLD,NEW``; this checkout by default as the second), so both meet
 the same machine load; the load average is written beside every figure. Suspects as
 ``crop_time_final.py``'s (``unmarked``, ``crop30``, ``chain``; ``--marked-dir``: its saved
@@ -16,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -31,6 +33,11 @@ OUT = ROOT / "benchmarks" / "results" / "crop_chain_ab.json"
 WARM = """
 import json, sys, time
 import meshmark_jax as mm
+try:  # the command's devices (session 18), where the tree has them
+    from meshmark_jax.core import host_devices
+    host_devices.enable(int(sys.argv[4]))
+except ImportError:
+    pass
 mesh = mm.load_mesh(sys.argv[1])
 key, reps = int(sys.argv[2]), int(sys.argv[3])
 first = mm.detect(mesh, key, carriers="crop-chain")
@@ -53,16 +60,21 @@ def cold(tree: str, path: Path, keyfile: Path) -> dict:
     cmd = [sys.executable, "-m", "meshmark_jax.cli", "detect", str(path)]
     cmd += ["--key-file", str(keyfile), "--carriers", "crop-chain"]
     load = os.getloadavg()[0]
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, capture_output=True, text=True, env=_env(tree), cwd=tree)
     wall = time.perf_counter() - t0
-    return {"s": wall, "rc": proc.returncode, "load": load, "line": proc.stdout.split("\n")[0]}
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime
+    line = proc.stdout.split("\n")[0]
+    return {"s": wall, "cpu_s": cpu, "rc": proc.returncode, "load": load, "line": line}
 
 
-def warm(tree: str, path: Path, key: int, reps: int) -> dict:
-    """``reps`` warm detections in one process of ``tree``'s package (after a first call)."""
+def warm(tree: str, path: Path, key: int, reps: int, devices: int) -> dict:
+    """``reps`` warm detections in one process of ``tree``'s package (after a first call),
+    with ``devices`` CPU devices where the tree has ``core.host_devices``."""
     load = os.getloadavg()[0]
-    cmd = [sys.executable, "-c", WARM, str(path), str(key), str(reps)]
+    cmd = [sys.executable, "-c", WARM, str(path), str(key), str(reps), str(devices)]
     proc = subprocess.run(cmd, capture_output=True, text=True, env=_env(tree), cwd=tree)
     if proc.returncode:
         raise SystemExit(proc.stderr)
@@ -89,7 +101,11 @@ def run_suspect(name: str, kind: str, args, trees) -> dict:
                 runs[t].append(cold(t, path, keyfile))
         row["cold"] = runs
         row["cold_median_s"] = {t: float(np.median([r["s"] for r in runs[t]])) for t in trees}
-        row["warm"] = {t: warm(t, path, args.key, args.reps) for t in trees} if args.reps else {}
+        row["warm"] = {
+            f"{t} devices={d}": warm(t, path, args.key, args.reps, d)
+            for d in args.warm_devices
+            for t in trees
+        }
     print(json.dumps({k: row[k] for k in ("mesh", "suspect", "cold_median_s")}), flush=True)
     return row
 
@@ -103,9 +119,13 @@ def main(argv=None) -> int:
     ap.add_argument("--marked-dir", default=None, help="crop_mode_study's saved marks")
     ap.add_argument("--reps", type=int, default=3, help="warm calls timed (0: none)")
     ap.add_argument("--cold-reps", type=int, default=2)
+    ap.add_argument(
+        "--warm-devices", default="1,2", help="CPU devices of the warm processes, each in turn"
+    )
     ap.add_argument("--out", default=str(OUT))
     args = ap.parse_args(argv)
     trees = args.trees.split(",")
+    args.warm_devices = [int(d) for d in args.warm_devices.split(",") if d] if args.reps else []
     rows = [
         run_suspect(m, k, args, trees)
         for m in args.meshes.split(",")

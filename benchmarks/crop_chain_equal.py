@@ -8,7 +8,9 @@ under each tree (``PYTHONPATH``) and compare with ``--compare A B``:
     python benchmarks/crop_chain_equal.py --compare /tmp/old.json /tmp/new.json
 
 Suspects: each mesh whole and cropped 30 % (x low), unmarked (``--marked-dir``: also the
-crop-chain mark of ``--key`` cropped 30 %, ``crop_mode_study``'s saved marks).
+crop-chain mark of ``--key`` cropped 30 %, ``crop_mode_study``'s saved marks). ``--devices 2``:
+the host's cores as two JAX devices (``core.host_devices``, as the ``meshmark`` command has
+them since session 18).
 """
 
 from __future__ import annotations
@@ -87,9 +89,16 @@ def main(argv=None) -> int:
     ap.add_argument("--marked-dir", default=None, help="crop_mode_study's saved marks")
     ap.add_argument("--out", default=str(OUT))
     ap.add_argument("--compare", nargs=2, metavar=("A", "B"), help="compare two runs' JSON")
+    ap.add_argument(
+        "--devices", type=int, default=1, help="CPU devices (core.host_devices; trees with it)"
+    )
     args = ap.parse_args(argv)
     if args.compare:
         return compare(*args.compare)
+    if args.devices > 1:  # before JAX starts
+        from meshmark_jax.core import host_devices
+
+        host_devices.enable(args.devices)
     rows = {}
     for label, mesh in suspects(args.meshes.split(","), args.key, args.marked_dir):
         rows[label] = figures(mesh, args.key)

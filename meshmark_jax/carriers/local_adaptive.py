@@ -64,6 +64,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..core.host_devices import spread
 from .local_kernel import (
     SPLIT,
     TARGETS,
@@ -166,15 +167,21 @@ def _item_sums(x, y, w, r):
     return jax.vmap(_single_sums, in_axes=(None, 0, 0, 0, 0))(zero, x, y, w, r)
 
 
-def _group_dispatch(x, r, y, w, items, sums=_item_sums):
+def _group_dispatch(x, r, y, w, items, sums=_item_sums, devices=()):
     """Every dispatch of one group's items (``sums``: ``_item_sums``, or any function of
-    the same arguments and layout, ``local_dense``'s), left on the device."""
+    the same arguments and layout, ``local_dense``'s), left on the device; with several
+    ``devices`` (``core.host_devices.spread``), to each in turn, so that their programs run
+    side by side (session 18; each dispatch the same program on the same inputs)."""
     owner = np.repeat(np.arange(len(items)), items)
     owner = np.concatenate([owner, np.full(len(y) - len(owner), owner[-1])])
-    return [
-        sums(x[owner[s : s + ITEMS]], y[s : s + ITEMS], w[s : s + ITEMS], r[owner[s : s + ITEMS]])
-        for s in range(0, len(y), ITEMS)
-    ]
+    out = []
+    for k, s in enumerate(range(0, len(y), ITEMS)):
+        mine = owner[s : s + ITEMS]
+        args = (x[mine], y[s : s + ITEMS], w[s : s + ITEMS], r[mine])
+        if devices:
+            args = jax.device_put(args, devices[k % len(devices)])
+        out.append(sums(*args))
+    return out
 
 
 def _group_finish(pending, items, size):
@@ -221,10 +228,11 @@ def _adaptive_pass(v, weight, oriented, rho, sums=_item_sums):
     blocks = _morton(v, typical / 8.0)
     step = GROUP * TARGETS
     acc, centres, waiting = [], [], None
+    devices = spread()
     for lo in range(0, len(v), step):
         tgt = blocks[lo : lo + step]
         x, r, y, w, items, centre = _group_items(v, weight, rho, tgt, order, table, side)
-        pending = (_group_dispatch(x, r, y, w, items, sums), items, len(tgt))
+        pending = (_group_dispatch(x, r, y, w, items, sums, devices), items, len(tgt))
         if waiting is not None:
             acc.append(_group_finish(*waiting))
         waiting = pending

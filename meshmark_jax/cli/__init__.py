@@ -40,10 +40,14 @@ __all__ = [
 
 
 def _use_compile_cache(args) -> None:
-    """Turn on JAX's persistent compilation cache for a JAX subcommand (and its workers)."""
+    """Turn on JAX's persistent compilation cache for a JAX subcommand (and its workers), and
+    ask XLA for the host's cores as devices before JAX starts (``core.host_devices``: the
+    local passes' dispatches run side by side)."""
     if not hasattr(args, "no_jax_cache"):
         return
-    from ..core import compile_cache
+    from ..core import compile_cache, host_devices
+
+    host_devices.enable()
 
     path = compile_cache.resolve(args.jax_cache, args.no_jax_cache)
     if path is not None:
