@@ -1,11 +1,11 @@
 """Two trees' crop-chain detection time side by side, interleaved (session 18): for each
 suspect, a cold ``meshmark detect --key-file K --carriers crop-chain`` process of each tree in
-turn (``--cold-reps`` rounds), then a warm process of each tree in turn that times
-``mm.detect(suspect, key, carriers="crop-chain")`` ``--reps`` times after a first call (its
-median, and the process's CPU seconds for the timed calls), with each of ``--warm-devices``
-CPU devices (``core.host_devices``, where the tree has it; the command asks for two). The trees are folders holding a
-``meshmark_jax`` (``--trees OLD,NEW``; this checkout by default as the second), so both meet
-the same machine load; the load average is written beside every figure. Suspects as
+turn (``--cold-reps`` rounds; wall and CPU seconds), then a warm process of each tree in turn
+that times ``mm.detect(suspect, key, carriers="crop-chain")`` ``--reps`` times after a first
+call (its median, and the process's CPU seconds for the timed calls), with each of
+``--warm-devices`` CPU devices (``core.host_devices``, where the tree has it; the command asks
+for two). The trees are folders holding a ``meshmark_jax`` (``--trees OLD,NEW``), so both
+meet the same machine load; the load average is written beside every figure. Suspects as
 ``crop_time_final.py``'s (``unmarked``, ``crop30``, ``chain``; ``--marked-dir``: its saved
 marks).
 
