@@ -39,6 +39,7 @@ so with w = 1/2 each an unattacked mesh pays at most a factor 2 on its better p-
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from typing import NamedTuple
 
 import numpy as np
@@ -268,19 +269,24 @@ def local_evidence(
     conn = connectivity(mesh, lp)  # its operator serves the analysis and the local residual
     an = analyse(mesh, lp, conn, pad=True)
     rho = descriptor_radius(mesh, settings)  # once: the median edge costs 0.4 s on igea
-    smoother = _smoother(mesh, settings, rho)
-    masks = detection_masks(mesh, settings, rho, _rim(mesh, settings, rho))  # detection only
     radii = [rho * float(g) for g in settings.search_factors]
     plain = settings.smooth or settings.depth == 0  # theta from local_coordinates
-    thetas = local_coordinates(mesh, settings, rho=rho) if plain else None
+    # the smoother's pairs (numpy and scipy, on the host) are built in a thread beside the
+    # descriptor passes, whose kernels run in XLA's own threads (session 18)
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        building = pool.submit(_smoother, mesh, settings, rho)
+        masks = detection_masks(mesh, settings, rho, _rim(mesh, settings, rho))  # detection
+        thetas = local_coordinates(mesh, settings, rho=rho) if plain else None
+        if not plain:  # the residual about local centres: theta at every factor and the
+            # centres from one pass (local_centre.frames_at, session 15)
+            thetas, centres = frames_at(mesh, settings, radii, method)
+        smoother = building.result()
     if settings.smooth:  # the band of the surface's smoothings (local_smooth), its kernel at
         # highpass x rho built once (the smoother's)
         known = None if smoother is None else (settings.highpass * rho, smoother)
         ops = _smooth_ops(mesh, settings, radii[0], known)
         an = smooth_analysis(an, np.asarray(mesh.vertices, np.float64), ops)
-    elif settings.depth > 0:  # the residual about local centres: theta at every factor and
-        # the centres from one pass (local_centre.frames_at, session 15)
-        thetas, centres = frames_at(mesh, settings, radii, method)
+    elif settings.depth > 0:
         op = neighbourhood_operator(mesh, lp, conn)
         an = _centred(an, np.asarray(mesh.vertices, np.float64), op, centres)
     n = mesh.n_vertices  # the residual once per mask: it does not depend on theta
