@@ -1,7 +1,8 @@
 """Two trees' crop-chain detection time side by side, interleaved (session 18): for each
 suspect, a cold ``meshmark detect --key-file K --carriers crop-chain`` process of each tree in
-turn (``--cold-reps`` rounds; wall and CPU seconds), then a warm process of each tree in turn
-that times ``mm.detect(suspect, key, carriers="crop-chain")`` ``--reps`` times after a first
+turn (``--cold-reps`` rounds, after ``--cold-warmup`` untimed ones; wall and CPU seconds),
+then a warm process of each tree in turn that times
+``mm.detect(suspect, key, carriers="crop-chain")`` ``--reps`` times after a first
 call (its median, and the process's CPU seconds for the timed calls), with each of
 ``--warm-devices`` CPU devices (``core.host_devices``, where the tree has it; the command asks
 for two). The trees are folders holding a ``meshmark_jax`` (``--trees OLD,NEW``), so both
@@ -95,6 +96,9 @@ def run_suspect(name: str, kind: str, args, trees) -> dict:
         path, keyfile = Path(tmp) / "cut.ply", Path(tmp) / "owner.key"
         mm.save_mesh(cut, path)
         Key.from_secret(args.key).save(keyfile)
+        for t in trees:  # untimed: each tree's compiled programs in the cache first
+            for _ in range(args.cold_warmup):
+                cold(t, path, keyfile)
         runs = {t: [] for t in trees}
         for _ in range(args.cold_reps):
             for t in trees:
@@ -119,6 +123,13 @@ def main(argv=None) -> int:
     ap.add_argument("--marked-dir", default=None, help="crop_mode_study's saved marks")
     ap.add_argument("--reps", type=int, default=3, help="warm calls timed (0: none)")
     ap.add_argument("--cold-reps", type=int, default=2)
+    ap.add_argument(
+        "--cold-warmup",
+        type=int,
+        default=1,
+        help="untimed cold runs of each tree first (the persistent compilation cache's key "
+        "holds XLA_FLAGS, so the command's two devices compile once a size bucket)",
+    )
     ap.add_argument(
         "--warm-devices", default="1,2", help="CPU devices of the warm processes, each in turn"
     )
