@@ -56,6 +56,11 @@ pass that shares it (``local_dense``): the cell search reads only the cells with
 each box (``local_kernel._row_span``), each block's sources go into their items by one slot
 index each, and the items' float64 sums need no float64 copy of them, the same sums bit for
 bit; ``pairs_within`` gives the smooth part's kernel pairs (``local_smooth``) at one radius.
+Session 18 (the same section's "Session 18"): the items are filled block by block
+(``_fill_items``), each block's items added by rank (``_block_sums``: the same float64
+additions in order, where ``np.add.reduceat`` took another order for long segments, so the
+last bits of the sums move, not a p or a z), and the dispatches go to the host's CPU devices
+in turn where there are several (``core.host_devices``, which the command asks for).
 """
 
 from __future__ import annotations
