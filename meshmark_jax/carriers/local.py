@@ -39,6 +39,7 @@ so with w = 1/2 each an unattacked mesh pays at most a factor 2 on its better p-
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from typing import NamedTuple
 
 import numpy as np
@@ -47,10 +48,11 @@ from ..core.analysis import analyse, connectivity, neighbourhood_operator
 from ..core.errors import MeshGeometryError, MeshmarkError
 from ..core.keys import LabelledIntervals, stack_intervals
 from ..core.mesh import Mesh, validate_mesh
+from ..core.padding import padded_size
 from ..core.params import Params
 from ..core.score import decide, p_value_from_z, z_from_p
 from ..core.statistics import Thresholds
-from ..detection.batched import detect_sorted, sorted_mesh
+from ..detection.batched import MIN_BUCKET, detect_sorted, sorted_mesh
 from ..detection.candidates import combine_p
 from ..embedding.rule import radial_move, rule_offsets, usable_count
 from .local_centre import centre_move, frames_at
@@ -267,29 +269,39 @@ def local_evidence(
     conn = connectivity(mesh, lp)  # its operator serves the analysis and the local residual
     an = analyse(mesh, lp, conn, pad=True)
     rho = descriptor_radius(mesh, settings)  # once: the median edge costs 0.4 s on igea
-    smoother = _smoother(mesh, settings, rho)
-    masks = detection_masks(mesh, settings, rho, _rim(mesh, settings, rho))  # detection only
     radii = [rho * float(g) for g in settings.search_factors]
     plain = settings.smooth or settings.depth == 0  # theta from local_coordinates
-    thetas = local_coordinates(mesh, settings, rho=rho) if plain else None
+    # the smoother's pairs (numpy and scipy, on the host) are built in a thread beside the
+    # descriptor passes, whose kernels run in XLA's own threads (session 18)
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        building = pool.submit(_smoother, mesh, settings, rho)
+        masks = detection_masks(mesh, settings, rho, _rim(mesh, settings, rho))  # detection
+        thetas = local_coordinates(mesh, settings, rho=rho) if plain else None
+        if not plain:  # the residual about local centres: theta at every factor and the
+            # centres from one pass (local_centre.frames_at, session 15)
+            thetas, centres = frames_at(mesh, settings, radii, method)
+        smoother = building.result()
     if settings.smooth:  # the band of the surface's smoothings (local_smooth), its kernel at
         # highpass x rho built once (the smoother's)
         known = None if smoother is None else (settings.highpass * rho, smoother)
         ops = _smooth_ops(mesh, settings, radii[0], known)
         an = smooth_analysis(an, np.asarray(mesh.vertices, np.float64), ops)
-    elif settings.depth > 0:  # the residual about local centres: theta at every factor and
-        # the centres from one pass (local_centre.frames_at, session 15)
-        thetas, centres = frames_at(mesh, settings, radii, method)
+    elif settings.depth > 0:
         op = neighbourhood_operator(mesh, lp, conn)
         an = _centred(an, np.asarray(mesh.vertices, np.float64), op, centres)
-    out = []
     n = mesh.n_vertices  # the residual once per mask: it does not depend on theta
     residuals = [_residual(an, n, smoother, rim) for rim in masks]
-    for theta in thetas:
-        for rim, residual in zip(masks, residuals, strict=True):
-            samples = _samples(an, theta, smoother, rim, residual)
-            out.append(sorted_mesh(samples.theta, samples.d, samples.valid))
-    return out
+    samples = [
+        _samples(an, theta, smoother, rim, residual)
+        for theta in thetas
+        for rim, residual in zip(masks, residuals, strict=True)
+    ]
+    # one padded size for every mask (session 18): the band's readings take the plain
+    # reading's bucket, so they share its compiled statistics (igea cropped 30 %: two
+    # programs fewer to trace and load a part in a cold process; the counts are the same,
+    # the padding ranking above every vertex)
+    size = max(padded_size(int(np.count_nonzero(s.valid)), MIN_BUCKET) for s in samples)
+    return [sorted_mesh(s.theta, s.d, s.valid, size=size) for s in samples]
 
 
 def detect_local_many(
