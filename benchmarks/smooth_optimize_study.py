@@ -16,8 +16,11 @@ meshes.
 The attacks in the loop (``--train``): ``none`` (the marked mesh), ``simplify50`` (50 %
 quadric), and with ``other`` the key's two chains' crop + simplification at the *opposite*
 ends of those measured (the embedder does not know where the crop falls), with ``same`` at the
-ends measured (an upper bound). The similarity of the chain is left out of the loop (the
-smooth residual is similarity-equivariant; it is in every measurement).
+ends measured (an upper bound). ``--budget-scale`` s < 1 scales the rule's offsets by s first
+(``rule-xs``, the baseline) and the optimiser keeps that smaller budget: z per MRMS below the
+rule's reaches, where the crop mode's budget leaves less room. The similarity of the chain is
+left out of the loop (the smooth residual is similarity-equivariant; it is in every
+measurement).
 
 Measured, each mesh and key: the rule at reach 3 and 4 (``--reaches``) and the optimiser
 started from each, with the real hard detector (``local.detect_local(mesh, smooth_key(key),
@@ -242,6 +245,10 @@ def run_key(name, mesh, key, index, args) -> list:
         delta0 = np.sum(moved * normals, axis=1)
         off = float(np.max(np.abs(moved - normals * delta0[:, None])))
         row = dict(mesh=name, key=key, reach=reach, method="rule", off_normal=off)
+        if args.budget_scale != 1.0:  # the rule's offsets scaled: a smaller budget
+            delta0 = delta0 * args.budget_scale
+            rule = Mesh(np.asarray(mesh.vertices) + normals * delta0[:, None], mesh.faces)
+            row.update(method=f"rule-x{args.budget_scale}")
         row.update(measure(mesh, rule, key, index), seconds=time.perf_counter() - t0)
         print(f"  {name} key {key} rule r{reach}: {row}", flush=True)
         rows.append(row)
@@ -250,6 +257,7 @@ def run_key(name, mesh, key, index, args) -> list:
         delta, log = optimise(mesh, smooth_key(key), delta0, normals, train, args)
         marked, delta, mrms = rescaled(mesh, normals, delta, row["mrms_pct"])
         opt = dict(mesh=name, key=key, reach=reach, method=f"optimised-{args.train}")
+        opt["method"] += "" if args.budget_scale == 1.0 else f"-x{args.budget_scale}"
         opt.update(measure(mesh, marked, key, index), log=log)
         if args.check and reach == args.reaches[0]:
             opt["soft_check"] = soft_check(mesh, marked, key, normals, delta)
@@ -272,6 +280,9 @@ def main(argv=None) -> int:
     ap.add_argument("--tau-start", type=float, default=0.2)
     ap.add_argument("--tau-end", type=float, default=0.05)
     ap.add_argument("--temperature", type=float, default=0.5, help="soft minimum's T (z)")
+    ap.add_argument(
+        "--budget-scale", type=float, default=1.0, help="the rule's offsets scaled by this first"
+    )
     ap.add_argument("--check", action="store_true", help="the soft-z check (module docstring)")
     ap.add_argument("--smoke", action="store_true", help="spot, key 20, reach 3, 20 steps")
     ap.add_argument("--out", default=str(OUT))
