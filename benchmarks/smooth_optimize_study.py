@@ -268,6 +268,30 @@ def run_key(name, mesh, key, index, args) -> list:
     return rows
 
 
+def summarize(paths) -> str:
+    """A markdown table of the rows in ``paths`` (JSON of this script): z, MRMS and the mean
+    chain z per 0.01 % of MRMS, with each optimised row's gain over its rule row."""
+    head = "| mesh | key | reach | method | MRMS % | z none | z simplify50 | z chains | "
+    lines = [head + "chain z / 0.01 % | gain in chain z |", "|" + "---|" * 10]
+    rule = {}
+    for path in paths:
+        for r in json.loads(Path(path).read_text())["rows"]:
+            chains = [v for k, v in r.items() if k.startswith("z_chain")]
+            mean = float(np.mean(chains))
+            ident = (r["mesh"], r["key"], r["reach"])
+            if r["method"].startswith("rule"):
+                rule[ident] = mean
+            base = rule.get(ident, np.nan)
+            gain = "" if r["method"].startswith("rule") else f"{mean - base:+.2f}"
+            lines.append(
+                f"| {r['mesh']} | {r['key']} | {r['reach']:g} | {r['method']} | "
+                f"{r['mrms_pct']:.4f} | {r['z_none']:.2f} | {r['z_simplify50']:.2f} | "
+                f"{' / '.join(f'{c:.2f}' for c in chains)} | {0.01 * mean / r['mrms_pct']:.1f} | "
+                f"{gain} |"
+            )
+    return "\n".join(lines)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--meshes", default="stanford-bunny.obj,horse.ply")
@@ -286,7 +310,11 @@ def main(argv=None) -> int:
     ap.add_argument("--check", action="store_true", help="the soft-z check (module docstring)")
     ap.add_argument("--smoke", action="store_true", help="spot, key 20, reach 3, 20 steps")
     ap.add_argument("--out", default=str(OUT))
+    ap.add_argument("--summarize", nargs="+", help="print the table of these JSON files")
     args = ap.parse_args(argv)
+    if args.summarize:
+        print(summarize(args.summarize))
+        return 0
     if args.smoke:
         args.meshes, args.keys, args.reaches = "spot.obj", "20", "3"
         args.steps, args.refresh, args.check = 20, 10, True
