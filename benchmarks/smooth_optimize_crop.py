@@ -92,6 +92,23 @@ def run_key(name, mesh, key, index, args) -> list:
     return rows
 
 
+def summarize(paths) -> str:
+    """A markdown table of the rows in ``paths`` (JSON of this script)."""
+    lines = [
+        "| mesh | key | method | MRMS % | smooth reach | attack | p | smooth z | local z "
+        "| pair z |",
+        "|" + "---|" * 10,
+    ]
+    for path in paths:
+        for r in json.loads(Path(path).read_text())["rows"]:
+            lines.append(
+                f"| {r['mesh']} | {r['key']} | {r['method']} | {r['embed_mrms_pct']:.4f} | "
+                f"{r['embed_smooth_reach']} | {r['attack']} | {r['p']:.1e} | "
+                f"{r['smooth_z']:.2f} | {r['local_z']:.2f} | {r['pair_z']:.2f} |"
+            )
+    return "\n".join(lines)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--meshes", default="stanford-bunny.obj,horse.ply")
@@ -105,7 +122,11 @@ def main(argv=None) -> int:
     ap.add_argument("--temperature", type=float, default=0.5, help="soft minimum's T (z)")
     ap.add_argument("--smoke", action="store_true", help="spot, key 20, 20 steps")
     ap.add_argument("--out", default=str(OUT))
+    ap.add_argument("--summarize", nargs="+", help="print the table of these JSON files")
     args = ap.parse_args(argv)
+    if args.summarize:
+        print(summarize(args.summarize))
+        return 0
     if args.smoke:
         args.meshes, args.keys, args.steps, args.refresh = "spot.obj", "20", 20, 10
     crop_mode_study.MODE[0] = "crop-chain"
