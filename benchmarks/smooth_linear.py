@@ -14,8 +14,8 @@ with R the (m, n) map of the offsets to the raw smooth residual and H the (m, m)
 with the mask. ``evidence`` builds them as sparse matrices from the package's operators,
 takes d_ref and theta from the package's own functions, and checks the matrix form against
 the package's ``smooth_analysis`` / ``_residual`` on a random perturbation (``Evidence.check``:
-the largest error over the largest change, each refresh), so that the package stays the one
-home of the formulas: a drift of either shows up there.
+the largest error over the largest change, each refresh, asserted under 1e-4; measured 2e-6),
+so that the package stays the one home of the formulas: a drift of either stops the study.
 """
 
 from __future__ import annotations
@@ -156,6 +156,7 @@ def evidence(mesh: Mesh, marked: Mesh, normals0, delta_ref, settings, params=Non
         d_refs.append(d0)
         valids.append(keep)
         h_maps.append(as_sparse(h))
+    assert max(errs) < 1e-4, f"matrix form off the package's residual by {max(errs):.2e}"
     return Evidence(
         jnp.asarray(thetas, jnp.float32),
         jnp.asarray(np.stack(valids)),
