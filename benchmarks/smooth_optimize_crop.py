@@ -71,10 +71,12 @@ def run_key(name, mesh, key, index, args) -> list:
             optimised_embed_local(index, args, log) if method == "optimised" else PLAIN_EMBED_LOCAL
         )
         t0 = time.perf_counter()
-        try:
+        shipped, crop_embed.CROP_SMOOTH_METHOD = crop_embed.CROP_SMOOTH_METHOD, "rule"
+        try:  # the package's own optimiser (0.9.0) off: this study's stands in for it
             chosen = embed_report(mesh, key, carriers="crop-chain")
         finally:
             crop_embed.embed_local = PLAIN_EMBED_LOCAL
+            crop_embed.CROP_SMOOTH_METHOD = shipped
         info = embed_info(chosen, time.perf_counter() - t0)
         cases = [("none", lambda m: m)] + [chain_attack(2 * index + 3 * c) for c in range(2)]
         for attack, fn in cases:

@@ -6,8 +6,9 @@ the G1/G2 rule (``local.embed_local``: 2 passes, each vertex moved along its nor
 by optax Adam on a soft minimum (``optimize.soft_minimum``) of the soft detector's z
 (``detection.soft.soft_ratio``) of the smooth samples, on the marked mesh and on attacked
 copies of it (re-run every ``--refresh`` steps and tied back to the input's vertices by
-``attack_maps.correspondence``: ``smooth_linear``), under the rule's MRMS: the offsets start at
-the rule's, and after each step are scaled down to the rule's area-weighted RMS offset (a
+``attack_maps.correspondence``: ``meshmark_jax.carriers.smooth_linear``, the study's
+``benchmarks/smooth_linear.py`` moved into the package), under the rule's MRMS: the offsets
+start at the rule's, and after each step are scaled down to the rule's area-weighted RMS offset (a
 first-order MRMS for normal moves); the result is then scaled to the rule's real MRMS
 (``metrics.distortion_report``). Operators, normals and units are held fixed between
 refreshes, as the rule holds them; each refresh rebuilds them on the marked and attacked
@@ -54,13 +55,13 @@ import jax.numpy as jnp  # noqa: E402
 import optax  # noqa: E402
 from crop_mode_study import chain_attack, end_crop  # noqa: E402
 from local_triple_study import _plain, load  # noqa: E402
-from smooth_linear import evidence, residual  # noqa: E402
 
 from meshmark_jax import attacks  # noqa: E402
 from meshmark_jax.carriers.crop import CROP_SMOOTH, smooth_key  # noqa: E402
 from meshmark_jax.carriers.local import _intervals, detect_local, embed_local  # noqa: E402
 from meshmark_jax.carriers.local_samples import _smooth_ops  # noqa: E402
 from meshmark_jax.carriers.local_units import descriptor_radius, local_params  # noqa: E402
+from meshmark_jax.carriers.smooth_linear import evidence, residual  # noqa: E402
 from meshmark_jax.core.keys import LabelledIntervals  # noqa: E402
 from meshmark_jax.core.mesh import Mesh, vertex_areas  # noqa: E402
 from meshmark_jax.core.params import Params  # noqa: E402

@@ -311,7 +311,7 @@ def choose_crop(
     settings: SurfaceCells | None = None,
     *,
     smooth: LocalUnits | None = None,
-    smooth_method: str = CROP_SMOOTH_METHOD,
+    smooth_method: str | None = None,
     params: Params | None = None,
     max_mrms_pct: float | None = PAIR_MAX_MRMS_PCT,
     min_surface_z: float | None = PAIR_MIN_SURFACE_Z,
@@ -328,9 +328,10 @@ def choose_crop(
         smooth: the smooth mark's settings (``crop.CROP_SMOOTH`` for ``"crop-chain"``; None,
             the default: no smooth mark, as ``"crop"`` and ``"crop-0.5"``,
             ``crop.CROP_SMOOTH_MODES``).
-        smooth_method: how the smooth mark's offsets are chosen: ``"optimized"`` (the
-            default since session 18: the rule's, then optax, ``smooth_optimize``) or
-            ``"rule"`` (0.8.0's: the G1/G2 rule alone); both at the rule's MRMS.
+        smooth_method: how the smooth mark's offsets are chosen: ``"optimized"`` (since
+            session 18: the rule's, then optax, ``smooth_optimize``) or ``"rule"`` (0.8.0's:
+            the G1/G2 rule alone), both at the rule's MRMS; None: ``CROP_SMOOTH_METHOD``'s,
+            read at the call.
         params: the interval mark's settings (``Params()``: the fallback's, and b,
             min_vertices and H of the local rule); each rung replaces the local rule's reach.
         max_mrms_pct: the budget (None: the first reach alone, MRMS not measured).
@@ -355,7 +356,12 @@ def choose_crop(
         max_mrms_pct=max_mrms_pct,
         min_surface_z=min_surface_z,
         base=_local_base(
-            mesh, local or CROP_LOCAL, smooth, max_mrms_pct, wrote := [], smooth_method
+            mesh,
+            local or CROP_LOCAL,
+            smooth,
+            max_mrms_pct,
+            wrote := [],
+            smooth_method or CROP_SMOOTH_METHOD,
         ),
         **embed_options,
     )
