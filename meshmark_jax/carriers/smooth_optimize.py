@@ -3,26 +3,30 @@
 The smooth mark (``crop.CROP_SMOOTH``, key ``crop.smooth_key``) was written by the paper's
 G1/G2 rule (``local.embed_local``: 2 passes, each vertex moved along its normal,
 ``local_smooth.smooth_move``). Within the crop-chain mode's budget it read z 4-6 unattacked
-and 2.4-3.5 after the chain (crop 10 % + 50 % quadric + similarity), where the detector
-needs about 2.9, so the chain was found on 11 of 30 held-out trials. Here the same
-per-vertex normal offsets delta start at the rule's and are then moved by Adam to raise a
-soft minimum (``optimize.soft_minimum``, temperature ``TEMPERATURE``) of the soft detector's
-z (``detection.soft.soft_ratio``, tau annealed ``TAU_START`` -> ``TAU_END``) of the smooth
-samples on the marked mesh and on an attacked copy of it (``train_attacks``: a 50 % quadric
-simplification), tied back
-to the input's vertices (``smooth_linear``) and rebuilt every ``REFRESH`` steps; after each
-step the offsets are scaled back to the rule's area-weighted RMS (a first-order MRMS for
-normal moves), and at the end to the rule's real MRMS (``metrics``). So the optimised mark
-costs the budget what the rule's did, and ``crop_embed``'s budget rule is unchanged.
+and 2.4-3.5 after the chain (crop 10 % + 50 % quadric + similarity), where the detector needs
+about 3.3 (p <= 0.02 over 4 factors and 2 masks), so the chain was found on 11 of 30
+held-out trials. Here the same per-vertex normal offsets delta start at the rule's and are
+then moved by Adam to raise a soft minimum (``optimize.soft_minimum``, temperature
+``TEMPERATURE``) of the soft detector's z (``detection.soft.soft_ratio``, tau annealed
+``TAU_START`` -> ``TAU_END``) of the smooth samples on the marked mesh and on an attacked copy
+of it (``train_attacks``: a 50 % quadric simplification), tied back to the input's vertices
+(``smooth_linear``) and rebuilt every ``REFRESH`` steps; after each step the offsets are
+scaled back to the rule's area-weighted RMS (a first-order MRMS for normal moves), and at the
+end to the rule's real MRMS (``metrics``). So the optimised mark costs the budget what the
+rule's did (``crop_embed`` then checks the three marks' MRMS as before).
 
 The detector is unchanged (the same units, residual, statistic and null): given the mesh
 the labels are fair coins whatever the offsets, so the false-alarm bound holds as before,
 and marks written by the rule (0.8.0) read as before.
 
 Measured (benchmarks/smooth_optimize_study.py, benchmarks/RESULTS-smooth-optimize.md; the
-bunny, the smooth mark alone, rule reach 3, MRMS 0.009 %): z unattacked 6.8 -> 8.1, after
-50 % quadric 4.4 -> 7.7, after two chains 4.6 / 4.4 -> 7.2 / 7.5, with the chains' crops at
-other ends than those trained on.
+bunny, keys 20-21, the smooth mark alone, rule reach 3, MRMS 0.009 %): z unattacked 6.8 / 6.6
+-> 8.1 / 8.0, after 50 % quadric 4.4 / 3.7 -> 7.8 / 7.4, after the key's two chains 4.6, 4.4 /
+3.1, 3.8 -> 7.1, 7.4 / 6.6, 6.9; training on the chains' crops as well (at other ends than
+those measured) gave the same (7.2, 7.5 / 7.0, 6.8), so the loop holds the simplification
+alone, at about half the time. In the crop-chain mode's layout the chain was then found on
+every tuning trial (bunny and horse, 12 of 12) and on fish's 10 of 10 held out
+(benchmarks/RESULTS-crop-chain.md, session 18).
 """
 
 from __future__ import annotations
@@ -56,10 +60,7 @@ TAU_START, TAU_END, TEMPERATURE = 0.2, 0.05, 0.5
 
 def train_attacks() -> list:
     """The attacked copies the optimiser raises z on, beside the marked mesh itself: a 50 %
-    quadric simplification. Crops are not needed in the loop: on the bunny (keys 20-21, reach
-    3) training with two chains' crops as well (at other ends than those measured) gave chain
-    z 7.2 / 7.5 and 7.0 / 6.8, the simplification alone 7.1 / 7.4 and (key 21) about the same
-    (benchmarks/RESULTS-smooth-optimize.md), at about half the time a refresh takes."""
+    quadric simplification (crops in the loop changed nothing measured: module docstring)."""
     from .. import attacks
 
     return [("simplify50", lambda m: attacks.simplify(m, 0.5))]

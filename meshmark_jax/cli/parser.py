@@ -176,8 +176,8 @@ def _add_embed(sub) -> None:
         "'pair-0.4': 0.4's pair (the plain surface mark); 'crop' (experimental): a local "
         "mark that survives cropping and the surface mark, no interval mark; 'crop-0.5': "
         "0.5's crop mode (one scale for the whole mesh); 'crop-chain' (experimental): crop's "
-        "marks and a weak smooth mark that survives a crop chained with simplification, where "
-        "the budget has room",
+        "marks and a smooth mark that survives a crop chained with simplification, its "
+        "offsets optimised (minutes a mesh)",
     )
     p.add_argument(
         "--refine",
