@@ -367,6 +367,15 @@ class PairSmoother:
             return np.stack([self @ x[:, c] for c in range(x.shape[1])], axis=1)
         return self._sum(self.area * x) * self.scale
 
+    def matrix(self):
+        """S as a scipy CSR matrix, diag(scale) (I + K + K^T) diag(area), the product
+        ``__matmul__`` takes (for ``smooth_linear``'s maps of the offsets)."""
+        import scipy.sparse as sp
+
+        n = len(self.area)
+        k = sp.coo_matrix((self.k, (self.i, self.j)), shape=(n, n))
+        return (sp.diags(self.scale) @ (sp.identity(n) + k + k.T) @ sp.diags(self.area)).tocsr()
+
 
 def residual_smoother(mesh: Mesh, radius: float) -> PairSmoother:
     """The row-normalised kernel ``S`` (``(n, n)``, sigma = ``radius`` / 2, ``PairSmoother``)

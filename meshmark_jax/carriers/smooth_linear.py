@@ -75,15 +75,6 @@ def spmv(a: Sparse, x: jax.Array) -> jax.Array:
     return jax.ops.segment_sum(a.vals * x[a.cols], a.rows, num_segments=a.m)
 
 
-def _smoother_matrix(s):
-    """A ``local_units.PairSmoother`` as a CSR matrix: diag(scale) (I + K + K^T) diag(area)."""
-    import scipy.sparse as sp
-
-    n = len(s.area)
-    k = sp.coo_matrix((s.k, (s.i, s.j)), shape=(n, n))
-    return (sp.diags(s.scale) @ (sp.identity(n) + k + k.T) @ sp.diags(s.area)).tocsr()
-
-
 class Evidence(NamedTuple):
     """One mesh's smooth-part samples as affine maps of the offsets (module docstring).
 
@@ -112,7 +103,7 @@ def _high_pass(smoother, keep: np.ndarray, renormalise: bool):
     import scipy.sparse as sp
 
     k = sp.diags(keep.astype(np.float64))
-    s = _smoother_matrix(smoother)
+    s = smoother.matrix()
     if renormalise:
         s = sp.diags(1.0 / np.maximum(s @ keep.astype(np.float64), 1e-12)) @ s
     return (k @ (sp.identity(len(keep)) - s) @ k).tocsr()
@@ -137,7 +128,7 @@ def _raw_map(mesh: Mesh, tie, ops, normals0, scale: float):
     import scipy.sparse as sp
 
     m = mesh.n_vertices
-    core = sp.coo_matrix((sp.identity(m) - _smoother_matrix(ops.outer)) @ tie)
+    core = sp.coo_matrix((sp.identity(m) - ops.outer.matrix()) @ tie)
     n_dot = np.sum(ops.normals[core.row] * np.asarray(normals0)[core.col], axis=1)
     return sp.csr_matrix((core.data * n_dot / scale, (core.row, core.col)), shape=tie.shape)
 
