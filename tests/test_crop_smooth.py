@@ -7,6 +7,7 @@ import pytest
 
 import meshmark_jax as mm
 from meshmark_jax import attacks
+from meshmark_jax.carriers import crop_embed
 from meshmark_jax.carriers.crop import CROP_SMOOTH, CROP_WEIGHTS, detect_crop, smooth_key
 from meshmark_jax.carriers.crop_embed import CROP_SMOOTH_REACHES
 from meshmark_jax.carriers.default import carriers_of_record, embed_report
@@ -26,7 +27,13 @@ def bunny():
 
 @pytest.fixture(scope="module")
 def marked(bunny):
-    return embed_report(bunny, KEY, carriers="crop-chain")
+    """The crop-chain marks with the rule's smooth mark (0.8.0's, ``CROP_SMOOTH_METHOD``
+    "rule"): the budget rule and the detector are what these tests check, and the optimiser
+    (minutes on the bunny) has its own tests on a smaller mesh (``test_smooth_optimize``, and
+    ``test_cli``'s crop-chain embedding on spot, which runs it)."""
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(crop_embed, "CROP_SMOOTH_METHOD", "rule")
+        return embed_report(bunny, KEY, carriers="crop-chain")
 
 
 def chain(mesh):

@@ -344,6 +344,10 @@ def test_carriers_stay_off_attacks_metrics_evaluation_and_cli():
         "meshmark_jax.carriers.crop",
         "meshmark_jax.carriers.crop_embed",
         "meshmark_jax.carriers.default",
+        # the crop-chain smooth mark's optimiser (session 18): it reruns a simplification
+        # (``attacks``) and ties it back (``embedding.attack_maps``); no detector imports it
+        "meshmark_jax.carriers.smooth_linear",
+        "meshmark_jax.carriers.smooth_optimize",
     )
     carriers = [m for m in graph if m.startswith("meshmark_jax.carriers") and m not in embedders]
     assert {
