@@ -66,7 +66,7 @@ def train_attacks() -> list:
     return [("simplify50", lambda m: attacks.simplify(m, 0.5))]
 
 
-def _rule_z(ev, delta, intervals, thresholds):
+def _best_reading(ev, delta, intervals, thresholds):
     """``(best z, (factor, mask))`` of the hard detector over ``ev``'s factors and masks."""
     best, pick = -np.inf, (0, 0)
     for f in range(ev.thetas.shape[0]):
@@ -109,7 +109,7 @@ def _refresh(mesh, delta, normals, attacked, settings, intervals, thresholds):
     for _, attack in [("none", lambda m: m), *attacked]:
         ev = evidence(attack(marked), marked, normals, delta, settings)
         evs.append(ev)
-        picks.append(_rule_z(ev, jnp.asarray(delta, jnp.float32), intervals, thresholds)[1])
+        picks.append(_best_reading(ev, jnp.asarray(delta, jnp.float32), intervals, thresholds)[1])
     return tuple(evs), tuple(picks)
 
 
